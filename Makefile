@@ -1,0 +1,53 @@
+# Two-command set-up: `make run` and `make test` create .venv if missing and install
+# everything from the package registries (pinned in constraints.txt).
+#
+# DDS stays on this machine: every target that may start rclpy exports
+# ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID unique to this make run.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PACKAGES := tensegrity_msgs_py tensegrity_sim tensegrity_hw tensegrity_eval
+PKG_FILES := $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# A domain id unique to this invocation (1..100), unless the caller pinned one.
+ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 1 )))
+export ROS_DOMAIN_ID
+export ROS_LOCALHOST_ONLY := 0
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: venv run test bench colcon clean docs
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt constraints.txt $(PKG_FILES)
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --disable-pip-version-check -q -c constraints.txt -r requirements.txt
+	$(BIN)/pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
+	    $(foreach p,$(PACKAGES),-e src/$(p))
+	touch $(STAMP)
+
+## The main job (until the campaign lands: a sim smoke run that prints a result).
+run: $(STAMP)
+	$(BIN)/tensegrity-eval smoke
+
+## The whole suite.
+test: $(STAMP)
+	$(BIN)/python -m pytest tests
+
+## Benchmarks (speed targets live here, never in tests).
+bench: $(STAMP)
+	$(BIN)/python -m tests.bench
+
+## ROS-native build of the colcon workspace.
+colcon: $(STAMP)
+	cd ros2_ws && ../$(BIN)/colcon build --symlink-install
+
+## Regenerate docs tables that are derived from code.
+docs: $(STAMP)
+	$(BIN)/python -m tensegrity_msgs_py.describe faces > docs/faces_table.md
+
+clean:
+	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

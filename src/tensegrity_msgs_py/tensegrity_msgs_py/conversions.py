@@ -1,0 +1,276 @@
+"""Lossless conversions between the interface dataclasses and common_interfaces messages.
+
+Floats travel as float64 fields where the message has them; where a record is carried
+as diagnostic key/value strings, floats are written with ``repr`` (shortest string that
+round-trips exactly), so every conversion here is lossless.
+
+Parsing never lets a malformed message crash the caller: it raises
+:class:`~.interfaces.InterfaceError` with a reason a user can act on.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping, Sequence
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .interfaces import (FRAME_ID, ActuatorCommand, ActuatorState, InterfaceError, RobotState,
+                         TrialRecord)
+from .robot import ACTUATOR_NAMES, NODE_NAMES, robot_description
+
+ROBOT_STATE_NAME = "robot_state"
+TRIAL_RECORD_NAME = "trial_record"
+
+
+# ---- time ----------------------------------------------------------------------------
+def time_from_ns(ns: int) -> Time:
+    ns = int(ns)
+    if ns < 0:
+        raise InterfaceError(f"negative time stamp {ns} ns")
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def ns_from_time(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def clock_msg(ns: int) -> Clock:
+    return Clock(clock=time_from_ns(ns))
+
+
+# ---- actuator command / state ----------------------------------------------------------
+def command_to_msg(cmd: ActuatorCommand) -> JointState:
+    names = list(cmd.targets)
+    msg = JointState()
+    msg.header.stamp = time_from_ns(cmd.stamp_ns)
+    msg.name = names
+    msg.position = [float(cmd.targets[n]) for n in names]
+    # velocity[] is all-or-nothing on the wire; missing speeds are the 14 mm/s default
+    msg.velocity = [float(cmd.speed(n)) for n in names] if cmd.speeds else []
+    return msg
+
+
+def command_from_msg(msg: JointState) -> ActuatorCommand:
+    """Validate a JointState command; raises InterfaceError (see ActuatorCommand.create)."""
+    if len(msg.effort):
+        raise InterfaceError("actuator commands carry no effort; leave effort[] empty")
+    return ActuatorCommand.create(list(msg.name), list(msg.position), list(msg.velocity),
+                                  ns_from_time(msg.header.stamp))
+
+
+def actuator_state_to_msg(state: ActuatorState) -> JointState:
+    msg = JointState()
+    msg.header.stamp = time_from_ns(state.stamp_ns)
+    msg.name = list(ACTUATOR_NAMES)
+    msg.position = [float(x) for x in state.lengths]
+    msg.velocity = [float(x) for x in state.rates]
+    msg.effort = [float(x) for x in state.forces]
+    return msg
+
+
+def actuator_state_from_msg(msg: JointState) -> ActuatorState:
+    names = list(msg.name)
+    if sorted(names) != sorted(ACTUATOR_NAMES) or len(set(names)) != len(names):
+        raise InterfaceError(f"actuator state must name A1..A6 exactly once each, got {names}")
+    for what, arr in (("position", msg.position), ("velocity", msg.velocity),
+                      ("effort", msg.effort)):
+        if len(arr) != len(names):
+            raise InterfaceError(f"array size mismatch: {len(names)} names but {len(arr)} {what}")
+    order = [names.index(n) for n in ACTUATOR_NAMES]
+    lengths = tuple(float(msg.position[i]) for i in order)
+    for n, L in zip(ACTUATOR_NAMES, lengths):
+        if not math.isfinite(L):
+            raise InterfaceError(f"actuator state length for {n} is {L!r}")
+    return ActuatorState(lengths=lengths,
+                         rates=tuple(float(msg.velocity[i]) for i in order),
+                         forces=tuple(float(msg.effort[i]) for i in order),
+                         stamp_ns=ns_from_time(msg.header.stamp))
+
+
+# ---- key/value helpers -----------------------------------------------------------------
+def _f(x: float) -> str:
+    return repr(float(x))
+
+
+def _vec(v: Sequence[float]) -> str:
+    return " ".join(_f(x) for x in v)
+
+
+def _parse_float(key: str, s: str) -> float:
+    try:
+        return float(s)
+    except ValueError:
+        raise InterfaceError(f"value of {key!r} is not a number: {s!r}") from None
+
+
+def _parse_vec(key: str, s: str, n: int = 3) -> tuple[float, ...]:
+    parts = s.split()
+    if len(parts) != n:
+        raise InterfaceError(f"value of {key!r} needs {n} numbers, got {s!r}")
+    return tuple(_parse_float(key, p) for p in parts)
+
+
+def _parse_bool(key: str, s: str) -> bool:
+    if s not in ("true", "false"):
+        raise InterfaceError(f"value of {key!r} must be 'true' or 'false', got {s!r}")
+    return s == "true"
+
+
+def key_values(values: Mapping[str, str]) -> list[KeyValue]:
+    return [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+
+
+def diagnostic_status(name: str, level: int, message: str, hardware_id: str = "",
+                      values: Mapping[str, str] | None = None) -> DiagnosticStatus:
+    """A DiagnosticStatus; ``level`` is DiagnosticStatus.OK/WARN/ERROR/STALE."""
+    return DiagnosticStatus(level=bytes([level]), name=name, message=message,
+                            hardware_id=hardware_id, values=key_values(values or {}))
+
+
+def diagnostic_array(ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    arr = DiagnosticArray()
+    arr.header.stamp = time_from_ns(ns)
+    arr.header.frame_id = FRAME_ID
+    arr.status = list(statuses)
+    return arr
+
+
+def _status_dict(status: DiagnosticStatus) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for kv in status.values:
+        if kv.key in out:
+            raise InterfaceError(f"duplicate key {kv.key!r} in {status.name}")
+        out[kv.key] = kv.value
+    return out
+
+
+# ---- robot state ---------------------------------------------------------------------
+def robot_state_to_msg(state: RobotState) -> DiagnosticArray:
+    values = {"face": state.face, "settled": "true" if state.settled else "false"}
+    if state.centroid is not None:
+        values["centroid"] = _vec(state.centroid)
+    if state.travel is not None:
+        values["travel"] = _f(state.travel)
+    if state.nodes is not None:
+        for name, p in zip(NODE_NAMES, state.nodes):
+            values[name] = _vec(p)
+    st = diagnostic_status(ROBOT_STATE_NAME, DiagnosticStatus.OK, state.face,
+                           hardware_id=state.source, values=values)
+    return diagnostic_array(state.stamp_ns, [st])
+
+
+def robot_state_from_msg(msg: DiagnosticArray) -> RobotState:
+    sts = [s for s in msg.status if s.name == ROBOT_STATE_NAME]
+    if len(sts) != 1:
+        raise InterfaceError(f"robot state message must hold one status named "
+                             f"{ROBOT_STATE_NAME!r}, found {len(sts)}")
+    d = _status_dict(sts[0])
+    for key in ("face", "settled"):
+        if key not in d:
+            raise InterfaceError(f"robot state lacks {key!r}")
+    present = [n for n in NODE_NAMES if n in d]
+    if present and len(present) != len(NODE_NAMES):
+        raise InterfaceError(f"robot state gives {len(present)} of 12 node positions")
+    return RobotState(
+        face=d["face"], settled=_parse_bool("settled", d["settled"]),
+        centroid=_parse_vec("centroid", d["centroid"]) if "centroid" in d else None,
+        travel=_parse_float("travel", d["travel"]) if "travel" in d else None,
+        nodes=tuple(_parse_vec(n, d[n]) for n in NODE_NAMES) if present else None,
+        source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp))
+
+
+# ---- trial record --------------------------------------------------------------------
+_TRIAL_STR = ("campaign", "trial_id", "start_face", "expected_face", "final_face", "outcome",
+              "reason", "code_version", "backend")
+_TRIAL_FLOAT = ("travel", "duration", "sim_duration")
+_PARAM_PREFIX = "param."
+
+
+def trial_to_metadata(rec: TrialRecord) -> dict[str, str]:
+    """Flat string map (MCAP metadata, DiagnosticStatus values)."""
+    d = {k: str(getattr(rec, k)) for k in _TRIAL_STR}
+    d.update({k: _f(getattr(rec, k)) for k in _TRIAL_FLOAT})
+    d["gait_id"] = str(int(rec.gait_id))
+    d["seed"] = str(int(rec.seed))
+    d.update({_PARAM_PREFIX + k: _f(v) for k, v in rec.parameters.items()})
+    return d
+
+
+def trial_from_metadata(d: Mapping[str, str]) -> TrialRecord:
+    missing = [k for k in (*_TRIAL_STR, *_TRIAL_FLOAT, "gait_id", "seed") if k not in d]
+    if missing:
+        raise InterfaceError(f"trial record lacks {', '.join(missing)}")
+    try:
+        gait_id, seed = int(d["gait_id"]), int(d["seed"])
+    except ValueError:
+        raise InterfaceError("trial record gait_id and seed must be integers") from None
+    return TrialRecord(
+        **{k: d[k] for k in _TRIAL_STR}, **{k: _parse_float(k, d[k]) for k in _TRIAL_FLOAT},
+        gait_id=gait_id, seed=seed,
+        parameters={k[len(_PARAM_PREFIX):]: _parse_float(k, v) for k, v in d.items()
+                    if k.startswith(_PARAM_PREFIX)})
+
+
+def trial_to_status(rec: TrialRecord) -> DiagnosticStatus:
+    level = DiagnosticStatus.OK if rec.success else DiagnosticStatus.WARN
+    return diagnostic_status(TRIAL_RECORD_NAME, level, rec.outcome, hardware_id=rec.backend,
+                             values=trial_to_metadata(rec))
+
+
+def trial_from_status(status: DiagnosticStatus) -> TrialRecord:
+    if status.name != TRIAL_RECORD_NAME:
+        raise InterfaceError(f"not a trial record: status name {status.name!r}")
+    return trial_from_metadata(_status_dict(status))
+
+
+# ---- markers -------------------------------------------------------------------------
+def _color(r: float, g: float, b: float, a: float = 1.0) -> ColorRGBA:
+    return ColorRGBA(r=r, g=g, b=b, a=a)
+
+
+def markers_msg(nodes: Sequence[Sequence[float]], face: str, ns: int,
+                marker_ns: str = "tensegrity") -> MarkerArray:
+    """Struts (thick grey lines), tendons (thin orange lines), nodes (spheres) and the
+    touching-ground face (green triangle) for RViz / Foxglove, in ``world`` [m]."""
+    desc = robot_description()
+    stamp = time_from_ns(ns)
+
+    def marker(mid: int, mtype: int, scale: float, color: ColorRGBA,
+               pairs: Iterable[Sequence[int]]) -> Marker:
+        m = Marker()
+        m.header.stamp = stamp
+        m.header.frame_id = FRAME_ID
+        m.ns = marker_ns
+        m.id = mid
+        m.type = mtype
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = scale
+        m.color = color
+        m.points = [Point(x=float(nodes[i][0]), y=float(nodes[i][1]), z=float(nodes[i][2]))
+                    for pair in pairs for i in pair]
+        return m
+
+    out = MarkerArray()
+    out.markers.append(marker(0, Marker.LINE_LIST, 0.008, _color(0.3, 0.3, 0.35), desc.struts))
+    out.markers.append(marker(1, Marker.LINE_LIST, 0.002, _color(1.0, 0.55, 0.0), desc.tendons))
+    out.markers.append(marker(2, Marker.SPHERE_LIST, 0.012, _color(0.1, 0.1, 0.1),
+                              [(i,) for i in range(len(nodes))]))
+    if face in desc.face_names():
+        out.markers.append(marker(3, Marker.TRIANGLE_LIST, 1.0, _color(0.1, 0.8, 0.2, 0.6),
+                                  [desc.face(face).nodes]))
+    else:
+        gone = Marker()
+        gone.header.stamp = stamp
+        gone.header.frame_id = FRAME_ID
+        gone.ns = marker_ns
+        gone.id = 3
+        gone.action = Marker.DELETE
+        out.markers.append(gone)
+    return out

@@ -1,0 +1,289 @@
+"""Topic and service names, QoS profiles and typed message dataclasses.
+
+The sim node and the hardware node expose exactly these interfaces; the evaluation
+node drives either one through them. The dataclasses are plain Python (no ROS import);
+:mod:`.conversions` maps them losslessly to and from common_interfaces messages.
+
+Names are relative (resolved in the node's namespace, so parallel sim workers live in
+their own namespaces) except ``/diagnostics`` and ``/clock``, which are global by ROS
+convention.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+from .parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED, ACTUATOR_MIN_LENGTH
+from .robot import ACTUATOR_NAMES, N_NODES, robot_description
+
+# ---- names ---------------------------------------------------------------------------
+ACTUATOR_COMMAND_TOPIC = "actuator_command"  #: sensor_msgs/JointState, client -> robot
+ACTUATOR_STATE_TOPIC = "actuator_state"  #: sensor_msgs/JointState, robot -> client
+ROBOT_STATE_TOPIC = "robot_state"  #: diagnostic_msgs/DiagnosticArray, robot -> client
+MARKERS_TOPIC = "markers"  #: visualization_msgs/MarkerArray, robot -> viewers
+DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
+CLOCK_TOPIC = "/clock"  #: rosgraph_msgs/Clock (sim only)
+OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
+RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
+STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
+FRAME_ID = "world"  #: frame of positions (z up, REP-103)
+
+FACE_NONE = "none"  #: the contact and normal estimates of the ground face disagree
+FACE_UNKNOWN = "unknown"  #: the backend cannot observe the ground face
+
+
+class InterfaceError(ValueError):
+    """A message that breaks the interface rules; the text says what to fix."""
+
+
+# ---- QoS -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile as plain data: ``reliability`` in {reliable, best_effort},
+    ``durability`` in {volatile, transient_local}, history keep-last ``depth``."""
+
+    reliability: str
+    durability: str
+    depth: int
+
+    def to_rclpy(self):
+        """The equivalent ``rclpy.qos.QoSProfile`` (imports rclpy)."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+            reliability={"reliable": ReliabilityPolicy.RELIABLE,
+                         "best_effort": ReliabilityPolicy.BEST_EFFORT}[self.reliability],
+            durability={"volatile": DurabilityPolicy.VOLATILE,
+                        "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[self.durability])
+
+
+#: Commands must not be lost: reliable, keep last 10.
+COMMAND_QOS = QosSpec("reliable", "volatile", 10)
+#: State streams: reliable (they are logged), keep last 10.
+STATE_QOS = QosSpec("reliable", "volatile", 10)
+#: Robot state: reliable and latched, so a late joiner sees the last face at once.
+ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 1)
+#: Markers: latched so RViz/Foxglove draw the robot on connect.
+MARKERS_QOS = QosSpec("reliable", "transient_local", 1)
+DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
+#: /clock as rclpy's TimeSource subscribes to it.
+CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
+OPERATOR_QOS = QosSpec("reliable", "transient_local", 1)
+
+
+@dataclass(frozen=True)
+class InterfaceSpec:
+    name: str
+    kind: str  # "topic" | "service"
+    type: str
+    direction: str
+    qos: QosSpec | None
+    units: str
+    sim: bool
+    hw: bool
+
+
+#: Every interface of a robot backend (drives the README table and the tests).
+INTERFACES: tuple[InterfaceSpec, ...] = (
+    InterfaceSpec(ACTUATOR_COMMAND_TOPIC, "topic", "sensor_msgs/msg/JointState", "subscribed",
+                  COMMAND_QOS, "position: target length m; velocity: speed m/s (optional)",
+                  True, True),
+    InterfaceSpec(ACTUATOR_STATE_TOPIC, "topic", "sensor_msgs/msg/JointState", "published",
+                  STATE_QOS, "position m, velocity m/s, effort N", True, True),
+    InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
+                  ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
+                  True, True),
+    InterfaceSpec(MARKERS_TOPIC, "topic", "visualization_msgs/msg/MarkerArray", "published",
+                  MARKERS_QOS, "m", True, True),
+    InterfaceSpec(DIAGNOSTICS_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
+                  DIAGNOSTICS_QOS, "-", True, True),
+    InterfaceSpec(CLOCK_TOPIC, "topic", "rosgraph_msgs/msg/Clock", "published", CLOCK_QOS,
+                  "s (sim time)", True, False),
+    InterfaceSpec(OPERATOR_PROMPT_TOPIC, "topic", "std_msgs/msg/String", "published",
+                  OPERATOR_QOS, "-", False, True),
+    InterfaceSpec(RESET_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
+                  True, True),
+    InterfaceSpec(STOP_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
+                  True, True),
+)
+
+
+# ---- dataclasses ---------------------------------------------------------------------
+def _finite(name: str, value: float, what: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InterfaceError(f"{what} for {name} is not a number: {value!r}") from None
+    if not math.isfinite(v):
+        raise InterfaceError(f"{what} for {name} is {v!r}; it must be finite")
+    return v
+
+
+@dataclass(frozen=True)
+class ActuatorCommand:
+    """Target lengths for a subset of actuators A1..A6.
+
+    Attributes:
+        targets: actuator name -> target length [m], each within 0.156-0.256 m.
+        speeds: actuator name -> slew speed [m/s], 0 < v <= 0.014; missing = 0.014.
+        stamp_ns: time of the command [ns] (ROS time of the sender).
+    """
+
+    targets: Mapping[str, float]
+    speeds: Mapping[str, float] = field(default_factory=dict)
+    stamp_ns: int = 0
+
+    @classmethod
+    def create(cls, names: Sequence[str], positions: Sequence[float],
+               velocities: Sequence[float] = (), stamp_ns: int = 0) -> "ActuatorCommand":
+        """Validate raw arrays (as in a JointState) and build a command.
+
+        Raises:
+            InterfaceError: unknown or duplicate names, size mismatch, NaN/inf, length
+                outside 156-256 mm, speed <= 0 or above 14 mm/s, empty command.
+        """
+        names = list(names)
+        if not names:
+            raise InterfaceError("empty command: name[] lists no actuator")
+        if len(positions) != len(names):
+            raise InterfaceError(f"array size mismatch: {len(names)} names but "
+                                 f"{len(positions)} positions")
+        if len(velocities) not in (0, len(names)):
+            raise InterfaceError(f"array size mismatch: {len(names)} names but {len(velocities)} "
+                                 "velocities (give none or one per name)")
+        seen = set()
+        for n in names:
+            if n not in ACTUATOR_NAMES:
+                raise InterfaceError(f"unknown actuator {n!r}; valid names are "
+                                     f"{', '.join(ACTUATOR_NAMES)}")
+            if n in seen:
+                raise InterfaceError(f"duplicate actuator {n!r} in one command")
+            seen.add(n)
+        targets, speeds = {}, {}
+        for i, n in enumerate(names):
+            L = _finite(n, positions[i], "target length")
+            if not ACTUATOR_MIN_LENGTH <= L <= ACTUATOR_MAX_LENGTH:
+                raise InterfaceError(
+                    f"target length {L * 1e3:.2f} mm for {n} is outside the mechanical range "
+                    f"{ACTUATOR_MIN_LENGTH * 1e3:.0f}-{ACTUATOR_MAX_LENGTH * 1e3:.0f} mm")
+            targets[n] = L
+            if velocities:
+                v = _finite(n, velocities[i], "speed")
+                if not 0.0 < v <= ACTUATOR_MAX_SPEED + 1e-12:
+                    raise InterfaceError(
+                        f"speed {v * 1e3:.3f} mm/s for {n} is outside (0, "
+                        f"{ACTUATOR_MAX_SPEED * 1e3:.0f}] mm/s")
+                speeds[n] = v
+        return cls(targets=targets, speeds=speeds, stamp_ns=int(stamp_ns))
+
+    def speed(self, name: str) -> float:
+        return self.speeds.get(name, ACTUATOR_MAX_SPEED)
+
+
+@dataclass(frozen=True)
+class ActuatorState:
+    """Measured state of all six actuators, in A1..A6 order.
+
+    Attributes:
+        lengths: current lengths [m].
+        rates: length rates [m/s].
+        forces: axial forces [N] (positive = compression); NaN where not measured.
+        stamp_ns: time of the measurement [ns].
+    """
+
+    lengths: tuple[float, ...]
+    rates: tuple[float, ...]
+    forces: tuple[float, ...]
+    stamp_ns: int = 0
+
+    def __post_init__(self):
+        for what, arr in (("lengths", self.lengths), ("rates", self.rates),
+                          ("forces", self.forces)):
+            if len(arr) != len(ACTUATOR_NAMES):
+                raise InterfaceError(f"actuator state needs 6 {what}, got {len(arr)}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return ACTUATOR_NAMES
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """What a backend observes of the whole robot.
+
+    Attributes:
+        face: touching-ground face name, or ``"none"`` / ``"unknown"``.
+        settled: kinetic energy and centroid speed below the backend's thresholds.
+        centroid: mean of the 12 node positions [m] in the world frame, or None.
+        travel: distance of the centroid from its position at the last reset, in the
+            ground plane [m], or None.
+        nodes: (12 x 3) node positions [m] or None where not observed.
+        source: ``"sim"`` or ``"hw"``.
+        stamp_ns: time [ns].
+    """
+
+    face: str
+    settled: bool
+    centroid: tuple[float, float, float] | None = None
+    travel: float | None = None
+    nodes: tuple[tuple[float, float, float], ...] | None = None
+    source: str = "sim"
+    stamp_ns: int = 0
+
+    def __post_init__(self):
+        valid = set(robot_description().face_names()) | {FACE_NONE, FACE_UNKNOWN}
+        if self.face not in valid:
+            raise InterfaceError(f"unknown face {self.face!r} in robot state")
+        if self.nodes is not None and len(self.nodes) != N_NODES:
+            raise InterfaceError(f"robot state needs 12 node positions, got {len(self.nodes)}")
+
+
+#: Outcomes of a trial. ``aborted`` trials (link loss, operator cancel) are never counted.
+TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted")
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """One execution of one gait on one sample of the uncertain parameters.
+
+    Attributes:
+        campaign: campaign name; trial_id: unique within the campaign.
+        gait_id: library gait id; start_face / expected_face / final_face: face names.
+        parameters: the sample's uncertain parameters (SI, see parameters.UNCERTAIN).
+        seed: campaign seed; outcome: one of TRIAL_OUTCOMES; reason: free text.
+        travel: centroid travel in the ground plane [m] (NaN if unknown).
+        duration: wall time of the trial [s]; sim_duration: simulated time [s].
+        code_version: version string of the code that ran it; backend: "sim" or "hw".
+    """
+
+    campaign: str
+    trial_id: str
+    gait_id: int
+    start_face: str
+    expected_face: str
+    final_face: str
+    parameters: Mapping[str, float]
+    seed: int
+    outcome: str
+    reason: str = ""
+    travel: float = math.nan
+    duration: float = math.nan
+    sim_duration: float = math.nan
+    code_version: str = ""
+    backend: str = "sim"
+
+    def __post_init__(self):
+        if self.outcome not in TRIAL_OUTCOMES:
+            raise InterfaceError(f"unknown trial outcome {self.outcome!r}; "
+                                 f"one of {', '.join(TRIAL_OUTCOMES)}")
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+    @property
+    def counted(self) -> bool:
+        """Whether the trial counts towards a success rate (aborted ones do not)."""
+        return self.outcome != "aborted"
