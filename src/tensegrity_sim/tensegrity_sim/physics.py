@@ -1,0 +1,584 @@
+"""PyBullet model of the six-strut tensegrity: the digital twin's physics core.
+
+Model (see docs/simulation.md for the reasoning):
+
+* Each actuated strut is a PyBullet multibody of two node spheres joined by a
+  prismatic joint (URDF limits 156-256 mm). The joint is driven like the servo
+  linear actuator: a velocity motor whose speed is ``clip(kp (L* - L), +-v_max)``
+  with v_max <= 14 mm/s and a force limit, so the length slews at a bounded rate.
+* Tendons (24) and payload ropes (24) are tension-only Kelvin-Voigt springs
+  ``F = max(0, k (L - L0) + c dL/dt)`` computed in numpy from the node states and
+  applied equal and opposite at the node points every physics step.
+* The control box is its own rigid body hung by 24 ropes, two per node, each node
+  tied to the two box corners nearest to it (three ropes per corner). In the
+  ``lumped`` payload mode the box and its ropes are replaced by 1/12 of their mass
+  on every node, as in the paper's numerical model.
+* The world frame is the ground frame: z is the ground normal, the ground is the
+  plane z = 0 and the slope is modelled by tilting gravity (equivalent for a plane).
+
+Physics knows no task: this module reports, the evaluation decides.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+import pybullet as pb
+
+from tensegrity_msgs_py.interfaces import FACE_NONE
+from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
+                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH, PROTOTYPE)
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.symmetry import element_mapping
+
+from .config import SimConfig
+
+#: Position gain of the actuator servo [1/s]: speed = clip(KP (L* - L), +-v_max).
+ACTUATOR_KP = 20.0
+#: Update period of the actuator servo loop [s] (a hobby servo controller runs at 50-100 Hz).
+SERVO_PERIOD = 0.01
+#: Nodes closer than this to the ground (beyond their radius) count as touching [m].
+CONTACT_TOLERANCE = 1e-3
+_GROUP_ROBOT, _GROUP_GROUND = 1, 2
+
+
+class PhysicsError(RuntimeError):
+    """The simulation cannot be built or has blown up."""
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation matrix taking unit vector a onto unit vector b."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(np.dot(a, b))
+    if c < -1 + 1e-12:  # antiparallel: rotate by pi about any axis normal to a
+        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx / (1 + c)
+
+
+def placement_rotation(face: str) -> np.ndarray:
+    """Rotation from reference to ground frame that puts ``face`` on the ground.
+
+    The canonical faces TC-6 / TO-5 are turned by the smallest rotation taking their
+    outward normal to -z; any other face F = g(canonical) is placed as
+    ``R_c g^-1`` (mirrored in the xz plane when g is improper), so a gait mapped by g
+    meets the same ground and slope as the canonical gait.
+    """
+    desc = robot_description()
+    f = desc.face(face)
+    canonical = "TC-6" if f.kind == "TC" else "TO-5"
+    r_c = _rotation_between(np.array(desc.face(canonical).normal), np.array([0.0, 0.0, -1.0]))
+    g = element_mapping(canonical, face)
+    r = r_c @ g.matrix.T
+    if np.linalg.det(r) < 0:
+        r = np.diag([1.0, -1.0, 1.0]) @ r
+    return r
+
+
+def _quat_from_matrix(m: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) quaternion of a rotation matrix."""
+    t = np.trace(m)
+    if t > 0:
+        s = math.sqrt(t + 1.0) * 2
+        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
+        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
+        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
+        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
+        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    return (x, y, z, w)
+
+
+_STRUT_URDF = """<?xml version="1.0"?>
+<robot name="strut">
+  <link name="node_a">
+    <inertial><origin xyz="0 0 0"/><mass value="{m}"/>
+      <inertia ixx="{i}" iyy="{i}" izz="{i}" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><sphere radius="{r}"/></geometry></collision>
+  </link>
+  <link name="node_b">
+    <inertial><origin xyz="0 0 0"/><mass value="{m}"/>
+      <inertia ixx="{i}" iyy="{i}" izz="{i}" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><sphere radius="{r}"/></geometry></collision>
+  </link>
+  <joint name="actuator" type="prismatic">
+    <parent link="node_a"/><child link="node_b"/>
+    <origin xyz="{l0} 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="{lo}" upper="{hi}" effort="{f}" velocity="{v}"/>
+  </joint>
+</robot>
+"""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the twin reports about the robot (SI, ground frame).
+
+    Attributes:
+        time: simulated time since the world was built [s].
+        face: touching-ground face, or ``"none"`` when the contact estimate and the
+            normal estimate disagree or fewer than three nodes touch.
+        contact_face: face whose three nodes touch the ground (None if not unique).
+        normal_face: face whose outward normal is closest to the gravity direction.
+        touching: indices of nodes within CONTACT_TOLERANCE of the ground.
+        settled: kinetic energy and centroid speed below thresholds for settle_hold.
+        kinetic_energy: of all bodies [J]; centroid: mean of the 12 nodes [m];
+        centroid_speed [m/s]; travel: centroid distance from its reset position in
+        the ground plane [m]; nodes: (12, 3) positions [m].
+    """
+
+    time: float
+    face: str
+    contact_face: str | None
+    normal_face: str
+    touching: tuple[int, ...]
+    settled: bool
+    kinetic_energy: float
+    centroid: np.ndarray
+    centroid_speed: float
+    travel: float
+    nodes: np.ndarray
+
+
+class TensegrityPhysics:
+    """The twin's physics. Use as a context manager; it owns a PyBullet client.
+
+    >>> with TensegrityPhysics(SimConfig()) as sim:   # doctest: +SKIP
+    ...     sim.reset("TC-6"); sim.settle()
+    """
+
+    def __init__(self, config: SimConfig | None = None, *, gui: bool = False,
+                 ground: bool = True):
+        self.config = (config or SimConfig()).validated()
+        self._gui = gui
+        self._ground = ground
+        self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self._client < 0:
+            raise PhysicsError("could not start a PyBullet client")
+        self._tmp = tempfile.TemporaryDirectory(prefix="tensegrity_sim_")
+        self.time = 0.0
+        self._built = False
+        desc = robot_description()
+        self._desc = desc
+        self._rope_nodes, self._rope_corners, self._corners = self._rope_layout()
+        # cable incidence over X = [12 nodes; 8 box corners]: row = -1 at i, +1 at j,
+        # so C @ X is the cable vector i -> j and -C^T (T u) the forces on the points
+        pairs = list(desc.tendons) + [(int(n), 12 + int(k)) for n, k in
+                                      zip(self._rope_nodes, self._rope_corners)]
+        self._Cfull = np.zeros((len(pairs), 20))
+        for r, (i, j) in enumerate(pairs):
+            self._Cfull[r, i], self._Cfull[r, j] = -1.0, 1.0
+        self._face_nodes = np.array([f.nodes for f in desc.faces])
+        self._targets = np.full(6, ACTUATOR_REST_LENGTH)
+        self._speeds = np.full(6, ACTUATOR_MAX_SPEED)
+        self._last_vcmd = np.full(6, np.nan)
+        self._start_centroid = np.zeros(3)
+        self._quiet_since: float | None = None
+        self.reset(self.config.start_face)
+
+    # ---- context manager ---------------------------------------------------------------
+    def close(self) -> None:
+        if self._client is not None and self._client >= 0:
+            try:
+                pb.disconnect(self._client)
+            except pb.error:  # pragma: no cover - already gone
+                pass
+            self._client = None
+            self._tmp.cleanup()
+
+    def __enter__(self) -> "TensegrityPhysics":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ---- layout ---------------------------------------------------------------------
+    def _rope_layout(self):
+        """Each node is tied to the two box corners nearest to it (reference frame)."""
+        hx = PROTOTYPE["box_size_x"].value / 2
+        hy = PROTOTYPE["box_size_y"].value / 2
+        hz = PROTOTYPE["box_size_z"].value / 2
+        corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (1, -1) for sy in (1, -1)
+                            for sz in (1, -1)])
+        nodes, cidx = [], []
+        for n, p in enumerate(self._desc.nodes):
+            d = np.linalg.norm(corners - p, axis=1)
+            for c in np.argsort(d, kind="stable")[:2]:
+                nodes.append(n)
+                cidx.append(int(c))
+        return np.array(nodes), np.array(cidx), corners
+
+    # ---- building ------------------------------------------------------------------------
+    def _build(self, rotation: np.ndarray, offset: np.ndarray, nodes_ref: np.ndarray) -> None:
+        c = self.config
+        cid = self._client
+        pb.resetSimulation(physicsClientId=cid)
+        pb.setPhysicsEngineParameter(fixedTimeStep=c.time_step, numSolverIterations=50,
+                                     numSubSteps=0, physicsClientId=cid)
+        g = c.gravity_vector if self._ground else (0.0, 0.0, 0.0)
+        pb.setGravity(*g, physicsClientId=cid)
+        self._plane = None
+        if self._ground:
+            shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
+            self._plane = pb.createMultiBody(0, shape, physicsClientId=cid)
+            pb.changeDynamics(self._plane, -1, lateralFriction=c.friction,
+                              rollingFriction=c.rolling_friction,
+                              spinningFriction=c.spinning_friction,
+                              restitution=c.restitution, physicsClientId=cid)
+            pb.setCollisionFilterGroupMask(self._plane, -1, _GROUP_GROUND, _GROUP_ROBOT,
+                                           physicsClientId=cid)
+        m = c.node_body_mass
+        r = c.node_radius
+        urdf = _STRUT_URDF.format(
+            m=m, i=0.4 * m * r * r, r=r, l0=ACTUATOR_REST_LENGTH,
+            lo=ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH,
+            hi=ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH, f=c.actuator_force,
+            v=ACTUATOR_MAX_SPEED)
+        path = os.path.join(self._tmp.name, "strut.urdf")
+        with open(path, "w") as fh:
+            fh.write(urdf)
+        self._struts = []
+        for a, b in self._desc.struts:
+            pa, pbp = nodes_ref[a], nodes_ref[b]
+            axis = (pbp - pa) / np.linalg.norm(pbp - pa)
+            rot = _rotation_between(np.array([1.0, 0, 0]), rotation @ axis)
+            body = pb.loadURDF(path, basePosition=(rotation @ pa + offset).tolist(),
+                               baseOrientation=_quat_from_matrix(rot),
+                               flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+            length = float(np.linalg.norm(pbp - pa))
+            pb.resetJointState(body, 0, length - ACTUATOR_REST_LENGTH, 0.0, physicsClientId=cid)
+            for link in (-1, 0):
+                pb.changeDynamics(body, link, lateralFriction=c.friction,
+                                  rollingFriction=c.rolling_friction,
+                                  spinningFriction=c.spinning_friction,
+                                  restitution=c.restitution, linearDamping=0.0,
+                                  angularDamping=0.0, jointDamping=0.0, physicsClientId=cid)
+                pb.setCollisionFilterGroupMask(body, link, _GROUP_ROBOT, _GROUP_GROUND,
+                                               physicsClientId=cid)
+            self._struts.append(body)
+        self._box = None
+        if c.payload_mode == "body":
+            half = [PROTOTYPE[f"box_size_{ax}"].value / 2 for ax in "xyz"]
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+            self._box = pb.createMultiBody(PROTOTYPE["box_mass"].value + 24 * PROTOTYPE["tendon_mass"].value,
+                                           shape, basePosition=offset.tolist(),
+                                           baseOrientation=_quat_from_matrix(rotation),
+                                           physicsClientId=cid)
+            pb.changeDynamics(self._box, -1, linearDamping=0.0, angularDamping=0.0,
+                              lateralFriction=c.friction, physicsClientId=cid)
+            pb.setCollisionFilterGroupMask(self._box, -1, _GROUP_ROBOT, _GROUP_GROUND,
+                                           physicsClientId=cid)
+        self._k = c.tendon_stiffness
+        self._c = c.cable_damping
+        n_ropes = 24 if self._box is not None else 0
+        self._C = self._Cfull if self._box is not None else self._Cfull[:24, :12].copy()
+        self._CT = -self._C.T.copy()
+        self._cable_L0 = np.concatenate((np.full(24, c.tendon_rest_length),
+                                         np.full(n_ropes, c.rope_rest_length)))
+        self._masses = np.full(12, m)
+        self._last_vcmd[:] = np.nan
+        self._next_servo = self.time
+        self._built = True
+        self._read_state()
+
+    # ---- state ----------------------------------------------------------------------------
+    def _read_state(self) -> None:
+        """Positions and velocities of the 12 nodes (and the box) from PyBullet."""
+        cid = self._client
+        pos, vel, ang = [], [], []
+        for body in self._struts:
+            p, _ = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
+            v, w = pb.getBaseVelocity(body, physicsClientId=cid)
+            ls = pb.getLinkState(body, 0, computeLinkVelocity=1, computeForwardKinematics=1,
+                                 physicsClientId=cid)
+            pos += (p, ls[0])
+            vel += (v, ls[6])
+            ang += (w, ls[7])
+        self.P, self.V, self.W = np.array(pos), np.array(vel), np.array(ang)
+        if self._box is not None:
+            bpos, born = pb.getBasePositionAndOrientation(self._box, physicsClientId=cid)
+            bv, bw = pb.getBaseVelocity(self._box, physicsClientId=cid)
+            self.box_pos = np.array(bpos)
+            self.box_rot = np.array(pb.getMatrixFromQuaternion(born)).reshape(3, 3)
+            self.box_vel, self.box_ang = np.array(bv), np.array(bw)
+
+    def _cable_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Cable tensions and the forces they put on the bodies.
+
+        All 48 cables (24 tendons, 24 payload ropes) in one vectorised pass over the
+        points X = [12 nodes; 8 box corners] with velocities. Returns (node forces
+        (12,3), box force (3,), box torque about its centre (3,), tensions (48,) [N]).
+        """
+        if self._box is not None:
+            arm = self._corners @ self.box_rot.T
+            wx, wy, wz = self.box_ang
+            # anchor velocity v + w x arm, as arm @ skew(w)^T
+            avel = self.box_vel + arm @ np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])
+            X = np.vstack((np.hstack((self.P, self.V)), np.hstack((self.box_pos + arm, avel))))
+        else:
+            arm = None
+            X = np.hstack((self.P, self.V))
+        D = self._C @ X  # cable vectors i -> j and their rates
+        d = D[:, :3]
+        L = np.sqrt(np.einsum("ij,ij->i", d, d))
+        u = d / L[:, None]
+        T = self._k * (L - self._cable_L0) + self._c * np.einsum("ij,ij->i", D[:, 3:], u)
+        # tension only; a slack cable (L <= L0) carries exactly nothing
+        T = np.where((L > self._cable_L0) & (T > 0.0), T, 0.0)
+        F = self._CT @ (T[:, None] * u)
+        if arm is None:
+            return F, np.zeros(3), np.zeros(3), T
+        fc = F[12:]
+        m = arm.T @ fc  # m[a, b] = sum arm_a f_b
+        torque = np.array((m[1, 2] - m[2, 1], m[2, 0] - m[0, 2], m[0, 1] - m[1, 0]))
+        return F[:12], fc.sum(axis=0), torque, T
+
+    def _apply(self, F: np.ndarray, box_force: np.ndarray, box_torque: np.ndarray) -> None:
+        cid = self._client
+        frame = pb.WORLD_FRAME
+        Fl, Pl = F.tolist(), self.P.tolist()
+        for s, body in enumerate(self._struts):
+            pb.applyExternalForce(body, -1, Fl[2 * s], Pl[2 * s], frame, physicsClientId=cid)
+            pb.applyExternalForce(body, 0, Fl[2 * s + 1], Pl[2 * s + 1], frame,
+                                  physicsClientId=cid)
+        if self._box is not None:
+            pb.applyExternalForce(self._box, -1, box_force.tolist(), self.box_pos.tolist(), frame,
+                                  physicsClientId=cid)
+            pb.applyExternalTorque(self._box, -1, box_torque.tolist(), frame, physicsClientId=cid)
+
+    def _drive(self) -> None:
+        """Actuator servo: velocity motor towards the target, bounded speed and force.
+
+        Runs every SERVO_PERIOD; between updates the motor holds its commanded speed."""
+        if self.time < self._next_servo - 1e-12:
+            return
+        self._next_servo = self.time + SERVO_PERIOD
+        L = self.actuator_lengths()
+        v = np.clip(ACTUATOR_KP * (self._targets - L), -self._speeds, self._speeds)
+        changed = ~(np.abs(v - self._last_vcmd) < 1e-7)
+        for s in np.flatnonzero(changed):
+            pb.setJointMotorControl2(self._struts[s], 0, pb.VELOCITY_CONTROL,
+                                     targetVelocity=float(v[s]), force=self.config.actuator_force,
+                                     physicsClientId=self._client)
+        self._last_vcmd = v
+
+    # ---- public API ---------------------------------------------------------------------
+    def reset(self, face: str | None = None) -> None:
+        """Rebuild the world with the robot at the reference shape resting on ``face``
+        (default: ``config.start_face``). Time keeps running forward."""
+        face = face or self.config.start_face
+        self.config = self.config.with_values({"start_face": face})
+        rot = placement_rotation(face)
+        nodes = self._desc.nodes @ rot.T
+        offset = np.array([0.0, 0.0, self.config.node_radius - nodes[:, 2].min()])
+        self._targets[:] = ACTUATOR_REST_LENGTH
+        self._speeds[:] = ACTUATOR_MAX_SPEED
+        self._build(rot, offset, self._desc.nodes)
+        self._start_centroid = self.P.mean(axis=0)
+        self._quiet_since = None
+
+    def reconfigure(self, values: Mapping[str, float | str]) -> None:
+        """Validate and apply new parameter values; takes effect at the next reset."""
+        self.config = self.config.with_values(values)
+
+    def set_targets(self, targets: Mapping[str, float],
+                    speeds: Mapping[str, float] | None = None) -> np.ndarray:
+        """Command target lengths [m] for a subset of A1..A6 at speeds [m/s].
+
+        The actuation factor scales each deviation from 200 mm (modelling the real
+        actuator's length error); the result is limited to 156-256 mm and speeds to
+        14 mm/s. Returns the effective targets of all six actuators.
+        """
+        f = self.config.actuation_factor
+        for name, L in targets.items():
+            i = ACTUATOR_NAMES.index(name)
+            eff = ACTUATOR_REST_LENGTH + f * (float(L) - ACTUATOR_REST_LENGTH)
+            self._targets[i] = min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, eff))
+            v = (speeds or {}).get(name, ACTUATOR_MAX_SPEED)
+            self._speeds[i] = min(ACTUATOR_MAX_SPEED, max(0.0, float(v)))
+        return self._targets.copy()
+
+    def stop(self) -> None:
+        """Hold every actuator where it is."""
+        self._targets[:] = np.clip(self.actuator_lengths(), ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps of ``config.time_step`` each."""
+        cid = self._client
+        dt = self.config.time_step
+        for _ in range(n):
+            F, bf, bt, _ = self._cable_forces()
+            self._apply(F, bf, bt)
+            self._drive()
+            pb.stepSimulation(physicsClientId=cid)
+            self.time += dt
+            self._read_state()
+        if not np.all(np.isfinite(self.P)):
+            raise PhysicsError("the simulation diverged (non-finite node positions)")
+        self._update_quiet()
+
+    def run(self, duration: float) -> None:
+        """Advance by ``duration`` seconds (rounded to whole steps)."""
+        self.step(max(0, int(round(duration / self.config.time_step))))
+
+    def settle(self, timeout: float = 10.0, chunk: float = 0.02) -> bool:
+        """Step until settled or ``timeout`` seconds pass; returns whether settled."""
+        n = max(1, int(round(chunk / self.config.time_step)))
+        t_end = self.time + timeout
+        while self.time < t_end:
+            self.step(n)
+            if self.is_settled():
+                return True
+        return False
+
+    def actuators_idle(self, tol: float = 2e-4) -> bool:
+        """Every actuator within ``tol`` of its (effective) target [m]."""
+        return bool(np.all(np.abs(self.actuator_lengths() - self._targets) < tol))
+
+    # ---- observables ---------------------------------------------------------------------
+    def actuator_lengths(self) -> np.ndarray:
+        d = self.P[1::2] - self.P[0::2]
+        return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+    def actuator_rates(self) -> np.ndarray:
+        d = self.P[1::2] - self.P[0::2]
+        u = d / np.linalg.norm(d, axis=1)[:, None]
+        return np.einsum("ij,ij->i", self.V[1::2] - self.V[0::2], u)
+
+    def actuator_forces(self) -> np.ndarray:
+        """Motor force of each actuator [N] (positive pushes the nodes apart)."""
+        return np.array([pb.getJointState(b, 0, physicsClientId=self._client)[3]
+                         for b in self._struts])
+
+    @property
+    def targets(self) -> np.ndarray:
+        return self._targets.copy()
+
+    def tendon_forces(self) -> np.ndarray:
+        """Tension of the 24 tendons [N] (in robot_description().tendons order)."""
+        return self._cable_forces()[3][:24]
+
+    def rope_forces(self) -> np.ndarray:
+        """Tension of the 24 payload ropes [N] (empty in lumped mode)."""
+        return self._cable_forces()[3][24:]
+
+    def kinetic_energy(self) -> float:
+        m = self._masses
+        r = self.config.node_radius
+        ke = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", self.V, self.V)))
+        ke += 0.5 * float(np.sum(0.4 * m * r * r * np.einsum("ij,ij->i", self.W, self.W)))
+        if self._box is not None:
+            mb = self.config.payload_mass
+            hx, hy, hz = (PROTOTYPE[f"box_size_{a}"].value for a in "xyz")
+            I = mb / 12 * np.diag([hy ** 2 + hz ** 2, hx ** 2 + hz ** 2, hx ** 2 + hy ** 2])
+            wb = self.box_rot.T @ self.box_ang
+            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+        return ke
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear [kg m/s] and angular momentum about the origin [kg m^2/s] of all bodies."""
+        m = self._masses[:, None]
+        r = self.config.node_radius
+        lin = np.sum(m * self.V, axis=0)
+        ang = np.sum(np.cross(self.P, m * self.V), axis=0) + np.sum(0.4 * m * r * r * self.W, axis=0)
+        if self._box is not None:
+            mb = self.config.payload_mass
+            hx, hy, hz = (PROTOTYPE[f"box_size_{a}"].value for a in "xyz")
+            I = mb / 12 * np.diag([hy ** 2 + hz ** 2, hx ** 2 + hz ** 2, hx ** 2 + hy ** 2])
+            Iw = self.box_rot @ I @ self.box_rot.T
+            lin = lin + mb * self.box_vel
+            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
+        return lin, ang
+
+    def centroid(self) -> np.ndarray:
+        """Mean of the 12 node positions [m] (the geometric centroid of the tensegrity)."""
+        return self.P.mean(axis=0)
+
+    def centroid_speed(self) -> float:
+        return float(np.linalg.norm(self.V.mean(axis=0)))
+
+    def travel(self) -> float:
+        """Centroid displacement in the ground plane since the last reset [m]."""
+        d = self.centroid() - self._start_centroid
+        return float(math.hypot(d[0], d[1]))
+
+    def _update_quiet(self) -> None:
+        quiet = (self.kinetic_energy() < self.config.settle_energy
+                 and self.centroid_speed() < self.config.settle_speed)
+        if not quiet:
+            self._quiet_since = None
+        elif self._quiet_since is None:
+            self._quiet_since = self.time
+
+    def is_settled(self) -> bool:
+        """Quiet (KE < settle_energy and centroid speed < settle_speed) for settle_hold s."""
+        return (self._quiet_since is not None
+                and self.time - self._quiet_since >= self.config.settle_hold - 1e-9)
+
+    def touching_nodes(self) -> tuple[int, ...]:
+        """Nodes in contact with (or within CONTACT_TOLERANCE of) the ground."""
+        if self._plane is None:
+            return ()
+        cid = self._client
+        body_node = {}
+        for s, body in enumerate(self._struts):
+            body_node[(body, -1)] = 2 * s
+            body_node[(body, 0)] = 2 * s + 1
+        out = set()
+        for cp in pb.getClosestPoints(self._plane, -1, CONTACT_TOLERANCE, physicsClientId=cid) \
+                if False else ():
+            pass  # pragma: no cover
+        for body in self._struts:
+            for cp in pb.getClosestPoints(self._plane, body, CONTACT_TOLERANCE,
+                                          physicsClientId=cid):
+                key = (cp[2], cp[4])
+                if key in body_node:
+                    out.add(body_node[key])
+        return tuple(sorted(out))
+
+    def normal_face(self) -> str:
+        """Face whose current outward normal is closest to the gravity direction."""
+        P = self.P
+        c = P.mean(axis=0)
+        tri = P[self._face_nodes]
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        flip = np.einsum("ij,ij->i", n, tri.mean(axis=1) - c) < 0
+        n[flip] *= -1
+        g = np.array(self.config.gravity_vector)
+        if not np.any(g):
+            g = np.array([0.0, 0.0, -1.0])
+        return self._desc.faces[int(np.argmax(n @ (g / np.linalg.norm(g))))].name
+
+    def observe(self) -> Observation:
+        touching = self.touching_nodes()
+        tset = set(touching)
+        cands = [f.name for f in self._desc.faces if set(f.nodes) <= tset]
+        normal = self.normal_face()
+        contact = cands[0] if len(cands) == 1 else (normal if normal in cands else None)
+        face = contact if (len(touching) >= 3 and contact == normal) else FACE_NONE
+        return Observation(time=self.time, face=face, contact_face=contact, normal_face=normal,
+                           touching=touching, settled=self.is_settled(),
+                           kinetic_energy=self.kinetic_energy(), centroid=self.centroid(),
+                           centroid_speed=self.centroid_speed(), travel=self.travel(),
+                           nodes=self.P.copy())
