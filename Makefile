@@ -27,6 +27,10 @@ $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
 	$(BIN)/pip install --disable-pip-version-check -q -c constraints.txt -r requirements.txt
 	$(BIN)/pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
 	    $(foreach p,$(PACKAGES),-e src/$(p))
+	@# setup.cfg puts console scripts in lib/<pkg> (where `ros2 run` looks); link them
+	@# into the venv's bin/ so pip users have them on PATH too.
+	for p in $(PACKAGES); do for s in $(VENV)/lib/$$p/*; do \
+	    [ -e "$$s" ] && ln -sf "../lib/$$p/$$(basename $$s)" $(BIN)/; done; done; true
 	touch $(STAMP)
 
 ## The main job (until the campaign lands: a sim smoke run that prints a result).

@@ -126,10 +126,12 @@ def key_values(values: Mapping[str, str]) -> list[KeyValue]:
     return [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
 
 
-def diagnostic_status(name: str, level: int, message: str, hardware_id: str = "",
+def diagnostic_status(name: str, level: bytes | int, message: str, hardware_id: str = "",
                       values: Mapping[str, str] | None = None) -> DiagnosticStatus:
-    """A DiagnosticStatus; ``level`` is DiagnosticStatus.OK/WARN/ERROR/STALE."""
-    return DiagnosticStatus(level=bytes([level]), name=name, message=message,
+    """A DiagnosticStatus; ``level`` is DiagnosticStatus.OK/WARN/ERROR/STALE (bytes) or 0..3."""
+    if isinstance(level, int):
+        level = bytes([level])
+    return DiagnosticStatus(level=level, name=name, message=message,
                             hardware_id=hardware_id, values=key_values(values or {}))
 
 

@@ -103,7 +103,7 @@ class SimConfig:
     restitution: float = 0.0
     node_radius: float = 0.010
     actuator_force: float = 50.0
-    time_step: float = 0.002
+    time_step: float = 0.004
     gravity: float = 9.81
     settle_energy: float = 2e-5
     settle_speed: float = 0.002

@@ -41,6 +41,8 @@ from .config import SimConfig
 ACTUATOR_KP = 20.0
 #: Update period of the actuator servo loop [s] (a hobby servo controller runs at 50-100 Hz).
 SERVO_PERIOD = 0.01
+#: Constraint solver iterations per step (joint motors, limits and contacts).
+SOLVER_ITERATIONS = 150
 #: Nodes closer than this to the ground (beyond their radius) count as touching [m].
 CONTACT_TOLERANCE = 1e-3
 _GROUP_ROBOT, _GROUP_GROUND = 1, 2
@@ -233,7 +235,11 @@ class TensegrityPhysics:
         c = self.config
         cid = self._client
         pb.resetSimulation(physicsClientId=cid)
-        pb.setPhysicsEngineParameter(fixedTimeStep=c.time_step, numSolverIterations=50,
+        # frictionERP = 0: static-friction anchors are not pulled back by position
+        # correction, which otherwise injects velocity into the actuator joints on a
+        # slope (measured: +0.3 % over the commanded 14 mm/s).
+        pb.setPhysicsEngineParameter(fixedTimeStep=c.time_step,
+                                     numSolverIterations=SOLVER_ITERATIONS, frictionERP=0.0,
                                      numSubSteps=0, physicsClientId=cid)
         g = c.gravity_vector if self._ground else (0.0, 0.0, 0.0)
         pb.setGravity(*g, physicsClientId=cid)
@@ -397,6 +403,27 @@ class TensegrityPhysics:
         self._start_centroid = self.P.mean(axis=0)
         self._quiet_since = None
 
+    def perturb(self, node_velocities: np.ndarray) -> None:
+        """Kick the structure: give each strut the rigid-body velocity closest to the
+        requested velocities of its two nodes (12 x 3, m/s); the box is left as it is."""
+        v = np.asarray(node_velocities, dtype=float).reshape(12, 3)
+        cid = self._client
+        for s, body in enumerate(self._struts):
+            va, vb = v[2 * s], v[2 * s + 1]
+            r = self.P[2 * s + 1] - self.P[2 * s]
+            u = r / np.linalg.norm(r)
+            dv = vb - va
+            omega = np.cross(r, dv) / float(r @ r)  # rotation explaining the transverse part
+            pb.resetBaseVelocity(body, va.tolist(), omega.tolist(), physicsClientId=cid)
+            q = pb.getJointState(body, 0, physicsClientId=cid)[0]
+            pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
+        self._read_state()
+        self._quiet_since = None
+
+    def mark_origin(self) -> None:
+        """Measure travel from the current centroid from now on (e.g. after settling)."""
+        self._start_centroid = self.centroid()
+
     def reconfigure(self, values: Mapping[str, float | str]) -> None:
         """Validate and apply new parameter values; takes effect at the next reset."""
         self.config = self.config.with_values(values)
@@ -477,6 +504,21 @@ class TensegrityPhysics:
     def tendon_forces(self) -> np.ndarray:
         """Tension of the 24 tendons [N] (in robot_description().tendons order)."""
         return self._cable_forces()[3][:24]
+
+    def tendon_lengths(self) -> np.ndarray:
+        """Current length of the 24 tendons [m]."""
+        t = np.array(self._desc.tendons)
+        return np.linalg.norm(self.P[t[:, 1]] - self.P[t[:, 0]], axis=1)
+
+    def center_of_mass(self) -> np.ndarray:
+        """Centre of mass of nodes and (in body mode) the box [m]."""
+        m = self._masses
+        total = float(m.sum())
+        c = (m[:, None] * self.P).sum(axis=0)
+        if self._box is not None:
+            c = c + self.config.payload_mass * self.box_pos
+            total += self.config.payload_mass
+        return c / total
 
     def rope_forces(self) -> np.ndarray:
         """Tension of the 24 payload ropes [N] (empty in lumped mode)."""

@@ -1,0 +1,20 @@
+"""Robustness evaluation of the rolling gaits of the six-strut tensegrity robot."""
+from __future__ import annotations
+
+from tensegrity_msgs_py import __version__ as _shared_version
+
+__version__ = "0.1.0"
+
+
+def code_version() -> str:
+    """Version string recorded with every trial: package version plus git commit if known."""
+    import subprocess
+    from pathlib import Path
+
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+        sha = rev.stdout.strip() if rev.returncode == 0 else ""
+    except (OSError, subprocess.SubprocessError):
+        sha = ""
+    return f"{__version__}+{sha}" if sha else __version__
