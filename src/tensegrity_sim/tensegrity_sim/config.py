@@ -98,8 +98,8 @@ class SimConfig:
     start_face: str = "TC-6"
     cable_damping_ratio: float = 0.1
     friction: float = 0.8
-    rolling_friction: float = 1e-4
-    spinning_friction: float = 1e-4
+    rolling_friction: float = 0.01
+    spinning_friction: float = 0.01
     restitution: float = 0.0
     node_radius: float = 0.010
     actuator_force: float = 50.0

@@ -42,7 +42,7 @@ ACTUATOR_KP = 20.0
 #: Update period of the actuator servo loop [s] (a hobby servo controller runs at 50-100 Hz).
 SERVO_PERIOD = 0.01
 #: Constraint solver iterations per step (joint motors, limits and contacts).
-SOLVER_ITERATIONS = 150
+SOLVER_ITERATIONS = 50
 #: Nodes closer than this to the ground (beyond their radius) count as touching [m].
 CONTACT_TOLERANCE = 1e-3
 _GROUP_ROBOT, _GROUP_GROUND = 1, 2
@@ -134,7 +134,7 @@ class Observation:
         time: simulated time since the world was built [s].
         face: touching-ground face, or ``"none"`` when the contact estimate and the
             normal estimate disagree or fewer than three nodes touch.
-        contact_face: face whose three nodes touch the ground (None if not unique).
+        contact_face: the face whose nodes are exactly the touching nodes, or None.
         normal_face: face whose outward normal is closest to the gravity direction.
         touching: indices of nodes within CONTACT_TOLERANCE of the ground.
         settled: kinetic energy and centroid speed below thresholds for settle_hold.
@@ -190,6 +190,7 @@ class TensegrityPhysics:
         self._last_vcmd = np.full(6, np.nan)
         self._start_centroid = np.zeros(3)
         self._quiet_since: float | None = None
+        self._perturb_joints = True
         self.reset(self.config.start_face)
 
     # ---- context manager ---------------------------------------------------------------
@@ -237,7 +238,7 @@ class TensegrityPhysics:
         pb.resetSimulation(physicsClientId=cid)
         # frictionERP = 0: static-friction anchors are not pulled back by position
         # correction, which otherwise injects velocity into the actuator joints on a
-        # slope (measured: +0.3 % over the commanded 14 mm/s).
+        # slope.
         pb.setPhysicsEngineParameter(fixedTimeStep=c.time_step,
                                      numSolverIterations=SOLVER_ITERATIONS, frictionERP=0.0,
                                      numSubSteps=0, physicsClientId=cid)
@@ -415,8 +416,9 @@ class TensegrityPhysics:
             dv = vb - va
             omega = np.cross(r, dv) / float(r @ r)  # rotation explaining the transverse part
             pb.resetBaseVelocity(body, va.tolist(), omega.tolist(), physicsClientId=cid)
-            q = pb.getJointState(body, 0, physicsClientId=cid)[0]
-            pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
+            if self._perturb_joints:
+                q = pb.getJointState(body, 0, physicsClientId=cid)[0]
+                pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
         self._read_state()
         self._quiet_since = None
 
@@ -587,9 +589,6 @@ class TensegrityPhysics:
             body_node[(body, -1)] = 2 * s
             body_node[(body, 0)] = 2 * s + 1
         out = set()
-        for cp in pb.getClosestPoints(self._plane, -1, CONTACT_TOLERANCE, physicsClientId=cid) \
-                if False else ():
-            pass  # pragma: no cover
         for body in self._struts:
             for cp in pb.getClosestPoints(self._plane, body, CONTACT_TOLERANCE,
                                           physicsClientId=cid):
@@ -613,12 +612,18 @@ class TensegrityPhysics:
         return self._desc.faces[int(np.argmax(n @ (g / np.linalg.norm(g))))].name
 
     def observe(self) -> Observation:
+        """The robot's observables now (see :class:`Observation`).
+
+        The contact face is the triangle whose three nodes are exactly the nodes that
+        touch the ground; with four or more touching nodes no single triangle rests on
+        the ground and the face is ``"none"``, as it is when the contact face and the
+        normal face disagree.
+        """
         touching = self.touching_nodes()
         tset = set(touching)
-        cands = [f.name for f in self._desc.faces if set(f.nodes) <= tset]
+        contact = next((f.name for f in self._desc.faces if set(f.nodes) == tset), None)
         normal = self.normal_face()
-        contact = cands[0] if len(cands) == 1 else (normal if normal in cands else None)
-        face = contact if (len(touching) >= 3 and contact == normal) else FACE_NONE
+        face = contact if contact is not None and contact == normal else FACE_NONE
         return Observation(time=self.time, face=face, contact_face=contact, normal_face=normal,
                            touching=touching, settled=self.is_settled(),
                            kinetic_energy=self.kinetic_energy(), centroid=self.centroid(),
