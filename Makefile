@@ -51,7 +51,7 @@ colcon: $(STAMP)
 
 ## Regenerate docs tables that are derived from code.
 docs: $(STAMP)
-	$(BIN)/python -m tensegrity_msgs_py.describe faces > docs/faces_table.md
+	$(BIN)/tensegrity-describe --update README.md docs/robot.md
 
 clean:
 	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

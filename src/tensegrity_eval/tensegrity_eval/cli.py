@@ -3,7 +3,7 @@
 Sub-commands:
 
 * ``smoke`` -- a short run of the embedded PyBullet twin: settle on a start face at
-  design parameters, extend/shorten two actuators, return them to 200 mm, and print
+  design parameters, extend/shorten some actuators, return them to 200 mm, and print
   which face the robot rests on after each phase and how far the centroid travelled.
 """
 from __future__ import annotations
@@ -80,8 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     sm = sub.add_parser("smoke", help="short run of the embedded PyBullet twin")
     sm.add_argument("--face", default="TC-6", choices=robot_description().face_names(),
                     help="start face (default TC-6)")
-    sm.add_argument("--actuation", default="A1=156,A2=256",
-                    help="target lengths in mm, e.g. 'A1=156,A2=256' (default)")
+    sm.add_argument("--actuation", default="A1=256,A4=156,A6=156",
+                    help="target lengths in mm (default 'A1=256,A4=156,A6=156', which tips "
+                         "the robot from TC-6 onto TO-11)")
     sm.add_argument("--payload", default="body", choices=("body", "lumped"))
     sm.add_argument("--hold", type=float, default=4.5,
                     help="seconds of sim time to slew before settling (default 4.5)")

@@ -72,11 +72,43 @@ def interfaces_markdown() -> str:
 TABLES = {"faces": faces_markdown, "parameters": parameters_markdown,
           "interfaces": interfaces_markdown}
 
+_BEGIN = "<!-- BEGIN GENERATED {} (tensegrity-describe --update) -->"
+_END = "<!-- END GENERATED {} -->"
+
+
+def generated_blocks(text: str) -> dict[str, str]:
+    """The generated blocks found in ``text``: table name -> its current content."""
+    out = {}
+    for name in TABLES:
+        b, e = _BEGIN.format(name), _END.format(name)
+        if b in text and e in text:
+            out[name] = text.split(b, 1)[1].split(e, 1)[0].strip("\n")
+    return out
+
+
+def update_text(text: str) -> str:
+    """``text`` with every generated block rewritten from the code."""
+    for name in generated_blocks(text):
+        b, e = _BEGIN.format(name), _END.format(name)
+        head, rest = text.split(b, 1)
+        _, tail = rest.split(e, 1)
+        text = f"{head}{b}\n{TABLES[name]()}\n{e}{tail}"
+    return text
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="tensegrity-describe", description=__doc__)
     ap.add_argument("table", choices=sorted(TABLES), nargs="?", default="faces")
+    ap.add_argument("--update", nargs="+", metavar="FILE",
+                    help="rewrite the generated blocks of these Markdown files in place")
     args = ap.parse_args(argv)
+    if args.update:
+        for path in args.update:
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(update_text(text))
+        return 0
     sys.stdout.write(TABLES[args.table]() + "\n")
     return 0
 
