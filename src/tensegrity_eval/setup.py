@@ -24,6 +24,7 @@ setup(
     entry_points={
         "console_scripts": [
             "tensegrity-eval = tensegrity_eval.cli:main",
+            "eval_node = tensegrity_eval.eval_node:main",
         ],
     },
 )

@@ -73,6 +73,118 @@ def cmd_smoke(args) -> int:
     return 0
 
 
+def cmd_gaits_list(args) -> int:
+    from .gait import GaitError, GaitLibrary, default_library_path, library_table
+
+    try:
+        lib = GaitLibrary.load(args.library or default_library_path())
+    except GaitError as e:
+        print(f"tensegrity-eval gaits list: {e}", file=sys.stderr)
+        return 2
+    print(library_table(lib))
+    prov = lib.provenance
+    if prov:
+        print(f"\nsearched with seed {prov.get('seed')}, code {prov.get('code_version')}, "
+              f"{prov.get('total_wall_s')} s wall on {prov.get('workers')} worker(s)")
+    return 0
+
+
+def cmd_gaits_search(args) -> int:
+    from .search import SearchSettings, build_library
+
+    settings = SearchSettings(seed=args.seed, maxiter=args.maxiter, popsize=args.popsize,
+                              perturbations=args.perturbations, workers=args.workers)
+    t0 = time.perf_counter()
+    try:
+        lib = build_library(settings, progress=lambda m: print(m, flush=True))
+    except RuntimeError as e:
+        print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
+        return 1
+    lib.save(args.out)
+    print(f"wrote {len(lib.gaits)} gaits to {args.out} in {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+def _gait_list(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise CliError(f"--gaits {text!r}: give gait ids like 1,2,10") from None
+
+
+def cmd_campaign(args) -> int:
+    from .campaign import CampaignConfigError, load_config
+    from .eval_node import EvalError, run_campaign
+    from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
+
+    try:
+        config = load_config(args.analysis, args.config,
+                             {"samples": args.samples, "gaits": _gait_list(args.gaits),
+                              "workers": args.workers})
+    except (CampaignConfigError, CliError) as e:
+        print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
+        return 2
+    out = args.out or f"out/{config.campaign}"
+    t0 = time.perf_counter()
+    try:
+        outcomes, files = run_campaign(config, out, args.namespace or None,
+                                       progress=not args.no_progress)
+    except EvalError as e:
+        print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    print(f"\n{len(outcomes)} trials in {out} ({wall:.0f} s wall, {config.workers} worker(s))")
+    if config.analysis == "robustness":
+        print(robustness_table(robustness_rows(outcomes)))
+    else:
+        print(sensitivity_table(sensitivity_rows(outcomes)))
+    print(f"\nreport: {files['report']}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .campaign import load_outcomes
+    from .mcaplog import LogError
+    from pathlib import Path
+
+    trials = Path(args.dir) / "trials"
+    if not trials.is_dir():
+        print(f"tensegrity-eval report: {trials} does not exist", file=sys.stderr)
+        return 2
+    try:
+        outcomes = load_outcomes(trials)
+    except (LogError, ValueError) as e:
+        print(f"tensegrity-eval report: {e}", file=sys.stderr)
+        return 2
+    from .report import write_report
+
+    campaigns = sorted({o.record.campaign for o in outcomes})
+    files = write_report(outcomes, args.dir, title=", ".join(campaigns))
+    print(f"{len(outcomes)} trials; report: {files['report']}")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    import rclpy
+
+    from .mcaplog import LogError
+    from .replay import replay
+
+    rclpy.init()
+    try:
+        node = rclpy.create_node("replay")
+        n = replay(node, args.file, rate=args.rate, namespace=args.namespace)
+        print(f"published {n} messages from {args.file}")
+        return 0
+    except LogError as e:
+        print(f"tensegrity-eval replay: {e}", file=sys.stderr)
+        return 2
+    finally:
+        rclpy.shutdown()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tensegrity-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -87,12 +199,54 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--hold", type=float, default=4.5,
                     help="seconds of sim time to slew before settling (default 4.5)")
     sm.set_defaults(func=cmd_smoke)
+
+    gaits = sub.add_parser("gaits", help="the gait library").add_subparsers(dest="gaits_cmd",
+                                                                            required=True)
+    gl = gaits.add_parser("list", help="print the gait library as a table")
+    gl.add_argument("--library", help="library JSON (default: the packaged config/gaits.json)")
+    gl.set_defaults(func=cmd_gaits_list)
+    gs = gaits.add_parser("search", help="search the six base gaits in the twin (DE)")
+    gs.add_argument("--seed", type=int, default=20261212)
+    gs.add_argument("--maxiter", type=int, default=6, help="DE generations (default 6)")
+    gs.add_argument("--popsize", type=int, default=4, help="DE population multiplier (default 4)")
+    gs.add_argument("--perturbations", type=int, default=3,
+                    help="mildly perturbed parameter sets per candidate (default 3)")
+    gs.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    gs.add_argument("--out", default="gaits.json", help="output JSON (default gaits.json)")
+    gs.set_defaults(func=cmd_gaits_search)
+
+    cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
+    cp.add_argument("analysis", choices=("sensitivity", "robustness"))
+    cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaign)")
+    cp.add_argument("--samples", type=int, help="samples of the state library (robustness)")
+    cp.add_argument("--gaits", help="gait ids, e.g. 1,2,10 (default: all)")
+    cp.add_argument("--workers", type=int, help="parallel sim nodes (default 2)")
+    cp.add_argument("--out", help="output directory (default out/<campaign>)")
+    cp.add_argument("--namespace", action="append",
+                    help="use the running robot node in this namespace (repeatable) "
+                         "instead of starting sim nodes")
+    cp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cp.set_defaults(func=cmd_campaign)
+
+    rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")
+    rp.add_argument("dir")
+    rp.set_defaults(func=cmd_report)
+
+    rl = sub.add_parser("replay", help="republish a trial's messages with their timing")
+    rl.add_argument("file")
+    rl.add_argument("--rate", type=float, default=1.0, help="speed factor (0 = no waiting)")
+    rl.add_argument("--namespace", default="", help="prefix for relative topic names")
+    rl.set_defaults(func=cmd_replay)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except CliError as e:
+        print(f"tensegrity-eval: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -240,7 +240,8 @@ class RobotState:
             raise InterfaceError(f"robot state needs 12 node positions, got {len(self.nodes)}")
 
 
-#: Outcomes of a trial. ``aborted`` trials (link loss, operator cancel) are never counted.
+#: Outcomes of a trial. ``aborted`` (link loss, operator cancel) and ``rejected`` (the
+#: backend refused the parameters or the command) trials never count towards a rate.
 TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted")
 
 
@@ -285,5 +286,5 @@ class TrialRecord:
 
     @property
     def counted(self) -> bool:
-        """Whether the trial counts towards a success rate (aborted ones do not)."""
-        return self.outcome != "aborted"
+        """Whether the trial counts towards a success rate."""
+        return self.outcome not in ("aborted", "rejected")

@@ -180,7 +180,8 @@ class SimNode(Node):
         wall = max(1e-9, time.monotonic() - self._wall_start)
         level = DiagnosticStatus.OK if force_level is None else force_level
         st = diagnostic_status(
-            "tensegrity_sim: twin", level, message or "running", hardware_id="sim",
+            f"{self.get_fully_qualified_name()}: twin", level, message or "running",
+            hardware_id="sim",
             values={"sim_time_s": f"{ph.time:.3f}",
                     "achieved_rtf": f"{(ph.time - self._sim_start) / wall:.2f}",
                     "start_face": ph.config.start_face,

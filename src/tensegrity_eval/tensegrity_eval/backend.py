@@ -1,0 +1,100 @@
+"""What the gait executor needs from a robot: the command and state interfaces.
+
+:class:`Backend` is the protocol; :class:`TwinBackend` runs the twin in-process (for the
+gait search and for benchmarks), :class:`tensegrity_eval.ros_backend.RosBackend` talks
+to a sim node or a hardware node over ROS 2 topics and services. Both exchange exactly
+the dataclasses of :mod:`tensegrity_msgs_py.interfaces`.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Protocol
+
+import numpy as np
+
+from tensegrity_msgs_py.interfaces import ActuatorCommand, ActuatorState, RobotState
+
+
+class BackendError(RuntimeError):
+    """The backend refused a request (bad parameter, failed reset, lost link)."""
+
+
+class LinkLost(BackendError):
+    """The connection to the robot dropped; the trial is aborted, not failed."""
+
+
+class Backend(Protocol):
+    kind: str  #: "sim" or "hw"
+
+    def now(self) -> float:
+        """Backend time [s]: sim time for the twin, wall time for the robot."""
+
+    def send(self, cmd: ActuatorCommand) -> None:
+        """Send an actuator command (already validated by the caller)."""
+
+    def wait(self, dt: float) -> None:
+        """Let ``dt`` seconds of backend time pass, processing incoming state."""
+
+    def take_rejection(self) -> str | None:
+        """A command rejection the robot reported since the last call, if any."""
+
+    def actuator_state(self) -> ActuatorState | None: ...
+
+    def robot_state(self) -> RobotState | None: ...
+
+    def configure(self, values: Mapping[str, Any]) -> None:
+        """Set backend parameters (sample parameters, start face); raises BackendError."""
+
+    def reset(self) -> str:
+        """Place the robot on its start face and settle; returns a message or raises."""
+
+
+class TwinBackend:
+    """The twin in this process, through the same dataclasses as the ROS interfaces."""
+
+    kind = "sim"
+
+    def __init__(self, physics, step: float = 0.02):
+        self.physics = physics
+        self.step = step
+
+    def now(self) -> float:
+        return self.physics.time
+
+    def send(self, cmd: ActuatorCommand) -> None:
+        self.physics.set_targets(cmd.targets, cmd.speeds)
+
+    def wait(self, dt: float) -> None:
+        self.physics.run(max(dt, self.physics.config.time_step))
+
+    def take_rejection(self) -> str | None:
+        return None  # commands are validated before they reach the twin
+
+    def actuator_state(self) -> ActuatorState:
+        ph = self.physics
+        ns = int(round(ph.time * 1e9))
+        return ActuatorState(lengths=tuple(ph.actuator_lengths()), rates=tuple(ph.actuator_rates()),
+                             forces=(np.nan,) * 6, stamp_ns=ns)
+
+    def robot_state(self) -> RobotState:
+        o = self.physics.observe()
+        return RobotState(face=o.face, settled=o.settled, centroid=tuple(o.centroid),
+                          travel=o.travel, nodes=None, source="sim",
+                          stamp_ns=int(round(o.time * 1e9)))
+
+    def configure(self, values: Mapping[str, Any]) -> None:
+        from tensegrity_sim.config import SimConfigError
+
+        try:
+            self.physics.reconfigure(values)
+        except SimConfigError as e:
+            raise BackendError(str(e)) from None
+
+    def reset(self) -> str:
+        face = self.physics.config.start_face
+        self.physics.reset(face)
+        settled = self.physics.settle(10.0)
+        self.physics.mark_origin()
+        obs = self.physics.observe()
+        if not settled or obs.face != face:
+            raise BackendError(f"reset: placed on {face} but settled={settled}, face={obs.face}")
+        return f"placed on {face}"

@@ -1,0 +1,382 @@
+"""Campaigns: the paper's sensitivity (tornado) and robustness (correlated sampling) runs.
+
+A campaign is a list of trials -- (gait, parameter sample) pairs -- run on one or more
+backends, each trial logged to its own MCAP file (see :mod:`.mcaplog`). Rerunning the
+same campaign into the same directory resumes it: trials whose log is complete are
+skipped, unfinished ones (``.part``) are discarded and run again.
+
+Config (YAML; every field optional, validated before any trial runs)::
+
+    campaign: robustness        # name, recorded with every trial
+    library: null               # gait library JSON (default: the packaged one)
+    gaits: all                  # or a list of gait ids
+    samples: 50                 # robustness: size of the state library
+    sampler: lhs-iman-conover   # or: random (plain Monte Carlo)
+    correlation: identity       # or a 5x5 rank-correlation matrix (paper order)
+    seed: 20261212
+    std_factor: 0.4             # std = std_factor x design value (paper)
+    parameters: {}              # per-parameter overrides {name: {mean: x, std: y}} (SI)
+    percentiles: [10, 50, 90]   # sensitivity
+    backend: sim                # sim | hw
+    workers: 2                  # parallel sim nodes (each its own process and namespace)
+    settle_timeout: 15.0        # s, per executor phase, after the slew time
+"""
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from tensegrity_msgs_py import parameters as P
+from tensegrity_msgs_py.interfaces import TrialRecord
+
+from . import code_version
+from .backend import BackendError, LinkLost
+from .executor import GaitExecutor, TrialResult
+from .gait import Gait, GaitError, GaitLibrary, default_library_path
+from .mcaplog import TrialLog, read_trial_metadata, remove_partials, trial_files
+from .sampling import (PARAMETER_NAMES, Marginal, SamplingError, correlated_samples,
+                       default_marginals, percentile_values)
+
+ANALYSES = ("robustness", "sensitivity")
+
+
+class CampaignConfigError(ValueError):
+    """A campaign config field is missing, unknown, of the wrong type or out of range."""
+
+
+_DEFAULTS: dict[str, Any] = {
+    "campaign": None, "library": None, "gaits": "all", "samples": 50,
+    "sampler": "lhs-iman-conover", "correlation": "identity", "seed": 20261212,
+    "std_factor": 0.4, "parameters": {}, "percentiles": [10, 50, 90], "backend": "sim",
+    "workers": 2, "settle_timeout": 15.0,
+}
+
+
+@dataclass
+class CampaignConfig:
+    analysis: str
+    campaign: str
+    library: GaitLibrary
+    library_path: str
+    gait_ids: list[int]
+    samples: int
+    sampler: str
+    correlation: np.ndarray
+    seed: int
+    marginals: dict[str, Marginal]
+    percentiles: list[float]
+    backend: str
+    workers: int
+    settle_timeout: float
+    raw: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def gaits(self) -> list[Gait]:
+        return self.library.select(self.gait_ids)
+
+
+def _need(cond: bool, field_name: str, msg: str) -> None:
+    if not cond:
+        raise CampaignConfigError(f"config field '{field_name}': {msg}")
+
+
+def _int(d, k, lo, hi) -> int:
+    v = d[k]
+    _need(isinstance(v, int) and not isinstance(v, bool), k, f"must be an integer, got {v!r}")
+    _need(lo <= v <= hi, k, f"{v} is outside {lo}..{hi}")
+    return v
+
+
+def _float(d, k, lo, hi) -> float:
+    v = d[k]
+    _need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), k,
+          f"must be a finite number, got {v!r}")
+    _need(lo <= v <= hi, k, f"{v} is outside {lo}..{hi}")
+    return float(v)
+
+
+def load_config(analysis: str, path: str | Path | None = None,
+                overrides: Mapping[str, Any] | None = None) -> CampaignConfig:
+    """Read, merge with defaults and validate a campaign config."""
+    if analysis not in ANALYSES:
+        raise CampaignConfigError(f"analysis must be one of {', '.join(ANALYSES)}")
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            loaded = yaml.safe_load(Path(path).read_text())
+        except OSError as e:
+            raise CampaignConfigError(f"cannot read config {path}: {e.strerror}") from None
+        except yaml.YAMLError as e:
+            raise CampaignConfigError(f"config {path} is not valid YAML: {e}") from None
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise CampaignConfigError(f"config {path} must be a mapping of fields")
+        data.update(loaded)
+    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    unknown = sorted(set(data) - set(_DEFAULTS))
+    if unknown:
+        raise CampaignConfigError(f"unknown config field(s) {', '.join(map(repr, unknown))}; "
+                                  f"known: {', '.join(sorted(_DEFAULTS))}")
+    d = {**_DEFAULTS, **data}
+    name = d["campaign"] if d["campaign"] is not None else analysis
+    _need(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(), "campaign",
+          f"must be a word of letters, digits, - or _, got {name!r}")
+    try:
+        lib_path = str(d["library"]) if d["library"] is not None else str(default_library_path())
+        library = GaitLibrary.load(lib_path)
+    except GaitError as e:
+        raise CampaignConfigError(f"config field 'library': {e}") from None
+    if d["gaits"] == "all":
+        gait_ids = [g.gait_id for g in library.gaits]
+    else:
+        _need(isinstance(d["gaits"], list) and d["gaits"] and all(
+            isinstance(i, int) and not isinstance(i, bool) for i in d["gaits"]), "gaits",
+            f"must be 'all' or a non-empty list of gait ids, got {d['gaits']!r}")
+        known = {g.gait_id for g in library.gaits}
+        missing = [i for i in d["gaits"] if i not in known]
+        _need(not missing, "gaits", f"no gait(s) {missing} in the library {lib_path}")
+        _need(len(set(d["gaits"])) == len(d["gaits"]), "gaits", "lists a gait twice")
+        gait_ids = list(d["gaits"])
+    samples = _int(d, "samples", 1, 100000)
+    _need(d["sampler"] in ("lhs-iman-conover", "random"), "sampler",
+          f"must be 'lhs-iman-conover' or 'random', got {d['sampler']!r}")
+    if d["correlation"] == "identity":
+        corr = np.eye(len(PARAMETER_NAMES))
+    else:
+        try:
+            corr = np.array(d["correlation"], dtype=float)
+        except (TypeError, ValueError):
+            raise CampaignConfigError("config field 'correlation': must be 'identity' or a "
+                                      "5x5 matrix of numbers") from None
+        _need(corr.shape == (5, 5), "correlation", f"must be 5x5, got shape {corr.shape}")
+        _need(np.all(np.isfinite(corr)) and np.allclose(corr, corr.T)
+              and np.allclose(np.diag(corr), 1) and np.all(np.abs(corr) <= 1), "correlation",
+              "must be symmetric with a unit diagonal and entries in [-1, 1]")
+        _need(np.all(np.linalg.eigvalsh(corr) > 1e-9), "correlation", "is not positive definite")
+    seed = _int(d, "seed", 0, 2**32 - 1)
+    std_factor = _float(d, "std_factor", 1e-6, 10.0)
+    marginals = default_marginals(std_factor)
+    _need(isinstance(d["parameters"], dict), "parameters", "must be a mapping")
+    for pname, spec in d["parameters"].items():
+        _need(pname in P.UNCERTAIN, "parameters",
+              f"unknown parameter {pname!r}; use {', '.join(P.UNCERTAIN)}")
+        _need(isinstance(spec, dict) and set(spec) <= {"mean", "std"}, f"parameters.{pname}",
+              "must be a mapping with 'mean' and/or 'std' (SI units)")
+        m = marginals[pname]
+        try:
+            marginals[pname] = Marginal(pname, float(spec.get("mean", m.mean)),
+                                        float(spec.get("std", m.std)), m.low, m.high)
+            P.UNCERTAIN[pname].validate(marginals[pname].mean)
+        except (SamplingError, P.ParameterError, TypeError, ValueError) as e:
+            raise CampaignConfigError(f"config field 'parameters.{pname}': {e}") from None
+    pct = d["percentiles"]
+    _need(isinstance(pct, list) and len(pct) >= 2 and all(
+        isinstance(p, (int, float)) and 0 < p < 100 for p in pct) and 50 in pct, "percentiles",
+        f"must list percentiles in (0, 100) including 50, got {pct!r}")
+    _need(d["backend"] in ("sim", "hw"), "backend", f"must be 'sim' or 'hw', got {d['backend']!r}")
+    workers = _int(d, "workers", 1, 16)
+    _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
+    return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
+                          gait_ids=gait_ids, samples=samples, sampler=d["sampler"],
+                          correlation=corr, seed=seed, marginals=marginals,
+                          percentiles=[float(p) for p in pct], backend=d["backend"],
+                          workers=workers, settle_timeout=_float(d, "settle_timeout", 1.0, 600.0),
+                          raw=d)
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One planned trial: a gait from its canonical face on one parameter set."""
+
+    trial_id: str
+    gait: Gait
+    parameters: dict[str, float]
+    sample: int = -1  # robustness: sample index
+    parameter: str = ""  # sensitivity: varied parameter ("" = design run)
+    percentile: float = 50.0
+    clipped: bool = False
+
+
+def plan(config: CampaignConfig) -> list[TrialSpec]:
+    """Every trial of the campaign, in a deterministic order."""
+    design = P.design_values()
+    out: list[TrialSpec] = []
+    if config.analysis == "robustness":
+        if config.sampler == "random":
+            rng = np.random.default_rng(config.seed)
+            from .sampling import Sample, _joint_fix
+            samples = []
+            for i in range(config.samples):
+                vals = {n: float(config.marginals[n].dist.rvs(random_state=rng))
+                        for n in PARAMETER_NAMES}
+                vals, clipped = _joint_fix(vals)
+                samples.append(Sample(i, vals, clipped))
+        else:
+            samples = correlated_samples(config.samples, config.seed, config.marginals,
+                                         config.correlation)
+        for g in config.gaits:
+            for s in samples:
+                out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, s.values, s.index,
+                                     clipped=s.clipped))
+    else:
+        pv = percentile_values(config.marginals, config.percentiles)
+        for g in config.gaits:
+            out.append(TrialSpec(f"g{g.gait_id:02d}-design", g, dict(design)))
+            for pname in PARAMETER_NAMES:
+                for pct in config.percentiles:
+                    if pct == 50:
+                        continue  # the design run stands for every 50th percentile
+                    vals = dict(design)
+                    vals[pname] = pv[pname][pct]
+                    out.append(TrialSpec(f"g{g.gait_id:02d}-{pname}-p{pct:g}", g, vals,
+                                         parameter=pname, percentile=pct))
+    return out
+
+
+def trial_extra(spec: TrialSpec, analysis: str) -> dict[str, str]:
+    """Metadata beyond the TrialRecord, so the report needs nothing but the MCAP files."""
+    g = spec.gait
+    return {"analysis": analysis, "gait_type": g.gait_type, "n_actuators": str(g.n_actuators),
+            "scale": repr(g.scale), "base_id": str(g.base_id),
+            "delta_mm": " ".join(repr(d * 1e3) for d in g.delta),
+            "sample": str(spec.sample), "parameter": spec.parameter,
+            "percentile": repr(spec.percentile), "clipped": "true" if spec.clipped else "false"}
+
+
+@dataclass
+class TrialOutcome:
+    record: TrialRecord
+    extra: dict[str, str]
+    path: Path | None
+
+
+def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
+              log_messages: bool = True) -> TrialOutcome:
+    """Configure, reset, execute and log one trial on ``backend``."""
+    extra = trial_extra(spec, config.analysis)
+    path = trials_dir / f"{spec.trial_id}.mcap"
+    wall0 = time.perf_counter()
+    t0 = backend.now()
+    values = {**spec.parameters, "start_face": spec.gait.start_face}
+    with TrialLog(path) as log:
+        if log_messages:
+            backend.log = log.write
+        try:
+            try:
+                backend.configure(values)
+            except LinkLost:
+                raise
+            except BackendError as e:
+                result = TrialResult("rejected", str(e), "none")
+            else:
+                try:
+                    backend.reset()
+                except LinkLost:
+                    raise
+                except BackendError as e:
+                    result = TrialResult("failure", f"start face not held: {e}", "none")
+                else:
+                    result = GaitExecutor(backend, settle_timeout=config.settle_timeout).run(spec.gait)
+        except LinkLost as e:
+            result = TrialResult("aborted", f"link lost: {e}", "unknown")
+        finally:
+            backend.log = None
+        record = TrialRecord(
+            campaign=config.campaign, trial_id=spec.trial_id, gait_id=spec.gait.gait_id,
+            start_face=spec.gait.start_face, expected_face=spec.gait.expected_face,
+            final_face=result.final_face, parameters=spec.parameters, seed=config.seed,
+            outcome=result.outcome, reason=result.reason, travel=result.travel,
+            duration=time.perf_counter() - wall0, sim_duration=backend.now() - t0,
+            code_version=code_version(), backend=config.backend)
+        if record.outcome == "aborted":
+            log.abandon()  # an unfinished trial is never counted; it runs again on resume
+            return TrialOutcome(record, extra, None)
+        return TrialOutcome(record, extra, log.commit(record, extra))
+
+
+def load_outcomes(trials_dir: Path) -> list[TrialOutcome]:
+    out = []
+    for p in trial_files(trials_dir):
+        record, extra = read_trial_metadata(p)
+        out.append(TrialOutcome(record, extra, p))
+    return out
+
+
+class CampaignRunner:
+    """Runs the planned trials on a pool of backends (one thread per backend)."""
+
+    def __init__(self, config: CampaignConfig, out_dir: str | Path, backends: Sequence,
+                 progress: bool = True, on_trial: Callable[[TrialOutcome], None] | None = None):
+        self.config = config
+        self.out = Path(out_dir)
+        self.trials_dir = self.out / "trials"
+        self.backends = list(backends)
+        self.progress = progress
+        self.on_trial = on_trial
+
+    def pending(self) -> tuple[list[TrialSpec], list[TrialOutcome]]:
+        self.trials_dir.mkdir(parents=True, exist_ok=True)
+        remove_partials(self.trials_dir)
+        done = {o.record.trial_id: o for o in load_outcomes(self.trials_dir)
+                if o.record.campaign == self.config.campaign}
+        specs = plan(self.config)
+        planned = {s.trial_id for s in specs}
+        return ([s for s in specs if s.trial_id not in done],
+                [o for tid, o in done.items() if tid in planned])
+
+    def run(self) -> list[TrialOutcome]:
+        todo, done = self.pending()
+        results: list[TrialOutcome] = list(done)
+        q: queue.Queue[TrialSpec] = queue.Queue()
+        for s in todo:
+            q.put(s)
+        lock = threading.Lock()
+        errors: list[BaseException] = []
+        bar = None
+        if self.progress and todo:
+            from tqdm import tqdm
+            bar = tqdm(total=len(todo), unit="trial", desc=f"{self.config.campaign}",
+                       dynamic_ncols=True)
+
+        def work(backend):
+            while not errors:
+                try:
+                    spec = q.get_nowait()
+                except queue.Empty:
+                    return
+                try:
+                    o = run_trial(spec, backend, self.config, self.trials_dir)
+                except BaseException as e:  # noqa: BLE001 - reported after the threads end
+                    errors.append(e)
+                    return
+                with lock:
+                    if o.path is not None:
+                        results.append(o)
+                    if bar is not None:
+                        bar.update(1)
+                        ok = sum(r.record.success for r in results)
+                        bar.set_postfix_str(f"success {ok}/{len(results)}")
+                    if self.on_trial is not None:
+                        self.on_trial(o)
+
+        threads = [threading.Thread(target=work, args=(b,), daemon=True) for b in self.backends]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        if bar is not None:
+            bar.close()
+        if errors:
+            raise errors[0]
+        order = {s.trial_id: i for i, s in enumerate(plan(self.config))}
+        results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
+        return results

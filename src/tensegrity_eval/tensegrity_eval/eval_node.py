@@ -1,0 +1,161 @@
+"""ROS 2 evaluation node: runs a campaign against sim nodes (or the hardware node).
+
+``ros2 run tensegrity_eval eval_node --ros-args -p analysis:=robustness -p workers:=2``
+
+Parameters: ``analysis`` (robustness | sensitivity), ``config`` (YAML path, optional),
+``out`` (output directory), ``workers`` (parallel sim nodes), ``namespaces`` (robots to
+use; empty = start ``workers`` sim nodes in namespaces /tensegrity_w0.. itself),
+``samples`` (overrides the config when > 0), ``gaits`` (ids; empty = config).
+
+The node only wires ROS: the campaign, the executor and the logs are plain modules.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+from .campaign import CampaignConfig, CampaignRunner, load_config
+from .report import write_report
+from .ros_backend import RosBackend
+
+#: Sim node settings for campaigns: as fast as possible, state at 10 Hz of sim time
+#: (the executor polls at that rate), markers at 2 Hz.
+CAMPAIGN_SIM_PARAMS = ("real_time_factor:=0.0", "publish_rate:=10.0", "marker_rate:=2.0")
+
+
+class EvalError(RuntimeError):
+    """The campaign could not start (no robot answered, bad config)."""
+
+
+def start_sim_nodes(n: int, prefix: str = "/tensegrity_w",
+                    params: Sequence[str] = CAMPAIGN_SIM_PARAMS) -> list[tuple[str, subprocess.Popen]]:
+    """Start ``n`` sim node processes, each in its own namespace."""
+    procs = []
+    for i in range(n):
+        ns = f"{prefix}{i}"
+        args = [sys.executable, "-m", "tensegrity_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}"]
+        for p in params:
+            args += ["-p", p]
+        procs.append((ns, subprocess.Popen(args, stdout=subprocess.DEVNULL,
+                                           stderr=subprocess.PIPE, text=True)))
+    return procs
+
+
+def stop_processes(procs: Sequence[tuple[str, subprocess.Popen]], timeout: float = 10.0) -> None:
+    for _, p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for _, p in procs:
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+@contextmanager
+def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
+                   node_name: str = "sim_node", timeout: float = 60.0) -> Iterator[list[RosBackend]]:
+    """Backends for the robots in ``namespaces``, with the node spun on a background thread."""
+    backends = [RosBackend(node, ns, node_name=node_name, kind=kind) for ns in namespaces]
+    executor = MultiThreadedExecutor(num_threads=max(2, len(backends) + 1))
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        for b, ns in zip(backends, namespaces):
+            if not b.wait_ready(timeout):
+                raise EvalError(f"no robot answered in namespace {ns!r} within {timeout:g} s "
+                                f"(is {ns}/{node_name} running in ROS_DOMAIN_ID "
+                                f"{os.environ.get('ROS_DOMAIN_ID', '0')}?)")
+        yield backends
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+
+
+def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,
+                 progress: bool = True, node_name: str = "eval_node") -> tuple[list, dict]:
+    """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given."""
+    started: list[tuple[str, subprocess.Popen]] = []
+    own_context = not rclpy.ok()
+    if own_context:
+        rclpy.init()
+    try:
+        if not namespaces:
+            if config.backend != "sim":
+                raise EvalError("the hardware backend needs the namespace of a running hw_node")
+            started = start_sim_nodes(config.workers)
+            namespaces = [ns for ns, _ in started]
+        node = rclpy.create_node(node_name)
+        try:
+            target = "sim_node" if config.backend == "sim" else "hw_node"
+            with robot_backends(node, namespaces, config.backend, target) as backends:
+                runner = CampaignRunner(config, out, backends, progress=progress)
+                outcomes = runner.run()
+        finally:
+            node.destroy_node()
+        files = write_report(outcomes, out, title=config.campaign)
+        return outcomes, files
+    finally:
+        stop_processes(started)
+        if own_context and rclpy.ok():
+            rclpy.shutdown()
+
+
+class EvalNode(Node):
+    """Declares the campaign parameters; :func:`main` runs the campaign they describe."""
+
+    def __init__(self):
+        super().__init__("eval_node")
+        self.declare_parameter("analysis", "robustness")
+        self.declare_parameter("config", "")
+        self.declare_parameter("out", "out/campaign")
+        self.declare_parameter("workers", 2)
+        self.declare_parameter("samples", 0)
+        self.declare_parameter("gaits", [0])
+        self.declare_parameter("namespaces", [""])
+
+    def settings(self) -> dict[str, Any]:
+        g = self.get_parameter
+        gaits = [int(i) for i in g("gaits").value if int(i) > 0]
+        return {"analysis": g("analysis").value, "config": g("config").value or None,
+                "out": g("out").value, "namespaces": [n for n in g("namespaces").value if n],
+                "overrides": {"workers": int(g("workers").value),
+                              "samples": int(g("samples").value) or None,
+                              "gaits": gaits or None}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    try:
+        node = EvalNode()
+        s = node.settings()
+        node.destroy_node()
+        config = load_config(s["analysis"], s["config"], s["overrides"])
+        _, files = run_campaign(config, s["out"], s["namespaces"])
+        print(f"report: {files['report']}")
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    except Exception as e:  # noqa: BLE001 - a clear message, not a traceback, for users
+        print(f"eval_node: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

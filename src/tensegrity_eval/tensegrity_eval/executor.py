@@ -1,0 +1,133 @@
+"""The gait executor: runs one rolling gait through a :class:`~.backend.Backend`.
+
+It speaks only the actuator-command and state interfaces, so the same code runs a gait
+on the twin (in-process or as a ROS node) and on the hardware node. Phases:
+
+1. ``actuate`` -- command the used actuators to 200 mm + dL at 14 mm/s; wait until every
+   actuator has stopped (|rate| < 0.1 mm/s) and the robot reports settled;
+2. ``return`` -- command all six actuators to 200 mm; wait the same way;
+3. read the touching-ground face. Success iff it is the gait's expected final face.
+
+Waiting for "stopped" rather than "reached the commanded length" keeps the executor
+ignorant of the actuation-length error the backend may model. Every phase has a timeout
+(its slew time plus ``settle_timeout``); a timeout is a failure with its reason.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
+from tensegrity_msgs_py.parameters import ACTUATOR_MAX_SPEED, ACTUATOR_REST_LENGTH
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+
+from .backend import Backend, LinkLost
+from .gait import Gait
+
+#: An actuator with |rate| below this has stopped [m/s].
+STOPPED_RATE = 1e-4
+
+
+@dataclass
+class TrialResult:
+    """Outcome of one gait execution (times in backend seconds)."""
+
+    outcome: str  # success | failure | timeout | rejected | aborted
+    reason: str
+    final_face: str
+    travel: float = math.nan  # centroid travel in the ground plane [m]
+    duration: float = 0.0  # backend time of the trial [s]
+    phases: list[tuple[str, float, float]] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+class _Timeout(Exception):
+    pass
+
+
+class _Rejected(Exception):
+    pass
+
+
+class GaitExecutor:
+    """Runs gaits on a backend. ``settle_timeout`` [s] bounds the wait after slewing."""
+
+    def __init__(self, backend: Backend, settle_timeout: float = 15.0, poll: float = 0.02):
+        self.backend = backend
+        self.settle_timeout = settle_timeout
+        self.poll = poll
+
+    def _wait_stopped_and_settled(self, phase: str, limit: float, t_cmd: float) -> None:
+        b = self.backend
+        deadline = t_cmd + limit
+        t_stop = None
+        while True:
+            b.wait(self.poll)
+            rejection = b.take_rejection()
+            if rejection:
+                raise _Rejected(f"phase {phase}: {rejection}")
+            now = b.now()
+            st, rs = b.actuator_state(), b.robot_state()
+            if st is not None and st.stamp_ns * 1e-9 >= t_cmd:
+                if np.all(np.abs(st.rates) < STOPPED_RATE):
+                    t_stop = t_stop if t_stop is not None else st.stamp_ns * 1e-9
+                else:
+                    t_stop = None
+            if (t_stop is not None and rs is not None and rs.settled
+                    and rs.stamp_ns * 1e-9 >= t_stop):
+                return
+            if now > deadline:
+                face = rs.face if rs is not None else "unknown"
+                what = "actuators still moving" if t_stop is None else "robot not settled"
+                raise _Timeout(f"phase {phase} timed out after {limit:.1f} s ({what}; "
+                               f"face {face})")
+
+    def run(self, gait: Gait) -> TrialResult:
+        b = self.backend
+        try:
+            targets = gait.targets()
+            cmd = ActuatorCommand.create(list(targets), list(targets.values()))
+            home = ActuatorCommand.create(list(ACTUATOR_NAMES), [ACTUATOR_REST_LENGTH] * 6)
+        except InterfaceError as e:
+            return TrialResult("rejected", f"command rejected before sending: {e}", "none")
+        b.take_rejection()  # forget rejections from before this trial
+        t0 = b.now()
+        start = b.robot_state()
+        c0 = start.centroid if start is not None else None
+        phases = []
+        slew = max((abs(d) for d in gait.delta), default=0.0) / ACTUATOR_MAX_SPEED
+        try:
+            for name, command in (("actuate", cmd), ("return", home)):
+                t_cmd = b.now()
+                b.send(command)
+                self._wait_stopped_and_settled(name, slew + self.settle_timeout, t_cmd)
+                phases.append((name, t_cmd, b.now()))
+        except _Timeout as e:
+            rs = b.robot_state()
+            return TrialResult("timeout", str(e), rs.face if rs else "unknown",
+                               _travel(c0, rs), b.now() - t0, phases)
+        except _Rejected as e:
+            rs = b.robot_state()
+            return TrialResult("rejected", str(e), rs.face if rs else "unknown",
+                               _travel(c0, rs), b.now() - t0, phases)
+        except LinkLost as e:
+            return TrialResult("aborted", f"link lost: {e}", "unknown", math.nan,
+                               b.now() - t0, phases)
+        rs = b.robot_state()
+        face = rs.face
+        travel = _travel(c0, rs)
+        if face == gait.expected_face:
+            return TrialResult("success", "", face, travel, b.now() - t0, phases)
+        return TrialResult("failure", f"final face {face}, expected {gait.expected_face}",
+                           face, travel, b.now() - t0, phases)
+
+
+def _travel(c0, rs) -> float:
+    if c0 is None or rs is None or rs.centroid is None:
+        return math.nan
+    return float(math.hypot(rs.centroid[0] - c0[0], rs.centroid[1] - c0[1]))

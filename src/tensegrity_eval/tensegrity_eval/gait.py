@@ -1,0 +1,195 @@
+"""Rolling gaits and the gait library.
+
+A rolling gait is (start face, expected final face, actuation dL of A1..A6 with unused
+actuators at 0). Executing it: move the used actuators together to 200 mm + dL, wait
+until settled, move all actuators back to 200 mm, wait until settled, read the face.
+
+Through the symmetry group a gait defined from its canonical face (TC-6 or TO-5) runs
+from any face of the same kind: :meth:`Gait.mapped_to` carries the actuation and the
+expected face along the group element that takes the start face there.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
+                                           ACTUATOR_REST_LENGTH)
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.symmetry import element_mapping
+
+GAIT_TYPES = ("TC-TO", "TO-TC")
+#: Scale factors of the library: base gait, then 0.8 and 0.6 of its actuation.
+SCALES = (1.0, 0.8, 0.6)
+#: Actuator counts of the library's three families per type.
+ACTUATOR_COUNTS = (3, 4, 5)
+
+
+class GaitError(ValueError):
+    """A gait or gait library that breaks the rules; the text says what to fix."""
+
+
+@dataclass(frozen=True)
+class Gait:
+    """One rolling gait.
+
+    Attributes:
+        gait_id: library number (1..18).
+        start_face / expected_face: face names; expected is adjacent to start.
+        delta: actuation of A1..A6 [m] (0 = unused); 0.2 + delta must lie in 0.156-0.256 m.
+        scale: 1.0 for a searched base gait, else the factor applied to ``base_id``.
+        base_id: the searched gait this one is scaled from (itself for a base gait).
+    """
+
+    gait_id: int
+    start_face: str
+    expected_face: str
+    delta: tuple[float, ...]
+    scale: float = 1.0
+    base_id: int | None = None
+
+    def __post_init__(self):
+        desc = robot_description()
+        for f in (self.start_face, self.expected_face):
+            desc.face(f)  # raises on unknown names
+        if self.expected_face not in desc.neighbours(self.start_face):
+            raise GaitError(f"gait {self.gait_id}: {self.expected_face} is not adjacent to "
+                            f"{self.start_face}")
+        if len(self.delta) != len(ACTUATOR_NAMES):
+            raise GaitError(f"gait {self.gait_id}: delta needs 6 values (A1..A6), "
+                            f"got {len(self.delta)}")
+        for name, d in zip(ACTUATOR_NAMES, self.delta):
+            if not math.isfinite(d):
+                raise GaitError(f"gait {self.gait_id}: actuation of {name} is {d!r}")
+            L = ACTUATOR_REST_LENGTH + d
+            if not ACTUATOR_MIN_LENGTH - 1e-12 <= L <= ACTUATOR_MAX_LENGTH + 1e-12:
+                raise GaitError(f"gait {self.gait_id}: {name} at {L * 1e3:.1f} mm is outside "
+                                "156-256 mm")
+
+    @property
+    def gait_type(self) -> str:
+        return "TC-TO" if self.start_face.startswith("TC") else "TO-TC"
+
+    @property
+    def used(self) -> tuple[str, ...]:
+        return tuple(n for n, d in zip(ACTUATOR_NAMES, self.delta) if d != 0.0)
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.used)
+
+    def targets(self) -> dict[str, float]:
+        """Target lengths of the used actuators [m]."""
+        return {n: ACTUATOR_REST_LENGTH + d for n, d in zip(ACTUATOR_NAMES, self.delta)
+                if d != 0.0}
+
+    def scaled(self, factor: float, gait_id: int) -> "Gait":
+        """The same gait with every actuation multiplied by ``factor``."""
+        return Gait(gait_id=gait_id, start_face=self.start_face, expected_face=self.expected_face,
+                    delta=tuple(d * factor for d in self.delta), scale=self.scale * factor,
+                    base_id=self.base_id if self.base_id is not None else self.gait_id)
+
+    def mapped_to(self, face: str) -> "Gait":
+        """The gait run from ``face`` (same kind as the start face) via the symmetry group."""
+        g = element_mapping(self.start_face, face)
+        return replace(self, start_face=face, expected_face=g.map_face(self.expected_face),
+                       delta=g.map_actuation(self.delta))
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready; ``delta_m`` in metres (JSON floats round-trip exactly)."""
+        d = asdict(self)
+        d["delta_m"] = list(d.pop("delta"))
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Gait":
+        try:
+            return cls(gait_id=int(d["gait_id"]), start_face=str(d["start_face"]),
+                       expected_face=str(d["expected_face"]),
+                       delta=tuple(float(x) for x in d["delta_m"]),
+                       scale=float(d.get("scale", 1.0)),
+                       base_id=None if d.get("base_id") is None else int(d["base_id"]))
+        except KeyError as e:
+            raise GaitError(f"gait entry lacks {e.args[0]!r}: {dict(d)}") from None
+        except (TypeError, ValueError) as e:
+            raise GaitError(f"gait entry {dict(d)}: {e}") from None
+
+
+@dataclass
+class GaitLibrary:
+    """An ordered set of gaits with the provenance of their search."""
+
+    gaits: list[Gait]
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        ids = [g.gait_id for g in self.gaits]
+        if len(set(ids)) != len(ids):
+            raise GaitError(f"duplicate gait ids in library: {ids}")
+
+    def get(self, gait_id: int) -> Gait:
+        for g in self.gaits:
+            if g.gait_id == gait_id:
+                return g
+        raise GaitError(f"no gait {gait_id} in the library (ids "
+                        f"{', '.join(str(g.gait_id) for g in self.gaits)})")
+
+    def select(self, ids: Iterable[int] | None) -> list[Gait]:
+        return list(self.gaits) if ids is None else [self.get(i) for i in ids]
+
+    def save(self, path: str | Path) -> None:
+        data = {"format": "tensegrity-gait-library/1", "units": {"delta_m": "m"},
+                "provenance": self.provenance, "gaits": [g.as_dict() for g in self.gaits]}
+        Path(path).write_text(json.dumps(data, indent=2) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "GaitLibrary":
+        try:
+            data = json.loads(Path(path).read_text())
+        except OSError as e:
+            raise GaitError(f"cannot read gait library {path}: {e.strerror}") from None
+        except json.JSONDecodeError as e:
+            raise GaitError(f"gait library {path} is not valid JSON: {e}") from None
+        if data.get("format") != "tensegrity-gait-library/1":
+            raise GaitError(f"{path}: unknown format {data.get('format')!r}")
+        return cls([Gait.from_dict(d) for d in data["gaits"]], dict(data.get("provenance", {})))
+
+
+def default_library_path() -> Path:
+    """The library shipped with the package (config/gaits.json), source or installed."""
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "config" / "gaits.json"]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory("tensegrity_eval")) / "config" /
+                          "gaits.json")
+    except Exception:  # not in a sourced ROS workspace
+        pass
+    for c in candidates:
+        if c.exists():
+            return c
+    raise GaitError("no gait library found (config/gaits.json); run "
+                    "`tensegrity-eval gaits search` to make one")
+
+
+def library_table(lib: GaitLibrary) -> str:
+    """A plain-text table: id, type, start, expected final, actuators used, scale, dL [mm]."""
+    head = (f"{'id':>3} {'type':<6} {'start':<6} {'final':<6} {'n':>2} {'used':<16} "
+            f"{'scale':>5}  " + " ".join(f"{n + ' [mm]':>9}" for n in ACTUATOR_NAMES))
+    lines = [head, "-" * len(head)]
+    for g in lib.gaits:
+        lines.append(f"{g.gait_id:>3} {g.gait_type:<6} {g.start_face:<6} {g.expected_face:<6} "
+                     f"{g.n_actuators:>2} {','.join(g.used):<16} {g.scale:>5.2f}  " +
+                     " ".join(f"{d * 1e3:>9.1f}" for d in g.delta))
+    return "\n".join(lines)
+
+
+def sparsify(values: Sequence[float], n: int) -> tuple[float, ...]:
+    """Keep the ``n`` largest-magnitude entries, zero the rest (the search's encoding)."""
+    order = sorted(range(len(values)), key=lambda i: (-abs(values[i]), i))
+    keep = set(order[:n])
+    return tuple(float(v) if i in keep else 0.0 for i, v in enumerate(values))

@@ -1,0 +1,258 @@
+"""Tables and figures of a campaign, from its trial records alone.
+
+The same functions make the live report at the end of a campaign and the one that
+``tensegrity-eval report DIR`` rebuilds from the MCAP files, so the two are identical.
+
+* robustness: ``results.csv`` (gait_id, type, n_actuators, scale, successes, trials,
+  success_rate, ci_low, ci_high; 95 % Wilson interval), ``report.md`` with a
+  Table-6-style table, ``success_rates.png`` and ``convergence.png`` (running success rate
+  of each gait against the number of samples);
+* sensitivity: ``sensitivity.csv`` (parameter, percentile, gait_type, mean_cm, std_cm:
+  mean and standard deviation over the gaits of a type of the centroid travel) and a
+  four-panel ``tornado.png`` (TC-TO mean, TC-TO std, TO-TC mean, TO-TC std).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from tensegrity_msgs_py.parameters import UNCERTAIN
+
+from .stats import wilson_interval
+
+GAIT_TYPES = ("TC-TO", "TO-TC")
+
+
+def _fmt(x: float, nd: int = 4) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+def robustness_rows(outcomes) -> list[dict]:
+    by_gait: dict[int, list] = defaultdict(list)
+    for o in outcomes:
+        if o.extra.get("analysis") == "robustness":
+            by_gait[o.record.gait_id].append(o)
+    rows = []
+    for gid in sorted(by_gait):
+        os_ = by_gait[gid]
+        counted = [o for o in os_ if o.record.counted]
+        succ = sum(o.record.success for o in counted)
+        lo, hi = wilson_interval(succ, len(counted))
+        e = os_[0].extra
+        rows.append({"gait_id": gid, "type": e["gait_type"], "n_actuators": int(e["n_actuators"]),
+                     "scale": float(e["scale"]), "successes": succ, "trials": len(counted),
+                     "success_rate": succ / len(counted) if counted else math.nan,
+                     "ci_low": lo, "ci_high": hi,
+                     "start_face": os_[0].record.start_face,
+                     "expected_face": os_[0].record.expected_face,
+                     "not_counted": len(os_) - len(counted)})
+    return rows
+
+
+RESULT_FIELDS = ("gait_id", "type", "n_actuators", "scale", "successes", "trials",
+                 "success_rate", "ci_low", "ci_high")
+
+
+def results_csv(rows) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(RESULT_FIELDS)
+    for r in rows:
+        w.writerow([r["gait_id"], r["type"], r["n_actuators"], f"{r['scale']:.2f}", r["successes"],
+                    r["trials"], _fmt(r["success_rate"]), _fmt(r["ci_low"]), _fmt(r["ci_high"])])
+    return buf.getvalue()
+
+
+def robustness_table(rows) -> str:
+    lines = ["| gait | type | start -> final | actuators | scale | successes / trials | "
+             "success rate | 95 % CI (Wilson) |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['gait_id']} | {r['type']} | {r['start_face']} -> {r['expected_face']} | "
+                     f"{r['n_actuators']} | {r['scale']:.1f} | {r['successes']} / {r['trials']} | "
+                     f"{100 * r['success_rate']:.0f} % | {100 * r['ci_low']:.0f}-"
+                     f"{100 * r['ci_high']:.0f} % |")
+    return "\n".join(lines)
+
+
+def sensitivity_rows(outcomes, percentiles: Sequence[float] | None = None) -> list[dict]:
+    sens = [o for o in outcomes if o.extra.get("analysis") == "sensitivity"]
+    if percentiles is None:
+        percentiles = sorted({float(o.extra["percentile"]) for o in sens} | {50.0})
+    travel: dict[tuple, dict[int, float]] = defaultdict(dict)
+    types = {}
+    for o in sens:
+        gid = o.record.gait_id
+        types[gid] = o.extra["gait_type"]
+        t = o.record.travel * 100.0 if o.record.counted else math.nan
+        if o.extra["parameter"] == "":
+            for pname in UNCERTAIN:
+                travel[(pname, 50.0)][gid] = t
+        else:
+            travel[(o.extra["parameter"], float(o.extra["percentile"]))][gid] = t
+    rows = []
+    for pname in UNCERTAIN:
+        for pct in percentiles:
+            for gtype in GAIT_TYPES:
+                vals = np.array([v for gid, v in travel.get((pname, pct), {}).items()
+                                 if types[gid] == gtype], dtype=float)
+                vals = vals[np.isfinite(vals)]
+                rows.append({"parameter": pname, "percentile": pct, "gait_type": gtype,
+                             "mean_cm": float(vals.mean()) if len(vals) else math.nan,
+                             "std_cm": float(vals.std(ddof=1)) if len(vals) > 1 else math.nan,
+                             "n": int(len(vals))})
+    return rows
+
+
+def sensitivity_csv(rows) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("parameter", "percentile", "gait_type", "mean_cm", "std_cm"))
+    for r in rows:
+        w.writerow([r["parameter"], f"{r['percentile']:g}", r["gait_type"], _fmt(r["mean_cm"], 3),
+                    _fmt(r["std_cm"], 3)])
+    return buf.getvalue()
+
+
+def sensitivity_table(rows) -> str:
+    lines = ["| parameter | percentile | TC-TO mean [cm] | TC-TO std [cm] | TO-TC mean [cm] | "
+             "TO-TC std [cm] |", "|---|---|---|---|---|---|"]
+    key = {(r["parameter"], r["percentile"], r["gait_type"]): r for r in rows}
+    for pname in UNCERTAIN:
+        for pct in sorted({r["percentile"] for r in rows}):
+            a, b = key[(pname, pct, "TC-TO")], key[(pname, pct, "TO-TC")]
+            lines.append(f"| {pname} | {pct:g} | {_fmt(a['mean_cm'], 2)} | {_fmt(a['std_cm'], 2)} | "
+                         f"{_fmt(b['mean_cm'], 2)} | {_fmt(b['std_cm'], 2)} |")
+    return "\n".join(lines)
+
+
+def tornado_ranking(rows, gait_type: str, stat: str) -> list[tuple[str, float, float, float]]:
+    """(parameter, value at p_low, at p50, at p_high) sorted by swing, largest first."""
+    pcts = sorted({r["percentile"] for r in rows})
+    lo_p, hi_p = pcts[0], pcts[-1]
+    key = {(r["parameter"], r["percentile"], r["gait_type"]): r[stat] for r in rows}
+    out = [(p, key[(p, lo_p, gait_type)], key[(p, 50.0, gait_type)], key[(p, hi_p, gait_type)])
+           for p in UNCERTAIN]
+    return sorted(out, key=lambda t: -abs(np.nan_to_num(t[3]) - np.nan_to_num(t[1])))
+
+
+def plot_tornado(rows, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pcts = sorted({r["percentile"] for r in rows})
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    panels = [("TC-TO", "mean_cm", "(a) TC-TO mean"), ("TC-TO", "std_cm", "(b) TC-TO std"),
+              ("TO-TC", "mean_cm", "(c) TO-TC mean"), ("TO-TC", "std_cm", "(d) TO-TC std")]
+    for ax, (gtype, stat, title) in zip(axes.ravel(), panels):
+        ranking = tornado_ranking(rows, gtype, stat)
+        names = [r[0] for r in ranking][::-1]
+        for i, (p, lo, mid, hi) in enumerate(ranking[::-1]):
+            for v, color, label in ((hi, "#f2b701", f"p{pcts[-1]:g}"), (lo, "#3a78c2", f"p{pcts[0]:g}")):
+                if np.isfinite(v) and np.isfinite(mid):
+                    ax.barh(i, v - mid, left=mid, color=color, alpha=0.85,
+                            label=label if i == 0 else None)
+        mids = [r[2] for r in ranking]
+        if mids and np.isfinite(mids[0]):
+            ax.axvline(mids[0], color="k", lw=0.8)
+        ax.set_yticks(range(len(names)), names)
+        ax.set_title(title)
+        ax.set_xlabel("centroid travel [cm]")
+        ax.legend(loc="lower right", fontsize=8)
+    fig.suptitle("Tornado diagram: each parameter alone at its percentiles, others at design")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_success_rates(rows, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    x = np.arange(len(rows))
+    rate = np.array([r["success_rate"] for r in rows])
+    err = np.array([[r["success_rate"] - r["ci_low"], r["ci_high"] - r["success_rate"]] for r in rows]).T
+    colors = ["#3a78c2" if r["type"] == "TC-TO" else "#e07b39" for r in rows]
+    ax.bar(x, 100 * rate, color=colors, yerr=100 * err, capsize=3)
+    ax.set_xticks(x, [f"{r['gait_id']}\n{r['n_actuators']}A x{r['scale']:.1f}" for r in rows],
+                  fontsize=7)
+    ax.set_ylabel("success rate [%] (95 % Wilson CI)")
+    ax.set_ylim(0, 105)
+    ax.set_title("Robustness of the rolling gaits (blue TC->TO, orange TO->TC)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def convergence(outcomes) -> dict[int, np.ndarray]:
+    """Running success rate of each gait over samples in sample order."""
+    by_gait: dict[int, list] = defaultdict(list)
+    for o in outcomes:
+        if o.extra.get("analysis") == "robustness" and o.record.counted:
+            by_gait[o.record.gait_id].append((int(o.extra["sample"]), o.record.success))
+    out = {}
+    for gid, pairs in by_gait.items():
+        s = np.array([ok for _, ok in sorted(pairs)], dtype=float)
+        out[gid] = np.cumsum(s) / np.arange(1, len(s) + 1)
+    return out
+
+
+def plot_convergence(outcomes, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for gid, curve in sorted(convergence(outcomes).items()):
+        ax.plot(np.arange(1, len(curve) + 1), 100 * curve, lw=1, label=str(gid))
+    ax.set_xlabel("samples")
+    ax.set_ylabel("running success rate [%]")
+    ax.set_title("Convergence of the success rates")
+    ax.legend(ncol=6, fontsize=7, title="gait")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Path]:
+    """Write every table and figure for the outcomes into ``out_dir``; returns the files."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    md = [f"# Campaign report{': ' + title if title else ''}", ""]
+    counted = [o for o in outcomes if o.record.counted]
+    md.append(f"{len(outcomes)} trials logged, {len(counted)} counted "
+              f"({len(outcomes) - len(counted)} rejected/aborted, not counted).")
+    rob = robustness_rows(outcomes)
+    if rob:
+        (out / "results.csv").write_text(results_csv(rob))
+        files["results"] = out / "results.csv"
+        plot_success_rates(rob, out / "success_rates.png")
+        plot_convergence(outcomes, out / "convergence.png")
+        files["success_rates"] = out / "success_rates.png"
+        files["convergence"] = out / "convergence.png"
+        clipped = sum(o.extra.get("clipped") == "true" for o in outcomes
+                      if o.extra.get("analysis") == "robustness")
+        md += ["", "## Robustness (success rate over the state library)", "",
+               robustness_table(rob), "",
+               f"Samples with initial prestress clipped to 0.9 k L_ref: {clipped} trial(s).", "",
+               "![success rates](success_rates.png)", "", "![convergence](convergence.png)"]
+    sens = sensitivity_rows(outcomes)
+    if any(r["n"] for r in sens):
+        (out / "sensitivity.csv").write_text(sensitivity_csv(sens))
+        files["sensitivity"] = out / "sensitivity.csv"
+        plot_tornado(sens, out / "tornado.png")
+        files["tornado"] = out / "tornado.png"
+        md += ["", "## Sensitivity (centroid travel, Table-5 style)", "", sensitivity_table(sens),
+               "", "![tornado](tornado.png)"]
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    files["report"] = out / "report.md"
+    return files

@@ -1,0 +1,207 @@
+"""A robot backend over ROS 2: the sim node or the hardware node, through its topics.
+
+One :class:`RosBackend` per robot (namespace). It subscribes to the robot's state
+topics, publishes actuator commands, sets parameters through the node's parameter
+services and calls its ``~/reset``. Every message it sends or receives can be handed,
+as the CDR bytes that crossed DDS, to a trial log (``self.log``), so a trial's MCAP holds
+exactly what went over the wire.
+
+Threading: callbacks run on an executor thread (the caller spins it); :meth:`wait` and
+the service calls block the calling thread on a condition variable until the state
+they need has arrived.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from tensegrity_msgs_py import conversions as C
+from tensegrity_msgs_py import interfaces as I
+
+from .backend import BackendError, LinkLost
+
+#: (topic as logged, ROS type name, message class, QoS) of everything a backend publishes.
+STATE_STREAMS = (
+    (I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState", JointState, I.STATE_QOS),
+    (I.ROBOT_STATE_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray, I.ROBOT_STATE_QOS),
+    (I.MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", MarkerArray, I.MARKERS_QOS),
+)
+COMMAND_TYPE = "sensor_msgs/msg/JointState"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+
+LogFn = Callable[[str, str, I.QosSpec, bytes, int], None]
+
+
+def _param_value(v: Any) -> ParameterValue:
+    if isinstance(v, bool):
+        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+    if isinstance(v, int):
+        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+    if isinstance(v, float):
+        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+    if isinstance(v, str):
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+    raise BackendError(f"unsupported parameter value {v!r}")
+
+
+class RosBackend:
+    """Drives one robot node (``<namespace>/<node_name>``) through its interfaces."""
+
+    def __init__(self, node: Node, namespace: str, node_name: str = "sim_node", kind: str = "sim",
+                 stale_after: float = 10.0):
+        self.node = node
+        self.ns = namespace.rstrip("/")
+        self.kind = kind
+        self.target = f"{self.ns}/{node_name}"
+        self.stale_after = stale_after
+        self.log: LogFn | None = None
+        self._cv = threading.Condition()
+        self._actuator: I.ActuatorState | None = None
+        self._robot: I.RobotState | None = None
+        self._last_rx = time.monotonic()
+        self._rejection: str | None = None
+        self._diag_prefix = self.target
+        for topic, tname, cls, qos in STATE_STREAMS:
+            node.create_subscription(cls, f"{self.ns}/{topic}",
+                                     self._make_cb(topic, tname, cls, qos), qos.to_rclpy(), raw=True)
+        node.create_subscription(DiagnosticArray, I.DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                                 I.DIAGNOSTICS_QOS.to_rclpy(), raw=True)
+        self._pub = node.create_publisher(JointState, f"{self.ns}/{I.ACTUATOR_COMMAND_TOPIC}",
+                                          I.COMMAND_QOS.to_rclpy())
+        self._reset = node.create_client(Trigger, f"{self.target}/reset")
+        self._params = node.create_client(SetParametersAtomically,
+                                          f"{self.target}/set_parameters_atomically")
+
+    # ---- incoming ------------------------------------------------------------------------
+    def _make_cb(self, topic: str, tname: str, cls, qos: I.QosSpec):
+        def cb(data: bytes) -> None:
+            now = time.monotonic()
+            msg = None
+            if topic == I.ACTUATOR_STATE_TOPIC:
+                msg = deserialize_message(data, cls)
+                state = C.actuator_state_from_msg(msg)
+                stamp = state.stamp_ns
+            elif topic == I.ROBOT_STATE_TOPIC:
+                msg = deserialize_message(data, cls)
+                robot = C.robot_state_from_msg(msg)
+                stamp = robot.stamp_ns
+            else:
+                stamp = None
+            log = self.log
+            if log is not None:
+                if stamp is None:
+                    stamp = self._actuator.stamp_ns if self._actuator else 0
+                log(topic, tname, qos, data, stamp)
+            with self._cv:
+                self._last_rx = now
+                if topic == I.ACTUATOR_STATE_TOPIC:
+                    self._actuator = state
+                elif topic == I.ROBOT_STATE_TOPIC:
+                    self._robot = robot
+                self._cv.notify_all()
+        return cb
+
+    def _on_diagnostics(self, data: bytes) -> None:
+        log = self.log
+        msg = deserialize_message(data, DiagnosticArray)
+        mine = [s for s in msg.status if s.name.startswith(self._diag_prefix)]
+        for s in mine:
+            if s.message.startswith("rejected actuator command"):
+                with self._cv:
+                    self._rejection = s.message
+                    self._cv.notify_all()
+        if mine and log is not None:
+            log(I.DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, I.DIAGNOSTICS_QOS, data,
+                C.ns_from_time(msg.header.stamp))
+
+    # ---- Backend protocol ------------------------------------------------------------------
+    def now(self) -> float:
+        with self._cv:
+            st = self._actuator
+        return st.stamp_ns * 1e-9 if st is not None else 0.0
+
+    def wait_ready(self, timeout: float = 60.0) -> bool:
+        if not (self._reset.wait_for_service(timeout_sec=timeout)
+                and self._params.wait_for_service(timeout_sec=timeout)):
+            return False
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while self._actuator is None or self._pub.get_subscription_count() == 0:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(min(left, 0.1))
+        return True
+
+    def send(self, cmd: I.ActuatorCommand) -> None:
+        msg = C.command_to_msg(I.ActuatorCommand(cmd.targets, cmd.speeds,
+                                                 int(round(self.now() * 1e9))))
+        if self.log is not None:
+            self.log(I.ACTUATOR_COMMAND_TOPIC, COMMAND_TYPE, I.COMMAND_QOS, serialize_message(msg),
+                     C.ns_from_time(msg.header.stamp))
+        self._pub.publish(msg)
+
+    def wait(self, dt: float) -> None:
+        target = self.now() + dt
+        with self._cv:
+            while self._actuator is None or self._actuator.stamp_ns * 1e-9 < target - 1e-9:
+                if time.monotonic() - self._last_rx > self.stale_after:
+                    raise LinkLost(f"no state from {self.ns or '/'} for {self.stale_after:g} s")
+                self._cv.wait(0.2)
+
+    def take_rejection(self) -> str | None:
+        """The robot's last 'rejected actuator command' diagnostic, once."""
+        with self._cv:
+            r, self._rejection = self._rejection, None
+        return r
+
+    def actuator_state(self) -> I.ActuatorState | None:
+        with self._cv:
+            return self._actuator
+
+    def robot_state(self) -> I.RobotState | None:
+        with self._cv:
+            return self._robot
+
+    def _call(self, client, request, timeout: float):
+        fut = client.call_async(request)
+        done = threading.Event()
+        fut.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            client.remove_pending_request(fut)
+            raise LinkLost(f"{client.srv_name} did not answer within {timeout:g} s")
+        if fut.exception() is not None:
+            raise BackendError(f"{client.srv_name} failed: {fut.exception()}")
+        return fut.result()
+
+    def configure(self, values: Mapping[str, Any], timeout: float = 30.0) -> None:
+        req = SetParametersAtomically.Request()
+        req.parameters = [ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()]
+        res = self._call(self._params, req, timeout).result
+        if not res.successful:
+            raise BackendError(f"{self.target} rejected parameters: {res.reason}")
+
+    def reset(self, timeout: float = 120.0) -> str:
+        before = self.now()
+        res = self._call(self._reset, Trigger.Request(), timeout)
+        # the robot state the executor starts from must be one published after the reset
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while self._robot is None or self._robot.stamp_ns * 1e-9 <= before:
+                if time.monotonic() > deadline:
+                    raise LinkLost(f"no robot state from {self.ns or '/'} after reset")
+                self._cv.wait(0.1)
+        if not res.success:
+            raise BackendError(f"reset failed: {res.message}")
+        return res.message
