@@ -37,6 +37,12 @@ class Backend(Protocol):
     def take_rejection(self) -> str | None:
         """A command rejection the robot reported since the last call, if any."""
 
+    def begin_log(self, log) -> None:
+        """Start handing every message of the robot to ``log(topic, type, qos, cdr, ns)``."""
+
+    def end_log(self) -> None:
+        """Stop, once every message up to the current time has been handed over."""
+
     def actuator_state(self) -> ActuatorState | None: ...
 
     def robot_state(self) -> RobotState | None: ...
@@ -68,6 +74,12 @@ class TwinBackend:
 
     def take_rejection(self) -> str | None:
         return None  # commands are validated before they reach the twin
+
+    def begin_log(self, log) -> None:
+        """In-process trials are not logged (there is no DDS traffic to record)."""
+
+    def end_log(self) -> None:
+        pass
 
     def actuator_state(self) -> ActuatorState:
         ph = self.physics

@@ -269,7 +269,7 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
     values = {**spec.parameters, "start_face": spec.gait.start_face}
     with TrialLog(path) as log:
         if log_messages:
-            backend.log = log.write
+            backend.begin_log(log.write)
         try:
             try:
                 backend.configure(values)
@@ -289,7 +289,8 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
         except LinkLost as e:
             result = TrialResult("aborted", f"link lost: {e}", "unknown")
         finally:
-            backend.log = None
+            if log_messages:
+                backend.end_log()
         record = TrialRecord(
             campaign=config.campaign, trial_id=spec.trial_id, gait_id=spec.gait.gait_id,
             start_face=spec.gait.start_face, expected_face=spec.gait.expected_face,

@@ -3,8 +3,9 @@
 It speaks only the actuator-command and state interfaces, so the same code runs a gait
 on the twin (in-process or as a ROS node) and on the hardware node. Phases:
 
-1. ``actuate`` -- command the used actuators to 200 mm + dL at 14 mm/s; wait until every
-   actuator has stopped (|rate| < 0.1 mm/s) and the robot reports settled;
+1. ``actuate`` -- command the used actuators to 200 mm + dL at 14 mm/s; wait until the
+   actuators have moved and every one has stopped again (|rate| < 0.1 mm/s), then until
+   the robot reports settled (if nothing moves within 1 s, it stops waiting for motion);
 2. ``return`` -- command all six actuators to 200 mm; wait the same way;
 3. read the touching-ground face. Success iff it is the gait's expected final face.
 
@@ -28,6 +29,11 @@ from .gait import Gait
 
 #: An actuator with |rate| below this has stopped [m/s].
 STOPPED_RATE = 1e-4
+#: An actuator faster than this is moving [m/s].
+MOVING_RATE = 1e-3
+#: If no actuator moves within this time after a command, the phase does not wait for
+#: motion any longer (actuation factor ~0, or a robot that ignored the command) [s].
+NO_MOTION_GRACE = 1.0
 
 
 @dataclass
@@ -66,6 +72,7 @@ class GaitExecutor:
         b = self.backend
         deadline = t_cmd + limit
         t_stop = None
+        moved = False
         while True:
             b.wait(self.poll)
             rejection = b.take_rejection()
@@ -74,7 +81,11 @@ class GaitExecutor:
             now = b.now()
             st, rs = b.actuator_state(), b.robot_state()
             if st is not None and st.stamp_ns * 1e-9 >= t_cmd:
-                if np.all(np.abs(st.rates) < STOPPED_RATE):
+                rates = np.abs(st.rates)
+                moved = moved or bool(np.any(rates > MOVING_RATE))
+                # a command takes a moment to reach the robot: "stopped" only counts after
+                # motion was seen, or once the grace period passed without any
+                if np.all(rates < STOPPED_RATE) and (moved or now >= t_cmd + NO_MOTION_GRACE):
                     t_stop = t_stop if t_stop is not None else st.stamp_ns * 1e-9
                 else:
                     t_stop = None

@@ -179,7 +179,8 @@ def plot_success_rates(rows, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(11, 4.5))
     x = np.arange(len(rows))
     rate = np.array([r["success_rate"] for r in rows])
-    err = np.array([[r["success_rate"] - r["ci_low"], r["ci_high"] - r["success_rate"]] for r in rows]).T
+    err = np.maximum(0.0, np.array([[r["success_rate"] - r["ci_low"], r["ci_high"] - r["success_rate"]]
+                                    for r in rows]).T)
     colors = ["#3a78c2" if r["type"] == "TC-TO" else "#e07b39" for r in rows]
     ax.bar(x, 100 * rate, color=colors, yerr=100 * err, capsize=3)
     ax.set_xticks(x, [f"{r['gait_id']}\n{r['n_actuators']}A x{r['scale']:.1f}" for r in rows],

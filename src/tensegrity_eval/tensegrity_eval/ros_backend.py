@@ -21,7 +21,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
@@ -36,11 +36,20 @@ STATE_STREAMS = (
     (I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState", JointState, I.STATE_QOS),
     (I.ROBOT_STATE_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray, I.ROBOT_STATE_QOS),
     (I.MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", MarkerArray, I.MARKERS_QOS),
+    # our own commands are logged as they come back over DDS, as `ros2 bag record` would
+    # (rclpy's serialize_message leaves uninitialised trailing bytes; DDS samples do not)
+    (I.ACTUATOR_COMMAND_TOPIC, "sensor_msgs/msg/JointState", JointState, I.COMMAND_QOS),
 )
-COMMAND_TYPE = "sensor_msgs/msg/JointState"
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 
 LogFn = Callable[[str, str, I.QosSpec, bytes, int], None]
+#: Subscriber history of the logger: deep, like rosbag2's recorder, so a slow Python
+#: callback thread never makes DDS drop a sample (the writer's QoS is what is logged).
+RECORDER_DEPTH = 1000
+
+
+def _recorder_qos(qos: I.QosSpec):
+    return I.QosSpec(qos.reliability, qos.durability, RECORDER_DEPTH).to_rclpy()
 
 
 def _param_value(v: Any) -> ParameterValue:
@@ -66,6 +75,8 @@ class RosBackend:
         self.target = f"{self.ns}/{node_name}"
         self.stale_after = stale_after
         self.log: LogFn | None = None
+        self._window = (0, 1 << 63)  # stamps [ns] a trial log accepts
+        self._rx_robot_ns = -1
         self._cv = threading.Condition()
         self._actuator: I.ActuatorState | None = None
         self._robot: I.RobotState | None = None
@@ -74,9 +85,10 @@ class RosBackend:
         self._diag_prefix = self.target
         for topic, tname, cls, qos in STATE_STREAMS:
             node.create_subscription(cls, f"{self.ns}/{topic}",
-                                     self._make_cb(topic, tname, cls, qos), qos.to_rclpy(), raw=True)
+                                     self._make_cb(topic, tname, cls, qos), _recorder_qos(qos),
+                                     raw=True)
         node.create_subscription(DiagnosticArray, I.DIAGNOSTICS_TOPIC, self._on_diagnostics,
-                                 I.DIAGNOSTICS_QOS.to_rclpy(), raw=True)
+                                 _recorder_qos(I.DIAGNOSTICS_QOS), raw=True)
         self._pub = node.create_publisher(JointState, f"{self.ns}/{I.ACTUATOR_COMMAND_TOPIC}",
                                           I.COMMAND_QOS.to_rclpy())
         self._reset = node.create_client(Trigger, f"{self.target}/reset")
@@ -96,19 +108,23 @@ class RosBackend:
                 msg = deserialize_message(data, cls)
                 robot = C.robot_state_from_msg(msg)
                 stamp = robot.stamp_ns
+            elif topic == I.ACTUATOR_COMMAND_TOPIC:
+                stamp = C.ns_from_time(deserialize_message(data, cls).header.stamp)
             else:
                 stamp = None
             log = self.log
-            if log is not None:
-                if stamp is None:
-                    stamp = self._actuator.stamp_ns if self._actuator else 0
+            if stamp is None:
+                stamp = self._actuator.stamp_ns if self._actuator else 0
+            if log is not None and self._window[0] <= stamp <= self._window[1]:
                 log(topic, tname, qos, data, stamp)
             with self._cv:
-                self._last_rx = now
+                if topic != I.ACTUATOR_COMMAND_TOPIC:  # our own echo is no sign of life
+                    self._last_rx = now
                 if topic == I.ACTUATOR_STATE_TOPIC:
                     self._actuator = state
                 elif topic == I.ROBOT_STATE_TOPIC:
                     self._robot = robot
+                    self._rx_robot_ns = stamp
                 self._cv.notify_all()
         return cb
 
@@ -121,9 +137,28 @@ class RosBackend:
                 with self._cv:
                     self._rejection = s.message
                     self._cv.notify_all()
-        if mine and log is not None:
-            log(I.DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, I.DIAGNOSTICS_QOS, data,
-                C.ns_from_time(msg.header.stamp))
+        stamp = C.ns_from_time(msg.header.stamp)
+        if mine and log is not None and self._window[0] <= stamp <= self._window[1]:
+            log(I.DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, I.DIAGNOSTICS_QOS, data, stamp)
+
+    # ---- trial logs ------------------------------------------------------------------------
+    def begin_log(self, log: LogFn) -> None:
+        """Log every message stamped from now on into ``log`` (until :meth:`end_log`)."""
+        with self._cv:
+            self._window = (int(round(self.now() * 1e9)), 1 << 63)
+            self.log = log
+
+    def end_log(self, timeout: float = 5.0) -> None:
+        """Close the window at the current time, once the state streams have caught up
+        with it (messages are assigned to trials by stamp, not by arrival)."""
+        end = int(round(self.now() * 1e9))
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            self._window = (self._window[0], end)
+            while self._rx_robot_ns < end and time.monotonic() < deadline:
+                self._cv.wait(0.05)
+            self.log = None
+            self._window = (0, 1 << 63)
 
     # ---- Backend protocol ------------------------------------------------------------------
     def now(self) -> float:
@@ -147,9 +182,6 @@ class RosBackend:
     def send(self, cmd: I.ActuatorCommand) -> None:
         msg = C.command_to_msg(I.ActuatorCommand(cmd.targets, cmd.speeds,
                                                  int(round(self.now() * 1e9))))
-        if self.log is not None:
-            self.log(I.ACTUATOR_COMMAND_TOPIC, COMMAND_TYPE, I.COMMAND_QOS, serialize_message(msg),
-                     C.ns_from_time(msg.header.stamp))
         self._pub.publish(msg)
 
     def wait(self, dt: float) -> None:

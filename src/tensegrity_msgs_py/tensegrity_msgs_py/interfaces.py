@@ -63,10 +63,11 @@ class QosSpec:
 COMMAND_QOS = QosSpec("reliable", "volatile", 10)
 #: State streams: reliable (they are logged), keep last 10.
 STATE_QOS = QosSpec("reliable", "volatile", 10)
-#: Robot state: reliable and latched, so a late joiner sees the last face at once.
-ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 1)
-#: Markers: latched so RViz/Foxglove draw the robot on connect.
-MARKERS_QOS = QosSpec("reliable", "transient_local", 1)
+#: Robot state: reliable and latched, so a late joiner sees the last face at once; depth
+#: 10 so a logger that falls a few samples behind a fast twin loses none.
+ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 10)
+#: Markers: latched so RViz/Foxglove draw the robot on connect (depth 10 as above).
+MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
 #: /clock as rclpy's TimeSource subscribes to it.
 CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
