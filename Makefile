@@ -33,17 +33,20 @@ $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
 	    [ -e "$$s" ] && ln -sf "../lib/$$p/$$(basename $$s)" $(BIN)/; done; done; true
 	touch $(STAMP)
 
-## The main job (until the campaign lands: a sim smoke run that prints a result).
+## The main job: the paper's robustness evaluation (18 gaits x 50 samples) on 2 sim
+## workers; resumes if interrupted. Report in out/robustness/report.md.
 run: $(STAMP)
-	$(BIN)/tensegrity-eval smoke
+	$(BIN)/tensegrity-eval campaign robustness --out out/robustness
 
 ## The whole suite.
 test: $(STAMP)
 	$(BIN)/python -m pytest tests
 
-## Benchmarks (speed targets live here, never in tests).
+## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
+## ros_overhead. `make bench BENCH=sim` for the twin alone.
+BENCH ?= all
 bench: $(STAMP)
-	$(BIN)/python -m tests.bench
+	$(BIN)/python -m tests.bench $(BENCH)
 
 ## ROS-native build of the colcon workspace.
 colcon: $(STAMP)

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("tensegrity_msgs_py", "tensegrity_sim", "tensegrity_hw", "tensegrity_eval")
-EXECUTABLES = {"tensegrity_sim": ["sim_node"], "tensegrity_eval": ["tensegrity-eval"],
+EXECUTABLES = {"tensegrity_sim": ["sim_node"], "tensegrity_eval": ["tensegrity-eval", "eval_node"],
                "tensegrity_msgs_py": ["tensegrity-describe"]}
 
 
@@ -55,10 +55,11 @@ def test_colcon_installs_each_executable_where_ros2_run_looks(built_workspace):
 
 
 def test_launch_and_config_are_installed_under_share(built_workspace):
-    for pkg in ("tensegrity_sim",):
+    for pkg, launch, config in (("tensegrity_sim", "sim.launch.py", "sim.yaml"),
+                                ("tensegrity_eval", "campaign.launch.py", "gaits.json")):
         share = built_workspace / "install" / pkg / "share" / pkg
-        assert (share / "launch" / "sim.launch.py").exists()
-        assert (share / "config" / "sim.yaml").exists()
+        assert (share / "launch" / launch).exists()
+        assert (share / "config" / config).exists()
         assert (share / "package.xml").exists()
 
 

@@ -175,7 +175,7 @@ def cmd_replay(args) -> int:
     rclpy.init()
     try:
         node = rclpy.create_node("replay")
-        n = replay(node, args.file, rate=args.rate, namespace=args.namespace)
+        n = replay(node, args.file, rate=args.rate, namespace=args.namespace, delay=args.delay)
         print(f"published {n} messages from {args.file}")
         return 0
     except LogError as e:
@@ -236,6 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("file")
     rl.add_argument("--rate", type=float, default=1.0, help="speed factor (0 = no waiting)")
     rl.add_argument("--namespace", default="", help="prefix for relative topic names")
+    rl.add_argument("--delay", type=float, default=1.0,
+                    help="seconds to wait for subscribers before the first message (default 1)")
     rl.set_defaults(func=cmd_replay)
     return ap
 

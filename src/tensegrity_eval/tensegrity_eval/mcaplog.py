@@ -219,6 +219,13 @@ def iter_messages(path: str | Path) -> Iterator[tuple[str, str, bytes, int, int]
             yield channel.topic, schema.name, message.data, message.log_time, message.publish_time
 
 
+def channel_types(path: str | Path) -> dict[str, str]:
+    """Topic -> ROS type name of every channel in a trial file."""
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    return {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+
+
 def channel_qos(path: str | Path) -> dict[str, str]:
     with open(path, "rb") as fh:
         summary = make_reader(fh).get_summary()

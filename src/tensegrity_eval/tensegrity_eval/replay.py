@@ -5,10 +5,7 @@ import importlib
 import time
 from pathlib import Path
 
-from .mcaplog import LogError, iter_messages
-
-_QOS_BY_TOPIC = None
-
+from .mcaplog import LogError, channel_types, iter_messages
 
 def _msg_class(type_name: str):
     pkg, kind, name = type_name.split("/")
@@ -22,18 +19,26 @@ def _qos(topic: str):
     return (spec.qos if spec is not None else I.STATE_QOS).to_rclpy()
 
 
-def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "") -> int:
+def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
+           delay: float = 1.0) -> int:
     """Publish every message of ``path`` with its original spacing divided by ``rate``
-    (``rate`` <= 0: as fast as possible). Returns the number of messages published."""
+    (``rate`` <= 0: as fast as possible), after ``delay`` seconds that let subscribers
+    discover the publishers (as ``ros2 bag play --delay``). Returns the count published."""
     if not Path(path).exists():
         raise LogError(f"no such trial log: {path}")
+
+    def resolved(topic: str) -> str:
+        return topic if topic.startswith("/") or not namespace else f"{namespace.rstrip('/')}/{topic}"
+
     pubs = {}
+    for topic, type_name in channel_types(path).items():
+        pubs[resolved(topic)] = node.create_publisher(_msg_class(type_name), resolved(topic),
+                                                      _qos(topic))
+    time.sleep(max(0.0, delay))
     t_log0 = wall0 = None
     n = 0
     for topic, type_name, data, log_ns, _ in iter_messages(path):
-        name = topic if topic.startswith("/") or not namespace else f"{namespace.rstrip('/')}/{topic}"
-        if name not in pubs:
-            pubs[name] = node.create_publisher(_msg_class(type_name), name, _qos(topic))
+        name = resolved(topic)
         if t_log0 is None:
             t_log0, wall0 = log_ns, time.monotonic()
         if rate > 0:

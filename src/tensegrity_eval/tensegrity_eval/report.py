@@ -223,6 +223,24 @@ def plot_convergence(outcomes, path: Path) -> None:
     plt.close(fig)
 
 
+def outcome_table(outcomes) -> str:
+    """How the trials ended: outcome and final face (or why the start face was lost)."""
+    counts: dict[tuple[str, str], int] = defaultdict(int)
+    for o in outcomes:
+        r = o.record
+        if r.reason.startswith("start face not held"):
+            how = "robot could not hold the start face"
+        elif r.outcome == "success":
+            how = "rolled onto the expected face"
+        else:
+            how = f"ended on {r.final_face}"
+        counts[(r.outcome, how)] += 1
+    lines = ["| outcome | how | trials |", "|---|---|---|"]
+    for (outcome, how), n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
+        lines.append(f"| {outcome} | {how} | {n} |")
+    return "\n".join(lines)
+
+
 def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Path]:
     """Write every table and figure for the outcomes into ``out_dir``; returns the files."""
     out = Path(out_dir)
@@ -232,6 +250,8 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
     counted = [o for o in outcomes if o.record.counted]
     md.append(f"{len(outcomes)} trials logged, {len(counted)} counted "
               f"({len(outcomes) - len(counted)} rejected/aborted, not counted).")
+    if outcomes:
+        md += ["", "### How the trials ended", "", outcome_table(outcomes)]
     rob = robustness_rows(outcomes)
     if rob:
         (out / "results.csv").write_text(results_csv(rob))

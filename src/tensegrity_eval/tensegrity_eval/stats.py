@@ -15,7 +15,9 @@ def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tu
     den = 1 + z * z / trials
     centre = (p + z * z / (2 * trials)) / den
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return (lo, hi)
 
 
 def fisher_exact(s1: int, n1: int, s2: int, n2: int) -> float:

@@ -1,0 +1,56 @@
+"""`tensegrity-eval replay` republishes a trial on its topics with its timing."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from conftest import spin_until
+from tensegrity_eval.campaign import load_config
+from tensegrity_eval.eval_node import run_campaign
+from tensegrity_eval.mcaplog import iter_messages, trial_files
+from tensegrity_msgs_py import interfaces as I
+
+
+@pytest.fixture(scope="module")
+def trial_log(tmp_path_factory):
+    out = tmp_path_factory.mktemp("replay")
+    config = load_config("robustness", overrides={"samples": 1, "gaits": [10], "workers": 1})
+    run_campaign(config, out, progress=False)
+    return trial_files(out / "trials")[0]
+
+
+def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ros, trial_log):
+    node = ros.create_node("replay_listener", namespace="/replayed")
+    got = []
+    node.create_subscription(JointState, I.ACTUATOR_STATE_TOPIC,
+                             lambda m: got.append((time.monotonic(), m)),
+                             I.STATE_QOS.to_rclpy())
+    logged = [d for t, _, d, _, _ in iter_messages(trial_log) if t == "actuator_state"]
+    stamps = []
+    for t, _, d, log_ns, _ in iter_messages(trial_log):
+        if t == "actuator_state":
+            stamps.append(log_ns)
+    sim_span = (stamps[-1] - stamps[0]) * 1e-9
+    rate = 20.0
+    proc = subprocess.Popen([sys.executable, "-m", "tensegrity_eval.cli", "replay", str(trial_log),
+                             "--rate", str(rate), "--namespace", "/replayed"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert spin_until(node, lambda: len(got) >= len(logged), timeout=60)
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        node.destroy_node()
+    from rclpy.serialization import deserialize_message
+
+    first = deserialize_message(logged[0], JointState)
+    assert got[0][1].position.tolist() == list(first.position)
+    wall_span = got[-1][0] - got[0][0]
+    # stamps are sim time, replayed 20x faster (the reset gap included)
+    assert wall_span == pytest.approx(sim_span / rate, rel=0.35, abs=0.15)
