@@ -15,7 +15,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 # A domain id unique to this invocation (1..100), unless the caller pinned one.
 ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 1 )))
 export ROS_DOMAIN_ID
-export ROS_LOCALHOST_ONLY := 0
+unexport ROS_LOCALHOST_ONLY
 export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: venv run test bench colcon clean docs

@@ -10,7 +10,7 @@ import os
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
-os.environ["ROS_LOCALHOST_ONLY"] = "0"  # deprecated switch; the range above rules
+os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated switch; the range above rules
 if "ROS_DOMAIN_ID" not in os.environ:  # `make test` / .ci/run already chose one
     os.environ["ROS_DOMAIN_ID"] = str(os.getpid() % 100 + 1)
 os.environ.setdefault("PYTHONUNBUFFERED", "1")

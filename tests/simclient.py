@@ -45,7 +45,7 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> str:
 class SimClient:
     """Subscribes to everything a backend publishes; sends commands; calls services."""
 
-    def __init__(self, ros, namespace: str, name: str = "sim_client"):
+    def __init__(self, ros, namespace: str, name: str = "sim_client", node_name: str = "sim_node"):
         self.node = ros.create_node(name, namespace=namespace)
         self.ns = namespace
         self.states: list[I.ActuatorState] = []
@@ -66,8 +66,8 @@ class SimClient:
                               lambda m: self.clock_ns.append(C.ns_from_time(m.clock)),
                               I.CLOCK_QOS.to_rclpy())
         self.pub = n.create_publisher(JointState, I.ACTUATOR_COMMAND_TOPIC, I.COMMAND_QOS.to_rclpy())
-        self.reset_client = n.create_client(Trigger, f"{namespace}/sim_node/reset")
-        self.params = AsyncParameterClient(n, f"{namespace}/sim_node")
+        self.reset_client = n.create_client(Trigger, f"{namespace}/{node_name}/reset")
+        self.params = AsyncParameterClient(n, f"{namespace}/{node_name}")
 
     def wait_ready(self, timeout: float = 30.0) -> bool:
         return (self.reset_client.wait_for_service(timeout_sec=timeout)

@@ -15,7 +15,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*")),
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
-    install_requires=["setuptools", "pyserial"],
+    install_requires=["setuptools", "numpy", "pyserial"],
     zip_safe=True,
     maintainer="Tensegrity robustness maintainers",
     maintainer_email="maintainers@tensegrity-robustness.org",
@@ -23,6 +23,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "hw_node = tensegrity_hw.hw_node:main",
+            "stm32_emulator = tensegrity_hw.emulator:main",
         ],
     },
 )

@@ -183,6 +183,8 @@ def load_config(analysis: str, path: str | Path | None = None,
         isinstance(p, (int, float)) and 0 < p < 100 for p in pct) and 50 in pct, "percentiles",
         f"must list percentiles in (0, 100) including 50, got {pct!r}")
     _need(d["backend"] in ("sim", "hw"), "backend", f"must be 'sim' or 'hw', got {d['backend']!r}")
+    _need(d["backend"] == "sim" or analysis == "robustness", "backend",
+          "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
     workers = _int(d, "workers", 1, 16)
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
@@ -210,6 +212,12 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
     """Every trial of the campaign, in a deterministic order."""
     design = P.design_values()
     out: list[TrialSpec] = []
+    if config.backend == "hw":
+        # the physical robot has its own parameters: "samples" are repeated trials
+        for g in config.gaits:
+            for k in range(config.samples):
+                out.append(TrialSpec(f"g{g.gait_id:02d}-r{k:03d}", g, {}, k))
+        return out
     if config.analysis == "robustness":
         if config.sampler == "random":
             rng = np.random.default_rng(config.seed)
@@ -266,7 +274,7 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
     path = trials_dir / f"{spec.trial_id}.mcap"
     wall0 = time.perf_counter()
     t0 = backend.now()
-    values = {**spec.parameters, "start_face": spec.gait.start_face}
+    values = {**spec.parameters, "start_face": spec.gait.start_face}  # hw: start face only
     with TrialLog(path) as log:
         if log_messages:
             backend.begin_log(log.write)

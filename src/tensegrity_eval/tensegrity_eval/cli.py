@@ -122,7 +122,7 @@ def cmd_campaign(args) -> int:
     try:
         config = load_config(args.analysis, args.config,
                              {"samples": args.samples, "gaits": _gait_list(args.gaits),
-                              "workers": args.workers})
+                              "workers": args.workers, "backend": args.backend})
     except (CampaignConfigError, CliError) as e:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 2
@@ -130,7 +130,8 @@ def cmd_campaign(args) -> int:
     t0 = time.perf_counter()
     try:
         outcomes, files = run_campaign(config, out, args.namespace or None,
-                                       progress=not args.no_progress)
+                                       progress=not args.no_progress,
+                                       operator_console=config.backend == "hw")
     except EvalError as e:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 1
@@ -163,6 +164,24 @@ def cmd_report(args) -> int:
     campaigns = sorted({o.record.campaign for o in outcomes})
     files = write_report(outcomes, args.dir, title=", ".join(campaigns))
     print(f"{len(outcomes)} trials; report: {files['report']}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from pathlib import Path
+
+    from .campaign import load_outcomes
+    from .report import compare_rows, compare_table, write_comparison
+
+    dirs = [Path(args.experiment) / "trials", Path(args.simulation) / "trials"]
+    for d in dirs:
+        if not d.is_dir():
+            print(f"tensegrity-eval compare: {d} does not exist", file=sys.stderr)
+            return 2
+    exp, sim = (load_outcomes(d) for d in dirs)
+    path = write_comparison(exp, sim, args.out or args.experiment)
+    print(compare_table(compare_rows(exp, sim)))
+    print(f"\nwritten: {path}")
     return 0
 
 
@@ -221,6 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--samples", type=int, help="samples of the state library (robustness)")
     cp.add_argument("--gaits", help="gait ids, e.g. 1,2,10 (default: all)")
     cp.add_argument("--workers", type=int, help="parallel sim nodes (default 2)")
+    cp.add_argument("--backend", choices=("sim", "hw"),
+                    help="sim (default) or hw: the robot behind --namespace, with the operator "
+                         "answering prompts on this terminal")
     cp.add_argument("--out", help="output directory (default out/<campaign>)")
     cp.add_argument("--namespace", action="append",
                     help="use the running robot node in this namespace (repeatable) "
@@ -231,6 +253,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")
     rp.add_argument("dir")
     rp.set_defaults(func=cmd_report)
+
+    cm = sub.add_parser("compare", help="experiment vs simulation success rates (Fisher test)")
+    cm.add_argument("experiment", help="campaign directory of the hardware runs")
+    cm.add_argument("simulation", help="campaign directory of the twin runs")
+    cm.add_argument("--out", help="where to write compare.md/csv (default: experiment dir)")
+    cm.set_defaults(func=cmd_compare)
 
     rl = sub.add_parser("replay", help="republish a trial's messages with their timing")
     rl.add_argument("file")

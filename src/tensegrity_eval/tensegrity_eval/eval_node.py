@@ -64,11 +64,40 @@ def stop_processes(procs: Sequence[tuple[str, subprocess.Popen]], timeout: float
             p.wait()
 
 
+class OperatorConsole:
+    """Shows the robot's operator prompts on this terminal and sends the answers back."""
+
+    def __init__(self, node: Node, namespace: str, ask=input, show=print):
+        from std_msgs.msg import String
+
+        from tensegrity_msgs_py import interfaces as I
+
+        self._String = String
+        self._ask, self._show = ask, show
+        ns = namespace.rstrip("/")
+        self._pub = node.create_publisher(String, f"{ns}/{I.OPERATOR_RESPONSE_TOPIC}",
+                                          I.OPERATOR_QOS.to_rclpy())
+        node.create_subscription(String, f"{ns}/{I.OPERATOR_PROMPT_TOPIC}", self._on_prompt,
+                                 I.OPERATOR_QOS.to_rclpy())
+
+    def _on_prompt(self, msg) -> None:
+        def answer():
+            self._show(f"\n[robot] {msg.data}")
+            try:
+                reply = self._ask("> ")
+            except EOFError:
+                reply = "cancel"
+            self._pub.publish(self._String(data=reply.strip()))
+        threading.Thread(target=answer, daemon=True).start()
+
+
 @contextmanager
 def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
                    node_name: str = "sim_node", timeout: float = 60.0) -> Iterator[list[RosBackend]]:
     """Backends for the robots in ``namespaces``, with the node spun on a background thread."""
-    backends = [RosBackend(node, ns, node_name=node_name, kind=kind) for ns in namespaces]
+    stale = 10.0 if kind == "sim" else 3.0
+    backends = [RosBackend(node, ns, node_name=node_name, kind=kind, stale_after=stale)
+                for ns in namespaces]
     executor = MultiThreadedExecutor(num_threads=max(2, len(backends) + 1))
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -86,7 +115,8 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
 
 
 def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,
-                 progress: bool = True, node_name: str = "eval_node") -> tuple[list, dict]:
+                 progress: bool = True, node_name: str = "eval_node",
+                 operator_console: bool = False) -> tuple[list, dict]:
     """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given."""
     started: list[tuple[str, subprocess.Popen]] = []
     own_context = not rclpy.ok()
@@ -99,6 +129,9 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
             started = start_sim_nodes(config.workers)
             namespaces = [ns for ns, _ in started]
         node = rclpy.create_node(node_name)
+        if operator_console:
+            for ns in namespaces:
+                OperatorConsole(node, ns)
         try:
             target = "sim_node" if config.backend == "sim" else "hw_node"
             with robot_backends(node, namespaces, config.backend, target) as backends:

@@ -277,3 +277,52 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
     (out / "report.md").write_text("\n".join(md) + "\n")
     files["report"] = out / "report.md"
     return files
+
+
+def compare_rows(experiment, simulation) -> list[dict]:
+    """Table-7 rows: per gait, experimental vs simulated success with Fisher's exact test."""
+    from .stats import fisher_exact
+
+    exp = {r["gait_id"]: r for r in robustness_rows(experiment)}
+    sim = {r["gait_id"]: r for r in robustness_rows(simulation)}
+    rows = []
+    for gid in sorted(set(exp) & set(sim)):
+        e, s = exp[gid], sim[gid]
+        rows.append({"gait_id": gid, "type": e["type"], "n_actuators": e["n_actuators"],
+                     "scale": e["scale"], "exp_successes": e["successes"],
+                     "exp_trials": e["trials"], "exp_rate": e["success_rate"],
+                     "sim_successes": s["successes"], "sim_trials": s["trials"],
+                     "sim_rate": s["success_rate"],
+                     "fisher_p": fisher_exact(e["successes"], e["trials"], s["successes"],
+                                              s["trials"])})
+    return rows
+
+
+def compare_table(rows) -> str:
+    lines = ["| gait | type | actuators | scale | experiment | simulation | Fisher p |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['gait_id']} | {r['type']} | {r['n_actuators']} | {r['scale']:.1f} | "
+                     f"{r['exp_successes']}/{r['exp_trials']} ({100 * r['exp_rate']:.0f} %) | "
+                     f"{r['sim_successes']}/{r['sim_trials']} ({100 * r['sim_rate']:.0f} %) | "
+                     f"{r['fisher_p']:.3g} |")
+    return "\n".join(lines)
+
+
+def write_comparison(experiment, simulation, out_dir: str | Path) -> Path:
+    """``compare.md`` and ``compare.csv``: experimental vs simulated success rates."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = compare_rows(experiment, simulation)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("gait_id", "exp_successes", "exp_trials", "sim_successes", "sim_trials", "fisher_p"))
+    for r in rows:
+        w.writerow([r["gait_id"], r["exp_successes"], r["exp_trials"], r["sim_successes"],
+                    r["sim_trials"], f"{r['fisher_p']:.6g}"])
+    (out / "compare.csv").write_text(buf.getvalue())
+    md = ["# Experiment vs simulation (Table-7 style)", "",
+          "Two-sided Fisher exact test of equal success probability per gait.", "",
+          compare_table(rows)]
+    (out / "compare.md").write_text("\n".join(md) + "\n")
+    return out / "compare.md"

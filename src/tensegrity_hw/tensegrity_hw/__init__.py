@@ -1,7 +1,10 @@
-"""Hardware side of the six-strut tensegrity robot (STM32 board over Bluetooth serial).
+"""Hardware side of the six-strut tensegrity robot: the STM32 board over Bluetooth serial.
 
-The serial protocol, codec, transport, hardware node and firmware emulator are the
-subject of an open issue; this package currently only reserves the ROS package, its
-dependencies and its install layout, so that the workspace and `ros2 run` paths are fixed.
+* :mod:`.protocol` -- the serial protocol codec (docs/stm32_protocol.md), pure;
+* :mod:`.transport` -- the host side of the link on pyserial's ``serial_for_url``;
+* :mod:`.firmware` -- a model of the firmware (the emulator's core);
+* :mod:`.emulator` -- ``stm32_emulator``: the firmware on a pty or TCP port;
+* :mod:`.imu` -- ground face and stillness from the accelerometer;
+* :mod:`.hw_node` -- ``hw_node``: the robot behind the same ROS interfaces as the twin.
 """
 from __future__ import annotations

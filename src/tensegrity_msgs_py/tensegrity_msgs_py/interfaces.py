@@ -25,6 +25,7 @@ MARKERS_TOPIC = "markers"  #: visualization_msgs/MarkerArray, robot -> viewers
 DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
 CLOCK_TOPIC = "/clock"  #: rosgraph_msgs/Clock (sim only)
 OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
+OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> hw
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
 FRAME_ID = "world"  #: frame of positions (z up, REP-103)
@@ -97,13 +98,15 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
                   True, True),
     InterfaceSpec(MARKERS_TOPIC, "topic", "visualization_msgs/msg/MarkerArray", "published",
-                  MARKERS_QOS, "m", True, True),
+                  MARKERS_QOS, "m", True, False),
     InterfaceSpec(DIAGNOSTICS_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
                   DIAGNOSTICS_QOS, "-", True, True),
     InterfaceSpec(CLOCK_TOPIC, "topic", "rosgraph_msgs/msg/Clock", "published", CLOCK_QOS,
                   "s (sim time)", True, False),
     InterfaceSpec(OPERATOR_PROMPT_TOPIC, "topic", "std_msgs/msg/String", "published",
                   OPERATOR_QOS, "-", False, True),
+    InterfaceSpec(OPERATOR_RESPONSE_TOPIC, "topic", "std_msgs/msg/String", "subscribed",
+                  OPERATOR_QOS, "'ok', 'cancel' or a face name", False, True),
     InterfaceSpec(RESET_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
                   True, True),
     InterfaceSpec(STOP_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",

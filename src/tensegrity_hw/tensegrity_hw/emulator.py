@@ -1,0 +1,186 @@
+"""``ros2 run tensegrity_hw stm32_emulator``: the firmware side of the protocol on a real
+serial device (a pty pair) or a TCP port, standing in for the physical robot.
+
+It prints the device to connect to (``/dev/pts/N`` or ``socket://127.0.0.1:PORT``).
+Fault injection: ``--drop P`` (drop each outgoing frame with probability P), ``--corrupt
+P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes before a
+frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
+after S seconds); SIGUSR1 hangs up at once. ``--twin`` backs the actuators and the IMU
+with the PyBullet twin, so the whole campaign runs through the serial link.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import select
+import signal
+import socket
+import sys
+import termios
+import time
+import tty
+from collections import deque
+
+from .firmware import Firmware, TwinPlant
+
+
+class Link:
+    """A pty pair (the host opens the slave path) or one TCP client."""
+
+    def __init__(self, tcp_port: int | None = None):
+        self.server = None
+        self.conn = None
+        if tcp_port is None:
+            self.master, slave = os.openpty()
+            tty.setraw(slave)
+            attrs = termios.tcgetattr(slave)
+            attrs[3] &= ~termios.ECHO
+            termios.tcsetattr(slave, termios.TCSANOW, attrs)
+            self.path = os.ttyname(slave)
+            self._slave = slave  # keep open so the pty survives until the host opens it
+            os.set_blocking(self.master, False)
+        else:
+            self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.server.bind(("127.0.0.1", tcp_port))  # loopback only
+            self.server.listen(1)
+            self.server.setblocking(False)
+            self.path = f"socket://127.0.0.1:{self.server.getsockname()[1]}"
+            self.master = None
+
+    def fileno(self):
+        if self.server is not None:
+            return self.conn.fileno() if self.conn else self.server.fileno()
+        return self.master
+
+    def accept(self) -> None:
+        if self.server is not None and self.conn is None:
+            try:
+                self.conn, _ = self.server.accept()
+                self.conn.setblocking(False)
+            except BlockingIOError:
+                pass
+
+    def read(self) -> bytes:
+        try:
+            if self.server is not None:
+                if self.conn is None:
+                    return b""
+                data = self.conn.recv(4096)
+                if not data:
+                    self.conn.close()
+                    self.conn = None
+                return data
+            return os.read(self.master, 4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            return b""
+
+    def write(self, data: bytes) -> None:
+        try:
+            if self.server is not None:
+                if self.conn is not None:
+                    self.conn.sendall(data)
+            else:
+                os.write(self.master, data)
+        except (BlockingIOError, OSError):
+            pass
+
+    def hang_up(self) -> None:
+        if self.server is not None:
+            if self.conn is not None:
+                self.conn.close()
+                self.conn = None
+        else:
+            for fd in (self.master, self._slave):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+            self.master = None
+
+
+def run(args) -> int:
+    rng = random.Random(args.seed)
+    plant = None
+    physics = None
+    if args.twin:
+        from tensegrity_sim.config import SimConfig
+        from tensegrity_sim.physics import TensegrityPhysics
+
+        physics = TensegrityPhysics(SimConfig(start_face=args.start_face))
+        physics.settle(10.0)
+        plant = TwinPlant(physics)
+    fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant)
+    link = Link(args.tcp)
+    print(link.path, flush=True)
+    hang = {"now": False}
+    signal.signal(signal.SIGUSR1, lambda *_: hang.__setitem__("now", True))
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    outq: deque[tuple[float, bytes]] = deque()
+    t0 = last = time.monotonic()
+    period = 0.005
+    try:
+        while True:
+            now = time.monotonic()
+            if hang["now"] or (args.disconnect_after and now - t0 > args.disconnect_after):
+                print("hanging up", flush=True)
+                link.hang_up()
+                time.sleep(args.linger)
+                return 0
+            link.accept()
+            fd = link.fileno()
+            r, _, _ = select.select([fd], [], [], period) if fd is not None else ([], [], [])
+            out = b""
+            if r:
+                out += fw.receive(link.read())
+            now = time.monotonic()
+            out += fw.tick(now - last)
+            last = now
+            if out:
+                frames = [out]
+                for f in frames:
+                    if rng.random() < args.drop:
+                        continue
+                    if args.corrupt and rng.random() < args.corrupt:
+                        b = bytearray(f)
+                        b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+                        f = bytes(b)
+                    if args.garbage and rng.random() < args.garbage:
+                        f = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 16))) + f
+                    outq.append((now + args.delay_ms / 1000.0, f))
+            while outq and outq[0][0] <= now:
+                link.write(outq.popleft()[1])
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if physics is not None:
+            physics.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="stm32_emulator", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tcp", type=int, help="listen on 127.0.0.1:PORT instead of a pty (0 = any)")
+    ap.add_argument("--imu", action="store_true", help="report a (level) IMU")
+    ap.add_argument("--twin", action="store_true", help="back actuators and IMU by the twin")
+    ap.add_argument("--start-face", default="TC-6", help="twin start face (default TC-6)")
+    ap.add_argument("--state-rate", type=float, default=50.0, help="STATE rate [Hz] (>= 20)")
+    ap.add_argument("--drop", type=float, default=0.0)
+    ap.add_argument("--corrupt", type=float, default=0.0)
+    ap.add_argument("--garbage", type=float, default=0.0)
+    ap.add_argument("--delay-ms", type=float, default=0.0)
+    ap.add_argument("--disconnect-after", type=float, default=0.0)
+    ap.add_argument("--linger", type=float, default=0.5, help="seconds to stay after hanging up")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args([a for a in (argv if argv is not None else sys.argv[1:])
+                          if a != "--ros-args"])
+    if args.state_rate < 20:
+        ap.error("--state-rate must be >= 20 Hz (protocol)")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""A model of the robot's firmware: what the STM32 board does with the protocol.
+
+Pure logic, driven by :meth:`Firmware.receive` (bytes from the host) and
+:meth:`Firmware.tick` (time); it returns the bytes to send back. The emulator wraps it
+in a pty or a TCP port; tests can drive it directly.
+
+Behaviour (docs/stm32_protocol.md): actuators slew towards their targets at the
+commanded speed (<= 14 mm/s) within 156-256 mm; STATE at ``state_rate`` Hz; ACK/NACK
+for SET_TARGETS and STOP (a repeated seq is acknowledged again, applied once); watchdog
+stop 500 ms after the last valid host frame. With a ``plant`` (the PyBullet twin) the
+actuator lengths and the IMU come from physics instead of the kinematic model.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from . import protocol as P
+
+MIN_LEN, MAX_LEN, MAX_SPEED = 0.156, 0.256, 0.014
+WATCHDOG_S = 0.5
+
+
+class Plant(Protocol):
+    """What the firmware drives when backed by physics."""
+
+    def set_targets(self, targets: dict[int, tuple[float, float]]) -> None: ...
+
+    def advance(self, dt: float) -> None: ...
+
+    def lengths(self) -> tuple[float, ...]: ...
+
+    def accel(self) -> tuple[float, float, float] | None: ...
+
+
+@dataclass
+class Firmware:
+    firmware: tuple[int, int, int] = (1, 0, 0)
+    imu: bool = False
+    state_rate: float = 50.0
+    plant: Plant | None = None
+    battery: float = 7.4
+    lengths: list[float] = field(default_factory=lambda: [0.2] * 6)
+    targets: list[float] = field(default_factory=lambda: [0.2] * 6)
+    speeds: list[float] = field(default_factory=lambda: [MAX_SPEED] * 6)
+    faults: int = 0
+    now: float = 0.0
+    last_host: float = 0.0
+    seq: int = 0
+    decoder: P.Decoder = field(default_factory=P.Decoder)
+    _next_state: float = 0.0
+    _acked: dict[int, tuple[int, int]] = field(default_factory=dict)  # type -> (seq, reply)
+    commands: int = 0  # SET_TARGETS applied (repeats not counted)
+
+    def _send(self, msg: P.Message) -> bytes:
+        out = P.encode(msg, self.seq)
+        self.seq = (self.seq + 1) & 0xFFFF
+        return out
+
+    @property
+    def capabilities(self) -> int:
+        return (P.Capability.IMU if self.imu else 0) | P.Capability.BATTERY
+
+    def receive(self, data: bytes) -> bytes:
+        """Process bytes from the host; returns the reply bytes."""
+        out = b""
+        for frame in self.decoder.feed(data):
+            self.last_host = self.now
+            if self.faults & P.Fault.WATCHDOG:
+                self.faults &= ~P.Fault.WATCHDOG
+            out += self._handle(frame)
+        return out
+
+    def _handle(self, frame: P.Frame) -> bytes:
+        m = frame.message
+        if isinstance(m, P.Invalid):
+            return self._send(P.Nack(frame.seq, m.msg_type, m.code))
+        if isinstance(m, P.HelloRequest):
+            return self._send(P.Hello(self.firmware, self.capabilities, 6, int(self.state_rate)))
+        if isinstance(m, P.Heartbeat):
+            return b""
+        if isinstance(m, (P.SetTargets, P.Stop)):
+            prev = self._acked.get(int(m.TYPE))
+            if prev is not None and prev[0] == frame.seq:  # a retry: acknowledge again
+                return self._send(P.Ack(frame.seq, int(m.TYPE)) if prev[1] == 0 else
+                                  P.Nack(frame.seq, int(m.TYPE), prev[1]))
+            code = self._apply(m)
+            self._acked[int(m.TYPE)] = (frame.seq, code)
+            if code:
+                return self._send(P.Nack(frame.seq, int(m.TYPE), code))
+            return self._send(P.Ack(frame.seq, int(m.TYPE)))
+        return b""  # HELLO/STATE/ACK/NACK are not for the firmware
+
+    def _apply(self, m) -> int:
+        if isinstance(m, P.Stop):
+            self.targets = list(self.lengths)
+            if self.plant is not None:
+                self.plant.set_targets({i: (L, MAX_SPEED) for i, L in enumerate(self.lengths)})
+            return 0
+        for i, (L, v) in m.targets.items():
+            if not (MIN_LEN - 1e-9 <= L <= MAX_LEN + 1e-9 and 0 < v <= MAX_SPEED + 1e-9):
+                return int(P.NackCode.OUT_OF_RANGE)
+        for i, (L, v) in m.targets.items():
+            self.targets[i] = L
+            self.speeds[i] = v
+        if self.plant is not None:
+            self.plant.set_targets(dict(m.targets))
+        self.commands += 1
+        return 0
+
+    def moving_mask(self) -> int:
+        return sum(1 << i for i in range(6) if abs(self.targets[i] - self.lengths[i]) > 5e-5)
+
+    def tick(self, dt: float) -> bytes:
+        """Advance ``dt`` seconds; returns the STATE frames due."""
+        self.now += dt
+        if self.now - self.last_host > WATCHDOG_S and not self.faults & P.Fault.WATCHDOG:
+            self.faults |= P.Fault.WATCHDOG
+            self.targets = list(self.lengths)
+            if self.plant is not None:
+                self.plant.set_targets({i: (L, MAX_SPEED) for i, L in enumerate(self.lengths)})
+        if self.plant is not None:
+            self.plant.advance(dt)
+            self.lengths = list(self.plant.lengths())
+        else:
+            for i in range(6):
+                step = self.speeds[i] * dt
+                d = self.targets[i] - self.lengths[i]
+                self.lengths[i] += max(-step, min(step, d))
+        out = b""
+        if self.now >= self._next_state - 1e-9:
+            self._next_state = self.now + 1.0 / self.state_rate
+            accel = None
+            if self.imu:
+                accel = self.plant.accel() if self.plant is not None else (0.0, 0.0, P.G)
+            out += self._send(P.State(int(self.now * 1000), tuple(self.lengths), self.moving_mask(),
+                                      self.faults, self.battery, accel))
+        return out
+
+
+class TwinPlant:
+    """The PyBullet twin as the firmware's plant: real actuator dynamics and an IMU."""
+
+    def __init__(self, physics):
+        self.physics = physics
+        from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+
+        self._names = ACTUATOR_NAMES
+        self._ref = robot_description().nodes
+        self._acc = 0.0
+
+    def set_targets(self, targets):
+        self.physics.set_targets({self._names[i]: L for i, (L, _) in targets.items()},
+                                 {self._names[i]: v for i, (_, v) in targets.items()})
+
+    def advance(self, dt: float) -> None:
+        self._acc += dt
+        step = self.physics.config.time_step
+        n = int(self._acc / step)
+        if n:
+            self.physics.step(n)
+            self._acc -= n * step
+
+    def lengths(self):
+        return tuple(float(x) for x in self.physics.actuator_lengths())
+
+    def accel(self):
+        """Specific force in the robot frame: the body rotation from a Kabsch fit of the
+        nodes to the reference shape, applied to -gravity (a resting IMU reads +1 g up)."""
+        p = self.physics.P - self.physics.P.mean(axis=0)
+        q = self._ref - self._ref.mean(axis=0)
+        u, _, vt = np.linalg.svd(q.T @ p)
+        d = np.sign(np.linalg.det(u @ vt))
+        r = (u @ np.diag([1.0, 1.0, d]) @ vt).T  # world = r @ body
+        g = np.array(self.physics.config.gravity_vector)
+        return tuple(float(x) for x in r.T @ (-g))

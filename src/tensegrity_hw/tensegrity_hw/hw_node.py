@@ -1,0 +1,314 @@
+"""``ros2 run tensegrity_hw hw_node``: the physical robot behind the same interfaces as
+the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
+
+* ``actuator_command`` -> validated (interface rules) and clamped to the wire range,
+  then SET_TARGETS with ACK and retry; a rejected command is reported on /diagnostics
+  and never reaches the wire.
+* ``actuator_state`` from every STATE frame (stamped with this node's clock);
+  ``robot_state``: the ground face from the IMU when the board has one, else ``unknown``
+  (or the face the operator entered); settled = no actuator moving for 0.5 s and, with an
+  IMU, a still 1 g reading.
+* ``/diagnostics``: link up/down, stale state, firmware faults, battery, link counters.
+* ``~/stop``: emergency stop (STOP frame); on link loss: ERROR, and STOP once the link is
+  back (it reconnects with back-off by itself).
+* ``~/reset``: homes the actuators to 200 mm and asks the operator (``operator_prompt``,
+  answered on ``operator_response`` -- the CLI does both) to place the robot on
+  ``start_face``; with an IMU the face is then checked. Without an IMU the operator is also
+  asked for the observed face when the actuators are back at 200 mm after a move.
+"""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
+                                            diagnostic_array, diagnostic_status,
+                                            robot_state_to_msg)
+from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
+                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+
+from . import protocol as P
+from .imu import Stillness, face_from_accel
+from .transport import CommandRejected, LinkError, SerialLink
+
+LOW_BATTERY_V = 6.6  #: 2S LiPo under load
+
+
+def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
+    """Wire targets: every length in 156-256 mm and speed in (0, 14] mm/s, whatever the input."""
+    out = {}
+    for name, L in cmd.targets.items():
+        out[ACTUATOR_NAMES.index(name)] = (
+            min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, float(L))),
+            min(ACTUATOR_MAX_SPEED, max(P.SPEED_UNIT, float(cmd.speed(name)))))
+    return out
+
+
+class HwNode(Node):
+    def __init__(self):
+        super().__init__("hw_node")
+        self.declare_parameter("port", "socket://127.0.0.1:5760")
+        self.declare_parameter("baudrate", 115200)
+        self.declare_parameter("start_face", "TC-6")
+        self.declare_parameter("heartbeat_rate", 10.0)
+        self.declare_parameter("stale_timeout", 0.3)
+        self.declare_parameter("operator_timeout", 600.0)
+        self.add_on_set_parameters_callback(self._on_params)
+        group = ReentrantCallbackGroup()
+        self._pub_state = self.create_publisher(JointState, I.ACTUATOR_STATE_TOPIC,
+                                                I.STATE_QOS.to_rclpy())
+        self._pub_robot = self.create_publisher(DiagnosticArray, I.ROBOT_STATE_TOPIC,
+                                                I.ROBOT_STATE_QOS.to_rclpy())
+        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS_TOPIC,
+                                               I.DIAGNOSTICS_QOS.to_rclpy())
+        self._pub_prompt = self.create_publisher(String, I.OPERATOR_PROMPT_TOPIC,
+                                                 I.OPERATOR_QOS.to_rclpy())
+        self.create_subscription(JointState, I.ACTUATOR_COMMAND_TOPIC, self._on_command,
+                                 I.COMMAND_QOS.to_rclpy(), callback_group=group)
+        self.create_subscription(String, I.OPERATOR_RESPONSE_TOPIC, self._on_response,
+                                 I.OPERATOR_QOS.to_rclpy(), callback_group=group)
+        self.create_service(Trigger, I.RESET_SERVICE, self._on_reset, callback_group=group)
+        self.create_service(Trigger, I.STOP_SERVICE, self._on_stop, callback_group=group)
+        self._lock = threading.Lock()
+        self._hello: P.Hello | None = None
+        self._state: P.State | None = None
+        self._state_wall = 0.0
+        self._still = Stillness()
+        self._quiet_since: float | None = None
+        self._operator_face: str | None = None
+        self._asked_face = False
+        self._response = threading.Event()
+        self._answer = ""
+        self._link_msg = "starting"
+        self._rejected = 0
+        self._last_rejection = ""
+        self.link = SerialLink(self.get_parameter("port").value, self._on_frame,
+                               baudrate=int(self.get_parameter("baudrate").value),
+                               on_state_change=self._on_link).start()
+        self.create_timer(1.0 / float(self.get_parameter("heartbeat_rate").value),
+                          self._heartbeat, callback_group=group)
+        self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
+
+    # ---- parameters ------------------------------------------------------------------------
+    def _on_params(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "start_face" and p.value not in robot_description().face_names():
+                return SetParametersResult(successful=False,
+                                           reason=f"start_face {p.value!r}: use TC-1..TC-8 or TO-1..TO-12")
+            if p.name == "port":
+                return SetParametersResult(successful=False, reason="port is read at start only")
+        return SetParametersResult(successful=True)
+
+    # ---- link -------------------------------------------------------------------------------
+    def _on_link(self, up: bool, why: str) -> None:
+        self._link_msg = why
+        level = DiagnosticStatus.OK if up else DiagnosticStatus.ERROR
+        (self.get_logger().info if up else self.get_logger().error)(why)
+        self._publish_diagnostics(level_override=level)
+        if up:
+            threading.Thread(target=self._stop_quietly, daemon=True).start()
+
+    def _stop_quietly(self) -> None:
+        try:
+            self.link.command(P.Stop())
+        except LinkError as e:
+            self.get_logger().warning(f"STOP after reconnect failed: {e}")
+
+    def _heartbeat(self) -> None:
+        if self.link.up:
+            try:
+                self.link.send(P.Heartbeat())
+            except LinkError:
+                pass
+
+    def _on_frame(self, frame: P.Frame) -> None:
+        m = frame.message
+        if isinstance(m, P.Hello):
+            self._hello = m
+            self.get_logger().info(f"firmware {'.'.join(map(str, m.firmware))}, "
+                                   f"capabilities 0x{m.capabilities:04x}")
+        elif isinstance(m, P.State):
+            self._on_state(m)
+
+    def _on_state(self, s: P.State) -> None:
+        now = time.monotonic()
+        ns = self.get_clock().now().nanoseconds
+        with self._lock:
+            prev = self._state
+            dt = (s.time_ms - prev.time_ms) * 1e-3 if prev is not None else 0.0
+            rates = tuple((a - b) / dt if dt > 0 else 0.0
+                          for a, b in zip(s.lengths, prev.lengths)) if prev else (0.0,) * 6
+            self._state, self._state_wall = s, now
+        self._pub_state.publish(actuator_state_to_msg(I.ActuatorState(
+            lengths=s.lengths, rates=rates, forces=(float("nan"),) * 6, stamp_ns=ns)))
+        moving = s.moving != 0
+        if moving:
+            self._quiet_since = None
+            self._asked_face = False
+            self._operator_face = None
+        elif self._quiet_since is None:
+            self._quiet_since = now
+        still = self._still.update(s.accel) if s.accel is not None else True
+        quiet = self._quiet_since is not None and now - self._quiet_since >= 0.5
+        if s.accel is not None:
+            face = face_from_accel(s.accel)
+        else:
+            face = self._operator_face or I.FACE_UNKNOWN
+            home = all(abs(L - ACTUATOR_REST_LENGTH) < 5e-4 for L in s.lengths)
+            if quiet and home and self._operator_face is None and not self._asked_face:
+                self._asked_face = True
+                threading.Thread(target=self._ask_face, daemon=True).start()
+            if home and self._asked_face and self._operator_face is None:
+                quiet = False  # not settled until the operator said where it is
+        self._pub_robot.publish(robot_state_to_msg(I.RobotState(
+            face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns)))
+
+    # ---- operator ---------------------------------------------------------------------------
+    def _on_response(self, msg: String) -> None:
+        self._answer = msg.data.strip()
+        self._response.set()
+
+    def _ask(self, prompt: str) -> str | None:
+        self._response.clear()
+        self._pub_prompt.publish(String(data=prompt))
+        self.get_logger().info(f"operator: {prompt}")
+        if not self._response.wait(float(self.get_parameter("operator_timeout").value)):
+            return None
+        return self._answer
+
+    def _ask_face(self) -> None:
+        names = robot_description().face_names()
+        while True:
+            ans = self._ask("Which face is on the ground? (TC-1..TC-8, TO-1..TO-12, or none)")
+            if ans is None:
+                return
+            if ans in names or ans == I.FACE_NONE:
+                self._operator_face = ans
+                return
+
+    # ---- commands and services ------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            cmd = command_from_msg(msg)
+        except I.InterfaceError as e:
+            self._reject(f"rejected actuator command: {e}")
+            return
+        try:
+            self.link.command(P.SetTargets(clamp_targets(cmd)))
+        except CommandRejected as e:
+            self._reject(f"rejected actuator command: {e}")
+        except LinkError as e:
+            self._publish_diagnostics(level_override=DiagnosticStatus.ERROR,
+                                      message=f"command not delivered: {e}")
+
+    def _reject(self, why: str) -> None:
+        self._rejected += 1
+        self._last_rejection = why
+        self.get_logger().warning(why)
+        self._publish_diagnostics(level_override=DiagnosticStatus.WARN, message=why)
+
+    def _on_stop(self, request, response):
+        try:
+            self.link.command(P.Stop())
+            response.success, response.message = True, "actuators stopped"
+        except LinkError as e:
+            response.success, response.message = False, f"STOP not acknowledged: {e}"
+        return response
+
+    def _on_reset(self, request, response):
+        face = self.get_parameter("start_face").value
+        try:
+            self.link.command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
+                                            for i in range(6)}))
+        except LinkError as e:
+            response.success, response.message = False, f"cannot home the actuators: {e}"
+            return response
+        ans = self._ask(f"Place the robot on {face} and answer 'ok' (or 'cancel').")
+        if ans != "ok":
+            response.success = False
+            response.message = "operator did not answer" if ans is None else f"operator: {ans}"
+            return response
+        self._operator_face = face if (self._state is None or self._state.accel is None) else None
+        self._asked_face = True  # the operator just told us
+        s = self._state
+        observed = face_from_accel(s.accel) if s is not None and s.accel is not None else face
+        response.success = observed == face
+        response.message = f"placed on {face}; settled=True; face={observed}"
+        return response
+
+    # ---- diagnostics ------------------------------------------------------------------------
+    def _publish_diagnostics(self, level_override=None, message: str = "") -> None:
+        fq = self.get_fully_qualified_name()
+        st = []
+        up = self.link.up
+        st.append(diagnostic_status(f"{fq}: link", DiagnosticStatus.OK if up else DiagnosticStatus.ERROR,
+                                    self._link_msg, hardware_id="hw",
+                                    values={"url": self.link.url,
+                                            "frames": str(self.link.stats.frames),
+                                            "crc_errors": str(self.link.stats.crc_errors),
+                                            "bad_frames": str(self.link.stats.bad_frames),
+                                            "retries": str(self.link.stats.retries)}))
+        s = self._state
+        age = time.monotonic() - self._state_wall if s is not None else float("inf")
+        stale = age > float(self.get_parameter("stale_timeout").value)
+        if s is None or stale:
+            st.append(diagnostic_status(f"{fq}: state", DiagnosticStatus.STALE,
+                                        f"no firmware state for {age:.1f} s", hardware_id="hw"))
+        else:
+            level = DiagnosticStatus.OK
+            notes = []
+            if s.faults:
+                level = DiagnosticStatus.ERROR if s.faults & ~P.Fault.WATCHDOG else DiagnosticStatus.WARN
+                notes.append(f"faults 0x{s.faults:04x}")
+            if s.battery < LOW_BATTERY_V:
+                level = max(level, DiagnosticStatus.WARN)
+                notes.append(f"battery low {s.battery:.2f} V")
+            st.append(diagnostic_status(f"{fq}: robot", level, "; ".join(notes) or "ok",
+                                        hardware_id="hw",
+                                        values={"battery_V": f"{s.battery:.3f}",
+                                                "faults": f"0x{s.faults:04x}",
+                                                "imu": str(s.accel is not None)}))
+        if level_override is not None or message:
+            st.append(diagnostic_status(f"{fq}: hw", level_override if level_override is not None
+                                        else DiagnosticStatus.OK, message or self._link_msg,
+                                        hardware_id="hw",
+                                        values={"rejected_commands": str(self._rejected),
+                                                "last_rejection": self._last_rejection}))
+        self._pub_diag.publish(diagnostic_array(self.get_clock().now().nanoseconds, st))
+
+    def destroy_node(self):
+        self.link.close()
+        return super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = HwNode()
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""Hardware node <-> firmware emulator over a real pty, and the firmware model itself."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import serial
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from conftest import spin_until
+from simclient import SimClient, stop_process
+from tensegrity_hw import protocol as P
+from tensegrity_hw.firmware import Firmware
+from tensegrity_hw.imu import face_from_accel
+from tensegrity_msgs_py.robot import robot_description
+
+
+def start_emulator(*args: str) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen([sys.executable, "-m", "tensegrity_hw.emulator", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    path = proc.stdout.readline().strip()
+    assert path, proc.stderr.read()
+    return proc, path
+
+
+def start_hw_node(namespace: str, port: str, *params: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "tensegrity_hw.hw_node", "--ros-args", "-r", f"__ns:={namespace}",
+           "-p", f"port:={port}"]
+    for p in params:
+        cmd += ["-p", p]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+# ---- firmware model (no I/O) ------------------------------------------------------------------
+def frames(data: bytes):
+    return [f.message for f in P.Decoder().feed(data)]
+
+
+def test_firmware_slews_at_the_commanded_speed_and_acks():
+    fw = Firmware()
+    out = fw.receive(P.encode(P.SetTargets({0: (0.256, 0.014)}), 1))
+    assert frames(out) == [P.Ack(1, P.MsgType.SET_TARGETS)]
+    for _ in range(100):
+        fw.receive(P.encode(P.Heartbeat(), 2))
+        fw.tick(0.01)
+    assert fw.lengths[0] == pytest.approx(0.2 + 0.014 * 1.0, abs=1e-9)
+
+
+def test_firmware_nacks_out_of_range_targets_and_moves_nothing():
+    fw = Firmware()
+    body = P.HEADER.pack(P.VERSION, P.MsgType.SET_TARGETS, 5, 5) + bytes([1]) + \
+        (3000).to_bytes(2, "little") + (140).to_bytes(2, "little")  # 300 mm
+    frame = P.SYNC + body + P.crc16_ccitt_false(body).to_bytes(2, "little")
+    assert frames(fw.receive(frame)) == [P.Nack(5, P.MsgType.SET_TARGETS, P.NackCode.OUT_OF_RANGE)]
+    fw.tick(1.0)
+    assert fw.lengths == [0.2] * 6
+
+
+def test_firmware_applies_a_retried_command_once():
+    fw = Firmware()
+    f = P.encode(P.SetTargets({1: (0.21, 0.014)}), 7)
+    assert frames(fw.receive(f)) == frames(fw.receive(f)) == [P.Ack(7, P.MsgType.SET_TARGETS)]
+    assert fw.commands == 1
+
+
+def test_firmware_watchdog_stops_the_actuators_after_500_ms_of_silence():
+    fw = Firmware()
+    fw.receive(P.encode(P.SetTargets({0: (0.256, 0.014)}), 1))
+    for _ in range(60):
+        fw.tick(0.01)  # the host says nothing
+    stopped_at = fw.lengths[0]
+    assert fw.faults & P.Fault.WATCHDOG
+    assert stopped_at == pytest.approx(0.2 + 0.014 * 0.5, abs=2e-4)
+    fw.tick(1.0)
+    assert fw.lengths[0] == stopped_at
+
+
+def test_imu_face_is_the_face_whose_normal_points_down():
+    d = robot_description()
+    for f in d.faces:
+        accel = -9.80665 * np.array(f.normal)  # resting on f: +1 g opposite to gravity
+        assert face_from_accel(accel) == f.name
+    assert face_from_accel((0.0, 0.0, 0.0)) == "none"
+
+
+# ---- over a real pty ------------------------------------------------------------------------
+def test_emulator_watchdog_over_a_pty_when_the_host_goes_silent():
+    proc, path = start_emulator()
+    try:
+        port = serial.serial_for_url(path, timeout=0.05)
+        port.write(P.encode(P.SetTargets({2: (0.250, 0.014)}), 1))
+        d = P.Decoder()
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:  # heartbeats for 0.3 s
+            port.write(P.encode(P.Heartbeat(), 2))
+            list(d.feed(port.read(4096)))
+            time.sleep(0.05)
+        time.sleep(1.2)  # silence: the watchdog fires after 0.5 s
+        port.reset_input_buffer()
+        time.sleep(0.1)
+        states = [f.message for f in d.feed(port.read(4096)) if isinstance(f.message, P.State)]
+        assert states, "no STATE from the emulator"
+        s = states[-1]
+        assert s.faults & P.Fault.WATCHDOG and s.moving == 0
+        # it moved for about the 0.3 s of heartbeats plus the 0.5 s watchdog, then stopped
+        assert 0.2 + 0.014 * 0.5 < s.lengths[2] < 0.2 + 0.014 * 1.0
+        port.close()
+    finally:
+        proc.terminate()
+        proc.wait(5)
+
+
+@pytest.fixture()
+def hw(ros, request):
+    args = getattr(request, "param", ())
+    proc, path = start_emulator("--imu", *args)
+    ns = f"/hw{os.getpid() % 1000}_{abs(hash(args)) % 1000}"
+    node = start_hw_node(ns, path, "stale_timeout:=0.3")
+    client = SimClient(ros, ns, name="hw_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 5, 30), stop_process(node)
+        yield client, proc, node
+    finally:
+        client.close()
+        stop_process(node)
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(5)
+
+
+def test_commands_move_the_actuators_and_state_streams(hw):
+    client, _, _ = hw
+    client.states.clear()
+    client.command({"A5": 0.214})
+    assert client.spin(lambda: client.states and client.states[-1].lengths[4] > 0.2139, 10)
+    t = np.array([s.stamp_ns for s in client.states]) * 1e-9
+    assert len(t) > 20 and np.median(np.diff(t)) < 0.05  # >= 20 Hz
+    L = np.array([s.lengths[4] for s in client.states])
+    moving = (L > 0.2015) & (L < 0.2125)
+    rate = np.polyfit(t[moving], L[moving], 1)[0]
+    assert rate == pytest.approx(0.014, rel=0.1)
+    assert client.latest_robot().face == "TC-1" or client.latest_robot().face != "unknown"
+
+
+def test_an_out_of_limit_command_never_reaches_the_wire(hw):
+    client, _, _ = hw
+    client.diagnostics.clear()
+    client.states.clear()
+    msg = JointState()
+    msg.name, msg.position = ["A2"], [0.300]
+    client.publish_raw(msg)
+    assert client.spin(lambda: any("rejected actuator command" in d.message
+                                   for d in client.diagnostics), 10)
+    client.spin_for(0.5)
+    assert max(s.lengths[1] for s in client.states) < 0.2001
+
+
+@pytest.mark.parametrize("hw", [("--corrupt", "0.2", "--garbage", "0.2", "--seed", "4")],
+                         indirect=True)
+def test_corrupted_and_garbage_bytes_are_survived(hw):
+    client, _, _ = hw
+    client.states.clear()
+    client.command({"A1": 0.207})
+    assert client.spin(lambda: client.states and client.states[-1].lengths[0] > 0.2069, 20)
+
+    def crc_errors() -> int:
+        links = [d for d in client.diagnostics if d.name.endswith(": link")]
+        return max((int({kv.key: kv.value for kv in d.values}["crc_errors"]) for d in links),
+                   default=0)
+
+    assert client.spin(lambda: crc_errors() > 0, 10)  # the damage was real, and survived
+
+
+def test_link_loss_is_reported_as_error_and_the_actuators_were_stopped(ros):
+    proc, path = start_emulator("--imu", "--disconnect-after", "6.0", "--linger", "8")
+    ns = "/hwdrop"
+    node = start_hw_node(ns, path)
+    client = SimClient(ros, ns, name="drop_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 5, 30)
+        assert client.spin(lambda: any(d.name.endswith(": link") and d.level == b"\x02"
+                                       for d in client.diagnostics), 15)
+        n = len(client.states)
+        client.spin_for(0.5)
+        assert len(client.states) == n  # no state is invented while the link is down
+    finally:
+        client.close()
+        stop_process(node)
+        proc.terminate()
+        proc.wait(5)
