@@ -95,9 +95,9 @@ class OperatorConsole:
 def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
                    node_name: str = "sim_node", timeout: float = 60.0) -> Iterator[list[RosBackend]]:
     """Backends for the robots in ``namespaces``, with the node spun on a background thread."""
-    stale = 10.0 if kind == "sim" else 3.0
-    backends = [RosBackend(node, ns, node_name=node_name, kind=kind, stale_after=stale)
-                for ns in namespaces]
+    stale, reset_timeout = (10.0, 120.0) if kind == "sim" else (3.0, 900.0)
+    backends = [RosBackend(node, ns, node_name=node_name, kind=kind, stale_after=stale,
+                           reset_timeout=reset_timeout) for ns in namespaces]
     executor = MultiThreadedExecutor(num_threads=max(2, len(backends) + 1))
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)

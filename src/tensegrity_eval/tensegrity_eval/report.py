@@ -164,7 +164,8 @@ def plot_tornado(rows, path: Path) -> None:
         ax.set_yticks(range(len(names)), names)
         ax.set_title(title)
         ax.set_xlabel("centroid travel [cm]")
-        ax.legend(loc="lower right", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="lower right", fontsize=8)
     fig.suptitle("Tornado diagram: each parameter alone at its percentiles, others at design")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

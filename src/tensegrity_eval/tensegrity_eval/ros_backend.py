@@ -68,12 +68,13 @@ class RosBackend:
     """Drives one robot node (``<namespace>/<node_name>``) through its interfaces."""
 
     def __init__(self, node: Node, namespace: str, node_name: str = "sim_node", kind: str = "sim",
-                 stale_after: float = 10.0):
+                 stale_after: float = 10.0, reset_timeout: float = 120.0):
         self.node = node
         self.ns = namespace.rstrip("/")
         self.kind = kind
         self.target = f"{self.ns}/{node_name}"
         self.stale_after = stale_after
+        self.reset_timeout = reset_timeout  # hw: the operator has to place the robot
         self.log: LogFn | None = None
         self._window = (0, 1 << 63)  # stamps [ns] a trial log accepts
         self._rx_robot_ns = -1
@@ -224,9 +225,12 @@ class RosBackend:
         if not res.successful:
             raise BackendError(f"{self.target} rejected parameters: {res.reason}")
 
-    def reset(self, timeout: float = 120.0) -> str:
+    def reset(self, timeout: float | None = None) -> str:
+        timeout = self.reset_timeout if timeout is None else timeout
         before = self.now()
         res = self._call(self._reset, Trigger.Request(), timeout)
+        if not res.success and res.message.startswith(I.LINK_DOWN):
+            raise LinkLost(res.message)
         # the robot state the executor starts from must be one published after the reset
         deadline = time.monotonic() + timeout
         with self._cv:

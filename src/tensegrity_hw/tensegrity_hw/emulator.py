@@ -6,7 +6,9 @@ Fault injection: ``--drop P`` (drop each outgoing frame with probability P), ``-
 P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes before a
 frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
 after S seconds); SIGUSR1 hangs up at once. ``--twin`` backs the actuators and the IMU
-with the PyBullet twin, so the whole campaign runs through the serial link.
+with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
+stands for the operator putting the robot back on ``--start-face`` (the twin is reset
+and settled, the actuators homed to 200 mm).
 """
 from __future__ import annotations
 
@@ -116,8 +118,9 @@ def run(args) -> int:
     fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant)
     link = Link(args.tcp)
     print(link.path, flush=True)
-    hang = {"now": False}
+    hang = {"now": False, "place": False}
     signal.signal(signal.SIGUSR1, lambda *_: hang.__setitem__("now", True))
+    signal.signal(signal.SIGUSR2, lambda *_: hang.__setitem__("place", True))
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     outq: deque[tuple[float, bytes]] = deque()
     t0 = last = time.monotonic()
@@ -130,6 +133,14 @@ def run(args) -> int:
                 link.hang_up()
                 time.sleep(args.linger)
                 return 0
+            if hang["place"] and physics is not None:
+                hang["place"] = False
+                physics.reset(args.start_face)
+                physics.settle(10.0)
+                fw.lengths = list(plant.lengths())
+                fw.targets = [0.2] * 6
+                print(f"operator placed the robot on {args.start_face}", flush=True)
+                last = time.monotonic()
             link.accept()
             fd = link.fileno()
             r, _, _ = select.select([fd], [], [], period) if fd is not None else ([], [], [])

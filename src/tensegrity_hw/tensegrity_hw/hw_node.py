@@ -233,8 +233,11 @@ class HwNode(Node):
         try:
             self.link.command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
                                             for i in range(6)}))
-        except LinkError as e:
+        except CommandRejected as e:
             response.success, response.message = False, f"cannot home the actuators: {e}"
+            return response
+        except LinkError as e:
+            response.success, response.message = False, f"{I.LINK_DOWN}: {e}"
             return response
         ans = self._ask(f"Place the robot on {face} and answer 'ok' (or 'cancel').")
         if ans != "ok":

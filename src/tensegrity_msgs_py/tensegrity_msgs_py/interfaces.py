@@ -30,6 +30,9 @@ RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
 FRAME_ID = "world"  #: frame of positions (z up, REP-103)
 
+#: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
+LINK_DOWN = "link down"
+
 FACE_NONE = "none"  #: the contact and normal estimates of the ground face disagree
 FACE_UNKNOWN = "unknown"  #: the backend cannot observe the ground face
 
@@ -62,12 +65,14 @@ class QosSpec:
 
 #: Commands must not be lost: reliable, keep last 10.
 COMMAND_QOS = QosSpec("reliable", "volatile", 10)
-#: State streams: reliable (they are logged), keep last 10.
-STATE_QOS = QosSpec("reliable", "volatile", 10)
-#: Robot state: reliable and latched, so a late joiner sees the last face at once; depth
-#: 10 so a logger that falls a few samples behind a fast twin loses none.
-ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 10)
-#: Markers: latched so RViz/Foxglove draw the robot on connect (depth 10 as above).
+#: State streams: reliable (they are logged), keep last 100: the writer keeps 4 s of wall
+#: time of a 25x twin at 10 Hz for retransmission, so a logger starved of CPU for a
+#: moment loses no sample.
+STATE_QOS = QosSpec("reliable", "volatile", 100)
+#: Robot state: reliable and latched (a late joiner sees the last states at once); depth
+#: as above.
+ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 100)
+#: Markers: latched so RViz/Foxglove draw the robot on connect.
 MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
 #: /clock as rclpy's TimeSource subscribes to it.

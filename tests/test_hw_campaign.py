@@ -1,0 +1,101 @@
+"""A campaign on the hardware backend: eval -> hw node -> serial pty -> twin-backed
+firmware emulator, with the operator scripted through the ROS prompt topic."""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import pytest
+from std_msgs.msg import String
+
+from test_hw import start_emulator, start_hw_node
+from simclient import stop_process
+from tensegrity_eval.campaign import load_config
+from tensegrity_eval.eval_node import run_campaign
+from tensegrity_eval.mcaplog import PART_SUFFIX, read_trial_record, trial_files
+from tensegrity_msgs_py import interfaces as I
+
+
+class ScriptedOperator:
+    """Answers the robot's prompts on the ROS topics, as a GUI would: on 'place the
+    robot' it puts the (emulated) robot back on the start face, then says ok."""
+
+    def __init__(self, ros, namespace: str, emulator):
+        self.node = ros.create_node("scripted_operator", namespace=namespace)
+        self.emulator = emulator
+        self.prompts: list[str] = []
+        self.pub = self.node.create_publisher(String, I.OPERATOR_RESPONSE_TOPIC,
+                                              I.OPERATOR_QOS.to_rclpy())
+        self.node.create_subscription(String, I.OPERATOR_PROMPT_TOPIC, self._on_prompt,
+                                      I.OPERATOR_QOS.to_rclpy())
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor()
+        ex.add_node(self.node)
+        while not self._stop.is_set():
+            ex.spin_once(timeout_sec=0.05)
+
+    def _on_prompt(self, msg: String):
+        self.prompts.append(msg.data)
+        if msg.data.startswith("Place the robot"):
+            if self.emulator.poll() is None:
+                os.kill(self.emulator.pid, signal.SIGUSR2)
+            time.sleep(1.0)
+            self.pub.publish(String(data="ok"))
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.node.destroy_node()
+
+
+def run_hw_campaign(ros, tmp_path, samples: int, *emulator_args: str):
+    emulator, path = start_emulator("--twin", "--start-face", "TO-5", *emulator_args)
+    ns = "/robot"
+    hw = start_hw_node(ns, path, "start_face:=TO-5")
+    operator = ScriptedOperator(ros, ns, emulator)
+    try:
+        config = load_config("robustness", overrides={"backend": "hw", "workers": 1,
+                                                      "gaits": [10], "samples": samples})
+        outcomes, files = run_campaign(config, tmp_path, [ns], progress=False)
+        return outcomes, operator.prompts
+    finally:
+        operator.close()
+        stop_process(hw)
+        if emulator.poll() is None:
+            emulator.terminate()
+        emulator.wait(10)
+
+
+def test_a_gait_runs_through_the_serial_link_with_the_operator_in_the_loop(ros, tmp_path):
+    outcomes, prompts = run_hw_campaign(ros, tmp_path, 2)
+    assert [o.record.trial_id for o in outcomes] == ["g10-r000", "g10-r001"]
+    assert sum(p.startswith("Place the robot on TO-5") for p in prompts) == 2
+    for o in outcomes:
+        assert o.record.backend == "hw" and o.record.parameters == {}
+        assert o.record.outcome in ("success", "failure")
+        assert o.record.final_face.startswith(("TC", "TO")) or o.record.final_face == "none"
+    # the twin behind the firmware rolls like the twin: the gait's design outcome
+    assert any(o.record.success for o in outcomes)
+    assert (tmp_path / "results.csv").exists()
+
+
+def test_a_link_drop_mid_gait_aborts_the_trial_and_keeps_what_was_logged(ros, tmp_path):
+    # one full trial takes ~10 s of real time on the emulator; hang up during the second
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 3, "--disconnect-after", "16", "--linger", "30")
+    done = {p.stem for p in trial_files(tmp_path / "trials")}
+    assert "g10-r000" in done
+    read_trial_record(tmp_path / "trials" / "g10-r000.mcap")
+    assert len(done) < 3  # the trial the link died in is not counted ...
+    assert not list((tmp_path / "trials").glob("*" + PART_SUFFIX))  # ... nor left half-written
+    assert all(o.record.outcome != "aborted" for o in outcomes)
+    assert not any(o.record.reason.startswith("start face not held") for o in outcomes), \
+        [o.record.reason for o in outcomes]
