@@ -165,3 +165,15 @@ def test_sensitivity_campaign_writes_the_table_and_the_tornado(tmp_path):
     assert lines[0] == "parameter,percentile,gait_type,mean_cm,std_cm"
     assert len(lines) == 1 + 5 * 3 * 2
     assert (tmp_path / "tornado.png").stat().st_size > 10_000
+
+
+def test_compare_writes_a_table7_style_table_with_fisher_p_values(robustness, tmp_path):
+    _, out, _, _ = robustness
+    res = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "compare", str(out),
+                          str(out), "--out", str(tmp_path)], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    rows = (tmp_path / "compare.csv").read_text().splitlines()
+    assert rows[0] == "gait_id,exp_successes,exp_trials,sim_successes,sim_trials,fisher_p"
+    assert len(rows) == 3 and all(float(r.split(",")[-1]) == pytest.approx(1.0) for r in rows[1:])
+    assert "Fisher" in (tmp_path / "compare.md").read_text()

@@ -194,3 +194,57 @@ def test_link_loss_is_reported_as_error_and_the_actuators_were_stopped(ros):
         stop_process(node)
         proc.terminate()
         proc.wait(5)
+
+
+def test_the_hw_node_reconnects_after_the_link_comes_back(ros):
+    proc, path = start_emulator("--imu", "--tcp", "0", "--disconnect-after", "4.0",
+                                "--reconnectable")
+    ns = "/hwreconnect"
+    node = start_hw_node(ns, path)
+    client = SimClient(ros, ns, name="reconnect_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 5, 30)
+
+        def link_levels():
+            return [d.level for d in client.diagnostics if d.name.endswith(": link")]
+
+        assert client.spin(lambda: b"\x02" in link_levels(), 20)  # ERROR: link down
+        down_at = len(client.diagnostics)
+        n = len(client.states)
+        assert client.spin(lambda: len(client.states) > n + 20, 30), stop_process(node)  # flows again
+        assert b"\x00" in [d.level for d in client.diagnostics[down_at:]
+                           if d.name.endswith(": link")]
+        client.states.clear()
+        client.command({"A3": 0.205})  # and commands work on the new connection
+        assert client.spin(lambda: client.states and client.states[-1].lengths[2] > 0.2049, 15)
+    finally:
+        client.close()
+        stop_process(node)
+        proc.terminate()
+        proc.wait(5)
+
+
+def test_the_firmware_watchdog_stops_the_robot_when_the_hw_node_freezes(ros):
+    proc, path = start_emulator("--imu")
+    ns = "/hwfreeze"
+    node = start_hw_node(ns, path)
+    client = SimClient(ros, ns, name="freeze_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 5, 30)
+        client.command({"A6": 0.256})
+        assert client.spin(lambda: client.states[-1].lengths[5] > 0.203, 10)
+        os.kill(node.pid, signal.SIGSTOP)  # the host goes silent mid-motion
+        time.sleep(1.5)
+        os.kill(node.pid, signal.SIGCONT)
+        client.spin_for(1.5)  # the states queued in the pty while the node was frozen
+        client.states.clear()
+        assert client.spin(lambda: len(client.states) > 10, 10)
+        lengths = [s.lengths[5] for s in client.states[-10:]]
+        assert max(lengths) - min(lengths) < 1e-4  # stopped, and it stays stopped
+        assert lengths[-1] < 0.2 + 0.014 * 2.5  # well short of the 4 s it needed
+    finally:
+        os.kill(node.pid, signal.SIGCONT)
+        client.close()
+        stop_process(node)
+        proc.terminate()
+        proc.wait(5)

@@ -5,7 +5,7 @@ It prints the device to connect to (``/dev/pts/N`` or ``socket://127.0.0.1:PORT`
 Fault injection: ``--drop P`` (drop each outgoing frame with probability P), ``--corrupt
 P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes before a
 frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
-after S seconds); SIGUSR1 hangs up at once. ``--twin`` backs the actuators and the IMU
+after S seconds); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP) keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
 stands for the operator putting the robot back on ``--start-face`` (the twin is reset
 and settled, the actuators homed to 200 mm).
@@ -131,8 +131,12 @@ def run(args) -> int:
             if hang["now"] or (args.disconnect_after and now - t0 > args.disconnect_after):
                 print("hanging up", flush=True)
                 link.hang_up()
-                time.sleep(args.linger)
-                return 0
+                hang["now"] = False
+                if not (args.reconnectable and link.server is not None):
+                    time.sleep(args.linger)
+                    return 0
+                t0 = float("inf") if not args.disconnect_after else now  # serve the next client
+                args.disconnect_after = 0.0
             if hang["place"] and physics is not None:
                 hang["place"] = False
                 physics.reset(args.start_face)
@@ -185,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--delay-ms", type=float, default=0.0)
     ap.add_argument("--disconnect-after", type=float, default=0.0)
     ap.add_argument("--linger", type=float, default=0.5, help="seconds to stay after hanging up")
+    ap.add_argument("--reconnectable", action="store_true",
+                    help="TCP: after hanging up, accept the next connection (reconnect tests)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args([a for a in (argv if argv is not None else sys.argv[1:])
                           if a != "--ros-args"])

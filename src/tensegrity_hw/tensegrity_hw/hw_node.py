@@ -116,7 +116,10 @@ class HwNode(Node):
     def _on_link(self, up: bool, why: str) -> None:
         self._link_msg = why
         level = DiagnosticStatus.OK if up else DiagnosticStatus.ERROR
-        (self.get_logger().info if up else self.get_logger().error)(why)
+        if up:
+            self.get_logger().info(why)
+        else:
+            self.get_logger().error(why)
         self._publish_diagnostics(level_override=level)
         if up:
             threading.Thread(target=self._stop_quietly, daemon=True).start()

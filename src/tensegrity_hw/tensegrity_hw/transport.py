@@ -96,7 +96,17 @@ class SerialLink:
     def _set_up(self, up: bool, why: str) -> None:
         if up != self._up:
             self._up = up
-            self.on_state_change(up, why)
+            self._guard(self.on_state_change, up, why)
+
+    @staticmethod
+    def _guard(fn, *args) -> None:
+        """Run a user callback; its bugs must not kill the link thread."""
+        try:
+            fn(*args)
+        except Exception:  # noqa: BLE001
+            import traceback
+
+            traceback.print_exc()
 
     def _run(self) -> None:
         backoff = 0.2
@@ -130,7 +140,7 @@ class SerialLink:
                         self._acks[m.seq] = m
                         self._ack_cv.notify_all()
                 else:
-                    self.on_frame(frame)
+                    self._guard(self.on_frame, frame)
             d = self._decoder
             self.stats.crc_errors, self.stats.bad_frames, self.stats.discarded = \
                 d.crc_errors, d.bad_frames, d.discarded
