@@ -87,14 +87,16 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
+    from tensegrity_eval.eval_node import CAMPAIGN_PUBLISH_RATE
     from tensegrity_eval.mcaplog import iter_messages
 
+    period = 1.0 / CAMPAIGN_PUBLISH_RATE
     _, out, _, _ = robustness
     for p in trial_files(out / "trials"):
         stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                   for m in (deserialize_message(d, JointState)
                             for t, _, d, _, _ in iter_messages(p) if t == "actuator_state")]
-        gaps = [b - a for a, b in zip(stamps, stamps[1:]) if b - a > 0.15]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:]) if b - a > 1.5 * period]
         assert len(gaps) <= 1, f"{p.name}: gaps {gaps}"  # the settle inside ~/reset
 
 

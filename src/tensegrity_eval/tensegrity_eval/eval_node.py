@@ -29,9 +29,12 @@ from .campaign import CampaignConfig, CampaignRunner, load_config
 from .report import write_report
 from .ros_backend import RosBackend
 
-#: Sim node settings for campaigns: as fast as possible, state at 10 Hz of sim time
-#: (the executor polls at that rate), markers at 2 Hz.
-CAMPAIGN_SIM_PARAMS = ("real_time_factor:=0.0", "publish_rate:=10.0", "marker_rate:=2.0")
+#: Sim node settings for campaigns: as fast as possible, state at CAMPAIGN_PUBLISH_RATE Hz
+#: of sim time (the executor reacts at that rate; 5 Hz measured faster than 10 Hz for a
+#: whole campaign), markers at 1 Hz.
+CAMPAIGN_PUBLISH_RATE = 5.0
+CAMPAIGN_SIM_PARAMS = ("real_time_factor:=0.0", f"publish_rate:={CAMPAIGN_PUBLISH_RATE}",
+                       "marker_rate:=1.0")
 
 
 class EvalError(RuntimeError):

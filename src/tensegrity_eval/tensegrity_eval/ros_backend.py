@@ -12,6 +12,7 @@ they need has arrived.
 """
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from typing import Any, Callable, Mapping
@@ -52,6 +53,14 @@ def _recorder_qos(qos: I.QosSpec):
     return I.QosSpec(qos.reliability, qos.durability, RECORDER_DEPTH).to_rclpy()
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """The std_msgs/Header stamp that opens JointState and DiagnosticArray, read from the
+    CDR bytes (4-byte encapsulation header, then int32 sec and uint32 nanosec)."""
+    fmt = "<iI" if data[1] & 1 else ">iI"
+    sec, nsec = struct.unpack_from(fmt, data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def _param_value(v: Any) -> ParameterValue:
     if isinstance(v, bool):
         return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
@@ -79,8 +88,10 @@ class RosBackend:
         self._window = (0, 1 << 63)  # stamps [ns] a trial log accepts
         self._rx_robot_ns = -1
         self._cv = threading.Condition()
-        self._actuator: I.ActuatorState | None = None
-        self._robot: I.RobotState | None = None
+        # latest (stamp ns, CDR bytes) per state topic, and their parsed forms
+        self._raw: dict[str, tuple[int, bytes | None]] = {
+            I.ACTUATOR_STATE_TOPIC: (-1, None), I.ROBOT_STATE_TOPIC: (-1, None)}
+        self._cache: dict[str, tuple[int, Any]] = {}
         self._last_rx = time.monotonic()
         self._rejection: str | None = None
         self._diag_prefix = self.target
@@ -98,36 +109,41 @@ class RosBackend:
 
     # ---- incoming ------------------------------------------------------------------------
     def _make_cb(self, topic: str, tname: str, cls, qos: I.QosSpec):
+        """Raw callback: read the stamp straight from the CDR header, log the bytes, and
+        keep the latest sample; it is deserialized only when the executor asks for it."""
         def cb(data: bytes) -> None:
             now = time.monotonic()
-            msg = None
-            if topic == I.ACTUATOR_STATE_TOPIC:
-                msg = deserialize_message(data, cls)
-                state = C.actuator_state_from_msg(msg)
-                stamp = state.stamp_ns
-            elif topic == I.ROBOT_STATE_TOPIC:
-                msg = deserialize_message(data, cls)
-                robot = C.robot_state_from_msg(msg)
-                stamp = robot.stamp_ns
-            elif topic == I.ACTUATOR_COMMAND_TOPIC:
-                stamp = C.ns_from_time(deserialize_message(data, cls).header.stamp)
-            else:
-                stamp = None
-            log = self.log
-            if stamp is None:
-                stamp = self._actuator.stamp_ns if self._actuator else 0
-            if log is not None and self._window[0] <= stamp <= self._window[1]:
-                log(topic, tname, qos, data, stamp)
+            stamp = header_stamp_ns(data) if topic != I.MARKERS_TOPIC else None
             with self._cv:
+                if stamp is None:
+                    stamp = self._raw[I.ACTUATOR_STATE_TOPIC][0]
+                log = self.log
+                if log is not None and self._window[0] <= stamp <= self._window[1]:
+                    log(topic, tname, qos, data, stamp)
                 if topic != I.ACTUATOR_COMMAND_TOPIC:  # our own echo is no sign of life
                     self._last_rx = now
-                if topic == I.ACTUATOR_STATE_TOPIC:
-                    self._actuator = state
-                elif topic == I.ROBOT_STATE_TOPIC:
-                    self._robot = robot
-                    self._rx_robot_ns = stamp
+                if topic in self._raw:
+                    self._raw[topic] = (stamp, data)
+                    if topic == I.ROBOT_STATE_TOPIC:
+                        self._rx_robot_ns = stamp
                 self._cv.notify_all()
         return cb
+
+    def _parsed(self, topic: str):
+        with self._cv:
+            stamp, data = self._raw[topic]
+            cached = self._cache.get(topic)
+        if data is None:
+            return None
+        if cached is not None and cached[0] == stamp:
+            return cached[1]
+        if topic == I.ACTUATOR_STATE_TOPIC:
+            value = C.actuator_state_from_msg(deserialize_message(data, JointState))
+        else:
+            value = C.robot_state_from_msg(deserialize_message(data, DiagnosticArray))
+        with self._cv:
+            self._cache[topic] = (stamp, value)
+        return value
 
     def _on_diagnostics(self, data: bytes) -> None:
         log = self.log
@@ -164,8 +180,8 @@ class RosBackend:
     # ---- Backend protocol ------------------------------------------------------------------
     def now(self) -> float:
         with self._cv:
-            st = self._actuator
-        return st.stamp_ns * 1e-9 if st is not None else 0.0
+            stamp = self._raw[I.ACTUATOR_STATE_TOPIC][0]
+        return stamp * 1e-9 if stamp >= 0 else 0.0
 
     def wait_ready(self, timeout: float = 60.0) -> bool:
         if not (self._reset.wait_for_service(timeout_sec=timeout)
@@ -173,7 +189,8 @@ class RosBackend:
             return False
         deadline = time.monotonic() + timeout
         with self._cv:
-            while self._actuator is None or self._pub.get_subscription_count() == 0:
+            while self._raw[I.ACTUATOR_STATE_TOPIC][1] is None or \
+                    self._pub.get_subscription_count() == 0:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
@@ -188,7 +205,7 @@ class RosBackend:
     def wait(self, dt: float) -> None:
         target = self.now() + dt
         with self._cv:
-            while self._actuator is None or self._actuator.stamp_ns * 1e-9 < target - 1e-9:
+            while self._raw[I.ACTUATOR_STATE_TOPIC][0] * 1e-9 < target - 1e-9:
                 if time.monotonic() - self._last_rx > self.stale_after:
                     raise LinkLost(f"no state from {self.ns or '/'} for {self.stale_after:g} s")
                 self._cv.wait(0.2)
@@ -200,12 +217,10 @@ class RosBackend:
         return r
 
     def actuator_state(self) -> I.ActuatorState | None:
-        with self._cv:
-            return self._actuator
+        return self._parsed(I.ACTUATOR_STATE_TOPIC)
 
     def robot_state(self) -> I.RobotState | None:
-        with self._cv:
-            return self._robot
+        return self._parsed(I.ROBOT_STATE_TOPIC)
 
     def _call(self, client, request, timeout: float):
         fut = client.call_async(request)
@@ -234,7 +249,7 @@ class RosBackend:
         # the robot state the executor starts from must be one published after the reset
         deadline = time.monotonic() + timeout
         with self._cv:
-            while self._robot is None or self._robot.stamp_ns * 1e-9 <= before:
+            while self._raw[I.ROBOT_STATE_TOPIC][0] * 1e-9 <= before:
                 if time.monotonic() > deadline:
                     raise LinkLost(f"no robot state from {self.ns or '/'} after reset")
                 self._cv.wait(0.1)
