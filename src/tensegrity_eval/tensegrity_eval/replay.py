@@ -1,22 +1,22 @@
 """Replay a trial log: republish its messages on their original topics and timing."""
 from __future__ import annotations
 
-import importlib
 import time
 from pathlib import Path
 
+from tensegrity_msgs_py.ros import message_class
+
 from .mcaplog import LogError, channel_types, iter_messages
 
-def _msg_class(type_name: str):
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-
-
 def _qos(topic: str):
+    """The interface's QoS (a logged topic that is not one of ours: the state QoS)."""
     from tensegrity_msgs_py import interfaces as I
+    from tensegrity_msgs_py.ros import interface
 
-    spec = next((s for s in I.INTERFACES if s.name == topic and s.qos is not None), None)
-    return (spec.qos if spec is not None else I.STATE_QOS).to_rclpy()
+    try:
+        return interface(topic).qos.to_rclpy()
+    except I.InterfaceError:
+        return I.STATE_QOS.to_rclpy()
 
 
 def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
@@ -32,7 +32,7 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
 
     pubs = {}
     for topic, type_name in channel_types(path).items():
-        pubs[resolved(topic)] = node.create_publisher(_msg_class(type_name), resolved(topic),
+        pubs[resolved(topic)] = node.create_publisher(message_class(type_name), resolved(topic),
                                                       _qos(topic))
     time.sleep(max(0.0, delay))
     t_log0 = wall0 = None

@@ -25,23 +25,22 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import MarkerArray
 
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.ros import interface, message_class
 
 from .backend import BackendError, LinkLost
 
-#: (topic as logged, ROS type name, message class, QoS) of everything a backend publishes.
-STATE_STREAMS = (
-    (I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState", JointState, I.STATE_QOS),
-    (I.ROBOT_STATE_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray, I.ROBOT_STATE_QOS),
-    (I.MARKERS_TOPIC, "visualization_msgs/msg/MarkerArray", MarkerArray, I.MARKERS_QOS),
-    # our own commands are logged as they come back over DDS, as `ros2 bag record` would
-    # (rclpy's serialize_message leaves uninitialised trailing bytes; DDS samples do not)
-    (I.ACTUATOR_COMMAND_TOPIC, "sensor_msgs/msg/JointState", JointState, I.COMMAND_QOS),
-)
-DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+#: Topics a trial log records from the robot's namespace. Our own commands are recorded
+#: as they come back over DDS, as `ros2 bag record` would (rclpy's serialize_message
+#: leaves uninitialised trailing bytes; DDS samples do not).
+LOGGED_TOPICS = (I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC, I.MARKERS_TOPIC,
+                 I.ACTUATOR_COMMAND_TOPIC)
+#: (topic as logged, ROS type name, message class, QoS), from the interface table.
+STATE_STREAMS = tuple((t, interface(t).type, message_class(interface(t).type), interface(t).qos)
+                      for t in LOGGED_TOPICS)
+DIAGNOSTICS_TYPE = interface(I.DIAGNOSTICS_TOPIC).type
 
 LogFn = Callable[[str, str, I.QosSpec, bytes, int], None]
 #: Subscriber history of the logger: deep, like rosbag2's recorder, so a slow Python

@@ -23,7 +23,7 @@ import threading
 import time
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -36,6 +36,7 @@ from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status,
                                             robot_state_to_msg)
+from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
@@ -68,18 +69,13 @@ class HwNode(Node):
         self.declare_parameter("operator_timeout", 600.0)
         self.add_on_set_parameters_callback(self._on_params)
         group = ReentrantCallbackGroup()
-        self._pub_state = self.create_publisher(JointState, I.ACTUATOR_STATE_TOPIC,
-                                                I.STATE_QOS.to_rclpy())
-        self._pub_robot = self.create_publisher(DiagnosticArray, I.ROBOT_STATE_TOPIC,
-                                                I.ROBOT_STATE_QOS.to_rclpy())
-        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS_TOPIC,
-                                               I.DIAGNOSTICS_QOS.to_rclpy())
-        self._pub_prompt = self.create_publisher(String, I.OPERATOR_PROMPT_TOPIC,
-                                                 I.OPERATOR_QOS.to_rclpy())
-        self.create_subscription(JointState, I.ACTUATOR_COMMAND_TOPIC, self._on_command,
-                                 I.COMMAND_QOS.to_rclpy(), callback_group=group)
-        self.create_subscription(String, I.OPERATOR_RESPONSE_TOPIC, self._on_response,
-                                 I.OPERATOR_QOS.to_rclpy(), callback_group=group)
+        self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
+        self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
+        self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
+        self._pub_prompt = create_publisher(self, I.OPERATOR_PROMPT_TOPIC)
+        create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command, callback_group=group)
+        create_subscription(self, I.OPERATOR_RESPONSE_TOPIC, self._on_response,
+                            callback_group=group)
         self.create_service(Trigger, I.RESET_SERVICE, self._on_reset, callback_group=group)
         self.create_service(Trigger, I.STOP_SERVICE, self._on_stop, callback_group=group)
         self._lock = threading.Lock()

@@ -16,16 +16,15 @@ import time
 from dataclasses import fields
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import MarkerArray
 
 from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status, markers_msg,
                                             robot_state_to_msg)
@@ -70,17 +69,12 @@ class SimNode(Node):
         self.physics = TensegrityPhysics(config, gui=bool(self.get_parameter("gui").value))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self._pub_state = self.create_publisher(JointState, I.ACTUATOR_STATE_TOPIC,
-                                                I.STATE_QOS.to_rclpy())
-        self._pub_robot = self.create_publisher(DiagnosticArray, I.ROBOT_STATE_TOPIC,
-                                                I.ROBOT_STATE_QOS.to_rclpy())
-        self._pub_markers = self.create_publisher(MarkerArray, I.MARKERS_TOPIC,
-                                                  I.MARKERS_QOS.to_rclpy())
-        self._pub_diag = self.create_publisher(DiagnosticArray, I.DIAGNOSTICS_TOPIC,
-                                               I.DIAGNOSTICS_QOS.to_rclpy())
-        self._pub_clock = self.create_publisher(Clock, I.CLOCK_TOPIC, I.CLOCK_QOS.to_rclpy())
-        self.create_subscription(JointState, I.ACTUATOR_COMMAND_TOPIC, self._on_command,
-                                 I.COMMAND_QOS.to_rclpy())
+        self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
+        self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
+        self._pub_markers = create_publisher(self, I.MARKERS_TOPIC)
+        self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
+        self._pub_clock = create_publisher(self, I.CLOCK_TOPIC)
+        create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command)
         self.create_service(Trigger, I.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, I.STOP_SERVICE, self._on_stop)
         self.rejected_commands = 0
