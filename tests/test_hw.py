@@ -11,9 +11,7 @@ import numpy as np
 import pytest
 import serial
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
-from conftest import spin_until
 from simclient import SimClient, stop_process
 from tensegrity_hw import protocol as P
 from tensegrity_hw.firmware import Firmware

@@ -7,7 +7,6 @@ import signal
 import threading
 import time
 
-import pytest
 from std_msgs.msg import String
 
 from test_hw import start_emulator, start_hw_node
@@ -35,7 +34,6 @@ class ScriptedOperator:
         self._thread.start()
 
     def _spin(self):
-        import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
         ex = SingleThreadedExecutor()

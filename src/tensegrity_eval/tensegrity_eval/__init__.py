@@ -1,8 +1,6 @@
 """Robustness evaluation of the rolling gaits of the six-strut tensegrity robot."""
 from __future__ import annotations
 
-from tensegrity_msgs_py import __version__ as _shared_version
-
 __version__ = "0.1.0"
 
 

@@ -18,7 +18,7 @@ import re
 import sys
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterable, Iterator, Mapping
+from typing import Iterator, Mapping
 
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer

@@ -12,7 +12,6 @@ actuator lengths and the IMU come from physics instead of the kinematic model.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Protocol
 

@@ -24,7 +24,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 import pybullet as pb
@@ -166,14 +166,12 @@ class TensegrityPhysics:
     def __init__(self, config: SimConfig | None = None, *, gui: bool = False,
                  ground: bool = True):
         self.config = (config or SimConfig()).validated()
-        self._gui = gui
         self._ground = ground
         self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
         if self._client < 0:
             raise PhysicsError("could not start a PyBullet client")
         self._tmp = tempfile.TemporaryDirectory(prefix="tensegrity_sim_")
         self.time = 0.0
-        self._built = False
         desc = robot_description()
         self._desc = desc
         self._rope_nodes, self._rope_corners, self._corners = self._rope_layout()
@@ -190,7 +188,6 @@ class TensegrityPhysics:
         self._last_vcmd = np.full(6, np.nan)
         self._start_centroid = np.zeros(3)
         self._quiet_since: float | None = None
-        self._perturb_joints = True
         self.reset(self.config.start_face)
 
     # ---- context manager ---------------------------------------------------------------
@@ -305,7 +302,6 @@ class TensegrityPhysics:
         self._masses = np.full(12, m)
         self._last_vcmd[:] = np.nan
         self._next_servo = self.time
-        self._built = True
         self._read_state()
 
     # ---- state ----------------------------------------------------------------------------
@@ -416,9 +412,8 @@ class TensegrityPhysics:
             dv = vb - va
             omega = np.cross(r, dv) / float(r @ r)  # rotation explaining the transverse part
             pb.resetBaseVelocity(body, va.tolist(), omega.tolist(), physicsClientId=cid)
-            if self._perturb_joints:
-                q = pb.getJointState(body, 0, physicsClientId=cid)[0]
-                pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
+            q = pb.getJointState(body, 0, physicsClientId=cid)[0]
+            pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
         self._read_state()
         self._quiet_since = None
 
@@ -479,10 +474,6 @@ class TensegrityPhysics:
             if self.is_settled():
                 return True
         return False
-
-    def actuators_idle(self, tol: float = 2e-4) -> bool:
-        """Every actuator within ``tol`` of its (effective) target [m]."""
-        return bool(np.all(np.abs(self.actuator_lengths() - self._targets) < tol))
 
     # ---- observables ---------------------------------------------------------------------
     def actuator_lengths(self) -> np.ndarray:
