@@ -12,7 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("tensegrity_msgs_py", "tensegrity_sim", "tensegrity_hw", "tensegrity_eval")
 EXECUTABLES = {"tensegrity_sim": ["sim_node"], "tensegrity_eval": ["tensegrity-eval", "eval_node"],
-               "tensegrity_msgs_py": ["tensegrity-describe"]}
+               "tensegrity_msgs_py": ["tensegrity-describe"],
+               "tensegrity_hw": ["hw_node", "stm32_emulator"]}
 
 
 @pytest.fixture(scope="module")
