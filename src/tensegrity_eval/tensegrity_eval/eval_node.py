@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from .campaign import CampaignConfig, CampaignRunner, load_config
@@ -100,7 +100,10 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
     stale, reset_timeout = (10.0, 120.0) if kind == "sim" else (3.0, 900.0)
     backends = [RosBackend(node, ns, node_name=node_name, kind=kind, stale_after=stale,
                            reset_timeout=reset_timeout) for ns in namespaces]
-    executor = MultiThreadedExecutor(num_threads=max(2, len(backends) + 1))
+    # one executor thread: the trial threads only block on conditions and futures that
+    # its callbacks resolve; measured faster than MultiThreadedExecutor (21 s vs 27-38 s
+    # for 72 trials), whose per-spin wait-set rebuild dominated the eval node's CPU
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
