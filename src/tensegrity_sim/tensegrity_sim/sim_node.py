@@ -222,7 +222,12 @@ def main(argv: list[str] | None = None) -> int:
         node = SimNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        run(node, executor)
+        try:
+            run(node, executor)
+        except Exception:  # noqa: BLE001
+            if rclpy.ok():
+                raise
+            # SIGTERM/SIGINT shut the context down under a publish: a normal stop
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     except SystemExit as e:
