@@ -43,7 +43,7 @@ from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
 from .mcaplog import TrialLog, read_trial_metadata, remove_partials, trial_files
 from .sampling import (PARAMETER_NAMES, Marginal, SamplingError, correlated_samples,
-                       default_marginals, percentile_values)
+                       default_marginals, joint_fix, percentile_values)
 
 ANALYSES = ("robustness", "sensitivity")
 
@@ -221,12 +221,12 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
     if config.analysis == "robustness":
         if config.sampler == "random":
             rng = np.random.default_rng(config.seed)
-            from .sampling import Sample, _joint_fix
+            from .sampling import Sample
             samples = []
             for i in range(config.samples):
                 vals = {n: float(config.marginals[n].dist.rvs(random_state=rng))
                         for n in PARAMETER_NAMES}
-                vals, clipped = _joint_fix(vals)
+                vals, clipped = joint_fix(vals)
                 samples.append(Sample(i, vals, clipped))
         else:
             samples = correlated_samples(config.samples, config.seed, config.marginals,
@@ -245,8 +245,9 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
                         continue  # the design run stands for every 50th percentile
                     vals = dict(design)
                     vals[pname] = pv[pname][pct]
+                    vals, clipped = joint_fix(vals)  # a soft p10 stiffness cannot carry F0
                     out.append(TrialSpec(f"g{g.gait_id:02d}-{pname}-p{pct:g}", g, vals,
-                                         parameter=pname, percentile=pct))
+                                         parameter=pname, percentile=pct, clipped=clipped))
     return out
 
 

@@ -108,7 +108,8 @@ class Sample:
     clipped: bool = False
 
 
-def _joint_fix(values: dict[str, float]) -> tuple[dict[str, float], bool]:
+def joint_fix(values: dict[str, float]) -> tuple[dict[str, float], bool]:
+    """Clip the prestress to 0.9 k L_ref (rest length >= 12 mm); returns (values, clipped)."""
     lim = MAX_PRESTRESS_FRACTION * values["tendon_stiffness"] * robot_description().tendon_reference_length
     if values["initial_prestress"] >= lim:
         return {**values, "initial_prestress": lim}, True
@@ -128,7 +129,7 @@ def correlated_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | No
     out = []
     for i in range(n):
         vals = {name: float(marginals[name].ppf(u[i, j])) for j, name in enumerate(PARAMETER_NAMES)}
-        vals, clipped = _joint_fix(vals)
+        vals, clipped = joint_fix(vals)
         out.append(Sample(i, vals, clipped))
     return out
 
