@@ -88,10 +88,7 @@ class TwinBackend:
                              forces=(np.nan,) * 6, stamp_ns=ns)
 
     def robot_state(self) -> RobotState:
-        o = self.physics.observe()
-        return RobotState(face=o.face, settled=o.settled, centroid=tuple(o.centroid),
-                          travel=o.travel, nodes=None, source="sim",
-                          stamp_ns=int(round(o.time * 1e9)))
+        return self.physics.observe().robot_state(with_nodes=False)
 
     def configure(self, values: Mapping[str, Any]) -> None:
         from tensegrity_sim.config import SimConfigError

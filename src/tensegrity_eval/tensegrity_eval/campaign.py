@@ -333,18 +333,19 @@ class CampaignRunner:
         self.progress = progress
         self.on_trial = on_trial
 
-    def pending(self) -> tuple[list[TrialSpec], list[TrialOutcome]]:
+    def pending(self, specs: Sequence[TrialSpec]) -> tuple[list[TrialSpec], list[TrialOutcome]]:
+        """The planned trials still to run, and the completed ones found on disk."""
         self.trials_dir.mkdir(parents=True, exist_ok=True)
         remove_partials(self.trials_dir)
         done = {o.record.trial_id: o for o in load_outcomes(self.trials_dir)
                 if o.record.campaign == self.config.campaign}
-        specs = plan(self.config)
         planned = {s.trial_id for s in specs}
         return ([s for s in specs if s.trial_id not in done],
                 [o for tid, o in done.items() if tid in planned])
 
     def run(self) -> list[TrialOutcome]:
-        todo, done = self.pending()
+        specs = plan(self.config)
+        todo, done = self.pending(specs)
         results: list[TrialOutcome] = list(done)
         q: queue.Queue[TrialSpec] = queue.Queue()
         for s in todo:
@@ -387,6 +388,6 @@ class CampaignRunner:
             bar.close()
         if errors:
             raise errors[0]
-        order = {s.trial_id: i for i, s in enumerate(plan(self.config))}
+        order = {s.trial_id: i for i, s in enumerate(specs)}
         results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
         return results

@@ -29,7 +29,7 @@ from typing import Mapping
 import numpy as np
 import pybullet as pb
 
-from tensegrity_msgs_py.interfaces import FACE_NONE
+from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH, PROTOTYPE)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
@@ -46,6 +46,10 @@ SOLVER_ITERATIONS = 50
 #: Nodes closer than this to the ground (beyond their radius) count as touching [m].
 CONTACT_TOLERANCE = 1e-3
 _GROUP_ROBOT, _GROUP_GROUND = 1, 2
+
+
+#: Control box size [m] (full lengths along x, y, z of its own frame).
+BOX_SIZE = np.array([PROTOTYPE[f"box_size_{a}"].value for a in "xyz"])
 
 
 class PhysicsError(RuntimeError):
@@ -155,6 +159,13 @@ class Observation:
     travel: float
     nodes: np.ndarray
 
+    def robot_state(self, with_nodes: bool = True) -> RobotState:
+        """The shared-interface view of this observation, stamped with its sim time."""
+        return RobotState(face=self.face, settled=self.settled, centroid=tuple(self.centroid),
+                          travel=self.travel,
+                          nodes=tuple(map(tuple, self.nodes)) if with_nodes else None,
+                          source="sim", stamp_ns=int(round(self.time * 1e9)))
+
 
 class TensegrityPhysics:
     """The twin's physics. Use as a context manager; it owns a PyBullet client.
@@ -215,9 +226,7 @@ class TensegrityPhysics:
     # ---- layout ---------------------------------------------------------------------
     def _rope_layout(self):
         """Each node is tied to the two box corners nearest to it (reference frame)."""
-        hx = PROTOTYPE["box_size_x"].value / 2
-        hy = PROTOTYPE["box_size_y"].value / 2
-        hz = PROTOTYPE["box_size_z"].value / 2
+        hx, hy, hz = BOX_SIZE / 2
         corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (1, -1) for sy in (1, -1)
                             for sz in (1, -1)])
         nodes, cidx = [], []
@@ -282,10 +291,9 @@ class TensegrityPhysics:
             self._struts.append(body)
         self._box = None
         if c.payload_mode == "body":
-            half = [PROTOTYPE[f"box_size_{ax}"].value / 2 for ax in "xyz"]
-            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-            self._box = pb.createMultiBody(PROTOTYPE["box_mass"].value + 24 * PROTOTYPE["tendon_mass"].value,
-                                           shape, basePosition=offset.tolist(),
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(BOX_SIZE / 2).tolist(),
+                                            physicsClientId=cid)
+            self._box = pb.createMultiBody(c.payload_mass, shape, basePosition=offset.tolist(),
                                            baseOrientation=_quat_from_matrix(rotation),
                                            physicsClientId=cid)
             pb.changeDynamics(self._box, -1, linearDamping=0.0, angularDamping=0.0,
@@ -517,15 +525,18 @@ class TensegrityPhysics:
         """Tension of the 24 payload ropes [N] (empty in lumped mode)."""
         return self._cable_forces()[3][24:]
 
+    def _box_inertia(self) -> np.ndarray:
+        """Inertia of the box about its centre, in its own frame [kg m^2]."""
+        x, y, z = BOX_SIZE
+        return self.config.payload_mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
+
     def kinetic_energy(self) -> float:
         m = self._masses
         r = self.config.node_radius
         ke = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", self.V, self.V)))
         ke += 0.5 * float(np.sum(0.4 * m * r * r * np.einsum("ij,ij->i", self.W, self.W)))
         if self._box is not None:
-            mb = self.config.payload_mass
-            hx, hy, hz = (PROTOTYPE[f"box_size_{a}"].value for a in "xyz")
-            I = mb / 12 * np.diag([hy ** 2 + hz ** 2, hx ** 2 + hz ** 2, hx ** 2 + hy ** 2])
+            mb, I = self.config.payload_mass, self._box_inertia()
             wb = self.box_rot.T @ self.box_ang
             ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
         return ke
@@ -537,9 +548,7 @@ class TensegrityPhysics:
         lin = np.sum(m * self.V, axis=0)
         ang = np.sum(np.cross(self.P, m * self.V), axis=0) + np.sum(0.4 * m * r * r * self.W, axis=0)
         if self._box is not None:
-            mb = self.config.payload_mass
-            hx, hy, hz = (PROTOTYPE[f"box_size_{a}"].value for a in "xyz")
-            I = mb / 12 * np.diag([hy ** 2 + hz ** 2, hx ** 2 + hz ** 2, hx ** 2 + hy ** 2])
+            mb, I = self.config.payload_mass, self._box_inertia()
             Iw = self.box_rot @ I @ self.box_rot.T
             lin = lin + mb * self.box_vel
             ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang

@@ -158,9 +158,7 @@ class SimNode(Node):
                                 forces=tuple(ph.actuator_forces()), stamp_ns=ns)
         self._pub_state.publish(actuator_state_to_msg(state))
         obs = ph.observe()
-        self._pub_robot.publish(robot_state_to_msg(I.RobotState(
-            face=obs.face, settled=obs.settled, centroid=tuple(obs.centroid), travel=obs.travel,
-            nodes=tuple(map(tuple, obs.nodes)), source="sim", stamp_ns=ns)))
+        self._pub_robot.publish(robot_state_to_msg(obs.robot_state()))
         rate = float(self.get_parameter("marker_rate").value)
         if force_markers or (rate > 0 and ph.time >= self._next_marker):
             self._pub_markers.publish(markers_msg(obs.nodes, obs.face, ns))
