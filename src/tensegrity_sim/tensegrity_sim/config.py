@@ -98,8 +98,8 @@ class SimConfig:
     start_face: str = "TC-6"
     cable_damping_ratio: float = 0.1
     friction: float = 0.8
-    rolling_friction: float = 0.01
-    spinning_friction: float = 0.01
+    rolling_friction: float = 0.001
+    spinning_friction: float = 0.001
     restitution: float = 0.0
     node_radius: float = 0.010
     actuator_force: float = 50.0
@@ -134,8 +134,19 @@ class SimConfig:
 
     @property
     def cable_damping(self) -> float:
-        """Viscous damping coefficient c of every cable [N s/m]."""
-        return 2.0 * self.cable_damping_ratio * math.sqrt(self.tendon_stiffness * self.equivalent_node_mass)
+        """Viscous damping coefficient c of every cable [N s/m].
+
+        c = 2 zeta sqrt(k m_ref) with m_ref the *design* equivalent node mass: the loss of
+        a rubber rope is a property of the rope (it scales with its stiffness), not of the
+        node it happens to pull, so a sampled node mass changes the bodies only.
+        """
+        m_ref = P.UNCERTAIN["equivalent_node_mass"].value
+        return 2.0 * self.cable_damping_ratio * math.sqrt(self.tendon_stiffness * m_ref)
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole robot [kg]: 12 node bodies plus the payload (body mode)."""
+        return 12 * self.node_body_mass + (self.payload_mass if self.payload_mode == "body" else 0.0)
 
     @property
     def gravity_vector(self) -> tuple[float, float, float]:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+from fractions import Fraction
 import tempfile
 from dataclasses import dataclass
 from typing import Mapping
@@ -199,6 +200,7 @@ class TensegrityPhysics:
         self._last_vcmd = np.full(6, np.nan)
         self._start_centroid = np.zeros(3)
         self._quiet_since: float | None = None
+        self._builds = 0
         self.reset(self.config.start_face)
 
     # ---- context manager ---------------------------------------------------------------
@@ -254,10 +256,12 @@ class TensegrityPhysics:
         if self._ground:
             shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
             self._plane = pb.createMultiBody(0, shape, physicsClientId=cid)
-            pb.changeDynamics(self._plane, -1, lateralFriction=c.friction,
-                              rollingFriction=c.rolling_friction,
-                              spinningFriction=c.spinning_friction,
-                              restitution=c.restitution, physicsClientId=cid)
+            # Bullet combines the two bodies of a contact as mu = mu_a mu_b and
+            # r_roll = r_a mu_b + r_b mu_a (btManifoldResult): a ground of mu 1 and no
+            # rolling/spinning resistance makes the *effective* coefficients the nodes'.
+            pb.changeDynamics(self._plane, -1, lateralFriction=1.0, rollingFriction=0.0,
+                              spinningFriction=0.0, restitution=c.restitution,
+                              physicsClientId=cid)
             pb.setCollisionFilterGroupMask(self._plane, -1, _GROUP_GROUND, _GROUP_ROBOT,
                                            physicsClientId=cid)
         m = c.node_body_mass
@@ -267,7 +271,10 @@ class TensegrityPhysics:
             lo=ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH,
             hi=ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH, f=c.actuator_force,
             v=ACTUATOR_MAX_SPEED)
-        path = os.path.join(self._tmp.name, "strut.urdf")
+        # PyBullet caches a URDF by its path: a new file for every build, or a reused twin
+        # keeps the masses of its first build.
+        self._builds += 1
+        path = os.path.join(self._tmp.name, f"strut_{self._builds}.urdf")
         with open(path, "w") as fh:
             fh.write(urdf)
         self._struts = []
@@ -278,6 +285,9 @@ class TensegrityPhysics:
             body = pb.loadURDF(path, basePosition=(rotation @ pa + offset).tolist(),
                                baseOrientation=_quat_from_matrix(rot),
                                flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+            got = pb.getDynamicsInfo(body, 0, physicsClientId=cid)[0]
+            if abs(got - m) > 1e-12 * max(1.0, m):
+                raise PhysicsError(f"PyBullet built a node of {got} kg, expected {m} kg")
             length = float(np.linalg.norm(pbp - pa))
             pb.resetJointState(body, 0, length - ACTUATOR_REST_LENGTH, 0.0, physicsClientId=cid)
             for link in (-1, 0):
@@ -300,6 +310,8 @@ class TensegrityPhysics:
                               lateralFriction=c.friction, physicsClientId=cid)
             pb.setCollisionFilterGroupMask(self._box, -1, _GROUP_ROBOT, _GROUP_GROUND,
                                            physicsClientId=cid)
+        # servo updates per physics step, as an exact ratio (dt / period, e.g. 4/10)
+        self._servo_ratio = Fraction(c.time_step).limit_denominator(10**6) / Fraction(SERVO_PERIOD).limit_denominator(10**6)
         self._k = c.tendon_stiffness
         self._c = c.cable_damping
         n_ropes = 24 if self._box is not None else 0
@@ -309,7 +321,7 @@ class TensegrityPhysics:
                                          np.full(n_ropes, c.rope_rest_length)))
         self._masses = np.full(12, m)
         self._last_vcmd[:] = np.nan
-        self._next_servo = self.time
+        self._steps = 0  # physics steps since this build (servo timing counts steps)
         self._read_state()
 
     # ---- state ----------------------------------------------------------------------------
@@ -380,10 +392,13 @@ class TensegrityPhysics:
     def _drive(self) -> None:
         """Actuator servo: velocity motor towards the target, bounded speed and force.
 
-        Runs every SERVO_PERIOD; between updates the motor holds its commanded speed."""
-        if self.time < self._next_servo - 1e-12:
+        Runs at the servo's own period (SERVO_PERIOD), independent of the physics step:
+        at the first physics step of each period since the build (counted in whole
+        steps, so a reused twin and a fresh one update at the same steps); between
+        updates the motor holds its commanded speed."""
+        n = self._steps
+        if n and n * self._servo_ratio // 1 == (n - 1) * self._servo_ratio // 1:
             return
-        self._next_servo = self.time + SERVO_PERIOD
         L = self.actuator_lengths()
         v = np.clip(ACTUATOR_KP * (self._targets - L), -self._speeds, self._speeds)
         changed = ~(np.abs(v - self._last_vcmd) < 1e-7)
@@ -463,6 +478,7 @@ class TensegrityPhysics:
             self._apply(F, bf, bt)
             self._drive()
             pb.stepSimulation(physicsClientId=cid)
+            self._steps += 1
             self.time += dt
             self._read_state()
         if not np.all(np.isfinite(self.P)):
