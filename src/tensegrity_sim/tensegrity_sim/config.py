@@ -67,7 +67,6 @@ RANGES: dict[str, Range] = {
     "actuator_force": Range(0.0, 1000.0, "N", low_open=True),
     "time_step": Range(1e-4, 5e-3, "s"),
     "gravity": Range(0.0, 20.0, "m/s^2"),
-    "settle_energy": Range(0.0, 1.0, "J", low_open=True),
     "settle_speed": Range(0.0, 1.0, "m/s", low_open=True),
     "settle_hold": Range(0.0, 5.0, "s"),
     "real_time_factor": Range(0.0, 1000.0, "1"),
@@ -105,9 +104,8 @@ class SimConfig:
     actuator_force: float = 50.0
     time_step: float = 0.004
     gravity: float = 9.81
-    settle_energy: float = 2e-5
-    settle_speed: float = 0.002
-    settle_hold: float = 0.3
+    settle_speed: float = 0.001
+    settle_hold: float = 1.0
     real_time_factor: float = 1.0
 
     # ---- derived quantities ----------------------------------------------------------

@@ -200,6 +200,7 @@ class TensegrityPhysics:
         self._last_vcmd = np.full(6, np.nan)
         self._start_centroid = np.zeros(3)
         self._quiet_since: float | None = None
+        self._quiet_contacts: tuple[int, ...] | None = None
         self._builds = 0
         self.reset(self.config.start_face)
 
@@ -311,12 +312,15 @@ class TensegrityPhysics:
             pb.setCollisionFilterGroupMask(self._box, -1, _GROUP_ROBOT, _GROUP_GROUND,
                                            physicsClientId=cid)
         # servo updates per physics step, as an exact ratio (dt / period, e.g. 4/10)
-        self._servo_ratio = Fraction(c.time_step).limit_denominator(10**6) / Fraction(SERVO_PERIOD).limit_denominator(10**6)
+        ratio = (Fraction(c.time_step).limit_denominator(10**6)
+                 / Fraction(SERVO_PERIOD).limit_denominator(10**6))
+        self._servo_num, self._servo_den = ratio.numerator, ratio.denominator
         self._k = c.tendon_stiffness
         self._c = c.cable_damping
         n_ropes = 24 if self._box is not None else 0
         self._C = self._Cfull if self._box is not None else self._Cfull[:24, :12].copy()
         self._CT = -self._C.T.copy()
+        self._X = np.zeros((self._C.shape[1], 6))
         self._cable_L0 = np.concatenate((np.full(24, c.tendon_rest_length),
                                          np.full(n_ropes, c.rope_rest_length)))
         self._masses = np.full(12, m)
@@ -328,22 +332,23 @@ class TensegrityPhysics:
     def _read_state(self) -> None:
         """Positions and velocities of the 12 nodes (and the box) from PyBullet."""
         cid = self._client
-        pos, vel, ang = [], [], []
+        rows = []  # one (position, velocity, angular velocity) row per node: one array call
+        base_pos, base_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
+        link_state = pb.getLinkState
         for body in self._struts:
-            p, _ = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
-            v, w = pb.getBaseVelocity(body, physicsClientId=cid)
-            ls = pb.getLinkState(body, 0, computeLinkVelocity=1, computeForwardKinematics=1,
-                                 physicsClientId=cid)
-            pos += (p, ls[0])
-            vel += (v, ls[6])
-            ang += (w, ls[7])
-        self.P, self.V, self.W = np.array(pos), np.array(vel), np.array(ang)
+            p = base_pos(body, physicsClientId=cid)[0]
+            v, w = base_vel(body, physicsClientId=cid)
+            ls = link_state(body, 0, 1, 1, physicsClientId=cid)
+            rows.append(p + v + w)
+            rows.append(ls[0] + ls[6] + ls[7])
+        A = np.array(rows)
+        self.P, self.V, self.W = A[:, 0:3], A[:, 3:6], A[:, 6:9]
         if self._box is not None:
-            bpos, born = pb.getBasePositionAndOrientation(self._box, physicsClientId=cid)
-            bv, bw = pb.getBaseVelocity(self._box, physicsClientId=cid)
-            self.box_pos = np.array(bpos)
+            bpos, born = base_pos(self._box, physicsClientId=cid)
+            bv, bw = base_vel(self._box, physicsClientId=cid)
+            B = np.array((bpos, bv, bw))
+            self.box_pos, self.box_vel, self.box_ang = B[0], B[1], B[2]
             self.box_rot = np.array(pb.getMatrixFromQuaternion(born)).reshape(3, 3)
-            self.box_vel, self.box_ang = np.array(bv), np.array(bw)
 
     def _cable_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cable tensions and the forces they put on the bodies.
@@ -352,22 +357,26 @@ class TensegrityPhysics:
         points X = [12 nodes; 8 box corners] with velocities. Returns (node forces
         (12,3), box force (3,), box torque about its centre (3,), tensions (48,) [N]).
         """
+        X = self._X  # [positions | velocities] of the 12 nodes and the 8 box corners
+        X[:12, :3] = self.P
+        X[:12, 3:] = self.V
         if self._box is not None:
             arm = self._corners @ self.box_rot.T
             wx, wy, wz = self.box_ang
+            X[12:, :3] = self.box_pos + arm
             # anchor velocity v + w x arm, as arm @ skew(w)^T
-            avel = self.box_vel + arm @ np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])
-            X = np.vstack((np.hstack((self.P, self.V)), np.hstack((self.box_pos + arm, avel))))
+            X[12:, 3:] = self.box_vel + arm @ np.array(((0.0, wz, -wy), (-wz, 0.0, wx),
+                                                          (wy, -wx, 0.0)))
         else:
             arm = None
-            X = np.hstack((self.P, self.V))
         D = self._C @ X  # cable vectors i -> j and their rates
         d = D[:, :3]
         L = np.sqrt(np.einsum("ij,ij->i", d, d))
         u = d / L[:, None]
         T = self._k * (L - self._cable_L0) + self._c * np.einsum("ij,ij->i", D[:, 3:], u)
         # tension only; a slack cable (L <= L0) carries exactly nothing
-        T = np.where((L > self._cable_L0) & (T > 0.0), T, 0.0)
+        T *= L > self._cable_L0
+        np.maximum(T, 0.0, out=T)
         F = self._CT @ (T[:, None] * u)
         if arm is None:
             return F, np.zeros(3), np.zeros(3), T
@@ -396,8 +405,8 @@ class TensegrityPhysics:
         at the first physics step of each period since the build (counted in whole
         steps, so a reused twin and a fresh one update at the same steps); between
         updates the motor holds its commanded speed."""
-        n = self._steps
-        if n and n * self._servo_ratio // 1 == (n - 1) * self._servo_ratio // 1:
+        n, a, b = self._steps, self._servo_num, self._servo_den
+        if n and (n * a) // b == ((n - 1) * a) // b:
             return
         L = self.actuator_lengths()
         v = np.clip(ACTUATOR_KP * (self._targets - L), -self._speeds, self._speeds)
@@ -422,6 +431,7 @@ class TensegrityPhysics:
         self._build(rot, offset, self._desc.nodes)
         self._start_centroid = self.P.mean(axis=0)
         self._quiet_since = None
+        self._quiet_contacts = None
 
     def perturb(self, node_velocities: np.ndarray) -> None:
         """Kick the structure: give each strut the rigid-body velocity closest to the
@@ -439,6 +449,7 @@ class TensegrityPhysics:
             pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
         self._read_state()
         self._quiet_since = None
+        self._quiet_contacts = None
 
     def mark_origin(self) -> None:
         """Measure travel from the current centroid from now on (e.g. after settling)."""
@@ -557,6 +568,22 @@ class TensegrityPhysics:
             ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
         return ke
 
+    def motion_energy(self) -> float:
+        """Kinetic energy of the motion that moves the robot [J]: node translations plus
+        the box, without the spin of the node spheres.
+
+        A strut spinning about its own axis moves no node (the cables attach on the axis)
+        and nothing in the model damps it (on the prototype the tendon attachments on the
+        node surfaces would), so a strut set spinning by an impact keeps ~1e-5 J for
+        ever while the robot is at rest; "settled" looks at this energy instead.
+        """
+        ke = 0.5 * float(np.sum(self._masses * np.einsum("ij,ij->i", self.V, self.V)))
+        if self._box is not None:
+            mb, I = self.config.payload_mass, self._box_inertia()
+            wb = self.box_rot.T @ self.box_ang
+            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+        return ke
+
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear [kg m/s] and angular momentum about the origin [kg m^2/s] of all bodies."""
         m = self._masses[:, None]
@@ -582,16 +609,29 @@ class TensegrityPhysics:
         d = self.centroid() - self._start_centroid
         return float(math.hypot(d[0], d[1]))
 
+    def settle_energy(self) -> float:
+        """Kinetic-energy bound of "settled" [J]: the whole robot moving rigidly at
+        ``settle_speed``, 1/2 M v^2 (2.8e-7 J at design: 565.6 g at 1 mm/s)."""
+        return 0.5 * self.config.total_mass * self.config.settle_speed ** 2
+
     def _update_quiet(self) -> None:
-        quiet = (self.kinetic_energy() < self.config.settle_energy
+        quiet = (self.motion_energy() < self.settle_energy()
                  and self.centroid_speed() < self.config.settle_speed)
-        if not quiet:
-            self._quiet_since = None
-        elif self._quiet_since is None:
-            self._quiet_since = self.time
+        touching = self.touching_nodes() if quiet else None
+        if not quiet or touching != self._quiet_contacts:
+            self._quiet_since = self.time if quiet else None
+            self._quiet_contacts = touching
 
     def is_settled(self) -> bool:
-        """Quiet (KE < settle_energy and centroid speed < settle_speed) for settle_hold s."""
+        """Settled: for at least ``settle_hold`` seconds the set of touching nodes has not
+        changed, the motion energy (:meth:`motion_energy`) stayed below
+        :meth:`settle_energy` and the centroid
+        speed below ``settle_speed``.
+
+        At 1 mm/s for 1 s no node moves by more than about CONTACT_TOLERANCE, so a tip
+        that has started (a node lifting 1 mm) or a node landing restarts the hold: a slow
+        tip cannot pass for settled half-way.
+        """
         return (self._quiet_since is not None
                 and self.time - self._quiet_since >= self.config.settle_hold - 1e-9)
 
