@@ -42,7 +42,7 @@ def test_sensitivity_plan_runs_each_parameter_at_p10_and_p90_plus_one_design_run
     ("backend: hw\nworkers: 2\n", "workers"),
     ("parameters: {stiffness: {mean: 1}}\n", "parameters"),
     ("parameters: {slope: {std: -1}}\n", "parameters.slope"),
-    ("parameters: {tendon_stiffness: {mean: .nan}}\n", "parameters.tendon_stiffness"),
+    ("parameters: {tendon_stiffness: {mean: .nan}}\n", "parameters.tendon_stiffness.mean"),
     ("library: /nonexistent/gaits.json\n", "library"),
     ("seed: -3\n", "seed"),
     ("std_factor: 0\n", "std_factor"),

@@ -28,7 +28,7 @@ def test_latin_hypercube_puts_one_sample_in_each_stratum_of_each_parameter():
     samples = correlated_samples(n, seed=4)
     m = default_marginals()
     for name in ("equivalent_node_mass", "actuation_factor", "slope", "tendon_stiffness"):
-        u = np.array([m[name].dist.cdf(s.values[name]) for s in samples])
+        u = np.array([m[name].cdf(s.values[name]) for s in samples])
         assert sorted(np.floor(u * n).astype(int)) == list(range(n))
 
 
@@ -60,14 +60,38 @@ def test_sampling_is_reproducible_from_the_seed():
     assert a != correlated_samples(10, seed=12)
 
 
-def test_prestress_beyond_what_the_stiffness_allows_is_clipped_and_flagged():
+def test_every_sample_is_a_buildable_robot_with_nothing_clipped():
+    """Prestress is drawn conditional on the stiffness: every tendon rest length is at
+    least 40 mm, and no sample is clipped (the audit found 18 % at 12 mm)."""
+    from tensegrity_eval.sampling import MIN_TENDON_REST_LENGTH
     from tensegrity_msgs_py.robot import robot_description
 
     lref = robot_description().tendon_reference_length
-    samples = correlated_samples(100, seed=5)
+    samples = correlated_samples(200, seed=5)
+    rest = [lref - s.values["initial_prestress"] / s.values["tendon_stiffness"] for s in samples]
+    assert min(rest) >= MIN_TENDON_REST_LENGTH - 1e-12
+    assert not any(s.clipped for s in samples)
+    # the bound binds at low stiffness (else this test could not fail) ...
+    assert min(rest) < MIN_TENDON_REST_LENGTH + 2e-3
+    # ... and the prestress keeps its stratification: one sample per stratum of its
+    # conditional marginal
+    from tensegrity_eval.sampling import default_marginals, max_prestress
+    m = default_marginals()["initial_prestress"]
+    u = []
     for s in samples:
-        assert s.values["initial_prestress"] <= 0.9 * s.values["tendon_stiffness"] * lref + 1e-12
-    assert any(s.clipped for s in samples)
+        hi = min(m.high, max_prestress(s.values["tendon_stiffness"]))
+        b = m.base
+        u.append((b.cdf(s.values["initial_prestress"]) - b.cdf(m.low)) / (b.cdf(hi) - b.cdf(m.low)))
+    assert sorted(np.floor(np.array(u) * 200 + 1e-9).astype(int)) == list(range(200))
+
+
+def test_a_lognormal_marginal_has_the_requested_mean_and_std_and_stays_positive():
+    from tensegrity_eval.sampling import Marginal
+
+    m = Marginal("equivalent_node_mass", 0.0345, 0.0138, 0.0, 1.0, "lognormal")
+    x = m.ppf((np.arange(20000) + 0.5) / 20000)
+    assert x.min() > 0.0
+    assert x.mean() == pytest.approx(0.0345, rel=0.01) and x.std() == pytest.approx(0.0138, rel=0.02)
 
 
 def test_percentiles_are_ordered_and_the_median_is_near_design():

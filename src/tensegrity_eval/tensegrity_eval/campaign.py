@@ -12,10 +12,12 @@ Config (YAML; every field optional, validated before any trial runs)::
     gaits: all                  # or a list of gait ids
     samples: 50                 # robustness: size of the state library
     sampler: lhs-iman-conover   # or: random (plain Monte Carlo)
-    correlation: identity       # or a 5x5 rank-correlation matrix (paper order)
+    correlation: identity       # target rank correlation: identity (independent; the paper
+                                # gives none) or a 5x5 matrix (paper order)
     seed: 20261212
     std_factor: 0.4             # std = std_factor x design value (paper)
-    parameters: {}              # per-parameter overrides {name: {mean: x, std: y}} (SI)
+    parameters: {}              # per-parameter overrides {name: {mean: x, std: y,
+                                #   distribution: normal|lognormal}} (SI)
     percentiles: [10, 50, 90]   # sensitivity
     backend: sim                # sim | hw
     workers: 2                  # parallel sim nodes (each its own process and namespace)
@@ -42,8 +44,8 @@ from .backend import BackendError, LinkLost
 from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
 from .mcaplog import TrialLog, read_trial_metadata, remove_partials, trial_files
-from .sampling import (PARAMETER_NAMES, Marginal, SamplingError, correlated_samples,
-                       default_marginals, joint_fix, percentile_values)
+from .sampling import (DISTRIBUTIONS, PARAMETER_NAMES, Marginal, SamplingError, buildable,
+                       correlated_samples, default_marginals, percentile_values, random_samples)
 
 ANALYSES = ("robustness", "sensitivity")
 
@@ -169,12 +171,20 @@ def load_config(analysis: str, path: str | Path | None = None,
     for pname, spec in d["parameters"].items():
         _need(pname in P.UNCERTAIN, "parameters",
               f"unknown parameter {pname!r}; use {', '.join(P.UNCERTAIN)}")
-        _need(isinstance(spec, dict) and set(spec) <= {"mean", "std"}, f"parameters.{pname}",
-              "must be a mapping with 'mean' and/or 'std' (SI units)")
+        _need(isinstance(spec, dict) and set(spec) <= {"mean", "std", "distribution"},
+              f"parameters.{pname}", "must be a mapping with 'mean', 'std' (SI units) and/or "
+              f"'distribution' ({' or '.join(DISTRIBUTIONS)})")
         m = marginals[pname]
+        for key in ("mean", "std"):
+            v = spec.get(key, 0.0)
+            _need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+                  f"parameters.{pname}.{key}", f"must be a finite number, got {v!r}")
+        _need(spec.get("distribution", "normal") in DISTRIBUTIONS, f"parameters.{pname}.distribution",
+              f"must be one of {', '.join(DISTRIBUTIONS)}, got {spec.get('distribution')!r}")
         try:
             marginals[pname] = Marginal(pname, float(spec.get("mean", m.mean)),
-                                        float(spec.get("std", m.std)), m.low, m.high)
+                                        float(spec.get("std", m.std)), m.low, m.high,
+                                        spec.get("distribution", m.distribution))
             P.UNCERTAIN[pname].validate(marginals[pname].mean)
         except (SamplingError, P.ParameterError, TypeError, ValueError) as e:
             raise CampaignConfigError(f"config field 'parameters.{pname}': {e}") from None
@@ -206,6 +216,8 @@ class TrialSpec:
     parameter: str = ""  # sensitivity: varied parameter ("" = design run)
     percentile: float = 50.0
     clipped: bool = False
+    correlation: Any = None  # robustness: the target rank correlation of the samples
+    marginals: str = ""  # robustness: the marginals the samples came from
 
 
 def plan(config: CampaignConfig) -> list[TrialSpec]:
@@ -220,21 +232,15 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
         return out
     if config.analysis == "robustness":
         if config.sampler == "random":
-            rng = np.random.default_rng(config.seed)
-            from .sampling import Sample
-            samples = []
-            for i in range(config.samples):
-                vals = {n: float(config.marginals[n].dist.rvs(random_state=rng))
-                        for n in PARAMETER_NAMES}
-                vals, clipped = joint_fix(vals)
-                samples.append(Sample(i, vals, clipped))
+            samples = random_samples(config.samples, config.seed, config.marginals)
         else:
             samples = correlated_samples(config.samples, config.seed, config.marginals,
                                          config.correlation)
         for g in config.gaits:
             for s in samples:
                 out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, s.values, s.index,
-                                     clipped=s.clipped))
+                                     clipped=s.clipped, correlation=config.correlation,
+                                     marginals=marginals_text(config.marginals)))
     else:
         pv = percentile_values(config.marginals, config.percentiles)
         for g in config.gaits:
@@ -245,7 +251,9 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
                         continue  # the design run stands for every 50th percentile
                     vals = dict(design)
                     vals[pname] = pv[pname][pct]
-                    vals, clipped = joint_fix(vals)  # a soft p10 stiffness cannot carry F0
+                    # a soft p10 stiffness cannot carry the design F0 with a buildable rest
+                    # length: the prestress is limited (counted in the report)
+                    vals, clipped = buildable(vals)
                     out.append(TrialSpec(f"g{g.gait_id:02d}-{pname}-p{pct:g}", g, vals,
                                          parameter=pname, percentile=pct, clipped=clipped))
     return out
@@ -258,7 +266,22 @@ def trial_extra(spec: TrialSpec, analysis: str) -> dict[str, str]:
             "scale": repr(g.scale), "base_id": str(g.base_id),
             "delta_mm": " ".join(repr(d * 1e3) for d in g.delta),
             "sample": str(spec.sample), "parameter": spec.parameter,
-            "percentile": repr(spec.percentile), "clipped": "true" if spec.clipped else "false"}
+            "percentile": repr(spec.percentile), "clipped": "true" if spec.clipped else "false",
+            **({"correlation": correlation_text(spec.correlation),
+                "marginals": spec.marginals} if spec.correlation is not None else {})}
+
+
+def correlation_text(matrix) -> str:
+    """A correlation matrix as one line: 'identity' or its rows."""
+    m = np.asarray(matrix, dtype=float)
+    if np.array_equal(m, np.eye(len(m))):
+        return "identity"
+    return "[" + ", ".join("[" + ", ".join(f"{v:g}" for v in row) + "]" for row in m) + "]"
+
+
+def marginals_text(marginals) -> str:
+    return ", ".join(f"{n} {m.distribution}(mean {m.mean:.6g}, std {m.std:.6g})"
+                     for n, m in marginals.items())
 
 
 @dataclass
@@ -292,7 +315,9 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
                 except LinkLost:
                     raise
                 except BackendError as e:
-                    result = TrialResult("failure", f"start face not held: {e}", "none")
+                    # the sampled robot cannot stand on the start face: the sample is
+                    # infeasible, which says nothing about the gait
+                    result = TrialResult("infeasible", f"start face not held: {e}", "none")
                 else:
                     result = GaitExecutor(backend, settle_timeout=config.settle_timeout).run(spec.gait)
         except LinkLost as e:

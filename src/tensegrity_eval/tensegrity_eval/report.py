@@ -229,7 +229,7 @@ def outcome_table(outcomes) -> str:
     counts: dict[tuple[str, str], int] = defaultdict(int)
     for o in outcomes:
         r = o.record
-        if r.reason.startswith("start face not held"):
+        if r.outcome == "infeasible":
             how = "robot could not hold the start face"
         elif r.outcome == "success":
             how = "rolled onto the expected face"
@@ -242,6 +242,67 @@ def outcome_table(outcomes) -> str:
     return "\n".join(lines)
 
 
+def infeasible_section(infeasible) -> str:
+    """The samples on which the robot could not stand on its start face."""
+    by_sample: dict[str, list] = defaultdict(list)
+    for o in infeasible:
+        key = o.extra.get("sample", "-")
+        if key in ("", "-1"):
+            key = o.record.trial_id
+        by_sample[key].append(o)
+    lines = ["### Infeasible samples", "",
+             f"{len(infeasible)} trial(s) on {len(by_sample)} parameter set(s) could not stand "
+             "on the start face; they are listed here and left out of every success rate "
+             "(a property of the sample, not of a gait).", "",
+             "| sample | trials | start faces | " + " | ".join(
+                 f"{UNCERTAIN[n].name} [{UNCERTAIN[n].display_unit}]" for n in UNCERTAIN) + " |",
+             "|---|---|---|" + "---|" * len(UNCERTAIN)]
+    for key, os_ in sorted(by_sample.items()):
+        p = os_[0].record.parameters
+        faces = ", ".join(sorted({o.record.start_face for o in os_}))
+        vals = " | ".join(f"{UNCERTAIN[n].display(p[n]):.4g}" if n in p else "-" for n in UNCERTAIN)
+        lines.append(f"| {key} | {len(os_)} | {faces} | {vals} |")
+    return "\n".join(lines)
+
+
+def sampling_section(outcomes) -> str:
+    """Which correlation and marginals the samples came from, what was realised, and
+    whether anything was limited."""
+    rob = [o for o in outcomes if o.extra.get("analysis") == "robustness"]
+    lines = ["### Sampling"]
+    targets = sorted({o.extra.get("correlation", "") for o in rob} - {""})
+    if targets:
+        lines += ["", "Target rank-correlation matrix (stiffness, prestress, node mass, "
+                  "actuation factor, slope): " + "; ".join(f"`{t}`" for t in targets) + "."]
+    dists = sorted({o.extra.get("marginals", "") for o in rob} - {""})
+    if dists:
+        lines += ["", "Marginals: " + "; ".join(dists) + "."]
+    samples = {}
+    for o in rob:
+        if o.extra.get("sample", "-1") != "-1":
+            samples[o.extra["sample"]] = o.record.parameters
+    if len(samples) >= 3:
+        names = list(UNCERTAIN)
+        x = np.array([[samples[k][n] for n in names] for k in sorted(samples)])
+        from scipy import stats as _st
+
+        rho = np.atleast_2d(_st.spearmanr(x).statistic)
+        off = rho[~np.eye(len(names), dtype=bool)]
+        lines += ["", f"Achieved rank correlation over {len(samples)} samples: largest "
+                  f"|off-diagonal| {np.max(np.abs(off)):.3f}.", "",
+                  "| parameter | unit | mean | std | min | max |", "|---|---|---|---|---|---|"]
+        for j, n in enumerate(names):
+            p = UNCERTAIN[n]
+            col = x[:, j] * p.display_factor
+            lines.append(f"| {n} | {p.display_unit} | {col.mean():.4g} | {col.std(ddof=1):.4g} | "
+                         f"{col.min():.4g} | {col.max():.4g} |")
+    clipped = sum(o.extra.get("clipped") == "true" for o in outcomes)
+    lines += ["", f"Trials whose prestress was limited to a buildable rest length (>= 40 mm): "
+              f"{clipped}" + (" (one-at-a-time sensitivity runs only: a soft tendon cannot "
+                              "carry the design prestress)" if clipped else "") + "."]
+    return "\n".join(lines)
+
+
 def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Path]:
     """Write every table and figure for the outcomes into ``out_dir``; returns the files."""
     out = Path(out_dir)
@@ -249,8 +310,12 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
     files: dict[str, Path] = {}
     md = [f"# Campaign report{': ' + title if title else ''}", ""]
     counted = [o for o in outcomes if o.record.counted]
+    infeasible = [o for o in outcomes if o.record.outcome == "infeasible"]
     md.append(f"{len(outcomes)} trials logged, {len(counted)} counted "
-              f"({len(outcomes) - len(counted)} rejected/aborted, not counted).")
+              f"({len(infeasible)} infeasible, "
+              f"{len(outcomes) - len(counted) - len(infeasible)} rejected/aborted; not counted).")
+    if infeasible:
+        md += ["", infeasible_section(infeasible)]
     if outcomes:
         md += ["", "### How the trials ended", "", outcome_table(outcomes)]
     rob = robustness_rows(outcomes)
@@ -261,11 +326,8 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
         plot_convergence(outcomes, out / "convergence.png")
         files["success_rates"] = out / "success_rates.png"
         files["convergence"] = out / "convergence.png"
-        clipped = sum(o.extra.get("clipped") == "true" for o in outcomes
-                      if o.extra.get("analysis") == "robustness")
         md += ["", "## Robustness (success rate over the state library)", "",
-               robustness_table(rob), "",
-               f"Samples with initial prestress clipped to 0.9 k L_ref: {clipped} trial(s).", "",
+               robustness_table(rob), "", sampling_section(outcomes), "",
                "![success rates](success_rates.png)", "", "![convergence](convergence.png)"]
     sens = sensitivity_rows(outcomes)
     if any(r["n"] for r in sens):

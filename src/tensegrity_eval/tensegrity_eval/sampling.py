@@ -1,21 +1,30 @@
 """Sampling of the five uncertain parameters.
 
-Distributions (paper default): normal with mean = design value and standard deviation
-= 0.4 x design value, truncated to the parameter's physical validity range
-(:data:`tensegrity_msgs_py.parameters.UNCERTAIN`) with ``scipy.stats.truncnorm`` -- i.e.
-the normal density renormalised on the valid interval, so no sample is ever invalid and
-none piles up on a bound. Percentiles (for the tornado analysis) are those of the
-truncated distribution.
+Marginals (paper default): mean = design value, standard deviation = 0.4 x design value,
+normal, truncated to the parameter's physical validity range
+(:data:`tensegrity_msgs_py.parameters.UNCERTAIN`) -- the density renormalised on the
+valid interval, so no sample is ever invalid and none piles up on a bound. A marginal
+may instead be ``lognormal`` (same mean and standard deviation, strictly positive, the
+usual model of a positive quantity known to a relative error), truncated the same way.
+Percentiles (for the tornado analysis) are those of the truncated marginals.
 
 Correlated random sampling: a Latin hypercube (``scipy.stats.qmc.LatinHypercube``) in
 the unit cube, re-ordered column by column with the Iman-Conover method so that its
-rank correlation approaches a target matrix (identity by default), then mapped through
-each marginal's inverse CDF. Iman & Conover, "A distribution-free approach to inducing
-rank correlation among input variables", Commun. Stat. B 11 (1982) 311-334.
+rank correlation approaches a target matrix, then mapped through each marginal's
+inverse CDF. The target is the campaign config's ``correlation`` (default: identity,
+i.e. the five parameters are independent -- the paper states no correlation; the report
+prints the target and the achieved matrix). Iman & Conover, "A distribution-free
+approach to inducing rank correlation among input variables", Commun. Stat. B 11
+(1982) 311-334.
 
-One joint constraint: the tendon rest length L0 = L_ref - F0/k must stay positive. A
-sample with F0 >= 0.9 k L_ref (rest length below 12 mm) has F0 clipped to 0.9 k L_ref,
-and the clipping is recorded with the sample.
+Every sample is a buildable robot. The prestress F0 and the stiffness k fix the tendon
+rest length L0 = L_ref - F0 / k; a rubber rope shorter than :data:`MIN_TENDON_REST_LENGTH`
+(40 mm, i.e. stretched beyond ~3x to its 122.47 mm reference length, where natural
+rubber stops being the linear spring the model assumes) is not a robot anyone builds.
+So F0 is drawn *conditional on the sampled k*: its marginal truncated above at
+k (L_ref - 40 mm), with the same uniform coordinate (the stratification of the Latin
+hypercube survives). Nothing is clipped; the realised prestress distribution is
+therefore a little below the nominal one at low stiffness (the report prints it).
 """
 from __future__ import annotations
 
@@ -31,7 +40,9 @@ from tensegrity_msgs_py.parameters import UNCERTAIN
 from tensegrity_msgs_py.robot import robot_description
 
 PARAMETER_NAMES = tuple(UNCERTAIN)  # paper order
-MAX_PRESTRESS_FRACTION = 0.9
+#: Shortest buildable tendon rest length [m] (see the module docstring).
+MIN_TENDON_REST_LENGTH = 0.040
+DISTRIBUTIONS = ("normal", "lognormal")
 
 
 class SamplingError(ValueError):
@@ -40,13 +51,15 @@ class SamplingError(ValueError):
 
 @dataclass(frozen=True)
 class Marginal:
-    """Truncated normal marginal of one parameter (SI)."""
+    """Marginal of one parameter (SI): ``distribution`` with this mean and standard
+    deviation (before truncation), truncated to [low, high]."""
 
     name: str
     mean: float
     std: float
     low: float
     high: float
+    distribution: str = "normal"
 
     def __post_init__(self):
         if not (math.isfinite(self.mean) and math.isfinite(self.std) and self.std > 0):
@@ -54,23 +67,50 @@ class Marginal:
                                 "finite with std > 0")
         if not self.low < self.high:
             raise SamplingError(f"{self.name}: empty truncation interval [{self.low}, {self.high}]")
+        if self.distribution not in DISTRIBUTIONS:
+            raise SamplingError(f"{self.name}: distribution {self.distribution!r}; use one of "
+                                f"{', '.join(DISTRIBUTIONS)}")
+        if self.distribution == "lognormal" and self.mean <= 0:
+            raise SamplingError(f"{self.name}: a lognormal needs a positive mean, got {self.mean!r}")
+        lo, hi = self.base.cdf([self.low, self.high])
+        if not hi - lo > 1e-12:
+            raise SamplingError(f"{self.name}: mean {self.mean!r} and std {self.std!r} leave no "
+                                f"probability inside the valid range [{self.low:g}, {self.high:g}]")
 
     @property
-    def dist(self):
-        a = (self.low - self.mean) / self.std
-        b = (self.high - self.mean) / self.std
-        return stats.truncnorm(a, b, loc=self.mean, scale=self.std)
+    def base(self):
+        """The untruncated distribution (a frozen scipy.stats distribution)."""
+        if self.distribution == "lognormal":
+            s2 = math.log1p((self.std / self.mean) ** 2)
+            return stats.lognorm(math.sqrt(s2), scale=self.mean * math.exp(-s2 / 2))
+        return stats.norm(self.mean, self.std)
 
-    def ppf(self, q):
-        return self.dist.ppf(q)
+    def ppf(self, q, high: float | None = None):
+        """Inverse CDF of the marginal truncated to [low, min(high, ``high``)]."""
+        hi = self.high if high is None else min(self.high, high)
+        b = self.base
+        lo_p, hi_p = b.cdf(self.low), b.cdf(hi)
+        x = b.ppf(lo_p + np.asarray(q) * (hi_p - lo_p))
+        return np.clip(x, self.low, hi)
+
+    def cdf(self, x):
+        b = self.base
+        lo_p, hi_p = b.cdf(self.low), b.cdf(self.high)
+        return (b.cdf(x) - lo_p) / (hi_p - lo_p)
 
 
 def default_marginals(std_factor: float = 0.4) -> dict[str, Marginal]:
-    """Mean = design value, std = ``std_factor`` x design, truncated to validity."""
+    """Mean = design value, std = ``std_factor`` x design, normal, truncated to validity."""
     out = {}
     for name, p in UNCERTAIN.items():
         out[name] = Marginal(name, p.value, std_factor * abs(p.value), p.low, p.high)
     return out
+
+
+def max_prestress(stiffness: float) -> float:
+    """Largest initial prestress a tendon of ``stiffness`` [N/m] can carry with a rest
+    length of at least MIN_TENDON_REST_LENGTH [N]."""
+    return stiffness * (robot_description().tendon_reference_length - MIN_TENDON_REST_LENGTH)
 
 
 def iman_conover(x: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -105,20 +145,25 @@ def iman_conover(x: np.ndarray, target: np.ndarray) -> np.ndarray:
 class Sample:
     index: int
     values: dict[str, float]  # SI
-    clipped: bool = False
+    clipped: bool = False  # always False for sampled sets (the prestress is conditional)
 
 
-def joint_fix(values: dict[str, float]) -> tuple[dict[str, float], bool]:
-    """Clip the prestress to 0.9 k L_ref (rest length >= 12 mm); returns (values, clipped)."""
-    lim = MAX_PRESTRESS_FRACTION * values["tendon_stiffness"] * robot_description().tendon_reference_length
-    if values["initial_prestress"] >= lim:
-        return {**values, "initial_prestress": lim}, True
-    return values, False
+def samples_from_unit(u: np.ndarray, marginals: Mapping[str, Marginal]) -> list[Sample]:
+    """Map points of the unit cube (N x 5, paper order) to parameter samples; the
+    prestress is drawn conditional on the stiffness (see the module docstring)."""
+    out = []
+    for i, row in enumerate(np.asarray(u, dtype=float)):
+        vals = {}
+        for j, name in enumerate(PARAMETER_NAMES):
+            high = max_prestress(vals["tendon_stiffness"]) if name == "initial_prestress" else None
+            vals[name] = float(marginals[name].ppf(row[j], high))
+        out.append(Sample(i, vals))
+    return out
 
 
 def correlated_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | None = None,
                        correlation: np.ndarray | None = None) -> list[Sample]:
-    """``n`` samples of the five parameters: LHS + Iman-Conover + truncated-normal ppf."""
+    """``n`` samples of the five parameters: LHS + Iman-Conover + conditional marginals."""
     if n < 1:
         raise SamplingError(f"sample count must be >= 1, got {n}")
     marginals = dict(marginals or default_marginals())
@@ -126,12 +171,23 @@ def correlated_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | No
     corr = np.eye(d) if correlation is None else np.asarray(correlation, dtype=float)
     u = qmc.LatinHypercube(d=d, seed=seed).random(n)
     u = iman_conover(u, corr)
-    out = []
-    for i in range(n):
-        vals = {name: float(marginals[name].ppf(u[i, j])) for j, name in enumerate(PARAMETER_NAMES)}
-        vals, clipped = joint_fix(vals)
-        out.append(Sample(i, vals, clipped))
-    return out
+    return samples_from_unit(u, marginals)
+
+
+def random_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | None = None) -> list[Sample]:
+    """``n`` plain Monte-Carlo samples (independent uniforms), same marginals."""
+    marginals = dict(marginals or default_marginals())
+    u = np.random.default_rng(seed).random((n, len(PARAMETER_NAMES)))
+    return samples_from_unit(u, marginals)
+
+
+def buildable(values: Mapping[str, float]) -> tuple[dict[str, float], bool]:
+    """For the one-at-a-time sensitivity runs: the prestress limited to what the stiffness
+    can carry with a buildable rest length; returns (values, limited)."""
+    lim = max_prestress(values["tendon_stiffness"])
+    if values["initial_prestress"] > lim:
+        return {**values, "initial_prestress": lim}, True
+    return dict(values), False
 
 
 def percentile_values(marginals: Mapping[str, Marginal] | None = None,

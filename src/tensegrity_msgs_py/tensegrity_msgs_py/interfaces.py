@@ -251,7 +251,9 @@ class RobotState:
 
 #: Outcomes of a trial. ``aborted`` (link loss, operator cancel) and ``rejected`` (the
 #: backend refused the parameters or the command) trials never count towards a rate.
-TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted")
+#: ``infeasible``: the sampled robot cannot stand on the start face (a property of the
+#: sample, not of the gait: reported, never counted as a failure of the gait).
+TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted", "infeasible")
 
 
 @dataclass(frozen=True)
@@ -296,4 +298,4 @@ class TrialRecord:
     @property
     def counted(self) -> bool:
         """Whether the trial counts towards a success rate."""
-        return self.outcome not in ("aborted", "rejected")
+        return self.outcome not in ("aborted", "rejected", "infeasible")
