@@ -13,6 +13,12 @@ def code_version() -> str:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True, timeout=5, cwd=Path(__file__).resolve().parent)
         sha = rev.stdout.strip() if rev.returncode == 0 else ""
+        if sha:
+            st = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=5,
+                                cwd=Path(__file__).resolve().parent)
+            if st.returncode == 0 and st.stdout.strip():
+                sha += "-dirty"  # a result from uncommitted code says so
     except (OSError, subprocess.SubprocessError):
         sha = ""
     return f"{__version__}+{sha}" if sha else __version__

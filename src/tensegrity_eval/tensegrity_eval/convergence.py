@@ -1,0 +1,193 @@
+"""Time-step convergence of trial outcomes: the same trials at dt, dt/2, dt/4.
+
+``tensegrity-eval convergence`` runs the base gaits (scale 1.0) on the robustness
+campaign's samples in the in-process twin at each time step, and compares every trial's
+outcome (success or not, and the final face) with the finest step. A time step is
+*converged* when its per-trial outcomes agree with the finest one on at least
+:data:`MIN_AGREEMENT` of the trials and every gait's success rate is within
+:data:`MAX_RATE_DIFF` of the finest one's. The command also counts trials that ended
+resting on fewer than three nodes (a two-node rest is an artefact of too much rolling
+resistance; a physical robot falls off its support line).
+
+Only the time step differs between the runs: the servo runs at its own period (10 ms)
+whatever the step, and every trial's twin is reconfigured and reset exactly like a fresh
+one (tested), so a difference is the integrator's.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+from .campaign import CampaignConfig, TrialSpec, plan
+
+MIN_AGREEMENT = 0.95
+MAX_RATE_DIFF = 0.04
+FIELDS = ("dt_ms", "gait_id", "sample", "outcome", "final_face", "touching", "travel_m")
+
+
+class ConvergenceError(RuntimeError):
+    """A convergence run that could not do what it was asked."""
+
+
+@dataclass(frozen=True)
+class TrialPoint:
+    dt: float
+    gait_id: int
+    sample: int
+    outcome: str
+    final_face: str
+    touching: int  # nodes touching the ground at the end of the trial
+    travel: float
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return (self.gait_id, self.sample)
+
+    @property
+    def counted(self) -> bool:
+        return self.outcome not in ("infeasible", "rejected", "aborted")
+
+
+_TWIN: dict = {}
+
+
+def _run_one(task) -> TrialPoint:
+    """One trial on this worker process's twin for time step ``dt`` (reused)."""
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+
+    from .backend import BackendError, TwinBackend
+    from .executor import GaitExecutor
+
+    dt, gait, sample, parameters, settle_timeout = task
+    ph = _TWIN.get(dt)
+    if ph is None:
+        ph = _TWIN[dt] = TensegrityPhysics(SimConfig(time_step=dt))
+    backend = TwinBackend(ph)
+    try:
+        backend.configure({**parameters, "start_face": gait.start_face})
+        backend.reset()
+    except BackendError:
+        obs = ph.observe()
+        return TrialPoint(dt, gait.gait_id, sample, "infeasible", obs.face, len(obs.touching),
+                          math.nan)
+    r = GaitExecutor(backend, settle_timeout=settle_timeout).run(gait)
+    obs = ph.observe()
+    return TrialPoint(dt, gait.gait_id, sample, r.outcome, r.final_face, len(obs.touching),
+                      r.travel)
+
+
+def base_specs(config: CampaignConfig) -> list[TrialSpec]:
+    """The campaign's trials restricted to its base gaits (scale 1.0)."""
+    return [s for s in plan(config) if s.gait.base_id == s.gait.gait_id]
+
+
+def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
+        on_result: Callable[[TrialPoint], None] | None = None) -> list[TrialPoint]:
+    """Every base-gait trial of ``config`` at every time step in ``dts`` [s]."""
+    specs = base_specs(config)
+    if not specs:
+        raise ConvergenceError("no base gaits (scale 1.0) among the selected gaits")
+    tasks = [(dt, s.gait, s.sample, s.parameters, config.settle_timeout)
+             for dt in dts for s in specs]
+    out: list[TrialPoint] = []
+    with mp.get_context("spawn").Pool(workers) as pool:
+        for p in pool.imap_unordered(_run_one, tasks):
+            out.append(p)
+            if on_result is not None:
+                on_result(p)
+    if len(out) != len(tasks):
+        raise ConvergenceError(f"{len(tasks) - len(out)} of {len(tasks)} trials did not run")
+    return sorted(out, key=lambda p: (-p.dt, p.gait_id, p.sample))
+
+
+@dataclass(frozen=True)
+class StepSummary:
+    dt: float
+    agreement: float  # fraction of trials with the same outcome and final face as finest
+    compared: int
+    max_rate_diff: float  # largest |success-rate difference| to the finest step
+    rates: dict[int, float]
+    short_rests: int  # trials that ended resting on fewer than three nodes
+    infeasible: int
+
+    @property
+    def converged(self) -> bool:
+        return self.agreement >= MIN_AGREEMENT and self.max_rate_diff <= MAX_RATE_DIFF + 1e-12
+
+
+def _same(a: TrialPoint, b: TrialPoint) -> bool:
+    return (a.outcome == "success") == (b.outcome == "success") and a.final_face == b.final_face
+
+
+def summarise(points: Sequence[TrialPoint]) -> list[StepSummary]:
+    """Per time step: agreement with the finest step, success rates, short rests."""
+    dts = sorted({p.dt for p in points}, reverse=True)
+    finest = {p.key: p for p in points if p.dt == dts[-1]}
+    out = []
+    for dt in dts:
+        mine = {p.key: p for p in points if p.dt == dt}
+        both = [k for k in mine if k in finest and mine[k].counted and finest[k].counted]
+        agree = sum(_same(mine[k], finest[k]) for k in both)
+        rates, diffs = {}, []
+        for gid in sorted({k[0] for k in mine}):
+            keys = [k for k in both if k[0] == gid]
+            if not keys:
+                continue
+            r = sum(mine[k].outcome == "success" for k in keys) / len(keys)
+            rf = sum(finest[k].outcome == "success" for k in keys) / len(keys)
+            rates[gid] = r
+            diffs.append(abs(r - rf))
+        short = sum(1 for p in mine.values() if p.counted and p.touching < 3)
+        out.append(StepSummary(dt, agree / len(both) if both else math.nan, len(both),
+                               max(diffs, default=math.nan), rates, short,
+                               sum(not p.counted for p in mine.values())))
+    return out
+
+
+def chosen_step(summary: Sequence[StepSummary]) -> float | None:
+    """The largest time step that is converged (the finest always agrees with itself)."""
+    ok = [s.dt for s in summary[:-1] if s.converged]
+    return max(ok) if ok else None
+
+
+def table(summary: Sequence[StepSummary]) -> str:
+    gids = sorted({g for s in summary for g in s.rates})
+    head = ("| dt [ms] | trials compared | per-trial agreement with finest | max success-rate "
+            "difference [pp] | rests on < 3 nodes | infeasible | "
+            + " | ".join(f"gait {g}" for g in gids) + " |")
+    lines = [head, "|" + "---|" * (6 + len(gids))]
+    for s in summary:
+        lines.append(f"| {s.dt * 1e3:g} | {s.compared} | {100 * s.agreement:.1f} % | "
+                     f"{100 * s.max_rate_diff:.1f} | {s.short_rests} | {s.infeasible} | "
+                     + " | ".join(f"{100 * s.rates.get(g, math.nan):.0f} %" for g in gids) + " |")
+    return "\n".join(lines)
+
+
+def points_csv(points: Sequence[TrialPoint]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(FIELDS)
+    for p in points:
+        w.writerow([f"{p.dt * 1e3:g}", p.gait_id, p.sample, p.outcome, p.final_face, p.touching,
+                    repr(p.travel)])
+    return buf.getvalue()
+
+
+def write(points: Sequence[TrialPoint], out_dir: str | Path, header: str = "") -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "convergence_trials.csv").write_text(points_csv(points))
+    summary = summarise(points)
+    dt = chosen_step(summary)
+    md = ["# Time-step convergence", "", header, "", table(summary), "",
+          f"Converged: per-trial agreement >= {100 * MIN_AGREEMENT:.0f} % and every success rate "
+          f"within {100 * MAX_RATE_DIFF:.0f} pp of the finest step. Largest converged step: "
+          + (f"**{dt * 1e3:g} ms**." if dt is not None else "**none** of the coarser steps.")]
+    (out / "convergence.md").write_text("\n".join(md) + "\n")
+    return out / "convergence.md"
