@@ -9,14 +9,22 @@ Choices where the paper is silent (documented in docs/simulation.md):
 
 * ``node_radius`` 10 mm -- roughly the half-size of a 3D-printed node; the paper's
   numerical model had volume-less nodes, contact needs a finite radius.
-* ``cable_damping_ratio`` 0.1 -- per-cable viscous damping c = 2 zeta sqrt(k m_node);
-  a loss factor of about 0.2 is typical of natural rubber at low frequency.
-* ``friction`` 0.8, ``rolling_friction`` 1e-4 m, ``spinning_friction`` 1e-4 m,
-  ``restitution`` 0 -- PLA nodes on a rubber-mat / wooden floor.
+* ``cable_damping_ratio`` 0.1 -- per-cable viscous damping c = 2 zeta sqrt(k m_ref), m_ref
+  the design node mass (a property of the rope, not of the sampled node mass); a loss
+  factor of about 0.2 is typical of natural rubber at low frequency.
+* ``friction`` 0.8, ``rolling_friction`` 1e-3 m, ``spinning_friction`` 1e-3 m,
+  ``restitution`` 0 -- the *effective* node-ground coefficients (the ground body is set
+  so that Bullet's combination rules give exactly these). PLA nodes on a floor: a
+  printed node is a block, not a ball, and 1 mm is the lever arm of a contact patch a
+  couple of millimetres wide; much less lets the sphere nodes act as wheels (the
+  robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
 * ``actuator_force`` 50 N -- force limit of the servo linear actuator (a small
   lead-screw actuator of this stroke and speed stalls at some tens of newtons).
-* ``time_step`` -- chosen so the physics tests pass (see docs); cables are explicit
-  springs with omega_max ~ 150 rad/s, so omega dt << 2 holds well below 5 ms.
+* ``time_step`` -- the largest step whose trial outcomes agree with a 4x finer one
+  (``tensegrity-eval convergence``, table in docs/simulation.md); the servo runs at its
+  own 10 ms period whatever the step.
+* ``settle_speed`` 1 mm/s and ``settle_hold`` 1 s -- "settled" means the touching nodes
+  unchanged and the motion energy below 1/2 M v^2 for the hold time (physics.py).
 """
 from __future__ import annotations
 

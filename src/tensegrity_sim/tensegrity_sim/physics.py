@@ -131,6 +131,35 @@ _STRUT_URDF = """<?xml version="1.0"?>
 """
 
 
+def strut_urdf(config: SimConfig) -> str:
+    """URDF of one actuated strut: two node spheres on a prismatic joint (SI)."""
+    m, r = config.node_body_mass, config.node_radius
+    return _STRUT_URDF.format(
+        m=m, i=0.4 * m * r * r, r=r, l0=ACTUATOR_REST_LENGTH,
+        lo=ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH,
+        hi=ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH, f=config.actuator_force,
+        v=ACTUATOR_MAX_SPEED)
+
+
+def ground_dynamics(config: SimConfig) -> dict[str, float]:
+    """``changeDynamics`` values of the ground plane.
+
+    Bullet combines the two bodies of a contact as mu = mu_a mu_b and
+    r_roll = r_a mu_b + r_b mu_a (likewise spinning; btManifoldResult): a ground of
+    mu 1 without rolling/spinning resistance makes the *effective* coefficients of a
+    node-ground contact exactly the documented node values of :func:`node_dynamics`.
+    """
+    return {"lateralFriction": 1.0, "rollingFriction": 0.0, "spinningFriction": 0.0,
+            "restitution": config.restitution}
+
+
+def node_dynamics(config: SimConfig) -> dict[str, float]:
+    """``changeDynamics`` values of every node sphere (see :func:`ground_dynamics`)."""
+    return {"lateralFriction": config.friction, "rollingFriction": config.rolling_friction,
+            "spinningFriction": config.spinning_friction, "restitution": config.restitution,
+            "linearDamping": 0.0, "angularDamping": 0.0, "jointDamping": 0.0}
+
+
 @dataclass(frozen=True)
 class Observation:
     """What the twin reports about the robot (SI, ground frame).
@@ -260,18 +289,11 @@ class TensegrityPhysics:
             # Bullet combines the two bodies of a contact as mu = mu_a mu_b and
             # r_roll = r_a mu_b + r_b mu_a (btManifoldResult): a ground of mu 1 and no
             # rolling/spinning resistance makes the *effective* coefficients the nodes'.
-            pb.changeDynamics(self._plane, -1, lateralFriction=1.0, rollingFriction=0.0,
-                              spinningFriction=0.0, restitution=c.restitution,
-                              physicsClientId=cid)
+            pb.changeDynamics(self._plane, -1, **ground_dynamics(c), physicsClientId=cid)
             pb.setCollisionFilterGroupMask(self._plane, -1, _GROUP_GROUND, _GROUP_ROBOT,
                                            physicsClientId=cid)
         m = c.node_body_mass
-        r = c.node_radius
-        urdf = _STRUT_URDF.format(
-            m=m, i=0.4 * m * r * r, r=r, l0=ACTUATOR_REST_LENGTH,
-            lo=ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH,
-            hi=ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH, f=c.actuator_force,
-            v=ACTUATOR_MAX_SPEED)
+        urdf = strut_urdf(c)
         # PyBullet caches a URDF by its path: a new file for every build, or a reused twin
         # keeps the masses of its first build.
         self._builds += 1
@@ -292,11 +314,7 @@ class TensegrityPhysics:
             length = float(np.linalg.norm(pbp - pa))
             pb.resetJointState(body, 0, length - ACTUATOR_REST_LENGTH, 0.0, physicsClientId=cid)
             for link in (-1, 0):
-                pb.changeDynamics(body, link, lateralFriction=c.friction,
-                                  rollingFriction=c.rolling_friction,
-                                  spinningFriction=c.spinning_friction,
-                                  restitution=c.restitution, linearDamping=0.0,
-                                  angularDamping=0.0, jointDamping=0.0, physicsClientId=cid)
+                pb.changeDynamics(body, link, **node_dynamics(c), physicsClientId=cid)
                 pb.setCollisionFilterGroupMask(body, link, _GROUP_ROBOT, _GROUP_GROUND,
                                                physicsClientId=cid)
             self._struts.append(body)
@@ -405,8 +423,7 @@ class TensegrityPhysics:
         at the first physics step of each period since the build (counted in whole
         steps, so a reused twin and a fresh one update at the same steps); between
         updates the motor holds its commanded speed."""
-        n, a, b = self._steps, self._servo_num, self._servo_den
-        if n and (n * a) // b == ((n - 1) * a) // b:
+        if not self.servo_due(self._steps):
             return
         L = self.actuator_lengths()
         v = np.clip(ACTUATOR_KP * (self._targets - L), -self._speeds, self._speeds)
@@ -416,6 +433,12 @@ class TensegrityPhysics:
                                      targetVelocity=float(v[s]), force=self.config.actuator_force,
                                      physicsClientId=self._client)
         self._last_vcmd = v
+
+    def servo_due(self, step: int) -> bool:
+        """Whether the servo updates at physics step ``step`` since the build: at step 0
+        and at the first step of every later SERVO_PERIOD (exact integer arithmetic)."""
+        a, b = self._servo_num, self._servo_den
+        return step == 0 or (step * a) // b != ((step - 1) * a) // b
 
     # ---- public API ---------------------------------------------------------------------
     def reset(self, face: str | None = None) -> None:
@@ -634,6 +657,17 @@ class TensegrityPhysics:
         """
         return (self._quiet_since is not None
                 and self.time - self._quiet_since >= self.config.settle_hold - 1e-9)
+
+    def ground_forces(self) -> np.ndarray:
+        """Normal force of the ground on each of the 12 nodes [N] (0 where no contact)."""
+        f = np.zeros(12)
+        if self._plane is None:
+            return f
+        for s, body in enumerate(self._struts):
+            for cp in pb.getContactPoints(bodyA=self._plane, bodyB=body,
+                                          physicsClientId=self._client):
+                f[2 * s + (0 if cp[4] == -1 else 1)] += cp[9]
+        return f
 
     def touching_nodes(self) -> tuple[int, ...]:
         """Nodes in contact with (or within CONTACT_TOLERANCE of) the ground."""
