@@ -5,7 +5,9 @@
 sim_rtf: simulated seconds per wall second of the full twin (payload box on 24 ropes,
 24 tendons, node-ground contacts) running a standard 12 s gait at design parameters:
 A1 -> 256 mm, A4, A6 -> 156 mm for 6 s (the robot tips from TC-6 onto TO-11), then
-all actuators back to 200 mm for 6 s. One process, one core. Median of 3 runs.
+all actuators back to 200 mm for 6 s. One process, one core. Median of 3 runs, at the
+twin's default (converged) time step and at the old 4 ms in the same run, interleaved,
+so machine speed cancels in their ratio; plus the per-step profile.
 """
 from __future__ import annotations
 
@@ -19,13 +21,14 @@ from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 
 GAIT = {"A1": 0.256, "A4": 0.156, "A6": 0.156}
-TARGET_RTF = 50.0
 
 
-def standard_gait_rtf(repeats: int = 3) -> tuple[float, float, str]:
+def standard_gait_rtf(repeats: int = 3, time_step: float | None = None) -> tuple[float, float, str]:
     rtfs = []
     face = ""
     config = SimConfig(payload_mode="body")
+    if time_step is not None:
+        config = config.with_values({"time_step": time_step})
     for _ in range(repeats):
         with TensegrityPhysics(config) as sim:
             sim.settle(10.0)
@@ -37,6 +40,37 @@ def standard_gait_rtf(repeats: int = 3) -> tuple[float, float, str]:
             sim.run(6.0)
             rtfs.append((sim.time - t_sim0) / (time.perf_counter() - t0))
     return statistics.median(rtfs), config.time_step, face
+
+
+def step_profile(seconds: float = 4.0) -> dict[str, float]:
+    """Mean wall time per physics step of each part of TensegrityPhysics.step [us], over
+    the tipping part of the standard gait (contacts changing, cables loaded)."""
+    import pybullet as pb
+
+    parts = {"cable forces": 0.0, "apply forces": 0.0, "servo": 0.0, "stepSimulation": 0.0,
+             "read state": 0.0}
+    with TensegrityPhysics(SimConfig()) as sim:
+        sim.settle(10.0)
+        sim.set_targets(GAIT)
+        n = round(seconds / sim.config.time_step)
+        clock = time.perf_counter
+        for _ in range(n):
+            t0 = clock()
+            F, bf, bt, _ = sim._cable_forces()
+            t1 = clock()
+            sim._apply(F, bf, bt)
+            t2 = clock()
+            sim._drive()
+            t3 = clock()
+            pb.stepSimulation(physicsClientId=sim._client)
+            sim._steps += 1
+            sim.time += sim.config.time_step
+            t4 = clock()
+            sim._read_state()
+            t5 = clock()
+            for k, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+                parts[k] += dt
+    return {k: v / n * 1e6 for k, v in parts.items()}
 
 
 def _in_process_worker(args):
@@ -89,10 +123,22 @@ def main(argv: list[str] | None = None) -> int:
                 os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
             except (AttributeError, OSError):
                 pass
-            rtf, dt, face = standard_gait_rtf()
-            print(f"sim_rtf: {rtf:.1f}  (one core; time step {dt * 1e3:g} ms, full model: payload "
-                  f"body, 48 ropes, contacts; face after actuation {face}; target >= "
-                  f"{TARGET_RTF:g})", flush=True)
+            runs: dict[float, list[float]] = {}
+            faces = {}
+            chosen = SimConfig().time_step
+            for _ in range(3):  # interleaved, so a change of machine speed hits both
+                for dt in dict.fromkeys((chosen, 0.004)):
+                    rtf, _, faces[dt] = standard_gait_rtf(1, dt)
+                    runs.setdefault(dt, []).append(rtf)
+            for dt, rtfs in runs.items():
+                what = "converged default" if dt == chosen else "old default"
+                print(f"sim_rtf: {statistics.median(rtfs):.1f}  (one core; time step "
+                      f"{dt * 1e3:g} ms, {what}; full model: payload body, 48 ropes, contacts; "
+                      f"face after actuation {faces[dt]})", flush=True)
+            prof = step_profile()
+            total = sum(prof.values())
+            print("step_profile_us: " + ", ".join(f"{k} {v:.1f}" for k, v in prof.items())
+                  + f"; total {total:.1f} us per step at {chosen * 1e3:g} ms", flush=True)
             os._exit(0)
         os.waitpid(pid, 0)
     if args.which in ("campaign", "all"):

@@ -120,7 +120,7 @@ def test_a_perturbed_released_structure_comes_to_rest():
         # the envelope decays: each second's peak is below the previous second's until
         # it reaches the numerical noise floor, far below the "settled" bound
         peaks = energies.reshape(6, 10).max(axis=1)
-        moving = peaks[:-1] > 1e-3 * sim.settle_energy()
+        moving = peaks[:-1] > 1e-2 * sim.settle_energy()  # noise floor ~1e-10 J
         assert moving[0] and np.all(np.diff(peaks)[moving] < 0)
         assert peaks[-1] < sim.settle_energy()
         assert sim.settle(5.0)

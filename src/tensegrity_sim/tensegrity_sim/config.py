@@ -23,6 +23,8 @@ Choices where the paper is silent (documented in docs/simulation.md):
 * ``time_step`` -- the largest step whose trial outcomes agree with a 4x finer one
   (``tensegrity-eval convergence``, table in docs/simulation.md); the servo runs at its
   own 10 ms period whatever the step.
+* ``placement_time`` 2 s -- ``reset`` sets the robot down with gravity ramped up over
+  this time (quasi-static: ~10 periods of the slowest sag mode), as an operator lowers it.
 * ``settle_speed`` 1 mm/s and ``settle_hold`` 1 s -- "settled" means the touching nodes
   unchanged and the motion energy below 1/2 M v^2 for the hold time (physics.py).
 """
@@ -77,6 +79,7 @@ RANGES: dict[str, Range] = {
     "gravity": Range(0.0, 20.0, "m/s^2"),
     "settle_speed": Range(0.0, 1.0, "m/s", low_open=True),
     "settle_hold": Range(0.0, 5.0, "s"),
+    "placement_time": Range(0.0, 10.0, "s"),
     "real_time_factor": Range(0.0, 1000.0, "1"),
 }
 
@@ -113,6 +116,7 @@ class SimConfig:
     time_step: float = 0.004
     gravity: float = 9.81
     settle_speed: float = 0.001
+    placement_time: float = 2.0
     settle_hold: float = 1.0
     real_time_factor: float = 1.0
 

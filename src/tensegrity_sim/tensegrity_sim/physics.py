@@ -443,7 +443,11 @@ class TensegrityPhysics:
     # ---- public API ---------------------------------------------------------------------
     def reset(self, face: str | None = None) -> None:
         """Rebuild the world with the robot at the reference shape resting on ``face``
-        (default: ``config.start_face``). Time keeps running forward."""
+        (default: ``config.start_face``) and set it down gently: gravity ramps from 0 to
+        its full value over ``config.placement_time`` (smoothstep), as an operator lowers
+        the robot onto the ground, instead of dropping the weightless reference shape
+        into full gravity (whose dynamic sag overshoots: 10 of 15 samples that "could not
+        stand" on TO-5 after a drop stand after a 2 s ramp). Time keeps running forward."""
         face = face or self.config.start_face
         self.config = self.config.with_values({"start_face": face})
         rot = placement_rotation(face)
@@ -455,6 +459,18 @@ class TensegrityPhysics:
         self._start_centroid = self.P.mean(axis=0)
         self._quiet_since = None
         self._quiet_contacts = None
+        self._place()
+
+    def _place(self) -> None:
+        """Ramp gravity from 0 to full over placement_time (see :meth:`reset`)."""
+        g = np.array(self.config.gravity_vector if self._ground else (0.0, 0.0, 0.0))
+        n = int(round(self.config.placement_time / self.config.time_step))
+        cid = self._client
+        for k in range(1, n + 1):
+            s = k / n
+            pb.setGravity(*(g * (s * s * (3.0 - 2.0 * s))).tolist(), physicsClientId=cid)
+            self.step(1)
+        pb.setGravity(*g.tolist(), physicsClientId=cid)
 
     def perturb(self, node_velocities: np.ndarray) -> None:
         """Kick the structure: give each strut the rigid-body velocity closest to the
