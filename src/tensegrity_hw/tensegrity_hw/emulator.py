@@ -5,7 +5,8 @@ It prints the device to connect to (``/dev/pts/N`` or ``socket://127.0.0.1:PORT`
 Fault injection: ``--drop P`` (drop each outgoing frame with probability P), ``--corrupt
 P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes before a
 frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
-after S seconds); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP) keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
+after S seconds), ``--drop-type T`` (drop every outgoing frame of type T, e.g. ACK),
+``--deaf-to T`` (host frames of type T never reach the firmware); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP) keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
 stands for the operator putting the robot back on ``--start-face`` (the twin is reset
 and settled, the actuators homed to 200 mm).
@@ -24,6 +25,7 @@ import time
 import tty
 from collections import deque
 
+from . import protocol as P
 from .firmware import Firmware, TwinPlant
 
 
@@ -115,7 +117,9 @@ def run(args) -> int:
         physics = TensegrityPhysics(SimConfig(start_face=args.start_face))
         physics.settle(10.0)
         plant = TwinPlant(physics)
-    fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant)
+    fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
+                  deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to))
+    drop_types = {int(P.MsgType[t]) for t in args.drop_type}
     link = Link(args.tcp)
     print(link.path, flush=True)
     hang = {"now": False, "place": False}
@@ -155,8 +159,9 @@ def run(args) -> int:
             out += fw.tick(now - last)
             last = now
             if out:
-                frames = [out]
-                for f in frames:
+                for f in P.split_frames(out):
+                    if P.frame_type(f) in drop_types:
+                        continue
                     if rng.random() < args.drop:
                         continue
                     if args.corrupt and rng.random() < args.corrupt:
@@ -192,6 +197,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reconnectable", action="store_true",
                     help="TCP: after hanging up, accept the next connection (reconnect tests)")
     ap.add_argument("--seed", type=int, default=0)
+    types = [t.name for t in P.MsgType]
+    ap.add_argument("--drop-type", action="append", default=[], choices=types,
+                    help="drop every outgoing frame of this type (repeatable)")
+    ap.add_argument("--deaf-to", action="append", default=[], choices=types,
+                    help="host frames of this type never reach the firmware (repeatable)")
     args = ap.parse_args([a for a in (argv if argv is not None else sys.argv[1:])
                           if a != "--ros-args"])
     if args.state_rate < 20:

@@ -6,9 +6,13 @@ in a pty or a TCP port; tests can drive it directly.
 
 Behaviour (docs/stm32_protocol.md): actuators slew towards their targets at the
 commanded speed (<= 14 mm/s) within 156-256 mm; STATE at ``state_rate`` Hz; ACK/NACK
-for SET_TARGETS and STOP (a repeated seq is acknowledged again, applied once); watchdog
-stop 500 ms after the last valid host frame. With a ``plant`` (the PyBullet twin) the
-actuator lengths and the IMU come from physics instead of the kinematic model.
+for SET_TARGETS and STOP (a repeat of the last seq of that type is answered again,
+applied once; HELLO_REQUEST forgets those seqs); NACK FAULT_ACTIVE for SET_TARGETS while
+ESTOP or a stall bit of an addressed actuator is set (STOP clears stall bits); NACK
+UNKNOWN_TYPE for frames of firmware-only types; watchdog stop 500 ms after the last host
+frame that was not NACKed; partial frames abandoned after 50 ms of silence. With a
+``plant`` (the PyBullet twin) the actuator lengths and the IMU come from physics instead
+of the kinematic model. ``deaf_to`` (message types) injects loss on the way in.
 """
 from __future__ import annotations
 
@@ -49,7 +53,8 @@ class Firmware:
     now: float = 0.0
     last_host: float = 0.0
     seq: int = 0
-    decoder: P.Decoder = field(default_factory=P.Decoder)
+    decoder: P.Decoder = field(default_factory=lambda: P.Decoder(accept=P.HOST_TYPES))
+    deaf_to: frozenset = frozenset()  #: host frame types lost before the firmware sees them
     _next_state: float = 0.0
     _acked: dict[int, tuple[int, int]] = field(default_factory=dict)  # type -> (seq, reply)
     commands: int = 0  # SET_TARGETS applied (repeats not counted)
@@ -66,35 +71,41 @@ class Firmware:
     def receive(self, data: bytes) -> bytes:
         """Process bytes from the host; returns the reply bytes."""
         out = b""
-        for frame in self.decoder.feed(data):
-            self.last_host = self.now
-            if self.faults & P.Fault.WATCHDOG:
+        for frame in self.decoder.feed(data, self.now):
+            m = frame.message
+            if (m.msg_type if isinstance(m, P.Invalid) else int(m.TYPE)) in self.deaf_to:
+                continue
+            reply, accepted = self._handle(frame)
+            if accepted:  # only a frame that is not NACKed shows the host is alive
+                self.last_host = self.now
                 self.faults &= ~P.Fault.WATCHDOG
-            out += self._handle(frame)
+            out += reply
         return out
 
-    def _handle(self, frame: P.Frame) -> bytes:
+    def _handle(self, frame: P.Frame) -> tuple[bytes, bool]:
+        """The reply to one frame, and whether it was accepted (not NACKed)."""
         m = frame.message
-        if isinstance(m, P.Invalid):
-            return self._send(P.Nack(frame.seq, m.msg_type, m.code))
+        if isinstance(m, P.Invalid):  # incl. HELLO/STATE/ACK/NACK sent to the firmware
+            return self._send(P.Nack(frame.seq, m.msg_type, m.code)), False
         if isinstance(m, P.HelloRequest):
-            return self._send(P.Hello(self.firmware, self.capabilities, 6, int(self.state_rate)))
+            self._acked.clear()  # a new host session: no seq is a retry of an old one
+            return self._send(P.Hello(self.firmware, self.capabilities, 6,
+                                      int(self.state_rate))), True
         if isinstance(m, P.Heartbeat):
-            return b""
-        if isinstance(m, (P.SetTargets, P.Stop)):
-            prev = self._acked.get(int(m.TYPE))
-            if prev is not None and prev[0] == frame.seq:  # a retry: acknowledge again
-                return self._send(P.Ack(frame.seq, int(m.TYPE)) if prev[1] == 0 else
-                                  P.Nack(frame.seq, int(m.TYPE), prev[1]))
+            return b"", True
+        prev = self._acked.get(int(m.TYPE))
+        if prev is not None and prev[0] == frame.seq:  # a retry: answer again, apply once
+            code = prev[1]
+        else:
             code = self._apply(m)
             self._acked[int(m.TYPE)] = (frame.seq, code)
-            if code:
-                return self._send(P.Nack(frame.seq, int(m.TYPE), code))
-            return self._send(P.Ack(frame.seq, int(m.TYPE)))
-        return b""  # HELLO/STATE/ACK/NACK are not for the firmware
+        if code:
+            return self._send(P.Nack(frame.seq, int(m.TYPE), code)), False
+        return self._send(P.Ack(frame.seq, int(m.TYPE))), True
 
     def _apply(self, m) -> int:
         if isinstance(m, P.Stop):
+            self.faults &= ~0x3F  # STOP acknowledges stall/over-current faults
             self.targets = list(self.lengths)
             if self.plant is not None:
                 self.plant.set_targets({i: (L, MAX_SPEED) for i, L in enumerate(self.lengths)})
@@ -102,6 +113,9 @@ class Firmware:
         for i, (L, v) in m.targets.items():
             if not (MIN_LEN - 1e-9 <= L <= MAX_LEN + 1e-9 and 0 < v <= MAX_SPEED + 1e-9):
                 return int(P.NackCode.OUT_OF_RANGE)
+        mask = sum(1 << i for i in m.targets)
+        if self.faults & P.Fault.ESTOP or self.faults & mask:
+            return int(P.NackCode.FAULT_ACTIVE)
         for i, (L, v) in m.targets.items():
             self.targets[i] = L
             self.speeds[i] = v

@@ -6,10 +6,14 @@ Frame (all multi-byte fields little-endian)::
 
 The CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0) over
 version..payload. :class:`Decoder` accepts any byte stream, resynchronises after
-garbage, and yields only frames whose CRC, version, type and payload length check out.
+garbage, abandons a partial frame after :data:`INTER_BYTE_TIMEOUT` of silence, and yields
+only frames whose CRC, version, type and payload check out (the others become
+:class:`Invalid`, carrying the NACK code the spec assigns, in its precedence order).
 """
 from __future__ import annotations
 
+import binascii
+import math
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -23,10 +27,25 @@ MAX_PAYLOAD = 256
 N_ACTUATORS = 6
 LENGTH_UNIT = 1e-4  #: 0.1 mm [m]
 SPEED_UNIT = 1e-4  #: 0.1 mm/s [m/s]
+PER_LENGTH_UNIT = 10_000.0  #: wire units per metre (and per m/s for speeds)
+PER_VOLT = 1_000.0  #: mV per V
+#: A receiver holding a partial frame abandons it after this much silence [s] (spec: Framing).
+INTER_BYTE_TIMEOUT = 0.05
+FIRMWARE_MAJOR = 1  #: the HELLO major version this host speaks
+MIN_STATE_RATE_HZ = 20
+#: Plausible STATE lengths [m]: the 156-256 mm stroke +- 6 mm; outside is a sensor failure.
+STATE_LENGTH_RANGE = (0.150, 0.262)
+MOVING_RESERVED = 0xC0  #: bits 6-7 of STATE.moving
+FAULTS_RESERVED = 0xF8C0  #: bits 6-7 and 11-15 of STATE.faults
 
 
 class ProtocolError(ValueError):
-    """A message that cannot be encoded (out of range, malformed)."""
+    """A message that cannot be encoded, or a payload that breaks the spec; ``code`` is
+    the NACK code a firmware answers it with."""
+
+    def __init__(self, message: str, code: int = 2):  # 2 = NackCode.BAD_LENGTH
+        super().__init__(message)
+        self.code = int(code)
 
 
 class MsgType(IntEnum):
@@ -38,6 +57,13 @@ class MsgType(IntEnum):
     STATE = 0x20
     ACK = 0x30
     NACK = 0x31
+
+
+#: Types a host sends (the firmware answers any other type with NACK UNKNOWN_TYPE) and
+#: types the firmware sends (a host ignores any other type).
+HOST_TYPES = frozenset({MsgType.HELLO_REQUEST, MsgType.SET_TARGETS, MsgType.STOP,
+                        MsgType.HEARTBEAT})
+FIRMWARE_TYPES = frozenset({MsgType.HELLO, MsgType.STATE, MsgType.ACK, MsgType.NACK})
 
 
 class Capability(IntEnum):
@@ -62,12 +88,9 @@ class Fault(IntEnum):
 
 
 def crc16_ccitt_false(data: bytes) -> int:
-    crc = 0xFFFF
-    for b in data:
-        crc ^= b << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-    return crc
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, not reflected, xorout 0): the
+    standard library's ``binascii.crc_hqx`` with initial value 0xFFFF (C speed)."""
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 # ---- messages ------------------------------------------------------------------------------
@@ -144,10 +167,15 @@ G = 9.80665
 _STATE = struct.Struct("<I6HBHHB3h")  # time, lengths, moving, faults, battery mV, imu flag, accel mg
 
 
-def _u16(x: float, unit: float, what: str) -> int:
-    v = int(round(x / unit))
+def to_wire(x: float, per_unit: float, what: str = "value") -> int:
+    """SI value -> u16 wire units: the nearest integer to ``x * per_unit`` (a binary64
+    product), an exact half rounding up; a value that does not fit is an error, never
+    saturated or wrapped."""
+    if not math.isfinite(x):
+        raise ProtocolError(f"{what} {x!r} is not a finite number", 3)
+    v = math.floor(x * per_unit + 0.5)
     if not 0 <= v <= 0xFFFF:
-        raise ProtocolError(f"{what} {x!r} does not fit the wire format")
+        raise ProtocolError(f"{what} {x!r} does not fit the wire format", 3)
     return v
 
 
@@ -165,7 +193,8 @@ def encode_payload(msg: Message) -> bytes:
                 raise ProtocolError(f"actuator index {i} outside 0..5")
             mask |= 1 << i
             L, v = msg.targets[i]
-            body += struct.pack("<HH", _u16(L, LENGTH_UNIT, "length"), _u16(v, SPEED_UNIT, "speed"))
+            body += struct.pack("<HH", to_wire(L, PER_LENGTH_UNIT, "length"),
+                                       to_wire(v, PER_LENGTH_UNIT, "speed"))
         if not mask:
             raise ProtocolError("SET_TARGETS needs at least one actuator")
         return bytes([mask]) + body
@@ -173,8 +202,8 @@ def encode_payload(msg: Message) -> bytes:
         acc = msg.accel or (0.0, 0.0, 0.0)
         mg = [max(-32768, min(32767, int(round(a / G * 1000)))) for a in acc]
         return _STATE.pack(msg.time_ms & 0xFFFFFFFF,
-                           *[_u16(L, LENGTH_UNIT, "length") for L in msg.lengths], msg.moving,
-                           msg.faults, _u16(msg.battery, 1e-3, "battery"),
+                           *[to_wire(L, PER_LENGTH_UNIT, "length") for L in msg.lengths], msg.moving,
+                           msg.faults, to_wire(msg.battery, PER_VOLT, "battery"),
                            1 if msg.accel is not None else 0, *mg)
     if isinstance(msg, Ack):
         return struct.pack("<HB", msg.seq, msg.msg_type)
@@ -191,10 +220,12 @@ def encode(msg: Message, seq: int) -> bytes:
 
 
 def decode_payload(mtype: int, p: bytes) -> Message:
-    """Parse a payload; raises ProtocolError on a length or value that breaks the spec."""
+    """Parse a payload; raises ProtocolError (with the NACK code: BAD_LENGTH before
+    OUT_OF_RANGE) on a length or value that breaks the spec."""
     def need(n):
         if len(p) != n:
-            raise ProtocolError(f"{MsgType(mtype).name} payload is {len(p)} bytes, expected {n}")
+            raise ProtocolError(f"{MsgType(mtype).name} payload is {len(p)} bytes, expected {n}",
+                                NackCode.BAD_LENGTH)
 
     t = MsgType(mtype)
     if t in (MsgType.HELLO_REQUEST, MsgType.STOP, MsgType.HEARTBEAT):
@@ -207,12 +238,13 @@ def decode_payload(mtype: int, p: bytes) -> Message:
         return Hello((a, b, c), caps, n, rate)
     if t == MsgType.SET_TARGETS:
         if not p:
-            raise ProtocolError("SET_TARGETS payload is empty")
+            raise ProtocolError("SET_TARGETS payload is empty", NackCode.BAD_LENGTH)
         mask = p[0]
-        if mask == 0 or mask >> N_ACTUATORS:
-            raise ProtocolError(f"SET_TARGETS mask 0x{mask:02x} is invalid")
         idx = [i for i in range(N_ACTUATORS) if mask >> i & 1]
-        need(1 + 4 * len(idx))
+        need(1 + 4 * len(idx))  # bits 6-7 do not count towards the length
+        if not idx or mask >> N_ACTUATORS:
+            raise ProtocolError(f"SET_TARGETS mask 0x{mask:02x}: use bits 0-5, at least one",
+                                NackCode.OUT_OF_RANGE)
         targets = {}
         for k, i in enumerate(idx):
             L, v = struct.unpack_from("<HH", p, 1 + 4 * k)
@@ -221,6 +253,7 @@ def decode_payload(mtype: int, p: bytes) -> Message:
     if t == MsgType.STATE:
         need(_STATE.size)
         f = _STATE.unpack(p)
+        _check_state_fields(f)
         accel = tuple(x / 1000 * G for x in f[11:14]) if f[10] else None
         return State(f[0], tuple(x * LENGTH_UNIT for x in f[1:7]), f[7], f[8], f[9] * 1e-3, accel)
     if t == MsgType.ACK:
@@ -232,6 +265,48 @@ def decode_payload(mtype: int, p: bytes) -> Message:
     raise ProtocolError(f"unknown message type 0x{mtype:02x}")  # pragma: no cover
 
 
+def _check_state_fields(f: tuple) -> None:
+    bad = NackCode.OUT_OF_RANGE
+    if f[7] & MOVING_RESERVED:
+        raise ProtocolError(f"STATE moving mask 0x{f[7]:02x} sets reserved bits 6-7", bad)
+    if f[8] & FAULTS_RESERVED:
+        raise ProtocolError(f"STATE faults 0x{f[8]:04x} set reserved bits "
+                            f"0x{f[8] & FAULTS_RESERVED:04x}", bad)
+    if f[10] not in (0, 1):
+        raise ProtocolError(f"STATE IMU flag {f[10]} is neither 0 nor 1", bad)
+    lo, hi = (round(x * PER_LENGTH_UNIT) for x in STATE_LENGTH_RANGE)
+    for i, n in enumerate(f[1:7]):
+        if not lo <= n <= hi:
+            raise ProtocolError(f"STATE length of A{i + 1} {n / 10:.1f} mm is outside "
+                                f"{lo / 10:.1f}..{hi / 10:.1f} mm (sensor failure)", bad)
+
+
+def check_hello(h: Hello) -> str | None:
+    """Why a host must refuse this firmware, or None if it is compatible."""
+    if h.firmware[0] != FIRMWARE_MAJOR:
+        return (f"firmware major version {h.firmware[0]} is not supported "
+                f"(this host speaks {FIRMWARE_MAJOR}.x)")
+    if h.n_actuators != N_ACTUATORS:
+        return f"firmware reports {h.n_actuators} actuators, the robot has {N_ACTUATORS}"
+    if h.state_rate_hz < MIN_STATE_RATE_HZ:
+        return f"firmware STATE rate {h.state_rate_hz} Hz is below {MIN_STATE_RATE_HZ} Hz"
+    return None
+
+
+def split_frames(data: bytes) -> list[bytes]:
+    """A concatenation of well-formed frames (as an encoder produced it) -> the frames."""
+    out, i = [], 0
+    while i + HEADER_SIZE <= len(data):
+        length = HEADER.unpack_from(data, i + 2)[3]
+        out.append(data[i:i + HEADER_SIZE + length + 2])
+        i += HEADER_SIZE + length + 2
+    return out
+
+
+def frame_type(frame: bytes) -> int:
+    return frame[3]
+
+
 @dataclass
 class Frame:
     seq: int
@@ -240,24 +315,45 @@ class Frame:
 
 @dataclass
 class Decoder:
-    """Incremental decoder. ``feed(bytes)`` yields the valid frames found so far.
+    """Incremental decoder. ``feed(bytes, now)`` yields the frames found so far.
+
+    ``accept``: the message types this receiver takes (a firmware: :data:`HOST_TYPES`, a
+    host: :data:`FIRMWARE_TYPES`); a good-CRC frame of another type is
+    :class:`Invalid` (UNKNOWN_TYPE). ``now`` (monotonic seconds of the bytes' arrival)
+    enables the inter-byte timeout: a partial frame followed by more than
+    ``inter_byte_timeout`` of silence is abandoned (its first sync byte dropped, the
+    bytes after it scanned again) before the new bytes are looked at.
 
     Counters: ``crc_errors``, ``bad_frames`` (good CRC, bad version/type/payload),
-    ``discarded`` (bytes skipped while hunting for a sync).
+    ``discarded`` (bytes skipped while hunting for a sync), ``timeouts`` (partial frames
+    abandoned after silence).
     """
 
+    accept: frozenset | None = None
+    inter_byte_timeout: float = INTER_BYTE_TIMEOUT
     buf: bytearray = field(default_factory=bytearray)
     crc_errors: int = 0
     bad_frames: int = 0
     discarded: int = 0
+    timeouts: int = 0
     last_error: str = ""
+    _last_rx: float | None = None
 
-    def feed(self, data: bytes) -> Iterator[Frame]:
+    def feed(self, data: bytes, now: float | None = None) -> Iterator[Frame]:
+        if now is not None:
+            if (self.buf and self._last_rx is not None
+                    and now - self._last_rx > self.inter_byte_timeout):
+                yield from self._scan(stale=True)
+            if data:
+                self._last_rx = now
         self.buf += data
+        yield from self._scan(stale=False)
+
+    def _scan(self, stale: bool) -> Iterator[Frame]:
         while True:
             i = self.buf.find(SYNC)
             if i < 0:
-                keep = 1 if self.buf[-1:] == SYNC[:1] else 0
+                keep = 1 if not stale and self.buf[-1:] == SYNC[:1] else 0
                 self.discarded += len(self.buf) - keep
                 del self.buf[:len(self.buf) - keep]
                 return
@@ -265,6 +361,9 @@ class Decoder:
                 self.discarded += i
                 del self.buf[:i]
             if len(self.buf) < HEADER_SIZE:
+                if stale:
+                    self._expire()
+                    continue
                 return
             ver, mtype, seq, length = HEADER.unpack_from(self.buf, 2)
             if length > MAX_PAYLOAD:
@@ -272,6 +371,9 @@ class Decoder:
                 continue
             total = HEADER_SIZE + length + 2
             if len(self.buf) < total:
+                if stale:
+                    self._expire()
+                    continue
                 return
             body = bytes(self.buf[2:HEADER_SIZE + length])
             crc, = struct.unpack_from("<H", self.buf, HEADER_SIZE + length)
@@ -281,19 +383,27 @@ class Decoder:
                 continue
             payload = body[HEADER.size:]
             del self.buf[:total]
+            # NACK precedence: BAD_VERSION, UNKNOWN_TYPE, BAD_LENGTH, OUT_OF_RANGE
             if ver != VERSION:
                 code, reason = NackCode.BAD_VERSION, f"protocol version {ver}, expected {VERSION}"
             elif mtype not in MsgType._value2member_map_:
                 code, reason = NackCode.UNKNOWN_TYPE, f"unknown message type 0x{mtype:02x}"
+            elif self.accept is not None and mtype not in self.accept:
+                code, reason = (NackCode.UNKNOWN_TYPE,
+                                f"{MsgType(mtype).name} is not sent in this direction")
             else:
                 try:
                     yield Frame(seq, decode_payload(mtype, payload))
                     continue
                 except ProtocolError as e:
-                    code, reason = NackCode.BAD_LENGTH, str(e)
+                    code, reason = e.code, str(e)
             self.bad_frames += 1
             self.last_error = reason
             yield Frame(seq, Invalid(mtype, int(code), reason))
+
+    def _expire(self) -> None:
+        self.timeouts += 1
+        self._skip(f"partial frame abandoned after {self.inter_byte_timeout * 1e3:g} ms of silence")
 
     def _skip(self, why: str) -> None:
         """Drop the first sync byte and hunt again (the frame was not real)."""
