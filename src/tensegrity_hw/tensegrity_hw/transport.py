@@ -2,15 +2,20 @@
 ``/dev/rfcomm0`` (Bluetooth SPP), ``/dev/ttyUSB*``, ``/dev/pts/N``, ``socket://host:port``
 and ``loop://``.
 
-A reader thread decodes frames and hands STATE/HELLO to a callback; commands that need an
-answer (SET_TARGETS, STOP) wait for their ACK and are resent (same seq) up to
-``retries`` times; the link reconnects with exponential back-off after an I/O error.
-Use as a context manager.
+A link thread opens the port, asks for HELLO (every ``hello_retry`` seconds until one
+comes) and checks it (:func:`protocol.check_hello`); only then is the link *up* and
+commands are sent. It decodes frames (with the inter-byte timeout) and hands STATE/HELLO
+and invalid frames to a callback. Commands that need an answer (SET_TARGETS, STOP) wait
+for the ACK that matches their (seq, type) and are resent (same seq) up to ``retries``
+times; an ACK nobody waits for is counted and dropped, never kept. Any exception in the
+link thread closes the port and reconnects with exponential back-off: the thread never
+dies while the link is open. Use as a context manager.
 """
 from __future__ import annotations
 
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 from typing import Callable
 
@@ -18,13 +23,17 @@ import serial
 
 from . import protocol as P
 
+HELLO_RETRY_S = 0.5  #: HELLO_REQUEST repeat period while no HELLO came [s]
+REFUSED_RETRY_S = 5.0  #: ... and after an incompatible HELLO [s]
+BACKOFF_S = (0.2, 5.0)  #: first and longest reconnect delay [s]
+
 
 class LinkError(RuntimeError):
-    """The link is down, or a command was not acknowledged."""
+    """The link is down: the command was not sent."""
 
 
 class CommandRejected(LinkError):
-    """The firmware answered a command with NACK."""
+    """The firmware answered a command with NACK (it was not applied)."""
 
     def __init__(self, code: int, msg_type: int):
         self.code = code
@@ -35,34 +44,59 @@ class CommandRejected(LinkError):
         super().__init__(f"firmware rejected {P.MsgType(msg_type).name}: {name}")
 
 
+class CommandUnconfirmed(LinkError):
+    """The command was written but no ACK came: the firmware may have applied it (an ACK
+    lost on the way back) or not (the command lost on the way out)."""
+
+    def __init__(self, msg_type: int, seq: int, tries: int):
+        self.msg_type, self.seq, self.tries = msg_type, seq, tries
+        super().__init__(f"{P.MsgType(msg_type).name} seq {seq} unconfirmed: no ACK after "
+                         f"{tries} tries; it may have been applied")
+
+
 @dataclass
 class LinkStats:
     frames: int = 0
     crc_errors: int = 0
     bad_frames: int = 0
     discarded: int = 0
+    timeouts: int = 0  #: partial frames abandoned after the inter-byte timeout
     retries: int = 0
     reconnects: int = 0
+    unmatched_acks: int = 0  #: ACK/NACK for no outstanding (seq, type): late or stray
+    unconfirmed: int = 0
+    link_errors: int = 0  #: exceptions that cost the connection
+    hello_requests: int = 0
 
 
 class SerialLink:
     def __init__(self, url: str, on_frame: Callable[[P.Frame], None], baudrate: int = 115200,
-                 ack_timeout: float = 0.1, retries: int = 3, on_state_change=None):
+                 ack_timeout: float = 0.1, retries: int = 3, on_state_change=None,
+                 hello_retry: float = HELLO_RETRY_S):
         self.url = url
         self.baudrate = baudrate
         self.on_frame = on_frame
         self.on_state_change = on_state_change or (lambda up, why: None)
         self.ack_timeout = ack_timeout
         self.retries = retries
+        self.hello_retry = hello_retry
         self.stats = LinkStats()
+        self.hello: P.Hello | None = None  #: the accepted HELLO of this connection
+        self.status = "starting"
         self._port = None
         self._seq = 0
-        self._lock = threading.Lock()
-        self._acks: dict[int, P.Message] = {}
+        self._lock = threading.Lock()  # seq counter and writes
+        self._cmd_locks = {int(t): threading.Lock() for t in (P.MsgType.SET_TARGETS,
+                                                              P.MsgType.STOP)}
+        self._last_cmd_seq: dict[int, int] = {}
+        self._pending: dict[tuple[int, int], P.Message | None] = {}
         self._ack_cv = threading.Condition()
         self._stop = threading.Event()
         self._up = False
-        self._decoder = P.Decoder()
+        self._reported: tuple[bool, str] | None = None
+        self._broken = ""
+        self._next_hello = 0.0
+        self._decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
         self._thread = threading.Thread(target=self._run, daemon=True, name="serial-link")
 
     # ---- lifecycle ----------------------------------------------------------------------
@@ -83,7 +117,13 @@ class SerialLink:
 
     @property
     def up(self) -> bool:
+        """Connected and a compatible HELLO received: commands can be sent."""
         return self._up
+
+    @property
+    def alive(self) -> bool:
+        """The link thread runs (it only ends with close())."""
+        return self._thread.is_alive()
 
     def _close_port(self) -> None:
         port, self._port = self._port, None
@@ -93,9 +133,11 @@ class SerialLink:
             except Exception:  # noqa: BLE001 - closing a broken port may fail any way
                 pass
 
-    def _set_up(self, up: bool, why: str) -> None:
-        if up != self._up:
-            self._up = up
+    def _report(self, up: bool, why: str) -> None:
+        self._up = up
+        self.status = why
+        if (up, why) != self._reported:
+            self._reported = (up, why)
             self._guard(self.on_state_change, up, why)
 
     @staticmethod
@@ -104,55 +146,110 @@ class SerialLink:
         try:
             fn(*args)
         except Exception:  # noqa: BLE001
-            import traceback
-
             traceback.print_exc()
 
     def _run(self) -> None:
-        backoff = 0.2
+        backoff, attempt = BACKOFF_S[0], 0
         while not self._stop.is_set():
             if self._port is None:
                 try:
-                    self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05)
-                    self._decoder = P.Decoder()
-                    self._set_up(True, f"connected to {self.url}")
-                    backoff = 0.2
-                    self.send(P.HelloRequest())
-                except (serial.SerialException, OSError, ValueError) as e:
-                    self._set_up(False, f"cannot open {self.url}: {e}")
+                    self._open()
+                except Exception as e:  # noqa: BLE001 - any failure to open: retry
+                    attempt += 1
+                    self._report(False, f"cannot open {self.url}: {e}; retry {attempt} in "
+                                        f"{backoff:.1f} s")
                     self._stop.wait(backoff)
-                    backoff = min(5.0, backoff * 2)
+                    backoff = min(BACKOFF_S[1], backoff * 2)
                     self.stats.reconnects += 1
                     continue
             try:
-                data = self._port.read(4096)
-            except (serial.SerialException, OSError, TypeError) as e:
+                self._poll()
+                if self._up:
+                    backoff, attempt = BACKOFF_S[0], 0
+            except Exception as e:  # noqa: BLE001 - the link thread must never die
+                self.stats.link_errors += 1
                 self._close_port()
-                self._set_up(False, f"link lost: {e}")
-                continue
-            if not data:
-                continue
-            for frame in self._decoder.feed(data):
-                self.stats.frames += 1
-                m = frame.message
-                if isinstance(m, (P.Ack, P.Nack)):
-                    with self._ack_cv:
-                        self._acks[m.seq] = m
-                        self._ack_cv.notify_all()
+                attempt += 1
+                self._report(False, f"link lost: {type(e).__name__}: {e}; reconnect {attempt} "
+                                    f"in {backoff:.1f} s")
+                self._stop.wait(backoff)
+                backoff = min(BACKOFF_S[1], backoff * 2)
+                self.stats.reconnects += 1
+
+    def _open(self) -> None:
+        self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05,
+                                           write_timeout=0.5)
+        self._decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
+        self._broken = ""
+        self.hello = None
+        self._next_hello = 0.0
+        self._report(False, f"connected to {self.url}, waiting for HELLO")
+
+    def _poll(self) -> None:
+        if self._broken:
+            raise LinkError(self._broken)
+        now = time.monotonic()
+        if self.hello is None and now >= self._next_hello:
+            self.stats.hello_requests += 1
+            self._send_now(P.HelloRequest())
+            self._next_hello = now + self.hello_retry
+        port = self._port
+        data = port.read(max(1, port.in_waiting))  # returns on the first byte: fresh times
+        if data and port.in_waiting:
+            data += port.read(port.in_waiting)
+        if not data:
+            return
+        for frame in self._decoder.feed(data, time.monotonic()):
+            self.stats.frames += 1
+            self._dispatch(frame)
+        d = self._decoder
+        self.stats.crc_errors, self.stats.bad_frames, self.stats.discarded, self.stats.timeouts = \
+            d.crc_errors, d.bad_frames, d.discarded, d.timeouts
+
+    def _dispatch(self, frame: P.Frame) -> None:
+        m = frame.message
+        if isinstance(m, (P.Ack, P.Nack)):
+            key = (m.seq, int(m.msg_type))
+            with self._ack_cv:
+                if key in self._pending and self._pending[key] is None:
+                    self._pending[key] = m
+                    self._ack_cv.notify_all()
                 else:
-                    self._guard(self.on_frame, frame)
-            d = self._decoder
-            self.stats.crc_errors, self.stats.bad_frames, self.stats.discarded = \
-                d.crc_errors, d.bad_frames, d.discarded
+                    self.stats.unmatched_acks += 1
+            return
+        if isinstance(m, P.Hello):
+            problem = P.check_hello(m)
+            if problem is None:
+                self.hello = m
+                self._report(True, f"connected to {self.url}: firmware "
+                                   f"{'.'.join(map(str, m.firmware))}, {m.n_actuators} "
+                                   f"actuators, STATE {m.state_rate_hz} Hz")
+            else:
+                self.hello = None
+                self._next_hello = time.monotonic() + REFUSED_RETRY_S
+                self._report(False, f"firmware refused: {problem}")
+        elif isinstance(m, P.Invalid) and m.msg_type == P.MsgType.HELLO:
+            self.hello = None
+            self._report(False, f"firmware refused: bad HELLO: {m.reason}")
+        self._guard(self.on_frame, frame)
 
     # ---- sending --------------------------------------------------------------------------
-    def send(self, msg: P.Message) -> int:
-        """Send without waiting for an answer; returns the seq used."""
+    def _next_seq(self) -> int:
+        seq = self._seq
+        self._seq = (self._seq + 1) & 0xFFFF
+        return seq
+
+    def _send_now(self, msg: P.Message) -> int:
         with self._lock:
-            seq = self._seq
-            self._seq = (self._seq + 1) & 0xFFFF
+            seq = self._next_seq()
             self._write(P.encode(msg, seq))
         return seq
+
+    def send(self, msg: P.Message) -> int:
+        """Send without waiting for an answer (HEARTBEAT); returns the seq used."""
+        if not self._up:
+            raise LinkError(f"link to {self.url} is not up: {self.status}")
+        return self._send_now(msg)
 
     def _write(self, frame: bytes) -> None:
         port = self._port
@@ -160,32 +257,57 @@ class SerialLink:
             raise LinkError(f"link to {self.url} is down")
         try:
             port.write(frame)
-        except (serial.SerialException, OSError) as e:
-            raise LinkError(f"write to {self.url} failed: {e}") from None
+        except Exception as e:  # noqa: BLE001 - a port closing under us fails any way
+            self._broken = f"write to {self.url} failed: {type(e).__name__}: {e}"
+            raise LinkError(self._broken) from None
 
-    def command(self, msg: P.Message) -> None:
-        """Send a command and wait for its ACK, resending the same frame on silence.
+    def command(self, msg: P.Message) -> int:
+        """Send a command and wait for its ACK, resending the same frame on silence;
+        returns the seq used. One command of each type is in flight at a time.
 
-        Raises CommandRejected on NACK and LinkError when no ACK came after the retries."""
-        with self._lock:
-            seq = self._seq
-            self._seq = (self._seq + 1) & 0xFFFF
-        frame = P.encode(msg, seq)
-        for attempt in range(1 + self.retries):
-            if attempt:
-                self.stats.retries += 1
+        Raises LinkError (not sent: the link is down), CommandRejected (NACK: not
+        applied) or CommandUnconfirmed (sent, no ACK: applied or not, unknown)."""
+        t = int(msg.TYPE)
+        frame = None
+        with self._cmd_locks[t]:
+            if not self._up:
+                raise LinkError(f"link to {self.url} is not up: {self.status}")
             with self._lock:
-                self._write(frame)
-            deadline = time.monotonic() + self.ack_timeout
+                seq = self._next_seq()
+                if self._last_cmd_seq.get(t) == seq:  # never the seq of the last of its type
+                    seq = self._next_seq()
+                self._last_cmd_seq[t] = seq
+            frame = P.encode(msg, seq)
+            key = (seq, t)
             with self._ack_cv:
-                while seq not in self._acks:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
+                self._pending[key] = None
+            written = 0
+            try:
+                for attempt in range(1 + self.retries):
+                    if attempt:
+                        self.stats.retries += 1
+                    try:
+                        with self._lock:
+                            self._write(frame)
+                    except LinkError:
+                        if not written:
+                            raise
                         break
-                    self._ack_cv.wait(left)
-                answer = self._acks.pop(seq, None)
-            if isinstance(answer, P.Ack):
-                return
-            if isinstance(answer, P.Nack):
-                raise CommandRejected(answer.code, answer.msg_type)
-        raise LinkError(f"no ACK for {type(msg).__name__} after {1 + self.retries} tries")
+                    written += 1
+                    deadline = time.monotonic() + self.ack_timeout
+                    with self._ack_cv:
+                        while self._pending.get(key) is None:
+                            left = deadline - time.monotonic()
+                            if left <= 0:
+                                break
+                            self._ack_cv.wait(left)
+                        answer = self._pending.get(key)
+                    if isinstance(answer, P.Ack):
+                        return seq
+                    if isinstance(answer, P.Nack):
+                        raise CommandRejected(answer.code, answer.msg_type)
+            finally:
+                with self._ack_cv:
+                    self._pending.pop(key, None)  # a late answer finds nobody waiting
+            self.stats.unconfirmed += 1
+            raise CommandUnconfirmed(t, seq, written)

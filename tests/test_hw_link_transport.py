@@ -1,0 +1,321 @@
+"""The host side of the serial link (tensegrity_hw.transport.SerialLink) over real serial
+devices: a pty pair whose firmware end the test scripts, the emulator, and a TCP peer
+that resets every connection (issue 11, items 9 and 10, and the HELLO rules of 15).
+
+No test asserts a duration: waits are generous upper bounds on events that must happen.
+"""
+from __future__ import annotations
+
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import termios
+import threading
+import time
+import tty
+from typing import Callable
+
+import pytest
+
+from test_hw import start_emulator
+from tensegrity_hw import protocol as P
+from tensegrity_hw.transport import (CommandRejected, CommandUnconfirmed, LinkError,
+                                     SerialLink)
+
+GOOD_HELLO = P.Hello((1, 0, 0), P.Capability.BATTERY, 6, 50)
+_BODY = P.HEADER.pack(1, P.MsgType.HELLO, 0, 6) + bytes([1, 0, 0, 0, 0, 6])
+SIX_BYTE_HELLO = P.SYNC + _BODY + P.crc16_ccitt_false(_BODY).to_bytes(2, "little")
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+class PtyPeer:
+    """The firmware end of a real pty pair, played by the test: ``hello`` answers every
+    HELLO_REQUEST (None: stay silent), ``respond(seq, msg)`` every other host frame."""
+
+    def __init__(self, respond: Callable[[int, P.Message], bytes] = lambda seq, m: b"",
+                 hello: bytes | P.Hello | None = GOOD_HELLO):
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        attrs = termios.tcgetattr(self._slave)
+        attrs[3] &= ~termios.ECHO
+        termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
+        self.path = os.ttyname(self._slave)
+        self.respond, self.hello = respond, hello
+        self.received: list[tuple[int, P.Message]] = []
+        self._seq = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def send(self, msg: P.Message) -> None:
+        os.write(self.master, P.encode(msg, self._seq))
+        self._seq += 1
+
+    def of_type(self, cls) -> list[tuple[int, P.Message]]:
+        return [(s, m) for s, m in self.received if isinstance(m, cls)]
+
+    def _run(self) -> None:
+        d = P.Decoder(accept=P.HOST_TYPES)
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.master], [], [], 0.05)
+            if not r:
+                continue
+            try:
+                data = os.read(self.master, 65536)
+            except OSError:
+                return
+            for f in d.feed(data):
+                self.received.append((f.seq, f.message))
+                if isinstance(f.message, P.HelloRequest):
+                    if isinstance(self.hello, P.Hello):
+                        self.send(self.hello)
+                    elif isinstance(self.hello, bytes):
+                        os.write(self.master, self.hello)
+                else:
+                    out = self.respond(f.seq, f.message)
+                    if out:
+                        os.write(self.master, out)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        for fd in (self.master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+@pytest.fixture()
+def peer_link(request):
+    """(peer, link) with the link up on the peer, ack_timeout 50 ms, no retries."""
+    respond = getattr(request, "param", lambda seq, m: b"")
+    peer = PtyPeer(respond)
+    link = SerialLink(peer.path, lambda f: None, ack_timeout=0.05, retries=0).start()
+    try:
+        assert wait_for(lambda: link.up), link.status
+        yield peer, link
+    finally:
+        link.close()
+        peer.close()
+
+
+def ack_as(msg_type: int) -> Callable[[int, P.Message], bytes]:
+    return lambda seq, m: P.encode(P.Ack(seq, msg_type), 100)
+
+
+# ---- 9: an ACK confirms only the command it answers -------------------------------------------
+@pytest.mark.parametrize("peer_link", [ack_as(P.MsgType.SET_TARGETS)], indirect=True)
+def test_an_ack_with_the_commands_seq_and_type_confirms_it(peer_link):
+    peer, link = peer_link
+    seq = link.command(P.SetTargets({0: (0.21, 0.014)}))
+    assert peer.of_type(P.SetTargets)[0][0] == seq
+
+
+@pytest.mark.parametrize("peer_link", [ack_as(P.MsgType.STOP)], indirect=True)
+def test_an_ack_of_another_type_with_the_same_seq_does_not_confirm(peer_link):
+    peer, link = peer_link
+    with pytest.raises(CommandUnconfirmed):
+        link.command(P.SetTargets({0: (0.21, 0.014)}))
+    assert wait_for(lambda: link.stats.unmatched_acks == 1)
+
+
+def test_a_late_ack_is_dropped_and_cannot_confirm_a_stop_after_the_seq_wraps(peer_link):
+    peer, link = peer_link  # the peer never answers a command
+    with pytest.raises(CommandUnconfirmed):
+        link.command(P.SetTargets({0: (0.21, 0.014)}))
+    (s, _), = peer.of_type(P.SetTargets)
+    peer.send(P.Ack(s, P.MsgType.SET_TARGETS))  # the ACK arrives after the host gave up
+    assert wait_for(lambda: link.stats.unmatched_acks == 1)
+    for _ in range(65535):  # the host's seq goes once round, back to s
+        link.send(P.Heartbeat())
+    with pytest.raises(CommandUnconfirmed):  # the peer sent no ACK for this STOP
+        link.command(P.Stop())
+    assert wait_for(lambda: peer.of_type(P.Stop))
+    assert peer.of_type(P.Stop)[0][0] == s  # the STOP really reused the stale ACK's seq
+
+
+def test_a_new_command_never_gets_the_seq_of_the_last_command_of_its_type(peer_link):
+    peer, link = peer_link
+    with pytest.raises(CommandUnconfirmed):
+        link.command(P.Stop())
+    for _ in range(65535):
+        link.send(P.Heartbeat())
+    with pytest.raises(CommandUnconfirmed):
+        link.command(P.Stop())
+    assert wait_for(lambda: len(peer.of_type(P.Stop)) == 2)
+    (a, _), (b, _) = peer.of_type(P.Stop)
+    assert b == (a + 1) & 0xFFFF  # it skipped the number that would look like a retry
+
+
+def test_retries_resend_the_same_seq():
+    peer = PtyPeer()
+    with SerialLink(peer.path, lambda f: None, ack_timeout=0.05, retries=2) as link:
+        assert wait_for(lambda: link.up)
+        with pytest.raises(CommandUnconfirmed) as e:
+            link.command(P.SetTargets({2: (0.2, 0.01)}))
+        assert e.value.tries == 3
+        assert wait_for(lambda: len(peer.of_type(P.SetTargets)) == 3)
+        assert len({s for s, _ in peer.of_type(P.SetTargets)}) == 1
+    peer.close()
+
+
+@pytest.mark.parametrize("peer_link", [
+    lambda seq, m: P.encode(P.Nack(seq, int(m.TYPE), P.NackCode.FAULT_ACTIVE), 7)],
+    indirect=True)
+def test_a_nack_is_a_rejection_with_its_code(peer_link):
+    _, link = peer_link
+    with pytest.raises(CommandRejected, match="FAULT_ACTIVE"):
+        link.command(P.SetTargets({0: (0.21, 0.014)}))
+
+
+# ---- 15: HELLO before anything else -----------------------------------------------------------
+@pytest.mark.parametrize("hello, why", [
+    (P.Hello((2, 0, 0), 0), "major version 2"),
+    (P.Hello((1, 0, 0), 0, n_actuators=5), "5 actuators"),
+    (SIX_BYTE_HELLO, "bad HELLO"),
+    (None, "waiting for HELLO"),
+], ids=["major-2", "five-actuators", "six-byte-payload", "no-hello"])
+def test_the_link_is_not_up_and_sends_no_command_without_a_compatible_hello(hello, why):
+    peer = PtyPeer(hello=hello)
+    link = SerialLink(peer.path, lambda f: None).start()
+    try:
+        assert wait_for(lambda: why in link.status), link.status
+        assert not link.up
+        with pytest.raises(LinkError, match="not up"):
+            link.command(P.SetTargets({0: (0.21, 0.014)}))
+        assert not peer.of_type(P.SetTargets) and not peer.of_type(P.Heartbeat)
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_hello_request_is_repeated_until_a_hello_comes():
+    peer = PtyPeer(hello=None)
+    link = SerialLink(peer.path, lambda f: None).start()
+    try:
+        assert wait_for(lambda: len(peer.of_type(P.HelloRequest)) >= 3)
+        peer.send(GOOD_HELLO)
+        assert wait_for(lambda: link.up), link.status
+    finally:
+        link.close()
+        peer.close()
+
+
+# ---- 10: the link thread survives anything ----------------------------------------------------
+RESETTER = r"""
+import socket, struct, sys
+srv = socket.socket(); srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+srv.bind(("127.0.0.1", 0)); srv.listen(8); print(srv.getsockname()[1], flush=True)
+for _ in range(int(sys.argv[1])):
+    c, _ = srv.accept()
+    c.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    c.close()  # RST right after accept
+srv.close()
+"""
+
+
+def test_the_link_survives_a_peer_that_resets_the_connection_right_after_accept():
+    resetter = subprocess.Popen([sys.executable, "-c", RESETTER, "3"], stdout=subprocess.PIPE,
+                                text=True)
+    port = int(resetter.stdout.readline())
+    events: list[str] = []
+
+    def slow_observer(up: bool, why: str) -> None:
+        events.append(why)
+        if "waiting for HELLO" in why:
+            time.sleep(0.05)  # a slow callback: the RST is in before the HELLO_REQUEST write
+
+    link = SerialLink(f"socket://127.0.0.1:{port}", lambda f: None,
+                      on_state_change=slow_observer).start()
+    emulator = None
+    try:
+        resetter.wait(30)  # all three connections were reset
+        emulator = subprocess.Popen([sys.executable, "-m", "tensegrity_hw.emulator", "--tcp",
+                                     str(port), "--reconnectable"], stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+        assert emulator.stdout.readline().strip().endswith(f":{port}")
+        assert wait_for(lambda: link.up, 60), events[-5:]
+        link.command(P.SetTargets({0: (0.21, 0.014)}))  # and it works
+        assert link.alive
+        assert link.stats.link_errors >= 3, events  # each reset cost a connection, not the thread
+    finally:
+        link.close()
+        if resetter.poll() is None:
+            resetter.kill()
+        if emulator is not None:
+            emulator.terminate()
+            emulator.wait(5)
+
+
+def test_heartbeats_racing_a_hang_up_raise_only_link_errors():
+    proc, path = start_emulator("--linger", "0.1")
+    link = SerialLink(path, lambda f: None).start()
+    errors: list[BaseException] = []
+    stop = threading.Event()
+
+    def heartbeats():
+        while not stop.is_set():
+            try:
+                link.send(P.Heartbeat())
+            except LinkError:
+                pass
+            except BaseException as e:  # noqa: BLE001 - what must never happen
+                errors.append(e)
+
+    t = threading.Thread(target=heartbeats, daemon=True)
+    try:
+        assert wait_for(lambda: link.up)
+        t.start()
+        os.kill(proc.pid, signal.SIGUSR1)  # the robot hangs up under the heartbeats
+        assert wait_for(lambda: not link.up and "cannot open" in link.status, 30), link.status
+        stop.set()
+        t.join(5)
+        assert errors == [] and link.alive
+    finally:
+        stop.set()
+        link.close()
+        if proc.poll() is None:
+            proc.terminate()
+        proc.wait(5)
+
+
+def test_a_command_while_the_link_is_down_is_not_delivered():
+    link = SerialLink("/dev/does-not-exist", lambda f: None).start()
+    try:
+        assert wait_for(lambda: "cannot open /dev/does-not-exist" in link.status)
+        with pytest.raises(LinkError, match="not up") as e:
+            link.command(P.Stop())
+        assert not isinstance(e.value, CommandUnconfirmed)
+        assert wait_for(lambda: "retry 2" in link.status)  # it keeps trying, with back-off
+        assert link.alive
+    finally:
+        link.close()
+
+
+def test_a_bad_frame_callback_does_not_kill_the_link():
+    def broken(frame):
+        raise TypeError("a bug in the user's callback")
+
+    proc, path = start_emulator()
+    link = SerialLink(path, broken).start()
+    try:
+        assert wait_for(lambda: link.up)
+        n = link.stats.frames
+        assert wait_for(lambda: link.stats.frames > n + 10)  # STATE keeps flowing
+        link.command(P.Stop())
+    finally:
+        link.close()
+        proc.terminate()
+        proc.wait(5)
