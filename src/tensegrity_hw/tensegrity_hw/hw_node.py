@@ -3,12 +3,17 @@ the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
 
 * ``actuator_command`` -> validated (interface rules) and clamped to the wire range,
   then SET_TARGETS with ACK and retry; a rejected command is reported on /diagnostics
-  and never reaches the wire.
+  and never reaches the wire. Latest wins: one SET_TARGETS is on the wire at a time, a
+  command arriving meanwhile replaces the one waiting (counted ``superseded_commands``;
+  the middleware's own drops, where it reports them, ``lost_commands``). A command
+  without ACK is *unconfirmed* (it may have been applied) and STATE then decides whether
+  it is in effect; "not delivered" means it never left the host.
 * ``actuator_state`` from every STATE frame (stamped with this node's clock);
   ``robot_state``: the ground face from the IMU when the board has one, else ``unknown``
   (or the face the operator entered); settled = no actuator moving for 0.5 s and, with an
   IMU, a still 1 g reading.
-* ``/diagnostics``: link up/down, stale state, firmware faults, battery, link counters.
+* ``/diagnostics``: link up/down (up = a compatible HELLO came), stale state, firmware
+  faults, battery, link and command counters, STATE frames refused (bad values).
 * ``~/stop``: emergency stop (STOP frame); on link loss: ERROR, and STOP once the link is
   back (it reconnects with back-off by itself).
 * ``~/reset``: homes the actuators to 200 mm and asks the operator (``operator_prompt``,
@@ -26,6 +31,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -36,16 +43,42 @@ from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status,
                                             robot_state_to_msg)
+from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError,
+                                            accept_integers_for_floats, usage, wants_help,
+                                            warn_unknown_overrides)
 from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
 from . import protocol as P
+from .commands import CommandSlot, Reconciler
 from .imu import Stillness, face_from_accel
-from .transport import CommandRejected, LinkError, SerialLink
+from .transport import CommandRejected, CommandUnconfirmed, LinkError, SerialLink
 
 LOW_BATTERY_V = 6.6  #: 2S LiPo under load
+
+PARAMETERS = (
+    NodeParam("port", "socket://127.0.0.1:5760", "pyserial URL of the robot: /dev/rfcomm0, "
+              "/dev/ttyUSB0, /dev/pts/N, socket://host:port", start_only=True),
+    NodeParam("baudrate", 115200, "UART baud rate", "Bd", 1200, 4_000_000, start_only=True),
+    NodeParam("start_face", "TC-6", "face the operator places the robot on at ~/reset",
+              choices=tuple(robot_description().face_names())),
+    NodeParam("heartbeat_rate", 10.0, "HEARTBEAT rate (the firmware watchdog fires after "
+              "500 ms of silence)", "Hz", 5.0, 100.0, start_only=True),
+    NodeParam("stale_timeout", 0.3, "firmware state older than this is STALE", "s", 0.05, 10.0),
+    NodeParam("operator_timeout", 600.0, "how long to wait for the operator's answer", "s",
+              1.0, 86400.0),
+    NodeParam("ack_timeout", 0.1, "wait for the ACK of SET_TARGETS / STOP before resending",
+              "s", 0.02, 2.0, start_only=True),
+    NodeParam("retries", 3, "resends (same seq) before a command is unconfirmed", "", 0, 10,
+              start_only=True),
+)
+_BY_NAME = {p.name: p for p in PARAMETERS}
+
+
+class HwNodeError(RuntimeError):
+    """The node cannot start (a parameter outside its range)."""
 
 
 def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
@@ -61,19 +94,34 @@ def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
 class HwNode(Node):
     def __init__(self):
         super().__init__("hw_node")
-        self.declare_parameter("port", "socket://127.0.0.1:5760")
-        self.declare_parameter("baudrate", 115200)
-        self.declare_parameter("start_face", "TC-6")
-        self.declare_parameter("heartbeat_rate", 10.0)
-        self.declare_parameter("stale_timeout", 0.3)
-        self.declare_parameter("operator_timeout", 600.0)
+        accept_integers_for_floats(self, [p.name for p in PARAMETERS
+                                          if isinstance(p.default, float)])
+        for p in PARAMETERS:
+            try:
+                self.declare_parameter(p.name, p.default)
+            except InvalidParameterTypeException:
+                raise HwNodeError(f"hw_node: invalid parameter: {p.name} expects a "
+                                  f"{type(p.default).__name__}") from None
+        warn_unknown_overrides(self, _BY_NAME)
+        try:
+            for p in PARAMETERS:
+                p.check(self.get_parameter(p.name).value)
+        except NodeParameterError as e:
+            raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
         self.add_on_set_parameters_callback(self._on_params)
         group = ReentrantCallbackGroup()
         self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
         self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
         self._pub_prompt = create_publisher(self, I.OPERATOR_PROMPT_TOPIC)
-        create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command, callback_group=group)
+        self.lost_commands = 0
+        try:
+            create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command,
+                                callback_group=group, event_callbacks=SubscriptionEventCallbacks(
+                                    message_lost=self._on_lost, use_default_callbacks=False))
+        except Exception:  # noqa: BLE001 - an RMW without the message-lost event
+            create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command,
+                                callback_group=group)
         create_subscription(self, I.OPERATOR_RESPONSE_TOPIC, self._on_response,
                             callback_group=group)
         self.create_service(Trigger, I.RESET_SERVICE, self._on_reset, callback_group=group)
@@ -91,26 +139,44 @@ class HwNode(Node):
         self._link_msg = "starting"
         self._rejected = 0
         self._last_rejection = ""
-        self.link = SerialLink(self.get_parameter("port").value, self._on_frame,
-                               baudrate=int(self.get_parameter("baudrate").value),
+        self._slot = CommandSlot()
+        self.counts = dict.fromkeys(("sent", "unconfirmed", "not_delivered", "applied_per_state",
+                                     "not_applied_per_state", "bad_states"), 0)
+        self._last_command = "none yet"
+        self._reconcile: Reconciler | None = None
+        self._last_bad_state = ""
+        self._closing = threading.Event()
+        param = lambda name: self.get_parameter(name).value  # noqa: E731
+        self.link = SerialLink(param("port"), self._on_frame, baudrate=param("baudrate"),
+                               ack_timeout=param("ack_timeout"), retries=param("retries"),
                                on_state_change=self._on_link).start()
-        self.create_timer(1.0 / float(self.get_parameter("heartbeat_rate").value),
-                          self._heartbeat, callback_group=group)
+        self._sender = threading.Thread(target=self._send_commands, daemon=True,
+                                        name="command-sender")
+        self._sender.start()
+        self.create_timer(1.0 / float(param("heartbeat_rate")), self._heartbeat,
+                          callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
 
     # ---- parameters ------------------------------------------------------------------------
     def _on_params(self, params) -> SetParametersResult:
         for p in params:
-            if p.name == "start_face" and p.value not in robot_description().face_names():
+            spec = _BY_NAME.get(p.name)
+            if spec is None:
+                continue
+            if spec.start_only:
                 return SetParametersResult(successful=False,
-                                           reason=f"start_face {p.value!r}: use TC-1..TC-8 or TO-1..TO-12")
-            if p.name == "port":
-                return SetParametersResult(successful=False, reason="port is read at start only")
+                                           reason=f"{p.name} is read at start only")
+            try:
+                spec.check(p.value)
+            except NodeParameterError as e:
+                return SetParametersResult(successful=False, reason=str(e))
         return SetParametersResult(successful=True)
 
     # ---- link -------------------------------------------------------------------------------
     def _on_link(self, up: bool, why: str) -> None:
         self._link_msg = why
+        if not self.context.ok():
+            return
         level = DiagnosticStatus.OK if up else DiagnosticStatus.ERROR
         if up:
             self.get_logger().info(why)
@@ -125,6 +191,8 @@ class HwNode(Node):
             self.link.command(P.Stop())
         except LinkError as e:
             self.get_logger().warning(f"STOP after reconnect failed: {e}")
+        except Exception as e:  # noqa: BLE001 - never kill the node from a helper thread
+            self.get_logger().error(f"STOP after reconnect failed: {e!r}")
 
     def _heartbeat(self) -> None:
         if self.link.up:
@@ -134,8 +202,24 @@ class HwNode(Node):
                 pass
 
     def _on_frame(self, frame: P.Frame) -> None:
+        if not self.context.ok():
+            return
+        try:
+            self._handle_frame(frame)
+        except Exception:  # noqa: BLE001 - publishing while the context shuts down
+            if self.context.ok():
+                raise
+
+    def _handle_frame(self, frame: P.Frame) -> None:
         m = frame.message
-        if isinstance(m, P.Hello):
+        if isinstance(m, P.Invalid) and m.msg_type == P.MsgType.STATE:
+            self.counts["bad_states"] += 1
+            if m.reason != self._last_bad_state:
+                self._last_bad_state = m.reason
+                self.get_logger().warning(f"STATE refused: {m.reason}")
+                self._publish_diagnostics(level_override=DiagnosticStatus.WARN,
+                                          message=f"STATE refused: {m.reason}")
+        elif isinstance(m, P.Hello):
             self._hello = m
             self.get_logger().info(f"firmware {'.'.join(map(str, m.firmware))}, "
                                    f"capabilities 0x{m.capabilities:04x}")
@@ -151,6 +235,16 @@ class HwNode(Node):
             rates = tuple((a - b) / dt if dt > 0 else 0.0
                           for a, b in zip(s.lengths, prev.lengths)) if prev else (0.0,) * 6
             self._state, self._state_wall = s, now
+            rec = self._reconcile
+        if rec is not None:
+            verdict = rec.observe(s)
+            if verdict is not None:
+                self._reconcile = None
+                key = "applied_per_state" if verdict == "applied" else "not_applied_per_state"
+                self.counts[key] += 1
+                self._command_outcome(f"unconfirmed command {verdict}: {rec.detail}",
+                                      DiagnosticStatus.WARN if verdict == "applied"
+                                      else DiagnosticStatus.ERROR)
         self._pub_state.publish(actuator_state_to_msg(I.ActuatorState(
             lengths=s.lengths, rates=rates, forces=(float("nan"),) * 6, stamp_ns=ns)))
         moving = s.moving != 0
@@ -202,16 +296,49 @@ class HwNode(Node):
     def _on_command(self, msg: JointState) -> None:
         try:
             cmd = command_from_msg(msg)
-        except I.InterfaceError as e:
+            targets = clamp_targets(cmd)
+        except (I.InterfaceError, ValueError) as e:
             self._reject(f"rejected actuator command: {e}")
             return
+        self._slot.put(targets)  # latest wins; the sender thread puts it on the wire
+
+    def _on_lost(self, status) -> None:
+        self.lost_commands = int(status.total_count)
+
+    def _send_commands(self) -> None:
+        """The one sender of SET_TARGETS from the topic (one on the wire at a time)."""
+        while not self._closing.is_set():
+            targets = self._slot.take(0.1)
+            if targets is None:
+                continue
+            try:
+                self._send_targets(targets)
+            except Exception as e:  # noqa: BLE001 - the sender must survive anything
+                self.get_logger().error(f"command sender: {e!r}")
+
+    def _send_targets(self, targets) -> None:
+        if self._reconcile is not None:
+            self._reconcile = None  # a newer command makes the old one's fate moot
         try:
-            self.link.command(P.SetTargets(clamp_targets(cmd)))
+            self.link.command(P.SetTargets(targets))
+            self.counts["sent"] += 1
+            self._last_command = "acknowledged"
         except CommandRejected as e:
             self._reject(f"rejected actuator command: {e}")
+        except CommandUnconfirmed as e:
+            self.counts["unconfirmed"] += 1
+            self._reconcile = Reconciler(targets)
+            self._command_outcome(f"command unconfirmed: {e}; checking STATE",
+                                  DiagnosticStatus.WARN)
         except LinkError as e:
-            self._publish_diagnostics(level_override=DiagnosticStatus.ERROR,
-                                      message=f"command not delivered: {e}")
+            self.counts["not_delivered"] += 1
+            self._command_outcome(f"command not delivered: {e}", DiagnosticStatus.ERROR)
+
+    def _command_outcome(self, why: str, level) -> None:
+        self._last_command = why
+        (self.get_logger().warning if level == DiagnosticStatus.WARN
+         else self.get_logger().error)(why)
+        self._publish_diagnostics(level_override=level, message=why)
 
     def _reject(self, why: str) -> None:
         self._rejected += 1
@@ -220,19 +347,23 @@ class HwNode(Node):
         self._publish_diagnostics(level_override=DiagnosticStatus.WARN, message=why)
 
     def _on_stop(self, request, response):
+        self._slot.clear()  # a STOP overrides a command still waiting
         try:
             self.link.command(P.Stop())
             response.success, response.message = True, "actuators stopped"
+        except CommandUnconfirmed as e:
+            response.success, response.message = False, f"STOP unconfirmed: {e}"
         except LinkError as e:
             response.success, response.message = False, f"STOP not acknowledged: {e}"
         return response
 
     def _on_reset(self, request, response):
         face = self.get_parameter("start_face").value
+        self._slot.clear()
         try:
             self.link.command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
                                             for i in range(6)}))
-        except CommandRejected as e:
+        except (CommandRejected, CommandUnconfirmed) as e:
             response.success, response.message = False, f"cannot home the actuators: {e}"
             return response
         except LinkError as e:
@@ -259,10 +390,18 @@ class HwNode(Node):
         st.append(diagnostic_status(f"{fq}: link", DiagnosticStatus.OK if up else DiagnosticStatus.ERROR,
                                     self._link_msg, hardware_id="hw",
                                     values={"url": self.link.url,
-                                            "frames": str(self.link.stats.frames),
-                                            "crc_errors": str(self.link.stats.crc_errors),
-                                            "bad_frames": str(self.link.stats.bad_frames),
-                                            "retries": str(self.link.stats.retries)}))
+                                            **{k: str(v) for k, v in
+                                               vars(self.link.stats).items()}}))
+        slot = self._slot
+        st.append(diagnostic_status(
+            f"{fq}: commands", DiagnosticStatus.OK, self._last_command, hardware_id="hw",
+            values={"received_commands": str(slot.received),
+                    "superseded_commands": str(slot.superseded),
+                    "lost_commands": str(self.lost_commands),
+                    "rejected_commands": str(self._rejected),
+                    **{f"{k}_commands" if k != "bad_states" else k: str(v)
+                       for k, v in self.counts.items()},
+                    "semantics": "latest wins"}))
         s = self._state
         age = time.monotonic() - self._state_wall if s is not None else float("inf")
         stale = age > float(self.get_parameter("stale_timeout").value)
@@ -292,13 +431,23 @@ class HwNode(Node):
         self._pub_diag.publish(diagnostic_array(self.get_clock().now().nanoseconds, st))
 
     def destroy_node(self):
+        self._closing.set()
         self.link.close()
         return super().destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = HwNode()
+    argv = argv if argv is not None else sys.argv
+    if wants_help(argv):
+        print(usage("hw_node", __doc__.split("\n\n", 1)[0], PARAMETERS))
+        return 0
+    rclpy.init(args=argv)
+    try:
+        node = HwNode()
+    except HwNodeError as e:
+        print(e, file=sys.stderr)
+        rclpy.shutdown()
+        return 2
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:

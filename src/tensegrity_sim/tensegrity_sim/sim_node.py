@@ -24,6 +24,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.node_params import (NodeParam, accept_integers_for_floats, usage,
+                                            wants_help, warn_unknown_overrides)
+from tensegrity_msgs_py.parameters import UNCERTAIN
 from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status, markers_msg,
@@ -49,6 +52,8 @@ class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
         defaults = SimConfig()
+        accept_integers_for_floats(self, [p.name for p in parameter_help()
+                                          if isinstance(p.default, float)])
         for f in fields(SimConfig):
             rng = RANGES.get(f.name)
             desc = f"SimConfig.{f.name}" + (f" [{rng.unit}], valid {rng.low:g}..{rng.high:g}"
@@ -57,6 +62,7 @@ class SimNode(Node):
                                    ParameterDescriptor(description=desc))
         for name, (value, desc) in NODE_PARAMETERS.items():
             self.declare_parameter(name, value, ParameterDescriptor(description=desc))
+        warn_unknown_overrides(self, [p.name for p in parameter_help()])
         values = {f.name: self.get_parameter(f.name).value for f in fields(SimConfig)}
         try:
             config = SimConfig().with_values(values)
@@ -213,8 +219,26 @@ def run(node: SimNode, executor) -> None:
             wall0, sim0 = time.monotonic(), node.physics.time
 
 
+def parameter_help() -> list[NodeParam]:
+    """Every parameter with its default, unit and range (for ``--help``)."""
+    defaults, out = SimConfig(), []
+    for f in fields(SimConfig):
+        rng = RANGES.get(f.name)
+        desc = f"SimConfig.{f.name}" + (f" [{rng.unit}], valid {rng.low:g}..{rng.high:g}"
+                                        if rng else "")
+        if f.name in UNCERTAIN:
+            u = UNCERTAIN[f.name]
+            desc = f"{u.description} [{u.unit}], valid {u.range_text()}"
+        out.append(NodeParam(f.name, getattr(defaults, f.name), desc))
+    return out + [NodeParam(n, v, d) for n, (v, d) in NODE_PARAMETERS.items()]
+
+
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    argv = argv if argv is not None else sys.argv
+    if wants_help(argv):  # before rclpy.init: nothing joins a DDS domain
+        print(usage("sim_node", __doc__.split("\n\n", 1)[0], parameter_help()))
+        return 0
+    rclpy.init(args=argv)
     node = None
     try:
         node = SimNode()

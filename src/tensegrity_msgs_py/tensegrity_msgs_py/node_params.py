@@ -1,0 +1,108 @@
+"""Command-line and parameter handling shared by the nodes (sim_node, hw_node).
+
+* ``--help``/``-h`` (before ``--ros-args``) prints the parameters with units and ranges
+  and exits 0 before rclpy is initialised: nothing joins any DDS domain;
+* an integer given for a float parameter (``-p tendon_stiffness:=200``) is taken as the
+  number it is, instead of rclpy's InvalidParameterTypeException traceback;
+* an override that names no declared parameter (``-p bogus:=1``) is warned about with
+  the valid names.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Sequence
+
+HELP_FLAGS = ("-h", "--help")
+#: Overrides rclpy or the middleware understand without a declaration.
+_BUILTIN = ("use_sim_time", "start_type_description_service")
+
+
+class NodeParameterError(ValueError):
+    """A parameter value outside its type or range."""
+
+
+@dataclass(frozen=True)
+class NodeParam:
+    """One node parameter: default (its type is the parameter's), unit, valid range."""
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+    start_only: bool = False
+
+    def range_text(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        if self.low is not None and self.high is not None:
+            fmt = (lambda x: str(x)) if isinstance(self.default, int) else (lambda x: f"{x:g}")
+            return f"{fmt(self.low)}..{fmt(self.high)}" + (f" {self.unit}" if self.unit else "")
+        return ""
+
+    def check(self, value: Any) -> Any:
+        """The value (an int for a float parameter becomes a float), or NodeParameterError."""
+        kind = type(self.default)
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if type(value) is not kind:
+            raise NodeParameterError(f"{self.name} = {value!r}: expected {kind.__name__}")
+        if kind in (int, float):
+            if not math.isfinite(value) or (self.low is not None and value < self.low) or \
+                    (self.high is not None and value > self.high):
+                raise NodeParameterError(f"{self.name} = {value:g}{' ' + self.unit if self.unit else ''}"
+                                         f" is outside {self.range_text()}")
+        if self.choices and value not in self.choices:
+            raise NodeParameterError(f"{self.name} = {value!r}: use {self.range_text()}")
+        return value
+
+
+def wants_help(argv: Sequence[str] | None) -> bool:
+    args = list(argv or [])[1:]
+    if "--ros-args" in args:
+        args = args[:args.index("--ros-args")]
+    return any(a in HELP_FLAGS for a in args)
+
+
+def usage(prog: str, summary: str, params: Iterable[NodeParam]) -> str:
+    lines = [f"usage: ros2 run <package> {prog} [--ros-args -p NAME:=VALUE ...]", "",
+             summary.strip(), "", "parameters (name, default, valid range / unit, meaning):"]
+    for p in params:
+        rng = p.range_text()
+        extra = " (read at start only)" if p.start_only else ""
+        lines.append(f"  {p.name} = {p.default!r}" + (f"  [{rng}]" if rng else "")
+                     + f"\n      {p.description}{extra}")
+    lines += ["", "An integer is accepted for a float parameter; an unknown name is warned about."]
+    return "\n".join(lines)
+
+
+def _overrides(node) -> dict:
+    return getattr(node, "_parameter_overrides", None) or {}
+
+
+def accept_integers_for_floats(node, float_names: Iterable[str]) -> None:
+    """Before declaring: turn ``-p name:=200`` into 200.0 for the float parameters."""
+    from rclpy.parameter import Parameter
+
+    ov = _overrides(node)
+    for name in float_names:
+        p = ov.get(name)
+        if p is not None and p.type_ == Parameter.Type.INTEGER:
+            ov[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+
+
+def unknown_overrides(node, known: Iterable[str]) -> list[str]:
+    known = set(known) | set(_BUILTIN)
+    return sorted(n for n in _overrides(node)
+                  if n not in known and not n.startswith("qos_overrides."))
+
+
+def warn_unknown_overrides(node, known: Iterable[str]) -> list[str]:
+    known = sorted(set(known))
+    bad = unknown_overrides(node, known)
+    if bad:
+        node.get_logger().warning(f"unknown parameter(s) {', '.join(bad)} ignored; valid: "
+                                  f"{', '.join(known)}")
+    return bad

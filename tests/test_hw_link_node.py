@@ -1,0 +1,215 @@
+"""The nodes' command lines and the hardware node's command handling over a real pty to
+the firmware emulator (issue 11, items 7, 11 and 12).
+
+No test asserts a duration: waits are generous upper bounds on events that must happen.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from simclient import SimClient, start_sim, stop_process
+from test_hw import hw, start_emulator, start_hw_node  # noqa: F401 - hw is a fixture
+from tensegrity_hw import hw_node
+from tensegrity_hw.commands import CommandSlot, Reconciler
+from tensegrity_hw import protocol as P
+
+
+class Output:
+    """Collects a process's output lines as they come."""
+
+    def __init__(self, proc: subprocess.Popen):
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._t.start()
+
+    def _read(self, proc):
+        for line in proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, text: str, timeout: float = 30.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(text in line for line in self.lines):
+                return True
+            time.sleep(0.05)
+        return False
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
+
+
+def values(status) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def latest(client: SimClient, suffix: str):
+    found = [d for d in client.diagnostics if d.name.endswith(suffix)]
+    return found[-1] if found else None
+
+
+# ---- 7: command lines -------------------------------------------------------------------------
+def test_hw_node_help_lists_every_parameter_with_units_and_ranges_and_starts_nothing(capsys):
+    import rclpy
+
+    assert hw_node.main(["hw_node", "--help"]) == 0
+    out = capsys.readouterr().out
+    for p in hw_node.PARAMETERS:
+        assert f"  {p.name} = " in out
+    assert "[5..100 Hz]" in out and "[0.02..2 s]" in out and "[1200..4000000 Bd]" in out
+    assert not rclpy.ok()  # rclpy was never initialised: no node, no DDS participant
+
+
+def test_sim_node_help_lists_every_parameter_and_starts_nothing(capsys):
+    import rclpy
+    from tensegrity_sim import sim_node
+
+    assert sim_node.main(["sim_node", "-h"]) == 0
+    out = capsys.readouterr().out
+    assert "tendon_stiffness = 104.0" in out and "N/m" in out and "publish_rate" in out
+    assert not rclpy.ok()
+
+
+def test_help_from_the_command_line_exits_0():
+    for module in ("tensegrity_hw.hw_node", "tensegrity_sim.sim_node"):
+        r = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 0 and "parameters" in r.stdout, r.stderr
+
+
+def test_a_heartbeat_rate_of_zero_is_refused_with_the_valid_range():
+    r = subprocess.run([sys.executable, "-m", "tensegrity_hw.hw_node", "--ros-args", "-p",
+                        "heartbeat_rate:=0.0", "-p", "port:=/dev/does-not-exist"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "heartbeat_rate = 0 Hz is outside 5..100 Hz" in r.stderr
+    assert "Traceback" not in r.stderr + r.stdout
+
+
+def test_a_float_for_an_integer_parameter_is_refused_by_name():
+    r = subprocess.run([sys.executable, "-m", "tensegrity_hw.hw_node", "--ros-args", "-p",
+                        "retries:=2.5"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "retries expects a int" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_hw_node_takes_an_integer_for_a_float_and_names_unknown_parameters():
+    emulator, path = start_emulator()
+    node = start_hw_node("/hwcli", path, "heartbeat_rate:=20", "stale_timeout:=1", "bogus:=1")
+    out = Output(node)
+    try:
+        assert out.wait_for("firmware 1.0.0"), out.text
+        assert "unknown parameter(s) bogus ignored; valid: ack_timeout, baudrate" in out.text
+        assert node.poll() is None and "Traceback" not in out.text
+    finally:
+        stop_process(node)
+        emulator.terminate()
+        emulator.wait(5)
+
+
+def test_sim_node_takes_an_integer_for_a_float_and_names_unknown_parameters(ros):
+    sim = start_sim("/simcli", "tendon_stiffness:=200", "bogus:=1")
+    out = Output(sim)
+    client = SimClient(ros, "/simcli", name="simcli_client")
+    try:
+        assert out.wait_for("twin ready", 60), out.text
+        assert "unknown parameter(s) bogus ignored; valid:" in out.text
+        value = client.get_param("tendon_stiffness")
+        assert value.double_value == 200.0
+    finally:
+        client.close()
+        stop_process(sim)
+
+
+def test_a_missing_port_is_logged_and_retried_and_diagnostics_say_why(ros):
+    node = start_hw_node("/hwnoport", "/dev/does-not-exist")
+    out = Output(node)
+    client = SimClient(ros, "/hwnoport", name="noport_client", node_name="hw_node")
+    try:
+        assert out.wait_for("cannot open /dev/does-not-exist"), out.text
+        assert out.wait_for("retry 3"), out.text  # it keeps trying, with back-off
+        assert client.spin(lambda: latest(client, ": link") is not None
+                           and "cannot open /dev/does-not-exist" in latest(client, ": link").message)
+        assert node.poll() is None
+    finally:
+        client.close()
+        stop_process(node)
+
+
+# ---- 11: unconfirmed commands are reconciled from STATE ---------------------------------------
+def test_a_reconciler_calls_a_command_applied_when_the_actuators_reach_their_targets():
+    r = Reconciler({0: (0.21, 0.014)})
+    assert r.observe(P.State(1000, (0.2,) * 6, 0b1, 0, 7.4)) is None  # moving towards it
+    assert r.observe(P.State(1500, (0.207,) + (0.2,) * 5, 0b1, 0, 7.4)) is None
+    assert r.observe(P.State(2000, (0.2099,) + (0.2,) * 5, 0, 0, 7.4)) == "applied"
+
+
+def test_a_reconciler_calls_a_command_not_applied_when_nothing_moves():
+    r = Reconciler({0: (0.21, 0.014)})
+    assert r.observe(P.State(1000, (0.2,) * 6, 0, 0, 7.4)) is None
+    assert r.observe(P.State(1100, (0.2,) * 6, 0, 0, 7.4)) == "not applied"
+    assert "A1 at 200.0 mm (target 210.0 mm)" in r.detail
+
+
+@pytest.mark.parametrize("hw", [("--drop-type", "ACK")], indirect=True)
+def test_a_command_whose_ack_was_lost_is_unconfirmed_then_found_applied(hw):
+    client, _, _ = hw
+    client.diagnostics.clear()
+    client.command({"A1": 0.205})
+    assert client.spin(lambda: any("command unconfirmed" in d.message
+                                   for d in client.diagnostics), 20)
+    assert client.spin(lambda: any("unconfirmed command applied" in d.message
+                                   for d in client.diagnostics), 30)
+    assert client.states[-1].lengths[0] == pytest.approx(0.205, abs=2e-4)
+    assert not any("not delivered" in d.message for d in client.diagnostics)
+
+
+@pytest.mark.parametrize("hw", [("--drop-type", "ACK", "--deaf-to", "SET_TARGETS")],
+                         indirect=True)
+def test_a_command_lost_on_the_way_out_is_unconfirmed_then_found_not_applied(hw):
+    client, _, _ = hw
+    client.diagnostics.clear()
+    client.command({"A1": 0.205})
+    assert client.spin(lambda: any("unconfirmed command not applied" in d.message
+                                   for d in client.diagnostics), 30)
+    assert client.states[-1].lengths[0] == pytest.approx(0.2, abs=1e-4)
+    assert values(latest(client, ": commands"))["not_applied_per_state_commands"] == "1"
+
+
+# ---- 12: a flood of commands: latest wins, every command accounted for -------------------------
+def test_a_command_slot_keeps_the_latest_and_counts_the_superseded():
+    slot = CommandSlot()
+    for i in range(5):
+        slot.put({0: (0.2 + i * 1e-3, 0.014)})
+    assert slot.take(0.0) == {0: (0.2 + 4 * 1e-3, 0.014)} and slot.take(0.0) is None
+    assert (slot.received, slot.superseded) == (5, 4)
+
+
+def test_under_a_flood_of_commands_the_last_one_wins_and_none_is_lost_silently(hw):
+    client, _, _ = hw
+    n = 1000
+    for i in range(1, n + 1):  # as fast as rclpy publishes: well above 1000 per second
+        msg = JointState()
+        msg.name, msg.position = ["A1"], [0.2 + i * 1e-5]  # the last: 210.0 mm
+        client.publish_raw(msg)
+
+    def accounted():
+        s = latest(client, ": commands")
+        if s is None:
+            return False
+        v = {k: int(x) for k, x in values(s).items() if k.endswith("_commands")}
+        done = (v["sent_commands"] + v["superseded_commands"] + v["rejected_commands"]
+                + v["unconfirmed_commands"] + v["not_delivered_commands"])
+        return v["received_commands"] > 0 and done == v["received_commands"]
+
+    assert client.spin(lambda: client.states and client.states[-1].lengths[0] > 0.2099, 30)
+    assert client.spin(accounted, 10)
+    v = values(latest(client, ": commands"))
+    assert v["semantics"] == "latest wins"
+    assert int(v["received_commands"]) + int(v["lost_commands"]) <= n
