@@ -99,6 +99,16 @@ def test_a_float_for_an_integer_parameter_is_refused_by_name():
     assert "Traceback" not in r.stderr
 
 
+def test_a_runtime_parameter_change_out_of_range_or_of_a_start_only_one_is_refused(hw):
+    client, _, node = hw
+    (r,) = client.set_params(stale_timeout=-1.0)
+    assert not r.successful and "stale_timeout = -1 s is outside 0.05..10 s" in r.reason
+    (r,) = client.set_params(heartbeat_rate=20.0)
+    assert not r.successful and "read at start only" in r.reason
+    (r,) = client.set_params(stale_timeout=0.5)
+    assert r.successful and node.poll() is None
+
+
 def test_hw_node_takes_an_integer_for_a_float_and_names_unknown_parameters():
     emulator, path = start_emulator()
     node = start_hw_node("/hwcli", path, "heartbeat_rate:=20", "stale_timeout:=1", "bogus:=1")
@@ -120,6 +130,7 @@ def test_sim_node_takes_an_integer_for_a_float_and_names_unknown_parameters(ros)
     try:
         assert out.wait_for("twin ready", 60), out.text
         assert "unknown parameter(s) bogus ignored; valid:" in out.text
+        assert client.params.wait_for_services(timeout_sec=60)
         value = client.get_param("tendon_stiffness")
         assert value.double_value == 200.0
     finally:
@@ -134,12 +145,36 @@ def test_a_missing_port_is_logged_and_retried_and_diagnostics_say_why(ros):
     try:
         assert out.wait_for("cannot open /dev/does-not-exist"), out.text
         assert out.wait_for("retry 3"), out.text  # it keeps trying, with back-off
-        assert client.spin(lambda: latest(client, ": link") is not None
-                           and "cannot open /dev/does-not-exist" in latest(client, ": link").message)
+        def link_says_why() -> bool:
+            s = latest(client, ": link")
+            return s is not None and "cannot open /dev/does-not-exist" in s.message
+
+        assert client.spin(link_says_why)
         assert node.poll() is None
     finally:
         client.close()
         stop_process(node)
+
+
+def test_a_state_with_a_failed_length_sensor_is_refused_and_reported(ros):
+    emulator, path = start_emulator("--broken-sensor", "2")
+    node = start_hw_node("/hwsensor", path)
+    client = SimClient(ros, "/hwsensor", name="sensor_client", node_name="hw_node")
+    try:
+        def refused() -> bool:
+            s = latest(client, ": commands")
+            return s is not None and int(values(s)["bad_states"]) > 10
+
+        assert client.spin(refused, 30)
+        assert "STATE refused: STATE length of A2 0.0 mm is outside 150.0..262.0 mm" in \
+            latest(client, ": state").message
+        assert client.states == []  # nothing invented from a broken reading
+        assert node.poll() is None
+    finally:
+        client.close()
+        stop_process(node)
+        emulator.terminate()
+        emulator.wait(5)
 
 
 # ---- 11: unconfirmed commands are reconciled from STATE ---------------------------------------

@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import termios
@@ -249,7 +248,8 @@ def test_the_link_survives_a_peer_that_resets_the_connection_right_after_accept(
         assert wait_for(lambda: link.up, 60), events[-5:]
         link.command(P.SetTargets({0: (0.21, 0.014)}))  # and it works
         assert link.alive
-        assert link.stats.link_errors >= 3, events  # each reset cost a connection, not the thread
+        # each reset cost a connection (in the open or in the first write), not the thread
+        assert link.stats.reconnects >= 3, events
     finally:
         link.close()
         if resetter.poll() is None:

@@ -6,7 +6,8 @@ Fault injection: ``--drop P`` (drop each outgoing frame with probability P), ``-
 P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes before a
 frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
 after S seconds), ``--drop-type T`` (drop every outgoing frame of type T, e.g. ACK),
-``--deaf-to T`` (host frames of type T never reach the firmware); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP) keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
+``--deaf-to T`` (host frames of type T never reach the firmware), ``--broken-sensor N``
+(STATE reports 0 mm for actuator AN); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP) keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
 stands for the operator putting the robot back on ``--start-face`` (the twin is reset
 and settled, the actuators homed to 200 mm).
@@ -118,7 +119,8 @@ def run(args) -> int:
         physics.settle(10.0)
         plant = TwinPlant(physics)
     fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
-                  deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to))
+                  deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
+                  broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
     drop_types = {int(P.MsgType[t]) for t in args.drop_type}
     link = Link(args.tcp)
     print(link.path, flush=True)
@@ -202,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="drop every outgoing frame of this type (repeatable)")
     ap.add_argument("--deaf-to", action="append", default=[], choices=types,
                     help="host frames of this type never reach the firmware (repeatable)")
+    ap.add_argument("--broken-sensor", type=int, default=0, choices=range(1, 7),
+                    help="STATE reports a length of 0 mm for this actuator (1-6)")
     args = ap.parse_args([a for a in (argv if argv is not None else sys.argv[1:])
                           if a != "--ros-args"])
     if args.state_rate < 20:

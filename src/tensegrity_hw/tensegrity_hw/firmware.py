@@ -58,6 +58,7 @@ class Firmware:
     _next_state: float = 0.0
     _acked: dict[int, tuple[int, int]] = field(default_factory=dict)  # type -> (seq, reply)
     commands: int = 0  # SET_TARGETS applied (repeats not counted)
+    broken_sensor: int | None = None  #: fault injection: this actuator's length reads 0
 
     def _send(self, msg: P.Message) -> bytes:
         out = P.encode(msg, self.seq)
@@ -149,7 +150,8 @@ class Firmware:
             accel = None
             if self.imu:
                 accel = self.plant.accel() if self.plant is not None else (0.0, 0.0, P.G)
-            out += self._send(P.State(int(self.now * 1000), tuple(self.lengths), self.moving_mask(),
+            reported = [0.0 if i == self.broken_sensor else L for i, L in enumerate(self.lengths)]
+            out += self._send(P.State(int(self.now * 1000), tuple(reported), self.moving_mask(),
                                       self.faults, self.battery, accel))
         return out
 

@@ -407,7 +407,10 @@ class HwNode(Node):
         stale = age > float(self.get_parameter("stale_timeout").value)
         if s is None or stale:
             st.append(diagnostic_status(f"{fq}: state", DiagnosticStatus.STALE,
-                                        f"no firmware state for {age:.1f} s", hardware_id="hw"))
+                                        f"no firmware state for {age:.1f} s"
+                                        + (f"; STATE refused: {self._last_bad_state}"
+                                           if self._last_bad_state else ""),
+                                        hardware_id="hw"))
         else:
             level = DiagnosticStatus.OK
             notes = []

@@ -202,7 +202,8 @@ def encode_payload(msg: Message) -> bytes:
         acc = msg.accel or (0.0, 0.0, 0.0)
         mg = [max(-32768, min(32767, int(round(a / G * 1000)))) for a in acc]
         return _STATE.pack(msg.time_ms & 0xFFFFFFFF,
-                           *[to_wire(L, PER_LENGTH_UNIT, "length") for L in msg.lengths], msg.moving,
+                           *[to_wire(L, PER_LENGTH_UNIT, "length") for L in msg.lengths],
+                           msg.moving,
                            msg.faults, to_wire(msg.battery, PER_VOLT, "battery"),
                            1 if msg.accel is not None else 0, *mg)
     if isinstance(msg, Ack):

@@ -52,8 +52,9 @@ class NodeParam:
         if kind in (int, float):
             if not math.isfinite(value) or (self.low is not None and value < self.low) or \
                     (self.high is not None and value > self.high):
-                raise NodeParameterError(f"{self.name} = {value:g}{' ' + self.unit if self.unit else ''}"
-                                         f" is outside {self.range_text()}")
+                unit = f" {self.unit}" if self.unit else ""
+                raise NodeParameterError(f"{self.name} = {value:g}{unit} is outside "
+                                         f"{self.range_text()}")
         if self.choices and value not in self.choices:
             raise NodeParameterError(f"{self.name} = {value!r}: use {self.range_text()}")
         return value
