@@ -41,13 +41,22 @@ def test_sensitivity_plan_runs_each_parameter_at_p10_and_p90_plus_one_design_run
     ("workers: 0\n", "workers"),
     ("backend: hw\nworkers: 2\n", "workers"),
     ("parameters: {stiffness: {mean: 1}}\n", "parameters"),
-    ("parameters: {slope: {std: -1}}\n", "parameters.slope"),
+    ("parameters: {slope: {std: -1}}\n", "parameters.slope.std"),
     ("parameters: {tendon_stiffness: {mean: .nan}}\n", "parameters.tendon_stiffness.mean"),
     ("library: /nonexistent/gaits.json\n", "library"),
     ("seed: -3\n", "seed"),
     ("std_factor: 0\n", "std_factor"),
     ("campaign: 'my campaign!'\n", "campaign"),
     ("settle_timeout: 0.1\n", "settle_timeout"),
+    # strictness: no coercion, no silent last-wins, no laws wider than the valid range
+    ('parameters: {tendon_stiffness: {mean: "150"}}\n', "parameters.tendon_stiffness.mean"),
+    ("parameters: {tendon_stiffness: {mean: true}}\n", "parameters.tendon_stiffness.mean"),
+    ("parameters: {tendon_stiffness: {std: 1e20}}\n", "parameters.tendon_stiffness.std"),
+    ("parameters: {tendon_stiffness: {std: 1.0e+20}}\n", "parameters.tendon_stiffness.std"),
+    ("parameters: {slope: {distribution: uniform}}\n", "parameters.slope.distribution"),
+    ("samples: 3\nsamples: 4\n", "samples"),
+    ("percentiles: [10, 50, 50, 90]\n", "percentiles"),
+    ("gaits: []\n", "gaits"),
 ])
 def test_each_invalid_field_is_named(tmp_path, text, field):
     with pytest.raises(CampaignConfigError) as e:
@@ -68,3 +77,24 @@ def test_a_config_that_is_not_a_mapping_is_rejected(tmp_path):
 def test_overrides_from_the_command_line_win(tmp_path):
     c = load_config("robustness", write(tmp_path, "samples: 7\nworkers: 1\n"), {"samples": 3})
     assert c.samples == 3 and c.workers == 1
+
+
+def test_a_config_that_is_not_utf8_is_a_clear_error(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_bytes(b"samples: 3\n# \xff\xfe\n")
+    with pytest.raises(CampaignConfigError, match="not UTF-8"):
+        load_config("robustness", path)
+
+
+def test_an_empty_gait_list_on_the_command_line_is_refused(tmp_path, capsys):
+    from tensegrity_eval.cli import main
+
+    assert main(["campaign", "robustness", "--gaits", "", "--out", str(tmp_path)]) == 2
+    assert "--gaits is empty" in capsys.readouterr().err
+
+
+def test_the_hardware_backend_defaults_to_one_robot():
+    config = load_config("robustness", overrides={"backend": "hw", "samples": 10})
+    assert config.workers == 1
+    with pytest.raises(CampaignConfigError, match="'workers'"):
+        load_config("robustness", overrides={"backend": "hw", "workers": 2})

@@ -105,6 +105,32 @@ def _float(d, k, lo, hi) -> float:
     return float(v)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A SafeLoader that refuses a mapping with the same key twice (PyYAML keeps the last)."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise CampaignConfigError(f"config field {key!r} is given twice (line "
+                                      f"{key_node.start_mark.line + 1}); give it once")
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def _looks_numeric(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def load_config(analysis: str, path: str | Path | None = None,
                 overrides: Mapping[str, Any] | None = None) -> CampaignConfig:
     """Read, merge with defaults and validate a campaign config."""
@@ -113,9 +139,12 @@ def load_config(analysis: str, path: str | Path | None = None,
     data: dict[str, Any] = {}
     if path is not None:
         try:
-            loaded = yaml.safe_load(Path(path).read_text())
+            loaded = yaml.load(Path(path).read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
         except OSError as e:
             raise CampaignConfigError(f"cannot read config {path}: {e.strerror}") from None
+        except UnicodeDecodeError as e:
+            raise CampaignConfigError(f"config {path} is not UTF-8 text (byte {e.start}): save "
+                                      "it as UTF-8") from None
         except yaml.YAMLError as e:
             raise CampaignConfigError(f"config {path} is not valid YAML: {e}") from None
         if loaded is None:
@@ -129,6 +158,8 @@ def load_config(analysis: str, path: str | Path | None = None,
         raise CampaignConfigError(f"unknown config field(s) {', '.join(map(repr, unknown))}; "
                                   f"known: {', '.join(sorted(_DEFAULTS))}")
     d = {**_DEFAULTS, **data}
+    if d["backend"] == "hw" and "workers" not in data:
+        d["workers"] = 1  # the hardware backend drives one robot unless told otherwise
     name = d["campaign"] if d["campaign"] is not None else analysis
     _need(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(), "campaign",
           f"must be a word of letters, digits, - or _, got {name!r}")
@@ -140,6 +171,8 @@ def load_config(analysis: str, path: str | Path | None = None,
     if d["gaits"] == "all":
         gait_ids = [g.gait_id for g in library.gaits]
     else:
+        _need(d["gaits"] != [] and d["gaits"] != "", "gaits",
+              "is empty; give gait ids or 'all'")
         _need(isinstance(d["gaits"], list) and d["gaits"] and all(
             isinstance(i, int) and not isinstance(i, bool) for i in d["gaits"]), "gaits",
             f"must be 'all' or a non-empty list of gait ids, got {d['gaits']!r}")
@@ -178,9 +211,18 @@ def load_config(analysis: str, path: str | Path | None = None,
         for key in ("mean", "std"):
             v = spec.get(key, 0.0)
             _need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
-                  f"parameters.{pname}.{key}", f"must be a finite number, got {v!r}")
+                  f"parameters.{pname}.{key}", f"must be a finite number, got {v!r}"
+                  + (" (YAML 1.1 reads 1e20 and 1.0e20 as text: write 1.0e+20)"
+                     if isinstance(v, str) and _looks_numeric(v) else ""))
         _need(spec.get("distribution", "normal") in DISTRIBUTIONS, f"parameters.{pname}.distribution",
               f"must be one of {', '.join(DISTRIBUTIONS)}, got {spec.get('distribution')!r}")
+        p = P.UNCERTAIN[pname]
+        std = spec.get("std", m.std)
+        span = p.high - p.low
+        _need(std > 0 and std <= 10.0 * max(abs(spec.get("mean", m.mean)), span if
+                                           math.isfinite(span) else 0.0),
+              f"parameters.{pname}.std", f"{std!r} must be > 0 and at most 10 x the mean or the "
+              f"valid range ({p.range_text()}): a wider law is a uniform on the range")
         try:
             marginals[pname] = Marginal(pname, float(spec.get("mean", m.mean)),
                                         float(spec.get("std", m.std)), m.low, m.high,
@@ -190,8 +232,9 @@ def load_config(analysis: str, path: str | Path | None = None,
             raise CampaignConfigError(f"config field 'parameters.{pname}': {e}") from None
     pct = d["percentiles"]
     _need(isinstance(pct, list) and len(pct) >= 2 and all(
-        isinstance(p, (int, float)) and 0 < p < 100 for p in pct) and 50 in pct, "percentiles",
-        f"must list percentiles in (0, 100) including 50, got {pct!r}")
+        isinstance(p, (int, float)) and not isinstance(p, bool) and 0 < p < 100 for p in pct)
+        and 50 in pct, "percentiles", f"must list percentiles in (0, 100) including 50, got {pct!r}")
+    _need(len(set(pct)) == len(pct), "percentiles", f"lists a percentile twice: {pct!r}")
     _need(d["backend"] in ("sim", "hw"), "backend", f"must be 'sim' or 'hw', got {d['backend']!r}")
     _need(d["backend"] == "sim" or analysis == "robustness", "backend",
           "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")

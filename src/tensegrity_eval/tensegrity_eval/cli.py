@@ -107,8 +107,10 @@ def cmd_gaits_search(args) -> int:
 
 
 def _gait_list(text: str | None) -> list[int] | None:
-    if not text:
+    if text is None:
         return None
+    if not text.strip():
+        raise CliError("--gaits is empty: give gait ids like 1,2,10 (or leave it out for all)")
     try:
         return [int(x) for x in text.split(",") if x.strip()]
     except ValueError:

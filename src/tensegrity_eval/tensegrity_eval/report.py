@@ -247,8 +247,9 @@ def infeasible_section(infeasible) -> str:
     by_sample: dict[str, list] = defaultdict(list)
     for o in infeasible:
         key = o.extra.get("sample", "-")
-        if key in ("", "-1"):
-            key = o.record.trial_id
+        if key in ("", "-1"):  # sensitivity: the parameter set is (parameter, percentile)
+            par = o.extra.get("parameter", "")
+            key = f"{par} p{float(o.extra.get('percentile', '50')):g}" if par else "design"
         by_sample[key].append(o)
     lines = ["### Infeasible samples", "",
              f"{len(infeasible)} trial(s) on {len(by_sample)} parameter set(s) could not stand "
@@ -335,7 +336,12 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
         files["sensitivity"] = out / "sensitivity.csv"
         plot_tornado(sens, out / "tornado.png")
         files["tornado"] = out / "tornado.png"
+        limited = sum(o.extra.get("clipped") == "true" for o in outcomes
+                      if o.extra.get("analysis") == "sensitivity")
         md += ["", "## Sensitivity (centroid travel, Table-5 style)", "", sensitivity_table(sens),
+               "", "Means and standard deviations are over the feasible trials of each type "
+               "(`nan`: none was feasible). Trials whose prestress was limited to what the "
+               f"stiffness carries with a buildable rest length (>= 40 mm): {limited}.",
                "", "![tornado](tornado.png)"]
     (out / "report.md").write_text("\n".join(md) + "\n")
     files["report"] = out / "report.md"
