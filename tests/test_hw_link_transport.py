@@ -188,13 +188,17 @@ def test_a_nack_is_a_rejection_with_its_code(peer_link):
 ], ids=["major-2", "five-actuators", "six-byte-payload", "no-hello"])
 def test_the_link_is_not_up_and_sends_no_command_without_a_compatible_hello(hello, why):
     peer = PtyPeer(hello=hello)
-    link = SerialLink(peer.path, lambda f: None).start()
+    frames: list[P.Frame] = []
+    link = SerialLink(peer.path, frames.append).start()
     try:
         assert wait_for(lambda: why in link.status), link.status
         assert not link.up
         with pytest.raises(LinkError, match="not up"):
             link.command(P.SetTargets({0: (0.21, 0.014)}))
         assert not peer.of_type(P.SetTargets) and not peer.of_type(P.Heartbeat)
+        peer.send(P.State(1000, (0.2,) * 6, 0, 0, 7.4))  # its STATE is not used either
+        assert wait_for(lambda: link.stats.before_hello >= 1)
+        assert not [f for f in frames if isinstance(f.message, P.State)]
     finally:
         link.close()
         peer.close()

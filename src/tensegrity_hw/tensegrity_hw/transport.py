@@ -4,8 +4,8 @@ and ``loop://``.
 
 A link thread opens the port, asks for HELLO (every ``hello_retry`` seconds until one
 comes) and checks it (:func:`protocol.check_hello`); only then is the link *up* and
-commands are sent. It decodes frames (with the inter-byte timeout) and hands STATE/HELLO
-and invalid frames to a callback. Commands that need an answer (SET_TARGETS, STOP) wait
+commands are sent. It decodes frames (with the inter-byte timeout) and hands HELLO, and
+after an accepted HELLO also STATE and invalid frames, to a callback. Commands that need an answer (SET_TARGETS, STOP) wait
 for the ACK that matches their (seq, type) and are resent (same seq) up to ``retries``
 times; an ACK nobody waits for is counted and dropped, never kept. Any exception in the
 link thread closes the port and reconnects with exponential back-off: the thread never
@@ -67,6 +67,7 @@ class LinkStats:
     unconfirmed: int = 0
     link_errors: int = 0  #: exceptions that cost the connection
     hello_requests: int = 0
+    before_hello: int = 0  #: firmware frames ignored because no compatible HELLO came yet
 
 
 class SerialLink:
@@ -231,6 +232,9 @@ class SerialLink:
         elif isinstance(m, P.Invalid) and m.msg_type == P.MsgType.HELLO:
             self.hello = None
             self._report(False, f"firmware refused: bad HELLO: {m.reason}")
+        elif self.hello is None:  # STATE of a firmware not (yet) known to speak this protocol
+            self.stats.before_hello += 1
+            return
         self._guard(self.on_frame, frame)
 
     # ---- sending --------------------------------------------------------------------------
