@@ -203,3 +203,26 @@ def test_servo_updates_at_its_own_period_whatever_the_time_step():
             periods = np.floor(times / SERVO_PERIOD + 1e-9)
             assert np.array_equal(periods, np.arange(len(due)))
             assert np.all(times - periods * SERVO_PERIOD < dt - 1e-12)
+
+
+def test_light_nodes_on_stiff_cables_get_a_stable_fraction_of_the_step():
+    """The audit-era campaign sample 44 (5.3 g nodes, 144 N/m) blew up at 4 ms and came
+    out "infeasible"; the twin now takes 4/3 ms steps there and the robot stands."""
+    values = {"tendon_stiffness": 144.24, "initial_prestress": 9.013,
+              "equivalent_node_mass": 0.00529, "slope": math.radians(5.78)}
+    config = SimConfig(**values)
+    assert config.time_step == 0.004 and config.step_size == pytest.approx(0.004 / 3)
+    assert SimConfig().step_size == SimConfig().time_step  # design: one full step
+    with TensegrityPhysics(config) as sim:
+        assert sim.settle(10.0)
+        assert sim.observe().face == "TC-6"
+
+
+def test_a_blown_up_simulation_raises_instead_of_reporting_a_face():
+    from tensegrity_sim.physics import PhysicsError
+
+    with TensegrityPhysics(SimConfig()) as sim:
+        sim.settle(5.0)
+        sim.perturb(np.full((12, 3), 10.0))  # 10 m/s everywhere: far beyond any roll
+        with pytest.raises(PhysicsError, match="diverged"):
+            sim.step(1)

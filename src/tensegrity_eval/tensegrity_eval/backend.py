@@ -70,7 +70,7 @@ class TwinBackend:
         self.physics.set_targets(cmd.targets, cmd.speeds)
 
     def wait(self, dt: float) -> None:
-        self.physics.run(max(dt, self.physics.config.time_step))
+        self.physics.run(max(dt, self.physics.dt))
 
     def take_rejection(self) -> str | None:
         return None  # commands are validated before they reach the twin

@@ -173,7 +173,7 @@ class TwinPlant:
 
     def advance(self, dt: float) -> None:
         self._acc += dt
-        step = self.physics.config.time_step
+        step = self.physics.dt
         n = int(self._acc / step)
         if n:
             self.physics.step(n)

@@ -20,9 +20,10 @@ Choices where the paper is silent (documented in docs/simulation.md):
   robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
 * ``actuator_force`` 50 N -- force limit of the servo linear actuator (a small
   lead-screw actuator of this stroke and speed stalls at some tens of newtons).
-* ``time_step`` -- the largest step whose trial outcomes agree with a 4x finer one
-  (``tensegrity-eval convergence``, table in docs/simulation.md); the servo runs at its
-  own 10 ms period whatever the step.
+* ``time_step`` -- the largest physics step: the largest step whose trial outcomes agree
+  with a 4x finer one (``tensegrity-eval convergence``, table in docs/simulation.md). A
+  sample with light nodes on stiff cables takes a whole fraction of it
+  (``SimConfig.step_size``); the servo runs at its own 10 ms period whatever the step.
 * ``placement_time`` 2 s -- ``reset`` sets the robot down with gravity ramped up over
   this time (quasi-static: ~10 periods of the slowest sag mode), as an operator lowers it.
 * ``settle_speed`` 1 mm/s and ``settle_hold`` 1 s -- "settled" means the touching nodes
@@ -38,6 +39,8 @@ from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.robot import robot_description
 
 PAYLOAD_MODES = ("body", "lumped")
+#: Largest (fastest cable rate x physics step) the twin allows (see SimConfig.step_size).
+MAX_RATE_STEP = 1.0
 
 
 class SimConfigError(ValueError):
@@ -152,6 +155,25 @@ class SimConfig:
         """
         m_ref = P.UNCERTAIN["equivalent_node_mass"].value
         return 2.0 * self.cable_damping_ratio * math.sqrt(self.tendon_stiffness * m_ref)
+
+    @property
+    def step_size(self) -> float:
+        """The physics step the twin takes [s]: ``time_step`` divided by the smallest whole
+        n that keeps the fastest explicit cable rate times the step at most
+        MAX_RATE_STEP (1.0).
+
+        Cables are explicit springs and dampers on the nodes: a node on 6 cables (4 tendons,
+        2 box ropes) has omega = sqrt(6 k / m) and a damping rate 6 c / m, and the explicit
+        step is stable only while rate x dt stays below ~1.4 (measured: a sampled 5.3 g
+        node on 144 N/m cables, rate 404 1/s, blew up at 4 ms (1.6) and was stable at
+        3 ms (1.2)). The time-step convergence study (docs/simulation.md) covers samples up
+        to 1.2 at 4 ms. At design (k 104 N/m, 34.5 g) the rate is 134 1/s: one 4 ms step.
+        """
+        cables = 6 if self.payload_mode == "body" else 4
+        m = self.node_body_mass
+        rate = max(math.sqrt(cables * self.tendon_stiffness / m), cables * self.cable_damping / m)
+        n = max(1, math.ceil(rate * self.time_step / MAX_RATE_STEP - 1e-9))
+        return self.time_step / n
 
     @property
     def total_mass(self) -> float:

@@ -47,6 +47,9 @@ SOLVER_ITERATIONS = 50
 #: Nodes closer than this to the ground (beyond their radius) count as touching [m].
 CONTACT_TOLERANCE = 1e-3
 _GROUP_ROBOT, _GROUP_GROUND = 1, 2
+#: A robot with more kinetic energy than this has blown up numerically [J] (the whole
+#: 0.57 kg robot at 6 m/s; a rolling robot carries ~1e-3 J).
+DIVERGED_ENERGY = 10.0
 
 
 #: Control box size [m] (full lengths along x, y, z of its own frame).
@@ -277,7 +280,7 @@ class TensegrityPhysics:
         # frictionERP = 0: static-friction anchors are not pulled back by position
         # correction, which otherwise injects velocity into the actuator joints on a
         # slope.
-        pb.setPhysicsEngineParameter(fixedTimeStep=c.time_step,
+        pb.setPhysicsEngineParameter(fixedTimeStep=self.dt,
                                      numSolverIterations=SOLVER_ITERATIONS, frictionERP=0.0,
                                      numSubSteps=0, physicsClientId=cid)
         g = c.gravity_vector if self._ground else (0.0, 0.0, 0.0)
@@ -330,7 +333,7 @@ class TensegrityPhysics:
             pb.setCollisionFilterGroupMask(self._box, -1, _GROUP_ROBOT, _GROUP_GROUND,
                                            physicsClientId=cid)
         # servo updates per physics step, as an exact ratio (dt / period, e.g. 4/10)
-        ratio = (Fraction(c.time_step).limit_denominator(10**6)
+        ratio = (Fraction(self.dt).limit_denominator(10**9)
                  / Fraction(SERVO_PERIOD).limit_denominator(10**6))
         self._servo_num, self._servo_den = ratio.numerator, ratio.denominator
         self._k = c.tendon_stiffness
@@ -434,6 +437,12 @@ class TensegrityPhysics:
                                      physicsClientId=self._client)
         self._last_vcmd = v
 
+    @property
+    def dt(self) -> float:
+        """The physics step [s] (``config.step_size``: time_step, or a whole fraction of it
+        for light nodes on stiff cables)."""
+        return self.config.step_size
+
     def servo_due(self, step: int) -> bool:
         """Whether the servo updates at physics step ``step`` since the build: at step 0
         and at the first step of every later SERVO_PERIOD (exact integer arithmetic)."""
@@ -464,7 +473,7 @@ class TensegrityPhysics:
     def _place(self) -> None:
         """Ramp gravity from 0 to full over placement_time (see :meth:`reset`)."""
         g = np.array(self.config.gravity_vector if self._ground else (0.0, 0.0, 0.0))
-        n = int(round(self.config.placement_time / self.config.time_step))
+        n = int(round(self.config.placement_time / self.dt))
         cid = self._client
         for k in range(1, n + 1):
             s = k / n
@@ -520,9 +529,9 @@ class TensegrityPhysics:
         self._targets[:] = np.clip(self.actuator_lengths(), ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH)
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps of ``config.time_step`` each."""
+        """Advance ``n`` physics steps of :attr:`dt` each."""
         cid = self._client
-        dt = self.config.time_step
+        dt = self.dt
         for _ in range(n):
             F, bf, bt, _ = self._cable_forces()
             self._apply(F, bf, bt)
@@ -531,17 +540,18 @@ class TensegrityPhysics:
             self._steps += 1
             self.time += dt
             self._read_state()
-        if not np.all(np.isfinite(self.P)):
-            raise PhysicsError("the simulation diverged (non-finite node positions)")
+        if not np.all(np.isfinite(self.P)) or self.kinetic_energy() > DIVERGED_ENERGY:
+            raise PhysicsError(f"the simulation diverged (kinetic energy {self.kinetic_energy():.3g} J, "
+                               f"time step {self.dt * 1e3:g} ms)")
         self._update_quiet()
 
     def run(self, duration: float) -> None:
         """Advance by ``duration`` seconds (rounded to whole steps)."""
-        self.step(max(0, int(round(duration / self.config.time_step))))
+        self.step(max(0, int(round(duration / self.dt))))
 
     def settle(self, timeout: float = 10.0, chunk: float = 0.02) -> bool:
         """Step until settled or ``timeout`` seconds pass; returns whether settled."""
-        n = max(1, int(round(chunk / self.config.time_step)))
+        n = max(1, int(round(chunk / self.dt)))
         t_end = self.time + timeout
         while self.time < t_end:
             self.step(n)
