@@ -29,7 +29,7 @@ def test_every_planned_trial_ran_and_was_logged(robustness):
     ids = sorted(t.trial_id for t in plan(config))
     assert sorted(o.record.trial_id for o in outcomes) == ids
     assert sorted(p.stem for p in trial_files(out / "trials")) == ids
-    assert all(o.record.outcome in ("success", "failure", "timeout") for o in outcomes)
+    assert all(o.record.outcome in ("success", "failure", "timeout", "infeasible") for o in outcomes)
 
 
 def test_results_csv_has_one_row_per_gait_with_wilson_intervals(robustness):

@@ -43,3 +43,9 @@ def test_the_hardware_section_covers_items_7_and_9_to_16():
     (rows,) = [rs for title, rs in sections().items() if title.startswith("Hardware link")]
     items = {int(r.split("|")[1]) for r in rows}
     assert items == {7, 9, 10, 11, 12, 13, 14, 15, 16}
+
+
+def test_the_campaign_section_covers_items_1_to_6_and_8():
+    (rows,) = [rs for title, rs in sections().items() if title.startswith("Campaign isolation")]
+    items = {int(r.split("|")[1]) for r in rows}
+    assert items == {1, 2, 3, 4, 5, 6, 8}

@@ -43,7 +43,8 @@ from . import code_version
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
-from .mcaplog import TrialLog, read_trial_metadata, remove_partials, trial_files
+from .mcaplog import (LogError, TrialLog, quarantine, remove_partials, trial_files,
+                      validate_trial_file)
 from .sampling import (DISTRIBUTIONS, PARAMETER_NAMES, Marginal, SamplingError, buildable,
                        correlated_samples, default_marginals, percentile_values, random_samples)
 
@@ -52,6 +53,14 @@ ANALYSES = ("robustness", "sensitivity")
 
 class CampaignConfigError(ValueError):
     """A campaign config field is missing, unknown, of the wrong type or out of range."""
+
+
+class CampaignError(RuntimeError):
+    """A campaign cannot go on: its output cannot be written, or another run holds it."""
+
+
+#: How often a trial that was aborted (its worker died, the link dropped) is tried.
+MAX_ATTEMPTS = 3
 
 
 _DEFAULTS: dict[str, Any] = {
@@ -381,12 +390,58 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
         return TrialOutcome(record, extra, log.commit(record, extra))
 
 
-def load_outcomes(trials_dir: Path) -> list[TrialOutcome]:
+def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
+                  move_bad: bool = True) -> list[TrialOutcome]:
+    """Every valid trial log in ``trials_dir`` (see :func:`validate_trial_file`). A bad
+    file is moved to ``trials/corrupt/`` (``move_bad``) and appended to ``bad`` as
+    (new path, reason); when ``bad`` is None a bad file raises LogError instead."""
     out = []
     for p in trial_files(trials_dir):
-        record, extra = read_trial_metadata(p)
+        try:
+            record, extra = validate_trial_file(p)
+        except LogError as e:
+            if bad is None:
+                raise
+            bad.append((quarantine(p) if move_bad else p, str(e)))
+            continue
         out.append(TrialOutcome(record, extra, p))
     return out
+
+
+@dataclass
+class CampaignSummary:
+    """What a campaign run did, against what it was asked."""
+
+    planned: list[str]
+    logged: list[str]  # planned trials with a valid log now
+    counted: int
+    infeasible: int
+    aborted: list[tuple[str, str]]  # aborted attempts: (trial id, reason); ids may repeat
+    restarts: int
+    corrupt: list[tuple[Path, str]]
+
+    @property
+    def missing(self) -> list[str]:
+        have = set(self.logged)
+        return [t for t in self.planned if t not in have]
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+    def text(self, command_hint: str = "run the same command again") -> str:
+        lines = [f"trials: {len(self.planned)} planned, {len(self.logged)} logged, {self.counted} "
+                 f"counted, {self.infeasible} infeasible, {len(self.aborted)} aborted attempt(s)"
+                 f", {self.restarts} worker restart(s)"]
+        for tid, why in self.aborted:
+            lines.append(f"aborted {tid}: {why}")
+        for path, why in self.corrupt:
+            lines.append(f"bad trial log moved to {path}: {why}")
+        if self.missing:
+            shown = ", ".join(self.missing[:10]) + (" ..." if len(self.missing) > 10 else "")
+            lines.append(f"INCOMPLETE: {len(self.missing)} planned trial(s) did not run: {shown}; "
+                         f"{command_hint} to resume (finished trials are kept)")
+        return "\n".join(lines)
 
 
 class CampaignRunner:
@@ -400,12 +455,18 @@ class CampaignRunner:
         self.backends = list(backends)
         self.progress = progress
         self.on_trial = on_trial
+        self.corrupt: list[tuple[Path, str]] = []
+        self.summary: CampaignSummary | None = None
 
     def pending(self, specs: Sequence[TrialSpec]) -> tuple[list[TrialSpec], list[TrialOutcome]]:
-        """The planned trials still to run, and the completed ones found on disk."""
-        self.trials_dir.mkdir(parents=True, exist_ok=True)
-        remove_partials(self.trials_dir)
-        done = {o.record.trial_id: o for o in load_outcomes(self.trials_dir)
+        """The planned trials still to run, and the completed ones found on disk (each
+        validated; a bad one is moved to trials/corrupt/ and its trial runs again)."""
+        try:
+            self.trials_dir.mkdir(parents=True, exist_ok=True)
+            remove_partials(self.trials_dir)
+        except OSError as e:
+            raise CampaignError(f"cannot write to {self.trials_dir}: {e.strerror}") from None
+        done = {o.record.trial_id: o for o in load_outcomes(self.trials_dir, self.corrupt)
                 if o.record.campaign == self.config.campaign}
         planned = {s.trial_id for s in specs}
         return ([s for s in specs if s.trial_id not in done],
@@ -426,6 +487,10 @@ class CampaignRunner:
             bar = tqdm(total=len(todo), unit="trial", desc=f"{self.config.campaign}",
                        dynamic_ncols=True)
 
+        attempts: dict[str, int] = {}
+        aborted: list[tuple[str, str]] = []
+        restarts = [0]
+
         def work(backend):
             while not errors:
                 try:
@@ -434,18 +499,42 @@ class CampaignRunner:
                     return
                 try:
                     o = run_trial(spec, backend, self.config, self.trials_dir)
+                except OSError as e:  # the log cannot be written: nothing else can go on
+                    errors.append(CampaignError(
+                        f"cannot write trial log {self.trials_dir / (spec.trial_id + '.mcap')}: "
+                        f"{e.strerror}"))
+                    return
                 except BaseException as e:  # noqa: BLE001 - reported after the threads end
                     errors.append(e)
                     return
                 with lock:
                     if o.path is not None:
                         results.append(o)
+                    else:
+                        aborted.append((spec.trial_id, o.record.reason))
+                        attempts[spec.trial_id] = attempts.get(spec.trial_id, 0) + 1
                     if bar is not None:
                         bar.update(1)
                         ok = sum(r.record.success for r in results)
                         bar.set_postfix_str(f"success {ok}/{len(results)}")
                     if self.on_trial is not None:
                         self.on_trial(o)
+                if o.path is None:
+                    # aborted: a worker we started is restarted and the trial runs again;
+                    # a robot we cannot restart leaves the trial for the next resume
+                    recover = getattr(backend, "recover", None)
+                    if recover is None or getattr(backend, "worker", None) is None:
+                        continue
+                    try:
+                        recover()
+                    except Exception:  # noqa: BLE001 - this backend is gone; others go on
+                        return
+                    with lock:
+                        restarts[0] += 1
+                        if bar is not None:
+                            bar.total += 1
+                    if attempts[spec.trial_id] < MAX_ATTEMPTS:
+                        q.put(spec)
 
         threads = [threading.Thread(target=work, args=(b,), daemon=True) for b in self.backends]
         for t in threads:
@@ -454,8 +543,13 @@ class CampaignRunner:
             t.join()
         if bar is not None:
             bar.close()
-        if errors:
-            raise errors[0]
         order = {s.trial_id: i for i, s in enumerate(specs)}
         results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
+        self.summary = CampaignSummary(
+            planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
+            counted=sum(o.record.counted for o in results),
+            infeasible=sum(o.record.outcome == "infeasible" for o in results),
+            aborted=aborted, restarts=restarts[0], corrupt=list(self.corrupt))
+        if errors:
+            raise errors[0]
         return results

@@ -118,8 +118,9 @@ def _gait_list(text: str | None) -> list[int] | None:
 
 
 def cmd_campaign(args) -> int:
-    from .campaign import CampaignConfigError, load_config
+    from .campaign import CampaignConfigError, CampaignError, load_config
     from .eval_node import EvalError, run_campaign
+    from .mcaplog import LogError
     from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
 
     try:
@@ -131,11 +132,14 @@ def cmd_campaign(args) -> int:
         return 2
     out = args.out or f"out/{config.campaign}"
     t0 = time.perf_counter()
+    summary: list = []
     try:
         outcomes, files = run_campaign(config, out, args.namespace or None,
                                        progress=not args.no_progress,
-                                       operator_console=config.backend == "hw")
-    except EvalError as e:
+                                       operator_console=config.backend == "hw", summary=summary)
+    except (EvalError, CampaignError, LogError) as e:
+        if summary:
+            print(summary[0].text(), file=sys.stderr)
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0
@@ -144,8 +148,9 @@ def cmd_campaign(args) -> int:
         print(robustness_table(robustness_rows(outcomes)))
     else:
         print(sensitivity_table(sensitivity_rows(outcomes)))
-    print(f"\nreport: {files['report']}")
-    return 0
+    print(f"\n{summary[0].text()}")
+    print(f"report: {files['report']}")
+    return 0 if summary[0].complete else 3
 
 
 def cmd_convergence(args) -> int:
@@ -207,16 +212,28 @@ def cmd_report(args) -> int:
     if not trials.is_dir():
         print(f"tensegrity-eval report: {trials} does not exist", file=sys.stderr)
         return 2
+    bad: list = []
     try:
-        outcomes = load_outcomes(trials)
-    except (LogError, ValueError) as e:
+        outcomes = load_outcomes(trials, bad)
+    except (LogError, ValueError, OSError) as e:
         print(f"tensegrity-eval report: {e}", file=sys.stderr)
         return 2
     from .report import write_report
 
     campaigns = sorted({o.record.campaign for o in outcomes})
-    files = write_report(outcomes, args.dir, title=", ".join(campaigns))
+    try:
+        files = write_report(outcomes, args.dir, title=", ".join(campaigns))
+    except OSError as e:
+        print(f"tensegrity-eval report: cannot write to {args.dir}: {e.strerror}", file=sys.stderr)
+        return 2
+    for path, why in bad:
+        print(f"tensegrity-eval report: left out a bad trial log, moved to {path}: {why}",
+              file=sys.stderr)
     print(f"{len(outcomes)} trials; report: {files['report']}")
+    if bad:
+        print(f"{len(bad)} bad trial log(s) left out; resume the campaign to run them again",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -12,9 +12,11 @@ The node only wires ROS: the campaign, the executor and the logs are plain modul
 from __future__ import annotations
 
 import os
+import secrets
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,7 +26,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from .campaign import CampaignConfig, CampaignRunner, load_config
+from .campaign import CampaignConfig, CampaignError, CampaignRunner, load_config
 from .report import write_report
 from .ros_backend import RosBackend
 
@@ -40,18 +42,76 @@ class EvalError(RuntimeError):
     """The campaign could not start (no robot answered, bad config)."""
 
 
-def start_sim_nodes(n: int, prefix: str = "/tensegrity_w",
-                    params: Sequence[str] = CAMPAIGN_SIM_PARAMS) -> list[tuple[str, subprocess.Popen]]:
-    """Start ``n`` sim node processes, each in its own namespace."""
-    procs = []
-    for i in range(n):
-        ns = f"{prefix}{i}"
-        args = [sys.executable, "-m", "tensegrity_sim.sim_node", "--ros-args", "-r", f"__ns:={ns}"]
-        for p in params:
+def run_prefix() -> str:
+    """Namespace prefix unique to this campaign run, e.g. ``/tensegrity_3f2a_9c1e_w``: two
+    campaigns in one ROS domain never share a worker namespace."""
+    return f"/tensegrity_{os.getpid():x}_{secrets.token_hex(2)}_w"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """PR_SET_PDEATHSIG: the kernel sends SIGTERM to the worker when its parent dies."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+class SimWorker:
+    """One sim node process in its own namespace, which dies with this process (the
+    kernel's parent-death signal, and the node's own watchdog on its parent pid)."""
+
+    def __init__(self, namespace: str, params: Sequence[str] = CAMPAIGN_SIM_PARAMS):
+        self.namespace = namespace
+        self.params = tuple(params)
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.start()
+
+    def start(self) -> None:
+        args = [sys.executable, "-m", "tensegrity_sim.sim_node", "--ros-args", "-r",
+                f"__ns:={self.namespace}"]
+        for p in self.params:
             args += ["-p", p]
-        procs.append((ns, subprocess.Popen(args, stdout=subprocess.DEVNULL,
-                                           stderr=subprocess.PIPE, text=True)))
-    return procs
+        env = {**os.environ, "TENSEGRITY_PARENT_PID": str(os.getpid())}
+        # stderr to a file, not a pipe nobody reads (a full pipe would block the worker)
+        self.stderr = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self.stderr,
+                                     text=True, env=env, preexec_fn=_die_with_parent)
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def exit_text(self) -> str:
+        code = self.proc.poll() if self.proc is not None else None
+        if code is None:
+            return "running"
+        if code < 0:
+            try:
+                return f"was killed by {signal.Signals(-code).name}"
+            except ValueError:
+                return f"was killed by signal {-code}"
+        try:
+            self.stderr.seek(0)
+            last = [ln for ln in self.stderr.read().splitlines() if ln.strip()][-1:]
+        except (OSError, ValueError):
+            last = []
+        return f"exited with code {code}" + (f" ({last[0].strip()[:200]})" if last else "")
+
+    def restart(self) -> None:
+        """Replace a dead (or hung) worker process by a fresh one in the same namespace."""
+        stop_processes([(self.namespace, self.proc)] if self.proc is not None else [], 5.0)
+        self.restarts += 1
+        self.start()
+
+
+def start_sim_nodes(n: int, prefix: str | None = None,
+                    params: Sequence[str] = CAMPAIGN_SIM_PARAMS) -> list[SimWorker]:
+    """Start ``n`` sim node processes, each in its own namespace under ``prefix``
+    (default: a prefix unique to this run)."""
+    prefix = prefix or run_prefix()
+    return [SimWorker(f"{prefix}{i}", params) for i in range(n)]
 
 
 def stop_processes(procs: Sequence[tuple[str, subprocess.Popen]], timeout: float = 10.0) -> None:
@@ -64,6 +124,7 @@ def stop_processes(procs: Sequence[tuple[str, subprocess.Popen]], timeout: float
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+
 
 
 class OperatorConsole:
@@ -119,37 +180,78 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
         spinner.join(timeout=5.0)
 
 
+@contextmanager
+def out_dir_lock(out: str | Path) -> Iterator[Path]:
+    """Hold ``out/.campaign.lock`` for the run: a second campaign on the same directory
+    fails at once (it would interleave trials and reports). Also proves the directory
+    can be written, with a one-line error naming it when it cannot."""
+    import fcntl
+
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fh = open(out / ".campaign.lock", "a+")
+    except OSError as e:
+        raise CampaignError(f"cannot write to {out}: {e.strerror}") from None
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            who = fh.read().strip() or "another process"
+            raise CampaignError(f"another campaign ({who}) is writing to {out}; wait for it "
+                                "to finish or use another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}\n")
+        fh.flush()
+        yield out
+    finally:
+        fh.close()
+
+
 def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,
                  progress: bool = True, node_name: str = "eval_node",
-                 operator_console: bool = False) -> tuple[list, dict]:
-    """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given."""
-    started: list[tuple[str, subprocess.Popen]] = []
+                 operator_console: bool = False, summary: list | None = None) -> tuple[list, dict]:
+    """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given.
+
+    ``summary`` (a list), if given, receives the run's :class:`CampaignSummary`: the
+    caller must check ``complete`` (a dead worker is restarted and its trial run again;
+    a trial that still did not run is missing, never silently dropped)."""
+    workers: list[SimWorker] = []
     own_context = not rclpy.ok()
-    if own_context:
-        rclpy.init()
-    try:
-        if not namespaces:
-            if config.backend != "sim":
-                raise EvalError("the hardware backend needs the namespace of a running hw_node")
-            started = start_sim_nodes(config.workers)
-            namespaces = [ns for ns, _ in started]
-        node = rclpy.create_node(node_name)
-        if operator_console:
-            for ns in namespaces:
-                OperatorConsole(node, ns)
+    with out_dir_lock(out):
+        if own_context:
+            rclpy.init()
         try:
-            target = "sim_node" if config.backend == "sim" else "hw_node"
-            with robot_backends(node, namespaces, config.backend, target) as backends:
-                runner = CampaignRunner(config, out, backends, progress=progress)
-                outcomes = runner.run()
+            if not namespaces:
+                if config.backend != "sim":
+                    raise EvalError("the hardware backend needs the namespace of a running hw_node")
+                workers = start_sim_nodes(config.workers)
+                namespaces = [w.namespace for w in workers]
+            node = rclpy.create_node(node_name)
+            if operator_console:
+                for ns in namespaces:
+                    OperatorConsole(node, ns)
+            try:
+                target = "sim_node" if config.backend == "sim" else "hw_node"
+                with robot_backends(node, namespaces, config.backend, target) as backends:
+                    for b, w in zip(backends, workers):
+                        b.worker = w
+                    runner = CampaignRunner(config, out, backends, progress=progress)
+                    try:
+                        outcomes = runner.run()
+                    finally:
+                        if summary is not None and runner.summary is not None:
+                            summary.append(runner.summary)
+            finally:
+                node.destroy_node()
+            files = write_report(outcomes, out, title=config.campaign)
+            return outcomes, files
         finally:
-            node.destroy_node()
-        files = write_report(outcomes, out, title=config.campaign)
-        return outcomes, files
-    finally:
-        stop_processes(started)
-        if own_context and rclpy.ok():
-            rclpy.shutdown()
+            stop_processes([(w.namespace, w.proc) for w in workers if w.proc is not None])
+            if own_context and rclpy.ok():
+                rclpy.shutdown()
 
 
 class EvalNode(Node):
@@ -182,9 +284,11 @@ def main(argv: list[str] | None = None) -> int:
         s = node.settings()
         node.destroy_node()
         config = load_config(s["analysis"], s["config"], s["overrides"])
-        _, files = run_campaign(config, s["out"], s["namespaces"])
+        summary: list = []
+        _, files = run_campaign(config, s["out"], s["namespaces"], summary=summary)
+        print(summary[0].text("run eval_node again with the same parameters"))
         print(f"report: {files['report']}")
-        return 0
+        return 0 if summary[0].complete else 3
     except KeyboardInterrupt:
         return 130
     except Exception as e:  # noqa: BLE001 - a clear message, not a traceback, for users

@@ -199,13 +199,57 @@ def read_trial_record(path: str | Path) -> TrialRecord:
 
 
 def trial_files(directory: str | Path) -> list[Path]:
-    """Completed trial logs under ``directory`` (sorted); .part files are ignored."""
-    return sorted(p for p in Path(directory).rglob("*.mcap") if p.is_file())
+    """Completed trial logs directly in ``directory`` (sorted). Sub-folders (a copy in
+    ``trials/sub/``, the quarantine ``trials/corrupt/``) and .part files are not trials
+    of the campaign."""
+    return sorted(p for p in Path(directory).glob("*.mcap") if p.is_file())
+
+
+def validate_trial_file(path: str | Path) -> tuple[TrialRecord, dict[str, str]]:
+    """Read a whole trial log as a check: every chunk's CRC, the summary (its message
+    count must match the messages read) and the trial record, whose id must be the
+    file's name. Returns the record and the extra metadata; raises LogError naming the
+    file and what is wrong."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh, validate_crcs=True)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise LogError("no summary section (the file is truncated or was never finished)")
+            n = sum(1 for _ in reader.iter_messages())
+            if n != summary.statistics.message_count:
+                raise LogError(f"{n} messages, but the summary says {summary.statistics.message_count}")
+        record, extra = read_trial_metadata(path)
+    except LogError as e:
+        raise LogError(f"{path}: {str(e).replace(f'{path}: ', '')}") from None
+    except OSError as e:
+        raise LogError(f"{path}: cannot read: {e.strerror}") from None
+    except Exception as e:  # noqa: BLE001 - the mcap reader raises many kinds on junk
+        raise LogError(f"{path}: not a valid trial log ({type(e).__name__}: {e})") from None
+    if record.trial_id != path.stem:
+        raise LogError(f"{path}: holds trial {record.trial_id!r}, not {path.stem!r} (a renamed "
+                       "copy?)")
+    return record, extra
+
+
+def quarantine(path: str | Path) -> Path:
+    """Move a bad trial log to ``corrupt/`` beside it (never overwriting); returns the new path."""
+    path = Path(path)
+    dest_dir = path.parent / "corrupt"
+    dest_dir.mkdir(exist_ok=True)
+    dest = dest_dir / path.name
+    k = 1
+    while dest.exists():
+        dest = dest_dir / f"{path.stem}.{k}{path.suffix}"
+        k += 1
+    os.replace(path, dest)
+    return dest
 
 
 def remove_partials(directory: str | Path) -> int:
     n = 0
-    for p in Path(directory).rglob("*" + PART_SUFFIX):
+    for p in Path(directory).glob("*" + PART_SUFFIX):
         p.unlink()
         n += 1
     return n

@@ -288,9 +288,14 @@ def sampling_section(outcomes) -> str:
         from scipy import stats as _st
 
         rho = np.atleast_2d(_st.spearmanr(x).statistic)
-        off = rho[~np.eye(len(names), dtype=bool)]
+        off = np.abs(rho - np.eye(len(names)))
+        i, j = np.unravel_index(np.argmax(off), off.shape)
+        note = (" -- the prestress is drawn below what the stiffness can carry with a "
+                "buildable rest length, which couples the two"
+                if {names[i], names[j]} == {"tendon_stiffness", "initial_prestress"} else "")
         lines += ["", f"Achieved rank correlation over {len(samples)} samples: largest "
-                  f"|off-diagonal| {np.max(np.abs(off)):.3f}.", "",
+                  f"|off-diagonal| {off[i, j]:.3f}, {names[i]} - {names[j]} "
+                  f"({rho[i, j]:+.3f}){note}.", "",
                   "| parameter | unit | mean | std | min | max |", "|---|---|---|---|---|---|"]
         for j, n in enumerate(names):
             p = UNCERTAIN[n]

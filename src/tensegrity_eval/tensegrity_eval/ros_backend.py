@@ -72,6 +72,14 @@ def _param_value(v: Any) -> ParameterValue:
     raise BackendError(f"unsupported parameter value {v!r}")
 
 
+#: The node name the graph reports for an endpoint whose node is not discovered yet.
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
+class ForeignTraffic(LinkLost):
+    """Another node publishes on this robot's topics: no trial runs until it is gone."""
+
+
 class RosBackend:
     """Drives one robot node (``<namespace>/<node_name>``) through its interfaces."""
 
@@ -102,6 +110,9 @@ class RosBackend:
                                  _recorder_qos(I.DIAGNOSTICS_QOS), raw=True)
         self._pub = node.create_publisher(JointState, f"{self.ns}/{I.ACTUATOR_COMMAND_TOPIC}",
                                           I.COMMAND_QOS.to_rclpy())
+        self.node_name = node_name
+        #: the sim worker process behind this namespace, if this campaign started it
+        self.worker = None
         self._reset = node.create_client(Trigger, f"{self.target}/reset")
         self._params = node.create_client(SetParametersAtomically,
                                           f"{self.target}/set_parameters_atomically")
@@ -176,6 +187,49 @@ class RosBackend:
             self.log = None
             self._window = (0, 1 << 63)
 
+    # ---- whose traffic this is ---------------------------------------------------------
+    def foreign_publishers(self) -> list[str]:
+        """Nodes other than ``<namespace>/<node_name>`` publishing on this robot's state
+        and command topics (another campaign, a stray robot node): their messages would
+        land in this robot's trial logs, so a trial does not run while there are any."""
+        mine = (self.ns or "/", self.node_name)
+        me = (self.node.get_namespace(), self.node.get_name())
+        deadline = time.monotonic() + 2.0
+        while True:
+            out, unknown = set(), False
+            for topic, _, _, _ in STATE_STREAMS:
+                for info in self.node.get_publishers_info_by_topic(f"{self.ns}/{topic}"):
+                    if info.node_name == _UNKNOWN_NODE:
+                        unknown = True  # its participant is still being discovered
+                        continue
+                    who = (info.node_namespace.rstrip("/") or "/", info.node_name)
+                    if who != mine and (topic != I.ACTUATOR_COMMAND_TOPIC or
+                                        (info.node_namespace, info.node_name) != me):
+                        out.add(f"{who[0].rstrip('/')}/{who[1]}")
+            if out or not unknown or time.monotonic() > deadline:
+                # an endpoint whose node stays unknown for 2 s (a restarted worker's old
+                # participant until its lease ends) cannot be attributed: not refused
+                return sorted(out)
+            time.sleep(0.1)
+
+    def _check_alive(self) -> None:
+        if self.worker is not None and not self.worker.alive():
+            raise LinkLost(f"sim worker {self.ns} {self.worker.exit_text()}")
+
+    def recover(self, timeout: float = 60.0) -> None:
+        """Restart this backend's sim worker after it died and wait until it answers.
+        Raises BackendError when there is no worker to restart (a user's robot)."""
+        if self.worker is None:
+            raise BackendError(f"{self.target} is not a worker this campaign started")
+        self.worker.restart()
+        with self._cv:  # the new process starts its own sim time
+            self._raw = {k: (-1, None) for k in self._raw}
+            self._cache.clear()
+            self._rx_robot_ns = -1
+            self._last_rx = time.monotonic()
+        if not self.wait_ready(timeout):
+            raise BackendError(f"restarted sim worker {self.ns} did not answer within {timeout:g} s")
+
     # ---- Backend protocol ------------------------------------------------------------------
     def now(self) -> float:
         with self._cv:
@@ -205,6 +259,7 @@ class RosBackend:
         target = self.now() + dt
         with self._cv:
             while self._raw[I.ACTUATOR_STATE_TOPIC][0] * 1e-9 < target - 1e-9:
+                self._check_alive()
                 if time.monotonic() - self._last_rx > self.stale_after:
                     raise LinkLost(f"no state from {self.ns or '/'} for {self.stale_after:g} s")
                 self._cv.wait(0.2)
@@ -222,12 +277,20 @@ class RosBackend:
         return self._parsed(I.ROBOT_STATE_TOPIC)
 
     def _call(self, client, request, timeout: float):
+        self._check_alive()
         fut = client.call_async(request)
         done = threading.Event()
         fut.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            client.remove_pending_request(fut)
-            raise LinkLost(f"{client.srv_name} did not answer within {timeout:g} s")
+        deadline = time.monotonic() + timeout
+        while not done.wait(min(0.5, max(0.0, deadline - time.monotonic()))):
+            try:
+                self._check_alive()
+            except LinkLost:
+                client.remove_pending_request(fut)
+                raise
+            if time.monotonic() >= deadline:
+                client.remove_pending_request(fut)
+                raise LinkLost(f"{client.srv_name} did not answer within {timeout:g} s")
         if fut.exception() is not None:
             raise BackendError(f"{client.srv_name} failed: {fut.exception()}")
         return fut.result()
@@ -241,6 +304,11 @@ class RosBackend:
 
     def reset(self, timeout: float | None = None) -> str:
         timeout = self.reset_timeout if timeout is None else timeout
+        foreign = self.foreign_publishers()
+        if foreign:
+            raise ForeignTraffic(f"{', '.join(foreign)} also publish(es) on {self.ns or '/'}'s "
+                                 "topics; their messages would mix into this robot's trial "
+                                 "logs (another campaign or robot node in this namespace?)")
         before = self.now()
         res = self._call(self._reset, Trigger.Request(), timeout)
         if not res.success and res.message.startswith(I.LINK_DOWN):

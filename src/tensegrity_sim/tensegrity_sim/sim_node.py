@@ -11,6 +11,7 @@ resets.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import fields
@@ -200,10 +201,29 @@ class SimNode(Node):
         return super().destroy_node()
 
 
+#: Environment variable a parent process sets to its pid so that the sim node dies with
+#: it (a campaign's workers must not outlive a killed campaign).
+PARENT_PID_ENV = "TENSEGRITY_PARENT_PID"
+
+
+def _parent_gone(expected: int | None) -> bool:
+    return expected is not None and os.getppid() != expected
+
+
 def run(node: SimNode, executor) -> None:
-    """Interleave ROS callbacks with physics chunks, paced by real_time_factor."""
+    """Interleave ROS callbacks with physics chunks, paced by real_time_factor.
+
+    Returns when rclpy shuts down, or when the process that started this node (named in
+    $TENSEGRITY_PARENT_PID) is gone -- checked twice a second."""
+    parent = int(os.environ[PARENT_PID_ENV]) if os.environ.get(PARENT_PID_ENV, "").isdigit() else None
     wall0, sim0, rtf0 = time.monotonic(), node.physics.time, None
+    next_check = time.monotonic() + 0.5
     while rclpy.ok():
+        if time.monotonic() >= next_check:
+            next_check = time.monotonic() + 0.5
+            if _parent_gone(parent):
+                node.get_logger().warn(f"parent process {parent} is gone: stopping")
+                return
         executor.spin_once(timeout_sec=0.0)
         rtf = node.physics.config.real_time_factor
         if rtf != rtf0:  # (re)start pacing from here

@@ -1,0 +1,226 @@
+"""Campaigns never lose a trial without saying so, and logs are checked, not trusted.
+
+In-process (the twin as a backend, no ROS graph): the runner's accounting, the log
+validation and quarantine, the out-dir lock and output errors.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tensegrity_eval.backend import LinkLost, TwinBackend
+from tensegrity_eval.campaign import (CampaignError, CampaignRunner, load_config, load_outcomes,
+                                      plan)
+from tensegrity_eval.eval_node import out_dir_lock
+from tensegrity_eval.mcaplog import LogError, trial_files, validate_trial_file
+from tensegrity_sim.config import SimConfig
+from tensegrity_sim.physics import TensegrityPhysics
+
+
+@pytest.fixture(scope="module")
+def twin():
+    with TensegrityPhysics(SimConfig()) as ph:
+        yield ph
+
+
+def _config(samples=2, gaits=(10,)):
+    return load_config("robustness", overrides={"samples": samples, "gaits": list(gaits),
+                                                "workers": 1})
+
+
+class _Dying(TwinBackend):
+    """The twin, whose link drops on the first ``drops`` resets; with ``restartable`` it
+    behaves like a worker the campaign started (it can be restarted)."""
+
+    def __init__(self, physics, drops: int, restartable: bool):
+        super().__init__(physics)
+        self.drops, self.restarted = drops, 0
+        if restartable:
+            self.worker = object()
+
+    def reset(self) -> str:
+        if self.drops > 0:
+            self.drops -= 1
+            raise LinkLost("worker process exited with code -9")
+        return super().reset()
+
+    def recover(self) -> None:
+        self.restarted += 1
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory, twin):
+    """A finished two-trial campaign directory."""
+    out = tmp_path_factory.mktemp("finished")
+    runner = CampaignRunner(_config(), out, [TwinBackend(twin)], progress=False)
+    runner.run()
+    return out
+
+
+def test_a_complete_campaign_accounts_for_every_planned_trial(finished, twin):
+    runner = CampaignRunner(_config(), finished, [TwinBackend(twin)], progress=False)
+    runner.run()  # resumes: nothing left to run
+    s = runner.summary
+    assert s.planned == ["g10-s000", "g10-s001"] and sorted(s.logged) == s.planned
+    assert s.complete and not s.missing and s.aborted == [] and s.counted + s.infeasible == 2
+    assert "2 planned, 2 logged" in s.text()
+
+
+def test_a_dead_worker_is_restarted_and_its_trial_runs_again(tmp_path, twin):
+    backend = _Dying(twin, drops=1, restartable=True)
+    runner = CampaignRunner(_config(), tmp_path, [backend], progress=False)
+    runner.run()
+    s = runner.summary
+    assert backend.restarted == 1 and s.restarts == 1
+    assert [a[0] for a in s.aborted] == ["g10-s000"] and s.complete
+    assert "exited with code -9" in s.aborted[0][1]  # the reason is kept
+    assert sorted(p.stem for p in trial_files(tmp_path / "trials")) == s.planned
+
+
+def test_a_trial_lost_on_a_robot_that_cannot_be_restarted_is_reported_missing(tmp_path, twin):
+    runner = CampaignRunner(_config(), tmp_path, [_Dying(twin, drops=1, restartable=False)],
+                            progress=False)
+    runner.run()
+    s = runner.summary
+    assert not s.complete and s.missing == ["g10-s000"]
+    text = s.text()
+    assert "INCOMPLETE: 1 planned trial(s) did not run: g10-s000" in text
+    assert "run the same command again to resume" in text
+
+
+def test_a_trial_that_keeps_aborting_is_given_up_after_three_attempts(tmp_path, twin):
+    backend = _Dying(twin, drops=10, restartable=True)
+    runner = CampaignRunner(_config(samples=1), tmp_path, [backend], progress=False)
+    runner.run()
+    assert [a[0] for a in runner.summary.aborted] == ["g10-s000"] * 3
+    assert runner.summary.missing == ["g10-s000"]
+
+
+def _copy_trials(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src / "trials", dst / "trials")
+    return dst / "trials"
+
+
+@pytest.mark.parametrize("damage", ["truncate", "empty", "junk", "flip"])
+def test_a_damaged_log_is_named_moved_to_corrupt_and_run_again(tmp_path, finished, twin, damage):
+    trials = _copy_trials(finished, tmp_path)
+    victim = trials / "g10-s001.mcap"
+    data = bytearray(victim.read_bytes())
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "empty":
+        data = bytearray()
+    elif damage == "junk":
+        data = bytearray(b"not an mcap file at all" * 10)
+    else:  # one byte inside the first chunk's compressed records
+        data[len(data) // 3] ^= 0xFF
+    victim.write_bytes(bytes(data))
+    with pytest.raises(LogError, match="g10-s001.mcap"):
+        validate_trial_file(victim)
+    runner = CampaignRunner(_config(), tmp_path, [TwinBackend(twin)], progress=False)
+    runner.run()
+    (moved, why), = runner.summary.corrupt
+    assert moved == trials / "corrupt" / "g10-s001.mcap" and moved.exists()
+    assert "g10-s001.mcap" in why
+    assert runner.summary.complete  # it ran again
+    validate_trial_file(trials / "g10-s001.mcap")
+    assert f"bad trial log moved to {moved}" in runner.summary.text()
+
+
+def test_a_copy_in_a_sub_folder_is_not_counted_and_a_renamed_copy_is_refused(tmp_path, finished):
+    trials = _copy_trials(finished, tmp_path)
+    (trials / "sub").mkdir()
+    (trials / "sub" / "g10-s000.mcap").write_bytes((trials / "g10-s000.mcap").read_bytes())
+    assert [o.record.trial_id for o in load_outcomes(trials)] == ["g10-s000", "g10-s001"]
+    (trials / "g10-s007.mcap").write_bytes((trials / "g10-s000.mcap").read_bytes())
+    with pytest.raises(LogError, match="holds trial 'g10-s000', not 'g10-s007'"):
+        load_outcomes(trials)
+
+
+def test_report_names_a_bad_log_moves_it_and_exits_non_zero(tmp_path, finished, capsys):
+    from tensegrity_eval.cli import main
+
+    trials = _copy_trials(finished, tmp_path)
+    (trials / "g10-s000.mcap").write_bytes(b"")
+    assert main(["report", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "g10-s000.mcap" in err and "corrupt" in err
+    assert (trials / "corrupt" / "g10-s000.mcap").exists()
+    assert (tmp_path / "report.md").exists()  # the good trials still make a report
+
+
+def test_a_second_campaign_on_the_same_out_dir_fails_at_once(tmp_path):
+    with out_dir_lock(tmp_path):
+        with pytest.raises(CampaignError, match=f"another campaign .* is writing to {tmp_path}"):
+            with out_dir_lock(tmp_path):
+                pass
+    with out_dir_lock(tmp_path):  # released: the next run may go
+        pass
+
+
+def test_an_out_dir_that_cannot_be_written_is_one_line_naming_it(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(CampaignError, match=f"cannot write to {afile}"):
+        with out_dir_lock(afile):
+            pass
+    with pytest.raises(CampaignError, match=f"cannot write to {afile / 'sub'}"):
+        with out_dir_lock(afile / "sub"):
+            pass
+
+
+def test_a_campaign_cli_run_into_a_file_exits_with_one_line(tmp_path, capsys):
+    from tensegrity_eval.cli import main
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["campaign", "robustness", "--samples", "1", "--gaits", "1",
+                 "--out", str(afile), "--no-progress"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"tensegrity-eval campaign: cannot write to {afile}: File exists"]
+
+
+def test_a_full_disk_ends_the_campaign_with_the_path_and_keeps_finished_trials(tmp_path, twin):
+    import subprocess
+
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        runner = CampaignRunner(_config(samples=50), mnt, [TwinBackend(twin)], progress=False)
+        with pytest.raises(CampaignError, match=f"cannot write trial log {mnt}/trials/.*No space"):
+            runner.run()
+        kept = trial_files(mnt / "trials")
+        assert kept and all(validate_trial_file(p) for p in kept)
+        assert not runner.summary.complete
+    finally:
+        subprocess.run(["umount", str(mnt)])
+
+
+def test_a_flipped_byte_inside_a_chunk_of_messages_is_detected(tmp_path, finished):
+    """The audit's case: a flipped byte inside a chunk was counted silently."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from tensegrity_eval.mcaplog import TrialLog, read_trial_metadata
+    from tensegrity_msgs_py import interfaces as I
+
+    record, extra = read_trial_metadata(finished / "trials" / "g10-s000.mcap")
+    path = tmp_path / "g10-s000.mcap"
+    with TrialLog(path) as log:
+        for k in range(300):
+            msg = JointState(name=["A1"], position=[0.2 + k * 1e-5])
+            log.write("actuator_state", "sensor_msgs/msg/JointState", I.STATE_QOS,
+                      serialize_message(msg), k * 10_000_000)
+        log.commit(record, extra)
+    validate_trial_file(path)  # intact
+    data = bytearray(path.read_bytes())
+    data[200] ^= 0x01  # inside the first chunk (the header and schemas take < 200 bytes)
+    path.write_bytes(bytes(data))
+    with pytest.raises(LogError, match="g10-s000.mcap"):
+        validate_trial_file(path)
