@@ -42,6 +42,40 @@ def standard_gait_rtf(repeats: int = 3, time_step: float | None = None) -> tuple
     return statistics.median(rtfs), config.time_step, face
 
 
+_BASELINE_GAIT = r"""
+import sys, time
+sys.path[:0] = [ROOT + "/src/tensegrity_sim", ROOT + "/src/tensegrity_msgs_py"]
+from tensegrity_sim.config import SimConfig
+from tensegrity_sim.physics import TensegrityPhysics
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+with TensegrityPhysics(SimConfig(time_step=DT)) as sim:
+    sim.settle(10.0)
+    t, t0 = time.perf_counter(), sim.time
+    sim.set_targets({"A1": 0.256, "A4": 0.156, "A6": 0.156}); sim.run(6.0)
+    sim.set_targets({n: 0.2 for n in ACTUATOR_NAMES}); sim.run(6.0)
+    print((sim.time - t0) / (time.perf_counter() - t))
+"""
+
+
+def baseline_comparison(baseline: str, steps=(0.004, 0.002, 0.001), repeats: int = 3) -> dict:
+    """sim_rtf of the standard gait for another checkout at 4 ms (e.g. a ``git worktree``
+    of an older commit) and this one at ``steps``, interleaved, one core, in subprocesses;
+    medians {label: rtf}."""
+    import subprocess
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    runs: dict[str, list[float]] = {}
+    cases = [(f"{baseline} 4 ms", baseline, 0.004)] + [(f"this checkout {dt * 1e3:g} ms", here, dt)
+                                                       for dt in steps]
+    for _ in range(repeats):
+        for label, root, dt in cases:
+            code = _BASELINE_GAIT.replace("ROOT", repr(root)).replace("DT", repr(dt))
+            out = subprocess.run(["taskset", "-c", "0", sys.executable, "-c", code],
+                                 capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""})
+            runs.setdefault(label, []).append(float(out.stdout.split()[-1]))
+    return {k: statistics.median(v) for k, v in runs.items()}
+
+
 def step_profile(seconds: float = 4.0) -> dict[str, float]:
     """Mean wall time per physics step of each part of TensegrityPhysics.step [us], over
     the tipping part of the standard gait (contacts changing, cables loaded)."""
@@ -114,7 +148,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="make bench")
     ap.add_argument("which", nargs="?", default="all", choices=("sim", "campaign", "all"))
     ap.add_argument("--samples", type=int, default=50, help="campaign samples (default 50)")
+    ap.add_argument("--baseline", help="another checkout (e.g. a git worktree of an older "
+                                       "commit) whose twin to time against this one")
     args = ap.parse_args(argv)
+    if args.baseline:
+        res = baseline_comparison(args.baseline)
+        ref = next(iter(res.values()))
+        for label, rtf in res.items():
+            print(f"sim_rtf {label}: {rtf:.1f} ({rtf / ref:.2f} x the baseline)")
+        return 0
     cores = len(os.sched_getaffinity(0))
     if args.which in ("sim", "all"):
         pid = os.fork()
@@ -131,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                     rtf, _, faces[dt] = standard_gait_rtf(1, dt)
                     runs.setdefault(dt, []).append(rtf)
             for dt, rtfs in runs.items():
-                what = "converged default" if dt == chosen else "old default"
+                what = ("converged default" + (", the same as the old 4 ms" if dt == 0.004 else "")
+                        if dt == chosen else "old default")
                 print(f"sim_rtf: {statistics.median(rtfs):.1f}  (one core; time step "
                       f"{dt * 1e3:g} ms, {what}; full model: payload body, 48 ropes, contacts; "
                       f"face after actuation {faces[dt]})", flush=True)

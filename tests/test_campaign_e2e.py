@@ -41,7 +41,12 @@ def test_results_csv_has_one_row_per_gait_with_wilson_intervals(robustness):
     assert [r[0] for r in rows] == ["1", "10"]
     for r in rows:
         s, n, rate, lo, hi = int(r[4]), int(r[5]), float(r[6]), float(r[7]), float(r[8])
-        assert n == 3 and rate == pytest.approx(s / n, abs=1e-4) and lo <= rate <= hi
+        # every feasible sample of the gait counts; an infeasible one is left out
+        feasible = sum(1 for o in outcomes
+                       if o.record.gait_id == int(r[0]) and o.record.outcome != "infeasible")
+        assert n == feasible >= 1 and s == sum(o.record.success for o in outcomes
+                                               if o.record.gait_id == int(r[0]))
+        assert rate == pytest.approx(s / n, abs=1e-4) and lo <= rate <= hi
     for name in ("report.md", "success_rates.png", "convergence.png"):
         assert (out / name).stat().st_size > 0
 
