@@ -157,11 +157,8 @@ class SerialLink:
                     self._open()
                 except Exception as e:  # noqa: BLE001 - any failure to open: retry
                     attempt += 1
-                    self._report(False, f"cannot open {self.url}: {e}; retry {attempt} in "
-                                        f"{backoff:.1f} s")
-                    self._stop.wait(backoff)
-                    backoff = min(BACKOFF_S[1], backoff * 2)
-                    self.stats.reconnects += 1
+                    backoff = self._back_off(f"cannot open {self.url}: {e}; retry {attempt}",
+                                             backoff)
                     continue
             try:
                 self._poll()
@@ -171,11 +168,16 @@ class SerialLink:
                 self.stats.link_errors += 1
                 self._close_port()
                 attempt += 1
-                self._report(False, f"link lost: {type(e).__name__}: {e}; reconnect {attempt} "
-                                    f"in {backoff:.1f} s")
-                self._stop.wait(backoff)
-                backoff = min(BACKOFF_S[1], backoff * 2)
-                self.stats.reconnects += 1
+                backoff = self._back_off(f"link lost: {type(e).__name__}: {e}; reconnect "
+                                         f"{attempt}", backoff)
+
+    def _back_off(self, what: str, backoff: float) -> float:
+        """Report ``what`` with the wait, wait ``backoff`` s (or until stopped), count the
+        reconnect; returns the next, doubled back-off (at most BACKOFF_S[1])."""
+        self._report(False, f"{what} in {backoff:.1f} s")
+        self._stop.wait(backoff)
+        self.stats.reconnects += 1
+        return min(BACKOFF_S[1], backoff * 2)
 
     def _open(self) -> None:
         self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05,
