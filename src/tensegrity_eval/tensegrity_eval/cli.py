@@ -2,6 +2,13 @@
 
 Sub-commands:
 
+* ``campaign {sensitivity,robustness}`` -- run a campaign through the ROS graph, log
+  every trial to MCAP, write the report (docs/campaign.md);
+* ``report DIR`` -- rebuild every table and figure from a campaign's MCAP logs (each log
+  validated; bad ones are moved to trials/corrupt/);
+* ``compare EXPERIMENT SIMULATION`` -- hardware vs twin success rates (Fisher test);
+* ``replay FILE`` -- republish a trial's messages with their timing;
+* ``gaits list`` / ``gaits search`` -- the gait library, and its search in the twin;
 * ``convergence`` -- time-step convergence of trial outcomes (docs/simulation.md);
 * ``smoke`` -- a short run of the embedded PyBullet twin: settle on a start face at
   design parameters, extend/shorten some actuators, return them to 200 mm, and print

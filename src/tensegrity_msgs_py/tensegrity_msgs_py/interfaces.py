@@ -65,9 +65,9 @@ class QosSpec:
 
 #: Commands must not be lost: reliable, keep last 10.
 COMMAND_QOS = QosSpec("reliable", "volatile", 10)
-#: State streams: reliable (they are logged), keep last 100: the writer keeps 4 s of wall
-#: time of a 25x twin at 10 Hz for retransmission, so a logger starved of CPU for a
-#: moment loses no sample.
+#: State streams: reliable (they are logged), keep last 100: the writer keeps 10 s of sim
+#: time at 10 Hz for retransmission -- 0.4 s of wall time of a 25x twin -- so a logger
+#: starved of CPU for a moment loses no sample.
 STATE_QOS = QosSpec("reliable", "volatile", 100)
 #: Robot state: reliable and latched (a late joiner sees the last states at once); depth
 #: as above.

@@ -4,7 +4,7 @@ Nothing here is a typed-in table: the nodes are the cyclic permutations of
 ``(+-100, +-50, 0) mm``; struts, tendons, virtual edges and surface triangles are
 found from distances and from the convex hull of the nodes.
 
-Numbering (documented, with the generated table, in ``docs/faces.md``):
+Numbering (documented, with the generated table, in ``docs/robot.md``):
 
 * Struts ``A1..A6``: A1/A2 lie along x at y = +50/-50 mm, A3/A4 along y at
   z = +50/-50 mm, A5/A6 along z at x = +50/-50 mm. Node ``N(2i-1)`` is the positive

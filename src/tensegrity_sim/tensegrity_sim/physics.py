@@ -28,7 +28,8 @@ from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
-import pybullet as pb
+
+from ._pybullet import pb
 
 from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
