@@ -18,7 +18,7 @@ export ROS_DOMAIN_ID
 unexport ROS_LOCALHOST_ONLY
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run test bench colcon clean docs
+.PHONY: venv run test test-fast bench colcon clean docs
 
 venv: $(STAMP)
 
@@ -41,6 +41,10 @@ run: $(STAMP)
 ## The whole suite.
 test: $(STAMP)
 	$(BIN)/python -m pytest tests
+
+## The fast part: no ROS graph, no whole campaigns (markers in pytest.ini).
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest tests -m "not ros and not slow"
 
 ## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
 ## ros_overhead. `make bench BENCH=sim` for the twin alone.

@@ -15,6 +15,8 @@ from tensegrity_eval.campaign import load_config, load_outcomes, plan
 from tensegrity_eval.eval_node import run_campaign
 from tensegrity_eval.mcaplog import PART_SUFFIX, read_trial_record, trial_files
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 
 @pytest.fixture(scope="module")
 def robustness(tmp_path_factory):

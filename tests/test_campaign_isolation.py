@@ -13,6 +13,8 @@ import pytest
 
 from tensegrity_eval.mcaplog import iter_messages, trial_files, validate_trial_file
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 CLI = [sys.executable, "-m", "tensegrity_eval.cli"]
 
 

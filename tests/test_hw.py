@@ -18,6 +18,8 @@ from tensegrity_hw.firmware import Firmware
 from tensegrity_hw.imu import face_from_accel
 from tensegrity_msgs_py.robot import robot_description
 
+pytestmark = pytest.mark.ros
+
 
 def start_emulator(*args: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "tensegrity_hw.emulator", *args],

@@ -15,6 +15,9 @@ from tensegrity_eval.campaign import load_config
 from tensegrity_eval.eval_node import run_campaign
 from tensegrity_eval.mcaplog import PART_SUFFIX, read_trial_record, trial_files
 from tensegrity_msgs_py import interfaces as I
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 class ScriptedOperator:

@@ -19,6 +19,8 @@ from tensegrity_hw import hw_node
 from tensegrity_hw.commands import CommandSlot, Reconciler
 from tensegrity_hw import protocol as P
 
+pytestmark = pytest.mark.ros
+
 
 class Output:
     """Collects a process's output lines as they come."""

@@ -10,6 +10,9 @@ from conftest import spin_until
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.robot import robot_description
+import pytest
+
+pytestmark = pytest.mark.ros
 
 
 def test_rmw_is_fast_dds(ros):

@@ -14,6 +14,8 @@ from tensegrity_eval.eval_node import run_campaign
 from tensegrity_eval.mcaplog import iter_messages, trial_files
 from tensegrity_msgs_py import interfaces as I
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture(scope="module")
 def trial_log(tmp_path_factory):

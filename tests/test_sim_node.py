@@ -7,6 +7,8 @@ from sensor_msgs.msg import JointState
 
 from simclient import SimClient, start_sim, stop_process
 
+pytestmark = pytest.mark.ros
+
 NS = "/simtest"
 
 
