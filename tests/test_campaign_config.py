@@ -57,6 +57,8 @@ def test_sensitivity_plan_runs_each_parameter_at_p10_and_p90_plus_one_design_run
     ("samples: 3\nsamples: 4\n", "samples"),
     ("percentiles: [10, 50, 50, 90]\n", "percentiles"),
     ("gaits: []\n", "gaits"),
+    ("sampler: random\ncorrelation: [[1,0,0,0,0],[0,1,0,0,0],[0,0,1,0.5,0],[0,0,0.5,1,0],"
+     "[0,0,0,0,1]]\n", "correlation"),
 ])
 def test_each_invalid_field_is_named(tmp_path, text, field):
     with pytest.raises(CampaignConfigError) as e:

@@ -224,3 +224,28 @@ def test_a_flipped_byte_inside_a_chunk_of_messages_is_detected(tmp_path, finishe
     path.write_bytes(bytes(data))
     with pytest.raises(LogError, match="g10-s000.mcap"):
         validate_trial_file(path)
+
+
+def test_an_edited_trial_record_is_detected(tmp_path, finished):
+    """The reviewer's case: one digit of `travel` changed in a committed log was accepted
+    (metadata records are not covered by chunk CRCs); the record now carries a digest."""
+    trials = _copy_trials(finished, tmp_path)
+    victim = trials / "g10-s000.mcap"
+    data = victim.read_bytes()
+    record = validate_trial_file(victim)[0]
+    old = f"{record.sim_duration!r}".encode()
+    assert data.count(old) == 1
+    victim.write_bytes(data.replace(old, old[:-1] + (b"1" if old[-1:] != b"1" else b"2")))
+    with pytest.raises(LogError, match="does not match its digest"):
+        validate_trial_file(victim)
+
+
+def test_resuming_into_a_directory_of_another_plan_is_refused(tmp_path, finished, twin):
+    _copy_trials(finished, tmp_path)
+    other = load_config("robustness", overrides={"samples": 3, "gaits": [10], "workers": 1})
+    with pytest.raises(CampaignError, match="another plan"):
+        CampaignRunner(other, tmp_path, [TwinBackend(twin)], progress=False).run()
+    renamed = load_config("robustness", overrides={"samples": 2, "gaits": [10], "workers": 1,
+                                                   "campaign": "other"})
+    with pytest.raises(CampaignError, match="belongs to campaign 'robustness'"):
+        CampaignRunner(renamed, tmp_path, [TwinBackend(twin)], progress=False).run()

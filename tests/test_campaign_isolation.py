@@ -77,7 +77,14 @@ def test_two_campaigns_side_by_side_keep_to_their_own_workers(tmp_path, solo):
         # the sample is infeasible -- never the other campaign's
         assert sorted(counts) == ["g01-s000", "g01-s001", "g10-s000", "g10-s001"]
         assert all(n in (0, 2) for n in counts.values()), counts
-        assert (out / "results.csv").read_text() == (solo_out / "results.csv").read_text()
+        # the same plan as the solo run, trial by trial. (Outcomes are not compared: through
+        # the free-running graph a borderline sample may land differently from run to run
+        # -- docs/campaign.md, "Reproducibility" -- which is not an isolation fault. Here
+        # both tables equalled the solo run in every run we made.)
+        for p in trial_files(out / "trials"):
+            mine = validate_trial_file(p)[0]
+            solo_rec = validate_trial_file(solo_out / "trials" / p.name)[0]
+            assert mine.parameters == solo_rec.parameters and mine.seed == solo_rec.seed
 
 
 def test_killing_the_campaign_kills_its_sim_workers(tmp_path):

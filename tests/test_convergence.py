@@ -47,4 +47,26 @@ def test_rests_on_fewer_than_three_nodes_are_counted_and_infeasible_samples_left
     summary = summarise(pts)
     assert summary[0].short_rests == 100 and summary[0].infeasible == 1
     assert summary[0].compared == 100
-    assert "| 4 | 100 | 100.0 % |" in table(summary)
+    assert "| 4 | 100 | 100.0 % | 0.0 | 100 | 1 | 0 |" in table(summary)
+
+
+def test_a_sample_feasible_at_one_step_only_is_a_disagreement():
+    """The reviewer's case: 20 of 50 samples infeasible at 4 ms but fine at 1 ms."""
+    coarse = _points(0.004, _grid())
+    for p in list(coarse):
+        if p.sample < 20:
+            coarse.remove(p)
+            coarse.append(TrialPoint(0.004, p.gait_id, p.sample, "infeasible", "none", 5,
+                                     float("nan")))
+    summary = summarise(coarse + _points(0.001, _grid()))
+    assert summary[0].agreement == 0.6 and summary[0].infeasible == 40
+    assert chosen_step(summary) is None
+
+
+def test_a_step_at_which_the_twin_diverged_is_not_converged():
+    coarse = _points(0.004, _grid())
+    coarse[0] = TrialPoint(0.004, coarse[0].gait_id, coarse[0].sample, "diverged", "none", 0,
+                           float("nan"))
+    summary = summarise(coarse + _points(0.002, _grid()) + _points(0.001, _grid()))
+    assert summary[0].diverged == 1 and not summary[0].converged
+    assert chosen_step(summary) == 0.002

@@ -149,37 +149,39 @@ def test_a_robot_on_two_nodes_with_its_centre_of_mass_off_the_support_line_falls
         assert len(obs.touching) == 3 and obs.face == TIPPED_FACE
 
 
-def test_settled_waits_for_a_slow_tip_gait_1_at_actuation_factor_085():
-    """The audit's case: the return phase started at 2.86 s while a free run tips at
-    3.64 s. Now the return starts only after the tip happened (or never happens)."""
+def test_settled_waits_for_a_slow_tip_of_gait_1():
+    """The audit's case (gait 1 at actuation factor 0.85 returned at 2.86 s while a free
+    run tipped at 3.64 s) on the current twin: at factor 0.87 the actuators stop at 2.76 s
+    and the robot tips over a second later, at 3.84 s (a scan of 0.865-0.95: 0.865 does
+    not tip, 0.95 tips while still actuating). The return phase must not start before."""
     from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.executor import GaitExecutor
+    from tensegrity_eval.executor import STOPPED_RATE, GaitExecutor
     from tensegrity_eval.gait import GaitLibrary, default_library_path
 
     gait = GaitLibrary.load(default_library_path()).get(1)
-    values = {"actuation_factor": 0.85, "start_face": gait.start_face}
-    # free run: actuate and never return; when (if ever) does the robot leave TC-6?
+    values = {"actuation_factor": 0.87, "start_face": gait.start_face}
+    # free run: actuate and never return; when do the actuators stop, when does it tip?
     with TensegrityPhysics(SimConfig(**values)) as free:
         assert free.settle(10.0)
         t0 = free.time
         free.set_targets(gait.targets())
-        t_tip = None
+        t_tip = t_stop = None
         while free.time - t0 < 20.0:
             free.run(0.02)
+            if t_stop is None and free.time - t0 > 0.5 and np.all(
+                    np.abs(free.actuator_rates()) < STOPPED_RATE):
+                t_stop = free.time - t0
             if t_tip is None and set(D.face(gait.start_face).nodes) - set(free.touching_nodes()):
                 t_tip = free.time - t0
-        final_free = free.observe().face
+        assert free.observe().face == gait.expected_face
+    assert t_tip is not None and t_stop is not None and t_tip > t_stop + 0.5  # a slow tip
     with TensegrityPhysics(SimConfig(**values)) as sim:
         backend = TwinBackend(sim)
         backend.reset()
         result = GaitExecutor(backend).run(gait)
     (name, t_cmd, t_end), = [p for p in result.phases if p[0] == "actuate"]
-    t_return = t_end - t_cmd
-    if t_tip is not None:
-        assert t_return > t_tip
-        assert final_free != gait.start_face
-    else:
-        assert final_free == gait.start_face
+    assert t_end - t_cmd > t_tip  # the return waited for the tip ...
+    assert result.outcome == "success"  # ... so the gait rolls, as the free run does
 
 
 def test_a_physically_impossible_parameter_set_is_refused_with_the_reason():

@@ -22,6 +22,11 @@ class LinkLost(BackendError):
     """The connection to the robot dropped; the trial is aborted, not failed."""
 
 
+class Diverged(LinkLost):
+    """The twin blew up numerically. Neither a failure of the gait nor a property of the
+    sample: the trial is aborted (never logged as a result) and the run says so."""
+
+
 class Backend(Protocol):
     kind: str  #: "sim" or "hw"
 
@@ -70,7 +75,12 @@ class TwinBackend:
         self.physics.set_targets(cmd.targets, cmd.speeds)
 
     def wait(self, dt: float) -> None:
-        self.physics.run(max(dt, self.physics.dt))
+        from tensegrity_sim.physics import PhysicsError
+
+        try:
+            self.physics.run(max(dt, self.physics.dt))
+        except PhysicsError as e:
+            raise Diverged(str(e)) from None
 
     def take_rejection(self) -> str | None:
         return None  # commands are validated before they reach the twin
@@ -99,9 +109,14 @@ class TwinBackend:
             raise BackendError(str(e)) from None
 
     def reset(self) -> str:
+        from tensegrity_sim.physics import PhysicsError
+
         face = self.physics.config.start_face
-        self.physics.reset(face)
-        settled = self.physics.settle(10.0)
+        try:
+            self.physics.reset(face)
+            settled = self.physics.settle(10.0)
+        except PhysicsError as e:
+            raise Diverged(str(e)) from None
         self.physics.mark_origin()
         obs = self.physics.observe()
         if not settled or obs.face != face:

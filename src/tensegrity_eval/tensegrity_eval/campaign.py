@@ -206,6 +206,9 @@ def load_config(analysis: str, path: str | Path | None = None,
               and np.allclose(np.diag(corr), 1) and np.all(np.abs(corr) <= 1), "correlation",
               "must be symmetric with a unit diagonal and entries in [-1, 1]")
         _need(np.all(np.linalg.eigvalsh(corr) > 1e-9), "correlation", "is not positive definite")
+    _need(d["sampler"] != "random" or np.array_equal(corr, np.eye(len(PARAMETER_NAMES))),
+          "correlation", "the 'random' sampler draws independent parameters; a target "
+          "correlation needs sampler 'lhs-iman-conover'")
     seed = _int(d, "seed", 0, 2**32 - 1)
     std_factor = _float(d, "std_factor", 1e-6, 10.0)
     marginals = default_marginals(std_factor)
@@ -466,9 +469,22 @@ class CampaignRunner:
             remove_partials(self.trials_dir)
         except OSError as e:
             raise CampaignError(f"cannot write to {self.trials_dir}: {e.strerror}") from None
-        done = {o.record.trial_id: o for o in load_outcomes(self.trials_dir, self.corrupt)
-                if o.record.campaign == self.config.campaign}
-        planned = {s.trial_id for s in specs}
+        by_id = {s.trial_id: s for s in specs}
+        done = {}
+        for o in load_outcomes(self.trials_dir, self.corrupt):
+            r = o.record
+            if r.campaign != self.config.campaign:
+                raise CampaignError(f"{o.path} belongs to campaign {r.campaign!r}, not "
+                                    f"{self.config.campaign!r}: use another --out")
+            spec = by_id.get(r.trial_id)
+            if spec is not None and (r.seed != self.config.seed or r.gait_id != spec.gait.gait_id
+                                     or r.parameters != spec.parameters):
+                raise CampaignError(
+                    f"{o.path} was run from another plan (seed, gait or sample values differ "
+                    f"from this config's); resuming would mix two sample sets: use another "
+                    f"--out, or remove {self.trials_dir}")
+            done[r.trial_id] = o
+        planned = set(by_id)
         return ([s for s in specs if s.trial_id not in done],
                 [o for tid, o in done.items() if tid in planned])
 
@@ -525,15 +541,18 @@ class CampaignRunner:
                     recover = getattr(backend, "recover", None)
                     if recover is None or getattr(backend, "worker", None) is None:
                         continue
+                    retry = attempts[spec.trial_id] < MAX_ATTEMPTS
                     try:
                         recover()
                     except Exception:  # noqa: BLE001 - this backend is gone; others go on
+                        if retry:
+                            q.put(spec)  # another (healthy) worker may run it
                         return
                     with lock:
                         restarts[0] += 1
-                        if bar is not None:
+                        if bar is not None and retry:
                             bar.total += 1
-                    if attempts[spec.trial_id] < MAX_ATTEMPTS:
+                    if retry:
                         q.put(spec)
 
         threads = [threading.Thread(target=work, args=(b,), daemon=True) for b in self.backends]

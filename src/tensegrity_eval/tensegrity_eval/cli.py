@@ -165,6 +165,24 @@ def cmd_convergence(args) -> int:
     from . import convergence as cv
     from .campaign import CampaignConfigError, load_config
 
+    if args.report:
+        from pathlib import Path
+
+        try:
+            points = cv.load_points(Path(args.report) / "convergence_trials.csv")
+        except cv.ConvergenceError as e:
+            print(f"tensegrity-eval convergence: {e}", file=sys.stderr)
+            return 2
+        old = Path(args.report) / "convergence.md"
+        first = old.read_text().splitlines()[2] if old.exists() else ""
+        header = (f"Trials: {first.strip() or 'an earlier run'} Summarised again by "
+                  f"`tensegrity-eval convergence --report {args.report}` at commit "
+                  f"{code_version()}.")
+        path = cv.write(points, args.report, header)
+        print(cv.table(cv.summarise(points)))
+        print(f"report: {path}")
+        return 0
+
     try:
         dts = [float(x) * 1e-3 for x in args.dt.split(",") if x.strip()]
     except ValueError:
@@ -336,6 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     cv.add_argument("--out", default="out/convergence", help="output directory")
     cv.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cv.add_argument("--report", metavar="DIR",
+                    help="only summarise the trials of an earlier run in DIR again")
     cv.set_defaults(func=cmd_convergence)
 
     rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")

@@ -3,7 +3,8 @@
 ``tensegrity-eval convergence`` runs the base gaits (scale 1.0) on the robustness
 campaign's samples in the in-process twin at each time step, and compares every trial's
 outcome (success or not, and the final face) with the finest step. A time step is
-*converged* when its per-trial outcomes agree with the finest one on at least
+*converged* when its per-trial outcomes (a sample's feasibility included) agree with the
+finest one on at least
 :data:`MIN_AGREEMENT` of the trials and every gait's success rate is within
 :data:`MAX_RATE_DIFF` of the finest one's. The command also counts trials that ended
 resting on fewer than three nodes (a two-node rest is an artefact of too much rolling
@@ -61,7 +62,7 @@ def _run_one(task) -> TrialPoint:
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
 
-    from .backend import BackendError, TwinBackend
+    from .backend import BackendError, Diverged, TwinBackend
     from .executor import GaitExecutor
 
     dt, gait, sample, parameters, settle_timeout = task
@@ -72,11 +73,15 @@ def _run_one(task) -> TrialPoint:
     try:
         backend.configure({**parameters, "start_face": gait.start_face})
         backend.reset()
+    except Diverged:
+        return TrialPoint(dt, gait.gait_id, sample, "diverged", "none", 0, math.nan)
     except BackendError:
         obs = ph.observe()
         return TrialPoint(dt, gait.gait_id, sample, "infeasible", obs.face, len(obs.touching),
                           math.nan)
     r = GaitExecutor(backend, settle_timeout=settle_timeout).run(gait)
+    if r.outcome == "aborted":  # the executor turns a Diverged (a LinkLost) into this
+        return TrialPoint(dt, gait.gait_id, sample, "diverged", "none", 0, math.nan)
     obs = ph.observe()
     return TrialPoint(dt, gait.gait_id, sample, r.outcome, r.final_face, len(obs.touching),
                       r.travel)
@@ -115,13 +120,19 @@ class StepSummary:
     rates: dict[int, float]
     short_rests: int  # trials that ended resting on fewer than three nodes
     infeasible: int
+    diverged: int = 0  # trials in which the twin blew up numerically
 
     @property
     def converged(self) -> bool:
-        return self.agreement >= MIN_AGREEMENT and self.max_rate_diff <= MAX_RATE_DIFF + 1e-12
+        return (self.agreement >= MIN_AGREEMENT and self.max_rate_diff <= MAX_RATE_DIFF + 1e-12
+                and self.diverged == 0)
 
 
 def _same(a: TrialPoint, b: TrialPoint) -> bool:
+    """Same result: both feasible with the same success and final face, or both not
+    counted for the same reason (a sample feasible at one step only is a disagreement)."""
+    if not (a.counted and b.counted):
+        return a.outcome == b.outcome
     return (a.outcome == "success") == (b.outcome == "success") and a.final_face == b.final_face
 
 
@@ -132,11 +143,12 @@ def summarise(points: Sequence[TrialPoint]) -> list[StepSummary]:
     out = []
     for dt in dts:
         mine = {p.key: p for p in points if p.dt == dt}
-        both = [k for k in mine if k in finest and mine[k].counted and finest[k].counted]
+        both = [k for k in mine if k in finest]
         agree = sum(_same(mine[k], finest[k]) for k in both)
+        counted = [k for k in both if mine[k].counted and finest[k].counted]
         rates, diffs = {}, []
         for gid in sorted({k[0] for k in mine}):
-            keys = [k for k in both if k[0] == gid]
+            keys = [k for k in counted if k[0] == gid]
             if not keys:
                 continue
             r = sum(mine[k].outcome == "success" for k in keys) / len(keys)
@@ -146,7 +158,8 @@ def summarise(points: Sequence[TrialPoint]) -> list[StepSummary]:
         short = sum(1 for p in mine.values() if p.counted and p.touching < 3)
         out.append(StepSummary(dt, agree / len(both) if both else math.nan, len(both),
                                max(diffs, default=math.nan), rates, short,
-                               sum(not p.counted for p in mine.values())))
+                               sum(p.outcome == "infeasible" for p in mine.values()),
+                               sum(p.outcome == "diverged" for p in mine.values())))
     return out
 
 
@@ -159,12 +172,13 @@ def chosen_step(summary: Sequence[StepSummary]) -> float | None:
 def table(summary: Sequence[StepSummary]) -> str:
     gids = sorted({g for s in summary for g in s.rates})
     head = ("| dt [ms] | trials compared | per-trial agreement with finest | max success-rate "
-            "difference [pp] | rests on < 3 nodes | infeasible | "
+            "difference [pp] | rests on < 3 nodes | infeasible | diverged | "
             + " | ".join(f"gait {g}" for g in gids) + " |")
-    lines = [head, "|" + "---|" * (6 + len(gids))]
+    lines = [head, "|" + "---|" * (7 + len(gids))]
     for s in summary:
         lines.append(f"| {s.dt * 1e3:g} | {s.compared} | {100 * s.agreement:.1f} % | "
                      f"{100 * s.max_rate_diff:.1f} | {s.short_rests} | {s.infeasible} | "
+                     f"{s.diverged} | "
                      + " | ".join(f"{100 * s.rates.get(g, math.nan):.0f} %" for g in gids) + " |")
     return "\n".join(lines)
 
@@ -177,6 +191,22 @@ def points_csv(points: Sequence[TrialPoint]) -> str:
         w.writerow([f"{p.dt * 1e3:g}", p.gait_id, p.sample, p.outcome, p.final_face, p.touching,
                     repr(p.travel)])
     return buf.getvalue()
+
+
+def load_points(path: str | Path) -> list[TrialPoint]:
+    """The trials of an earlier run, from its convergence_trials.csv."""
+    out = []
+    try:
+        with open(path, newline="") as fh:
+            for row in csv.DictReader(fh):
+                out.append(TrialPoint(float(row["dt_ms"]) * 1e-3, int(row["gait_id"]),
+                                      int(row["sample"]), row["outcome"], row["final_face"],
+                                      int(row["touching"]), float(row["travel_m"])))
+    except (OSError, KeyError, ValueError) as e:
+        raise ConvergenceError(f"cannot read convergence trials {path}: {e}") from None
+    if not out:
+        raise ConvergenceError(f"{path} holds no trials")
+    return out
 
 
 def write(points: Sequence[TrialPoint], out_dir: str | Path, header: str = "") -> Path:

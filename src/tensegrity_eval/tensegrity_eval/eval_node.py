@@ -102,6 +102,7 @@ class SimWorker:
     def restart(self) -> None:
         """Replace a dead (or hung) worker process by a fresh one in the same namespace."""
         stop_processes([(self.namespace, self.proc)] if self.proc is not None else [], 5.0)
+        self.stderr.close()
         self.restarts += 1
         self.start()
 

@@ -27,6 +27,8 @@ from tensegrity_msgs_py.conversions import trial_from_metadata, trial_to_metadat
 from tensegrity_msgs_py.interfaces import QosSpec, TrialRecord
 
 TRIAL_METADATA = "trial"
+#: Metadata key holding the SHA-256 of the rest of the trial record (see _digest).
+DIGEST_KEY = "record_sha256"
 PART_SUFFIX = ".mcap.part"
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
                "int32", "uint32", "int64", "uint64", "string", "wstring"}
@@ -154,6 +156,7 @@ class TrialLog:
         """Write the trial record, finish, fsync and atomically publish the file."""
         meta = trial_to_metadata(record)
         meta.update(extra or {})
+        meta[DIGEST_KEY] = _digest(meta)  # metadata records are not covered by chunk CRCs
         self._writer.add_metadata(TRIAL_METADATA, meta)
         self._writer.finish()
         self._fh.flush()
@@ -180,13 +183,28 @@ class TrialLog:
             self.abandon()
 
 
+def _digest(meta: Mapping[str, str]) -> str:
+    """SHA-256 over the sorted key/value pairs of a trial record (without the digest)."""
+    import hashlib
+    import json
+
+    items = sorted((k, v) for k, v in meta.items() if k != DIGEST_KEY)
+    return hashlib.sha256(json.dumps(items).encode()).hexdigest()
+
+
 def read_trial_metadata(path: str | Path) -> tuple[TrialRecord, dict[str, str]]:
-    """The trial record stored in a trial MCAP file and the rest of its metadata."""
+    """The trial record stored in a trial MCAP file and the rest of its metadata. A record
+    whose digest does not match (an edited or damaged record) raises LogError; logs
+    written before the digest existed are read as they are."""
     with open(path, "rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
         for m in reader.iter_metadata():
             if m.name == TRIAL_METADATA:
                 meta = dict(m.metadata)
+                digest = meta.pop(DIGEST_KEY, None)
+                if digest is not None and digest != _digest(meta):
+                    raise LogError(f"{path}: the trial record does not match its digest "
+                                   "(edited or damaged)")
                 record = trial_from_metadata(meta)
                 known = set(trial_to_metadata(record))
                 return record, {k: v for k, v in meta.items() if k not in known}

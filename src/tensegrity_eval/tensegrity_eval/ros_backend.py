@@ -30,7 +30,7 @@ from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class
 
-from .backend import BackendError, LinkLost
+from .backend import BackendError, Diverged, LinkLost
 
 #: Topics a trial log records from the robot's namespace. Our own commands are recorded
 #: as they come back over DDS, as `ros2 bag record` would (rclpy's serialize_message
@@ -313,6 +313,8 @@ class RosBackend:
         res = self._call(self._reset, Trigger.Request(), timeout)
         if not res.success and res.message.startswith(I.LINK_DOWN):
             raise LinkLost(res.message)
+        if not res.success and res.message.startswith(I.DIVERGED):
+            raise Diverged(res.message)
         # the robot state the executor starts from must be one published after the reset
         deadline = time.monotonic() + timeout
         with self._cv:

@@ -23,8 +23,12 @@ rest length L0 = L_ref - F0 / k; a rubber rope shorter than :data:`MIN_TENDON_RE
 rubber stops being the linear spring the model assumes) is not a robot anyone builds.
 So F0 is drawn *conditional on the sampled k*: its marginal truncated above at
 k (L_ref - 40 mm), with the same uniform coordinate (the stratification of the Latin
-hypercube survives). Nothing is clipped; the realised prestress distribution is
-therefore a little below the nominal one at low stiffness (the report prints it).
+hypercube survives). Nothing is clipped, but the realised prestress law is *not* the
+nominal one: even at the design stiffness the bound (8.58 N) cuts 21 % of the N(6.50,
+2.60) law, so over the campaign the prestress has mean 5.1 N and std 2.4 N (2000
+samples), and its rank correlation with the stiffness is about +0.5 whatever the target
+matrix says -- buildability couples them. The report prints the realised marginals and
+the achieved correlation.
 """
 from __future__ import annotations
 

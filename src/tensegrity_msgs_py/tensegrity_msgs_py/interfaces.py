@@ -32,6 +32,8 @@ FRAME_ID = "world"  #: frame of positions (z up, REP-103)
 
 #: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
 LINK_DOWN = "link down"
+#: Prefix of a ~/reset answer when the twin blew up numerically (not a property of the sample).
+DIVERGED = "physics diverged"
 
 FACE_NONE = "none"  #: the contact and normal estimates of the ground face disagree
 FACE_UNKNOWN = "unknown"  #: the backend cannot observe the ground face

@@ -154,7 +154,7 @@ def ground_dynamics(config: SimConfig) -> dict[str, float]:
     node-ground contact exactly the documented node values of :func:`node_dynamics`.
     """
     return {"lateralFriction": 1.0, "rollingFriction": 0.0, "spinningFriction": 0.0,
-            "restitution": config.restitution}
+            "restitution": 1.0}  # Bullet multiplies restitutions too: the node's is effective
 
 
 def node_dynamics(config: SimConfig) -> dict[str, float]:
@@ -281,11 +281,14 @@ class TensegrityPhysics:
         # frictionERP = 0: static-friction anchors are not pulled back by position
         # correction, which otherwise injects velocity into the actuator joints on a
         # slope.
-        pb.setPhysicsEngineParameter(fixedTimeStep=self.dt,
+        self._dt = c.step_size  # fixed with the world: a reconfigure acts at the next reset
+        self._total_mass = c.total_mass
+        pb.setPhysicsEngineParameter(fixedTimeStep=self._dt,
                                      numSolverIterations=SOLVER_ITERATIONS, frictionERP=0.0,
                                      numSubSteps=0, physicsClientId=cid)
         g = c.gravity_vector if self._ground else (0.0, 0.0, 0.0)
         pb.setGravity(*g, physicsClientId=cid)
+        self._gravity = np.array(c.gravity_vector)  # the slope of this world
         self._plane = None
         if self._ground:
             shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
@@ -440,9 +443,10 @@ class TensegrityPhysics:
 
     @property
     def dt(self) -> float:
-        """The physics step [s] (``config.step_size``: time_step, or a whole fraction of it
-        for light nodes on stiff cables)."""
-        return self.config.step_size
+        """The physics step [s] of the world as built (``config.step_size`` at the last
+        reset: time_step, or a whole fraction of it for light nodes on stiff cables). A
+        reconfigure takes effect at the next reset, the step included."""
+        return self._dt
 
     def servo_due(self, step: int) -> bool:
         """Whether the servo updates at physics step ``step`` since the build: at step 0
@@ -662,7 +666,7 @@ class TensegrityPhysics:
     def settle_energy(self) -> float:
         """Kinetic-energy bound of "settled" [J]: the whole robot moving rigidly at
         ``settle_speed``, 1/2 M v^2 (2.8e-7 J at design: 565.6 g at 1 mm/s)."""
-        return 0.5 * self.config.total_mass * self.config.settle_speed ** 2
+        return 0.5 * self._total_mass * self.config.settle_speed ** 2
 
     def _update_quiet(self) -> None:
         quiet = (self.motion_energy() < self.settle_energy()
@@ -723,7 +727,7 @@ class TensegrityPhysics:
         n /= np.linalg.norm(n, axis=1)[:, None]
         flip = np.einsum("ij,ij->i", n, tri.mean(axis=1) - c) < 0
         n[flip] *= -1
-        g = np.array(self.config.gravity_vector)
+        g = self._gravity
         if not np.any(g):
             g = np.array([0.0, 0.0, -1.0])
         return self._desc.faces[int(np.argmax(n @ (g / np.linalg.norm(g))))].name

@@ -138,7 +138,7 @@ class SimNode(Node):
             settled = self.physics.settle(float(self.get_parameter("settle_timeout").value))
             self.physics.mark_origin()  # travel is measured from the settled start pose
         except PhysicsError as e:
-            response.success, response.message = False, f"reset failed: {e}"
+            response.success, response.message = False, f"{I.DIVERGED}: {e}"
             return response
         obs = self.physics.observe()
         self._publish_all(force_markers=True)
