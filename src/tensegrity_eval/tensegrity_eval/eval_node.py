@@ -48,14 +48,25 @@ def run_prefix() -> str:
     return f"/tensegrity_{os.getpid():x}_{secrets.token_hex(2)}_w"
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
-    """PR_SET_PDEATHSIG: the kernel sends SIGTERM to the worker when its parent dies."""
+def _libc_prctl():
     try:
         import ctypes
 
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return None
+
+
+#: Resolved here, in the parent: the child between fork and exec must not import or
+#: look anything up (another thread of the parent may have held a lock at fork time).
+_PRCTL = _libc_prctl()
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """PR_SET_PDEATHSIG: the kernel sends SIGTERM to the worker when the thread that
+    started it dies (with the watchdog on $TENSEGRITY_PARENT_PID for the process)."""
+    if _PRCTL is not None:
+        _PRCTL(1, 15)  # PR_SET_PDEATHSIG = 1, SIGTERM = 15
 
 
 class SimWorker:
