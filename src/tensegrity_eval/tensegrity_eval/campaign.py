@@ -393,11 +393,11 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
         return TrialOutcome(record, extra, log.commit(record, extra))
 
 
-def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
-                  move_bad: bool = True) -> list[TrialOutcome]:
+def load_outcomes(trials_dir: Path,
+                  bad: list[tuple[Path, str]] | None = None) -> list[TrialOutcome]:
     """Every valid trial log in ``trials_dir`` (see :func:`validate_trial_file`). A bad
-    file is moved to ``trials/corrupt/`` (``move_bad``) and appended to ``bad`` as
-    (new path, reason); when ``bad`` is None a bad file raises LogError instead."""
+    file is moved to ``trials/corrupt/`` and appended to ``bad`` as (new path, reason);
+    when ``bad`` is None a bad file raises LogError instead."""
     out = []
     for p in trial_files(trials_dir):
         try:
@@ -405,7 +405,7 @@ def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
         except LogError as e:
             if bad is None:
                 raise
-            bad.append((quarantine(p) if move_bad else p, str(e)))
+            bad.append((quarantine(p), str(e)))
             continue
         out.append(TrialOutcome(record, extra, p))
     return out

@@ -24,6 +24,7 @@ import numpy as np
 
 from tensegrity_msgs_py.parameters import UNCERTAIN
 
+from .sampling import MIN_TENDON_REST_LENGTH, PARAMETER_NAMES, Sample, rank_correlation
 from .stats import wilson_interval
 
 GAIT_TYPES = ("TC-TO", "TO-TC")
@@ -283,11 +284,10 @@ def sampling_section(outcomes) -> str:
         if o.extra.get("sample", "-1") != "-1":
             samples[o.extra["sample"]] = o.record.parameters
     if len(samples) >= 3:
-        names = list(UNCERTAIN)
-        x = np.array([[samples[k][n] for n in names] for k in sorted(samples)])
-        from scipy import stats as _st
-
-        rho = np.atleast_2d(_st.spearmanr(x).statistic)
+        names = list(PARAMETER_NAMES)
+        keys = sorted(samples)
+        x = np.array([[samples[k][n] for n in names] for k in keys])
+        rho = np.atleast_2d(rank_correlation([Sample(i, samples[k]) for i, k in enumerate(keys)]))
         off = np.abs(rho - np.eye(len(names)))
         i, j = np.unravel_index(np.argmax(off), off.shape)
         note = (" -- the prestress is drawn below what the stiffness can carry with a "
@@ -297,13 +297,14 @@ def sampling_section(outcomes) -> str:
                   f"|off-diagonal| {off[i, j]:.3f}, {names[i]} - {names[j]} "
                   f"({rho[i, j]:+.3f}){note}.", "",
                   "| parameter | unit | mean | std | min | max |", "|---|---|---|---|---|---|"]
-        for j, n in enumerate(names):
+        for col_idx, n in enumerate(names):
             p = UNCERTAIN[n]
-            col = x[:, j] * p.display_factor
+            col = x[:, col_idx] * p.display_factor
             lines.append(f"| {n} | {p.display_unit} | {col.mean():.4g} | {col.std(ddof=1):.4g} | "
                          f"{col.min():.4g} | {col.max():.4g} |")
     clipped = sum(o.extra.get("clipped") == "true" for o in outcomes)
-    lines += ["", f"Trials whose prestress was limited to a buildable rest length (>= 40 mm): "
+    lines += ["", "Trials whose prestress was limited to a buildable rest length (>= "
+              f"{MIN_TENDON_REST_LENGTH * 1e3:g} mm): "
               f"{clipped}" + (" (one-at-a-time sensitivity runs only: a soft tendon cannot "
                               "carry the design prestress)" if clipped else "") + "."]
     return "\n".join(lines)
@@ -346,7 +347,8 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
         md += ["", "## Sensitivity (centroid travel, Table-5 style)", "", sensitivity_table(sens),
                "", "Means and standard deviations are over the feasible trials of each type "
                "(`nan`: none was feasible). Trials whose prestress was limited to what the "
-               f"stiffness carries with a buildable rest length (>= 40 mm): {limited}.",
+               "stiffness carries with a buildable rest length (>= "
+               f"{MIN_TENDON_REST_LENGTH * 1e3:g} mm): {limited}.",
                "", "![tornado](tornado.png)"]
     (out / "report.md").write_text("\n".join(md) + "\n")
     files["report"] = out / "report.md"

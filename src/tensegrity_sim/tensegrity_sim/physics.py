@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import math
 import os
-from fractions import Fraction
 import tempfile
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Mapping
 
 import numpy as np
@@ -293,9 +293,6 @@ class TensegrityPhysics:
         if self._ground:
             shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=cid)
             self._plane = pb.createMultiBody(0, shape, physicsClientId=cid)
-            # Bullet combines the two bodies of a contact as mu = mu_a mu_b and
-            # r_roll = r_a mu_b + r_b mu_a (btManifoldResult): a ground of mu 1 and no
-            # rolling/spinning resistance makes the *effective* coefficients the nodes'.
             pb.changeDynamics(self._plane, -1, **ground_dynamics(c), physicsClientId=cid)
             pb.setCollisionFilterGroupMask(self._plane, -1, _GROUP_GROUND, _GROUP_ROBOT,
                                            physicsClientId=cid)
@@ -477,7 +474,7 @@ class TensegrityPhysics:
 
     def _place(self) -> None:
         """Ramp gravity from 0 to full over placement_time (see :meth:`reset`)."""
-        g = np.array(self.config.gravity_vector if self._ground else (0.0, 0.0, 0.0))
+        g = self._gravity if self._ground else np.zeros(3)
         n = int(round(self.config.placement_time / self.dt))
         cid = self._client
         for k in range(1, n + 1):
@@ -545,9 +542,10 @@ class TensegrityPhysics:
             self._steps += 1
             self.time += dt
             self._read_state()
-        if not np.all(np.isfinite(self.P)) or self.kinetic_energy() > DIVERGED_ENERGY:
-            raise PhysicsError(f"the simulation diverged (kinetic energy {self.kinetic_energy():.3g} J, "
-                               f"time step {self.dt * 1e3:g} ms)")
+        ke = self.kinetic_energy()
+        if not (np.all(np.isfinite(self.P)) and ke <= DIVERGED_ENERGY):
+            raise PhysicsError(f"the simulation diverged (kinetic energy {ke:.3g} J, time step "
+                               f"{self.dt * 1e3:g} ms)")
         self._update_quiet()
 
     def run(self, duration: float) -> None:
@@ -612,15 +610,11 @@ class TensegrityPhysics:
         return self.config.payload_mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
 
     def kinetic_energy(self) -> float:
-        m = self._masses
-        r = self.config.node_radius
-        ke = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", self.V, self.V)))
-        ke += 0.5 * float(np.sum(0.4 * m * r * r * np.einsum("ij,ij->i", self.W, self.W)))
-        if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            wb = self.box_rot.T @ self.box_ang
-            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
-        return ke
+        """Kinetic energy of all bodies [J]: :meth:`motion_energy` plus the node spheres'
+        rotation."""
+        m, r = self._masses, self.config.node_radius
+        spin = 0.5 * float(np.sum(0.4 * m * r * r * np.einsum("ij,ij->i", self.W, self.W)))
+        return self.motion_energy() + spin
 
     def motion_energy(self) -> float:
         """Kinetic energy of the motion that moves the robot [J]: node translations plus
@@ -632,7 +626,7 @@ class TensegrityPhysics:
         ever while the robot is at rest; "settled" looks at this energy instead.
         """
         ke = 0.5 * float(np.sum(self._masses * np.einsum("ij,ij->i", self.V, self.V)))
-        if self._box is not None:
+        if self._box is not None:  # translation and rotation of the box
             mb, I = self.config.payload_mass, self._box_inertia()
             wb = self.box_rot.T @ self.box_ang
             ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
@@ -679,8 +673,7 @@ class TensegrityPhysics:
     def is_settled(self) -> bool:
         """Settled: for at least ``settle_hold`` seconds the set of touching nodes has not
         changed, the motion energy (:meth:`motion_energy`) stayed below
-        :meth:`settle_energy` and the centroid
-        speed below ``settle_speed``.
+        :meth:`settle_energy` and the centroid speed below ``settle_speed``.
 
         At 1 mm/s for 1 s no node moves by more than about CONTACT_TOLERANCE, so a tip
         that has started (a node lifting 1 mm) or a node landing restarts the hold: a slow
