@@ -17,8 +17,10 @@ Sub-commands:
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
+from pathlib import Path
 
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
@@ -98,18 +100,46 @@ def cmd_gaits_list(args) -> int:
 
 
 def cmd_gaits_search(args) -> int:
-    from .search import SearchSettings, build_library
+    from dataclasses import replace
 
-    settings = SearchSettings(seed=args.seed, maxiter=args.maxiter, popsize=args.popsize,
-                              perturbations=args.perturbations, workers=args.workers)
-    t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    from .gait import default_library_path
+    from .search import SearchError, SearchSettings, log_csv, rung_summary, run_search
+
+    s = SearchSettings()
     try:
-        lib = build_library(settings, progress=lambda m: print(m, flush=True))
-    except RuntimeError as e:
+        s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers, screen=args.screen,
+                    samples=args.samples, eval_samples=args.eval_samples,
+                    rungs=tuple(int(x) for x in args.rungs.split(",")) if args.rungs
+                    else tuple(sorted({max(1, args.samples // 8), max(1, args.samples // 3),
+                                       args.samples})),
+                    start_faces=tuple(args.start.split(",")),
+                    counts=tuple(int(x) for x in args.counts.split(","))).validated()
+    except (SearchError, ValueError) as e:
         print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
-        return 1
-    lib.save(args.out)
-    print(f"wrote {len(lib.gaits)} gaits to {args.out} in {time.perf_counter() - t0:.0f} s")
+        return 2
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tqdm(desc="gait search", unit="trial", dynamic_ncols=True, mininterval=1.0) as bar:
+        def say(msg):
+            bar.write(msg)
+        try:
+            res = run_search(s, progress=say, bar=bar)
+        except SearchError as e:
+            print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
+            return 1
+    res.study.save(out / "gaits.json")
+    res.directional.save(out / "directional_gaits.json")
+    (out / "search_log.csv").write_text(log_csv(res.log))
+    print(rung_summary(res.log))
+    print(f"wrote {out / 'gaits.json'} ({len(res.study.gaits)} study gaits), "
+          f"{out / 'directional_gaits.json'} ({len(res.directional.gaits)} directional gaits) "
+          f"and {out / 'search_log.csv'} in {time.perf_counter() - t0:.0f} s "
+          f"({res.study.provenance['trials']} trials on {s.workers} workers); "
+          f"install with: cp {out}/gaits.json {out}/directional_gaits.json "
+          f"{default_library_path().parent}/")
     return 0
 
 
@@ -319,14 +349,25 @@ def build_parser() -> argparse.ArgumentParser:
     gl = gaits.add_parser("list", help="print the gait library as a table")
     gl.add_argument("--library", help="library JSON (default: the packaged config/gaits.json)")
     gl.set_defaults(func=cmd_gaits_list)
-    gs = gaits.add_parser("search", help="search the six base gaits in the twin (DE)")
-    gs.add_argument("--seed", type=int, default=20261212)
-    gs.add_argument("--maxiter", type=int, default=6, help="DE generations (default 6)")
-    gs.add_argument("--popsize", type=int, default=4, help="DE population multiplier (default 4)")
-    gs.add_argument("--perturbations", type=int, default=3,
-                    help="mildly perturbed parameter sets per candidate (default 3)")
-    gs.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    gs.add_argument("--out", default="gaits.json", help="output JSON (default gaits.json)")
+    gs = gaits.add_parser("search", help="search the directional library and the study set "
+                          "for robustness (racing over the campaign's uncertainty)")
+    gs.add_argument("--seed", type=int, default=20261213,
+                    help="seed of the search samples (default 20261213; the campaign uses "
+                         "20261212, the independent evaluation seed + 1)")
+    gs.add_argument("--samples", type=int, default=24, help="search samples (default 24)")
+    gs.add_argument("--eval-samples", type=int, default=50,
+                    help="independent evaluation samples per gait (default 50)")
+    gs.add_argument("--screen", type=int, default=96,
+                    help="candidates screened per start face and actuator count (default 96)")
+    gs.add_argument("--rungs", help="comma-separated sample counts of the racing rungs "
+                                    "(default samples/8, samples/3, samples)")
+    gs.add_argument("--start", default="TC-6,TO-5", help="start faces (default TC-6,TO-5)")
+    gs.add_argument("--counts", default="3,4,5", help="actuator counts (default 3,4,5)")
+    gs.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="processes (default: the number of cores)")
+    gs.add_argument("--out-dir", default="out/search",
+                    help="writes gaits.json, directional_gaits.json, search_log.csv "
+                         "(default out/search)")
     gs.set_defaults(func=cmd_gaits_search)
 
     cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")

@@ -1,189 +1,654 @@
-"""Gait search: evolutionary optimisation of actuations in the twin, as the paper did.
+"""Gait search for robustness: racing over the campaign's own uncertainty, per direction.
 
-The paper generated its gait library with a genetic algorithm over strut actuations
-evaluated by dynamic simulation; we use scipy's ``differential_evolution`` over dL of
-A1..A6 within the actuator range, on the twin in-process at design parameters.
+The paper generated its gaits with a genetic algorithm over strut actuations evaluated
+by dynamic simulation. Its table is not available; what matters for a robustness study
+is that the search optimises *robustness*, not the nominal roll. An earlier search here
+scored 3 mildly perturbed parameter sets: every candidate scored 3/3, the objective
+saturated and the search optimised its tie-breaker (a small actuation) -- every gait
+ended on the edge of tipping. This search:
 
-Encoding: DE searches all six dL; the ``n`` largest in magnitude are kept and the rest
-set to 0 (so a 3-actuator family really uses three actuators).
+* **Objective** -- success rate over ``samples`` (>= 24) parameter samples drawn from
+  the campaign's own uncertainty distribution (the robustness config's marginals,
+  sampler and correlation) with a seed different from the campaign's; the same samples
+  for every candidate (common random numbers). Samples on which the robot cannot stand
+  on the start face are dropped first (they say nothing about a gait, exactly as the
+  campaign does not count them). Ties are broken by a continuous *margin*: the mean,
+  over the samples, of how far (capped at :data:`MARGIN_CAP`) the centre of mass got
+  past the tipping edge (the edge shared by the start and the target face), projected
+  along gravity onto the ground. The size of the actuation plays no part.
+* **Encoding** -- a candidate is a set of ``n`` actuators and their dL, each of
+  magnitude >= :data:`MIN_ACTUATION` (so every actuator a gait claims to use moves at
+  least 10 mm even in the 0.6-scaled study gait) and within the 156-256 mm stroke.
+* **Racing (successive halving)** -- from each canonical start face and each n, a
+  scrambled Sobol screen of ``screen`` candidates at the design point sorts candidates
+  by the face they roll onto (the *direction*). For each adjacent face the candidates
+  that reach it are raced: all get ``rungs[0]`` samples, the best third (ranked by
+  success rate, then margin) ``rungs[1]``, the best third of those ``rungs[2]`` (the
+  full set). A refinement generation then perturbs the best ``parents`` (Gaussian,
+  ``sigma`` on their actuators) into ``children`` each; children that still reach the
+  face at the design point are raced the same way against the parents. The best on the
+  full set wins.
+* **Independent evaluation** -- each winner is re-run on ``eval_samples`` samples of a
+  third seed (neither the search's nor the campaign's); the library records that
+  success rate and its Wilson 95 % CI, the rolling direction relative to the slope and
+  the mean ground displacement.
 
-Objective (minimised):
-
-* the gait must roll from the canonical face (TC-6 or TO-5) onto an adjacent face of the
-  other kind at design parameters; if it does not, f = 1 - 0.5 min(1, travel / 7 cm)
-  in [0.5, 1] (more centroid travel = closer to rolling, which gives DE a gradient);
-* if it does, f = -(successes on K mildly perturbed parameter sets) / K
-  + 0.1 x (sum |dL|) / (n x 56 mm), in [-1, 0.1]: robustness margin first, then
-  smaller actuation. A perturbed trial succeeds if it ends on the same face.
-
-The perturbed sets are a seeded Latin hypercube of +-10 % on stiffness, prestress, node
-mass and actuation factor and +-1 deg on the slope around the design values.
-A search is reproducible from its seed (PyBullet DIRECT mode is deterministic; DE runs
-with ``updating='deferred'`` so the result does not depend on the number of workers).
+Every trial starts at sim time 0 on a rebuilt world, so its result is bit-identical to
+a fresh twin whatever the worker ran before (tested): a search is reproducible from its
+seed on any number of workers. Every evaluated candidate is logged (``search_log``), so
+the distribution of objective values at each rung can be inspected for saturation.
 """
 from __future__ import annotations
 
+import itertools
 import math
+import os
 import time
-from dataclasses import dataclass
-from typing import Any, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from multiprocessing import get_context
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
-from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import robot_description
 
-from .gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary, sparsify
+from .gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
+from .stats import wilson_interval
 
 CANONICAL = {"TC-TO": "TC-6", "TO-TC": "TO-5"}
-BOUNDS = [(ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH, ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH)] * 6
-TRAVEL_SCALE = 0.07  #: typical centroid travel of one roll [m]
+#: Smallest |dL| of a used actuator in a base gait [m]: 10 mm at the smallest scale.
+MIN_ACTUATION = 0.010 / min(SCALES)
+DL_MIN = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH  #: -44 mm
+DL_MAX = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH  #: +56 mm
+#: The margin counts the COM at most this far past the tipping edge [m] (beyond it the
+#: robot has tipped; further travel says nothing about robustness).
+MARGIN_CAP = 0.02
+#: Direction labels: within 45 deg of downhill, of uphill, else across the slope.
+DOWNHILL_CONE_DEG = 45.0
+
+
+class SearchError(RuntimeError):
+    """The search could not do what it was asked; the text says what to change."""
 
 
 @dataclass(frozen=True)
 class SearchSettings:
-    seed: int = 20261212
-    maxiter: int = 6
-    popsize: int = 4
-    perturbations: int = 3
-    workers: int = 1
+    """Budget and seeds of a search (see the module docstring)."""
+
+    seed: int = 20261213  #: search samples (the campaign's default seed is 20261212)
+    eval_seed: int = 20261214  #: independent evaluation samples
+    samples: int = 24
+    eval_samples: int = 50
+    screen: int = 96
+    race_cap: int = 27
+    rungs: tuple[int, ...] = (3, 8, 24)
+    keep: float = 1 / 3
+    parents: int = 3
+    children: int = 4
+    seed_sets: int = 4  #: actuator sets seeded per direction from the COM response
+    seed_fractions: tuple[float, ...] = (1.0, 0.75, 0.5)
+    sigma: float = 0.006  #: [m]
+    workers: int = 2
+    start_faces: tuple[str, ...] = ("TC-6", "TO-5")
+    counts: tuple[int, ...] = ACTUATOR_COUNTS
+
+    def validated(self) -> "SearchSettings":
+        def need(ok, name, msg):
+            if not ok:
+                raise SearchError(f"search setting '{name}': {msg}")
+        need(self.samples >= 1, "samples", "must be >= 1")
+        need(self.eval_samples >= 1, "eval_samples", "must be >= 1")
+        need(self.seed != self.eval_seed, "eval_seed", "must differ from seed (the "
+             "evaluation must not reuse the search samples)")
+        need(len(self.rungs) >= 1 and list(self.rungs) == sorted(set(self.rungs))
+             and self.rungs[-1] == self.samples, "rungs",
+             f"increasing sample counts ending at samples={self.samples}, got {self.rungs}")
+        need(self.screen >= 1 and self.race_cap >= 1, "screen", "must be >= 1")
+        need(0 < self.keep <= 1, "keep", "a fraction in (0, 1]")
+        need(self.workers >= 1, "workers", "must be >= 1")
+        need(self.sigma > 0, "sigma", "must be > 0")
+        desc = robot_description()
+        for f in self.start_faces:
+            desc.face(f)
+        for n in self.counts:
+            need(1 <= n <= 6, "counts", f"actuator counts lie in 1..6, got {n}")
+        return self
 
 
-def perturbation_sets(seed: int, k: int) -> list[dict[str, float]]:
-    """K mildly perturbed parameter sets around the design values (SI)."""
-    if k == 0:
-        return []
-    design = P.design_values()
-    u = qmc.LatinHypercube(d=5, seed=seed).random(k) * 2.0 - 1.0  # in [-1, 1]
+# ---- encoding -----------------------------------------------------------------------------
+def _allowed(u: float) -> float:
+    """Map u in [0, 1] onto the allowed dL set [DL_MIN, -MIN] U [MIN, DL_MAX], uniformly."""
+    neg = -MIN_ACTUATION - DL_MIN
+    pos = DL_MAX - MIN_ACTUATION
+    x = u * (neg + pos)
+    return DL_MIN + x if x < neg else MIN_ACTUATION + (x - neg)
+
+
+def decode(u: Sequence[float], n: int) -> tuple[float, ...]:
+    """A point of [0, 1)^7 -> actuation dL of A1..A6 [m] with exactly ``n`` used:
+    u[0] picks the actuator set (uniformly among the C(6, n)), u[1..6] the lengths."""
+    subsets = list(itertools.combinations(range(6), n))
+    used = subsets[min(len(subsets) - 1, int(u[0] * len(subsets)))]
+    return tuple(round(_allowed(float(u[1 + i])), 6) if i in used else 0.0 for i in range(6))
+
+
+def project(delta: Sequence[float]) -> tuple[float, ...]:
+    """The nearest valid actuation with the same used set (|dL| >= MIN, within stroke)."""
     out = []
-    for row in u:
-        s = dict(design)
-        for j, name in enumerate(("tendon_stiffness", "initial_prestress",
-                                  "equivalent_node_mass", "actuation_factor")):
-            s[name] = design[name] * (1.0 + 0.1 * row[j])
-        s["slope"] = design["slope"] + math.radians(1.0) * row[4]
-        out.append(s)
-    return out
+    for d in delta:
+        if d == 0.0:
+            out.append(0.0)
+            continue
+        d = min(DL_MAX, max(DL_MIN, d))
+        if abs(d) < MIN_ACTUATION:
+            d = math.copysign(MIN_ACTUATION, d)
+        out.append(round(float(d), 6))
+    return tuple(out)
 
 
-_PHYSICS = {}
+# ---- samples ------------------------------------------------------------------------------
+def uncertainty_samples(seed: int, n: int, std_factor: float | None = None):
+    """``n`` samples of the robustness campaign's own uncertainty model (SI dicts): the
+    marginals, sampler and correlation of the default robustness config, a given seed."""
+    from .campaign import load_config
+    from .sampling import correlated_samples, default_marginals, random_samples
+
+    cfg = load_config("robustness")
+    marg = cfg.marginals if std_factor is None else default_marginals(std_factor)
+    if cfg.sampler == "random":
+        return [s.values for s in random_samples(n, seed, marg)]
+    return [s.values for s in correlated_samples(n, seed, marg, cfg.correlation)]
 
 
-def _twin(start_face: str):
-    """One twin per worker process, reused across evaluations."""
+# ---- one trial (runs in a worker) -------------------------------------------------------
+@dataclass(frozen=True)
+class Probe:
+    """What one trial of a candidate reports to the search."""
+
+    face: str
+    outcome: str  # success | failure | timeout | infeasible | aborted
+    margin: float  # max COM distance past the tipping edge, capped [m]
+    dx: float  # centroid displacement in the ground plane [m]
+    dy: float
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _twin():
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
 
-    if "twin" not in _PHYSICS:
-        _PHYSICS["twin"] = TensegrityPhysics(SimConfig(start_face=start_face))
-    return _PHYSICS["twin"]
+    if "twin" not in _WORKER:
+        _WORKER["twin"] = TensegrityPhysics(SimConfig())
+    return _WORKER["twin"]
 
 
-def run_trial(gait: Gait, params: dict[str, float] | None = None):
-    """Run ``gait`` from its start face on the in-process twin at ``params`` (SI)."""
-    from .backend import TwinBackend
+def tipping_edge(start: str, target: str) -> tuple[tuple[int, int], int]:
+    """The two nodes shared by adjacent faces, and the start face's third node."""
+    desc = robot_description()
+    a, b = desc.face(start).nodes, desc.face(target).nodes
+    edge = tuple(sorted(set(a) & set(b)))
+    third = [x for x in a if x not in edge]
+    if len(edge) != 2 or len(third) != 1:
+        raise SearchError(f"{start} and {target} share no edge")
+    return (edge[0], edge[1]), third[0]
+
+
+def edge_margin(physics, edge: tuple[int, int], third: int) -> float:
+    """Signed distance [m] of the centre of mass, projected along gravity onto the
+    ground, past the line through the edge nodes (positive: away from the third node)."""
+    g = np.asarray(physics.config.gravity_vector)
+    def ground(p):
+        return (p - p[2] / g[2] * g)[:2]
+    com = ground(physics.center_of_mass())
+    a, b, c = (ground(physics.P[i]) for i in (*edge, third))
+    t = b - a
+    nrm = np.array((t[1], -t[0])) / math.hypot(*t)
+    if nrm @ (c - a) > 0:
+        nrm = -nrm
+    return float(nrm @ (com - a))
+
+
+def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -> Probe:
+    """Run one gait ``(delta, start, target, parameters)`` from a rebuilt world at sim
+    time 0 and report its face, outcome, edge margin and displacement."""
+    from .backend import BackendError, LinkLost, TwinBackend
     from .executor import GaitExecutor
 
-    ph = _twin(gait.start_face)
+    delta, start, target, params = task
+    ph = _twin()
+    edge, third = tipping_edge(start, target)
+
+    class _Margin(TwinBackend):
+        margin = -math.inf
+
+        def wait(self, dt: float) -> None:
+            super().wait(dt)
+            self.margin = max(self.margin, edge_margin(self.physics, edge, third))
+
+    backend = _Margin(ph)
+    values = {**P.design_values(), **params, "start_face": start}
+    try:
+        backend.configure(values)
+        ph.time = 0.0  # a trial's result must not depend on what the worker ran before
+        backend.reset()
+    except LinkLost:
+        return Probe("unknown", "aborted", math.nan, math.nan, math.nan)
+    except BackendError:
+        return Probe("none", "infeasible", math.nan, math.nan, math.nan)
+    c0 = ph.centroid()
+    r = GaitExecutor(backend).run(Gait(0, start, target, tuple(delta)))
+    c1 = ph.centroid()
+    margin = min(MARGIN_CAP, backend.margin) if math.isfinite(backend.margin) else -MARGIN_CAP
+    return Probe(r.final_face, r.outcome, round(margin, 9), float(c1[0] - c0[0]),
+                 float(c1[1] - c0[1]))
+
+
+def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
+    """Whether the sampled robot stands on the start face (the campaign's feasibility)."""
+    from .backend import BackendError, LinkLost, TwinBackend
+
+    start, params = task
+    ph = _twin()
     backend = TwinBackend(ph)
-    values = dict(P.design_values())
-    values.update(params or {})
-    values["start_face"] = gait.start_face
-    backend.configure(values)
-    backend.reset()
-    return GaitExecutor(backend).run(gait)
+    try:
+        backend.configure({**P.design_values(), **params, "start_face": start})
+        ph.time = 0.0
+        backend.reset()
+    except (BackendError, LinkLost):
+        return False
+    return True
 
 
-def _rolled_face(gait_type: str, start: str, face: str) -> bool:
-    other = "TO" if gait_type == "TC-TO" else "TC"
-    return face.startswith(other) and face in robot_description().neighbours(start)
+def com_response(task: tuple[str, int, float]) -> np.ndarray:
+    """Actuate actuator ``i`` (-1: none) by ``d`` [m] from ``start`` at the design point
+    and settle; returns the COM projected along gravity onto the ground (x, y) and the
+    12 node positions, flattened [m]."""
+    from .backend import TwinBackend
+
+    start, i, d = task
+    ph = _twin()
+    b = TwinBackend(ph)
+    b.configure({**P.design_values(), "start_face": start})
+    ph.time = 0.0
+    b.reset()
+    if i >= 0:
+        from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+
+        ph.set_targets({ACTUATOR_NAMES[i]: ACTUATOR_REST_LENGTH + d})
+        ph.run(abs(d) / 0.014 + 0.5)
+        ph.settle(10.0)
+    g = np.asarray(ph.config.gravity_vector)
+    com = ph.center_of_mass()
+    p = com - com[2] / g[2] * g
+    return np.concatenate(([p[0], p[1]], ph.P.ravel()))
 
 
-class Objective:
-    """Picklable objective for one (gait type, actuator count)."""
-
-    def __init__(self, gait_type: str, n: int, perturbed: Sequence[dict[str, float]]):
-        self.gait_type, self.n, self.perturbed = gait_type, n, list(perturbed)
-        self.start = CANONICAL[gait_type]
-
-    def evaluate(self, x: np.ndarray) -> tuple[float, str, list[str]]:
-        delta = sparsify(list(x), self.n)
-        probe = Gait(0, self.start, robot_description().neighbours(self.start)[0], delta)
-        r = run_trial(probe)
-        if not _rolled_face(self.gait_type, self.start, r.final_face):
-            t = 0.0 if math.isnan(r.travel) else r.travel
-            return 1.0 - 0.5 * min(1.0, t / TRAVEL_SCALE), r.final_face, []
-        target = r.final_face
-        gait = Gait(0, self.start, target, delta)
-        faces = [run_trial(gait, p).final_face for p in self.perturbed]
-        wins = sum(f == target for f in faces)
-        size = sum(abs(d) for d in delta) / (self.n * 0.056)
-        frac = wins / len(self.perturbed) if self.perturbed else 1.0
-        return -frac + 0.1 * size, target, faces
-
-    def __call__(self, x: np.ndarray) -> float:
-        return self.evaluate(x)[0]
+def edge_normals(start: str, nodes: np.ndarray) -> dict[str, np.ndarray]:
+    """Outward unit normal (ground plane) of each edge of ``start``, keyed by the face
+    across it, for the reference shape placed on ``start``."""
+    out = {}
+    for f in robot_description().neighbours(start):
+        (a, b), c = tipping_edge(start, f)
+        t = nodes[b, :2] - nodes[a, :2]
+        nrm = np.array((t[1], -t[0])) / math.hypot(*t)
+        if nrm @ (nodes[c, :2] - nodes[a, :2]) > 0:
+            nrm = -nrm
+        out[f] = nrm
+    return out
 
 
-def differential_search(gait_type: str, n: int, settings: SearchSettings, seed: int):
-    """Run DE for one (type, actuator count); returns (scipy result, objective)."""
-    obj = Objective(gait_type, n, perturbation_sets(seed, settings.perturbations))
-    res = differential_evolution(obj, BOUNDS, seed=seed, maxiter=settings.maxiter,
-                                 popsize=settings.popsize, init="latinhypercube", polish=False,
-                                 updating="deferred", workers=settings.workers, tol=0.0)
-    return res, obj
+def seeded_candidates(J: np.ndarray, normal: np.ndarray, n: int, subsets: int,
+                      fractions: Sequence[float]) -> list[tuple[float, ...]]:
+    """Actuations that push the COM towards one edge, from the quasi-static response
+    ``J`` (2 x 6, COM shift per metre of dL): rank the actuator sets by the predicted
+    COM shift across the edge with every used actuator at its stroke end in its helpful
+    direction; for the best ``subsets`` sets, that extreme actuation scaled by each of
+    ``fractions`` (never below MIN_ACTUATION)."""
+    gain = normal @ J  # COM shift across the edge per metre of each dL
+    best = np.where(gain > 0, DL_MAX, DL_MIN)
+    sets = sorted(itertools.combinations(range(6), n),
+                  key=lambda S: (-sum(gain[i] * best[i] for i in S), S))
+    out = []
+    for S in sets[:subsets]:
+        for fr in fractions:
+            out.append(project([best[i] * fr if i in S else 0.0 for i in range(6)]))
+    return out
 
 
-def search_base_gait(gait_type: str, n: int, settings: SearchSettings, seed: int
-                     ) -> tuple[Gait, dict[str, Any]]:
-    """Search one base gait; returns it (id 0) and its provenance record."""
-    t0 = time.perf_counter()
-    res, obj = differential_search(gait_type, n, settings, seed)
-    f, face, faces = obj.evaluate(res.x)
-    delta = sparsify(list(res.x), n)
-    if f >= 0.5:
-        raise RuntimeError(f"search for a {n}-actuator {gait_type} gait found no rolling "
-                           f"actuation (best objective {f:.3f}); raise maxiter/popsize")
-    gait = Gait(0, CANONICAL[gait_type], face, tuple(round(d, 6) for d in delta))
-    prov = {"gait_type": gait_type, "n_actuators": n, "seed": seed, "objective": round(f, 6),
-            "perturbed_successes": sum(x == face for x in faces), "perturbed_trials": len(faces),
-            "nfev": int(res.nfev), "nit": int(res.nit), "wall_s": round(time.perf_counter() - t0, 1)}
-    return gait, prov
+# ---- the pool -----------------------------------------------------------------------------
+class TrialPool:
+    """Runs probe trials on ``workers`` processes (spawned: PyBullet state never forks);
+    results come back in submission order, so nothing depends on scheduling."""
+
+    def __init__(self, workers: int, progress: Callable[[int], None] | None = None):
+        self.workers = workers
+        self.progress = progress or (lambda k: None)
+        self._ex = None
+        self.trials = 0
+
+    def __enter__(self) -> "TrialPool":
+        if self.workers > 1:
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._ex is not None:
+            self._ex.shutdown(cancel_futures=True)
+
+    def map(self, fn, tasks: Sequence) -> list:
+        tasks = list(tasks)
+        if not tasks:
+            return []
+        if self._ex is None:
+            out = []
+            for t in tasks:
+                out.append(fn(t))
+                self.progress(1)
+            self.trials += len(tasks)
+            return out
+        futs = [self._ex.submit(fn, t) for t in tasks]
+        for f in futs:
+            f.add_done_callback(lambda _f: self.progress(1))
+        out = [f.result() for f in futs]
+        self.trials += len(tasks)
+        return out
 
 
-def build_library(settings: SearchSettings, progress=print) -> GaitLibrary:
-    """Search the six base gaits and assemble the 18-gait library."""
+# ---- racing -------------------------------------------------------------------------------
+@dataclass
+class Candidate:
+    """One actuation raced towards one target face; probes[k] is its trial on sample k."""
+
+    key: str
+    delta: tuple[float, ...]
+    target: str
+    origin: str  # "screen" or "child of <key>"
+    probes: list[Probe] = field(default_factory=list)
+
+    @property
+    def rate(self) -> float:
+        return sum(p.success for p in self.probes) / len(self.probes) if self.probes else 0.0
+
+    @property
+    def margin(self) -> float:
+        return float(np.mean([p.margin for p in self.probes])) if self.probes else -MARGIN_CAP
+
+    def rank_key(self):
+        return (-self.rate, -self.margin, self.key)
+
+
+def _log_row(stage: str, rung: str, start: str, c: Candidate) -> dict:
+    return {"stage": stage, "rung": rung, "start_face": start, "target_face": c.target,
+            "n_actuators": sum(d != 0 for d in c.delta), "candidate": c.key,
+            "origin": c.origin, "samples": len(c.probes),
+            "successes": sum(p.success for p in c.probes), "rate": round(c.rate, 6),
+            "margin_mm": round(c.margin * 1e3, 4),
+            "delta_mm": " ".join(f"{d * 1e3:.3f}" for d in c.delta)}
+
+
+def quasi_static_response(pool: TrialPool, start: str, step: float = 0.02
+                          ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """COM response J (2 x 6, per metre of each dL; central differences of +-``step``
+    in the twin at design, settled) and the outward edge normals of ``start``."""
+    tasks = [(start, -1, 0.0)] + [(start, i, s * step) for i in range(6) for s in (1, -1)]
+    res = pool.map(com_response, tasks)
+    J = np.array([(res[1 + 2 * i][:2] - res[2 + 2 * i][:2]) / (2 * step)
+                  for i in range(6)]).T
+    return J, edge_normals(start, res[0][2:].reshape(12, 3))
+
+
+def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict],
+                         settings: SearchSettings, log: list[dict],
+                         rng: np.random.Generator, response=None) -> dict[str, Candidate]:
+    """Best candidate per adjacent face from ``start`` with ``n`` actuators. The screen
+    is a scrambled Sobol set plus, per adjacent face, actuations seeded by the
+    quasi-static COM ``response`` (see :func:`seeded_candidates`): a closed triangle is
+    so stable that few random actuations roll it at all."""
+    design = P.design_values()
+    neighbours = robot_description().neighbours(start)
+    u = qmc.Sobol(d=7, scramble=True, seed=rng).random(settings.screen)
+    deltas = [decode(row, n) for row in u]
+    if response is not None:
+        J, normals = response
+        for f in neighbours:
+            for d in seeded_candidates(J, normals[f], n, settings.seed_sets,
+                                       settings.seed_fractions):
+                if d not in deltas:
+                    deltas.append(d)
+    probes = pool.map(probe_trial, [(d, start, neighbours[0], design) for d in deltas])
+    by_face: dict[str, list[Candidate]] = {f: [] for f in neighbours}
+    for i, (d, p) in enumerate(zip(deltas, probes)):
+        origin = "sobol" if i < settings.screen else "seeded"
+        log.append({"stage": f"{start} n={n}", "rung": "screen", "start_face": start,
+                    "target_face": p.face, "n_actuators": n, "candidate": f"s{i:03d}",
+                    "origin": origin, "samples": 0, "successes": 0, "rate": "",
+                    "margin_mm": "", "delta_mm": " ".join(f"{x * 1e3:.3f}" for x in d)})
+        if p.face in by_face and p.outcome in ("success", "failure"):
+            by_face[p.face].append(Candidate(f"s{i:03d}", d, p.face, origin))
+    best: dict[str, Candidate] = {}
+    stage = f"{start} n={n}"
+    # race every direction in one batch per rung (keeps the pool busy)
+    pools = {f: c[:settings.race_cap] for f, c in by_face.items() if c}
+    survivors = _race_all(pool, pools, start, samples, settings, log, stage)
+    # refinement: children of the best parents, raced against them
+    kids: dict[str, list[Candidate]] = {}
+    for f, alive in survivors.items():
+        parents = alive[:settings.parents]
+        cand = []
+        for pi, par in enumerate(parents):
+            idx = [i for i, d in enumerate(par.delta) if d != 0.0]
+            for ci in range(settings.children):
+                d = np.array(par.delta)
+                d[idx] += rng.normal(0.0, settings.sigma, len(idx))
+                cand.append(Candidate(f"{par.key}c{ci}", project(d), f, f"child of {par.key}"))
+        kids[f] = cand
+    flat = [c for f in kids for c in kids[f]]
+    checks = pool.map(probe_trial, [(c.delta, start, c.target, design) for c in flat])
+    for c, p in zip(flat, checks):
+        if not p.success:
+            kids[c.target].remove(c)
+    kid_survivors = _race_all(pool, {f: k for f, k in kids.items() if k}, start, samples,
+                              settings, log, stage + " refine")
+    for f, alive in survivors.items():
+        full = [c for c in alive + kid_survivors.get(f, []) if len(c.probes) == settings.samples]
+        full.sort(key=Candidate.rank_key)
+        best[f] = full[0]
+        log.append(_log_row(stage, "best", start, full[0]))
+    return best
+
+
+def _race_all(pool, groups: Mapping[str, list[Candidate]], start, samples, settings, log,
+              stage) -> dict[str, list[Candidate]]:
+    """:func:`_race` for several targets at once: rung by rung, one batch per rung."""
+    alive = {f: list(c) for f, c in groups.items()}
+    for r, rung in enumerate(settings.rungs):
+        tasks, owners = [], []
+        for f, cs in alive.items():
+            for c in cs:
+                for k in range(len(c.probes), rung):
+                    tasks.append((c.delta, start, c.target, samples[k]))
+                    owners.append(c)
+        for c, p in zip(owners, pool.map(probe_trial, tasks)):
+            c.probes.append(p)
+        for f, cs in alive.items():
+            cs.sort(key=Candidate.rank_key)
+            for c in cs:
+                log.append(_log_row(stage, f"rung{r}", start, c))
+            if r + 1 < len(settings.rungs):
+                alive[f] = cs[:max(2, math.ceil(len(cs) * settings.keep))]
+    return alive
+
+
+# ---- evaluation and labels ----------------------------------------------------------------
+def direction_label(dx: float, dy: float, downhill: float = 0.0) -> tuple[str, float]:
+    """('downhill' | 'uphill' | 'across', angle from downhill [deg, -180..180])."""
+    ang = math.degrees(math.atan2(dy, dx) - downhill)
+    ang = (ang + 180.0) % 360.0 - 180.0
+    if abs(ang) <= DOWNHILL_CONE_DEG:
+        return "downhill", ang
+    if abs(ang) >= 180.0 - DOWNHILL_CONE_DEG:
+        return "uphill", ang
+    return "across", ang
+
+
+def evaluate(pool: TrialPool, gait: Gait, samples: list[dict]) -> dict[str, Any]:
+    """Robustness of ``gait`` on ``samples`` (infeasible samples not counted)."""
+    probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, s)
+                                    for s in samples])
+    counted = [p for p in probes if p.outcome in ("success", "failure", "timeout")]
+    wins = [p for p in counted if p.success]
+    lo, hi = wilson_interval(len(wins), len(counted)) if counted else (0.0, 1.0)
+    dx = float(np.mean([p.dx for p in wins])) if wins else math.nan
+    dy = float(np.mean([p.dy for p in wins])) if wins else math.nan
+    label, ang = direction_label(dx, dy) if wins else ("none", math.nan)
+    return {"successes": len(wins), "trials": len(counted),
+            "infeasible": sum(p.outcome == "infeasible" for p in probes),
+            "rate": len(wins) / len(counted) if counted else 0.0,
+            "ci_low": round(lo, 4), "ci_high": round(hi, 4),
+            "direction": label, "angle_deg": round(ang, 1),
+            "displacement_m": [round(dx, 4), round(dy, 4)],
+            "distance_m": round(math.hypot(dx, dy), 4) if wins else math.nan}
+
+
+# ---- the whole search ---------------------------------------------------------------------
+@dataclass
+class SearchResult:
+    """The study set (18 gaits, ids 1..18), the directional library and the search log."""
+
+    study: GaitLibrary
+    directional: GaitLibrary
+    log: list[dict]
+
+
+def _feasible_samples(pool: TrialPool, start: str, seed: int, n: int) -> list[dict]:
+    """The first ``n`` samples (of a draw of 2n) on which the robot stands on ``start``."""
+    drawn = uncertainty_samples(seed, 2 * n)
+    ok = pool.map(feasible_on, [(start, s) for s in drawn])
+    kept = [s for s, k in zip(drawn, ok) if k][:n]
+    if len(kept) < n:
+        raise SearchError(f"only {len(kept)} of {2 * n} samples stand on {start}")
+    return kept
+
+
+def run_search(settings: SearchSettings, progress: Callable[[str], None] = print,
+               bar=None) -> SearchResult:
+    """Search the directional library and pick the study set from it."""
     from . import code_version
     from tensegrity_sim.config import SimConfig
 
-    gaits: list[Gait] = []
-    records = []
+    settings = settings.validated()
     t0 = time.perf_counter()
-    gid = 1
-    for ti, gait_type in enumerate(("TC-TO", "TO-TC")):
-        for ni, n in enumerate(ACTUATOR_COUNTS):
-            seed = settings.seed + 10 * ti + ni
-            base, prov = search_base_gait(gait_type, n, settings, seed)
-            progress(f"{gait_type} n={n}: {base.start_face} -> {base.expected_face}, "
-                     f"dL = {[round(d * 1e3, 1) for d in base.delta]} mm, objective "
-                     f"{prov['objective']:.3f} ({prov['nfev']} trials sets, {prov['wall_s']} s)")
-            base = Gait(gid, base.start_face, base.expected_face, base.delta, 1.0, gid)
-            prov["gait_id"] = gid
-            records.append(prov)
-            gaits.append(base)
-            for k, s in enumerate(SCALES[1:], start=1):
-                gaits.append(base.scaled(s, gid + k))
-            gid += len(SCALES)
-    provenance = {
-        "method": "scipy.optimize.differential_evolution over dL of A1..A6 (n largest kept)",
-        "objective": "see tensegrity_eval.search docstring",
-        "seed": settings.seed, "maxiter": settings.maxiter, "popsize": settings.popsize,
-        "perturbations": settings.perturbations, "workers": settings.workers,
+    rng = np.random.default_rng(settings.seed)
+    log: list[dict] = []
+    dirs: list[Gait] = []
+    meta: list[dict] = []
+    tick = (lambda k: bar.update(k)) if bar is not None else None
+    with TrialPool(settings.workers, tick) as pool:
+        for start in settings.start_faces:
+            samples = _feasible_samples(pool, start, settings.seed, settings.samples)
+            evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
+            response = quasi_static_response(pool, start)
+            for n in settings.counts:
+                ts = time.perf_counter()
+                best = search_direction_set(pool, start, n, samples, settings, log, rng,
+                                            response)
+                for target, c in sorted(best.items()):
+                    gid = 101 + len(dirs)
+                    g = Gait(gid, start, target, c.delta)
+                    ev = evaluate(pool, g, evals)
+                    dirs.append(g)
+                    meta.append({"gait_id": gid, "start_face": start, "target_face": target,
+                                 "n_actuators": n, "candidate": c.key, "origin": c.origin,
+                                 "search_successes": sum(p.success for p in c.probes),
+                                 "search_samples": len(c.probes),
+                                 "search_margin_mm": round(c.margin * 1e3, 3),
+                                 "evaluation": ev})
+                    progress(f"{start} -> {target} n={n}: search {meta[-1]['search_successes']}"
+                             f"/{len(c.probes)}, independent {ev['successes']}/{ev['trials']} "
+                             f"[{ev['ci_low']:.2f}, {ev['ci_high']:.2f}], {ev['direction']} "
+                             f"({ev['angle_deg']} deg), dL {[round(d * 1e3, 1) for d in c.delta]} mm")
+                progress(f"{start} n={n}: {len(best)} direction(s) in "
+                         f"{time.perf_counter() - ts:.0f} s")
+        trials = pool.trials
+    prov = {
+        "method": "racing (successive halving) over the campaign's uncertainty; see "
+                  "tensegrity_eval.search",
+        "settings": {k: (list(v) if isinstance(v, tuple) else v)
+                     for k, v in settings.__dict__.items()},
+        "min_actuation_m": MIN_ACTUATION, "margin_cap_m": MARGIN_CAP,
         "design_parameters": P.design_values(), "sim_config": SimConfig().as_dict(),
-        "code_version": code_version(), "total_wall_s": round(time.perf_counter() - t0, 1),
-        "base_gaits": records,
+        "code_version": code_version(), "trials": trials,
+        "total_wall_s": round(time.perf_counter() - t0, 1),
     }
-    return GaitLibrary(gaits, provenance)
+    directional = GaitLibrary(dirs, {**prov, "gaits": meta})
+    study = study_set(directional, meta, prov)
+    return SearchResult(study, directional, log)
+
+
+def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) -> GaitLibrary:
+    """The paper's 18 gaits (ids 1..18): per type, the direction whose 3 base gaits
+    (n = 3, 4, 5) score best on average *in the search* (the independent evaluation is
+    not used for picking, so it stays unbiased), then scales 1.0, 0.8, 0.6."""
+    gaits, base = [], []
+    gid = 1
+    for gait_type, start in CANONICAL.items():
+        rows = [m for m in meta if m["start_face"] == start]
+        scores: dict[str, list[float]] = {}
+        for m in rows:
+            scores.setdefault(m["target_face"], []).append(
+                m["search_successes"] / m["search_samples"] + 1e-3 * m["search_margin_mm"])
+        full = {f: s for f, s in scores.items()
+                if len({m["n_actuators"] for m in rows if m["target_face"] == f})
+                == len(ACTUATOR_COUNTS)}
+        if not full:
+            raise SearchError(f"no direction from {start} has a gait for every n in "
+                              f"{ACTUATOR_COUNTS}; enlarge the screen")
+        target = max(sorted(full), key=lambda f: float(np.mean(full[f])))
+        for n in ACTUATOR_COUNTS:
+            m = next(m for m in rows if m["target_face"] == target and m["n_actuators"] == n)
+            src = directional.get(m["gait_id"])
+            b = Gait(gid, start, target, src.delta, 1.0, gid)
+            base.append({**m, "gait_id": gid, "directional_id": m["gait_id"]})
+            gaits.append(b)
+            for k, s in enumerate(SCALES[1:], start=1):
+                gaits.append(b.scaled(s, gid + k))
+            gid += len(SCALES)
+    return GaitLibrary(gaits, {**prov, "base_gaits": base})
+
+
+def log_csv(rows: Iterable[Mapping]) -> str:
+    cols = ["stage", "rung", "start_face", "target_face", "n_actuators", "candidate",
+            "origin", "samples", "successes", "rate", "margin_mm", "delta_mm"]
+    out = [",".join(cols)]
+    for r in rows:
+        out.append(",".join(str(r[c]) for c in cols))
+    return "\n".join(out) + "\n"
+
+
+def rung_summary(rows: Iterable[Mapping]) -> str:
+    """Distribution of the objective (success rate) per rung: the saturation check."""
+    groups: dict[tuple[str, int], list[float]] = {}
+    for r in rows:
+        if r["rung"].startswith("rung"):
+            groups.setdefault((r["rung"], int(r["samples"])), []).append(float(r["rate"]))
+    lines = ["| rung | samples | candidates | min | p25 | median | p75 | max | at 100 % |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for (rung, k), v in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        q = np.percentile(v, [0, 25, 50, 75, 100])
+        lines.append(f"| {rung} | {k} | {len(v)} | " + " | ".join(f"{x:.2f}" for x in q)
+                     + f" | {sum(x == 1.0 for x in v)} |")
+    return "\n".join(lines)
+
+
+def with_workers(settings: SearchSettings, workers: int | None) -> SearchSettings:
+    return replace(settings, workers=workers or os.cpu_count() or 1)
