@@ -9,6 +9,9 @@ Sub-commands:
 * ``compare EXPERIMENT SIMULATION`` -- hardware vs twin success rates (Fisher test);
 * ``replay FILE`` -- republish a trial's messages with their timing;
 * ``gaits list`` / ``gaits search`` -- the gait library, and its search in the twin;
+* ``study`` -- the robustness campaign of the study set through the ROS graph, the
+  paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude,
+  Sobol' indices vs the tornado ranking, and the samples a user needs (docs/study/);
 * ``convergence`` -- time-step convergence of trial outcomes (docs/simulation.md);
 * ``smoke`` -- a short run of the embedded PyBullet twin: settle on a start face at
   design parameters, extend/shorten some actuators, return them to 200 mm, and print
@@ -84,18 +87,22 @@ def cmd_smoke(args) -> int:
 
 
 def cmd_gaits_list(args) -> int:
-    from .gait import GaitError, GaitLibrary, default_library_path, library_table
+    from .gait import (GaitError, GaitLibrary, default_library_path, directional_table,
+                       library_table)
 
     try:
-        lib = GaitLibrary.load(args.library or default_library_path())
+        path = args.library or default_library_path(
+            "directional_gaits.json" if args.directional else "gaits.json")
+        lib = GaitLibrary.load(path)
     except GaitError as e:
         print(f"tensegrity-eval gaits list: {e}", file=sys.stderr)
         return 2
-    print(library_table(lib))
+    print(directional_table(lib) if args.directional else library_table(lib))
     prov = lib.provenance
     if prov:
-        print(f"\nsearched with seed {prov.get('seed')}, code {prov.get('code_version')}, "
-              f"{prov.get('total_wall_s')} s wall on {prov.get('workers')} worker(s)")
+        print(f"\nsearched with seed {prov.get('settings', {}).get('seed', prov.get('seed'))}, "
+              f"code {prov.get('code_version')}, {prov.get('total_wall_s')} s wall, "
+              f"{prov.get('trials', '?')} trials")
     return 0
 
 
@@ -130,16 +137,19 @@ def cmd_gaits_search(args) -> int:
         except SearchError as e:
             print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
             return 1
-    res.study.save(out / "gaits.json")
+    if res.study is not None:
+        res.study.save(out / "gaits.json")
+    else:
+        print("no study set: the search did not cover TC-6 and TO-5 with 3, 4 and 5 actuators",
+              file=sys.stderr)
     res.directional.save(out / "directional_gaits.json")
     (out / "search_log.csv").write_text(log_csv(res.log))
     print(rung_summary(res.log))
-    print(f"wrote {out / 'gaits.json'} ({len(res.study.gaits)} study gaits), "
-          f"{out / 'directional_gaits.json'} ({len(res.directional.gaits)} directional gaits) "
-          f"and {out / 'search_log.csv'} in {time.perf_counter() - t0:.0f} s "
-          f"({res.study.provenance['trials']} trials on {s.workers} workers); "
-          f"install with: cp {out}/gaits.json {out}/directional_gaits.json "
-          f"{default_library_path().parent}/")
+    print(f"wrote {len(res.directional.gaits)} directional gaits"
+          f"{'' if res.study is None else ' and the 18-gait study set'} and the search log to "
+          f"{out} in {time.perf_counter() - t0:.0f} s "
+          f"({res.directional.provenance['trials']} trials on {s.workers} workers); install "
+          f"with: cp {out}/*gaits.json {default_library_path().parent}/")
     return 0
 
 
@@ -258,6 +268,36 @@ def cmd_convergence(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    from .campaign import CampaignConfigError, CampaignError
+    from .eval_node import EvalError
+    from .mcaplog import LogError
+    from .study import StudyConfigError, load_study_config, run_study
+
+    try:
+        cfg = load_study_config(args.config, {"samples": args.samples, "workers": args.workers,
+                                              "gaits": _gait_list(args.gaits)})
+    except (StudyConfigError, CliError) as e:
+        print(f"tensegrity-eval study: {e}", file=sys.stderr)
+        return 2
+    try:
+        res = run_study(cfg, args.out, args.docs, progress=not args.no_progress)
+    except (StudyConfigError, CampaignConfigError, EvalError, CampaignError, LogError) as e:
+        print(f"tensegrity-eval study: {e}", file=sys.stderr)
+        return 1
+    for r in res["rows"]:
+        if r["stratum"] == "pooled":
+            print(f"{r['finding']} {r['statement']}: {r['verdict']} (effect {r['effect']:+.3f}, "
+                  f"95 % CI [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], p = {r['p_value']:.3g})")
+    print("wall: " + ", ".join(f"{k} {v:.0f} s" for k, v in res["wall_s"].items()))
+    print("wrote " + ", ".join(str(f) for f in res["files"]))
+    if not res["complete"]:
+        print(f"tensegrity-eval study: the campaign is INCOMPLETE; "
+              f"{res['summary'].text() if res['summary'] else ''}", file=sys.stderr)
+        return 3
+    return 0
+
+
 def cmd_report(args) -> int:
     from .campaign import load_outcomes
     from .mcaplog import LogError
@@ -348,6 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                                             required=True)
     gl = gaits.add_parser("list", help="print the gait library as a table")
     gl.add_argument("--library", help="library JSON (default: the packaged config/gaits.json)")
+    gl.add_argument("--directional", action="store_true",
+                    help="the directional library (config/directional_gaits.json): the most "
+                         "robust gait to each adjacent face, with its direction on the slope")
     gl.set_defaults(func=cmd_gaits_list)
     gs = gaits.add_parser("search", help="search the directional library and the study set "
                           "for robustness (racing over the campaign's uncertainty)")
@@ -357,8 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
     gs.add_argument("--samples", type=int, default=24, help="search samples (default 24)")
     gs.add_argument("--eval-samples", type=int, default=50,
                     help="independent evaluation samples per gait (default 50)")
-    gs.add_argument("--screen", type=int, default=96,
-                    help="candidates screened per start face and actuator count (default 96)")
+    gs.add_argument("--screen", type=int, default=128,
+                    help="Sobol candidates screened per start face and actuator count (default 128)")
     gs.add_argument("--rungs", help="comma-separated sample counts of the racing rungs "
                                     "(default samples/8, samples/3, samples)")
     gs.add_argument("--start", default="TC-6,TO-5", help="start faces (default TC-6,TO-5)")
@@ -398,6 +441,18 @@ def build_parser() -> argparse.ArgumentParser:
     cv.add_argument("--report", metavar="DIR",
                     help="only summarise the trials of an earlier run in DIR again")
     cv.set_defaults(func=cmd_convergence)
+
+    st = sub.add_parser("study", help="the robustness study: campaign through the ROS graph, "
+                        "F1-F3 statistics, uncertainty magnitude, Sobol' indices")
+    st.add_argument("--config", help="study YAML (default: the packaged config/study.yaml "
+                                     "values; see tensegrity_eval.study)")
+    st.add_argument("--samples", type=int, help="samples of the campaign (default 50)")
+    st.add_argument("--gaits", help="comma-separated gait ids (default: all 18)")
+    st.add_argument("--workers", type=int, help="sim workers / processes (default 2)")
+    st.add_argument("--out", default="out/study", help="output directory (default out/study)")
+    st.add_argument("--docs", help="also copy the summary files here (make study: docs/study)")
+    st.add_argument("--no-progress", action="store_true", help="no progress bars")
+    st.set_defaults(func=cmd_study)
 
     rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")
     rp.add_argument("dir")

@@ -12,10 +12,16 @@ ended on the edge of tipping. This search:
   sampler and correlation) with a seed different from the campaign's; the same samples
   for every candidate (common random numbers). Samples on which the robot cannot stand
   on the start face are dropped first (they say nothing about a gait, exactly as the
-  campaign does not count them). Ties are broken by a continuous *margin*: the mean,
-  over the samples, of how far (capped at :data:`MARGIN_CAP`) the centre of mass got
-  past the tipping edge (the edge shared by the start and the target face), projected
-  along gravity onto the ground. The size of the actuation plays no part.
+  campaign does not count them). Ties are broken by a continuous *margin*, the mean
+  over the samples of a per-trial value in [-1, 1]: for a trial that did not roll onto
+  the target, how far the centre of mass (projected along gravity onto the ground) got
+  towards the tipping edge -- the edge shared by the start and target faces -- as
+  (distance past the edge) / :data:`MARGIN_CAP`, in [-1, 0]; for a trial that did,
+  1 - the fraction of its commanded stroke the actuators had reached when the centre
+  of mass crossed the edge, in [0, 1] (a gait that tips at 60 % of its stroke would
+  still tip with an actuation factor of ~0.6: the quasi-static reading of "the
+  smallest actuation factor that still tips"; a tip during the return phase counts 0).
+  The size of the actuation plays no part.
 * **Encoding** -- a candidate is a set of ``n`` actuators and their dL, each of
   magnitude >= :data:`MIN_ACTUATION` (so every actuator a gait claims to use moves at
   least 10 mm even in the 0.6-scaled study gait) and within the 156-256 mm stroke.
@@ -42,10 +48,9 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -64,8 +69,7 @@ CANONICAL = {"TC-TO": "TC-6", "TO-TC": "TO-5"}
 MIN_ACTUATION = 0.010 / min(SCALES)
 DL_MIN = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH  #: -44 mm
 DL_MAX = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH  #: +56 mm
-#: The margin counts the COM at most this far past the tipping edge [m] (beyond it the
-#: robot has tipped; further travel says nothing about robustness).
+#: Scale of the failed-trial margin: a COM this far inside the tipping edge scores -1 [m].
 MARGIN_CAP = 0.02
 #: Direction labels: within 45 deg of downhill, of uphill, else across the slope.
 DOWNHILL_CONE_DEG = 45.0
@@ -83,7 +87,7 @@ class SearchSettings:
     eval_seed: int = 20261214  #: independent evaluation samples
     samples: int = 24
     eval_samples: int = 50
-    screen: int = 96
+    screen: int = 128  #: a power of 2 (scrambled Sobol balance)
     race_cap: int = 27
     rungs: tuple[int, ...] = (3, 8, 24)
     keep: float = 1 / 3
@@ -171,7 +175,7 @@ class Probe:
 
     face: str
     outcome: str  # success | failure | timeout | infeasible | aborted
-    margin: float  # max COM distance past the tipping edge, capped [m]
+    margin: float  # [-1, 1]: see the module docstring
     dx: float  # centroid displacement in the ground plane [m]
     dy: float
 
@@ -228,12 +232,24 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     ph = _twin()
     edge, third = tipping_edge(start, target)
 
+    used = [i for i, d in enumerate(delta) if d != 0.0]
+
     class _Margin(TwinBackend):
-        margin = -math.inf
+        margin = -math.inf  # furthest COM distance past the edge [m]
+        tip_fraction: float | None = None  # stroke fraction when the COM crossed it
 
         def wait(self, dt: float) -> None:
             super().wait(dt)
-            self.margin = max(self.margin, edge_margin(self.physics, edge, third))
+            ph = self.physics
+            m = edge_margin(ph, edge, third)
+            if m > 0 and self.margin <= 0 and self.tip_fraction is None:
+                if np.all(ph.targets == ACTUATOR_REST_LENGTH):
+                    self.tip_fraction = 1.0  # tipped on the way back
+                else:
+                    L = ph.actuator_lengths()
+                    self.tip_fraction = float(min(1.0, max(
+                        (L[i] - ACTUATOR_REST_LENGTH) / delta[i] for i in used)))
+            self.margin = max(self.margin, m)
 
     backend = _Margin(ph)
     values = {**P.design_values(), **params, "start_face": start}
@@ -248,7 +264,12 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     c0 = ph.centroid()
     r = GaitExecutor(backend).run(Gait(0, start, target, tuple(delta)))
     c1 = ph.centroid()
-    margin = min(MARGIN_CAP, backend.margin) if math.isfinite(backend.margin) else -MARGIN_CAP
+    if r.outcome == "success":
+        tip = backend.tip_fraction if backend.tip_fraction is not None else 1.0
+        margin = 1.0 - max(0.0, tip)
+    else:
+        past = backend.margin if math.isfinite(backend.margin) else -MARGIN_CAP
+        margin = min(0.0, max(-1.0, past / MARGIN_CAP))
     return Probe(r.final_face, r.outcome, round(margin, 9), float(c1[0] - c0[0]),
                  float(c1[1] - c0[1]))
 
@@ -381,7 +402,7 @@ class Candidate:
 
     @property
     def margin(self) -> float:
-        return float(np.mean([p.margin for p in self.probes])) if self.probes else -MARGIN_CAP
+        return float(np.mean([p.margin for p in self.probes])) if self.probes else -1.0
 
     def rank_key(self):
         return (-self.rate, -self.margin, self.key)
@@ -392,7 +413,7 @@ def _log_row(stage: str, rung: str, start: str, c: Candidate) -> dict:
             "n_actuators": sum(d != 0 for d in c.delta), "candidate": c.key,
             "origin": c.origin, "samples": len(c.probes),
             "successes": sum(p.success for p in c.probes), "rate": round(c.rate, 6),
-            "margin_mm": round(c.margin * 1e3, 4),
+            "margin": round(c.margin, 6),
             "delta_mm": " ".join(f"{d * 1e3:.3f}" for d in c.delta)}
 
 
@@ -432,7 +453,7 @@ def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict
         log.append({"stage": f"{start} n={n}", "rung": "screen", "start_face": start,
                     "target_face": p.face, "n_actuators": n, "candidate": f"s{i:03d}",
                     "origin": origin, "samples": 0, "successes": 0, "rate": "",
-                    "margin_mm": "", "delta_mm": " ".join(f"{x * 1e3:.3f}" for x in d)})
+                    "margin": "", "delta_mm": " ".join(f"{x * 1e3:.3f}" for x in d)})
         if p.face in by_face and p.outcome in ("success", "failure"):
             by_face[p.face].append(Candidate(f"s{i:03d}", d, p.face, origin))
     best: dict[str, Candidate] = {}
@@ -501,10 +522,14 @@ def direction_label(dx: float, dy: float, downhill: float = 0.0) -> tuple[str, f
     return "across", ang
 
 
-def evaluate(pool: TrialPool, gait: Gait, samples: list[dict]) -> dict[str, Any]:
-    """Robustness of ``gait`` on ``samples`` (infeasible samples not counted)."""
+def evaluate(pool: TrialPool, gait: Gait, samples: list[dict],
+             probes_out: list | None = None) -> dict[str, Any]:
+    """Robustness of ``gait`` on ``samples`` (infeasible samples not counted); the
+    per-sample probes are appended to ``probes_out`` when given."""
     probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, s)
                                     for s in samples])
+    if probes_out is not None:
+        probes_out.extend(probes)
     counted = [p for p in probes if p.outcome in ("success", "failure", "timeout")]
     wins = [p for p in counted if p.success]
     lo, hi = wilson_interval(len(wins), len(counted)) if counted else (0.0, 1.0)
@@ -523,9 +548,10 @@ def evaluate(pool: TrialPool, gait: Gait, samples: list[dict]) -> dict[str, Any]
 # ---- the whole search ---------------------------------------------------------------------
 @dataclass
 class SearchResult:
-    """The study set (18 gaits, ids 1..18), the directional library and the search log."""
+    """The study set (18 gaits, ids 1..18; None when the search did not cover both
+    canonical faces and every actuator count), the directional library, the search log."""
 
-    study: GaitLibrary
+    study: GaitLibrary | None
     directional: GaitLibrary
     log: list[dict]
 
@@ -571,7 +597,7 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
                                  "n_actuators": n, "candidate": c.key, "origin": c.origin,
                                  "search_successes": sum(p.success for p in c.probes),
                                  "search_samples": len(c.probes),
-                                 "search_margin_mm": round(c.margin * 1e3, 3),
+                                 "search_margin": round(c.margin, 4),
                                  "evaluation": ev})
                     progress(f"{start} -> {target} n={n}: search {meta[-1]['search_successes']}"
                              f"/{len(c.probes)}, independent {ev['successes']}/{ev['trials']} "
@@ -591,7 +617,9 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
         "total_wall_s": round(time.perf_counter() - t0, 1),
     }
     directional = GaitLibrary(dirs, {**prov, "gaits": meta})
-    study = study_set(directional, meta, prov)
+    full = (set(CANONICAL.values()) <= set(settings.start_faces)
+            and set(ACTUATOR_COUNTS) <= set(settings.counts))
+    study = study_set(directional, meta, prov) if full else None
     return SearchResult(study, directional, log)
 
 
@@ -606,7 +634,7 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
         scores: dict[str, list[float]] = {}
         for m in rows:
             scores.setdefault(m["target_face"], []).append(
-                m["search_successes"] / m["search_samples"] + 1e-3 * m["search_margin_mm"])
+                m["search_successes"] / m["search_samples"] + 1e-3 * m["search_margin"])
         full = {f: s for f, s in scores.items()
                 if len({m["n_actuators"] for m in rows if m["target_face"] == f})
                 == len(ACTUATOR_COUNTS)}
@@ -628,7 +656,7 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
 
 def log_csv(rows: Iterable[Mapping]) -> str:
     cols = ["stage", "rung", "start_face", "target_face", "n_actuators", "candidate",
-            "origin", "samples", "successes", "rate", "margin_mm", "delta_mm"]
+            "origin", "samples", "successes", "rate", "margin", "delta_mm"]
     out = [",".join(cols)]
     for r in rows:
         out.append(",".join(str(r[c]) for c in cols))
@@ -648,7 +676,3 @@ def rung_summary(rows: Iterable[Mapping]) -> str:
         lines.append(f"| {rung} | {k} | {len(v)} | " + " | ".join(f"{x:.2f}" for x in q)
                      + f" | {sum(x == 1.0 for x in v)} |")
     return "\n".join(lines)
-
-
-def with_workers(settings: SearchSettings, workers: int | None) -> SearchSettings:
-    return replace(settings, workers=workers or os.cpu_count() or 1)
