@@ -18,7 +18,7 @@ export ROS_DOMAIN_ID
 unexport ROS_LOCALHOST_ONLY
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run test test-fast bench colcon clean docs
+.PHONY: venv run study search test test-fast bench colcon clean docs
 
 venv: $(STAMP)
 
@@ -37,6 +37,16 @@ $(STAMP): requirements.txt constraints.txt $(PKG_FILES)
 ## workers; resumes if interrupted. Report in out/robustness/report.md.
 run: $(STAMP)
 	$(BIN)/tensegrity-eval campaign robustness --out out/robustness
+
+## The robustness study: the campaign of the 18 study gaits through the ROS graph, the
+## paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude and
+## Sobol' indices. Trials in out/study, summary (findings.md, findings.csv, plots) in docs/study.
+study: $(STAMP)
+	$(BIN)/tensegrity-eval study --out out/study --docs docs/study
+
+## The gait search (directional library + study set) into out/search; see docs/gaits.md.
+search: $(STAMP)
+	$(BIN)/tensegrity-eval gaits search --out-dir out/search
 
 ## The whole suite.
 test: $(STAMP)

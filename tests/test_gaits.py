@@ -10,7 +10,7 @@ import pytest
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_eval.backend import TwinBackend
 from tensegrity_eval.executor import GaitExecutor
-from tensegrity_eval.gait import Gait, GaitError, GaitLibrary, default_library_path, sparsify
+from tensegrity_eval.gait import Gait, GaitError, GaitLibrary, default_library_path
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 
@@ -98,10 +98,6 @@ def test_gait_validation_names_the_problem():
         Gait(1, "TC-6", "TO-11", (0.06, 0, 0, 0, 0, 0))
 
 
-def test_sparsify_keeps_the_largest_actuations():
-    assert sparsify([0.01, -0.03, 0.02, 0.0, -0.005, 0.04], 3) == (0.0, -0.03, 0.02, 0.0, 0.0, 0.04)
-
-
 def test_gaits_list_prints_the_table():
     out = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "gaits", "list"],
                          capture_output=True, text=True, timeout=60)
@@ -109,14 +105,3 @@ def test_gaits_list_prints_the_table():
     rows = [line for line in out.stdout.splitlines() if line[:3].strip().isdigit()]
     assert len(rows) == 18
     assert "A1 [mm]" in out.stdout and "TC-TO" in out.stdout and "TO-TC" in out.stdout
-
-
-def test_search_is_reproducible_from_its_seed():
-    from tensegrity_eval.search import SearchSettings, differential_search
-
-    settings = SearchSettings(maxiter=0, popsize=1, perturbations=1, workers=1)
-    a, _ = differential_search("TC-TO", 3, settings, seed=7)
-    b, _ = differential_search("TC-TO", 3, settings, seed=7)
-    c, _ = differential_search("TC-TO", 3, settings, seed=8)
-    assert list(a.x) == list(b.x) and a.fun == b.fun
-    assert list(a.x) != list(c.x)

@@ -15,7 +15,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*")),
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap", "matplotlib", "tqdm"],
+    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap", "matplotlib", "tqdm", "SALib"],
     zip_safe=True,
     maintainer="Tensegrity robustness maintainers",
     maintainer_email="maintainers@tensegrity-robustness.org",
@@ -25,6 +25,7 @@ setup(
         "console_scripts": [
             "tensegrity-eval = tensegrity_eval.cli:main",
             "eval_node = tensegrity_eval.eval_node:main",
+            "navigator = tensegrity_eval.navigator_node:main",
         ],
     },
 )

@@ -64,9 +64,10 @@ class TwinBackend:
 
     kind = "sim"
 
-    def __init__(self, physics, step: float = 0.02):
+    def __init__(self, physics, step: float = 0.02, with_nodes: bool = False):
         self.physics = physics
         self.step = step
+        self.with_nodes = with_nodes  # node positions in robot_state (navigation needs them)
 
     def now(self) -> float:
         return self.physics.time
@@ -98,7 +99,7 @@ class TwinBackend:
                              forces=(np.nan,) * 6, stamp_ns=ns)
 
     def robot_state(self) -> RobotState:
-        return self.physics.observe().robot_state(with_nodes=False)
+        return self.physics.observe().robot_state(with_nodes=self.with_nodes)
 
     def configure(self, values: Mapping[str, Any]) -> None:
         from tensegrity_sim.config import SimConfigError

@@ -14,7 +14,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping
 
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
                                            ACTUATOR_REST_LENGTH)
@@ -158,21 +158,22 @@ class GaitLibrary:
         return cls([Gait.from_dict(d) for d in data["gaits"]], dict(data.get("provenance", {})))
 
 
-def default_library_path() -> Path:
-    """The library shipped with the package (config/gaits.json), source or installed."""
+def default_library_path(name: str = "gaits.json") -> Path:
+    """A library shipped with the package (config/gaits.json: the study set;
+    config/directional_gaits.json: the directional library), source or installed."""
     here = Path(__file__).resolve().parent
-    candidates = [here.parent / "config" / "gaits.json"]
+    candidates = [here.parent / "config" / name]
     try:
         from ament_index_python.packages import get_package_share_directory
 
         candidates.append(Path(get_package_share_directory("tensegrity_eval")) / "config" /
-                          "gaits.json")
+                          name)
     except Exception:  # not in a sourced ROS workspace
         pass
     for c in candidates:
         if c.exists():
             return c
-    raise GaitError("no gait library found (config/gaits.json); run "
+    raise GaitError(f"no gait library found (config/{name}); run "
                     "`tensegrity-eval gaits search` to make one")
 
 
@@ -188,8 +189,22 @@ def library_table(lib: GaitLibrary) -> str:
     return "\n".join(lines)
 
 
-def sparsify(values: Sequence[float], n: int) -> tuple[float, ...]:
-    """Keep the ``n`` largest-magnitude entries, zero the rest (the search's encoding)."""
-    order = sorted(range(len(values)), key=lambda i: (-abs(values[i]), i))
-    keep = set(order[:n])
-    return tuple(float(v) if i in keep else 0.0 for i, v in enumerate(values))
+def directional_table(lib: GaitLibrary) -> str:
+    """The directional library: per gait its direction on the slope, mean displacement
+    and independent robustness (from the provenance the search recorded)."""
+    meta = {m["gait_id"]: m for m in lib.provenance.get("gaits", [])}
+    head = (f"{'id':>4} {'start':<6} {'final':<6} {'n':>2} {'direction':<9} {'angle':>7} "
+            f"{'dist [mm]':>9} {'robust':>7} {'95 % CI':<13} {'search':>6}  dL A1..A6 [mm]")
+    lines = [head, "-" * len(head)]
+    for g in lib.gaits:
+        m = meta.get(g.gait_id, {})
+        ev = m.get("evaluation", {})
+        rate = f"{ev['successes']}/{ev['trials']}" if ev else "-"
+        ci = f"[{ev['ci_low']:.2f}, {ev['ci_high']:.2f}]" if ev else "-"
+        srch = (f"{m['search_successes']}/{m['search_samples']}" if m else "-")
+        dist = ev.get("distance_m", math.nan) * 1e3 if ev else math.nan
+        lines.append(f"{g.gait_id:>4} {g.start_face:<6} {g.expected_face:<6} {g.n_actuators:>2} "
+                     f"{ev.get('direction', '-'):<9} {ev.get('angle_deg', math.nan):>6.1f}d "
+                     f"{dist:>9.1f} {rate:>7} {ci:<13} {srch:>6}  "
+                     + " ".join(f"{d * 1e3:.1f}" for d in g.delta))
+    return "\n".join(lines)

@@ -1,0 +1,275 @@
+"""The paper's three findings, tested with statistics on a robustness campaign.
+
+Data: y[g, j] in {0, 1}, the success of study gait g on parameter sample j. Every gait
+ran on the *same* samples, so comparisons are paired by sample: for each sample j a
+contrast of the gaits it compares is formed, and the test asks whether its mean is 0.
+
+* **F1** robustness rises with the number of actuators: per (type, scale) the linear
+  trend contrast over n = 3, 4, 5, i.e. (y_5 - y_3) / 2 = change of the success rate
+  per added actuator; pooled: the mean of the six per-sample contrasts.
+* **F2** scaling the actuation down lowers robustness: per (type, n) the trend over
+  scale 0.6, 0.8, 1.0, (y_1.0 - y_0.6) / 2 = change per 0.2 of scale; pooled likewise.
+* **F3** TC->TO gaits are less robust than TO->TC: per (n, scale) y_TO-TC - y_TC-TO on
+  the same sample; pooled: the mean over the nine (n, scale) pairs.
+
+Test: exact-as-resampled sign-flip permutation test of the mean per-sample contrast
+(``scipy.stats.permutation_test``, two-sided; a sample whose contrast is 0 carries no
+information, as in a sign test), CI: percentile bootstrap over samples
+(``scipy.stats.bootstrap``). Verdict at alpha = 0.05: ``reproduced`` (significant, in
+the paper's direction), ``opposite`` (significant, against it), else ``not
+reproduced``. Samples a gait did not count (infeasible: the robot cannot stand on the
+start face) are left out of every contrast involving that gait. The pooled row decides
+the finding; the per-stratum rows show where it holds (they are not corrected for
+multiple comparisons -- read them as description).
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+from scipy import stats
+
+ALPHA = 0.05
+RESAMPLES = 9999
+FIELDS = ("finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
+          "p_value", "samples", "test")
+STATEMENTS = {
+    "F1": "robustness rises with the number of actuators",
+    "F2": "scaling the actuation down lowers robustness",
+    "F3": "TC->TO gaits are less robust than TO->TC gaits",
+}
+UNITS = {"F1": "success-rate change per added actuator",
+         "F2": "success-rate change per +0.2 of scale",
+         "F3": "success rate TO->TC minus TC->TO"}
+TEST = ("sign-flip permutation test of the mean per-sample paired contrast "
+        f"(scipy.stats.permutation_test, {RESAMPLES} resamples, two-sided); "
+        "95 % percentile bootstrap CI over samples")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One counted or uncounted study trial, as the findings need it."""
+
+    gait_id: int
+    gait_type: str
+    n: int
+    scale: float
+    sample: int
+    outcome: str
+    start_face: str
+    expected_face: str
+    final_face: str
+
+    @property
+    def counted(self) -> bool:
+        return self.outcome in ("success", "failure", "timeout")
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+def trials_from_outcomes(outcomes) -> list[Trial]:
+    """Campaign outcomes (:class:`tensegrity_eval.campaign.TrialOutcome`) -> trials."""
+    out = []
+    for o in outcomes:
+        e, r = o.extra, o.record
+        if e.get("analysis") != "robustness":
+            continue
+        out.append(Trial(r.gait_id, e["gait_type"], int(e["n_actuators"]),
+                         round(float(e["scale"]), 6), int(e["sample"]), r.outcome,
+                         r.start_face, r.expected_face, r.final_face))
+    return out
+
+
+def _table(trials: Iterable[Trial]) -> dict[tuple[str, int, float], dict[int, int]]:
+    """(type, n, scale) -> sample -> success (counted trials only)."""
+    t: dict[tuple[str, int, float], dict[int, int]] = defaultdict(dict)
+    for x in trials:
+        if x.counted:
+            t[(x.gait_type, x.n, x.scale)][x.sample] = int(x.success)
+    return t
+
+
+def _contrast(table, cells: Sequence[tuple], weights: Sequence[float]) -> dict[int, float]:
+    """Per-sample contrast sum_k w_k y[cell_k, j] over samples counted in every cell."""
+    if any(c not in table for c in cells):
+        return {}
+    common = set.intersection(*(set(table[c]) for c in cells))
+    return {j: float(sum(w * table[c][j] for c, w in zip(cells, weights))) for j in sorted(common)}
+
+
+def _pool(contrasts: Sequence[Mapping[int, float]]) -> dict[int, float]:
+    """Per sample, the mean of the strata contrasts it has."""
+    acc: dict[int, list[float]] = defaultdict(list)
+    for c in contrasts:
+        for j, v in c.items():
+            acc[j].append(v)
+    return {j: float(np.mean(v)) for j, v in sorted(acc.items())}
+
+
+def paired_test(values: Sequence[float], seed: int = 0) -> tuple[float, float, float, float]:
+    """(effect, ci_low, ci_high, p) of the mean of paired contrasts."""
+    x = np.asarray(values, dtype=float)
+    if len(x) == 0:
+        return math.nan, math.nan, math.nan, math.nan
+    effect = float(x.mean())
+    if np.all(x == x[0]):
+        # no spread: the bootstrap is degenerate; all-zero contrasts are no evidence
+        p = 1.0 if x[0] == 0 else 2.0 ** (1 - len(x))
+        return effect, effect, effect, min(1.0, p)
+    rng = np.random.default_rng(seed)
+    p = stats.permutation_test((x,), np.mean, permutation_type="samples",
+                               n_resamples=RESAMPLES, alternative="two-sided",
+                               random_state=rng).pvalue
+    ci = stats.bootstrap((x,), np.mean, n_resamples=RESAMPLES, method="percentile",
+                         random_state=rng).confidence_interval
+    return effect, float(ci.low), float(ci.high), float(p)
+
+
+def verdict(effect: float, p: float, expected_sign: int = 1) -> str:
+    if not math.isfinite(p) or p >= ALPHA or effect == 0:
+        return "not reproduced"
+    return "reproduced" if math.copysign(1, effect) == expected_sign else "opposite"
+
+
+def _row(finding: str, stratum: str, values: Mapping[int, float], seed: int) -> dict:
+    e, lo, hi, p = paired_test(list(values.values()), seed)
+    return {"finding": finding, "stratum": stratum, "statement": STATEMENTS[finding],
+            "verdict": verdict(e, p), "effect": e, "ci_low": lo, "ci_high": hi,
+            "p_value": p, "samples": len(values), "test": TEST}
+
+
+def findings(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
+             counts: Sequence[int] = (3, 4, 5), scales: Sequence[float] = (1.0, 0.8, 0.6),
+             seed: int = 20261212) -> list[dict]:
+    """Rows of findings.csv: for each finding the pooled row first, then its strata."""
+    table = _table(trials)
+    lo_n, hi_n = min(counts), max(counts)
+    lo_s, hi_s = min(scales), max(scales)
+    steps_s = (hi_s - lo_s) / 0.2
+    rows = []
+    f1 = {(t, s): _contrast(table, [(t, hi_n, s), (t, lo_n, s)], [0.5, -0.5])
+          for t in types for s in scales}
+    f1 = {k: {j: v * 2 / (hi_n - lo_n) for j, v in c.items()} for k, c in f1.items()}
+    rows.append(_row("F1", "pooled", _pool(list(f1.values())), seed))
+    rows += [_row("F1", f"{t} scale {s:g}", c, seed) for (t, s), c in f1.items()]
+    f2 = {(t, n): _contrast(table, [(t, n, hi_s), (t, n, lo_s)], [1 / steps_s, -1 / steps_s])
+          for t in types for n in counts}
+    rows.append(_row("F2", "pooled", _pool(list(f2.values())), seed))
+    rows += [_row("F2", f"{t} n={n}", c, seed) for (t, n), c in f2.items()]
+    f3 = {(n, s): _contrast(table, [(types[1], n, s), (types[0], n, s)], [1.0, -1.0])
+          for n in counts for s in scales}
+    rows.append(_row("F3", "pooled", _pool(list(f3.values())), seed))
+    rows += [_row("F3", f"n={n} scale {s:g}", c, seed) for (n, s), c in f3.items()]
+    return rows
+
+
+def findings_csv(rows: Sequence[Mapping]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else f"{v:.6g}"
+        s = str(v)
+        return f'"{s}"' if "," in s else s
+    return "\n".join([",".join(FIELDS)] + [",".join(fmt(r[f]) for f in FIELDS)
+                                            for r in rows]) + "\n"
+
+
+def failure_modes(trials: Sequence[Trial]) -> list[dict]:
+    """Per gait: how its trials ended (success, stayed on the start face, rolled onto
+    another face, timed out, infeasible)."""
+    by: dict[int, Counter] = defaultdict(Counter)
+    info: dict[int, Trial] = {}
+    for t in trials:
+        info.setdefault(t.gait_id, t)
+        if t.success:
+            by[t.gait_id]["success"] += 1
+        elif t.outcome == "infeasible":
+            by[t.gait_id]["infeasible"] += 1
+        elif t.outcome == "timeout":
+            by[t.gait_id]["timeout"] += 1
+        elif t.final_face == t.start_face:
+            by[t.gait_id]["stayed"] += 1
+        elif t.counted:
+            by[t.gait_id]["other face"] += 1
+        else:
+            by[t.gait_id]["not counted"] += 1
+    rows = []
+    for gid in sorted(by):
+        t = info[gid]
+        rows.append({"gait_id": gid, "type": t.gait_type, "n": t.n, "scale": t.scale,
+                     **{k: by[gid][k] for k in ("success", "stayed", "other face", "timeout",
+                                                "infeasible", "not counted")}})
+    return rows
+
+
+def findings_markdown(rows: Sequence[Mapping], modes: Sequence[Mapping], header: str = "") -> str:
+    md = ["# The paper's findings in the twin", ""]
+    if header:
+        md += [header, ""]
+    md += ["| finding | statement | verdict | effect | 95 % CI | p | samples |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["stratum"] == "pooled":
+            md.append(f"| {r['finding']} | {r['statement']} | **{r['verdict']}** | "
+                      f"{r['effect']:+.3f} | [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}] | "
+                      f"{r['p_value']:.3g} | {r['samples']} |")
+    md += ["", "Effects: " + "; ".join(f"{k}: {v}" for k, v in UNITS.items()) + ".",
+           f"Test: {TEST}. Verdict at alpha = {ALPHA}.", "",
+           "## Per stratum", "",
+           "| finding | stratum | verdict | effect | 95 % CI | p | samples |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["stratum"] != "pooled":
+            md.append(f"| {r['finding']} | {r['stratum']} | {r['verdict']} | "
+                      f"{r['effect']:+.3f} | [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}] | "
+                      f"{r['p_value']:.3g} | {r['samples']} |")
+    md += ["", "## How the trials ended (failure modes)", "",
+           "| gait | type | n | scale | success | stayed on start | other face | timeout | "
+           "infeasible |", "|---|---|---|---|---|---|---|---|---|"]
+    for m in modes:
+        md.append(f"| {m['gait_id']} | {m['type']} | {m['n']} | {m['scale']:g} | {m['success']} | "
+                  f"{m['stayed']} | {m['other face']} | {m['timeout']} | {m['infeasible']} |")
+    return "\n".join(md) + "\n"
+
+
+def plot_findings(trials: Sequence[Trial], path: Path) -> None:
+    """Success rate vs number of actuators, one line per (type, scale), Wilson CIs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .stats import wilson_interval
+
+    table = _table(trials)
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for k, t in enumerate(("TC-TO", "TO-TC")):
+        for s, style in zip((1.0, 0.8, 0.6), ("-o", "--s", ":^")):
+            ns = [n for n in (3, 4, 5) if (t, n, s) in table]
+            if not ns:
+                continue
+            rates, lo, hi = [], [], []
+            for n in ns:
+                v = list(table[(t, n, s)].values())
+                r = sum(v) / len(v)
+                a, b = wilson_interval(sum(v), len(v))
+                rates.append(r)
+                lo.append(r - a)
+                hi.append(b - r)
+            ax[k].errorbar(np.array(ns) + (s - 0.8) * 0.3, rates, yerr=[lo, hi], fmt=style,
+                           capsize=3, label=f"scale {s:g}")
+        ax[k].set_title(t)
+        ax[k].set_xlabel("actuators used")
+        ax[k].set_xticks([3, 4, 5])
+        ax[k].set_ylim(-0.02, 1.02)
+        ax[k].grid(alpha=0.3)
+    ax[0].set_ylabel("success rate (95 % Wilson CI)")
+    ax[1].legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

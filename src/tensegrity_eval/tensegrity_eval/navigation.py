@@ -1,0 +1,180 @@
+"""Closed-loop navigation: execute a plan gait by gait through a backend, observe the
+face, heading and centroid after every gait, and re-plan from what was observed.
+
+The goal is given relative to where the robot starts (x downhill on the design slope,
+metres). A gait that leaves the robot on its face is remembered as failing *for this
+robot* from that face (its parameters do not change between tries, so trying it again
+would fail again) and the planner avoids it; a gait that lands on another face than
+planned simply leads to a new plan from there. Without re-planning, the first plan is
+followed until the robot is off it (the navigation then fails). A lost link stops the
+run (the robot is told to hold) and what was logged is kept.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .backend import LinkLost
+from .executor import GaitExecutor
+from .planner import (Plan, PlannerError, PlannerSettings, State, TransitionModel, heading,
+                      plan)
+
+
+@dataclass
+class GaitRecord:
+    """One executed gait of a navigation."""
+
+    k: int
+    gait_id: int  # directional gait
+    start_face: str
+    planned_face: str
+    final_face: str
+    outcome: str
+    p: float
+    xy: tuple[float, float]  # centroid after, relative to the start [m]
+    heading: float  # after [rad]
+    predicted_xy: tuple[float, float]
+    duration: float  # backend seconds
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass
+class NavigationResult:
+    goal: tuple[float, float]
+    objective: str
+    replan: bool
+    reached: bool
+    reason: str
+    records: list[GaitRecord] = field(default_factory=list)
+    plans: list[Plan] = field(default_factory=list)
+    duration: float = 0.0  # backend seconds
+    start: State | None = None
+
+    @property
+    def gaits(self) -> int:
+        return len(self.records)
+
+    def final_distance(self) -> float:
+        xy = self.records[-1].xy if self.records else (0.0, 0.0)
+        return math.hypot(self.goal[0] - xy[0], self.goal[1] - xy[1])
+
+
+def observe(backend, origin: np.ndarray | None = None) -> State:
+    """The robot's face, heading and centroid (relative to ``origin``) from its state."""
+    rs = backend.robot_state()
+    if rs is None or rs.nodes is None or rs.centroid is None:
+        raise LinkLost("no robot state with node positions (is the state topic alive?)")
+    nodes = np.array(rs.nodes, dtype=float)
+    c = np.array(rs.centroid[:2], dtype=float)
+    if origin is not None:
+        c = c - origin
+    return State(rs.face, heading(rs.face, nodes), (float(c[0]), float(c[1])))
+
+
+def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: str = "robust",
+             replan: bool = True, settings: PlannerSettings | None = None,
+             step_limit: int = 40, settle_timeout: float = 15.0,
+             on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
+    """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m]."""
+    st = settings or PlannerSettings()
+    rs = backend.robot_state()
+    if rs is None or rs.centroid is None:
+        raise LinkLost("no robot state (is the robot's state topic alive?)")
+    origin = np.array(rs.centroid[:2], dtype=float)
+    state = observe(backend, origin)
+    goal_t = (float(goal[0]), float(goal[1]))
+    res = NavigationResult(goal_t, objective, replan, False, "", start=state)
+    t0 = backend.now()
+    failed: set[tuple[str, int]] = set()
+    current: Plan | None = None
+    index = 0
+    executor = GaitExecutor(backend, settle_timeout=settle_timeout)
+    try:
+        for k in range(step_limit):
+            if math.hypot(goal_t[0] - state.xy[0], goal_t[1] - state.xy[1]) <= st.tolerance:
+                res.reached, res.reason = True, f"within {st.tolerance:g} m of the goal"
+                break
+            if replan or current is None:
+                try:
+                    current = plan(model, state, goal_t, objective, st, frozenset(failed))
+                except PlannerError as e:
+                    res.reason = f"no plan from {state.face} at ({state.xy[0]:.2f}, " \
+                                 f"{state.xy[1]:.2f}) m: {e}"
+                    break
+                res.plans.append(current)
+                index = 0
+            if index >= len(current.steps):
+                res.reason = "plan finished short of the goal"
+                break
+            step = current.steps[index]
+            if step.before.face != state.face:
+                res.reason = (f"off plan: on {state.face}, the plan expected "
+                              f"{step.before.face}")
+                break
+            t = step.transition
+            r = executor.run(t.gait)
+            if r.outcome == "aborted":
+                raise LinkLost(r.reason)
+            new = observe(backend, origin)
+            rec = GaitRecord(k, t.source_id, state.face, t.next_face, new.face, r.outcome, t.p,
+                             new.xy, new.heading, step.after.xy, r.duration)
+            res.records.append(rec)
+            if on_gait:
+                on_gait(rec)
+            if new.face == state.face:
+                failed.add((state.face, t.source_id))
+            index += 1
+            state = new
+        else:
+            res.reason = f"step limit ({step_limit} gaits) reached"
+        if not res.reason:
+            res.reason = "stopped"
+    except LinkLost as e:
+        res.reason = f"link lost: {e}"
+    res.duration = backend.now() - t0
+    if not res.reached and res.records and res.final_distance() <= st.tolerance:
+        res.reached = True
+    return res
+
+
+
+# ---- the navigation study (in-process twin, parallel over samples) ---------------------
+_MODELS: dict[str, TransitionModel] = {}
+
+
+def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) -> dict[str, Any]:
+    """One navigation on the in-process twin: (model path, goal, objective, replan,
+    sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
+    from tensegrity_msgs_py import parameters as P
+
+    from .backend import BackendError, TwinBackend
+    from .search import _twin
+
+    path, goal, objective, replan, params, limit = task
+    if path not in _MODELS:
+        _MODELS[path] = TransitionModel.load(path)
+    model = _MODELS[path]
+    ph = _twin()
+    b = TwinBackend(ph, with_nodes=True)
+    try:
+        b.configure({**P.design_values(), **params, "start_face": "TC-6"})
+        ph.time = 0.0
+        b.reset()
+    except BackendError:
+        return {"outcome": "infeasible", "reached": False, "gaits": 0, "sim_s": 0.0,
+                "distance_m": math.nan, "reason": "cannot stand on TC-6"}
+    try:
+        r = navigate(b, model, goal, objective, replan, step_limit=limit)
+    except PlannerError as e:
+        return {"outcome": "no plan", "reached": False, "gaits": 0, "sim_s": 0.0,
+                "distance_m": math.hypot(*goal), "reason": str(e)}
+    return {"outcome": "reached" if r.reached else "failed", "reached": r.reached,
+            "gaits": r.gaits, "sim_s": round(r.duration, 2),
+            "distance_m": round(r.final_distance(), 4), "reason": r.reason,
+            "predicted_p": round(r.plans[0].probability, 4) if r.plans else 0.0,
+            "track": [list(x.xy) for x in r.records]}

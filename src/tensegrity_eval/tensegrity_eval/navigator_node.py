@@ -1,0 +1,215 @@
+"""Navigation through the ROS graph: ``tensegrity-eval navigate`` and the ``navigator``
+node.
+
+Both drive a sim node or a hardware node through the same command/state interfaces as
+campaigns (:class:`tensegrity_eval.ros_backend.RosBackend`). The whole run is one MCAP
+file (every message of the robot, and the per-gait records in its metadata), plus a
+ground-track plot. The node takes goals on ``goal_pose`` (``geometry_msgs/PoseStamped``,
+as the "2D goal" tools of RViz and Foxglove publish; x, y relative to where the robot
+stood when the goal arrived) and reports progress as JSON on ``navigator/status``
+(``std_msgs/String``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+from pathlib import Path
+from typing import Any, Sequence
+
+from tensegrity_msgs_py import parameters as P
+
+from . import code_version
+from .navigation import NavigationResult, navigate
+from .planner import PlannerSettings, TransitionModel
+
+
+def plot_track(res: NavigationResult, path: Path) -> None:
+    """Centroid path (executed), the first plan (predicted), faces touched, the goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    xs = [0.0] + [r.xy[0] for r in res.records]
+    ys = [0.0] + [r.xy[1] for r in res.records]
+    ax.plot(xs, ys, "-o", ms=3, label="executed (centroid)")
+    for r in res.records:
+        ax.annotate(r.final_face, r.xy, fontsize=6, alpha=0.7)
+    if res.plans:
+        px = [0.0] + [s.after.xy[0] for s in res.plans[0].steps]
+        py = [0.0] + [s.after.xy[1] for s in res.plans[0].steps]
+        ax.plot(px, py, "--", alpha=0.6, label=f"first plan (p = {res.plans[0].probability:.2f})")
+    ax.add_patch(plt.Circle(res.goal, PlannerSettings().tolerance, fill=False, color="g"))
+    ax.plot(*res.goal, "g*", ms=12, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m] (downhill)")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{res.objective}, {'re-planning' if res.replan else 'open loop'}: "
+                 f"{'reached' if res.reached else 'not reached'} in {res.gaits} gaits")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def log_navigation(log, res: NavigationResult, kind: str, wall: float) -> Path:
+    from tensegrity_msgs_py.interfaces import TrialRecord
+
+    last = res.records[-1] if res.records else None
+    start = res.start.face if res.start else "unknown"
+    record = TrialRecord(
+        campaign="navigation", trial_id="navigation", gait_id=0, start_face=start,
+        expected_face=res.plans[0].steps[-1].after.face if res.plans and res.plans[0].steps
+        else start, final_face=last.final_face if last else start, parameters={}, seed=0,
+        outcome="success" if res.reached else "failure", reason=res.reason,
+        travel=math.hypot(*last.xy) if last else 0.0, duration=wall, sim_duration=res.duration,
+        code_version=code_version(), backend=kind)
+    extra = {"analysis": "navigation", "goal_m": json.dumps(list(res.goal)),
+             "objective": res.objective, "replan": "true" if res.replan else "false",
+             "gait_records": json.dumps([r.as_dict() for r in res.records]),
+             "first_plan": json.dumps([{"gait_id": s.transition.source_id, "face": s.after.face,
+                                        "p": s.transition.p, "xy": list(s.after.xy)}
+                                       for s in (res.plans[0].steps if res.plans else ())])}
+    return log.commit(record, extra)
+
+
+def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Path,
+                   objective: str = "robust", replan: bool = True, namespace: str | None = None,
+                   kind: str = "sim", step_limit: int = 40) -> tuple[NavigationResult, Path, Path]:
+    """Navigate a sim node (started here unless ``namespace`` is given) or the hardware
+    node in ``namespace``; returns (result, MCAP path, plot path)."""
+    import time
+
+    import rclpy
+
+    from .eval_node import EvalError, robot_backends, start_sim_nodes, stop_processes
+    from .mcaplog import TrialLog
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    own = not rclpy.ok()
+    if own:
+        rclpy.init()
+    workers = []
+    try:
+        if not namespace:
+            if kind != "sim":
+                raise EvalError("the hardware backend needs the namespace of a running hw_node")
+            workers = start_sim_nodes(1)
+            namespace = workers[0].namespace
+        node = rclpy.create_node("navigate")
+        try:
+            target = "sim_node" if kind == "sim" else "hw_node"
+            with robot_backends(node, [namespace], kind, target) as (backend,):
+                backend.configure({**(P.design_values() if kind == "sim" else {}),
+                                   "start_face": "TC-6"})
+                backend.reset()
+                t0 = time.perf_counter()
+                with TrialLog(out / "navigation.mcap") as log:
+                    backend.begin_log(log.write)
+                    try:
+                        res = navigate(backend, model, goal, objective, replan,
+                                       step_limit=step_limit)
+                    finally:
+                        backend.end_log()
+                    path = log_navigation(log, res, kind, time.perf_counter() - t0)
+        finally:
+            node.destroy_node()
+    finally:
+        stop_processes([(w.namespace, w.proc) for w in workers if w.proc is not None])
+        if own and rclpy.ok():
+            rclpy.shutdown()
+    plot = out / "ground_track.png"
+    plot_track(res, plot)
+    return res, path, plot
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``navigator`` node: goals on goal_pose, progress on navigator/status."""
+    from tensegrity_msgs_py.node_params import wants_help
+
+    args = sys.argv if argv is None else argv
+    if wants_help(args[1:]):
+        print("navigator: takes goals on goal_pose (geometry_msgs/PoseStamped, x/y relative "
+              "to where the robot stands) and drives the robot in ~robot_namespace there,\n"
+              "re-planning after every gait; progress as JSON on navigator/status "
+              "(std_msgs/String).\nParameters: robot_namespace (string, required), kind "
+              "(sim|hw, default sim), objective (robust|fewest), replan (bool, default true), "
+              "model (transition model JSON, default the packaged one).")
+        return 0
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import String
+
+    from .eval_node import robot_backends
+
+    rclpy.init(args=args)
+    node = rclpy.create_node("navigator")
+    node.declare_parameter("robot_namespace", "")
+    node.declare_parameter("kind", "sim")
+    node.declare_parameter("objective", "robust")
+    node.declare_parameter("replan", True)
+    node.declare_parameter("model", "")
+    ns = node.get_parameter("robot_namespace").value
+    kind = node.get_parameter("kind").value
+    if not ns or kind not in ("sim", "hw"):
+        node.get_logger().error("set robot_namespace (e.g. -p robot_namespace:=/w0) and kind "
+                                "sim|hw")
+        node.destroy_node()
+        rclpy.shutdown()
+        return 2
+    model = TransitionModel.load(node.get_parameter("model").value or default_model_path())
+    status = node.create_publisher(String, "navigator/status", 10)
+    busy = threading.Lock()
+
+    def say(**kw: Any) -> None:
+        status.publish(String(data=json.dumps(kw)))
+
+    try:
+        with robot_backends(node, [ns], kind, "sim_node" if kind == "sim" else "hw_node") as (b,):
+            def work(goal):
+                try:
+                    res = navigate(b, model, goal, node.get_parameter("objective").value,
+                                   bool(node.get_parameter("replan").value),
+                                   on_gait=lambda r: say(state="moving", **r.as_dict()))
+                    say(state="done", reached=res.reached, reason=res.reason, gaits=res.gaits)
+                except Exception as e:  # report, keep the node alive for the next goal
+                    say(state="error", reason=str(e))
+                finally:
+                    busy.release()
+
+            def on_goal(msg: PoseStamped) -> None:
+                goal = (msg.pose.position.x, msg.pose.position.y)
+                if not all(math.isfinite(v) for v in goal):
+                    say(state="rejected", reason=f"goal {goal} is not finite")
+                    return
+                if not busy.acquire(blocking=False):
+                    say(state="rejected", reason="a navigation is running")
+                    return
+                say(state="accepted", goal=list(goal))
+                threading.Thread(target=work, args=(goal,), daemon=True).start()
+
+            node.create_subscription(PoseStamped, "goal_pose", on_goal, 10)
+            node.get_logger().info(f"navigator ready: goals on {node.resolve_topic_name('goal_pose')}")
+            threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+def default_model_path() -> Path:
+    from .gait import default_library_path
+
+    return default_library_path("transition_model.json")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

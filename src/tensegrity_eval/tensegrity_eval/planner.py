@@ -1,0 +1,396 @@
+"""Long-distance rolling: a transition model of the directional gaits, a
+robustness-weighted planner and a fewest-gaits baseline.
+
+**Pose on the ground.** The robot resting on face F is described by its heading psi:
+its attitude is R = Rz(psi) R_place(F), where R_place(F) is the twin's placement of F
+(:func:`tensegrity_sim.physics.placement_rotation`: the canonical face turned to the
+ground, any other face placed as its canonical face mapped by the symmetry element g,
+mirrored in the xz plane when g is improper). psi is estimated from the node positions
+(Kabsch fit of the reference shape), so it is observable on the twin and, with the
+IMU's node estimate, on the robot.
+
+**Transitions.** A directional gait G is measured from its canonical face with the
+slope falling towards theta_c in the robot's canonical frame (``slope_direction`` of
+the twin): success probability p(theta_c) with its Wilson CI, mean ground displacement
+d(theta_c) of its successes, the attitude it ends in relative to the placement of its
+expected face, and where its failures end. Run from face F = g(canonical) at heading
+psi on a slope falling towards theta (world), the same gait is G mapped by g; by the
+symmetry (and the mirror M = diag(1, -1, 1) when g is improper) it behaves as G on a
+slope towards theta_c = theta - psi (proper g) or psi - theta (improper g): it lands on
+g(expected face), displaced by Rz(psi) M d(theta_c), with attitude
+Rz(psi) M R_rel R_place(E) g^-1, from which the next heading follows. p and d are
+interpolated periodically between the measured directions.
+
+**Planning.** A* over (face, heading bin, position cell) to within ``tolerance`` of
+the goal. The robust plan minimises sum(-log p) + ``gait_cost`` per gait, with the
+admissible heuristic (distance left / largest displacement of any gait) x the smallest
+cost of any gait; the baseline minimises the number of gaits with the same heuristic
+and cost 1. A plan's predicted success probability is the product of its p.
+"""
+from __future__ import annotations
+
+import heapq
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.symmetry import element_mapping
+
+from .gait import Gait, GaitLibrary
+
+MIRROR = np.diag([1.0, -1.0, 1.0])
+MODEL_FORMAT = "tensegrity-transition-model/1"
+
+
+class PlannerError(ValueError):
+    """A goal or model the planner cannot use; the text says why and what to do."""
+
+
+def canonical_face(face: str) -> str:
+    return "TC-6" if robot_description().face(face).kind == "TC" else "TO-5"
+
+
+def _placement(face: str) -> np.ndarray:
+    from tensegrity_sim.physics import placement_rotation
+
+    return placement_rotation(face)
+
+
+def _rz(psi: float) -> np.ndarray:
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array(((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def attitude(nodes: np.ndarray) -> np.ndarray:
+    """Rotation taking the reference shape onto ``nodes`` (12 x 3), least squares."""
+    ref = robot_description().nodes
+    a = ref - ref.mean(axis=0)
+    b = np.asarray(nodes, dtype=float) - np.mean(nodes, axis=0)
+    u, _s, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def yaw_of(rel: np.ndarray) -> float:
+    """Heading of a rotation that (nearly) fixes the vertical [rad]."""
+    return math.atan2(rel[1, 0] - rel[0, 1], rel[0, 0] + rel[1, 1])
+
+
+def heading(face: str, nodes: np.ndarray) -> float:
+    """The heading psi of the robot resting on ``face`` with these node positions."""
+    return yaw_of(attitude(nodes) @ _placement(face).T)
+
+
+# ---- the measured response of one directional gait ---------------------------------------
+@dataclass(frozen=True)
+class GaitResponse:
+    """A canonical directional gait measured at several slope directions theta_c [rad]."""
+
+    gait: Gait
+    directions: tuple[float, ...]
+    p: tuple[float, ...]
+    ci: tuple[tuple[float, float], ...]
+    displacement: tuple[tuple[float, float], ...]  # mean of successes [m]
+    end_yaw: tuple[float, ...]  # heading on the expected face after success, relative to
+    #                              the start heading [rad]
+    failures: tuple[dict[str, int], ...]  # where failures ended (face -> count)
+    trials: tuple[int, ...]
+
+    def at(self, theta_c: float) -> tuple[float, np.ndarray, float]:
+        """(p, displacement (2,), end yaw) at slope direction ``theta_c``, periodic
+        linear interpolation between the measured directions."""
+        th = np.array(self.directions)
+        order = np.argsort(th)
+        th = th[order]
+        x = _wrap(theta_c)
+        ext = np.concatenate((th[-1:] - 2 * math.pi, th, th[:1] + 2 * math.pi))
+        idx = np.concatenate((order[-1:], order, order[:1]))
+        k = int(np.searchsorted(ext, x, side="right")) - 1
+        k = min(max(k, 0), len(ext) - 2)
+        w = (x - ext[k]) / (ext[k + 1] - ext[k]) if ext[k + 1] > ext[k] else 0.0
+        i, j = idx[k], idx[k + 1]
+        p = (1 - w) * self.p[i] + w * self.p[j]
+        d = (1 - w) * np.array(self.displacement[i]) + w * np.array(self.displacement[j])
+        yi, yj = self.end_yaw[i], self.end_yaw[j]
+        yaw = yi + w * _wrap(yj - yi)
+        return float(p), d, float(_wrap(yaw))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"gait": self.gait.as_dict(), "directions_rad": list(self.directions),
+                "p": list(self.p), "ci": [list(c) for c in self.ci],
+                "displacement_m": [list(d) for d in self.displacement],
+                "end_yaw_rad": list(self.end_yaw), "failures": list(self.failures),
+                "trials": list(self.trials)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "GaitResponse":
+        return cls(Gait.from_dict(d["gait"]), tuple(d["directions_rad"]), tuple(d["p"]),
+                   tuple(tuple(c) for c in d["ci"]),
+                   tuple(tuple(x) for x in d["displacement_m"]), tuple(d["end_yaw_rad"]),
+                   tuple(dict(f) for f in d["failures"]), tuple(d["trials"]))
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One gait available at a state, as the model predicts it."""
+
+    gait: Gait  # mapped to the current face
+    source_id: int  # the directional gait it comes from
+    p: float
+    next_face: str
+    next_heading: float
+    displacement: np.ndarray  # world frame [m]
+
+
+@dataclass
+class TransitionModel:
+    """Directional gaits with their measured responses, on one slope."""
+
+    responses: list[GaitResponse]
+    slope: float  # [rad]
+    slope_direction: float = 0.0  # world direction the ground falls towards [rad]
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    def options(self, face: str, psi: float, exclude: frozenset = frozenset()) -> list[Transition]:
+        """Every gait that can run from ``face`` at heading ``psi`` (its kind's gaits)."""
+        canon = canonical_face(face)
+        g = element_mapping(canon, face)
+        m = np.eye(3) if g.proper else MIRROR
+        rz = _rz(psi)
+        out = []
+        for r in self.responses:
+            if r.gait.start_face != canon or r.gait.gait_id in exclude:
+                continue
+            theta_c = (self.slope_direction - psi) if g.proper else (psi - self.slope_direction)
+            p, d, end_yaw = r.at(theta_c)
+            nxt = g.map_face(r.gait.expected_face)
+            after = rz @ m @ _rz(end_yaw) @ _placement(r.gait.expected_face) @ g.matrix.T
+            psi2 = yaw_of(after @ _placement(nxt).T)
+            disp = (rz @ m @ np.array((d[0], d[1], 0.0)))[:2]
+            out.append(Transition(r.gait.mapped_to(face), r.gait.gait_id, p, nxt, psi2, disp))
+        return out
+
+    def max_step(self) -> float:
+        return max(math.hypot(*d) for r in self.responses for d in r.displacement)
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps({
+            "format": MODEL_FORMAT, "units": {"angles": "rad", "lengths": "m"},
+            "slope_rad": self.slope, "slope_direction_rad": self.slope_direction,
+            "provenance": self.provenance, "gaits": [r.as_dict() for r in self.responses]},
+            indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TransitionModel":
+        try:
+            d = json.loads(Path(path).read_text())
+        except OSError as e:
+            raise PlannerError(f"cannot read transition model {path}: {e.strerror}; build one "
+                               "with `tensegrity-eval plan-model`") from None
+        except json.JSONDecodeError as e:
+            raise PlannerError(f"transition model {path} is not valid JSON: {e}") from None
+        if d.get("format") != MODEL_FORMAT:
+            raise PlannerError(f"{path}: unknown format {d.get('format')!r}")
+        return cls([GaitResponse.from_dict(x) for x in d["gaits"]], float(d["slope_rad"]),
+                   float(d.get("slope_direction_rad", 0.0)), dict(d.get("provenance", {})))
+
+
+# ---- planning -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class State:
+    face: str
+    heading: float  # [rad]
+    xy: tuple[float, float]  # centroid on the ground [m]
+
+
+@dataclass(frozen=True)
+class Step:
+    transition: Transition
+    before: State
+    after: State
+
+
+@dataclass(frozen=True)
+class Plan:
+    objective: str
+    steps: tuple[Step, ...]
+    expansions: int
+
+    @property
+    def probability(self) -> float:
+        return float(np.prod([s.transition.p for s in self.steps])) if self.steps else 1.0
+
+    def table(self) -> str:
+        lines = [f"{self.objective} plan: {len(self.steps)} gaits, predicted success "
+                 f"{self.probability:.3f}",
+                 f"{'#':>3} {'from':<6} {'to':<6} {'gait':>5} {'p':>5} {'x [m]':>7} {'y [m]':>7} "
+                 f"{'heading':>8}"]
+        for k, s in enumerate(self.steps, 1):
+            lines.append(f"{k:>3} {s.before.face:<6} {s.after.face:<6} {s.transition.source_id:>5} "
+                         f"{s.transition.p:>5.2f} {s.after.xy[0]:>7.3f} {s.after.xy[1]:>7.3f} "
+                         f"{math.degrees(s.after.heading):>7.1f}d")
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    tolerance: float = 0.10  #: [m]
+    cell: float = 0.04  #: [m]
+    heading_bin: float = math.radians(15.0)
+    gait_cost: float = 0.05
+    min_p: float = 0.02  #: gaits less likely than this are not used
+    max_expansions: int = 200000
+    workspace: float = 10.0  #: goals farther than this from the start are refused [m]
+
+
+def _key(s: State, st: PlannerSettings) -> tuple:
+    return (s.face, int(round(_wrap(s.heading) / st.heading_bin)),
+            int(round(s.xy[0] / st.cell)), int(round(s.xy[1] / st.cell)))
+
+
+def check_goal(start: State, goal: Sequence[float], st: PlannerSettings) -> tuple[float, float]:
+    try:
+        gx, gy = (float(v) for v in goal)
+    except (TypeError, ValueError):
+        raise PlannerError(f"goal {goal!r}: give two numbers X,Y in metres") from None
+    if not (math.isfinite(gx) and math.isfinite(gy)):
+        raise PlannerError(f"goal ({gx}, {gy}) is not finite: give X,Y in metres")
+    dist = math.hypot(gx - start.xy[0], gy - start.xy[1])
+    if dist > st.workspace:
+        raise PlannerError(f"goal ({gx:g}, {gy:g}) m is {dist:.2f} m away, beyond the "
+                           f"{st.workspace:g} m workspace")
+    return gx, gy
+
+
+def plan(model: TransitionModel, start: State, goal: Sequence[float], objective: str = "robust",
+         settings: PlannerSettings | None = None, exclude: frozenset = frozenset()) -> Plan:
+    """Best gait sequence from ``start`` to within tolerance of ``goal`` (A*).
+
+    ``objective``: ``robust`` (sum -log p + gait_cost) or ``fewest`` (number of gaits).
+    ``exclude``: (face, gait id) pairs known to fail on this robot (closed-loop runs)."""
+    st = settings or PlannerSettings()
+    if objective not in ("robust", "fewest"):
+        raise PlannerError(f"objective must be 'robust' or 'fewest', got {objective!r}")
+    gx, gy = check_goal(start, goal, st)
+    dmax = model.max_step()
+    if not dmax > 0:
+        raise PlannerError("the transition model has no gait that moves the robot")
+    pmax = max(max(r.p) for r in model.responses)
+    cmin = (-math.log(min(1.0, pmax)) + st.gait_cost) if objective == "robust" else 1.0
+
+    def h(s: State) -> float:
+        left = max(0.0, math.hypot(gx - s.xy[0], gy - s.xy[1]) - st.tolerance)
+        return math.ceil(left / dmax - 1e-9) * cmin
+
+    def cost(t: Transition) -> float:
+        return (-math.log(t.p) + st.gait_cost) if objective == "robust" else 1.0
+
+    counter = 0
+    frontier: list = [(h(start), 0.0, counter, start, None)]
+    best: dict[tuple, float] = {_key(start, st): 0.0}
+    parents: dict[int, tuple] = {}
+    expansions = 0
+    while frontier:
+        _f, g_cost, idx, s, link = heapq.heappop(frontier)
+        if math.hypot(gx - s.xy[0], gy - s.xy[1]) <= st.tolerance:
+            steps = []
+            while link is not None:
+                prev_idx, step = link
+                steps.append(step)
+                link = parents.get(prev_idx)
+            return Plan(objective, tuple(reversed(steps)), expansions)
+        expansions += 1
+        if expansions > st.max_expansions:
+            break
+        for t in model.options(s.face, s.heading, frozenset(
+                gid for f, gid in exclude if f == s.face)):
+            if t.p < st.min_p:
+                continue
+            nxt = State(t.next_face, t.next_heading,
+                        (s.xy[0] + float(t.displacement[0]), s.xy[1] + float(t.displacement[1])))
+            ng = g_cost + cost(t)
+            k = _key(nxt, st)
+            if ng >= best.get(k, math.inf) - 1e-12:
+                continue
+            best[k] = ng
+            counter += 1
+            parents[counter] = (idx, Step(t, s, nxt))
+            heapq.heappush(frontier, (ng + h(nxt), ng, counter, nxt, (idx, Step(t, s, nxt))))
+    raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable with these gaits on this slope "
+                       f"({expansions} states searched); try a nearer goal or a larger tolerance")
+
+
+# ---- measuring the model ------------------------------------------------------------------
+def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, str, float, float, float]:
+    """One run of canonical gait ``gait`` with the slope falling towards ``theta_c``:
+    (outcome, final face, displacement dx, dy and end heading, both relative to the
+    heading the robot settled at on its start face [m, rad])."""
+    from .backend import BackendError, LinkLost, TwinBackend
+    from .executor import GaitExecutor
+    from .search import _twin
+    from tensegrity_msgs_py import parameters as P
+
+    gait, theta_c, params = task
+    ph = _twin()
+    b = TwinBackend(ph)
+    try:
+        b.configure({**P.design_values(), **params, "start_face": gait.start_face,
+                     "slope_direction": _wrap(theta_c)})
+        ph.time = 0.0
+        b.reset()
+    except LinkLost:
+        return ("aborted", "unknown", math.nan, math.nan, math.nan)
+    except BackendError:
+        return ("infeasible", "none", math.nan, math.nan, math.nan)
+    c0 = ph.centroid()
+    psi0 = heading(gait.start_face, ph.P)  # the settled start is a few degrees off 0
+    r = GaitExecutor(b).run(gait)
+    c1 = ph.centroid()
+    yaw = _wrap(heading(r.final_face, ph.P) - psi0)
+    d = _rz(-psi0) @ np.array((c1[0] - c0[0], c1[1] - c0[1], 0.0))
+    return (r.outcome, r.final_face, float(d[0]), float(d[1]), yaw)
+
+
+def measure_model(directional: GaitLibrary, directions: Sequence[float],
+                  samples: Sequence[Mapping[str, float]], pool, slope: float,
+                  provenance: Mapping[str, Any] | None = None) -> TransitionModel:
+    """Run every directional gait on ``samples`` at every slope direction (in-process
+    twin) and fit the transition model."""
+    from .stats import wilson_interval
+
+    tasks = [(g, th, s) for g in directional.gaits for th in directions for s in samples]
+    out = pool.map(response_trial, tasks)
+    responses = []
+    k = 0
+    for g in directional.gaits:
+        p, ci, disp, yaw, fails, trials = [], [], [], [], [], []
+        for _th in directions:
+            rows = out[k:k + len(samples)]
+            k += len(samples)
+            counted = [r for r in rows if r[0] in ("success", "failure", "timeout")]
+            wins = [r for r in counted if r[0] == "success"]
+            n = len(counted)
+            p.append(len(wins) / n if n else 0.0)
+            ci.append(wilson_interval(len(wins), n) if n else (0.0, 1.0))
+            disp.append((float(np.mean([r[2] for r in wins])), float(np.mean([r[3] for r in wins])))
+                        if wins else (0.0, 0.0))
+            ys = [r[4] for r in wins if math.isfinite(r[4])]
+            yaw.append(math.atan2(np.mean(np.sin(ys)), np.mean(np.cos(ys))) if ys else 0.0)
+            f: dict[str, int] = {}
+            for r in counted:
+                if r[0] != "success":
+                    f[r[1]] = f.get(r[1], 0) + 1
+            fails.append(f)
+            trials.append(n)
+        responses.append(GaitResponse(g, tuple(directions), tuple(p), tuple(ci), tuple(disp),
+                                      tuple(yaw), tuple(fails), tuple(trials)))
+    return TransitionModel(responses, slope, 0.0, dict(provenance or {}))

@@ -1,0 +1,522 @@
+"""The robustness study as one command: the paper's campaign and findings, and what the
+paper left open.
+
+``tensegrity-eval study`` (``make study``):
+
+1. the robustness campaign of the study set (18 gaits x ``samples``) **through the ROS
+   graph** (sim nodes, MCAP logs: the same code path as ``tensegrity-eval campaign``);
+2. F1-F3 tested with statistics (:mod:`tensegrity_eval.findings`) -> ``findings.csv``,
+   ``findings.md``, ``findings.png``, with the failure modes of every gait;
+3. robustness vs uncertainty magnitude: every base gait at std = f x design for each
+   ``magnitude.std_factors`` (in-process twin, the campaign's sampler and seed) ->
+   ``magnitude.csv``, ``magnitude.png``;
+4. first-order and total Sobol indices of success and of travel per gait type (SALib,
+   Saltelli/Sobol' design in the unit cube mapped through the campaign's marginals, N
+   doubled from ``sobol.n_start`` until every 95 % bootstrap CI is at most
+   ``sobol.max_ci_width`` wide or N reaches ``sobol.n``), next to the one-at-a-time
+   tornado ranking -> ``sobol.csv``, ``sobol.md``;
+5. how many samples a user needs: per gait, the sample count at which the Wilson 95 %
+   CI of its observed rate is +-``ci_halfwidth``.
+
+Everything is written to ``--out``; the summary files (not the trial logs) are copied to
+``--docs`` when given (``make study`` uses ``docs/study``).
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from tensegrity_msgs_py import parameters as P
+
+from .gait import Gait, GaitError, GaitLibrary, default_library_path
+from .stats import wilson_interval
+
+PARAMETERS = tuple(P.UNCERTAIN)
+
+
+class StudyConfigError(ValueError):
+    """A study config field that cannot be run; the message names the field."""
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    library: GaitLibrary
+    library_path: str
+    gait_ids: list[int]
+    samples: int = 50
+    seed: int = 20261212
+    workers: int = 2
+    std_factors: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5)
+    magnitude_samples: int = 50
+    sobol_gaits: tuple[int, ...] = ()
+    sobol_n: int = 256
+    sobol_n_start: int = 64
+    sobol_max_ci_width: float = 0.1
+    sobol_seed: int = 20261215
+    ci_halfwidth: float = 0.10
+    raw: dict = field(default_factory=dict)
+
+    def base_gaits(self) -> list[Gait]:
+        return [g for g in self.library.select(self.gait_ids) if g.scale == 1.0]
+
+
+_DEFAULTS: dict[str, Any] = {
+    "library": None, "gaits": "all", "samples": 50, "seed": 20261212, "workers": 2,
+    "magnitude": {"std_factors": [0.1, 0.2, 0.3, 0.4, 0.5], "samples": 50},
+    "sobol": {"gaits": "auto", "n": 256, "n_start": 64, "max_ci_width": 0.1,
+              "seed": 20261215},
+    "ci_halfwidth": 0.10,
+}
+
+
+def _need(ok: bool, name: str, msg: str) -> None:
+    if not ok:
+        raise StudyConfigError(f"study config field '{name}': {msg}")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def load_study_config(path: str | Path | None = None,
+                      overrides: Mapping[str, Any] | None = None) -> StudyConfig:
+    """Read and check a study config (YAML); every problem fails here, before any trial."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            loaded = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        except OSError as e:
+            raise StudyConfigError(f"cannot read study config {path}: {e.strerror}") from None
+        except yaml.YAMLError as e:
+            raise StudyConfigError(f"study config {path} is not valid YAML: {e}") from None
+        _need(isinstance(loaded, dict) or loaded is None, "(top level)", "must be a mapping")
+        data = dict(loaded or {})
+    for k, v in (overrides or {}).items():
+        if v is not None:
+            data[k] = v
+    unknown = set(data) - set(_DEFAULTS)
+    _need(not unknown, ", ".join(sorted(unknown)) or "?", "unknown field (known: "
+          + ", ".join(_DEFAULTS) + ")")
+    d = {**_DEFAULTS, **data}
+    for sect in ("magnitude", "sobol"):
+        _need(isinstance(d[sect], dict), sect, "must be a mapping")
+        bad = set(d[sect]) - set(_DEFAULTS[sect])
+        _need(not bad, f"{sect}.{sorted(bad)[0] if bad else ''}",
+              f"unknown field (known: {', '.join(_DEFAULTS[sect])})")
+        d[sect] = {**_DEFAULTS[sect], **d[sect]}
+    lib_path = d["library"] or str(default_library_path())
+    try:
+        lib = GaitLibrary.load(lib_path)
+    except GaitError as e:
+        raise StudyConfigError(f"study config field 'library': {e}") from None
+    ids = [g.gait_id for g in lib.gaits]
+    if d["gaits"] == "all":
+        gait_ids = ids
+    else:
+        _need(isinstance(d["gaits"], list) and d["gaits"] and all(_is_int(g) for g in d["gaits"]),
+              "gaits", "'all' or a non-empty list of gait ids")
+        gait_ids = list(d["gaits"])
+        unknown_g = [g for g in gait_ids if g not in ids]
+        _need(not unknown_g, "gaits", f"unknown gait id(s) {unknown_g} (library has "
+              f"{min(ids)}..{max(ids)})")
+    for k, lo in (("samples", 2), ("workers", 1)):
+        _need(_is_int(d[k]) and d[k] >= lo, k, f"an integer >= {lo}, got {d[k]!r}")
+    _need(_is_int(d["seed"]), "seed", f"an integer, got {d['seed']!r}")
+    m = d["magnitude"]
+    _need(isinstance(m["std_factors"], list) and m["std_factors"], "magnitude.std_factors",
+          "a non-empty list of factors")
+    for f in m["std_factors"]:
+        _need(isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f)
+              and f > 0, "magnitude.std_factors", f"every std factor must be > 0, got {f!r}")
+    _need(_is_int(m["samples"]) and m["samples"] >= 2, "magnitude.samples",
+          f"an integer >= 2, got {m['samples']!r}")
+    s = d["sobol"]
+    for k in ("n", "n_start"):
+        v = s[k]
+        _need(_is_int(v) and v >= 16 and v & (v - 1) == 0, f"sobol.{k}",
+              f"SALib's Sobol' design needs a power of 2 >= 16, got {v!r}")
+    _need(s["n_start"] <= s["n"], "sobol.n_start", "must not exceed sobol.n")
+    _need(isinstance(s["max_ci_width"], (int, float)) and 0 < s["max_ci_width"] <= 1,
+          "sobol.max_ci_width", "a width in (0, 1]")
+    base_ids = [g.gait_id for g in lib.select(gait_ids) if g.scale == 1.0]
+    if s["gaits"] == "auto":
+        # one gait per type: the middle actuator count of each type's base gaits
+        sob = []
+        for t in ("TC-TO", "TO-TC"):
+            bs = sorted((g for g in lib.select(gait_ids) if g.scale == 1.0 and g.gait_type == t),
+                        key=lambda g: g.n_actuators)
+            if bs:
+                sob.append(bs[len(bs) // 2].gait_id)
+    else:
+        _need(isinstance(s["gaits"], list) and all(_is_int(g) for g in s["gaits"]),
+              "sobol.gaits", "'auto' or a list of gait ids")
+        sob = list(s["gaits"])
+        bad = [g for g in sob if g not in ids]
+        _need(not bad, "sobol.gaits", f"unknown gait id(s) {bad}")
+    _need(isinstance(d["ci_halfwidth"], (int, float)) and 0 < d["ci_halfwidth"] < 0.5,
+          "ci_halfwidth", "a half-width in (0, 0.5)")
+    _need(bool(base_ids), "gaits", "the study needs at least one base gait (scale 1.0)")
+    return StudyConfig(lib, lib_path, gait_ids, d["samples"], d["seed"], d["workers"],
+                       tuple(float(f) for f in m["std_factors"]), m["samples"], tuple(sob),
+                       s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
+                       float(d["ci_halfwidth"]), d)
+
+
+# ---- 3. uncertainty magnitude -------------------------------------------------------------
+def magnitude_sweep(cfg: StudyConfig, pool, per_sample: dict | None = None) -> list[dict]:
+    """Success rate of every base gait for each std factor (in-process twin). The
+    per-sample outcomes go to ``per_sample[(std_factor, gait_id)]`` when given."""
+    from .search import evaluate, uncertainty_samples
+
+    rows = []
+    for f in cfg.std_factors:
+        samples = uncertainty_samples(cfg.seed, cfg.magnitude_samples, f)
+        for g in cfg.base_gaits():
+            probes: list = []
+            ev = evaluate(pool, g, samples, probes)
+            if per_sample is not None:
+                per_sample[(f, g.gait_id)] = [p.outcome for p in probes]
+            rows.append({"gait_id": g.gait_id, "type": g.gait_type, "n": g.n_actuators,
+                         "std_factor": f, "successes": ev["successes"], "trials": ev["trials"],
+                         "infeasible": ev["infeasible"], "rate": round(ev["rate"], 4),
+                         "ci_low": ev["ci_low"], "ci_high": ev["ci_high"]})
+    return rows
+
+
+def plot_magnitude(rows: Sequence[Mapping], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    for gid in sorted({r["gait_id"] for r in rows}):
+        rs = [r for r in rows if r["gait_id"] == gid]
+        x = [r["std_factor"] for r in rs]
+        y = [r["rate"] for r in rs]
+        err = [[r["rate"] - r["ci_low"] for r in rs], [r["ci_high"] - r["rate"] for r in rs]]
+        ax.errorbar(x, y, yerr=err, capsize=3, marker="o" if rs[0]["type"] == "TC-TO" else "s",
+                    label=f"gait {gid} ({rs[0]['type']}, n={rs[0]['n']})")
+    ax.set_xlabel("parameter std / design value")
+    ax.set_ylabel("success rate (95 % Wilson CI)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---- 4. Sobol indices ---------------------------------------------------------------------
+def sobol_problem() -> dict:
+    return {"num_vars": len(PARAMETERS), "names": list(PARAMETERS),
+            "bounds": [[0.0, 1.0]] * len(PARAMETERS)}
+
+
+def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, Any]:
+    """Sobol' indices of success and travel for ``gait``, N doubled until the CIs are
+    narrow enough (or N = sobol_n). Inputs are the unit-cube coordinates of the
+    campaign's sampler (the prestress coordinate is its quantile *given* the stiffness:
+    the only way to keep the inputs independent, as Sobol' indices need). A sample on
+    which the robot cannot stand counts as a failure with travel 0 (the design must stay
+    complete); how many there were is reported."""
+    from SALib.analyze import sobol as sobol_analyze
+    from SALib.sample import sobol as sobol_sample
+
+    from .sampling import default_marginals, samples_from_unit
+    from .search import probe_trial
+
+    problem = sobol_problem()
+    marg = default_marginals()
+    cache: dict[bytes, tuple[float, float, str]] = {}
+    n = cfg.sobol_n_start
+    while True:
+        X = sobol_sample.sample(problem, n, calc_second_order=False, scramble=True,
+                                seed=cfg.sobol_seed)
+        todo = [x for x in X if x.tobytes() not in cache]
+        params = [s.values for s in samples_from_unit(np.array(todo), marg)] if todo else []
+        probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
+                                        for p in params])
+        for x, p in zip(todo, probes):
+            ok = p.outcome == "success"
+            dist = math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
+            cache[x.tobytes()] = (float(ok), dist, p.outcome)
+        Y = np.array([cache[x.tobytes()][:2] for x in X])
+        res = {}
+        width = 0.0
+        for k, name in enumerate(("success", "travel")):
+            y = Y[:, k]
+            if np.var(y) == 0:
+                res[name] = None  # constant output: no variance to apportion
+                continue
+            si = sobol_analyze.analyze(problem, y, calc_second_order=False, num_resamples=1000,
+                                       conf_level=0.95, seed=cfg.sobol_seed)
+            res[name] = {key: [float(v) for v in si[key]]
+                         for key in ("S1", "S1_conf", "ST", "ST_conf")}
+            width = max(width, 2 * max(res[name]["S1_conf"] + res[name]["ST_conf"]))
+        outcomes = [cache[x.tobytes()][2] for x in X]
+        say(f"sobol gait {gait.gait_id}: N={n} ({len(X)} trials), widest 95 % CI {width:.3f}")
+        if width <= cfg.sobol_max_ci_width or n >= cfg.sobol_n:
+            return {"gait_id": gait.gait_id, "type": gait.gait_type, "N": n, "trials": len(X),
+                    "widest_ci": width, "target_ci": cfg.sobol_max_ci_width, "converged": width <= cfg.sobol_max_ci_width,
+                    "infeasible": outcomes.count("infeasible"),
+                    "success_rate": float(Y[:, 0].mean()), "indices": res}
+        n *= 2
+
+
+def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
+    """One-at-a-time p10/p90 runs of ``gait`` (the campaign's sensitivity design):
+    per parameter the travel swing |travel(p90) - travel(p10)| [m] and the successes."""
+    from .sampling import buildable, default_marginals, percentile_values
+    from .search import probe_trial
+
+    pv = percentile_values(default_marginals(), [10, 90])
+    tasks, keys = [], []
+    for name in PARAMETERS:
+        for pct in (10, 90):
+            vals, _ = buildable({**P.design_values(), name: pv[name][pct]})
+            tasks.append((gait.delta, gait.start_face, gait.expected_face, vals))
+            keys.append((name, pct))
+    probes = pool.map(probe_trial, tasks)
+    out: dict[str, dict[str, float]] = {name: {} for name in PARAMETERS}
+    for (name, pct), p in zip(keys, probes):
+        out[name][f"travel_p{pct}"] = math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
+        out[name][f"success_p{pct}"] = float(p.outcome == "success")
+    for name in PARAMETERS:
+        o = out[name]
+        o["swing"] = abs(o["travel_p90"] - o["travel_p10"])
+    return out
+
+
+def _ranks(values: Sequence[float]) -> list[int]:
+    order = sorted(range(len(values)), key=lambda i: -values[i])
+    r = [0] * len(values)
+    for k, i in enumerate(order):
+        r[i] = k + 1
+    return r
+
+
+def sobol_markdown(results: Sequence[Mapping], tornados: Mapping[int, Mapping]) -> str:
+    md = ["| gait | parameter | tornado travel swing [mm] | tornado rank | S1 success | "
+          "ST success | ST rank (success) | S1 travel | ST travel | ST rank (travel) |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+    notes = []
+    for r in results:
+        tor = tornados[r["gait_id"]]
+        trk = _ranks([tor[p]["swing"] for p in PARAMETERS])
+        ind = r["indices"]
+
+        def cols(name):
+            if ind.get(name) is None:
+                return (["constant"] * len(PARAMETERS),) * 2 + (["-"] * len(PARAMETERS),)
+            s = ind[name]
+            s1 = [f"{a:.2f} +- {b:.2f}" for a, b in zip(s["S1"], s["S1_conf"])]
+            st = [f"{a:.2f} +- {b:.2f}" for a, b in zip(s["ST"], s["ST_conf"])]
+            return s1, st, _ranks(s["ST"])
+        s1s, sts, rks = cols("success")
+        s1t, stt, rkt = cols("travel")
+        for k, p in enumerate(PARAMETERS):
+            md.append(f"| {r['gait_id']} ({r['type']}) | {p} | {tor[p]['swing'] * 1e3:.1f} | "
+                      f"{trk[k]} | {s1s[k]} | {sts[k]} | {rks[k]} | {s1t[k]} | {stt[k]} | "
+                      f"{rkt[k]} |")
+        need = needed_n(r["N"], r["widest_ci"], r.get("target_ci", 0.1))
+        notes.append(f"gait {r['gait_id']}: N = {r['N']} ({r['trials']} trials), widest 95 % CI "
+                     f"{r['widest_ci']:.3f} ({'within' if r['converged'] else 'NOT within'} the "
+                     f"{r.get('target_ci', 0.1):g} target"
+                     + ("" if r["converged"] else
+                        f"; by the 1/sqrt(N) law N ~ {need} ({need * (len(PARAMETERS) + 2)} "
+                        "trials) would reach it")
+                     + f"), success rate over the design {r['success_rate']:.2f}, "
+                     f"{r['infeasible']} infeasible samples counted as failures")
+    return "\n".join(md) + "\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
+
+
+def needed_n(n: int, width: float, target: float) -> int:
+    """N at which a CI of ``width`` at ``n`` shrinks to ``target`` (width ~ 1/sqrt(N)),
+    rounded up to SALib's power of 2."""
+    if width <= target:
+        return n
+    need = n * (width / target) ** 2
+    return 2 ** math.ceil(math.log2(need))
+
+
+def sobol_csv(results: Sequence[Mapping], tornados: Mapping[int, Mapping]) -> str:
+    lines = ["gait_id,type,parameter,tornado_swing_m,output,S1,S1_conf,ST,ST_conf,N"]
+    for r in results:
+        for name in ("success", "travel"):
+            s = r["indices"].get(name)
+            for k, p in enumerate(PARAMETERS):
+                vals = ("nan",) * 4 if s is None else (s["S1"][k], s["S1_conf"][k], s["ST"][k],
+                                                       s["ST_conf"][k])
+                lines.append(",".join(str(x) for x in (
+                    r["gait_id"], r["type"], p, f"{tornados[r['gait_id']][p]['swing']:.6g}", name,
+                    *(v if isinstance(v, str) else f"{v:.6g}" for v in vals), r["N"])))
+    return "\n".join(lines) + "\n"
+
+
+# ---- 5. sample count ----------------------------------------------------------------------
+def samples_needed(rate: float, halfwidth: float, limit: int = 10000) -> int:
+    """Smallest n whose Wilson 95 % CI at ``rate`` is at most +-``halfwidth``."""
+    for n in range(1, limit + 1):
+        lo, hi = wilson_interval(round(rate * n), n)
+        if (hi - lo) / 2 <= halfwidth:
+            return n
+    return limit
+
+
+def csv_text(rows: Sequence[Mapping]) -> str:
+    if not rows:
+        return ""
+    cols = list(rows[0])
+    return "\n".join([",".join(cols)] + [",".join(str(r[c]) for c in cols) for r in rows]) + "\n"
+
+
+# ---- the whole study ----------------------------------------------------------------------
+def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
+              say=print, progress: bool = True) -> dict[str, Any]:
+    """Run every part; returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
+    from tqdm import tqdm
+
+    from . import code_version
+    from .campaign import load_config
+    from .eval_node import run_campaign
+    from .findings import (failure_modes, findings, findings_csv, findings_markdown,
+                           plot_findings, trials_from_outcomes)
+    from .report import robustness_rows
+    from .search import TrialPool
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    wall: dict[str, float] = {}
+    t0 = time.perf_counter()
+    camp = load_config("robustness", None, {"library": cfg.library_path, "gaits": cfg.gait_ids,
+                                            "samples": cfg.samples, "seed": cfg.seed,
+                                            "workers": cfg.workers, "campaign": "study"})
+    summary: list = []
+    outcomes, _files = run_campaign(camp, out / "robustness", progress=progress, summary=summary)
+    wall["campaign (ROS graph)"] = time.perf_counter() - t0
+    complete = bool(summary and summary[0].complete)
+    trials = trials_from_outcomes(outcomes)
+    header = (f"Produced by `tensegrity-eval study` at commit {code_version()}: "
+              f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) through "
+              f"the ROS graph on {cfg.workers} sim workers; library {Path(cfg.library_path).name}.")
+    rows = findings(trials, seed=cfg.seed)
+    modes = failure_modes(trials)
+    (out / "findings.csv").write_text(findings_csv(rows))
+    plot_findings(trials, out / "findings.png")
+    rob = robustness_rows(outcomes)
+    need = [{"gait_id": r["gait_id"], "type": r["type"], "n": r["n_actuators"],
+             "scale": r["scale"], "rate": round(r["success_rate"], 4), "trials": r["trials"],
+             "ci_halfwidth": round((r["ci_high"] - r["ci_low"]) / 2, 4),
+             "samples_for_halfwidth": samples_needed(r["success_rate"], cfg.ci_halfwidth)}
+            for r in rob]
+    (out / "samples_needed.csv").write_text(csv_text(need))
+
+    with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
+              disable=not progress) as bar, TrialPool(cfg.workers, bar.update) as pool:
+        t1 = time.perf_counter()
+        per_sample: dict = {}
+        mag = magnitude_sweep(cfg, pool, per_sample)
+        wall["uncertainty magnitude"] = time.perf_counter() - t1
+        cross = graph_vs_inprocess(trials, per_sample, camp.marginals, cfg)
+        (out / "magnitude.csv").write_text(csv_text(mag))
+        plot_magnitude(mag, out / "magnitude.png")
+        t1 = time.perf_counter()
+        sob, tor = [], {}
+        for gid in cfg.sobol_gaits:
+            g = cfg.library.get(gid)
+            tor[gid] = tornado(pool, g)
+            sob.append(sobol_indices(cfg, pool, g, say=bar.write))
+        wall["Sobol + tornado"] = time.perf_counter() - t1
+    if sob:
+        (out / "sobol.csv").write_text(sobol_csv(sob, tor))
+        (out / "sobol.md").write_text("# Sobol' indices vs the tornado ranking\n\n"
+                                      + sobol_markdown(sob, tor))
+    wall["total"] = time.perf_counter() - t0
+    md = findings_markdown(rows, modes, header)
+    md += magnitude_markdown(mag) + cross + need_markdown(need, cfg.ci_halfwidth)
+    if sob:
+        md += "\n## Sobol' indices (per gait type) vs the tornado ranking\n\n" + \
+            sobol_markdown(sob, tor)
+    md += "\n## Wall time\n\n" + "\n".join(f"- {k}: {v:.0f} s" for k, v in wall.items()) + "\n"
+    if not complete:
+        md += f"\n**INCOMPLETE**: {summary[0].text() if summary else 'no campaign summary'}\n"
+    (out / "findings.md").write_text(md)
+    files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
+                               "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
+             if (out / n).exists()]
+    (out / "robustness" / "results.csv").exists() and files.append(out / "robustness" / "results.csv")
+    if docs:
+        d = Path(docs)
+        d.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            shutil.copy2(f, d / f.name)
+    return {"complete": complete, "files": files, "wall_s": wall, "rows": rows,
+            "summary": summary[0] if summary else None}
+
+
+def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig) -> str:
+    """Where the sweep repeats the campaign (std factor 0.4, as many samples, same seed),
+    the outcomes of the in-process twin against those through the ROS graph."""
+    f = next((x for x in cfg.std_factors if abs(x - 0.4) < 1e-12), None)
+    if f is None or cfg.magnitude_samples != cfg.samples:
+        return ""
+    if any(abs(m.std - 0.4 * abs(m.mean)) > 1e-12 for m in marginals.values()):
+        return ""
+    graph = {(t.gait_id, t.sample): t.outcome for t in trials}
+    same = total = 0
+    differ = []
+    for (sf, gid), outs in per_sample.items():
+        if sf != f:
+            continue
+        for j, o in enumerate(outs):
+            if (gid, j) in graph:
+                total += 1
+                if graph[(gid, j)] == o:
+                    same += 1
+                else:
+                    differ.append(f"gait {gid} sample {j}: graph {graph[(gid, j)]}, in-process {o}")
+    if not total:
+        return ""
+    return ("\n## Cross-check: the ROS graph against the in-process twin\n\n"
+            f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "
+            f"{total} base-gait trials end the same way through the ROS graph"
+            + (" (differences: " + "; ".join(differ[:10]) + (" ..." if len(differ) > 10 else "")
+               + "; through the graph a command's timing depends on DDS delivery)" if differ
+               else "") + ".\n")
+
+
+def magnitude_markdown(rows: Sequence[Mapping]) -> str:
+    if not rows:
+        return ""
+    fs = sorted({r["std_factor"] for r in rows})
+    md = ["", "## Robustness vs uncertainty magnitude (base gaits, std = f x design)", "",
+          "| gait | type | n | " + " | ".join(f"f = {f:g}" for f in fs) + " |",
+          "|---|---|---|" + "---|" * len(fs)]
+    for gid in sorted({r["gait_id"] for r in rows}):
+        rs = {r["std_factor"]: r for r in rows if r["gait_id"] == gid}
+        r0 = next(iter(rs.values()))
+        md.append(f"| {gid} | {r0['type']} | {r0['n']} | " + " | ".join(
+            f"{rs[f]['rate']:.2f} [{rs[f]['ci_low']:.2f}, {rs[f]['ci_high']:.2f}]" for f in fs)
+            + " |")
+    md += ["", "![robustness vs uncertainty magnitude](magnitude.png)", ""]
+    return "\n".join(md) + "\n"
+
+
+def need_markdown(rows: Sequence[Mapping], halfwidth: float) -> str:
+    md = ["", f"## Samples needed for a +-{halfwidth * 100:g} pp 95 % CI", "",
+          "| gait | type | n | scale | rate | trials | CI half-width now | samples needed |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['gait_id']} | {r['type']} | {r['n']} | {r['scale']:g} | {r['rate']:.2f} | "
+                  f"{r['trials']} | {r['ci_halfwidth']:.3f} | {r['samples_for_halfwidth']} |")
+    worst = samples_needed(0.5, halfwidth)
+    md += ["", f"A rate near 0.5 needs {worst} samples whatever the gait (the worst case).", ""]
+    return "\n".join(md) + "\n"

@@ -1,0 +1,132 @@
+"""F1-F3 statistics, the study config and the sample-count rule."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tensegrity_eval import findings as F
+from tensegrity_eval.study import StudyConfigError, load_study_config, samples_needed
+
+TYPES = ("TC-TO", "TO-TC")
+
+
+def synthetic(rate, samples=40, seed=0, infeasible=()):
+    """Study trials where gait (type, n, scale) succeeds on a sample with probability
+    rate(type, n, scale), from one uniform per sample (common random numbers)."""
+    u = np.random.default_rng(seed).random(samples)
+    out, gid = [], 1
+    for t in TYPES:
+        start = "TC-6" if t == "TC-TO" else "TO-5"
+        for n in (3, 4, 5):
+            for s in (1.0, 0.8, 0.6):
+                for j in range(samples):
+                    if (t, j) in infeasible:
+                        outcome = "infeasible"
+                    else:
+                        outcome = "success" if u[j] < rate(t, n, s) else "failure"
+                    final = "X" if outcome == "success" else start
+                    out.append(F.Trial(gid, t, n, s, j, outcome, start, "X", final))
+                gid += 1
+    return out
+
+
+def pooled(rows, finding):
+    return next(r for r in rows if r["finding"] == finding and r["stratum"] == "pooled")
+
+
+def test_a_twin_that_shows_all_three_findings_reproduces_them():
+    rate = lambda t, n, s: 0.1 * n * s + (0.2 if t == "TO-TC" else 0.0)  # noqa: E731
+    rows = F.findings(synthetic(rate))
+    for f in ("F1", "F2", "F3"):
+        r = pooled(rows, f)
+        assert r["verdict"] == "reproduced", r
+        assert r["ci_low"] > 0 and r["p_value"] < 0.05
+    # F3 effect: exactly 0.2 more successes per sample in expectation
+    assert pooled(rows, "F3")["effect"] == pytest.approx(0.2, abs=0.08)
+
+
+def test_a_trend_against_the_paper_is_called_opposite():
+    rate = lambda t, n, s: 0.9 - 0.15 * n + 0.5  # noqa: E731  (falls with n)
+    r = pooled(F.findings(synthetic(rate)), "F1")
+    assert r["verdict"] == "opposite" and r["effect"] < 0
+
+
+def test_no_difference_is_not_reproduced():
+    rows = F.findings(synthetic(lambda t, n, s: 0.5))
+    for f in ("F1", "F2", "F3"):
+        r = pooled(rows, f)
+        assert r["verdict"] == "not reproduced"
+        assert r["effect"] == 0.0  # identical outcomes on every sample
+
+
+def test_infeasible_samples_leave_every_contrast_they_touch():
+    trials = synthetic(lambda t, n, s: 0.5, samples=30,
+                       infeasible={("TO-TC", j) for j in range(10)})
+    rows = F.findings(trials)
+    assert pooled(rows, "F3")["samples"] == 20
+    f1 = {r["stratum"]: r["samples"] for r in rows if r["finding"] == "F1"}
+    assert f1["TC-TO scale 1"] == 30 and f1["TO-TC scale 1"] == 20
+
+
+def test_findings_csv_has_the_columns_the_issue_names():
+    text = F.findings_csv(F.findings(synthetic(lambda t, n, s: 0.1 * n)))
+    head = text.splitlines()[0].split(",")
+    for col in ("finding", "statement", "verdict", "effect", "ci_low", "ci_high", "p_value", "test"):
+        assert col in head
+    assert len(text.splitlines()) == 1 + 3 + 6 + 6 + 9
+
+
+def test_failure_modes_separate_staying_from_rolling_elsewhere():
+    ts = [F.Trial(1, "TC-TO", 3, 1.0, 0, "success", "TC-6", "TO-11", "TO-11"),
+          F.Trial(1, "TC-TO", 3, 1.0, 1, "failure", "TC-6", "TO-11", "TC-6"),
+          F.Trial(1, "TC-TO", 3, 1.0, 2, "failure", "TC-6", "TO-11", "TO-4"),
+          F.Trial(1, "TC-TO", 3, 1.0, 3, "infeasible", "TC-6", "TO-11", "none")]
+    m = F.failure_modes(ts)[0]
+    assert (m["success"], m["stayed"], m["other face"], m["infeasible"]) == (1, 1, 1, 1)
+
+
+def test_a_rate_near_one_half_needs_about_a_hundred_samples_for_ten_points():
+    assert 90 <= samples_needed(0.5, 0.10) <= 97
+    assert samples_needed(0.95, 0.10) < samples_needed(0.5, 0.10)
+
+
+def test_the_packaged_study_yaml_is_the_default():
+    from pathlib import Path
+
+    import tensegrity_eval
+
+    path = Path(tensegrity_eval.__file__).parent.parent / "config" / "study.yaml"
+    a, b = load_study_config(path), load_study_config(None)
+    assert (a.gait_ids, a.samples, a.std_factors, a.sobol_n, a.sobol_gaits) == \
+        (b.gait_ids, b.samples, b.std_factors, b.sobol_n, b.sobol_gaits)
+    assert len(a.base_gaits()) == 6 and len(a.sobol_gaits) == 2
+
+
+@pytest.mark.parametrize("text,field", [
+    ("gaits: [1, 99]\n", "gaits"),
+    ("magnitude: {std_factors: [0.1, 0.0]}\n", "magnitude.std_factors"),
+    ("magnitude: {std_factors: [-0.2]}\n", "magnitude.std_factors"),
+    ("sobol: {n: 8, n_start: 8}\n", "sobol.n"),
+    ("sobol: {n: 100}\n", "sobol.n"),
+    ("sobol: {gaits: [77]}\n", "sobol.gaits"),
+    ("sampels: 3\n", "sampels"),
+])
+def test_a_bad_study_config_fails_naming_the_field(tmp_path, text, field):
+    p = tmp_path / "study.yaml"
+    p.write_text(text)
+    with pytest.raises(StudyConfigError, match=f"field '{field}'"):
+        load_study_config(p)
+
+
+def test_the_study_command_refuses_a_bad_config_before_any_trial(tmp_path):
+    p = tmp_path / "study.yaml"
+    p.write_text("sobol: {n: 48}\n")
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "study", "--config", str(p),
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    assert "sobol.n" in r.stderr and "power of 2" in r.stderr
+    assert not (tmp_path / "out").exists()

@@ -1,0 +1,188 @@
+"""The gait search: encoding, margin, reproducibility, direction labels, study set."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.stats import qmc
+
+from tensegrity_eval import search as S
+from tensegrity_eval.gait import SCALES, Gait, GaitLibrary, default_library_path
+from tensegrity_msgs_py import parameters as P
+from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH
+from tensegrity_msgs_py.robot import robot_description
+
+LIB = GaitLibrary.load(default_library_path())
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_every_decoded_actuator_moves_at_least_10_mm_even_at_the_smallest_scale(n):
+    u = qmc.Sobol(d=7, scramble=True, seed=3).random(256)
+    subsets = set()
+    for row in u:
+        d = S.decode(row, n)
+        used = [x for x in d if x != 0.0]
+        assert len(used) == n
+        for x in used:
+            assert abs(x) * min(SCALES) >= 0.010 - 1e-9
+            assert ACTUATOR_MIN_LENGTH - 1e-12 <= ACTUATOR_REST_LENGTH + x <= ACTUATOR_MAX_LENGTH + 1e-12
+        subsets.add(tuple(i for i, x in enumerate(d) if x != 0.0))
+    assert len(subsets) == math.comb(6, n)  # every actuator set is reachable
+
+
+def test_project_keeps_the_used_set_and_pushes_small_actuations_out_to_the_minimum():
+    d = S.project([0.001, 0.0, -0.002, 0.09, -0.09, 0.03])
+    assert d == pytest.approx((S.MIN_ACTUATION, 0.0, -S.MIN_ACTUATION, S.DL_MAX, S.DL_MIN, 0.03),
+                              abs=1e-6)
+    assert abs(d[0]) >= S.MIN_ACTUATION and abs(d[2]) >= S.MIN_ACTUATION
+
+
+def test_seeded_candidates_push_the_com_across_the_chosen_edge():
+    J = np.zeros((2, 6))
+    J[0, 2] = 0.5   # A3 moves the COM +x
+    J[1, 4] = -0.4  # A5 moves it -y
+    J[0, 0] = 0.1
+    cands = S.seeded_candidates(J, np.array([1.0, 0.0]), 1, 2, (1.0, 0.5))
+    ap = lambda *v: pytest.approx(v, abs=1e-6)  # noqa: E731
+    assert cands[0] == ap(0.0, 0.0, S.DL_MAX, 0.0, 0.0, 0.0)
+    assert cands[1] == ap(0.0, 0.0, S.DL_MAX * 0.5, 0.0, 0.0, 0.0)
+    assert cands[2] == ap(S.DL_MAX, 0.0, 0.0, 0.0, 0.0, 0.0)  # second-best set: A1
+    down = S.seeded_candidates(J, np.array([0.0, 1.0]), 1, 1, (1.0,))
+    assert down == [ap(0.0, 0.0, 0.0, 0.0, S.DL_MIN, 0.0)]  # shortening A5 moves it +y
+
+
+@pytest.mark.parametrize("dx,dy,label", [(1, 0, "downhill"), (1, 0.9, "downhill"),
+                                         (-1, 0.2, "uphill"), (0.1, 1, "across"),
+                                         (0.1, -1, "across")])
+def test_direction_is_labelled_relative_to_downhill(dx, dy, label):
+    got, ang = S.direction_label(dx, dy)
+    assert got == label
+    assert ang == pytest.approx(math.degrees(math.atan2(dy, dx)))
+
+
+def test_tipping_edge_is_the_shared_edge():
+    edge, third = S.tipping_edge("TC-6", "TO-11")
+    d = robot_description()
+    assert set(edge) == set(d.face("TC-6").nodes) & set(d.face("TO-11").nodes)
+    assert third in d.face("TC-6").nodes and third not in edge
+    with pytest.raises(S.SearchError, match="share no edge"):
+        S.tipping_edge("TC-6", "TO-5")
+
+
+def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margin():
+    from tensegrity_eval.backend import TwinBackend
+
+    ph = S._twin()
+    b = TwinBackend(ph)
+    b.configure({**P.design_values(), "start_face": "TC-6"})
+    b.reset()
+    for f in robot_description().neighbours("TC-6"):
+        edge, third = S.tipping_edge("TC-6", f)
+        assert S.edge_margin(ph, edge, third) < -0.01  # > 1 cm inside the support
+    g = LIB.get(1)
+    p = S.probe_trial((g.delta, g.start_face, g.expected_face, P.design_values()))
+    assert p.outcome == "success" and p.face == g.expected_face
+    assert 0.0 < p.margin < 1.0  # it tipped part-way through its stroke
+
+
+def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+
+    g = LIB.get(10)
+    sample = {"tendon_stiffness": 90.0, "equivalent_node_mass": 0.03, "slope": 0.1}
+    S.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
+    reused = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
+    old = S._WORKER.pop("twin")
+    try:
+        S._WORKER["twin"] = TensegrityPhysics(SimConfig())
+        fresh = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
+    finally:
+        S._WORKER["twin"].close()
+        S._WORKER["twin"] = old
+    assert reused == fresh  # bit-identical: face, outcome, margin, displacement
+
+
+def test_search_samples_come_from_the_campaign_distribution_with_their_own_seed():
+    from tensegrity_eval.campaign import load_config, plan
+
+    a = S.uncertainty_samples(20261212, 5)
+    cfg = load_config("robustness", None, {"samples": 5, "gaits": [1]})
+    assert a == [s.parameters for s in plan(cfg)]  # same sampler and marginals
+    assert S.uncertainty_samples(S.SearchSettings().seed, 5) != a
+    wide = S.uncertainty_samples(20261212, 200, std_factor=0.5)
+    narrow = S.uncertainty_samples(20261212, 200, std_factor=0.1)
+    k = [s["tendon_stiffness"] for s in wide], [s["tendon_stiffness"] for s in narrow]
+    assert np.std(k[0]) > 3 * np.std(k[1])
+
+
+def test_settings_refuse_an_evaluation_on_the_search_samples():
+    with pytest.raises(S.SearchError, match="eval_seed"):
+        S.SearchSettings(seed=5, eval_seed=5).validated()
+    with pytest.raises(S.SearchError, match="rungs"):
+        S.SearchSettings(samples=24, rungs=(3, 8, 12)).validated()
+
+
+def _meta(start, target, n, succ, gid):
+    return {"gait_id": gid, "start_face": start, "target_face": target, "n_actuators": n,
+            "search_successes": succ, "search_samples": 24, "search_margin": 0.0}
+
+
+def test_study_set_rolls_each_type_one_way_and_keeps_the_papers_ids():
+    gaits, meta = [], []
+    gid = 101
+    for start, targets in (("TC-6", ("TO-11", "TO-4")), ("TO-5", ("TC-1", "TC-2"))):
+        for t in targets:
+            for n in (3, 4, 5):
+                d = [0.0] * 6
+                for i in range(n):
+                    d[i] = 0.02
+                gaits.append(Gait(gid, start, t, tuple(d)))
+                # TO-4 and TC-2 score better on average, but TO-4 lacks n = 5
+                good = t in ("TO-4", "TC-2")
+                if not (t == "TO-4" and n == 5):
+                    meta.append(_meta(start, t, n, 20 if good else 10, gid))
+                gid += 1
+    lib = S.study_set(GaitLibrary(gaits), meta, {})
+    assert [g.gait_id for g in lib.gaits] == list(range(1, 19))
+    assert {g.expected_face for g in lib.gaits[:9]} == {"TO-11"}  # TO-4 incomplete
+    assert {g.expected_face for g in lib.gaits[9:]} == {"TC-2"}
+    assert [g.n_actuators for g in lib.gaits[::3]] == [3, 4, 5, 3, 4, 5]
+    assert [g.scale for g in lib.gaits[:3]] == [1.0, 0.8, 0.6]
+
+
+@pytest.mark.slow
+def test_search_is_reproducible_from_its_seed_on_any_number_of_workers():
+    tiny = S.SearchSettings(start_faces=("TO-5",), counts=(3,), screen=4, samples=2,
+                            rungs=(1, 2), eval_samples=2, seed_sets=1, seed_fractions=(1.0,),
+                            parents=1, children=1, race_cap=3)
+    a = S.run_search(tiny, progress=lambda m: None)
+    b = S.run_search(replace(tiny, workers=2), progress=lambda m: None)
+    assert a.log == b.log
+    assert [g.delta for g in a.directional.gaits] == [g.delta for g in b.directional.gaits]
+    assert a.directional.gaits  # it found at least one direction from TO-5
+    c = S.run_search(replace(tiny, seed=7, eval_seed=8), progress=lambda m: None)
+    assert c.log != a.log
+
+
+def test_shipped_libraries_were_searched_for_robustness_with_an_independent_check():
+    dirs = GaitLibrary.load(default_library_path("directional_gaits.json"))
+    meta = {m["gait_id"]: m for m in dirs.provenance["gaits"]}
+    settings = dirs.provenance["settings"]
+    assert settings["samples"] >= 24 and settings["seed"] != settings["eval_seed"]
+    for g in dirs.gaits:
+        m = meta[g.gait_id]
+        assert m["search_samples"] >= 24
+        assert m["evaluation"]["trials"] >= 40
+        assert all(abs(d) >= S.MIN_ACTUATION - 1e-9 for d in g.delta if d != 0.0)
+        assert m["evaluation"]["direction"] in ("downhill", "uphill", "across")
+    study = {m["gait_id"]: m for m in LIB.provenance["base_gaits"]}
+    for g in LIB.gaits:
+        assert all(abs(d) >= 0.010 - 1e-9 for d in g.delta if d != 0.0)
+        base = LIB.get(g.base_id)
+        assert dirs.get(study[base.gait_id]["directional_id"]).delta == base.delta
+    # the study set is drawn from the directional library, one direction per type
+    assert len({g.expected_face for g in LIB.gaits[:9]}) == 1
+    assert len({g.expected_face for g in LIB.gaits[9:]}) == 1
