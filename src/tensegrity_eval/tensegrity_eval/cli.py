@@ -369,6 +369,158 @@ def cmd_replay(args) -> int:
         rclpy.shutdown()
 
 
+def _goal(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise CliError(f"--goal {text!r}: give X,Y in metres, e.g. 1.0,0.0") from None
+    return x, y
+
+
+def _model(path: str | None):
+    from .navigator_node import default_model_path
+    from .planner import TransitionModel
+
+    return TransitionModel.load(path or default_model_path())
+
+
+def cmd_plan_model(args) -> int:
+    import math
+
+    from tensegrity_msgs_py import parameters as P
+
+    from tqdm import tqdm
+
+    from . import code_version
+    from .gait import GaitError, GaitLibrary, default_library_path
+    from .planner import measure_model
+    from .search import TrialPool, uncertainty_samples
+
+    try:
+        lib = GaitLibrary.load(args.library or default_library_path("directional_gaits.json"))
+        dirs = [math.radians(float(x)) for x in args.directions.split(",")]
+    except (GaitError, ValueError) as e:
+        print(f"tensegrity-eval plan-model: {e}", file=sys.stderr)
+        return 2
+    if args.samples < 1 or len(dirs) < 2:
+        print("tensegrity-eval plan-model: --samples >= 1 and two or more --directions",
+              file=sys.stderr)
+        return 2
+    slope = math.radians(args.slope)
+    shift = slope - P.design_values()["slope"]
+    samples = [{**s, "slope": s["slope"] + shift} for s in
+               uncertainty_samples(args.seed, args.samples)]
+    n = len(lib.gaits) * len(dirs) * len(samples)
+    t0 = time.perf_counter()
+    with tqdm(total=n, desc="transition model", unit="trial") as bar, \
+            TrialPool(args.workers, bar.update) as pool:
+        model = measure_model(lib, dirs, samples, pool, slope, {
+            "command": "tensegrity-eval plan-model", "code_version": code_version(),
+            "samples": args.samples, "seed": args.seed, "slope_deg": args.slope,
+            "directions_deg": args.directions, "trials": n})
+    model.provenance["wall_s"] = round(time.perf_counter() - t0, 1)
+    model.save(args.out)
+    print(f"wrote {args.out}: {len(model.responses)} gaits x {len(dirs)} slope directions x "
+          f"{len(samples)} samples ({n} trials, {time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def cmd_plan(args) -> int:
+    import math
+
+    from .planner import PlannerError, PlannerSettings, State, _placement, plan
+
+    try:
+        model = _model(args.model)
+        goal = _goal(args.goal)
+        if args.slope is not None and abs(math.radians(args.slope) - model.slope) > 1e-3:
+            raise PlannerError(f"the transition model was measured on a "
+                               f"{math.degrees(model.slope):g} deg slope, not {args.slope:g} deg: "
+                               f"build one with `tensegrity-eval plan-model --slope {args.slope:g} "
+                               f"--out model.json` and pass --model model.json")
+        robot_description().face(args.start_face)
+        _placement(args.start_face)
+        st = PlannerSettings(tolerance=args.tolerance)
+        start = State(args.start_face, 0.0, (0.0, 0.0))
+        plans = [plan(model, start, goal, o, st) for o in ("robust", "fewest")]
+    except (PlannerError, ValueError) as e:
+        print(f"tensegrity-eval plan: {e}", file=sys.stderr)
+        return 2
+    for p in plans:
+        print(p.table())
+        print()
+    return 0
+
+
+def cmd_navigate(args) -> int:
+    from .eval_node import EvalError
+    from .navigator_node import run_navigation
+    from .planner import PlannerError, PlannerSettings, State, check_goal
+
+    try:
+        model = _model(args.model)
+        goal = _goal(args.goal)
+        check_goal(State("TC-6", 0.0, (0.0, 0.0)), goal, PlannerSettings())
+    except (PlannerError, CliError) as e:
+        print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
+        return 2
+    try:
+        res, mcap, png = run_navigation(model, goal, args.out, args.objective, not args.no_replan,
+                                        args.namespace or None, args.backend, args.step_limit)
+    except (EvalError, PlannerError) as e:
+        print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
+        return 1
+    for r in res.records:
+        print(f"{r.k + 1:>3} {r.start_face:<6} -> {r.final_face:<6} (planned {r.planned_face}, "
+              f"p {r.p:.2f}) {r.outcome:<8} at ({r.xy[0]:.3f}, {r.xy[1]:.3f}) m")
+    print(f"{'reached' if res.reached else 'NOT reached'}: {res.reason}; {res.gaits} gaits, "
+          f"{res.duration:.0f} s robot time; log {mcap}, plot {png}")
+    return 0 if res.reached else 3
+
+
+def cmd_navigate_study(args) -> int:
+    import json
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from . import code_version
+    from .navigation import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, plot_study,
+                             study_markdown, study_table)
+    from .navigator_node import default_model_path
+    from .planner import PlannerError
+    from .search import TrialPool, uncertainty_samples
+
+    path = args.model or str(default_model_path())
+    try:
+        _model(path)
+    except PlannerError as e:
+        print(f"tensegrity-eval navigate-study: {e}", file=sys.stderr)
+        return 2
+    samples = uncertainty_samples(args.seed, args.samples)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = len(samples) * len(STUDY_GOALS) * len(STUDY_VARIANTS)
+    t0 = time.perf_counter()
+    with tqdm(total=n, desc="navigations", unit="run") as bar, \
+            TrialPool(args.workers, bar.update) as pool:
+        rows = navigation_study(path, samples, pool, args.step_limit)
+    wall = time.perf_counter() - t0
+    table = study_table(rows)
+    (out / "navigation_runs.json").write_text(json.dumps(rows, indent=0) + "\n")
+    plot_study(rows, table, out / "navigation.png")
+    md = (f"# Long-distance rolling: robust planner vs fewest gaits\n\nProduced by "
+          f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed}` at "
+          f"commit {code_version()} ({n} navigations on the in-process twin, {wall:.0f} s on "
+          f"{args.workers} processes; model {Path(path).name}). Goals 1 m from the start "
+          f"(x falls downhill); tolerance 0.1 m; at most {args.step_limit} gaits.\n\n"
+          + study_markdown(table) + "\n![navigation](navigation.png)\n")
+    (out / "navigation.md").write_text(md)
+    print(study_markdown(table))
+    print(f"wrote {out / 'navigation.md'} ({wall:.0f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tensegrity-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -471,6 +623,49 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--delay", type=float, default=1.0,
                     help="seconds to wait for subscribers before the first message (default 1)")
     rl.set_defaults(func=cmd_replay)
+
+    pm = sub.add_parser("plan-model", help="measure the transition model of the directional "
+                        "gaits (success, displacement, heading) at several slope directions")
+    pm.add_argument("--library", help="directional library (default: the packaged one)")
+    pm.add_argument("--directions", default="0,90,180,270",
+                    help="slope directions in the robot's frame [deg] (default 0,90,180,270)")
+    pm.add_argument("--samples", type=int, default=24, help="samples per direction (default 24)")
+    pm.add_argument("--seed", type=int, default=20261216, help="sample seed (default 20261216)")
+    pm.add_argument("--slope", type=float, default=5.0, help="slope of the ground [deg] (5)")
+    pm.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    pm.add_argument("--out", default="transition_model.json")
+    pm.set_defaults(func=cmd_plan_model)
+
+    pl = sub.add_parser("plan", help="robustness-weighted gait plan to a goal, and the "
+                        "fewest-gaits plan beside it")
+    pl.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
+    pl.add_argument("--start-face", default="TC-6")
+    pl.add_argument("--slope", type=float, help="slope [deg]; must match the model's")
+    pl.add_argument("--tolerance", type=float, default=0.10, help="[m] (default 0.1)")
+    pl.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    pl.set_defaults(func=cmd_plan)
+
+    nv = sub.add_parser("navigate", help="execute a plan closed-loop on the twin or the robot")
+    nv.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
+    nv.add_argument("--backend", default="sim", choices=("sim", "hw"))
+    nv.add_argument("--namespace", help="namespace of a running sim_node / hw_node "
+                                        "(default: start a sim node)")
+    nv.add_argument("--objective", default="robust", choices=("robust", "fewest"))
+    nv.add_argument("--no-replan", action="store_true", help="follow the first plan open loop")
+    nv.add_argument("--step-limit", type=int, default=40)
+    nv.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
+    nv.set_defaults(func=cmd_navigate)
+
+    ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
+                        "sampled parameters: robust vs fewest gaits, with/without re-planning")
+    ns.add_argument("--samples", type=int, default=20)
+    ns.add_argument("--seed", type=int, default=20261217)
+    ns.add_argument("--step-limit", type=int, default=40)
+    ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ns.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    ns.add_argument("--out", default="out/navigation")
+    ns.set_defaults(func=cmd_navigate_study)
     return ap
 
 

@@ -178,3 +178,99 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
             "distance_m": round(r.final_distance(), 4), "reason": r.reason,
             "predicted_p": round(r.plans[0].probability, 4) if r.plans else 0.0,
             "track": [list(x.xy) for x in r.records]}
+
+
+#: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
+STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
+STUDY_VARIANTS = (("robust", True), ("fewest", True), ("robust", False), ("fewest", False))
+
+
+def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit: int = 40,
+                     goals: dict[str, tuple[float, float]] | None = None) -> list[dict]:
+    """Every (goal, planner, re-planning) on every sample: one row per navigation."""
+    goals = goals or STUDY_GOALS
+    keys, tasks = [], []
+    for gname, goal in goals.items():
+        for objective, replan in STUDY_VARIANTS:
+            for j, s in enumerate(samples):
+                keys.append((gname, objective, replan, j))
+                tasks.append((str(model_path), goal, objective, replan, s, step_limit))
+    out = pool.map(navigation_trial, tasks)
+    return [{"goal": g, "objective": o, "replan": r, "sample": j, **res}
+            for (g, o, r, j), res in zip(keys, out)]
+
+
+def study_table(rows: Sequence[dict]) -> list[dict]:
+    """Per (goal, planner, re-planning): success rate with its Wilson CI, gaits and sim
+    time of the successful runs, the predicted success probability of the first plan."""
+    from .stats import wilson_interval
+
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        if r["outcome"] == "infeasible":
+            continue
+        groups.setdefault((r["goal"], r["objective"], r["replan"]), []).append(r)
+    table = []
+    for (g, o, rp), rs in groups.items():
+        ok = [r for r in rs if r["reached"]]
+        lo, hi = wilson_interval(len(ok), len(rs))
+        table.append({"goal": g, "planner": o, "replan": rp, "runs": len(rs),
+                      "reached": len(ok), "rate": len(ok) / len(rs), "ci_low": lo, "ci_high": hi,
+                      "gaits_mean": float(np.mean([r["gaits"] for r in ok])) if ok else math.nan,
+                      "sim_s_mean": float(np.mean([r["sim_s"] for r in ok])) if ok else math.nan,
+                      "predicted_p": float(np.mean([r.get("predicted_p", 0.0) for r in rs]))})
+    return table
+
+
+def study_markdown(table: Sequence[dict]) -> str:
+    md = ["| goal (1 m) | planner | re-planning | reached | rate [95 % CI] | gaits (reached) | "
+          "sim time [s] | first plan's predicted p |", "|---|---|---|---|---|---|---|---|"]
+    for t in table:
+        md.append(f"| {t['goal']} | {t['planner']} | {'yes' if t['replan'] else 'no'} | "
+                  f"{t['reached']}/{t['runs']} | {t['rate']:.2f} [{t['ci_low']:.2f}, "
+                  f"{t['ci_high']:.2f}] | {t['gaits_mean']:.1f} | {t['sim_s_mean']:.0f} | "
+                  f"{t['predicted_p']:.3f} |")
+    return "\n".join(md) + "\n"
+
+
+def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
+    """Success rates per goal and planner (bars with CIs) and the re-planning robust
+    planner's ground tracks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    goals = list(dict.fromkeys(t["goal"] for t in table))
+    variants = list(dict.fromkeys((t["planner"], t["replan"]) for t in table))
+    w = 0.8 / max(1, len(variants))
+    for k, (o, rp) in enumerate(variants):
+        ts = [next((t for t in table if t["goal"] == g and t["planner"] == o and t["replan"] == rp),
+                   None) for g in goals]
+        x = np.arange(len(goals)) + (k - (len(variants) - 1) / 2) * w
+        y = [t["rate"] if t else 0 for t in ts]
+        err = [[t["rate"] - t["ci_low"] if t else 0 for t in ts],
+               [t["ci_high"] - t["rate"] if t else 0 for t in ts]]
+        ax[0].bar(x, y, w, yerr=err, capsize=3,
+                  label=f"{o}, {'re-planning' if rp else 'open loop'}")
+    ax[0].set_xticks(range(len(goals)), goals)
+    ax[0].set_ylabel("goal reached (95 % Wilson CI)")
+    ax[0].set_ylim(0, 1.05)
+    ax[0].legend(fontsize=7)
+    for r in rows:
+        if r["objective"] == "robust" and r["replan"] and r.get("track"):
+            xy = np.array([[0.0, 0.0]] + r["track"])
+            ax[1].plot(xy[:, 0], xy[:, 1], "-", lw=0.7, alpha=0.5,
+                       color="g" if r["reached"] else "r")
+    for g, (gx, gy) in STUDY_GOALS.items():
+        ax[1].plot(gx, gy, "k*", ms=10)
+        ax[1].annotate(g, (gx, gy), fontsize=8)
+    ax[1].set_aspect("equal")
+    ax[1].set_xlabel("x [m] (downhill)")
+    ax[1].set_ylabel("y [m]")
+    ax[1].set_title("robust planner with re-planning (green: reached)")
+    ax[1].grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

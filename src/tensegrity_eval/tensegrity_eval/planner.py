@@ -285,6 +285,9 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
     if not dmax > 0:
         raise PlannerError("the transition model has no gait that moves the robot")
     pmax = max(max(r.p) for r in model.responses)
+    if pmax < st.min_p:
+        raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable: no gait of the model "
+                           f"succeeds with p >= {st.min_p:g}")
     cmin = (-math.log(min(1.0, pmax)) + st.gait_cost) if objective == "robust" else 1.0
 
     def h(s: State) -> float:
