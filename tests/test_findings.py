@@ -130,3 +130,26 @@ def test_the_study_command_refuses_a_bad_config_before_any_trial(tmp_path):
     assert r.returncode == 2
     assert "sobol.n" in r.stderr and "power of 2" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_sobol_indices_find_the_parameter_that_decides_success():
+    """SALib plumbing on a model whose answer is known: success iff the actuation factor
+    exceeds 0.8 and travel grows with the slope -- the factor carries the success
+    variance, the slope the travel variance."""
+    from tensegrity_eval.study import sobol_indices
+
+    cfg = load_study_config(None)
+    cfg = type(cfg)(**{**cfg.__dict__, "sobol_n": 256, "sobol_n_start": 128})
+
+    def model(params):
+        return [(float(p["actuation_factor"] > 0.8), 0.05 + p["slope"], "success"
+                 if p["actuation_factor"] > 0.8 else "failure") for p in params]
+
+    r = sobol_indices(cfg, None, cfg.library.get(1), say=lambda m: None, model=model)
+    names = list(__import__("tensegrity_msgs_py.parameters", fromlist=["UNCERTAIN"]).UNCERTAIN)
+    s, t = r["indices"]["success"], r["indices"]["travel"]
+    k, sl = names.index("actuation_factor"), names.index("slope")
+    assert s["ST"][k] > 0.8 and max(v for i, v in enumerate(s["ST"]) if i != k) < 0.1
+    assert t["S1"][sl] > 0.8
+    assert r["trials"] == r["N"] * (len(names) + 2)
+    assert r["N"] in (128, 256)

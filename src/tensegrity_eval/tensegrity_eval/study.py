@@ -220,7 +220,21 @@ def sobol_problem() -> dict:
             "bounds": [[0.0, 1.0]] * len(PARAMETERS)}
 
 
-def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, Any]:
+def twin_outputs(pool, gait: Gait):
+    """The study's model for Sobol' indices: run ``gait`` on each parameter set in the
+    in-process twin; returns (success 0/1, travel [m], outcome) per set."""
+    from .search import probe_trial
+
+    def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
+        probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
+                                        for p in params])
+        return [(float(p.outcome == "success"),
+                 math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0, p.outcome)
+                for p in probes]
+    return run
+
+
+def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> dict[str, Any]:
     """Sobol' indices of success and travel for ``gait``, N doubled until the CIs are
     narrow enough (or N = sobol_n). Inputs are the unit-cube coordinates of the
     campaign's sampler (the prestress coordinate is its quantile *given* the stiffness:
@@ -231,8 +245,8 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, An
     from SALib.sample import sobol as sobol_sample
 
     from .sampling import default_marginals, samples_from_unit
-    from .search import probe_trial
 
+    model = model or twin_outputs(pool, gait)
     problem = sobol_problem()
     marg = default_marginals()
     cache: dict[bytes, tuple[float, float, str]] = {}
@@ -242,12 +256,8 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, An
                                 seed=cfg.sobol_seed)
         todo = [x for x in X if x.tobytes() not in cache]
         params = [s.values for s in samples_from_unit(np.array(todo), marg)] if todo else []
-        probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
-                                        for p in params])
-        for x, p in zip(todo, probes):
-            ok = p.outcome == "success"
-            dist = math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
-            cache[x.tobytes()] = (float(ok), dist, p.outcome)
+        for x, out in zip(todo, model(params)):
+            cache[x.tobytes()] = out
         Y = np.array([cache[x.tobytes()][:2] for x in X])
         res = {}
         width = 0.0
