@@ -1,0 +1,92 @@
+"""Closed-loop navigation: on the in-process twin, and through the ROS graph to one MCAP."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tensegrity_eval.gait import Gait
+from tensegrity_eval.planner import GaitResponse, TransitionModel
+
+DIRS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+# actuations that roll at the design point (found by the gait search) and what they do
+ROLL_TC = (0.056, 0.0, 0.0, -0.044, 0.0, -0.044)  # TC-6 -> TO-11, downhill
+ROLL_TO = (0.0, 0.0259, -0.0395, 0.0517, 0.0, 0.0)  # TO-5 -> TC-1
+
+
+def small_model() -> TransitionModel:
+    """Two gaits with the responses the twin gives at the design point (slope direction
+    0 only: the same numbers at every direction, enough for a short run)."""
+    from tensegrity_eval.planner import response_trial
+    from tensegrity_msgs_py import parameters as P
+
+    rs = []
+    for gid, start, target, delta in ((101, "TC-6", "TO-11", ROLL_TC), (102, "TO-5", "TC-1", ROLL_TO)):
+        g = Gait(gid, start, target, delta)
+        out, face, dx, dy, yaw = response_trial((g, 0.0, P.design_values()))
+        assert out == "success" and face == target
+        rs.append(GaitResponse(g, DIRS, (0.9,) * 4, ((0.8, 1.0),) * 4, ((dx, dy),) * 4,
+                               (yaw,) * 4, ({},) * 4, (1,) * 4))
+    return TransitionModel(rs, P.design_values()["slope"])
+
+
+@pytest.fixture(scope="module")
+def model():
+    return small_model()
+
+
+def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
+    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.navigation import navigate
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+
+    with TensegrityPhysics(SimConfig()) as ph:
+        b = TwinBackend(ph, with_nodes=True)
+        b.configure({"start_face": "TC-6"})
+        b.reset()
+        res = navigate(b, model, (0.25, 0.0), step_limit=10)
+    assert res.reached, res.reason
+    assert len(res.records) >= 2 and res.records[0].final_face == "TO-11"
+    assert res.final_distance() <= 0.1
+    # the model predicted where the robot went to within a centimetre per roll
+    r0 = res.records[0]
+    assert math.hypot(r0.xy[0] - r0.predicted_xy[0], r0.xy[1] - r0.predicted_xy[1]) < 0.01
+
+
+def test_a_gait_that_keeps_failing_is_not_tried_again(model):
+    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.navigation import navigate
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+
+    with TensegrityPhysics(SimConfig()) as ph:
+        b = TwinBackend(ph, with_nodes=True)
+        b.configure({"start_face": "TC-6", "actuation_factor": 0.2})  # nothing rolls
+        b.reset()
+        res = navigate(b, model, (0.25, 0.0), step_limit=6)
+    assert not res.reached
+    assert len(res.records) == 1 and res.records[0].final_face == "TC-6"
+    assert "no plan" in res.reason
+
+
+@pytest.mark.ros
+def test_navigate_through_the_ros_graph_logs_one_mcap_with_per_gait_records(model, tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    from tensegrity_eval.mcaplog import read_trial_metadata
+    from tensegrity_eval.navigator_node import run_navigation
+
+    first = model.options("TC-6", 0.0)[0]
+    goal = tuple(1.5 * first.displacement)  # one roll, 0.13 m: beyond the 0.1 m tolerance
+    res, mcap, png = run_navigation(model, goal, tmp_path, step_limit=3)
+    assert res.reached, res.reason
+    record, extra = read_trial_metadata(mcap)
+    assert record.campaign == "navigation" and record.outcome == "success"
+    gaits = json.loads(extra["gait_records"])
+    assert len(gaits) == res.gaits >= 1 and gaits[0]["final_face"] == "TO-11"
+    with Reader(mcap) as r:  # an independent reader sees the robot's messages
+        assert sum(1 for _ in r.messages()) > 10
+    assert png.stat().st_size > 1000
