@@ -23,7 +23,7 @@ from typing import Iterator, Mapping
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from tensegrity_msgs_py.conversions import trial_from_metadata, trial_to_metadata
+from tensegrity_msgs_py.records import trial_from_metadata, trial_to_metadata
 from tensegrity_msgs_py.interfaces import QosSpec, TrialRecord
 
 TRIAL_METADATA = "trial"

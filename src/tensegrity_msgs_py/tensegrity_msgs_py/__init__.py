@@ -7,6 +7,7 @@ Everything that more than one package needs to agree on lives here and nowhere e
 * :mod:`.symmetry` -- the pyritohedral symmetry group and the permutations it induces;
 * :mod:`.parameters` -- nominal parameters of the physical prototype, units and ranges;
 * :mod:`.interfaces` -- topic/service names, QoS and typed message dataclasses;
+* :mod:`.records` -- trial records as flat string maps (no ROS import);
 * :mod:`.conversions` -- lossless conversions to and from common_interfaces messages.
 
 All quantities are SI (REP-103). Millimetres, grams and degrees appear only at

@@ -22,6 +22,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .interfaces import (FRAME_ID, ActuatorCommand, ActuatorState, InterfaceError, RobotState,
                          TrialRecord)
+# the trial record's flat string map has its home in .records (no ROS import); here for
+# the DiagnosticStatus form and for callers that import it from this module
+from .records import format_float, parse_float, trial_from_metadata, trial_to_metadata  # noqa: F401
 from .robot import ACTUATOR_NAMES, NODE_NAMES, robot_description
 
 ROBOT_STATE_NAME = "robot_state"
@@ -94,19 +97,12 @@ def actuator_state_from_msg(msg: JointState) -> ActuatorState:
 
 
 # ---- key/value helpers -----------------------------------------------------------------
-def _f(x: float) -> str:
-    return repr(float(x))
+_f = format_float
+_parse_float = parse_float
 
 
 def _vec(v: Sequence[float]) -> str:
     return " ".join(_f(x) for x in v)
-
-
-def _parse_float(key: str, s: str) -> float:
-    try:
-        return float(s)
-    except ValueError:
-        raise InterfaceError(f"value of {key!r} is not a number: {s!r}") from None
 
 
 def _parse_vec(key: str, s: str, n: int = 3) -> tuple[float, ...]:
@@ -187,38 +183,7 @@ def robot_state_from_msg(msg: DiagnosticArray) -> RobotState:
         source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp))
 
 
-# ---- trial record --------------------------------------------------------------------
-_TRIAL_STR = ("campaign", "trial_id", "start_face", "expected_face", "final_face", "outcome",
-              "reason", "code_version", "backend")
-_TRIAL_FLOAT = ("travel", "duration", "sim_duration")
-_PARAM_PREFIX = "param."
-
-
-def trial_to_metadata(rec: TrialRecord) -> dict[str, str]:
-    """Flat string map (MCAP metadata, DiagnosticStatus values)."""
-    d = {k: str(getattr(rec, k)) for k in _TRIAL_STR}
-    d.update({k: _f(getattr(rec, k)) for k in _TRIAL_FLOAT})
-    d["gait_id"] = str(int(rec.gait_id))
-    d["seed"] = str(int(rec.seed))
-    d.update({_PARAM_PREFIX + k: _f(v) for k, v in rec.parameters.items()})
-    return d
-
-
-def trial_from_metadata(d: Mapping[str, str]) -> TrialRecord:
-    missing = [k for k in (*_TRIAL_STR, *_TRIAL_FLOAT, "gait_id", "seed") if k not in d]
-    if missing:
-        raise InterfaceError(f"trial record lacks {', '.join(missing)}")
-    try:
-        gait_id, seed = int(d["gait_id"]), int(d["seed"])
-    except ValueError:
-        raise InterfaceError("trial record gait_id and seed must be integers") from None
-    return TrialRecord(
-        **{k: d[k] for k in _TRIAL_STR}, **{k: _parse_float(k, d[k]) for k in _TRIAL_FLOAT},
-        gait_id=gait_id, seed=seed,
-        parameters={k[len(_PARAM_PREFIX):]: _parse_float(k, v) for k, v in d.items()
-                    if k.startswith(_PARAM_PREFIX)})
-
-
+# ---- trial record ----------------------------------------------------------------------
 def trial_to_status(rec: TrialRecord) -> DiagnosticStatus:
     level = DiagnosticStatus.OK if rec.success else DiagnosticStatus.WARN
     return diagnostic_status(TRIAL_RECORD_NAME, level, rec.outcome, hardware_id=rec.backend,
