@@ -12,6 +12,7 @@ import time
 
 import pytest
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from simclient import SimClient, start_sim, stop_process
 from test_hw import hw, start_emulator, start_hw_node  # noqa: F401 - hw is a fixture
@@ -109,6 +110,54 @@ def test_a_runtime_parameter_change_out_of_range_or_of_a_start_only_one_is_refus
     assert not r.successful and "read at start only" in r.reason
     (r,) = client.set_params(stale_timeout=0.5)
     assert r.successful and node.poll() is None
+
+
+def test_hw_parameters_are_described_with_unit_and_range_and_start_only_ones_are_read_only(hw):
+    client, _, _ = hw
+    fut = client.params.describe_parameters([p.name for p in hw_node.PARAMETERS])
+    assert client.spin(fut.done, 20)
+    d = {x.name: x for x in fut.result().descriptors}
+    by_name = {p.name: p for p in hw_node.PARAMETERS}
+    for name, p in by_name.items():
+        assert d[name].read_only == p.start_only, name
+    (r,) = d["heartbeat_rate"].floating_point_range
+    assert (r.from_value, r.to_value, r.step) == (5.0, 100.0, 0.0)
+    assert "[Hz]" in d["heartbeat_rate"].description
+    (r,) = d["retries"].integer_range
+    assert (r.from_value, r.to_value, r.step) == (0, 10, 1)
+    assert {n for n, x in d.items() if x.read_only} == {"port", "baudrate", "heartbeat_rate",
+                                                         "ack_timeout", "retries"}
+
+
+def test_hw_node_takes_an_integer_for_a_float_at_run_time(hw):
+    client, _, _ = hw
+    (r,) = client.set_params(stale_timeout=1)  # `ros2 param set /robot/hw_node stale_timeout 1`
+    assert r.successful, r.reason
+    assert client.get_param("stale_timeout").double_value == 1.0
+
+
+def test_an_operator_answer_from_a_plain_volatile_publisher_reaches_the_hw_node(hw):
+    """What `ros2 topic pub --once <ns>/operator_response std_msgs/msg/String "{data: ok}"`
+    does: a reliable, volatile publisher (the rclpy/ros2cli default QoS)."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from tensegrity_msgs_py import interfaces as I
+
+    client, _, _ = hw
+    n = client.node
+    prompts = []
+    n.create_subscription(String, I.OPERATOR_PROMPT_TOPIC, lambda m: prompts.append(m.data),
+                          I.OPERATOR_QOS.to_rclpy())
+    pub = n.create_publisher(String, I.OPERATOR_RESPONSE_TOPIC,
+                             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                        durability=DurabilityPolicy.VOLATILE))
+    fut = client.reset_client.call_async(Trigger.Request())
+    assert client.spin(lambda: any(p.startswith("Place the robot on") for p in prompts), 30)
+    assert client.spin(lambda: pub.get_subscription_count() > 0, 30)
+    pub.publish(String(data="ok"))
+    assert client.spin(fut.done, 30), "the hw node never got the answer"
+    assert fut.result().message.startswith("placed on TC-6"), fut.result().message
 
 
 def test_hw_node_takes_an_integer_for_a_float_and_names_unknown_parameters():

@@ -40,7 +40,8 @@ def test_command_and_state_round_trip_through_dds(ros):
         st = I.RobotState(face="TO-4", settled=False, centroid=(0.01, 0.02, math.pi / 40),
                           travel=0.05, nodes=tuple(map(tuple, robot_description().nodes)),
                           stamp_ns=123)
-        spin_until(node, lambda: pub_cmd.get_subscription_count() > 0, 10)
+        spin_until(node, lambda: pub_cmd.get_subscription_count() > 0
+                   and pub_state.get_subscription_count() > 0, 10)
         pub_state.publish(C.robot_state_to_msg(st))
         pub_cmd.publish(C.command_to_msg(cmd))
         assert spin_until(node, lambda: got_cmd and got_state, 10)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rcl_interfaces.msg import ParameterType
 from sensor_msgs.msg import JointState
 
 from simclient import SimClient, start_sim, stop_process
@@ -103,3 +104,74 @@ def test_sim_time_never_runs_backwards_also_across_resets(sim):
     sim.spin(lambda: len(sim.clock_ns) > 20)
     c = np.array(sim.clock_ns)
     assert np.all(np.diff(c) >= 0) and c[-1] > c[0]
+
+
+# ---- ROS-native parameters and QoS (issue 13) -----------------------------------------------
+def describe(client, names):
+    fut = client.params.describe_parameters(list(names))
+    assert client.spin(fut.done, 20), "describe_parameters did not answer"
+    return {d.name: d for d in fut.result().descriptors}
+
+
+def test_every_parameter_is_described_with_its_unit_and_range_as_ros2_param_describe_shows(sim):
+    from tensegrity_msgs_py.parameters import UNCERTAIN
+    from tensegrity_sim.config import RANGES
+    from tensegrity_sim.sim_node import parameter_help
+
+    params = parameter_help()
+    d = describe(sim, [p.name for p in params])
+    assert set(d) == {p.name for p in params}
+    assert all(x.description for x in d.values())
+    slope = d["slope"]
+    assert "[rad]" in slope.description
+    (r,) = slope.floating_point_range
+    assert (r.from_value, r.to_value, r.step) == (UNCERTAIN["slope"].low,
+                                                   UNCERTAIN["slope"].high, 0.0)
+    (r,) = d["time_step"].floating_point_range
+    assert (r.from_value, r.to_value) == (RANGES["time_step"].low, RANGES["time_step"].high)
+    (r,) = d["publish_rate"].floating_point_range
+    assert (r.from_value, r.to_value) == (1.0, 1000.0) and "[Hz]" in d["publish_rate"].description
+    assert "TO-12" in d["start_face"].additional_constraints
+    assert d["gui"].read_only and not d["slope"].read_only and not d["real_time_factor"].read_only
+
+
+def test_a_start_only_parameter_is_read_only_and_refused_with_the_reason(sim):
+    (r,) = sim.set_params(gui=True)
+    assert not r.successful and r.reason == "gui is read at start only"
+
+
+def test_an_integer_for_a_float_parameter_is_taken_at_run_time(sim):
+    (r,) = sim.set_params(slope=0)  # what `ros2 param set /sim_node slope 0` sends: INTEGER
+    assert r.successful, r.reason
+    value = sim.get_param("slope")
+    assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == 0.0
+    (r,) = sim.set_params(publish_rate=25)
+    assert r.successful and sim.get_param("publish_rate").double_value == 25.0
+    assert sim.set_params(slope=0.0872664626)[0].successful
+
+
+def test_an_integer_out_of_range_is_refused_in_the_nodes_words(sim):
+    (r,) = sim.set_params(real_time_factor=5000)
+    assert not r.successful and "real_time_factor = 5000" in r.reason and "outside" in r.reason
+
+
+def test_a_late_joiner_to_robot_state_gets_the_current_state_not_a_backlog(ros, sim):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from conftest import spin_until
+    from tensegrity_msgs_py import conversions as C
+    from tensegrity_msgs_py import interfaces as I
+
+    assert sim.spin(lambda: len(sim.robot) >= 3)
+    before = sim.robot[-1].stamp_ns  # published before the late joiner exists
+    late = ros.create_node("late_joiner", namespace=NS)
+    got = []
+    try:
+        late.create_subscription(DiagnosticArray, I.ROBOT_STATE_TOPIC,
+                                 lambda m: got.append(C.robot_state_from_msg(m)),
+                                 I.ROBOT_STATE_QOS.to_rclpy())
+        assert spin_until(late, lambda: got, 30)
+    finally:
+        late.destroy_node()
+    # sim time never runs backwards: a sample older than `before` would be a stale backlog
+    assert got[0].stamp_ns >= before

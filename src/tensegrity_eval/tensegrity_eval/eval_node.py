@@ -151,7 +151,7 @@ class OperatorConsole:
         self._ask, self._show = ask, show
         ns = namespace.rstrip("/")
         self._pub = node.create_publisher(String, f"{ns}/{I.OPERATOR_RESPONSE_TOPIC}",
-                                          I.OPERATOR_QOS.to_rclpy())
+                                          I.OPERATOR_RESPONSE_QOS.to_rclpy())
         node.create_subscription(String, f"{ns}/{I.OPERATOR_PROMPT_TOPIC}", self._on_prompt,
                                  I.OPERATOR_QOS.to_rclpy())
 

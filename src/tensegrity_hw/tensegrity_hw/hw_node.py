@@ -32,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -43,9 +43,9 @@ from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status,
                                             robot_state_to_msg)
-from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError,
-                                            accept_integers_for_floats, usage, wants_help,
-                                            warn_unknown_overrides)
+from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
+                                            accept_integers_for_floats, override_values, usage,
+                                            wants_help, warn_unknown_overrides)
 from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
@@ -91,24 +91,36 @@ def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
     return out
 
 
-class HwNode(Node):
+class HwNode(ParameterGate, Node):
+    float_parameters = frozenset(p.name for p in PARAMETERS if isinstance(p.default, float))
+
     def __init__(self):
         super().__init__("hw_node")
-        accept_integers_for_floats(self, [p.name for p in PARAMETERS
-                                          if isinstance(p.default, float)])
+        accept_integers_for_floats(self, self.float_parameters)
+        # the overrides are checked before they are declared: a refusal names the
+        # parameter and its range in this node's words (not rclpy's descriptor message)
+        given = override_values(self)
+        for p in PARAMETERS:
+            if p.name not in given:
+                continue
+            if type(given[p.name]) is not type(p.default):
+                raise HwNodeError(f"hw_node: invalid parameter: {p.name} expects a "
+                                  f"{type(p.default).__name__}")
+            try:
+                p.check(given[p.name])
+            except NodeParameterError as e:
+                raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
         for p in PARAMETERS:
             try:
-                self.declare_parameter(p.name, p.default)
+                self.declare_parameter(p.name, p.default, p.descriptor())
             except InvalidParameterTypeException:
                 raise HwNodeError(f"hw_node: invalid parameter: {p.name} expects a "
                                   f"{type(p.default).__name__}") from None
+            except InvalidParameterValueException as e:
+                raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
         warn_unknown_overrides(self, _BY_NAME)
-        try:
-            for p in PARAMETERS:
-                p.check(self.get_parameter(p.name).value)
-        except NodeParameterError as e:
-            raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
         self.add_on_set_parameters_callback(self._on_params)
+        self.parameter_check = self._check_parameters
         group = ReentrantCallbackGroup()
         self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
         self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
@@ -158,19 +170,23 @@ class HwNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
 
     # ---- parameters ------------------------------------------------------------------------
-    def _on_params(self, params) -> SetParametersResult:
+    def _check_parameters(self, params) -> str | None:
+        """Why ``params`` cannot be set (None: they can)."""
         for p in params:
             spec = _BY_NAME.get(p.name)
             if spec is None:
-                continue
+                continue  # not ours (use_sim_time, ...): rclpy decides
             if spec.start_only:
-                return SetParametersResult(successful=False,
-                                           reason=f"{p.name} is read at start only")
+                return f"{p.name} is read at start only"
             try:
                 spec.check(p.value)
             except NodeParameterError as e:
-                return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
+                return str(e)
+        return None
+
+    def _on_params(self, params) -> SetParametersResult:
+        reason = self._check_parameters(params)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     # ---- link -------------------------------------------------------------------------------
     def _on_link(self, up: bool, why: str) -> None:

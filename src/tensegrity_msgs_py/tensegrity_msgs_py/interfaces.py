@@ -71,15 +71,20 @@ COMMAND_QOS = QosSpec("reliable", "volatile", 10)
 #: time at 10 Hz for retransmission -- 0.4 s of wall time of a 25x twin -- so a logger
 #: starved of CPU for a moment loses no sample.
 STATE_QOS = QosSpec("reliable", "volatile", 100)
-#: Robot state: reliable and latched (a late joiner sees the last states at once); depth
-#: as above.
-ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 100)
+#: Robot state: a stream like the actuator state (published with every state sample), so
+#: the same QoS: reliable with the same retransmission depth for the logger, and not
+#: latched -- a late joiner gets the next (current) state, never a burst of stale ones.
+ROBOT_STATE_QOS = STATE_QOS
 #: Markers: latched so RViz/Foxglove draw the robot on connect.
 MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
 #: /clock as rclpy's TimeSource subscribes to it.
 CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
+#: Operator prompt: latched, so an operator GUI that joins late sees the open question.
 OPERATOR_QOS = QosSpec("reliable", "transient_local", 1)
+#: Operator answers: volatile (reliable), so a plain ``ros2 topic pub`` (volatile by
+#: default) reaches the robot; a latched publisher matches it too.
+OPERATOR_RESPONSE_QOS = QosSpec("reliable", "volatile", 10)
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,7 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(OPERATOR_PROMPT_TOPIC, "topic", "std_msgs/msg/String", "published",
                   OPERATOR_QOS, "-", False, True),
     InterfaceSpec(OPERATOR_RESPONSE_TOPIC, "topic", "std_msgs/msg/String", "subscribed",
-                  OPERATOR_QOS, "'ok', 'cancel' or a face name", False, True),
+                  OPERATOR_RESPONSE_QOS, "'ok', 'cancel' or a face name", False, True),
     InterfaceSpec(RESET_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
                   True, True),
     InterfaceSpec(STOP_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",

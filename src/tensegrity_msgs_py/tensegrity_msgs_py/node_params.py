@@ -5,13 +5,20 @@
 * an integer given for a float parameter (``-p tendon_stiffness:=200``) is taken as the
   number it is, instead of rclpy's InvalidParameterTypeException traceback;
 * an override that names no declared parameter (``-p bogus:=1``) is warned about with
-  the valid names.
+  the valid names;
+* every parameter is declared with a ``ParameterDescriptor`` (:meth:`NodeParam.descriptor`):
+  description with its unit, its range as ``floating_point_range`` / ``integer_range``
+  (so ``ros2 param describe`` shows it and rclpy enforces it), ``read_only`` for what
+  is read at start only;
+* :class:`ParameterGate` (a Node mixin) takes an integer for a float parameter at run
+  time too (``ros2 param set /sim_node slope 0``) and lets the node's own check answer
+  first, so a refusal names the parameter, the value and the range in the node's words.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 HELP_FLAGS = ("-h", "--help")
 #: Overrides rclpy or the middleware understand without a declaration.
@@ -41,6 +48,33 @@ class NodeParam:
             fmt = (lambda x: str(x)) if isinstance(self.default, int) else (lambda x: f"{x:g}")
             return f"{fmt(self.low)}..{fmt(self.high)}" + (f" {self.unit}" if self.unit else "")
         return ""
+
+    def ros_description(self) -> str:
+        """The descriptor's description: the meaning, the unit, whether start-only."""
+        text = self.description + (f" [{self.unit}]" if self.unit else "")
+        return text + (" (read at start only)" if self.start_only else "")
+
+    def descriptor(self):
+        """The rclpy ``ParameterDescriptor``: description with unit, the range (a
+        continuous ``floating_point_range``, step 0, or an ``integer_range``, step 1)
+        where both bounds are finite (ROS ranges need finite bounds; an open or infinite
+        bound is left to the node's own check), the choices as additional constraints,
+        ``read_only`` for a start-only parameter."""
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+        d = ParameterDescriptor(description=self.ros_description(), read_only=self.start_only)
+        if self.choices:
+            d.additional_constraints = "one of " + ", ".join(self.choices)
+        finite = (self.low is not None and self.high is not None
+                  and math.isfinite(self.low) and math.isfinite(self.high))
+        if finite and not isinstance(self.default, bool):
+            if isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high),
+                                                step=1)]
+            elif isinstance(self.default, float):
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
+        return d
 
     def check(self, value: Any) -> Any:
         """The value (an int for a float parameter becomes a float), or NodeParameterError."""
@@ -92,6 +126,49 @@ def accept_integers_for_floats(node, float_names: Iterable[str]) -> None:
         p = ov.get(name)
         if p is not None and p.type_ == Parameter.Type.INTEGER:
             ov[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+
+
+def override_values(node) -> dict[str, Any]:
+    """The ``-p name:=value`` overrides given to ``node`` (name -> Python value)."""
+    return {name: p.value for name, p in _overrides(node).items()}
+
+
+def ints_as_floats(params: Sequence, float_names: Iterable[str]) -> list:
+    """``params`` (rclpy Parameters) with an INTEGER for a float parameter made a DOUBLE."""
+    from rclpy.parameter import Parameter
+
+    names = set(float_names)
+    return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            if p.name in names and p.type_ == Parameter.Type.INTEGER else p for p in params]
+
+
+class ParameterGate:
+    """Mixin for an rclpy ``Node`` subclass (list it before ``Node``): every run-time
+    parameter change (the ``set_parameters`` and ``set_parameters_atomically`` services,
+    ``ros2 param set``) passes here before rclpy's own descriptor checks.
+
+    * an integer for a float parameter becomes that float (rclpy would refuse it as the
+      wrong type);
+    * ``parameter_check(params) -> reason | None``, if set, answers first: a refusal
+      keeps the node's message (name, value, valid range, "read at start only");
+      rclpy's descriptor checks (type, range, read_only) still hold behind it.
+    """
+
+    float_parameters: frozenset = frozenset()
+    parameter_check: Callable[[list], str | None] | None = None
+
+    def set_parameters_atomically(self, parameter_list):
+        from rcl_interfaces.msg import SetParametersResult
+
+        params = ints_as_floats(parameter_list, self.float_parameters)
+        check = self.parameter_check
+        reason = check(params) if check is not None else None
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        return super().set_parameters_atomically(params)
+
+    def set_parameters(self, parameter_list):
+        return [self.set_parameters_atomically([p]) for p in parameter_list]
 
 
 def unknown_overrides(node, known: Iterable[str]) -> list[str]:

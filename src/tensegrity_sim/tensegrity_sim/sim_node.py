@@ -1,8 +1,10 @@
 """ROS 2 sim node: the digital twin behind the robot's command and state interfaces.
 
 Thin shell over :class:`tensegrity_sim.physics.TensegrityPhysics`: it declares every
-:class:`~tensegrity_sim.config.SimConfig` field as a ROS parameter (validated on set;
-physical parameters take effect at the next ``~/reset``), wires the topics and
+:class:`~tensegrity_sim.config.SimConfig` field as a ROS parameter with a descriptor
+(unit, range from the config's own definitions, ``gui`` read-only; validated on set, an
+integer taken for a float; physical parameters take effect at the next ``~/reset``),
+wires the topics and
 services of :mod:`tensegrity_msgs_py.interfaces`, and steps the physics in chunks of
 ``1 / publish_rate`` simulated seconds, paced by ``real_time_factor`` (0 = as fast as
 possible). Sim time is published on ``/clock`` and never runs backwards, also across
@@ -18,63 +20,71 @@ from dataclasses import fields
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import interfaces as I
-from tensegrity_msgs_py.node_params import (NodeParam, accept_integers_for_floats, usage,
+from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
+                                            accept_integers_for_floats, override_values, usage,
                                             wants_help, warn_unknown_overrides)
 from tensegrity_msgs_py.parameters import UNCERTAIN
+from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status, markers_msg,
                                             robot_state_to_msg)
 
-from .config import RANGES, SimConfig, SimConfigError
+from .config import PAYLOAD_MODES, RANGES, SimConfig, SimConfigError
 from .physics import PhysicsError, TensegrityPhysics
 
 #: Node parameters that are not physics (SimConfig) fields.
-NODE_PARAMETERS = {
-    "publish_rate": (50.0, "state publication rate [Hz of sim time], 1..1000"),
-    "marker_rate": (10.0, "marker publication rate [Hz of sim time], 0..100 (0 = off)"),
-    "settle_timeout": (10.0, "longest settling on ~/reset [s of sim time], 0.1..120"),
-    "gui": (False, "open the PyBullet GUI (read at start only)"),
-}
-_NODE_RANGES = {"publish_rate": (1.0, 1000.0), "marker_rate": (0.0, 100.0),
-                "settle_timeout": (0.1, 120.0)}
+NODE_PARAMETERS = (
+    NodeParam("publish_rate", 50.0, "state publication rate, in sim time", "Hz", 1.0, 1000.0),
+    NodeParam("marker_rate", 10.0, "marker publication rate, in sim time (0 = off)", "Hz",
+              0.0, 100.0),
+    NodeParam("settle_timeout", 10.0, "longest settling on ~/reset, in sim time", "s", 0.1, 120.0),
+    NodeParam("gui", False, "open the PyBullet GUI", start_only=True),
+)
+_SIM_FIELDS = frozenset(f.name for f in fields(SimConfig))
 
 
-class SimNode(Node):
+class SimNode(ParameterGate, Node):
     """The digital twin as a ROS 2 node."""
 
     def __init__(self, **kwargs):
         super().__init__("sim_node", **kwargs)
+        params = parameter_help()
+        self._specs = {p.name: p for p in params}
+        self.float_parameters = frozenset(p.name for p in params if isinstance(p.default, float))
+        accept_integers_for_floats(self, self.float_parameters)
+        # the overrides are checked before they are declared: a refusal names the
+        # parameter and its range in this node's words (not rclpy's descriptor message)
+        given = override_values(self)
         defaults = SimConfig()
-        accept_integers_for_floats(self, [p.name for p in parameter_help()
-                                          if isinstance(p.default, float)])
-        for f in fields(SimConfig):
-            rng = RANGES.get(f.name)
-            desc = f"SimConfig.{f.name}" + (f" [{rng.unit}], valid {rng.low:g}..{rng.high:g}"
-                                            if rng else "")
-            self.declare_parameter(f.name, getattr(defaults, f.name),
-                                   ParameterDescriptor(description=desc))
-        for name, (value, desc) in NODE_PARAMETERS.items():
-            self.declare_parameter(name, value, ParameterDescriptor(description=desc))
-        warn_unknown_overrides(self, [p.name for p in parameter_help()])
-        values = {f.name: self.get_parameter(f.name).value for f in fields(SimConfig)}
         try:
-            config = SimConfig().with_values(values)
-        except SimConfigError as e:
+            SimConfig().with_values({n: given.get(n, getattr(defaults, n)) for n in _SIM_FIELDS})
+            for p in NODE_PARAMETERS:
+                if p.name in given:
+                    p.check(given[p.name])
+        except (SimConfigError, NodeParameterError) as e:
             raise SystemExit(f"sim_node: invalid parameter: {e}") from None
-        for name, (lo, hi) in _NODE_RANGES.items():
-            v = self.get_parameter(name).value
-            if not lo <= v <= hi:
-                raise SystemExit(f"sim_node: {name} = {v} outside {lo}..{hi}")
+        for p in params:
+            try:
+                self.declare_parameter(p.name, p.default, p.descriptor())
+            except InvalidParameterTypeException:
+                raise SystemExit(f"sim_node: invalid parameter: {p.name} expects a "
+                                 f"{type(p.default).__name__}") from None
+            except InvalidParameterValueException as e:
+                raise SystemExit(f"sim_node: invalid parameter: {e}") from None
+        warn_unknown_overrides(self, self._specs)
+        config = SimConfig().with_values({n: self.get_parameter(n).value for n in _SIM_FIELDS})
         self.physics = TensegrityPhysics(config, gui=bool(self.get_parameter("gui").value))
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.parameter_check = self._check_parameters
 
         self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
         self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
@@ -96,25 +106,38 @@ class SimNode(Node):
             f"{config.payload_mode}, real_time_factor {config.real_time_factor:g})")
 
     # ---- parameters ---------------------------------------------------------------------
-    def _on_set_parameters(self, params) -> SetParametersResult:
+    def _check_parameters(self, params) -> str | None:
+        """Why ``params`` cannot be set (None: they can). The physics fields are checked
+        together, as they would apply (SimConfig validation)."""
         sim_values = {}
         for p in params:
-            if p.name in _NODE_RANGES:
-                lo, hi = _NODE_RANGES[p.name]
-                v = p.value
-                if not isinstance(v, (int, float)) or not lo <= v <= hi or not math.isfinite(v):
-                    return SetParametersResult(successful=False,
-                                               reason=f"{p.name} = {v!r} outside {lo:g}..{hi:g}")
-            elif p.name == "gui":
-                return SetParametersResult(successful=False, reason="gui is read at start only")
-            elif p.name in {f.name for f in fields(SimConfig)}:
+            spec = self._specs.get(p.name)
+            if spec is None:
+                continue  # not ours (use_sim_time, ...): rclpy decides
+            if spec.start_only:
+                return f"{p.name} is read at start only"
+            if p.name in _SIM_FIELDS:
                 sim_values[p.name] = p.value
+            else:
+                try:
+                    spec.check(p.value)
+                except NodeParameterError as e:
+                    return str(e)
         if sim_values:
             try:
-                self.physics.reconfigure(sim_values)
+                self.physics.config.with_values(sim_values)
             except SimConfigError as e:
                 self.get_logger().warning(f"rejected parameter change: {e}")
-                return SetParametersResult(successful=False, reason=str(e))
+                return str(e)
+        return None
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        reason = self._check_parameters(params)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        sim_values = {p.name: p.value for p in params if p.name in _SIM_FIELDS}
+        if sim_values:
+            self.physics.reconfigure(sim_values)
         return SetParametersResult(successful=True)
 
     # ---- interfaces --------------------------------------------------------------------
@@ -239,18 +262,32 @@ def run(node: SimNode, executor) -> None:
             wall0, sim0 = time.monotonic(), node.physics.time
 
 
+def _sim_parameter(name: str, default) -> NodeParam:
+    """A SimConfig field as a node parameter, its unit and range from the config's own
+    definitions (parameters.UNCERTAIN, config.RANGES)."""
+    if name in UNCERTAIN:
+        u = UNCERTAIN[name]
+        return NodeParam(name, default, f"{u.description}; valid {u.range_text()}", u.unit,
+                         u.low, u.high)
+    if name in RANGES:
+        r = RANGES[name]
+        return NodeParam(name, default, f"SimConfig.{name}"
+                         + (f" (above {r.low:g} {r.unit})" if r.low_open else ""),
+                         r.unit, r.low, r.high)
+    if name == "payload_mode":
+        return NodeParam(name, default, "where the control box is: a body hung on ropes, or "
+                         "lumped into the nodes", choices=PAYLOAD_MODES)
+    if name == "start_face":
+        return NodeParam(name, default, "face ~/reset places the robot on",
+                         choices=tuple(robot_description().face_names()))
+    return NodeParam(name, default, f"SimConfig.{name}")
+
+
 def parameter_help() -> list[NodeParam]:
-    """Every parameter with its default, unit and range (for ``--help``)."""
-    defaults, out = SimConfig(), []
-    for f in fields(SimConfig):
-        rng = RANGES.get(f.name)
-        desc = f"SimConfig.{f.name}" + (f" [{rng.unit}], valid {rng.low:g}..{rng.high:g}"
-                                        if rng else "")
-        if f.name in UNCERTAIN:
-            u = UNCERTAIN[f.name]
-            desc = f"{u.description} [{u.unit}], valid {u.range_text()}"
-        out.append(NodeParam(f.name, getattr(defaults, f.name), desc))
-    return out + [NodeParam(n, v, d) for n, (v, d) in NODE_PARAMETERS.items()]
+    """Every parameter with its default, unit and range (``--help`` and the descriptors)."""
+    defaults = SimConfig()
+    return [_sim_parameter(f.name, getattr(defaults, f.name)) for f in fields(SimConfig)] \
+        + list(NODE_PARAMETERS)
 
 
 def main(argv: list[str] | None = None) -> int:
