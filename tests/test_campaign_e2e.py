@@ -13,7 +13,8 @@ import yaml
 
 from tensegrity_eval.campaign import load_config, load_outcomes, plan
 from tensegrity_eval.eval_node import run_campaign
-from tensegrity_eval.mcaplog import PART_SUFFIX, read_trial_record, trial_files
+from tensegrity_eval.mcaplog import (PART_SUFFIX, read_trial_metadata, read_trial_record,
+                                    trial_files)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -64,9 +65,10 @@ def test_mcap_files_pass_the_mcap_readers_crc_and_summary_checks(robustness):
             n = sum(1 for _ in reader.iter_messages())
         assert summary is not None and summary.statistics.message_count == n > 0
         topics = {c.topic for c in summary.channels.values()}
-        assert {"actuator_state", "robot_state", "markers"} <= topics
+        ns = read_trial_metadata(p)[1]["namespace"]
+        assert {f"{ns}/actuator_state", f"{ns}/robot_state", f"{ns}/markers"} <= topics
         if not read_trial_record(p).reason.startswith("start face not held"):
-            assert "actuator_command" in topics
+            assert f"{ns}/actuator_command" in topics
         for c in summary.channels.values():
             assert c.message_encoding == "cdr"
             qos = yaml.safe_load(c.metadata["offered_qos_profiles"])
@@ -101,7 +103,9 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
     for p in trial_files(out / "trials"):
         stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                   for m in (deserialize_message(d, JointState)
-                            for t, _, d, _, _ in iter_messages(p) if t == "actuator_state")]
+                            for t, _, d, _, _ in iter_messages(p)
+                            if t.endswith("/actuator_state"))]
+        assert stamps, p.name  # the filter found the stream
         gaps = [b - a for a, b in zip(stamps, stamps[1:]) if b - a > 1.5 * period]
         assert len(gaps) <= 1, f"{p.name}: gaps {gaps}"  # the settle inside ~/reset
 

@@ -18,3 +18,68 @@ def test_campaign_trial_logs_and_report_import_no_ros_package():
     loaded = set(json.loads(r.stdout))
     assert "tensegrity_eval" in loaded
     assert loaded.isdisjoint(ROS_PACKAGES), sorted(loaded & set(ROS_PACKAGES))
+
+
+# ---- logs written before topic names were fully qualified ------------------------------------
+def _old_style_log(directory):
+    """A trial log as written before: relative topic names, no namespace in the metadata."""
+    from tensegrity_eval.mcaplog import TrialLog
+    from tensegrity_msgs_py import interfaces as I
+
+    rec = I.TrialRecord(campaign="robustness", trial_id="g10-s000", gait_id=10,
+                        start_face="TC-6", expected_face="TO-5", final_face="TO-5",
+                        parameters={"slope": 0.05}, seed=1, outcome="success", travel=0.1,
+                        duration=2.0, sim_duration=10.0, code_version="0.1.0")
+    extra = {"analysis": "robustness", "gait_type": "roll", "n_actuators": "1", "scale": "1.0",
+             "base_id": "10", "delta_mm": "50.0", "sample": "0", "parameter": "",
+             "percentile": "50.0", "clipped": "false"}
+    path = directory / "trials" / "g10-s000.mcap"
+    with TrialLog(path) as log:
+        cdr = bytes(4) + bytes(8)  # encapsulation header and a zero stamp
+        log.write(I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState", I.STATE_QOS, cdr, 1)
+        log.write(I.DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray",
+                  I.DIAGNOSTICS_QOS, cdr, 2)
+        log.commit(rec, extra)
+    return path, rec
+
+
+def test_an_old_log_with_relative_topic_names_is_read_by_the_campaign_and_the_report(tmp_path):
+    from tensegrity_eval.campaign import load_outcomes
+    from tensegrity_eval.report import write_report
+
+    path, rec = _old_style_log(tmp_path)
+    (outcome,) = load_outcomes(tmp_path / "trials")
+    assert outcome.record == rec and "namespace" not in outcome.extra
+    files = write_report([outcome], tmp_path, title="old")
+    row = (tmp_path / "results.csv").read_text().splitlines()[1].split(",")
+    assert (row[0], row[4], row[5]) == ("10", "1", "1")  # gait 10: 1 success in 1 trial
+    assert files["report"].exists()
+
+
+def test_replay_puts_an_old_logs_relative_topics_into_the_given_namespace(tmp_path):
+    from tensegrity_eval.replay import replay_topics
+
+    path, _ = _old_style_log(tmp_path)
+    assert replay_topics(path, "/replayed") == {
+        "actuator_state": ("/replayed/actuator_state", "actuator_state"),
+        "/diagnostics": ("/diagnostics", "/diagnostics")}
+    assert replay_topics(path)["actuator_state"] == ("actuator_state", "actuator_state")
+
+
+def test_replay_moves_a_new_logs_fully_qualified_topics_to_the_given_namespace(tmp_path):
+    from tensegrity_eval.mcaplog import TrialLog, read_trial_metadata
+    from tensegrity_eval.replay import replay_topics
+    from tensegrity_msgs_py import interfaces as I
+
+    old, rec = _old_style_log(tmp_path)
+    _, extra = read_trial_metadata(old)
+    path = tmp_path / "new" / "g10-s000.mcap"
+    cdr = bytes(12)
+    with TrialLog(path) as log:
+        log.write("/w0/actuator_state", "sensor_msgs/msg/JointState", I.STATE_QOS, cdr, 1)
+        log.write("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", I.DIAGNOSTICS_QOS, cdr, 2)
+        log.commit(rec, {**extra, "namespace": "/w0"})
+    assert replay_topics(path, "/replayed") == {
+        "/w0/actuator_state": ("/replayed/actuator_state", "actuator_state"),
+        "/diagnostics": ("/diagnostics", "/diagnostics")}
+    assert replay_topics(path)["/w0/actuator_state"] == ("/w0/actuator_state", "actuator_state")

@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 from conftest import spin_until
 from tensegrity_eval.campaign import load_config
 from tensegrity_eval.eval_node import run_campaign
-from tensegrity_eval.mcaplog import iter_messages, trial_files
+from tensegrity_eval.mcaplog import channel_types, iter_messages, read_trial_metadata, trial_files
 from tensegrity_msgs_py import interfaces as I
 
 pytestmark = pytest.mark.ros
@@ -31,10 +31,11 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     node.create_subscription(JointState, I.ACTUATOR_STATE_TOPIC,
                              lambda m: got.append((time.monotonic(), m)),
                              I.STATE_QOS.to_rclpy())
-    logged = [d for t, _, d, _, _ in iter_messages(trial_log) if t == "actuator_state"]
+    state = f"{read_trial_metadata(trial_log)[1]['namespace']}/actuator_state"
+    logged = [d for t, _, d, _, _ in iter_messages(trial_log) if t == state]
     stamps = []
     for t, _, d, log_ns, _ in iter_messages(trial_log):
-        if t == "actuator_state":
+        if t == state:
             stamps.append(log_ns)
     sim_span = (stamps[-1] - stamps[0]) * 1e-9
     rate = 20.0
@@ -61,3 +62,13 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     # the replay is never faster than that whatever the load (a bound, not a tolerance;
     # 1 ms for the receive-time jitter); on a loaded machine it may be slower.
     assert wall_span >= sim_span / rate - 1e-3
+
+
+def test_a_trial_log_names_its_topics_fully_qualified_and_records_the_namespace(trial_log):
+    _, extra = read_trial_metadata(trial_log)
+    ns = extra["namespace"]
+    assert ns.startswith("/tensegrity_") and ns.endswith("_w0")  # the campaign's own worker
+    topics = set(channel_types(trial_log))
+    assert {f"{ns}/actuator_state", f"{ns}/robot_state", f"{ns}/markers",
+            f"{ns}/actuator_command"} <= topics
+    assert all(t.startswith("/") for t in topics), topics

@@ -43,8 +43,8 @@ from . import code_version
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
-from .mcaplog import (LogError, TrialLog, quarantine, remove_partials, trial_files,
-                      validate_trial_file)
+from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, remove_partials,
+                      trial_files, validate_trial_file)
 from .sampling import (DISTRIBUTIONS, PARAMETER_NAMES, Marginal, SamplingError, buildable,
                        correlated_samples, default_marginals, percentile_values, random_samples)
 
@@ -350,6 +350,9 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
               log_messages: bool = True) -> TrialOutcome:
     """Configure, reset, execute and log one trial on ``backend``."""
     extra = trial_extra(spec, config.analysis)
+    namespace = getattr(backend, "namespace", None)
+    if namespace:  # the robot's namespace: the log's topics are fully qualified under it
+        extra[NAMESPACE_KEY] = namespace
     path = trials_dir / f"{spec.trial_id}.mcap"
     wall0 = time.perf_counter()
     t0 = backend.now()

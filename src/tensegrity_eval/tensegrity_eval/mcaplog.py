@@ -2,8 +2,9 @@
 
 Every trial is one MCAP file holding all command, state, marker and diagnostics messages
 of that trial (CDR, exactly as they crossed DDS, or serialized by rclpy for in-process
-trials), one channel per topic with rosbag2's ``offered_qos_profiles`` metadata, and the
-trial record as an MCAP metadata record named ``trial``. ``ros2 bag play`` and Foxglove
+trials), one channel per topic under its fully qualified name with rosbag2's
+``offered_qos_profiles`` metadata, and the trial record as an MCAP metadata record named
+``trial`` (with the robot's ``namespace``). ``ros2 bag play`` and Foxglove
 open such a file.
 
 Crash safety: a trial is written to ``<name>.mcap.part`` and renamed to ``<name>.mcap``
@@ -27,6 +28,10 @@ from tensegrity_msgs_py.records import trial_from_metadata, trial_to_metadata
 from tensegrity_msgs_py.interfaces import QosSpec, TrialRecord
 
 TRIAL_METADATA = "trial"
+#: Trial metadata key: the namespace of the robot the trial ran on. Topics are logged
+#: fully qualified (``/w0/actuator_state``, as rosbag2 does); logs written before that
+#: have relative names (``actuator_state``) and no namespace.
+NAMESPACE_KEY = "namespace"
 #: Metadata key holding the SHA-256 of the rest of the trial record (see _digest).
 DIGEST_KEY = "record_sha256"
 PART_SUFFIX = ".mcap.part"
@@ -271,6 +276,21 @@ def remove_partials(directory: str | Path) -> int:
         p.unlink()
         n += 1
     return n
+
+
+def relative_topic(topic: str, namespace: str | None) -> str | None:
+    """``topic`` relative to the robot's ``namespace`` (``/w0/actuator_state`` ->
+    ``actuator_state``), or None for a topic outside it. A relative name (a log written
+    before names were fully qualified) is already relative. Global interface topics
+    (``/diagnostics``, ``/clock``) are never the robot's, even in the root namespace."""
+    from tensegrity_msgs_py.interfaces import INTERFACES
+
+    if not topic.startswith("/"):
+        return topic
+    if namespace is None or topic in {s.name for s in INTERFACES if s.name.startswith("/")}:
+        return None
+    prefix = namespace.rstrip("/") + "/"
+    return topic[len(prefix):] if topic.startswith(prefix) else None
 
 
 def iter_messages(path: str | Path) -> Iterator[tuple[str, str, bytes, int, int]]:

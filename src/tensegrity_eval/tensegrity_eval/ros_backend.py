@@ -32,7 +32,8 @@ from tensegrity_msgs_py.ros import interface, message_class
 
 from .backend import BackendError, Diverged, LinkLost
 
-#: Topics a trial log records from the robot's namespace. Our own commands are recorded
+#: Topics a trial log records from the robot's namespace (logged under their fully
+#: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
 #: as they come back over DDS, as `ros2 bag record` would (rclpy's serialize_message
 #: leaves uninitialised trailing bytes; DDS samples do not).
 LOGGED_TOPICS = (I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC, I.MARKERS_TOPIC,
@@ -118,9 +119,21 @@ class RosBackend:
                                           f"{self.target}/set_parameters_atomically")
 
     # ---- incoming ------------------------------------------------------------------------
+    def qualified(self, topic: str) -> str:
+        """The fully qualified name of an interface topic on this robot (as rosbag2 logs it)."""
+        return topic if topic.startswith("/") else f"{self.ns}/{topic}"
+
+    @property
+    def namespace(self) -> str:
+        """The robot's namespace, fully qualified ("/" for the root)."""
+        return self.ns or "/"
+
     def _make_cb(self, topic: str, tname: str, cls, qos: I.QosSpec):
-        """Raw callback: read the stamp straight from the CDR header, log the bytes, and
-        keep the latest sample; it is deserialized only when the executor asks for it."""
+        """Raw callback: read the stamp straight from the CDR header, log the bytes (under
+        the topic's fully qualified name), and keep the latest sample; it is deserialized
+        only when the executor asks for it."""
+        logged = self.qualified(topic)
+
         def cb(data: bytes) -> None:
             now = time.monotonic()
             stamp = header_stamp_ns(data) if topic != I.MARKERS_TOPIC else None
@@ -129,7 +142,7 @@ class RosBackend:
                     stamp = self._raw[I.ACTUATOR_STATE_TOPIC][0]
                 log = self.log
                 if log is not None and self._window[0] <= stamp <= self._window[1]:
-                    log(topic, tname, qos, data, stamp)
+                    log(logged, tname, qos, data, stamp)
                 if topic != I.ACTUATOR_COMMAND_TOPIC:  # our own echo is no sign of life
                     self._last_rx = now
                 if topic in self._raw:
