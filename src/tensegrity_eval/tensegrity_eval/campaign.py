@@ -59,6 +59,10 @@ class CampaignError(RuntimeError):
     """A campaign cannot go on: its output cannot be written, or another run holds it."""
 
 
+#: Valid ``samples`` and ``workers`` of a config (inclusive).
+SAMPLES_RANGE = (1, 100000)
+WORKERS_RANGE = (1, 16)
+
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
 
@@ -190,7 +194,7 @@ def load_config(analysis: str, path: str | Path | None = None,
         _need(not missing, "gaits", f"no gait(s) {missing} in the library {lib_path}")
         _need(len(set(d["gaits"])) == len(d["gaits"]), "gaits", "lists a gait twice")
         gait_ids = list(d["gaits"])
-    samples = _int(d, "samples", 1, 100000)
+    samples = _int(d, "samples", *SAMPLES_RANGE)
     _need(d["sampler"] in ("lhs-iman-conover", "random"), "sampler",
           f"must be 'lhs-iman-conover' or 'random', got {d['sampler']!r}")
     if d["correlation"] == "identity":
@@ -250,7 +254,7 @@ def load_config(analysis: str, path: str | Path | None = None,
     _need(d["backend"] in ("sim", "hw"), "backend", f"must be 'sim' or 'hw', got {d['backend']!r}")
     _need(d["backend"] == "sim" or analysis == "robustness", "backend",
           "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
-    workers = _int(d, "workers", 1, 16)
+    workers = _int(d, "workers", *WORKERS_RANGE)
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],

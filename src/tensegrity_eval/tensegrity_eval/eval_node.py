@@ -2,10 +2,14 @@
 
 ``ros2 run tensegrity_eval eval_node --ros-args -p analysis:=robustness -p workers:=2``
 
-Parameters: ``analysis`` (robustness | sensitivity), ``config`` (YAML path, optional),
+Parameters (:data:`EVAL_PARAMETERS`, declared with descriptors, read-only: read at
+start): ``analysis`` (robustness | sensitivity), ``config`` (YAML path, optional),
 ``out`` (output directory), ``workers`` (parallel sim nodes), ``namespaces`` (robots to
 use; empty = start ``workers`` sim nodes in namespaces /tensegrity_w0.. itself),
-``samples`` (overrides the config when > 0), ``gaits`` (ids; empty = config).
+``samples`` (overrides the config when > 0), ``gaits`` (ids; empty = config). The
+campaign runs on this node, so ``ros2 param list /eval_node`` shows them meanwhile.
+Running sim nodes given in ``namespaces`` are switched to the campaign's stepping mode
+for the campaign; every parameter it changed on them is set back afterwards.
 
 The node only wires ROS: the campaign, the executor and the logs are plain modules.
 """
@@ -26,16 +30,23 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from .campaign import CampaignConfig, CampaignError, CampaignRunner, load_config
+from tensegrity_msgs_py.node_params import NodeParam
+
+from .backend import BackendError
+from .campaign import (ANALYSES, SAMPLES_RANGE, WORKERS_RANGE, CampaignConfig, CampaignError,
+                       CampaignRunner, load_config)
 from .report import write_report
 from .ros_backend import RosBackend
 
-#: Sim node settings for campaigns: as fast as possible, state at CAMPAIGN_PUBLISH_RATE Hz
-#: of sim time (the executor reacts at that rate; 5 Hz measured faster than 10 Hz for a
-#: whole campaign), markers at 1 Hz.
+#: The campaign's stepping mode of a sim node: as fast as possible, state at
+#: CAMPAIGN_PUBLISH_RATE Hz of sim time (the executor reacts at that rate; 5 Hz measured
+#: faster than 10 Hz for a whole campaign), markers at 1 Hz. The workers a campaign starts
+#: are started so; a sim node the user started is switched to it for the campaign and
+#: back afterwards.
 CAMPAIGN_PUBLISH_RATE = 5.0
-CAMPAIGN_SIM_PARAMS = ("real_time_factor:=0.0", f"publish_rate:={CAMPAIGN_PUBLISH_RATE}",
-                       "marker_rate:=1.0")
+CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLISH_RATE,
+                         "marker_rate": 1.0}
+CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())
 
 
 class EvalError(RuntimeError):
@@ -224,12 +235,19 @@ def out_dir_lock(out: str | Path) -> Iterator[Path]:
 
 def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,
                  progress: bool = True, node_name: str = "eval_node",
-                 operator_console: bool = False, summary: list | None = None) -> tuple[list, dict]:
+                 operator_console: bool = False, summary: list | None = None,
+                 node: Node | None = None) -> tuple[list, dict]:
     """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given.
+
+    Robots the user started (``namespaces``) are switched to the campaign's stepping mode
+    (sim: CAMPAIGN_SIM_SETTINGS, whatever they were started with) and every parameter the
+    campaign changed on them (that, the start face, the sampled parameters) is set back
+    to its value from before the campaign when it ends, also when it fails.
 
     ``summary`` (a list), if given, receives the run's :class:`CampaignSummary`: the
     caller must check ``complete`` (a dead worker is restarted and its trial run again;
-    a trial that still did not run is missing, never silently dropped)."""
+    a trial that still did not run is missing, never silently dropped). ``node``: the
+    node to run on (the eval node with its parameters); default a new ``node_name``."""
     workers: list[SimWorker] = []
     own_context = not rclpy.ok()
     with out_dir_lock(out):
@@ -241,7 +259,9 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                     raise EvalError("the hardware backend needs the namespace of a running hw_node")
                 workers = start_sim_nodes(config.workers)
                 namespaces = [w.namespace for w in workers]
-            node = rclpy.create_node(node_name)
+            own_node = node is None
+            if own_node:
+                node = rclpy.create_node(node_name)
             if operator_console:
                 for ns in namespaces:
                     OperatorConsole(node, ns)
@@ -250,14 +270,22 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                 with robot_backends(node, namespaces, config.backend, target) as backends:
                     for b, w in zip(backends, workers):
                         b.worker = w
-                    runner = CampaignRunner(config, out, backends, progress=progress)
+                    users = [b for b in backends if b.worker is None]
                     try:
-                        outcomes = runner.run()
+                        if config.backend == "sim":
+                            for b in users:
+                                b.configure(CAMPAIGN_SIM_SETTINGS)
+                        runner = CampaignRunner(config, out, backends, progress=progress)
+                        try:
+                            outcomes = runner.run()
+                        finally:
+                            if summary is not None and runner.summary is not None:
+                                summary.append(runner.summary)
                     finally:
-                        if summary is not None and runner.summary is not None:
-                            summary.append(runner.summary)
+                        _restore(node, users)
             finally:
-                node.destroy_node()
+                if own_node:
+                    node.destroy_node()
             files = write_report(outcomes, out, title=config.campaign)
             return outcomes, files
         finally:
@@ -266,18 +294,43 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                 rclpy.shutdown()
 
 
+def _restore(node: Node, backends: Sequence[RosBackend]) -> None:
+    """Set the robots' parameters back (a robot that does not answer is warned about)."""
+    for b in backends:
+        try:
+            names = b.restore()
+        except BackendError as e:
+            node.get_logger().warning(f"could not restore the parameters of {b.target}: {e}")
+        else:
+            if names:
+                node.get_logger().info(f"restored {b.target}: {', '.join(names)}")
+
+
+#: The eval node's parameters (all read when it starts: read-only).
+EVAL_PARAMETERS = (
+    NodeParam("analysis", "robustness", "the campaign to run", choices=ANALYSES,
+              start_only=True),
+    NodeParam("config", "", "campaign YAML file ('' = the defaults, "
+              "tensegrity_eval/config/campaign.yaml)", start_only=True),
+    NodeParam("out", "out/campaign", "output directory (trials/, report.md); an interrupted "
+              "campaign resumes there", start_only=True),
+    NodeParam("workers", 2, "parallel sim nodes this node starts (when namespaces is empty)",
+              "", *WORKERS_RANGE, start_only=True),
+    NodeParam("samples", 0, "robustness: samples of the uncertain parameters "
+              "(0 = the config's)", "", 0, SAMPLES_RANGE[1], start_only=True),
+    NodeParam("gaits", [0], "gait ids to run ([0] = the config's)", start_only=True),
+    NodeParam("namespaces", [""], "namespaces of running sim or hw nodes to use ([''] = "
+              "start workers sim nodes)", start_only=True),
+)
+
+
 class EvalNode(Node):
     """Declares the campaign parameters; :func:`main` runs the campaign they describe."""
 
     def __init__(self):
         super().__init__("eval_node")
-        self.declare_parameter("analysis", "robustness")
-        self.declare_parameter("config", "")
-        self.declare_parameter("out", "out/campaign")
-        self.declare_parameter("workers", 2)
-        self.declare_parameter("samples", 0)
-        self.declare_parameter("gaits", [0])
-        self.declare_parameter("namespaces", [""])
+        for p in EVAL_PARAMETERS:
+            self.declare_parameter(p.name, p.default, p.descriptor())
 
     def settings(self) -> dict[str, Any]:
         g = self.get_parameter
@@ -291,13 +344,14 @@ class EvalNode(Node):
 
 def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
     try:
         node = EvalNode()
         s = node.settings()
-        node.destroy_node()
         config = load_config(s["analysis"], s["config"], s["overrides"])
         summary: list = []
-        _, files = run_campaign(config, s["out"], s["namespaces"], summary=summary)
+        # on the eval node itself: `ros2 param list /eval_node` shows what it runs
+        _, files = run_campaign(config, s["out"], s["namespaces"], summary=summary, node=node)
         print(summary[0].text("run eval_node again with the same parameters"))
         print(f"report: {files['report']}")
         return 0 if summary[0].complete else 3
@@ -307,6 +361,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eval_node: {e}", file=sys.stderr)
         return 2
     finally:
+        if node is not None:
+            node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
 

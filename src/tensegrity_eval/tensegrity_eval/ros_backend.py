@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParametersAtomically
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -117,6 +117,9 @@ class RosBackend:
         self._reset = node.create_client(Trigger, f"{self.target}/reset")
         self._params = node.create_client(SetParametersAtomically,
                                           f"{self.target}/set_parameters_atomically")
+        self._get_params = node.create_client(GetParameters, f"{self.target}/get_parameters")
+        #: each parameter this backend changed, with its value before the first change
+        self._saved: dict[str, ParameterValue] = {}
 
     # ---- incoming ------------------------------------------------------------------------
     def qualified(self, topic: str) -> str:
@@ -251,7 +254,8 @@ class RosBackend:
 
     def wait_ready(self, timeout: float = 60.0) -> bool:
         if not (self._reset.wait_for_service(timeout_sec=timeout)
-                and self._params.wait_for_service(timeout_sec=timeout)):
+                and self._params.wait_for_service(timeout_sec=timeout)
+                and self._get_params.wait_for_service(timeout_sec=timeout)):
             return False
         deadline = time.monotonic() + timeout
         with self._cv:
@@ -309,8 +313,31 @@ class RosBackend:
         return fut.result()
 
     def configure(self, values: Mapping[str, Any], timeout: float = 30.0) -> None:
+        """Set ``values`` atomically; the value each had before this backend first changed
+        it is kept for :meth:`restore`."""
+        new = [k for k in values if k not in self._saved]
+        if new:
+            req = GetParameters.Request(names=new)
+            got = self._call(self._get_params, req, timeout).values
+            self._saved.update({k: v for k, v in zip(new, got)
+                                if v.type != ParameterType.PARAMETER_NOT_SET})
+        self._set([ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()],
+                  timeout)
+
+    def restore(self, timeout: float = 30.0) -> list[str]:
+        """Set every parameter :meth:`configure` changed back to its value before the
+        first change (a robot this campaign did not start is left as it was found).
+        Returns the names restored."""
+        if not self._saved:
+            return []
+        saved = dict(self._saved)
+        self._set([ParameterMsg(name=k, value=v) for k, v in saved.items()], timeout)
+        self._saved.clear()
+        return sorted(saved)
+
+    def _set(self, params: list, timeout: float) -> None:
         req = SetParametersAtomically.Request()
-        req.parameters = [ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()]
+        req.parameters = params
         res = self._call(self._params, req, timeout).result
         if not res.successful:
             raise BackendError(f"{self.target} rejected parameters: {res.reason}")
