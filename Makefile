@@ -18,7 +18,7 @@ export ROS_DOMAIN_ID
 unexport ROS_LOCALHOST_ONLY
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run test test-fast bench colcon clean docs
+.PHONY: venv run test test-fast bench colcon clean docs shell
 
 venv: $(STAMP)
 
@@ -55,6 +55,19 @@ bench: $(STAMP)
 ## ROS-native build of the colcon workspace.
 colcon: $(STAMP)
 	cd ros2_ws && ../$(BIN)/colcon build --symlink-install
+
+## For pip users: an interactive bash with the venv activated, AMENT_PREFIX_PATH holding
+## the venv prefix (ament_index finds the ros-jazzy wheels' share dirs, as a sourced
+## setup.bash would) and DDS on this machine (LOCALHOST, this make run's ROS_DOMAIN_ID).
+## `exit` leaves it.
+shell: $(STAMP)
+	@# one recipe line: the banner and the shell see the same ROS_DOMAIN_ID
+	@echo "make shell: venv $(abspath $(VENV)), ROS_DOMAIN_ID=$$ROS_DOMAIN_ID, discovery LOCALHOST; exit to leave"; \
+	bash --rcfile <(printf '%s\n' '[ -f ~/.bashrc ] && . ~/.bashrc' \
+	    ". '$(abspath $(BIN))/activate'" \
+	    "export AMENT_PREFIX_PATH='$(abspath $(VENV))$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}'" \
+	    "export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$$ROS_DOMAIN_ID" \
+	    'unset ROS_LOCALHOST_ONLY') -i
 
 ## Regenerate docs tables that are derived from code.
 docs: $(STAMP)
