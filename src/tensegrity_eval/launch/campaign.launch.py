@@ -1,29 +1,60 @@
-"""Two sim workers and the eval node: ``ros2 launch tensegrity_eval campaign.launch.py``.
+"""A campaign on its own sim workers and the eval node:
+``ros2 launch tensegrity_eval campaign.launch.py analysis:=sensitivity workers:=2``.
+
+Every eval_node parameter is a launch argument of the same name (``ros2 launch ...
+--show-args`` lists them); their defaults are the node's own, so the campaign is named
+after the analysis (or the ``campaign`` field of ``config:=FILE``) and writes to
+``out/<campaign name>`` unless ``out:=DIR`` is given. ``namespaces:="['/w0']"`` runs it on
+robots already running (then no sim worker is started). The eval node starts its own
+sim workers (``workers`` of them, in namespaces unique to the run, in the campaign's
+stepping mode) and stops them; the launch shuts down when the eval node exits.
 
 Needs ``launch`` / ``launch_ros`` (a full ROS 2 Jazzy install). pip users run
-``tensegrity-eval campaign robustness``, which starts its own sim workers.
+``tensegrity-eval campaign robustness``, which does the same without launch.
 """
-import os
+from typing import List
 
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
-SIM = {"real_time_factor": 0.0, "publish_rate": 10.0, "marker_rate": 2.0}
+#: The type each eval_node parameter is given as (a launch argument is text).
+TYPES = {"analysis": str, "config": str, "out": str, "workers": int, "samples": int,
+         "gaits": List[int], "namespaces": List[str]}
 
 
 def generate_launch_description():
-    share = get_package_share_directory("tensegrity_eval")
-    workers = ["/tensegrity_w0", "/tensegrity_w1"]
-    nodes = [Node(package="tensegrity_sim", executable="sim_node", name="sim_node", namespace=ns,
-                  parameters=[SIM]) for ns in workers]
-    nodes.append(Node(package="tensegrity_eval", executable="eval_node", output="screen",
-                      parameters=[{"analysis": LaunchConfiguration("analysis"),
-                                   "config": os.path.join(share, "config", "campaign.yaml"),
-                                   "out": LaunchConfiguration("out"),
-                                   "namespaces": workers}]))
-    return LaunchDescription([DeclareLaunchArgument("analysis", default_value="robustness"),
-                              DeclareLaunchArgument("out", default_value="out/robustness"),
-                              *nodes])
+    declared = [DeclareLaunchArgument("analysis", default_value="robustness",
+                                      description="robustness | sensitivity",
+                                      choices=["robustness", "sensitivity"]),
+                DeclareLaunchArgument("config", default_value="",
+                                      description="campaign YAML file ('' = the defaults)"),
+                DeclareLaunchArgument("out", default_value="",
+                                      description="output directory ('' = out/<campaign "
+                                                  "name>); an interrupted campaign resumes there"),
+                DeclareLaunchArgument("workers", default_value="2",
+                                      description="parallel sim nodes the eval node starts"),
+                DeclareLaunchArgument("samples", default_value="0",
+                                      description="robustness samples (0 = the config's)"),
+                DeclareLaunchArgument("gaits", default_value="[0]",
+                                      description="gait ids, e.g. '[1, 4, 10]' ([0] = the "
+                                                  "config's)"),
+                DeclareLaunchArgument("namespaces", default_value="['']",
+                                      description="namespaces of running sim/hw nodes to use "
+                                                  "([''] = start workers sim nodes)")]
+    params = {name: ParameterValue(LaunchConfiguration(name), value_type=vtype)
+              for name, vtype in TYPES.items()}
+    eval_node = Node(package="tensegrity_eval", executable="eval_node", name="eval_node",
+                     output="screen", parameters=[params])
+    return LaunchDescription([
+        *declared,
+        eval_node,
+        # the campaign is the launch: when it ends (done, failed or interrupted), so does it
+        RegisterEventHandler(OnProcessExit(target_action=eval_node,
+                                           on_exit=[EmitEvent(event=Shutdown(
+                                               reason="eval_node exited"))])),
+    ])

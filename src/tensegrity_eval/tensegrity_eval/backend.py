@@ -27,6 +27,11 @@ class Diverged(LinkLost):
     sample: the trial is aborted (never logged as a result) and the run says so."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """The campaign was interrupted (a stop signal) while this backend waited: the trial
+    is cut short, never logged (a KeyboardInterrupt: no ``except Exception`` keeps it)."""
+
+
 class Backend(Protocol):
     kind: str  #: "sim" or "hw"
 

@@ -63,6 +63,9 @@ class CampaignError(RuntimeError):
 SAMPLES_RANGE = (1, 100000)
 WORKERS_RANGE = (1, 16)
 
+#: How long an interrupted campaign waits for each trial thread to end [s].
+INTERRUPT_JOIN_S = 10.0
+
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
 
@@ -562,13 +565,39 @@ class CampaignRunner:
                     if retry:
                         q.put(spec)
 
-        threads = [threading.Thread(target=work, args=(b,), daemon=True) for b in self.backends]
+        # each thread says when it has ended: a Thread.join interrupted by a signal marks
+        # a thread that still runs as stopped (CPython's bpo-45274 handling)
+        ended = [threading.Event() for _ in self.backends]
+
+        def thread_main(backend, done):
+            try:
+                work(backend)
+            finally:
+                done.set()
+
+        threads = [threading.Thread(target=thread_main, args=(b, e), daemon=True)
+                   for b, e in zip(self.backends, ended)]
         for t in threads:
             t.start()
-        for t in threads:
-            t.join()
-        if bar is not None:
-            bar.close()
+        try:
+            for e in ended:
+                e.wait()
+        except BaseException as e:  # a stop signal (KeyboardInterrupt) in this thread
+            # no new trial starts; the running ones are cut short (their logs dropped:
+            # they run again on resume) and their threads end before this returns
+            errors.append(e)
+            for b in self.backends:
+                if hasattr(b, "interrupt"):
+                    b.interrupt(True)
+            for done in ended:
+                done.wait(INTERRUPT_JOIN_S)
+            for b in self.backends:
+                if hasattr(b, "interrupt"):
+                    b.interrupt(False)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
         order = {s.trial_id: i for i, s in enumerate(specs)}
         results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
         self.summary = CampaignSummary(

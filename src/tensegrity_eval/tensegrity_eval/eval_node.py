@@ -27,10 +27,11 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from tensegrity_msgs_py.node_params import NodeParam
+from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
 from .backend import BackendError
 from .campaign import (ANALYSES, SAMPLES_RANGE, WORKERS_RANGE, CampaignConfig, CampaignError,
@@ -189,7 +190,13 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
     # for 72 trials), whose per-spin wait-set rebuild dominated the eval node's CPU
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    def spin() -> None:
+        try:
+            executor.spin()
+        except ExternalShutdownException:  # the context went down under it: the end
+            pass
+
+    spinner = threading.Thread(target=spin, daemon=True, name="eval-spin")
     spinner.start()
     try:
         for b, ns in zip(backends, namespaces):
@@ -312,8 +319,8 @@ EVAL_PARAMETERS = (
               start_only=True),
     NodeParam("config", "", "campaign YAML file ('' = the defaults, "
               "tensegrity_eval/config/campaign.yaml)", start_only=True),
-    NodeParam("out", "out/campaign", "output directory (trials/, report.md); an interrupted "
-              "campaign resumes there", start_only=True),
+    NodeParam("out", "", "output directory (trials/, report.md; '' = out/<campaign name>); "
+              "an interrupted campaign resumes there", start_only=True),
     NodeParam("workers", 2, "parallel sim nodes this node starts (when namespaces is empty)",
               "", *WORKERS_RANGE, start_only=True),
     NodeParam("samples", 0, "robustness: samples of the uncertain parameters "
@@ -343,28 +350,37 @@ class EvalNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    """Exit codes: 0 complete, 3 trials missing (see the summary), 2 bad parameters or
+    an error, 128 + signal (130 SIGINT, 143 SIGTERM) interrupted: the trials logged so far
+    are kept and the campaign resumes when started again with the same parameters. Any
+    number of SIGINT/SIGTERM: the first stops the campaign (its trial threads end, the
+    sim workers it started are stopped), the others are ignored until the clean-up is done."""
+    stop = init_rclpy(argv if argv is not None else sys.argv)
     node = None
     try:
-        node = EvalNode()
-        s = node.settings()
-        config = load_config(s["analysis"], s["config"], s["overrides"])
-        summary: list = []
-        # on the eval node itself: `ros2 param list /eval_node` shows what it runs
-        _, files = run_campaign(config, s["out"], s["namespaces"], summary=summary, node=node)
+        with stop.raising():
+            node = EvalNode()
+            s = node.settings()
+            config = load_config(s["analysis"], s["config"], s["overrides"])
+            summary: list = []
+            # on the eval node itself: `ros2 param list /eval_node` shows what it runs
+            _, files = run_campaign(config, s["out"] or f"out/{config.campaign}",
+                                    s["namespaces"], summary=summary, node=node)
         print(summary[0].text("run eval_node again with the same parameters"))
         print(f"report: {files['report']}")
         return 0 if summary[0].complete else 3
     except KeyboardInterrupt:
-        return 130
+        why = signal.Signals(stop.signum).name if stop.signum is not None else "interrupt"
+        print(f"eval_node: stopped by {why}; start it again with the same parameters to "
+              "resume the campaign", file=sys.stderr)
+        return stop.exit_code(130)
     except Exception as e:  # noqa: BLE001 - a clear message, not a traceback, for users
         print(f"eval_node: {e}", file=sys.stderr)
         return 2
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy(stop)
 
 
 if __name__ == "__main__":

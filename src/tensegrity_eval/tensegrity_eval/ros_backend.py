@@ -30,7 +30,7 @@ from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class
 
-from .backend import BackendError, Diverged, LinkLost
+from .backend import BackendError, Diverged, Interrupted, LinkLost
 
 #: Topics a trial log records from the robot's namespace (logged under their fully
 #: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
@@ -120,6 +120,14 @@ class RosBackend:
         self._get_params = node.create_client(GetParameters, f"{self.target}/get_parameters")
         #: each parameter this backend changed, with its value before the first change
         self._saved: dict[str, ParameterValue] = {}
+        self._interrupted = False
+
+    def interrupt(self, on: bool = True) -> None:
+        """While on, every wait of this backend raises :class:`Interrupted` within 0.5 s
+        (an interrupted campaign ends its trial threads before it cleans up)."""
+        with self._cv:
+            self._interrupted = on
+            self._cv.notify_all()
 
     # ---- incoming ------------------------------------------------------------------------
     def qualified(self, topic: str) -> str:
@@ -198,7 +206,8 @@ class RosBackend:
         deadline = time.monotonic() + timeout
         with self._cv:
             self._window = (self._window[0], end)
-            while self._rx_robot_ns < end and time.monotonic() < deadline:
+            while self._rx_robot_ns < end and time.monotonic() < deadline \
+                    and not self._interrupted:
                 self._cv.wait(0.05)
             self.log = None
             self._window = (0, 1 << 63)
@@ -229,6 +238,8 @@ class RosBackend:
             time.sleep(0.1)
 
     def _check_alive(self) -> None:
+        if self._interrupted:
+            raise Interrupted(f"campaign interrupted; {self.target} left")
         if self.worker is not None and not self.worker.alive():
             raise LinkLost(f"sim worker {self.ns} {self.worker.exit_text()}")
 
@@ -359,6 +370,7 @@ class RosBackend:
         deadline = time.monotonic() + timeout
         with self._cv:
             while self._raw[I.ROBOT_STATE_TOPIC][0] * 1e-9 <= before:
+                self._check_alive()
                 if time.monotonic() > deadline:
                     raise LinkLost(f"no robot state from {self.ns or '/'} after reset")
                 self._cv.wait(0.1)

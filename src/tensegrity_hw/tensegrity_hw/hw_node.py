@@ -47,6 +47,7 @@ from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, Param
                                             accept_integers_for_floats, override_values, usage,
                                             wants_help, warn_unknown_overrides)
 from tensegrity_msgs_py.ros import create_publisher, create_subscription
+from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
@@ -455,28 +456,35 @@ class HwNode(ParameterGate, Node):
         return super().destroy_node()
 
 
+#: Longest executor wait [s] of the main loop: a stop signal is seen within it.
+STOP_POLL = 0.1
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = argv if argv is not None else sys.argv
     if wants_help(argv):
         print(usage("hw_node", __doc__.split("\n\n", 1)[0], PARAMETERS))
         return 0
-    rclpy.init(args=argv)
+    # SIGINT/SIGTERM (any number, in any phase) end the loop below; the clean-up (STOP
+    # worker, serial link) runs to its end and the node exits 0
+    stop = init_rclpy(argv)
     try:
         node = HwNode()
     except HwNodeError as e:
         print(e, file=sys.stderr)
-        rclpy.shutdown()
+        shutdown_rclpy(stop)
         return 2
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        executor.spin()
+        while rclpy.ok() and not stop.requested:
+            executor.spin_once(timeout_sec=STOP_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown(timeout_sec=5.0)  # no callback runs on a destroyed node
         node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy(stop)
     return 0
 
 

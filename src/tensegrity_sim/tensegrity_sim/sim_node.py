@@ -34,6 +34,7 @@ from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, Param
 from tensegrity_msgs_py.parameters import UNCERTAIN
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.ros import create_publisher, create_subscription
+from tensegrity_msgs_py.stop import StopSignals, init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status, markers_msg,
                                             robot_state_to_msg)
@@ -233,15 +234,24 @@ def _parent_gone(expected: int | None) -> bool:
     return expected is not None and os.getppid() != expected
 
 
-def run(node: SimNode, executor) -> None:
+#: Longest executor wait [s]: a stop request is seen within it.
+MAX_WAIT = 0.1
+
+
+def run(node: SimNode, executor, stop: StopSignals | None = None) -> None:
     """Interleave ROS callbacks with physics chunks, paced by real_time_factor.
 
-    Returns when rclpy shuts down, or when the process that started this node (named in
-    $TENSEGRITY_PARENT_PID) is gone -- checked twice a second."""
+    Returns when rclpy shuts down, when ``stop`` is requested (SIGINT/SIGTERM), or when
+    the process that started this node (named in $TENSEGRITY_PARENT_PID) is gone --
+    checked twice a second."""
     parent = int(os.environ[PARENT_PID_ENV]) if os.environ.get(PARENT_PID_ENV, "").isdigit() else None
     wall0, sim0, rtf0 = time.monotonic(), node.physics.time, None
     next_check = time.monotonic() + 0.5
-    while rclpy.ok():
+
+    def going() -> bool:
+        return rclpy.ok() and not (stop is not None and stop.requested)
+
+    while going():
         if time.monotonic() >= next_check:
             next_check = time.monotonic() + 0.5
             if _parent_gone(parent):
@@ -255,8 +265,8 @@ def run(node: SimNode, executor) -> None:
         if rtf <= 0:
             continue
         ahead = (node.physics.time - sim0) / rtf - (time.monotonic() - wall0)
-        while ahead > 0 and rclpy.ok():
-            executor.spin_once(timeout_sec=ahead)
+        while ahead > 0 and going():
+            executor.spin_once(timeout_sec=min(ahead, MAX_WAIT))
             ahead = (node.physics.time - sim0) / rtf - (time.monotonic() - wall0)
         if ahead < -1.0:  # more than a second behind: do not try to catch up
             wall0, sim0 = time.monotonic(), node.physics.time
@@ -295,18 +305,17 @@ def main(argv: list[str] | None = None) -> int:
     if wants_help(argv):  # before rclpy.init: nothing joins a DDS domain
         print(usage("sim_node", __doc__.split("\n\n", 1)[0], parameter_help()))
         return 0
-    rclpy.init(args=argv)
+    # SIGINT/SIGTERM (any number, in any phase) stop the loop; the clean-up runs to its
+    # end (the twin's temporary directory removed) and the node exits 0
+    stop = init_rclpy(argv)
     node = None
     try:
         node = SimNode()
+        if stop.requested:
+            return 0
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        try:
-            run(node, executor)
-        except Exception:  # noqa: BLE001
-            if rclpy.ok():
-                raise
-            # SIGTERM/SIGINT shut the context down under a publish: a normal stop
+        run(node, executor, stop)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     except SystemExit as e:
@@ -315,8 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        shutdown_rclpy(stop)
     return 0
 
 
