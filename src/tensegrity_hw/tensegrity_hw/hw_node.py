@@ -41,12 +41,11 @@ from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
-                                            diagnostic_array, diagnostic_status,
-                                            robot_state_to_msg)
+                                            diagnostic_array, diagnostic_status)
 from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
                                             accept_integers_for_floats, override_values, usage,
                                             wants_help, warn_unknown_overrides)
-from tensegrity_msgs_py.ros import create_publisher, create_subscription
+from tensegrity_msgs_py.ros import RobotStatePublisher, create_publisher, create_subscription
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
@@ -124,7 +123,7 @@ class HwNode(ParameterGate, Node):
         self.parameter_check = self._check_parameters
         group = ReentrantCallbackGroup()
         self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
-        self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
+        self._pub_robot = RobotStatePublisher(self)  # robot_state and its typed forms
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
         self._pub_prompt = create_publisher(self, I.OPERATOR_PROMPT_TOPIC)
         self.lost_commands = 0
@@ -283,8 +282,8 @@ class HwNode(ParameterGate, Node):
                 threading.Thread(target=self._ask_face, daemon=True).start()
             if home and self._asked_face and self._operator_face is None:
                 quiet = False  # not settled until the operator said where it is
-        self._pub_robot.publish(robot_state_to_msg(I.RobotState(
-            face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns)))
+        self._pub_robot.publish(I.RobotState(
+            face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns))
 
     # ---- operator ---------------------------------------------------------------------------
     def _on_response(self, msg: String) -> None:

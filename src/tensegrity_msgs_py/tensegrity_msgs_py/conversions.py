@@ -14,13 +14,14 @@ from typing import Iterable, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Header, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .interfaces import (FRAME_ID, ActuatorCommand, ActuatorState, InterfaceError, RobotState,
+from .interfaces import (FRAME_ID, GROUND_FRAME_ID, ROBOT_CENTROID_TOPIC, ROBOT_FACE_TOPIC,
+                         ROBOT_NODES_TOPIC, ActuatorCommand, ActuatorState, InterfaceError, RobotState,
                          TrialRecord)
 # the trial record's flat string map has its home in .records (no ROS import); here for
 # the DiagnosticStatus form and for callers that import it from this module
@@ -181,6 +182,24 @@ def robot_state_from_msg(msg: DiagnosticArray) -> RobotState:
         travel=_parse_float("travel", d["travel"]) if "travel" in d else None,
         nodes=tuple(_parse_vec(n, d[n]) for n in NODE_NAMES) if present else None,
         source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp))
+
+
+def robot_state_typed(state: RobotState) -> dict[str, object]:
+    """The robot state as standard typed messages, by topic (ROBOT_NODES_TOPIC,
+    ROBOT_CENTROID_TOPIC, ROBOT_FACE_TOPIC): header stamp = the state's, frame
+    GROUND_FRAME_ID. Not observed: no poses, a NaN centroid. One-way (robot_state is the
+    lossless record)."""
+    header = Header(stamp=time_from_ns(state.stamp_ns), frame_id=GROUND_FRAME_ID)
+    nodes = PoseArray(header=header)
+    for p in state.nodes or ():
+        pose = Pose()
+        pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+        nodes.poses.append(pose)  # orientation: identity (Pose's default)
+    c = state.centroid if state.centroid is not None else (math.nan,) * 3
+    centroid = PointStamped(header=header, point=Point(x=float(c[0]), y=float(c[1]),
+                                                       z=float(c[2])))
+    return {ROBOT_NODES_TOPIC: nodes, ROBOT_CENTROID_TOPIC: centroid,
+            ROBOT_FACE_TOPIC: String(data=state.face)}
 
 
 # ---- trial record ----------------------------------------------------------------------

@@ -22,6 +22,14 @@ ACTUATOR_COMMAND_TOPIC = "actuator_command"  #: sensor_msgs/JointState, client -
 ACTUATOR_STATE_TOPIC = "actuator_state"  #: sensor_msgs/JointState, robot -> client
 ROBOT_STATE_TOPIC = "robot_state"  #: diagnostic_msgs/DiagnosticArray, robot -> client
 MARKERS_TOPIC = "markers"  #: visualization_msgs/MarkerArray, robot -> viewers
+#: The robot state again, as standard typed messages a plotting / 3-D tool reads directly
+#: (published with every robot_state, same stamp; robot_state stays the lossless record):
+ROBOT_NODES_TOPIC = "robot_nodes"  #: geometry_msgs/PoseArray: the 12 node positions
+ROBOT_CENTROID_TOPIC = "robot_centroid"  #: geometry_msgs/PointStamped: the centroid
+ROBOT_FACE_TOPIC = "robot_face"  #: std_msgs/String: the touching-ground face
+#: Every topic a robot's state goes out on (ros.RobotStatePublisher publishes them all).
+ROBOT_STATE_TOPICS = (ROBOT_STATE_TOPIC, ROBOT_NODES_TOPIC, ROBOT_CENTROID_TOPIC,
+                      ROBOT_FACE_TOPIC)
 DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
 CLOCK_TOPIC = "/clock"  #: rosgraph_msgs/Clock (sim only)
 OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
@@ -29,6 +37,9 @@ OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> h
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
 FRAME_ID = "world"  #: frame of positions (z up, REP-103)
+#: frame_id of the typed state topics: the ground-fixed frame the robot state's positions
+#: are given in (the same axes as FRAME_ID).
+GROUND_FRAME_ID = "ground"
 
 #: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
 LINK_DOWN = "link down"
@@ -75,6 +86,8 @@ STATE_QOS = QosSpec("reliable", "volatile", 100)
 #: the same QoS: reliable with the same retransmission depth for the logger, and not
 #: latched -- a late joiner gets the next (current) state, never a burst of stale ones.
 ROBOT_STATE_QOS = STATE_QOS
+#: Typed robot-state topics: the robot state's stream QoS (a plot subscribes like a logger).
+ROBOT_TYPED_QOS = ROBOT_STATE_QOS
 #: Markers: latched so RViz/Foxglove draw the robot on connect.
 MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
@@ -109,6 +122,14 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
                   True, True),
+    InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
+                  ROBOT_TYPED_QOS, "node positions m (frame ground, identity orientations; "
+                  "no poses where not observed)", True, True),
+    InterfaceSpec(ROBOT_CENTROID_TOPIC, "topic", "geometry_msgs/msg/PointStamped", "published",
+                  ROBOT_TYPED_QOS, "centroid m (frame ground; NaN where not observed)",
+                  True, True),
+    InterfaceSpec(ROBOT_FACE_TOPIC, "topic", "std_msgs/msg/String", "published",
+                  ROBOT_TYPED_QOS, "face name, 'none' or 'unknown'", True, True),
     InterfaceSpec(MARKERS_TOPIC, "topic", "visualization_msgs/msg/MarkerArray", "published",
                   MARKERS_QOS, "m", True, False),
     InterfaceSpec(DIAGNOSTICS_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",

@@ -5,7 +5,8 @@ from __future__ import annotations
 import importlib
 from typing import Any, Callable
 
-from .interfaces import INTERFACES, InterfaceError, InterfaceSpec
+from .interfaces import (INTERFACES, ROBOT_STATE_TOPIC, ROBOT_STATE_TOPICS, InterfaceError,
+                         InterfaceSpec)
 
 
 def interface(name: str) -> InterfaceSpec:
@@ -30,3 +31,19 @@ def create_subscription(node, name: str, callback: Callable, **kwargs: Any):
     spec = interface(name)
     return node.create_subscription(message_class(spec.type), name, callback,
                                     spec.qos.to_rclpy(), **kwargs)
+
+
+class RobotStatePublisher:
+    """Publishes a :class:`~tensegrity_msgs_py.interfaces.RobotState` on ``robot_state``
+    (the lossless DiagnosticArray) and, with the same stamp, on the typed topics
+    ``robot_nodes`` / ``robot_centroid`` / ``robot_face`` (see interfaces)."""
+
+    def __init__(self, node):
+        self._pubs = {t: create_publisher(node, t) for t in ROBOT_STATE_TOPICS}
+
+    def publish(self, state) -> None:
+        from .conversions import robot_state_to_msg, robot_state_typed
+
+        self._pubs[ROBOT_STATE_TOPIC].publish(robot_state_to_msg(state))
+        for topic, msg in robot_state_typed(state).items():
+            self._pubs[topic].publish(msg)

@@ -33,11 +33,10 @@ from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, Param
                                             wants_help, warn_unknown_overrides)
 from tensegrity_msgs_py.parameters import UNCERTAIN
 from tensegrity_msgs_py.robot import robot_description
-from tensegrity_msgs_py.ros import create_publisher, create_subscription
+from tensegrity_msgs_py.ros import RobotStatePublisher, create_publisher, create_subscription
 from tensegrity_msgs_py.stop import StopSignals, init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
-                                            diagnostic_array, diagnostic_status, markers_msg,
-                                            robot_state_to_msg)
+                                            diagnostic_array, diagnostic_status, markers_msg)
 
 from .config import PAYLOAD_MODES, RANGES, SimConfig, SimConfigError
 from .physics import PhysicsError, TensegrityPhysics
@@ -88,7 +87,7 @@ class SimNode(ParameterGate, Node):
         self.parameter_check = self._check_parameters
 
         self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
-        self._pub_robot = create_publisher(self, I.ROBOT_STATE_TOPIC)
+        self._pub_robot = RobotStatePublisher(self)  # robot_state and its typed forms
         self._pub_markers = create_publisher(self, I.MARKERS_TOPIC)
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
         self._pub_clock = create_publisher(self, I.CLOCK_TOPIC)
@@ -189,7 +188,7 @@ class SimNode(ParameterGate, Node):
                                 forces=tuple(ph.actuator_forces()), stamp_ns=ns)
         self._pub_state.publish(actuator_state_to_msg(state))
         obs = ph.observe()
-        self._pub_robot.publish(robot_state_to_msg(obs.robot_state()))
+        self._pub_robot.publish(obs.robot_state())
         rate = float(self.get_parameter("marker_rate").value)
         if force_markers or (rate > 0 and ph.time >= self._next_marker):
             self._pub_markers.publish(markers_msg(obs.nodes, obs.face, ns))
