@@ -18,7 +18,7 @@ export ROS_DOMAIN_ID
 unexport ROS_LOCALHOST_ONLY
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run test test-fast bench colcon clean docs shell
+.PHONY: venv run test test-fast typecheck bench colcon clean docs shell
 
 venv: $(STAMP)
 
@@ -45,6 +45,10 @@ test: $(STAMP)
 ## The fast part: no ROS graph, no whole campaigns (markers in pytest.ini).
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest tests -m "not ros and not slow"
+
+## Type checking of the four packages (level and known debt in mypy.ini).
+typecheck: $(STAMP)
+	$(BIN)/python -m mypy --config-file mypy.ini $(foreach p,$(PACKAGES),-p $(p))
 
 ## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
 ## ros_overhead. `make bench BENCH=sim` for the twin alone.

@@ -101,7 +101,7 @@ class CampaignConfig:
         return self.library.select(self.gait_ids)
 
 
-def _need(cond: bool, field_name: str, msg: str) -> None:
+def _need(cond: object, field_name: str, msg: str) -> None:
     if not cond:
         raise CampaignConfigError(f"config field '{field_name}': {msg}")
 
@@ -569,19 +569,19 @@ class CampaignRunner:
         # a thread that still runs as stopped (CPython's bpo-45274 handling)
         ended = [threading.Event() for _ in self.backends]
 
-        def thread_main(backend, done):
+        def thread_main(backend, finished):
             try:
                 work(backend)
             finally:
-                done.set()
+                finished.set()
 
         threads = [threading.Thread(target=thread_main, args=(b, e), daemon=True)
                    for b, e in zip(self.backends, ended)]
         for t in threads:
             t.start()
         try:
-            for e in ended:
-                e.wait()
+            for ev in ended:
+                ev.wait()
         except BaseException as e:  # a stop signal (KeyboardInterrupt) in this thread
             # no new trial starts; the running ones are cut short (their logs dropped:
             # they run again on resume) and their threads end before this returns
@@ -589,8 +589,8 @@ class CampaignRunner:
             for b in self.backends:
                 if hasattr(b, "interrupt"):
                     b.interrupt(True)
-            for done in ended:
-                done.wait(INTERRUPT_JOIN_S)
+            for ev in ended:
+                ev.wait(INTERRUPT_JOIN_S)
             for b in self.backends:
                 if hasattr(b, "interrupt"):
                     b.interrupt(False)

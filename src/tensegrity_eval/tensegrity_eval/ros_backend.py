@@ -113,7 +113,7 @@ class RosBackend:
                                           I.COMMAND_QOS.to_rclpy())
         self.node_name = node_name
         #: the sim worker process behind this namespace, if this campaign started it
-        self.worker = None
+        self.worker: Any = None
         self._reset = node.create_client(Trigger, f"{self.target}/reset")
         self._params = node.create_client(SetParametersAtomically,
                                           f"{self.target}/set_parameters_atomically")
@@ -171,6 +171,7 @@ class RosBackend:
             return None
         if cached is not None and cached[0] == stamp:
             return cached[1]
+        value: Any
         if topic == I.ACTUATOR_STATE_TOPIC:
             value = C.actuator_state_from_msg(deserialize_message(data, JointState))
         else:

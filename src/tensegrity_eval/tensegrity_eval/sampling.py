@@ -157,7 +157,7 @@ def samples_from_unit(u: np.ndarray, marginals: Mapping[str, Marginal]) -> list[
     prestress is drawn conditional on the stiffness (see the module docstring)."""
     out = []
     for i, row in enumerate(np.asarray(u, dtype=float)):
-        vals = {}
+        vals: dict[str, float] = {}
         for j, name in enumerate(PARAMETER_NAMES):
             high = max_prestress(vals["tendon_stiffness"]) if name == "initial_prestress" else None
             vals[name] = float(marginals[name].ppf(row[j], high))

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from typing import Mapping
+
 from .interfaces import INTERFACES
 from .parameters import PROTOTYPE, UNCERTAIN, Parameter
 from .robot import ACTUATOR_NAMES, NODE_NAMES, robot_description
@@ -46,7 +48,7 @@ def faces_markdown() -> str:
     ])
 
 
-def _param_rows(params: dict[str, Parameter]):
+def _param_rows(params: Mapping[str, Parameter]):
     for p in params.values():
         yield (f"`{p.name}`", p.display_unit, f"{p.display():.6g}", p.range_text(), p.source)
 
