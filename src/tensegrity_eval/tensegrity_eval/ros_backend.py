@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParametersAtomically
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -30,9 +30,10 @@ from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class
 
-from .backend import BackendError, Diverged, LinkLost
+from .backend import BackendError, Diverged, Interrupted, LinkLost
 
-#: Topics a trial log records from the robot's namespace. Our own commands are recorded
+#: Topics a trial log records from the robot's namespace (logged under their fully
+#: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
 #: as they come back over DDS, as `ros2 bag record` would (rclpy's serialize_message
 #: leaves uninitialised trailing bytes; DDS samples do not).
 LOGGED_TOPICS = (I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC, I.MARKERS_TOPIC,
@@ -112,15 +113,38 @@ class RosBackend:
                                           I.COMMAND_QOS.to_rclpy())
         self.node_name = node_name
         #: the sim worker process behind this namespace, if this campaign started it
-        self.worker = None
+        self.worker: Any = None
         self._reset = node.create_client(Trigger, f"{self.target}/reset")
         self._params = node.create_client(SetParametersAtomically,
                                           f"{self.target}/set_parameters_atomically")
+        self._get_params = node.create_client(GetParameters, f"{self.target}/get_parameters")
+        #: each parameter this backend changed, with its value before the first change
+        self._saved: dict[str, ParameterValue] = {}
+        self._interrupted = False
+
+    def interrupt(self, on: bool = True) -> None:
+        """While on, every wait of this backend raises :class:`Interrupted` within 0.5 s
+        (an interrupted campaign ends its trial threads before it cleans up)."""
+        with self._cv:
+            self._interrupted = on
+            self._cv.notify_all()
 
     # ---- incoming ------------------------------------------------------------------------
+    def qualified(self, topic: str) -> str:
+        """The fully qualified name of an interface topic on this robot (as rosbag2 logs it)."""
+        return topic if topic.startswith("/") else f"{self.ns}/{topic}"
+
+    @property
+    def namespace(self) -> str:
+        """The robot's namespace, fully qualified ("/" for the root)."""
+        return self.ns or "/"
+
     def _make_cb(self, topic: str, tname: str, cls, qos: I.QosSpec):
-        """Raw callback: read the stamp straight from the CDR header, log the bytes, and
-        keep the latest sample; it is deserialized only when the executor asks for it."""
+        """Raw callback: read the stamp straight from the CDR header, log the bytes (under
+        the topic's fully qualified name), and keep the latest sample; it is deserialized
+        only when the executor asks for it."""
+        logged = self.qualified(topic)
+
         def cb(data: bytes) -> None:
             now = time.monotonic()
             stamp = header_stamp_ns(data) if topic != I.MARKERS_TOPIC else None
@@ -129,7 +153,7 @@ class RosBackend:
                     stamp = self._raw[I.ACTUATOR_STATE_TOPIC][0]
                 log = self.log
                 if log is not None and self._window[0] <= stamp <= self._window[1]:
-                    log(topic, tname, qos, data, stamp)
+                    log(logged, tname, qos, data, stamp)
                 if topic != I.ACTUATOR_COMMAND_TOPIC:  # our own echo is no sign of life
                     self._last_rx = now
                 if topic in self._raw:
@@ -147,6 +171,7 @@ class RosBackend:
             return None
         if cached is not None and cached[0] == stamp:
             return cached[1]
+        value: Any
         if topic == I.ACTUATOR_STATE_TOPIC:
             value = C.actuator_state_from_msg(deserialize_message(data, JointState))
         else:
@@ -182,7 +207,8 @@ class RosBackend:
         deadline = time.monotonic() + timeout
         with self._cv:
             self._window = (self._window[0], end)
-            while self._rx_robot_ns < end and time.monotonic() < deadline:
+            while self._rx_robot_ns < end and time.monotonic() < deadline \
+                    and not self._interrupted:
                 self._cv.wait(0.05)
             self.log = None
             self._window = (0, 1 << 63)
@@ -213,6 +239,8 @@ class RosBackend:
             time.sleep(0.1)
 
     def _check_alive(self) -> None:
+        if self._interrupted:
+            raise Interrupted(f"campaign interrupted; {self.target} left")
         if self.worker is not None and not self.worker.alive():
             raise LinkLost(f"sim worker {self.ns} {self.worker.exit_text()}")
 
@@ -238,7 +266,8 @@ class RosBackend:
 
     def wait_ready(self, timeout: float = 60.0) -> bool:
         if not (self._reset.wait_for_service(timeout_sec=timeout)
-                and self._params.wait_for_service(timeout_sec=timeout)):
+                and self._params.wait_for_service(timeout_sec=timeout)
+                and self._get_params.wait_for_service(timeout_sec=timeout)):
             return False
         deadline = time.monotonic() + timeout
         with self._cv:
@@ -296,8 +325,31 @@ class RosBackend:
         return fut.result()
 
     def configure(self, values: Mapping[str, Any], timeout: float = 30.0) -> None:
+        """Set ``values`` atomically; the value each had before this backend first changed
+        it is kept for :meth:`restore`."""
+        new = [k for k in values if k not in self._saved]
+        if new:
+            req = GetParameters.Request(names=new)
+            got = self._call(self._get_params, req, timeout).values
+            self._saved.update({k: v for k, v in zip(new, got)
+                                if v.type != ParameterType.PARAMETER_NOT_SET})
+        self._set([ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()],
+                  timeout)
+
+    def restore(self, timeout: float = 30.0) -> list[str]:
+        """Set every parameter :meth:`configure` changed back to its value before the
+        first change (a robot this campaign did not start is left as it was found).
+        Returns the names restored."""
+        if not self._saved:
+            return []
+        saved = dict(self._saved)
+        self._set([ParameterMsg(name=k, value=v) for k, v in saved.items()], timeout)
+        self._saved.clear()
+        return sorted(saved)
+
+    def _set(self, params: list, timeout: float) -> None:
         req = SetParametersAtomically.Request()
-        req.parameters = [ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()]
+        req.parameters = params
         res = self._call(self._params, req, timeout).result
         if not res.successful:
             raise BackendError(f"{self.target} rejected parameters: {res.reason}")
@@ -319,6 +371,7 @@ class RosBackend:
         deadline = time.monotonic() + timeout
         with self._cv:
             while self._raw[I.ROBOT_STATE_TOPIC][0] * 1e-9 <= before:
+                self._check_alive()
                 if time.monotonic() > deadline:
                     raise LinkLost(f"no robot state from {self.ns or '/'} after reset")
                 self._cv.wait(0.1)
