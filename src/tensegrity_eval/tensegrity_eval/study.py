@@ -120,7 +120,8 @@ def load_study_config(path: str | Path | None = None,
     if d["gaits"] == "all":
         gait_ids = ids
     else:
-        _need(isinstance(d["gaits"], list) and d["gaits"] and all(_is_int(g) for g in d["gaits"]),
+        _need(isinstance(d["gaits"], list) and bool(d["gaits"])
+              and all(_is_int(g) for g in d["gaits"]),
               "gaits", "'all' or a non-empty list of gait ids")
         gait_ids = list(d["gaits"])
         unknown_g = [g for g in gait_ids if g not in ids]
@@ -130,7 +131,7 @@ def load_study_config(path: str | Path | None = None,
         _need(_is_int(d[k]) and d[k] >= lo, k, f"an integer >= {lo}, got {d[k]!r}")
     _need(_is_int(d["seed"]), "seed", f"an integer, got {d['seed']!r}")
     m = d["magnitude"]
-    _need(isinstance(m["std_factors"], list) and m["std_factors"], "magnitude.std_factors",
+    _need(isinstance(m["std_factors"], list) and bool(m["std_factors"]), "magnitude.std_factors",
           "a non-empty list of factors")
     for f in m["std_factors"]:
         _need(isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f)
@@ -148,7 +149,7 @@ def load_study_config(path: str | Path | None = None,
     base_ids = [g.gait_id for g in lib.select(gait_ids) if g.scale == 1.0]
     if s["gaits"] == "auto":
         # one gait per type: the middle actuator count of each type's base gaits
-        sob = []
+        sob: list[int] = []
         for t in ("TC-TO", "TO-TC"):
             bs = sorted((g for g in lib.select(gait_ids) if g.scale == 1.0 and g.gait_type == t),
                         key=lambda g: g.n_actuators)
@@ -158,8 +159,8 @@ def load_study_config(path: str | Path | None = None,
         _need(isinstance(s["gaits"], list) and all(_is_int(g) for g in s["gaits"]),
               "sobol.gaits", "'auto' or a list of gait ids")
         sob = list(s["gaits"])
-        bad = [g for g in sob if g not in ids]
-        _need(not bad, "sobol.gaits", f"unknown gait id(s) {bad}")
+        unknown_s = [g for g in sob if g not in ids]
+        _need(not unknown_s, "sobol.gaits", f"unknown gait id(s) {unknown_s}")
     _need(isinstance(d["ci_halfwidth"], (int, float)) and 0 < d["ci_halfwidth"] < 0.5,
           "ci_halfwidth", "a half-width in (0, 0.5)")
     _need(bool(base_ids), "gaits", "the study needs at least one base gait (scale 1.0)")
@@ -259,7 +260,7 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> 
         for x, out in zip(todo, model(params)):
             cache[x.tobytes()] = out
         Y = np.array([cache[x.tobytes()][:2] for x in X])
-        res = {}
+        res: dict[str, Any] = {}
         width = 0.0
         for k, name in enumerate(("success", "travel")):
             y = Y[:, k]
@@ -462,7 +463,8 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
                                "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
              if (out / n).exists()]
-    (out / "robustness" / "results.csv").exists() and files.append(out / "robustness" / "results.csv")
+    if (out / "robustness" / "results.csv").exists():
+        files.append(out / "robustness" / "results.csv")
     if docs:
         d = Path(docs)
         d.mkdir(parents=True, exist_ok=True)
