@@ -8,6 +8,10 @@ Sub-commands:
   validated; bad ones are moved to trials/corrupt/);
 * ``compare EXPERIMENT SIMULATION`` -- hardware vs twin success rates (Fisher test);
 * ``replay FILE`` -- republish a trial's messages with their timing;
+* ``render FILE --out trial.gif`` -- draw a trial from its log alone (robot in 3-D,
+  touching face, actuator lengths over time);
+* ``plan`` / ``plan-model`` / ``navigate`` / ``navigate-study`` -- long-distance rolling
+  (docs/navigation.md);
 * ``gaits list`` / ``gaits search`` -- the gait library, and its search in the twin;
 * ``study`` -- the robustness campaign of the study set through the ROS graph, the
   paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude,
@@ -350,6 +354,18 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from .render import RenderError, load_frames, render
+
+    try:
+        path = render(load_frames(args.file), args.out, fps=args.fps, speed=args.speed)
+    except RenderError as e:
+        print(f"tensegrity-eval render: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_replay(args) -> int:
     import rclpy
 
@@ -623,6 +639,14 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--delay", type=float, default=1.0,
                     help="seconds to wait for subscribers before the first message (default 1)")
     rl.set_defaults(func=cmd_replay)
+
+    rd = sub.add_parser("render", help="draw a trial from its MCAP log alone (GIF or MP4)")
+    rd.add_argument("file", help="a trial's .mcap file")
+    rd.add_argument("--out", required=True, help="trial.gif (or .mp4 with ffmpeg installed)")
+    rd.add_argument("--fps", type=int, default=10, help="video frames per second (default 10)")
+    rd.add_argument("--speed", type=float, default=2.0,
+                    help="trial seconds per video second (default 2)")
+    rd.set_defaults(func=cmd_render)
 
     pm = sub.add_parser("plan-model", help="measure the transition model of the directional "
                         "gaits (success, displacement, heading) at several slope directions")
