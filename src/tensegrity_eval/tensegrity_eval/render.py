@@ -46,13 +46,15 @@ def load_frames(path: str | Path) -> TrialFrames:
 
     from tensegrity_msgs_py.conversions import actuator_state_from_msg, robot_state_from_msg
 
+    from mcap.exceptions import McapError
+
     from .mcaplog import LogError, iter_messages, read_trial_metadata
 
     try:
         record, _extra = read_trial_metadata(path)
         title = f"{record.trial_id}: gait {record.gait_id} {record.start_face} -> " \
                 f"{record.final_face} ({record.outcome})"
-    except (LogError, OSError, ValueError, struct.error) as e:  # mcap's reader raises these
+    except (LogError, McapError, OSError, ValueError, struct.error) as e:  # mcap's reader
         raise RenderError(f"{path}: not a readable trial log ({e})") from None
     times, nodes, faces, at, lengths = [], [], [], [], []
     for topic, _type, data, _log, _pub in iter_messages(path):
