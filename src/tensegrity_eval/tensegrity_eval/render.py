@@ -95,8 +95,9 @@ def render(frames: TrialFrames, out: str | Path, fps: int = 10, speed: float = 2
     idx = np.clip(np.searchsorted(frames.times, picks), 0, len(frames.times) - 1)
     allp = frames.nodes.reshape(-1, 3)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
-    span = float(max(hi[:2] - lo[:2]) / 2 + 0.1)
+    span = float(max(hi[:2] - lo[:2]) / 2 + 0.05)
     mid = (lo + hi) / 2
+    ztop = float(hi[2] + 0.02)
     fig = plt.figure(figsize=(9, 4.2))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
@@ -129,7 +130,8 @@ def render(frames: TrialFrames, out: str | Path, fps: int = 10, speed: float = 2
                                                  color="tab:orange"))
         ax.set_xlim(mid[0] - span, mid[0] + span)
         ax.set_ylim(mid[1] - span, mid[1] + span)
-        ax.set_zlim(0, 2 * span)
+        ax.set_zlim(0, ztop)
+        ax.set_box_aspect((2 * span, 2 * span, ztop))
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_title(f"t = {frames.times[k]:.1f} s, face {frames.faces[k]}", fontsize=9)
@@ -137,9 +139,34 @@ def render(frames: TrialFrames, out: str | Path, fps: int = 10, speed: float = 2
         return []
 
     fig.suptitle(frames.title, fontsize=9)
+    fig.subplots_adjust(left=0.0, right=0.97, wspace=0.25)
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     writer = PillowWriter(fps=fps) if out.suffix == ".gif" else FFMpegWriter(fps=fps)
     out.parent.mkdir(parents=True, exist_ok=True)
     anim.save(str(out), writer=writer)
     plt.close(fig)
+    return out
+
+
+def outcome_kind(outcome: str, start: str, final: str) -> str:
+    """success | stayed (back on the start face) | other face | timeout | ..."""
+    if outcome == "failure":
+        return "stayed" if final == start else "other face"
+    return outcome
+
+
+def render_examples(outcomes, out_dir: str | Path, fps: int = 5, speed: float = 3.0) -> dict[str, Path]:
+    """One GIF per outcome kind (the first trial of each kind, in trial order) ->
+    {kind: path}. Trials without a log file are skipped."""
+    out: dict[str, Path] = {}
+    for o in sorted(outcomes, key=lambda o: o.record.trial_id):
+        r = o.record
+        kind = outcome_kind(r.outcome, r.start_face, r.final_face)
+        if kind in out or o.path is None or kind in ("infeasible", "rejected", "aborted"):
+            continue
+        name = f"example_{kind.replace(' ', '_')}.gif"
+        try:
+            out[kind] = render(load_frames(o.path), Path(out_dir) / name, fps=fps, speed=speed)
+        except RenderError:
+            continue
     return out

@@ -429,6 +429,9 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
              "samples_for_halfwidth": samples_needed(r["success_rate"], cfg.ci_halfwidth)}
             for r in rob]
     (out / "samples_needed.csv").write_text(csv_text(need))
+    from .render import render_examples
+
+    examples = render_examples(outcomes, out)
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
               disable=not progress) as bar, TrialPool(cfg.workers, bar.update) as pool:
@@ -452,6 +455,9 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
                                       + sobol_markdown(sob, tor))
     wall["total"] = time.perf_counter() - t0
     md = findings_markdown(rows, modes, header)
+    if examples:
+        md += ("\n### One trial of each outcome, drawn from its log (`tensegrity-eval render`)\n\n"
+               + "\n".join(f"- {k}: ![{k}]({p.name})" for k, p in examples.items()) + "\n")
     md += magnitude_markdown(mag) + cross + need_markdown(need, cfg.ci_halfwidth)
     if sob:
         md += "\n## Sobol' indices (per gait type) vs the tornado ranking\n\n" + \
@@ -462,7 +468,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     (out / "findings.md").write_text(md)
     files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
                                "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
-             if (out / n).exists()]
+             if (out / n).exists()] + list(examples.values())
     if (out / "robustness" / "results.csv").exists():
         files.append(out / "robustness" / "results.csv")
     if docs:
