@@ -41,12 +41,13 @@ from .ros_backend import RosBackend
 
 #: The campaign's stepping mode of a sim node: as fast as possible, state at
 #: CAMPAIGN_PUBLISH_RATE Hz of sim time (the executor reacts at that rate; 5 Hz measured
-#: faster than 10 Hz for a whole campaign), markers at 1 Hz. The workers a campaign starts
+#: faster than 10 Hz for a whole campaign), markers at the same 5 Hz (a tip takes
+#: ~0.5 s: 1 Hz markers in the log could not show it in Foxglove). The workers a campaign starts
 #: are started so; a sim node the user started is switched to it for the campaign and
 #: back afterwards.
 CAMPAIGN_PUBLISH_RATE = 5.0
 CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLISH_RATE,
-                         "marker_rate": 1.0}
+                         "marker_rate": CAMPAIGN_PUBLISH_RATE}
 CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())
 
 
