@@ -43,8 +43,8 @@ from . import code_version
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
-from .mcaplog import (LogError, TrialLog, quarantine, remove_partials, trial_files,
-                      validate_trial_file)
+from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, remove_partials,
+                      trial_files, validate_trial_file)
 from .sampling import (DISTRIBUTIONS, PARAMETER_NAMES, Marginal, SamplingError, buildable,
                        correlated_samples, default_marginals, percentile_values, random_samples)
 
@@ -58,6 +58,13 @@ class CampaignConfigError(ValueError):
 class CampaignError(RuntimeError):
     """A campaign cannot go on: its output cannot be written, or another run holds it."""
 
+
+#: Valid ``samples`` and ``workers`` of a config (inclusive).
+SAMPLES_RANGE = (1, 100000)
+WORKERS_RANGE = (1, 16)
+
+#: How long an interrupted campaign waits for each trial thread to end [s].
+INTERRUPT_JOIN_S = 10.0
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
@@ -94,7 +101,7 @@ class CampaignConfig:
         return self.library.select(self.gait_ids)
 
 
-def _need(cond: bool, field_name: str, msg: str) -> None:
+def _need(cond: object, field_name: str, msg: str) -> None:
     if not cond:
         raise CampaignConfigError(f"config field '{field_name}': {msg}")
 
@@ -190,7 +197,7 @@ def load_config(analysis: str, path: str | Path | None = None,
         _need(not missing, "gaits", f"no gait(s) {missing} in the library {lib_path}")
         _need(len(set(d["gaits"])) == len(d["gaits"]), "gaits", "lists a gait twice")
         gait_ids = list(d["gaits"])
-    samples = _int(d, "samples", 1, 100000)
+    samples = _int(d, "samples", *SAMPLES_RANGE)
     _need(d["sampler"] in ("lhs-iman-conover", "random"), "sampler",
           f"must be 'lhs-iman-conover' or 'random', got {d['sampler']!r}")
     if d["correlation"] == "identity":
@@ -250,7 +257,7 @@ def load_config(analysis: str, path: str | Path | None = None,
     _need(d["backend"] in ("sim", "hw"), "backend", f"must be 'sim' or 'hw', got {d['backend']!r}")
     _need(d["backend"] == "sim" or analysis == "robustness", "backend",
           "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
-    workers = _int(d, "workers", 1, 16)
+    workers = _int(d, "workers", *WORKERS_RANGE)
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],
@@ -350,6 +357,9 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
               log_messages: bool = True) -> TrialOutcome:
     """Configure, reset, execute and log one trial on ``backend``."""
     extra = trial_extra(spec, config.analysis)
+    namespace = getattr(backend, "namespace", None)
+    if namespace:  # the robot's namespace: the log's topics are fully qualified under it
+        extra[NAMESPACE_KEY] = namespace
     path = trials_dir / f"{spec.trial_id}.mcap"
     wall0 = time.perf_counter()
     t0 = backend.now()
@@ -555,13 +565,39 @@ class CampaignRunner:
                     if retry:
                         q.put(spec)
 
-        threads = [threading.Thread(target=work, args=(b,), daemon=True) for b in self.backends]
+        # each thread says when it has ended: a Thread.join interrupted by a signal marks
+        # a thread that still runs as stopped (CPython's bpo-45274 handling)
+        ended = [threading.Event() for _ in self.backends]
+
+        def thread_main(backend, finished):
+            try:
+                work(backend)
+            finally:
+                finished.set()
+
+        threads = [threading.Thread(target=thread_main, args=(b, e), daemon=True)
+                   for b, e in zip(self.backends, ended)]
         for t in threads:
             t.start()
-        for t in threads:
-            t.join()
-        if bar is not None:
-            bar.close()
+        try:
+            for ev in ended:
+                ev.wait()
+        except BaseException as e:  # a stop signal (KeyboardInterrupt) in this thread
+            # no new trial starts; the running ones are cut short (their logs dropped:
+            # they run again on resume) and their threads end before this returns
+            errors.append(e)
+            for b in self.backends:
+                if hasattr(b, "interrupt"):
+                    b.interrupt(True)
+            for ev in ended:
+                ev.wait(INTERRUPT_JOIN_S)
+            for b in self.backends:
+                if hasattr(b, "interrupt"):
+                    b.interrupt(False)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
         order = {s.trial_id: i for i, s in enumerate(specs)}
         results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
         self.summary = CampaignSummary(

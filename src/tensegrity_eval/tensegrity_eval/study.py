@@ -120,7 +120,8 @@ def load_study_config(path: str | Path | None = None,
     if d["gaits"] == "all":
         gait_ids = ids
     else:
-        _need(isinstance(d["gaits"], list) and d["gaits"] and all(_is_int(g) for g in d["gaits"]),
+        _need(isinstance(d["gaits"], list) and bool(d["gaits"])
+              and all(_is_int(g) for g in d["gaits"]),
               "gaits", "'all' or a non-empty list of gait ids")
         gait_ids = list(d["gaits"])
         unknown_g = [g for g in gait_ids if g not in ids]
@@ -130,7 +131,7 @@ def load_study_config(path: str | Path | None = None,
         _need(_is_int(d[k]) and d[k] >= lo, k, f"an integer >= {lo}, got {d[k]!r}")
     _need(_is_int(d["seed"]), "seed", f"an integer, got {d['seed']!r}")
     m = d["magnitude"]
-    _need(isinstance(m["std_factors"], list) and m["std_factors"], "magnitude.std_factors",
+    _need(isinstance(m["std_factors"], list) and bool(m["std_factors"]), "magnitude.std_factors",
           "a non-empty list of factors")
     for f in m["std_factors"]:
         _need(isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f)
@@ -148,7 +149,7 @@ def load_study_config(path: str | Path | None = None,
     base_ids = [g.gait_id for g in lib.select(gait_ids) if g.scale == 1.0]
     if s["gaits"] == "auto":
         # one gait per type: the middle actuator count of each type's base gaits
-        sob = []
+        sob: list[int] = []
         for t in ("TC-TO", "TO-TC"):
             bs = sorted((g for g in lib.select(gait_ids) if g.scale == 1.0 and g.gait_type == t),
                         key=lambda g: g.n_actuators)
@@ -158,8 +159,8 @@ def load_study_config(path: str | Path | None = None,
         _need(isinstance(s["gaits"], list) and all(_is_int(g) for g in s["gaits"]),
               "sobol.gaits", "'auto' or a list of gait ids")
         sob = list(s["gaits"])
-        bad = [g for g in sob if g not in ids]
-        _need(not bad, "sobol.gaits", f"unknown gait id(s) {bad}")
+        unknown_s = [g for g in sob if g not in ids]
+        _need(not unknown_s, "sobol.gaits", f"unknown gait id(s) {unknown_s}")
     _need(isinstance(d["ci_halfwidth"], (int, float)) and 0 < d["ci_halfwidth"] < 0.5,
           "ci_halfwidth", "a half-width in (0, 0.5)")
     _need(bool(base_ids), "gaits", "the study needs at least one base gait (scale 1.0)")
@@ -220,7 +221,21 @@ def sobol_problem() -> dict:
             "bounds": [[0.0, 1.0]] * len(PARAMETERS)}
 
 
-def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, Any]:
+def twin_outputs(pool, gait: Gait):
+    """The study's model for Sobol' indices: run ``gait`` on each parameter set in the
+    in-process twin; returns (success 0/1, travel [m], outcome) per set."""
+    from .search import probe_trial
+
+    def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
+        probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
+                                        for p in params])
+        return [(float(p.outcome == "success"),
+                 math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0, p.outcome)
+                for p in probes]
+    return run
+
+
+def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> dict[str, Any]:
     """Sobol' indices of success and travel for ``gait``, N doubled until the CIs are
     narrow enough (or N = sobol_n). Inputs are the unit-cube coordinates of the
     campaign's sampler (the prestress coordinate is its quantile *given* the stiffness:
@@ -231,8 +246,8 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, An
     from SALib.sample import sobol as sobol_sample
 
     from .sampling import default_marginals, samples_from_unit
-    from .search import probe_trial
 
+    model = model or twin_outputs(pool, gait)
     problem = sobol_problem()
     marg = default_marginals()
     cache: dict[bytes, tuple[float, float, str]] = {}
@@ -242,14 +257,10 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print) -> dict[str, An
                                 seed=cfg.sobol_seed)
         todo = [x for x in X if x.tobytes() not in cache]
         params = [s.values for s in samples_from_unit(np.array(todo), marg)] if todo else []
-        probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
-                                        for p in params])
-        for x, p in zip(todo, probes):
-            ok = p.outcome == "success"
-            dist = math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
-            cache[x.tobytes()] = (float(ok), dist, p.outcome)
+        for x, out in zip(todo, model(params)):
+            cache[x.tobytes()] = out
         Y = np.array([cache[x.tobytes()][:2] for x in X])
-        res = {}
+        res: dict[str, Any] = {}
         width = 0.0
         for k, name in enumerate(("success", "travel")):
             y = Y[:, k]
@@ -418,6 +429,9 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
              "samples_for_halfwidth": samples_needed(r["success_rate"], cfg.ci_halfwidth)}
             for r in rob]
     (out / "samples_needed.csv").write_text(csv_text(need))
+    from .render import render_examples
+
+    examples = render_examples(outcomes, out)
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
               disable=not progress) as bar, TrialPool(cfg.workers, bar.update) as pool:
@@ -441,6 +455,9 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
                                       + sobol_markdown(sob, tor))
     wall["total"] = time.perf_counter() - t0
     md = findings_markdown(rows, modes, header)
+    if examples:
+        md += ("\n### One trial of each outcome, drawn from its log (`tensegrity-eval render`)\n\n"
+               + "\n".join(f"- {k}: ![{k}]({p.name})" for k, p in examples.items()) + "\n")
     md += magnitude_markdown(mag) + cross + need_markdown(need, cfg.ci_halfwidth)
     if sob:
         md += "\n## Sobol' indices (per gait type) vs the tornado ranking\n\n" + \
@@ -451,8 +468,9 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     (out / "findings.md").write_text(md)
     files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
                                "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
-             if (out / n).exists()]
-    (out / "robustness" / "results.csv").exists() and files.append(out / "robustness" / "results.csv")
+             if (out / n).exists()] + list(examples.values())
+    if (out / "robustness" / "results.csv").exists():
+        files.append(out / "robustness" / "results.csv")
     if docs:
         d = Path(docs)
         d.mkdir(parents=True, exist_ok=True)

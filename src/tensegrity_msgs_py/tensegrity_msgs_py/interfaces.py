@@ -22,6 +22,14 @@ ACTUATOR_COMMAND_TOPIC = "actuator_command"  #: sensor_msgs/JointState, client -
 ACTUATOR_STATE_TOPIC = "actuator_state"  #: sensor_msgs/JointState, robot -> client
 ROBOT_STATE_TOPIC = "robot_state"  #: diagnostic_msgs/DiagnosticArray, robot -> client
 MARKERS_TOPIC = "markers"  #: visualization_msgs/MarkerArray, robot -> viewers
+#: The robot state again, as standard typed messages a plotting / 3-D tool reads directly
+#: (published with every robot_state, same stamp; robot_state stays the lossless record):
+ROBOT_NODES_TOPIC = "robot_nodes"  #: geometry_msgs/PoseArray: the 12 node positions
+ROBOT_CENTROID_TOPIC = "robot_centroid"  #: geometry_msgs/PointStamped: the centroid
+ROBOT_FACE_TOPIC = "robot_face"  #: std_msgs/String: the touching-ground face
+#: Every topic a robot's state goes out on (ros.RobotStatePublisher publishes them all).
+ROBOT_STATE_TOPICS = (ROBOT_STATE_TOPIC, ROBOT_NODES_TOPIC, ROBOT_CENTROID_TOPIC,
+                      ROBOT_FACE_TOPIC)
 DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
 CLOCK_TOPIC = "/clock"  #: rosgraph_msgs/Clock (sim only)
 OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
@@ -29,6 +37,9 @@ OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> h
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
 FRAME_ID = "world"  #: frame of positions (z up, REP-103)
+#: frame_id of the typed state topics: the ground-fixed frame the robot state's positions
+#: are given in (the same axes as FRAME_ID).
+GROUND_FRAME_ID = "ground"
 
 #: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
 LINK_DOWN = "link down"
@@ -71,15 +82,22 @@ COMMAND_QOS = QosSpec("reliable", "volatile", 10)
 #: time at 10 Hz for retransmission -- 0.4 s of wall time of a 25x twin -- so a logger
 #: starved of CPU for a moment loses no sample.
 STATE_QOS = QosSpec("reliable", "volatile", 100)
-#: Robot state: reliable and latched (a late joiner sees the last states at once); depth
-#: as above.
-ROBOT_STATE_QOS = QosSpec("reliable", "transient_local", 100)
+#: Robot state: a stream like the actuator state (published with every state sample), so
+#: the same QoS: reliable with the same retransmission depth for the logger, and not
+#: latched -- a late joiner gets the next (current) state, never a burst of stale ones.
+ROBOT_STATE_QOS = STATE_QOS
+#: Typed robot-state topics: the robot state's stream QoS (a plot subscribes like a logger).
+ROBOT_TYPED_QOS = ROBOT_STATE_QOS
 #: Markers: latched so RViz/Foxglove draw the robot on connect.
 MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
 #: /clock as rclpy's TimeSource subscribes to it.
 CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
+#: Operator prompt: latched, so an operator GUI that joins late sees the open question.
 OPERATOR_QOS = QosSpec("reliable", "transient_local", 1)
+#: Operator answers: volatile (reliable), so a plain ``ros2 topic pub`` (volatile by
+#: default) reaches the robot; a latched publisher matches it too.
+OPERATOR_RESPONSE_QOS = QosSpec("reliable", "volatile", 10)
 
 
 @dataclass(frozen=True)
@@ -104,6 +122,14 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
                   True, True),
+    InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
+                  ROBOT_TYPED_QOS, "node positions m (frame ground, identity orientations; "
+                  "no poses where not observed)", True, True),
+    InterfaceSpec(ROBOT_CENTROID_TOPIC, "topic", "geometry_msgs/msg/PointStamped", "published",
+                  ROBOT_TYPED_QOS, "centroid m (frame ground; NaN where not observed)",
+                  True, True),
+    InterfaceSpec(ROBOT_FACE_TOPIC, "topic", "std_msgs/msg/String", "published",
+                  ROBOT_TYPED_QOS, "face name, 'none' or 'unknown'", True, True),
     InterfaceSpec(MARKERS_TOPIC, "topic", "visualization_msgs/msg/MarkerArray", "published",
                   MARKERS_QOS, "m", True, False),
     InterfaceSpec(DIAGNOSTICS_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
@@ -113,7 +139,7 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(OPERATOR_PROMPT_TOPIC, "topic", "std_msgs/msg/String", "published",
                   OPERATOR_QOS, "-", False, True),
     InterfaceSpec(OPERATOR_RESPONSE_TOPIC, "topic", "std_msgs/msg/String", "subscribed",
-                  OPERATOR_QOS, "'ok', 'cancel' or a face name", False, True),
+                  OPERATOR_RESPONSE_QOS, "'ok', 'cancel' or a face name", False, True),
     InterfaceSpec(RESET_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
                   True, True),
     InterfaceSpec(STOP_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
