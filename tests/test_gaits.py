@@ -52,9 +52,10 @@ def test_each_scaled_gait_is_exactly_the_scaled_base():
 
 def test_library_records_its_provenance():
     p = LIB.provenance
-    assert p["seed"] and p["code_version"] and p["method"].startswith("scipy.optimize")
+    assert p["settings"]["seed"] and p["code_version"] and p["method"].startswith("racing")
     assert len(p["base_gaits"]) == 6
-    assert all("objective" in b and "nfev" in b for b in p["base_gaits"])
+    for b in p["base_gaits"]:  # searched and independently evaluated
+        assert b["search_samples"] >= 24 and b["evaluation"]["trials"] >= 40
 
 
 BASES = [g for g in LIB.gaits if g.scale == 1.0]
