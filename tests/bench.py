@@ -126,7 +126,7 @@ def campaign_benchmark(samples: int, workers: int = 2) -> tuple[float, float, in
     import tempfile
 
     from tensegrity_eval.campaign import load_config, plan
-    from tensegrity_eval.eval_node import run_campaign
+    from tensegrity_eval.graph import run_campaign
 
     config = load_config("robustness", overrides={"samples": samples, "workers": workers})
     specs = plan(config)

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from tensegrity_eval.campaign import load_config, load_outcomes, plan
-from tensegrity_eval.eval_node import run_campaign
+from tensegrity_eval.graph import run_campaign
 from tensegrity_eval.mcaplog import (PART_SUFFIX, read_trial_metadata, read_trial_record,
                                     trial_files)
 
@@ -95,7 +95,7 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from tensegrity_eval.eval_node import CAMPAIGN_PUBLISH_RATE
+    from tensegrity_eval.graph import CAMPAIGN_PUBLISH_RATE
     from tensegrity_eval.mcaplog import iter_messages
 
     period = 1.0 / CAMPAIGN_PUBLISH_RATE

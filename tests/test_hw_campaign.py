@@ -12,7 +12,7 @@ from std_msgs.msg import String
 from test_hw import start_emulator, start_hw_node
 from simclient import stop_process
 from tensegrity_eval.campaign import load_config
-from tensegrity_eval.eval_node import run_campaign
+from tensegrity_eval.graph import run_campaign
 from tensegrity_eval.mcaplog import PART_SUFFIX, read_trial_record, trial_files
 from tensegrity_msgs_py import interfaces as I
 import pytest

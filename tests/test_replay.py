@@ -10,7 +10,7 @@ from sensor_msgs.msg import JointState
 
 from conftest import spin_until
 from tensegrity_eval.campaign import load_config
-from tensegrity_eval.eval_node import run_campaign
+from tensegrity_eval.graph import run_campaign
 from tensegrity_eval.mcaplog import channel_types, iter_messages, read_trial_metadata, trial_files
 from tensegrity_msgs_py import interfaces as I
 

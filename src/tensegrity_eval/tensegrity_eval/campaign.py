@@ -147,11 +147,8 @@ def _looks_numeric(text: str) -> bool:
     return True
 
 
-def load_config(analysis: str, path: str | Path | None = None,
-                overrides: Mapping[str, Any] | None = None) -> CampaignConfig:
-    """Read, merge with defaults and validate a campaign config."""
-    if analysis not in ANALYSES:
-        raise CampaignConfigError(f"analysis must be one of {', '.join(ANALYSES)}")
+def _read_yaml(path: str | Path | None) -> dict[str, Any]:
+    """The config file's fields (none without a file); unreadable or malformed files raise."""
     data: dict[str, Any] = {}
     if path is not None:
         try:
@@ -168,17 +165,11 @@ def load_config(analysis: str, path: str | Path | None = None,
         if not isinstance(loaded, dict):
             raise CampaignConfigError(f"config {path} must be a mapping of fields")
         data.update(loaded)
-    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    unknown = sorted(set(data) - set(_DEFAULTS))
-    if unknown:
-        raise CampaignConfigError(f"unknown config field(s) {', '.join(map(repr, unknown))}; "
-                                  f"known: {', '.join(sorted(_DEFAULTS))}")
-    d = {**_DEFAULTS, **data}
-    if d["backend"] == "hw" and "workers" not in data:
-        d["workers"] = 1  # the hardware backend drives one robot unless told otherwise
-    name = d["campaign"] if d["campaign"] is not None else analysis
-    _need(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(), "campaign",
-          f"must be a word of letters, digits, - or _, got {name!r}")
+    return data
+
+
+def _gait_selection(d: Mapping[str, Any]) -> tuple[GaitLibrary, str, list[int]]:
+    """The gait library and the ids of the gaits the campaign runs."""
     try:
         lib_path = str(d["library"]) if d["library"] is not None else str(default_library_path())
         library = GaitLibrary.load(lib_path)
@@ -197,9 +188,11 @@ def load_config(analysis: str, path: str | Path | None = None,
         _need(not missing, "gaits", f"no gait(s) {missing} in the library {lib_path}")
         _need(len(set(d["gaits"])) == len(d["gaits"]), "gaits", "lists a gait twice")
         gait_ids = list(d["gaits"])
-    samples = _int(d, "samples", *SAMPLES_RANGE)
-    _need(d["sampler"] in ("lhs-iman-conover", "random"), "sampler",
-          f"must be 'lhs-iman-conover' or 'random', got {d['sampler']!r}")
+    return library, lib_path, gait_ids
+
+
+def _correlation(d: Mapping[str, Any]) -> np.ndarray:
+    """The target rank correlation matrix ('identity' or a checked 5x5 matrix)."""
     if d["correlation"] == "identity":
         corr = np.eye(len(PARAMETER_NAMES))
     else:
@@ -216,8 +209,11 @@ def load_config(analysis: str, path: str | Path | None = None,
     _need(d["sampler"] != "random" or np.array_equal(corr, np.eye(len(PARAMETER_NAMES))),
           "correlation", "the 'random' sampler draws independent parameters; a target "
           "correlation needs sampler 'lhs-iman-conover'")
-    seed = _int(d, "seed", 0, 2**32 - 1)
-    std_factor = _float(d, "std_factor", 1e-6, 10.0)
+    return corr
+
+
+def _marginals(d: Mapping[str, Any], std_factor: float) -> dict[str, Marginal]:
+    """The parameters' marginals: the defaults at ``std_factor``, with the config's overrides."""
     marginals = default_marginals(std_factor)
     _need(isinstance(d["parameters"], dict), "parameters", "must be a mapping")
     for pname, spec in d["parameters"].items():
@@ -249,6 +245,34 @@ def load_config(analysis: str, path: str | Path | None = None,
             P.UNCERTAIN[pname].validate(marginals[pname].mean)
         except (SamplingError, P.ParameterError, TypeError, ValueError) as e:
             raise CampaignConfigError(f"config field 'parameters.{pname}': {e}") from None
+    return marginals
+
+
+def load_config(analysis: str, path: str | Path | None = None,
+                overrides: Mapping[str, Any] | None = None) -> CampaignConfig:
+    """Read, merge with defaults and validate a campaign config."""
+    if analysis not in ANALYSES:
+        raise CampaignConfigError(f"analysis must be one of {', '.join(ANALYSES)}")
+    data = _read_yaml(path)
+    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    unknown = sorted(set(data) - set(_DEFAULTS))
+    if unknown:
+        raise CampaignConfigError(f"unknown config field(s) {', '.join(map(repr, unknown))}; "
+                                  f"known: {', '.join(sorted(_DEFAULTS))}")
+    d = {**_DEFAULTS, **data}
+    if d["backend"] == "hw" and "workers" not in data:
+        d["workers"] = 1  # the hardware backend drives one robot unless told otherwise
+    name = d["campaign"] if d["campaign"] is not None else analysis
+    _need(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(), "campaign",
+          f"must be a word of letters, digits, - or _, got {name!r}")
+    library, lib_path, gait_ids = _gait_selection(d)
+    samples = _int(d, "samples", *SAMPLES_RANGE)
+    _need(d["sampler"] in ("lhs-iman-conover", "random"), "sampler",
+          f"must be 'lhs-iman-conover' or 'random', got {d['sampler']!r}")
+    corr = _correlation(d)
+    seed = _int(d, "seed", 0, 2**32 - 1)
+    std_factor = _float(d, "std_factor", 1e-6, 10.0)
+    marginals = _marginals(d, std_factor)
     pct = d["percentiles"]
     _need(isinstance(pct, list) and len(pct) >= 2 and all(
         isinstance(p, (int, float)) and not isinstance(p, bool) and 0 < p < 100 for p in pct)

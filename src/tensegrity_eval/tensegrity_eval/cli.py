@@ -170,7 +170,7 @@ def _gait_list(text: str | None) -> list[int] | None:
 
 def cmd_campaign(args) -> int:
     from .campaign import CampaignConfigError, CampaignError, load_config
-    from .eval_node import EvalError, run_campaign
+    from .graph import EvalError, run_campaign
     from .mcaplog import LogError
     from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
 
@@ -274,7 +274,7 @@ def cmd_convergence(args) -> int:
 
 def cmd_study(args) -> int:
     from .campaign import CampaignConfigError, CampaignError
-    from .eval_node import EvalError
+    from .graph import EvalError
     from .mcaplog import LogError
     from .study import StudyConfigError, load_study_config, run_study
 
@@ -469,7 +469,7 @@ def cmd_plan(args) -> int:
 
 
 def cmd_navigate(args) -> int:
-    from .eval_node import EvalError
+    from .graph import EvalError
     from .navigator_node import run_navigation
     from .planner import PlannerError, PlannerSettings, State, check_goal
 

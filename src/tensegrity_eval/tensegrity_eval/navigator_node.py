@@ -86,7 +86,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
 
     import rclpy
 
-    from .eval_node import EvalError, robot_backends, start_sim_nodes, stop_processes
+    from .graph import EvalError, robot_backends, start_sim_nodes, stop_processes
     from .mcaplog import TrialLog
 
     out = Path(out)
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import String
 
-    from .eval_node import robot_backends
+    from .graph import robot_backends
 
     rclpy.init(args=args)
     node = rclpy.create_node("navigator")

@@ -397,7 +397,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
 
     from . import code_version
     from .campaign import load_config
-    from .eval_node import run_campaign
+    from .graph import run_campaign
     from .findings import (failure_modes, findings, findings_csv, findings_markdown,
                            plot_findings, trials_from_outcomes)
     from .report import robustness_rows

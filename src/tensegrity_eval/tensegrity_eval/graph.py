@@ -1,0 +1,301 @@
+"""Graph orchestration shared by the eval node, the CLI, the study and the navigator:
+sim worker processes in run-unique namespaces, robot backends spun on one thread, the
+operator console of the hardware node, the output-directory lock and the campaign run
+itself. The nodes and commands stay thin over this module (as ros2cli's verbs over its
+api modules).
+"""
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from .backend import BackendError
+from .campaign import CampaignConfig, CampaignError, CampaignRunner
+from .report import write_report
+from .ros_backend import RosBackend
+
+#: The campaign's stepping mode of a sim node: as fast as possible, state at
+#: CAMPAIGN_PUBLISH_RATE Hz of sim time (the executor reacts at that rate; 5 Hz measured
+#: faster than 10 Hz for a whole campaign), markers at the same 5 Hz (a tip takes
+#: ~0.5 s: 1 Hz markers in the log could not show it in Foxglove). The workers a campaign starts
+#: are started so; a sim node the user started is switched to it for the campaign and
+#: back afterwards.
+CAMPAIGN_PUBLISH_RATE = 5.0
+CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLISH_RATE,
+                         "marker_rate": CAMPAIGN_PUBLISH_RATE}
+CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())
+
+
+class EvalError(RuntimeError):
+    """The campaign could not start (no robot answered, bad config)."""
+
+
+def run_prefix() -> str:
+    """Namespace prefix unique to this campaign run, e.g. ``/tensegrity_3f2a_9c1e_w``: two
+    campaigns in one ROS domain never share a worker namespace."""
+    return f"/tensegrity_{os.getpid():x}_{secrets.token_hex(2)}_w"
+
+
+def _libc_prctl():
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return None
+
+
+#: Resolved here, in the parent: the child between fork and exec must not import or
+#: look anything up (another thread of the parent may have held a lock at fork time).
+_PRCTL = _libc_prctl()
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    """PR_SET_PDEATHSIG: the kernel sends SIGTERM to the worker when the thread that
+    started it dies (with the watchdog on $TENSEGRITY_PARENT_PID for the process)."""
+    if _PRCTL is not None:
+        _PRCTL(1, 15)  # PR_SET_PDEATHSIG = 1, SIGTERM = 15
+
+
+class SimWorker:
+    """One sim node process in its own namespace, which dies with this process (the
+    kernel's parent-death signal, and the node's own watchdog on its parent pid)."""
+
+    def __init__(self, namespace: str, params: Sequence[str] = CAMPAIGN_SIM_PARAMS):
+        self.namespace = namespace
+        self.params = tuple(params)
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.start()
+
+    def start(self) -> None:
+        args = [sys.executable, "-m", "tensegrity_sim.sim_node", "--ros-args", "-r",
+                f"__ns:={self.namespace}"]
+        for p in self.params:
+            args += ["-p", p]
+        env = {**os.environ, "TENSEGRITY_PARENT_PID": str(os.getpid())}
+        # stderr to a file, not a pipe nobody reads (a full pipe would block the worker)
+        self.stderr = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self.stderr,
+                                     text=True, env=env, preexec_fn=_die_with_parent)
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def exit_text(self) -> str:
+        code = self.proc.poll() if self.proc is not None else None
+        if code is None:
+            return "running"
+        if code < 0:
+            try:
+                return f"was killed by {signal.Signals(-code).name}"
+            except ValueError:
+                return f"was killed by signal {-code}"
+        try:
+            self.stderr.seek(0)
+            last = [ln for ln in self.stderr.read().splitlines() if ln.strip()][-1:]
+        except (OSError, ValueError):
+            last = []
+        return f"exited with code {code}" + (f" ({last[0].strip()[:200]})" if last else "")
+
+    def restart(self) -> None:
+        """Replace a dead (or hung) worker process by a fresh one in the same namespace."""
+        stop_processes([(self.namespace, self.proc)] if self.proc is not None else [], 5.0)
+        self.stderr.close()
+        self.restarts += 1
+        self.start()
+
+
+def start_sim_nodes(n: int, prefix: str | None = None,
+                    params: Sequence[str] = CAMPAIGN_SIM_PARAMS) -> list[SimWorker]:
+    """Start ``n`` sim node processes, each in its own namespace under ``prefix``
+    (default: a prefix unique to this run)."""
+    prefix = prefix or run_prefix()
+    return [SimWorker(f"{prefix}{i}", params) for i in range(n)]
+
+
+def stop_processes(procs: Sequence[tuple[str, subprocess.Popen]], timeout: float = 10.0) -> None:
+    for _, p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for _, p in procs:
+        try:
+            p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+
+class OperatorConsole:
+    """Shows the robot's operator prompts on this terminal and sends the answers back."""
+
+    def __init__(self, node: Node, namespace: str, ask=input, show=print):
+        from std_msgs.msg import String
+
+        from tensegrity_msgs_py import interfaces as I
+
+        self._String = String
+        self._ask, self._show = ask, show
+        ns = namespace.rstrip("/")
+        self._pub = node.create_publisher(String, f"{ns}/{I.OPERATOR_RESPONSE_TOPIC}",
+                                          I.OPERATOR_RESPONSE_QOS.to_rclpy())
+        node.create_subscription(String, f"{ns}/{I.OPERATOR_PROMPT_TOPIC}", self._on_prompt,
+                                 I.OPERATOR_QOS.to_rclpy())
+
+    def _on_prompt(self, msg) -> None:
+        def answer():
+            self._show(f"\n[robot] {msg.data}")
+            try:
+                reply = self._ask("> ")
+            except EOFError:
+                reply = "cancel"
+            self._pub.publish(self._String(data=reply.strip()))
+        threading.Thread(target=answer, daemon=True).start()
+
+
+@contextmanager
+def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
+                   node_name: str = "sim_node", timeout: float = 60.0) -> Iterator[list[RosBackend]]:
+    """Backends for the robots in ``namespaces``, with the node spun on a background thread."""
+    stale, reset_timeout = (10.0, 120.0) if kind == "sim" else (3.0, 900.0)
+    backends = [RosBackend(node, ns, node_name=node_name, kind=kind, stale_after=stale,
+                           reset_timeout=reset_timeout) for ns in namespaces]
+    # one executor thread: the trial threads only block on conditions and futures that
+    # its callbacks resolve; measured faster than MultiThreadedExecutor (21 s vs 27-38 s
+    # for 72 trials), whose per-spin wait-set rebuild dominated the eval node's CPU
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    def spin() -> None:
+        try:
+            executor.spin()
+        except ExternalShutdownException:  # the context went down under it: the end
+            pass
+
+    spinner = threading.Thread(target=spin, daemon=True, name="eval-spin")
+    spinner.start()
+    try:
+        for b, ns in zip(backends, namespaces):
+            if not b.wait_ready(timeout):
+                raise EvalError(f"no robot answered in namespace {ns!r} within {timeout:g} s "
+                                f"(is {ns}/{node_name} running in ROS_DOMAIN_ID "
+                                f"{os.environ.get('ROS_DOMAIN_ID', '0')}?)")
+        yield backends
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+
+
+@contextmanager
+def out_dir_lock(out: str | Path) -> Iterator[Path]:
+    """Hold ``out/.campaign.lock`` for the run: a second campaign on the same directory
+    fails at once (it would interleave trials and reports). Also proves the directory
+    can be written, with a one-line error naming it when it cannot."""
+    import fcntl
+
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fh = open(out / ".campaign.lock", "a+")
+    except OSError as e:
+        raise CampaignError(f"cannot write to {out}: {e.strerror}") from None
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            who = fh.read().strip() or "another process"
+            raise CampaignError(f"another campaign ({who}) is writing to {out}; wait for it "
+                                "to finish or use another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}\n")
+        fh.flush()
+        yield out
+    finally:
+        fh.close()
+
+
+def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,
+                 progress: bool = True, node_name: str = "eval_node",
+                 operator_console: bool = False, summary: list | None = None,
+                 node: Node | None = None) -> tuple[list, dict]:
+    """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given.
+
+    Robots the user started (``namespaces``) are switched to the campaign's stepping mode
+    (sim: CAMPAIGN_SIM_SETTINGS, whatever they were started with) and every parameter the
+    campaign changed on them (that, the start face, the sampled parameters) is set back
+    to its value from before the campaign when it ends, also when it fails.
+
+    ``summary`` (a list), if given, receives the run's :class:`CampaignSummary`: the
+    caller must check ``complete`` (a dead worker is restarted and its trial run again;
+    a trial that still did not run is missing, never silently dropped). ``node``: the
+    node to run on (the eval node with its parameters); default a new ``node_name``."""
+    workers: list[SimWorker] = []
+    own_context = not rclpy.ok()
+    with out_dir_lock(out):
+        if own_context:
+            rclpy.init()
+        try:
+            if not namespaces:
+                if config.backend != "sim":
+                    raise EvalError("the hardware backend needs the namespace of a running hw_node")
+                workers = start_sim_nodes(config.workers)
+                namespaces = [w.namespace for w in workers]
+            own_node = node is None
+            if own_node:
+                node = rclpy.create_node(node_name)
+            if operator_console:
+                for ns in namespaces:
+                    OperatorConsole(node, ns)
+            try:
+                target = "sim_node" if config.backend == "sim" else "hw_node"
+                with robot_backends(node, namespaces, config.backend, target) as backends:
+                    for b, w in zip(backends, workers):
+                        b.worker = w
+                    users = [b for b in backends if b.worker is None]
+                    try:
+                        if config.backend == "sim":
+                            for b in users:
+                                b.configure(CAMPAIGN_SIM_SETTINGS)
+                        runner = CampaignRunner(config, out, backends, progress=progress)
+                        try:
+                            outcomes = runner.run()
+                        finally:
+                            if summary is not None and runner.summary is not None:
+                                summary.append(runner.summary)
+                    finally:
+                        _restore(node, users)
+            finally:
+                if own_node:
+                    node.destroy_node()
+            files = write_report(outcomes, out, title=config.campaign)
+            return outcomes, files
+        finally:
+            stop_processes([(w.namespace, w.proc) for w in workers if w.proc is not None])
+            if own_context and rclpy.ok():
+                rclpy.shutdown()
+
+
+def _restore(node: Node, backends: Sequence[RosBackend]) -> None:
+    """Set the robots' parameters back (a robot that does not answer is warned about)."""
+    for b in backends:
+        try:
+            names = b.restore()
+        except BackendError as e:
+            node.get_logger().warning(f"could not restore the parameters of {b.target}: {e}")
+        else:
+            if names:
+                node.get_logger().info(f"restored {b.target}: {', '.join(names)}")
