@@ -525,110 +525,132 @@ class CampaignRunner:
     def run(self) -> list[TrialOutcome]:
         specs = plan(self.config)
         todo, done = self.pending(specs)
-        results: list[TrialOutcome] = list(done)
-        q: queue.Queue[TrialSpec] = queue.Queue()
-        for s in todo:
-            q.put(s)
-        lock = threading.Lock()
-        errors: list[BaseException] = []
-        bar = None
-        if self.progress and todo:
-            from tqdm import tqdm
-            bar = tqdm(total=len(todo), unit="trial", desc=f"{self.config.campaign}",
-                       dynamic_ncols=True)
-
-        attempts: dict[str, int] = {}
-        aborted: list[tuple[str, str]] = []
-        restarts = [0]
-
-        def work(backend):
-            while not errors:
-                try:
-                    spec = q.get_nowait()
-                except queue.Empty:
-                    return
-                try:
-                    o = run_trial(spec, backend, self.config, self.trials_dir)
-                except OSError as e:  # the log cannot be written: nothing else can go on
-                    errors.append(CampaignError(
-                        f"cannot write trial log {self.trials_dir / (spec.trial_id + '.mcap')}: "
-                        f"{e.strerror}"))
-                    return
-                except BaseException as e:  # noqa: BLE001 - reported after the threads end
-                    errors.append(e)
-                    return
-                with lock:
-                    if o.path is not None:
-                        results.append(o)
-                    else:
-                        aborted.append((spec.trial_id, o.record.reason))
-                        attempts[spec.trial_id] = attempts.get(spec.trial_id, 0) + 1
-                    if bar is not None:
-                        bar.update(1)
-                        ok = sum(r.record.success for r in results)
-                        bar.set_postfix_str(f"success {ok}/{len(results)}")
-                    if self.on_trial is not None:
-                        self.on_trial(o)
-                if o.path is None:
-                    # aborted: a worker we started is restarted and the trial runs again;
-                    # a robot we cannot restart leaves the trial for the next resume
-                    recover = getattr(backend, "recover", None)
-                    if recover is None or getattr(backend, "worker", None) is None:
-                        continue
-                    retry = attempts[spec.trial_id] < MAX_ATTEMPTS
-                    try:
-                        recover()
-                    except Exception:  # noqa: BLE001 - this backend is gone; others go on
-                        if retry:
-                            q.put(spec)  # another (healthy) worker may run it
-                        return
-                    with lock:
-                        restarts[0] += 1
-                        if bar is not None and retry:
-                            bar.total += 1
-                    if retry:
-                        q.put(spec)
-
-        # each thread says when it has ended: a Thread.join interrupted by a signal marks
-        # a thread that still runs as stopped (CPython's bpo-45274 handling)
-        ended = [threading.Event() for _ in self.backends]
-
-        def thread_main(backend, finished):
-            try:
-                work(backend)
-            finally:
-                finished.set()
-
-        threads = [threading.Thread(target=thread_main, args=(b, e), daemon=True)
-                   for b, e in zip(self.backends, ended)]
-        for t in threads:
-            t.start()
+        run = _Run(self, todo, done)
         try:
-            for ev in ended:
-                ev.wait()
-        except BaseException as e:  # a stop signal (KeyboardInterrupt) in this thread
-            # no new trial starts; the running ones are cut short (their logs dropped:
-            # they run again on resume) and their threads end before this returns
-            errors.append(e)
-            for b in self.backends:
-                if hasattr(b, "interrupt"):
-                    b.interrupt(True)
-            for ev in ended:
-                ev.wait(INTERRUPT_JOIN_S)
-            for b in self.backends:
-                if hasattr(b, "interrupt"):
-                    b.interrupt(False)
-            raise
+            run.threads()
         finally:
-            if bar is not None:
-                bar.close()
+            if run.bar is not None:
+                run.bar.close()
         order = {s.trial_id: i for i, s in enumerate(specs)}
-        results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
+        results = sorted(run.results, key=lambda o: order.get(o.record.trial_id, 1 << 30))
         self.summary = CampaignSummary(
             planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
             counted=sum(o.record.counted for o in results),
             infeasible=sum(o.record.outcome == "infeasible" for o in results),
-            aborted=aborted, restarts=restarts[0], corrupt=list(self.corrupt))
-        if errors:
-            raise errors[0]
+            aborted=run.aborted, restarts=run.restarts, corrupt=list(self.corrupt))
+        if run.errors:
+            raise run.errors[0]
         return results
+
+
+class _Run:
+    """One run of a :class:`CampaignRunner`: a queue of trials shared by one thread per
+    backend; an aborted trial is queued again after its worker restarts (at most
+    MAX_ATTEMPTS times)."""
+
+    def __init__(self, runner: CampaignRunner, todo: Sequence[TrialSpec],
+                 done: Sequence[TrialOutcome]):
+        self.runner = runner
+        self.results: list[TrialOutcome] = list(done)
+        self.q: queue.Queue[TrialSpec] = queue.Queue()
+        for t in todo:
+            self.q.put(t)
+        self.lock = threading.Lock()
+        self.errors: list[BaseException] = []
+        self.attempts: dict[str, int] = {}
+        self.aborted: list[tuple[str, str]] = []
+        self.restarts = 0
+        self.bar = None
+        if runner.progress and todo:
+            from tqdm import tqdm
+            self.bar = tqdm(total=len(todo), unit="trial", desc=f"{runner.config.campaign}",
+                            dynamic_ncols=True)
+
+    def work(self, backend) -> None:
+        r = self.runner
+        while not self.errors:
+            try:
+                spec = self.q.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                o = run_trial(spec, backend, r.config, r.trials_dir)
+            except OSError as e:  # the log cannot be written: nothing else can go on
+                self.errors.append(CampaignError(
+                    f"cannot write trial log {r.trials_dir / (spec.trial_id + '.mcap')}: "
+                    f"{e.strerror}"))
+                return
+            except BaseException as e:  # noqa: BLE001 - reported after the threads end
+                self.errors.append(e)
+                return
+            self.record(spec, o)
+            if o.path is None and not self.recover(backend, spec):
+                return
+
+    def record(self, spec: TrialSpec, o: TrialOutcome) -> None:
+        with self.lock:
+            if o.path is not None:
+                self.results.append(o)
+            else:
+                self.aborted.append((spec.trial_id, o.record.reason))
+                self.attempts[spec.trial_id] = self.attempts.get(spec.trial_id, 0) + 1
+            if self.bar is not None:
+                self.bar.update(1)
+                ok = sum(x.record.success for x in self.results)
+                self.bar.set_postfix_str(f"success {ok}/{len(self.results)}")
+            if self.runner.on_trial is not None:
+                self.runner.on_trial(o)
+
+    def recover(self, backend, spec: TrialSpec) -> bool:
+        """After an aborted trial: a worker we started is restarted and the trial runs
+        again; a robot we cannot restart leaves the trial for the next resume. Returns
+        whether this backend goes on."""
+        recover = getattr(backend, "recover", None)
+        if recover is None or getattr(backend, "worker", None) is None:
+            return True
+        retry = self.attempts[spec.trial_id] < MAX_ATTEMPTS
+        try:
+            recover()
+        except Exception:  # noqa: BLE001 - this backend is gone; others go on
+            if retry:
+                self.q.put(spec)  # another (healthy) worker may run it
+            return False
+        with self.lock:
+            self.restarts += 1
+            if self.bar is not None and retry:
+                self.bar.total += 1
+        if retry:
+            self.q.put(spec)
+        return True
+
+    def threads(self) -> None:
+        """Run one thread per backend until the queue is empty; a stop signal in this
+        thread cuts the running trials short (their logs dropped: they run again on
+        resume) and waits for their threads before it propagates."""
+        backends = self.runner.backends
+        # each thread says when it has ended: a Thread.join interrupted by a signal marks
+        # a thread that still runs as stopped (CPython's bpo-45274 handling)
+        ended = [threading.Event() for _ in backends]
+
+        def thread_main(backend, finished):
+            try:
+                self.work(backend)
+            finally:
+                finished.set()
+
+        for b, e in zip(backends, ended):
+            threading.Thread(target=thread_main, args=(b, e), daemon=True).start()
+        try:
+            for ev in ended:
+                ev.wait()
+        except BaseException as e:  # a stop signal (KeyboardInterrupt) in this thread
+            self.errors.append(e)
+            for b in backends:
+                if hasattr(b, "interrupt"):
+                    b.interrupt(True)
+            for ev in ended:
+                ev.wait(INTERRUPT_JOIN_S)
+            for b in backends:
+                if hasattr(b, "interrupt"):
+                    b.interrupt(False)
+            raise
