@@ -393,15 +393,12 @@ def csv_text(rows: Sequence[Mapping]) -> str:
 def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
               say=print, progress: bool = True) -> dict[str, Any]:
     """Run every part; returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
-    from tqdm import tqdm
-
     from . import code_version
     from .campaign import load_config
     from .graph import run_campaign
-    from .findings import (failure_modes, findings, findings_csv, findings_markdown,
-                           plot_findings, trials_from_outcomes)
+    from .findings import (failure_modes, findings, findings_csv, plot_findings,
+                           trials_from_outcomes)
     from .report import robustness_rows
-    from .search import TrialPool
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -433,13 +430,39 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
 
     examples = render_examples(outcomes, out)
 
+    mag, cross, sob, tor = in_process_parts(cfg, trials, camp.marginals, out, wall, progress)
+    wall["total"] = time.perf_counter() - t0
+    md = study_markdown(rows, modes, header, examples, mag, cross, need, cfg.ci_halfwidth, sob,
+                        tor, wall, None if complete else summary)
+    (out / "findings.md").write_text(md)
+    files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
+                               "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
+             if (out / n).exists()] + list(examples.values())
+    if (out / "robustness" / "results.csv").exists():
+        files.append(out / "robustness" / "results.csv")
+    if docs:
+        publish(files, docs)
+    return {"complete": complete, "files": files, "wall_s": wall, "rows": rows,
+            "summary": summary[0] if summary else None}
+
+
+def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[str, float],
+                     progress: bool = True):
+    """The in-process twin's parts: the magnitude sweep (with its cross-check against
+    the graph's trials) and the Sobol' indices with the tornado runs of their gaits;
+    writes their files; returns (magnitude rows, cross-check text, Sobol results,
+    tornados)."""
+    from tqdm import tqdm
+
+    from .search import TrialPool
+
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
               disable=not progress) as bar, TrialPool(cfg.workers, bar.update) as pool:
         t1 = time.perf_counter()
         per_sample: dict = {}
         mag = magnitude_sweep(cfg, pool, per_sample)
         wall["uncertainty magnitude"] = time.perf_counter() - t1
-        cross = graph_vs_inprocess(trials, per_sample, camp.marginals, cfg)
+        cross = graph_vs_inprocess(trials, per_sample, marginals, cfg)
         (out / "magnitude.csv").write_text(csv_text(mag))
         plot_magnitude(mag, out / "magnitude.png")
         t1 = time.perf_counter()
@@ -453,31 +476,35 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
         (out / "sobol.csv").write_text(sobol_csv(sob, tor))
         (out / "sobol.md").write_text("# Sobol' indices vs the tornado ranking\n\n"
                                       + sobol_markdown(sob, tor))
-    wall["total"] = time.perf_counter() - t0
+    return mag, cross, sob, tor
+
+
+def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, sob, tor, wall,
+                   incomplete=None) -> str:
+    """findings.md: the findings, failure modes, examples, magnitude, cross-check, sample
+    counts, Sobol' indices and wall times."""
+    from .findings import findings_markdown
+
     md = findings_markdown(rows, modes, header)
     if examples:
         md += ("\n### One trial of each outcome, drawn from its log (`tensegrity-eval render`)\n\n"
                + "\n".join(f"- {k}: ![{k}]({p.name})" for k, p in examples.items()) + "\n")
-    md += magnitude_markdown(mag) + cross + need_markdown(need, cfg.ci_halfwidth)
+    md += magnitude_markdown(mag) + cross + need_markdown(need, halfwidth)
     if sob:
         md += "\n## Sobol' indices (per gait type) vs the tornado ranking\n\n" + \
             sobol_markdown(sob, tor)
     md += "\n## Wall time\n\n" + "\n".join(f"- {k}: {v:.0f} s" for k, v in wall.items()) + "\n"
-    if not complete:
-        md += f"\n**INCOMPLETE**: {summary[0].text() if summary else 'no campaign summary'}\n"
-    (out / "findings.md").write_text(md)
-    files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
-                               "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
-             if (out / n).exists()] + list(examples.values())
-    if (out / "robustness" / "results.csv").exists():
-        files.append(out / "robustness" / "results.csv")
-    if docs:
-        d = Path(docs)
-        d.mkdir(parents=True, exist_ok=True)
-        for f in files:
-            shutil.copy2(f, d / f.name)
-    return {"complete": complete, "files": files, "wall_s": wall, "rows": rows,
-            "summary": summary[0] if summary else None}
+    if incomplete is not None:
+        md += f"\n**INCOMPLETE**: {incomplete[0].text() if incomplete else 'no campaign summary'}\n"
+    return md
+
+
+def publish(files: Sequence[Path], docs: str | Path) -> None:
+    """Copy the summary files (not the trial logs) to ``docs``."""
+    d = Path(docs)
+    d.mkdir(parents=True, exist_ok=True)
+    for f in files:
+        shutil.copy2(f, d / f.name)
 
 
 def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig) -> str:
