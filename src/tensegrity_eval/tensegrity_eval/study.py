@@ -85,9 +85,8 @@ def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def load_study_config(path: str | Path | None = None,
-                      overrides: Mapping[str, Any] | None = None) -> StudyConfig:
-    """Read and check a study config (YAML); every problem fails here, before any trial."""
+def _read_study_yaml(path: str | Path | None) -> dict[str, Any]:
+    """The study file's fields (none without a file)."""
     data: dict[str, Any] = {}
     if path is not None:
         try:
@@ -98,19 +97,11 @@ def load_study_config(path: str | Path | None = None,
             raise StudyConfigError(f"study config {path} is not valid YAML: {e}") from None
         _need(isinstance(loaded, dict) or loaded is None, "(top level)", "must be a mapping")
         data = dict(loaded or {})
-    for k, v in (overrides or {}).items():
-        if v is not None:
-            data[k] = v
-    unknown = set(data) - set(_DEFAULTS)
-    _need(not unknown, ", ".join(sorted(unknown)) or "?", "unknown field (known: "
-          + ", ".join(_DEFAULTS) + ")")
-    d = {**_DEFAULTS, **data}
-    for sect in ("magnitude", "sobol"):
-        _need(isinstance(d[sect], dict), sect, "must be a mapping")
-        bad = set(d[sect]) - set(_DEFAULTS[sect])
-        _need(not bad, f"{sect}.{sorted(bad)[0] if bad else ''}",
-              f"unknown field (known: {', '.join(_DEFAULTS[sect])})")
-        d[sect] = {**_DEFAULTS[sect], **d[sect]}
+    return data
+
+
+def _study_gaits(d: Mapping[str, Any]) -> tuple[GaitLibrary, str, list[int]]:
+    """The library and the gait ids the study runs."""
     lib_path = d["library"] or str(default_library_path())
     try:
         lib = GaitLibrary.load(lib_path)
@@ -127,10 +118,11 @@ def load_study_config(path: str | Path | None = None,
         unknown_g = [g for g in gait_ids if g not in ids]
         _need(not unknown_g, "gaits", f"unknown gait id(s) {unknown_g} (library has "
               f"{min(ids)}..{max(ids)})")
-    for k, lo in (("samples", 2), ("workers", 1)):
-        _need(_is_int(d[k]) and d[k] >= lo, k, f"an integer >= {lo}, got {d[k]!r}")
-    _need(_is_int(d["seed"]), "seed", f"an integer, got {d['seed']!r}")
-    m = d["magnitude"]
+    return lib, lib_path, gait_ids
+
+
+def _magnitude_section(m: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The checked ``magnitude`` section."""
     _need(isinstance(m["std_factors"], list) and bool(m["std_factors"]), "magnitude.std_factors",
           "a non-empty list of factors")
     for f in m["std_factors"]:
@@ -138,7 +130,12 @@ def load_study_config(path: str | Path | None = None,
               and f > 0, "magnitude.std_factors", f"every std factor must be > 0, got {f!r}")
     _need(_is_int(m["samples"]) and m["samples"] >= 2, "magnitude.samples",
           f"an integer >= 2, got {m['samples']!r}")
-    s = d["sobol"]
+    return m
+
+
+def _sobol_section(s: Mapping[str, Any], lib: GaitLibrary, gait_ids: Sequence[int]) -> list[int]:
+    """Check the ``sobol`` section; returns the gaits to analyse."""
+    ids = [g.gait_id for g in lib.gaits]
     for k in ("n", "n_start"):
         v = s[k]
         _need(_is_int(v) and v >= 16 and v & (v - 1) == 0, f"sobol.{k}",
@@ -146,7 +143,6 @@ def load_study_config(path: str | Path | None = None,
     _need(s["n_start"] <= s["n"], "sobol.n_start", "must not exceed sobol.n")
     _need(isinstance(s["max_ci_width"], (int, float)) and 0 < s["max_ci_width"] <= 1,
           "sobol.max_ci_width", "a width in (0, 1]")
-    base_ids = [g.gait_id for g in lib.select(gait_ids) if g.scale == 1.0]
     if s["gaits"] == "auto":
         # one gait per type: the middle actuator count of each type's base gaits
         sob: list[int] = []
@@ -161,6 +157,34 @@ def load_study_config(path: str | Path | None = None,
         sob = list(s["gaits"])
         unknown_s = [g for g in sob if g not in ids]
         _need(not unknown_s, "sobol.gaits", f"unknown gait id(s) {unknown_s}")
+    return sob
+
+
+def load_study_config(path: str | Path | None = None,
+                      overrides: Mapping[str, Any] | None = None) -> StudyConfig:
+    """Read and check a study config (YAML); every problem fails here, before any trial."""
+    data = _read_study_yaml(path)
+    for k, v in (overrides or {}).items():
+        if v is not None:
+            data[k] = v
+    unknown = set(data) - set(_DEFAULTS)
+    _need(not unknown, ", ".join(sorted(unknown)) or "?", "unknown field (known: "
+          + ", ".join(_DEFAULTS) + ")")
+    d = {**_DEFAULTS, **data}
+    for sect in ("magnitude", "sobol"):
+        _need(isinstance(d[sect], dict), sect, "must be a mapping")
+        bad = set(d[sect]) - set(_DEFAULTS[sect])
+        _need(not bad, f"{sect}.{sorted(bad)[0] if bad else ''}",
+              f"unknown field (known: {', '.join(_DEFAULTS[sect])})")
+        d[sect] = {**_DEFAULTS[sect], **d[sect]}
+    lib, lib_path, gait_ids = _study_gaits(d)
+    for k, lo in (("samples", 2), ("workers", 1)):
+        _need(_is_int(d[k]) and d[k] >= lo, k, f"an integer >= {lo}, got {d[k]!r}")
+    _need(_is_int(d["seed"]), "seed", f"an integer, got {d['seed']!r}")
+    m = _magnitude_section(d["magnitude"])
+    s = d["sobol"]
+    sob = _sobol_section(s, lib, gait_ids)
+    base_ids = [g.gait_id for g in lib.select(gait_ids) if g.scale == 1.0]
     _need(isinstance(d["ci_halfwidth"], (int, float)) and 0 < d["ci_halfwidth"] < 0.5,
           "ci_halfwidth", "a half-width in (0, 0.5)")
     _need(bool(base_ids), "gaits", "the study needs at least one base gait (scale 1.0)")
