@@ -107,8 +107,34 @@ class Link:
             self.master = None
 
 
-def run(args) -> int:
-    rng = random.Random(args.seed)
+class LinkFaults:
+    """The emulator's injected link faults, applied to each outgoing frame in turn: whole
+    message types dropped, random drops, flipped bits, leading garbage, a fixed delay."""
+
+    def __init__(self, args):
+        self.args = args
+        self.rng = random.Random(args.seed)
+        self.drop_types = {int(P.MsgType[t]) for t in args.drop_type}
+
+    def frames(self, out: bytes, now: float) -> list[tuple[float, bytes]]:
+        """(send time, frame) of what reaches the wire of the firmware's output ``out``."""
+        a, rng = self.args, self.rng
+        sent = []
+        for f in P.split_frames(out):
+            if P.frame_type(f) in self.drop_types or rng.random() < a.drop:
+                continue
+            if a.corrupt and rng.random() < a.corrupt:
+                b = bytearray(f)
+                b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+                f = bytes(b)
+            if a.garbage and rng.random() < a.garbage:
+                f = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 16))) + f
+            sent.append((now + a.delay_ms / 1000.0, f))
+        return sent
+
+
+def _build(args):
+    """(physics or None, plant or None, firmware) as the arguments ask."""
     plant = None
     physics = None
     if args.twin:
@@ -121,7 +147,21 @@ def run(args) -> int:
     fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
                   deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
                   broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
-    drop_types = {int(P.MsgType[t]) for t in args.drop_type}
+    return physics, plant, fw
+
+
+def _place(args, physics, plant, fw) -> None:
+    """The operator puts the robot back on its start face (SIGUSR2)."""
+    physics.reset(args.start_face)
+    physics.settle(10.0)
+    fw.lengths = list(plant.lengths())
+    fw.targets = [0.2] * 6
+    print(f"operator placed the robot on {args.start_face}", flush=True)
+
+
+def run(args) -> int:
+    physics, plant, fw = _build(args)
+    faults = LinkFaults(args)
     link = Link(args.tcp)
     print(link.path, flush=True)
     hang = {"now": False, "place": False}
@@ -145,34 +185,17 @@ def run(args) -> int:
                 args.disconnect_after = 0.0
             if hang["place"] and physics is not None:
                 hang["place"] = False
-                physics.reset(args.start_face)
-                physics.settle(10.0)
-                fw.lengths = list(plant.lengths())
-                fw.targets = [0.2] * 6
-                print(f"operator placed the robot on {args.start_face}", flush=True)
+                _place(args, physics, plant, fw)
                 last = time.monotonic()
             link.accept()
             fd = link.fileno()
             r, _, _ = select.select([fd], [], [], period) if fd is not None else ([], [], [])
-            out = b""
-            if r:
-                out += fw.receive(link.read())
+            out = fw.receive(link.read()) if r else b""
             now = time.monotonic()
             out += fw.tick(now - last)
             last = now
             if out:
-                for f in P.split_frames(out):
-                    if P.frame_type(f) in drop_types:
-                        continue
-                    if rng.random() < args.drop:
-                        continue
-                    if args.corrupt and rng.random() < args.corrupt:
-                        b = bytearray(f)
-                        b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
-                        f = bytes(b)
-                    if args.garbage and rng.random() < args.garbage:
-                        f = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 16))) + f
-                    outq.append((now + args.delay_ms / 1000.0, f))
+                outq.extend(faults.frames(out, now))
             while outq and outq[0][0] <= now:
                 link.write(outq.popleft()[1])
     except KeyboardInterrupt:
