@@ -90,3 +90,52 @@ def test_navigate_through_the_ros_graph_logs_one_mcap_with_per_gait_records(mode
     with Reader(mcap) as r:  # an independent reader sees the robot's messages
         assert sum(1 for _ in r.messages()) > 10
     assert png.stat().st_size > 1000
+
+
+@pytest.mark.ros
+def test_the_navigator_node_takes_a_goal_pose_and_reports_reaching_it(model, tmp_path, ros):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import String
+
+    from conftest import spin_until
+    from tensegrity_eval.graph import start_sim_nodes, stop_processes
+
+    path = tmp_path / "model.json"
+    model.save(path)
+    first = model.options("TC-6", 0.0)[0]
+    goal = 1.5 * first.displacement
+    (worker,) = start_sim_nodes(1, prefix=f"/nav_{os.getpid()}_w")
+    nav = subprocess.Popen([sys.executable, "-m", "tensegrity_eval.navigator_node", "--ros-args",
+                            "-p", f"robot_namespace:={worker.namespace}", "-p", f"model:={path}"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = ros.create_node(f"nav_probe_{os.getpid()}")
+    got: list[dict] = []
+    node.create_subscription(String, "navigator/status", lambda m: got.append(json.loads(m.data)), 10)
+    pub = node.create_publisher(PoseStamped, "goal_pose", 10)
+    try:
+        deadline = time.monotonic() + 60
+        while not any(s["state"] == "accepted" for s in got) and time.monotonic() < deadline:
+            msg = PoseStamped()
+            msg.pose.position.x, msg.pose.position.y = float(goal[0]), float(goal[1])
+            pub.publish(msg)
+            spin_until(node, lambda: any(s["state"] == "accepted" for s in got), 2.0)
+        assert spin_until(node, lambda: any(s["state"] == "done" for s in got), 120), got
+        done = next(s for s in got if s["state"] == "done")
+        assert done["reached"] and done["gaits"] >= 1, done
+        assert any(s["state"] == "moving" and s["final_face"] == "TO-11" for s in got)
+        bad = PoseStamped()
+        bad.pose.position.x = math.nan
+        pub.publish(bad)
+        assert spin_until(node, lambda: any(s["state"] == "rejected" for s in got), 10)
+    finally:
+        node.destroy_node()
+        nav.send_signal(signal.SIGINT)
+        out, err = nav.communicate(timeout=30)
+        stop_processes([(worker.namespace, worker.proc)])
+    assert nav.returncode == 0 and "Traceback" not in err, err

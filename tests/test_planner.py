@@ -58,6 +58,17 @@ def test_turning_the_robot_turns_its_displacement_and_the_slope_it_feels():
     assert t.p == pytest.approx((0.9 + 0.7) / 2)  # interpolated between 0 and -90 deg
 
 
+def test_interpolation_over_slope_directions_stays_between_the_measured_values():
+    dirs = (0.0, math.pi / 2, math.pi, 3 * math.pi / 2)  # as plan-model writes them
+    r = GaitResponse(Gait(101, "TC-6", "TO-11", DL), dirs, (0.84, 0.63, 1.0, 1.0),
+                     ((0.0, 1.0),) * 4, ((0.1, 0.0),) * 4, (0.0,) * 4, ({},) * 4, (24,) * 4)
+    for k, d in enumerate(dirs):
+        assert r.at(d)[0] == pytest.approx(r.p[k])
+    for th in np.linspace(-math.pi, math.pi, 73):
+        assert 0.63 - 1e-12 <= r.at(th)[0] <= 1.0 + 1e-12
+    assert r.at(-3 * math.pi / 4)[0] == pytest.approx(1.0)  # between 180 and 270 deg
+
+
 def test_a_face_reached_by_an_improper_symmetry_mirrors_the_gait():
     m = TransitionModel([response(101, "TC-6", "TO-11", [0.9] * 4, [(0.1, 0.04)] * 4)],
                         math.radians(5.0))

@@ -2,7 +2,9 @@
 face, heading and centroid after every gait, and re-plan from what was observed.
 
 The goal is given relative to where the robot starts (x downhill on the design slope,
-metres). A gait that leaves the robot on its face is remembered as failing *for this
+metres). The robot follows its plan while it lands where the plan said (face, and
+within two position cells); when a gait lands elsewhere it plans again from what was
+observed. A gait that leaves the robot on its face is remembered as failing *for this
 robot* from that face (its parameters do not change between tries, so trying it again
 would fail again) and the planner avoids it; a gait that lands on another face than
 planned simply leads to a new plan from there. Without re-planning, the first plan is
@@ -99,7 +101,11 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
             if math.hypot(goal_t[0] - state.xy[0], goal_t[1] - state.xy[1]) <= st.tolerance:
                 res.reached, res.reason = True, f"within {st.tolerance:g} m of the goal"
                 break
-            if replan or current is None:
+            off_plan = current is not None and index > 0 and (
+                index >= len(current.steps)  # done, but not there: drifted
+                or state.face != current.steps[index - 1].after.face
+                or math.dist(state.xy, current.steps[index - 1].after.xy) > 2 * st.cell)
+            if current is None or (replan and off_plan):
                 try:
                     current = plan(model, state, goal_t, objective, st, frozenset(failed))
                 except PlannerError as e:
@@ -169,7 +175,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
         return {"outcome": "infeasible", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.nan, "reason": "cannot stand on TC-6"}
     try:
-        r = navigate(b, model, goal, objective, replan, step_limit=limit)
+        r = navigate(b, model, goal, objective, replan, settings=STUDY_PLANNER, step_limit=limit)
     except PlannerError as e:
         return {"outcome": "no plan", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.hypot(*goal), "reason": str(e)}
@@ -180,6 +186,9 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
             "track": [list(x.xy) for x in r.records]}
 
 
+#: The study plans with weighted A* (plans at most 3 x the optimal cost, within 20000
+#: states): optimal A* needs minutes for the 1 m across-slope goal in Python.
+STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000)
 #: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
 STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
 STUDY_VARIANTS = (("robust", True), ("fewest", True), ("robust", False), ("fewest", False))

@@ -141,35 +141,41 @@ def main(argv: list[str] | None = None) -> int:
               "(sim|hw, default sim), objective (robust|fewest), replan (bool, default true), "
               "model (transition model JSON, default the packaged one).")
         return 0
-    import rclpy
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import String
 
+    from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
+
     from .graph import robot_backends
+    from .planner import PlannerError
 
-    rclpy.init(args=args)
+    import rclpy
+
+    stop = init_rclpy(args)
     node = rclpy.create_node("navigator")
-    node.declare_parameter("robot_namespace", "")
-    node.declare_parameter("kind", "sim")
-    node.declare_parameter("objective", "robust")
-    node.declare_parameter("replan", True)
-    node.declare_parameter("model", "")
-    ns = node.get_parameter("robot_namespace").value
-    kind = node.get_parameter("kind").value
-    if not ns or kind not in ("sim", "hw"):
-        node.get_logger().error("set robot_namespace (e.g. -p robot_namespace:=/w0) and kind "
-                                "sim|hw")
-        node.destroy_node()
-        rclpy.shutdown()
-        return 2
-    model = TransitionModel.load(node.get_parameter("model").value or default_model_path())
-    status = node.create_publisher(String, "navigator/status", 10)
-    busy = threading.Lock()
-
-    def say(**kw: Any) -> None:
-        status.publish(String(data=json.dumps(kw)))
-
     try:
+        node.declare_parameter("robot_namespace", "")
+        node.declare_parameter("kind", "sim")
+        node.declare_parameter("objective", "robust")
+        node.declare_parameter("replan", True)
+        node.declare_parameter("model", "")
+        ns = node.get_parameter("robot_namespace").value
+        kind = node.get_parameter("kind").value
+        if not ns or kind not in ("sim", "hw"):
+            print("navigator: set robot_namespace (e.g. -p robot_namespace:=/w0) and kind "
+                  "sim|hw", file=sys.stderr)
+            return 2
+        try:
+            model = TransitionModel.load(node.get_parameter("model").value or default_model_path())
+        except PlannerError as e:
+            print(f"navigator: {e}", file=sys.stderr)
+            return 2
+        status = node.create_publisher(String, "navigator/status", 10)
+        busy = threading.Lock()
+
+        def say(**kw: Any) -> None:
+            status.publish(String(data=json.dumps(kw)))
+
         with robot_backends(node, [ns], kind, "sim_node" if kind == "sim" else "hw_node") as (b,):
             def work(goal):
                 try:
@@ -177,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                                    bool(node.get_parameter("replan").value),
                                    on_gait=lambda r: say(state="moving", **r.as_dict()))
                     say(state="done", reached=res.reached, reason=res.reason, gaits=res.gaits)
-                except Exception as e:  # report, keep the node alive for the next goal
+                except Exception as e:  # noqa: BLE001 - report, stay alive for the next goal
                     say(state="error", reason=str(e))
                 finally:
                     busy.release()
@@ -194,15 +200,13 @@ def main(argv: list[str] | None = None) -> int:
                 threading.Thread(target=work, args=(goal,), daemon=True).start()
 
             node.create_subscription(PoseStamped, "goal_pose", on_goal, 10)
-            node.get_logger().info(f"navigator ready: goals on {node.resolve_topic_name('goal_pose')}")
-            threading.Event().wait()
-    except KeyboardInterrupt:
-        pass
+            print(f"navigator ready: goals on {node.resolve_topic_name('goal_pose')}", flush=True)
+            while not stop.requested:
+                stop.event.wait(0.1)
+        return 0
     finally:
         node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+        shutdown_rclpy(stop)
 
 
 def default_model_path() -> Path:

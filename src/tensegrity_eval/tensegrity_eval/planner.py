@@ -33,6 +33,7 @@ import heapq
 import json
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -55,10 +56,18 @@ def canonical_face(face: str) -> str:
     return "TC-6" if robot_description().face(face).kind == "TC" else "TO-5"
 
 
+@lru_cache(maxsize=None)
 def _placement(face: str) -> np.ndarray:
     from tensegrity_sim.physics import placement_rotation
 
-    return placement_rotation(face)
+    r = placement_rotation(face)
+    r.setflags(write=False)
+    return r
+
+
+@lru_cache(maxsize=None)
+def _mapping(canon: str, face: str):
+    return element_mapping(canon, face)
 
 
 def _rz(psi: float) -> np.ndarray:
@@ -108,7 +117,7 @@ class GaitResponse:
     def at(self, theta_c: float) -> tuple[float, np.ndarray, float]:
         """(p, displacement (2,), end yaw) at slope direction ``theta_c``, periodic
         linear interpolation between the measured directions."""
-        th = np.array(self.directions)
+        th = np.array([_wrap(d) for d in self.directions])  # e.g. 270 deg is -90 deg
         order = np.argsort(th)
         th = th[order]
         x = _wrap(theta_c)
@@ -163,7 +172,7 @@ class TransitionModel:
     def options(self, face: str, psi: float, exclude: frozenset = frozenset()) -> list[Transition]:
         """Every gait that can run from ``face`` at heading ``psi`` (its kind's gaits)."""
         canon = canonical_face(face)
-        g = element_mapping(canon, face)
+        g = _mapping(canon, face)
         m = np.eye(3) if g.proper else MIRROR
         rz = _rz(psi)
         out = []
@@ -249,6 +258,9 @@ class PlannerSettings:
     gait_cost: float = 0.05
     min_p: float = 0.02  #: gaits less likely than this are not used
     max_expansions: int = 200000
+    #: A* weight on the heuristic: 1 = optimal plans; w > 1 = plans at most w times the
+    #: optimal cost, found much faster (weighted A*)
+    weight: float = 1.0
     workspace: float = 10.0  #: goals farther than this from the start are refused [m]
 
 
@@ -271,6 +283,32 @@ def check_goal(start: State, goal: Sequence[float], st: PlannerSettings) -> tupl
     return gx, gy
 
 
+def _cost_per_metre(model: TransitionModel, objective: str, st: PlannerSettings
+                    ) -> tuple[float, float]:
+    """An admissible A* heuristic: (cost per metre, slack [m]). A roll always changes the
+    kind of face (TC <-> TO; the library has no TO -> TO gait), so any gait sequence
+    alternates the two kinds: k pairs cost at least k (c_TC + c_TO) and move at most
+    k (d_TC + d_TO), and one unpaired gait moves at most max(d_TC, d_TO) -- the slack.
+    c_K is the cheapest gait of kind K (at its best direction), d_K the longest."""
+    kinds: dict[str, list[GaitResponse]] = {}
+    for r in model.responses:
+        kinds.setdefault(r.gait.start_face[:2], []).append(r)
+    if set(kinds) != {"TC", "TO"}:
+        d = model.max_step()
+        return (0.0 if objective == "robust" else 1.0 / d), 0.0
+    c, d = {}, {}
+    for k, rs in kinds.items():
+        best = [max(r.p) for r in rs if max(r.p) >= st.min_p]
+        if objective == "robust":
+            c[k] = -math.log(min(1.0, max(best))) + st.gait_cost if best else math.inf
+        else:
+            c[k] = 1.0
+        d[k] = max(math.hypot(*x) for r in rs for x in r.displacement)
+    if not all(math.isfinite(v) for v in c.values()):
+        return 0.0, 0.0
+    return (c["TC"] + c["TO"]) / (d["TC"] + d["TO"]), max(d.values())
+
+
 def plan(model: TransitionModel, start: State, goal: Sequence[float], objective: str = "robust",
          settings: PlannerSettings | None = None, exclude: frozenset = frozenset()) -> Plan:
     """Best gait sequence from ``start`` to within tolerance of ``goal`` (A*).
@@ -288,17 +326,18 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
     if pmax < st.min_p:
         raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable: no gait of the model "
                            f"succeeds with p >= {st.min_p:g}")
-    cmin = (-math.log(min(1.0, pmax)) + st.gait_cost) if objective == "robust" else 1.0
+    rate, slack = _cost_per_metre(model, objective, st)
 
     def h(s: State) -> float:
-        left = max(0.0, math.hypot(gx - s.xy[0], gy - s.xy[1]) - st.tolerance)
-        return math.ceil(left / dmax - 1e-9) * cmin
+        left = math.hypot(gx - s.xy[0], gy - s.xy[1]) - st.tolerance - slack
+        return max(0.0, left) * rate
 
     def cost(t: Transition) -> float:
         return (-math.log(t.p) + st.gait_cost) if objective == "robust" else 1.0
 
     counter = 0
-    frontier: list = [(h(start), 0.0, counter, start, None)]
+    w = st.weight
+    frontier: list = [(w * h(start), 0.0, counter, start, None)]
     best: dict[tuple, float] = {_key(start, st): 0.0}
     parents: dict[int, tuple] = {}
     expansions = 0
@@ -327,7 +366,11 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
             best[k] = ng
             counter += 1
             parents[counter] = (idx, Step(t, s, nxt))
-            heapq.heappush(frontier, (ng + h(nxt), ng, counter, nxt, (idx, Step(t, s, nxt))))
+            heapq.heappush(frontier, (ng + w * h(nxt), ng, counter, nxt, (idx, Step(t, s, nxt))))
+    if expansions > st.max_expansions:
+        raise PlannerError(f"no plan to ({gx:g}, {gy:g}) m within the search budget of "
+                           f"{st.max_expansions} states: on this slope the goal is reachable, "
+                           "if at all, only through very unlikely gaits")
     raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable with these gaits on this slope "
                        f"({expansions} states searched); try a nearer goal or a larger tolerance")
 
