@@ -156,9 +156,11 @@ def test_settled_waits_for_a_slow_tip_of_gait_1():
     not tip, 0.95 tips while still actuating). The return phase must not start before."""
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.executor import STOPPED_RATE, GaitExecutor
-    from tensegrity_eval.gait import GaitLibrary, default_library_path
+    from tensegrity_eval.gait import Gait
 
-    gait = GaitLibrary.load(default_library_path()).get(1)
+    # the audit-era library's gait 1 (the robustness search replaced it): the case is
+    # about the settle rule, not about the library
+    gait = Gait(1, "TC-6", "TO-11", (0.0415, 0.0, 0.0, -0.0208, 0.0, -0.0291))
     values = {"actuation_factor": 0.87, "start_face": gait.start_face}
     # free run: actuate and never return; when do the actuators stop, when does it tip?
     with TensegrityPhysics(SimConfig(**values)) as free:

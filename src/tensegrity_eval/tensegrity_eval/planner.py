@@ -294,9 +294,10 @@ def _cost_per_metre(model: TransitionModel, objective: str, st: PlannerSettings
     for r in model.responses:
         kinds.setdefault(r.gait.start_face[:2], []).append(r)
     if set(kinds) != {"TC", "TO"}:
-        d = model.max_step()
-        return (0.0 if objective == "robust" else 1.0 / d), 0.0
-    c, d = {}, {}
+        step = model.max_step()
+        return (0.0 if objective == "robust" else 1.0 / step), 0.0
+    c: dict[str, float] = {}
+    d: dict[str, float] = {}
     for k, rs in kinds.items():
         best = [max(r.p) for r in rs if max(r.p) >= st.min_p]
         if objective == "robust":
