@@ -53,7 +53,10 @@ class PlannerError(ValueError):
 
 
 def canonical_face(face: str) -> str:
-    return "TC-6" if robot_description().face(face).kind == "TC" else "TO-5"
+    """The face the library's gaits of this face's kind start from (TC-6 or TO-5)."""
+    from .search import CANONICAL
+
+    return CANONICAL["TC-TO" if robot_description().face(face).kind == "TC" else "TO-TC"]
 
 
 @lru_cache(maxsize=None)

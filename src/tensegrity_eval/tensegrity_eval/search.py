@@ -466,7 +466,7 @@ def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict
     for f, alive in survivors.items():
         parents = alive[:settings.parents]
         cand = []
-        for pi, par in enumerate(parents):
+        for par in parents:
             idx = [i for i, d in enumerate(par.delta) if d != 0.0]
             for ci in range(settings.children):
                 d = np.array(par.delta)
