@@ -32,7 +32,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -43,7 +42,8 @@ from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status)
 from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
-                                            accept_integers_for_floats, override_values, usage,
+                                            accept_integers_for_floats, declare_parameters,
+                                            override_values, usage,
                                             wants_help, warn_unknown_overrides)
 from tensegrity_msgs_py.ros import RobotStatePublisher, create_publisher, create_subscription
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
@@ -110,14 +110,8 @@ class HwNode(ParameterGate, Node):
                 p.check(given[p.name])
             except NodeParameterError as e:
                 raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
-        for p in PARAMETERS:
-            try:
-                self.declare_parameter(p.name, p.default, p.descriptor())
-            except InvalidParameterTypeException:
-                raise HwNodeError(f"hw_node: invalid parameter: {p.name} expects a "
-                                  f"{type(p.default).__name__}") from None
-            except InvalidParameterValueException as e:
-                raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
+        declare_parameters(self, PARAMETERS,
+                           lambda why: HwNodeError(f"hw_node: invalid parameter: {why}"))
         warn_unknown_overrides(self, _BY_NAME)
         self.add_on_set_parameters_callback(self._on_params)
         self.parameter_check = self._check_parameters

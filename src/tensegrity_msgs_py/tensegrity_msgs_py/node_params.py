@@ -171,6 +171,21 @@ class ParameterGate:
         return [self.set_parameters_atomically([p]) for p in parameter_list]
 
 
+def declare_parameters(node, params: Iterable[NodeParam], invalid: Callable[[str], Exception]
+                       ) -> None:
+    """Declare ``params`` on ``node`` with their descriptors; a start-up override rclpy
+    refuses raises ``invalid(reason)`` (the node's own exception, naming the parameter)."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    for p in params:
+        try:
+            node.declare_parameter(p.name, p.default, p.descriptor())
+        except InvalidParameterTypeException:
+            raise invalid(f"{p.name} expects a {type(p.default).__name__}") from None
+        except InvalidParameterValueException as e:
+            raise invalid(str(e)) from None
+
+
 def unknown_overrides(node, known: Iterable[str]) -> list[str]:
     known = set(known) | set(_BUILTIN)
     return sorted(n for n in _overrides(node)

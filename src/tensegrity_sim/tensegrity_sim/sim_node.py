@@ -21,7 +21,6 @@ from dataclasses import fields
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -29,7 +28,8 @@ from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
-                                            accept_integers_for_floats, override_values, usage,
+                                            accept_integers_for_floats, declare_parameters,
+                                            override_values, usage,
                                             wants_help, warn_unknown_overrides)
 from tensegrity_msgs_py.parameters import UNCERTAIN
 from tensegrity_msgs_py.robot import robot_description
@@ -72,14 +72,8 @@ class SimNode(ParameterGate, Node):
                     p.check(given[p.name])
         except (SimConfigError, NodeParameterError) as e:
             raise SystemExit(f"sim_node: invalid parameter: {e}") from None
-        for p in params:
-            try:
-                self.declare_parameter(p.name, p.default, p.descriptor())
-            except InvalidParameterTypeException:
-                raise SystemExit(f"sim_node: invalid parameter: {p.name} expects a "
-                                 f"{type(p.default).__name__}") from None
-            except InvalidParameterValueException as e:
-                raise SystemExit(f"sim_node: invalid parameter: {e}") from None
+        declare_parameters(self, params,
+                           lambda why: SystemExit(f"sim_node: invalid parameter: {why}"))
         warn_unknown_overrides(self, self._specs)
         config = SimConfig().with_values({n: self.get_parameter(n).value for n in _SIM_FIELDS})
         self.physics = TensegrityPhysics(config, gui=bool(self.get_parameter("gui").value))
