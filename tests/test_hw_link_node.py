@@ -43,6 +43,11 @@ class Output:
             time.sleep(0.05)
         return False
 
+    def join(self, timeout: float = 30.0) -> None:
+        """Wait until the stream ended (the process and every holder of its pipe exited),
+        so that ``text`` has all of it."""
+        self._t.join(timeout)
+
     @property
     def text(self) -> str:
         return "".join(self.lines)

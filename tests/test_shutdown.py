@@ -35,17 +35,22 @@ def _start(module: str, tmp: Path, *ros_args: str) -> subprocess.Popen:
                             env=_env(tmp))
 
 
-def _signal_and_wait(proc: subprocess.Popen, signals) -> tuple[int, str, str]:
+def _signal_and_wait(proc: subprocess.Popen, signals, err: "_Err") -> tuple[int, str]:
+    """Send ``signals``, wait for the exit; returns (exit code, all of its output). Two
+    readers share the stderr pipe (``err``'s thread and communicate's): both parts count."""
     for s in signals:
         proc.send_signal(s)
         time.sleep(0.02)
     try:
-        out, err = proc.communicate(timeout=STOP_BOUND)
+        out, rest = proc.communicate(timeout=STOP_BOUND)
     except subprocess.TimeoutExpired:
         proc.kill()
-        out, err = proc.communicate()
-        pytest.fail(f"did not stop within {STOP_BOUND:g} s after {signals}:\n{err[-3000:]}")
-    return proc.returncode, out, err
+        out, rest = proc.communicate()
+        err.join()
+        pytest.fail(f"did not stop within {STOP_BOUND:g} s after {signals}:\n"
+                    f"{(err.text + rest)[-3000:]}")
+    err.join()
+    return proc.returncode, err.text + rest + out
 
 
 def _leftovers(tmp: Path) -> list[str]:
@@ -91,8 +96,7 @@ def test_sim_node_stops_cleanly_and_removes_its_temporary_directory(tmp_path, si
     err = _wait_for(proc, "twin ready")
     assert _leftovers(tmp_path), "the twin made no temporary directory in TMPDIR"
     time.sleep(0.5)  # running: stepping and publishing
-    code, out, _ = _signal_and_wait(proc, signals)
-    text = err.text + out
+    code, text = _signal_and_wait(proc, signals, err)
     assert code == 0, text[-3000:]
     assert "Traceback" not in text, text[-3000:]
     assert _leftovers(tmp_path) == []
@@ -103,8 +107,8 @@ def test_sim_node_stops_cleanly_while_it_steps_as_fast_as_possible(tmp_path):
                   "-p", "real_time_factor:=0.0", "-p", "publish_rate:=5.0")
     err = _wait_for(proc, "twin ready")
     time.sleep(0.5)
-    code, out, _ = _signal_and_wait(proc, (signal.SIGINT, signal.SIGINT))
-    assert code == 0 and "Traceback" not in err.text + out, (err.text + out)[-3000:]
+    code, text = _signal_and_wait(proc, (signal.SIGINT, signal.SIGINT), err)
+    assert code == 0 and "Traceback" not in text, text[-3000:]
     assert _leftovers(tmp_path) == []
 
 
@@ -119,8 +123,7 @@ def test_hw_node_stops_cleanly(tmp_path, signals):
                                 env=_env(tmp_path))
         err = _wait_for(proc, "firmware 1.0.0")
         time.sleep(0.5)
-        code, out, _ = _signal_and_wait(proc, signals)
-        text = err.text + out
+        code, text = _signal_and_wait(proc, signals, err)
         assert code == 0, text[-3000:]
         assert "Traceback" not in text, text[-3000:]
         assert list(tmp_path.iterdir()) == []
@@ -148,9 +151,7 @@ def test_eval_node_stops_a_running_campaign_cleanly(tmp_path, signals, code):
         time.sleep(0.1)
     workers = _children_of(proc.pid)
     assert workers, "the eval node started no sim worker"
-    rc, out, _ = _signal_and_wait(proc, signals)
-    time.sleep(0.2)
-    text = err.text + out
+    rc, text = _signal_and_wait(proc, signals, err)
     assert rc == code, text[-3000:]
     assert "Traceback" not in text and "Segmentation" not in text, text[-3000:]
     assert "resume" in text
