@@ -156,21 +156,16 @@ _MODELS: dict[str, TransitionModel] = {}
 def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) -> dict[str, Any]:
     """One navigation on the in-process twin: (model path, goal, objective, replan,
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
-    from tensegrity_msgs_py import parameters as P
-
     from .backend import BackendError, TwinBackend
-    from .search import _twin
+    from .search import _twin, place
 
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:
         _MODELS[path] = TransitionModel.load(path)
     model = _MODELS[path]
-    ph = _twin()
-    b = TwinBackend(ph, with_nodes=True)
+    b = TwinBackend(_twin(), with_nodes=True)
     try:
-        b.configure({**P.design_values(), **params, "start_face": "TC-6"})
-        ph.time = 0.0
-        b.reset()
+        place(b, "TC-6", params)
     except BackendError:
         return {"outcome": "infeasible", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.nan, "reason": "cannot stand on TC-6"}

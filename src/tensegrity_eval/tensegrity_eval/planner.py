@@ -386,17 +386,13 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     heading the robot settled at on its start face [m, rad])."""
     from .backend import BackendError, LinkLost, TwinBackend
     from .executor import GaitExecutor
-    from .search import _twin
-    from tensegrity_msgs_py import parameters as P
+    from .search import _twin, place
 
     gait, theta_c, params = task
     ph = _twin()
     b = TwinBackend(ph)
     try:
-        b.configure({**P.design_values(), **params, "start_face": gait.start_face,
-                     "slope_direction": _wrap(theta_c)})
-        ph.time = 0.0
-        b.reset()
+        place(b, gait.start_face, {**params, "slope_direction": _wrap(theta_c)})
     except LinkLost:
         return ("aborted", "unknown", math.nan, math.nan, math.nan)
     except BackendError:

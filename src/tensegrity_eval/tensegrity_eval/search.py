@@ -196,6 +196,16 @@ def _twin():
     return _WORKER["twin"]
 
 
+def place(backend, start: str, params: Mapping[str, float] | None = None) -> None:
+    """Configure the in-process twin behind ``backend`` at the design point updated with
+    ``params`` and set it down on ``start``, at sim time 0: a trial's result must not
+    depend on what the worker ran before (bit-identical to a fresh twin, tested). Raises
+    what ``configure`` / ``reset`` raise (BackendError: cannot stand; LinkLost: diverged)."""
+    backend.configure({**P.design_values(), **(params or {}), "start_face": start})
+    backend.physics.time = 0.0
+    backend.reset()
+
+
 def tipping_edge(start: str, target: str) -> tuple[tuple[int, int], int]:
     """The two nodes shared by adjacent faces, and the start face's third node."""
     desc = robot_description()
@@ -252,11 +262,8 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
             self.margin = max(self.margin, m)
 
     backend = _Margin(ph)
-    values = {**P.design_values(), **params, "start_face": start}
     try:
-        backend.configure(values)
-        ph.time = 0.0  # a trial's result must not depend on what the worker ran before
-        backend.reset()
+        place(backend, start, params)
     except LinkLost:
         return Probe("unknown", "aborted", math.nan, math.nan, math.nan)
     except BackendError:
@@ -279,12 +286,8 @@ def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
     from .backend import BackendError, LinkLost, TwinBackend
 
     start, params = task
-    ph = _twin()
-    backend = TwinBackend(ph)
     try:
-        backend.configure({**P.design_values(), **params, "start_face": start})
-        ph.time = 0.0
-        backend.reset()
+        place(TwinBackend(_twin()), start, params)
     except (BackendError, LinkLost):
         return False
     return True
@@ -298,10 +301,7 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
 
     start, i, d = task
     ph = _twin()
-    b = TwinBackend(ph)
-    b.configure({**P.design_values(), "start_face": start})
-    ph.time = 0.0
-    b.reset()
+    place(TwinBackend(ph), start)
     if i >= 0:
         from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
