@@ -140,3 +140,57 @@ def test_a_model_round_trips_through_json(tmp_path):
     assert [r.as_dict() for r in n.responses] == [r.as_dict() for r in m.responses]
     with pytest.raises(PlannerError, match="plan-model"):
         TransitionModel.load(tmp_path / "absent.json")
+
+
+def failing(gid, start, target, p, ends):
+    """A physical roll whose failures end at ``ends``: face -> (count, (dx, dy))."""
+    r = physical(gid, start, target, p)
+    counts = {f: n for f, (n, _d) in ends.items()}
+    motion = {f: (d[0], d[1], 0.0) for f, (_n, d) in ends.items()}
+    return GaitResponse(r.gait, r.directions, r.p, r.ci, r.displacement, r.end_yaw,
+                        (counts,) * 4, r.trials, (motion,) * 4)
+
+
+def test_where_failures_end_is_predicted_as_it_was_measured():
+    r = failing(101, "TC-6", "TO-11", 0.5, {"TC-6": (3, (0.001, 0.0)), "TC-2": (1, (0.2, 0.05))})
+    t = TransitionModel([r], math.radians(5.0)).options("TC-6", 0.0)[0]
+    ends = {f.face: f for f in t.failures}
+    assert ends["TC-6"].share == pytest.approx(0.75) and ends["TC-2"].share == pytest.approx(0.25)
+    assert ends["TC-2"].displacement == pytest.approx([0.2, 0.05])
+    assert t.landing("TO-11").displacement == pytest.approx([0.090, 0.007])
+    assert t.landing("TO-4") is None  # never seen: no prediction
+    # turned by 90 deg, the failure's displacement turns with the robot
+    t90 = TransitionModel([r], math.radians(5.0)).options("TC-6", math.pi / 2)[0]
+    assert t90.landing("TC-2").displacement == pytest.approx([-0.05, 0.2], abs=1e-12)
+
+
+def test_the_recovery_plan_takes_the_gait_whose_failures_lose_least():
+    # two equally likely rolls TO-5 -> TC-1: one leaves the robot where it stood when it
+    # fails, the other over-rolls it 0.15 m back: robust and fewest cannot tell them apart
+    r = [physical(101, "TC-6", "TO-11", 0.9),
+         failing(102, "TO-5", "TC-1", 0.6, {"TC-2": (4, (-0.15, 0.0))}),
+         failing(104, "TO-5", "TC-1", 0.6, {"TO-5": (4, (0.0, 0.0))})]
+    m = TransitionModel(r, math.radians(5.0))
+    s = State("TC-6", 0.0, (0.0, 0.0))
+    for _ in range(4):
+        t = m.options(s.face, s.heading)[0]
+        s = State(t.next_face, t.next_heading, tuple(np.add(s.xy, t.displacement)))
+    p = plan(m, State("TC-6", 0.0, (0.0, 0.0)), s.xy, "recovery", PlannerSettings(tolerance=0.02))
+    used = {s.transition.source_id for s in p.steps}
+    assert 104 in used and 102 not in used
+
+
+def test_a_model_without_failure_ends_prices_a_failure_as_staying_put():
+    m = model()
+    t = m.options("TO-5", 0.0)[0]
+    assert t.failures == ()
+    p = plan(m, State("TC-6", 0.0, (0.0, 0.0)), (0.3, 0.0), "recovery")
+    assert p.steps and p.objective == "recovery"
+
+
+def test_the_shipped_model_records_where_failures_end():
+    from tensegrity_eval.navigator_node import default_model_path
+
+    m = TransitionModel.load(default_model_path())
+    r = next(r for r in m.responses if any(m_ for m_ in r.failure_motion))
+    assert all(set(f) == set(fm) for f, fm in zip(r.failures, r.failure_motion))

@@ -444,7 +444,7 @@ def cmd_plan_model(args) -> int:
 def cmd_plan(args) -> int:
     import math
 
-    from .planner import PlannerError, PlannerSettings, State, _placement, plan
+    from .planner import OBJECTIVES, PlannerError, PlannerSettings, State, _placement, plan
 
     try:
         model = _model(args.model)
@@ -458,7 +458,7 @@ def cmd_plan(args) -> int:
         _placement(args.start_face)
         st = PlannerSettings(tolerance=args.tolerance)
         start = State(args.start_face, 0.0, (0.0, 0.0))
-        plans = [plan(model, start, goal, o, st) for o in ("robust", "fewest")]
+        plans = [plan(model, start, goal, o, st) for o in OBJECTIVES]
     except (PlannerError, ValueError) as e:
         print(f"tensegrity-eval plan: {e}", file=sys.stderr)
         return 2
@@ -674,7 +674,9 @@ def build_parser() -> argparse.ArgumentParser:
     nv.add_argument("--backend", default="sim", choices=("sim", "hw"))
     nv.add_argument("--namespace", help="namespace of a running sim_node / hw_node "
                                         "(default: start a sim node)")
-    nv.add_argument("--objective", default="robust", choices=("robust", "fewest"))
+    nv.add_argument("--objective", default="robust", choices=("robust", "fewest", "recovery"),
+                    help="robust: most likely to run as planned (default); fewest: fewest "
+                    "gaits; recovery: fewest expected gaits, pricing where failures end")
     nv.add_argument("--no-replan", action="store_true", help="follow the first plan open loop")
     nv.add_argument("--step-limit", type=int, default=40)
     nv.add_argument("--model", help="transition model JSON (default: the packaged one)")

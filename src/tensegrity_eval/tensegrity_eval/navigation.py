@@ -9,7 +9,15 @@ robot* from that face (its parameters do not change between tries, so trying it 
 would fail again) and the planner avoids it; a gait that lands on another face than
 planned simply leads to a new plan from there. Without re-planning, the first plan is
 followed until the robot is off it (the navigation then fails). A lost link stops the
-run (the robot is told to hold) and what was logged is kept.
+run: the robot is told to stop (:func:`halt`) and what was logged is kept.
+
+**Where the robot is.** The twin reports its node positions, so face, heading and
+centroid are measured. The physical robot has no position sensor (its IMU gives the
+face, not where it is): without node positions the state is *dead-reckoned* -- the face
+is observed, heading and position are the model's prediction for the gait that ran and
+the face it landed on (the expected face, or one of the ends its failures were measured
+to reach, :class:`~tensegrity_eval.planner.Landing`). A face the model has no prediction
+for ends the run with that reason: where the robot is is then unknown.
 """
 from __future__ import annotations
 
@@ -19,10 +27,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .backend import LinkLost
+from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
+from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+
+from .backend import BackendError, LinkLost
 from .executor import GaitExecutor
-from .planner import (Plan, PlannerError, PlannerSettings, State, TransitionModel, heading,
-                      plan)
+from .planner import (Plan, PlannerError, PlannerSettings, State, Transition, TransitionModel,
+                      heading, plan)
 
 
 @dataclass
@@ -40,6 +52,7 @@ class GaitRecord:
     heading: float  # after [rad]
     predicted_xy: tuple[float, float]
     duration: float  # backend seconds
+    position: str = "measured"  # or "dead-reckoned" (no position sensor)
 
     def as_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -66,16 +79,47 @@ class NavigationResult:
         return math.hypot(self.goal[0] - xy[0], self.goal[1] - xy[1])
 
 
-def observe(backend, origin: np.ndarray | None = None) -> State:
-    """The robot's face, heading and centroid (relative to ``origin``) from its state."""
+def observe(backend, origin: np.ndarray | None = None) -> State | None:
+    """The robot's face, heading and centroid (relative to ``origin``) from its state;
+    None when the state has a face but no node positions (the robot: dead reckoning)."""
     rs = backend.robot_state()
-    if rs is None or rs.nodes is None or rs.centroid is None:
-        raise LinkLost("no robot state with node positions (is the state topic alive?)")
+    if rs is None:
+        raise LinkLost("no robot state (is the robot's state topic alive?)")
+    if rs.nodes is None or rs.centroid is None:
+        return None
     nodes = np.array(rs.nodes, dtype=float)
     c = np.array(rs.centroid[:2], dtype=float)
     if origin is not None:
         c = c - origin
     return State(rs.face, heading(rs.face, nodes), (float(c[0]), float(c[1])))
+
+
+def dead_reckon(before: State, t: Transition, face: str) -> State | None:
+    """Where the model puts the robot after gait ``t`` from ``before`` landed on
+    ``face``; None when the model has no prediction for that face."""
+    end = t.landing(face)
+    if end is None:
+        # a gait that left the robot on its face returned it to where it stood
+        return before if face == before.face else None
+    return State(face, end.heading, (before.xy[0] + float(end.displacement[0]),
+                                     before.xy[1] + float(end.displacement[1])))
+
+
+def halt(backend) -> str:
+    """Tell the robot to stop where it is (best effort: the link may be gone). The
+    backend's own ``halt`` (the hardware node's ~/stop) if it has one, else a command
+    holding every actuator at its last measured length. Returns what was done."""
+    try:
+        if hasattr(backend, "halt"):
+            return backend.halt()
+        a = backend.actuator_state()
+        if a is None:
+            return "no actuator state: could not command a hold"
+        lengths = [float(np.clip(v, ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH)) for v in a.lengths]
+        backend.send(ActuatorCommand.create(list(ACTUATOR_NAMES), lengths))
+        return "actuators held at their measured lengths"
+    except (BackendError, InterfaceError, OSError) as e:
+        return f"stop not confirmed: {e}"
 
 
 def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: str = "robust",
@@ -85,10 +129,12 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
     """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m]."""
     st = settings or PlannerSettings()
     rs = backend.robot_state()
-    if rs is None or rs.centroid is None:
+    if rs is None:
         raise LinkLost("no robot state (is the robot's state topic alive?)")
-    origin = np.array(rs.centroid[:2], dtype=float)
-    state = observe(backend, origin)
+    measured = rs.centroid is not None and rs.nodes is not None
+    origin = np.array(rs.centroid[:2], dtype=float) if measured else None
+    # without a position sensor the start defines the frame: heading 0 at (0, 0)
+    state = observe(backend, origin) if measured else State(rs.face, 0.0, (0.0, 0.0))
     goal_t = (float(goal[0]), float(goal[1]))
     res = NavigationResult(goal_t, objective, replan, False, "", start=state)
     t0 = backend.now()
@@ -125,10 +171,19 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
             t = step.transition
             r = executor.run(t.gait)
             if r.outcome == "aborted":
-                raise LinkLost(r.reason)
-            new = observe(backend, origin)
+                raise LinkLost(r.reason.removeprefix("link lost: "))
+            new = observe(backend, origin) if measured else None
+            if new is None:
+                rs = backend.robot_state()
+                face = rs.face if rs is not None else "unknown"
+                new = dead_reckon(state, t, face)
+                if new is None:
+                    res.reason = (f"landed on {face}, for which the model has no prediction: "
+                                  "without a position sensor where the robot is is unknown")
+                    break
             rec = GaitRecord(k, t.source_id, state.face, t.next_face, new.face, r.outcome, t.p,
-                             new.xy, new.heading, step.after.xy, r.duration)
+                             new.xy, new.heading, step.after.xy, r.duration,
+                             "measured" if measured else "dead-reckoned")
             res.records.append(rec)
             if on_gait:
                 on_gait(rec)
@@ -141,7 +196,7 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
         if not res.reason:
             res.reason = "stopped"
     except LinkLost as e:
-        res.reason = f"link lost: {e}"
+        res.reason = f"link lost: {e}; {halt(backend)}"
     res.duration = backend.now() - t0
     if not res.reached and res.records and res.final_distance() <= st.tolerance:
         res.reached = True

@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
               "to where the robot stands) and drives the robot in ~robot_namespace there,\n"
               "re-planning after every gait; progress as JSON on navigator/status "
               "(std_msgs/String).\nParameters: robot_namespace (string, required), kind "
-              "(sim|hw, default sim), objective (robust|fewest), replan (bool, default true), "
+              "(sim|hw, default sim), objective (robust|fewest|recovery), replan (bool, default true), "
               "model (transition model JSON, default the packaged one).")
         return 0
     from geometry_msgs.msg import PoseStamped

@@ -116,10 +116,14 @@ class GaitResponse:
     #                              the start heading [rad]
     failures: tuple[dict[str, int], ...]  # where failures ended (face -> count)
     trials: tuple[int, ...]
+    #: per direction: where failures ended (face -> (dx, dy, end yaw)), the mean motion of
+    #: the failures that ended there, relative to the start heading [m, rad]; empty in
+    #: models measured before it was recorded (a failure then counts as staying put)
+    failure_motion: tuple[dict[str, tuple[float, float, float]], ...] = ()
 
-    def at(self, theta_c: float) -> tuple[float, np.ndarray, float]:
-        """(p, displacement (2,), end yaw) at slope direction ``theta_c``, periodic
-        linear interpolation between the measured directions."""
+    def _neighbours(self, theta_c: float) -> tuple[int, int, float]:
+        """The measured directions either side of ``theta_c`` and the weight of the
+        second (periodic linear interpolation)."""
         th = np.array([_wrap(d) for d in self.directions])  # e.g. 270 deg is -90 deg
         order = np.argsort(th)
         th = th[order]
@@ -129,26 +133,68 @@ class GaitResponse:
         k = int(np.searchsorted(ext, x, side="right")) - 1
         k = min(max(k, 0), len(ext) - 2)
         w = (x - ext[k]) / (ext[k + 1] - ext[k]) if ext[k + 1] > ext[k] else 0.0
-        i, j = idx[k], idx[k + 1]
+        return int(idx[k]), int(idx[k + 1]), float(w)
+
+    def at(self, theta_c: float) -> tuple[float, np.ndarray, float]:
+        """(p, displacement (2,), end yaw) at slope direction ``theta_c``, periodic
+        linear interpolation between the measured directions."""
+        i, j, w = self._neighbours(theta_c)
         p = (1 - w) * self.p[i] + w * self.p[j]
         d = (1 - w) * np.array(self.displacement[i]) + w * np.array(self.displacement[j])
         yi, yj = self.end_yaw[i], self.end_yaw[j]
         yaw = yi + w * _wrap(yj - yi)
         return float(p), d, float(_wrap(yaw))
 
+    def failures_at(self, theta_c: float) -> list[tuple[str, float, np.ndarray, float]]:
+        """Where a failure at slope direction ``theta_c`` ends: (face, share of the
+        failures, mean displacement (2,), mean end yaw), the two neighbouring measured
+        directions mixed by their interpolation weights. Empty when nothing failed."""
+        i, j, w = self._neighbours(theta_c)
+        mixed: dict[str, list] = {}
+        for k, wk in ((i, 1.0 - w), (j, w)):
+            n = sum(self.failures[k].values())
+            if wk <= 0 or n == 0:
+                continue
+            motion = self.failure_motion[k] if self.failure_motion else {}
+            for face, count in self.failures[k].items():
+                dx, dy, yaw = motion.get(face, (0.0, 0.0, 0.0))
+                m = mixed.setdefault(face, [0.0, np.zeros(2), 0.0, 0.0])
+                share = wk * count / n
+                m[0] += share
+                m[1] = m[1] + share * np.array((dx, dy))
+                m[2] += share * math.sin(yaw)
+                m[3] += share * math.cos(yaw)
+        total = sum(m[0] for m in mixed.values())
+        return [(face, m[0] / total, m[1] / m[0], math.atan2(m[2], m[3]))
+                for face, m in sorted(mixed.items())] if total > 0 else []
+
     def as_dict(self) -> dict[str, Any]:
         return {"gait": self.gait.as_dict(), "directions_rad": list(self.directions),
                 "p": list(self.p), "ci": [list(c) for c in self.ci],
                 "displacement_m": [list(d) for d in self.displacement],
                 "end_yaw_rad": list(self.end_yaw), "failures": list(self.failures),
-                "trials": list(self.trials)}
+                "trials": list(self.trials),
+                "failure_motion": [{f: list(v) for f, v in m.items()}
+                                   for m in self.failure_motion]}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "GaitResponse":
         return cls(Gait.from_dict(d["gait"]), tuple(d["directions_rad"]), tuple(d["p"]),
                    tuple(tuple(c) for c in d["ci"]),
                    tuple(tuple(x) for x in d["displacement_m"]), tuple(d["end_yaw_rad"]),
-                   tuple(dict(f) for f in d["failures"]), tuple(d["trials"]))
+                   tuple(dict(f) for f in d["failures"]), tuple(d["trials"]),
+                   tuple({f: tuple(v) for f, v in m.items()}
+                         for m in d.get("failure_motion", ())))
+
+
+@dataclass(frozen=True)
+class Landing:
+    """Where a gait that fails tends to end, as the model predicts it."""
+
+    face: str
+    share: float  # of the failures
+    heading: float  # [rad]
+    displacement: np.ndarray  # world frame [m]
 
 
 @dataclass(frozen=True)
@@ -161,6 +207,13 @@ class Transition:
     next_face: str
     next_heading: float
     displacement: np.ndarray  # world frame [m]
+    failures: tuple[Landing, ...] = ()  # where it ends when it fails
+
+    def landing(self, face: str) -> Landing | None:
+        """The predicted end of this gait on ``face``: the success or a failure end."""
+        if face == self.next_face:
+            return Landing(face, self.p, self.next_heading, self.displacement)
+        return next((f for f in self.failures if f.face == face), None)
 
 
 @dataclass
@@ -178,17 +231,25 @@ class TransitionModel:
         g = _mapping(canon, face)
         m = np.eye(3) if g.proper else MIRROR
         rz = _rz(psi)
+
+        def mapped(end: str, yaw: float, d) -> tuple[str, float, np.ndarray]:
+            """(face, heading, world displacement) of an end on canonical face ``end``."""
+            nxt = g.map_face(end)
+            after = rz @ m @ _rz(yaw) @ _placement(end) @ g.matrix.T
+            return (nxt, yaw_of(after @ _placement(nxt).T),
+                    (rz @ m @ np.array((d[0], d[1], 0.0)))[:2])
+
         out = []
         for r in self.responses:
             if r.gait.start_face != canon or r.gait.gait_id in exclude:
                 continue
             theta_c = (self.slope_direction - psi) if g.proper else (psi - self.slope_direction)
             p, d, end_yaw = r.at(theta_c)
-            nxt = g.map_face(r.gait.expected_face)
-            after = rz @ m @ _rz(end_yaw) @ _placement(r.gait.expected_face) @ g.matrix.T
-            psi2 = yaw_of(after @ _placement(nxt).T)
-            disp = (rz @ m @ np.array((d[0], d[1], 0.0)))[:2]
-            out.append(Transition(r.gait.mapped_to(face), r.gait.gait_id, p, nxt, psi2, disp))
+            nxt, psi2, disp = mapped(r.gait.expected_face, end_yaw, d)
+            fails = tuple(Landing(f2, share, h2, d2) for f, share, fd, fy in r.failures_at(theta_c)
+                          for f2, h2, d2 in (mapped(f, fy, fd),))
+            out.append(Transition(r.gait.mapped_to(face), r.gait.gait_id, p, nxt, psi2, disp,
+                                  fails))
         return out
 
     def max_step(self) -> float:
@@ -267,6 +328,10 @@ class PlannerSettings:
     workspace: float = 10.0  #: goals farther than this from the start are refused [m]
 
 
+#: The planners' objectives (see :func:`plan`).
+OBJECTIVES = ("robust", "fewest", "recovery")
+
+
 def _key(s: State, st: PlannerSettings) -> tuple:
     return (s.face, int(round(_wrap(s.heading) / st.heading_bin)),
             int(round(s.xy[0] / st.cell)), int(round(s.xy[1] / st.cell)))
@@ -317,11 +382,15 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
          settings: PlannerSettings | None = None, exclude: frozenset = frozenset()) -> Plan:
     """Best gait sequence from ``start`` to within tolerance of ``goal`` (A*).
 
-    ``objective``: ``robust`` (sum -log p + gait_cost) or ``fewest`` (number of gaits).
+    ``objective``: one of :data:`OBJECTIVES` -- ``robust`` (sum -log p + gait_cost: the
+    plan most likely to run as planned), ``fewest`` (number of gaits) or ``recovery``
+    (expected gaits with re-planning, one step ahead: a gait costs 1 plus, with
+    probability 1 - p, the progress its failure loses -- where its failures end, from
+    the model, priced by the fewest-gaits heuristic's gaits per metre).
     ``exclude``: (face, gait id) pairs known to fail on this robot (closed-loop runs)."""
     st = settings or PlannerSettings()
-    if objective not in ("robust", "fewest"):
-        raise PlannerError(f"objective must be 'robust' or 'fewest', got {objective!r}")
+    if objective not in OBJECTIVES:
+        raise PlannerError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
     gx, gy = check_goal(start, goal, st)
     dmax = model.max_step()
     if not dmax > 0:
@@ -336,8 +405,21 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
         left = math.hypot(gx - s.xy[0], gy - s.xy[1]) - st.tolerance - slack
         return max(0.0, left) * rate
 
-    def cost(t: Transition) -> float:
-        return (-math.log(t.p) + st.gait_cost) if objective == "robust" else 1.0
+    per_metre = _cost_per_metre(model, "fewest", st)[0]
+
+    def left(xy) -> float:
+        return max(0.0, math.hypot(gx - xy[0], gy - xy[1]) - st.tolerance)
+
+    def cost(t: Transition, s: State) -> float:
+        if objective == "robust":
+            return -math.log(t.p) + st.gait_cost
+        if objective == "fewest" or t.p >= 1.0:
+            return 1.0
+        ok = left((s.xy[0] + t.displacement[0], s.xy[1] + t.displacement[1]))
+        lost = sum(f.share * max(0.0, left((s.xy[0] + f.displacement[0],
+                                            s.xy[1] + f.displacement[1])) - ok)
+                   for f in t.failures) if t.failures else left(s.xy) - ok
+        return 1.0 + (1.0 - t.p) * max(0.0, lost) * per_metre
 
     counter = 0
     w = st.weight
@@ -363,7 +445,7 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
                 continue
             nxt = State(t.next_face, t.next_heading,
                         (s.xy[0] + float(t.displacement[0]), s.xy[1] + float(t.displacement[1])))
-            ng = g_cost + cost(t)
+            ng = g_cost + cost(t, s)
             k = _key(nxt, st)
             if ng >= best.get(k, math.inf) - 1e-12:
                 continue
@@ -406,6 +488,17 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     return (r.outcome, r.final_face, float(d[0]), float(d[1]), yaw)
 
 
+def _mean_motion(rows) -> tuple[float, float, float]:
+    """Mean (dx, dy, end yaw) of response rows, the yaw as a circular mean; rows with a
+    non-finite motion (no state at the end) are left out, (0, 0, 0) if none is left."""
+    ok = [r for r in rows if all(math.isfinite(v) for v in r[2:5])]
+    if not ok:
+        return (0.0, 0.0, 0.0)
+    return (round(float(np.mean([r[2] for r in ok])), 5), round(float(np.mean([r[3] for r in ok])), 5),
+            round(math.atan2(float(np.mean(np.sin([r[4] for r in ok]))),
+                             float(np.mean(np.cos([r[4] for r in ok])))), 5))
+
+
 def measure_model(directional: GaitLibrary, directions: Sequence[float],
                   samples: Sequence[Mapping[str, float]], pool, slope: float,
                   provenance: Mapping[str, Any] | None = None) -> TransitionModel:
@@ -418,7 +511,7 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
     responses = []
     k = 0
     for g in directional.gaits:
-        p, ci, disp, yaw, fails, trials = [], [], [], [], [], []
+        p, ci, disp, yaw, fails, trials, motion = [], [], [], [], [], [], []
         for _th in directions:
             rows = out[k:k + len(samples)]
             k += len(samples)
@@ -432,11 +525,15 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
             ys = [r[4] for r in wins if math.isfinite(r[4])]
             yaw.append(math.atan2(np.mean(np.sin(ys)), np.mean(np.cos(ys))) if ys else 0.0)
             f: dict[str, int] = {}
-            for r in counted:
-                if r[0] != "success":
-                    f[r[1]] = f.get(r[1], 0) + 1
+            fm: dict[str, tuple[float, float, float]] = {}
+            lost = [r for r in counted if r[0] != "success"]
+            for face in sorted({r[1] for r in lost}):
+                ends = [r for r in lost if r[1] == face]
+                f[face] = len(ends)
+                fm[face] = _mean_motion(ends)
             fails.append(f)
+            motion.append(fm)
             trials.append(n)
         responses.append(GaitResponse(g, tuple(directions), tuple(p), tuple(ci), tuple(disp),
-                                      tuple(yaw), tuple(fails), tuple(trials)))
+                                      tuple(yaw), tuple(fails), tuple(trials), tuple(motion)))
     return TransitionModel(responses, slope, 0.0, dict(provenance or {}))

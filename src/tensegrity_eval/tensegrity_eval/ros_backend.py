@@ -115,6 +115,7 @@ class RosBackend:
         #: the sim worker process behind this namespace, if this campaign started it
         self.worker: Any = None
         self._reset = node.create_client(Trigger, f"{self.target}/reset")
+        self._stop: Any = None  # ~/stop client, created on the first halt
         self._params = node.create_client(SetParametersAtomically,
                                           f"{self.target}/set_parameters_atomically")
         self._get_params = node.create_client(GetParameters, f"{self.target}/get_parameters")
@@ -323,6 +324,25 @@ class RosBackend:
         if fut.exception() is not None:
             raise BackendError(f"{client.srv_name} failed: {fut.exception()}")
         return fut.result()
+
+    def halt(self, timeout: float = 3.0) -> str:
+        """Stop the robot where it is, best effort: the hardware node's ``~/stop``
+        (STOP frame), a sim node a command holding its last measured lengths."""
+        try:
+            if self.kind == "hw":
+                if self._stop is None:
+                    self._stop = self.node.create_client(Trigger, f"{self.target}/stop")
+                res = self._call(self._stop, Trigger.Request(), timeout)
+                return f"stop: {res.message}" if res.success else f"stop refused: {res.message}"
+            a = self.actuator_state()
+            if a is None:
+                return "no actuator state: could not command a hold"
+            self.send(I.ActuatorCommand({n: min(max(v, I.ACTUATOR_MIN_LENGTH),
+                                                I.ACTUATOR_MAX_LENGTH)
+                                         for n, v in zip(I.ACTUATOR_NAMES, a.lengths)}))
+            return "actuators held at their measured lengths"
+        except BackendError as e:
+            return f"stop not confirmed: {e}"
 
     def configure(self, values: Mapping[str, Any], timeout: float = 30.0) -> None:
         """Set ``values`` atomically; the value each had before this backend first changed
