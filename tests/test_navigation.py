@@ -72,6 +72,97 @@ def test_a_gait_that_keeps_failing_is_not_tried_again(model):
     assert "no plan" in res.reason
 
 
+def test_without_node_positions_the_robot_is_dead_reckoned_close_to_where_it_is(model):
+    # the physical robot has no position sensor: face from the IMU, position from the model
+    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.navigation import navigate
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+
+    with TensegrityPhysics(SimConfig()) as ph:
+        b = TwinBackend(ph, with_nodes=False)
+        b.configure({"start_face": "TC-6"})
+        b.reset()
+        assert b.robot_state().nodes is None
+        c0 = np.array(ph.centroid()[:2])
+        res = navigate(b, model, (0.25, 0.0), step_limit=10)
+        true_xy = np.array(ph.centroid()[:2]) - c0
+    assert res.reached, res.reason
+    assert {r.position for r in res.records} == {"dead-reckoned"}
+    assert res.records[0].final_face == "TO-11"
+    est = np.array(res.records[-1].xy)
+    assert np.hypot(*(est - true_xy)) < 0.01 * len(res.records), (est, true_xy)
+
+
+class _Cut(Exception):
+    pass
+
+
+class CutLink:
+    """A twin backend whose link drops ``after`` seconds of sim time into the run."""
+
+    def __init__(self, inner, after: float):
+        self.inner, self.cut = inner, inner.now() + after
+        self.kind = inner.kind
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def wait(self, dt: float) -> None:
+        from tensegrity_eval.backend import LinkLost
+
+        if self.now() >= self.cut:
+            raise LinkLost("no state from /w0 for 10 s")
+        self.inner.wait(dt)
+
+
+def test_a_link_lost_mid_gait_ends_the_run_and_the_robot_is_told_to_hold(model):
+    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.navigation import navigate
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+
+    with TensegrityPhysics(SimConfig()) as ph:
+        b = TwinBackend(ph, with_nodes=True)
+        b.configure({"start_face": "TC-6"})
+        b.reset()
+        res = navigate(CutLink(b, 1.0), model, (0.25, 0.0), step_limit=10)
+        held = ph.actuator_lengths().copy()
+        ph.run(3.0)  # the actuators were moving towards the gait's targets at the cut
+        after = ph.actuator_lengths()
+    assert not res.reached and res.records == []
+    assert res.reason.startswith("link lost: no state from /w0") and "held" in res.reason
+    assert np.abs(np.asarray(after) - np.asarray(held)).max() < 5e-4  # they stopped
+
+
+@pytest.mark.ros
+def test_a_sim_node_lost_mid_navigation_ends_the_run_and_keeps_its_log(model, tmp_path):
+    import os
+    import signal
+
+    from rosbags.rosbag2 import Reader
+
+    from tensegrity_eval.graph import start_sim_nodes, stop_processes
+    from tensegrity_eval.mcaplog import read_trial_metadata
+    from tensegrity_eval.navigator_node import run_navigation
+
+    (worker,) = start_sim_nodes(1, prefix=f"/lost_{os.getpid()}_w")
+    try:
+        res, mcap, png = run_navigation(
+            model, (0.25, 0.0), tmp_path, namespace=worker.namespace, step_limit=10,
+            on_gait=lambda r: os.kill(worker.proc.pid, signal.SIGKILL))
+    finally:
+        stop_processes([(worker.namespace, worker.proc)])
+    assert not res.reached and res.gaits == 1
+    assert res.reason.startswith("link lost"), res.reason
+    record, extra = read_trial_metadata(mcap)
+    assert record.outcome == "aborted" and record.reason == res.reason
+    assert len(json.loads(extra["gait_records"])) == 1
+    with Reader(mcap) as r:  # the log of the gait that ran is kept, readable by others
+        assert sum(1 for _ in r.messages()) > 10
+    assert png.stat().st_size > 1000
+
+
 @pytest.mark.ros
 def test_navigate_through_the_ros_graph_logs_one_mcap_with_per_gait_records(model, tmp_path):
     from rosbags.rosbag2 import Reader

@@ -130,7 +130,7 @@ class GaitExecutor:
             return TrialResult("aborted", f"link lost: {e}", "unknown", math.nan,
                                b.now() - t0, phases)
         rs = b.robot_state()
-        face = rs.face
+        face = rs.face if rs is not None else "unknown"
         travel = _travel(c0, rs)
         if face == gait.expected_face:
             return TrialResult("success", "", face, travel, b.now() - t0, phases)

@@ -255,14 +255,13 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                 workers = start_sim_nodes(config.workers)
                 namespaces = [w.namespace for w in workers]
             own_node = node is None
-            if own_node:
-                node = rclpy.create_node(node_name)
+            ros_node = rclpy.create_node(node_name) if node is None else node
             if operator_console:
                 for ns in namespaces:
-                    OperatorConsole(node, ns)
+                    OperatorConsole(ros_node, ns)
             try:
                 target = "sim_node" if config.backend == "sim" else "hw_node"
-                with robot_backends(node, namespaces, config.backend, target) as backends:
+                with robot_backends(ros_node, namespaces, config.backend, target) as backends:
                     for b, w in zip(backends, workers):
                         b.worker = w
                     users = [b for b in backends if b.worker is None]
@@ -277,10 +276,10 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                             if summary is not None and runner.summary is not None:
                                 summary.append(runner.summary)
                     finally:
-                        _restore(node, users)
+                        _restore(ros_node, users)
             finally:
                 if own_node:
-                    node.destroy_node()
+                    ros_node.destroy_node()
             files = write_report(outcomes, out, title=config.campaign)
             return outcomes, files
         finally:

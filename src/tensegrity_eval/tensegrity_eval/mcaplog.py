@@ -298,17 +298,25 @@ def iter_messages(path: str | Path) -> Iterator[tuple[str, str, bytes, int, int]
     with open(path, "rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
         for schema, channel, message in reader.iter_messages(log_time_order=True):
-            yield channel.topic, schema.name, message.data, message.log_time, message.publish_time
+            yield (channel.topic, schema.name if schema else "", message.data, message.log_time,
+                   message.publish_time)
 
 
 def channel_types(path: str | Path) -> dict[str, str]:
     """Topic -> ROS type name of every channel in a trial file."""
-    with open(path, "rb") as fh:
-        summary = make_reader(fh).get_summary()
+    summary = _summary(path)
     return {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
 
 
-def channel_qos(path: str | Path) -> dict[str, str]:
+def _summary(path: str | Path):
+    """The file's summary section (a trial file always has one: TrialLog writes it)."""
     with open(path, "rb") as fh:
         summary = make_reader(fh).get_summary()
+    if summary is None:
+        raise LogError(f"{path}: no summary section (not closed properly?)")
+    return summary
+
+
+def channel_qos(path: str | Path) -> dict[str, str]:
+    summary = _summary(path)
     return {c.topic: c.metadata.get("offered_qos_profiles", "") for c in summary.channels.values()}

@@ -33,8 +33,8 @@ from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor
-from .planner import (Plan, PlannerError, PlannerSettings, State, Transition, TransitionModel,
-                      heading, plan)
+from .planner import (Plan, PlannerError, PlannerSettings, State, Step, Transition,
+                      TransitionModel, heading, plan)
 
 
 @dataclass
@@ -122,86 +122,113 @@ def halt(backend) -> str:
         return f"stop not confirmed: {e}"
 
 
+class _Stop(Exception):
+    """Ends a navigation; the text is its reason."""
+
+
 def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: str = "robust",
              replan: bool = True, settings: PlannerSettings | None = None,
              step_limit: int = 40, settle_timeout: float = 15.0,
              on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
     """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m]."""
-    st = settings or PlannerSettings()
-    rs = backend.robot_state()
-    if rs is None:
-        raise LinkLost("no robot state (is the robot's state topic alive?)")
-    measured = rs.centroid is not None and rs.nodes is not None
-    origin = np.array(rs.centroid[:2], dtype=float) if measured else None
-    # without a position sensor the start defines the frame: heading 0 at (0, 0)
-    state = observe(backend, origin) if measured else State(rs.face, 0.0, (0.0, 0.0))
-    goal_t = (float(goal[0]), float(goal[1]))
-    res = NavigationResult(goal_t, objective, replan, False, "", start=state)
-    t0 = backend.now()
-    failed: set[tuple[str, int]] = set()
-    current: Plan | None = None
-    index = 0
+    nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
+    res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
+                           start=nav.state)
     executor = GaitExecutor(backend, settle_timeout=settle_timeout)
+    t0 = backend.now()
     try:
         for k in range(step_limit):
-            if math.hypot(goal_t[0] - state.xy[0], goal_t[1] - state.xy[1]) <= st.tolerance:
-                res.reached, res.reason = True, f"within {st.tolerance:g} m of the goal"
+            if nav.distance(res.goal) <= nav.settings.tolerance:
+                res.reached, res.reason = True, f"within {nav.settings.tolerance:g} m of the goal"
                 break
-            off_plan = current is not None and index > 0 and (
-                index >= len(current.steps)  # done, but not there: drifted
-                or state.face != current.steps[index - 1].after.face
-                or math.dist(state.xy, current.steps[index - 1].after.xy) > 2 * st.cell)
-            if current is None or (replan and off_plan):
-                try:
-                    current = plan(model, state, goal_t, objective, st, frozenset(failed))
-                except PlannerError as e:
-                    res.reason = f"no plan from {state.face} at ({state.xy[0]:.2f}, " \
-                                 f"{state.xy[1]:.2f}) m: {e}"
-                    break
-                res.plans.append(current)
-                index = 0
-            if index >= len(current.steps):
-                res.reason = "plan finished short of the goal"
-                break
-            step = current.steps[index]
-            if step.before.face != state.face:
-                res.reason = (f"off plan: on {state.face}, the plan expected "
-                              f"{step.before.face}")
-                break
-            t = step.transition
-            r = executor.run(t.gait)
+            step = nav.next_step(res)
+            r = executor.run(step.transition.gait)
             if r.outcome == "aborted":
                 raise LinkLost(r.reason.removeprefix("link lost: "))
-            new = observe(backend, origin) if measured else None
-            if new is None:
-                rs = backend.robot_state()
-                face = rs.face if rs is not None else "unknown"
-                new = dead_reckon(state, t, face)
-                if new is None:
-                    res.reason = (f"landed on {face}, for which the model has no prediction: "
-                                  "without a position sensor where the robot is is unknown")
-                    break
-            rec = GaitRecord(k, t.source_id, state.face, t.next_face, new.face, r.outcome, t.p,
-                             new.xy, new.heading, step.after.xy, r.duration,
-                             "measured" if measured else "dead-reckoned")
+            rec = nav.landed(k, step, r.outcome, r.duration)
             res.records.append(rec)
             if on_gait:
                 on_gait(rec)
-            if new.face == state.face:
-                failed.add((state.face, t.source_id))
-            index += 1
-            state = new
         else:
             res.reason = f"step limit ({step_limit} gaits) reached"
-        if not res.reason:
-            res.reason = "stopped"
+    except _Stop as e:
+        res.reason = str(e)
     except LinkLost as e:
         res.reason = f"link lost: {e}; {halt(backend)}"
     res.duration = backend.now() - t0
-    if not res.reached and res.records and res.final_distance() <= st.tolerance:
+    if not res.reached and res.records and res.final_distance() <= nav.settings.tolerance:
         res.reached = True
     return res
 
+
+class _Navigation:
+    """The navigator's belief (state, plan, gaits known to fail) between gaits."""
+
+    def __init__(self, backend, model: TransitionModel, settings: PlannerSettings,
+                 objective: str, replan: bool):
+        self.backend, self.model, self.settings = backend, model, settings
+        self.objective, self.replan = objective, replan
+        rs = backend.robot_state()
+        if rs is None:
+            raise LinkLost("no robot state (is the robot's state topic alive?)")
+        self.measured = rs.centroid is not None and rs.nodes is not None
+        self.origin = np.array(rs.centroid[:2], dtype=float) if self.measured else None
+        first = observe(backend, self.origin) if self.measured else None
+        # without a position sensor the start defines the frame: heading 0 at (0, 0)
+        self.state: State = first if first is not None else State(rs.face, 0.0, (0.0, 0.0))
+        self.failed: set[tuple[str, int]] = set()
+        self.current: Plan | None = None
+        self.index = 0
+
+    def distance(self, goal: tuple[float, float]) -> float:
+        return math.hypot(goal[0] - self.state.xy[0], goal[1] - self.state.xy[1])
+
+    def _off_plan(self) -> bool:
+        if self.current is None or self.index == 0:
+            return False
+        if self.index >= len(self.current.steps):
+            return True  # done, but not there: drifted
+        last = self.current.steps[self.index - 1].after
+        return (self.state.face != last.face
+                or math.dist(self.state.xy, last.xy) > 2 * self.settings.cell)
+
+    def next_step(self, res: NavigationResult) -> Step:
+        """The gait to run now: the current plan's next, after re-planning if needed."""
+        s = self.state
+        if self.current is None or (self.replan and self._off_plan()):
+            try:
+                self.current = plan(self.model, s, res.goal, self.objective, self.settings,
+                                    frozenset(self.failed))
+            except PlannerError as e:
+                raise _Stop(f"no plan from {s.face} at ({s.xy[0]:.2f}, {s.xy[1]:.2f}) m: "
+                            f"{e}") from None
+            res.plans.append(self.current)
+            self.index = 0
+        if self.index >= len(self.current.steps):
+            raise _Stop("plan finished short of the goal")
+        step = self.current.steps[self.index]
+        if step.before.face != s.face:
+            raise _Stop(f"off plan: on {s.face}, the plan expected {step.before.face}")
+        return step
+
+    def landed(self, k: int, step: Step, outcome: str, duration: float) -> GaitRecord:
+        """Observe (or dead-reckon) where the gait left the robot; update the belief."""
+        t, before = step.transition, self.state
+        new = observe(self.backend, self.origin) if self.measured else None
+        if new is None:
+            rs = self.backend.robot_state()
+            face = rs.face if rs is not None else "unknown"
+            new = dead_reckon(before, t, face)
+            if new is None:
+                raise _Stop(f"landed on {face}, for which the model has no prediction: "
+                            "without a position sensor where the robot is is unknown")
+        if new.face == before.face:
+            self.failed.add((before.face, t.source_id))
+        self.index += 1
+        self.state = new
+        return GaitRecord(k, t.source_id, before.face, t.next_face, new.face, outcome, t.p,
+                          new.xy, new.heading, step.after.xy, duration,
+                          "measured" if self.measured else "dead-reckoned")
 
 
 # ---- the navigation study (in-process twin, parallel over samples) ---------------------
@@ -241,7 +268,9 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
 STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000)
 #: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
 STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
-STUDY_VARIANTS = (("robust", True), ("fewest", True), ("robust", False), ("fewest", False))
+#: (planner, re-planning): recovery pricing only matters with re-planning
+STUDY_VARIANTS = (("robust", True), ("fewest", True), ("recovery", True), ("robust", False),
+                  ("fewest", False))
 
 
 def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit: int = 40,

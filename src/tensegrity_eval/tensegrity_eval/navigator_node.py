@@ -65,7 +65,8 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float) -> Path:
         campaign="navigation", trial_id="navigation", gait_id=0, start_face=start,
         expected_face=res.plans[0].steps[-1].after.face if res.plans and res.plans[0].steps
         else start, final_face=last.final_face if last else start, parameters={}, seed=0,
-        outcome="success" if res.reached else "failure", reason=res.reason,
+        outcome="success" if res.reached else
+        ("aborted" if res.reason.startswith("link lost") else "failure"), reason=res.reason,
         travel=math.hypot(*last.xy) if last else 0.0, duration=wall, sim_duration=res.duration,
         code_version=code_version(), backend=kind)
     extra = {"analysis": "navigation", "goal_m": json.dumps(list(res.goal)),
@@ -79,9 +80,11 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float) -> Path:
 
 def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Path,
                    objective: str = "robust", replan: bool = True, namespace: str | None = None,
-                   kind: str = "sim", step_limit: int = 40) -> tuple[NavigationResult, Path, Path]:
+                   kind: str = "sim", step_limit: int = 40, on_gait=None,
+                   ) -> tuple[NavigationResult, Path, Path]:
     """Navigate a sim node (started here unless ``namespace`` is given) or the hardware
-    node in ``namespace``; returns (result, MCAP path, plot path)."""
+    node in ``namespace``; returns (result, MCAP path, plot path). ``on_gait`` is called
+    with each :class:`GaitRecord` as it happens."""
     import time
 
     import rclpy
@@ -113,7 +116,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                     backend.begin_log(log.write)
                     try:
                         res = navigate(backend, model, goal, objective, replan,
-                                       step_limit=step_limit)
+                                       step_limit=step_limit, on_gait=on_gait)
                     finally:
                         backend.end_log()
                     path = log_navigation(log, res, kind, time.perf_counter() - t0)

@@ -13,10 +13,10 @@ from .mcaplog import (NAMESPACE_KEY, LogError, channel_types, iter_messages,
 def _qos(topic: str):
     """The interface's QoS (a logged topic that is not one of ours: the state QoS)."""
     from tensegrity_msgs_py import interfaces as I
-    from tensegrity_msgs_py.ros import interface
+    from tensegrity_msgs_py.ros import topic_qos
 
     try:
-        return interface(topic).qos.to_rclpy()
+        return topic_qos(topic).to_rclpy()
     except I.InterfaceError:
         return I.STATE_QOS.to_rclpy()
 
@@ -57,7 +57,8 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
     for topic, (name, spec_name) in replay_topics(path, namespace).items():
         pubs[topic] = node.create_publisher(message_class(types[topic]), name, _qos(spec_name))
     time.sleep(max(0.0, delay))
-    t_log0 = wall0 = None
+    t_log0: int | None = None
+    wall0 = 0.0
     n = 0
     for topic, type_name, data, log_ns, _ in iter_messages(path):
         if t_log0 is None:

@@ -28,7 +28,7 @@ from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
-from tensegrity_msgs_py.ros import interface, message_class
+from tensegrity_msgs_py.ros import interface, message_class, topic_qos
 
 from .backend import BackendError, Diverged, Interrupted, LinkLost
 
@@ -39,7 +39,7 @@ from .backend import BackendError, Diverged, Interrupted, LinkLost
 LOGGED_TOPICS = (I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC, I.MARKERS_TOPIC,
                  I.ACTUATOR_COMMAND_TOPIC)
 #: (topic as logged, ROS type name, message class, QoS), from the interface table.
-STATE_STREAMS = tuple((t, interface(t).type, message_class(interface(t).type), interface(t).qos)
+STATE_STREAMS = tuple((t, interface(t).type, message_class(interface(t).type), topic_qos(t))
                       for t in LOGGED_TOPICS)
 DIAGNOSTICS_TYPE = interface(I.DIAGNOSTICS_TOPIC).type
 

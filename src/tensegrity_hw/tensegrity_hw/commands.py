@@ -88,6 +88,7 @@ class Reconciler:
             travel = max(abs(s.lengths[i] - L) / max(v, P.SPEED_UNIT)
                          for i, (L, v) in self.targets.items())
             self.deadline_ms = s.time_ms + int(travel * 1e3) + TRAVEL_MARGIN_MS
+        assert self.first_ms is not None and self.deadline_ms is not None  # set above
         elapsed = (s.time_ms - self.first_ms) & 0xFFFFFFFF
         still = not any(s.moving >> i & 1 for i in off)
         if (still and elapsed >= STILL_GRACE_MS) or \

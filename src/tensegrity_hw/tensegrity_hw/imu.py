@@ -40,7 +40,7 @@ class Stillness:
 
     def update(self, accel) -> bool:
         self.buf.append(np.asarray(accel, dtype=float))
-        if len(self.buf) < self.buf.maxlen:
+        if len(self.buf) < (self.buf.maxlen or 0):
             return False
         a = np.array(self.buf)
         mag = np.linalg.norm(a, axis=1)

@@ -6,7 +6,7 @@ import importlib
 from typing import Any, Callable
 
 from .interfaces import (INTERFACES, ROBOT_STATE_TOPIC, ROBOT_STATE_TOPICS, InterfaceError,
-                         InterfaceSpec)
+                         InterfaceSpec, QosSpec)
 
 
 def interface(name: str) -> InterfaceSpec:
@@ -14,6 +14,14 @@ def interface(name: str) -> InterfaceSpec:
         if spec.name == name:
             return spec
     raise InterfaceError(f"no interface named {name!r}")
+
+
+def topic_qos(name: str) -> QosSpec:
+    """The QoS of topic ``name`` (services have none: InterfaceError)."""
+    spec = interface(name)
+    if spec.qos is None:
+        raise InterfaceError(f"{name!r} is a {spec.kind}, not a topic: it has no QoS")
+    return spec.qos
 
 
 def message_class(type_name: str):
@@ -24,13 +32,14 @@ def message_class(type_name: str):
 
 def create_publisher(node, name: str, **kwargs: Any):
     spec = interface(name)
-    return node.create_publisher(message_class(spec.type), name, spec.qos.to_rclpy(), **kwargs)
+    return node.create_publisher(message_class(spec.type), name, topic_qos(name).to_rclpy(),
+                                 **kwargs)
 
 
 def create_subscription(node, name: str, callback: Callable, **kwargs: Any):
     spec = interface(name)
     return node.create_subscription(message_class(spec.type), name, callback,
-                                    spec.qos.to_rclpy(), **kwargs)
+                                    topic_qos(name).to_rclpy(), **kwargs)
 
 
 class RobotStatePublisher:
