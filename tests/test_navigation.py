@@ -230,3 +230,20 @@ def test_the_navigator_node_takes_a_goal_pose_and_reports_reaching_it(model, tmp
         out, err = nav.communicate(timeout=30)
         stop_processes([(worker.namespace, worker.proc)])
     assert nav.returncode == 0 and "Traceback" not in err, err
+
+
+def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
+    from tensegrity_eval.navigation import study_markdown, study_table
+
+    rows = [{"goal": "downhill", "objective": "recovery", "replan": True, "sample": j,
+             "outcome": o, "reached": o == "reached", "gaits": 5, "sim_s": 50.0,
+             "predicted_p": 0.1, "reason": why}
+            for j, (o, why) in enumerate([("reached", "within 0.1 m of the goal")] * 3
+                                         + [("failed", "step limit (40 gaits) reached"),
+                                            ("no plan", "no plan from TC-2 at (0.1, 0) m: x"),
+                                            ("infeasible", "cannot stand on TC-6")])]
+    (t,) = study_table(rows)
+    assert (t["reached"], t["runs"]) == (3, 5)  # the infeasible sample is not a run
+    assert 0.2 < t["ci_low"] < 0.6 < t["ci_high"] < 1.0
+    assert t["ended"] == {"step limit": 1, "no plan": 1}
+    assert "| downhill | recovery | yes | no plan 1, step limit 1 |" in study_markdown([t])

@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from collections import Counter
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -306,11 +307,24 @@ def study_table(rows: Sequence[dict]) -> list[dict]:
                       "reached": len(ok), "rate": len(ok) / len(rs), "ci_low": lo, "ci_high": hi,
                       "gaits_mean": float(np.mean([r["gaits"] for r in ok])) if ok else math.nan,
                       "sim_s_mean": float(np.mean([r["sim_s"] for r in ok])) if ok else math.nan,
-                      "predicted_p": float(np.mean([r.get("predicted_p", 0.0) for r in rs]))})
+                      "predicted_p": float(np.mean([r.get("predicted_p", 0.0) for r in rs])),
+                      "ended": dict(Counter(_why(r) for r in rs if not r["reached"]))})
     return table
 
 
+def _why(row: Mapping[str, Any]) -> str:
+    """What ended a navigation that did not reach its goal, in a few words."""
+    reason = row.get("reason", "")
+    for key, short in (("no plan", "no plan"), ("step limit", "step limit"),
+                       ("finished short", "plan finished short"), ("off plan", "off plan"),
+                       ("link lost", "link lost"), ("no prediction", "unknown face")):
+        if key in reason:
+            return short
+    return "other"
+
+
 def study_markdown(table: Sequence[dict]) -> str:
+    """The study table, and what ended the runs that did not arrive."""
     md = ["| goal (1 m) | planner | re-planning | reached | rate [95 % CI] | gaits (reached) | "
           "sim time [s] | first plan's predicted p |", "|---|---|---|---|---|---|---|---|"]
     for t in table:
@@ -318,6 +332,12 @@ def study_markdown(table: Sequence[dict]) -> str:
                   f"{t['reached']}/{t['runs']} | {t['rate']:.2f} [{t['ci_low']:.2f}, "
                   f"{t['ci_high']:.2f}] | {t['gaits_mean']:.1f} | {t['sim_s_mean']:.0f} | "
                   f"{t['predicted_p']:.3f} |")
+    md += ["", "What ended the runs that did not reach the goal:", "",
+           "| goal (1 m) | planner | re-planning | ended by |", "|---|---|---|---|"]
+    for t in table:
+        ended = ", ".join(f"{k} {v}" for k, v in sorted(t["ended"].items())) or "-"
+        md.append(f"| {t['goal']} | {t['planner']} | {'yes' if t['replan'] else 'no'} | "
+                  f"{ended} |")
     return "\n".join(md) + "\n"
 
 
