@@ -56,7 +56,7 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest tests -m "not ros and not slow"
 
-## Type checking of the four packages (level and known debt in mypy.ini).
+## Type checking of the four packages at mypy's default level (mypy.ini: no per-module exceptions).
 typecheck: $(STAMP)
 	$(BIN)/python -m mypy --config-file mypy.ini $(foreach p,$(PACKAGES),-p $(p))
 
@@ -85,7 +85,9 @@ shell: $(STAMP)
 
 ## Regenerate docs tables that are derived from code.
 docs: $(STAMP)
-	$(BIN)/tensegrity-describe --update README.md docs/robot.md
+	$(BIN)/tensegrity-describe --update README.md docs/robot.md docs/simulation.md \
+		docs/hardware.md docs/campaign.md src/tensegrity_sim/config/sim.yaml \
+		src/tensegrity_eval/config/campaign.yaml
 
 clean:
 	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

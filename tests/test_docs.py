@@ -5,18 +5,28 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_msgs_py.describe import TABLES, generated_blocks
+from tensegrity_msgs_py.describe import FILES, TABLES, generated_blocks
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("path,names", [("README.md", {"interfaces", "parameters"}),
-                                        ("docs/robot.md", {"faces"})])
+                                        ("docs/robot.md", {"faces"}),
+                                        ("docs/simulation.md", {"sim_settings"}),
+                                        ("docs/hardware.md", {"hw_parameters"}),
+                                        ("docs/campaign.md", {"campaign_settings",
+                                                              "eval_parameters"})])
 def test_generated_tables_match_the_code(path, names):
     blocks = generated_blocks((ROOT / path).read_text())
     assert set(blocks) == names
     for name, content in blocks.items():
         assert content == TABLES[name](), f"{path}: run `make docs` to refresh the {name} table"
+
+
+@pytest.mark.parametrize("path", ["src/tensegrity_sim/config/sim.yaml",
+                                  "src/tensegrity_eval/config/campaign.yaml"])
+def test_the_shipped_config_files_are_generated_from_the_settings_tables(path):
+    assert (ROOT / path).read_text() == FILES[Path(path).name](), f"run `make docs` ({path})"
 
 
 def test_readme_gives_the_two_setup_commands_and_the_ros_path():

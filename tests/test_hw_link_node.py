@@ -96,7 +96,7 @@ def test_a_heartbeat_rate_of_zero_is_refused_with_the_valid_range():
                         "heartbeat_rate:=0.0", "-p", "port:=/dev/does-not-exist"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
-    assert "heartbeat_rate = 0 Hz is outside 5..100 Hz" in r.stderr
+    assert "heartbeat_rate = 0 Hz is outside the valid range [5, 100] Hz" in r.stderr
     assert "Traceback" not in r.stderr + r.stdout
 
 
@@ -110,7 +110,7 @@ def test_a_float_for_an_integer_parameter_is_refused_by_name():
 def test_a_runtime_parameter_change_out_of_range_or_of_a_start_only_one_is_refused(hw):
     client, _, node = hw
     (r,) = client.set_params(stale_timeout=-1.0)
-    assert not r.successful and "stale_timeout = -1 s is outside 0.05..10 s" in r.reason
+    assert not r.successful and "stale_timeout = -1 s is outside the valid range [0.05, 10] s" in r.reason
     (r,) = client.set_params(heartbeat_rate=20.0)
     assert not r.successful and "read at start only" in r.reason
     (r,) = client.set_params(stale_timeout=0.5)
@@ -124,7 +124,7 @@ def test_hw_parameters_are_described_with_unit_and_range_and_start_only_ones_are
     d = {x.name: x for x in fut.result().descriptors}
     by_name = {p.name: p for p in hw_node.PARAMETERS}
     for name, p in by_name.items():
-        assert d[name].read_only == p.start_only, name
+        assert d[name].read_only == p.read_only, name
     (r,) = d["heartbeat_rate"].floating_point_range
     assert (r.from_value, r.to_value, r.step) == (5.0, 100.0, 0.0)
     assert "[Hz]" in d["heartbeat_rate"].description

@@ -1,16 +1,16 @@
 # The paper's robustness campaign (the defaults; every field is optional).
-# Units are SI. See tensegrity_eval.campaign for the schema and docs/campaign.md.
-campaign: robustness
-gaits: all                 # or a list of gait ids, e.g. [1, 4, 10]
-samples: 50                # the state library
-sampler: lhs-iman-conover  # Latin hypercube with Iman-Conover rank-correlation control
-correlation: identity      # target rank correlation; identity = independent (the paper names
-                           # none), or a 5x5 matrix: stiffness, prestress, mass, factor, slope
-seed: 20261212
-std_factor: 0.4            # std = 0.4 x design value (paper)
-parameters: {}             # e.g. {slope: {mean: 0.0873, std: 0.0349}} or
-                           # {tendon_stiffness: {distribution: lognormal}}
-percentiles: [10, 50, 90]  # sensitivity analysis
-backend: sim
-workers: 2
-settle_timeout: 15.0
+# Units are SI. Generated from tensegrity_eval.campaign.CAMPAIGN_SETTINGS; see
+# docs/campaign.md.
+campaign: robustness       # name, recorded with every trial (default: the analysis)
+library: null              # gait library JSON (default: the packaged one)
+gaits: all                 # 'all' or a list of gait ids
+samples: 50                # robustness: size of the state library (hw: repeats per gait); [1, 100000]
+sampler: lhs-iman-conover  # Latin hypercube with Iman-Conover rank correlation control, or plain Monte Carlo; one of lhs-iman-conover, random
+correlation: identity      # target rank correlation: identity (independent: the paper gives none) or a 5x5 matrix in the paper's order
+seed: 20261212             # seed of the samples; [0, 4294967295]
+std_factor: 0.4            # std = std_factor x design value (paper: 0.4); [1e-06, 10]
+parameters: {}             # per-parameter overrides {name: {mean, std, distribution}} (SI)
+percentiles: [10, 50, 90]  # sensitivity: percentiles of each parameter (must include 50)
+backend: sim               # the twin (sim nodes) or the robot (hw node); one of sim, hw
+workers: 2                 # parallel sim nodes (each its own process and namespace); [1, 16]
+settle_timeout: 15.0       # per executor phase, after the slew time; [1, 600] s

@@ -5,23 +5,13 @@ backends, each trial logged to its own MCAP file (see :mod:`.mcaplog`). Rerunnin
 same campaign into the same directory resumes it: trials whose log is complete are
 skipped, unfinished ones (``.part``) are discarded and run again.
 
-Config (YAML; every field optional, validated before any trial runs)::
-
-    campaign: robustness        # name, recorded with every trial
-    library: null               # gait library JSON (default: the packaged one)
-    gaits: all                  # or a list of gait ids
-    samples: 50                 # robustness: size of the state library
-    sampler: lhs-iman-conover   # or: random (plain Monte Carlo)
-    correlation: identity       # target rank correlation: identity (independent; the paper
-                                # gives none) or a 5x5 matrix (paper order)
-    seed: 20261212
-    std_factor: 0.4             # std = std_factor x design value (paper)
-    parameters: {}              # per-parameter overrides {name: {mean: x, std: y,
-                                #   distribution: normal|lognormal}} (SI)
-    percentiles: [10, 50, 90]   # sensitivity
-    backend: sim                # sim | hw
-    workers: 2                  # parallel sim nodes (each its own process and namespace)
-    settle_timeout: 15.0        # s, per executor phase, after the slew time
+Config (YAML; every field optional, validated before any trial runs): the fields, their
+defaults and valid values are :data:`CAMPAIGN_SETTINGS` (the shipped campaign.yaml and the
+table in docs/campaign.md are generated from it). Structured fields:
+``gaits`` (``all`` or a list of gait ids), ``correlation`` (``identity`` or a 5x5 target
+rank correlation in the paper's order), ``parameters`` (per-parameter overrides
+``{name: {mean: x, std: y, distribution: normal|lognormal}}``, SI), ``percentiles``
+(sensitivity, must include 50).
 """
 from __future__ import annotations
 
@@ -38,8 +28,9 @@ import yaml
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialRecord
+from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
-from . import code_version
+from . import code_version, seeds
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
@@ -59,23 +50,49 @@ class CampaignError(RuntimeError):
     """A campaign cannot go on: its output cannot be written, or another run holds it."""
 
 
-#: Valid ``samples`` and ``workers`` of a config (inclusive).
-SAMPLES_RANGE = (1, 100000)
-WORKERS_RANGE = (1, 16)
-
 #: How long an interrupted campaign waits for each trial thread to end [s].
 INTERRUPT_JOIN_S = 10.0
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
 
+#: The campaign config's fields: the one home of their defaults, types and ranges.
+CAMPAIGN_SETTINGS = Settings([
+    Setting("campaign", None, "name, recorded with every trial (default: the analysis)",
+            value_type=object),
+    Setting("library", None, "gait library JSON (default: the packaged one)", value_type=object),
+    Setting("gaits", "all", "'all' or a list of gait ids", value_type=object),
+    Setting("samples", 50, "robustness: size of the state library (hw: repeats per gait)", "",
+            1, 100000),
+    Setting("sampler", "lhs-iman-conover", "Latin hypercube with Iman-Conover rank "
+            "correlation control, or plain Monte Carlo", choices=("lhs-iman-conover", "random")),
+    Setting("correlation", "identity", "target rank correlation: identity (independent: the "
+            "paper gives none) or a 5x5 matrix in the paper's order", value_type=object),
+    Setting("seed", seeds.CAMPAIGN, "seed of the samples", "", 0, 2**32 - 1),
+    Setting("std_factor", 0.4, "std = std_factor x design value (paper: 0.4)", "1", 1e-6, 10.0),
+    Setting("parameters", {}, "per-parameter overrides {name: {mean, std, distribution}} (SI)",
+            value_type=dict),
+    Setting("percentiles", [10, 50, 90], "sensitivity: percentiles of each parameter "
+            "(must include 50)", value_type=list),
+    Setting("backend", "sim", "the twin (sim nodes) or the robot (hw node)", choices=("sim", "hw")),
+    Setting("workers", 2, "parallel sim nodes (each its own process and namespace)", "", 1, 16),
+    Setting("settle_timeout", 15.0, "per executor phase, after the slew time", "s", 1.0, 600.0),
+])
+#: Valid ``samples`` and ``workers`` of a config (inclusive), from the table.
+SAMPLES_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["samples"].bounds)
+WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
 
-_DEFAULTS: dict[str, Any] = {
-    "campaign": None, "library": None, "gaits": "all", "samples": 50,
-    "sampler": "lhs-iman-conover", "correlation": "identity", "seed": 20261212,
-    "std_factor": 0.4, "parameters": {}, "percentiles": [10, 50, 90], "backend": "sim",
-    "workers": 2, "settle_timeout": 15.0,
-}
+
+def settings_markdown() -> str:
+    return CAMPAIGN_SETTINGS.markdown()
+
+
+def campaign_yaml() -> str:
+    """The shipped campaign.yaml: every field at its default (the name 'robustness')."""
+    return CAMPAIGN_SETTINGS.yaml(
+        "# The paper's robustness campaign (the defaults; every field is optional).\n"
+        "# Units are SI. Generated from tensegrity_eval.campaign.CAMPAIGN_SETTINGS; see\n"
+        "# docs/campaign.md.", values={"campaign": "robustness"})
 
 
 @dataclass
@@ -106,19 +123,12 @@ def _need(cond: object, field_name: str, msg: str) -> None:
         raise CampaignConfigError(f"config field '{field_name}': {msg}")
 
 
-def _int(d, k, lo, hi) -> int:
-    v = d[k]
-    _need(isinstance(v, int) and not isinstance(v, bool), k, f"must be an integer, got {v!r}")
-    _need(lo <= v <= hi, k, f"{v} is outside {lo}..{hi}")
-    return v
-
-
-def _float(d, k, lo, hi) -> float:
-    v = d[k]
-    _need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), k,
-          f"must be a finite number, got {v!r}")
-    _need(lo <= v <= hi, k, f"{v} is outside {lo}..{hi}")
-    return float(v)
+def _field(d: Mapping[str, Any], k: str) -> Any:
+    """Field ``k`` checked by its setting (type, range, choices)."""
+    try:
+        return CAMPAIGN_SETTINGS[k].check(d[k])
+    except SettingError as e:
+        raise CampaignConfigError(f"config field '{k}': {e}") from None
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -233,7 +243,8 @@ def _marginals(d: Mapping[str, Any], std_factor: float) -> dict[str, Marginal]:
               f"must be one of {', '.join(DISTRIBUTIONS)}, got {spec.get('distribution')!r}")
         p = P.UNCERTAIN[pname]
         std = spec.get("std", m.std)
-        span = p.high - p.low
+        lo, hi = p.bounds
+        span = hi - lo
         _need(std > 0 and std <= 10.0 * max(abs(spec.get("mean", m.mean)), span if
                                            math.isfinite(span) else 0.0),
               f"parameters.{pname}.std", f"{std!r} must be > 0 and at most 10 x the mean or the "
@@ -255,39 +266,38 @@ def load_config(analysis: str, path: str | Path | None = None,
         raise CampaignConfigError(f"analysis must be one of {', '.join(ANALYSES)}")
     data = _read_yaml(path)
     data.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    unknown = sorted(set(data) - set(_DEFAULTS))
+    unknown = sorted(set(data) - set(CAMPAIGN_SETTINGS))
     if unknown:
         raise CampaignConfigError(f"unknown config field(s) {', '.join(map(repr, unknown))}; "
-                                  f"known: {', '.join(sorted(_DEFAULTS))}")
-    d = {**_DEFAULTS, **data}
+                                  f"known: {', '.join(sorted(CAMPAIGN_SETTINGS))}")
+    d = {**CAMPAIGN_SETTINGS.defaults(), **data}
     if d["backend"] == "hw" and "workers" not in data:
         d["workers"] = 1  # the hardware backend drives one robot unless told otherwise
     name = d["campaign"] if d["campaign"] is not None else analysis
     _need(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(), "campaign",
           f"must be a word of letters, digits, - or _, got {name!r}")
     library, lib_path, gait_ids = _gait_selection(d)
-    samples = _int(d, "samples", *SAMPLES_RANGE)
-    _need(d["sampler"] in ("lhs-iman-conover", "random"), "sampler",
-          f"must be 'lhs-iman-conover' or 'random', got {d['sampler']!r}")
+    samples = _field(d, "samples")
+    _field(d, "sampler")
     corr = _correlation(d)
-    seed = _int(d, "seed", 0, 2**32 - 1)
-    std_factor = _float(d, "std_factor", 1e-6, 10.0)
+    seed = _field(d, "seed")
+    std_factor = _field(d, "std_factor")
     marginals = _marginals(d, std_factor)
     pct = d["percentiles"]
     _need(isinstance(pct, list) and len(pct) >= 2 and all(
         isinstance(p, (int, float)) and not isinstance(p, bool) and 0 < p < 100 for p in pct)
         and 50 in pct, "percentiles", f"must list percentiles in (0, 100) including 50, got {pct!r}")
     _need(len(set(pct)) == len(pct), "percentiles", f"lists a percentile twice: {pct!r}")
-    _need(d["backend"] in ("sim", "hw"), "backend", f"must be 'sim' or 'hw', got {d['backend']!r}")
+    _field(d, "backend")
     _need(d["backend"] == "sim" or analysis == "robustness", "backend",
           "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
-    workers = _int(d, "workers", *WORKERS_RANGE)
+    workers = _field(d, "workers")
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],
                           correlation=corr, seed=seed, marginals=marginals,
                           percentiles=[float(p) for p in pct], backend=d["backend"],
-                          workers=workers, settle_timeout=_float(d, "settle_timeout", 1.0, 600.0),
+                          workers=workers, settle_timeout=_field(d, "settle_timeout"),
                           raw=d)
 
 

@@ -32,6 +32,8 @@ from pathlib import Path
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
+from . import seeds
+
 
 class CliError(Exception):
     """A user error on the command line."""
@@ -176,8 +178,8 @@ def cmd_campaign(args) -> int:
 
     try:
         config = load_config(args.analysis, args.config,
-                             {"samples": args.samples, "gaits": _gait_list(args.gaits),
-                              "workers": args.workers, "backend": args.backend})
+                             {"gaits": _gait_list(args.gaits),
+                              **{k: getattr(args, k) for k in CAMPAIGN_FLAGS}})
     except (CampaignConfigError, CliError) as e:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 2
@@ -525,7 +527,8 @@ def cmd_navigate_study(args) -> int:
     table = study_table(rows)
     (out / "navigation_runs.json").write_text(json.dumps(rows, indent=0) + "\n")
     plot_study(rows, table, out / "navigation.png")
-    md = (f"# Long-distance rolling: robust planner vs fewest gaits\n\nProduced by "
+    md = (f"# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
+          f"Produced by "
           f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed}` at "
           f"commit {code_version()} ({n} navigations on the in-process twin, {wall:.0f} s on "
           f"{args.workers} processes; model {Path(path).name}). Goals 1 m from the start "
@@ -537,7 +540,14 @@ def cmd_navigate_study(args) -> int:
     return 0
 
 
+#: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
+CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
+                  "settle_timeout")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .campaign import CAMPAIGN_SETTINGS
+
     ap = argparse.ArgumentParser(prog="tensegrity-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -562,9 +572,9 @@ def build_parser() -> argparse.ArgumentParser:
     gl.set_defaults(func=cmd_gaits_list)
     gs = gaits.add_parser("search", help="search the directional library and the study set "
                           "for robustness (racing over the campaign's uncertainty)")
-    gs.add_argument("--seed", type=int, default=20261213,
-                    help="seed of the search samples (default 20261213; the campaign uses "
-                         "20261212, the independent evaluation seed + 1)")
+    gs.add_argument("--seed", type=int, default=seeds.SEARCH,
+                    help=f"seed of the search samples (default {seeds.SEARCH}; the campaign "
+                         f"uses {seeds.CAMPAIGN}, the independent evaluation seed + 1)")
     gs.add_argument("--samples", type=int, default=24, help="search samples (default 24)")
     gs.add_argument("--eval-samples", type=int, default=50,
                     help="independent evaluation samples per gait (default 50)")
@@ -584,12 +594,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
     cp.add_argument("analysis", choices=("sensitivity", "robustness"))
     cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaign)")
-    cp.add_argument("--samples", type=int, help="samples of the state library (robustness)")
     cp.add_argument("--gaits", help="gait ids, e.g. 1,2,10 (default: all)")
-    cp.add_argument("--workers", type=int, help="parallel sim nodes (default 2)")
-    cp.add_argument("--backend", choices=("sim", "hw"),
-                    help="sim (default) or hw: the robot behind --namespace, with the operator "
-                         "answering prompts on this terminal")
+    for name in CAMPAIGN_FLAGS:  # the config's fields, from its settings table
+        CAMPAIGN_SETTINGS[name].add_argument(cp)
     cp.add_argument("--out", help="output directory (default out/<campaign>)")
     cp.add_argument("--namespace", action="append",
                     help="use the running robot node in this namespace (repeatable) "
@@ -654,7 +661,8 @@ def build_parser() -> argparse.ArgumentParser:
     pm.add_argument("--directions", default="0,90,180,270",
                     help="slope directions in the robot's frame [deg] (default 0,90,180,270)")
     pm.add_argument("--samples", type=int, default=24, help="samples per direction (default 24)")
-    pm.add_argument("--seed", type=int, default=20261216, help="sample seed (default 20261216)")
+    pm.add_argument("--seed", type=int, default=seeds.TRANSITION_MODEL,
+                    help=f"sample seed (default {seeds.TRANSITION_MODEL})")
     pm.add_argument("--slope", type=float, default=5.0, help="slope of the ground [deg] (5)")
     pm.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     pm.add_argument("--out", default="transition_model.json")
@@ -686,7 +694,8 @@ def build_parser() -> argparse.ArgumentParser:
     ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
                         "sampled parameters: robust vs fewest gaits, with/without re-planning")
     ns.add_argument("--samples", type=int, default=20)
-    ns.add_argument("--seed", type=int, default=20261217)
+    ns.add_argument("--seed", type=int, default=seeds.NAVIGATION,
+                    help=f"sample seed (default {seeds.NAVIGATION})")
     ns.add_argument("--step-limit", type=int, default=40)
     ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ns.add_argument("--model", help="transition model JSON (default: the packaged one)")

@@ -16,35 +16,42 @@ the graph orchestration (sim workers, backends, the campaign run) is :mod:`.grap
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import signal
 import sys
 from typing import Any
 
 from rclpy.node import Node
 
-from tensegrity_msgs_py.node_params import NodeParam
+from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
-from .campaign import ANALYSES, SAMPLES_RANGE, WORKERS_RANGE, load_config
+from .campaign import ANALYSES, CAMPAIGN_SETTINGS, load_config
 from .graph import run_campaign
 
 
 #: The eval node's parameters (all read when it starts: read-only).
 EVAL_PARAMETERS = (
-    NodeParam("analysis", "robustness", "the campaign to run", choices=ANALYSES,
-              start_only=True),
-    NodeParam("config", "", "campaign YAML file ('' = the defaults, "
-              "tensegrity_eval/config/campaign.yaml)", start_only=True),
-    NodeParam("out", "", "output directory (trials/, report.md; '' = out/<campaign name>); "
-              "an interrupted campaign resumes there", start_only=True),
-    NodeParam("workers", 2, "parallel sim nodes this node starts (when namespaces is empty)",
-              "", *WORKERS_RANGE, start_only=True),
-    NodeParam("samples", 0, "robustness: samples of the uncertain parameters "
-              "(0 = the config's)", "", 0, SAMPLES_RANGE[1], start_only=True),
-    NodeParam("gaits", [0], "gait ids to run ([0] = the config's)", start_only=True),
-    NodeParam("namespaces", [""], "namespaces of running sim or hw nodes to use ([''] = "
-              "start workers sim nodes)", start_only=True),
+    Setting("analysis", "robustness", "the campaign to run", choices=ANALYSES,
+            read_only=True),
+    Setting("config", "", "campaign YAML file ('' = the defaults, "
+            "tensegrity_eval/config/campaign.yaml)", read_only=True),
+    Setting("out", "", "output directory (trials/, report.md; '' = out/<campaign name>); "
+            "an interrupted campaign resumes there", read_only=True),
+    replace(CAMPAIGN_SETTINGS["workers"], doc="parallel sim nodes this node starts (when "
+            "namespaces is empty)", read_only=True),
+    replace(CAMPAIGN_SETTINGS["samples"], default=0, low=0, doc="robustness: samples of the "
+            "uncertain parameters (0 = the config's)", read_only=True),
+    Setting("gaits", [0], "gait ids to run ([0] = the config's)", read_only=True),
+    Setting("namespaces", [""], "namespaces of running sim or hw nodes to use ([''] = "
+            "start workers sim nodes)", read_only=True),
 )
+
+
+def settings_markdown() -> str:
+    """The docs table of the eval node's parameters."""
+    return Settings(EVAL_PARAMETERS).markdown()
 
 
 class EvalNode(Node):
@@ -88,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         why = signal.Signals(stop.signum).name if stop.signum is not None else "interrupt"
         print(f"eval_node: stopped by {why}; start it again with the same parameters to "
-              "resume the campaign", file=sys.stderr)
+            "resume the campaign", file=sys.stderr)
         return stop.exit_code(130)
     except Exception as e:  # noqa: BLE001 - a clear message, not a traceback, for users
         print(f"eval_node: {e}", file=sys.stderr)

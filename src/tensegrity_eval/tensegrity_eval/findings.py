@@ -33,6 +33,8 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from . import seeds
+
 ALPHA = 0.05
 RESAMPLES = 9999
 FIELDS = ("finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
@@ -146,7 +148,7 @@ def _row(finding: str, stratum: str, values: Mapping[int, float], seed: int) -> 
 
 def findings(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
              counts: Sequence[int] = (3, 4, 5), scales: Sequence[float] = (1.0, 0.8, 0.6),
-             seed: int = 20261212) -> list[dict]:
+             seed: int = seeds.CAMPAIGN) -> list[dict]:
     """Rows of findings.csv: for each finding the pooled row first, then its strata."""
     table = _table(trials)
     lo_n, hi_n = min(counts), max(counts)

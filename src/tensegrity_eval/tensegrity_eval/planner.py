@@ -40,7 +40,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from tensegrity_msgs_py.robot import robot_description
-from tensegrity_msgs_py.symmetry import element_mapping
+from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
 
 from .gait import Gait, GaitLibrary
 
@@ -50,13 +50,6 @@ MODEL_FORMAT = "tensegrity-transition-model/1"
 
 class PlannerError(ValueError):
     """A goal or model the planner cannot use; the text says why and what to do."""
-
-
-def canonical_face(face: str) -> str:
-    """The face the library's gaits of this face's kind start from (TC-6 or TO-5)."""
-    from .search import CANONICAL
-
-    return CANONICAL["TC-TO" if robot_description().face(face).kind == "TC" else "TO-TC"]
 
 
 @lru_cache(maxsize=None)

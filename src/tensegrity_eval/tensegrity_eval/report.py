@@ -24,10 +24,10 @@ import numpy as np
 
 from tensegrity_msgs_py.parameters import UNCERTAIN
 
+from .gait import GAIT_TYPES
 from .sampling import MIN_TENDON_REST_LENGTH, PARAMETER_NAMES, Sample, rank_correlation
 from .stats import wilson_interval
 
-GAIT_TYPES = ("TC-TO", "TO-TC")
 
 
 def _fmt(x: float, nd: int = 4) -> str:

@@ -114,7 +114,7 @@ class RosBackend:
         self.node_name = node_name
         #: the sim worker process behind this namespace, if this campaign started it
         self.worker: Any = None
-        self._reset = node.create_client(Trigger, f"{self.target}/reset")
+        self._reset = node.create_client(Trigger, I.service_of(self.target, I.RESET_SERVICE))
         self._stop: Any = None  # ~/stop client, created on the first halt
         self._params = node.create_client(SetParametersAtomically,
                                           f"{self.target}/set_parameters_atomically")
@@ -186,7 +186,7 @@ class RosBackend:
         msg = deserialize_message(data, DiagnosticArray)
         mine = [s for s in msg.status if s.name.startswith(self._diag_prefix)]
         for s in mine:
-            if s.message.startswith("rejected actuator command"):
+            if I.is_rejection(s.message):
                 with self._cv:
                     self._rejection = s.message
                     self._cv.notify_all()
@@ -331,7 +331,8 @@ class RosBackend:
         try:
             if self.kind == "hw":
                 if self._stop is None:
-                    self._stop = self.node.create_client(Trigger, f"{self.target}/stop")
+                    self._stop = self.node.create_client(
+                        Trigger, I.service_of(self.target, I.STOP_SERVICE))
                 res = self._call(self._stop, Trigger.Request(), timeout)
                 return f"stop: {res.message}" if res.success else f"stop refused: {res.message}"
             a = self.actuator_state()

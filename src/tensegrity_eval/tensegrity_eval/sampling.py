@@ -107,7 +107,7 @@ def default_marginals(std_factor: float = 0.4) -> dict[str, Marginal]:
     """Mean = design value, std = ``std_factor`` x design, normal, truncated to validity."""
     out = {}
     for name, p in UNCERTAIN.items():
-        out[name] = Marginal(name, p.value, std_factor * abs(p.value), p.low, p.high)
+        out[name] = Marginal(name, p.value, std_factor * abs(p.value), *p.bounds)
     return out
 
 

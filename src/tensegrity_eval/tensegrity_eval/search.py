@@ -58,13 +58,17 @@ import numpy as np
 from scipy.stats import qmc
 
 from tensegrity_msgs_py import parameters as P
-from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH
+from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
+                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
+from tensegrity_msgs_py.symmetry import CANONICAL_FACES
 from tensegrity_msgs_py.robot import robot_description
 
+from . import seeds
 from .gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
 from .stats import wilson_interval
 
-CANONICAL = {"TC-TO": "TC-6", "TO-TC": "TO-5"}
+#: Gait type -> the canonical face its gaits start from (symmetry.CANONICAL_FACES).
+CANONICAL = {f"{k}-{'TO' if k == 'TC' else 'TC'}": f for k, f in CANONICAL_FACES.items()}
 #: Smallest |dL| of a used actuator in a base gait [m]: 10 mm at the smallest scale.
 MIN_ACTUATION = 0.010 / min(SCALES)
 DL_MIN = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH  #: -44 mm
@@ -83,8 +87,8 @@ class SearchError(RuntimeError):
 class SearchSettings:
     """Budget and seeds of a search (see the module docstring)."""
 
-    seed: int = 20261213  #: search samples (the campaign's default seed is 20261212)
-    eval_seed: int = 20261214  #: independent evaluation samples
+    seed: int = seeds.SEARCH  #: search samples (not the campaign's seeds.CAMPAIGN)
+    eval_seed: int = seeds.SEARCH_EVAL  #: independent evaluation samples
     samples: int = 24
     eval_samples: int = 50
     screen: int = 128  #: a power of 2 (scrambled Sobol balance)
@@ -140,7 +144,7 @@ def decode(u: Sequence[float], n: int) -> tuple[float, ...]:
     return tuple(round(_allowed(float(u[1 + i])), 6) if i in used else 0.0 for i in range(6))
 
 
-def project(delta: Sequence[float]) -> tuple[float, ...]:
+def project(delta: Iterable[float]) -> tuple[float, ...]:
     """The nearest valid actuation with the same used set (|dL| >= MIN, within stroke)."""
     out = []
     for d in delta:
@@ -306,7 +310,7 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
         from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
         ph.set_targets({ACTUATOR_NAMES[i]: ACTUATOR_REST_LENGTH + d})
-        ph.run(abs(d) / 0.014 + 0.5)
+        ph.run(abs(d) / ACTUATOR_MAX_SPEED + 0.5)
         ph.settle(10.0)
     g = np.asarray(ph.config.gravity_vector)
     com = ph.center_of_mass()
@@ -354,7 +358,7 @@ class TrialPool:
     def __init__(self, workers: int, progress: Callable[[int], None] | None = None):
         self.workers = workers
         self.progress = progress or (lambda k: None)
-        self._ex = None
+        self._ex: ProcessPoolExecutor | None = None  #: only with workers > 1, inside `with`
         self.trials = 0
 
     def __enter__(self) -> "TrialPool":
@@ -469,9 +473,10 @@ def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict
         for par in parents:
             idx = [i for i, d in enumerate(par.delta) if d != 0.0]
             for ci in range(settings.children):
-                d = np.array(par.delta)
-                d[idx] += rng.normal(0.0, settings.sigma, len(idx))
-                cand.append(Candidate(f"{par.key}c{ci}", project(d), f, f"child of {par.key}"))
+                child = np.array(par.delta)
+                child[idx] += rng.normal(0.0, settings.sigma, len(idx))
+                cand.append(Candidate(f"{par.key}c{ci}", project(child), f,
+                                      f"child of {par.key}"))
         kids[f] = cand
     flat = [c for f in kids for c in kids[f]]
     checks = pool.map(probe_trial, [(c.delta, start, c.target, design) for c in flat])

@@ -35,6 +35,7 @@ import yaml
 
 from tensegrity_msgs_py import parameters as P
 
+from . import seeds
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
 from .stats import wilson_interval
 
@@ -51,7 +52,7 @@ class StudyConfig:
     library_path: str
     gait_ids: list[int]
     samples: int = 50
-    seed: int = 20261212
+    seed: int = seeds.CAMPAIGN
     workers: int = 2
     std_factors: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5)
     magnitude_samples: int = 50
@@ -59,7 +60,7 @@ class StudyConfig:
     sobol_n: int = 256
     sobol_n_start: int = 64
     sobol_max_ci_width: float = 0.1
-    sobol_seed: int = 20261215
+    sobol_seed: int = seeds.SOBOL
     ci_halfwidth: float = 0.10
     raw: dict = field(default_factory=dict)
 
@@ -68,10 +69,10 @@ class StudyConfig:
 
 
 _DEFAULTS: dict[str, Any] = {
-    "library": None, "gaits": "all", "samples": 50, "seed": 20261212, "workers": 2,
+    "library": None, "gaits": "all", "samples": 50, "seed": seeds.CAMPAIGN, "workers": 2,
     "magnitude": {"std_factors": [0.1, 0.2, 0.3, 0.4, 0.5], "samples": 50},
     "sobol": {"gaits": "auto", "n": 256, "n_start": 64, "max_ci_width": 0.1,
-              "seed": 20261215},
+              "seed": seeds.SOBOL},
     "ci_halfwidth": 0.10,
 }
 

@@ -26,6 +26,8 @@ import time
 import tty
 from collections import deque
 
+from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
+
 from . import protocol as P
 from .firmware import Firmware, TwinPlant
 
@@ -34,8 +36,9 @@ class Link:
     """A pty pair (the host opens the slave path) or one TCP client."""
 
     def __init__(self, tcp_port: int | None = None):
-        self.server = None
-        self.conn = None
+        self.server: socket.socket | None = None
+        self.conn: socket.socket | None = None
+        self.master: int | None  # the pty's master fd; None for TCP and after hang_up()
         if tcp_port is None:
             self.master, slave = os.openpty()
             tty.setraw(slave)
@@ -77,6 +80,7 @@ class Link:
                     self.conn.close()
                     self.conn = None
                 return data
+            assert self.master is not None  # a pty link is read only until hang_up()
             return os.read(self.master, 4096)
         except (BlockingIOError, InterruptedError):
             return b""
@@ -89,6 +93,7 @@ class Link:
                 if self.conn is not None:
                     self.conn.sendall(data)
             else:
+                assert self.master is not None  # a pty link is written only until hang_up()
                 os.write(self.master, data)
         except (BlockingIOError, OSError):
             pass
@@ -99,6 +104,7 @@ class Link:
                 self.conn.close()
                 self.conn = None
         else:
+            assert self.master is not None  # a pty link hangs up once
             for fd in (self.master, self._slave):
                 try:
                     os.close(fd)
@@ -155,7 +161,7 @@ def _place(args, physics, plant, fw) -> None:
     physics.reset(args.start_face)
     physics.settle(10.0)
     fw.lengths = list(plant.lengths())
-    fw.targets = [0.2] * 6
+    fw.targets = [ACTUATOR_REST_LENGTH] * 6
     print(f"operator placed the robot on {args.start_face}", flush=True)
 
 

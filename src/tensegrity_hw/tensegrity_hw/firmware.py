@@ -21,9 +21,13 @@ from typing import Protocol
 
 import numpy as np
 
+from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
+                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
+
 from . import protocol as P
 
-MIN_LEN, MAX_LEN, MAX_SPEED = 0.156, 0.256, 0.014
+#: The prototype's mechanical limits (the firmware enforces them; one home: parameters).
+MIN_LEN, MAX_LEN, MAX_SPEED = ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED
 WATCHDOG_S = 0.5
 
 
@@ -46,8 +50,8 @@ class Firmware:
     state_rate: float = 50.0
     plant: Plant | None = None
     battery: float = 7.4
-    lengths: list[float] = field(default_factory=lambda: [0.2] * 6)
-    targets: list[float] = field(default_factory=lambda: [0.2] * 6)
+    lengths: list[float] = field(default_factory=lambda: [ACTUATOR_REST_LENGTH] * 6)
+    targets: list[float] = field(default_factory=lambda: [ACTUATOR_REST_LENGTH] * 6)
     speeds: list[float] = field(default_factory=lambda: [MAX_SPEED] * 6)
     faults: int = 0
     now: float = 0.0

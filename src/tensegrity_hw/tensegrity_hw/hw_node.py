@@ -41,7 +41,8 @@ from std_srvs.srv import Trigger
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status)
-from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
+from tensegrity_msgs_py.settings import Setting, SettingError, Settings
+from tensegrity_msgs_py.node_params import (ParameterGate,
                                             accept_integers_for_floats, declare_parameters,
                                             override_values, usage,
                                             wants_help, warn_unknown_overrides)
@@ -59,22 +60,27 @@ from .transport import CommandRejected, CommandUnconfirmed, LinkError, SerialLin
 LOW_BATTERY_V = 6.6  #: 2S LiPo under load
 
 PARAMETERS = (
-    NodeParam("port", "socket://127.0.0.1:5760", "pyserial URL of the robot: /dev/rfcomm0, "
-              "/dev/ttyUSB0, /dev/pts/N, socket://host:port", start_only=True),
-    NodeParam("baudrate", 115200, "UART baud rate", "Bd", 1200, 4_000_000, start_only=True),
-    NodeParam("start_face", "TC-6", "face the operator places the robot on at ~/reset",
-              choices=tuple(robot_description().face_names())),
-    NodeParam("heartbeat_rate", 10.0, "HEARTBEAT rate (the firmware watchdog fires after "
-              "500 ms of silence)", "Hz", 5.0, 100.0, start_only=True),
-    NodeParam("stale_timeout", 0.3, "firmware state older than this is STALE", "s", 0.05, 10.0),
-    NodeParam("operator_timeout", 600.0, "how long to wait for the operator's answer", "s",
+    Setting("port", "socket://127.0.0.1:5760", "pyserial URL of the robot: /dev/rfcomm0, "
+            "/dev/ttyUSB0, /dev/pts/N, socket://host:port", read_only=True),
+    Setting("baudrate", 115200, "UART baud rate", "Bd", 1200, 4_000_000, read_only=True),
+    Setting("start_face", "TC-6", "face the operator places the robot on at ~/reset",
+            choices=tuple(robot_description().face_names())),
+    Setting("heartbeat_rate", 10.0, "HEARTBEAT rate (the firmware watchdog fires after "
+            "500 ms of silence)", "Hz", 5.0, 100.0, read_only=True),
+    Setting("stale_timeout", 0.3, "firmware state older than this is STALE", "s", 0.05, 10.0),
+    Setting("operator_timeout", 600.0, "how long to wait for the operator's answer", "s",
               1.0, 86400.0),
-    NodeParam("ack_timeout", 0.1, "wait for the ACK of SET_TARGETS / STOP before resending",
-              "s", 0.02, 2.0, start_only=True),
-    NodeParam("retries", 3, "resends (same seq) before a command is unconfirmed", "", 0, 10,
-              start_only=True),
+    Setting("ack_timeout", 0.1, "wait for the ACK of SET_TARGETS / STOP before resending",
+            "s", 0.02, 2.0, read_only=True),
+    Setting("retries", 3, "resends (same seq) before a command is unconfirmed", "", 0, 10,
+            read_only=True),
 )
 _BY_NAME = {p.name: p for p in PARAMETERS}
+
+
+def settings_markdown() -> str:
+    """The docs table of the hardware node's parameters."""
+    return Settings(PARAMETERS).markdown()
 
 
 class HwNodeError(RuntimeError):
@@ -108,7 +114,7 @@ class HwNode(ParameterGate, Node):
                                   f"{type(p.default).__name__}")
             try:
                 p.check(given[p.name])
-            except NodeParameterError as e:
+            except SettingError as e:
                 raise HwNodeError(f"hw_node: invalid parameter: {e}") from None
         declare_parameters(self, PARAMETERS,
                            lambda why: HwNodeError(f"hw_node: invalid parameter: {why}"))
@@ -170,11 +176,11 @@ class HwNode(ParameterGate, Node):
             spec = _BY_NAME.get(p.name)
             if spec is None:
                 continue  # not ours (use_sim_time, ...): rclpy decides
-            if spec.start_only:
+            if spec.read_only:
                 return f"{p.name} is read at start only"
             try:
                 spec.check(p.value)
-            except NodeParameterError as e:
+            except SettingError as e:
                 return str(e)
         return None
 
@@ -308,7 +314,7 @@ class HwNode(ParameterGate, Node):
             cmd = command_from_msg(msg)
             targets = clamp_targets(cmd)
         except (I.InterfaceError, ValueError) as e:
-            self._reject(f"rejected actuator command: {e}")
+            self._reject(I.rejection_text(str(e)))
             return
         self._slot.put(targets)  # latest wins; the sender thread puts it on the wire
 
@@ -334,7 +340,7 @@ class HwNode(ParameterGate, Node):
             self.counts["sent"] += 1
             self._last_command = "acknowledged"
         except CommandRejected as e:
-            self._reject(f"rejected actuator command: {e}")
+            self._reject(I.rejection_text(str(e)))
         except CommandUnconfirmed as e:
             self.counts["unconfirmed"] += 1
             self._reconcile = Reconciler(targets)

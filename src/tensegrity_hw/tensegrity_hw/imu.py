@@ -7,12 +7,13 @@ from collections import deque
 import numpy as np
 
 from tensegrity_msgs_py.interfaces import FACE_NONE
+from tensegrity_msgs_py.parameters import STANDARD_GRAVITY
 from tensegrity_msgs_py.robot import robot_description
 
 #: The face is reported only if gravity is within this angle of its outward normal [rad]
 #: (adjacent faces' normals are >= 37 deg apart, so 15 deg leaves no ambiguity).
 MAX_FACE_ANGLE = math.radians(15.0)
-G = 9.80665
+G = STANDARD_GRAVITY
 
 
 def face_from_accel(accel) -> str:

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Iterator, Union
 
+from tensegrity_msgs_py.parameters import STANDARD_GRAVITY
+
 SYNC = b"\xa5\x5a"
 VERSION = 1
 HEADER = struct.Struct("<BBHH")  # version, type, seq, length
@@ -163,7 +165,7 @@ class Invalid:
 
 
 Message = Union[HelloRequest, Hello, SetTargets, Stop, Heartbeat, State, Ack, Nack]
-G = 9.80665
+G = STANDARD_GRAVITY
 _STATE = struct.Struct("<I6HBHHB3h")  # time, lengths, moving, faults, battery mV, imu flag, accel mg
 
 
@@ -231,8 +233,10 @@ def decode_payload(mtype: int, p: bytes) -> Message:
     t = MsgType(mtype)
     if t in (MsgType.HELLO_REQUEST, MsgType.STOP, MsgType.HEARTBEAT):
         need(0)
-        return {MsgType.HELLO_REQUEST: HelloRequest, MsgType.STOP: Stop,
-                MsgType.HEARTBEAT: Heartbeat}[t]()
+        empty: dict[MsgType, type[HelloRequest] | type[Stop] | type[Heartbeat]] = {
+            MsgType.HELLO_REQUEST: HelloRequest, MsgType.STOP: Stop,
+            MsgType.HEARTBEAT: Heartbeat}
+        return empty[t]()
     if t == MsgType.HELLO:
         need(7)
         a, b, c, caps, n, rate = struct.unpack("<3BHBB", p)
@@ -310,8 +314,10 @@ def frame_type(frame: bytes) -> int:
 
 @dataclass
 class Frame:
+    """A decoded frame: its sequence number and its message, or :class:`Invalid` for a
+    good-CRC frame the receiver answers with a NACK."""
     seq: int
-    message: Message
+    message: Message | Invalid
 
 
 @dataclass
@@ -385,6 +391,7 @@ class Decoder:
             payload = body[HEADER.size:]
             del self.buf[:total]
             # NACK precedence: BAD_VERSION, UNKNOWN_TYPE, BAD_LENGTH, OUT_OF_RANGE
+            code: int  # a NackCode, or the int code of a ProtocolError
             if ver != VERSION:
                 code, reason = NackCode.BAD_VERSION, f"protocol version {ver}, expected {VERSION}"
             elif mtype not in MsgType._value2member_map_:

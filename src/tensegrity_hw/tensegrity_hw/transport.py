@@ -84,7 +84,7 @@ class SerialLink:
         self.stats = LinkStats()
         self.hello: P.Hello | None = None  #: the accepted HELLO of this connection
         self.status = "starting"
-        self._port = None
+        self._port: serial.SerialBase | None = None  #: open between _open() and _close_port()
         self._seq = 0
         self._lock = threading.Lock()  # seq counter and writes
         self._cmd_locks = {int(t): threading.Lock() for t in (P.MsgType.SET_TARGETS,
@@ -197,6 +197,7 @@ class SerialLink:
             self._send_now(P.HelloRequest())
             self._next_hello = now + self.hello_retry
         port = self._port
+        assert port is not None  # _run() opens the port before it polls
         data = port.read(max(1, port.in_waiting))  # returns on the first byte: fresh times
         if data and port.in_waiting:
             data += port.read(port.in_waiting)

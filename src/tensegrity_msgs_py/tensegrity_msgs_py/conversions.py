@@ -106,11 +106,12 @@ def _vec(v: Sequence[float]) -> str:
     return " ".join(_f(x) for x in v)
 
 
-def _parse_vec(key: str, s: str, n: int = 3) -> tuple[float, ...]:
+def _parse_vec(key: str, s: str) -> tuple[float, float, float]:
     parts = s.split()
-    if len(parts) != n:
-        raise InterfaceError(f"value of {key!r} needs {n} numbers, got {s!r}")
-    return tuple(_parse_float(key, p) for p in parts)
+    if len(parts) != 3:
+        raise InterfaceError(f"value of {key!r} needs 3 numbers, got {s!r}")
+    x, y, z = (_parse_float(key, p) for p in parts)
+    return (x, y, z)
 
 
 def _parse_bool(key: str, s: str) -> bool:

@@ -36,6 +36,25 @@ OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GU
 OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> hw
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
+#: How a robot node's diagnostics begins the message of a refused actuator command.
+REJECTED_COMMAND = "rejected actuator command"
+
+
+def service_of(node: str, service: str) -> str:
+    """The full name of a node's private service: ``service_of("/w0/sim_node",
+    RESET_SERVICE)`` is ``/w0/sim_node/reset``."""
+    if not service.startswith("~/"):
+        return service
+    return f"{node.rstrip('/')}/{service[2:]}"
+
+
+def rejection_text(reason: str) -> str:
+    """The diagnostics message of a refused actuator command."""
+    return f"{REJECTED_COMMAND}: {reason}"
+
+
+def is_rejection(message: str) -> bool:
+    return message.startswith(REJECTED_COMMAND)
 FRAME_ID = "world"  #: frame of positions (z up, REP-103)
 #: frame_id of the typed state topics: the ground-fixed frame the robot state's positions
 #: are given in (the same axes as FRAME_ID).

@@ -6,7 +6,8 @@
   number it is, instead of rclpy's InvalidParameterTypeException traceback;
 * an override that names no declared parameter (``-p bogus:=1``) is warned about with
   the valid names;
-* every parameter is declared with a ``ParameterDescriptor`` (:meth:`NodeParam.descriptor`):
+* every parameter is a :class:`~.settings.Setting`, declared with its
+  ``ParameterDescriptor`` (:meth:`~.settings.Setting.descriptor`):
   description with its unit, its range as ``floating_point_range`` / ``integer_range``
   (so ``ros2 param describe`` shows it and rclpy enforces it), ``read_only`` for what
   is read at start only;
@@ -16,82 +17,13 @@
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
+
+from .settings import Setting, SettingError
 
 HELP_FLAGS = ("-h", "--help")
 #: Overrides rclpy or the middleware understand without a declaration.
 _BUILTIN = ("use_sim_time", "start_type_description_service")
-
-
-class NodeParameterError(ValueError):
-    """A parameter value outside its type or range."""
-
-
-@dataclass(frozen=True)
-class NodeParam:
-    """One node parameter: default (its type is the parameter's), unit, valid range."""
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] = ()
-    start_only: bool = False
-
-    def range_text(self) -> str:
-        if self.choices:
-            return "one of " + ", ".join(self.choices)
-        if self.low is not None and self.high is not None:
-            fmt = (lambda x: str(x)) if isinstance(self.default, int) else (lambda x: f"{x:g}")
-            return f"{fmt(self.low)}..{fmt(self.high)}" + (f" {self.unit}" if self.unit else "")
-        return ""
-
-    def ros_description(self) -> str:
-        """The descriptor's description: the meaning, the unit, whether start-only."""
-        text = self.description + (f" [{self.unit}]" if self.unit else "")
-        return text + (" (read at start only)" if self.start_only else "")
-
-    def descriptor(self):
-        """The rclpy ``ParameterDescriptor``: description with unit, the range (a
-        continuous ``floating_point_range``, step 0, or an ``integer_range``, step 1)
-        where both bounds are finite (ROS ranges need finite bounds; an open or infinite
-        bound is left to the node's own check), the choices as additional constraints,
-        ``read_only`` for a start-only parameter."""
-        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
-        d = ParameterDescriptor(description=self.ros_description(), read_only=self.start_only)
-        if self.choices:
-            d.additional_constraints = "one of " + ", ".join(self.choices)
-        finite = (self.low is not None and self.high is not None
-                  and math.isfinite(self.low) and math.isfinite(self.high))
-        if finite and not isinstance(self.default, bool):
-            if isinstance(self.default, int):
-                d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high),
-                                                step=1)]
-            elif isinstance(self.default, float):
-                d.floating_point_range = [FloatingPointRange(
-                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
-        return d
-
-    def check(self, value: Any) -> Any:
-        """The value (an int for a float parameter becomes a float), or NodeParameterError."""
-        kind = type(self.default)
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if type(value) is not kind:
-            raise NodeParameterError(f"{self.name} = {value!r}: expected {kind.__name__}")
-        if kind in (int, float):
-            if not math.isfinite(value) or (self.low is not None and value < self.low) or \
-                    (self.high is not None and value > self.high):
-                unit = f" {self.unit}" if self.unit else ""
-                raise NodeParameterError(f"{self.name} = {value:g}{unit} is outside "
-                                         f"{self.range_text()}")
-        if self.choices and value not in self.choices:
-            raise NodeParameterError(f"{self.name} = {value!r}: use {self.range_text()}")
-        return value
 
 
 def wants_help(argv: Sequence[str] | None) -> bool:
@@ -101,12 +33,12 @@ def wants_help(argv: Sequence[str] | None) -> bool:
     return any(a in HELP_FLAGS for a in args)
 
 
-def usage(prog: str, summary: str, params: Iterable[NodeParam]) -> str:
+def usage(prog: str, summary: str, params: Iterable[Setting]) -> str:
     lines = [f"usage: ros2 run <package> {prog} [--ros-args -p NAME:=VALUE ...]", "",
              summary.strip(), "", "parameters (name, default, valid range / unit, meaning):"]
     for p in params:
         rng = p.range_text()
-        extra = " (read at start only)" if p.start_only else ""
+        extra = " (read at start only)" if p.read_only else ""
         lines.append(f"  {p.name} = {p.default!r}" + (f"  [{rng}]" if rng else "")
                      + f"\n      {p.description}{extra}")
     lines += ["", "An integer is accepted for a float parameter; an unknown name is warned about."]
@@ -171,7 +103,7 @@ class ParameterGate:
         return [self.set_parameters_atomically([p]) for p in parameter_list]
 
 
-def declare_parameters(node, params: Iterable[NodeParam], invalid: Callable[[str], Exception]
+def declare_parameters(node, params: Iterable[Setting], invalid: Callable[[str], Exception]
                        ) -> None:
     """Declare ``params`` on ``node`` with their descriptors; a start-up override rclpy
     refuses raises ``invalid(reason)`` (the node's own exception, naming the parameter)."""

@@ -1,7 +1,8 @@
 """Nominal parameters of the physical prototype, with units and physical validity ranges.
 
-Values are SI (kg, m, s, N, rad). Each :class:`Parameter` also carries the unit it is
-shown in at user-facing edges (mm, g, degrees) and the paper passage it comes from.
+Values are SI (kg, m, s, N, rad). Each parameter is a :class:`~.settings.Setting`: it also
+carries the unit it is shown in at user-facing edges (mm, g, degrees) and the paper
+passage it comes from.
 
 Two groups:
 
@@ -13,82 +14,24 @@ Two groups:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Mapping
 
 from .robot import robot_description
+from .settings import Setting, SettingError, Settings
 
 
-class ParameterError(ValueError):
-    """Raised for an unknown parameter or a value outside its physical validity range."""
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """A named physical quantity.
-
-    Attributes:
-        name: identifier used as ROS parameter name and config key.
-        value: design / nominal value in SI ``unit``.
-        unit: SI unit of ``value``, ``low`` and ``high``.
-        low, high: physical validity range (inclusive unless ``*_open``).
-        display_unit: unit shown to users; ``display_factor`` converts SI -> display.
-        description: what the quantity is.
-        source: where the value comes from.
-    """
-
-    name: str
-    value: float
-    unit: str
-    low: float
-    high: float
-    display_unit: str
-    display_factor: float
-    description: str
-    source: str
-    low_open: bool = False
-    high_open: bool = False
-
-    def display(self, value: float | None = None) -> float:
-        """``value`` (default: the design value) in :attr:`display_unit`."""
-        return (self.value if value is None else value) * self.display_factor
-
-    def range_text(self) -> str:
-        lo = "(" if self.low_open else "["
-        hi = ")" if self.high_open else "]"
-        f = self.display_factor
-        return f"{lo}{_fmt(self.low * f)}, {_fmt(self.high * f)}{hi} {self.display_unit}"
-
-    def validate(self, value: float) -> float:
-        """Return ``value`` as float if finite and within range, else raise ParameterError."""
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise ParameterError(f"{self.name}: {value!r} is not a number "
-                                 f"(valid range {self.range_text()})") from None
-        if not math.isfinite(v):
-            raise ParameterError(f"{self.name}: {v!r} is not finite "
-                                 f"(valid range {self.range_text()})")
-        below = v < self.low or (self.low_open and v == self.low)
-        above = v > self.high or (self.high_open and v == self.high)
-        if below or above:
-            raise ParameterError(
-                f"{self.name} = {_fmt(v * self.display_factor)} {self.display_unit} "
-                f"({_fmt(v)} {self.unit}) is outside the valid range {self.range_text()}")
-        return v
-
-
-def _fmt(x: float) -> str:
-    if x == math.inf:
-        return "inf"
-    return f"{x:.6g}"
+#: A value outside its parameter's range (the settings' one validation engine).
+ParameterError = SettingError
+#: A physical parameter is a :class:`~tensegrity_msgs_py.settings.Setting` whose default
+#: is its design / nominal value (``.value``), with the paper passage in ``source``.
+Parameter = Setting
 
 
 _MM, _G, _DEG = 1e3, 1e3, 180.0 / math.pi
 
 
-def _p(name, value, unit, low, high, dunit, dfac, description, source, **kw) -> Parameter:
-    return Parameter(name, value, unit, low, high, dunit, dfac, description, source, **kw)
+def _p(name, value, unit, low, high, dunit, dfac, description, source, **kw) -> Setting:
+    return Setting(name, value, description, unit, low, high, display_unit=dunit,
+                   display_factor=dfac, source=source, **kw)
 
 
 #: Actuator mechanical limits (paper: "able to change within 156-256 mm at 14 mm/s").
@@ -96,6 +39,8 @@ ACTUATOR_MIN_LENGTH = 0.156
 ACTUATOR_MAX_LENGTH = 0.256
 ACTUATOR_REST_LENGTH = 0.200
 ACTUATOR_MAX_SPEED = 0.014
+#: Standard gravity [m/s^2] (the IMU's unit g; the twin's gravity is a setting of its own).
+STANDARD_GRAVITY = 9.80665
 
 _PROTO = [
     _p("actuator_rest_length", ACTUATOR_REST_LENGTH, "m", ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH,
@@ -135,7 +80,7 @@ _PROTO = [
 ]
 
 #: Prototype parameters by name.
-PROTOTYPE: Mapping[str, Parameter] = {p.name: p for p in _PROTO}
+PROTOTYPE: Settings = Settings(_PROTO)
 
 
 def _tendon_reference_force() -> float:
@@ -171,7 +116,7 @@ _UNC = [
 ]
 
 #: The five uncertain parameters of the robustness study, by name, in the paper's order.
-UNCERTAIN: Mapping[str, Parameter] = {p.name: p for p in _UNC}
+UNCERTAIN: Settings = Settings(_UNC)
 
 
 def get(name: str) -> Parameter:

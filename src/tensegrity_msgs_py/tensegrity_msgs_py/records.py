@@ -47,8 +47,14 @@ def trial_from_metadata(d: Mapping[str, str]) -> TrialRecord:
         gait_id, seed = int(d["gait_id"]), int(d["seed"])
     except ValueError:
         raise InterfaceError("trial record gait_id and seed must be integers") from None
+    # field by field (each with its type): _TRIAL_STR, then _TRIAL_FLOAT; keep in step
     return TrialRecord(
-        **{k: d[k] for k in _TRIAL_STR}, **{k: parse_float(k, d[k]) for k in _TRIAL_FLOAT},
+        campaign=d["campaign"], trial_id=d["trial_id"], start_face=d["start_face"],
+        expected_face=d["expected_face"], final_face=d["final_face"], outcome=d["outcome"],
+        reason=d["reason"], code_version=d["code_version"], backend=d["backend"],
+        travel=parse_float("travel", d["travel"]),
+        duration=parse_float("duration", d["duration"]),
+        sim_duration=parse_float("sim_duration", d["sim_duration"]),
         gait_id=gait_id, seed=seed,
         parameters={k[len(_PARAM_PREFIX):]: parse_float(k, v) for k, v in d.items()
                     if k.startswith(_PARAM_PREFIX)})

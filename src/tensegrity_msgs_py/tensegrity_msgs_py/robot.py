@@ -146,6 +146,17 @@ def _pairs_at(nodes: np.ndarray, distance: float) -> list[tuple[int, int]]:
     return out
 
 
+def _triangle(simplex: np.ndarray) -> tuple[int, int, int]:
+    """The three node indices of a hull simplex, ascending."""
+    a, b, c = sorted(int(i) for i in simplex)
+    return (a, b, c)
+
+
+def _vec3(v: np.ndarray) -> tuple[float, float, float]:
+    """A 3-vector as a tuple of Python floats."""
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
 def _outward_normal(nodes: np.ndarray, tri: tuple[int, int, int]) -> np.ndarray:
     p = nodes[list(tri)]
     n = np.cross(p[1] - p[0], p[2] - p[0])
@@ -169,7 +180,7 @@ def robot_description() -> RobotDescription:
     tendon_set, virtual_set = set(tendons), set(virtual)
 
     hull = ConvexHull(nodes)
-    tris = [tuple(sorted(int(i) for i in s)) for s in hull.simplices]
+    tris = [_triangle(s) for s in hull.simplices]
     tcs, tos = [], []
     for tri in tris:
         edges = [(tri[0], tri[1]), (tri[0], tri[2]), (tri[1], tri[2])]
@@ -197,9 +208,9 @@ def robot_description() -> RobotDescription:
 
     faces: list[Face] = []
     for k, (tri, normal, _) in enumerate(sorted(tcs, key=tc_key), start=1):
-        faces.append(Face(f"TC-{k}", "TC", len(faces), tri, tuple(map(float, normal)), None))
+        faces.append(Face(f"TC-{k}", "TC", len(faces), tri, _vec3(normal), None))
     for k, (tri, normal, ve) in enumerate(sorted(tos, key=to_key), start=1):
-        faces.append(Face(f"TO-{k}", "TO", len(faces), tri, tuple(map(float, normal)), ve))
+        faces.append(Face(f"TO-{k}", "TO", len(faces), tri, _vec3(normal), ve))
 
     adjacency = tuple(
         tuple(g.index for g in faces if g is not f and len(set(f.nodes) & set(g.nodes)) == 2)

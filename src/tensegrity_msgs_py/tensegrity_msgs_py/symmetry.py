@@ -67,6 +67,16 @@ class SymmetryElement:
                 for k, v in values.items()}
 
 
+#: The face each kind's gaits are defined from (the gait library's start faces); any
+#: other face of the kind is one of these mapped by a symmetry element.
+CANONICAL_FACES = {"TC": "TC-6", "TO": "TO-5"}
+
+
+def canonical_face(face: str) -> str:
+    """The canonical face of ``face``'s kind (TC-6 or TO-5)."""
+    return CANONICAL_FACES[robot_description().face(face).kind]
+
+
 def _edge_set(pairs) -> frozenset[frozenset[int]]:
     return frozenset(frozenset(p) for p in pairs)
 

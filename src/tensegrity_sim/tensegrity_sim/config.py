@@ -1,9 +1,10 @@
 """Configuration of the digital twin: the five uncertain parameters plus the rest.
 
-Every field is SI. :func:`SimConfig.validated` checks each value against its physical
-validity range and raises :class:`SimConfigError` naming the field, the value and the
-range. Design values of the uncertain parameters come from
-:data:`tensegrity_msgs_py.parameters.UNCERTAIN`; nothing is retyped here.
+Every field is SI. Each field's default, unit and valid range live in one table,
+:data:`SIM_SETTINGS` (the uncertain parameters' from
+:data:`tensegrity_msgs_py.parameters.UNCERTAIN`); :func:`SimConfig.validated` checks each
+value against it and raises :class:`SimConfigError` naming the field, the value and the
+range.
 
 Choices where the paper is silent (documented in docs/simulation.md):
 
@@ -12,7 +13,7 @@ Choices where the paper is silent (documented in docs/simulation.md):
 * ``cable_damping_ratio`` 0.1 -- per-cable viscous damping c = 2 zeta sqrt(k m_ref), m_ref
   the design node mass (a property of the rope, not of the sampled node mass); a loss
   factor of about 0.2 is typical of natural rubber at low frequency.
-* ``friction`` 0.8, ``rolling_friction`` 1e-3 m, ``spinning_friction`` 1e-3 m,
+* ``friction`` 0.8, ``rolling_friction`` 1 mm, ``spinning_friction`` 1 mm,
   ``restitution`` 0 -- the *effective* node-ground coefficients (the ground body is set
   so that Bullet's combination rules give exactly these). PLA nodes on a floor: a
   printed node is a block, not a ball, and 1 mm is the lever arm of a contact patch a
@@ -37,6 +38,7 @@ from typing import Any, Mapping
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
 PAYLOAD_MODES = ("body", "lumped")
 #: Largest (fastest cable rate x physics step) the twin allows (see SimConfig.step_size).
@@ -47,49 +49,87 @@ class SimConfigError(ValueError):
     """A simulation parameter is unknown, of the wrong type or out of range."""
 
 
-@dataclass(frozen=True)
-class Range:
-    low: float
-    high: float
-    unit: str
-    low_open: bool = False
-
-    def check(self, name: str, v: Any) -> float:
-        try:
-            x = float(v)
-        except (TypeError, ValueError):
-            raise SimConfigError(f"{name}: {v!r} is not a number") from None
-        if not math.isfinite(x):
-            raise SimConfigError(f"{name}: {x!r} is not finite")
-        if x < self.low or x > self.high or (self.low_open and x == self.low):
-            lo = "(" if self.low_open else "["
-            raise SimConfigError(f"{name} = {x:g} {self.unit} is outside the valid range "
-                                 f"{lo}{self.low:g}, {self.high:g}] {self.unit}")
-        return x
+_DEG = 180.0 / math.pi
 
 
-#: Validity ranges of the non-uncertain fields (the uncertain ones use parameters.UNCERTAIN).
-RANGES: dict[str, Range] = {
-    "slope_direction": Range(-math.pi, math.pi, "rad"),
-    "cable_damping_ratio": Range(0.0, 2.0, "1"),
-    "friction": Range(0.0, 5.0, "1"),
-    "rolling_friction": Range(0.0, 0.01, "m"),
-    "spinning_friction": Range(0.0, 0.01, "m"),
-    "restitution": Range(0.0, 1.0, "1"),
-    "node_radius": Range(0.001, 0.03, "m"),
-    "actuator_force": Range(0.0, 1000.0, "N", low_open=True),
-    "time_step": Range(1e-4, 5e-3, "s"),
-    "gravity": Range(0.0, 20.0, "m/s^2"),
-    "settle_speed": Range(0.0, 1.0, "m/s", low_open=True),
-    "settle_hold": Range(0.0, 5.0, "s"),
-    "placement_time": Range(0.0, 10.0, "s"),
-    "real_time_factor": Range(0.0, 1000.0, "1"),
-}
+def _s(name: str, default: Any, doc: str, unit: str = "", low: float | None = None,
+       high: float | None = None, **kw: Any) -> Setting:
+    return Setting(name, default, doc, unit, low, high, **kw)
+
+
+#: Every setting of the twin, in SimConfig's order: the five uncertain parameters (their
+#: design values and ranges from parameters.UNCERTAIN) and the rest. The single home of
+#: each default, unit and range: SimConfig, the sim node's parameters and descriptors,
+#: its ``--help``, the shipped sim.yaml and the docs table are derived from it.
+SIM_SETTINGS: Settings = P.UNCERTAIN + [
+    _s("slope_direction", 0.0, "direction the ground falls towards, in the ground frame",
+       "rad", -math.pi, math.pi, display_unit="deg", display_factor=_DEG),
+    _s("payload_mode", "body", "where the control box is: a body hung on ropes, or lumped "
+       "into the nodes", choices=PAYLOAD_MODES),
+    _s("start_face", "TC-6", "face ~/reset places the robot on",
+       choices=tuple(robot_description().face_names())),
+    _s("cable_damping_ratio", 0.1, "damping ratio zeta of every cable, c = 2 zeta sqrt(k m_ref)",
+       "1", 0.0, 2.0, source="rubber loss factor ~0.2 (docs/simulation.md)"),
+    _s("friction", 0.8, "node-ground Coulomb friction coefficient", "1", 0.0, 5.0,
+       source="PLA on a floor (docs/simulation.md)"),
+    _s("rolling_friction", 0.001, "node-ground rolling resistance (lever arm)", "m", 0.0, 0.01,
+       display_unit="mm", display_factor=1e3, source="contact patch of a block node"),
+    _s("spinning_friction", 0.001, "node-ground spinning resistance (lever arm)", "m", 0.0, 0.01,
+       display_unit="mm", display_factor=1e3, source="contact patch of a block node"),
+    _s("restitution", 0.0, "node-ground restitution", "1", 0.0, 1.0),
+    _s("node_radius", 0.010, "contact radius of a node sphere", "m", 0.001, 0.03,
+       display_unit="mm", display_factor=1e3, source="half-size of a printed node"),
+    _s("actuator_force", 50.0, "force limit of a servo linear actuator", "N", 0.0, 1000.0,
+       low_open=True, source="stall force of a small lead-screw actuator"),
+    _s("time_step", 0.004, "largest physics step (converged: docs/simulation.md)", "s",
+       1e-4, 5e-3, display_unit="ms", display_factor=1e3,
+       source="tensegrity-eval convergence"),
+    _s("gravity", 9.81, "magnitude of gravity", "m/s^2", 0.0, 20.0),
+    _s("settle_speed", 0.001, "settled: motion energy below 1/2 M v^2 at this speed", "m/s",
+       0.0, 1.0, low_open=True, display_unit="mm/s", display_factor=1e3),
+    _s("placement_time", 2.0, "reset: gravity ramped up over this time", "s", 0.0, 10.0),
+    _s("settle_hold", 1.0, "settled: for this long", "s", 0.0, 5.0),
+    _s("real_time_factor", 1.0, "sim speed against wall time (0 = as fast as possible)", "1",
+       0.0, 1000.0),
+]
+
+
+#: The sim node's own parameters (not physics: SimConfig does not hold them).
+NODE_PARAMETERS = Settings([
+    Setting("publish_rate", 50.0, "state publication rate, in sim time", "Hz", 1.0, 1000.0),
+    Setting("marker_rate", 10.0, "marker publication rate, in sim time (0 = off)", "Hz",
+            0.0, 100.0),
+    Setting("settle_timeout", 10.0, "longest settling on ~/reset, in sim time", "s", 0.1, 120.0),
+    Setting("gui", False, "open the PyBullet GUI", read_only=True),
+])
+
+#: What the shipped sim.yaml sets (the rest keeps its default).
+SIM_YAML_FIELDS = (*P.UNCERTAIN, "slope_direction", "payload_mode", "start_face",
+                   "real_time_factor", "publish_rate", "marker_rate")
+
+
+def sim_yaml() -> str:
+    """The shipped config/sim.yaml (ROS parameter file of the sim node)."""
+    return (SIM_SETTINGS + NODE_PARAMETERS).yaml(
+        "# Parameters of the digital twin (SI units), generated from\n"
+        "# tensegrity_sim.config.SIM_SETTINGS (`make docs`): change them here or at run time\n"
+        "# with `ros2 param set`. Physical parameters take effect at the next ~/reset.\n"
+        "/**:\n  ros__parameters:", indent=4, names=SIM_YAML_FIELDS)
+
+
+def settings_markdown() -> str:
+    """The docs table of every twin and sim-node setting."""
+    return (SIM_SETTINGS + NODE_PARAMETERS).markdown()
+
+
+def _default(name: str) -> Any:
+    return SIM_SETTINGS[name].default
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    """All parameters of the twin (SI units).
+    """All parameters of the twin (SI units); defaults, units and ranges in
+    :data:`SIM_SETTINGS`.
 
     The five uncertain parameters:
         tendon_stiffness: k of every tendon and payload rope [N/m].
@@ -101,27 +141,27 @@ class SimConfig:
             ``slope_direction`` in the ground frame (z = ground normal).
     """
 
-    tendon_stiffness: float = P.UNCERTAIN["tendon_stiffness"].value
-    initial_prestress: float = P.UNCERTAIN["initial_prestress"].value
-    equivalent_node_mass: float = P.UNCERTAIN["equivalent_node_mass"].value
-    actuation_factor: float = P.UNCERTAIN["actuation_factor"].value
-    slope: float = P.UNCERTAIN["slope"].value
-    slope_direction: float = 0.0
-    payload_mode: str = "body"
-    start_face: str = "TC-6"
-    cable_damping_ratio: float = 0.1
-    friction: float = 0.8
-    rolling_friction: float = 0.001
-    spinning_friction: float = 0.001
-    restitution: float = 0.0
-    node_radius: float = 0.010
-    actuator_force: float = 50.0
-    time_step: float = 0.004
-    gravity: float = 9.81
-    settle_speed: float = 0.001
-    placement_time: float = 2.0
-    settle_hold: float = 1.0
-    real_time_factor: float = 1.0
+    tendon_stiffness: float = _default("tendon_stiffness")
+    initial_prestress: float = _default("initial_prestress")
+    equivalent_node_mass: float = _default("equivalent_node_mass")
+    actuation_factor: float = _default("actuation_factor")
+    slope: float = _default("slope")
+    slope_direction: float = _default("slope_direction")
+    payload_mode: str = _default("payload_mode")
+    start_face: str = _default("start_face")
+    cable_damping_ratio: float = _default("cable_damping_ratio")
+    friction: float = _default("friction")
+    rolling_friction: float = _default("rolling_friction")
+    spinning_friction: float = _default("spinning_friction")
+    restitution: float = _default("restitution")
+    node_radius: float = _default("node_radius")
+    actuator_force: float = _default("actuator_force")
+    time_step: float = _default("time_step")
+    gravity: float = _default("gravity")
+    settle_speed: float = _default("settle_speed")
+    placement_time: float = _default("placement_time")
+    settle_hold: float = _default("settle_hold")
+    real_time_factor: float = _default("real_time_factor")
 
     # ---- derived quantities ----------------------------------------------------------
     @property
@@ -192,20 +232,10 @@ class SimConfig:
 
     # ---- validation ------------------------------------------------------------------
     def validated(self) -> "SimConfig":
-        for f in fields(self):
-            name, v = f.name, getattr(self, f.name)
-            if name in P.UNCERTAIN:
-                try:
-                    P.UNCERTAIN[name].validate(v)
-                except P.ParameterError as e:
-                    raise SimConfigError(str(e)) from None
-            elif name in RANGES:
-                RANGES[name].check(name, v)
-        if self.payload_mode not in PAYLOAD_MODES:
-            raise SimConfigError(f"payload_mode {self.payload_mode!r}: use one of "
-                                 f"{', '.join(PAYLOAD_MODES)}")
-        if self.start_face not in robot_description().face_names():
-            raise SimConfigError(f"start_face {self.start_face!r}: use TC-1..TC-8 or TO-1..TO-12")
+        try:
+            SIM_SETTINGS.check(self.as_dict(), "sim parameter")
+        except SettingError as e:
+            raise SimConfigError(str(e)) from None
         if self.tendon_rest_length <= 0.0:
             raise SimConfigError(
                 f"initial_prestress {self.initial_prestress:g} N with tendon_stiffness "

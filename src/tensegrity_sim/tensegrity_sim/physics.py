@@ -35,7 +35,7 @@ from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH, PROTOTYPE)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
-from tensegrity_msgs_py.symmetry import element_mapping
+from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
 
 from .config import SimConfig
 
@@ -83,7 +83,7 @@ def placement_rotation(face: str) -> np.ndarray:
     """
     desc = robot_description()
     f = desc.face(face)
-    canonical = "TC-6" if f.kind == "TC" else "TO-5"
+    canonical = CANONICAL_FACES[f.kind]
     r_c = _rotation_between(np.array(desc.face(canonical).normal), np.array([0.0, 0.0, -1.0]))
     g = element_mapping(canonical, face)
     r = r_c @ g.matrix.T

@@ -27,28 +27,19 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import interfaces as I
-from tensegrity_msgs_py.node_params import (NodeParam, NodeParameterError, ParameterGate,
+from tensegrity_msgs_py.settings import Setting, SettingError
+from tensegrity_msgs_py.node_params import (ParameterGate,
                                             accept_integers_for_floats, declare_parameters,
                                             override_values, usage,
                                             wants_help, warn_unknown_overrides)
-from tensegrity_msgs_py.parameters import UNCERTAIN
-from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.ros import RobotStatePublisher, create_publisher, create_subscription
 from tensegrity_msgs_py.stop import StopSignals, init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
                                             diagnostic_array, diagnostic_status, markers_msg)
 
-from .config import PAYLOAD_MODES, RANGES, SimConfig, SimConfigError
+from .config import NODE_PARAMETERS, SIM_SETTINGS, SimConfig, SimConfigError
 from .physics import PhysicsError, TensegrityPhysics
 
-#: Node parameters that are not physics (SimConfig) fields.
-NODE_PARAMETERS = (
-    NodeParam("publish_rate", 50.0, "state publication rate, in sim time", "Hz", 1.0, 1000.0),
-    NodeParam("marker_rate", 10.0, "marker publication rate, in sim time (0 = off)", "Hz",
-              0.0, 100.0),
-    NodeParam("settle_timeout", 10.0, "longest settling on ~/reset, in sim time", "s", 0.1, 120.0),
-    NodeParam("gui", False, "open the PyBullet GUI", start_only=True),
-)
 _SIM_FIELDS = frozenset(f.name for f in fields(SimConfig))
 
 
@@ -67,10 +58,8 @@ class SimNode(ParameterGate, Node):
         defaults = SimConfig()
         try:
             SimConfig().with_values({n: given.get(n, getattr(defaults, n)) for n in _SIM_FIELDS})
-            for p in NODE_PARAMETERS:
-                if p.name in given:
-                    p.check(given[p.name])
-        except (SimConfigError, NodeParameterError) as e:
+            NODE_PARAMETERS.check({k: v for k, v in given.items() if k in NODE_PARAMETERS})
+        except (SimConfigError, SettingError) as e:
             raise SystemExit(f"sim_node: invalid parameter: {e}") from None
         declare_parameters(self, params,
                            lambda why: SystemExit(f"sim_node: invalid parameter: {why}"))
@@ -108,14 +97,14 @@ class SimNode(ParameterGate, Node):
             spec = self._specs.get(p.name)
             if spec is None:
                 continue  # not ours (use_sim_time, ...): rclpy decides
-            if spec.start_only:
+            if spec.read_only:
                 return f"{p.name} is read at start only"
             if p.name in _SIM_FIELDS:
                 sim_values[p.name] = p.value
             else:
                 try:
                     spec.check(p.value)
-                except NodeParameterError as e:
+                except SettingError as e:
                     return str(e)
         if sim_values:
             try:
@@ -141,9 +130,9 @@ class SimNode(ParameterGate, Node):
         except I.InterfaceError as e:
             self.rejected_commands += 1
             self._last_rejection = str(e)
-            self.get_logger().warning(f"rejected actuator command: {e}")
+            self.get_logger().warning(I.rejection_text(str(e)))
             self._publish_diagnostics(force_level=DiagnosticStatus.WARN,
-                                      message=f"rejected actuator command: {e}")
+                                      message=I.rejection_text(str(e)))
             return
         self.accepted_commands += 1
         self.physics.set_targets(cmd.targets, cmd.speeds)
@@ -265,32 +254,10 @@ def run(node: SimNode, executor, stop: StopSignals | None = None) -> None:
             wall0, sim0 = time.monotonic(), node.physics.time
 
 
-def _sim_parameter(name: str, default) -> NodeParam:
-    """A SimConfig field as a node parameter, its unit and range from the config's own
-    definitions (parameters.UNCERTAIN, config.RANGES)."""
-    if name in UNCERTAIN:
-        u = UNCERTAIN[name]
-        return NodeParam(name, default, f"{u.description}; valid {u.range_text()}", u.unit,
-                         u.low, u.high)
-    if name in RANGES:
-        r = RANGES[name]
-        return NodeParam(name, default, f"SimConfig.{name}"
-                         + (f" (above {r.low:g} {r.unit})" if r.low_open else ""),
-                         r.unit, r.low, r.high)
-    if name == "payload_mode":
-        return NodeParam(name, default, "where the control box is: a body hung on ropes, or "
-                         "lumped into the nodes", choices=PAYLOAD_MODES)
-    if name == "start_face":
-        return NodeParam(name, default, "face ~/reset places the robot on",
-                         choices=tuple(robot_description().face_names()))
-    return NodeParam(name, default, f"SimConfig.{name}")
-
-
-def parameter_help() -> list[NodeParam]:
-    """Every parameter with its default, unit and range (``--help`` and the descriptors)."""
-    defaults = SimConfig()
-    return [_sim_parameter(f.name, getattr(defaults, f.name)) for f in fields(SimConfig)] \
-        + list(NODE_PARAMETERS)
+def parameter_help() -> list[Setting]:
+    """Every parameter with its default, unit and range (``--help`` and the descriptors):
+    the twin's settings (config.SIM_SETTINGS) and the node's own."""
+    return list((SIM_SETTINGS + NODE_PARAMETERS).values())
 
 
 def main(argv: list[str] | None = None) -> int:
