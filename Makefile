@@ -86,7 +86,7 @@ shell: $(STAMP)
 ## Regenerate docs tables that are derived from code.
 docs: $(STAMP)
 	$(BIN)/tensegrity-describe --update README.md docs/robot.md docs/simulation.md \
-		docs/hardware.md docs/campaign.md src/tensegrity_sim/config/sim.yaml \
+		docs/hardware.md docs/campaign.md docs/navigation.md src/tensegrity_sim/config/sim.yaml \
 		src/tensegrity_eval/config/campaign.yaml
 
 clean:

@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
                                         ("docs/simulation.md", {"sim_settings"}),
                                         ("docs/hardware.md", {"hw_parameters"}),
                                         ("docs/campaign.md", {"campaign_settings",
-                                                              "eval_parameters"})])
+                                                              "eval_parameters"}),
+                                        ("docs/navigation.md", {"navigator_parameters"})])
 def test_generated_tables_match_the_code(path, names):
     blocks = generated_blocks((ROOT / path).read_text())
     assert set(blocks) == names

@@ -70,7 +70,7 @@ def test_hw_node_help_lists_every_parameter_with_units_and_ranges_and_starts_not
     out = capsys.readouterr().out
     for p in hw_node.PARAMETERS:
         assert f"  {p.name} = " in out
-    assert "[5..100 Hz]" in out and "[0.02..2 s]" in out and "[1200..4000000 Bd]" in out
+    assert "[5, 100] Hz" in out and "[0.02, 2] s" in out and "[1200, 4000000] Bd" in out
     assert not rclpy.ok()  # rclpy was never initialised: no node, no DDS participant
 
 

@@ -247,3 +247,15 @@ def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
     assert 0.2 < t["ci_low"] < 0.6 < t["ci_high"] < 1.0
     assert t["ended"] == {"step limit": 1, "no plan": 1}
     assert "| downhill | recovery | yes | no plan 1, step limit 1 |" in study_markdown([t])
+
+
+def test_the_navigator_help_lists_its_parameters_and_starts_nothing(capsys):
+    import rclpy
+
+    from tensegrity_eval.navigator_node import NAVIGATOR_PARAMETERS, main
+
+    assert main(["navigator", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"  {n} = " in out for n in NAVIGATOR_PARAMETERS)
+    assert "one of robust, fewest, recovery" in out
+    assert not rclpy.ok()

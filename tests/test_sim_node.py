@@ -115,7 +115,7 @@ def describe(client, names):
 
 def test_every_parameter_is_described_with_its_unit_and_range_as_ros2_param_describe_shows(sim):
     from tensegrity_msgs_py.parameters import UNCERTAIN
-    from tensegrity_sim.config import RANGES
+    from tensegrity_sim.config import SIM_SETTINGS
     from tensegrity_sim.sim_node import parameter_help
 
     params = parameter_help()
@@ -128,7 +128,8 @@ def test_every_parameter_is_described_with_its_unit_and_range_as_ros2_param_desc
     assert (r.from_value, r.to_value, r.step) == (UNCERTAIN["slope"].low,
                                                    UNCERTAIN["slope"].high, 0.0)
     (r,) = d["time_step"].floating_point_range
-    assert (r.from_value, r.to_value) == (RANGES["time_step"].low, RANGES["time_step"].high)
+    assert (r.from_value, r.to_value) == (SIM_SETTINGS["time_step"].low,
+                                          SIM_SETTINGS["time_step"].high)
     (r,) = d["publish_rate"].floating_point_range
     assert (r.from_value, r.to_value) == (1.0, 1000.0) and "[Hz]" in d["publish_rate"].description
     assert "TO-12" in d["start_face"].additional_constraints

@@ -545,12 +545,7 @@ CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backen
                   "settle_timeout")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .campaign import CAMPAIGN_SETTINGS
-
-    ap = argparse.ArgumentParser(prog="tensegrity-eval", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="command", required=True)
+def _add_smoke(sub) -> None:
     sm = sub.add_parser("smoke", help="short run of the embedded PyBullet twin")
     sm.add_argument("--face", default="TC-6", choices=robot_description().face_names(),
                     help="start face (default TC-6)")
@@ -562,6 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds of sim time to slew before settling (default 4.5)")
     sm.set_defaults(func=cmd_smoke)
 
+
+def _add_gaits(sub) -> None:
     gaits = sub.add_parser("gaits", help="the gait library").add_subparsers(dest="gaits_cmd",
                                                                             required=True)
     gl = gaits.add_parser("list", help="print the gait library as a table")
@@ -591,6 +588,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default out/search)")
     gs.set_defaults(func=cmd_gaits_search)
 
+
+def _add_campaign(sub) -> None:
+    from .campaign import CAMPAIGN_SETTINGS
+
     cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
     cp.add_argument("analysis", choices=("sensitivity", "robustness"))
     cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaign)")
@@ -604,6 +605,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cp.set_defaults(func=cmd_campaign)
 
+
+def _add_convergence(sub) -> None:
     cv = sub.add_parser("convergence",
                         help="time-step convergence: base gaits x samples at dt, dt/2, dt/4")
     cv.add_argument("--config", help="campaign YAML for the samples (default: the packaged one)")
@@ -617,6 +620,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="only summarise the trials of an earlier run in DIR again")
     cv.set_defaults(func=cmd_convergence)
 
+
+def _add_study(sub) -> None:
     st = sub.add_parser("study", help="the robustness study: campaign through the ROS graph, "
                         "F1-F3 statistics, uncertainty magnitude, Sobol' indices")
     st.add_argument("--config", help="study YAML (default: the packaged config/study.yaml "
@@ -629,16 +634,22 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-progress", action="store_true", help="no progress bars")
     st.set_defaults(func=cmd_study)
 
+
+def _add_report(sub) -> None:
     rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")
     rp.add_argument("dir")
     rp.set_defaults(func=cmd_report)
 
+
+def _add_compare(sub) -> None:
     cm = sub.add_parser("compare", help="experiment vs simulation success rates (Fisher test)")
     cm.add_argument("experiment", help="campaign directory of the hardware runs")
     cm.add_argument("simulation", help="campaign directory of the twin runs")
     cm.add_argument("--out", help="where to write compare.md/csv (default: experiment dir)")
     cm.set_defaults(func=cmd_compare)
 
+
+def _add_replay(sub) -> None:
     rl = sub.add_parser("replay", help="republish a trial's messages with their timing")
     rl.add_argument("file")
     rl.add_argument("--rate", type=float, default=1.0, help="speed factor (0 = no waiting)")
@@ -647,6 +658,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds to wait for subscribers before the first message (default 1)")
     rl.set_defaults(func=cmd_replay)
 
+
+def _add_render(sub) -> None:
     rd = sub.add_parser("render", help="draw a trial from its MCAP log alone (GIF or MP4)")
     rd.add_argument("file", help="a trial's .mcap file")
     rd.add_argument("--out", required=True, help="trial.gif (or .mp4 with ffmpeg installed)")
@@ -655,6 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="trial seconds per video second (default 2)")
     rd.set_defaults(func=cmd_render)
 
+
+def _add_plan_model(sub) -> None:
     pm = sub.add_parser("plan-model", help="measure the transition model of the directional "
                         "gaits (success, displacement, heading) at several slope directions")
     pm.add_argument("--library", help="directional library (default: the packaged one)")
@@ -668,6 +683,8 @@ def build_parser() -> argparse.ArgumentParser:
     pm.add_argument("--out", default="transition_model.json")
     pm.set_defaults(func=cmd_plan_model)
 
+
+def _add_plan(sub) -> None:
     pl = sub.add_parser("plan", help="robustness-weighted gait plan to a goal, and the "
                         "fewest-gaits plan beside it")
     pl.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
@@ -677,6 +694,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--model", help="transition model JSON (default: the packaged one)")
     pl.set_defaults(func=cmd_plan)
 
+
+def _add_navigate(sub) -> None:
     nv = sub.add_parser("navigate", help="execute a plan closed-loop on the twin or the robot")
     nv.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
     nv.add_argument("--backend", default="sim", choices=("sim", "hw"))
@@ -691,6 +710,8 @@ def build_parser() -> argparse.ArgumentParser:
     nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
     nv.set_defaults(func=cmd_navigate)
 
+
+def _add_navigate_study(sub) -> None:
     ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
                         "sampled parameters: robust vs fewest gaits, with/without re-planning")
     ns.add_argument("--samples", type=int, default=20)
@@ -701,6 +722,25 @@ def build_parser() -> argparse.ArgumentParser:
     ns.add_argument("--model", help="transition model JSON (default: the packaged one)")
     ns.add_argument("--out", default="out/navigation")
     ns.set_defaults(func=cmd_navigate_study)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tensegrity-eval", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    _add_smoke(sub)
+    _add_gaits(sub)
+    _add_campaign(sub)
+    _add_convergence(sub)
+    _add_study(sub)
+    _add_report(sub)
+    _add_compare(sub)
+    _add_replay(sub)
+    _add_render(sub)
+    _add_plan_model(sub)
+    _add_plan(sub)
+    _add_navigate(sub)
+    _add_navigate_study(sub)
     return ap
 
 

@@ -19,10 +19,11 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from tensegrity_msgs_py import parameters as P
+from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
 from . import code_version
 from .navigation import NavigationResult, navigate
-from .planner import PlannerSettings, TransitionModel
+from .planner import OBJECTIVES, PlannerSettings, TransitionModel
 
 
 def plot_track(res: NavigationResult, path: Path) -> None:
@@ -131,78 +132,114 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
     return res, path, plot
 
 
+#: The navigator node's parameters (read when it starts).
+NAVIGATOR_PARAMETERS = Settings([
+    Setting("robot_namespace", "", "namespace of the robot node to drive (e.g. /w0; required)",
+            read_only=True),
+    Setting("kind", "sim", "the robot node: sim_node or hw_node", choices=("sim", "hw"),
+            read_only=True),
+    Setting("objective", "robust", "planner: most likely to run as planned, fewest gaits, or "
+            "fewest expected gaits pricing where failures end", choices=OBJECTIVES),
+    Setting("replan", True, "plan again from what was observed after a gait lands elsewhere"),
+    Setting("model", "", "transition model JSON ('' = the packaged one)", read_only=True),
+])
+
+
+def settings_markdown() -> str:
+    """The docs table of the navigator node's parameters."""
+    return NAVIGATOR_PARAMETERS.markdown()
+
+
+class Navigator:
+    """Goals on ``goal_pose`` -> a navigation of the robot behind ``backend``, progress as
+    JSON on ``navigator/status``; one navigation at a time."""
+
+    def __init__(self, node, backend, model: TransitionModel):
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import String
+
+        self.node, self.backend, self.model = node, backend, model
+        self._string = String
+        self._status = node.create_publisher(String, "navigator/status", 10)
+        self._busy = threading.Lock()
+        node.create_subscription(PoseStamped, "goal_pose", self._on_goal, 10)
+
+    def say(self, **kw: Any) -> None:
+        self._status.publish(self._string(data=json.dumps(kw)))
+
+    def _param(self, name: str) -> Any:
+        return self.node.get_parameter(name).value
+
+    def _on_goal(self, msg) -> None:
+        goal = (msg.pose.position.x, msg.pose.position.y)
+        if not all(math.isfinite(v) for v in goal):
+            self.say(state="rejected", reason=f"goal {goal} is not finite")
+            return
+        if not self._busy.acquire(blocking=False):
+            self.say(state="rejected", reason="a navigation is running")
+            return
+        self.say(state="accepted", goal=list(goal))
+        threading.Thread(target=self._work, args=(goal,), daemon=True).start()
+
+    def _work(self, goal) -> None:
+        try:
+            res = navigate(self.backend, self.model, goal, self._param("objective"),
+                           bool(self._param("replan")),
+                           on_gait=lambda r: self.say(state="moving", **r.as_dict()))
+            self.say(state="done", reached=res.reached, reason=res.reason, gaits=res.gaits)
+        except Exception as e:  # noqa: BLE001 - report, stay alive for the next goal
+            self.say(state="error", reason=str(e))
+        finally:
+            self._busy.release()
+
+
+def _check_change(params):
+    """A run-time change (``ros2 param set /navigator objective ...``) checked by its setting."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    for p in params:
+        try:
+            NAVIGATOR_PARAMETERS.check({p.name: p.value}) if p.name in NAVIGATOR_PARAMETERS else None
+        except SettingError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+    return SetParametersResult(successful=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """The ``navigator`` node: goals on goal_pose, progress on navigator/status."""
-    from tensegrity_msgs_py.node_params import wants_help
+    from tensegrity_msgs_py.node_params import declare_parameters, usage, wants_help
 
     args = sys.argv if argv is None else argv
-    if wants_help(args[1:]):
-        print("navigator: takes goals on goal_pose (geometry_msgs/PoseStamped, x/y relative "
-              "to where the robot stands) and drives the robot in ~robot_namespace there,\n"
-              "re-planning after every gait; progress as JSON on navigator/status "
-              "(std_msgs/String).\nParameters: robot_namespace (string, required), kind "
-              "(sim|hw, default sim), objective (robust|fewest|recovery), replan (bool, default true), "
-              "model (transition model JSON, default the packaged one).")
+    if wants_help(args):
+        print(usage("navigator", "Takes goals on goal_pose (geometry_msgs/PoseStamped, x/y "
+                    "relative to where the robot stands) and drives the robot in "
+                    "robot_namespace there, re-planning after every gait; progress as JSON "
+                    "on navigator/status (std_msgs/String).", NAVIGATOR_PARAMETERS.values()))
         return 0
-    from geometry_msgs.msg import PoseStamped
-    from std_msgs.msg import String
+    import rclpy
 
     from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
     from .graph import robot_backends
     from .planner import PlannerError
 
-    import rclpy
-
     stop = init_rclpy(args)
     node = rclpy.create_node("navigator")
     try:
-        node.declare_parameter("robot_namespace", "")
-        node.declare_parameter("kind", "sim")
-        node.declare_parameter("objective", "robust")
-        node.declare_parameter("replan", True)
-        node.declare_parameter("model", "")
-        ns = node.get_parameter("robot_namespace").value
-        kind = node.get_parameter("kind").value
-        if not ns or kind not in ("sim", "hw"):
-            print("navigator: set robot_namespace (e.g. -p robot_namespace:=/w0) and kind "
-                  "sim|hw", file=sys.stderr)
-            return 2
         try:
+            declare_parameters(node, NAVIGATOR_PARAMETERS.values(), SettingError)
+            ns, kind = node.get_parameter("robot_namespace").value, node.get_parameter("kind").value
+            if not ns:
+                raise SettingError("set robot_namespace (e.g. -p robot_namespace:=/w0)")
+            NAVIGATOR_PARAMETERS.check({n: node.get_parameter(n).value
+                                        for n in NAVIGATOR_PARAMETERS})
             model = TransitionModel.load(node.get_parameter("model").value or default_model_path())
-        except PlannerError as e:
+            node.add_on_set_parameters_callback(_check_change)
+        except (SettingError, PlannerError) as e:
             print(f"navigator: {e}", file=sys.stderr)
             return 2
-        status = node.create_publisher(String, "navigator/status", 10)
-        busy = threading.Lock()
-
-        def say(**kw: Any) -> None:
-            status.publish(String(data=json.dumps(kw)))
-
         with robot_backends(node, [ns], kind, "sim_node" if kind == "sim" else "hw_node") as (b,):
-            def work(goal):
-                try:
-                    res = navigate(b, model, goal, node.get_parameter("objective").value,
-                                   bool(node.get_parameter("replan").value),
-                                   on_gait=lambda r: say(state="moving", **r.as_dict()))
-                    say(state="done", reached=res.reached, reason=res.reason, gaits=res.gaits)
-                except Exception as e:  # noqa: BLE001 - report, stay alive for the next goal
-                    say(state="error", reason=str(e))
-                finally:
-                    busy.release()
-
-            def on_goal(msg: PoseStamped) -> None:
-                goal = (msg.pose.position.x, msg.pose.position.y)
-                if not all(math.isfinite(v) for v in goal):
-                    say(state="rejected", reason=f"goal {goal} is not finite")
-                    return
-                if not busy.acquire(blocking=False):
-                    say(state="rejected", reason="a navigation is running")
-                    return
-                say(state="accepted", goal=list(goal))
-                threading.Thread(target=work, args=(goal,), daemon=True).start()
-
-            node.create_subscription(PoseStamped, "goal_pose", on_goal, 10)
+            Navigator(node, b, model)
             print(f"navigator ready: goals on {node.resolve_topic_name('goal_pose')}", flush=True)
             while not stop.requested:
                 stop.event.wait(0.1)

@@ -392,43 +392,68 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
     if pmax < st.min_p:
         raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable: no gait of the model "
                            f"succeeds with p >= {st.min_p:g}")
-    rate, slack = _cost_per_metre(model, objective, st)
+    pricing = _Pricing(model, objective, (gx, gy), st)
+    steps, expansions = _astar(model, start, pricing, st, exclude)
+    if steps is not None:
+        return Plan(objective, steps, expansions)
+    if expansions > st.max_expansions:
+        raise PlannerError(f"no plan to ({gx:g}, {gy:g}) m within the search budget of "
+                           f"{st.max_expansions} states: on this slope the goal is reachable, "
+                           "if at all, only through very unlikely gaits")
+    raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable with these gaits on this slope "
+                       f"({expansions} states searched); try a nearer goal or a larger tolerance")
 
-    def h(s: State) -> float:
-        left = math.hypot(gx - s.xy[0], gy - s.xy[1]) - st.tolerance - slack
-        return max(0.0, left) * rate
 
-    per_metre = _cost_per_metre(model, "fewest", st)[0]
+class _Pricing:
+    """An objective's gait cost and its admissible heuristic, for one goal."""
 
-    def left(xy) -> float:
-        return max(0.0, math.hypot(gx - xy[0], gy - xy[1]) - st.tolerance)
+    def __init__(self, model: TransitionModel, objective: str, goal: tuple[float, float],
+                 st: PlannerSettings):
+        self.objective, self.goal, self.st = objective, goal, st
+        self.rate, self.slack = _cost_per_metre(model, objective, st)
+        self.per_metre = _cost_per_metre(model, "fewest", st)[0]  # gaits per metre
 
-    def cost(t: Transition, s: State) -> float:
-        if objective == "robust":
-            return -math.log(t.p) + st.gait_cost
-        if objective == "fewest" or t.p >= 1.0:
+    def arrived(self, s: State) -> bool:
+        return math.hypot(self.goal[0] - s.xy[0], self.goal[1] - s.xy[1]) <= self.st.tolerance
+
+    def left(self, xy) -> float:
+        """Distance still to go from ``xy`` to the tolerance circle [m]."""
+        return max(0.0, math.hypot(self.goal[0] - xy[0], self.goal[1] - xy[1]) - self.st.tolerance)
+
+    def h(self, s: State) -> float:
+        return max(0.0, self.left(s.xy) - self.slack) * self.rate
+
+    def cost(self, t: Transition, s: State) -> float:
+        if self.objective == "robust":
+            return -math.log(t.p) + self.st.gait_cost
+        if self.objective == "fewest" or t.p >= 1.0:
             return 1.0
-        ok = left((s.xy[0] + t.displacement[0], s.xy[1] + t.displacement[1]))
-        lost = sum(f.share * max(0.0, left((s.xy[0] + f.displacement[0],
-                                            s.xy[1] + f.displacement[1])) - ok)
-                   for f in t.failures) if t.failures else left(s.xy) - ok
-        return 1.0 + (1.0 - t.p) * max(0.0, lost) * per_metre
+        ok = self.left((s.xy[0] + t.displacement[0], s.xy[1] + t.displacement[1]))
+        lost = sum(f.share * max(0.0, self.left((s.xy[0] + f.displacement[0],
+                                                 s.xy[1] + f.displacement[1])) - ok)
+                   for f in t.failures) if t.failures else self.left(s.xy) - ok
+        return 1.0 + (1.0 - t.p) * max(0.0, lost) * self.per_metre
 
+
+def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerSettings,
+           exclude: frozenset) -> tuple[tuple[Step, ...] | None, int]:
+    """(steps to the goal or None, states expanded): (weighted) A* over (face, heading
+    bin, position cell)."""
     counter = 0
     w = st.weight
-    frontier: list = [(w * h(start), 0.0, counter, start, None)]
+    frontier: list = [(w * pricing.h(start), 0.0, counter, start, None)]
     best: dict[tuple, float] = {_key(start, st): 0.0}
     parents: dict[int, tuple] = {}
     expansions = 0
     while frontier:
         _f, g_cost, idx, s, link = heapq.heappop(frontier)
-        if math.hypot(gx - s.xy[0], gy - s.xy[1]) <= st.tolerance:
+        if pricing.arrived(s):
             steps = []
             while link is not None:
                 prev_idx, step = link
                 steps.append(step)
                 link = parents.get(prev_idx)
-            return Plan(objective, tuple(reversed(steps)), expansions)
+            return tuple(reversed(steps)), expansions
         expansions += 1
         if expansions > st.max_expansions:
             break
@@ -438,20 +463,16 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
                 continue
             nxt = State(t.next_face, t.next_heading,
                         (s.xy[0] + float(t.displacement[0]), s.xy[1] + float(t.displacement[1])))
-            ng = g_cost + cost(t, s)
+            ng = g_cost + pricing.cost(t, s)
             k = _key(nxt, st)
             if ng >= best.get(k, math.inf) - 1e-12:
                 continue
             best[k] = ng
             counter += 1
             parents[counter] = (idx, Step(t, s, nxt))
-            heapq.heappush(frontier, (ng + w * h(nxt), ng, counter, nxt, (idx, Step(t, s, nxt))))
-    if expansions > st.max_expansions:
-        raise PlannerError(f"no plan to ({gx:g}, {gy:g}) m within the search budget of "
-                           f"{st.max_expansions} states: on this slope the goal is reachable, "
-                           "if at all, only through very unlikely gaits")
-    raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable with these gaits on this slope "
-                       f"({expansions} states searched); try a nearer goal or a larger tolerance")
+            heapq.heappush(frontier, (ng + w * pricing.h(nxt), ng, counter, nxt,
+                                      (idx, Step(t, s, nxt))))
+    return None, expansions
 
 
 # ---- measuring the model ------------------------------------------------------------------

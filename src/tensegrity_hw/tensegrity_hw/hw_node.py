@@ -102,6 +102,14 @@ class HwNode(ParameterGate, Node):
 
     def __init__(self):
         super().__init__("hw_node")
+        self._declare()
+        group = ReentrantCallbackGroup()
+        self._wire(group)
+        self._init_state()
+        self._start_link(group)
+
+    def _declare(self) -> None:
+        """Check the start-up overrides, declare every parameter with its descriptor."""
         accept_integers_for_floats(self, self.float_parameters)
         # the overrides are checked before they are declared: a refusal names the
         # parameter and its range in this node's words (not rclpy's descriptor message)
@@ -121,7 +129,9 @@ class HwNode(ParameterGate, Node):
         warn_unknown_overrides(self, _BY_NAME)
         self.add_on_set_parameters_callback(self._on_params)
         self.parameter_check = self._check_parameters
-        group = ReentrantCallbackGroup()
+
+    def _wire(self, group) -> None:
+        """Publishers, subscriptions and services of the robot interfaces."""
         self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
         self._pub_robot = RobotStatePublisher(self)  # robot_state and its typed forms
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
@@ -138,6 +148,9 @@ class HwNode(ParameterGate, Node):
                             callback_group=group)
         self.create_service(Trigger, I.RESET_SERVICE, self._on_reset, callback_group=group)
         self.create_service(Trigger, I.STOP_SERVICE, self._on_stop, callback_group=group)
+
+    def _init_state(self) -> None:
+        """What the node knows of the robot, the link and the commands."""
         self._lock = threading.Lock()
         self._hello: P.Hello | None = None
         self._state: P.State | None = None
@@ -158,6 +171,9 @@ class HwNode(ParameterGate, Node):
         self._reconcile: Reconciler | None = None
         self._last_bad_state = ""
         self._closing = threading.Event()
+
+    def _start_link(self, group) -> None:
+        """Open the serial link, start the command sender, heartbeat and diagnostics."""
         param = lambda name: self.get_parameter(name).value  # noqa: E731
         self.link = SerialLink(param("port"), self._on_frame, baudrate=param("baudrate"),
                                ack_timeout=param("ack_timeout"), retries=param("retries"),

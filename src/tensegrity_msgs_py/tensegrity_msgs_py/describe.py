@@ -91,6 +91,7 @@ TABLES: dict[str, Callable[[], str]] = {
     "hw_parameters": _lazy("tensegrity_hw.hw_node:settings_markdown"),
     "campaign_settings": _lazy("tensegrity_eval.campaign:settings_markdown"),
     "eval_parameters": _lazy("tensegrity_eval.eval_node:settings_markdown"),
+    "navigator_parameters": _lazy("tensegrity_eval.navigator_node:settings_markdown"),
 }
 
 #: Config files generated whole (file name -> its text).
