@@ -119,12 +119,9 @@ class TwinBackend:
 
         face = self.physics.config.start_face
         try:
-            self.physics.reset(face)
-            settled = self.physics.settle(10.0)
+            settled, on = self.physics.place(face, 10.0)
         except PhysicsError as e:
             raise Diverged(str(e)) from None
-        self.physics.mark_origin()
-        obs = self.physics.observe()
-        if not settled or obs.face != face:
-            raise BackendError(f"reset: placed on {face} but settled={settled}, face={obs.face}")
+        if not settled or on != face:
+            raise BackendError(f"reset: placed on {face} but settled={settled}, face={on}")
         return f"placed on {face}"

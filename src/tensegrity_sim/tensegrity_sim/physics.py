@@ -501,6 +501,15 @@ class TensegrityPhysics:
         self._quiet_since = None
         self._quiet_contacts = None
 
+    def place(self, face: str | None = None, settle_timeout: float = 10.0) -> tuple[bool, str]:
+        """What ``~/reset`` does: set the robot down on ``face`` (:meth:`reset`), settle
+        (at most ``settle_timeout`` s), measure travel from there. Returns (settled, the
+        face it rests on). Raises PhysicsError when the twin diverges."""
+        self.reset(face)
+        settled = self.settle(settle_timeout)
+        self.mark_origin()  # travel is measured from the settled start pose
+        return settled, self.observe().face
+
     def mark_origin(self) -> None:
         """Measure travel from the current centroid from now on (e.g. after settling)."""
         self._start_centroid = self.centroid()

@@ -140,16 +140,13 @@ class SimNode(ParameterGate, Node):
     def _on_reset(self, request, response):
         face = self.physics.config.start_face
         try:
-            self.physics.reset(face)
-            settled = self.physics.settle(float(self.get_parameter("settle_timeout").value))
-            self.physics.mark_origin()  # travel is measured from the settled start pose
+            settled, on = self.physics.place(face, float(self.get_parameter("settle_timeout").value))
         except PhysicsError as e:
             response.success, response.message = False, f"{I.DIVERGED}: {e}"
             return response
-        obs = self.physics.observe()
         self._publish_all(force_markers=True)
-        response.success = bool(settled and obs.face == face)
-        response.message = (f"placed on {face}; settled={settled}; face={obs.face}; "
+        response.success = bool(settled and on == face)
+        response.message = (f"placed on {face}; settled={settled}; face={on}; "
                             f"sim_time={self.physics.time:.3f}s")
         return response
 
