@@ -11,6 +11,7 @@ from typing import Any, Mapping, Protocol
 
 import numpy as np
 
+from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import ActuatorCommand, ActuatorState, RobotState
 
 
@@ -65,20 +66,39 @@ class Backend(Protocol):
 
 
 class TwinBackend:
-    """The twin in this process, through the same dataclasses as the ROS interfaces."""
+    """The twin in this process, through the same dataclasses as the ROS interfaces.
+
+    It behaves as a sim node in lock-step: time moves only in :meth:`wait`, a command
+    applies at the time it is sent. With a log (:meth:`begin_log`) it records what such a
+    node would publish and a graph trial would log -- the same messages, built by
+    ``tensegrity_sim.broadcast`` from the same physics states, serialised to the same CDR
+    -- under ``namespace`` (the sim node's diagnostics, which carry wall-clock rates, are
+    the one thing it has not)."""
 
     kind = "sim"
 
-    def __init__(self, physics, step: float = 0.02, with_nodes: bool = False):
+    def __init__(self, physics, step: float = 0.02, with_nodes: bool = False,
+                 namespace: str = "", marker_rate: float = 5.0):
         self.physics = physics
         self.step = step
         self.with_nodes = with_nodes  # node positions in robot_state (navigation needs them)
+        self.namespace = namespace.rstrip("/")
+        self.marker_rate = marker_rate
+        self._log: Any = None
+        self._broadcast: Any = None
 
     def now(self) -> float:
-        return self.physics.time
+        """Sim time on the nanosecond grid of message stamps (as a sim node's clients see it)."""
+        return int(round(self.physics.time * 1e9)) * 1e-9
 
     def send(self, cmd: ActuatorCommand) -> None:
         self.physics.set_targets(cmd.targets, cmd.speeds)
+        if self._log is not None:
+            from tensegrity_msgs_py.conversions import command_to_msg
+
+            ns = int(round(self.physics.time * 1e9))
+            self._write(I.ACTUATOR_COMMAND_TOPIC,
+                        command_to_msg(ActuatorCommand(cmd.targets, cmd.speeds, ns)), ns)
 
     def wait(self, dt: float) -> None:
         from tensegrity_sim.physics import PhysicsError
@@ -87,15 +107,38 @@ class TwinBackend:
             self.physics.run(max(dt, self.physics.dt))
         except PhysicsError as e:
             raise Diverged(str(e)) from None
+        self._emit(force_markers=True)  # lock-step: markers with every state
 
     def take_rejection(self) -> str | None:
         return None  # commands are validated before they reach the twin
 
     def begin_log(self, log) -> None:
-        """In-process trials are not logged (there is no DDS traffic to record)."""
+        """Hand what a lock-stepped sim node would publish to ``log(topic, type, qos,
+        cdr, stamp_ns)`` from now on."""
+        from tensegrity_sim.broadcast import Broadcast
+
+        self._log, self._broadcast = log, Broadcast()
 
     def end_log(self) -> None:
-        pass
+        self._log = None
+
+    def _emit(self, force_markers: bool = False) -> None:
+        if self._log is None:
+            return
+        from tensegrity_sim.broadcast import stamp_ns
+
+        ns = stamp_ns(self.physics)
+        for topic, msg in self._broadcast.messages(self.physics, self.marker_rate, force_markers):
+            if topic in I.LOGGED_TOPICS:
+                self._write(topic, msg, ns)
+
+    def _write(self, topic: str, msg, ns: int) -> None:
+        from tensegrity_msgs_py.ros import interface, topic_qos
+
+        from .mcaplog import cdr_bytes
+
+        kind = interface(topic).type
+        self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns)
 
     def actuator_state(self) -> ActuatorState:
         ph = self.physics
@@ -122,6 +165,7 @@ class TwinBackend:
             settled, on = self.physics.place(face, 10.0)
         except PhysicsError as e:
             raise Diverged(str(e)) from None
+        self._emit(force_markers=True)  # as a sim node publishes after ~/reset
         if not settled or on != face:
             raise BackendError(f"reset: placed on {face} but settled={settled}, face={on}")
         return f"placed on {face}"

@@ -53,6 +53,16 @@ class CampaignError(RuntimeError):
 #: How long an interrupted campaign waits for each trial thread to end [s].
 INTERRUPT_JOIN_S = 10.0
 
+#: The campaign's stepping mode of a sim node: lock-step (the campaign drives its time:
+#: reproducible, see engines.py), as fast as possible, markers at CAMPAIGN_PUBLISH_RATE Hz
+#: of sim time (a tip takes ~0.5 s: 1 Hz markers in the log could not show it in
+#: Foxglove); in lock-step the state goes out at every step (the executor's poll). The
+#: workers a campaign starts are started so; a sim node the user started is switched to
+#: it for the campaign and back afterwards. The in-process engines log the same.
+CAMPAIGN_PUBLISH_RATE = 5.0
+CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLISH_RATE,
+                         "marker_rate": CAMPAIGN_PUBLISH_RATE, "lockstep": True}
+
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
 
@@ -77,6 +87,9 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("backend", "sim", "the twin (sim nodes) or the robot (hw node)", choices=("sim", "hw")),
     Setting("workers", 2, "parallel sim nodes (each its own process and namespace)", "", 1, 16),
     Setting("settle_timeout", 15.0, "per executor phase, after the slew time", "s", 1.0, 600.0),
+    Setting("poll", 0.2, "the executor looks at the robot every poll s of sim time (the "
+            "campaign's state rate; every engine uses it, so they agree trial by trial)", "s",
+            0.001, 1.0),
 ])
 #: Valid ``samples`` and ``workers`` of a config (inclusive), from the table.
 SAMPLES_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["samples"].bounds)
@@ -111,6 +124,7 @@ class CampaignConfig:
     backend: str
     workers: int
     settle_timeout: float
+    poll: float = 0.2
     raw: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -298,6 +312,7 @@ def load_config(analysis: str, path: str | Path | None = None,
                           correlation=corr, seed=seed, marginals=marginals,
                           percentiles=[float(p) for p in pct], backend=d["backend"],
                           workers=workers, settle_timeout=_field(d, "settle_timeout"),
+                          poll=_field(d, "poll"),
                           raw=d)
 
 
@@ -388,9 +403,11 @@ class TrialOutcome:
 
 
 def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
-              log_messages: bool = True) -> TrialOutcome:
-    """Configure, reset, execute and log one trial on ``backend``."""
+              log_messages: bool = True, engine: str = "graph") -> TrialOutcome:
+    """Configure, reset, execute and log one trial on ``backend`` (``engine``: where it
+    runs, recorded in the log's metadata)."""
     extra = trial_extra(spec, config.analysis)
+    extra["engine"] = engine
     namespace = getattr(backend, "namespace", None)
     if namespace:  # the robot's namespace: the log's topics are fully qualified under it
         extra[NAMESPACE_KEY] = namespace
@@ -418,7 +435,8 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
                     # infeasible, which says nothing about the gait
                     result = TrialResult("infeasible", f"start face not held: {e}", "none")
                 else:
-                    result = GaitExecutor(backend, settle_timeout=config.settle_timeout).run(spec.gait)
+                    result = GaitExecutor(backend, settle_timeout=config.settle_timeout,
+                                          poll=config.poll).run(spec.gait)
         except LinkLost as e:
             result = TrialResult("aborted", f"link lost: {e}", "unknown")
         finally:
@@ -429,7 +447,8 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
             start_face=spec.gait.start_face, expected_face=spec.gait.expected_face,
             final_face=result.final_face, parameters=spec.parameters, seed=config.seed,
             outcome=result.outcome, reason=result.reason, travel=result.travel,
-            duration=time.perf_counter() - wall0, sim_duration=backend.now() - t0,
+            duration=time.perf_counter() - wall0,
+            sim_duration=(round(backend.now() * 1e9) - round(t0 * 1e9)) / 1e9,  # exact on ns
             code_version=code_version(), backend=config.backend)
         if record.outcome == "aborted":
             log.abandon()  # an unfinished trial is never counted; it runs again on resume

@@ -172,6 +172,7 @@ def _gait_list(text: str | None) -> list[int] | None:
 
 def cmd_campaign(args) -> int:
     from .campaign import CampaignConfigError, CampaignError, load_config
+    from .engines import EngineError, run_engine
     from .graph import EvalError, run_campaign
     from .mcaplog import LogError
     from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
@@ -183,14 +184,25 @@ def cmd_campaign(args) -> int:
     except (CampaignConfigError, CliError) as e:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 2
+    if args.scheduler and args.engine != "dask":
+        print("tensegrity-eval campaign: --scheduler needs --engine dask", file=sys.stderr)
+        return 2
+    if args.namespace and args.engine != "graph":
+        print("tensegrity-eval campaign: --namespace needs --engine graph", file=sys.stderr)
+        return 2
     out = args.out or f"out/{config.campaign}"
     t0 = time.perf_counter()
     summary: list = []
     try:
-        outcomes, files = run_campaign(config, out, args.namespace or None,
-                                       progress=not args.no_progress,
-                                       operator_console=config.backend == "hw", summary=summary)
-    except (EvalError, CampaignError, LogError) as e:
+        if args.engine == "graph":
+            outcomes, files = run_campaign(config, out, args.namespace or None,
+                                           progress=not args.no_progress,
+                                           operator_console=config.backend == "hw",
+                                           summary=summary)
+        else:
+            outcomes, files = run_engine(config, out, args.engine, args.scheduler,
+                                         progress=not args.no_progress, summary=summary)
+    except (EvalError, EngineError, CampaignError, LogError) as e:
         if summary:
             print(summary[0].text(), file=sys.stderr)
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
@@ -542,7 +554,7 @@ def cmd_navigate_study(args) -> int:
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
-                  "settle_timeout")
+                  "settle_timeout", "poll")
 
 
 def _add_smoke(sub) -> None:
@@ -602,6 +614,14 @@ def _add_campaign(sub) -> None:
     cp.add_argument("--namespace", action="append",
                     help="use the running robot node in this namespace (repeatable) "
                          "instead of starting sim nodes")
+    cp.add_argument("--engine", choices=("graph", "local", "dask"), default="graph",
+                    help="where the trials run: graph = sim/hw nodes through ROS 2 (default); "
+                         "local = the in-process twin on worker processes; dask = the "
+                         "in-process twin on a Dask cluster (a 127.0.0.1 LocalCluster of "
+                         "--workers, or --scheduler). All give the same trials for the same "
+                         "config and seed")
+    cp.add_argument("--scheduler", help="dask: address of a running scheduler, e.g. "
+                    "tcp://10.0.0.5:8786 (dask-jobqueue, Kubernetes, dask-scheduler)")
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cp.set_defaults(func=cmd_campaign)
 

@@ -34,6 +34,13 @@ MOVING_RATE = 1e-3
 #: If no actuator moves within this time after a command, the phase does not wait for
 #: motion any longer (actuation factor ~0, or a robot that ignored the command) [s].
 NO_MOTION_GRACE = 1.0
+#: Times are compared as integer nanoseconds, equal within this [ns]: a decision must not
+#: depend on where the trial sits on the backend's clock (1 us, far below a physics step).
+_TIME_EPS_NS = 1000
+
+
+def _ns(t: float) -> int:
+    return int(round(t * 1e9))
 
 
 @dataclass
@@ -70,29 +77,32 @@ class GaitExecutor:
 
     def _wait_stopped_and_settled(self, phase: str, limit: float, t_cmd: float) -> None:
         b = self.backend
-        deadline = t_cmd + limit
-        t_stop = None
+        eps = _TIME_EPS_NS
+        cmd_ns = _ns(t_cmd)
+        deadline_ns = cmd_ns + _ns(limit)
+        grace_ns = cmd_ns + _ns(NO_MOTION_GRACE)
+        t_stop: int | None = None  # [ns]
         moved = False
         while True:
             b.wait(self.poll)
             rejection = b.take_rejection()
             if rejection:
                 raise _Rejected(f"phase {phase}: {rejection}")
-            now = b.now()
+            now_ns = _ns(b.now())
             st, rs = b.actuator_state(), b.robot_state()
-            if st is not None and st.stamp_ns * 1e-9 >= t_cmd:
+            if st is not None and st.stamp_ns >= cmd_ns - eps:
                 rates = np.abs(st.rates)
                 moved = moved or bool(np.any(rates > MOVING_RATE))
                 # a command takes a moment to reach the robot: "stopped" only counts after
                 # motion was seen, or once the grace period passed without any
-                if np.all(rates < STOPPED_RATE) and (moved or now >= t_cmd + NO_MOTION_GRACE):
-                    t_stop = t_stop if t_stop is not None else st.stamp_ns * 1e-9
+                if np.all(rates < STOPPED_RATE) and (moved or now_ns >= grace_ns - eps):
+                    t_stop = t_stop if t_stop is not None else st.stamp_ns
                 else:
                     t_stop = None
             if (t_stop is not None and rs is not None and rs.settled
-                    and rs.stamp_ns * 1e-9 >= t_stop):
+                    and rs.stamp_ns >= t_stop - eps):
                 return
-            if now > deadline:
+            if now_ns > deadline_ns + eps:
                 face = rs.face if rs is not None else "unknown"
                 what = "actuators still moving" if t_stop is None else "robot not settled"
                 raise _Timeout(f"phase {phase} timed out after {limit:.1f} s ({what}; "

@@ -22,19 +22,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from .backend import BackendError
-from .campaign import CampaignConfig, CampaignError, CampaignRunner
+from .campaign import (CAMPAIGN_PUBLISH_RATE, CAMPAIGN_SIM_SETTINGS, CampaignConfig,
+                       CampaignError, CampaignRunner)
 from .report import write_report
 from .ros_backend import RosBackend
 
-#: The campaign's stepping mode of a sim node: as fast as possible, state at
-#: CAMPAIGN_PUBLISH_RATE Hz of sim time (the executor reacts at that rate; 5 Hz measured
-#: faster than 10 Hz for a whole campaign), markers at the same 5 Hz (a tip takes
-#: ~0.5 s: 1 Hz markers in the log could not show it in Foxglove). The workers a campaign starts
-#: are started so; a sim node the user started is switched to it for the campaign and
-#: back afterwards.
-CAMPAIGN_PUBLISH_RATE = 5.0
-CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLISH_RATE,
-                         "marker_rate": CAMPAIGN_PUBLISH_RATE}
 CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())
 
 
@@ -266,8 +258,8 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                         b.worker = w
                     users = [b for b in backends if b.worker is None]
                     try:
-                        if config.backend == "sim":
-                            for b in users:
+                        if config.backend == "sim":  # every sim node in the campaign's mode
+                            for b in backends:
                                 b.configure(CAMPAIGN_SIM_SETTINGS)
                         runner = CampaignRunner(config, out, backends, progress=progress)
                         try:

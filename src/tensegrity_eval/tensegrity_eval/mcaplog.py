@@ -19,6 +19,7 @@ import re
 import sys
 from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Iterator, Mapping
 
 from mcap.reader import make_reader
@@ -100,6 +101,44 @@ def ros2msg_schema(msg_type: str) -> str:
     for p, n in seen:
         parts.append(f"{_SEP}\nMSG: {p}/{n}\n{_msg_text(p, n).rstrip(chr(10))}")
     return "\n".join(parts) + "\n"
+
+
+@lru_cache(maxsize=None)
+def _encoder(msg_type: str):
+    # mcap-ros2-support's own CDR encoder (what its Writer uses), built from the same
+    # schema text the log carries; pinned in constraints.txt
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    return serialize_dynamic(msg_type, ros2msg_schema(msg_type))[msg_type]
+
+
+def _plain(msg):
+    """An rclpy message as the attribute tree the encoder reads (``byte`` fields as
+    integers: rclpy holds them as 1-byte ``bytes``)."""
+    if not hasattr(msg, "get_fields_and_field_types"):
+        return msg
+    out = {}
+    for name, kind in msg.get_fields_and_field_types().items():
+        v = getattr(msg, name)
+        if kind == "octet":
+            v = v[0] if isinstance(v, (bytes, bytearray)) else int(v)
+        elif kind.startswith("sequence<") or kind.endswith("]"):
+            v = [_plain(x) for x in v]
+        else:
+            v = _plain(v)
+        out[name] = v
+    return SimpleNamespace(**out)
+
+
+def cdr_bytes(msg, msg_type: str) -> bytes:
+    """The CDR of an rclpy message as it travels between nodes: little-endian CDR with
+    its encapsulation header, the payload padded with zeros to a multiple of 4 bytes
+    (as Fast DDS sends it). Deterministic: alignment padding is zero (DDS leaves it
+    uninitialised on the wire, so a received message may differ there and only there),
+    and no trailing bytes (rclpy's serialize_message appends some), so strict readers
+    (rosbags) accept it."""
+    out = _encoder(msg_type)(_plain(msg))
+    return out + b"\0" * ((-len(out)) % 4)
 
 
 def qos_metadata(qos: QosSpec) -> str:

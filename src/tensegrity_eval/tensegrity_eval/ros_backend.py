@@ -24,6 +24,7 @@ from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import conversions as C
@@ -36,8 +37,7 @@ from .backend import BackendError, Diverged, Interrupted, LinkLost
 #: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
 #: as they come back over DDS, as `ros2 bag record` would (rclpy's serialize_message
 #: leaves uninitialised trailing bytes; DDS samples do not).
-LOGGED_TOPICS = (I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC, I.MARKERS_TOPIC,
-                 I.ACTUATOR_COMMAND_TOPIC)
+LOGGED_TOPICS = I.LOGGED_TOPICS
 #: (topic as logged, ROS type name, message class, QoS), from the interface table.
 STATE_STREAMS = tuple((t, interface(t).type, message_class(interface(t).type), topic_qos(t))
                       for t in LOGGED_TOPICS)
@@ -58,6 +58,17 @@ def header_stamp_ns(data: bytes) -> int:
     CDR bytes (4-byte encapsulation header, then int32 sec and uint32 nanosec)."""
     fmt = "<iI" if data[1] & 1 else ">iI"
     sec, nsec = struct.unpack_from(fmt, data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def markers_stamp_ns(data: bytes) -> int | None:
+    """The header stamp of the first marker of a MarkerArray (after the 4-byte sequence
+    length), None for an empty array (the sim node stamps every marker with its state's
+    time)."""
+    little = data[1] & 1
+    if len(data) < 16 or struct.unpack_from("<I" if little else ">I", data, 4)[0] == 0:
+        return None
+    sec, nsec = struct.unpack_from("<iI" if little else ">iI", data, 8)
     return sec * 1_000_000_000 + nsec
 
 
@@ -95,6 +106,7 @@ class RosBackend:
         self.log: LogFn | None = None
         self._window = (0, 1 << 63)  # stamps [ns] a trial log accepts
         self._rx_robot_ns = -1
+        self._rx_markers_ns = -1
         self._cv = threading.Condition()
         # latest (stamp ns, CDR bytes) per state topic, and their parsed forms
         self._raw: dict[str, tuple[int, bytes | None]] = {
@@ -111,6 +123,14 @@ class RosBackend:
                                  _recorder_qos(I.DIAGNOSTICS_QOS), raw=True)
         self._pub = node.create_publisher(JointState, f"{self.ns}/{I.ACTUATOR_COMMAND_TOPIC}",
                                           I.COMMAND_QOS.to_rclpy())
+        #: lock-step: this backend drives the sim node's time (``lockstep`` set through
+        #: :meth:`configure`); ``_sent`` counts the commands it published
+        self.lockstep = False
+        self._sent = 0
+        self._step_pub = node.create_publisher(
+            Float64MultiArray, I.service_of(f"{self.ns}/{node_name}", I.STEP_TOPIC),
+            I.STEP_QOS.to_rclpy())
+        self._diverged: str | None = None
         self.node_name = node_name
         #: the sim worker process behind this namespace, if this campaign started it
         self.worker: Any = None
@@ -148,10 +168,12 @@ class RosBackend:
 
         def cb(data: bytes) -> None:
             now = time.monotonic()
-            stamp = header_stamp_ns(data) if topic != I.MARKERS_TOPIC else None
+            stamp = header_stamp_ns(data) if topic != I.MARKERS_TOPIC else markers_stamp_ns(data)
             with self._cv:
                 if stamp is None:
                     stamp = self._raw[I.ACTUATOR_STATE_TOPIC][0]
+                if topic == I.MARKERS_TOPIC:
+                    self._rx_markers_ns = stamp
                 log = self.log
                 if log is not None and self._window[0] <= stamp <= self._window[1]:
                     log(logged, tname, qos, data, stamp)
@@ -190,6 +212,10 @@ class RosBackend:
                 with self._cv:
                     self._rejection = s.message
                     self._cv.notify_all()
+            elif s.message.startswith(I.DIVERGED):
+                with self._cv:
+                    self._diverged = s.message
+                    self._cv.notify_all()
         stamp = C.ns_from_time(msg.header.stamp)
         if mine and log is not None and self._window[0] <= stamp <= self._window[1]:
             log(I.DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, I.DIAGNOSTICS_QOS, data, stamp)
@@ -198,7 +224,9 @@ class RosBackend:
     def begin_log(self, log: LogFn) -> None:
         """Log every message stamped from now on into ``log`` (until :meth:`end_log`)."""
         with self._cv:
-            self._window = (int(round(self.now() * 1e9)), 1 << 63)
+            # from the next stamp on: a late message of the time the last trial ended at
+            # belongs to that trial (the in-process log starts the same way)
+            self._window = (int(round(self.now() * 1e9)) + 1, 1 << 63)
             self.log = log
 
     def end_log(self, timeout: float = 5.0) -> None:
@@ -208,8 +236,9 @@ class RosBackend:
         deadline = time.monotonic() + timeout
         with self._cv:
             self._window = (self._window[0], end)
-            while self._rx_robot_ns < end and time.monotonic() < deadline \
-                    and not self._interrupted:
+            # lock-step: the markers go out with every state, so they are awaited too
+            while (self._rx_robot_ns < end or (self.lockstep and self._rx_markers_ns < end)) \
+                    and time.monotonic() < deadline and not self._interrupted:
                 self._cv.wait(0.05)
             self.log = None
             self._window = (0, 1 << 63)
@@ -254,7 +283,7 @@ class RosBackend:
         with self._cv:  # the new process starts its own sim time
             self._raw = {k: (-1, None) for k in self._raw}
             self._cache.clear()
-            self._rx_robot_ns = -1
+            self._rx_robot_ns = self._rx_markers_ns = -1
             self._last_rx = time.monotonic()
         if not self.wait_ready(timeout):
             raise BackendError(f"restarted sim worker {self.ns} did not answer within {timeout:g} s")
@@ -271,25 +300,51 @@ class RosBackend:
                 and self._get_params.wait_for_service(timeout_sec=timeout)):
             return False
         deadline = time.monotonic() + timeout
-        with self._cv:
-            while self._raw[I.ACTUATOR_STATE_TOPIC][1] is None or \
-                    self._pub.get_subscription_count() == 0:
+        while True:
+            with self._cv:
+                if self._raw[I.ACTUATOR_STATE_TOPIC][1] is not None and \
+                        self._pub.get_subscription_count() > 0:
+                    return True
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
-                self._cv.wait(min(left, 0.1))
-        return True
+                self._cv.wait(min(left, 0.5))
+            # a sim node in lock-step publishes only when asked: a zero step asks for
+            # the current state (a free-running one ignores it)
+            self._step_pub.publish(Float64MultiArray(data=[0.0, 0.0]))
 
     def send(self, cmd: I.ActuatorCommand) -> None:
         msg = C.command_to_msg(I.ActuatorCommand(cmd.targets, cmd.speeds,
                                                  int(round(self.now() * 1e9))))
         self._pub.publish(msg)
+        self._sent += 1
 
     def wait(self, dt: float) -> None:
-        target = self.now() + dt
+        """Let ``dt`` of sim time pass. Free-running: wait for the state of that time.
+        Lock-step: ask the sim node to advance by exactly ``dt`` once it has every
+        command sent so far (so DDS delivery order cannot change what it simulates) and
+        wait for the actuator and robot state of the new time."""
+        raw = self._raw
+        if not self.lockstep:
+            target = self.now() + dt
+            self._wait_for(lambda: raw[I.ACTUATOR_STATE_TOPIC][0] * 1e-9 >= target - 1e-9)
+            return
         with self._cv:
-            while self._raw[I.ACTUATOR_STATE_TOPIC][0] * 1e-9 < target - 1e-9:
+            before = raw[I.ACTUATOR_STATE_TOPIC][0]
+            self._last_rx = time.monotonic()
+        self._step_pub.publish(Float64MultiArray(data=[float(dt), float(self._sent)]))
+        self._wait_for(lambda: raw[I.ACTUATOR_STATE_TOPIC][0] > before
+                       and raw[I.ROBOT_STATE_TOPIC][0] == raw[I.ACTUATOR_STATE_TOPIC][0])
+
+    def _wait_for(self, done: Callable[[], bool]) -> None:
+        """Wait (on incoming state) until ``done()``; a dead worker, a diverged twin or
+        ``stale_after`` s without any message end the wait."""
+        with self._cv:
+            while not done():
                 self._check_alive()
+                if self._diverged is not None:
+                    why, self._diverged = self._diverged, None
+                    raise Diverged(why)
                 if time.monotonic() - self._last_rx > self.stale_after:
                     raise LinkLost(f"no state from {self.ns or '/'} for {self.stale_after:g} s")
                 self._cv.wait(0.2)
@@ -356,6 +411,8 @@ class RosBackend:
                                 if v.type != ParameterType.PARAMETER_NOT_SET})
         self._set([ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()],
                   timeout)
+        if "lockstep" in values:
+            self.lockstep, self._sent = bool(values["lockstep"]), 0
 
     def restore(self, timeout: float = 30.0) -> list[str]:
         """Set every parameter :meth:`configure` changed back to its value before the
@@ -366,6 +423,8 @@ class RosBackend:
         saved = dict(self._saved)
         self._set([ParameterMsg(name=k, value=v) for k, v in saved.items()], timeout)
         self._saved.clear()
+        if "lockstep" in saved:
+            self.lockstep = saved["lockstep"].bool_value
         return sorted(saved)
 
     def _set(self, params: list, timeout: float) -> None:

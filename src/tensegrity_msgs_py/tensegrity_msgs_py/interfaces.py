@@ -36,6 +36,14 @@ OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GU
 OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> hw
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
+#: std_msgs/Float64MultiArray, client -> sim node in lock-step: data = [duration s,
+#: commands sent so far]. The sim advances by exactly ``duration`` (whole physics steps,
+#: as the in-process twin's ``run``) once it has received that many actuator commands,
+#: then publishes the state for the new time; nothing else advances its time.
+STEP_TOPIC = "~/step"
+#: What a trial log records of a robot (with the robot node's own /diagnostics): its
+#: state streams, its markers and the commands it was sent.
+LOGGED_TOPICS = (ACTUATOR_STATE_TOPIC, ROBOT_STATE_TOPIC, MARKERS_TOPIC, ACTUATOR_COMMAND_TOPIC)
 #: How a robot node's diagnostics begins the message of a refused actuator command.
 REJECTED_COMMAND = "rejected actuator command"
 
@@ -97,6 +105,8 @@ class QosSpec:
 
 #: Commands must not be lost: reliable, keep last 10.
 COMMAND_QOS = QosSpec("reliable", "volatile", 10)
+#: Step requests: reliable, in order; one is outstanding at a time.
+STEP_QOS = QosSpec("reliable", "volatile", 10)
 #: State streams: reliable (they are logged), keep last 100: the writer keeps 10 s of sim
 #: time at 10 Hz for retransmission -- 0.4 s of wall time of a 25x twin -- so a logger
 #: starved of CPU for a moment loses no sample.
@@ -159,6 +169,8 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
                   OPERATOR_QOS, "-", False, True),
     InterfaceSpec(OPERATOR_RESPONSE_TOPIC, "topic", "std_msgs/msg/String", "subscribed",
                   OPERATOR_RESPONSE_QOS, "'ok', 'cancel' or a face name", False, True),
+    InterfaceSpec(STEP_TOPIC, "topic", "std_msgs/msg/Float64MultiArray", "subscribed",
+                  STEP_QOS, "[duration s, commands sent] (lock-step only)", True, False),
     InterfaceSpec(RESET_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
                   True, True),
     InterfaceSpec(STOP_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",

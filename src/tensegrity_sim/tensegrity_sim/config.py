@@ -101,6 +101,9 @@ NODE_PARAMETERS = Settings([
             0.0, 100.0),
     Setting("settle_timeout", 10.0, "longest settling on ~/reset, in sim time", "s", 0.1, 120.0),
     Setting("gui", False, "open the PyBullet GUI", read_only=True),
+    Setting("lockstep", False, "sim time advances only on ~/step requests (a campaign's "
+            "clients drive it: reproducible); false = free-running, paced by "
+            "real_time_factor"),
 ])
 
 #: What the shipped sim.yaml sets (the rest keeps its default).

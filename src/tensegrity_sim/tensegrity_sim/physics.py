@@ -232,7 +232,7 @@ class TensegrityPhysics:
         self._speeds = np.full(6, ACTUATOR_MAX_SPEED)
         self._last_vcmd = np.full(6, np.nan)
         self._start_centroid = np.zeros(3)
-        self._quiet_since: float | None = None
+        self._quiet_since: int | None = None  # [steps]
         self._quiet_contacts: tuple[int, ...] | None = None
         self._builds = 0
         self.reset(self.config.start_face)
@@ -564,8 +564,8 @@ class TensegrityPhysics:
     def settle(self, timeout: float = 10.0, chunk: float = 0.02) -> bool:
         """Step until settled or ``timeout`` seconds pass; returns whether settled."""
         n = max(1, int(round(chunk / self.dt)))
-        t_end = self.time + timeout
-        while self.time < t_end:
+        k0 = self._steps  # counted in steps: the result does not depend on the clock's value
+        while (self._steps - k0) * self.dt < timeout - 1e-12:
             self.step(n)
             if self.is_settled():
                 return True
@@ -676,7 +676,7 @@ class TensegrityPhysics:
                  and self.centroid_speed() < self.config.settle_speed)
         touching = self.touching_nodes() if quiet else None
         if not quiet or touching != self._quiet_contacts:
-            self._quiet_since = self.time if quiet else None
+            self._quiet_since = self._steps if quiet else None  # [steps]
             self._quiet_contacts = touching
 
     def is_settled(self) -> bool:
@@ -689,7 +689,7 @@ class TensegrityPhysics:
         tip cannot pass for settled half-way.
         """
         return (self._quiet_since is not None
-                and self.time - self._quiet_since >= self.config.settle_hold - 1e-9)
+                and (self._steps - self._quiet_since) * self.dt >= self.config.settle_hold - 1e-9)
 
     def ground_forces(self) -> np.ndarray:
         """Normal force of the ground on each of the 12 nodes [N] (0 where no contact)."""

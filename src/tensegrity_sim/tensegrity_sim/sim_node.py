@@ -16,6 +16,7 @@ import math
 import os
 import sys
 import time
+from collections import deque
 from dataclasses import fields
 
 import rclpy
@@ -32,12 +33,13 @@ from tensegrity_msgs_py.node_params import (ParameterGate,
                                             accept_integers_for_floats, declare_parameters,
                                             override_values, usage,
                                             wants_help, warn_unknown_overrides)
-from tensegrity_msgs_py.ros import RobotStatePublisher, create_publisher, create_subscription
+from tensegrity_msgs_py.ros import create_publisher, create_subscription
 from tensegrity_msgs_py.stop import StopSignals, init_rclpy, shutdown_rclpy
-from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, command_from_msg,
-                                            diagnostic_array, diagnostic_status, markers_msg)
+from tensegrity_msgs_py.conversions import (command_from_msg, diagnostic_array,
+                                            diagnostic_status)
 
 from .config import NODE_PARAMETERS, SIM_SETTINGS, SimConfig, SimConfigError
+from .broadcast import Broadcast
 from .physics import PhysicsError, TensegrityPhysics
 
 _SIM_FIELDS = frozenset(f.name for f in fields(SimConfig))
@@ -69,18 +71,20 @@ class SimNode(ParameterGate, Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.parameter_check = self._check_parameters
 
-        self._pub_state = create_publisher(self, I.ACTUATOR_STATE_TOPIC)
-        self._pub_robot = RobotStatePublisher(self)  # robot_state and its typed forms
-        self._pub_markers = create_publisher(self, I.MARKERS_TOPIC)
+        # what the node publishes for a state (broadcast.py: the in-process log has the same)
+        self._broadcast = Broadcast()
+        self._pubs = {t: create_publisher(self, t) for t in (
+            I.CLOCK_TOPIC, I.ACTUATOR_STATE_TOPIC, *I.ROBOT_STATE_TOPICS, I.MARKERS_TOPIC)}
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
-        self._pub_clock = create_publisher(self, I.CLOCK_TOPIC)
         create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command)
+        create_subscription(self, I.STEP_TOPIC, self._on_step)
+        self._steps: deque[tuple[float, int]] = deque()  # lock-step requests not yet served
+        self._step_commands = 0  # commands received since lock-step was switched on
         self.create_service(Trigger, I.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, I.STOP_SERVICE, self._on_stop)
         self.rejected_commands = 0
         self.accepted_commands = 0
         self._last_rejection = ""
-        self._next_marker = 0.0
         self._next_diag = 0.0
         self._wall_start = time.monotonic()
         self._sim_start = self.physics.time
@@ -121,10 +125,14 @@ class SimNode(ParameterGate, Node):
         sim_values = {p.name: p.value for p in params if p.name in _SIM_FIELDS}
         if sim_values:
             self.physics.reconfigure(sim_values)
+        if any(p.name == "lockstep" and p.value for p in params):
+            self._step_commands = 0  # a lock-step client counts its commands from here
+            self._steps.clear()
         return SetParametersResult(successful=True)
 
     # ---- interfaces --------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
+        self._step_commands += 1  # valid or not: the lock-step client counted it
         try:
             cmd = command_from_msg(msg)
         except I.InterfaceError as e:
@@ -136,6 +144,40 @@ class SimNode(ParameterGate, Node):
             return
         self.accepted_commands += 1
         self.physics.set_targets(cmd.targets, cmd.speeds)
+
+
+    def _on_step(self, msg) -> None:
+        data = list(msg.data)
+        if len(data) != 2 or not all(math.isfinite(x) for x in data) or data[0] < 0 \
+                or data[1] < 0 or data[1] != int(data[1]):
+            self.get_logger().warning(f"step request {data!r} refused: send [duration s >= 0, "
+                                      "commands sent >= 0 (whole)]")
+            return
+        if not self.get_parameter("lockstep").value:
+            if data[0] > 0:
+                self.get_logger().warning("step request ignored: lockstep is false "
+                                          "(free-running)", throttle_duration_sec=5.0)
+            return
+        self._steps.append((float(data[0]), int(data[1])))
+
+    def serve_steps(self) -> bool:
+        """Lock-step: serve the step requests whose commands have all arrived, in order;
+        returns whether one was served."""
+        served = False
+        while self._steps and self._step_commands >= self._steps[0][1]:
+            duration, _n = self._steps.popleft()
+            served = True
+            if duration <= 0:  # a zero step asks for the current state
+                self._publish_all(force_markers=True)
+                continue
+            try:
+                self.physics.run(max(duration, self.physics.dt))
+            except PhysicsError as e:  # no state for this time: the client hears why
+                self._publish_diagnostics(force_level=DiagnosticStatus.ERROR,
+                                          message=f"{I.DIVERGED}: {e}")
+                continue
+            self._publish_all(force_markers=True)  # lock-step: markers with every state
+        return served
 
     def _on_reset(self, request, response):
         face = self.physics.config.start_face
@@ -160,19 +202,10 @@ class SimNode(ParameterGate, Node):
         return int(round(self.physics.time * 1e9))
 
     def _publish_all(self, force_markers: bool = False) -> None:
-        ns = self._stamp()
         ph = self.physics
-        self._pub_clock.publish(clock_msg(ns))
-        state = I.ActuatorState(lengths=tuple(ph.actuator_lengths()),
-                                rates=tuple(ph.actuator_rates()),
-                                forces=tuple(ph.actuator_forces()), stamp_ns=ns)
-        self._pub_state.publish(actuator_state_to_msg(state))
-        obs = ph.observe()
-        self._pub_robot.publish(obs.robot_state())
         rate = float(self.get_parameter("marker_rate").value)
-        if force_markers or (rate > 0 and ph.time >= self._next_marker):
-            self._pub_markers.publish(markers_msg(obs.nodes, obs.face, ns))
-            self._next_marker = ph.time + (1.0 / rate if rate > 0 else math.inf)
+        for topic, msg in self._broadcast.messages(ph, rate, force_markers):
+            self._pubs[topic].publish(msg)
         if ph.time >= self._next_diag:
             self._publish_diagnostics()
             self._next_diag = ph.time + 1.0
@@ -236,6 +269,10 @@ def run(node: SimNode, executor, stop: StopSignals | None = None) -> None:
             if _parent_gone(parent):
                 node.get_logger().warn(f"parent process {parent} is gone: stopping")
                 return
+        if node.get_parameter("lockstep").value:  # time moves only on ~/step requests
+            executor.spin_once(timeout_sec=0.0 if node.serve_steps() else MAX_WAIT)
+            rtf0 = None
+            continue
         executor.spin_once(timeout_sec=0.0)
         rtf = node.physics.config.real_time_factor
         if rtf != rtf0:  # (re)start pacing from here

@@ -1,0 +1,207 @@
+"""Where a campaign's trials run.
+
+* ``graph`` -- sim (or hardware) nodes through the ROS graph (:mod:`.graph`), the sim
+  nodes in lock-step;
+* ``local`` -- the in-process twin on spawned worker processes of this machine;
+* ``dask`` -- the in-process twin on the workers of a Dask distributed cluster: a
+  ``LocalCluster`` on this machine (bound to 127.0.0.1, dashboard included) or, with
+  ``scheduler``, a user's cluster (dask-jobqueue on SLURM/PBS, Kubernetes, ...).
+
+Every engine runs :func:`~.campaign.run_trial` on a backend that behaves as a lock-stepped
+sim node, with the campaign's executor poll: the same config and seed give the same
+trials, bit for bit, on every engine and any number of workers (tested). A task returns
+the trial record and its MCAP log as bytes (no shared filesystem needed); the driver
+writes the log atomically, so resuming, ``report``, ``replay`` and other readers treat
+the trials of every engine alike. A trial whose worker was lost is run again (at most
+MAX_ATTEMPTS times) and the campaign says so.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+
+from .campaign import (CAMPAIGN_SIM_SETTINGS, MAX_ATTEMPTS, CampaignConfig, CampaignError,
+                       CampaignRunner, CampaignSummary, TrialOutcome, TrialSpec, plan, run_trial)
+
+ENGINES = ("graph", "local", "dask")
+#: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
+DASK_HINT = "pip install 'distributed==2026.11.0' (tensegrity_eval's dask extra)"
+
+
+class EngineError(RuntimeError):
+    """An engine cannot run: no cluster at the address, a version mismatch, no Dask."""
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _backend():
+    """This worker process's twin backend (one twin, reused: every trial starts from a
+    rebuilt world, bit-identical to a fresh twin)."""
+    from .backend import TwinBackend
+    from .search import _twin
+
+    if "backend" not in _WORKER:
+        _WORKER["backend"] = TwinBackend(_twin(), marker_rate=CAMPAIGN_SIM_SETTINGS["marker_rate"])
+    return _WORKER["backend"]
+
+
+def trial_task(spec: TrialSpec, config: CampaignConfig, engine: str = "local"
+               ) -> tuple[TrialOutcome, bytes | None]:
+    """Run one trial on this process's twin: (outcome without a path, its log's bytes;
+    None for an aborted trial)."""
+    b = _backend()
+    with tempfile.TemporaryDirectory(prefix="tensegrity-trial-") as d:
+        o = run_trial(spec, b, config, Path(d), engine=engine)
+        data = o.path.read_bytes() if o.path is not None else None
+    return TrialOutcome(o.record, o.extra, None), data
+
+
+def _write_log(path: Path, data: bytes) -> Path:
+    """Publish a trial log atomically (as TrialLog.commit does)."""
+    part = path.with_name(path.name + ".part")
+    with open(part, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(part, path)
+    return path
+
+
+class _Pool:
+    """submit(fn, *args) -> future; futures report done; the executor behind is a
+    spawned ProcessPoolExecutor or a Dask client."""
+
+    def __init__(self, engine: str, workers: int, scheduler: str | None):
+        self.engine, self.workers, self.scheduler = engine, workers, scheduler
+        self._ex: Any = None
+        self._cluster: Any = None
+        self.address = ""
+
+    def __enter__(self) -> "_Pool":
+        if self.engine == "local":
+            from concurrent.futures import ProcessPoolExecutor
+            from multiprocessing import get_context
+
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+            self.address = f"{self.workers} local processes"
+            return self
+        try:
+            import distributed
+        except ImportError:
+            raise EngineError(f"the dask engine needs Dask distributed: {DASK_HINT}") from None
+        try:
+            if self.scheduler:
+                self._ex = distributed.Client(self.scheduler, timeout="10s")
+            else:  # everything on loopback: the scheduler, the workers, the dashboard
+                self._cluster = distributed.LocalCluster(
+                    n_workers=self.workers, threads_per_worker=1, processes=True,
+                    host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=40)
+                self._ex = distributed.Client(self._cluster)
+        except (OSError, TimeoutError) as e:
+            raise EngineError(f"no Dask scheduler answered at {self.scheduler or 'the local '}"
+                              f"{'' if self.scheduler else 'cluster'}: {e}") from None
+        try:
+            self._ex.get_versions(check=True)
+        except Exception as e:  # noqa: BLE001 - distributed raises plain ValueError/Exception
+            self.close()
+            raise EngineError(f"Dask cluster version mismatch: {e}") from None
+        self.address = self._ex.scheduler.address
+        return self
+
+    def submit(self, fn: Callable, *args: Any):
+        if self.engine == "local":
+            return self._ex.submit(fn, *args)
+        return self._ex.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures):
+        if self.engine == "local":
+            from concurrent.futures import as_completed
+
+            return as_completed(futures)
+        import distributed
+
+        return distributed.as_completed(futures)
+
+    def close(self) -> None:
+        if self._ex is not None:
+            if self.engine == "local":
+                self._ex.shutdown(cancel_futures=True)
+            else:
+                self._ex.close()
+            self._ex = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
+               scheduler: str | None = None, progress: bool = True,
+               summary: list | None = None) -> tuple[list[TrialOutcome], dict]:
+    """Run ``config`` on the ``local`` or ``dask`` engine into ``out`` (resumable like a
+    graph campaign); returns (outcomes in plan order, report files)."""
+    from .graph import out_dir_lock
+    from .report import write_report
+
+    if engine not in ("local", "dask"):
+        raise EngineError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if config.backend != "sim":
+        raise EngineError("the local and dask engines run the twin; the robot runs on the "
+                          "graph engine (--engine graph --backend hw)")
+    with out_dir_lock(out):
+        runner = CampaignRunner(config, out, [], progress=False)
+        specs = plan(config)
+        todo, done = runner.pending(specs)
+        results: list[TrialOutcome] = list(done)
+        aborted: list[tuple[str, str]] = []
+        bar = _bar(progress, len(todo), config.campaign, engine)
+        with _Pool(engine, config.workers, scheduler) as pool:
+            pending = list(todo)
+            for _attempt in range(MAX_ATTEMPTS):  # aborted trials go round again
+                if not pending:
+                    break
+                futures = {pool.submit(trial_task, s, config, engine): s for s in pending}
+                pending = []
+                for fut in pool.as_completed(list(futures)):
+                    spec = futures[fut]
+                    try:
+                        outcome, data = fut.result()
+                    except Exception as e:  # noqa: BLE001 - a lost worker: run it again
+                        aborted.append((spec.trial_id, f"worker lost: {type(e).__name__}: {e}"))
+                        pending.append(spec)
+                        continue
+                    if data is None:
+                        aborted.append((spec.trial_id, outcome.record.reason))
+                        pending.append(spec)
+                        continue
+                    path = _write_log(runner.trials_dir / f"{spec.trial_id}.mcap", data)
+                    results.append(TrialOutcome(outcome.record, outcome.extra, path))
+                    if bar is not None:
+                        bar.update(1)
+                        ok = sum(o.record.success for o in results)
+                        bar.set_postfix_str(f"success {ok}/{len(results)}")
+        if bar is not None:
+            bar.close()
+        order = {s.trial_id: i for i, s in enumerate(specs)}
+        results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
+        s = CampaignSummary(planned=[t.trial_id for t in specs],
+                            logged=[o.record.trial_id for o in results],
+                            counted=sum(o.record.counted for o in results),
+                            infeasible=sum(o.record.outcome == "infeasible" for o in results),
+                            aborted=aborted, restarts=0, corrupt=list(runner.corrupt))
+        if summary is not None:
+            summary.append(s)
+        return results, write_report(results, out, title=config.campaign)
+
+
+def _bar(progress: bool, total: int, name: str, engine: str):
+    if not progress or not total:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="trial", desc=f"{name} ({engine})", dynamic_ncols=True)

@@ -1,0 +1,47 @@
+"""The messages a sim node sends for the twin's state at its current time.
+
+One home for what the sim node publishes and what an in-process trial logs: both call
+:meth:`Broadcast.messages` on the same physics state, so the two carry the same messages
+(the same conversions, hence the same CDR bytes).
+"""
+from __future__ import annotations
+
+from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, markers_msg,
+                                            robot_state_to_msg, robot_state_typed)
+
+#: Two stamps closer than this are the same time [ns] (1 us, far below a physics step).
+_EPS_NS = 1000
+
+
+def stamp_ns(physics) -> int:
+    """The twin's time as a message stamp [ns]."""
+    return int(round(physics.time * 1e9))
+
+
+class Broadcast:
+    """Builds the state messages of one sim node; keeps its marker schedule (markers at
+    ``marker_rate`` Hz of sim time, restarted by a forced set, e.g. after a reset)."""
+
+    def __init__(self) -> None:
+        self._next_marker_ns = 0
+
+    def messages(self, physics, marker_rate: float, force_markers: bool = False
+                 ) -> list[tuple[str, object]]:
+        """(topic, message) pairs for the state now: clock, actuator state, robot state
+        and its typed forms, and the markers when they are due."""
+        ns = stamp_ns(physics)
+        state = I.ActuatorState(lengths=tuple(physics.actuator_lengths()),
+                                rates=tuple(physics.actuator_rates()),
+                                forces=tuple(physics.actuator_forces()), stamp_ns=ns)
+        obs = physics.observe()
+        rs = obs.robot_state()
+        out: list[tuple[str, object]] = [(I.CLOCK_TOPIC, clock_msg(ns)),
+                                         (I.ACTUATOR_STATE_TOPIC, actuator_state_to_msg(state)),
+                                         (I.ROBOT_STATE_TOPIC, robot_state_to_msg(rs))]
+        out += list(robot_state_typed(rs).items())
+        if force_markers or (marker_rate > 0 and ns >= self._next_marker_ns - _EPS_NS):
+            out.append((I.MARKERS_TOPIC, markers_msg(obs.nodes, obs.face, ns)))
+            self._next_marker_ns = ns + (int(round(1e9 / marker_rate)) if marker_rate > 0
+                                         else 1 << 62)
+        return out
