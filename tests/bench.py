@@ -107,39 +107,58 @@ def step_profile(seconds: float = 4.0) -> dict[str, float]:
     return {k: v / n * 1e6 for k, v in parts.items()}
 
 
-def _in_process_worker(args):
-    specs, config, out = args
-    from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.campaign import run_trial
+def _engine_run(engine: str, samples: int, workers: int, out: str) -> tuple[float, float, bytes]:
+    """(wall s, total sim s of the trials, results.csv bytes) of one robustness campaign."""
     from pathlib import Path
 
-    with TensegrityPhysics(SimConfig()) as ph:
-        backend = TwinBackend(ph)
-        return [run_trial(s, backend, config, Path(out), log_messages=False).record.success
-                for s in specs]
-
-
-def campaign_benchmark(samples: int, workers: int = 2) -> tuple[float, float, int]:
-    """Wall time of the robustness campaign through the ROS graph, and of the same trials
-    stepped in-process on the same number of worker processes."""
-    import multiprocessing as mp
-    import tempfile
-
-    from tensegrity_eval.campaign import load_config, plan
+    from tensegrity_eval.campaign import load_config
+    from tensegrity_eval.engines import run_engine
     from tensegrity_eval.graph import run_campaign
 
     config = load_config("robustness", overrides={"samples": samples, "workers": workers})
-    specs = plan(config)
+    t0 = time.perf_counter()
+    outcomes, _ = (run_campaign(config, out, progress=False) if engine == "graph"
+                   else run_engine(config, out, engine, progress=False))
+    wall = time.perf_counter() - t0
+    return wall, sum(o.record.sim_duration for o in outcomes), (Path(out) / "results.csv").read_bytes()
+
+
+def _baseline_campaign(baseline: str, samples: int, out: str) -> float:
+    """Wall time of ``make run``'s campaign of another checkout (a worktree of an older
+    commit), run here and now with this venv."""
+    import subprocess
+
+    src = os.path.join(baseline, "src")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        os.path.join(src, p) for p in ("tensegrity_msgs_py", "tensegrity_sim", "tensegrity_hw",
+                                       "tensegrity_eval")))
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness",
+                    "--samples", str(samples), "--no-progress", "--out", out], env=env,
+                   cwd=baseline, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def campaign_benchmark(samples: int, baseline: str | None = None) -> dict[str, float]:
+    """The robustness campaign through the ROS graph (lock-step, 2 sim workers), the same
+    trials in-process on 2 and on 1 worker processes, all in one run (so the ratios are
+    of one machine at one time); asserts that they give the same results.csv."""
+    import tempfile
+
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        run_campaign(config, os.path.join(tmp, "ros"), progress=False)
-        ros_wall = time.perf_counter() - t0
-        chunks = [(specs[i::workers], config, os.path.join(tmp, f"inproc{i}")) for i in range(workers)]
-        t0 = time.perf_counter()
-        with mp.get_context("forkserver").Pool(workers) as pool:
-            pool.map(_in_process_worker, chunks)
-        inproc_wall = time.perf_counter() - t0
-    return ros_wall, ros_wall / inproc_wall, len(specs)
+        g_wall, g_sim, g_csv = _engine_run("graph", samples, 2, os.path.join(tmp, "graph"))
+        l2_wall, l_sim, l2_csv = _engine_run("local", samples, 2, os.path.join(tmp, "local2"))
+        l1_wall, _, l1_csv = _engine_run("local", samples, 1, os.path.join(tmp, "local1"))
+        if not g_csv == l2_csv == l1_csv:
+            raise SystemExit("make bench: the engines disagree: results.csv differs between "
+                             "the graph and in-process runs (determinism is broken)")
+        out = {"campaign_wall_s": g_wall, "ros_overhead": g_wall / l2_wall,
+               "scaling_1_to_2": l1_wall / l2_wall, "trial_sim_rtf": l_sim / l1_wall,
+               "graph_sim_rtf_per_worker": g_sim / (2 * g_wall)}
+        if baseline:
+            out["baseline_wall_s"] = _baseline_campaign(baseline, samples,
+                                                        os.path.join(tmp, "baseline"))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,9 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("which", nargs="?", default="all", choices=("sim", "campaign", "all"))
     ap.add_argument("--samples", type=int, default=50, help="campaign samples (default 50)")
     ap.add_argument("--baseline", help="another checkout (e.g. a git worktree of an older "
-                                       "commit) whose twin to time against this one")
+                                       "commit) whose twin (sim) or campaign (campaign) to "
+                                       "time against this one, in the same run")
     args = ap.parse_args(argv)
-    if args.baseline:
+    if args.baseline and args.which == "sim":
         res = baseline_comparison(args.baseline)
         ref = next(iter(res.values()))
         for label, rtf in res.items():
@@ -185,11 +205,24 @@ def main(argv: list[str] | None = None) -> int:
             os._exit(0)
         os.waitpid(pid, 0)
     if args.which in ("campaign", "all"):
-        wall, overhead, n = campaign_benchmark(args.samples)
-        print(f"campaign_wall_s: {wall:.0f}  ({n} trials, 18 gaits x {args.samples} samples, "
-              f"2 sim workers through the ROS graph, {cores} cores; target <= 300)")
-        print(f"ros_overhead: {overhead:.2f}  (ROS-graph wall / in-process wall of the same "
-              f"trials on 2 processes; target <= 1.15)")
+        r = campaign_benchmark(args.samples, args.baseline)
+        n = 18 * args.samples
+        print(f"campaign_wall_s: {r['campaign_wall_s']:.0f}  ({n} trials, 18 gaits x "
+              f"{args.samples} samples, 2 lock-stepped sim workers through the ROS graph, "
+              f"{cores} cores)")
+        print(f"ros_overhead: {r['ros_overhead']:.2f}  (graph wall / in-process wall of the same "
+              f"trials on 2 processes, same run; goal <= 1.05)")
+        print(f"scaling_1_to_2_workers: {r['scaling_1_to_2']:.2f}  (in-process wall on 1 worker "
+              f"/ on 2; goal >= 1.8 -- {cores} cores)")
+        print(f"trial_sim_rtf: {r['trial_sim_rtf']:.1f}  (sim s of the trials per wall s, one "
+              f"in-process worker: the twin plus the executor, resets included; compare "
+              f"sim_rtf above); graph: {r['graph_sim_rtf_per_worker']:.1f} per worker")
+        print("determinism: results.csv identical on the graph (2 workers) and in-process "
+              "(1 and 2 workers)")
+        if "baseline_wall_s" in r:
+            print(f"make_run_wall_s: {r['campaign_wall_s']:.0f} vs {r['baseline_wall_s']:.0f} for "
+                  f"{args.baseline} ({r['campaign_wall_s'] / r['baseline_wall_s']:.2f} x; goal "
+                  f"<= 0.33)")
     return 0
 
 

@@ -104,6 +104,24 @@ def _copy_trials(src: Path, dst: Path) -> Path:
     return dst / "trials"
 
 
+def _first_chunk_middle(data: bytes) -> int:
+    """Offset of a byte in the middle of the first Chunk record's compressed records
+    (MCAP: 8-byte magic, then records of opcode u8, length u64, content)."""
+    import struct
+
+    pos = 8
+    while pos < len(data):
+        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        if op == 0x06:  # Chunk: start u64, end u64, size u64, crc u32, compression str,
+            body = pos + 9  # records length u64, records
+            clen = struct.unpack_from("<I", data, body + 28)[0]
+            records = body + 32 + clen + 8
+            rlen = struct.unpack_from("<Q", data, records - 8)[0]
+            return records + rlen // 2
+        pos += 9 + length
+    raise AssertionError("no chunk")
+
+
 @pytest.mark.parametrize("damage", ["truncate", "empty", "junk", "flip"])
 def test_a_damaged_log_is_named_moved_to_corrupt_and_run_again(tmp_path, finished, twin, damage):
     trials = _copy_trials(finished, tmp_path)
@@ -116,7 +134,7 @@ def test_a_damaged_log_is_named_moved_to_corrupt_and_run_again(tmp_path, finishe
     elif damage == "junk":
         data = bytearray(b"not an mcap file at all" * 10)
     else:  # one byte inside the first chunk's compressed records
-        data[len(data) // 3] ^= 0xFF
+        data[_first_chunk_middle(bytes(data))] ^= 0xFF
     victim.write_bytes(bytes(data))
     with pytest.raises(LogError, match="g10-s001.mcap"):
         validate_trial_file(victim)

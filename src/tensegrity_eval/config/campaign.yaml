@@ -14,3 +14,4 @@ percentiles: [10, 50, 90]  # sensitivity: percentiles of each parameter (must in
 backend: sim               # the twin (sim nodes) or the robot (hw node); one of sim, hw
 workers: 2                 # parallel sim nodes (each its own process and namespace); [1, 16]
 settle_timeout: 15.0       # per executor phase, after the slew time; [1, 600] s
+poll: 0.2                  # the executor looks at the robot every poll s of sim time (the campaign's state rate; [0.001, 1] s

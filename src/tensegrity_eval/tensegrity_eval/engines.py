@@ -80,12 +80,22 @@ class _Pool:
         self._cluster: Any = None
         self.address = ""
 
+    def _local(self):
+        from concurrent.futures import ProcessPoolExecutor
+        from multiprocessing import get_context
+
+        return ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+
+    def restart(self) -> None:
+        """After a worker process died (the pool is broken): a fresh pool. Dask replaces
+        a lost worker by itself (its nanny) and reschedules the task."""
+        if self.engine == "local":
+            self._ex.shutdown(cancel_futures=True)
+            self._ex = self._local()
+
     def __enter__(self) -> "_Pool":
         if self.engine == "local":
-            from concurrent.futures import ProcessPoolExecutor
-            from multiprocessing import get_context
-
-            self._ex = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+            self._ex = self._local()
             self.address = f"{self.workers} local processes"
             return self
         try:
@@ -94,7 +104,7 @@ class _Pool:
             raise EngineError(f"the dask engine needs Dask distributed: {DASK_HINT}") from None
         try:
             if self.scheduler:
-                self._ex = distributed.Client(self.scheduler, timeout="10s")
+                self._ex = distributed.Client(self.scheduler, timeout="5s")
             else:  # everything on loopback: the scheduler, the workers, the dashboard
                 self._cluster = distributed.LocalCluster(
                     n_workers=self.workers, threads_per_worker=1, processes=True,
@@ -159,6 +169,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
         todo, done = runner.pending(specs)
         results: list[TrialOutcome] = list(done)
         aborted: list[tuple[str, str]] = []
+        restarts = 0
         bar = _bar(progress, len(todo), config.campaign, engine)
         with _Pool(engine, config.workers, scheduler) as pool:
             pending = list(todo)
@@ -166,7 +177,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
                 if not pending:
                     break
                 futures = {pool.submit(trial_task, s, config, engine): s for s in pending}
-                pending = []
+                pending, lost = [], False
                 for fut in pool.as_completed(list(futures)):
                     spec = futures[fut]
                     try:
@@ -174,6 +185,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
                     except Exception as e:  # noqa: BLE001 - a lost worker: run it again
                         aborted.append((spec.trial_id, f"worker lost: {type(e).__name__}: {e}"))
                         pending.append(spec)
+                        lost = True
                         continue
                     if data is None:
                         aborted.append((spec.trial_id, outcome.record.reason))
@@ -185,6 +197,9 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
                         bar.update(1)
                         ok = sum(o.record.success for o in results)
                         bar.set_postfix_str(f"success {ok}/{len(results)}")
+                if lost:
+                    restarts += 1
+                    pool.restart()
         if bar is not None:
             bar.close()
         order = {s.trial_id: i for i, s in enumerate(specs)}
@@ -193,7 +208,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
                             logged=[o.record.trial_id for o in results],
                             counted=sum(o.record.counted for o in results),
                             infeasible=sum(o.record.outcome == "infeasible" for o in results),
-                            aborted=aborted, restarts=0, corrupt=list(runner.corrupt))
+                            aborted=aborted, restarts=restarts, corrupt=list(runner.corrupt))
         if summary is not None:
             summary.append(s)
         return results, write_report(results, out, title=config.campaign)

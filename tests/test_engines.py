@@ -1,0 +1,52 @@
+"""The local and Dask engines: the in-process twin off the ROS graph, with the same logs."""
+from __future__ import annotations
+
+import pytest
+
+from tensegrity_eval.campaign import load_config
+
+
+def test_a_local_engine_trial_is_logged_in_strict_cdr_an_independent_reader_accepts(tmp_path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from tensegrity_eval.engines import run_engine
+    from tensegrity_eval.mcaplog import read_trial_metadata, trial_files
+
+    config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
+    outcomes, files = run_engine(config, tmp_path, "local", progress=False)
+    assert [o.record.trial_id for o in outcomes] == ["g01-s000"]
+    (path,) = trial_files(tmp_path / "trials")
+    record, extra = read_trial_metadata(path)
+    assert extra["engine"] == "local" and record.outcome == outcomes[0].record.outcome
+    store = get_typestore(Stores.ROS2_JAZZY)
+    topics = set()
+    with Reader(path) as r:
+        for conn, _, raw in r.messages():
+            store.deserialize_cdr(raw, conn.msgtype)  # raises on trailing bytes
+            topics.add(conn.topic)
+    assert {"/actuator_state", "/robot_state", "/markers", "/actuator_command"} <= topics
+    assert files["results"].exists()
+
+
+def test_a_dask_scheduler_that_is_not_there_is_refused_with_the_address(tmp_path):
+    from tensegrity_eval.engines import EngineError, run_engine
+
+    config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
+    with pytest.raises(EngineError, match="no Dask scheduler answered at tcp://127.0.0.1:9"):
+        run_engine(config, tmp_path, "dask", scheduler="tcp://127.0.0.1:9", progress=False)
+    assert not list((tmp_path / "trials").glob("*.mcap"))
+
+
+def test_the_robot_cannot_run_on_an_in_process_engine(tmp_path):
+    from tensegrity_eval.engines import EngineError, run_engine
+
+    config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "backend": "hw"})
+    with pytest.raises(EngineError, match="--engine graph --backend hw"):
+        run_engine(config, tmp_path, "local", progress=False)
+
+
+def test_a_scheduler_without_the_dask_engine_is_a_usage_error():
+    from tensegrity_eval.cli import main
+
+    assert main(["campaign", "robustness", "--scheduler", "tcp://127.0.0.1:8786"]) == 2
