@@ -117,12 +117,14 @@ def cmd_gaits_search(args) -> int:
 
     from tqdm import tqdm
 
+    from .engines import EngineError
     from .gait import default_library_path
     from .search import SearchError, SearchSettings, log_csv, rung_summary, run_search
 
     s = SearchSettings()
     try:
-        s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers, screen=args.screen,
+        s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers,
+                    engine=args.engine, scheduler=args.scheduler, screen=args.screen,
                     samples=args.samples, eval_samples=args.eval_samples,
                     rungs=tuple(int(x) for x in args.rungs.split(",")) if args.rungs
                     else tuple(sorted({max(1, args.samples // 8), max(1, args.samples // 3),
@@ -140,7 +142,7 @@ def cmd_gaits_search(args) -> int:
             bar.write(msg)
         try:
             res = run_search(s, progress=say, bar=bar)
-        except SearchError as e:
+        except (SearchError, EngineError) as e:
             print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
             return 1
     if res.study is not None:
@@ -595,6 +597,11 @@ def _add_gaits(sub) -> None:
     gs.add_argument("--counts", default="3,4,5", help="actuator counts (default 3,4,5)")
     gs.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="processes (default: the number of cores)")
+    gs.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="where the probe trials run: local processes (default) or a Dask "
+                         "cluster (a 127.0.0.1 LocalCluster of --workers, or --scheduler); "
+                         "the search is the same either way")
+    gs.add_argument("--scheduler", help="dask: address of a running scheduler")
     gs.add_argument("--out-dir", default="out/search",
                     help="writes gaits.json, directional_gaits.json, search_log.csv "
                          "(default out/search)")

@@ -70,6 +70,37 @@ def _write_log(path: Path, data: bytes) -> Path:
     return path
 
 
+def dask_client(workers: int, scheduler: str | None = None):
+    """(client, cluster or None): a client of the scheduler at ``scheduler``, or of a new
+    ``LocalCluster`` of ``workers`` single-threaded processes with the scheduler, the
+    workers and the dashboard on 127.0.0.1 (the dashboard on a free port). Raises
+    EngineError at once for a missing Dask, no scheduler or a version mismatch."""
+    try:
+        import distributed
+    except ImportError:
+        raise EngineError(f"the dask engine needs Dask distributed: {DASK_HINT}") from None
+    cluster = None
+    try:
+        if scheduler:
+            client = distributed.Client(scheduler, timeout="5s")
+        else:  # everything on loopback: the scheduler, the workers, the dashboard
+            cluster = distributed.LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address="127.0.0.1:0", silence_logs=40)
+            client = distributed.Client(cluster)
+    except (OSError, TimeoutError) as e:
+        raise EngineError(f"no Dask scheduler answered at {scheduler or 'the local cluster'}: "
+                          f"{e}") from None
+    try:
+        client.get_versions(check=True)
+    except Exception as e:  # noqa: BLE001 - distributed raises plain ValueError/Exception
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        raise EngineError(f"Dask cluster version mismatch: {e}") from None
+    return client, cluster
+
+
 class _Pool:
     """submit(fn, *args) -> future; futures report done; the executor behind is a
     spawned ProcessPoolExecutor or a Dask client."""
@@ -98,26 +129,7 @@ class _Pool:
             self._ex = self._local()
             self.address = f"{self.workers} local processes"
             return self
-        try:
-            import distributed
-        except ImportError:
-            raise EngineError(f"the dask engine needs Dask distributed: {DASK_HINT}") from None
-        try:
-            if self.scheduler:
-                self._ex = distributed.Client(self.scheduler, timeout="5s")
-            else:  # everything on loopback: the scheduler, the workers, the dashboard
-                self._cluster = distributed.LocalCluster(
-                    n_workers=self.workers, threads_per_worker=1, processes=True,
-                    host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=40)
-                self._ex = distributed.Client(self._cluster)
-        except (OSError, TimeoutError) as e:
-            raise EngineError(f"no Dask scheduler answered at {self.scheduler or 'the local '}"
-                              f"{'' if self.scheduler else 'cluster'}: {e}") from None
-        try:
-            self._ex.get_versions(check=True)
-        except Exception as e:  # noqa: BLE001 - distributed raises plain ValueError/Exception
-            self.close()
-            raise EngineError(f"Dask cluster version mismatch: {e}") from None
+        self._ex, self._cluster = dask_client(self.workers, self.scheduler)
         self.address = self._ex.scheduler.address
         return self
 

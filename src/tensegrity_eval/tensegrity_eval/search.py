@@ -101,6 +101,8 @@ class SearchSettings:
     seed_fractions: tuple[float, ...] = (1.0, 0.75, 0.5)
     sigma: float = 0.006  #: [m]
     workers: int = 2
+    engine: str = "local"  #: local processes, or "dask" (a Dask cluster: see engines.py)
+    scheduler: str | None = None  #: dask: a running scheduler's address (else a LocalCluster)
     start_faces: tuple[str, ...] = ("TC-6", "TO-5")
     counts: tuple[int, ...] = ACTUATOR_COUNTS
 
@@ -355,25 +357,45 @@ class TrialPool:
     """Runs probe trials on ``workers`` processes (spawned: PyBullet state never forks);
     results come back in submission order, so nothing depends on scheduling."""
 
-    def __init__(self, workers: int, progress: Callable[[int], None] | None = None):
+    def __init__(self, workers: int, progress: Callable[[int], None] | None = None,
+                 engine: str = "local", scheduler: str | None = None):
         self.workers = workers
         self.progress = progress or (lambda k: None)
+        self.engine, self.scheduler = engine, scheduler
         self._ex: ProcessPoolExecutor | None = None  #: only with workers > 1, inside `with`
+        self._dask: Any = None  #: (client, cluster) of the dask engine
         self.trials = 0
 
     def __enter__(self) -> "TrialPool":
-        if self.workers > 1:
+        if self.engine == "dask":  # the tasks go to a Dask cluster (engines.dask_client)
+            from .engines import dask_client
+
+            self._dask = dask_client(self.workers, self.scheduler)
+        elif self.workers > 1:
             self._ex = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
         return self
 
     def __exit__(self, *exc) -> None:
         if self._ex is not None:
             self._ex.shutdown(cancel_futures=True)
+        if self._dask is not None:
+            client, cluster = self._dask
+            client.close()
+            if cluster is not None:
+                cluster.close()
 
     def map(self, fn, tasks: Sequence) -> list:
         tasks = list(tasks)
         if not tasks:
             return []
+        if self._dask is not None:
+            client = self._dask[0]
+            futs = client.map(fn, tasks, pure=False)
+            for f in futs:
+                f.add_done_callback(lambda _f: self.progress(1))
+            out = client.gather(futs)  # in submission order
+            self.trials += len(tasks)
+            return out
         if self._ex is None:
             out = []
             for t in tasks:
@@ -584,7 +606,7 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     dirs: list[Gait] = []
     meta: list[dict] = []
     tick = (lambda k: bar.update(k)) if bar is not None else None
-    with TrialPool(settings.workers, tick) as pool:
+    with TrialPool(settings.workers, tick, settings.engine, settings.scheduler) as pool:
         for start in settings.start_faces:
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)
             evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
