@@ -139,13 +139,15 @@ def _baseline_campaign(baseline: str, samples: int, out: str) -> float:
     return time.perf_counter() - t0
 
 
-def campaign_benchmark(samples: int, baseline: str | None = None) -> dict[str, float]:
+def campaign_benchmark(samples: int, baseline: str | None = None,
+                       keep: str | None = None) -> dict[str, float]:
     """The robustness campaign through the ROS graph (lock-step, 2 sim workers), the same
     trials in-process on 2 and on 1 worker processes, all in one run (so the ratios are
     of one machine at one time); asserts that they give the same results.csv."""
     import tempfile
 
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = keep or scratch  # --keep DIR: the campaigns' outputs (reports, trial logs) stay
         g_wall, g_sim, g_csv = _engine_run("graph", samples, 2, os.path.join(tmp, "graph"))
         l2_wall, l_sim, l2_csv = _engine_run("local", samples, 2, os.path.join(tmp, "local2"))
         l1_wall, _, l1_csv = _engine_run("local", samples, 1, os.path.join(tmp, "local1"))
@@ -167,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="make bench")
     ap.add_argument("which", nargs="?", default="all", choices=("sim", "campaign", "all"))
     ap.add_argument("--samples", type=int, default=50, help="campaign samples (default 50)")
+    ap.add_argument("--keep", help="campaign: keep the runs' outputs in this directory")
     ap.add_argument("--baseline", help="another checkout (e.g. a git worktree of an older "
                                        "commit) whose twin (sim) or campaign (campaign) to "
                                        "time against this one, in the same run")
@@ -205,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
             os._exit(0)
         os.waitpid(pid, 0)
     if args.which in ("campaign", "all"):
-        r = campaign_benchmark(args.samples, args.baseline)
+        r = campaign_benchmark(args.samples, args.baseline, args.keep)
         n = 18 * args.samples
         print(f"campaign_wall_s: {r['campaign_wall_s']:.0f}  ({n} trials, 18 gaits x "
               f"{args.samples} samples, 2 lock-stepped sim workers through the ROS graph, "

@@ -38,7 +38,7 @@ def test_sensitivity_plan_runs_each_parameter_at_p10_and_p90_plus_one_design_run
     ("gaits: some\n", "gaits"),
     ("percentiles: [10, 90]\n", "percentiles"),
     ("backend: gazebo\n", "backend"),
-    ("workers: 0\n", "workers"),
+    ("workers: -1\n", "workers"),
     ("backend: hw\nworkers: 2\n", "workers"),
     ("parameters: {stiffness: {mean: 1}}\n", "parameters"),
     ("parameters: {slope: {std: -1}}\n", "parameters.slope.std"),
@@ -100,3 +100,9 @@ def test_the_hardware_backend_defaults_to_one_robot():
     assert config.workers == 1
     with pytest.raises(CampaignConfigError, match="'workers'"):
         load_config("robustness", overrides={"backend": "hw", "workers": 2})
+
+
+def test_workers_zero_means_one_per_core():
+    import os
+
+    assert load_config("robustness", overrides={"workers": 0}).workers == len(os.sched_getaffinity(0))

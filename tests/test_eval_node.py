@@ -123,6 +123,8 @@ def test_a_campaign_on_a_users_sim_node_steps_it_fast_and_restores_its_parameter
     # the campaign ran in its stepping mode, whatever the node was started with ...
     rtf = [v for n, v in changes if n == "real_time_factor"]
     assert rtf[0] == CAMPAIGN_SIM_SETTINGS["real_time_factor"] == 0.0
+    lockstep = [v for n, v in changes if n == "lockstep"]
+    assert lockstep == [True, False]  # the campaign drove its clock, then gave it back
     assert any(n == "tendon_stiffness" for n, _ in changes)  # the sample was set
     # ... and every parameter is back to what it was before
     assert rtf[-1] == 1.0

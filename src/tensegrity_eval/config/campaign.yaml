@@ -12,6 +12,6 @@ std_factor: 0.4            # std = std_factor x design value (paper: 0.4); [1e-0
 parameters: {}             # per-parameter overrides {name: {mean, std, distribution}} (SI)
 percentiles: [10, 50, 90]  # sensitivity: percentiles of each parameter (must include 50)
 backend: sim               # the twin (sim nodes) or the robot (hw node); one of sim, hw
-workers: 2                 # parallel sim nodes (each its own process and namespace); [1, 16]
+workers: 0                 # parallel sim nodes or worker processes (0 = one per core of this machine; [0, 64]
 settle_timeout: 15.0       # per executor phase, after the slew time; [1, 600] s
 poll: 0.2                  # the executor looks at the robot every poll s of sim time (the campaign's state rate; [0.001, 1] s

@@ -85,7 +85,8 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("percentiles", [10, 50, 90], "sensitivity: percentiles of each parameter "
             "(must include 50)", value_type=list),
     Setting("backend", "sim", "the twin (sim nodes) or the robot (hw node)", choices=("sim", "hw")),
-    Setting("workers", 2, "parallel sim nodes (each its own process and namespace)", "", 1, 16),
+    Setting("workers", 0, "parallel sim nodes or worker processes (0 = one per core of this "
+            "machine; the trials are the same for any number)", "", 0, 64),
     Setting("settle_timeout", 15.0, "per executor phase, after the slew time", "s", 1.0, 600.0),
     Setting("poll", 0.2, "the executor looks at the robot every poll s of sim time (the "
             "campaign's state rate; every engine uses it, so they agree trial by trial)", "s",
@@ -94,6 +95,13 @@ CAMPAIGN_SETTINGS = Settings([
 #: Valid ``samples`` and ``workers`` of a config (inclusive), from the table.
 SAMPLES_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["samples"].bounds)
 WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
+
+
+def default_workers() -> int:
+    """One worker per core this process may use."""
+    import os
+
+    return max(1, len(os.sched_getaffinity(0)))
 
 
 def settings_markdown() -> str:
@@ -305,7 +313,7 @@ def load_config(analysis: str, path: str | Path | None = None,
     _field(d, "backend")
     _need(d["backend"] == "sim" or analysis == "robustness", "backend",
           "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
-    workers = _field(d, "workers")
+    workers = _field(d, "workers") or default_workers()
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],

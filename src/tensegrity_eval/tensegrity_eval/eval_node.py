@@ -40,7 +40,7 @@ EVAL_PARAMETERS = (
     Setting("out", "", "output directory (trials/, report.md; '' = out/<campaign name>); "
             "an interrupted campaign resumes there", read_only=True),
     replace(CAMPAIGN_SETTINGS["workers"], doc="parallel sim nodes this node starts (when "
-            "namespaces is empty)", read_only=True),
+            "namespaces is empty; 0 = one per core)", read_only=True),
     replace(CAMPAIGN_SETTINGS["samples"], default=0, low=0, doc="robustness: samples of the "
             "uncertain parameters (0 = the config's)", read_only=True),
     Setting("gaits", [0], "gait ids to run ([0] = the config's)", read_only=True),
