@@ -129,13 +129,15 @@ class _Stop(Exception):
 
 def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: str = "robust",
              replan: bool = True, settings: PlannerSettings | None = None,
-             step_limit: int = 40, settle_timeout: float = 15.0,
+             step_limit: int = 40, settle_timeout: float = 15.0, poll: float = 0.02,
              on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
-    """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m]."""
+    """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m];
+    ``poll``: how often the executor looks at the robot [s of robot time] (through the
+    ROS graph the campaigns' 0.2 s: each look is a round trip to a lock-stepped node)."""
     nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
                            start=nav.state)
-    executor = GaitExecutor(backend, settle_timeout=settle_timeout)
+    executor = GaitExecutor(backend, settle_timeout=settle_timeout, poll=poll)
     t0 = backend.now()
     try:
         for k in range(step_limit):

@@ -22,6 +22,7 @@ from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
 from . import code_version
+from .campaign import CAMPAIGN_SETTINGS
 from .navigation import NavigationResult, navigate
 from .planner import OBJECTIVES, PlannerSettings, TransitionModel
 
@@ -117,7 +118,8 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                     backend.begin_log(log.write)
                     try:
                         res = navigate(backend, model, goal, objective, replan,
-                                       step_limit=step_limit, on_gait=on_gait)
+                                       step_limit=step_limit, on_gait=on_gait,
+                                       poll=GRAPH_POLL)
                     finally:
                         backend.end_log()
                     path = log_navigation(log, res, kind, time.perf_counter() - t0)
@@ -131,6 +133,9 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
     plot_track(res, plot)
     return res, path, plot
 
+
+#: The executor's poll through the ROS graph [s]: the campaigns' (CAMPAIGN_SETTINGS).
+GRAPH_POLL = CAMPAIGN_SETTINGS["poll"].default
 
 #: The navigator node's parameters (read when it starts).
 NAVIGATOR_PARAMETERS = Settings([
@@ -184,7 +189,7 @@ class Navigator:
     def _work(self, goal) -> None:
         try:
             res = navigate(self.backend, self.model, goal, self._param("objective"),
-                           bool(self._param("replan")),
+                           bool(self._param("replan")), poll=GRAPH_POLL,
                            on_gait=lambda r: self.say(state="moving", **r.as_dict()))
             self.say(state="done", reached=res.reached, reason=res.reason, gaits=res.gaits)
         except Exception as e:  # noqa: BLE001 - report, stay alive for the next goal

@@ -302,9 +302,12 @@ class RosBackend:
         deadline = time.monotonic() + timeout
         while True:
             with self._cv:
-                if self._raw[I.ACTUATOR_STATE_TOPIC][1] is not None and \
-                        self._pub.get_subscription_count() > 0:
-                    return True
+                ready = (self._raw[I.ACTUATOR_STATE_TOPIC][1] is not None
+                         and self._pub.get_subscription_count() > 0)
+            if ready:
+                self._learn_stepping(max(1.0, deadline - time.monotonic()))
+                return True
+            with self._cv:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
@@ -312,6 +315,17 @@ class RosBackend:
             # a sim node in lock-step publishes only when asked: a zero step asks for
             # the current state (a free-running one ignores it)
             self._step_pub.publish(Float64MultiArray(data=[0.0, 0.0]))
+
+    def _learn_stepping(self, timeout: float) -> None:
+        """Whether the node runs in lock-step (its ``lockstep`` parameter; a hardware node
+        has none): a node started so is driven so by any client."""
+        try:
+            res = self._call(self._get_params, GetParameters.Request(names=["lockstep"]), timeout)
+        except BackendError:
+            return
+        v = res.values[0] if res.values else None
+        self.lockstep = bool(v is not None and v.type == ParameterType.PARAMETER_BOOL
+                             and v.bool_value)
 
     def send(self, cmd: I.ActuatorCommand) -> None:
         msg = C.command_to_msg(I.ActuatorCommand(cmd.targets, cmd.speeds,
