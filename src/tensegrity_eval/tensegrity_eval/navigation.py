@@ -221,7 +221,9 @@ class _Navigation:
         if new is None:
             rs = self.backend.robot_state()
             face = rs.face if rs is not None else "unknown"
-            new = dead_reckon(before, t, face)
+            full = next((o for o in self.model.options(before.face, before.heading)
+                         if o.source_id == t.source_id), t)  # with its failure ends
+            new = dead_reckon(before, full, face)
             if new is None:
                 raise _Stop(f"landed on {face}, for which the model has no prediction: "
                             "without a position sensor where the robot is is unknown")

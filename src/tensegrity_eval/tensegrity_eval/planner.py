@@ -218,8 +218,11 @@ class TransitionModel:
     slope_direction: float = 0.0  # world direction the ground falls towards [rad]
     provenance: dict[str, Any] = field(default_factory=dict)
 
-    def options(self, face: str, psi: float, exclude: frozenset = frozenset()) -> list[Transition]:
-        """Every gait that can run from ``face`` at heading ``psi`` (its kind's gaits)."""
+    def options(self, face: str, psi: float, exclude: frozenset = frozenset(),
+                failures: bool = True) -> list[Transition]:
+        """Every gait that can run from ``face`` at heading ``psi`` (its kind's gaits);
+        ``failures``: with where each tends to end when it fails (the recovery pricing
+        and dead reckoning need them; leaving them out makes a plan ~3x cheaper)."""
         canon = canonical_face(face)
         g = _mapping(canon, face)
         m = np.eye(3) if g.proper else MIRROR
@@ -240,7 +243,7 @@ class TransitionModel:
             p, d, end_yaw = r.at(theta_c)
             nxt, psi2, disp = mapped(r.gait.expected_face, end_yaw, d)
             fails = tuple(Landing(f2, share, h2, d2) for f, share, fd, fy in r.failures_at(theta_c)
-                          for f2, h2, d2 in (mapped(f, fy, fd),))
+                          for f2, h2, d2 in (mapped(f, fy, fd),)) if failures else ()
             out.append(Transition(r.gait.mapped_to(face), r.gait.gait_id, p, nxt, psi2, disp,
                                   fails))
         return out
@@ -411,6 +414,7 @@ class _Pricing:
                  st: PlannerSettings):
         self.objective, self.goal, self.st = objective, goal, st
         self.rate, self.slack = _cost_per_metre(model, objective, st)
+        self.needs_failures = objective == "recovery"
         self.per_metre = _cost_per_metre(model, "fewest", st)[0]  # gaits per metre
 
     def arrived(self, s: State) -> bool:
@@ -458,7 +462,7 @@ def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerS
         if expansions > st.max_expansions:
             break
         for t in model.options(s.face, s.heading, frozenset(
-                gid for f, gid in exclude if f == s.face)):
+                gid for f, gid in exclude if f == s.face), failures=pricing.needs_failures):
             if t.p < st.min_p:
                 continue
             nxt = State(t.next_face, t.next_heading,
