@@ -36,8 +36,9 @@ def generate_launch_description():
                 DeclareLaunchArgument("out", default_value="",
                                       description="output directory ('' = out/<campaign "
                                                   "name>); an interrupted campaign resumes there"),
-                DeclareLaunchArgument("workers", default_value="2",
-                                      description="parallel sim nodes the eval node starts"),
+                DeclareLaunchArgument("workers", default_value="0",
+                                      description="parallel sim nodes the eval node starts "
+                                                  "(0 = one per core)"),
                 DeclareLaunchArgument("samples", default_value="0",
                                       description="robustness samples (0 = the config's)"),
                 DeclareLaunchArgument("gaits", default_value="[0]",
