@@ -249,13 +249,16 @@ def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
     assert "| downhill | recovery | yes | no plan 1, step limit 1 |" in study_markdown([t])
 
 
-def test_the_navigator_help_lists_its_parameters_and_starts_nothing(capsys):
-    import rclpy
+def test_the_navigator_help_lists_its_parameters_and_starts_nothing(capsys, monkeypatch):
+    import tensegrity_msgs_py.stop as stop
 
     from tensegrity_eval.navigator_node import NAVIGATOR_PARAMETERS, main
 
+    def no_ros(*_a, **_k):
+        raise AssertionError("--help started rclpy")
+
+    monkeypatch.setattr(stop, "init_rclpy", no_ros)
     assert main(["navigator", "--help"]) == 0
     out = capsys.readouterr().out
     assert all(f"  {n} = " in out for n in NAVIGATOR_PARAMETERS)
     assert "one of robust, fewest, recovery" in out
-    assert not rclpy.ok()

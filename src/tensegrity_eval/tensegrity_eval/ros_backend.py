@@ -326,6 +326,12 @@ class RosBackend:
         v = res.values[0] if res.values else None
         self.lockstep = bool(v is not None and v.type == ParameterType.PARAMETER_BOOL
                              and v.bool_value)
+        if self.lockstep:  # set it again: the node counts our commands from 0 from here
+            try:
+                self._set([ParameterMsg(name="lockstep", value=_param_value(True))], timeout)
+            except BackendError:
+                return
+            self._sent = 0
 
     def send(self, cmd: I.ActuatorCommand) -> None:
         msg = C.command_to_msg(I.ActuatorCommand(cmd.targets, cmd.speeds,
