@@ -184,8 +184,10 @@ def test_link_loss_is_reported_as_error_and_the_actuators_were_stopped(ros):
     client = SimClient(ros, ns, name="drop_client", node_name="hw_node")
     try:
         assert client.spin(lambda: len(client.states) > 5, 30)
+        k = len(client.diagnostics)  # the link is up now: an ERROR from here on is the drop
         assert client.spin(lambda: any(d.name.endswith(": link") and d.level == b"\x02"
-                                       for d in client.diagnostics), 15)
+                                       and "waiting for HELLO" not in d.message
+                                       for d in client.diagnostics[k:]), 15)
         n = len(client.states)
         client.spin_for(0.5)
         assert len(client.states) == n  # no state is invented while the link is down
