@@ -530,21 +530,27 @@ def cmd_navigate_study(args) -> int:
     except PlannerError as e:
         print(f"tensegrity-eval navigate-study: {e}", file=sys.stderr)
         return 2
+    planners = tuple(args.planners.split(","))
+    if not set(planners) <= {o for o, _ in STUDY_VARIANTS}:
+        print(f"tensegrity-eval navigate-study: --planners: use some of "
+              f"{', '.join(dict.fromkeys(o for o, _ in STUDY_VARIANTS))}", file=sys.stderr)
+        return 2
     samples = uncertainty_samples(args.seed, args.samples)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    n = len(samples) * len(STUDY_GOALS) * len(STUDY_VARIANTS)
+    n = len(samples) * len(STUDY_GOALS) * sum(o in planners for o, _ in STUDY_VARIANTS)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="navigations", unit="run") as bar, \
             TrialPool(args.workers, bar.update) as pool:
-        rows = navigation_study(path, samples, pool, args.step_limit)
+        rows = navigation_study(path, samples, pool, args.step_limit, planners=planners)
     wall = time.perf_counter() - t0
     table = study_table(rows)
     (out / "navigation_runs.json").write_text(json.dumps(rows, indent=0) + "\n")
     plot_study(rows, table, out / "navigation.png")
     md = (f"# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
           f"Produced by "
-          f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed}` at "
+          f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed} "
+          f"--step-limit {args.step_limit} --planners {args.planners}` at "
           f"commit {code_version()} ({n} navigations on the in-process twin, {wall:.0f} s on "
           f"{args.workers} processes; model {Path(path).name}). Goals 1 m from the start "
           f"(x falls downhill); tolerance 0.1 m; at most {args.step_limit} gaits.\n\n"
@@ -746,6 +752,9 @@ def _add_navigate_study(sub) -> None:
     ns.add_argument("--seed", type=int, default=seeds.NAVIGATION,
                     help=f"sample seed (default {seeds.NAVIGATION})")
     ns.add_argument("--step-limit", type=int, default=40)
+    ns.add_argument("--planners", default="robust,fewest,recovery",
+                    help="objectives to compare (default robust,fewest,recovery; recovery "
+                         "runs with re-planning only)")
     ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ns.add_argument("--model", help="transition model JSON (default: the packaged one)")
     ns.add_argument("--out", default="out/navigation")

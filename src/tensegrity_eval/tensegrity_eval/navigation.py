@@ -279,12 +279,15 @@ STUDY_VARIANTS = (("robust", True), ("fewest", True), ("recovery", True), ("robu
 
 
 def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit: int = 40,
-                     goals: dict[str, tuple[float, float]] | None = None) -> list[dict]:
-    """Every (goal, planner, re-planning) on every sample: one row per navigation."""
+                     goals: dict[str, tuple[float, float]] | None = None,
+                     planners: Sequence[str] | None = None) -> list[dict]:
+    """Every (goal, planner, re-planning) on every sample: one row per navigation;
+    ``planners``: the objectives to include (default all of STUDY_VARIANTS')."""
     goals = goals or STUDY_GOALS
+    variants = [v for v in STUDY_VARIANTS if planners is None or v[0] in planners]
     keys, tasks = [], []
     for gname, goal in goals.items():
-        for objective, replan in STUDY_VARIANTS:
+        for objective, replan in variants:
             for j, s in enumerate(samples):
                 keys.append((gname, objective, replan, j))
                 tasks.append((str(model_path), goal, objective, replan, s, step_limit))
