@@ -78,12 +78,11 @@ class TwinBackend:
     kind = "sim"
 
     def __init__(self, physics, step: float = 0.02, with_nodes: bool = False,
-                 namespace: str = "", marker_rate: float = 5.0):
+                 namespace: str = ""):
         self.physics = physics
         self.step = step
         self.with_nodes = with_nodes  # node positions in robot_state (navigation needs them)
         self.namespace = namespace.rstrip("/")
-        self.marker_rate = marker_rate
         self._log: Any = None
         self._broadcast: Any = None
 
@@ -107,7 +106,7 @@ class TwinBackend:
             self.physics.run(max(dt, self.physics.dt))
         except PhysicsError as e:
             raise Diverged(str(e)) from None
-        self._emit(force_markers=True)  # lock-step: markers with every state
+        self._emit()
 
     def take_rejection(self) -> str | None:
         return None  # commands are validated before they reach the twin
@@ -122,13 +121,15 @@ class TwinBackend:
     def end_log(self) -> None:
         self._log = None
 
-    def _emit(self, force_markers: bool = False) -> None:
+    def _emit(self) -> None:
+        """Log the state now as a lock-stepped sim node publishes it: markers with every
+        state (after a reset and after every step)."""
         if self._log is None:
             return
         from tensegrity_sim.broadcast import stamp_ns
 
         ns = stamp_ns(self.physics)
-        for topic, msg in self._broadcast.messages(self.physics, self.marker_rate, force_markers):
+        for topic, msg in self._broadcast.messages(self.physics, 0.0, force_markers=True):
             if topic in I.LOGGED_TOPICS:
                 self._write(topic, msg, ns)
 
@@ -165,7 +166,7 @@ class TwinBackend:
             settled, on = self.physics.place(face, 10.0)
         except PhysicsError as e:
             raise Diverged(str(e)) from None
-        self._emit(force_markers=True)  # as a sim node publishes after ~/reset
+        self._emit()  # as a sim node publishes after ~/reset
         if not settled or on != face:
             raise BackendError(f"reset: placed on {face} but settled={settled}, face={on}")
         return f"placed on {face}"

@@ -22,8 +22,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
-from .campaign import (CAMPAIGN_SIM_SETTINGS, MAX_ATTEMPTS, CampaignConfig, CampaignError,
-                       CampaignRunner, CampaignSummary, TrialOutcome, TrialSpec, plan, run_trial)
+from .campaign import (MAX_ATTEMPTS, CampaignConfig, CampaignRunner, CampaignSummary,
+                       TrialOutcome, TrialSpec, plan, run_trial)
 
 ENGINES = ("graph", "local", "dask")
 #: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
@@ -44,7 +44,7 @@ def _backend():
     from .search import _twin
 
     if "backend" not in _WORKER:
-        _WORKER["backend"] = TwinBackend(_twin(), marker_rate=CAMPAIGN_SIM_SETTINGS["marker_rate"])
+        _WORKER["backend"] = TwinBackend(_twin())
     return _WORKER["backend"]
 
 
