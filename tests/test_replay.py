@@ -59,9 +59,11 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     assert got[0][1].position.tolist() == list(first.position)
     wall_span = got[-1][0] - got[0][0]
     # stamps are sim time, replayed 20x faster (the reset gap included). Pacing sleeps, so
-    # the replay is never faster than that whatever the load (a bound, not a tolerance;
-    # 1 ms for the receive-time jitter); on a loaded machine it may be slower.
-    assert wall_span >= sim_span / rate - 1e-3
+    # the replay is never faster than that whatever the load; on a loaded machine it may
+    # be slower. The receive times carry DDS delivery jitter (a late first message shortens
+    # the span), so the bound leaves a fifth: unpaced, the messages would come in a burst
+    # of a few milliseconds.
+    assert wall_span >= 0.8 * sim_span / rate
 
 
 def test_a_trial_log_names_its_topics_fully_qualified_and_records_the_namespace(trial_log):
