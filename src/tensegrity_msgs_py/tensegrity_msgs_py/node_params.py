@@ -40,7 +40,7 @@ def usage(prog: str, summary: str, params: Iterable[Setting]) -> str:
         rng = p.range_text()
         extra = " (read at start only)" if p.read_only else ""
         lines.append(f"  {p.name} = {p.default!r}" + (f"  {rng}" if rng else "")
-                     + f"\n      {p.description}{extra}")
+                     + f"\n      {p.doc}{extra}")
     lines += ["", "An integer is accepted for a float parameter; an unknown name is warned about."]
     return "\n".join(lines)
 

@@ -84,14 +84,6 @@ class Setting:
         return self.default
 
     @property
-    def description(self) -> str:
-        return self.doc
-
-    @property
-    def start_only(self) -> bool:
-        return self.read_only
-
-    @property
     def shown_unit(self) -> str:
         """The unit users see ("" for a pure number: SI's "1" is not shown)."""
         u = self.unit if self.display_unit is None else self.display_unit
