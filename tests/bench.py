@@ -139,6 +139,41 @@ def _baseline_campaign(baseline: str, samples: int, out: str) -> float:
     return time.perf_counter() - t0
 
 
+def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
+    """(wall s in resets, wall s of the trials, placements reused) of the robustness
+    campaign's trials on one in-process twin, in the order a worker gets them; ``reuse``
+    False: every reset lowers and settles the robot again (the placement cache emptied
+    before each trial), as before settled placements were kept."""
+    import tempfile
+    from pathlib import Path
+
+    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.campaign import dispatch_order, load_config, plan, run_trial
+    from tensegrity_eval.search import _twin
+
+    config = load_config("robustness", overrides={"samples": samples, "workers": 1})
+    spent = [0.0]
+
+    class Timed(TwinBackend):
+        def reset(self) -> str:
+            t0 = time.perf_counter()
+            try:
+                return super().reset()
+            finally:
+                spent[0] += time.perf_counter() - t0
+
+    twin = _twin()
+    backend = Timed(twin)
+    reused0 = twin.placements_reused
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        for spec in dispatch_order(plan(config)):
+            if not reuse:
+                twin._placements.clear()
+            run_trial(spec, backend, config, Path(d), engine="local")
+    return spent[0], time.perf_counter() - t0, twin.placements_reused - reused0
+
+
 def campaign_benchmark(samples: int, baseline: str | None = None,
                        keep: str | None = None) -> dict[str, float]:
     """The robustness campaign through the ROS graph (lock-step, 2 sim workers), the same
@@ -157,6 +192,10 @@ def campaign_benchmark(samples: int, baseline: str | None = None,
         out = {"campaign_wall_s": g_wall, "ros_overhead": g_wall / l2_wall,
                "scaling_1_to_2": l1_wall / l2_wall, "trial_sim_rtf": l_sim / l1_wall,
                "graph_sim_rtf_per_worker": g_sim / (2 * g_wall)}
+        for label, reuse in (("before", False), ("after", True)):
+            spent, total, reused = reset_share(max(2, samples // 10), reuse)
+            out[f"reset_share_{label}"] = spent / total
+            out[f"reset_reused_{label}"] = reused
         if baseline:
             out["baseline_wall_s"] = _baseline_campaign(baseline, samples,
                                                         os.path.join(tmp, "baseline"))
@@ -220,6 +259,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"trial_sim_rtf: {r['trial_sim_rtf']:.1f}  (sim s of the trials per wall s, one "
               f"in-process worker: the twin plus the executor, resets included; compare "
               f"sim_rtf above); graph: {r['graph_sim_rtf_per_worker']:.1f} per worker")
+        print(f"reset_share: {r['reset_share_before']:.2f} of a trial's wall before (every "
+              f"reset lowers and settles the robot), {r['reset_share_after']:.2f} after "
+              f"(settled placements reused: {r['reset_reused_after']} of "
+              f"{18 * max(2, args.samples // 10)} resets; one in-process twin, same run)")
         print("determinism: results.csv identical on the graph (2 workers) and in-process "
               "(1 and 2 workers)")
         if "baseline_wall_s" in r:

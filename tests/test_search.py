@@ -94,6 +94,7 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     g = LIB.get(10)
     sample = {"tendon_stiffness": 90.0, "equivalent_node_mass": 0.03, "slope": 0.1}
     S.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
+    S.feasible_on(("TO-5", {"slope_direction": 1.5}))  # a field the design point leaves out
     reused = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
     old = S._WORKER.pop("twin")
     try:

@@ -378,6 +378,21 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
     return out
 
 
+def dispatch_order(specs: Sequence[TrialSpec]) -> list[TrialSpec]:
+    """The order trials are handed to workers: the trials that share parameters and a
+    start face one after another (stable within them), so a worker's twin reuses its
+    settled placement (``TensegrityPhysics.place``) instead of settling the same robot
+    again. Outcomes do not depend on it: a reused placement is bit-identical to a
+    computed one, and results are reported in plan order."""
+    def key(s: TrialSpec) -> tuple:
+        return (s.gait.start_face, tuple(sorted(s.parameters.items())))
+
+    first: dict[tuple, int] = {}
+    for i, s in enumerate(specs):
+        first.setdefault(key(s), i)
+    return sorted(specs, key=lambda s: first[key(s)])
+
+
 def trial_extra(spec: TrialSpec, analysis: str) -> dict[str, str]:
     """Metadata beyond the TrialRecord, so the report needs nothing but the MCAP files."""
     g = spec.gait
@@ -590,7 +605,7 @@ class _Run:
         self.runner = runner
         self.results: list[TrialOutcome] = list(done)
         self.q: queue.Queue[TrialSpec] = queue.Queue()
-        for t in todo:
+        for t in dispatch_order(todo):
             self.q.put(t)
         self.lock = threading.Lock()
         self.errors: list[BaseException] = []

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .campaign import (MAX_ATTEMPTS, CampaignConfig, CampaignRunner, CampaignSummary,
-                       TrialOutcome, TrialSpec, plan, run_trial)
+                       TrialOutcome, TrialSpec, dispatch_order, plan, run_trial)
 
 ENGINES = ("graph", "local", "dask")
 #: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
@@ -184,7 +184,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
         restarts = 0
         bar = _bar(progress, len(todo), config.campaign, engine)
         with _Pool(engine, config.workers, scheduler) as pool:
-            pending = list(todo)
+            pending = dispatch_order(todo)
             for _attempt in range(MAX_ATTEMPTS):  # aborted trials go round again
                 if not pending:
                     break

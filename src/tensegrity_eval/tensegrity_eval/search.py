@@ -203,11 +203,19 @@ def _twin():
 
 
 def place(backend, start: str, params: Mapping[str, float] | None = None) -> None:
-    """Configure the in-process twin behind ``backend`` at the design point updated with
-    ``params`` and set it down on ``start``, at sim time 0: a trial's result must not
-    depend on what the worker ran before (bit-identical to a fresh twin, tested). Raises
-    what ``configure`` / ``reset`` raise (BackendError: cannot stand; LinkLost: diverged)."""
-    backend.configure({**P.design_values(), **(params or {}), "start_face": start})
+    """Configure the in-process twin behind ``backend`` at its default configuration
+    (the design point, no slope direction) updated with ``params`` and set it down on
+    ``start``, at sim time 0: a trial's result must not depend on what the worker ran
+    before (bit-identical to a fresh twin, tested; every field is set, so a slope
+    direction an earlier task set does not stay). Raises what ``configure`` / ``reset``
+    raise (BackendError: cannot stand; LinkLost: diverged)."""
+    from dataclasses import fields
+
+    from tensegrity_sim.config import SimConfig
+
+    default = SimConfig()
+    backend.configure({**{f.name: getattr(default, f.name) for f in fields(SimConfig)},
+                       **P.design_values(), **(params or {}), "start_face": start})
     backend.physics.time = 0.0
     backend.reset()
 

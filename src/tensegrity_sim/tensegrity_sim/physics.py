@@ -23,9 +23,10 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from collections import OrderedDict
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -59,6 +60,41 @@ BOX_SIZE = np.array([PROTOTYPE[f"box_size_{a}"].value for a in "xyz"])
 
 class PhysicsError(RuntimeError):
     """The simulation cannot be built or has blown up."""
+
+
+#: Settled placements a twin keeps (:meth:`TensegrityPhysics.place`): one per start face
+#: of the sample being run, and some room for a worker that alternates samples.
+PLACEMENT_CACHE = 8
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A settled placement of one configuration on one face: the complete dynamic state
+    of the world after :meth:`TensegrityPhysics.place` (generalised coordinates and
+    velocities of every body, the servo commands in force, the step count that sets the
+    servo's phase and the settle detector's state), enough to stand the robot there again
+    in a freshly built world.
+
+    Attributes:
+        struts: per strut (base position [m], base orientation (x, y, z, w), base linear
+            velocity [m/s], base angular velocity [rad/s], actuator joint position [m],
+            joint velocity [m/s]).
+        box: the control box's (position, orientation, linear, angular velocity), or None.
+        motor: the velocity commanded to each actuator motor [m/s] (NaN: none yet).
+        steps: physics steps from the build to the settled state.
+        quiet_since: the step since which the robot has been quiet, or None.
+        quiet_contacts: the touching nodes while quiet.
+        settled: whether the settle ended settled; face: the face it rests on.
+    """
+
+    struts: tuple[tuple[Any, ...], ...]
+    box: tuple[Any, ...] | None
+    motor: tuple[float, ...]
+    steps: int
+    quiet_since: int | None
+    quiet_contacts: tuple[int, ...] | None
+    settled: bool
+    face: str
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -235,6 +271,8 @@ class TensegrityPhysics:
         self._quiet_since: int | None = None  # [steps]
         self._quiet_contacts: tuple[int, ...] | None = None
         self._builds = 0
+        self._placements: OrderedDict[tuple[SimConfig, float], Placement] = OrderedDict()
+        self.placements_reused = 0  # place() calls answered from a settled placement
         self.reset(self.config.start_face)
 
     # ---- context manager ---------------------------------------------------------------
@@ -504,11 +542,82 @@ class TensegrityPhysics:
     def place(self, face: str | None = None, settle_timeout: float = 10.0) -> tuple[bool, str]:
         """What ``~/reset`` does: set the robot down on ``face`` (:meth:`reset`), settle
         (at most ``settle_timeout`` s), measure travel from there. Returns (settled, the
-        face it rests on). Raises PhysicsError when the twin diverges."""
-        self.reset(face)
-        settled = self.settle(settle_timeout)
+        face it rests on). Raises PhysicsError when the twin diverges.
+
+        The settled state is the dynamic equilibrium of this configuration on this face,
+        and it is kept (:class:`Placement`, the last PLACEMENT_CACHE configurations): a
+        later ``place`` of the same configuration (every parameter equal) on the same
+        face rebuilds the world and stands the robot in that state instead of lowering
+        and settling it again. Every placement, the first included, ends by standing
+        the saved state in a fresh world, so a trial that follows starts from the same
+        state whether its placement was computed or reused, on a fresh twin or on one
+        that ran anything before; the clock advances by the placement's steps either way.
+        """
+        face = face or self.config.start_face
+        key = (self.config.with_values({"start_face": face}), float(settle_timeout))
+        t0 = self.time
+        saved = self._placements.get(key)
+        if saved is None:
+            self.reset(face)
+            settled = self.settle(settle_timeout)
+            saved = self._snapshot(settled, self.observe().face)
+            self._placements[key] = saved
+            while len(self._placements) > PLACEMENT_CACHE:
+                self._placements.popitem(last=False)
+        else:
+            self._placements.move_to_end(key)
+            self.placements_reused += 1
+            self.config = key[0]
+        self._stand(saved)
+        self.time = t0 + saved.steps * self.dt
         self.mark_origin()  # travel is measured from the settled start pose
-        return settled, self.observe().face
+        return saved.settled, saved.face
+
+    def _snapshot(self, settled: bool, face: str) -> Placement:
+        """The world's dynamic state now, as a :class:`Placement`."""
+        cid = self._client
+        struts = []
+        for body in self._struts:
+            p, o = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
+            v, w = pb.getBaseVelocity(body, physicsClientId=cid)
+            q, qd = pb.getJointState(body, 0, physicsClientId=cid)[:2]
+            struts.append((p, o, v, w, q, qd))
+        box = None
+        if self._box is not None:
+            p, o = pb.getBasePositionAndOrientation(self._box, physicsClientId=cid)
+            v, w = pb.getBaseVelocity(self._box, physicsClientId=cid)
+            box = (p, o, v, w)
+        return Placement(tuple(struts), box, tuple(float(v) for v in self._last_vcmd),
+                         self._steps, self._quiet_since, self._quiet_contacts, settled, face)
+
+    def _stand(self, s: Placement) -> None:
+        """Build a fresh world of the current configuration and put it in state ``s``
+        (gravity at full value; contacts are found anew at the next step)."""
+        face = self.config.start_face
+        rot = placement_rotation(face)
+        nodes = self._desc.nodes @ rot.T
+        offset = np.array([0.0, 0.0, self.config.node_radius - nodes[:, 2].min()])
+        self._targets[:] = ACTUATOR_REST_LENGTH
+        self._speeds[:] = ACTUATOR_MAX_SPEED
+        self._build(rot, offset, self._desc.nodes)
+        cid = self._client
+        g = self._gravity if self._ground else np.zeros(3)
+        pb.setGravity(*g.tolist(), physicsClientId=cid)
+        for body, (p, o, v, w, q, qd), vcmd in zip(self._struts, s.struts, s.motor):
+            pb.resetBasePositionAndOrientation(body, p, o, physicsClientId=cid)
+            pb.resetBaseVelocity(body, v, w, physicsClientId=cid)
+            pb.resetJointState(body, 0, q, qd, physicsClientId=cid)
+            if math.isfinite(vcmd):
+                pb.setJointMotorControl2(body, 0, pb.VELOCITY_CONTROL, targetVelocity=vcmd,
+                                         force=self.config.actuator_force, physicsClientId=cid)
+        if s.box is not None and self._box is not None:
+            p, o, v, w = s.box
+            pb.resetBasePositionAndOrientation(self._box, p, o, physicsClientId=cid)
+            pb.resetBaseVelocity(self._box, v, w, physicsClientId=cid)
+        self._last_vcmd = np.array(s.motor)
+        self._steps = s.steps
+        self._quiet_since, self._quiet_contacts = s.quiet_since, s.quiet_contacts
+        self._read_state()
 
     def mark_origin(self) -> None:
         """Measure travel from the current centroid from now on (e.g. after settling)."""
