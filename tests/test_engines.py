@@ -65,3 +65,51 @@ def test_search_trials_on_a_dask_cluster_equal_the_local_ones():
     with TrialPool(2, engine="dask") as dask:
         there = dask.map(response_trial, tasks)
     assert here == there and here[0][0] == "success"
+
+
+def _plain(msg):
+    """An rclpy message as the attribute tree mcap-ros2-support's encoder reads."""
+    from types import SimpleNamespace
+
+    if not hasattr(msg, "get_fields_and_field_types"):
+        return msg
+    out = {}
+    for name, kind in msg.get_fields_and_field_types().items():
+        v = getattr(msg, name)
+        if kind == "octet":
+            v = v[0] if isinstance(v, (bytes, bytearray)) else int(v)
+        elif kind.startswith("sequence<") or kind.endswith("]"):
+            v = [_plain(x) for x in v]
+        else:
+            v = _plain(v)
+        out[name] = v
+    return SimpleNamespace(**out)
+
+
+def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
+    """Every message an in-process trial logs, encoded by mcaplog.cdr_bytes, is byte for
+    byte what mcap-ros2-support's encoder makes of it (zero padding, payload padded to
+    4 bytes), for the markers of a face and of no face too."""
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from tensegrity_msgs_py.conversions import command_to_msg, markers_msg
+    from tensegrity_msgs_py.interfaces import ActuatorCommand
+    from tensegrity_msgs_py.ros import interface
+    from tensegrity_sim.broadcast import Broadcast
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+    from tensegrity_eval.mcaplog import cdr_bytes, ros2msg_schema
+
+    with TensegrityPhysics(SimConfig()) as ph:
+        ph.run(0.1)
+        msgs = [(interface(t).type, m) for t, m in Broadcast().messages(ph, 5.0, True)]
+        msgs.append(("visualization_msgs/msg/MarkerArray", markers_msg(ph.P, "none", 7)))
+    # a command without speeds: rclpy serialises it with bytes after the payload
+    msgs.append(("sensor_msgs/msg/JointState",
+                 command_to_msg(ActuatorCommand(targets={"A1": 0.22, "A4": 0.18}, stamp_ns=5))))
+    assert len(msgs) >= 8
+    for kind, msg in msgs:
+        encode = serialize_dynamic(kind, ros2msg_schema(kind))[kind]
+        want = encode(_plain(msg))
+        want += b"\0" * ((-len(want)) % 4)
+        assert cdr_bytes(msg, kind) == want, kind

@@ -15,7 +15,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*")),
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap", "matplotlib", "tqdm", "SALib"],
+    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap", "rosbags", "matplotlib", "tqdm", "SALib"],
     extras_require={"dask": ["distributed"]},  # the Dask engine (version pinned in constraints.txt)
     zip_safe=True,
     maintainer="Tensegrity robustness maintainers",

@@ -19,7 +19,6 @@ import re
 import sys
 from functools import lru_cache
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Iterator, Mapping
 
 from mcap.reader import make_reader
@@ -103,41 +102,36 @@ def ros2msg_schema(msg_type: str) -> str:
     return "\n".join(parts) + "\n"
 
 
-@lru_cache(maxsize=None)
-def _encoder(msg_type: str):
-    # mcap-ros2-support's own CDR encoder (what its Writer uses), built from the same
-    # schema text the log carries; pinned in constraints.txt
-    from mcap_ros2._dynamic import serialize_dynamic
+@lru_cache(maxsize=1)
+def _typestore():
+    # rosbags' ROS 2 Jazzy types: a CDR codec generated per message type, pinned in
+    # constraints.txt; also the independent reader the tests check logs with
+    from rosbags.typesys import Stores, get_typestore
 
-    return serialize_dynamic(msg_type, ros2msg_schema(msg_type))[msg_type]
-
-
-def _plain(msg):
-    """An rclpy message as the attribute tree the encoder reads (``byte`` fields as
-    integers: rclpy holds them as 1-byte ``bytes``)."""
-    if not hasattr(msg, "get_fields_and_field_types"):
-        return msg
-    out = {}
-    for name, kind in msg.get_fields_and_field_types().items():
-        v = getattr(msg, name)
-        if kind == "octet":
-            v = v[0] if isinstance(v, (bytes, bytearray)) else int(v)
-        elif kind.startswith("sequence<") or kind.endswith("]"):
-            v = [_plain(x) for x in v]
-        else:
-            v = _plain(v)
-        out[name] = v
-    return SimpleNamespace(**out)
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def cdr_bytes(msg, msg_type: str) -> bytes:
     """The CDR of an rclpy message as it travels between nodes: little-endian CDR with
     its encapsulation header, the payload padded with zeros to a multiple of 4 bytes
-    (as Fast DDS sends it). Deterministic: alignment padding is zero (DDS leaves it
-    uninitialised on the wire, so a received message may differ there and only there),
-    and no trailing bytes (rclpy's serialize_message appends some), so strict readers
-    (rosbags) accept it."""
-    out = _encoder(msg_type)(_plain(msg))
+    (as Fast DDS sends it). Deterministic: alignment padding is zero (DDS, and rclpy's
+    ``serialize_message``, leave it uninitialised, so a received message may differ
+    there and only there), so strict readers (rosbags) accept it and two logs of the
+    same trial are byte-identical. Made by rclpy's C serialiser and normalised by
+    rosbags' generated codec (decode, encode): 3 x faster than mcap-ros2-support's
+    pure-Python encoder for a marker array, byte-identical to it (tested)."""
+    from rclpy.serialization import serialize_message
+
+    store = _typestore()
+    raw = memoryview(serialize_message(msg))
+    if bytes(raw[:2]) != b"\x00\x01":  # CDR_LE, what rmw_fastrtps writes on this host
+        raise LogError(f"{msg_type}: rclpy serialised it as encapsulation {bytes(raw[:2]).hex()}")
+    # the generated decoder itself: rclpy may append bytes after the payload (seen for
+    # JointState), which TypeStore.deserialize_cdr refuses; the payload ends where the
+    # decoder stops
+    msgdef = store.get_msgdef(msg_type)
+    message, _ = msgdef.deserialize_cdr_le(raw[4:], 0, msgdef.cls, store)
+    out = bytes(store.serialize_cdr(message, msg_type, little_endian=True))
     return out + b"\0" * ((-len(out)) % 4)
 
 

@@ -227,6 +227,9 @@ def markers_msg(nodes: Sequence[Sequence[float]], face: str, ns: int,
     touching-ground face (green triangle) for RViz / Foxglove, in ``world`` [m]."""
     desc = robot_description()
     stamp = time_from_ns(ns)
+    # one Point per node, shared by every list that draws it (the message holds values:
+    # serialising copies them), so a marker array builds 12 points instead of 75
+    points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in nodes]
 
     def marker(mid: int, mtype: int, scale: float, color: ColorRGBA,
                pairs: Iterable[Sequence[int]]) -> Marker:
@@ -240,8 +243,7 @@ def markers_msg(nodes: Sequence[Sequence[float]], face: str, ns: int,
         m.pose.orientation.w = 1.0
         m.scale.x = m.scale.y = m.scale.z = scale
         m.color = color
-        m.points = [Point(x=float(nodes[i][0]), y=float(nodes[i][1]), z=float(nodes[i][2]))
-                    for pair in pairs for i in pair]
+        m.points = [points[i] for pair in pairs for i in pair]
         return m
 
     out = MarkerArray()
