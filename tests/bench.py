@@ -116,10 +116,15 @@ def _engine_run(engine: str, samples: int, workers: int, out: str) -> tuple[floa
     from tensegrity_eval.graph import run_campaign
 
     config = load_config("robustness", overrides={"samples": samples, "workers": workers})
+    summary: list = []
     t0 = time.perf_counter()
-    outcomes, _ = (run_campaign(config, out, progress=False) if engine == "graph"
-                   else run_engine(config, out, engine, progress=False))
+    outcomes, _ = (run_campaign(config, out, progress=False, summary=summary)
+                   if engine == "graph" else
+                   run_engine(config, out, engine, progress=False, summary=summary))
     wall = time.perf_counter() - t0
+    if not summary or not summary[0].complete:
+        raise SystemExit(f"make bench: the {engine} campaign did not run every trial: "
+                         f"{summary[0].text() if summary else 'no summary'}")
     return wall, sum(o.record.sim_duration for o in outcomes), (Path(out) / "results.csv").read_bytes()
 
 

@@ -113,3 +113,20 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
         want = encode(_plain(msg))
         want += b"\0" * ((-len(want)) % 4)
         assert cdr_bytes(msg, kind) == want, kind
+
+
+def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_path):
+    import subprocess
+    import sys
+
+    script = tmp_path / "campaign_script.py"
+    script.write_text(
+        "from tensegrity_eval.campaign import load_config\n"
+        "from tensegrity_eval.engines import run_engine\n"
+        "config = load_config('robustness', overrides={'samples': 1, 'gaits': [1], "
+        "'workers': 1})\n"
+        f"run_engine(config, {str(tmp_path / 'out')!r}, 'local', progress=False)\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert r.returncode != 0
+    assert "EngineError" in r.stderr and "__main__" in r.stderr

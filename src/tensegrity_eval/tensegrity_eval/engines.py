@@ -214,6 +214,12 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
                     pool.restart()
         if bar is not None:
             bar.close()
+        if pending and len(results) == len(done):  # not one trial came back
+            raise EngineError(
+                f"every worker was lost before it returned a trial ({aborted[-1][1]}); a "
+                f"script that starts the {engine} engine needs an "
+                f"`if __name__ == \"__main__\":` guard (its workers are spawned processes "
+                f"that import it)")
         order = {s.trial_id: i for i, s in enumerate(specs)}
         results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
         s = CampaignSummary(planned=[t.trial_id for t in specs],
