@@ -6,6 +6,8 @@ One home for what the sim node publishes and what an in-process trial logs: both
 """
 from __future__ import annotations
 
+from typing import Iterator
+
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, markers_msg,
                                             robot_state_to_msg, robot_state_typed)
@@ -27,21 +29,23 @@ class Broadcast:
         self._next_marker_ns = 0
 
     def messages(self, physics, marker_rate: float, force_markers: bool = False
-                 ) -> list[tuple[str, object]]:
+                 ) -> Iterator[tuple[str, object]]:
         """(topic, message) pairs for the state now: clock, actuator state, robot state
-        and its typed forms, and the markers when they are due."""
+        and its typed forms, and the markers when they are due -- made as they are taken,
+        so a publisher that sends each at once has the states a lock-stepping client
+        waits for on the wire while the typed forms and the markers are still being
+        built (take them all: the marker schedule advances when the markers are made)."""
         ns = stamp_ns(physics)
         state = I.ActuatorState(lengths=tuple(physics.actuator_lengths()),
                                 rates=tuple(physics.actuator_rates()),
                                 forces=tuple(physics.actuator_forces()), stamp_ns=ns)
         obs = physics.observe()
         rs = obs.robot_state()
-        out: list[tuple[str, object]] = [(I.CLOCK_TOPIC, clock_msg(ns)),
-                                         (I.ACTUATOR_STATE_TOPIC, actuator_state_to_msg(state)),
-                                         (I.ROBOT_STATE_TOPIC, robot_state_to_msg(rs))]
-        out += list(robot_state_typed(rs).items())
+        yield I.CLOCK_TOPIC, clock_msg(ns)
+        yield I.ACTUATOR_STATE_TOPIC, actuator_state_to_msg(state)
+        yield I.ROBOT_STATE_TOPIC, robot_state_to_msg(rs)
+        yield from robot_state_typed(rs).items()
         if force_markers or (marker_rate > 0 and ns >= self._next_marker_ns - _EPS_NS):
-            out.append((I.MARKERS_TOPIC, markers_msg(obs.nodes, obs.face, ns)))
             self._next_marker_ns = ns + (int(round(1e9 / marker_rate)) if marker_rate > 0
                                          else 1 << 62)
-        return out
+            yield I.MARKERS_TOPIC, markers_msg(obs.nodes, obs.face, ns)
