@@ -147,12 +147,12 @@ def _baseline_campaign(baseline: str, samples: int, out: str) -> float:
 def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     """(wall s in resets, wall s of the trials, placements reused) of the robustness
     campaign's trials on one in-process twin, in the order a worker gets them; ``reuse``
-    False: every reset lowers and settles the robot again (the placement cache emptied
-    before each trial), as before settled placements were kept."""
+    False: every reset lowers and settles the robot in place (reset, settle), as
+    ``place`` did before settled placements were kept."""
     import tempfile
     from pathlib import Path
 
-    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.backend import BackendError, TwinBackend
     from tensegrity_eval.campaign import dispatch_order, load_config, plan, run_trial
     from tensegrity_eval.search import _twin
 
@@ -163,7 +163,17 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
         def reset(self) -> str:
             t0 = time.perf_counter()
             try:
-                return super().reset()
+                if reuse:
+                    return super().reset()
+                ph = self.physics  # the placement before placements were kept
+                face = ph.config.start_face
+                ph.reset(face)
+                settled = ph.settle(10.0)
+                ph.mark_origin()
+                self._emit()
+                if not settled or ph.observe().face != face:
+                    raise BackendError(f"reset: placed on {face} but did not stay")
+                return f"placed on {face}"
             finally:
                 spent[0] += time.perf_counter() - t0
 
@@ -173,8 +183,6 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         for spec in dispatch_order(plan(config)):
-            if not reuse:
-                twin._placements.clear()
             run_trial(spec, backend, config, Path(d), engine="local")
     return spent[0], time.perf_counter() - t0, twin.placements_reused - reused0
 
@@ -200,6 +208,7 @@ def campaign_benchmark(samples: int, baseline: str | None = None,
         for label, reuse in (("before", False), ("after", True)):
             spent, total, reused = reset_share(max(2, samples // 10), reuse)
             out[f"reset_share_{label}"] = spent / total
+            out[f"trials_wall_{label}"] = total
             out[f"reset_reused_{label}"] = reused
         if baseline:
             out["baseline_wall_s"] = _baseline_campaign(baseline, samples,
@@ -267,7 +276,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reset_share: {r['reset_share_before']:.2f} of a trial's wall before (every "
               f"reset lowers and settles the robot), {r['reset_share_after']:.2f} after "
               f"(settled placements reused: {r['reset_reused_after']} of "
-              f"{18 * max(2, args.samples // 10)} resets; one in-process twin, same run)")
+              f"{18 * max(2, args.samples // 10)} resets; one in-process twin, same run); "
+              f"those trials' wall {r['trials_wall_before']:.1f} s before, "
+              f"{r['trials_wall_after']:.1f} s after "
+              f"({r['trials_wall_before'] / r['trials_wall_after']:.2f} x faster)")
         print("determinism: results.csv identical on the graph (2 workers) and in-process "
               "(1 and 2 workers)")
         if "baseline_wall_s" in r:
