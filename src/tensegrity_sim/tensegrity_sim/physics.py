@@ -499,16 +499,21 @@ class TensegrityPhysics:
         stand" on TO-5 after a drop stand after a 2 s ramp). Time keeps running forward."""
         face = face or self.config.start_face
         self.config = self.config.with_values({"start_face": face})
-        rot = placement_rotation(face)
+        self._build_on_start_face()
+        self._start_centroid = self.P.mean(axis=0)
+        self._quiet_since = None
+        self._quiet_contacts = None
+        self._place()
+
+    def _build_on_start_face(self) -> None:
+        """A fresh world with the robot at the reference shape, its start face's nodes
+        on the ground, every actuator at rest length and full speed."""
+        rot = placement_rotation(self.config.start_face)
         nodes = self._desc.nodes @ rot.T
         offset = np.array([0.0, 0.0, self.config.node_radius - nodes[:, 2].min()])
         self._targets[:] = ACTUATOR_REST_LENGTH
         self._speeds[:] = ACTUATOR_MAX_SPEED
         self._build(rot, offset, self._desc.nodes)
-        self._start_centroid = self.P.mean(axis=0)
-        self._quiet_since = None
-        self._quiet_contacts = None
-        self._place()
 
     def _place(self) -> None:
         """Ramp gravity from 0 to full over placement_time (see :meth:`reset`)."""
@@ -593,13 +598,7 @@ class TensegrityPhysics:
     def _stand(self, s: Placement) -> None:
         """Build a fresh world of the current configuration and put it in state ``s``
         (gravity at full value; contacts are found anew at the next step)."""
-        face = self.config.start_face
-        rot = placement_rotation(face)
-        nodes = self._desc.nodes @ rot.T
-        offset = np.array([0.0, 0.0, self.config.node_radius - nodes[:, 2].min()])
-        self._targets[:] = ACTUATOR_REST_LENGTH
-        self._speeds[:] = ACTUATOR_MAX_SPEED
-        self._build(rot, offset, self._desc.nodes)
+        self._build_on_start_face()
         cid = self._client
         g = self._gravity if self._ground else np.zeros(3)
         pb.setGravity(*g.tolist(), physicsClientId=cid)
