@@ -98,10 +98,14 @@ class PtyPeer:
 
 @pytest.fixture()
 def peer_link(request):
-    """(peer, link) with the link up on the peer, ack_timeout 50 ms, no retries."""
+    """(peer, link) with the link up on the peer, ack_timeout 50 ms, no retries. The
+    write timeout is 10 s: the Python peer drains 65535 frames in the seq-wrap tests,
+    and on a loaded machine it may fall behind by more than the link's 0.5 s default
+    (not what these tests check)."""
     respond = getattr(request, "param", lambda seq, m: b"")
     peer = PtyPeer(respond)
-    link = SerialLink(peer.path, lambda f: None, ack_timeout=0.05, retries=0).start()
+    link = SerialLink(peer.path, lambda f: None, ack_timeout=0.05, retries=0,
+                      write_timeout=10.0).start()
     try:
         assert wait_for(lambda: link.up), link.status
         yield peer, link

@@ -26,6 +26,9 @@ from . import protocol as P
 HELLO_RETRY_S = 0.5  #: HELLO_REQUEST repeat period while no HELLO came [s]
 REFUSED_RETRY_S = 5.0  #: ... and after an incompatible HELLO [s]
 BACKOFF_S = (0.2, 5.0)  #: first and longest reconnect delay [s]
+#: A write the device has not taken after this long breaks the link [s] (a Bluetooth
+#: serial port whose peer is gone blocks writes instead of failing them).
+WRITE_TIMEOUT_S = 0.5
 
 
 class LinkError(RuntimeError):
@@ -73,7 +76,7 @@ class LinkStats:
 class SerialLink:
     def __init__(self, url: str, on_frame: Callable[[P.Frame], None], baudrate: int = 115200,
                  ack_timeout: float = 0.1, retries: int = 3, on_state_change=None,
-                 hello_retry: float = HELLO_RETRY_S):
+                 hello_retry: float = HELLO_RETRY_S, write_timeout: float = WRITE_TIMEOUT_S):
         self.url = url
         self.baudrate = baudrate
         self.on_frame = on_frame
@@ -81,6 +84,7 @@ class SerialLink:
         self.ack_timeout = ack_timeout
         self.retries = retries
         self.hello_retry = hello_retry
+        self.write_timeout = write_timeout
         self.stats = LinkStats()
         self.hello: P.Hello | None = None  #: the accepted HELLO of this connection
         self.status = "starting"
@@ -181,7 +185,7 @@ class SerialLink:
 
     def _open(self) -> None:
         self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05,
-                                           write_timeout=0.5)
+                                           write_timeout=self.write_timeout)
         self._decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
         self._broken = ""
         self.hello = None
