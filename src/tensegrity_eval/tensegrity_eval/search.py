@@ -209,13 +209,9 @@ def place(backend, start: str, params: Mapping[str, float] | None = None) -> Non
     before (bit-identical to a fresh twin, tested; every field is set, so a slope
     direction an earlier task set does not stay). Raises what ``configure`` / ``reset``
     raise (BackendError: cannot stand; LinkLost: diverged)."""
-    from dataclasses import fields
-
     from tensegrity_sim.config import SimConfig
 
-    default = SimConfig()
-    backend.configure({**{f.name: getattr(default, f.name) for f in fields(SimConfig)},
-                       **P.design_values(), **(params or {}), "start_face": start})
+    backend.configure({**SimConfig().as_dict(), **(params or {}), "start_face": start})
     backend.physics.time = 0.0
     backend.reset()
 
