@@ -40,6 +40,13 @@ from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
 
 from .config import SimConfig
 
+try:  # numpy.einsum calls this C routine when optimize is off (its default)
+    from numpy._core._multiarray_umath import c_einsum as _einsum
+except ImportError:  # pragma: no cover - another numpy layout: the public function
+    _einsum = np.einsum
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
 #: Position gain of the actuator servo [1/s]: speed = clip(KP (L* - L), +-v_max).
 ACTUATOR_KP = 20.0
 #: Update period of the actuator servo loop [s] (a hobby servo controller runs at 50-100 Hz).
@@ -390,22 +397,26 @@ class TensegrityPhysics:
 
     # ---- state ----------------------------------------------------------------------------
     def _read_state(self) -> None:
-        """Positions and velocities of the 12 nodes (and the box) from PyBullet."""
+        """Positions and velocities of the 12 nodes (and the box) from PyBullet.
+
+        The hot path of a step: PyBullet's functions are called with positional
+        arguments (parsing keywords costs more than the query itself)."""
         cid = self._client
         rows = []  # one (position, velocity, angular velocity) row per node: one array call
         base_pos, base_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
         link_state = pb.getLinkState
+        append = rows.append
         for body in self._struts:
-            p = base_pos(body, physicsClientId=cid)[0]
-            v, w = base_vel(body, physicsClientId=cid)
-            ls = link_state(body, 0, 1, 1, physicsClientId=cid)
-            rows.append(p + v + w)
-            rows.append(ls[0] + ls[6] + ls[7])
+            v, w = base_vel(body, cid)
+            ls = link_state(body, 0, 1, 1, cid)
+            append(base_pos(body, cid)[0] + v + w)
+            append(ls[0] + ls[6] + ls[7])
         A = np.array(rows)
+        self._A = A
         self.P, self.V, self.W = A[:, 0:3], A[:, 3:6], A[:, 6:9]
         if self._box is not None:
-            bpos, born = base_pos(self._box, physicsClientId=cid)
-            bv, bw = base_vel(self._box, physicsClientId=cid)
+            bpos, born = base_pos(self._box, cid)
+            bv, bw = base_vel(self._box, cid)
             B = np.array((bpos, bv, bw))
             self.box_pos, self.box_vel, self.box_ang = B[0], B[1], B[2]
             self.box_rot = np.array(pb.getMatrixFromQuaternion(born)).reshape(3, 3)
@@ -418,8 +429,7 @@ class TensegrityPhysics:
         (12,3), box force (3,), box torque about its centre (3,), tensions (48,) [N]).
         """
         X = self._X  # [positions | velocities] of the 12 nodes and the 8 box corners
-        X[:12, :3] = self.P
-        X[:12, 3:] = self.V
+        X[:12] = self._A[:, :6]
         if self._box is not None:
             arm = self._corners @ self.box_rot.T
             wx, wy, wz = self.box_ang
@@ -431,15 +441,17 @@ class TensegrityPhysics:
             arm = None
         D = self._C @ X  # cable vectors i -> j and their rates
         d = D[:, :3]
-        L = np.sqrt(np.einsum("ij,ij->i", d, d))
+        # numpy's einsum without its Python dispatch (the same C routine it calls)
+        L = np.sqrt(_einsum("ij,ij->i", d, d))
         u = d / L[:, None]
-        T = self._k * (L - self._cable_L0) + self._c * np.einsum("ij,ij->i", D[:, 3:], u)
+        L0 = self._cable_L0
+        T = self._k * (L - L0) + self._c * _einsum("ij,ij->i", D[:, 3:], u)
         # tension only; a slack cable (L <= L0) carries exactly nothing
-        T *= L > self._cable_L0
+        T *= L > L0
         np.maximum(T, 0.0, out=T)
         F = self._CT @ (T[:, None] * u)
         if arm is None:
-            return F, np.zeros(3), np.zeros(3), T
+            return F, _ZERO3, _ZERO3, T
         fc = F[12:]
         m = arm.T @ fc  # m[a, b] = sum arm_a f_b
         torque = np.array((m[1, 2] - m[2, 1], m[2, 0] - m[0, 2], m[0, 1] - m[1, 0]))
@@ -448,15 +460,14 @@ class TensegrityPhysics:
     def _apply(self, F: np.ndarray, box_force: np.ndarray, box_torque: np.ndarray) -> None:
         cid = self._client
         frame = pb.WORLD_FRAME
+        force = pb.applyExternalForce  # positional arguments: see _read_state
         Fl, Pl = F.tolist(), self.P.tolist()
         for s, body in enumerate(self._struts):
-            pb.applyExternalForce(body, -1, Fl[2 * s], Pl[2 * s], frame, physicsClientId=cid)
-            pb.applyExternalForce(body, 0, Fl[2 * s + 1], Pl[2 * s + 1], frame,
-                                  physicsClientId=cid)
+            force(body, -1, Fl[2 * s], Pl[2 * s], frame, cid)
+            force(body, 0, Fl[2 * s + 1], Pl[2 * s + 1], frame, cid)
         if self._box is not None:
-            pb.applyExternalForce(self._box, -1, box_force.tolist(), self.box_pos.tolist(), frame,
-                                  physicsClientId=cid)
-            pb.applyExternalTorque(self._box, -1, box_torque.tolist(), frame, physicsClientId=cid)
+            force(self._box, -1, box_force.tolist(), self.box_pos.tolist(), frame, cid)
+            pb.applyExternalTorque(self._box, -1, box_torque.tolist(), frame, cid)
 
     def _drive(self) -> None:
         """Actuator servo: velocity motor towards the target, bounded speed and force.
@@ -468,7 +479,8 @@ class TensegrityPhysics:
         if not self.servo_due(self._steps):
             return
         L = self.actuator_lengths()
-        v = np.clip(ACTUATOR_KP * (self._targets - L), -self._speeds, self._speeds)
+        # np.clip's own arithmetic, without its dispatch (the step's hot path)
+        v = np.minimum(np.maximum(ACTUATOR_KP * (self._targets - L), -self._speeds), self._speeds)
         changed = ~(np.abs(v - self._last_vcmd) < 1e-7)
         for s in np.flatnonzero(changed):
             pb.setJointMotorControl2(self._struts[s], 0, pb.VELOCITY_CONTROL,
@@ -682,7 +694,7 @@ class TensegrityPhysics:
     # ---- observables ---------------------------------------------------------------------
     def actuator_lengths(self) -> np.ndarray:
         d = self.P[1::2] - self.P[0::2]
-        return np.sqrt(np.einsum("ij,ij->i", d, d))
+        return np.sqrt(_einsum("ij,ij->i", d, d))
 
     def actuator_rates(self) -> np.ndarray:
         d = self.P[1::2] - self.P[0::2]
