@@ -130,3 +130,37 @@ def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_
                        timeout=300, cwd=tmp_path)
     assert r.returncode != 0
     assert "EngineError" in r.stderr and "__main__" in r.stderr
+
+
+def test_a_broadcast_builds_only_the_wanted_topics_with_the_same_messages_and_marker_times():
+    """What a sim node without subscribers to a topic (or an in-process log) leaves out
+    is only left out: the messages built are byte for byte those of a full broadcast, and
+    the markers fall due at the same sim times whether they were wanted or not."""
+    from tensegrity_msgs_py import interfaces as I
+    from tensegrity_msgs_py.ros import interface
+    from tensegrity_sim.broadcast import Broadcast
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.physics import TensegrityPhysics
+    from tensegrity_eval.mcaplog import cdr_bytes
+
+    logged = {I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC}
+    full, part = Broadcast(), Broadcast()
+    marker_times: dict[str, list[int]] = {"full": [], "part": []}
+    with TensegrityPhysics(SimConfig()) as ph:
+        for k in range(20):
+            ph.run(0.1)
+            every = dict(full.messages(ph, 2.0))
+            # markers unwanted for the first half, wanted after: their schedule is the same
+            some = dict(part.messages(ph, 2.0, wanted=lambda t: t in logged or
+                                      (t == I.MARKERS_TOPIC and k >= 8)))
+            assert set(some) == logged | ({I.MARKERS_TOPIC} & set(every) if k >= 8 else set())
+            for t, m in some.items():
+                kind = interface(t).type
+                assert cdr_bytes(m, kind) == cdr_bytes(every[t], kind), t
+            if I.MARKERS_TOPIC in every and k >= 8:
+                marker_times["full"].append(k)
+            if I.MARKERS_TOPIC in some:
+                marker_times["part"].append(k)
+    assert marker_times["full"] == marker_times["part"] == [10, 15]  # 2 Hz, from 0.1 s
+    # what was left out: the clock and the typed forms
+    assert set(every) - logged == {I.CLOCK_TOPIC, *I.ROBOT_STATE_TOPICS[1:]}

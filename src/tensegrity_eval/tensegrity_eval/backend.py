@@ -129,9 +129,9 @@ class TwinBackend:
         from tensegrity_sim.broadcast import stamp_ns
 
         ns = stamp_ns(self.physics)
-        for topic, msg in self._broadcast.messages(self.physics, 0.0, force_markers=True):
-            if topic in I.LOGGED_TOPICS:
-                self._write(topic, msg, ns)
+        for topic, msg in self._broadcast.messages(self.physics, 0.0, force_markers=True,
+                                                   wanted=_logged):
+            self._write(topic, msg, ns)
 
     def _write(self, topic: str, msg, ns: int) -> None:
         from tensegrity_msgs_py.ros import interface, topic_qos
@@ -170,3 +170,8 @@ class TwinBackend:
         if not settled or on != face:
             raise BackendError(f"reset: placed on {face} but settled={settled}, face={on}")
         return f"placed on {face}"
+
+
+def _logged(topic: str) -> bool:
+    """The topics a trial log holds (what a campaign's eval node subscribes to)."""
+    return topic in I.LOGGED_TOPICS

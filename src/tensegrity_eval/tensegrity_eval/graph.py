@@ -247,7 +247,10 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                 workers = start_sim_nodes(config.workers)
                 namespaces = [w.namespace for w in workers]
             own_node = node is None
-            ros_node = rclpy.create_node(node_name) if node is None else node
+            # a node of its own has no parameters: no parameter services (7 fewer entities
+            # in every spin of the executor that serves the campaign's states)
+            ros_node = (rclpy.create_node(node_name, start_parameter_services=False)
+                        if node is None else node)
             if operator_console:
                 for ns in namespaces:
                     OperatorConsole(ros_node, ns)

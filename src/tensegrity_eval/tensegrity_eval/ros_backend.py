@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
-from tensegrity_msgs_py.ros import interface, message_class, topic_qos
+from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_events, topic_qos
 
 from .backend import BackendError, Diverged, Interrupted, LinkLost
 
@@ -122,14 +122,15 @@ class RosBackend:
         node.create_subscription(DiagnosticArray, I.DIAGNOSTICS_TOPIC, self._on_diagnostics,
                                  _recorder_qos(I.DIAGNOSTICS_QOS), raw=True)
         self._pub = node.create_publisher(JointState, f"{self.ns}/{I.ACTUATOR_COMMAND_TOPIC}",
-                                          I.COMMAND_QOS.to_rclpy())
+                                          I.COMMAND_QOS.to_rclpy(),
+                                          event_callbacks=quiet_publisher_events())
         #: lock-step: this backend drives the sim node's time (``lockstep`` set through
         #: :meth:`configure`); ``_sent`` counts the commands it published
         self.lockstep = False
         self._sent = 0
         self._step_pub = node.create_publisher(
             Float64MultiArray, I.service_of(f"{self.ns}/{node_name}", I.STEP_TOPIC),
-            I.STEP_QOS.to_rclpy())
+            I.STEP_QOS.to_rclpy(), event_callbacks=quiet_publisher_events())
         self._diverged: str | None = None
         self.node_name = node_name
         #: the sim worker process behind this namespace, if this campaign started it

@@ -30,6 +30,18 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
+def quiet_publisher_events():
+    """Publisher event callbacks without rclpy's defaults, for publishers on a per-step
+    path. rclpy gives every publisher two default handlers (incompatible QoS, incompatible
+    type) that only log a warning; each is a waitable that every executor spin adds to
+    its wait set and polls, the largest share of a spin's cost in a node with a dozen
+    publishers. The subscriber's side keeps its own handlers, so a mismatch is still
+    reported, by the node that subscribes."""
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
 def create_publisher(node, name: str, **kwargs: Any):
     spec = interface(name)
     return node.create_publisher(message_class(spec.type), name, topic_qos(name).to_rclpy(),

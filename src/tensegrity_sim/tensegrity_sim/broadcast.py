@@ -6,7 +6,7 @@ One home for what the sim node publishes and what an in-process trial logs: both
 """
 from __future__ import annotations
 
-from typing import Iterator
+from typing import Callable, Iterator
 
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.conversions import (actuator_state_to_msg, clock_msg, markers_msg,
@@ -28,24 +28,47 @@ class Broadcast:
     def __init__(self) -> None:
         self._next_marker_ns = 0
 
-    def messages(self, physics, marker_rate: float, force_markers: bool = False
+    def messages(self, physics, marker_rate: float, force_markers: bool = False,
+                 wanted: Callable[[str], bool] | None = None
                  ) -> Iterator[tuple[str, object]]:
         """(topic, message) pairs for the state now: clock, actuator state, robot state
         and its typed forms, and the markers when they are due -- made as they are taken,
         so a publisher that sends each at once has the states a lock-stepping client
         waits for on the wire while the typed forms and the markers are still being
-        built (take them all: the marker schedule advances when the markers are made)."""
+        built (take them all: the marker schedule advances when the markers are made).
+
+        ``wanted(topic)``: only those topics are built (default: all). The marker
+        schedule advances whether or not the markers are wanted, so it is the same for
+        any ``wanted``, and every message built is the same."""
+        want = wanted if wanted is not None else _every
         ns = stamp_ns(physics)
-        state = I.ActuatorState(lengths=tuple(physics.actuator_lengths()),
-                                rates=tuple(physics.actuator_rates()),
-                                forces=tuple(physics.actuator_forces()), stamp_ns=ns)
+        state = (I.ActuatorState(lengths=tuple(physics.actuator_lengths()),
+                                 rates=tuple(physics.actuator_rates()),
+                                 forces=tuple(physics.actuator_forces()), stamp_ns=ns)
+                 if want(I.ACTUATOR_STATE_TOPIC) else None)
         obs = physics.observe()
         rs = obs.robot_state()
-        yield I.CLOCK_TOPIC, clock_msg(ns)
-        yield I.ACTUATOR_STATE_TOPIC, actuator_state_to_msg(state)
-        yield I.ROBOT_STATE_TOPIC, robot_state_to_msg(rs)
-        yield from robot_state_typed(rs).items()
+        if want(I.CLOCK_TOPIC):
+            yield I.CLOCK_TOPIC, clock_msg(ns)
+        if state is not None:
+            yield I.ACTUATOR_STATE_TOPIC, actuator_state_to_msg(state)
+        if want(I.ROBOT_STATE_TOPIC):
+            yield I.ROBOT_STATE_TOPIC, robot_state_to_msg(rs)
+        typed = [t for t in TYPED_TOPICS if want(t)]
+        if typed:
+            forms = robot_state_typed(rs)
+            for t in typed:
+                yield t, forms[t]
         if force_markers or (marker_rate > 0 and ns >= self._next_marker_ns - _EPS_NS):
             self._next_marker_ns = ns + (int(round(1e9 / marker_rate)) if marker_rate > 0
                                          else 1 << 62)
-            yield I.MARKERS_TOPIC, markers_msg(obs.nodes, obs.face, ns)
+            if want(I.MARKERS_TOPIC):
+                yield I.MARKERS_TOPIC, markers_msg(obs.nodes, obs.face, ns)
+
+
+def _every(topic: str) -> bool:
+    return True
+
+
+#: the robot state's typed forms, in the order they are built (conversions.robot_state_typed)
+TYPED_TOPICS = tuple(t for t in I.ROBOT_STATE_TOPICS if t != I.ROBOT_STATE_TOPIC)

@@ -402,7 +402,8 @@ class TensegrityPhysics:
         The hot path of a step: PyBullet's functions are called with positional
         arguments (parsing keywords costs more than the query itself)."""
         cid = self._client
-        rows = []  # one (position, velocity, angular velocity) row per node: one array call
+        # one (position, velocity, angular velocity) row per node: one array call
+        rows: list[tuple[float, ...]] = []
         base_pos, base_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
         link_state = pb.getLinkState
         append = rows.append

@@ -33,7 +33,8 @@ from tensegrity_msgs_py.node_params import (ParameterGate,
                                             accept_integers_for_floats, declare_parameters,
                                             override_values, usage,
                                             wants_help, warn_unknown_overrides)
-from tensegrity_msgs_py.ros import create_publisher, create_subscription
+from tensegrity_msgs_py.ros import (create_publisher, create_subscription,
+                                    quiet_publisher_events, topic_qos)
 from tensegrity_msgs_py.stop import StopSignals, init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.conversions import (command_from_msg, diagnostic_array,
                                             diagnostic_status)
@@ -73,8 +74,11 @@ class SimNode(ParameterGate, Node):
 
         # what the node publishes for a state (broadcast.py: the in-process log has the same)
         self._broadcast = Broadcast()
-        self._pubs = {t: create_publisher(self, t) for t in (
-            I.CLOCK_TOPIC, I.ACTUATOR_STATE_TOPIC, *I.ROBOT_STATE_TOPICS, I.MARKERS_TOPIC)}
+        self._pubs = {t: create_publisher(self, t, event_callbacks=quiet_publisher_events())
+                      for t in (I.CLOCK_TOPIC, I.ACTUATOR_STATE_TOPIC, *I.ROBOT_STATE_TOPICS,
+                                I.MARKERS_TOPIC)}
+        # a latched topic is published whoever listens (a late subscriber gets the last)
+        self._latched = {t for t in self._pubs if topic_qos(t).durability == "transient_local"}
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
         create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command)
         create_subscription(self, I.STEP_TOPIC, self._on_step)
@@ -204,11 +208,16 @@ class SimNode(ParameterGate, Node):
     def _publish_all(self, force_markers: bool = False) -> None:
         ph = self.physics
         rate = float(self.get_parameter("marker_rate").value)
-        for topic, msg in self._broadcast.messages(ph, rate, force_markers):
+        for topic, msg in self._broadcast.messages(ph, rate, force_markers, self._wanted):
             self._pubs[topic].publish(msg)
         if ph.time >= self._next_diag:
             self._publish_diagnostics()
             self._next_diag = ph.time + 1.0
+
+    def _wanted(self, topic: str) -> bool:
+        """Whether to build and publish ``topic`` now: a latched topic always; a volatile
+        one while it has a subscriber (with none, DDS drops the sample anyway)."""
+        return topic in self._latched or self._pubs[topic].get_subscription_count() > 0
 
     def _publish_diagnostics(self, force_level: int | None = None, message: str = "") -> None:
         ph = self.physics
