@@ -36,21 +36,25 @@ def _start(module: str, tmp: Path, *ros_args: str) -> subprocess.Popen:
 
 
 def _signal_and_wait(proc: subprocess.Popen, signals, err: "_Err") -> tuple[int, str]:
-    """Send ``signals``, wait for the exit; returns (exit code, all of its output). Two
-    readers share the stderr pipe (``err``'s thread and communicate's): both parts count."""
+    """Send ``signals``, wait for the exit; returns (exit code, all of its output). Each
+    pipe has one reader thread (``err``'s for stderr, one here for stdout), joined once
+    the process is gone, so neither pipe is closed under its reader."""
+    out = Output(proc)
     for s in signals:
         proc.send_signal(s)
         time.sleep(0.02)
     try:
-        out, rest = proc.communicate(timeout=STOP_BOUND)
+        proc.wait(timeout=STOP_BOUND)
     except subprocess.TimeoutExpired:
         proc.kill()
-        out, rest = proc.communicate()
+        proc.wait()
         err.join()
+        out.join()
         pytest.fail(f"did not stop within {STOP_BOUND:g} s after {signals}:\n"
-                    f"{(err.text + rest)[-3000:]}")
+                    f"{err.text[-3000:]}")
     err.join()
-    return proc.returncode, err.text + rest + out
+    out.join()
+    return proc.returncode, err.text + out.text
 
 
 def _leftovers(tmp: Path) -> list[str]:
