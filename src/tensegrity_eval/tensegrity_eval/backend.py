@@ -19,13 +19,57 @@ class BackendError(RuntimeError):
     """The backend refused a request (bad parameter, failed reset, lost link)."""
 
 
+class NotStanding(BackendError):
+    """The robot was placed on its start face and did not stay on it: with these
+    parameters it cannot stand there. A property of the sample (the trial is
+    *infeasible*: logged, not counted, never run again), not a fault of the run."""
+
+
 class LinkLost(BackendError):
-    """The connection to the robot dropped; the trial is aborted, not failed."""
+    """The connection to the robot dropped; the trial is aborted, not failed.
+
+    Every subclass is a *fault of the run*, never of the sample: the trial is aborted
+    (not logged as a result) and runs again. :attr:`fault` names the class in records
+    and summaries."""
+
+    fault = "link lost"
 
 
 class Diverged(LinkLost):
     """The twin blew up numerically. Neither a failure of the gait nor a property of the
     sample: the trial is aborted (never logged as a result) and the run says so."""
+
+    fault = "physics diverged"
+
+
+class RobotFault(LinkLost):
+    """The robot could not do what the trial needs for a reason of its own (an actuator
+    that cannot home, a command the firmware never confirmed, an operator who
+    cancelled the placement): aborted and run again, never called infeasible."""
+
+    fault = "robot fault"
+
+
+class ForeignTraffic(LinkLost):
+    """Another node publishes on this robot's topics (before a trial), or a command that
+    is not the campaign's own reached the robot during one: the trial is tainted,
+    aborted and run again."""
+
+    fault = "foreign traffic"
+
+
+def fault_reason(e: BaseException) -> str:
+    """The reason an aborted attempt is recorded with: its fault class, then the message
+    (``link lost: no state from /w0 for 10 s``)."""
+    fault = getattr(type(e), "fault", "link lost")
+    text = str(e)
+    return text if text.startswith(fault) else f"{fault}: {text}"
+
+
+#: The fault classes of an aborted attempt, as the summaries count them (a lost worker
+#: process of the local and Dask engines is counted once per loss, not per trial).
+FAULT_CLASSES = ("link lost", "physics diverged", "robot fault", "foreign traffic",
+                 "worker lost")
 
 
 class Interrupted(KeyboardInterrupt):
@@ -168,7 +212,7 @@ class TwinBackend:
             raise Diverged(str(e)) from None
         self._emit()  # as a sim node publishes after ~/reset
         if not settled or on != face:
-            raise BackendError(f"reset: placed on {face} but settled={settled}, face={on}")
+            raise NotStanding(f"reset: placed on {face} but settled={settled}, face={on}")
         return f"placed on {face}"
 
 

@@ -31,7 +31,8 @@ from tensegrity_msgs_py.interfaces import TrialRecord
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
 from . import code_version, seeds
-from .backend import BackendError, LinkLost
+from .backend import (FAULT_CLASSES, BackendError, ForeignTraffic, LinkLost, NotStanding,
+                      RobotFault, fault_reason)
 from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
 from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, remove_partials,
@@ -451,20 +452,29 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
             else:
                 try:
                     backend.reset()
-                except LinkLost:
-                    raise
-                except BackendError as e:
+                except NotStanding as e:
                     # the sampled robot cannot stand on the start face: the sample is
                     # infeasible, which says nothing about the gait
                     result = TrialResult("infeasible", f"start face not held: {e}", "none")
+                except LinkLost:
+                    raise
+                except BackendError as e:  # not the sample's doing: a fault of the run
+                    raise RobotFault(str(e)) from None
                 else:
                     result = GaitExecutor(backend, settle_timeout=config.settle_timeout,
                                           poll=config.poll).run(spec.gait)
         except LinkLost as e:
-            result = TrialResult("aborted", f"link lost: {e}", "unknown")
+            result = TrialResult("aborted", fault_reason(e), "unknown")
         finally:
             if log_messages:
                 backend.end_log()
+        # every command that reached the robot during the trial must be the campaign's:
+        # one that was not (a late one the executor did not see) taints the trial
+        take_foreign = getattr(backend, "take_foreign", None)
+        foreign = take_foreign() if take_foreign is not None else []
+        if foreign and not result.reason.startswith(ForeignTraffic.fault):
+            result = TrialResult("aborted", fault_reason(
+                ForeignTraffic(backend.foreign_text(foreign))), "unknown")
         record = TrialRecord(
             campaign=config.campaign, trial_id=spec.trial_id, gait_id=spec.gait.gait_id,
             start_face=spec.gait.start_face, expected_face=spec.gait.expected_face,
@@ -474,9 +484,29 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
             sim_duration=(round(backend.now() * 1e9) - round(t0 * 1e9)) / 1e9,  # exact on ns
             code_version=code_version(), backend=config.backend)
         if record.outcome == "aborted":
-            log.abandon()  # an unfinished trial is never counted; it runs again on resume
+            if foreign:
+                # kept for inspection (with the commands that arrived), outside the trials
+                # a resume or report reads; the trial itself runs again
+                log.commit(record, extra, dest=tainted_path(trials_dir, spec.trial_id))
+            else:
+                log.abandon()  # an unfinished trial is never counted; it runs again on resume
             return TrialOutcome(record, extra, None)
         return TrialOutcome(record, extra, log.commit(record, extra))
+
+
+#: Where a tainted trial's log is kept (``trials/tainted/``): never read as a result.
+TAINTED_DIR = "tainted"
+
+
+def tainted_path(trials_dir: Path, trial_id: str) -> Path:
+    """A new file in ``trials/tainted/`` for an attempt of ``trial_id`` (never overwriting)."""
+    d = Path(trials_dir) / TAINTED_DIR
+    k = 0
+    while True:
+        p = d / (f"{trial_id}.mcap" if k == 0 else f"{trial_id}.{k}.mcap")
+        if not p.exists():
+            return p
+        k += 1
 
 
 def load_outcomes(trials_dir: Path,
@@ -508,6 +538,9 @@ class CampaignSummary:
     aborted: list[tuple[str, str]]  # aborted attempts: (trial id, reason); ids may repeat
     restarts: int
     corrupt: list[tuple[Path, str]]
+    #: worker processes lost (local and Dask engines), one entry per loss: its cause and
+    #: how many unfinished trials went round again (not charged an attempt each)
+    lost_workers: list[str] = field(default_factory=list)
 
     @property
     def missing(self) -> list[str]:
@@ -518,12 +551,29 @@ class CampaignSummary:
     def complete(self) -> bool:
         return not self.missing
 
+    def faults(self) -> dict[str, int]:
+        """Aborted attempts by fault class (``link lost``, ``foreign traffic``, ...), and
+        the lost workers: the faults of the run, kept apart from the infeasible samples."""
+        out: dict[str, int] = {}
+        for _, why in self.aborted:
+            cls = next((f for f in FAULT_CLASSES if why.startswith(f)), "other")
+            out[cls] = out.get(cls, 0) + 1
+        if self.lost_workers:
+            out["worker lost"] = out.get("worker lost", 0) + len(self.lost_workers)
+        return out
+
     def text(self, command_hint: str = "run the same command again") -> str:
         lines = [f"trials: {len(self.planned)} planned, {len(self.logged)} logged, {self.counted} "
                  f"counted, {self.infeasible} infeasible, {len(self.aborted)} aborted attempt(s)"
                  f", {self.restarts} worker restart(s)"]
+        faults = self.faults()
+        if faults:
+            lines.append("faults of the run (aborted, run again; infeasible samples are not "
+                         "faults): " + ", ".join(f"{k} {v}" for k, v in faults.items()))
         for tid, why in self.aborted:
             lines.append(f"aborted {tid}: {why}")
+        for why in self.lost_workers:
+            lines.append(f"worker lost: {why}")
         for path, why in self.corrupt:
             lines.append(f"bad trial log moved to {path}: {why}")
         if self.missing:

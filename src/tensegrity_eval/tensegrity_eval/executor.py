@@ -24,7 +24,7 @@ from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_SPEED, ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
-from .backend import Backend, LinkLost
+from .backend import Backend, LinkLost, fault_reason
 from .gait import Gait
 
 #: An actuator with |rate| below this has stopped [m/s].
@@ -137,7 +137,7 @@ class GaitExecutor:
             return TrialResult("rejected", str(e), rs.face if rs else "unknown",
                                _travel(c0, rs), b.now() - t0, phases)
         except LinkLost as e:
-            return TrialResult("aborted", f"link lost: {e}", "unknown", math.nan,
+            return TrialResult("aborted", fault_reason(e), "unknown", math.nan,
                                b.now() - t0, phases)
         rs = b.robot_state()
         face = rs.face if rs is not None else "unknown"

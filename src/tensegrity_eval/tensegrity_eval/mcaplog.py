@@ -190,8 +190,10 @@ class TrialLog:
                                                   else publish_time_ns), sequence=seq)
         self.count += 1
 
-    def commit(self, record: TrialRecord, extra: Mapping[str, str] | None = None) -> Path:
-        """Write the trial record, finish, fsync and atomically publish the file."""
+    def commit(self, record: TrialRecord, extra: Mapping[str, str] | None = None,
+               dest: str | Path | None = None) -> Path:
+        """Write the trial record, finish, fsync and atomically publish the file (at
+        ``dest`` instead of the log's path if given: a tainted trial's log)."""
         meta = trial_to_metadata(record)
         meta.update(extra or {})
         meta[DIGEST_KEY] = _digest(meta)  # metadata records are not covered by chunk CRCs
@@ -200,9 +202,12 @@ class TrialLog:
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self._fh.close()
-        os.replace(self.part, self.path)
+        target = self.path if dest is None else Path(dest)
+        if dest is not None:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(self.part, target)
         self._done = True
-        return self.path
+        return target
 
     def abandon(self) -> None:
         """Drop an unfinished trial (its .part file is removed)."""

@@ -31,7 +31,8 @@ from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_events, topic_qos
 
-from .backend import BackendError, Diverged, Interrupted, LinkLost
+from .backend import (BackendError, Diverged, ForeignTraffic, Interrupted, LinkLost,
+                      NotStanding, RobotFault)
 
 #: Topics a trial log records from the robot's namespace (logged under their fully
 #: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
@@ -88,10 +89,6 @@ def _param_value(v: Any) -> ParameterValue:
 _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
-class ForeignTraffic(LinkLost):
-    """Another node publishes on this robot's topics: no trial runs until it is gone."""
-
-
 class RosBackend:
     """Drives one robot node (``<namespace>/<node_name>``) through its interfaces."""
 
@@ -143,6 +140,11 @@ class RosBackend:
         #: each parameter this backend changed, with its value before the first change
         self._saved: dict[str, ParameterValue] = {}
         self._interrupted = False
+        #: during a trial (begin_log .. end_log): the commands this backend published that
+        #: have not come back over DDS yet, and the ones that came back and were not ours
+        self._watching = False
+        self._own: dict[tuple, int] = {}
+        self._foreign: list[tuple[int, bytes]] = []
 
     def interrupt(self, on: bool = True) -> None:
         """While on, every wait of this backend raises :class:`Interrupted` within 0.5 s
@@ -176,7 +178,15 @@ class RosBackend:
                 if topic == I.MARKERS_TOPIC:
                     self._rx_markers_ns = stamp
                 log = self.log
-                if log is not None and self._window[0] <= stamp <= self._window[1]:
+                if topic == I.ACTUATOR_COMMAND_TOPIC and self._watching \
+                        and not self._take_own(data):
+                    # a command that reached the robot during the trial and is not ours:
+                    # logged (at the robot's time, whatever its stamp) for the tainted log
+                    at = max(self._raw[I.ACTUATOR_STATE_TOPIC][0], 0)
+                    self._foreign.append((at, data))
+                    if log is not None:
+                        log(logged, tname, qos, data, at)
+                elif log is not None and self._window[0] <= stamp <= self._window[1]:
                     log(logged, tname, qos, data, stamp)
                 if topic != I.ACTUATOR_COMMAND_TOPIC:  # our own echo is no sign of life
                     self._last_rx = now
@@ -221,14 +231,59 @@ class RosBackend:
         if mine and log is not None and self._window[0] <= stamp <= self._window[1]:
             log(I.DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, I.DIAGNOSTICS_QOS, data, stamp)
 
+    # ---- whose commands reach the robot ------------------------------------------------
+    @staticmethod
+    def _command_key(msg: JointState) -> tuple:
+        """What identifies a command on the wire: stamp, names, targets and speeds (rclpy's
+        serialize_message may leave trailing bytes that the DDS sample has not)."""
+        return (msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.name),
+                tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+
+    def _take_own(self, data: bytes) -> bool:
+        """Whether ``data`` (a command seen on the robot's command topic) is one this
+        backend published during the trial (each of ours is matched once). Call with
+        the condition held."""
+        try:
+            key = self._command_key(deserialize_message(data, JointState))
+        except Exception:  # noqa: BLE001 - undecodable: certainly not ours
+            return False
+        n = self._own.get(key, 0)
+        if n <= 0:
+            return False
+        self._own[key] = n - 1
+        return True
+
+    def take_foreign(self) -> list[tuple[int, bytes]]:
+        """The commands not published by this backend that reached the robot's command
+        topic during the last trial, as (robot time ns, CDR bytes); cleared."""
+        with self._cv:
+            out, self._foreign = self._foreign, []
+        return out
+
+    def foreign_text(self, commands: list[tuple[int, bytes]]) -> str:
+        """Why a trial with ``commands`` from others is tainted, naming who publishes."""
+        who = self.foreign_publishers(topics=(I.ACTUATOR_COMMAND_TOPIC,), settle=0.5)
+        return (f"{len(commands)} actuator command(s) not sent by this campaign reached "
+                f"{self.ns or '/'} during the trial (publishers on its command topic: "
+                f"{', '.join(who) if who else 'gone by the end of the trial'}); the trial "
+                "is tainted and runs again")
+
+    def _check_foreign(self) -> None:
+        """During a trial: a command of another publisher ends the trial at once."""
+        if self._foreign:
+            raise ForeignTraffic(self.foreign_text(list(self._foreign)))
+
     # ---- trial logs ------------------------------------------------------------------------
     def begin_log(self, log: LogFn) -> None:
-        """Log every message stamped from now on into ``log`` (until :meth:`end_log`)."""
+        """Log every message stamped from now on into ``log`` (until :meth:`end_log`),
+        and watch the robot's command topic: every command that reaches it must be one
+        this backend sends (:meth:`take_foreign`)."""
         with self._cv:
             # from the next stamp on: a late message of the time the last trial ended at
             # belongs to that trial (the in-process log starts the same way)
             self._window = (int(round(self.now() * 1e9)) + 1, 1 << 63)
             self.log = log
+            self._watching, self._own, self._foreign = True, {}, []
 
     def end_log(self, timeout: float = 5.0) -> None:
         """Close the window at the current time, once the state streams have caught up
@@ -241,20 +296,27 @@ class RosBackend:
             while (self._rx_robot_ns < end or (self.lockstep and self._rx_markers_ns < end)) \
                     and time.monotonic() < deadline and not self._interrupted:
                 self._cv.wait(0.05)
+            # our own commands have come back (a late echo is not mistaken for another's)
+            while any(self._own.values()) and time.monotonic() < deadline \
+                    and not self._interrupted:
+                self._cv.wait(0.05)
             self.log = None
             self._window = (0, 1 << 63)
+            self._watching = False
 
     # ---- whose traffic this is ---------------------------------------------------------
-    def foreign_publishers(self) -> list[str]:
+    def foreign_publishers(self, topics: tuple[str, ...] | None = None,
+                           settle: float = 2.0) -> list[str]:
         """Nodes other than ``<namespace>/<node_name>`` publishing on this robot's state
         and command topics (another campaign, a stray robot node): their messages would
         land in this robot's trial logs, so a trial does not run while there are any."""
         mine = (self.ns or "/", self.node_name)
         me = (self.node.get_namespace(), self.node.get_name())
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + settle
+        names = topics if topics is not None else tuple(t for t, _, _, _ in STATE_STREAMS)
         while True:
             out, unknown = set(), False
-            for topic, _, _, _ in STATE_STREAMS:
+            for topic in names:
                 for info in self.node.get_publishers_info_by_topic(f"{self.ns}/{topic}"):
                     if info.node_name == _UNKNOWN_NODE:
                         unknown = True  # its participant is still being discovered
@@ -337,6 +399,10 @@ class RosBackend:
     def send(self, cmd: I.ActuatorCommand) -> None:
         msg = C.command_to_msg(I.ActuatorCommand(cmd.targets, cmd.speeds,
                                                  int(round(self.now() * 1e9))))
+        with self._cv:
+            if self._watching:
+                key = self._command_key(msg)
+                self._own[key] = self._own.get(key, 0) + 1
         self._pub.publish(msg)
         self._sent += 1
 
@@ -363,6 +429,7 @@ class RosBackend:
         with self._cv:
             while not done():
                 self._check_alive()
+                self._check_foreign()
                 if self._diverged is not None:
                     why, self._diverged = self._diverged, None
                     raise Diverged(why)
@@ -477,5 +544,8 @@ class RosBackend:
                     raise LinkLost(f"no robot state from {self.ns or '/'} after reset")
                 self._cv.wait(0.1)
         if not res.success:
-            raise BackendError(f"reset failed: {res.message}")
+            if res.message.startswith(I.PLACED_ON):  # placed, and did not hold the face
+                raise NotStanding(f"reset failed: {res.message}")
+            # homing, a command the robot never confirmed, the operator: the run's fault
+            raise RobotFault(f"reset failed: {res.message}")
         return res.message

@@ -411,7 +411,7 @@ class HwNode(ParameterGate, Node):
         s = self._state
         observed = face_from_accel(s.accel) if s is not None and s.accel is not None else face
         response.success = observed == face
-        response.message = f"placed on {face}; settled=True; face={observed}"
+        response.message = f"{I.PLACED_ON} {face}; settled=True; face={observed}"
         return response
 
     # ---- diagnostics ------------------------------------------------------------------------

@@ -72,6 +72,11 @@ GROUND_FRAME_ID = "ground"
 LINK_DOWN = "link down"
 #: Prefix of a ~/reset answer when the twin blew up numerically (not a property of the sample).
 DIVERGED = "physics diverged"
+#: A ~/reset answer starting with this says the robot was placed on its start face; when
+#: the reset failed, it did not stay there (the sample is infeasible). A failed reset
+#: with any other answer is a fault of the run (homing, an unconfirmed command, the
+#: operator), never a property of the sample.
+PLACED_ON = "placed on"
 
 FACE_NONE = "none"  #: the contact and normal estimates of the ground face disagree
 FACE_UNKNOWN = "unknown"  #: the backend cannot observe the ground face

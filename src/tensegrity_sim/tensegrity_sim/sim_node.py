@@ -192,7 +192,7 @@ class SimNode(ParameterGate, Node):
             return response
         self._publish_all(force_markers=True)
         response.success = bool(settled and on == face)
-        response.message = (f"placed on {face}; settled={settled}; face={on}; "
+        response.message = (f"{I.PLACED_ON} {face}; settled={settled}; face={on}; "
                             f"sim_time={self.physics.time:.3f}s")
         return response
 
