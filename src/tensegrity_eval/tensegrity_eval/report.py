@@ -272,6 +272,17 @@ def sampling_section(outcomes) -> str:
     whether anything was limited."""
     rob = [o for o in outcomes if o.extra.get("analysis") == "robustness"]
     lines = ["### Sampling"]
+    hw = [o for o in rob if o.record.backend == "hw"]
+    if hw:  # the robot has its own parameters: nothing was sampled, each trial a repeat
+        per_gait: dict[int, int] = {}
+        for o in hw:
+            per_gait[o.record.gait_id] = per_gait.get(o.record.gait_id, 0) + 1
+        lines += ["", f"Hardware campaign ({len(hw)} trial(s) on the robot): no parameter "
+                  "was sampled -- the robot has its own stiffness, prestress, masses, "
+                  "actuation and ground, so each trial of a gait is a repeat of it. Repeats "
+                  "per gait: " + ", ".join(f"gait {g}: {n}" for g, n in sorted(per_gait.items()))
+                  + "."]
+        rob = [o for o in rob if o.record.backend != "hw"]
     targets = sorted({o.extra.get("correlation", "") for o in rob} - {""})
     if targets:
         lines += ["", "Target rank-correlation matrix (stiffness, prestress, node mass, "
