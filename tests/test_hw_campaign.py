@@ -100,3 +100,32 @@ def test_a_link_drop_mid_gait_aborts_the_trial_and_keeps_what_was_logged(ros, tm
     assert all(o.record.outcome != "aborted" for o in outcomes)
     assert not any(o.record.reason.startswith("start face not held") for o in outcomes), \
         [o.record.reason for o in outcomes]
+
+
+def test_a_robot_that_cannot_home_its_actuators_is_a_fault_not_an_infeasible_sample(ros, tmp_path):
+    """Issue 21, item 3: a firmware deaf to SET_TARGETS cannot home the actuators at the
+    reset; that was recorded as 'infeasible' (a property of the sample, never run
+    again). It is a fault of the run: aborted, not logged, resumable."""
+    from tensegrity_eval.campaign import load_config
+
+    emulator, path = start_emulator("--twin", "--start-face", "TO-5", "--deaf-to", "SET_TARGETS")
+    hw = start_hw_node("/robot", path, "start_face:=TO-5")
+    operator = ScriptedOperator(ros, "/robot", emulator)
+    summary: list = []
+    try:
+        config = load_config("robustness", overrides={"backend": "hw", "workers": 1,
+                                                      "gaits": [10], "samples": 1})
+        outcomes, _ = run_campaign(config, tmp_path, ["/robot"], progress=False, summary=summary)
+    finally:
+        operator.close()
+        stop_process(hw)
+        if emulator.poll() is None:
+            emulator.terminate()
+        emulator.wait(10)
+    s = summary[0]
+    assert outcomes == [] and s.infeasible == 0 and s.missing == ["g10-r000"]
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"]
+    why = s.aborted[0][1]
+    assert why.startswith("robot fault: reset failed: cannot home the actuators"), why
+    assert s.faults() == {"robot fault": 1}
+    assert trial_files(tmp_path / "trials") == []

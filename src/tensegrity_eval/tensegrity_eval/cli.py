@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -389,7 +390,9 @@ def cmd_replay(args) -> int:
     from .mcaplog import LogError
     from .replay import replay
 
-    rclpy.init()
+    from tensegrity_msgs_py.stop import ensure_rclpy
+
+    ensure_rclpy()
     try:
         node = rclpy.create_node("replay")
         n = replay(node, args.file, rate=args.rate, namespace=args.namespace, delay=args.delay)
@@ -782,12 +785,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit codes: 0 done, 1 an error (one line), 2 bad usage or input, 3 a campaign
+    that did not run every planned trial, 128 + signal (130 SIGINT, 143 SIGTERM) when a
+    stop signal ended it: every finished trial is kept and the same command resumes.
+
+    The stop policy of every command and engine (:class:`~tensegrity_msgs_py.stop.
+    StopSignals`): the first SIGINT/SIGTERM stops the work (trial threads end, sim
+    workers stopped, pool workers killed, temporary directories removed); every later
+    one only waits for that clean-up to finish; no traceback."""
+    from tensegrity_msgs_py.stop import StopSignals
+
     args = build_parser().parse_args(argv)
+    stop = StopSignals().install()
     try:
-        return args.func(args)
+        with stop.raising():
+            return args.func(args)
     except CliError as e:
         print(f"tensegrity-eval: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"tensegrity-eval {args.command}: stopped by {stop.name}; finished trials are "
+              "kept: run the same command again to resume", file=sys.stderr)
+        return stop.exit_code(130)
+    finally:
+        if stop.signum is not None:  # on the way out: a late signal must not kill it
+            for s in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(s, signal.SIG_IGN)
+        else:
+            stop.restore()
 
 
 if __name__ == "__main__":

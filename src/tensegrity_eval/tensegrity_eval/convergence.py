@@ -19,7 +19,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -101,7 +100,9 @@ def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
     tasks = [(dt, s.gait, s.sample, s.parameters, config.settle_timeout)
              for dt in dts for s in specs]
     out: list[TrialPoint] = []
-    with mp.get_context("spawn").Pool(workers) as pool:
+    from .lifetime import mp_pool
+
+    with mp_pool(workers) as pool:  # workers die with this process; terminated on leaving
         for p in pool.imap_unordered(_run_one, tasks):
             out.append(p)
             if on_result is not None:

@@ -22,8 +22,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
-from .campaign import (MAX_ATTEMPTS, CampaignConfig, CampaignRunner, CampaignSummary,
-                       TrialOutcome, TrialSpec, dispatch_order, plan, run_trial)
+from .campaign import (MAX_ATTEMPTS, CampaignConfig, CampaignError, CampaignRunner,
+                       CampaignSummary, TrialOutcome, TrialSpec, dispatch_order, plan, run_trial)
 
 ENGINES = ("graph", "local", "dask")
 #: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
@@ -70,7 +70,8 @@ def _write_log(path: Path, data: bytes) -> Path:
     return path
 
 
-def dask_client(workers: int, scheduler: str | None = None):
+def dask_client(workers: int, scheduler: str | None = None,
+                local_directory: str | Path | None = None):
     """(client, cluster or None): a client of the scheduler at ``scheduler``, or of a new
     ``LocalCluster`` of ``workers`` single-threaded processes with the scheduler, the
     workers and the dashboard on 127.0.0.1 (the dashboard on a free port). Raises
@@ -86,7 +87,8 @@ def dask_client(workers: int, scheduler: str | None = None):
         else:  # everything on loopback: the scheduler, the workers, the dashboard
             cluster = distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address="127.0.0.1:0", silence_logs=40)
+                dashboard_address="127.0.0.1:0", silence_logs=40,
+                **({"local_directory": str(local_directory)} if local_directory else {}))
             client = distributed.Client(cluster)
     except (OSError, TimeoutError) as e:
         raise EngineError(f"no Dask scheduler answered at {scheduler or 'the local cluster'}: "
@@ -101,36 +103,91 @@ def dask_client(workers: int, scheduler: str | None = None):
     return client, cluster
 
 
+#: Prefix of the scratch directory of a local Dask cluster (``<tmp>/<prefix><pid>-*``).
+DASK_SCRATCH_PREFIX = "tensegrity-dask-"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's: alive
+        return True
+    return True
+
+
+def sweep_dask_scratch(tmp: str | Path | None = None) -> list[Path]:
+    """Remove the scratch directories of local Dask clusters whose driver is dead (a
+    driver killed with -9 cannot remove its own); returns what was removed."""
+    import shutil
+
+    root = Path(tmp or tempfile.gettempdir())
+    gone = []
+    for d in root.glob(DASK_SCRATCH_PREFIX + "*"):
+        try:
+            pid = int(d.name[len(DASK_SCRATCH_PREFIX):].split("-", 1)[0])
+        except ValueError:
+            continue
+        if d.is_dir() and not _pid_alive(pid):
+            shutil.rmtree(d, ignore_errors=True)
+            gone.append(d)
+    return gone
+
+
 class _Pool:
     """submit(fn, *args) -> future; futures report done; the executor behind is a
-    spawned ProcessPoolExecutor or a Dask client."""
+    spawned ProcessPoolExecutor (:func:`.lifetime.process_pool`: its workers die with
+    this process) or a Dask client. Leaving the block by an exception (a stop signal
+    included) kills the local workers at once; the Dask cluster this pool started is
+    closed and its scratch directory removed."""
 
     def __init__(self, engine: str, workers: int, scheduler: str | None):
         self.engine, self.workers, self.scheduler = engine, workers, scheduler
         self._ex: Any = None
         self._cluster: Any = None
+        self._scratch: Path | None = None
+        self._known: set[str] = set()
         self.address = ""
 
     def _local(self):
-        from concurrent.futures import ProcessPoolExecutor
-        from multiprocessing import get_context
+        from .lifetime import process_pool
 
-        return ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+        return process_pool(self.workers)
 
     def restart(self) -> None:
         """After a worker process died (the pool is broken): a fresh pool. Dask replaces
         a lost worker by itself (its nanny) and reschedules the task."""
         if self.engine == "local":
-            self._ex.shutdown(cancel_futures=True)
+            from .lifetime import kill_pool
+
+            kill_pool(self._ex)
             self._ex = self._local()
+
+    def lost_workers(self) -> list[str]:
+        """Dask: the workers that left the cluster since the last call (each once)."""
+        if self.engine != "dask" or self._ex is None:
+            return []
+        try:
+            now = set(self._ex.scheduler_info().get("workers", {}))
+        except Exception:  # noqa: BLE001 - the scheduler itself is gone: said elsewhere
+            return []
+        lost = sorted(self._known - now)
+        self._known = now
+        return lost
 
     def __enter__(self) -> "_Pool":
         if self.engine == "local":
             self._ex = self._local()
             self.address = f"{self.workers} local processes"
             return self
-        self._ex, self._cluster = dask_client(self.workers, self.scheduler)
+        if not self.scheduler:
+            sweep_dask_scratch()
+            self._scratch = Path(tempfile.mkdtemp(prefix=f"{DASK_SCRATCH_PREFIX}{os.getpid()}-"))
+        self._ex, self._cluster = dask_client(self.workers, self.scheduler,
+                                              local_directory=self._scratch)
         self.address = self._ex.scheduler.address
+        self.lost_workers()
         return self
 
     def submit(self, fn: Callable, *args: Any):
@@ -147,19 +204,29 @@ class _Pool:
 
         return distributed.as_completed(futures)
 
-    def close(self) -> None:
+    def close(self, kill: bool = False) -> None:
         if self._ex is not None:
             if self.engine == "local":
-                self._ex.shutdown(cancel_futures=True)
+                if kill:
+                    from .lifetime import kill_pool
+
+                    kill_pool(self._ex)
+                else:
+                    self._ex.shutdown(cancel_futures=True)
             else:
                 self._ex.close()
             self._ex = None
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+        if self._scratch is not None:
+            import shutil
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+            shutil.rmtree(self._scratch, ignore_errors=True)
+            self._scratch = None
+
+    def __exit__(self, exc_type, *exc) -> None:
+        self.close(kill=exc_type is not None)
 
 
 def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
@@ -181,54 +248,79 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
         todo, done = runner.pending(specs)
         results: list[TrialOutcome] = list(done)
         aborted: list[tuple[str, str]] = []
+        lost_workers: list[str] = []
         restarts = 0
         bar = _bar(progress, len(todo), config.campaign, engine)
-        with _Pool(engine, config.workers, scheduler) as pool:
-            pending = dispatch_order(todo)
-            for _attempt in range(MAX_ATTEMPTS):  # aborted trials go round again
-                if not pending:
-                    break
-                futures = {pool.submit(trial_task, s, config, engine): s for s in pending}
-                pending, lost = [], False
-                for fut in pool.as_completed(list(futures)):
-                    spec = futures[fut]
-                    try:
-                        outcome, data = fut.result()
-                    except Exception as e:  # noqa: BLE001 - a lost worker: run it again
-                        aborted.append((spec.trial_id, f"worker lost: {type(e).__name__}: {e}"))
-                        pending.append(spec)
-                        lost = True
-                        continue
-                    if data is None:
-                        aborted.append((spec.trial_id, outcome.record.reason))
-                        pending.append(spec)
-                        continue
-                    path = _write_log(runner.trials_dir / f"{spec.trial_id}.mcap", data)
-                    results.append(TrialOutcome(outcome.record, outcome.extra, path))
-                    if bar is not None:
-                        bar.update(1)
-                        ok = sum(o.record.success for o in results)
-                        bar.set_postfix_str(f"success {ok}/{len(results)}")
-                if lost:
-                    restarts += 1
-                    pool.restart()
-        if bar is not None:
-            bar.close()
+
+        def summarise() -> CampaignSummary:
+            order = {s.trial_id: i for i, s in enumerate(specs)}
+            results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
+            s = CampaignSummary(planned=[t.trial_id for t in specs],
+                                logged=[o.record.trial_id for o in results],
+                                counted=sum(o.record.counted for o in results),
+                                infeasible=sum(o.record.outcome == "infeasible"
+                                               for o in results),
+                                aborted=aborted, restarts=restarts,
+                                corrupt=list(runner.corrupt), lost_workers=lost_workers)
+            if summary is not None:
+                summary.append(s)
+            return s
+
+        try:
+            with _Pool(engine, config.workers, scheduler) as pool:
+                pending = dispatch_order(todo)
+                for _attempt in range(MAX_ATTEMPTS):  # aborted trials go round again
+                    if not pending:
+                        break
+                    futures = {pool.submit(trial_task, s, config, engine): s for s in pending}
+                    pending, broken = [], ""
+                    for fut in pool.as_completed(list(futures)):
+                        spec = futures[fut]
+                        try:
+                            outcome, data = fut.result()
+                        except Exception as e:  # noqa: BLE001 - a lost worker: run it again
+                            # a dead local worker breaks the whole pool: every unfinished
+                            # trial fails with it, but the loss is one, not one per trial
+                            broken = broken or f"{type(e).__name__}: {e}"
+                            pending.append(spec)
+                            continue
+                        for addr in pool.lost_workers():  # Dask reschedules by itself
+                            lost_workers.append(f"Dask worker {addr} left the cluster (its "
+                                                "tasks were rescheduled)")
+                        if data is None:
+                            aborted.append((spec.trial_id, outcome.record.reason))
+                            pending.append(spec)
+                            continue
+                        path = runner.trials_dir / f"{spec.trial_id}.mcap"
+                        try:
+                            _write_log(path, data)
+                        except OSError as e:  # the log cannot be written: nothing can go on
+                            raise CampaignError(f"cannot write trial log {path}: "
+                                                f"{e.strerror}") from None
+                        results.append(TrialOutcome(outcome.record, outcome.extra, path))
+                        if bar is not None:
+                            bar.update(1)
+                            ok = sum(o.record.success for o in results)
+                            bar.set_postfix_str(f"success {ok}/{len(results)}")
+                    if broken:
+                        lost_workers.append(f"{broken} ({len(pending)} unfinished trial(s) "
+                                            "went round again)")
+                        restarts += 1
+                        pool.restart()
+        except CampaignError:
+            summarise()
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
         if pending and len(results) == len(done):  # not one trial came back
+            why = lost_workers[-1] if lost_workers else aborted[-1][1]
             raise EngineError(
-                f"every worker was lost before it returned a trial ({aborted[-1][1]}); a "
+                f"every worker was lost before it returned a trial ({why}); a "
                 f"script that starts the {engine} engine needs an "
                 f"`if __name__ == \"__main__\":` guard (its workers are spawned processes "
                 f"that import it)")
-        order = {s.trial_id: i for i, s in enumerate(specs)}
-        results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
-        s = CampaignSummary(planned=[t.trial_id for t in specs],
-                            logged=[o.record.trial_id for o in results],
-                            counted=sum(o.record.counted for o in results),
-                            infeasible=sum(o.record.outcome == "infeasible" for o in results),
-                            aborted=aborted, restarts=restarts, corrupt=list(runner.corrupt))
-        if summary is not None:
-            summary.append(s)
+        summarise()
         return results, write_report(results, out, title=config.campaign)
 
 

@@ -21,6 +21,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from tensegrity_msgs_py.stop import ensure_rclpy
+
 from .backend import BackendError
 from .campaign import (CAMPAIGN_PUBLISH_RATE, CAMPAIGN_SIM_SETTINGS, CampaignConfig,
                        CampaignError, CampaignRunner)
@@ -80,8 +82,11 @@ class SimWorker:
         env = {**os.environ, "TENSEGRITY_PARENT_PID": str(os.getpid())}
         # stderr to a file, not a pipe nobody reads (a full pipe would block the worker)
         self.stderr = tempfile.TemporaryFile(mode="w+")
+        # a session of its own: a Ctrl-C at the terminal reaches the driver only, which
+        # stops its workers in order (they die with it in any case: _die_with_parent)
         self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self.stderr,
-                                     text=True, env=env, preexec_fn=_die_with_parent)
+                                     text=True, env=env, preexec_fn=_die_with_parent,
+                                     start_new_session=True)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -236,10 +241,8 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
     a trial that still did not run is missing, never silently dropped). ``node``: the
     node to run on (the eval node with its parameters); default a new ``node_name``."""
     workers: list[SimWorker] = []
-    own_context = not rclpy.ok()
     with out_dir_lock(out):
-        if own_context:
-            rclpy.init()
+        own_context = ensure_rclpy()
         try:
             if not namespaces:
                 if config.backend != "sim":

@@ -96,9 +96,9 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    own = not rclpy.ok()
-    if own:
-        rclpy.init()
+    from tensegrity_msgs_py.stop import ensure_rclpy
+
+    own = ensure_rclpy()
     workers = []
     try:
         if not namespace:

@@ -51,7 +51,6 @@ import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -376,12 +375,19 @@ class TrialPool:
 
             self._dask = dask_client(self.workers, self.scheduler)
         elif self.workers > 1:
-            self._ex = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+            from .lifetime import process_pool
+
+            self._ex = process_pool(self.workers)  # its workers die with this process
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         if self._ex is not None:
-            self._ex.shutdown(cancel_futures=True)
+            if exc_type is not None:  # a stop signal or an error: the workers go at once
+                from .lifetime import kill_pool
+
+                kill_pool(self._ex)
+            else:
+                self._ex.shutdown(cancel_futures=True)
         if self._dask is not None:
             client, cluster = self._dask
             client.close()

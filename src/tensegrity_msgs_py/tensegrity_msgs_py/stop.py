@@ -46,11 +46,24 @@ class StopSignals:
         self.signum: int | None = None
         self.event = threading.Event()
         self._raise = False
+        self._previous: dict[int, object] = {}
 
     def install(self) -> "StopSignals":
         for s in STOP_SIGNALS:
-            signal.signal(s, self._on_signal)
+            self._previous[s] = signal.signal(s, self._on_signal)
         return self
+
+    def restore(self) -> None:
+        """Put back the handlers :meth:`install` replaced (a command run in-process, e.g.
+        by a test, leaves the process as it found it)."""
+        for s, h in self._previous.items():
+            signal.signal(s, h)  # type: ignore[arg-type]
+        self._previous.clear()
+
+    @property
+    def name(self) -> str:
+        """The first stop signal's name (``SIGTERM``), or ``interrupt``."""
+        return signal.Signals(self.signum).name if self.signum is not None else "interrupt"
 
     def _on_signal(self, signum, frame) -> None:
         first = self.signum is None
@@ -90,6 +103,21 @@ def init_rclpy(args=None) -> StopSignals:
     stop = StopSignals().install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     return stop
+
+
+def ensure_rclpy() -> bool:
+    """``rclpy.init`` without rclpy's signal handlers unless a context is already up;
+    returns whether this call started it (the caller then shuts it down). Library code
+    that needs a context calls this: the process's stop policy is its entry point's
+    (:class:`StopSignals`), never rclpy's, whose SIGTERM handler would shut the context
+    under a running campaign and leave its trials to run into their timeouts."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    if rclpy.ok():
+        return False
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    return True
 
 
 def shutdown_rclpy(stop: StopSignals) -> None:
