@@ -192,3 +192,14 @@ def test_the_stop_handlers_of_an_in_process_command_are_put_back():
     before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
     assert main(["gaits", "list"]) == 0
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+def test_a_lost_dask_worker_leaves_a_trace_in_the_summary(tmp_path):
+    proc = _campaign(tmp_path, "--samples", "4", "--workers", "2", "--engine", "dask")
+    _wait_for_trials(tmp_path, 1, proc)
+    workers = [c for c in _children(proc.pid) if "resource_tracker" not in _cmdline(c)]
+    os.kill(workers[0], signal.SIGKILL)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert out.count("left the cluster (its tasks were rescheduled)") == 1, out
+    assert "worker lost 1" in out and "8 planned, 8 logged" in out
