@@ -14,4 +14,5 @@ percentiles: [10, 50, 90]  # sensitivity: percentiles of each parameter (must in
 backend: sim               # the twin (sim nodes) or the robot (hw node); one of sim, hw
 workers: 0                 # parallel sim nodes or worker processes (0 = one per core of this machine; [0, 64]
 settle_timeout: 15.0       # per executor phase, after the slew time; [1, 600] s
+physics: pybullet          # the twin's physics engine (sim backend; one of pybullet, mujoco
 poll: 0.2                  # the executor looks at the robot every poll s of sim time (the campaign's state rate; [0.001, 1] s

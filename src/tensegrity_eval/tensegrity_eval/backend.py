@@ -144,7 +144,7 @@ class TwinBackend:
                         command_to_msg(ActuatorCommand(cmd.targets, cmd.speeds, ns)), ns)
 
     def wait(self, dt: float) -> None:
-        from tensegrity_sim.physics import PhysicsError
+        from tensegrity_sim.engine import PhysicsError
 
         try:
             self.physics.run(max(dt, self.physics.dt))
@@ -203,7 +203,7 @@ class TwinBackend:
             raise BackendError(str(e)) from None
 
     def reset(self) -> str:
-        from tensegrity_sim.physics import PhysicsError
+        from tensegrity_sim.engine import PhysicsError
 
         face = self.physics.config.start_face
         try:

@@ -29,6 +29,7 @@ import yaml
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialRecord
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
+from tensegrity_sim.config import ENGINES
 
 from . import code_version, seeds
 from .backend import (FAULT_CLASSES, BackendError, ForeignTraffic, LinkLost, NotStanding,
@@ -89,6 +90,8 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("workers", 0, "parallel sim nodes or worker processes (0 = one per core of this "
             "machine; the trials are the same for any number)", "", 0, 64),
     Setting("settle_timeout", 15.0, "per executor phase, after the slew time", "s", 1.0, 600.0),
+    Setting("physics", "pybullet", "the twin's physics engine (sim backend; recorded with "
+            "every trial)", choices=ENGINES),
     Setting("poll", 0.2, "the executor looks at the robot every poll s of sim time (the "
             "campaign's state rate; every engine uses it, so they agree trial by trial)", "s",
             0.001, 1.0),
@@ -134,6 +137,7 @@ class CampaignConfig:
     workers: int
     settle_timeout: float
     poll: float = 0.2
+    physics: str = "pybullet"
     raw: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -321,7 +325,7 @@ def load_config(analysis: str, path: str | Path | None = None,
                           correlation=corr, seed=seed, marginals=marginals,
                           percentiles=[float(p) for p in pct], backend=d["backend"],
                           workers=workers, settle_timeout=_field(d, "settle_timeout"),
-                          poll=_field(d, "poll"),
+                          poll=_field(d, "poll"), physics=_field(d, "physics"),
                           raw=d)
 
 
@@ -432,6 +436,8 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
     runs, recorded in the log's metadata)."""
     extra = trial_extra(spec, config.analysis)
     extra["engine"] = engine
+    if config.backend == "sim":  # which physics engine the twin ran on
+        extra["physics"] = config.physics
     namespace = getattr(backend, "namespace", None)
     if namespace:  # the robot's namespace: the log's topics are fully qualified under it
         extra[NAMESPACE_KEY] = namespace
@@ -619,6 +625,11 @@ class CampaignRunner:
                     f"{o.path} was run from another plan (seed, gait or sample values differ "
                     f"from this config's); resuming would mix two sample sets: use another "
                     f"--out, or remove {self.trials_dir}")
+            ran_on = o.extra.get("physics", "pybullet")
+            if r.backend == "sim" and ran_on != self.config.physics:
+                raise CampaignError(f"{o.path} was run on physics {ran_on!r}, not "
+                                    f"{self.config.physics!r}: use another --out (one folder "
+                                    "per engine)")
             done[r.trial_id] = o
         planned = set(by_id)
         return ([s for s in specs if s.trial_id not in done],

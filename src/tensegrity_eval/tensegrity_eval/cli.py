@@ -58,7 +58,7 @@ def _parse_actuation(text: str) -> dict[str, float]:
 def cmd_smoke(args) -> int:
     from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
     from tensegrity_sim.config import SimConfig, SimConfigError
-    from tensegrity_sim.physics import TensegrityPhysics
+    from tensegrity_sim.engine import make_twin
 
     try:
         config = SimConfig().with_values({"start_face": args.face,
@@ -70,7 +70,7 @@ def cmd_smoke(args) -> int:
         return 2
     rows = []
     wall0 = time.perf_counter()
-    with TensegrityPhysics(config) as sim:
+    with make_twin(config) as sim:
         settled = sim.settle(10.0)
         sim.mark_origin()
         rows.append(("settle at design parameters", sim.observe(), settled))
@@ -566,7 +566,7 @@ def cmd_navigate_study(args) -> int:
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
-                  "settle_timeout", "poll")
+                  "settle_timeout", "poll", "physics")
 
 
 def _add_smoke(sub) -> None:

@@ -59,7 +59,7 @@ _TWIN: dict = {}
 def _run_one(task) -> TrialPoint:
     """One trial on this worker process's twin for time step ``dt`` (reused)."""
     from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.physics import TensegrityPhysics
+    from tensegrity_sim.engine import make_twin
 
     from .backend import BackendError, Diverged, TwinBackend
     from .executor import GaitExecutor
@@ -67,7 +67,7 @@ def _run_one(task) -> TrialPoint:
     dt, gait, sample, parameters, settle_timeout = task
     ph = _TWIN.get(dt)
     if ph is None:
-        ph = _TWIN[dt] = TensegrityPhysics(SimConfig(time_step=dt))
+        ph = _TWIN[dt] = make_twin(SimConfig(time_step=dt))
     backend = TwinBackend(ph)
     try:
         backend.configure({**parameters, "start_face": gait.start_face})

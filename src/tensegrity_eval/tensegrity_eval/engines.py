@@ -37,22 +37,23 @@ class EngineError(RuntimeError):
 _WORKER: dict[str, Any] = {}
 
 
-def _backend():
-    """This worker process's twin backend (one twin, reused: every trial starts from a
-    rebuilt world, bit-identical to a fresh twin)."""
+def _backend(physics: str = "pybullet"):
+    """This worker process's twin backend on ``physics`` (one twin per engine, reused:
+    every trial starts from a rebuilt world, bit-identical to a fresh twin)."""
     from .backend import TwinBackend
     from .search import _twin
 
-    if "backend" not in _WORKER:
-        _WORKER["backend"] = TwinBackend(_twin())
-    return _WORKER["backend"]
+    key = f"backend-{physics}"
+    if key not in _WORKER:
+        _WORKER[key] = TwinBackend(_twin(physics))
+    return _WORKER[key]
 
 
 def trial_task(spec: TrialSpec, config: CampaignConfig, engine: str = "local"
                ) -> tuple[TrialOutcome, bytes | None]:
     """Run one trial on this process's twin: (outcome without a path, its log's bytes;
     None for an aborted trial)."""
-    b = _backend()
+    b = _backend(config.physics)
     with tempfile.TemporaryDirectory(prefix="tensegrity-trial-") as d:
         o = run_trial(spec, b, config, Path(d), engine=engine)
         data = o.path.read_bytes() if o.path is not None else None

@@ -247,7 +247,8 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
             if not namespaces:
                 if config.backend != "sim":
                     raise EvalError("the hardware backend needs the namespace of a running hw_node")
-                workers = start_sim_nodes(config.workers)
+                workers = start_sim_nodes(config.workers, params=CAMPAIGN_SIM_PARAMS
+                                          + (f"physics:={config.physics}",))
                 namespaces = [w.namespace for w in workers]
             own_node = node is None
             # a node of its own has no parameters: no parameter services (7 fewer entities
@@ -263,6 +264,13 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                     for b, w in zip(backends, workers):
                         b.worker = w
                     users = [b for b in backends if b.worker is None]
+                    if config.backend == "sim":  # a user's sim node runs its own engine
+                        for b in users:
+                            ran = b.parameter("physics")
+                            if ran is not None and ran != config.physics:
+                                raise EvalError(f"{b.target} runs physics {ran!r}, the "
+                                                f"campaign asks for {config.physics!r} (start "
+                                                f"it with -p physics:={config.physics})")
                     try:
                         if config.backend == "sim":  # every sim node in the campaign's mode
                             for b in backends:

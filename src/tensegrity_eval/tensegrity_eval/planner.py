@@ -54,7 +54,7 @@ class PlannerError(ValueError):
 
 @lru_cache(maxsize=None)
 def _placement(face: str) -> np.ndarray:
-    from tensegrity_sim.physics import placement_rotation
+    from tensegrity_sim.engine import placement_rotation
 
     r = placement_rotation(face)
     r.setflags(write=False)

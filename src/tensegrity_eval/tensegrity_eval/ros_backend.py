@@ -379,6 +379,16 @@ class RosBackend:
             # the current state (a free-running one ignores it)
             self._step_pub.publish(Float64MultiArray(data=[0.0, 0.0]))
 
+    def parameter(self, name: str, timeout: float = 10.0) -> Any:
+        """The value of the robot node's parameter ``name`` (None if it has none)."""
+        from rclpy.parameter import parameter_value_to_python
+
+        res = self._call(self._get_params, GetParameters.Request(names=[name]), timeout)
+        v = res.values[0] if res.values else None
+        if v is None or v.type == ParameterType.PARAMETER_NOT_SET:
+            return None
+        return parameter_value_to_python(v)
+
     def _learn_stepping(self, timeout: float) -> None:
         """Whether the node runs in lock-step (its ``lockstep`` parameter; a hardware node
         has none): a node started so is driven so by any client."""

@@ -192,13 +192,16 @@ class Probe:
 _WORKER: dict[str, Any] = {}
 
 
-def _twin():
+def _twin(physics: str = "pybullet"):
+    """This process's twin on ``physics`` (one per engine, reused: every trial starts
+    from a rebuilt world, bit-identical to a fresh twin)."""
     from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.physics import TensegrityPhysics
+    from tensegrity_sim.engine import make_twin
 
-    if "twin" not in _WORKER:
-        _WORKER["twin"] = TensegrityPhysics(SimConfig())
-    return _WORKER["twin"]
+    key = "twin" if physics == "pybullet" else f"twin-{physics}"
+    if key not in _WORKER:
+        _WORKER[key] = make_twin(SimConfig(physics=physics))
+    return _WORKER[key]
 
 
 def place(backend, start: str, params: Mapping[str, float] | None = None) -> None:
@@ -210,7 +213,9 @@ def place(backend, start: str, params: Mapping[str, float] | None = None) -> Non
     raise (BackendError: cannot stand; LinkLost: diverged)."""
     from tensegrity_sim.config import SimConfig
 
-    backend.configure({**SimConfig().as_dict(), **(params or {}), "start_face": start})
+    design = SimConfig().as_dict()
+    design.pop("physics")  # the twin's engine is its own (chosen when it was built)
+    backend.configure({**design, **(params or {}), "start_face": start})
     backend.physics.time = 0.0
     backend.reset()
 

@@ -145,9 +145,9 @@ def _build(args):
     physics = None
     if args.twin:
         from tensegrity_sim.config import SimConfig
-        from tensegrity_sim.physics import TensegrityPhysics
+        from tensegrity_sim.engine import make_twin
 
-        physics = TensegrityPhysics(SimConfig(start_face=args.start_face))
+        physics = make_twin(SimConfig(start_face=args.start_face))
         physics.settle(10.0)
         plant = TwinPlant(physics)
     fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,

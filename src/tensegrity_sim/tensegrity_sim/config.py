@@ -21,6 +21,9 @@ Choices where the paper is silent (documented in docs/simulation.md):
   robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
 * ``actuator_force`` 50 N -- force limit of the servo linear actuator (a small
   lead-screw actuator of this stroke and speed stalls at some tens of newtons).
+* ``physics`` -- the engine, PyBullet (the design's) or MuJoCo (an independent second
+  model, docs/simulation.md "The MuJoCo engine"); ``mujoco_time_step`` is the MuJoCo
+  engine's own largest step, chosen by the same convergence criterion as ``time_step``.
 * ``time_step`` -- the largest physics step: the largest step whose trial outcomes agree
   with a 4x finer one (``tensegrity-eval convergence``, table in docs/simulation.md). A
   sample with light nodes on stiff cables takes a whole fraction of it
@@ -41,6 +44,9 @@ from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
 PAYLOAD_MODES = ("body", "lumped")
+#: The physics engines of the twin (tensegrity_sim.engine.make_twin): PyBullet, the
+#: default the design names, and MuJoCo, an independent second model.
+ENGINES = ("pybullet", "mujoco")
 #: Largest (fastest cable rate x physics step) the twin allows (see SimConfig.step_size).
 MAX_RATE_STEP = 1.0
 
@@ -91,6 +97,11 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
     _s("settle_hold", 1.0, "settled: for this long", "s", 0.0, 5.0),
     _s("real_time_factor", 1.0, "sim speed against wall time (0 = as fast as possible)", "1",
        0.0, 1000.0),
+    _s("physics", "pybullet", "the physics engine (chosen at start: docs/simulation.md)",
+       choices=ENGINES, read_only=True),
+    _s("mujoco_time_step", 0.004, "mujoco engine only: its largest physics step (converged: "
+       "docs/simulation.md)", "s", 1e-4, 5e-3, display_unit="ms", display_factor=1e3,
+       source="tensegrity-eval convergence --physics mujoco"),
 ]
 
 
@@ -165,6 +176,8 @@ class SimConfig:
     placement_time: float = _default("placement_time")
     settle_hold: float = _default("settle_hold")
     real_time_factor: float = _default("real_time_factor")
+    physics: str = _default("physics")
+    mujoco_time_step: float = _default("mujoco_time_step")
 
     # ---- derived quantities ----------------------------------------------------------
     @property
@@ -215,8 +228,10 @@ class SimConfig:
         cables = 6 if self.payload_mode == "body" else 4
         m = self.node_body_mass
         rate = max(math.sqrt(cables * self.tendon_stiffness / m), cables * self.cable_damping / m)
-        n = max(1, math.ceil(rate * self.time_step / MAX_RATE_STEP - 1e-9))
-        return self.time_step / n
+        # each engine's own largest step (the MuJoCo model's springs are explicit too)
+        largest = self.mujoco_time_step if self.physics == "mujoco" else self.time_step
+        n = max(1, math.ceil(rate * largest / MAX_RATE_STEP - 1e-9))
+        return largest / n
 
     @property
     def total_mass(self) -> float:

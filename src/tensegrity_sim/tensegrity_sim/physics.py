@@ -23,55 +23,28 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from collections import OrderedDict
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from ._pybullet import pb
 
-from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
-                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH, PROTOTYPE)
-from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
-from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
+                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 
 from .config import SimConfig
+# the engine-neutral names, importable from here as before
+from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY,  # noqa: F401
+                     PLACEMENT_CACHE, SERVO_PERIOD, SOLVER_ITERATIONS, Observation,
+                     PhysicsError, TwinBase, _einsum, _quat_from_matrix, _rotation_between,
+                     placement_rotation)
 
-try:  # numpy.einsum calls this C routine when optimize is off (its default)
-    from numpy._core._multiarray_umath import c_einsum as _einsum
-except ImportError:  # pragma: no cover - another numpy layout: the public function
-    _einsum = np.einsum
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
-#: Position gain of the actuator servo [1/s]: speed = clip(KP (L* - L), +-v_max).
-ACTUATOR_KP = 20.0
-#: Update period of the actuator servo loop [s] (a hobby servo controller runs at 50-100 Hz).
-SERVO_PERIOD = 0.01
-#: Constraint solver iterations per step (joint motors, limits and contacts).
-SOLVER_ITERATIONS = 50
-#: Nodes closer than this to the ground (beyond their radius) count as touching [m].
-CONTACT_TOLERANCE = 1e-3
 _GROUP_ROBOT, _GROUP_GROUND = 1, 2
-#: A robot with more kinetic energy than this has blown up numerically [J] (the whole
-#: 0.57 kg robot at 6 m/s; a rolling robot carries ~1e-3 J).
-DIVERGED_ENERGY = 10.0
-
-
-#: Control box size [m] (full lengths along x, y, z of its own frame).
-BOX_SIZE = np.array([PROTOTYPE[f"box_size_{a}"].value for a in "xyz"])
-
-
-class PhysicsError(RuntimeError):
-    """The simulation cannot be built or has blown up."""
-
-
-#: Settled placements a twin keeps (:meth:`TensegrityPhysics.place`): one per start face
-#: of the sample being run, and some room for a worker that alternates samples.
-PLACEMENT_CACHE = 8
 
 
 @dataclass(frozen=True)
@@ -102,59 +75,6 @@ class Placement:
     quiet_contacts: tuple[int, ...] | None
     settled: bool
     face: str
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation matrix taking unit vector a onto unit vector b."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(np.dot(a, b))
-    if c < -1 + 1e-12:  # antiparallel: rotate by pi about any axis normal to a
-        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1 + c)
-
-
-def placement_rotation(face: str) -> np.ndarray:
-    """Rotation from reference to ground frame that puts ``face`` on the ground.
-
-    The canonical faces TC-6 / TO-5 are turned by the smallest rotation taking their
-    outward normal to -z; any other face F = g(canonical) is placed as
-    ``R_c g^-1`` (mirrored in the xz plane when g is improper), so a gait mapped by g
-    meets the same ground and slope as the canonical gait.
-    """
-    desc = robot_description()
-    f = desc.face(face)
-    canonical = CANONICAL_FACES[f.kind]
-    r_c = _rotation_between(np.array(desc.face(canonical).normal), np.array([0.0, 0.0, -1.0]))
-    g = element_mapping(canonical, face)
-    r = r_c @ g.matrix.T
-    if np.linalg.det(r) < 0:
-        r = np.diag([1.0, -1.0, 1.0]) @ r
-    return r
-
-
-def _quat_from_matrix(m: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w) quaternion of a rotation matrix."""
-    t = np.trace(m)
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
-        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
-        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
-        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
-        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    return (x, y, z, w)
 
 
 _STRUT_URDF = """<?xml version="1.0"?>
@@ -207,61 +127,25 @@ def node_dynamics(config: SimConfig) -> dict[str, float]:
             "linearDamping": 0.0, "angularDamping": 0.0, "jointDamping": 0.0}
 
 
-@dataclass(frozen=True)
-class Observation:
-    """What the twin reports about the robot (SI, ground frame).
-
-    Attributes:
-        time: simulated time since the world was built [s].
-        face: touching-ground face, or ``"none"`` when the contact estimate and the
-            normal estimate disagree or fewer than three nodes touch.
-        contact_face: the face whose nodes are exactly the touching nodes, or None.
-        normal_face: face whose outward normal is closest to the gravity direction.
-        touching: indices of nodes within CONTACT_TOLERANCE of the ground.
-        settled: kinetic energy and centroid speed below thresholds for settle_hold.
-        kinetic_energy: of all bodies [J]; centroid: mean of the 12 nodes [m];
-        centroid_speed [m/s]; travel: centroid distance from its reset position in
-        the ground plane [m]; nodes: (12, 3) positions [m].
-    """
-
-    time: float
-    face: str
-    contact_face: str | None
-    normal_face: str
-    touching: tuple[int, ...]
-    settled: bool
-    kinetic_energy: float
-    centroid: np.ndarray
-    centroid_speed: float
-    travel: float
-    nodes: np.ndarray
-
-    def robot_state(self, with_nodes: bool = True) -> RobotState:
-        """The shared-interface view of this observation, stamped with its sim time."""
-        return RobotState(face=self.face, settled=self.settled, centroid=tuple(self.centroid),
-                          travel=self.travel,
-                          nodes=tuple(map(tuple, self.nodes)) if with_nodes else None,
-                          source="sim", stamp_ns=int(round(self.time * 1e9)))
-
-
-class TensegrityPhysics:
-    """The twin's physics. Use as a context manager; it owns a PyBullet client.
+class TensegrityPhysics(TwinBase):
+    """The twin's physics on PyBullet (the default engine). Use as a context manager; it
+    owns a PyBullet client.
 
     >>> with TensegrityPhysics(SimConfig()) as sim:   # doctest: +SKIP
     ...     sim.reset("TC-6"); sim.settle()
     """
 
+    ENGINE = "pybullet"
+
     def __init__(self, config: SimConfig | None = None, *, gui: bool = False,
                  ground: bool = True):
-        self.config = (config or SimConfig()).validated()
+        self._init_common(config)
         self._ground = ground
         self._client = pb.connect(pb.GUI if gui else pb.DIRECT)
         if self._client < 0:
             raise PhysicsError("could not start a PyBullet client")
         self._tmp = tempfile.TemporaryDirectory(prefix="tensegrity_sim_")
-        self.time = 0.0
-        desc = robot_description()
-        self._desc = desc
+        desc = self._desc
         self._rope_nodes, self._rope_corners, self._corners = self._rope_layout()
         # cable incidence over X = [12 nodes; 8 box corners]: row = -1 at i, +1 at j,
         # so C @ X is the cable vector i -> j and -C^T (T u) the forces on the points
@@ -270,16 +154,8 @@ class TensegrityPhysics:
         self._Cfull = np.zeros((len(pairs), 20))
         for r, (i, j) in enumerate(pairs):
             self._Cfull[r, i], self._Cfull[r, j] = -1.0, 1.0
-        self._face_nodes = np.array([f.nodes for f in desc.faces])
-        self._targets = np.full(6, ACTUATOR_REST_LENGTH)
-        self._speeds = np.full(6, ACTUATOR_MAX_SPEED)
         self._last_vcmd = np.full(6, np.nan)
-        self._start_centroid = np.zeros(3)
-        self._quiet_since: int | None = None  # [steps]
-        self._quiet_contacts: tuple[int, ...] | None = None
         self._builds = 0
-        self._placements: OrderedDict[tuple[SimConfig, float], Placement] = OrderedDict()
-        self.placements_reused = 0  # place() calls answered from a settled placement
         self.reset(self.config.start_face)
 
     # ---- context manager ---------------------------------------------------------------
@@ -292,31 +168,11 @@ class TensegrityPhysics:
             self._client = None
             self._tmp.cleanup()
 
-    def __enter__(self) -> "TensegrityPhysics":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def __del__(self):  # pragma: no cover - best effort
         try:
             self.close()
         except Exception:
             pass
-
-    # ---- layout ---------------------------------------------------------------------
-    def _rope_layout(self):
-        """Each node is tied to the two box corners nearest to it (reference frame)."""
-        hx, hy, hz = BOX_SIZE / 2
-        corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (1, -1) for sy in (1, -1)
-                            for sz in (1, -1)])
-        nodes, cidx = [], []
-        for n, p in enumerate(self._desc.nodes):
-            d = np.linalg.norm(corners - p, axis=1)
-            for c in np.argsort(d, kind="stable")[:2]:
-                nodes.append(n)
-                cidx.append(int(c))
-        return np.array(nodes), np.array(cidx), corners
 
     # ---- building ------------------------------------------------------------------------
     def _build(self, rotation: np.ndarray, offset: np.ndarray, nodes_ref: np.ndarray) -> None:
@@ -489,45 +345,7 @@ class TensegrityPhysics:
                                      physicsClientId=self._client)
         self._last_vcmd = v
 
-    @property
-    def dt(self) -> float:
-        """The physics step [s] of the world as built (``config.step_size`` at the last
-        reset: time_step, or a whole fraction of it for light nodes on stiff cables). A
-        reconfigure takes effect at the next reset, the step included."""
-        return self._dt
-
-    def servo_due(self, step: int) -> bool:
-        """Whether the servo updates at physics step ``step`` since the build: at step 0
-        and at the first step of every later SERVO_PERIOD (exact integer arithmetic)."""
-        a, b = self._servo_num, self._servo_den
-        return step == 0 or (step * a) // b != ((step - 1) * a) // b
-
     # ---- public API ---------------------------------------------------------------------
-    def reset(self, face: str | None = None) -> None:
-        """Rebuild the world with the robot at the reference shape resting on ``face``
-        (default: ``config.start_face``) and set it down gently: gravity ramps from 0 to
-        its full value over ``config.placement_time`` (smoothstep), as an operator lowers
-        the robot onto the ground, instead of dropping the weightless reference shape
-        into full gravity (whose dynamic sag overshoots: 10 of 15 samples that "could not
-        stand" on TO-5 after a drop stand after a 2 s ramp). Time keeps running forward."""
-        face = face or self.config.start_face
-        self.config = self.config.with_values({"start_face": face})
-        self._build_on_start_face()
-        self._start_centroid = self.P.mean(axis=0)
-        self._quiet_since = None
-        self._quiet_contacts = None
-        self._place()
-
-    def _build_on_start_face(self) -> None:
-        """A fresh world with the robot at the reference shape, its start face's nodes
-        on the ground, every actuator at rest length and full speed."""
-        rot = placement_rotation(self.config.start_face)
-        nodes = self._desc.nodes @ rot.T
-        offset = np.array([0.0, 0.0, self.config.node_radius - nodes[:, 2].min()])
-        self._targets[:] = ACTUATOR_REST_LENGTH
-        self._speeds[:] = ACTUATOR_MAX_SPEED
-        self._build(rot, offset, self._desc.nodes)
-
     def _place(self) -> None:
         """Ramp gravity from 0 to full over placement_time (see :meth:`reset`)."""
         g = self._gravity if self._ground else np.zeros(3)
@@ -556,40 +374,6 @@ class TensegrityPhysics:
         self._read_state()
         self._quiet_since = None
         self._quiet_contacts = None
-
-    def place(self, face: str | None = None, settle_timeout: float = 10.0) -> tuple[bool, str]:
-        """What ``~/reset`` does: set the robot down on ``face`` (:meth:`reset`), settle
-        (at most ``settle_timeout`` s), measure travel from there. Returns (settled, the
-        face it rests on). Raises PhysicsError when the twin diverges.
-
-        The settled state is the dynamic equilibrium of this configuration on this face,
-        and it is kept (:class:`Placement`, the last PLACEMENT_CACHE configurations): a
-        later ``place`` of the same configuration (every parameter equal) on the same
-        face rebuilds the world and stands the robot in that state instead of lowering
-        and settling it again. Every placement, the first included, ends by standing
-        the saved state in a fresh world, so a trial that follows starts from the same
-        state whether its placement was computed or reused, on a fresh twin or on one
-        that ran anything before; the clock advances by the placement's steps either way.
-        """
-        face = face or self.config.start_face
-        key = (self.config.with_values({"start_face": face}), float(settle_timeout))
-        t0 = self.time
-        saved = self._placements.get(key)
-        if saved is None:
-            self.reset(face)
-            settled = self.settle(settle_timeout)
-            saved = self._snapshot(settled, self.observe().face)
-            self._placements[key] = saved
-            while len(self._placements) > PLACEMENT_CACHE:
-                self._placements.popitem(last=False)
-        else:
-            self._placements.move_to_end(key)
-            self.placements_reused += 1
-            self.config = key[0]
-        self._stand(saved)
-        self.time = t0 + saved.steps * self.dt
-        self.mark_origin()  # travel is measured from the settled start pose
-        return saved.settled, saved.face
 
     def _snapshot(self, settled: bool, face: str) -> Placement:
         """The world's dynamic state now, as a :class:`Placement`."""
@@ -631,35 +415,6 @@ class TensegrityPhysics:
         self._quiet_since, self._quiet_contacts = s.quiet_since, s.quiet_contacts
         self._read_state()
 
-    def mark_origin(self) -> None:
-        """Measure travel from the current centroid from now on (e.g. after settling)."""
-        self._start_centroid = self.centroid()
-
-    def reconfigure(self, values: Mapping[str, float | str]) -> None:
-        """Validate and apply new parameter values; takes effect at the next reset."""
-        self.config = self.config.with_values(values)
-
-    def set_targets(self, targets: Mapping[str, float],
-                    speeds: Mapping[str, float] | None = None) -> np.ndarray:
-        """Command target lengths [m] for a subset of A1..A6 at speeds [m/s].
-
-        The actuation factor scales each deviation from 200 mm (modelling the real
-        actuator's length error); the result is limited to 156-256 mm and speeds to
-        14 mm/s. Returns the effective targets of all six actuators.
-        """
-        f = self.config.actuation_factor
-        for name, L in targets.items():
-            i = ACTUATOR_NAMES.index(name)
-            eff = ACTUATOR_REST_LENGTH + f * (float(L) - ACTUATOR_REST_LENGTH)
-            self._targets[i] = min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, eff))
-            v = (speeds or {}).get(name, ACTUATOR_MAX_SPEED)
-            self._speeds[i] = min(ACTUATOR_MAX_SPEED, max(0.0, float(v)))
-        return self._targets.copy()
-
-    def stop(self) -> None:
-        """Hold every actuator where it is."""
-        self._targets[:] = np.clip(self.actuator_lengths(), ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH)
-
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of :attr:`dt` each."""
         cid = self._client
@@ -678,139 +433,19 @@ class TensegrityPhysics:
                                f"{self.dt * 1e3:g} ms)")
         self._update_quiet()
 
-    def run(self, duration: float) -> None:
-        """Advance by ``duration`` seconds (rounded to whole steps)."""
-        self.step(max(0, int(round(duration / self.dt))))
-
-    def settle(self, timeout: float = 10.0, chunk: float = 0.02) -> bool:
-        """Step until settled or ``timeout`` seconds pass; returns whether settled."""
-        n = max(1, int(round(chunk / self.dt)))
-        k0 = self._steps  # counted in steps: the result does not depend on the clock's value
-        while (self._steps - k0) * self.dt < timeout - 1e-12:
-            self.step(n)
-            if self.is_settled():
-                return True
-        return False
-
     # ---- observables ---------------------------------------------------------------------
-    def actuator_lengths(self) -> np.ndarray:
-        d = self.P[1::2] - self.P[0::2]
-        return np.sqrt(_einsum("ij,ij->i", d, d))
-
-    def actuator_rates(self) -> np.ndarray:
-        d = self.P[1::2] - self.P[0::2]
-        u = d / np.linalg.norm(d, axis=1)[:, None]
-        return np.einsum("ij,ij->i", self.V[1::2] - self.V[0::2], u)
-
     def actuator_forces(self) -> np.ndarray:
         """Motor force of each actuator [N] (positive pushes the nodes apart)."""
         return np.array([pb.getJointState(b, 0, physicsClientId=self._client)[3]
                          for b in self._struts])
 
-    @property
-    def targets(self) -> np.ndarray:
-        return self._targets.copy()
-
     def tendon_forces(self) -> np.ndarray:
         """Tension of the 24 tendons [N] (in robot_description().tendons order)."""
         return self._cable_forces()[3][:24]
 
-    def tendon_lengths(self) -> np.ndarray:
-        """Current length of the 24 tendons [m]."""
-        t = np.array(self._desc.tendons)
-        return np.linalg.norm(self.P[t[:, 1]] - self.P[t[:, 0]], axis=1)
-
-    def center_of_mass(self) -> np.ndarray:
-        """Centre of mass of nodes and (in body mode) the box [m]."""
-        m = self._masses
-        total = float(m.sum())
-        c = (m[:, None] * self.P).sum(axis=0)
-        if self._box is not None:
-            c = c + self.config.payload_mass * self.box_pos
-            total += self.config.payload_mass
-        return c / total
-
     def rope_forces(self) -> np.ndarray:
         """Tension of the 24 payload ropes [N] (empty in lumped mode)."""
         return self._cable_forces()[3][24:]
-
-    def _box_inertia(self) -> np.ndarray:
-        """Inertia of the box about its centre, in its own frame [kg m^2]."""
-        x, y, z = BOX_SIZE
-        return self.config.payload_mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
-
-    def kinetic_energy(self) -> float:
-        """Kinetic energy of all bodies [J]: :meth:`motion_energy` plus the node spheres'
-        rotation."""
-        m, r = self._masses, self.config.node_radius
-        spin = 0.5 * float(np.sum(0.4 * m * r * r * np.einsum("ij,ij->i", self.W, self.W)))
-        return self.motion_energy() + spin
-
-    def motion_energy(self) -> float:
-        """Kinetic energy of the motion that moves the robot [J]: node translations plus
-        the box, without the spin of the node spheres.
-
-        A strut spinning about its own axis moves no node (the cables attach on the axis)
-        and nothing in the model damps it (on the prototype the tendon attachments on the
-        node surfaces would), so a strut set spinning by an impact keeps ~1e-5 J for
-        ever while the robot is at rest; "settled" looks at this energy instead.
-        """
-        ke = 0.5 * float(np.sum(self._masses * np.einsum("ij,ij->i", self.V, self.V)))
-        if self._box is not None:  # translation and rotation of the box
-            mb, I = self.config.payload_mass, self._box_inertia()
-            wb = self.box_rot.T @ self.box_ang
-            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
-        return ke
-
-    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
-        """Linear [kg m/s] and angular momentum about the origin [kg m^2/s] of all bodies."""
-        m = self._masses[:, None]
-        r = self.config.node_radius
-        lin = np.sum(m * self.V, axis=0)
-        ang = np.sum(np.cross(self.P, m * self.V), axis=0) + np.sum(0.4 * m * r * r * self.W, axis=0)
-        if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            Iw = self.box_rot @ I @ self.box_rot.T
-            lin = lin + mb * self.box_vel
-            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
-        return lin, ang
-
-    def centroid(self) -> np.ndarray:
-        """Mean of the 12 node positions [m] (the geometric centroid of the tensegrity)."""
-        return self.P.mean(axis=0)
-
-    def centroid_speed(self) -> float:
-        return float(np.linalg.norm(self.V.mean(axis=0)))
-
-    def travel(self) -> float:
-        """Centroid displacement in the ground plane since the last reset [m]."""
-        d = self.centroid() - self._start_centroid
-        return float(math.hypot(d[0], d[1]))
-
-    def settle_energy(self) -> float:
-        """Kinetic-energy bound of "settled" [J]: the whole robot moving rigidly at
-        ``settle_speed``, 1/2 M v^2 (2.8e-7 J at design: 565.6 g at 1 mm/s)."""
-        return 0.5 * self._total_mass * self.config.settle_speed ** 2
-
-    def _update_quiet(self) -> None:
-        quiet = (self.motion_energy() < self.settle_energy()
-                 and self.centroid_speed() < self.config.settle_speed)
-        touching = self.touching_nodes() if quiet else None
-        if not quiet or touching != self._quiet_contacts:
-            self._quiet_since = self._steps if quiet else None  # [steps]
-            self._quiet_contacts = touching
-
-    def is_settled(self) -> bool:
-        """Settled: for at least ``settle_hold`` seconds the set of touching nodes has not
-        changed, the motion energy (:meth:`motion_energy`) stayed below
-        :meth:`settle_energy` and the centroid speed below ``settle_speed``.
-
-        At 1 mm/s for 1 s no node moves by more than about CONTACT_TOLERANCE, so a tip
-        that has started (a node lifting 1 mm) or a node landing restarts the hold: a slow
-        tip cannot pass for settled half-way.
-        """
-        return (self._quiet_since is not None
-                and (self._steps - self._quiet_since) * self.dt >= self.config.settle_hold - 1e-9)
 
     def ground_forces(self) -> np.ndarray:
         """Normal force of the ground on each of the 12 nodes [N] (0 where no contact)."""
@@ -840,36 +475,3 @@ class TensegrityPhysics:
                 if key in body_node:
                     out.add(body_node[key])
         return tuple(sorted(out))
-
-    def normal_face(self) -> str:
-        """Face whose current outward normal is closest to the gravity direction."""
-        P = self.P
-        c = P.mean(axis=0)
-        tri = P[self._face_nodes]
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        n /= np.linalg.norm(n, axis=1)[:, None]
-        flip = np.einsum("ij,ij->i", n, tri.mean(axis=1) - c) < 0
-        n[flip] *= -1
-        g = self._gravity
-        if not np.any(g):
-            g = np.array([0.0, 0.0, -1.0])
-        return self._desc.faces[int(np.argmax(n @ (g / np.linalg.norm(g))))].name
-
-    def observe(self) -> Observation:
-        """The robot's observables now (see :class:`Observation`).
-
-        The contact face is the triangle whose three nodes are exactly the nodes that
-        touch the ground; with four or more touching nodes no single triangle rests on
-        the ground and the face is ``"none"``, as it is when the contact face and the
-        normal face disagree.
-        """
-        touching = self.touching_nodes()
-        tset = set(touching)
-        contact = next((f.name for f in self._desc.faces if set(f.nodes) == tset), None)
-        normal = self.normal_face()
-        face = contact if contact is not None and contact == normal else FACE_NONE
-        return Observation(time=self.time, face=face, contact_face=contact, normal_face=normal,
-                           touching=touching, settled=self.is_settled(),
-                           kinetic_energy=self.kinetic_energy(), centroid=self.centroid(),
-                           centroid_speed=self.centroid_speed(), travel=self.travel(),
-                           nodes=self.P.copy())

@@ -41,7 +41,7 @@ from tensegrity_msgs_py.conversions import (command_from_msg, diagnostic_array,
 
 from .config import NODE_PARAMETERS, SIM_SETTINGS, SimConfig, SimConfigError
 from .broadcast import Broadcast
-from .physics import PhysicsError, TensegrityPhysics
+from .engine import PhysicsError, make_twin
 
 _SIM_FIELDS = frozenset(f.name for f in fields(SimConfig))
 
@@ -68,7 +68,7 @@ class SimNode(ParameterGate, Node):
                            lambda why: SystemExit(f"sim_node: invalid parameter: {why}"))
         warn_unknown_overrides(self, self._specs)
         config = SimConfig().with_values({n: self.get_parameter(n).value for n in _SIM_FIELDS})
-        self.physics = TensegrityPhysics(config, gui=bool(self.get_parameter("gui").value))
+        self.physics = make_twin(config, gui=bool(self.get_parameter("gui").value))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.parameter_check = self._check_parameters
 

@@ -1,0 +1,174 @@
+"""The physics checks that every engine behind the seam must pass (issue 23, item 3).
+
+Each test builds its twin with :func:`tensegrity_sim.engine.make_twin` and runs once per
+engine (PyBullet, the default, and MuJoCo), asserting the same physical effect; where an
+engine needs another tolerance the constant says why. The PyBullet-only internals (its
+URDF, its contact combination rules) are tested in test_physics.py / test_twin_fidelity.py.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tensegrity_msgs_py.robot import robot_description
+from tensegrity_sim.config import ENGINES, SimConfig, SimConfigError
+from tensegrity_sim.engine import PhysicsError, make_twin, placement_rotation
+from tensegrity_sim.statics import solve_equilibrium
+from tipping import TIPPED_FACE, TIPPING_TARGETS, support_edge_distance
+
+D = robot_description()
+
+#: Tendon force agreement with the pinned-support static solve [N]. PyBullet: 0.1 N
+#: (rolling-resistance moments at the contacts, which the solve leaves out). MuJoCo:
+#: the same bound; its soft contacts let the supports sink ~0.3 mm, which the solve
+#: takes from the twin's own node positions.
+STATIC_TOLERANCE_N = {"pybullet": 0.1, "mujoco": 0.1}
+#: Distance of the centre of mass from the support edge when the third node lifts [m].
+#: PyBullet's rigid contact releases the node at the edge (measured 0.9 mm past it).
+#: MuJoCo's soft contact carries the node sunk ~0.3 mm into the ground; its force falls
+#: to 0 as the structure starts to turn, a little before the edge (measured 1.2 mm).
+LIFT_TOLERANCE_M = {"pybullet": 1e-3, "mujoco": 2e-3}
+
+
+@pytest.fixture(params=ENGINES)
+def physics(request) -> str:
+    return request.param
+
+
+def _twin(physics: str, **values):
+    return make_twin(SimConfig(physics=physics, **values))
+
+
+def test_at_design_parameters_each_engine_rests_on_tc6_with_tendon_forces_of_the_static_solve(physics):
+    with _twin(physics) as sim:
+        assert sim.settle(10.0)
+        obs = sim.observe()
+        assert obs.face == "TC-6" and obs.touching == D.face("TC-6").nodes and obs.settled
+        touching = obs.touching
+        supports = {i: sim.P[i].copy() for i in touching}
+        guess = D.nodes @ placement_rotation("TC-6").T
+        guess += sim.P[list(touching)].mean(axis=0) - guess[list(touching)].mean(axis=0)
+        eq = solve_equilibrium(sim.config, supports, sim.actuator_lengths(), guess,
+                               guess.mean(axis=0), (sim._rope_nodes, sim._rope_corners,
+                                                    sim._corners))
+        tol = STATIC_TOLERANCE_N[physics]
+        assert np.max(np.abs(sim.tendon_forces() - eq.tendon_forces)) < tol
+        assert np.max(np.abs(sim.rope_forces() - eq.rope_forces)) < tol
+        assert np.ptp(eq.tendon_forces) > 0.5  # gravity spreads them: not a trivial check
+
+
+@pytest.mark.parametrize("node_mass", [0.010, 0.060])
+def test_the_ground_carries_the_whole_weight_on_each_engine(physics, node_mass):
+    with _twin(physics) as sim:  # one reused twin, reconfigured
+        sim.reconfigure({"equivalent_node_mass": node_mass})
+        sim.reset("TC-6")
+        assert sim.settle(10.0)
+        sim.step(1)
+        c = sim.config
+        weight = (12 * node_mass + c.payload_mass) * c.gravity * math.cos(c.slope)
+        assert sim.ground_forces().sum() == pytest.approx(weight, rel=0.01)
+
+
+def test_the_third_node_lifts_when_the_centre_of_mass_crosses_the_support_edge(physics):
+    edge = D.shared_edge("TC-6", TIPPED_FACE)
+    third = next(i for i in D.face("TC-6").nodes if i not in edge)
+    with _twin(physics) as sim:
+        assert sim.settle(10.0)
+        sim.set_targets(TIPPING_TARGETS)
+        t0 = sim.time
+        assert support_edge_distance(sim, edge, third) > 0.01
+        d = None
+        while sim.time - t0 < 8.0:
+            sim.step(1)
+            if sim.ground_forces()[third] == 0.0:
+                d = support_edge_distance(sim, edge, third)
+                break
+        assert d is not None, "the third node never lifted"
+        assert abs(d) < LIFT_TOLERANCE_M[physics], f"lift with the COM {d * 1e3:.2f} mm off"
+        assert sim.settle(10.0)
+        assert sim.observe().face == TIPPED_FACE
+
+
+def test_a_reused_placement_gives_the_next_actuation_bit_identically(physics):
+    sample = {"tendon_stiffness": 80.0, "slope": math.radians(4.0)}
+    with _twin(physics, **sample) as fresh:
+        fresh.place("TC-6")
+        fresh.set_targets(TIPPING_TARGETS)
+        fresh.run(1.0)
+        want = fresh.P.copy()
+    with _twin(physics) as reused:
+        reused.place("TO-5")  # it has run other configurations and faces
+        reused.reconfigure(sample)
+        reused.place("TC-6")
+        reused.reconfigure({"tendon_stiffness": 100.0})
+        reused.place("TC-6")
+        reused.reconfigure(sample)
+        reused.place("TC-6")  # from the cache
+        assert reused.placements_reused == 1
+        reused.set_targets(TIPPING_TARGETS)
+        reused.run(1.0)
+        assert np.array_equal(reused.P, want)
+
+
+def test_a_blown_up_simulation_raises_instead_of_reporting_a_face(physics):
+    with _twin(physics) as sim:
+        sim.settle(5.0)
+        sim.perturb(np.full((12, 3), 10.0))  # 10 m/s everywhere: far beyond any roll
+        with pytest.raises(PhysicsError, match="diverged"):
+            sim.step(1)
+
+
+def test_a_settled_robot_is_quiet_and_a_kicked_one_is_not(physics):
+    with _twin(physics) as sim:
+        assert sim.settle(10.0)
+        assert sim.is_settled()
+        sim.perturb(np.random.default_rng(2).normal(scale=0.05, size=(12, 3)))
+        sim.step(1)
+        assert not sim.is_settled()
+        assert sim.settle(10.0)
+
+
+def test_the_engine_is_chosen_at_start(physics):
+    other = next(e for e in ENGINES if e != physics)
+    with _twin(physics) as sim:
+        assert sim.config.physics == physics
+        with pytest.raises(SimConfigError, match="physics is chosen at start"):
+            sim.reconfigure({"physics": other})
+
+
+def test_an_unknown_engine_is_refused_with_the_choices():
+    with pytest.raises(SimConfigError, match="physics.*pybullet.*mujoco"):
+        make_twin(SimConfig(physics="ode"))
+
+
+def test_mujoco_sliding_starts_at_the_documented_friction_coefficient():
+    """One strut on a plane tilted to atan(mu -+ 0.02), its axis along the slope so it
+    cannot roll, with the MuJoCo model's own contact attributes."""
+    import mujoco
+
+    from tensegrity_sim.mujoco_physics import contact_attributes, option_attributes
+
+    config = SimConfig(physics="mujoco")
+
+    def slides(tan_theta: float) -> float:
+        th = math.atan(tan_theta)
+        g = config.gravity
+        r, m = config.node_radius, config.node_body_mass
+        xml = f"""<mujoco><option {option_attributes(config)}/>
+          <worldbody><geom type="plane" size="0 0 1" {contact_attributes(config)}/>
+          <body pos="0 0 {r}"><freejoint/><geom type="sphere" size="{r}" mass="{m}"
+          {contact_attributes(config)}/><body pos="0.2 0 0"><geom type="sphere" size="{r}"
+          mass="{m}" {contact_attributes(config)}/></body></body></worldbody></mujoco>"""
+        model = mujoco.MjModel.from_xml_string(xml)
+        model.opt.gravity[:] = (g * math.sin(th), 0.0, -g * math.cos(th))
+        data = mujoco.MjData(model)
+        mujoco.mj_step(model, data, round(0.3 / model.opt.timestep))
+        x0 = data.qpos[0]
+        mujoco.mj_step(model, data, round(1.0 / model.opt.timestep))
+        return float(data.qpos[0] - x0)
+
+    mu = config.friction
+    assert abs(slides(mu - 0.02)) < 1e-3
+    assert slides(mu + 0.02) > 0.03
