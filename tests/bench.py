@@ -23,14 +23,17 @@ from tensegrity_sim.physics import TensegrityPhysics
 GAIT = {"A1": 0.256, "A4": 0.156, "A6": 0.156}
 
 
-def standard_gait_rtf(repeats: int = 3, time_step: float | None = None) -> tuple[float, float, str]:
+def standard_gait_rtf(repeats: int = 3, time_step: float | None = None,
+                      physics: str = "pybullet") -> tuple[float, float, str]:
+    from tensegrity_sim.engine import make_twin
+
     rtfs = []
     face = ""
-    config = SimConfig(payload_mode="body")
+    config = SimConfig(payload_mode="body", physics=physics)
     if time_step is not None:
         config = config.with_values({"time_step": time_step})
     for _ in range(repeats):
-        with TensegrityPhysics(config) as sim:
+        with make_twin(config) as sim:
             sim.settle(10.0)
             t_sim0, t0 = sim.time, time.perf_counter()
             sim.set_targets(GAIT)
@@ -107,7 +110,8 @@ def step_profile(seconds: float = 4.0) -> dict[str, float]:
     return {k: v / n * 1e6 for k, v in parts.items()}
 
 
-def _engine_run(engine: str, samples: int, workers: int, out: str) -> tuple[float, float, bytes]:
+def _engine_run(engine: str, samples: int, workers: int, out: str,
+                physics: str = "pybullet") -> tuple[float, float, bytes]:
     """(wall s, total sim s of the trials, results.csv bytes) of one robustness campaign."""
     from pathlib import Path
 
@@ -115,7 +119,8 @@ def _engine_run(engine: str, samples: int, workers: int, out: str) -> tuple[floa
     from tensegrity_eval.engines import run_engine
     from tensegrity_eval.graph import run_campaign
 
-    config = load_config("robustness", overrides={"samples": samples, "workers": workers})
+    config = load_config("robustness", overrides={"samples": samples, "workers": workers,
+                                                  "physics": physics})
     summary: list = []
     t0 = time.perf_counter()
     outcomes, _ = (run_campaign(config, out, progress=False, summary=summary)
@@ -202,7 +207,10 @@ def campaign_benchmark(samples: int, baseline: str | None = None,
         if not g_csv == l2_csv == l1_csv:
             raise SystemExit("make bench: the engines disagree: results.csv differs between "
                              "the graph and in-process runs (determinism is broken)")
+        m2_wall, _, _ = _engine_run("local", samples, 2, os.path.join(tmp, "mujoco2"),
+                                    physics="mujoco")
         out = {"campaign_wall_s": g_wall, "ros_overhead": g_wall / l2_wall,
+               "campaign_wall_pybullet": l2_wall, "campaign_wall_mujoco": m2_wall,
                "scaling_1_to_2": l1_wall / l2_wall, "trial_sim_rtf": l_sim / l1_wall,
                "graph_sim_rtf_per_worker": g_sim / (2 * g_wall)}
         for label, reuse in (("before", False), ("after", True)):
@@ -254,6 +262,20 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"sim_rtf: {statistics.median(rtfs):.1f}  (one core; time step "
                       f"{dt * 1e3:g} ms, {what}; full model: payload body, 48 ropes, contacts; "
                       f"face after actuation {faces[dt]})", flush=True)
+            # both engines at their converged steps, interleaved: sim_rtf <engine>: X
+            engines: dict[str, list[float]] = {}
+            eface: dict[str, str] = {}
+            for _ in range(3):
+                for physics in ("pybullet", "mujoco"):
+                    rtf, _, eface[physics] = standard_gait_rtf(1, None, physics)
+                    engines.setdefault(physics, []).append(rtf)
+            ref = statistics.median(engines["pybullet"])
+            for physics, rtfs in engines.items():
+                c = SimConfig(physics=physics)
+                print(f"sim_rtf {physics}: {statistics.median(rtfs):.1f}  (one core; its "
+                      f"converged step {c.step_size * 1e3:g} ms; "
+                      f"{statistics.median(rtfs) / ref:.2f} x pybullet in the same run, goal "
+                      f"for mujoco >= 3; face after actuation {eface[physics]})", flush=True)
             prof = step_profile()
             total = sum(prof.values())
             print("step_profile_us: " + ", ".join(f"{k} {v:.1f}" for k, v in prof.items())
@@ -280,6 +302,10 @@ def main(argv: list[str] | None = None) -> int:
               f"those trials' wall {r['trials_wall_before']:.1f} s before, "
               f"{r['trials_wall_after']:.1f} s after "
               f"({r['trials_wall_before'] / r['trials_wall_after']:.2f} x faster)")
+        print(f"campaign_wall pybullet: {r['campaign_wall_pybullet']:.0f} s, campaign_wall "
+              f"mujoco: {r['campaign_wall_mujoco']:.0f} s  (the same campaign in-process on 2 "
+              f"workers, same run; mujoco / pybullet = "
+              f"{r['campaign_wall_mujoco'] / r['campaign_wall_pybullet']:.2f}, goal <= 0.33)")
         print("determinism: results.csv identical on the graph (2 workers) and in-process "
               "(1 and 2 workers)")
         if "baseline_wall_s" in r:

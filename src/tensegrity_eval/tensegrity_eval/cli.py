@@ -260,7 +260,8 @@ def cmd_convergence(args) -> int:
         return 2
     try:
         config = load_config("robustness", args.config,
-                             {"samples": args.samples, "gaits": _gait_list(args.gaits)})
+                             {"samples": args.samples, "gaits": _gait_list(args.gaits),
+                              "physics": args.physics})
     except (CampaignConfigError, CliError) as e:
         print(f"tensegrity-eval convergence: {e}", file=sys.stderr)
         return 2
@@ -277,7 +278,8 @@ def cmd_convergence(args) -> int:
             print(f"tensegrity-eval convergence: {e}", file=sys.stderr)
             return 1
     wall = time.perf_counter() - t0
-    header = (f"Produced by `tensegrity-eval convergence --samples {config.samples} --dt {args.dt}` "
+    header = (f"Produced by `tensegrity-eval convergence --samples {config.samples} --dt {args.dt}"
+              f"{' --physics ' + config.physics if config.physics != 'pybullet' else ''}` "
               f"at commit {code_version()} ({n} trials, {wall:.0f} s wall, {args.workers} "
               f"processes; base gaits {sorted({s.gait.gait_id for s in cv.base_specs(config)})}, "
               f"samples of the robustness campaign, seed {config.seed}).")
@@ -351,6 +353,23 @@ def cmd_report(args) -> int:
         print(f"{len(bad)} bad trial log(s) left out; resume the campaign to run them again",
               file=sys.stderr)
         return 1
+    return 0
+
+
+def cmd_engines(args) -> int:
+    from . import code_version
+    from .crossengine import CrossEngineError, write
+    from .mcaplog import LogError
+
+    header = (args.header or f"Produced by `tensegrity-eval engines {args.a} {args.b} --out "
+              f"{args.out}` at commit {code_version()}.")
+    try:
+        md, csv, rows = write(args.a, args.b, args.out, header, args.threshold)
+    except (CrossEngineError, LogError, OSError) as e:
+        print(f"tensegrity-eval engines: {e}", file=sys.stderr)
+        return 2
+    print(md.read_text())
+    print(f"report: {md}, {csv}")
     return 0
 
 
@@ -651,6 +670,9 @@ def _add_convergence(sub) -> None:
     cv.add_argument("--gaits", help="gait ids (default: all; only scale-1.0 base gaits run)")
     cv.add_argument("--dt", default="4,2,1", help="time steps in ms, coarsest first (default 4,2,1)")
     cv.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    cv.add_argument("--physics", choices=("pybullet", "mujoco"), default="pybullet",
+                    help="the engine whose step is studied (pybullet: time_step; mujoco: "
+                         "mujoco_time_step)")
     cv.add_argument("--out", default="out/convergence", help="output directory")
     cv.add_argument("--no-progress", action="store_true", help="no progress bar")
     cv.add_argument("--report", metavar="DIR",
@@ -676,6 +698,18 @@ def _add_report(sub) -> None:
     rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")
     rp.add_argument("dir")
     rp.set_defaults(func=cmd_report)
+
+
+def _add_engines(sub) -> None:
+    en = sub.add_parser("engines", help="the same campaign on two physics engines, trial by "
+                        "trial: success rates, agreement, McNemar, F1-F3 per engine")
+    en.add_argument("a", help="campaign directory run with one --physics")
+    en.add_argument("b", help="campaign directory of the same plan with the other")
+    en.add_argument("--out", default="out/engines", help="where engines.md/.csv go")
+    en.add_argument("--threshold", type=float, default=0.8,
+                    help="a gait is robust on an engine at this success rate (default 0.8)")
+    en.add_argument("--header", help="first paragraph of engines.md (default: the command)")
+    en.set_defaults(func=cmd_engines)
 
 
 def _add_compare(sub) -> None:
@@ -775,6 +809,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study(sub)
     _add_report(sub)
     _add_compare(sub)
+    _add_engines(sub)
     _add_replay(sub)
     _add_render(sub)
     _add_plan_model(sub)

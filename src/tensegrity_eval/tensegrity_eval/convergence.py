@@ -64,10 +64,11 @@ def _run_one(task) -> TrialPoint:
     from .backend import BackendError, Diverged, TwinBackend
     from .executor import GaitExecutor
 
-    dt, gait, sample, parameters, settle_timeout = task
-    ph = _TWIN.get(dt)
-    if ph is None:
-        ph = _TWIN[dt] = make_twin(SimConfig(time_step=dt))
+    dt, gait, sample, parameters, settle_timeout, physics = task
+    ph = _TWIN.get((physics, dt))
+    if ph is None:  # the engine's own largest step is the one studied
+        step = {"mujoco_time_step": dt} if physics == "mujoco" else {"time_step": dt}
+        ph = _TWIN[(physics, dt)] = make_twin(SimConfig(physics=physics, **step))
     backend = TwinBackend(ph)
     try:
         backend.configure({**parameters, "start_face": gait.start_face})
@@ -97,7 +98,7 @@ def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
     specs = base_specs(config)
     if not specs:
         raise ConvergenceError("no base gaits (scale 1.0) among the selected gaits")
-    tasks = [(dt, s.gait, s.sample, s.parameters, config.settle_timeout)
+    tasks = [(dt, s.gait, s.sample, s.parameters, config.settle_timeout, config.physics)
              for dt in dts for s in specs]
     out: list[TrialPoint] = []
     from .lifetime import mp_pool

@@ -1,0 +1,196 @@
+"""Verdicts across physics engines: the same campaign on PyBullet and on MuJoCo, trial by
+trial (``tensegrity-eval engines A B``; docs/study/engines.md).
+
+A gait's robustness, or a finding of the paper, is a result of the robot only if it
+does not change with the engine. For two campaigns of the same plan (seed, samples,
+gaits) run on two engines this reports, per gait: the success rate on each with its
+Wilson 95 % interval, the trials both engines count and how many end alike (outcome and
+face), the exact McNemar test on the discordant pairs, and feasibility apart (a sample
+that cannot stand on the start face in one engine only is a disagreement of its own,
+not an outcome); and F1-F3 on each engine, a finding counting as reproduced only where
+it is reproduced on both.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+from scipy import stats as sps
+
+from .findings import findings, trials_from_outcomes
+from .stats import wilson_interval
+
+
+class CrossEngineError(ValueError):
+    """The two campaigns cannot be compared (other plans, or the same engine)."""
+
+
+def _engine(outcomes) -> str:
+    engines = {o.extra.get("physics", "pybullet") for o in outcomes}
+    if len(engines) != 1:
+        raise CrossEngineError(f"a campaign mixes engines {sorted(engines)}")
+    return engines.pop()
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value of b vs c discordant pairs (1.0 without any)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    return float(min(1.0, sps.binomtest(min(b, c), n, 0.5).pvalue))
+
+
+@dataclass(frozen=True)
+class GaitComparison:
+    gait_id: int
+    gait_type: str
+    n_actuators: int
+    scale: float
+    rate: tuple[tuple[int, int], tuple[int, int]]  #: (successes, counted) per engine
+    both_counted: int
+    agree: int  #: of both_counted, same outcome and final face
+    only_a: int  #: success on a only (of both_counted)
+    only_b: int
+    feasible_only: tuple[int, int]  #: samples counted on one engine, infeasible on the other
+    p_mcnemar: float
+
+    def holds_on_both(self, threshold: float) -> bool:
+        """The gait's robustness (success rate) is >= ``threshold`` on both engines."""
+        return all(n > 0 and s / n >= threshold for s, n in self.rate)
+
+
+def compare(a_outcomes, b_outcomes) -> tuple[str, str, list[GaitComparison]]:
+    """(engine a, engine b, per-gait comparisons) of two campaigns of one plan."""
+    ea, eb = _engine(a_outcomes), _engine(b_outcomes)
+    if ea == eb:
+        raise CrossEngineError(f"both campaigns ran on {ea}: nothing to compare")
+    A = {o.record.trial_id: o for o in a_outcomes}
+    B = {o.record.trial_id: o for o in b_outcomes}
+    common = sorted(set(A) & set(B))
+    for t in common:
+        ra, rb = A[t].record, B[t].record
+        if ra.seed != rb.seed or ra.parameters != rb.parameters or ra.gait_id != rb.gait_id:
+            raise CrossEngineError(f"trial {t} differs between the campaigns (seed, gait or "
+                                   "sample): run both from one config")
+    gaits = sorted({A[t].record.gait_id for t in common})
+    out = []
+    for g in gaits:
+        ids = [t for t in common if A[t].record.gait_id == g]
+        ex = A[ids[0]].extra
+        rate = []
+        for side in (A, B):
+            counted = [side[t].record for t in ids if side[t].record.counted]
+            rate.append((sum(r.success for r in counted), len(counted)))
+        both = [t for t in ids if A[t].record.counted and B[t].record.counted]
+        agree = sum(A[t].record.outcome == B[t].record.outcome
+                    and A[t].record.final_face == B[t].record.final_face for t in both)
+        only_a = sum(A[t].record.success and not B[t].record.success for t in both)
+        only_b = sum(B[t].record.success and not A[t].record.success for t in both)
+        fa = sum(A[t].record.counted and B[t].record.outcome == "infeasible" for t in ids)
+        fb = sum(B[t].record.counted and A[t].record.outcome == "infeasible" for t in ids)
+        out.append(GaitComparison(g, ex["gait_type"], int(ex["n_actuators"]),
+                                  float(ex["scale"]), (rate[0], rate[1]), len(both), agree,
+                                  only_a, only_b, (fa, fb), mcnemar_exact(only_a, only_b)))
+    return ea, eb, out
+
+
+def _pct(s: int, n: int) -> str:
+    if n == 0:
+        return "-"
+    lo, hi = wilson_interval(s, n)
+    return f"{s}/{n} {100 * s / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
+def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str) -> list[dict]:
+    """findings.csv rows of each engine (with its name), then the joint verdict rows:
+    a finding is reproduced only where both engines reproduce it."""
+    rows = []
+    per = {}
+    for name, outs in ((ea, a_outcomes), (eb, b_outcomes)):
+        fr = findings(trials_from_outcomes(outs))
+        per[name] = {(r["finding"], r["stratum"]): r for r in fr}
+        rows += [{"engine": name, **r} for r in fr]
+    for key, ra in per[ea].items():
+        rb = per[eb].get(key)
+        if rb is None:
+            continue
+        both = ra["verdict"] == rb["verdict"] == "reproduced"
+        rows.append({"engine": "both", "finding": key[0], "stratum": key[1],
+                     "statement": ra["statement"],
+                     "verdict": "reproduced" if both else (
+                         "not reproduced" if ra["verdict"] == rb["verdict"] else
+                         f"engine-dependent ({ea}: {ra['verdict']}, {eb}: {rb['verdict']})"),
+                     "effect": math.nan, "ci_low": math.nan, "ci_high": math.nan,
+                     "p_value": max(ra["p_value"], rb["p_value"]),
+                     "samples": min(ra["samples"], rb["samples"]), "test": ra["test"]})
+    return rows
+
+
+def markdown(ea: str, eb: str, rows: Sequence[GaitComparison], frows: Sequence[Mapping],
+             header: str = "", threshold: float = 0.8) -> str:
+    lines = [f"# The study campaign on two engines: {ea} and {eb}", ""]
+    if header:
+        lines += [header, ""]
+    tot_both = sum(r.both_counted for r in rows)
+    tot_agree = sum(r.agree for r in rows)
+    fa = sum(r.feasible_only[0] for r in rows)
+    fb = sum(r.feasible_only[1] for r in rows)
+    lines += [f"Trials both engines count: {tot_both}; the same outcome and final face: "
+              f"{tot_agree} ({100 * tot_agree / max(1, tot_both):.1f} %). Feasibility apart: "
+              f"{fa} trial(s) counted on {ea} and infeasible on {eb}, {fb} the other way.", "",
+              f"| gait | type | actuators | scale | {ea} successes [95 % CI] | {eb} successes "
+              f"[95 % CI] | both count | agree | success only {ea} / only {eb} | exact "
+              f"McNemar p | feasible on one only ({ea} / {eb}) | robust (>= "
+              f"{100 * threshold:.0f} %) on both |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        (sa, na), (sb, nb) = r.rate
+        lines.append(f"| {r.gait_id} | {r.gait_type} | {r.n_actuators} | {r.scale:g} | "
+                     f"{_pct(sa, na)} | {_pct(sb, nb)} | {r.both_counted} | {r.agree} | "
+                     f"{r.only_a} / {r.only_b} | {r.p_mcnemar:.3g} | {r.feasible_only[0]} / "
+                     f"{r.feasible_only[1]} | {'yes' if r.holds_on_both(threshold) else 'no'} |")
+    lines += ["", "## F1-F3 per engine", "",
+              "| finding | stratum | engine | verdict | effect | 95 % CI | p | samples |",
+              "|---|---|---|---|---|---|---|---|"]
+    for f in frows:
+        eff = "-" if not math.isfinite(f["effect"]) else f"{f['effect']:+.3f}"
+        ci = ("-" if not math.isfinite(f["ci_low"]) else
+              f"[{f['ci_low']:+.3f}, {f['ci_high']:+.3f}]")
+        lines.append(f"| {f['finding']} | {f['stratum']} | {f['engine']} | {f['verdict']} | "
+                     f"{eff} | {ci} | {f['p_value']:.3g} | {f['samples']} |")
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(frows: Sequence[Mapping]) -> str:
+    keys = ["engine", "finding", "stratum", "verdict", "effect", "ci_low", "ci_high",
+            "p_value", "samples", "test"]
+    out = [",".join(keys)]
+    for f in frows:
+        out.append(",".join(f'"{f[k]}"' if isinstance(f[k], str) else
+                            ("" if isinstance(f[k], float) and not math.isfinite(f[k]) else
+                             f"{f[k]:.6g}" if isinstance(f[k], float) else str(f[k]))
+                            for k in keys))
+    return "\n".join(out) + "\n"
+
+
+def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "",
+          threshold: float = 0.8) -> tuple[Path, Path, list[GaitComparison]]:
+    """Compare the campaigns in ``a_dir`` and ``b_dir``; engines.md and engines.csv go in
+    ``out``."""
+    from .campaign import load_outcomes
+
+    a = load_outcomes(Path(a_dir) / "trials")
+    b = load_outcomes(Path(b_dir) / "trials")
+    if not a or not b:
+        raise CrossEngineError(f"no trials in {a_dir if not a else b_dir}")
+    ea, eb, rows = compare(a, b)
+    frows = findings_by_engine(a, b, ea, eb)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = out / "engines.md"
+    md.write_text(markdown(ea, eb, rows, frows, header, threshold))
+    csv = out / "engines.csv"
+    csv.write_text(csv_text(frows))
+    return md, csv, rows
