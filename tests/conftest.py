@@ -45,3 +45,20 @@ def spin_until(node, predicate: Callable[[], bool], timeout: float = 10.0,
         if predicate():
             return True
     return predicate()
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A 160 KiB tmpfs mounted at ``tmp_path/small`` (a disk that fills up after a few
+    trial logs); skipped where mounting needs a root this run does not have."""
+    import subprocess
+
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)])

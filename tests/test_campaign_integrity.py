@@ -201,23 +201,14 @@ def test_a_campaign_cli_run_into_a_file_exits_with_one_line(tmp_path, capsys):
     assert err == [f"tensegrity-eval campaign: cannot write to {afile}: File exists"]
 
 
-def test_a_full_disk_ends_the_campaign_with_the_path_and_keeps_finished_trials(tmp_path, twin):
-    import subprocess
-
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    try:
-        runner = CampaignRunner(_config(samples=50), mnt, [TwinBackend(twin)], progress=False)
-        with pytest.raises(CampaignError, match=f"cannot write trial log {mnt}/trials/.*No space"):
-            runner.run()
-        kept = trial_files(mnt / "trials")
-        assert kept and all(validate_trial_file(p) for p in kept)
-        assert not runner.summary.complete
-    finally:
-        subprocess.run(["umount", str(mnt)])
+def test_a_full_disk_ends_the_campaign_with_the_path_and_keeps_finished_trials(small_tmpfs, twin):
+    mnt = small_tmpfs
+    runner = CampaignRunner(_config(samples=50), mnt, [TwinBackend(twin)], progress=False)
+    with pytest.raises(CampaignError, match=f"cannot write trial log {mnt}/trials/.*No space"):
+        runner.run()
+    kept = trial_files(mnt / "trials")
+    assert kept and all(validate_trial_file(p) for p in kept)
+    assert not runner.summary.complete
 
 
 def test_a_flipped_byte_inside_a_chunk_of_messages_is_detected(tmp_path, finished):

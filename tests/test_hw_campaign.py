@@ -58,7 +58,7 @@ class ScriptedOperator:
         self.node.destroy_node()
 
 
-def run_hw_campaign(ros, tmp_path, samples: int, *emulator_args: str):
+def run_hw_campaign(ros, tmp_path, samples: int, *emulator_args: str, summary=None):
     emulator, path = start_emulator("--twin", "--start-face", "TO-5", *emulator_args)
     ns = "/robot"
     hw = start_hw_node(ns, path, "start_face:=TO-5")
@@ -66,7 +66,7 @@ def run_hw_campaign(ros, tmp_path, samples: int, *emulator_args: str):
     try:
         config = load_config("robustness", overrides={"backend": "hw", "workers": 1,
                                                       "gaits": [10], "samples": samples})
-        outcomes, files = run_campaign(config, tmp_path, [ns], progress=False)
+        outcomes, files = run_campaign(config, tmp_path, [ns], progress=False, summary=summary)
         return outcomes, operator.prompts
     finally:
         operator.close()
@@ -106,22 +106,8 @@ def test_a_robot_that_cannot_home_its_actuators_is_a_fault_not_an_infeasible_sam
     """Issue 21, item 3: a firmware deaf to SET_TARGETS cannot home the actuators at the
     reset; that was recorded as 'infeasible' (a property of the sample, never run
     again). It is a fault of the run: aborted, not logged, resumable."""
-    from tensegrity_eval.campaign import load_config
-
-    emulator, path = start_emulator("--twin", "--start-face", "TO-5", "--deaf-to", "SET_TARGETS")
-    hw = start_hw_node("/robot", path, "start_face:=TO-5")
-    operator = ScriptedOperator(ros, "/robot", emulator)
     summary: list = []
-    try:
-        config = load_config("robustness", overrides={"backend": "hw", "workers": 1,
-                                                      "gaits": [10], "samples": 1})
-        outcomes, _ = run_campaign(config, tmp_path, ["/robot"], progress=False, summary=summary)
-    finally:
-        operator.close()
-        stop_process(hw)
-        if emulator.poll() is None:
-            emulator.terminate()
-        emulator.wait(10)
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 1, "--deaf-to", "SET_TARGETS", summary=summary)
     s = summary[0]
     assert outcomes == [] and s.infeasible == 0 and s.missing == ["g10-r000"]
     assert [tid for tid, _ in s.aborted] == ["g10-r000"]

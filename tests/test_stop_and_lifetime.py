@@ -167,23 +167,16 @@ def test_a_dask_driver_killed_with_9_leaves_no_worker_and_its_scratch_is_swept(t
     assert not scratch[0].exists()
 
 
-def test_a_full_disk_on_the_local_engine_is_one_line_naming_the_log(tmp_path):
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    try:
-        proc = _campaign(mnt, "--samples", "50", "--workers", "1", "--engine", "local")
-        out, err = proc.communicate(timeout=600)
-        assert proc.returncode == 1, err
-        assert "Traceback" not in err
-        assert f"tensegrity-eval campaign: cannot write trial log {mnt}/trials/" in err
-        assert "No space left on device" in err
-        kept = trial_files(mnt / "trials")
-        assert kept and all(validate_trial_file(p) for p in kept)
-    finally:
-        subprocess.run(["umount", str(mnt)])
+def test_a_full_disk_on_the_local_engine_is_one_line_naming_the_log(small_tmpfs):
+    mnt = small_tmpfs
+    proc = _campaign(mnt, "--samples", "50", "--workers", "1", "--engine", "local")
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 1, err
+    assert "Traceback" not in err
+    assert f"tensegrity-eval campaign: cannot write trial log {mnt}/trials/" in err
+    assert "No space left on device" in err
+    kept = trial_files(mnt / "trials")
+    assert kept and all(validate_trial_file(p) for p in kept)
 
 
 def test_the_stop_handlers_of_an_in_process_command_are_put_back():

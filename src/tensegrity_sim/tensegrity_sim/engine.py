@@ -255,6 +255,14 @@ class TwinBase:
     def close(self) -> None:
         raise NotImplementedError
 
+    def _check_diverged(self) -> None:
+        """Raise PhysicsError if the world has blown up (non-finite nodes, or more kinetic
+        energy than DIVERGED_ENERGY): no state of it is reported."""
+        ke = self.kinetic_energy()
+        if not (np.all(np.isfinite(self.P)) and ke <= DIVERGED_ENERGY):
+            raise PhysicsError(f"the simulation diverged (kinetic energy {ke:.3g} J, time step "
+                               f"{self.dt * 1e3:g} ms)")
+
     def _init_common(self, config: SimConfig | None) -> None:
         self.config = (config or SimConfig()).validated()
         self.time = 0.0

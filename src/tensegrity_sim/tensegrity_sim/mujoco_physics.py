@@ -359,10 +359,7 @@ class MuJoCoPhysics(TwinBase):
                                f"{self.time:.3f} s, time step {self.dt * 1e3:g} ms)")
         mujoco.mj_forward(m, d)
         self._read_state()
-        ke = self.kinetic_energy()
-        if not (np.all(np.isfinite(self.P)) and ke <= DIVERGED_ENERGY):
-            raise PhysicsError(f"the simulation diverged (kinetic energy {ke:.3g} J, time step "
-                               f"{self.dt * 1e3:g} ms)")
+        self._check_diverged()
         self._update_quiet()
 
     def perturb(self, node_velocities: np.ndarray) -> None:

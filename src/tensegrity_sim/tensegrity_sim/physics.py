@@ -427,10 +427,7 @@ class TensegrityPhysics(TwinBase):
             self._steps += 1
             self.time += dt
             self._read_state()
-        ke = self.kinetic_energy()
-        if not (np.all(np.isfinite(self.P)) and ke <= DIVERGED_ENERGY):
-            raise PhysicsError(f"the simulation diverged (kinetic energy {ke:.3g} J, time step "
-                               f"{self.dt * 1e3:g} ms)")
+        self._check_diverged()
         self._update_quiet()
 
     # ---- observables ---------------------------------------------------------------------
