@@ -81,8 +81,8 @@ def dask_client(workers: int, scheduler: str | None = None):
         raise EngineError(f"the dask engine needs Dask distributed: {DASK_HINT}") from None
     cluster = None
     try:
-        if scheduler:
-            client = distributed.Client(scheduler, timeout="5s")
+        if scheduler:  # refused within seconds, one line, unless a Dask scheduler answers
+            client = distributed.Client(_checked_scheduler(scheduler), timeout="5s")
         else:  # everything on loopback: the scheduler, the workers, the dashboard
             cluster = distributed.LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -99,6 +99,17 @@ def dask_client(workers: int, scheduler: str | None = None):
             cluster.close()
         raise EngineError(f"Dask cluster version mismatch: {e}") from None
     return client, cluster
+
+
+def _checked_scheduler(address: str) -> str:
+    """``address`` normalised, once :func:`scheduler_probe.probe_scheduler` found a Dask
+    scheduler there; EngineError (one line) otherwise."""
+    from .scheduler_probe import SchedulerProbeError, probe_scheduler
+
+    try:
+        return probe_scheduler(address)
+    except SchedulerProbeError as e:
+        raise EngineError(str(e)) from None
 
 
 class _Pool:
