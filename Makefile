@@ -16,6 +16,12 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 1 )))
 export ROS_DOMAIN_ID
 unexport ROS_LOCALHOST_ONLY
+# ... bound to 127.0.0.1 for real (LOCALHOST limits discovery, not the sockets): the
+# shipped Fast DDS profile, unless the caller set one (tensegrity_msgs_py.dds, whose
+# import applies the same rule in every entry point; SUBNET turns it off).
+ifeq ($(origin FASTRTPS_DEFAULT_PROFILES_FILE)$(origin FASTDDS_DEFAULT_PROFILES_FILE),undefinedundefined)
+export FASTRTPS_DEFAULT_PROFILES_FILE := $(abspath src/tensegrity_msgs_py/config/fastdds_loopback.xml)
+endif
 export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: venv run study search test test-fast typecheck bench colcon clean docs shell

@@ -14,6 +14,11 @@ os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated switch; the range above
 if "ROS_DOMAIN_ID" not in os.environ:  # `make test` / .ci/run already chose one
     os.environ["ROS_DOMAIN_ID"] = str(os.getpid() % 100 + 1)
 os.environ.setdefault("PYTHONUNBUFFERED", "1")
+# ... and Fast DDS bound to 127.0.0.1 (the shipped profile, unless one is set): see
+# tensegrity_msgs_py.dds (importing the package applies it; said here for the suite)
+from tensegrity_msgs_py.dds import confine_dds_to_loopback  # noqa: E402
+
+confine_dds_to_loopback()
 
 import time  # noqa: E402
 from typing import Callable  # noqa: E402
