@@ -479,11 +479,15 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
         return TrialOutcome(record, extra, log.commit(record, extra))
 
 
-def load_outcomes(trials_dir: Path,
-                  bad: list[tuple[Path, str]] | None = None) -> list[TrialOutcome]:
+def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
+                  unmovable: list[tuple[Path, str]] | None = None) -> list[TrialOutcome]:
     """Every valid trial log in ``trials_dir`` (see :func:`validate_trial_file`). A bad
     file is moved to ``trials/corrupt/`` and appended to ``bad`` as (new path, reason);
-    when ``bad`` is None a bad file raises LogError instead."""
+    when ``bad`` is None a bad file raises LogError instead. A bad file that cannot be
+    moved (a read-only ``trials/``) raises LogError naming it, the reason it is bad and
+    why it stays (a resume must not write over it) -- unless ``unmovable`` is given
+    (``report``, which only reads): then it is left in place and appended there as
+    (path, reason)."""
     out = []
     for p in trial_files(trials_dir):
         try:
@@ -491,7 +495,15 @@ def load_outcomes(trials_dir: Path,
         except LogError as e:
             if bad is None:
                 raise
-            bad.append((quarantine(p), str(e)))
+            try:
+                bad.append((quarantine(p), str(e)))
+            except OSError as q:
+                why = (f"{e}; it cannot be moved to {p.parent / 'corrupt'}: "
+                       f"{q.strerror or q}")
+                if unmovable is None:
+                    raise LogError(f"{why} (make {p.parent} writable, or move the file "
+                                   "away, and run again)") from None
+                unmovable.append((p, why))
             continue
         out.append(TrialOutcome(record, extra, p))
     return out

@@ -329,8 +329,9 @@ def cmd_report(args) -> int:
         print(f"tensegrity-eval report: {trials} does not exist", file=sys.stderr)
         return 2
     bad: list = []
+    stuck: list = []  # bad logs a read-only trials/ keeps in place
     try:
-        outcomes = load_outcomes(trials, bad)
+        outcomes = load_outcomes(trials, bad, stuck)
     except (LogError, ValueError, OSError) as e:
         print(f"tensegrity-eval report: {e}", file=sys.stderr)
         return 2
@@ -345,10 +346,13 @@ def cmd_report(args) -> int:
     for path, why in bad:
         print(f"tensegrity-eval report: left out a bad trial log, moved to {path}: {why}",
               file=sys.stderr)
+    for _path, why in stuck:
+        print(f"tensegrity-eval report: left out a bad trial log: {why}", file=sys.stderr)
     print(f"{len(outcomes)} trials; report: {files['report']}")
-    if bad:
-        print(f"{len(bad)} bad trial log(s) left out; resume the campaign to run them again",
-              file=sys.stderr)
+    if bad or stuck:
+        print(f"{len(bad) + len(stuck)} bad trial log(s) left out"
+              f"{f' ({len(stuck)} could not be moved to corrupt/)' if stuck else ''}; "
+              "resume the campaign to run them again", file=sys.stderr)
         return 1
     return 0
 
