@@ -55,6 +55,7 @@ from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 from . import protocol as P
 from .commands import CommandSlot, Reconciler
 from .imu import Stillness, face_from_accel
+from .state_gate import StateGate
 from .transport import CommandRejected, CommandUnconfirmed, LinkError, SerialLink
 
 LOW_BATTERY_V = 6.6  #: 2S LiPo under load
@@ -74,6 +75,9 @@ PARAMETERS = (
             "s", 0.02, 2.0, read_only=True),
     Setting("retries", 3, "resends (same seq) before a command is unconfirmed", "", 0, 10,
             read_only=True),
+    Setting("max_state_rate", 100.0, "STATE frames republished at most at this rate (twice "
+            "the firmware's documented 50 Hz; a flood is dropped and counted, every frame is "
+            "still decoded)", "Hz", 20.0, 1000.0, read_only=True),
 )
 _BY_NAME = {p.name: p for p in PARAMETERS}
 
@@ -171,6 +175,7 @@ class HwNode(ParameterGate, Node):
         self._reconcile: Reconciler | None = None
         self._last_bad_state = ""
         self._closing = threading.Event()
+        self._gate = StateGate(float(self.get_parameter("max_state_rate").value))
 
     def _start_link(self, group) -> None:
         """Open the serial link, start the command sender, heartbeat and diagnostics."""
@@ -255,12 +260,21 @@ class HwNode(ParameterGate, Node):
             self._hello = m
             self.get_logger().info(f"firmware {'.'.join(map(str, m.firmware))}, "
                                    f"capabilities 0x{m.capabilities:04x}")
+            if m.state_rate_hz > self._gate.max_rate:
+                self.get_logger().warning(
+                    f"the firmware announces STATE at {m.state_rate_hz} Hz, above "
+                    f"max_state_rate = {self._gate.max_rate:g} Hz: frames beyond it are dropped")
         elif isinstance(m, P.State):
             self._on_state(m)
 
     def _on_state(self, s: P.State) -> None:
         now = time.monotonic()
         ns = self.get_clock().now().nanoseconds
+        verdict = self._gate.admit(s.time_ms, now)  # rate cap, firmware restarts
+        if verdict.restart is not None:
+            self.get_logger().error(verdict.restart)
+            self._publish_diagnostics(level_override=DiagnosticStatus.ERROR,
+                                      message=verdict.restart)
         with self._lock:
             prev = self._state
             dt = (s.time_ms - prev.time_ms) * 1e-3 if prev is not None else 0.0
@@ -277,8 +291,9 @@ class HwNode(ParameterGate, Node):
                 self._command_outcome(f"unconfirmed command {verdict}: {rec.detail}",
                                       DiagnosticStatus.WARN if verdict == "applied"
                                       else DiagnosticStatus.ERROR)
-        self._pub_state.publish(actuator_state_to_msg(I.ActuatorState(
-            lengths=s.lengths, rates=rates, forces=(float("nan"),) * 6, stamp_ns=ns)))
+        if verdict.publish:
+            self._pub_state.publish(actuator_state_to_msg(I.ActuatorState(
+                lengths=s.lengths, rates=rates, forces=(float("nan"),) * 6, stamp_ns=ns)))
         moving = s.moving != 0
         if moving:
             self._quiet_since = None
@@ -298,8 +313,9 @@ class HwNode(ParameterGate, Node):
                 threading.Thread(target=self._ask_face, daemon=True).start()
             if home and self._asked_face and self._operator_face is None:
                 quiet = False  # not settled until the operator said where it is
-        self._pub_robot.publish(I.RobotState(
-            face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns))
+        if verdict.publish:
+            self._pub_robot.publish(I.RobotState(
+                face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns))
 
     # ---- operator ---------------------------------------------------------------------------
     def _on_response(self, msg: String) -> None:
@@ -433,6 +449,7 @@ class HwNode(ParameterGate, Node):
                     "rejected_commands": str(self._rejected),
                     **{f"{k}_commands" if k != "bad_states" else k: str(v)
                        for k, v in self.counts.items()},
+                    **self._gate.values(),
                     "semantics": "latest wins"}))
         s = self._state
         age = time.monotonic() - self._state_wall if s is not None else float("inf")

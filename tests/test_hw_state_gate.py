@@ -1,0 +1,203 @@
+"""hw_node and misbehaving firmware STATE (issue 21, item 11): a STATE whose time runs
+backwards (the firmware restarted without the link dropping) is reported -- logged,
+counted, on /diagnostics -- and a STATE flood is not republished frame for frame (the
+``max_state_rate`` cap, 100 Hz by default, twice the documented 50 Hz; dropped frames
+counted). The ROS tests drive a real hw_node process over TCP (pyserial socket://) from a
+firmware written here with the project's protocol encoder, frame by frame.
+
+No test asserts a duration: waits are generous upper bounds on events that must happen.
+"""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+
+from simclient import SimClient, stop_process
+from test_hw import start_hw_node
+from test_hw_link_node import Output, latest, values
+from tensegrity_hw import protocol as P
+from tensegrity_hw.firmware import Firmware
+from tensegrity_hw.state_gate import StateGate
+from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
+
+
+# ---- the gate (no I/O) -------------------------------------------------------------------------
+def test_a_state_whose_time_runs_backwards_is_a_firmware_restart():
+    g = StateGate()
+    assert g.admit(12_340, 0.0).restart is None
+    assert g.admit(12_360, 0.02).restart is None
+    v = g.admit(20, 0.04)
+    assert v.publish and v.restart is not None
+    assert "firmware time ran backwards from 12.360 s to 0.020 s" in v.restart
+    assert "restarted without the link dropping" in v.restart
+    assert g.time_backwards == 1
+    assert g.admit(40, 0.06).restart is None  # counting again from there
+
+
+def test_the_u32_wrap_of_the_firmware_clock_is_not_a_restart():
+    g = StateGate()
+    g.admit((1 << 32) - 10, 0.0)
+    assert g.admit(10, 0.02).restart is None
+    assert g.admit(10, 0.04).restart is None  # the same time twice: not backwards either
+    assert g.time_backwards == 0
+
+
+def test_the_documented_rate_passes_whole_and_a_flood_is_capped_and_counted():
+    g = StateGate(max_rate=100.0, burst=10)
+    for k in range(500):  # 10 s at the documented 50 Hz
+        assert g.admit(k * 20, k * 0.02).publish
+    assert g.dropped == 0
+    flood = StateGate(max_rate=100.0, burst=10)
+    n = 20_000  # 20 kHz for 1 s
+    passed = sum(flood.admit(k, k / n).publish for k in range(n))
+    assert passed <= 100 + 10 + 1
+    assert passed >= 100
+    assert flood.dropped == n - passed and flood.received == n
+    assert values_add_up(flood)
+
+
+def values_add_up(g: StateGate) -> bool:
+    v = g.values()
+    return (int(v["states_received"]) == int(v["states_republished"])
+            + int(v["states_dropped_by_rate_cap"]))
+
+
+def test_a_burst_after_a_pause_passes_up_to_the_burst_size():
+    g = StateGate(max_rate=100.0, burst=10)
+    g.admit(0, 0.0)
+    passed = sum(g.admit(k, 1.0).publish for k in range(1, 30))  # 29 frames bunched
+    assert passed == 10
+
+
+# ---- a firmware written frame by frame, over TCP -----------------------------------------------
+class ScriptedFirmware:
+    """Answers the host like the reference firmware (HELLO, ACK) and sends the STATE
+    frames ``script(send)`` produces, on one TCP connection on 127.0.0.1."""
+
+    def __init__(self, script):
+        self.script = script
+        self.fw = Firmware()
+        self.lsock = socket.socket()
+        self.lsock.bind(("127.0.0.1", 0))
+        self.lsock.listen(1)
+        self.url = f"socket://127.0.0.1:{self.lsock.getsockname()[1]}"
+        self.sent = 0
+        self.done = threading.Event()
+        self._hello = threading.Event()
+        self._stop = threading.Event()
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def state(self, time_ms: int) -> bytes:
+        return P.encode(P.State(time_ms, (ACTUATOR_REST_LENGTH,) * 6, 0, 0, 7.4), 1)
+
+    def _serve(self) -> None:
+        conn, _ = self.lsock.accept()
+        self.conn = conn
+        threading.Thread(target=self._read, daemon=True).start()
+        self._hello.wait(30)
+        try:
+            self.script(self._send)
+        except OSError:
+            pass
+        self.done.set()
+        self._stop.wait(60)
+        conn.close()
+
+    def _send(self, data: bytes) -> None:
+        self.conn.sendall(data)
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.conn.recv(4096)
+            except OSError:
+                return
+            if not data:
+                return
+            reply = self.fw.receive(data)
+            if reply:  # the first is the HELLO answering HELLO_REQUEST
+                self.conn.sendall(reply)
+                self._hello.set()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.lsock.close()
+
+
+@pytest.mark.ros
+def test_hw_node_reports_a_firmware_restart_without_hang_up(ros):
+    def script(send):
+        fw_time = 5_000
+        for _ in range(100):  # 2 s at 50 Hz ...
+            send(fw.state(fw_time))
+            fw_time += 20
+            time.sleep(0.02)
+        fw_time = 20  # ... then the firmware reboots: uptime from 0, the link stays open
+        for _ in range(100):
+            send(fw.state(fw_time))
+            fw_time += 20
+            time.sleep(0.02)
+
+    fw = ScriptedFirmware(script)
+    node = start_hw_node("/hwreboot", fw.url)
+    out = Output(node)
+    client = SimClient(ros, "/hwreboot", name="reboot_client", node_name="hw_node")
+    try:
+        assert out.wait_for("firmware time ran backwards from 6.", 60), out.text
+        assert "to 0.020 s: the firmware restarted without the link dropping" in out.text
+
+        def reported() -> bool:
+            c = latest(client, ": commands")
+            hw = [d for d in client.diagnostics if d.name.endswith(": hw")
+                  and "firmware time ran backwards" in d.message]
+            return c is not None and values(c)["firmware_time_backwards"] == "1" and bool(hw)
+
+        assert client.spin(reported, 30)
+        assert node.poll() is None
+    finally:
+        client.close()
+        stop_process(node)
+        fw.close()
+
+
+@pytest.mark.ros
+def test_a_state_flood_is_not_republished_frame_for_frame(ros):
+    n_flood = 20_000
+
+    def script(send):
+        for k in range(50):  # 1 s at the documented rate first
+            send(fw.state(1_000 + 20 * k))
+            time.sleep(0.02)
+        batch = b"".join(fw.state(3_000 + k) for k in range(n_flood))
+        send(batch)  # as fast as the socket takes it
+        fw.sent = 50 + n_flood
+
+    fw = ScriptedFirmware(script)
+    node = start_hw_node("/hwflood", fw.url)
+    client = SimClient(ros, "/hwflood", name="flood_client", node_name="hw_node")
+    try:
+        assert fw.done.wait(60)
+
+        def all_decoded() -> bool:
+            c = latest(client, ": commands")
+            return c is not None and int(values(c)["states_received"]) >= fw.sent
+
+        assert client.spin(all_decoded, 60)
+        client.spin_for(1.5)
+        v = values(latest(client, ": commands"))
+        received, republished = int(v["states_received"]), int(v["states_republished"])
+        dropped = int(v["states_dropped_by_rate_cap"])
+        assert received == republished + dropped
+        assert dropped > n_flood // 2  # capped: far fewer republished than received
+        assert v["max_state_rate_Hz"] == "100"
+        assert len(client.states) <= republished
+        print(f"flood: {received} STATE received, {republished} republished, {dropped} dropped, "
+              f"{len(client.states)} arrived at a subscriber")
+        assert node.poll() is None
+    finally:
+        client.close()
+        stop_process(node)
+        fw.close()
