@@ -131,7 +131,8 @@ def test_hw_parameters_are_described_with_unit_and_range_and_start_only_ones_are
     (r,) = d["retries"].integer_range
     assert (r.from_value, r.to_value, r.step) == (0, 10, 1)
     assert {n for n, x in d.items() if x.read_only} == {"port", "baudrate", "heartbeat_rate",
-                                                         "ack_timeout", "retries"}
+                                                         "ack_timeout", "retries",
+                                                         "max_state_rate"}
 
 
 def test_hw_node_takes_an_integer_for_a_float_at_run_time(hw):
