@@ -110,6 +110,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
         try:
             target = "sim_node" if kind == "sim" else "hw_node"
             with robot_backends(node, [namespace], kind, target) as (backend,):
+                _watch(node, backend, workers, target)  # a killed node is seen at once
                 backend.configure({**(P.design_values() if kind == "sim" else {}),
                                    "start_face": "TC-6"})
                 backend.reset()
@@ -132,6 +133,21 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
     plot = out / "ground_track.png"
     plot_track(res, plot)
     return res, path, plot
+
+
+def _watch(node, backend, workers, target: str) -> None:
+    """Let ``backend`` see its robot's process die (not only, 10 s later, its silence):
+    the sim worker started here, else the local process behind the user's node."""
+    from tensegrity_msgs_py import interfaces as I
+
+    from .liveness import watch_robot_process
+
+    if workers:
+        backend.worker = workers[0]
+    elif backend.worker is None:
+        backend.worker = watch_robot_process(
+            node, backend.qualified(I.ACTUATOR_STATE_TOPIC), target, backend.namespace,
+            backend.qualified(I.ACTUATOR_COMMAND_TOPIC))
 
 
 #: The executor's poll through the ROS graph [s]: the campaigns' (CAMPAIGN_SETTINGS).
@@ -244,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"navigator: {e}", file=sys.stderr)
             return 2
         with robot_backends(node, [ns], kind, "sim_node" if kind == "sim" else "hw_node") as (b,):
+            _watch(node, b, [], "sim_node" if kind == "sim" else "hw_node")
             Navigator(node, b, model)
             print(f"navigator ready: goals on {node.resolve_topic_name('goal_pose')}", flush=True)
             while not stop.requested:

@@ -403,7 +403,15 @@ class RosBackend:
 
     def halt(self, timeout: float = 3.0) -> str:
         """Stop the robot where it is, best effort: the hardware node's ``~/stop``
-        (STOP frame), a sim node a command holding its last measured lengths."""
+        (STOP frame), a sim node a command holding its last measured lengths. A node
+        whose process is gone, or that sent nothing for ``stale_after``, is not told to
+        hold (nothing would hold) and the text says so."""
+        if self.worker is not None and not self.worker.alive():
+            return f"no hold commanded: {self.worker.exit_text()}"
+        silent = time.monotonic() - self._last_rx
+        if self.kind != "hw" and silent > self.stale_after:
+            return (f"no hold commanded: no state from {self.ns or '/'} for {silent:.0f} s "
+                    "(the node is gone or hung)")
         try:
             if self.kind == "hw":
                 if self._stop is None:
