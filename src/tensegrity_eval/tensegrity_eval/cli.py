@@ -477,7 +477,8 @@ def cmd_plan(args) -> int:
                                f"--out model.json` and pass --model model.json")
         robot_description().face(args.start_face)
         _placement(args.start_face)
-        st = PlannerSettings(tolerance=args.tolerance)
+        st = PlannerSettings(tolerance=args.tolerance, time_budget=_budget(args.budget),
+                             progress=_planning_progress)
         start = State(args.start_face, 0.0, (0.0, 0.0))
         plans = [plan(model, start, goal, o, st) for o in OBJECTIVES]
     except (PlannerError, ValueError) as e:
@@ -489,6 +490,19 @@ def cmd_plan(args) -> int:
     return 0
 
 
+def _planning_progress(p) -> None:
+    """A search that takes a while says where it stands, on stderr (planner.SearchProgress)."""
+    print(p.line(), file=sys.stderr, flush=True)
+
+
+def _budget(seconds: float) -> float:
+    import math
+
+    if not (seconds > 0):  # NaN too
+        raise CliError(f"--budget {seconds:g} s: give a time in seconds > 0 (or inf)")
+    return math.inf if math.isinf(seconds) else float(seconds)
+
+
 def cmd_navigate(args) -> int:
     from .graph import EvalError
     from .navigator_node import run_navigation
@@ -498,12 +512,14 @@ def cmd_navigate(args) -> int:
         model = _model(args.model)
         goal = _goal(args.goal)
         check_goal(State("TC-6", 0.0, (0.0, 0.0)), goal, PlannerSettings())
+        st = PlannerSettings(time_budget=_budget(args.budget), progress=_planning_progress)
     except (PlannerError, CliError) as e:
         print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
         return 2
     try:
         res, mcap, png = run_navigation(model, goal, args.out, args.objective, not args.no_replan,
-                                        args.namespace or None, args.backend, args.step_limit)
+                                        args.namespace or None, args.backend, args.step_limit,
+                                        settings=st)
     except (EvalError, PlannerError) as e:
         print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
         return 1
@@ -730,6 +746,10 @@ def _add_plan(sub) -> None:
     pl.add_argument("--slope", type=float, help="slope [deg]; must match the model's")
     pl.add_argument("--tolerance", type=float, default=0.10, help="[m] (default 0.1)")
     pl.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    pl.add_argument("--budget", type=float, default=60.0,
+                    help="[s] wall-clock budget of each search (default 60; inf: none): a "
+                    "search that takes longer than 2 s prints its progress and when it will "
+                    "give up, and one that runs out ends with the reason")
     pl.set_defaults(func=cmd_plan)
 
 
@@ -746,6 +766,9 @@ def _add_navigate(sub) -> None:
     nv.add_argument("--step-limit", type=int, default=40)
     nv.add_argument("--model", help="transition model JSON (default: the packaged one)")
     nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
+    nv.add_argument("--budget", type=float, default=60.0,
+                    help="[s] wall-clock budget of each (re-)plan (default 60; inf: none); "
+                    "progress of a long search on stderr")
     nv.set_defaults(func=cmd_navigate)
 
 

@@ -270,7 +270,8 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
 
 #: The study plans with weighted A* (plans at most 3 x the optimal cost, within 20000
 #: states): optimal A* needs minutes for the 1 m across-slope goal in Python.
-STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000)
+STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000,
+                                time_budget=math.inf)  # results independent of the machine
 #: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
 STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
 #: (planner, re-planning): recovery pricing only matters with re-planning

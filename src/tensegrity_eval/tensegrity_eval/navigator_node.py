@@ -83,6 +83,7 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float) -> Path:
 def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Path,
                    objective: str = "robust", replan: bool = True, namespace: str | None = None,
                    kind: str = "sim", step_limit: int = 40, on_gait=None,
+                   settings: PlannerSettings | None = None,
                    ) -> tuple[NavigationResult, Path, Path]:
     """Navigate a sim node (started here unless ``namespace`` is given) or the hardware
     node in ``namespace``; returns (result, MCAP path, plot path). ``on_gait`` is called
@@ -119,8 +120,8 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                     backend.begin_log(log.write)
                     try:
                         res = navigate(backend, model, goal, objective, replan,
-                                       step_limit=step_limit, on_gait=on_gait,
-                                       poll=GRAPH_POLL)
+                                       settings=settings, step_limit=step_limit,
+                                       on_gait=on_gait, poll=GRAPH_POLL)
                     finally:
                         backend.end_log()
                     path = log_navigation(log, res, kind, time.perf_counter() - t0)

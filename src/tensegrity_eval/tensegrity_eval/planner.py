@@ -32,10 +32,11 @@ from __future__ import annotations
 import heapq
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -322,6 +323,50 @@ class PlannerSettings:
     #: optimal cost, found much faster (weighted A*)
     weight: float = 1.0
     workspace: float = 10.0  #: goals farther than this from the start are refused [m]
+    #: wall-clock budget of one search [s] (the state budget above is the deterministic
+    #: one; this bounds how long a user waits: a goal the search cannot reach ends with
+    #: the reason after this long, not after max_expansions states at ~1 ms each).
+    #: inf: no time limit (the studies, whose results must not depend on the machine)
+    time_budget: float = 60.0
+    #: called with a :class:`SearchProgress` about every ``progress_every`` s of a search
+    #: (the first after that long: quick plans say nothing)
+    progress: Callable[["SearchProgress"], None] | None = field(default=None, compare=False)
+    progress_every: float = 2.0  #: [s]
+
+
+@dataclass(frozen=True)
+class SearchProgress:
+    """Where a search stands: for a progress line and its estimate of how long it may
+    still take."""
+
+    objective: str
+    goal: tuple[float, float]
+    expansions: int  #: states expanded so far
+    elapsed: float  #: [s] wall
+    closest: float  #: [m] nearest any expanded state came to the goal (centre)
+    frontier: int  #: states waiting to be expanded
+    max_expansions: int
+    time_budget: float  #: [s]
+
+    @property
+    def rate(self) -> float:
+        """States expanded per second so far."""
+        return self.expansions / self.elapsed if self.elapsed > 0 else 0.0
+
+    @property
+    def eta(self) -> float:
+        """[s] until the search gives up if it finds no plan: the sooner of the time
+        budget and the state budget at the rate so far."""
+        by_states = ((self.max_expansions - self.expansions) / self.rate if self.rate > 0
+                     else math.inf)
+        return max(0.0, min(self.time_budget - self.elapsed, by_states))
+
+    def line(self) -> str:
+        return (f"planning {self.objective} to ({self.goal[0]:g}, {self.goal[1]:g}) m: "
+                f"{self.expansions} states in {self.elapsed:.0f} s ({self.rate:.0f}/s), "
+                f"closest {self.closest:.2f} m from the goal; gives up in <= {self.eta:.0f} s "
+                f"without a plan (budget {self.max_expansions} states or "
+                f"{self.time_budget:g} s)")
 
 
 #: The planners' objectives (see :func:`plan`).
@@ -396,15 +441,54 @@ def plan(model: TransitionModel, start: State, goal: Sequence[float], objective:
         raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable: no gait of the model "
                            f"succeeds with p >= {st.min_p:g}")
     pricing = _Pricing(model, objective, (gx, gy), st)
-    steps, expansions = _astar(model, start, pricing, st, exclude)
+    search = _Search(objective, (gx, gy), st)
+    steps, expansions = _astar(model, start, pricing, st, exclude, search)
     if steps is not None:
         return Plan(objective, steps, expansions)
+    where = (f"{expansions} states searched in {search.elapsed():.0f} s, the closest "
+             f"{search.closest:.2f} m from the goal")
+    if search.out_of_time:
+        raise PlannerError(f"no plan to ({gx:g}, {gy:g}) m within the {st.time_budget:g} s "
+                           f"planning budget ({where}): try a nearer goal, a larger tolerance "
+                           f"or a larger budget")
     if expansions > st.max_expansions:
         raise PlannerError(f"no plan to ({gx:g}, {gy:g}) m within the search budget of "
-                           f"{st.max_expansions} states: on this slope the goal is reachable, "
-                           "if at all, only through very unlikely gaits")
+                           f"{st.max_expansions} states ({where}): on this slope the goal is "
+                           "reachable, if at all, only through very unlikely gaits")
     raise PlannerError(f"goal ({gx:g}, {gy:g}) m is unreachable with these gaits on this slope "
-                       f"({expansions} states searched); try a nearer goal or a larger tolerance")
+                       f"({where}); try a nearer goal or a larger tolerance")
+
+
+class _Search:
+    """A search's clock, closest approach and progress reports."""
+
+    def __init__(self, objective: str, goal: tuple[float, float], st: PlannerSettings):
+        self.objective, self.goal, self.st = objective, goal, st
+        self.t0 = time.monotonic()
+        self.next_report = self.t0 + st.progress_every
+        self.closest = math.inf
+        self.out_of_time = False
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+    def saw(self, s: "State") -> None:
+        d = math.hypot(self.goal[0] - s.xy[0], self.goal[1] - s.xy[1])
+        if d < self.closest:
+            self.closest = d
+
+    def check(self, expansions: int, frontier: int) -> bool:
+        """Every 256 expansions: report progress when due; False once out of time."""
+        now = time.monotonic()
+        if now - self.t0 > self.st.time_budget:
+            self.out_of_time = True
+            return False
+        if self.st.progress is not None and now >= self.next_report:
+            self.next_report = now + self.st.progress_every
+            self.st.progress(SearchProgress(self.objective, self.goal, expansions, now - self.t0,
+                                            self.closest, frontier, self.st.max_expansions,
+                                            self.st.time_budget))
+        return True
 
 
 class _Pricing:
@@ -440,9 +524,10 @@ class _Pricing:
 
 
 def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerSettings,
-           exclude: frozenset) -> tuple[tuple[Step, ...] | None, int]:
+           exclude: frozenset, search: "_Search | None" = None
+           ) -> tuple[tuple[Step, ...] | None, int]:
     """(steps to the goal or None, states expanded): (weighted) A* over (face, heading
-    bin, position cell)."""
+    bin, position cell); ``search`` keeps the clock (time budget, progress)."""
     counter = 0
     w = st.weight
     frontier: list = [(w * pricing.h(start), 0.0, counter, start, None)]
@@ -461,6 +546,10 @@ def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerS
         expansions += 1
         if expansions > st.max_expansions:
             break
+        if search is not None:
+            search.saw(s)
+            if not expansions & 0xFF and not search.check(expansions, len(frontier)):
+                break
         for t in model.options(s.face, s.heading, frozenset(
                 gid for f, gid in exclude if f == s.face), failures=pricing.needs_failures):
             if t.p < st.min_p:
