@@ -270,11 +270,11 @@ class HwNode(ParameterGate, Node):
     def _on_state(self, s: P.State) -> None:
         now = time.monotonic()
         ns = self.get_clock().now().nanoseconds
-        verdict = self._gate.admit(s.time_ms, now)  # rate cap, firmware restarts
-        if verdict.restart is not None:
-            self.get_logger().error(verdict.restart)
+        gate = self._gate.admit(s.time_ms, now)  # rate cap, firmware restarts
+        if gate.restart is not None:
+            self.get_logger().error(gate.restart)
             self._publish_diagnostics(level_override=DiagnosticStatus.ERROR,
-                                      message=verdict.restart)
+                                      message=gate.restart)
         with self._lock:
             prev = self._state
             dt = (s.time_ms - prev.time_ms) * 1e-3 if prev is not None else 0.0
@@ -291,7 +291,7 @@ class HwNode(ParameterGate, Node):
                 self._command_outcome(f"unconfirmed command {verdict}: {rec.detail}",
                                       DiagnosticStatus.WARN if verdict == "applied"
                                       else DiagnosticStatus.ERROR)
-        if verdict.publish:
+        if gate.publish:
             self._pub_state.publish(actuator_state_to_msg(I.ActuatorState(
                 lengths=s.lengths, rates=rates, forces=(float("nan"),) * 6, stamp_ns=ns)))
         moving = s.moving != 0
@@ -313,7 +313,7 @@ class HwNode(ParameterGate, Node):
                 threading.Thread(target=self._ask_face, daemon=True).start()
             if home and self._asked_face and self._operator_face is None:
                 quiet = False  # not settled until the operator said where it is
-        if verdict.publish:
+        if gate.publish:
             self._pub_robot.publish(I.RobotState(
                 face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns))
 
