@@ -98,7 +98,8 @@ def test_the_profile_is_applied_only_where_the_settings_ask_for_localhost(tmp_pa
 
 def test_the_suite_and_every_process_it_starts_run_with_the_profile():
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(loopback_profile())
+    applied = Path(os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"])  # the Makefile's or ours
+    assert applied.read_bytes() == loopback_profile().read_bytes()
 
 
 @pytest.mark.ros
