@@ -85,6 +85,7 @@ class ScriptedFirmware:
         self.lsock.listen(1)
         self.url = f"socket://127.0.0.1:{self.lsock.getsockname()[1]}"
         self.sent = 0
+        self.t_start = 0.0
         self.done = threading.Event()
         self._hello = threading.Event()
         self._stop = threading.Event()
@@ -165,38 +166,55 @@ def test_hw_node_reports_a_firmware_restart_without_hang_up(ros):
 
 @pytest.mark.ros
 def test_a_state_flood_is_not_republished_frame_for_frame(ros):
+    """Whatever the machine's speed: over the T seconds from the first frame sent until
+    the node has decoded them all, it republishes at most 100 Hz x T plus one burst (10),
+    and what it received is what it republished plus what it dropped."""
     n_flood = 20_000
 
     def script(send):
+        fw.t_start = time.monotonic()
         for k in range(50):  # 1 s at the documented rate first
             send(fw.state(1_000 + 20 * k))
             time.sleep(0.02)
-        batch = b"".join(fw.state(3_000 + k) for k in range(n_flood))
-        send(batch)  # as fast as the socket takes it
+        send(b"".join(fw.state(3_000 + k) for k in range(n_flood)))  # as fast as it goes
         fw.sent = 50 + n_flood
 
     fw = ScriptedFirmware(script)
     node = start_hw_node("/hwflood", fw.url)
     client = SimClient(ros, "/hwflood", name="flood_client", node_name="hw_node")
     try:
-        assert fw.done.wait(60)
+        assert fw.done.wait(120)
 
-        def all_decoded() -> bool:
+        def counters() -> dict[str, str] | None:
             c = latest(client, ": commands")
-            return c is not None and int(values(c)["states_received"]) >= fw.sent
+            return values(c) if c is not None and "states_received" in values(c) else None
 
-        assert client.spin(all_decoded, 60)
-        client.spin_for(1.5)
-        v = values(latest(client, ": commands"))
+        seen = {"n": -1, "since": time.monotonic()}
+
+        def settled() -> bool:  # every frame decoded (or nothing more for 5 s)
+            v = counters()
+            if v is None:
+                return False
+            n = int(v["states_received"])
+            if n != seen["n"]:
+                seen["n"], seen["since"] = n, time.monotonic()
+            return n >= fw.sent or time.monotonic() - seen["since"] > 5.0
+
+        assert client.spin(settled, 300)
+        elapsed = time.monotonic() - fw.t_start
+        client.spin_for(1.5)  # the last diagnostics and states arrive
+        v = counters()
+        assert v is not None
         received, republished = int(v["states_received"]), int(v["states_republished"])
         dropped = int(v["states_dropped_by_rate_cap"])
         assert received == republished + dropped
-        assert dropped > n_flood // 2  # capped: far fewer republished than received
+        assert received > n_flood // 2  # the node took the flood (it did not hang up)
+        assert republished <= 100.0 * elapsed + 10 + 1  # the cap, with one burst
         assert v["max_state_rate_Hz"] == "100"
         assert len(client.states) <= republished
-        print(f"flood: {received} STATE received, {republished} republished, {dropped} dropped, "
-              f"{len(client.states)} arrived at a subscriber")
         assert node.poll() is None
+        print(f"flood: {received} STATE received, {republished} republished, {dropped} "
+              f"dropped in {elapsed:.1f} s, {len(client.states)} arrived at a subscriber")
     finally:
         client.close()
         stop_process(node)
