@@ -407,7 +407,9 @@ class RosBackend:
         whose process is gone, or that sent nothing for ``stale_after``, is not told to
         hold (nothing would hold) and the text says so."""
         if self.worker is not None and not self.worker.alive():
-            return f"no hold commanded: {self.worker.exit_text()}"
+            return (f"no hold commanded: {self.worker.exit_text()}"
+                    + ("; the firmware watchdog stops the actuators 500 ms after the last "
+                       "heartbeat" if self.kind == "hw" else ""))
         silent = time.monotonic() - self._last_rx
         if self.kind != "hw" and silent > self.stale_after:
             return (f"no hold commanded: no state from {self.ns or '/'} for {silent:.0f} s "
