@@ -73,8 +73,8 @@ def test_report_on_a_read_only_trials_folder_reports_the_good_trials_and_names_t
     assert err[0].startswith(f"tensegrity-eval report: left out a bad trial log: "
                              f"{trials / 'g10-s000.mcap'}: ")
     assert f"it cannot be moved to {trials / 'corrupt'}: Read-only file system" in err[0]
-    assert err[-1] == ("1 bad trial log(s) left out (1 could not be moved to corrupt/); "
-                       "resume the campaign to run them again")
+    assert err[-1] == (f"1 bad trial log(s) left out (1 could not be moved to corrupt/); "
+                       f"make {trials} writable and resume the campaign to run them again")
     assert len(err) == 2
     assert p.stdout.strip().startswith("1 trials; report: ")
     assert (out / "report.md").exists()

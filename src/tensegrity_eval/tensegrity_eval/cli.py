@@ -352,6 +352,7 @@ def cmd_report(args) -> int:
     if bad or stuck:
         print(f"{len(bad) + len(stuck)} bad trial log(s) left out"
               f"{f' ({len(stuck)} could not be moved to corrupt/)' if stuck else ''}; "
+              f"{f'make {trials} writable and ' if stuck else ''}"
               "resume the campaign to run them again", file=sys.stderr)
         return 1
     return 0
