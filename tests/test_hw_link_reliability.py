@@ -49,3 +49,9 @@ def test_the_campaign_section_covers_items_1_to_6_and_8():
     (rows,) = [rs for title, rs in sections().items() if title.startswith("Campaign isolation")]
     items = {int(r.split("|")[1]) for r in rows}
     assert items == {1, 2, 3, 4, 5, 6, 8}
+
+
+def test_the_second_round_section_covers_items_8_to_11():
+    (rows,) = [rs for title, rs in sections().items() if title.startswith("Second hardening")]
+    items = {int(r.split("|")[1]) for r in rows}
+    assert {8, 9, 10, 11} <= items  # issue 21's items 8-11 (1-7 and the rest of 11: others)
