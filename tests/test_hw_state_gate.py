@@ -150,13 +150,13 @@ def test_hw_node_reports_a_firmware_restart_without_hang_up(ros):
         assert out.wait_for("firmware time ran backwards from 6.", 60), out.text
         assert "to 0.020 s: the firmware restarted without the link dropping" in out.text
 
-        def reported() -> bool:
-            c = latest(client, ": commands")
-            hw = [d for d in client.diagnostics if d.name.endswith(": hw")
-                  and "firmware time ran backwards" in d.message]
-            return c is not None and values(c)["firmware_time_backwards"] == "1" and bool(hw)
+        def reported() -> bool:  # on the periodic status (the one-shot ": hw" message may
+            c = latest(client, ": commands")  # come before this client is matched)
+            return c is not None and values(c)["firmware_time_backwards"] == "1"
 
         assert client.spin(reported, 30)
+        last = values(latest(client, ": commands"))["firmware_last_restart"]
+        assert last.startswith("firmware time ran backwards from 6.")
         assert node.poll() is None
     finally:
         client.close()

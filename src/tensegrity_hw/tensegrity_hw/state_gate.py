@@ -82,4 +82,5 @@ class StateGate:
                 "states_republished": str(self.republished),
                 "states_dropped_by_rate_cap": str(self.dropped),
                 "max_state_rate_Hz": f"{self.max_rate:g}",
-                "firmware_time_backwards": str(self.time_backwards)}
+                "firmware_time_backwards": str(self.time_backwards),
+                "firmware_last_restart": self.last_restart or "none"}
