@@ -72,6 +72,24 @@ def test_a_burst_after_a_pause_passes_up_to_the_burst_size():
     assert passed == 10
 
 
+# ---- the reader's own time is not line silence (a large read under a flood) --------------------
+def test_the_time_spent_handling_a_large_read_is_not_a_pause_inside_a_frame():
+    """A flood read in one 64 KiB chunk ends inside a frame; handling the chunk's ~2000
+    frames takes the reader longer than the 50 ms inter-byte timeout. The rest of the frame
+    was waiting all along: it must complete the frame, not be taken as the end of a
+    silence (before, one frame per such read was abandoned: 20048 of 20050 decoded)."""
+    state = P.encode(P.State(7, (ACTUATOR_REST_LENGTH,) * 6, 0, 0, 7.4), 3)
+    d = P.Decoder()
+    assert list(d.feed(state[:9], now=0.0)) == []  # the chunk ended 9 bytes into a frame
+    d.ready(0.3)  # the reader handled the chunk's other frames until t = 0.3 s
+    got = list(d.feed(state[9:], now=0.31))  # the waiting bytes, read at once
+    assert [f.message.time_ms for f in got] == [7] and d.timeouts == 0
+    silent = P.Decoder()  # a real pause after the reader was ready still abandons it
+    list(silent.feed(state[:9], now=0.0))
+    silent.ready(0.3)
+    assert list(silent.feed(state[9:], now=0.4)) == [] and silent.timeouts == 1
+
+
 # ---- a firmware written frame by frame, over TCP -----------------------------------------------
 class ScriptedFirmware:
     """Answers the host like the reference firmware (HELLO, ACK) and sends the STATE
@@ -208,7 +226,7 @@ def test_a_state_flood_is_not_republished_frame_for_frame(ros):
         received, republished = int(v["states_received"]), int(v["states_republished"])
         dropped = int(v["states_dropped_by_rate_cap"])
         assert received == republished + dropped
-        assert received > n_flood // 2  # the node took the flood (it did not hang up)
+        assert received == fw.sent  # every frame decoded: none lost in the flood
         assert republished <= 100.0 * elapsed + 10 + 1  # the cap, with one burst
         assert v["max_state_rate_Hz"] == "100"
         assert len(client.states) <= republished

@@ -356,6 +356,13 @@ class Decoder:
         self.buf += data
         yield from self._scan(stale=False)
 
+    def ready(self, now: float) -> None:
+        """The reader is ready for more bytes at ``now`` (it has handled what it read):
+        silence on the line counts from here, so the time the reader spent on a large
+        read (a STATE flood) is not mistaken for a pause inside a frame."""
+        if self._last_rx is not None and now > self._last_rx:
+            self._last_rx = now
+
     def _scan(self, stale: bool) -> Iterator[Frame]:
         while True:
             i = self.buf.find(SYNC)

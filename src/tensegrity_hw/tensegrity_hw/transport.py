@@ -204,15 +204,30 @@ class SerialLink:
         assert port is not None  # _run() opens the port before it polls
         data = port.read(max(1, port.in_waiting))  # returns on the first byte: fresh times
         if data and port.in_waiting:
-            data += port.read(port.in_waiting)
+            data += self._read_waiting(port)
         if not data:
             return
         for frame in self._decoder.feed(data, time.monotonic()):
             self.stats.frames += 1
             self._dispatch(frame)
+        self._decoder.ready(time.monotonic())  # our time on this read is not line silence
         d = self._decoder
         self.stats.crc_errors, self.stats.bad_frames, self.stats.discarded, self.stats.timeouts = \
             d.crc_errors, d.bad_frames, d.discarded, d.timeouts
+
+    def _read_waiting(self, port) -> bytes:
+        """The bytes waiting now, without blocking. A serial device's ``in_waiting`` is a
+        byte count; pyserial's ``socket://`` one is only 1 for "readable", which read the
+        line two bytes per poll (a STATE flood over TCP cost ~0.7 ms of CPU per frame):
+        there, a non-blocking read of up to 64 KiB."""
+        if not self.url.startswith("socket://"):
+            return port.read(port.in_waiting)
+        old = port.timeout
+        port.timeout = 0
+        try:
+            return port.read(1 << 16)
+        finally:
+            port.timeout = old
 
     def _dispatch(self, frame: P.Frame) -> None:
         m = frame.message
