@@ -49,3 +49,9 @@ def test_the_campaign_section_covers_items_1_to_6_and_8():
     (rows,) = [rs for title, rs in sections().items() if title.startswith("Campaign isolation")]
     items = {int(r.split("|")[1]) for r in rows}
     assert items == {1, 2, 3, 4, 5, 6, 8}
+
+
+def test_the_second_round_section_covers_items_1_to_11():
+    (rows,) = [rs for title, rs in sections().items() if title.startswith("Second hardening")]
+    items = {int(r.split("|")[1]) for r in rows}
+    assert items == set(range(1, 12))
