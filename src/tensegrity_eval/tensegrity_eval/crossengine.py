@@ -61,6 +61,20 @@ class GaitComparison:
         return all(n > 0 and s / n >= threshold for s, n in self.rate)
 
 
+def discordant(a_outcomes, b_outcomes) -> list[tuple]:
+    """The trials both engines count whose outcome or final face differ, and those one
+    engine counts and the other finds infeasible: (trial id, record a, record b)."""
+    A = {o.record.trial_id: o.record for o in a_outcomes}
+    B = {o.record.trial_id: o.record for o in b_outcomes}
+    out = []
+    for t in sorted(set(A) & set(B)):
+        a, b = A[t], B[t]
+        if a.counted != b.counted or (a.counted and (a.outcome, a.final_face)
+                                      != (b.outcome, b.final_face)):
+            out.append((t, a, b))
+    return out
+
+
 def compare(a_outcomes, b_outcomes) -> tuple[str, str, list[GaitComparison]]:
     """(engine a, engine b, per-gait comparisons) of two campaigns of one plan."""
     ea, eb = _engine(a_outcomes), _engine(b_outcomes)
@@ -128,8 +142,26 @@ def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str) -> list[dict]:
     return rows
 
 
+def _sample_text(p: Mapping[str, float]) -> str:
+    return (f"k {p['tendon_stiffness']:.0f} N/m, F0 {p['initial_prestress']:.2f} N, "
+            f"m {p['equivalent_node_mass'] * 1e3:.1f} g, factor {p['actuation_factor']:.2f}, "
+            f"slope {math.degrees(p['slope']):.1f} deg")
+
+
+def discordant_markdown(ea: str, eb: str, pairs: Sequence[tuple]) -> str:
+    lines = ["## Trials the engines disagree on", "",
+             f"| trial | {ea}: outcome, face, travel | {eb}: outcome, face, travel | sample |",
+             "|---|---|---|---|"]
+    for t, a, b in pairs:
+        def cell(r):
+            trav = "-" if not math.isfinite(r.travel) else f"{r.travel * 1e3:.0f} mm"
+            return f"{r.outcome}, {r.final_face}, {trav}"
+        lines.append(f"| {t} | {cell(a)} | {cell(b)} | {_sample_text(a.parameters)} |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(ea: str, eb: str, rows: Sequence[GaitComparison], frows: Sequence[Mapping],
-             header: str = "", threshold: float = 0.8) -> str:
+             header: str = "", threshold: float = 0.8, pairs: Sequence[tuple] = ()) -> str:
     lines = [f"# The study campaign on two engines: {ea} and {eb}", ""]
     if header:
         lines += [header, ""]
@@ -160,7 +192,8 @@ def markdown(ea: str, eb: str, rows: Sequence[GaitComparison], frows: Sequence[M
               f"[{f['ci_low']:+.3f}, {f['ci_high']:+.3f}]")
         lines.append(f"| {f['finding']} | {f['stratum']} | {f['engine']} | {f['verdict']} | "
                      f"{eff} | {ci} | {f['p_value']:.3g} | {f['samples']} |")
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n"
+    return text + ("\n" + discordant_markdown(ea, eb, pairs) if pairs else "")
 
 
 def csv_text(frows: Sequence[Mapping]) -> str:
@@ -190,7 +223,7 @@ def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     md = out / "engines.md"
-    md.write_text(markdown(ea, eb, rows, frows, header, threshold))
+    md.write_text(markdown(ea, eb, rows, frows, header, threshold, discordant(a, b)))
     csv = out / "engines.csv"
     csv.write_text(csv_text(frows))
     return md, csv, rows
