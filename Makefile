@@ -18,7 +18,8 @@ export ROS_DOMAIN_ID
 unexport ROS_LOCALHOST_ONLY
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run study search test test-fast typecheck bench colcon clean docs shell
+.PHONY: venv run study search test test-fast typecheck bench colcon clean docs shell \
+	firmware firmware-tools
 
 venv: $(STAMP)
 
@@ -48,8 +49,9 @@ study: $(STAMP)
 search: $(STAMP)
 	$(BIN)/tensegrity-eval gaits search --out-dir out/search
 
-## The whole suite.
-test: $(STAMP)
+## The whole suite (the firmware-in-QEMU test included: firmware-tools installs the ARM
+## toolchain and QEMU first when this runs as root and they are missing).
+test: $(STAMP) firmware-tools
 	$(BIN)/python -m pytest tests
 
 ## The fast part: no ROS graph, no whole campaigns (markers in pytest.ini).
@@ -65,6 +67,16 @@ typecheck: $(STAMP)
 BENCH ?= all
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench $(BENCH)
+
+## The robot's STM32 firmware (docs/firmware.md): the board image (.elf, .bin), the QEMU
+## image with the simulated plant, their flash/RAM sizes. HSE_MHZ=<crystal MHz> (default 8).
+firmware: firmware-tools
+	$(MAKE) -C src/tensegrity_hw/firmware firmware $(if $(HSE_MHZ),HSE_MHZ=$(HSE_MHZ))
+
+## apt-get the firmware toolchain and qemu-system-arm when missing (as root; quiet,
+## idempotent; otherwise it prints the install command).
+firmware-tools:
+	@src/tensegrity_hw/firmware/install-tools.sh
 
 ## ROS-native build of the colcon workspace.
 colcon: $(STAMP)

@@ -207,3 +207,87 @@ class CFirmware:
     def jam(self, actuator: int, jammed: bool = True) -> None:
         """Fault injection: the plant's actuator (0..5) stops following its PWM pulse."""
         self._lib.tfwh_jam(self._h, actuator, 1 if jammed else 0)
+
+
+# ---- the ARM image in QEMU ------------------------------------------------------------------
+EMU_ELF = FIRMWARE_DIR / "build" / "arm" / "tensegrity_fw_emu.elf"
+TOOLS = ("arm-none-eabi-gcc", "qemu-system-arm")
+INSTALL = ("sudo apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm "
+           "(or `make firmware-tools` as root)")
+SYSCLK_HZ = 168_000_000  #: the emulated core clock (QEMU netduinoplus2), SysTick's clock
+
+
+def missing_tools() -> list[str]:
+    return [t for t in TOOLS if shutil.which(t) is None]
+
+
+def build_arm() -> Path:
+    """``make firmware`` in the firmware folder (incremental); the QEMU image."""
+    r = subprocess.run(["make", "-s", "-C", str(FIRMWARE_DIR), "firmware"], capture_output=True,
+                       text=True)
+    if r.returncode:
+        raise CoreBuildError(r.stdout + r.stderr)
+    return EMU_ELF
+
+
+#: util-linux's setpriv gives QEMU a parent-death signal: no QEMU outlives the test process
+DIE_WITH_PARENT = ["setpriv", "--pdeathsig", "KILL", "--"] if shutil.which("setpriv") else []
+
+
+class Qemu:
+    """``qemu-system-arm -M netduinoplus2`` running the emulator image: USART1 (the
+    Bluetooth UART) on a pty (``path``), USART2 (the debug console) into ``debug_log``.
+    ``icount``: QEMU's -icount shift ("auto": virtual time tracks real time, no lost
+    ticks; "0": one instruction per virtual nanosecond, for instruction counts)."""
+
+    def __init__(self, debug_log: Path, icount: str = "auto", elf: Path = EMU_ELF,
+                 timeout: float = 15.0):
+        import re
+        import select
+        import time
+
+        self.debug_log = Path(debug_log)
+        self.proc = subprocess.Popen(
+            [*DIE_WITH_PARENT, "qemu-system-arm", "-M", "netduinoplus2", "-kernel", str(elf), "-display", "none",
+             "-monitor", "none", "-serial", "pty", "-serial", f"file:{self.debug_log}",
+             "-icount", f"shift={icount}"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + timeout
+        line = ""
+        while time.monotonic() < deadline:
+            r, _, _ = select.select([self.proc.stdout], [], [], 0.2)
+            if r:
+                line = self.proc.stdout.readline()
+                m = re.search(r"(/dev/pts/\d+)", line)
+                if m:
+                    self.path = m.group(1)
+                    return
+                if not line:
+                    break
+        self.close()
+        raise RuntimeError(f"QEMU did not give its pty: {line!r}")
+
+    def debug_lines(self) -> list[str]:
+        return self.debug_log.read_text(errors="replace").splitlines() \
+            if self.debug_log.exists() else []
+
+    def status(self) -> dict[str, int]:
+        """The last once-a-second status line of the firmware (key=value integers)."""
+        lines = [ln for ln in self.debug_lines() if ln.startswith("fw t_ms=")]
+        if not lines:
+            return {}
+        return {k: int(v) for k, v in (kv.split("=") for kv in lines[-1].split()[1:])}
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc.stdout:
+            self.proc.stdout.close()

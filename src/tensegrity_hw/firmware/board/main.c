@@ -81,21 +81,27 @@ int main(void) {
 #else
     board_debug("tensegrity firmware 1.0.0 up\n");
 #endif
-    uint64_t next_report = board_now_us() + 1000000u;
+    uint64_t next_report = board_now_us() + 1000000u, last_arrival = 0;
     for (;;) {
         board_watchdog_kick();
-        uint8_t b;
-        uint32_t stamp;
-        while (board_rx_pop(&b, &stamp)) {
-            uint32_t age = board_cycles() - stamp;
+        uint8_t b[64];
+        uint32_t stamp[64];
+        unsigned n = 0;
+        while (n < 64 && board_rx_pop(&b[n], &stamp[n])) n++;
+        if (n) { /* arrival times [us] from the cycle stamps, never backwards */
+            uint32_t now_cyc = board_cycles();
             uint64_t now = board_now_us();
-            uint64_t arrival = now - age / BOARD_CYCLES_PER_US;
-            if (tfw_receive(&fw, &b, 1, arrival) & TFW_EV_SETPOINTS) {
-                tfw_control(&fw, board_now_us());
-                board_pwm_write(fw.setpoint_nm);
-                lat_last = board_cycles() - stamp;
-                lat_n++;
-                if (lat_last > lat_max) lat_max = lat_last;
+            for (unsigned i = 0; i < n; i++) {
+                uint64_t arrival = now - (now_cyc - stamp[i]) / BOARD_CYCLES_PER_US;
+                if (arrival < last_arrival) arrival = last_arrival;
+                last_arrival = arrival;
+                if (tfw_receive(&fw, &b[i], 1, arrival) & TFW_EV_SETPOINTS) {
+                    tfw_control(&fw, board_now_us());
+                    board_pwm_write(fw.setpoint_nm);
+                    lat_last = board_cycles() - stamp[i];
+                    lat_n++;
+                    if (lat_last > lat_max) lat_max = lat_last;
+                }
             }
         }
         if (board_tick) {

@@ -154,10 +154,11 @@ static unsigned scan(tproto_decoder_t *d, bool stale, tproto_on_frame on_frame, 
 unsigned tproto_feed(tproto_decoder_t *d, const uint8_t *data, size_t n, uint64_t now_us,
                      tproto_on_frame on_frame, void *ctx) {
     unsigned frames = 0;
-    if (d->len && d->have_rx && now_us - d->last_rx_us > TPROTO_INTER_BYTE_TIMEOUT_US) {
+    if (d->len && d->have_rx && now_us > d->last_rx_us &&
+        now_us - d->last_rx_us > TPROTO_INTER_BYTE_TIMEOUT_US) { /* clocks never run back */
         frames += scan(d, true, on_frame, ctx);
     }
-    if (n) {
+    if (n && (!d->have_rx || now_us > d->last_rx_us)) {
         d->last_rx_us = now_us;
         d->have_rx = true;
     }

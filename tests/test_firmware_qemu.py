@@ -1,0 +1,371 @@
+"""Firmware in the loop: the ARM build of the firmware (src/tensegrity_hw/firmware, `make
+firmware`) in ``qemu-system-arm -M netduinoplus2`` (an emulated STM32F405), its Bluetooth
+UART on a pty, the simulated actuator plant compiled into the image. Driven over that pty
+by a serial client and by ``hw_node``: HELLO, the documented replies, commands and STATE,
+garbage, the watchdog, link loss, and a library gait through ``tensegrity-eval campaign
+--backend hw``.
+
+Needs gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm (``make test``
+installs them as root); elsewhere the module is skipped with the install command, except
+where TENSEGRITY_REQUIRE_FIRMWARE=1 (.ci/run) makes a missing tool a failure. Every QEMU is
+stopped by its test (and dies with the test process: setpriv --pdeathsig).
+
+Measurements (printed; the figures are in docs/firmware.md, no speed is asserted):
+``test_the_command_to_pwm_time_in_instructions`` (QEMU -icount shift=0: one instruction per
+virtual ns, read through SysTick) and the round trips of
+``test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it`` (serial) and
+``test_hw_node_drives_the_emulated_mcu`` (through hw_node).
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import serial
+
+import fwcore
+from simclient import SimClient, stop_process
+from test_hw import start_hw_node
+from test_hw_link_protocol import doc_block
+from tensegrity_hw import protocol as P
+
+pytestmark = [pytest.mark.slow]
+
+_missing = fwcore.missing_tools()
+if _missing:
+    if os.environ.get("TENSEGRITY_REQUIRE_FIRMWARE") == "1":
+        raise RuntimeError(f"{', '.join(_missing)} missing and TENSEGRITY_REQUIRE_FIRMWARE=1: "
+                           f"{fwcore.INSTALL}")
+    pytest.skip(f"{', '.join(_missing)} not installed: {fwcore.INSTALL}", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def image():
+    return fwcore.build_arm()
+
+
+@pytest.fixture()
+def mcu(image, tmp_path):
+    q = fwcore.Qemu(tmp_path / "debug.log")
+    try:
+        yield q
+    finally:
+        q.close()
+        assert not q.alive()
+
+
+class Wire:
+    """The host end of the pty: frames out, decoded firmware frames in (host time)."""
+
+    def __init__(self, path: str):
+        self.port = serial.serial_for_url(path, timeout=0.01)
+        self.decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
+        self.seq = 0
+        self.got: list[tuple[float, P.Frame]] = []
+
+    def send(self, msg_or_frame) -> int:
+        """Sends a message (the next seq) or raw frame bytes; the seq used."""
+        if isinstance(msg_or_frame, bytes):
+            self.port.write(msg_or_frame)
+            return -1
+        seq = self.seq
+        self.port.write(P.encode(msg_or_frame, seq))
+        self.seq = (self.seq + 1) & 0xFFFF
+        return seq
+
+    def poll(self) -> list[tuple[float, P.Frame]]:
+        data = self.port.read(max(1, self.port.in_waiting))  # returns at the first byte
+        now = time.monotonic()
+        new = [(now, f) for f in self.decoder.feed(data, now)]
+        self.got += new
+        return new
+
+    def until(self, predicate, timeout: float, heartbeat: float | None = 0.1):
+        """Polls (sending heartbeats) until ``predicate(frame)``; that (time, frame)."""
+        deadline = time.monotonic() + timeout
+        next_hb = time.monotonic()
+        while time.monotonic() < deadline:
+            for t, f in self.poll():
+                if predicate(f):
+                    return t, f
+            if heartbeat is not None and time.monotonic() >= next_hb:
+                self.send(P.Heartbeat())
+                next_hb += heartbeat
+        raise AssertionError(f"nothing matched in {timeout} s")
+
+    def run(self, seconds: float, heartbeat: float | None = 0.1) -> list[P.Message]:
+        """Polls for ``seconds`` (with heartbeats); the messages received meanwhile."""
+        k = len(self.got)
+        try:
+            self.until(lambda f: False, seconds, heartbeat)
+        except AssertionError:
+            pass
+        return [f.message for _, f in self.got[k:]]
+
+    def run_until_ms(self, time_ms: int, heartbeat: float | None = 0.1,
+                     timeout: float = 20.0) -> list[P.Message]:
+        """Polls until a STATE of firmware time >= ``time_ms`` (the emulated clock need not
+        keep pace with this machine's); the messages received meanwhile."""
+        k = len(self.got)
+        self.until(lambda f: isinstance(f.message, P.State) and f.message.time_ms >= time_ms,
+                   timeout, heartbeat)
+        return [f.message for _, f in self.got[k:]]
+
+    def fw_ms(self) -> int:
+        """The firmware time of the next STATE [ms]."""
+        return self.until(lambda f: isinstance(f.message, P.State), 10.0, None)[1].message.time_ms
+
+    def hello(self, timeout: float = 10.0) -> P.Hello:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:  # the host's rule: HELLO_REQUEST every 0.5 s
+            self.send(P.HelloRequest())
+            try:
+                return self.until(lambda f: isinstance(f.message, P.Hello), 0.5, None)[1].message
+            except AssertionError:
+                continue
+        raise AssertionError("no HELLO")
+
+    def close(self):
+        self.port.close()
+
+
+@pytest.fixture()
+def wire(mcu):
+    w = Wire(mcu.path)
+    yield w
+    w.close()
+
+
+def states(messages) -> list[P.State]:
+    return [m for m in messages if isinstance(m, P.State)]
+
+
+# ---- the emulated MCU over its pty ------------------------------------------------------------
+def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
+    assert wire.hello() == P.Hello((1, 0, 0), int(P.Capability.BATTERY), 6, 50)
+    t0 = wire.fw_ms()
+    s = states(wire.run_until_ms(t0 + 1500))
+    dt = [b.time_ms - a.time_ms for a, b in zip(s, s[1:])]
+    assert len(s) > 20 and min(dt) >= 20 and statistics.median(dt) <= 21  # 50 Hz: >= 20 Hz
+    assert all(x.lengths == (0.2,) * 6 and x.moving == 0 and x.battery == 7.4 for x in s)
+    assert s[-1].faults == 0  # the heartbeats kept the watchdog quiet
+
+
+def test_every_documented_firmware_reply_comes_back_from_the_emulated_mcu(wire):
+    wire.hello()
+    lines = doc_block("firmware replies: meaning | host frame | reply")
+    assert len(lines) >= 10
+    for line in lines:
+        meaning, frame, reply = (x.strip() for x in line.rsplit("|", 2))
+        t0 = wire.fw_ms()
+        k = len(wire.got)
+        wire.send(bytes.fromhex(frame))
+        wire.run_until_ms(t0 + 200, heartbeat=None)  # the reply comes before that STATE
+        got = [f.message for _, f in wire.got[k:] if not isinstance(f.message, P.State)]
+        # the MCU has sent frames since boot: its seq is not 0, the message is the same
+        want = [] if reply == "-" else [f.message for f in P.Decoder().feed(bytes.fromhex(reply))]
+        assert got == want, meaning
+
+
+def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, mcu):
+    wire.hello()
+    rtt = []
+    for k in range(20):  # the serial round trip of a command: write -> its ACK
+        t0 = time.monotonic()
+        seq = wire.send(P.SetTargets({5: (0.2 + 0.0001 * (k % 2), 0.014)}))
+        t, _ = wire.until(lambda f: f.message == P.Ack(seq, P.MsgType.SET_TARGETS), 2.0)
+        rtt.append(t - t0)
+    wire.run(0.3)
+    seq = wire.send(P.SetTargets({2: (0.25, 0.010)}))
+    t0 = wire.fw_ms()
+    s = states(wire.run_until_ms(t0 + 1000))
+    moving = [x for x in s if x.moving & 0x04]
+    rate = (moving[-1].lengths[2] - moving[0].lengths[2]) / \
+        ((moving[-1].time_ms - moving[0].time_ms) / 1000)
+    assert rate == pytest.approx(0.010, rel=0.02)  # in firmware time (STATE.time_ms)
+    silent_since = s[-1].time_ms  # the host goes silent: no heartbeat from here on
+    quiet = states(wire.run_until_ms(silent_since + 1000, heartbeat=None))
+    assert quiet[-1].faults & P.Fault.WATCHDOG and quiet[-1].moving == 0
+    stop_at = quiet[-1].lengths[2]
+    assert all(x.lengths[2] == stop_at for x in quiet if x.time_ms > silent_since + 600)
+    # the last heartbeat was accepted up to one period (100 ms) before that STATE: it moved
+    # on for 400-500 ms after it (the 500 ms of the watchdog), then stopped
+    assert s[-1].lengths[2] + 0.010 * 0.38 < stop_at < s[-1].lengths[2] + 0.010 * 0.52
+    after = states(wire.run_until_ms(quiet[-1].time_ms + 500))  # heartbeats: the bit clears
+    assert not after[-1].faults & P.Fault.WATCHDOG and after[-1].lengths[2] == stop_at
+    print(f"\nserial round trip SET_TARGETS -> ACK over the pty: median "
+          f"{statistics.median(rtt) * 1e3:.2f} ms, max {max(rtt) * 1e3:.2f} ms (20 commands)")
+    assert mcu.status()["commands"] >= 21
+
+
+def test_garbage_and_damaged_frames_cost_the_emulated_mcu_nothing(wire, mcu):
+    wire.hello()
+    rng = random.Random(26)
+    for _ in range(40):
+        wire.send(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 64))))
+        bad = bytearray(P.encode(P.SetTargets({0: (0.21, 0.014)}), 999))
+        bad[rng.randrange(2, len(bad))] ^= 1 << rng.randrange(8)
+        wire.send(bytes(bad))
+    wire.send(P.SYNC + b"\x01\x12\x00\x00\xff\x00")  # a header announcing 255 bytes, then quiet
+    wire.run_until_ms(wire.fw_ms() + 100)  # 50 ms of silence abandon it
+    seq = wire.send(P.SetTargets({0: (0.21, 0.014)}))
+    wire.until(lambda f: f.message == P.Ack(seq, P.MsgType.SET_TARGETS), 2.0)
+    t0 = wire.fw_ms()
+    s = states(wire.run_until_ms(t0 + 1000))
+    assert s[-1].lengths[0] == pytest.approx(0.21, abs=1e-4)
+    assert wire.decoder.crc_errors == 0  # nothing it sent was damaged
+    wire.run_until_ms(s[-1].time_ms + 1100)  # the next status line
+    status = mcu.status()
+    assert status["crc_errors"] >= 30 and status["commands"] == 1
+    assert status["rx_overruns"] == 0 and status["tx_dropped"] == 0
+
+
+def test_the_command_to_pwm_time_in_instructions(image, tmp_path):
+    """QEMU -icount shift=0: virtual time is one nanosecond per instruction, and SysTick
+    (168 MHz of virtual time) stamps the RX interrupt of a frame's last byte and the end of
+    the PWM writes: instructions = cycles x 1e9 / 168e6."""
+    q = fwcore.Qemu(tmp_path / "debug.log", icount="0")
+    w = Wire(q.path)
+    try:
+        w.hello()
+        n = 0
+        rng = random.Random(26)
+        for k in range(60):  # one to six actuators, at random phases of the 1 ms loop
+            mask = (1 << (k % 6 + 1)) - 1
+            seq = w.send(P.SetTargets({i: (0.2 + 0.001 * (k % 5), 0.014) for i in range(6)
+                                       if mask >> i & 1}))
+            w.until(lambda f, s=seq: f.message == P.Ack(s, P.MsgType.SET_TARGETS), 2.0)
+            w.run(rng.uniform(0.005, 0.03))
+            n += 1
+        w.run_until_ms(w.fw_ms() + 1100)  # the next status line
+        status = q.status()
+    finally:
+        w.close()
+        q.close()
+    assert status["commands"] == n and status["rx2pwm_n"] == n
+    cycles = status["rx2pwm_max_cycles"]
+    insns = cycles * 1e9 / fwcore.SYSCLK_HZ
+    assert 0 < insns < 1e6  # within the 1 ms control period (a sanity bound, not a target)
+    print(f"\nreceived command frame -> PWM written, worst of {n}: {cycles} SysTick cycles "
+          f"= {insns:.0f} instructions (QEMU -icount shift=0)")
+
+
+# ---- hw_node and the campaign ------------------------------------------------------------------
+@pytest.fixture()
+def robot(ros, mcu, request):
+    ns = f"/fwq{os.getpid() % 1000}"
+    params = getattr(request, "param", ())
+    node = start_hw_node(ns, mcu.path, "stale_timeout:=0.3", *params)
+    client = SimClient(ros, ns, name="fwq_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 5, 30), stop_process(node)
+        yield ns, client, node, mcu
+    finally:
+        client.close()
+        if node.poll() is None:
+            os.kill(node.pid, signal.SIGCONT)
+        stop_process(node)
+
+
+def link_diags(client):
+    return [d for d in client.diagnostics if d.name.endswith(": link")]
+
+
+@pytest.mark.ros
+def test_hw_node_drives_the_emulated_mcu(robot):
+    ns, client, node, mcu = robot
+    # a command: its round trip through hw_node to the emulated MCU and back as STATE
+    client.states.clear()
+    t0 = time.monotonic()
+    client.command({"A5": 0.214})
+    assert client.spin(lambda: client.states and client.states[-1].lengths[4] > 0.2001, 10)
+    first_motion = time.monotonic() - t0
+    assert client.spin(lambda: client.states[-1].lengths[4] > 0.2139, 10)
+    t = [s.stamp_ns * 1e-9 for s in client.states]
+    assert len(t) > 20 and statistics.median(b - a for a, b in zip(t, t[1:])) < 0.05  # >= 20 Hz
+    L = [s.lengths[4] for s in client.states]
+    pts = [(ti, x) for ti, x in zip(t, L) if 0.2015 < x < 0.2125]
+    rate = (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0])
+    # in this machine's time, which the emulated clock follows only roughly (QEMU -icount
+    # auto); the exact rate is checked in firmware time over the serial link above
+    assert rate == pytest.approx(0.014, rel=0.3)
+    ups = [d for d in link_diags(client) if d.level == b"\x00"]
+    values = {kv.key: kv.value for kv in ups[-1].values}
+    assert int(values["crc_errors"]) == 0 and int(values["unconfirmed"]) == 0
+    print(f"\nhw_node: command published -> first STATE showing motion: "
+          f"{first_motion * 1e3:.0f} ms; link counters {values}")
+
+    # the firmware watchdog stops the robot when hw_node freezes mid-motion
+    client.command({"A6": 0.256})
+    assert client.spin(lambda: client.states[-1].lengths[5] > 0.203, 10)
+    os.kill(node.pid, signal.SIGSTOP)
+    time.sleep(1.5)
+    os.kill(node.pid, signal.SIGCONT)
+    client.spin_for(1.5)
+    client.states.clear()
+    assert client.spin(lambda: len(client.states) > 10, 10)
+    held = [s.lengths[5] for s in client.states[-10:]]
+    assert max(held) - min(held) < 1e-4 and held[-1] < 0.2 + 0.014 * 2.5
+
+    # link loss: the MCU's UART goes away; ERROR on /diagnostics, no state invented
+    k = len(client.diagnostics)
+    mcu.close()
+    assert client.spin(lambda: any(d.name.endswith(": link") and d.level == b"\x02"
+                                   for d in client.diagnostics[k:]), 15)
+    n = len(client.states)
+    client.spin_for(0.5)
+    assert len(client.states) == n
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("robot", [("start_face:=TO-5",)], indirect=True)
+def test_a_library_gait_runs_through_the_campaign_cli_on_the_emulated_mcu(robot, tmp_path):
+    ns, client, node, mcu = robot
+    out = tmp_path / "campaign"
+    cli = subprocess.Popen(
+        [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--backend", "hw",
+         "--namespace", ns, "--gaits", "12", "--samples", "1", "--out", str(out),
+         "--no-progress"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        bufsize=1)
+    transcript: list[str] = []
+
+    def operator():  # answers the prompts the CLI shows, as a person at the console would
+        for line in cli.stdout:
+            transcript.append(line)
+            if "[robot] Place the robot" in line:
+                cli.stdin.write("ok\n")
+                cli.stdin.flush()
+            elif "[robot] Which face" in line:
+                cli.stdin.write("TC-2\n")
+                cli.stdin.flush()
+
+    th = threading.Thread(target=operator, daemon=True)
+    th.start()
+    try:
+        deadline = time.monotonic() + 240
+        while cli.poll() is None and time.monotonic() < deadline:
+            client.spin_for(0.2)  # records the actuator states the gait produces
+        assert cli.poll() is not None, "campaign did not finish in 240 s"
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+        cli.wait()
+        th.join(5)
+    text = "".join(transcript)
+    assert cli.returncode == 0, text[-3000:]
+    assert "1 trials in" in text and (out / "results.csv").exists()
+    # gait 12 (TO-5 -> TC-2): A1 -26.4 mm, A3 +33.6 mm, A4 -26.4 mm, executed by the firmware
+    L = [s.lengths for s in client.states]
+    assert min(x[0] for x in L) == pytest.approx(0.2 - 0.0264, abs=5e-4)
+    assert max(x[2] for x in L) == pytest.approx(0.2 + 0.0336, abs=5e-4)
+    assert min(x[3] for x in L) == pytest.approx(0.2 - 0.0264, abs=5e-4)
+    assert max(x[1] for x in L) < 0.2002  # A2 is not part of the gait
+    assert mcu.status()["commands"] >= 3
