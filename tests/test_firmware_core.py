@@ -13,7 +13,9 @@ tests/fwcore.py) against the same vectors and scenarios as the Python reference 
 from __future__ import annotations
 
 import inspect
+import os
 import random
+import shutil
 import struct
 
 import pytest
@@ -25,6 +27,13 @@ import test_protocol
 from fwcore import CFirmware
 from tensegrity_hw import protocol as P
 from tensegrity_hw.firmware import Firmware
+
+if shutil.which("cc") is None and shutil.which("gcc") is None:
+    if os.environ.get("TENSEGRITY_REQUIRE_FIRMWARE") == "1":
+        raise RuntimeError("no C compiler and TENSEGRITY_REQUIRE_FIRMWARE=1: "
+                           "apt-get install gcc libc6-dev")
+    pytest.skip("no C compiler for the host build of the firmware core: "
+                "sudo apt-get install gcc libc6-dev", allow_module_level=True)
 
 SCENARIO_MODULES = (test_hw_link_protocol, test_hw)
 

@@ -296,11 +296,22 @@ def test_hw_node_drives_the_emulated_mcu(robot):
     # in this machine's time, which the emulated clock follows only roughly (QEMU -icount
     # auto); the exact rate is checked in firmware time over the serial link above
     assert rate == pytest.approx(0.014, rel=0.3)
+    trips = [first_motion]
+    for k in range(1, 8):  # more round trips: 1 mm steps, each from rest
+        at = client.states[-1].lengths[4]
+        t0 = time.monotonic()
+        client.command({"A5": 0.214 + 0.001 * (k % 2)})
+        assert client.spin(lambda: abs(client.states[-1].lengths[4] - at) > 5e-5, 10)
+        trips.append(time.monotonic() - t0)
+        assert client.spin(lambda: abs(client.states[-1].lengths[4] - 0.214 - 0.001 * (k % 2))
+                           < 5e-5, 10)
+        client.spin_for(0.1)
     ups = [d for d in link_diags(client) if d.level == b"\x00"]
     values = {kv.key: kv.value for kv in ups[-1].values}
     assert int(values["crc_errors"]) == 0 and int(values["unconfirmed"]) == 0
-    print(f"\nhw_node: command published -> first STATE showing motion: "
-          f"{first_motion * 1e3:.0f} ms; link counters {values}")
+    print(f"\nhw_node round trip, command published -> first STATE showing the motion "
+          f"(8 commands): median {statistics.median(trips) * 1e3:.0f} ms, "
+          f"min {min(trips) * 1e3:.0f} ms, max {max(trips) * 1e3:.0f} ms; link {values}")
 
     # the firmware watchdog stops the robot when hw_node freezes mid-motion
     client.command({"A6": 0.256})

@@ -135,8 +135,10 @@ static void inputs_start(void) {
 /* Feedback potentiometers on PC0..PC5 = ADC123_IN10..IN15 (A1..A6), the battery through a
  * 20k/10k divider on PB0 = ADC12_IN8, ESTOP on PB12 (pull-up; an NC switch to GND: pressed
  * or a broken wire reads high). Calibration: ADC counts at 156 mm and at 256 mm. */
+#ifndef FEEDBACK_NONE
 static const uint16_t cal_min[6] = {0, 0, 0, 0, 0, 0};
 static const uint16_t cal_max[6] = {4095, 4095, 4095, 4095, 4095, 4095};
+#endif
 
 static uint16_t adc_read(uint32_t channel) {
     ADC_SQR3 = channel;
@@ -150,7 +152,11 @@ static uint16_t adc_read(uint32_t channel) {
 
 void board_read_inputs(int32_t meas_nm[6], uint16_t *battery_mv, bool *estop_pressed) {
     for (int i = 0; i < 6; i++) {
+#ifdef FEEDBACK_NONE /* actuators without a feedback output: report the commanded pulse */
+        meas_nm[i] = act_pulse_to_nm(pulses[i]);
+#else
         meas_nm[i] = act_adc_to_nm(adc_read(10u + (uint32_t)i), cal_min[i], cal_max[i]);
+#endif
     }
     *battery_mv = (uint16_t)((uint32_t)adc_read(8) * 3300u * 3u / 4095u);
     *estop_pressed = (GPIO_IDR(GPIOB_BASE) >> 12) & 1u;

@@ -15,7 +15,7 @@
 #define FW_PATCH 0
 
 static tfw_t fw;
-static uint32_t lat_max, lat_last, lat_n;
+static uint32_t lat_max, lat_last, lat_n, lat_min = UINT32_MAX;
 
 static void emit(void *ctx, const uint8_t *frame, size_t n) {
     (void)ctx;
@@ -56,6 +56,8 @@ static void report(uint64_t now_us) {
     p = put_u32(p, lat_n);
     p = put_str(p, " rx2pwm_last_cycles=");
     p = put_u32(p, lat_last);
+    p = put_str(p, " rx2pwm_min_cycles=");
+    p = put_u32(p, lat_n ? lat_min : 0);
     p = put_str(p, " rx2pwm_max_cycles=");
     p = put_u32(p, lat_max);
     p = put_str(p, " rx_overruns=");
@@ -101,6 +103,7 @@ int main(void) {
                     lat_last = board_cycles() - stamp[i];
                     lat_n++;
                     if (lat_last > lat_max) lat_max = lat_last;
+                    if (lat_last < lat_min) lat_min = lat_last;
                 }
             }
         }
