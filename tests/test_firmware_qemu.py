@@ -237,7 +237,7 @@ def test_the_command_to_pwm_time_in_instructions(image, tmp_path):
         w.hello()
         n = 0
         rng = random.Random(26)
-        for k in range(60):  # one to six actuators, at random phases of the 1 ms loop
+        for k in range(100):  # one to six actuators, at random phases of the 1 ms loop
             mask = (1 << (k % 6 + 1)) - 1
             seq = w.send(P.SetTargets({i: (0.2 + 0.001 * (k % 5), 0.014) for i in range(6)
                                        if mask >> i & 1}))
@@ -253,8 +253,12 @@ def test_the_command_to_pwm_time_in_instructions(image, tmp_path):
     cycles = status["rx2pwm_max_cycles"]
     insns = cycles * 1e9 / fwcore.SYSCLK_HZ
     assert 0 < insns < 1e6  # within the 1 ms control period (a sanity bound, not a target)
-    print(f"\nreceived command frame -> PWM written, worst of {n}: {cycles} SysTick cycles "
-          f"= {insns:.0f} instructions (QEMU -icount shift=0)")
+    best = status["rx2pwm_min_cycles"]
+    print(f"\nreceived command frame -> PWM written, {n} commands (QEMU -icount shift=0): "
+          f"worst {cycles} SysTick cycles = {insns:.0f} instructions, best {best} cycles = "
+          f"{best * 1e9 / fwcore.SYSCLK_HZ:.0f} instructions; longest control period "
+          f"{status['tick_max_cycles']} cycles = "
+          f"{status['tick_max_cycles'] * 1e9 / fwcore.SYSCLK_HZ:.0f} instructions")
 
 
 # ---- hw_node and the campaign ------------------------------------------------------------------

@@ -15,7 +15,7 @@
 #define FW_PATCH 0
 
 static tfw_t fw;
-static uint32_t lat_max, lat_last, lat_n, lat_min = UINT32_MAX;
+static uint32_t lat_max, lat_last, lat_n, lat_min = UINT32_MAX, tick_max;
 
 static void emit(void *ctx, const uint8_t *frame, size_t n) {
     (void)ctx;
@@ -60,6 +60,8 @@ static void report(uint64_t now_us) {
     p = put_u32(p, lat_n ? lat_min : 0);
     p = put_str(p, " rx2pwm_max_cycles=");
     p = put_u32(p, lat_max);
+    p = put_str(p, " tick_max_cycles=");
+    p = put_u32(p, tick_max);
     p = put_str(p, " rx_overruns=");
     p = put_u32(p, board_rx_overruns);
     p = put_str(p, " tx_dropped=");
@@ -107,7 +109,8 @@ int main(void) {
                 }
             }
         }
-        if (board_tick) {
+        if (board_tick) { /* one control period; its duration bounds a command's wait */
+            uint32_t c0 = board_cycles();
             board_tick = 0;
             board_read_inputs(meas, &battery, &estop);
             tfw_set_inputs(&fw, meas, battery, estop);
@@ -119,6 +122,8 @@ int main(void) {
                 next_report += 1000000u;
                 report(now);
             }
+            uint32_t d = board_cycles() - c0;
+            if (d > tick_max) tick_max = d;
         }
         board_tx_pump();
         cpu_irq_off();
