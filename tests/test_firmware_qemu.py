@@ -263,10 +263,9 @@ def test_the_command_to_pwm_time_in_instructions(image, tmp_path):
 
 # ---- hw_node and the campaign ------------------------------------------------------------------
 @pytest.fixture()
-def robot(ros, mcu, request):
+def robot(ros, mcu):
     ns = f"/fwq{os.getpid() % 1000}"
-    params = getattr(request, "param", ())
-    node = start_hw_node(ns, mcu.path, "stale_timeout:=0.3", *params)
+    node = start_hw_node(ns, mcu.path, "stale_timeout:=0.3")
     client = SimClient(ros, ns, name="fwq_client", node_name="hw_node")
     try:
         assert client.spin(lambda: len(client.states) > 5, 30), stop_process(node)
@@ -334,15 +333,58 @@ def test_hw_node_drives_the_emulated_mcu(robot):
     mcu.close()
     assert client.spin(lambda: any(d.name.endswith(": link") and d.level == b"\x02"
                                    for d in client.diagnostics[k:]), 15)
+    seen_ns = time.time_ns()  # hw_node stamps STATE with the system clock (same machine)
     n = len(client.states)
-    client.spin_for(0.5)
-    assert len(client.states) == n
+    client.spin_for(1.0)
+    # what still arrives was on its way before the link went down; nothing is stamped
+    # after it, before the first reconnect try (0.2 s: the pty's number is free then, and
+    # may be another program's by the time hw_node opens it again)
+    late = [s for s in client.states[n:] if seen_ns < s.stamp_ns < seen_ns + 150_000_000]
+    assert not late
+
+
+class StateRecorder:
+    """Subscribes to the robot's actuator_state only: a campaign refuses to run while
+    another node publishes on its robot's topics (its trial logs would mix)."""
+
+    def __init__(self, ros, namespace: str):
+        from sensor_msgs.msg import JointState
+
+        from tensegrity_msgs_py import conversions as C
+        from tensegrity_msgs_py import interfaces as I
+
+        self.node = ros.create_node("fwq_recorder", namespace=namespace)
+        self.states: list = []
+        self.node.create_subscription(JointState, I.ACTUATOR_STATE_TOPIC,
+                                      lambda m: self.states.append(C.actuator_state_from_msg(m)),
+                                      I.STATE_QOS.to_rclpy())
+
+    def spin_for(self, seconds: float) -> None:
+        from conftest import spin_until
+
+        end = time.monotonic() + seconds
+        spin_until(self.node, lambda: time.monotonic() > end, seconds + 1)
+
+    def close(self) -> None:
+        self.node.destroy_node()
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize("robot", [("start_face:=TO-5",)], indirect=True)
-def test_a_library_gait_runs_through_the_campaign_cli_on_the_emulated_mcu(robot, tmp_path):
-    ns, client, node, mcu = robot
+def test_a_library_gait_runs_through_the_campaign_cli_on_the_emulated_mcu(ros, mcu, tmp_path):
+    ns = f"/fwqc{os.getpid() % 1000}"
+    node = start_hw_node(ns, mcu.path, "start_face:=TO-5")
+    client = StateRecorder(ros, ns)
+    try:
+        _run_gait_12(ns, client, mcu, tmp_path)
+    finally:
+        client.close()
+        stop_process(node)
+
+
+def _run_gait_12(ns, client, mcu, tmp_path):
+    from conftest import spin_until
+
+    assert spin_until(client.node, lambda: len(client.states) > 5, 30), "hw_node: no STATE"
     out = tmp_path / "campaign"
     cli = subprocess.Popen(
         [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--backend", "hw",
@@ -376,7 +418,9 @@ def test_a_library_gait_runs_through_the_campaign_cli_on_the_emulated_mcu(robot,
         th.join(5)
     text = "".join(transcript)
     assert cli.returncode == 0, text[-3000:]
-    assert "1 trials in" in text and (out / "results.csv").exists()
+    assert "1 trials in" in text
+    rows = (out / "results.csv").read_text().splitlines()
+    assert rows[1].startswith("12,TO-TC,3,0.60,") and rows[1].split(",")[5] == "1"  # 1 trial
     # gait 12 (TO-5 -> TC-2): A1 -26.4 mm, A3 +33.6 mm, A4 -26.4 mm, executed by the firmware
     L = [s.lengths for s in client.states]
     assert min(x[0] for x in L) == pytest.approx(0.2 - 0.0264, abs=5e-4)
