@@ -313,12 +313,24 @@ def test_a_length_reading_off_the_stroke_faults_that_actuator_and_the_host_drops
     fw = CFirmware()
     fw.receive(P.encode(P.SetTargets({0: (0.25, 0.014), 1: (0.25, 0.014)}), 1))
     hold_link(fw, 0.2)
+    at = fw.lengths[1]
     fw.break_sensor(1)
     fw.receive(P.encode(P.Heartbeat(), 2))
     (f,) = [f for f in P.Decoder(accept=P.FIRMWARE_TYPES).feed(fw.tick(0.02))]
     assert isinstance(f.message, P.Invalid) and "A2 0.1 mm" in f.message.reason
-    assert fw.faults & 0x3F == 0x02 and fw.targets[1] == 0.156  # held, clamped to the stroke
-    assert fw.lengths[0] > 0.2028  # A1 goes on
+    # held where it was commanded, not driven to an end of the stroke by the bad reading
+    assert fw.faults & 0x3F == 0x02 and fw.targets[1] == pytest.approx(at, abs=3e-4)
+    hold_link(fw, 0.5)
+    assert fw.pulses[1] == fwcore_pulse(fw.targets[1])
+    assert fw.lengths[0] > 0.2098  # A1 goes on
+    fw.receive(P.encode(P.Stop(), 3))  # a STOP does not move it either
+    hold_link(fw, 0.1)
+    assert fw.faults & 0x3F == 0x02 and fw.targets[1] == pytest.approx(at, abs=3e-4)
+
+
+def fwcore_pulse(length: float) -> int:
+    """The PWM compare value of a length [m] (84 MHz timer: 1 ms at 156 mm, 2 ms at 256 mm)."""
+    return 84000 + round((length - 0.156) * 84000 / 0.1)
 
 
 def test_low_battery_is_flagged_with_hysteresis_and_refuses_nothing():

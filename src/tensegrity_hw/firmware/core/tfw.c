@@ -24,9 +24,14 @@ static int32_t clamp_len(int32_t nm) {
     return nm < TFW_MIN_LEN_NM ? TFW_MIN_LEN_NM : nm > TFW_MAX_LEN_NM ? TFW_MAX_LEN_NM : nm;
 }
 
-/* Actuator i holds where it is measured (STOP, watchdog, ESTOP, faults). */
+static bool plausible(int32_t nm) { return nm >= TFW_SENSOR_MIN_NM && nm <= TFW_SENSOR_MAX_NM; }
+
+/* Actuator i holds where it is measured (STOP, watchdog, ESTOP, faults) -- or, when its
+ * reading is implausible (a sensor failure), where it was last commanded: a broken wire
+ * never drives an actuator to an end of its stroke. */
 static void hold(tfw_t *fw, int i) {
-    fw->target_nm[i] = fw->setpoint_nm[i] = clamp_len(fw->meas_nm[i]);
+    int32_t at = plausible(fw->meas_nm[i]) ? fw->meas_nm[i] : fw->setpoint_nm[i];
+    fw->target_nm[i] = fw->setpoint_nm[i] = clamp_len(at);
     fw->slew_rem[i] = 0;
     fw->stall_us[i] = 0;
 }
@@ -159,8 +164,7 @@ uint32_t tfw_set_inputs(tfw_t *fw, const int32_t meas_nm[TFW_N], uint16_t batter
     fw->events = 0;
     memcpy(fw->meas_nm, meas_nm, sizeof fw->meas_nm);
     for (int i = 0; i < TFW_N; i++) { /* a reading off the stroke is a sensor failure */
-        if ((meas_nm[i] < TFW_SENSOR_MIN_NM || meas_nm[i] > TFW_SENSOR_MAX_NM) &&
-            !(fw->faults >> i & 1u)) {
+        if (!plausible(meas_nm[i]) && !(fw->faults >> i & 1u)) {
             fw->faults |= (uint16_t)(1u << i);
             hold(fw, i);
             fw->events |= TFW_EV_SETPOINTS;
@@ -168,7 +172,7 @@ uint32_t tfw_set_inputs(tfw_t *fw, const int32_t meas_nm[TFW_N], uint16_t batter
     }
     for (int i = 0; i < TFW_N; i++) { /* the period's setpoint not reached: a stall? */
         int32_t err = fw->setpoint_nm[i] - meas_nm[i];
-        if ((err < 0 ? -err : err) <= TFW_STALL_ERR_NM) {
+        if (!plausible(meas_nm[i]) || (err < 0 ? -err : err) <= TFW_STALL_ERR_NM) {
             fw->stall_us[i] = 0;
         } else if ((fw->stall_us[i] += fw->period_us) > TFW_STALL_US) {
             fw->faults |= (uint16_t)(1u << i); /* stopped until an ACKed STOP */
