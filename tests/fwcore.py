@@ -24,6 +24,11 @@ ESTOP = 1 << 10
 _lib: ctypes.CDLL | None = None
 
 
+class NotInCCore(TypeError):
+    """A Python-firmware option the C core does not have (an IMU, a physics plant, link
+    fault injection): a scenario that needs it cannot run on the C core."""
+
+
 class CoreBuildError(RuntimeError):
     """The host build of the C core failed (its compiler output is the message)."""
 
@@ -111,7 +116,10 @@ class CFirmware:
     over-current report of that actuator, ESTOP the emergency-stop switch pressed (clearing
     it: released); other bits are the firmware's own and cannot be set."""
 
-    def __init__(self, firmware: tuple[int, int, int] = (1, 0, 0), state_rate: float = 50.0):
+    def __init__(self, firmware: tuple[int, int, int] = (1, 0, 0), state_rate: float = 50.0,
+                 **options):
+        if options:
+            raise NotInCCore(f"the C core has no {', '.join(sorted(options))} option")
         self._lib = lib()
         self._h = self._lib.tfwh_new(*firmware, int(state_rate))
         if not self._h:

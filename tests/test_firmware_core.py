@@ -74,7 +74,10 @@ def test_the_scenarios_are_found():
 @pytest.mark.parametrize("module, scenario, kwargs", SCENARIOS)
 def test_the_c_core_passes_the_python_firmware_scenario(module, scenario, kwargs, monkeypatch):
     monkeypatch.setattr(module, "Firmware", CFirmware)
-    scenario(**kwargs)
+    try:
+        scenario(**kwargs)
+    except fwcore.NotInCCore as e:  # e.g. Firmware(imu=True): Python-emulator-only
+        pytest.skip(str(e))
 
 
 # ---- codec ------------------------------------------------------------------------------------
