@@ -293,12 +293,8 @@ def test_hw_node_drives_the_emulated_mcu(robot):
     assert client.spin(lambda: client.states[-1].lengths[4] > 0.2139, 10)
     t = [s.stamp_ns * 1e-9 for s in client.states]
     assert len(t) > 20 and statistics.median(b - a for a, b in zip(t, t[1:])) < 0.05  # >= 20 Hz
-    L = [s.lengths[4] for s in client.states]
-    pts = [(ti, x) for ti, x in zip(t, L) if 0.2015 < x < 0.2125]
-    rate = (pts[-1][1] - pts[0][1]) / (pts[-1][0] - pts[0][0])
-    # in this machine's time, which the emulated clock follows only roughly (QEMU -icount
-    # auto); the exact rate is checked in firmware time over the serial link above
-    assert rate == pytest.approx(0.014, rel=0.3)
+    # (the slew rate is checked in firmware time over the serial link above: this machine's
+    # clock and the emulated one agree only as far as its load lets QEMU keep pace)
     trips = [first_motion]
     for k in range(1, 8):  # more round trips: 1 mm steps, each from rest
         at = client.states[-1].lengths[4]
