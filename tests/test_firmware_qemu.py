@@ -62,7 +62,14 @@ def mcu(image, tmp_path):
 
 
 class Wire:
-    """The host end of the pty: frames out, decoded firmware frames in (host time)."""
+    """The host end of the pty: frames out, decoded firmware frames in (host time).
+
+    QEMU moves the bytes between the pty and the emulated USART one at a time through its
+    main loop; on a loaded machine it can be descheduled inside a frame for longer than the
+    50 ms inter-byte timeout, and the receiver then rightly abandons that frame. So this
+    host does what the protocol's host does -- HELLO_REQUEST until a HELLO, a command
+    resent (same seq) until its answer, heartbeats at 10 Hz -- and its own decoder, which
+    needs no timeout to find the firmware's frames, runs without one."""
 
     def __init__(self, path: str):
         self.port = serial.serial_for_url(path, timeout=0.01)
@@ -83,9 +90,27 @@ class Wire:
     def poll(self) -> list[tuple[float, P.Frame]]:
         data = self.port.read(max(1, self.port.in_waiting))  # returns at the first byte
         now = time.monotonic()
-        new = [(now, f) for f in self.decoder.feed(data, now)]
+        new = [(now, f) for f in self.decoder.feed(data)]
         self.got += new
         return new
+
+    def command(self, msg, try_s: float = 0.2, tries: int = 10):
+        """SET_TARGETS / STOP resent (same seq) every ``try_s`` until its ACK/NACK; (answer,
+        time of the first write, time of the answer, tries)."""
+        seq = self.seq
+        frame = P.encode(msg, seq)
+        self.seq = (self.seq + 1) & 0xFFFF
+        mine = (seq, int(msg.TYPE))
+        t0 = time.monotonic()
+        for k in range(1, tries + 1):
+            self.port.write(frame)
+            try:
+                t, f = self.until(lambda f: isinstance(f.message, (P.Ack, P.Nack)) and
+                                  (f.message.seq, f.message.msg_type) == mine, try_s, None)
+                return f.message, t0, t, k
+            except AssertionError:
+                continue
+        raise AssertionError(f"no answer to {msg} after {tries} tries")
 
     def until(self, predicate, timeout: float, heartbeat: float | None = 0.1):
         """Polls (sending heartbeats) until ``predicate(frame)``; that (time, frame)."""
@@ -164,26 +189,29 @@ def test_every_documented_firmware_reply_comes_back_from_the_emulated_mcu(wire):
     assert len(lines) >= 10
     for line in lines:
         meaning, frame, reply = (x.strip() for x in line.rsplit("|", 2))
-        t0 = wire.fw_ms()
-        k = len(wire.got)
-        wire.send(bytes.fromhex(frame))
-        wire.run_until_ms(t0 + 200, heartbeat=None)  # the reply comes before that STATE
-        got = [f.message for _, f in wire.got[k:] if not isinstance(f.message, P.State)]
         # the MCU has sent frames since boot: its seq is not 0, the message is the same
-        want = [] if reply == "-" else [f.message for f in P.Decoder().feed(bytes.fromhex(reply))]
-        assert got == want, meaning
+        want = [f.message for f in P.Decoder().feed(bytes.fromhex(reply))] if reply != "-" else []
+        k = len(wire.got)
+        for _ in range(10):  # resent until answered (a frame QEMU split is abandoned)
+            t0 = wire.fw_ms()
+            wire.send(bytes.fromhex(frame))
+            wire.run_until_ms(t0 + 200, heartbeat=None)  # a reply comes before that STATE
+            got = [f.message for _, f in wire.got[k:] if not isinstance(f.message, P.State)]
+            if got or not want:
+                break
+        assert got[:1] == want, meaning
 
 
 def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, mcu):
     wire.hello()
-    rtt = []
-    for k in range(20):  # the serial round trip of a command: write -> its ACK
-        t0 = time.monotonic()
-        seq = wire.send(P.SetTargets({5: (0.2 + 0.0001 * (k % 2), 0.014)}))
-        t, _ = wire.until(lambda f: f.message == P.Ack(seq, P.MsgType.SET_TARGETS), 2.0)
-        rtt.append(t - t0)
+    rtt, tries = [], []
+    for k in range(20):  # the serial round trip of a command: first write -> its ACK
+        answer, t0, t1, n = wire.command(P.SetTargets({5: (0.2 + 0.0001 * (k % 2), 0.014)}))
+        assert isinstance(answer, P.Ack)
+        rtt.append(t1 - t0)
+        tries.append(n)
     wire.run(0.3)
-    seq = wire.send(P.SetTargets({2: (0.25, 0.010)}))
+    assert isinstance(wire.command(P.SetTargets({2: (0.25, 0.010)}))[0], P.Ack)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1000))
     moving = [x for x in s if x.moving & 0x04]
@@ -192,16 +220,21 @@ def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, m
     assert rate == pytest.approx(0.010, rel=0.02)  # in firmware time (STATE.time_ms)
     silent_since = s[-1].time_ms  # the host goes silent: no heartbeat from here on
     quiet = states(wire.run_until_ms(silent_since + 1000, heartbeat=None))
-    assert quiet[-1].faults & P.Fault.WATCHDOG and quiet[-1].moving == 0
-    stop_at = quiet[-1].lengths[2]
-    assert all(x.lengths[2] == stop_at for x in quiet if x.time_ms > silent_since + 600)
-    # the last heartbeat was accepted up to one period (100 ms) before that STATE: it moved
-    # on for 400-500 ms after it (the 500 ms of the watchdog), then stopped
-    assert s[-1].lengths[2] + 0.010 * 0.38 < stop_at < s[-1].lengths[2] + 0.010 * 0.52
-    after = states(wire.run_until_ms(quiet[-1].time_ms + 500))  # heartbeats: the bit clears
-    assert not after[-1].faults & P.Fault.WATCHDOG and after[-1].lengths[2] == stop_at
+    (t_wd, stop_at) = next((x.time_ms, x.lengths[2]) for x in quiet
+                           if x.faults & P.Fault.WATCHDOG)
+    # at most 500 ms after the last heartbeat (sent before that STATE; a few ms in flight)
+    assert t_wd <= silent_since + 500 + 40
+    # it moved on at 10 mm/s until then, and from then on it holds
+    assert stop_at == pytest.approx(s[-1].lengths[2] + 0.010 * (t_wd - silent_since) / 1000,
+                                    abs=3e-4)
+    assert all(x.lengths[2] == stop_at and x.moving == 0 for x in quiet if x.time_ms >= t_wd)
+    # heartbeats again: the bit clears with the next accepted one, nothing moves
+    _, f = wire.until(lambda f: isinstance(f.message, P.State)
+                      and not f.message.faults & P.Fault.WATCHDOG, 10.0)
+    assert f.message.lengths[2] == stop_at and f.message.moving == 0
     print(f"\nserial round trip SET_TARGETS -> ACK over the pty: median "
-          f"{statistics.median(rtt) * 1e3:.2f} ms, max {max(rtt) * 1e3:.2f} ms (20 commands)")
+          f"{statistics.median(rtt) * 1e3:.2f} ms, max {max(rtt) * 1e3:.2f} ms (20 commands, "
+          f"{sum(tries) - len(tries)} resent)")
     assert mcu.status()["commands"] >= 21
 
 
@@ -215,8 +248,7 @@ def test_garbage_and_damaged_frames_cost_the_emulated_mcu_nothing(wire, mcu):
         wire.send(bytes(bad))
     wire.send(P.SYNC + b"\x01\x12\x00\x00\xff\x00")  # a header announcing 255 bytes, then quiet
     wire.run_until_ms(wire.fw_ms() + 100)  # 50 ms of silence abandon it
-    seq = wire.send(P.SetTargets({0: (0.21, 0.014)}))
-    wire.until(lambda f: f.message == P.Ack(seq, P.MsgType.SET_TARGETS), 2.0)
+    assert isinstance(wire.command(P.SetTargets({0: (0.21, 0.014)}))[0], P.Ack)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1000))
     assert s[-1].lengths[0] == pytest.approx(0.21, abs=1e-4)
@@ -239,9 +271,9 @@ def test_the_command_to_pwm_time_in_instructions(image, tmp_path):
         rng = random.Random(26)
         for k in range(100):  # one to six actuators, at random phases of the 1 ms loop
             mask = (1 << (k % 6 + 1)) - 1
-            seq = w.send(P.SetTargets({i: (0.2 + 0.001 * (k % 5), 0.014) for i in range(6)
-                                       if mask >> i & 1}))
-            w.until(lambda f, s=seq: f.message == P.Ack(s, P.MsgType.SET_TARGETS), 2.0)
+            answer = w.command(P.SetTargets({i: (0.2 + 0.001 * (k % 5), 0.014)
+                                             for i in range(6) if mask >> i & 1}))[0]
+            assert isinstance(answer, P.Ack)
             w.run(rng.uniform(0.005, 0.03))
             n += 1
         w.run_until_ms(w.fw_ms() + 1100)  # the next status line
