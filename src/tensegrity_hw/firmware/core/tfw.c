@@ -50,11 +50,12 @@ void tfw_init(tfw_t *fw, const tfw_config_t *cfg, const int32_t meas_nm[TFW_N],
     tproto_decoder_init(&fw->dec);
     fw->emit = emit;
     fw->ctx = ctx;
-    fw->now_us = fw->last_host_us = fw->next_state_us = now_us;
+    fw->now_us = fw->last_host_us = fw->next_state_us = fw->inputs_us = now_us;
     memcpy(fw->meas_nm, meas_nm, sizeof fw->meas_nm);
     fw->battery_mv = battery_mv;
     for (int i = 0; i < TFW_N; i++) {
         fw->speed[i] = TFW_MAX_SPEED_WIRE;
+        fw->setpoint_nm[i] = TFW_REST_NM; /* where a boot reading that is off the stroke holds */
         hold(fw, i);
     }
 }
@@ -170,11 +171,14 @@ uint32_t tfw_set_inputs(tfw_t *fw, const int32_t meas_nm[TFW_N], uint16_t batter
             fw->events |= TFW_EV_SETPOINTS;
         }
     }
+    uint64_t since = fw->now_us - fw->inputs_us; /* control time since the last inputs */
+    fw->inputs_us = fw->now_us;
+    uint32_t elapsed = since > TFW_STALL_US ? TFW_STALL_US + 1u : (uint32_t)since;
     for (int i = 0; i < TFW_N; i++) { /* the period's setpoint not reached: a stall? */
         int32_t err = fw->setpoint_nm[i] - meas_nm[i];
         if (!plausible(meas_nm[i]) || (err < 0 ? -err : err) <= TFW_STALL_ERR_NM) {
             fw->stall_us[i] = 0;
-        } else if ((fw->stall_us[i] += fw->period_us) > TFW_STALL_US) {
+        } else if ((fw->stall_us[i] += elapsed) > TFW_STALL_US) {
             fw->faults |= (uint16_t)(1u << i); /* stopped until an ACKed STOP */
             hold(fw, i);
             fw->events |= TFW_EV_SETPOINTS;
@@ -234,7 +238,6 @@ uint32_t tfw_control(tfw_t *fw, uint64_t now_us) {
         }
         fw->setpoint_nm[i] = clamp_len(fw->setpoint_nm[i]);
     }
-    fw->period_us = (uint32_t)dt;
     return fw->events;
 }
 

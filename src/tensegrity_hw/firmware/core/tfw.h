@@ -18,6 +18,7 @@
 #define TFW_MAX_LEN_WIRE 2560u          /* 256.0 mm */
 #define TFW_MIN_LEN_NM 156000000
 #define TFW_MAX_LEN_NM 256000000
+#define TFW_REST_NM 200000000        /* mid-stroke: the home length */
 #define TFW_MAX_SPEED_WIRE 140u         /* 14.0 mm/s */
 #define TFW_SENSOR_MIN_NM 150000000     /* plausible measurements: the stroke +- 6 mm */
 #define TFW_SENSOR_MAX_NM 262000000
@@ -63,7 +64,7 @@ typedef struct {
     uint16_t speed[TFW_N];      /* commanded speed, wire units */
     uint32_t slew_rem[TFW_N];   /* sub-nanometre remainder of the slew */
     uint32_t stall_us[TFW_N];   /* how long the tracking error has exceeded the limit */
-    uint32_t period_us;         /* the last control period (the time the actuators had) */
+    uint64_t inputs_us;         /* control time of the last tfw_set_inputs */
     uint16_t faults;
     uint16_t battery_mv;
     bool estop;
