@@ -226,6 +226,19 @@ def test_after_a_second_of_adversarial_line_and_a_pause_a_command_is_acked(make)
 
 
 @pytest.mark.parametrize("make", [Firmware, CFirmware], ids=["python", "c"])
+def test_state_comes_at_the_rate_the_hello_announces(make):
+    # ticks of 1-7 ms (the Python emulator's loop: 5 ms; the board's: 1 ms) for 10 s
+    fw = make()
+    (hello,) = test_hw.frames(fw.receive(P.encode(P.HelloRequest(), 0)))
+    rng = random.Random(3)
+    n = 0
+    while fw.now < 10.0:
+        fw.receive(P.encode(P.Heartbeat(), 1))
+        n += sum(isinstance(m, P.State) for m in test_hw.frames(fw.tick(rng.randrange(1, 8) / 1000)))
+    assert abs(n - hello.state_rate_hz * 10) <= 1  # 500 in 10 s, not 20 ms + a tick apart
+
+
+@pytest.mark.parametrize("make", [Firmware, CFirmware], ids=["python", "c"])
 def test_the_firmware_seq_wraps_from_65535_to_0(make):
     fw = make()
     d = P.Decoder()
@@ -282,7 +295,7 @@ def test_pressing_the_estop_stops_a_moving_actuator_and_refuses_commands():
     fw.receive(P.encode(P.SetTargets({3: (0.25, 0.014)}), 1))
     hold_link(fw, 0.5)
     fw.set_estop(True)
-    (s,) = hold_link(fw, 0.02)
+    s = hold_link(fw, 0.02)[-1]
     assert s.faults & P.Fault.ESTOP and s.moving == 0
     stopped = fw.lengths[3]
     assert stopped == pytest.approx(0.207, abs=2e-4)
@@ -339,7 +352,7 @@ def fwcore_pulse(length: float) -> int:
 def test_low_battery_is_flagged_with_hysteresis_and_refuses_nothing():
     fw = CFirmware()
     fw.set_battery(6.5)
-    (s,) = hold_link(fw, 0.02)
+    s = hold_link(fw, 0.02)[-1]
     assert s.faults & P.Fault.LOW_BATTERY and s.battery == pytest.approx(6.5)
     assert test_hw.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 1))) == \
         [P.Ack(1, P.MsgType.SET_TARGETS)]

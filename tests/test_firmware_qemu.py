@@ -178,7 +178,8 @@ def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1500))
     dt = [b.time_ms - a.time_ms for a, b in zip(s, s[1:])]
-    assert len(s) > 20 and min(dt) >= 20 and statistics.median(dt) <= 21  # 50 Hz: >= 20 Hz
+    rate = (len(s) - 1) / ((s[-1].time_ms - s[0].time_ms) / 1000)
+    assert rate == pytest.approx(50, rel=0.03) and max(dt) <= 50  # the HELLO's rate; >= 20 Hz
     assert all(x.lengths == (0.2,) * 6 and x.moving == 0 and x.battery == 7.4 for x in s)
     assert s[-1].faults == 0  # the heartbeats kept the watchdog quiet
 

@@ -150,7 +150,11 @@ class Firmware:
                 self.lengths[i] += max(-step, min(step, d))
         out = b""
         if self.now >= self._next_state - 1e-9:
-            self._next_state = self.now + 1.0 / self.state_rate
+            # the HELLO's rate on average: the next STATE is due one period after this
+            # one was (not after this tick), unless a long tick left it behind
+            self._next_state += 1.0 / self.state_rate
+            if self._next_state <= self.now + 1e-9:
+                self._next_state = self.now + 1.0 / self.state_rate
             accel = None
             if self.imu:
                 accel = self.plant.accel() if self.plant is not None else (0.0, 0.0, P.G)

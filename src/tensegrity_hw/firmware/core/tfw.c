@@ -262,7 +262,13 @@ bool tfw_state(tfw_t *fw) {
     if (fw->now_us < fw->next_state_us) {
         return false;
     }
-    fw->next_state_us = fw->now_us + 1000000u / fw->cfg.state_rate_hz;
+    /* the HELLO's rate on average: due one period after this one was due (not after
+     * now), unless a long control period left it behind */
+    uint32_t period = 1000000u / fw->cfg.state_rate_hz;
+    fw->next_state_us += period;
+    if (fw->next_state_us <= fw->now_us) {
+        fw->next_state_us = fw->now_us + period;
+    }
     tproto_state_t s = {
         .time_ms = (uint32_t)(fw->now_us / 1000u),
         .moving = tfw_moving(fw),
