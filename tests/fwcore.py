@@ -252,6 +252,7 @@ class Qemu:
                  timeout: float = 15.0):
         import re
         import select
+        import threading
         import time
 
         self.debug_log = Path(debug_log)
@@ -269,11 +270,18 @@ class Qemu:
                 m = re.search(r"(/dev/pts/\d+)", line)
                 if m:
                     self.path = m.group(1)
+                    self.output: list[str] = [line]
+                    # keep reading what QEMU prints, so a full pipe never blocks it
+                    threading.Thread(target=self._drain, daemon=True).start()
                     return
                 if not line:
                     break
         self.close()
         raise RuntimeError(f"QEMU did not give its pty: {line!r}")
+
+    def _drain(self) -> None:
+        for line in self.proc.stdout:
+            self.output.append(line)
 
     def debug_lines(self) -> list[str]:
         return self.debug_log.read_text(errors="replace").splitlines() \
@@ -297,5 +305,4 @@ class Qemu:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        if self.proc.stdout:
-            self.proc.stdout.close()
+
