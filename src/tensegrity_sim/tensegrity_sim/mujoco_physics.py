@@ -195,6 +195,7 @@ def _on_mujoco_warning(text: str) -> None:
 mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_EQUALITY = mujoco.mjtConstraint.mjCNSTR_EQUALITY
 #: The slide joints' stroke [m] (relative to the 200 mm rest length).
 _SLIDE_LOW = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH
 _SLIDE_HIGH = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
@@ -262,6 +263,8 @@ class MuJoCoPhysics(TwinBase):
         self._ground_geom = gid("ground") if self._ground else -1
         self._eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"A{s + 1}")
                              for s in range(6)])
+        self._actuator_of_eq = np.zeros(m.neq, dtype=int)  # equality id -> actuator index
+        self._actuator_of_eq[self._eq] = np.arange(6)
         self._ref0 = np.zeros(6)  # slide position at the last servo update [m]
         self._vref = np.zeros(6)  # the reference's speed since then [m/s]
         self._since = 0  # steps since the last servo update
@@ -409,10 +412,8 @@ class MuJoCoPhysics(TwinBase):
         forces on their slide joints."""
         d = self.data
         out = np.zeros(6)
-        rows = np.flatnonzero(d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-        for r in rows:
-            k = int(np.flatnonzero(self._eq == d.efc_id[r])[0])
-            out[k] = d.efc_force[r]
+        rows = np.flatnonzero(d.efc_type[:d.nefc] == _EQUALITY)
+        out[self._actuator_of_eq[d.efc_id[rows]]] = d.efc_force[rows]
         return out
 
     def _cable_tensions(self) -> np.ndarray:
