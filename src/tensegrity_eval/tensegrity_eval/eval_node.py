@@ -49,6 +49,57 @@ EVAL_PARAMETERS = (
 )
 
 
+class LaunchArgumentError(ValueError):
+    """A launch argument's text that is not a value of its parameter's type."""
+
+
+def parse_launch_argument(name: str, text: str, kind: Any) -> Any:
+    """A launch argument (text) as the eval_node parameter's value of type ``kind``
+    (``str``, ``int``, ``List[int]``, ``List[str]``). A list is written as a YAML list
+    (``'[1, 10]'``) or comma-separated (``1,10``, ``/w0,/w1``); an empty text is the
+    empty list. Raises :class:`LaunchArgumentError` naming the argument and the forms."""
+    import typing
+
+    import yaml
+
+    text = str(text).strip()
+    if typing.get_origin(kind) is list:
+        (item,) = typing.get_args(kind)
+        if text.startswith("["):
+            try:
+                raw = yaml.safe_load(text)
+            except yaml.YAMLError:
+                raw = None
+            if not isinstance(raw, list):
+                raise LaunchArgumentError(f"{name}:={text!r} is not a list (write 1,10 or "
+                                          "'[1, 10]')")
+        else:
+            raw = [t.strip() for t in text.split(",")] if text else []
+        if not raw:  # nothing given: the parameter's default ([0] / ['']: the config's)
+            return list(next(p.default for p in EVAL_PARAMETERS if p.name == name))
+        try:
+            return [_item(t, item) for t in raw]
+        except ValueError:
+            what = "integers" if item is int else "names"
+            raise LaunchArgumentError(f"{name}:={text!r} is not a list of {what} (write "
+                                      + ("1,10 or '[1, 10]')" if item is int else
+                                         "/w0,/w1 or \"['/w0', '/w1']\")")) from None
+    if kind is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise LaunchArgumentError(f"{name}:={text!r} is not an integer") from None
+    return text
+
+
+def _item(value: Any, kind: type) -> Any:
+    if kind is int:
+        if isinstance(value, bool) or isinstance(value, float):
+            raise ValueError(value)
+        return int(value)
+    return "" if value is None else str(value)
+
+
 def settings_markdown() -> str:
     """The docs table of the eval node's parameters."""
     return Settings(EVAL_PARAMETERS).markdown()
@@ -77,8 +128,16 @@ def main(argv: list[str] | None = None) -> int:
     an error, 128 + signal (130 SIGINT, 143 SIGTERM) interrupted: the trials logged so far
     are kept and the campaign resumes when started again with the same parameters. Any
     number of SIGINT/SIGTERM: the first stops the campaign (its trial threads end, the
-    sim workers it started are stopped), the others are ignored until the clean-up is done."""
-    stop = init_rclpy(argv if argv is not None else sys.argv)
+    sim workers it started are stopped), the others are ignored until the clean-up is done.
+    ``--help``/``-h`` (before ``--ros-args``) prints the parameters and exits 0 before
+    rclpy is initialised: no node, no campaign, nothing written."""
+    from tensegrity_msgs_py.node_params import usage, wants_help
+
+    args = argv if argv is not None else sys.argv
+    if wants_help(args):
+        print(usage("eval_node", __doc__.split("\n\n", 1)[0], EVAL_PARAMETERS))
+        return 0
+    stop = init_rclpy(args)
     node = None
     try:
         with stop.raising():
