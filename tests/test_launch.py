@@ -59,3 +59,49 @@ def test_the_campaign_launch_shuts_down_when_eval_node_exits_and_names_no_campai
     # the campaign's name comes from the analysis or the given config, never from a file
     # the launch hands over (the packaged campaign.yaml names itself 'robustness')
     assert "campaign.yaml" not in src and "out/robustness" not in src
+
+
+@pytest.mark.parametrize("text,value", [("1,10", [1, 10]), ("[1, 10]", [1, 10]),
+                                        (" 4 ", [4]), ("[0]", [0]), ("", [0])])
+def test_the_campaign_launch_takes_gait_ids_comma_separated_or_as_a_yaml_list(text, value):
+    from typing import List
+
+    from tensegrity_eval.eval_node import parse_launch_argument
+
+    assert parse_launch_argument("gaits", text, List[int]) == value
+
+
+@pytest.mark.parametrize("text,value", [("/w0,/w1", ["/w0", "/w1"]),
+                                        ("['/w0', '/w1']", ["/w0", "/w1"]), ("['']", [""])])
+def test_the_campaign_launch_takes_namespaces_comma_separated_or_as_a_yaml_list(text, value):
+    from typing import List
+
+    from tensegrity_eval.eval_node import parse_launch_argument
+
+    assert parse_launch_argument("namespaces", text, List[str]) == value
+
+
+@pytest.mark.parametrize("name,text,kind,msg", [
+    ("gaits", "1,x", "List[int]", "gaits:='1,x' is not a list of integers (write 1,10 or "
+                                  "'[1, 10]')"),
+    ("gaits", "[1, 2.5]", "List[int]", "gaits:='[1, 2.5]' is not a list of integers"),
+    ("gaits", "[1, 10", "List[int]", "gaits:='[1, 10' is not a list"),
+    ("workers", "two", "int", "workers:='two' is not an integer")])
+def test_a_bad_launch_argument_is_refused_naming_it_and_the_forms_it_takes(name, text, kind,
+                                                                            msg):
+    from typing import List  # noqa: F401 - eval'd below
+
+    from tensegrity_eval.eval_node import LaunchArgumentError, parse_launch_argument
+
+    with pytest.raises(LaunchArgumentError) as e:
+        parse_launch_argument(name, text, eval(kind))
+    assert str(e.value).startswith(msg)
+
+
+def test_the_campaign_launch_converts_every_argument_with_the_eval_nodes_parser():
+    tree = ast.parse(CAMPAIGN.read_text())
+    (opaque,) = _calls(tree, "OpaqueFunction")
+    fn = _kw(opaque, "function").id
+    body = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == fn)
+    assert _calls(body, "parse_launch_argument")
+    assert not _calls(tree, "ParameterValue")  # its YAML conversion refused 1,10

@@ -15,12 +15,14 @@ Needs ``launch`` / ``launch_ros`` (a full ROS 2 Jazzy install). pip users run
 from typing import List
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
+from launch.actions import (DeclareLaunchArgument, EmitEvent, OpaqueFunction,
+                            RegisterEventHandler)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from launch_ros.parameter_descriptions import ParameterValue
+
+from tensegrity_eval.eval_node import parse_launch_argument
 
 #: The type each eval_node parameter is given as (a launch argument is text).
 TYPES = {"analysis": str, "config": str, "out": str, "workers": int, "samples": int,
@@ -42,20 +44,28 @@ def generate_launch_description():
                 DeclareLaunchArgument("samples", default_value="0",
                                       description="robustness samples (0 = the config's)"),
                 DeclareLaunchArgument("gaits", default_value="[0]",
-                                      description="gait ids, e.g. '[1, 4, 10]' ([0] = the "
-                                                  "config's)"),
+                                      description="gait ids, e.g. 1,4,10 or '[1, 4, 10]' "
+                                                  "([0] = the config's)"),
                 DeclareLaunchArgument("namespaces", default_value="['']",
-                                      description="namespaces of running sim/hw nodes to use "
-                                                  "([''] = start workers sim nodes)")]
-    params = {name: ParameterValue(LaunchConfiguration(name), value_type=vtype)
+                                      description="namespaces of running sim/hw nodes to use, "
+                                                  "e.g. /w0,/w1 ([''] = start workers sim "
+                                                  "nodes)")]
+    return LaunchDescription([*declared, OpaqueFunction(function=_eval_node)])
+
+
+def _eval_node(context):
+    """The eval node with every argument converted to its parameter's type here
+    (``gaits:=1,10`` and ``gaits:="[1, 10]"`` alike; a bad value stops the launch with
+    the argument's name and the forms it takes, not a conversion traceback)."""
+    params = {name: parse_launch_argument(name, LaunchConfiguration(name).perform(context),
+                                          vtype)
               for name, vtype in TYPES.items()}
     eval_node = Node(package="tensegrity_eval", executable="eval_node", name="eval_node",
                      output="screen", parameters=[params])
-    return LaunchDescription([
-        *declared,
+    return [
         eval_node,
         # the campaign is the launch: when it ends (done, failed or interrupted), so does it
         RegisterEventHandler(OnProcessExit(target_action=eval_node,
                                            on_exit=[EmitEvent(event=Shutdown(
                                                reason="eval_node exited"))])),
-    ])
+    ]
