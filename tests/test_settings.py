@@ -30,7 +30,15 @@ def test_a_value_out_of_range_names_setting_value_and_range_in_display_units():
     with pytest.raises(SettingError) as e:
         SLOPE.check(1.0)
     assert str(e.value) == ("slope = 57.2958 deg (1 rad) is outside the valid range "
-                            "[0, 30] deg")
+                            "[0, 30] deg = [0, 0.523599] rad")
+
+
+def test_a_descriptor_in_si_names_the_range_in_the_display_unit_too():
+    d = SLOPE.descriptor()
+    assert d.description == "slope [rad] (valid [0, 30] deg = [0, 0.523599] rad)"
+    (r,) = d.floating_point_range
+    assert (r.from_value, r.to_value) == (0.0, math.radians(30))
+    assert RATE.descriptor().description == "state rate [Hz]"  # nothing to convert
 
 
 def test_an_open_bound_excludes_the_bound_itself():
@@ -42,6 +50,14 @@ def test_an_open_bound_excludes_the_bound_itself():
 def test_text_that_yaml_1_1_left_as_a_string_is_explained():
     with pytest.raises(SettingError, match="1.0e\\+20"):
         RATE.check("1e20")
+
+
+@pytest.mark.parametrize("text", ["nan", "inf", "-inf", "five"])
+def test_text_that_is_no_yaml_1_1_exponent_gets_no_exponent_hint(text):
+    with pytest.raises(SettingError) as e:
+        SLOPE.check(text)
+    assert str(e.value) == (f"slope: {text!r} is not a number "
+                            "(valid: [0, 30] deg = [0, 0.523599] rad)")
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf])

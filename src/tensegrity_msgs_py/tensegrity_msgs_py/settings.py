@@ -37,6 +37,11 @@ def _fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
+#: A number YAML 1.1 leaves as text: an exponent without a dot or without a sign
+#: (``1e20``, ``1.0e20``); ``nan``/``inf`` are not, and get no such hint.
+_YAML11_EXPONENT = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+$")
+
+
 @dataclass(frozen=True)
 class Setting:
     """One setting.
@@ -118,11 +123,23 @@ class Setting:
         return (f"{'(' if self.low_open else '['}{_fmt(lo)}, {_fmt(hi)}"
                 f"{')' if self.high_open else ']'}{u}")
 
+    def range_text_both(self) -> str:
+        """:meth:`range_text`, followed by the SI range where the display unit differs
+        (``[0, 30] deg = [0, 0.523599] rad``): a ROS parameter is set in SI, so a
+        refusal names the range in the unit the value was given in too."""
+        rng = self.range_text()
+        if not rng or self.choices or not self._displays_otherwise():
+            return rng
+        return f"{rng} = {self.range_text(si=True)}"
+
+    def _displays_otherwise(self) -> bool:
+        return self.display_factor != 1.0 or (self.display_unit not in (None, self.unit))
+
     # ---- validation ----------------------------------------------------------------------
     def _number_text(self, v: float) -> str:
         u = self.shown_unit
         shown = f"{_fmt(v * self.display_factor)}" + (f" {u}" if u else "")
-        if self.display_factor != 1.0 or (self.display_unit not in (None, self.unit)):
+        if self._displays_otherwise():
             shown += f" ({_fmt(v)} {self.unit})"
         return shown
 
@@ -130,18 +147,14 @@ class Setting:
         """``value`` as this setting's type (an int for a float becomes that float), or
         SettingError naming the setting, the value and the valid range."""
         kind = self.kind
-        rng = self.range_text()
+        rng = self.range_text_both()
         valid = f" (valid: {rng})" if rng else ""
         if kind is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                if isinstance(value, str):
-                    try:
-                        float(value)
-                    except ValueError:
-                        pass
-                    else:
-                        raise SettingError(f"{self.name}: {value!r} is text, not a number "
-                                           f"(in YAML 1.1 write 1.0e+20, not 1e20){valid}")
+                if isinstance(value, str) and _YAML11_EXPONENT.match(value.strip()):
+                    # YAML 1.1 (ROS parameter files, ros2 param set) reads 1e20 as text
+                    raise SettingError(f"{self.name}: {value!r} is text, not a number "
+                                       f"(in YAML 1.1 write 1.0e+20, not 1e20){valid}")
                 raise SettingError(f"{self.name}: {value!r} is not a number{valid}")
             value = float(value)
         elif kind is int:
@@ -175,6 +188,8 @@ class Setting:
     def ros_description(self) -> str:
         """The descriptor's description: the meaning, the unit, whether start-only."""
         text = self.doc + (f" [{self.unit}]" if self.unit else "")
+        if self._displays_otherwise() and self.range_text():
+            text += f" (valid {self.range_text_both()})"
         return text + (" (read at start only)" if self.read_only else "")
 
     def descriptor(self):
