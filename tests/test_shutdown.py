@@ -130,6 +130,8 @@ def test_hw_node_stops_cleanly(tmp_path, signals):
         code, text = _signal_and_wait(proc, signals, err)
         assert code == 0, text[-3000:]
         assert "Traceback" not in text, text[-3000:]
+        # no callback ran on (or failed against) the executor or node being destroyed
+        assert "never retrieved" not in text and "Destroyable" not in text, text[-3000:]
         assert list(tmp_path.iterdir()) == []
     finally:
         emulator.terminate()

@@ -310,7 +310,8 @@ class HwNode(ParameterGate, Node):
         self._response.clear()
         self._pub_prompt.publish(String(data=prompt))
         self.get_logger().info(f"operator: {prompt}")
-        if not self._response.wait(float(self.get_parameter("operator_timeout").value)):
+        if not self._response.wait(float(self.get_parameter("operator_timeout").value)) \
+                or self._closing.is_set():
             return None
         return self._answer
 
@@ -465,6 +466,12 @@ class HwNode(ParameterGate, Node):
                                                 "last_rejection": self._last_rejection}))
         self._pub_diag.publish(diagnostic_array(self.get_clock().now().nanoseconds, st))
 
+    def release_waits(self) -> None:
+        """Stopping: a callback waiting for the operator returns now (unanswered)."""
+        self._closing.set()
+        self._answer = ""
+        self._response.set()
+
     def destroy_node(self):
         self._closing.set()
         self.link.close()
@@ -497,10 +504,31 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown(timeout_sec=5.0)  # no callback runs on a destroyed node
+        node.release_waits()
+        drain_executor(executor, node)  # no callback runs on a destroyed guard or node
+        executor.shutdown(timeout_sec=5.0)
         node.destroy_node()
         shutdown_rclpy(stop)
     return 0
+
+
+def drain_executor(executor: MultiThreadedExecutor, node: Node, timeout: float = 5.0) -> None:
+    """Wait (up to ``timeout`` s) for the callbacks still running on ``executor``'s
+    threads and fetch what they raised, so that none runs on, nor fails against, the
+    destroyed node. Call it after the last ``spin_once`` and before ``shutdown``:
+    rclpy 7.1.6's ``Executor.shutdown`` does not wait for them (it sets its shut-down
+    flag before checking it) and destroys the executor's guard condition, which a
+    running callback's task triggers when it has taken its message -- "cannot use
+    Destroyable because destruction was requested", raised into a task nobody read:
+    "The following exception was never retrieved" on every Ctrl-C."""
+    deadline = time.monotonic() + timeout
+    futures = list(getattr(executor, "_futures", ()))  # the tasks it submitted
+    while any(not f.done() and not f.cancelled() for f in futures) \
+            and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for f in futures:
+        if f.done() and f.exception() is not None:
+            node.get_logger().error(f"callback failed while stopping: {f.exception()!r}")
 
 
 if __name__ == "__main__":
