@@ -21,9 +21,18 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- SALib (Sobol indices of the study) is on PyPI only: pip install -c constraints.txt SALib -->
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <!-- rosbags: the CDR codec of the trial logs (a rosdep key installing it with pip) -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- pip only (no rosdep key exists): mcap SALib distributed
+       mcap: the MCAP writer/reader of the trial logs; SALib: Sobol indices of the study;
+       distributed: the optional Dask engine. After rosdep install, in the same Python:
+       pip install -c constraints.txt mcap SALib distributed -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>mcap-ros2-support</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
