@@ -129,4 +129,4 @@ def test_markers_draw_struts_tendons_nodes_and_ground_face():
 def test_every_interface_has_a_type_and_direction():
     names = {s.name for s in INTERFACES}
     assert {"actuator_command", "actuator_state", "robot_state", "markers", "/diagnostics",
-            "/clock", "~/reset", "~/stop"} <= names
+            "clock", "~/reset", "~/stop"} <= names

@@ -176,3 +176,50 @@ def test_a_late_joiner_to_robot_state_gets_the_current_state_not_a_backlog(ros, 
         late.destroy_node()
     # sim time never runs backwards: a sample older than `before` would be a stale backlog
     assert got[0].stamp_ns >= before
+
+
+# ---- the clock (issue 25, item 3) -----------------------------------------------------------
+def test_the_sim_clock_is_in_the_sim_nodes_namespace_never_on_the_global_clock(sim):
+    node = sim.node
+    assert sim.spin(lambda: node.count_publishers(f"{NS}/clock") == 1)
+    assert node.count_publishers("/clock") == 0
+    (info,) = node.get_publishers_info_by_topic(f"{NS}/clock")
+    assert info.topic_type == "rosgraph_msgs/msg/Clock"
+
+
+def test_a_subscriber_with_the_default_reliable_qos_gets_the_clock(sim, ros):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    node = ros.create_node("default_qos_clock_reader", namespace=NS)
+    got: list = []
+    try:
+        profile = QoSProfile(depth=10)
+        assert profile.reliability == ReliabilityPolicy.RELIABLE
+        node.create_subscription(Clock, "clock", got.append, profile)
+        assert sim.spin(lambda: (__import__("rclpy").spin_once(node, timeout_sec=0.01),
+                                 len(got) > 3)[1], 30)
+        (info,) = node.get_publishers_info_by_topic(f"{NS}/clock")
+        assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    finally:
+        node.destroy_node()
+
+
+def test_a_use_sim_time_node_beside_the_sim_follows_its_clock_when_remapped(sim, ros):
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    node = ros.create_node("sim_time_reader", namespace=NS,
+                           cli_args=["--ros-args", "-r", f"/clock:={NS}/clock"],
+                           parameter_overrides=[Parameter("use_sim_time", value=True)])
+    try:
+        assert node.get_clock().now().nanoseconds == 0  # no clock message yet
+        assert sim.spin(lambda: (rclpy.spin_once(node, timeout_sec=0.01),
+                                 node.get_clock().now().nanoseconds > 0)[1], 30)
+        t = node.get_clock().now().nanoseconds
+        sim.clock_ns.clear()
+        assert sim.spin(lambda: len(sim.clock_ns) > 0)
+        # sim time, not wall time (a wall stamp is ~1.8e18 ns)
+        assert 0 < t < 10**15 and abs(sim.clock_ns[-1] - t) < 60 * 10**9
+    finally:
+        node.destroy_node()

@@ -316,11 +316,12 @@ def relative_topic(topic: str, namespace: str | None) -> str | None:
     ``actuator_state``), or None for a topic outside it. A relative name (a log written
     before names were fully qualified) is already relative. Global interface topics
     (``/diagnostics``, ``/clock``) are never the robot's, even in the root namespace."""
-    from tensegrity_msgs_py.interfaces import INTERFACES
+    from tensegrity_msgs_py.interfaces import INTERFACES, LEGACY_GLOBAL_TOPICS
 
     if not topic.startswith("/"):
         return topic
-    if namespace is None or topic in {s.name for s in INTERFACES if s.name.startswith("/")}:
+    if namespace is None or topic in {*LEGACY_GLOBAL_TOPICS,
+                                      *(s.name for s in INTERFACES if s.name.startswith("/"))}:
         return None
     prefix = namespace.rstrip("/") + "/"
     return topic[len(prefix):] if topic.startswith(prefix) else None

@@ -5,8 +5,11 @@ node drives either one through them. The dataclasses are plain Python (no ROS im
 :mod:`.conversions` maps them losslessly to and from common_interfaces messages.
 
 Names are relative (resolved in the node's namespace, so parallel sim workers live in
-their own namespaces) except ``/diagnostics`` and ``/clock``, which are global by ROS
-convention.
+their own namespaces) except ``/diagnostics``, global by ROS convention. The clock is
+relative too: a sim node in the root namespace publishes ``/clock`` (what ROS tools and
+``use_sim_time`` nodes read); one in a namespace (a campaign's sim workers) publishes
+``<ns>/clock``, so one domain never carries several clocks on ``/clock``. A
+``use_sim_time`` node next to a namespaced sim remaps it: ``-r /clock:=/w0/clock``.
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ ROBOT_FACE_TOPIC = "robot_face"  #: std_msgs/String: the touching-ground face
 ROBOT_STATE_TOPICS = (ROBOT_STATE_TOPIC, ROBOT_NODES_TOPIC, ROBOT_CENTROID_TOPIC,
                       ROBOT_FACE_TOPIC)
 DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
-CLOCK_TOPIC = "/clock"  #: rosgraph_msgs/Clock (sim only)
+CLOCK_TOPIC = "clock"  #: rosgraph_msgs/Clock (sim only): /clock in the root namespace
 OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
 OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> hw
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
@@ -120,8 +123,13 @@ ROBOT_TYPED_QOS = ROBOT_STATE_QOS
 #: Markers: latched so RViz/Foxglove draw the robot on connect.
 MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
-#: /clock as rclpy's TimeSource subscribes to it.
-CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
+#: The clock: the ROS default QoS (reliable, volatile, keep last 10), so a subscriber
+#: with default settings (``ros2 topic echo``, a plain ``create_subscription``) gets it;
+#: rclpy's TimeSource (best effort, depth 1) matches a reliable publisher too.
+CLOCK_QOS = QosSpec("reliable", "volatile", 10)
+#: Global names of earlier versions: a log written then has ``/clock`` for the sim's
+#: clock, never a robot topic (:func:`tensegrity_eval.mcaplog.relative_topic`).
+LEGACY_GLOBAL_TOPICS = ("/clock",)
 #: Operator prompt: latched, so an operator GUI that joins late sees the open question.
 OPERATOR_QOS = QosSpec("reliable", "transient_local", 1)
 #: Operator answers: volatile (reliable), so a plain ``ros2 topic pub`` (volatile by

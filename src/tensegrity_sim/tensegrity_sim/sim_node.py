@@ -7,8 +7,10 @@ integer taken for a float; physical parameters take effect at the next ``~/reset
 wires the topics and
 services of :mod:`tensegrity_msgs_py.interfaces`, and steps the physics in chunks of
 ``1 / publish_rate`` simulated seconds, paced by ``real_time_factor`` (0 = as fast as
-possible). Sim time is published on ``/clock`` and never runs backwards, also across
-resets.
+possible). Sim time is published on ``clock`` (``/clock`` in the root namespace,
+``<ns>/clock`` in a namespace: one clock per namespace; the ROS default reliable QoS;
+the stamp of every state message is this sim time) and never runs backwards, also
+across resets.
 """
 from __future__ import annotations
 
