@@ -123,7 +123,7 @@ def test_markers_draw_struts_tendons_nodes_and_ground_face():
     by_id = {m.id: m for m in arr.markers}
     assert len(by_id[0].points) == 12 and len(by_id[1].points) == 48
     assert len(by_id[2].points) == 12 and len(by_id[3].points) == 3
-    assert all(m.header.frame_id == "world" for m in arr.markers)
+    assert all(m.header.frame_id == "odom" for m in arr.markers)
 
 
 def test_every_interface_has_a_type_and_direction():

@@ -1,5 +1,5 @@
 """The robot state as standard typed messages (robot_nodes / robot_centroid / robot_face):
-the same values as robot_state, same stamps, frame "ground", from the sim node and the
+the same values as robot_state, same stamps, frame "odom", from the sim node and the
 hardware node (over the firmware emulator)."""
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def test_typed_forms_carry_the_robot_state_values_and_stamp():
     arr, c, face = m[I.ROBOT_NODES_TOPIC], m[I.ROBOT_CENTROID_TOPIC], m[I.ROBOT_FACE_TOPIC]
     for msg in (arr, c):
         assert C.ns_from_time(msg.header.stamp) == st.stamp_ns
-        assert msg.header.frame_id == I.GROUND_FRAME_ID == "ground"
+        assert msg.header.frame_id == I.GROUND_FRAME_ID == "odom"
     assert [(p.position.x, p.position.y, p.position.z) for p in arr.poses] == list(nodes)
     assert all(p.orientation.w == 1.0 for p in arr.poses)
     assert (c.point.x, c.point.y, c.point.z) == st.centroid and face.data == "TC-6"
@@ -73,7 +73,7 @@ def test_a_sim_node_publishes_its_robot_state_as_typed_messages(ros):
         typed.faces.clear()
         assert client.spin(lambda: len(typed.common(client)) >= 10 and len(typed.faces) >= 10, 60)
         for st, arr, c in typed.common(client):
-            assert arr.header.frame_id == c.header.frame_id == "ground"
+            assert arr.header.frame_id == c.header.frame_id == "odom"
             got = [v for p in arr.poses for v in (p.position.x, p.position.y, p.position.z)]
             assert got == pytest.approx([v for p in st.nodes for v in p], abs=1e-12)
             assert (c.point.x, c.point.y, c.point.z) == pytest.approx(st.centroid, abs=1e-12)
@@ -91,7 +91,7 @@ def test_the_hw_node_publishes_its_robot_state_as_typed_messages(hw):  # noqa: F
     assert client.spin(lambda: len(typed.common(client)) >= 5 and len(typed.faces) >= 5, 30)
     for st, arr, c in typed.common(client):
         assert st.source == "hw" and st.nodes is None and st.centroid is None
-        assert arr.poses == [] and arr.header.frame_id == "ground"
+        assert arr.poses == [] and arr.header.frame_id == "odom"
         assert all(math.isnan(v) for v in (c.point.x, c.point.y, c.point.z))
     faces = {s.face for s in client.robot}
     assert set(typed.faces[-3:]) <= faces | {client.latest_robot().face}

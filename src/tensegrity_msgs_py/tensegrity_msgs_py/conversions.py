@@ -14,7 +14,8 @@ from typing import Iterable, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
+from geometry_msgs.msg import (Point, PointStamped, Pose, PoseArray, Quaternion,
+                               TransformStamped, Vector3)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header, String
@@ -203,6 +204,22 @@ def robot_state_typed(state: RobotState) -> dict[str, object]:
             ROBOT_FACE_TOPIC: String(data=state.face)}
 
 
+def transforms_msgs(transforms: Iterable, stamp_ns: int) -> list[TransformStamped]:
+    """:class:`~.frames.Transform` s as ``geometry_msgs/TransformStamped`` (the items of
+    a ``tf2_msgs/TFMessage``), all stamped ``stamp_ns``."""
+    out = []
+    for t in transforms:
+        m = TransformStamped()
+        m.header = Header(stamp=time_from_ns(stamp_ns), frame_id=t.parent)
+        m.child_frame_id = t.child
+        m.transform.translation = Vector3(x=t.translation[0], y=t.translation[1],
+                                          z=t.translation[2])
+        m.transform.rotation = Quaternion(x=t.rotation[0], y=t.rotation[1], z=t.rotation[2],
+                                          w=t.rotation[3])
+        out.append(m)
+    return out
+
+
 # ---- trial record ----------------------------------------------------------------------
 def trial_to_status(rec: TrialRecord) -> DiagnosticStatus:
     level = DiagnosticStatus.OK if rec.success else DiagnosticStatus.WARN
@@ -224,7 +241,7 @@ def _color(r: float, g: float, b: float, a: float = 1.0) -> ColorRGBA:
 def markers_msg(nodes: Sequence[Sequence[float]], face: str, ns: int,
                 marker_ns: str = "tensegrity") -> MarkerArray:
     """Struts (thick grey lines), tendons (thin orange lines), nodes (spheres) and the
-    touching-ground face (green triangle) for RViz / Foxglove, in ``world`` [m]."""
+    touching-ground face (green triangle) for RViz / Foxglove, in ``odom`` [m]."""
     desc = robot_description()
     stamp = time_from_ns(ns)
     # one Point per node, shared by every list that draws it (the message holds values:

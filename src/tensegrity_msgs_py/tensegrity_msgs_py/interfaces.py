@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
+from .frames import FIXED_FRAME
 from .parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED, ACTUATOR_MIN_LENGTH
 from .robot import ACTUATOR_NAMES, N_NODES, robot_description
 
@@ -66,10 +67,12 @@ def rejection_text(reason: str) -> str:
 
 def is_rejection(message: str) -> bool:
     return message.startswith(REJECTED_COMMAND)
-FRAME_ID = "world"  #: frame of positions (z up, REP-103)
-#: frame_id of the typed state topics: the ground-fixed frame the robot state's positions
-#: are given in (the same axes as FRAME_ID).
-GROUND_FRAME_ID = "ground"
+#: The one fixed frame of every message (markers, robot_state, the typed state topics):
+#: ``odom``, ground-fixed, z up (REP-103/105; :mod:`.frames` has base_link and the struts).
+FRAME_ID = FIXED_FRAME
+#: frame_id of the typed state topics: the same fixed frame (it was "ground" before the
+#: frames were unified; the axes were always those of FRAME_ID).
+GROUND_FRAME_ID = FIXED_FRAME
 
 #: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
 LINK_DOWN = "link down"
@@ -160,10 +163,10 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
                   True, True),
     InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
-                  ROBOT_TYPED_QOS, "node positions m (frame ground, identity orientations; "
+                  ROBOT_TYPED_QOS, "node positions m (frame odom, identity orientations; "
                   "no poses where not observed)", True, True),
     InterfaceSpec(ROBOT_CENTROID_TOPIC, "topic", "geometry_msgs/msg/PointStamped", "published",
-                  ROBOT_TYPED_QOS, "centroid m (frame ground; NaN where not observed)",
+                  ROBOT_TYPED_QOS, "centroid m (frame odom; NaN where not observed)",
                   True, True),
     InterfaceSpec(ROBOT_FACE_TOPIC, "topic", "std_msgs/msg/String", "published",
                   ROBOT_TYPED_QOS, "face name, 'none' or 'unknown'", True, True),
@@ -292,7 +295,7 @@ class RobotState:
     Attributes:
         face: touching-ground face name, or ``"none"`` / ``"unknown"``.
         settled: kinetic energy and centroid speed below the backend's thresholds.
-        centroid: mean of the 12 node positions [m] in the world frame, or None.
+        centroid: mean of the 12 node positions [m] in the fixed frame (odom), or None.
         travel: distance of the centroid from its position at the last reset, in the
             ground plane [m], or None.
         nodes: (12 x 3) node positions [m] or None where not observed.
