@@ -131,7 +131,8 @@ def test_hw_parameters_are_described_with_unit_and_range_and_start_only_ones_are
     (r,) = d["retries"].integer_range
     assert (r.from_value, r.to_value, r.step) == (0, 10, 1)
     assert {n for n, x in d.items() if x.read_only} == {"port", "baudrate", "heartbeat_rate",
-                                                         "ack_timeout", "retries"}
+                                                         "ack_timeout", "retries",
+                                                         "hello_timeout", "autostart"}
 
 
 def test_hw_node_takes_an_integer_for_a_float_at_run_time(hw):
@@ -171,7 +172,7 @@ def test_hw_node_takes_an_integer_for_a_float_and_names_unknown_parameters():
     out = Output(node)
     try:
         assert out.wait_for("firmware 1.0.0"), out.text
-        assert "unknown parameter(s) bogus ignored; valid: ack_timeout, baudrate" in out.text
+        assert "unknown parameter(s) bogus ignored; valid: ack_timeout, autostart, baudrate" in out.text
         assert node.poll() is None and "Traceback" not in out.text
     finally:
         stop_process(node)

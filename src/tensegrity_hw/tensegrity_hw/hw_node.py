@@ -20,6 +20,22 @@ the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
   answered on ``operator_response`` -- the CLI does both) to place the robot on
   ``start_face``; with an IMU the face is then checked. Without an IMU the operator is also
   asked for the observed face when the actuators are back at 200 mm after a move.
+
+A managed (lifecycle) node, as ROS drivers are (``ros2 lifecycle get|set /hw_node ...``):
+
+* unconfigured: parameters only; no port is open;
+* ``configure``: opens the port and waits up to ``hello_timeout`` for a compatible HELLO
+  (the firmware's version and actuator count checked); without one the transition fails
+  and the port is closed again. Inactive: state, robot state and diagnostics are
+  published, the heartbeat runs; ``~/stop`` works;
+* ``activate``: the actuators are enabled: ``actuator_command`` and ``~/reset`` are served.
+  Outside the active state a command is refused (reported on /diagnostics, never sent);
+* ``deactivate``: STOP (the actuators stop and hold where they are), commands refused;
+* ``cleanup`` / ``shutdown``: the port is closed.
+
+``autostart`` (default true) configures and activates the node when it starts (retrying
+the configure every ``hello_timeout`` while no robot answers), so ``ros2 run`` and the
+campaign tools work unchanged; ``-p autostart:=false`` leaves it unconfigured.
 """
 from __future__ import annotations
 
@@ -33,6 +49,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -74,6 +91,10 @@ PARAMETERS = (
             "s", 0.02, 2.0, read_only=True),
     Setting("retries", 3, "resends (same seq) before a command is unconfirmed", "", 0, 10,
             read_only=True),
+    Setting("hello_timeout", 5.0, "configure: how long to wait for the firmware's HELLO",
+            "s", 0.1, 600.0, read_only=True),
+    Setting("autostart", True, "configure and activate at start (false: stay unconfigured "
+            "until `ros2 lifecycle set`)", read_only=True),
 )
 _BY_NAME = {p.name: p for p in PARAMETERS}
 
@@ -97,16 +118,88 @@ def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
     return out
 
 
-class HwNode(ParameterGate, Node):
+class HwNode(ParameterGate, LifecycleNode):
     float_parameters = frozenset(p.name for p in PARAMETERS if isinstance(p.default, float))
 
     def __init__(self):
         super().__init__("hw_node")
         self._declare()
-        group = ReentrantCallbackGroup()
-        self._wire(group)
+        self._group = ReentrantCallbackGroup()
+        self.link: SerialLink | None = None
+        self._heartbeat_timer = None
+        self._active = False
+        self._wire(self._group)
         self._init_state()
-        self._start_link(group)
+        self._sender = threading.Thread(target=self._send_commands, daemon=True,
+                                        name="command-sender")
+        self._sender.start()
+        self.create_timer(1.0, self._publish_diagnostics, callback_group=self._group)
+
+    # ---- lifecycle ---------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Open the port; succeed once a compatible HELLO came (within hello_timeout)."""
+        self._start_link(self._group)
+        deadline = time.monotonic() + float(self.get_parameter("hello_timeout").value)
+        while not self.link.up and time.monotonic() < deadline and not self._closing.is_set():
+            time.sleep(0.02)
+        if not self.link.up:
+            why = self._link_msg
+            self._close_link()
+            self.get_logger().error(f"configure failed: no compatible HELLO from "
+                                    f"{self.get_parameter('port').value} within "
+                                    f"{self.get_parameter('hello_timeout').value:g} s ({why})")
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Actuators enabled: commands and ~/reset are served from now on."""
+        self._active = True
+        self.get_logger().info("active: actuator commands enabled")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop and hold: commands refused, a waiting one dropped, STOP sent."""
+        self._active = False
+        self._slot.clear()
+        try:
+            self.link.command(P.Stop())
+            self.get_logger().info("inactive: actuators stopped and holding")
+        except LinkError as e:
+            self.get_logger().warning(f"deactivate: STOP not acknowledged: {e}")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close_link()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self._close_link()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _close_link(self) -> None:
+        if self._heartbeat_timer is not None:
+            self.destroy_timer(self._heartbeat_timer)
+            self._heartbeat_timer = None
+        link, self.link = self.link, None
+        if link is not None:
+            link.close()
+        self._state = None
+        self._link_msg = "not configured"
+
+    def autostart(self, stop: threading.Event) -> None:
+        """Configure (retrying while no robot answers) and activate, until ``stop``."""
+        from lifecycle_msgs.msg import State
+
+        while not stop.is_set() and not self._closing.is_set():
+            if self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+                break
+            stop.wait(1.0)
+        if self._state_id() == State.PRIMARY_STATE_INACTIVE and not stop.is_set():
+            self.trigger_activate()
+
+    def _state_id(self) -> int:
+        return self._state_machine.current_state[0]
 
     def _declare(self) -> None:
         """Check the start-up overrides, declare every parameter with its descriptor."""
@@ -173,17 +266,14 @@ class HwNode(ParameterGate, Node):
         self._closing = threading.Event()
 
     def _start_link(self, group) -> None:
-        """Open the serial link, start the command sender, heartbeat and diagnostics."""
+        """Open the serial link and start the heartbeat (configure)."""
         param = lambda name: self.get_parameter(name).value  # noqa: E731
+        self._link_msg = "connecting"
         self.link = SerialLink(param("port"), self._on_frame, baudrate=param("baudrate"),
                                ack_timeout=param("ack_timeout"), retries=param("retries"),
                                on_state_change=self._on_link).start()
-        self._sender = threading.Thread(target=self._send_commands, daemon=True,
-                                        name="command-sender")
-        self._sender.start()
-        self.create_timer(1.0 / float(param("heartbeat_rate")), self._heartbeat,
-                          callback_group=group)
-        self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
+        self._heartbeat_timer = self.create_timer(1.0 / float(param("heartbeat_rate")),
+                                                  self._heartbeat, callback_group=group)
 
     # ---- parameters ------------------------------------------------------------------------
     def _check_parameters(self, params) -> str | None:
@@ -220,6 +310,8 @@ class HwNode(ParameterGate, Node):
 
     def _stop_quietly(self) -> None:
         try:
+            if self.link is None:
+                return
             self.link.command(P.Stop())
         except LinkError as e:
             self.get_logger().warning(f"STOP after reconnect failed: {e}")
@@ -227,9 +319,10 @@ class HwNode(ParameterGate, Node):
             self.get_logger().error(f"STOP after reconnect failed: {e!r}")
 
     def _heartbeat(self) -> None:
-        if self.link.up:
+        link = self.link
+        if link is not None and link.up:
             try:
-                self.link.send(P.Heartbeat())
+                link.send(P.Heartbeat())
             except LinkError:
                 pass
 
@@ -326,7 +419,19 @@ class HwNode(ParameterGate, Node):
                 return
 
     # ---- commands and services ------------------------------------------------------------------
+    def _refusal(self) -> str | None:
+        """Why the actuators take no command now (None: they do)."""
+        if self._active:
+            return None
+        label = self._state_machine.current_state[1]
+        return (f"hw_node is {label}: actuators are enabled only in the active lifecycle "
+                f"state (ros2 lifecycle set {self.get_fully_qualified_name()} activate)")
+
     def _on_command(self, msg: JointState) -> None:
+        why = self._refusal()
+        if why is not None:
+            self._reject(I.rejection_text(why))
+            return
         try:
             cmd = command_from_msg(msg)
             targets = clamp_targets(cmd)
@@ -353,7 +458,10 @@ class HwNode(ParameterGate, Node):
         if self._reconcile is not None:
             self._reconcile = None  # a newer command makes the old one's fate moot
         try:
-            self.link.command(P.SetTargets(targets))
+            link = self.link
+            if link is None or not self._active:
+                raise LinkError(self._refusal() or "not configured: no port is open")
+            link.command(P.SetTargets(targets))
             self.counts["sent"] += 1
             self._last_command = "acknowledged"
         except CommandRejected as e:
@@ -381,6 +489,9 @@ class HwNode(ParameterGate, Node):
 
     def _on_stop(self, request, response):
         self._slot.clear()  # a STOP overrides a command still waiting
+        if self.link is None:
+            response.success, response.message = False, "not configured: no port is open"
+            return response
         try:
             self.link.command(P.Stop())
             response.success, response.message = True, "actuators stopped"
@@ -393,6 +504,10 @@ class HwNode(ParameterGate, Node):
     def _on_reset(self, request, response):
         face = self.get_parameter("start_face").value
         self._slot.clear()
+        why = self._refusal()
+        if why is not None:
+            response.success, response.message = False, why
+            return response
         try:
             self.link.command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
                                             for i in range(6)}))
@@ -419,12 +534,15 @@ class HwNode(ParameterGate, Node):
     def _publish_diagnostics(self, level_override=None, message: str = "") -> None:
         fq = self.get_fully_qualified_name()
         st = []
-        up = self.link.up
+        link = self.link
+        up = link is not None and link.up
+        lifecycle = self._state_machine.current_state[1]
         st.append(diagnostic_status(f"{fq}: link", DiagnosticStatus.OK if up else DiagnosticStatus.ERROR,
                                     self._link_msg, hardware_id="hw",
-                                    values={"url": self.link.url,
-                                            **{k: str(v) for k, v in
-                                               vars(self.link.stats).items()}}))
+                                    values={"url": self.get_parameter("port").value,
+                                            "lifecycle_state": lifecycle,
+                                            **({k: str(v) for k, v in vars(link.stats).items()}
+                                               if link is not None else {})}))
         slot = self._slot
         st.append(diagnostic_status(
             f"{fq}: commands", DiagnosticStatus.OK, self._last_command, hardware_id="hw",
@@ -474,7 +592,9 @@ class HwNode(ParameterGate, Node):
 
     def destroy_node(self):
         self._closing.set()
-        self.link.close()
+        self._active = False
+        if self.link is not None:
+            self.link.close()
         return super().destroy_node()
 
 
@@ -498,6 +618,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
+    starter = None
+    if node.get_parameter("autostart").value:
+        # the transitions run beside the executor: configure waits for the HELLO
+        starter = threading.Thread(target=node.autostart, args=(stop.event,), daemon=True,
+                                   name="autostart")
+        starter.start()
     try:
         while rclpy.ok() and not stop.requested:
             executor.spin_once(timeout_sec=STOP_POLL)
@@ -505,6 +631,8 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         node.release_waits()
+        if starter is not None:
+            starter.join(timeout=10.0)
         drain_executor(executor, node)  # no callback runs on a destroyed guard or node
         executor.shutdown(timeout_sec=5.0)
         node.destroy_node()

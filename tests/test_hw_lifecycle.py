@@ -1,0 +1,156 @@
+"""The hardware node is a managed (lifecycle) node: unconfigured -> configure (port open,
+HELLO checked) -> inactive (state published, commands refused) -> activate (actuators
+enabled) -> deactivate (STOP: stop and hold) -> cleanup (port closed). Driven through the
+lifecycle services ``ros2 lifecycle`` calls (lifecycle_msgs/srv/ChangeState, GetState),
+against the firmware emulator over a real pty.
+
+No test asserts a duration: waits are generous upper bounds on events that must happen.
+"""
+from __future__ import annotations
+
+import time
+
+import pytest
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+
+from simclient import SimClient, stop_process
+from test_hw import start_emulator, start_hw_node
+from test_hw_link_node import Output
+
+pytestmark = pytest.mark.ros
+
+NS = "/hw_lifecycle"
+NODE = f"{NS}/hw_node"
+
+
+class Lifecycle:
+    """A client of a node's lifecycle services."""
+
+    def __init__(self, client: SimClient, node: str):
+        self.c = client
+        self.get = client.node.create_client(GetState, f"{node}/get_state")
+        self.change = client.node.create_client(ChangeState, f"{node}/change_state")
+        assert self.get.wait_for_service(timeout_sec=60)
+        assert self.change.wait_for_service(timeout_sec=60)
+
+    def _call(self, cli, req):
+        fut = cli.call_async(req)
+        assert self.c.spin(fut.done, 60), "no answer"
+        return fut.result()
+
+    def state(self) -> str:
+        return self._call(self.get, GetState.Request()).current_state.label
+
+    def transition(self, tid: int) -> bool:
+        return self._call(self.change, ChangeState.Request(
+            transition=Transition(id=tid))).success
+
+
+def _rejections(client: SimClient) -> list[str]:
+    return [d.message for d in client.diagnostics if "rejected actuator command" in d.message]
+
+
+@pytest.fixture(scope="module")
+def managed(ros):
+    emulator, path = start_emulator()
+    node = start_hw_node(NS, path, "autostart:=false")
+    out = Output(node)
+    client = SimClient(ros, NS, name="lifecycle_client", node_name="hw_node")
+    try:
+        yield Lifecycle(client, NODE), client, out
+    finally:
+        client.close()
+        stop_process(node)
+        emulator.terminate()
+        emulator.wait(5)
+
+
+def test_it_starts_unconfigured_with_no_port_open_and_refuses_commands(managed):
+    lc, client, out = managed
+    assert lc.state() == "unconfigured"
+    client.command({"A1": 0.21})
+    assert client.spin(lambda: any("unconfigured" in m for m in _rejections(client)), 30)
+    assert client.states == [] and "connected to" not in out.text
+
+
+def test_configure_opens_the_port_checks_hello_and_publishes_state_but_moves_nothing(managed):
+    lc, client, out = managed
+    assert lc.transition(Transition.TRANSITION_CONFIGURE)
+    assert lc.state() == "inactive"
+    assert "firmware 1.0.0" in out.text
+    assert client.spin(lambda: len(client.states) > 5, 30)
+    client.diagnostics.clear()
+    client.command({"A1": 0.21})
+    assert client.spin(lambda: any("inactive" in m for m in _rejections(client)), 30)
+    n = len(client.states)
+    assert client.spin(lambda: len(client.states) > n + 10, 30)
+    assert all(abs(s.lengths[0] - 0.2) < 1e-4 for s in client.states)
+
+
+def test_activate_enables_the_actuators(managed):
+    lc, client, _ = managed
+    assert lc.transition(Transition.TRANSITION_ACTIVATE)
+    assert lc.state() == "active"
+    client.command({"A1": 0.21})
+    assert client.spin(lambda: client.states[-1].lengths[0] > 0.203, 30)
+
+
+def test_deactivate_stops_and_holds_and_refuses_commands(managed):
+    lc, client, _ = managed
+    assert lc.transition(Transition.TRANSITION_DEACTIVATE)
+    assert lc.state() == "inactive"
+    n = len(client.states)
+    assert client.spin(lambda: len(client.states) > n + 5, 30)
+    held = client.states[-1].lengths[0]
+    assert 0.2 < held < 0.21  # stopped on the way (14 mm/s: 10 mm take > 0.7 s)
+    client.diagnostics.clear()
+    client.command({"A1": 0.25})
+    assert client.spin(lambda: any("inactive" in m for m in _rejections(client)), 30)
+    time.sleep(0.5)
+    n = len(client.states)
+    assert client.spin(lambda: len(client.states) > n + 10, 30)
+    assert all(abs(s.lengths[0] - held) < 1e-6 for s in client.states[n:])
+
+
+def test_cleanup_closes_the_port(managed):
+    lc, client, out = managed
+    assert lc.transition(Transition.TRANSITION_CLEANUP)
+    assert lc.state() == "unconfigured"
+    client.diagnostics.clear()
+    assert client.spin(lambda: any(d.name.endswith(": link") and
+                                   {kv.key: kv.value for kv in d.values}.get("lifecycle_state")
+                                   == "unconfigured" and d.message == "not configured"
+                                   for d in client.diagnostics), 30)
+
+
+def test_configure_fails_and_stays_unconfigured_when_no_firmware_answers(ros):
+    ns = "/hw_lifecycle_silent"
+    node = start_hw_node(ns, "socket://127.0.0.1:9", "autostart:=false", "hello_timeout:=0.5")
+    out = Output(node)
+    client = SimClient(ros, ns, name="silent_client", node_name="hw_node")
+    try:
+        lc = Lifecycle(client, f"{ns}/hw_node")
+        assert not lc.transition(Transition.TRANSITION_CONFIGURE)
+        assert lc.state() == "unconfigured"
+        assert out.wait_for("configure failed: no compatible HELLO"), out.text
+        assert node.poll() is None and "Traceback" not in out.text
+    finally:
+        client.close()
+        stop_process(node)
+
+
+def test_autostart_brings_the_node_up_active(ros):
+    emulator, path = start_emulator()
+    ns = "/hw_lifecycle_auto"
+    node = start_hw_node(ns, path)
+    client = SimClient(ros, ns, name="auto_client", node_name="hw_node")
+    try:
+        lc = Lifecycle(client, f"{ns}/hw_node")
+        assert client.spin(lambda: lc.state() == "active", 30)
+        assert State.PRIMARY_STATE_ACTIVE == 3
+    finally:
+        client.close()
+        stop_process(node)
+        emulator.terminate()
+        emulator.wait(5)
