@@ -65,14 +65,14 @@ def test_mcap_files_pass_the_mcap_readers_crc_and_summary_checks(robustness):
             n = sum(1 for _ in reader.iter_messages())
         assert summary is not None and summary.statistics.message_count == n > 0
         topics = {c.topic for c in summary.channels.values()}
-        ns = read_trial_metadata(p)[1]["namespace"]
-        assert {f"{ns}/actuator_state", f"{ns}/robot_state", f"{ns}/markers"} <= topics
+        assert {"/actuator_state", "/robot_state", "/markers", "/tf"} <= topics
         if not read_trial_record(p).reason.startswith("start face not held"):
-            assert f"{ns}/actuator_command" in topics
+            assert "/actuator_command" in topics
         for c in summary.channels.values():
             assert c.message_encoding == "cdr"
             qos = yaml.safe_load(c.metadata["offered_qos_profiles"])
-            assert qos[0]["reliability"] in (1, 2) and qos[0]["depth"] >= 1
+            assert qos[0]["reliability"] in ("reliable", "best_effort") and qos[0]["depth"] >= 1
+            assert c.metadata["topic_type_hash"].startswith("RIHS01_")
         assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
 
 

@@ -64,9 +64,24 @@ def test_a_second_graph_run_repeats_the_first(tmp_path, runs):
     assert _trials(again) == _trials(runs[("graph", 2)])
 
 
+def _sim_origin(path: Path, first_log_ns: int) -> int:
+    """The sim time of the log's first log time: log times are the trial's wall start
+    plus the sim offset (the rosbag2 record's custom_data); older logs: sim time."""
+    import yaml
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        for m in make_reader(fh).iter_metadata():
+            if m.name == "rosbag2":
+                c = yaml.safe_load(m.metadata["serialized_metadata"])["custom_data"]
+                return int(c["sim_start_ns"]) + first_log_ns - int(c["wall_start_ns"])
+    return first_log_ns
+
+
 def _messages(path: Path) -> list[tuple]:
     """Every logged message but /diagnostics (it carries wall-clock rates), decoded by an
-    independent reader (rosbags), with times relative to the log's first message."""
+    independent reader (rosbags), with times relative to the log's first message (log
+    times and header stamps alike)."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
@@ -85,7 +100,8 @@ def _messages(path: Path) -> list[tuple]:
         raw = [(ts, c.topic.rsplit("/", 1)[-1], r.deserialize(d, c.msgtype))
                for c, ts, d in r.messages(connections=conns)]
     t0 = min(ts for ts, _, _ in raw)
-    return sorted((ts - t0, topic, repr(plain(m, t0))) for ts, topic, m in raw)
+    s0 = _sim_origin(path, t0)
+    return sorted((ts - t0, topic, repr(plain(m, s0))) for ts, topic, m in raw)
 
 
 def test_an_in_process_trial_logs_the_messages_a_graph_trial_logs(runs):
@@ -96,4 +112,5 @@ def test_an_in_process_trial_logs_the_messages_a_graph_trial_logs(runs):
         a, b = _messages(graph / name), _messages(local / name)
         assert len(a) > 2 and a == b, name
         assert {t for _, t, _ in a} <= {"actuator_state", "robot_state", "markers",
-                                        "actuator_command"}
+                                        "actuator_command", "robot_nodes", "robot_centroid",
+                                        "robot_face", "tf"}

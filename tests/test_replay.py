@@ -31,7 +31,7 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     node.create_subscription(JointState, I.ACTUATOR_STATE_TOPIC,
                              lambda m: got.append((time.monotonic(), m)),
                              I.STATE_QOS.to_rclpy())
-    state = f"{read_trial_metadata(trial_log)[1]['namespace']}/actuator_state"
+    state = "/actuator_state"  # the canonical name; the run's namespace is in the metadata
     logged = [d for t, _, d, _, _ in iter_messages(trial_log) if t == state]
     stamps = []
     for t, _, d, log_ns, _ in iter_messages(trial_log):
@@ -66,11 +66,23 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     assert wall_span >= 0.8 * sim_span / rate
 
 
-def test_a_trial_log_names_its_topics_fully_qualified_and_records_the_namespace(trial_log):
+def test_a_trial_log_names_its_topics_canonically_and_records_the_namespace(trial_log):
     _, extra = read_trial_metadata(trial_log)
     ns = extra["namespace"]
     assert ns.startswith("/tensegrity_") and ns.endswith("_w0")  # the campaign's own worker
     topics = set(channel_types(trial_log))
-    assert {f"{ns}/actuator_state", f"{ns}/robot_state", f"{ns}/markers",
-            f"{ns}/actuator_command"} <= topics
-    assert all(t.startswith("/") for t in topics), topics
+    assert topics == {"/actuator_state", "/robot_state", "/markers", "/actuator_command",
+                      "/diagnostics", "/robot_nodes", "/robot_centroid", "/robot_face", "/tf"}
+    assert not any(ns in t for t in topics)
+
+
+def test_replay_without_a_namespace_publishes_under_the_canonical_names(trial_log):
+    from tensegrity_eval.replay import replay_topics
+
+    topics = replay_topics(trial_log)
+    assert topics["/actuator_state"] == ("/actuator_state", "actuator_state")
+    assert topics["/robot_nodes"] == ("/robot_nodes", "robot_nodes")
+    assert topics["/tf"] == ("/tf", "/tf") and topics["/diagnostics"][0] == "/diagnostics"
+    moved = replay_topics(trial_log, "/robot2")
+    assert moved["/actuator_state"] == ("/robot2/actuator_state", "actuator_state")
+    assert moved["/tf"][0] == "/tf"

@@ -2,10 +2,26 @@
 
 Every trial is one MCAP file holding all command, state, marker and diagnostics messages
 of that trial (CDR, exactly as they crossed DDS, or serialized by rclpy for in-process
-trials), one channel per topic under its fully qualified name with rosbag2's
-``offered_qos_profiles`` metadata, and the trial record as an MCAP metadata record named
-``trial`` (with the robot's ``namespace``). ``ros2 bag play`` and Foxglove
-open such a file.
+trials), and the trial record as an MCAP metadata record named ``trial`` (with the
+robot's ``namespace``). ``ros2 bag play`` and Foxglove open such a file as it is:
+
+* topics under the robot's canonical names (``/actuator_state``, ``/robot_state``,
+  ``/markers``, ``/actuator_command``; ``/diagnostics``): the run's namespace (a
+  campaign worker's ``/tensegrity_<run>_w0``) is only in the metadata, so a bag player
+  publishes where every tool subscribes (``tensegrity-eval replay --namespace`` moves them);
+* with every ``robot_state`` also the typed state topics (``/robot_nodes``,
+  ``/robot_centroid``, ``/robot_face``) and the robot's frames on ``/tf``
+  (``tf2_msgs/msg/TFMessage``: odom -> base_link -> strut_A1..A6, :mod:`tensegrity_msgs_py.frames`),
+  derived from it when the trial is committed, with its stamp;
+* log and publish times a bag tool shows as dates: the trial's wall-clock start plus the
+  message's sim-time offset (:data:`TIME_BASE`); the header stamps keep the sim time, and
+  the ``rosbag2`` metadata record (what Jazzy's rosbag2 MCAP storage writes: the bag
+  metadata YAML, version 9, ros_distro jazzy) has both origins in ``custom_data``;
+* each channel with rosbag2's ``offered_qos_profiles`` and ``topic_type_hash``
+  (RIHS01) metadata, ``ros2msg`` schemas.
+
+Logs written before (topics fully qualified under the worker namespace, or relative;
+sim-time log times; no typed topics) are read as before (:func:`relative_topic`).
 
 Crash safety: a trial is written to ``<name>.mcap.part`` and renamed to ``<name>.mcap``
 (atomic on POSIX) only after the writer finished and the file was fsync'ed. A killed
@@ -17,6 +33,7 @@ from __future__ import annotations
 import os
 import re
 import sys
+import time
 from functools import lru_cache
 from pathlib import Path
 from typing import Iterator, Mapping
@@ -35,6 +52,17 @@ NAMESPACE_KEY = "namespace"
 #: Metadata key holding the SHA-256 of the rest of the trial record (see _digest).
 DIGEST_KEY = "record_sha256"
 PART_SUFFIX = ".mcap.part"
+#: Name of the MCAP metadata record rosbag2 writes (key ``serialized_metadata``).
+ROSBAG2_METADATA = "rosbag2"
+#: What a log time is: ``wall_start_ns + (stamp - sim_start_ns)`` (both in custom_data).
+TIME_BASE = "wall_start+sim_offset"
+#: Message definitions no installed package ships (tf2_msgs has no pip wheel); the
+#: text is upstream's (tf2_msgs/msg/TFMessage.msg).
+_BUILTIN_MSGS = {("tf2_msgs", "TFMessage"): "geometry_msgs/TransformStamped[] transforms\n"}
+TF_TOPIC = "/tf"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+#: /tf as tf2's TransformBroadcaster offers it (reliable, volatile, keep last 100).
+TF_QOS = QosSpec("reliable", "volatile", 100)
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
                "int32", "uint32", "int64", "uint64", "string", "wstring"}
 _SEP = "=" * 80
@@ -59,6 +87,8 @@ def _msg_text(pkg: str, name: str) -> str:
         f = d / pkg / "msg" / f"{name}.msg"
         if f.exists():
             return f.read_text()
+    if (pkg, name) in _BUILTIN_MSGS:
+        return _BUILTIN_MSGS[(pkg, name)]
     raise LogError(f"message definition {pkg}/msg/{name}.msg not found")
 
 
@@ -136,18 +166,67 @@ def cdr_bytes(msg, msg_type: str) -> bytes:
 
 
 def qos_metadata(qos: QosSpec) -> str:
-    """rosbag2's ``offered_qos_profiles`` YAML for one publisher with this QoS."""
-    rel = {"reliable": 1, "best_effort": 2}[qos.reliability]
-    dur = {"transient_local": 1, "volatile": 2}[qos.durability]
-    return ("- history: 1\n"
+    """rosbag2's ``offered_qos_profiles`` YAML for one publisher with this QoS, in the
+    format Jazzy's rosbag2 writes (bag metadata version 9: policies by name)."""
+    return ("- history: keep_last\n"
             f"  depth: {qos.depth}\n"
-            f"  reliability: {rel}\n"
-            f"  durability: {dur}\n"
-            "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
-            "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
-            "  liveliness: 1\n"
-            "  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n"
+            f"  reliability: {qos.reliability}\n"
+            f"  durability: {qos.durability}\n"
+            "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
+            "  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n"
+            "  liveliness: automatic\n"
+            "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
             "  avoid_ros_namespace_conventions: false\n")
+
+
+def type_hash(msg_type: str) -> str:
+    """The RIHS01 type description hash of ``msg_type`` (rosbag2's ``topic_type_hash``)."""
+    return _typestore().hash_rihs01(msg_type)
+
+
+@lru_cache(maxsize=1)
+def _robot_names() -> frozenset[str]:
+    """The robot's own topic names (relative interface names; not the sim's clock, which
+    a log never gives a canonical /clock: a bag player publishes its own)."""
+    from tensegrity_msgs_py.interfaces import CLOCK_TOPIC, INTERFACES
+
+    return frozenset(s.name for s in INTERFACES if s.kind == "topic"
+                     and not s.name.startswith(("/", "~")) and s.name != CLOCK_TOPIC)
+
+
+def canonical_topic(topic: str) -> str:
+    """A robot topic under its canonical name (``/w0/actuator_state`` ->
+    ``/actuator_state``); any other topic as it is."""
+    base = topic.rsplit("/", 1)[-1]
+    return "/" + base if base in _robot_names() else topic
+
+
+def _tf_bytes(state, stamp_ns: int) -> bytes | None:
+    """``/tf`` of a robot state (None without node positions), CDR as on the wire."""
+    from tensegrity_msgs_py.frames import FrameError, robot_transforms
+
+    if state.nodes is None:
+        return None
+    try:
+        transforms = robot_transforms(state.nodes)
+    except FrameError:
+        return None
+    store = _typestore()
+    T = store.types
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    items = [T["geometry_msgs/msg/TransformStamped"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+            sec=sec, nanosec=nsec), frame_id=t.parent),
+        child_frame_id=t.child,
+        transform=T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=t.translation[0], y=t.translation[1],
+                                                       z=t.translation[2]),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=t.rotation[0], y=t.rotation[1],
+                                                       z=t.rotation[2], w=t.rotation[3])))
+        for t in transforms]
+    out = bytes(store.serialize_cdr(T[TF_TYPE](transforms=items), TF_TYPE,
+                                    little_endian=True))
+    return out + b"\0" * ((-len(out)) % 4)
 
 
 class TrialLog:
@@ -155,6 +234,10 @@ class TrialLog:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self.wall_start_ns = time.time_ns()
+        self.sim_start_ns: int | None = None  # the first message's stamp
+        self._states: list[tuple[bytes, int]] = []  # robot_state CDR, stamp
+        self._span: tuple[int, int] | None = None  # first and last log time [ns]
         if self.path.suffix != ".mcap":
             raise LogError(f"trial log must end in .mcap: {self.path}")
         self.part = self.path.with_name(self.path.name[:-len(".mcap")] + PART_SUFFIX)
@@ -164,6 +247,8 @@ class TrialLog:
         self._writer.start(profile="ros2", library="tensegrity_eval")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._topics: dict[str, tuple[str, QosSpec]] = {}
+        self._counts: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self.count = 0
         self._done = False
@@ -176,26 +261,102 @@ class TrialLog:
                 name=msg_type, encoding="ros2msg", data=ros2msg_schema(msg_type).encode())
         cid = self._writer.register_channel(
             topic=topic, message_encoding="cdr", schema_id=self._schemas[msg_type],
-            metadata={"offered_qos_profiles": qos_metadata(qos)})
+            metadata={"offered_qos_profiles": qos_metadata(qos),
+                      "topic_type_hash": type_hash(msg_type)})
         self._channels[topic] = cid
+        self._topics[topic] = (msg_type, qos)
         return cid
 
     def write(self, topic: str, msg_type: str, qos: QosSpec, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
+        """Log one message of ``topic`` (a robot topic goes under its canonical name),
+        stamped ``log_time_ns`` in sim time; the file's log time is the wall-clock
+        start plus the offset from the first message's stamp (:data:`TIME_BASE`)."""
+        topic = canonical_topic(topic)
+        stamp = int(log_time_ns)
+        if self.sim_start_ns is None:
+            self.sim_start_ns = stamp
+        if topic == "/robot_state":
+            self._states.append((bytes(data), stamp))
+        self._add(topic, msg_type, qos, data, stamp)
+
+    def _wall(self, stamp_ns: int) -> int:
+        return max(0, self.wall_start_ns + stamp_ns - (self.sim_start_ns or 0))
+
+    def _add(self, topic: str, msg_type: str, qos: QosSpec, data: bytes, stamp_ns: int) -> None:
         cid = self.channel(topic, msg_type, qos)
         seq = self._seq.get(cid, 0)
         self._seq[cid] = seq + 1
-        self._writer.add_message(channel_id=cid, log_time=int(log_time_ns), data=bytes(data),
-                                 publish_time=int(log_time_ns if publish_time_ns is None
-                                                  else publish_time_ns), sequence=seq)
+        t = self._wall(stamp_ns)
+        self._span = (t, t) if self._span is None else (min(self._span[0], t),
+                                                        max(self._span[1], t))
+        self._writer.add_message(channel_id=cid, log_time=t, data=bytes(data),
+                                 publish_time=t, sequence=seq)
+        self._counts[topic] = self._counts.get(topic, 0) + 1
         self.count += 1
+
+    def _derived(self) -> None:
+        """With every robot_state: the typed state topics and /tf, its stamp."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+
+        from tensegrity_msgs_py import interfaces as I
+        from tensegrity_msgs_py.conversions import robot_state_from_msg, robot_state_typed
+        from tensegrity_msgs_py.ros import interface, topic_qos
+
+        for data, stamp in self._states:
+            try:
+                state = robot_state_from_msg(deserialize_message(data, DiagnosticArray))
+            except I.InterfaceError:
+                continue  # not a robot state this code reads: nothing to derive
+            for t, msg in robot_state_typed(state).items():
+                kind = interface(t).type
+                self._add("/" + t, kind, topic_qos(t), cdr_bytes(msg, kind), stamp)
+            tf = _tf_bytes(state, stamp)
+            if tf is not None:
+                self._add(TF_TOPIC, TF_TYPE, TF_QOS, tf, stamp)
+        self._states = []
+
+    def _rosbag2_metadata(self, extra: Mapping[str, str]) -> dict[str, str]:
+        """The ``rosbag2`` metadata record of Jazzy's MCAP storage: ``serialized_metadata``
+        (the bag metadata, version 9)."""
+        import yaml
+
+        start, end = self._span if self._span is not None else (self.wall_start_ns,) * 2
+        topics = [{"topic_metadata": {
+            "name": name, "type": kind, "serialization_format": "cdr",
+            "offered_qos_profiles": yaml.safe_load(qos_metadata(qos)),
+            "type_description_hash": type_hash(kind)},
+            "message_count": self._counts.get(name, 0)}
+            for name, (kind, qos) in self._topics.items()]
+        duration = end - start
+        custom = {"time_base": TIME_BASE, "wall_start_ns": str(self.wall_start_ns),
+                  "sim_start_ns": str(self.sim_start_ns or 0)}
+        if NAMESPACE_KEY in extra:
+            custom["robot_namespace"] = str(extra[NAMESPACE_KEY])
+        meta = {"version": 9, "storage_identifier": "mcap",
+                "duration": {"nanoseconds": int(duration)},
+                "starting_time": {"nanoseconds_since_epoch": int(start)},
+                "message_count": int(self.count), "topics_with_message_count": topics,
+                "compression_format": "", "compression_mode": "",
+                "relative_file_paths": [self.path.name],
+                "files": [{"path": self.path.name,
+                           "starting_time": {"nanoseconds_since_epoch": int(start)},
+                           "duration": {"nanoseconds": int(duration)},
+                           "message_count": int(self.count)}],
+                "custom_data": custom, "ros_distro": "jazzy"}
+        return {"serialized_metadata": yaml.safe_dump(meta, sort_keys=False)}
 
     def commit(self, record: TrialRecord, extra: Mapping[str, str] | None = None) -> Path:
         """Write the trial record, finish, fsync and atomically publish the file."""
         meta = trial_to_metadata(record)
         meta.update(extra or {})
         meta[DIGEST_KEY] = _digest(meta)  # metadata records are not covered by chunk CRCs
+        self._derived()
+        # the trial record first: it is the one with a digest, so file damage near the
+        # start (the metadata precede the chunks) is caught there
         self._writer.add_metadata(TRIAL_METADATA, meta)
+        self._writer.add_metadata(ROSBAG2_METADATA, self._rosbag2_metadata(extra or {}))
         self._writer.finish()
         self._fh.flush()
         os.fsync(self._fh.fileno())
@@ -313,13 +474,16 @@ def remove_partials(directory: str | Path) -> int:
 
 def relative_topic(topic: str, namespace: str | None) -> str | None:
     """``topic`` relative to the robot's ``namespace`` (``/w0/actuator_state`` ->
-    ``actuator_state``), or None for a topic outside it. A relative name (a log written
+    ``actuator_state``; a canonical ``/actuator_state`` -> ``actuator_state`` whatever the
+    namespace), or None for a topic outside it. A relative name (a log written
     before names were fully qualified) is already relative. Global interface topics
     (``/diagnostics``, ``/clock``) are never the robot's, even in the root namespace."""
     from tensegrity_msgs_py.interfaces import INTERFACES, LEGACY_GLOBAL_TOPICS
 
     if not topic.startswith("/"):
         return topic
+    if topic.count("/") == 1 and topic[1:] in _robot_names():
+        return topic[1:]  # a canonical name (logs since names were canonical)
     if namespace is None or topic in {*LEGACY_GLOBAL_TOPICS,
                                       *(s.name for s in INTERFACES if s.name.startswith("/"))}:
         return None

@@ -24,10 +24,11 @@ def _qos(topic: str):
 def replay_topics(path: str | Path, namespace: str = "") -> dict[str, tuple[str, str]]:
     """Logged topic -> (topic to publish on, the interface name for its QoS).
 
-    A log names its topics fully qualified under the robot's namespace (its metadata);
-    ``namespace`` moves them into another one. An old log's relative names are put in
-    ``namespace`` (or left relative: the replaying node's namespace). Global topics
-    (``/diagnostics``) stay where they are."""
+    A log names the robot's topics canonically (``/actuator_state``): they are replayed
+    there, or in ``namespace``. Older logs named them fully qualified under the robot's
+    namespace (their metadata), replayed there or in ``namespace``; the oldest had
+    relative names, put in ``namespace`` (or left relative: the replaying node's
+    namespace). Global topics (``/diagnostics``, ``/tf``) stay where they are."""
     try:
         recorded = read_trial_metadata(path)[1].get(NAMESPACE_KEY)
     except LogError:
@@ -55,7 +56,15 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
     types = channel_types(path)
     pubs = {}
     for topic, (name, spec_name) in replay_topics(path, namespace).items():
-        pubs[topic] = node.create_publisher(message_class(types[topic]), name, _qos(spec_name))
+        try:
+            cls = message_class(types[topic])
+        except (ImportError, AttributeError):
+            # e.g. /tf: tf2_msgs has no pip wheel, so rclpy cannot publish it here (a
+            # bag player on a full ROS install, or Foxglove, shows it from the file)
+            node.get_logger().warning(f"not replayed: {topic} ({types[topic]} is not "
+                                      "installed)")
+            continue
+        pubs[topic] = node.create_publisher(cls, name, _qos(spec_name))
     time.sleep(max(0.0, delay))
     t_log0: int | None = None
     wall0 = 0.0
@@ -67,6 +76,8 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
             delay = (log_ns - t_log0) * 1e-9 / rate - (time.monotonic() - wall0)
             if delay > 0:
                 time.sleep(delay)
+        if topic not in pubs:
+            continue
         pubs[topic].publish(data)  # CDR bytes as logged
         n += 1
     return n

@@ -105,14 +105,19 @@ def body_rotation(nodes: Sequence[Sequence[float]]) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
+def _cross(a, b) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit vector ``a`` onto unit vector ``b``."""
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
+    v = _cross(a, b)
+    c = float(a @ b)
     if c < -1.0 + 1e-12:  # opposite: half a turn about any axis normal to a
-        n = np.cross(a, [1.0, 0.0, 0.0])
+        n = _cross(a, [1.0, 0.0, 0.0])
         if np.linalg.norm(n) < 1e-6:
-            n = np.cross(a, [0.0, 1.0, 0.0])
+            n = _cross(a, [0.0, 1.0, 0.0])
         n /= np.linalg.norm(n)
         return 2.0 * np.outer(n, n) - np.eye(3)
     vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
@@ -122,9 +127,11 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _reference_strut_axes(i: int) -> np.ndarray:
     """Columns x, y, z of strut ``i``'s reference frame (x along the strut: the strut
     axis of A1/A2 is x, A3/A4 y, A5/A6 z; y, z follow cyclically)."""
-    s = i // 2
-    e = np.eye(3)
-    return np.column_stack([e[s], e[(s + 1) % 3], e[(s + 2) % 3]])
+    return _REF_AXES[i // 2]
+
+
+_E = np.eye(3)
+_REF_AXES = tuple(np.column_stack([_E[s], _E[(s + 1) % 3], _E[(s + 2) % 3]]) for s in range(3))
 
 
 def strut_frame(nodes: Sequence[Sequence[float]], i: int,
