@@ -113,6 +113,10 @@ class EvalNode(Node):
         for p in EVAL_PARAMETERS:
             self.declare_parameter(p.name, p.default, p.descriptor())
 
+    def progress_interface(self, config, out: str) -> "ProgressInterface":
+        """``~/progress``, ``~/result`` and ``~/cancel`` for the campaign about to run."""
+        return ProgressInterface(self, config, out)
+
     def settings(self) -> dict[str, Any]:
         g = self.get_parameter
         gaits = [int(i) for i in g("gaits").value if int(i) > 0]
@@ -121,6 +125,61 @@ class EvalNode(Node):
                 "overrides": {"workers": int(g("workers").value),
                               "samples": int(g("samples").value) or None,
                               "gaits": gaits or None}}
+
+
+class ProgressInterface:
+    """The campaign's feedback, result and cancel on the eval node
+    (:mod:`tensegrity_eval.progress`: why not an action)."""
+
+    def __init__(self, node: Node, config, out: str):
+        from pathlib import Path
+
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+
+        from tensegrity_msgs_py.interfaces import OPERATOR_QOS
+
+        from .campaign import plan
+        from .mcaplog import read_trial_record
+        from .progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
+                               progress_at_start)
+
+        self._String = String
+        latched = OPERATOR_QOS.to_rclpy()  # reliable, transient_local, depth 1
+        self._pub = node.create_publisher(String, PROGRESS_TOPIC, latched)
+        self._result = node.create_publisher(String, RESULT_TOPIC, latched)
+        node.create_service(Trigger, CANCEL_SERVICE, self._on_cancel)
+        self.progress = progress_at_start((s.trial_id for s in plan(config)),
+                                          Path(out) / "trials", read_trial_record)
+        self._publish()
+
+    def _publish(self) -> None:
+        from .progress import to_json
+
+        self._pub.publish(self._String(data=to_json(self.progress)))
+
+    def trial(self, outcome) -> None:
+        if outcome.path is not None:  # an aborted trial runs again: not done
+            self.progress.add(outcome.record.outcome)
+            self._publish()
+
+    def finish(self, summary) -> None:
+        self.progress.state = "done" if summary.complete else "incomplete"
+        self._publish()
+        self._result.publish(self._String(data=summary.text(
+            "run eval_node again with the same parameters")))
+
+    def _on_cancel(self, request, response):
+        import os
+
+        self.progress.state = "stopped"
+        self._publish()
+        # exactly the Ctrl-C path: finished trials kept, the campaign resumes
+        os.kill(os.getpid(), signal.SIGINT)
+        response.success = True
+        response.message = ("stopping the campaign: every finished trial is kept; start "
+                            "eval_node again with the same parameters to resume")
+        return response
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -145,9 +204,12 @@ def main(argv: list[str] | None = None) -> int:
             s = node.settings()
             config = load_config(s["analysis"], s["config"], s["overrides"])
             summary: list = []
+            out = s["out"] or f"out/{config.campaign}"
+            report = node.progress_interface(config, out)
             # on the eval node itself: `ros2 param list /eval_node` shows what it runs
-            _, files = run_campaign(config, s["out"] or f"out/{config.campaign}",
-                                    s["namespaces"], summary=summary, node=node)
+            _, files = run_campaign(config, out, s["namespaces"], summary=summary, node=node,
+                                    on_trial=report.trial)
+        report.finish(summary[0])
         print(summary[0].text("run eval_node again with the same parameters"))
         print(f"report: {files['report']}")
         return 0 if summary[0].complete else 3

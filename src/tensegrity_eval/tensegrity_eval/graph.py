@@ -223,7 +223,7 @@ def out_dir_lock(out: str | Path) -> Iterator[Path]:
 def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,
                  progress: bool = True, node_name: str = "eval_node",
                  operator_console: bool = False, summary: list | None = None,
-                 node: Node | None = None) -> tuple[list, dict]:
+                 node: Node | None = None, on_trial=None) -> tuple[list, dict]:
     """Run ``config`` through the ROS graph; starts sim nodes unless namespaces are given.
 
     Robots the user started (``namespaces``) are switched to the campaign's stepping mode
@@ -234,7 +234,8 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
     ``summary`` (a list), if given, receives the run's :class:`CampaignSummary`: the
     caller must check ``complete`` (a dead worker is restarted and its trial run again;
     a trial that still did not run is missing, never silently dropped). ``node``: the
-    node to run on (the eval node with its parameters); default a new ``node_name``."""
+    node to run on (the eval node with its parameters); default a new ``node_name``.
+    ``on_trial(outcome)``: called after every finished trial (CampaignRunner's)."""
     workers: list[SimWorker] = []
     own_context = not rclpy.ok()
     with out_dir_lock(out):
@@ -264,7 +265,8 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                         if config.backend == "sim":  # every sim node in the campaign's mode
                             for b in backends:
                                 b.configure(CAMPAIGN_SIM_SETTINGS)
-                        runner = CampaignRunner(config, out, backends, progress=progress)
+                        runner = CampaignRunner(config, out, backends, progress=progress,
+                                                on_trial=on_trial)
                         try:
                             outcomes = runner.run()
                         finally:

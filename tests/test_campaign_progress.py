@@ -1,0 +1,83 @@
+"""The eval node's campaign feedback (``~/progress``), result (``~/result``) and cancel
+(``~/cancel``): the parts of a campaign action that the installed interfaces allow
+(tensegrity_eval.progress says why no action type)."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from tensegrity_eval.mcaplog import trial_files
+from tensegrity_eval.progress import Progress, progress_at_start
+
+
+def test_progress_counts_the_trials_found_on_disk_and_this_runs_and_estimates_the_rest():
+    p = Progress(total=10, before=4, successes_before=3, started=100.0)
+    assert p.eta_s(now=101.0) is None  # no pace yet
+    p.add("success")
+    p.add("failure")
+    d = p.as_dict(now=110.0)  # 2 trials in 10 s, 4 left
+    assert d == {"state": "running", "done": 6, "total": 10, "successes": 4, "failure": 1,
+                 "eta_s": 20.0}
+
+
+def test_progress_at_start_reads_only_the_planned_trials_logged_in_the_directory(tmp_path):
+    for name in ("g01-s000", "g01-s001", "g99-s000"):
+        (tmp_path / f"{name}.mcap").write_bytes(b"")
+
+    class Rec:
+        def __init__(self, ok):
+            self.success = ok
+
+    records = {"g01-s000": Rec(True), "g01-s001": Rec(False)}
+    p = progress_at_start(["g01-s000", "g01-s001", "g01-s002"], tmp_path,
+                          lambda path: records[path.stem])
+    assert (p.total, p.before, p.successes_before) == (3, 2, 1)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_cancel_stops_the_campaign_keeps_the_finished_trials_and_it_resumes(ros, tmp_path):
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from conftest import spin_until
+    from tensegrity_msgs_py.interfaces import OPERATOR_QOS
+
+    out = tmp_path / "out"
+    ns = f"/progress_{os.getpid()}"
+    args = [sys.executable, "-m", "tensegrity_eval.eval_node", "--ros-args", "-r",
+            f"__ns:={ns}", "-p", "samples:=3", "-p", "gaits:=[10, 1]", "-p", "workers:=1",
+            "-p", f"out:={out}"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = ros.create_node("progress_client", namespace=ns)
+    got: list[dict] = []
+    node.create_subscription(String, f"{ns}/eval_node/progress",
+                             lambda m: got.append(json.loads(m.data)), OPERATOR_QOS.to_rclpy())
+    cancel = node.create_client(Trigger, f"{ns}/eval_node/cancel")
+    try:
+        assert spin_until(node, lambda: any(g["done"] >= 1 for g in got), 240), got
+        first = got[0]
+        assert (first["state"], first["total"]) == ("running", 6)
+        assert cancel.wait_for_service(timeout_sec=30)
+        fut = cancel.call_async(Trigger.Request())
+        assert spin_until(node, fut.done, 60)
+        assert fut.result().success and "resume" in fut.result().message
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err[-2000:]
+        kept = trial_files(out / "trials")
+        assert 1 <= len(kept) < 6
+        assert spin_until(node, lambda: got[-1]["state"] == "stopped", 10)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(60)
+        node.destroy_node()
+    # the same command resumes: the kept trials count as done from the start
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert len(trial_files(out / "trials")) == 6
