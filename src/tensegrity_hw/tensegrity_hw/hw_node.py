@@ -138,11 +138,11 @@ class HwNode(ParameterGate, LifecycleNode):
     # ---- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Open the port; succeed once a compatible HELLO came (within hello_timeout)."""
-        self._start_link(self._group)
+        link = self._start_link(self._group)
         deadline = time.monotonic() + float(self.get_parameter("hello_timeout").value)
-        while not self.link.up and time.monotonic() < deadline and not self._closing.is_set():
+        while not link.up and time.monotonic() < deadline and not self._closing.is_set():
             time.sleep(0.02)
-        if not self.link.up:
+        if not link.up:
             why = self._link_msg
             self._close_link()
             self.get_logger().error(f"configure failed: no compatible HELLO from "
@@ -162,6 +162,8 @@ class HwNode(ParameterGate, LifecycleNode):
         self._active = False
         self._slot.clear()
         try:
+            if self.link is None:
+                raise LinkError("no port is open")
             self.link.command(P.Stop())
             self.get_logger().info("inactive: actuators stopped and holding")
         except LinkError as e:
@@ -184,7 +186,6 @@ class HwNode(ParameterGate, LifecycleNode):
         link, self.link = self.link, None
         if link is not None:
             link.close()
-        self._state = None
         self._link_msg = "not configured"
 
     def autostart(self, stop: threading.Event) -> None:
@@ -265,7 +266,7 @@ class HwNode(ParameterGate, LifecycleNode):
         self._last_bad_state = ""
         self._closing = threading.Event()
 
-    def _start_link(self, group) -> None:
+    def _start_link(self, group) -> SerialLink:
         """Open the serial link and start the heartbeat (configure)."""
         param = lambda name: self.get_parameter(name).value  # noqa: E731
         self._link_msg = "connecting"
@@ -274,6 +275,7 @@ class HwNode(ParameterGate, LifecycleNode):
                                on_state_change=self._on_link).start()
         self._heartbeat_timer = self.create_timer(1.0 / float(param("heartbeat_rate")),
                                                   self._heartbeat, callback_group=group)
+        return self.link
 
     # ---- parameters ------------------------------------------------------------------------
     def _check_parameters(self, params) -> str | None:

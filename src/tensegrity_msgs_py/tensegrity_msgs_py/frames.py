@@ -19,11 +19,14 @@ The ROS shells turn them into ``geometry_msgs/TransformStamped`` (:mod:`.convers
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Sequence, Union
 
 import numpy as np
 
 from .robot import ACTUATOR_NAMES, robot_description
+
+#: 12 node positions [m]: a 12 x 3 array or nested sequences.
+Nodes = Union[Sequence[Sequence[float]], np.ndarray]
 
 FIXED_FRAME = "odom"
 BODY_FRAME = "base_link"
@@ -86,14 +89,14 @@ def matrix_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
     return (float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3]))
 
 
-def _nodes(nodes: Sequence[Sequence[float]]) -> np.ndarray:
+def _nodes(nodes: Nodes) -> np.ndarray:
     p = np.asarray(nodes, dtype=float)
     if p.shape != (12, 3) or not np.all(np.isfinite(p)):
         raise FrameError(f"frames need 12 finite node positions, got shape {p.shape}")
     return p
 
 
-def body_rotation(nodes: Sequence[Sequence[float]]) -> np.ndarray:
+def body_rotation(nodes: Nodes) -> np.ndarray:
     """The rotation (3 x 3) that best maps the centred reference nodes onto the centred
     ``nodes`` [m] (Kabsch; a proper rotation, det = +1)."""
     p = _nodes(nodes)
@@ -134,7 +137,7 @@ _E = np.eye(3)
 _REF_AXES = tuple(np.column_stack([_E[s], _E[(s + 1) % 3], _E[(s + 2) % 3]]) for s in range(3))
 
 
-def strut_frame(nodes: Sequence[Sequence[float]], i: int,
+def strut_frame(nodes: Nodes, i: int,
                 body: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(origin [m], rotation 3 x 3) of strut ``i`` (0 = A1) in the fixed frame."""
     p = _nodes(nodes)
@@ -149,7 +152,7 @@ def strut_frame(nodes: Sequence[Sequence[float]], i: int,
     return (p[pos] + p[neg]) / 2.0, rot
 
 
-def robot_transforms(nodes: Sequence[Sequence[float]]) -> list[Transform]:
+def robot_transforms(nodes: Nodes) -> list[Transform]:
     """``odom -> base_link`` and ``base_link -> strut_Ai`` (i = 1..6) for ``nodes``
     (the 12 node positions in the fixed frame [m])."""
     p = _nodes(nodes)
