@@ -33,8 +33,8 @@ A managed (lifecycle) node, as ROS drivers are (``ros2 lifecycle get|set /hw_nod
 * ``deactivate``: STOP (the actuators stop and hold where they are), commands refused;
 * ``cleanup`` / ``shutdown``: the port is closed.
 
-``autostart`` (default true) configures and activates the node when it starts (retrying
-the configure every ``hello_timeout`` while no robot answers), so ``ros2 run`` and the
+``autostart`` (default true) configures and activates the node when it starts (trying
+the configure again a second after each failed try while no robot answers), so ``ros2 run`` and the
 campaign tools work unchanged; ``-p autostart:=false`` leaves it unconfigured.
 """
 from __future__ import annotations
