@@ -21,9 +21,37 @@ def test_campaign_trial_logs_and_report_import_no_ros_package():
 
 
 # ---- logs written before topic names were fully qualified ------------------------------------
+def _write_earlier_layout(path, messages, record, extra):
+    """A trial log as the earlier TrialLog wrote it (its mcap calls): topics named as
+    given, sim-time log times, only the ``trial`` metadata record. ``messages``:
+    (topic, type, cdr, stamp ns)."""
+    from mcap.writer import CompressionType, Writer
+
+    from tensegrity_eval.mcaplog import ros2msg_schema
+    from tensegrity_msgs_py.conversions import trial_to_metadata
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="tensegrity_eval")
+        schemas: dict = {}
+        channels: dict = {}
+        for seq, (topic, kind, cdr, ns) in enumerate(messages):
+            if kind not in schemas:
+                schemas[kind] = w.register_schema(name=kind, encoding="ros2msg",
+                                                  data=ros2msg_schema(kind).encode())
+            if topic not in channels:
+                channels[topic] = w.register_channel(topic=topic, message_encoding="cdr",
+                                                     schema_id=schemas[kind], metadata={})
+            w.add_message(channel_id=channels[topic], log_time=ns, data=cdr, publish_time=ns,
+                          sequence=seq)
+        w.add_metadata("trial", {**trial_to_metadata(record), **extra})
+        w.finish()
+    return path
+
+
 def _old_style_log(directory):
     """A trial log as written before: relative topic names, no namespace in the metadata."""
-    from tensegrity_eval.mcaplog import TrialLog
     from tensegrity_msgs_py import interfaces as I
 
     rec = I.TrialRecord(campaign="robustness", trial_id="g10-s000", gait_id=10,
@@ -34,12 +62,10 @@ def _old_style_log(directory):
              "base_id": "10", "delta_mm": "50.0", "sample": "0", "parameter": "",
              "percentile": "50.0", "clipped": "false"}
     path = directory / "trials" / "g10-s000.mcap"
-    with TrialLog(path) as log:
-        cdr = bytes(4) + bytes(8)  # encapsulation header and a zero stamp
-        log.write(I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState", I.STATE_QOS, cdr, 1)
-        log.write(I.DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray",
-                  I.DIAGNOSTICS_QOS, cdr, 2)
-        log.commit(rec, extra)
+    cdr = bytes(4) + bytes(8)  # encapsulation header and a zero stamp
+    _write_earlier_layout(path, [(I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState", cdr, 1),
+                                 (I.DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray",
+                                  cdr, 2)], rec, extra)
     return path, rec
 
 
@@ -66,19 +92,19 @@ def test_replay_puts_an_old_logs_relative_topics_into_the_given_namespace(tmp_pa
     assert replay_topics(path)["actuator_state"] == ("actuator_state", "actuator_state")
 
 
-def test_replay_moves_a_new_logs_fully_qualified_topics_to_the_given_namespace(tmp_path):
-    from tensegrity_eval.mcaplog import TrialLog, read_trial_metadata
+def test_replay_moves_a_fully_qualified_log_to_the_given_namespace(tmp_path):
+    """The layout between relative and canonical names: fully qualified under the
+    robot's namespace, which the metadata records."""
+    from tensegrity_eval.mcaplog import read_trial_metadata
     from tensegrity_eval.replay import replay_topics
-    from tensegrity_msgs_py import interfaces as I
 
     old, rec = _old_style_log(tmp_path)
     _, extra = read_trial_metadata(old)
     path = tmp_path / "new" / "g10-s000.mcap"
     cdr = bytes(12)
-    with TrialLog(path) as log:
-        log.write("/w0/actuator_state", "sensor_msgs/msg/JointState", I.STATE_QOS, cdr, 1)
-        log.write("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", I.DIAGNOSTICS_QOS, cdr, 2)
-        log.commit(rec, {**extra, "namespace": "/w0"})
+    _write_earlier_layout(path, [("/w0/actuator_state", "sensor_msgs/msg/JointState", cdr, 1),
+                                 ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", cdr,
+                                  2)], rec, {**extra, "namespace": "/w0"})
     assert replay_topics(path, "/replayed") == {
         "/w0/actuator_state": ("/replayed/actuator_state", "actuator_state"),
         "/diagnostics": ("/diagnostics", "/diagnostics")}
