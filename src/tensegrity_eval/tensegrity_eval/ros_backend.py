@@ -469,12 +469,19 @@ class RosBackend:
         if not res.success and res.message.startswith(I.DIVERGED):
             raise Diverged(res.message)
         # the robot state the executor starts from must be one published after the reset
-        deadline = time.monotonic() + timeout
+        answered = time.monotonic()
+        deadline = answered + timeout
         with self._cv:
             while self._raw[I.ROBOT_STATE_TOPIC][0] * 1e-9 <= before:
                 self._check_alive()
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                if now > deadline:
                     raise LinkLost(f"no robot state from {self.ns or '/'} after reset")
+                # nothing at all since the answer (a link that dropped right after it):
+                # lost now, not after reset_timeout (900 s on hardware)
+                if now - max(self._last_rx, answered) > self.stale_after:
+                    raise LinkLost(f"no message from {self.ns or '/'} for "
+                                   f"{self.stale_after:g} s after reset")
                 self._cv.wait(0.1)
         if not res.success:
             raise BackendError(f"reset failed: {res.message}")

@@ -524,6 +524,15 @@ class HwNode(ParameterGate, LifecycleNode):
             response.success = False
             response.message = "operator did not answer" if ans is None else f"operator: {ans}"
             return response
+        link, s = self.link, self._state
+        age = time.monotonic() - self._state_wall if s is not None else float("inf")
+        if link is None or not link.up or age > float(self.get_parameter("stale_timeout").value):
+            # the placement cannot be confirmed (a link that dropped while the operator
+            # placed the robot): the campaign aborts the trial and runs it again
+            response.success = False
+            response.message = (f"{I.LINK_DOWN}: no fresh firmware state after the placement "
+                                f"(last {age:.1f} s ago)")
+            return response
         self._operator_face = face if (self._state is None or self._state.accel is None) else None
         self._asked_face = True  # the operator just told us
         s = self._state
