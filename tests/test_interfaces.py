@@ -123,10 +123,10 @@ def test_markers_draw_struts_tendons_nodes_and_ground_face():
     by_id = {m.id: m for m in arr.markers}
     assert len(by_id[0].points) == 12 and len(by_id[1].points) == 48
     assert len(by_id[2].points) == 12 and len(by_id[3].points) == 3
-    assert all(m.header.frame_id == "world" for m in arr.markers)
+    assert all(m.header.frame_id == "odom" for m in arr.markers)
 
 
 def test_every_interface_has_a_type_and_direction():
     names = {s.name for s in INTERFACES}
     assert {"actuator_command", "actuator_state", "robot_state", "markers", "/diagnostics",
-            "/clock", "~/reset", "~/stop"} <= names
+            "clock", "~/reset", "~/stop"} <= names

@@ -49,6 +49,57 @@ EVAL_PARAMETERS = (
 )
 
 
+class LaunchArgumentError(ValueError):
+    """A launch argument's text that is not a value of its parameter's type."""
+
+
+def parse_launch_argument(name: str, text: str, kind: Any) -> Any:
+    """A launch argument (text) as the eval_node parameter's value of type ``kind``
+    (``str``, ``int``, ``List[int]``, ``List[str]``). A list is written as a YAML list
+    (``'[1, 10]'``) or comma-separated (``1,10``, ``/w0,/w1``); an empty text is the
+    empty list. Raises :class:`LaunchArgumentError` naming the argument and the forms."""
+    import typing
+
+    import yaml
+
+    text = str(text).strip()
+    if typing.get_origin(kind) is list:
+        (item,) = typing.get_args(kind)
+        if text.startswith("["):
+            try:
+                raw = yaml.safe_load(text)
+            except yaml.YAMLError:
+                raw = None
+            if not isinstance(raw, list):
+                raise LaunchArgumentError(f"{name}:={text!r} is not a list (write 1,10 or "
+                                          "'[1, 10]')")
+        else:
+            raw = [t.strip() for t in text.split(",")] if text else []
+        if not raw:  # nothing given: the parameter's default ([0] / ['']: the config's)
+            return list(next(p.default for p in EVAL_PARAMETERS if p.name == name))
+        try:
+            return [_item(t, item) for t in raw]
+        except ValueError:
+            what = "integers" if item is int else "names"
+            raise LaunchArgumentError(f"{name}:={text!r} is not a list of {what} (write "
+                                      + ("1,10 or '[1, 10]')" if item is int else
+                                         "/w0,/w1 or \"['/w0', '/w1']\")")) from None
+    if kind is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise LaunchArgumentError(f"{name}:={text!r} is not an integer") from None
+    return text
+
+
+def _item(value: Any, kind: type) -> Any:
+    if kind is int:
+        if isinstance(value, bool) or isinstance(value, float):
+            raise ValueError(value)
+        return int(value)
+    return "" if value is None else str(value)
+
+
 def settings_markdown() -> str:
     """The docs table of the eval node's parameters."""
     return Settings(EVAL_PARAMETERS).markdown()
@@ -62,6 +113,10 @@ class EvalNode(Node):
         for p in EVAL_PARAMETERS:
             self.declare_parameter(p.name, p.default, p.descriptor())
 
+    def progress_interface(self, config, out: str) -> "ProgressInterface":
+        """``~/progress``, ``~/result`` and ``~/cancel`` for the campaign about to run."""
+        return ProgressInterface(self, config, out)
+
     def settings(self) -> dict[str, Any]:
         g = self.get_parameter
         gaits = [int(i) for i in g("gaits").value if int(i) > 0]
@@ -72,13 +127,76 @@ class EvalNode(Node):
                               "gaits": gaits or None}}
 
 
+class ProgressInterface:
+    """The campaign's feedback, result and cancel on the eval node
+    (:mod:`tensegrity_eval.progress`: why not an action)."""
+
+    def __init__(self, node: Node, config, out: str):
+        from pathlib import Path
+
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+
+        from tensegrity_msgs_py.interfaces import OPERATOR_QOS
+
+        from .campaign import plan
+        from .mcaplog import read_trial_record
+        from .progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
+                               progress_at_start)
+
+        self._String = String
+        latched = OPERATOR_QOS.to_rclpy()  # reliable, transient_local, depth 1
+        self._pub = node.create_publisher(String, PROGRESS_TOPIC, latched)
+        self._result = node.create_publisher(String, RESULT_TOPIC, latched)
+        node.create_service(Trigger, CANCEL_SERVICE, self._on_cancel)
+        self.progress = progress_at_start((s.trial_id for s in plan(config)),
+                                          Path(out) / "trials", read_trial_record)
+        self._publish()
+
+    def _publish(self) -> None:
+        from .progress import to_json
+
+        self._pub.publish(self._String(data=to_json(self.progress)))
+
+    def trial(self, outcome) -> None:
+        if outcome.path is not None:  # an aborted trial runs again: not done
+            self.progress.add(outcome.record.outcome)
+            self._publish()
+
+    def finish(self, summary) -> None:
+        self.progress.state = "done" if summary.complete else "incomplete"
+        self._publish()
+        self._result.publish(self._String(data=summary.text(
+            "run eval_node again with the same parameters")))
+
+    def _on_cancel(self, request, response):
+        import os
+
+        self.progress.state = "stopped"
+        self._publish()
+        # exactly the Ctrl-C path: finished trials kept, the campaign resumes
+        os.kill(os.getpid(), signal.SIGINT)
+        response.success = True
+        response.message = ("stopping the campaign: every finished trial is kept; start "
+                            "eval_node again with the same parameters to resume")
+        return response
+
+
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 complete, 3 trials missing (see the summary), 2 bad parameters or
     an error, 128 + signal (130 SIGINT, 143 SIGTERM) interrupted: the trials logged so far
     are kept and the campaign resumes when started again with the same parameters. Any
     number of SIGINT/SIGTERM: the first stops the campaign (its trial threads end, the
-    sim workers it started are stopped), the others are ignored until the clean-up is done."""
-    stop = init_rclpy(argv if argv is not None else sys.argv)
+    sim workers it started are stopped), the others are ignored until the clean-up is done.
+    ``--help``/``-h`` (before ``--ros-args``) prints the parameters and exits 0 before
+    rclpy is initialised: no node, no campaign, nothing written."""
+    from tensegrity_msgs_py.node_params import usage, wants_help
+
+    args = argv if argv is not None else sys.argv
+    if wants_help(args):
+        print(usage("eval_node", __doc__.split("\n\n", 1)[0], EVAL_PARAMETERS))
+        return 0
+    stop = init_rclpy(args)
     node = None
     try:
         with stop.raising():
@@ -86,9 +204,12 @@ def main(argv: list[str] | None = None) -> int:
             s = node.settings()
             config = load_config(s["analysis"], s["config"], s["overrides"])
             summary: list = []
+            out = s["out"] or f"out/{config.campaign}"
+            report = node.progress_interface(config, out)
             # on the eval node itself: `ros2 param list /eval_node` shows what it runs
-            _, files = run_campaign(config, s["out"] or f"out/{config.campaign}",
-                                    s["namespaces"], summary=summary, node=node)
+            _, files = run_campaign(config, out, s["namespaces"], summary=summary, node=node,
+                                    on_trial=report.trial)
+        report.finish(summary[0])
         print(summary[0].text("run eval_node again with the same parameters"))
         print(f"report: {files['report']}")
         return 0 if summary[0].complete else 3

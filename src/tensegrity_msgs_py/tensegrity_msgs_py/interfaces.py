@@ -5,8 +5,11 @@ node drives either one through them. The dataclasses are plain Python (no ROS im
 :mod:`.conversions` maps them losslessly to and from common_interfaces messages.
 
 Names are relative (resolved in the node's namespace, so parallel sim workers live in
-their own namespaces) except ``/diagnostics`` and ``/clock``, which are global by ROS
-convention.
+their own namespaces) except ``/diagnostics``, global by ROS convention. The clock is
+relative too: a sim node in the root namespace publishes ``/clock`` (what ROS tools and
+``use_sim_time`` nodes read); one in a namespace (a campaign's sim workers) publishes
+``<ns>/clock``, so one domain never carries several clocks on ``/clock``. A
+``use_sim_time`` node next to a namespaced sim remaps it: ``-r /clock:=/w0/clock``.
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
+from .frames import FIXED_FRAME
 from .parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED, ACTUATOR_MIN_LENGTH
 from .robot import ACTUATOR_NAMES, N_NODES, robot_description
 
@@ -31,7 +35,7 @@ ROBOT_FACE_TOPIC = "robot_face"  #: std_msgs/String: the touching-ground face
 ROBOT_STATE_TOPICS = (ROBOT_STATE_TOPIC, ROBOT_NODES_TOPIC, ROBOT_CENTROID_TOPIC,
                       ROBOT_FACE_TOPIC)
 DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
-CLOCK_TOPIC = "/clock"  #: rosgraph_msgs/Clock (sim only)
+CLOCK_TOPIC = "clock"  #: rosgraph_msgs/Clock (sim only): /clock in the root namespace
 OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
 OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> hw
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
@@ -63,10 +67,12 @@ def rejection_text(reason: str) -> str:
 
 def is_rejection(message: str) -> bool:
     return message.startswith(REJECTED_COMMAND)
-FRAME_ID = "world"  #: frame of positions (z up, REP-103)
-#: frame_id of the typed state topics: the ground-fixed frame the robot state's positions
-#: are given in (the same axes as FRAME_ID).
-GROUND_FRAME_ID = "ground"
+#: The one fixed frame of every message (markers, robot_state, the typed state topics):
+#: ``odom``, ground-fixed, z up (REP-103/105; :mod:`.frames` has base_link and the struts).
+FRAME_ID = FIXED_FRAME
+#: frame_id of the typed state topics: the same fixed frame (it was "ground" before the
+#: frames were unified; the axes were always those of FRAME_ID).
+GROUND_FRAME_ID = FIXED_FRAME
 
 #: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
 LINK_DOWN = "link down"
@@ -125,8 +131,13 @@ ROBOT_TYPED_QOS = ROBOT_STATE_QOS
 #: Markers: latched so RViz/Foxglove draw the robot on connect.
 MARKERS_QOS = QosSpec("reliable", "transient_local", 10)
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
-#: /clock as rclpy's TimeSource subscribes to it.
-CLOCK_QOS = QosSpec("best_effort", "volatile", 1)
+#: The clock: the ROS default QoS (reliable, volatile, keep last 10), so a subscriber
+#: with default settings (``ros2 topic echo``, a plain ``create_subscription``) gets it;
+#: rclpy's TimeSource (best effort, depth 1) matches a reliable publisher too.
+CLOCK_QOS = QosSpec("reliable", "volatile", 10)
+#: Global names of earlier versions: a log written then has ``/clock`` for the sim's
+#: clock, never a robot topic (:func:`tensegrity_eval.mcaplog.relative_topic`).
+LEGACY_GLOBAL_TOPICS = ("/clock",)
 #: Operator prompt: latched, so an operator GUI that joins late sees the open question.
 OPERATOR_QOS = QosSpec("reliable", "transient_local", 1)
 #: Operator answers: volatile (reliable), so a plain ``ros2 topic pub`` (volatile by
@@ -157,10 +168,10 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
                   True, True),
     InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
-                  ROBOT_TYPED_QOS, "node positions m (frame ground, identity orientations; "
+                  ROBOT_TYPED_QOS, "node positions m (frame odom, identity orientations; "
                   "no poses where not observed)", True, True),
     InterfaceSpec(ROBOT_CENTROID_TOPIC, "topic", "geometry_msgs/msg/PointStamped", "published",
-                  ROBOT_TYPED_QOS, "centroid m (frame ground; NaN where not observed)",
+                  ROBOT_TYPED_QOS, "centroid m (frame odom; NaN where not observed)",
                   True, True),
     InterfaceSpec(ROBOT_FACE_TOPIC, "topic", "std_msgs/msg/String", "published",
                   ROBOT_TYPED_QOS, "face name, 'none' or 'unknown'", True, True),
@@ -289,7 +300,7 @@ class RobotState:
     Attributes:
         face: touching-ground face name, or ``"none"`` / ``"unknown"``.
         settled: kinetic energy and centroid speed below the backend's thresholds.
-        centroid: mean of the 12 node positions [m] in the world frame, or None.
+        centroid: mean of the 12 node positions [m] in the fixed frame (odom), or None.
         travel: distance of the centroid from its position at the last reset, in the
             ground plane [m], or None.
         nodes: (12 x 3) node positions [m] or None where not observed.
