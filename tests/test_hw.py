@@ -211,7 +211,10 @@ def test_the_hw_node_reconnects_after_the_link_comes_back(ros):
             return [d.level for d in client.diagnostics if d.name.endswith(": link")]
 
         assert client.spin(lambda: b"\x02" in link_levels(), 20)  # ERROR: link down
-        down_at = len(client.diagnostics)
+        # where the ERROR came (not the count now: under load the link may be up again,
+        # and its OK already received, by the time this line runs)
+        down_at = next(i for i, d in enumerate(client.diagnostics)
+                       if d.name.endswith(": link") and d.level == b"\x02")
         n = len(client.states)
         assert client.spin(lambda: len(client.states) > n + 20, 30), stop_process(node)  # flows again
         assert b"\x00" in [d.level for d in client.diagnostics[down_at:]

@@ -22,6 +22,8 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- pip only (the optional second physics engine; no rosdep key used): mujoco
+       After rosdep install, in the same Python: pip install -c constraints.txt mujoco -->
 
   <test_depend>python3-pytest</test_depend>
 
