@@ -256,7 +256,9 @@ def test_garbage_and_damaged_frames_cost_the_emulated_mcu_nothing(wire, mcu):
     assert wire.decoder.crc_errors == 0  # nothing it sent was damaged
     wire.run_until_ms(s[-1].time_ms + 1100)  # the next status line
     status = mcu.status()
-    assert status["crc_errors"] >= 30 and status["commands"] == 1
+    # each damaged frame fails its CRC, or -- when QEMU, on a loaded machine, pauses over
+    # 50 ms inside it -- is abandoned by the inter-byte timeout; none is ever accepted
+    assert status["crc_errors"] + status["timeouts"] >= 30 and status["commands"] == 1
     assert status["rx_overruns"] == 0 and status["tx_dropped"] == 0
 
 

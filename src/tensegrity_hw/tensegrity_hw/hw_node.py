@@ -101,6 +101,10 @@ PARAMETERS = (
             "until `ros2 lifecycle set`)", read_only=True),
 )
 _BY_NAME = {p.name: p for p in PARAMETERS}
+#: ``~/reset``: how long to wait, after the operator's answer, for a firmware state that
+#: shows where the robot now is [s] (the link's STATE comes at 50 Hz; a firmware or a
+#: Bluetooth link busy at that moment may pause it for a few seconds).
+PLACEMENT_STATE_TIMEOUT = 10.0
 
 
 def settings_markdown() -> str:
@@ -540,13 +544,21 @@ class HwNode(ParameterGate, LifecycleNode):
             response.success = False
             response.message = "operator did not answer" if ans is None else f"operator: {ans}"
             return response
+        # the face is read from a state the firmware sent after the operator's answer
+        # (a robot being placed, or a firmware busy at that moment, may send none for a
+        # while): wait for one, at most PLACEMENT_STATE_TIMEOUT
+        answered = time.monotonic()
+        deadline = answered + PLACEMENT_STATE_TIMEOUT
+        while (self.link is not None and self.link.up and self._state_wall < answered
+               and time.monotonic() < deadline and not self._closing.is_set()):
+            time.sleep(0.02)
         link, s = self.link, self._state
         age = time.monotonic() - self._state_wall if s is not None else float("inf")
-        if link is None or not link.up or age > float(self.get_parameter("stale_timeout").value):
+        if link is None or not link.up or self._state_wall < answered:
             # the placement cannot be confirmed (a link that dropped while the operator
             # placed the robot): the campaign aborts the trial and runs it again
             response.success = False
-            response.message = (f"{I.LINK_DOWN}: no fresh firmware state after the placement "
+            response.message = (f"{I.LINK_DOWN}: no firmware state after the placement "
                                 f"(last {age:.1f} s ago)")
             return response
         self._operator_face = face if (self._state is None or self._state.accel is None) else None

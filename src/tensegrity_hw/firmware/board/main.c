@@ -39,7 +39,7 @@ static char *put_str(char *p, const char *s) {
 }
 
 static void report(uint64_t now_us) {
-    char line[200], *p = line;
+    char line[320], *p = line; /* 14 labels (~175 chars) + 14 values of <= 10 digits */
     p = put_str(p, "fw t_ms=");
     p = put_u32(p, (uint32_t)(now_us / 1000u));
     p = put_str(p, " frames=");
@@ -50,6 +50,8 @@ static void report(uint64_t now_us) {
     p = put_u32(p, fw.nacks);
     p = put_str(p, " crc_errors=");
     p = put_u32(p, fw.dec.crc_errors);
+    p = put_str(p, " timeouts=");
+    p = put_u32(p, fw.dec.timeouts);
     p = put_str(p, " faults=");
     p = put_u32(p, fw.faults);
     p = put_str(p, " rx2pwm_n=");
