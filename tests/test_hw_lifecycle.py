@@ -40,7 +40,16 @@ class Lifecycle:
         return fut.result()
 
     def state(self) -> str:
-        return self._call(self.get, GetState.Request()).current_state.label
+        """The node's lifecycle state. Asked again when no answer comes in 10 s: under load
+        DDS may match the service's request topic before its reply topic, and a reply
+        sent before that is lost (wait_for_service only waits for the request topic);
+        asking is idempotent, a transition is not, so only this call is retried."""
+        for _ in range(6):
+            fut = self.get.call_async(GetState.Request())
+            if self.c.spin(fut.done, 10):
+                return fut.result().current_state.label
+            self.get.remove_pending_request(fut)
+        raise AssertionError("no answer to get_state in 60 s")
 
     def transition(self, tid: int) -> bool:
         return self._call(self.change, ChangeState.Request(
