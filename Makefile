@@ -47,9 +47,11 @@ run: $(STAMP)
 
 ## The robustness study: the campaign of the 18 study gaits through the ROS graph, the
 ## paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude and
-## Sobol' indices. Trials in out/study, summary (findings.md, findings.csv, plots) in docs/study.
+## Sobol' indices; the campaign on pybullet and mujoco (PHYSICS=both, the default; or
+## PHYSICS=pybullet), compared trial by trial. Trials in out/study, summary in docs/study.
+PHYSICS ?= both
 study: $(STAMP)
-	$(BIN)/tensegrity-eval study --out out/study --docs docs/study
+	$(BIN)/tensegrity-eval study --out out/study --docs docs/study --physics $(PHYSICS)
 
 ## The gait search (directional library + study set) into out/search; see docs/gaits.md.
 search: $(STAMP)

@@ -159,7 +159,7 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
 
     from tensegrity_eval.backend import BackendError, TwinBackend
     from tensegrity_eval.campaign import dispatch_order, load_config, plan, run_trial
-    from tensegrity_eval.search import _twin
+    from tensegrity_eval.search import twin as _twin
 
     config = load_config("robustness", overrides={"samples": samples, "workers": 1})
     spent = [0.0]

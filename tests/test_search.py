@@ -74,7 +74,7 @@ def test_tipping_edge_is_the_shared_edge():
 def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margin():
     from tensegrity_eval.backend import TwinBackend
 
-    ph = S._twin()
+    ph = S.twin()
     b = TwinBackend(ph)
     b.configure({**P.design_values(), "start_face": "TC-6"})
     b.reset()

@@ -127,6 +127,7 @@ def cmd_gaits_search(args) -> int:
     try:
         s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers,
                     engine=args.engine, scheduler=args.scheduler, screen=args.screen,
+                    physics=args.physics,
                     samples=args.samples, eval_samples=args.eval_samples,
                     rungs=tuple(int(x) for x in args.rungs.split(",")) if args.rungs
                     else tuple(sorted({max(1, args.samples // 8), max(1, args.samples // 3),
@@ -300,7 +301,8 @@ def cmd_study(args) -> int:
 
     try:
         cfg = load_study_config(args.config, {"samples": args.samples, "workers": args.workers,
-                                              "gaits": _gait_list(args.gaits)})
+                                              "gaits": _gait_list(args.gaits),
+                                              "physics": args.physics})
     except (StudyConfigError, CliError) as e:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 2
@@ -311,8 +313,10 @@ def cmd_study(args) -> int:
         return 1
     for r in res["rows"]:
         if r["stratum"] == "pooled":
-            print(f"{r['finding']} {r['statement']}: {r['verdict']} (effect {r['effect']:+.3f}, "
-                  f"95 % CI [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], p = {r['p_value']:.3g})")
+            stats = ("" if r["engine"] == "both" else
+                     f" (effect {r['effect']:+.3f}, 95 % CI [{r['ci_low']:+.3f}, "
+                     f"{r['ci_high']:+.3f}], p = {r['p_value']:.3g})")
+            print(f"{r['finding']} {r['statement']} [{r['engine']}]: {r['verdict']}{stats}")
     print("wall: " + ", ".join(f"{k} {v:.0f} s" for k, v in res["wall_s"].items()))
     print("wrote " + ", ".join(str(f) for f in res["files"]))
     if not res["complete"]:
@@ -473,9 +477,10 @@ def cmd_plan_model(args) -> int:
     n = len(lib.gaits) * len(dirs) * len(samples)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="transition model", unit="trial") as bar, \
-            TrialPool(args.workers, bar.update) as pool:
+            TrialPool(args.workers, bar.update, physics=args.physics) as pool:
         model = measure_model(lib, dirs, samples, pool, slope, {
             "command": "tensegrity-eval plan-model", "code_version": code_version(),
+            **({"physics": args.physics} if args.physics != "pybullet" else {}),
             "samples": args.samples, "seed": args.seed, "slope_deg": args.slope,
             "directions_deg": args.directions, "trials": n})
     model.provenance["wall_s"] = round(time.perf_counter() - t0, 1)
@@ -536,13 +541,17 @@ def cmd_navigate(args) -> int:
         goal = _goal(args.goal)
         check_goal(State("TC-6", 0.0, (0.0, 0.0)), goal, PlannerSettings())
         st = PlannerSettings(time_budget=_budget(args.budget), progress=_planning_progress)
+        if args.physics != "pybullet" and (args.namespace or args.backend != "sim"):
+            raise CliError(f"--physics {args.physics} chooses the engine of the sim node this "
+                           "command starts: a running node (--namespace) or the robot keeps "
+                           "its own")
     except (PlannerError, CliError) as e:
         print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
         return 2
     try:
         res, mcap, png = run_navigation(model, goal, args.out, args.objective, not args.no_replan,
                                         args.namespace or None, args.backend, args.step_limit,
-                                        settings=st)
+                                        settings=st, physics=args.physics)
     except (EvalError, PlannerError) as e:
         print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
         return 1
@@ -584,7 +593,7 @@ def cmd_navigate_study(args) -> int:
     n = len(samples) * len(STUDY_GOALS) * sum(o in planners for o, _ in STUDY_VARIANTS)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="navigations", unit="run") as bar, \
-            TrialPool(args.workers, bar.update) as pool:
+            TrialPool(args.workers, bar.update, physics=args.physics) as pool:
         rows = navigation_study(path, samples, pool, args.step_limit, planners=planners)
     wall = time.perf_counter() - t0
     table = study_table(rows)
@@ -593,8 +602,10 @@ def cmd_navigate_study(args) -> int:
     md = (f"# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
           f"Produced by "
           f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed} "
-          f"--step-limit {args.step_limit} --planners {args.planners}` at "
-          f"commit {code_version()} ({n} navigations on the in-process twin, {wall:.0f} s on "
+          f"--step-limit {args.step_limit} --planners {args.planners}"
+          f"{' --physics ' + args.physics if args.physics != 'pybullet' else ''}` at "
+          f"commit {code_version()} ({n} navigations on the in-process {args.physics} twin, "
+          f"{wall:.0f} s on "
           f"{args.workers} processes; model {Path(path).name}). Goals 1 m from the start "
           f"(x falls downhill); tolerance 0.1 m; at most {args.step_limit} gaits.\n\n"
           + study_markdown(table) + "\n![navigation](navigation.png)\n")
@@ -602,6 +613,18 @@ def cmd_navigate_study(args) -> int:
     print(study_markdown(table))
     print(f"wrote {out / 'navigation.md'} ({wall:.0f} s)")
     return 0
+
+
+def _physics_flag(parser, both: bool = False) -> None:
+    """``--physics``: the twin's engine (tensegrity_sim.config.ENGINES); ``both`` runs
+    the command on each engine and compares them."""
+    from tensegrity_sim.config import ENGINES
+
+    choices = ENGINES + (("both",) if both else ())
+    parser.add_argument("--physics", choices=choices, default="pybullet",
+                        help="the twin's physics engine (default pybullet; docs/simulation.md)"
+                             + ("; both: run on each engine and compare them trial by trial"
+                                if both else ""))
 
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
@@ -652,6 +675,7 @@ def _add_gaits(sub) -> None:
                          "cluster (a 127.0.0.1 LocalCluster of --workers, or --scheduler); "
                          "the search is the same either way")
     gs.add_argument("--scheduler", help="dask: address of a running scheduler")
+    _physics_flag(gs)
     gs.add_argument("--out-dir", default="out/search",
                     help="writes gaits.json, directional_gaits.json, search_log.csv "
                          "(default out/search)")
@@ -711,6 +735,10 @@ def _add_study(sub) -> None:
     st.add_argument("--workers", type=int, help="sim workers / processes (default 2)")
     st.add_argument("--out", default="out/study", help="output directory (default out/study)")
     st.add_argument("--docs", help="also copy the summary files here (make study: docs/study)")
+    st.add_argument("--physics", choices=("pybullet", "mujoco", "both"),
+                    help="the campaign's engine (default: the config's, pybullet); both: the "
+                         "campaign on pybullet and on mujoco, compared trial by trial "
+                         "(engines.md); the in-process parts run on the first")
     st.add_argument("--no-progress", action="store_true", help="no progress bars")
     st.set_defaults(func=cmd_study)
 
@@ -772,6 +800,7 @@ def _add_plan_model(sub) -> None:
                     help=f"sample seed (default {seeds.TRANSITION_MODEL})")
     pm.add_argument("--slope", type=float, default=5.0, help="slope of the ground [deg] (5)")
     pm.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    _physics_flag(pm)
     pm.add_argument("--out", default="transition_model.json")
     pm.set_defaults(func=cmd_plan_model)
 
@@ -804,6 +833,9 @@ def _add_navigate(sub) -> None:
     nv.add_argument("--step-limit", type=int, default=40)
     nv.add_argument("--model", help="transition model JSON (default: the packaged one)")
     nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
+    nv.add_argument("--physics", choices=("pybullet", "mujoco"), default="pybullet",
+                    help="the engine of the sim node this command starts (default pybullet; "
+                         "a running node given by --namespace keeps its own)")
     nv.add_argument("--budget", type=float, default=60.0,
                     help="[s] wall-clock budget of each (re-)plan (default 60; inf: none); "
                     "progress of a long search on stderr")
@@ -821,6 +853,7 @@ def _add_navigate_study(sub) -> None:
                     help="objectives to compare (default robust,fewest,recovery; recovery "
                          "runs with re-planning only)")
     ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    _physics_flag(ns)
     ns.add_argument("--model", help="transition model JSON (default: the packaged one)")
     ns.add_argument("--out", default="out/navigation")
     ns.set_defaults(func=cmd_navigate_study)

@@ -19,6 +19,7 @@ from typing import Mapping, Sequence
 
 from scipy import stats as sps
 
+from . import seeds
 from .findings import findings, trials_from_outcomes
 from .stats import wilson_interval
 
@@ -117,13 +118,15 @@ def _pct(s: int, n: int) -> str:
     return f"{s}/{n} {100 * s / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
-def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str) -> list[dict]:
+def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str,
+                       seed: int = seeds.CAMPAIGN) -> list[dict]:
     """findings.csv rows of each engine (with its name), then the joint verdict rows:
-    a finding is reproduced only where both engines reproduce it."""
+    a finding is reproduced only where both engines reproduce it. ``seed``: the
+    permutation test's and bootstrap's (findings.findings)."""
     rows = []
     per = {}
     for name, outs in ((ea, a_outcomes), (eb, b_outcomes)):
-        fr = findings(trials_from_outcomes(outs))
+        fr = findings(trials_from_outcomes(outs), seed=seed)
         per[name] = {(r["finding"], r["stratum"]): r for r in fr}
         rows += [{"engine": name, **r} for r in fr]
     for key, ra in per[ea].items():
@@ -208,8 +211,30 @@ def csv_text(frows: Sequence[Mapping]) -> str:
     return "\n".join(out) + "\n"
 
 
+def joint_markdown(frows: Sequence[Mapping], ea: str, eb: str) -> str:
+    """findings.md's section of the joint verdicts: a finding counts as reproduced only
+    where it holds on both engines."""
+    lines = ["", f"### On both engines ({ea} and {eb})", "",
+             "A finding counts as reproduced only where both engines reproduce it; the "
+             "per-engine verdicts, the per-gait agreement and every discordant trial are in "
+             "[engines.md](engines.md).", "",
+             f"| finding | stratum | {ea} | {eb} | joint verdict |", "|---|---|---|---|---|"]
+    per = {(f["engine"], f["finding"], f["stratum"]): f for f in frows}
+    for f in frows:
+        if f["engine"] != "both":
+            continue
+        cells = []
+        for e in (ea, eb):
+            r = per[(e, f["finding"], f["stratum"])]
+            cells.append(f"{r['verdict']} ({r['effect']:+.3f}, p {r['p_value']:.3g})")
+        lines.append(f"| {f['finding']} | {f['stratum']} | {cells[0]} | {cells[1]} | "
+                     f"**{f['verdict']}** |")
+    return "\n".join(lines) + "\n"
+
+
 def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "",
-          threshold: float = 0.8) -> tuple[Path, Path, list[GaitComparison]]:
+          threshold: float = 0.8, seed: int = seeds.CAMPAIGN
+          ) -> tuple[Path, Path, list[GaitComparison]]:
     """Compare the campaigns in ``a_dir`` and ``b_dir``; engines.md and engines.csv go in
     ``out``."""
     from .campaign import load_outcomes
@@ -219,7 +244,7 @@ def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "
     if not a or not b:
         raise CrossEngineError(f"no trials in {a_dir if not a else b_dir}")
     ea, eb, rows = compare(a, b)
-    frows = findings_by_engine(a, b, ea, eb)
+    frows = findings_by_engine(a, b, ea, eb, seed)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     md = out / "engines.md"

@@ -41,11 +41,11 @@ def _backend(physics: str = "pybullet"):
     """This worker process's twin backend on ``physics`` (one twin per engine, reused:
     every trial starts from a rebuilt world, bit-identical to a fresh twin)."""
     from .backend import TwinBackend
-    from .search import _twin
+    from .search import twin
 
     key = f"backend-{physics}"
     if key not in _WORKER:
-        _WORKER[key] = TwinBackend(_twin(physics))
+        _WORKER[key] = TwinBackend(twin(physics))
     return _WORKER[key]
 
 

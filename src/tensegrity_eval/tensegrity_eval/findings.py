@@ -37,7 +37,7 @@ from . import seeds
 
 ALPHA = 0.05
 RESAMPLES = 9999
-FIELDS = ("finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
+FIELDS = ("engine", "finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
           "p_value", "samples", "test")
 STATEMENTS = {
     "F1": "robustness rises with the number of actuators",
@@ -171,7 +171,11 @@ def findings(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
     return rows
 
 
-def findings_csv(rows: Sequence[Mapping]) -> str:
+def findings_csv(rows: Sequence[Mapping], engine: str = "pybullet") -> str:
+    """findings.csv: a row per finding and stratum; ``engine`` is the physics engine of
+    rows that do not name theirs (``both``: the joint verdict of two engines)."""
+    rows = [{"engine": engine, **r} for r in rows]
+
     def fmt(v):
         if isinstance(v, float):
             return "nan" if math.isnan(v) else f"{v:.6g}"

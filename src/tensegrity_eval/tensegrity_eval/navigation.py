@@ -244,13 +244,13 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
     """One navigation on the in-process twin: (model path, goal, objective, replan,
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
     from .backend import BackendError, TwinBackend
-    from .search import _twin, place
+    from .search import place, twin
 
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:
         _MODELS[path] = TransitionModel.load(path)
     model = _MODELS[path]
-    b = TwinBackend(_twin(), with_nodes=True)
+    b = TwinBackend(twin(), with_nodes=True)
     try:
         place(b, "TC-6", params)
     except BackendError:

@@ -58,7 +58,8 @@ def plot_track(res: NavigationResult, path: Path) -> None:
     plt.close(fig)
 
 
-def log_navigation(log, res: NavigationResult, kind: str, wall: float) -> Path:
+def log_navigation(log, res: NavigationResult, kind: str, wall: float,
+                   physics: str | None = None) -> Path:
     from tensegrity_msgs_py.interfaces import TrialRecord
 
     last = res.records[-1] if res.records else None
@@ -77,22 +78,25 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float) -> Path:
              "first_plan": json.dumps([{"gait_id": s.transition.source_id, "face": s.after.face,
                                         "p": s.transition.p, "xy": list(s.after.xy)}
                                        for s in (res.plans[0].steps if res.plans else ())])}
+    if kind == "sim" and physics:  # the engine of a sim node this run started
+        extra["physics"] = physics
     return log.commit(record, extra)
 
 
 def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Path,
                    objective: str = "robust", replan: bool = True, namespace: str | None = None,
                    kind: str = "sim", step_limit: int = 40, on_gait=None,
-                   settings: PlannerSettings | None = None,
+                   settings: PlannerSettings | None = None, physics: str = "pybullet",
                    ) -> tuple[NavigationResult, Path, Path]:
-    """Navigate a sim node (started here unless ``namespace`` is given) or the hardware
+    """Navigate a sim node (started here on ``physics`` unless ``namespace`` is given) or the hardware
     node in ``namespace``; returns (result, MCAP path, plot path). ``on_gait`` is called
     with each :class:`GaitRecord` as it happens."""
     import time
 
     import rclpy
 
-    from .graph import EvalError, robot_backends, start_sim_nodes, stop_processes
+    from .graph import (CAMPAIGN_SIM_PARAMS, EvalError, robot_backends, start_sim_nodes,
+                        stop_processes)
     from .mcaplog import TrialLog
 
     out = Path(out)
@@ -105,7 +109,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
         if not namespace:
             if kind != "sim":
                 raise EvalError("the hardware backend needs the namespace of a running hw_node")
-            workers = start_sim_nodes(1)
+            workers = start_sim_nodes(1, params=CAMPAIGN_SIM_PARAMS + (f"physics:={physics}",))
             namespace = workers[0].namespace
         node = rclpy.create_node("navigate")
         try:
@@ -124,7 +128,8 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                                        on_gait=on_gait, poll=GRAPH_POLL)
                     finally:
                         backend.end_log()
-                    path = log_navigation(log, res, kind, time.perf_counter() - t0)
+                    path = log_navigation(log, res, kind, time.perf_counter() - t0,
+                                          physics if workers else None)
         finally:
             node.destroy_node()
     finally:

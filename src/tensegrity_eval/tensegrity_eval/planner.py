@@ -575,10 +575,10 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     heading the robot settled at on its start face [m, rad])."""
     from .backend import BackendError, LinkLost, TwinBackend
     from .executor import GaitExecutor
-    from .search import _twin, place
+    from .search import place, twin
 
     gait, theta_c, params = task
-    ph = _twin()
+    ph = twin()
     b = TwinBackend(ph)
     try:
         place(b, gait.start_face, {**params, "slope_direction": _wrap(theta_c)})

@@ -49,6 +49,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from functools import partial
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
@@ -102,6 +103,7 @@ class SearchSettings:
     workers: int = 2
     engine: str = "local"  #: local processes, or "dask" (a Dask cluster: see engines.py)
     scheduler: str | None = None  #: dask: a running scheduler's address (else a LocalCluster)
+    physics: str = "pybullet"  #: the twin's physics engine (tensegrity_sim.config.ENGINES)
     start_faces: tuple[str, ...] = ("TC-6", "TO-5")
     counts: tuple[int, ...] = ACTUATOR_COUNTS
 
@@ -120,6 +122,9 @@ class SearchSettings:
         need(0 < self.keep <= 1, "keep", "a fraction in (0, 1]")
         need(self.workers >= 1, "workers", "must be >= 1")
         need(self.sigma > 0, "sigma", "must be > 0")
+        from tensegrity_sim.config import ENGINES
+
+        need(self.physics in ENGINES, "physics", f"one of {', '.join(ENGINES)}")
         desc = robot_description()
         for f in self.start_faces:
             desc.face(f)
@@ -190,18 +195,36 @@ class Probe:
 
 
 _WORKER: dict[str, Any] = {}
+#: The engine this process's trials run on (:class:`TrialPool` sets it in each worker,
+#: :func:`on_engine`): the probe, feasibility, response, transition-model and navigation
+#: tasks take no engine argument of their own.
+_PHYSICS = ["pybullet"]
 
 
-def _twin(physics: str = "pybullet"):
-    """This process's twin on ``physics`` (one per engine, reused: every trial starts
-    from a rebuilt world, bit-identical to a fresh twin)."""
+def twin(physics: str | None = None):
+    """This process's twin on ``physics`` (default: the engine :class:`TrialPool` runs
+    on), one per engine, reused: every trial starts from a rebuilt world, bit-identical
+    to a fresh twin."""
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.engine import make_twin
 
+    physics = physics or _PHYSICS[0]
     key = "twin" if physics == "pybullet" else f"twin-{physics}"
     if key not in _WORKER:
         _WORKER[key] = make_twin(SimConfig(physics=physics))
     return _WORKER[key]
+
+
+
+def on_engine(physics: str, fn: Callable, task):
+    """Run ``fn(task)`` with this process's trials on ``physics`` (picklable: the
+    pool's workers, local or Dask, run it)."""
+    before = _PHYSICS[0]
+    _PHYSICS[0] = physics
+    try:
+        return fn(task)
+    finally:
+        _PHYSICS[0] = before
 
 
 def place(backend, start: str, params: Mapping[str, float] | None = None) -> None:
@@ -253,7 +276,7 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     from .executor import GaitExecutor
 
     delta, start, target, params = task
-    ph = _twin()
+    ph = twin()
     edge, third = tipping_edge(start, target)
 
     used = [i for i, d in enumerate(delta) if d != 0.0]
@@ -301,7 +324,7 @@ def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
 
     start, params = task
     try:
-        place(TwinBackend(_twin()), start, params)
+        place(TwinBackend(twin()), start, params)
     except (BackendError, LinkLost):
         return False
     return True
@@ -314,7 +337,7 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
     from .backend import TwinBackend
 
     start, i, d = task
-    ph = _twin()
+    ph = twin()
     place(TwinBackend(ph), start)
     if i >= 0:
         from tensegrity_msgs_py.robot import ACTUATOR_NAMES
@@ -366,8 +389,14 @@ class TrialPool:
     results come back in submission order, so nothing depends on scheduling."""
 
     def __init__(self, workers: int, progress: Callable[[int], None] | None = None,
-                 engine: str = "local", scheduler: str | None = None):
+                 engine: str = "local", scheduler: str | None = None,
+                 physics: str = "pybullet"):
+        from tensegrity_sim.config import ENGINES
+
+        if physics not in ENGINES:
+            raise SearchError(f"physics must be one of {', '.join(ENGINES)}, got {physics!r}")
         self.workers = workers
+        self.physics = physics  #: the physics engine every task runs on
         self.progress = progress or (lambda k: None)
         self.engine, self.scheduler = engine, scheduler
         self._ex: ProcessPoolExecutor | None = None  #: only with workers > 1, inside `with`
@@ -403,6 +432,7 @@ class TrialPool:
         tasks = list(tasks)
         if not tasks:
             return []
+        fn = partial(on_engine, self.physics, fn)
         if self._dask is not None:
             client = self._dask[0]
             futs = client.map(fn, tasks, pure=False)
@@ -621,7 +651,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     dirs: list[Gait] = []
     meta: list[dict] = []
     tick = (lambda k: bar.update(k)) if bar is not None else None
-    with TrialPool(settings.workers, tick, settings.engine, settings.scheduler) as pool:
+    with TrialPool(settings.workers, tick, settings.engine, settings.scheduler,
+                   settings.physics) as pool:
         for start in settings.start_faces:
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)
             evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
@@ -654,7 +685,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
         "settings": {k: (list(v) if isinstance(v, tuple) else v)
                      for k, v in settings.__dict__.items()},
         "min_actuation_m": MIN_ACTUATION, "margin_cap_m": MARGIN_CAP,
-        "design_parameters": P.design_values(), "sim_config": SimConfig().as_dict(),
+        "design_parameters": P.design_values(),
+        "sim_config": SimConfig(physics=settings.physics).as_dict(),
         "code_version": code_version(), "trials": trials,
         "total_wall_s": round(time.perf_counter() - t0, 1),
     }

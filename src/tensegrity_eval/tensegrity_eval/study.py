@@ -63,6 +63,9 @@ class StudyConfig:
     sobol_seed: int = seeds.SOBOL
     ci_halfwidth: float = 0.10
     raw: dict = field(default_factory=dict)
+    #: the engines the campaign runs on, the first also the in-process parts' (magnitude,
+    #: Sobol'); two: the campaign on each, compared trial by trial (engines.md)
+    physics: tuple[str, ...] = ("pybullet",)
 
     def base_gaits(self) -> list[Gait]:
         return [g for g in self.library.select(self.gait_ids) if g.scale == 1.0]
@@ -74,7 +77,10 @@ _DEFAULTS: dict[str, Any] = {
     "sobol": {"gaits": "auto", "n": 256, "n_start": 64, "max_ci_width": 0.1,
               "seed": seeds.SOBOL},
     "ci_halfwidth": 0.10,
+    "physics": "pybullet",
 }
+#: ``physics: both``: the design's engine first (the in-process parts run on it).
+BOTH = ("pybullet", "mujoco")
 
 
 def _need(ok: bool, name: str, msg: str) -> None:
@@ -192,7 +198,25 @@ def load_study_config(path: str | Path | None = None,
     return StudyConfig(lib, lib_path, gait_ids, d["samples"], d["seed"], d["workers"],
                        tuple(float(f) for f in m["std_factors"]), m["samples"], tuple(sob),
                        s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
-                       float(d["ci_halfwidth"]), d)
+                       float(d["ci_halfwidth"]), d, _physics(d["physics"]))
+
+
+def _physics(v: Any) -> tuple[str, ...]:
+    """The ``physics`` field: an engine, ``both``, or a list of two engines."""
+    from tensegrity_sim.config import ENGINES
+
+    engines = BOTH if v == "both" else (v,) if isinstance(v, str) else v
+    _need(isinstance(engines, (list, tuple)) and 1 <= len(engines) <= 2
+          and len(set(engines)) == len(engines) and all(e in ENGINES for e in engines),
+          "physics", f"one of {', '.join(ENGINES)}, 'both', or a list of two engines; "
+          f"got {v!r}")
+    return tuple(engines)
+
+
+def campaign_dir(cfg: StudyConfig, physics: str) -> str:
+    """The campaign's folder under the study's ``--out``: ``robustness`` for the first
+    engine (as a one-engine study has it), ``robustness-<engine>`` for the second."""
+    return "robustness" if physics == cfg.physics[0] else f"robustness-{physics}"
 
 
 # ---- 3. uncertainty magnitude -------------------------------------------------------------
@@ -429,20 +453,53 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     out.mkdir(parents=True, exist_ok=True)
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
-    camp = load_config("robustness", None, {"library": cfg.library_path, "gaits": cfg.gait_ids,
-                                            "samples": cfg.samples, "seed": cfg.seed,
-                                            "workers": cfg.workers, "campaign": "study"})
-    summary: list = []
-    outcomes, _files = run_campaign(camp, out / "robustness", progress=progress, summary=summary)
-    wall["campaign (ROS graph)"] = time.perf_counter() - t0
-    complete = bool(summary and summary[0].complete)
+    runs = {}  # engine -> (outcomes, summary)
+    for physics in cfg.physics:
+        t1 = time.perf_counter()
+        camp = load_config("robustness", None, {
+            "library": cfg.library_path, "gaits": cfg.gait_ids, "samples": cfg.samples,
+            "seed": cfg.seed, "workers": cfg.workers, "physics": physics,
+            "campaign": "study" if physics == cfg.physics[0] else f"study-{physics}"})
+        summary: list = []
+        outs, _files = run_campaign(camp, out / campaign_dir(cfg, physics), progress=progress,
+                                    summary=summary)
+        runs[physics] = (outs, summary[0] if summary else None)
+        wall[f"campaign (ROS graph, {physics})" if len(cfg.physics) > 1
+             else "campaign (ROS graph)"] = time.perf_counter() - t1
+    primary = cfg.physics[0]
+    outcomes = runs[primary][0]
+    summaries = [sm for _, sm in runs.values()]
+    complete = all(sm is not None and sm.complete for sm in summaries)
     trials = trials_from_outcomes(outcomes)
-    header = (f"Produced by `tensegrity-eval study` at commit {code_version()}: "
+    engines = (f" on the {primary} twin" if len(cfg.physics) == 1 and primary != "pybullet"
+               else f" on each of {' and '.join(cfg.physics)}" if len(cfg.physics) > 1 else "")
+    header = (f"Produced by `tensegrity-eval study"
+              f"{' --physics ' + _physics_arg(cfg.physics) if cfg.physics != ('pybullet',) else ''}"
+              f"` at commit {code_version()}: "
               f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) through "
-              f"the ROS graph on {cfg.workers} sim workers; library {Path(cfg.library_path).name}.")
+              f"the ROS graph on {cfg.workers} sim workers{engines}; library "
+              f"{Path(cfg.library_path).name}.")
+    engines_header = header
+    if len(cfg.physics) > 1:
+        header += (f" The tables are the {primary} campaign's; the verdicts on both engines "
+                   f"follow the first.")
     rows = findings(trials, seed=cfg.seed)
     modes = failure_modes(trials)
-    (out / "findings.csv").write_text(findings_csv(rows))
+    both_text, csv_rows = "", [{"engine": primary, **r} for r in rows]
+    if len(cfg.physics) > 1:
+        from . import crossengine as X
+
+        second = cfg.physics[1]
+        csv_rows = X.findings_by_engine(outcomes, runs[second][0], primary, second,
+                                        seed=cfg.seed)
+        md_path, _csv, _cmp = X.write(out / campaign_dir(cfg, primary),
+                                      out / campaign_dir(cfg, second), out,
+                                      header=engines_header + " Both campaigns compared by the same "
+                                      "command; each disagreement class is explained in "
+                                      "docs/simulation.md, \"Cross-engine verdicts\".",
+                                      seed=cfg.seed)
+        both_text = X.joint_markdown(csv_rows, primary, second)
+    (out / "findings.csv").write_text(findings_csv(csv_rows))
     plot_findings(trials, out / "findings.png")
     rob = robustness_rows(outcomes)
     need = [{"gait_id": r["gait_id"], "type": r["type"], "n": r["n_actuators"],
@@ -458,17 +515,24 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     mag, cross, sob, tor = in_process_parts(cfg, trials, camp.marginals, out, wall, progress)
     wall["total"] = time.perf_counter() - t0
     md = study_markdown(rows, modes, header, examples, mag, cross, need, cfg.ci_halfwidth, sob,
-                        tor, wall, None if complete else summary)
+                        tor, wall, None if complete else summaries, both_text)
     (out / "findings.md").write_text(md)
-    files = [out / n for n in ("findings.md", "findings.csv", "findings.png", "magnitude.csv",
-                               "magnitude.png", "samples_needed.csv", "sobol.csv", "sobol.md")
-             if (out / n).exists()] + list(examples.values())
+    names = ["findings.md", "findings.csv", "findings.png", "magnitude.csv", "magnitude.png",
+             "samples_needed.csv", "sobol.csv", "sobol.md"]
+    if len(cfg.physics) > 1:
+        names += ["engines.md", "engines.csv"]
+    files = [out / n for n in names if (out / n).exists()] + list(examples.values())
     if (out / "robustness" / "results.csv").exists():
         files.append(out / "robustness" / "results.csv")
     if docs:
         publish(files, docs)
-    return {"complete": complete, "files": files, "wall_s": wall, "rows": rows,
-            "summary": summary[0] if summary else None}
+    incomplete = next((sm for sm in summaries if sm is None or not sm.complete), None)
+    return {"complete": complete, "files": files, "wall_s": wall, "rows": csv_rows,
+            "summary": incomplete if not complete else summaries[0]}
+
+
+def _physics_arg(engines: Sequence[str]) -> str:
+    return "both" if tuple(engines) == BOTH else ",".join(engines)
 
 
 def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[str, float],
@@ -482,7 +546,8 @@ def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[
     from .search import TrialPool
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
-              disable=not progress) as bar, TrialPool(cfg.workers, bar.update) as pool:
+              disable=not progress) as bar, \
+            TrialPool(cfg.workers, bar.update, physics=cfg.physics[0]) as pool:
         t1 = time.perf_counter()
         per_sample: dict = {}
         mag = magnitude_sweep(cfg, pool, per_sample)
@@ -505,12 +570,13 @@ def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[
 
 
 def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, sob, tor, wall,
-                   incomplete=None) -> str:
+                   incomplete=None, both: str = "") -> str:
     """findings.md: the findings, failure modes, examples, magnitude, cross-check, sample
     counts, Sobol' indices and wall times."""
     from .findings import findings_markdown
 
     md = findings_markdown(rows, modes, header)
+    md += both
     if examples:
         md += ("\n### One trial of each outcome, drawn from its log (`tensegrity-eval render`)\n\n"
                + "\n".join(f"- {k}: ![{k}]({p.name})" for k, p in examples.items()) + "\n")
@@ -520,7 +586,9 @@ def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, s
             sobol_markdown(sob, tor)
     md += "\n## Wall time\n\n" + "\n".join(f"- {k}: {v:.0f} s" for k, v in wall.items()) + "\n"
     if incomplete is not None:
-        md += f"\n**INCOMPLETE**: {incomplete[0].text() if incomplete else 'no campaign summary'}\n"
+        bad = [sm for sm in incomplete if sm is None or not sm.complete]
+        md += "".join(f"\n**INCOMPLETE**: {sm.text() if sm else 'no campaign summary'}\n"
+                      for sm in bad or [None])
     return md
 
 

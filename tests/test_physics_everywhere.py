@@ -1,0 +1,111 @@
+"""Every command that runs the twin runs it on the engine it is given (issue 23, item 2):
+the gait search, the transition model and the navigation study through the trial pool,
+the study's campaign on one or both engines (``--physics both``: findings.csv says which
+engine each verdict comes from, and a finding is reproduced only where both reproduce it)."""
+from __future__ import annotations
+
+import csv
+import io
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tensegrity_eval import search as S
+from tensegrity_eval.study import BOTH, StudyConfigError, campaign_dir, load_study_config
+
+def _probe(physics: str) -> S.Probe:
+    """Gait 1's first actuator alone, probed at the design point from TC-6."""
+    from tensegrity_eval.gait import GaitLibrary, default_library_path
+
+    g = GaitLibrary.load(default_library_path()).get(1)
+    with S.TrialPool(1, physics=physics) as pool:
+        return pool.map(S.probe_trial, [(g.delta, g.start_face, g.expected_face, {})])[0]
+
+
+def test_the_trial_pool_runs_its_tasks_on_the_engine_it_names():
+    on_bullet, on_mujoco = _probe("pybullet"), _probe("mujoco")
+    # both succeed, but the engines are different physics: the roll ends elsewhere
+    assert on_bullet.outcome == on_mujoco.outcome == "success"
+    assert abs(on_mujoco.dx - on_bullet.dx) > 1e-3
+    # and the pool's engine is what a task sees: the same probe run directly on MuJoCo
+    from tensegrity_eval.gait import GaitLibrary, default_library_path
+
+    g = GaitLibrary.load(default_library_path()).get(1)
+    direct = S.on_engine("mujoco", S.probe_trial,
+                         (g.delta, g.start_face, g.expected_face, {}))
+    assert direct == on_mujoco
+    assert S._PHYSICS[0] == "pybullet"  # the process's default is restored
+
+
+def test_a_trial_pool_on_an_unknown_engine_is_refused():
+    with pytest.raises(S.SearchError, match="physics must be one of pybullet, mujoco"):
+        S.TrialPool(1, physics="bullet3")
+
+
+def test_a_search_on_an_unknown_engine_fails_naming_the_setting():
+    with pytest.raises(S.SearchError, match="search setting 'physics'"):
+        S.SearchSettings(physics="ode").validated()
+
+
+@pytest.mark.parametrize("value, engines", [("both", BOTH), ("mujoco", ("mujoco",)),
+                                            (["mujoco", "pybullet"], ("mujoco", "pybullet"))])
+def test_the_study_runs_on_the_engines_its_config_names(value, engines):
+    cfg = load_study_config(None, {"physics": value})
+    assert cfg.physics == engines
+    # the first engine's campaign keeps the one-engine folder
+    assert campaign_dir(cfg, engines[0]) == "robustness"
+    if len(engines) > 1:
+        assert campaign_dir(cfg, engines[1]) == f"robustness-{engines[1]}"
+
+
+@pytest.mark.parametrize("value", ["ode", ["pybullet", "pybullet"], [], 3])
+def test_a_study_on_an_unknown_engine_fails_naming_the_field(value):
+    with pytest.raises(StudyConfigError, match="study config field 'physics'"):
+        load_study_config(None, {"physics": value})
+
+
+def test_navigate_refuses_an_engine_for_a_node_it_does_not_start(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "navigate", "--goal",
+                        "1,0", "--namespace", "/robot", "--physics", "mujoco",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "a running node (--namespace) or the robot keeps its own" in r.stderr
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_study_on_both_engines_gives_each_engines_verdicts_and_the_joint_one(tmp_path):
+    """2 gaits x 3 samples through the graph on each engine (about a minute)."""
+    from tensegrity_eval.campaign import load_outcomes
+
+    cfg_file = tmp_path / "study.yaml"
+    cfg_file.write_text("gaits: [1, 4, 10, 13]\nsamples: 3\nworkers: 1\n"
+                        "magnitude: {std_factors: [0.4], samples: 3}\nsobol: {gaits: []}\n")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "study", "--config",
+                        str(cfg_file), "--out", str(out), "--physics", "both",
+                        "--no-progress"], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for d, engine in (("robustness", "pybullet"), ("robustness-mujoco", "mujoco")):
+        outs = load_outcomes(out / d / "trials")
+        assert len(outs) == 12 and {o.extra["physics"] for o in outs} == {engine}
+    rows = list(csv.DictReader(io.StringIO((out / "findings.csv").read_text())))
+    by = {(x["engine"], x["finding"], x["stratum"]): x for x in rows}
+    assert {x["engine"] for x in rows} == {"pybullet", "mujoco", "both"}
+    for (engine, finding, stratum), x in by.items():
+        if engine != "both":
+            continue
+        both = [by[(e, finding, stratum)]["verdict"] for e in BOTH]
+        assert (x["verdict"] == "reproduced") == (both == ["reproduced", "reproduced"])
+    md = (out / "findings.md").read_text()
+    assert "### On both engines (pybullet and mujoco)" in md
+    assert "--physics both" in md
+    assert (out / "engines.md").read_text().startswith(
+        "# The study campaign on two engines: pybullet and mujoco")
+
+
+def test_make_study_runs_both_engines_by_default():
+    text = (Path(__file__).parents[1] / "Makefile").read_text()
+    assert "PHYSICS ?= both" in text and "--physics $(PHYSICS)" in text
