@@ -109,3 +109,37 @@ def test_a_study_on_both_engines_gives_each_engines_verdicts_and_the_joint_one(t
 def test_make_study_runs_both_engines_by_default():
     text = (Path(__file__).parents[1] / "Makefile").read_text()
     assert "PHYSICS ?= both" in text and "--physics $(PHYSICS)" in text
+
+
+@pytest.mark.slow
+def test_a_campaign_on_both_engines_says_per_gait_where_its_robustness_holds(tmp_path):
+    """2 gaits x 3 samples in-process on each engine; then `report` rebuilds it all."""
+    from tensegrity_eval.campaign import load_outcomes
+
+    out = tmp_path / "both"
+    cmd = [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--physics",
+           "both", "--engine", "local", "--workers", "1", "--samples", "3", "--gaits", "1,10",
+           "--out", str(out), "--no-progress"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for engine in BOTH:
+        assert {o.extra["physics"] for o in load_outcomes(out / engine / "trials")} == {engine}
+    md = (out / "engines.md").read_text()
+    assert "robust (>= 80 %) on both" in md
+    lines = [x for x in r.stdout.splitlines() if x.strip().startswith(("1 ", "10 "))]
+    assert len(lines) == 2 and all(x.rstrip().endswith(("on both", "on pybullet only",
+                                                        "on mujoco only", "on neither"))
+                                   for x in lines)
+    (out / "engines.md").unlink()
+    r2 = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "report", str(out)],
+                        capture_output=True, text=True, timeout=300)
+    assert r2.returncode == 0, r2.stderr[-2000:]
+    assert (out / "engines.md").read_text().split("\n", 3)[3] == md.split("\n", 3)[3]
+    assert [x for x in r2.stdout.splitlines() if x.strip().startswith(("1 ", "10 "))] == lines
+
+
+def test_a_campaign_on_both_engines_is_refused_for_the_robot():
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness",
+                        "--physics", "both", "--backend", "hw", "--namespace", "/robot"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--physics both runs the twin on each engine" in r.stderr

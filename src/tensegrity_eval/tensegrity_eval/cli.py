@@ -176,16 +176,15 @@ def _gait_list(text: str | None) -> list[int] | None:
 
 
 def cmd_campaign(args) -> int:
-    from .campaign import CampaignConfigError, CampaignError, load_config
-    from .engines import EngineError, run_engine
-    from .graph import EvalError, run_campaign
-    from .mcaplog import LogError
-    from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
+    from .campaign import CampaignConfigError, load_config
+    from .study import BOTH
 
+    engines = BOTH if args.physics == "both" else (args.physics,)
     try:
-        config = load_config(args.analysis, args.config,
-                             {"gaits": _gait_list(args.gaits),
-                              **{k: getattr(args, k) for k in CAMPAIGN_FLAGS}})
+        configs = [load_config(args.analysis, args.config,
+                               {"gaits": _gait_list(args.gaits),
+                                **{k: getattr(args, k) for k in CAMPAIGN_FLAGS},
+                                "physics": e}) for e in engines]
     except (CampaignConfigError, CliError) as e:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 2
@@ -195,7 +194,47 @@ def cmd_campaign(args) -> int:
     if args.namespace and args.engine != "graph":
         print("tensegrity-eval campaign: --namespace needs --engine graph", file=sys.stderr)
         return 2
-    out = args.out or f"out/{config.campaign}"
+    if len(engines) > 1 and (args.namespace or configs[0].backend != "sim"):
+        print("tensegrity-eval campaign: --physics both runs the twin on each engine: not "
+              "with --namespace or the hw backend", file=sys.stderr)
+        return 2
+    out = args.out or f"out/{configs[0].campaign}"
+    if len(engines) == 1:
+        return _campaign(args, configs[0], out)
+    from pathlib import Path
+
+    from .crossengine import CrossEngineError, holds_table, write
+
+    codes = [_campaign(args, c, str(Path(out) / c.physics)) for c in configs]
+    if any(codes):
+        print(f"tensegrity-eval campaign: not compared across engines: a campaign did not "
+              f"finish (run the same command again to resume)", file=sys.stderr)
+        return max(codes)
+    if configs[0].analysis != "robustness":
+        return 0
+    from . import code_version
+
+    try:
+        md, _csv, rows = write(Path(out) / engines[0], Path(out) / engines[1], out,
+                               f"Produced by `tensegrity-eval campaign {args.analysis} "
+                               f"--physics both --out {out}` at commit {code_version()}.")
+    except CrossEngineError as e:
+        print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
+        return 1
+    print(f"\nwhether each gait's robustness holds on both engines ({' and '.join(engines)}):")
+    print(holds_table(rows, *engines))
+    print(f"report: {md}")
+    return 0
+
+
+def _campaign(args, config, out: str) -> int:
+    """Run one campaign of ``config`` into ``out`` and print its table (exit status)."""
+    from .campaign import CampaignError
+    from .engines import EngineError, run_engine
+    from .graph import EvalError, run_campaign
+    from .mcaplog import LogError
+    from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
+
     t0 = time.perf_counter()
     summary: list = []
     try:
@@ -213,7 +252,8 @@ def cmd_campaign(args) -> int:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 1
     wall = time.perf_counter() - t0
-    print(f"\n{len(outcomes)} trials in {out} ({wall:.0f} s wall, {config.workers} worker(s))")
+    print(f"\n{len(outcomes)} trials in {out} ({wall:.0f} s wall, {config.workers} worker(s)"
+          f"{', ' + config.physics if config.backend == 'sim' else ''})")
     if config.analysis == "robustness":
         print(robustness_table(robustness_rows(outcomes)))
     else:
@@ -332,6 +372,10 @@ def cmd_report(args) -> int:
     from pathlib import Path
 
     trials = Path(args.dir) / "trials"
+    from .study import BOTH
+
+    if not trials.is_dir() and all((Path(args.dir) / e / "trials").is_dir() for e in BOTH):
+        return _report_both(args)
     if not trials.is_dir():
         print(f"tensegrity-eval report: {trials} does not exist", file=sys.stderr)
         return 2
@@ -363,6 +407,28 @@ def cmd_report(args) -> int:
               "resume the campaign to run them again", file=sys.stderr)
         return 1
     return 0
+
+
+def _report_both(args) -> int:
+    """``report DIR`` of ``campaign --physics both``: each engine's report, then engines.md."""
+    import argparse
+    from pathlib import Path
+
+    from . import code_version
+    from .crossengine import CrossEngineError, holds_table, write
+    from .study import BOTH
+
+    codes = [cmd_report(argparse.Namespace(dir=str(Path(args.dir) / e))) for e in BOTH]
+    try:
+        md, _csv, rows = write(Path(args.dir) / BOTH[0], Path(args.dir) / BOTH[1], args.dir,
+                               f"Rebuilt by `tensegrity-eval report {args.dir}` at commit "
+                               f"{code_version()}.")
+    except CrossEngineError as e:
+        print(f"tensegrity-eval report: {e}", file=sys.stderr)
+        return 2
+    print(holds_table(rows, *BOTH))
+    print(f"report: {md}")
+    return max(codes)
 
 
 def cmd_engines(args) -> int:
@@ -690,7 +756,13 @@ def _add_campaign(sub) -> None:
     cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaign)")
     cp.add_argument("--gaits", help="gait ids, e.g. 1,2,10 (default: all)")
     for name in CAMPAIGN_FLAGS:  # the config's fields, from its settings table
-        CAMPAIGN_SETTINGS[name].add_argument(cp)
+        if name != "physics":
+            CAMPAIGN_SETTINGS[name].add_argument(cp)
+    cp.add_argument("--physics", choices=CAMPAIGN_SETTINGS["physics"].choices + ("both",),
+                    help="the twin's physics engine (default: the config's, pybullet); both: "
+                         "the campaign on each engine into OUT/<engine>, then compared trial "
+                         "by trial (OUT/engines.md: whether each gait's robustness holds on "
+                         "both)")
     cp.add_argument("--out", help="output directory (default out/<campaign>)")
     cp.add_argument("--namespace", action="append",
                     help="use the running robot node in this namespace (repeatable) "

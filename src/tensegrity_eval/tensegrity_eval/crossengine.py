@@ -62,6 +62,21 @@ class GaitComparison:
         return all(n > 0 and s / n >= threshold for s, n in self.rate)
 
 
+def holds_table(rows: Sequence[GaitComparison], ea: str, eb: str,
+                threshold: float = 0.8) -> str:
+    """Per gait: its success rate on each engine and where its robustness (>= ``threshold``)
+    holds: on both, on one only, or on neither (a plain-text table)."""
+    lines = [f"{'gait':>4} {'type':<6} {'n':>2} {'scale':>5} {ea + ' [95 % CI]':>26} "
+             f"{eb + ' [95 % CI]':>26}  robust (>= {100 * threshold:.0f} %)"]
+    for r in rows:
+        ok = [n > 0 and s / n >= threshold for s, n in r.rate]
+        where = ("on both" if all(ok) else f"on {ea} only" if ok[0] else
+                 f"on {eb} only" if ok[1] else "on neither")
+        lines.append(f"{r.gait_id:>4} {r.gait_type:<6} {r.n_actuators:>2} {r.scale:>5g} "
+                     f"{_pct(*r.rate[0]):>26} {_pct(*r.rate[1]):>26}  {where}")
+    return "\n".join(lines)
+
+
 def discordant(a_outcomes, b_outcomes) -> list[tuple]:
     """The trials both engines count whose outcome or final face differ, and those one
     engine counts and the other finds infeasible: (trial id, record a, record b)."""
