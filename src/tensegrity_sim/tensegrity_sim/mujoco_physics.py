@@ -56,8 +56,8 @@ from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY, 
 
 #: Stiffness of the servo: each actuator is a joint-equality constraint holding the slide
 #: on the servo's reference, with MuJoCo's solref time constant SERVO_TIMECONST_STEPS x
-#: the step (MuJoCo's floor is 2) and a near-hard impedance: 0.02 mm under a 20 N load
-#: at 2 ms (measured). A stiff velocity actuator instead (kv 1e4, implicit) made a strut
+#: the step (MuJoCo's floor is 2) and a near-hard impedance: the slide lags its reference
+#: by 0.02 mm under a 20 N load at 2 ms, 0.16 mm at 4 ms (measured). A stiff velocity actuator instead (kv 1e4, implicit) made a strut
 #: lying on a frictional floor hop off it at 0.5 m/s when its command changed by 2 mm/s
 #: (implicit damping is applied after the constraint solver): measured, not used.
 SERVO_TIMECONST_STEPS = 2
@@ -71,7 +71,13 @@ SOLVER_TOLERANCE = 1e-8
 SOLVER = "Newton"
 #: Friction cone: elliptic (the physical one; pyramidal approximates it by facets).
 CONE = "elliptic"
-INTEGRATOR = "implicitfast"
+#: MuJoCo's semi-implicit Euler (the twin's integrator too). ``implicitfast``, used before,
+#: treats the cables' damping implicitly, and that step does not conserve linear momentum:
+#: a free-floating robot's momentum drifted 23 % in 2 s at 4 ms (0.1 % with Euler, first
+#: order in the step with either; tests/test_physics_engines.py). The cables are far
+#: from Euler's stability limit (omega dt = sqrt(2 k / m) dt < 1 at the stiffest, lightest
+#: sample), and Euler is ~10 % cheaper per step.
+INTEGRATOR = "Euler"
 #: MuJoCo's no-slip post-pass iterations (0: off). Soft contacts creep under a
 #: tangential load; the no-slip pass removes that creep at some cost per step.
 NOSLIP_ITERATIONS = 10
@@ -199,6 +205,13 @@ _EQUALITY = mujoco.mjtConstraint.mjCNSTR_EQUALITY
 #: The slide joints' stroke [m] (relative to the 200 mm rest length).
 _SLIDE_LOW = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH
 _SLIDE_HIGH = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
+#: How far the servo's reference may run past a stroke end [m]. The slide lags its
+#: reference by the constraint's compliance (0.16 mm under 20 N at 4 ms), so a reference
+#: clipped at the stroke end left a loaded actuator 0.13 mm short of it (measured: 255.87
+#: mm for a 256 mm target under 34 N). The targets are inside the stroke (set_targets
+#: clips them) and the servo law stops the reference where the measured length reaches
+#: its target; the slide joint's range is the stroke's hard stop.
+_REFERENCE_MARGIN = 0.001
 
 
 class MuJoCoPhysics(TwinBase):
@@ -352,7 +365,8 @@ class MuJoCoPhysics(TwinBase):
                 self._drive()
             self._since += 1
             m.eq_data[eq, 0] = np.clip(self._ref0 + self._vref * (self._since * dt),
-                                       _SLIDE_LOW, _SLIDE_HIGH)
+                                       _SLIDE_LOW - _REFERENCE_MARGIN,
+                                       _SLIDE_HIGH + _REFERENCE_MARGIN)
             mujoco.mj_step(m, d)
             self._steps += 1
             self.time += dt
