@@ -62,7 +62,8 @@ def cmd_smoke(args) -> int:
 
     try:
         config = SimConfig().with_values({"start_face": args.face,
-                                          "payload_mode": args.payload})
+                                          "payload_mode": args.payload,
+                                          "physics": args.physics})
         targets = _parse_actuation(args.actuation)
         ActuatorCommand.create(list(targets), list(targets.values()))
     except (SimConfigError, InterfaceError, CliError) as e:
@@ -85,8 +86,8 @@ def cmd_smoke(args) -> int:
         rows.append(("return all actuators to 200 mm", sim.observe(), settled))
         sim_time = sim.time
     wall = time.perf_counter() - wall0
-    print(f"Tensegrity twin smoke run (start {args.face}, payload {args.payload}, "
-          f"design parameters)")
+    print(f"Tensegrity twin smoke run ({args.physics}, start {args.face}, payload "
+          f"{args.payload}, design parameters)")
     print(f"{'phase':<44} {'face':>6} {'settled':>8} {'travel [cm]':>12} {'t_sim [s]':>10}")
     for label, obs, ok in rows:
         print(f"{label:<44} {obs.face:>6} {str(ok):>8} {obs.travel * 100:>12.2f} {obs.time:>10.2f}")
@@ -699,7 +700,7 @@ CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backen
 
 
 def _add_smoke(sub) -> None:
-    sm = sub.add_parser("smoke", help="short run of the embedded PyBullet twin")
+    sm = sub.add_parser("smoke", help="short run of the embedded twin")
     sm.add_argument("--face", default="TC-6", choices=robot_description().face_names(),
                     help="start face (default TC-6)")
     sm.add_argument("--actuation", default="A1=256,A4=156,A6=156",
@@ -708,6 +709,7 @@ def _add_smoke(sub) -> None:
     sm.add_argument("--payload", default="body", choices=("body", "lumped"))
     sm.add_argument("--hold", type=float, default=4.5,
                     help="seconds of sim time to slew before settling (default 4.5)")
+    _physics_flag(sm)
     sm.set_defaults(func=cmd_smoke)
 
 
