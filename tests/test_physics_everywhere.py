@@ -104,6 +104,17 @@ def test_a_study_on_both_engines_gives_each_engines_verdicts_and_the_joint_one(t
     assert "--physics both" in md
     assert (out / "engines.md").read_text().startswith(
         "# The study campaign on two engines: pybullet and mujoco")
+    # --campaign-only: the campaigns resume (nothing to run), the in-process parts do not run
+    (out / "magnitude.csv").unlink()
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "study", "--config",
+                        str(cfg_file), "--out", str(out), "--physics", "both", "--campaign-only",
+                        "--no-progress"], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not (out / "magnitude.csv").exists()
+    md2 = (out / "findings.md").read_text()
+    assert "Not run by this command (`--campaign-only`)" in md2
+    assert md2.split("### On both engines")[1].split("\n## ")[0] == \
+        md.split("### On both engines")[1].split("\n## ")[0]
 
 
 def test_make_study_runs_both_engines_by_default():

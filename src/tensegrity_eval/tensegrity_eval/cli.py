@@ -348,7 +348,8 @@ def cmd_study(args) -> int:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 2
     try:
-        res = run_study(cfg, args.out, args.docs, progress=not args.no_progress)
+        res = run_study(cfg, args.out, args.docs, progress=not args.no_progress,
+                        campaign_only=args.campaign_only)
     except (StudyConfigError, CampaignConfigError, EvalError, CampaignError, LogError) as e:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 1
@@ -813,6 +814,10 @@ def _add_study(sub) -> None:
                     help="the campaign's engine (default: the config's, pybullet); both: the "
                          "campaign on pybullet and on mujoco, compared trial by trial "
                          "(engines.md); the in-process parts run on the first")
+    st.add_argument("--campaign-only", action="store_true",
+                    help="the campaign(s) and what is computed from their trials (findings, "
+                         "engines, samples needed, examples), not the in-process magnitude "
+                         "sweep and Sobol' indices (their files in --docs are left as they are)")
     st.add_argument("--no-progress", action="store_true", help="no progress bars")
     st.set_defaults(func=cmd_study)
 

@@ -440,8 +440,10 @@ def csv_text(rows: Sequence[Mapping]) -> str:
 
 # ---- the whole study ----------------------------------------------------------------------
 def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
-              say=print, progress: bool = True) -> dict[str, Any]:
-    """Run every part; returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
+              say=print, progress: bool = True, campaign_only: bool = False) -> dict[str, Any]:
+    """Run every part (``campaign_only``: the campaign and what is computed from its
+    trials, not the in-process magnitude sweep and Sobol' indices, whose files in
+    ``docs`` stay as they are); returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
     from . import code_version
     from .campaign import load_config
     from .graph import run_campaign
@@ -475,7 +477,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
                else f" on each of {' and '.join(cfg.physics)}" if len(cfg.physics) > 1 else "")
     header = (f"Produced by `tensegrity-eval study"
               f"{' --physics ' + _physics_arg(cfg.physics) if cfg.physics != ('pybullet',) else ''}"
-              f"` at commit {code_version()}: "
+              f"{' --campaign-only' if campaign_only else ''}` at commit {code_version()}: "
               f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) through "
               f"the ROS graph on {cfg.workers} sim workers{engines}; library "
               f"{Path(cfg.library_path).name}.")
@@ -512,7 +514,14 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
 
     examples = render_examples(outcomes, out)
 
-    mag, cross, sob, tor = in_process_parts(cfg, trials, camp.marginals, out, wall, progress)
+    if campaign_only:
+        mag, sob, tor = [], [], {}
+        cross = ("\n## Uncertainty magnitude and Sobol' indices\n\nNot run by this command "
+                 "(`--campaign-only`): magnitude.csv/png and sobol.csv/md are those of the "
+                 "last full run (their provenance: README.md of this folder).\n")
+    else:
+        mag, cross, sob, tor = in_process_parts(cfg, trials, camp.marginals, out, wall,
+                                                progress)
     wall["total"] = time.perf_counter() - t0
     md = study_markdown(rows, modes, header, examples, mag, cross, need, cfg.ci_halfwidth, sob,
                         tor, wall, None if complete else summaries, both_text)
