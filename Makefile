@@ -24,7 +24,7 @@ export FASTRTPS_DEFAULT_PROFILES_FILE := $(abspath src/tensegrity_msgs_py/config
 endif
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run study search test test-fast typecheck bench colcon clean docs shell \
+.PHONY: venv run study search test test-fast typecheck lint bench colcon clean docs shell \
 	firmware firmware-tools
 
 venv: $(STAMP)
@@ -67,6 +67,11 @@ test-fast: $(STAMP)
 ## Type checking of the four packages at mypy's default level (mypy.ini: no per-module exceptions).
 typecheck: $(STAMP)
 	$(BIN)/python -m mypy --config-file mypy.ini $(foreach p,$(PACKAGES),-p $(p))
+
+## The linter (ruff, pinned; rule set in ruff.toml, why each family is in or out in
+## README.md, Development). Checks only: nothing is reformatted.
+lint: $(STAMP)
+	$(BIN)/ruff check .
 
 ## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
 ## ros_overhead. `make bench BENCH=sim` for the twin alone.

@@ -105,7 +105,7 @@ def step_profile(seconds: float = 4.0) -> dict[str, float]:
             t4 = clock()
             sim._read_state()
             t5 = clock()
-            for k, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+            for k, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
                 parts[k] += dt
     return {k: v / n * 1e6 for k, v in parts.items()}
 

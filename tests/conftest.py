@@ -16,7 +16,7 @@ if "ROS_DOMAIN_ID" not in os.environ:  # `make test` / .ci/run already chose one
 os.environ.setdefault("PYTHONUNBUFFERED", "1")
 # ... and Fast DDS bound to 127.0.0.1 (the shipped profile, unless one is set): see
 # tensegrity_msgs_py.dds (importing the package applies it; said here for the suite)
-from tensegrity_msgs_py.dds import confine_dds_to_loopback  # noqa: E402
+from tensegrity_msgs_py.dds import confine_dds_to_loopback
 
 confine_dds_to_loopback()
 

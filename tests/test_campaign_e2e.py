@@ -13,7 +13,7 @@ import yaml
 
 from tensegrity_eval.campaign import load_config, load_outcomes, plan
 from tensegrity_eval.graph import run_campaign
-from tensegrity_eval.mcaplog import (PART_SUFFIX, read_trial_metadata, read_trial_record,
+from tensegrity_eval.mcaplog import (PART_SUFFIX, read_trial_record,
                                     trial_files)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -95,7 +95,7 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from tensegrity_eval.graph import CAMPAIGN_PUBLISH_RATE
+    from tensegrity_eval.campaign import CAMPAIGN_PUBLISH_RATE
     from tensegrity_eval.mcaplog import iter_messages
 
     period = 1.0 / CAMPAIGN_PUBLISH_RATE
@@ -106,7 +106,7 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
                             for t, _, d, _, _ in iter_messages(p)
                             if t.endswith("/actuator_state"))]
         assert stamps, p.name  # the filter found the stream
-        gaps = [b - a for a, b in zip(stamps, stamps[1:]) if b - a > 1.5 * period]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False) if b - a > 1.5 * period]
         assert len(gaps) <= 1, f"{p.name}: gaps {gaps}"  # the settle inside ~/reset
 
 

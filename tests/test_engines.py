@@ -151,7 +151,7 @@ def test_a_broadcast_builds_only_the_wanted_topics_with_the_same_messages_and_ma
             ph.run(0.1)
             every = dict(full.messages(ph, 2.0))
             # markers unwanted for the first half, wanted after: their schedule is the same
-            some = dict(part.messages(ph, 2.0, wanted=lambda t: t in logged or
+            some = dict(part.messages(ph, 2.0, wanted=lambda t, k=k: t in logged or
                                       (t == I.MARKERS_TOPIC and k >= 8)))
             assert set(some) == logged | ({I.MARKERS_TOPIC} & set(every) if k >= 8 else set())
             for t, m in some.items():

@@ -60,7 +60,7 @@ class ParamProbe:
     def get(self, names) -> dict:
         fut = self.client.get_parameters(list(names))
         assert spin_until(self.node, fut.done, 20)
-        return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values)}
+        return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values, strict=True)}
 
 
 @pytest.fixture()

@@ -54,7 +54,7 @@ def firmware_scenarios():
                     continue
                 names = [n.strip() for n in mark.args[0].split(",")]
                 values = [v if len(names) > 1 else (v,) for v in mark.args[1]]
-                cases = [{**c, **dict(zip(names, v))} for c in cases for v in values]
+                cases = [{**c, **dict(zip(names, v, strict=True))} for c in cases for v in values]
             for k, kwargs in enumerate(cases):
                 out.append(pytest.param(mod, fn, kwargs,
                                         id=f"{mod.__name__}::{name}" + (f"[{k}]" if kwargs else "")))
@@ -165,7 +165,7 @@ def same_reply(a: P.Frame, b: P.Frame) -> bool:
         x, y = a.message, b.message
         return (x.time_ms, x.moving, x.faults, x.battery, x.accel) == \
             (y.time_ms, y.moving, y.faults, y.battery, y.accel) and \
-            all(abs(p - q) < 1.01e-4 for p, q in zip(x.lengths, y.lengths))
+            all(abs(p - q) < 1.01e-4 for p, q in zip(x.lengths, y.lengths, strict=True))
     return a.message == b.message
 
 
@@ -202,7 +202,7 @@ def test_the_c_core_answers_a_random_session_as_the_python_firmware(seed):
     replies = 0
     for py, c, a, b in run_both(rng, 600):
         assert len(a) == len(b), (a, b)
-        for x, y in zip(a, b):
+        for x, y in zip(a, b, strict=True):
             assert same_reply(x, y), (x, y)
         assert py.commands == c.commands
         assert py.faults == c.faults

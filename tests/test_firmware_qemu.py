@@ -177,7 +177,7 @@ def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
     assert wire.hello() == P.Hello((1, 0, 0), int(P.Capability.BATTERY), 6, 50)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1500))
-    dt = [b.time_ms - a.time_ms for a, b in zip(s, s[1:])]
+    dt = [b.time_ms - a.time_ms for a, b in zip(s, s[1:], strict=False)]
     rate = (len(s) - 1) / ((s[-1].time_ms - s[0].time_ms) / 1000)
     assert rate == pytest.approx(50, rel=0.03) and max(dt) <= 50  # the HELLO's rate; >= 20 Hz
     assert all(x.lengths == (0.2,) * 6 and x.moving == 0 and x.battery == 7.4 for x in s)
@@ -330,7 +330,7 @@ def test_hw_node_drives_the_emulated_mcu(robot):
     first_motion = time.monotonic() - t0
     assert client.spin(lambda: client.states[-1].lengths[4] > 0.2139, 10)
     t = [s.stamp_ns * 1e-9 for s in client.states]
-    assert len(t) > 20 and statistics.median(b - a for a, b in zip(t, t[1:])) < 0.05  # >= 20 Hz
+    assert len(t) > 20 and statistics.median(b - a for a, b in zip(t, t[1:], strict=False)) < 0.05  # >= 20 Hz
     # (the slew rate is checked in firmware time over the serial link above: this machine's
     # clock and the emulated one agree only as far as its load lets QEMU keep pace)
     trips = [first_motion]
@@ -338,9 +338,9 @@ def test_hw_node_drives_the_emulated_mcu(robot):
         at = client.states[-1].lengths[4]
         t0 = time.monotonic()
         client.command({"A5": 0.214 + 0.001 * (k % 2)})
-        assert client.spin(lambda: abs(client.states[-1].lengths[4] - at) > 5e-5, 10)
+        assert client.spin(lambda at=at: abs(client.states[-1].lengths[4] - at) > 5e-5, 10)
         trips.append(time.monotonic() - t0)
-        assert client.spin(lambda: abs(client.states[-1].lengths[4] - 0.214 - 0.001 * (k % 2))
+        assert client.spin(lambda k=k: abs(client.states[-1].lengths[4] - 0.214 - 0.001 * (k % 2))
                            < 5e-5, 10)
         client.spin_for(0.1)
     ups = [d for d in link_diags(client) if d.level == b"\x00"]

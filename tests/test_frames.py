@@ -109,7 +109,7 @@ def test_every_frame_id_on_every_state_message_is_in_the_tf_tree():
 def test_transform_messages_carry_the_transforms_and_the_stamp():
     ts = robot_transforms(_deformed_nodes())
     msgs = C.transforms_msgs(ts, 1_500_000_000)
-    for t, m in zip(ts, msgs):
+    for t, m in zip(ts, msgs, strict=True):
         assert (m.header.frame_id, m.child_frame_id) == (t.parent, t.child)
         assert (m.header.stamp.sec, m.header.stamp.nanosec) == (1, 500_000_000)
         tr, q = m.transform.translation, m.transform.rotation

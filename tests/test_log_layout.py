@@ -92,7 +92,7 @@ def test_every_robot_state_comes_with_its_typed_topics_and_tf_at_its_stamp(log):
     assert all(len(by_topic[t]) == STEPS for t in ("/robot_state", "/robot_nodes",
                                                     "/robot_centroid", "/robot_face", "/tf"))
     struts = robot_description().struts
-    for k, (poses, tf) in enumerate(zip(by_topic["/robot_nodes"], by_topic["/tf"])):
+    for k, (poses, tf) in enumerate(zip(by_topic["/robot_nodes"], by_topic["/tf"], strict=True)):
         stamp = SIM0 + k * 100_000_000
         assert poses.header.stamp.sec * 10**9 + poses.header.stamp.nanosec == stamp
         assert poses.header.frame_id == "odom"
@@ -103,7 +103,7 @@ def test_every_robot_state_comes_with_its_typed_topics_and_tf_at_its_stamp(log):
         assert all(t.header.stamp.sec * 10**9 + t.header.stamp.nanosec == stamp
                    for t in tf.transforms)
 
-        def pose(name):
+        def pose(name, tfs=tfs):
             t = tfs[name].transform
             q = t.rotation
             x, y, z, w = q.x, q.y, q.z, q.w
@@ -129,7 +129,7 @@ def test_log_times_are_the_wall_clock_start_plus_the_sim_offset(log):
     meta = _rosbag2_meta(path)["custom_data"]
     wall0, sim0 = int(meta["wall_start_ns"]), int(meta["sim_start_ns"])
     assert meta["time_base"] == TIME_BASE and sim0 == SIM0 and before <= wall0 <= after
-    for topic, _, _, log_ns, pub_ns in iter_messages(path):
+    for _topic, _, _, log_ns, pub_ns in iter_messages(path):
         assert log_ns == pub_ns
     states = [log_ns for t, _, _, log_ns, _ in iter_messages(path) if t == "/actuator_state"]
     assert states == [wall0 + k * 100_000_000 for k in range(STEPS)]

@@ -90,7 +90,7 @@ def test_each_planner_is_optimal_for_its_own_objective():
     assert robust.probability >= fewest.probability * (1 - 1e-9)
     for p in (robust, fewest):
         assert math.hypot(p.steps[-1].after.xy[0] - 0.6, p.steps[-1].after.xy[1] - 0.3) <= 0.1
-        for a, b in zip(p.steps, p.steps[1:]):  # a chain: each gait starts where the last ended
+        for a, b in zip(p.steps, p.steps[1:], strict=False):  # a chain: each gait starts where the last ended
             assert b.before == a.after and b.transition.gait.start_face == a.after.face
 
 
@@ -193,4 +193,4 @@ def test_the_shipped_model_records_where_failures_end():
 
     m = TransitionModel.load(default_model_path())
     r = next(r for r in m.responses if any(m_ for m_ in r.failure_motion))
-    assert all(set(f) == set(fm) for f, fm in zip(r.failures, r.failure_motion))
+    assert all(set(f) == set(fm) for f, fm in zip(r.failures, r.failure_motion, strict=True))

@@ -40,7 +40,7 @@ def test_a_long_search_reports_progress_and_when_it_gives_up(model):
     with pytest.raises(PlannerError):
         plan(model, START, FAR, "fewest", st)
     assert seen, "no progress was reported"
-    for a, b in zip(seen, seen[1:]):
+    for a, b in zip(seen, seen[1:], strict=False):
         assert b.expansions > a.expansions and b.elapsed > a.elapsed
         assert b.closest <= a.closest  # the closest approach never gets worse
     for p in seen:

@@ -45,10 +45,10 @@ def approx_equal(a: P.Message, b: P.Message) -> bool:
         return False
     if isinstance(a, P.State):
         return (a.time_ms == b.time_ms and a.moving == b.moving and a.faults == b.faults
-                and all(abs(x - y) < 5e-5 for x, y in zip(a.lengths, b.lengths))
+                and all(abs(x - y) < 5e-5 for x, y in zip(a.lengths, b.lengths, strict=True))
                 and abs(a.battery - b.battery) < 5e-4
                 and (a.accel is None) == (b.accel is None)
-                and (a.accel is None or all(abs(x - y) < 0.01 for x, y in zip(a.accel, b.accel))))
+                and (a.accel is None or all(abs(x - y) < 0.01 for x, y in zip(a.accel, b.accel, strict=True))))
     if isinstance(a, P.SetTargets):
         return a.targets.keys() == b.targets.keys() and all(
             abs(a.targets[k][0] - b.targets[k][0]) < 5e-5 and abs(a.targets[k][1] - b.targets[k][1]) < 5e-5

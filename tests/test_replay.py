@@ -34,7 +34,7 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     state = "/actuator_state"  # the canonical name; the run's namespace is in the metadata
     logged = [d for t, _, d, _, _ in iter_messages(trial_log) if t == state]
     stamps = []
-    for t, _, d, log_ns, _ in iter_messages(trial_log):
+    for t, _, _d, log_ns, _ in iter_messages(trial_log):
         if t == state:
             stamps.append(log_ns)
     sim_span = (stamps[-1] - stamps[0]) * 1e-9

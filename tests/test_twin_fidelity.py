@@ -13,7 +13,7 @@ import pybullet as pb
 import pytest
 
 from tensegrity_msgs_py.parameters import UNCERTAIN
-from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.robot import robot_description
 from tensegrity_sim.config import SimConfig, SimConfigError
 from tensegrity_sim.physics import TensegrityPhysics, ground_dynamics, node_dynamics, strut_urdf
 from tipping import TIPPED_FACE, TIPPING_TARGETS, support_edge_distance

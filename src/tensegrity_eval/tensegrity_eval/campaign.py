@@ -763,7 +763,7 @@ class _Run:
             finally:
                 finished.set()
 
-        for b, e in zip(backends, ended):
+        for b, e in zip(backends, ended, strict=True):
             threading.Thread(target=thread_main, args=(b, e), daemon=True).start()
         try:
             for ev in ended:

@@ -102,7 +102,7 @@ def _contrast(table, cells: Sequence[tuple], weights: Sequence[float]) -> dict[i
     if any(c not in table for c in cells):
         return {}
     common = set.intersection(*(set(table[c]) for c in cells))
-    return {j: float(sum(w * table[c][j] for c, w in zip(cells, weights))) for j in sorted(common)}
+    return {j: float(sum(w * table[c][j] for c, w in zip(cells, weights, strict=True))) for j in sorted(common)}
 
 
 def _pool(contrasts: Sequence[Mapping[int, float]]) -> dict[int, float]:
@@ -251,7 +251,7 @@ def plot_findings(trials: Sequence[Trial], path: Path) -> None:
     table = _table(trials)
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
     for k, t in enumerate(("TC-TO", "TO-TC")):
-        for s, style in zip((1.0, 0.8, 0.6), ("-o", "--s", ":^")):
+        for s, style in zip((1.0, 0.8, 0.6), ("-o", "--s", ":^"), strict=True):
             ns = [n for n in (3, 4, 5) if (t, n, s) in table]
             if not ns:
                 continue

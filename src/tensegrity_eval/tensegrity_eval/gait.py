@@ -61,7 +61,7 @@ class Gait:
         if len(self.delta) != len(ACTUATOR_NAMES):
             raise GaitError(f"gait {self.gait_id}: delta needs 6 values (A1..A6), "
                             f"got {len(self.delta)}")
-        for name, d in zip(ACTUATOR_NAMES, self.delta):
+        for name, d in zip(ACTUATOR_NAMES, self.delta, strict=True):
             if not math.isfinite(d):
                 raise GaitError(f"gait {self.gait_id}: actuation of {name} is {d!r}")
             L = ACTUATOR_REST_LENGTH + d
@@ -75,7 +75,7 @@ class Gait:
 
     @property
     def used(self) -> tuple[str, ...]:
-        return tuple(n for n, d in zip(ACTUATOR_NAMES, self.delta) if d != 0.0)
+        return tuple(n for n, d in zip(ACTUATOR_NAMES, self.delta, strict=True) if d != 0.0)
 
     @property
     def n_actuators(self) -> int:
@@ -83,7 +83,7 @@ class Gait:
 
     def targets(self) -> dict[str, float]:
         """Target lengths of the used actuators [m]."""
-        return {n: ACTUATOR_REST_LENGTH + d for n, d in zip(ACTUATOR_NAMES, self.delta)
+        return {n: ACTUATOR_REST_LENGTH + d for n, d in zip(ACTUATOR_NAMES, self.delta, strict=True)
                 if d != 0.0}
 
     def scaled(self, factor: float, gait_id: int) -> "Gait":
@@ -168,7 +168,7 @@ def default_library_path(name: str = "gaits.json") -> Path:
 
         candidates.append(Path(get_package_share_directory("tensegrity_eval")) / "config" /
                           name)
-    except Exception:  # not in a sourced ROS workspace
+    except Exception:  # noqa: BLE001 - not in a sourced ROS workspace (ImportError, or the package not found)
         pass
     for c in candidates:
         if c.exists():

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from tensegrity_msgs_py.stop import ensure_rclpy
 
 from .backend import BackendError
-from .campaign import (CAMPAIGN_PUBLISH_RATE, CAMPAIGN_SIM_SETTINGS, CampaignConfig,
+from .campaign import (CAMPAIGN_SIM_SETTINGS, CampaignConfig,
                        CampaignError, CampaignRunner)
 from .report import write_report
 from .ros_backend import RosBackend
@@ -184,7 +184,7 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
     spinner = threading.Thread(target=spin, daemon=True, name="eval-spin")
     spinner.start()
     try:
-        for b, ns in zip(backends, namespaces):
+        for b, ns in zip(backends, namespaces, strict=True):
             if not b.wait_ready(timeout):
                 raise EvalError(f"no robot answered in namespace {ns!r} within {timeout:g} s "
                                 f"(is {ns}/{node_name} running in ROS_DOMAIN_ID "
@@ -262,7 +262,7 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
             try:
                 target = "sim_node" if config.backend == "sim" else "hw_node"
                 with robot_backends(ros_node, namespaces, config.backend, target) as backends:
-                    for b, w in zip(backends, workers):
+                    for b, w in zip(backends, workers, strict=True):
                         b.worker = w
                     users = [b for b in backends if b.worker is None]
                     if config.backend == "sim":  # a user's sim node runs its own engine

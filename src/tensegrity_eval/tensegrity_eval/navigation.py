@@ -294,7 +294,7 @@ def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit:
                 tasks.append((str(model_path), goal, objective, replan, s, step_limit))
     out = pool.map(navigation_trial, tasks)
     return [{"goal": g, "objective": o, "replan": r, "sample": j, **res}
-            for (g, o, r, j), res in zip(keys, out)]
+            for (g, o, r, j), res in zip(keys, out, strict=True)]
 
 
 def study_table(rows: Sequence[dict]) -> list[dict]:

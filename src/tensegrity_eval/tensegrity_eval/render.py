@@ -121,9 +121,9 @@ def render(frames: TrialFrames, out: str | Path, fps: int = 10, speed: float = 2
             ax.plot([mid[0] - span, mid[0] + span], [mid[1] + v] * 2, [0, 0], color="0.85", lw=0.5)
         ax.quiver(mid[0] - span, mid[1] - span, 0, 0.1, 0, 0, color="0.5")  # downhill: +x
         for a, b in desc.tendons:
-            ax.plot(*zip(p[a], p[b]), color="tab:blue", lw=0.6)
+            ax.plot(*zip(p[a], p[b], strict=True), color="tab:blue", lw=0.6)
         for a, b in desc.struts:
-            ax.plot(*zip(p[a], p[b]), color="k", lw=2.5)
+            ax.plot(*zip(p[a], p[b], strict=True), color="k", lw=2.5)
         f = face_index.get(frames.faces[k])
         if f is not None:
             ax.add_collection3d(Poly3DCollection([p[list(f.nodes)]], alpha=0.35,

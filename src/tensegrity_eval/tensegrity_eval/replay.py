@@ -69,7 +69,7 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
     t_log0: int | None = None
     wall0 = 0.0
     n = 0
-    for topic, type_name, data, log_ns, _ in iter_messages(path):
+    for topic, _type_name, data, log_ns, _ in iter_messages(path):
         if t_log0 is None:
             t_log0, wall0 = log_ns, time.monotonic()
         if rate > 0:

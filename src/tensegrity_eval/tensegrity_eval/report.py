@@ -151,10 +151,10 @@ def plot_tornado(rows, path: Path) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     panels = [("TC-TO", "mean_cm", "(a) TC-TO mean"), ("TC-TO", "std_cm", "(b) TC-TO std"),
               ("TO-TC", "mean_cm", "(c) TO-TC mean"), ("TO-TC", "std_cm", "(d) TO-TC std")]
-    for ax, (gtype, stat, title) in zip(axes.ravel(), panels):
+    for ax, (gtype, stat, title) in zip(axes.ravel(), panels, strict=True):
         ranking = tornado_ranking(rows, gtype, stat)
         names = [r[0] for r in ranking][::-1]
-        for i, (p, lo, mid, hi) in enumerate(ranking[::-1]):
+        for i, (_p, lo, mid, hi) in enumerate(ranking[::-1]):
             for v, color, label in ((hi, "#f2b701", f"p{pcts[-1]:g}"), (lo, "#3a78c2", f"p{pcts[0]:g}")):
                 if np.isfinite(v) and np.isfinite(mid):
                     ax.barh(i, v - mid, left=mid, color=color, alpha=0.85,

@@ -503,7 +503,7 @@ class RosBackend:
                 return "no actuator state: could not command a hold"
             self.send(I.ActuatorCommand({n: min(max(v, I.ACTUATOR_MIN_LENGTH),
                                                 I.ACTUATOR_MAX_LENGTH)
-                                         for n, v in zip(I.ACTUATOR_NAMES, a.lengths)}))
+                                         for n, v in zip(I.ACTUATOR_NAMES, a.lengths, strict=True)}))
             return "actuators held at their measured lengths"
         except BackendError as e:
             return f"stop not confirmed: {e}"
@@ -515,7 +515,7 @@ class RosBackend:
         if new:
             req = GetParameters.Request(names=new)
             got = self._call(self._get_params, req, timeout).values
-            self._saved.update({k: v for k, v in zip(new, got)
+            self._saved.update({k: v for k, v in zip(new, got, strict=True)
                                 if v.type != ParameterType.PARAMETER_NOT_SET})
         self._set([ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()],
                   timeout)

@@ -489,7 +489,7 @@ def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict
                     deltas.append(d)
     probes = pool.map(probe_trial, [(d, start, neighbours[0], design) for d in deltas])
     by_face: dict[str, list[Candidate]] = {f: [] for f in neighbours}
-    for i, (d, p) in enumerate(zip(deltas, probes)):
+    for i, (d, p) in enumerate(zip(deltas, probes, strict=True)):
         origin = "sobol" if i < settings.screen else "seeded"
         log.append({"stage": f"{start} n={n}", "rung": "screen", "start_face": start,
                     "target_face": p.face, "n_actuators": n, "candidate": f"s{i:03d}",
@@ -517,7 +517,7 @@ def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict
         kids[f] = cand
     flat = [c for f in kids for c in kids[f]]
     checks = pool.map(probe_trial, [(c.delta, start, c.target, design) for c in flat])
-    for c, p in zip(flat, checks):
+    for c, p in zip(flat, checks, strict=True):
         if not p.success:
             kids[c.target].remove(c)
     kid_survivors = _race_all(pool, {f: k for f, k in kids.items() if k}, start, samples,
@@ -536,12 +536,12 @@ def _race_all(pool, groups: Mapping[str, list[Candidate]], start, samples, setti
     alive = {f: list(c) for f, c in groups.items()}
     for r, rung in enumerate(settings.rungs):
         tasks, owners = [], []
-        for f, cs in alive.items():
+        for cs in alive.values():
             for c in cs:
                 for k in range(len(c.probes), rung):
                     tasks.append((c.delta, start, c.target, samples[k]))
                     owners.append(c)
-        for c, p in zip(owners, pool.map(probe_trial, tasks)):
+        for c, p in zip(owners, pool.map(probe_trial, tasks), strict=True):
             c.probes.append(p)
         for f, cs in alive.items():
             cs.sort(key=Candidate.rank_key)
@@ -602,7 +602,7 @@ def _feasible_samples(pool: TrialPool, start: str, seed: int, n: int) -> list[di
     """The first ``n`` samples (of a draw of 2n) on which the robot stands on ``start``."""
     drawn = uncertainty_samples(seed, 2 * n)
     ok = pool.map(feasible_on, [(start, s) for s in drawn])
-    kept = [s for s, k in zip(drawn, ok) if k][:n]
+    kept = [s for s, k in zip(drawn, ok, strict=True) if k][:n]
     if len(kept) < n:
         raise SearchError(f"only {len(kept)} of {2 * n} samples stand on {start}")
     return kept
@@ -671,7 +671,7 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
     not used for picking, so it stays unbiased), then scales 1.0, 0.8, 0.6."""
     gaits, base = [], []
     gid = 1
-    for gait_type, start in CANONICAL.items():
+    for start in CANONICAL.values():
         rows = [m for m in meta if m["start_face"] == start]
         scores: dict[str, list[float]] = {}
         for m in rows:

@@ -282,7 +282,7 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> 
                                 seed=cfg.sobol_seed)
         todo = [x for x in X if x.tobytes() not in cache]
         params = [s.values for s in samples_from_unit(np.array(todo), marg)] if todo else []
-        for x, out in zip(todo, model(params)):
+        for x, out in zip(todo, model(params), strict=True):
             cache[x.tobytes()] = out
         Y = np.array([cache[x.tobytes()][:2] for x in X])
         res: dict[str, Any] = {}
@@ -301,7 +301,8 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> 
         say(f"sobol gait {gait.gait_id}: N={n} ({len(X)} trials), widest 95 % CI {width:.3f}")
         if width <= cfg.sobol_max_ci_width or n >= cfg.sobol_n:
             return {"gait_id": gait.gait_id, "type": gait.gait_type, "N": n, "trials": len(X),
-                    "widest_ci": width, "target_ci": cfg.sobol_max_ci_width, "converged": width <= cfg.sobol_max_ci_width,
+                    "widest_ci": width, "target_ci": cfg.sobol_max_ci_width,
+                    "converged": width <= cfg.sobol_max_ci_width,
                     "infeasible": outcomes.count("infeasible"),
                     "success_rate": float(Y[:, 0].mean()), "indices": res}
         n *= 2
@@ -322,7 +323,7 @@ def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
             keys.append((name, pct))
     probes = pool.map(probe_trial, tasks)
     out: dict[str, dict[str, float]] = {name: {} for name in PARAMETERS}
-    for (name, pct), p in zip(keys, probes):
+    for (name, pct), p in zip(keys, probes, strict=True):
         out[name][f"travel_p{pct}"] = math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
         out[name][f"success_p{pct}"] = float(p.outcome == "success")
     for name in PARAMETERS:
@@ -349,12 +350,12 @@ def sobol_markdown(results: Sequence[Mapping], tornados: Mapping[int, Mapping]) 
         trk = _ranks([tor[p]["swing"] for p in PARAMETERS])
         ind = r["indices"]
 
-        def cols(name):
+        def cols(name, ind=ind):
             if ind.get(name) is None:
                 return (["constant"] * len(PARAMETERS),) * 2 + (["-"] * len(PARAMETERS),)
             s = ind[name]
-            s1 = [f"{a:.2f} +- {b:.2f}" for a, b in zip(s["S1"], s["S1_conf"])]
-            st = [f"{a:.2f} +- {b:.2f}" for a, b in zip(s["ST"], s["ST_conf"])]
+            s1 = [f"{a:.2f} +- {b:.2f}" for a, b in zip(s["S1"], s["S1_conf"], strict=True)]
+            st = [f"{a:.2f} +- {b:.2f}" for a, b in zip(s["ST"], s["ST_conf"], strict=True)]
             return s1, st, _ranks(s["ST"])
         s1s, sts, rks = cols("success")
         s1t, stt, rkt = cols("travel")

@@ -7,7 +7,8 @@ P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes b
 frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
 after S seconds), ``--drop-type T`` (drop every outgoing frame of type T, e.g. ACK),
 ``--deaf-to T`` (host frames of type T never reach the firmware), ``--broken-sensor N``
-(STATE reports 0 mm for actuator AN); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP) keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
+(STATE reports 0 mm for actuator AN); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP)
+keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
 stands for the operator putting the robot back on ``--start-face`` (the twin is reset
 and settled, the actuators homed to 200 mm).

@@ -115,7 +115,7 @@ class Firmware:
             if self.plant is not None:
                 self.plant.set_targets({i: (L, MAX_SPEED) for i, L in enumerate(self.lengths)})
             return 0
-        for i, (L, v) in m.targets.items():
+        for L, v in m.targets.values():
             if not (MIN_LEN - 1e-9 <= L <= MAX_LEN + 1e-9 and 0 < v <= MAX_SPEED + 1e-9):
                 return int(P.NackCode.OUT_OF_RANGE)
         mask = sum(1 << i for i in m.targets)

@@ -342,7 +342,7 @@ class HwNode(ParameterGate, LifecycleNode):
             return
         try:
             self._handle_frame(frame)
-        except Exception:  # noqa: BLE001 - publishing while the context shuts down
+        except Exception:
             if self.context.ok():
                 raise
 
@@ -378,7 +378,7 @@ class HwNode(ParameterGate, LifecycleNode):
             prev = self._state
             dt = (s.time_ms - prev.time_ms) * 1e-3 if prev is not None else 0.0
             rates = tuple((a - b) / dt if dt > 0 else 0.0
-                          for a, b in zip(s.lengths, prev.lengths)) if prev else (0.0,) * 6
+                          for a, b in zip(s.lengths, prev.lengths, strict=True)) if prev else (0.0,) * 6
             self._state, self._state_wall = s, now
             rec = self._reconcile
         if rec is not None:

@@ -5,7 +5,8 @@ and ``loop://``.
 A link thread opens the port, asks for HELLO (every ``hello_retry`` seconds until one
 comes) and checks it (:func:`protocol.check_hello`); only then is the link *up* and
 commands are sent. It decodes frames (with the inter-byte timeout) and hands HELLO, and
-after an accepted HELLO also STATE and invalid frames, to a callback. Commands that need an answer (SET_TARGETS, STOP) wait
+after an accepted HELLO also STATE and invalid frames, to a callback. Commands that need
+an answer (SET_TARGETS, STOP) wait
 for the ACK that matches their (seq, type) and are resent (same seq) up to ``retries``
 times; an ACK nobody waits for is counted and dropped, never kept. Any exception in the
 link thread closes the port and reconnects with exponential back-off: the thread never

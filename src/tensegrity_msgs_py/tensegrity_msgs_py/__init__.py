@@ -19,6 +19,6 @@ __version__ = "0.1.0"
 
 # DDS on loopback for real where the settings say LOCALHOST (before any participant
 # exists; a user's own Fast DDS profile is kept): see tensegrity_msgs_py.dds.
-from .dds import confine_dds_to_loopback as _confine_dds_to_loopback  # noqa: E402
+from .dds import confine_dds_to_loopback as _confine_dds_to_loopback
 
 _confine_dds_to_loopback()

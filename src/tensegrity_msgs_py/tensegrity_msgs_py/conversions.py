@@ -26,7 +26,7 @@ from .interfaces import (FRAME_ID, GROUND_FRAME_ID, ROBOT_CENTROID_TOPIC, ROBOT_
                          TrialRecord)
 # the trial record's flat string map has its home in .records (no ROS import); here for
 # the DiagnosticStatus form and for callers that import it from this module
-from .records import format_float, parse_float, trial_from_metadata, trial_to_metadata  # noqa: F401
+from .records import format_float, parse_float, trial_from_metadata, trial_to_metadata
 from .robot import ACTUATOR_NAMES, NODE_NAMES, robot_description
 
 ROBOT_STATE_NAME = "robot_state"
@@ -89,7 +89,7 @@ def actuator_state_from_msg(msg: JointState) -> ActuatorState:
             raise InterfaceError(f"array size mismatch: {len(names)} names but {len(arr)} {what}")
     order = [names.index(n) for n in ACTUATOR_NAMES]
     lengths = tuple(float(msg.position[i]) for i in order)
-    for n, L in zip(ACTUATOR_NAMES, lengths):
+    for n, L in zip(ACTUATOR_NAMES, lengths, strict=True):
         if not math.isfinite(L):
             raise InterfaceError(f"actuator state length for {n} is {L!r}")
     return ActuatorState(lengths=lengths,
@@ -159,7 +159,7 @@ def robot_state_to_msg(state: RobotState) -> DiagnosticArray:
     if state.travel is not None:
         values["travel"] = _f(state.travel)
     if state.nodes is not None:
-        for name, p in zip(NODE_NAMES, state.nodes):
+        for name, p in zip(NODE_NAMES, state.nodes, strict=True):
             values[name] = _vec(p)
     st = diagnostic_status(ROBOT_STATE_NAME, DiagnosticStatus.OK, state.face,
                            hardware_id=state.source, values=values)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Sequence
 
-from .settings import Setting, SettingError
+from .settings import Setting
 
 HELP_FLAGS = ("-h", "--help")
 #: Overrides rclpy or the middleware understand without a declaration.

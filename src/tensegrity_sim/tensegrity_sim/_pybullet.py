@@ -37,6 +37,6 @@ def quiet_c_stderr():
 
 
 with quiet_c_stderr():
-    import pybullet as pb  # noqa: E402
+    import pybullet as pb
 
 __all__ = ["pb", "quiet_c_stderr"]

@@ -51,7 +51,7 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LEN
                                            ACTUATOR_REST_LENGTH)
 
 from .config import SimConfig
-from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY, SERVO_PERIOD,
+from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, SERVO_PERIOD,
                      PhysicsError, TwinBase, _quat_from_matrix, _rotation_between)
 
 #: Stiffness of the servo: each actuator is a joint-equality constraint holding the slide
@@ -152,7 +152,7 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
                    f'springlength="0 {_f(c.tendon_rest_length)}"><site site="n{a}"/>'
                    f'<site site="n{b}"/></spatial>')
     if c.payload_mode == "body":
-        for i, (n, q) in enumerate(zip(rope_nodes, rope_corners)):
+        for i, (n, q) in enumerate(zip(rope_nodes, rope_corners, strict=True)):
             out.append(f'    <spatial name="rope{i}" stiffness="{_f(k)}" damping="{_f(damp)}" '
                        f'springlength="0 {_f(c.rope_rest_length)}"><site site="n{int(n)}"/>'
                        f'<site site="corner{int(q)}"/></spatial>')

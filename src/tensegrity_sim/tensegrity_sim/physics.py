@@ -150,7 +150,7 @@ class TensegrityPhysics(TwinBase):
         # cable incidence over X = [12 nodes; 8 box corners]: row = -1 at i, +1 at j,
         # so C @ X is the cable vector i -> j and -C^T (T u) the forces on the points
         pairs = list(desc.tendons) + [(int(n), 12 + int(k)) for n, k in
-                                      zip(self._rope_nodes, self._rope_corners)]
+                                      zip(self._rope_nodes, self._rope_corners, strict=True)]
         self._Cfull = np.zeros((len(pairs), 20))
         for r, (i, j) in enumerate(pairs):
             self._Cfull[r, i], self._Cfull[r, j] = -1.0, 1.0
@@ -171,7 +171,7 @@ class TensegrityPhysics(TwinBase):
     def __del__(self):  # pragma: no cover - best effort
         try:
             self.close()
-        except Exception:
+        except Exception:  # noqa: BLE001 - at interpreter exit anything may be gone
             pass
 
     # ---- building ------------------------------------------------------------------------
@@ -399,7 +399,7 @@ class TensegrityPhysics(TwinBase):
         cid = self._client
         g = self._gravity if self._ground else np.zeros(3)
         pb.setGravity(*g.tolist(), physicsClientId=cid)
-        for body, (p, o, v, w, q, qd), vcmd in zip(self._struts, s.struts, s.motor):
+        for body, (p, o, v, w, q, qd), vcmd in zip(self._struts, s.struts, s.motor, strict=True):
             pb.resetBasePositionAndOrientation(body, p, o, physicsClientId=cid)
             pb.resetBaseVelocity(body, v, w, physicsClientId=cid)
             pb.resetJointState(body, 0, q, qd, physicsClientId=cid)
