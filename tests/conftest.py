@@ -21,6 +21,7 @@ from tensegrity_msgs_py.dds import confine_dds_to_loopback
 confine_dds_to_loopback()
 
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 from typing import Callable  # noqa: E402
 
 import pytest  # noqa: E402
@@ -67,3 +68,76 @@ def small_tmpfs(tmp_path):
         yield mnt
     finally:
         subprocess.run(["umount", str(mnt)])
+
+
+@pytest.fixture()
+def hw(ros, request):
+    """The firmware emulator (with IMU) on a pty and an hw node on it in a namespace of
+    its own; yields (a SimClient of the node, the emulator process, the node process).
+    Indirect parametrisation adds emulator arguments."""
+    from hwtools import start_emulator, start_hw_node
+    from simclient import SimClient, stop_process
+
+    args = getattr(request, "param", ())
+    proc, path = start_emulator("--imu", *args)
+    ns = f"/hw{os.getpid() % 1000}_{abs(hash(args)) % 1000}"
+    node = start_hw_node(ns, path, "stale_timeout:=0.3")
+    client = SimClient(ros, ns, name="hw_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 5, 30), stop_process(node)
+        yield client, proc, node
+    finally:
+        client.close()
+        stop_process(node)
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(5)
+
+
+#: The small campaign the determinism and engine tests run: 2 gaits x 3 samples (a
+#: failure, a success of each gait type and an infeasible sample).
+SMALL_CAMPAIGN = {"samples": 3, "gaits": [1, 10]}
+
+
+def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None = None) -> Path:
+    """Run :data:`SMALL_CAMPAIGN` into ``out`` on ``engine`` ("graph": sim nodes through
+    the ROS graph; "local", "dask": in-process) with ``workers`` and ``physics`` (None:
+    the config's default); returns ``out``."""
+    from tensegrity_eval.campaign import load_config
+    from tensegrity_eval.engines import run_engine
+    from tensegrity_eval.graph import run_campaign
+
+    overrides = {**SMALL_CAMPAIGN, "workers": workers}
+    if physics is not None:
+        overrides["physics"] = physics
+    config = load_config("robustness", overrides=overrides)
+    if engine == "graph":
+        run_campaign(config, out, progress=False)
+    else:
+        run_engine(config, out, engine, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def model():
+    """The navigation tests' transition model: two gaits, TC-6 -> TO-11 (downhill) and
+    TO-5 -> TC-1, with the responses the twin gives them at the design point (measured at
+    slope direction 0 and used for all four directions: enough for a short run)."""
+    import math
+
+    from tensegrity_eval.gait import Gait
+    from tensegrity_eval.planner import GaitResponse, TransitionModel, response_trial
+    from tensegrity_msgs_py import parameters as P
+
+    dirs = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+    # actuations that roll at the design point (found by the gait search)
+    roll_tc = (0.056, 0.0, 0.0, -0.044, 0.0, -0.044)  # TC-6 -> TO-11, downhill
+    roll_to = (0.0, 0.0259, -0.0395, 0.0517, 0.0, 0.0)  # TO-5 -> TC-1
+    rs = []
+    for gid, start, target, delta in ((101, "TC-6", "TO-11", roll_tc), (102, "TO-5", "TC-1", roll_to)):
+        g = Gait(gid, start, target, delta)
+        out, face, dx, dy, yaw = response_trial((g, 0.0, P.design_values()))
+        assert out == "success" and face == target
+        rs.append(GaitResponse(g, dirs, (0.9,) * 4, ((0.8, 1.0),) * 4, ((dx, dy),) * 4,
+                               (yaw,) * 4, ({},) * 4, (1,) * 4))
+    return TransitionModel(rs, P.design_values()["slope"])

@@ -8,31 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.campaign import load_config
+from conftest import run_small_campaign
 from tensegrity_eval.mcaplog import read_trial_record, trial_files
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-#: 2 gaits x 3 samples: a failure, a success of each type and an infeasible sample
-OVERRIDES = {"samples": 3, "gaits": [1, 10]}
-
-
-def _run(out: Path, engine: str, workers: int) -> Path:
-    from tensegrity_eval.engines import run_engine
-    from tensegrity_eval.graph import run_campaign
-
-    config = load_config("robustness", overrides={**OVERRIDES, "workers": workers})
-    if engine == "graph":
-        run_campaign(config, out, progress=False)
-    else:
-        run_engine(config, out, engine, progress=False)
-    return out
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("determinism")
-    return {key: _run(base / "-".join(map(str, key)), *key)
+    return {key: run_small_campaign(base / "-".join(map(str, key)), *key)
             for key in (("graph", 2), ("graph", 1), ("local", 1), ("dask", 2))}
 
 
@@ -59,7 +43,7 @@ def test_every_trial_ends_the_same_on_every_engine(runs):
 
 
 def test_a_second_graph_run_repeats_the_first(tmp_path, runs):
-    again = _run(tmp_path / "again", "graph", 2)
+    again = run_small_campaign(tmp_path / "again", "graph", 2)
     assert (again / "results.csv").read_bytes() == (runs[("graph", 2)] / "results.csv").read_bytes()
     assert _trials(again) == _trials(runs[("graph", 2)])
 

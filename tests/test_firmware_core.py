@@ -21,6 +21,7 @@ import struct
 import pytest
 
 import fwcore
+import hwtools
 import test_hw
 import test_hw_link_protocol
 import test_protocol
@@ -221,7 +222,7 @@ def test_after_a_second_of_adversarial_line_and_a_pause_a_command_is_acked(make)
     if isinstance(fw, CFirmware):
         assert fw.decoder_counters["crc_errors"] > 1000
     fw.tick(0.06)
-    assert test_hw.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 7))) == \
+    assert hwtools.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 7))) == \
         [P.Ack(7, P.MsgType.SET_TARGETS)]
 
 
@@ -229,12 +230,12 @@ def test_after_a_second_of_adversarial_line_and_a_pause_a_command_is_acked(make)
 def test_state_comes_at_the_rate_the_hello_announces(make):
     # ticks of 1-7 ms (the Python emulator's loop: 5 ms; the board's: 1 ms) for 10 s
     fw = make()
-    (hello,) = test_hw.frames(fw.receive(P.encode(P.HelloRequest(), 0)))
+    (hello,) = hwtools.frames(fw.receive(P.encode(P.HelloRequest(), 0)))
     rng = random.Random(3)
     n = 0
     while fw.now < 10.0:
         fw.receive(P.encode(P.Heartbeat(), 1))
-        n += sum(isinstance(m, P.State) for m in test_hw.frames(fw.tick(rng.randrange(1, 8) / 1000)))
+        n += sum(isinstance(m, P.State) for m in hwtools.frames(fw.tick(rng.randrange(1, 8) / 1000)))
     assert abs(n - hello.state_rate_hz * 10) <= 1  # 500 in 10 s, not 20 ms + a tick apart
 
 
@@ -252,8 +253,8 @@ def test_the_firmware_seq_wraps_from_65535_to_0(make):
 @pytest.mark.parametrize("make", [Firmware, CFirmware], ids=["python", "c"])
 def test_host_seqs_across_the_wrap_are_new_commands(make):
     fw = make()
-    a = test_hw.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 65535)))
-    b = test_hw.frames(fw.receive(P.encode(P.SetTargets({0: (0.22, 0.014)}), 0)))
+    a = hwtools.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 65535)))
+    b = hwtools.frames(fw.receive(P.encode(P.SetTargets({0: (0.22, 0.014)}), 0)))
     assert (a, b) == ([P.Ack(65535, P.MsgType.SET_TARGETS)], [P.Ack(0, P.MsgType.SET_TARGETS)])
     assert fw.commands == 2
 
@@ -267,7 +268,7 @@ def test_a_lost_ack_retry_is_acked_again_and_applied_once(make):
         fw.receive(P.encode(P.Heartbeat(), 41))
         fw.tick(0.01)
     at = fw.lengths[2]
-    assert test_hw.frames(fw.receive(cmd)) == [P.Ack(40, P.MsgType.SET_TARGETS)]
+    assert hwtools.frames(fw.receive(cmd)) == [P.Ack(40, P.MsgType.SET_TARGETS)]
     assert fw.commands == 1 and at == pytest.approx(0.2014, abs=2e-6)  # not restarted
 
 
@@ -277,7 +278,7 @@ def hold_link(fw: CFirmware, seconds: float, dt: float = 0.01) -> list:
     states = []
     for _ in range(round(seconds / dt)):
         fw.receive(P.encode(P.Heartbeat(), 1))
-        states += [m for m in test_hw.frames(fw.tick(dt)) if isinstance(m, P.State)]
+        states += [m for m in hwtools.frames(fw.tick(dt)) if isinstance(m, P.State)]
     return states
 
 
@@ -299,12 +300,12 @@ def test_pressing_the_estop_stops_a_moving_actuator_and_refuses_commands():
     assert s.faults & P.Fault.ESTOP and s.moving == 0
     stopped = fw.lengths[3]
     assert stopped == pytest.approx(0.207, abs=2e-4)
-    assert test_hw.frames(fw.receive(P.encode(P.SetTargets({3: (0.25, 0.014)}), 2))) == \
+    assert hwtools.frames(fw.receive(P.encode(P.SetTargets({3: (0.25, 0.014)}), 2))) == \
         [P.Nack(2, P.MsgType.SET_TARGETS, P.NackCode.FAULT_ACTIVE)]
     fw.set_estop(False)
     hold_link(fw, 0.5)
     assert not fw.faults & P.Fault.ESTOP and fw.lengths[3] == stopped  # released: still held
-    assert test_hw.frames(fw.receive(P.encode(P.SetTargets({3: (0.25, 0.014)}), 3))) == \
+    assert hwtools.frames(fw.receive(P.encode(P.SetTargets({3: (0.25, 0.014)}), 3))) == \
         [P.Ack(3, P.MsgType.SET_TARGETS)]
 
 
@@ -318,10 +319,10 @@ def test_a_jammed_actuator_is_a_stall_fault_until_an_acked_stop():
     assert 0.35 < states[first].time_ms / 1000 < 0.45
     assert states[-1].moving & 0x10 == 0 and states[-1].faults & 0x3F == 0x10
     assert fw.lengths[5] > 0.205  # the other actuator went on
-    assert test_hw.frames(fw.receive(P.encode(P.SetTargets({4: (0.21, 0.014)}), 2))) == \
+    assert hwtools.frames(fw.receive(P.encode(P.SetTargets({4: (0.21, 0.014)}), 2))) == \
         [P.Nack(2, P.MsgType.SET_TARGETS, P.NackCode.FAULT_ACTIVE)]
     fw.jam(4, False)
-    assert test_hw.frames(fw.receive(P.encode(P.Stop(), 3))) == [P.Ack(3, P.MsgType.STOP)]
+    assert hwtools.frames(fw.receive(P.encode(P.Stop(), 3))) == [P.Ack(3, P.MsgType.STOP)]
     assert fw.faults & 0x3F == 0
 
 
@@ -354,7 +355,7 @@ def test_low_battery_is_flagged_with_hysteresis_and_refuses_nothing():
     fw.set_battery(6.5)
     s = hold_link(fw, 0.02)[-1]
     assert s.faults & P.Fault.LOW_BATTERY and s.battery == pytest.approx(6.5)
-    assert test_hw.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 1))) == \
+    assert hwtools.frames(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 1))) == \
         [P.Ack(1, P.MsgType.SET_TARGETS)]
     fw.set_battery(6.7)  # inside the hysteresis band: still low
     assert hold_link(fw, 0.02)[0].faults & P.Fault.LOW_BATTERY

@@ -31,9 +31,8 @@ import pytest
 import serial
 
 import fwcore
+from hwtools import doc_block, start_hw_node
 from simclient import SimClient, stop_process
-from test_hw import start_hw_node
-from test_hw_link_protocol import doc_block
 from tensegrity_hw import protocol as P
 
 pytestmark = [pytest.mark.slow]

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -12,6 +10,7 @@ import pytest
 import serial
 from sensor_msgs.msg import JointState
 
+from hwtools import frames, start_emulator, start_hw_node
 from simclient import SimClient, stop_process
 from tensegrity_hw import protocol as P
 from tensegrity_hw.firmware import Firmware
@@ -21,27 +20,7 @@ from tensegrity_msgs_py.robot import robot_description
 pytestmark = pytest.mark.ros
 
 
-def start_emulator(*args: str) -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen([sys.executable, "-m", "tensegrity_hw.emulator", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    path = proc.stdout.readline().strip()
-    assert path, proc.stderr.read()
-    return proc, path
-
-
-def start_hw_node(namespace: str, port: str, *params: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "tensegrity_hw.hw_node", "--ros-args", "-r", f"__ns:={namespace}",
-           "-p", f"port:={port}"]
-    for p in params:
-        cmd += ["-p", p]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
 # ---- firmware model (no I/O) ------------------------------------------------------------------
-def frames(data: bytes):
-    return [f.message for f in P.Decoder().feed(data)]
-
-
 def test_firmware_slews_at_the_commanded_speed_and_acks():
     fw = Firmware()
     out = fw.receive(P.encode(P.SetTargets({0: (0.256, 0.014)}), 1))
@@ -114,24 +93,6 @@ def test_emulator_watchdog_over_a_pty_when_the_host_goes_silent():
     finally:
         proc.terminate()
         proc.wait(5)
-
-
-@pytest.fixture()
-def hw(ros, request):
-    args = getattr(request, "param", ())
-    proc, path = start_emulator("--imu", *args)
-    ns = f"/hw{os.getpid() % 1000}_{abs(hash(args)) % 1000}"
-    node = start_hw_node(ns, path, "stale_timeout:=0.3")
-    client = SimClient(ros, ns, name="hw_client", node_name="hw_node")
-    try:
-        assert client.spin(lambda: len(client.states) > 5, 30), stop_process(node)
-        yield client, proc, node
-    finally:
-        client.close()
-        stop_process(node)
-        if proc.poll() is None:
-            proc.terminate()
-            proc.wait(5)
 
 
 def test_commands_move_the_actuators_and_state_streams(hw):

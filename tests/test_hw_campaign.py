@@ -9,7 +9,7 @@ import time
 
 from std_msgs.msg import String
 
-from test_hw import start_emulator, start_hw_node
+from hwtools import start_emulator, start_hw_node
 from simclient import stop_process
 from tensegrity_eval.campaign import load_config
 from tensegrity_eval.graph import run_campaign

@@ -14,9 +14,8 @@ import pytest
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 
+from hwtools import Output, start_emulator, start_hw_node
 from simclient import SimClient, stop_process
-from test_hw import start_emulator, start_hw_node
-from test_hw_link_node import Output
 
 pytestmark = pytest.mark.ros
 

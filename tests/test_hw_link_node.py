@@ -7,59 +7,18 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
-import time
 
 import pytest
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from hwtools import Output, latest, start_emulator, start_hw_node, values
 from simclient import SimClient, start_sim, stop_process
-from test_hw import hw, start_emulator, start_hw_node  # noqa: F401 - hw is a fixture
 from tensegrity_hw import hw_node
 from tensegrity_hw.commands import CommandSlot, Reconciler
 from tensegrity_hw import protocol as P
 
 pytestmark = pytest.mark.ros
-
-
-class Output:
-    """Collects a process's output lines as they come."""
-
-    def __init__(self, proc: subprocess.Popen):
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self._t.start()
-
-    def _read(self, proc):
-        for line in proc.stdout:
-            self.lines.append(line)
-
-    def wait_for(self, text: str, timeout: float = 30.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if any(text in line for line in self.lines):
-                return True
-            time.sleep(0.05)
-        return False
-
-    def join(self, timeout: float = 30.0) -> None:
-        """Wait until the stream ended (the process and every holder of its pipe exited),
-        so that ``text`` has all of it."""
-        self._t.join(timeout)
-
-    @property
-    def text(self) -> str:
-        return "".join(self.lines)
-
-
-def values(status) -> dict[str, str]:
-    return {kv.key: kv.value for kv in status.values}
-
-
-def latest(client: SimClient, suffix: str):
-    found = [d for d in client.diagnostics if d.name.endswith(suffix)]
-    return found[-1] if found else None
 
 
 # ---- 7: command lines -------------------------------------------------------------------------

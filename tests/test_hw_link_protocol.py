@@ -8,15 +8,12 @@ import binascii
 import random
 import struct
 import time
-from pathlib import Path
 
 import pytest
 
+from hwtools import PROTOCOL_DOC, doc_block
 from tensegrity_hw import protocol as P
 from tensegrity_hw.firmware import Firmware
-
-DOC = Path(__file__).resolve().parents[1] / "docs" / "stm32_protocol.md"
-
 
 def raw(ver: int, mtype: int, seq: int, payload: bytes) -> bytes:
     """A frame with a good CRC and whatever header and payload (also invalid ones)."""
@@ -30,11 +27,6 @@ def target(mm_tenths: int, speed_tenths: int = 140) -> bytes:
 
 def replies(data: bytes) -> list:
     return [f.message for f in P.Decoder().feed(data)]
-
-
-def doc_block(marker: str) -> list[str]:
-    text = DOC.read_text().split(f"<!-- {marker} -->", 1)[1]
-    return text.split("```", 2)[1].strip().splitlines()
 
 
 def bitwise_crc(data: bytes) -> int:
@@ -275,7 +267,7 @@ def test_a_value_that_does_not_fit_is_an_encoding_error(bad):
 
 
 def test_a_pipe_in_a_vector_meaning_is_part_of_the_meaning():
-    text = DOC.read_text()
+    text = PROTOCOL_DOC.read_text()
     assert "last** `|`" in text
     meanings = [line.rsplit("|", 1)[0] for line in doc_block("test vectors: meaning | hex")]
     assert any("IMU|BATTERY" in m for m in meanings)

@@ -19,7 +19,7 @@ from typing import Callable
 
 import pytest
 
-from test_hw import start_emulator
+from hwtools import start_emulator
 from tensegrity_hw import protocol as P
 from tensegrity_hw.transport import (CommandRejected, CommandUnconfirmed, LinkError,
                                      SerialLink)

@@ -15,9 +15,8 @@ import time
 
 import pytest
 
+from hwtools import Output, latest, start_hw_node, values
 from simclient import SimClient, stop_process
-from test_hw import start_hw_node
-from test_hw_link_node import Output, latest, values
 from tensegrity_hw import protocol as P
 from tensegrity_hw.firmware import Firmware
 from tensegrity_hw.state_gate import StateGate

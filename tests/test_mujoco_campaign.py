@@ -5,36 +5,20 @@ refused; and two engines' campaigns compare trial by trial (crossengine)."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.campaign import CampaignError, load_config, load_outcomes
+from conftest import run_small_campaign
+from tensegrity_eval.campaign import CampaignError, load_outcomes
 from tensegrity_eval.crossengine import CrossEngineError, compare, mcnemar_exact
 from tensegrity_eval.mcaplog import read_trial_metadata, trial_files
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-OVERRIDES = {"samples": 3, "gaits": [1, 10]}
-
-
-def _run(out: Path, engine: str, workers: int, physics: str = "mujoco") -> Path:
-    from tensegrity_eval.engines import run_engine
-    from tensegrity_eval.graph import run_campaign
-
-    config = load_config("robustness", overrides={**OVERRIDES, "workers": workers,
-                                                  "physics": physics})
-    if engine == "graph":
-        run_campaign(config, out, progress=False)
-    else:
-        run_engine(config, out, engine, progress=False)
-    return out
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("mujoco")
-    return {key: _run(base / "-".join(map(str, key)), *key)
+    return {key: run_small_campaign(base / "-".join(map(str, key)), *key, physics="mujoco")
             for key in (("graph", 2), ("local", 1), ("local", 2))}
 
 
@@ -57,11 +41,11 @@ def test_resuming_a_mujoco_campaign_on_pybullet_is_refused(runs, tmp_path):
     out = tmp_path / "resume"
     shutil.copytree(runs[("local", 1)], out)
     with pytest.raises(CampaignError, match="run on physics 'mujoco', not 'pybullet'"):
-        _run(out, "local", 1, physics="pybullet")
+        run_small_campaign(out, "local", 1, physics="pybullet")
 
 
 def test_two_engines_compare_trial_by_trial(runs, tmp_path):
-    pyb = _run(tmp_path / "pybullet", "local", 2, physics="pybullet")
+    pyb = run_small_campaign(tmp_path / "pybullet", "local", 2, physics="pybullet")
     a = load_outcomes(pyb / "trials")
     b = load_outcomes(runs[("local", 2)] / "trials")
     ea, eb, rows = compare(a, b)

@@ -7,35 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from tensegrity_eval.gait import Gait
-from tensegrity_eval.planner import GaitResponse, TransitionModel
-
-DIRS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
-# actuations that roll at the design point (found by the gait search) and what they do
-ROLL_TC = (0.056, 0.0, 0.0, -0.044, 0.0, -0.044)  # TC-6 -> TO-11, downhill
-ROLL_TO = (0.0, 0.0259, -0.0395, 0.0517, 0.0, 0.0)  # TO-5 -> TC-1
-
-
-def small_model() -> TransitionModel:
-    """Two gaits with the responses the twin gives at the design point (slope direction
-    0 only: the same numbers at every direction, enough for a short run)."""
-    from tensegrity_eval.planner import response_trial
-    from tensegrity_msgs_py import parameters as P
-
-    rs = []
-    for gid, start, target, delta in ((101, "TC-6", "TO-11", ROLL_TC), (102, "TO-5", "TC-1", ROLL_TO)):
-        g = Gait(gid, start, target, delta)
-        out, face, dx, dy, yaw = response_trial((g, 0.0, P.design_values()))
-        assert out == "success" and face == target
-        rs.append(GaitResponse(g, DIRS, (0.9,) * 4, ((0.8, 1.0),) * 4, ((dx, dy),) * 4,
-                               (yaw,) * 4, ({},) * 4, (1,) * 4))
-    return TransitionModel(rs, P.design_values()["slope"])
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
-
 
 def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
     from tensegrity_eval.backend import TwinBackend

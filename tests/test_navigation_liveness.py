@@ -10,14 +10,7 @@ import signal
 
 import pytest
 
-from test_navigation import small_model
-
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
 
 
 def _assert_noticed_through_the_process(reason: str) -> None:

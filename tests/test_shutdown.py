@@ -15,8 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from test_hw import start_emulator
-from test_hw_link_node import Output
+from hwtools import Output, start_emulator
 
 pytestmark = pytest.mark.ros
 

@@ -10,7 +10,6 @@ from geometry_msgs.msg import PointStamped, PoseArray
 from std_msgs.msg import String
 
 from simclient import SimClient, start_sim, stop_process
-from test_hw import hw  # noqa: F401 - a fixture
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface
@@ -85,7 +84,7 @@ def test_a_sim_node_publishes_its_robot_state_as_typed_messages(ros):
 
 
 @pytest.mark.ros
-def test_the_hw_node_publishes_its_robot_state_as_typed_messages(hw):  # noqa: F811
+def test_the_hw_node_publishes_its_robot_state_as_typed_messages(hw):
     client, _, _ = hw
     typed = Typed(client)
     assert client.spin(lambda: len(typed.common(client)) >= 5 and len(typed.faces) >= 5, 30)
