@@ -27,6 +27,20 @@ from typing import Callable  # noqa: E402
 import pytest  # noqa: E402
 
 
+#: The suite's markers (`make test-fast` deselects both: ``-m "not ros and not slow"``).
+MARKERS = {
+    "ros": "starts ROS 2 nodes / DDS participants (real rclpy over loopback)",
+    "slow": "heavy: a whole campaign, a colcon build, mypy, a Dask cluster, the firmware "
+            "under QEMU, a long hardware scenario, a subprocess that imports the whole "
+            "stack, or many twin trials (seconds of CPU or more each)",
+}
+
+
+def pytest_configure(config):
+    for name, what in MARKERS.items():
+        config.addinivalue_line("markers", f"{name}: {what}")
+
+
 @pytest.fixture(scope="module")
 def ros():
     """An initialised rclpy context for the module; yields the rclpy module."""

@@ -16,6 +16,8 @@ from tensegrity_eval.mcaplog import LogError, trial_files, validate_trial_file
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def twin():

@@ -6,6 +6,7 @@ import pytest
 from tensegrity_eval.campaign import load_config
 
 
+@pytest.mark.slow
 def test_a_local_engine_trial_is_logged_in_strict_cdr_an_independent_reader_accepts(tmp_path):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
@@ -52,6 +53,7 @@ def test_a_scheduler_without_the_dask_engine_is_a_usage_error():
     assert main(["campaign", "robustness", "--scheduler", "tcp://127.0.0.1:8786"]) == 2
 
 
+@pytest.mark.slow
 def test_search_trials_on_a_dask_cluster_equal_the_local_ones():
     from tensegrity_eval.gait import Gait
     from tensegrity_eval.planner import response_trial
@@ -115,6 +117,7 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
         assert cdr_bytes(msg, kind) == want, kind
 
 
+@pytest.mark.slow
 def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_path):
     import subprocess
     import sys

@@ -1,39 +1,58 @@
 """DDS is confined to loopback and to a run-unique domain, for this process and its children."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_discovery_range_is_localhost():
-    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+def _suite_setup_from(env: dict[str, str]) -> dict[str, str | None]:
+    """The DDS environment the suite's set-up (tests/conftest.py, imported in a fresh
+    interpreter) leaves behind when it starts from ``env``, as its child processes see it."""
+    probe = ("import json, os, subprocess, sys\n"
+             "import conftest\n"
+             "keys = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID', 'ROS_STATIC_PEERS',\n"
+             "        'ROS_LOCALHOST_ONLY', 'FASTRTPS_DEFAULT_PROFILES_FILE')\n"
+             "child = 'import json, os; print(json.dumps({k: os.environ.get(k) for k in %r}))' % (keys,)\n"
+             "print(subprocess.run([sys.executable, '-c', child], capture_output=True, text=True,\n"
+             "                     check=True).stdout)\n")
+    r = subprocess.run([sys.executable, "-c", probe], cwd=ROOT / "tests", env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
 
 
-def test_domain_id_is_set_and_valid():
-    domain = int(os.environ["ROS_DOMAIN_ID"])
-    assert 1 <= domain <= 101
+def _hostile_env() -> dict[str, str]:
+    """This environment with every setting that would send DDS off this machine."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("ROS_DOMAIN_ID", "FASTRTPS_DEFAULT_PROFILES_FILE",
+                        "FASTDDS_DEFAULT_PROFILES_FILE")}
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", ROS_STATIC_PEERS="192.0.2.1",
+               ROS_LOCALHOST_ONLY="0")
+    return env
 
 
-def test_child_processes_inherit_the_loopback_setting():
-    out = subprocess.run([sys.executable, "-c",
-                          "import os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], "
-                          "os.environ['ROS_DOMAIN_ID'])"],
-                         capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["LOCALHOST", os.environ["ROS_DOMAIN_ID"]]
+def test_the_suite_confines_dds_to_loopback_whatever_environment_it_starts_in():
+    got = _suite_setup_from(_hostile_env())
+    assert got["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert got["ROS_STATIC_PEERS"] is None and got["ROS_LOCALHOST_ONLY"] is None
+    assert 1 <= int(got["ROS_DOMAIN_ID"]) <= 100  # chosen per run
+    assert Path(got["FASTRTPS_DEFAULT_PROFILES_FILE"]).name == "fastdds_loopback.xml"
 
 
-def test_rclpy_context_starts_under_the_loopback_setting(ros):
-    node = ros.create_node("env_probe")
-    try:
-        # rcl reads the range at init; the node exists in our domain
-        assert node.get_name() == "env_probe"
-        assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    finally:
-        node.destroy_node()
+def test_the_suite_keeps_a_domain_id_the_caller_chose():
+    assert _suite_setup_from({**_hostile_env(), "ROS_DOMAIN_ID": "77"})["ROS_DOMAIN_ID"] == "77"
+
+
+@pytest.mark.ros
+def test_the_ros_fixture_context_runs_in_the_runs_domain(ros):
+    assert ros.get_default_context().get_domain_id() == int(os.environ["ROS_DOMAIN_ID"])
 
 
 def test_makefile_and_ci_set_loopback_and_domain():
@@ -46,10 +65,7 @@ def test_makefile_and_ci_set_loopback_and_domain():
 def test_make_shell_gives_pip_users_the_venv_the_ament_index_and_loopback_dds(tmp_path):
     """`make shell`: bash with the venv activated, AMENT_PREFIX_PATH holding the venv (so
     ament_index finds the ros-jazzy wheels' share dirs) and LOCALHOST discovery."""
-    import json
     import shutil
-
-    import pytest
 
     venv = Path(sys.prefix)
     stamp = venv / ".installed"

@@ -121,6 +121,7 @@ def test_a_bad_study_config_fails_naming_the_field(tmp_path, text, field):
         load_study_config(p)
 
 
+@pytest.mark.slow
 def test_the_study_command_refuses_a_bad_config_before_any_trial(tmp_path):
     p = tmp_path / "study.yaml"
     p.write_text("sobol: {n: 48}\n")
@@ -132,6 +133,7 @@ def test_the_study_command_refuses_a_bad_config_before_any_trial(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_sobol_indices_find_the_parameter_that_decides_success():
     """SALib plumbing on a model whose answer is known: success iff the actuation factor
     exceeds 0.8 and travel grows with the slope -- the factor carries the success

@@ -240,6 +240,7 @@ def test_state_comes_at_the_rate_the_hello_announces(make):
 
 
 @pytest.mark.parametrize("make", [Firmware, CFirmware], ids=["python", "c"])
+@pytest.mark.slow
 def test_the_firmware_seq_wraps_from_65535_to_0(make):
     fw = make()
     d = P.Decoder()

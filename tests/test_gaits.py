@@ -62,6 +62,7 @@ BASES = [g for g in LIB.gaits if g.scale == 1.0]
 
 
 @pytest.mark.parametrize("gait", BASES, ids=lambda g: f"gait{g.gait_id}")
+@pytest.mark.slow
 def test_base_gait_succeeds_from_its_canonical_face_and_two_symmetric_faces(twin, gait):
     kind = gait.start_face[:2]
     others = [f for f in D.face_names(kind) if f != gait.start_face]
@@ -99,6 +100,7 @@ def test_gait_validation_names_the_problem():
         Gait(1, "TC-6", "TO-11", (0.06, 0, 0, 0, 0, 0))
 
 
+@pytest.mark.slow
 def test_gaits_list_prints_the_table():
     out = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "gaits", "list"],
                          capture_output=True, text=True, timeout=60)

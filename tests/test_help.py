@@ -48,6 +48,7 @@ def test_every_package_installs_the_executables_the_docs_name():
 
 
 @pytest.mark.parametrize("pkg,name", SCRIPTS, ids=[n for _, n in SCRIPTS])
+@pytest.mark.slow
 def test_help_prints_usage_and_starts_no_node_and_writes_nothing(pkg, name, tmp_path):
     script = LIB / pkg / name
     if not script.exists():  # pip install without the setup.cfg script_dir (not ours)
@@ -72,6 +73,7 @@ def test_the_no_node_check_sees_a_process_that_initialises_rclpy(tmp_path):
     assert ros_home.exists()
 
 
+@pytest.mark.slow
 def test_eval_node_help_lists_every_parameter_with_its_default():
     from tensegrity_eval.eval_node import EVAL_PARAMETERS
 

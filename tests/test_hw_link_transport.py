@@ -134,6 +134,7 @@ def test_an_ack_of_another_type_with_the_same_seq_does_not_confirm(peer_link):
     assert wait_for(lambda: link.stats.unmatched_acks == 1)
 
 
+@pytest.mark.slow
 def test_a_late_ack_is_dropped_and_cannot_confirm_a_stop_after_the_seq_wraps(peer_link):
     peer, link = peer_link  # the peer never answers a command
     with pytest.raises(CommandUnconfirmed):
@@ -149,6 +150,7 @@ def test_a_late_ack_is_dropped_and_cannot_confirm_a_stop_after_the_seq_wraps(pee
     assert peer.of_type(P.Stop)[0][0] == s  # the STOP really reused the stale ACK's seq
 
 
+@pytest.mark.slow
 def test_a_new_command_never_gets_the_seq_of_the_last_command_of_its_type(peer_link):
     peer, link = peer_link
     with pytest.raises(CommandUnconfirmed):
@@ -233,6 +235,7 @@ srv.close()
 """
 
 
+@pytest.mark.slow
 def test_the_link_survives_a_peer_that_resets_the_connection_right_after_accept():
     resetter = subprocess.Popen([sys.executable, "-c", RESETTER, "3"], stdout=subprocess.PIPE,
                                 text=True)
@@ -312,6 +315,7 @@ def test_a_command_while_the_link_is_down_is_not_delivered():
         link.close()
 
 
+@pytest.mark.slow
 def test_a_bad_frame_callback_does_not_kill_the_link():
     def broken(frame):
         raise TypeError("a bug in the user's callback")

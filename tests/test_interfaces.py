@@ -1,6 +1,7 @@
 """Interface dataclasses: validation of malformed messages and lossless conversions."""
 from __future__ import annotations
 
+import importlib
 import math
 
 import pytest
@@ -126,7 +127,21 @@ def test_markers_draw_struts_tendons_nodes_and_ground_face():
     assert all(m.header.frame_id == "odom" for m in arr.markers)
 
 
-def test_every_interface_has_a_type_and_direction():
-    names = {s.name for s in INTERFACES}
+def test_every_interface_is_a_real_ros_type_with_a_direction_its_kind_allows():
+    """Topics: a message type, published or subscribed, with a QoS; services: a service
+    type the backend serves, without one; each on the sim or the hw backend (or both)."""
+    names = [s.name for s in INTERFACES]
+    assert len(names) == len(set(names))
     assert {"actuator_command", "actuator_state", "robot_state", "markers", "/diagnostics",
-            "clock", "~/reset", "~/stop"} <= names
+            "clock", "~/reset", "~/stop"} <= set(names)
+    for s in INTERFACES:
+        pkg, kind, name = s.type.split("/")
+        cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)  # raises if not real
+        if s.kind == "topic":
+            assert (kind, s.qos is not None) == ("msg", True), s
+            assert s.direction in ("published", "subscribed"), s
+            cls()  # a message of the type can be built
+        else:
+            assert (s.kind, kind, s.direction, s.qos) == ("service", "srv", "server", None), s
+            assert hasattr(cls, "Request") and hasattr(cls, "Response"), s
+        assert s.sim or s.hw, s

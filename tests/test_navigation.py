@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 
+@pytest.mark.slow
 def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.navigation import navigate
@@ -27,6 +28,7 @@ def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
     assert math.hypot(r0.xy[0] - r0.predicted_xy[0], r0.xy[1] - r0.predicted_xy[1]) < 0.01
 
 
+@pytest.mark.slow
 def test_a_gait_that_keeps_failing_is_not_tried_again(model):
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.navigation import navigate
@@ -43,6 +45,7 @@ def test_a_gait_that_keeps_failing_is_not_tried_again(model):
     assert "no plan" in res.reason
 
 
+@pytest.mark.slow
 def test_without_node_positions_the_robot_is_dead_reckoned_close_to_where_it_is(model):
     # the physical robot has no position sensor: face from the IMU, position from the model
     from tensegrity_eval.backend import TwinBackend
@@ -87,6 +90,7 @@ class CutLink:
         self.inner.wait(dt)
 
 
+@pytest.mark.slow
 def test_a_link_lost_mid_gait_ends_the_run_and_the_robot_is_told_to_hold(model):
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.navigation import navigate

@@ -5,10 +5,13 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 ROS_PACKAGES = ("rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "geometry_msgs",
                 "visualization_msgs")
 
 
+@pytest.mark.slow
 def test_campaign_trial_logs_and_report_import_no_ros_package():
     code = ("import json, sys\n"
             "import tensegrity_eval.mcaplog, tensegrity_eval.campaign, tensegrity_eval.report\n"

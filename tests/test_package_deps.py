@@ -79,3 +79,26 @@ def test_every_pip_only_dependency_is_pinned_in_the_constraints():
     for pkg in PACKAGES:
         for name in _declared(pkg)[1]:
             assert name.lower() in pins, f"{name} (pip only in {pkg}) is not in constraints.txt"
+
+
+def test_colcon_test_runs_every_test_file_of_the_suite_in_exactly_one_package():
+    """`colcon test` runs pytest in each package's directory, on the test files its
+    setup.cfg names (and only for a package whose setup.py declares pytest)."""
+    import configparser
+
+    owners: dict[str, list[str]] = {}
+    for pkg in PACKAGES:
+        base = ROOT / "src" / pkg
+        cfg = configparser.ConfigParser(interpolation=None)
+        cfg.read(base / "setup.cfg")
+        for entry in cfg["tool:pytest"]["testpaths"].split():
+            path = (base / entry).resolve()
+            assert path.is_file() and path.parent == ROOT / "tests", (pkg, entry)
+            owners.setdefault(path.name, []).append(pkg)
+        setup = ast.parse((base / "setup.py").read_text())
+        kw = {k.arg: k.value for n in ast.walk(setup) if isinstance(n, ast.Call)
+              for k in n.keywords}
+        assert "pytest" in ast.literal_eval(kw["tests_require"]), pkg
+    files = sorted(p.name for p in (ROOT / "tests").glob("test_*.py"))
+    assert {f: owners.get(f, []) for f in files if len(owners.get(f, [])) != 1} == {}
+    assert sorted(owners) == files

@@ -32,6 +32,7 @@ def test_at_design_parameters_the_robot_rests_on_tc6(settled_on_tc6):
     assert obs.settled
 
 
+@pytest.mark.slow
 def test_settled_tendon_forces_match_an_independent_static_solve(settled_on_tc6):
     sim = settled_on_tc6
     touching = sim.observe().touching

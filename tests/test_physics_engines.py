@@ -41,6 +41,7 @@ def _twin(physics: str, **values):
     return make_twin(SimConfig(physics=physics, **values))
 
 
+@pytest.mark.slow
 def test_at_design_parameters_each_engine_rests_on_tc6_with_tendon_forces_of_the_static_solve(physics):
     with _twin(physics) as sim:
         assert sim.settle(10.0)
@@ -91,6 +92,7 @@ def test_the_third_node_lifts_when_the_centre_of_mass_crosses_the_support_edge(p
         assert sim.observe().face == TIPPED_FACE
 
 
+@pytest.mark.slow
 def test_a_reused_placement_gives_the_next_actuation_bit_identically(physics):
     sample = {"tendon_stiffness": 80.0, "slope": math.radians(4.0)}
     with _twin(physics, **sample) as fresh:

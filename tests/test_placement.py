@@ -25,6 +25,7 @@ def _stroke(sim: TensegrityPhysics) -> tuple[np.ndarray, np.ndarray, float, str]
     return sim.P.copy(), sim.ground_forces(), sim.travel(), sim.observe().face
 
 
+@pytest.mark.slow
 def test_a_reused_placement_gives_the_trial_that_follows_bit_identically():
     with TensegrityPhysics(SimConfig(**SAMPLE)) as fresh:
         t = fresh.time
@@ -52,6 +53,7 @@ def test_a_reused_placement_gives_the_trial_that_follows_bit_identically():
     assert got[2:] == want[2:]
 
 
+@pytest.mark.slow
 def test_a_placement_is_reused_only_for_equal_parameters_and_the_same_face():
     with TensegrityPhysics(SimConfig()) as sim:
         sim.place("TC-6")
@@ -65,6 +67,7 @@ def test_a_placement_is_reused_only_for_equal_parameters_and_the_same_face():
         assert sim.placements_reused == 1
 
 
+@pytest.mark.slow
 def test_a_placed_state_equals_a_long_settle_and_keeps_its_ground_forces():
     """The placed state, stood in a new world, is the settled equilibrium: after 1 s of
     holding still it agrees with the same twin settled 1 s longer, within 0.5 mm and

@@ -68,6 +68,7 @@ def test_the_navigation_study_plans_without_a_time_limit():
     assert STUDY_PLANNER.time_budget == math.inf  # its results must not depend on the machine
 
 
+@pytest.mark.slow
 def test_plan_on_the_command_line_prints_progress_and_ends_with_one_line(capsys):
     from tensegrity_eval.cli import main
 

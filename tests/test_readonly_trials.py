@@ -18,6 +18,8 @@ from tensegrity_eval.campaign import CampaignRunner, load_config
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -60,6 +60,7 @@ def test_sampling_is_reproducible_from_the_seed():
     assert a != correlated_samples(10, seed=12)
 
 
+@pytest.mark.slow
 def test_every_sample_is_a_buildable_robot_with_nothing_clipped():
     """Prestress is drawn conditional on the stiffness: every tendon rest length is at
     least 40 mm, and no sample is clipped (the audit found 18 % at 12 mm)."""

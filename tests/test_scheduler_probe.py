@@ -16,6 +16,8 @@ import pytest
 
 from tensegrity_eval.scheduler_probe import SchedulerProbeError, probe_scheduler
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 #: a generous bound for "it answered" (the probe's own deadline is 5 s): a hang fails it
 HANG = 90

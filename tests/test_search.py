@@ -87,6 +87,7 @@ def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margi
     assert 0.0 < p.margin < 1.0  # it tipped part-way through its stroke
 
 
+@pytest.mark.slow
 def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
@@ -106,6 +107,7 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     assert reused == fresh  # bit-identical: face, outcome, margin, displacement
 
 
+@pytest.mark.slow
 def test_search_samples_come_from_the_campaign_distribution_with_their_own_seed():
     from tensegrity_eval.campaign import load_config, plan
 

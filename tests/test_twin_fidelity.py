@@ -41,6 +41,7 @@ def _settled_nodes(sim: TensegrityPhysics) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", list(UNCERTAIN))
+@pytest.mark.slow
 def test_a_reconfigured_reused_twin_equals_a_fresh_twin_for_each_sampled_parameter(name):
     values = {name: OTHER_VALUES[name]}
     with TensegrityPhysics(SimConfig()) as reused:
@@ -149,6 +150,7 @@ def test_a_robot_on_two_nodes_with_its_centre_of_mass_off_the_support_line_falls
         assert len(obs.touching) == 3 and obs.face == TIPPED_FACE
 
 
+@pytest.mark.slow
 def test_settled_waits_for_a_slow_tip_of_gait_1():
     """The audit's case (gait 1 at actuation factor 0.85 returned at 2.86 s while a free
     run tipped at 3.64 s) on the current twin: at factor 0.87 the actuators stop at 2.76 s
@@ -195,6 +197,7 @@ def test_a_physically_impossible_parameter_set_is_refused_with_the_reason():
         assert sim.config.tendon_stiffness == UNCERTAIN["tendon_stiffness"].value  # unchanged
 
 
+@pytest.mark.slow
 def test_servo_updates_at_its_own_period_whatever_the_time_step():
     from tensegrity_sim.physics import SERVO_PERIOD
 

@@ -18,6 +18,8 @@ setup(
     install_requires=["setuptools", "numpy", "scipy", "PyYAML", "mcap", "rosbags", "matplotlib", "tqdm", "SALib"],
     extras_require={"dask": ["distributed"]},  # the Dask engine (version pinned in constraints.txt)
     zip_safe=True,
+    # colcon test runs pytest on packages that declare it (setup.cfg [tool:pytest])
+    tests_require=["pytest"],
     maintainer="Tensegrity robustness maintainers",
     maintainer_email="maintainers@tensegrity-robustness.org",
     description="Robustness evaluation of rolling gaits: gait executor, sampling campaigns, MCAP logs, reports.",

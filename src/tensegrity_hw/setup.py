@@ -17,6 +17,8 @@ setup(
     ],
     install_requires=["setuptools", "numpy", "pyserial"],
     zip_safe=True,
+    # colcon test runs pytest on packages that declare it (setup.cfg [tool:pytest])
+    tests_require=["pytest"],
     maintainer="Tensegrity robustness maintainers",
     maintainer_email="maintainers@tensegrity-robustness.org",
     description="STM32 Bluetooth hardware node of the six-strut tensegrity robot (serial protocol, firmware emulator).",

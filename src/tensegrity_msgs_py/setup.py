@@ -17,6 +17,8 @@ setup(
     ],
     install_requires=["setuptools", "numpy", "scipy", "PyYAML"],
     zip_safe=True,
+    # colcon test runs pytest on packages that declare it (setup.cfg [tool:pytest])
+    tests_require=["pytest"],
     maintainer="Tensegrity robustness maintainers",
     maintainer_email="maintainers@tensegrity-robustness.org",
     description="Shared vocabulary of the six-strut tensegrity robot",

@@ -17,6 +17,8 @@ setup(
     ],
     install_requires=["setuptools", "numpy", "scipy", "pybullet"],
     zip_safe=True,
+    # colcon test runs pytest on packages that declare it (setup.cfg [tool:pytest])
+    tests_require=["pytest"],
     maintainer="Tensegrity robustness maintainers",
     maintainer_email="maintainers@tensegrity-robustness.org",
     description="PyBullet digital twin of the six-strut tensegrity robot and its ROS 2 sim node.",

@@ -72,11 +72,6 @@ FAULT_CLASSES = ("link lost", "physics diverged", "robot fault", "foreign traffi
                  "worker lost")
 
 
-class Interrupted(KeyboardInterrupt):
-    """The campaign was interrupted (a stop signal) while this backend waited: the trial
-    is cut short, never logged (a KeyboardInterrupt: no ``except Exception`` keeps it)."""
-
-
 class Backend(Protocol):
     kind: str  #: "sim" or "hw"
 
@@ -203,11 +198,12 @@ class TwinBackend:
             raise BackendError(str(e)) from None
 
     def reset(self) -> str:
+        from tensegrity_sim.config import RESET_SETTLE_TIMEOUT
         from tensegrity_sim.engine import PhysicsError
 
         face = self.physics.config.start_face
         try:
-            settled, on = self.physics.place(face, 10.0)
+            settled, on = self.physics.place(face, RESET_SETTLE_TIMEOUT)
         except PhysicsError as e:
             raise Diverged(str(e)) from None
         self._emit()  # as a sim node publishes after ~/reset

@@ -96,8 +96,7 @@ CAMPAIGN_SETTINGS = Settings([
             "campaign's state rate; every engine uses it, so they agree trial by trial)", "s",
             0.001, 1.0),
 ])
-#: Valid ``samples`` and ``workers`` of a config (inclusive), from the table.
-SAMPLES_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["samples"].bounds)
+#: Valid ``workers`` of a config (inclusive), from the table.
 WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
 
 
@@ -238,7 +237,8 @@ def _correlation(d: Mapping[str, Any]) -> np.ndarray:
         except (TypeError, ValueError):
             raise CampaignConfigError("config field 'correlation': must be 'identity' or a "
                                       "5x5 matrix of numbers") from None
-        _need(corr.shape == (5, 5), "correlation", f"must be 5x5, got shape {corr.shape}")
+        n = len(PARAMETER_NAMES)
+        _need(corr.shape == (n, n), "correlation", f"must be {n}x{n}, got shape {corr.shape}")
         _need(np.all(np.isfinite(corr)) and np.allclose(corr, corr.T)
               and np.allclose(np.diag(corr), 1) and np.all(np.abs(corr) <= 1), "correlation",
               "must be symmetric with a unit diagonal and entries in [-1, 1]")

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import seeds
 
@@ -534,7 +535,7 @@ def cmd_navigate(args) -> int:
     try:
         model = _model(args.model)
         goal = _goal(args.goal)
-        check_goal(State("TC-6", 0.0, (0.0, 0.0)), goal, PlannerSettings())
+        check_goal(State(DEFAULT_START_FACE, 0.0, (0.0, 0.0)), goal, PlannerSettings())
         st = PlannerSettings(time_budget=_budget(args.budget), progress=_planning_progress)
     except (PlannerError, CliError) as e:
         print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
@@ -611,8 +612,8 @@ CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backen
 
 def _add_smoke(sub) -> None:
     sm = sub.add_parser("smoke", help="short run of the embedded PyBullet twin")
-    sm.add_argument("--face", default="TC-6", choices=robot_description().face_names(),
-                    help="start face (default TC-6)")
+    sm.add_argument("--face", default=DEFAULT_START_FACE, choices=robot_description().face_names(),
+                    help=f"start face (default {DEFAULT_START_FACE})")
     sm.add_argument("--actuation", default="A1=256,A4=156,A6=156",
                     help="target lengths in mm (default 'A1=256,A4=156,A6=156', which tips "
                          "the robot from TC-6 onto TO-11)")
@@ -780,7 +781,7 @@ def _add_plan(sub) -> None:
     pl = sub.add_parser("plan", help="robustness-weighted gait plan to a goal, and the "
                         "fewest-gaits plan beside it")
     pl.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
-    pl.add_argument("--start-face", default="TC-6")
+    pl.add_argument("--start-face", default=DEFAULT_START_FACE)
     pl.add_argument("--slope", type=float, help="slope [deg]; must match the model's")
     pl.add_argument("--tolerance", type=float, default=0.10, help="[m] (default 0.1)")
     pl.add_argument("--model", help="transition model JSON (default: the packaged one)")

@@ -518,8 +518,3 @@ def _summary(path: str | Path):
     if summary is None:
         raise LogError(f"{path}: no summary section (not closed properly?)")
     return summary
-
-
-def channel_qos(path: str | Path) -> dict[str, str]:
-    summary = _summary(path)
-    return {c.topic: c.metadata.get("offered_qos_profiles", "") for c in summary.channels.values()}

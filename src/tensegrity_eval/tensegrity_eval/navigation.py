@@ -31,6 +31,7 @@ import numpy as np
 from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor
@@ -252,7 +253,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
     model = _MODELS[path]
     b = TwinBackend(_twin(), with_nodes=True)
     try:
-        place(b, "TC-6", params)
+        place(b, DEFAULT_START_FACE, params)
     except BackendError:
         return {"outcome": "infeasible", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.nan, "reason": "cannot stand on TC-6"}

@@ -20,6 +20,7 @@ from typing import Any, Sequence
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import code_version
 from .campaign import CAMPAIGN_SETTINGS
@@ -113,7 +114,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
             with robot_backends(node, [namespace], kind, target) as (backend,):
                 _watch(node, backend, workers, target)  # a killed node is seen at once
                 backend.configure({**(P.design_values() if kind == "sim" else {}),
-                                   "start_face": "TC-6"})
+                                   "start_face": DEFAULT_START_FACE})
                 backend.reset()
                 t0 = time.perf_counter()
                 with TrialLog(out / "navigation.mcap") as log:

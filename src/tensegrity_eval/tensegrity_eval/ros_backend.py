@@ -30,9 +30,11 @@ from std_srvs.srv import Trigger
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_events, topic_qos
+# a campaign interrupted while this backend waited: the trial is cut short, never logged
+from tensegrity_msgs_py.stop import Interrupted
 
-from .backend import (BackendError, Diverged, ForeignTraffic, Interrupted, LinkLost,
-                      NotStanding, RobotFault)
+from .backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
+                      RobotFault)
 
 #: Topics a trial log records from the robot's namespace (logged under their fully
 #: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
@@ -333,7 +335,7 @@ class RosBackend:
 
     def _check_alive(self) -> None:
         if self._interrupted:
-            raise Interrupted(f"campaign interrupted; {self.target} left")
+            raise Interrupted(message=f"campaign interrupted; {self.target} left")
         if self.worker is not None and not self.worker.alive():
             raise LinkLost(f"sim worker {self.ns} {self.worker.exit_text()}")
 

@@ -102,7 +102,7 @@ class SearchSettings:
     workers: int = 2
     engine: str = "local"  #: local processes, or "dask" (a Dask cluster: see engines.py)
     scheduler: str | None = None  #: dask: a running scheduler's address (else a LocalCluster)
-    start_faces: tuple[str, ...] = ("TC-6", "TO-5")
+    start_faces: tuple[str, ...] = tuple(CANONICAL_FACES.values())  #: TC-6, TO-5
     counts: tuple[int, ...] = ACTUATOR_COUNTS
 
     def validated(self) -> "SearchSettings":

@@ -28,6 +28,7 @@ import tty
 from collections import deque
 
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import protocol as P
 from .firmware import Firmware, TwinPlant
@@ -145,11 +146,11 @@ def _build(args):
     plant = None
     physics = None
     if args.twin:
-        from tensegrity_sim.config import SimConfig
+        from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
         from tensegrity_sim.engine import make_twin
 
         physics = make_twin(SimConfig(start_face=args.start_face))
-        physics.settle(10.0)
+        physics.settle(RESET_SETTLE_TIMEOUT)
         plant = TwinPlant(physics)
     fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
                   deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
@@ -159,10 +160,12 @@ def _build(args):
 
 def _place(args, physics, plant, fw) -> None:
     """The operator puts the robot back on its start face (SIGUSR2)."""
+    from tensegrity_sim.config import RESET_SETTLE_TIMEOUT
+
     physics.reset(args.start_face)
-    physics.settle(10.0)
+    physics.settle(RESET_SETTLE_TIMEOUT)
     fw.lengths = list(plant.lengths())
-    fw.targets = [ACTUATOR_REST_LENGTH] * 6
+    fw.targets = [ACTUATOR_REST_LENGTH] * len(fw.targets)
     print(f"operator placed the robot on {args.start_face}", flush=True)
 
 
@@ -218,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tcp", type=int, help="listen on 127.0.0.1:PORT instead of a pty (0 = any)")
     ap.add_argument("--imu", action="store_true", help="report a (level) IMU")
     ap.add_argument("--twin", action="store_true", help="back actuators and IMU by the twin")
-    ap.add_argument("--start-face", default="TC-6", help="twin start face (default TC-6)")
+    ap.add_argument("--start-face", default=DEFAULT_START_FACE,
+                    help=f"twin start face (default {DEFAULT_START_FACE})")
     ap.add_argument("--state-rate", type=float, default=50.0, help="STATE rate [Hz] (>= 20)")
     ap.add_argument("--drop", type=float, default=0.0)
     ap.add_argument("--corrupt", type=float, default=0.0)

@@ -68,6 +68,7 @@ from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import protocol as P
 from .commands import CommandSlot, Reconciler
@@ -81,7 +82,7 @@ PARAMETERS = (
     Setting("port", "socket://127.0.0.1:5760", "pyserial URL of the robot: /dev/rfcomm0, "
             "/dev/ttyUSB0, /dev/pts/N, socket://host:port", read_only=True),
     Setting("baudrate", 115200, "UART baud rate", "Bd", 1200, 4_000_000, read_only=True),
-    Setting("start_face", "TC-6", "face the operator places the robot on at ~/reset",
+    Setting("start_face", DEFAULT_START_FACE, "face the operator places the robot on at ~/reset",
             choices=tuple(robot_description().face_names())),
     Setting("heartbeat_rate", 10.0, "HEARTBEAT rate (the firmware watchdog fires after "
             "500 ms of silence)", "Hz", 5.0, 100.0, read_only=True),
@@ -377,8 +378,9 @@ class HwNode(ParameterGate, LifecycleNode):
         with self._lock:
             prev = self._state
             dt = (s.time_ms - prev.time_ms) * 1e-3 if prev is not None else 0.0
-            rates = tuple((a - b) / dt if dt > 0 else 0.0
-                          for a, b in zip(s.lengths, prev.lengths, strict=True)) if prev else (0.0,) * 6
+            rates = (tuple((a - b) / dt if dt > 0 else 0.0
+                           for a, b in zip(s.lengths, prev.lengths, strict=True))
+                     if prev else (0.0,) * len(ACTUATOR_NAMES))
             self._state, self._state_wall = s, now
             rec = self._reconcile
         if rec is not None:

@@ -343,7 +343,6 @@ class Decoder:
     bad_frames: int = 0
     discarded: int = 0
     timeouts: int = 0
-    last_error: str = ""
     _last_rx: float | None = None
 
     def feed(self, data: bytes, now: float | None = None) -> Iterator[Frame]:
@@ -381,7 +380,7 @@ class Decoder:
                 return
             ver, mtype, seq, length = HEADER.unpack_from(self.buf, 2)
             if length > MAX_PAYLOAD:
-                self._skip("length field too large")
+                self._skip()  # the length field is too large
                 continue
             total = HEADER_SIZE + length + 2
             if len(self.buf) < total:
@@ -393,7 +392,7 @@ class Decoder:
             crc, = struct.unpack_from("<H", self.buf, HEADER_SIZE + length)
             if crc != crc16_ccitt_false(body):
                 self.crc_errors += 1
-                self._skip("CRC mismatch")
+                self._skip()
                 continue
             payload = body[HEADER.size:]
             del self.buf[:total]
@@ -413,15 +412,13 @@ class Decoder:
                 except ProtocolError as e:
                     code, reason = e.code, str(e)
             self.bad_frames += 1
-            self.last_error = reason
             yield Frame(seq, Invalid(mtype, int(code), reason))
 
     def _expire(self) -> None:
         self.timeouts += 1
-        self._skip(f"partial frame abandoned after {self.inter_byte_timeout * 1e3:g} ms of silence")
+        self._skip()  # a partial frame abandoned after inter_byte_timeout of silence
 
-    def _skip(self, why: str) -> None:
+    def _skip(self) -> None:
         """Drop the first sync byte and hunt again (the frame was not real)."""
-        self.last_error = why
         self.discarded += 1
         del self.buf[:1]

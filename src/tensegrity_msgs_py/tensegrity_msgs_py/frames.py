@@ -23,7 +23,7 @@ from typing import Sequence, Union
 
 import numpy as np
 
-from .robot import ACTUATOR_NAMES, robot_description
+from .robot import ACTUATOR_NAMES, N_NODES, robot_description
 
 #: 12 node positions [m]: a 12 x 3 array or nested sequences.
 Nodes = Union[Sequence[Sequence[float]], np.ndarray]
@@ -91,8 +91,8 @@ def matrix_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
 
 def _nodes(nodes: Nodes) -> np.ndarray:
     p = np.asarray(nodes, dtype=float)
-    if p.shape != (12, 3) or not np.all(np.isfinite(p)):
-        raise FrameError(f"frames need 12 finite node positions, got shape {p.shape}")
+    if p.shape != (N_NODES, 3) or not np.all(np.isfinite(p)):
+        raise FrameError(f"frames need {N_NODES} finite node positions, got shape {p.shape}")
     return p
 
 

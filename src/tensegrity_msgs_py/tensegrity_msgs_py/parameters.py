@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from .robot import robot_description
+from .robot import N_NODES, N_TENDONS, REFERENCE_STRUT_LENGTH, robot_description
 from .settings import Setting, SettingError, Settings
 
 
@@ -37,7 +37,7 @@ def _p(name, value, unit, low, high, dunit, dfac, description, source, **kw) -> 
 #: Actuator mechanical limits (paper: "able to change within 156-256 mm at 14 mm/s").
 ACTUATOR_MIN_LENGTH = 0.156
 ACTUATOR_MAX_LENGTH = 0.256
-ACTUATOR_REST_LENGTH = 0.200
+ACTUATOR_REST_LENGTH = REFERENCE_STRUT_LENGTH  #: 200 mm: the struts of the reference state
 ACTUATOR_MAX_SPEED = 0.014
 #: Standard gravity [m/s^2] (the IMU's unit g; the twin's gravity is a setting of its own).
 STANDARD_GRAVITY = 9.80665
@@ -60,7 +60,7 @@ _PROTO = [
     _p("strut_assembly_mass", 0.065, "kg", 0.0, 1.0, "g", _G,
        "one actuator plus the two nodes at its ends, as weighed", "paper (65.0 g; note 56 + 2x4 = 64)",
        low_open=True),
-    _p("tendon_rest_length", 0.060, "m", 0.0, 0.1224744871391589, "mm", _MM,
+    _p("tendon_rest_length", 0.060, "m", 0.0, robot_description().tendon_reference_length, "mm", _MM,
        "rest length of a rubber-rope tendon (must be below the 122.47 mm reference length)",
        "paper (6.0 cm)", low_open=True, high_open=True),
     _p("tendon_stiffness", 104.0, "N/m", 0.0, 1e5, "N/m", 1.0,
@@ -91,7 +91,9 @@ def _tendon_reference_force() -> float:
 
 def _equivalent_node_mass() -> float:
     """Half a strut assembly plus half of each of the node's four tendons [kg]."""
-    return PROTOTYPE["strut_assembly_mass"].value / 2 + 4 * PROTOTYPE["tendon_mass"].value / 2
+    tendons_per_node = 2 * N_TENDONS // N_NODES  # 4: each tendon ends at two nodes
+    return (PROTOTYPE["strut_assembly_mass"].value / 2
+            + tendons_per_node * PROTOTYPE["tendon_mass"].value / 2)
 
 
 _UNC = [

@@ -32,10 +32,14 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 class Interrupted(KeyboardInterrupt):
     """A stop signal interrupted the work (a KeyboardInterrupt, so that no ``except
-    Exception`` swallows it)."""
+    Exception`` swallows it): raised in the main thread by :meth:`StopSignals.raising`
+    (``signum`` the signal, the text its name), and in a campaign's trial threads by the
+    backends' waits once the campaign was interrupted (``signum`` None, the text what
+    was cut short)."""
 
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
+    def __init__(self, signum: int | None = None, message: str | None = None):
+        super().__init__(message if message is not None
+                         else signal.Signals(signum).name if signum is not None else "interrupt")
         self.signum = signum
 
 

@@ -17,11 +17,11 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from .robot import ACTUATOR_NAMES, RobotDescription, RobotDescriptionError, robot_description
+from .robot import RobotDescription, RobotDescriptionError, robot_description
 
 
 class SymmetryError(ValueError):
@@ -62,14 +62,13 @@ class SymmetryElement:
             out[j] = float(delta[i])
         return tuple(out)
 
-    def map_actuator_names(self, values: Mapping[str, float]) -> dict[str, float]:
-        return {ACTUATOR_NAMES[self.strut_perm[ACTUATOR_NAMES.index(k)]]: v
-                for k, v in values.items()}
-
 
 #: The face each kind's gaits are defined from (the gait library's start faces); any
 #: other face of the kind is one of these mapped by a symmetry element.
 CANONICAL_FACES = {"TC": "TC-6", "TO": "TO-5"}
+#: The face a reset places the robot on unless told otherwise (sim and hw nodes, the
+#: emulator, the CLI, navigation): the canonical TC face, where the TC gaits start.
+DEFAULT_START_FACE = CANONICAL_FACES["TC"]
 
 
 def canonical_face(face: str) -> str:

@@ -40,8 +40,9 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Mapping
 
 from tensegrity_msgs_py import parameters as P
-from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.robot import N_NODES, robot_description
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 PAYLOAD_MODES = ("body", "lumped")
 #: The physics engines of the twin (tensegrity_sim.engine.make_twin): PyBullet, the
@@ -72,7 +73,7 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
        "rad", -math.pi, math.pi, display_unit="deg", display_factor=_DEG),
     _s("payload_mode", "body", "where the control box is: a body hung on ropes, or lumped "
        "into the nodes", choices=PAYLOAD_MODES),
-    _s("start_face", "TC-6", "face ~/reset places the robot on",
+    _s("start_face", DEFAULT_START_FACE, "face ~/reset places the robot on",
        choices=tuple(robot_description().face_names())),
     _s("cable_damping_ratio", 0.1, "damping ratio zeta of every cable, c = 2 zeta sqrt(k m_ref)",
        "1", 0.0, 2.0, source="rubber loss factor ~0.2 (docs/simulation.md)"),
@@ -105,12 +106,17 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
 ]
 
 
+#: Longest settling after a reset places the robot on its face [s of sim time]: the sim
+#: node's ``settle_timeout`` default and every in-process reset (twin backend, emulator).
+RESET_SETTLE_TIMEOUT = 10.0
+
 #: The sim node's own parameters (not physics: SimConfig does not hold them).
 NODE_PARAMETERS = Settings([
     Setting("publish_rate", 50.0, "state publication rate, in sim time", "Hz", 1.0, 1000.0),
     Setting("marker_rate", 10.0, "marker publication rate, in sim time (0 = off)", "Hz",
             0.0, 100.0),
-    Setting("settle_timeout", 10.0, "longest settling on ~/reset, in sim time", "s", 0.1, 120.0),
+    Setting("settle_timeout", RESET_SETTLE_TIMEOUT, "longest settling on ~/reset, in sim time", "s",
+            0.1, 120.0),
     Setting("gui", False, "open the PyBullet GUI", read_only=True),
     Setting("lockstep", False, "sim time advances only on ~/step requests (a campaign's "
             "clients drive it: reproducible); false = free-running, paced by "
@@ -193,12 +199,13 @@ class SimConfig:
     @property
     def payload_mass(self) -> float:
         """Control box plus its 24 ropes [kg]."""
-        return P.PROTOTYPE["box_mass"].value + 24 * P.PROTOTYPE["tendon_mass"].value
+        return (P.PROTOTYPE["box_mass"].value
+                + P.PROTOTYPE["box_rope_count"].value * P.PROTOTYPE["tendon_mass"].value)
 
     @property
     def node_body_mass(self) -> float:
         """Mass of each node body [kg]: lumped mode adds 1/12 of the payload."""
-        extra = self.payload_mass / 12.0 if self.payload_mode == "lumped" else 0.0
+        extra = self.payload_mass / N_NODES if self.payload_mode == "lumped" else 0.0
         return self.equivalent_node_mass + extra
 
     @property
@@ -236,7 +243,7 @@ class SimConfig:
     @property
     def total_mass(self) -> float:
         """Mass of the whole robot [kg]: 12 node bodies plus the payload (body mode)."""
-        return 12 * self.node_body_mass + (self.payload_mass if self.payload_mode == "body" else 0.0)
+        return N_NODES * self.node_body_mass + (self.payload_mass if self.payload_mode == "body" else 0.0)
 
     @property
     def gravity_vector(self) -> tuple[float, float, float]:

@@ -25,10 +25,10 @@ import numpy as np
 from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH, PROTOTYPE)
-from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, N_NODES, N_STRUTS, robot_description
 from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
 
-from .config import ENGINES, SimConfig, SimConfigError
+from .config import ENGINES, RESET_SETTLE_TIMEOUT, SimConfig, SimConfigError
 
 try:  # numpy.einsum calls this C routine when optimize is off (its default)
     from numpy._core._multiarray_umath import c_einsum as _einsum
@@ -165,7 +165,8 @@ class Physics(Protocol):
     def dt(self) -> float: ...
     def reconfigure(self, values: Mapping[str, Any]) -> None: ...
     def reset(self, face: str | None = None) -> None: ...
-    def place(self, face: str | None = None, settle_timeout: float = 10.0) -> tuple[bool, str]: ...
+    def place(self, face: str | None = None,
+              settle_timeout: float = RESET_SETTLE_TIMEOUT) -> tuple[bool, str]: ...
     def settle(self, timeout: float = 10.0, chunk: float = 0.02) -> bool: ...
     def step(self, n: int = 1) -> None: ...
     def run(self, duration: float) -> None: ...
@@ -269,8 +270,8 @@ class TwinBase:
         desc = robot_description()
         self._desc = desc
         self._face_nodes = np.array([f.nodes for f in desc.faces])
-        self._targets = np.full(6, ACTUATOR_REST_LENGTH)
-        self._speeds = np.full(6, ACTUATOR_MAX_SPEED)
+        self._targets = np.full(N_STRUTS, ACTUATOR_REST_LENGTH)
+        self._speeds = np.full(N_STRUTS, ACTUATOR_MAX_SPEED)
         self._start_centroid = np.zeros(3)
         self._quiet_since: int | None = None  # [steps]
         self._quiet_contacts: tuple[int, ...] | None = None
@@ -335,7 +336,8 @@ class TwinBase:
         self._speeds[:] = ACTUATOR_MAX_SPEED
         self._build(rot, offset, self._desc.nodes)
 
-    def place(self, face: str | None = None, settle_timeout: float = 10.0) -> tuple[bool, str]:
+    def place(self, face: str | None = None,
+              settle_timeout: float = RESET_SETTLE_TIMEOUT) -> tuple[bool, str]:
         """What ``~/reset`` does: set the robot down on ``face`` (:meth:`reset`), settle
         (at most ``settle_timeout`` s), measure travel from there. Returns (settled, the
         face it rests on). Raises PhysicsError when the twin diverges.
@@ -448,7 +450,7 @@ class TwinBase:
     def _box_inertia(self) -> np.ndarray:
         """Inertia of the box about its centre, in its own frame [kg m^2]."""
         x, y, z = BOX_SIZE
-        return self.config.payload_mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
+        return self.config.payload_mass / N_NODES * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
 
     def kinetic_energy(self) -> float:
         """Kinetic energy of all bodies [J]: :meth:`motion_energy` plus the node spheres'

@@ -50,6 +50,9 @@ import mujoco
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
                                            ACTUATOR_REST_LENGTH)
 
+from tensegrity_msgs_py.robot import N_NODES, N_TENDONS
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+
 from .config import SimConfig
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, SERVO_PERIOD,
                      PhysicsError, TwinBase, _quat_from_matrix, _rotation_between)
@@ -228,7 +231,7 @@ class MuJoCoPhysics(TwinBase):
 
     # ---- building ------------------------------------------------------------------------
     def _model(self) -> Any:
-        key = self.config.with_values({"start_face": "TC-6", "slope": 0.0,
+        key = self.config.with_values({"start_face": DEFAULT_START_FACE, "slope": 0.0,
                                        "slope_direction": 0.0, "real_time_factor": 0.0})
         model = self._models.get(key)
         if model is None:
@@ -288,7 +291,7 @@ class MuJoCoPhysics(TwinBase):
             d.qpos[q + 3:q + 7] = (w, x, y, z)
         self._gravity = np.array(c.gravity_vector)
         m.opt.gravity[:] = self._gravity if self._ground else 0.0
-        self._masses = np.full(12, c.node_body_mass)
+        self._masses = np.full(N_NODES, c.node_body_mass)
         # servo updates per physics step, as an exact ratio (as the twin counts them)
         ratio = (Fraction(self.dt).limit_denominator(10**9)
                  / Fraction(SERVO_PERIOD).limit_denominator(10**6))
@@ -425,10 +428,10 @@ class MuJoCoPhysics(TwinBase):
         return m.tendon_stiffness * stretch + m.tendon_damping * d.ten_velocity
 
     def tendon_forces(self) -> np.ndarray:
-        return self._cable_tensions()[:24]
+        return self._cable_tensions()[:N_TENDONS]
 
     def rope_forces(self) -> np.ndarray:
-        return self._cable_tensions()[24:]
+        return self._cable_tensions()[N_TENDONS:]
 
     def ground_forces(self) -> np.ndarray:
         f = np.zeros(12)

@@ -34,6 +34,8 @@ from ._pybullet import pb
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 
+from tensegrity_msgs_py.robot import N_NODES, N_STRUTS, N_TENDONS
+
 from .config import SimConfig
 # the engine-neutral names, importable from here as before
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY,  # noqa: F401
@@ -154,7 +156,7 @@ class TensegrityPhysics(TwinBase):
         self._Cfull = np.zeros((len(pairs), 20))
         for r, (i, j) in enumerate(pairs):
             self._Cfull[r, i], self._Cfull[r, j] = -1.0, 1.0
-        self._last_vcmd = np.full(6, np.nan)
+        self._last_vcmd = np.full(N_STRUTS, np.nan)
         self._builds = 0
         self.reset(self.config.start_face)
 
@@ -240,13 +242,13 @@ class TensegrityPhysics(TwinBase):
         self._servo_num, self._servo_den = ratio.numerator, ratio.denominator
         self._k = c.tendon_stiffness
         self._c = c.cable_damping
-        n_ropes = 24 if self._box is not None else 0
-        self._C = self._Cfull if self._box is not None else self._Cfull[:24, :12].copy()
+        n_ropes = len(self._rope_nodes) if self._box is not None else 0
+        self._C = self._Cfull if self._box is not None else self._Cfull[:N_TENDONS, :N_NODES].copy()
         self._CT = -self._C.T.copy()
         self._X = np.zeros((self._C.shape[1], 6))
-        self._cable_L0 = np.concatenate((np.full(24, c.tendon_rest_length),
+        self._cable_L0 = np.concatenate((np.full(N_TENDONS, c.tendon_rest_length),
                                          np.full(n_ropes, c.rope_rest_length)))
-        self._masses = np.full(12, m)
+        self._masses = np.full(N_NODES, m)
         self._last_vcmd[:] = np.nan
         self._steps = 0  # physics steps since this build (servo timing counts steps)
         self._read_state()

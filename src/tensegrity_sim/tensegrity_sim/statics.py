@@ -18,7 +18,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from tensegrity_msgs_py.parameters import PROTOTYPE
-from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.robot import N_NODES, robot_description
 
 from .config import SimConfig
 
@@ -62,14 +62,14 @@ def solve_equilibrium(config: SimConfig, supports: dict[int, np.ndarray],
     k, L0 = config.tendon_stiffness, config.tendon_rest_length
     tendons = np.array(desc.tendons)
     struts = np.array(desc.struts)
-    free = [i for i in range(12) if i not in supports]
+    free = [i for i in range(N_NODES) if i not in supports]
     body = config.payload_mode == "body"
     if body and rope_layout is None:
         raise ValueError("payload mode 'body' needs the rope layout")
     mb = config.payload_mass
 
     def unpack(x):
-        X = np.empty((12, 3))
+        X = np.empty((N_NODES, 3))
         for i, p in supports.items():
             X[i] = p
         X[free] = x[:3 * len(free)].reshape(-1, 3)
@@ -81,7 +81,7 @@ def solve_equilibrium(config: SimConfig, supports: dict[int, np.ndarray],
 
     def forces(x):
         X, c, R = unpack(x)
-        F = np.tile(m_node * g, (12, 1))
+        F = np.tile(m_node * g, (N_NODES, 1))
         d = X[tendons[:, 1]] - X[tendons[:, 0]]
         L = np.linalg.norm(d, axis=1)
         T = np.where(L > L0, k * (L - L0), 0.0)
