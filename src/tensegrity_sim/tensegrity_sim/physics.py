@@ -33,7 +33,6 @@ from ._pybullet import pb
 
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
-
 from tensegrity_msgs_py.robot import N_NODES, N_STRUTS, N_TENDONS
 
 from .config import SimConfig
@@ -151,9 +150,9 @@ class TensegrityPhysics(TwinBase):
         self._rope_nodes, self._rope_corners, self._corners = self._rope_layout()
         # cable incidence over X = [12 nodes; 8 box corners]: row = -1 at i, +1 at j,
         # so C @ X is the cable vector i -> j and -C^T (T u) the forces on the points
-        pairs = list(desc.tendons) + [(int(n), 12 + int(k)) for n, k in
+        pairs = list(desc.tendons) + [(int(n), N_NODES + int(k)) for n, k in
                                       zip(self._rope_nodes, self._rope_corners, strict=True)]
-        self._Cfull = np.zeros((len(pairs), 20))
+        self._Cfull = np.zeros((len(pairs), N_NODES + len(self._corners)))
         for r, (i, j) in enumerate(pairs):
             self._Cfull[r, i], self._Cfull[r, j] = -1.0, 1.0
         self._last_vcmd = np.full(N_STRUTS, np.nan)
