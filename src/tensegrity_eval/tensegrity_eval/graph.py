@@ -262,7 +262,8 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
             try:
                 target = "sim_node" if config.backend == "sim" else "hw_node"
                 with robot_backends(ros_node, namespaces, config.backend, target) as backends:
-                    for b, w in zip(backends, workers, strict=True):
+                    # no workers when the robots are the user's nodes (namespaces given)
+                    for b, w in zip(backends, workers, strict=False):
                         b.worker = w
                     users = [b for b in backends if b.worker is None]
                     if config.backend == "sim":  # a user's sim node runs its own engine
