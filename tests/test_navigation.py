@@ -7,36 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from tensegrity_eval.gait import Gait
-from tensegrity_eval.planner import GaitResponse, TransitionModel
 
-DIRS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
-# actuations that roll at the design point (found by the gait search) and what they do
-ROLL_TC = (0.056, 0.0, 0.0, -0.044, 0.0, -0.044)  # TC-6 -> TO-11, downhill
-ROLL_TO = (0.0, 0.0259, -0.0395, 0.0517, 0.0, 0.0)  # TO-5 -> TC-1
-
-
-def small_model() -> TransitionModel:
-    """Two gaits with the responses the twin gives at the design point (slope direction
-    0 only: the same numbers at every direction, enough for a short run)."""
-    from tensegrity_eval.planner import response_trial
-    from tensegrity_msgs_py import parameters as P
-
-    rs = []
-    for gid, start, target, delta in ((101, "TC-6", "TO-11", ROLL_TC), (102, "TO-5", "TC-1", ROLL_TO)):
-        g = Gait(gid, start, target, delta)
-        out, face, dx, dy, yaw = response_trial((g, 0.0, P.design_values()))
-        assert out == "success" and face == target
-        rs.append(GaitResponse(g, DIRS, (0.9,) * 4, ((0.8, 1.0),) * 4, ((dx, dy),) * 4,
-                               (yaw,) * 4, ({},) * 4, (1,) * 4))
-    return TransitionModel(rs, P.design_values()["slope"])
-
-
-@pytest.fixture(scope="module")
-def model():
-    return small_model()
-
-
+@pytest.mark.slow
 def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.navigation import navigate
@@ -56,6 +28,7 @@ def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
     assert math.hypot(r0.xy[0] - r0.predicted_xy[0], r0.xy[1] - r0.predicted_xy[1]) < 0.01
 
 
+@pytest.mark.slow
 def test_a_gait_that_keeps_failing_is_not_tried_again(model):
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.navigation import navigate
@@ -72,6 +45,7 @@ def test_a_gait_that_keeps_failing_is_not_tried_again(model):
     assert "no plan" in res.reason
 
 
+@pytest.mark.slow
 def test_without_node_positions_the_robot_is_dead_reckoned_close_to_where_it_is(model):
     # the physical robot has no position sensor: face from the IMU, position from the model
     from tensegrity_eval.backend import TwinBackend
@@ -116,6 +90,7 @@ class CutLink:
         self.inner.wait(dt)
 
 
+@pytest.mark.slow
 def test_a_link_lost_mid_gait_ends_the_run_and_the_robot_is_told_to_hold(model):
     from tensegrity_eval.backend import TwinBackend
     from tensegrity_eval.navigation import navigate

@@ -40,7 +40,7 @@ def test_a_long_search_reports_progress_and_when_it_gives_up(model):
     with pytest.raises(PlannerError):
         plan(model, START, FAR, "fewest", st)
     assert seen, "no progress was reported"
-    for a, b in zip(seen, seen[1:]):
+    for a, b in zip(seen, seen[1:], strict=False):
         assert b.expansions > a.expansions and b.elapsed > a.elapsed
         assert b.closest <= a.closest  # the closest approach never gets worse
     for p in seen:
@@ -68,6 +68,7 @@ def test_the_navigation_study_plans_without_a_time_limit():
     assert STUDY_PLANNER.time_budget == math.inf  # its results must not depend on the machine
 
 
+@pytest.mark.slow
 def test_plan_on_the_command_line_prints_progress_and_ends_with_one_line(capsys):
     from tensegrity_eval.cli import main
 

@@ -31,6 +31,7 @@ import numpy as np
 from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor
@@ -252,7 +253,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
     model = _MODELS[path]
     b = TwinBackend(twin(), with_nodes=True)
     try:
-        place(b, "TC-6", params)
+        place(b, DEFAULT_START_FACE, params)
     except BackendError:
         return {"outcome": "infeasible", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.nan, "reason": "cannot stand on TC-6"}
@@ -294,7 +295,7 @@ def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit:
                 tasks.append((str(model_path), goal, objective, replan, s, step_limit))
     out = pool.map(navigation_trial, tasks)
     return [{"goal": g, "objective": o, "replan": r, "sample": j, **res}
-            for (g, o, r, j), res in zip(keys, out)]
+            for (g, o, r, j), res in zip(keys, out, strict=True)]
 
 
 def study_table(rows: Sequence[dict]) -> list[dict]:

@@ -30,9 +30,11 @@ from std_srvs.srv import Trigger
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_events, topic_qos
+# a campaign interrupted while this backend waited: the trial is cut short, never logged
+from tensegrity_msgs_py.stop import Interrupted
 
-from .backend import (BackendError, Diverged, ForeignTraffic, Interrupted, LinkLost,
-                      NotStanding, RobotFault)
+from .backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
+                      RobotFault)
 
 #: Topics a trial log records from the robot's namespace (logged under their fully
 #: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
@@ -333,7 +335,7 @@ class RosBackend:
 
     def _check_alive(self) -> None:
         if self._interrupted:
-            raise Interrupted(f"campaign interrupted; {self.target} left")
+            raise Interrupted(message=f"campaign interrupted; {self.target} left")
         if self.worker is not None and not self.worker.alive():
             raise LinkLost(f"sim worker {self.ns} {self.worker.exit_text()}")
 
@@ -503,7 +505,7 @@ class RosBackend:
                 return "no actuator state: could not command a hold"
             self.send(I.ActuatorCommand({n: min(max(v, I.ACTUATOR_MIN_LENGTH),
                                                 I.ACTUATOR_MAX_LENGTH)
-                                         for n, v in zip(I.ACTUATOR_NAMES, a.lengths)}))
+                                         for n, v in zip(I.ACTUATOR_NAMES, a.lengths, strict=True)}))
             return "actuators held at their measured lengths"
         except BackendError as e:
             return f"stop not confirmed: {e}"
@@ -515,7 +517,7 @@ class RosBackend:
         if new:
             req = GetParameters.Request(names=new)
             got = self._call(self._get_params, req, timeout).values
-            self._saved.update({k: v for k, v in zip(new, got)
+            self._saved.update({k: v for k, v in zip(new, got, strict=True)
                                 if v.type != ParameterType.PARAMETER_NOT_SET})
         self._set([ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()],
                   timeout)

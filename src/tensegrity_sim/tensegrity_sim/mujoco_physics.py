@@ -50,16 +50,20 @@ import mujoco
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
                                            ACTUATOR_REST_LENGTH)
 
+from tensegrity_msgs_py.robot import N_NODES, N_TENDONS
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+
 from .config import SimConfig
-from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY, SERVO_PERIOD,
+from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, SERVO_PERIOD,
                      PhysicsError, TwinBase, _quat_from_matrix, _rotation_between)
 
 #: Stiffness of the servo: each actuator is a joint-equality constraint holding the slide
 #: on the servo's reference, with MuJoCo's solref time constant SERVO_TIMECONST_STEPS x
 #: the step (MuJoCo's floor is 2) and a near-hard impedance: the slide lags its reference
-#: by 0.02 mm under a 20 N load at 2 ms, 0.16 mm at 4 ms (measured). A stiff velocity actuator instead (kv 1e4, implicit) made a strut
-#: lying on a frictional floor hop off it at 0.5 m/s when its command changed by 2 mm/s
-#: (implicit damping is applied after the constraint solver): measured, not used.
+#: by 0.02 mm under a 20 N load at 2 ms, 0.16 mm at 4 ms (measured). A stiff velocity
+#: actuator instead (kv 1e4, implicit) made a strut lying on a frictional floor hop off
+#: it at 0.5 m/s when its command changed by 2 mm/s (implicit damping is applied after
+#: the constraint solver): measured, not used.
 SERVO_TIMECONST_STEPS = 2
 SERVO_SOLIMP = "0.999 0.9999 0.001"
 #: Time constant of the node-ground contact [s] (MuJoCo's solref; damping ratio 1).
@@ -158,7 +162,7 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
                    f'springlength="0 {_f(c.tendon_rest_length)}"><site site="n{a}"/>'
                    f'<site site="n{b}"/></spatial>')
     if c.payload_mode == "body":
-        for i, (n, q) in enumerate(zip(rope_nodes, rope_corners)):
+        for i, (n, q) in enumerate(zip(rope_nodes, rope_corners, strict=True)):
             out.append(f'    <spatial name="rope{i}" stiffness="{_f(k)}" damping="{_f(damp)}" '
                        f'springlength="0 {_f(c.rope_rest_length)}"><site site="n{int(n)}"/>'
                        f'<site site="corner{int(q)}"/></spatial>')
@@ -241,7 +245,7 @@ class MuJoCoPhysics(TwinBase):
 
     # ---- building ------------------------------------------------------------------------
     def _model(self) -> Any:
-        key = self.config.with_values({"start_face": "TC-6", "slope": 0.0,
+        key = self.config.with_values({"start_face": DEFAULT_START_FACE, "slope": 0.0,
                                        "slope_direction": 0.0, "real_time_factor": 0.0})
         model = self._models.get(key)
         if model is None:
@@ -301,7 +305,7 @@ class MuJoCoPhysics(TwinBase):
             d.qpos[q + 3:q + 7] = (w, x, y, z)
         self._gravity = np.array(c.gravity_vector)
         m.opt.gravity[:] = self._gravity if self._ground else 0.0
-        self._masses = np.full(12, c.node_body_mass)
+        self._masses = np.full(N_NODES, c.node_body_mass)
         # servo updates per physics step, as an exact ratio (as the twin counts them)
         ratio = (Fraction(self.dt).limit_denominator(10**9)
                  / Fraction(SERVO_PERIOD).limit_denominator(10**6))
@@ -439,10 +443,10 @@ class MuJoCoPhysics(TwinBase):
         return m.tendon_stiffness * stretch + m.tendon_damping * d.ten_velocity
 
     def tendon_forces(self) -> np.ndarray:
-        return self._cable_tensions()[:24]
+        return self._cable_tensions()[:N_TENDONS]
 
     def rope_forces(self) -> np.ndarray:
-        return self._cable_tensions()[24:]
+        return self._cable_tensions()[N_TENDONS:]
 
     def ground_forces(self) -> np.ndarray:
         f = np.zeros(12)

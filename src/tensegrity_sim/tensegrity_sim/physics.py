@@ -33,6 +33,7 @@ from ._pybullet import pb
 
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
+from tensegrity_msgs_py.robot import N_NODES, N_STRUTS, N_TENDONS
 
 from .config import SimConfig
 # the engine-neutral names, importable from here as before
@@ -149,12 +150,12 @@ class TensegrityPhysics(TwinBase):
         self._rope_nodes, self._rope_corners, self._corners = self._rope_layout()
         # cable incidence over X = [12 nodes; 8 box corners]: row = -1 at i, +1 at j,
         # so C @ X is the cable vector i -> j and -C^T (T u) the forces on the points
-        pairs = list(desc.tendons) + [(int(n), 12 + int(k)) for n, k in
-                                      zip(self._rope_nodes, self._rope_corners)]
-        self._Cfull = np.zeros((len(pairs), 20))
+        pairs = list(desc.tendons) + [(int(n), N_NODES + int(k)) for n, k in
+                                      zip(self._rope_nodes, self._rope_corners, strict=True)]
+        self._Cfull = np.zeros((len(pairs), N_NODES + len(self._corners)))
         for r, (i, j) in enumerate(pairs):
             self._Cfull[r, i], self._Cfull[r, j] = -1.0, 1.0
-        self._last_vcmd = np.full(6, np.nan)
+        self._last_vcmd = np.full(N_STRUTS, np.nan)
         self._builds = 0
         self.reset(self.config.start_face)
 
@@ -171,7 +172,7 @@ class TensegrityPhysics(TwinBase):
     def __del__(self):  # pragma: no cover - best effort
         try:
             self.close()
-        except Exception:
+        except Exception:  # noqa: BLE001 - at interpreter exit anything may be gone
             pass
 
     # ---- building ------------------------------------------------------------------------
@@ -240,13 +241,13 @@ class TensegrityPhysics(TwinBase):
         self._servo_num, self._servo_den = ratio.numerator, ratio.denominator
         self._k = c.tendon_stiffness
         self._c = c.cable_damping
-        n_ropes = 24 if self._box is not None else 0
-        self._C = self._Cfull if self._box is not None else self._Cfull[:24, :12].copy()
+        n_ropes = len(self._rope_nodes) if self._box is not None else 0
+        self._C = self._Cfull if self._box is not None else self._Cfull[:N_TENDONS, :N_NODES].copy()
         self._CT = -self._C.T.copy()
         self._X = np.zeros((self._C.shape[1], 6))
-        self._cable_L0 = np.concatenate((np.full(24, c.tendon_rest_length),
+        self._cable_L0 = np.concatenate((np.full(N_TENDONS, c.tendon_rest_length),
                                          np.full(n_ropes, c.rope_rest_length)))
-        self._masses = np.full(12, m)
+        self._masses = np.full(N_NODES, m)
         self._last_vcmd[:] = np.nan
         self._steps = 0  # physics steps since this build (servo timing counts steps)
         self._read_state()
@@ -399,7 +400,7 @@ class TensegrityPhysics(TwinBase):
         cid = self._client
         g = self._gravity if self._ground else np.zeros(3)
         pb.setGravity(*g.tolist(), physicsClientId=cid)
-        for body, (p, o, v, w, q, qd), vcmd in zip(self._struts, s.struts, s.motor):
+        for body, (p, o, v, w, q, qd), vcmd in zip(self._struts, s.struts, s.motor, strict=True):
             pb.resetBasePositionAndOrientation(body, p, o, physicsClientId=cid)
             pb.resetBaseVelocity(body, v, w, physicsClientId=cid)
             pb.resetJointState(body, 0, q, qd, physicsClientId=cid)
