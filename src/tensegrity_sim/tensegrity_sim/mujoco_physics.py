@@ -205,7 +205,9 @@ def _on_mujoco_warning(text: str) -> None:
 mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-_EQUALITY = mujoco.mjtConstraint.mjCNSTR_EQUALITY
+#: as a plain int: numpy compares an array with a pybind11 enum element by element in
+#: Python (60 us per servo update, measured)
+_EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
 #: The slide joints' stroke [m] (relative to the 200 mm rest length).
 _SLIDE_LOW = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH
 _SLIDE_HIGH = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
@@ -216,6 +218,7 @@ _SLIDE_HIGH = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
 #: clips them) and the servo law stops the reference where the measured length reaches
 #: its target; the slide joint's range is the stroke's hard stop.
 _REFERENCE_MARGIN = 0.001
+_REF_LOW, _REF_HIGH = _SLIDE_LOW - _REFERENCE_MARGIN, _SLIDE_HIGH + _REFERENCE_MARGIN
 
 
 class MuJoCoPhysics(TwinBase):
@@ -368,9 +371,9 @@ class MuJoCoPhysics(TwinBase):
             if self.servo_due(self._steps):
                 self._drive()
             self._since += 1
-            m.eq_data[eq, 0] = np.clip(self._ref0 + self._vref * (self._since * dt),
-                                       _SLIDE_LOW - _REFERENCE_MARGIN,
-                                       _SLIDE_HIGH + _REFERENCE_MARGIN)
+            # np.clip's dispatch costs more than MuJoCo's step here: its own min/max
+            m.eq_data[eq, 0] = np.minimum(np.maximum(self._ref0 + self._vref * (self._since * dt),
+                                                     _REF_LOW), _REF_HIGH)
             mujoco.mj_step(m, d)
             self._steps += 1
             self.time += dt
