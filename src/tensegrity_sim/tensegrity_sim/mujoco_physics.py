@@ -367,6 +367,10 @@ class MuJoCoPhysics(TwinBase):
         m, d = self.model, self.data
         dt = self.dt
         eq = self._eq
+        # the servo constraints' rows as a slice where they are contiguous (they are, in
+        # the generated model): a view is cheaper to write than a fancy index
+        if len(eq) and np.array_equal(eq, np.arange(eq[0], eq[0] + len(eq))):
+            eq = slice(int(eq[0]), int(eq[0]) + len(eq))
         for _ in range(n):
             if self.servo_due(self._steps):
                 self._drive()
