@@ -44,6 +44,19 @@ from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 
 PAYLOAD_MODES = ("body", "lumped")
+#: How the actuation-length error acts (docs/parameters.md "Actuation uncertainty"):
+#: ``shared`` -- one ``actuation_factor`` for all six actuators (the paper's five
+#: parameters); ``per_actuator`` -- each actuator its own factor, ``actuation_factor_a1``
+#: .. ``actuation_factor_a6``.
+ACTUATION_MODES = ("shared", "per_actuator")
+#: Where the stroke ends are: ``clipped`` -- the factor scales the commanded deviation
+#: from 200 mm and the result is limited to the mechanical 156-256 mm (the end stops are
+#: exact); ``uncertain`` -- the factor scales the actuator's whole stroke, its ends
+#: included: actuator i reaches 200 mm + f_i (L - 200 mm) for a command L within
+#: 156-256 mm, so its stroke is [200 - 44 f_i, 200 + 56 f_i] mm.
+STROKE_ENDS = ("clipped", "uncertain")
+#: The per-actuator factor fields, A1..A6.
+ACTUATOR_FACTOR_FIELDS = tuple(f"actuation_factor_a{i}" for i in range(1, 7))
 #: The physics engines of the twin (tensegrity_sim.engine.make_twin): PyBullet, the
 #: default the design names, and MuJoCo, an independent second model.
 ENGINES = ("pybullet", "mujoco")
@@ -68,6 +81,16 @@ def _s(name: str, default: Any, doc: str, unit: str = "", low: float | None = No
 #: each default, unit and range: SimConfig, the sim node's parameters and descriptors,
 #: its ``--help``, the shipped sim.yaml and the docs table are derived from it.
 SIM_SETTINGS: Settings = P.UNCERTAIN + [
+    _s("actuation", "shared", "how the actuation-length error acts: one actuation_factor for "
+       "all actuators, or each actuator its own (actuation_factor_a1..a6)",
+       choices=ACTUATION_MODES, source="docs/parameters.md"),
+    *(_s(name, 1.0, f"per_actuator only: the actuation factor of A{i + 1} (replaces "
+         "actuation_factor for it)", "1", *P.UNCERTAIN["actuation_factor"].bounds,
+         source="docs/parameters.md")
+      for i, name in enumerate(ACTUATOR_FACTOR_FIELDS)),
+    _s("stroke_end", "clipped", "clipped: the 156-256 mm end stops are exact and an actuation "
+       "is limited to them; uncertain: the factor scales the stroke ends too",
+       choices=STROKE_ENDS, source="docs/parameters.md"),
     _s("slope_direction", 0.0, "direction the ground falls towards, in the ground frame",
        "rad", -math.pi, math.pi, display_unit="deg", display_factor=_DEG),
     _s("payload_mode", "body", "where the control box is: a body hung on ropes, or lumped "
@@ -153,6 +176,11 @@ class SimConfig:
         actuation_factor: scales each commanded deviation from 200 mm [-].
         slope: ground slope [rad]; gravity is tilted by this angle towards
             ``slope_direction`` in the ground frame (z = ground normal).
+
+    How the actuation error acts (docs/parameters.md): ``actuation`` ``shared`` (every
+    actuator uses ``actuation_factor``) or ``per_actuator`` (actuator Ai uses
+    ``actuation_factor_ai``, which are not used otherwise); ``stroke_end`` ``clipped``
+    (limited to 156-256 mm) or ``uncertain`` (the stroke ends scale with the factor).
     """
 
     tendon_stiffness: float = _default("tendon_stiffness")
@@ -160,6 +188,14 @@ class SimConfig:
     equivalent_node_mass: float = _default("equivalent_node_mass")
     actuation_factor: float = _default("actuation_factor")
     slope: float = _default("slope")
+    actuation: str = _default("actuation")
+    actuation_factor_a1: float = _default("actuation_factor_a1")
+    actuation_factor_a2: float = _default("actuation_factor_a2")
+    actuation_factor_a3: float = _default("actuation_factor_a3")
+    actuation_factor_a4: float = _default("actuation_factor_a4")
+    actuation_factor_a5: float = _default("actuation_factor_a5")
+    actuation_factor_a6: float = _default("actuation_factor_a6")
+    stroke_end: str = _default("stroke_end")
     slope_direction: float = _default("slope_direction")
     payload_mode: str = _default("payload_mode")
     start_face: str = _default("start_face")
@@ -244,6 +280,25 @@ class SimConfig:
         s, c = math.sin(self.slope), math.cos(self.slope)
         return (self.gravity * s * math.cos(self.slope_direction),
                 self.gravity * s * math.sin(self.slope_direction), -self.gravity * c)
+
+    @property
+    def actuation_factors(self) -> tuple[float, ...]:
+        """The factor of each actuator A1..A6 [-]: ``actuation_factor`` for all when
+        ``actuation`` is shared, ``actuation_factor_a1..a6`` when per_actuator."""
+        if self.actuation == "per_actuator":
+            return tuple(float(getattr(self, f)) for f in ACTUATOR_FACTOR_FIELDS)
+        return (float(self.actuation_factor),) * 6
+
+    @property
+    def stroke(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(shortest, longest) length each actuator A1..A6 can reach [m]: 156 / 256 mm
+        (``stroke_end`` clipped), or the stroke ends scaled by its factor about the
+        200 mm rest length (uncertain)."""
+        lo, hi, rest = P.ACTUATOR_MIN_LENGTH, P.ACTUATOR_MAX_LENGTH, P.ACTUATOR_REST_LENGTH
+        if self.stroke_end == "clipped":
+            return (lo,) * 6, (hi,) * 6
+        f = self.actuation_factors
+        return (tuple(rest + k * (lo - rest) for k in f), tuple(rest + k * (hi - rest) for k in f))
 
     def uncertain(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in P.UNCERTAIN}

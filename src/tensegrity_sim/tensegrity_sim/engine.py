@@ -386,22 +386,31 @@ class TwinBase:
                     speeds: Mapping[str, float] | None = None) -> np.ndarray:
         """Command target lengths [m] for a subset of A1..A6 at speeds [m/s].
 
-        The actuation factor scales each deviation from 200 mm (modelling the real
-        actuator's length error); the result is limited to 156-256 mm and speeds to
-        14 mm/s. Returns the effective targets of all six actuators.
+        The actuation factor of each actuator (``config.actuation_factors``: the shared
+        one, or its own under ``actuation`` per_actuator) scales its deviation from
+        200 mm, modelling the real actuator's length error. ``stroke_end`` clipped: the
+        result is limited to 156-256 mm; uncertain: the command is limited to 156-256 mm
+        and then scaled, so the stroke ends move with the factor (``config.stroke``).
+        Speeds are limited to 14 mm/s. Returns the effective targets of all six actuators.
         """
-        f = self.config.actuation_factor
+        factors = self.config.actuation_factors
+        uncertain_ends = self.config.stroke_end == "uncertain"
+        lo, hi = self.config.stroke
         for name, L in targets.items():
             i = ACTUATOR_NAMES.index(name)
-            eff = ACTUATOR_REST_LENGTH + f * (float(L) - ACTUATOR_REST_LENGTH)
-            self._targets[i] = min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, eff))
+            f, cmd = factors[i], float(L)
+            if uncertain_ends:
+                cmd = min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, cmd))
+            eff = ACTUATOR_REST_LENGTH + f * (cmd - ACTUATOR_REST_LENGTH)
+            self._targets[i] = min(hi[i], max(lo[i], eff))
             v = (speeds or {}).get(name, ACTUATOR_MAX_SPEED)
             self._speeds[i] = min(ACTUATOR_MAX_SPEED, max(0.0, float(v)))
         return self._targets.copy()
 
     def stop(self) -> None:
-        """Hold every actuator where it is."""
-        self._targets[:] = np.clip(self.actuator_lengths(), ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH)
+        """Hold every actuator where it is (within its stroke)."""
+        lo, hi = self.config.stroke
+        self._targets[:] = np.clip(self.actuator_lengths(), lo, hi)
 
     def run(self, duration: float) -> None:
         """Advance by ``duration`` seconds (rounded to whole steps)."""

@@ -102,6 +102,17 @@ def option_attributes(config: SimConfig) -> str:
             f'tolerance="{_f(SOLVER_TOLERANCE)}" noslip_iterations="{NOSLIP_ITERATIONS}"')
 
 
+def _slide_ranges(config: SimConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Each slide joint's stroke relative to the 200 mm rest length [m]: 156-256 mm, or
+    the actuator's own scaled stroke when ``stroke_end`` is uncertain (SimConfig.stroke)."""
+    if config.stroke_end != "uncertain":
+        lo, hi = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH, ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
+        return (lo,) * 6, (hi,) * 6
+    lows, highs = config.stroke
+    return (tuple(x - ACTUATOR_REST_LENGTH for x in lows),
+            tuple(x - ACTUATOR_REST_LENGTH for x in highs))
+
+
 def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
          corners: np.ndarray, ground: bool = True) -> str:
     """The MJCF model of ``config`` (every value SI). The bodies are created at the
@@ -112,7 +123,7 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
     c = config
     m, r = c.node_body_mass, c.node_radius
     contact = contact_attributes(c)
-    lo, hi = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH, ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
+    lows, highs = _slide_ranges(c)
     out = ['<mujoco model="tensegrity">',
            '  <compiler angle="radian" autolimits="true"/>',
            f'  <option {option_attributes(c)}>',
@@ -130,7 +141,7 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
                 f'      <geom name="node{a}" type="sphere" size="{_f(r)}" mass="{_f(m)}" {robot}/>',
                 f'      <site name="n{a}"/>',
                 f'      <body name="strut{s}_b" pos="{_f(ACTUATOR_REST_LENGTH)} 0 0">',
-                f'        <joint name="act{s}" type="slide" axis="1 0 0" range="{_f(lo)} {_f(hi)}"/>',
+                f'        <joint name="act{s}" type="slide" axis="1 0 0" range="{_f(lows[s])} {_f(highs[s])}"/>',
                 f'        <geom name="node{b}" type="sphere" size="{_f(r)}" mass="{_f(m)}" {robot}/>',
                 f'        <site name="n{b}"/>',
                 '      </body>',
@@ -265,6 +276,11 @@ class MuJoCoPhysics(TwinBase):
                              for s in range(6)])
         self._actuator_of_eq = np.zeros(m.neq, dtype=int)  # equality id -> actuator index
         self._actuator_of_eq[self._eq] = np.arange(6)
+        if c.stroke_end == "uncertain":  # each slide's own stroke (_slide_ranges)
+            lows, highs = _slide_ranges(c)
+            self._slide_low, self._slide_high = np.array(lows), np.array(highs)
+        else:
+            self._slide_low, self._slide_high = _SLIDE_LOW, _SLIDE_HIGH
         self._ref0 = np.zeros(6)  # slide position at the last servo update [m]
         self._vref = np.zeros(6)  # the reference's speed since then [m/s]
         self._since = 0  # steps since the last servo update
@@ -352,7 +368,7 @@ class MuJoCoPhysics(TwinBase):
                 self._drive()
             self._since += 1
             m.eq_data[eq, 0] = np.clip(self._ref0 + self._vref * (self._since * dt),
-                                       _SLIDE_LOW, _SLIDE_HIGH)
+                                       self._slide_low, self._slide_high)
             mujoco.mj_step(m, d)
             self._steps += 1
             self.time += dt

@@ -206,7 +206,9 @@ class TensegrityPhysics(TwinBase):
         with open(path, "w") as fh:
             fh.write(urdf)
         self._struts = []
-        for a, b in self._desc.struts:
+        # stroke_end uncertain: each actuator's joint limits are its own scaled stroke
+        lows, highs = c.stroke if c.stroke_end == "uncertain" else (None, None)
+        for s, (a, b) in enumerate(self._desc.struts):
             pa, pbp = nodes_ref[a], nodes_ref[b]
             axis = (pbp - pa) / np.linalg.norm(pbp - pa)
             rot = _rotation_between(np.array([1.0, 0, 0]), rotation @ axis)
@@ -218,6 +220,10 @@ class TensegrityPhysics(TwinBase):
                 raise PhysicsError(f"PyBullet built a node of {got} kg, expected {m} kg")
             length = float(np.linalg.norm(pbp - pa))
             pb.resetJointState(body, 0, length - ACTUATOR_REST_LENGTH, 0.0, physicsClientId=cid)
+            if lows is not None:
+                pb.changeDynamics(body, 0, jointLowerLimit=lows[s] - ACTUATOR_REST_LENGTH,
+                                  jointUpperLimit=highs[s] - ACTUATOR_REST_LENGTH,
+                                  physicsClientId=cid)
             for link in (-1, 0):
                 pb.changeDynamics(body, link, **node_dynamics(c), physicsClientId=cid)
                 pb.setCollisionFilterGroupMask(body, link, _GROUP_ROBOT, _GROUP_GROUND,
