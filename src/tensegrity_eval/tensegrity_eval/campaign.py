@@ -29,7 +29,7 @@ import yaml
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialRecord
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
-from tensegrity_sim.config import ENGINES
+from tensegrity_sim.config import ACTUATION_MODES, ENGINES, STROKE_ENDS
 
 from . import code_version, seeds
 from .backend import (FAULT_CLASSES, BackendError, ForeignTraffic, LinkLost, NotStanding,
@@ -38,8 +38,9 @@ from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
 from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, remove_partials,
                       trial_files, validate_trial_file)
-from .sampling import (DISTRIBUTIONS, PARAMETER_NAMES, Marginal, SamplingError, buildable,
-                       correlated_samples, default_marginals, percentile_values, random_samples)
+from .sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Marginal,
+                       Sample, SamplingError, buildable, correlated_unit, default_marginals,
+                       per_actuator_factors, percentile_values, random_unit, samples_from_unit)
 
 ANALYSES = ("robustness", "sensitivity")
 
@@ -95,6 +96,14 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("poll", 0.2, "the executor looks at the robot every poll s of sim time (the "
             "campaign's state rate; every engine uses it, so they agree trial by trial)", "s",
             0.001, 1.0),
+    Setting("actuation", "shared", "the actuation-length error: one factor shared by all "
+            "actuators (the paper's), or each actuator's own, drawn with the same marginal "
+            "(docs/parameters.md)", choices=ACTUATION_MODES),
+    Setting("actuation_correlation", 0.0, "actuation per_actuator: correlation of the six "
+            "actuators' errors (of their normal scores; 1 = shared)", "1", 0.0, 1.0),
+    Setting("stroke_end", "clipped", "clipped: an actuation is limited to the exact "
+            "156-256 mm end stops; uncertain: the factor scales the stroke ends too "
+            "(docs/parameters.md)", choices=STROKE_ENDS),
 ])
 #: Valid ``samples`` and ``workers`` of a config (inclusive), from the table.
 SAMPLES_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["samples"].bounds)
@@ -138,7 +147,17 @@ class CampaignConfig:
     settle_timeout: float
     poll: float = 0.2
     physics: str = "pybullet"
+    actuation: str = "shared"
+    actuation_correlation: float = 1.0  # shared: every actuator the same factor
+    stroke_end: str = "clipped"
     raw: dict[str, Any] = field(default_factory=dict)
+
+    def actuation_design(self) -> dict[str, str]:
+        """How the actuation error is modelled, as recorded with every trial of the twin
+        (a resume with another design is refused)."""
+        return {"actuation": self.actuation,
+                "actuation_correlation": repr(float(self.actuation_correlation)),
+                "stroke_end": self.stroke_end}
 
     @property
     def gaits(self) -> list[Gait]:
@@ -320,13 +339,34 @@ def load_config(analysis: str, path: str | Path | None = None,
           "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
     workers = _field(d, "workers") or default_workers()
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
+    actuation, stroke_end, act_corr = _actuation(d, data, analysis)
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],
                           correlation=corr, seed=seed, marginals=marginals,
                           percentiles=[float(p) for p in pct], backend=d["backend"],
                           workers=workers, settle_timeout=_field(d, "settle_timeout"),
                           poll=_field(d, "poll"), physics=_field(d, "physics"),
-                          raw=d)
+                          actuation=actuation, actuation_correlation=act_corr,
+                          stroke_end=stroke_end, raw=d)
+
+
+def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str
+               ) -> tuple[str, str, float]:
+    """(actuation, stroke_end, actuation_correlation) of a config, checked together."""
+    actuation, stroke_end = _field(d, "actuation"), _field(d, "stroke_end")
+    corr = _field(d, "actuation_correlation")
+    if actuation == "shared":
+        _need("actuation_correlation" not in given or corr == 1.0, "actuation_correlation",
+              f"{corr!r} needs actuation per_actuator (shared is one factor for all "
+              "actuators: correlation 1)")
+        corr = 1.0
+    else:
+        _need(analysis == "robustness", "actuation", "per_actuator applies to the robustness "
+              "analysis (the sensitivity analysis varies one shared parameter at a time)")
+    _need(d["backend"] == "sim" or (actuation == "shared" and stroke_end == "clipped"),
+          "actuation" if actuation != "shared" else "stroke_end",
+          "the hardware backend has its own actuators: the actuation design is the twin's")
+    return actuation, stroke_end, float(corr)
 
 
 @dataclass(frozen=True)
@@ -356,10 +396,18 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
         return out
     if config.analysis == "robustness":
         if config.sampler == "random":
-            samples = random_samples(config.samples, config.seed, config.marginals)
+            u = random_unit(config.samples, config.seed)
         else:
-            samples = correlated_samples(config.samples, config.seed, config.marginals,
-                                         config.correlation)
+            u = correlated_unit(config.samples, config.seed, config.correlation)
+        samples = samples_from_unit(u, config.marginals)
+        if config.actuation == "per_actuator":
+            # each actuator's own factor, same marginal, from the campaign seed
+            k = PARAMETER_NAMES.index("actuation_factor")
+            f = per_actuator_factors(u[:, k], config.seed, config.marginals["actuation_factor"],
+                                     config.actuation_correlation, config.sampler)
+            samples = [Sample(s.index, {**s.values, **dict(zip(ACTUATOR_FACTOR_NAMES,
+                                                               map(float, f[s.index])))},
+                              s.clipped) for s in samples]
         for g in config.gaits:
             for s in samples:
                 out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, s.values, s.index,
@@ -436,8 +484,9 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
     runs, recorded in the log's metadata)."""
     extra = trial_extra(spec, config.analysis)
     extra["engine"] = engine
-    if config.backend == "sim":  # which physics engine the twin ran on
+    if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
         extra["physics"] = config.physics
+        extra.update(config.actuation_design())
     namespace = getattr(backend, "namespace", None)
     if namespace:  # the robot's namespace: the log's topics are fully qualified under it
         extra[NAMESPACE_KEY] = namespace
@@ -445,6 +494,8 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
     wall0 = time.perf_counter()
     t0 = backend.now()
     values = {**spec.parameters, "start_face": spec.gait.start_face}  # hw: start face only
+    if config.backend == "sim":  # the campaign's actuation design, on every engine
+        values.update(actuation=config.actuation, stroke_end=config.stroke_end)
     with TrialLog(path) as log:
         if log_messages:
             backend.begin_log(log.write)
@@ -601,6 +652,14 @@ class CampaignSummary:
         return "\n".join(lines)
 
 
+def _design_text(design: Mapping[str, str]) -> str:
+    """An actuation design as users read it: ``shared, stroke clipped``."""
+    a = design["actuation"]
+    if a == "per_actuator":
+        a += f" (correlation {float(design['actuation_correlation']):g})"
+    return f"{a}, stroke {design['stroke_end']}"
+
+
 class CampaignRunner:
     """Runs the planned trials on a pool of backends (one thread per backend)."""
 
@@ -630,6 +689,17 @@ class CampaignRunner:
             if r.campaign != self.config.campaign:
                 raise CampaignError(f"{o.path} belongs to campaign {r.campaign!r}, not "
                                     f"{self.config.campaign!r}: use another --out")
+            # before the plan: another design draws other parameters
+            if r.backend == "sim":
+                mine = self.config.actuation_design()
+                # a log written before the option existed ran today's design
+                theirs = {k: o.extra.get(k, v) for k, v in (("actuation", "shared"),
+                          ("actuation_correlation", repr(1.0)), ("stroke_end", "clipped"))}
+                if theirs != mine:
+                    raise CampaignError(
+                        f"{o.path} was run with actuation {_design_text(theirs)}, not "
+                        f"{_design_text(mine)}: use another --out (one folder per actuation "
+                        "design)")
             spec = by_id.get(r.trial_id)
             if spec is not None and (r.seed != self.config.seed or r.gait_id != spec.gait.gait_id
                                      or r.parameters != spec.parameters):

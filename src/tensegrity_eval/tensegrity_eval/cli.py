@@ -606,7 +606,8 @@ def cmd_navigate_study(args) -> int:
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
-                  "settle_timeout", "poll", "physics")
+                  "settle_timeout", "poll", "physics", "actuation", "actuation_correlation",
+                  "stroke_end")
 
 
 def _add_smoke(sub) -> None:

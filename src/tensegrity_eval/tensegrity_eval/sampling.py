@@ -165,24 +165,71 @@ def samples_from_unit(u: np.ndarray, marginals: Mapping[str, Marginal]) -> list[
     return out
 
 
-def correlated_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | None = None,
-                       correlation: np.ndarray | None = None) -> list[Sample]:
-    """``n`` samples of the five parameters: LHS + Iman-Conover + conditional marginals."""
+def correlated_unit(n: int, seed: int, correlation: np.ndarray | None = None) -> np.ndarray:
+    """The ``n`` x 5 points of the unit cube behind :func:`correlated_samples`: a Latin
+    hypercube re-ordered by Iman-Conover towards ``correlation`` (paper order)."""
     if n < 1:
         raise SamplingError(f"sample count must be >= 1, got {n}")
-    marginals = dict(marginals or default_marginals())
     d = len(PARAMETER_NAMES)
     corr = np.eye(d) if correlation is None else np.asarray(correlation, dtype=float)
     u = qmc.LatinHypercube(d=d, seed=seed).random(n)
-    u = iman_conover(u, corr)
-    return samples_from_unit(u, marginals)
+    return iman_conover(u, corr)
+
+
+def random_unit(n: int, seed: int) -> np.ndarray:
+    """The ``n`` x 5 independent uniforms behind :func:`random_samples`."""
+    return np.random.default_rng(seed).random((n, len(PARAMETER_NAMES)))
+
+
+def correlated_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | None = None,
+                       correlation: np.ndarray | None = None) -> list[Sample]:
+    """``n`` samples of the five parameters: LHS + Iman-Conover + conditional marginals."""
+    marginals = dict(marginals or default_marginals())
+    return samples_from_unit(correlated_unit(n, seed, correlation), marginals)
 
 
 def random_samples(n: int, seed: int, marginals: Mapping[str, Marginal] | None = None) -> list[Sample]:
     """``n`` plain Monte-Carlo samples (independent uniforms), same marginals."""
     marginals = dict(marginals or default_marginals())
-    u = np.random.default_rng(seed).random((n, len(PARAMETER_NAMES)))
-    return samples_from_unit(u, marginals)
+    return samples_from_unit(random_unit(n, seed), marginals)
+
+
+#: The six actuators' own factors (``actuation`` per_actuator), in A1..A6 order: the
+#: twin's fields of the same names (tensegrity_sim.config.ACTUATOR_FACTOR_FIELDS).
+ACTUATOR_FACTOR_NAMES = tuple(f"actuation_factor_a{i}" for i in range(1, 7))
+#: Offset of the per-actuator draws' own seed from the campaign seed (a stream of its
+#: own: the five parameters' points are the same whether or not it is drawn).
+ACTUATOR_SEED_OFFSET = 0x5EED_A6
+
+
+def per_actuator_factors(u_factor: np.ndarray, seed: int, marginal: Marginal,
+                         correlation: float, sampler: str = "lhs-iman-conover") -> np.ndarray:
+    """Each sample's six actuator factors (N x 6, A1..A6), every one with ``marginal``
+    (the actuation factor's), their normal scores correlated by ``correlation``.
+
+    A one-factor Gaussian copula: the sample's own unit coordinate of the actuation
+    factor ``u_factor`` (its Latin-hypercube stratum) gives the common score
+    z_c = Phi^-1(u); actuator i has z_i = sqrt(rho) z_c + sqrt(1 - rho) e_i with e_i
+    standard normal scores of a second, independent Latin hypercube (6 columns, seeded
+    from ``seed`` + ACTUATOR_SEED_OFFSET; plain uniforms for the ``random`` sampler),
+    and f_i = marginal^-1(Phi(z_i)). So every f_i has exactly the marginal of the shared
+    factor, corr(z_i, z_j) = rho (rank correlation (6/pi) asin(rho/2)), and rho = 1 gives
+    every actuator the shared factor itself, bit for bit (u is used as it is).
+    """
+    rho = float(correlation)
+    if not (math.isfinite(rho) and 0.0 <= rho <= 1.0):
+        raise SamplingError(f"actuation correlation must be in [0, 1], got {correlation!r}")
+    u = np.asarray(u_factor, dtype=float).reshape(-1)
+    n = len(u)
+    if rho == 1.0:
+        return np.repeat(marginal.ppf(u)[:, None], 6, axis=1)
+    s2 = (seed + ACTUATOR_SEED_OFFSET) % 2**32
+    if sampler == "random":
+        v = np.random.default_rng(s2).random((n, 6))
+    else:
+        v = qmc.LatinHypercube(d=6, seed=s2).random(n)
+    z = math.sqrt(rho) * stats.norm.ppf(u)[:, None] + math.sqrt(1.0 - rho) * stats.norm.ppf(v)
+    return np.asarray(marginal.ppf(stats.norm.cdf(z)), dtype=float)
 
 
 def buildable(values: Mapping[str, float]) -> tuple[dict[str, float], bool]:
