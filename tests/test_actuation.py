@@ -295,3 +295,11 @@ def test_per_actuator_trials_through_the_graph_are_those_of_the_in_process_twin(
         local_runs["per_actuator"] / "results.csv").read_bytes()
     assert _travels(graph) == _travels(local_runs["per_actuator"])  # bit for bit
     assert _travels(graph) != _travels(local_runs["shared"])
+
+
+@pytest.mark.slow
+def test_the_report_names_a_per_actuator_design_and_the_factors_realised(local_runs):
+    per = (local_runs["per_actuator"] / "report.md").read_text()
+    assert "Actuation error: per_actuator (correlation 0.3), stroke ends clipped" in per
+    assert "Per-actuator factors over 3 samples: mean " in per
+    assert "Actuation error" not in (local_runs["shared"] / "report.md").read_text()

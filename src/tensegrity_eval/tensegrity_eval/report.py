@@ -313,12 +313,39 @@ def sampling_section(outcomes) -> str:
             col = x[:, col_idx] * p.display_factor
             lines.append(f"| {n} | {p.display_unit} | {col.mean():.4g} | {col.std(ddof=1):.4g} | "
                          f"{col.min():.4g} | {col.max():.4g} |")
+    lines += actuation_lines(rob, samples)
     clipped = sum(o.extra.get("clipped") == "true" for o in outcomes)
     lines += ["", "Trials whose prestress was limited to a buildable rest length (>= "
               f"{MIN_TENDON_REST_LENGTH * 1e3:g} mm): "
               f"{clipped}" + (" (one-at-a-time sensitivity runs only: a soft tendon cannot "
                               "carry the design prestress)" if clipped else "") + "."]
     return "\n".join(lines)
+
+
+def actuation_lines(rob, samples) -> list[str]:
+    """How the actuation error was modelled (docs/parameters.md), when not today's
+    shared, clipped design: the design and the per-actuator factors realised."""
+    designs = sorted({(o.extra.get("actuation", "shared"),
+                       o.extra.get("actuation_correlation", "1.0"),
+                       o.extra.get("stroke_end", "clipped")) for o in rob})
+    if not designs or designs == [("shared", "1.0", "clipped")]:
+        return []
+    text = "; ".join(f"{a}" + (f" (correlation {float(c):g})" if a == "per_actuator" else "")
+                     + f", stroke ends {e}" for a, c, e in designs)
+    lines = ["", f"Actuation error: {text} (docs/parameters.md)."]
+    names = [f"actuation_factor_a{i}" for i in range(1, 7)]
+    rows = [samples[k] for k in sorted(samples) if all(n in samples[k] for n in names)]
+    if len(rows) >= 3:
+        from scipy import stats
+
+        f = np.array([[r[n] for n in names] for r in rows])
+        rank = np.atleast_2d(stats.spearmanr(f).statistic)
+        off = rank[~np.eye(6, dtype=bool)]
+        lines.append(f"Per-actuator factors over {len(rows)} samples: mean {f.mean():.3f}, "
+                     f"std {f.std(ddof=1):.3f}, min {f.min():.3f}, max {f.max():.3f}; rank "
+                     f"correlation between actuators {off.mean():+.3f} on average "
+                     f"({off.min():+.3f} .. {off.max():+.3f}).")
+    return lines
 
 
 def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Path]:
