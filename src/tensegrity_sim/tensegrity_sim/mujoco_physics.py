@@ -276,11 +276,12 @@ class MuJoCoPhysics(TwinBase):
                              for s in range(6)])
         self._actuator_of_eq = np.zeros(m.neq, dtype=int)  # equality id -> actuator index
         self._actuator_of_eq[self._eq] = np.arange(6)
-        if c.stroke_end == "uncertain":  # each slide's own stroke (_slide_ranges)
+        # each slide's own stroke (_slide_ranges) when uncertain, else the constant one
+        self._slide_low: np.ndarray | float = _SLIDE_LOW
+        self._slide_high: np.ndarray | float = _SLIDE_HIGH
+        if c.stroke_end == "uncertain":
             lows, highs = _slide_ranges(c)
             self._slide_low, self._slide_high = np.array(lows), np.array(highs)
-        else:
-            self._slide_low, self._slide_high = _SLIDE_LOW, _SLIDE_HIGH
         self._ref0 = np.zeros(6)  # slide position at the last servo update [m]
         self._vref = np.zeros(6)  # the reference's speed since then [m/s]
         self._since = 0  # steps since the last servo update

@@ -207,7 +207,8 @@ class TensegrityPhysics(TwinBase):
             fh.write(urdf)
         self._struts = []
         # stroke_end uncertain: each actuator's joint limits are its own scaled stroke
-        lows, highs = c.stroke if c.stroke_end == "uncertain" else (None, None)
+        uncertain_ends = c.stroke_end == "uncertain"
+        lows, highs = c.stroke
         for s, (a, b) in enumerate(self._desc.struts):
             pa, pbp = nodes_ref[a], nodes_ref[b]
             axis = (pbp - pa) / np.linalg.norm(pbp - pa)
@@ -220,7 +221,7 @@ class TensegrityPhysics(TwinBase):
                 raise PhysicsError(f"PyBullet built a node of {got} kg, expected {m} kg")
             length = float(np.linalg.norm(pbp - pa))
             pb.resetJointState(body, 0, length - ACTUATOR_REST_LENGTH, 0.0, physicsClientId=cid)
-            if lows is not None:
+            if uncertain_ends:
                 pb.changeDynamics(body, 0, jointLowerLimit=lows[s] - ACTUATOR_REST_LENGTH,
                                   jointUpperLimit=highs[s] - ACTUATOR_REST_LENGTH,
                                   physicsClientId=cid)
