@@ -698,7 +698,8 @@ def _physics_flag(parser, both: bool = False) -> None:
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
-                  "settle_timeout", "poll", "physics")
+                  "settle_timeout", "poll", "physics", "actuation", "actuation_correlation",
+                  "stroke_end")
 
 
 def _add_smoke(sub) -> None:

@@ -112,6 +112,17 @@ def option_attributes(config: SimConfig) -> str:
             f'tolerance="{_f(SOLVER_TOLERANCE)}" noslip_iterations="{NOSLIP_ITERATIONS}"')
 
 
+def _slide_ranges(config: SimConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Each slide joint's stroke relative to the 200 mm rest length [m]: 156-256 mm, or
+    the actuator's own scaled stroke when ``stroke_end`` is uncertain (SimConfig.stroke)."""
+    if config.stroke_end != "uncertain":
+        lo, hi = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH, ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
+        return (lo,) * 6, (hi,) * 6
+    lows, highs = config.stroke
+    return (tuple(x - ACTUATOR_REST_LENGTH for x in lows),
+            tuple(x - ACTUATOR_REST_LENGTH for x in highs))
+
+
 def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
          corners: np.ndarray, ground: bool = True) -> str:
     """The MJCF model of ``config`` (every value SI). The bodies are created at the
@@ -122,7 +133,7 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
     c = config
     m, r = c.node_body_mass, c.node_radius
     contact = contact_attributes(c)
-    lo, hi = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH, ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH
+    lows, highs = _slide_ranges(c)
     out = ['<mujoco model="tensegrity">',
            '  <compiler angle="radian" autolimits="true"/>',
            f'  <option {option_attributes(c)}>',
@@ -140,7 +151,7 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
                 f'      <geom name="node{a}" type="sphere" size="{_f(r)}" mass="{_f(m)}" {robot}/>',
                 f'      <site name="n{a}"/>',
                 f'      <body name="strut{s}_b" pos="{_f(ACTUATOR_REST_LENGTH)} 0 0">',
-                f'        <joint name="act{s}" type="slide" axis="1 0 0" range="{_f(lo)} {_f(hi)}"/>',
+                f'        <joint name="act{s}" type="slide" axis="1 0 0" range="{_f(lows[s])} {_f(highs[s])}"/>',
                 f'        <geom name="node{b}" type="sphere" size="{_f(r)}" mass="{_f(m)}" {robot}/>',
                 f'        <site name="n{b}"/>',
                 '      </body>',
@@ -285,6 +296,14 @@ class MuJoCoPhysics(TwinBase):
                              for s in range(6)])
         self._actuator_of_eq = np.zeros(m.neq, dtype=int)  # equality id -> actuator index
         self._actuator_of_eq[self._eq] = np.arange(6)
+        # where the servo reference may run: each slide's own stroke (_slide_ranges) when
+        # uncertain, else the constant one, _REFERENCE_MARGIN past either end
+        self._ref_low: np.ndarray | float = _REF_LOW
+        self._ref_high: np.ndarray | float = _REF_HIGH
+        if c.stroke_end == "uncertain":
+            lows, highs = _slide_ranges(c)
+            self._ref_low = np.array(lows) - _REFERENCE_MARGIN
+            self._ref_high = np.array(highs) + _REFERENCE_MARGIN
         self._ref0 = np.zeros(6)  # slide position at the last servo update [m]
         self._vref = np.zeros(6)  # the reference's speed since then [m/s]
         self._since = 0  # steps since the last servo update
@@ -377,7 +396,7 @@ class MuJoCoPhysics(TwinBase):
             self._since += 1
             # np.clip's dispatch costs more than MuJoCo's step here: its own min/max
             m.eq_data[eq, 0] = np.minimum(np.maximum(self._ref0 + self._vref * (self._since * dt),
-                                                     _REF_LOW), _REF_HIGH)
+                                                     self._ref_low), self._ref_high)
             mujoco.mj_step(m, d)
             self._steps += 1
             self.time += dt
