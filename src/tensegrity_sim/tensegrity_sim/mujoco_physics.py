@@ -78,9 +78,9 @@ CONE = "elliptic"
 #: MuJoCo's semi-implicit Euler (the twin's integrator too). ``implicitfast``, used before,
 #: treats the cables' damping implicitly, and that step does not conserve linear momentum:
 #: a free-floating robot's momentum drifted 23 % in 2 s at 4 ms (0.1 % with Euler, first
-#: order in the step with either; tests/test_physics_engines.py). The cables are far
-#: from Euler's stability limit (omega dt = sqrt(2 k / m) dt < 1 at the stiffest, lightest
-#: sample), and Euler is ~10 % cheaper per step.
+#: order in the step with either; tests/test_physics_engines.py). The step stays inside
+#: Euler's stability limit by the twin's rule (SimConfig.step_size: rate x step <= 1),
+#: and Euler is ~10 % cheaper per step.
 INTEGRATOR = "Euler"
 #: MuJoCo's no-slip post-pass iterations (0: off). Soft contacts creep under a
 #: tangential load; the no-slip pass removes that creep at some cost per step.
