@@ -294,6 +294,12 @@ class MuJoCoPhysics(TwinBase):
         self._ground_geom = gid("ground") if self._ground else -1
         self._eq = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"A{s + 1}")
                              for s in range(6)])
+        # the servo constraints' rows as a slice where they are contiguous (they are, in
+        # the generated model): a view is cheaper to write every step than a fancy index
+        eq = self._eq
+        self._eq_rows: slice | np.ndarray = (
+            slice(int(eq[0]), int(eq[0]) + len(eq))
+            if np.array_equal(eq, np.arange(eq[0], eq[0] + len(eq))) else eq)
         self._actuator_of_eq = np.zeros(m.neq, dtype=int)  # equality id -> actuator index
         self._actuator_of_eq[self._eq] = np.arange(6)
         # where the servo reference may run: each slide's own stroke (_slide_ranges) when
@@ -385,11 +391,7 @@ class MuJoCoPhysics(TwinBase):
         each); the state is read once at the end."""
         m, d = self.model, self.data
         dt = self.dt
-        eq = self._eq
-        # the servo constraints' rows as a slice where they are contiguous (they are, in
-        # the generated model): a view is cheaper to write than a fancy index
-        if len(eq) and np.array_equal(eq, np.arange(eq[0], eq[0] + len(eq))):
-            eq = slice(int(eq[0]), int(eq[0]) + len(eq))
+        eq = self._eq_rows
         for _ in range(n):
             if self.servo_due(self._steps):
                 self._drive()
