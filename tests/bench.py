@@ -158,8 +158,8 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     from pathlib import Path
 
     from tensegrity_eval.backend import BackendError, TwinBackend
-    from tensegrity_eval.campaign import dispatch_order, load_config, plan, run_trial
-    from tensegrity_eval.search import twin as _twin
+    from tensegrity_eval.campaign import dispatch_order, load_config, plan, run_campaign_trial
+    from tensegrity_eval.runtime import twin as _twin
 
     config = load_config("robustness", overrides={"samples": samples, "workers": 1})
     spent = [0.0]
@@ -188,7 +188,7 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         for spec in dispatch_order(plan(config)):
-            run_trial(spec, backend, config, Path(d), engine="local")
+            run_campaign_trial(spec, backend, config, Path(d), engine="local")
     return spent[0], time.perf_counter() - t0, twin.placements_reused - reused0
 
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.backend import LinkLost, TwinBackend
-from tensegrity_eval.campaign import (CampaignError, CampaignRunner, load_config, load_outcomes)
-from tensegrity_eval.graph import out_dir_lock
+from tensegrity_eval.campaign import CampaignError, load_config, load_outcomes
+from tensegrity_eval.runner import CampaignRunner, out_dir_lock
 from tensegrity_eval.mcaplog import LogError, trial_files, validate_trial_file
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics

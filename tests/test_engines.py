@@ -57,14 +57,14 @@ def test_a_scheduler_without_the_dask_engine_is_a_usage_error():
 def test_search_trials_on_a_dask_cluster_equal_the_local_ones():
     from tensegrity_eval.gait import Gait
     from tensegrity_eval.planner import response_trial
-    from tensegrity_eval.search import TrialPool
+    from tensegrity_eval.runtime import Pool
     from tensegrity_msgs_py import parameters as P
 
     g = Gait(101, "TC-6", "TO-11", (0.056, 0.0, 0.0, -0.044, 0.0, -0.044))
     tasks = [(g, 0.0, P.design_values()), (g, 1.5, {**P.design_values(), "actuation_factor": 0.8})]
-    with TrialPool(1) as local:
+    with Pool(1) as local:
         here = local.map(response_trial, tasks)
-    with TrialPool(2, engine="dask") as dask:
+    with Pool(2, engine="dask") as dask:
         there = dask.map(response_trial, tasks)
     assert here == there and here[0][0] == "success"
 

@@ -9,7 +9,7 @@ import pytest
 
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_eval.backend import TwinBackend
-from tensegrity_eval.executor import GaitExecutor
+from tensegrity_eval.executor import ExecutorSettings, GaitExecutor
 from tensegrity_eval.gait import Gait, GaitError, GaitLibrary, default_library_path
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
@@ -27,7 +27,7 @@ def twin():
 def run(twin: TwinBackend, gait: Gait, **params):
     twin.configure({"start_face": gait.start_face, **params})
     twin.reset()
-    return GaitExecutor(twin).run(gait)
+    return GaitExecutor(twin, ExecutorSettings()).run(gait)
 
 
 def test_library_has_18_gaits_in_the_papers_layout():
@@ -77,7 +77,7 @@ def test_a_phase_timeout_ends_the_trial_with_its_reason(twin):
     g = BASES[0]
     twin.configure({"start_face": g.start_face})
     twin.reset()
-    r = GaitExecutor(twin, settle_timeout=0.05).run(g)
+    r = GaitExecutor(twin, ExecutorSettings(settle_timeout=0.05)).run(g)
     assert r.outcome == "timeout" and not r.success
     assert "phase actuate timed out" in r.reason
 
@@ -88,7 +88,7 @@ def test_an_invalid_command_is_rejected_before_it_reaches_the_robot(twin):
         object.__setattr__(bad, f, v)
     object.__setattr__(bad, "delta", (0.1, 0, 0, 0, 0, 0))  # 300 mm
     lengths_before = twin.actuator_state().lengths
-    r = GaitExecutor(twin).run(bad)
+    r = GaitExecutor(twin, ExecutorSettings()).run(bad)
     assert r.outcome == "rejected" and "outside the mechanical range" in r.reason
     assert twin.actuator_state().lengths == lengths_before
 

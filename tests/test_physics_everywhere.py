@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from tensegrity_eval import runtime
 from tensegrity_eval import search as S
 from tensegrity_eval.study import BOTH, StudyConfigError, campaign_dir, load_study_config
 
@@ -20,7 +21,7 @@ def _probe(physics: str) -> S.Probe:
     from tensegrity_eval.gait import GaitLibrary, default_library_path
 
     g = GaitLibrary.load(default_library_path()).get(1)
-    with S.TrialPool(1, physics=physics) as pool:
+    with runtime.Pool(1, physics=physics) as pool:
         return pool.map(S.probe_trial, [(g.delta, g.start_face, g.expected_face, {})])[0]
 
 
@@ -33,15 +34,15 @@ def test_the_trial_pool_runs_its_tasks_on_the_engine_it_names():
     from tensegrity_eval.gait import GaitLibrary, default_library_path
 
     g = GaitLibrary.load(default_library_path()).get(1)
-    direct = S.on_engine("mujoco", S.probe_trial,
-                         (g.delta, g.start_face, g.expected_face, {}))
+    direct = runtime.in_context("mujoco", runtime.executor_settings(), S.probe_trial,
+                                (g.delta, g.start_face, g.expected_face, {}))
     assert direct == on_mujoco
-    assert S._PHYSICS[0] == "pybullet"  # the process's default is restored
+    assert runtime._CONTEXT["physics"] == "pybullet"  # the process's default is restored
 
 
 def test_a_trial_pool_on_an_unknown_engine_is_refused():
-    with pytest.raises(S.SearchError, match="physics must be one of pybullet, mujoco"):
-        S.TrialPool(1, physics="bullet3")
+    with pytest.raises(runtime.RuntimeSetupError, match="physics must be one of pybullet, mujoco"):
+        runtime.Pool(1, physics="bullet3")
 
 
 def test_a_search_on_an_unknown_engine_fails_naming_the_setting():

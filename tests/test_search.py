@@ -74,7 +74,9 @@ def test_tipping_edge_is_the_shared_edge():
 def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margin():
     from tensegrity_eval.backend import TwinBackend
 
-    ph = S.twin()
+    from tensegrity_eval.runtime import twin
+
+    ph = twin()
     b = TwinBackend(ph)
     b.configure({**P.design_values(), "start_face": "TC-6"})
     b.reset()
@@ -97,13 +99,16 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     S.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
     S.feasible_on(("TO-5", {"slope_direction": 1.5}))  # a field the design point leaves out
     reused = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
-    old = S._WORKER.pop("twin")
+    from tensegrity_eval import runtime
+
+    key = ("pybullet", ())
+    old = runtime._TWINS.pop(key)
     try:
-        S._WORKER["twin"] = TensegrityPhysics(SimConfig())
+        runtime._TWINS[key] = TensegrityPhysics(SimConfig())
         fresh = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
     finally:
-        S._WORKER["twin"].close()
-        S._WORKER["twin"] = old
+        runtime._TWINS[key].close()
+        runtime._TWINS[key] = old
     assert reused == fresh  # bit-identical: face, outcome, margin, displacement
 
 

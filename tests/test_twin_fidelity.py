@@ -157,7 +157,7 @@ def test_settled_waits_for_a_slow_tip_of_gait_1():
     and the robot tips over a second later, at 3.84 s (a scan of 0.865-0.95: 0.865 does
     not tip, 0.95 tips while still actuating). The return phase must not start before."""
     from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.executor import STOPPED_RATE, GaitExecutor
+    from tensegrity_eval.executor import STOPPED_RATE, ExecutorSettings, GaitExecutor
     from tensegrity_eval.gait import Gait
 
     # the audit-era library's gait 1 (the robustness search replaced it): the case is
@@ -182,7 +182,7 @@ def test_settled_waits_for_a_slow_tip_of_gait_1():
     with TensegrityPhysics(SimConfig(**values)) as sim:
         backend = TwinBackend(sim)
         backend.reset()
-        result = GaitExecutor(backend).run(gait)
+        result = GaitExecutor(backend, ExecutorSettings()).run(gait)
     (name, t_cmd, t_end), = [p for p in result.phases if p[0] == "actuate"]
     assert t_end - t_cmd > t_tip  # the return waited for the tip ...
     assert result.outcome == "success"  # ... so the gait rolls, as the free run does

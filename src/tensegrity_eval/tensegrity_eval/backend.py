@@ -112,16 +112,22 @@ class TwinBackend:
     node would publish and a graph trial would log -- the same messages, built by
     ``tensegrity_sim.broadcast`` from the same physics states, serialised to the same CDR
     -- under ``namespace`` (the sim node's diagnostics, which carry wall-clock rates, are
-    the one thing it has not)."""
+    the one thing it has not).
+
+    ``fresh``: every :meth:`configure` starts from the twin's default configuration (the
+    design point, no slope direction) updated with the values given, at sim time 0 -- a
+    trial's result does not depend on what the twin ran before (bit-identical to a fresh
+    twin, tested; the studies' trials: search, transition model, navigation)."""
 
     kind = "sim"
 
     def __init__(self, physics, step: float = 0.02, with_nodes: bool = False,
-                 namespace: str = ""):
+                 namespace: str = "", fresh: bool = False):
         self.physics = physics
         self.step = step
         self.with_nodes = with_nodes  # node positions in robot_state (navigation needs them)
         self.namespace = namespace.rstrip("/")
+        self.fresh = fresh
         self._log: Any = None
         self._broadcast: Any = None
 
@@ -190,12 +196,18 @@ class TwinBackend:
         return self.physics.observe().robot_state(with_nodes=self.with_nodes)
 
     def configure(self, values: Mapping[str, Any]) -> None:
-        from tensegrity_sim.config import SimConfigError
+        from tensegrity_sim.config import SimConfig, SimConfigError
 
+        if self.fresh:  # every field set: a slope direction an earlier task set does not stay
+            design = SimConfig().as_dict()
+            design.pop("physics")  # the twin's engine is its own (chosen when it was built)
+            values = {**design, **values}
         try:
             self.physics.reconfigure(values)
         except SimConfigError as e:
             raise BackendError(str(e)) from None
+        if self.fresh:
+            self.physics.time = 0.0
 
     def reset(self) -> str:
         from tensegrity_sim.config import RESET_SETTLE_TIMEOUT

@@ -16,12 +16,10 @@ rank correlation in the paper's order), ``parameters`` (per-parameter overrides
 from __future__ import annotations
 
 import math
-import queue
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -32,12 +30,11 @@ from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_sim.config import ACTUATION_MODES, ENGINES, STROKE_ENDS
 
 from . import code_version, seeds
-from .backend import (FAULT_CLASSES, BackendError, ForeignTraffic, LinkLost, NotStanding,
-                      RobotFault, fault_reason)
-from .executor import GaitExecutor, TrialResult
+from .backend import FAULT_CLASSES, ForeignTraffic, fault_reason
+from .executor import POLL, SETTLE_TIMEOUT, ExecutorSettings, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
-from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, remove_partials,
-                      trial_files, validate_trial_file)
+from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, trial_files, validate_trial_file)
+from .trial import Trial, run_trial
 from .sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Marginal,
                        Sample, SamplingError, buildable, correlated_unit, default_marginals,
                        per_actuator_factors, percentile_values, random_unit, samples_from_unit)
@@ -53,9 +50,6 @@ class CampaignError(RuntimeError):
     """A campaign cannot go on: its output cannot be written, or another run holds it."""
 
 
-#: How long an interrupted campaign waits for each trial thread to end [s].
-INTERRUPT_JOIN_S = 10.0
-
 #: The campaign's stepping mode of a sim node: lock-step (the campaign drives its time:
 #: reproducible, see engines.py), as fast as possible, markers at CAMPAIGN_PUBLISH_RATE Hz
 #: of sim time (a tip takes ~0.5 s: 1 Hz markers in the log could not show it in
@@ -65,9 +59,6 @@ INTERRUPT_JOIN_S = 10.0
 CAMPAIGN_PUBLISH_RATE = 5.0
 CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLISH_RATE,
                          "marker_rate": CAMPAIGN_PUBLISH_RATE, "lockstep": True}
-
-#: How often a trial that was aborted (its worker died, the link dropped) is tried.
-MAX_ATTEMPTS = 3
 
 #: The campaign config's fields: the one home of their defaults, types and ranges.
 CAMPAIGN_SETTINGS = Settings([
@@ -90,10 +81,12 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("backend", "sim", "the twin (sim nodes) or the robot (hw node)", choices=("sim", "hw")),
     Setting("workers", 0, "parallel sim nodes or worker processes (0 = one per core of this "
             "machine; the trials are the same for any number)", "", 0, 64),
-    Setting("settle_timeout", 15.0, "per executor phase, after the slew time", "s", 1.0, 600.0),
+    Setting("settle_timeout", SETTLE_TIMEOUT, "per executor phase, after the slew time (the "
+            "gait search, the transition model and the studies run with the campaign's)",
+            "s", 1.0, 600.0),
     Setting("physics", "pybullet", "the twin's physics engine (sim backend; recorded with "
             "every trial)", choices=ENGINES),
-    Setting("poll", 0.2, "the executor looks at the robot every poll s of sim time (the "
+    Setting("poll", POLL, "the executor looks at the robot every poll s of sim time (the "
             "campaign's state rate; every engine uses it, so they agree trial by trial)", "s",
             0.001, 1.0),
     Setting("actuation", "shared", "the actuation-length error: one factor shared by all "
@@ -107,6 +100,12 @@ CAMPAIGN_SETTINGS = Settings([
 ])
 #: Valid ``workers`` of a config (inclusive), from the table.
 WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
+
+
+def campaign_executor(name: str = "robustness") -> ExecutorSettings:
+    """The executor settings of the shipped ``name`` campaign config: what the gait
+    search, the transition model and the studies that serve it run gaits with."""
+    return load_config(name).executor
 
 
 def default_workers() -> int:
@@ -143,8 +142,9 @@ class CampaignConfig:
     percentiles: list[float]
     backend: str
     workers: int
-    settle_timeout: float
-    poll: float = 0.2
+    #: how the executor runs a gait (the config's poll and settle_timeout): what the gait
+    #: search, the transition model and the studies run with too
+    executor: ExecutorSettings = field(default_factory=ExecutorSettings)
     physics: str = "pybullet"
     actuation: str = "shared"
     actuation_correlation: float = 1.0  # shared: every actuator the same factor
@@ -344,8 +344,9 @@ def load_config(analysis: str, path: str | Path | None = None,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],
                           correlation=corr, seed=seed, marginals=marginals,
                           percentiles=[float(p) for p in pct], backend=d["backend"],
-                          workers=workers, settle_timeout=_field(d, "settle_timeout"),
-                          poll=_field(d, "poll"), physics=_field(d, "physics"),
+                          workers=workers, executor=ExecutorSettings(
+                              poll=_field(d, "poll"), settle_timeout=_field(d, "settle_timeout")),
+                          physics=_field(d, "physics"),
                           actuation=actuation, actuation_correlation=act_corr,
                           stroke_end=stroke_end, raw=d)
 
@@ -479,10 +480,22 @@ class TrialOutcome:
     path: Path | None
 
 
-def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
-              log_messages: bool = True, engine: str = "graph") -> TrialOutcome:
-    """Configure, reset, execute and log one trial on ``backend`` (``engine``: where it
-    runs, recorded in the log's metadata)."""
+def trial_values(spec: TrialSpec, config: CampaignConfig) -> dict[str, Any]:
+    """What the backend is configured with for ``spec``: the sample's parameters [SI],
+    the start face (all the hardware takes) and, on the twin, the campaign's actuation
+    design."""
+    values: dict[str, Any] = {**spec.parameters, "start_face": spec.gait.start_face}
+    if config.backend == "sim":  # the campaign's actuation design, on every engine
+        values.update(actuation=config.actuation, stroke_end=config.stroke_end)
+    return values
+
+
+def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
+                       log_messages: bool = True, engine: str = "graph") -> TrialOutcome:
+    """Run one trial of the campaign on ``backend`` (:func:`.trial.run_trial` with the
+    config's executor settings), log every message of it and commit its record
+    (``engine``: where it runs, recorded in the log's metadata). An aborted trial's log
+    is dropped (it runs again), a tainted one kept in ``trials/tainted/``."""
     extra = trial_extra(spec, config.analysis)
     extra["engine"] = engine
     if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
@@ -494,35 +507,12 @@ def run_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path
     path = trials_dir / f"{spec.trial_id}.mcap"
     wall0 = time.perf_counter()
     t0 = backend.now()
-    values = {**spec.parameters, "start_face": spec.gait.start_face}  # hw: start face only
-    if config.backend == "sim":  # the campaign's actuation design, on every engine
-        values.update(actuation=config.actuation, stroke_end=config.stroke_end)
     with TrialLog(path) as log:
         if log_messages:
             backend.begin_log(log.write)
         try:
-            try:
-                backend.configure(values)
-            except LinkLost:
-                raise
-            except BackendError as e:
-                result = TrialResult("rejected", str(e), "none")
-            else:
-                try:
-                    backend.reset()
-                except NotStanding as e:
-                    # the sampled robot cannot stand on the start face: the sample is
-                    # infeasible, which says nothing about the gait
-                    result = TrialResult("infeasible", f"start face not held: {e}", "none")
-                except LinkLost:
-                    raise
-                except BackendError as e:  # not the sample's doing: a fault of the run
-                    raise RobotFault(str(e)) from None
-                else:
-                    result = GaitExecutor(backend, settle_timeout=config.settle_timeout,
-                                          poll=config.poll).run(spec.gait)
-        except LinkLost as e:
-            result = TrialResult("aborted", fault_reason(e), "unknown")
+            result = run_trial(Trial(spec.gait, trial_values(spec, config)), backend,
+                               config.executor)
         finally:
             if log_messages:
                 backend.end_log()
@@ -651,202 +641,3 @@ class CampaignSummary:
             lines.append(f"INCOMPLETE: {len(self.missing)} planned trial(s) did not run: {shown}; "
                          f"{command_hint} to resume (finished trials are kept)")
         return "\n".join(lines)
-
-
-def _design_text(design: Mapping[str, str]) -> str:
-    """An actuation design as users read it: ``shared, stroke clipped``."""
-    a = design["actuation"]
-    if a == "per_actuator":
-        a += f" (correlation {float(design['actuation_correlation']):g})"
-    return f"{a}, stroke {design['stroke_end']}"
-
-
-class CampaignRunner:
-    """Runs the planned trials on a pool of backends (one thread per backend)."""
-
-    def __init__(self, config: CampaignConfig, out_dir: str | Path, backends: Sequence,
-                 progress: bool = True, on_trial: Callable[[TrialOutcome], None] | None = None):
-        self.config = config
-        self.out = Path(out_dir)
-        self.trials_dir = self.out / "trials"
-        self.backends = list(backends)
-        self.progress = progress
-        self.on_trial = on_trial
-        self.corrupt: list[tuple[Path, str]] = []
-        self.summary: CampaignSummary | None = None
-
-    def pending(self, specs: Sequence[TrialSpec]) -> tuple[list[TrialSpec], list[TrialOutcome]]:
-        """The planned trials still to run, and the completed ones found on disk (each
-        validated; a bad one is moved to trials/corrupt/ and its trial runs again)."""
-        try:
-            self.trials_dir.mkdir(parents=True, exist_ok=True)
-            remove_partials(self.trials_dir)
-        except OSError as e:
-            raise CampaignError(f"cannot write to {self.trials_dir}: {e.strerror}") from None
-        by_id = {s.trial_id: s for s in specs}
-        done = {}
-        for o in load_outcomes(self.trials_dir, self.corrupt):
-            r = o.record
-            if r.campaign != self.config.campaign:
-                raise CampaignError(f"{o.path} belongs to campaign {r.campaign!r}, not "
-                                    f"{self.config.campaign!r}: use another --out")
-            # before the plan: another design draws other parameters
-            if r.backend == "sim":
-                mine = self.config.actuation_design()
-                # a log written before the option existed ran today's design
-                theirs = {k: o.extra.get(k, v) for k, v in (("actuation", "shared"),
-                          ("actuation_correlation", repr(1.0)), ("stroke_end", "clipped"))}
-                if theirs != mine:
-                    raise CampaignError(
-                        f"{o.path} was run with actuation {_design_text(theirs)}, not "
-                        f"{_design_text(mine)}: use another --out (one folder per actuation "
-                        "design)")
-            spec = by_id.get(r.trial_id)
-            if spec is not None and (r.seed != self.config.seed or r.gait_id != spec.gait.gait_id
-                                     or r.parameters != spec.parameters):
-                raise CampaignError(
-                    f"{o.path} was run from another plan (seed, gait or sample values differ "
-                    f"from this config's); resuming would mix two sample sets: use another "
-                    f"--out, or remove {self.trials_dir}")
-            ran_on = o.extra.get("physics", "pybullet")
-            if r.backend == "sim" and ran_on != self.config.physics:
-                raise CampaignError(f"{o.path} was run on physics {ran_on!r}, not "
-                                    f"{self.config.physics!r}: use another --out (one folder "
-                                    "per engine)")
-            done[r.trial_id] = o
-        planned = set(by_id)
-        return ([s for s in specs if s.trial_id not in done],
-                [o for tid, o in done.items() if tid in planned])
-
-    def run(self) -> list[TrialOutcome]:
-        specs = plan(self.config)
-        todo, done = self.pending(specs)
-        run = _Run(self, todo, done)
-        try:
-            run.threads()
-        finally:
-            if run.bar is not None:
-                run.bar.close()
-        order = {s.trial_id: i for i, s in enumerate(specs)}
-        results = sorted(run.results, key=lambda o: order.get(o.record.trial_id, 1 << 30))
-        self.summary = CampaignSummary(
-            planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
-            counted=sum(o.record.counted for o in results),
-            infeasible=sum(o.record.outcome == "infeasible" for o in results),
-            aborted=run.aborted, restarts=run.restarts, corrupt=list(self.corrupt))
-        if run.errors:
-            raise run.errors[0]
-        return results
-
-
-class _Run:
-    """One run of a :class:`CampaignRunner`: a queue of trials shared by one thread per
-    backend; an aborted trial is queued again after its worker restarts (at most
-    MAX_ATTEMPTS times)."""
-
-    def __init__(self, runner: CampaignRunner, todo: Sequence[TrialSpec],
-                 done: Sequence[TrialOutcome]):
-        self.runner = runner
-        self.results: list[TrialOutcome] = list(done)
-        self.q: queue.Queue[TrialSpec] = queue.Queue()
-        for t in dispatch_order(todo):
-            self.q.put(t)
-        self.lock = threading.Lock()
-        self.errors: list[BaseException] = []
-        self.attempts: dict[str, int] = {}
-        self.aborted: list[tuple[str, str]] = []
-        self.restarts = 0
-        self.bar = None
-        if runner.progress and todo:
-            from tqdm import tqdm
-            self.bar = tqdm(total=len(todo), unit="trial", desc=f"{runner.config.campaign}",
-                            dynamic_ncols=True)
-
-    def work(self, backend) -> None:
-        r = self.runner
-        while not self.errors:
-            try:
-                spec = self.q.get_nowait()
-            except queue.Empty:
-                return
-            try:
-                o = run_trial(spec, backend, r.config, r.trials_dir)
-            except OSError as e:  # the log cannot be written: nothing else can go on
-                self.errors.append(CampaignError(
-                    f"cannot write trial log {r.trials_dir / (spec.trial_id + '.mcap')}: "
-                    f"{e.strerror}"))
-                return
-            except BaseException as e:  # noqa: BLE001 - reported after the threads end
-                self.errors.append(e)
-                return
-            self.record(spec, o)
-            if o.path is None and not self.recover(backend, spec):
-                return
-
-    def record(self, spec: TrialSpec, o: TrialOutcome) -> None:
-        with self.lock:
-            if o.path is not None:
-                self.results.append(o)
-            else:
-                self.aborted.append((spec.trial_id, o.record.reason))
-                self.attempts[spec.trial_id] = self.attempts.get(spec.trial_id, 0) + 1
-            if self.bar is not None:
-                self.bar.update(1)
-                ok = sum(x.record.success for x in self.results)
-                self.bar.set_postfix_str(f"success {ok}/{len(self.results)}")
-            if self.runner.on_trial is not None:
-                self.runner.on_trial(o)
-
-    def recover(self, backend, spec: TrialSpec) -> bool:
-        """After an aborted trial: a worker we started is restarted and the trial runs
-        again; a robot we cannot restart leaves the trial for the next resume. Returns
-        whether this backend goes on."""
-        recover = getattr(backend, "recover", None)
-        if recover is None or getattr(backend, "worker", None) is None:
-            return True
-        retry = self.attempts[spec.trial_id] < MAX_ATTEMPTS
-        try:
-            recover()
-        except Exception:  # noqa: BLE001 - this backend is gone; others go on
-            if retry:
-                self.q.put(spec)  # another (healthy) worker may run it
-            return False
-        with self.lock:
-            self.restarts += 1
-            if self.bar is not None and retry:
-                self.bar.total += 1
-        if retry:
-            self.q.put(spec)
-        return True
-
-    def threads(self) -> None:
-        """Run one thread per backend until the queue is empty; a stop signal in this
-        thread cuts the running trials short (their logs dropped: they run again on
-        resume) and waits for their threads before it propagates."""
-        backends = self.runner.backends
-        # each thread says when it has ended: a Thread.join interrupted by a signal marks
-        # a thread that still runs as stopped (CPython's bpo-45274 handling)
-        ended = [threading.Event() for _ in backends]
-
-        def thread_main(backend, finished):
-            try:
-                self.work(backend)
-            finally:
-                finished.set()
-
-        for b, e in zip(backends, ended, strict=True):
-            threading.Thread(target=thread_main, args=(b, e), daemon=True).start()
-        try:
-            for ev in ended:
-                ev.wait()
-        except BaseException as e:  # a stop signal (KeyboardInterrupt) in this thread
-            self.errors.append(e)
-            for b in backends:
-                if hasattr(b, "interrupt"):
-                    b.interrupt(True)
-            for ev in ended:
-                ev.wait(INTERRUPT_JOIN_S)
-            for b in backends:
-                if hasattr(b, "interrupt"):
-                    b.interrupt(False)
-            raise

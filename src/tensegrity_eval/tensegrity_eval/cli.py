@@ -527,7 +527,9 @@ def cmd_plan_model(args) -> int:
     from . import code_version
     from .gait import GaitError, GaitLibrary, default_library_path
     from .planner import measure_model
-    from .search import TrialPool, uncertainty_samples
+    from .campaign import campaign_executor
+    from .runtime import Pool
+    from .search import uncertainty_samples
 
     try:
         lib = GaitLibrary.load(args.library or default_library_path("directional_gaits.json"))
@@ -546,7 +548,8 @@ def cmd_plan_model(args) -> int:
     n = len(lib.gaits) * len(dirs) * len(samples)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="transition model", unit="trial") as bar, \
-            TrialPool(args.workers, bar.update, physics=args.physics) as pool:
+            Pool(args.workers, physics=args.physics, executor=campaign_executor(),
+                 progress=bar.update) as pool:
         model = measure_model(lib, dirs, samples, pool, slope, {
             "command": "tensegrity-eval plan-model", "code_version": code_version(),
             **({"physics": args.physics} if args.physics != "pybullet" else {}),
@@ -643,7 +646,9 @@ def cmd_navigate_study(args) -> int:
                              study_markdown, study_table)
     from .navigator_node import default_model_path
     from .planner import PlannerError
-    from .search import TrialPool, uncertainty_samples
+    from .campaign import campaign_executor
+    from .runtime import Pool
+    from .search import uncertainty_samples
 
     path = args.model or str(default_model_path())
     try:
@@ -662,7 +667,8 @@ def cmd_navigate_study(args) -> int:
     n = len(samples) * len(STUDY_GOALS) * sum(o in planners for o, _ in STUDY_VARIANTS)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="navigations", unit="run") as bar, \
-            TrialPool(args.workers, bar.update, physics=args.physics) as pool:
+            Pool(args.workers, physics=args.physics, executor=campaign_executor(),
+                 progress=bar.update) as pool:
         rows = navigation_study(path, samples, pool, args.step_limit, planners=planners)
     wall = time.perf_counter() - t0
     table = study_table(rows)

@@ -53,36 +53,24 @@ class TrialPoint:
         return self.outcome not in ("infeasible", "rejected", "aborted")
 
 
-_TWIN: dict = {}
-
-
 def _run_one(task) -> TrialPoint:
-    """One trial on this worker process's twin for time step ``dt`` (reused)."""
-    from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.engine import make_twin
+    """One trial (:func:`.trial.run_trial`, the campaign's executor settings) on this
+    worker process's twin for time step ``dt`` (:func:`.runtime.twin`, reused)."""
+    from .backend import TwinBackend
+    from .runtime import executor_settings, twin
+    from .trial import Trial, run_trial
 
-    from .backend import BackendError, Diverged, TwinBackend
-    from .executor import GaitExecutor
-
-    dt, gait, sample, parameters, settle_timeout, physics = task
-    ph = _TWIN.get((physics, dt))
-    if ph is None:  # the engine's own largest step is the one studied
-        step = {"mujoco_time_step": dt} if physics == "mujoco" else {"time_step": dt}
-        ph = _TWIN[(physics, dt)] = make_twin(SimConfig(physics=physics, **step))
-    backend = TwinBackend(ph)
-    try:
-        backend.configure({**parameters, "start_face": gait.start_face})
-        backend.reset()
-    except Diverged:
-        return TrialPoint(dt, gait.gait_id, sample, "diverged", "none", 0, math.nan)
-    except BackendError:
-        obs = ph.observe()
-        return TrialPoint(dt, gait.gait_id, sample, "infeasible", obs.face, len(obs.touching),
-                          math.nan)
-    r = GaitExecutor(backend, settle_timeout=settle_timeout).run(gait)
-    if r.outcome == "aborted":  # the executor turns a Diverged (a LinkLost) into this
+    dt, gait, sample, parameters, physics = task
+    # the engine's own largest step is the one studied
+    ph = twin(physics, **({"mujoco_time_step": dt} if physics == "mujoco" else {"time_step": dt}))
+    r = run_trial(Trial(gait, {**parameters, "start_face": gait.start_face}), TwinBackend(ph),
+                  executor_settings())
+    if r.outcome == "aborted":  # on the twin only a divergence aborts (Diverged)
         return TrialPoint(dt, gait.gait_id, sample, "diverged", "none", 0, math.nan)
     obs = ph.observe()
+    if r.outcome in ("infeasible", "rejected"):
+        return TrialPoint(dt, gait.gait_id, sample, "infeasible", obs.face, len(obs.touching),
+                          math.nan)
     return TrialPoint(dt, gait.gait_id, sample, r.outcome, r.final_face, len(obs.touching),
                       r.travel)
 
@@ -98,13 +86,14 @@ def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
     specs = base_specs(config)
     if not specs:
         raise ConvergenceError("no base gaits (scale 1.0) among the selected gaits")
-    tasks = [(dt, s.gait, s.sample, s.parameters, config.settle_timeout, config.physics)
-             for dt in dts for s in specs]
+    tasks = [(dt, s.gait, s.sample, s.parameters, config.physics) for dt in dts for s in specs]
     out: list[TrialPoint] = []
-    from .lifetime import mp_pool
+    from .runtime import Pool
 
-    with mp_pool(workers) as pool:  # workers die with this process; terminated on leaving
-        for p in pool.imap_unordered(_run_one, tasks):
+    # workers die with this process; killed on leaving by an exception
+    with Pool(workers, physics=config.physics, executor=config.executor) as pool:
+        for f in pool.as_completed([pool.submit(_run_one, t) for t in tasks]):
+            p = pool.result(f)
             out.append(p)
             if on_result is not None:
                 on_result(p)

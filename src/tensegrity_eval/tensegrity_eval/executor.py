@@ -39,6 +39,34 @@ NO_MOTION_GRACE = 1.0
 _TIME_EPS_NS = 1000
 
 
+#: The executor's defaults: it looks at the robot every POLL s of backend time (a
+#: campaign's state rate) and waits at most SETTLE_TIMEOUT s after a slew.
+POLL = 0.2
+SETTLE_TIMEOUT = 15.0
+
+
+@dataclass(frozen=True)
+class ExecutorSettings:
+    """How the executor runs a gait, one group taken from the campaign config (its
+    ``poll`` and ``settle_timeout`` fields): the campaigns, the gait search, the
+    transition model, the convergence and the navigation studies all run gaits with the
+    settings of the campaign they serve, so a gait is searched, modelled and evaluated
+    alike.
+
+    ``poll`` [s]: how often the executor looks at the robot (backend time);
+    ``settle_timeout`` [s]: the longest wait of a phase after its slew time."""
+
+    poll: float = POLL
+    settle_timeout: float = SETTLE_TIMEOUT
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.poll) and self.poll > 0.0):
+            raise ValueError(f"poll must be a positive time [s], got {self.poll!r}")
+        if not (math.isfinite(self.settle_timeout) and self.settle_timeout > 0.0):
+            raise ValueError(f"settle_timeout must be a positive time [s], got "
+                             f"{self.settle_timeout!r}")
+
+
 def _ns(t: float) -> int:
     return int(round(t * 1e9))
 
@@ -68,12 +96,14 @@ class _Rejected(Exception):
 
 
 class GaitExecutor:
-    """Runs gaits on a backend. ``settle_timeout`` [s] bounds the wait after slewing."""
+    """Runs gaits on a backend with ``settings`` (:class:`ExecutorSettings`: every
+    caller passes the campaign's)."""
 
-    def __init__(self, backend: Backend, settle_timeout: float = 15.0, poll: float = 0.02):
+    def __init__(self, backend: Backend, settings: ExecutorSettings):
         self.backend = backend
-        self.settle_timeout = settle_timeout
-        self.poll = poll
+        self.settings = settings
+        self.settle_timeout = settings.settle_timeout
+        self.poll = settings.poll
 
     def _wait_stopped_and_settled(self, phase: str, limit: float, t_cmd: float) -> None:
         b = self.backend

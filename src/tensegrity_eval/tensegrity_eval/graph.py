@@ -24,8 +24,8 @@ from rclpy.node import Node
 from tensegrity_msgs_py.stop import ensure_rclpy
 
 from .backend import BackendError
-from .campaign import (CAMPAIGN_SIM_SETTINGS, CampaignConfig,
-                       CampaignError, CampaignRunner)
+from .campaign import CAMPAIGN_SIM_SETTINGS, CampaignConfig
+from .runner import CampaignRunner, out_dir_lock
 from .report import write_report
 from .ros_backend import RosBackend
 
@@ -193,36 +193,6 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
     finally:
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=5.0)
-
-
-@contextmanager
-def out_dir_lock(out: str | Path) -> Iterator[Path]:
-    """Hold ``out/.campaign.lock`` for the run: a second campaign on the same directory
-    fails at once (it would interleave trials and reports). Also proves the directory
-    can be written, with a one-line error naming it when it cannot."""
-    import fcntl
-
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fh = open(out / ".campaign.lock", "a+")
-    except OSError as e:
-        raise CampaignError(f"cannot write to {out}: {e.strerror}") from None
-    try:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            fh.seek(0)
-            who = fh.read().strip() or "another process"
-            raise CampaignError(f"another campaign ({who}) is writing to {out}; wait for it "
-                                "to finish or use another --out") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"pid {os.getpid()}\n")
-        fh.flush()
-        yield out
-    finally:
-        fh.close()
 
 
 def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[str] | None = None,

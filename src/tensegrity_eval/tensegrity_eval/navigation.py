@@ -34,7 +34,9 @@ from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .backend import BackendError, LinkLost
-from .executor import GaitExecutor
+from .campaign import campaign_executor
+from .executor import ExecutorSettings
+from .trial import Trial, run_trial
 from .planner import (Plan, PlannerError, PlannerSettings, State, Step, Transition,
                       TransitionModel, heading, plan)
 
@@ -130,15 +132,15 @@ class _Stop(Exception):
 
 def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: str = "robust",
              replan: bool = True, settings: PlannerSettings | None = None,
-             step_limit: int = 40, settle_timeout: float = 15.0, poll: float = 0.02,
+             step_limit: int = 40, executor: ExecutorSettings | None = None,
              on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
-    """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m];
-    ``poll``: how often the executor looks at the robot [s of robot time] (through the
-    ROS graph the campaigns' 0.2 s: each look is a round trip to a lock-stepped node)."""
+    """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m], each
+    gait a :func:`.trial.run_trial` from where the robot stands with ``executor`` (default:
+    the robustness campaign's settings, :func:`.campaign.campaign_executor`)."""
     nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
                            start=nav.state)
-    executor = GaitExecutor(backend, settle_timeout=settle_timeout, poll=poll)
+    settings_ = executor or campaign_executor()
     t0 = backend.now()
     try:
         for k in range(step_limit):
@@ -146,7 +148,7 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
                 res.reached, res.reason = True, f"within {nav.settings.tolerance:g} m of the goal"
                 break
             step = nav.next_step(res)
-            r = executor.run(step.transition.gait)
+            r = run_trial(Trial(step.transition.gait, None), backend, settings_)
             if r.outcome == "aborted":
                 raise LinkLost(r.reason.removeprefix("link lost: "))
             rec = nav.landed(k, step, r.outcome, r.duration)
@@ -245,20 +247,22 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
     """One navigation on the in-process twin: (model path, goal, objective, replan,
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
     from .backend import BackendError, TwinBackend
-    from .search import place, twin
+    from .runtime import executor_settings, twin
+    from .search import place
 
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:
         _MODELS[path] = TransitionModel.load(path)
     model = _MODELS[path]
-    b = TwinBackend(twin(), with_nodes=True)
+    b = TwinBackend(twin(), with_nodes=True, fresh=True)
     try:
         place(b, DEFAULT_START_FACE, params)
     except BackendError:
         return {"outcome": "infeasible", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.nan, "reason": "cannot stand on TC-6"}
     try:
-        r = navigate(b, model, goal, objective, replan, settings=STUDY_PLANNER, step_limit=limit)
+        r = navigate(b, model, goal, objective, replan, settings=STUDY_PLANNER, step_limit=limit,
+                     executor=executor_settings())
     except PlannerError as e:
         return {"outcome": "no plan", "reached": False, "gaits": 0, "sim_s": 0.0,
                 "distance_m": math.hypot(*goal), "reason": str(e)}

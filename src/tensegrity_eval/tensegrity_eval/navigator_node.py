@@ -23,7 +23,7 @@ from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import code_version
-from .campaign import CAMPAIGN_SETTINGS
+from .campaign import campaign_executor
 from .navigation import NavigationResult, navigate
 from .planner import OBJECTIVES, PlannerSettings, TransitionModel
 
@@ -126,7 +126,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                     try:
                         res = navigate(backend, model, goal, objective, replan,
                                        settings=settings, step_limit=step_limit,
-                                       on_gait=on_gait, poll=GRAPH_POLL)
+                                       on_gait=on_gait, executor=GRAPH_EXECUTOR)
                     finally:
                         backend.end_log()
                     path = log_navigation(log, res, kind, time.perf_counter() - t0,
@@ -157,8 +157,9 @@ def _watch(node, backend, workers, target: str) -> None:
             backend.qualified(I.ACTUATOR_COMMAND_TOPIC))
 
 
-#: The executor's poll through the ROS graph [s]: the campaigns' (CAMPAIGN_SETTINGS).
-GRAPH_POLL = CAMPAIGN_SETTINGS["poll"].default
+#: How the executor runs each gait through the ROS graph: the robustness campaign's
+#: settings (each look is a round trip to a lock-stepped node).
+GRAPH_EXECUTOR = campaign_executor()
 
 #: The navigator node's parameters (read when it starts).
 NAVIGATOR_PARAMETERS = Settings([
@@ -212,7 +213,7 @@ class Navigator:
     def _work(self, goal) -> None:
         try:
             res = navigate(self.backend, self.model, goal, self._param("objective"),
-                           bool(self._param("replan")), poll=GRAPH_POLL,
+                           bool(self._param("replan")), executor=GRAPH_EXECUTOR,
                            on_gait=lambda r: self.say(state="moving", **r.as_dict()))
             self.say(state="done", reached=res.reached, reason=res.reason, gaits=res.gaits)
         except Exception as e:  # noqa: BLE001 - report, stay alive for the next goal

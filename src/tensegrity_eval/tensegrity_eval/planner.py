@@ -570,25 +570,27 @@ def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerS
 
 # ---- measuring the model ------------------------------------------------------------------
 def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, str, float, float, float]:
-    """One run of canonical gait ``gait`` with the slope falling towards ``theta_c``:
-    (outcome, final face, displacement dx, dy and end heading, both relative to the
-    heading the robot settled at on its start face [m, rad])."""
-    from .backend import BackendError, LinkLost, TwinBackend
-    from .executor import GaitExecutor
-    from .search import place, twin
+    """One run of canonical gait ``gait`` with the slope falling towards ``theta_c``
+    (:func:`.trial.run_trial` on a fresh twin, the executor settings of the pool's
+    campaign): (outcome, final face, displacement dx, dy and end heading, both relative
+    to the heading the robot settled at on its start face [m, rad])."""
+    from .backend import TwinBackend
+    from .runtime import executor_settings, twin
+    from .trial import Trial, run_trial
 
     gait, theta_c, params = task
     ph = twin()
-    b = TwinBackend(ph)
-    try:
-        place(b, gait.start_face, {**params, "slope_direction": _wrap(theta_c)})
-    except LinkLost:
-        return ("aborted", "unknown", math.nan, math.nan, math.nan)
-    except BackendError:
-        return ("infeasible", "none", math.nan, math.nan, math.nan)
-    c0 = ph.centroid()
-    psi0 = heading(gait.start_face, ph.P)  # the settled start is a few degrees off 0
-    r = GaitExecutor(b).run(gait)
+    start: list = []  # (centroid, heading) once the robot stands on its start face
+
+    def ready() -> None:  # the settled start is a few degrees off 0
+        start.append((ph.centroid(), heading(gait.start_face, ph.P)))
+
+    values = {**params, "slope_direction": _wrap(theta_c), "start_face": gait.start_face}
+    r = run_trial(Trial(gait, values), TwinBackend(ph, fresh=True), executor_settings(), ready)
+    if not start:  # not placed: diverged (aborted), or the sample cannot stand there
+        outcome, face = ("aborted", "unknown") if r.outcome == "aborted" else ("infeasible", "none")
+        return (outcome, face, math.nan, math.nan, math.nan)
+    c0, psi0 = start[0]
     c1 = ph.centroid()
     yaw = _wrap(heading(r.final_face, ph.P) - psi0)
     d = _rz(-psi0) @ np.array((c1[0] - c0[0], c1[1] - c0[1], 0.0))

@@ -49,9 +49,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from functools import partial
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -64,7 +62,10 @@ from tensegrity_msgs_py.symmetry import CANONICAL_FACES
 from tensegrity_msgs_py.robot import robot_description
 
 from . import seeds
+from .campaign import campaign_executor
+from .executor import ExecutorSettings
 from .gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
+from .runtime import Pool
 from .stats import wilson_interval
 
 #: Gait type -> the canonical face its gaits start from (symmetry.CANONICAL_FACES).
@@ -106,6 +107,8 @@ class SearchSettings:
     physics: str = "pybullet"  #: the twin's physics engine (tensegrity_sim.config.ENGINES)
     start_faces: tuple[str, ...] = tuple(CANONICAL_FACES.values())  #: TC-6, TO-5
     counts: tuple[int, ...] = ACTUATOR_COUNTS
+    #: how the executor runs every probe: the robustness campaign's (the study it serves)
+    executor: ExecutorSettings = field(default_factory=campaign_executor)
 
     def validated(self) -> "SearchSettings":
         def need(ok, name, msg):
@@ -194,52 +197,18 @@ class Probe:
         return self.outcome == "success"
 
 
-_WORKER: dict[str, Any] = {}
-#: The engine this process's trials run on (:class:`TrialPool` sets it in each worker,
-#: :func:`on_engine`): the probe, feasibility, response, transition-model and navigation
-#: tasks take no engine argument of their own.
-_PHYSICS = ["pybullet"]
-
-
-def twin(physics: str | None = None):
-    """This process's twin on ``physics`` (default: the engine :class:`TrialPool` runs
-    on), one per engine, reused: every trial starts from a rebuilt world, bit-identical
-    to a fresh twin."""
-    from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.engine import make_twin
-
-    physics = physics or _PHYSICS[0]
-    key = "twin" if physics == "pybullet" else f"twin-{physics}"
-    if key not in _WORKER:
-        _WORKER[key] = make_twin(SimConfig(physics=physics))
-    return _WORKER[key]
-
-
-
-def on_engine(physics: str, fn: Callable, task):
-    """Run ``fn(task)`` with this process's trials on ``physics`` (picklable: the
-    pool's workers, local or Dask, run it)."""
-    before = _PHYSICS[0]
-    _PHYSICS[0] = physics
-    try:
-        return fn(task)
-    finally:
-        _PHYSICS[0] = before
+#: The search looks at the centre of mass every MARGIN_LOOK s of sim time (its margin's
+#: resolution), whatever the executor's poll: the looks do not change the trajectory (the
+#: twin advances by whole steps either way, tested).
+MARGIN_LOOK = 0.02
 
 
 def place(backend, start: str, params: Mapping[str, float] | None = None) -> None:
-    """Configure the in-process twin behind ``backend`` at its default configuration
-    (the design point, no slope direction) updated with ``params`` and set it down on
-    ``start``, at sim time 0: a trial's result must not depend on what the worker ran
-    before (bit-identical to a fresh twin, tested; every field is set, so a slope
-    direction an earlier task set does not stay). Raises what ``configure`` / ``reset``
-    raise (BackendError: cannot stand; LinkLost: diverged)."""
-    from tensegrity_sim.config import SimConfig
-
-    design = SimConfig().as_dict()
-    design.pop("physics")  # the twin's engine is its own (chosen when it was built)
-    backend.configure({**design, **(params or {}), "start_face": start})
-    backend.physics.time = 0.0
+    """Configure the fresh in-process twin behind ``backend`` (a ``TwinBackend(...,
+    fresh=True)``: the design point updated with ``params``, sim time 0) and set it down
+    on ``start``. Raises what ``configure`` / ``reset`` raise (BackendError: cannot
+    stand; LinkLost: diverged)."""
+    backend.configure({**(params or {}), "start_face": start})
     backend.reset()
 
 
@@ -271,9 +240,11 @@ def edge_margin(physics, edge: tuple[int, int], third: int) -> float:
 
 def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -> Probe:
     """Run one gait ``(delta, start, target, parameters)`` from a rebuilt world at sim
-    time 0 and report its face, outcome, edge margin and displacement."""
-    from .backend import BackendError, LinkLost, TwinBackend
-    from .executor import GaitExecutor
+    time 0 (:func:`.trial.run_trial`, the executor settings of the pool's campaign) and
+    report its face, outcome, edge margin and displacement."""
+    from .backend import TwinBackend
+    from .runtime import executor_settings, twin
+    from .trial import Trial, run_trial
 
     delta, start, target, params = task
     ph = twin()
@@ -286,7 +257,16 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
         tip_fraction: float | None = None  # stroke fraction when the COM crossed it
 
         def wait(self, dt: float) -> None:
-            super().wait(dt)
+            ph = self.physics
+            steps = max(1, int(round(dt / ph.dt)))
+            look = max(1, int(round(MARGIN_LOOK / ph.dt)))
+            while steps > 0:  # the same whole steps, looked at every MARGIN_LOOK
+                n = min(look, steps)
+                super().wait(n * ph.dt)
+                steps -= n
+                self._look()
+
+        def _look(self) -> None:
             ph = self.physics
             m = edge_margin(ph, edge, third)
             if m > 0 and self.margin <= 0 and self.tip_fraction is None:
@@ -298,15 +278,14 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
                         (L[i] - ACTUATOR_REST_LENGTH) / delta[i] for i in used)))
             self.margin = max(self.margin, m)
 
-    backend = _Margin(ph)
-    try:
-        place(backend, start, params)
-    except LinkLost:
+    backend = _Margin(ph, fresh=True)
+    c0: list = []
+    r = run_trial(Trial(Gait(0, start, target, tuple(delta)), {**params, "start_face": start}),
+                  backend, executor_settings(), ready=lambda: c0.append(ph.centroid()))
+    if r.outcome == "aborted" and not c0:  # diverged while placing
         return Probe("unknown", "aborted", math.nan, math.nan, math.nan)
-    except BackendError:
+    if not c0:  # the sample cannot stand on the start face (or it was refused)
         return Probe("none", "infeasible", math.nan, math.nan, math.nan)
-    c0 = ph.centroid()
-    r = GaitExecutor(backend).run(Gait(0, start, target, tuple(delta)))
     c1 = ph.centroid()
     if r.outcome == "success":
         tip = backend.tip_fraction if backend.tip_fraction is not None else 1.0
@@ -314,17 +293,18 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     else:
         past = backend.margin if math.isfinite(backend.margin) else -MARGIN_CAP
         margin = min(0.0, max(-1.0, past / MARGIN_CAP))
-    return Probe(r.final_face, r.outcome, round(margin, 9), float(c1[0] - c0[0]),
-                 float(c1[1] - c0[1]))
+    return Probe(r.final_face, r.outcome, round(margin, 9), float(c1[0] - c0[0][0]),
+                 float(c1[1] - c0[0][1]))
 
 
 def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
     """Whether the sampled robot stands on the start face (the campaign's feasibility)."""
     from .backend import BackendError, LinkLost, TwinBackend
+    from .runtime import twin
 
     start, params = task
     try:
-        place(TwinBackend(twin()), start, params)
+        place(TwinBackend(twin(), fresh=True), start, params)
     except (BackendError, LinkLost):
         return False
     return True
@@ -335,10 +315,11 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
     and settle; returns the COM projected along gravity onto the ground (x, y) and the
     12 node positions, flattened [m]."""
     from .backend import TwinBackend
+    from .runtime import twin
 
     start, i, d = task
     ph = twin()
-    place(TwinBackend(ph), start)
+    place(TwinBackend(ph, fresh=True), start)
     if i >= 0:
         from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
@@ -383,79 +364,6 @@ def seeded_candidates(J: np.ndarray, normal: np.ndarray, n: int, subsets: int,
     return out
 
 
-# ---- the pool -----------------------------------------------------------------------------
-class TrialPool:
-    """Runs probe trials on ``workers`` processes (spawned: PyBullet state never forks);
-    results come back in submission order, so nothing depends on scheduling."""
-
-    def __init__(self, workers: int, progress: Callable[[int], None] | None = None,
-                 engine: str = "local", scheduler: str | None = None,
-                 physics: str = "pybullet"):
-        from tensegrity_sim.config import ENGINES
-
-        if physics not in ENGINES:
-            raise SearchError(f"physics must be one of {', '.join(ENGINES)}, got {physics!r}")
-        self.workers = workers
-        self.physics = physics  #: the physics engine every task runs on
-        self.progress = progress or (lambda k: None)
-        self.engine, self.scheduler = engine, scheduler
-        self._ex: ProcessPoolExecutor | None = None  #: only with workers > 1, inside `with`
-        self._dask: Any = None  #: (client, cluster) of the dask engine
-        self.trials = 0
-
-    def __enter__(self) -> "TrialPool":
-        if self.engine == "dask":  # the tasks go to a Dask cluster (engines.dask_client)
-            from .engines import dask_client
-
-            self._dask = dask_client(self.workers, self.scheduler)
-        elif self.workers > 1:
-            from .lifetime import process_pool
-
-            self._ex = process_pool(self.workers)  # its workers die with this process
-        return self
-
-    def __exit__(self, exc_type, *exc) -> None:
-        if self._ex is not None:
-            if exc_type is not None:  # a stop signal or an error: the workers go at once
-                from .lifetime import kill_pool
-
-                kill_pool(self._ex)
-            else:
-                self._ex.shutdown(cancel_futures=True)
-        if self._dask is not None:
-            client, cluster = self._dask
-            client.close()
-            if cluster is not None:
-                cluster.close()
-
-    def map(self, fn, tasks: Sequence) -> list:
-        tasks = list(tasks)
-        if not tasks:
-            return []
-        fn = partial(on_engine, self.physics, fn)
-        if self._dask is not None:
-            client = self._dask[0]
-            futs = client.map(fn, tasks, pure=False)
-            for f in futs:
-                f.add_done_callback(lambda _f: self.progress(1))
-            out = client.gather(futs)  # in submission order
-            self.trials += len(tasks)
-            return out
-        if self._ex is None:
-            out = []
-            for t in tasks:
-                out.append(fn(t))
-                self.progress(1)
-            self.trials += len(tasks)
-            return out
-        futs = [self._ex.submit(fn, t) for t in tasks]
-        for f in futs:
-            f.add_done_callback(lambda _f: self.progress(1))
-        out = [f.result() for f in futs]
-        self.trials += len(tasks)
-        return out
-
-
 # ---- racing -------------------------------------------------------------------------------
 @dataclass
 class Candidate:
@@ -488,7 +396,7 @@ def _log_row(stage: str, rung: str, start: str, c: Candidate) -> dict:
             "delta_mm": " ".join(f"{d * 1e3:.3f}" for d in c.delta)}
 
 
-def quasi_static_response(pool: TrialPool, start: str, step: float = 0.02
+def quasi_static_response(pool: Pool, start: str, step: float = 0.02
                           ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """COM response J (2 x 6, per metre of each dL; central differences of +-``step``
     in the twin at design, settled) and the outward edge normals of ``start``."""
@@ -499,7 +407,7 @@ def quasi_static_response(pool: TrialPool, start: str, step: float = 0.02
     return J, edge_normals(start, res[0][2:].reshape(12, 3))
 
 
-def search_direction_set(pool: TrialPool, start: str, n: int, samples: list[dict],
+def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
                          settings: SearchSettings, log: list[dict],
                          rng: np.random.Generator, response=None) -> dict[str, Candidate]:
     """Best candidate per adjacent face from ``start`` with ``n`` actuators. The screen
@@ -594,7 +502,7 @@ def direction_label(dx: float, dy: float, downhill: float = 0.0) -> tuple[str, f
     return "across", ang
 
 
-def evaluate(pool: TrialPool, gait: Gait, samples: list[dict],
+def evaluate(pool: Pool, gait: Gait, samples: list[dict],
              probes_out: list | None = None) -> dict[str, Any]:
     """Robustness of ``gait`` on ``samples`` (infeasible samples not counted); the
     per-sample probes are appended to ``probes_out`` when given."""
@@ -628,7 +536,7 @@ class SearchResult:
     log: list[dict]
 
 
-def _feasible_samples(pool: TrialPool, start: str, seed: int, n: int) -> list[dict]:
+def _feasible_samples(pool: Pool, start: str, seed: int, n: int) -> list[dict]:
     """The first ``n`` samples (of a draw of 2n) on which the robot stands on ``start``."""
     drawn = uncertainty_samples(seed, 2 * n)
     ok = pool.map(feasible_on, [(start, s) for s in drawn])
@@ -651,8 +559,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     dirs: list[Gait] = []
     meta: list[dict] = []
     tick = (lambda k: bar.update(k)) if bar is not None else None
-    with TrialPool(settings.workers, tick, settings.engine, settings.scheduler,
-                   settings.physics) as pool:
+    with Pool(settings.workers, settings.engine, settings.scheduler, settings.physics,
+              settings.executor, tick) as pool:
         for start in settings.start_faces:
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)
             evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
@@ -682,7 +590,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     prov = {
         "method": "racing (successive halving) over the campaign's uncertainty; see "
                   "tensegrity_eval.search",
-        "settings": {k: (list(v) if isinstance(v, tuple) else v)
+        "settings": {k: (list(v) if isinstance(v, tuple) else
+                         asdict(v) if isinstance(v, ExecutorSettings) else v)
                      for k, v in settings.__dict__.items()},
         "min_actuation_m": MIN_ACTUATION, "margin_cap_m": MARGIN_CAP,
         "design_parameters": P.design_values(),

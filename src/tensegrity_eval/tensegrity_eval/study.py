@@ -553,11 +553,13 @@ def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[
     tornados)."""
     from tqdm import tqdm
 
-    from .search import TrialPool
+    from .campaign import campaign_executor
+    from .runtime import Pool
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
               disable=not progress) as bar, \
-            TrialPool(cfg.workers, bar.update, physics=cfg.physics[0]) as pool:
+            Pool(cfg.workers, physics=cfg.physics[0], executor=campaign_executor(),
+                 progress=bar.update) as pool:
         t1 = time.perf_counter()
         per_sample: dict = {}
         mag = magnitude_sweep(cfg, pool, per_sample)
