@@ -233,21 +233,18 @@ def _campaign(args, config, out: str) -> int:
     """Run one campaign of ``config`` into ``out`` and print its table (exit status)."""
     from .campaign import CampaignError
     from .engines import EngineError, run_engine
-    from .graph import EvalError, run_campaign
     from .mcaplog import LogError
+    from .runner import EvalError
     from .report import robustness_table, sensitivity_rows, sensitivity_table, robustness_rows
 
     t0 = time.perf_counter()
     summary: list = []
     try:
-        if args.engine == "graph":
-            outcomes, files = run_campaign(config, out, args.namespace or None,
-                                           progress=not args.no_progress,
-                                           operator_console=config.backend == "hw",
-                                           summary=summary)
-        else:
-            outcomes, files = run_engine(config, out, args.engine, args.scheduler,
-                                         progress=not args.no_progress, summary=summary)
+        outcomes, files = run_engine(config, out, args.engine, args.scheduler,
+                                     progress=not args.no_progress, summary=summary,
+                                     namespaces=args.namespace or None,
+                                     **({"operator_console": config.backend == "hw"}
+                                        if args.engine == "graph" else {}))
     except (EvalError, EngineError, CampaignError, LogError) as e:
         if summary:
             print(summary[0].text(), file=sys.stderr)

@@ -25,15 +25,11 @@ from tensegrity_msgs_py.stop import ensure_rclpy
 
 from .backend import BackendError
 from .campaign import CAMPAIGN_SIM_SETTINGS, CampaignConfig
-from .runner import CampaignRunner, out_dir_lock
+from .runner import CampaignRunner, EvalError, out_dir_lock
 from .report import write_report
 from .ros_backend import RosBackend
 
 CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())
-
-
-class EvalError(RuntimeError):
-    """The campaign could not start (no robot answered, bad config)."""
 
 
 def run_prefix() -> str:

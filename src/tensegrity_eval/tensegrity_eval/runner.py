@@ -35,6 +35,10 @@ MAX_ATTEMPTS = 3
 INTERRUPT_JOIN_S = 10.0
 
 
+class EvalError(RuntimeError):
+    """The campaign could not start (no robot answered, bad config)."""
+
+
 def design_text(design: Mapping[str, str]) -> str:
     """An actuation design as users read it: ``shared, stroke clipped``."""
     a = design["actuation"]
