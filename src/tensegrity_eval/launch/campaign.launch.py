@@ -22,6 +22,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from tensegrity_eval.campaign import ANALYSES
 from tensegrity_eval.eval_node import parse_launch_argument
 
 #: The type each eval_node parameter is given as (a launch argument is text).
@@ -31,8 +32,8 @@ TYPES = {"analysis": str, "config": str, "out": str, "workers": int, "samples": 
 
 def generate_launch_description():
     declared = [DeclareLaunchArgument("analysis", default_value="robustness",
-                                      description="robustness | sensitivity",
-                                      choices=["robustness", "sensitivity"]),
+                                      description=" | ".join(ANALYSES),
+                                      choices=list(ANALYSES)),
                 DeclareLaunchArgument("config", default_value="",
                                       description="campaign YAML file ('' = the defaults)"),
                 DeclareLaunchArgument("out", default_value="",

@@ -38,12 +38,11 @@ from .executor import GaitExecutor, TrialResult
 from .gait import Gait, GaitError, GaitLibrary, default_library_path
 from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, remove_partials,
                       trial_files, validate_trial_file)
+from .report import (robustness_section, robustness_summary, sensitivity_section,
+                     sensitivity_summary)
 from .sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Marginal,
                        Sample, SamplingError, buildable, correlated_unit, default_marginals,
                        per_actuator_factors, percentile_values, random_unit, samples_from_unit)
-
-ANALYSES = ("robustness", "sensitivity")
-
 
 class CampaignConfigError(ValueError):
     """A campaign config field is missing, unknown, of the wrong type or out of range."""
@@ -310,6 +309,7 @@ def load_config(analysis: str, path: str | Path | None = None,
     """Read, merge with defaults and validate a campaign config."""
     if analysis not in ANALYSES:
         raise CampaignConfigError(f"analysis must be one of {', '.join(ANALYSES)}")
+    kind = ANALYSES[analysis]
     data = _read_yaml(path)
     data.update({k: v for k, v in (overrides or {}).items() if v is not None})
     unknown = sorted(set(data) - set(CAMPAIGN_SETTINGS))
@@ -335,8 +335,8 @@ def load_config(analysis: str, path: str | Path | None = None,
         and 50 in pct, "percentiles", f"must list percentiles in (0, 100) including 50, got {pct!r}")
     _need(len(set(pct)) == len(pct), "percentiles", f"lists a percentile twice: {pct!r}")
     _field(d, "backend")
-    _need(d["backend"] == "sim" or analysis == "robustness", "backend",
-          "the sensitivity analysis needs the twin (parameters cannot be set on the robot)")
+    _need(d["backend"] == "sim" or kind.on_robot, "backend",
+          f"the {analysis} analysis needs the twin (parameters cannot be set on the robot)")
     workers = _field(d, "workers") or default_workers()
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     actuation, stroke_end, act_corr = _actuation(d, data, analysis)
@@ -361,7 +361,7 @@ def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str
               "actuators: correlation 1)")
         corr = 1.0
     else:
-        _need(analysis == "robustness", "actuation", "per_actuator applies to the robustness "
+        _need(ANALYSES[analysis].per_actuator, "actuation", "per_actuator applies to the robustness "
               "analysis (the sensitivity analysis varies one shared parameter at a time)")
     _need(d["backend"] == "sim" or (actuation == "shared" and stroke_end == "clipped"),
           "actuation" if actuation != "shared" else "stroke_end",
@@ -385,8 +385,7 @@ class TrialSpec:
 
 
 def plan(config: CampaignConfig) -> list[TrialSpec]:
-    """Every trial of the campaign, in a deterministic order."""
-    design = P.design_values()
+    """Every trial of the campaign, in a deterministic order (its analysis's plan)."""
     out: list[TrialSpec] = []
     if config.backend == "hw":
         # the physical robot has its own parameters: "samples" are repeated trials
@@ -394,42 +393,96 @@ def plan(config: CampaignConfig) -> list[TrialSpec]:
             for k in range(config.samples):
                 out.append(TrialSpec(f"g{g.gait_id:02d}-r{k:03d}", g, {}, k))
         return out
-    if config.analysis == "robustness":
-        if config.sampler == "random":
-            u = random_unit(config.samples, config.seed)
-        else:
-            u = correlated_unit(config.samples, config.seed, config.correlation)
-        samples = samples_from_unit(u, config.marginals)
-        if config.actuation == "per_actuator":
-            # each actuator's own factor, same marginal, from the campaign seed
-            k = PARAMETER_NAMES.index("actuation_factor")
-            f = per_actuator_factors(u[:, k], config.seed, config.marginals["actuation_factor"],
-                                     config.actuation_correlation, config.sampler)
-            samples = [Sample(s.index, {**s.values, **dict(zip(ACTUATOR_FACTOR_NAMES,
-                                                               map(float, f[s.index]),
-                                                               strict=True))},
-                              s.clipped) for s in samples]
-        for g in config.gaits:
-            for s in samples:
-                out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, s.values, s.index,
-                                     clipped=s.clipped, correlation=config.correlation,
-                                     marginals=marginals_text(config.marginals)))
+    return ANALYSES[config.analysis].plan(config)
+
+
+def plan_robustness(config: CampaignConfig) -> list[TrialSpec]:
+    """The robustness campaign's trials: every gait on every sample of the state library
+    (the samples drawn from the campaign seed; per-actuator factors when the config
+    asks for them), gait-major."""
+    out: list[TrialSpec] = []
+    if config.sampler == "random":
+        u = random_unit(config.samples, config.seed)
     else:
-        pv = percentile_values(config.marginals, config.percentiles)
-        for g in config.gaits:
-            out.append(TrialSpec(f"g{g.gait_id:02d}-design", g, dict(design)))
-            for pname in PARAMETER_NAMES:
-                for pct in config.percentiles:
-                    if pct == 50:
-                        continue  # the design run stands for every 50th percentile
-                    vals = dict(design)
-                    vals[pname] = pv[pname][pct]
-                    # a soft p10 stiffness cannot carry the design F0 with a buildable rest
-                    # length: the prestress is limited (counted in the report)
-                    vals, clipped = buildable(vals)
-                    out.append(TrialSpec(f"g{g.gait_id:02d}-{pname}-p{pct:g}", g, vals,
-                                         parameter=pname, percentile=pct, clipped=clipped))
+        u = correlated_unit(config.samples, config.seed, config.correlation)
+    samples = samples_from_unit(u, config.marginals)
+    if config.actuation == "per_actuator":
+        # each actuator's own factor, same marginal, from the campaign seed
+        k = PARAMETER_NAMES.index("actuation_factor")
+        f = per_actuator_factors(u[:, k], config.seed, config.marginals["actuation_factor"],
+                                 config.actuation_correlation, config.sampler)
+        samples = [Sample(s.index, {**s.values, **dict(zip(ACTUATOR_FACTOR_NAMES,
+                                                           map(float, f[s.index]),
+                                                           strict=True))},
+                          s.clipped) for s in samples]
+    for g in config.gaits:
+        for s in samples:
+            out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, s.values, s.index,
+                                 clipped=s.clipped, correlation=config.correlation,
+                                 marginals=marginals_text(config.marginals)))
     return out
+
+
+def plan_sensitivity(config: CampaignConfig) -> list[TrialSpec]:
+    """The sensitivity (tornado) campaign's trials: per gait, the design run, then each
+    uncertain parameter at each percentile but the 50th (the design run stands for it),
+    the others at their design values."""
+    design = P.design_values()
+    out: list[TrialSpec] = []
+    pv = percentile_values(config.marginals, config.percentiles)
+    for g in config.gaits:
+        out.append(TrialSpec(f"g{g.gait_id:02d}-design", g, dict(design)))
+        for pname in PARAMETER_NAMES:
+            for pct in config.percentiles:
+                if pct == 50:
+                    continue  # the design run stands for every 50th percentile
+                vals = dict(design)
+                vals[pname] = pv[pname][pct]
+                # a soft p10 stiffness cannot carry the design F0 with a buildable rest
+                # length: the prestress is limited (counted in the report)
+                vals, clipped = buildable(vals)
+                out.append(TrialSpec(f"g{g.gait_id:02d}-{pname}-p{pct:g}", g, vals,
+                                     parameter=pname, percentile=pct, clipped=clipped))
+    return out
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """A campaign kind: ``tensegrity-eval campaign NAME``, eval_node's ``analysis``.
+
+    Registered in :data:`ANALYSES`, the one place a kind is added: the CLI's choices,
+    eval_node's parameter, the campaign launch file and the docs table read it."""
+
+    name: str
+    description: str  #: one line for the docs table and the launch argument
+    plan: Callable[[CampaignConfig], list[TrialSpec]]  #: its trials on the twin, in order
+    summary: Callable[[Sequence["TrialOutcome"]], str]  #: the table a finished run prints
+    #: its part of report.md: (outcomes, report dir, files) -> Markdown lines (writing its
+    #: CSV and figures into the dir and naming them in files); [] when it has no trials
+    report: Callable[[Sequence["TrialOutcome"], Path, dict[str, Path]], list[str]]
+    on_robot: bool = False  #: runs on the hardware backend (samples = repeats per gait)
+    per_actuator: bool = False  #: takes ``actuation: per_actuator``
+    across_engines: bool = False  #: ``--physics both`` compares it trial by trial
+
+
+#: The campaign kinds, in the order the report shows them.
+ANALYSES: dict[str, Analysis] = {a.name: a for a in (
+    Analysis("robustness", "success rate of each gait over correlated samples of the "
+             "uncertain parameters (the state library)", plan_robustness,
+             robustness_summary, robustness_section, on_robot=True, per_actuator=True,
+             across_engines=True),
+    Analysis("sensitivity", "centroid travel with one parameter at a time at its "
+             "percentiles (tornado)", plan_sensitivity, sensitivity_summary,
+             sensitivity_section),
+)}
+
+
+def analyses_markdown() -> str:
+    """The docs table of the campaign kinds (:data:`ANALYSES`)."""
+    lines = ["| analysis | what it measures | on the robot |", "|---|---|---|"]
+    lines += [f"| `{a.name}` | {a.description} | {'yes' if a.on_robot else 'no'} |"
+              for a in ANALYSES.values()]
+    return "\n".join(lines)
 
 
 def dispatch_order(specs: Sequence[TrialSpec]) -> list[TrialSpec]:

@@ -19,13 +19,31 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 from .campaign import (MAX_ATTEMPTS, CampaignConfig, CampaignError, CampaignRunner,
                        CampaignSummary, TrialOutcome, TrialSpec, dispatch_order, plan, run_trial)
 
-ENGINES = ("graph", "local", "dask")
+
+@dataclass(frozen=True)
+class Engine:
+    """Where a campaign's trials run: one entry of :data:`ENGINES`, the one place an
+    engine is named (the CLI's ``--engine`` choices and help read it)."""
+
+    name: str
+    description: str  #: what runs the trials, for the help and the docs
+    in_process: bool  #: the in-process twin (no ROS graph): run by :func:`run_engine`
+
+
+#: The campaign engines, by name (the first is the CLI's default).
+ENGINES: dict[str, Engine] = {e.name: e for e in (
+    Engine("graph", "sim/hw nodes through ROS 2", in_process=False),
+    Engine("local", "the in-process twin on worker processes", in_process=True),
+    Engine("dask", "the in-process twin on a Dask cluster (a 127.0.0.1 LocalCluster of "
+           "--workers, or --scheduler)", in_process=True),
+)}
 #: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
 DASK_HINT = "pip install 'distributed==2026.11.0' (tensegrity_eval's dask extra)"
 
@@ -249,7 +267,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
     from .graph import out_dir_lock
     from .report import write_report
 
-    if engine not in ("local", "dask"):
+    if engine not in ENGINES or not ENGINES[engine].in_process:
         raise EngineError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if config.backend != "sim":
         raise EngineError("the local and dask engines run the twin; the robot runs on the "
@@ -334,6 +352,25 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
                 f"that import it)")
         summarise()
         return results, write_report(results, out, title=config.campaign)
+
+
+def run_campaign_on(engine: str, config: CampaignConfig, out: str | Path,
+                    namespaces: list[str] | None = None, scheduler: str | None = None,
+                    progress: bool = True, summary: list | None = None
+                    ) -> tuple[list[TrialOutcome], dict]:
+    """Run ``config`` into ``out`` on the engine named ``engine`` (:data:`ENGINES`): the
+    ROS graph (on the robots in ``namespaces``, or sim nodes it starts; the operator
+    console for the hardware backend) or an in-process engine (``scheduler``: a Dask
+    cluster's address). Returns (outcomes in plan order, report files); ``summary``
+    receives the end-of-run :class:`~.campaign.CampaignSummary`."""
+    if engine not in ENGINES:
+        raise EngineError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if ENGINES[engine].in_process:
+        return run_engine(config, out, engine, scheduler, progress=progress, summary=summary)
+    from .graph import run_campaign
+
+    return run_campaign(config, out, namespaces or None, progress=progress,
+                        operator_console=config.backend == "hw", summary=summary)
 
 
 def _bar(progress: bool, total: int, name: str, engine: str):

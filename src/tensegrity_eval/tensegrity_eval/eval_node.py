@@ -2,8 +2,8 @@
 
 ``ros2 run tensegrity_eval eval_node --ros-args -p analysis:=robustness -p workers:=2``
 
-Parameters (:data:`EVAL_PARAMETERS`, declared with descriptors, read-only: read at
-start): ``analysis`` (robustness | sensitivity), ``config`` (YAML path, optional),
+Parameters (:func:`eval_parameters`, declared with descriptors, read-only: read at
+start): ``analysis`` (a campaign kind of :data:`.campaign.ANALYSES`), ``config`` (YAML path, optional),
 ``out`` (output directory), ``workers`` (parallel sim nodes), ``namespaces`` (robots to
 use; empty = start ``workers`` sim nodes in namespaces /tensegrity_w0.. itself),
 ``samples`` (overrides the config when > 0), ``gaits`` (ids; empty = config). The
@@ -31,22 +31,31 @@ from .campaign import ANALYSES, CAMPAIGN_SETTINGS, load_config
 from .graph import run_campaign
 
 
-#: The eval node's parameters (all read when it starts: read-only).
-EVAL_PARAMETERS = (
-    Setting("analysis", "robustness", "the campaign to run", choices=ANALYSES,
-            read_only=True),
-    Setting("config", "", "campaign YAML file ('' = the defaults, "
-            "tensegrity_eval/config/campaign.yaml)", read_only=True),
-    Setting("out", "", "output directory (trials/, report.md; '' = out/<campaign name>); "
-            "an interrupted campaign resumes there", read_only=True),
-    replace(CAMPAIGN_SETTINGS["workers"], doc="parallel sim nodes this node starts (when "
-            "namespaces is empty; 0 = one per core)", read_only=True),
-    replace(CAMPAIGN_SETTINGS["samples"], default=0, low=0, doc="robustness: samples of the "
-            "uncertain parameters (0 = the config's)", read_only=True),
-    Setting("gaits", [0], "gait ids to run ([0] = the config's)", read_only=True),
-    Setting("namespaces", [""], "namespaces of running sim or hw nodes to use ([''] = "
-            "start workers sim nodes)", read_only=True),
-)
+def eval_parameters() -> tuple[Setting, ...]:
+    """The eval node's parameters (all read when it starts: read-only); ``analysis``
+    offers the campaign kinds registered in :data:`.campaign.ANALYSES`."""
+    return (
+        Setting("analysis", "robustness", "the campaign to run", choices=tuple(ANALYSES),
+                read_only=True),
+        Setting("config", "", "campaign YAML file ('' = the defaults, "
+                "tensegrity_eval/config/campaign.yaml)", read_only=True),
+        Setting("out", "", "output directory (trials/, report.md; '' = out/<campaign name>); "
+                "an interrupted campaign resumes there", read_only=True),
+        replace(CAMPAIGN_SETTINGS["workers"], doc="parallel sim nodes this node starts (when "
+                "namespaces is empty; 0 = one per core)", read_only=True),
+        replace(CAMPAIGN_SETTINGS["samples"], default=0, low=0, doc="robustness: samples of "
+                "the uncertain parameters (0 = the config's)", read_only=True),
+        Setting("gaits", [0], "gait ids to run ([0] = the config's)", read_only=True),
+        Setting("namespaces", [""], "namespaces of running sim or hw nodes to use ([''] = "
+                "start workers sim nodes)", read_only=True),
+    )
+
+
+def __getattr__(name: str) -> Any:
+    """``EVAL_PARAMETERS``: :func:`eval_parameters` as the registry stands now."""
+    if name == "EVAL_PARAMETERS":
+        return eval_parameters()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class LaunchArgumentError(ValueError):
@@ -76,7 +85,7 @@ def parse_launch_argument(name: str, text: str, kind: Any) -> Any:
         else:
             raw = [t.strip() for t in text.split(",")] if text else []
         if not raw:  # nothing given: the parameter's default ([0] / ['']: the config's)
-            return list(next(p.default for p in EVAL_PARAMETERS if p.name == name))
+            return list(next(p.default for p in eval_parameters() if p.name == name))
         try:
             return [_item(t, item) for t in raw]
         except ValueError:
@@ -102,7 +111,7 @@ def _item(value: Any, kind: type) -> Any:
 
 def settings_markdown() -> str:
     """The docs table of the eval node's parameters."""
-    return Settings(EVAL_PARAMETERS).markdown()
+    return Settings(eval_parameters()).markdown()
 
 
 class EvalNode(Node):
@@ -110,7 +119,7 @@ class EvalNode(Node):
 
     def __init__(self):
         super().__init__("eval_node")
-        for p in EVAL_PARAMETERS:
+        for p in eval_parameters():
             self.declare_parameter(p.name, p.default, p.descriptor())
 
     def progress_interface(self, config, out: str) -> "ProgressInterface":
@@ -194,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = argv if argv is not None else sys.argv
     if wants_help(args):
-        print(usage("eval_node", __doc__.split("\n\n", 1)[0], EVAL_PARAMETERS))
+        print(usage("eval_node", __doc__.split("\n\n", 1)[0], eval_parameters()))
         return 0
     stop = init_rclpy(args)
     node = None

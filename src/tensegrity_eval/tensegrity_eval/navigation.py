@@ -391,3 +391,21 @@ def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]]:
+    """The navigation study's files in directory ``out``: the runs
+    (navigation_runs.json), the figure (navigation.png) and navigation.md (``header``:
+    its first paragraph, how it was produced). Returns (navigation.md's path, the table)."""
+    import json
+    from pathlib import Path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = study_table(rows)
+    (out / "navigation_runs.json").write_text(json.dumps(list(rows), indent=0) + "\n")
+    plot_study(rows, table, out / "navigation.png")
+    md = ("# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
+          + header + "\n\n" + study_markdown(table) + "\n![navigation](navigation.png)\n")
+    (out / "navigation.md").write_text(md)
+    return out / "navigation.md", table

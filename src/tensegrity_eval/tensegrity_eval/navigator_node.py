@@ -160,22 +160,33 @@ def _watch(node, backend, workers, target: str) -> None:
 #: The executor's poll through the ROS graph [s]: the campaigns' (CAMPAIGN_SETTINGS).
 GRAPH_POLL = CAMPAIGN_SETTINGS["poll"].default
 
-#: The navigator node's parameters (read when it starts).
-NAVIGATOR_PARAMETERS = Settings([
-    Setting("robot_namespace", "", "namespace of the robot node to drive (e.g. /w0; required)",
-            read_only=True),
-    Setting("kind", "sim", "the robot node: sim_node or hw_node", choices=("sim", "hw"),
-            read_only=True),
-    Setting("objective", "robust", "planner: most likely to run as planned, fewest gaits, or "
-            "fewest expected gaits pricing where failures end", choices=OBJECTIVES),
-    Setting("replan", True, "plan again from what was observed after a gait lands elsewhere"),
-    Setting("model", "", "transition model JSON ('' = the packaged one)", read_only=True),
-])
+def navigator_parameters() -> Settings:
+    """The navigator node's parameters (read when it starts); ``objective`` offers the
+    objectives registered in :data:`.planner.OBJECTIVES`."""
+    return Settings([
+        Setting("robot_namespace", "", "namespace of the robot node to drive (e.g. /w0; "
+                "required)", read_only=True),
+        Setting("kind", "sim", "the robot node: sim_node or hw_node", choices=("sim", "hw"),
+                read_only=True),
+        Setting("objective", "robust", "planner: most likely to run as planned, fewest gaits, "
+                "or fewest expected gaits pricing where failures end",
+                choices=tuple(OBJECTIVES)),
+        Setting("replan", True, "plan again from what was observed after a gait lands "
+                "elsewhere"),
+        Setting("model", "", "transition model JSON ('' = the packaged one)", read_only=True),
+    ])
+
+
+def __getattr__(name: str) -> Any:
+    """``NAVIGATOR_PARAMETERS``: :func:`navigator_parameters` as the registry stands now."""
+    if name == "NAVIGATOR_PARAMETERS":
+        return navigator_parameters()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def settings_markdown() -> str:
     """The docs table of the navigator node's parameters."""
-    return NAVIGATOR_PARAMETERS.markdown()
+    return navigator_parameters().markdown()
 
 
 class Navigator:
@@ -225,9 +236,10 @@ def _check_change(params):
     """A run-time change (``ros2 param set /navigator objective ...``) checked by its setting."""
     from rcl_interfaces.msg import SetParametersResult
 
+    settings = navigator_parameters()
     for p in params:
         try:
-            NAVIGATOR_PARAMETERS.check({p.name: p.value}) if p.name in NAVIGATOR_PARAMETERS else None
+            settings.check({p.name: p.value}) if p.name in settings else None
         except SettingError as e:
             return SetParametersResult(successful=False, reason=str(e))
     return SetParametersResult(successful=True)
@@ -242,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         print(usage("navigator", "Takes goals on goal_pose (geometry_msgs/PoseStamped, x/y "
                     "relative to where the robot stands) and drives the robot in "
                     "robot_namespace there, re-planning after every gait; progress as JSON "
-                    "on navigator/status (std_msgs/String).", NAVIGATOR_PARAMETERS.values()))
+                    "on navigator/status (std_msgs/String).", navigator_parameters().values()))
         return 0
     import rclpy
 
@@ -255,12 +267,12 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node("navigator")
     try:
         try:
-            declare_parameters(node, NAVIGATOR_PARAMETERS.values(), SettingError)
+            settings = navigator_parameters()
+            declare_parameters(node, settings.values(), SettingError)
             ns, kind = node.get_parameter("robot_namespace").value, node.get_parameter("kind").value
             if not ns:
                 raise SettingError("set robot_namespace (e.g. -p robot_namespace:=/w0)")
-            NAVIGATOR_PARAMETERS.check({n: node.get_parameter(n).value
-                                        for n in NAVIGATOR_PARAMETERS})
+            settings.check({n: node.get_parameter(n).value for n in settings})
             model = TransitionModel.load(node.get_parameter("model").value or default_model_path())
             node.add_on_set_parameters_callback(_check_change)
         except (SettingError, PlannerError) as e:

@@ -54,7 +54,8 @@ class PlannerError(ValueError):
 
 
 @lru_cache(maxsize=None)
-def _placement(face: str) -> np.ndarray:
+def placement(face: str) -> np.ndarray:
+    """The twin's placement rotation of ``face`` (read-only; raises for an unknown face)."""
     from tensegrity_sim.engine import placement_rotation
 
     r = placement_rotation(face)
@@ -93,7 +94,7 @@ def yaw_of(rel: np.ndarray) -> float:
 
 def heading(face: str, nodes: np.ndarray) -> float:
     """The heading psi of the robot resting on ``face`` with these node positions."""
-    return yaw_of(attitude(nodes) @ _placement(face).T)
+    return yaw_of(attitude(nodes) @ placement(face).T)
 
 
 # ---- the measured response of one directional gait ---------------------------------------
@@ -232,8 +233,8 @@ class TransitionModel:
         def mapped(end: str, yaw: float, d) -> tuple[str, float, np.ndarray]:
             """(face, heading, world displacement) of an end on canonical face ``end``."""
             nxt = g.map_face(end)
-            after = rz @ m @ _rz(yaw) @ _placement(end) @ g.matrix.T
-            return (nxt, yaw_of(after @ _placement(nxt).T),
+            after = rz @ m @ _rz(yaw) @ placement(end) @ g.matrix.T
+            return (nxt, yaw_of(after @ placement(nxt).T),
                     (rz @ m @ np.array((d[0], d[1], 0.0)))[:2])
 
         out = []
@@ -369,8 +370,82 @@ class SearchProgress:
                 f"{self.time_budget:g} s)")
 
 
-#: The planners' objectives (see :func:`plan`).
-OBJECTIVES = ("robust", "fewest", "recovery")
+@dataclass(frozen=True)
+class Objective:
+    """What a plan minimises: one entry of :data:`OBJECTIVES`, the one place an objective
+    is added (``plan``/``navigate``/``navigate-study``, the navigator node's ``objective``
+    parameter and the docs table read it).
+
+    ``cost(pricing, transition, state)``: the cost of taking ``transition`` at ``state``
+    (> 0). ``kind_cost(best_p, settings)``: a lower bound of that cost for a gait of one
+    kind of face (TC or TO) whose success probabilities at their best direction are
+    ``best_p`` (those >= ``min_p``; may be empty) -- the admissible heuristic's part.
+    ``least_cost``: a lower bound of any gait's cost (the heuristic when the model has
+    not both kinds of face)."""
+
+    name: str
+    description: str
+    cost: Callable[["_Pricing", "Transition", "State"], float]
+    kind_cost: Callable[[Sequence[float], "PlannerSettings"], float]
+    least_cost: float
+    needs_failures: bool = False  #: prices where failures end (the model's landings)
+
+
+def _robust_cost(pricing: "_Pricing", t: "Transition", s: "State") -> float:
+    return -math.log(t.p) + pricing.st.gait_cost
+
+
+def _robust_kind_cost(best: Sequence[float], st: "PlannerSettings") -> float:
+    return -math.log(min(1.0, max(best))) + st.gait_cost if best else math.inf
+
+
+def _one_gait(pricing: "_Pricing", t: "Transition", s: "State") -> float:
+    return 1.0
+
+
+def _one_per_gait(best: Sequence[float], st: "PlannerSettings") -> float:
+    return 1.0
+
+
+def _recovery_cost(pricing: "_Pricing", t: "Transition", s: "State") -> float:
+    """1 plus, with probability 1 - p, the progress the failure loses (where the
+    model's failures end), in gaits at the fewest-gaits rate per metre."""
+    if t.p >= 1.0:
+        return 1.0
+    ok = pricing.left((s.xy[0] + t.displacement[0], s.xy[1] + t.displacement[1]))
+    lost = sum(f.share * max(0.0, pricing.left((s.xy[0] + f.displacement[0],
+                                                s.xy[1] + f.displacement[1])) - ok)
+               for f in t.failures) if t.failures else pricing.left(s.xy) - ok
+    return 1.0 + (1.0 - t.p) * max(0.0, lost) * pricing.per_metre
+
+
+#: The planners' objectives (see :func:`plan`), by name.
+OBJECTIVES: dict[str, Objective] = {o.name: o for o in (
+    Objective("robust", "most likely to run as planned", _robust_cost, _robust_kind_cost,
+              0.0),
+    Objective("fewest", "fewest gaits", _one_gait, _one_per_gait, 1.0),
+    Objective("recovery", "fewest expected gaits, pricing where failures end",
+              _recovery_cost, _one_per_gait, 1.0, needs_failures=True),
+)}
+
+
+def objectives_markdown() -> str:
+    """The docs table of the planner objectives (:data:`OBJECTIVES`)."""
+    lines = ["| objective | the plan it finds |", "|---|---|"]
+    lines += [f"| `{o.name}` | {o.description} |" for o in OBJECTIVES.values()]
+    return "\n".join(lines)
+
+
+def model_samples(seed: int, n: int, slope: float) -> list[dict[str, float]]:
+    """``n`` samples of the campaign's uncertainty (SI dicts, :func:`.search.
+    uncertainty_samples` of ``seed``) on a ground of ``slope`` [rad]: each sample's
+    slope shifted by ``slope`` - the design slope (the transition model's samples)."""
+    from tensegrity_msgs_py import parameters as P
+
+    from .search import uncertainty_samples
+
+    shift = slope - P.design_values()["slope"]
+    return [{**s, "slope": s["slope"] + shift} for s in uncertainty_samples(seed, n)]
 
 
 def _key(s: State, st: PlannerSettings) -> tuple:
@@ -402,17 +477,15 @@ def _cost_per_metre(model: TransitionModel, objective: str, st: PlannerSettings
     kinds: dict[str, list[GaitResponse]] = {}
     for r in model.responses:
         kinds.setdefault(r.gait.start_face[:2], []).append(r)
+    obj = OBJECTIVES[objective]
     if set(kinds) != {"TC", "TO"}:
         step = model.max_step()
-        return (0.0 if objective == "robust" else 1.0 / step), 0.0
+        return (obj.least_cost / step if obj.least_cost else 0.0), 0.0
     c: dict[str, float] = {}
     d: dict[str, float] = {}
     for k, rs in kinds.items():
         best = [max(r.p) for r in rs if max(r.p) >= st.min_p]
-        if objective == "robust":
-            c[k] = -math.log(min(1.0, max(best))) + st.gait_cost if best else math.inf
-        else:
-            c[k] = 1.0
+        c[k] = obj.kind_cost(best, st)
         d[k] = max(math.hypot(*x) for r in rs for x in r.displacement)
     if not all(math.isfinite(v) for v in c.values()):
         return 0.0, 0.0
@@ -498,7 +571,8 @@ class _Pricing:
                  st: PlannerSettings):
         self.objective, self.goal, self.st = objective, goal, st
         self.rate, self.slack = _cost_per_metre(model, objective, st)
-        self.needs_failures = objective == "recovery"
+        self.needs_failures = OBJECTIVES[objective].needs_failures
+        self._cost = OBJECTIVES[objective].cost
         self.per_metre = _cost_per_metre(model, "fewest", st)[0]  # gaits per metre
 
     def arrived(self, s: State) -> bool:
@@ -512,15 +586,7 @@ class _Pricing:
         return max(0.0, self.left(s.xy) - self.slack) * self.rate
 
     def cost(self, t: Transition, s: State) -> float:
-        if self.objective == "robust":
-            return -math.log(t.p) + self.st.gait_cost
-        if self.objective == "fewest" or t.p >= 1.0:
-            return 1.0
-        ok = self.left((s.xy[0] + t.displacement[0], s.xy[1] + t.displacement[1]))
-        lost = sum(f.share * max(0.0, self.left((s.xy[0] + f.displacement[0],
-                                                 s.xy[1] + f.displacement[1])) - ok)
-                   for f in t.failures) if t.failures else self.left(s.xy) - ok
-        return 1.0 + (1.0 - t.p) * max(0.0, lost) * self.per_metre
+        return self._cost(self, t, s)
 
 
 def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerSettings,

@@ -348,6 +348,53 @@ def actuation_lines(rob, samples) -> list[str]:
     return lines
 
 
+def robustness_summary(outcomes) -> str:
+    """The robustness table a finished campaign prints."""
+    return robustness_table(robustness_rows(outcomes))
+
+
+def sensitivity_summary(outcomes) -> str:
+    """The sensitivity table a finished campaign prints."""
+    return sensitivity_table(sensitivity_rows(outcomes))
+
+
+def robustness_section(outcomes, out: Path, files: dict[str, Path]) -> list[str]:
+    """The robustness part of report.md (results.csv and its figures written into
+    ``out`` and named in ``files``); [] without robustness trials."""
+    rob = robustness_rows(outcomes)
+    if not rob:
+        return []
+    (out / "results.csv").write_text(results_csv(rob))
+    files["results"] = out / "results.csv"
+    plot_success_rates(rob, out / "success_rates.png")
+    plot_convergence(outcomes, out / "convergence.png")
+    files["success_rates"] = out / "success_rates.png"
+    files["convergence"] = out / "convergence.png"
+    return ["## Robustness (success rate over the state library)", "",
+            robustness_table(rob), "", sampling_section(outcomes), "",
+            "![success rates](success_rates.png)", "", "![convergence](convergence.png)"]
+
+
+def sensitivity_section(outcomes, out: Path, files: dict[str, Path]) -> list[str]:
+    """The sensitivity part of report.md (sensitivity.csv and the tornado figure written
+    into ``out`` and named in ``files``); [] without sensitivity trials."""
+    sens = sensitivity_rows(outcomes)
+    if not any(r["n"] for r in sens):
+        return []
+    (out / "sensitivity.csv").write_text(sensitivity_csv(sens))
+    files["sensitivity"] = out / "sensitivity.csv"
+    plot_tornado(sens, out / "tornado.png")
+    files["tornado"] = out / "tornado.png"
+    limited = sum(o.extra.get("clipped") == "true" for o in outcomes
+                  if o.extra.get("analysis") == "sensitivity")
+    return ["## Sensitivity (centroid travel, Table-5 style)", "", sensitivity_table(sens),
+            "", "Means and standard deviations are over the feasible trials of each type "
+            "(`nan`: none was feasible). Trials whose prestress was limited to what the "
+            "stiffness carries with a buildable rest length (>= "
+            f"{MIN_TENDON_REST_LENGTH * 1e3:g} mm): {limited}.",
+            "", "![tornado](tornado.png)"]
+
+
 def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Path]:
     """Write every table and figure for the outcomes into ``out_dir``; returns the files."""
     out = Path(out_dir)
@@ -363,31 +410,12 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
         md += ["", infeasible_section(infeasible)]
     if outcomes:
         md += ["", "### How the trials ended", "", outcome_table(outcomes)]
-    rob = robustness_rows(outcomes)
-    if rob:
-        (out / "results.csv").write_text(results_csv(rob))
-        files["results"] = out / "results.csv"
-        plot_success_rates(rob, out / "success_rates.png")
-        plot_convergence(outcomes, out / "convergence.png")
-        files["success_rates"] = out / "success_rates.png"
-        files["convergence"] = out / "convergence.png"
-        md += ["", "## Robustness (success rate over the state library)", "",
-               robustness_table(rob), "", sampling_section(outcomes), "",
-               "![success rates](success_rates.png)", "", "![convergence](convergence.png)"]
-    sens = sensitivity_rows(outcomes)
-    if any(r["n"] for r in sens):
-        (out / "sensitivity.csv").write_text(sensitivity_csv(sens))
-        files["sensitivity"] = out / "sensitivity.csv"
-        plot_tornado(sens, out / "tornado.png")
-        files["tornado"] = out / "tornado.png"
-        limited = sum(o.extra.get("clipped") == "true" for o in outcomes
-                      if o.extra.get("analysis") == "sensitivity")
-        md += ["", "## Sensitivity (centroid travel, Table-5 style)", "", sensitivity_table(sens),
-               "", "Means and standard deviations are over the feasible trials of each type "
-               "(`nan`: none was feasible). Trials whose prestress was limited to what the "
-               "stiffness carries with a buildable rest length (>= "
-               f"{MIN_TENDON_REST_LENGTH * 1e3:g} mm): {limited}.",
-               "", "![tornado](tornado.png)"]
+    from .campaign import ANALYSES
+
+    for analysis in ANALYSES.values():  # each campaign kind's part, in the registry's order
+        section = analysis.report(outcomes, out, files)
+        if section:
+            md += ["", *section]
     (out / "report.md").write_text("\n".join(md) + "\n")
     files["report"] = out / "report.md"
     return files

@@ -1,0 +1,126 @@
+"""``tensegrity-eval campaign ANALYSIS``: a campaign (a kind of :data:`..campaign.
+ANALYSES`) on an engine of :data:`..engines.ENGINES`, its table and report; with
+``--physics both``, on each twin engine and compared trial by trial (:mod:`..crossengine`)."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from .common import CliError, gait_list
+
+#: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
+CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
+                  "settle_timeout", "poll", "physics", "actuation", "actuation_correlation",
+                  "stroke_end")
+
+
+def add_parser(sub) -> None:
+    from ..campaign import ANALYSES, CAMPAIGN_SETTINGS
+    from ..engines import ENGINES
+
+    cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
+    cp.add_argument("analysis", choices=tuple(ANALYSES))
+    cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaign)")
+    cp.add_argument("--gaits", help="gait ids, e.g. 1,2,10 (default: all)")
+    for name in CAMPAIGN_FLAGS:  # the config's fields, from its settings table
+        if name != "physics":
+            CAMPAIGN_SETTINGS[name].add_argument(cp)
+    cp.add_argument("--physics", choices=CAMPAIGN_SETTINGS["physics"].choices + ("both",),
+                    help="the twin's physics engine (default: the config's, pybullet); both: "
+                         "the campaign on each engine into OUT/<engine>, then compared trial "
+                         "by trial (OUT/engines.md: whether each gait's robustness holds on "
+                         "both)")
+    cp.add_argument("--out", help="output directory (default out/<campaign>)")
+    cp.add_argument("--namespace", action="append",
+                    help="use the running robot node in this namespace (repeatable) "
+                         "instead of starting sim nodes")
+    default = next(iter(ENGINES))
+    cp.add_argument("--engine", choices=tuple(ENGINES), default=default,
+                    help="where the trials run: " + "; ".join(
+                        f"{e.name} = {e.description}" + (" (default)" if e.name == default
+                                                         else "")
+                        for e in ENGINES.values())
+                    + ". All give the same trials for the same config and seed")
+    cp.add_argument("--scheduler", help="dask: address of a running scheduler, e.g. "
+                    "tcp://10.0.0.5:8786 (dask-jobqueue, Kubernetes, dask-scheduler)")
+    cp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cp.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..campaign import ANALYSES, CampaignConfigError, load_config
+    from ..engines import ENGINES
+    from ..study import BOTH
+
+    engines = BOTH if args.physics == "both" else (args.physics,)
+    try:
+        configs = [load_config(args.analysis, args.config,
+                               {"gaits": gait_list(args.gaits),
+                                **{k: getattr(args, k) for k in CAMPAIGN_FLAGS},
+                                "physics": e}) for e in engines]
+    except (CampaignConfigError, CliError) as e:
+        print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
+        return 2
+    if args.scheduler and args.engine != "dask":
+        print("tensegrity-eval campaign: --scheduler needs --engine dask", file=sys.stderr)
+        return 2
+    if args.namespace and ENGINES[args.engine].in_process:
+        print("tensegrity-eval campaign: --namespace needs --engine graph", file=sys.stderr)
+        return 2
+    if len(engines) > 1 and (args.namespace or configs[0].backend != "sim"):
+        print("tensegrity-eval campaign: --physics both runs the twin on each engine: not "
+              "with --namespace or the hw backend", file=sys.stderr)
+        return 2
+    out = args.out or f"out/{configs[0].campaign}"
+    if len(engines) == 1:
+        return _campaign(args, configs[0], out)
+
+    from .. import code_version
+    from ..crossengine import CrossEngineError, holds_table, write
+
+    codes = [_campaign(args, c, str(Path(out) / c.physics)) for c in configs]
+    if any(codes):
+        print("tensegrity-eval campaign: not compared across engines: a campaign did not "
+              "finish (run the same command again to resume)", file=sys.stderr)
+        return max(codes)
+    if not ANALYSES[configs[0].analysis].across_engines:
+        return 0
+    try:
+        md, _csv, rows = write(Path(out) / engines[0], Path(out) / engines[1], out,
+                               f"Produced by `tensegrity-eval campaign {args.analysis} "
+                               f"--physics both --out {out}` at commit {code_version()}.")
+    except CrossEngineError as e:
+        print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
+        return 1
+    print(f"\nwhether each gait's robustness holds on both engines ({' and '.join(engines)}):")
+    print(holds_table(rows, *engines))
+    print(f"report: {md}")
+    return 0
+
+
+def _campaign(args, config, out: str) -> int:
+    """Run one campaign of ``config`` into ``out`` and print its table (exit status)."""
+    from ..campaign import ANALYSES, CampaignError
+    from ..engines import EngineError, run_campaign_on
+    from ..graph import EvalError
+    from ..mcaplog import LogError
+
+    t0 = time.perf_counter()
+    summary: list = []
+    try:
+        outcomes, files = run_campaign_on(args.engine, config, out, args.namespace,
+                                          args.scheduler, progress=not args.no_progress,
+                                          summary=summary)
+    except (EvalError, EngineError, CampaignError, LogError) as e:
+        if summary:
+            print(summary[0].text(), file=sys.stderr)
+        print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    print(f"\n{len(outcomes)} trials in {out} ({wall:.0f} s wall, {config.workers} worker(s)"
+          f"{', ' + config.physics if config.backend == 'sim' else ''})")
+    print(ANALYSES[config.analysis].summary(outcomes))
+    print(f"\n{summary[0].text()}")
+    print(f"report: {files['report']}")
+    return 0 if summary[0].complete else 3

@@ -1,0 +1,64 @@
+"""What the commands share: the user-error class, the common flags and the parsers of
+the values several commands take (gait lists, goals, budgets, transition models)."""
+from __future__ import annotations
+
+import sys
+
+
+class CliError(Exception):
+    """A user error on the command line."""
+
+
+def physics_flag(parser, both: bool = False) -> None:
+    """``--physics``: the twin's engine (tensegrity_sim.config.ENGINES); ``both`` runs
+    the command on each engine and compares them."""
+    from tensegrity_sim.config import ENGINES
+
+    choices = ENGINES + (("both",) if both else ())
+    parser.add_argument("--physics", choices=choices, default="pybullet",
+                        help="the twin's physics engine (default pybullet; docs/simulation.md)"
+                             + ("; both: run on each engine and compare them trial by trial"
+                                if both else ""))
+
+
+def gait_list(text: str | None) -> list[int] | None:
+    """``--gaits 1,2,10`` -> [1, 2, 10]; None (not given) -> None: all gaits."""
+    if text is None:
+        return None
+    if not text.strip():
+        raise CliError("--gaits is empty: give gait ids like 1,2,10 (or leave it out for all)")
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise CliError(f"--gaits {text!r}: give gait ids like 1,2,10") from None
+
+
+def goal(text: str) -> tuple[float, float]:
+    """``--goal X,Y`` [m] -> (X, Y)."""
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise CliError(f"--goal {text!r}: give X,Y in metres, e.g. 1.0,0.0") from None
+    return x, y
+
+
+def model(path: str | None):
+    """The transition model at ``path`` (None: the packaged one)."""
+    from ..navigator_node import default_model_path
+    from ..planner import TransitionModel
+
+    return TransitionModel.load(path or default_model_path())
+
+
+def budget(seconds: float) -> float:
+    """``--budget`` [s]: > 0, inf for none."""
+    import math
+
+    if not (seconds > 0):  # NaN too
+        raise CliError(f"--budget {seconds:g} s: give a time in seconds > 0 (or inf)")
+    return math.inf if math.isinf(seconds) else float(seconds)
+
+
+def planning_progress(p) -> None:
+    """A search that takes a while says where it stands, on stderr (planner.SearchProgress)."""
+    print(p.line(), file=sys.stderr, flush=True)

@@ -1,0 +1,121 @@
+"""``tensegrity-eval gaits list`` / ``gaits search``: the gait library, and its search
+in the twin (:mod:`..search`)."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from .. import seeds
+from .common import physics_flag
+
+
+def add_parser(sub) -> None:
+    from ..engines import ENGINES
+
+    gaits = sub.add_parser("gaits", help="the gait library").add_subparsers(dest="gaits_cmd",
+                                                                            required=True)
+    gl = gaits.add_parser("list", help="print the gait library as a table")
+    gl.add_argument("--library", help="library JSON (default: the packaged config/gaits.json)")
+    gl.add_argument("--directional", action="store_true",
+                    help="the directional library (config/directional_gaits.json): the most "
+                         "robust gait to each adjacent face, with its direction on the slope")
+    gl.set_defaults(func=run_list)
+    gs = gaits.add_parser("search", help="search the directional library and the study set "
+                          "for robustness (racing over the campaign's uncertainty)")
+    gs.add_argument("--seed", type=int, default=seeds.SEARCH,
+                    help=f"seed of the search samples (default {seeds.SEARCH}; the campaign "
+                         f"uses {seeds.CAMPAIGN}, the independent evaluation seed + 1)")
+    gs.add_argument("--samples", type=int, default=24, help="search samples (default 24)")
+    gs.add_argument("--eval-samples", type=int, default=50,
+                    help="independent evaluation samples per gait (default 50)")
+    gs.add_argument("--screen", type=int, default=128,
+                    help="Sobol candidates screened per start face and actuator count (default 128)")
+    gs.add_argument("--rungs", help="comma-separated sample counts of the racing rungs "
+                                    "(default samples/8, samples/3, samples)")
+    gs.add_argument("--start", default="TC-6,TO-5", help="start faces (default TC-6,TO-5)")
+    gs.add_argument("--counts", default="3,4,5", help="actuator counts (default 3,4,5)")
+    gs.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="processes (default: the number of cores)")
+    gs.add_argument("--engine", choices=tuple(e for e in ENGINES if ENGINES[e].in_process),
+                    default="local",
+                    help="where the probe trials run: local processes (default) or a Dask "
+                         "cluster (a 127.0.0.1 LocalCluster of --workers, or --scheduler); "
+                         "the search is the same either way")
+    gs.add_argument("--scheduler", help="dask: address of a running scheduler")
+    physics_flag(gs)
+    gs.add_argument("--out-dir", default="out/search",
+                    help="writes gaits.json, directional_gaits.json, search_log.csv "
+                         "(default out/search)")
+    gs.set_defaults(func=run_search)
+
+
+def run_list(args) -> int:
+    from ..gait import (GaitError, GaitLibrary, default_library_path, directional_table,
+                        library_table)
+
+    try:
+        path = args.library or default_library_path(
+            "directional_gaits.json" if args.directional else "gaits.json")
+        lib = GaitLibrary.load(path)
+    except GaitError as e:
+        print(f"tensegrity-eval gaits list: {e}", file=sys.stderr)
+        return 2
+    print(directional_table(lib) if args.directional else library_table(lib))
+    prov = lib.provenance
+    if prov:
+        print(f"\nsearched with seed {prov.get('settings', {}).get('seed', prov.get('seed'))}, "
+              f"code {prov.get('code_version')}, {prov.get('total_wall_s')} s wall, "
+              f"{prov.get('trials', '?')} trials")
+    return 0
+
+
+def run_search(args) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from ..engines import EngineError
+    from ..gait import default_library_path
+    from ..search import SearchError, SearchSettings, log_csv, rung_summary, run_search
+
+    s = SearchSettings()
+    try:
+        s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers,
+                    engine=args.engine, scheduler=args.scheduler, screen=args.screen,
+                    physics=args.physics,
+                    samples=args.samples, eval_samples=args.eval_samples,
+                    rungs=tuple(int(x) for x in args.rungs.split(",")) if args.rungs
+                    else tuple(sorted({max(1, args.samples // 8), max(1, args.samples // 3),
+                                       args.samples})),
+                    start_faces=tuple(args.start.split(",")),
+                    counts=tuple(int(x) for x in args.counts.split(","))).validated()
+    except (SearchError, ValueError) as e:
+        print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tqdm(desc="gait search", unit="trial", dynamic_ncols=True, mininterval=1.0) as bar:
+        def say(msg):
+            bar.write(msg)
+        try:
+            res = run_search(s, progress=say, bar=bar)
+        except (SearchError, EngineError) as e:
+            print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
+            return 1
+    if res.study is not None:
+        res.study.save(out / "gaits.json")
+    else:
+        print("no study set: the search did not cover TC-6 and TO-5 with 3, 4 and 5 actuators",
+              file=sys.stderr)
+    res.directional.save(out / "directional_gaits.json")
+    (out / "search_log.csv").write_text(log_csv(res.log))
+    print(rung_summary(res.log))
+    print(f"wrote {len(res.directional.gaits)} directional gaits"
+          f"{'' if res.study is None else ' and the 18-gait study set'} and the search log to "
+          f"{out} in {time.perf_counter() - t0:.0f} s "
+          f"({res.directional.provenance['trials']} trials on {s.workers} workers); install "
+          f"with: cp {out}/*gaits.json {default_library_path().parent}/")
+    return 0

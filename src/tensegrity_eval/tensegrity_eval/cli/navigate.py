@@ -1,0 +1,66 @@
+"""``tensegrity-eval navigate``: a plan executed closed-loop on the twin or the robot
+(:func:`..navigator_node.run_navigation`, docs/navigation.md)."""
+from __future__ import annotations
+
+import sys
+
+from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+
+from .common import CliError, budget, goal, model, planning_progress
+
+
+def add_parser(sub) -> None:
+    from ..planner import OBJECTIVES
+
+    nv = sub.add_parser("navigate", help="execute a plan closed-loop on the twin or the robot")
+    nv.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
+    nv.add_argument("--backend", default="sim", choices=("sim", "hw"))
+    nv.add_argument("--namespace", help="namespace of a running sim_node / hw_node "
+                                        "(default: start a sim node)")
+    nv.add_argument("--objective", default="robust", choices=tuple(OBJECTIVES),
+                    help="; ".join(f"{o.name}: {o.description}"
+                                   + (" (default)" if o.name == "robust" else "")
+                                   for o in OBJECTIVES.values()))
+    nv.add_argument("--no-replan", action="store_true", help="follow the first plan open loop")
+    nv.add_argument("--step-limit", type=int, default=40)
+    nv.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
+    nv.add_argument("--physics", choices=("pybullet", "mujoco"), default="pybullet",
+                    help="the engine of the sim node this command starts (default pybullet; "
+                         "a running node given by --namespace keeps its own)")
+    nv.add_argument("--budget", type=float, default=60.0,
+                    help="[s] wall-clock budget of each (re-)plan (default 60; inf: none); "
+                    "progress of a long search on stderr")
+    nv.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..graph import EvalError
+    from ..navigator_node import run_navigation
+    from ..planner import PlannerError, PlannerSettings, State, check_goal
+
+    try:
+        tm = model(args.model)
+        xy = goal(args.goal)
+        check_goal(State(DEFAULT_START_FACE, 0.0, (0.0, 0.0)), xy, PlannerSettings())
+        st = PlannerSettings(time_budget=budget(args.budget), progress=planning_progress)
+        if args.physics != "pybullet" and (args.namespace or args.backend != "sim"):
+            raise CliError(f"--physics {args.physics} chooses the engine of the sim node this "
+                           "command starts: a running node (--namespace) or the robot keeps "
+                           "its own")
+    except (PlannerError, CliError) as e:
+        print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
+        return 2
+    try:
+        res, mcap, png = run_navigation(tm, xy, args.out, args.objective, not args.no_replan,
+                                        args.namespace or None, args.backend, args.step_limit,
+                                        settings=st, physics=args.physics)
+    except (EvalError, PlannerError) as e:
+        print(f"tensegrity-eval navigate: {e}", file=sys.stderr)
+        return 1
+    for r in res.records:
+        print(f"{r.k + 1:>3} {r.start_face:<6} -> {r.final_face:<6} (planned {r.planned_face}, "
+              f"p {r.p:.2f}) {r.outcome:<8} at ({r.xy[0]:.3f}, {r.xy[1]:.3f}) m")
+    print(f"{'reached' if res.reached else 'NOT reached'}: {res.reason}; {res.gaits} gaits, "
+          f"{res.duration:.0f} s robot time; log {mcap}, plot {png}")
+    return 0 if res.reached else 3

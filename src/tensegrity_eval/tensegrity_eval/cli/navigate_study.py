@@ -1,0 +1,73 @@
+"""``tensegrity-eval navigate-study``: the planners compared over sampled robots
+(:func:`..navigation.navigation_study`, docs/navigation.md)."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from .. import seeds
+from .common import model, physics_flag
+
+
+def add_parser(sub) -> None:
+    ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
+                        "sampled parameters: robust vs fewest gaits, with/without re-planning")
+    ns.add_argument("--samples", type=int, default=20)
+    ns.add_argument("--seed", type=int, default=seeds.NAVIGATION,
+                    help=f"sample seed (default {seeds.NAVIGATION})")
+    ns.add_argument("--step-limit", type=int, default=40)
+    ns.add_argument("--planners", default="robust,fewest,recovery",
+                    help="objectives to compare (default robust,fewest,recovery; recovery "
+                         "runs with re-planning only)")
+    ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    physics_flag(ns)
+    ns.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    ns.add_argument("--out", default="out/navigation")
+    ns.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from .. import code_version
+    from ..navigation import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
+                              write_study)
+    from ..navigator_node import default_model_path
+    from ..planner import PlannerError
+    from ..search import TrialPool, uncertainty_samples
+
+    path = args.model or str(default_model_path())
+    try:
+        model(path)
+    except PlannerError as e:
+        print(f"tensegrity-eval navigate-study: {e}", file=sys.stderr)
+        return 2
+    planners = tuple(args.planners.split(","))
+    if not set(planners) <= {o for o, _ in STUDY_VARIANTS}:
+        print(f"tensegrity-eval navigate-study: --planners: use some of "
+              f"{', '.join(dict.fromkeys(o for o, _ in STUDY_VARIANTS))}", file=sys.stderr)
+        return 2
+    samples = uncertainty_samples(args.seed, args.samples)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = len(samples) * len(STUDY_GOALS) * sum(o in planners for o, _ in STUDY_VARIANTS)
+    t0 = time.perf_counter()
+    with tqdm(total=n, desc="navigations", unit="run") as bar, \
+            TrialPool(args.workers, bar.update, physics=args.physics) as pool:
+        rows = navigation_study(path, samples, pool, args.step_limit, planners=planners)
+    wall = time.perf_counter() - t0
+    header = (f"Produced by "
+              f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed} "
+              f"--step-limit {args.step_limit} --planners {args.planners}"
+              f"{' --physics ' + args.physics if args.physics != 'pybullet' else ''}` at "
+              f"commit {code_version()} ({n} navigations on the in-process {args.physics} "
+              f"twin, {wall:.0f} s on "
+              f"{args.workers} processes; model {Path(path).name}). Goals 1 m from the start "
+              f"(x falls downhill); tolerance 0.1 m; at most {args.step_limit} gaits.")
+    md, table = write_study(rows, out, header)
+    print(study_markdown(table))
+    print(f"wrote {md} ({wall:.0f} s)")
+    return 0

@@ -1,0 +1,36 @@
+"""``tensegrity-eval replay FILE``: a trial's messages republished with their timing
+(:func:`..replay.replay`)."""
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(sub) -> None:
+    rl = sub.add_parser("replay", help="republish a trial's messages with their timing")
+    rl.add_argument("file")
+    rl.add_argument("--rate", type=float, default=1.0, help="speed factor (0 = no waiting)")
+    rl.add_argument("--namespace", default="", help="prefix for relative topic names")
+    rl.add_argument("--delay", type=float, default=1.0,
+                    help="seconds to wait for subscribers before the first message (default 1)")
+    rl.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import rclpy
+
+    from tensegrity_msgs_py.stop import ensure_rclpy
+
+    from ..mcaplog import LogError
+    from ..replay import replay
+
+    ensure_rclpy()
+    try:
+        node = rclpy.create_node("replay")
+        n = replay(node, args.file, rate=args.rate, namespace=args.namespace, delay=args.delay)
+        print(f"published {n} messages from {args.file}")
+        return 0
+    except LogError as e:
+        print(f"tensegrity-eval replay: {e}", file=sys.stderr)
+        return 2
+    finally:
+        rclpy.shutdown()

@@ -1,0 +1,62 @@
+"""``tensegrity-eval study``: the robustness study (:func:`..study.run_study`)."""
+from __future__ import annotations
+
+import sys
+
+from .common import CliError, gait_list
+
+
+def add_parser(sub) -> None:
+    st = sub.add_parser("study", help="the robustness study: campaign through the ROS graph, "
+                        "F1-F3 statistics, uncertainty magnitude, Sobol' indices")
+    st.add_argument("--config", help="study YAML (default: the packaged config/study.yaml "
+                                     "values; see tensegrity_eval.study)")
+    st.add_argument("--samples", type=int, help="samples of the campaign (default 50)")
+    st.add_argument("--gaits", help="comma-separated gait ids (default: all 18)")
+    st.add_argument("--workers", type=int, help="sim workers / processes (default 2)")
+    st.add_argument("--out", default="out/study", help="output directory (default out/study)")
+    st.add_argument("--docs", help="also copy the summary files here (make study: docs/study)")
+    st.add_argument("--physics", choices=("pybullet", "mujoco", "both"),
+                    help="the campaign's engine (default: the config's, pybullet); both: the "
+                         "campaign on pybullet and on mujoco, compared trial by trial "
+                         "(engines.md); the in-process parts run on the first")
+    st.add_argument("--campaign-only", action="store_true",
+                    help="the campaign(s) and what is computed from their trials (findings, "
+                         "engines, samples needed, examples), not the in-process magnitude "
+                         "sweep and Sobol' indices (their files in --docs are left as they are)")
+    st.add_argument("--no-progress", action="store_true", help="no progress bars")
+    st.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..campaign import CampaignConfigError, CampaignError
+    from ..graph import EvalError
+    from ..mcaplog import LogError
+    from ..study import StudyConfigError, load_study_config, run_study
+
+    try:
+        cfg = load_study_config(args.config, {"samples": args.samples, "workers": args.workers,
+                                              "gaits": gait_list(args.gaits),
+                                              "physics": args.physics})
+    except (StudyConfigError, CliError) as e:
+        print(f"tensegrity-eval study: {e}", file=sys.stderr)
+        return 2
+    try:
+        res = run_study(cfg, args.out, args.docs, progress=not args.no_progress,
+                        campaign_only=args.campaign_only)
+    except (StudyConfigError, CampaignConfigError, EvalError, CampaignError, LogError) as e:
+        print(f"tensegrity-eval study: {e}", file=sys.stderr)
+        return 1
+    for r in res["rows"]:
+        if r["stratum"] == "pooled":
+            stats = ("" if r["engine"] == "both" else
+                     f" (effect {r['effect']:+.3f}, 95 % CI [{r['ci_low']:+.3f}, "
+                     f"{r['ci_high']:+.3f}], p = {r['p_value']:.3g})")
+            print(f"{r['finding']} {r['statement']} [{r['engine']}]: {r['verdict']}{stats}")
+    print("wall: " + ", ".join(f"{k} {v:.0f} s" for k, v in res["wall_s"].items()))
+    print("wrote " + ", ".join(str(f) for f in res["files"]))
+    if not res["complete"]:
+        print(f"tensegrity-eval study: the campaign is INCOMPLETE; "
+              f"{res['summary'].text() if res['summary'] else ''}", file=sys.stderr)
+        return 3
+    return 0
