@@ -14,9 +14,12 @@ ROOT = Path(__file__).resolve().parents[1]
                                         ("docs/robot.md", {"faces"}),
                                         ("docs/simulation.md", {"sim_settings"}),
                                         ("docs/hardware.md", {"hw_parameters"}),
-                                        ("docs/campaign.md", {"campaign_settings",
-                                                              "eval_parameters"}),
-                                        ("docs/navigation.md", {"navigator_parameters"})])
+                                        ("docs/campaign.md", {"analyses",
+                                                              "campaign_settings",
+                                                              "eval_parameters",
+                                                              "campaign_engines"}),
+                                        ("docs/navigation.md", {"navigator_parameters",
+                                                                "objectives"})])
 def test_generated_tables_match_the_code(path, names):
     blocks = generated_blocks((ROOT / path).read_text())
     assert set(blocks) == names

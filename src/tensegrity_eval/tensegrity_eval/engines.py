@@ -44,6 +44,14 @@ ENGINES: dict[str, Engine] = {e.name: e for e in (
     Engine("dask", "the in-process twin on a Dask cluster (a 127.0.0.1 LocalCluster of "
            "--workers, or --scheduler)", in_process=True),
 )}
+
+
+def engines_markdown() -> str:
+    """The docs table of the campaign engines (:data:`ENGINES`)."""
+    lines = ["| engine | where the trials run | ROS graph |", "|---|---|---|"]
+    lines += [f"| `{e.name}` | {e.description} | {'no' if e.in_process else 'yes'} |"
+              for e in ENGINES.values()]
+    return "\n".join(lines)
 #: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
 DASK_HINT = "pip install 'distributed==2026.11.0' (tensegrity_eval's dask extra)"
 

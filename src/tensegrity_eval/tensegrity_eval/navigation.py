@@ -35,8 +35,8 @@ from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .backend import BackendError, LinkLost
 from .executor import GaitExecutor
-from .planner import (Plan, PlannerError, PlannerSettings, State, Step, Transition,
-                      TransitionModel, heading, plan)
+from .planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,
+                      Transition, TransitionModel, heading, plan)
 
 
 @dataclass
@@ -275,9 +275,10 @@ STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000,
                                 time_budget=math.inf)  # results independent of the machine
 #: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
 STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
-#: (planner, re-planning): recovery pricing only matters with re-planning
-STUDY_VARIANTS = (("robust", True), ("fewest", True), ("recovery", True), ("robust", False),
-                  ("fewest", False))
+#: (planner, re-planning): every objective of OBJECTIVES with re-planning, then those
+#: that do not price failures without (recovery pricing only matters with re-planning)
+STUDY_VARIANTS = (tuple((o, True) for o in OBJECTIVES)
+                  + tuple((o, False) for o, obj in OBJECTIVES.items() if not obj.needs_failures))
 
 
 def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit: int = 40,

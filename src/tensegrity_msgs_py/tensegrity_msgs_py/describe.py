@@ -91,6 +91,9 @@ TABLES: dict[str, Callable[[], str]] = {
     "hw_parameters": _lazy("tensegrity_hw.hw_node:settings_markdown"),
     "campaign_settings": _lazy("tensegrity_eval.campaign:settings_markdown"),
     "eval_parameters": _lazy("tensegrity_eval.eval_node:settings_markdown"),
+    "analyses": _lazy("tensegrity_eval.campaign:analyses_markdown"),
+    "campaign_engines": _lazy("tensegrity_eval.engines:engines_markdown"),
+    "objectives": _lazy("tensegrity_eval.planner:objectives_markdown"),
     "navigator_parameters": _lazy("tensegrity_eval.navigator_node:settings_markdown"),
 }
 

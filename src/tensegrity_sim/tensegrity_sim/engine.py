@@ -30,10 +30,11 @@ from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
 
 from .config import ENGINES, RESET_SETTLE_TIMEOUT, SimConfig, SimConfigError
 
+#: numpy's einsum without its Python dispatch (the twins' hot path; same results)
 try:  # numpy.einsum calls this C routine when optimize is off (its default)
-    from numpy._core._multiarray_umath import c_einsum as _einsum
+    from numpy._core._multiarray_umath import c_einsum as einsum
 except ImportError:  # pragma: no cover - another numpy layout: the public function
-    _einsum = np.einsum
+    einsum = np.einsum
 
 #: Position gain of the actuator servo [1/s]: speed = clip(KP (L* - L), +-v_max).
 ACTUATOR_KP = 20.0
@@ -59,7 +60,7 @@ class PhysicsError(RuntimeError):
 PLACEMENT_CACHE = 8
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Smallest rotation matrix taking unit vector a onto unit vector b."""
     a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
     v, c = np.cross(a, b), float(np.dot(a, b))
@@ -82,7 +83,7 @@ def placement_rotation(face: str) -> np.ndarray:
     desc = robot_description()
     f = desc.face(face)
     canonical = CANONICAL_FACES[f.kind]
-    r_c = _rotation_between(np.array(desc.face(canonical).normal), np.array([0.0, 0.0, -1.0]))
+    r_c = rotation_between(np.array(desc.face(canonical).normal), np.array([0.0, 0.0, -1.0]))
     g = element_mapping(canonical, face)
     r = r_c @ g.matrix.T
     if np.linalg.det(r) < 0:
@@ -90,7 +91,7 @@ def placement_rotation(face: str) -> np.ndarray:
     return r
 
 
-def _quat_from_matrix(m: np.ndarray) -> tuple[float, float, float, float]:
+def quat_from_matrix(m: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w) quaternion of a rotation matrix."""
     t = np.trace(m)
     if t > 0:
@@ -430,7 +431,7 @@ class TwinBase:
 
     def actuator_lengths(self) -> np.ndarray:
         d = self.P[1::2] - self.P[0::2]
-        return np.sqrt(_einsum("ij,ij->i", d, d))
+        return np.sqrt(einsum("ij,ij->i", d, d))
 
     def actuator_rates(self) -> np.ndarray:
         d = self.P[1::2] - self.P[0::2]

@@ -55,7 +55,7 @@ from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .config import SimConfig
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, SERVO_PERIOD,
-                     PhysicsError, TwinBase, _quat_from_matrix, _rotation_between)
+                     PhysicsError, TwinBase, quat_from_matrix, rotation_between)
 
 #: Stiffness of the servo: each actuator is a joint-equality constraint holding the slide
 #: on the servo's reference, with MuJoCo's solref time constant SERVO_TIMECONST_STEPS x
@@ -317,8 +317,8 @@ class MuJoCoPhysics(TwinBase):
         for s, (a, b) in enumerate(self._desc.struts):
             pa, pbp = nodes_ref[a], nodes_ref[b]
             axis = (pbp - pa) / np.linalg.norm(pbp - pa)
-            rot = _rotation_between(np.array([1.0, 0, 0]), rotation @ axis)
-            x, y, z, w = _quat_from_matrix(rot)
+            rot = rotation_between(np.array([1.0, 0, 0]), rotation @ axis)
+            x, y, z, w = quat_from_matrix(rot)
             q = self._free[s]
             d.qpos[q:q + 3] = rotation @ pa + offset
             d.qpos[q + 3:q + 7] = (w, x, y, z)
@@ -328,7 +328,7 @@ class MuJoCoPhysics(TwinBase):
         if c.payload_mode == "body":
             self._box = bid("box")
             q = int(m.jnt_qposadr[jid("box")])
-            x, y, z, w = _quat_from_matrix(rotation)
+            x, y, z, w = quat_from_matrix(rotation)
             d.qpos[q:q + 3] = offset
             d.qpos[q + 3:q + 7] = (w, x, y, z)
         self._gravity = np.array(c.gravity_vector)

@@ -39,7 +39,7 @@ from .config import SimConfig
 # the engine-neutral names, importable from here as before
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY,  # noqa: F401
                      PLACEMENT_CACHE, SERVO_PERIOD, SOLVER_ITERATIONS, Observation,
-                     PhysicsError, TwinBase, _einsum, _quat_from_matrix, _rotation_between,
+                     PhysicsError, TwinBase, einsum, quat_from_matrix, rotation_between,
                      placement_rotation)
 
 _ZERO3 = np.zeros(3)
@@ -213,9 +213,9 @@ class TensegrityPhysics(TwinBase):
         for s, (a, b) in enumerate(self._desc.struts):
             pa, pbp = nodes_ref[a], nodes_ref[b]
             axis = (pbp - pa) / np.linalg.norm(pbp - pa)
-            rot = _rotation_between(np.array([1.0, 0, 0]), rotation @ axis)
+            rot = rotation_between(np.array([1.0, 0, 0]), rotation @ axis)
             body = pb.loadURDF(path, basePosition=(rotation @ pa + offset).tolist(),
-                               baseOrientation=_quat_from_matrix(rot),
+                               baseOrientation=quat_from_matrix(rot),
                                flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
             got = pb.getDynamicsInfo(body, 0, physicsClientId=cid)[0]
             if abs(got - m) > 1e-12 * max(1.0, m):
@@ -236,7 +236,7 @@ class TensegrityPhysics(TwinBase):
             shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=(BOX_SIZE / 2).tolist(),
                                             physicsClientId=cid)
             self._box = pb.createMultiBody(c.payload_mass, shape, basePosition=offset.tolist(),
-                                           baseOrientation=_quat_from_matrix(rotation),
+                                           baseOrientation=quat_from_matrix(rotation),
                                            physicsClientId=cid)
             pb.changeDynamics(self._box, -1, linearDamping=0.0, angularDamping=0.0,
                               lateralFriction=c.friction, physicsClientId=cid)
@@ -307,10 +307,10 @@ class TensegrityPhysics(TwinBase):
         D = self._C @ X  # cable vectors i -> j and their rates
         d = D[:, :3]
         # numpy's einsum without its Python dispatch (the same C routine it calls)
-        L = np.sqrt(_einsum("ij,ij->i", d, d))
+        L = np.sqrt(einsum("ij,ij->i", d, d))
         u = d / L[:, None]
         L0 = self._cable_L0
-        T = self._k * (L - L0) + self._c * _einsum("ij,ij->i", D[:, 3:], u)
+        T = self._k * (L - L0) + self._c * einsum("ij,ij->i", D[:, 3:], u)
         # tension only; a slack cable (L <= L0) carries exactly nothing
         T *= L > L0
         np.maximum(T, 0.0, out=T)

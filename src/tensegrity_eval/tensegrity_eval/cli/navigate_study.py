@@ -11,15 +11,20 @@ from .common import model, physics_flag
 
 
 def add_parser(sub) -> None:
+    from ..planner import OBJECTIVES
+
     ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
                         "sampled parameters: robust vs fewest gaits, with/without re-planning")
     ns.add_argument("--samples", type=int, default=20)
     ns.add_argument("--seed", type=int, default=seeds.NAVIGATION,
                     help=f"sample seed (default {seeds.NAVIGATION})")
     ns.add_argument("--step-limit", type=int, default=40)
-    ns.add_argument("--planners", default="robust,fewest,recovery",
-                    help="objectives to compare (default robust,fewest,recovery; recovery "
-                         "runs with re-planning only)")
+    every = ",".join(OBJECTIVES)
+    replanning = [o.name for o in OBJECTIVES.values() if o.needs_failures]
+    ns.add_argument("--planners", default=every,
+                    help=f"objectives to compare (default {every}"
+                         + (f"; {', '.join(replanning)} runs with re-planning only"
+                            if replanning else "") + ")")
     ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     physics_flag(ns)
     ns.add_argument("--model", help="transition model JSON (default: the packaged one)")

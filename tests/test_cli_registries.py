@@ -1,0 +1,183 @@
+"""One place for each kind of thing the commands choose between: a campaign kind
+(``campaign.ANALYSES``), a planner objective (``planner.OBJECTIVES``) or a campaign
+engine (``engines.ENGINES``) registered there is offered by the CLI, the nodes'
+parameters, the campaign launch file and the docs tables, none of them edited; and the
+CLI is one module per command (``cli.COMMANDS``)."""
+from __future__ import annotations
+
+import ast
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from tensegrity_eval import campaign, engines, planner
+from tensegrity_eval.cli import COMMANDS, build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+LAUNCH = ROOT / "src/tensegrity_eval/launch/campaign.launch.py"
+
+
+@pytest.fixture
+def dummy_analysis(monkeypatch):
+    """A third campaign kind: the sensitivity plan's design runs only."""
+    def plan_dummy(config):
+        return [s for s in campaign.plan_sensitivity(config) if s.trial_id.endswith("-design")]
+
+    entry = replace(campaign.ANALYSES["sensitivity"], name="dummy", plan=plan_dummy,
+                    description="design runs only",
+                    report=lambda outcomes, out, files: ["## Dummy", f"{len(outcomes)} trials"])
+    monkeypatch.setitem(campaign.ANALYSES, "dummy", entry)
+    return entry
+
+
+def test_an_unregistered_analysis_is_refused_by_the_cli():
+    with pytest.raises(SystemExit) as e:
+        build_parser().parse_args(["campaign", "dummy"])
+    assert e.value.code == 2
+
+
+def test_a_registered_analysis_is_a_campaign_choice_of_the_cli(dummy_analysis):
+    assert build_parser().parse_args(["campaign", "dummy"]).analysis == "dummy"
+
+
+def test_a_registered_analysis_is_a_choice_of_eval_nodes_analysis_parameter(dummy_analysis):
+    from tensegrity_eval.eval_node import EVAL_PARAMETERS, eval_parameters
+
+    (analysis,) = [p for p in eval_parameters() if p.name == "analysis"]
+    assert analysis.choices == ("robustness", "sensitivity", "dummy")
+    assert analysis.descriptor().additional_constraints == "one of robustness, sensitivity, dummy"
+    assert [p.choices for p in EVAL_PARAMETERS if p.name == "analysis"] == [analysis.choices]
+
+
+def test_the_campaign_launch_offers_the_registered_analyses(dummy_analysis):
+    """The launch file names no analysis but its default: its choices and description
+    are expressions of ANALYSES (evaluated here; launch itself is not installed)."""
+    tree = ast.parse(LAUNCH.read_text())
+    doc = tree.body[0].value
+    texts = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+             and isinstance(n.value, str) and n is not doc]
+    assert not [t for t in texts if "sensitivity" in t]
+    (arg,) = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+              and getattr(n.func, "id", None) == "DeclareLaunchArgument"
+              and ast.literal_eval(n.args[0]) == "analysis"]
+    kw = {k.arg: k.value for k in arg.keywords}
+    env = {"ANALYSES": campaign.ANALYSES}
+    assert eval(compile(ast.Expression(kw["choices"]), "launch", "eval"), env) == [
+        "robustness", "sensitivity", "dummy"]
+    assert eval(compile(ast.Expression(kw["description"]), "launch", "eval"), env) == (
+        "robustness | sensitivity | dummy")
+
+
+def test_a_registered_analysis_is_in_the_docs_table(dummy_analysis):
+    assert "| `dummy` | design runs only | no |" in campaign.analyses_markdown()
+
+
+def test_a_registered_analysis_plans_its_trials_through_its_entry(dummy_analysis):
+    config = campaign.load_config("dummy", overrides={"gaits": [1, 10]})
+    specs = campaign.plan(config)
+    assert [s.trial_id for s in specs] == ["g01-design", "g10-design"]
+    assert campaign.trial_extra(specs[0], config.analysis)["analysis"] == "dummy"
+
+
+def test_a_registered_analysis_that_cannot_run_on_the_robot_is_refused_there(dummy_analysis):
+    with pytest.raises(campaign.CampaignConfigError,
+                       match="the dummy analysis needs the twin"):
+        campaign.load_config("dummy", overrides={"backend": "hw"})
+
+
+def test_a_registered_analysis_writes_its_part_of_the_report(dummy_analysis, tmp_path):
+    from tensegrity_eval.report import write_report
+
+    write_report([], tmp_path)
+    assert "\n## Dummy\n0 trials\n" in (tmp_path / "report.md").read_text()
+
+
+@pytest.fixture
+def dummy_objective(monkeypatch):
+    """A fourth objective: the robust objective's costs under another name."""
+    entry = replace(planner.OBJECTIVES["robust"], name="dummy", description="a test objective")
+    monkeypatch.setitem(planner.OBJECTIVES, "dummy", entry)
+    return entry
+
+
+def test_a_registered_objective_is_a_navigate_objective_of_the_cli(dummy_objective):
+    args = build_parser().parse_args(["navigate", "--goal", "1,0", "--objective", "dummy"])
+    assert args.objective == "dummy"
+
+
+def test_an_unregistered_objective_is_refused_by_the_cli():
+    with pytest.raises(SystemExit) as e:
+        build_parser().parse_args(["navigate", "--goal", "1,0", "--objective", "dummy"])
+    assert e.value.code == 2
+
+
+def test_a_registered_objective_is_a_choice_of_the_navigator_nodes_objective(dummy_objective):
+    from tensegrity_eval.navigator_node import navigator_parameters
+
+    assert navigator_parameters()["objective"].choices == ("robust", "fewest", "recovery",
+                                                           "dummy")
+    assert "| `dummy` | a test objective |" in planner.objectives_markdown()
+
+
+def _model_and_start():
+    from tensegrity_eval.navigator_node import default_model_path
+
+    return (planner.TransitionModel.load(default_model_path()),
+            planner.State("TC-6", 0.0, (0.0, 0.0)))
+
+
+def _gaits(p) -> list[int]:
+    return [s.transition.gait.gait_id for s in p.steps]
+
+
+def test_a_registered_objective_plans_with_its_own_costs(dummy_objective):
+    """The dummy prices gaits as robust does: it finds the robust plan, which is not the
+    fewest-gaits plan to the same goal (so the costs, not the name, decide)."""
+    model, start = _model_and_start()
+    dummy = planner.plan(model, start, (1.0, 0.0), "dummy")
+    assert dummy.objective == "dummy"
+    assert _gaits(dummy) == _gaits(planner.plan(model, start, (1.0, 0.0), "robust"))
+    assert _gaits(dummy) != _gaits(planner.plan(model, start, (1.0, 0.0), "fewest"))
+
+
+def test_the_plan_command_prints_a_plan_for_every_registered_objective(dummy_objective, capsys):
+    assert main(["plan", "--goal", "1,0"]) == 0
+    heads = [line.split(" plan:")[0] for line in capsys.readouterr().out.splitlines()
+             if " plan: " in line]
+    assert heads == ["robust", "fewest", "recovery", "dummy"]
+
+
+def test_a_registered_engine_is_a_campaign_engine_of_the_cli(monkeypatch):
+    monkeypatch.setitem(engines.ENGINES, "dummy", engines.Engine("dummy", "a test engine",
+                                                                 in_process=True))
+    ap = build_parser()
+    assert ap.parse_args(["campaign", "robustness", "--engine", "dummy"]).engine == "dummy"
+    assert ap.parse_args(["gaits", "search", "--engine", "dummy"]).engine == "dummy"
+    assert "| `dummy` | a test engine | no |" in engines.engines_markdown()
+
+
+def test_the_graph_engine_is_no_engine_of_the_in_process_gait_search():
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["gaits", "search", "--engine", "graph"])
+
+
+def _leaves(parser, path=()):
+    """(command words, the function it runs) of every leaf command."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _leaves(sub, (*path, name))
+            return
+    yield path, parser.get_default("func")
+
+
+def test_every_command_runs_a_function_of_its_own_module_in_commands():
+    leaves = dict(_leaves(build_parser()))
+    assert len(leaves) == 15
+    modules = {m.__name__ for m in COMMANDS}
+    for words, func in leaves.items():
+        assert func.__module__ in modules, words
+        assert func.__module__.rsplit(".", 1)[1] == words[0].replace("-", "_"), words
