@@ -223,3 +223,16 @@ def write(points: Sequence[TrialPoint], out_dir: str | Path, header: str = "") -
           + (f"**{dt * 1e3:g} ms**." if dt is not None else "**none** of the coarser steps.")]
     (out / "convergence.md").write_text("\n".join(md) + "\n")
     return out / "convergence.md"
+
+
+def summarise_again(report_dir: str | Path, header: str) -> tuple[Path, list[StepSummary]]:
+    """The report of an earlier run in ``report_dir`` rebuilt from its
+    convergence_trials.csv (no trial runs): convergence.md's first paragraph says where
+    the trials came from (the earlier report's first paragraph, else "an earlier run")
+    and then ``header`` (how it was summarised again). Returns (convergence.md, summary)."""
+    d = Path(report_dir)
+    points = load_points(d / "convergence_trials.csv")
+    old = d / "convergence.md"
+    first = old.read_text().splitlines()[2] if old.exists() else ""
+    path = write(points, d, f"Trials: {first.strip() or 'an earlier run'} {header}")
+    return path, summarise(points)

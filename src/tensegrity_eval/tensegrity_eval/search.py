@@ -627,6 +627,22 @@ class SearchResult:
     directional: GaitLibrary
     log: list[dict]
 
+    def save(self, out_dir) -> list:
+        """Write the libraries (gaits.json: the study set, when there is one;
+        directional_gaits.json) and search_log.csv into directory ``out_dir``; returns
+        their paths."""
+        from pathlib import Path
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = []
+        if self.study is not None:
+            self.study.save(out / "gaits.json")
+            files.append(out / "gaits.json")
+        self.directional.save(out / "directional_gaits.json")
+        (out / "search_log.csv").write_text(log_csv(self.log))
+        return files + [out / "directional_gaits.json", out / "search_log.csv"]
+
 
 def _feasible_samples(pool: TrialPool, start: str, seed: int, n: int) -> list[dict]:
     """The first ``n`` samples (of a draw of 2n) on which the robot stands on ``start``."""

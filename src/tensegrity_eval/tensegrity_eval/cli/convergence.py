@@ -32,20 +32,14 @@ def run(args) -> int:
     from ..campaign import CampaignConfigError, load_config
 
     if args.report:
-        from pathlib import Path
-
         try:
-            points = cv.load_points(Path(args.report) / "convergence_trials.csv")
+            path, summary = cv.summarise_again(
+                args.report, f"Summarised again by `tensegrity-eval convergence --report "
+                f"{args.report}` at commit {code_version()}.")
         except cv.ConvergenceError as e:
             print(f"tensegrity-eval convergence: {e}", file=sys.stderr)
             return 2
-        old = Path(args.report) / "convergence.md"
-        first = old.read_text().splitlines()[2] if old.exists() else ""
-        header = (f"Trials: {first.strip() or 'an earlier run'} Summarised again by "
-                  f"`tensegrity-eval convergence --report {args.report}` at commit "
-                  f"{code_version()}.")
-        path = cv.write(points, args.report, header)
-        print(cv.table(cv.summarise(points)))
+        print(cv.table(summary))
         print(f"report: {path}")
         return 0
 

@@ -78,7 +78,7 @@ def run_search(args) -> int:
 
     from ..engines import EngineError
     from ..gait import default_library_path
-    from ..search import SearchError, SearchSettings, log_csv, rung_summary, run_search
+    from ..search import SearchError, SearchSettings, rung_summary, run_search
 
     s = SearchSettings()
     try:
@@ -105,13 +105,10 @@ def run_search(args) -> int:
         except (SearchError, EngineError) as e:
             print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
             return 1
-    if res.study is not None:
-        res.study.save(out / "gaits.json")
-    else:
+    if res.study is None:
         print("no study set: the search did not cover TC-6 and TO-5 with 3, 4 and 5 actuators",
               file=sys.stderr)
-    res.directional.save(out / "directional_gaits.json")
-    (out / "search_log.csv").write_text(log_csv(res.log))
+    res.save(out)
     print(rung_summary(res.log))
     print(f"wrote {len(res.directional.gaits)} directional gaits"
           f"{'' if res.study is None else ' and the 18-gait study set'} and the search log to "
