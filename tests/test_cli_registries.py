@@ -117,6 +117,7 @@ def test_a_registered_objective_is_a_choice_of_the_navigator_nodes_objective(dum
 
     assert navigator_parameters()["objective"].choices == ("robust", "fewest", "recovery",
                                                            "dummy")
+    assert navigator_parameters()["objective"].doc.endswith(", or a test objective")
     assert "| `dummy` | a test objective |" in planner.objectives_markdown()
 
 

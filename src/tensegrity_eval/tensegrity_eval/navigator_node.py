@@ -160,6 +160,13 @@ def _watch(node, backend, workers, target: str) -> None:
 #: The executor's poll through the ROS graph [s]: the campaigns' (CAMPAIGN_SETTINGS).
 GRAPH_POLL = CAMPAIGN_SETTINGS["poll"].default
 
+def _either(items: Sequence[str]) -> str:
+    """``a, b, or c`` (``a or b``; ``a``)."""
+    if len(items) < 3:
+        return " or ".join(items)
+    return ", ".join(items[:-1]) + ", or " + items[-1]
+
+
 def navigator_parameters() -> Settings:
     """The navigator node's parameters (read when it starts); ``objective`` offers the
     objectives registered in :data:`.planner.OBJECTIVES`."""
@@ -168,9 +175,8 @@ def navigator_parameters() -> Settings:
                 "required)", read_only=True),
         Setting("kind", "sim", "the robot node: sim_node or hw_node", choices=("sim", "hw"),
                 read_only=True),
-        Setting("objective", "robust", "planner: most likely to run as planned, fewest gaits, "
-                "or fewest expected gaits pricing where failures end",
-                choices=tuple(OBJECTIVES)),
+        Setting("objective", "robust", "planner: " + _either(
+                    [o.description for o in OBJECTIVES.values()]), choices=tuple(OBJECTIVES)),
         Setting("replan", True, "plan again from what was observed after a gait lands "
                 "elsewhere"),
         Setting("model", "", "transition model JSON ('' = the packaged one)", read_only=True),
