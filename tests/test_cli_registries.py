@@ -182,3 +182,15 @@ def test_every_command_runs_a_function_of_its_own_module_in_commands():
     for words, func in leaves.items():
         assert func.__module__ in modules, words
         assert func.__module__.rsplit(".", 1)[1] == words[0].replace("-", "_"), words
+
+
+@pytest.mark.slow
+def test_a_registered_analysis_runs_as_a_campaign_end_to_end(dummy_analysis, tmp_path, capsys):
+    """The campaign command, the local engine and the report take the dummy kind as it
+    is registered: its plan (one design run), its table, its part of report.md."""
+    out = tmp_path / "dummy"
+    assert main(["campaign", "dummy", "--engine", "local", "--gaits", "10", "--workers", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    assert sorted(p.name for p in (out / "trials").glob("*.mcap")) == ["g10-design.mcap"]
+    assert "\n## Dummy\n1 trials\n" in (out / "report.md").read_text()
+    assert "1 trials in" in capsys.readouterr().out
