@@ -44,6 +44,7 @@ from .sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Ma
                        Sample, SamplingError, buildable, correlated_unit, default_marginals,
                        per_actuator_factors, percentile_values, random_unit, samples_from_unit)
 
+
 class CampaignConfigError(ValueError):
     """A campaign config field is missing, unknown, of the wrong type or out of range."""
 
@@ -361,8 +362,9 @@ def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str
               "actuators: correlation 1)")
         corr = 1.0
     else:
-        _need(ANALYSES[analysis].per_actuator, "actuation", "per_actuator applies to the robustness "
-              "analysis (the sensitivity analysis varies one shared parameter at a time)")
+        _need(ANALYSES[analysis].per_actuator, "actuation", "per_actuator applies to the "
+              "robustness analysis (the sensitivity analysis varies one shared parameter at a "
+              "time)")
     _need(d["backend"] == "sim" or (actuation == "shared" and stroke_end == "clipped"),
           "actuation" if actuation != "shared" else "stroke_end",
           "the hardware backend has its own actuators: the actuation design is the twin's")

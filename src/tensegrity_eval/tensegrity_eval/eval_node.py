@@ -3,10 +3,11 @@
 ``ros2 run tensegrity_eval eval_node --ros-args -p analysis:=robustness -p workers:=2``
 
 Parameters (:func:`eval_parameters`, declared with descriptors, read-only: read at
-start): ``analysis`` (a campaign kind of :data:`.campaign.ANALYSES`), ``config`` (YAML path, optional),
-``out`` (output directory), ``workers`` (parallel sim nodes), ``namespaces`` (robots to
-use; empty = start ``workers`` sim nodes in namespaces /tensegrity_w0.. itself),
-``samples`` (overrides the config when > 0), ``gaits`` (ids; empty = config). The
+start): ``analysis`` (a campaign kind of :data:`.campaign.ANALYSES`), ``config`` (YAML
+path, optional), ``out`` (output directory), ``workers`` (parallel sim nodes),
+``namespaces`` (robots to use; empty = start ``workers`` sim nodes in namespaces
+/tensegrity_w0.. itself), ``samples`` (overrides the config when > 0), ``gaits`` (ids;
+empty = config). The
 campaign runs on this node, so ``ros2 param list /eval_node`` shows them meanwhile.
 Running sim nodes given in ``namespaces`` are switched to the campaign's stepping mode
 for the campaign; every parameter it changed on them is set back afterwards.
