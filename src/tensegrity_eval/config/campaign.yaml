@@ -13,7 +13,7 @@ parameters: {}              # per-parameter overrides {name: {mean, std, distrib
 percentiles: [10, 50, 90]   # sensitivity: percentiles of each parameter (must include 50)
 backend: sim                # the twin (sim nodes) or the robot (hw node); one of sim, hw
 workers: 0                  # parallel sim nodes or worker processes (0 = one per core of this machine; [0, 64]
-settle_timeout: 15.0        # per executor phase, after the slew time; [1, 600] s
+settle_timeout: 15.0        # per executor phase, after the slew time (the gait search, the transition model and the studies run with the campaign's); [1, 600] s
 physics: pybullet           # the twin's physics engine (sim backend; one of pybullet, mujoco
 poll: 0.2                   # the executor looks at the robot every poll s of sim time (the campaign's state rate; [0.001, 1] s
 actuation: shared           # the actuation-length error: one factor shared by all actuators (the paper's), or each actuator's own, drawn with the same marginal (docs/parameters.md); one of shared, per_actuator

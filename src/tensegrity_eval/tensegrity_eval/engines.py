@@ -20,14 +20,40 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 from .campaign import CampaignConfig, TrialOutcome, TrialSpec, run_campaign_trial
 from .runner import CampaignRunner, out_dir_lock
-from .runtime import POOL_ENGINES, Pool, RuntimeSetupError, WorkerLost, twin
+from .runtime import Pool, RuntimeSetupError, WorkerLost, twin
 
-ENGINES = ("graph",) + POOL_ENGINES
+
+@dataclass(frozen=True)
+class Engine:
+    """Where a campaign's trials run: one entry of :data:`ENGINES`, the one place an
+    engine is named (the CLI's ``--engine`` choices and help read it)."""
+
+    name: str
+    description: str  #: what runs the trials, for the help and the docs
+    in_process: bool  #: the in-process twin (no ROS graph): run by :func:`run_engine`
+
+
+#: The campaign engines, by name (the first is the CLI's default).
+ENGINES: dict[str, Engine] = {e.name: e for e in (
+    Engine("graph", "sim/hw nodes through ROS 2", in_process=False),
+    Engine("local", "the in-process twin on worker processes", in_process=True),
+    Engine("dask", "the in-process twin on a Dask cluster (a 127.0.0.1 LocalCluster of "
+           "--workers, or --scheduler)", in_process=True),
+)}
+
+
+def engines_markdown() -> str:
+    """The docs table of the campaign engines (:data:`ENGINES`)."""
+    lines = ["| engine | where the trials run | ROS graph |", "|---|---|---|"]
+    lines += [f"| `{e.name}` | {e.description} | {'no' if e.in_process else 'yes'} |"
+              for e in ENGINES.values()]
+    return "\n".join(lines)
 
 
 class EngineError(RuntimeError):
@@ -143,7 +169,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
 
     if engine not in ENGINES:
         raise EngineError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
-    if engine == "graph":
+    if not ENGINES[engine].in_process:  # the ROS graph
         from .graph import run_campaign
 
         return run_campaign(config, out, namespaces=namespaces, progress=progress,

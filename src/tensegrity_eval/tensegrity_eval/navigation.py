@@ -37,8 +37,8 @@ from .backend import BackendError, LinkLost
 from .campaign import campaign_executor
 from .executor import ExecutorSettings
 from .trial import Trial, run_trial
-from .planner import (Plan, PlannerError, PlannerSettings, State, Step, Transition,
-                      TransitionModel, heading, plan)
+from .planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,
+                      Transition, TransitionModel, heading, plan)
 
 
 @dataclass
@@ -279,9 +279,10 @@ STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000,
                                 time_budget=math.inf)  # results independent of the machine
 #: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
 STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
-#: (planner, re-planning): recovery pricing only matters with re-planning
-STUDY_VARIANTS = (("robust", True), ("fewest", True), ("recovery", True), ("robust", False),
-                  ("fewest", False))
+#: (planner, re-planning): every objective of OBJECTIVES with re-planning, then those
+#: that do not price failures without (recovery pricing only matters with re-planning)
+STUDY_VARIANTS = (tuple((o, True) for o in OBJECTIVES)
+                  + tuple((o, False) for o, obj in OBJECTIVES.items() if not obj.needs_failures))
 
 
 def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit: int = 40,
@@ -395,3 +396,21 @@ def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]]:
+    """The navigation study's files in directory ``out``: the runs
+    (navigation_runs.json), the figure (navigation.png) and navigation.md (``header``:
+    its first paragraph, how it was produced). Returns (navigation.md's path, the table)."""
+    import json
+    from pathlib import Path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = study_table(rows)
+    (out / "navigation_runs.json").write_text(json.dumps(list(rows), indent=0) + "\n")
+    plot_study(rows, table, out / "navigation.png")
+    md = ("# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
+          + header + "\n\n" + study_markdown(table) + "\n![navigation](navigation.png)\n")
+    (out / "navigation.md").write_text(md)
+    return out / "navigation.md", table
