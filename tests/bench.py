@@ -115,9 +115,9 @@ def _engine_run(engine: str, samples: int, workers: int, out: str,
     """(wall s, total sim s of the trials, results.csv bytes) of one robustness campaign."""
     from pathlib import Path
 
-    from tensegrity_eval.campaign import load_config
-    from tensegrity_eval.engines import run_engine
-    from tensegrity_eval.graph import run_campaign
+    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.graph import run_campaign
 
     config = load_config("robustness", overrides={"samples": samples, "workers": workers,
                                                   "physics": physics})
@@ -157,9 +157,9 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     import tempfile
     from pathlib import Path
 
-    from tensegrity_eval.backend import BackendError, TwinBackend
-    from tensegrity_eval.campaign import dispatch_order, load_config, plan, run_campaign_trial
-    from tensegrity_eval.runtime import twin as _twin
+    from tensegrity_eval.trial.backend import BackendError, TwinBackend
+    from tensegrity_eval.campaigns.campaign import dispatch_order, load_config, plan, run_campaign_trial
+    from tensegrity_eval.runtime.pool import twin as _twin
 
     config = load_config("robustness", overrides={"samples": samples, "workers": 1})
     spent = [0.0]

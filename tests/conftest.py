@@ -117,9 +117,9 @@ def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None
     """Run :data:`SMALL_CAMPAIGN` into ``out`` on ``engine`` ("graph": sim nodes through
     the ROS graph; "local", "dask": in-process) with ``workers`` and ``physics`` (None:
     the config's default); returns ``out``."""
-    from tensegrity_eval.campaign import load_config
-    from tensegrity_eval.engines import run_engine
-    from tensegrity_eval.graph import run_campaign
+    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.graph import run_campaign
 
     overrides = {**SMALL_CAMPAIGN, "workers": workers}
     if physics is not None:
@@ -139,8 +139,8 @@ def model():
     slope direction 0 and used for all four directions: enough for a short run)."""
     import math
 
-    from tensegrity_eval.gait import Gait
-    from tensegrity_eval.planner import GaitResponse, TransitionModel, response_trial
+    from tensegrity_eval.trial.gait import Gait
+    from tensegrity_eval.planning.planner import GaitResponse, TransitionModel, response_trial
     from tensegrity_msgs_py import parameters as P
 
     dirs = (0.0, math.pi / 2, math.pi, -math.pi / 2)

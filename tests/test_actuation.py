@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from tensegrity_eval.campaign import (CampaignConfigError, CampaignError, load_config,
+from tensegrity_eval.campaigns.campaign import (CampaignConfigError, CampaignError, load_config,
                                       load_outcomes, plan)
-from tensegrity_eval.mcaplog import read_trial_metadata, trial_files
-from tensegrity_eval.sampling import ACTUATOR_FACTOR_NAMES, per_actuator_factors
+from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
+from tensegrity_eval.campaigns.sampling import ACTUATOR_FACTOR_NAMES, per_actuator_factors
 from tensegrity_sim.config import ENGINES, SimConfig, SimConfigError
 from tensegrity_sim.engine import make_twin
 
@@ -169,7 +169,7 @@ def test_correlation_one_gives_every_actuator_the_shared_factor_bit_for_bit():
 
 
 def test_a_correlation_outside_0_1_is_refused_by_the_sampler():
-    from tensegrity_eval.sampling import SamplingError, default_marginals
+    from tensegrity_eval.campaigns.sampling import SamplingError, default_marginals
 
     with pytest.raises(SamplingError, match=r"actuation correlation must be in \[0, 1\], got 1.2"):
         per_actuator_factors(np.array([0.5]), 1, default_marginals()["actuation_factor"], 1.2)
@@ -215,8 +215,8 @@ PER_ACTUATOR = {"actuation": "per_actuator", "actuation_correlation": 0.3}
 
 
 def _run(out: Path, engine: str = "local", **overrides) -> Path:
-    from tensegrity_eval.engines import run_engine
-    from tensegrity_eval.graph import run_campaign
+    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.graph import run_campaign
 
     config = load_config("robustness", overrides={**OVERRIDES, **overrides})
     if engine == "graph":

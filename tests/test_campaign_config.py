@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from tensegrity_eval.campaign import CampaignConfigError, load_config, plan
+from tensegrity_eval.campaigns.campaign import CampaignConfigError, load_config, plan
 
 
 def write(tmp_path, text: str):

@@ -11,9 +11,9 @@ import time
 import pytest
 import yaml
 
-from tensegrity_eval.campaign import load_config, load_outcomes, plan
-from tensegrity_eval.graph import run_campaign
-from tensegrity_eval.mcaplog import (PART_SUFFIX, read_trial_record,
+from tensegrity_eval.campaigns.campaign import load_config, load_outcomes, plan
+from tensegrity_eval.runtime.graph import run_campaign
+from tensegrity_eval.logs.mcaplog import (PART_SUFFIX, read_trial_record,
                                     trial_files)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -95,8 +95,8 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from tensegrity_eval.campaign import CAMPAIGN_PUBLISH_RATE
-    from tensegrity_eval.mcaplog import iter_messages
+    from tensegrity_eval.campaigns.campaign import CAMPAIGN_PUBLISH_RATE
+    from tensegrity_eval.logs.mcaplog import iter_messages
 
     period = 1.0 / CAMPAIGN_PUBLISH_RATE
     _, out, _, _ = robustness

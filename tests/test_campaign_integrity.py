@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.backend import LinkLost, TwinBackend
-from tensegrity_eval.campaign import CampaignError, load_config, load_outcomes
-from tensegrity_eval.runner import CampaignRunner, out_dir_lock
-from tensegrity_eval.mcaplog import LogError, trial_files, validate_trial_file
+from tensegrity_eval.trial.backend import LinkLost, TwinBackend
+from tensegrity_eval.campaigns.campaign import CampaignError, load_config, load_outcomes
+from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
+from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 
@@ -217,7 +217,7 @@ def test_a_flipped_byte_inside_a_chunk_of_messages_is_detected(tmp_path, finishe
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
-    from tensegrity_eval.mcaplog import TrialLog, read_trial_metadata
+    from tensegrity_eval.logs.mcaplog import TrialLog, read_trial_metadata
     from tensegrity_msgs_py import interfaces as I
 
     record, extra = read_trial_metadata(finished / "trials" / "g10-s000.mcap")

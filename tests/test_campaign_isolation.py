@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.mcaplog import iter_messages, trial_files, validate_trial_file
+from tensegrity_eval.logs.mcaplog import iter_messages, trial_files, validate_trial_file
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -1,6 +1,6 @@
 """The eval node's campaign feedback (``~/progress``), result (``~/result``) and cancel
 (``~/cancel``): the parts of a campaign action that the installed interfaces allow
-(tensegrity_eval.progress says why no action type)."""
+(tensegrity_eval.nodes.progress says why no action type)."""
 from __future__ import annotations
 
 import json
@@ -11,8 +11,8 @@ import sys
 
 import pytest
 
-from tensegrity_eval.mcaplog import trial_files
-from tensegrity_eval.progress import Progress, progress_at_start
+from tensegrity_eval.logs.mcaplog import trial_files
+from tensegrity_eval.nodes.progress import Progress, progress_at_start
 
 
 def test_progress_counts_the_trials_found_on_disk_and_this_runs_and_estimates_the_rest():
@@ -50,7 +50,7 @@ def test_cancel_stops_the_campaign_keeps_the_finished_trials_and_it_resumes(ros,
 
     out = tmp_path / "out"
     ns = f"/progress_{os.getpid()}"
-    args = [sys.executable, "-m", "tensegrity_eval.eval_node", "--ros-args", "-r",
+    args = [sys.executable, "-m", "tensegrity_eval.nodes.eval_node", "--ros-args", "-r",
             f"__ns:={ns}", "-p", "samples:=3", "-p", "gaits:=[10, 1]", "-p", "workers:=1",
             "-p", f"out:={out}"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

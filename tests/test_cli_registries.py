@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval import campaign, engines, planner
+from tensegrity_eval.campaigns import campaign
+from tensegrity_eval.runtime.pool import engines
+from tensegrity_eval.planning import planner
 from tensegrity_eval.cli import COMMANDS, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,7 +44,7 @@ def test_a_registered_analysis_is_a_campaign_choice_of_the_cli(dummy_analysis):
 
 
 def test_a_registered_analysis_is_a_choice_of_eval_nodes_analysis_parameter(dummy_analysis):
-    from tensegrity_eval.eval_node import EVAL_PARAMETERS, eval_parameters
+    from tensegrity_eval.nodes.eval_node import EVAL_PARAMETERS, eval_parameters
 
     (analysis,) = [p for p in eval_parameters() if p.name == "analysis"]
     assert analysis.choices == ("robustness", "sensitivity", "dummy")
@@ -87,7 +89,7 @@ def test_a_registered_analysis_that_cannot_run_on_the_robot_is_refused_there(dum
 
 
 def test_a_registered_analysis_writes_its_part_of_the_report(dummy_analysis, tmp_path):
-    from tensegrity_eval.report import write_report
+    from tensegrity_eval.analysis.report import write_report
 
     write_report([], tmp_path)
     assert "\n## Dummy\n0 trials\n" in (tmp_path / "report.md").read_text()
@@ -113,7 +115,7 @@ def test_an_unregistered_objective_is_refused_by_the_cli():
 
 
 def test_a_registered_objective_is_a_choice_of_the_navigator_nodes_objective(dummy_objective):
-    from tensegrity_eval.navigator_node import navigator_parameters
+    from tensegrity_eval.nodes.navigator_node import navigator_parameters
 
     assert navigator_parameters()["objective"].choices == ("robust", "fewest", "recovery",
                                                            "dummy")
@@ -122,7 +124,7 @@ def test_a_registered_objective_is_a_choice_of_the_navigator_nodes_objective(dum
 
 
 def _model_and_start():
-    from tensegrity_eval.navigator_node import default_model_path
+    from tensegrity_eval.nodes.navigator_node import default_model_path
 
     return (planner.TransitionModel.load(default_model_path()),
             planner.State("TC-6", 0.0, (0.0, 0.0)))

@@ -1,7 +1,7 @@
 """The time-step convergence summary: agreement with the finest step decides."""
 from __future__ import annotations
 
-from tensegrity_eval.convergence import TrialPoint, chosen_step, summarise, table
+from tensegrity_eval.analysis.convergence import TrialPoint, chosen_step, summarise, table
 
 
 def _points(dt, outcomes, touching=3):

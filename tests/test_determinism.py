@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from conftest import run_small_campaign
-from tensegrity_eval.mcaplog import read_trial_record, trial_files
+from tensegrity_eval.logs.mcaplog import read_trial_record, trial_files
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from tensegrity_eval.campaign import load_config
+from tensegrity_eval.campaigns.campaign import load_config
 
 
 @pytest.mark.slow
@@ -11,8 +11,8 @@ def test_a_local_engine_trial_is_logged_in_strict_cdr_an_independent_reader_acce
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
-    from tensegrity_eval.engines import run_engine
-    from tensegrity_eval.mcaplog import read_trial_metadata, trial_files
+    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
 
     config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
     outcomes, files = run_engine(config, tmp_path, "local", progress=False)
@@ -31,7 +31,7 @@ def test_a_local_engine_trial_is_logged_in_strict_cdr_an_independent_reader_acce
 
 
 def test_a_dask_scheduler_that_is_not_there_is_refused_with_the_address(tmp_path):
-    from tensegrity_eval.engines import EngineError, run_engine
+    from tensegrity_eval.runtime.engines import EngineError, run_engine
 
     config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
     with pytest.raises(EngineError, match="no Dask scheduler answered at tcp://127.0.0.1:9"):
@@ -40,7 +40,7 @@ def test_a_dask_scheduler_that_is_not_there_is_refused_with_the_address(tmp_path
 
 
 def test_the_robot_cannot_run_on_an_in_process_engine(tmp_path):
-    from tensegrity_eval.engines import EngineError, run_engine
+    from tensegrity_eval.runtime.engines import EngineError, run_engine
 
     config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "backend": "hw"})
     with pytest.raises(EngineError, match="--engine graph --backend hw"):
@@ -55,9 +55,9 @@ def test_a_scheduler_without_the_dask_engine_is_a_usage_error():
 
 @pytest.mark.slow
 def test_search_trials_on_a_dask_cluster_equal_the_local_ones():
-    from tensegrity_eval.gait import Gait
-    from tensegrity_eval.planner import response_trial
-    from tensegrity_eval.runtime import Pool
+    from tensegrity_eval.trial.gait import Gait
+    from tensegrity_eval.planning.planner import response_trial
+    from tensegrity_eval.runtime.pool import Pool
     from tensegrity_msgs_py import parameters as P
 
     g = Gait(101, "TC-6", "TO-11", (0.056, 0.0, 0.0, -0.044, 0.0, -0.044))
@@ -100,7 +100,7 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
     from tensegrity_sim.broadcast import Broadcast
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
-    from tensegrity_eval.mcaplog import cdr_bytes, ros2msg_schema
+    from tensegrity_eval.logs.mcaplog import cdr_bytes, ros2msg_schema
 
     with TensegrityPhysics(SimConfig()) as ph:
         ph.run(0.1)
@@ -124,8 +124,8 @@ def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_
 
     script = tmp_path / "campaign_script.py"
     script.write_text(
-        "from tensegrity_eval.campaign import load_config\n"
-        "from tensegrity_eval.engines import run_engine\n"
+        "from tensegrity_eval.campaigns.campaign import load_config\n"
+        "from tensegrity_eval.runtime.engines import run_engine\n"
         "config = load_config('robustness', overrides={'samples': 1, 'gaits': [1], "
         "'workers': 1})\n"
         f"run_engine(config, {str(tmp_path / 'out')!r}, 'local', progress=False)\n")
@@ -144,7 +144,7 @@ def test_a_broadcast_builds_only_the_wanted_topics_with_the_same_messages_and_ma
     from tensegrity_sim.broadcast import Broadcast
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
-    from tensegrity_eval.mcaplog import cdr_bytes
+    from tensegrity_eval.logs.mcaplog import cdr_bytes
 
     logged = {I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC}
     full, part = Broadcast(), Broadcast()

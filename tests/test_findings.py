@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from tensegrity_eval import findings as F
-from tensegrity_eval.study import StudyConfigError, load_study_config, samples_needed
+from tensegrity_eval.analysis import findings as F
+from tensegrity_eval.analysis.study import StudyConfigError, load_study_config, samples_needed
 
 TYPES = ("TC-TO", "TO-TC")
 
@@ -138,7 +138,7 @@ def test_sobol_indices_find_the_parameter_that_decides_success():
     """SALib plumbing on a model whose answer is known: success iff the actuation factor
     exceeds 0.8 and travel grows with the slope -- the factor carries the success
     variance, the slope the travel variance."""
-    from tensegrity_eval.study import sobol_indices
+    from tensegrity_eval.analysis.study import sobol_indices
 
     cfg = load_study_config(None)
     cfg = type(cfg)(**{**cfg.__dict__, "sobol_n": 256, "sobol_n_start": 128})

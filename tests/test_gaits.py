@@ -8,9 +8,9 @@ import sys
 import pytest
 
 from tensegrity_msgs_py.robot import robot_description
-from tensegrity_eval.backend import TwinBackend
-from tensegrity_eval.executor import ExecutorSettings, GaitExecutor
-from tensegrity_eval.gait import Gait, GaitError, GaitLibrary, default_library_path
+from tensegrity_eval.trial.backend import TwinBackend
+from tensegrity_eval.trial.executor import ExecutorSettings, GaitExecutor
+from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 

@@ -75,9 +75,9 @@ def test_the_no_node_check_sees_a_process_that_initialises_rclpy(tmp_path):
 
 @pytest.mark.slow
 def test_eval_node_help_lists_every_parameter_with_its_default():
-    from tensegrity_eval.eval_node import EVAL_PARAMETERS
+    from tensegrity_eval.nodes.eval_node import EVAL_PARAMETERS
 
-    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.eval_node", "--help"],
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.nodes.eval_node", "--help"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     for p in EVAL_PARAMETERS:

@@ -11,9 +11,9 @@ from std_msgs.msg import String
 
 from hwtools import start_emulator, start_hw_node
 from simclient import stop_process
-from tensegrity_eval.campaign import load_config
-from tensegrity_eval.graph import run_campaign
-from tensegrity_eval.mcaplog import PART_SUFFIX, read_trial_record, trial_files
+from tensegrity_eval.campaigns.campaign import load_config
+from tensegrity_eval.runtime.graph import run_campaign
+from tensegrity_eval.logs.mcaplog import PART_SUFFIX, read_trial_record, trial_files
 from tensegrity_msgs_py import interfaces as I
 import pytest
 

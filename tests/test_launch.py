@@ -30,7 +30,7 @@ def test_each_launch_file_compiles_and_defines_generate_launch_description(path)
 
 
 def test_every_eval_node_parameter_is_a_launch_argument_with_the_node_default():
-    from tensegrity_eval.eval_node import EVAL_PARAMETERS
+    from tensegrity_eval.nodes.eval_node import EVAL_PARAMETERS
 
     tree = ast.parse(CAMPAIGN.read_text())
     declared = {}
@@ -66,7 +66,7 @@ def test_the_campaign_launch_shuts_down_when_eval_node_exits_and_names_no_campai
 def test_the_campaign_launch_takes_gait_ids_comma_separated_or_as_a_yaml_list(text, value):
     from typing import List
 
-    from tensegrity_eval.eval_node import parse_launch_argument
+    from tensegrity_eval.nodes.eval_node import parse_launch_argument
 
     assert parse_launch_argument("gaits", text, List[int]) == value
 
@@ -76,7 +76,7 @@ def test_the_campaign_launch_takes_gait_ids_comma_separated_or_as_a_yaml_list(te
 def test_the_campaign_launch_takes_namespaces_comma_separated_or_as_a_yaml_list(text, value):
     from typing import List
 
-    from tensegrity_eval.eval_node import parse_launch_argument
+    from tensegrity_eval.nodes.eval_node import parse_launch_argument
 
     assert parse_launch_argument("namespaces", text, List[str]) == value
 
@@ -91,7 +91,7 @@ def test_a_bad_launch_argument_is_refused_naming_it_and_the_forms_it_takes(name,
                                                                             msg):
     from typing import List  # noqa: F401 - eval'd below
 
-    from tensegrity_eval.eval_node import LaunchArgumentError, parse_launch_argument
+    from tensegrity_eval.nodes.eval_node import LaunchArgumentError, parse_launch_argument
 
     with pytest.raises(LaunchArgumentError) as e:
         parse_launch_argument(name, text, eval(kind))

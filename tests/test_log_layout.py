@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from tensegrity_eval.mcaplog import (TIME_BASE, TrialLog, channel_types, iter_messages,
+from tensegrity_eval.logs.mcaplog import (TIME_BASE, TrialLog, channel_types, iter_messages,
                                      read_trial_metadata, relative_topic)
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.frames import STRUT_FRAMES
@@ -173,8 +173,8 @@ def test_a_log_in_the_earlier_layout_still_reads_and_replays_in_its_namespace(tm
     from mcap.writer import CompressionType, Writer
     from rclpy.serialization import serialize_message
 
-    from tensegrity_eval.mcaplog import ros2msg_schema
-    from tensegrity_eval.replay import replay_topics
+    from tensegrity_eval.logs.mcaplog import ros2msg_schema
+    from tensegrity_eval.logs.replay import replay_topics
     from tensegrity_msgs_py.conversions import actuator_state_to_msg, trial_to_metadata
 
     path = tmp_path / "g02-s000.mcap"

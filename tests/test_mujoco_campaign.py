@@ -9,9 +9,9 @@ import math
 import pytest
 
 from conftest import run_small_campaign
-from tensegrity_eval.campaign import CampaignError, load_outcomes
-from tensegrity_eval.crossengine import CrossEngineError, compare, mcnemar_exact
-from tensegrity_eval.mcaplog import read_trial_metadata, trial_files
+from tensegrity_eval.campaigns.campaign import CampaignError, load_outcomes
+from tensegrity_eval.analysis.crossengine import CrossEngineError, compare, mcnemar_exact
+from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

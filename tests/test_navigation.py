@@ -10,8 +10,8 @@ import pytest
 
 @pytest.mark.slow
 def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
-    from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.navigation import navigate
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.planning.navigation import navigate
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
 
@@ -30,8 +30,8 @@ def test_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(model):
 
 @pytest.mark.slow
 def test_a_gait_that_keeps_failing_is_not_tried_again(model):
-    from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.navigation import navigate
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.planning.navigation import navigate
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
 
@@ -48,8 +48,8 @@ def test_a_gait_that_keeps_failing_is_not_tried_again(model):
 @pytest.mark.slow
 def test_without_node_positions_the_robot_is_dead_reckoned_close_to_where_it_is(model):
     # the physical robot has no position sensor: face from the IMU, position from the model
-    from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.navigation import navigate
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.planning.navigation import navigate
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
 
@@ -83,7 +83,7 @@ class CutLink:
         return getattr(self.inner, name)
 
     def wait(self, dt: float) -> None:
-        from tensegrity_eval.backend import LinkLost
+        from tensegrity_eval.trial.backend import LinkLost
 
         if self.now() >= self.cut:
             raise LinkLost("no state from /w0 for 10 s")
@@ -92,8 +92,8 @@ class CutLink:
 
 @pytest.mark.slow
 def test_a_link_lost_mid_gait_ends_the_run_and_the_robot_is_told_to_hold(model):
-    from tensegrity_eval.backend import TwinBackend
-    from tensegrity_eval.navigation import navigate
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.planning.navigation import navigate
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
 
@@ -117,9 +117,9 @@ def test_a_sim_node_lost_mid_navigation_ends_the_run_and_keeps_its_log(model, tm
 
     from rosbags.rosbag2 import Reader
 
-    from tensegrity_eval.graph import start_sim_nodes, stop_processes
-    from tensegrity_eval.mcaplog import read_trial_metadata
-    from tensegrity_eval.navigator_node import run_navigation
+    from tensegrity_eval.runtime.graph import start_sim_nodes, stop_processes
+    from tensegrity_eval.logs.mcaplog import read_trial_metadata
+    from tensegrity_eval.nodes.navigator_node import run_navigation
 
     (worker,) = start_sim_nodes(1, prefix=f"/lost_{os.getpid()}_w")
     try:
@@ -142,8 +142,8 @@ def test_a_sim_node_lost_mid_navigation_ends_the_run_and_keeps_its_log(model, tm
 def test_navigate_through_the_ros_graph_logs_one_mcap_with_per_gait_records(model, tmp_path):
     from rosbags.rosbag2 import Reader
 
-    from tensegrity_eval.mcaplog import read_trial_metadata
-    from tensegrity_eval.navigator_node import run_navigation
+    from tensegrity_eval.logs.mcaplog import read_trial_metadata
+    from tensegrity_eval.nodes.navigator_node import run_navigation
 
     first = model.options("TC-6", 0.0)[0]
     goal = tuple(1.5 * first.displacement)  # one roll, 0.13 m: beyond the 0.1 m tolerance
@@ -170,14 +170,14 @@ def test_the_navigator_node_takes_a_goal_pose_and_reports_reaching_it(model, tmp
     from std_msgs.msg import String
 
     from conftest import spin_until
-    from tensegrity_eval.graph import start_sim_nodes, stop_processes
+    from tensegrity_eval.runtime.graph import start_sim_nodes, stop_processes
 
     path = tmp_path / "model.json"
     model.save(path)
     first = model.options("TC-6", 0.0)[0]
     goal = 1.5 * first.displacement
     (worker,) = start_sim_nodes(1, prefix=f"/nav_{os.getpid()}_w")
-    nav = subprocess.Popen([sys.executable, "-m", "tensegrity_eval.navigator_node", "--ros-args",
+    nav = subprocess.Popen([sys.executable, "-m", "tensegrity_eval.nodes.navigator_node", "--ros-args",
                             "-p", f"robot_namespace:={worker.namespace}", "-p", f"model:={path}"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     node = ros.create_node(f"nav_probe_{os.getpid()}")
@@ -208,7 +208,7 @@ def test_the_navigator_node_takes_a_goal_pose_and_reports_reaching_it(model, tmp
 
 
 def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
-    from tensegrity_eval.navigation import study_markdown, study_table
+    from tensegrity_eval.planning.navigation import study_markdown, study_table
 
     rows = [{"goal": "downhill", "objective": "recovery", "replan": True, "sample": j,
              "outcome": o, "reached": o == "reached", "gaits": 5, "sim_s": 50.0,
@@ -227,7 +227,7 @@ def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
 def test_the_navigator_help_lists_its_parameters_and_starts_nothing(capsys, monkeypatch):
     import tensegrity_msgs_py.stop as stop
 
-    from tensegrity_eval.navigator_node import NAVIGATOR_PARAMETERS, main
+    from tensegrity_eval.nodes.navigator_node import NAVIGATOR_PARAMETERS, main
 
     def no_ros(*_a, **_k):
         raise AssertionError("--help started rclpy")

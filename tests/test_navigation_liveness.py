@@ -22,8 +22,8 @@ def _assert_noticed_through_the_process(reason: str) -> None:
 
 
 def test_a_user_sim_node_killed_mid_navigation_is_seen_through_its_process(model, tmp_path):
-    from tensegrity_eval.graph import start_sim_nodes, stop_processes
-    from tensegrity_eval.navigator_node import run_navigation
+    from tensegrity_eval.runtime.graph import start_sim_nodes, stop_processes
+    from tensegrity_eval.nodes.navigator_node import run_navigation
 
     (worker,) = start_sim_nodes(1, prefix=f"/killed_{os.getpid()}_w")
     try:  # the node is the user's here: run_navigation gets only its namespace
@@ -40,7 +40,7 @@ def test_a_user_sim_node_killed_mid_navigation_is_seen_through_its_process(model
 def test_the_sim_node_navigate_started_killed_mid_navigation_is_seen_at_once(model, tmp_path):
     import psutil
 
-    from tensegrity_eval.navigator_node import run_navigation
+    from tensegrity_eval.nodes.navigator_node import run_navigation
 
     def kill_my_sim_node(_record) -> None:
         (sim,) = [p for p in psutil.Process().children(recursive=True)
@@ -59,7 +59,7 @@ def test_a_watch_of_a_process_that_is_not_there_says_gone_and_an_empty_one_says_
     import subprocess
     import sys
 
-    from tensegrity_eval.liveness import ProcessWatch, pids_with_low_bits
+    from tensegrity_eval.runtime.liveness import ProcessWatch, pids_with_low_bits
 
     p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:

@@ -14,7 +14,7 @@ ROS_PACKAGES = ("rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "geometry
 @pytest.mark.slow
 def test_campaign_trial_logs_and_report_import_no_ros_package():
     code = ("import json, sys\n"
-            "import tensegrity_eval.mcaplog, tensegrity_eval.campaign, tensegrity_eval.report\n"
+            "import tensegrity_eval.logs.mcaplog, tensegrity_eval.campaigns.campaign, tensegrity_eval.analysis.report\n"
             "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120, check=True)
@@ -30,7 +30,7 @@ def _write_earlier_layout(path, messages, record, extra):
     (topic, type, cdr, stamp ns)."""
     from mcap.writer import CompressionType, Writer
 
-    from tensegrity_eval.mcaplog import ros2msg_schema
+    from tensegrity_eval.logs.mcaplog import ros2msg_schema
     from tensegrity_msgs_py.conversions import trial_to_metadata
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -73,8 +73,8 @@ def _old_style_log(directory):
 
 
 def test_an_old_log_with_relative_topic_names_is_read_by_the_campaign_and_the_report(tmp_path):
-    from tensegrity_eval.campaign import load_outcomes
-    from tensegrity_eval.report import write_report
+    from tensegrity_eval.campaigns.campaign import load_outcomes
+    from tensegrity_eval.analysis.report import write_report
 
     path, rec = _old_style_log(tmp_path)
     (outcome,) = load_outcomes(tmp_path / "trials")
@@ -86,7 +86,7 @@ def test_an_old_log_with_relative_topic_names_is_read_by_the_campaign_and_the_re
 
 
 def test_replay_puts_an_old_logs_relative_topics_into_the_given_namespace(tmp_path):
-    from tensegrity_eval.replay import replay_topics
+    from tensegrity_eval.logs.replay import replay_topics
 
     path, _ = _old_style_log(tmp_path)
     assert replay_topics(path, "/replayed") == {
@@ -98,8 +98,8 @@ def test_replay_puts_an_old_logs_relative_topics_into_the_given_namespace(tmp_pa
 def test_replay_moves_a_fully_qualified_log_to_the_given_namespace(tmp_path):
     """The layout between relative and canonical names: fully qualified under the
     robot's namespace, which the metadata records."""
-    from tensegrity_eval.mcaplog import read_trial_metadata
-    from tensegrity_eval.replay import replay_topics
+    from tensegrity_eval.logs.mcaplog import read_trial_metadata
+    from tensegrity_eval.logs.replay import replay_topics
 
     old, rec = _old_style_log(tmp_path)
     _, extra = read_trial_metadata(old)

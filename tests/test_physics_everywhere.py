@@ -12,13 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval import runtime
-from tensegrity_eval import search as S
-from tensegrity_eval.study import BOTH, StudyConfigError, campaign_dir, load_study_config
+from tensegrity_eval.runtime.pool import pool as runtime
+from tensegrity_eval.search.racing import racing as S
+from tensegrity_eval.analysis.study import BOTH, StudyConfigError, campaign_dir, load_study_config
 
 def _probe(physics: str) -> S.Probe:
     """Gait 1's first actuator alone, probed at the design point from TC-6."""
-    from tensegrity_eval.gait import GaitLibrary, default_library_path
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     g = GaitLibrary.load(default_library_path()).get(1)
     with runtime.Pool(1, physics=physics) as pool:
@@ -31,7 +31,7 @@ def test_the_trial_pool_runs_its_tasks_on_the_engine_it_names():
     assert on_bullet.outcome == on_mujoco.outcome == "success"
     assert abs(on_mujoco.dx - on_bullet.dx) > 1e-3
     # and the pool's engine is what a task sees: the same probe run directly on MuJoCo
-    from tensegrity_eval.gait import GaitLibrary, default_library_path
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     g = GaitLibrary.load(default_library_path()).get(1)
     direct = runtime.in_context("mujoco", runtime.executor_settings(), S.probe_trial,
@@ -79,7 +79,7 @@ def test_navigate_refuses_an_engine_for_a_node_it_does_not_start(tmp_path):
 @pytest.mark.slow
 def test_a_study_on_both_engines_gives_each_engines_verdicts_and_the_joint_one(tmp_path):
     """2 gaits x 3 samples through the graph on each engine (about a minute)."""
-    from tensegrity_eval.campaign import load_outcomes
+    from tensegrity_eval.campaigns.campaign import load_outcomes
 
     cfg_file = tmp_path / "study.yaml"
     cfg_file.write_text("gaits: [1, 4, 10, 13]\nsamples: 3\nworkers: 1\n"
@@ -126,7 +126,7 @@ def test_make_study_runs_both_engines_by_default():
 @pytest.mark.slow
 def test_a_campaign_on_both_engines_says_per_gait_where_its_robustness_holds(tmp_path):
     """2 gaits x 3 samples in-process on each engine; then `report` rebuilds it all."""
-    from tensegrity_eval.campaign import load_outcomes
+    from tensegrity_eval.campaigns.campaign import load_outcomes
 
     out = tmp_path / "both"
     cmd = [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--physics",

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from tensegrity_eval.gait import Gait
-from tensegrity_eval.planner import (GaitResponse, PlannerError, PlannerSettings, State,
+from tensegrity_eval.trial.gait import Gait
+from tensegrity_eval.planning.planner import (GaitResponse, PlannerError, PlannerSettings, State,
                                      TransitionModel, heading, plan)
 from tensegrity_msgs_py.symmetry import element_mapping
 
@@ -189,7 +189,7 @@ def test_a_model_without_failure_ends_prices_a_failure_as_staying_put():
 
 
 def test_the_shipped_model_records_where_failures_end():
-    from tensegrity_eval.navigator_node import default_model_path
+    from tensegrity_eval.nodes.navigator_node import default_model_path
 
     m = TransitionModel.load(default_model_path())
     r = next(r for r in m.responses if any(m_ for m_ in r.failure_motion))

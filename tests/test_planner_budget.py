@@ -9,9 +9,9 @@ import math
 
 import pytest
 
-from tensegrity_eval.navigation import STUDY_PLANNER
-from tensegrity_eval.navigator_node import default_model_path
-from tensegrity_eval.planner import (PlannerError, PlannerSettings, SearchProgress, State,
+from tensegrity_eval.planning.navigation import STUDY_PLANNER
+from tensegrity_eval.nodes.navigator_node import default_model_path
+from tensegrity_eval.planning.planner import (PlannerError, PlannerSettings, SearchProgress, State,
                                      TransitionModel, plan)
 
 FAR = (-6.0, 3.0)  # 6.7 m uphill and across: far beyond what the search reaches

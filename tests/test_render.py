@@ -15,7 +15,7 @@ def trial_log(tmp_path_factory):
     robot and actuator state, serialised as the nodes publish them."""
     from rclpy.serialization import serialize_message
 
-    from tensegrity_eval.mcaplog import TrialLog
+    from tensegrity_eval.logs.mcaplog import TrialLog
     from tensegrity_msgs_py import interfaces as I
     from tensegrity_msgs_py.conversions import actuator_state_to_msg, robot_state_to_msg
     from tensegrity_sim.config import SimConfig
@@ -44,7 +44,7 @@ def trial_log(tmp_path_factory):
 def test_a_trial_renders_to_an_animated_gif(trial_log, tmp_path):
     from PIL import Image
 
-    from tensegrity_eval.render import load_frames, render
+    from tensegrity_eval.logs.render import load_frames, render
 
     frames = load_frames(trial_log)
     assert frames.nodes.shape[1:] == (12, 3) and len(frames.times) == 60

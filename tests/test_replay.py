@@ -9,9 +9,9 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from conftest import spin_until
-from tensegrity_eval.campaign import load_config
-from tensegrity_eval.graph import run_campaign
-from tensegrity_eval.mcaplog import channel_types, iter_messages, read_trial_metadata, trial_files
+from tensegrity_eval.campaigns.campaign import load_config
+from tensegrity_eval.runtime.graph import run_campaign
+from tensegrity_eval.logs.mcaplog import channel_types, iter_messages, read_trial_metadata, trial_files
 from tensegrity_msgs_py import interfaces as I
 
 pytestmark = pytest.mark.ros
@@ -77,7 +77,7 @@ def test_a_trial_log_names_its_topics_canonically_and_records_the_namespace(tria
 
 
 def test_replay_without_a_namespace_publishes_under_the_canonical_names(trial_log):
-    from tensegrity_eval.replay import replay_topics
+    from tensegrity_eval.logs.replay import replay_topics
 
     topics = replay_topics(trial_log)
     assert topics["/actuator_state"] == ("/actuator_state", "actuator_state")

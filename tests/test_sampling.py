@@ -6,9 +6,9 @@ import pytest
 from scipy import stats
 
 from tensegrity_msgs_py.parameters import UNCERTAIN
-from tensegrity_eval.sampling import (PARAMETER_NAMES, SamplingError, correlated_samples,
+from tensegrity_eval.campaigns.sampling import (PARAMETER_NAMES, SamplingError, correlated_samples,
                                       default_marginals, iman_conover, percentile_values)
-from tensegrity_eval.stats import fisher_exact, wilson_interval
+from tensegrity_eval.analysis.stats import fisher_exact, wilson_interval
 
 
 def test_defaults_follow_the_paper_mean_design_std_04_design():
@@ -64,7 +64,7 @@ def test_sampling_is_reproducible_from_the_seed():
 def test_every_sample_is_a_buildable_robot_with_nothing_clipped():
     """Prestress is drawn conditional on the stiffness: every tendon rest length is at
     least 40 mm, and no sample is clipped (the audit found 18 % at 12 mm)."""
-    from tensegrity_eval.sampling import MIN_TENDON_REST_LENGTH
+    from tensegrity_eval.campaigns.sampling import MIN_TENDON_REST_LENGTH
     from tensegrity_msgs_py.robot import robot_description
 
     lref = robot_description().tendon_reference_length
@@ -76,7 +76,7 @@ def test_every_sample_is_a_buildable_robot_with_nothing_clipped():
     assert min(rest) < MIN_TENDON_REST_LENGTH + 2e-3
     # ... and the prestress keeps its stratification: one sample per stratum of its
     # conditional marginal
-    from tensegrity_eval.sampling import default_marginals, max_prestress
+    from tensegrity_eval.campaigns.sampling import default_marginals, max_prestress
     m = default_marginals()["initial_prestress"]
     u = []
     for s in samples:
@@ -87,7 +87,7 @@ def test_every_sample_is_a_buildable_robot_with_nothing_clipped():
 
 
 def test_a_lognormal_marginal_has_the_requested_mean_and_std_and_stays_positive():
-    from tensegrity_eval.sampling import Marginal
+    from tensegrity_eval.campaigns.sampling import Marginal
 
     m = Marginal("equivalent_node_mass", 0.0345, 0.0138, 0.0, 1.0, "lognormal")
     x = m.ppf((np.arange(20000) + 0.5) / 20000)

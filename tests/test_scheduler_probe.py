@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.scheduler_probe import SchedulerProbeError, probe_scheduler
+from tensegrity_eval.runtime.scheduler_probe import SchedulerProbeError, probe_scheduler
 
 pytestmark = pytest.mark.slow
 

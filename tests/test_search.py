@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.stats import qmc
 
-from tensegrity_eval import search as S
-from tensegrity_eval.gait import SCALES, Gait, GaitLibrary, default_library_path
+from tensegrity_eval.search.racing import racing as S
+from tensegrity_eval.trial.gait import SCALES, Gait, GaitLibrary, default_library_path
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import robot_description
@@ -72,9 +72,9 @@ def test_tipping_edge_is_the_shared_edge():
 
 
 def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margin():
-    from tensegrity_eval.backend import TwinBackend
+    from tensegrity_eval.trial.backend import TwinBackend
 
-    from tensegrity_eval.runtime import twin
+    from tensegrity_eval.runtime.pool import twin
 
     ph = twin()
     b = TwinBackend(ph)
@@ -99,7 +99,7 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     S.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
     S.feasible_on(("TO-5", {"slope_direction": 1.5}))  # a field the design point leaves out
     reused = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
-    from tensegrity_eval import runtime
+    from tensegrity_eval.runtime.pool import pool as runtime
 
     key = ("pybullet", ())
     old = runtime._TWINS.pop(key)
@@ -114,7 +114,7 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
 
 @pytest.mark.slow
 def test_search_samples_come_from_the_campaign_distribution_with_their_own_seed():
-    from tensegrity_eval.campaign import load_config, plan
+    from tensegrity_eval.campaigns.campaign import load_config, plan
 
     a = S.uncertainty_samples(20261212, 5)
     cfg = load_config("robustness", None, {"samples": 5, "gaits": [1]})

@@ -144,7 +144,7 @@ def test_eval_node_stops_a_running_campaign_cleanly(tmp_path, signals, code):
     out_dir = tmp_path / "out"
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    proc = _start("tensegrity_eval.eval_node", tmp, "-p", "analysis:=robustness",
+    proc = _start("tensegrity_eval.nodes.eval_node", tmp, "-p", "analysis:=robustness",
                   "-p", "workers:=1", "-p", "samples:=3", "-p", "gaits:=[1]",
                   "-p", f"out:={out_dir}")
     err = _Err(proc)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.mcaplog import trial_files, validate_trial_file
+from tensegrity_eval.logs.mcaplog import trial_files, validate_trial_file
 
 pytestmark = [pytest.mark.slow]
 
@@ -149,7 +149,7 @@ def test_a_killed_local_worker_is_one_loss_and_charges_no_trial_an_attempt(tmp_p
 
 
 def test_a_dask_driver_killed_with_9_leaves_no_worker_and_its_scratch_is_swept(tmp_path):
-    from tensegrity_eval.runtime import DASK_SCRATCH_PREFIX, sweep_dask_scratch
+    from tensegrity_eval.runtime.pool import DASK_SCRATCH_PREFIX, sweep_dask_scratch
 
     proc = _campaign(tmp_path, "--samples", "3", "--workers", "2", "--engine", "dask")
     _wait_for_trials(tmp_path, 1, proc)

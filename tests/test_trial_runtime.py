@@ -17,13 +17,13 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval import convergence as C
-from tensegrity_eval import runtime
-from tensegrity_eval import search as S
-from tensegrity_eval.backend import TwinBackend
-from tensegrity_eval.campaign import campaign_executor, load_config, plan, run_campaign_trial
-from tensegrity_eval.executor import ExecutorSettings
-from tensegrity_eval.planner import response_trial
+from tensegrity_eval.analysis import convergence as C
+from tensegrity_eval.runtime.pool import pool as runtime
+from tensegrity_eval.search.racing import racing as S
+from tensegrity_eval.trial.backend import TwinBackend
+from tensegrity_eval.campaigns.campaign import campaign_executor, load_config, plan, run_campaign_trial
+from tensegrity_eval.trial.executor import ExecutorSettings
+from tensegrity_eval.planning.planner import response_trial
 
 PKG = Path(__file__).resolve().parents[1] / "src" / "tensegrity_eval" / "tensegrity_eval"
 #: Not the campaign's poll (0.2 s): the search's and the model's before issue 22.
@@ -123,8 +123,8 @@ def test_the_evaluation_package_has_no_import_circle_at_module_level():
 def test_a_local_campaign_runs_without_importing_rclpy(tmp_path):
     script = (
         "import sys\n"
-        "from tensegrity_eval.campaign import load_config\n"
-        "from tensegrity_eval.engines import run_engine\n"
+        "from tensegrity_eval.campaigns.campaign import load_config\n"
+        "from tensegrity_eval.runtime.engines import run_engine\n"
         "if __name__ == '__main__':\n"
         "    cfg = load_config('robustness', overrides={'samples': 1, 'gaits': [1], 'workers': 1})\n"
         f"    outs, _ = run_engine(cfg, {str(tmp_path / 'out')!r}, 'local', progress=False)\n"

@@ -27,8 +27,8 @@ setup(
     entry_points={
         "console_scripts": [
             "tensegrity-eval = tensegrity_eval.cli:main",
-            "eval_node = tensegrity_eval.eval_node:main",
-            "navigator = tensegrity_eval.navigator_node:main",
+            "eval_node = tensegrity_eval.nodes.eval_node:main",
+            "navigator = tensegrity_eval.nodes.navigator_node:main",
         ],
     },
 )

@@ -22,8 +22,8 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from tensegrity_eval.campaign import ANALYSES
-from tensegrity_eval.eval_node import parse_launch_argument
+from tensegrity_eval.campaigns.campaign import ANALYSES
+from tensegrity_eval.nodes.eval_node import parse_launch_argument
 
 #: The type each eval_node parameter is given as (a launch argument is text).
 TYPES = {"analysis": str, "config": str, "out": str, "workers": int, "samples": int,

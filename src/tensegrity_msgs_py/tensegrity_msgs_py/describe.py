@@ -89,18 +89,18 @@ TABLES: dict[str, Callable[[], str]] = {
     "interfaces": interfaces_markdown,
     "sim_settings": _lazy("tensegrity_sim.config:settings_markdown"),
     "hw_parameters": _lazy("tensegrity_hw.hw_node:settings_markdown"),
-    "campaign_settings": _lazy("tensegrity_eval.campaign:settings_markdown"),
-    "eval_parameters": _lazy("tensegrity_eval.eval_node:settings_markdown"),
-    "analyses": _lazy("tensegrity_eval.campaign:analyses_markdown"),
-    "campaign_engines": _lazy("tensegrity_eval.engines:engines_markdown"),
-    "objectives": _lazy("tensegrity_eval.planner:objectives_markdown"),
-    "navigator_parameters": _lazy("tensegrity_eval.navigator_node:settings_markdown"),
+    "campaign_settings": _lazy("tensegrity_eval.campaigns.campaign:settings_markdown"),
+    "eval_parameters": _lazy("tensegrity_eval.nodes.eval_node:settings_markdown"),
+    "analyses": _lazy("tensegrity_eval.campaigns.campaign:analyses_markdown"),
+    "campaign_engines": _lazy("tensegrity_eval.runtime.engines:engines_markdown"),
+    "objectives": _lazy("tensegrity_eval.planning.planner:objectives_markdown"),
+    "navigator_parameters": _lazy("tensegrity_eval.nodes.navigator_node:settings_markdown"),
 }
 
 #: Config files generated whole (file name -> its text).
 FILES: dict[str, Callable[[], str]] = {
     "sim.yaml": _lazy("tensegrity_sim.config:sim_yaml"),
-    "campaign.yaml": _lazy("tensegrity_eval.campaign:campaign_yaml"),
+    "campaign.yaml": _lazy("tensegrity_eval.campaigns.campaign:campaign_yaml"),
 }
 
 _BEGIN = "<!-- BEGIN GENERATED {} (tensegrity-describe --update) -->"

@@ -136,7 +136,7 @@ DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
 #: rclpy's TimeSource (best effort, depth 1) matches a reliable publisher too.
 CLOCK_QOS = QosSpec("reliable", "volatile", 10)
 #: Global names of earlier versions: a log written then has ``/clock`` for the sim's
-#: clock, never a robot topic (:func:`tensegrity_eval.mcaplog.relative_topic`).
+#: clock, never a robot topic (:func:`tensegrity_eval.logs.mcaplog.relative_topic`).
 LEGACY_GLOBAL_TOPICS = ("/clock",)
 #: Operator prompt: latched, so an operator GUI that joins late sees the open question.
 OPERATOR_QOS = QosSpec("reliable", "transient_local", 1)

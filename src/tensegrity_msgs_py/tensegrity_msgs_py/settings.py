@@ -3,7 +3,7 @@
 A :class:`Setting` describes one value a user can set -- a physical parameter of the
 prototype or of the twin (:mod:`.parameters`, ``tensegrity_sim.config``), a node's ROS
 parameter (sim_node, hw_node, eval_node) or a field of a campaign config
-(``tensegrity_eval.campaign``). Everything else is derived from it, never retyped:
+(``tensegrity_eval.campaigns.campaign``). Everything else is derived from it, never retyped:
 
 * validation -- :meth:`Setting.check` (the one validation engine: type, finiteness,
   open/closed range, choices; an integer is a number where a float is expected);

@@ -28,10 +28,10 @@ import argparse
 import signal
 import sys
 
-from . import (campaign, compare, convergence, engines, gaits, navigate, navigate_study, plan,
+from tensegrity_eval.cli import (campaign, compare, convergence, engines, gaits, navigate, navigate_study, plan,
                plan_model, render, replay, report, smoke, study)
-from .campaign import CAMPAIGN_FLAGS
-from .common import CliError
+from tensegrity_eval.cli.campaign import CAMPAIGN_FLAGS
+from tensegrity_eval.cli.common import CliError
 
 __all__ = ["CAMPAIGN_FLAGS", "COMMANDS", "CliError", "build_parser", "main"]
 

@@ -1,6 +1,6 @@
 """``python -m tensegrity_eval.cli``: the ``tensegrity-eval`` command."""
 import sys
 
-from . import main
+from tensegrity_eval.cli import main
 
 sys.exit(main())

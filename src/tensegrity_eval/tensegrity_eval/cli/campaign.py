@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from .common import CliError, gait_list
+from tensegrity_eval.cli.common import CliError, gait_list
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
@@ -16,12 +16,12 @@ CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backen
 
 
 def add_parser(sub) -> None:
-    from ..campaign import ANALYSES, CAMPAIGN_SETTINGS
-    from ..engines import ENGINES
+    from tensegrity_eval.campaigns.campaign import ANALYSES, CAMPAIGN_SETTINGS
+    from tensegrity_eval.runtime.engines import ENGINES
 
     cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
     cp.add_argument("analysis", choices=tuple(ANALYSES))
-    cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaign)")
+    cp.add_argument("--config", help="campaign YAML (see tensegrity_eval.campaigns.campaign)")
     cp.add_argument("--gaits", help="gait ids, e.g. 1,2,10 (default: all)")
     for name in CAMPAIGN_FLAGS:  # the config's fields, from its settings table
         if name != "physics":
@@ -49,9 +49,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..campaign import ANALYSES, CampaignConfigError, load_config
-    from ..engines import ENGINES
-    from ..study import BOTH
+    from tensegrity_eval.campaigns.campaign import ANALYSES, CampaignConfigError, load_config
+    from tensegrity_eval.runtime.engines import ENGINES
+    from tensegrity_eval.analysis.study import BOTH
 
     engines = BOTH if args.physics == "both" else (args.physics,)
     try:
@@ -76,8 +76,8 @@ def run(args) -> int:
     if len(engines) == 1:
         return _campaign(args, configs[0], out)
 
-    from .. import code_version
-    from ..crossengine import CrossEngineError, holds_table, write
+    from tensegrity_eval import code_version
+    from tensegrity_eval.analysis.crossengine import CrossEngineError, holds_table, write
 
     codes = [_campaign(args, c, str(Path(out) / c.physics)) for c in configs]
     if any(codes):
@@ -101,10 +101,10 @@ def run(args) -> int:
 
 def _campaign(args, config, out: str) -> int:
     """Run one campaign of ``config`` into ``out`` and print its table (exit status)."""
-    from ..campaign import ANALYSES, CampaignError
-    from ..engines import ENGINES, EngineError, run_engine
-    from ..mcaplog import LogError
-    from ..runner import EvalError
+    from tensegrity_eval.campaigns.campaign import ANALYSES, CampaignError
+    from tensegrity_eval.runtime.engines import ENGINES, EngineError, run_engine
+    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.runtime.runner import EvalError
 
     t0 = time.perf_counter()
     summary: list = []

@@ -15,8 +15,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..campaign import load_outcomes
-    from ..report import compare_rows, compare_table, write_comparison
+    from tensegrity_eval.campaigns.campaign import load_outcomes
+    from tensegrity_eval.analysis.report import compare_rows, compare_table, write_comparison
 
     dirs = [Path(args.experiment) / "trials", Path(args.simulation) / "trials"]
     for d in dirs:

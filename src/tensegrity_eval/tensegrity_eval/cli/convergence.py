@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .common import CliError, gait_list
+from tensegrity_eval.cli.common import CliError, gait_list
 
 
 def add_parser(sub) -> None:
@@ -27,9 +27,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from .. import code_version
-    from .. import convergence as cv
-    from ..campaign import CampaignConfigError, load_config
+    from tensegrity_eval import code_version
+    from tensegrity_eval.analysis import convergence as cv
+    from tensegrity_eval.campaigns.campaign import CampaignConfigError, load_config
 
     if args.report:
         try:

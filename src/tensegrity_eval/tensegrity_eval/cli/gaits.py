@@ -7,12 +7,12 @@ import sys
 import time
 from pathlib import Path
 
-from .. import seeds
-from .common import physics_flag
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.cli.common import physics_flag
 
 
 def add_parser(sub) -> None:
-    from ..engines import ENGINES
+    from tensegrity_eval.runtime.engines import ENGINES
 
     gaits = sub.add_parser("gaits", help="the gait library").add_subparsers(dest="gaits_cmd",
                                                                             required=True)
@@ -52,7 +52,7 @@ def add_parser(sub) -> None:
 
 
 def run_list(args) -> int:
-    from ..gait import (GaitError, GaitLibrary, default_library_path, directional_table,
+    from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path, directional_table,
                         library_table)
 
     try:
@@ -76,9 +76,9 @@ def run_search(args) -> int:
 
     from tqdm import tqdm
 
-    from ..engines import EngineError
-    from ..gait import default_library_path
-    from ..search import SearchError, SearchSettings, rung_summary, run_search
+    from tensegrity_eval.runtime.engines import EngineError
+    from tensegrity_eval.trial.gait import default_library_path
+    from tensegrity_eval.search.racing import SearchError, SearchSettings, rung_summary, run_search
 
     s = SearchSettings()
     try:

@@ -6,11 +6,11 @@ import sys
 
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from .common import CliError, budget, goal, model, planning_progress
+from tensegrity_eval.cli.common import CliError, budget, goal, model, planning_progress
 
 
 def add_parser(sub) -> None:
-    from ..planner import OBJECTIVES
+    from tensegrity_eval.planning.planner import OBJECTIVES
 
     nv = sub.add_parser("navigate", help="execute a plan closed-loop on the twin or the robot")
     nv.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
@@ -35,9 +35,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..runner import EvalError
-    from ..navigator_node import run_navigation
-    from ..planner import PlannerError, PlannerSettings, State, check_goal
+    from tensegrity_eval.runtime.runner import EvalError
+    from tensegrity_eval.nodes.navigator_node import run_navigation
+    from tensegrity_eval.planning.planner import PlannerError, PlannerSettings, State, check_goal
 
     try:
         tm = model(args.model)

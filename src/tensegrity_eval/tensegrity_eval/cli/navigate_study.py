@@ -6,12 +6,12 @@ import os
 import sys
 import time
 
-from .. import seeds
-from .common import model, physics_flag
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.cli.common import model, physics_flag
 
 
 def add_parser(sub) -> None:
-    from ..planner import OBJECTIVES
+    from tensegrity_eval.planning.planner import OBJECTIVES
 
     ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
                         "sampled parameters: robust vs fewest gaits, with/without re-planning")
@@ -37,14 +37,14 @@ def run(args) -> int:
 
     from tqdm import tqdm
 
-    from .. import code_version
-    from ..navigation import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
+    from tensegrity_eval import code_version
+    from tensegrity_eval.planning.navigation import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
                               write_study)
-    from ..navigator_node import default_model_path
-    from ..planner import PlannerError
-    from ..campaign import campaign_executor
-    from ..runtime import Pool
-    from ..search import uncertainty_samples
+    from tensegrity_eval.nodes.navigator_node import default_model_path
+    from tensegrity_eval.planning.planner import PlannerError
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
+    from tensegrity_eval.search.racing import uncertainty_samples
 
     path = args.model or str(default_model_path())
     try:

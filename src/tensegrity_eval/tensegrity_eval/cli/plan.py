@@ -7,7 +7,7 @@ import sys
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from .common import budget, goal, model, planning_progress
+from tensegrity_eval.cli.common import budget, goal, model, planning_progress
 
 
 def add_parser(sub) -> None:
@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import math
 
-    from ..planner import OBJECTIVES, PlannerError, PlannerSettings, State, placement, plan
+    from tensegrity_eval.planning.planner import OBJECTIVES, PlannerError, PlannerSettings, State, placement, plan
 
     try:
         tm = model(args.model)

@@ -6,8 +6,8 @@ import os
 import sys
 import time
 
-from .. import seeds
-from .common import physics_flag
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.cli.common import physics_flag
 
 
 def add_parser(sub) -> None:
@@ -31,11 +31,11 @@ def run(args) -> int:
 
     from tqdm import tqdm
 
-    from .. import code_version
-    from ..gait import GaitError, GaitLibrary, default_library_path
-    from ..planner import measure_model, model_samples
-    from ..campaign import campaign_executor
-    from ..runtime import Pool
+    from tensegrity_eval import code_version
+    from tensegrity_eval.trial.gait import GaitError, GaitLibrary, default_library_path
+    from tensegrity_eval.planning.planner import measure_model, model_samples
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
 
     try:
         lib = GaitLibrary.load(args.library or default_library_path("directional_gaits.json"))

@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..render import RenderError, load_frames, render
+    from tensegrity_eval.logs.render import RenderError, load_frames, render
 
     try:
         path = render(load_frames(args.file), args.out, fps=args.fps, speed=args.speed)

@@ -20,8 +20,8 @@ def run(args) -> int:
 
     from tensegrity_msgs_py.stop import ensure_rclpy
 
-    from ..mcaplog import LogError
-    from ..replay import replay
+    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.logs.replay import replay
 
     ensure_rclpy()
     try:

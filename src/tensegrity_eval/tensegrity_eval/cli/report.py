@@ -13,9 +13,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..campaign import load_outcomes
-    from ..mcaplog import LogError
-    from ..study import BOTH
+    from tensegrity_eval.campaigns.campaign import load_outcomes
+    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.analysis.study import BOTH
 
     trials = Path(args.dir) / "trials"
     if not trials.is_dir() and all((Path(args.dir) / e / "trials").is_dir() for e in BOTH):
@@ -30,7 +30,7 @@ def run(args) -> int:
     except (LogError, ValueError, OSError) as e:
         print(f"tensegrity-eval report: {e}", file=sys.stderr)
         return 2
-    from ..report import write_report
+    from tensegrity_eval.analysis.report import write_report
 
     campaigns = sorted({o.record.campaign for o in outcomes})
     try:
@@ -57,9 +57,9 @@ def _report_both(args) -> int:
     """``report DIR`` of ``campaign --physics both``: each engine's report, then engines.md."""
     import argparse
 
-    from .. import code_version
-    from ..crossengine import CrossEngineError, holds_table, write
-    from ..study import BOTH
+    from tensegrity_eval import code_version
+    from tensegrity_eval.analysis.crossengine import CrossEngineError, holds_table, write
+    from tensegrity_eval.analysis.study import BOTH
 
     codes = [run(argparse.Namespace(dir=str(Path(args.dir) / e))) for e in BOTH]
     try:

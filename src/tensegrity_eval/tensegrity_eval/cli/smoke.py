@@ -6,7 +6,7 @@ import sys
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from .common import CliError, physics_flag
+from tensegrity_eval.cli.common import CliError, physics_flag
 
 
 def add_parser(sub) -> None:
@@ -41,7 +41,7 @@ def run(args) -> int:
     from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
     from tensegrity_sim.config import SimConfig, SimConfigError
 
-    from ..smoke import smoke_run
+    from tensegrity_eval.trial.smoke import smoke_run
 
     try:
         config = SimConfig().with_values({"start_face": args.face,

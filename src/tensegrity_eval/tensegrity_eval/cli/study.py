@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import sys
 
-from .common import CliError, gait_list
+from tensegrity_eval.cli.common import CliError, gait_list
 
 
 def add_parser(sub) -> None:
     st = sub.add_parser("study", help="the robustness study: campaign through the ROS graph, "
                         "F1-F3 statistics, uncertainty magnitude, Sobol' indices")
     st.add_argument("--config", help="study YAML (default: the packaged config/study.yaml "
-                                     "values; see tensegrity_eval.study)")
+                                     "values; see tensegrity_eval.analysis.study)")
     st.add_argument("--samples", type=int, help="samples of the campaign (default 50)")
     st.add_argument("--gaits", help="comma-separated gait ids (default: all 18)")
     st.add_argument("--workers", type=int, help="sim workers / processes (default 2)")
@@ -29,10 +29,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..campaign import CampaignConfigError, CampaignError
-    from ..runner import EvalError
-    from ..mcaplog import LogError
-    from ..study import StudyConfigError, load_study_config, run_study
+    from tensegrity_eval.campaigns.campaign import CampaignConfigError, CampaignError
+    from tensegrity_eval.runtime.runner import EvalError
+    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.analysis.study import StudyConfigError, load_study_config, run_study
 
     try:
         cfg = load_study_config(args.config, {"samples": args.samples, "workers": args.workers,

@@ -1,7 +1,7 @@
 """What the gait executor needs from a robot: the command and state interfaces.
 
 :class:`Backend` is the protocol; :class:`TwinBackend` runs the twin in-process (for the
-gait search and for benchmarks), :class:`tensegrity_eval.ros_backend.RosBackend` talks
+gait search and for benchmarks), :class:`tensegrity_eval.trial.ros_backend.RosBackend` talks
 to a sim node or a hardware node over ROS 2 topics and services. Both exchange exactly
 the dataclasses of :mod:`tensegrity_msgs_py.interfaces`.
 """
@@ -181,7 +181,7 @@ class TwinBackend:
     def _write(self, topic: str, msg, ns: int) -> None:
         from tensegrity_msgs_py.ros import interface, topic_qos
 
-        from .mcaplog import cdr_bytes
+        from tensegrity_eval.logs.mcaplog import cdr_bytes
 
         kind = interface(topic).type
         self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns)

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from .campaign import CampaignConfig, TrialOutcome, TrialSpec, run_campaign_trial
-from .runner import CampaignRunner, out_dir_lock
-from .runtime import Pool, RuntimeSetupError, WorkerLost, twin
+from tensegrity_eval.campaigns.campaign import CampaignConfig, TrialOutcome, TrialSpec, run_campaign_trial
+from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
+from tensegrity_eval.runtime.pool import Pool, RuntimeSetupError, WorkerLost, twin
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ _BACKENDS: dict[str, object] = {}
 
 def _backend(physics: str):
     """This worker process's backend over its twin on ``physics`` (:func:`.runtime.twin`)."""
-    from .backend import TwinBackend
+    from tensegrity_eval.trial.backend import TwinBackend
 
     if physics not in _BACKENDS:
         _BACKENDS[physics] = TwinBackend(twin(physics))
@@ -125,7 +125,7 @@ class ProcessEngine:
         return self.pool.as_completed(futures)
 
     def result(self, future) -> tuple[TrialOutcome, bool]:
-        from .campaign import CampaignError
+        from tensegrity_eval.campaigns.campaign import CampaignError
 
         try:
             outcome, data = self.pool.result(future)
@@ -165,12 +165,12 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
     ``complete``. ``namespaces`` and ``graph_options`` (the graph engine's: the robots
     to run on, the node, ``operator_console``, ``on_trial``) go to
     :func:`.graph.run_campaign`; the ROS graph is imported only for it."""
-    from .report import write_report
+    from tensegrity_eval.analysis.report import write_report
 
     if engine not in ENGINES:
         raise EngineError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if not ENGINES[engine].in_process:  # the ROS graph
-        from .graph import run_campaign
+        from tensegrity_eval.runtime.graph import run_campaign
 
         return run_campaign(config, out, namespaces=namespaces, progress=progress,
                             summary=summary, **graph_options)

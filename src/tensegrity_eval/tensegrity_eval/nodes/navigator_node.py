@@ -2,7 +2,7 @@
 node.
 
 Both drive a sim node or a hardware node through the same command/state interfaces as
-campaigns (:class:`tensegrity_eval.ros_backend.RosBackend`). The whole run is one MCAP
+campaigns (:class:`tensegrity_eval.trial.ros_backend.RosBackend`). The whole run is one MCAP
 file (every message of the robot, and the per-gait records in its metadata), plus a
 ground-track plot. The node takes goals on ``goal_pose`` (``geometry_msgs/PoseStamped``,
 as the "2D goal" tools of RViz and Foxglove publish; x, y relative to where the robot
@@ -22,10 +22,10 @@ from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from . import code_version
-from .campaign import campaign_executor
-from .navigation import NavigationResult, navigate
-from .planner import OBJECTIVES, PlannerSettings, TransitionModel
+from tensegrity_eval import code_version
+from tensegrity_eval.campaigns.campaign import campaign_executor
+from tensegrity_eval.planning.navigation import NavigationResult, navigate
+from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings, TransitionModel
 
 
 def plot_track(res: NavigationResult, path: Path) -> None:
@@ -96,9 +96,9 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
 
     import rclpy
 
-    from .graph import (CAMPAIGN_SIM_PARAMS, EvalError, robot_backends, start_sim_nodes,
+    from tensegrity_eval.runtime.graph import (CAMPAIGN_SIM_PARAMS, EvalError, robot_backends, start_sim_nodes,
                         stop_processes)
-    from .mcaplog import TrialLog
+    from tensegrity_eval.logs.mcaplog import TrialLog
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -147,7 +147,7 @@ def _watch(node, backend, workers, target: str) -> None:
     the sim worker started here, else the local process behind the user's node."""
     from tensegrity_msgs_py import interfaces as I
 
-    from .liveness import watch_robot_process
+    from tensegrity_eval.runtime.liveness import watch_robot_process
 
     if workers:
         backend.worker = workers[0]
@@ -267,8 +267,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
-    from .graph import robot_backends
-    from .planner import PlannerError
+    from tensegrity_eval.runtime.graph import robot_backends
+    from tensegrity_eval.planning.planner import PlannerError
 
     stop = init_rclpy(args)
     node = rclpy.create_node("navigator")
@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def default_model_path() -> Path:
-    from .gait import default_library_path
+    from tensegrity_eval.trial.gait import default_library_path
 
     return default_library_path("transition_model.json")
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from tensegrity_msgs_py.ros import message_class
 
-from .mcaplog import (NAMESPACE_KEY, LogError, channel_types, iter_messages,
+from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, channel_types, iter_messages,
                       read_trial_metadata, relative_topic)
 
 

@@ -24,8 +24,8 @@ from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_SPEED, ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
-from .backend import Backend, LinkLost, fault_reason
-from .gait import Gait
+from tensegrity_eval.trial.backend import Backend, LinkLost, fault_reason
+from tensegrity_eval.trial.gait import Gait
 
 #: An actuator with |rate| below this has stopped [m/s].
 STOPPED_RATE = 1e-4

@@ -33,7 +33,7 @@ from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_eve
 # a campaign interrupted while this backend waited: the trial is cut short, never logged
 from tensegrity_msgs_py.stop import Interrupted
 
-from .backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
+from tensegrity_eval.trial.backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
                       RobotFault)
 
 #: Topics a trial log records from the robot's namespace (logged under their fully

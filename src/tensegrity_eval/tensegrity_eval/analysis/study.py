@@ -5,7 +5,7 @@ paper left open.
 
 1. the robustness campaign of the study set (18 gaits x ``samples``) **through the ROS
    graph** (sim nodes, MCAP logs: the same code path as ``tensegrity-eval campaign``);
-2. F1-F3 tested with statistics (:mod:`tensegrity_eval.findings`) -> ``findings.csv``,
+2. F1-F3 tested with statistics (:mod:`tensegrity_eval.analysis.findings`) -> ``findings.csv``,
    ``findings.md``, ``findings.png``, with the failure modes of every gait;
 3. robustness vs uncertainty magnitude: every base gait at std = f x design for each
    ``magnitude.std_factors`` (in-process twin, the campaign's sampler and seed) ->
@@ -35,9 +35,9 @@ import yaml
 
 from tensegrity_msgs_py import parameters as P
 
-from . import seeds
-from .gait import Gait, GaitError, GaitLibrary, default_library_path
-from .stats import wilson_interval
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
+from tensegrity_eval.analysis.stats import wilson_interval
 
 PARAMETERS = tuple(P.UNCERTAIN)
 
@@ -223,7 +223,7 @@ def campaign_dir(cfg: StudyConfig, physics: str) -> str:
 def magnitude_sweep(cfg: StudyConfig, pool, per_sample: dict | None = None) -> list[dict]:
     """Success rate of every base gait for each std factor (in-process twin). The
     per-sample outcomes go to ``per_sample[(std_factor, gait_id)]`` when given."""
-    from .search import evaluate, uncertainty_samples
+    from tensegrity_eval.search.racing import evaluate, uncertainty_samples
 
     rows = []
     for f in cfg.std_factors:
@@ -273,7 +273,7 @@ def sobol_problem() -> dict:
 def twin_outputs(pool, gait: Gait):
     """The study's model for Sobol' indices: run ``gait`` on each parameter set in the
     in-process twin; returns (success 0/1, travel [m], outcome) per set."""
-    from .search import probe_trial
+    from tensegrity_eval.search.racing import probe_trial
 
     def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
         probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
@@ -294,7 +294,7 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> 
     from SALib.analyze import sobol as sobol_analyze
     from SALib.sample import sobol as sobol_sample
 
-    from .sampling import default_marginals, samples_from_unit
+    from tensegrity_eval.campaigns.sampling import default_marginals, samples_from_unit
 
     model = model or twin_outputs(pool, gait)
     problem = sobol_problem()
@@ -335,8 +335,8 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> 
 def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
     """One-at-a-time p10/p90 runs of ``gait`` (the campaign's sensitivity design):
     per parameter the travel swing |travel(p90) - travel(p10)| [m] and the successes."""
-    from .sampling import buildable, default_marginals, percentile_values
-    from .search import probe_trial
+    from tensegrity_eval.campaigns.sampling import buildable, default_marginals, percentile_values
+    from tensegrity_eval.search.racing import probe_trial
 
     pv = percentile_values(default_marginals(), [10, 90])
     tasks, keys = [], []
@@ -445,12 +445,12 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     """Run every part (``campaign_only``: the campaign and what is computed from its
     trials, not the in-process magnitude sweep and Sobol' indices, whose files in
     ``docs`` stay as they are); returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
-    from . import code_version
-    from .campaign import load_config
-    from .graph import run_campaign
-    from .findings import (failure_modes, findings, findings_csv, plot_findings,
+    from tensegrity_eval import code_version
+    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.runtime.graph import run_campaign
+    from tensegrity_eval.analysis.findings import (failure_modes, findings, findings_csv, plot_findings,
                            trials_from_outcomes)
-    from .report import robustness_rows
+    from tensegrity_eval.analysis.report import robustness_rows
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -490,7 +490,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     modes = failure_modes(trials)
     both_text, csv_rows = "", [{"engine": primary, **r} for r in rows]
     if len(cfg.physics) > 1:
-        from . import crossengine as X
+        from tensegrity_eval.analysis import crossengine as X
 
         second = cfg.physics[1]
         csv_rows = X.findings_by_engine(outcomes, runs[second][0], primary, second,
@@ -511,7 +511,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
              "samples_for_halfwidth": samples_needed(r["success_rate"], cfg.ci_halfwidth)}
             for r in rob]
     (out / "samples_needed.csv").write_text(csv_text(need))
-    from .render import render_examples
+    from tensegrity_eval.logs.render import render_examples
 
     examples = render_examples(outcomes, out)
 
@@ -553,8 +553,8 @@ def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[
     tornados)."""
     from tqdm import tqdm
 
-    from .campaign import campaign_executor
-    from .runtime import Pool
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
               disable=not progress) as bar, \
@@ -585,7 +585,7 @@ def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, s
                    incomplete=None, both: str = "") -> str:
     """findings.md: the findings, failure modes, examples, magnitude, cross-check, sample
     counts, Sobol' indices and wall times."""
-    from .findings import findings_markdown
+    from tensegrity_eval.analysis.findings import findings_markdown
 
     md = findings_markdown(rows, modes, header)
     md += both

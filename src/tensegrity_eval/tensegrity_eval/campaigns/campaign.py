@@ -29,15 +29,17 @@ from tensegrity_msgs_py.interfaces import TrialRecord
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_sim.config import ACTUATION_MODES, ENGINES, STROKE_ENDS
 
-from . import code_version, seeds
-from .backend import FAULT_CLASSES, ForeignTraffic, fault_reason
-from .executor import POLL, SETTLE_TIMEOUT, ExecutorSettings, TrialResult
-from .gait import Gait, GaitError, GaitLibrary, default_library_path
-from .mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, trial_files, validate_trial_file)
-from .report import (robustness_section, robustness_summary, sensitivity_section,
+from tensegrity_eval import code_version
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.trial.backend import FAULT_CLASSES, ForeignTraffic, fault_reason
+from tensegrity_eval.trial.executor import POLL, SETTLE_TIMEOUT, ExecutorSettings, TrialResult
+from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
+from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine,
+                                          trial_files, validate_trial_file)
+from tensegrity_eval.analysis.report import (robustness_section, robustness_summary, sensitivity_section,
                      sensitivity_summary)
-from .trial import Trial, run_trial
-from .sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Marginal,
+from tensegrity_eval.trial.run import Trial, run_trial
+from tensegrity_eval.campaigns.sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Marginal,
                        Sample, SamplingError, buildable, correlated_unit, default_marginals,
                        per_actuator_factors, percentile_values, random_unit, samples_from_unit)
 
@@ -123,7 +125,7 @@ def campaign_yaml() -> str:
     """The shipped campaign.yaml: every field at its default (the name 'robustness')."""
     return CAMPAIGN_SETTINGS.yaml(
         "# The paper's robustness campaign (the defaults; every field is optional).\n"
-        "# Units are SI. Generated from tensegrity_eval.campaign.CAMPAIGN_SETTINGS; see\n"
+        "# Units are SI. Generated from tensegrity_eval.campaigns.campaign.CAMPAIGN_SETTINGS; see\n"
         "# docs/campaign.md.", values={"campaign": "robustness"})
 
 

@@ -16,7 +16,7 @@ centroid are measured. The physical robot has no position sensor (its IMU gives 
 face, not where it is): without node positions the state is *dead-reckoned* -- the face
 is observed, heading and position are the model's prediction for the gait that ran and
 the face it landed on (the expected face, or one of the ends its failures were measured
-to reach, :class:`~tensegrity_eval.planner.Landing`). A face the model has no prediction
+to reach, :class:`~tensegrity_eval.planning.planner.Landing`). A face the model has no prediction
 for ends the run with that reason: where the robot is is then unknown.
 """
 from __future__ import annotations
@@ -33,11 +33,11 @@ from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENG
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from .backend import BackendError, LinkLost
-from .campaign import campaign_executor
-from .executor import ExecutorSettings
-from .trial import Trial, run_trial
-from .planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,
+from tensegrity_eval.trial.backend import BackendError, LinkLost
+from tensegrity_eval.campaigns.campaign import campaign_executor
+from tensegrity_eval.trial.executor import ExecutorSettings
+from tensegrity_eval.trial.run import Trial, run_trial
+from tensegrity_eval.planning.planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,
                       Transition, TransitionModel, heading, plan)
 
 
@@ -246,9 +246,9 @@ _MODELS: dict[str, TransitionModel] = {}
 def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) -> dict[str, Any]:
     """One navigation on the in-process twin: (model path, goal, objective, replan,
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
-    from .backend import BackendError, TwinBackend
-    from .runtime import executor_settings, twin
-    from .search import place
+    from tensegrity_eval.trial.backend import BackendError, TwinBackend
+    from tensegrity_eval.runtime.pool import executor_settings, twin
+    from tensegrity_eval.search.racing import place
 
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:
@@ -306,7 +306,7 @@ def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit:
 def study_table(rows: Sequence[dict]) -> list[dict]:
     """Per (goal, planner, re-planning): success rate with its Wilson CI, gaits and sim
     time of the successful runs, the predicted success probability of the first plan."""
-    from .stats import wilson_interval
+    from tensegrity_eval.analysis.stats import wilson_interval
 
     groups: dict[tuple, list[dict]] = {}
     for r in rows:

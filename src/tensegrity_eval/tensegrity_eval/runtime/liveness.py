@@ -1,7 +1,7 @@
 """Is the process behind a robot node still alive? (issue 21, item 11)
 
 A robot node that this process started is watched through its ``Popen``
-(:class:`tensegrity_eval.graph.SimWorker`). One a user started (``--namespace``) is not
+(:class:`tensegrity_eval.runtime.graph.SimWorker`). One a user started (``--namespace``) is not
 ours, but when it runs on this machine its process can still be found: Fast DDS puts the
 host id (bytes 2-3) and the low 16 bits of the process id (bytes 4-5, little-endian) into
 the GUID prefix of every endpoint, and rclpy gives the GUIDs of a topic's publishers
@@ -43,7 +43,7 @@ def pids_with_low_bits(low16: int) -> list[int]:
 @dataclass
 class ProcessWatch:
     """The process(es) behind a robot node; ``alive()`` and ``exit_text()`` as
-    :class:`tensegrity_eval.graph.SimWorker` has them (a backend's ``worker``), but it
+    :class:`tensegrity_eval.runtime.graph.SimWorker` has them (a backend's ``worker``), but it
     cannot be restarted (:meth:`RosBackend.recover` is for workers this process started)."""
 
     target: str

@@ -61,12 +61,12 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPE
 from tensegrity_msgs_py.symmetry import CANONICAL_FACES
 from tensegrity_msgs_py.robot import robot_description
 
-from . import seeds
-from .campaign import campaign_executor
-from .executor import ExecutorSettings
-from .gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
-from .runtime import Pool
-from .stats import wilson_interval
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.campaigns.campaign import campaign_executor
+from tensegrity_eval.trial.executor import ExecutorSettings
+from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
+from tensegrity_eval.runtime.pool import Pool
+from tensegrity_eval.analysis.stats import wilson_interval
 
 #: Gait type -> the canonical face its gaits start from (symmetry.CANONICAL_FACES).
 CANONICAL = {f"{k}-{'TO' if k == 'TC' else 'TC'}": f for k, f in CANONICAL_FACES.items()}
@@ -171,8 +171,8 @@ def project(delta: Iterable[float]) -> tuple[float, ...]:
 def uncertainty_samples(seed: int, n: int, std_factor: float | None = None):
     """``n`` samples of the robustness campaign's own uncertainty model (SI dicts): the
     marginals, sampler and correlation of the default robustness config, a given seed."""
-    from .campaign import load_config
-    from .sampling import correlated_samples, default_marginals, random_samples
+    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.campaigns.sampling import correlated_samples, default_marginals, random_samples
 
     cfg = load_config("robustness")
     marg = cfg.marginals if std_factor is None else default_marginals(std_factor)
@@ -242,9 +242,9 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     """Run one gait ``(delta, start, target, parameters)`` from a rebuilt world at sim
     time 0 (:func:`.trial.run_trial`, the executor settings of the pool's campaign) and
     report its face, outcome, edge margin and displacement."""
-    from .backend import TwinBackend
-    from .runtime import executor_settings, twin
-    from .trial import Trial, run_trial
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.runtime.pool import executor_settings, twin
+    from tensegrity_eval.trial.run import Trial, run_trial
 
     delta, start, target, params = task
     ph = twin()
@@ -299,8 +299,8 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
 
 def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
     """Whether the sampled robot stands on the start face (the campaign's feasibility)."""
-    from .backend import BackendError, LinkLost, TwinBackend
-    from .runtime import twin
+    from tensegrity_eval.trial.backend import BackendError, LinkLost, TwinBackend
+    from tensegrity_eval.runtime.pool import twin
 
     start, params = task
     try:
@@ -314,8 +314,8 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
     """Actuate actuator ``i`` (-1: none) by ``d`` [m] from ``start`` at the design point
     and settle; returns the COM projected along gravity onto the ground (x, y) and the
     12 node positions, flattened [m]."""
-    from .backend import TwinBackend
-    from .runtime import twin
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.runtime.pool import twin
 
     start, i, d = task
     ph = twin()
@@ -565,7 +565,7 @@ def _feasible_samples(pool: Pool, start: str, seed: int, n: int) -> list[dict]:
 def run_search(settings: SearchSettings, progress: Callable[[str], None] = print,
                bar=None) -> SearchResult:
     """Search the directional library and pick the study set from it."""
-    from . import code_version
+    from tensegrity_eval import code_version
     from tensegrity_sim.config import SimConfig
 
     settings = settings.validated()
@@ -605,7 +605,7 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
         trials = pool.trials
     prov = {
         "method": "racing (successive halving) over the campaign's uncertainty; see "
-                  "tensegrity_eval.search",
+                  "tensegrity_eval.search.racing",
         "settings": {k: (list(v) if isinstance(v, tuple) else
                          asdict(v) if isinstance(v, ExecutorSettings) else v)
                      for k, v in settings.__dict__.items()},

@@ -22,7 +22,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from .executor import ExecutorSettings
+from tensegrity_eval.trial.executor import ExecutorSettings
 
 #: Where a pool's tasks may run (the campaign engines add ``graph``, :mod:`.engines`).
 POOL_ENGINES = ("local", "dask")
@@ -143,7 +143,7 @@ def sweep_dask_scratch(tmp: str | Path | None = None) -> list[Path]:
 def _checked_scheduler(address: str) -> str:
     """``address`` normalised, once :func:`scheduler_probe.probe_scheduler` found a Dask
     scheduler there; RuntimeSetupError (one line) otherwise."""
-    from .scheduler_probe import SchedulerProbeError, probe_scheduler
+    from tensegrity_eval.runtime.scheduler_probe import SchedulerProbeError, probe_scheduler
 
     try:
         return probe_scheduler(address)
@@ -203,7 +203,7 @@ class Pool:
         if self.inline:
             self.address = "this process"
         elif self.engine == "local":
-            from .lifetime import process_pool
+            from tensegrity_eval.runtime.lifetime import process_pool
 
             self._ex = process_pool(self.workers)  # its workers die with this process
             self.address = f"{self.workers} local processes"
@@ -284,7 +284,7 @@ class Pool:
         """After a worker process died (the local pool is broken): a fresh pool. Dask
         replaces a lost worker by itself (its nanny) and reschedules the task."""
         if self.engine == "local" and not self.inline:
-            from .lifetime import kill_pool, process_pool
+            from tensegrity_eval.runtime.lifetime import kill_pool, process_pool
 
             kill_pool(self._ex)
             self._ex = process_pool(self.workers)
@@ -305,7 +305,7 @@ class Pool:
         if self._ex is not None:
             if self.engine == "local":
                 if kill:
-                    from .lifetime import kill_pool
+                    from tensegrity_eval.runtime.lifetime import kill_pool
 
                     kill_pool(self._ex)
                 else:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .campaign import CampaignConfig, TrialSpec, plan
+from tensegrity_eval.campaigns.campaign import CampaignConfig, TrialSpec, plan
 
 MIN_AGREEMENT = 0.95
 MAX_RATE_DIFF = 0.04
@@ -56,9 +56,9 @@ class TrialPoint:
 def _run_one(task) -> TrialPoint:
     """One trial (:func:`.trial.run_trial`, the campaign's executor settings) on this
     worker process's twin for time step ``dt`` (:func:`.runtime.twin`, reused)."""
-    from .backend import TwinBackend
-    from .runtime import executor_settings, twin
-    from .trial import Trial, run_trial
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.runtime.pool import executor_settings, twin
+    from tensegrity_eval.trial.run import Trial, run_trial
 
     dt, gait, sample, parameters, physics = task
     # the engine's own largest step is the one studied
@@ -88,7 +88,7 @@ def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
         raise ConvergenceError("no base gaits (scale 1.0) among the selected gaits")
     tasks = [(dt, s.gait, s.sample, s.parameters, config.physics) for dt in dts for s in specs]
     out: list[TrialPoint] = []
-    from .runtime import Pool
+    from tensegrity_eval.runtime.pool import Pool
 
     # workers die with this process; killed on leaving by an exception
     with Pool(workers, physics=config.physics, executor=config.executor) as pool:

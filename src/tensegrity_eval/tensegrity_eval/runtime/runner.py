@@ -24,10 +24,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
-from .campaign import (CampaignConfig, CampaignError, CampaignSummary, TrialOutcome, TrialSpec,
+from tensegrity_eval.campaigns.campaign import (CampaignConfig, CampaignError, CampaignSummary, TrialOutcome, TrialSpec,
                        dispatch_order, load_outcomes, plan, run_campaign_trial)
-from .mcaplog import remove_partials
-from .runtime import WorkerLost
+from tensegrity_eval.logs.mcaplog import remove_partials
+from tensegrity_eval.runtime.pool import WorkerLost
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3

@@ -19,9 +19,9 @@ from typing import Mapping, Sequence
 
 from scipy import stats as sps
 
-from . import seeds
-from .findings import findings, trials_from_outcomes
-from .stats import wilson_interval
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.analysis.findings import findings, trials_from_outcomes
+from tensegrity_eval.analysis.stats import wilson_interval
 
 
 class CrossEngineError(ValueError):
@@ -252,7 +252,7 @@ def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "
           ) -> tuple[Path, Path, list[GaitComparison]]:
     """Compare the campaigns in ``a_dir`` and ``b_dir``; engines.md and engines.csv go in
     ``out``."""
-    from .campaign import load_outcomes
+    from tensegrity_eval.campaigns.campaign import load_outcomes
 
     a = load_outcomes(Path(a_dir) / "trials")
     b = load_outcomes(Path(b_dir) / "trials")

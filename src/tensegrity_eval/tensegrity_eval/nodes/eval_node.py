@@ -28,8 +28,8 @@ from rclpy.node import Node
 from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
-from .campaign import ANALYSES, CAMPAIGN_SETTINGS, load_config
-from .graph import run_campaign
+from tensegrity_eval.campaigns.campaign import ANALYSES, CAMPAIGN_SETTINGS, load_config
+from tensegrity_eval.runtime.graph import run_campaign
 
 
 def eval_parameters() -> tuple[Setting, ...]:
@@ -139,7 +139,7 @@ class EvalNode(Node):
 
 class ProgressInterface:
     """The campaign's feedback, result and cancel on the eval node
-    (:mod:`tensegrity_eval.progress`: why not an action)."""
+    (:mod:`tensegrity_eval.nodes.progress`: why not an action)."""
 
     def __init__(self, node: Node, config, out: str):
         from pathlib import Path
@@ -149,9 +149,9 @@ class ProgressInterface:
 
         from tensegrity_msgs_py.interfaces import OPERATOR_QOS
 
-        from .campaign import plan
-        from .mcaplog import read_trial_record
-        from .progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
+        from tensegrity_eval.campaigns.campaign import plan
+        from tensegrity_eval.logs.mcaplog import read_trial_record
+        from tensegrity_eval.nodes.progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
                                progress_at_start)
 
         self._String = String
@@ -164,7 +164,7 @@ class ProgressInterface:
         self._publish()
 
     def _publish(self) -> None:
-        from .progress import to_json
+        from tensegrity_eval.nodes.progress import to_json
 
         self._pub.publish(self._String(data=to_json(self.progress)))
 

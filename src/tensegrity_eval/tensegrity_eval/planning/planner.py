@@ -43,7 +43,7 @@ import numpy as np
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
 
-from .gait import Gait, GaitLibrary
+from tensegrity_eval.trial.gait import Gait, GaitLibrary
 
 MIRROR = np.diag([1.0, -1.0, 1.0])
 MODEL_FORMAT = "tensegrity-transition-model/1"
@@ -442,7 +442,7 @@ def model_samples(seed: int, n: int, slope: float) -> list[dict[str, float]]:
     slope shifted by ``slope`` - the design slope (the transition model's samples)."""
     from tensegrity_msgs_py import parameters as P
 
-    from .search import uncertainty_samples
+    from tensegrity_eval.search.racing import uncertainty_samples
 
     shift = slope - P.design_values()["slope"]
     return [{**s, "slope": s["slope"] + shift} for s in uncertainty_samples(seed, n)]
@@ -640,9 +640,9 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     (:func:`.trial.run_trial` on a fresh twin, the executor settings of the pool's
     campaign): (outcome, final face, displacement dx, dy and end heading, both relative
     to the heading the robot settled at on its start face [m, rad])."""
-    from .backend import TwinBackend
-    from .runtime import executor_settings, twin
-    from .trial import Trial, run_trial
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_eval.runtime.pool import executor_settings, twin
+    from tensegrity_eval.trial.run import Trial, run_trial
 
     gait, theta_c, params = task
     ph = twin()
@@ -679,7 +679,7 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
                   provenance: Mapping[str, Any] | None = None) -> TransitionModel:
     """Run every directional gait on ``samples`` at every slope direction (in-process
     twin) and fit the transition model."""
-    from .stats import wilson_interval
+    from tensegrity_eval.analysis.stats import wilson_interval
 
     tasks = [(g, th, s) for g in directional.gaits for th in directions for s in samples]
     out = pool.map(response_trial, tasks)

@@ -33,7 +33,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
-from . import seeds
+from tensegrity_eval.campaigns import seeds
 
 ALPHA = 0.05
 RESAMPLES = 9999
@@ -76,7 +76,7 @@ class Trial:
 
 
 def trials_from_outcomes(outcomes) -> list[Trial]:
-    """Campaign outcomes (:class:`tensegrity_eval.campaign.TrialOutcome`) -> trials."""
+    """Campaign outcomes (:class:`tensegrity_eval.campaigns.campaign.TrialOutcome`) -> trials."""
     out = []
     for o in outcomes:
         e, r = o.extra, o.record
@@ -250,7 +250,7 @@ def plot_findings(trials: Sequence[Trial], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .stats import wilson_interval
+    from tensegrity_eval.analysis.stats import wilson_interval
 
     table = _table(trials)
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)

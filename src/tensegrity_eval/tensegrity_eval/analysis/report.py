@@ -24,9 +24,9 @@ import numpy as np
 
 from tensegrity_msgs_py.parameters import UNCERTAIN
 
-from .gait import GAIT_TYPES
-from .sampling import MIN_TENDON_REST_LENGTH, PARAMETER_NAMES, Sample, rank_correlation
-from .stats import wilson_interval
+from tensegrity_eval.trial.gait import GAIT_TYPES
+from tensegrity_eval.campaigns.sampling import MIN_TENDON_REST_LENGTH, PARAMETER_NAMES, Sample, rank_correlation
+from tensegrity_eval.analysis.stats import wilson_interval
 
 
 
@@ -410,7 +410,7 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
         md += ["", infeasible_section(infeasible)]
     if outcomes:
         md += ["", "### How the trials ended", "", outcome_table(outcomes)]
-    from .campaign import ANALYSES
+    from tensegrity_eval.campaigns.campaign import ANALYSES
 
     for analysis in ANALYSES.values():  # each campaign kind's part, in the registry's order
         section = analysis.report(outcomes, out, files)
@@ -423,7 +423,7 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
 
 def compare_rows(experiment, simulation) -> list[dict]:
     """Table-7 rows: per gait, experimental vs simulated success with Fisher's exact test."""
-    from .stats import fisher_exact
+    from tensegrity_eval.analysis.stats import fisher_exact
 
     exp = {r["gait_id"]: r for r in robustness_rows(experiment)}
     sim = {r["gait_id"]: r for r in robustness_rows(simulation)}

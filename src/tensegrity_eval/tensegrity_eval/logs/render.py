@@ -48,7 +48,7 @@ def load_frames(path: str | Path) -> TrialFrames:
 
     from mcap.exceptions import McapError
 
-    from .mcaplog import LogError, iter_messages, read_trial_metadata
+    from tensegrity_eval.logs.mcaplog import LogError, iter_messages, read_trial_metadata
 
     try:
         record, _extra = read_trial_metadata(path)

@@ -20,9 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
-from .backend import Backend, BackendError, LinkLost, NotStanding, RobotFault, fault_reason
-from .executor import ExecutorSettings, GaitExecutor, TrialResult
-from .gait import Gait
+from tensegrity_eval.trial.backend import Backend, BackendError, LinkLost, NotStanding, RobotFault, fault_reason
+from tensegrity_eval.trial.executor import ExecutorSettings, GaitExecutor, TrialResult
+from tensegrity_eval.trial.gait import Gait
 
 
 @dataclass(frozen=True)
