@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.campaigns import campaign
-from tensegrity_eval.runtime.pool import engines
+from tensegrity_eval.runtime import engines
 from tensegrity_eval.planning import planner
 from tensegrity_eval.cli import COMMANDS, build_parser, main
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.runtime.pool import pool as runtime
-from tensegrity_eval.search.racing import racing as S
+from tensegrity_eval.runtime import pool as runtime
+from tensegrity_eval.search import racing as S
 from tensegrity_eval.analysis.study import BOTH, StudyConfigError, campaign_dir, load_study_config
 
 def _probe(physics: str) -> S.Probe:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import qmc
 
-from tensegrity_eval.search.racing import racing as S
+from tensegrity_eval.search import racing as S
 from tensegrity_eval.trial.gait import SCALES, Gait, GaitLibrary, default_library_path
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH
@@ -99,7 +99,7 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     S.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
     S.feasible_on(("TO-5", {"slope_direction": 1.5}))  # a field the design point leaves out
     reused = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
-    from tensegrity_eval.runtime.pool import pool as runtime
+    from tensegrity_eval.runtime import pool as runtime
 
     key = ("pybullet", ())
     old = runtime._TWINS.pop(key)

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.analysis import convergence as C
-from tensegrity_eval.runtime.pool import pool as runtime
-from tensegrity_eval.search.racing import racing as S
+from tensegrity_eval.runtime import pool as runtime
+from tensegrity_eval.search import racing as S
 from tensegrity_eval.trial.backend import TwinBackend
 from tensegrity_eval.campaigns.campaign import campaign_executor, load_config, plan, run_campaign_trial
 from tensegrity_eval.trial.executor import ExecutorSettings

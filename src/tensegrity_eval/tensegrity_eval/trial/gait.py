@@ -161,8 +161,10 @@ class GaitLibrary:
 def default_library_path(name: str = "gaits.json") -> Path:
     """A library shipped with the package (config/gaits.json: the study set;
     config/directional_gaits.json: the directional library), source or installed."""
-    here = Path(__file__).resolve().parent
-    candidates = [here.parent / "config" / name]
+    import tensegrity_eval
+
+    source = Path(tensegrity_eval.__file__).resolve().parent.parent  # src/tensegrity_eval
+    candidates = [source / "config" / name]
     try:
         from ament_index_python.packages import get_package_share_directory
 
