@@ -175,7 +175,7 @@ class CampaignRunner:
 
     def run(self) -> list[TrialOutcome]:
         """Run every planned trial not on disk yet; the outcomes in plan order (the
-        summary in :attr:`summary`, also when the run fails)."""
+        summary in :attr:`summary`, also when a log could not be written)."""
         specs = plan(self.config)
         todo, done = self.pending(specs)
         results: list[TrialOutcome] = list(done)
@@ -237,10 +237,13 @@ class CampaignRunner:
                         lost.append(f"{broken} ({len(pending)} unfinished trial(s) went "
                                     "round again)")
                         engine.restart()
-        finally:
+        except CampaignError:  # a log that cannot be written: what ran is summarised
+            summarise()
+            raise
+        finally:  # an engine that did not start, or a stop signal: no summary
             if bar is not None:
                 bar.close()
-            summarise()
+        summarise()
         if pending and len(results) == len(done) and lost:  # not one trial came back
             error = engine.total_loss(lost[-1])
             if error is not None:
