@@ -181,9 +181,5 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
         runner = CampaignRunner(config, out, ProcessEngine(config, Path(out) / "trials",
                                                            engine, scheduler),
                                 progress=progress)
-        try:
-            results = runner.run()
-        finally:
-            if summary is not None and runner.summary is not None:
-                summary.append(runner.summary)
+        results = runner.run_into(summary)
         return results, write_report(results, out, title=config.campaign)

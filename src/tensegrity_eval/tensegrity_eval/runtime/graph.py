@@ -245,11 +245,7 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                                 b.configure(CAMPAIGN_SIM_SETTINGS)
                         runner = CampaignRunner(config, out, backends, progress=progress,
                                                 on_trial=on_trial)
-                        try:
-                            outcomes = runner.run()
-                        finally:
-                            if summary is not None and runner.summary is not None:
-                                summary.append(runner.summary)
+                        outcomes = runner.run_into(summary)
                     finally:
                         _restore(ros_node, users)
             finally:

@@ -173,6 +173,15 @@ class CampaignRunner:
         return ([s for s in specs if s.trial_id not in done],
                 [o for tid, o in done.items() if tid in planned])
 
+    def run_into(self, summary: list | None) -> list[TrialOutcome]:
+        """:meth:`run`, and its summary appended to ``summary`` (a list, when given) also
+        when the run fails (the caller must check ``complete``)."""
+        try:
+            return self.run()
+        finally:
+            if summary is not None and self.summary is not None:
+                summary.append(self.summary)
+
     def run(self) -> list[TrialOutcome]:
         """Run every planned trial not on disk yet; the outcomes in plan order (the
         summary in :attr:`summary`, also when a log could not be written)."""
