@@ -54,8 +54,8 @@ class TrialPoint:
 
 
 def _run_one(task) -> TrialPoint:
-    """One trial (:func:`.trial.run_trial`, the campaign's executor settings) on this
-    worker process's twin for time step ``dt`` (:func:`.runtime.twin`, reused)."""
+    """One trial (:func:`~tensegrity_eval.trial.run.run_trial`, the campaign's executor settings) on this
+    worker process's twin for time step ``dt`` (:func:`~tensegrity_eval.runtime.pool.twin`, reused)."""
     from tensegrity_eval.trial.backend import TwinBackend
     from tensegrity_eval.runtime.pool import executor_settings, twin
     from tensegrity_eval.trial.run import Trial, run_trial

@@ -549,7 +549,7 @@ def trial_values(spec: TrialSpec, config: CampaignConfig) -> dict[str, Any]:
 
 def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
                        log_messages: bool = True, engine: str = "graph") -> TrialOutcome:
-    """Run one trial of the campaign on ``backend`` (:func:`.trial.run_trial` with the
+    """Run one trial of the campaign on ``backend`` (:func:`~tensegrity_eval.trial.run.run_trial` with the
     config's executor settings), log every message of it and commit its record
     (``engine``: where it runs, recorded in the log's metadata). An aborted trial's log
     is dropped (it runs again), a tainted one kept in ``trials/tainted/``."""

@@ -135,7 +135,7 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
              step_limit: int = 40, executor: ExecutorSettings | None = None,
              on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
     """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m], each
-    gait a :func:`.trial.run_trial` from where the robot stands with ``executor`` (default:
+    gait a :func:`~tensegrity_eval.trial.run.run_trial` from where the robot stands with ``executor`` (default:
     the robustness campaign's settings, :func:`.campaign.campaign_executor`)."""
     nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",

@@ -637,7 +637,7 @@ def _astar(model: TransitionModel, start: State, pricing: _Pricing, st: PlannerS
 # ---- measuring the model ------------------------------------------------------------------
 def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, str, float, float, float]:
     """One run of canonical gait ``gait`` with the slope falling towards ``theta_c``
-    (:func:`.trial.run_trial` on a fresh twin, the executor settings of the pool's
+    (:func:`~tensegrity_eval.trial.run.run_trial` on a fresh twin, the executor settings of the pool's
     campaign): (outcome, final face, displacement dx, dy and end heading, both relative
     to the heading the robot settled at on its start face [m, rad])."""
     from tensegrity_eval.trial.backend import TwinBackend

@@ -1,17 +1,18 @@
 """Where a campaign's trials run: the engines, and the one entry point over them.
 
 * ``graph`` -- sim (or hardware) nodes through the ROS graph (:mod:`.graph`), the sim
-  nodes in lock-step (:class:`.runner.BackendEngine` over their backends);
+  nodes in lock-step (:class:`~tensegrity_eval.runtime.runner.BackendEngine` over their backends);
 * ``local`` -- the in-process twin on spawned worker processes of this machine;
 * ``dask`` -- the in-process twin on the workers of a Dask distributed cluster: a
   ``LocalCluster`` on this machine (bound to 127.0.0.1, dashboard included) or, with
   ``scheduler``, a user's cluster (dask-jobqueue on SLURM/PBS, Kubernetes, ...).
 
-Every engine runs :func:`~.campaign.run_campaign_trial` (:func:`.trial.run_trial`) on a
+Every engine runs :func:`~tensegrity_eval.campaigns.campaign.run_campaign_trial`
+(:func:`~tensegrity_eval.trial.run.run_trial`) on a
 backend that behaves as a lock-stepped sim node, with the campaign's executor
 settings: the same config and seed give the same trials, bit for bit, on every engine
 and any number of workers (tested). One driver runs them all
-(:class:`.runner.CampaignRunner`: resume, retries, lost workers, progress, summary).
+(:class:`~tensegrity_eval.runtime.runner.CampaignRunner`: resume, retries, lost workers, progress, summary).
 On ``local`` and ``dask`` a task returns the trial record and its MCAP log as bytes (no
 shared filesystem needed); the driver writes the log atomically, so resuming,
 ``report``, ``replay`` and other readers treat the trials of every engine alike.
@@ -64,7 +65,7 @@ _BACKENDS: dict[str, object] = {}
 
 
 def _backend(physics: str):
-    """This worker process's backend over its twin on ``physics`` (:func:`.runtime.twin`)."""
+    """This worker process's backend over its twin on ``physics`` (:func:`~tensegrity_eval.runtime.pool.twin`)."""
     from tensegrity_eval.trial.backend import TwinBackend
 
     if physics not in _BACKENDS:
@@ -96,7 +97,7 @@ def _write_log(path: Path, data: bytes) -> Path:
 
 class ProcessEngine:
     """The ``local`` and ``dask`` campaign engines: :func:`trial_task` on the
-    :class:`~.runtime.Pool` (every trial in a worker process, never in the driver, so a
+    :class:`~tensegrity_eval.runtime.pool.Pool` (every trial in a worker process, never in the driver, so a
     crash loses a worker, not the run); the driver writes each log. A lost worker breaks
     the round; the pool is replaced and the unfinished trials go round again."""
 

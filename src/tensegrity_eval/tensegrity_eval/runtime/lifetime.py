@@ -1,8 +1,9 @@
 """Worker processes that die with their driver, and a pool that stops at once.
 
-One lifetime policy for every process pool of the project (the local campaign engine,
-the gait search and the convergence study; the graph engine's sim workers have their
-own in :mod:`.graph`, the Dask engine in :mod:`.engines`):
+One lifetime policy for every process pool of the project (:class:`.pool.Pool`, which
+the local campaign engine, the gait search, the transition model and the studies run
+on; the graph engine's sim workers have their own in :mod:`.graph`, the Dask cluster is
+closed by the pool):
 
 * a worker ignores SIGINT: a Ctrl-C at the terminal reaches the whole foreground
   process group, but only the driver decides what stops (it kills its workers);
@@ -68,12 +69,6 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     SIGINT and die with this process."""
     return ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
                                initializer=worker_init, initargs=(os.getpid(),))
-
-
-def mp_pool(workers: int):
-    """A ``multiprocessing`` pool with the same lifetime as :func:`process_pool`."""
-    return get_context("spawn").Pool(workers, initializer=worker_init,
-                                     initargs=(os.getpid(),))
 
 
 def kill_pool(ex: Any) -> None:

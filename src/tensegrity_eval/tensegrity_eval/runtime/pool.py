@@ -5,7 +5,7 @@
   this process), the workers of a Dask cluster (``dask``: a ``LocalCluster`` bound to
   127.0.0.1, or a user's scheduler), or this process itself (one worker, ``inline``).
   ``submit`` / ``as_completed`` for a driver that handles each result (the campaign's,
-  :class:`~.campaign.CampaignRunner`), ``map`` for the studies (results in submission
+  :class:`~tensegrity_eval.runtime.runner.CampaignRunner`), ``map`` for the studies (results in submission
   order, so nothing depends on scheduling). Every task runs with the pool's *trial
   context*: the physics engine and the executor settings of the campaign it serves.
 * :func:`twin` -- this process's twin per engine (and time step), reused: every trial

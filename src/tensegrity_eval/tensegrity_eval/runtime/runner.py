@@ -6,7 +6,8 @@ that runs a trial spec and hands back its outcome with the log written:
 * :class:`BackendEngine` -- one thread per robot backend (the ``graph`` engine's sim
   or hardware nodes; an in-process twin in tests); an aborted trial's worker is
   restarted where the campaign started it (``recover``) and the trial runs again;
-* :class:`.engines.ProcessEngine` -- the in-process twin on the :class:`.runtime.Pool`
+* :class:`~tensegrity_eval.runtime.engines.ProcessEngine` -- the in-process twin on the
+  :class:`~tensegrity_eval.runtime.pool.Pool`
   (``local`` processes or a ``dask`` cluster); a lost worker process is replaced and the
   unfinished trials run again.
 

@@ -240,7 +240,7 @@ def edge_margin(physics, edge: tuple[int, int], third: int) -> float:
 
 def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -> Probe:
     """Run one gait ``(delta, start, target, parameters)`` from a rebuilt world at sim
-    time 0 (:func:`.trial.run_trial`, the executor settings of the pool's campaign) and
+    time 0 (:func:`~tensegrity_eval.trial.run.run_trial`, the executor settings of the pool's campaign) and
     report its face, outcome, edge margin and displacement."""
     from tensegrity_eval.trial.backend import TwinBackend
     from tensegrity_eval.runtime.pool import executor_settings, twin
