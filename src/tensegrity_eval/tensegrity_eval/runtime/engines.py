@@ -61,23 +61,13 @@ class EngineError(RuntimeError):
     """An engine cannot run: no cluster at the address, a version mismatch, no Dask."""
 
 
-_BACKENDS: dict[str, object] = {}
-
-
-def _backend(physics: str):
-    """This worker process's backend over its twin on ``physics`` (:func:`~tensegrity_eval.runtime.pool.twin`)."""
-    from tensegrity_eval.trial.backend import TwinBackend
-
-    if physics not in _BACKENDS:
-        _BACKENDS[physics] = TwinBackend(twin(physics))
-    return _BACKENDS[physics]
-
-
 def trial_task(spec: TrialSpec, config: CampaignConfig, engine: str = "local"
                ) -> tuple[TrialOutcome, bytes | None]:
-    """Run one trial on this process's twin: (outcome without a path, its log's bytes;
-    None for an aborted trial)."""
-    b = _backend(config.physics)
+    """Run one trial on this process's twin (:func:`~tensegrity_eval.runtime.pool.twin`):
+    (outcome without a path, its log's bytes; None for an aborted trial)."""
+    from tensegrity_eval.trial.backend import TwinBackend
+
+    b = TwinBackend(twin(config.physics))  # a backend holds no state between trials
     with tempfile.TemporaryDirectory(prefix="tensegrity-trial-") as d:
         o = run_campaign_trial(spec, b, config, Path(d), engine=engine)
         data = o.path.read_bytes() if o.path is not None else None
