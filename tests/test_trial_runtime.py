@@ -36,8 +36,12 @@ def campaign_trial():
     spec, its record)."""
     cfg = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
     spec = plan(cfg)[0]
-    with tempfile.TemporaryDirectory() as d:
-        o = run_campaign_trial(spec, TwinBackend(runtime.twin()), cfg, Path(d), engine="local")
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.engine import make_twin
+
+    # a twin of its own: the process's twin may carry fields other tests configured
+    with make_twin(SimConfig()) as ph, tempfile.TemporaryDirectory() as d:
+        o = run_campaign_trial(spec, TwinBackend(ph), cfg, Path(d), engine="local")
     return spec, o.record
 
 
