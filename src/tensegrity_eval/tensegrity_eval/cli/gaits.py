@@ -78,7 +78,8 @@ def run_search(args) -> int:
 
     from tensegrity_eval.runtime.engines import EngineError
     from tensegrity_eval.trial.gait import default_library_path
-    from tensegrity_eval.search.racing import SearchError, SearchSettings, rung_summary, run_search
+    from tensegrity_eval.search.racing import (SearchError, SearchSettings, necessity_summary,
+                                               nesting_markdown, rung_summary, run_search)
 
     s = SearchSettings()
     try:
@@ -110,6 +111,8 @@ def run_search(args) -> int:
               file=sys.stderr)
     res.save(out)
     print(rung_summary(res.log))
+    print(necessity_summary(res.log))
+    print(nesting_markdown(res.directional))
     print(f"wrote {len(res.directional.gaits)} directional gaits"
           f"{'' if res.study is None else ' and the 18-gait study set'} and the search log to "
           f"{out} in {time.perf_counter() - t0:.0f} s "

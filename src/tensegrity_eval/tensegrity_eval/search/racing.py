@@ -12,16 +12,36 @@ ended on the edge of tipping. This search:
   sampler and correlation) with a seed different from the campaign's; the same samples
   for every candidate (common random numbers). Samples on which the robot cannot stand
   on the start face are dropped first (they say nothing about a gait, exactly as the
-  campaign does not count them). Ties are broken by a continuous *margin*, the mean
-  over the samples of a per-trial value in [-1, 1]: for a trial that did not roll onto
-  the target, how far the centre of mass (projected along gravity onto the ground) got
-  towards the tipping edge -- the edge shared by the start and target faces -- as
-  (distance past the edge) / :data:`MARGIN_CAP`, in [-1, 0]; for a trial that did,
-  1 - the fraction of its commanded stroke the actuators had reached when the centre
-  of mass crossed the edge, in [0, 1] (a gait that tips at 60 % of its stroke would
-  still tip with an actuation factor of ~0.6: the quasi-static reading of "the
-  smallest actuation factor that still tips"; a tip during the return phase counts 0).
-  The size of the actuation plays no part.
+  campaign does not count them).
+* **Tie-breakers** -- the TO->TC candidates saturate (24 of 24), so what breaks their
+  ties decides their gaits. Two keys, in order:
+
+  1. *stress rate*: among the candidates of a direction tied at its best full-set rate,
+     the :data:`STRESS_TOP` best by margin are re-run on the same samples with their
+     actuation scaled by :data:`STRESS_SCALE` (the study's smallest scale, 0.6: "the
+     gait must still roll when the actuators deliver 60 %") and ranked by that rate
+     (the others of the tie rank after them);
+  2. *margin*, the mean over the samples of a per-trial value in [-1, 1]: for a trial
+     that did not roll onto the target, how far the centre of mass (projected along
+     gravity onto the ground) got towards the tipping edge -- the edge shared by the
+     start and target faces -- as (distance past the edge) / :data:`MARGIN_CAP`, in
+     [-1, 0]; for a trial that did, 1 - (the largest actuator excursion from 200 mm
+     when the centre of mass crossed the edge) / :data:`STROKE_REF` (56 mm), in [0, 1]:
+     a gait that tips early in absolute stroke needs little actuation, whatever it
+     commands (a tip during the return phase counts 0). Unlike the fraction of the
+     *commanded* stroke used before (sessions 1-9), it does not reward commanding the
+     stroke ends, and it does not depend on which actuators are used, so a gait and the
+     gait with one actuator left out are measured on one scale (the necessity rule).
+
+* **Every used actuator matters** (:func:`necessity`) -- a candidate is promoted past
+  the first rung (and can win) only if, at the design point, leaving out any one of its
+  actuators either stops the roll onto its target or costs at least
+  :data:`NECESSITY_MARGIN` of design-point margin (1.1 mm more excursion before the
+  tip). The first rung's best third is filled, in rank order, from the candidates that
+  pass. The previous library's 4-actuator gaits were its 3-actuator ones plus an inert
+  actuator (0 discordant trials in the study on both engines): this rule makes that
+  impossible, and each actuator count is searched on its own (its set and lengths
+  jointly), so nesting is a result, not a construction (reported per direction).
 * **Encoding** -- a candidate is a set of ``n`` actuators and their dL, each of
   magnitude >= :data:`MIN_ACTUATION` (so every actuator a gait claims to use moves at
   least 10 mm even in the 0.6-scaled study gait) and within the 156-256 mm stroke.
@@ -76,6 +96,13 @@ DL_MIN = ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH  #: -44 mm
 DL_MAX = ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH  #: +56 mm
 #: Scale of the failed-trial margin: a COM this far inside the tipping edge scores -1 [m].
 MARGIN_CAP = 0.02
+#: Scale of the success margin: the longest stroke from 200 mm (+56 mm) [m].
+STROKE_REF = DL_MAX
+#: An actuator matters if leaving it out costs at least this design-point margin (1).
+NECESSITY_MARGIN = 0.02
+#: The stress tie-breaker: this many tied candidates per direction, actuation x scale.
+STRESS_TOP = 3
+STRESS_SCALE = min(SCALES)
 #: Direction labels: within 45 deg of downhill, of uphill, else across the slope.
 DOWNHILL_CONE_DEG = 45.0
 
@@ -250,11 +277,9 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     ph = twin()
     edge, third = tipping_edge(start, target)
 
-    used = [i for i, d in enumerate(delta) if d != 0.0]
-
     class _Margin(TwinBackend):
         margin = -math.inf  # furthest COM distance past the edge [m]
-        tip_fraction: float | None = None  # stroke fraction when the COM crossed it
+        tip_fraction: float | None = None  # excursion / STROKE_REF when the COM crossed it
 
         def wait(self, dt: float) -> None:
             ph = self.physics
@@ -272,10 +297,10 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
             if m > 0 and self.margin <= 0 and self.tip_fraction is None:
                 if np.all(ph.targets == ACTUATOR_REST_LENGTH):
                     self.tip_fraction = 1.0  # tipped on the way back
-                else:
+                else:  # the largest excursion from 200 mm, of any actuator
                     L = ph.actuator_lengths()
-                    self.tip_fraction = float(min(1.0, max(
-                        (L[i] - ACTUATOR_REST_LENGTH) / delta[i] for i in used)))
+                    self.tip_fraction = float(min(1.0, np.max(
+                        np.abs(np.asarray(L) - ACTUATOR_REST_LENGTH)) / STROKE_REF))
             self.margin = max(self.margin, m)
 
     backend = _Margin(ph, fresh=True)
@@ -367,32 +392,112 @@ def seeded_candidates(J: np.ndarray, normal: np.ndarray, n: int, subsets: int,
 # ---- racing -------------------------------------------------------------------------------
 @dataclass
 class Candidate:
-    """One actuation raced towards one target face; probes[k] is its trial on sample k."""
+    """One actuation raced towards one target face; probes[k] is its trial on sample k,
+    stress[k] the same trial with the actuation x STRESS_SCALE (only for tied leaders);
+    ``necessary`` is None until :func:`necessity` has looked at it."""
 
     key: str
     delta: tuple[float, ...]
     target: str
     origin: str  # "screen" or "child of <key>"
     probes: list[Probe] = field(default_factory=list)
+    stress: list[Probe] = field(default_factory=list)
+    necessary: bool | None = None
+    why: str = ""  # necessity: what leaving each actuator out did
 
     @property
     def rate(self) -> float:
         return sum(p.success for p in self.probes) / len(self.probes) if self.probes else 0.0
 
     @property
+    def stress_rate(self) -> float:
+        """Success rate at STRESS_SCALE; -1 when not stressed (ranks after those that were)."""
+        return sum(p.success for p in self.stress) / len(self.stress) if self.stress else -1.0
+
+    @property
     def margin(self) -> float:
         return float(np.mean([p.margin for p in self.probes])) if self.probes else -1.0
 
     def rank_key(self):
-        return (-self.rate, -self.margin, self.key)
+        return (-self.rate, -self.stress_rate, -self.margin, self.key)
+
+
+def _without(delta: Sequence[float], i: int) -> tuple[float, ...]:
+    return tuple(0.0 if k == i else float(d) for k, d in enumerate(delta))
+
+
+def necessity(pool: Pool, cands: Sequence[Candidate], start: str) -> None:
+    """Set ``necessary`` and ``why`` of each candidate (one batch): at the design point,
+    the candidate must roll onto its target, and leaving out any one used actuator must
+    either not roll onto it or lose at least :data:`NECESSITY_MARGIN` of margin."""
+    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+
+    design = P.design_values()
+    todo = [c for c in cands if c.necessary is None]
+    tasks, owners = [], []
+    for c in todo:
+        tasks.append((c.delta, start, c.target, design))
+        owners.append((c, -1))
+        for i, d in enumerate(c.delta):
+            if d != 0.0:
+                tasks.append((_without(c.delta, i), start, c.target, design))
+                owners.append((c, i))
+    full: dict[str, Probe] = {}
+    loo: dict[str, list[tuple[int, Probe]]] = {c.key: [] for c in todo}
+    for (c, i), pr in zip(owners, pool.map(probe_trial, tasks), strict=True):
+        if i < 0:
+            full[c.key] = pr
+        else:
+            loo[c.key].append((i, pr))
+    for c in todo:
+        f = full[c.key]
+        if not f.success:
+            c.necessary, c.why = False, f"does not roll onto {c.target} at design ({f.face})"
+            continue
+        notes, ok = [], True
+        for i, pr in loo[c.key]:
+            name = ACTUATOR_NAMES[i]
+            if not pr.success:
+                notes.append(f"{name}: needed ({pr.outcome} without it)")
+            elif f.margin - pr.margin >= NECESSITY_MARGIN:
+                notes.append(f"{name}: margin {f.margin:.3f} vs {pr.margin:.3f} without it")
+            else:
+                ok = False
+                notes.append(f"{name}: inert (margin {f.margin:.3f} vs {pr.margin:.3f})")
+        c.necessary, c.why = ok, "; ".join(notes)
+
+
+def keep_necessary(pool: Pool, ranked: Mapping[str, Sequence[Candidate]], start: str,
+                   quota: Mapping[str, int]) -> dict[str, list[Candidate]]:
+    """Per target, the first ``quota[target]`` candidates (in the given rank order) whose
+    every actuator matters; necessity is checked lazily, batch by batch, over all
+    targets at once (keeps the pool busy)."""
+    pending = {f: list(cs) for f, cs in ranked.items()}
+    kept: dict[str, list[Candidate]] = {f: [] for f in ranked}
+    while True:
+        batch = []
+        for f, cs in pending.items():
+            need = quota[f] - len(kept[f])
+            if need > 0 and cs:
+                batch += cs[:need]
+                pending[f] = cs[need:]
+        if not batch:
+            return kept
+        necessity(pool, batch, start)
+        for f, cs in ranked.items():
+            kept[f] = [c for c in cs if c.necessary][:quota[f]]  # checked, in rank order
 
 
 def _log_row(stage: str, rung: str, start: str, c: Candidate) -> dict:
+    probes = c.stress if rung == "stress" else c.probes
+    wins = sum(p.success for p in probes)
+    note = c.why if rung == "necessity" else ""
     return {"stage": stage, "rung": rung, "start_face": start, "target_face": c.target,
             "n_actuators": sum(d != 0 for d in c.delta), "candidate": c.key,
-            "origin": c.origin, "samples": len(c.probes),
-            "successes": sum(p.success for p in c.probes), "rate": round(c.rate, 6),
-            "margin": round(c.margin, 6),
+            "origin": c.origin, "samples": len(probes), "successes": wins,
+            "rate": round(wins / len(probes), 6) if probes else "",
+            "margin": round(c.margin, 6), "necessary": "" if c.necessary is None
+            else c.necessary, "note": note,
             "delta_mm": " ".join(f"{d * 1e3:.3f}" for d in c.delta)}
 
 
@@ -460,17 +565,22 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
             kids[c.target].remove(c)
     kid_survivors = _race_all(pool, {f: k for f, k in kids.items() if k}, start, samples,
                               settings, log, stage + " refine")
-    for f, alive in survivors.items():
-        full = [c for c in alive + kid_survivors.get(f, []) if len(c.probes) == settings.samples]
-        full.sort(key=Candidate.rank_key)
-        best[f] = full[0]
-        log.append(_log_row(stage, "best", start, full[0]))
+    finalists = {f: [c for c in alive + kid_survivors.get(f, [])
+                     if len(c.probes) == settings.samples and c.necessary]
+                 for f, alive in survivors.items()}
+    stress_ties(pool, finalists, start, samples, log, stage)
+    for f, full in finalists.items():
+        if full:
+            best[f] = full[0]
+            log.append(_log_row(stage, "best", start, full[0]))
     return best
 
 
 def _race_all(pool, groups: Mapping[str, list[Candidate]], start, samples, settings, log,
               stage) -> dict[str, list[Candidate]]:
-    """:func:`_race` for several targets at once: rung by rung, one batch per rung."""
+    """:func:`_race` for several targets at once: rung by rung, one batch per rung. The
+    best third promoted past each rung is filled from candidates whose every actuator
+    matters (:func:`keep_necessary`); with a single rung, the ranking is filtered so."""
     alive = {f: list(c) for f, c in groups.items()}
     for r, rung in enumerate(settings.rungs):
         tasks, owners = [], []
@@ -481,13 +591,47 @@ def _race_all(pool, groups: Mapping[str, list[Candidate]], start, samples, setti
                     owners.append(c)
         for c, p in zip(owners, pool.map(probe_trial, tasks), strict=True):
             c.probes.append(p)
-        for f, cs in alive.items():
+        for cs in alive.values():
             cs.sort(key=Candidate.rank_key)
             for c in cs:
                 log.append(_log_row(stage, f"rung{r}", start, c))
-            if r + 1 < len(settings.rungs):
-                alive[f] = cs[:max(2, math.ceil(len(cs) * settings.keep))]
-    return alive
+        last = r + 1 == len(settings.rungs)
+        quota = {f: len(cs) if last else max(2, math.ceil(len(cs) * settings.keep))
+                 for f, cs in alive.items()}
+        if r == 0 or last:
+            checked = [c for cs in alive.values() for c in cs if c.necessary is None]
+            alive = keep_necessary(pool, alive, start, quota)
+            for c in checked:
+                if c.necessary is not None:
+                    log.append(_log_row(stage, "necessity", start, c))
+        else:
+            alive = {f: cs[:quota[f]] for f, cs in alive.items()}
+    return {f: cs for f, cs in alive.items() if cs}
+
+
+def stress_ties(pool, finalists: Mapping[str, list[Candidate]], start, samples, log,
+                stage) -> None:
+    """The stress tie-breaker: per target, the :data:`STRESS_TOP` best (by margin) of the
+    candidates tied at the best full-set rate (when two or more tie) are re-run on the
+    same samples with the actuation x :data:`STRESS_SCALE`; each list is re-ranked."""
+    tasks, owners = [], []
+    for cs in finalists.values():
+        cs.sort(key=Candidate.rank_key)
+        tied = [c for c in cs if c.rate == cs[0].rate] if cs else []
+        if len(tied) < 2:
+            continue
+        for c in tied[:STRESS_TOP]:
+            scaled = tuple(d * STRESS_SCALE for d in c.delta)
+            for s in samples[len(c.stress):]:
+                tasks.append((scaled, start, c.target, s))
+                owners.append(c)
+    for c, p in zip(owners, pool.map(probe_trial, tasks), strict=True):
+        c.stress.append(p)
+    for cs in finalists.values():
+        cs.sort(key=Candidate.rank_key)
+        for c in cs:
+            if c.stress:
+                log.append(_log_row(stage, "stress", start, c))
 
 
 # ---- evaluation and labels ----------------------------------------------------------------
@@ -595,6 +739,9 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
                                  "search_successes": sum(p.success for p in c.probes),
                                  "search_samples": len(c.probes),
                                  "search_margin": round(c.margin, 4),
+                                 "search_stress_rate": (round(c.stress_rate, 4)
+                                                        if c.stress else None),
+                                 "necessity": c.why,
                                  "evaluation": ev})
                     progress(f"{start} -> {target} n={n}: search {meta[-1]['search_successes']}"
                              f"/{len(c.probes)}, independent {ev['successes']}/{ev['trials']} "
@@ -653,25 +800,87 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
     return GaitLibrary(gaits, {**prov, "base_gaits": base})
 
 
+LOG_COLUMNS = ("stage", "rung", "start_face", "target_face", "n_actuators", "candidate",
+               "origin", "samples", "successes", "rate", "margin", "necessary", "note",
+               "delta_mm")
+
+
+def nesting(lib: GaitLibrary) -> list[dict]:
+    """Per direction and adjacent actuator counts n, n+1 of a library: whether the n+1
+    gait's actuator set contains the n gait's (``nested``) and whether it is that gait
+    plus one actuator, lengths unchanged (``extends``)."""
+    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+
+    by: dict[tuple[str, str], dict[int, Gait]] = {}
+    for g in lib.gaits:
+        if g.scale == 1.0:
+            by.setdefault((g.start_face, g.expected_face), {})[g.n_actuators] = g
+    rows = []
+    for (start, target), gs in sorted(by.items()):
+        for n in sorted(gs):
+            if n + 1 not in gs:
+                continue
+            a, b = gs[n], gs[n + 1]
+            used_a = {i for i, d in enumerate(a.delta) if d}
+            used_b = {i for i, d in enumerate(b.delta) if d}
+            rows.append({"start_face": start, "target_face": target, "n": n,
+                         "gait": a.gait_id, "gait_plus_one": b.gait_id,
+                         "nested": used_a <= used_b,
+                         "extends": used_a <= used_b and all(
+                             abs(a.delta[i] - b.delta[i]) < 1e-9 for i in used_a),
+                         "added": " ".join(ACTUATOR_NAMES[i] for i in sorted(used_b - used_a))})
+    return rows
+
+
+def nesting_markdown(lib: GaitLibrary) -> str:
+    lines = ["| start | target | n -> n+1 | gaits | set nested | n gait + one actuator | "
+             "added |", "|---|---|---|---|---|---|---|"]
+    for r in nesting(lib):
+        lines.append(f"| {r['start_face']} | {r['target_face']} | {r['n']} -> {r['n'] + 1} | "
+                     f"{r['gait']} -> {r['gait_plus_one']} | {'yes' if r['nested'] else 'no'} | "
+                     f"{'yes' if r['extends'] else 'no'} | {r['added'] or '-'} |")
+    return "\n".join(lines)
+
+
 def log_csv(rows: Iterable[Mapping]) -> str:
-    cols = ["stage", "rung", "start_face", "target_face", "n_actuators", "candidate",
-            "origin", "samples", "successes", "rate", "margin", "delta_mm"]
-    out = [",".join(cols)]
-    for r in rows:
-        out.append(",".join(str(r[c]) for c in cols))
-    return "\n".join(out) + "\n"
+    """search_log.csv (csv-quoted: a necessity note holds commas and semicolons)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore", restval="",
+                       lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
 
 
 def rung_summary(rows: Iterable[Mapping]) -> str:
-    """Distribution of the objective (success rate) per rung: the saturation check."""
+    """Distribution of the objective (success rate) per rung, and of the stress
+    tie-breaker's rate: the saturation check."""
     groups: dict[tuple[str, int], list[float]] = {}
     for r in rows:
-        if r["rung"].startswith("rung"):
+        if r["rung"].startswith("rung") or r["rung"] == "stress":
             groups.setdefault((r["rung"], int(r["samples"])), []).append(float(r["rate"]))
     lines = ["| rung | samples | candidates | min | p25 | median | p75 | max | at 100 % |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for (rung, k), v in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+    for (rung, k), v in sorted(groups.items(),
+                               key=lambda kv: (kv[0][0] == "stress", kv[0][1], kv[0][0])):
         q = np.percentile(v, [0, 25, 50, 75, 100])
         lines.append(f"| {rung} | {k} | {len(v)} | " + " | ".join(f"{x:.2f}" for x in q)
                      + f" | {sum(x == 1.0 for x in v)} |")
+    return "\n".join(lines)
+
+
+def necessity_summary(rows: Iterable[Mapping]) -> str:
+    """Per stage: candidates checked by the necessity rule, and how many it refused."""
+    by: dict[str, list[bool]] = {}
+    for r in rows:
+        if r["rung"] == "necessity":
+            by.setdefault(r["stage"].replace(" refine", ""), []).append(
+                str(r["necessary"]) == "True")
+    lines = ["| stage | checked | every actuator matters | refused (an actuator inert or "
+             "no roll) |", "|---|---|---|---|"]
+    for st, v in by.items():
+        lines.append(f"| {st} | {len(v)} | {sum(v)} | {len(v) - sum(v)} |")
     return "\n".join(lines)
