@@ -74,9 +74,47 @@ def test_infeasible_samples_leave_every_contrast_they_touch():
 def test_findings_csv_has_the_columns_the_issue_names():
     text = F.findings_csv(F.findings(synthetic(lambda t, n, s: 0.1 * n)))
     head = text.splitlines()[0].split(",")
-    for col in ("finding", "statement", "verdict", "effect", "ci_low", "ci_high", "p_value", "test"):
+    for col in ("finding", "statement", "verdict", "effect", "ci_low", "ci_high", "p_value", "test",
+                "engine", "library", "actuation"):
         assert col in head
-    assert len(text.splitlines()) == 1 + 3 + 6 + 6 + 9
+    # pooled + strata of each finding, and F3 with feasibility as an outcome
+    assert len(text.splitlines()) == 1 + 3 + 6 + 6 + 9 + 1
+    design = F.findings_csv(F.findings(synthetic(lambda t, n, s: 0.1 * n)), library="v1-nested",
+                            actuation="per_actuator rho 0").splitlines()[1].split(",")
+    assert design[:3] == ["pybullet", "v1-nested", "per_actuator rho 0"]
+
+
+def test_f3_with_feasibility_as_outcome_counts_a_robot_that_cannot_start_as_a_failure():
+    # TO->TC succeeds wherever it can start; it cannot start on 10 of 30 samples
+    rate = lambda t, n, s: 1.0 if t == "TO-TC" else 0.5  # noqa: E731
+    trials = synthetic(rate, samples=30, infeasible={("TO-TC", j) for j in range(10)})
+    rows = {r["stratum"]: r for r in F.findings(trials) if r["finding"] == "F3"}
+    counted, as_outcome = rows["pooled"], rows["pooled, feasibility as outcome"]
+    assert counted["samples"] == 20 and as_outcome["samples"] == 30
+    tc_to = {j: t.success for t in trials if t.gait_id == 1 for j in [t.sample]}
+    want = np.mean([(j >= 10) - tc_to[j] for j in range(30)])
+    assert as_outcome["effect"] == pytest.approx(want)
+    assert counted["effect"] == pytest.approx(np.mean([1 - tc_to[j] for j in range(10, 30)]))
+
+
+def test_f3_on_given_samples_uses_only_those():
+    rate = lambda t, n, s: 0.2 + 0.2 * (t == "TO-TC")  # noqa: E731
+    trials = synthetic(rate, samples=30)
+    r = F.f3_on_samples(trials, range(5, 17), "a subset")
+    assert r["stratum"] == "pooled, a subset" and r["samples"] == 12
+    assert F.counted_samples(synthetic(rate, 30, infeasible={("TO-TC", 3)})) == set(range(30)) - {3}
+
+
+def test_an_inert_added_actuator_has_no_discordant_sample():
+    rate = lambda t, n, s: 0.3 if n < 5 else 0.6  # noqa: E731  (n = 4 is n = 3 plus nothing)
+    rows = F.f1_discordance(synthetic(rate, samples=40))
+    same = [r for r in rows if r["n"] == 3]
+    assert all(r["only_more"] == r["only_fewer"] == 0 and r["p_mcnemar"] == 1.0 for r in same)
+    more = [r for r in rows if r["n"] == 4]
+    # common uniforms: every sample 4 rolls, 5 rolls too; 5 adds those with u in [0.3, 0.6)
+    assert all(r["only_fewer"] == 0 and r["only_more"] > 0 for r in more)
+    assert all(r["successes_n_plus"] - r["successes_n"] == r["only_more"] for r in more)
+    assert "| all | | | | | " in F.discordance_markdown(rows)
 
 
 def test_failure_modes_separate_staying_from_rolling_elsewhere():

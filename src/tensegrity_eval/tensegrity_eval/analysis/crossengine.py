@@ -17,11 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from scipy import stats as sps
-
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.analysis.findings import findings, trials_from_outcomes
-from tensegrity_eval.analysis.stats import wilson_interval
+from tensegrity_eval.analysis.findings import (counted_samples, f3_on_samples, findings,
+                                               trials_from_outcomes)
+from tensegrity_eval.analysis.stats import mcnemar_exact, wilson_interval
 
 
 class CrossEngineError(ValueError):
@@ -33,14 +32,6 @@ def _engine(outcomes) -> str:
     if len(engines) != 1:
         raise CrossEngineError(f"a campaign mixes engines {sorted(engines)}")
     return engines.pop()
-
-
-def mcnemar_exact(b: int, c: int) -> float:
-    """Two-sided exact McNemar p-value of b vs c discordant pairs (1.0 without any)."""
-    n = b + c
-    if n == 0:
-        return 1.0
-    return float(min(1.0, sps.binomtest(min(b, c), n, 0.5).pvalue))
 
 
 @dataclass(frozen=True)
@@ -140,8 +131,15 @@ def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str,
     permutation test's and bootstrap's (findings.findings)."""
     rows = []
     per = {}
-    for name, outs in ((ea, a_outcomes), (eb, b_outcomes)):
-        fr = findings(trials_from_outcomes(outs), seed=seed)
+    trials = {ea: trials_from_outcomes(a_outcomes), eb: trials_from_outcomes(b_outcomes)}
+    # the robots both engines can start every gait on: F3 without the selection effect
+    common = counted_samples(trials[ea]) & counted_samples(trials[eb])
+    for name in (ea, eb):
+        fr = findings(trials[name], seed=seed)
+        at = next(i for i, r in enumerate(fr) if r["finding"] == "F3"
+                  and r["stratum"] == "pooled, feasibility as outcome")
+        fr.insert(at, f3_on_samples(trials[name], common, "samples feasible on both engines",
+                                    seed=seed))
         per[name] = {(r["finding"], r["stratum"]): r for r in fr}
         rows += [{"engine": name, **r} for r in fr]
     for key, ra in per[ea].items():

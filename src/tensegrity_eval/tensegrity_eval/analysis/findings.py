@@ -12,6 +12,21 @@ contrast of the gaits it compares is formed, and the test asks whether its mean 
 * **F3** TC->TO gaits are less robust than TO->TC: per (n, scale) y_TO-TC - y_TC-TO on
   the same sample; pooled: the mean over the nine (n, scale) pairs.
 
+Two views of F3 that make its selection effect visible (a TO->TC trial counts only if
+the robot can stand on the open start face; a TC->TO trial must stop on an open face
+dynamically):
+
+* ``pooled, feasibility as outcome`` -- every sample, a trial that could not start
+  (infeasible) counted as a failure of its gait;
+* ``pooled, samples feasible on both engines`` (:func:`f3_on_samples`, from the
+  cross-engine comparison) -- only the samples on which every gait counted on *every*
+  engine, so the engines are compared on one set of robots.
+
+F1's mechanism (:func:`f1_discordance`): per (type, scale) and adjacent actuator counts
+n, n+1, the samples on which exactly one of the two gaits succeeds, with the exact
+McNemar test. 0 discordant samples means the added actuator changes no outcome
+(inert): no test of F1 can then show anything.
+
 Test: exact-as-resampled sign-flip permutation test of the mean per-sample contrast
 (``scipy.stats.permutation_test``, two-sided; a sample whose contrast is 0 carries no
 information, as in a sign test), CI: percentile bootstrap over samples
@@ -33,11 +48,12 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from tensegrity_eval.analysis.stats import mcnemar_exact
 from tensegrity_eval.campaigns import seeds
 
 ALPHA = 0.05
 RESAMPLES = 9999
-FIELDS = ("engine", "finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
+FIELDS = ("engine", "library", "actuation", "finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
           "p_value", "samples", "test")
 STATEMENTS = {
     "F1": "robustness rises with the number of actuators",
@@ -88,13 +104,25 @@ def trials_from_outcomes(outcomes) -> list[Trial]:
     return out
 
 
-def _table(trials: Iterable[Trial]) -> dict[tuple[str, int, float], dict[int, int]]:
-    """(type, n, scale) -> sample -> success (counted trials only)."""
+def _table(trials: Iterable[Trial], only: Iterable[int] | None = None,
+           infeasible_fails: bool = False) -> dict[tuple[str, int, float], dict[int, int]]:
+    """(type, n, scale) -> sample -> success (counted trials only; with
+    ``infeasible_fails`` an infeasible trial too, as a failure; ``only``: these samples)."""
+    keep = None if only is None else set(only)
     t: dict[tuple[str, int, float], dict[int, int]] = defaultdict(dict)
     for x in trials:
-        if x.counted:
+        if keep is not None and x.sample not in keep:
+            continue
+        if x.counted or (infeasible_fails and x.outcome == "infeasible"):
             t[(x.gait_type, x.n, x.scale)][x.sample] = int(x.success)
     return t
+
+
+def counted_samples(trials: Iterable[Trial]) -> set[int]:
+    """The samples on which every trial counted (none was infeasible or aborted)."""
+    trials = list(trials)
+    bad = {x.sample for x in trials if not x.counted}
+    return {x.sample for x in trials} - bad
 
 
 def _contrast(table, cells: Sequence[tuple], weights: Sequence[float]) -> dict[int, float]:
@@ -164,17 +192,69 @@ def findings(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
           for t in types for n in counts}
     rows.append(_row("F2", "pooled", _pool(list(f2.values())), seed))
     rows += [_row("F2", f"{t} n={n}", c, seed) for (t, n), c in f2.items()]
-    f3 = {(n, s): _contrast(table, [(types[1], n, s), (types[0], n, s)], [1.0, -1.0])
-          for n in counts for s in scales}
+    f3 = _f3(table, types, counts, scales)
     rows.append(_row("F3", "pooled", _pool(list(f3.values())), seed))
     rows += [_row("F3", f"n={n} scale {s:g}", c, seed) for (n, s), c in f3.items()]
+    f3f = _f3(_table(trials, infeasible_fails=True), types, counts, scales)
+    rows.append(_row("F3", "pooled, feasibility as outcome", _pool(list(f3f.values())), seed))
     return rows
 
 
-def findings_csv(rows: Sequence[Mapping], engine: str = "pybullet") -> str:
-    """findings.csv: a row per finding and stratum; ``engine`` is the physics engine of
-    rows that do not name theirs (``both``: the joint verdict of two engines)."""
-    rows = [{"engine": engine, **r} for r in rows]
+def _f3(table, types, counts, scales) -> dict[tuple[int, float], dict[int, float]]:
+    return {(n, s): _contrast(table, [(types[1], n, s), (types[0], n, s)], [1.0, -1.0])
+            for n in counts for s in scales}
+
+
+def f3_on_samples(trials: Sequence[Trial], samples: Iterable[int], label: str,
+                  types: Sequence[str] = ("TC-TO", "TO-TC"), counts: Sequence[int] = (3, 4, 5),
+                  scales: Sequence[float] = (1.0, 0.8, 0.6),
+                  seed: int = seeds.CAMPAIGN) -> dict:
+    """The pooled F3 row on the given samples only (stratum ``pooled, <label>``)."""
+    f3 = _f3(_table(trials, only=samples), types, counts, scales)
+    return _row("F3", f"pooled, {label}", _pool(list(f3.values())), seed)
+
+
+def f1_discordance(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
+                   counts: Sequence[int] = (3, 4, 5),
+                   scales: Sequence[float] = (1.0, 0.8, 0.6)) -> list[dict]:
+    """Per (type, scale, n vs n+1): samples counted for both gaits, successes of each,
+    discordant samples (success with n+1 only / with n only) and the exact McNemar p."""
+    table = _table(trials)
+    out = []
+    for t in types:
+        for s in scales:
+            for a, b in zip(counts, counts[1:], strict=False):
+                ca, cb = table.get((t, a, s), {}), table.get((t, b, s), {})
+                common = sorted(set(ca) & set(cb))
+                more = sum(cb[j] and not ca[j] for j in common)
+                fewer = sum(ca[j] and not cb[j] for j in common)
+                out.append({"type": t, "scale": s, "n": a, "n_plus": b, "samples": len(common),
+                            "successes_n": sum(ca[j] for j in common),
+                            "successes_n_plus": sum(cb[j] for j in common),
+                            "only_more": more, "only_fewer": fewer,
+                            "p_mcnemar": mcnemar_exact(more, fewer)})
+    return out
+
+
+def discordance_markdown(rows: Sequence[Mapping]) -> str:
+    lines = ["| type | scale | n vs n+1 | samples | successes n / n+1 | success with n+1 only / "
+             "with n only | exact McNemar p |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['type']} | {r['scale']:g} | {r['n']} vs {r['n_plus']} | "
+                     f"{r['samples']} | {r['successes_n']} / {r['successes_n_plus']} | "
+                     f"{r['only_more']} / {r['only_fewer']} | {r['p_mcnemar']:.3g} |")
+    tm = sum(r["only_more"] for r in rows)
+    tf = sum(r["only_fewer"] for r in rows)
+    lines.append(f"| all | | | | | {tm} / {tf} | |")
+    return "\n".join(lines) + "\n"
+
+
+def findings_csv(rows: Sequence[Mapping], engine: str = "pybullet", library: str = "current",
+                 actuation: str = "shared") -> str:
+    """findings.csv: a row per finding and stratum; ``engine``, ``library`` and
+    ``actuation`` (the design: ``shared``, ``per_actuator rho 0``, ...) are those of rows
+    that do not name theirs (engine ``both``: the joint verdict of two engines)."""
+    rows = [{"engine": engine, "library": library, "actuation": actuation, **r} for r in rows]
 
     def fmt(v):
         if isinstance(v, float):

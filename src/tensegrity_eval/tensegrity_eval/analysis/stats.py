@@ -23,3 +23,11 @@ def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tu
 def fisher_exact(s1: int, n1: int, s2: int, n2: int) -> float:
     """Two-sided Fisher exact test p-value for success counts s1/n1 vs s2/n2."""
     return float(stats.fisher_exact([[s1, n1 - s1], [s2, n2 - s2]]).pvalue)
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value of b vs c discordant pairs (1.0 without any)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    return float(min(1.0, stats.binomtest(min(b, c), n, 0.5).pvalue))

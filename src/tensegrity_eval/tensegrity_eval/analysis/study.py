@@ -66,6 +66,23 @@ class StudyConfig:
     #: the engines the campaign runs on, the first also the in-process parts' (magnitude,
     #: Sobol'); two: the campaign on each, compared trial by trial (engines.md)
     physics: tuple[str, ...] = ("pybullet",)
+    #: the actuation designs the campaign runs under (docs/parameters.md), the first the
+    #: primary (its tables fill findings.md); per_actuator at ``actuation_correlation``
+    designs: tuple[str, ...] = ("shared",)
+    actuation_correlation: float = 0.0
+
+    @property
+    def library_name(self) -> str:
+        """The library as findings.csv names it: its shipped name, else its file name."""
+        from tensegrity_eval.trial.gait import LIBRARIES, library_path
+
+        for name in LIBRARIES:
+            if Path(library_path(name)).resolve() == Path(self.library_path).resolve():
+                return name
+        return Path(self.library_path).name
+
+    def design_label(self, design: str) -> str:
+        return design if design == "shared" else f"{design} rho {self.actuation_correlation:g}"
 
     def base_gaits(self) -> list[Gait]:
         return [g for g in self.library.select(self.gait_ids) if g.scale == 1.0]
@@ -78,6 +95,8 @@ _DEFAULTS: dict[str, Any] = {
               "seed": seeds.SOBOL},
     "ci_halfwidth": 0.10,
     "physics": "pybullet",
+    "actuation": "shared",
+    "actuation_correlation": 0.0,
 }
 #: ``physics: both``: the design's engine first (the in-process parts run on it).
 BOTH = ("pybullet", "mujoco")
@@ -109,7 +128,9 @@ def _read_study_yaml(path: str | Path | None) -> dict[str, Any]:
 
 def _study_gaits(d: Mapping[str, Any]) -> tuple[GaitLibrary, str, list[int]]:
     """The library and the gait ids the study runs."""
-    lib_path = d["library"] or str(default_library_path())
+    from tensegrity_eval.trial.gait import library_path
+
+    lib_path = str(library_path(d["library"])) if d["library"] else str(default_library_path())
     try:
         lib = GaitLibrary.load(lib_path)
     except GaitError as e:
@@ -198,7 +219,21 @@ def load_study_config(path: str | Path | None = None,
     return StudyConfig(lib, lib_path, gait_ids, d["samples"], d["seed"], d["workers"],
                        tuple(float(f) for f in m["std_factors"]), m["samples"], tuple(sob),
                        s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
-                       float(d["ci_halfwidth"]), d, _physics(d["physics"]))
+                       float(d["ci_halfwidth"]), d, _physics(d["physics"]),
+                       *_designs(d["actuation"], d["actuation_correlation"]))
+
+
+def _designs(v: Any, corr: Any) -> tuple[tuple[str, ...], float]:
+    """The ``actuation`` field (a design or a list of them) and its correlation."""
+    from tensegrity_sim.config import ACTUATION_MODES
+
+    designs = (v,) if isinstance(v, str) else v
+    _need(isinstance(designs, (list, tuple)) and bool(designs)
+          and len(set(designs)) == len(designs) and all(x in ACTUATION_MODES for x in designs),
+          "actuation", f"one of {', '.join(ACTUATION_MODES)} or a list of them; got {v!r}")
+    _need(isinstance(corr, (int, float)) and not isinstance(corr, bool) and 0 <= corr <= 1,
+          "actuation_correlation", f"a correlation in [0, 1], got {corr!r}")
+    return tuple(designs), float(corr)
 
 
 def _physics(v: Any) -> tuple[str, ...]:
@@ -213,10 +248,12 @@ def _physics(v: Any) -> tuple[str, ...]:
     return tuple(engines)
 
 
-def campaign_dir(cfg: StudyConfig, physics: str) -> str:
+def campaign_dir(cfg: StudyConfig, physics: str, design: str | None = None) -> str:
     """The campaign's folder under the study's ``--out``: ``robustness`` for the first
-    engine (as a one-engine study has it), ``robustness-<engine>`` for the second."""
-    return "robustness" if physics == cfg.physics[0] else f"robustness-{physics}"
+    engine (as a one-engine study has it), ``robustness-<engine>`` for the second; a
+    design after the first adds ``-<design>``."""
+    name = "robustness" if physics == cfg.physics[0] else f"robustness-{physics}"
+    return name if design in (None, cfg.designs[0]) else f"{name}-{design}"
 
 
 # ---- 3. uncertainty magnitude -------------------------------------------------------------
@@ -456,52 +493,77 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     out.mkdir(parents=True, exist_ok=True)
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
-    runs = {}  # engine -> (outcomes, summary)
-    for physics in cfg.physics:
-        t1 = time.perf_counter()
-        camp = load_config("robustness", None, {
-            "library": cfg.library_path, "gaits": cfg.gait_ids, "samples": cfg.samples,
-            "seed": cfg.seed, "workers": cfg.workers, "physics": physics,
-            "campaign": "study" if physics == cfg.physics[0] else f"study-{physics}"})
-        summary: list = []
-        outs, _files = run_campaign(camp, out / campaign_dir(cfg, physics), progress=progress,
-                                    summary=summary)
-        runs[physics] = (outs, summary[0] if summary else None)
-        wall[f"campaign (ROS graph, {physics})" if len(cfg.physics) > 1
-             else "campaign (ROS graph)"] = time.perf_counter() - t1
+    runs = {}  # (design, engine) -> (outcomes, summary)
+    for design in cfg.designs:
+        for physics in cfg.physics:
+            t1 = time.perf_counter()
+            name = "study" if physics == cfg.physics[0] else f"study-{physics}"
+            over = {"library": cfg.library_path, "gaits": cfg.gait_ids, "samples": cfg.samples,
+                    "seed": cfg.seed, "workers": cfg.workers, "physics": physics,
+                    "campaign": name if design == cfg.designs[0] else f"{name}-{design}"}
+            if design != "shared":
+                over.update(actuation=design,
+                            actuation_correlation=cfg.actuation_correlation)
+            camp = load_config("robustness", None, over)
+            summary: list = []
+            outs, _files = run_campaign(camp, out / campaign_dir(cfg, physics, design),
+                                        progress=progress, summary=summary)
+            runs[(design, physics)] = (outs, summary[0] if summary else None)
+            what = ", ".join(([physics] if len(cfg.physics) > 1 else [])
+                             + ([cfg.design_label(design)] if len(cfg.designs) > 1 else []))
+            wall[f"campaign (ROS graph{', ' + what if what else ''})"] = \
+                time.perf_counter() - t1
     primary = cfg.physics[0]
-    outcomes = runs[primary][0]
+    first = cfg.designs[0]
+    outcomes = runs[(first, primary)][0]
     summaries = [sm for _, sm in runs.values()]
     complete = all(sm is not None and sm.complete for sm in summaries)
     trials = trials_from_outcomes(outcomes)
     engines = (f" on the {primary} twin" if len(cfg.physics) == 1 and primary != "pybullet"
                else f" on each of {' and '.join(cfg.physics)}" if len(cfg.physics) > 1 else "")
-    header = (f"Produced by `tensegrity-eval study"
-              f"{' --physics ' + _physics_arg(cfg.physics) if cfg.physics != ('pybullet',) else ''}"
-              f"{' --campaign-only' if campaign_only else ''}` at commit {code_version()}: "
+    designs = (f", under the actuation designs {' and '.join(cfg.design_label(x) for x in cfg.designs)}"
+               if len(cfg.designs) > 1 else "" if first == "shared" else
+               f", actuation {cfg.design_label(first)}")
+    args = "".join([
+        f" --physics {_physics_arg(cfg.physics)}" if cfg.physics != ("pybullet",) else "",
+        f" --actuation {','.join(cfg.designs)}" if cfg.designs != ("shared",) else "",
+        f" --actuation-correlation {cfg.actuation_correlation:g}"
+        if cfg.actuation_correlation else "",
+        f" --library {cfg.library_name}" if cfg.library_name != "current" else "",
+        " --campaign-only" if campaign_only else ""])
+    header = (f"Produced by `tensegrity-eval study{args}` at commit {code_version()}: "
               f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) through "
-              f"the ROS graph on {cfg.workers} sim workers{engines}; library "
-              f"{Path(cfg.library_path).name}.")
+              f"the ROS graph on {cfg.workers} sim workers{engines}{designs}; library "
+              f"{cfg.library_name}.")
     engines_header = header
-    if len(cfg.physics) > 1:
-        header += (f" The tables are the {primary} campaign's; the verdicts on both engines "
-                   f"follow the first.")
+    if len(runs) > 1:
+        header += (f" The tables are the {primary} campaign's"
+                   f"{' under ' + cfg.design_label(first) if len(cfg.designs) > 1 else ''}; "
+                   f"the verdicts on every engine and design follow them.")
     rows = findings(trials, seed=cfg.seed)
     modes = failure_modes(trials)
-    both_text, csv_rows = "", [{"engine": primary, **r} for r in rows]
-    if len(cfg.physics) > 1:
-        from tensegrity_eval.analysis import crossengine as X
+    both_text, csv_rows = "", []
+    lib_name = cfg.library_name
+    for design in cfg.designs:
+        label = cfg.design_label(design)
+        if len(cfg.physics) > 1:
+            from tensegrity_eval.analysis import crossengine as X
 
-        second = cfg.physics[1]
-        csv_rows = X.findings_by_engine(outcomes, runs[second][0], primary, second,
-                                        seed=cfg.seed)
-        md_path, _csv, _cmp = X.write(out / campaign_dir(cfg, primary),
-                                      out / campaign_dir(cfg, second), out,
-                                      header=engines_header + " Both campaigns compared by the same "
-                                      "command; each disagreement class is explained in "
-                                      "docs/simulation.md, \"Cross-engine verdicts\".",
-                                      seed=cfg.seed)
-        both_text = X.joint_markdown(csv_rows, primary, second)
+            second = cfg.physics[1]
+            rows_d = X.findings_by_engine(runs[(design, primary)][0], runs[(design, second)][0],
+                                          primary, second, seed=cfg.seed)
+            if design == first:
+                X.write(out / campaign_dir(cfg, primary), out / campaign_dir(cfg, second), out,
+                        header=engines_header + " Both campaigns compared by the same "
+                        "command; each disagreement class is explained in "
+                        "docs/simulation.md, \"Cross-engine verdicts\".", seed=cfg.seed)
+                both_text = X.joint_markdown(rows_d, primary, second)
+        else:
+            rows_d = [{"engine": primary, **r} for r in (
+                rows if design == first else
+                findings(trials_from_outcomes(runs[(design, primary)][0]), seed=cfg.seed))]
+        csv_rows += [{"library": lib_name, "actuation": label, **r} for r in rows_d]
+    both_text += designs_markdown(cfg, runs, csv_rows)
     (out / "findings.csv").write_text(findings_csv(csv_rows))
     plot_findings(trials, out / "findings.png")
     rob = robustness_rows(outcomes)
@@ -539,6 +601,57 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     incomplete = next((sm for sm in summaries if sm is None or not sm.complete), None)
     return {"complete": complete, "files": files, "wall_s": wall, "rows": csv_rows,
             "summary": incomplete if not complete else summaries[0]}
+
+
+def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping]) -> str:
+    """findings.md's section of every (actuation design, engine): the pooled verdicts
+    (F3 also with feasibility as an outcome and on the samples every engine can start),
+    F1's discordant samples between adjacent actuator counts, and which samples cannot
+    stand on an open start face."""
+    from tensegrity_eval.analysis.findings import (discordance_markdown, f1_discordance,
+                                                   trials_from_outcomes)
+
+    cols = [(cfg.design_label(d), e) for d in cfg.designs for e in cfg.physics]
+    if len(cfg.physics) > 1:
+        cols = [c for d in cfg.designs for c in
+                [(cfg.design_label(d), e) for e in cfg.physics] + [(cfg.design_label(d), "both")]]
+    per = {(r["actuation"], r["engine"], r["finding"], r["stratum"]): r for r in csv_rows}
+    keys = []
+    for r in csv_rows:
+        k = (r["finding"], r["stratum"])
+        if r["stratum"].startswith("pooled") and k not in keys:
+            keys.append(k)
+    md = ["", f"## Every actuation design and engine (library {cfg.library_name})", "",
+          "Pooled verdicts (effect, p); *both*: reproduced only where both engines "
+          "reproduce it. F3 is shown three ways: on the samples each engine counts (the "
+          "robot stands on both start faces there), with feasibility as an outcome (a "
+          "TO->TC trial that cannot start is a failure), and on the samples every engine "
+          "can start.", "",
+          "| finding | view | " + " | ".join(f"{d}, {e}" for d, e in cols) + " |",
+          "|---|---|" + "---|" * len(cols)]
+    for f, st in keys:
+        cells = []
+        for d, e in cols:
+            r = per.get((d, e, f, st))
+            if r is None:
+                cells.append("-")
+            elif e == "both":
+                cells.append(f"**{r['verdict']}**")
+            else:
+                cells.append(f"{r['verdict']} ({r['effect']:+.3f}, p {r['p_value']:.3g}, "
+                             f"{r['samples']})")
+        md.append(f"| {f} | {st} | " + " | ".join(cells) + " |")
+    for (design, physics), (outs, _sm) in runs.items():
+        trials = trials_from_outcomes(outs)
+        md += ["", f"### F1's discordant samples: {cfg.design_label(design)}, {physics}", "",
+               discordance_markdown(f1_discordance(trials))]
+        cannot = sorted({t.sample for t in trials if t.outcome == "infeasible"})
+        fails = sorted({t.sample for t in trials if t.gait_type == "TC-TO" and t.counted
+                        and not t.success and t.sample in set(cannot)})
+        md.append(f"Samples that cannot stand on an open start face: {len(cannot)} "
+                  f"({', '.join(map(str, cannot)) or 'none'}); a TC->TO gait fails on "
+                  f"{len(fails)} of them.")
+    return "\n".join(md) + "\n"
 
 
 def _physics_arg(engines: Sequence[str]) -> str:

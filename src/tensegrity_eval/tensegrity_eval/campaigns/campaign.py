@@ -66,7 +66,8 @@ CAMPAIGN_SIM_SETTINGS = {"real_time_factor": 0.0, "publish_rate": CAMPAIGN_PUBLI
 CAMPAIGN_SETTINGS = Settings([
     Setting("campaign", None, "name, recorded with every trial (default: the analysis)",
             value_type=object),
-    Setting("library", None, "gait library JSON (default: the packaged one)", value_type=object),
+    Setting("library", None, "gait library JSON, or a named one shipped with the package "
+            "(current: the default; v1-nested)", value_type=object),
     Setting("gaits", "all", "'all' or a list of gait ids", value_type=object),
     Setting("samples", 50, "robustness: size of the state library (hw: repeats per gait)", "",
             1, 100000),

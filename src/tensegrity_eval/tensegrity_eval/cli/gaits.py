@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
     gaits = sub.add_parser("gaits", help="the gait library").add_subparsers(dest="gaits_cmd",
                                                                             required=True)
     gl = gaits.add_parser("list", help="print the gait library as a table")
-    gl.add_argument("--library", help="library JSON (default: the packaged config/gaits.json)")
+    gl.add_argument("--library", help="library JSON, or a named library shipped with the "
+                                      "package: current (default), v1-nested")
     gl.add_argument("--directional", action="store_true",
                     help="the directional library (config/directional_gaits.json): the most "
                          "robust gait to each adjacent face, with its direction on the slope")
@@ -52,12 +53,13 @@ def add_parser(sub) -> None:
 
 
 def run_list(args) -> int:
-    from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path, directional_table,
-                        library_table)
+    from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path,
+                                            directional_table, library_path, library_table)
 
     try:
-        path = args.library or default_library_path(
-            "directional_gaits.json" if args.directional else "gaits.json")
+        path = (library_path(args.library, args.directional) if args.library else
+                default_library_path("directional_gaits.json" if args.directional
+                                     else "gaits.json"))
         lib = GaitLibrary.load(path)
     except GaitError as e:
         print(f"tensegrity-eval gaits list: {e}", file=sys.stderr)

@@ -20,6 +20,14 @@ def add_parser(sub) -> None:
                     help="the campaign's engine (default: the config's, pybullet); both: the "
                          "campaign on pybullet and on mujoco, compared trial by trial "
                          "(engines.md); the in-process parts run on the first")
+    st.add_argument("--actuation",
+                    help="comma-separated actuation designs the campaign runs under, the first "
+                         "the primary (default: the config's, shared); e.g. "
+                         "shared,per_actuator (docs/parameters.md)")
+    st.add_argument("--actuation-correlation", type=float,
+                    help="per_actuator: correlation of the actuators' errors (default 0)")
+    st.add_argument("--library", help="gait library JSON, or a named one shipped with the "
+                                      "package: current (default), v1-nested")
     st.add_argument("--campaign-only", action="store_true",
                     help="the campaign(s) and what is computed from their trials (findings, "
                          "engines, samples needed, examples), not the in-process magnitude "
@@ -37,7 +45,12 @@ def run(args) -> int:
     try:
         cfg = load_study_config(args.config, {"samples": args.samples, "workers": args.workers,
                                               "gaits": gait_list(args.gaits),
-                                              "physics": args.physics})
+                                              "physics": args.physics,
+                                              "actuation": (args.actuation.split(",")
+                                                            if args.actuation else None),
+                                              "actuation_correlation":
+                                                  args.actuation_correlation,
+                                              "library": args.library})
     except (StudyConfigError, CliError) as e:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 2
@@ -52,7 +65,8 @@ def run(args) -> int:
             stats = ("" if r["engine"] == "both" else
                      f" (effect {r['effect']:+.3f}, 95 % CI [{r['ci_low']:+.3f}, "
                      f"{r['ci_high']:+.3f}], p = {r['p_value']:.3g})")
-            print(f"{r['finding']} {r['statement']} [{r['engine']}]: {r['verdict']}{stats}")
+            print(f"{r['finding']} {r['statement']} [{r['engine']}, {r['actuation']}]: "
+                  f"{r['verdict']}{stats}")
     print("wall: " + ", ".join(f"{k} {v:.0f} s" for k, v in res["wall_s"].items()))
     print("wrote " + ", ".join(str(f) for f in res["files"]))
     if not res["complete"]:

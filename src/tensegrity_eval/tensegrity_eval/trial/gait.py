@@ -147,15 +147,37 @@ class GaitLibrary:
 
     @classmethod
     def load(cls, path: str | Path) -> "GaitLibrary":
+        """A library from a file, or a named library shipped with the package
+        (:data:`LIBRARIES`: ``current``, ``v1-nested``, ...; its study set)."""
+        path = library_path(path)
         try:
             data = json.loads(Path(path).read_text())
         except OSError as e:
-            raise GaitError(f"cannot read gait library {path}: {e.strerror}") from None
+            raise GaitError(f"cannot read gait library {path}: {e.strerror} (or name one "
+                            f"shipped with the package: {', '.join(LIBRARIES)})") from None
         except json.JSONDecodeError as e:
             raise GaitError(f"gait library {path} is not valid JSON: {e}") from None
         if data.get("format") != "tensegrity-gait-library/1":
             raise GaitError(f"{path}: unknown format {data.get('format')!r}")
         return cls([Gait.from_dict(d) for d in data["gaits"]], dict(data.get("provenance", {})))
+
+
+#: Named libraries shipped with the package: name -> (study set, directional library)
+#: files in config/. ``current`` is the one every command uses by default; ``v1-nested``
+#: is the library of sessions 1-9 (searched at a1fa2a8 without the necessity rule: its
+#: 4-actuator gaits are its 3-actuator ones plus an inert actuator), kept so that the
+#: verdicts it gave can be reproduced (docs/gaits.md "Library variants").
+LIBRARIES: dict[str, tuple[str, str]] = {
+    "current": ("gaits.json", "directional_gaits.json"),
+    "v1-nested": ("gaits-v1-nested.json", "directional_gaits-v1-nested.json"),
+}
+
+
+def library_path(spec: str | Path, directional: bool = False) -> Path:
+    """The file of a library given by path or by name (:data:`LIBRARIES`)."""
+    if isinstance(spec, str) and spec in LIBRARIES:
+        return default_library_path(LIBRARIES[spec][1 if directional else 0])
+    return Path(spec)
 
 
 def default_library_path(name: str = "gaits.json") -> Path:
