@@ -36,8 +36,11 @@ ended on the edge of tipping. This search:
 * **Every used actuator matters** (:func:`necessity`) -- a candidate is promoted past
   the first rung (and can win) only if, at the design point, leaving out any one of its
   actuators either stops the roll onto its target or costs at least
-  :data:`NECESSITY_MARGIN` of design-point margin (1.1 mm more excursion before the
-  tip). The first rung's best third is filled, in rank order, from the candidates that
+  :data:`NECESSITY_MARGIN` of design-point margin (2.8 mm more excursion before the
+  tip). The threshold is set above what a known-inert actuator costs: the previous
+  library's gait 4 is its gait 1 plus A3 at +56 mm, and leaving A3 out costs 0.025
+  (0.539 vs 0.514) at the design point while changing no outcome on any of the study's
+  45 samples on either engine. The first rung's best third is filled, in rank order, from the candidates that
   pass. The previous library's 4-actuator gaits were its 3-actuator ones plus an inert
   actuator (0 discordant trials in the study on both engines): this rule makes that
   impossible, and each actuator count is searched on its own (its set and lengths
@@ -99,7 +102,7 @@ MARGIN_CAP = 0.02
 #: Scale of the success margin: the longest stroke from 200 mm (+56 mm) [m].
 STROKE_REF = DL_MAX
 #: An actuator matters if leaving it out costs at least this design-point margin (1).
-NECESSITY_MARGIN = 0.02
+NECESSITY_MARGIN = 0.05
 #: The stress tie-breaker: this many tied candidates per direction, actuation x scale.
 STRESS_TOP = 3
 STRESS_SCALE = min(SCALES)
