@@ -163,14 +163,18 @@ def test_study_set_rolls_each_type_one_way_and_keeps_the_papers_ids():
 
 @pytest.mark.slow
 def test_search_is_reproducible_from_its_seed_on_any_number_of_workers():
-    tiny = S.SearchSettings(start_faces=("TO-5",), counts=(3,), screen=4, samples=2,
+    tiny = S.SearchSettings(start_faces=("TC-6",), counts=(3,), screen=4, samples=2,
                             rungs=(1, 2), eval_samples=2, seed_sets=1, seed_fractions=(1.0,),
                             parents=1, children=1, race_cap=3)
     a = S.run_search(tiny, progress=lambda m: None)
     b = S.run_search(replace(tiny, workers=2), progress=lambda m: None)
     assert a.log == b.log
     assert [g.delta for g in a.directional.gaits] == [g.delta for g in b.directional.gaits]
-    assert a.directional.gaits  # it found at least one direction from TO-5
+    assert a.directional.gaits  # it found at least one direction from TC-6
+    # every winner passed the necessity rule, and the log says what each actuator did
+    for m in a.directional.provenance["gaits"]:
+        assert m["necessity"] and "inert" not in m["necessity"]
+    assert any(r["rung"] == "necessity" for r in a.log)
     c = S.run_search(replace(tiny, seed=7, eval_seed=8), progress=lambda m: None)
     assert c.log != a.log
 
@@ -194,3 +198,42 @@ def test_shipped_libraries_were_searched_for_robustness_with_an_independent_chec
     # the study set is drawn from the directional library, one direction per type
     assert len({g.expected_face for g in LIB.gaits[:9]}) == 1
     assert len({g.expected_face for g in LIB.gaits[9:]}) == 1
+
+
+@pytest.mark.slow
+def test_an_actuator_that_changes_nothing_is_refused_and_one_that_matters_is_kept():
+    """The previous library's gait 7 (gait 4 plus A2) and gait 1, at the design point."""
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
+
+    old = GaitLibrary.load("v1-nested")
+    g1, g7 = old.get(1), old.get(7)
+    c1 = S.Candidate("g1", g1.delta, g1.expected_face, "v1-nested")
+    c7 = S.Candidate("g7", g7.delta, g7.expected_face, "v1-nested")
+    with Pool(1, executor=campaign_executor()) as pool:
+        S.necessity(pool, [c1, c7], "TC-6")
+    assert c1.necessary is True
+    assert "A6: needed" in c1.why  # without A6 gait 1 does not roll at all
+    assert c7.necessary is False
+    assert "A2: inert" in c7.why  # leaving A2 out moves the tip by less than 2.8 mm
+
+
+def test_the_first_rung_keeps_only_candidates_whose_every_actuator_matters():
+    """keep_necessary fills each target's quota in rank order from those that pass."""
+    class Judge:  # a pool whose trials say: a set using A1 rolls only with A1
+        trials = 0
+
+        def map(self, fn, tasks):
+            out = []
+            for delta, _start, target, _params in tasks:
+                ok = delta[0] != 0.0
+                out.append(S.Probe(target if ok else "TC-6", "success" if ok else "failure",
+                                   0.5 if ok else -0.5, 0.0, 0.0))
+            return out
+
+    a = S.Candidate("a", (0.02, 0.0, 0.0, 0.0, 0.0, 0.0), "TO-11", "x")  # A1 alone: needed
+    b = S.Candidate("b", (0.02, 0.02, 0.0, 0.0, 0.0, 0.0), "TO-11", "x")  # A2 changes nothing
+    c = S.Candidate("c", (0.03, 0.0, 0.0, 0.0, 0.0, 0.0), "TO-11", "x")
+    kept = S.keep_necessary(Judge(), {"TO-11": [b, a, c]}, "TC-6", {"TO-11": 2})
+    assert kept["TO-11"] == [a, c]
+    assert b.necessary is False and "A2: inert" in b.why

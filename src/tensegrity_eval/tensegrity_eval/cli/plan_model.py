@@ -13,7 +13,8 @@ from tensegrity_eval.cli.common import physics_flag
 def add_parser(sub) -> None:
     pm = sub.add_parser("plan-model", help="measure the transition model of the directional "
                         "gaits (success, displacement, heading) at several slope directions")
-    pm.add_argument("--library", help="directional library (default: the packaged one)")
+    pm.add_argument("--library", help="directional library JSON, or a named library shipped "
+                                      "with the package: current (default), v1-nested")
     pm.add_argument("--directions", default="0,90,180,270",
                     help="slope directions in the robot's frame [deg] (default 0,90,180,270)")
     pm.add_argument("--samples", type=int, default=24, help="samples per direction (default 24)")
@@ -32,13 +33,15 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from tensegrity_eval import code_version
-    from tensegrity_eval.trial.gait import GaitError, GaitLibrary, default_library_path
+    from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path,
+                                            library_path)
     from tensegrity_eval.planning.planner import measure_model, model_samples
     from tensegrity_eval.campaigns.campaign import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
 
     try:
-        lib = GaitLibrary.load(args.library or default_library_path("directional_gaits.json"))
+        lib = GaitLibrary.load(library_path(args.library, directional=True) if args.library
+                               else default_library_path("directional_gaits.json"))
         dirs = [math.radians(float(x)) for x in args.directions.split(",")]
     except (GaitError, ValueError) as e:
         print(f"tensegrity-eval plan-model: {e}", file=sys.stderr)
