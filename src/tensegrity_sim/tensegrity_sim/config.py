@@ -19,6 +19,8 @@ Choices where the paper is silent (documented in docs/simulation.md):
   printed node is a block, not a ball, and 1 mm is the lever arm of a contact patch a
   couple of millimetres wide; much less lets the sphere nodes act as wheels (the
   robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
+* ``mass_model`` lumped -- the paper's equivalent node masses; ``distributed`` puts each
+  strut's mass on the actuator's body and rod (tensegrity_sim.mass_model, PyBullet only).
 * ``actuator_force`` 50 N -- force limit of the servo linear actuator (a small
   lead-screw actuator of this stroke and speed stalls at some tens of newtons).
 * ``physics`` -- the engine, PyBullet (the design's) or MuJoCo (an independent second
@@ -43,6 +45,8 @@ from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.robot import N_NODES, robot_description
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+
+from .mass_model import MASS_MODELS, Half, end_mass, strut_halves
 
 PAYLOAD_MODES = ("body", "lumped")
 #: How the actuation-length error acts (docs/parameters.md "Actuation uncertainty"):
@@ -96,6 +100,9 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
        "rad", -math.pi, math.pi, display_unit="deg", display_factor=_DEG),
     _s("payload_mode", "body", "where the control box is: a body hung on ropes, or lumped "
        "into the nodes", choices=PAYLOAD_MODES),
+    _s("mass_model", "lumped", "where a strut's mass is: lumped at its two nodes (the paper's "
+       "equivalent node mass) or distributed over the actuator's body and rod "
+       "(pybullet only)", choices=MASS_MODELS, source="docs/simulation.md"),
     _s("start_face", DEFAULT_START_FACE, "face ~/reset places the robot on",
        choices=tuple(robot_description().face_names())),
     _s("cable_damping_ratio", 0.1, "damping ratio zeta of every cable, c = 2 zeta sqrt(k m_ref)",
@@ -204,6 +211,7 @@ class SimConfig:
     stroke_end: str = _default("stroke_end")
     slope_direction: float = _default("slope_direction")
     payload_mode: str = _default("payload_mode")
+    mass_model: str = _default("mass_model")
     start_face: str = _default("start_face")
     cable_damping_ratio: float = _default("cable_damping_ratio")
     friction: float = _default("friction")
@@ -267,14 +275,25 @@ class SimConfig:
         node on 144 N/m cables, rate 404 1/s, blew up at 4 ms (1.6) and was stable at
         3 ms (1.2)). The time-step convergence study (docs/simulation.md) covers samples up
         to 1.2 at 4 ms. At design (k 104 N/m, 34.5 g) the rate is 134 1/s: one 4 ms step.
+        ``mass_model`` distributed: m is the lightest end of a rigid strut over its stroke
+        (:func:`tensegrity_sim.mass_model.end_mass`, 13.6 g at design: 213 1/s).
         """
         cables = 6 if self.payload_mode == "body" else 4
         m = self.node_body_mass
+        if self.mass_model == "distributed":  # the lightest end of a rigid strut
+            halves = self.strut_halves()
+            m = min(end_mass(halves, L) for L in (P.ACTUATOR_MIN_LENGTH, P.ACTUATOR_MAX_LENGTH))
         rate = max(math.sqrt(cables * self.tendon_stiffness / m), cables * self.cable_damping / m)
         # each engine's own largest step (the MuJoCo model's springs are explicit too)
         largest = self.mujoco_time_step if self.physics == "mujoco" else self.time_step
         n = max(1, math.ceil(rate * largest / MAX_RATE_STEP - 1e-9))
         return largest / n
+
+    def strut_halves(self) -> tuple[Half, Half]:
+        """mass_model distributed: each strut's two rigid halves (node a with the
+        actuator body, node b with its rod; tensegrity_sim.mass_model) [SI]."""
+        extra = self.payload_mass / N_NODES if self.payload_mode == "lumped" else 0.0
+        return strut_halves(self.equivalent_node_mass, self.node_radius, extra)
 
     @property
     def total_mass(self) -> float:
@@ -316,6 +335,9 @@ class SimConfig:
             SIM_SETTINGS.check(self.as_dict(), "sim parameter")
         except SettingError as e:
             raise SimConfigError(str(e)) from None
+        if self.mass_model != "lumped" and self.physics != "pybullet":
+            raise SimConfigError(f"mass_model {self.mass_model!r} is implemented on the pybullet "
+                                 f"engine only (physics {self.physics!r} has the lumped model)")
         if self.tendon_rest_length <= 0.0:
             raise SimConfigError(
                 f"initial_prestress {self.initial_prestress:g} N with tendon_stiffness "

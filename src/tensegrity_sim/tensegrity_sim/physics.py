@@ -99,9 +99,31 @@ _STRUT_URDF = """<?xml version="1.0"?>
 """
 
 
+_HALF_LINK = """  <link name="{name}">
+    <inertial><origin xyz="{com} 0 0"/><mass value="{m}"/>
+      <inertia ixx="{ia}" iyy="{it}" izz="{it}" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><sphere radius="{r}"/></geometry></collision>
+  </link>
+"""
+
+
 def strut_urdf(config: SimConfig) -> str:
-    """URDF of one actuated strut: two node spheres on a prismatic joint (SI)."""
+    """URDF of one actuated strut: two node spheres on a prismatic joint (SI). Under
+    ``mass_model`` distributed each link is a half of :func:`tensegrity_sim.mass_model.strut_halves`
+    (its inertial frame at the half's centre of mass, on the strut axis; the collision
+    sphere stays at the node, the link frame's origin)."""
     m, r = config.node_body_mass, config.node_radius
+    if config.mass_model == "distributed":
+        head, rest = _STRUT_URDF.split('  <link name="node_a">', 1)
+        joint = rest[rest.index("  <joint"):]
+        links = "".join(_HALF_LINK.format(name=name, com=h.com, m=h.mass, ia=h.axial,
+                                          it=h.transverse, r=r)
+                        for name, h in zip(("node_a", "node_b"), config.strut_halves(),
+                                           strict=True))
+        return (head + links + joint).format(
+            l0=ACTUATOR_REST_LENGTH, lo=ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH,
+            hi=ACTUATOR_MAX_LENGTH - ACTUATOR_REST_LENGTH, f=config.actuator_force,
+            v=ACTUATOR_MAX_SPEED)
     return _STRUT_URDF.format(
         m=m, i=0.4 * m * r * r, r=r, l0=ACTUATOR_REST_LENGTH,
         lo=ACTUATOR_MIN_LENGTH - ACTUATOR_REST_LENGTH,
@@ -199,6 +221,14 @@ class TensegrityPhysics(TwinBase):
             pb.setCollisionFilterGroupMask(self._plane, -1, _GROUP_GROUND, _GROUP_ROBOT,
                                            physicsClientId=cid)
         m = c.node_body_mass
+        self._distributed = c.mass_model == "distributed"
+        expect = (m, m)
+        if self._distributed:
+            halves = c.strut_halves()
+            expect = (halves[0].mass, halves[1].mass)
+            # per node (a, b of each strut): mass, COM offset along the strut from the
+            # node, transverse and axial inertia about the COM
+            self._half = np.array([[h.mass, h.com, h.transverse, h.axial] for h in halves] * N_STRUTS)
         urdf = strut_urdf(c)
         # PyBullet caches a URDF by its path: a new file for every build, or a reused twin
         # keeps the masses of its first build.
@@ -217,9 +247,10 @@ class TensegrityPhysics(TwinBase):
             body = pb.loadURDF(path, basePosition=(rotation @ pa + offset).tolist(),
                                baseOrientation=quat_from_matrix(rot),
                                flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
-            got = pb.getDynamicsInfo(body, 0, physicsClientId=cid)[0]
-            if abs(got - m) > 1e-12 * max(1.0, m):
-                raise PhysicsError(f"PyBullet built a node of {got} kg, expected {m} kg")
+            for link, want in zip((-1, 0), expect, strict=True):
+                got = pb.getDynamicsInfo(body, link, physicsClientId=cid)[0]
+                if abs(got - want) > 1e-12 * max(1.0, want):
+                    raise PhysicsError(f"PyBullet built a node of {got} kg, expected {want} kg")
             length = float(np.linalg.norm(pbp - pa))
             pb.resetJointState(body, 0, length - ACTUATOR_REST_LENGTH, 0.0, physicsClientId=cid)
             if uncertain_ends:
@@ -254,7 +285,7 @@ class TensegrityPhysics(TwinBase):
         self._X = np.zeros((self._C.shape[1], 6))
         self._cable_L0 = np.concatenate((np.full(N_TENDONS, c.tendon_rest_length),
                                          np.full(n_ropes, c.rope_rest_length)))
-        self._masses = np.full(N_NODES, m)
+        self._masses = np.full(N_NODES, m) if not self._distributed else self._half[:, 0].copy()
         self._last_vcmd[:] = np.nan
         self._steps = 0  # physics steps since this build (servo timing counts steps)
         self._read_state()
@@ -271,20 +302,55 @@ class TensegrityPhysics(TwinBase):
         base_pos, base_vel = pb.getBasePositionAndOrientation, pb.getBaseVelocity
         link_state = pb.getLinkState
         append = rows.append
-        for body in self._struts:
-            v, w = base_vel(body, cid)
-            ls = link_state(body, 0, 1, 1, cid)
-            append(base_pos(body, cid)[0] + v + w)
-            append(ls[0] + ls[6] + ls[7])
-        A = np.array(rows)
-        self._A = A
-        self.P, self.V, self.W = A[:, 0:3], A[:, 3:6], A[:, 6:9]
+        if self._distributed:
+            self._read_distributed()
+        else:
+            for body in self._struts:
+                v, w = base_vel(body, cid)
+                ls = link_state(body, 0, 1, 1, cid)
+                append(base_pos(body, cid)[0] + v + w)
+                append(ls[0] + ls[6] + ls[7])
+            A = np.array(rows)
+            self._A = A
+            self.P, self.V, self.W = A[:, 0:3], A[:, 3:6], A[:, 6:9]
         if self._box is not None:
             bpos, born = base_pos(self._box, cid)
             bv, bw = base_vel(self._box, cid)
             B = np.array((bpos, bv, bw))
             self.box_pos, self.box_vel, self.box_ang = B[0], B[1], B[2]
             self.box_rot = np.array(pb.getMatrixFromQuaternion(born)).reshape(3, 3)
+
+    def _read_distributed(self) -> None:
+        """:meth:`_read_state` of ``mass_model`` distributed: PyBullet reports each link's
+        centre-of-mass frame, the node is the link frame's origin (the base: its COM pose
+        less the inertial offset along the strut; the child: getLinkState's link frame),
+        and its velocity is the COM's plus w x (node - COM)."""
+        cid = self._client
+        rows = []
+        for body in self._struts:
+            p, q = pb.getBasePositionAndOrientation(body, cid)
+            v, w = pb.getBaseVelocity(body, cid)
+            ls = pb.getLinkState(body, 0, 1, 1, cid)
+            rows.append(p + q + v + w + ls[0] + ls[4] + ls[6] + ls[7])
+        R = np.array(rows)
+        x, y, z, qw = R[:, 3], R[:, 4], R[:, 5], R[:, 6]
+        u = np.stack((1 - 2 * (y * y + z * z), 2 * (x * y + z * qw), 2 * (x * z - y * qw)), axis=1)
+        w = R[:, 10:13]
+        com_a, v_a = R[:, 0:3], R[:, 7:10]
+        node_a = com_a - self._half[0::2, 1:2] * u
+        com_b, node_b, v_b = R[:, 13:16], R[:, 16:19], R[:, 19:22]
+        A = np.empty((N_NODES, 9))
+        A[0::2, 0:3], A[1::2, 0:3] = node_a, node_b
+        A[0::2, 3:6] = v_a + np.cross(w, node_a - com_a)
+        A[1::2, 3:6] = v_b + np.cross(R[:, 22:25], node_b - com_b)
+        A[0::2, 6:9], A[1::2, 6:9] = w, R[:, 22:25]
+        self._A = A
+        self.P, self.V, self.W = A[:, 0:3], A[:, 3:6], A[:, 6:9]
+        self._Pc = np.empty((N_NODES, 3))
+        self._Vc = np.empty((N_NODES, 3))
+        self._Pc[0::2], self._Pc[1::2] = com_a, com_b
+        self._Vc[0::2], self._Vc[1::2] = v_a, v_b
+        self._U = np.repeat(u, 2, axis=0)  # each node's strut axis, a -> b
 
     def _cable_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cable tensions and the forces they put on the bodies.
@@ -376,7 +442,9 @@ class TensegrityPhysics(TwinBase):
             u = r / np.linalg.norm(r)
             dv = vb - va
             omega = np.cross(r, dv) / float(r @ r)  # rotation explaining the transverse part
-            pb.resetBaseVelocity(body, va.tolist(), omega.tolist(), physicsClientId=cid)
+            v_base = va if not self._distributed else va + np.cross(
+                omega, self._half[2 * s, 1] * u)  # the base's COM, off node a
+            pb.resetBaseVelocity(body, v_base.tolist(), omega.tolist(), physicsClientId=cid)
             q = pb.getJointState(body, 0, physicsClientId=cid)[0]
             pb.resetJointState(body, 0, q, float(dv @ u), physicsClientId=cid)
         self._read_state()
@@ -439,6 +507,60 @@ class TensegrityPhysics(TwinBase):
         self._update_quiet()
 
     # ---- observables ---------------------------------------------------------------------
+    def _inertia_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """mass_model distributed: each link's angular velocity split into its part about
+        the strut axis and normal to it (12, 3) each."""
+        W, U = self.W, self._U
+        axial = einsum("ij,ij->i", W, U)[:, None] * U
+        return axial, W - axial
+
+    def center_of_mass(self) -> np.ndarray:
+        if not self._distributed:
+            return super().center_of_mass()
+        m = self._masses
+        c, total = (m[:, None] * self._Pc).sum(axis=0), float(m.sum())
+        if self._box is not None:
+            c = c + self.config.payload_mass * self.box_pos
+            total += self.config.payload_mass
+        return c / total
+
+    def motion_energy(self) -> float:
+        """Kinetic energy of the motion that moves the robot [J] (see
+        :meth:`TwinBase.motion_energy`); distributed: each link's COM translation and its
+        rotation normal to the strut (the spin about the strut axis moves no node)."""
+        if not self._distributed:
+            return super().motion_energy()
+        _, perp = self._inertia_terms()
+        ke = 0.5 * float(np.sum(self._masses * einsum("ij,ij->i", self._Vc, self._Vc)))
+        ke += 0.5 * float(np.sum(self._half[:, 2] * einsum("ij,ij->i", perp, perp)))
+        if self._box is not None:
+            mb, I = self.config.payload_mass, self._box_inertia()
+            wb = self.box_rot.T @ self.box_ang
+            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+        return ke
+
+    def kinetic_energy(self) -> float:
+        if not self._distributed:
+            return super().kinetic_energy()
+        axial, _ = self._inertia_terms()
+        return self.motion_energy() + 0.5 * float(np.sum(self._half[:, 3] * einsum(
+            "ij,ij->i", axial, axial)))
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._distributed:
+            return super().momentum()
+        m = self._masses[:, None]
+        axial, perp = self._inertia_terms()
+        lin = np.sum(m * self._Vc, axis=0)
+        ang = (np.sum(np.cross(self._Pc, m * self._Vc), axis=0)
+               + np.sum(self._half[:, 2:3] * perp + self._half[:, 3:4] * axial, axis=0))
+        if self._box is not None:
+            mb, I = self.config.payload_mass, self._box_inertia()
+            Iw = self.box_rot @ I @ self.box_rot.T
+            lin = lin + mb * self.box_vel
+            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
+        return lin, ang
+
     def actuator_forces(self) -> np.ndarray:
         """Motor force of each actuator [N] (positive pushes the nodes apart)."""
         return np.array([pb.getJointState(b, 0, physicsClientId=self._client)[3]
