@@ -47,6 +47,9 @@ def _trajectory_digest(config: SimConfig) -> str:
     # two actuators moving
     ({}, "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
     ({"mass_model": "lumped"}, "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
+    # rigid contact (contact_stiffness 0, tests/test_contact_softness.py) is today's too
+    ({"mass_model": "lumped", "contact_stiffness": 0.0, "contact_damping_ratio": 3.0},
+     "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
     ({"payload_mode": "lumped", "slope": 0.1},
      "62a444de8e76dc106bc73f98ea3ec6ebf5ecf4fc9c38691540ae2ad73c308a90"),
 ])

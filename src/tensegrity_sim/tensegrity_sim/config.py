@@ -21,6 +21,9 @@ Choices where the paper is silent (documented in docs/simulation.md):
   robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
 * ``mass_model`` lumped -- the paper's equivalent node masses; ``distributed`` puts each
   strut's mass on the actuator's body and rod (tensegrity_sim.mass_model, PyBullet only).
+* ``contact_stiffness`` 0 -- rigid node-ground contact (Bullet's constraint contact, as
+  before); a positive k makes it a spring-damper of k and c = 2 zeta sqrt(k m_c)
+  (``contact_damping_ratio`` zeta 1: a resting robot does not bounce), PyBullet only.
 * ``actuator_force`` 50 N -- force limit of the servo linear actuator (a small
   lead-screw actuator of this stroke and speed stalls at some tens of newtons).
 * ``physics`` -- the engine, PyBullet (the design's) or MuJoCo (an independent second
@@ -67,6 +70,14 @@ ACTUATOR_FACTOR_FIELDS = tuple(f"actuation_factor_a{i}" for i in range(1, 7))
 ENGINES = ("pybullet", "mujoco")
 #: Largest (fastest cable rate x physics step) the twin allows (see SimConfig.step_size).
 MAX_RATE_STEP = 1.0
+#: Smallest soft contact stiffness [N/m] (0 is rigid contact): 100 N/m lets a node sink
+#: ~2 cm under its share of the robot's weight (1.85 N on three nodes).
+MIN_CONTACT_STIFFNESS = 100.0
+#: The mass a node-ground contact's damping is referred to [kg]: the design robot
+#: (565.6 g) resting on three nodes (c = 2 zeta sqrt(k m_c), SimConfig.contact_damping).
+CONTACT_REFERENCE_MASS = (P.PROTOTYPE["box_mass"].value
+                          + P.PROTOTYPE["box_rope_count"].value * P.PROTOTYPE["tendon_mass"].value
+                          + N_NODES * P.UNCERTAIN["equivalent_node_mass"].value) / 3.0
 
 
 class SimConfigError(ValueError):
@@ -114,6 +125,12 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
     _s("spinning_friction", 0.001, "node-ground spinning resistance (lever arm)", "m", 0.0, 0.01,
        display_unit="mm", display_factor=1e3, source="contact patch of a block node"),
     _s("restitution", 0.0, "node-ground restitution", "1", 0.0, 1.0),
+    _s("contact_stiffness", 0.0, "node-ground contact stiffness (0 = rigid: Bullet's hard "
+       "contact, today's; else at least 100 N/m; pybullet only)", "N/m", 0.0, 1e7,
+       source="docs/simulation.md"),
+    _s("contact_damping_ratio", 1.0, "soft contact only: damping ratio zeta of the node-ground "
+       "contact, c = 2 zeta sqrt(k m_c), m_c = a third of the design robot", "1", 0.0, 10.0,
+       source="docs/simulation.md"),
     _s("node_radius", 0.010, "contact radius of a node sphere", "m", 0.001, 0.03,
        display_unit="mm", display_factor=1e3, source="half-size of a printed node"),
     _s("actuator_force", 50.0, "force limit of a servo linear actuator", "N", 0.0, 1000.0,
@@ -218,6 +235,8 @@ class SimConfig:
     rolling_friction: float = _default("rolling_friction")
     spinning_friction: float = _default("spinning_friction")
     restitution: float = _default("restitution")
+    contact_stiffness: float = _default("contact_stiffness")
+    contact_damping_ratio: float = _default("contact_damping_ratio")
     node_radius: float = _default("node_radius")
     actuator_force: float = _default("actuator_force")
     time_step: float = _default("time_step")
@@ -296,6 +315,13 @@ class SimConfig:
         return strut_halves(self.equivalent_node_mass, self.node_radius, extra)
 
     @property
+    def contact_damping(self) -> float:
+        """Damping coefficient of a soft node-ground contact [N s/m]: c = 2 zeta
+        sqrt(k m_c), m_c = CONTACT_REFERENCE_MASS (0 with rigid contact)."""
+        return 2.0 * self.contact_damping_ratio * math.sqrt(
+            self.contact_stiffness * CONTACT_REFERENCE_MASS)
+
+    @property
     def total_mass(self) -> float:
         """Mass of the whole robot [kg]: 12 node bodies plus the payload (body mode)."""
         return N_NODES * self.node_body_mass + (self.payload_mass if self.payload_mode == "body" else 0.0)
@@ -338,6 +364,14 @@ class SimConfig:
         if self.mass_model != "lumped" and self.physics != "pybullet":
             raise SimConfigError(f"mass_model {self.mass_model!r} is implemented on the pybullet "
                                  f"engine only (physics {self.physics!r} has the lumped model)")
+        if self.contact_stiffness != 0.0 and self.physics != "pybullet":
+            raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m is implemented "
+                                 f"on the pybullet engine only (physics {self.physics!r} has its "
+                                 "own soft contact: docs/simulation.md)")
+        if 0.0 < self.contact_stiffness < MIN_CONTACT_STIFFNESS:
+            raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m: 0 (rigid) or at "
+                                 f"least {MIN_CONTACT_STIFFNESS:g} N/m (a node would sink by "
+                                 "centimetres under its share of the robot)")
         if self.tendon_rest_length <= 0.0:
             raise SimConfigError(
                 f"initial_prestress {self.initial_prestress:g} N with tendon_stiffness "

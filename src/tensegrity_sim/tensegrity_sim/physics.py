@@ -46,6 +46,9 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
 _GROUP_ROBOT, _GROUP_GROUND = 1, 2
+#: Bullet's default contact damping of a collision object [N s/m] (btCollisionObject),
+#: the ground's: a contact's damping is the sum of its two bodies'.
+BULLET_CONTACT_DAMPING = 0.1
 
 
 @dataclass(frozen=True)
@@ -144,10 +147,20 @@ def ground_dynamics(config: SimConfig) -> dict[str, float]:
 
 
 def node_dynamics(config: SimConfig) -> dict[str, float]:
-    """``changeDynamics`` values of every node sphere (see :func:`ground_dynamics`)."""
-    return {"lateralFriction": config.friction, "rollingFriction": config.rolling_friction,
-            "spinningFriction": config.spinning_friction, "restitution": config.restitution,
-            "linearDamping": 0.0, "angularDamping": 0.0, "jointDamping": 0.0}
+    """``changeDynamics`` values of every node sphere (see :func:`ground_dynamics`).
+
+    A soft contact (``contact_stiffness`` > 0) adds Bullet's contact stiffness and
+    damping: Bullet combines a contact's two bodies as 1/k = 1/k_a + 1/k_b (the ground
+    keeps Bullet's default, 1e18 N/m: k is the node's) and c = c_a + c_b (the ground's
+    default 0.1 N s/m is subtracted from the node's, down to 0), and turns them into the
+    contact's ERP and CFM, an implicit spring-damper."""
+    out = {"lateralFriction": config.friction, "rollingFriction": config.rolling_friction,
+           "spinningFriction": config.spinning_friction, "restitution": config.restitution,
+           "linearDamping": 0.0, "angularDamping": 0.0, "jointDamping": 0.0}
+    if config.contact_stiffness > 0.0:
+        out.update(contactStiffness=config.contact_stiffness,
+                   contactDamping=max(0.0, config.contact_damping - BULLET_CONTACT_DAMPING))
+    return out
 
 
 class TensegrityPhysics(TwinBase):
