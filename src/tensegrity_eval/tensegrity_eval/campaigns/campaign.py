@@ -27,7 +27,8 @@ import yaml
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialRecord
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
-from tensegrity_sim.config import ACTUATION_MODES, ENGINES, STROKE_ENDS
+from tensegrity_sim.config import (ACTUATION_MODES, ENGINES, MIN_CONTACT_STIFFNESS, SIM_SETTINGS,
+                                   STROKE_ENDS)
 
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns import seeds
@@ -39,8 +40,9 @@ from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, TrialLog, qua
 from tensegrity_eval.analysis.report import (robustness_section, robustness_summary, sensitivity_section,
                      sensitivity_summary)
 from tensegrity_eval.trial.run import Trial, run_trial
-from tensegrity_eval.campaigns.sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, PARAMETER_NAMES, Marginal,
-                       Sample, SamplingError, buildable, correlated_unit, default_marginals,
+from tensegrity_eval.campaigns.sampling import (ACTUATOR_FACTOR_NAMES, DISTRIBUTIONS, MODEL_FORM_FACTORS,
+                       PARAMETER_NAMES, Marginal, ModelForm, Sample, SamplingError, buildable,
+                       correlated_unit, default_marginals, model_form_draws,
                        per_actuator_factors, percentile_values, random_unit, samples_from_unit)
 
 
@@ -99,6 +101,10 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("stroke_end", "clipped", "clipped: an actuation is limited to the exact "
             "156-256 mm end stops; uncertain: the factor scales the stroke ends too "
             "(docs/parameters.md)", choices=STROKE_ENDS),
+    Setting("model_form", {}, "robustness on the twin: model-form factors drawn per sample "
+            "like a parameter, {factor: default | {distribution: uniform|loguniform, low, "
+            "high} | {levels: [...]}} (SI; factors: friction, rolling_friction, "
+            "contact_stiffness, mass_model; docs/parameters.md)", value_type=dict),
 ])
 #: Valid ``workers`` of a config (inclusive), from the table.
 WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
@@ -151,7 +157,14 @@ class CampaignConfig:
     actuation: str = "shared"
     actuation_correlation: float = 1.0  # shared: every actuator the same factor
     stroke_end: str = "clipped"
+    #: the model-form factors drawn per sample (none: the twin's own settings)
+    model_form: dict[str, ModelForm] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict)
+
+    def model_form_design(self) -> str:
+        """The model-form factors' marginals, as recorded with every trial of the twin
+        ("" when none is drawn; a resume with another design is refused)."""
+        return "; ".join(m.text() for m in self.model_form.values())
 
     def actuation_design(self) -> dict[str, str]:
         """How the actuation error is modelled, as recorded with every trial of the twin
@@ -343,6 +356,7 @@ def load_config(analysis: str, path: str | Path | None = None,
     workers = _field(d, "workers") or default_workers()
     _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
     actuation, stroke_end, act_corr = _actuation(d, data, analysis)
+    model_form = _model_form(d, analysis)
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
                           gait_ids=gait_ids, samples=samples, sampler=d["sampler"],
                           correlation=corr, seed=seed, marginals=marginals,
@@ -351,7 +365,69 @@ def load_config(analysis: str, path: str | Path | None = None,
                               poll=_field(d, "poll"), settle_timeout=_field(d, "settle_timeout")),
                           physics=_field(d, "physics"),
                           actuation=actuation, actuation_correlation=act_corr,
-                          stroke_end=stroke_end, raw=d)
+                          stroke_end=stroke_end, model_form=model_form, raw=d)
+
+
+def _model_form(d: Mapping[str, Any], analysis: str) -> dict[str, ModelForm]:
+    """The config's model-form factors, checked (names, marginals, the twin's ranges,
+    where they apply), in MODEL_FORM_FACTORS order."""
+    spec = _field(d, "model_form")
+    if not spec:
+        return {}
+    _need(d["backend"] == "sim", "model_form", "the hardware backend is the robot: its "
+          "friction, contact and masses are what they are (model-form factors are the twin's)")
+    _need(ANALYSES[analysis].model_form, "model_form", f"the {analysis} analysis does not "
+          "draw model-form factors (the robustness analysis does; for one-at-a-time runs see "
+          "`tensegrity-eval model-form`)")
+    out: dict[str, ModelForm] = {}
+    for name, given in spec.items():
+        _need(name in MODEL_FORM_FACTORS, "model_form",
+              f"unknown factor {name!r}; use {', '.join(MODEL_FORM_FACTORS)}")
+        key = f"model_form.{name}"
+        base = MODEL_FORM_FACTORS[name]
+        if given == "default" or given is None:
+            out[name] = base
+            continue
+        _need(isinstance(given, dict) and given and set(given) <= {"distribution", "low", "high",
+                                                                    "levels"}, key,
+              "must be 'default' or a mapping {distribution: uniform|loguniform, low, high} or "
+              f"{{levels: [...]}}, got {given!r}")
+        if "levels" in given:
+            _need(set(given) <= {"levels", "distribution"} and given.get(
+                "distribution", "levels") == "levels" and isinstance(given["levels"], list),
+                key, "levels: give a list of values (and no low/high)")
+            m: dict[str, Any] = dict(distribution="levels", levels=tuple(given["levels"]))
+        else:
+            dist = given.get("distribution", base.distribution)
+            _need(dist in ("uniform", "loguniform"), f"{key}.distribution",
+                  f"must be uniform or loguniform (or give levels), got {dist!r}")
+            lo, hi = given.get("low", base.low), given.get("high", base.high)
+            for k, v in (("low", lo), ("high", hi)):
+                _need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+                      f"{key}.{k}", f"must be a finite number, got {v!r}")
+            m = dict(distribution=dist, low=float(lo), high=float(hi))
+        try:
+            factor = ModelForm(name, base.fields, unit=base.unit, **m)
+        except SamplingError as e:
+            raise CampaignConfigError(f"config field '{key}': {e}") from None
+        values = factor.levels if factor.distribution == "levels" else factor.extremes()
+        for f in factor.fields:  # every value it can take is a valid setting of the twin
+            for v in values:
+                try:
+                    SIM_SETTINGS[f].check(v)
+                except SettingError as e:
+                    raise CampaignConfigError(f"config field '{key}': {e}") from None
+        if name == "contact_stiffness":
+            _need(all(v == 0 or v >= MIN_CONTACT_STIFFNESS for v in values), key,
+                  f"a contact stiffness is 0 (rigid) or at least {MIN_CONTACT_STIFFNESS:g} N/m")
+        out[name] = factor
+    if d["physics"] != "pybullet":  # what MuJoCo has not
+        for name, off in (("mass_model", "lumped"), ("contact_stiffness", 0.0)):
+            mf = out.get(name)
+            _need(mf is None or (mf.distribution == "levels" and set(mf.levels) == {off}),
+                  f"model_form.{name}", f"is implemented on the pybullet engine only "
+                  f"(physics {d['physics']!r})")
+    return {k: out[k] for k in MODEL_FORM_FACTORS if k in out}
 
 
 def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str
@@ -387,6 +463,9 @@ class TrialSpec:
     clipped: bool = False
     correlation: Any = None  # robustness: the target rank correlation of the samples
     marginals: str = ""  # robustness: the marginals the samples came from
+    #: robustness: the sample's model-form draws (the twin's SimConfig values; the
+    #: numeric ones are in ``parameters`` too, recorded like the five)
+    model_form: Mapping[str, Any] = field(default_factory=dict)
 
 
 def plan(config: CampaignConfig) -> list[TrialSpec]:
@@ -420,11 +499,17 @@ def plan_robustness(config: CampaignConfig) -> list[TrialSpec]:
                                                            map(float, f[s.index]),
                                                            strict=True))},
                           s.clipped) for s in samples]
+    # the model-form factors' draws, a stream of their own (none: nothing added)
+    forms = model_form_draws(config.samples, config.seed, config.model_form, config.sampler)
     for g in config.gaits:
         for s in samples:
-            out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, s.values, s.index,
+            form = forms[s.index]
+            values = {**s.values, **{k: float(v) for k, v in form.items()
+                                     if not isinstance(v, str)}}
+            out.append(TrialSpec(f"g{g.gait_id:02d}-s{s.index:03d}", g, values, s.index,
                                  clipped=s.clipped, correlation=config.correlation,
-                                 marginals=marginals_text(config.marginals)))
+                                 marginals=marginals_text(config.marginals),
+                                 model_form=dict(form)))
     return out
 
 
@@ -467,6 +552,7 @@ class Analysis:
     report: Callable[[Sequence["TrialOutcome"], Path, dict[str, Path]], list[str]]
     on_robot: bool = False  #: runs on the hardware backend (samples = repeats per gait)
     per_actuator: bool = False  #: takes ``actuation: per_actuator``
+    model_form: bool = False  #: draws the config's ``model_form`` factors
     across_engines: bool = False  #: ``--physics both`` compares it trial by trial
 
 
@@ -475,7 +561,7 @@ ANALYSES: dict[str, Analysis] = {a.name: a for a in (
     Analysis("robustness", "success rate of each gait over correlated samples of the "
              "uncertain parameters (the state library)", plan_robustness,
              robustness_summary, robustness_section, on_robot=True, per_actuator=True,
-             across_engines=True),
+             across_engines=True, model_form=True),
     Analysis("sensitivity", "centroid travel with one parameter at a time at its "
              "percentiles (tornado)", plan_sensitivity, sensitivity_summary,
              sensitivity_section),
@@ -497,7 +583,8 @@ def dispatch_order(specs: Sequence[TrialSpec]) -> list[TrialSpec]:
     again. Outcomes do not depend on it: a reused placement is bit-identical to a
     computed one, and results are reported in plan order."""
     def key(s: TrialSpec) -> tuple:
-        return (s.gait.start_face, tuple(sorted(s.parameters.items())))
+        return (s.gait.start_face, tuple(sorted(s.parameters.items())),
+                tuple(sorted(s.model_form.items())))
 
     first: dict[tuple, int] = {}
     for i, s in enumerate(specs):
@@ -514,7 +601,9 @@ def trial_extra(spec: TrialSpec, analysis: str) -> dict[str, str]:
             "sample": str(spec.sample), "parameter": spec.parameter,
             "percentile": repr(spec.percentile), "clipped": "true" if spec.clipped else "false",
             **({"correlation": correlation_text(spec.correlation),
-                "marginals": spec.marginals} if spec.correlation is not None else {})}
+                "marginals": spec.marginals} if spec.correlation is not None else {}),
+            **{f"model_form.{k}": v if isinstance(v, str) else repr(float(v))
+               for k, v in spec.model_form.items()}}
 
 
 def correlation_text(matrix) -> str:
@@ -540,11 +629,19 @@ class TrialOutcome:
 def trial_values(spec: TrialSpec, config: CampaignConfig) -> dict[str, Any]:
     """What the backend is configured with for ``spec``: the sample's parameters [SI],
     the start face (all the hardware takes) and, on the twin, the campaign's actuation
-    design."""
+    design and every field a model-form factor sets: the sample's draw, or the twin's
+    default where the campaign draws none (a twin that ran a model-form campaign before
+    does not keep its last draw)."""
     values: dict[str, Any] = {**spec.parameters, "start_face": spec.gait.start_face}
     if config.backend == "sim":  # the campaign's actuation design, on every engine
         values.update(actuation=config.actuation, stroke_end=config.stroke_end)
+        values.update({**MODEL_FORM_DEFAULTS, **spec.model_form})
     return values
+
+
+#: The twin's own value of every field a model-form factor sets (SIM_SETTINGS defaults).
+MODEL_FORM_DEFAULTS = {f: SIM_SETTINGS[f].default for m in MODEL_FORM_FACTORS.values()
+                       for f in m.fields}
 
 
 def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
@@ -558,6 +655,8 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
     if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
         extra["physics"] = config.physics
         extra.update(config.actuation_design())
+        if config.model_form:
+            extra["model_form"] = config.model_form_design()
     namespace = getattr(backend, "namespace", None)
     if namespace:  # the robot's namespace: the log's topics are fully qualified under it
         extra[NAMESPACE_KEY] = namespace

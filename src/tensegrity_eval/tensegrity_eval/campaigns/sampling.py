@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from scipy import stats
@@ -251,3 +251,107 @@ def percentile_values(marginals: Mapping[str, Marginal] | None = None,
 def rank_correlation(samples: Sequence[Sample]) -> np.ndarray:
     x = np.array([[s.values[n] for n in PARAMETER_NAMES] for s in samples])
     return stats.spearmanr(x).statistic
+
+
+# ---- model-form factors ----------------------------------------------------------------------
+#: How a model-form factor is drawn: uniform or log-uniform on [low, high], or one of
+#: ``levels`` with equal probability.
+MODEL_FORM_DISTRIBUTIONS = ("uniform", "loguniform", "levels")
+#: Offset of the model-form draws' own seed from the campaign seed (a stream of its own:
+#: the five parameters' points are the same whether or not a factor is drawn).
+MODEL_FORM_SEED_OFFSET = 0x5EED_F0
+
+
+@dataclass(frozen=True)
+class ModelForm:
+    """The marginal of one model-form factor: a modelling choice of the twin drawn per
+    sample like a parameter (docs/parameters.md "Model-form factors").
+
+    Attributes:
+        name: the factor's name (a key of :data:`MODEL_FORM_FACTORS`).
+        fields: the twin's SimConfig fields the draw sets (``rolling_friction`` sets the
+            spinning resistance too: one contact patch's lever arm).
+        distribution: one of MODEL_FORM_DISTRIBUTIONS; low, high: its range (SI);
+        levels: the values of ``levels``; unit: SI unit of a numeric factor."""
+
+    name: str
+    fields: tuple[str, ...]
+    distribution: str
+    low: float = math.nan
+    high: float = math.nan
+    levels: tuple[Any, ...] = ()
+    unit: str = ""
+
+    def __post_init__(self):
+        if self.distribution not in MODEL_FORM_DISTRIBUTIONS:
+            raise SamplingError(f"{self.name}: distribution {self.distribution!r}; use one of "
+                                f"{', '.join(MODEL_FORM_DISTRIBUTIONS)}")
+        if self.distribution == "levels":
+            if not self.levels or len(set(self.levels)) != len(self.levels):
+                raise SamplingError(f"{self.name}: levels must be a non-empty list of distinct "
+                                    f"values, got {list(self.levels)!r}")
+            return
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
+            raise SamplingError(f"{self.name}: needs finite low < high, got [{self.low!r}, "
+                                f"{self.high!r}]")
+        if self.distribution == "loguniform" and self.low <= 0:
+            raise SamplingError(f"{self.name}: a log-uniform needs low > 0, got {self.low!r}")
+
+    def ppf(self, u: float) -> Any:
+        """The factor's value at the unit coordinate ``u`` (its inverse CDF)."""
+        u = float(u)
+        if self.distribution == "levels":
+            return self.levels[min(len(self.levels) - 1, int(u * len(self.levels)))]
+        if self.distribution == "loguniform":
+            return float(math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low))))
+        return float(self.low + u * (self.high - self.low))
+
+    def extremes(self) -> tuple[Any, Any]:
+        """(low, high) of a numeric factor; the first and last level of a levels factor."""
+        if self.distribution == "levels":
+            return self.levels[0], self.levels[-1]
+        return self.low, self.high
+
+    def text(self) -> str:
+        if self.distribution == "levels":
+            return f"{self.name} levels({', '.join(map(str, self.levels))})"
+        return f"{self.name} {self.distribution}({self.low:.6g}, {self.high:.6g} {self.unit})"
+
+
+#: The model-form factors and their default marginals (the reasons in docs/parameters.md
+#: "Model-form factors"), in the order their draws are columns of the model-form design.
+MODEL_FORM_FACTORS: dict[str, ModelForm] = {f.name: f for f in (
+    ModelForm("friction", ("friction",), "uniform", 0.5, 1.0, unit="1"),
+    ModelForm("rolling_friction", ("rolling_friction", "spinning_friction"), "loguniform",
+              0.2e-3, 3e-3, unit="m"),
+    ModelForm("contact_stiffness", ("contact_stiffness",), "loguniform", 1e3, 4e5, unit="N/m"),
+    ModelForm("mass_model", ("mass_model",), "levels", levels=("lumped", "distributed")),
+)}
+
+
+def model_form_unit(n: int, seed: int, d: int, sampler: str = "lhs-iman-conover") -> np.ndarray:
+    """The ``n`` x ``d`` unit coordinates of ``d`` model-form factors: a Latin hypercube
+    (plain uniforms for the ``random`` sampler) seeded from ``seed`` + MODEL_FORM_SEED_OFFSET."""
+    s = (seed + MODEL_FORM_SEED_OFFSET) % 2**32
+    if sampler == "random":
+        return np.random.default_rng(s).random((n, d))
+    return qmc.LatinHypercube(d=d, seed=s).random(n)
+
+
+def model_form_draws(n: int, seed: int, factors: Mapping[str, ModelForm],
+                     sampler: str = "lhs-iman-conover") -> list[dict[str, Any]]:
+    """Each sample's model-form draws as the twin's SimConfig values: ``factors`` in
+    MODEL_FORM_FACTORS order, independent of the five parameters and of each other
+    (one column each of :func:`model_form_unit`); empty dicts when none is drawn."""
+    names = [k for k in MODEL_FORM_FACTORS if k in factors]
+    if not names:
+        return [{} for _ in range(n)]
+    u = model_form_unit(n, seed, len(names), sampler)
+    out = []
+    for row in u:
+        vals: dict[str, Any] = {}
+        for j, name in enumerate(names):
+            v = factors[name].ppf(row[j])
+            vals.update({f: v for f in factors[name].fields})
+        out.append(vals)
+    return out

@@ -157,6 +157,12 @@ class CampaignRunner:
                         f"{o.path} was run with actuation {design_text(theirs)}, not "
                         f"{design_text(mine)}: use another --out (one folder per actuation "
                         "design)")
+                theirs_mf = o.extra.get("model_form", "")  # before: none drawn
+                if theirs_mf != self.config.model_form_design():
+                    raise CampaignError(
+                        f"{o.path} was run with model-form factors {theirs_mf or 'none'!r}, not "
+                        f"{self.config.model_form_design() or 'none'!r}: use another --out (one "
+                        "folder per model-form design)")
             spec = by_id.get(r.trial_id)
             if spec is not None and (r.seed != self.config.seed or r.gait_id != spec.gait.gait_id
                                      or r.parameters != spec.parameters):

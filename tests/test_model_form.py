@@ -1,0 +1,202 @@
+"""Model-form factors a campaign samples like a parameter (issue 24, item 4): friction,
+rolling resistance (the spinning resistance tied to it), contact stiffness and the mass
+model, drawn per sample from a stream of their own, sent to the twin with every trial,
+recorded in every trial log, refused by the hardware backend; a campaign that draws
+none plans today's trials value for value.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tensegrity_eval.campaigns.campaign import (MODEL_FORM_DEFAULTS, CampaignConfigError,
+                                                CampaignError, load_config, load_outcomes, plan,
+                                                trial_values)
+from tensegrity_eval.campaigns.sampling import MODEL_FORM_FACTORS, PARAMETER_NAMES
+from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
+from tensegrity_eval.trial.backend import TwinBackend
+from tensegrity_sim.config import SimConfig
+from tensegrity_sim.engine import make_twin
+
+ALL = {name: "default" for name in MODEL_FORM_FACTORS}
+
+
+def _plan_hash(overrides: dict) -> str:
+    specs = plan(load_config("robustness", overrides=overrides))
+    text = repr([(s.trial_id, sorted(s.parameters.items())) for s in specs])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@pytest.mark.parametrize("overrides", [{"gaits": [1, 4]}, {"gaits": [1, 4], "model_form": {}}])
+def test_a_campaign_without_model_form_factors_plans_todays_samples(overrides):
+    # the plan of the code before the option existed (tests/test_actuation.py, c4c0600)
+    assert _plan_hash(overrides) == "53c193024a8a75d7557eaef7a4e4d931eb07b94a71da5bffc3699f7bd7d07779"
+    assert all(not s.model_form for s in plan(load_config("robustness", overrides=overrides)))
+
+
+def test_model_form_draws_add_to_the_five_parameters_and_leave_them_as_they_were():
+    base = plan(load_config("robustness", overrides={"gaits": [1], "samples": 40}))
+    mf = plan(load_config("robustness", overrides={"gaits": [1], "samples": 40,
+                                                   "model_form": ALL}))
+    for b, m in zip(base, mf, strict=True):
+        assert {k: m.parameters[k] for k in PARAMETER_NAMES} == b.parameters
+        assert set(m.parameters) == set(PARAMETER_NAMES) | {
+            "friction", "rolling_friction", "spinning_friction", "contact_stiffness"}
+        # the spinning resistance is tied to the rolling resistance: one contact patch
+        assert m.parameters["spinning_friction"] == m.parameters["rolling_friction"]
+        assert m.model_form["mass_model"] in ("lumped", "distributed")
+        assert {k: v for k, v in m.model_form.items() if k != "mass_model"} == {
+            k: m.parameters[k] for k in ("friction", "rolling_friction", "spinning_friction",
+                                         "contact_stiffness")}
+
+
+def test_each_factor_fills_its_range_as_a_latin_hypercube_stratum_by_stratum():
+    n = 40
+    specs = plan(load_config("robustness", overrides={"gaits": [1], "samples": n,
+                                                      "model_form": ALL}))
+    f = np.array([s.parameters["friction"] for s in specs])
+    r = np.array([s.parameters["rolling_friction"] for s in specs])
+    k = np.array([s.parameters["contact_stiffness"] for s in specs])
+    # one draw in each of the n equal strata of the unit coordinate
+    for u in ((f - 0.5) / 0.5, np.log(r / 0.2e-3) / np.log(3e-3 / 0.2e-3),
+              np.log(k / 1e3) / np.log(4e5 / 1e3)):
+        assert sorted(np.floor(u * n).astype(int)) == list(range(n))
+    levels = [s.model_form["mass_model"] for s in specs]
+    assert levels.count("lumped") == levels.count("distributed") == n // 2
+    # independent of each other and of the five parameters' stream
+    assert abs(np.corrcoef(f, np.log(r))[0, 1]) < 0.4
+
+
+def test_a_configured_marginal_and_levels_are_drawn_from():
+    specs = plan(load_config("robustness", overrides={
+        "gaits": [1], "samples": 8, "model_form": {
+            "friction": {"distribution": "uniform", "low": 0.3, "high": 0.4},
+            "mass_model": {"levels": ["distributed"]}}}))
+    assert all(0.3 <= s.parameters["friction"] <= 0.4 for s in specs)
+    assert {s.model_form["mass_model"] for s in specs} == {"distributed"}
+    assert "rolling_friction" not in specs[0].parameters
+
+
+def test_every_trial_sends_the_twin_its_draws_and_the_twins_defaults_for_the_rest():
+    cfg = load_config("robustness", overrides={"gaits": [1], "samples": 2,
+                                               "model_form": {"friction": "default",
+                                                              "mass_model": "default"}})
+    spec = plan(cfg)[0]
+    values = trial_values(spec, cfg)
+    assert values["friction"] == spec.parameters["friction"]
+    assert values["mass_model"] == spec.model_form["mass_model"]
+    assert values["rolling_friction"] == SimConfig().rolling_friction
+    assert values["contact_stiffness"] == 0.0
+    with make_twin(SimConfig(rolling_friction=0.002)) as ph:  # a twin with another setting
+        TwinBackend(ph).configure(values)
+        got = ph.config
+        assert (got.friction, got.mass_model, got.rolling_friction) == (
+            spec.parameters["friction"], spec.model_form["mass_model"], 0.001)
+    # a campaign without factors still resets them on the twin (no draw is kept)
+    plain = load_config("robustness", overrides={"gaits": [1], "samples": 2})
+    assert {k: trial_values(plan(plain)[0], plain)[k] for k in MODEL_FORM_DEFAULTS} == \
+        MODEL_FORM_DEFAULTS
+
+
+@pytest.mark.parametrize("overrides, match", [
+    ({"backend": "hw", "model_form": {"friction": "default"}},
+     "'model_form': the hardware backend is the robot"),
+    ({"model_form": {"gravity": "default"}}, "unknown factor 'gravity'"),
+    ({"model_form": ["friction"]}, "model_form"),
+    ({"model_form": {"friction": {"low": 0.5, "high": 6.0}}}, "model_form.friction"),
+    ({"model_form": {"friction": {"low": 0.9, "high": 0.5}}}, "model_form.friction.*low < high"),
+    ({"model_form": {"friction": {"distribution": "normal"}}},
+     "model_form.friction.distribution"),
+    ({"model_form": {"mass_model": {"levels": ["lumped", "spread"]}}}, "model_form.mass_model"),
+    ({"model_form": {"contact_stiffness": {"low": 10.0, "high": 1e4}}},
+     "model_form.contact_stiffness.*at least 100"),
+    ({"physics": "mujoco", "model_form": {"mass_model": "default"}},
+     "model_form.mass_model.*pybullet engine only"),
+    ({"physics": "mujoco", "model_form": {"contact_stiffness": "default"}},
+     "model_form.contact_stiffness.*pybullet engine only"),
+])
+def test_a_bad_model_form_design_is_refused_naming_the_field(overrides, match):
+    with pytest.raises(CampaignConfigError, match=match):
+        load_config("robustness", overrides=overrides)
+
+
+def test_the_sensitivity_analysis_refuses_model_form_factors():
+    with pytest.raises(CampaignConfigError, match="sensitivity analysis does not draw"):
+        load_config("sensitivity", overrides={"model_form": {"friction": "default"}})
+
+
+def test_mujoco_takes_friction_and_rolling_resistance_factors():
+    cfg = load_config("robustness", overrides={"physics": "mujoco", "model_form": {
+        "friction": "default", "rolling_friction": "default",
+        "mass_model": {"levels": ["lumped"]}}})
+    assert list(cfg.model_form) == ["friction", "rolling_friction", "mass_model"]
+
+
+# ---- a campaign: the draws reach the twin and are logged; a resume keeps to them -------------
+
+OVERRIDES = {"samples": 3, "gaits": [4], "workers": 1}
+FORMS = {"friction": "default", "rolling_friction": "default", "mass_model": "default"}
+
+
+def _run(out: Path, **overrides) -> Path:
+    from tensegrity_eval.runtime.engines import run_engine
+
+    run_engine(load_config("robustness", overrides={**OVERRIDES, **overrides}), out, "local",
+               progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("model_form")
+    return {"plain": _run(base / "plain"), "forms": _run(base / "forms", model_form=FORMS)}
+
+
+@pytest.mark.slow
+def test_every_trial_log_records_its_model_form_draws_like_a_parameter(runs):
+    cfg = load_config("robustness", overrides={**OVERRIDES, "model_form": FORMS})
+    specs = {s.trial_id: s for s in plan(cfg)}
+    files = trial_files(runs["forms"] / "trials")
+    assert len(files) == 3
+    for p in files:
+        record, extra = read_trial_metadata(p)
+        spec = specs[record.trial_id]
+        assert record.parameters == spec.parameters  # friction, rolling, spinning: param.*
+        assert extra["model_form.mass_model"] == spec.model_form["mass_model"]
+        assert float(extra["model_form.friction"]) == spec.parameters["friction"]
+        assert extra["model_form"] == cfg.model_form_design()
+        assert "friction uniform(0.5, 1" in extra["model_form"]
+    for p in trial_files(runs["plain"] / "trials"):
+        record, extra = read_trial_metadata(p)
+        assert set(record.parameters) == set(PARAMETER_NAMES) and "model_form" not in extra
+
+
+@pytest.mark.slow
+def test_model_form_draws_change_the_trials_of_the_twin(runs):
+    def travels(out):
+        return {o.record.trial_id: o.record.travel for o in load_outcomes(out / "trials")
+                if o.record.counted and math.isfinite(o.record.travel)}
+    plain, forms = travels(runs["plain"]), travels(runs["forms"])
+    common = sorted(set(plain) & set(forms))
+    assert common
+    assert all(plain[t] != forms[t] for t in common), (plain, forms)
+
+
+@pytest.mark.slow
+def test_a_resume_with_another_model_form_design_is_refused(runs, tmp_path):
+    forms, plain = tmp_path / "forms", tmp_path / "plain"
+    shutil.copytree(runs["forms"], forms)
+    shutil.copytree(runs["plain"], plain)
+    with pytest.raises(CampaignError, match="was run with model-form factors 'friction uniform"
+                       ".*, not 'friction uniform\\(0.5, 1 1\\)': use another --out"):
+        _run(forms, model_form={"friction": "default"})
+    with pytest.raises(CampaignError, match="was run with model-form factors 'none', not "
+                       "'friction uniform"):
+        _run(plain, model_form=FORMS)
+    for out in (forms, plain):
+        assert len(trial_files(out / "trials")) == 3  # nothing was lost
