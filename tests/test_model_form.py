@@ -200,3 +200,100 @@ def test_a_resume_with_another_model_form_design_is_refused(runs, tmp_path):
         _run(plain, model_form=FORMS)
     for out in (forms, plain):
         assert len(trial_files(out / "trials")) == 3  # nothing was lost
+
+
+# ---- the model-form sensitivity analysis (analysis/study.py) ---------------------------------
+
+@pytest.fixture(scope="module")
+def tiny_tornado():
+    from tensegrity_eval.analysis.study import model_form_tornado
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
+    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
+    samples = uncertainty_samples(20221, 2)
+    with Pool(1, executor=campaign_executor()) as pool:
+        return samples, model_form_tornado(pool, gait, samples, ["friction", "mass_model"],
+                                           ["slope"])
+
+
+@pytest.mark.slow
+def test_the_model_form_tornado_runs_each_input_at_both_ends_on_every_sample(tiny_tornado):
+    from tensegrity_eval.campaigns.sampling import default_marginals, percentile_values
+
+    samples, t = tiny_tornado
+    assert t["samples"] == 2 and t["trials"] == 2 * (1 + 3 * 2)
+    rows = {r["name"]: r for r in t["rows"]}
+    assert (rows["friction"]["low"], rows["friction"]["high"]) == (0.5, 1.0)
+    assert (rows["mass_model"]["low"], rows["mass_model"]["high"]) == ("lumped", "distributed")
+    pv = percentile_values(default_marginals(), [10, 90])["slope"]
+    assert (rows["slope"]["low"], rows["slope"]["high"]) == (pv[10], pv[90])
+    assert [r["swing"] for r in t["rows"]] == sorted((r["swing"] for r in t["rows"]), reverse=True)
+    for r in t["rows"]:
+        assert r["swing"] == abs(r["rate_high"] - r["rate_low"])
+        assert r["rate_low"] == sum(o == "success" for o in r["outcomes_low"]) / 2
+
+
+@pytest.mark.slow
+def test_the_model_form_tornados_levels_reach_the_twin(tiny_tornado):
+    _, t = tiny_tornado
+    rows = {r["name"]: r for r in t["rows"]}
+    base = t["baseline"]
+    standing = [k for k, o in enumerate(base["outcomes"]) if o != "infeasible"]
+    assert standing  # a sample stands on the start face
+    # the lumped mass model is the twin's own: its end is the baseline bit for bit
+    assert rows["mass_model"]["travel_low"] == base["travel"]
+    assert rows["mass_model"]["outcomes_low"] == base["outcomes"]
+    # the distributed strut, friction 0.5 and 1.0 move the robot otherwise
+    for name, end in (("mass_model", "high"), ("friction", "low"), ("friction", "high")):
+        assert all(rows[name][f"travel_{end}"][k] != base["travel"][k] for k in standing), name
+
+
+def test_the_model_form_sobol_indices_find_the_inputs_a_known_model_depends_on():
+    from dataclasses import replace
+
+    from tensegrity_eval.analysis.study import (load_study_config, model_form_markdown,
+                                                model_form_sobol)
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
+    seen: list[dict] = []
+
+    def model(params):  # success on high friction, travel from the rolling resistance
+        seen.extend(params)
+        return [(float(p["friction"] > 0.75), 1e3 * p["rolling_friction"], "success")
+                for p in params]
+    cfg = replace(load_study_config(), sobol_n=128, sobol_n_start=128)
+    r = model_form_sobol(cfg, None, gait, say=lambda s: None, model=model)
+    names = r["names"]
+    assert names == [*PARAMETER_NAMES, *MODEL_FORM_FACTORS]
+    assert r["trials"] == 128 * (len(names) + 2)
+    st = dict(zip(names, r["indices"]["success"]["ST"], strict=True))
+    assert st["friction"] > 0.9
+    assert all(abs(v) < 0.1 for n, v in st.items() if n != "friction")
+    st_travel = dict(zip(names, r["indices"]["travel"]["ST"], strict=True))
+    assert st_travel["rolling_friction"] > 0.9
+    # the draws are the factors' marginals, the spinning resistance tied, levels as levels
+    assert all(0.5 <= p["friction"] <= 1.0 and p["spinning_friction"] == p["rolling_friction"]
+               and p["mass_model"] in ("lumped", "distributed")
+               and 1e3 <= p["contact_stiffness"] <= 4e5 for p in seen)
+    tornado = {"gait_id": 4, "type": "TC-TO", "samples": 1, "trials": 3,
+               "baseline": {"rate": 1.0}, "rows": [
+                   {"name": "friction", "kind": "model_form", "low": 0.5, "high": 1.0,
+                    "rate_low": 0.0, "rate_high": 1.0, "swing": 1.0}]}
+    md = model_form_markdown(tornado, r)
+    assert "| friction | model-form | 0.5 | 1 | 0.00 | 1.00 | 1.00 | " in md
+    assert f"{st['friction']:.2f} +- " in md
+
+
+def test_the_model_form_command_refuses_bad_arguments_before_any_trial(tmp_path, capsys):
+    from tensegrity_eval.cli import main
+
+    for argv, msg in ((["--factors", "gravity"], "--factors"), (["--sobol", "20"], "--sobol"),
+                      (["--gait", "999"], "--gait 999")):
+        args = ["model-form", "--gait", "4", "--out", str(tmp_path / "o"), *argv]
+        assert main(args) == 2
+        assert msg in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

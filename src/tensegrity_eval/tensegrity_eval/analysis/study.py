@@ -265,9 +265,8 @@ def plot_magnitude(rows: Sequence[Mapping], path: Path) -> None:
 
 
 # ---- 4. Sobol indices ---------------------------------------------------------------------
-def sobol_problem() -> dict:
-    return {"num_vars": len(PARAMETERS), "names": list(PARAMETERS),
-            "bounds": [[0.0, 1.0]] * len(PARAMETERS)}
+def sobol_problem(names: Sequence[str] = PARAMETERS) -> dict:
+    return {"num_vars": len(names), "names": list(names), "bounds": [[0.0, 1.0]] * len(names)}
 
 
 def twin_outputs(pool, gait: Gait):
@@ -284,28 +283,34 @@ def twin_outputs(pool, gait: Gait):
     return run
 
 
-def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> dict[str, Any]:
+def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
+                  names: Sequence[str] = PARAMETERS, to_params=None) -> dict[str, Any]:
     """Sobol' indices of success and travel for ``gait``, N doubled until the CIs are
     narrow enough (or N = sobol_n). Inputs are the unit-cube coordinates of the
     campaign's sampler (the prestress coordinate is its quantile *given* the stiffness:
     the only way to keep the inputs independent, as Sobol' indices need). A sample on
     which the robot cannot stand counts as a failure with travel 0 (the design must stay
-    complete); how many there were is reported."""
+    complete); how many there were is reported. ``names`` and ``to_params`` (unit-cube
+    points (N x len(names)) -> parameter sets) widen the inputs beyond the five
+    (:func:`model_form_sobol`); the default is the five through the campaign's sampler."""
     from SALib.analyze import sobol as sobol_analyze
     from SALib.sample import sobol as sobol_sample
 
     from tensegrity_eval.campaigns.sampling import default_marginals, samples_from_unit
 
     model = model or twin_outputs(pool, gait)
-    problem = sobol_problem()
+    problem = sobol_problem(names)
     marg = default_marginals()
+    if to_params is None:
+        def to_params(X):
+            return [s.values for s in samples_from_unit(X, marg)]
     cache: dict[bytes, tuple[float, float, str]] = {}
     n = cfg.sobol_n_start
     while True:
         X = sobol_sample.sample(problem, n, calc_second_order=False, scramble=True,
                                 seed=cfg.sobol_seed)
         todo = [x for x in X if x.tobytes() not in cache]
-        params = [s.values for s in samples_from_unit(np.array(todo), marg)] if todo else []
+        params = to_params(np.array(todo)) if todo else []
         for x, out in zip(todo, model(params), strict=True):
             cache[x.tobytes()] = out
         Y = np.array([cache[x.tobytes()][:2] for x in X])
@@ -328,7 +333,7 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None) -> 
                     "widest_ci": width, "target_ci": cfg.sobol_max_ci_width,
                     "converged": width <= cfg.sobol_max_ci_width,
                     "infeasible": outcomes.count("infeasible"),
-                    "success_rate": float(Y[:, 0].mean()), "indices": res}
+                    "success_rate": float(Y[:, 0].mean()), "indices": res, "names": list(names)}
         n *= 2
 
 
@@ -354,6 +359,131 @@ def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
         o = out[name]
         o["swing"] = abs(o["travel_p90"] - o["travel_p10"])
     return out
+
+
+# ---- model-form sensitivity: how much of a gait's robustness is the model ----------------------
+def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
+                       factors: Sequence[str] | None = None,
+                       parameters: Sequence[str] = PARAMETERS) -> dict[str, Any]:
+    """One-at-a-time sensitivity of ``gait``'s success to the twin's model-form factors
+    next to the five parameters (docs/parameters.md "Model-form factors").
+
+    Over ``samples`` (the campaign's parameter sets, SI; the twin's own model: lumped
+    masses, rigid contact, friction 0.8, 1 mm rolling resistance -- the baseline), each
+    model-form factor of ``factors`` (default: all) at the low and the high end of its
+    default marginal (a levels factor: its first and last level) and each parameter of
+    ``parameters`` at the p10 and p90 of its marginal (the prestress limited to what the
+    stiffness can carry, as the sensitivity campaign does), the rest of each sample as
+    drawn. Returns the baseline and, per input, its two values, the success rate at each
+    end over the samples, the swing |rate(high) - rate(low)| and the travels [m]; the
+    rows in decreasing swing. A sample that cannot stand counts as a failure."""
+    from tensegrity_eval.campaigns.sampling import (MODEL_FORM_FACTORS, buildable,
+                                                    default_marginals, percentile_values)
+    from tensegrity_eval.search.racing import probe_trial
+
+    factors = list(MODEL_FORM_FACTORS) if factors is None else list(factors)
+    unknown = sorted(set(factors) - set(MODEL_FORM_FACTORS)) + sorted(set(parameters) - set(PARAMETERS))
+    if unknown:
+        raise StudyConfigError(f"unknown model-form factor(s) or parameter(s) {unknown}; use "
+                               f"{', '.join([*MODEL_FORM_FACTORS, *PARAMETERS])}")
+    pv = percentile_values(default_marginals(), [10, 90])
+    inputs: list[tuple[str, str, Any, Any]] = [
+        (f, "model_form", *MODEL_FORM_FACTORS[f].extremes()) for f in factors]
+    inputs += [(p, "parameter", pv[p][10], pv[p][90]) for p in parameters]
+    tasks, keys = [], []
+    for k, s in enumerate(samples):
+        tasks.append((gait.delta, gait.start_face, gait.expected_face, dict(s)))
+        keys.append(("", "", k))
+        for name, kind, *ends in inputs:
+            for end, v in zip(("low", "high"), ends, strict=True):
+                if kind == "parameter":
+                    vals, _ = buildable({**s, name: v})
+                else:
+                    vals = {**s, **{f: v for f in MODEL_FORM_FACTORS[name].fields}}
+                tasks.append((gait.delta, gait.start_face, gait.expected_face, vals))
+                keys.append((name, end, k))
+    probes = pool.map(probe_trial, tasks)
+    got: dict[tuple[str, str], list] = {}
+    for (name, end, _), p in zip(keys, probes, strict=True):
+        got.setdefault((name, end), []).append(p)
+
+    def rate(ps) -> float:
+        return sum(p.outcome == "success" for p in ps) / len(ps)
+
+    def travels(ps) -> list[float]:
+        return [math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0 for p in ps]
+    rows = []
+    for name, kind, lo, hi in inputs:
+        a, b = got[(name, "low")], got[(name, "high")]
+        rows.append({"name": name, "kind": kind, "low": lo, "high": hi, "rate_low": rate(a),
+                     "rate_high": rate(b), "swing": abs(rate(b) - rate(a)),
+                     "travel_low": travels(a), "travel_high": travels(b),
+                     "outcomes_low": [p.outcome for p in a],
+                     "outcomes_high": [p.outcome for p in b]})
+    rows.sort(key=lambda r: -r["swing"])
+    base = got[("", "")]
+    return {"gait_id": gait.gait_id, "type": gait.gait_type, "samples": len(samples),
+            "trials": len(tasks), "baseline": {"rate": rate(base), "travel": travels(base),
+                                               "outcomes": [p.outcome for p in base]},
+            "rows": rows}
+
+
+def model_form_inputs(factors: Sequence[str] | None = None):
+    """(names, to_params) of a Sobol' design over the five parameters and the model-form
+    ``factors`` (default: all): the first five unit coordinates through the campaign's
+    sampler (:func:`sobol_indices`), one more per factor through its default marginal."""
+    from tensegrity_eval.campaigns.sampling import (MODEL_FORM_FACTORS, default_marginals,
+                                                    samples_from_unit)
+
+    factors = list(MODEL_FORM_FACTORS) if factors is None else list(factors)
+    marg = default_marginals()
+
+    def to_params(X: np.ndarray) -> list[dict[str, Any]]:
+        out = []
+        for s, row in zip(samples_from_unit(X[:, :len(PARAMETERS)], marg), X, strict=True):
+            vals: dict[str, Any] = dict(s.values)
+            for j, f in enumerate(factors):
+                v = MODEL_FORM_FACTORS[f].ppf(row[len(PARAMETERS) + j])
+                vals.update({field: v for field in MODEL_FORM_FACTORS[f].fields})
+            out.append(vals)
+        return out
+    return [*PARAMETERS, *factors], to_params
+
+
+def model_form_sobol(cfg: StudyConfig, pool, gait: Gait, factors: Sequence[str] | None = None,
+                     say=print, model=None) -> dict[str, Any]:
+    """Sobol' first-order and total indices of ``gait``'s success and travel over the five
+    parameters and the model-form ``factors`` (:func:`sobol_indices` with
+    :func:`model_form_inputs`; N doubled from ``cfg.sobol_n_start`` as the study's)."""
+    names, to_params = model_form_inputs(factors)
+    return sobol_indices(cfg, pool, gait, say=say, model=model, names=names, to_params=to_params)
+
+
+def model_form_markdown(tornado: Mapping[str, Any], sobol: Mapping[str, Any] | None = None) -> str:
+    """The model-form tornado (and the Sobol' total indices of success, when given) as a
+    Markdown table, rows in decreasing swing."""
+    st = {}
+    if sobol is not None and sobol["indices"].get("success") is not None:
+        s = sobol["indices"]["success"]
+        st = {n: f"{a:.2f} +- {b:.2f}" for n, a, b in zip(sobol["names"], s["ST"], s["ST_conf"],
+                                                          strict=True)}
+    b = tornado["baseline"]
+    md = [f"Gait {tornado['gait_id']} ({tornado['type']}), {tornado['samples']} campaign "
+          f"sample(s), {tornado['trials']} trials; baseline (the twin's own model) success "
+          f"rate {b['rate']:.2f}.", "",
+          "| input | kind | low | high | success at low | success at high | swing | ST success |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in tornado["rows"]:
+        def show(v):
+            return v if isinstance(v, str) else f"{v:.4g}"
+        md.append(f"| {r['name']} | {r['kind'].replace('_', '-')} | {show(r['low'])} | "
+                  f"{show(r['high'])} | {r['rate_low']:.2f} | {r['rate_high']:.2f} | "
+                  f"{r['swing']:.2f} | {st.get(r['name'], '-')} |")
+    if sobol is not None:
+        md += ["", f"Sobol': N = {sobol['N']} ({sobol['trials']} trials), widest 95 % CI "
+               f"{sobol['widest_ci']:.3f}, success rate over the design "
+               f"{sobol['success_rate']:.2f}, {sobol['infeasible']} infeasible."]
+    return "\n".join(md) + "\n"
 
 
 def _ranks(values: Sequence[float]) -> list[int]:

@@ -17,6 +17,9 @@ Sub-commands:
 * ``study`` -- the robustness campaign of the study set through the ROS graph, the
   paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude,
   Sobol' indices vs the tornado ranking, and the samples a user needs (docs/study/);
+* ``model-form --gait N`` -- how much of a gait's robustness is the model: friction,
+  rolling resistance, contact softness and the mass model one at a time next to the five
+  parameters, Sobol' total indices with ``--sobol`` (docs/parameters.md);
 * ``convergence`` -- time-step convergence of trial outcomes (docs/simulation.md);
 * ``smoke`` -- a short run of the embedded PyBullet twin: settle on a start face at
   design parameters, extend/shorten some actuators, return them to 200 mm, and print
@@ -28,8 +31,8 @@ import argparse
 import signal
 import sys
 
-from tensegrity_eval.cli import (campaign, compare, convergence, engines, gaits, navigate, navigate_study, plan,
-               plan_model, render, replay, report, smoke, study)
+from tensegrity_eval.cli import (campaign, compare, convergence, engines, gaits, model_form, navigate,
+               navigate_study, plan, plan_model, render, replay, report, smoke, study)
 from tensegrity_eval.cli.campaign import CAMPAIGN_FLAGS
 from tensegrity_eval.cli.common import CliError
 
@@ -38,8 +41,8 @@ __all__ = ["CAMPAIGN_FLAGS", "COMMANDS", "CliError", "build_parser", "main"]
 #: The command modules, in the order ``--help`` lists them: each has ``add_parser(sub)``
 #: (its arguments; ``set_defaults(func=run)``) and ``run(args) -> exit status``. A new
 #: command is a module here and one entry below.
-COMMANDS = (smoke, gaits, campaign, convergence, study, report, compare, engines, replay,
-            render, plan_model, plan, navigate, navigate_study)
+COMMANDS = (smoke, gaits, campaign, convergence, study, model_form, report, compare, engines,
+            replay, render, plan_model, plan, navigate, navigate_study)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,90 @@
+"""``tensegrity-eval model-form``: how much of a gait's robustness is the robot and how
+much is the model -- one-at-a-time low/high of the twin's model-form factors next to the
+five parameters, and optionally their Sobol' total indices
+(:func:`..analysis.study.model_form_tornado`, :func:`..analysis.study.model_form_sobol`;
+docs/parameters.md "Model-form factors")."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from tensegrity_eval.campaigns import seeds
+
+
+def add_parser(sub) -> None:
+    from tensegrity_eval.campaigns.sampling import MODEL_FORM_FACTORS
+
+    every = ",".join(MODEL_FORM_FACTORS)
+    mf = sub.add_parser("model-form", help="model-form sensitivity of one gait: friction, "
+                        "rolling resistance, contact softness, mass model next to the five "
+                        "parameters (tornado; Sobol' total indices with --sobol)")
+    mf.add_argument("--gait", type=int, required=True, help="gait id of the packaged library")
+    mf.add_argument("--samples", type=int, default=8,
+                    help="campaign samples each one-at-a-time setting runs on (default 8)")
+    mf.add_argument("--seed", type=int, default=seeds.CAMPAIGN,
+                    help=f"sample seed (default {seeds.CAMPAIGN}, the campaign's)")
+    mf.add_argument("--factors", default=every, help=f"model-form factors (default {every})")
+    mf.add_argument("--sobol", type=int, default=0, metavar="N",
+                    help="also Sobol' indices over the five and the factors, base sample N "
+                         "(a power of 2 >= 16; N x (d + 2) trials); 0 = no (default)")
+    mf.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    mf.add_argument("--out", default="out/model-form", help="output directory")
+    mf.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from dataclasses import replace
+    from pathlib import Path
+
+    from tensegrity_eval import code_version
+    from tensegrity_eval.analysis.study import (StudyConfigError, load_study_config,
+                                                model_form_markdown, model_form_sobol,
+                                                model_form_tornado)
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.sampling import MODEL_FORM_FACTORS
+    from tensegrity_eval.runtime.pool import Pool
+    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    def bad(msg: str) -> int:
+        print(f"tensegrity-eval model-form: {msg}", file=sys.stderr)
+        return 2
+
+    factors = [f for f in args.factors.split(",") if f]
+    unknown = [f for f in factors if f not in MODEL_FORM_FACTORS]
+    if unknown or len(set(factors)) != len(factors):
+        return bad(f"--factors {args.factors!r}: distinct names of {', '.join(MODEL_FORM_FACTORS)}")
+    if args.samples < 1 or args.workers < 1:
+        return bad("--samples and --workers must be >= 1")
+    if args.sobol and (args.sobol < 16 or args.sobol & (args.sobol - 1)):
+        return bad(f"--sobol {args.sobol}: SALib's Sobol' design needs a power of 2 >= 16")
+    lib = GaitLibrary.load(default_library_path())
+    gaits = {g.gait_id: g for g in lib.gaits}
+    if args.gait not in gaits:
+        return bad(f"--gait {args.gait}: no such gait in {default_library_path()}")
+    gait = gaits[args.gait]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    samples = uncertainty_samples(args.seed, args.samples)
+    t0 = time.perf_counter()
+    sob = None
+    try:
+        with Pool(args.workers, executor=campaign_executor()) as pool:
+            tor = model_form_tornado(pool, gait, samples, factors)
+            if args.sobol:
+                cfg = replace(load_study_config(), sobol_n=args.sobol, sobol_n_start=args.sobol)
+                sob = model_form_sobol(cfg, pool, gait, factors)
+    except StudyConfigError as e:
+        return bad(str(e))
+    wall = time.perf_counter() - t0
+    header = (f"Produced by `tensegrity-eval model-form --gait {args.gait} --samples "
+              f"{args.samples} --seed {args.seed} --factors {','.join(factors)}"
+              f"{f' --sobol {args.sobol}' if args.sobol else ''}` at commit {code_version()}, "
+              f"{wall:.0f} s wall with {args.workers} worker(s).\n\n")
+    text = header + model_form_markdown(tor, sob)
+    (out / "model_form.md").write_text("# Model-form sensitivity\n\n" + text)
+    (out / "model_form.json").write_text(json.dumps({"tornado": tor, "sobol": sob}, indent=1))
+    print(text, end="")
+    print(f"written: {out / 'model_form.md'}, {out / 'model_form.json'}")
+    return 0
