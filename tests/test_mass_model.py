@@ -30,7 +30,7 @@ DISTRIBUTED = SimConfig(mass_model="distributed")
 
 def _trajectory_digest(config: SimConfig) -> str:
     h = hashlib.sha256()
-    with TensegrityPhysics(config) as ph:
+    with make_twin(config) as ph:
         ph.place("TC-6")
         h.update(ph.P.tobytes())
         ph.set_targets({"A1": 0.25, "A4": 0.16})
@@ -43,7 +43,7 @@ def _trajectory_digest(config: SimConfig) -> str:
 
 @pytest.mark.parametrize("values, digest", [
     # node positions and velocities of the code before the option existed (commit
-    # c7bcc48, this platform's pinned pybullet), every 0.1 s of a placement and 3 s of
+    # c7bcc48, this platform's pinned pybullet and mujoco), every 0.1 s of a placement and 3 s of
     # two actuators moving
     ({}, "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
     ({"mass_model": "lumped"}, "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
@@ -52,6 +52,9 @@ def _trajectory_digest(config: SimConfig) -> str:
      "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
     ({"payload_mode": "lumped", "slope": 0.1},
      "62a444de8e76dc106bc73f98ea3ec6ebf5ecf4fc9c38691540ae2ad73c308a90"),
+    ({"physics": "mujoco"}, "ccbcf124f3bae0be6f07544d170bc814f3dd8cdcf183a63572defc170cd2b76a"),
+    ({"physics": "mujoco", "mass_model": "lumped"},
+     "ccbcf124f3bae0be6f07544d170bc814f3dd8cdcf183a63572defc170cd2b76a"),
 ])
 def test_the_lumped_mass_model_is_todays_twin_bit_for_bit(values, digest):
     assert _trajectory_digest(SimConfig(**values)) == digest
@@ -225,10 +228,32 @@ def test_a_bad_mass_model_is_refused_naming_the_field(values, match):
         SimConfig().with_values(values)
 
 
-def test_mujoco_refuses_the_distributed_mass_model_naming_the_option():
-    with pytest.raises(SimConfigError, match="mass_model 'distributed' is implemented on the "
-                       "pybullet engine only"):
-        make_twin(SimConfig(physics="mujoco", mass_model="distributed"))
+def test_mujocos_distributed_bodies_are_the_strut_halves_and_it_settles_as_pybullet():
+    config = DISTRIBUTED.with_values({"slope": 0.0})
+    with make_twin(config.with_values({"physics": "mujoco"})) as mj:
+        m = mj.model
+        halves = config.strut_halves()
+        for k, h in enumerate(halves):  # MuJoCo's compiled model: mass, COM, inertia
+            b = mj._node_body[k]
+            assert m.body_mass[b] == pytest.approx(h.mass, rel=1e-12)
+            assert m.body_ipos[b] == pytest.approx([h.com, 0, 0], abs=1e-12)
+            assert m.body_inertia[b] == pytest.approx([h.axial, h.transverse, h.transverse],
+                                                      rel=1e-9)
+        assert float(np.sum(m.body_mass)) == pytest.approx(config.total_mass, rel=1e-12)
+        assert mj.place("TC-6") == (True, "TC-6")
+        com_mj = mj.center_of_mass()
+        # the COM is MuJoCo's: its bodies' mass-weighted inertial frames
+        assert com_mj == pytest.approx(
+            (m.body_mass[:, None] * mj.data.xipos).sum(axis=0) / m.body_mass.sum(), abs=1e-12)
+    pb_twin = _settled(DISTRIBUTED)
+    try:
+        lumped = _settled(SimConfig())
+        # the engines' distributed robots rest within 1.5 mm of each other, 6 mm from lumped
+        assert np.linalg.norm(com_mj[:2] - pb_twin.center_of_mass()[:2]) < 1.5e-3
+        assert np.linalg.norm(com_mj[:2] - lumped.center_of_mass()[:2]) > 4e-3
+        lumped.close()
+    finally:
+        pb_twin.close()
 
 
 def test_a_distributed_twin_steps_stably_at_its_step_with_its_lightest_end():

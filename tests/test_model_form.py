@@ -115,8 +115,6 @@ def test_every_trial_sends_the_twin_its_draws_and_the_twins_defaults_for_the_res
     ({"model_form": {"mass_model": {"levels": ["lumped", "spread"]}}}, "model_form.mass_model"),
     ({"model_form": {"contact_stiffness": {"low": 10.0, "high": 1e4}}},
      "model_form.contact_stiffness.*at least 100"),
-    ({"physics": "mujoco", "model_form": {"mass_model": "default"}},
-     "model_form.mass_model.*pybullet engine only"),
     ({"physics": "mujoco", "model_form": {"contact_stiffness": "default"}},
      "model_form.contact_stiffness.*pybullet engine only"),
 ])
@@ -130,11 +128,12 @@ def test_the_sensitivity_analysis_refuses_model_form_factors():
         load_config("sensitivity", overrides={"model_form": {"friction": "default"}})
 
 
-def test_mujoco_takes_friction_and_rolling_resistance_factors():
+def test_mujoco_takes_every_factor_but_a_soft_contact_stiffness():
     cfg = load_config("robustness", overrides={"physics": "mujoco", "model_form": {
-        "friction": "default", "rolling_friction": "default",
-        "mass_model": {"levels": ["lumped"]}}})
-    assert list(cfg.model_form) == ["friction", "rolling_friction", "mass_model"]
+        "mass_model": "default", "friction": "default", "rolling_friction": "default",
+        "contact_stiffness": {"levels": [0.0]}}})
+    assert list(cfg.model_form) == ["friction", "rolling_friction", "contact_stiffness",
+                                    "mass_model"]
 
 
 # ---- a campaign: the draws reach the twin and are logged; a resume keeps to them -------------

@@ -20,7 +20,7 @@ Choices where the paper is silent (documented in docs/simulation.md):
   couple of millimetres wide; much less lets the sphere nodes act as wheels (the
   robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
 * ``mass_model`` lumped -- the paper's equivalent node masses; ``distributed`` puts each
-  strut's mass on the actuator's body and rod (tensegrity_sim.mass_model, PyBullet only).
+  strut's mass on the actuator's body and rod (tensegrity_sim.mass_model), on both engines.
 * ``contact_stiffness`` 0 -- rigid node-ground contact (Bullet's constraint contact, as
   before); a positive k makes it a spring-damper of k and c = 2 zeta sqrt(k m_c)
   (``contact_damping_ratio`` zeta 1: a resting robot does not bounce), PyBullet only.
@@ -112,8 +112,8 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
     _s("payload_mode", "body", "where the control box is: a body hung on ropes, or lumped "
        "into the nodes", choices=PAYLOAD_MODES),
     _s("mass_model", "lumped", "where a strut's mass is: lumped at its two nodes (the paper's "
-       "equivalent node mass) or distributed over the actuator's body and rod "
-       "(pybullet only)", choices=MASS_MODELS, source="docs/simulation.md"),
+       "equivalent node mass) or distributed over the actuator's body and rod",
+       choices=MASS_MODELS, source="docs/simulation.md"),
     _s("start_face", DEFAULT_START_FACE, "face ~/reset places the robot on",
        choices=tuple(robot_description().face_names())),
     _s("cable_damping_ratio", 0.1, "damping ratio zeta of every cable, c = 2 zeta sqrt(k m_ref)",
@@ -361,9 +361,6 @@ class SimConfig:
             SIM_SETTINGS.check(self.as_dict(), "sim parameter")
         except SettingError as e:
             raise SimConfigError(str(e)) from None
-        if self.mass_model != "lumped" and self.physics != "pybullet":
-            raise SimConfigError(f"mass_model {self.mass_model!r} is implemented on the pybullet "
-                                 f"engine only (physics {self.physics!r} has the lumped model)")
         if self.contact_stiffness != 0.0 and self.physics != "pybullet":
             raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m is implemented "
                                  f"on the pybullet engine only (physics {self.physics!r} has its "

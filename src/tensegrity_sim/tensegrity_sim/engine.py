@@ -226,6 +226,11 @@ class TwinBase:
     _servo_den: int
     _masses: np.ndarray
     _total_mass: float
+    _distributed: bool = False
+    _half: np.ndarray
+    _Pc: np.ndarray
+    _Vc: np.ndarray
+    _U: np.ndarray
     _gravity: np.ndarray
 
     # ---- what an engine provides ----------------------------------------------------------
@@ -447,7 +452,7 @@ class TwinBase:
         t = np.array(self._desc.tendons)
         return np.linalg.norm(self.P[t[:, 1]] - self.P[t[:, 0]], axis=1)
 
-    def center_of_mass(self) -> np.ndarray:
+    def _lumped_center_of_mass(self) -> np.ndarray:
         """Centre of mass of nodes and (in body mode) the box [m]."""
         m = self._masses
         total = float(m.sum())
@@ -462,14 +467,14 @@ class TwinBase:
         x, y, z = BOX_SIZE
         return self.config.payload_mass / N_NODES * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
 
-    def kinetic_energy(self) -> float:
+    def _lumped_kinetic_energy(self) -> float:
         """Kinetic energy of all bodies [J]: :meth:`motion_energy` plus the node spheres'
         rotation."""
         m, r = self._masses, self.config.node_radius
         spin = 0.5 * float(np.sum(0.4 * m * r * r * np.einsum("ij,ij->i", self.W, self.W)))
         return self.motion_energy() + spin
 
-    def motion_energy(self) -> float:
+    def _lumped_motion_energy(self) -> float:
         """Kinetic energy of the motion that moves the robot [J]: node translations plus
         the box, without the spin of the node spheres.
 
@@ -485,12 +490,72 @@ class TwinBase:
             ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
         return ke
 
-    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+    def _lumped_momentum(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear [kg m/s] and angular momentum about the origin [kg m^2/s] of all bodies."""
         m = self._masses[:, None]
         r = self.config.node_radius
         lin = np.sum(m * self.V, axis=0)
         ang = np.sum(np.cross(self.P, m * self.V), axis=0) + np.sum(0.4 * m * r * r * self.W, axis=0)
+        if self._box is not None:
+            mb, I = self.config.payload_mass, self._box_inertia()
+            Iw = self.box_rot @ I @ self.box_rot.T
+            lin = lin + mb * self.box_vel
+            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
+        return lin, ang
+
+    # ---- the observables of either mass model ---------------------------------------------
+    # mass_model distributed (tensegrity_sim.mass_model): an engine sets ``_distributed``,
+    # ``_half`` (per node: its half's mass, COM offset along the strut from the node,
+    # transverse and axial inertia about its COM) when it builds, and ``_Pc`` / ``_Vc``
+    # (each half's COM position and velocity) and ``_U`` (each node's strut axis, a -> b)
+    # when it reads the state; lumped, the node masses are all there is.
+    def _inertia_terms(self) -> tuple[np.ndarray, np.ndarray]:
+        """mass_model distributed: each link's angular velocity split into its part about
+        the strut axis and normal to it (12, 3) each."""
+        W, U = self.W, self._U
+        axial = einsum("ij,ij->i", W, U)[:, None] * U
+        return axial, W - axial
+
+    def center_of_mass(self) -> np.ndarray:
+        if not self._distributed:
+            return self._lumped_center_of_mass()
+        m = self._masses
+        c, total = (m[:, None] * self._Pc).sum(axis=0), float(m.sum())
+        if self._box is not None:
+            c = c + self.config.payload_mass * self.box_pos
+            total += self.config.payload_mass
+        return c / total
+
+    def motion_energy(self) -> float:
+        """Kinetic energy of the motion that moves the robot [J] (see
+        :meth:`_lumped_motion_energy`); distributed: each link's COM translation and its
+        rotation normal to the strut (the spin about the strut axis moves no node)."""
+        if not self._distributed:
+            return self._lumped_motion_energy()
+        _, perp = self._inertia_terms()
+        ke = 0.5 * float(np.sum(self._masses * einsum("ij,ij->i", self._Vc, self._Vc)))
+        ke += 0.5 * float(np.sum(self._half[:, 2] * einsum("ij,ij->i", perp, perp)))
+        if self._box is not None:
+            mb, I = self.config.payload_mass, self._box_inertia()
+            wb = self.box_rot.T @ self.box_ang
+            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+        return ke
+
+    def kinetic_energy(self) -> float:
+        if not self._distributed:
+            return self._lumped_kinetic_energy()
+        axial, _ = self._inertia_terms()
+        return self.motion_energy() + 0.5 * float(np.sum(self._half[:, 3] * einsum(
+            "ij,ij->i", axial, axial)))
+
+    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._distributed:
+            return self._lumped_momentum()
+        m = self._masses[:, None]
+        axial, perp = self._inertia_terms()
+        lin = np.sum(m * self._Vc, axis=0)
+        ang = (np.sum(np.cross(self._Pc, m * self._Vc), axis=0)
+               + np.sum(self._half[:, 2:3] * perp + self._half[:, 3:4] * axial, axis=0))
         if self._box is not None:
             mb, I = self.config.payload_mass, self._box_inertia()
             Iw = self.box_rot @ I @ self.box_rot.T

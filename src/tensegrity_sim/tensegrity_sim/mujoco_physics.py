@@ -31,6 +31,9 @@ is formulated, each choice here and in docs/simulation.md ("The MuJoCo engine"):
   (``rolling_friction``, a lever arm in metres as in Bullet), the node-ground values
   directly (no combination rule to undo). Nodes and the box collide with the ground
   only, as in the twin.
+* **Mass model**: ``lumped`` node spheres of the node mass, or ``distributed``: each node
+  body carries its strut half's inertial (tensegrity_sim.mass_model), offset along the
+  strut from the node, as the twin's URDF; the nodes are the body frames either way.
 * **Payload**: the control box a free body hung on its 24 ropes (``body``) or lumped
   into the nodes (``lumped``), as in the twin. Gravity is tilted for the slope.
 
@@ -145,14 +148,26 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
         out.append(f'    <geom name="ground" type="plane" size="0 0 1" contype="0" '
                    f'conaffinity="1" {contact}/>')
     robot = f'contype="1" conaffinity="0" {contact}'
+    # lumped: each node body is its sphere of the node mass; distributed: each carries
+    # its strut half's inertial (the body and rod of tensegrity_sim.mass_model), its
+    # frame still at the node (the sites, the sphere, what the twin reads)
+    node = [f'mass="{_f(m)}"'] * 2
+    inertial = ["", ""]
+    if c.mass_model == "distributed":
+        node = ['mass="0"'] * 2
+        inertial = [f'<inertial pos="{_f(h.com)} 0 0" mass="{_f(h.mass)}" '
+                    f'diaginertia="{_f(h.axial)} {_f(h.transverse)} {_f(h.transverse)}"/>'
+                    for h in c.strut_halves()]
     for s, (a, b) in enumerate(desc.struts):
         out += [f'    <body name="strut{s}">',
                 f'      <freejoint name="free{s}"/>',
-                f'      <geom name="node{a}" type="sphere" size="{_f(r)}" mass="{_f(m)}" {robot}/>',
+                *([f'      {inertial[0]}'] if inertial[0] else []),
+                f'      <geom name="node{a}" type="sphere" size="{_f(r)}" {node[0]} {robot}/>',
                 f'      <site name="n{a}"/>',
                 f'      <body name="strut{s}_b" pos="{_f(ACTUATOR_REST_LENGTH)} 0 0">',
                 f'        <joint name="act{s}" type="slide" axis="1 0 0" range="{_f(lows[s])} {_f(highs[s])}"/>',
-                f'        <geom name="node{b}" type="sphere" size="{_f(r)}" mass="{_f(m)}" {robot}/>',
+                *([f'        {inertial[1]}'] if inertial[1] else []),
+                f'        <geom name="node{b}" type="sphere" size="{_f(r)}" {node[1]} {robot}/>',
                 f'        <site name="n{b}"/>',
                 '      </body>',
                 '    </body>']
@@ -334,6 +349,11 @@ class MuJoCoPhysics(TwinBase):
         self._gravity = np.array(c.gravity_vector)
         m.opt.gravity[:] = self._gravity if self._ground else 0.0
         self._masses = np.full(N_NODES, c.node_body_mass)
+        self._distributed = c.mass_model == "distributed"
+        if self._distributed:
+            self._half = np.array([[h.mass, h.com, h.transverse, h.axial]
+                                   for h in c.strut_halves()] * 6)
+            self._masses = self._half[:, 0].copy()
         # servo updates per physics step, as an exact ratio (as the twin counts them)
         ratio = (Fraction(self.dt).limit_denominator(10**9)
                  / Fraction(SERVO_PERIOD).limit_denominator(10**6))
@@ -352,6 +372,13 @@ class MuJoCoPhysics(TwinBase):
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, int(b), res, 0)
             vel[i] = res
         self.W, self.V = vel[:, :3], vel[:, 3:]
+        if self._distributed:  # each half's COM (MuJoCo's inertial frame: XBODY)
+            self._Pc = d.xipos[self._node_body].copy()
+            self._Vc = np.empty((12, 3))
+            for i, b in enumerate(self._node_body):
+                mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, int(b), res, 0)
+                self._Vc[i] = res[3:]
+            self._U = d.xmat[self._node_body].reshape(12, 3, 3)[:, :, 0].copy()
         if self._box is not None:
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, int(self._box), res, 0)
             self.box_pos = d.xpos[self._box].copy()

@@ -520,60 +520,6 @@ class TensegrityPhysics(TwinBase):
         self._update_quiet()
 
     # ---- observables ---------------------------------------------------------------------
-    def _inertia_terms(self) -> tuple[np.ndarray, np.ndarray]:
-        """mass_model distributed: each link's angular velocity split into its part about
-        the strut axis and normal to it (12, 3) each."""
-        W, U = self.W, self._U
-        axial = einsum("ij,ij->i", W, U)[:, None] * U
-        return axial, W - axial
-
-    def center_of_mass(self) -> np.ndarray:
-        if not self._distributed:
-            return super().center_of_mass()
-        m = self._masses
-        c, total = (m[:, None] * self._Pc).sum(axis=0), float(m.sum())
-        if self._box is not None:
-            c = c + self.config.payload_mass * self.box_pos
-            total += self.config.payload_mass
-        return c / total
-
-    def motion_energy(self) -> float:
-        """Kinetic energy of the motion that moves the robot [J] (see
-        :meth:`TwinBase.motion_energy`); distributed: each link's COM translation and its
-        rotation normal to the strut (the spin about the strut axis moves no node)."""
-        if not self._distributed:
-            return super().motion_energy()
-        _, perp = self._inertia_terms()
-        ke = 0.5 * float(np.sum(self._masses * einsum("ij,ij->i", self._Vc, self._Vc)))
-        ke += 0.5 * float(np.sum(self._half[:, 2] * einsum("ij,ij->i", perp, perp)))
-        if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            wb = self.box_rot.T @ self.box_ang
-            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
-        return ke
-
-    def kinetic_energy(self) -> float:
-        if not self._distributed:
-            return super().kinetic_energy()
-        axial, _ = self._inertia_terms()
-        return self.motion_energy() + 0.5 * float(np.sum(self._half[:, 3] * einsum(
-            "ij,ij->i", axial, axial)))
-
-    def momentum(self) -> tuple[np.ndarray, np.ndarray]:
-        if not self._distributed:
-            return super().momentum()
-        m = self._masses[:, None]
-        axial, perp = self._inertia_terms()
-        lin = np.sum(m * self._Vc, axis=0)
-        ang = (np.sum(np.cross(self._Pc, m * self._Vc), axis=0)
-               + np.sum(self._half[:, 2:3] * perp + self._half[:, 3:4] * axial, axis=0))
-        if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            Iw = self.box_rot @ I @ self.box_rot.T
-            lin = lin + mb * self.box_vel
-            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
-        return lin, ang
-
     def actuator_forces(self) -> np.ndarray:
         """Motor force of each actuator [N] (positive pushes the nodes apart)."""
         return np.array([pb.getJointState(b, 0, physicsClientId=self._client)[3]

@@ -422,11 +422,10 @@ def _model_form(d: Mapping[str, Any], analysis: str) -> dict[str, ModelForm]:
                   f"a contact stiffness is 0 (rigid) or at least {MIN_CONTACT_STIFFNESS:g} N/m")
         out[name] = factor
     if d["physics"] != "pybullet":  # what MuJoCo has not
-        for name, off in (("mass_model", "lumped"), ("contact_stiffness", 0.0)):
-            mf = out.get(name)
-            _need(mf is None or (mf.distribution == "levels" and set(mf.levels) == {off}),
-                  f"model_form.{name}", f"is implemented on the pybullet engine only "
-                  f"(physics {d['physics']!r})")
+        mf = out.get("contact_stiffness")
+        _need(mf is None or (mf.distribution == "levels" and set(mf.levels) == {0.0}),
+              "model_form.contact_stiffness", f"is implemented on the pybullet engine only "
+              f"(physics {d['physics']!r} has its own soft contact)")
     return {k: out[k] for k in MODEL_FORM_FACTORS if k in out}
 
 
