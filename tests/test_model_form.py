@@ -296,3 +296,18 @@ def test_the_model_form_command_refuses_bad_arguments_before_any_trial(tmp_path,
         assert main(args) == 2
         assert msg in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_model_form_trials_through_the_graph_are_those_of_the_in_process_twin(runs, tmp_path):
+    from tensegrity_eval.runtime.graph import run_campaign
+
+    graph = tmp_path / "graph"
+    run_campaign(load_config("robustness", overrides={**OVERRIDES, "model_form": FORMS}), graph,
+                 progress=False)
+    assert (graph / "results.csv").read_bytes() == (runs["forms"] / "results.csv").read_bytes()
+    def travels(out):  # repr: bit for bit, an infeasible sample's NaN included
+        return {o.record.trial_id: (o.record.outcome, repr(o.record.travel))
+                for o in load_outcomes(out / "trials")}
+    assert travels(graph) == travels(runs["forms"])
