@@ -471,7 +471,8 @@ def model_form_markdown(tornado: Mapping[str, Any], sobol: Mapping[str, Any] | N
     md = [f"Gait {tornado['gait_id']} ({tornado['type']}), {tornado['samples']} campaign "
           f"sample(s), {tornado['trials']} trials; baseline (the twin's own model) success "
           f"rate {b['rate']:.2f}.", "",
-          "| input | kind | low | high | success at low | success at high | swing | ST success |",
+          "| input | kind | low (SI) | high (SI) | success at low | success at high | swing | "
+          "ST success |",
           "|---|---|---|---|---|---|---|---|"]
     for r in tornado["rows"]:
         def show(v):
