@@ -170,6 +170,9 @@ def test_every_trial_log_records_its_model_form_draws_like_a_parameter(runs):
         assert float(extra["model_form.friction"]) == spec.parameters["friction"]
         assert extra["model_form"] == cfg.model_form_design()
         assert "friction uniform(0.5, 1" in extra["model_form"]
+    report = (runs["forms"] / "report.md").read_text()
+    assert f"Model-form factors drawn per sample: {cfg.model_form_design()}." in report
+    assert "Model-form factors" not in (runs["plain"] / "report.md").read_text()
     for p in trial_files(runs["plain"] / "trials"):
         record, extra = read_trial_metadata(p)
         assert set(record.parameters) == set(PARAMETER_NAMES) and "model_form" not in extra

@@ -290,6 +290,9 @@ def sampling_section(outcomes) -> str:
     dists = sorted({o.extra.get("marginals", "") for o in rob} - {""})
     if dists:
         lines += ["", "Marginals: " + "; ".join(dists) + "."]
+    forms = sorted({o.extra.get("model_form", "") for o in rob} - {""})
+    if forms:  # the twin's modelling choices drawn like parameters (docs/parameters.md)
+        lines += ["", "Model-form factors drawn per sample: " + "; ".join(forms) + "."]
     samples = {}
     for o in rob:
         if o.extra.get("sample", "-1") != "-1":
