@@ -151,9 +151,9 @@ def node_dynamics(config: SimConfig) -> dict[str, float]:
 
     A soft contact (``contact_stiffness`` > 0) adds Bullet's contact stiffness and
     damping: Bullet combines a contact's two bodies as 1/k = 1/k_a + 1/k_b (the ground
-    keeps Bullet's default, 1e18 N/m: k is the node's) and c = c_a + c_b (the ground's
-    default 0.1 N s/m is subtracted from the node's, down to 0), and turns them into the
-    contact's ERP and CFM, an implicit spring-damper."""
+    keeps Bullet's default, BT_LARGE_FLOAT >= 1e18 N/m: k is the node's) and
+    c = c_a + c_b (the ground's default 0.1 N s/m is subtracted from the node's, down to
+    0), and turns them into the contact's ERP and CFM, an implicit spring-damper."""
     out = {"lateralFriction": config.friction, "rollingFriction": config.rolling_friction,
            "spinningFriction": config.spinning_friction, "restitution": config.restitution,
            "linearDamping": 0.0, "angularDamping": 0.0, "jointDamping": 0.0}
