@@ -62,3 +62,25 @@ def test_mujoco_refuses_a_soft_contact_stiffness_naming_the_option():
     with pytest.raises(SimConfigError, match="contact_stiffness 2000 N/m is implemented on the "
                        "pybullet engine only"):
         make_twin(SimConfig(physics="mujoco", contact_stiffness=2e3))
+
+
+def _kicked_overshoot(zeta: float) -> float:
+    """Deepest mean sink [m] of the resting face's nodes in the 0.4 s after the settled
+    robot is kicked down at 5 cm/s, on a 2000 N/m contact of damping ratio ``zeta``."""
+    config = SimConfig(contact_stiffness=2e3, contact_damping_ratio=zeta, slope=0.0)
+    with TensegrityPhysics(config) as ph:
+        ph.place("TC-6")
+        ph.step(1)
+        touching = list(ph.observe().touching)
+        ph.perturb(np.tile([0.0, 0.0, -0.05], (12, 1)))
+        deepest = 0.0
+        for _ in range(100):
+            ph.step(1)
+            deepest = max(deepest, ph.config.node_radius - float(ph.P[touching, 2].mean()))
+        return deepest
+
+
+def test_a_less_damped_soft_contact_lets_a_kicked_robot_sink_deeper():
+    shallow, medium, deep = (_kicked_overshoot(z) for z in (3.0, 1.0, 0.05))
+    assert shallow < medium < deep
+    assert deep - shallow > 0.05e-3  # 1.05 vs 0.98 mm measured
