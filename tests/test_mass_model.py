@@ -150,6 +150,25 @@ def test_a_distributed_struts_rotational_inertia_is_that_of_its_cylinders(length
     assert 2.4 < measured[0] / measured[1] < 2.7
 
 
+@pytest.mark.parametrize("link", [-1, 0])
+def test_a_force_at_a_distributed_node_turns_the_strut_about_its_centre_of_mass(link):
+    """A cable pulls at the node point: PyBullet turns the strut by (node - COM) x F / I,
+    the lever arm from the half's offset centre of mass, not from the node."""
+    length, force, dt = ACTUATOR_REST_LENGTH, 0.01, 0.001
+    s = _Strut(DISTRIBUTED, length)
+    try:
+        node = (0.0, 0.0, 0.0) if link == -1 else (length, 0.0, 0.0)
+        pb.applyExternalForce(s.body, link, (0, force, 0), node, pb.WORLD_FRAME,
+                              physicsClientId=s.cid)
+        pb.stepSimulation(physicsClientId=s.cid)
+        w = pb.getBaseVelocity(s.body, physicsClientId=s.cid)[1][2]
+    finally:
+        s.close()
+    halves = DISTRIBUTED.strut_halves()
+    arm = node[0] - M.strut_com(halves, length)
+    assert w == pytest.approx(arm * force * dt / M.strut_inertia(halves, length), rel=1e-6)
+
+
 def test_a_distributed_struts_centre_of_mass_moves_towards_its_body_as_it_extends():
     coms = {}
     for config in (SimConfig(), DISTRIBUTED):
