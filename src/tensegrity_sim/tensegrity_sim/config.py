@@ -19,6 +19,11 @@ Choices where the paper is silent (documented in docs/simulation.md):
   printed node is a block, not a ball, and 1 mm is the lever arm of a contact patch a
   couple of millimetres wide; much less lets the sphere nodes act as wheels (the
   robot creeps down a 5 deg slope), much more holds it on two nodes (docs/simulation.md).
+* ``mass_model`` lumped -- the paper's equivalent node masses; ``distributed`` puts each
+  strut's mass on the actuator's body and rod (tensegrity_sim.mass_model), on both engines.
+* ``contact_stiffness`` 0 -- rigid node-ground contact (Bullet's constraint contact, as
+  before); a positive k makes it a spring-damper of k and c = 2 zeta sqrt(k m_c)
+  (``contact_damping_ratio`` zeta 1: a resting robot does not bounce), PyBullet only.
 * ``actuator_force`` 50 N -- force limit of the servo linear actuator (a small
   lead-screw actuator of this stroke and speed stalls at some tens of newtons).
 * ``physics`` -- the engine, PyBullet (the design's) or MuJoCo (an independent second
@@ -44,6 +49,8 @@ from tensegrity_msgs_py.robot import N_NODES, robot_description
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
+from .mass_model import MASS_MODELS, Half, end_mass, strut_halves
+
 PAYLOAD_MODES = ("body", "lumped")
 #: How the actuation-length error acts (docs/parameters.md "Actuation uncertainty"):
 #: ``shared`` -- one ``actuation_factor`` for all six actuators (the paper's five
@@ -63,6 +70,14 @@ ACTUATOR_FACTOR_FIELDS = tuple(f"actuation_factor_a{i}" for i in range(1, 7))
 ENGINES = ("pybullet", "mujoco")
 #: Largest (fastest cable rate x physics step) the twin allows (see SimConfig.step_size).
 MAX_RATE_STEP = 1.0
+#: Smallest soft contact stiffness [N/m] (0 is rigid contact): 100 N/m lets a node sink
+#: ~2 cm under its share of the robot's weight (1.85 N on three nodes).
+MIN_CONTACT_STIFFNESS = 100.0
+#: The mass a node-ground contact's damping is referred to [kg]: the design robot
+#: (565.6 g) resting on three nodes (c = 2 zeta sqrt(k m_c), SimConfig.contact_damping).
+CONTACT_REFERENCE_MASS = (P.PROTOTYPE["box_mass"].value
+                          + P.PROTOTYPE["box_rope_count"].value * P.PROTOTYPE["tendon_mass"].value
+                          + N_NODES * P.UNCERTAIN["equivalent_node_mass"].value) / 3.0
 
 
 class SimConfigError(ValueError):
@@ -96,6 +111,9 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
        "rad", -math.pi, math.pi, display_unit="deg", display_factor=_DEG),
     _s("payload_mode", "body", "where the control box is: a body hung on ropes, or lumped "
        "into the nodes", choices=PAYLOAD_MODES),
+    _s("mass_model", "lumped", "where a strut's mass is: lumped at its two nodes (the paper's "
+       "equivalent node mass) or distributed over the actuator's body and rod",
+       choices=MASS_MODELS, source="docs/simulation.md"),
     _s("start_face", DEFAULT_START_FACE, "face ~/reset places the robot on",
        choices=tuple(robot_description().face_names())),
     _s("cable_damping_ratio", 0.1, "damping ratio zeta of every cable, c = 2 zeta sqrt(k m_ref)",
@@ -107,6 +125,12 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
     _s("spinning_friction", 0.001, "node-ground spinning resistance (lever arm)", "m", 0.0, 0.01,
        display_unit="mm", display_factor=1e3, source="contact patch of a block node"),
     _s("restitution", 0.0, "node-ground restitution", "1", 0.0, 1.0),
+    _s("contact_stiffness", 0.0, "node-ground contact stiffness (0 = rigid: Bullet's hard "
+       "contact, today's; else at least 100 N/m; pybullet only)", "N/m", 0.0, 1e7,
+       source="docs/simulation.md"),
+    _s("contact_damping_ratio", 1.0, "soft contact only: damping ratio zeta of the node-ground "
+       "contact, c = 2 zeta sqrt(k m_c), m_c = a third of the design robot", "1", 0.0, 10.0,
+       source="docs/simulation.md"),
     _s("node_radius", 0.010, "contact radius of a node sphere", "m", 0.001, 0.03,
        display_unit="mm", display_factor=1e3, source="half-size of a printed node"),
     _s("actuator_force", 50.0, "force limit of a servo linear actuator", "N", 0.0, 1000.0,
@@ -204,12 +228,15 @@ class SimConfig:
     stroke_end: str = _default("stroke_end")
     slope_direction: float = _default("slope_direction")
     payload_mode: str = _default("payload_mode")
+    mass_model: str = _default("mass_model")
     start_face: str = _default("start_face")
     cable_damping_ratio: float = _default("cable_damping_ratio")
     friction: float = _default("friction")
     rolling_friction: float = _default("rolling_friction")
     spinning_friction: float = _default("spinning_friction")
     restitution: float = _default("restitution")
+    contact_stiffness: float = _default("contact_stiffness")
+    contact_damping_ratio: float = _default("contact_damping_ratio")
     node_radius: float = _default("node_radius")
     actuator_force: float = _default("actuator_force")
     time_step: float = _default("time_step")
@@ -267,14 +294,32 @@ class SimConfig:
         node on 144 N/m cables, rate 404 1/s, blew up at 4 ms (1.6) and was stable at
         3 ms (1.2)). The time-step convergence study (docs/simulation.md) covers samples up
         to 1.2 at 4 ms. At design (k 104 N/m, 34.5 g) the rate is 134 1/s: one 4 ms step.
+        ``mass_model`` distributed: m is the lightest end of a rigid strut over its stroke
+        (:func:`tensegrity_sim.mass_model.end_mass`, 13.6 g at design: 213 1/s).
         """
         cables = 6 if self.payload_mode == "body" else 4
         m = self.node_body_mass
+        if self.mass_model == "distributed":  # the lightest end of a rigid strut
+            halves = self.strut_halves()
+            m = min(end_mass(halves, L) for L in (P.ACTUATOR_MIN_LENGTH, P.ACTUATOR_MAX_LENGTH))
         rate = max(math.sqrt(cables * self.tendon_stiffness / m), cables * self.cable_damping / m)
         # each engine's own largest step (the MuJoCo model's springs are explicit too)
         largest = self.mujoco_time_step if self.physics == "mujoco" else self.time_step
         n = max(1, math.ceil(rate * largest / MAX_RATE_STEP - 1e-9))
         return largest / n
+
+    def strut_halves(self) -> tuple[Half, Half]:
+        """mass_model distributed: each strut's two rigid halves (node a with the
+        actuator body, node b with its rod; tensegrity_sim.mass_model) [SI]."""
+        extra = self.payload_mass / N_NODES if self.payload_mode == "lumped" else 0.0
+        return strut_halves(self.equivalent_node_mass, self.node_radius, extra)
+
+    @property
+    def contact_damping(self) -> float:
+        """Damping coefficient of a soft node-ground contact [N s/m]: c = 2 zeta
+        sqrt(k m_c), m_c = CONTACT_REFERENCE_MASS (0 with rigid contact)."""
+        return 2.0 * self.contact_damping_ratio * math.sqrt(
+            self.contact_stiffness * CONTACT_REFERENCE_MASS)
 
     @property
     def total_mass(self) -> float:
@@ -316,6 +361,14 @@ class SimConfig:
             SIM_SETTINGS.check(self.as_dict(), "sim parameter")
         except SettingError as e:
             raise SimConfigError(str(e)) from None
+        if self.contact_stiffness != 0.0 and self.physics != "pybullet":
+            raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m is implemented "
+                                 f"on the pybullet engine only (physics {self.physics!r} has its "
+                                 "own soft contact: docs/simulation.md)")
+        if 0.0 < self.contact_stiffness < MIN_CONTACT_STIFFNESS:
+            raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m: 0 (rigid) or at "
+                                 f"least {MIN_CONTACT_STIFFNESS:g} N/m (a node would sink by "
+                                 "centimetres under its share of the robot)")
         if self.tendon_rest_length <= 0.0:
             raise SimConfigError(
                 f"initial_prestress {self.initial_prestress:g} N with tendon_stiffness "
