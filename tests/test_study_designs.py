@@ -80,3 +80,10 @@ def test_a_study_under_two_designs_gives_each_designs_verdicts(tmp_path):
     assert "## Every actuation design and engine (library v1-nested)" in md
     assert "### F1's discordant samples: per_actuator rho 0, pybullet" in md
     assert "--actuation shared,per_actuator" in md and "--library v1-nested" in md
+
+
+def test_a_study_runs_its_campaigns_where_its_config_says():
+    assert load_study_config(None, {}).engine == "graph"
+    assert load_study_config(None, {"engine": "local"}).engine == "local"
+    with pytest.raises(StudyConfigError, match="study config field 'engine'"):
+        load_study_config(None, {"engine": "cluster"})

@@ -70,6 +70,10 @@ class StudyConfig:
     #: primary (its tables fill findings.md); per_actuator at ``actuation_correlation``
     designs: tuple[str, ...] = ("shared",)
     actuation_correlation: float = 0.0
+    #: where the campaigns run: through the ROS graph (the default: the sim nodes and
+    #: their logs, as ``tensegrity-eval campaign``) or in-process (``local``/``dask``:
+    #: the same trials bit for bit, tests/test_engines.py, at a fraction of the wall)
+    engine: str = "graph"
 
     @property
     def library_name(self) -> str:
@@ -97,6 +101,7 @@ _DEFAULTS: dict[str, Any] = {
     "physics": "pybullet",
     "actuation": "shared",
     "actuation_correlation": 0.0,
+    "engine": "graph",
 }
 #: ``physics: both``: the design's engine first (the in-process parts run on it).
 BOTH = ("pybullet", "mujoco")
@@ -220,7 +225,15 @@ def load_study_config(path: str | Path | None = None,
                        tuple(float(f) for f in m["std_factors"]), m["samples"], tuple(sob),
                        s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
                        float(d["ci_halfwidth"]), d, _physics(d["physics"]),
-                       *_designs(d["actuation"], d["actuation_correlation"]))
+                       *_designs(d["actuation"], d["actuation_correlation"]),
+                       _campaign_engine(d["engine"]))
+
+
+def _campaign_engine(v: Any) -> str:
+    from tensegrity_eval.runtime.engines import ENGINES
+
+    _need(v in ENGINES, "engine", f"one of {', '.join(ENGINES)}, got {v!r}")
+    return str(v)
 
 
 def _designs(v: Any, corr: Any) -> tuple[tuple[str, ...], float]:
@@ -615,7 +628,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     ``docs`` stay as they are); returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
     from tensegrity_eval import code_version
     from tensegrity_eval.campaigns.campaign import load_config
-    from tensegrity_eval.runtime.graph import run_campaign
+    from tensegrity_eval.runtime.engines import run_engine
     from tensegrity_eval.analysis.findings import (failure_modes, findings, findings_csv, plot_findings,
                            trials_from_outcomes)
     from tensegrity_eval.analysis.report import robustness_rows
@@ -637,12 +650,13 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
                             actuation_correlation=cfg.actuation_correlation)
             camp = load_config("robustness", None, over)
             summary: list = []
-            outs, _files = run_campaign(camp, out / campaign_dir(cfg, physics, design),
-                                        progress=progress, summary=summary)
+            outs, _files = run_engine(camp, out / campaign_dir(cfg, physics, design),
+                                      cfg.engine, progress=progress, summary=summary)
             runs[(design, physics)] = (outs, summary[0] if summary else None)
             what = ", ".join(([physics] if len(cfg.physics) > 1 else [])
                              + ([cfg.design_label(design)] if len(cfg.designs) > 1 else []))
-            wall[f"campaign (ROS graph{', ' + what if what else ''})"] = \
+            where = "ROS graph" if cfg.engine == "graph" else f"{cfg.engine} engine"
+            wall[f"campaign ({where}{', ' + what if what else ''})"] = \
                 time.perf_counter() - t1
     primary = cfg.physics[0]
     first = cfg.designs[0]
@@ -661,10 +675,13 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
         f" --actuation-correlation {cfg.actuation_correlation:g}"
         if cfg.actuation_correlation else "",
         f" --library {cfg.library_name}" if cfg.library_name != "current" else "",
+        f" --engine {cfg.engine}" if cfg.engine != "graph" else "",
         " --campaign-only" if campaign_only else ""])
     header = (f"Produced by `tensegrity-eval study{args}` at commit {code_version()}: "
-              f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) through "
-              f"the ROS graph on {cfg.workers} sim workers{engines}{designs}; library "
+              f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) "
+              + ("through the ROS graph on " if cfg.engine == "graph" else
+                 f"in-process ({cfg.engine} engine) on ")
+              + f"{cfg.workers} sim workers{engines}{designs}; library "
               f"{cfg.library_name}.")
     engines_header = header
     if len(runs) > 1:

@@ -28,6 +28,8 @@ def add_parser(sub) -> None:
                     help="per_actuator: correlation of the actuators' errors (default 0)")
     st.add_argument("--library", help="gait library JSON, or a named one shipped with the "
                                       "package: current (default), v1-nested")
+    st.add_argument("--engine", help="where the campaigns run: graph (default: through the "
+                                     "ROS graph), local or dask (in-process, the same trials)")
     st.add_argument("--campaign-only", action="store_true",
                     help="the campaign(s) and what is computed from their trials (findings, "
                          "engines, samples needed, examples), not the in-process magnitude "
@@ -50,7 +52,8 @@ def run(args) -> int:
                                                             if args.actuation else None),
                                               "actuation_correlation":
                                                   args.actuation_correlation,
-                                              "library": args.library})
+                                              "library": args.library,
+                                              "engine": args.engine})
     except (StudyConfigError, CliError) as e:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 2
