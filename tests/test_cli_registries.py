@@ -145,7 +145,8 @@ def test_a_registered_objective_plans_with_its_own_costs(dummy_objective):
 
 
 def test_the_plan_command_prints_a_plan_for_every_registered_objective(dummy_objective, capsys):
-    assert main(["plan", "--goal", "1,0"]) == 0
+    # no wall-clock budget: the outcome must not depend on machine load (states bound it)
+    assert main(["plan", "--goal", "1,0", "--budget", "inf"]) == 0
     heads = [line.split(" plan:")[0] for line in capsys.readouterr().out.splitlines()
              if " plan: " in line]
     assert heads == ["robust", "fewest", "recovery", "dummy"]

@@ -2,7 +2,7 @@
 # Units are SI. Generated from tensegrity_eval.campaigns.campaign.CAMPAIGN_SETTINGS; see
 # docs/campaign.md.
 campaign: robustness        # name, recorded with every trial (default: the analysis)
-library: null               # gait library JSON (default: the packaged one)
+library: null               # gait library JSON, or a named one shipped with the package (current: the default
 gaits: all                  # 'all' or a list of gait ids
 samples: 50                 # robustness: size of the state library (hw: repeats per gait); [1, 100000]
 sampler: lhs-iman-conover   # Latin hypercube with Iman-Conover rank correlation control, or plain Monte Carlo; one of lhs-iman-conover, random
