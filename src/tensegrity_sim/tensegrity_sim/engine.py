@@ -485,10 +485,22 @@ class TwinBase:
         """
         ke = 0.5 * float(np.sum(self._masses * np.einsum("ij,ij->i", self.V, self.V)))
         if self._box is not None:  # translation and rotation of the box
-            mb, I = self.config.payload_mass, self._box_inertia()
-            wb = self.box_rot.T @ self.box_ang
-            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+            ke += self._box_energy()
         return ke
+
+    def _box_energy(self) -> float:
+        """Kinetic energy of the payload box [J] (translation and rotation)."""
+        mb, I = self.config.payload_mass, self._box_inertia()
+        wb = self.box_rot.T @ self.box_ang
+        return 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+
+    def _with_box_momentum(self, lin: np.ndarray, ang: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """``lin``, ``ang`` plus the payload box's linear and angular momentum."""
+        mb, I = self.config.payload_mass, self._box_inertia()
+        Iw = self.box_rot @ I @ self.box_rot.T
+        return (lin + mb * self.box_vel,
+                ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang)
 
     def _lumped_momentum(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear [kg m/s] and angular momentum about the origin [kg m^2/s] of all bodies."""
@@ -497,10 +509,7 @@ class TwinBase:
         lin = np.sum(m * self.V, axis=0)
         ang = np.sum(np.cross(self.P, m * self.V), axis=0) + np.sum(0.4 * m * r * r * self.W, axis=0)
         if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            Iw = self.box_rot @ I @ self.box_rot.T
-            lin = lin + mb * self.box_vel
-            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
+            lin, ang = self._with_box_momentum(lin, ang)
         return lin, ang
 
     # ---- the observables of either mass model ---------------------------------------------
@@ -535,10 +544,8 @@ class TwinBase:
         _, perp = self._inertia_terms()
         ke = 0.5 * float(np.sum(self._masses * einsum("ij,ij->i", self._Vc, self._Vc)))
         ke += 0.5 * float(np.sum(self._half[:, 2] * einsum("ij,ij->i", perp, perp)))
-        if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            wb = self.box_rot.T @ self.box_ang
-            ke += 0.5 * mb * float(self.box_vel @ self.box_vel) + 0.5 * float(wb @ I @ wb)
+        if self._box is not None:  # translation and rotation of the box
+            ke += self._box_energy()
         return ke
 
     def kinetic_energy(self) -> float:
@@ -557,10 +564,7 @@ class TwinBase:
         ang = (np.sum(np.cross(self._Pc, m * self._Vc), axis=0)
                + np.sum(self._half[:, 2:3] * perp + self._half[:, 3:4] * axial, axis=0))
         if self._box is not None:
-            mb, I = self.config.payload_mass, self._box_inertia()
-            Iw = self.box_rot @ I @ self.box_rot.T
-            lin = lin + mb * self.box_vel
-            ang = ang + np.cross(self.box_pos, mb * self.box_vel) + Iw @ self.box_ang
+            lin, ang = self._with_box_momentum(lin, ang)
         return lin, ang
 
     def centroid(self) -> np.ndarray:
