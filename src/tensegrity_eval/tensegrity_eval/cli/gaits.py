@@ -111,6 +111,11 @@ def run_search(args) -> int:
     if res.study is None:
         print("no study set: the search did not cover TC-6 and TO-5 with 3, 4 and 5 actuators",
               file=sys.stderr)
+    else:
+        for m in res.study.provenance.get("missing", []):
+            print(f"the study set has no {m['start_face']} -> {m['target_face']} gait with "
+                  f"{m['n_actuators']} actuators (ids {m['gait_ids']} left out): no "
+                  f"candidate whose every actuator matters", file=sys.stderr)
     res.save(out)
     print(rung_summary(res.log))
     print(necessity_summary(res.log))

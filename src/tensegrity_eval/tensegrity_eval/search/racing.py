@@ -773,39 +773,42 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
 
 
 def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) -> GaitLibrary:
-    """The paper's 18 gaits (ids 1..18): per type, the direction whose 3 base gaits
-    (n = 3, 4, 5) score best on average *in the search* (the independent evaluation is
-    not used for picking, so it stays unbiased), then scales 1.0, 0.8, 0.6."""
-    gaits, base = [], []
-    gid = 1
-    for start in CANONICAL.values():
+    """The paper's 18 gaits (ids 1..18): per type, the direction whose base gaits score
+    best on average *in the search* (the independent evaluation is not used for
+    picking, so it stays unbiased) among those with a gait for the most actuator counts
+    (every n = 3, 4, 5 where one has), then scales 1.0, 0.8, 0.6. The ids keep their
+    meaning -- type, n and scale -- so an n no direction of a type has leaves its three
+    ids out (the necessity rule can leave an n without a gait) and the provenance says
+    so (``missing``)."""
+    gaits, base, missing = [], [], []
+    for k, start in enumerate(CANONICAL.values()):
         rows = [m for m in meta if m["start_face"] == start]
         scores: dict[str, list[float]] = {}
         for m in rows:
             scores.setdefault(m["target_face"], []).append(
                 m["search_successes"] / m["search_samples"] + 1e-3 * m["search_margin"])
+        if not scores:
+            raise SearchError(f"no direction from {start} has a gait; enlarge the screen")
+        covered = {f: {m["n_actuators"] for m in rows if m["target_face"] == f} for f in scores}
+        most = max(len(c & set(ACTUATOR_COUNTS)) for c in covered.values())
         full = {f: s for f, s in scores.items()
-                if len({m["n_actuators"] for m in rows if m["target_face"] == f})
-                == len(ACTUATOR_COUNTS)}
-        if not full:
-            raise SearchError(f"no direction from {start} has a gait for every n in "
-                              f"{ACTUATOR_COUNTS}; enlarge the screen")
+                if len(covered[f] & set(ACTUATOR_COUNTS)) == most}
         target = max(sorted(full), key=lambda f: float(np.mean(full[f])))
-        for n in ACTUATOR_COUNTS:
-            m = next(m for m in rows if m["target_face"] == target and m["n_actuators"] == n)
+        for j, n in enumerate(ACTUATOR_COUNTS):
+            gid = 1 + len(SCALES) * (len(ACTUATOR_COUNTS) * k + j)
+            m = next((m for m in rows if m["target_face"] == target
+                      and m["n_actuators"] == n), None)
+            if m is None:
+                missing.append({"start_face": start, "target_face": target, "n_actuators": n,
+                                "gait_ids": list(range(gid, gid + len(SCALES)))})
+                continue
             src = directional.get(m["gait_id"])
             b = Gait(gid, start, target, src.delta, 1.0, gid)
             base.append({**m, "gait_id": gid, "directional_id": m["gait_id"]})
             gaits.append(b)
-            for k, s in enumerate(SCALES[1:], start=1):
-                gaits.append(b.scaled(s, gid + k))
-            gid += len(SCALES)
-    return GaitLibrary(gaits, {**prov, "base_gaits": base})
-
-
-LOG_COLUMNS = ("stage", "rung", "start_face", "target_face", "n_actuators", "candidate",
-               "origin", "samples", "successes", "rate", "margin", "necessary", "note",
-               "delta_mm")
+            for i, sc in enumerate(SCALES[1:], start=1):
+                gaits.append(b.scaled(sc, gid + i))
+    return GaitLibrary(gaits, {**prov, "base_gaits": base, "missing": missing})
 
 
 def nesting(lib: GaitLibrary) -> list[dict]:
@@ -843,6 +846,11 @@ def nesting_markdown(lib: GaitLibrary) -> str:
                      f"{r['gait']} -> {r['gait_plus_one']} | {'yes' if r['nested'] else 'no'} | "
                      f"{'yes' if r['extends'] else 'no'} | {r['added'] or '-'} |")
     return "\n".join(lines)
+
+
+LOG_COLUMNS = ("stage", "rung", "start_face", "target_face", "n_actuators", "candidate",
+               "origin", "samples", "successes", "rate", "margin", "necessary", "note",
+               "delta_mm")
 
 
 def log_csv(rows: Iterable[Mapping]) -> str:
