@@ -1,6 +1,7 @@
 """F1-F3 statistics, the study config and the sample-count rule."""
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -193,3 +194,18 @@ def test_sobol_indices_find_the_parameter_that_decides_success():
     assert t["S1"][sl] > 0.8
     assert r["trials"] == r["N"] * (len(names) + 2)
     assert r["N"] in (128, 256)
+
+
+def test_a_study_set_without_an_actuator_count_tests_what_it_has():
+    """No 5-actuator TO->TC gait (the necessity rule can leave one out): F1 for TO->TC is
+    the 3-vs-4 trend, F2 and F3 skip the missing cells."""
+    rate = lambda t, n, s: 0.1 * n * s  # noqa: E731
+    trials = [t for t in synthetic(rate) if not (t.gait_type == "TO-TC" and t.n == 5)]
+    rows = F.findings(trials)
+    strata = {(r["finding"], r["stratum"]) for r in rows}
+    assert ("F1", "TO-TC scale 1") in strata and ("F2", "TO-TC n=5") not in strata
+    assert ("F3", "n=5 scale 1") not in strata and ("F3", "n=4 scale 1") in strata
+    full = {r["stratum"]: r for r in F.findings(synthetic(rate)) if r["finding"] == "F1"}
+    part = {r["stratum"]: r for r in rows if r["finding"] == "F1"}
+    assert part["TC-TO scale 1"]["effect"] == full["TC-TO scale 1"]["effect"]
+    assert all(math.isfinite(r["p_value"]) for r in rows)

@@ -237,3 +237,23 @@ def test_the_first_rung_keeps_only_candidates_whose_every_actuator_matters():
     kept = S.keep_necessary(Judge(), {"TO-11": [b, a, c]}, "TC-6", {"TO-11": 2})
     assert kept["TO-11"] == [a, c]
     assert b.necessary is False and "A2: inert" in b.why
+
+
+def test_a_study_set_without_a_gait_for_some_n_keeps_the_ids_and_says_which_are_missing():
+    gaits, meta = [], []
+    gid = 101
+    for start, target, counts in (("TC-6", "TO-11", (3, 4, 5)), ("TO-5", "TC-2", (3, 4)),
+                                  ("TO-5", "TC-1", (3,))):
+        for n in counts:
+            d = [0.0] * 6
+            for i in range(n):
+                d[i] = 0.02
+            gaits.append(Gait(gid, start, target, tuple(d)))
+            meta.append(_meta(start, target, n, 20 if target == "TC-1" else 10, gid))
+            gid += 1
+    lib = S.study_set(GaitLibrary(gaits), meta, {})
+    # TC-1 scores best but has one n; TC-2 has the most counts, so it is the TO->TC direction
+    assert [g.gait_id for g in lib.gaits] == list(range(1, 16))
+    assert {g.expected_face for g in lib.gaits[9:]} == {"TC-2"}
+    assert lib.provenance["missing"] == [{"start_face": "TO-5", "target_face": "TC-2",
+                                          "n_actuators": 5, "gait_ids": [16, 17, 18]}]

@@ -6,7 +6,8 @@ contrast of the gaits it compares is formed, and the test asks whether its mean 
 
 * **F1** robustness rises with the number of actuators: per (type, scale) the linear
   trend contrast over n = 3, 4, 5, i.e. (y_5 - y_3) / 2 = change of the success rate
-  per added actuator; pooled: the mean of the six per-sample contrasts.
+  per added actuator (between the fewest and the most actuators the type has, when a
+  study set lacks an n); pooled: the mean of the per-sample contrasts.
 * **F2** scaling the actuation down lowers robustness: per (type, n) the trend over
   scale 0.6, 0.8, 1.0, (y_1.0 - y_0.6) / 2 = change per 0.2 of scale; pooled likewise.
 * **F3** TC->TO gaits are less robust than TO->TC: per (n, scale) y_TO-TC - y_TC-TO on
@@ -179,17 +180,20 @@ def findings(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
              seed: int = seeds.CAMPAIGN) -> list[dict]:
     """Rows of findings.csv: for each finding the pooled row first, then its strata."""
     table = _table(trials)
-    lo_n, hi_n = min(counts), max(counts)
     lo_s, hi_s = min(scales), max(scales)
     steps_s = (hi_s - lo_s) / 0.2
     rows = []
-    f1 = {(t, s): _contrast(table, [(t, hi_n, s), (t, lo_n, s)], [0.5, -0.5])
-          for t in types for s in scales}
-    f1 = {k: {j: v * 2 / (hi_n - lo_n) for j, v in c.items()} for k, c in f1.items()}
+    f1 = {}
+    for t in types:  # the trend between the fewest and most actuators the type has
+        for s in scales:
+            ns = [n for n in counts if (t, n, s) in table]
+            if len(ns) >= 2:
+                c = _contrast(table, [(t, max(ns), s), (t, min(ns), s)], [1.0, -1.0])
+                f1[(t, s)] = {j: v / (max(ns) - min(ns)) for j, v in c.items()}
     rows.append(_row("F1", "pooled", _pool(list(f1.values())), seed))
     rows += [_row("F1", f"{t} scale {s:g}", c, seed) for (t, s), c in f1.items()]
     f2 = {(t, n): _contrast(table, [(t, n, hi_s), (t, n, lo_s)], [1 / steps_s, -1 / steps_s])
-          for t in types for n in counts}
+          for t in types for n in counts if (t, n, hi_s) in table}
     rows.append(_row("F2", "pooled", _pool(list(f2.values())), seed))
     rows += [_row("F2", f"{t} n={n}", c, seed) for (t, n), c in f2.items()]
     f3 = _f3(table, types, counts, scales)
@@ -201,8 +205,10 @@ def findings(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO-TC"),
 
 
 def _f3(table, types, counts, scales) -> dict[tuple[int, float], dict[int, float]]:
+    """Per (n, scale) both types have: TO->TC minus TC->TO on the same sample."""
     return {(n, s): _contrast(table, [(types[1], n, s), (types[0], n, s)], [1.0, -1.0])
-            for n in counts for s in scales}
+            for n in counts for s in scales
+            if (types[0], n, s) in table and (types[1], n, s) in table}
 
 
 def f3_on_samples(trials: Sequence[Trial], samples: Iterable[int], label: str,
