@@ -121,7 +121,8 @@ def run_search(args) -> int:
     print(necessity_summary(res.log))
     print(nesting_markdown(res.directional))
     print(f"wrote {len(res.directional.gaits)} directional gaits"
-          f"{'' if res.study is None else ' and the 18-gait study set'} and the search log to "
+          f"{'' if res.study is None else f' and the {len(res.study.gaits)}-gait study set'} "
+          f"and the search log to "
           f"{out} in {time.perf_counter() - t0:.0f} s "
           f"({res.directional.provenance['trials']} trials on {s.workers} workers); install "
           f"with: cp {out}/*gaits.json {default_library_path().parent}/")
