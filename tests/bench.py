@@ -284,8 +284,11 @@ def main(argv: list[str] | None = None) -> int:
         os.waitpid(pid, 0)
     if args.which in ("campaign", "all"):
         r = campaign_benchmark(args.samples, args.baseline, args.keep)
-        n = 18 * args.samples
-        print(f"campaign_wall_s: {r['campaign_wall_s']:.0f}  ({n} trials, 18 gaits x "
+        from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+        n_gaits = len(GaitLibrary.load(default_library_path()).gaits)
+        n = n_gaits * args.samples
+        print(f"campaign_wall_s: {r['campaign_wall_s']:.0f}  ({n} trials, {n_gaits} gaits x "
               f"{args.samples} samples, 2 lock-stepped sim workers through the ROS graph, "
               f"{cores} cores)")
         print(f"ros_overhead: {r['ros_overhead']:.2f}  (graph wall / in-process wall of the same "
