@@ -141,7 +141,9 @@ def test_the_packaged_study_yaml_is_the_default():
     a, b = load_study_config(path), load_study_config(None)
     assert (a.gait_ids, a.samples, a.std_factors, a.sobol_n, a.sobol_gaits) == \
         (b.gait_ids, b.samples, b.std_factors, b.sobol_n, b.sobol_gaits)
-    assert len(a.base_gaits()) == 6 and len(a.sobol_gaits) == 2
+    # one base gait per (type, n) the library has (no 5-actuator TO->TC: docs/gaits.md)
+    assert len(a.base_gaits()) == len(a.library.provenance["base_gaits"]) == 5
+    assert len(a.sobol_gaits) == 2
 
 
 @pytest.mark.parametrize("text,field", [
@@ -209,3 +211,14 @@ def test_a_study_set_without_an_actuator_count_tests_what_it_has():
     part = {r["stratum"]: r for r in rows if r["finding"] == "F1"}
     assert part["TC-TO scale 1"]["effect"] == full["TC-TO scale 1"]["effect"]
     assert all(math.isfinite(r["p_value"]) for r in rows)
+
+
+@pytest.mark.parametrize("a, b, joint", [
+    ("reproduced", "reproduced", "reproduced"), ("opposite", "opposite", "opposite"),
+    ("not reproduced", "not reproduced", "not reproduced"),
+    ("opposite", "not reproduced",
+     "engine-dependent (pybullet: opposite, mujoco: not reproduced)")])
+def test_two_engines_agreeing_on_a_verdict_give_it_jointly(a, b, joint):
+    from tensegrity_eval.analysis.crossengine import joint_verdict
+
+    assert joint_verdict(a, b, "pybullet", "mujoco") == joint

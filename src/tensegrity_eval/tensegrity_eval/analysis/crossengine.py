@@ -124,6 +124,12 @@ def _pct(s: int, n: int) -> str:
     return f"{s}/{n} {100 * s / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
+def joint_verdict(va: str, vb: str, ea: str, eb: str) -> str:
+    """Two engines' verdicts on a finding as one: the same verdict stands (reproduced,
+    opposite or not reproduced on both), else it is engine-dependent."""
+    return va if va == vb else f"engine-dependent ({ea}: {va}, {eb}: {vb})"
+
+
 def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str,
                        seed: int = seeds.CAMPAIGN) -> list[dict]:
     """findings.csv rows of each engine (with its name), then the joint verdict rows:
@@ -146,12 +152,9 @@ def findings_by_engine(a_outcomes, b_outcomes, ea: str, eb: str,
         rb = per[eb].get(key)
         if rb is None:
             continue
-        both = ra["verdict"] == rb["verdict"] == "reproduced"
         rows.append({"engine": "both", "finding": key[0], "stratum": key[1],
                      "statement": ra["statement"],
-                     "verdict": "reproduced" if both else (
-                         "not reproduced" if ra["verdict"] == rb["verdict"] else
-                         f"engine-dependent ({ea}: {ra['verdict']}, {eb}: {rb['verdict']})"),
+                     "verdict": joint_verdict(ra["verdict"], rb["verdict"], ea, eb),
                      "effect": math.nan, "ci_low": math.nan, "ci_high": math.nan,
                      "p_value": max(ra["p_value"], rb["p_value"]),
                      "samples": min(ra["samples"], rb["samples"]), "test": ra["test"]})

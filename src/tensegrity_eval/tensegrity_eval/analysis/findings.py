@@ -230,7 +230,9 @@ def f1_discordance(trials: Sequence[Trial], types: Sequence[str] = ("TC-TO", "TO
     for t in types:
         for s in scales:
             for a, b in zip(counts, counts[1:], strict=False):
-                ca, cb = table.get((t, a, s), {}), table.get((t, b, s), {})
+                if (t, a, s) not in table or (t, b, s) not in table:
+                    continue  # a count the study set lacks
+                ca, cb = table[(t, a, s)], table[(t, b, s)]
                 common = sorted(set(ca) & set(cb))
                 more = sum(cb[j] and not ca[j] for j in common)
                 fewer = sum(ca[j] and not cb[j] for j in common)

@@ -793,12 +793,16 @@ def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping
         trials = trials_from_outcomes(outs)
         md += ["", f"### F1's discordant samples: {cfg.design_label(design)}, {physics}", "",
                discordance_markdown(f1_discordance(trials))]
-        cannot = sorted({t.sample for t in trials if t.outcome == "infeasible"})
+        cannot = sorted({t.sample for t in trials if t.outcome == "infeasible"
+                         and t.start_face.startswith("TO")})
+        closed = {t.sample for t in trials if t.outcome == "infeasible"
+                  and t.start_face.startswith("TC")}
         fails = sorted({t.sample for t in trials if t.gait_type == "TC-TO" and t.counted
                         and not t.success and t.sample in set(cannot)})
-        md.append(f"Samples that cannot stand on an open start face: {len(cannot)} "
-                  f"({', '.join(map(str, cannot)) or 'none'}); a TC->TO gait fails on "
-                  f"{len(fails)} of them.")
+        md.append(f"Samples that cannot stand on the open start face: {len(cannot)} "
+                  f"({', '.join(map(str, cannot)) or 'none'}), of which {len(closed & set(cannot))} "
+                  f"cannot stand on the closed one either; of the others a TC->TO gait fails "
+                  f"on {len(fails)}. The campaign's F3 leaves them all out.")
     return "\n".join(md) + "\n"
 
 
