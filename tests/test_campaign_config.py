@@ -14,9 +14,11 @@ def write(tmp_path, text: str):
 
 def test_defaults_give_the_papers_robustness_campaign():
     c = load_config("robustness")
-    assert c.samples == 50 and len(c.gaits) == 18 and c.sampler == "lhs-iman-conover"
-    assert len(plan(c)) == 900
-    assert len({t.trial_id for t in plan(c)}) == 900
+    # the study set: 15 gaits (no 5-actuator TO->TC gait whose every actuator matters)
+    assert c.samples == 50 and len(c.gaits) == len(c.library.gaits) == 15
+    assert c.sampler == "lhs-iman-conover"
+    assert len(plan(c)) == 750
+    assert len({t.trial_id for t in plan(c)}) == 750
 
 
 def test_sensitivity_plan_runs_each_parameter_at_p10_and_p90_plus_one_design_run():

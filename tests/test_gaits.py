@@ -109,5 +109,5 @@ def test_gaits_list_prints_the_table():
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     rows = [line for line in out.stdout.splitlines() if line[:3].strip().isdigit()]
-    assert len(rows) == 18
+    assert len(rows) == len(LIB.gaits) == 15  # ids 16-18: no 5-actuator TO->TC gait
     assert "A1 [mm]" in out.stdout and "TC-TO" in out.stdout and "TO-TC" in out.stdout
