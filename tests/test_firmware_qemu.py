@@ -454,10 +454,17 @@ def _run_gait_12(ns, client, mcu, tmp_path):
     assert "1 trials in" in text
     rows = (out / "results.csv").read_text().splitlines()
     assert rows[1].startswith("12,TO-TC,3,0.60,") and rows[1].split(",")[5] == "1"  # 1 trial
-    # gait 12 (TO-5 -> TC-2): A1 -26.4 mm, A3 +33.6 mm, A4 -26.4 mm, executed by the firmware
+    # the library's gait 12 (a TO-5 -> TC-2 gait at scale 0.6), executed by the firmware:
+    # each used actuator reaches its target, an unused one stays at 200 mm
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    delta = GaitLibrary.load(default_library_path()).get(12).delta
     L = [s.lengths for s in client.states]
-    assert min(x[0] for x in L) == pytest.approx(0.2 - 0.0264, abs=5e-4)
-    assert max(x[2] for x in L) == pytest.approx(0.2 + 0.0336, abs=5e-4)
-    assert min(x[3] for x in L) == pytest.approx(0.2 - 0.0264, abs=5e-4)
-    assert max(x[1] for x in L) < 0.2002  # A2 is not part of the gait
+    for i, d in enumerate(delta):
+        if d < 0:
+            assert min(x[i] for x in L) == pytest.approx(0.2 + d, abs=5e-4)
+        elif d > 0:
+            assert max(x[i] for x in L) == pytest.approx(0.2 + d, abs=5e-4)
+        else:
+            assert 0.1998 < min(x[i] for x in L) and max(x[i] for x in L) < 0.2002
     assert mcu.status()["commands"] >= 3

@@ -780,14 +780,14 @@ def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping
     for f, st in keys:
         cells = []
         for d, e in cols:
-            r = per.get((d, e, f, st))
-            if r is None:
+            row = per.get((d, e, f, st))
+            if row is None:
                 cells.append("-")
             elif e == "both":
-                cells.append(f"**{r['verdict']}**")
+                cells.append(f"**{row['verdict']}**")
             else:
-                cells.append(f"{r['verdict']} ({r['effect']:+.3f}, p {r['p_value']:.3g}, "
-                             f"{r['samples']})")
+                cells.append(f"{row['verdict']} ({row['effect']:+.3f}, p {row['p_value']:.3g}, "
+                             f"{row['samples']})")
         md.append(f"| {f} | {st} | " + " | ".join(cells) + " |")
     for (design, physics), (outs, _sm) in runs.items():
         trials = trials_from_outcomes(outs)

@@ -487,8 +487,8 @@ def keep_necessary(pool: Pool, ranked: Mapping[str, Sequence[Candidate]], start:
         if not batch:
             return kept
         necessity(pool, batch, start)
-        for f, cs in ranked.items():
-            kept[f] = [c for c in cs if c.necessary][:quota[f]]  # checked, in rank order
+        for f, order in ranked.items():
+            kept[f] = [c for c in order if c.necessary][:quota[f]]  # checked, in rank order
 
 
 def _log_row(stage: str, rung: str, start: str, c: Candidate) -> dict:
@@ -780,7 +780,9 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
     meaning -- type, n and scale -- so an n no direction of a type has leaves its three
     ids out (the necessity rule can leave an n without a gait) and the provenance says
     so (``missing``)."""
-    gaits, base, missing = [], [], []
+    gaits: list[Gait] = []
+    base: list[dict] = []
+    missing: list[dict] = []
     for k, start in enumerate(CANONICAL.values()):
         rows = [m for m in meta if m["start_face"] == start]
         scores: dict[str, list[float]] = {}
@@ -796,15 +798,15 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
         target = max(sorted(full), key=lambda f: float(np.mean(full[f])))
         for j, n in enumerate(ACTUATOR_COUNTS):
             gid = 1 + len(SCALES) * (len(ACTUATOR_COUNTS) * k + j)
-            m = next((m for m in rows if m["target_face"] == target
-                      and m["n_actuators"] == n), None)
-            if m is None:
+            found = next((x for x in rows if x["target_face"] == target
+                          and x["n_actuators"] == n), None)
+            if found is None:
                 missing.append({"start_face": start, "target_face": target, "n_actuators": n,
                                 "gait_ids": list(range(gid, gid + len(SCALES)))})
                 continue
-            src = directional.get(m["gait_id"])
+            src = directional.get(found["gait_id"])
             b = Gait(gid, start, target, src.delta, 1.0, gid)
-            base.append({**m, "gait_id": gid, "directional_id": m["gait_id"]})
+            base.append({**found, "gait_id": gid, "directional_id": found["gait_id"]})
             gaits.append(b)
             for i, sc in enumerate(SCALES[1:], start=1):
                 gaits.append(b.scaled(sc, gid + i))
