@@ -117,6 +117,7 @@ def test_every_trial_sends_the_twin_its_draws_and_the_twins_defaults_for_the_res
      "model_form.contact_stiffness.*at least 100"),
     ({"physics": "mujoco", "model_form": {"contact_stiffness": "default"}},
      "model_form.contact_stiffness.*pybullet engine only"),
+    ({"model_form": {"engine": "default"}}, "'model_form': a campaign runs on one engine"),
 ])
 def test_a_bad_model_form_design_is_refused_naming_the_field(overrides, match):
     with pytest.raises(CampaignConfigError, match=match):
@@ -288,6 +289,48 @@ def test_the_model_form_sobol_indices_find_the_inputs_a_known_model_depends_on()
     md = model_form_markdown(tornado, r)
     assert "| friction | model-form | 0.5 | 1 | 0.00 | 1.00 | 1.00 | " in md
     assert f"{st['friction']:.2f} +- " in md
+
+
+def test_an_engine_drawn_by_the_sobol_design_takes_the_contact_stiffness_on_pybullet_only():
+    from tensegrity_eval.analysis.study import model_form_inputs
+
+    names, to_params = model_form_inputs(["contact_stiffness", "engine"])
+    assert names == [*PARAMETER_NAMES, "contact_stiffness", "engine"]
+    X = np.random.default_rng(7).random((64, len(names)))
+    params = to_params(X)
+    engines = [p["physics"] for p in params]
+    assert engines == ["pybullet" if x < 0.5 else "mujoco" for x in X[:, -1]]
+    assert {"pybullet", "mujoco"} == set(engines)
+    for p, x in zip(params, X[:, -2], strict=True):
+        if p["physics"] == "pybullet":
+            assert p["contact_stiffness"] == MODEL_FORM_FACTORS["contact_stiffness"].ppf(x)
+        else:  # MuJoCo's own soft contact: the PyBullet option is not sent
+            assert "contact_stiffness" not in p
+
+
+@pytest.mark.slow
+def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
+    from tensegrity_eval.analysis.study import model_form_tornado
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
+    from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
+    samples = uncertainty_samples(20221, 2)
+    with Pool(1, executor=campaign_executor()) as pool:  # the pool's engine: pybullet
+        t = model_form_tornado(pool, gait, samples, ["engine"], [])
+    with Pool(1, physics="mujoco", executor=campaign_executor()) as pool:
+        on_mujoco = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face,
+                                            dict(s)) for s in samples])
+    (row,) = t["rows"]
+    assert (row["low"], row["high"]) == ("pybullet", "mujoco")
+    # the low end is the pool's own engine, the high end MuJoCo's twin, bit for bit
+    assert row["travel_low"] == t["baseline"]["travel"]
+    assert row["travel_high"] == [math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
+                                  for p in on_mujoco]
+    assert row["outcomes_high"] == [p.outcome for p in on_mujoco]
+    assert row["travel_high"] != row["travel_low"]
 
 
 def test_the_model_form_command_refuses_bad_arguments_before_any_trial(tmp_path, capsys):

@@ -427,18 +427,17 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
     drawn. Returns the baseline and, per input, its two values, the success rate at each
     end over the samples, the swing |rate(high) - rate(low)| and the travels [m]; the
     rows in decreasing swing. A sample that cannot stand counts as a failure."""
-    from tensegrity_eval.campaigns.sampling import (MODEL_FORM_FACTORS, buildable,
+    from tensegrity_eval.campaigns.sampling import (ANALYSIS_FACTORS, buildable,
                                                     default_marginals, percentile_values)
     from tensegrity_eval.search.racing import probe_trial
 
-    factors = list(MODEL_FORM_FACTORS) if factors is None else list(factors)
-    unknown = sorted(set(factors) - set(MODEL_FORM_FACTORS)) + sorted(set(parameters) - set(PARAMETERS))
+    factors = _analysis_factors(factors)
+    unknown = sorted(set(parameters) - set(PARAMETERS))
     if unknown:
-        raise StudyConfigError(f"unknown model-form factor(s) or parameter(s) {unknown}; use "
-                               f"{', '.join([*MODEL_FORM_FACTORS, *PARAMETERS])}")
+        raise StudyConfigError(f"unknown parameter(s) {unknown}; use {', '.join(PARAMETERS)}")
     pv = percentile_values(default_marginals(), [10, 90])
     inputs: list[tuple[str, str, Any, Any]] = [
-        (f, "model_form", *MODEL_FORM_FACTORS[f].extremes()) for f in factors]
+        (f, "model_form", *ANALYSIS_FACTORS[f].extremes()) for f in factors]
     inputs += [(p, "parameter", pv[p][10], pv[p][90]) for p in parameters]
     tasks, keys = [], []
     for k, s in enumerate(samples):
@@ -449,7 +448,7 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
                 if kind == "parameter":
                     vals, _ = buildable({**s, name: v})
                 else:
-                    vals = {**s, **{f: v for f in MODEL_FORM_FACTORS[name].fields}}
+                    vals = {**s, **{f: v for f in ANALYSIS_FACTORS[name].fields}}
                 tasks.append((gait.delta, gait.start_face, gait.expected_face, vals))
                 keys.append((name, end, k))
     probes = pool.map(probe_trial, tasks)
@@ -478,14 +477,30 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
             "rows": rows}
 
 
-def model_form_inputs(factors: Sequence[str] | None = None):
-    """(names, to_params) of a Sobol' design over the five parameters and the model-form
-    ``factors`` (default: all): the first five unit coordinates through the campaign's
-    sampler (:func:`sobol_indices`), one more per factor through its default marginal."""
-    from tensegrity_eval.campaigns.sampling import (MODEL_FORM_FACTORS, default_marginals,
-                                                    samples_from_unit)
+def _analysis_factors(factors: Sequence[str] | None) -> list[str]:
+    """The model-form factors of an analysis, checked (default: the campaign's four)."""
+    from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS, MODEL_FORM_FACTORS
 
     factors = list(MODEL_FORM_FACTORS) if factors is None else list(factors)
+    unknown = sorted(set(factors) - set(ANALYSIS_FACTORS))
+    if unknown or len(set(factors)) != len(factors):
+        raise StudyConfigError(f"model-form factors {factors}: distinct names of "
+                               f"{', '.join(ANALYSIS_FACTORS)}")
+    return factors
+
+
+def model_form_inputs(factors: Sequence[str] | None = None):
+    """(names, to_params) of a Sobol' design over the five parameters and the model-form
+    ``factors`` (default: the campaign's four; ``engine`` too, of ANALYSIS_FACTORS): the
+    first five unit coordinates through the campaign's sampler (:func:`sobol_indices`),
+    one more per factor through its default marginal. Where the engine is drawn, a
+    PyBullet-only field (the contact stiffness) applies on PyBullet's points only
+    (:func:`~tensegrity_eval.campaigns.sampling.for_engine`): its index is then that of
+    a choice that exists on one engine."""
+    from tensegrity_eval.campaigns.sampling import (ANALYSIS_FACTORS, default_marginals,
+                                                    for_engine, samples_from_unit)
+
+    factors = _analysis_factors(factors)
     marg = default_marginals()
 
     def to_params(X: np.ndarray) -> list[dict[str, Any]]:
@@ -493,9 +508,9 @@ def model_form_inputs(factors: Sequence[str] | None = None):
         for s, row in zip(samples_from_unit(X[:, :len(PARAMETERS)], marg), X, strict=True):
             vals: dict[str, Any] = dict(s.values)
             for j, f in enumerate(factors):
-                v = MODEL_FORM_FACTORS[f].ppf(row[len(PARAMETERS) + j])
-                vals.update({field: v for field in MODEL_FORM_FACTORS[f].fields})
-            out.append(vals)
+                v = ANALYSIS_FACTORS[f].ppf(row[len(PARAMETERS) + j])
+                vals.update({field: v for field in ANALYSIS_FACTORS[f].fields})
+            out.append(for_engine(vals))
         return out
     return [*PARAMETERS, *factors], to_params
 

@@ -382,6 +382,9 @@ def _model_form(d: Mapping[str, Any], analysis: str) -> dict[str, ModelForm]:
           "`tensegrity-eval model-form`)")
     out: dict[str, ModelForm] = {}
     for name, given in spec.items():
+        _need(name != "engine", "model_form", "a campaign runs on one engine: set physics "
+              "(a study compares two with --physics both; `tensegrity-eval model-form "
+              "--factors ...,engine` samples it)")
         _need(name in MODEL_FORM_FACTORS, "model_form",
               f"unknown factor {name!r}; use {', '.join(MODEL_FORM_FACTORS)}")
         key = f"model_form.{name}"

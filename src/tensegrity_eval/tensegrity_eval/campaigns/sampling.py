@@ -328,6 +328,25 @@ MODEL_FORM_FACTORS: dict[str, ModelForm] = {f.name: f for f in (
     ModelForm("mass_model", ("mass_model",), "levels", levels=("lumped", "distributed")),
 )}
 
+#: The physics engine as a model-form factor of the sensitivity analysis
+#: (``tensegrity-eval model-form``): its field is the trial's ``physics``, which picks the
+#: worker's twin. A campaign runs on one engine (its ``physics``; a study compares two
+#: with ``--physics both``), so a campaign does not draw it.
+ENGINE_FACTOR = ModelForm("engine", ("physics",), "levels", levels=("pybullet", "mujoco"))
+#: The factors the model-form analysis varies: the campaign's and the engine.
+ANALYSIS_FACTORS: dict[str, ModelForm] = {**MODEL_FORM_FACTORS, ENGINE_FACTOR.name: ENGINE_FACTOR}
+#: The fields of the twin only PyBullet has (MuJoCo's contact is soft by its own solref):
+#: in a design that also draws the engine they apply on PyBullet's trials only.
+PYBULLET_ONLY_FIELDS = frozenset({"contact_stiffness"})
+
+
+def for_engine(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` as the engine they name (``physics``, default pybullet) takes them: the
+    PyBullet-only fields dropped on another engine (its own contact model)."""
+    if values.get("physics", "pybullet") == "pybullet":
+        return dict(values)
+    return {k: v for k, v in values.items() if k not in PYBULLET_ONLY_FIELDS}
+
 
 def model_form_unit(n: int, seed: int, d: int, sampler: str = "lhs-iman-conover") -> np.ndarray:
     """The ``n`` x ``d`` unit coordinates of ``d`` model-form factors: a Latin hypercube

@@ -13,11 +13,11 @@ from tensegrity_eval.campaigns import seeds
 
 
 def add_parser(sub) -> None:
-    from tensegrity_eval.campaigns.sampling import MODEL_FORM_FACTORS
+    from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
 
-    every = ",".join(MODEL_FORM_FACTORS)
+    every = ",".join(ANALYSIS_FACTORS)
     mf = sub.add_parser("model-form", help="model-form sensitivity of one gait: friction, "
-                        "rolling resistance, contact softness, mass model next to the five "
+                        "rolling resistance, contact softness, mass model, engine next to the five "
                         "parameters (tornado; Sobol' total indices with --sobol)")
     mf.add_argument("--gait", type=int, required=True, help="gait id of the packaged library")
     mf.add_argument("--samples", type=int, default=8,
@@ -42,7 +42,7 @@ def run(args) -> int:
                                                 model_form_markdown, model_form_sobol,
                                                 model_form_tornado)
     from tensegrity_eval.campaigns.campaign import campaign_executor
-    from tensegrity_eval.campaigns.sampling import MODEL_FORM_FACTORS
+    from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
@@ -52,9 +52,9 @@ def run(args) -> int:
         return 2
 
     factors = [f for f in args.factors.split(",") if f]
-    unknown = [f for f in factors if f not in MODEL_FORM_FACTORS]
+    unknown = [f for f in factors if f not in ANALYSIS_FACTORS]
     if unknown or len(set(factors)) != len(factors):
-        return bad(f"--factors {args.factors!r}: distinct names of {', '.join(MODEL_FORM_FACTORS)}")
+        return bad(f"--factors {args.factors!r}: distinct names of {', '.join(ANALYSIS_FACTORS)}")
     if args.samples < 1 or args.workers < 1:
         return bad("--samples and --workers must be >= 1")
     if args.sobol and (args.sobol < 16 or args.sobol & (args.sobol - 1)):

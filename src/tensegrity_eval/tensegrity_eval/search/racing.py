@@ -271,13 +271,15 @@ def edge_margin(physics, edge: tuple[int, int], third: int) -> float:
 def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -> Probe:
     """Run one gait ``(delta, start, target, parameters)`` from a rebuilt world at sim
     time 0 (:func:`~tensegrity_eval.trial.run.run_trial`, the executor settings of the pool's campaign) and
-    report its face, outcome, edge margin and displacement."""
+    report its face, outcome, edge margin and displacement. A ``physics`` entry of the
+    parameters runs it on that engine's twin (default: the pool's)."""
     from tensegrity_eval.trial.backend import TwinBackend
     from tensegrity_eval.runtime.pool import executor_settings, twin
     from tensegrity_eval.trial.run import Trial, run_trial
 
     delta, start, target, params = task
-    ph = twin()
+    params = dict(params)
+    ph = twin(params.pop("physics", None))  # a model-form design may pick the engine
     edge, third = tipping_edge(start, target)
 
     class _Margin(TwinBackend):
