@@ -333,10 +333,37 @@ def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
     assert row["travel_high"] != row["travel_low"]
 
 
+def test_the_group_indices_say_whether_the_robot_the_model_or_the_engine_decides():
+    from dataclasses import replace
+
+    from tensegrity_eval.analysis.study import (GROUP_ENGINE, GROUP_MODEL, GROUP_ROBOT,
+                                                group_markdown, load_study_config,
+                                                model_form_group_sobol)
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
+
+    def model(params):  # success on one engine; travel from the stiffness
+        return [(float(p["physics"] == "mujoco"), p["tendon_stiffness"] / 100.0, "success")
+                for p in params]
+    cfg = replace(load_study_config(), sobol_n=128, sobol_n_start=128)
+    r = model_form_group_sobol(cfg, None, gait, ["friction", "mass_model", "engine"],
+                               say=lambda s: None, model=model)
+    assert r["names"] == [GROUP_ROBOT, GROUP_MODEL, GROUP_ENGINE]
+    assert r["trials"] == 128 * (3 + 2)  # the grouped design: N x (groups + 2)
+    st = dict(zip(r["names"], r["indices"]["success"]["ST"], strict=True))
+    assert st[GROUP_ENGINE] > 0.9 and abs(st[GROUP_ROBOT]) < 0.1 and abs(st[GROUP_MODEL]) < 0.1
+    st_travel = dict(zip(r["names"], r["indices"]["travel"]["ST"], strict=True))
+    assert st_travel[GROUP_ROBOT] > 0.9 and abs(st_travel[GROUP_ENGINE]) < 0.1
+    md = group_markdown(r)
+    assert f"| {GROUP_ENGINE} | " in md and f"{st[GROUP_ENGINE]:.2f} +- " in md
+
+
 def test_the_model_form_command_refuses_bad_arguments_before_any_trial(tmp_path, capsys):
     from tensegrity_eval.cli import main
 
     for argv, msg in ((["--factors", "gravity"], "--factors"), (["--sobol", "20"], "--sobol"),
+                      (["--groups", "8"], "--groups 8"),
                       (["--gait", "999"], "--gait 999")):
         args = ["model-form", "--gait", "4", "--out", str(tmp_path / "o"), *argv]
         assert main(args) == 2

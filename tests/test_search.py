@@ -257,3 +257,15 @@ def test_a_study_set_without_a_gait_for_some_n_keeps_the_ids_and_says_which_are_
     assert {g.expected_face for g in lib.gaits[9:]} == {"TC-2"}
     assert lib.provenance["missing"] == [{"start_face": "TO-5", "target_face": "TC-2",
                                           "n_actuators": 5, "gait_ids": [16, 17, 18]}]
+
+
+def test_nesting_finds_the_added_actuator_of_the_old_library_and_none_in_the_current_base_set():
+    old = {(r["gait"], r["gait_plus_one"]): r
+           for r in S.nesting(GaitLibrary.load("v1-nested"))}
+    # v1-nested's study gaits: gait 4 = gait 1 + A3 (lengths unchanged), 13 = 10 + A6
+    assert old[(1, 4)]["extends"] and old[(1, 4)]["added"] == "A3"
+    assert old[(10, 13)]["extends"] and old[(10, 13)]["added"] == "A6"
+    current = {(r["gait"], r["gait_plus_one"]): r
+               for r in S.nesting(GaitLibrary.load("current"))}
+    assert not current[(1, 4)]["extends"]
+    assert not current[(10, 13)]["extends"]

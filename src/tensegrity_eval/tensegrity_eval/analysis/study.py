@@ -315,8 +315,17 @@ def plot_magnitude(rows: Sequence[Mapping], path: Path) -> None:
 
 
 # ---- 4. Sobol indices ---------------------------------------------------------------------
-def sobol_problem(names: Sequence[str] = PARAMETERS) -> dict:
-    return {"num_vars": len(names), "names": list(names), "bounds": [[0.0, 1.0]] * len(names)}
+def sobol_problem(names: Sequence[str] = PARAMETERS,
+                  groups: Sequence[str] | None = None) -> dict:
+    """SALib's problem over unit-cube inputs ``names``; ``groups`` (one label per input)
+    makes the indices those of the groups (SALib's grouped Saltelli design)."""
+    problem: dict[str, Any] = {"num_vars": len(names), "names": list(names),
+                               "bounds": [[0.0, 1.0]] * len(names)}
+    if groups is not None:
+        if len(groups) != len(names):
+            raise StudyConfigError(f"{len(groups)} group labels for {len(names)} inputs")
+        problem["groups"] = list(groups)
+    return problem
 
 
 def twin_outputs(pool, gait: Gait):
@@ -334,7 +343,8 @@ def twin_outputs(pool, gait: Gait):
 
 
 def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
-                  names: Sequence[str] = PARAMETERS, to_params=None) -> dict[str, Any]:
+                  names: Sequence[str] = PARAMETERS, to_params=None,
+                  groups: Sequence[str] | None = None) -> dict[str, Any]:
     """Sobol' indices of success and travel for ``gait``, N doubled until the CIs are
     narrow enough (or N = sobol_n). Inputs are the unit-cube coordinates of the
     campaign's sampler (the prestress coordinate is its quantile *given* the stiffness:
@@ -342,14 +352,16 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
     which the robot cannot stand counts as a failure with travel 0 (the design must stay
     complete); how many there were is reported. ``names`` and ``to_params`` (unit-cube
     points (N x len(names)) -> parameter sets) widen the inputs beyond the five
-    (:func:`model_form_sobol`); the default is the five through the campaign's sampler."""
+    (:func:`model_form_sobol`); the default is the five through the campaign's sampler.
+    With ``groups`` (a label per input) the indices are the groups', ``names`` of the
+    result the groups in first-seen order (:func:`model_form_group_sobol`)."""
     from SALib.analyze import sobol as sobol_analyze
     from SALib.sample import sobol as sobol_sample
 
     from tensegrity_eval.campaigns.sampling import default_marginals, samples_from_unit
 
     model = model or twin_outputs(pool, gait)
-    problem = sobol_problem(names)
+    problem = sobol_problem(names, groups)
     marg = default_marginals()
     if to_params is None:
         def to_params(X):
@@ -383,7 +395,8 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
                     "widest_ci": width, "target_ci": cfg.sobol_max_ci_width,
                     "converged": width <= cfg.sobol_max_ci_width,
                     "infeasible": outcomes.count("infeasible"),
-                    "success_rate": float(Y[:, 0].mean()), "indices": res, "names": list(names)}
+                    "success_rate": float(Y[:, 0].mean()), "indices": res,
+                    "names": list(dict.fromkeys(groups)) if groups is not None else list(names)}
         n *= 2
 
 
@@ -522,6 +535,43 @@ def model_form_sobol(cfg: StudyConfig, pool, gait: Gait, factors: Sequence[str] 
     :func:`model_form_inputs`; N doubled from ``cfg.sobol_n_start`` as the study's)."""
     names, to_params = model_form_inputs(factors)
     return sobol_indices(cfg, pool, gait, say=say, model=model, names=names, to_params=to_params)
+
+
+#: The groups of :func:`model_form_group_sobol`: the robot's five parameters, the twin's
+#: modelling choices, the engine.
+GROUP_ROBOT, GROUP_MODEL, GROUP_ENGINE = "robot (the five parameters)", \
+    "model (the twin's choices)", "engine"
+
+
+def model_form_group_sobol(cfg: StudyConfig, pool, gait: Gait,
+                           factors: Sequence[str] | None = None, say=print,
+                           model=None) -> dict[str, Any]:
+    """How much of ``gait``'s success is the robot and how much the model: Sobol' indices
+    of three groups of inputs -- the five parameters, the model-form ``factors`` but the
+    engine, and the engine when it is among them (SALib's grouped design, N x (groups
+    + 2) trials; the inputs as :func:`model_form_sobol`'s)."""
+    names, to_params = model_form_inputs(factors)
+    labels = [GROUP_ROBOT if n in PARAMETERS else GROUP_ENGINE if n == "engine" else GROUP_MODEL
+              for n in names]
+    return sobol_indices(cfg, pool, gait, say=say, model=model, names=names,
+                         to_params=to_params, groups=labels)
+
+
+def group_markdown(r: Mapping[str, Any]) -> str:
+    """A grouped Sobol' result (:func:`model_form_group_sobol`) as a table of S1 and ST of
+    success and of travel per group."""
+    md = [f"Groups (Sobol', N = {r['N']}, {r['trials']} trials, widest 95 % CI "
+          f"{r['widest_ci']:.3f}; success rate over the design {r['success_rate']:.2f}, "
+          f"{r['infeasible']} infeasible counted as failures):", "",
+          "| group | S1 success | ST success | S1 travel | ST travel |", "|---|---|---|---|---|"]
+    for k, g in enumerate(r["names"]):
+        cells = []
+        for out in ("success", "travel"):
+            ind = r["indices"].get(out)
+            cells += (["constant"] * 2 if ind is None else
+                      [f"{ind[i][k]:.2f} +- {ind[i + '_conf'][k]:.2f}" for i in ("S1", "ST")])
+        md.append(f"| {g} | {' | '.join(cells)} |")
+    return "\n".join(md) + "\n"
 
 
 def model_form_markdown(tornado: Mapping[str, Any], sobol: Mapping[str, Any] | None = None) -> str:

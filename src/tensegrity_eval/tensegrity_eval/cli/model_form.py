@@ -28,6 +28,11 @@ def add_parser(sub) -> None:
     mf.add_argument("--sobol", type=int, default=0, metavar="N",
                     help="also Sobol' indices over the five and the factors, base sample N "
                          "(a power of 2 >= 16; N x (d + 2) trials); 0 = no (default)")
+    mf.add_argument("--groups", type=int, default=0, metavar="N",
+                    help="also Sobol' indices of three groups -- the robot (the five), the "
+                         "model (the factors but the engine), the engine -- base sample N "
+                         "(a power of 2 >= 16; N x 5 trials): how much of the robustness "
+                         "is the robot; 0 = no (default)")
     mf.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     mf.add_argument("--out", default="out/model-form", help="output directory")
     mf.set_defaults(func=run)
@@ -38,7 +43,8 @@ def run(args) -> int:
     from pathlib import Path
 
     from tensegrity_eval import code_version
-    from tensegrity_eval.analysis.study import (StudyConfigError, load_study_config,
+    from tensegrity_eval.analysis.study import (StudyConfigError, group_markdown,
+                                                load_study_config, model_form_group_sobol,
                                                 model_form_markdown, model_form_sobol,
                                                 model_form_tornado)
     from tensegrity_eval.campaigns.campaign import campaign_executor
@@ -57,8 +63,9 @@ def run(args) -> int:
         return bad(f"--factors {args.factors!r}: distinct names of {', '.join(ANALYSIS_FACTORS)}")
     if args.samples < 1 or args.workers < 1:
         return bad("--samples and --workers must be >= 1")
-    if args.sobol and (args.sobol < 16 or args.sobol & (args.sobol - 1)):
-        return bad(f"--sobol {args.sobol}: SALib's Sobol' design needs a power of 2 >= 16")
+    for flag, n in (("--sobol", args.sobol), ("--groups", args.groups)):
+        if n and (n < 16 or n & (n - 1)):
+            return bad(f"{flag} {n}: SALib's Sobol' design needs a power of 2 >= 16")
     lib = GaitLibrary.load(default_library_path())
     gaits = {g.gait_id: g for g in lib.gaits}
     if args.gait not in gaits:
@@ -68,23 +75,29 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     samples = uncertainty_samples(args.seed, args.samples)
     t0 = time.perf_counter()
-    sob = None
+    sob = grp = None
     try:
         with Pool(args.workers, executor=campaign_executor()) as pool:
             tor = model_form_tornado(pool, gait, samples, factors)
             if args.sobol:
                 cfg = replace(load_study_config(), sobol_n=args.sobol, sobol_n_start=args.sobol)
                 sob = model_form_sobol(cfg, pool, gait, factors)
+            if args.groups:
+                cfg = replace(load_study_config(), sobol_n=args.groups,
+                              sobol_n_start=args.groups)
+                grp = model_form_group_sobol(cfg, pool, gait, factors)
     except StudyConfigError as e:
         return bad(str(e))
     wall = time.perf_counter() - t0
     header = (f"Produced by `tensegrity-eval model-form --gait {args.gait} --samples "
               f"{args.samples} --seed {args.seed} --factors {','.join(factors)}"
-              f"{f' --sobol {args.sobol}' if args.sobol else ''}` at commit {code_version()}, "
+              f"{f' --sobol {args.sobol}' if args.sobol else ''}"
+              f"{f' --groups {args.groups}' if args.groups else ''}` at commit {code_version()}, "
               f"{wall:.0f} s wall with {args.workers} worker(s).\n\n")
-    text = header + model_form_markdown(tor, sob)
+    text = header + model_form_markdown(tor, sob) + ("\n" + group_markdown(grp) if grp else "")
     (out / "model_form.md").write_text("# Model-form sensitivity\n\n" + text)
-    (out / "model_form.json").write_text(json.dumps({"tornado": tor, "sobol": sob}, indent=1))
+    (out / "model_form.json").write_text(json.dumps({"tornado": tor, "sobol": sob,
+                                                     "groups": grp}, indent=1))
     print(text, end="")
     print(f"written: {out / 'model_form.md'}, {out / 'model_form.json'}")
     return 0

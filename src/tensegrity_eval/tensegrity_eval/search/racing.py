@@ -821,6 +821,7 @@ def nesting(lib: GaitLibrary) -> list[dict]:
     plus one actuator, lengths unchanged (``extends``)."""
     from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
+    index = {name: i for i, name in enumerate(ACTUATOR_NAMES)}
     by: dict[tuple[str, str], dict[int, Gait]] = {}
     for g in lib.gaits:
         if g.scale == 1.0:
@@ -831,8 +832,8 @@ def nesting(lib: GaitLibrary) -> list[dict]:
             if n + 1 not in gs:
                 continue
             a, b = gs[n], gs[n + 1]
-            used_a = {i for i, d in enumerate(a.delta) if d}
-            used_b = {i for i, d in enumerate(b.delta) if d}
+            used_a = {index[name] for name in a.used}
+            used_b = {index[name] for name in b.used}
             rows.append({"start_face": start, "target_face": target, "n": n,
                          "gait": a.gait_id, "gait_plus_one": b.gait_id,
                          "nested": used_a <= used_b,
