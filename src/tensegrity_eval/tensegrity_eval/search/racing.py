@@ -279,7 +279,8 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
 
     delta, start, target, params = task
     params = dict(params)
-    ph = twin(params.pop("physics", None))  # a model-form design may pick the engine
+    engine = params.pop("physics", None)  # a model-form design may pick the engine
+    ph = twin(str(engine) if engine else None)
     edge, third = tipping_edge(start, target)
 
     class _Margin(TwinBackend):
