@@ -226,8 +226,11 @@ def tiny_tornado():
 def test_the_model_form_tornado_runs_each_input_at_both_ends_on_every_sample(tiny_tornado):
     from tensegrity_eval.campaigns.sampling import default_marginals, percentile_values
 
+    from tensegrity_eval.analysis.study import model_form_trials
+
     samples, t = tiny_tornado
     assert t["samples"] == 2 and t["trials"] == 2 * (1 + 3 * 2)
+    assert model_form_trials(2, ["friction", "mass_model"], ["slope"]) == t["trials"]
     rows = {r["name"]: r for r in t["rows"]}
     assert (rows["friction"]["low"], rows["friction"]["high"]) == (0.5, 1.0)
     assert (rows["mass_model"]["low"], rows["mass_model"]["high"]) == ("lumped", "distributed")
@@ -357,6 +360,26 @@ def test_the_group_indices_say_whether_the_robot_the_model_or_the_engine_decides
     assert st_travel[GROUP_ROBOT] > 0.9 and abs(st_travel[GROUP_ENGINE]) < 0.1
     md = group_markdown(r)
     assert f"| {GROUP_ENGINE} | " in md and f"{st[GROUP_ENGINE]:.2f} +- " in md
+
+
+def test_the_model_form_command_counts_the_trials_its_sobol_designs_run():
+    from dataclasses import replace
+
+    from tensegrity_eval.analysis.study import (load_study_config, model_form_group_sobol,
+                                                model_form_sobol, model_form_trials)
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
+    cfg = replace(load_study_config(), sobol_n=16, sobol_n_start=16)
+
+    def model(params):
+        return [(float(p["friction"] > 0.75), p["tendon_stiffness"], "success") for p in params]
+    for factors in (["friction"], ["friction", "engine"], None):
+        sob = model_form_sobol(cfg, None, gait, factors, say=lambda s: None, model=model)
+        grp = model_form_group_sobol(cfg, None, gait, factors, say=lambda s: None, model=model)
+        tornado = model_form_trials(1, factors)
+        assert model_form_trials(1, factors, sobol=16) - tornado == sob["trials"]
+        assert model_form_trials(1, factors, groups=16) - tornado == grp["trials"]
 
 
 def test_the_model_form_command_refuses_bad_arguments_before_any_trial(tmp_path, capsys):

@@ -551,10 +551,26 @@ def model_form_group_sobol(cfg: StudyConfig, pool, gait: Gait,
     engine, and the engine when it is among them (SALib's grouped design, N x (groups
     + 2) trials; the inputs as :func:`model_form_sobol`'s)."""
     names, to_params = model_form_inputs(factors)
-    labels = [GROUP_ROBOT if n in PARAMETERS else GROUP_ENGINE if n == "engine" else GROUP_MODEL
-              for n in names]
     return sobol_indices(cfg, pool, gait, say=say, model=model, names=names,
-                         to_params=to_params, groups=labels)
+                         to_params=to_params, groups=_group_labels(names))
+
+
+def _group_labels(names: Sequence[str]) -> list[str]:
+    """The group of each input of :func:`model_form_group_sobol`."""
+    return [GROUP_ROBOT if n in PARAMETERS else GROUP_ENGINE if n == "engine" else GROUP_MODEL
+            for n in names]
+
+
+def model_form_trials(samples: int, factors: Sequence[str] | None = None,
+                      parameters: Sequence[str] = PARAMETERS, sobol: int = 0,
+                      groups: int = 0) -> int:
+    """How many trials ``tensegrity-eval model-form`` runs: the tornado's (a baseline and
+    both ends of every input on each sample), the Sobol' design's at base sample ``sobol``
+    (N x (inputs + 2)) and the grouped design's at ``groups`` (N x (groups + 2)); 0 = none."""
+    names = [*PARAMETERS, *_analysis_factors(factors)]
+    n = samples * (1 + 2 * (len(names) - len(PARAMETERS) + len(parameters)))
+    return (n + sobol * (len(names) + 2)
+            + groups * (len(set(_group_labels(names))) + 2))
 
 
 def group_markdown(r: Mapping[str, Any]) -> str:

@@ -35,6 +35,7 @@ def add_parser(sub) -> None:
                          "is the robot; 0 = no (default)")
     mf.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     mf.add_argument("--out", default="out/model-form", help="output directory")
+    mf.add_argument("--no-progress", action="store_true", help="no progress bar")
     mf.set_defaults(func=run)
 
 
@@ -42,11 +43,13 @@ def run(args) -> int:
     from dataclasses import replace
     from pathlib import Path
 
+    from tqdm import tqdm
+
     from tensegrity_eval import code_version
     from tensegrity_eval.analysis.study import (StudyConfigError, group_markdown,
                                                 load_study_config, model_form_group_sobol,
                                                 model_form_markdown, model_form_sobol,
-                                                model_form_tornado)
+                                                model_form_tornado, model_form_trials)
     from tensegrity_eval.campaigns.campaign import campaign_executor
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
     from tensegrity_eval.runtime.pool import Pool
@@ -77,15 +80,19 @@ def run(args) -> int:
     t0 = time.perf_counter()
     sob = grp = None
     try:
-        with Pool(args.workers, executor=campaign_executor()) as pool:
+        total = model_form_trials(args.samples, factors, sobol=args.sobol, groups=args.groups)
+        with tqdm(total=total, desc=f"model-form gait {gait.gait_id}", unit="trial",
+                  dynamic_ncols=True, disable=args.no_progress) as bar, \
+                Pool(args.workers, executor=campaign_executor(), progress=bar.update) as pool:
+            say = bar.write
             tor = model_form_tornado(pool, gait, samples, factors)
             if args.sobol:
                 cfg = replace(load_study_config(), sobol_n=args.sobol, sobol_n_start=args.sobol)
-                sob = model_form_sobol(cfg, pool, gait, factors)
+                sob = model_form_sobol(cfg, pool, gait, factors, say=say)
             if args.groups:
                 cfg = replace(load_study_config(), sobol_n=args.groups,
                               sobol_n_start=args.groups)
-                grp = model_form_group_sobol(cfg, pool, gait, factors)
+                grp = model_form_group_sobol(cfg, pool, gait, factors, say=say)
     except StudyConfigError as e:
         return bad(str(e))
     wall = time.perf_counter() - t0
