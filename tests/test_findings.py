@@ -146,6 +146,31 @@ def test_the_packaged_study_yaml_is_the_default():
     assert len(a.sobol_gaits) == 2
 
 
+@pytest.mark.parametrize("engine,says,never", [
+    ("graph", "end the same way through the ROS graph", "local engine"),
+    ("local", "end the same way in the campaign's run on the local engine", "ROS graph against"),
+])
+def test_the_cross_check_names_where_the_campaign_ran(engine, says, never):
+    from types import SimpleNamespace
+
+    from tensegrity_eval.analysis.study import graph_vs_inprocess
+    from tensegrity_eval.campaigns.campaign import load_config
+
+    cfg = load_study_config(None, {"engine": engine})
+    trials = [SimpleNamespace(gait_id=1, sample=j, outcome=o)
+              for j, o in enumerate(("success", "failure"))]
+    per_sample = {(0.4, 1): ["success", "success"]}
+    text = graph_vs_inprocess(trials, per_sample, load_config("robustness").marginals, cfg)
+    assert f"1 of 2 base-gait trials {says}" in text and never not in text
+    assert "gait 1 sample 1: graph failure, in-process success" in text
+
+
+def test_a_study_config_file_is_named_in_the_provenance(tmp_path):
+    p = tmp_path / "study.yaml"
+    p.write_text("sobol: {n: 128}\n")
+    assert load_study_config(p).source == str(p) and load_study_config(None).source is None
+
+
 @pytest.mark.parametrize("text,field", [
     ("gaits: [1, 99]\n", "gaits"),
     ("magnitude: {std_factors: [0.1, 0.0]}\n", "magnitude.std_factors"),

@@ -102,7 +102,7 @@ def test_a_study_on_both_engines_gives_each_engines_verdicts_and_the_joint_one(t
         assert (x["verdict"] == "reproduced") == (both == ["reproduced", "reproduced"])
     md = (out / "findings.md").read_text()
     assert "### On both engines (pybullet and mujoco)" in md
-    assert "--physics both" in md
+    assert "--physics both" in md and f"--config {cfg_file}" in md.splitlines()[2]
     assert (out / "engines.md").read_text().startswith(
         "# The study campaign on two engines: pybullet and mujoco")
     # --campaign-only: the campaigns resume (nothing to run), the in-process parts do not run

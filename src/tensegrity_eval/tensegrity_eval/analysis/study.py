@@ -74,6 +74,8 @@ class StudyConfig:
     #: their logs, as ``tensegrity-eval campaign``) or in-process (``local``/``dask``:
     #: the same trials bit for bit, tests/test_engines.py, at a fraction of the wall)
     engine: str = "graph"
+    #: the YAML the config was read from (None: the packaged defaults), for provenance
+    source: str | None = None
 
     @property
     def library_name(self) -> str:
@@ -226,7 +228,7 @@ def load_study_config(path: str | Path | None = None,
                        s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
                        float(d["ci_halfwidth"]), d, _physics(d["physics"]),
                        *_designs(d["actuation"], d["actuation_correlation"]),
-                       _campaign_engine(d["engine"]))
+                       _campaign_engine(d["engine"]), None if path is None else str(path))
 
 
 def _campaign_engine(v: Any) -> str:
@@ -751,6 +753,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
                if len(cfg.designs) > 1 else "" if first == "shared" else
                f", actuation {cfg.design_label(first)}")
     args = "".join([
+        f" --config {cfg.source}" if cfg.source else "",
         f" --physics {_physics_arg(cfg.physics)}" if cfg.physics != ("pybullet",) else "",
         f" --actuation {','.join(cfg.designs)}" if cfg.designs != ("shared",) else "",
         f" --actuation-correlation {cfg.actuation_correlation:g}"
@@ -981,12 +984,17 @@ def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig)
                     differ.append(f"gait {gid} sample {j}: graph {graph[(gid, j)]}, in-process {o}")
     if not total:
         return ""
-    return ("\n## Cross-check: the ROS graph against the in-process twin\n\n"
-            f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "
-            f"{total} base-gait trials end the same way through the ROS graph"
+    graph = cfg.engine == "graph"
+    where = "through the ROS graph" if graph else f"in the campaign's run on the {cfg.engine} engine"
+    return (("\n## Cross-check: the ROS graph against the in-process twin\n\n" if graph else
+             "\n## Cross-check: the campaign against the in-process sweep\n\n")
+            + f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "
+            f"{total} base-gait trials end the same way {where}"
             + (" (differences: " + "; ".join(differ[:10]) + (" ..." if len(differ) > 10 else "")
-               + "; through the graph a command's timing depends on DDS delivery)" if differ
-               else "") + ".\n")
+               + ("; through the graph a command's timing depends on DDS delivery" if graph
+                  else "") + ")" if differ else "")
+            + ("" if graph else " (both in-process: a check of determinism, not of the graph; "
+               "`--engine graph` runs the campaign through the ROS graph)") + ".\n")
 
 
 def magnitude_markdown(rows: Sequence[Mapping]) -> str:
