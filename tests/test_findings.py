@@ -146,11 +146,12 @@ def test_the_packaged_study_yaml_is_the_default():
     assert len(a.sobol_gaits) == 2
 
 
-@pytest.mark.parametrize("engine,says,never", [
-    ("graph", "end the same way through the ROS graph", "local engine"),
-    ("local", "end the same way in the campaign's run on the local engine", "ROS graph against"),
+@pytest.mark.parametrize("engine,says,never,run", [
+    ("graph", "end the same way through the ROS graph", "local engine", "graph"),
+    ("local", "end the same way in the campaign's run on the local engine", "ROS graph against",
+     "campaign"),
 ])
-def test_the_cross_check_names_where_the_campaign_ran(engine, says, never):
+def test_the_cross_check_names_where_the_campaign_ran(engine, says, never, run):
     from types import SimpleNamespace
 
     from tensegrity_eval.analysis.study import graph_vs_inprocess
@@ -162,7 +163,7 @@ def test_the_cross_check_names_where_the_campaign_ran(engine, says, never):
     per_sample = {(0.4, 1): ["success", "success"]}
     text = graph_vs_inprocess(trials, per_sample, load_config("robustness").marginals, cfg)
     assert f"1 of 2 base-gait trials {says}" in text and never not in text
-    assert "gait 1 sample 1: graph failure, in-process success" in text
+    assert f"gait 1 sample 1: {run} failure, in-process success" in text
 
 
 def test_a_study_config_file_is_named_in_the_provenance(tmp_path):

@@ -969,6 +969,7 @@ def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig)
         return ""
     if any(abs(m.std - 0.4 * abs(m.mean)) > 1e-12 for m in marginals.values()):
         return ""
+    via_graph = cfg.engine == "graph"
     graph = {(t.gait_id, t.sample): t.outcome for t in trials}
     same = total = 0
     differ = []
@@ -981,19 +982,20 @@ def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig)
                 if graph[(gid, j)] == o:
                     same += 1
                 else:
-                    differ.append(f"gait {gid} sample {j}: graph {graph[(gid, j)]}, in-process {o}")
+                    differ.append(f"gait {gid} sample {j}: {'graph' if via_graph else 'campaign'} "
+                                  f"{graph[(gid, j)]}, in-process {o}")
     if not total:
         return ""
-    graph = cfg.engine == "graph"
-    where = "through the ROS graph" if graph else f"in the campaign's run on the {cfg.engine} engine"
-    return (("\n## Cross-check: the ROS graph against the in-process twin\n\n" if graph else
+    where = ("through the ROS graph" if via_graph else
+             f"in the campaign's run on the {cfg.engine} engine")
+    return (("\n## Cross-check: the ROS graph against the in-process twin\n\n" if via_graph else
              "\n## Cross-check: the campaign against the in-process sweep\n\n")
             + f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "
             f"{total} base-gait trials end the same way {where}"
             + (" (differences: " + "; ".join(differ[:10]) + (" ..." if len(differ) > 10 else "")
-               + ("; through the graph a command's timing depends on DDS delivery" if graph
+               + ("; through the graph a command's timing depends on DDS delivery" if via_graph
                   else "") + ")" if differ else "")
-            + ("" if graph else " (both in-process: a check of determinism, not of the graph; "
+            + ("" if via_graph else " (both in-process: a check of determinism, not of the graph; "
                "`--engine graph` runs the campaign through the ROS graph)") + ".\n")
 
 
