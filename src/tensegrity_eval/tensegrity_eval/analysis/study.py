@@ -569,9 +569,10 @@ def model_form_trials(samples: int, factors: Sequence[str] | None = None,
     """How many trials ``tensegrity-eval model-form`` runs: the tornado's (a baseline and
     both ends of every input on each sample), the Sobol' design's at base sample ``sobol``
     (N x (inputs + 2)) and the grouped design's at ``groups`` (N x (groups + 2)); 0 = none."""
-    names = [*PARAMETERS, *_analysis_factors(factors)]
-    n = samples * (1 + 2 * (len(names) - len(PARAMETERS) + len(parameters)))
-    return (n + sobol * (len(names) + 2)
+    factors = _analysis_factors(factors)
+    names = [*PARAMETERS, *factors]
+    tornado = samples * (1 + 2 * (len(factors) + len(parameters)))
+    return (tornado + sobol * (len(names) + 2)
             + groups * (len(set(_group_labels(names))) + 2))
 
 
@@ -986,17 +987,20 @@ def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig)
                                   f"{graph[(gid, j)]}, in-process {o}")
     if not total:
         return ""
-    where = ("through the ROS graph" if via_graph else
-             f"in the campaign's run on the {cfg.engine} engine")
-    return (("\n## Cross-check: the ROS graph against the in-process twin\n\n" if via_graph else
-             "\n## Cross-check: the campaign against the in-process sweep\n\n")
-            + f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "
+    if via_graph:
+        title, where = "the ROS graph against the in-process twin", "through the ROS graph"
+        why, caveat = "; through the graph a command's timing depends on DDS delivery", ""
+    else:
+        title = "the campaign against the in-process sweep"
+        where = f"in the campaign's run on the {cfg.engine} engine"
+        why = ""
+        caveat = (" (both in-process: a check of determinism, not of the graph; "
+                  "`--engine graph` runs the campaign through the ROS graph)")
+    shown = "; ".join(differ[:10]) + (" ..." if len(differ) > 10 else "")
+    return (f"\n## Cross-check: {title}\n\n"
+            f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "
             f"{total} base-gait trials end the same way {where}"
-            + (" (differences: " + "; ".join(differ[:10]) + (" ..." if len(differ) > 10 else "")
-               + ("; through the graph a command's timing depends on DDS delivery" if via_graph
-                  else "") + ")" if differ else "")
-            + ("" if via_graph else " (both in-process: a check of determinism, not of the graph; "
-               "`--engine graph` runs the campaign through the ROS graph)") + ".\n")
+            + (f" (differences: {shown}{why})" if differ else "") + f"{caveat}.\n")
 
 
 def magnitude_markdown(rows: Sequence[Mapping]) -> str:
