@@ -194,3 +194,18 @@ def test_the_shipped_model_records_where_failures_end():
     m = TransitionModel.load(default_model_path())
     r = next(r for r in m.responses if any(m_ for m_ in r.failure_motion))
     assert all(set(f) == set(fm) for f, fm in zip(r.failures, r.failure_motion, strict=True))
+
+
+@pytest.mark.parametrize("name", ["current", "v1-nested"])
+def test_each_named_model_holds_the_gaits_of_the_library_it_is_named_for(name):
+    from tensegrity_eval.trial.gait import GaitLibrary, library_path
+
+    lib = GaitLibrary.load(library_path(name, directional=True))
+    m = TransitionModel.load(name)
+    assert [r.gait.as_dict() for r in m.responses] == [g.as_dict() for g in lib.gaits]
+
+
+def test_an_unknown_model_name_says_which_names_are_shipped():
+    with pytest.raises(PlannerError, match="name one shipped with the package: current, "
+                                           "v1-nested"):
+        TransitionModel.load("v0-missing")

@@ -23,7 +23,8 @@ def add_parser(sub) -> None:
                                    for o in OBJECTIVES.values()))
     nv.add_argument("--no-replan", action="store_true", help="follow the first plan open loop")
     nv.add_argument("--step-limit", type=int, default=40)
-    nv.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    nv.add_argument("--model", help="transition model JSON, or the one of a named library: "
+                    "current (default), v1-nested")
     nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
     nv.add_argument("--physics", choices=("pybullet", "mujoco"), default="pybullet",
                     help="the engine of the sim node this command starts (default pybullet; "

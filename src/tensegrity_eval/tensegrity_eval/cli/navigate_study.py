@@ -27,7 +27,8 @@ def add_parser(sub) -> None:
                             if replanning else "") + ")")
     ns.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     physics_flag(ns)
-    ns.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    ns.add_argument("--model", help="transition model JSON, or the one of a named library: "
+                    "current (default), v1-nested")
     ns.add_argument("--out", default="out/navigation")
     ns.set_defaults(func=run)
 

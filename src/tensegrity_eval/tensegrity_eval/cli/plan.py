@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
     pl.add_argument("--start-face", default=DEFAULT_START_FACE)
     pl.add_argument("--slope", type=float, help="slope [deg]; must match the model's")
     pl.add_argument("--tolerance", type=float, default=0.10, help="[m] (default 0.1)")
-    pl.add_argument("--model", help="transition model JSON (default: the packaged one)")
+    pl.add_argument("--model", help="transition model JSON, or the one of a named library: "
+                    "current (default), v1-nested")
     pl.add_argument("--budget", type=float, default=60.0,
                     help="[s] wall-clock budget of each search (default 60; inf: none): a "
                     "search that takes longer than 2 s prints its progress and when it will "

@@ -180,7 +180,8 @@ def navigator_parameters() -> Settings:
                     [o.description for o in OBJECTIVES.values()]), choices=tuple(OBJECTIVES)),
         Setting("replan", True, "plan again from what was observed after a gait lands "
                 "elsewhere"),
-        Setting("model", "", "transition model JSON ('' = the packaged one)", read_only=True),
+        Setting("model", "", "transition model JSON, or a named library's: current, v1-nested "
+                "('' = current, the packaged one)", read_only=True),
     ])
 
 
@@ -298,9 +299,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def default_model_path() -> Path:
-    from tensegrity_eval.trial.gait import default_library_path
+    from tensegrity_eval.trial.gait import model_path
 
-    return default_library_path("transition_model.json")
+    return model_path("current")
 
 
 if __name__ == "__main__":

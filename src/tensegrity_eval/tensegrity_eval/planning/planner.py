@@ -43,7 +43,7 @@ import numpy as np
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
 
-from tensegrity_eval.trial.gait import Gait, GaitLibrary
+from tensegrity_eval.trial.gait import LIBRARIES, Gait, GaitLibrary, model_path
 
 MIRROR = np.diag([1.0, -1.0, 1.0])
 MODEL_FORMAT = "tensegrity-transition-model/1"
@@ -262,11 +262,15 @@ class TransitionModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "TransitionModel":
+        """A model from a file, or the one shipped with a named library
+        (:data:`tensegrity_eval.trial.gait.LIBRARIES`: ``current``, ``v1-nested``)."""
+        path = model_path(path)
         try:
             d = json.loads(Path(path).read_text())
         except OSError as e:
             raise PlannerError(f"cannot read transition model {path}: {e.strerror}; build one "
-                               "with `tensegrity-eval plan-model`") from None
+                               "with `tensegrity-eval plan-model`, or name one shipped with "
+                               f"the package: {', '.join(LIBRARIES)}") from None
         except json.JSONDecodeError as e:
             raise PlannerError(f"transition model {path} is not valid JSON: {e}") from None
         if d.get("format") != MODEL_FORMAT:

@@ -162,14 +162,16 @@ class GaitLibrary:
         return cls([Gait.from_dict(d) for d in data["gaits"]], dict(data.get("provenance", {})))
 
 
-#: Named libraries shipped with the package: name -> (study set, directional library)
-#: files in config/. ``current`` is the one every command uses by default; ``v1-nested``
-#: is the library of sessions 1-9 (searched at a1fa2a8 without the necessity rule: its
+#: Named libraries shipped with the package: name -> (study set, directional library,
+#: the navigator's transition model measured on that directional library) files in
+#: config/. ``current`` is the one every command uses by default; ``v1-nested`` is the
+#: library of sessions 1-9 (searched at a1fa2a8 without the necessity rule: its
 #: 4-actuator gaits are its 3-actuator ones plus an inert actuator), kept so that the
 #: verdicts it gave can be reproduced (docs/gaits.md "Library variants").
-LIBRARIES: dict[str, tuple[str, str]] = {
-    "current": ("gaits.json", "directional_gaits.json"),
-    "v1-nested": ("gaits-v1-nested.json", "directional_gaits-v1-nested.json"),
+LIBRARIES: dict[str, tuple[str, str, str]] = {
+    "current": ("gaits.json", "directional_gaits.json", "transition_model.json"),
+    "v1-nested": ("gaits-v1-nested.json", "directional_gaits-v1-nested.json",
+                  "transition_model-v1-nested.json"),
 }
 
 
@@ -177,6 +179,14 @@ def library_path(spec: str | Path, directional: bool = False) -> Path:
     """The file of a library given by path or by name (:data:`LIBRARIES`)."""
     if isinstance(spec, str) and spec in LIBRARIES:
         return default_library_path(LIBRARIES[spec][1 if directional else 0])
+    return Path(spec)
+
+
+def model_path(spec: str | Path = "current") -> Path:
+    """The transition model given by path or by the name of the library it was measured
+    on (:data:`LIBRARIES`; ``current`` = the packaged one)."""
+    if isinstance(spec, str) and spec in LIBRARIES:
+        return default_library_path(LIBRARIES[spec][2])
     return Path(spec)
 
 
