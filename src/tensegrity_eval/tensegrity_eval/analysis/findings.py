@@ -53,6 +53,9 @@ from tensegrity_eval.analysis.stats import mcnemar_exact
 from tensegrity_eval.campaigns import seeds
 
 ALPHA = 0.05
+#: The verdict of a finding the campaign's gaits cannot test (no sample has the contrast:
+#: e.g. F1 without two actuator counts of one type at one scale).
+NOT_TESTABLE = "not testable"
 RESAMPLES = 9999
 FIELDS = ("engine", "library", "actuation", "finding", "stratum", "statement", "verdict", "effect", "ci_low", "ci_high",
           "p_value", "samples", "test")
@@ -171,7 +174,8 @@ def verdict(effect: float, p: float, expected_sign: int = 1) -> str:
 def _row(finding: str, stratum: str, values: Mapping[int, float], seed: int) -> dict:
     e, lo, hi, p = paired_test(list(values.values()), seed)
     return {"finding": finding, "stratum": stratum, "statement": STATEMENTS[finding],
-            "verdict": verdict(e, p), "effect": e, "ci_low": lo, "ci_high": hi,
+            "verdict": verdict(e, p) if values else NOT_TESTABLE, "effect": e,
+            "ci_low": lo, "ci_high": hi,
             "p_value": p, "samples": len(values), "test": TEST}
 
 
@@ -367,3 +371,85 @@ def plot_findings(trials: Sequence[Trial], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the findings of any robustness campaign (``report DIR --findings``) -------------------
+class FindingsError(ValueError):
+    """The campaign's trials cannot be read as one design of the study."""
+
+
+@dataclass(frozen=True)
+class CampaignDesign:
+    """Which design a campaign's trials come from, as their logs record it.
+
+    Attributes:
+        engine: the twin's physics engine (``pybullet``, ``mujoco``), or ``robot`` for
+            the hardware.
+        library: the named library (``current``, ``v1-nested``) whose study set holds
+            every gait the campaign ran with the same actuation, else ``custom``.
+        actuation: ``shared`` or ``per_actuator rho R`` (findings.csv's label), with the
+            stroke end when it is not clipped.
+        model_form: the model-form factors drawn per sample ("" when none).
+    """
+
+    engine: str
+    library: str
+    actuation: str
+    model_form: str
+
+    def text(self) -> str:
+        forms = self.model_form or "none (the twin's own model)"
+        return (f"engine {self.engine}, library {self.library}, actuation {self.actuation}, "
+                f"model-form factors {forms}")
+
+
+def campaign_design(outcomes) -> CampaignDesign:
+    """The design of a robustness campaign's trials (:class:`FindingsError` when it has no
+    robustness trials, or its trials record more than one design)."""
+    rob = [o for o in outcomes if o.extra.get("analysis") == "robustness"]
+    if not rob:
+        raise FindingsError("no robustness trials: the findings are tested on a robustness "
+                            "campaign of the study set (`tensegrity-eval campaign robustness`)")
+    designs = {_design_fields(o.extra) for o in rob}
+    if len(designs) > 1:
+        raise FindingsError(f"the trials record {len(designs)} designs "
+                            f"({'; '.join(' / '.join(d) for d in sorted(designs))}): "
+                            "give each design's campaign its own folder")
+    engine, actuation, model_form = designs.pop()
+    ran = {(o.record.gait_id, tuple(float(x) for x in o.extra["delta_mm"].split()))
+           for o in rob}
+    return CampaignDesign(engine, _library_of(ran), actuation, model_form)
+
+
+def _design_fields(extra: Mapping[str, str]) -> tuple[str, str, str]:
+    if "physics" not in extra:  # the hardware backend records no twin settings
+        return "robot", "shared", ""
+    act = extra.get("actuation", "shared")
+    if act != "shared":
+        act = f"{act} rho {float(extra.get('actuation_correlation', '0')):g}"
+    if extra.get("stroke_end", "clipped") != "clipped":
+        act += f", stroke end {extra['stroke_end']}"
+    return extra["physics"], act, extra.get("model_form", "")
+
+
+def _library_of(ran: Iterable[tuple[int, tuple[float, ...]]]) -> str:
+    """The named library whose study set has every (gait id, actuation [mm]) that ran."""
+    from tensegrity_eval.trial.gait import LIBRARIES, GaitLibrary, library_path
+
+    for name in LIBRARIES:
+        known = {g.gait_id: tuple(d * 1e3 for d in g.delta)
+                 for g in GaitLibrary.load(library_path(name)).gaits}
+        if all(gid in known and np.allclose(d, known[gid], rtol=0, atol=1e-9)
+               for gid, d in ran):
+            return name
+    return "custom"
+
+
+def campaign_findings_markdown(rows: Sequence[Mapping], modes: Sequence[Mapping],
+                               discordance: Sequence[Mapping], header: str) -> str:
+    """findings.md of ``report DIR --findings``: the study's tables and F1's discordance."""
+    md = findings_markdown(rows, modes, header).replace(
+        "# The paper's findings in the twin", "# The paper's findings in this campaign", 1)
+    return (md + "\n## F1's mechanism: discordant samples of adjacent actuator counts\n\n"
+            + (discordance_markdown(discordance) if discordance else
+               "The campaign has no two adjacent actuator counts of one type and scale.\n"))

@@ -9,7 +9,11 @@ from pathlib import Path
 def add_parser(sub) -> None:
     rp = sub.add_parser("report", help="rebuild every table and figure from the MCAP logs")
     rp.add_argument("dir")
-    rp.set_defaults(func=run)
+    rp.add_argument("--findings", action="store_true",
+                    help="also test the paper's findings F1-F3 on the campaign's trials (the "
+                         "study's paired tests; findings.csv and findings.md in DIR, naming "
+                         "the design the trials record)")
+    rp.set_defaults(func=run, findings=False)
 
 
 def run(args) -> int:
@@ -44,12 +48,43 @@ def run(args) -> int:
     for _path, why in stuck:
         print(f"tensegrity-eval report: left out a bad trial log: {why}", file=sys.stderr)
     print(f"{len(outcomes)} trials; report: {files['report']}")
+    tested = _findings(outcomes, Path(args.dir)) if args.findings else 0
     if bad or stuck:
         print(f"{len(bad) + len(stuck)} bad trial log(s) left out"
               f"{f' ({len(stuck)} could not be moved to corrupt/)' if stuck else ''}; "
               f"{f'make {trials} writable and ' if stuck else ''}"
               "resume the campaign to run them again", file=sys.stderr)
-        return 1
+        return max(1, tested)
+    return tested
+
+
+def _findings(outcomes, out: Path) -> int:
+    """F1-F3 of the campaign's trials -> findings.csv, findings.md; the pooled rows printed."""
+    from tensegrity_eval import code_version
+    from tensegrity_eval.analysis import findings as F
+
+    try:
+        design = F.campaign_design(outcomes)
+    except F.FindingsError as e:
+        print(f"tensegrity-eval report --findings: {e}", file=sys.stderr)
+        return 2
+    trials = F.trials_from_outcomes(outcomes)
+    rows = F.findings(trials)
+    header = (f"Tested by `tensegrity-eval report {out} --findings` at commit {code_version()} "
+              f"on {len(trials)} robustness trials ({len({t.sample for t in trials})} "
+              f"samples) of the campaign(s) {', '.join(sorted({o.record.campaign for o in outcomes}))}"
+              f"; design: {design.text()}.")
+    (out / "findings.csv").write_text(F.findings_csv(rows, design.engine, design.library,
+                                                     design.actuation))
+    (out / "findings.md").write_text(F.campaign_findings_markdown(
+        rows, F.failure_modes(trials), F.f1_discordance(trials), header))
+    print(header)
+    for r in rows:
+        if r["stratum"].startswith("pooled"):
+            where = "" if r["stratum"] == "pooled" else f" ({r['stratum'][8:]})"
+            print(f"{r['finding']}{where}: {r['verdict']}, effect {r['effect']:+.3f}, "
+                  f"p {r['p_value']:.3g}, {r['samples']} samples")
+    print(f"findings: {out / 'findings.md'}, {out / 'findings.csv'}")
     return 0
 
 
@@ -61,7 +96,8 @@ def _report_both(args) -> int:
     from tensegrity_eval.analysis.crossengine import CrossEngineError, holds_table, write
     from tensegrity_eval.analysis.study import BOTH
 
-    codes = [run(argparse.Namespace(dir=str(Path(args.dir) / e))) for e in BOTH]
+    codes = [run(argparse.Namespace(dir=str(Path(args.dir) / e), findings=args.findings))
+             for e in BOTH]
     try:
         md, _csv, rows = write(Path(args.dir) / BOTH[0], Path(args.dir) / BOTH[1], args.dir,
                                f"Rebuilt by `tensegrity-eval report {args.dir}` at commit "
