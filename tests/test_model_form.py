@@ -407,3 +407,73 @@ def test_model_form_trials_through_the_graph_are_those_of_the_in_process_twin(ru
         return {o.record.trial_id: (o.record.outcome, repr(o.record.travel))
                 for o in load_outcomes(out / "trials")}
     assert travels(graph) == travels(runs["forms"])
+
+
+# ---- a factor's marginal from a campaign config (model-form --config) ---------------------------
+
+NARROW = {"rolling_friction": {"distribution": "loguniform", "low": 0.0005, "high": 0.003}}
+
+
+def test_a_configured_marginal_is_the_one_the_sobol_design_draws():
+    from tensegrity_eval.analysis.study import model_form_inputs
+
+    forms = load_config("robustness", overrides={"model_form": NARROW}).model_form
+    names, to_params = model_form_inputs(["friction", "rolling_friction"], forms)
+    X = np.random.default_rng(3).random((256, len(names)))
+    params = to_params(X)
+    rf = [p["rolling_friction"] for p in params]
+    assert min(rf) >= 0.0005 and max(rf) <= 0.003 and min(rf) < 0.0006 and max(rf) > 0.0029
+    assert rf == [forms["rolling_friction"].ppf(x) for x in X[:, -1]]
+    assert [p["friction"] for p in params] == [MODEL_FORM_FACTORS["friction"].ppf(x)
+                                               for x in X[:, -2]]  # unnamed: its default
+
+
+def test_a_marginal_for_a_factor_the_analysis_does_not_sample_is_refused():
+    from tensegrity_eval.analysis.study import StudyConfigError, model_form_inputs
+
+    forms = load_config("robustness", overrides={"model_form": NARROW}).model_form
+    with pytest.raises(StudyConfigError, match="rolling_friction, which the analysis does "
+                                               "not sample"):
+        model_form_inputs(["friction"], forms)
+
+
+@pytest.mark.slow
+def test_the_tornado_runs_a_configured_factor_at_its_configured_ends_on_the_twin():
+    from tensegrity_eval.analysis.study import model_form_tornado
+    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.runtime.pool import Pool
+    from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
+    (sample,) = uncertainty_samples(20221, 1)
+    forms = load_config("robustness", overrides={"model_form": NARROW}).model_form
+    task = (gait.delta, gait.start_face, gait.expected_face)
+    with Pool(1, executor=campaign_executor()) as pool:
+        t = model_form_tornado(pool, gait, [sample], ["rolling_friction"], [], forms)
+        at = {v: pool.map(probe_trial, [(*task, {**sample, "rolling_friction": v,
+                                                  "spinning_friction": v})])[0]
+              for v in (0.0002, 0.0005, 0.003)}
+    (row,) = t["rows"]
+    assert (row["low"], row["high"]) == (0.0005, 0.003)
+    travel = {v: math.hypot(p.dx, p.dy) for v, p in at.items()}
+    assert row["travel_low"] == [travel[0.0005]] and row["travel_high"] == [travel[0.003]]
+    assert travel[0.0005] != travel[0.0002]  # not the default marginal's low end
+
+
+def test_the_model_form_command_refuses_a_config_for_factors_it_does_not_sample(tmp_path,
+                                                                                capsys):
+    from tensegrity_eval.cli import main
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("model_form: {rolling_friction: {distribution: loguniform, low: 0.0005, "
+                   "high: 0.003}}\n")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model_form: {rolling_friction: {low: -1}}\n")
+    for argv, msg in (([str(cfg), "--factors", "friction"], "which the analysis does not "
+                                                            "sample"),
+                      ([str(bad)], "model_form.rolling_friction")):
+        assert main(["model-form", "--gait", "4", "--out", str(tmp_path / "o"),
+                     "--config", *argv]) == 2
+        assert msg in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -429,7 +429,8 @@ def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
 # ---- model-form sensitivity: how much of a gait's robustness is the model ----------------------
 def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
                        factors: Sequence[str] | None = None,
-                       parameters: Sequence[str] = PARAMETERS) -> dict[str, Any]:
+                       parameters: Sequence[str] = PARAMETERS,
+                       marginals: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One-at-a-time sensitivity of ``gait``'s success to the twin's model-form factors
     next to the five parameters (docs/parameters.md "Model-form factors").
 
@@ -439,20 +440,23 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
     default marginal (a levels factor: its first and last level) and each parameter of
     ``parameters`` at the p10 and p90 of its marginal (the prestress limited to what the
     stiffness can carry, as the sensitivity campaign does), the rest of each sample as
-    drawn. Returns the baseline and, per input, its two values, the success rate at each
+    drawn. ``marginals``: a factor's marginal where it is not the default (name ->
+    :class:`~tensegrity_eval.campaigns.sampling.ModelForm`, as a campaign's
+    ``model_form`` gives it). Returns the baseline and, per input, its two values, the success rate at each
     end over the samples, the swing |rate(high) - rate(low)| and the travels [m]; the
     rows in decreasing swing. A sample that cannot stand counts as a failure."""
-    from tensegrity_eval.campaigns.sampling import (ANALYSIS_FACTORS, buildable,
-                                                    default_marginals, percentile_values)
+    from tensegrity_eval.campaigns.sampling import (buildable, default_marginals,
+                                                    percentile_values)
     from tensegrity_eval.search.racing import probe_trial
 
     factors = _analysis_factors(factors)
+    marg = factor_marginals(factors, marginals)
     unknown = sorted(set(parameters) - set(PARAMETERS))
     if unknown:
         raise StudyConfigError(f"unknown parameter(s) {unknown}; use {', '.join(PARAMETERS)}")
     pv = percentile_values(default_marginals(), [10, 90])
     inputs: list[tuple[str, str, Any, Any]] = [
-        (f, "model_form", *ANALYSIS_FACTORS[f].extremes()) for f in factors]
+        (f, "model_form", *marg[f].extremes()) for f in factors]
     inputs += [(p, "parameter", pv[p][10], pv[p][90]) for p in parameters]
     tasks, keys = [], []
     for k, s in enumerate(samples):
@@ -463,7 +467,7 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
                 if kind == "parameter":
                     vals, _ = buildable({**s, name: v})
                 else:
-                    vals = {**s, **{f: v for f in ANALYSIS_FACTORS[name].fields}}
+                    vals = {**s, **{f: v for f in marg[name].fields}}
                 tasks.append((gait.delta, gait.start_face, gait.expected_face, vals))
                 keys.append((name, end, k))
     probes = pool.map(probe_trial, tasks)
@@ -504,18 +508,35 @@ def _analysis_factors(factors: Sequence[str] | None) -> list[str]:
     return factors
 
 
-def model_form_inputs(factors: Sequence[str] | None = None):
+def factor_marginals(factors: Sequence[str], given: Mapping[str, Any] | None
+                      ) -> dict[str, Any]:
+    """Each factor's marginal: the one ``given`` for it, else its default; a given
+    factor that is not among ``factors`` is refused (it would be silently unused)."""
+    from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
+
+    given = dict(given or {})
+    unused = sorted(set(given) - set(factors))
+    if unused:
+        raise StudyConfigError(f"marginals given for {', '.join(unused)}, which the analysis "
+                               f"does not sample (its factors: {', '.join(factors)})")
+    return {f: given.get(f, ANALYSIS_FACTORS[f]) for f in factors}
+
+
+def model_form_inputs(factors: Sequence[str] | None = None,
+                      marginals: Mapping[str, Any] | None = None):
     """(names, to_params) of a Sobol' design over the five parameters and the model-form
     ``factors`` (default: the campaign's four; ``engine`` too, of ANALYSIS_FACTORS): the
     first five unit coordinates through the campaign's sampler (:func:`sobol_indices`),
-    one more per factor through its default marginal. Where the engine is drawn, a
+    one more per factor through its marginal (``marginals``, else its default). Where
+    the engine is drawn, a
     PyBullet-only field (the contact stiffness) applies on PyBullet's points only
     (:func:`~tensegrity_eval.campaigns.sampling.for_engine`): its index is then that of
     a choice that exists on one engine."""
-    from tensegrity_eval.campaigns.sampling import (ANALYSIS_FACTORS, default_marginals,
-                                                    for_engine, samples_from_unit)
+    from tensegrity_eval.campaigns.sampling import (default_marginals, for_engine,
+                                                    samples_from_unit)
 
     factors = _analysis_factors(factors)
+    forms = factor_marginals(factors, marginals)
     marg = default_marginals()
 
     def to_params(X: np.ndarray) -> list[dict[str, Any]]:
@@ -523,19 +544,20 @@ def model_form_inputs(factors: Sequence[str] | None = None):
         for s, row in zip(samples_from_unit(X[:, :len(PARAMETERS)], marg), X, strict=True):
             vals: dict[str, Any] = dict(s.values)
             for j, f in enumerate(factors):
-                v = ANALYSIS_FACTORS[f].ppf(row[len(PARAMETERS) + j])
-                vals.update({field: v for field in ANALYSIS_FACTORS[f].fields})
+                v = forms[f].ppf(row[len(PARAMETERS) + j])
+                vals.update({field: v for field in forms[f].fields})
             out.append(for_engine(vals))
         return out
     return [*PARAMETERS, *factors], to_params
 
 
 def model_form_sobol(cfg: StudyConfig, pool, gait: Gait, factors: Sequence[str] | None = None,
-                     say=print, model=None) -> dict[str, Any]:
+                     say=print, model=None, marginals: Mapping[str, Any] | None = None
+                     ) -> dict[str, Any]:
     """Sobol' first-order and total indices of ``gait``'s success and travel over the five
     parameters and the model-form ``factors`` (:func:`sobol_indices` with
     :func:`model_form_inputs`; N doubled from ``cfg.sobol_n_start`` as the study's)."""
-    names, to_params = model_form_inputs(factors)
+    names, to_params = model_form_inputs(factors, marginals)
     return sobol_indices(cfg, pool, gait, say=say, model=model, names=names, to_params=to_params)
 
 
@@ -547,12 +569,13 @@ GROUP_ROBOT, GROUP_MODEL, GROUP_ENGINE = "robot (the five parameters)", \
 
 def model_form_group_sobol(cfg: StudyConfig, pool, gait: Gait,
                            factors: Sequence[str] | None = None, say=print,
-                           model=None) -> dict[str, Any]:
+                           model=None, marginals: Mapping[str, Any] | None = None
+                           ) -> dict[str, Any]:
     """How much of ``gait``'s success is the robot and how much the model: Sobol' indices
     of three groups of inputs -- the five parameters, the model-form ``factors`` but the
     engine, and the engine when it is among them (SALib's grouped design, N x (groups
     + 2) trials; the inputs as :func:`model_form_sobol`'s)."""
-    names, to_params = model_form_inputs(factors)
+    names, to_params = model_form_inputs(factors, marginals)
     return sobol_indices(cfg, pool, gait, say=say, model=model, names=names,
                          to_params=to_params, groups=_group_labels(names))
 

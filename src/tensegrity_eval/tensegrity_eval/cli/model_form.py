@@ -25,6 +25,11 @@ def add_parser(sub) -> None:
     mf.add_argument("--seed", type=int, default=seeds.CAMPAIGN,
                     help=f"sample seed (default {seeds.CAMPAIGN}, the campaign's)")
     mf.add_argument("--factors", default=every, help=f"model-form factors (default {every})")
+    mf.add_argument("--config", metavar="FILE",
+                    help="campaign config YAML whose model_form mapping gives the marginals "
+                         "of the factors it names, as a campaign draws them (e.g. "
+                         "rolling_friction: {distribution: loguniform, low: 0.0005, high: "
+                         "0.003}); the others keep their defaults")
     mf.add_argument("--sobol", type=int, default=0, metavar="N",
                     help="also Sobol' indices over the five and the factors, base sample N "
                          "(a power of 2 >= 16; N x (d + 2) trials); 0 = no (default)")
@@ -46,11 +51,12 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from tensegrity_eval import code_version
-    from tensegrity_eval.analysis.study import (StudyConfigError, group_markdown,
+    from tensegrity_eval.analysis.study import (StudyConfigError, factor_marginals, group_markdown,
                                                 load_study_config, model_form_group_sobol,
                                                 model_form_markdown, model_form_sobol,
                                                 model_form_tornado, model_form_trials)
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.campaign import (CampaignConfigError, campaign_executor,
+                                                    load_config)
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
@@ -74,6 +80,16 @@ def run(args) -> int:
     if args.gait not in gaits:
         return bad(f"--gait {args.gait}: no such gait in {default_library_path()}")
     gait = gaits[args.gait]
+    marginals = {}
+    if args.config:
+        try:
+            marginals = dict(load_config("robustness", args.config).model_form)
+        except CampaignConfigError as e:
+            return bad(f"--config {args.config}: {e}")
+        try:
+            factor_marginals(factors, marginals)
+        except StudyConfigError as e:
+            return bad(f"--config {args.config}: {e}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     samples = uncertainty_samples(args.seed, args.samples)
@@ -85,22 +101,27 @@ def run(args) -> int:
                   dynamic_ncols=True, disable=args.no_progress) as bar, \
                 Pool(args.workers, executor=campaign_executor(), progress=bar.update) as pool:
             say = bar.write
-            tor = model_form_tornado(pool, gait, samples, factors)
+            tor = model_form_tornado(pool, gait, samples, factors, marginals=marginals)
             if args.sobol:
                 cfg = replace(load_study_config(), sobol_n=args.sobol, sobol_n_start=args.sobol)
-                sob = model_form_sobol(cfg, pool, gait, factors, say=say)
+                sob = model_form_sobol(cfg, pool, gait, factors, say=say,
+                                       marginals=marginals)
             if args.groups:
                 cfg = replace(load_study_config(), sobol_n=args.groups,
                               sobol_n_start=args.groups)
-                grp = model_form_group_sobol(cfg, pool, gait, factors, say=say)
+                grp = model_form_group_sobol(cfg, pool, gait, factors, say=say,
+                                             marginals=marginals)
     except StudyConfigError as e:
         return bad(str(e))
     wall = time.perf_counter() - t0
     header = (f"Produced by `tensegrity-eval model-form --gait {args.gait} --samples "
               f"{args.samples} --seed {args.seed} --factors {','.join(factors)}"
+              f"{f' --config {args.config}' if args.config else ''}"
               f"{f' --sobol {args.sobol}' if args.sobol else ''}"
               f"{f' --groups {args.groups}' if args.groups else ''}` at commit {code_version()}, "
-              f"{wall:.0f} s wall with {args.workers} worker(s).\n\n")
+              f"{wall:.0f} s wall with {args.workers} worker(s)"
+              + (f"; marginals from the config: {'; '.join(m.text() for m in marginals.values())}"
+                 if marginals else "") + ".\n\n")
     text = header + model_form_markdown(tor, sob) + ("\n" + group_markdown(grp) if grp else "")
     (out / "model_form.md").write_text("# Model-form sensitivity\n\n" + text)
     (out / "model_form.json").write_text(json.dumps({"tornado": tor, "sobol": sob,
