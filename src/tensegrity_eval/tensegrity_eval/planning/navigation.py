@@ -355,6 +355,48 @@ def study_markdown(table: Sequence[dict]) -> str:
     return "\n".join(md) + "\n"
 
 
+def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
+    """The study's comparisons paired on the same sampled robots, per goal: re-planning
+    against open loop for each planner run both ways, then each two planners with
+    re-planning. Per comparison: the samples both runs counted (neither infeasible), how
+    many only the first / only the second reached, and the exact McNemar p."""
+    from itertools import combinations
+
+    from tensegrity_eval.analysis.stats import mcnemar_exact
+
+    got: dict[tuple, dict[int, bool]] = {}
+    for r in rows:
+        if r["outcome"] != "infeasible":
+            got.setdefault((r["goal"], r["objective"], r["replan"]), {})[r["sample"]] = \
+                bool(r["reached"])
+    goals = list(dict.fromkeys(r["goal"] for r in rows))
+    planners = list(dict.fromkeys(r["objective"] for r in rows))
+    pairs = [(f"{o}: re-planning vs open loop", (o, True), (o, False)) for o in planners]
+    pairs += [(f"re-planning: {a} vs {b}", (a, True), (b, True))
+              for a, b in combinations(planners, 2)]
+    out = []
+    for goal in goals:
+        for what, a, b in pairs:
+            ra, rb = got.get((goal, *a)), got.get((goal, *b))
+            if ra is None or rb is None:
+                continue  # a variant the study did not run
+            common = sorted(set(ra) & set(rb))
+            only_a = sum(ra[j] and not rb[j] for j in common)
+            only_b = sum(rb[j] and not ra[j] for j in common)
+            out.append({"goal": goal, "comparison": what, "samples": len(common),
+                        "only_first": only_a, "only_second": only_b,
+                        "p_mcnemar": mcnemar_exact(only_a, only_b)})
+    return out
+
+
+def paired_markdown(pairs: Sequence[Mapping[str, Any]]) -> str:
+    md = ["| goal (1 m) | comparison | samples | reached by the first only / the second only "
+          "| exact McNemar p |", "|---|---|---|---|---|"]
+    md += [f"| {c['goal']} | {c['comparison']} | {c['samples']} | {c['only_first']} / "
+           f"{c['only_second']} | {c['p_mcnemar']:.2g} |" for c in pairs]
+    return "\n".join(md) + "\n"
+
+
 def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
     """Success rates per goal and planner (bars with CIs) and the re-planning robust
     planner's ground tracks."""
@@ -411,6 +453,8 @@ def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]
     (out / "navigation_runs.json").write_text(json.dumps(list(rows), indent=0) + "\n")
     plot_study(rows, table, out / "navigation.png")
     md = ("# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
-          + header + "\n\n" + study_markdown(table) + "\n![navigation](navigation.png)\n")
+          + header + "\n\n" + study_markdown(table)
+          + "\nPaired on the same sampled robots:\n\n" + paired_markdown(paired_comparisons(rows))
+          + "\n![navigation](navigation.png)\n")
     (out / "navigation.md").write_text(md)
     return out / "navigation.md", table
