@@ -74,10 +74,15 @@ def _findings(outcomes, out: Path) -> int:
               f"on {len(trials)} robustness trials ({len({t.sample for t in trials})} "
               f"samples) of the campaign(s) {', '.join(sorted({o.record.campaign for o in outcomes}))}"
               f"; design: {design.text()}.")
-    (out / "findings.csv").write_text(F.findings_csv(rows, design.engine, design.library,
-                                                     design.actuation))
-    (out / "findings.md").write_text(F.campaign_findings_markdown(
-        rows, F.failure_modes(trials), F.f1_discordance(trials), header))
+    try:
+        (out / "findings.csv").write_text(F.findings_csv(rows, design.engine, design.library,
+                                                         design.actuation))
+        (out / "findings.md").write_text(F.campaign_findings_markdown(
+            rows, F.failure_modes(trials), F.f1_discordance(trials), header))
+    except OSError as e:
+        print(f"tensegrity-eval report --findings: cannot write to {out}: {e.strerror}",
+              file=sys.stderr)
+        return 2
     print(header)
     for r in rows:
         if r["stratum"].startswith("pooled"):
