@@ -185,6 +185,9 @@ def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
 
 def test_every_documented_firmware_reply_comes_back_from_the_emulated_mcu(wire):
     wire.hello()
+    # hello() repeats its request every 0.5 s of host time: on a loaded machine a second
+    # HELLO can still be on its way; it lands here, not as the first line's reply
+    wire.run_until_ms(wire.fw_ms() + 200)
     lines = doc_block("firmware replies: meaning | host frame | reply")
     assert len(lines) >= 10
     for line in lines:
