@@ -1,9 +1,15 @@
 """The navigation study's paired comparisons (navigation.md): each two variants on the same
-sampled robots, the infeasible ones left out, with the exact McNemar test."""
+sampled robots, the infeasible ones left out, with the exact McNemar test; and two studies
+of the same robots (navigate-compare) paired the same way."""
 from __future__ import annotations
 
-from tensegrity_eval.planning.navigation import (paired_comparisons, paired_markdown,
-                                                 write_study)
+import json
+
+import pytest
+
+from tensegrity_eval.planning.navigation import (StudyMismatch, between_markdown,
+                                                 between_studies, paired_comparisons,
+                                                 paired_markdown, write_study)
 
 
 def runs(reached: dict[tuple[str, bool], list[bool]], infeasible=(), goal="downhill"):
@@ -44,3 +50,64 @@ def test_the_study_page_carries_the_paired_table(tmp_path):
     assert "Paired on the same sampled robots:" in text
     assert paired_markdown(paired_comparisons(rows)) in text
     assert "| downhill | robust: re-planning vs open loop | 2 | 1 / 0 | 1 |" in text
+
+
+def test_two_studies_of_the_same_robots_are_paired_per_goal_and_planner():
+    first = runs({("robust", True): [True] * 6 + [False] * 4}, infeasible={9})
+    second = runs({("robust", True): [True] * 2 + [False] * 4 + [True] * 3 + [False]},
+                  infeasible={9})
+    (r,) = between_studies(first, second)
+    # sample 9 cannot stand in either: 9 counted; 2-5 reached by the first only, 6-8 the second
+    assert (r["samples"], r["first"], r["second"]) == (9, 6, 5)
+    assert (r["only_first"], r["only_second"], r["p_mcnemar"]) == (4, 3, 1.0)
+    md = between_markdown([r], ("current", "v1-nested"))
+    assert "| downhill | robust | yes | 9 | 6 / 5 | 4 / 3 | 1 |" in md
+    assert "11 runs" not in md and "6 runs reach the goal with current, 5 with v1-nested" in md
+
+
+def test_two_studies_of_different_robots_are_refused_with_the_reason():
+    first = runs({("robust", True): [True] * 4}, infeasible={0})
+    second = runs({("robust", True): [True] * 4}, infeasible={1})
+    with pytest.raises(StudyMismatch, match=r"first only \[0\], in the second only \[1\]"):
+        between_studies(first, second)
+    shorter = runs({("robust", True): [True] * 3}, infeasible={0})
+    with pytest.raises(StudyMismatch, match="ran 4 and 3 samples"):
+        between_studies(first, shorter)
+
+
+def test_navigate_compare_prints_the_table_and_refuses_a_file_that_is_not_a_study(tmp_path,
+                                                                                   capsys):
+    from tensegrity_eval.cli import main
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    (a / "navigation_runs.json").write_text(json.dumps(runs({("fewest", False): [True, False]})))
+    (b / "navigation_runs.json").write_text(json.dumps(runs({("fewest", False): [True, True]})))
+    assert main(["navigate-compare", str(a), str(b / "navigation_runs.json"), "--names",
+                 "new,old", "--out", str(tmp_path / "cmp.md")]) == 0
+    assert "| downhill | fewest | no | 2 | 1 / 2 | 0 / 1 | 1 |" in capsys.readouterr().out
+    assert "1 runs reach the goal with new, 2 with old" in (tmp_path / "cmp.md").read_text()
+    (b / "navigation_runs.json").write_text('{"goal": "downhill"}')
+    assert main(["navigate-compare", str(a), str(b)]) == 2
+    assert "not a navigation study's runs" in capsys.readouterr().err
+    assert main(["navigate-compare", str(a), str(tmp_path / "nowhere")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    [],
+    ["--model", "v1-nested", "--samples", "7", "--seed", "3", "--step-limit", "9"],
+    ["--physics", "mujoco", "--planners", "robust,fewest", "--workers", "1", "--out", "x"],
+])
+def test_the_study_page_names_the_command_that_reruns_the_same_navigations(argv):
+    import shlex
+
+    from tensegrity_eval.cli import build_parser
+    from tensegrity_eval.cli.navigate_study import study_command
+
+    ran = build_parser().parse_args(["navigate-study", *argv])
+    words = shlex.split(study_command(ran))
+    assert words[0] == "tensegrity-eval"
+    again = build_parser().parse_args(words[1:])
+    for what in ("samples", "seed", "step_limit", "planners", "physics", "model"):
+        assert getattr(again, what) == getattr(ran, what), what

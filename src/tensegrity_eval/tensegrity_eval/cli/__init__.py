@@ -11,8 +11,8 @@ Sub-commands:
 * ``replay FILE`` -- republish a trial's messages with their timing;
 * ``render FILE --out trial.gif`` -- draw a trial from its log alone (robot in 3-D,
   touching face, actuator lengths over time);
-* ``plan`` / ``plan-model`` / ``navigate`` / ``navigate-study`` -- long-distance rolling
-  (docs/navigation.md);
+* ``plan`` / ``plan-model`` / ``navigate`` / ``navigate-study`` / ``navigate-compare`` --
+  long-distance rolling (docs/navigation.md);
 * ``gaits list`` / ``gaits search`` -- the gait library, and its search in the twin;
 * ``study`` -- the robustness campaign of the study set through the ROS graph, the
   paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude,
@@ -32,7 +32,8 @@ import signal
 import sys
 
 from tensegrity_eval.cli import (campaign, compare, convergence, engines, gaits, model_form, navigate,
-               navigate_study, plan, plan_model, render, replay, report, smoke, study)
+               navigate_compare, navigate_study, plan, plan_model, render, replay, report, smoke,
+               study)
 from tensegrity_eval.cli.campaign import CAMPAIGN_FLAGS
 from tensegrity_eval.cli.common import CliError
 
@@ -42,7 +43,7 @@ __all__ = ["CAMPAIGN_FLAGS", "COMMANDS", "CliError", "build_parser", "main"]
 #: (its arguments; ``set_defaults(func=run)``) and ``run(args) -> exit status``. A new
 #: command is a module here and one entry below.
 COMMANDS = (smoke, gaits, campaign, convergence, study, model_form, report, compare, engines,
-            replay, render, plan_model, plan, navigate, navigate_study)
+            replay, render, plan_model, plan, navigate, navigate_study, navigate_compare)
 
 
 def build_parser() -> argparse.ArgumentParser:

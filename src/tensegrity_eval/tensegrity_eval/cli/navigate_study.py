@@ -68,15 +68,28 @@ def run(args) -> int:
                  progress=bar.update) as pool:
         rows = navigation_study(path, samples, pool, args.step_limit, planners=planners)
     wall = time.perf_counter() - t0
-    header = (f"Produced by "
-              f"`tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed} "
-              f"--step-limit {args.step_limit} --planners {args.planners}"
-              f"{' --physics ' + args.physics if args.physics != 'pybullet' else ''}` at "
-              f"commit {code_version()} ({n} navigations on the in-process {args.physics} "
-              f"twin, {wall:.0f} s on "
-              f"{args.workers} processes; model {Path(path).name}). Goals 1 m from the start "
-              f"(x falls downhill); tolerance 0.1 m; at most {args.step_limit} gaits.")
+    header = study_header(args, n, wall, path, code_version())
     md, table = write_study(rows, out, header)
     print(study_markdown(table))
     print(f"wrote {md} ({wall:.0f} s)")
     return 0
+
+
+def study_command(args) -> str:
+    """The ``navigate-study`` command line that reruns this study (what navigation.md says
+    produced it): every option that changes a navigation, none that only places files."""
+    return (f"tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed} "
+            f"--step-limit {args.step_limit} --planners {args.planners}"
+            f"{' --physics ' + args.physics if args.physics != 'pybullet' else ''}"
+            f"{' --model ' + args.model if args.model else ''}")
+
+
+def study_header(args, n: int, wall: float, path: str, commit: str) -> str:
+    """navigation.md's first paragraph: the command, the commit, what ran (``n``
+    navigations, ``wall`` seconds) and the model file at ``path``."""
+    from pathlib import Path
+
+    return (f"Produced by `{study_command(args)}` at commit {commit} ({n} navigations on the "
+            f"in-process {args.physics} twin, {wall:.0f} s on {args.workers} processes; model "
+            f"{Path(path).name}). Goals 1 m from the start (x falls downhill); tolerance "
+            f"0.1 m; at most {args.step_limit} gaits.")

@@ -364,11 +364,7 @@ def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
 
     from tensegrity_eval.analysis.stats import mcnemar_exact
 
-    got: dict[tuple, dict[int, bool]] = {}
-    for r in rows:
-        if r["outcome"] != "infeasible":
-            got.setdefault((r["goal"], r["objective"], r["replan"]), {})[r["sample"]] = \
-                bool(r["reached"])
+    got = _reached(rows)
     goals = list(dict.fromkeys(r["goal"] for r in rows))
     planners = list(dict.fromkeys(r["objective"] for r in rows))
     pairs = [(f"{o}: re-planning vs open loop", (o, True), (o, False)) for o in planners]
@@ -387,6 +383,84 @@ def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
                         "only_first": only_a, "only_second": only_b,
                         "p_mcnemar": mcnemar_exact(only_a, only_b)})
     return out
+
+
+def _reached(rows: Sequence[dict]) -> dict[tuple, dict[int, bool]]:
+    """(goal, planner, re-planning) -> sample -> reached, the infeasible samples left out."""
+    got: dict[tuple, dict[int, bool]] = {}
+    for r in rows:
+        if r["outcome"] != "infeasible":
+            got.setdefault((r["goal"], r["objective"], r["replan"]), {})[r["sample"]] = \
+                bool(r["reached"])
+    return got
+
+
+class StudyMismatch(ValueError):
+    """Two navigation studies that are not of the same sampled robots."""
+
+
+def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]:
+    """Two navigation studies of the same sampled robots (the same ``--seed`` and
+    ``--samples``; e.g. two transition models) paired per (goal, planner, re-planning)
+    both ran: the samples both counted, how many each reached, how many only the first /
+    only the second reached, and the exact McNemar p. Raises :class:`StudyMismatch` when
+    they cannot be of the same robots: standing on TC-6 is the robot's, decided before
+    any model is read, so the infeasible samples must be the same, and so must each
+    variant's sample indices."""
+    from tensegrity_eval.analysis.stats import mcnemar_exact
+
+    def infeasible(rows):
+        return {r["sample"] for r in rows if r["outcome"] == "infeasible"}
+
+    def samples(rows):
+        out: dict[tuple, set[int]] = {}
+        for r in rows:
+            out.setdefault((r["goal"], r["objective"], r["replan"]), set()).add(r["sample"])
+        return out
+
+    bad_a, bad_b = infeasible(first), infeasible(second)
+    if bad_a != bad_b:
+        raise StudyMismatch(
+            f"not the same sampled robots: cannot stand on TC-6 in the first only "
+            f"{sorted(bad_a - bad_b)}, in the second only {sorted(bad_b - bad_a)}; run both "
+            "studies with the same --seed and --samples")
+    sa, sb = samples(first), samples(second)
+    both = [k for k in sa if k in sb]
+    if not both:
+        raise StudyMismatch("the two studies have no (goal, planner, re-planning) in common")
+    for k in both:
+        if sa[k] != sb[k]:
+            raise StudyMismatch(
+                f"{k[0]}, {k[1]}, {'re-planning' if k[2] else 'open loop'}: the studies ran "
+                f"{len(sa[k])} and {len(sb[k])} samples; run both with the same --samples")
+    ra, rb = _reached(first), _reached(second)
+    out = []
+    for k in both:
+        a, b = ra.get(k, {}), rb.get(k, {})
+        only_a = sum(a[j] and not b[j] for j in a)
+        only_b = sum(b[j] and not a[j] for j in a)
+        out.append({"goal": k[0], "planner": k[1], "replan": k[2], "samples": len(a),
+                    "first": sum(a.values()), "second": sum(b.values()),
+                    "only_first": only_a, "only_second": only_b,
+                    "p_mcnemar": mcnemar_exact(only_a, only_b)})
+    return out
+
+
+def between_markdown(rows: Sequence[Mapping[str, Any]], names: tuple[str, str]) -> str:
+    """:func:`between_studies` as a table, with the arrivals summed over its rows (no
+    p-value for the sum: its rows share the sampled robots)."""
+    a, b = names
+    md = [f"| goal (1 m) | planner | re-planning | samples | reached: {a} / {b} | "
+          f"{a} only / {b} only | exact McNemar p |", "|---|---|---|---|---|---|---|"]
+    md += [f"| {r['goal']} | {r['planner']} | {'yes' if r['replan'] else 'no'} | "
+           f"{r['samples']} | {r['first']} / {r['second']} | {r['only_first']} / "
+           f"{r['only_second']} | {r['p_mcnemar']:.2g} |" for r in rows]
+    fewer = sum(r["first"] < r["second"] for r in rows)
+    more = sum(r["first"] > r["second"] for r in rows)
+    md += ["", f"Over the {len(rows)} rows: {sum(r['first'] for r in rows)} runs reach the "
+               f"goal with {a}, {sum(r['second'] for r in rows)} with {b}; {a} reaches more "
+               f"in {more} rows, fewer in {fewer}, as many in {len(rows) - more - fewer}."]
+    return "\n".join(md) + "\n"
 
 
 def paired_markdown(pairs: Sequence[Mapping[str, Any]]) -> str:
