@@ -62,7 +62,8 @@ def test_two_studies_of_the_same_robots_are_paired_per_goal_and_planner():
     assert (r["only_first"], r["only_second"], r["p_mcnemar"]) == (4, 3, 1.0)
     md = between_markdown([r], ("current", "v1-nested"))
     assert "| downhill | robust | yes | 9 | 6 / 5 | 4 / 3 | 1 |" in md
-    assert "11 runs" not in md and "6 runs reach the goal with current, 5 with v1-nested" in md
+    assert ("Over the 1 row: the goal reached by 6 runs with current and 5 with v1-nested; current "
+            "reaches more in 1 row, fewer in 0 rows, as many in 0 rows.") in md
 
 
 def test_two_studies_of_different_robots_are_refused_with_the_reason():
@@ -86,7 +87,7 @@ def test_navigate_compare_prints_the_table_and_refuses_a_file_that_is_not_a_stud
     assert main(["navigate-compare", str(a), str(b / "navigation_runs.json"), "--names",
                  "new,old", "--out", str(tmp_path / "cmp.md")]) == 0
     assert "| downhill | fewest | no | 2 | 1 / 2 | 0 / 1 | 1 |" in capsys.readouterr().out
-    assert "1 runs reach the goal with new, 2 with old" in (tmp_path / "cmp.md").read_text()
+    assert "the goal reached by 1 run with new and 2 with old" in (tmp_path / "cmp.md").read_text()
     (b / "navigation_runs.json").write_text('{"goal": "downhill"}')
     assert main(["navigate-compare", str(a), str(b)]) == 2
     assert "not a navigation study's runs" in capsys.readouterr().err

@@ -457,9 +457,14 @@ def between_markdown(rows: Sequence[Mapping[str, Any]], names: tuple[str, str]) 
            f"{r['only_second']} | {r['p_mcnemar']:.2g} |" for r in rows]
     fewer = sum(r["first"] < r["second"] for r in rows)
     more = sum(r["first"] > r["second"] for r in rows)
-    md += ["", f"Over the {len(rows)} rows: {sum(r['first'] for r in rows)} runs reach the "
-               f"goal with {a}, {sum(r['second'] for r in rows)} with {b}; {a} reaches more "
-               f"in {more} rows, fewer in {fewer}, as many in {len(rows) - more - fewer}."]
+    def n(k: int, what: str) -> str:
+        return f"{k} {what}{'' if k == 1 else 's'}"
+
+    md += ["", f"Over the {n(len(rows), 'row')}: the goal reached by "
+               f"{n(sum(r['first'] for r in rows), 'run')} with {a} and "
+               f"{sum(r['second'] for r in rows)} with {b}; {a} "
+               f"reaches more in {n(more, 'row')}, fewer in {n(fewer, 'row')}, as many in "
+               f"{n(len(rows) - more - fewer, 'row')}."]
     return "\n".join(md) + "\n"
 
 
