@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from tensegrity_eval.planning.navigation import (StudyMismatch, between_markdown,
+from tensegrity_eval.planning.navigation import (StudyMismatchError, between_markdown,
                                                  between_studies, paired_comparisons,
                                                  paired_markdown, write_study)
 
@@ -69,10 +69,10 @@ def test_two_studies_of_the_same_robots_are_paired_per_goal_and_planner():
 def test_two_studies_of_different_robots_are_refused_with_the_reason():
     first = runs({("robust", True): [True] * 4}, infeasible={0})
     second = runs({("robust", True): [True] * 4}, infeasible={1})
-    with pytest.raises(StudyMismatch, match=r"first only \[0\], in the second only \[1\]"):
+    with pytest.raises(StudyMismatchError, match=r"first only \[0\], in the second only \[1\]"):
         between_studies(first, second)
     shorter = runs({("robust", True): [True] * 3}, infeasible={0})
-    with pytest.raises(StudyMismatch, match="ran 4 and 3 samples"):
+    with pytest.raises(StudyMismatchError, match="ran 4 and 3 samples"):
         between_studies(first, shorter)
 
 

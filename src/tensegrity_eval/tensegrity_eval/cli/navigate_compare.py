@@ -40,7 +40,7 @@ def _runs(where: str) -> list[dict]:
 
 
 def run(args) -> int:
-    from tensegrity_eval.planning.navigation import (StudyMismatch, between_markdown,
+    from tensegrity_eval.planning.navigation import (StudyMismatchError, between_markdown,
                                                      between_studies)
 
     names = tuple(n.strip() for n in args.names.split(","))
@@ -51,7 +51,7 @@ def run(args) -> int:
     try:
         table = between_markdown(between_studies(_runs(args.first), _runs(args.second)),
                                  (names[0], names[1]))
-    except (ValueError, StudyMismatch) as e:
+    except (ValueError, StudyMismatchError) as e:
         print(f"tensegrity-eval navigate-compare: {e}", file=sys.stderr)
         return 2
     print(table, end="")

@@ -395,7 +395,7 @@ def _reached(rows: Sequence[dict]) -> dict[tuple, dict[int, bool]]:
     return got
 
 
-class StudyMismatch(ValueError):
+class StudyMismatchError(ValueError):
     """Two navigation studies that are not of the same sampled robots."""
 
 
@@ -403,7 +403,7 @@ def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]
     """Two navigation studies of the same sampled robots (the same ``--seed`` and
     ``--samples``; e.g. two transition models) paired per (goal, planner, re-planning)
     both ran: the samples both counted, how many each reached, how many only the first /
-    only the second reached, and the exact McNemar p. Raises :class:`StudyMismatch` when
+    only the second reached, and the exact McNemar p. Raises :class:`StudyMismatchError` when
     they cannot be of the same robots: standing on TC-6 is the robot's, decided before
     any model is read, so the infeasible samples must be the same, and so must each
     variant's sample indices."""
@@ -420,17 +420,17 @@ def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]
 
     bad_a, bad_b = infeasible(first), infeasible(second)
     if bad_a != bad_b:
-        raise StudyMismatch(
+        raise StudyMismatchError(
             f"not the same sampled robots: cannot stand on TC-6 in the first only "
             f"{sorted(bad_a - bad_b)}, in the second only {sorted(bad_b - bad_a)}; run both "
             "studies with the same --seed and --samples")
     sa, sb = samples(first), samples(second)
     both = [k for k in sa if k in sb]
     if not both:
-        raise StudyMismatch("the two studies have no (goal, planner, re-planning) in common")
+        raise StudyMismatchError("the two studies have no (goal, planner, re-planning) in common")
     for k in both:
         if sa[k] != sb[k]:
-            raise StudyMismatch(
+            raise StudyMismatchError(
                 f"{k[0]}, {k[1]}, {'re-planning' if k[2] else 'open loop'}: the studies ran "
                 f"{len(sa[k])} and {len(sb[k])} samples; run both with the same --samples")
     ra, rb = _reached(first), _reached(second)
@@ -457,6 +457,7 @@ def between_markdown(rows: Sequence[Mapping[str, Any]], names: tuple[str, str]) 
            f"{r['only_second']} | {r['p_mcnemar']:.2g} |" for r in rows]
     fewer = sum(r["first"] < r["second"] for r in rows)
     more = sum(r["first"] > r["second"] for r in rows)
+
     def n(k: int, what: str) -> str:
         return f"{k} {what}{'' if k == 1 else 's'}"
 
