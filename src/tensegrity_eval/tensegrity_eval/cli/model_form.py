@@ -84,11 +84,8 @@ def run(args) -> int:
     if args.config:
         try:
             marginals = dict(load_config("robustness", args.config).model_form)
-        except CampaignConfigError as e:
-            return bad(f"--config {args.config}: {e}")
-        try:
             factor_marginals(factors, marginals)
-        except StudyConfigError as e:
+        except (CampaignConfigError, StudyConfigError) as e:
             return bad(f"--config {args.config}: {e}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -40,8 +40,7 @@ def _runs(where: str) -> list[dict]:
 
 
 def run(args) -> int:
-    from tensegrity_eval.planning.navigation import (StudyMismatchError, between_markdown,
-                                                     between_studies)
+    from tensegrity_eval.planning.navigation import between_markdown, between_studies
 
     names = tuple(n.strip() for n in args.names.split(","))
     if len(names) != 2 or not all(names):
@@ -51,7 +50,7 @@ def run(args) -> int:
     try:
         table = between_markdown(between_studies(_runs(args.first), _runs(args.second)),
                                  (names[0], names[1]))
-    except (ValueError, StudyMismatchError) as e:
+    except ValueError as e:  # StudyMismatchError is one: the studies' robots differ
         print(f"tensegrity-eval navigate-compare: {e}", file=sys.stderr)
         return 2
     print(table, end="")

@@ -362,8 +362,6 @@ def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
     many only the first / only the second reached, and the exact McNemar p."""
     from itertools import combinations
 
-    from tensegrity_eval.analysis.stats import mcnemar_exact
-
     got = _reached(rows)
     goals = list(dict.fromkeys(r["goal"] for r in rows))
     planners = list(dict.fromkeys(r["objective"] for r in rows))
@@ -376,12 +374,7 @@ def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
             ra, rb = got.get((goal, *a)), got.get((goal, *b))
             if ra is None or rb is None:
                 continue  # a variant the study did not run
-            common = sorted(set(ra) & set(rb))
-            only_a = sum(ra[j] and not rb[j] for j in common)
-            only_b = sum(rb[j] and not ra[j] for j in common)
-            out.append({"goal": goal, "comparison": what, "samples": len(common),
-                        "only_first": only_a, "only_second": only_b,
-                        "p_mcnemar": mcnemar_exact(only_a, only_b)})
+            out.append({"goal": goal, "comparison": what, **_discordant(ra, rb)})
     return out
 
 
@@ -393,6 +386,18 @@ def _reached(rows: Sequence[dict]) -> dict[tuple, dict[int, bool]]:
             got.setdefault((r["goal"], r["objective"], r["replan"]), {})[r["sample"]] = \
                 bool(r["reached"])
     return got
+
+
+def _discordant(a: Mapping[int, bool], b: Mapping[int, bool]) -> dict[str, Any]:
+    """Two runs' arrivals (sample -> reached) paired on the samples both counted: how many,
+    how many only ``a`` / only ``b`` reached, and the exact McNemar p."""
+    from tensegrity_eval.analysis.stats import mcnemar_exact
+
+    common = set(a) & set(b)
+    only_a = sum(a[j] and not b[j] for j in common)
+    only_b = sum(b[j] and not a[j] for j in common)
+    return {"samples": len(common), "only_first": only_a, "only_second": only_b,
+            "p_mcnemar": mcnemar_exact(only_a, only_b)}
 
 
 class StudyMismatchError(ValueError):
@@ -407,7 +412,6 @@ def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]
     they cannot be of the same robots: standing on TC-6 is the robot's, decided before
     any model is read, so the infeasible samples must be the same, and so must each
     variant's sample indices."""
-    from tensegrity_eval.analysis.stats import mcnemar_exact
 
     def infeasible(rows):
         return {r["sample"] for r in rows if r["outcome"] == "infeasible"}
@@ -437,12 +441,8 @@ def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]
     out = []
     for k in both:
         a, b = ra.get(k, {}), rb.get(k, {})
-        only_a = sum(a[j] and not b[j] for j in a)
-        only_b = sum(b[j] and not a[j] for j in a)
-        out.append({"goal": k[0], "planner": k[1], "replan": k[2], "samples": len(a),
-                    "first": sum(a.values()), "second": sum(b.values()),
-                    "only_first": only_a, "only_second": only_b,
-                    "p_mcnemar": mcnemar_exact(only_a, only_b)})
+        out.append({"goal": k[0], "planner": k[1], "replan": k[2],
+                    "first": sum(a.values()), "second": sum(b.values()), **_discordant(a, b)})
     return out
 
 
