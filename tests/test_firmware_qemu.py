@@ -231,7 +231,11 @@ def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, m
     assert stop_at == pytest.approx(s[-1].lengths[2] + 0.010 * (t_wd - silent_since) / 1000,
                                     abs=3e-4)
     assert all(x.lengths[2] == stop_at and x.moving == 0 for x in quiet if x.time_ms >= t_wd)
-    # heartbeats again: the bit clears with the next accepted one, nothing moves
+    # heartbeats again: the actuators still hold, and every STATE says why ...
+    back = states(wire.run_until_ms(quiet[-1].time_ms + 600))
+    assert back and all(x.faults & P.Fault.WATCHDOG and x.lengths[2] == stop_at for x in back)
+    # ... until a new command ends the hold
+    assert isinstance(wire.command(P.SetTargets({2: (stop_at, 0.010)}))[0], P.Ack)
     _, f = wire.until(lambda f: isinstance(f.message, P.State)
                       and not f.message.faults & P.Fault.WATCHDOG, 10.0)
     assert f.message.lengths[2] == stop_at and f.message.moving == 0
@@ -321,40 +325,78 @@ def link_diags(client):
     return [d for d in client.diagnostics if d.name.endswith(": link")]
 
 
+def watchdog_stops(client) -> int:
+    """The robot's watchdog-stop count in hw_node's latest robot state."""
+    return client.robot[-1].watchdog_stops if client.robot else 0
+
+
+def command_a5(client, target: float) -> tuple[float, int]:
+    """Command A5 to ``target`` [m] once and follow it until it is there (within 0.05 mm)
+    or hw_node reports a watchdog stop: (the time [s] from the command to the first state
+    showing the motion, the watchdog stops meanwhile)."""
+    before = watchdog_stops(client)
+    at = client.states[-1].lengths[4]
+    t0 = time.monotonic()
+    client.command({"A5": target})
+
+    def stopped() -> bool:
+        return watchdog_stops(client) > before
+
+    assert client.spin(lambda: abs(client.states[-1].lengths[4] - at) > 5e-5 or stopped(),
+                       10), f"A5 did not move from {at * 1e3:.1f} mm towards {target * 1e3} mm"
+    trip = time.monotonic() - t0
+    client.spin(lambda: abs(client.states[-1].lengths[4] - target) < 5e-5 or stopped(), 10)
+    if abs(client.states[-1].lengths[4] - target) < 5e-5:
+        return trip, 0  # there (a stop reported after it got there changes nothing)
+    assert stopped(), (f"A5 stopped at {client.states[-1].lengths[4] * 1e3:.1f} mm, short of "
+                       f"{target * 1e3} mm, and no watchdog stop was reported")
+    return trip, watchdog_stops(client) - before
+
+
+def move_a5(client, target: float, stops: list[int], tries: int = 3) -> float:
+    """Command A5 to ``target`` [m] until the state shows it there; the time [s] from the
+    last command to the first state showing the motion. A command is sent again only
+    after a reported watchdog stop: on a loaded machine QEMU's clock can jump by more than
+    the firmware's 500 ms watchdog, which then holds the actuators until the next command,
+    as documented (docs/stm32_protocol.md, Timing; docs/reliability.md). The stops are
+    appended to ``stops``; a stop short of the target without one fails the test."""
+    for _ in range(tries):
+        trip, n = command_a5(client, target)
+        if not n:
+            return trip
+        stops.append(n)
+    raise AssertionError(f"A5 never reached {target * 1e3} mm in {tries} commands "
+                         f"({sum(stops)} watchdog stops)")
+
+
 @pytest.mark.ros
 def test_hw_node_drives_the_emulated_mcu(robot):
     ns, client, node, mcu = robot
     # a command: its round trip through hw_node to the emulated MCU and back as STATE
+    assert client.spin(lambda: client.robot and client.robot[-1].watchdog_stops is not None, 10)
     client.states.clear()
-    t0 = time.monotonic()
-    client.command({"A5": 0.214})
-    assert client.spin(lambda: client.states and client.states[-1].lengths[4] > 0.2001, 10)
-    first_motion = time.monotonic() - t0
-    assert client.spin(lambda: client.states[-1].lengths[4] > 0.2139, 10)
+    assert client.spin(lambda: len(client.states) > 1, 10)
+    stops: list[int] = []
+    trips = [move_a5(client, 0.214, stops)]
     t = [s.stamp_ns * 1e-9 for s in client.states]
     assert len(t) > 20 and statistics.median(b - a for a, b in zip(t, t[1:], strict=False)) < 0.05  # >= 20 Hz
     # (the slew rate is checked in firmware time over the serial link above: this machine's
     # clock and the emulated one agree only as far as its load lets QEMU keep pace)
-    trips = [first_motion]
     for k in range(1, 8):  # more round trips: 1 mm steps, each from rest
-        at = client.states[-1].lengths[4]
-        t0 = time.monotonic()
-        client.command({"A5": 0.214 + 0.001 * (k % 2)})
-        assert client.spin(lambda at=at: abs(client.states[-1].lengths[4] - at) > 5e-5, 10)
-        trips.append(time.monotonic() - t0)
-        assert client.spin(lambda k=k: abs(client.states[-1].lengths[4] - 0.214 - 0.001 * (k % 2))
-                           < 5e-5, 10)
+        trips.append(move_a5(client, 0.214 + 0.001 * (k % 2), stops))
         client.spin_for(0.1)
     ups = [d for d in link_diags(client) if d.level == b"\x00"]
     values = {kv.key: kv.value for kv in ups[-1].values}
     assert int(values["crc_errors"]) == 0 and int(values["unconfirmed"]) == 0
     print(f"\nhw_node round trip, command published -> first STATE showing the motion "
           f"(8 commands): median {statistics.median(trips) * 1e3:.0f} ms, "
-          f"min {min(trips) * 1e3:.0f} ms, max {max(trips) * 1e3:.0f} ms; link {values}")
+          f"min {min(trips) * 1e3:.0f} ms, max {max(trips) * 1e3:.0f} ms; link {values}; "
+          f"watchdog stops (QEMU behind this machine's clock) {sum(stops)}")
 
     # the firmware watchdog stops the robot when hw_node freezes mid-motion
     client.command({"A6": 0.256})
     assert client.spin(lambda: client.states[-1].lengths[5] > 0.203, 10)
+    before = watchdog_stops(client)
     os.kill(node.pid, signal.SIGSTOP)
     time.sleep(1.5)
     os.kill(node.pid, signal.SIGCONT)
@@ -363,6 +405,10 @@ def test_hw_node_drives_the_emulated_mcu(robot):
     assert client.spin(lambda: len(client.states) > 10, 10)
     held = [s.lengths[5] for s in client.states[-10:]]
     assert max(held) - min(held) < 1e-4 and held[-1] < 0.2 + 0.014 * 2.5
+    # hw_node counts the stop, and says the robot holds (heartbeats again or not)
+    assert watchdog_stops(client) >= before + 1
+    assert client.spin(lambda: any(d.name.endswith(": robot") and "held by the firmware watchdog"
+                                   in d.message for d in client.diagnostics[-6:]), 5)
 
     # link loss: the MCU's UART goes away; ERROR on /diagnostics, no state invented
     k = len(client.diagnostics)

@@ -208,6 +208,18 @@ def test_the_firmware_watchdog_stops_the_robot_when_the_hw_node_freezes(ros):
         lengths = [s.lengths[5] for s in client.states[-10:]]
         assert max(lengths) - min(lengths) < 1e-4  # stopped, and it stays stopped
         assert lengths[-1] < 0.2 + 0.014 * 2.5  # well short of the 4 s it needed
+        # hw_node counts the stop in its robot state, and its diagnostics say the robot
+        # holds, though the heartbeats run again, until the next command
+        assert client.robot[-1].watchdog_stops == 1
+        robot = lambda: [d for d in client.diagnostics if d.name.endswith(": robot")]  # noqa: E731
+        k = len(robot())
+        assert client.spin(lambda: len(robot()) > k, 5)
+        d = robot()[-1]
+        assert d.level == b"\x01" and "held by the firmware watchdog" in d.message
+        assert {kv.key: kv.value for kv in d.values}["watchdog_stops"] == "1"
+        client.command({"A6": lengths[-1] + 0.002})  # the next command ends the hold
+        assert client.spin(lambda: client.states[-1].lengths[5] > lengths[-1] + 0.0019, 10)
+        assert client.robot[-1].watchdog_stops == 1
     finally:
         os.kill(node.pid, signal.SIGCONT)
         client.close()

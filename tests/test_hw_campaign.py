@@ -11,9 +11,10 @@ from std_msgs.msg import String
 
 from hwtools import start_emulator, start_hw_node
 from simclient import stop_process
-from tensegrity_eval.campaigns.campaign import load_config
+from tensegrity_eval.campaigns.campaign import TAINTED_DIR, load_config
 from tensegrity_eval.runtime.graph import run_campaign
-from tensegrity_eval.logs.mcaplog import PART_SUFFIX, read_trial_record, trial_files
+from tensegrity_eval.logs.mcaplog import (PART_SUFFIX, iter_messages, read_trial_metadata,
+                                          read_trial_record, trial_files)
 from tensegrity_msgs_py import interfaces as I
 import pytest
 
@@ -115,3 +116,33 @@ def test_a_robot_that_cannot_home_its_actuators_is_a_fault_not_an_infeasible_sam
     assert why.startswith("robot fault: reset failed: cannot home the actuators"), why
     assert s.faults() == {"robot fault": 1}
     assert trial_files(tmp_path / "trials") == []
+
+
+def test_a_watchdog_stop_mid_gait_taints_the_trial_and_it_is_not_counted(ros, tmp_path):
+    """A link that stalls for 500 ms mid-gait (here: a firmware deaf to heartbeats, so
+    its watchdog fires 500 ms after the gait's command) holds the actuators where they
+    are; the roll that follows is not the gait's. It was counted as the gait's outcome;
+    now the trial is aborted as tainted, its log kept in ``trials/tainted/``."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from tensegrity_msgs_py import conversions as C
+
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 1, "--deaf-to", "HEARTBEAT", summary=summary)
+    s = summary[0]
+    assert outcomes == [] and s.infeasible == 0 and s.missing == ["g10-r000"]
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"]
+    why = s.aborted[0][1]
+    assert why.startswith("robot fault: 1 watchdog stop(s) of /robot during the trial"), why
+    assert s.faults() == {"robot fault": 1}
+    assert trial_files(tmp_path / "trials") == []
+    tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
+    assert [p.name for p in tainted] == ["g10-r000.mcap"]
+    record, _ = read_trial_metadata(tainted[0])
+    assert record.outcome == "aborted" and record.reason == why
+    # the log holds the evidence: the robot's count rose by one during the trial
+    counts = [C.robot_state_from_msg(deserialize_message(d, DiagnosticArray)).watchdog_stops
+              for topic, _, d, *_ in iter_messages(tainted[0])
+              if topic.endswith(I.ROBOT_STATE_TOPIC)]
+    assert counts and counts[-1] == counts[0] + 1

@@ -166,8 +166,18 @@ def test_a_firmware_only_type_sent_by_the_host_is_nacked_unknown_type(msg):
         [P.Nack(8, int(msg.TYPE), P.NackCode.UNKNOWN_TYPE)]
 
 
+def test_the_watchdog_is_armed_by_the_first_accepted_host_frame():
+    fw = Firmware()
+    fw.tick(2.0)  # no host yet: nothing to stop
+    assert not fw.faults & P.Fault.WATCHDOG
+    fw.receive(P.encode(P.HelloRequest(), 1))
+    fw.tick(0.6)
+    assert fw.faults & P.Fault.WATCHDOG
+
+
 def test_nacked_frames_do_not_feed_the_watchdog():
     fw = Firmware()
+    fw.receive(P.encode(P.Heartbeat(), 0))  # a host is there: the watchdog is armed
     bad = raw(1, P.MsgType.SET_TARGETS, 1, b"\x01" + target(3000))
     for _ in range(60):  # 600 ms of nothing but rejected commands
         fw.receive(bad)
@@ -175,12 +185,44 @@ def test_nacked_frames_do_not_feed_the_watchdog():
     assert fw.faults & P.Fault.WATCHDOG
 
 
-def test_an_accepted_frame_clears_the_watchdog_bit():
+def test_the_watchdog_bit_stays_set_while_its_hold_lasts_and_a_new_command_clears_it():
     fw = Firmware()
+    fw.receive(P.encode(P.Heartbeat(), 0))
     fw.tick(0.6)
     assert fw.faults & P.Fault.WATCHDOG
-    fw.receive(P.encode(P.Heartbeat(), 1))
+    fw.receive(P.encode(P.Heartbeat(), 1))  # the host is back: the watchdog is fed ...
+    fw.tick(0.3)  # (less than its 500 ms: no second stop)
+    # ... but the actuators still hold, and the bit says why, in every STATE until a command
+    assert fw.faults & P.Fault.WATCHDOG
+    assert replies(fw.receive(P.encode(P.SetTargets({0: (0.21, 0.014)}), 2))) == \
+        [P.Ack(2, P.MsgType.SET_TARGETS)]
     assert not fw.faults & P.Fault.WATCHDOG
+    fw.receive(P.encode(P.Heartbeat(), 3))
+    fw.tick(0.4)  # fed by the heartbeat, the command runs on
+    assert not fw.faults & P.Fault.WATCHDOG and fw.lengths[0] == pytest.approx(0.2 + 0.014 * 0.4)
+
+
+def test_a_stop_also_ends_the_watchdog_hold_but_a_nacked_command_does_not():
+    fw = Firmware()
+    fw.receive(P.encode(P.Heartbeat(), 0))
+    fw.tick(0.6)
+    bad = raw(1, P.MsgType.SET_TARGETS, 1, b"\x01" + target(3000))  # out of range: NACKed
+    assert isinstance(replies(fw.receive(bad))[0], P.Nack)
+    assert fw.faults & P.Fault.WATCHDOG
+    assert replies(fw.receive(P.encode(P.Stop(), 2))) == [P.Ack(2, P.MsgType.STOP)]
+    assert not fw.faults & P.Fault.WATCHDOG
+
+
+def test_a_retry_of_a_command_applied_before_the_watchdog_stop_does_not_end_the_hold():
+    fw = Firmware()
+    cmd = P.encode(P.SetTargets({0: (0.25, 0.014)}), 5)
+    assert replies(fw.receive(cmd)) == [P.Ack(5, P.MsgType.SET_TARGETS)]
+    fw.tick(0.6)  # silence: the watchdog holds A1 on its way
+    held = fw.lengths[0]
+    assert fw.faults & P.Fault.WATCHDOG and fw.targets[0] == held
+    assert replies(fw.receive(cmd)) == [P.Ack(5, P.MsgType.SET_TARGETS)]  # answered again ...
+    fw.tick(0.2)
+    assert fw.faults & P.Fault.WATCHDOG and fw.lengths[0] == held  # ... not applied again
 
 
 def test_estop_refuses_set_targets_with_fault_active_but_stop_is_acked():

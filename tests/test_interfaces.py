@@ -87,6 +87,24 @@ def test_robot_state_without_nodes_as_from_hardware():
     assert C.robot_state_from_msg(C.robot_state_to_msg(st)) == st
 
 
+def test_robot_state_carries_the_hardware_watchdog_stop_count_and_the_twin_none():
+    st = RobotState(face="unknown", settled=False, source="hw", stamp_ns=5, watchdog_stops=3)
+    msg = C.robot_state_to_msg(st)
+    assert {kv.key: kv.value for kv in msg.status[0].values}["watchdog_stops"] == "3"
+    assert C.robot_state_from_msg(msg) == st
+    twin = C.robot_state_to_msg(RobotState(face="TC-1", settled=True))
+    assert "watchdog_stops" not in {kv.key for kv in twin.status[0].values}
+    assert C.robot_state_from_msg(twin).watchdog_stops is None
+
+
+@pytest.mark.parametrize("value", ["-1", "1.5", "two", "\u00b2"])
+def test_robot_state_with_a_watchdog_stop_count_that_is_not_a_count_is_rejected(value):
+    msg = C.robot_state_to_msg(RobotState(face="TC-1", settled=True, watchdog_stops=0))
+    next(kv for kv in msg.status[0].values if kv.key == "watchdog_stops").value = value
+    with pytest.raises(InterfaceError, match="'watchdog_stops' must be a count"):
+        C.robot_state_from_msg(msg)
+
+
 def test_robot_state_with_unknown_face_is_rejected():
     msg = C.robot_state_to_msg(RobotState(face="TC-1", settled=True))
     msg.status[0].values[0].value = "TC-42"

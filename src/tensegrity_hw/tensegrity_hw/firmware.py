@@ -10,7 +10,8 @@ for SET_TARGETS and STOP (a repeat of the last seq of that type is answered agai
 applied once; HELLO_REQUEST forgets those seqs); NACK FAULT_ACTIVE for SET_TARGETS while
 ESTOP or a stall bit of an addressed actuator is set (STOP clears stall bits); NACK
 UNKNOWN_TYPE for frames of firmware-only types; watchdog stop 500 ms after the last host
-frame that was not NACKed; partial frames abandoned after 50 ms of silence. With a
+frame that was not NACKed, armed by the first one (WATCHDOG stays set while the actuators
+hold, until the next applied SET_TARGETS or STOP); partial frames abandoned after 50 ms of silence. With a
 ``plant`` (the PyBullet twin) the actuator lengths and the IMU come from physics instead
 of the kinematic model. ``deaf_to`` (message types) injects loss on the way in.
 """
@@ -55,7 +56,7 @@ class Firmware:
     speeds: list[float] = field(default_factory=lambda: [MAX_SPEED] * 6)
     faults: int = 0
     now: float = 0.0
-    last_host: float = 0.0
+    last_host: float = float("inf")  #: last accepted host frame [s]; none yet: unarmed
     seq: int = 0
     decoder: P.Decoder = field(default_factory=lambda: P.Decoder(accept=P.HOST_TYPES))
     deaf_to: frozenset = frozenset()  #: host frame types lost before the firmware sees them
@@ -83,7 +84,6 @@ class Firmware:
             reply, accepted = self._handle(frame)
             if accepted:  # only a frame that is not NACKed shows the host is alive
                 self.last_host = self.now
-                self.faults &= ~P.Fault.WATCHDOG
             out += reply
         return out
 
@@ -103,6 +103,8 @@ class Firmware:
             code = prev[1]
         else:
             code = self._apply(m)
+            if not code:  # a new command: the watchdog's hold is over (a retry is not)
+                self.faults &= ~P.Fault.WATCHDOG
             self._acked[int(m.TYPE)] = (frame.seq, code)
         if code:
             return self._send(P.Nack(frame.seq, int(m.TYPE), code)), False

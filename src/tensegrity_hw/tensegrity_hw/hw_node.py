@@ -13,7 +13,10 @@ the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
   (or the face the operator entered); settled = no actuator moving for 0.5 s and, with an
   IMU, a still 1 g reading.
 * ``/diagnostics``: link up/down (up = a compatible HELLO came), stale state, firmware
-  faults, battery, link and command counters, STATE frames refused (bad values).
+  faults, battery, link and command counters, STATE frames refused (bad values). A
+  firmware watchdog stop (the link went quiet for 500 ms: the actuators hold until the
+  next command) is counted, as ``watchdog_stops`` there and in every ``robot_state``, so
+  a campaign can tell that a trial was interrupted.
 * ``~/stop``: emergency stop (STOP frame); on link loss: ERROR, and STOP once the link is
   back (it reconnects with back-off by itself).
 * ``~/reset``: homes the actuators to 200 mm and asks the operator (``operator_prompt``,
@@ -273,6 +276,9 @@ class HwNode(ParameterGate, LifecycleNode):
         self._last_command = "none yet"
         self._reconcile: Reconciler | None = None
         self._last_bad_state = ""
+        #: watchdog stops seen since the node started: STATEs whose WATCHDOG bit is set
+        #: after one without it (the firmware keeps it set until the next command)
+        self.watchdog_stops = 0
         self._closing = threading.Event()
         self._gate = StateGate(float(self.get_parameter("max_state_rate").value))
 
@@ -383,6 +389,15 @@ class HwNode(ParameterGate, LifecycleNode):
                      if prev else (0.0,) * len(ACTUATOR_NAMES))
             self._state, self._state_wall = s, now
             rec = self._reconcile
+            stopped = bool(prev is not None and s.faults & P.Fault.WATCHDOG
+                           and not prev.faults & P.Fault.WATCHDOG)
+            if stopped:
+                self.watchdog_stops += 1
+            stops = self.watchdog_stops
+        if stopped:
+            self.get_logger().warning(
+                f"watchdog stop {stops}: the firmware heard no host frame for 500 ms and "
+                "stopped the actuators; they hold until the next command")
         if rec is not None:
             verdict = rec.observe(s)
             if verdict is not None:
@@ -416,7 +431,8 @@ class HwNode(ParameterGate, LifecycleNode):
                 quiet = False  # not settled until the operator said where it is
         if gate.publish:
             self._pub_robot.publish(I.RobotState(
-                face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns))
+                face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns,
+                watchdog_stops=stops))
 
     # ---- operator ---------------------------------------------------------------------------
     def _on_response(self, msg: String) -> None:
@@ -610,6 +626,9 @@ class HwNode(ParameterGate, LifecycleNode):
             if s.faults:
                 level = DiagnosticStatus.ERROR if s.faults & ~P.Fault.WATCHDOG else DiagnosticStatus.WARN
                 notes.append(f"faults 0x{s.faults:04x}")
+            if s.faults & P.Fault.WATCHDOG:
+                notes.append("held by the firmware watchdog (no host frame for 500 ms) "
+                             "until the next command")
             if s.battery < LOW_BATTERY_V:
                 level = max(level, DiagnosticStatus.WARN)
                 notes.append(f"battery low {s.battery:.2f} V")
@@ -617,6 +636,7 @@ class HwNode(ParameterGate, LifecycleNode):
                                         hardware_id="hw",
                                         values={"battery_V": f"{s.battery:.3f}",
                                                 "faults": f"0x{s.faults:04x}",
+                                                "watchdog_stops": str(self.watchdog_stops),
                                                 "imu": str(s.accel is not None)}))
         if level_override is not None or message:
             st.append(diagnostic_status(f"{fq}: hw", level_override if level_override is not None

@@ -30,6 +30,8 @@ from .records import format_float, parse_float, trial_from_metadata, trial_to_me
 from .robot import ACTUATOR_NAMES, NODE_NAMES, robot_description
 
 ROBOT_STATE_NAME = "robot_state"
+#: The robot state's key for :attr:`RobotState.watchdog_stops` (absent: no such count).
+WATCHDOG_STOPS = "watchdog_stops"
 TRIAL_RECORD_NAME = "trial_record"
 
 
@@ -121,6 +123,12 @@ def _parse_bool(key: str, s: str) -> bool:
     return s == "true"
 
 
+def _parse_count(key: str, s: str) -> int:
+    if not (s.isascii() and s.isdigit()):
+        raise InterfaceError(f"value of {key!r} must be a count (0, 1, ...), got {s!r}")
+    return int(s)
+
+
 def key_values(values: Mapping[str, str]) -> list[KeyValue]:
     return [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
 
@@ -161,6 +169,8 @@ def robot_state_to_msg(state: RobotState) -> DiagnosticArray:
     if state.nodes is not None:
         for name, p in zip(NODE_NAMES, state.nodes, strict=True):
             values[name] = _vec(p)
+    if state.watchdog_stops is not None:
+        values[WATCHDOG_STOPS] = str(state.watchdog_stops)
     st = diagnostic_status(ROBOT_STATE_NAME, DiagnosticStatus.OK, state.face,
                            hardware_id=state.source, values=values)
     return diagnostic_array(state.stamp_ns, [st])
@@ -183,7 +193,9 @@ def robot_state_from_msg(msg: DiagnosticArray) -> RobotState:
         centroid=_parse_vec("centroid", d["centroid"]) if "centroid" in d else None,
         travel=_parse_float("travel", d["travel"]) if "travel" in d else None,
         nodes=tuple(_parse_vec(n, d[n]) for n in NODE_NAMES) if present else None,
-        source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp))
+        source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp),
+        watchdog_stops=(_parse_count(WATCHDOG_STOPS, d[WATCHDOG_STOPS])
+                        if WATCHDOG_STOPS in d else None))
 
 
 def robot_state_typed(state: RobotState) -> dict[str, object]:

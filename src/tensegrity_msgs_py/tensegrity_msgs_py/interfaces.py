@@ -165,8 +165,8 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(ACTUATOR_STATE_TOPIC, "topic", "sensor_msgs/msg/JointState", "published",
                   STATE_QOS, "position m, velocity m/s, effort N", True, True),
     InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
-                  ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m",
-                  True, True),
+                  ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m, "
+                  "watchdog stops (hw)", True, True),
     InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
                   ROBOT_TYPED_QOS, "node positions m (frame odom, identity orientations; "
                   "no poses where not observed)", True, True),
@@ -306,6 +306,9 @@ class RobotState:
         nodes: (12 x 3) node positions [m] or None where not observed.
         source: ``"sim"`` or ``"hw"``.
         stamp_ns: time [ns].
+        watchdog_stops: how many times the robot's firmware stopped its actuators because
+            the host went silent for 500 ms, since the robot node started (a hardware
+            node counts them; None where there is no such watchdog, as in the twin).
     """
 
     face: str
@@ -315,6 +318,7 @@ class RobotState:
     nodes: tuple[tuple[float, float, float], ...] | None = None
     source: str = "sim"
     stamp_ns: int = 0
+    watchdog_stops: int | None = None
 
     def __post_init__(self):
         valid = set(robot_description().face_names()) | {FACE_NONE, FACE_UNKNOWN}

@@ -32,7 +32,7 @@ from tensegrity_sim.config import (ACTUATION_MODES, ENGINES, MIN_CONTACT_STIFFNE
 
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.trial.backend import FAULT_CLASSES, ForeignTraffic, fault_reason
+from tensegrity_eval.trial.backend import FAULT_CLASSES, ForeignTraffic, RobotFault, fault_reason
 from tensegrity_eval.trial.executor import POLL, SETTLE_TIMEOUT, ExecutorSettings, TrialResult
 from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
 from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine,
@@ -652,7 +652,9 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
     """Run one trial of the campaign on ``backend`` (:func:`~tensegrity_eval.trial.run.run_trial` with the
     config's executor settings), log every message of it and commit its record
     (``engine``: where it runs, recorded in the log's metadata). An aborted trial's log
-    is dropped (it runs again), a tainted one kept in ``trials/tainted/``."""
+    is dropped (it runs again), a tainted one -- another node's commands reached the
+    robot, or its firmware watchdog held the actuators mid-gait -- kept in
+    ``trials/tainted/``."""
     extra = trial_extra(spec, config.analysis)
     extra["engine"] = engine
     if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
@@ -682,6 +684,13 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
         if foreign and not result.reason.startswith(ForeignTraffic.fault):
             result = TrialResult("aborted", fault_reason(
                 ForeignTraffic(backend.foreign_text(foreign))), "unknown")
+        # and the robot must not have held its actuators on its own (a firmware watchdog
+        # stop: the link stalled mid-gait), whatever the trial's outcome looked like
+        take_stops = getattr(backend, "take_watchdog_stops", None)
+        stops = take_stops() if take_stops is not None else 0
+        if stops and result.outcome != "aborted":
+            result = TrialResult("aborted", fault_reason(
+                RobotFault(backend.watchdog_text(stops))), "unknown")
         record = TrialRecord(
             campaign=config.campaign, trial_id=spec.trial_id, gait_id=spec.gait.gait_id,
             start_face=spec.gait.start_face, expected_face=spec.gait.expected_face,
@@ -691,9 +700,9 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
             sim_duration=(round(backend.now() * 1e9) - round(t0 * 1e9)) / 1e9,  # exact on ns
             code_version=code_version(), backend=config.backend)
         if record.outcome == "aborted":
-            if foreign:
-                # kept for inspection (with the commands that arrived), outside the trials
-                # a resume or report reads; the trial itself runs again
+            if foreign or stops:
+                # kept for inspection (with the commands that arrived, or the states of
+                # the stop), outside the trials a resume or report reads; it runs again
                 log.commit(record, extra, dest=tainted_path(trials_dir, spec.trial_id))
             else:
                 log.abandon()  # an unfinished trial is never counted; it runs again on resume

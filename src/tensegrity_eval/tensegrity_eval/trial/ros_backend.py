@@ -147,6 +147,10 @@ class RosBackend:
         self._watching = False
         self._own: dict[tuple, int] = {}
         self._foreign: list[tuple[int, bytes]] = []
+        #: the robot's watchdog-stop count (RobotState.watchdog_stops) when the trial
+        #: began: a stop during the trial interrupted its gait
+        self._stops_at_begin: int | None = None
+        self._stops_in_trial = 0
 
     def interrupt(self, on: bool = True) -> None:
         """While on, every wait of this backend raises :class:`Interrupted` within 0.5 s
@@ -275,6 +279,48 @@ class RosBackend:
         if self._foreign:
             raise ForeignTraffic(self.foreign_text(list(self._foreign)))
 
+    # ---- watchdog stops of the robot ---------------------------------------------------------
+    def _watchdog_stops(self) -> int | None:
+        """The robot's watchdog-stop count in its latest state (None: it has none)."""
+        try:
+            rs = self._parsed(I.ROBOT_STATE_TOPIC)
+        except Exception:  # noqa: BLE001 - a malformed state is not ours to judge here
+            return None
+        return rs.watchdog_stops if rs is not None else None
+
+    def _check_watchdog(self) -> None:
+        """During a trial: a watchdog stop of the robot (its firmware heard nothing from
+        the host for 500 ms and held the actuators mid-gait) ends the trial at once.
+        Call with the condition held."""
+        n, base = self._watchdog_stops(), self._stops_at_begin
+        if n is None:
+            return
+        if base is None or n < base:  # the first count seen, or the robot node restarted
+            self._stops_at_begin = n
+            return
+        if n > base:
+            self._stops_in_trial = n - base
+            raise RobotFault(self.watchdog_text(n - base))
+
+    def watchdog_text(self, stops: int) -> str:
+        """Why a trial with ``stops`` watchdog stops is tainted."""
+        return (f"{stops} watchdog stop(s) of {self.ns or '/'} during the trial (its firmware "
+                "heard no host frame for 500 ms and held the actuators mid-gait: the link "
+                "stalled); the trial is tainted and runs again")
+
+    def take_watchdog_stops(self) -> int:
+        """How many watchdog stops the robot reported during the last trial (its state
+        up to the end of the trial, which :meth:`end_log` waits for); cleared."""
+        with self._cv:
+            if self._stops_at_begin is not None:
+                try:
+                    self._check_watchdog()
+                except RobotFault:
+                    pass
+            out, self._stops_in_trial = self._stops_in_trial, 0
+            self._stops_at_begin = None
+        return out
+
     # ---- trial logs ------------------------------------------------------------------------
     def begin_log(self, log: LogFn) -> None:
         """Log every message stamped from now on into ``log`` (until :meth:`end_log`),
@@ -286,6 +332,7 @@ class RosBackend:
             self._window = (int(round(self.now() * 1e9)) + 1, 1 << 63)
             self.log = log
             self._watching, self._own, self._foreign = True, {}, []
+            self._stops_at_begin, self._stops_in_trial = self._watchdog_stops(), 0
 
     def end_log(self, timeout: float = 5.0) -> None:
         """Close the window at the current time, once the state streams have caught up
@@ -442,6 +489,8 @@ class RosBackend:
             while not done():
                 self._check_alive()
                 self._check_foreign()
+                if self._watching:
+                    self._check_watchdog()
                 if self._diverged is not None:
                     why, self._diverged = self._diverged, None
                     raise Diverged(why)

@@ -50,7 +50,8 @@ void tfw_init(tfw_t *fw, const tfw_config_t *cfg, const int32_t meas_nm[TFW_N],
     tproto_decoder_init(&fw->dec);
     fw->emit = emit;
     fw->ctx = ctx;
-    fw->now_us = fw->last_host_us = fw->next_state_us = fw->inputs_us = now_us;
+    fw->now_us = fw->next_state_us = fw->inputs_us = now_us;
+    fw->last_host_us = UINT64_MAX; /* the watchdog is armed by the first accepted host frame */
     memcpy(fw->meas_nm, meas_nm, sizeof fw->meas_nm);
     fw->battery_mv = battery_mv;
     for (int i = 0; i < TFW_N; i++) {
@@ -136,6 +137,9 @@ static void on_frame(void *vctx, const tproto_frame_t *f) {
             code = fw->last_code[k]; /* a retry: answered as before, not applied again */
         } else {
             code = k ? apply_stop(fw) : apply_targets(fw, f->payload);
+            if (code == TP_OK) { /* a new command: the watchdog's hold is over */
+                fw->faults &= (uint16_t)~TFW_FAULT_WATCHDOG;
+            }
             fw->have_last[k] = true;
             fw->last_seq[k] = f->seq;
             fw->last_code[k] = code;
@@ -147,9 +151,8 @@ static void on_frame(void *vctx, const tproto_frame_t *f) {
     default: /* not reached: tproto_check_host_frame refused it */
         break;
     }
-    if (accepted) {
+    if (accepted) { /* feeds the watchdog; WATCHDOG stays set while its hold lasts */
         fw->last_host_us = rx->now_us;
-        fw->faults &= (uint16_t)~TFW_FAULT_WATCHDOG;
     }
 }
 
@@ -216,7 +219,7 @@ uint32_t tfw_control(tfw_t *fw, uint64_t now_us) {
     fw->now_us = now_us;
     if (now_us > fw->last_host_us && now_us - fw->last_host_us > TFW_WATCHDOG_US &&
         !(fw->faults & TFW_FAULT_WATCHDOG)) {
-        fw->faults |= TFW_FAULT_WATCHDOG; /* stopped until a new SET_TARGETS */
+        fw->faults |= TFW_FAULT_WATCHDOG; /* held, and the bit set, until a new command */
         hold_all(fw);
     }
     if (dt > 10000000u) {

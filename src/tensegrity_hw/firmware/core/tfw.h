@@ -56,7 +56,7 @@ typedef struct {
     tfw_emit emit;
     void *ctx;
     uint64_t now_us;        /* time of the last tfw_control */
-    uint64_t last_host_us;  /* last accepted host frame */
+    uint64_t last_host_us;  /* last accepted host frame (UINT64_MAX: none yet, unarmed) */
     uint64_t next_state_us;
     int32_t meas_nm[TFW_N];     /* measured lengths (ADC or plant) */
     int32_t target_nm[TFW_N];   /* commanded end points */
