@@ -111,12 +111,12 @@ def check_frame(frame: bytes) -> tuple[int, int, int]:
 
 class CFirmware:
     """The C core with its simulated plant, driven like ``tensegrity_hw.firmware.Firmware``
-    (same constructor defaults: firmware 1.0.0, 50 Hz STATE, battery 7.4 V, all actuators at
+    (same constructor defaults: firmware 1.1.0, 50 Hz STATE, battery 7.4 V, all actuators at
     200 mm). Setting ``faults`` maps onto the board's inputs: a new bit 0-5 is an
     over-current report of that actuator, ESTOP the emergency-stop switch pressed (clearing
     it: released); other bits are the firmware's own and cannot be set."""
 
-    def __init__(self, firmware: tuple[int, int, int] = (1, 0, 0), state_rate: float = 50.0,
+    def __init__(self, firmware: tuple[int, int, int] = (1, 1, 0), state_rate: float = 50.0,
                  **options):
         if options:
             raise NotInCCore(f"the C core has no {', '.join(sorted(options))} option")

@@ -173,7 +173,7 @@ def states(messages) -> list[P.State]:
 
 # ---- the emulated MCU over its pty ------------------------------------------------------------
 def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
-    assert wire.hello() == P.Hello((1, 0, 0), int(P.Capability.BATTERY), 6, 50)
+    assert wire.hello() == P.Hello((1, 1, 0), int(P.Capability.BATTERY), 6, 50)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1500))
     dt = [b.time_ms - a.time_ms for a, b in zip(s, s[1:], strict=False)]
@@ -348,8 +348,11 @@ def command_a5(client, target: float) -> tuple[float, int]:
     client.spin(lambda: abs(client.states[-1].lengths[4] - target) < 5e-5 or stopped(), 10)
     if abs(client.states[-1].lengths[4] - target) < 5e-5:
         return trip, 0  # there (a stop reported after it got there changes nothing)
+    robot = [d for d in client.diagnostics if d.name.endswith(": robot")]
     assert stopped(), (f"A5 stopped at {client.states[-1].lengths[4] * 1e3:.1f} mm, short of "
-                       f"{target * 1e3} mm, and no watchdog stop was reported")
+                       f"{target * 1e3} mm, and no watchdog stop was reported (robot: "
+                       f"{robot[-1].message if robot else 'no diagnostic'}; link: "
+                       f"{ {kv.key: kv.value for kv in link_diags(client)[-1].values} })")
     return trip, watchdog_stops(client) - before
 
 

@@ -86,7 +86,7 @@ def test_configure_opens_the_port_checks_hello_and_publishes_state_but_moves_not
     lc, client, out = managed
     assert lc.transition(Transition.TRANSITION_CONFIGURE)
     assert lc.state() == "inactive"
-    assert "firmware 1.0.0" in out.text
+    assert "firmware 1.1.0" in out.text
     assert client.spin(lambda: len(client.states) > 5, 30)
     client.diagnostics.clear()
     client.command({"A1": 0.21})

@@ -131,7 +131,7 @@ def test_hw_node_takes_an_integer_for_a_float_and_names_unknown_parameters():
     node = start_hw_node("/hwcli", path, "heartbeat_rate:=20", "stale_timeout:=1", "bogus:=1")
     out = Output(node)
     try:
-        assert out.wait_for("firmware 1.0.0"), out.text
+        assert out.wait_for("firmware 1.1.0"), out.text
         assert "unknown parameter(s) bogus ignored; valid: ack_timeout, autostart, baudrate" in out.text
         assert node.poll() is None and "Traceback" not in out.text
     finally:

@@ -166,6 +166,14 @@ def test_a_firmware_only_type_sent_by_the_host_is_nacked_unknown_type(msg):
         [P.Nack(8, int(msg.TYPE), P.NackCode.UNKNOWN_TYPE)]
 
 
+def test_a_host_is_told_that_a_firmware_before_1_1_may_hide_watchdog_stops():
+    assert replies(Firmware().receive(P.encode(P.HelloRequest(), 1)))[0].firmware == (1, 1, 0)
+    assert P.hello_caveats(P.Hello((1, 1, 0), 0)) == []
+    (caveat,) = P.hello_caveats(P.Hello((1, 0, 3), 0))  # ... a board flashed before is not
+    assert caveat.startswith("firmware 1.0.3 clears WATCHDOG with the next heartbeat")
+    assert P.check_hello(P.Hello((1, 0, 3), 0)) is None  # still compatible
+
+
 def test_the_watchdog_is_armed_by_the_first_accepted_host_frame():
     fw = Firmware()
     fw.tick(2.0)  # no host yet: nothing to stop

@@ -132,6 +132,18 @@ def test_an_ack_of_another_type_with_the_same_seq_does_not_confirm(peer_link):
     with pytest.raises(CommandUnconfirmed):
         link.command(P.SetTargets({0: (0.21, 0.014)}))
     assert wait_for(lambda: link.stats.unmatched_acks == 1)
+    assert link.stats.acks == 0  # what hw_node reads as "a command was applied"
+
+
+@pytest.mark.parametrize("peer_link", [ack_as(P.MsgType.SET_TARGETS)], indirect=True)
+def test_only_an_ack_that_confirms_a_command_is_counted_as_one(peer_link):
+    peer, link = peer_link
+    link.command(P.SetTargets({0: (0.21, 0.014)}))
+    link.command(P.SetTargets({0: (0.22, 0.014)}))
+    assert link.stats.acks == 2  # counted before command() returns: in the wire's order
+    peer.send(P.Ack(peer.of_type(P.SetTargets)[0][0], P.MsgType.SET_TARGETS))
+    assert wait_for(lambda: link.stats.unmatched_acks == 1)  # a repeat confirms nothing
+    assert link.stats.acks == 2
 
 
 @pytest.mark.slow

@@ -124,7 +124,7 @@ def test_hw_node_stops_cleanly(tmp_path, signals):
                                  "-r", f"__ns:=/stop_hw_{os.getpid()}", "-p", f"port:={port}"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env=_env(tmp_path))
-        err = _wait_for(proc, "firmware 1.0.0")
+        err = _wait_for(proc, "firmware 1.1.0")
         time.sleep(0.5)
         code, text = _signal_and_wait(proc, signals, err)
         assert code == 0, text[-3000:]

@@ -46,7 +46,7 @@ class Plant(Protocol):
 
 @dataclass
 class Firmware:
-    firmware: tuple[int, int, int] = (1, 0, 0)
+    firmware: tuple[int, int, int] = (1, 1, 0)  #: as the C firmware's (board/main.c)
     imu: bool = False
     state_rate: float = 50.0
     plant: Plant | None = None

@@ -277,8 +277,11 @@ class HwNode(ParameterGate, LifecycleNode):
         self._reconcile: Reconciler | None = None
         self._last_bad_state = ""
         #: watchdog stops seen since the node started: STATEs whose WATCHDOG bit is set
-        #: after one without it (the firmware keeps it set until the next command)
+        #: after one without it, or after a command's ACK (the firmware keeps the bit set
+        #: until the next command it applies, so an ACK read between two STATEs with the
+        #: bit set means it was cleared, and set again by a new stop, in between)
         self.watchdog_stops = 0
+        self._acks_seen = -1
         self._closing = threading.Event()
         self._gate = StateGate(float(self.get_parameter("max_state_rate").value))
 
@@ -366,6 +369,8 @@ class HwNode(ParameterGate, LifecycleNode):
             self._hello = m
             self.get_logger().info(f"firmware {'.'.join(map(str, m.firmware))}, "
                                    f"capabilities 0x{m.capabilities:04x}")
+            for caveat in P.hello_caveats(m):
+                self.get_logger().warning(caveat)
             if m.state_rate_hz > self._gate.max_rate:
                 self.get_logger().warning(
                     f"the firmware announces STATE at {m.state_rate_hz} Hz, above "
@@ -389,8 +394,12 @@ class HwNode(ParameterGate, LifecycleNode):
                      if prev else (0.0,) * len(ACTUATOR_NAMES))
             self._state, self._state_wall = s, now
             rec = self._reconcile
+            link = self.link
+            acks = link.stats.acks if link is not None else -1
+            cleared = acks != self._acks_seen  # a command was applied since ``prev``
+            self._acks_seen = acks
             stopped = bool(prev is not None and s.faults & P.Fault.WATCHDOG
-                           and not prev.faults & P.Fault.WATCHDOG)
+                           and (cleared or not prev.faults & P.Fault.WATCHDOG))
             if stopped:
                 self.watchdog_stops += 1
             stops = self.watchdog_stops

@@ -298,6 +298,23 @@ def check_hello(h: Hello) -> str | None:
     return None
 
 
+#: The first firmware version whose WATCHDOG bit stays set while its hold lasts (until
+#: the next applied command): before it, the bit cleared with the next heartbeat, usually
+#: before a STATE showed it, so a host could not count watchdog stops.
+WATCHDOG_LATCHED_SINCE = (1, 1)
+
+
+def hello_caveats(h: Hello) -> list[str]:
+    """What a host cannot rely on with this (compatible) firmware, for its log."""
+    out = []
+    if tuple(h.firmware[:2]) < WATCHDOG_LATCHED_SINCE:
+        out.append(f"firmware {'.'.join(map(str, h.firmware))} clears WATCHDOG with the next "
+                   "heartbeat: a watchdog stop may go unseen, and a trial it interrupted "
+                   "uncounted as such (update to >= "
+                   f"{'.'.join(map(str, WATCHDOG_LATCHED_SINCE))})")
+    return out
+
+
 def split_frames(data: bytes) -> list[bytes]:
     """A concatenation of well-formed frames (as an encoder produced it) -> the frames."""
     out, i = [], 0

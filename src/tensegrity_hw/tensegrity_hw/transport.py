@@ -72,6 +72,9 @@ class LinkStats:
     link_errors: int = 0  #: exceptions that cost the connection
     hello_requests: int = 0
     before_hello: int = 0  #: firmware frames ignored because no compatible HELLO came yet
+    #: ACKs that confirmed a command; counted as they are read, in the wire's order, so a
+    #: STATE read after one was sent after the firmware applied that command
+    acks: int = 0
 
 
 class SerialLink:
@@ -237,6 +240,8 @@ class SerialLink:
             with self._ack_cv:
                 if key in self._pending and self._pending[key] is None:
                     self._pending[key] = m
+                    if isinstance(m, P.Ack):
+                        self.stats.acks += 1
                     self._ack_cv.notify_all()
                 else:
                     self.stats.unmatched_acks += 1

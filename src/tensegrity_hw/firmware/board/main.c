@@ -10,9 +10,14 @@
 #include "board.h"
 #include "stm32f4.h"
 
+/* 1.1.0: WATCHDOG stays set while its hold lasts; the watchdog is armed by the first host
+ * frame (docs/stm32_protocol.md, Timing) */
 #define FW_MAJOR 1
-#define FW_MINOR 0
+#define FW_MINOR 1
 #define FW_PATCH 0
+#define FW_STR_(x) #x
+#define FW_STR(x) FW_STR_(x)
+#define FW_VERSION FW_STR(FW_MAJOR) "." FW_STR(FW_MINOR) "." FW_STR(FW_PATCH)
 
 static tfw_t fw;
 static uint32_t lat_max, lat_last, lat_n, lat_min = UINT32_MAX, tick_max;
@@ -83,9 +88,9 @@ int main(void) {
     tfw_init(&fw, &cfg, meas, battery, board_now_us(), emit, 0);
     board_pwm_start(fw.setpoint_nm);
 #ifdef BOARD_EMU
-    board_debug("tensegrity firmware 1.0.0 (emulated plant) up\n");
+    board_debug("tensegrity firmware " FW_VERSION " (emulated plant) up\n");
 #else
-    board_debug("tensegrity firmware 1.0.0 up\n");
+    board_debug("tensegrity firmware " FW_VERSION " up\n");
 #endif
     uint64_t next_report = board_now_us() + 1000000u, last_arrival = 0;
     for (;;) {
