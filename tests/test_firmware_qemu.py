@@ -75,6 +75,7 @@ class Wire:
         self.decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
         self.seq = 0
         self.got: list[tuple[float, P.Frame]] = []
+        self.heartbeats: list[float] = []  #: when each heartbeat went out (host time)
 
     def send(self, msg_or_frame) -> int:
         """Sends a message (the next seq) or raw frame bytes; the seq used."""
@@ -121,6 +122,7 @@ class Wire:
                     return t, f
             if heartbeat is not None and time.monotonic() >= next_hb:
                 self.send(P.Heartbeat())
+                self.heartbeats.append(time.monotonic())
                 next_hb += heartbeat
         raise AssertionError(f"nothing matched in {timeout} s")
 
@@ -141,6 +143,21 @@ class Wire:
         self.until(lambda f: isinstance(f.message, P.State) and f.message.time_ms >= time_ms,
                    timeout, heartbeat)
         return [f.message for _, f in self.got[k:]]
+
+    def move(self, i: int, length: float, speed: float, within_ms: int, tries: int = 3):
+        """SET_TARGETS for actuator ``i`` and the STATEs of the next ``within_ms`` of
+        firmware time, sent again only while the last STATE shows a watchdog stop (the
+        host's part by the protocol; on a loaded machine QEMU's clock can outrun the
+        heartbeats): (the STATEs of the last try, the watchdog stops seen)."""
+        stops = 0
+        for _ in range(tries):
+            assert isinstance(self.command(P.SetTargets({i: (length, speed)}))[0], P.Ack)
+            t0 = self.fw_ms()
+            s = states(self.run_until_ms(t0 + within_ms))
+            if not s[-1].faults & P.Fault.WATCHDOG:
+                return s, stops
+            stops += 1
+        raise AssertionError(f"a watchdog stop after each of {tries} commands")
 
     def fw_ms(self) -> int:
         """The firmware time of the next STATE [ms]."""
@@ -172,7 +189,7 @@ def states(messages) -> list[P.State]:
 
 
 # ---- the emulated MCU over its pty ------------------------------------------------------------
-def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
+def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire, mcu):
     assert wire.hello() == P.Hello((1, 1, 0), int(P.Capability.BATTERY), 6, 50)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1500))
@@ -180,7 +197,22 @@ def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire):
     rate = (len(s) - 1) / ((s[-1].time_ms - s[0].time_ms) / 1000)
     assert rate == pytest.approx(50, rel=0.03) and max(dt) <= 50  # the HELLO's rate; >= 20 Hz
     assert all(x.lengths == (0.2,) * 6 and x.moving == 0 and x.battery == 7.4 for x in s)
-    assert s[-1].faults == 0  # the heartbeats kept the watchdog quiet
+    assert s[-1].faults & ~P.Fault.WATCHDOG == 0
+    if s[-1].faults & P.Fault.WATCHDOG:
+        # the heartbeats keep the watchdog quiet where this machine keeps pace with the
+        # emulated clock (tests/test_hw_link_protocol.py shows it in firmware time). A
+        # watchdog stop here needs a pause: QEMU or this process descheduled (gaps
+        # between the heartbeats sent or the frames read) or heartbeats abandoned
+        # mid-frame, which the MCU counts
+        wire.run_until_ms(s[-1].time_ms + 1100)  # the next status line
+        gaps = [b - a for a, b in zip(wire.heartbeats, wire.heartbeats[1:], strict=False)]
+        arrivals = [t for t, _ in wire.got]
+        gaps += [b - a for a, b in zip(arrivals, arrivals[1:], strict=False)]
+        timeouts = mcu.status().get("timeouts", 0)
+        assert max(gaps) > 0.2 or timeouts > 0, \
+            f"a watchdog stop with heartbeats every 0.1 s (longest gap {max(gaps):.3f} s)"
+        print(f"\nwatchdog stop: this machine fell behind the emulated clock (longest gap "
+              f"{max(gaps):.2f} s, {timeouts} partial frames abandoned)")
 
 
 def test_every_documented_firmware_reply_comes_back_from_the_emulated_mcu(wire):
@@ -255,9 +287,7 @@ def test_garbage_and_damaged_frames_cost_the_emulated_mcu_nothing(wire, mcu):
         wire.send(bytes(bad))
     wire.send(P.SYNC + b"\x01\x12\x00\x00\xff\x00")  # a header announcing 255 bytes, then quiet
     wire.run_until_ms(wire.fw_ms() + 100)  # 50 ms of silence abandon it
-    assert isinstance(wire.command(P.SetTargets({0: (0.21, 0.014)}))[0], P.Ack)
-    t0 = wire.fw_ms()
-    s = states(wire.run_until_ms(t0 + 1000))
+    s, stops = wire.move(0, 0.21, 0.014, 1000)
     assert s[-1].lengths[0] == pytest.approx(0.21, abs=1e-4)
     assert wire.decoder.crc_errors == 0  # nothing it sent was damaged
     wire.run_until_ms(s[-1].time_ms + 1100)  # the next status line
@@ -267,7 +297,7 @@ def test_garbage_and_damaged_frames_cost_the_emulated_mcu_nothing(wire, mcu):
     # in the garbage can swallow several damaged frames into one failed frame, and a QEMU
     # pause over 50 ms inside one (a loaded machine) abandons it by the timeout instead
     # (measured in CI: 14 CRC errors for the 40; 30+ on an idle machine)
-    assert status["crc_errors"] + status["timeouts"] >= 1 and status["commands"] == 1
+    assert status["crc_errors"] + status["timeouts"] >= 1 and status["commands"] == 1 + stops
     assert status["rx_overruns"] == 0 and status["tx_dropped"] == 0
 
 
@@ -471,6 +501,38 @@ def _run_gait_12(ns, client, mcu, tmp_path):
 
     assert spin_until(client.node, lambda: len(client.states) > 5, 30), "hw_node: no STATE"
     out = tmp_path / "campaign"
+    # a trial that a watchdog stop interrupted (QEMU's clock jumping past the firmware's
+    # 500 ms on a loaded machine) is tainted and the run exits non-zero: run again, as
+    # its message says, and the trial runs again (docs/reliability.md, watchdog stops)
+    for attempt in range(3):
+        returncode, text = _campaign_cli(ns, client, out)
+        if returncode == 0 or "watchdog stop" not in text:
+            break
+        assert len(list((out / "trials" / "tainted").glob("*.mcap"))) == attempt + 1
+        print(f"\ncampaign attempt {attempt + 1}: trial tainted by a watchdog stop; resumed")
+    assert returncode == 0, text[-3000:]
+    assert "1 trials in" in text
+    rows = (out / "results.csv").read_text().splitlines()
+    assert rows[1].startswith("12,TO-TC,3,0.60,") and rows[1].split(",")[5] == "1"  # 1 trial
+    # the library's gait 12 (a TO-5 -> TC-2 gait at scale 0.6), executed by the firmware:
+    # each used actuator reaches its target, an unused one stays at 200 mm
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    delta = GaitLibrary.load(default_library_path()).get(12).delta
+    L = [s.lengths for s in client.states]
+    for i, d in enumerate(delta):
+        if d < 0:
+            assert min(x[i] for x in L) == pytest.approx(0.2 + d, abs=5e-4)
+        elif d > 0:
+            assert max(x[i] for x in L) == pytest.approx(0.2 + d, abs=5e-4)
+        else:
+            assert 0.1998 < min(x[i] for x in L) and max(x[i] for x in L) < 0.2002
+    assert mcu.status()["commands"] >= 3
+
+
+def _campaign_cli(ns, client, out) -> tuple[int, str]:
+    """``tensegrity-eval campaign robustness --backend hw`` for gait 12, one trial, with
+    the operator's answers on its console: (exit code, transcript)."""
     cli = subprocess.Popen(
         [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--backend", "hw",
          "--namespace", ns, "--gaits", "12", "--samples", "1", "--out", str(out),
@@ -501,22 +563,4 @@ def _run_gait_12(ns, client, mcu, tmp_path):
             cli.kill()
         cli.wait()
         th.join(5)
-    text = "".join(transcript)
-    assert cli.returncode == 0, text[-3000:]
-    assert "1 trials in" in text
-    rows = (out / "results.csv").read_text().splitlines()
-    assert rows[1].startswith("12,TO-TC,3,0.60,") and rows[1].split(",")[5] == "1"  # 1 trial
-    # the library's gait 12 (a TO-5 -> TC-2 gait at scale 0.6), executed by the firmware:
-    # each used actuator reaches its target, an unused one stays at 200 mm
-    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
-
-    delta = GaitLibrary.load(default_library_path()).get(12).delta
-    L = [s.lengths for s in client.states]
-    for i, d in enumerate(delta):
-        if d < 0:
-            assert min(x[i] for x in L) == pytest.approx(0.2 + d, abs=5e-4)
-        elif d > 0:
-            assert max(x[i] for x in L) == pytest.approx(0.2 + d, abs=5e-4)
-        else:
-            assert 0.1998 < min(x[i] for x in L) and max(x[i] for x in L) < 0.2002
-    assert mcu.status()["commands"] >= 3
+    return cli.returncode, "".join(transcript)

@@ -190,6 +190,29 @@ def test_the_hw_node_reconnects_after_the_link_comes_back(ros):
         proc.wait(5)
 
 
+def test_a_command_is_not_overtaken_by_the_retry_of_the_stop_sent_at_link_up(ros):
+    """hw_node sends STOP when the link comes up. When its first try is lost on the line
+    (ack_timeout 1 s here, so its retry comes 1 s later), a command sent meanwhile went out
+    first and the retry stopped it mid-way (seen under load in the QEMU test: A5 held at
+    200.1 mm, no fault). A command now waits for that STOP."""
+    proc, path = start_emulator("--lose-first", "STOP")
+    ns = "/hwstoprace"
+    node = start_hw_node(ns, path, "ack_timeout:=1.0")
+    client = SimClient(ros, ns, name="stoprace_client", node_name="hw_node")
+    try:
+        assert client.spin(lambda: len(client.states) > 2, 30), stop_process(node)
+        client.command({"A3": 0.22})
+        assert client.spin(lambda: client.states[-1].lengths[2] > 0.2199, 10), \
+            f"A3 held at {client.states[-1].lengths[2] * 1e3:.1f} mm"
+        client.spin_for(1.2)  # later than any retry of that STOP
+        assert client.states[-1].lengths[2] > 0.2199
+    finally:
+        client.close()
+        stop_process(node)
+        proc.terminate()
+        proc.wait(5)
+
+
 def test_the_firmware_watchdog_stops_the_robot_when_the_hw_node_freezes(ros):
     proc, path = start_emulator("--imu")
     ns = "/hwfreeze"

@@ -6,7 +6,8 @@ Fault injection: ``--drop P`` (drop each outgoing frame with probability P), ``-
 P`` (flip one byte of an outgoing frame), ``--garbage P`` (insert random bytes before a
 frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (hang up
 after S seconds), ``--drop-type T`` (drop every outgoing frame of type T, e.g. ACK),
-``--deaf-to T`` (host frames of type T never reach the firmware), ``--broken-sensor N``
+``--deaf-to T`` (host frames of type T never reach the firmware), ``--lose-first T`` (the
+first of them does not, its retries do), ``--broken-sensor N``
 (STATE reports 0 mm for actuator AN); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP)
 keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
@@ -154,6 +155,7 @@ def _build(args):
         plant = TwinPlant(physics)
     fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
                   deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
+                  lose_first=frozenset(int(P.MsgType[t]) for t in args.lose_first),
                   broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
     return physics, plant, fw
 
@@ -238,6 +240,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="drop every outgoing frame of this type (repeatable)")
     ap.add_argument("--deaf-to", action="append", default=[], choices=types,
                     help="host frames of this type never reach the firmware (repeatable)")
+    ap.add_argument("--lose-first", action="append", default=[], choices=types,
+                    help="the first host frame of this type never reaches the firmware, its "
+                         "retries do (repeatable)")
     ap.add_argument("--broken-sensor", type=int, default=0, choices=range(1, 7),
                     help="STATE reports a length of 0 mm for this actuator (1-6)")
     args = ap.parse_args([a for a in (argv if argv is not None else sys.argv[1:])

@@ -13,7 +13,8 @@ UNKNOWN_TYPE for frames of firmware-only types; watchdog stop 500 ms after the l
 frame that was not NACKed, armed by the first one (WATCHDOG stays set while the actuators
 hold, until the next applied SET_TARGETS or STOP); partial frames abandoned after 50 ms of silence. With a
 ``plant`` (the PyBullet twin) the actuator lengths and the IMU come from physics instead
-of the kinematic model. ``deaf_to`` (message types) injects loss on the way in.
+of the kinematic model. ``deaf_to`` (message types) injects loss on the way in, and
+``lose_first`` the loss of the first frame of a type.
 """
 from __future__ import annotations
 
@@ -60,6 +61,9 @@ class Firmware:
     seq: int = 0
     decoder: P.Decoder = field(default_factory=lambda: P.Decoder(accept=P.HOST_TYPES))
     deaf_to: frozenset = frozenset()  #: host frame types lost before the firmware sees them
+    #: host frame types whose first frame is lost on the line (its retries get through)
+    lose_first: frozenset = frozenset()
+    _lost: set = field(default_factory=set)
     _next_state: float = 0.0
     _acked: dict[int, tuple[int, int]] = field(default_factory=dict)  # type -> (seq, reply)
     commands: int = 0  # SET_TARGETS applied (repeats not counted)
@@ -79,7 +83,11 @@ class Firmware:
         out = b""
         for frame in self.decoder.feed(data, self.now):
             m = frame.message
-            if (m.msg_type if isinstance(m, P.Invalid) else int(m.TYPE)) in self.deaf_to:
+            t = m.msg_type if isinstance(m, P.Invalid) else int(m.TYPE)
+            if t in self.deaf_to:
+                continue
+            if t in self.lose_first and t not in self._lost:
+                self._lost.add(t)
                 continue
             reply, accepted = self._handle(frame)
             if accepted:  # only a frame that is not NACKed shows the host is alive

@@ -282,6 +282,11 @@ class HwNode(ParameterGate, LifecycleNode):
         #: bit set means it was cleared, and set again by a new stop, in between)
         self.watchdog_stops = 0
         self._acks_seen = -1
+        #: set while no STOP of a link-up is outstanding: a SET_TARGETS waits for it, so a
+        #: retry of that STOP (its first try lost on the line) cannot overtake a command
+        #: and stop it (STOP and SET_TARGETS are in flight independently)
+        self._stopped_after_link_up = threading.Event()
+        self._stopped_after_link_up.set()
         self._closing = threading.Event()
         self._gate = StateGate(float(self.get_parameter("max_state_rate").value))
 
@@ -327,6 +332,7 @@ class HwNode(ParameterGate, LifecycleNode):
             self.get_logger().error(why)
         self._publish_diagnostics(level_override=level)
         if up:
+            self._stopped_after_link_up.clear()
             threading.Thread(target=self._stop_quietly, daemon=True).start()
 
     def _stop_quietly(self) -> None:
@@ -338,6 +344,19 @@ class HwNode(ParameterGate, LifecycleNode):
             self.get_logger().warning(f"STOP after reconnect failed: {e}")
         except Exception as e:  # noqa: BLE001 - never kill the node from a helper thread
             self.get_logger().error(f"STOP after reconnect failed: {e!r}")
+        finally:
+            self._stopped_after_link_up.set()
+
+    def _command(self, msg: P.Message) -> None:
+        """``link.command(msg)`` once the link-up STOP is done (it is answered, or given
+        up on, within (1 + retries) x ack_timeout)."""
+        while not self._stopped_after_link_up.wait(0.1):
+            if self._closing.is_set():
+                raise LinkError("the node is stopping")
+        link = self.link
+        if link is None:
+            raise LinkError("not configured: no port is open")
+        link.command(msg)
 
     def _heartbeat(self) -> None:
         link = self.link
@@ -507,10 +526,9 @@ class HwNode(ParameterGate, LifecycleNode):
         if self._reconcile is not None:
             self._reconcile = None  # a newer command makes the old one's fate moot
         try:
-            link = self.link
-            if link is None or not self._active:
+            if self.link is None or not self._active:
                 raise LinkError(self._refusal() or "not configured: no port is open")
-            link.command(P.SetTargets(targets))
+            self._command(P.SetTargets(targets))
             self.counts["sent"] += 1
             self._last_command = "acknowledged"
         except CommandRejected as e:
@@ -558,8 +576,8 @@ class HwNode(ParameterGate, LifecycleNode):
             response.success, response.message = False, why
             return response
         try:
-            self.link.command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
-                                            for i in range(6)}))
+            self._command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
+                                        for i in range(6)}))
         except (CommandRejected, CommandUnconfirmed) as e:
             response.success, response.message = False, f"cannot home the actuators: {e}"
             return response
