@@ -199,20 +199,24 @@ def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire, mcu):
     assert all(x.lengths == (0.2,) * 6 and x.moving == 0 and x.battery == 7.4 for x in s)
     assert s[-1].faults & ~P.Fault.WATCHDOG == 0
     if s[-1].faults & P.Fault.WATCHDOG:
-        # the heartbeats keep the watchdog quiet where this machine keeps pace with the
-        # emulated clock (tests/test_hw_link_protocol.py shows it in firmware time). A
-        # watchdog stop here needs a pause: QEMU or this process descheduled (gaps
-        # between the heartbeats sent or the frames read) or heartbeats abandoned
-        # mid-frame, which the MCU counts
+        # the heartbeats keep the watchdog quiet where the emulated clock keeps pace with
+        # this machine's (tests/test_hw_link_protocol.py shows it in firmware time). A
+        # watchdog stop here needs one of: a gap over 0.2 s between the heartbeats sent
+        # (this process descheduled), a heartbeat lost (a frame the MCU abandoned or
+        # found damaged), or QEMU's clock running ahead of real time by 0.3 s or more
+        # (-icount auto adjusts to real time only by steps; a starved QEMU overshoots)
         wire.run_until_ms(s[-1].time_ms + 1100)  # the next status line
-        gaps = [b - a for a, b in zip(wire.heartbeats, wire.heartbeats[1:], strict=False)]
-        arrivals = [t for t, _ in wire.got]
-        gaps += [b - a for a, b in zip(arrivals, arrivals[1:], strict=False)]
-        timeouts = mcu.status().get("timeouts", 0)
-        assert max(gaps) > 0.2 or timeouts > 0, \
-            f"a watchdog stop with heartbeats every 0.1 s (longest gap {max(gaps):.3f} s)"
-        print(f"\nwatchdog stop: this machine fell behind the emulated clock (longest gap "
-              f"{max(gaps):.2f} s, {timeouts} partial frames abandoned)")
+        status = mcu.status()
+        sent = wire.heartbeats
+        gap = max(b - a for a, b in zip(sent, sent[1:], strict=False))
+        lost = status.get("timeouts", 0) + status.get("crc_errors", 0)
+        ahead = [x.time_ms / 1000 - t for t, f in wire.got if isinstance(x := f.message, P.State)]
+        lead = max(b - min(ahead[:k + 1]) for k, b in enumerate(ahead))
+        assert gap > 0.2 or lost > 0 or lead >= 0.3, (
+            f"a watchdog stop with heartbeats at most {gap:.3f} s apart, none lost, and the "
+            f"emulated clock at most {lead:.3f} s ahead of this machine's")
+        print(f"\nwatchdog stop: longest heartbeat gap {gap:.2f} s, {lost} frames lost, "
+              f"emulated clock up to {lead:.2f} s ahead of real time")
 
 
 def test_every_documented_firmware_reply_comes_back_from_the_emulated_mcu(wire):

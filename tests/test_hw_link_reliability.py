@@ -57,7 +57,7 @@ def test_the_second_round_section_covers_items_1_to_11():
     assert items == set(range(1, 12))
 
 
-def test_the_watchdog_section_covers_items_1_to_6():
+def test_the_watchdog_section_covers_items_1_to_7():
     (rows,) = [rs for title, rs in sections().items() if title.startswith("Watchdog stops")]
     items = {int(r.split("|")[1]) for r in rows}
-    assert items == set(range(1, 7))
+    assert items == set(range(1, 8))

@@ -18,7 +18,7 @@ the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
   next command) is counted, as ``watchdog_stops`` there and in every ``robot_state``, so
   a campaign can tell that a trial was interrupted.
 * ``~/stop``: emergency stop (STOP frame); on link loss: ERROR, and STOP once the link is
-  back (it reconnects with back-off by itself).
+  back (it reconnects with back-off by itself); a command waits for that STOP.
 * ``~/reset``: homes the actuators to 200 mm and asks the operator (``operator_prompt``,
   answered on ``operator_response`` -- the CLI does both) to place the robot on
   ``start_face``; with an IMU the face is then checked. Without an IMU the operator is also
