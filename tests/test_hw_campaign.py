@@ -107,15 +107,21 @@ def test_a_robot_that_cannot_home_its_actuators_is_a_fault_not_an_infeasible_sam
     """Issue 21, item 3: a firmware deaf to SET_TARGETS cannot home the actuators at the
     reset; that was recorded as 'infeasible' (a property of the sample, never run
     again). It is a fault of the run: aborted, not logged, resumable."""
+    why = one_robot_fault(ros, tmp_path, "--deaf-to", "SET_TARGETS")
+    assert why.startswith("robot fault: reset failed: cannot home the actuators"), why
+
+
+def one_robot_fault(ros, tmp_path, *emulator_args: str) -> str:
+    """A one-trial hardware campaign whose trial is aborted as a robot fault (not logged
+    as a result, not infeasible, missing so that it runs again): the reason."""
     summary: list = []
-    outcomes, _ = run_hw_campaign(ros, tmp_path, 1, "--deaf-to", "SET_TARGETS", summary=summary)
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 1, *emulator_args, summary=summary)
     s = summary[0]
     assert outcomes == [] and s.infeasible == 0 and s.missing == ["g10-r000"]
     assert [tid for tid, _ in s.aborted] == ["g10-r000"]
-    why = s.aborted[0][1]
-    assert why.startswith("robot fault: reset failed: cannot home the actuators"), why
     assert s.faults() == {"robot fault": 1}
     assert trial_files(tmp_path / "trials") == []
+    return s.aborted[0][1]
 
 
 def test_a_watchdog_stop_mid_gait_taints_the_trial_and_it_is_not_counted(ros, tmp_path):
@@ -128,15 +134,8 @@ def test_a_watchdog_stop_mid_gait_taints_the_trial_and_it_is_not_counted(ros, tm
 
     from tensegrity_msgs_py import conversions as C
 
-    summary: list = []
-    outcomes, _ = run_hw_campaign(ros, tmp_path, 1, "--deaf-to", "HEARTBEAT", summary=summary)
-    s = summary[0]
-    assert outcomes == [] and s.infeasible == 0 and s.missing == ["g10-r000"]
-    assert [tid for tid, _ in s.aborted] == ["g10-r000"]
-    why = s.aborted[0][1]
+    why = one_robot_fault(ros, tmp_path, "--deaf-to", "HEARTBEAT")
     assert why.startswith("robot fault: 1 watchdog stop(s) of /robot during the trial"), why
-    assert s.faults() == {"robot fault": 1}
-    assert trial_files(tmp_path / "trials") == []
     tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
     assert [p.name for p in tainted] == ["g10-r000.mcap"]
     record, _ = read_trial_metadata(tainted[0])

@@ -11,10 +11,10 @@ applied once; HELLO_REQUEST forgets those seqs); NACK FAULT_ACTIVE for SET_TARGE
 ESTOP or a stall bit of an addressed actuator is set (STOP clears stall bits); NACK
 UNKNOWN_TYPE for frames of firmware-only types; watchdog stop 500 ms after the last host
 frame that was not NACKed, armed by the first one (WATCHDOG stays set while the actuators
-hold, until the next applied SET_TARGETS or STOP); partial frames abandoned after 50 ms of silence. With a
-``plant`` (the PyBullet twin) the actuator lengths and the IMU come from physics instead
-of the kinematic model. ``deaf_to`` (message types) injects loss on the way in, and
-``lose_first`` the loss of the first frame of a type.
+hold, until the next applied SET_TARGETS or STOP); partial frames abandoned after 50 ms of
+silence. With a ``plant`` (the PyBullet twin) the actuator lengths and the IMU come from
+physics instead of the kinematic model. ``deaf_to`` (message types) injects loss on the
+way in, and ``lose_first`` the loss of the first frame of a type.
 """
 from __future__ import annotations
 

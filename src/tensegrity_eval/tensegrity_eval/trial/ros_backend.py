@@ -332,7 +332,8 @@ class RosBackend:
             self._window = (int(round(self.now() * 1e9)) + 1, 1 << 63)
             self.log = log
             self._watching, self._own, self._foreign = True, {}, []
-            self._stops_at_begin, self._stops_in_trial = self._watchdog_stops(), 0
+            self._stops_at_begin = self._watchdog_stops() if self.kind == "hw" else None
+            self._stops_in_trial = 0
 
     def end_log(self, timeout: float = 5.0) -> None:
         """Close the window at the current time, once the state streams have caught up
@@ -489,7 +490,7 @@ class RosBackend:
             while not done():
                 self._check_alive()
                 self._check_foreign()
-                if self._watching:
+                if self._watching and self.kind == "hw":  # only a robot has the count
                     self._check_watchdog()
                 if self._diverged is not None:
                     why, self._diverged = self._diverged, None
