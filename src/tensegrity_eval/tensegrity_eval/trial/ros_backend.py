@@ -150,7 +150,6 @@ class RosBackend:
         #: the robot's watchdog-stop count (RobotState.watchdog_stops) when the trial
         #: began: a stop during the trial interrupted its gait
         self._stops_at_begin: int | None = None
-        self._stops_in_trial = 0
 
     def interrupt(self, on: bool = True) -> None:
         """While on, every wait of this backend raises :class:`Interrupted` within 0.5 s
@@ -280,27 +279,27 @@ class RosBackend:
             raise ForeignTraffic(self.foreign_text(list(self._foreign)))
 
     # ---- watchdog stops of the robot ---------------------------------------------------------
-    def _watchdog_stops(self) -> int | None:
-        """The robot's watchdog-stop count in its latest state (None: it has none)."""
+    def _stops_in_trial(self) -> int:
+        """The robot's watchdog stops since the trial began (its firmware heard nothing
+        from the host for 500 ms and held the actuators mid-gait). Call with the
+        condition held."""
         try:
-            rs = self._parsed(I.ROBOT_STATE_TOPIC)
+            rs = self.robot_state()
         except Exception:  # noqa: BLE001 - a malformed state is not ours to judge here
-            return None
-        return rs.watchdog_stops if rs is not None else None
-
-    def _check_watchdog(self) -> None:
-        """During a trial: a watchdog stop of the robot (its firmware heard nothing from
-        the host for 500 ms and held the actuators mid-gait) ends the trial at once.
-        Call with the condition held."""
-        n, base = self._watchdog_stops(), self._stops_at_begin
+            return 0
+        n, base = (rs.watchdog_stops if rs is not None else None), self._stops_at_begin
         if n is None:
-            return
+            return 0
         if base is None or n < base:  # the first count seen, or the robot node restarted
             self._stops_at_begin = n
-            return
-        if n > base:
-            self._stops_in_trial = n - base
-            raise RobotFault(self.watchdog_text(n - base))
+            return 0
+        return n - base
+
+    def _check_watchdog(self) -> None:
+        """During a trial: a watchdog stop of the robot ends the trial at once."""
+        stops = self._stops_in_trial()
+        if stops:
+            raise RobotFault(self.watchdog_text(stops))
 
     def watchdog_text(self, stops: int) -> str:
         """Why a trial with ``stops`` watchdog stops is tainted."""
@@ -312,12 +311,7 @@ class RosBackend:
         """How many watchdog stops the robot reported during the last trial (its state
         up to the end of the trial, which :meth:`end_log` waits for); cleared."""
         with self._cv:
-            if self._stops_at_begin is not None:
-                try:
-                    self._check_watchdog()
-                except RobotFault:
-                    pass
-            out, self._stops_in_trial = self._stops_in_trial, 0
+            out = self._stops_in_trial() if self._stops_at_begin is not None else 0
             self._stops_at_begin = None
         return out
 
@@ -332,8 +326,9 @@ class RosBackend:
             self._window = (int(round(self.now() * 1e9)) + 1, 1 << 63)
             self.log = log
             self._watching, self._own, self._foreign = True, {}, []
-            self._stops_at_begin = self._watchdog_stops() if self.kind == "hw" else None
-            self._stops_in_trial = 0
+            self._stops_at_begin = None
+            if self.kind == "hw":  # only a robot has the count
+                self._stops_in_trial()  # its count now is the trial's base
 
     def end_log(self, timeout: float = 5.0) -> None:
         """Close the window at the current time, once the state streams have caught up
