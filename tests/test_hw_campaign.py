@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import threading
 import time
+from dataclasses import dataclass
+from typing import Callable, Mapping
 
 from std_msgs.msg import String
 
@@ -21,14 +24,44 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
+#: How long after the operator's "ok" a scripted fault strikes [s]: the gait's actuation
+#: (the reset has returned and the gait command is out; a trial takes ~10 s).
+FAULT_DELAY = 2.0
+#: The emulator arguments every rig starts with: the twin behind the firmware.
+TWIN_ARGS = ("--twin", "--start-face", "TO-5")
+
+
+@dataclass
+class Rig:
+    """The robot side of a hardware campaign: the emulator (replaced by a power cycle)
+    and the hw node on its port."""
+
+    emulator: subprocess.Popen
+    port: str
+    namespace: str = "/robot"
+    hw: subprocess.Popen | None = None
+
+    def restart_emulator(self, *args: str) -> None:
+        """Kill the emulator and start another on the same TCP port with ``args``."""
+        self.emulator.kill()
+        self.emulator.wait(10)
+        tcp = self.port.rsplit(":", 1)[1]
+        self.emulator, path = start_emulator(*args, "--tcp", tcp, "--reconnectable")
+        assert path == self.port
+
+
 class ScriptedOperator:
     """Answers the robot's prompts on the ROS topics, as a GUI would: on 'place the
-    robot' it puts the (emulated) robot back on the start face, then says ok."""
+    robot' it puts the (emulated) robot back on the start face, then says ok; after the
+    k-th placement, ``faults[k](rig)`` strikes FAULT_DELAY s later (mid-gait)."""
 
-    def __init__(self, ros, namespace: str, emulator):
-        self.node = ros.create_node("scripted_operator", namespace=namespace)
-        self.emulator = emulator
+    def __init__(self, ros, rig: Rig, faults: Mapping[int, Callable[[Rig], None]] | None = None):
+        self.node = ros.create_node("scripted_operator", namespace=rig.namespace)
+        self.rig = rig
+        self.faults = dict(faults or {})
         self.prompts: list[str] = []
+        self.placements = 0
+        self.struck: list[threading.Thread] = []
         self.pub = self.node.create_publisher(String, I.OPERATOR_RESPONSE_TOPIC,
                                               I.OPERATOR_QOS.to_rclpy())
         self.node.create_subscription(String, I.OPERATOR_PROMPT_TOPIC, self._on_prompt,
@@ -48,33 +81,44 @@ class ScriptedOperator:
     def _on_prompt(self, msg: String):
         self.prompts.append(msg.data)
         if msg.data.startswith("Place the robot"):
-            if self.emulator.poll() is None:
-                os.kill(self.emulator.pid, signal.SIGUSR2)
+            emulator = self.rig.emulator
+            if emulator.poll() is None:
+                os.kill(emulator.pid, signal.SIGUSR2)
             time.sleep(1.0)
             self.pub.publish(String(data="ok"))
+            self.placements += 1
+            fault = self.faults.pop(self.placements, None)
+            if fault is not None:
+                t = threading.Timer(FAULT_DELAY, fault, args=(self.rig,))
+                t.start()
+                self.struck.append(t)
 
     def close(self):
+        for t in self.struck:
+            t.join(30)
         self._stop.set()
         self._thread.join(2)
         self.node.destroy_node()
 
 
-def run_hw_campaign(ros, tmp_path, samples: int, *emulator_args: str, summary=None):
-    emulator, path = start_emulator("--twin", "--start-face", "TO-5", *emulator_args)
-    ns = "/robot"
-    hw = start_hw_node(ns, path, "start_face:=TO-5")
-    operator = ScriptedOperator(ros, ns, emulator)
+def run_hw_campaign(ros, tmp_path, samples: int, *emulator_args: str, summary=None,
+                    faults: Mapping[int, Callable[[Rig], None]] | None = None):
+    emulator, path = start_emulator(*TWIN_ARGS, *emulator_args)
+    rig = Rig(emulator, path)
+    rig.hw = start_hw_node(rig.namespace, path, "start_face:=TO-5")
+    operator = ScriptedOperator(ros, rig, faults)
     try:
         config = load_config("robustness", overrides={"backend": "hw", "workers": 1,
                                                       "gaits": [10], "samples": samples})
-        outcomes, files = run_campaign(config, tmp_path, [ns], progress=False, summary=summary)
+        outcomes, files = run_campaign(config, tmp_path, [rig.namespace], progress=False,
+                                       summary=summary)
         return outcomes, operator.prompts
     finally:
         operator.close()
-        stop_process(hw)
-        if emulator.poll() is None:
-            emulator.terminate()
-        emulator.wait(10)
+        stop_process(rig.hw)
+        if rig.emulator.poll() is None:
+            rig.emulator.terminate()
+        rig.emulator.wait(10)
 
 
 def test_a_gait_runs_through_the_serial_link_with_the_operator_in_the_loop(ros, tmp_path):
@@ -145,3 +189,119 @@ def test_a_watchdog_stop_mid_gait_taints_the_trial_and_it_is_not_counted(ros, tm
               for topic, _, d, *_ in iter_messages(tainted[0])
               if topic.endswith(I.ROBOT_STATE_TOPIC)]
     assert counts and counts[-1] == counts[0] + 1
+
+
+# ---- issue 34: every counted hardware trial ran as planned ------------------------------
+def drop_link(rig: Rig) -> None:
+    """The link drops for a moment (the emulator hangs up and takes the next connection:
+    hw_node is back within ~0.2 s, and its STOP at link-up stops the gait)."""
+    os.kill(rig.emulator.pid, signal.SIGUSR1)
+
+
+def power_cycle(rig: Rig) -> None:
+    """The robot is switched off and on again: a new firmware on the same port, its
+    clock from 0, the twin behind it placed anew."""
+    rig.restart_emulator(*TWIN_ARGS)
+
+
+def other_robot(rig: Rig) -> None:
+    """Another robot answers on the port: a firmware with other capabilities (no IMU)."""
+    rig.restart_emulator()
+
+
+def deactivate_for_2_s(rig: Rig) -> None:
+    """``ros2 lifecycle set /robot/hw_node deactivate``, and activate 2 s later."""
+    import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    node = rclpy.create_node("lifecycle_operator")
+    try:
+        cli = node.create_client(ChangeState, f"{rig.namespace}/hw_node/change_state")
+        assert cli.wait_for_service(timeout_sec=30)
+        for tid in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_ACTIVATE):
+            fut = cli.call_async(ChangeState.Request(transition=Transition(id=tid)))
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
+            assert fut.done() and fut.result().success, tid
+            time.sleep(2.0)
+    finally:
+        node.destroy_node()
+
+
+def interrupted_then_resumed(ros, tmp_path, fault, *emulator_args: str) -> str:
+    """Two repeats of gait 10 with ``fault`` striking mid-gait in the first: that trial
+    is aborted (never counted, its log kept in trials/tainted/ with the reason), the
+    second counted; the resume on a clean link runs the first again, and the counted
+    results are those of a clean run (the gait's design outcome, 2 of 2). The reason."""
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, *emulator_args, summary=summary,
+                                  faults={1: fault})
+    s = summary[0]
+    assert [o.record.trial_id for o in outcomes] == ["g10-r001"], s.text()
+    assert s.missing == ["g10-r000"] and not s.complete, s.text()
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
+    why = s.aborted[0][1]
+    tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
+    assert [p.name for p in tainted] == ["g10-r000.mcap"]
+    record, _ = read_trial_metadata(tainted[0])
+    assert record.outcome == "aborted" and record.reason == why
+    again: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, *emulator_args, summary=again)
+    assert again[0].complete, again[0].text()
+    assert [(o.record.trial_id, o.record.outcome) for o in outcomes] == \
+        [("g10-r000", "success"), ("g10-r001", "success")]
+    return why
+
+
+def test_a_short_link_drop_mid_trial_aborts_it_and_the_resume_counts_a_clean_runs_results(
+        ros, tmp_path):
+    """hw_node reconnects in ~0.2 s and its STOP at link-up stops the gait: the trial was
+    saved as the gait's failure. The robot's link-session count rose during it."""
+    why = interrupted_then_resumed(ros, tmp_path, drop_link, "--tcp", "0", "--reconnectable")
+    assert why.startswith("robot fault: 1 link drop(s) and reconnect(s)"), why
+
+
+def test_a_power_cycle_of_the_robot_mid_trial_aborts_it_and_the_resume_counts_it(ros, tmp_path):
+    """The firmware restarts (its clock from 0) behind a reconnect: counted as a failure
+    before; now the link session (and the firmware restart hw_node sees) taint it."""
+    why = interrupted_then_resumed(ros, tmp_path, power_cycle, "--tcp", "0", "--reconnectable")
+    assert why.startswith("robot fault: 1 link drop(s) and reconnect(s)"), why
+
+
+def test_a_lifecycle_deactivation_mid_trial_aborts_it_and_it_runs_again_once_active(
+        ros, tmp_path):
+    """Deactivated for 2 s mid-gait: the trial was logged 'rejected' (never counted, never
+    run again) and the resume exited complete with 2 of the 3 repeats asked for. Now the
+    trial is aborted (tainted), the campaign waits for the robot to be active again (a
+    deactivation is its operator's pause) and runs it again: every repeat is counted."""
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, summary=summary,
+                                  faults={1: deactivate_for_2_s})
+    s = summary[0]
+    assert s.complete, s.text()
+    assert [(o.record.trial_id, o.record.outcome) for o in outcomes] == \
+        [("g10-r000", "success"), ("g10-r001", "success")]
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
+    why = s.aborted[0][1]
+    assert why.startswith("robot fault: ") and (I.EPOCH_COUNTS["activations"] in why
+                                               or I.NOT_ACTIVE in why), why
+    tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
+    assert [p.name for p in tainted] == ["g10-r000.mcap"]
+
+
+def test_another_robot_on_the_port_after_a_reconnect_is_refused_and_the_campaign_stops(
+        ros, tmp_path):
+    """A recycled port answered by another firmware (other capabilities): hw_node took it
+    and the campaign counted trials across it. Now hw_node refuses it (link down) and the
+    campaign stops on that robot: no trial counted from the other robot, the rest
+    missing, one line saying why."""
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 3, "--tcp", "0", "--reconnectable",
+                                  summary=summary, faults={1: other_robot})
+    s = summary[0]
+    assert outcomes == [] and not s.complete and s.counted == 0, s.text()
+    assert s.missing == ["g10-r000", "g10-r001", "g10-r002"], s.text()
+    assert len(s.stopped) == 1 and I.OTHER_ROBOT in s.stopped[0], s.text()
+    assert "capabilities" in s.stopped[0]
+    assert "STOPPED on a robot: /robot: robot changed: firmware refused: " \
+        "another robot answered" in s.text()

@@ -132,6 +132,9 @@ def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
 
 class HwNode(ParameterGate, LifecycleNode):
     float_parameters = frozenset(p.name for p in PARAMETERS if isinstance(p.default, float))
+    #: the robot this node connected to first since it was configured (its HELLO's
+    #: identity, protocol.hello_identity); None before that
+    _identity: str | None = None
 
     def __init__(self):
         super().__init__("hw_node")
@@ -165,6 +168,8 @@ class HwNode(ParameterGate, LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Actuators enabled: commands and ~/reset are served from now on."""
+        with self._lock:
+            self.activations += 1
         self._active = True
         self.get_logger().info("active: actuator commands enabled")
         return super().on_activate(state)
@@ -199,6 +204,8 @@ class HwNode(ParameterGate, LifecycleNode):
         if link is not None:
             link.close()
         self._link_msg = "not configured"
+        with self._lock:
+            self._identity = None  # the next configure may connect to another robot
 
     def autostart(self, stop: threading.Event) -> None:
         """Configure (retrying while no robot answers) and activate, until ``stop``."""
@@ -281,6 +288,15 @@ class HwNode(ParameterGate, LifecycleNode):
         #: until the next command it applies, so an ACK read between two STATEs with the
         #: bit set means it was cleared, and set again by a new stop, in between)
         self.watchdog_stops = 0
+        #: link sessions (each link-up: a compatible HELLO of the robot this node connected
+        #: to first accepted) and lifecycle activations since the node started; with the
+        #: watchdog stops and the firmware restarts the state gate counts, they go out in
+        #: every robot_state: a campaign aborts a trial during which any of them rose
+        self.link_sessions = 0
+        self.activations = 0
+        #: the robot this node connected to first since it was configured (its HELLO's
+        #: identity, protocol.hello_identity): after a reconnect, another one is refused
+        self._identity = None
         self._acks_seen = -1
         #: set while no STOP of a link-up is outstanding: a SET_TARGETS waits for it, so a
         #: retry of that STOP (its first try lost on the line) cannot overtake a command
@@ -296,7 +312,8 @@ class HwNode(ParameterGate, LifecycleNode):
         self._link_msg = "connecting"
         self.link = SerialLink(param("port"), self._on_frame, baudrate=param("baudrate"),
                                ack_timeout=param("ack_timeout"), retries=param("retries"),
-                               on_state_change=self._on_link).start()
+                               on_state_change=self._on_link,
+                               vet_hello=self._vet_hello).start()
         self._heartbeat_timer = self.create_timer(1.0 / float(param("heartbeat_rate")),
                                                   self._heartbeat, callback_group=group)
         return self.link
@@ -321,7 +338,27 @@ class HwNode(ParameterGate, LifecycleNode):
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     # ---- link -------------------------------------------------------------------------------
+    def _vet_hello(self, hello: P.Hello) -> str | None:
+        """Why to refuse the robot behind a compatible ``hello`` (None: accept it): after a
+        reconnect, a firmware announcing another identity than the first one this node
+        connected to is another robot (a recycled /dev/pts/N, another board paired under
+        the same Bluetooth port), and trials on it would be counted as this robot's."""
+        ident = P.hello_identity(hello)
+        with self._lock:
+            first = self._identity
+            if first is None:
+                self._identity = ident
+                return None
+        if ident == first:
+            return None
+        return (f"{I.OTHER_ROBOT} on {self.get_parameter('port').value}: {ident}, not the "
+                f"{first} this node connected to; refused (reconnect that robot, or clean "
+                "up and configure hw_node again to use this one)")
+
     def _on_link(self, up: bool, why: str) -> None:
+        if up:
+            with self._lock:
+                self.link_sessions += 1
         self._link_msg = why
         if not self.context.ok():
             return
@@ -422,6 +459,8 @@ class HwNode(ParameterGate, LifecycleNode):
             if stopped:
                 self.watchdog_stops += 1
             stops = self.watchdog_stops
+            sessions, activations = self.link_sessions, self.activations
+            identity = self._identity
         if stopped:
             self.get_logger().warning(
                 f"watchdog stop {stops}: the firmware heard no host frame for 500 ms and "
@@ -460,7 +499,9 @@ class HwNode(ParameterGate, LifecycleNode):
         if gate.publish:
             self._pub_robot.publish(I.RobotState(
                 face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns,
-                watchdog_stops=stops))
+                watchdog_stops=stops, link_sessions=sessions,
+                firmware_restarts=self._gate.time_backwards, activations=activations,
+                firmware=identity))
 
     # ---- operator ---------------------------------------------------------------------------
     def _on_response(self, msg: String) -> None:
@@ -492,8 +533,9 @@ class HwNode(ParameterGate, LifecycleNode):
         if self._active:
             return None
         label = self._state_machine.current_state[1]
-        return (f"hw_node is {label}: actuators are enabled only in the active lifecycle "
-                f"state (ros2 lifecycle set {self.get_fully_qualified_name()} activate)")
+        return (f"{I.NOT_ACTIVE}: hw_node is {label}; actuators are enabled only in the "
+                f"active lifecycle state (ros2 lifecycle set {self.get_fully_qualified_name()} "
+                "activate)")
 
     def _on_command(self, msg: JointState) -> None:
         why = self._refusal()
@@ -664,6 +706,9 @@ class HwNode(ParameterGate, LifecycleNode):
                                         values={"battery_V": f"{s.battery:.3f}",
                                                 "faults": f"0x{s.faults:04x}",
                                                 "watchdog_stops": str(self.watchdog_stops),
+                                                "link_sessions": str(self.link_sessions),
+                                                "activations": str(self.activations),
+                                                "firmware": self._identity or "none",
                                                 "imu": str(s.accel is not None)}))
         if level_override is not None or message:
             st.append(diagnostic_status(f"{fq}: hw", level_override if level_override is not None

@@ -298,6 +298,14 @@ def check_hello(h: Hello) -> str | None:
     return None
 
 
+def hello_identity(h: Hello) -> str:
+    """The robot as its HELLO announces it (version, capabilities, actuators, STATE rate):
+    what a host compares after a reconnect to tell the same robot from another one. The
+    protocol carries no board serial number: two boards flashed alike read the same."""
+    return (f"firmware {'.'.join(map(str, h.firmware))}, capabilities 0x{h.capabilities:04x}, "
+            f"{h.n_actuators} actuators, STATE {h.state_rate_hz} Hz")
+
+
 #: The first firmware version whose WATCHDOG bit stays set while its hold lasts (until
 #: the next applied command): before it, the bit cleared with the next heartbeat, usually
 #: before a STATE showed it, so a host could not count watchdog stops.

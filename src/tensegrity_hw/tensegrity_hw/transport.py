@@ -80,7 +80,8 @@ class LinkStats:
 class SerialLink:
     def __init__(self, url: str, on_frame: Callable[[P.Frame], None], baudrate: int = 115200,
                  ack_timeout: float = 0.1, retries: int = 3, on_state_change=None,
-                 hello_retry: float = HELLO_RETRY_S, write_timeout: float = WRITE_TIMEOUT_S):
+                 hello_retry: float = HELLO_RETRY_S, write_timeout: float = WRITE_TIMEOUT_S,
+                 vet_hello: Callable[[P.Hello], str | None] | None = None):
         self.url = url
         self.baudrate = baudrate
         self.on_frame = on_frame
@@ -89,6 +90,10 @@ class SerialLink:
         self.retries = retries
         self.hello_retry = hello_retry
         self.write_timeout = write_timeout
+        #: the caller's own check of a compatible HELLO (why to refuse it, or None): the
+        #: hardware node refuses, after a reconnect, a firmware that is not the one it
+        #: connected to first
+        self.vet_hello = vet_hello or (lambda hello: None)
         self.stats = LinkStats()
         self.hello: P.Hello | None = None  #: the accepted HELLO of this connection
         self.status = "starting"
@@ -247,7 +252,7 @@ class SerialLink:
                     self.stats.unmatched_acks += 1
             return
         if isinstance(m, P.Hello):
-            problem = P.check_hello(m)
+            problem = P.check_hello(m) or self.vet_hello(m)
             if problem is None:
                 self.hello = m
                 self._report(True, f"connected to {self.url}: firmware "

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Header, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .interfaces import (FRAME_ID, GROUND_FRAME_ID, ROBOT_CENTROID_TOPIC, ROBOT_FACE_TOPIC,
+from .interfaces import (EPOCH_COUNTS, FRAME_ID, GROUND_FRAME_ID, ROBOT_CENTROID_TOPIC, ROBOT_FACE_TOPIC,
                          ROBOT_NODES_TOPIC, ActuatorCommand, ActuatorState, InterfaceError, RobotState,
                          TrialRecord)
 # the trial record's flat string map has its home in .records (no ROS import); here for
@@ -30,8 +30,11 @@ from .records import format_float, parse_float, trial_from_metadata, trial_to_me
 from .robot import ACTUATOR_NAMES, NODE_NAMES, robot_description
 
 ROBOT_STATE_NAME = "robot_state"
-#: The robot state's key for :attr:`RobotState.watchdog_stops` (absent: no such count).
+#: The robot state's key for :attr:`RobotState.watchdog_stops` (absent: no such count);
+#: the other counts of EPOCH_COUNTS are keyed by their field names too.
 WATCHDOG_STOPS = "watchdog_stops"
+#: The robot state's key for :attr:`RobotState.firmware` (absent: none announced).
+FIRMWARE = "firmware"
 TRIAL_RECORD_NAME = "trial_record"
 
 
@@ -169,8 +172,10 @@ def robot_state_to_msg(state: RobotState) -> DiagnosticArray:
     if state.nodes is not None:
         for name, p in zip(NODE_NAMES, state.nodes, strict=True):
             values[name] = _vec(p)
-    if state.watchdog_stops is not None:
-        values[WATCHDOG_STOPS] = str(state.watchdog_stops)
+    for key, count in state.epochs().items():
+        values[key] = str(count)
+    if state.firmware is not None:
+        values[FIRMWARE] = state.firmware
     st = diagnostic_status(ROBOT_STATE_NAME, DiagnosticStatus.OK, state.face,
                            hardware_id=state.source, values=values)
     return diagnostic_array(state.stamp_ns, [st])
@@ -188,14 +193,16 @@ def robot_state_from_msg(msg: DiagnosticArray) -> RobotState:
     present = [n for n in NODE_NAMES if n in d]
     if present and len(present) != len(NODE_NAMES):
         raise InterfaceError(f"robot state gives {len(present)} of 12 node positions")
+    counts = {k: _parse_count(k, d[k]) for k in EPOCH_COUNTS if k in d}
     return RobotState(
         face=d["face"], settled=_parse_bool("settled", d["settled"]),
         centroid=_parse_vec("centroid", d["centroid"]) if "centroid" in d else None,
         travel=_parse_float("travel", d["travel"]) if "travel" in d else None,
         nodes=tuple(_parse_vec(n, d[n]) for n in NODE_NAMES) if present else None,
         source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp),
-        watchdog_stops=(_parse_count(WATCHDOG_STOPS, d[WATCHDOG_STOPS])
-                        if WATCHDOG_STOPS in d else None))
+        firmware=d.get(FIRMWARE),
+        watchdog_stops=counts.get("watchdog_stops"), link_sessions=counts.get("link_sessions"),
+        firmware_restarts=counts.get("firmware_restarts"), activations=counts.get("activations"))
 
 
 def robot_state_typed(state: RobotState) -> dict[str, object]:

@@ -76,6 +76,14 @@ GROUND_FRAME_ID = FIXED_FRAME
 
 #: A ~/reset answer starting with this says the robot is unreachable (not a failed reset).
 LINK_DOWN = "link down"
+#: The hardware node's link diagnostic says this when the firmware that answered after a
+#: reconnect is not the one it connected to (other capabilities or another identity):
+#: it refuses that robot (link down); a campaign running on it stops.
+OTHER_ROBOT = "another robot answered"
+#: A robot node's refusal of a command (or a ~/reset) because its actuators are not
+#: enabled (a hardware node outside its active lifecycle state): a fault of the run, not
+#: a rejection of the trial's command.
+NOT_ACTIVE = "actuators not enabled"
 #: Prefix of a ~/reset answer when the twin blew up numerically (not a property of the sample).
 DIVERGED = "physics diverged"
 #: A ~/reset answer starting with this says the robot was placed on its start face; when
@@ -165,8 +173,9 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(ACTUATOR_STATE_TOPIC, "topic", "sensor_msgs/msg/JointState", "published",
                   STATE_QOS, "position m, velocity m/s, effort N", True, True),
     InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
-                  ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m, "
-                  "watchdog stops (hw)", True, True),
+                  ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m; "
+                  "hw: watchdog stops, link sessions, firmware restarts, activations, "
+                  "firmware", True, True),
     InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
                   ROBOT_TYPED_QOS, "node positions m (frame odom, identity orientations; "
                   "no poses where not observed)", True, True),
@@ -309,6 +318,17 @@ class RobotState:
         watchdog_stops: how many times the robot's firmware stopped its actuators because
             the host went silent for 500 ms, since the robot node started (a hardware
             node counts them; None where there is no such watchdog, as in the twin).
+        link_sessions: how many times the link to the robot came up (a compatible HELLO
+            accepted) since the robot node started: a rise means the link dropped and
+            came back, and the robot node's STOP at link-up stopped whatever moved.
+        firmware_restarts: how many firmware restarts the robot node detected with the
+            link up (the firmware's clock ran backwards: a brown-out, a reset).
+        activations: how many times the robot node entered its active lifecycle state
+            (a rise: it was deactivated, which stops the actuators, and activated again).
+        firmware: the robot's identity as its firmware announced it (version,
+            capabilities, actuators, STATE rate), or None where there is none.
+        The four counts (:data:`EPOCH_COUNTS`) are None for the twin: an event that
+        raises one of them during a trial interrupted it (its log is tainted).
     """
 
     face: str
@@ -319,6 +339,14 @@ class RobotState:
     source: str = "sim"
     stamp_ns: int = 0
     watchdog_stops: int | None = None
+    link_sessions: int | None = None
+    firmware_restarts: int | None = None
+    activations: int | None = None
+    firmware: str | None = None
+
+    def epochs(self) -> dict[str, int]:
+        """The counts of :data:`EPOCH_COUNTS` this state carries (none for the twin)."""
+        return {k: v for k in EPOCH_COUNTS if (v := getattr(self, k)) is not None}
 
     def __post_init__(self):
         valid = set(robot_description().face_names()) | {FACE_NONE, FACE_UNKNOWN}
@@ -328,11 +356,30 @@ class RobotState:
             raise InterfaceError(f"robot state needs 12 node positions, got {len(self.nodes)}")
 
 
+#: The robot-state counts of events that interrupt a trial on a robot (the hardware node
+#: counts them from its start; the twin has none), with what each event did, for the
+#: reason a tainted trial is recorded with.
+EPOCH_COUNTS = {
+    "watchdog_stops": "watchdog stop(s) (the firmware heard no host frame for 500 ms and "
+                      "held the actuators mid-gait: the link stalled)",
+    "link_sessions": "link drop(s) and reconnect(s) (the robot node's STOP at link-up "
+                     "stopped the gait)",
+    "firmware_restarts": "firmware restart(s) with the link up (the firmware's clock ran "
+                         "backwards: its targets and any command in flight were lost)",
+    "activations": "lifecycle re-activation(s) (the robot node was deactivated, which "
+                   "stops the actuators, and activated again)",
+}
+
 #: Outcomes of a trial. ``aborted`` (link loss, operator cancel) and ``rejected`` (the
 #: backend refused the parameters or the command) trials never count towards a rate.
 #: ``infeasible``: the sampled robot cannot stand on the start face (a property of the
 #: sample, not of the gait: reported, never counted as a failure of the gait).
-TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted", "infeasible")
+#: ``diverged``: the twin blew up numerically on this trial, again on a fresh retry (a
+#: deterministic twin diverges again: recorded once, reported per gait, never counted).
+TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted", "infeasible",
+                  "diverged")
+#: Outcomes that are recorded but say nothing about the gait: never counted.
+NOT_COUNTED = ("aborted", "rejected", "infeasible", "diverged")
 
 
 @dataclass(frozen=True)
@@ -377,4 +424,4 @@ class TrialRecord:
     @property
     def counted(self) -> bool:
         """Whether the trial counts towards a success rate."""
-        return self.outcome not in ("aborted", "rejected", "infeasible")
+        return self.outcome not in NOT_COUNTED

@@ -232,6 +232,8 @@ def outcome_table(outcomes) -> str:
         r = o.record
         if r.outcome == "infeasible":
             how = "robot could not hold the start face"
+        elif r.outcome == "diverged":
+            how = "the twin diverged (twice)"
         elif r.outcome == "success":
             how = "rolled onto the expected face"
         else:
@@ -240,6 +242,22 @@ def outcome_table(outcomes) -> str:
     lines = ["| outcome | how | trials |", "|---|---|---|"]
     for (outcome, how), n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
         lines.append(f"| {outcome} | {how} | {n} |")
+    return "\n".join(lines)
+
+
+def diverged_section(diverged) -> str:
+    """The trials on which the twin diverged twice, per gait (left out of every rate)."""
+    by_gait: dict[int, list] = defaultdict(list)
+    for o in diverged:
+        by_gait[o.record.gait_id].append(o)
+    lines = ["### Diverged trials", "",
+             f"{len(diverged)} trial(s) made the twin diverge numerically, again on a fresh "
+             "retry (a deterministic twin diverges again); they are left out of every success "
+             "rate -- a limit of the model at these parameters, not a result of the gait.", "",
+             "| gait | trials | trial ids | first reason |", "|---|---|---|---|"]
+    for gid, os_ in sorted(by_gait.items()):
+        ids = ", ".join(sorted(o.record.trial_id for o in os_))
+        lines.append(f"| {gid} | {len(os_)} | {ids} | {os_[0].record.reason} |")
     return "\n".join(lines)
 
 
@@ -406,11 +424,16 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
     md = [f"# Campaign report{': ' + title if title else ''}", ""]
     counted = [o for o in outcomes if o.record.counted]
     infeasible = [o for o in outcomes if o.record.outcome == "infeasible"]
+    diverged = [o for o in outcomes if o.record.outcome == "diverged"]
     md.append(f"{len(outcomes)} trials logged, {len(counted)} counted "
               f"({len(infeasible)} infeasible, "
-              f"{len(outcomes) - len(counted) - len(infeasible)} rejected/aborted; not counted).")
+              + (f"{len(diverged)} diverged, " if diverged else "")
+              + f"{len(outcomes) - len(counted) - len(infeasible) - len(diverged)} "
+              "rejected/aborted; not counted).")
     if infeasible:
         md += ["", infeasible_section(infeasible)]
+    if diverged:
+        md += ["", diverged_section(diverged)]
     if outcomes:
         md += ["", "### How the trials ended", "", outcome_table(outcomes)]
     from tensegrity_eval.campaigns.campaign import ANALYSES

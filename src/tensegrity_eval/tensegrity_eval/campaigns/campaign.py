@@ -32,7 +32,8 @@ from tensegrity_sim.config import (ACTUATION_MODES, ENGINES, MIN_CONTACT_STIFFNE
 
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.trial.backend import FAULT_CLASSES, ForeignTraffic, RobotFault, fault_reason
+from tensegrity_eval.trial.backend import (FAULT_CLASSES, Diverged, ForeignTraffic, RobotChanged,
+                                           RobotFault, fault_reason)
 from tensegrity_eval.trial.executor import POLL, SETTLE_TIMEOUT, ExecutorSettings, TrialResult
 from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
 from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine,
@@ -469,6 +470,10 @@ class TrialSpec:
     #: robustness: the sample's model-form draws (the twin's SimConfig values; the
     #: numeric ones are in ``parameters`` too, recorded like the five)
     model_form: Mapping[str, Any] = field(default_factory=dict)
+    #: how many attempts of this trial diverged earlier in this run: a twin is
+    #: deterministic, so one that diverges again on a fresh retry is recorded as
+    #: ``diverged`` (never counted), not tried on and on
+    diverged_before: int = 0
 
 
 def plan(config: CampaignConfig) -> list[TrialSpec]:
@@ -653,8 +658,9 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
     config's executor settings), log every message of it and commit its record
     (``engine``: where it runs, recorded in the log's metadata). An aborted trial's log
     is dropped (it runs again), a tainted one -- another node's commands reached the
-    robot, or its firmware watchdog held the actuators mid-gait -- kept in
-    ``trials/tainted/``."""
+    robot, or the robot was interrupted (a firmware watchdog stop, a link drop and
+    reconnect, a firmware restart, a lifecycle deactivation, another robot on its port)
+    -- kept in ``trials/tainted/`` with the reason."""
     extra = trial_extra(spec, config.analysis)
     extra["engine"] = engine
     if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
@@ -684,13 +690,18 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
         if foreign and not result.reason.startswith(ForeignTraffic.fault):
             result = TrialResult("aborted", fault_reason(
                 ForeignTraffic(backend.foreign_text(foreign))), "unknown")
-        # and the robot must not have held its actuators on its own (a firmware watchdog
-        # stop: the link stalled mid-gait), whatever the trial's outcome looked like
-        take_stops = getattr(backend, "take_watchdog_stops", None)
-        stops = take_stops() if take_stops is not None else 0
-        if stops and result.outcome != "aborted":
-            result = TrialResult("aborted", fault_reason(
-                RobotFault(backend.watchdog_text(stops))), "unknown")
+        # and nothing may have interrupted the robot, whatever the trial's outcome looked
+        # like: a firmware watchdog stop (the link stalled mid-gait), a link drop and
+        # reconnect, a firmware restart, a lifecycle deactivation
+        take_fault = getattr(backend, "take_robot_fault", None)
+        interrupted = take_fault() if take_fault is not None else None
+        if interrupted and not result.reason.startswith(RobotFault.fault):
+            result = TrialResult("aborted", fault_reason(RobotFault(interrupted)), "unknown")
+        if (result.outcome == "aborted" and result.reason.startswith(Diverged.fault)
+                and spec.diverged_before and config.backend == "sim"):
+            result = TrialResult("diverged", f"{result.reason} (again on a fresh retry: "
+                                 "these parameters make the twin diverge; not counted)",
+                                 "unknown", result.travel, result.duration, result.phases)
         record = TrialRecord(
             campaign=config.campaign, trial_id=spec.trial_id, gait_id=spec.gait.gait_id,
             start_face=spec.gait.start_face, expected_face=spec.gait.expected_face,
@@ -700,7 +711,8 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
             sim_duration=(round(backend.now() * 1e9) - round(t0 * 1e9)) / 1e9,  # exact on ns
             code_version=code_version(), backend=config.backend)
         if record.outcome == "aborted":
-            if foreign or stops:
+            if foreign or interrupted or result.reason.startswith((RobotFault.fault,
+                                                                    RobotChanged.fault)):
                 # kept for inspection (with the commands that arrived, or the states of
                 # the stop), outside the trials a resume or report reads; it runs again
                 log.commit(record, extra, dest=tainted_path(trials_dir, spec.trial_id))
@@ -769,6 +781,14 @@ class CampaignSummary:
     #: worker processes lost (local and Dask engines), one entry per loss: its cause and
     #: how many unfinished trials went round again (not charged an attempt each)
     lost_workers: list[str] = field(default_factory=list)
+    #: robots the campaign stopped running trials on, and why (another robot answered on
+    #: one's port): their remaining trials are missing, resumable
+    stopped: list[str] = field(default_factory=list)
+    #: trials the twin diverged on twice (recorded ``diverged``: done, never counted)
+    diverged: int = 0
+    #: logged trials the robot or the twin refused (``rejected``): (trial id, reason);
+    #: not counted, so the campaign is not complete; they run again on resume
+    rejected: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def missing(self) -> list[str]:
@@ -777,7 +797,8 @@ class CampaignSummary:
 
     @property
     def complete(self) -> bool:
-        return not self.missing
+        """Every planned trial is counted, or said to be infeasible or diverged."""
+        return not self.missing and not self.rejected
 
     def faults(self) -> dict[str, int]:
         """Aborted attempts by fault class (``link lost``, ``foreign traffic``, ...), and
@@ -792,8 +813,10 @@ class CampaignSummary:
 
     def text(self, command_hint: str = "run the same command again") -> str:
         lines = [f"trials: {len(self.planned)} planned, {len(self.logged)} logged, {self.counted} "
-                 f"counted, {self.infeasible} infeasible, {len(self.aborted)} aborted attempt(s)"
-                 f", {self.restarts} worker restart(s)"]
+                 f"counted, {self.infeasible} infeasible, "
+                 + (f"{self.diverged} diverged, " if self.diverged else "")
+                 + (f"{len(self.rejected)} rejected, " if self.rejected else "")
+                 + f"{len(self.aborted)} aborted attempt(s), {self.restarts} worker restart(s)"]
         faults = self.faults()
         if faults:
             lines.append("faults of the run (aborted, run again; infeasible samples are not "
@@ -802,10 +825,22 @@ class CampaignSummary:
             lines.append(f"aborted {tid}: {why}")
         for why in self.lost_workers:
             lines.append(f"worker lost: {why}")
+        for why in self.stopped:
+            lines.append(f"STOPPED on a robot: {why}")
         for path, why in self.corrupt:
             lines.append(f"bad trial log moved to {path}: {why}")
-        if self.missing:
+        for tid, why in self.rejected:
+            lines.append(f"rejected {tid}: {why}")
+        if self.diverged:
+            lines.append(f"{self.diverged} trial(s) diverged twice on the twin (recorded as "
+                         "diverged, not counted; report.md lists them per gait)")
+        if self.missing or self.rejected:
             shown = ", ".join(self.missing[:10]) + (" ..." if len(self.missing) > 10 else "")
-            lines.append(f"INCOMPLETE: {len(self.missing)} planned trial(s) did not run: {shown}; "
-                         f"{command_hint} to resume (finished trials are kept)")
+            what = [f"{len(self.missing)} planned trial(s) did not run: {shown}"] \
+                if self.missing else []
+            if self.rejected:
+                what.append(f"{len(self.rejected)} trial(s) were rejected and not counted "
+                            "(they run again; fix what refused them first)")
+            lines.append(f"INCOMPLETE: {'; '.join(what)}; {command_hint} to resume "
+                         "(finished trials are kept)")
         return "\n".join(lines)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tensegrity_msgs_py.interfaces import ACTUATOR_STATE_TOPIC, ROBOT_STATE_TOPIC
+from tensegrity_msgs_py.interfaces import ACTUATOR_STATE_TOPIC, NOT_COUNTED, ROBOT_STATE_TOPIC
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
 
@@ -40,24 +40,29 @@ def _topic_is(topic: str, name: str) -> bool:
 
 
 def load_frames(path: str | Path) -> TrialFrames:
-    from rclpy.serialization import deserialize_message
-    from diagnostic_msgs.msg import DiagnosticArray
-    from sensor_msgs.msg import JointState
-
-    from tensegrity_msgs_py.conversions import actuator_state_from_msg, robot_state_from_msg
-
-    from mcap.exceptions import McapError
-
     from tensegrity_eval.logs.mcaplog import LogError, iter_messages, read_trial_metadata
 
     try:
         record, _extra = read_trial_metadata(path)
         title = f"{record.trial_id}: gait {record.gait_id} {record.start_face} -> " \
                 f"{record.final_face} ({record.outcome})"
-    except (LogError, McapError, OSError, ValueError, struct.error) as e:  # mcap's reader
+    except (LogError, OSError, ValueError, struct.error) as e:  # a damaged file: LogError
         raise RenderError(f"{path}: not a readable trial log ({e})") from None
+    try:
+        return _frames(path, iter_messages(path), title)
+    except LogError as e:  # damage past the trial record (mcaplog.reading)
+        raise RenderError(str(e)) from None
+
+
+def _frames(path: str | Path, messages, title: str) -> TrialFrames:
+    from rclpy.serialization import deserialize_message
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+
+    from tensegrity_msgs_py.conversions import actuator_state_from_msg, robot_state_from_msg
+
     times, nodes, faces, at, lengths = [], [], [], [], []
-    for topic, _type, data, _log, _pub in iter_messages(path):
+    for topic, _type, data, _log, _pub in messages:
         if _topic_is(topic, ROBOT_STATE_TOPIC):
             rs = robot_state_from_msg(deserialize_message(data, DiagnosticArray))
             if rs.nodes is not None:
@@ -162,7 +167,7 @@ def render_examples(outcomes, out_dir: str | Path, fps: int = 5, speed: float = 
     for o in sorted(outcomes, key=lambda o: o.record.trial_id):
         r = o.record
         kind = outcome_kind(r.outcome, r.start_face, r.final_face)
-        if kind in out or o.path is None or kind in ("infeasible", "rejected", "aborted"):
+        if kind in out or o.path is None or kind in NOT_COUNTED:
             continue
         name = f"example_{kind.replace(' ', '_')}.gif"
         try:

@@ -21,14 +21,18 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import Future
+from dataclasses import replace
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
-from tensegrity_eval.campaigns.campaign import (CampaignConfig, CampaignError, CampaignSummary, TrialOutcome, TrialSpec,
-                       dispatch_order, load_outcomes, plan, run_campaign_trial)
+from tensegrity_eval.campaigns.campaign import (TAINTED_DIR, CampaignConfig, CampaignError, CampaignSummary,
+                       TrialOutcome, TrialSpec, dispatch_order, load_outcomes, plan,
+                       run_campaign_trial, tainted_path)
 from tensegrity_eval.logs.mcaplog import remove_partials
 from tensegrity_eval.runtime.pool import WorkerLost
+from tensegrity_eval.trial.backend import Diverged, RobotChanged
+from tensegrity_msgs_py.interfaces import EPOCH_COUNTS, NOT_ACTIVE
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
@@ -175,6 +179,16 @@ class CampaignRunner:
                 raise CampaignError(f"{o.path} was run on physics {ran_on!r}, not "
                                     f"{self.config.physics!r}: use another --out (one folder "
                                     "per engine)")
+            if r.outcome == "rejected" and o.path is not None:
+                # refused last time (not counted): kept in trials/tainted/, run again
+                try:
+                    dest = tainted_path(self.trials_dir, r.trial_id)
+                    dest.parent.mkdir(exist_ok=True)
+                    os.replace(o.path, dest)
+                except OSError as e:
+                    raise CampaignError(f"cannot move the rejected trial {o.path} to "
+                                        f"{self.trials_dir / TAINTED_DIR}: {e.strerror}") from None
+                continue
             done[r.trial_id] = o
         planned = set(by_id)
         return ([s for s in specs if s.trial_id not in done],
@@ -208,8 +222,11 @@ class CampaignRunner:
                 planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
                 counted=sum(o.record.counted for o in results),
                 infeasible=sum(o.record.outcome == "infeasible" for o in results),
+                diverged=sum(o.record.outcome == "diverged" for o in results),
+                rejected=[(o.record.trial_id, o.record.reason) for o in results
+                          if o.record.outcome == "rejected"],
                 aborted=aborted, restarts=engine.restarts, corrupt=list(self.corrupt),
-                lost_workers=lost)
+                lost_workers=lost, stopped=list(getattr(engine, "stopped", ())))
             return self.summary
 
         try:
@@ -237,6 +254,9 @@ class CampaignRunner:
                             continue
                         if o.path is None:
                             aborted.append((spec.trial_id, o.record.reason))
+                            if o.record.reason.startswith(Diverged.fault):
+                                # once more on a fresh twin; diverging again is its outcome
+                                spec = replace(spec, diverged_before=spec.diverged_before + 1)
                             if retry:
                                 pending.append(spec)
                                 if bar is not None:
@@ -286,6 +306,8 @@ class BackendEngine:
         self.backends = list(backends)
         self.config, self.trials_dir, self.name = config, trials_dir, name
         self.restarts = 0
+        #: why a backend stopped taking trials (another robot answered on its port)
+        self.stopped: list[str] = []
         self._q: list[tuple[TrialSpec, Future]] = []
         self._cv = threading.Condition()
         self._closing = False
@@ -386,7 +408,18 @@ class BackendEngine:
                 if self._closing:  # stopping: the trial stays for the resume
                     fut.set_result((o, False))
                     return
-                go_on, retry = self._recover(backend)
+                if o.record.reason.startswith(RobotChanged.fault):
+                    # not the robot the campaign ran on: nothing more runs on it
+                    with self._cv:
+                        self.stopped.append(f"{getattr(backend, 'namespace', '?')}: "
+                                            f"{o.record.reason}")
+                    fut.set_result((o, False))
+                    return
+                try:
+                    go_on, retry = self._recover(backend, o.record.reason)
+                except BaseException:  # a stop signal while waiting for the robot
+                    fut.set_result((o, False))
+                    raise
                 fut.set_result((o, retry))
                 if not go_on:
                     return
@@ -399,14 +432,24 @@ class BackendEngine:
                     self._q.clear()
             ended.set()
 
-    def _recover(self, backend) -> tuple[bool, bool]:
-        """After an aborted trial: (whether this backend goes on, whether the trial may
-        run again). A worker we started is restarted; a robot we cannot restart leaves
-        the trial for the next resume; a worker that cannot be restarted leaves it to
-        the other (healthy) workers."""
+    def _recover(self, backend, reason: str) -> tuple[bool, bool]:
+        """After an aborted trial (``reason``): (whether this backend goes on, whether the
+        trial may run again). A worker we started is restarted; a robot we cannot restart
+        leaves the trial for the next resume -- but a divergence runs once more on a
+        user's sim node (its reset builds a fresh world), so that one that diverges again
+        is recorded; a worker that cannot be restarted leaves it to the other (healthy)
+        workers."""
         recover = getattr(backend, "recover", None)
         if recover is None or getattr(backend, "worker", None) is None:
-            return True, False
+            if NOT_ACTIVE in reason or EPOCH_COUNTS["activations"] in reason:
+                # its operator deactivated the robot (a pause): the trial runs again once
+                # it is active; a robot not activated in time ends this backend's run
+                wait_active = getattr(backend, "wait_active", None)
+                if wait_active is None:
+                    return True, False
+                active = wait_active(getattr(backend, "reset_timeout", 900.0))
+                return active, active
+            return True, reason.startswith(Diverged.fault)
         try:
             recover()
         except Exception:  # noqa: BLE001 - this backend is gone; others go on

@@ -50,6 +50,15 @@ class RobotFault(LinkLost):
     fault = "robot fault"
 
 
+class RobotChanged(RobotFault):
+    """Another robot answered on the robot's port (the hardware node refused it: other
+    capabilities or another identity after a reconnect). The trial is aborted, and the
+    campaign stops on this robot: its trials must all be the same robot's (resumable once
+    that robot is back)."""
+
+    fault = "robot changed"
+
+
 class ForeignTraffic(LinkLost):
     """Another node publishes on this robot's topics (before a trial), or a command that
     is not the campaign's own reached the robot during one: the trial is tainted,
@@ -68,8 +77,8 @@ def fault_reason(e: BaseException) -> str:
 
 #: The fault classes of an aborted attempt, as the summaries count them (a lost worker
 #: process of the local and Dask engines is counted once per loss, not per trial).
-FAULT_CLASSES = ("link lost", "physics diverged", "robot fault", "foreign traffic",
-                 "worker lost")
+FAULT_CLASSES = ("link lost", "physics diverged", "robot fault", "robot changed",
+                 "foreign traffic", "worker lost")
 
 
 class Backend(Protocol):

@@ -34,7 +34,7 @@ from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_eve
 from tensegrity_msgs_py.stop import Interrupted
 
 from tensegrity_eval.trial.backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
-                      RobotFault)
+                      RobotChanged, RobotFault)
 
 #: Topics a trial log records from the robot's namespace (logged under their fully
 #: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
@@ -147,9 +147,17 @@ class RosBackend:
         self._watching = False
         self._own: dict[tuple, int] = {}
         self._foreign: list[tuple[int, bytes]] = []
-        #: the robot's watchdog-stop count (RobotState.watchdog_stops) when the trial
-        #: began: a stop during the trial interrupted its gait
-        self._stops_at_begin: int | None = None
+        #: the robot's counts of interrupting events (RobotState.epochs(): watchdog stops,
+        #: link sessions, firmware restarts, activations) when the trial began: a rise
+        #: during the trial interrupted its gait
+        self._epochs_at_begin: dict[str, int] | None = None
+        #: the hardware node's word that another robot answered on its port (it refused
+        #: it): the campaign cannot go on with this robot
+        self._other_robot: str | None = None
+        #: the robot node's refusal of a command because its actuators are not enabled
+        #: (outside the active lifecycle state): a fault of the run
+        self._not_active: str | None = None
+        self._lifecycle: Any = None  # (get_state client, its request type), made on need
 
     def interrupt(self, on: bool = True) -> None:
         """While on, every wait of this backend raises :class:`Interrupted` within 0.5 s
@@ -224,7 +232,15 @@ class RosBackend:
         msg = deserialize_message(data, DiagnosticArray)
         mine = [s for s in msg.status if s.name.startswith(self._diag_prefix)]
         for s in mine:
-            if I.is_rejection(s.message):
+            if s.name == f"{self.target}: link":  # another robot on its port, or not (now)
+                with self._cv:
+                    self._other_robot = s.message if I.OTHER_ROBOT in s.message else None
+                    self._cv.notify_all()
+            if I.is_rejection(s.message) and I.NOT_ACTIVE in s.message:
+                with self._cv:
+                    self._not_active = s.message
+                    self._cv.notify_all()
+            elif I.is_rejection(s.message):
                 with self._cv:
                     self._rejection = s.message
                     self._cv.notify_all()
@@ -278,42 +294,79 @@ class RosBackend:
         if self._foreign:
             raise ForeignTraffic(self.foreign_text(list(self._foreign)))
 
-    # ---- watchdog stops of the robot ---------------------------------------------------------
-    def _stops_in_trial(self) -> int:
-        """The robot's watchdog stops since the trial began (its firmware heard nothing
-        from the host for 500 ms and held the actuators mid-gait). Call with the
-        condition held."""
+    # ---- events of the robot that interrupt a trial ----------------------------------------
+    def _epochs_in_trial(self) -> dict[str, int]:
+        """How often each event of :data:`~tensegrity_msgs_py.interfaces.EPOCH_COUNTS`
+        (a watchdog stop, a link drop and reconnect, a firmware restart, a lifecycle
+        re-activation) happened to the robot since the trial began: the ones that did.
+        Call with the condition held."""
         try:
             rs = self.robot_state()
         except Exception:  # noqa: BLE001 - a malformed state is not ours to judge here
-            return 0
-        n, base = (rs.watchdog_stops if rs is not None else None), self._stops_at_begin
-        if n is None:
-            return 0
-        if base is None or n < base:  # the first count seen, or the robot node restarted
-            self._stops_at_begin = n
-            return 0
-        return n - base
+            return {}
+        now = rs.epochs() if rs is not None else {}
+        base = self._epochs_at_begin
+        if not now:
+            return {}
+        if base is None or any(n < base.get(k, n) for k, n in now.items()):
+            # the first counts seen, or the robot node restarted (its counts from 0)
+            self._epochs_at_begin = now
+            return {}
+        return {k: n - base.get(k, n) for k, n in now.items() if n > base.get(k, n)}
 
-    def _check_watchdog(self) -> None:
-        """During a trial: a watchdog stop of the robot ends the trial at once."""
-        stops = self._stops_in_trial()
-        if stops:
-            raise RobotFault(self.watchdog_text(stops))
+    def _check_epochs(self) -> None:
+        """During a trial: an event that interrupted the robot ends the trial at once."""
+        events = self._epochs_in_trial()
+        if events:
+            raise RobotFault(self.epochs_text(events))
 
-    def watchdog_text(self, stops: int) -> str:
-        """Why a trial with ``stops`` watchdog stops is tainted."""
-        return (f"{stops} watchdog stop(s) of {self.ns or '/'} during the trial (its firmware "
-                "heard no host frame for 500 ms and held the actuators mid-gait: the link "
-                "stalled); the trial is tainted and runs again")
+    def epochs_text(self, events: Mapping[str, int]) -> str:
+        """Why a trial during which ``events`` (count by EPOCH_COUNTS key) happened is
+        tainted."""
+        what = "; ".join(f"{n} {I.EPOCH_COUNTS[k]}" for k, n in events.items())
+        return (f"{what} of {self.ns or '/'} during the trial; the trial is tainted and "
+                "runs again")
 
-    def take_watchdog_stops(self) -> int:
-        """How many watchdog stops the robot reported during the last trial (its state
-        up to the end of the trial, which :meth:`end_log` waits for); cleared."""
+    def take_robot_fault(self) -> str | None:
+        """Why the last trial was interrupted by the robot, whatever its outcome looked
+        like (None: it was not): an event of EPOCH_COUNTS during it (the robot's state up
+        to the end of the trial, which :meth:`end_log` waits for), or a command refused
+        because the robot's actuators were not enabled; cleared."""
         with self._cv:
-            out = self._stops_in_trial() if self._stops_at_begin is not None else 0
-            self._stops_at_begin = None
-        return out
+            events = self._epochs_in_trial() if self._epochs_at_begin is not None else {}
+            self._epochs_at_begin = None
+            refused, self._not_active = self._not_active, None
+        if events:
+            return self.epochs_text(events)
+        if refused is not None:
+            return f"{self.target} refused a command: {refused}"
+        return None
+
+    def wait_active(self, timeout: float) -> bool:
+        """Wait (up to ``timeout`` s) until the robot node is in its active lifecycle
+        state -- a deactivated hardware node is paused by its operator -- asking its
+        ``get_state`` service; True once it is (a node without lifecycle services: at
+        once). A stop signal ends the wait (Interrupted)."""
+        if self._lifecycle is None:
+            from lifecycle_msgs.srv import GetState
+
+            self._lifecycle = (self.node.create_client(GetState, f"{self.target}/get_state"),
+                               GetState.Request)
+        client, request = self._lifecycle
+        if not client.wait_for_service(timeout_sec=min(timeout, 5.0)):
+            return True  # not a managed node: nothing to wait for
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                if self._call(client, request(), min(5.0, left)).current_state.label == "active":
+                    return True
+            except LinkLost:
+                pass  # no answer in time: ask again
+            with self._cv:
+                self._cv.wait(0.5)
 
     # ---- trial logs ------------------------------------------------------------------------
     def begin_log(self, log: LogFn) -> None:
@@ -326,9 +379,10 @@ class RosBackend:
             self._window = (int(round(self.now() * 1e9)) + 1, 1 << 63)
             self.log = log
             self._watching, self._own, self._foreign = True, {}, []
-            self._stops_at_begin = None
-            if self.kind == "hw":  # only a robot has the count
-                self._stops_in_trial()  # its count now is the trial's base
+            self._epochs_at_begin = None
+            self._not_active = None
+            if self.kind == "hw":  # only a robot has the counts
+                self._epochs_in_trial()  # its counts now are the trial's base
 
     def end_log(self, timeout: float = 5.0) -> None:
         """Close the window at the current time, once the state streams have caught up
@@ -379,6 +433,9 @@ class RosBackend:
     def _check_alive(self) -> None:
         if self._interrupted:
             raise Interrupted(message=f"campaign interrupted; {self.target} left")
+        if self._other_robot is not None:
+            raise RobotChanged(f"{self._other_robot}; the campaign stops (its trials are "
+                               "this robot's)")
         if self.worker is not None and not self.worker.alive():
             raise LinkLost(f"sim worker {self.ns} {self.worker.exit_text()}")
 
@@ -485,8 +542,11 @@ class RosBackend:
             while not done():
                 self._check_alive()
                 self._check_foreign()
-                if self._watching and self.kind == "hw":  # only a robot has the count
-                    self._check_watchdog()
+                if self._watching and self.kind == "hw":  # only a robot has the counts
+                    self._check_epochs()
+                if self._not_active is not None:
+                    why, self._not_active = self._not_active, None
+                    raise RobotFault(f"{self.target} refused a command: {why}")  # not active
                 if self._diverged is not None:
                     why, self._diverged = self._diverged, None
                     raise Diverged(why)
@@ -495,9 +555,14 @@ class RosBackend:
                 self._cv.wait(0.2)
 
     def take_rejection(self) -> str | None:
-        """The robot's last 'rejected actuator command' diagnostic, once."""
+        """The robot's last 'rejected actuator command' diagnostic, once. A refusal
+        because the robot's actuators are not enabled (a hardware node deactivated) is
+        no rejection of the command: it raises RobotFault (the trial is aborted)."""
         with self._cv:
             r, self._rejection = self._rejection, None
+            refused, self._not_active = self._not_active, None
+        if refused is not None:
+            raise RobotFault(f"{self.target} refused a command: {refused}")
         return r
 
     def actuator_state(self) -> I.ActuatorState | None:
