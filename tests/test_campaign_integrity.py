@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.trial.backend import LinkLost, TwinBackend
-from tensegrity_eval.campaigns.campaign import CampaignError, load_config, load_outcomes
+from tensegrity_eval.trial.backend import BackendError, Diverged, LinkLost, TwinBackend
+from tensegrity_eval.campaigns.campaign import TAINTED_DIR, CampaignError, load_config, load_outcomes
 from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
 from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
 from tensegrity_sim.config import SimConfig
@@ -212,6 +212,44 @@ def test_a_full_disk_ends_the_campaign_with_the_path_and_keeps_finished_trials(s
     assert not runner.summary.complete
 
 
+@pytest.mark.parametrize("engine", ["local", "dask"])
+@pytest.mark.parametrize("disk", ["a full tmpfs", "fsync says ENOSPC"])
+def test_a_trial_log_the_local_or_dask_engine_cannot_write_leaves_no_part_file(
+        engine, disk, tmp_path, request, monkeypatch):
+    """Issue 34, item 4: on a full disk the local and Dask engines (the driver writes the
+    log a worker returned) left a 0-byte ``<trial>.mcap.part``; the graph engine's
+    TrialLog removes its .part (abandon). A failed write now leaves none either."""
+    import concurrent.futures
+    import errno
+    import os
+
+    from tensegrity_eval.campaigns.campaign import TrialOutcome
+    from tensegrity_eval.runtime.engines import ProcessEngine
+    from tensegrity_msgs_py.interfaces import TrialRecord
+
+    if disk == "a full tmpfs":
+        root = request.getfixturevalue("small_tmpfs")
+        with pytest.raises(OSError, match="No space"):  # fill it: nothing more fits
+            (root / "filler").write_bytes(b"\0" * (1 << 20))
+    else:  # where no tmpfs can be mounted: the disk is found full when the data is synced
+        root = tmp_path
+
+        def full(fd):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        monkeypatch.setattr(os, "fsync", full)
+    trials = root / "trials"
+    trials.mkdir()
+    record = TrialRecord("robustness", "g10-s000", 10, "TO-11", "TC-6", "TC-6", {}, 0, "success")
+    done: concurrent.futures.Future = concurrent.futures.Future()
+    done.set_result((TrialOutcome(record, {}, None), b"\0" * 4096))  # what a worker returns
+    eng = ProcessEngine(_config(), trials, engine)  # not entered: no workers needed
+    with pytest.raises(CampaignError, match=f"cannot write trial log {trials}/g10-s000.mcap: "
+                                            "No space left on device"):
+        eng.result(done)
+    assert sorted(p.name for p in trials.iterdir()) == []
+
+
 def test_a_flipped_byte_inside_a_chunk_of_messages_is_detected(tmp_path, finished):
     """The audit's case: a flipped byte inside a chunk was counted silently."""
     from rclpy.serialization import serialize_message
@@ -259,3 +297,74 @@ def test_resuming_into_a_directory_of_another_plan_is_refused(tmp_path, finished
                                                    "campaign": "other"})
     with pytest.raises(CampaignError, match="belongs to campaign 'robustness'"):
         CampaignRunner(renamed, tmp_path, [TwinBackend(twin)], progress=False).run()
+
+
+class _Refusing(TwinBackend):
+    """The twin, refusing the configuration of its first ``refusals`` trials (a robot
+    node that rejects the trial's values: logged ``rejected``, never counted)."""
+
+    def __init__(self, physics, refusals: int):
+        super().__init__(physics)
+        self.refusals = refusals
+
+    def configure(self, values) -> None:
+        if self.refusals > 0:
+            self.refusals -= 1
+            raise BackendError("the robot refused tendon_stiffness (planted)")
+        super().configure(values)
+
+
+def test_a_rejected_trial_keeps_the_campaign_incomplete_and_runs_again_on_resume(tmp_path, twin):
+    """A campaign was 'complete' with a rejected trial in it (logged, never counted, never
+    run again): complete means every repeat counted, infeasible or diverged."""
+    runner = CampaignRunner(_config(samples=1), tmp_path, [_Refusing(twin, 1)], progress=False)
+    runner.run()
+    s = runner.summary
+    assert not s.complete and s.missing == [] and s.counted == 0
+    assert s.rejected == [("g10-s000", "the robot refused tendon_stiffness (planted)")]
+    assert "INCOMPLETE: 1 trial(s) were rejected and not counted" in s.text()
+    again = CampaignRunner(_config(samples=1), tmp_path, [TwinBackend(twin)], progress=False)
+    outcomes = again.run()
+    assert again.summary.complete and again.summary.counted == 1
+    assert [o.record.outcome for o in outcomes] != ["rejected"]
+    kept = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
+    assert [p.name for p in kept] == ["g10-s000.mcap"]  # the refusal, kept for inspection
+
+
+class _Diverging(TwinBackend):
+    """A twin worker that diverges at the reset of its first ``times`` trials (restarted
+    after each, as the graph engine restarts a sim worker)."""
+
+    def __init__(self, physics, times: int):
+        super().__init__(physics)
+        self.times, self.worker = times, object()
+
+    def reset(self) -> str:
+        if self.times > 0:
+            self.times -= 1
+            raise Diverged("the simulation diverged (planted)")
+        return super().reset()
+
+    def recover(self) -> None:
+        pass
+
+
+def test_a_trial_that_diverges_again_on_a_fresh_retry_is_recorded_once_as_diverged(tmp_path, twin):
+    """A deterministic twin that diverges diverges again: the campaign tried it three
+    times, exited 3 and said 'run again to resume' on every resume."""
+    runner = CampaignRunner(_config(samples=1), tmp_path, [_Diverging(twin, 5)], progress=False)
+    outcomes = runner.run()
+    s = runner.summary
+    assert [a[0] for a in s.aborted] == ["g10-s000"]  # one retry, not three
+    assert [o.record.outcome for o in outcomes] == ["diverged"]
+    assert not outcomes[0].record.counted and s.complete and s.diverged == 1
+    assert "1 trial(s) diverged twice on the twin" in s.text()
+    record, _ = validate_trial_file(tmp_path / "trials" / "g10-s000.mcap")
+    assert record.outcome == "diverged" and "again on a fresh retry" in record.reason
+
+
+def test_a_trial_that_diverges_once_is_run_again_and_counted(tmp_path, twin):
+    runner = CampaignRunner(_config(samples=1), tmp_path, [_Diverging(twin, 1)], progress=False)
+    outcomes = runner.run()
+    assert [a[0] for a in runner.summary.aborted] == ["g10-s000"]
+    assert outcomes[0].record.counted and runner.summary.diverged == 0

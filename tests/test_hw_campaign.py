@@ -162,7 +162,7 @@ def one_robot_fault(ros, tmp_path, *emulator_args: str) -> str:
     outcomes, _ = run_hw_campaign(ros, tmp_path, 1, *emulator_args, summary=summary)
     s = summary[0]
     assert outcomes == [] and s.infeasible == 0 and s.missing == ["g10-r000"]
-    assert [tid for tid, _ in s.aborted] == ["g10-r000"]
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
     assert s.faults() == {"robot fault": 1}
     assert trial_files(tmp_path / "trials") == []
     return s.aborted[0][1]
@@ -283,7 +283,7 @@ def test_a_lifecycle_deactivation_mid_trial_aborts_it_and_it_runs_again_once_act
         [("g10-r000", "success"), ("g10-r001", "success")]
     assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
     why = s.aborted[0][1]
-    assert why.startswith("robot fault: ") and (I.EPOCH_COUNTS["activations"] in why
+    assert why.startswith("robot fault: ") and (I.EPOCH_COUNTS["activations"][0] in why
                                                or I.NOT_ACTIVE in why), why
     tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
     assert [p.name for p in tainted] == ["g10-r000.mcap"]

@@ -97,6 +97,21 @@ def test_robot_state_carries_the_hardware_watchdog_stop_count_and_the_twin_none(
     assert C.robot_state_from_msg(twin).watchdog_stops is None
 
 
+def test_robot_state_carries_the_robots_link_epochs_and_identity_and_the_twin_none():
+    st = RobotState(face="TC-6", settled=True, source="hw", stamp_ns=7, watchdog_stops=0,
+                    link_sessions=2, firmware_restarts=1, activations=3,
+                    firmware="firmware 1.1.0, capabilities 0x0005, 6 actuators, STATE 50 Hz")
+    msg = C.robot_state_to_msg(st)
+    values = {kv.key: kv.value for kv in msg.status[0].values}
+    assert (values["link_sessions"], values["firmware_restarts"], values["activations"]) == \
+        ("2", "1", "3")
+    assert C.robot_state_from_msg(msg) == st
+    assert st.epochs() == {"watchdog_stops": 0, "link_sessions": 2, "firmware_restarts": 1,
+                           "activations": 3}
+    twin = C.robot_state_from_msg(C.robot_state_to_msg(RobotState(face="TC-1", settled=True)))
+    assert twin.epochs() == {} and twin.firmware is None
+
+
 @pytest.mark.parametrize("value", ["-1", "1.5", "two", "\u00b2"])
 def test_robot_state_with_a_watchdog_stop_count_that_is_not_a_count_is_rejected(value):
     msg = C.robot_state_to_msg(RobotState(face="TC-1", settled=True, watchdog_stops=0))

@@ -357,17 +357,17 @@ class RobotState:
 
 
 #: The robot-state counts of events that interrupt a trial on a robot (the hardware node
-#: counts them from its start; the twin has none), with what each event did, for the
+#: counts them from its start; the twin has none): (what happened, what it did), for the
 #: reason a tainted trial is recorded with.
 EPOCH_COUNTS = {
-    "watchdog_stops": "watchdog stop(s) (the firmware heard no host frame for 500 ms and "
-                      "held the actuators mid-gait: the link stalled)",
-    "link_sessions": "link drop(s) and reconnect(s) (the robot node's STOP at link-up "
-                     "stopped the gait)",
-    "firmware_restarts": "firmware restart(s) with the link up (the firmware's clock ran "
-                         "backwards: its targets and any command in flight were lost)",
-    "activations": "lifecycle re-activation(s) (the robot node was deactivated, which "
-                   "stops the actuators, and activated again)",
+    "watchdog_stops": ("watchdog stop(s)", "the firmware heard no host frame for 500 ms and "
+                       "held the actuators mid-gait: the link stalled"),
+    "link_sessions": ("link drop(s) and reconnect(s)", "the robot node's STOP at link-up "
+                      "stopped the gait"),
+    "firmware_restarts": ("firmware restart(s)", "the firmware's clock ran backwards: its "
+                          "targets and any command in flight were lost"),
+    "activations": ("lifecycle re-activation(s)", "the robot node was deactivated, which "
+                    "stops the actuators, and activated again"),
 }
 
 #: Outcomes of a trial. ``aborted`` (link loss, operator cancel) and ``rejected`` (the

@@ -171,11 +171,19 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
     # for 72 trials), whose per-spin wait-set rebuild dominated the eval node's CPU
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    stopping = threading.Event()
+
     def spin() -> None:
         try:
             executor.spin()
         except ExternalShutdownException:  # the context went down under it: the end
             pass
+        except Exception as e:  # noqa: BLE001 - an entity destroyed under a late wake-up
+            # (rclpy's InvalidHandle) while stopping is the end too; before, it is said
+            # once, without a traceback from a thread the interpreter is shutting down
+            if not stopping.is_set():
+                print(f"tensegrity-eval: the ROS executor stopped: {type(e).__name__}: {e}",
+                      file=sys.stderr)
 
     spinner = threading.Thread(target=spin, daemon=True, name="eval-spin")
     spinner.start()
@@ -187,6 +195,7 @@ def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
                                 f"{os.environ.get('ROS_DOMAIN_ID', '0')}?)")
         yield backends
     finally:
+        stopping.set()
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=5.0)
 

@@ -441,7 +441,7 @@ class BackendEngine:
         workers."""
         recover = getattr(backend, "recover", None)
         if recover is None or getattr(backend, "worker", None) is None:
-            if NOT_ACTIVE in reason or EPOCH_COUNTS["activations"] in reason:
+            if NOT_ACTIVE in reason or EPOCH_COUNTS["activations"][0] in reason:
                 # its operator deactivated the robot (a pause): the trial runs again once
                 # it is active; a robot not activated in time ends this backend's run
                 wait_active = getattr(backend, "wait_active", None)

@@ -323,9 +323,10 @@ class RosBackend:
     def epochs_text(self, events: Mapping[str, int]) -> str:
         """Why a trial during which ``events`` (count by EPOCH_COUNTS key) happened is
         tainted."""
-        what = "; ".join(f"{n} {I.EPOCH_COUNTS[k]}" for k, n in events.items())
-        return (f"{what} of {self.ns or '/'} during the trial; the trial is tainted and "
-                "runs again")
+        what = ", ".join(f"{n} {I.EPOCH_COUNTS[k][0]}" for k, n in events.items())
+        how = "; ".join(I.EPOCH_COUNTS[k][1] for k in events)
+        return (f"{what} of {self.ns or '/'} during the trial ({how}); the trial is tainted "
+                "and runs again")
 
     def take_robot_fault(self) -> str | None:
         """Why the last trial was interrupted by the robot, whatever its outcome looked
@@ -471,7 +472,9 @@ class RosBackend:
                          and self._pub.get_subscription_count() > 0)
             if ready:
                 self._learn_stepping(max(1.0, deadline - time.monotonic()))
-                return True
+                # a robot still activating (hw_node's autostart) is not ready: its first
+                # activation would fall inside the first trial
+                return self.kind != "hw" or self.wait_active(max(1.0, deadline - time.monotonic()))
             with self._cv:
                 left = deadline - time.monotonic()
                 if left <= 0:
