@@ -81,3 +81,65 @@ def test_cancel_stops_the_campaign_keeps_the_finished_trials_and_it_resumes(ros,
     again = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     assert len(trial_files(out / "trials")) == 6
+
+
+def test_the_result_of_a_stopped_campaign_says_why_and_what_was_done():
+    from tensegrity_eval.nodes.progress import stopped_text
+
+    p = Progress(total=6, before=1, successes_before=1)
+    p.add("success")
+    p.add("failure")
+    assert stopped_text(p, "cancelled through ~/cancel", "start it again").splitlines() == [
+        "campaign cancelled through ~/cancel: 3 of 6 planned trials logged (1 found on disk "
+        "when it started, 2 run now: 1 failure, 1 success); 2 success(es) in all",
+        "INCOMPLETE: 3 planned trial(s) did not run; every finished trial is kept: start it "
+        "again to resume"]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_cancelled_campaign_publishes_its_result_saying_so_and_what_was_done(ros, tmp_path):
+    """Issue 34, item 4: after ~/cancel the node exited without a ~/result, so whoever
+    waited on it waited for ever. It now says the campaign was cancelled, and how far."""
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from conftest import spin_until
+    from tensegrity_msgs_py.interfaces import OPERATOR_QOS
+
+    out = tmp_path / "out"
+    ns = f"/cancelled_{os.getpid()}"
+    proc = subprocess.Popen([sys.executable, "-m", "tensegrity_eval.nodes.eval_node",
+                             "--ros-args", "-r", f"__ns:={ns}", "-p", "samples:=8", "-p",
+                             "gaits:=[10]", "-p", "workers:=1", "-p", f"out:={out}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = ros.create_node("cancelled_client", namespace=ns)
+    progress: list[dict] = []
+    results: list[str] = []
+    qos = OPERATOR_QOS.to_rclpy()
+    node.create_subscription(String, f"{ns}/eval_node/progress",
+                             lambda m: progress.append(json.loads(m.data)), qos)
+    node.create_subscription(String, f"{ns}/eval_node/result", lambda m: results.append(m.data),
+                             qos)
+    cancel = node.create_client(Trigger, f"{ns}/eval_node/cancel")
+    try:
+        assert spin_until(node, lambda: any(g["done"] >= 1 for g in progress), 240), progress
+        assert cancel.wait_for_service(timeout_sec=30)
+        fut = cancel.call_async(Trigger.Request())
+        assert spin_until(node, fut.done, 60) and fut.result().success
+        assert spin_until(node, lambda: bool(results), 60), "no ~/result after ~/cancel"
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(60)
+        node.destroy_node()
+    kept = len(trial_files(out / "trials"))
+    assert 1 <= kept < 8
+    (result,) = results
+    first, second = result.splitlines()
+    assert first.startswith(f"campaign cancelled through ~/cancel: {kept} of 8 planned trials "
+                            f"logged (0 found on disk when it started, {kept} run now: "), result
+    assert second == (f"INCOMPLETE: {8 - kept} planned trial(s) did not run; every finished "
+                      "trial is kept: start eval_node again with the same parameters to resume")

@@ -14,7 +14,7 @@ from std_msgs.msg import String
 
 from hwtools import start_emulator, start_hw_node
 from simclient import stop_process
-from tensegrity_eval.campaigns.campaign import TAINTED_DIR, load_config
+from tensegrity_eval.campaigns.campaign import ROBOT_FIRMWARE_KEY, TAINTED_DIR, load_config
 from tensegrity_eval.runtime.graph import run_campaign
 from tensegrity_eval.logs.mcaplog import (PART_SUFFIX, iter_messages, read_trial_metadata,
                                           read_trial_record, trial_files)
@@ -127,6 +127,8 @@ def test_a_gait_runs_through_the_serial_link_with_the_operator_in_the_loop(ros, 
     assert sum(p.startswith("Place the robot on TO-5") for p in prompts) == 2
     for o in outcomes:
         assert o.record.backend == "hw" and o.record.parameters == {}
+        # which robot ran it: the identity its firmware announced
+        assert o.extra[ROBOT_FIRMWARE_KEY].startswith("firmware 1.1."), o.extra
         assert o.record.outcome in ("success", "failure")
         assert o.record.final_face.startswith(("TC", "TO")) or o.record.final_face == "none"
     # the twin behind the firmware rolls like the twin: the gait's design outcome

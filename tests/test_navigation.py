@@ -237,3 +237,47 @@ def test_the_navigator_help_lists_its_parameters_and_starts_nothing(capsys, monk
     out = capsys.readouterr().out
     assert all(f"  {n} = " in out for n in NAVIGATOR_PARAMETERS)
     assert "one of robust, fewest, recovery" in out
+
+
+@pytest.mark.ros
+def test_navigate_stopped_by_a_signal_says_what_was_done_and_promises_no_resume(
+        model, tmp_path, monkeypatch, capsys):
+    """Issue 34, item 4: a navigation stopped by SIGINT/SIGTERM said "finished trials are
+    kept: run the same command again to resume" -- nothing resumes a navigation. It now
+    says it was stopped, after how many gaits, and where the log of them is."""
+    import os
+    import signal
+
+    from tensegrity_eval.cli import main
+    from tensegrity_eval.logs.mcaplog import read_trial_metadata
+    from tensegrity_eval.nodes import navigator_node
+
+    real = navigator_node.navigate
+
+    def stopped_after_one_gait(*args, on_gait=None, **kwargs):
+        def landed(record):
+            if on_gait is not None:
+                on_gait(record)
+            os.kill(os.getpid(), signal.SIGTERM)  # as `kill PID` would, mid-navigation
+
+        return real(*args, on_gait=landed, **kwargs)
+
+    monkeypatch.setattr(navigator_node, "navigate", stopped_after_one_gait)
+    path = tmp_path / "model.json"
+    model.save(path)
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        code = main(["navigate", "--goal", "0.25,0", "--model", str(path), "--step-limit",
+                     "10", "--out", str(tmp_path / "nav")])
+    finally:  # the command leaves them ignored after a stop: the rest of the run needs them
+        signal.signal(signal.SIGINT, handlers[0])
+        signal.signal(signal.SIGTERM, handlers[1])
+    err = capsys.readouterr().err.strip().splitlines()
+    log = tmp_path / "nav" / "navigation.mcap"
+    assert code == 143
+    assert err[-1] == ("tensegrity-eval navigate: stopped by SIGTERM after 1 gait(s), goal not "
+                       f"reached; the run so far is logged in {log}"), err
+    assert not any("resume" in line for line in err)
+    record, extra = read_trial_metadata(log)  # the gait done is there, the stop its reason
+    assert record.outcome == "aborted" and record.reason == "stopped by SIGTERM"
+    assert len(json.loads(extra["gait_records"])) == 1

@@ -86,3 +86,59 @@ def test_replay_without_a_namespace_publishes_under_the_canonical_names(trial_lo
     moved = replay_topics(trial_log, "/robot2")
     assert moved["/actuator_state"] == ("/robot2/actuator_state", "actuator_state")
     assert moved["/tf"][0] == "/tf"
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    """A trial log of the campaign's own writer, its messages in one chunk (no campaign run)."""
+    from rclpy.serialization import serialize_message
+
+    from tensegrity_eval.logs.mcaplog import TrialLog
+
+    path = tmp_path_factory.mktemp("damaged") / "g01-s000.mcap"
+    with TrialLog(path) as log:
+        for k in range(300):
+            msg = JointState(name=["A1"], position=[0.2 + k * 1e-5])
+            log.write("actuator_state", "sensor_msgs/msg/JointState", I.STATE_QOS,
+                      serialize_message(msg), k * 10_000_000)
+        log.commit(I.TrialRecord("replay", "g01-s000", 1, "TC-6", "TO-11", "TO-11", {}, 0,
+                                 "success"))
+    return path
+
+
+def _damage(path, how: str) -> bytes:
+    from mcap.reader import make_reader
+
+    data = path.read_bytes()
+    if how == "truncated":  # a copy cut short, a disk that filled up
+        return data[:len(data) // 2]
+    if how == "cut in its summary":
+        return data[:-40]
+    if how == "a flipped byte in its chunk":  # the summary reads: the damage shows later
+        with open(path, "rb") as fh:
+            (chunk,) = make_reader(fh).get_summary().chunk_indexes
+        out = bytearray(data)
+        out[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+        return bytes(out)
+    return b"not an mcap file"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["truncated", "cut in its summary", "a flipped byte in its chunk",
+                                 "not an mcap"])
+def test_replay_of_a_damaged_log_is_one_line_naming_the_file(small_log, tmp_path, how):
+    """Issue 34, item 4: a truncated log gave mcap's RecordLengthLimitExceeded as a
+    traceback (render gave one line). Every way mcap's reader fails on a damaged file
+    is one line naming the file, exit 2."""
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(_damage(small_log, how))
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "replay", str(bad),
+                        "--delay", "0", "--rate", "0"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith(f"tensegrity-eval replay: {bad}: not a readable MCAP file, "
+                           "truncated or corrupt ("), line
+    if how == "a flipped byte in its chunk":
+        assert "CRCValidationError" in line and "0 message(s) were published before it" in line

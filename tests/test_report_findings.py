@@ -129,6 +129,36 @@ def test_a_folder_with_two_designs_is_refused_with_the_reason(tmp_path, capsys):
     assert not (tmp_path / "findings.csv").exists()
 
 
+@pytest.mark.parametrize("case", ["two designs", "no robustness trials",
+                                  "two designs in one engine of --physics both"])
+def test_a_refused_findings_run_writes_nothing(tmp_path, capsys, case):
+    """Issue 34, item 4: a folder of two designs was refused only after report.md had
+    been written there. The designs are checked first: the folder stays as it was (a
+    bad log in it is not moved to corrupt/ either)."""
+    if case == "two designs":
+        folders = [tmp_path]
+        write_campaign(tmp_path, gaits=[1])
+        write_campaign(tmp_path, gaits=[10], design={"physics": "mujoco"})
+    elif case == "no robustness trials":
+        folders = [tmp_path]
+        write_campaign(tmp_path, gaits=[1], analysis="sensitivity")
+    else:  # pybullet/ is fine, mujoco/ mixes two: neither report is written
+        folders = [tmp_path / "pybullet", tmp_path / "mujoco"]
+        write_campaign(folders[0], gaits=[1])
+        write_campaign(folders[1], gaits=[1], design={"physics": "mujoco"})
+        write_campaign(folders[1], gaits=[10], design={"physics": "mujoco",
+                                                       "actuation": "per_actuator"})
+    for f in folders:
+        (f / "trials" / "g99-s000.mcap").write_bytes(b"not an mcap")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    assert main(["report", str(tmp_path), "--findings"]) == 2
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+    (line,) = capsys.readouterr().err.strip().splitlines()  # the reason, and only it
+    assert line.startswith("tensegrity-eval report --findings: ")
+    assert ("no robustness trials" if case == "no robustness trials"
+            else "the trials record 2 designs") in line
+
+
 def test_a_sensitivity_campaign_has_no_findings_to_test(tmp_path, capsys):
     write_campaign(tmp_path, gaits=[1], analysis="sensitivity")
     assert main(["report", str(tmp_path), "--findings"]) == 2

@@ -695,6 +695,13 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
         # reconnect, a firmware restart, a lifecycle deactivation
         take_fault = getattr(backend, "take_robot_fault", None)
         interrupted = take_fault() if take_fault is not None else None
+        if config.backend == "hw":  # which robot ran it (its firmware's identity)
+            try:
+                rs = backend.robot_state()
+            except Exception:  # noqa: BLE001 - a malformed state names no robot
+                rs = None
+            if rs is not None and rs.firmware:
+                extra[ROBOT_FIRMWARE_KEY] = rs.firmware
         if interrupted and not result.reason.startswith(RobotFault.fault):
             result = TrialResult("aborted", fault_reason(RobotFault(interrupted)), "unknown")
         if (result.outcome == "aborted" and result.reason.startswith(Diverged.fault)
@@ -722,6 +729,9 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
         return TrialOutcome(record, extra, log.commit(record, extra))
 
 
+#: A hardware trial's log metadata key for the robot that ran it (RobotState.firmware:
+#: version, capabilities, actuators and STATE rate from its HELLO).
+ROBOT_FIRMWARE_KEY = "robot_firmware"
 #: Where a tainted trial's log is kept (``trials/tainted/``): never read as a result.
 TAINTED_DIR = "tainted"
 

@@ -36,6 +36,25 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Exit codes: 0 reached, 3 not reached, 2 bad input, 1 an error, 128 + signal
+    (130 SIGINT, 143 SIGTERM) stopped by a signal: the gaits done so far are logged;
+    nothing resumes a navigation (run it again for a new one)."""
+    from tensegrity_eval.nodes.navigator_node import NavigationStopped
+
+    try:
+        return _navigate(args)
+    except NavigationStopped as e:  # nothing resumes a navigation: say what there is
+        print(f"tensegrity-eval navigate: stopped by {_signal_name(e)} after {e.gaits} "
+              f"gait(s), goal not reached; the run so far is logged in {e.log}",
+              file=sys.stderr)
+        return _stopped_code(e)
+    except KeyboardInterrupt as e:  # before the gaits began: nothing was logged
+        print(f"tensegrity-eval navigate: stopped by {_signal_name(e)} before the first gait; "
+              "nothing was logged", file=sys.stderr)
+        return _stopped_code(e)
+
+
+def _navigate(args) -> int:
     from tensegrity_eval.runtime.runner import EvalError
     from tensegrity_eval.nodes.navigator_node import run_navigation
     from tensegrity_eval.planning.planner import PlannerError, PlannerSettings, State, check_goal
@@ -65,3 +84,17 @@ def run(args) -> int:
     print(f"{'reached' if res.reached else 'NOT reached'}: {res.reason}; {res.gaits} gaits, "
           f"{res.duration:.0f} s robot time; log {mcap}, plot {png}")
     return 0 if res.reached else 3
+
+
+def _signal_name(e: KeyboardInterrupt) -> str:
+    """The stop signal's name (``SIGTERM``; a KeyboardInterrupt without one: interrupt)."""
+    import signal
+
+    signum = getattr(e, "signum", None)
+    return signal.Signals(signum).name if signum is not None else "interrupt"
+
+
+def _stopped_code(e: KeyboardInterrupt) -> int:
+    """128 + the stop signal's number, as the other commands exit (130 without one)."""
+    signum = getattr(e, "signum", None)
+    return 130 if signum is None else 128 + int(signum)

@@ -23,14 +23,22 @@ def run(args) -> int:
     from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.logs.replay import replay
 
-    ensure_rclpy()
+    own = ensure_rclpy()
+    node = None
     try:
         node = rclpy.create_node("replay")
         n = replay(node, args.file, rate=args.rate, namespace=args.namespace, delay=args.delay)
         print(f"published {n} messages from {args.file}")
         return 0
-    except LogError as e:
+    except LogError as e:  # a damaged file included (mcaplog.reading): one line
         print(f"tensegrity-eval replay: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # not readable at all (a folder, no permission)
+        print(f"tensegrity-eval replay: cannot read {args.file}: {e.strerror or e}",
+              file=sys.stderr)
+        return 2
     finally:
-        rclpy.shutdown()
+        if node is not None:
+            node.destroy_node()
+        if own:  # a context this command started (not a caller's, e.g. a test's)
+            rclpy.shutdown()

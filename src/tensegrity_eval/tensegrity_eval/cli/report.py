@@ -3,7 +3,9 @@ logs (:func:`..report.write_report`; bad logs moved to trials/corrupt/)."""
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 
 def add_parser(sub) -> None:
@@ -16,31 +18,82 @@ def add_parser(sub) -> None:
     rp.set_defaults(func=run, findings=False)
 
 
+class ReportError(RuntimeError):
+    """The report is not made and nothing is written; the text says why (exit 2)."""
+
+    def __init__(self, text: str, command: str = "report"):
+        super().__init__(text)
+        self.command = command  #: how the message is prefixed (``report --findings``)
+
+
+@dataclass
+class _Logs:
+    """A campaign folder's trial logs, read and checked; nothing written yet."""
+
+    dir: Path
+    outcomes: list  #: of the valid logs
+    damaged: list[tuple[Path, str]]  #: (bad log, why), still in place
+    design: Any = None  #: the findings' :class:`~.findings.CampaignDesign` (``--findings``)
+
+
 def run(args) -> int:
-    from tensegrity_eval.campaigns.campaign import load_outcomes
-    from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.analysis.study import BOTH
 
     trials = Path(args.dir) / "trials"
     if not trials.is_dir() and all((Path(args.dir) / e / "trials").is_dir() for e in BOTH):
         return _report_both(args)
-    if not trials.is_dir():
-        print(f"tensegrity-eval report: {trials} does not exist", file=sys.stderr)
-        return 2
-    bad: list = []
-    stuck: list = []  # bad logs a read-only trials/ keeps in place
     try:
-        outcomes = load_outcomes(trials, bad, stuck)
-    except (LogError, ValueError, OSError) as e:
-        print(f"tensegrity-eval report: {e}", file=sys.stderr)
+        logs = _read(Path(args.dir), args.findings)
+    except ReportError as e:
+        print(f"tensegrity-eval {e.command}: {e}", file=sys.stderr)
         return 2
+    return _write(logs)
+
+
+def _read(directory: Path, findings: bool) -> _Logs:
+    """Every trial log in ``directory/trials`` validated
+    (:func:`~tensegrity_eval.logs.mcaplog.validate_trial_file`), and with ``findings``
+    the design checked, before anything is moved or written: a refused run (ReportError)
+    leaves the folder as it was."""
+    from tensegrity_eval.analysis import findings as F
+    from tensegrity_eval.campaigns.campaign import TrialOutcome
+    from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
+
+    trials = directory / "trials"
+    if not trials.is_dir():
+        raise ReportError(f"{trials} does not exist")
+    logs = _Logs(directory, [], [])
+    try:
+        for p in trial_files(trials):
+            try:
+                record, extra = validate_trial_file(p)
+            except LogError as e:
+                logs.damaged.append((p, str(e)))
+                continue
+            logs.outcomes.append(TrialOutcome(record, extra, p))
+    except OSError as e:
+        raise ReportError(f"cannot read {trials}: {e.strerror or e}") from None
+    if findings:
+        try:
+            logs.design = F.campaign_design(logs.outcomes)
+        except F.FindingsError as e:
+            raise ReportError(str(e), "report --findings") from None
+    return logs
+
+
+def _write(logs: _Logs) -> int:
+    """The report (and with a design, the findings) of what :func:`_read` found, the bad
+    logs moved to ``trials/corrupt/``; the exit status."""
     from tensegrity_eval.analysis.report import write_report
 
+    bad, stuck = _set_aside(logs.damaged)
+    outcomes, directory, trials = logs.outcomes, logs.dir, logs.dir / "trials"
     campaigns = sorted({o.record.campaign for o in outcomes})
     try:
-        files = write_report(outcomes, args.dir, title=", ".join(campaigns))
+        files = write_report(outcomes, directory, title=", ".join(campaigns))
     except OSError as e:
-        print(f"tensegrity-eval report: cannot write to {args.dir}: {e.strerror}", file=sys.stderr)
+        print(f"tensegrity-eval report: cannot write to {directory}: {e.strerror}",
+              file=sys.stderr)
         return 2
     for path, why in bad:
         print(f"tensegrity-eval report: left out a bad trial log, moved to {path}: {why}",
@@ -48,7 +101,7 @@ def run(args) -> int:
     for _path, why in stuck:
         print(f"tensegrity-eval report: left out a bad trial log: {why}", file=sys.stderr)
     print(f"{len(outcomes)} trials; report: {files['report']}")
-    tested = _findings(outcomes, Path(args.dir)) if args.findings else 0
+    tested = _findings(outcomes, logs.design, directory) if logs.design is not None else 0
     if bad or stuck:
         print(f"{len(bad) + len(stuck)} bad trial log(s) left out"
               f"{f' ({len(stuck)} could not be moved to corrupt/)' if stuck else ''}; "
@@ -58,16 +111,29 @@ def run(args) -> int:
     return tested
 
 
-def _findings(outcomes, out: Path) -> int:
-    """F1-F3 of the campaign's trials -> findings.csv, findings.md; the pooled rows printed."""
+def _set_aside(damaged: list[tuple[Path, str]]
+               ) -> tuple[list[tuple[Path, str]], list[tuple[Path, str]]]:
+    """The bad logs moved to ``trials/corrupt/``, as :func:`.campaign.load_outcomes` does
+    for ``report``: ([(new path, why)], [(log left in place, why)] where it cannot be moved,
+    a read-only ``trials/``)."""
+    from tensegrity_eval.logs.mcaplog import quarantine
+
+    bad, stuck = [], []
+    for p, why in damaged:
+        try:
+            bad.append((quarantine(p), why))
+        except OSError as q:
+            stuck.append((p, f"{why}; it cannot be moved to {p.parent / 'corrupt'}: "
+                             f"{q.strerror or q}"))
+    return bad, stuck
+
+
+def _findings(outcomes, design, out: Path) -> int:
+    """F1-F3 of the campaign's trials (of ``design``, checked before the report was
+    written) -> findings.csv, findings.md; the pooled rows printed."""
     from tensegrity_eval import code_version
     from tensegrity_eval.analysis import findings as F
 
-    try:
-        design = F.campaign_design(outcomes)
-    except F.FindingsError as e:
-        print(f"tensegrity-eval report --findings: {e}", file=sys.stderr)
-        return 2
     trials = F.trials_from_outcomes(outcomes)
     rows = F.findings(trials)
     header = (f"Tested by `tensegrity-eval report {out} --findings` at commit {code_version()} "
@@ -95,14 +161,16 @@ def _findings(outcomes, out: Path) -> int:
 
 def _report_both(args) -> int:
     """``report DIR`` of ``campaign --physics both``: each engine's report, then engines.md."""
-    import argparse
-
     from tensegrity_eval import code_version
     from tensegrity_eval.analysis.crossengine import CrossEngineError, holds_table, write
     from tensegrity_eval.analysis.study import BOTH
 
-    codes = [run(argparse.Namespace(dir=str(Path(args.dir) / e), findings=args.findings))
-             for e in BOTH]
+    try:  # both engines' logs checked before either's report is written
+        logs = [_read(Path(args.dir) / e, args.findings) for e in BOTH]
+    except ReportError as e:
+        print(f"tensegrity-eval {e.command}: {e}", file=sys.stderr)
+        return 2
+    codes = [_write(one) for one in logs]
     try:
         md, _csv, rows = write(Path(args.dir) / BOTH[0], Path(args.dir) / BOTH[1], args.dir,
                                f"Rebuilt by `tensegrity-eval report {args.dir}` at commit "

@@ -32,13 +32,18 @@ from __future__ import annotations
 
 import os
 import re
+import struct
 import sys
 import time
+from contextlib import contextmanager, suppress
 from functools import lru_cache
 from pathlib import Path
 from typing import Iterator, Mapping
 
+from mcap import stream_reader as _mcap_stream
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
 
 from tensegrity_msgs_py.records import trial_from_metadata, trial_to_metadata
@@ -70,6 +75,37 @@ _SEP = "=" * 80
 
 class LogError(RuntimeError):
     """A trial log that cannot be written or read."""
+
+
+#: What mcap's reader raises on a damaged (truncated, corrupt) file: its own errors
+#: (:class:`~mcap.exceptions.McapError`: a bad magic, a record longer than the rest of
+#: the file, an end of file inside a record), a chunk whose CRC does not match
+#: (``CRCValidationError``), or one zstd cannot decompress, and what its record parsing
+#: runs into on junk: undecodable strings and lengths (ValueError, struct.error), an
+#: index naming a channel that is not there (KeyError), a seek before the start of the
+#: file (OSError EINVAL). Found by truncating and flipping bytes of trial logs.
+DAMAGED_FILE_ERRORS: tuple[type[Exception], ...] = (
+    McapError, CRCValidationError, ValueError, struct.error, KeyError, OSError,
+    # the zstandard mcap decompresses chunks with (a dependency of mcap, not ours)
+    *((_mcap_stream.zstandard.ZstdError,) if _mcap_stream.zstandard is not None else ()))
+
+
+@contextmanager
+def reading(path: str | Path) -> Iterator[None]:
+    """Within the block, what mcap's reader raises on a damaged file is a LogError naming
+    ``path`` and saying so (one line); a LogError passes as it is."""
+    try:
+        yield
+    except LogError:
+        raise
+    except DAMAGED_FILE_ERRORS as e:
+        raise LogError(damaged(path, e)) from None
+
+
+def damaged(path: str | Path, e: BaseException) -> str:
+    """The one-line text of a file mcap's reader failed on with ``e``."""
+    why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    return f"{path}: not a readable MCAP file, truncated or corrupt ({why})"
 
 
 def _share_dirs() -> list[Path]:
@@ -238,9 +274,7 @@ class TrialLog:
         self.sim_start_ns: int | None = None  # the first message's stamp
         self._states: list[tuple[bytes, int]] = []  # robot_state CDR, stamp
         self._span: tuple[int, int] | None = None  # first and last log time [ns]
-        if self.path.suffix != ".mcap":
-            raise LogError(f"trial log must end in .mcap: {self.path}")
-        self.part = self.path.with_name(self.path.name[:-len(".mcap")] + PART_SUFFIX)
+        self.part = part_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.part, "wb")
         self._writer = Writer(self._fh, compression=CompressionType.ZSTD)
@@ -387,6 +421,34 @@ class TrialLog:
             self.abandon()
 
 
+def part_path(path: str | Path) -> Path:
+    """Where the log ``<name>.mcap`` is written before it is published: ``<name>.mcap.part``."""
+    path = Path(path)
+    if path.suffix != ".mcap":
+        raise LogError(f"trial log must end in .mcap: {path}")
+    return path.with_name(path.name[:-len(".mcap")] + PART_SUFFIX)
+
+
+def publish_log_bytes(path: str | Path, data: bytes) -> Path:
+    """Publish a finished log (its bytes, e.g. a worker's) at ``path`` as
+    :meth:`TrialLog.commit` does: written to its .part file, fsync'ed, renamed. A write
+    that fails (a full disk: OSError ENOSPC) or is stopped leaves no .part file behind,
+    as :meth:`TrialLog.abandon` does; the error is raised."""
+    path = Path(path)
+    part = part_path(path)
+    try:
+        with open(part, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(part, path)
+    except BaseException:
+        with suppress(OSError):  # the write's error is the one to report
+            part.unlink(missing_ok=True)
+        raise
+    return path
+
+
 def _digest(meta: Mapping[str, str]) -> str:
     """SHA-256 over the sorted key/value pairs of a trial record (without the digest)."""
     import hashlib
@@ -400,19 +462,18 @@ def read_trial_metadata(path: str | Path) -> tuple[TrialRecord, dict[str, str]]:
     """The trial record stored in a trial MCAP file and the rest of its metadata. A record
     whose digest does not match (an edited or damaged record) raises LogError; logs
     written before the digest existed are read as they are."""
-    with open(path, "rb") as fh:
-        reader = make_reader(fh, validate_crcs=True)
-        for m in reader.iter_metadata():
-            if m.name == TRIAL_METADATA:
-                meta = dict(m.metadata)
-                digest = meta.pop(DIGEST_KEY, None)
-                if digest is not None and digest != _digest(meta):
-                    raise LogError(f"{path}: the trial record does not match its digest "
-                                   "(edited or damaged)")
-                record = trial_from_metadata(meta)
-                known = set(trial_to_metadata(record))
-                return record, {k: v for k, v in meta.items() if k not in known}
-    raise LogError(f"{path}: no '{TRIAL_METADATA}' metadata record")
+    with open(path, "rb") as fh, reading(path):
+        meta = next((dict(m.metadata) for m in make_reader(fh, validate_crcs=True)
+                     .iter_metadata() if m.name == TRIAL_METADATA), None)
+    if meta is None:
+        raise LogError(f"{path}: no '{TRIAL_METADATA}' metadata record")
+    digest = meta.pop(DIGEST_KEY, None)
+    if digest is not None and digest != _digest(meta):
+        raise LogError(f"{path}: the trial record does not match its digest "
+                       "(edited or damaged)")
+    record = trial_from_metadata(meta)
+    known = set(trial_to_metadata(record))
+    return record, {k: v for k, v in meta.items() if k not in known}
 
 
 def read_trial_record(path: str | Path) -> TrialRecord:
@@ -497,10 +558,16 @@ def relative_topic(topic: str, namespace: str | None) -> str | None:
 
 
 def iter_messages(path: str | Path) -> Iterator[tuple[str, str, bytes, int, int]]:
-    """(topic, schema name, CDR bytes, log time ns, publish time ns) of a trial file."""
+    """(topic, schema name, CDR bytes, log time ns, publish time ns) of a trial file; a
+    damaged file raises LogError (:func:`reading`) where the reader meets the damage."""
     with open(path, "rb") as fh:
-        reader = make_reader(fh, validate_crcs=True)
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
+        messages = make_reader(fh, validate_crcs=True).iter_messages(log_time_order=True)
+        while True:
+            with reading(path):
+                item = next(messages, None)
+            if item is None:
+                return
+            schema, channel, message = item
             yield (channel.topic, schema.name if schema else "", message.data, message.log_time,
                    message.publish_time)
 
@@ -508,12 +575,13 @@ def iter_messages(path: str | Path) -> Iterator[tuple[str, str, bytes, int, int]
 def channel_types(path: str | Path) -> dict[str, str]:
     """Topic -> ROS type name of every channel in a trial file."""
     summary = _summary(path)
-    return {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    with reading(path):
+        return {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
 
 
 def _summary(path: str | Path):
     """The file's summary section (a trial file always has one: TrialLog writes it)."""
-    with open(path, "rb") as fh:
+    with open(path, "rb") as fh, reading(path):
         summary = make_reader(fh).get_summary()
     if summary is None:
         raise LogError(f"{path}: no summary section (not closed properly?)")

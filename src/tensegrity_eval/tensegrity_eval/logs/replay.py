@@ -50,7 +50,9 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
     """Publish every message of ``path`` with its original spacing divided by ``rate``
     (``rate`` <= 0: as fast as possible), after ``delay`` seconds that let subscribers
     discover the publishers (as ``ros2 bag play --delay``). ``namespace`` replaces the
-    recorded robot namespace (see :func:`replay_topics`). Returns the count published."""
+    recorded robot namespace (see :func:`replay_topics`). Returns the count published.
+    A damaged (truncated, corrupt) file raises LogError naming it: before the first
+    message, or, for damage further on, saying how many messages were published."""
     if not Path(path).exists():
         raise LogError(f"no such trial log: {path}")
     types = channel_types(path)
@@ -69,7 +71,15 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
     t_log0: int | None = None
     wall0 = 0.0
     n = 0
-    for topic, _type_name, data, log_ns, _ in iter_messages(path):
+    messages = iter_messages(path)
+    while True:
+        try:
+            item = next(messages, None)
+        except LogError as e:  # damage past the messages published so far
+            raise LogError(f"{e}; {n} message(s) were published before it") from None
+        if item is None:
+            break
+        topic, _type_name, data, log_ns, _ = item
         if t_log0 is None:
             t_log0, wall0 = log_ns, time.monotonic()
         if rate > 0:

@@ -155,6 +155,7 @@ class ProgressInterface:
                                progress_at_start)
 
         self._String = String
+        self.cancelled = False  #: a ``~/cancel`` request stopped the campaign
         latched = OPERATOR_QOS.to_rclpy()  # reliable, transient_local, depth 1
         self._pub = node.create_publisher(String, PROGRESS_TOPIC, latched)
         self._result = node.create_publisher(String, RESULT_TOPIC, latched)
@@ -176,12 +177,30 @@ class ProgressInterface:
     def finish(self, summary) -> None:
         self.progress.state = "done" if summary.complete else "incomplete"
         self._publish()
-        self._result.publish(self._String(data=summary.text(
-            "run eval_node again with the same parameters")))
+        self._publish_result(summary.text("run eval_node again with the same parameters"))
+
+    def stopped(self, signal_name: str) -> None:
+        """The campaign was cancelled (``~/cancel``) or stopped by ``signal_name``:
+        ``~/result`` says so and what was done, as :meth:`finish` does for a finished one."""
+        from tensegrity_eval.nodes.progress import stopped_text
+
+        self.progress.state = "stopped"
+        self._publish()
+        why = "cancelled through ~/cancel" if self.cancelled else f"stopped by {signal_name}"
+        self._publish_result(stopped_text(self.progress, why,
+                                          "start eval_node again with the same parameters"))
+
+    def _publish_result(self, text: str) -> None:
+        from rclpy.duration import Duration
+
+        self._result.publish(self._String(data=text))
+        # the node is destroyed next: let the subscribers present have it first
+        self._result.wait_for_all_acked(Duration(seconds=2.0))
 
     def _on_cancel(self, request, response):
         import os
 
+        self.cancelled = True
         self.progress.state = "stopped"
         self._publish()
         # exactly the Ctrl-C path: finished trials kept, the campaign resumes
@@ -208,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     stop = init_rclpy(args)
     node = None
+    report: ProgressInterface | None = None
     try:
         with stop.raising():
             node = EvalNode()
@@ -225,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if summary[0].complete else 3
     except KeyboardInterrupt:
         why = signal.Signals(stop.signum).name if stop.signum is not None else "interrupt"
+        if report is not None:  # those waiting on ~/result learn it ended, and how far
+            report.stopped(why)
         print(f"eval_node: stopped by {why}; start it again with the same parameters to "
             "resume the campaign", file=sys.stderr)
         return stop.exit_code(130)

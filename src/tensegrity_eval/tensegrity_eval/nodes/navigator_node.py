@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any, Sequence
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
+from tensegrity_msgs_py.stop import Interrupted
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from tensegrity_eval import code_version
@@ -70,7 +72,8 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float,
         expected_face=res.plans[0].steps[-1].after.face if res.plans and res.plans[0].steps
         else start, final_face=last.final_face if last else start, parameters={}, seed=0,
         outcome="success" if res.reached else
-        ("aborted" if res.reason.startswith("link lost") else "failure"), reason=res.reason,
+        ("aborted" if res.reason.startswith(("link lost", "stopped by")) else "failure"),
+        reason=res.reason,
         travel=math.hypot(*last.xy) if last else 0.0, duration=wall, sim_duration=res.duration,
         code_version=code_version(), backend=kind)
     extra = {"analysis": "navigation", "goal_m": json.dumps(list(res.goal)),
@@ -84,6 +87,16 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float,
     return log.commit(record, extra)
 
 
+class NavigationStopped(Interrupted):
+    """A stop signal (``signum``) ended a navigation after ``gaits`` gaits; their log (the
+    robot's messages up to the stop, the gaits' records) is committed at ``log``. Nothing
+    resumes a navigation: a new goal starts a new one."""
+
+    def __init__(self, signum: int | None, gaits: int, log: Path):
+        super().__init__(signum)
+        self.gaits, self.log = gaits, log
+
+
 def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Path,
                    objective: str = "robust", replan: bool = True, namespace: str | None = None,
                    kind: str = "sim", step_limit: int = 40, on_gait=None,
@@ -91,7 +104,9 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                    ) -> tuple[NavigationResult, Path, Path]:
     """Navigate a sim node (started here on ``physics`` unless ``namespace`` is given) or the hardware
     node in ``namespace``; returns (result, MCAP path, plot path). ``on_gait`` is called
-    with each :class:`GaitRecord` as it happens."""
+    with each :class:`GaitRecord` as it happens. A stop signal during the gaits raises
+    :class:`NavigationStopped` once the log of the gaits done is committed (before
+    them: the KeyboardInterrupt as it came, no log)."""
     import time
 
     import rclpy
@@ -121,16 +136,35 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
                                    "start_face": DEFAULT_START_FACE})
                 backend.reset()
                 t0 = time.perf_counter()
+                done: list = []  # the gaits done, for the log of a stopped run
+
+                def landed(record) -> None:
+                    done.append(record)
+                    if on_gait is not None:
+                        on_gait(record)
+
                 with TrialLog(out / "navigation.mcap") as log:
                     backend.begin_log(log.write)
+                    stopped: KeyboardInterrupt | None = None
                     try:
                         res = navigate(backend, model, goal, objective, replan,
                                        settings=settings, step_limit=step_limit,
-                                       on_gait=on_gait, executor=GRAPH_EXECUTOR)
+                                       on_gait=landed, executor=GRAPH_EXECUTOR)
+                    except KeyboardInterrupt as e:  # a stop signal: keep what was done
+                        stopped = e
                     finally:
                         backend.end_log()
+                    signum = getattr(stopped, "signum", None)
+                    if stopped is not None:
+                        why = signal.Signals(signum).name if signum is not None else "interrupt"
+                        res = NavigationResult(
+                            (float(goal[0]), float(goal[1])), objective, replan, False,
+                            f"stopped by {why}", records=done,
+                            duration=sum(r.duration for r in done))
                     path = log_navigation(log, res, kind, time.perf_counter() - t0,
                                           physics if workers else None)
+                    if stopped is not None:
+                        raise NavigationStopped(signum, len(done), path) from None
         finally:
             node.destroy_node()
     finally:

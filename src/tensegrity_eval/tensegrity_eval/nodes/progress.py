@@ -12,7 +12,8 @@ does not do. So the eval node offers the action's three parts separately:
   ``infeasible``, ``rejected``, ``eta_s`` (this run's pace), ``state``
   (``running`` / ``done`` / ``stopped``);
 * result: ``~/result`` (``std_msgs/String``, latched): the end-of-run summary text, the
-  same the node prints;
+  same the node prints; for a campaign cancelled (or stopped by a signal), that it was
+  and what was done (:func:`stopped_text`);
 * cancel: ``~/cancel`` (``std_srvs/Trigger``): stops the campaign exactly as Ctrl-C does
   (the node signals itself SIGINT): every finished trial's log is kept and the same
   command resumes; the node exits 130.
@@ -89,3 +90,18 @@ def progress_at_start(total_ids: Iterable[str], trials_dir: Path,
 
 def to_json(progress: Progress) -> str:
     return json.dumps(progress.as_dict())
+
+
+def stopped_text(progress: Progress, why: str, hint: str) -> str:
+    """``~/result`` of a campaign that did not finish: ``why`` (``cancelled through
+    ~/cancel``, ``stopped by SIGTERM``) and what was done, from the progress counts (a
+    stopped campaign has no summary: its running trials were cut short)."""
+    ran = sum(progress.outcomes.values())
+    now = ", ".join(f"{v} {k}" for k, v in sorted(progress.outcomes.items())) or "none"
+    successes = progress.as_dict()["successes"]
+    return "\n".join([
+        f"campaign {why}: {progress.done} of {progress.total} planned trials logged "
+        f"({progress.before} found on disk when it started, {ran} run now: {now}); "
+        f"{successes} success(es) in all",
+        f"INCOMPLETE: {progress.total - progress.done} planned trial(s) did not run; every "
+        f"finished trial is kept: {hint} to resume"])

@@ -19,13 +19,13 @@ shared filesystem needed); the driver writes the log atomically, so resuming,
 """
 from __future__ import annotations
 
-import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 from tensegrity_eval.campaigns.campaign import CampaignConfig, TrialOutcome, TrialSpec, run_campaign_trial
+from tensegrity_eval.logs.mcaplog import publish_log_bytes
 from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
 from tensegrity_eval.runtime.pool import Pool, RuntimeSetupError, WorkerLost, twin
 
@@ -74,17 +74,6 @@ def trial_task(spec: TrialSpec, config: CampaignConfig, engine: str = "local"
     return TrialOutcome(o.record, o.extra, None), data
 
 
-def _write_log(path: Path, data: bytes) -> Path:
-    """Publish a trial log atomically (as TrialLog.commit does)."""
-    part = path.with_name(path.name + ".part")
-    with open(part, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(part, path)
-    return path
-
-
 class ProcessEngine:
     """The ``local`` and ``dask`` campaign engines: :func:`trial_task` on the
     :class:`~tensegrity_eval.runtime.pool.Pool` (every trial in a worker process, never in the driver, so a
@@ -127,8 +116,8 @@ class ProcessEngine:
         if data is None:  # aborted: it runs again
             return outcome, True
         path = self.trials_dir / f"{outcome.record.trial_id}.mcap"
-        try:
-            _write_log(path, data)
+        try:  # atomically, as the graph engine's TrialLog: a failed write leaves no .part
+            publish_log_bytes(path, data)
         except OSError as e:  # the log cannot be written: nothing can go on
             raise CampaignError(f"cannot write trial log {path}: {e.strerror}") from None
         return TrialOutcome(outcome.record, outcome.extra, path), False
