@@ -41,23 +41,53 @@ def _trajectory_digest(config: SimConfig) -> str:
     return h.hexdigest()
 
 
-@pytest.mark.parametrize("values, digest", [
-    # node positions and velocities of the code before the option existed (commit
-    # c7bcc48, this platform's pinned pybullet and mujoco), every 0.1 s of a placement and 3 s of
-    # two actuators moving
-    ({}, "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
-    ({"mass_model": "lumped"}, "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
+def blas_kernel() -> str:
+    """The kernel numpy's OpenBLAS runs on this machine (threadpoolctl's 'architecture',
+    e.g. Haswell, SkylakeX): it sets the last bits of the cable forces PyBullet is given,
+    so a PyBullet trajectory's digest is recorded per kernel (MuJoCo's cables are its
+    own: one digest)."""
+    from threadpoolctl import threadpool_info
+
+    return next((i.get("architecture") or "?" for i in threadpool_info()
+                 if i.get("internal_api") == "openblas"), "?")
+
+
+#: node positions and velocities of the code before the option existed (commit c7bcc48,
+#: this platform's pinned pybullet and mujoco), every 0.1 s of a placement and 3 s of two
+#: actuators moving; PyBullet's by BLAS kernel (SkylakeX recorded at this commit's
+#: parent's physics, which gives Haswell's recorded digests under OPENBLAS_CORETYPE=Haswell)
+DESIGN_DIGESTS = {"Haswell": "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d",
+                  "SkylakeX": "35bb9c51e208c91a35e1728561ab1716e9fa9d54cd80497cbf11610357cf9b94"}
+MUJOCO_DIGEST = {"*": "ccbcf124f3bae0be6f07544d170bc814f3dd8cdcf183a63572defc170cd2b76a"}
+
+
+@pytest.mark.parametrize("values, digests", [
+    ({}, DESIGN_DIGESTS),
+    ({"mass_model": "lumped"}, DESIGN_DIGESTS),
     # rigid contact (contact_stiffness 0, tests/test_contact_softness.py) is today's too
     ({"mass_model": "lumped", "contact_stiffness": 0.0, "contact_damping_ratio": 3.0},
-     "f5b717972f9995b98361fc32ea35e314482c33e03f0af710029e561e7406bd1d"),
+     DESIGN_DIGESTS),
     ({"payload_mode": "lumped", "slope": 0.1},
-     "62a444de8e76dc106bc73f98ea3ec6ebf5ecf4fc9c38691540ae2ad73c308a90"),
-    ({"physics": "mujoco"}, "ccbcf124f3bae0be6f07544d170bc814f3dd8cdcf183a63572defc170cd2b76a"),
-    ({"physics": "mujoco", "mass_model": "lumped"},
-     "ccbcf124f3bae0be6f07544d170bc814f3dd8cdcf183a63572defc170cd2b76a"),
+     {"Haswell": "62a444de8e76dc106bc73f98ea3ec6ebf5ecf4fc9c38691540ae2ad73c308a90",
+      "SkylakeX": "032af72dd0fd4c2a1d6fa30d72e61e10daf5cd4ddc905192eeb1813f2663ab49"}),
+    ({"physics": "mujoco"}, MUJOCO_DIGEST),
+    ({"physics": "mujoco", "mass_model": "lumped"}, MUJOCO_DIGEST),
 ])
-def test_the_lumped_mass_model_is_todays_twin_bit_for_bit(values, digest):
-    assert _trajectory_digest(SimConfig(**values)) == digest
+def test_the_lumped_mass_model_is_todays_twin_bit_for_bit(values, digests):
+    kernel = blas_kernel()
+    want = digests.get("*", digests.get(kernel))
+    if want is None:  # the same-run comparison below still holds on this kernel
+        pytest.skip(f"no PyBullet digest recorded for the BLAS kernel {kernel!r}")
+    assert _trajectory_digest(SimConfig(**values)) == want, f"BLAS kernel {kernel}"
+
+
+def test_the_lumped_options_give_the_default_trajectory_on_any_blas_kernel():
+    """The options that are today's twin give its trajectory bit for bit, whatever
+    kernel numpy runs (compared in one run, not against a recorded digest)."""
+    default = _trajectory_digest(SimConfig())
+    assert _trajectory_digest(SimConfig(mass_model="lumped")) == default
+    assert _trajectory_digest(SimConfig(mass_model="lumped", contact_stiffness=0.0,
+                                        contact_damping_ratio=3.0)) == default
 
 
 def test_the_distributed_layout_accounts_for_every_gram_of_the_strut_assembly():

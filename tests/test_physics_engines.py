@@ -117,7 +117,9 @@ def test_a_reused_placement_gives_the_next_actuation_bit_identically(physics):
 def test_a_blown_up_simulation_raises_instead_of_reporting_a_face(physics):
     with _twin(physics) as sim:
         sim.settle(5.0)
-        sim.perturb(np.full((12, 3), 10.0))  # 10 m/s everywhere: far beyond any roll
+        # 20 m/s along each axis: 248 J, 6.7 x all the robot can supply (a 10 m/s kick, 62 J,
+        # is a thrown robot: tests/test_divergence.py)
+        sim.perturb(np.full((12, 3), 20.0))
         with pytest.raises(PhysicsError, match="diverged"):
             sim.step(1)
 

@@ -296,6 +296,12 @@ class SimConfig:
         to 1.2 at 4 ms. At design (k 104 N/m, 34.5 g) the rate is 134 1/s: one 4 ms step.
         ``mass_model`` distributed: m is the lightest end of a rigid strut over its stroke
         (:func:`tensegrity_sim.mass_model.end_mass`, 13.6 g at design: 213 1/s).
+
+        The rule looks at the nodes only: the payload box (151.6 g whatever the node mass)
+        on its 24 ropes has a stiffer mode, which sets the limit at design (8.2 ms) and
+        for heavy nodes on stiff cables lies below this step
+        (:func:`tensegrity_sim.divergence.step_stability` says so, from the
+        configuration alone; docs/simulation.md "Divergence").
         """
         cables = 6 if self.payload_mode == "body" else 4
         m = self.node_body_mass

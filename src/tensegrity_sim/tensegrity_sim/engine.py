@@ -24,11 +24,16 @@ import numpy as np
 
 from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
-                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH, PROTOTYPE)
+                                           ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, N_NODES, N_STRUTS, robot_description
 from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
 
 from .config import ENGINES, RESET_SETTLE_TIMEOUT, SimConfig, SimConfigError
+# what the twin calls diverged, and the explicit cables' stability limit (re-exported here:
+# step_stability is the engine seam's, a campaign asks it before it runs)
+from .divergence import (DIVERGED_MARGIN, energy_scale, largest_stable_step,  # noqa: F401
+                         rope_layout, step_stability)
+from .divergence import BOX_SIZE as BOX_SIZE  # the engines import it from here
 
 #: numpy's einsum without its Python dispatch (the twins' hot path; same results)
 try:  # numpy.einsum calls this C routine when optimize is off (its default)
@@ -44,11 +49,6 @@ SERVO_PERIOD = 0.01
 SOLVER_ITERATIONS = 50
 #: Nodes closer than this to the ground (beyond their radius) count as touching [m].
 CONTACT_TOLERANCE = 1e-3
-#: A robot with more kinetic energy than this has blown up numerically [J] (the whole
-#: 0.57 kg robot at 6 m/s; a rolling robot carries ~1e-3 J).
-DIVERGED_ENERGY = 10.0
-#: Control box size [m] (full lengths along x, y, z of its own frame).
-BOX_SIZE = np.array([PROTOTYPE[f"box_size_{a}"].value for a in "xyz"])
 
 
 class PhysicsError(RuntimeError):
@@ -262,13 +262,42 @@ class TwinBase:
     def close(self) -> None:
         raise NotImplementedError
 
+    def _engine_divergence(self) -> str | None:
+        """The engine's own sign that its world is no longer the model (PyBullet: a body
+        at its velocity clamp), or None. MuJoCo's (a bad state it reset) is raised by
+        its step, before the state is read."""
+        return None
+
+    def divergence(self) -> str | None:
+        """Why the world has diverged, or None (docs/simulation.md "Divergence: what the
+        twin calls diverged"): a state that is not finite; a kinetic energy above
+        DIVERGED_MARGIN x what the robot can supply -- its energy scale
+        (:func:`tensegrity_sim.divergence.energy_scale`: the cables' elastic energy in
+        the reference shape, its actuators' work over their strokes, its weight falling
+        by its size) plus its weight times the height its centre of mass has fallen
+        since the world was built (down a slope); or the engine's own sign
+        (:meth:`_engine_divergence`)."""
+        ke = self.kinetic_energy()  # not finite when a velocity is not
+        where = float(self.P.sum()) + (float(self.box_pos.sum()) if self._box is not None else 0.0)
+        if not (math.isfinite(ke) and math.isfinite(where)):
+            return "non-finite node or box state"
+        if ke > DIVERGED_MARGIN * self._energy_scale:  # what it has fallen adds to it
+            g = self._gravity if getattr(self, "_ground", True) else np.zeros(3)
+            fall = max(0.0, float((self.center_of_mass() - self._energy_origin) @ g))  # [J/kg]
+            supply = self._energy_scale + self._total_mass * fall
+            if ke > DIVERGED_MARGIN * supply:
+                return (f"kinetic energy {ke:.3g} J, above {DIVERGED_MARGIN:g} x the "
+                        f"{supply:.3g} J the robot can supply: energy scale "
+                        f"{self._energy_scale:.3g} J + its weight falling "
+                        f"{fall / max(float(np.linalg.norm(g)), 1e-12):.3g} m")
+        return self._engine_divergence()
+
     def _check_diverged(self) -> None:
-        """Raise PhysicsError if the world has blown up (non-finite nodes, or more kinetic
-        energy than DIVERGED_ENERGY): no state of it is reported."""
-        ke = self.kinetic_energy()
-        if not (np.all(np.isfinite(self.P)) and ke <= DIVERGED_ENERGY):
-            raise PhysicsError(f"the simulation diverged (kinetic energy {ke:.3g} J, time step "
-                               f"{self.dt * 1e3:g} ms)")
+        """Raise PhysicsError if the world has blown up (:meth:`divergence`): no state of
+        it is reported."""
+        why = self.divergence()
+        if why is not None:
+            raise PhysicsError(f"the simulation diverged ({why}; time step {self.dt * 1e3:.4g} ms)")
 
     def _init_common(self, config: SimConfig | None) -> None:
         self.config = (config or SimConfig()).validated()
@@ -292,17 +321,9 @@ class TwinBase:
 
     # ---- layout ---------------------------------------------------------------------
     def _rope_layout(self):
-        """Each node is tied to the two box corners nearest to it (reference frame)."""
-        hx, hy, hz = BOX_SIZE / 2
-        corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (1, -1) for sy in (1, -1)
-                            for sz in (1, -1)])
-        nodes, cidx = [], []
-        for n, p in enumerate(self._desc.nodes):
-            d = np.linalg.norm(corners - p, axis=1)
-            for c in np.argsort(d, kind="stable")[:2]:
-                nodes.append(n)
-                cidx.append(int(c))
-        return np.array(nodes), np.array(cidx), corners
+        """Each node is tied to the two box corners nearest to it (reference frame):
+        :func:`tensegrity_sim.divergence.rope_layout`."""
+        return rope_layout()
 
     @property
     def dt(self) -> float:
@@ -341,6 +362,9 @@ class TwinBase:
         self._targets[:] = ACTUATOR_REST_LENGTH
         self._speeds[:] = ACTUATOR_MAX_SPEED
         self._build(rot, offset, self._desc.nodes)
+        # what the divergence check measures the robot's energy against (divergence())
+        self._energy_scale = energy_scale(self.config)
+        self._energy_origin = self.center_of_mass()
 
     def place(self, face: str | None = None,
               settle_timeout: float = RESET_SETTLE_TIMEOUT) -> tuple[bool, str]:

@@ -81,9 +81,10 @@ CONE = "elliptic"
 #: MuJoCo's semi-implicit Euler (the twin's integrator too). ``implicitfast``, used before,
 #: treats the cables' damping implicitly, and that step does not conserve linear momentum:
 #: a free-floating robot's momentum drifted 23 % in 2 s at 4 ms (0.1 % with Euler, first
-#: order in the step with either; tests/test_physics_engines.py). The step stays inside
-#: Euler's stability limit by the twin's rule (SimConfig.step_size: rate x step <= 1),
-#: and Euler is ~10 % cheaper per step.
+#: order in the step with either; tests/test_physics_engines.py). Euler integrates only
+#: joint damping implicitly (the model has none): the tendons' springs and dampers are
+#: explicit, with the same stability limit as the PyBullet twin's cables
+#: (tensegrity_sim.divergence.step_stability), and Euler is ~10 % cheaper per step.
 INTEGRATOR = "Euler"
 #: MuJoCo's no-slip post-pass iterations (0: off). Soft contacts creep under a
 #: tangential load; the no-slip pass removes that creep at some cost per step.
@@ -231,6 +232,11 @@ def _on_mujoco_warning(text: str) -> None:
 mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+#: MuJoCo's own divergence signs: a position, velocity or acceleration that is not finite
+#: or beyond mjMAXVAL (1e10); it then resets the state to the model's rest (mj_step).
+_BAD_STATE = ((mujoco.mjtWarning.mjWARN_BADQPOS, "bad positions"),
+              (mujoco.mjtWarning.mjWARN_BADQVEL, "bad velocities"),
+              (mujoco.mjtWarning.mjWARN_BADQACC, "unstable accelerations"))
 #: as a plain int: numpy compares an array with a pybind11 enum element by element in
 #: Python (60 us per servo update, measured)
 _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
@@ -429,10 +435,10 @@ class MuJoCoPhysics(TwinBase):
             mujoco.mj_step(m, d)
             self._steps += 1
             self.time += dt
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        bad = [what for w, what in _BAD_STATE if d.warning[w].number]
         if bad:  # MuJoCo has reset the state to the model's rest: nothing to report
-            raise PhysicsError(f"the simulation diverged (MuJoCo: unstable accelerations at "
-                               f"{self.time:.3f} s, time step {self.dt * 1e3:g} ms)")
+            raise PhysicsError(f"the simulation diverged (MuJoCo: {' and '.join(bad)} at "
+                               f"{self.time:.3f} s; time step {self.dt * 1e3:.4g} ms)")
         mujoco.mj_forward(m, d)
         self._read_state()
         self._check_diverged()

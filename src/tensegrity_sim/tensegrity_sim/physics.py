@@ -37,7 +37,7 @@ from tensegrity_msgs_py.robot import N_NODES, N_STRUTS, N_TENDONS
 
 from .config import SimConfig
 # the engine-neutral names, importable from here as before
-from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, DIVERGED_ENERGY,  # noqa: F401
+from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE,  # noqa: F401
                      PLACEMENT_CACHE, SERVO_PERIOD, SOLVER_ITERATIONS, Observation,
                      PhysicsError, TwinBase, einsum, quat_from_matrix, rotation_between,
                      placement_rotation)
@@ -49,6 +49,11 @@ _GROUP_ROBOT, _GROUP_GROUND = 1, 2
 #: Bullet's default contact damping of a collision object [N s/m] (btCollisionObject),
 #: the ground's: a contact's damping is the sum of its two bodies'.
 BULLET_CONTACT_DAMPING = 0.1
+#: Bullet clamps every generalised velocity of a multibody to this, m/s or rad/s
+#: (btMultiBody::m_maxCoordinateVelocity, 100): a body there is no longer integrated
+#: by the equations of motion. An explicit step beyond the cables' stability limit
+#: saturates there instead of blowing up (docs/simulation.md "Divergence").
+BULLET_MAX_VELOCITY = 100.0
 
 
 @dataclass(frozen=True)
@@ -518,6 +523,37 @@ class TensegrityPhysics(TwinBase):
             self._read_state()
         self._check_diverged()
         self._update_quiet()
+
+    def _engine_divergence(self) -> str | None:
+        """A body at Bullet's velocity clamp (BULLET_MAX_VELOCITY, 1 % short of it): the
+        box turning or moving, a strut turning about a transverse axis, a node moving.
+        A strut's spin about its own axis is left out: it moves no node and nothing in
+        the model damps it (it reaches tens of rad/s in ordinary runs)."""
+        lim = 0.99 * BULLET_MAX_VELOCITY
+        fastest = float(np.abs(self._A[:, 3:9]).max())  # no norm reaches lim below lim / sqrt 3
+        if self._box is not None:
+            fastest = max(fastest, float(np.abs(self.box_vel).max()),
+                          float(np.abs(self.box_ang).max()))
+        if fastest < lim / math.sqrt(3.0):
+            return None
+        if self._box is not None:
+            for what, v, unit in (("box turns at", self.box_ang, "rad/s"),
+                                  ("box moves at", self.box_vel, "m/s")):
+                if float(np.linalg.norm(v)) >= lim:
+                    return f"the {what} {float(np.linalg.norm(v)):.4g} {unit}: Bullet's clamp"
+        d = self.P[1::2] - self.P[0::2]
+        u = d / np.linalg.norm(d, axis=1)[:, None]
+        w = self.W[0::2]
+        transverse = np.linalg.norm(w - einsum("ij,ij->i", w, u)[:, None] * u, axis=1)
+        if float(transverse.max()) >= lim:
+            s = int(np.argmax(transverse))
+            return (f"strut A{s + 1} turns at {float(transverse[s]):.4g} rad/s: Bullet's clamp "
+                    f"({BULLET_MAX_VELOCITY:g})")
+        speed = np.sqrt(einsum("ij,ij->i", self.V, self.V))
+        if float(speed.max()) >= lim:
+            n = int(np.argmax(speed))
+            return f"node N{n + 1} moves at {float(speed[n]):.4g} m/s: Bullet's clamp"
+        return None
 
     # ---- observables ---------------------------------------------------------------------
     def actuator_forces(self) -> np.ndarray:

@@ -647,6 +647,46 @@ def trial_values(spec: TrialSpec, config: CampaignConfig) -> dict[str, Any]:
     return values
 
 
+def unstable_trials(config: CampaignConfig, specs: Sequence[TrialSpec] | None = None
+                    ) -> list[tuple[str, str]]:
+    """The planned twin trials (``specs``, default the whole plan) whose configuration
+    puts the twin's explicit cables at or beyond their stability limit at its physics
+    step (:func:`tensegrity_sim.divergence.step_stability`, from the configuration alone:
+    no twin is built): (trial id, why), for a campaign to say before it runs that these
+    parameters make the step unstable (such a trial diverges, and is recorded
+    ``diverged``). Empty on hardware."""
+    if config.backend != "sim":
+        return []
+    from tensegrity_sim.config import SimConfig, SimConfigError
+    from tensegrity_sim.divergence import step_stability
+
+    from tensegrity_eval.campaigns.sampling import for_engine
+
+    out = []
+    verdicts: dict[tuple, str | None] = {}
+    for spec in plan(config) if specs is None else specs:
+        values = for_engine({"physics": config.physics, **trial_values(spec, config)})
+        values.pop("start_face", None)  # the same cables on every face
+        key = tuple(sorted((k, repr(v)) for k, v in values.items()))
+        if key not in verdicts:
+            try:
+                verdicts[key] = step_stability(SimConfig().with_values(values))
+            except (SimConfigError, ValueError):
+                verdicts[key] = None  # refused by the twin: the trial says why
+        why = verdicts[key]
+        if why is not None:
+            out.append((spec.trial_id, why))
+    return out
+
+
+def unstable_text(unstable: Sequence[tuple[str, str]], planned: int) -> str:
+    """The warning a campaign prints before it runs, for :func:`unstable_trials`."""
+    return (f"WARNING: {len(unstable)} of {planned} planned trial(s) put the twin's cables "
+            f"beyond their stability limit at its step, e.g. {unstable[0][0]}: "
+            f"{unstable[0][1]}; they will diverge and be recorded as diverged (not counted): "
+            "a smaller time_step, or a narrower parameter range, runs them")
+
+
 #: The twin's own value of every field a model-form factor sets (SIM_SETTINGS defaults).
 MODEL_FORM_DEFAULTS = {f: SIM_SETTINGS[f].default for m in MODEL_FORM_FACTORS.values()
                        for f in m.fields}

@@ -106,6 +106,11 @@ def _campaign(args, config, out: str) -> int:
     from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.runtime.runner import EvalError
 
+    from tensegrity_eval.campaigns.campaign import plan, unstable_text, unstable_trials
+
+    unstable = unstable_trials(config)
+    if unstable:  # said before it runs: these parameters make the step unstable
+        print(unstable_text(unstable, len(plan(config))), file=sys.stderr)
     t0 = time.perf_counter()
     summary: list = []
     try:
