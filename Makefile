@@ -76,7 +76,8 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 
 ## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
-## ros_overhead. `make bench BENCH=sim` for the twin alone.
+## ros_overhead, and where a trial's time goes. `make bench BENCH=sim` for the twin alone,
+## `BENCH=profile` for the shares of a trial's wall (py-spy).
 BENCH ?= all
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench $(BENCH)

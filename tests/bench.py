@@ -1,6 +1,6 @@
 """Benchmarks (``make bench``). Speed targets live here, never in the test suite.
 
-``python -m tests.bench [sim|campaign|all] [--samples N]``
+``python -m tests.bench [sim|campaign|profile|all] [--samples N]``
 
 sim_rtf: simulated seconds per wall second of the full twin (payload box on 24 ropes,
 24 tendons, node-ground contacts) running a standard 12 s gait at design parameters:
@@ -8,6 +8,10 @@ A1 -> 256 mm, A4, A6 -> 156 mm for 6 s (the robot tips from TC-6 onto TO-11), th
 all actuators back to 200 mm for 6 s. One process, one core. Median of 3 runs, at the
 twin's default (converged) time step and at the old 4 ms in the same run, interleaved,
 so machine speed cancels in their ratio; plus the per-step profile.
+
+profile: the shares of a trial's wall per part (stepping, state reads, the executor's
+looks and settle checks, resets and placement, logging, ROS) for each engine on the
+local and graph executors, from py-spy (:mod:`tests.trial_profile`).
 """
 from __future__ import annotations
 
@@ -228,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(prog="make bench")
-    ap.add_argument("which", nargs="?", default="all", choices=("sim", "campaign", "all"))
+    ap.add_argument("which", nargs="?", default="all",
+                    choices=("sim", "campaign", "profile", "all"))
     ap.add_argument("--samples", type=int, default=50, help="campaign samples (default 50)")
     ap.add_argument("--keep", help="campaign: keep the runs' outputs in this directory")
     ap.add_argument("--baseline", help="another checkout (e.g. a git worktree of an older "
@@ -315,6 +320,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"make_run_wall_s: {r['campaign_wall_s']:.0f} vs {r['baseline_wall_s']:.0f} for "
                   f"{args.baseline} ({r['campaign_wall_s'] / r['baseline_wall_s']:.2f} x; goal "
                   f"<= 0.33)")
+    if args.which in ("profile", "all"):  # where a trial's time goes, per engine and executor
+        from tests.trial_profile import main as profile_main
+
+        profile_main(["--samples", str(max(1, min(args.samples, 3)))])
     return 0
 
 

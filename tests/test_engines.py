@@ -91,7 +91,8 @@ def _plain(msg):
 def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
     """Every message an in-process trial logs, encoded by mcaplog.cdr_bytes, is byte for
     byte what mcap-ros2-support's encoder makes of it (zero padding, payload padded to
-    4 bytes), for the markers of a face and of no face too."""
+    4 bytes), for the markers of a face and of no face too; and what rclpy's serialiser
+    makes of it once its padding is zeroed."""
     from mcap_ros2._dynamic import serialize_dynamic
 
     from tensegrity_msgs_py.conversions import command_to_msg, markers_msg
@@ -100,7 +101,7 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
     from tensegrity_sim.broadcast import Broadcast
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
-    from tensegrity_eval.logs.mcaplog import cdr_bytes, ros2msg_schema
+    from tensegrity_eval.logs.mcaplog import cdr_bytes, rclpy_cdr_bytes, ros2msg_schema
 
     with TensegrityPhysics(SimConfig()) as ph:
         ph.run(0.1)
@@ -115,6 +116,8 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
         want = encode(_plain(msg))
         want += b"\0" * ((-len(want)) % 4)
         assert cdr_bytes(msg, kind) == want, kind
+        # and what rclpy's C serialiser makes of it, its padding zeroed (the long way)
+        assert rclpy_cdr_bytes(msg, kind) == want, kind
 
 
 @pytest.mark.slow

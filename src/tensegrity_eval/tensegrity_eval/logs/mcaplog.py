@@ -183,9 +183,20 @@ def cdr_bytes(msg, msg_type: str) -> bytes:
     (as Fast DDS sends it). Deterministic: alignment padding is zero (DDS, and rclpy's
     ``serialize_message``, leave it uninitialised, so a received message may differ
     there and only there), so strict readers (rosbags) accept it and two logs of the
-    same trial are byte-identical. Made by rclpy's C serialiser and normalised by
-    rosbags' generated codec (decode, encode): 3 x faster than mcap-ros2-support's
-    pure-Python encoder for a marker array, byte-identical to it (tested)."""
+    same trial are byte-identical. Encoded by rosbags' generated codec from the
+    message's fields (:func:`_to_rosbags`): byte-identical to rclpy's C serialiser
+    normalised by a decode and encode, and to mcap-ros2-support's pure-Python encoder
+    (both tested), at a third of the first's cost (a trial logged three messages of
+    state per look of the executor: their encoding was its largest cost)."""
+    out = bytes(_typestore().serialize_cdr(_to_rosbags(msg_type)(msg), msg_type,
+                                           little_endian=True))
+    return out + b"\0" * ((-len(out)) % 4)
+
+
+def rclpy_cdr_bytes(msg, msg_type: str) -> bytes:
+    """:func:`cdr_bytes` the long way: rclpy's C serialiser (what a node sends),
+    normalised by rosbags' generated decoder and encoder (zero padding). The reference
+    :func:`cdr_bytes` is tested against."""
     from rclpy.serialization import serialize_message
 
     store = _typestore()
@@ -201,6 +212,68 @@ def cdr_bytes(msg, msg_type: str) -> bytes:
     return out + b"\0" * ((-len(out)) % 4)
 
 
+#: rosbags' numeric base types as numpy dtypes (its encoder writes sequences of them
+#: from numpy arrays)
+_DTYPES = {"bool": "bool", "byte": "uint8", "char": "uint8", "int8": "int8", "uint8": "uint8",
+           "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4", "int64": "<i8",
+           "uint64": "<u8", "float32": "<f4", "float64": "<f8"}
+
+
+def _octet(v) -> int:
+    return v if isinstance(v, int) else ord(v)
+
+
+def _numeric(v, dtype):
+    """An rclpy numeric array (numpy, array.array, a list; bytes or a list of bytes of
+    one for byte[]) as a numpy array of ``dtype``."""
+    import numpy as np
+
+    if isinstance(v, (bytes, bytearray)):
+        return np.frombuffer(bytes(v), dtype=np.uint8).astype(dtype)
+    if isinstance(v, list) and v and not isinstance(v[0], (int, float, bool)):
+        return np.array([_octet(x) for x in v], dtype=dtype)
+    return np.asarray(v, dtype=dtype)
+
+
+@lru_cache(maxsize=None)
+def _to_rosbags(msg_type: str):
+    """A function from an rclpy message of ``msg_type`` to rosbags' message of the same
+    values (its generated class): nested messages in turn, numeric arrays as numpy
+    arrays of the field's type, strings and scalars as they are."""
+    import numpy as np
+    from rosbags.interfaces import Nodetype
+
+    store = _typestore()
+    msgdef = store.get_msgdef(msg_type)
+    plan = []
+    for name, (kind, detail) in msgdef.fields:
+        if kind == Nodetype.NAME:
+            plan.append((name, _to_rosbags(detail), None))
+        elif kind == Nodetype.BASE:
+            # rclpy's byte is a bytes of one, its char a str of one; rosbags' an int
+            plan.append((name, _octet if detail[0] in ("byte", "char") else None, None))
+        else:  # an array or a sequence of ...
+            (ekind, edetail), _count = detail
+            if ekind == Nodetype.NAME:
+                plan.append((name, None, _to_rosbags(edetail)))
+            elif edetail[0] in ("string", "wstring"):
+                plan.append((name, list, None))
+            else:
+                dtype = np.dtype(_DTYPES[edetail[0]])
+                plan.append((name, lambda v, dtype=dtype: _numeric(v, dtype), None))
+    cls = msgdef.cls
+
+    def convert(msg):
+        values = {}
+        for name, f, each in plan:
+            v = getattr(msg, name)
+            values[name] = v if f is None and each is None else (
+                f(v) if each is None else [each(x) for x in v])
+        return cls(**values)
+
+    return convert
+
+
 def qos_metadata(qos: QosSpec) -> str:
     """rosbag2's ``offered_qos_profiles`` YAML for one publisher with this QoS, in the
     format Jazzy's rosbag2 writes (bag metadata version 9: policies by name)."""
@@ -213,6 +286,21 @@ def qos_metadata(qos: QosSpec) -> str:
             "  liveliness: automatic\n"
             "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
             "  avoid_ros_namespace_conventions: false\n")
+
+
+@lru_cache(maxsize=None)
+def _parsed_qos(qos: QosSpec) -> list:
+    import yaml
+
+    return yaml.safe_load(qos_metadata(qos))
+
+
+def _qos_profiles(qos: QosSpec) -> list:
+    """:func:`qos_metadata` parsed (once per QoS), as a fresh object each time: YAML
+    writes an alias, not the profile, where one object appears twice in a document."""
+    import copy
+
+    return copy.deepcopy(_parsed_qos(qos))
 
 
 def type_hash(msg_type: str) -> str:
@@ -359,7 +447,7 @@ class TrialLog:
         start, end = self._span if self._span is not None else (self.wall_start_ns,) * 2
         topics = [{"topic_metadata": {
             "name": name, "type": kind, "serialization_format": "cdr",
-            "offered_qos_profiles": yaml.safe_load(qos_metadata(qos)),
+            "offered_qos_profiles": _qos_profiles(qos),
             "type_description_hash": type_hash(kind)},
             "message_count": self._counts.get(name, 0)}
             for name, (kind, qos) in self._topics.items()]
@@ -379,7 +467,10 @@ class TrialLog:
                            "duration": {"nanoseconds": int(duration)},
                            "message_count": int(self.count)}],
                 "custom_data": custom, "ros_distro": "jazzy"}
-        return {"serialized_metadata": yaml.safe_dump(meta, sort_keys=False)}
+        # libyaml's emitter where PyYAML has it: the same YAML, byte for byte, 5 x faster
+        # than the pure-Python one (a trial's commit spent most of its time here)
+        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+        return {"serialized_metadata": yaml.dump(meta, Dumper=dumper, sort_keys=False)}
 
     def commit(self, record: TrialRecord, extra: Mapping[str, str] | None = None,
                dest: str | Path | None = None) -> Path:
