@@ -75,3 +75,29 @@ def test_a_speedscope_file_is_read_per_thread_with_its_idle_samples(tmp_path):
     assert (main.parts["stepping"], main.idle, main.total) == (3, 1, 4)
     assert main.shares() == {"stepping": 0.75, "idle": 0.25}
     assert (other.idle, other.total) == (1, 1)
+
+
+def test_qualified_method_names_of_newer_py_spy_match_the_rules(tmp_path):
+    frames = [{"name": "trial_task", "file": "x/tensegrity_eval/runtime/engines.py", "line": 1},
+              {"name": "MujocoTwin.step", "file": "x/tensegrity_sim/mujoco_physics.py",
+               "line": 2},
+              {"name": "Condition.wait", "file": "/usr/lib/python3.11/threading.py", "line": 3}]
+    doc = {"shared": {"frames": frames}, "profiles": [
+        {"name": 'Process 1 Thread 1 "MainThread"', "type": "sampled",
+         "samples": [[0, 1], [0, 2]], "weights": [0.005] * 2}]}
+    path = tmp_path / "p.speedscope.json"
+    path.write_text(json.dumps(doc))
+    (main,) = read_speedscope(path)
+    assert main.shares() == {"stepping": 0.5, "idle": 0.5}
+
+
+def test_a_node_spinning_from_its_script_is_not_start_up():
+    stack = [("<module>", "tensegrity_sim/sim_node.py"), ("main", "tensegrity_sim/sim_node.py"),
+             ("_on_step", "tensegrity_sim/sim_node.py")]
+    assert part_of(stack) == "stepping"
+
+
+def test_a_module_imported_from_a_function_is_start_up():
+    stack = [("<module>", "cli/__main__.py"), ("trial_task", "runtime/engines.py"),
+             ("_find_and_load", "<frozen importlib._bootstrap>"), ("<module>", "scipy/stats.py")]
+    assert part_of(stack) == "start-up (imports)"

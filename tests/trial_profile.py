@@ -93,8 +93,10 @@ def _source(file: str, line: int) -> str:
 def part_of(stack: list[tuple]) -> str:
     """The part of a trial a sample's ``stack`` [(function, file[, line]), outermost
     first] is in."""
-    if any(f[0] == "<module>" for f in stack) and not any(
-            f[0] in ("run_campaign_trial", "trial_task") for f in stack):
+    # an import: the import machinery, or a module's body run inside another's (the
+    # outermost ``<module>`` is the entry script, which calls a node's spin too)
+    if (sum(f[0] == "<module>" for f in stack) > 1
+            or any(f[1].startswith("<frozen importlib") for f in stack)):
         return "start-up (imports)"
     for frame in stack:
         part = _match(frame, OUTER)
@@ -146,7 +148,10 @@ def read_speedscope(path: Path) -> list[ProcessProfile]:
     """The threads of one py-spy speedscope file (``Process P Thread T "name"``), each
     with its samples (one per sampling interval, whatever the weight's unit)."""
     doc = json.loads(Path(path).read_text())
-    frames = [(f["name"], f.get("file", ""), f.get("line", 0)) for f in doc["shared"]["frames"]]
+    # py-spy 0.4.1 and later name a method by its qualified name (``Class.method``);
+    # the rules name functions, so a frame keeps the function's own name
+    frames = [(f["name"].rsplit(".", 1)[-1], f.get("file", ""), f.get("line", 0))
+              for f in doc["shared"]["frames"]]
     threads = []
     for prof in doc["profiles"]:
         pp = ProcessProfile(prof["name"])
