@@ -27,6 +27,8 @@ class Broadcast:
 
     def __init__(self) -> None:
         self._next_marker_ns = 0
+        #: the observation the last :meth:`messages` built its robot state from
+        self.observation: object | None = None
 
     def messages(self, physics, marker_rate: float, force_markers: bool = False,
                  wanted: Callable[[str], bool] | None = None
@@ -46,7 +48,7 @@ class Broadcast:
                                  rates=tuple(physics.actuator_rates()),
                                  forces=tuple(physics.actuator_forces()), stamp_ns=ns)
                  if want(I.ACTUATOR_STATE_TOPIC) else None)
-        obs = physics.observe()
+        obs = self.observation = physics.observe()
         rs = obs.robot_state()
         if want(I.CLOCK_TOPIC):
             yield I.CLOCK_TOPIC, clock_msg(ns)

@@ -139,6 +139,9 @@ class TwinBackend:
         self.fresh = fresh
         self._log: Any = None
         self._broadcast: Any = None
+        # (the physics' node array it was read with, the observation) of the state last
+        # logged: robot_state() at that state reuses it instead of observing it again
+        self._logged_obs: tuple[Any, Any] | None = None
 
     def now(self) -> float:
         """Sim time on the nanosecond grid of message stamps (as a sim node's clients see it)."""
@@ -156,6 +159,7 @@ class TwinBackend:
     def wait(self, dt: float) -> None:
         from tensegrity_sim.engine import PhysicsError
 
+        self._logged_obs = None
         try:
             self.physics.run(max(dt, self.physics.dt))
         except PhysicsError as e:
@@ -186,6 +190,7 @@ class TwinBackend:
         for topic, msg in self._broadcast.messages(self.physics, 0.0, force_markers=True,
                                                    wanted=_logged):
             self._write(topic, msg, ns)
+        self._logged_obs = (self.physics.P, self._broadcast.observation)
 
     def _write(self, topic: str, msg, ns: int) -> None:
         from tensegrity_msgs_py.ros import interface, topic_qos
@@ -202,11 +207,23 @@ class TwinBackend:
                              forces=(np.nan,) * 6, stamp_ns=ns)
 
     def robot_state(self) -> RobotState:
-        return self.physics.observe().robot_state(with_nodes=self.with_nodes)
+        obs = self._observation()
+        return obs.robot_state(with_nodes=self.with_nodes)
+
+    def _observation(self):
+        """The physics' observation now: the logged one while the state is the one it
+        was made of (the same node array read at the same time), else a new one."""
+        ph = self.physics
+        if self._logged_obs is not None:
+            nodes, obs = self._logged_obs
+            if nodes is ph.P and obs.time == ph.time:
+                return obs
+        return ph.observe()
 
     def configure(self, values: Mapping[str, Any]) -> None:
         from tensegrity_sim.config import SimConfig, SimConfigError
 
+        self._logged_obs = None
         if self.fresh:  # every field set: a slope direction an earlier task set does not stay
             design = SimConfig().as_dict()
             design.pop("physics")  # the twin's engine is its own (chosen when it was built)
@@ -223,6 +240,7 @@ class TwinBackend:
         from tensegrity_sim.engine import PhysicsError
 
         face = self.physics.config.start_face
+        self._logged_obs = None
         try:
             settled, on = self.physics.place(face, RESET_SETTLE_TIMEOUT)
         except PhysicsError as e:
