@@ -297,12 +297,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{args.samples} samples, 2 lock-stepped sim workers through the ROS graph, "
               f"{cores} cores)")
         print(f"ros_overhead: {r['ros_overhead']:.2f}  (graph wall / in-process wall of the same "
-              f"trials on 2 processes, same run; goal <= 1.05)")
+              f"trials on 2 processes, same run; goal <= 1.10, issue 37)")
         print(f"scaling_1_to_2_workers: {r['scaling_1_to_2']:.2f}  (in-process wall on 1 worker "
               f"/ on 2; goal >= 1.8 -- {cores} cores)")
         print(f"trial_sim_rtf: {r['trial_sim_rtf']:.1f}  (sim s of the trials per wall s, one "
               f"in-process worker: the twin plus the executor, resets included; compare "
-              f"sim_rtf above); graph: {r['graph_sim_rtf_per_worker']:.1f} per worker")
+              f"sim_rtf above, goal >= 0.8 x it, issue 37); graph: "
+              f"{r['graph_sim_rtf_per_worker']:.1f} per worker")
         print(f"reset_share: {r['reset_share_before']:.2f} of a trial's wall before (every "
               f"reset lowers and settles the robot), {r['reset_share_after']:.2f} after "
               f"(settled placements reused: {r['reset_reused_after']} of "
@@ -313,7 +314,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"campaign_wall pybullet: {r['campaign_wall_pybullet']:.0f} s, campaign_wall "
               f"mujoco: {r['campaign_wall_mujoco']:.0f} s  (the same campaign in-process on 2 "
               f"workers, same run; mujoco / pybullet = "
-              f"{r['campaign_wall_mujoco'] / r['campaign_wall_pybullet']:.2f}, goal <= 0.33)")
+              f"{r['campaign_wall_mujoco'] / r['campaign_wall_pybullet']:.2f}, goal <= 0.40, issue 37)")
         print("determinism: results.csv identical on the graph (2 workers) and in-process "
               "(1 and 2 workers)")
         if "baseline_wall_s" in r:
