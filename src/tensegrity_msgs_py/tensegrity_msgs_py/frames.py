@@ -124,7 +124,7 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         n /= np.linalg.norm(n)
         return 2.0 * np.outer(n, n) - np.eye(3)
     vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    return _E + vx + vx @ vx / (1.0 + c)
 
 
 def _reference_strut_axes(i: int) -> np.ndarray:
@@ -141,12 +141,16 @@ def strut_frame(nodes: Nodes, i: int,
                 body: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(origin [m], rotation 3 x 3) of strut ``i`` (0 = A1) in the fixed frame."""
     p = _nodes(nodes)
+    return _strut_frame(p, i, body_rotation(p) if body is None else body)
+
+
+def _strut_frame(p: np.ndarray, i: int, r_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`strut_frame` of validated nodes ``p`` and the body's rotation."""
     pos, neg = robot_description().struts[i]
     axis = p[pos] - p[neg]
     length = float(np.linalg.norm(axis))
     if length <= 0:
         raise FrameError(f"strut {ACTUATOR_NAMES[i]} has zero length")
-    r_body = body_rotation(p) if body is None else body
     turned = r_body @ _reference_strut_axes(i)
     rot = _align(turned[:, 0], axis / length) @ turned
     return (p[pos] + p[neg]) / 2.0, rot
@@ -161,7 +165,7 @@ def robot_transforms(nodes: Nodes) -> list[Transform]:
     out = [Transform(FIXED_FRAME, BODY_FRAME, (float(c[0]), float(c[1]), float(c[2])),
                      matrix_quaternion(r_body))]
     for i, name in enumerate(STRUT_FRAMES):
-        origin, rot = strut_frame(p, i, r_body)
+        origin, rot = _strut_frame(p, i, r_body)
         local_t = r_body.T @ (origin - c)
         out.append(Transform(BODY_FRAME, name, (float(local_t[0]), float(local_t[1]),
                                                 float(local_t[2])),
