@@ -359,6 +359,7 @@ def test_a_trial_that_diverges_again_on_a_fresh_retry_is_recorded_once_as_diverg
     assert [o.record.outcome for o in outcomes] == ["diverged"]
     assert not outcomes[0].record.counted and s.complete and s.diverged == 1
     assert "1 trial(s) diverged twice on the twin" in s.text()
+    assert s.diverged_gaits == {10: 1} and s.text().count("gait 10: 1") == 1
     record, _ = validate_trial_file(tmp_path / "trials" / "g10-s000.mcap")
     assert record.outcome == "diverged" and "again on a fresh retry" in record.reason
 

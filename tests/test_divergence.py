@@ -225,3 +225,26 @@ def test_a_box_at_bullets_velocity_clamp_raises(monkeypatch):
     with pytest.raises(PhysicsError, match="box turns at .* Bullet's clamp"):
         with make_twin(SimConfig(physics="pybullet")) as sim:
             sim.run(4.0)
+
+
+def test_a_campaign_says_before_it_runs_which_trials_put_the_step_beyond_the_limit():
+    from tensegrity_eval.campaigns.campaign import load_config, warn_unstable
+
+    said: list[str] = []
+    wide = load_config("robustness", overrides={
+        "std_factor": 10, "actuation": "per_actuator", "stroke_end": "uncertain",
+        "samples": 10, "gaits": [1]})
+    warn_unstable(wide, said.append)
+    assert len(said) == 1 and said[0].startswith("WARNING: "), said
+    flagged = int(said[0].split()[1])
+    assert 0 < flagged <= 10 and "of 10 planned trial(s)" in said[0], said
+    assert "beyond the cables' stability limit" in said[0]
+
+
+def test_a_campaign_at_the_shipped_uncertainty_says_nothing_of_its_step():
+    from tensegrity_eval.campaigns.campaign import load_config, warn_unstable
+
+    said: list[str] = []
+    warn_unstable(load_config("robustness", overrides={"samples": 10, "gaits": [1]}),
+                  said.append)
+    assert said == []

@@ -206,6 +206,12 @@ def power_cycle(rig: Rig) -> None:
     rig.restart_emulator(*TWIN_ARGS)
 
 
+def restart_firmware(rig: Rig) -> None:
+    """The board browns out and restarts while its serial bridge stays up: the firmware's
+    clock from 0, the link never drops."""
+    os.kill(rig.emulator.pid, signal.SIGHUP)
+
+
 def other_robot(rig: Rig) -> None:
     """Another robot answers on the port: a firmware with other capabilities (no IMU)."""
     rig.restart_emulator()
@@ -213,19 +219,56 @@ def other_robot(rig: Rig) -> None:
 
 def deactivate_for_2_s(rig: Rig) -> None:
     """``ros2 lifecycle set /robot/hw_node deactivate``, and activate 2 s later."""
+    change_state(rig, ("deactivate", 2.0), ("activate", 2.0))
+
+
+def deactivate_after_the_return_command(rig: Rig) -> None:
+    """Deactivate hw_node 0.5 s after the trial's last command is out (``return``: every
+    actuator home) and activate it again 12 s later, once the trial is over: no command
+    of the trial is refused, and the activation comes after its end."""
+    import rclpy
+
+    from tensegrity_msgs_py.robot import ACTUATOR_NAMES, ACTUATOR_REST_LENGTH
+    from tensegrity_msgs_py.ros import create_subscription
+
+    node = rclpy.create_node("late_lifecycle_operator", namespace=rig.namespace)
+    home = threading.Event()
+
+    def on_command(msg) -> None:
+        if (sorted(msg.name) == sorted(ACTUATOR_NAMES)
+                and all(abs(p - ACTUATOR_REST_LENGTH) < 1e-9 for p in msg.position)):
+            home.set()
+
+    create_subscription(node, I.ACTUATOR_COMMAND_TOPIC, on_command)
+    try:
+        deadline = time.monotonic() + 60
+        while not home.is_set() and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        assert home.is_set(), "the trial's return command never came"
+    finally:
+        node.destroy_node()
+    time.sleep(0.5)
+    change_state(rig, ("deactivate", 12.0), ("activate", 0.0))
+
+
+def change_state(rig: Rig, *steps: tuple[str, float]) -> None:
+    """``ros2 lifecycle set <ns>/hw_node <transition>`` for each (transition, then wait
+    [s]) of ``steps``."""
     import rclpy
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState
 
+    ids = {"deactivate": Transition.TRANSITION_DEACTIVATE,
+           "activate": Transition.TRANSITION_ACTIVATE}
     node = rclpy.create_node("lifecycle_operator")
     try:
         cli = node.create_client(ChangeState, f"{rig.namespace}/hw_node/change_state")
         assert cli.wait_for_service(timeout_sec=30)
-        for tid in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_ACTIVATE):
-            fut = cli.call_async(ChangeState.Request(transition=Transition(id=tid)))
+        for transition, then in steps:
+            fut = cli.call_async(ChangeState.Request(transition=Transition(id=ids[transition])))
             rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
-            assert fut.done() and fut.result().success, tid
-            time.sleep(2.0)
+            assert fut.done() and fut.result().success, transition
+            time.sleep(then)
     finally:
         node.destroy_node()
 
@@ -270,6 +313,14 @@ def test_a_power_cycle_of_the_robot_mid_trial_aborts_it_and_the_resume_counts_it
     assert why.startswith("robot fault: 1 link drop(s) and reconnect(s)"), why
 
 
+def test_a_firmware_restart_with_the_link_up_aborts_the_trial_and_the_resume_counts_it(
+        ros, tmp_path):
+    """No link drop, no reconnect: only the firmware's clock running backwards says the
+    robot restarted (its targets and any command in flight gone)."""
+    why = interrupted_then_resumed(ros, tmp_path, restart_firmware)
+    assert why.startswith("robot fault: 1 firmware restart(s) of /robot"), why
+
+
 def test_a_lifecycle_deactivation_mid_trial_aborts_it_and_it_runs_again_once_active(
         ros, tmp_path):
     """Deactivated for 2 s mid-gait: the trial was logged 'rejected' (never counted, never
@@ -287,6 +338,26 @@ def test_a_lifecycle_deactivation_mid_trial_aborts_it_and_it_runs_again_once_act
     why = s.aborted[0][1]
     assert why.startswith("robot fault: ") and (I.EPOCH_COUNTS["activations"][0] in why
                                                or I.NOT_ACTIVE in why), why
+    tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
+    assert [p.name for p in tainted] == ["g10-r000.mcap"]
+
+
+def test_a_deactivation_after_the_trials_last_command_aborts_it_though_no_command_is_refused(
+        ros, tmp_path):
+    """Deactivated during the return phase and active again only after the trial: its
+    STOP froze the actuators, the trial looked stopped and settled, nothing was refused
+    and ``activations`` rose only after it -- it was counted. The deactivation itself is
+    now counted (``deactivations``): the trial is aborted, and runs again once active."""
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, summary=summary,
+                                  faults={1: deactivate_after_the_return_command})
+    s = summary[0]
+    assert s.complete, s.text()
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
+    why = s.aborted[0][1]
+    assert why.startswith("robot fault: 1 lifecycle deactivation(s) of /robot"), why
+    assert [(o.record.trial_id, o.record.outcome) for o in outcomes] == \
+        [("g10-r000", "success"), ("g10-r001", "success")]
     tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
     assert [p.name for p in tainted] == ["g10-r000.mcap"]
 

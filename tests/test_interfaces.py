@@ -8,6 +8,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from tensegrity_msgs_py import conversions as C
+from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import (INTERFACES, ActuatorCommand, ActuatorState,
                                            InterfaceError, RobotState, TrialRecord)
 from tensegrity_msgs_py.robot import robot_description
@@ -99,17 +100,40 @@ def test_robot_state_carries_the_hardware_watchdog_stop_count_and_the_twin_none(
 
 def test_robot_state_carries_the_robots_link_epochs_and_identity_and_the_twin_none():
     st = RobotState(face="TC-6", settled=True, source="hw", stamp_ns=7, watchdog_stops=0,
-                    link_sessions=2, firmware_restarts=1, activations=3,
-                    firmware="firmware 1.1.0, capabilities 0x0005, 6 actuators, STATE 50 Hz")
+                    link_sessions=2, firmware_restarts=1, deactivations=2, activations=3,
+                    firmware="firmware 1.1.0, capabilities 0x0005, 6 actuators, STATE 50 Hz",
+                    robot_session="pid 7, started 5 ns")
     msg = C.robot_state_to_msg(st)
     values = {kv.key: kv.value for kv in msg.status[0].values}
     assert (values["link_sessions"], values["firmware_restarts"], values["activations"]) == \
         ("2", "1", "3")
     assert C.robot_state_from_msg(msg) == st
     assert st.epochs() == {"watchdog_stops": 0, "link_sessions": 2, "firmware_restarts": 1,
-                           "activations": 3}
+                           "deactivations": 2, "activations": 3}
     twin = C.robot_state_from_msg(C.robot_state_to_msg(RobotState(face="TC-1", settled=True)))
-    assert twin.epochs() == {} and twin.firmware is None
+    assert twin.epochs() == {} and twin.firmware is None and twin.robot_session is None
+
+
+def _hw_state(session: str = "pid 7, started 5 ns", **counts) -> RobotState:
+    base = dict(watchdog_stops=0, link_sessions=1, firmware_restarts=0, deactivations=0,
+                activations=1)
+    return RobotState(face="TC-6", settled=True, source="hw", robot_session=session,
+                      **{**base, **counts})
+
+
+def test_a_rise_of_a_robots_counts_during_a_trial_is_what_interrupted_it():
+    assert I.interruptions(_hw_state(), _hw_state()) == {}
+    assert I.interruptions(_hw_state(), _hw_state(link_sessions=3, deactivations=1)) == \
+        {"link_sessions": 2, "deactivations": 1}
+
+
+def test_a_robot_node_that_restarted_during_a_trial_interrupted_it_whatever_its_counts():
+    # a new node counts from 0 again: the same counts as the trial's base ...
+    assert I.interruptions(_hw_state(), _hw_state(session="pid 9, started 8 ns")) == \
+        {I.ROBOT_NODE_RESTART: 1}
+    # ... or fewer, without a session to tell (a node of another version)
+    assert I.interruptions(_hw_state(None, link_sessions=4), _hw_state(None)) == \
+        {I.ROBOT_NODE_RESTART: 1}
 
 
 @pytest.mark.parametrize("value", ["-1", "1.5", "two", "\u00b2"])

@@ -8,7 +8,9 @@ frame), ``--delay-ms D`` (hold outgoing bytes D ms), ``--disconnect-after S`` (h
 after S seconds), ``--drop-type T`` (drop every outgoing frame of type T, e.g. ACK),
 ``--deaf-to T`` (host frames of type T never reach the firmware), ``--lose-first T`` (the
 first of them does not, its retries do), ``--broken-sensor N``
-(STATE reports 0 mm for actuator AN); SIGUSR1 hangs up at once. ``--reconnectable`` (TCP)
+(STATE reports 0 mm for actuator AN); SIGUSR1 hangs up at once; SIGHUP restarts the
+firmware with the link up (a brown-out of the board while its serial bridge stays
+powered: the clock from 0, every actuator held where it is, as board/main.c boots). ``--reconnectable`` (TCP)
 keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
 stands for the operator putting the robot back on ``--start-face`` (the twin is reset
@@ -32,7 +34,7 @@ from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import protocol as P
-from .firmware import Firmware, TwinPlant
+from .firmware import MAX_SPEED, Firmware, TwinPlant
 
 
 class Link:
@@ -153,11 +155,27 @@ def _build(args):
         physics = make_twin(SimConfig(start_face=args.start_face))
         physics.settle(RESET_SETTLE_TIMEOUT)
         plant = TwinPlant(physics)
-    fw = Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
-                  deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
-                  lose_first=frozenset(int(P.MsgType[t]) for t in args.lose_first),
-                  broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
-    return physics, plant, fw
+    return physics, plant, _firmware(args, plant)
+
+
+def _firmware(args, plant) -> Firmware:
+    return Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
+                    deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
+                    lose_first=frozenset(int(P.MsgType[t]) for t in args.lose_first),
+                    broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
+
+
+def _restart(args, plant, fw: Firmware) -> Firmware:
+    """The firmware restarts (SIGHUP) with the link up: a new one on the same actuators,
+    its clock from 0, no faults, no host session, each actuator held at its reading (as
+    tfw_init does at boot)."""
+    new = _firmware(args, plant)
+    new.lengths = list(plant.lengths()) if plant is not None else list(fw.lengths)
+    new.targets = list(new.lengths)
+    if plant is not None:
+        plant.set_targets({i: (L, MAX_SPEED) for i, L in enumerate(new.lengths)})
+    print("firmware restarted", flush=True)
+    return new
 
 
 def _place(args, physics, plant, fw) -> None:
@@ -176,9 +194,10 @@ def run(args) -> int:
     faults = LinkFaults(args)
     link = Link(args.tcp)
     print(link.path, flush=True)
-    hang = {"now": False, "place": False}
+    hang = {"now": False, "place": False, "restart": False}
     signal.signal(signal.SIGUSR1, lambda *_: hang.__setitem__("now", True))
     signal.signal(signal.SIGUSR2, lambda *_: hang.__setitem__("place", True))
+    signal.signal(signal.SIGHUP, lambda *_: hang.__setitem__("restart", True))
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     outq: deque[tuple[float, bytes]] = deque()
     t0 = last = time.monotonic()
@@ -195,6 +214,9 @@ def run(args) -> int:
                     return 0
                 t0 = float("inf") if not args.disconnect_after else now  # serve the next client
                 args.disconnect_after = 0.0
+            if hang["restart"]:
+                hang["restart"] = False
+                fw = _restart(args, plant, fw)
             if hang["place"] and physics is not None:
                 hang["place"] = False
                 _place(args, physics, plant, fw)

@@ -42,6 +42,7 @@ campaign tools work unchanged; ``-p autostart:=false`` leaves it unconfigured.
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -175,7 +176,10 @@ class HwNode(ParameterGate, LifecycleNode):
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Stop and hold: commands refused, a waiting one dropped, STOP sent."""
+        """Stop and hold: commands refused, a waiting one dropped, STOP sent; counted
+        (``deactivations`` in robot_state) before anything stops."""
+        with self._lock:
+            self.deactivations += 1
         self._active = False
         self._slot.clear()
         try:
@@ -289,11 +293,15 @@ class HwNode(ParameterGate, LifecycleNode):
         #: bit set means it was cleared, and set again by a new stop, in between)
         self.watchdog_stops = 0
         #: link sessions (each link-up: a compatible HELLO of the robot this node connected
-        #: to first accepted) and lifecycle activations since the node started; with the
+        #: to first accepted) and lifecycle (de)activations since the node started; with the
         #: watchdog stops and the firmware restarts the state gate counts, they go out in
         #: every robot_state: a campaign aborts a trial during which any of them rose
         self.link_sessions = 0
         self.activations = 0
+        self.deactivations = 0
+        #: this run of the node (in every robot_state): another one during a trial means
+        #: the node restarted, its counts from 0 and its link-up STOP in the gait
+        self.session = f"pid {os.getpid()}, started {time.time_ns()} ns"
         #: the robot this node connected to first since it was configured (its HELLO's
         #: identity, protocol.hello_identity): after a reconnect, another one is refused
         self._identity = None
@@ -460,6 +468,7 @@ class HwNode(ParameterGate, LifecycleNode):
                 self.watchdog_stops += 1
             stops = self.watchdog_stops
             sessions, activations = self.link_sessions, self.activations
+            deactivations = self.deactivations
             identity = self._identity
         if stopped:
             self.get_logger().warning(
@@ -500,8 +509,9 @@ class HwNode(ParameterGate, LifecycleNode):
             self._pub_robot.publish(I.RobotState(
                 face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns,
                 watchdog_stops=stops, link_sessions=sessions,
-                firmware_restarts=self._gate.time_backwards, activations=activations,
-                firmware=identity))
+                firmware_restarts=self._gate.time_backwards, deactivations=deactivations,
+                activations=activations,
+                firmware=identity, robot_session=self.session))
 
     # ---- operator ---------------------------------------------------------------------------
     def _on_response(self, msg: String) -> None:
@@ -707,6 +717,7 @@ class HwNode(ParameterGate, LifecycleNode):
                                                 "faults": f"0x{s.faults:04x}",
                                                 "watchdog_stops": str(self.watchdog_stops),
                                                 "link_sessions": str(self.link_sessions),
+                                                "deactivations": str(self.deactivations),
                                                 "activations": str(self.activations),
                                                 "firmware": self._identity or "none",
                                                 "imu": str(s.accel is not None)}))

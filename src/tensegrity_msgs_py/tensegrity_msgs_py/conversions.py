@@ -35,6 +35,8 @@ ROBOT_STATE_NAME = "robot_state"
 WATCHDOG_STOPS = "watchdog_stops"
 #: The robot state's key for :attr:`RobotState.firmware` (absent: none announced).
 FIRMWARE = "firmware"
+#: ... and for :attr:`RobotState.robot_session` (absent: none).
+ROBOT_SESSION = "robot_session"
 TRIAL_RECORD_NAME = "trial_record"
 
 
@@ -176,6 +178,8 @@ def robot_state_to_msg(state: RobotState) -> DiagnosticArray:
         values[key] = str(count)
     if state.firmware is not None:
         values[FIRMWARE] = state.firmware
+    if state.robot_session is not None:
+        values[ROBOT_SESSION] = state.robot_session
     st = diagnostic_status(ROBOT_STATE_NAME, DiagnosticStatus.OK, state.face,
                            hardware_id=state.source, values=values)
     return diagnostic_array(state.stamp_ns, [st])
@@ -200,9 +204,10 @@ def robot_state_from_msg(msg: DiagnosticArray) -> RobotState:
         travel=_parse_float("travel", d["travel"]) if "travel" in d else None,
         nodes=tuple(_parse_vec(n, d[n]) for n in NODE_NAMES) if present else None,
         source=sts[0].hardware_id, stamp_ns=ns_from_time(msg.header.stamp),
-        firmware=d.get(FIRMWARE),
+        firmware=d.get(FIRMWARE), robot_session=d.get(ROBOT_SESSION),
         watchdog_stops=counts.get("watchdog_stops"), link_sessions=counts.get("link_sessions"),
-        firmware_restarts=counts.get("firmware_restarts"), activations=counts.get("activations"))
+        firmware_restarts=counts.get("firmware_restarts"),
+        deactivations=counts.get("deactivations"), activations=counts.get("activations"))
 
 
 def robot_state_typed(state: RobotState) -> dict[str, object]:

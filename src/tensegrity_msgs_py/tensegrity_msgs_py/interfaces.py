@@ -174,7 +174,7 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
                   STATE_QOS, "position m, velocity m/s, effort N", True, True),
     InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m; "
-                  "hw: watchdog stops, link sessions, firmware restarts, activations, "
+                  "hw: watchdog stops, link sessions, firmware restarts, (de)activations, "
                   "firmware", True, True),
     InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
                   ROBOT_TYPED_QOS, "node positions m (frame odom, identity orientations; "
@@ -323,11 +323,18 @@ class RobotState:
             came back, and the robot node's STOP at link-up stopped whatever moved.
         firmware_restarts: how many firmware restarts the robot node detected with the
             link up (the firmware's clock ran backwards: a brown-out, a reset).
+        deactivations: how many times the robot node left its active lifecycle state
+            (a rise: it was deactivated, which stops the actuators; it still publishes
+            its state while inactive, so a trial sees this at once, even when no later
+            command of the trial is refused and the node is active again only after it).
         activations: how many times the robot node entered its active lifecycle state
             (a rise: it was deactivated, which stops the actuators, and activated again).
         firmware: the robot's identity as its firmware announced it (version,
             capabilities, actuators, STATE rate), or None where there is none.
-        The four counts (:data:`EPOCH_COUNTS`) are None for the twin: an event that
+        robot_session: which run of the robot node published it (its process and
+            start), or None: another value during a trial means the robot node restarted
+            -- its counts began again from 0 and its STOP at link-up stopped the gait.
+        The five counts (:data:`EPOCH_COUNTS`) are None for the twin: an event that
         raises one of them during a trial interrupted it (its log is tainted).
     """
 
@@ -341,8 +348,10 @@ class RobotState:
     watchdog_stops: int | None = None
     link_sessions: int | None = None
     firmware_restarts: int | None = None
+    deactivations: int | None = None
     activations: int | None = None
     firmware: str | None = None
+    robot_session: str | None = None
 
     def epochs(self) -> dict[str, int]:
         """The counts of :data:`EPOCH_COUNTS` this state carries (none for the twin)."""
@@ -366,9 +375,30 @@ EPOCH_COUNTS = {
                       "stopped the gait"),
     "firmware_restarts": ("firmware restart(s)", "the firmware's clock ran backwards: its "
                           "targets and any command in flight were lost"),
+    "deactivations": ("lifecycle deactivation(s)", "the robot node was deactivated, which "
+                      "stops the actuators where they are"),
     "activations": ("lifecycle re-activation(s)", "the robot node was deactivated, which "
                     "stops the actuators, and activated again"),
 }
+
+#: A robot node that restarted during a trial (another ``robot_session``, or a count that
+#: fell): the key and (what happened, what it did) beside :data:`EPOCH_COUNTS`'.
+ROBOT_NODE_RESTART = "robot_node_restarts"
+INTERRUPTIONS = {**EPOCH_COUNTS, ROBOT_NODE_RESTART: (
+    "robot node restart(s)", "the robot node started again: its STOP at link-up stopped "
+    "the gait, and its counts began again from 0")}
+
+
+def interruptions(base: RobotState, now: RobotState) -> dict[str, int]:
+    """What interrupted the robot between its state ``base`` (when a trial began) and
+    ``now``, by :data:`INTERRUPTIONS` key: how much each count of :data:`EPOCH_COUNTS`
+    rose; a restarted robot node (another session, or a count that fell) as one
+    :data:`ROBOT_NODE_RESTART`, whatever its new counts say. Empty: nothing did."""
+    b, n = base.epochs(), now.epochs()
+    if base.robot_session != now.robot_session or any(v < b.get(k, v) for k, v in n.items()):
+        return {ROBOT_NODE_RESTART: 1}
+    return {k: v - b.get(k, v) for k, v in n.items() if v > b.get(k, v)}
+
 
 #: Outcomes of a trial. ``aborted`` (link loss, operator cancel) and ``rejected`` (the
 #: backend refused the parameters or the command) trials never count towards a rate.

@@ -50,7 +50,8 @@ class TrialPoint:
 
     @property
     def counted(self) -> bool:
-        return self.outcome not in ("infeasible", "rejected", "aborted")
+        """In the success rates: as a campaign counts (a diverged trial is not)."""
+        return self.outcome not in ("infeasible", "rejected", "aborted", "diverged")
 
 
 def _run_one(task) -> TrialPoint:

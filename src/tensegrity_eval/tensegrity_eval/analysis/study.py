@@ -734,7 +734,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     trials, not the in-process magnitude sweep and Sobol' indices, whose files in
     ``docs`` stay as they are); returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
     from tensegrity_eval import code_version
-    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.campaigns.campaign import load_config, warn_unstable
     from tensegrity_eval.runtime.engines import run_engine
     from tensegrity_eval.analysis.findings import (failure_modes, findings, findings_csv, plot_findings,
                            trials_from_outcomes)
@@ -756,6 +756,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
                 over.update(actuation=design,
                             actuation_correlation=cfg.actuation_correlation)
             camp = load_config("robustness", None, over)
+            warn_unstable(camp, say)
             summary: list = []
             outs, _files = run_engine(camp, out / campaign_dir(cfg, physics, design),
                                       cfg.engine, progress=progress, summary=summary)

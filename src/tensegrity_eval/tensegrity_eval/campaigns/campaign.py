@@ -683,8 +683,18 @@ def unstable_text(unstable: Sequence[tuple[str, str]], planned: int) -> str:
     """The warning a campaign prints before it runs, for :func:`unstable_trials`."""
     return (f"WARNING: {len(unstable)} of {planned} planned trial(s) put the twin's cables "
             f"beyond their stability limit at its step, e.g. {unstable[0][0]}: "
-            f"{unstable[0][1]}; they will diverge and be recorded as diverged (not counted): "
-            "a smaller time_step, or a narrower parameter range, runs them")
+            f"{unstable[0][1]}; such a trial diverges (recorded as diverged, not counted) "
+            "or, just beyond the limit, runs on with a bounded numerical oscillation of "
+            "the payload box (counted; docs/simulation.md, 'Divergence'): a smaller "
+            "time_step, or a narrower parameter range, runs them inside the limit")
+
+
+def warn_unstable(config: CampaignConfig, say: Callable[[str], None]) -> None:
+    """Say (``say(text)``), before a campaign runs, which of its trials put the twin's
+    step beyond the cables' stability limit (nothing for a hardware campaign)."""
+    unstable = unstable_trials(config)
+    if unstable:
+        say(unstable_text(unstable, len(plan(config))))
 
 
 #: The twin's own value of every field a model-form factor sets (SIM_SETTINGS defaults).
@@ -836,6 +846,8 @@ class CampaignSummary:
     stopped: list[str] = field(default_factory=list)
     #: trials the twin diverged on twice (recorded ``diverged``: done, never counted)
     diverged: int = 0
+    #: those trials per gait id
+    diverged_gaits: dict[int, int] = field(default_factory=dict)
     #: logged trials the robot or the twin refused (``rejected``): (trial id, reason);
     #: not counted, so the campaign is not complete; they run again on resume
     rejected: list[tuple[str, str]] = field(default_factory=list)
@@ -882,8 +894,10 @@ class CampaignSummary:
         for tid, why in self.rejected:
             lines.append(f"rejected {tid}: {why}")
         if self.diverged:
+            per_gait = ", ".join(f"gait {g}: {n}" for g, n in sorted(self.diverged_gaits.items()))
             lines.append(f"{self.diverged} trial(s) diverged twice on the twin (recorded as "
-                         "diverged, not counted; report.md lists them per gait)")
+                         f"diverged, not counted; report.md lists them)"
+                         + (f": {per_gait}" if per_gait else ""))
         if self.missing or self.rejected:
             shown = ", ".join(self.missing[:10]) + (" ..." if len(self.missing) > 10 else "")
             what = [f"{len(self.missing)} planned trial(s) did not run: {shown}"] \

@@ -106,11 +106,10 @@ def _campaign(args, config, out: str) -> int:
     from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.runtime.runner import EvalError
 
-    from tensegrity_eval.campaigns.campaign import plan, unstable_text, unstable_trials
+    from tensegrity_eval.campaigns.campaign import warn_unstable
 
-    unstable = unstable_trials(config)
-    if unstable:  # said before it runs: these parameters make the step unstable
-        print(unstable_text(unstable, len(plan(config))), file=sys.stderr)
+    # said before it runs: these parameters make the step unstable
+    warn_unstable(config, lambda text: print(text, file=sys.stderr))
     t0 = time.perf_counter()
     summary: list = []
     try:

@@ -28,7 +28,8 @@ from rclpy.node import Node
 from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
-from tensegrity_eval.campaigns.campaign import ANALYSES, CAMPAIGN_SETTINGS, load_config
+from tensegrity_eval.campaigns.campaign import (ANALYSES, CAMPAIGN_SETTINGS, load_config,
+                                                warn_unstable)
 from tensegrity_eval.runtime.graph import run_campaign
 
 
@@ -236,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             summary: list = []
             out = s["out"] or f"out/{config.campaign}"
             report = node.progress_interface(config, out)
+            warn_unstable(config, node.get_logger().warning)
             # on the eval node itself: `ros2 param list /eval_node` shows what it runs
             _, files = run_campaign(config, out, s["namespaces"], summary=summary, node=node,
                                     on_trial=report.trial)

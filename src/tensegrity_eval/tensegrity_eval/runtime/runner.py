@@ -19,6 +19,7 @@ disk validated against the plan), the dispatch order, retries (an aborted trial 
 from __future__ import annotations
 
 import os
+from collections import Counter
 import threading
 from concurrent.futures import Future
 from dataclasses import replace
@@ -223,6 +224,8 @@ class CampaignRunner:
                 counted=sum(o.record.counted for o in results),
                 infeasible=sum(o.record.outcome == "infeasible" for o in results),
                 diverged=sum(o.record.outcome == "diverged" for o in results),
+                diverged_gaits=dict(Counter(o.record.gait_id for o in results
+                                            if o.record.outcome == "diverged")),
                 rejected=[(o.record.trial_id, o.record.reason) for o in results
                           if o.record.outcome == "rejected"],
                 aborted=aborted, restarts=engine.restarts, corrupt=list(self.corrupt),
@@ -441,7 +444,8 @@ class BackendEngine:
         workers."""
         recover = getattr(backend, "recover", None)
         if recover is None or getattr(backend, "worker", None) is None:
-            if NOT_ACTIVE in reason or EPOCH_COUNTS["activations"][0] in reason:
+            if NOT_ACTIVE in reason or any(EPOCH_COUNTS[k][0] in reason
+                                           for k in ("deactivations", "activations")):
                 # its operator deactivated the robot (a pause): the trial runs again once
                 # it is active; a robot not activated in time ends this backend's run
                 wait_active = getattr(backend, "wait_active", None)

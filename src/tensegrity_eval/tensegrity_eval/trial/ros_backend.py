@@ -147,10 +147,11 @@ class RosBackend:
         self._watching = False
         self._own: dict[tuple, int] = {}
         self._foreign: list[tuple[int, bytes]] = []
-        #: the robot's counts of interrupting events (RobotState.epochs(): watchdog stops,
-        #: link sessions, firmware restarts, activations) when the trial began: a rise
-        #: during the trial interrupted its gait
-        self._epochs_at_begin: dict[str, int] | None = None
+        #: the robot's state (its counts of interrupting events, RobotState.epochs():
+        #: watchdog stops, link sessions, firmware restarts, (de)activations, and its
+        #: node's session) when the trial began: a rise, or another session, during the
+        #: trial interrupted its gait
+        self._epochs_at_begin: I.RobotState | None = None
         #: the hardware node's word that another robot answered on its port (it refused
         #: it): the campaign cannot go on with this robot
         self._other_robot: str | None = None
@@ -296,23 +297,20 @@ class RosBackend:
 
     # ---- events of the robot that interrupt a trial ----------------------------------------
     def _epochs_in_trial(self) -> dict[str, int]:
-        """How often each event of :data:`~tensegrity_msgs_py.interfaces.EPOCH_COUNTS`
-        (a watchdog stop, a link drop and reconnect, a firmware restart, a lifecycle
-        re-activation) happened to the robot since the trial began: the ones that did.
-        Call with the condition held."""
+        """What interrupted the robot since the trial began (a watchdog stop, a link drop
+        and reconnect, a firmware restart, a lifecycle change, a restart of the robot
+        node: :func:`~tensegrity_msgs_py.interfaces.interruptions`), by how often; the
+        first state with counts is the trial's base. Call with the condition held."""
         try:
             rs = self.robot_state()
         except Exception:  # noqa: BLE001 - a malformed state is not ours to judge here
             return {}
-        now = rs.epochs() if rs is not None else {}
-        base = self._epochs_at_begin
-        if not now:
+        if rs is None or not rs.epochs():
             return {}
-        if base is None or any(n < base.get(k, n) for k, n in now.items()):
-            # the first counts seen, or the robot node restarted (its counts from 0)
-            self._epochs_at_begin = now
+        if self._epochs_at_begin is None:
+            self._epochs_at_begin = rs
             return {}
-        return {k: n - base.get(k, n) for k, n in now.items() if n > base.get(k, n)}
+        return I.interruptions(self._epochs_at_begin, rs)
 
     def _check_epochs(self) -> None:
         """During a trial: an event that interrupted the robot ends the trial at once."""
@@ -323,8 +321,8 @@ class RosBackend:
     def epochs_text(self, events: Mapping[str, int]) -> str:
         """Why a trial during which ``events`` (count by EPOCH_COUNTS key) happened is
         tainted."""
-        what = ", ".join(f"{n} {I.EPOCH_COUNTS[k][0]}" for k, n in events.items())
-        how = "; ".join(I.EPOCH_COUNTS[k][1] for k in events)
+        what = ", ".join(f"{n} {I.INTERRUPTIONS[k][0]}" for k, n in events.items())
+        how = "; ".join(I.INTERRUPTIONS[k][1] for k in events)
         return (f"{what} of {self.ns or '/'} during the trial ({how}); the trial is tainted "
                 "and runs again")
 
