@@ -228,7 +228,8 @@ def deactivate_after_the_return_command(rig: Rig) -> None:
     of the trial is refused, and the activation comes after its end."""
     import rclpy
 
-    from tensegrity_msgs_py.robot import ACTUATOR_NAMES, ACTUATOR_REST_LENGTH
+    from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
+    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
     from tensegrity_msgs_py.ros import create_subscription
 
     node = rclpy.create_node("late_lifecycle_operator", namespace=rig.namespace)
@@ -310,7 +311,7 @@ def test_a_power_cycle_of_the_robot_mid_trial_aborts_it_and_the_resume_counts_it
     """The firmware restarts (its clock from 0) behind a reconnect: counted as a failure
     before; now the link session (and the firmware restart hw_node sees) taint it."""
     why = interrupted_then_resumed(ros, tmp_path, power_cycle, "--tcp", "0", "--reconnectable")
-    assert why.startswith("robot fault: 1 link drop(s) and reconnect(s)"), why
+    assert why.startswith("robot fault: 1 link drop(s) and reconnect(s), 1 firmware restart(s)"), why
 
 
 def test_a_firmware_restart_with_the_link_up_aborts_the_trial_and_the_resume_counts_it(
@@ -336,8 +337,8 @@ def test_a_lifecycle_deactivation_mid_trial_aborts_it_and_it_runs_again_once_act
         [("g10-r000", "success"), ("g10-r001", "success")]
     assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
     why = s.aborted[0][1]
-    assert why.startswith("robot fault: ") and (I.EPOCH_COUNTS["activations"][0] in why
-                                               or I.NOT_ACTIVE in why), why
+    # the deactivation is seen the moment it happens (the node still publishes its state)
+    assert why.startswith("robot fault: 1 lifecycle deactivation(s) of /robot"), why
     tainted = sorted((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
     assert [p.name for p in tainted] == ["g10-r000.mcap"]
 
