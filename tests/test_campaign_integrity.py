@@ -369,3 +369,30 @@ def test_a_trial_that_diverges_once_is_run_again_and_counted(tmp_path, twin):
     outcomes = runner.run()
     assert [a[0] for a in runner.summary.aborted] == ["g10-s000"]
     assert outcomes[0].record.counted and runner.summary.diverged == 0
+
+
+def test_a_wide_sampling_whose_step_is_unstable_completes_with_its_diverged_trials_per_gait(
+        tmp_path):
+    """No planted fault: the attack's configuration (std_factor 10, per-actuator
+    actuation, uncertain stroke ends) on the local engine. The trials the pre-run check
+    names put the payload box beyond the cables' stability limit; they blow up on the
+    twin (Bullet's velocity clamp), again on the retry, and are recorded ``diverged``
+    once: the campaign completes, says them per gait, and report.md lists them."""
+    from tensegrity_eval.campaigns.campaign import unstable_trials
+    from tensegrity_eval.runtime.engines import run_engine
+
+    config = load_config("robustness", overrides={
+        "std_factor": 10, "actuation": "per_actuator", "stroke_end": "uncertain",
+        "samples": 4, "gaits": [1], "workers": 1, "physics": "pybullet"})
+    flagged = {tid for tid, _ in unstable_trials(config)}
+    summary: list = []
+    outcomes, _ = run_engine(config, tmp_path, "local", progress=False, summary=summary)
+    s = summary[0]
+    diverged = {o.record.trial_id for o in outcomes if o.record.outcome == "diverged"}
+    assert diverged and diverged <= flagged, (diverged, flagged)
+    assert s.complete and s.diverged == len(diverged) and s.diverged_gaits == {1: len(diverged)}
+    assert all(not o.record.counted for o in outcomes if o.record.trial_id in diverged)
+    assert f"gait 1: {len(diverged)}" in s.text()
+    report = (tmp_path / "report.md").read_text()
+    assert "### Diverged trials" in report
+    assert f"| 1 | {len(diverged)} | {', '.join(sorted(diverged))} |" in report

@@ -379,3 +379,20 @@ def test_another_robot_on_the_port_after_a_reconnect_is_refused_and_the_campaign
     assert "capabilities" in s.stopped[0]
     assert "STOPPED on a robot: /robot: robot changed: firmware refused: " \
         "another robot answered" in s.text()
+
+
+def test_a_resume_on_another_robot_is_refused_and_nothing_of_it_is_counted(ros, tmp_path):
+    """The first trial ran on one robot; the resume meets another (its firmware streams
+    STATE at 40 Hz: another identity). A fresh hw_node has no robot to compare with, so
+    the campaign does: the resume stops on that robot before its first reset."""
+    first: list = []
+    run_hw_campaign(ros, tmp_path, 1, summary=first)
+    assert first[0].complete, first[0].text()
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, "--state-rate", "40", summary=summary)
+    s = summary[0]
+    assert [o.record.trial_id for o in outcomes] == ["g10-r000"], s.text()  # from disk
+    assert s.missing == ["g10-r001"] and not s.complete, s.text()
+    assert len(s.stopped) == 1, s.text()
+    assert "resume refused: the campaign's logged trials ran on firmware 1.1." in s.stopped[0]
+    assert "STATE 40 Hz" in s.stopped[0], s.stopped[0]

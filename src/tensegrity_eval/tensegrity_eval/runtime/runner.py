@@ -27,7 +27,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
-from tensegrity_eval.campaigns.campaign import (TAINTED_DIR, CampaignConfig, CampaignError, CampaignSummary,
+from tensegrity_eval.campaigns.campaign import (ROBOT_FIRMWARE_KEY, TAINTED_DIR, CampaignConfig,
+                                                CampaignError, CampaignSummary,
                        TrialOutcome, TrialSpec, dispatch_order, load_outcomes, plan,
                        run_campaign_trial, tainted_path)
 from tensegrity_eval.logs.mcaplog import remove_partials
@@ -209,6 +210,11 @@ class CampaignRunner:
         summary in :attr:`summary`, also when a log could not be written)."""
         specs = plan(self.config)
         todo, done = self.pending(specs)
+        robots = frozenset(o.extra[ROBOT_FIRMWARE_KEY] for o in done
+                           if o.extra.get(ROBOT_FIRMWARE_KEY))
+        for backend in getattr(self.engine, "backends", ()):  # a resume: the same robot
+            if getattr(backend, "kind", "") == "hw":
+                backend.robots_logged = robots
         results: list[TrialOutcome] = list(done)
         aborted: list[tuple[str, str]] = []
         lost: list[str] = []

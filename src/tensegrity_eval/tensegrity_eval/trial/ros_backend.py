@@ -152,6 +152,9 @@ class RosBackend:
         #: node's session) when the trial began: a rise, or another session, during the
         #: trial interrupted its gait
         self._epochs_at_begin: I.RobotState | None = None
+        #: the robots (RobotState.firmware) the campaign's trials already logged ran on,
+        #: set by the campaign on a resume: a robot that is none of them is refused
+        self.robots_logged: frozenset[str] = frozenset()
         #: the hardware node's word that another robot answered on its port (it refused
         #: it): the campaign cannot go on with this robot
         self._other_robot: str | None = None
@@ -429,6 +432,21 @@ class RosBackend:
                 return sorted(out)
             time.sleep(0.1)
 
+    def _check_robot_logged(self) -> None:
+        """A resumed campaign's trials are all one robot's: before a reset, the robot
+        here must be the one the logged trials name (RobotChanged: the campaign stops)."""
+        if self.kind != "hw" or not self.robots_logged:
+            return
+        try:
+            rs = self.robot_state()
+        except Exception:  # noqa: BLE001 - a malformed state names no robot
+            rs = None
+        if rs is not None and rs.firmware and rs.firmware not in self.robots_logged:
+            raise RobotChanged(
+                f"resume refused: the campaign's logged trials ran on "
+                f"{' / '.join(sorted(self.robots_logged))}; {self.ns or '/'} is {rs.firmware}"
+                " -- resume with that robot, or give this one its own --out")
+
     def _check_alive(self) -> None:
         if self._interrupted:
             raise Interrupted(message=f"campaign interrupted; {self.target} left")
@@ -662,6 +680,7 @@ class RosBackend:
             raise ForeignTraffic(f"{', '.join(foreign)} also publish(es) on {self.ns or '/'}'s "
                                  "topics; their messages would mix into this robot's trial "
                                  "logs (another campaign or robot node in this namespace?)")
+        self._check_robot_logged()
         before = self.now()
         res = self._call(self._reset, Trigger.Request(), timeout)
         if not res.success and res.message.startswith(I.LINK_DOWN):
