@@ -55,8 +55,11 @@ class ScriptedOperator:
     robot' it puts the (emulated) robot back on the start face, then says ok; after the
     k-th placement, ``faults[k](rig)`` strikes FAULT_DELAY s later (mid-gait)."""
 
-    def __init__(self, ros, rig: Rig, faults: Mapping[int, Callable[[Rig], None]] | None = None):
+    def __init__(self, ros, rig: Rig, faults: Mapping[int, Callable[[Rig], None]] | None = None,
+                 answer: Callable[[str], None] | None = None):
         self.node = ros.create_node("scripted_operator", namespace=rig.namespace)
+        #: how the answer is given (default: on the response topic, as a GUI would)
+        self.answer = answer
         self.rig = rig
         self.faults = dict(faults or {})
         self.prompts: list[str] = []
@@ -85,7 +88,10 @@ class ScriptedOperator:
             if emulator.poll() is None:
                 os.kill(emulator.pid, signal.SIGUSR2)
             time.sleep(1.0)
-            self.pub.publish(String(data="ok"))
+            if self.answer is not None:
+                self.answer("ok")
+            else:
+                self.pub.publish(String(data="ok"))
             self.placements += 1
             fault = self.faults.pop(self.placements, None)
             if fault is not None:
@@ -396,3 +402,46 @@ def test_a_resume_on_another_robot_is_refused_and_nothing_of_it_is_counted(ros, 
     assert len(s.stopped) == 1, s.text()
     assert "resume refused: the campaign's logged trials ran on firmware 1.1." in s.stopped[0]
     assert "STATE 40 Hz" in s.stopped[0], s.stopped[0]
+
+
+def test_the_campaign_command_stopped_by_another_robot_exits_3_with_one_line_and_no_traceback(
+        ros, tmp_path):
+    """The same fault through ``tensegrity-eval campaign --backend hw``, its operator at
+    the terminal (the answers typed on its stdin): exit 3, the one STOPPED line, no
+    traceback, and the resume command named."""
+    import sys
+
+    emulator, path = start_emulator(*TWIN_ARGS, "--tcp", "0", "--reconnectable")
+    rig = Rig(emulator, path)
+    rig.hw = start_hw_node(rig.namespace, path, "start_face:=TO-5")
+    cli = subprocess.Popen(
+        [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--backend",
+         "hw", "--namespace", rig.namespace, "--gaits", "10", "--samples", "3", "--workers",
+         "1", "--no-progress", "--out", str(tmp_path)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def type_answer(text: str) -> None:
+        cli.stdin.write(text + "\n")
+        cli.stdin.flush()
+
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(cli.stdout), daemon=True)
+    reader.start()  # stdin stays open for the answers (communicate() would close it)
+    operator = ScriptedOperator(ros, rig, {1: other_robot}, answer=type_answer)
+    try:
+        cli.wait(timeout=240)
+        reader.join(10)
+        out = "".join(lines)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+        operator.close()
+        stop_process(rig.hw)
+        if rig.emulator.poll() is None:
+            rig.emulator.terminate()
+        rig.emulator.wait(10)
+    assert cli.returncode == 3, out
+    assert "Traceback" not in out and "Fatal Python error" not in out, out
+    assert out.count("STOPPED on a robot: /robot: robot changed: firmware refused: "
+                     "another robot answered") == 1, out
+    assert "INCOMPLETE" in out and "to resume" in out, out
