@@ -120,6 +120,43 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
         assert rclpy_cdr_bytes(msg, kind) == want, kind
 
 
+def _edge_messages():
+    """Messages whose fields are the encoder's edge cases: a byte >= 128, a message
+    without fields, non-ASCII strings, NaN and infinities, empty and nested sequences,
+    colours, a char, bytes."""
+    from builtin_interfaces.msg import Duration
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import Point
+    from sensor_msgs.msg import Image, JointState
+    from std_msgs.msg import Byte, Char, ColorRGBA, Empty
+    from visualization_msgs.msg import Marker
+
+    marker = Marker(ns="ét€", id=-3, type=Marker.TEXT_VIEW_FACING, text="A1 °",
+                    points=[Point(x=float("nan"), y=-0.0, z=5e-324)],
+                    colors=[ColorRGBA(r=1.0, g=0.5, b=float("inf"), a=0.0)],
+                    lifetime=Duration(sec=-1, nanosec=999_999_999), frame_locked=True,
+                    mesh_resource="package://x/ÿ.stl", mesh_use_embedded_materials=True)
+    return [
+        ("diagnostic_msgs/msg/DiagnosticStatus", DiagnosticStatus(
+            level=bytes([200]), name="né", message="", hardware_id="hw",
+            values=[KeyValue(key="k", value="€")])),
+        ("std_msgs/msg/Byte", Byte(data=bytes([255]))),
+        ("std_msgs/msg/Char", Char(data=65)),
+        ("std_msgs/msg/Empty", Empty()),
+        ("visualization_msgs/msg/Marker", marker),
+        ("sensor_msgs/msg/JointState", JointState(name=[], position=[], velocity=[float("nan")])),
+        ("sensor_msgs/msg/Image", Image(height=1, width=3, encoding="mono8", step=3,
+                                        data=bytes([0, 128, 255]))),
+    ]
+
+
+@pytest.mark.parametrize("kind, msg", _edge_messages(), ids=lambda v: str(v)[:40])
+def test_the_direct_encoder_writes_rclpys_bytes_for_every_kind_of_field(kind, msg):
+    from tensegrity_eval.logs.mcaplog import cdr_bytes, rclpy_cdr_bytes
+
+    assert cdr_bytes(msg, kind) == rclpy_cdr_bytes(msg, kind)
+
+
 @pytest.mark.slow
 def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_path):
     import subprocess

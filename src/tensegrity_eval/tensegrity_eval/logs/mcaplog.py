@@ -223,6 +223,17 @@ def _octet(v) -> int:
     return v if isinstance(v, int) else ord(v)
 
 
+def _byte(v) -> int:
+    """An rclpy ``byte`` (a bytes of one) as rosbags' scalar byte, which it writes as a
+    signed octet: the same bits."""
+    x = _octet(v[0] if isinstance(v, (bytes, bytearray)) else v)
+    return x - 256 if x > 127 else x
+
+
+#: the member rosbags gives a message without fields (rclpy's object has none)
+_EMPTY_MEMBER = "structure_needs_at_least_one_member"
+
+
 def _numeric(v, dtype):
     """An rclpy numeric array (numpy, array.array, a list; bytes or a list of bytes of
     one for byte[]) as a numpy array of ``dtype``."""
@@ -251,7 +262,8 @@ def _to_rosbags(msg_type: str):
             plan.append((name, _to_rosbags(detail), None))
         elif kind == Nodetype.BASE:
             # rclpy's byte is a bytes of one, its char a str of one; rosbags' an int
-            plan.append((name, _octet if detail[0] in ("byte", "char") else None, None))
+            plan.append((name, _byte if detail[0] == "byte"
+                         else _octet if detail[0] == "char" else None, None))
         else:  # an array or a sequence of ...
             (ekind, edetail), _count = detail
             if ekind == Nodetype.NAME:
@@ -266,7 +278,7 @@ def _to_rosbags(msg_type: str):
     def convert(msg):
         values = {}
         for name, f, each in plan:
-            v = getattr(msg, name)
+            v = getattr(msg, name) if name != _EMPTY_MEMBER else 0
             values[name] = v if f is None and each is None else (
                 f(v) if each is None else [each(x) for x in v])
         return cls(**values)
