@@ -101,3 +101,20 @@ def test_a_module_imported_from_a_function_is_start_up():
     stack = [("<module>", "cli/__main__.py"), ("trial_task", "runtime/engines.py"),
              ("_find_and_load", "<frozen importlib._bootstrap>"), ("<module>", "scipy/stats.py")]
     assert part_of(stack) == "start-up (imports)"
+
+
+def test_the_floor_is_the_harness_the_goal_leaves_with_the_engines_steps():
+    from collections import Counter
+
+    from tests.trial_profile import ProcessProfile, floor_text, split
+
+    pybullet = ProcessProfile("p", Counter({"stepping": 6000, "state reads": 2000,
+                                            "logging": 2000, "resets and placement": 1000,
+                                            "start-up (imports)": 500}))
+    mujoco = ProcessProfile("m", Counter({"stepping": 2800, "logging": 2000,
+                                          "resets and placement": 1000}))
+    assert split(pybullet) == (8000, 3000) and split(mujoco) == (2800, 3000)
+    text = floor_text(pybullet, mujoco)
+    # (2800 + 3000) / (8000 + 3000) = 0.53; the steps 0.35; (0.4 x 8000 - 2800) / 0.6 = 667
+    assert "mujoco / pybullet = 0.53 (the steps alone: 0.35)" in text
+    assert "at most 667 samples (0.22 x MuJoCo's)" in text

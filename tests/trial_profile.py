@@ -225,6 +225,33 @@ def report(executor: str, physics: str, profiles: list[ProcessProfile], wall: fl
     return "\n".join(lines)
 
 
+#: The parts of a trial that are the engine's own step (what its ``sim_rtf`` measures).
+STEP_PARTS = ("stepping", "state reads")
+
+
+def split(trial: ProcessProfile) -> tuple[int, int]:
+    """(the engine's step, the harness around it) of a trial process, in busy samples
+    (start-up excluded: a one-off cost, not a trial's)."""
+    step = sum(trial.parts[p] for p in STEP_PARTS)
+    harness = sum(n for p, n in trial.parts.items()
+                  if p not in STEP_PARTS and p != "start-up (imports)")
+    return step, harness
+
+
+def floor_text(pybullet: ProcessProfile, mujoco: ProcessProfile, goal: float = 0.40) -> str:
+    """What the in-process profiles of the two engines say of ``campaign_wall mujoco /
+    pybullet`` (issue 37's goal ``goal``): the ratio now, the step's own ratio (the
+    ratio with no harness at all) and the harness the goal leaves MuJoCo's trials."""
+    (sp, hp), (sm, hm) = split(pybullet), split(mujoco)
+    # the harness does not depend on the engine: (sm + h) / (sp + h) <= goal for h below
+    allowed = (goal * sp - sm) / (1.0 - goal)
+    return (f"floor (local, start-up excluded): pybullet step {sp} + harness {hp} samples, "
+            f"mujoco step {sm} + harness {hm}; mujoco / pybullet = "
+            f"{(sm + hm) / max(sp + hp, 1):.2f} (the steps alone: {sm / max(sp, 1):.2f}); "
+            f"<= {goal:.2f} needs both harnesses at most "
+            f"{max(allowed, 0.0):.0f} samples ({max(allowed, 0.0) / max(hm, 1):.2f} x MuJoCo's)")
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
@@ -237,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", help="keep the campaigns and the speedscope profiles here "
                                    "(open them in https://www.speedscope.app)")
     args = ap.parse_args(argv)
+    local: dict[str, ProcessProfile] = {}
     with tempfile.TemporaryDirectory() as scratch:
         out = Path(args.keep or scratch)
         out.mkdir(parents=True, exist_ok=True)
@@ -247,6 +275,10 @@ def main(argv: list[str] | None = None) -> int:
                                                       checkout=checkout)
                     print(report(executor + (f" ({checkout})" if checkout else ""), physics,
                                  profiles, wall), flush=True)
+                    if executor == "local" and checkout is None:
+                        local[physics] = _trial_process(profiles)
+        if {"pybullet", "mujoco"} <= set(local):
+            print(floor_text(local["pybullet"], local["mujoco"]), flush=True)
     return 0
 
 
