@@ -175,7 +175,7 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(ROBOT_STATE_TOPIC, "topic", "diagnostic_msgs/msg/DiagnosticArray", "published",
                   ROBOT_STATE_QOS, "face, settled, centroid m, travel m, node positions m; "
                   "hw: watchdog stops, link sessions, firmware restarts, (de)activations, "
-                  "firmware", True, True),
+                  "firmware, robot session", True, True),
     InterfaceSpec(ROBOT_NODES_TOPIC, "topic", "geometry_msgs/msg/PoseArray", "published",
                   ROBOT_TYPED_QOS, "node positions m (frame odom, identity orientations; "
                   "no poses where not observed)", True, True),

@@ -19,8 +19,8 @@ disk validated against the plan), the dispatch order, retries (an aborted trial 
 from __future__ import annotations
 
 import os
-from collections import Counter
 import threading
+from collections import Counter
 from concurrent.futures import Future
 from dataclasses import replace
 from contextlib import contextmanager
