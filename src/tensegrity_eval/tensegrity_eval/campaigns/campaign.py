@@ -844,13 +844,17 @@ class CampaignSummary:
     #: robots the campaign stopped running trials on, and why (another robot answered on
     #: one's port): their remaining trials are missing, resumable
     stopped: list[str] = field(default_factory=list)
-    #: trials the twin diverged on twice (recorded ``diverged``: done, never counted)
-    diverged: int = 0
-    #: those trials per gait id
+    #: trials the twin diverged on twice (recorded ``diverged``: done, never counted),
+    #: per gait id
     diverged_gaits: dict[int, int] = field(default_factory=dict)
     #: logged trials the robot or the twin refused (``rejected``): (trial id, reason);
     #: not counted, so the campaign is not complete; they run again on resume
     rejected: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def diverged(self) -> int:
+        """How many trials the twin diverged on twice."""
+        return sum(self.diverged_gaits.values())
 
     @property
     def missing(self) -> list[str]:

@@ -186,8 +186,8 @@ def cdr_bytes(msg, msg_type: str) -> bytes:
     same trial are byte-identical. Encoded by rosbags' generated codec from the
     message's fields (:func:`_to_rosbags`): byte-identical to rclpy's C serialiser
     normalised by a decode and encode, and to mcap-ros2-support's pure-Python encoder
-    (both tested), at a third of the first's cost (a trial logged three messages of
-    state per look of the executor: their encoding was its largest cost)."""
+    (both tested), at about half the first's cost (measured per message: markers 1410
+    -> 785 us, robot_state 368 -> 154 us; a trial logs three states per look)."""
     out = bytes(_typestore().serialize_cdr(_to_rosbags(msg_type)(msg), msg_type,
                                            little_endian=True))
     return out + b"\0" * ((-len(out)) % 4)
@@ -479,8 +479,9 @@ class TrialLog:
                            "duration": {"nanoseconds": int(duration)},
                            "message_count": int(self.count)}],
                 "custom_data": custom, "ros_distro": "jazzy"}
-        # libyaml's emitter where PyYAML has it: the same YAML, byte for byte, 5 x faster
-        # than the pure-Python one (a trial's commit spent most of its time here)
+        # libyaml's emitter where PyYAML has it, 5 x faster than the pure-Python one (a
+        # trial's commit spent most of its time here): the same bytes for this metadata
+        # (ASCII names and ids; the two fold long non-ASCII quoted strings differently)
         dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
         return {"serialized_metadata": yaml.dump(meta, Dumper=dumper, sort_keys=False)}
 

@@ -229,7 +229,6 @@ class CampaignRunner:
                 planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
                 counted=sum(o.record.counted for o in results),
                 infeasible=sum(o.record.outcome == "infeasible" for o in results),
-                diverged=sum(o.record.outcome == "diverged" for o in results),
                 diverged_gaits=dict(Counter(o.record.gait_id for o in results
                                             if o.record.outcome == "diverged")),
                 rejected=[(o.record.trial_id, o.record.reason) for o in results
