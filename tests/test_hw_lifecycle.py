@@ -94,12 +94,18 @@ def test_configure_opens_the_port_checks_hello_and_publishes_state_but_moves_not
     n = len(client.states)
     assert client.spin(lambda: len(client.states) > n + 10, 30)
     assert all(abs(s.lengths[0] - 0.2) < 1e-4 for s in client.states)
+    assert client.robot and {r.node_active for r in client.robot} == {False}
 
 
 def test_activate_enables_the_actuators(managed):
     lc, client, _ = managed
     assert lc.transition(Transition.TRANSITION_ACTIVATE)
     assert lc.state() == "active"
+    # the states published from now on say so, with the activation counted in them
+    client.robot.clear()
+    assert client.spin(lambda: len(client.robot) > 3, 30)
+    assert [(r.node_active, r.activations, r.deactivations) for r in client.robot[1:]] \
+        == [(True, 1, 0)] * (len(client.robot) - 1)
     client.command({"A1": 0.21})
     assert client.spin(lambda: client.states[-1].lengths[0] > 0.203, 30)
 
@@ -111,6 +117,7 @@ def test_deactivate_stops_and_holds_and_refuses_commands(managed):
     n = len(client.states)
     assert client.spin(lambda: len(client.states) > n + 5, 30)
     held = client.states[-1].lengths[0]
+    assert (client.robot[-1].node_active, client.robot[-1].deactivations) == (False, 1)
     assert 0.2 < held < 0.21  # stopped on the way (14 mm/s: 10 mm take > 0.7 s)
     client.diagnostics.clear()
     client.command({"A1": 0.25})
@@ -162,3 +169,60 @@ def test_autostart_brings_the_node_up_active(ros):
         stop_process(node)
         emulator.terminate()
         emulator.wait(5)
+
+
+def test_the_campaign_waits_for_a_state_of_the_active_node_before_its_first_trial(ros):
+    """A node that answers ``active`` on get_state may still have states of before its
+    activation on the way (hw_node's autostart): the campaign's robot backend is ready
+    only once a state that counts the activation came, else that state's activation is
+    taken for one during the first trial (which is then aborted). Planted node: a
+    get_state service that says active, and states that say inactive, then active."""
+    import threading
+
+    from rclpy.executors import MultiThreadedExecutor
+    from diagnostic_msgs.msg import DiagnosticArray
+    from lifecycle_msgs.msg import State as LcState
+
+    from tensegrity_eval.trial.ros_backend import RosBackend
+    from tensegrity_msgs_py import conversions as C
+    from tensegrity_msgs_py import interfaces as I
+
+    ns = "/hw_lifecycle_planted"
+    robot = ros.create_node("hw_node", namespace=ns)
+    counts = {"activations": 0}
+
+    def get_state(_req, res):
+        res.current_state = LcState(id=LcState.PRIMARY_STATE_ACTIVE, label="active")
+        return res
+
+    robot.create_service(GetState, "hw_node/get_state", get_state)
+    pub = robot.create_publisher(DiagnosticArray, I.ROBOT_STATE_TOPIC,
+                                 I.ROBOT_STATE_QOS.to_rclpy())
+    stamp = [0]
+
+    def publish():
+        stamp[0] += 20_000_000
+        pub.publish(C.robot_state_to_msg(I.RobotState(
+            face="TO-5", settled=True, source="hw", stamp_ns=stamp[0], watchdog_stops=0,
+            link_sessions=1, firmware_restarts=0, deactivations=0,
+            activations=counts["activations"], firmware="planted", robot_session="s1")))
+
+    robot.create_timer(0.02, publish)
+    campaign = ros.create_node("planted_campaign")
+    backend = RosBackend(campaign, ns, node_name="hw_node", kind="hw", stale_after=3.0)
+    ex = MultiThreadedExecutor()
+    ex.add_node(robot)
+    ex.add_node(campaign)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
+    try:
+        assert not backend.wait_active(3.0)  # says active, publishes inactive
+        assert backend.robot_state().node_active is False
+        counts["activations"] = 1
+        assert backend.wait_active(30.0)
+        assert backend.robot_state().node_active is True
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        spinner.join(5.0)
+        campaign.destroy_node()
+        robot.destroy_node()

@@ -169,9 +169,9 @@ class HwNode(ParameterGate, LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Actuators enabled: commands and ~/reset are served from now on."""
-        with self._lock:
+        with self._lock:  # one state: both counted and served, or neither
             self.activations += 1
-        self._active = True
+            self._active = True
         self.get_logger().info("active: actuator commands enabled")
         return super().on_activate(state)
 
@@ -180,7 +180,7 @@ class HwNode(ParameterGate, LifecycleNode):
         (``deactivations`` in robot_state) before anything stops."""
         with self._lock:
             self.deactivations += 1
-        self._active = False
+            self._active = False
         self._slot.clear()
         try:
             if self.link is None:

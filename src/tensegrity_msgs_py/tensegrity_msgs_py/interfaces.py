@@ -357,6 +357,16 @@ class RobotState:
         """The counts of :data:`EPOCH_COUNTS` this state carries (none for the twin)."""
         return {k: v for k in EPOCH_COUNTS if (v := getattr(self, k)) is not None}
 
+    @property
+    def node_active(self) -> bool | None:
+        """Whether the robot node was in its active lifecycle state when it published this
+        state (it enters it once more often than it left it), None without the counts
+        (the twin): a node that says ``active`` on its ``get_state`` service may still
+        have a state of before its activation on the way."""
+        if self.activations is None or self.deactivations is None:
+            return None
+        return self.activations > self.deactivations
+
     def __post_init__(self):
         valid = set(robot_description().face_names()) | {FACE_NONE, FACE_UNKNOWN}
         if self.face not in valid:

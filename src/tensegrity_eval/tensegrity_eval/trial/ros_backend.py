@@ -347,8 +347,11 @@ class RosBackend:
     def wait_active(self, timeout: float) -> bool:
         """Wait (up to ``timeout`` s) until the robot node is in its active lifecycle
         state -- a deactivated hardware node is paused by its operator -- asking its
-        ``get_state`` service; True once it is (a node without lifecycle services: at
-        once). A stop signal ends the wait (Interrupted)."""
+        ``get_state`` service, and until a robot state it published since says so too
+        (:attr:`~tensegrity_msgs_py.interfaces.RobotState.node_active`: the next trial's
+        base must count the activation, or the activation is taken for one during the
+        trial); True once both are (a node without lifecycle services: at once). A stop
+        signal ends the wait (Interrupted)."""
         if self._lifecycle is None:
             from lifecycle_msgs.srv import GetState
 
@@ -362,13 +365,38 @@ class RosBackend:
             left = deadline - time.monotonic()
             if left <= 0:
                 return False
+            with self._cv:
+                asked = self._raw[I.ROBOT_STATE_TOPIC][0]
             try:
-                if self._call(client, request(), min(5.0, left)).current_state.label == "active":
-                    return True
+                active = self._call(client, request(), min(5.0, left)).current_state.label \
+                    == "active"
             except LinkLost:
-                pass  # no answer in time: ask again
+                active = False  # no answer in time: ask again
+            if active and self._state_says_active(asked, deadline):
+                return True
             with self._cv:
                 self._cv.wait(0.5)
+
+    def _state_says_active(self, after_ns: int, deadline: float) -> bool:
+        """Wait (until ``deadline``, monotonic) for a robot state stamped after
+        ``after_ns`` that was published by an active robot node (or carries no lifecycle
+        counts); False: none came, or the node is no longer active."""
+        with self._cv:
+            while True:
+                self._check_alive()
+                stamp = self._raw[I.ROBOT_STATE_TOPIC][0]
+                if stamp > after_ns:
+                    try:
+                        rs = self.robot_state()
+                    except Exception:  # noqa: BLE001 - a malformed state says nothing
+                        rs = None
+                    if rs is not None and rs.node_active is not False:
+                        return True
+                    after_ns = stamp  # an inactive node's (or a bad) state: the next one
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cv.wait(min(left, 0.1))
 
     # ---- trial logs ------------------------------------------------------------------------
     def begin_log(self, log: LogFn) -> None:
