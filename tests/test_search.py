@@ -218,25 +218,128 @@ def test_an_actuator_that_changes_nothing_is_refused_and_one_that_matters_is_kep
     assert "A2: inert" in c7.why  # leaving A2 out moves the tip by less than 2.8 mm
 
 
-def test_the_first_rung_keeps_only_candidates_whose_every_actuator_matters():
-    """keep_necessary fills each target's quota in rank order from those that pass."""
-    class Judge:  # a pool whose trials say: a set using A1 rolls only with A1
-        trials = 0
+class Judge:
+    """A pool of planted truths (the search's logic, not its physics): a gait rolls onto
+    its target iff it uses A1, and -- on a sample whose planted ``tilt`` is above 0.5 --
+    also A2; the margin is 0.5 on a roll, -0.5 otherwise (no actuator moves the tip)."""
 
-        def map(self, fn, tasks):
-            out = []
-            for delta, _start, target, _params in tasks:
-                ok = delta[0] != 0.0
-                out.append(S.Probe(target if ok else "TC-6", "success" if ok else "failure",
-                                   0.5 if ok else -0.5, 0.0, 0.0))
-            return out
+    def __init__(self):
+        self.tasks: list[tuple] = []
 
-    a = S.Candidate("a", (0.02, 0.0, 0.0, 0.0, 0.0, 0.0), "TO-11", "x")  # A1 alone: needed
-    b = S.Candidate("b", (0.02, 0.02, 0.0, 0.0, 0.0, 0.0), "TO-11", "x")  # A2 changes nothing
-    c = S.Candidate("c", (0.03, 0.0, 0.0, 0.0, 0.0, 0.0), "TO-11", "x")
-    kept = S.keep_necessary(Judge(), {"TO-11": [b, a, c]}, "TC-6", {"TO-11": 2})
-    assert kept["TO-11"] == [a, c]
+    def map(self, fn, tasks):
+        out = []
+        for delta, _start, target, params in tasks:
+            self.tasks.append((delta, params))
+            ok = delta[0] != 0.0 and (params.get("tilt", 0.0) <= 0.5 or delta[1] != 0.0)
+            out.append(S.Probe(target if ok else "TC-6", "success" if ok else "failure",
+                               0.5 if ok else -0.5, 0.0, 0.0))
+        return out
+
+
+def _cand(key, *used):
+    return S.Candidate(key, tuple(0.02 if i in used else 0.0 for i in range(6)), "TO-11", "x")
+
+
+#: 8 planted samples; A2 matters on the 3 with tilt > 0.5
+TILTS = [{"tilt": t} for t in (0.1, 0.9, 0.2, 0.8, 0.3, 0.7, 0.0, 0.4)]
+
+
+def test_the_design_rule_fills_the_budget_in_order_from_candidates_that_pass_it():
+    """The design point has no tilt: A2 is inert there, A1 needed. With a budget of 2,
+    the first two candidates that pass (in the given order) are evaluated on every
+    sample; the one after them is never checked."""
+    a, b, c, d, e = (_cand("a", 0), _cand("b", 0, 1), _cand("c", 0, 2), _cand("d", 0),
+                     _cand("e", 0))
+    settings = replace(S.SearchSettings(), samples=8, rungs=(8,), rule="design", finalists=2)
+    log: list[dict] = []
+    kept = S.select_finalists(Judge(), {"TO-11": [b, a, c, d, e]}, "TC-6", TILTS, settings,
+                              log, "TC-6 n=1", 1)
+    assert kept["TO-11"] == [a, d]  # tied on rate and margin: by key
+    assert {len(x.probes) for x in kept["TO-11"]} == {8}
     assert b.necessary is False and "A2: inert" in b.why
+    assert c.necessary is False and "A3: inert" in c.why
+    assert e.necessary is None and not e.probes
+    budget = [r for r in log if r["rung"] == "budget"]
+    assert len(budget) == 1 and budget[0]["note"].startswith("2 of 2 finalist(s) on all 8")
+
+
+def test_the_outcome_rule_keeps_an_actuator_that_changes_k_outcomes_and_refuses_fewer():
+    """A2 changes the outcome of 3 of the 8 planted samples (they need it): kept at
+    k = 3, refused at k = 4, whatever the design point says (A2 is inert there)."""
+    for k, kept_it in ((3, True), (4, False)):
+        b = _cand("b", 0, 1)
+        pool = Judge()
+        b.probes = pool.map(S.probe_trial, [(b.delta, "TC-6", "TO-11", s) for s in TILTS])
+        S.outcome_necessity(pool, [b], "TC-6", TILTS, k)
+        assert b.necessary is kept_it, b.why
+        assert "A2: " + ("changes 3 (3 lost, 0 gained" if kept_it
+                         else "inert under uncertainty (3 lost, 0 gained") in b.why
+
+
+def test_the_outcome_rule_checks_the_weakest_push_first_and_stops_at_an_inert_actuator():
+    """A3 changes nothing: with A3's push the weakest it is left out first, and A1 (which
+    would change every outcome) is never left out -- the check stops there."""
+    c = _cand("c", 0, 2)
+    pool = Judge()
+    c.probes = pool.map(S.probe_trial, [(c.delta, "TC-6", "TO-11", s) for s in TILTS])
+    pool.tasks.clear()
+    S.outcome_necessity(pool, [c], "TC-6", TILTS, 1,
+                        push={"TO-11": [0.5, 0.1, 0.01, 0.1, 0.1, 0.4]})
+    assert c.necessary is False
+    assert c.why == "A3: inert under uncertainty (0 lost, 0 gained of 8 without it); " \
+                    "not checked: A1"
+    assert {delta for delta, _ in pool.tasks} == {S._without(c.delta, 2)}
+
+
+def test_without_a_rule_every_candidate_competes_on_the_full_set():
+    a, b = _cand("a", 0, 1), _cand("b", 2)
+    settings = replace(S.SearchSettings(), samples=8, rungs=(8,), rule="none", finalists=3)
+    log: list[dict] = []
+    kept = S.select_finalists(Judge(), {"TO-11": [b, a]}, "TC-6", TILTS, settings, log,
+                              "TC-6 n=2", 2)
+    # a rolls on all 8, b (no A1) on none: ranked by the full-set rate
+    assert kept["TO-11"] == [a, b] and a.why == b.why == "no rule"
+    assert not any(r["rung"] == "necessity" for r in log)
+    assert "2 of 3 finalist(s)" in [r for r in log if r["rung"] == "budget"][0]["note"]
+
+
+def test_the_n_cell_is_seeded_with_the_n_minus_1_winner_plus_each_unused_actuator():
+    prev = (0.056, 0.0, 0.0, -0.044, 0.0, -0.044)
+    gain = np.array([0.565, -0.011, 0.014, -0.111, 0.003, -0.423])
+    seeds = S.nested_candidates(prev, gain, (1.0, 0.5))
+    assert len(seeds) == 3 * 2
+    for d in seeds:
+        assert all(d[i] == prev[i] for i in (0, 3, 5))  # the winner, unchanged
+        (added,) = [i for i in (1, 2, 4) if d[i] != 0.0]
+        assert math.copysign(1, d[added]) == math.copysign(1, gain[added])  # pushes
+    assert {d[1] for d in seeds if d[1]} == {-0.044, -0.022}  # stroke end, half of it
+
+
+def test_a_study_set_per_direction_is_written_for_every_direction_with_every_count():
+    gaits, meta = [], []
+    gid = 101
+    for start, target, counts in (("TC-6", "TO-11", (3, 4, 5)), ("TC-6", "TO-6", (3, 4, 5)),
+                                  ("TC-6", "TO-4", (3, 4)), ("TO-5", "TC-2", (3, 4, 5))):
+        for n in counts:
+            d = [0.0] * 6
+            for i in range(n):
+                d[i] = 0.02
+            gaits.append(Gait(gid, start, target, tuple(d)))
+            meta.append(_meta(start, target, n, 10, gid))
+            gid += 1
+    sets = S.direction_sets(GaitLibrary(gaits), meta, {})
+    assert sorted(sets) == ["TC-6_TO-11", "TC-6_TO-6", "TO-5_TC-2"]
+    assert [g.gait_id for g in sets["TC-6_TO-6"].gaits] == list(range(1, 10))
+    assert {g.expected_face for g in sets["TC-6_TO-6"].gaits} == {"TO-6"}
+    assert [g.gait_id for g in sets["TO-5_TC-2"].gaits] == list(range(10, 19))
+    assert sets["TO-5_TC-2"].provenance["direction"] == ["TO-5", "TC-2"]
+
+
+def test_settings_refuse_an_unknown_rule_and_a_k_beyond_the_samples():
+    with pytest.raises(S.SearchError, match="rule"):
+        S.SearchSettings(rule="strict").validated()
+    with pytest.raises(S.SearchError, match="outcome_k"):
+        S.SearchSettings(rule="outcome", outcome_k=25).validated()
 
 
 def test_a_study_set_without_a_gait_for_some_n_keeps_the_ids_and_says_which_are_missing():

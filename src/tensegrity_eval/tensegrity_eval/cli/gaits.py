@@ -37,6 +37,16 @@ def add_parser(sub) -> None:
                                     "(default samples/8, samples/3, samples)")
     gs.add_argument("--start", default="TC-6,TO-5", help="start faces (default TC-6,TO-5)")
     gs.add_argument("--counts", default="3,4,5", help="actuator counts (default 3,4,5)")
+    gs.add_argument("--rule", choices=("none", "outcome", "design"), default="design",
+                    help="what every used actuator of a finalist must satisfy (docs/gaits.md): "
+                         "none; outcome (leaving it out changes >= --outcome-k of the search "
+                         "samples' outcomes); design (at the design point, leaving it out "
+                         "stops the roll or costs margin; default)")
+    gs.add_argument("--outcome-k", type=int, default=2,
+                    help="the outcome rule's k, in search samples (default 2)")
+    gs.add_argument("--finalists", type=int, default=4,
+                    help="each cell's budget: candidates passing the rule evaluated on "
+                         "every search sample (default 4)")
     gs.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="processes (default: the number of cores)")
     gs.add_argument("--engine", choices=tuple(e for e in ENGINES if ENGINES[e].in_process),
@@ -47,8 +57,9 @@ def add_parser(sub) -> None:
     gs.add_argument("--scheduler", help="dask: address of a running scheduler")
     physics_flag(gs)
     gs.add_argument("--out-dir", default="out/search",
-                    help="writes gaits.json, directional_gaits.json, search_log.csv "
-                         "(default out/search)")
+                    help="writes gaits.json, directional_gaits.json, search_log.csv and "
+                         "directions/<start>_<target>.json (a study set per direction "
+                         "whose every actuator count has a gait; default out/search)")
     gs.set_defaults(func=run_search)
 
 
@@ -80,14 +91,16 @@ def run_search(args) -> int:
 
     from tensegrity_eval.runtime.engines import EngineError
     from tensegrity_eval.trial.gait import default_library_path
-    from tensegrity_eval.search.racing import (SearchError, SearchSettings, necessity_summary,
-                                               nesting_markdown, rung_summary, run_search)
+    from tensegrity_eval.search.racing import (SearchError, SearchSettings, budget_summary,
+                                               necessity_summary, nesting_markdown,
+                                               rung_summary, run_search)
 
     s = SearchSettings()
     try:
         s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers,
                     engine=args.engine, scheduler=args.scheduler, screen=args.screen,
-                    physics=args.physics,
+                    physics=args.physics, rule=args.rule, outcome_k=args.outcome_k,
+                    finalists=args.finalists,
                     samples=args.samples, eval_samples=args.eval_samples,
                     rungs=tuple(int(x) for x in args.rungs.split(",")) if args.rungs
                     else tuple(sorted({max(1, args.samples // 8), max(1, args.samples // 3),
@@ -115,10 +128,11 @@ def run_search(args) -> int:
         for m in res.study.provenance.get("missing", []):
             print(f"the study set has no {m['start_face']} -> {m['target_face']} gait with "
                   f"{m['n_actuators']} actuators (ids {m['gait_ids']} left out): no "
-                  f"candidate whose every actuator matters", file=sys.stderr)
+                  f"candidate that passes the rule '{s.rule}'", file=sys.stderr)
     res.save(out)
     print(rung_summary(res.log))
     print(necessity_summary(res.log))
+    print(budget_summary(res.log))
     print(nesting_markdown(res.directional))
     print(f"wrote {len(res.directional.gaits)} directional gaits"
           f"{'' if res.study is None else f' and the {len(res.study.gaits)}-gait study set'} "

@@ -91,6 +91,19 @@ from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrar
 from tensegrity_eval.runtime.pool import Pool
 from tensegrity_eval.analysis.stats import wilson_interval
 
+#: The rules every used actuator of a finalist must satisfy, by name (SearchSettings.rule;
+#: each is an arm of the F1 experiment, searched into its own library; docs/gaits.md says
+#: what each means physically).
+RULES = {
+    "none": "no rule: every candidate that rolls onto its target at the design point "
+            "competes (an n-actuator gait may be an (n-1)-actuator one plus an actuator "
+            "that changes nothing)",
+    "outcome": "leaving any one used actuator out changes the outcome (onto the target or "
+               "not) of at least outcome_k of the search samples, either way",
+    "design": "at the design point, leaving any one used actuator out stops the roll onto "
+              "the target or costs >= NECESSITY_MARGIN of margin",
+}
+
 #: Gait type -> the canonical face its gaits start from (symmetry.CANONICAL_FACES).
 CANONICAL = {f"{k}-{'TO' if k == 'TC' else 'TC'}": f for k, f in CANONICAL_FACES.items()}
 #: Smallest |dL| of a used actuator in a base gait [m]: 10 mm at the smallest scale.
@@ -139,6 +152,16 @@ class SearchSettings:
     counts: tuple[int, ...] = ACTUATOR_COUNTS
     #: how the executor runs every probe: the robustness campaign's (the study it serves)
     executor: ExecutorSettings = field(default_factory=campaign_executor)
+    #: what every used actuator of a finalist must satisfy (:data:`RULES`): an arm of the
+    #: experiment, each searched into its own library
+    rule: str = "design"
+    #: the outcome rule's k: leaving an actuator out changes >= k search samples' outcomes
+    outcome_k: int = 2
+    #: the cell's budget: candidates per (start face, target, n) evaluated on every
+    #: search sample, each passing the rule (fewer only where fewer exist; logged)
+    finalists: int = 4
+    #: the most candidates per cell the rule is checked on before the cell is short
+    rule_checks: int = 16
 
     def validated(self) -> "SearchSettings":
         def need(ok, name, msg):
@@ -155,6 +178,11 @@ class SearchSettings:
         need(0 < self.keep <= 1, "keep", "a fraction in (0, 1]")
         need(self.workers >= 1, "workers", "must be >= 1")
         need(self.sigma > 0, "sigma", "must be > 0")
+        need(self.rule in RULES, "rule", f"one of {', '.join(RULES)}")
+        need(1 <= self.outcome_k <= self.samples, "outcome_k",
+             f"a count of search samples, 1..{self.samples}")
+        need(self.finalists >= 1, "finalists", "must be >= 1")
+        need(self.rule_checks >= self.finalists, "rule_checks", "must be >= finalists")
         from tensegrity_sim.config import ENGINES
 
         need(self.physics in ENGINES, "physics", f"one of {', '.join(ENGINES)}")
@@ -473,25 +501,127 @@ def necessity(pool: Pool, cands: Sequence[Candidate], start: str) -> None:
         c.necessary, c.why = ok, "; ".join(notes)
 
 
-def keep_necessary(pool: Pool, ranked: Mapping[str, Sequence[Candidate]], start: str,
-                   quota: Mapping[str, int]) -> dict[str, list[Candidate]]:
-    """Per target, the first ``quota[target]`` candidates (in the given rank order) whose
-    every actuator matters; necessity is checked lazily, batch by batch, over all
-    targets at once (keeps the pool busy)."""
-    pending = {f: list(cs) for f, cs in ranked.items()}
-    kept: dict[str, list[Candidate]] = {f: [] for f in ranked}
+def outcome_necessity(pool: Pool, cands: Sequence[Candidate], start: str,
+                      samples: Sequence[Mapping[str, float]], k: int,
+                      push: Mapping[str, Sequence[float]] | None = None) -> None:
+    """Set ``necessary`` and ``why`` of each candidate by the outcome rule: leaving out
+    any one used actuator must change whether the gait rolls onto its target on at least
+    ``k`` of the search ``samples`` (either way: an actuator whose removal helps matters
+    too). Each candidate must have its probes on every sample. The actuators are left
+    out one per round over all candidates at once (one batch), the weakest push across
+    the candidate's edge first (``push``: per target, A1..A6); the first inert one ends
+    that candidate's check (the rest are not needed to refuse it)."""
+    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+
+    todo = [c for c in cands if c.necessary is None]
+    queue: dict[int, list[int]] = {}
+    for c in todo:
+        if len(c.probes) < len(samples):
+            raise SearchError(f"candidate {c.key} has {len(c.probes)} of {len(samples)} probes")
+        gain = push.get(c.target) if push else None
+        used = [i for i, d in enumerate(c.delta) if d != 0.0]
+        queue[id(c)] = sorted(used, key=lambda i: abs(gain[i])) if gain is not None else used
+    notes: dict[int, list[str]] = {id(c): [] for c in todo}
+    alive = list(todo)
+    while alive:
+        tasks, owners = [], []
+        for c in alive:
+            i = queue[id(c)].pop(0)
+            for j, smp in enumerate(samples):
+                tasks.append((_without(c.delta, i), start, c.target, smp))
+                owners.append((c, i, j))
+        flips: dict[int, list[int]] = {}
+        for (c, i, j), pr in zip(owners, pool.map(probe_trial, tasks), strict=True):
+            lost_gained = flips.setdefault(id(c), [i, 0, 0])
+            if c.probes[j].success and not pr.success:
+                lost_gained[1] += 1
+            elif pr.success and not c.probes[j].success:
+                lost_gained[2] += 1
+        going = []
+        for c in alive:
+            i, lost, gained = flips[id(c)]
+            what = f"{lost} lost, {gained} gained of {len(samples)} without it"
+            if lost + gained >= k:
+                notes[id(c)].append(f"{ACTUATOR_NAMES[i]}: changes {lost + gained} ({what})")
+                if queue[id(c)]:
+                    going.append(c)
+                else:
+                    c.necessary, c.why = True, "; ".join(notes[id(c)])
+            else:
+                rest = " ".join(ACTUATOR_NAMES[x] for x in queue[id(c)])
+                notes[id(c)].append(f"{ACTUATOR_NAMES[i]}: inert under uncertainty ({what})"
+                                    + (f"; not checked: {rest}" if rest else ""))
+                c.necessary, c.why = False, "; ".join(notes[id(c)])
+        alive = going
+
+
+def _run_to(pool: Pool, cands: Sequence[Candidate], k: int, start: str,
+            samples: Sequence[Mapping[str, float]]) -> None:
+    """Give every candidate its probes on the first ``k`` samples (one batch)."""
+    tasks, owners = [], []
+    for c in cands:
+        for j in range(len(c.probes), k):
+            tasks.append((c.delta, start, c.target, samples[j]))
+            owners.append(c)
+    for c, p in zip(owners, pool.map(probe_trial, tasks), strict=True):
+        c.probes.append(p)
+
+
+def select_finalists(pool: Pool, order: Mapping[str, Sequence[Candidate]], start: str,
+                     samples: Sequence[Mapping[str, float]], settings: SearchSettings,
+                     log: list[dict], stage: str, n: int,
+                     push: Mapping[str, Sequence[float]] | None = None
+                     ) -> dict[str, list[Candidate]]:
+    """The cell's budget: per target, the first ``settings.finalists`` candidates of
+    ``order`` that pass ``settings.rule`` (:data:`RULES`), each evaluated on every
+    search sample, ranked (``push``: the outcome rule's order of the actuators, per
+    target, :func:`outcome_necessity`). The rule is checked in that order on at most
+    ``settings.rule_checks`` candidates per target, lazily and over all targets at once
+    (keeps the pool busy): ``design`` before the full set (it needs only design-point
+    trials), ``outcome`` after it (it needs the full set's outcomes)."""
+    full = len(samples)
+    pending = {f: list(cs) for f, cs in order.items()}
+    checked: dict[str, list[Candidate]] = {f: [] for f in order}
+    kept: dict[str, list[Candidate]] = {f: [] for f in order}
+    cap = settings.rule_checks if settings.rule != "none" else math.inf
     while True:
         batch = []
         for f, cs in pending.items():
-            need = quota[f] - len(kept[f])
+            need = min(settings.finalists - len(kept[f]), cap - len(checked[f]))
             if need > 0 and cs:
-                batch += cs[:need]
-                pending[f] = cs[need:]
+                take = cs[:int(need)]
+                pending[f] = cs[len(take):]
+                checked[f] += take
+                batch += take
         if not batch:
-            return kept
-        necessity(pool, batch, start)
-        for f, order in ranked.items():
-            kept[f] = [c for c in order if c.necessary][:quota[f]]  # checked, in rank order
+            break
+        if settings.rule == "design":
+            necessity(pool, batch, start)
+            _run_to(pool, [c for c in batch if c.necessary], full, start, samples)
+        else:
+            _run_to(pool, batch, full, start, samples)
+            if settings.rule == "outcome":
+                outcome_necessity(pool, batch, start, samples, settings.outcome_k, push)
+            else:
+                for c in batch:
+                    c.necessary, c.why = True, "no rule"
+        if settings.rule != "none":
+            for c in batch:
+                log.append(_log_row(stage, "necessity", start, c))
+        kept = {f: [c for c in checked[f] if c.necessary][:settings.finalists]
+                for f in order}
+    for f, cs in kept.items():
+        cs.sort(key=Candidate.rank_key)
+        for c in cs:
+            log.append(_log_row(stage, f"rung{len(settings.rungs) - 1}", start, c))
+        log.append({"stage": stage, "rung": "budget", "start_face": start, "target_face": f,
+                    "n_actuators": n, "candidate": "",
+                    "origin": "", "samples": full, "successes": "", "rate": "",
+                    "margin": "", "necessary": "",
+                    "note": f"{len(cs)} of {settings.finalists} finalist(s) on all {full} "
+                            f"samples (rule {settings.rule}); {len(checked[f])} checked by "
+                            f"the rule of {len(order[f])} raced", "delta_mm": ""})
+    return kept
 
 
 def _log_row(stage: str, rung: str, start: str, c: Candidate) -> dict:
@@ -518,45 +648,81 @@ def quasi_static_response(pool: Pool, start: str, step: float = 0.02
     return J, edge_normals(start, res[0][2:].reshape(12, 3))
 
 
+def nested_candidates(previous: Sequence[float], gain: np.ndarray,
+                      fractions: Sequence[float]) -> list[tuple[float, ...]]:
+    """The (n-1)-actuator winner ``previous`` plus each actuator it does not use, at
+    its stroke end in the direction that pushes the centre of mass across the edge
+    (``gain``: COM shift across it per metre of each dL, :func:`seeded_candidates`),
+    scaled by each of ``fractions``: the n-cell's seeds from the (n-1)-cell's winner."""
+    best = np.where(gain > 0, DL_MAX, DL_MIN)
+    out = []
+    for i in range(6):
+        if previous[i] != 0.0:
+            continue
+        for fr in fractions:
+            d = list(previous)
+            d[i] = float(best[i]) * fr
+            out.append(project(d))
+    return out
+
+
+#: The order a cell's candidates are raced in (up to race_cap per target): the seeds
+#: from the (n-1)-actuator winner, then the COM-seeded ones, then the Sobol screen.
+ORIGIN_ORDER = {"nested": 0, "seeded": 1, "sobol": 2}
+
+
 def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
                          settings: SearchSettings, log: list[dict],
-                         rng: np.random.Generator, response=None) -> dict[str, Candidate]:
-    """Best candidate per adjacent face from ``start`` with ``n`` actuators. The screen
-    is a scrambled Sobol set plus, per adjacent face, actuations seeded by the
-    quasi-static COM ``response`` (see :func:`seeded_candidates`): a closed triangle is
-    so stable that few random actuations roll it at all."""
+                         rng: np.random.Generator, response=None,
+                         previous: Mapping[str, Candidate] | None = None
+                         ) -> dict[str, Candidate]:
+    """Best candidate per adjacent face from ``start`` with ``n`` actuators (a *cell*
+    per face). The screen is a scrambled Sobol set plus, per adjacent face, actuations
+    seeded by the quasi-static COM ``response`` (see :func:`seeded_candidates`: a
+    closed triangle is so stable that few random actuations roll it at all) and the
+    face's (n-1)-actuator winner in ``previous`` plus each actuator it leaves unused
+    (:func:`nested_candidates`). Each cell races its candidates over every rung but the
+    last, refines its best, and evaluates its budget -- ``settings.finalists``
+    candidates that pass ``settings.rule`` -- on every sample
+    (:func:`select_finalists`); the best of them wins."""
     design = P.design_values()
     neighbours = robot_description().neighbours(start)
     u = qmc.Sobol(d=7, scramble=True, seed=rng).random(settings.screen)
     deltas = [decode(row, n) for row in u]
+    origins = ["sobol"] * len(deltas)
     if response is not None:
         J, normals = response
+        extra: list[tuple[tuple[float, ...], str]] = []
         for f in neighbours:
-            for d in seeded_candidates(J, normals[f], n, settings.seed_sets,
-                                       settings.seed_fractions):
-                if d not in deltas:
-                    deltas.append(d)
+            extra += [(d, "seeded") for d in seeded_candidates(
+                J, normals[f], n, settings.seed_sets, settings.seed_fractions)]
+            if previous and f in previous:
+                extra += [(d, "nested") for d in nested_candidates(
+                    previous[f].delta, normals[f] @ J, settings.seed_fractions)]
+        for d, origin in extra:
+            if d not in deltas:
+                deltas.append(d)
+                origins.append(origin)
     probes = pool.map(probe_trial, [(d, start, neighbours[0], design) for d in deltas])
     by_face: dict[str, list[Candidate]] = {f: [] for f in neighbours}
+    stage = f"{start} n={n}"
     for i, (d, p) in enumerate(zip(deltas, probes, strict=True)):
-        origin = "sobol" if i < settings.screen else "seeded"
-        log.append({"stage": f"{start} n={n}", "rung": "screen", "start_face": start,
+        log.append({"stage": stage, "rung": "screen", "start_face": start,
                     "target_face": p.face, "n_actuators": n, "candidate": f"s{i:03d}",
-                    "origin": origin, "samples": 0, "successes": 0, "rate": "",
+                    "origin": origins[i], "samples": 0, "successes": 0, "rate": "",
                     "margin": "", "delta_mm": " ".join(f"{x * 1e3:.3f}" for x in d)})
         if p.face in by_face and p.outcome in ("success", "failure"):
-            by_face[p.face].append(Candidate(f"s{i:03d}", d, p.face, origin))
-    best: dict[str, Candidate] = {}
-    stage = f"{start} n={n}"
+            by_face[p.face].append(Candidate(f"s{i:03d}", d, p.face, origins[i]))
+    pools = {f: sorted(c, key=lambda x: ORIGIN_ORDER[x.origin])[:settings.race_cap]
+             for f, c in by_face.items() if c}
+    head = settings.rungs[:-1] or settings.rungs  # the rungs before the full set
     # race every direction in one batch per rung (keeps the pool busy)
-    pools = {f: c[:settings.race_cap] for f, c in by_face.items() if c}
-    survivors = _race_all(pool, pools, start, samples, settings, log, stage)
+    survivors = _race_all(pool, pools, start, samples, settings, log, stage, head)
     # refinement: children of the best parents, raced against them
     kids: dict[str, list[Candidate]] = {}
     for f, alive in survivors.items():
-        parents = alive[:settings.parents]
         cand = []
-        for par in parents:
+        for par in alive[:settings.parents]:
             idx = [i for i, d in enumerate(par.delta) if d != 0.0]
             for ci in range(settings.children):
                 child = np.array(par.delta)
@@ -569,12 +735,17 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
     for c, p in zip(flat, checks, strict=True):
         if not p.success:
             kids[c.target].remove(c)
-    kid_survivors = _race_all(pool, {f: k for f, k in kids.items() if k}, start, samples,
-                              settings, log, stage + " refine")
-    finalists = {f: [c for c in alive + kid_survivors.get(f, [])
-                     if len(c.probes) == settings.samples and c.necessary]
-                 for f, alive in survivors.items()}
+    _race_all(pool, {f: k for f, k in kids.items() if k}, start, samples, settings, log,
+              stage + " refine", head)
+    # every candidate of the cell, deepest rung first, then by rank there: the order the
+    # budget is filled in (a candidate cut early is run on, where the rule needs it)
+    order = {f: sorted(pools[f] + kids.get(f, []), key=lambda c: (-len(c.probes),
+                                                                  c.rank_key()))
+             for f in pools}
+    push = ({f: normals[f] @ J for f in neighbours} if response is not None else None)
+    finalists = select_finalists(pool, order, start, samples, settings, log, stage, n, push)
     stress_ties(pool, finalists, start, samples, log, stage)
+    best: dict[str, Candidate] = {}
     for f, full in finalists.items():
         if full:
             best[f] = full[0]
@@ -583,35 +754,21 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
 
 
 def _race_all(pool, groups: Mapping[str, list[Candidate]], start, samples, settings, log,
-              stage) -> dict[str, list[Candidate]]:
-    """:func:`_race` for several targets at once: rung by rung, one batch per rung. The
-    best third promoted past each rung is filled from candidates whose every actuator
-    matters (:func:`keep_necessary`); with a single rung, the ranking is filtered so."""
+              stage, rungs: Sequence[int]) -> dict[str, list[Candidate]]:
+    """Successive halving of several targets at once over ``rungs`` (sample counts),
+    one batch per rung: every candidate alive gets the rung's samples, the best
+    ``settings.keep`` of each target (at least 2) go on to the next; returns each
+    target's candidates alive at the last of ``rungs``, in rank order."""
     alive = {f: list(c) for f, c in groups.items()}
-    for r, rung in enumerate(settings.rungs):
-        tasks, owners = [], []
-        for cs in alive.values():
-            for c in cs:
-                for k in range(len(c.probes), rung):
-                    tasks.append((c.delta, start, c.target, samples[k]))
-                    owners.append(c)
-        for c, p in zip(owners, pool.map(probe_trial, tasks), strict=True):
-            c.probes.append(p)
+    for r, rung in enumerate(rungs):
+        _run_to(pool, [c for cs in alive.values() for c in cs], rung, start, samples)
         for cs in alive.values():
             cs.sort(key=Candidate.rank_key)
             for c in cs:
                 log.append(_log_row(stage, f"rung{r}", start, c))
-        last = r + 1 == len(settings.rungs)
-        quota = {f: len(cs) if last else max(2, math.ceil(len(cs) * settings.keep))
-                 for f, cs in alive.items()}
-        if r == 0 or last:
-            checked = [c for cs in alive.values() for c in cs if c.necessary is None]
-            alive = keep_necessary(pool, alive, start, quota)
-            for c in checked:
-                if c.necessary is not None:
-                    log.append(_log_row(stage, "necessity", start, c))
-        else:
-            alive = {f: cs[:quota[f]] for f, cs in alive.items()}
+        if r + 1 < len(rungs):
+            alive = {f: cs[:max(2, math.ceil(len(cs) * settings.keep))]
+                     for f, cs in alive.items()}
     return {f: cs for f, cs in alive.items() if cs}
 
 
@@ -684,6 +841,8 @@ class SearchResult:
     study: GaitLibrary | None
     directional: GaitLibrary
     log: list[dict]
+    #: per direction whose every actuator count has a gait, its own study set
+    directions: dict[str, GaitLibrary] = field(default_factory=dict)
 
     def save(self, out_dir) -> list:
         """Write the libraries (gaits.json: the study set, when there is one;
@@ -698,6 +857,10 @@ class SearchResult:
             self.study.save(out / "gaits.json")
             files.append(out / "gaits.json")
         self.directional.save(out / "directional_gaits.json")
+        for name, lib in sorted(self.directions.items()):
+            (out / "directions").mkdir(exist_ok=True)
+            lib.save(out / "directions" / f"{name}.json")
+            files.append(out / "directions" / f"{name}.json")
         (out / "search_log.csv").write_text(log_csv(self.log))
         return files + [out / "directional_gaits.json", out / "search_log.csv"]
 
@@ -724,6 +887,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     log: list[dict] = []
     dirs: list[Gait] = []
     meta: list[dict] = []
+    #: per start face and target: each actuator's quasi-static push across the edge
+    push: dict[str, dict[str, list[float]]] = {}
     tick = (lambda k: bar.update(k)) if bar is not None else None
     with Pool(settings.workers, settings.engine, settings.scheduler, settings.physics,
               settings.executor, tick) as pool:
@@ -731,10 +896,18 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)
             evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
             response = quasi_static_response(pool, start)
-            for n in settings.counts:
+            J, normals = response
+            push[start] = {f: [round(float(x), 4) for x in normals[f] @ J]
+                           for f in sorted(normals)}
+            progress(f"{start}: push per actuator (mm of COM across the edge per mm of dL, "
+                     "A1..A6): " + "; ".join(f"{f} " + " ".join(f"{x:+.3f}" for x in v)
+                                             for f, v in push[start].items()))
+            winners: dict[int, dict[str, Candidate]] = {}
+            for n in sorted(settings.counts):
                 ts = time.perf_counter()
                 best = search_direction_set(pool, start, n, samples, settings, log, rng,
-                                            response)
+                                            response, previous=winners.get(n - 1))
+                winners[n] = best
                 for target, c in sorted(best.items()):
                     gid = 101 + len(dirs)
                     g = Gait(gid, start, target, c.delta)
@@ -762,6 +935,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
         "settings": {k: (list(v) if isinstance(v, tuple) else
                          asdict(v) if isinstance(v, ExecutorSettings) else v)
                      for k, v in settings.__dict__.items()},
+        "rule": {"name": settings.rule, "means": RULES[settings.rule]},
+        "push_per_actuator": push,
         "min_actuation_m": MIN_ACTUATION, "margin_cap_m": MARGIN_CAP,
         "design_parameters": P.design_values(),
         "sim_config": SimConfig(physics=settings.physics).as_dict(),
@@ -772,7 +947,7 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     full = (set(CANONICAL.values()) <= set(settings.start_faces)
             and set(ACTUATOR_COUNTS) <= set(settings.counts))
     study = study_set(directional, meta, prov) if full else None
-    return SearchResult(study, directional, log)
+    return SearchResult(study, directional, log, direction_sets(directional, meta, prov))
 
 
 def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) -> GaitLibrary:
@@ -799,21 +974,49 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
         full = {f: s for f, s in scores.items()
                 if len(covered[f] & set(ACTUATOR_COUNTS)) == most}
         target = max(sorted(full), key=lambda f: float(np.mean(full[f])))
-        for j, n in enumerate(ACTUATOR_COUNTS):
-            gid = 1 + len(SCALES) * (len(ACTUATOR_COUNTS) * k + j)
-            found = next((x for x in rows if x["target_face"] == target
-                          and x["n_actuators"] == n), None)
-            if found is None:
-                missing.append({"start_face": start, "target_face": target, "n_actuators": n,
-                                "gait_ids": list(range(gid, gid + len(SCALES)))})
-                continue
-            src = directional.get(found["gait_id"])
-            b = Gait(gid, start, target, src.delta, 1.0, gid)
-            base.append({**found, "gait_id": gid, "directional_id": found["gait_id"]})
-            gaits.append(b)
-            for i, sc in enumerate(SCALES[1:], start=1):
-                gaits.append(b.scaled(sc, gid + i))
+        _type_gaits(directional, rows, k, start, target, gaits, base, missing)
     return GaitLibrary(gaits, {**prov, "base_gaits": base, "missing": missing})
+
+
+def _type_gaits(directional: GaitLibrary, rows: Sequence[Mapping], k: int, start: str,
+                target: str, gaits: list[Gait], base: list[dict], missing: list[dict]) -> None:
+    """Append the study-set gaits of type ``k`` (its ids) rolling ``start`` -> ``target``
+    (each n's directional gait of ``rows`` at every scale) to ``gaits``, their
+    provenance to ``base``, and each n without a gait to ``missing``."""
+    for j, n in enumerate(ACTUATOR_COUNTS):
+        gid = 1 + len(SCALES) * (len(ACTUATOR_COUNTS) * k + j)
+        found = next((x for x in rows if x["start_face"] == start
+                      and x["target_face"] == target and x["n_actuators"] == n), None)
+        if found is None:
+            missing.append({"start_face": start, "target_face": target, "n_actuators": n,
+                            "gait_ids": list(range(gid, gid + len(SCALES)))})
+            continue
+        src = directional.get(found["gait_id"])
+        b = Gait(gid, start, target, src.delta, 1.0, gid)
+        base.append({**found, "gait_id": gid, "directional_id": found["gait_id"]})
+        gaits.append(b)
+        for i, sc in enumerate(SCALES[1:], start=1):
+            gaits.append(b.scaled(sc, gid + i))
+
+
+def direction_sets(directional: GaitLibrary, meta: Sequence[Mapping],
+                   prov: Mapping) -> dict[str, GaitLibrary]:
+    """Per rolling direction ("<start>_<target>") whose every actuator count has a gait:
+    a study set of that direction alone (its type's ids, every scale; the other type's
+    ids absent), so F1 can be measured per direction (``study --library``)."""
+    out = {}
+    for k, start in enumerate(CANONICAL.values()):
+        rows = [m for m in meta if m["start_face"] == start]
+        for target in sorted({m["target_face"] for m in rows}):
+            counts = {m["n_actuators"] for m in rows if m["target_face"] == target}
+            if not set(ACTUATOR_COUNTS) <= counts:
+                continue
+            gaits: list[Gait] = []
+            base: list[dict] = []
+            _type_gaits(directional, rows, k, start, target, gaits, base, [])
+            out[f"{start}_{target}"] = GaitLibrary(gaits, {
+                **prov, "base_gaits": base, "direction": [start, target]})
+    return out
 
 
 def nesting(lib: GaitLibrary) -> list[dict]:
@@ -900,4 +1103,15 @@ def necessity_summary(rows: Iterable[Mapping]) -> str:
              "no roll) |", "|---|---|---|---|"]
     for st, v in by.items():
         lines.append(f"| {st} | {len(v)} | {sum(v)} | {len(v) - sum(v)} |")
+    return "\n".join(lines)
+
+
+def budget_summary(rows: Iterable[Mapping]) -> str:
+    """Per cell (start face, target, n): how many finalists passing the rule were
+    evaluated on every search sample, of the budget -- the search's equal budget."""
+    lines = ["| start | target | n | budget |", "|---|---|---|---|"]
+    for r in rows:
+        if r["rung"] == "budget":
+            lines.append(f"| {r['start_face']} | {r['target_face']} | {r['n_actuators']} | "
+                         f"{r['note']} |")
     return "\n".join(lines)
