@@ -33,30 +33,34 @@ ended on the edge of tipping. This search:
      stroke ends, and it does not depend on which actuators are used, so a gait and the
      gait with one actuator left out are measured on one scale (the necessity rule).
 
-* **Every used actuator matters** (:func:`necessity`) -- a candidate is promoted past
-  the first rung (and can win) only if, at the design point, leaving out any one of its
-  actuators either stops the roll onto its target or costs at least
-  :data:`NECESSITY_MARGIN` of design-point margin (2.8 mm more excursion before the
-  tip). The threshold is set above what a known-inert actuator costs: the previous
-  library's gait 4 is its gait 1 plus A3 at +56 mm, and leaving A3 out costs 0.025
-  (0.539 vs 0.514) at the design point while changing no outcome on any of the study's
-  45 samples on either engine. The first rung's best third is filled, in rank order, from the candidates that
-  pass. The previous library's 4-actuator gaits were its 3-actuator ones plus an inert
-  actuator (0 discordant trials in the study on both engines): this rule makes that
-  impossible, and each actuator count is searched on its own (its set and lengths
-  jointly), so nesting is a result, not a construction (reported per direction).
+* **Every used actuator matters, by a rule** (:data:`RULES`, ``SearchSettings.rule``;
+  an arm of the F1 experiment, each rule searched into its own library): ``design``
+  (:func:`necessity`) -- at the design point, leaving out any one of its actuators
+  either stops the roll onto its target or costs at least :data:`NECESSITY_MARGIN` of
+  design-point margin (2.8 mm more excursion before the tip), a threshold set above what
+  a known-inert actuator costs (the previous library's gait 4 is its gait 1 plus A3 at
+  +56 mm: leaving A3 out costs 0.025, 0.539 vs 0.514, and changes no outcome on any of
+  the study's 45 samples on either engine); ``outcome`` (:func:`outcome_necessity`) --
+  leaving it out changes whether the gait rolls onto its target on at least
+  ``outcome_k`` of the search samples; ``none``. Each actuator count is searched on its
+  own (its set and lengths jointly), so nesting is a result, not a construction
+  (reported per direction).
 * **Encoding** -- a candidate is a set of ``n`` actuators and their dL, each of
   magnitude >= :data:`MIN_ACTUATION` (so every actuator a gait claims to use moves at
   least 10 mm even in the 0.6-scaled study gait) and within the 156-256 mm stroke.
-* **Racing (successive halving)** -- from each canonical start face and each n, a
-  scrambled Sobol screen of ``screen`` candidates at the design point sorts candidates
-  by the face they roll onto (the *direction*). For each adjacent face the candidates
-  that reach it are raced: all get ``rungs[0]`` samples, the best third (ranked by
-  success rate, then margin) ``rungs[1]``, the best third of those ``rungs[2]`` (the
-  full set). A refinement generation then perturbs the best ``parents`` (Gaussian,
-  ``sigma`` on their actuators) into ``children`` each; children that still reach the
-  face at the design point are raced the same way against the parents. The best on the
-  full set wins.
+* **Racing (successive halving), an equal budget per cell** -- from each canonical
+  start face and each n, a scrambled Sobol screen of ``screen`` candidates at the design
+  point sorts candidates by the face they roll onto (the *direction*; a *cell* is a
+  start face, target and n), with per face the COM-seeded actuations and the face's
+  (n-1)-actuator winner plus each unused actuator (:func:`nested_candidates`). Each
+  cell's candidates are raced (those extensions first, then the seeded, then the screen,
+  up to ``race_cap``): all get ``rungs[0]`` samples, the best third (ranked by success
+  rate, then margin) the next rung, up to the last but one. A refinement generation then
+  perturbs the best ``parents`` (Gaussian, ``sigma`` on their actuators) into
+  ``children`` each; children that still reach the face at the design point are raced
+  the same way. Then the cell's budget (:func:`select_finalists`): the first
+  ``finalists`` of all its candidates (deepest rung first, then by rank) that pass the
+  rule run on the full set; the best of them wins.
 * **Independent evaluation** -- each winner is re-run on ``eval_samples`` samples of a
   third seed (neither the search's nor the campaign's); the library records that
   success rate and its Wilson 95 % CI, the rolling direction relative to the slope and

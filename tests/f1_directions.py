@@ -1,0 +1,145 @@
+"""F1 per rolling direction and necessity rule (issue 39; docs/study/f1_directions.md).
+Not a test: a measurement, run by hand.
+
+``python -m tests.f1_directions --search out/search-none,out/search-outcome,out/search-design
+--out out/f1 [--samples 56] [--physics both] [--actuation shared] [--scales 1]``: for every
+search folder (``gaits search --rule R --out-dir ...``) and every direction set it wrote
+(``directions/<start>_<target>.json``: one direction whose 3-, 4- and 5-actuator cells
+all have a gait), the robustness study's campaign on that direction's gaits
+(``tensegrity-eval study --library ... --campaign-only --engine local``): the campaign
+seed's samples (independent of the search's), every engine and actuation design asked
+for, F1 tested as the study tests it (``findings.csv``). Resumable: a study folder that
+is complete is not run again.
+
+``python -m tests.f1_directions --table out/f1``: the Markdown table of
+docs/study/f1_directions.md -- per rule and direction, the actuators' quasi-static push
+across the direction's edge, the gaits, their successes per engine and F1's verdict
+(effect per added actuator, 95 % CI, p) per engine and jointly.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES
+
+
+def _rule(search: Path) -> str:
+    prov = json.loads((search / "directional_gaits.json").read_text())["provenance"]
+    return prov.get("rule", {}).get("name", "design")
+
+
+def _ids(lib: Path, scales: list[float]) -> list[int]:
+    gaits = json.loads(lib.read_text())["gaits"]
+    return [g["gait_id"] for g in gaits if round(g.get("scale", 1.0), 6) in scales]
+
+
+def run(args) -> int:
+    out = Path(args.out)
+    scales = [float(s) for s in args.scales.split(",")]
+    bad = [s for s in scales if s not in SCALES]
+    if bad:
+        print(f"f1_directions: scales must be among {SCALES}, got {bad}", file=sys.stderr)
+        return 2
+    failed = 0
+    for search in (Path(s) for s in args.search.split(",")):
+        rule = _rule(search)
+        for lib in sorted((search / "directions").glob("*.json")):
+            dest = out / rule / lib.stem
+            cmd = [sys.executable, "-m", "tensegrity_eval.cli", "study", "--library", str(lib),
+                   "--gaits", ",".join(map(str, _ids(lib, scales))),
+                   "--samples", str(args.samples), "--physics", args.physics,
+                   "--actuation", args.actuation, "--campaign-only", "--engine", "local",
+                   "--workers", str(args.workers), "--no-progress", "--out", str(dest)]
+            t0 = time.perf_counter()
+            rc = subprocess.call(cmd)
+            wall = time.perf_counter() - t0
+            print(f"{rule} {lib.stem}: rc {rc}, {wall:.0f} s wall", flush=True)
+            if rc == 0:
+                dest.mkdir(parents=True, exist_ok=True)
+                (dest / "f1_run.json").write_text(json.dumps(
+                    {"command": cmd, "wall_s": round(wall, 1), "library": str(lib),
+                     "physics": args.physics, "actuation": args.actuation}))
+            failed += rc != 0
+    return 1 if failed else 0
+
+
+def _results(study: Path, engine: str, actuation: str, run_info: dict
+             ) -> dict[int, tuple[int, int]] | None:
+    """The campaign of ``engine`` and ``actuation`` (a findings label such as
+    ``per_actuator rho 0``) in a study folder (analysis.study.campaign_dir's names):
+    gait id -> (successes, trials); None for the joint rows."""
+    engines = ("pybullet", "mujoco") if run_info["physics"] == "both" else (run_info["physics"],)
+    designs = run_info["actuation"].split(",")
+    if engine not in engines:
+        return None
+    name = "robustness" if engine == engines[0] else f"robustness-{engine}"
+    design = next((d for d in designs if actuation.startswith(d)), designs[0])
+    if design != designs[0]:
+        name += f"-{design}"
+    with (study / name / "results.csv").open() as fh:
+        return {int(r["gait_id"]): (int(r["successes"]), int(r["trials"]))
+                for r in csv.DictReader(fh)}
+
+
+def table(args) -> int:
+    root = Path(args.table)
+    lines = ["| rule | direction | push A1..A6 (mm/mm) | campaign | n=3 | n=4 | n=5 | "
+             "F1 effect per actuator [95 % CI] | p | verdict |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for study in sorted(p.parent for p in root.glob("*/*/f1_run.json")):
+        rule = study.parent.name
+        run_info = json.loads((study / "f1_run.json").read_text())
+        lib = json.loads(Path(run_info["library"]).read_text())
+        start, target = lib["provenance"]["direction"]
+        push = lib["provenance"].get("push_per_actuator", {}).get(start, {}).get(target)
+        push_txt = " ".join(f"{x:+.2f}" for x in push) if push else "-"
+        base = {g["gait_id"]: g for g in lib["gaits"] if g.get("scale", 1.0) == 1.0}
+        by_n = {sum(d != 0 for d in g["delta_m"]): gid for gid, g in base.items()}
+        with (study / "findings.csv").open() as fh:
+            rows = [r for r in csv.DictReader(fh)
+                    if r["finding"] == "F1" and r["stratum"] == "pooled"]
+        for r in rows:
+            camp = _results(study, r["engine"], r["actuation"], run_info)
+            cells = []
+            for n in ACTUATOR_COUNTS:
+                gid = by_n.get(n)
+                s = camp.get(gid) if camp and gid is not None else None
+                cells.append(f"{s[0]}/{s[1]}" if s else "-")
+            eff = (f"{float(r['effect']):+.3f} [{float(r['ci_low']):+.3f}, "
+                   f"{float(r['ci_high']):+.3f}]" if r["effect"] != "nan" else "-")
+            lines.append(f"| {rule} | {start} -> {target} | {push_txt} | {r['engine']}, "
+                         f"{r['actuation']} | " + " | ".join(cells)
+                         + f" | {eff} | {r['p_value']} | {r['verdict']} |")
+    print("\n".join(lines))
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.f1_directions", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--search", help="comma-separated search folders (one per rule)")
+    ap.add_argument("--out", help="where the per-direction studies go")
+    ap.add_argument("--samples", type=int, default=56,
+                    help="campaign samples drawn (default 56: >= 50 feasible on TC-6)")
+    ap.add_argument("--physics", default="both", choices=("pybullet", "mujoco", "both"))
+    ap.add_argument("--actuation", default="shared",
+                    help="comma-separated actuation designs (default shared)")
+    ap.add_argument("--scales", default="1", help="comma-separated scales (default 1)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--table", help="print the Markdown table of a --out folder")
+    args = ap.parse_args(argv)
+    if args.table:
+        return table(args)
+    if not (args.search and args.out):
+        ap.error("--search and --out (or --table)")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
