@@ -8,8 +8,9 @@ search folder (``gaits search --rule R --out-dir ...``) and every direction set 
 all have a gait), the robustness study's campaign on that direction's gaits
 (``tensegrity-eval study --library ... --campaign-only --engine local``): the campaign
 seed's samples (independent of the search's), every engine and actuation design asked
-for, F1 tested as the study tests it (``findings.csv``). Resumable: a study folder that
-is complete is not run again.
+for, F1 tested as the study tests it (``findings.csv``), into ``<out>/<search folder
+name>/<direction>``. A direction whose study finished (its ``f1_run.json``) is not run
+again; an unfinished one resumes its campaigns.
 
 ``python -m tests.f1_directions --table out/f1``: the Markdown table of
 docs/study/f1_directions.md -- per rule and direction, the actuators' quasi-static push
@@ -29,11 +30,6 @@ from pathlib import Path
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES
 
 
-def _rule(search: Path) -> str:
-    prov = json.loads((search / "directional_gaits.json").read_text())["provenance"]
-    return prov.get("rule", {}).get("name", "design")
-
-
 def _ids(lib: Path, scales: list[float]) -> list[int]:
     gaits = json.loads(lib.read_text())["gaits"]
     return [g["gait_id"] for g in gaits if round(g.get("scale", 1.0), 6) in scales]
@@ -48,9 +44,11 @@ def run(args) -> int:
         return 2
     failed = 0
     for search in (Path(s) for s in args.search.split(",")):
-        rule = _rule(search)
         for lib in sorted((search / "directions").glob("*.json")):
-            dest = out / rule / lib.stem
+            dest = out / search.name / lib.stem  # one folder per search, whatever its rule
+            if (dest / "f1_run.json").exists():
+                print(f"{search.name} {lib.stem}: done before, not run again", flush=True)
+                continue
             cmd = [sys.executable, "-m", "tensegrity_eval.cli", "study", "--library", str(lib),
                    "--gaits", ",".join(map(str, _ids(lib, scales))),
                    "--samples", str(args.samples), "--physics", args.physics,
@@ -59,7 +57,7 @@ def run(args) -> int:
             t0 = time.perf_counter()
             rc = subprocess.call(cmd)
             wall = time.perf_counter() - t0
-            print(f"{rule} {lib.stem}: rc {rc}, {wall:.0f} s wall", flush=True)
+            print(f"{search.name} {lib.stem}: rc {rc}, {wall:.0f} s wall", flush=True)
             if rc == 0:
                 dest.mkdir(parents=True, exist_ok=True)
                 (dest / "f1_run.json").write_text(json.dumps(
@@ -93,9 +91,9 @@ def table(args) -> int:
              "F1 effect per actuator [95 % CI] | p | verdict |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for study in sorted(p.parent for p in root.glob("*/*/f1_run.json")):
-        rule = study.parent.name
         run_info = json.loads((study / "f1_run.json").read_text())
         lib = json.loads(Path(run_info["library"]).read_text())
+        rule = lib["provenance"].get("rule", {}).get("name", "design")
         start, target = lib["provenance"]["direction"]
         push = lib["provenance"].get("push_per_actuator", {}).get(start, {}).get(target)
         push_txt = " ".join(f"{x:+.2f}" for x in push) if push else "-"

@@ -27,10 +27,10 @@ def test_the_table_has_one_row_per_engine_with_the_campaigns_successes_per_n(tmp
               "base_id": g, "delta_m": [0.05] * n + [0.0] * (6 - n)}
              for g, n in ((1, 3), (4, 4), (7, 5))]
     lib.write_text(json.dumps({"gaits": gaits, "provenance": {
-        "direction": ["TC-6", "TO-6"],
+        "direction": ["TC-6", "TO-6"], "rule": {"name": "outcome"},
         "push_per_actuator": {"TC-6": {"TO-6": [-0.112, 0.009, -0.002, -0.439, -0.012,
                                                 0.539]}}}}))
-    study = tmp_path / "f1" / "outcome" / "TC-6_TO-6"
+    study = tmp_path / "f1" / "search-a" / "TC-6_TO-6"  # the rule is the library's
     (study / "robustness").mkdir(parents=True)
     (study / "robustness-mujoco").mkdir()
     (study / "findings.csv").write_text(FINDINGS)

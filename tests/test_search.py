@@ -340,6 +340,25 @@ def test_settings_refuse_an_unknown_rule_and_a_k_beyond_the_samples():
         S.SearchSettings(rule="strict").validated()
     with pytest.raises(S.SearchError, match="outcome_k"):
         S.SearchSettings(rule="outcome", outcome_k=25).validated()
+    # k means nothing to the other rules: a one-sample search is fine there
+    S.SearchSettings(rule="design", samples=1, rungs=(1,)).validated()
+
+
+def test_a_child_clipped_back_onto_its_parent_is_not_a_second_candidate():
+    """At the stroke ends most of a child's noise is clipped away: a child equal to its
+    parent (or to an earlier child) would take a second finalist's place."""
+    par = S.Candidate("p", S.project((S.DL_MAX, 0.0, 0.0, S.DL_MIN, 0.0, S.DL_MIN)),
+                      "TO-11", "x")
+    settings = replace(S.SearchSettings(), children=8, sigma=0.006)
+    a = S.children([par], settings, np.random.default_rng(2), {par.delta})
+    deltas = [c.delta for c in a]
+    assert par.delta not in deltas and len(set(deltas)) == len(deltas)
+    assert len(a) == 7  # one clipped back onto the parent (seed 2; each child: 1 in 8)
+    # the noise is drawn for every child: the stream after it is the same either way
+    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
+    S.children([par], settings, r1, {par.delta})
+    S.children([par], settings, r2, set())
+    assert r1.normal() == r2.normal()
 
 
 def test_a_study_set_without_a_gait_for_some_n_keeps_the_ids_and_says_which_are_missing():

@@ -47,6 +47,9 @@ def add_parser(sub) -> None:
     gs.add_argument("--finalists", type=int, default=4,
                     help="each cell's budget: candidates passing the rule evaluated on "
                          "every search sample (default 4)")
+    gs.add_argument("--rule-checks", type=int, default=16,
+                    help="the most candidates per cell the rule is checked on before the "
+                         "cell is left short of its finalists (default 16)")
     gs.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="processes (default: the number of cores)")
     gs.add_argument("--engine", choices=tuple(e for e in ENGINES if ENGINES[e].in_process),
@@ -100,7 +103,7 @@ def run_search(args) -> int:
         s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers,
                     engine=args.engine, scheduler=args.scheduler, screen=args.screen,
                     physics=args.physics, rule=args.rule, outcome_k=args.outcome_k,
-                    finalists=args.finalists,
+                    finalists=args.finalists, rule_checks=args.rule_checks,
                     samples=args.samples, eval_samples=args.eval_samples,
                     rungs=tuple(int(x) for x in args.rungs.split(",")) if args.rungs
                     else tuple(sorted({max(1, args.samples // 8), max(1, args.samples // 3),

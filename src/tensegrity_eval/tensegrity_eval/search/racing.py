@@ -44,7 +44,8 @@ ended on the edge of tipping. This search:
   leaving it out changes whether the gait rolls onto its target on at least
   ``outcome_k`` of the search samples; ``none``. Each actuator count is searched on its
   own (its set and lengths jointly), so nesting is a result, not a construction
-  (reported per direction).
+  (reported per direction) -- except that from n = 4 on a cell is also seeded with the
+  (n-1)-actuator winner plus each unused actuator, so a nested winner may be that seed.
 * **Encoding** -- a candidate is a set of ``n`` actuators and their dL, each of
   magnitude >= :data:`MIN_ACTUATION` (so every actuator a gait claims to use moves at
   least 10 mm even in the 0.6-scaled study gait) and within the 156-256 mm stroke.
@@ -183,7 +184,7 @@ class SearchSettings:
         need(self.workers >= 1, "workers", "must be >= 1")
         need(self.sigma > 0, "sigma", "must be > 0")
         need(self.rule in RULES, "rule", f"one of {', '.join(RULES)}")
-        need(1 <= self.outcome_k <= self.samples, "outcome_k",
+        need(self.rule != "outcome" or 1 <= self.outcome_k <= self.samples, "outcome_k",
              f"a count of search samples, 1..{self.samples}")
         need(self.finalists >= 1, "finalists", "must be >= 1")
         need(self.rule_checks >= self.finalists, "rule_checks", "must be >= finalists")
@@ -623,8 +624,10 @@ def select_finalists(pool: Pool, order: Mapping[str, Sequence[Candidate]], start
                     "origin": "", "samples": full, "successes": "", "rate": "",
                     "margin": "", "necessary": "",
                     "note": f"{len(cs)} of {settings.finalists} finalist(s) on all {full} "
-                            f"samples (rule {settings.rule}); {len(checked[f])} checked by "
-                            f"the rule of {len(order[f])} raced", "delta_mm": ""})
+                            f"samples (rule {settings.rule}); {len(checked[f])} "
+                            + ("taken" if settings.rule == "none" else
+                               f"checked by the rule (at most {settings.rule_checks})")
+                            + f" of {len(order[f])} raced", "delta_mm": ""})
     return kept
 
 
@@ -707,6 +710,8 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
             if d not in deltas:
                 deltas.append(d)
                 origins.append(origin)
+            elif ORIGIN_ORDER[origin] < ORIGIN_ORDER[origins[deltas.index(d)]]:
+                origins[deltas.index(d)] = origin  # an (n-1) extension is raced as one
     probes = pool.map(probe_trial, [(d, start, neighbours[0], design) for d in deltas])
     by_face: dict[str, list[Candidate]] = {f: [] for f in neighbours}
     stage = f"{start} n={n}"
@@ -722,18 +727,10 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
     head = settings.rungs[:-1] or settings.rungs  # the rungs before the full set
     # race every direction in one batch per rung (keeps the pool busy)
     survivors = _race_all(pool, pools, start, samples, settings, log, stage, head)
-    # refinement: children of the best parents, raced against them
-    kids: dict[str, list[Candidate]] = {}
-    for f, alive in survivors.items():
-        cand = []
-        for par in alive[:settings.parents]:
-            idx = [i for i, d in enumerate(par.delta) if d != 0.0]
-            for ci in range(settings.children):
-                child = np.array(par.delta)
-                child[idx] += rng.normal(0.0, settings.sigma, len(idx))
-                cand.append(Candidate(f"{par.key}c{ci}", project(child), f,
-                                      f"child of {par.key}"))
-        kids[f] = cand
+    # refinement: children of the best parents, raced among themselves; a child the
+    # stroke clips back onto a candidate the cell already has is not a new candidate
+    kids = {f: children(alive[:settings.parents], settings, rng,
+                        {c.delta for c in pools[f]}) for f, alive in survivors.items()}
     flat = [c for f in kids for c in kids[f]]
     checks = pool.map(probe_trial, [(c.delta, start, c.target, design) for c in flat])
     for c, p in zip(flat, checks, strict=True):
@@ -755,6 +752,27 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
             best[f] = full[0]
             log.append(_log_row(stage, "best", start, full[0]))
     return best
+
+
+def children(parents: Sequence[Candidate], settings: SearchSettings,
+             rng: np.random.Generator, seen: set[tuple[float, ...]]) -> list[Candidate]:
+    """``settings.children`` perturbations of each parent (Gaussian, ``settings.sigma``
+    on its used actuators, projected onto the stroke), skipping any that equal a
+    candidate in ``seen`` or an earlier child -- at a stroke end, noise pointing
+    outwards clips back onto the parent. The noise is drawn for every child either way
+    (the random stream does not depend on which were skipped). ``seen`` grows."""
+    out = []
+    for par in parents:
+        idx = [i for i, d in enumerate(par.delta) if d != 0.0]
+        for ci in range(settings.children):
+            child = np.array(par.delta)
+            child[idx] += rng.normal(0.0, settings.sigma, len(idx))
+            d = project(child)
+            if d in seen:
+                continue
+            seen.add(d)
+            out.append(Candidate(f"{par.key}c{ci}", d, par.target, f"child of {par.key}"))
+    return out
 
 
 def _race_all(pool, groups: Mapping[str, list[Candidate]], start, samples, settings, log,
@@ -861,6 +879,8 @@ class SearchResult:
             self.study.save(out / "gaits.json")
             files.append(out / "gaits.json")
         self.directional.save(out / "directional_gaits.json")
+        for old in (out / "directions").glob("*.json"):  # an earlier search's
+            old.unlink()
         for name, lib in sorted(self.directions.items()):
             (out / "directions").mkdir(exist_ok=True)
             lib.save(out / "directions" / f"{name}.json")
