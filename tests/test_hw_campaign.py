@@ -305,19 +305,38 @@ def interrupted_then_resumed(ros, tmp_path, fault, *emulator_args: str) -> str:
     return why
 
 
+def robot_events(why: str) -> dict[str, int]:
+    """The events a robot fault's reason names, by what happened: "robot fault: 1 a, 2 b
+    of /robot during the trial (...)" -> {"a": 1, "b": 2}."""
+    assert why.startswith("robot fault: ") and " of /robot during the trial" in why, why
+    head = why[len("robot fault: "):why.index(" of /robot during the trial")]
+    return {what: int(n) for n, what in (item.split(" ", 1) for item in head.split(", "))}
+
+
+#: A link held down (a drop, a power cycle) can also let the firmware's 500 ms host
+#: watchdog fire before hw_node's reconnect when the machine is loaded: that stop is as
+#: real as the drop, and named beside it.
+WATCHDOG = I.INTERRUPTIONS["watchdog_stops"][0]
+
+
 def test_a_short_link_drop_mid_trial_aborts_it_and_the_resume_counts_a_clean_runs_results(
         ros, tmp_path):
     """hw_node reconnects in ~0.2 s and its STOP at link-up stops the gait: the trial was
     saved as the gait's failure. The robot's link-session count rose during it."""
     why = interrupted_then_resumed(ros, tmp_path, drop_link, "--tcp", "0", "--reconnectable")
-    assert why.startswith("robot fault: 1 link drop(s) and reconnect(s)"), why
+    events = robot_events(why)
+    assert events.pop(I.INTERRUPTIONS["link_sessions"][0]) == 1, why
+    assert set(events) <= {WATCHDOG}, why
 
 
 def test_a_power_cycle_of_the_robot_mid_trial_aborts_it_and_the_resume_counts_it(ros, tmp_path):
     """The firmware restarts (its clock from 0) behind a reconnect: counted as a failure
     before; now the link session (and the firmware restart hw_node sees) taint it."""
     why = interrupted_then_resumed(ros, tmp_path, power_cycle, "--tcp", "0", "--reconnectable")
-    assert why.startswith("robot fault: 1 link drop(s) and reconnect(s), 1 firmware restart(s)"), why
+    events = robot_events(why)
+    assert events.pop(I.INTERRUPTIONS["link_sessions"][0]) == 1, why
+    assert events.pop(I.INTERRUPTIONS["firmware_restarts"][0]) == 1, why
+    assert set(events) <= {WATCHDOG}, why
 
 
 def test_a_firmware_restart_with_the_link_up_aborts_the_trial_and_the_resume_counts_it(
