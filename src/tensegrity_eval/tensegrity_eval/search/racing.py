@@ -396,6 +396,14 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
     return np.concatenate(([p[0], p[1]], ph.P.ravel()))
 
 
+def edge_push(response: tuple[np.ndarray, Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Per face across an edge of the start face: each actuator's quasi-static push of
+    the centre of mass across that edge (m per m of dL, A1..A6), from the COM
+    ``response`` (J, edge normals) of :func:`quasi_static_response`."""
+    J, normals = response
+    return {f: normals[f] @ J for f in sorted(normals)}
+
+
 def edge_normals(start: str, nodes: np.ndarray) -> dict[str, np.ndarray]:
     """Outward unit normal (ground plane) of each edge of ``start``, keyed by the face
     across it, for the reference shape placed on ``start``."""
@@ -508,7 +516,7 @@ def necessity(pool: Pool, cands: Sequence[Candidate], start: str) -> None:
 
 def outcome_necessity(pool: Pool, cands: Sequence[Candidate], start: str,
                       samples: Sequence[Mapping[str, float]], k: int,
-                      push: Mapping[str, Sequence[float]] | None = None) -> None:
+                      push: Mapping[str, Sequence[float] | np.ndarray] | None = None) -> None:
     """Set ``necessary`` and ``why`` of each candidate by the outcome rule: leaving out
     any one used actuator must change whether the gait rolls onto its target on at least
     ``k`` of the search ``samples`` (either way: an actuator whose removal helps matters
@@ -575,7 +583,7 @@ def _run_to(pool: Pool, cands: Sequence[Candidate], k: int, start: str,
 def select_finalists(pool: Pool, order: Mapping[str, Sequence[Candidate]], start: str,
                      samples: Sequence[Mapping[str, float]], settings: SearchSettings,
                      log: list[dict], stage: str, n: int,
-                     push: Mapping[str, Sequence[float]] | None = None
+                     push: Mapping[str, Sequence[float] | np.ndarray] | None = None
                      ) -> dict[str, list[Candidate]]:
     """The cell's budget: per target, the first ``settings.finalists`` candidates of
     ``order`` that pass ``settings.rule`` (:data:`RULES`), each evaluated on every
@@ -697,7 +705,8 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
     u = qmc.Sobol(d=7, scramble=True, seed=rng).random(settings.screen)
     deltas = [decode(row, n) for row in u]
     origins = ["sobol"] * len(deltas)
-    if response is not None:
+    push = edge_push(response) if response is not None else None
+    if response is not None and push is not None:
         J, normals = response
         extra: list[tuple[tuple[float, ...], str]] = []
         for f in neighbours:
@@ -705,7 +714,7 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
                 J, normals[f], n, settings.seed_sets, settings.seed_fractions)]
             if previous and f in previous:
                 extra += [(d, "nested") for d in nested_candidates(
-                    previous[f].delta, normals[f] @ J, settings.seed_fractions)]
+                    previous[f].delta, push[f], settings.seed_fractions)]
         for d, origin in extra:
             if d not in deltas:
                 deltas.append(d)
@@ -743,7 +752,6 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
     order = {f: sorted(pools[f] + kids.get(f, []), key=lambda c: (-len(c.probes),
                                                                   c.rank_key()))
              for f in pools}
-    push = ({f: normals[f] @ J for f in neighbours} if response is not None else None)
     finalists = select_finalists(pool, order, start, samples, settings, log, stage, n, push)
     stress_ties(pool, finalists, start, samples, log, stage)
     best: dict[str, Candidate] = {}
@@ -920,9 +928,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)
             evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
             response = quasi_static_response(pool, start)
-            J, normals = response
-            push[start] = {f: [round(float(x), 4) for x in normals[f] @ J]
-                           for f in sorted(normals)}
+            push[start] = {f: [round(float(x), 4) for x in v]
+                           for f, v in edge_push(response).items()}
             progress(f"{start}: push per actuator (mm of COM across the edge per mm of dL, "
                      "A1..A6): " + "; ".join(f"{f} " + " ".join(f"{x:+.3f}" for x in v)
                                              for f, v in push[start].items()))
