@@ -29,7 +29,7 @@ GAIT = {"A1": 0.256, "A4": 0.156, "A6": 0.156}
 
 def standard_gait_rtf(repeats: int = 3, time_step: float | None = None,
                       physics: str = "pybullet") -> tuple[float, float, str]:
-    from tensegrity_sim.engine import make_twin
+    from tensegrity_sim.twin import make_twin
 
     rtfs = []
     face = ""
@@ -119,7 +119,7 @@ def _engine_run(engine: str, samples: int, workers: int, out: str,
     """(wall s, total sim s of the trials, results.csv bytes) of one robustness campaign."""
     from pathlib import Path
 
-    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.runtime.engines import run_engine
     from tensegrity_eval.runtime.graph import run_campaign
 
@@ -162,7 +162,10 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     from pathlib import Path
 
     from tensegrity_eval.trial.backend import BackendError, TwinBackend
-    from tensegrity_eval.campaigns.campaign import dispatch_order, load_config, plan, run_campaign_trial
+    from tensegrity_eval.campaigns.plans import dispatch_order
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.campaigns.analyses import plan
+    from tensegrity_eval.campaigns.campaign import run_campaign_trial
     from tensegrity_eval.runtime.pool import twin as _twin
 
     config = load_config("robustness", overrides={"samples": samples, "workers": 1})

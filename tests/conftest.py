@@ -117,7 +117,7 @@ def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None
     """Run :data:`SMALL_CAMPAIGN` into ``out`` on ``engine`` ("graph": sim nodes through
     the ROS graph; "local", "dask": in-process) with ``workers`` and ``physics`` (None:
     the config's default); returns ``out``."""
-    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.runtime.engines import run_engine
     from tensegrity_eval.runtime.graph import run_campaign
 

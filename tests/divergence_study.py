@@ -9,7 +9,7 @@ docs/simulation.md (one row per case where a check tripped).
 Every trial runs as the local campaign engine runs it (``TwinBackend`` +
 ``run_trial`` with the campaign's executor settings, the samples of
 ``plan_robustness``), with the divergence check *observing*: it records when the old
-fixed 10 J bound and the current criterion (``TwinBase.divergence``) would have
+fixed 10 J bound and the current criterion (``Physics.divergence``) would have
 tripped, and the trial goes on (only a non-finite state or MuJoCo's own bad-state reset
 ends it), so a row says whether the kinetic energy kept growing after the old trip.
 ``--dt 0.5`` runs each trial again at half the step the twin takes (``time_step`` set
@@ -48,7 +48,7 @@ REC = Recorder()
 
 
 def observing_check(self) -> None:
-    """TwinBase._check_diverged, recording instead of raising (but for a non-finite state)."""
+    """Physics._check_diverged, recording instead of raising (but for a non-finite state)."""
     from tensegrity_sim.engine import PhysicsError
 
     finite = all(np.all(np.isfinite(a)) for a in (self.P, self.V, self.W))
@@ -79,7 +79,7 @@ def run_case(values: dict, engine: str, gait, executor, dt_factor: float = 1.0) 
     from tensegrity_eval.trial.run import Trial, run_trial
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.divergence import largest_stable_step
-    from tensegrity_sim.engine import make_twin
+    from tensegrity_sim.twin import make_twin
 
     global REC
     REC = Recorder()
@@ -197,8 +197,10 @@ def table(path: str, gaits: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from tensegrity_eval.campaigns.campaign import load_config, plan, trial_values
-    from tensegrity_sim.engine import TwinBase
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.campaigns.analyses import plan
+    from tensegrity_eval.campaigns.plans import trial_values
+    from tensegrity_sim.engine import Physics
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", help="campaign config (robustness)")
@@ -215,7 +217,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     if not a.out:
         ap.error("--out is required to run a study")
-    TwinBase._check_diverged = observing_check  # type: ignore[method-assign]
+    Physics._check_diverged = observing_check  # type: ignore[method-assign]
     config = load_config("robustness", a.config)
     gait_ids = [int(g) for g in a.gaits.split(",")]
     gaits = {g.gait_id: g for g in config.gaits}

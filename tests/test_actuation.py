@@ -18,12 +18,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from tensegrity_eval.campaigns.campaign import (CampaignConfigError, CampaignError, load_config,
-                                      load_outcomes, plan)
+from tensegrity_eval.campaigns.config import CampaignConfigError, CampaignError
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.campaign import load_outcomes
+from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
 from tensegrity_eval.campaigns.sampling import ACTUATOR_FACTOR_NAMES, per_actuator_factors
-from tensegrity_sim.config import ENGINES, SimConfig, SimConfigError
-from tensegrity_sim.engine import make_twin
+from tensegrity_sim.registry import ENGINE_NAMES
+from tensegrity_sim.config import SimConfig, SimConfigError
+from tensegrity_sim.twin import make_twin
 
 #: Six different factors (A1..A6) for the twin tests.
 FACTORS = (0.5, 1.5, 1.0, 0.8, 1.2, 0.3)
@@ -33,7 +36,7 @@ FACTORS = (0.5, 1.5, 1.0, 0.8, 1.2, 0.3)
 LENGTH_TOLERANCE = {"pybullet": 0.1e-3, "mujoco": 0.3e-3}
 
 
-@pytest.fixture(params=ENGINES)
+@pytest.fixture(params=ENGINE_NAMES)
 def physics(request) -> str:
     return request.param
 

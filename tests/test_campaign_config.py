@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import pytest
 
-from tensegrity_eval.campaigns.campaign import CampaignConfigError, load_config, plan
+from tensegrity_eval.campaigns.config import CampaignConfigError
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.analyses import plan
 
 
 def write(tmp_path, text: str):

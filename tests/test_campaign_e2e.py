@@ -11,7 +11,9 @@ import time
 import pytest
 import yaml
 
-from tensegrity_eval.campaigns.campaign import load_config, load_outcomes, plan
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.campaign import load_outcomes
+from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.runtime.graph import run_campaign
 from tensegrity_eval.logs.mcaplog import (PART_SUFFIX, read_trial_record,
                                     trial_files)
@@ -95,7 +97,7 @@ def test_logged_state_streams_have_no_gaps_outside_the_reset(robustness):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from tensegrity_eval.campaigns.campaign import CAMPAIGN_PUBLISH_RATE
+    from tensegrity_eval.campaigns.config import CAMPAIGN_PUBLISH_RATE
     from tensegrity_eval.logs.mcaplog import iter_messages
 
     period = 1.0 / CAMPAIGN_PUBLISH_RATE

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.trial.backend import BackendError, Diverged, LinkLost, TwinBackend
-from tensegrity_eval.campaigns.campaign import TAINTED_DIR, CampaignError, load_config, load_outcomes
+from tensegrity_eval.campaigns.campaign import TAINTED_DIR, load_outcomes
+from tensegrity_eval.campaigns.config import CampaignError
+from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
 from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
 from tensegrity_sim.config import SimConfig
@@ -223,7 +225,7 @@ def test_a_trial_log_the_local_or_dask_engine_cannot_write_leaves_no_part_file(
     import errno
     import os
 
-    from tensegrity_eval.campaigns.campaign import TrialOutcome
+    from tensegrity_eval.campaigns.plans import TrialOutcome
     from tensegrity_eval.runtime.engines import ProcessEngine
     from tensegrity_msgs_py.interfaces import TrialRecord
 

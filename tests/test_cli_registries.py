@@ -1,5 +1,5 @@
 """One place for each kind of thing the commands choose between: a campaign kind
-(``campaign.ANALYSES``), a planner objective (``planner.OBJECTIVES``) or a campaign
+(``analyses.ANALYSES``), a planner objective (``planner.OBJECTIVES``) or a campaign
 engine (``engines.ENGINES``) registered there is offered by the CLI, the nodes'
 parameters, the campaign launch file and the docs tables, none of them edited; and the
 CLI is one module per command (``cli.COMMANDS``)."""
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.campaigns import campaign
+from tensegrity_eval.campaigns import analyses, config as campaign_config, loading, plans
 from tensegrity_eval.runtime import engines
 from tensegrity_eval.planning import planner
 from tensegrity_eval.cli import COMMANDS, build_parser, main
@@ -24,12 +24,12 @@ LAUNCH = ROOT / "src/tensegrity_eval/launch/campaign.launch.py"
 def dummy_analysis(monkeypatch):
     """A third campaign kind: the sensitivity plan's design runs only."""
     def plan_dummy(config):
-        return [s for s in campaign.plan_sensitivity(config) if s.trial_id.endswith("-design")]
+        return [s for s in plans.plan_sensitivity(config) if s.trial_id.endswith("-design")]
 
-    entry = replace(campaign.ANALYSES["sensitivity"], name="dummy", plan=plan_dummy,
+    entry = replace(analyses.ANALYSES["sensitivity"], name="dummy", plan=plan_dummy,
                     description="design runs only",
                     report=lambda outcomes, out, files: ["## Dummy", f"{len(outcomes)} trials"])
-    monkeypatch.setitem(campaign.ANALYSES, "dummy", entry)
+    monkeypatch.setitem(analyses.ANALYSES, "dummy", entry)
     return entry
 
 
@@ -64,7 +64,7 @@ def test_the_campaign_launch_offers_the_registered_analyses(dummy_analysis):
               and getattr(n.func, "id", None) == "DeclareLaunchArgument"
               and ast.literal_eval(n.args[0]) == "analysis"]
     kw = {k.arg: k.value for k in arg.keywords}
-    env = {"ANALYSES": campaign.ANALYSES}
+    env = {"ANALYSES": analyses.ANALYSES}
     assert eval(compile(ast.Expression(kw["choices"]), "launch", "eval"), env) == [
         "robustness", "sensitivity", "dummy"]
     assert eval(compile(ast.Expression(kw["description"]), "launch", "eval"), env) == (
@@ -72,24 +72,24 @@ def test_the_campaign_launch_offers_the_registered_analyses(dummy_analysis):
 
 
 def test_a_registered_analysis_is_in_the_docs_table(dummy_analysis):
-    assert "| `dummy` | design runs only | no |" in campaign.analyses_markdown()
+    assert "| `dummy` | design runs only | no |" in analyses.analyses_markdown()
 
 
 def test_a_registered_analysis_plans_its_trials_through_its_entry(dummy_analysis):
-    config = campaign.load_config("dummy", overrides={"gaits": [1, 10]})
-    specs = campaign.plan(config)
+    config = loading.load_config("dummy", overrides={"gaits": [1, 10]})
+    specs = analyses.plan(config)
     assert [s.trial_id for s in specs] == ["g01-design", "g10-design"]
-    assert campaign.trial_extra(specs[0], config.analysis)["analysis"] == "dummy"
+    assert plans.trial_extra(specs[0], config.analysis)["analysis"] == "dummy"
 
 
 def test_a_registered_analysis_that_cannot_run_on_the_robot_is_refused_there(dummy_analysis):
-    with pytest.raises(campaign.CampaignConfigError,
+    with pytest.raises(campaign_config.CampaignConfigError,
                        match="the dummy analysis needs the twin"):
-        campaign.load_config("dummy", overrides={"backend": "hw"})
+        loading.load_config("dummy", overrides={"backend": "hw"})
 
 
 def test_a_registered_analysis_writes_its_part_of_the_report(dummy_analysis, tmp_path):
-    from tensegrity_eval.analysis.report import write_report
+    from tensegrity_eval.campaigns.analyses import write_report
 
     write_report([], tmp_path)
     assert "\n## Dummy\n0 trials\n" in (tmp_path / "report.md").read_text()

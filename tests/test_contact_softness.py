@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tensegrity_sim.config import CONTACT_REFERENCE_MASS, SimConfig, SimConfigError
-from tensegrity_sim.engine import make_twin
+from tensegrity_sim.twin import make_twin
 from tensegrity_sim.physics import TensegrityPhysics
 
 
@@ -59,8 +59,8 @@ def test_a_bad_contact_softness_is_refused_naming_the_field(values, match):
 
 
 def test_mujoco_refuses_a_soft_contact_stiffness_naming_the_option():
-    with pytest.raises(SimConfigError, match="contact_stiffness 2000 N/m is implemented on the "
-                       "pybullet engine only"):
+    with pytest.raises(SimConfigError, match="contact_stiffness 2000 N/m is not implemented on "
+                       r"the mujoco engine \(MuJoCo has its own soft contact"):
         make_twin(SimConfig(physics="mujoco", contact_stiffness=2e3))
 
 

@@ -1,7 +1,7 @@
 """What the twin calls diverged (issue 34, item 3; docs/simulation.md "Divergence: what
 the twin calls diverged"), on both engines.
 
-* The runtime check (``TwinBase.divergence``): a violent but physical event -- the
+* The runtime check (``Physics.divergence``): a violent but physical event -- the
   99 000 N/m robot snapping onto its payload box at the start of its placement, a robot
   thrown at 17 m/s -- is not a divergence, though it has more than the old fixed 10 J;
   a true blow-up is: a step beyond the cables' stability limit, a NaN in the state, more
@@ -17,16 +17,18 @@ import time
 import numpy as np
 import pytest
 
-from tensegrity_sim.config import ENGINES, SimConfig
+from tensegrity_sim.registry import ENGINE_NAMES
+from tensegrity_sim.config import SimConfig
 from tensegrity_sim.divergence import (DIVERGED_MARGIN, energy_scale, largest_stable_step,
                                        top_eigenvalue)
-from tensegrity_sim.engine import PhysicsError, make_twin, step_stability
+from tensegrity_sim.engine import PhysicsError, step_stability
+from tensegrity_sim.twin import make_twin
 
 #: The old fixed bound [J], which the attack's physical events exceeded.
 OLD_LIMIT = 10.0
 
 
-@pytest.fixture(params=ENGINES)
+@pytest.fixture(params=ENGINE_NAMES)
 def physics(request) -> str:
     return request.param
 
@@ -120,9 +122,9 @@ def test_the_engines_settle_at_095_times_the_limit_and_oscillate_at_105(physics,
                                                                         monkeypatch):
     """The limit is the engines' own: at 0.95 x the robot comes to rest, at 1.05 x its
     stiffest mode grows until the tension-only cables saturate it (or MuJoCo blows up)."""
-    from tensegrity_sim.engine import TwinBase
+    from tensegrity_sim.engine import Physics
 
-    monkeypatch.setattr(TwinBase, "_check_diverged", lambda self: None)  # watch, do not stop
+    monkeypatch.setattr(Physics, "_check_diverged", lambda self: None)  # watch, do not stop
     late = {}
     for factor in (0.95, 1.05):
         _forced_step(monkeypatch, factor)
@@ -158,17 +160,17 @@ def test_the_99000_N_per_m_robot_snapping_at_placement_is_not_a_divergence(physi
     pull 1980 N each: the robot snaps onto its box within a step (475 J stored). More
     than 10 J of motion, all of it physical: the energy comes from the ropes, and it is
     damped out."""
-    from tensegrity_sim.engine import TwinBase
+    from tensegrity_sim.engine import Physics
 
     seen: list[float] = []
-    check = TwinBase._check_diverged
+    check = Physics._check_diverged
 
     def watching(self):
         seen.append(self.kinetic_energy())
         check(self)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(TwinBase, "_check_diverged", watching)
+        mp.setattr(Physics, "_check_diverged", watching)
         # built at it: its placement (gravity ramped up over 2 s) starts with the snap
         with make_twin(SimConfig(physics=physics, tendon_stiffness=99000.0)) as sim:
             assert sim.dt == pytest.approx(0.004 / 17)
@@ -228,7 +230,8 @@ def test_a_box_at_bullets_velocity_clamp_raises(monkeypatch):
 
 
 def test_a_campaign_says_before_it_runs_which_trials_put_the_step_beyond_the_limit():
-    from tensegrity_eval.campaigns.campaign import load_config, warn_unstable
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.campaigns.campaign import warn_unstable
 
     said: list[str] = []
     wide = load_config("robustness", overrides={
@@ -242,7 +245,8 @@ def test_a_campaign_says_before_it_runs_which_trials_put_the_step_beyond_the_lim
 
 
 def test_a_campaign_at_the_shipped_uncertainty_says_nothing_of_its_step():
-    from tensegrity_eval.campaigns.campaign import load_config, warn_unstable
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.campaigns.campaign import warn_unstable
 
     said: list[str] = []
     warn_unstable(load_config("robustness", overrides={"samples": 10, "gaits": [1]}),

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize("path,names", [("README.md", {"interfaces", "parameters"}),
                                         ("docs/robot.md", {"faces"}),
-                                        ("docs/simulation.md", {"sim_settings"}),
+                                        ("docs/simulation.md", {"sim_settings", "physics_engines"}),
                                         ("docs/hardware.md", {"hw_parameters"}),
                                         ("docs/campaign.md", {"analyses",
                                                               "campaign_settings",

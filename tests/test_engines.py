@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from tensegrity_eval.campaigns.campaign import load_config
+from tensegrity_eval.campaigns.loading import load_config
 
 
 @pytest.mark.slow

@@ -13,7 +13,8 @@ from rclpy.qos import qos_profile_parameter_events
 
 from conftest import spin_until
 from simclient import start_sim, stop_process
-from tensegrity_eval.campaigns.campaign import WORKERS_RANGE, load_config
+from tensegrity_eval.campaigns.config import WORKERS_RANGE
+from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.nodes.eval_node import EVAL_PARAMETERS, EvalNode
 from tensegrity_eval.runtime.graph import CAMPAIGN_SIM_SETTINGS, run_campaign
 from tensegrity_sim.sim_node import parameter_help

@@ -155,7 +155,7 @@ def test_the_cross_check_names_where_the_campaign_ran(engine, says, never, run):
     from types import SimpleNamespace
 
     from tensegrity_eval.analysis.study import graph_vs_inprocess
-    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.campaigns.loading import load_config
 
     cfg = load_study_config(None, {"engine": engine})
     trials = [SimpleNamespace(gait_id=1, sample=j, outcome=o)

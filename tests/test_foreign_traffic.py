@@ -14,7 +14,8 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from simclient import start_sim, stop_process
-from tensegrity_eval.campaigns.campaign import TAINTED_DIR, load_config
+from tensegrity_eval.campaigns.campaign import TAINTED_DIR
+from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.runtime.graph import run_campaign
 from tensegrity_eval.logs.mcaplog import iter_messages, read_trial_metadata, trial_files
 from tensegrity_msgs_py import conversions as C

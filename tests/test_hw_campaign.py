@@ -14,7 +14,8 @@ from std_msgs.msg import String
 
 from hwtools import start_emulator, start_hw_node
 from simclient import stop_process
-from tensegrity_eval.campaigns.campaign import ROBOT_FIRMWARE_KEY, TAINTED_DIR, load_config
+from tensegrity_eval.campaigns.campaign import ROBOT_FIRMWARE_KEY, TAINTED_DIR
+from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.runtime.graph import run_campaign
 from tensegrity_eval.logs.mcaplog import (PART_SUFFIX, iter_messages, read_trial_metadata,
                                           read_trial_record, trial_files)

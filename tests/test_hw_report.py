@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tensegrity_eval.campaigns.campaign import load_config, plan, trial_extra
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.analyses import plan
+from tensegrity_eval.campaigns.plans import trial_extra
 from tensegrity_eval.cli import main as cli
 from tensegrity_eval.logs.mcaplog import TrialLog
-from tensegrity_eval.analysis.report import sampling_section, write_report
+from tensegrity_eval.analysis.report import sampling_section
+from tensegrity_eval.campaigns.analyses import write_report
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import TrialRecord
-from tensegrity_eval.campaigns.campaign import TrialOutcome
+from tensegrity_eval.campaigns.plans import TrialOutcome
 
 
 def _hardware_trials(trials: Path, repeats: int) -> list[TrialOutcome]:

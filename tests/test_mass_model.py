@@ -22,7 +22,7 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LEN
 from tensegrity_sim import mass_model as M
 from tensegrity_sim._pybullet import pb
 from tensegrity_sim.config import SimConfig, SimConfigError
-from tensegrity_sim.engine import make_twin
+from tensegrity_sim.twin import make_twin
 from tensegrity_sim.physics import TensegrityPhysics, strut_urdf
 
 DISTRIBUTED = SimConfig(mass_model="distributed")

@@ -14,14 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tensegrity_eval.campaigns.campaign import (MODEL_FORM_DEFAULTS, CampaignConfigError,
-                                                CampaignError, load_config, load_outcomes, plan,
-                                                trial_values)
+from tensegrity_eval.campaigns.config import MODEL_FORM_DEFAULTS, CampaignConfigError, CampaignError
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.campaign import load_outcomes
+from tensegrity_eval.campaigns.analyses import plan
+from tensegrity_eval.campaigns.plans import trial_values
 from tensegrity_eval.campaigns.sampling import MODEL_FORM_FACTORS, PARAMETER_NAMES
 from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
 from tensegrity_eval.trial.backend import TwinBackend
 from tensegrity_sim.config import SimConfig
-from tensegrity_sim.engine import make_twin
+from tensegrity_sim.twin import make_twin
 
 ALL = {name: "default" for name in MODEL_FORM_FACTORS}
 
@@ -116,7 +118,7 @@ def test_every_trial_sends_the_twin_its_draws_and_the_twins_defaults_for_the_res
     ({"model_form": {"contact_stiffness": {"low": 10.0, "high": 1e4}}},
      "model_form.contact_stiffness.*at least 100"),
     ({"physics": "mujoco", "model_form": {"contact_stiffness": "default"}},
-     "model_form.contact_stiffness.*pybullet engine only"),
+     "model_form.contact_stiffness.*not implemented on the mujoco engine"),
     ({"model_form": {"engine": "default"}}, "'model_form': a campaign runs on one engine"),
 ])
 def test_a_bad_model_form_design_is_refused_naming_the_field(overrides, match):
@@ -210,7 +212,7 @@ def test_a_resume_with_another_model_form_design_is_refused(runs, tmp_path):
 @pytest.fixture(scope="module")
 def tiny_tornado():
     from tensegrity_eval.analysis.study import model_form_tornado
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
@@ -314,7 +316,7 @@ def test_an_engine_drawn_by_the_sobol_design_takes_the_contact_stiffness_on_pybu
 @pytest.mark.slow
 def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
     from tensegrity_eval.analysis.study import model_form_tornado
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
@@ -440,7 +442,7 @@ def test_a_marginal_for_a_factor_the_analysis_does_not_sample_is_refused():
 @pytest.mark.slow
 def test_the_tornado_runs_a_configured_factor_at_its_configured_ends_on_the_twin():
     from tensegrity_eval.analysis.study import model_form_tornado
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path

@@ -9,7 +9,8 @@ import math
 import pytest
 
 from conftest import run_small_campaign
-from tensegrity_eval.campaigns.campaign import CampaignError, load_outcomes
+from tensegrity_eval.campaigns.config import CampaignError
+from tensegrity_eval.campaigns.campaign import load_outcomes
 from tensegrity_eval.analysis.crossengine import CrossEngineError, compare, mcnemar_exact
 from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
 

@@ -74,7 +74,7 @@ def _old_style_log(directory):
 
 def test_an_old_log_with_relative_topic_names_is_read_by_the_campaign_and_the_report(tmp_path):
     from tensegrity_eval.campaigns.campaign import load_outcomes
-    from tensegrity_eval.analysis.report import write_report
+    from tensegrity_eval.campaigns.analyses import write_report
 
     path, rec = _old_style_log(tmp_path)
     (outcome,) = load_outcomes(tmp_path / "trials")

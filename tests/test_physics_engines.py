@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 from tensegrity_msgs_py.robot import robot_description
-from tensegrity_sim.config import ENGINES, SimConfig, SimConfigError
-from tensegrity_sim.engine import PhysicsError, make_twin, placement_rotation
+from tensegrity_sim.registry import ENGINE_NAMES
+from tensegrity_sim.config import SimConfig, SimConfigError
+from tensegrity_sim.engine import PhysicsError, placement_rotation
+from tensegrity_sim.twin import make_twin
 from tensegrity_sim.statics import solve_equilibrium
 from tipping import TIPPED_FACE, TIPPING_TARGETS, support_edge_distance
 
@@ -32,7 +34,7 @@ STATIC_TOLERANCE_N = {"pybullet": 0.1, "mujoco": 0.1}
 LIFT_TOLERANCE_M = {"pybullet": 1e-3, "mujoco": 2e-3}
 
 
-@pytest.fixture(params=ENGINES)
+@pytest.fixture(params=ENGINE_NAMES)
 def physics(request) -> str:
     return request.param
 
@@ -135,7 +137,7 @@ def test_a_settled_robot_is_quiet_and_a_kicked_one_is_not(physics):
 
 
 def test_the_engine_is_chosen_at_start(physics):
-    other = next(e for e in ENGINES if e != physics)
+    other = next(e for e in ENGINE_NAMES if e != physics)
     with _twin(physics) as sim:
         assert sim.config.physics == physics
         with pytest.raises(SimConfigError, match="physics is chosen at start"):

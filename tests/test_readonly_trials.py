@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.trial.backend import TwinBackend
-from tensegrity_eval.campaigns.campaign import load_config
+from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.runtime.runner import CampaignRunner
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics

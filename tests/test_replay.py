@@ -9,7 +9,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from conftest import spin_until
-from tensegrity_eval.campaigns.campaign import load_config
+from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.runtime.graph import run_campaign
 from tensegrity_eval.logs.mcaplog import channel_types, iter_messages, read_trial_metadata, trial_files
 from tensegrity_msgs_py import interfaces as I

@@ -14,7 +14,8 @@ import io
 import pytest
 
 from tensegrity_eval.analysis import findings as F
-from tensegrity_eval.campaigns.campaign import TrialSpec, load_outcomes, trial_extra
+from tensegrity_eval.campaigns.plans import TrialSpec, trial_extra
+from tensegrity_eval.campaigns.campaign import load_outcomes
 from tensegrity_eval.cli import main
 from tensegrity_eval.logs.mcaplog import TrialLog
 from tensegrity_eval.trial.gait import GaitLibrary, library_path

@@ -114,7 +114,8 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
 
 @pytest.mark.slow
 def test_search_samples_come_from_the_campaign_distribution_with_their_own_seed():
-    from tensegrity_eval.campaigns.campaign import load_config, plan
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.campaigns.analyses import plan
 
     a = S.uncertainty_samples(20261212, 5)
     cfg = load_config("robustness", None, {"samples": 5, "gaits": [1]})
@@ -203,7 +204,7 @@ def test_shipped_libraries_were_searched_for_robustness_with_an_independent_chec
 @pytest.mark.slow
 def test_an_actuator_that_changes_nothing_is_refused_and_one_that_matters_is_kept():
     """The previous library's gait 7 (gait 4 plus A2) and gait 1, at the design point."""
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
 
     old = GaitLibrary.load("v1-nested")

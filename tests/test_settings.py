@@ -127,7 +127,8 @@ def test_the_shipped_sim_yaml_holds_the_settings_defaults():
 
 
 def test_the_campaign_flags_and_the_config_file_are_the_same_fields():
-    from tensegrity_eval.campaigns.campaign import CAMPAIGN_SETTINGS, load_config
+    from tensegrity_eval.campaigns.config import CAMPAIGN_SETTINGS
+    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.cli import build_parser
 
     from tensegrity_eval.cli import CAMPAIGN_FLAGS

@@ -21,7 +21,9 @@ from tensegrity_eval.analysis import convergence as C
 from tensegrity_eval.runtime import pool as runtime
 from tensegrity_eval.search import racing as S
 from tensegrity_eval.trial.backend import TwinBackend
-from tensegrity_eval.campaigns.campaign import campaign_executor, load_config, plan, run_campaign_trial
+from tensegrity_eval.campaigns.loading import campaign_executor, load_config
+from tensegrity_eval.campaigns.analyses import plan
+from tensegrity_eval.campaigns.campaign import run_campaign_trial
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.planning.planner import response_trial
 
@@ -37,7 +39,7 @@ def campaign_trial():
     cfg = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
     spec = plan(cfg)[0]
     from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.engine import make_twin
+    from tensegrity_sim.twin import make_twin
 
     # a twin of its own: the process's twin may carry fields other tests configured
     with make_twin(SimConfig()) as ph, tempfile.TemporaryDirectory() as d:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from tensegrity_sim.config import SimConfig
-from tensegrity_sim.engine import make_twin
+from tensegrity_sim.twin import make_twin
 
 from tensegrity_eval.trial.backend import TwinBackend
 

@@ -22,7 +22,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from tensegrity_eval.campaigns.campaign import ANALYSES
+from tensegrity_eval.campaigns.analyses import ANALYSES
 from tensegrity_eval.nodes.eval_node import parse_launch_argument
 
 #: The type each eval_node parameter is given as (a launch argument is text).

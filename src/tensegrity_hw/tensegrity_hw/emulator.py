@@ -150,7 +150,7 @@ def _build(args):
     physics = None
     if args.twin:
         from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
-        from tensegrity_sim.engine import make_twin
+        from tensegrity_sim.twin import make_twin
 
         physics = make_twin(SimConfig(start_face=args.start_face))
         physics.settle(RESET_SETTLE_TIMEOUT)

@@ -88,10 +88,11 @@ TABLES: dict[str, Callable[[], str]] = {
     "faces": faces_markdown, "parameters": parameters_markdown,
     "interfaces": interfaces_markdown,
     "sim_settings": _lazy("tensegrity_sim.config:settings_markdown"),
+    "physics_engines": _lazy("tensegrity_sim.registry:engines_table"),
     "hw_parameters": _lazy("tensegrity_hw.hw_node:settings_markdown"),
-    "campaign_settings": _lazy("tensegrity_eval.campaigns.campaign:settings_markdown"),
+    "campaign_settings": _lazy("tensegrity_eval.campaigns.config:settings_markdown"),
     "eval_parameters": _lazy("tensegrity_eval.nodes.eval_node:settings_markdown"),
-    "analyses": _lazy("tensegrity_eval.campaigns.campaign:analyses_markdown"),
+    "analyses": _lazy("tensegrity_eval.campaigns.analyses:analyses_markdown"),
     "campaign_engines": _lazy("tensegrity_eval.runtime.engines:engines_markdown"),
     "objectives": _lazy("tensegrity_eval.planning.planner:objectives_markdown"),
     "navigator_parameters": _lazy("tensegrity_eval.nodes.navigator_node:settings_markdown"),
@@ -100,7 +101,7 @@ TABLES: dict[str, Callable[[], str]] = {
 #: Config files generated whole (file name -> its text).
 FILES: dict[str, Callable[[], str]] = {
     "sim.yaml": _lazy("tensegrity_sim.config:sim_yaml"),
-    "campaign.yaml": _lazy("tensegrity_eval.campaigns.campaign:campaign_yaml"),
+    "campaign.yaml": _lazy("tensegrity_eval.campaigns.config:campaign_yaml"),
 }
 
 _BEGIN = "<!-- BEGIN GENERATED {} (tensegrity-describe --update) -->"

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 
 class SettingError(ValueError):
@@ -70,7 +70,7 @@ class Setting:
     high: float | None = None
     low_open: bool = False
     high_open: bool = False
-    choices: tuple[Any, ...] = ()
+    choices: Sequence[Any] = ()
     read_only: bool = False
     display_unit: str | None = None
     display_factor: float = 1.0

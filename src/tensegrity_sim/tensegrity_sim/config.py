@@ -50,6 +50,7 @@ from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .mass_model import MASS_MODELS, Half, end_mass, strut_halves
+from .registry import DEFAULT_ENGINE, ENGINE_NAMES, engine_spec, time_step_setting
 
 PAYLOAD_MODES = ("body", "lumped")
 #: How the actuation-length error acts (docs/parameters.md "Actuation uncertainty"):
@@ -65,9 +66,6 @@ ACTUATION_MODES = ("shared", "per_actuator")
 STROKE_ENDS = ("clipped", "uncertain")
 #: The per-actuator factor fields, A1..A6.
 ACTUATOR_FACTOR_FIELDS = tuple(f"actuation_factor_a{i}" for i in range(1, 7))
-#: The physics engines of the twin (tensegrity_sim.engine.make_twin): PyBullet, the
-#: default the design names, and MuJoCo, an independent second model.
-ENGINES = ("pybullet", "mujoco")
 #: Largest (fastest cable rate x physics step) the twin allows (see SimConfig.step_size).
 MAX_RATE_STEP = 1.0
 #: Smallest soft contact stiffness [N/m] (0 is rigid contact): 100 N/m lets a node sink
@@ -85,6 +83,14 @@ class SimConfigError(ValueError):
 
 
 _DEG = 180.0 / math.pi
+
+
+def _text(value: Any, unit: str) -> str:
+    """A setting's value in a message: a number with its unit (none for a ratio), else
+    its repr."""
+    if not isinstance(value, float):
+        return repr(value)
+    return f"{value:g} {unit}" if unit not in ("", "1") else f"{value:g}"
 
 
 def _s(name: str, default: Any, doc: str, unit: str = "", low: float | None = None,
@@ -145,8 +151,8 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
     _s("settle_hold", 1.0, "settled: for this long", "s", 0.0, 5.0),
     _s("real_time_factor", 1.0, "sim speed against wall time (0 = as fast as possible)", "1",
        0.0, 1000.0),
-    _s("physics", "pybullet", "the physics engine (chosen at start: docs/simulation.md)",
-       choices=ENGINES, read_only=True),
+    _s("physics", DEFAULT_ENGINE, "the physics engine (chosen at start: docs/simulation.md)",
+       choices=ENGINE_NAMES, read_only=True),
     _s("mujoco_time_step", 0.004, "mujoco engine only: its largest physics step (converged: "
        "docs/simulation.md)", "s", 1e-4, 5e-3, display_unit="ms", display_factor=1e3,
        source="tensegrity-eval convergence --physics mujoco"),
@@ -310,7 +316,7 @@ class SimConfig:
             m = min(end_mass(halves, L) for L in (P.ACTUATOR_MIN_LENGTH, P.ACTUATOR_MAX_LENGTH))
         rate = max(math.sqrt(cables * self.tendon_stiffness / m), cables * self.cable_damping / m)
         # each engine's own largest step (the MuJoCo model's springs are explicit too)
-        largest = self.mujoco_time_step if self.physics == "mujoco" else self.time_step
+        largest = getattr(self, time_step_setting(self.physics))
         n = max(1, math.ceil(rate * largest / MAX_RATE_STEP - 1e-9))
         return largest / n
 
@@ -367,10 +373,12 @@ class SimConfig:
             SIM_SETTINGS.check(self.as_dict(), "sim parameter")
         except SettingError as e:
             raise SimConfigError(str(e)) from None
-        if self.contact_stiffness != 0.0 and self.physics != "pybullet":
-            raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m is implemented "
-                                 f"on the pybullet engine only (physics {self.physics!r} has its "
-                                 "own soft contact: docs/simulation.md)")
+        for name, why in engine_spec(self.physics).unsupported_settings.items():
+            setting, value = SIM_SETTINGS[name], getattr(self, name)
+            if value != setting.default:
+                raise SimConfigError(f"{name} {_text(value, setting.unit)} is not implemented "
+                                     f"on the {self.physics} engine ({why}); leave it at its "
+                                     f"default {_text(setting.default, setting.unit)}")
         if 0.0 < self.contact_stiffness < MIN_CONTACT_STIFFNESS:
             raise SimConfigError(f"contact_stiffness {self.contact_stiffness:g} N/m: 0 (rigid) or at "
                                  f"least {MIN_CONTACT_STIFFNESS:g} N/m (a node would sink by "

@@ -4,7 +4,7 @@ Two questions, both answered from a :class:`~tensegrity_sim.config.SimConfig` al
 (no physics world is built; docs/simulation.md "Divergence: what the twin calls
 diverged" has the reasoning and the measurements):
 
-* **Has a run blown up?** (``TwinBase.divergence``, which ``_check_diverged`` raises.)
+* **Has a run blown up?** (``Physics.divergence``, which ``_check_diverged`` raises.)
   A state is diverged when it is not finite, when the engine says so (MuJoCo resets a
   bad state; a PyBullet body at Bullet's velocity clamp), or when the robot's kinetic
   energy exceeds DIVERGED_MARGIN times what it can supply: its energy scale
@@ -47,7 +47,7 @@ from tensegrity_msgs_py.robot import N_NODES, N_STRUTS, robot_description
 from .config import SimConfig
 
 #: A run has diverged when its kinetic energy exceeds this many times what the robot can
-#: supply (``TwinBase.divergence``: :func:`energy_scale` plus its weight times the height
+#: supply (``Physics.divergence``: :func:`energy_scale` plus its weight times the height
 #: it has fallen). A robot cannot move with more energy than it stores plus what its
 #: actuators and gravity supply; 2 covers every actuator stroking out and back once more
 #: at its force limit with all of that work turned into motion. Measured on physical

@@ -1,24 +1,26 @@
-"""The physics seam: what an engine of the twin provides, and the one factory.
+"""The physics seam: what an engine of the twin is.
 
 Like dm_control's Physics/Task split, an engine reports and knows no task: the
-evaluation decides what a success is. :class:`Physics` is the protocol every engine
-implements (the PyBullet twin, :class:`tensegrity_sim.physics.TensegrityPhysics`, and
-the MuJoCo model, :class:`tensegrity_sim.mujoco_physics.MuJoCoPhysics`); :func:`make_twin`
-is the one place that builds one from a :class:`SimConfig` (``config.physics`` names
-the engine). Nothing outside an engine's module imports its simulator.
+evaluation decides what a success is. :class:`Physics` is the one abstract class every
+engine subclasses (the PyBullet twin, :class:`tensegrity_sim.physics.TensegrityPhysics`,
+and the MuJoCo model, :class:`tensegrity_sim.mujoco_physics.MuJoCoPhysics`), each named in
+:data:`tensegrity_sim.registry.REGISTRY`; :func:`tensegrity_sim.twin.make_twin` is the one
+place that builds one from a :class:`SimConfig` (``config.physics`` names the engine).
+Nothing outside an engine's module imports its simulator.
 
-:class:`TwinBase` holds what does not depend on the engine -- the servo law and its
+:class:`Physics` holds what does not depend on the engine -- the servo law and its
 period, placing with the settled-placement cache, the settle rule, every observable
 computed from the node states (faces, energies, centroid, travel) -- so the two engines
-are judged by the same arithmetic. An engine fills in building the world, stepping,
-reading the node states and the contact queries.
+are judged by the same arithmetic. An engine fills in (its abstract methods) building the
+world, stepping, reading the node states, the kick, the force and contact queries.
 """
 from __future__ import annotations
 
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
@@ -28,7 +30,7 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPE
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, N_NODES, N_STRUTS, robot_description
 from tensegrity_msgs_py.symmetry import CANONICAL_FACES, element_mapping
 
-from .config import ENGINES, RESET_SETTLE_TIMEOUT, SimConfig, SimConfigError
+from .config import RESET_SETTLE_TIMEOUT, SimConfig, SimConfigError
 # what the twin calls diverged, and the explicit cables' stability limit (re-exported here:
 # step_stability is the engine seam's, a campaign asks it before it runs)
 from .divergence import (DIVERGED_MARGIN, energy_scale, largest_stable_step,  # noqa: F401
@@ -150,66 +152,18 @@ class Observation:
                           source="sim", stamp_ns=int(round(self.time * 1e9)))
 
 
-class Physics(Protocol):
-    """What an engine of the twin provides (SI units, ground frame: z up, the ground the
-    plane z = 0, the slope as tilted gravity). ``P``/``V``/``W``: (12, 3) node positions
-    [m], velocities [m/s] and angular velocities [rad/s] after the last step."""
+class Physics(ABC):
+    """One engine of the twin (SI units, ground frame: z up, the ground the plane z = 0,
+    the slope as tilted gravity). ``P``/``V``/``W``: (12, 3) node positions [m],
+    velocities [m/s] and angular velocities [rad/s] after the last step.
 
-    ENGINE: str
-    config: SimConfig
-    time: float
-    P: np.ndarray
-    V: np.ndarray
-    W: np.ndarray
+    What every engine shares is implemented here (see the module docstring); what an
+    engine provides is abstract, so an engine that lacks a method cannot be built.
+    Subclasses set, in their ``__init__``, the attributes the shared code reads and call
+    :meth:`_init_common`; ``ENGINE`` is their registry name
+    (:data:`tensegrity_sim.registry.REGISTRY`)."""
 
-    @property
-    def dt(self) -> float: ...
-    def reconfigure(self, values: Mapping[str, Any]) -> None: ...
-    def reset(self, face: str | None = None) -> None: ...
-    def place(self, face: str | None = None,
-              settle_timeout: float = RESET_SETTLE_TIMEOUT) -> tuple[bool, str]: ...
-    def settle(self, timeout: float = 10.0, chunk: float = 0.02) -> bool: ...
-    def step(self, n: int = 1) -> None: ...
-    def run(self, duration: float) -> None: ...
-    def set_targets(self, targets: Mapping[str, float],
-                    speeds: Mapping[str, float] | None = None) -> np.ndarray: ...
-    def stop(self) -> None: ...
-    def perturb(self, node_velocities: np.ndarray) -> None: ...
-    def observe(self) -> Observation: ...
-    def actuator_lengths(self) -> np.ndarray: ...
-    def actuator_forces(self) -> np.ndarray: ...
-    def tendon_forces(self) -> np.ndarray: ...
-    def rope_forces(self) -> np.ndarray: ...
-    def ground_forces(self) -> np.ndarray: ...
-    def touching_nodes(self) -> tuple[int, ...]: ...
-    def kinetic_energy(self) -> float: ...
-    def center_of_mass(self) -> np.ndarray: ...
-    def close(self) -> None: ...
-
-
-def make_twin(config: SimConfig | None = None, **kwargs: Any) -> "TwinBase":
-    """The twin of ``config`` on the engine it names (``config.physics``); ``kwargs`` go
-    to the engine (``gui``, ``ground``). A missing engine is a clear error."""
-    config = (config or SimConfig()).validated()
-    if config.physics == "mujoco":
-        try:
-            from .mujoco_physics import MuJoCoPhysics
-        except ImportError as e:
-            raise PhysicsError(f"physics 'mujoco' needs the mujoco package ({e}): pip install "
-                               "'mujoco==4.1.0' (pinned in requirements.txt)") from None
-        return MuJoCoPhysics(config, **kwargs)
-    if config.physics == "pybullet":
-        from .physics import TensegrityPhysics
-
-        return TensegrityPhysics(config, **kwargs)
-    raise SimConfigError(f"physics must be one of {', '.join(ENGINES)}, got {config.physics!r}")
-
-
-class TwinBase:
-    """What every engine shares (see the module docstring). Subclasses set, in their
-    ``__init__``, the attributes the shared code reads and call :meth:`_init_common`."""
-
-    ENGINE = ""
+    ENGINE: ClassVar[str] = ""
     config: SimConfig
     time: float
     P: np.ndarray
@@ -234,33 +188,63 @@ class TwinBase:
     _gravity: np.ndarray
 
     # ---- what an engine provides ----------------------------------------------------------
+    @abstractmethod
+    def __init__(self, config: SimConfig | None = None, *, gui: bool = False,
+                 ground: bool = True) -> None:
+        """Build the engine's world for ``config`` (the design's when None), the robot on
+        its ``start_face``; ``gui``: a viewer where the engine has one (else PhysicsError);
+        ``ground``: without it the robot floats (the statics tests). Calls
+        :meth:`_init_common` first."""
+
+    @abstractmethod
     def _build(self, rotation: np.ndarray, offset: np.ndarray, nodes_ref: np.ndarray) -> None:
         """A fresh world: the reference shape ``nodes_ref`` turned by ``rotation`` and
         moved by ``offset`` [m], the servo at rest, ``_steps`` 0, the state read."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _place(self) -> None:
         """Lower the robot: gravity ramped from 0 to full over placement_time."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _snapshot(self, settled: bool, face: str) -> Any:
         """The world's whole dynamic state, to stand it again (:meth:`_stand`)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _stand(self, s: Any) -> None:
         """A fresh world of the current configuration in the state ``s``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps; raise PhysicsError when the world diverged."""
-        raise NotImplementedError
 
+    @abstractmethod
     def touching_nodes(self) -> tuple[int, ...]:
         """Nodes within CONTACT_TOLERANCE of the ground."""
-        raise NotImplementedError
 
+    @abstractmethod
     def close(self) -> None:
-        raise NotImplementedError
+        """Release the engine's world (a closed twin cannot step)."""
+
+    @abstractmethod
+    def perturb(self, node_velocities: np.ndarray) -> None:
+        """Kick the structure: give each strut the rigid-body velocity closest to the
+        requested velocities of its two nodes ((12, 3) [m/s]); the box is left as it is."""
+
+    @abstractmethod
+    def actuator_forces(self) -> np.ndarray:
+        """Force of each actuator A1..A6 [N] (positive pushes its nodes apart)."""
+
+    @abstractmethod
+    def tendon_forces(self) -> np.ndarray:
+        """Tension of the 24 tendons [N] (in robot_description().tendons order)."""
+
+    @abstractmethod
+    def rope_forces(self) -> np.ndarray:
+        """Tension of the 24 payload ropes [N] (empty when the payload is lumped)."""
+
+    @abstractmethod
+    def ground_forces(self) -> np.ndarray:
+        """Normal force of the ground on each of the 12 nodes [N] (0 where no contact)."""
 
     def _engine_divergence(self) -> str | None:
         """The engine's own sign that its world is no longer the model (PyBullet: a body

@@ -2,7 +2,7 @@
 
 Generated from the robot description of :mod:`tensegrity_msgs_py` (no retyped geometry)
 and the same :class:`SimConfig` as the PyBullet twin; judged by the same observables and
-settle rule (:class:`tensegrity_sim.engine.TwinBase`). What differs is how the physics
+settle rule (:class:`tensegrity_sim.engine.Physics`). What differs is how the physics
 is formulated, each choice here and in docs/simulation.md ("The MuJoCo engine"):
 
 * **Struts**: node ``a`` a free body, node ``b`` its child on a slide joint along the
@@ -58,7 +58,7 @@ from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .config import SimConfig
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, SERVO_PERIOD,
-                     PhysicsError, TwinBase, quat_from_matrix, rotation_between)
+                     PhysicsError, Physics, quat_from_matrix, rotation_between)
 
 #: Stiffness of the servo: each actuator is a joint-equality constraint holding the slide
 #: on the servo's reference, with MuJoCo's solref time constant SERVO_TIMECONST_STEPS x
@@ -253,7 +253,7 @@ _REFERENCE_MARGIN = 0.001
 _REF_LOW, _REF_HIGH = _SLIDE_LOW - _REFERENCE_MARGIN, _SLIDE_HIGH + _REFERENCE_MARGIN
 
 
-class MuJoCoPhysics(TwinBase):
+class MuJoCoPhysics(Physics):
     """The twin's physics on MuJoCo. Use as a context manager."""
 
     ENGINE = "mujoco"

@@ -39,7 +39,7 @@ from .config import SimConfig
 # the engine-neutral names, importable from here as before
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE,  # noqa: F401
                      PLACEMENT_CACHE, SERVO_PERIOD, SOLVER_ITERATIONS, Observation,
-                     PhysicsError, TwinBase, einsum, quat_from_matrix, rotation_between,
+                     PhysicsError, Physics, einsum, quat_from_matrix, rotation_between,
                      placement_rotation)
 
 _ZERO3 = np.zeros(3)
@@ -168,7 +168,7 @@ def node_dynamics(config: SimConfig) -> dict[str, float]:
     return out
 
 
-class TensegrityPhysics(TwinBase):
+class TensegrityPhysics(Physics):
     """The twin's physics on PyBullet (the default engine). Use as a context manager; it
     owns a PyBullet client.
 

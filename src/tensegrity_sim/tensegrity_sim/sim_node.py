@@ -43,7 +43,8 @@ from tensegrity_msgs_py.conversions import (command_from_msg, diagnostic_array,
 
 from .config import NODE_PARAMETERS, SIM_SETTINGS, SimConfig, SimConfigError
 from .broadcast import Broadcast
-from .engine import PhysicsError, make_twin
+from .engine import PhysicsError
+from .twin import make_twin
 
 _SIM_FIELDS = frozenset(f.name for f in fields(SimConfig))
 

@@ -23,7 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from tensegrity_eval.campaigns.campaign import CampaignConfig, TrialSpec, plan
+from tensegrity_sim.registry import time_step_overrides
+
+from tensegrity_eval.campaigns.config import CampaignConfig
+from tensegrity_eval.campaigns.plans import TrialSpec
+from tensegrity_eval.campaigns.analyses import plan
 
 MIN_AGREEMENT = 0.95
 MAX_RATE_DIFF = 0.04
@@ -63,7 +67,7 @@ def _run_one(task) -> TrialPoint:
 
     dt, gait, sample, parameters, physics = task
     # the engine's own largest step is the one studied
-    ph = twin(physics, **({"mujoco_time_step": dt} if physics == "mujoco" else {"time_step": dt}))
+    ph = twin(physics, **time_step_overrides(physics, dt))
     r = run_trial(Trial(gait, {**parameters, "start_face": gait.start_face}), TwinBackend(ph),
                   executor_settings())
     if r.outcome == "aborted":  # on the twin only a divergence aborts (Diverged)

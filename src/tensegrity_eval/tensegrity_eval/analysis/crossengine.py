@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
+from tensegrity_sim.registry import UNRECORDED_ENGINE
+
 from tensegrity_eval.campaigns import seeds
 from tensegrity_eval.analysis.findings import (counted_samples, f3_on_samples, findings,
                                                trials_from_outcomes)
@@ -28,7 +30,7 @@ class CrossEngineError(ValueError):
 
 
 def _engine(outcomes) -> str:
-    engines = {o.extra.get("physics", "pybullet") for o in outcomes}
+    engines = {o.extra.get("physics", UNRECORDED_ENGINE) for o in outcomes}
     if len(engines) != 1:
         raise CrossEngineError(f"a campaign mixes engines {sorted(engines)}")
     return engines.pop()

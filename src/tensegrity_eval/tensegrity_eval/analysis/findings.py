@@ -49,6 +49,8 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from tensegrity_sim.registry import DEFAULT_ENGINE
+
 from tensegrity_eval.analysis.stats import mcnemar_exact
 from tensegrity_eval.campaigns import seeds
 
@@ -261,7 +263,7 @@ def discordance_markdown(rows: Sequence[Mapping]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def findings_csv(rows: Sequence[Mapping], engine: str = "pybullet", library: str = "current",
+def findings_csv(rows: Sequence[Mapping], engine: str = DEFAULT_ENGINE, library: str = "current",
                  actuation: str = "shared") -> str:
     """findings.csv: a row per finding and stratum; ``engine``, ``library`` and
     ``actuation`` (the design: ``shared``, ``per_actuator rho 0``, ...) are those of rows

@@ -416,37 +416,6 @@ def sensitivity_section(outcomes, out: Path, files: dict[str, Path]) -> list[str
             "", "![tornado](tornado.png)"]
 
 
-def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Path]:
-    """Write every table and figure for the outcomes into ``out_dir``; returns the files."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files: dict[str, Path] = {}
-    md = [f"# Campaign report{': ' + title if title else ''}", ""]
-    counted = [o for o in outcomes if o.record.counted]
-    infeasible = [o for o in outcomes if o.record.outcome == "infeasible"]
-    diverged = [o for o in outcomes if o.record.outcome == "diverged"]
-    md.append(f"{len(outcomes)} trials logged, {len(counted)} counted "
-              f"({len(infeasible)} infeasible, "
-              + (f"{len(diverged)} diverged, " if diverged else "")
-              + f"{len(outcomes) - len(counted) - len(infeasible) - len(diverged)} "
-              "rejected/aborted; not counted).")
-    if infeasible:
-        md += ["", infeasible_section(infeasible)]
-    if diverged:
-        md += ["", diverged_section(diverged)]
-    if outcomes:
-        md += ["", "### How the trials ended", "", outcome_table(outcomes)]
-    from tensegrity_eval.campaigns.campaign import ANALYSES
-
-    for analysis in ANALYSES.values():  # each campaign kind's part, in the registry's order
-        section = analysis.report(outcomes, out, files)
-        if section:
-            md += ["", *section]
-    (out / "report.md").write_text("\n".join(md) + "\n")
-    files["report"] = out / "report.md"
-    return files
-
-
 def compare_rows(experiment, simulation) -> list[dict]:
     """Table-7 rows: per gait, experimental vs simulated success with Fisher's exact test."""
     from tensegrity_eval.analysis.stats import fisher_exact

@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from tensegrity_msgs_py import parameters as P
+from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE, ENGINE_NAMES
 
 from tensegrity_eval.campaigns import seeds
 from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
@@ -65,7 +66,7 @@ class StudyConfig:
     raw: dict = field(default_factory=dict)
     #: the engines the campaign runs on, the first also the in-process parts' (magnitude,
     #: Sobol'); two: the campaign on each, compared trial by trial (engines.md)
-    physics: tuple[str, ...] = ("pybullet",)
+    physics: tuple[str, ...] = (DEFAULT_ENGINE,)
     #: the actuation designs the campaign runs under (docs/parameters.md), the first the
     #: primary (its tables fill findings.md); per_actuator at ``actuation_correlation``
     designs: tuple[str, ...] = ("shared",)
@@ -100,13 +101,14 @@ _DEFAULTS: dict[str, Any] = {
     "sobol": {"gaits": "auto", "n": 256, "n_start": 64, "max_ci_width": 0.1,
               "seed": seeds.SOBOL},
     "ci_halfwidth": 0.10,
-    "physics": "pybullet",
+    "physics": DEFAULT_ENGINE,
     "actuation": "shared",
     "actuation_correlation": 0.0,
     "engine": "graph",
 }
-#: ``physics: both``: the design's engine first (the in-process parts run on it).
-BOTH = ("pybullet", "mujoco")
+#: ``physics: both``: the two compared engines, the design's first (the in-process parts
+#: run on it).
+BOTH = COMPARED_ENGINES
 
 
 def _need(ok: bool, name: str, msg: str) -> None:
@@ -253,12 +255,10 @@ def _designs(v: Any, corr: Any) -> tuple[tuple[str, ...], float]:
 
 def _physics(v: Any) -> tuple[str, ...]:
     """The ``physics`` field: an engine, ``both``, or a list of two engines."""
-    from tensegrity_sim.config import ENGINES
-
     engines = BOTH if v == "both" else (v,) if isinstance(v, str) else v
     _need(isinstance(engines, (list, tuple)) and 1 <= len(engines) <= 2
-          and len(set(engines)) == len(engines) and all(e in ENGINES for e in engines),
-          "physics", f"one of {', '.join(ENGINES)}, 'both', or a list of two engines; "
+          and len(set(engines)) == len(engines) and all(e in ENGINE_NAMES for e in engines),
+          "physics", f"one of {', '.join(ENGINE_NAMES)}, 'both', or a list of two engines; "
           f"got {v!r}")
     return tuple(engines)
 
@@ -734,7 +734,8 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     trials, not the in-process magnitude sweep and Sobol' indices, whose files in
     ``docs`` stay as they are); returns {'complete': bool, 'files': [...], 'wall_s': {...}}."""
     from tensegrity_eval import code_version
-    from tensegrity_eval.campaigns.campaign import load_config, warn_unstable
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.campaigns.campaign import warn_unstable
     from tensegrity_eval.runtime.engines import run_engine
     from tensegrity_eval.analysis.findings import (failure_modes, findings, findings_csv, plot_findings,
                            trials_from_outcomes)
@@ -772,14 +773,14 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     summaries = [sm for _, sm in runs.values()]
     complete = all(sm is not None and sm.complete for sm in summaries)
     trials = trials_from_outcomes(outcomes)
-    engines = (f" on the {primary} twin" if len(cfg.physics) == 1 and primary != "pybullet"
+    engines = (f" on the {primary} twin" if len(cfg.physics) == 1 and primary != DEFAULT_ENGINE
                else f" on each of {' and '.join(cfg.physics)}" if len(cfg.physics) > 1 else "")
     designs = (f", under the actuation designs {' and '.join(cfg.design_label(x) for x in cfg.designs)}"
                if len(cfg.designs) > 1 else "" if first == "shared" else
                f", actuation {cfg.design_label(first)}")
     args = "".join([
         f" --config {cfg.source}" if cfg.source else "",
-        f" --physics {_physics_arg(cfg.physics)}" if cfg.physics != ("pybullet",) else "",
+        f" --physics {_physics_arg(cfg.physics)}" if cfg.physics != (DEFAULT_ENGINE,) else "",
         f" --actuation {','.join(cfg.designs)}" if cfg.designs != ("shared",) else "",
         f" --actuation-correlation {cfg.actuation_correlation:g}"
         if cfg.actuation_correlation else "",
@@ -927,7 +928,7 @@ def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[
     tornados)."""
     from tqdm import tqdm
 
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,

@@ -42,6 +42,7 @@ from scipy.stats import qmc
 
 from tensegrity_msgs_py.parameters import UNCERTAIN
 from tensegrity_msgs_py.robot import robot_description
+from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE, without_unsupported
 
 PARAMETER_NAMES = tuple(UNCERTAIN)  # paper order
 #: Shortest buildable tendon rest length [m] (see the module docstring).
@@ -332,20 +333,15 @@ MODEL_FORM_FACTORS: dict[str, ModelForm] = {f.name: f for f in (
 #: (``tensegrity-eval model-form``): its field is the trial's ``physics``, which picks the
 #: worker's twin. A campaign runs on one engine (its ``physics``; a study compares two
 #: with ``--physics both``), so a campaign does not draw it.
-ENGINE_FACTOR = ModelForm("engine", ("physics",), "levels", levels=("pybullet", "mujoco"))
+ENGINE_FACTOR = ModelForm("engine", ("physics",), "levels", levels=COMPARED_ENGINES)
 #: The factors the model-form analysis varies: the campaign's and the engine.
 ANALYSIS_FACTORS: dict[str, ModelForm] = {**MODEL_FORM_FACTORS, ENGINE_FACTOR.name: ENGINE_FACTOR}
-#: The fields of the twin only PyBullet has (MuJoCo's contact is soft by its own solref):
-#: in a design that also draws the engine they apply on PyBullet's trials only.
-PYBULLET_ONLY_FIELDS = frozenset({"contact_stiffness"})
-
-
 def for_engine(values: Mapping[str, Any]) -> dict[str, Any]:
-    """``values`` as the engine they name (``physics``, default pybullet) takes them: the
-    PyBullet-only fields dropped on another engine (its own contact model)."""
-    if values.get("physics", "pybullet") == "pybullet":
-        return dict(values)
-    return {k: v for k, v in values.items() if k not in PYBULLET_ONLY_FIELDS}
+    """``values`` as the engine they name (``physics``, default the registry's) takes them:
+    the fields of the model-form factors it does not implement dropped (MuJoCo's contact
+    is soft by its own solref: ``contact_stiffness`` applies on PyBullet's trials only)."""
+    fields_of = {name: f.fields for name, f in MODEL_FORM_FACTORS.items()}
+    return without_unsupported(values.get("physics", DEFAULT_ENGINE), values, fields_of)
 
 
 def model_form_unit(n: int, seed: int, d: int, sampler: str = "lhs-iman-conover") -> np.ndarray:

@@ -7,7 +7,9 @@ import sys
 import time
 from pathlib import Path
 
-from tensegrity_eval.cli.common import CliError, gait_list
+from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE
+
+from tensegrity_eval.cli.common import CliError, gait_list, physics_flag
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
@@ -16,7 +18,8 @@ CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backen
 
 
 def add_parser(sub) -> None:
-    from tensegrity_eval.campaigns.campaign import ANALYSES, CAMPAIGN_SETTINGS
+    from tensegrity_eval.campaigns.analyses import ANALYSES
+    from tensegrity_eval.campaigns.config import CAMPAIGN_SETTINGS
     from tensegrity_eval.runtime.engines import ENGINES
 
     cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
@@ -26,11 +29,10 @@ def add_parser(sub) -> None:
     for name in CAMPAIGN_FLAGS:  # the config's fields, from its settings table
         if name != "physics":
             CAMPAIGN_SETTINGS[name].add_argument(cp)
-    cp.add_argument("--physics", choices=CAMPAIGN_SETTINGS["physics"].choices + ("both",),
-                    help="the twin's physics engine (default: the config's, pybullet); both: "
-                         "the campaign on each engine into OUT/<engine>, then compared trial "
-                         "by trial (OUT/engines.md: whether each gait's robustness holds on "
-                         "both)")
+    physics_flag(cp, both=True, default=None,
+                 help=f"default: the config's, {DEFAULT_ENGINE}; both: the campaign on "
+                 f"{' and on '.join(COMPARED_ENGINES)} into OUT/<engine>, then compared trial by "
+                 "trial (OUT/engines.md: whether each gait's robustness holds on both)")
     cp.add_argument("--out", help="output directory (default out/<campaign>)")
     cp.add_argument("--namespace", action="append",
                     help="use the running robot node in this namespace (repeatable) "
@@ -49,7 +51,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from tensegrity_eval.campaigns.campaign import ANALYSES, CampaignConfigError, load_config
+    from tensegrity_eval.campaigns.analyses import ANALYSES
+    from tensegrity_eval.campaigns.config import CampaignConfigError
+    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.runtime.engines import ENGINES
     from tensegrity_eval.analysis.study import BOTH
 
@@ -101,7 +105,8 @@ def run(args) -> int:
 
 def _campaign(args, config, out: str) -> int:
     """Run one campaign of ``config`` into ``out`` and print its table (exit status)."""
-    from tensegrity_eval.campaigns.campaign import ANALYSES, CampaignError
+    from tensegrity_eval.campaigns.analyses import ANALYSES
+    from tensegrity_eval.campaigns.config import CampaignError
     from tensegrity_eval.runtime.engines import ENGINES, EngineError, run_engine
     from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.runtime.runner import EvalError

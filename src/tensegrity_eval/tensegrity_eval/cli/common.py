@@ -9,16 +9,33 @@ class CliError(Exception):
     """A user error on the command line."""
 
 
-def physics_flag(parser, both: bool = False) -> None:
-    """``--physics``: the twin's engine (tensegrity_sim.config.ENGINES); ``both`` runs
-    the command on each engine and compares them."""
-    from tensegrity_sim.config import ENGINES
+_DEFAULT = object()
 
-    choices = ENGINES + (("both",) if both else ())
-    parser.add_argument("--physics", choices=choices, default="pybullet",
-                        help="the twin's physics engine (default pybullet; docs/simulation.md)"
-                             + ("; both: run on each engine and compare them trial by trial"
-                                if both else ""))
+
+def physics_flag(parser, both: bool = False, help: str | None = None,
+                 default: object = _DEFAULT) -> None:
+    """``--physics``: the twin's engine (one of tensegrity_sim.registry's, read when the
+    parser is built: a registered engine is a choice); ``both`` runs the command on each of
+    the two compared engines and compares them. ``help`` replaces the flag's text after
+    "the twin's physics engine"; ``default`` (the registry's default engine) may be None
+    (the command then takes its config's)."""
+    from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE, ENGINE_NAMES
+
+    choices = tuple(ENGINE_NAMES) + (("both",) if both else ())
+    default = DEFAULT_ENGINE if default is _DEFAULT else default
+    text = help or (f"default {DEFAULT_ENGINE}; docs/simulation.md"
+                    + (f"; both: run on {' and '.join(COMPARED_ENGINES)} and compare them "
+                       "trial by trial" if both else ""))
+    parser.add_argument("--physics", choices=choices, default=default,
+                        help=f"the twin's physics engine ({text})")
+
+
+def physics_suffix(physics: str) -> str:
+    """`` --physics NAME`` for a command line that reproduces a run, "" on the default
+    engine (a recorded command names the engine only where it is not the default)."""
+    from tensegrity_sim.registry import DEFAULT_ENGINE
+
+    return "" if physics == DEFAULT_ENGINE else f" --physics {physics}"
 
 
 def gait_list(text: str | None) -> list[int] | None:

@@ -5,7 +5,9 @@ from __future__ import annotations
 import sys
 import time
 
-from tensegrity_eval.cli.common import CliError, gait_list
+from tensegrity_sim.registry import REGISTRY
+
+from tensegrity_eval.cli.common import CliError, gait_list, physics_flag, physics_suffix
 
 
 def add_parser(sub) -> None:
@@ -16,9 +18,8 @@ def add_parser(sub) -> None:
     cv.add_argument("--gaits", help="gait ids (default: all; only scale-1.0 base gaits run)")
     cv.add_argument("--dt", default="4,2,1", help="time steps in ms, coarsest first (default 4,2,1)")
     cv.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    cv.add_argument("--physics", choices=("pybullet", "mujoco"), default="pybullet",
-                    help="the engine whose step is studied (pybullet: time_step; mujoco: "
-                         "mujoco_time_step)")
+    physics_flag(cv, help="the engine whose own time step is studied: "
+                 + "; ".join(f"{s.name}: {s.time_step_setting}" for s in REGISTRY.values()))
     cv.add_argument("--out", default="out/convergence", help="output directory")
     cv.add_argument("--no-progress", action="store_true", help="no progress bar")
     cv.add_argument("--report", metavar="DIR",
@@ -29,7 +30,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from tensegrity_eval import code_version
     from tensegrity_eval.analysis import convergence as cv
-    from tensegrity_eval.campaigns.campaign import CampaignConfigError, load_config
+    from tensegrity_eval.campaigns.config import CampaignConfigError
+    from tensegrity_eval.campaigns.loading import load_config
 
     if args.report:
         try:
@@ -77,7 +79,7 @@ def run(args) -> int:
             return 1
     wall = time.perf_counter() - t0
     header = (f"Produced by `tensegrity-eval convergence --samples {config.samples} --dt {args.dt}"
-              f"{' --physics ' + config.physics if config.physics != 'pybullet' else ''}` "
+              f"{physics_suffix(config.physics)}` "
               f"at commit {code_version()} ({n} trials, {wall:.0f} s wall, {args.workers} "
               f"processes; base gaits {sorted({s.gait.gait_id for s in cv.base_specs(config)})}, "
               f"samples of the robustness campaign, seed {config.seed}).")

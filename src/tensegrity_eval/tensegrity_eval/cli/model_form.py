@@ -55,8 +55,8 @@ def run(args) -> int:
                                                 load_study_config, model_form_group_sobol,
                                                 model_form_markdown, model_form_sobol,
                                                 model_form_tornado, model_form_trials)
-    from tensegrity_eval.campaigns.campaign import (CampaignConfigError, campaign_executor,
-                                                    load_config)
+    from tensegrity_eval.campaigns.config import CampaignConfigError
+    from tensegrity_eval.campaigns.loading import campaign_executor, load_config
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples

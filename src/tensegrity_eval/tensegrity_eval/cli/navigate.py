@@ -5,8 +5,10 @@ from __future__ import annotations
 import sys
 
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+from tensegrity_sim.registry import DEFAULT_ENGINE
 
-from tensegrity_eval.cli.common import CliError, budget, goal, model, planning_progress
+from tensegrity_eval.cli.common import (CliError, budget, goal, model, physics_flag,
+                                        planning_progress)
 
 
 def add_parser(sub) -> None:
@@ -26,9 +28,8 @@ def add_parser(sub) -> None:
     nv.add_argument("--model", help="transition model JSON, or the one of a named library: "
                     "current (default), v1-nested")
     nv.add_argument("--out", default="out/navigate", help="MCAP log and ground-track plot")
-    nv.add_argument("--physics", choices=("pybullet", "mujoco"), default="pybullet",
-                    help="the engine of the sim node this command starts (default pybullet; "
-                         "a running node given by --namespace keeps its own)")
+    physics_flag(nv, help=f"of the sim node this command starts (default {DEFAULT_ENGINE}; "
+                 "a running node given by --namespace keeps its own)")
     nv.add_argument("--budget", type=float, default=60.0,
                     help="[s] wall-clock budget of each (re-)plan (default 60; inf: none); "
                     "progress of a long search on stderr")
@@ -64,7 +65,7 @@ def _navigate(args) -> int:
         xy = goal(args.goal)
         check_goal(State(DEFAULT_START_FACE, 0.0, (0.0, 0.0)), xy, PlannerSettings())
         st = PlannerSettings(time_budget=budget(args.budget), progress=planning_progress)
-        if args.physics != "pybullet" and (args.namespace or args.backend != "sim"):
+        if args.physics != DEFAULT_ENGINE and (args.namespace or args.backend != "sim"):
             raise CliError(f"--physics {args.physics} chooses the engine of the sim node this "
                            "command starts: a running node (--namespace) or the robot keeps "
                            "its own")

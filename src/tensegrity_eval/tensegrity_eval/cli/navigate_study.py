@@ -7,7 +7,7 @@ import sys
 import time
 
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.cli.common import model, physics_flag
+from tensegrity_eval.cli.common import model, physics_flag, physics_suffix
 
 
 def add_parser(sub) -> None:
@@ -43,7 +43,7 @@ def run(args) -> int:
                               write_study)
     from tensegrity_eval.nodes.navigator_node import default_model_path
     from tensegrity_eval.planning.planner import PlannerError
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
 
@@ -80,7 +80,7 @@ def study_command(args) -> str:
     produced it): every option that changes a navigation, none that only places files."""
     return (f"tensegrity-eval navigate-study --samples {args.samples} --seed {args.seed} "
             f"--step-limit {args.step_limit} --planners {args.planners}"
-            f"{' --physics ' + args.physics if args.physics != 'pybullet' else ''}"
+            f"{physics_suffix(args.physics)}"
             f"{' --model ' + args.model if args.model else ''}")
 
 

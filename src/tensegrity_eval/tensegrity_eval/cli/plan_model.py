@@ -6,6 +6,8 @@ import os
 import sys
 import time
 
+from tensegrity_sim.registry import DEFAULT_ENGINE
+
 from tensegrity_eval.campaigns import seeds
 from tensegrity_eval.cli.common import physics_flag
 
@@ -36,7 +38,7 @@ def run(args) -> int:
     from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path,
                                             library_path)
     from tensegrity_eval.planning.planner import measure_model, model_samples
-    from tensegrity_eval.campaigns.campaign import campaign_executor
+    from tensegrity_eval.campaigns.loading import campaign_executor
     from tensegrity_eval.runtime.pool import Pool
 
     try:
@@ -59,7 +61,7 @@ def run(args) -> int:
                  progress=bar.update) as pool:
         model = measure_model(lib, dirs, samples, pool, slope, {
             "command": "tensegrity-eval plan-model", "code_version": code_version(),
-            **({"physics": args.physics} if args.physics != "pybullet" else {}),
+            **({"physics": args.physics} if args.physics != DEFAULT_ENGINE else {}),
             "samples": args.samples, "seed": args.seed, "slope_deg": args.slope,
             "directions_deg": args.directions, "trials": n})
     model.provenance["wall_s"] = round(time.perf_counter() - t0, 1)

@@ -1,5 +1,5 @@
 """``tensegrity-eval report DIR``: every table and figure rebuilt from a campaign's MCAP
-logs (:func:`..report.write_report`; bad logs moved to trials/corrupt/)."""
+logs (:func:`tensegrity_eval.campaigns.analyses.write_report`; bad logs moved to trials/corrupt/)."""
 from __future__ import annotations
 
 import sys
@@ -56,7 +56,7 @@ def _read(directory: Path, findings: bool) -> _Logs:
     the design checked, before anything is moved or written: a refused run (ReportError)
     leaves the folder as it was."""
     from tensegrity_eval.analysis import findings as F
-    from tensegrity_eval.campaigns.campaign import TrialOutcome
+    from tensegrity_eval.campaigns.plans import TrialOutcome
     from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
 
     trials = directory / "trials"
@@ -84,7 +84,7 @@ def _read(directory: Path, findings: bool) -> _Logs:
 def _write(logs: _Logs) -> int:
     """The report (and with a design, the findings) of what :func:`_read` found, the bad
     logs moved to ``trials/corrupt/``; the exit status."""
-    from tensegrity_eval.analysis.report import write_report
+    from tensegrity_eval.campaigns.analyses import write_report
 
     bad, stuck = _set_aside(logs.damaged)
     outcomes, directory, trials = logs.outcomes, logs.dir, logs.dir / "trials"

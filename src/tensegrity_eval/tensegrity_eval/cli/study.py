@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import sys
 
-from tensegrity_eval.cli.common import CliError, gait_list
+from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE
+
+from tensegrity_eval.cli.common import CliError, gait_list, physics_flag
 
 
 def add_parser(sub) -> None:
@@ -16,10 +18,10 @@ def add_parser(sub) -> None:
     st.add_argument("--workers", type=int, help="sim workers / processes (default 2)")
     st.add_argument("--out", default="out/study", help="output directory (default out/study)")
     st.add_argument("--docs", help="also copy the summary files here (make study: docs/study)")
-    st.add_argument("--physics", choices=("pybullet", "mujoco", "both"),
-                    help="the campaign's engine (default: the config's, pybullet); both: the "
-                         "campaign on pybullet and on mujoco, compared trial by trial "
-                         "(engines.md); the in-process parts run on the first")
+    physics_flag(st, both=True, default=None,
+                 help=f"the campaign's; default: the config's, {DEFAULT_ENGINE}; both: the "
+                 f"campaign on {' and on '.join(COMPARED_ENGINES)}, compared trial by trial "
+                 "(engines.md); the in-process parts run on the first")
     st.add_argument("--actuation",
                     help="comma-separated actuation designs the campaign runs under, the first "
                          "the primary (default: the config's, shared); e.g. "
@@ -39,7 +41,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from tensegrity_eval.campaigns.campaign import CampaignConfigError, CampaignError
+    from tensegrity_eval.campaigns.config import CampaignConfigError, CampaignError
     from tensegrity_eval.runtime.runner import EvalError
     from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.analysis.study import StudyConfigError, load_study_config, run_study

@@ -3,7 +3,7 @@
 ``ros2 run tensegrity_eval eval_node --ros-args -p analysis:=robustness -p workers:=2``
 
 Parameters (:func:`eval_parameters`, declared with descriptors, read-only: read at
-start): ``analysis`` (a campaign kind of :data:`.campaign.ANALYSES`), ``config`` (YAML
+start): ``analysis`` (a campaign kind of :data:`tensegrity_eval.campaigns.analyses.ANALYSES`), ``config`` (YAML
 path, optional), ``out`` (output directory), ``workers`` (parallel sim nodes),
 ``namespaces`` (robots to use; empty = start ``workers`` sim nodes in namespaces
 /tensegrity_w0.. itself), ``samples`` (overrides the config when > 0), ``gaits`` (ids;
@@ -28,14 +28,16 @@ from rclpy.node import Node
 from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
-from tensegrity_eval.campaigns.campaign import (ANALYSES, CAMPAIGN_SETTINGS, load_config,
-                                                warn_unstable)
+from tensegrity_eval.campaigns.analyses import ANALYSES
+from tensegrity_eval.campaigns.config import CAMPAIGN_SETTINGS
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.campaign import warn_unstable
 from tensegrity_eval.runtime.graph import run_campaign
 
 
 def eval_parameters() -> tuple[Setting, ...]:
     """The eval node's parameters (all read when it starts: read-only); ``analysis``
-    offers the campaign kinds registered in :data:`.campaign.ANALYSES`."""
+    offers the campaign kinds registered in :data:`tensegrity_eval.campaigns.analyses.ANALYSES`."""
     return (
         Setting("analysis", "robustness", "the campaign to run", choices=tuple(ANALYSES),
                 read_only=True),
@@ -150,7 +152,7 @@ class ProgressInterface:
 
         from tensegrity_msgs_py.interfaces import OPERATOR_QOS
 
-        from tensegrity_eval.campaigns.campaign import plan
+        from tensegrity_eval.campaigns.analyses import plan
         from tensegrity_eval.logs.mcaplog import read_trial_record
         from tensegrity_eval.nodes.progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
                                progress_at_start)

@@ -25,9 +25,10 @@ from tensegrity_msgs_py.stop import Interrupted
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from tensegrity_eval import code_version
-from tensegrity_eval.campaigns.campaign import campaign_executor
+from tensegrity_eval.campaigns.loading import campaign_executor
 from tensegrity_eval.planning.navigation import NavigationResult, navigate
 from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings, TransitionModel
+from tensegrity_sim.registry import DEFAULT_ENGINE
 
 
 def plot_track(res: NavigationResult, path: Path) -> None:
@@ -100,7 +101,7 @@ class NavigationStopped(Interrupted):
 def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Path,
                    objective: str = "robust", replan: bool = True, namespace: str | None = None,
                    kind: str = "sim", step_limit: int = 40, on_gait=None,
-                   settings: PlannerSettings | None = None, physics: str = "pybullet",
+                   settings: PlannerSettings | None = None, physics: str = DEFAULT_ENGINE,
                    ) -> tuple[NavigationResult, Path, Path]:
     """Navigate a sim node (started here on ``physics`` unless ``namespace`` is given) or the hardware
     node in ``namespace``; returns (result, MCAP path, plot path). ``on_gait`` is called

@@ -34,7 +34,7 @@ from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from tensegrity_eval.trial.backend import BackendError, LinkLost
-from tensegrity_eval.campaigns.campaign import campaign_executor
+from tensegrity_eval.campaigns.loading import campaign_executor
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.trial.run import Trial, run_trial
 from tensegrity_eval.planning.planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,

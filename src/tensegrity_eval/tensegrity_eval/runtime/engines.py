@@ -24,7 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
-from tensegrity_eval.campaigns.campaign import CampaignConfig, TrialOutcome, TrialSpec, run_campaign_trial
+from tensegrity_eval.campaigns.config import CampaignConfig
+from tensegrity_eval.campaigns.plans import TrialOutcome, TrialSpec
+from tensegrity_eval.campaigns.campaign import run_campaign_trial
 from tensegrity_eval.logs.mcaplog import publish_log_bytes
 from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
 from tensegrity_eval.runtime.pool import Pool, RuntimeSetupError, WorkerLost, twin
@@ -105,7 +107,7 @@ class ProcessEngine:
         return self.pool.as_completed(futures)
 
     def result(self, future) -> tuple[TrialOutcome, bool]:
-        from tensegrity_eval.campaigns.campaign import CampaignError
+        from tensegrity_eval.campaigns.config import CampaignError
 
         try:
             outcome, data = self.pool.result(future)
@@ -145,7 +147,7 @@ def run_engine(config: CampaignConfig, out: str | Path, engine: str = "local",
     ``complete``. ``namespaces`` and ``graph_options`` (the graph engine's: the robots
     to run on, the node, ``operator_console``, ``on_trial``) go to
     :func:`.graph.run_campaign`; the ROS graph is imported only for it."""
-    from tensegrity_eval.analysis.report import write_report
+    from tensegrity_eval.campaigns.analyses import write_report
 
     if engine not in ENGINES:
         raise EngineError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")

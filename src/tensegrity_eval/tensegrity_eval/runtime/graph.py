@@ -24,9 +24,9 @@ from rclpy.node import Node
 from tensegrity_msgs_py.stop import ensure_rclpy
 
 from tensegrity_eval.trial.backend import BackendError
-from tensegrity_eval.campaigns.campaign import CAMPAIGN_SIM_SETTINGS, CampaignConfig
+from tensegrity_eval.campaigns.config import CAMPAIGN_SIM_SETTINGS, CampaignConfig
 from tensegrity_eval.runtime.runner import CampaignRunner, EvalError, out_dir_lock
-from tensegrity_eval.analysis.report import write_report
+from tensegrity_eval.campaigns.analyses import write_report
 from tensegrity_eval.trial.ros_backend import RosBackend
 
 CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())

@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from tensegrity_eval.trial.executor import ExecutorSettings
+from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
+from tensegrity_sim.engine import Physics
 
 #: Where a pool's tasks may run (the campaign engines add ``graph``, :mod:`.engines`).
 POOL_ENGINES = ("local", "dask")
@@ -44,16 +46,16 @@ class WorkerLost(RuntimeError):
 # ---- the trial context and the twin of this process -----------------------------------------
 #: The physics engine and executor settings this process's trials run with (a pool sets
 #: them around each task: :func:`in_context`).
-_CONTEXT: dict[str, Any] = {"physics": "pybullet", "executor": ExecutorSettings()}
-_TWINS: dict[tuple, Any] = {}
+_CONTEXT: dict[str, Any] = {"physics": DEFAULT_ENGINE, "executor": ExecutorSettings()}
+_TWINS: dict[tuple, Physics] = {}
 
 
-def twin(physics: str | None = None, **overrides: Any):
+def twin(physics: str | None = None, **overrides: Any) -> Physics:
     """This process's twin on ``physics`` (default: the trial context's engine) with the
     SimConfig ``overrides`` it is built with (a time step), one per combination, reused:
     every trial starts from a rebuilt world, bit-identical to a fresh twin."""
     from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.engine import make_twin
+    from tensegrity_sim.twin import make_twin
 
     physics = physics or _CONTEXT["physics"]
     key = (physics, tuple(sorted(overrides.items())))
@@ -178,14 +180,12 @@ class Pool:
     scratch directory removed. ``progress(k)``: called as ``map`` tasks finish."""
 
     def __init__(self, workers: int, engine: str = "local", scheduler: str | None = None,
-                 physics: str = "pybullet", executor: ExecutorSettings | None = None,
+                 physics: str = DEFAULT_ENGINE, executor: ExecutorSettings | None = None,
                  progress: Callable[[int], None] | None = None, inline: bool = True):
-        from tensegrity_sim.config import ENGINES as PHYSICS_ENGINES
-
         if engine not in POOL_ENGINES:
             raise RuntimeSetupError(f"a pool runs on {' or '.join(POOL_ENGINES)}, got {engine!r}")
-        if physics not in PHYSICS_ENGINES:
-            raise RuntimeSetupError(f"physics must be one of {', '.join(PHYSICS_ENGINES)}, "
+        if physics not in ENGINE_NAMES:
+            raise RuntimeSetupError(f"physics must be one of {', '.join(ENGINE_NAMES)}, "
                                     f"got {physics!r}")
         self.workers, self.engine, self.scheduler = max(1, workers), engine, scheduler
         self.physics = physics  #: the physics engine every task runs on

@@ -27,14 +27,16 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
-from tensegrity_eval.campaigns.campaign import (ROBOT_FIRMWARE_KEY, TAINTED_DIR, CampaignConfig,
-                                                CampaignError, CampaignSummary,
-                       TrialOutcome, TrialSpec, dispatch_order, load_outcomes, plan,
-                       run_campaign_trial, tainted_path)
+from tensegrity_eval.campaigns.campaign import (ROBOT_FIRMWARE_KEY, TAINTED_DIR, CampaignSummary,
+                                                load_outcomes, run_campaign_trial, tainted_path)
+from tensegrity_eval.campaigns.config import CampaignConfig, CampaignError
+from tensegrity_eval.campaigns.plans import TrialOutcome, TrialSpec, dispatch_order
+from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.logs.mcaplog import remove_partials
 from tensegrity_eval.runtime.pool import WorkerLost
 from tensegrity_eval.trial.backend import Diverged, RobotChanged
 from tensegrity_msgs_py.interfaces import EPOCH_COUNTS, NOT_ACTIVE
+from tensegrity_sim.registry import UNRECORDED_ENGINE
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
@@ -176,7 +178,7 @@ class CampaignRunner:
                     f"{o.path} was run from another plan (seed, gait or sample values differ "
                     f"from this config's); resuming would mix two sample sets: use another "
                     f"--out, or remove {self.trials_dir}")
-            ran_on = o.extra.get("physics", "pybullet")
+            ran_on = o.extra.get("physics", UNRECORDED_ENGINE)
             if r.backend == "sim" and ran_on != self.config.physics:
                 raise CampaignError(f"{o.path} was run on physics {ran_on!r}, not "
                                     f"{self.config.physics!r}: use another --out (one folder "

@@ -90,11 +90,13 @@ from tensegrity_msgs_py.symmetry import CANONICAL_FACES
 from tensegrity_msgs_py.robot import robot_description
 
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.campaigns.campaign import campaign_executor
+from tensegrity_eval.campaigns.loading import campaign_executor
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
 from tensegrity_eval.runtime.pool import Pool
 from tensegrity_eval.analysis.stats import wilson_interval
+from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
+from tensegrity_sim.engine import Physics
 
 #: The rules every used actuator of a finalist must satisfy, by name (SearchSettings.rule;
 #: each is an arm of the F1 experiment, searched into its own library; docs/gaits.md says
@@ -152,7 +154,7 @@ class SearchSettings:
     workers: int = 2
     engine: str = "local"  #: local processes, or "dask" (a Dask cluster: see engines.py)
     scheduler: str | None = None  #: dask: a running scheduler's address (else a LocalCluster)
-    physics: str = "pybullet"  #: the twin's physics engine (tensegrity_sim.config.ENGINES)
+    physics: str = DEFAULT_ENGINE  #: the twin's physics engine (tensegrity_sim.registry)
     start_faces: tuple[str, ...] = tuple(CANONICAL_FACES.values())  #: TC-6, TO-5
     counts: tuple[int, ...] = ACTUATOR_COUNTS
     #: how the executor runs every probe: the robustness campaign's (the study it serves)
@@ -188,9 +190,7 @@ class SearchSettings:
              f"a count of search samples, 1..{self.samples}")
         need(self.finalists >= 1, "finalists", "must be >= 1")
         need(self.rule_checks >= self.finalists, "rule_checks", "must be >= finalists")
-        from tensegrity_sim.config import ENGINES
-
-        need(self.physics in ENGINES, "physics", f"one of {', '.join(ENGINES)}")
+        need(self.physics in ENGINE_NAMES, "physics", f"one of {', '.join(ENGINE_NAMES)}")
         desc = robot_description()
         for f in self.start_faces:
             desc.face(f)
@@ -234,7 +234,7 @@ def project(delta: Iterable[float]) -> tuple[float, ...]:
 def uncertainty_samples(seed: int, n: int, std_factor: float | None = None):
     """``n`` samples of the robustness campaign's own uncertainty model (SI dicts): the
     marginals, sampler and correlation of the default robustness config, a given seed."""
-    from tensegrity_eval.campaigns.campaign import load_config
+    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.campaigns.sampling import correlated_samples, default_marginals, random_samples
 
     cfg = load_config("robustness")
@@ -286,7 +286,7 @@ def tipping_edge(start: str, target: str) -> tuple[tuple[int, int], int]:
     return (edge[0], edge[1]), third[0]
 
 
-def edge_margin(physics, edge: tuple[int, int], third: int) -> float:
+def edge_margin(physics: Physics, edge: tuple[int, int], third: int) -> float:
     """Signed distance [m] of the centre of mass, projected along gravity onto the
     ground, past the line through the edge nodes (positive: away from the third node)."""
     g = np.asarray(physics.config.gravity_vector)

@@ -13,6 +13,7 @@ import numpy as np
 
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import ActuatorCommand, ActuatorState, RobotState
+from tensegrity_sim.engine import Physics
 
 
 class BackendError(RuntimeError):
@@ -130,7 +131,7 @@ class TwinBackend:
 
     kind = "sim"
 
-    def __init__(self, physics, step: float = 0.02, with_nodes: bool = False,
+    def __init__(self, physics: Physics, step: float = 0.02, with_nodes: bool = False,
                  namespace: str = "", fresh: bool = False):
         self.physics = physics
         self.step = step

@@ -27,7 +27,7 @@ def smoke_run(config, targets: Mapping[str, float], hold: float,
     settle at design parameters, slew to ``targets`` (actuator -> length [m]) for
     ``hold`` s of sim time and settle, slew all actuators back to the rest length and
     settle (each settle at most ``settle_timeout`` s of sim time)."""
-    from tensegrity_sim.engine import make_twin
+    from tensegrity_sim.twin import make_twin
 
     rows = []
     wall0 = time.perf_counter()
