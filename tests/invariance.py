@@ -80,8 +80,12 @@ def _log_digest(path: Path) -> str:
 
 def campaign_fingerprint(physics: str, gaits: list[int], samples: int, workers: int,
                          out: Path) -> dict:
-    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.campaigns.campaign import load_outcomes
+
+    try:
+        from tensegrity_eval.campaigns.loading import load_config
+    except ImportError:  # before campaign.py was split
+        from tensegrity_eval.campaigns.campaign import load_config
     from tensegrity_eval.logs.mcaplog import trial_files
 
     try:
