@@ -120,7 +120,7 @@ def _engine_run(engine: str, samples: int, workers: int, out: str,
     from pathlib import Path
 
     from tensegrity_eval.campaigns.loading import load_config
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
     from tensegrity_eval.runtime.graph import run_campaign
 
     config = load_config("robustness", overrides={"samples": samples, "workers": workers,
@@ -129,7 +129,7 @@ def _engine_run(engine: str, samples: int, workers: int, out: str,
     t0 = time.perf_counter()
     outcomes, _ = (run_campaign(config, out, progress=False, summary=summary)
                    if engine == "graph" else
-                   run_engine(config, out, engine, progress=False, summary=summary))
+                   run_executor(config, out, engine, progress=False, summary=summary))
     wall = time.perf_counter() - t0
     if not summary or not summary[0].complete:
         raise SystemExit(f"make bench: the {engine} campaign did not run every trial: "
@@ -195,7 +195,7 @@ def reset_share(samples: int, reuse: bool) -> tuple[float, float, int]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         for spec in dispatch_order(plan(config)):
-            run_campaign_trial(spec, backend, config, Path(d), engine="local")
+            run_campaign_trial(spec, backend, config, Path(d), executor="local")
     return spent[0], time.perf_counter() - t0, twin.placements_reused - reused0
 
 

@@ -118,7 +118,7 @@ def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None
     the ROS graph; "local", "dask": in-process) with ``workers`` and ``physics`` (None:
     the config's default); returns ``out``."""
     from tensegrity_eval.campaigns.loading import load_config
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
     from tensegrity_eval.runtime.graph import run_campaign
 
     overrides = {**SMALL_CAMPAIGN, "workers": workers}
@@ -128,7 +128,7 @@ def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None
     if engine == "graph":
         run_campaign(config, out, progress=False)
     else:
-        run_engine(config, out, engine, progress=False)
+        run_executor(config, out, engine, progress=False)
     return out
 
 

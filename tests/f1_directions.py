@@ -6,7 +6,7 @@ Not a test: a measurement, run by hand.
 search folder (``gaits search --rule R --out-dir ...``) and every direction set it wrote
 (``directions/<start>_<target>.json``: one direction whose 3-, 4- and 5-actuator cells
 all have a gait), the robustness study's campaign on that direction's gaits
-(``tensegrity-eval study --library ... --campaign-only --engine local``): the campaign
+(``tensegrity-eval study --library ... --campaign-only --executor local``): the campaign
 seed's samples (independent of the search's), every engine and actuation design asked
 for, F1 tested as the study tests it (``findings.csv``), into ``<out>/<search folder
 name>/<direction>``. A direction whose study finished (its ``f1_run.json``) is not run
@@ -52,7 +52,7 @@ def run(args) -> int:
             cmd = [sys.executable, "-m", "tensegrity_eval.cli", "study", "--library", str(lib),
                    "--gaits", ",".join(map(str, _ids(lib, scales))),
                    "--samples", str(args.samples), "--physics", args.physics,
-                   "--actuation", args.actuation, "--campaign-only", "--engine", "local",
+                   "--actuation", args.actuation, "--campaign-only", "--executor", "local",
                    "--workers", str(args.workers), "--no-progress", "--out", str(dest)]
             t0 = time.perf_counter()
             rc = subprocess.call(cmd)

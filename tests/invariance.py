@@ -12,9 +12,10 @@ The fingerprint holds, for each engine:
   (the design; the payload lumped; the strut mass distributed; per-actuator factors);
 * the study set (the library's base gaits with ids 1-18) x ``--samples`` samples of the
   robustness campaign in-process on 2 workers: results.csv's bytes, every trial's
-  outcome, final face, travel and simulated duration, and every logged message (topic,
-  data, time offset in its log) hashed per trial;
-* a 24-trial campaign (gaits 1 and 10 x 12 samples, 1 worker): results.csv and records.
+  outcome, final face, travel and simulated duration (and its logs, hashed, which
+  ``--compare`` leaves out: :func:`comparable`);
+* a 24-trial campaign (gaits 1 and 10 x 12 samples, 1 worker): results.csv, records and
+  every logged message (topic, data, time offset in its log) hashed per trial.
 
 Heavy: a study command, not a test (about 5 minutes on 2 cores).
 """
@@ -121,6 +122,22 @@ def fingerprint(samples: int) -> dict:
     return out
 
 
+def comparable(fp: dict) -> dict:
+    """What must be identical between two commits. The study set runs on 2 workers, so
+    which trials share a worker's twin depends on scheduling: a reused twin's clock
+    starts a trial at another sim time, which moves its logged stamps and its simulated
+    duration in the 1e-9 s digit (measured: 11.98 vs 11.980000001 s between two runs),
+    never an outcome, a face or a travel. The study's logs are left out and its durations
+    compared to 1e-6 s; the 1-worker campaign's logs and records must match exactly."""
+    out = json.loads(json.dumps(fp))
+    for e in ("pybullet", "mujoco"):
+        study = out[e]["study"]
+        study.pop("logs", None)
+        for row in study["trials"].values():
+            row[3] = f"{float(row[3]):.6f}"
+    return out
+
+
 def differences(a: dict, b: dict, where: str = "") -> list[str]:
     if isinstance(a, dict) and isinstance(b, dict):
         out = []
@@ -141,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compare", nargs=2, metavar=("A", "B"), help="compare two fingerprints")
     args = ap.parse_args(argv)
     if args.compare:
-        a, b = (json.loads(Path(p).read_text()) for p in args.compare)
+        a, b = (comparable(json.loads(Path(p).read_text())) for p in args.compare)
         diff = differences(a, b)
         n = sum(len(a[e]["study"]["trials"]) + len(a[e]["campaign24"]["trials"])
                 for e in ("pybullet", "mujoco"))

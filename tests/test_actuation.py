@@ -218,14 +218,14 @@ PER_ACTUATOR = {"actuation": "per_actuator", "actuation_correlation": 0.3}
 
 
 def _run(out: Path, engine: str = "local", **overrides) -> Path:
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
     from tensegrity_eval.runtime.graph import run_campaign
 
     config = load_config("robustness", overrides={**OVERRIDES, **overrides})
     if engine == "graph":
         run_campaign(config, out, progress=False)
     else:
-        run_engine(config, out, engine, progress=False)
+        run_executor(config, out, engine, progress=False)
     return out
 
 

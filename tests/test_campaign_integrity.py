@@ -226,7 +226,7 @@ def test_a_trial_log_the_local_or_dask_engine_cannot_write_leaves_no_part_file(
     import os
 
     from tensegrity_eval.campaigns.plans import TrialOutcome
-    from tensegrity_eval.runtime.engines import ProcessEngine
+    from tensegrity_eval.runtime.executors import ProcessExecutor
     from tensegrity_msgs_py.interfaces import TrialRecord
 
     if disk == "a full tmpfs":
@@ -245,7 +245,7 @@ def test_a_trial_log_the_local_or_dask_engine_cannot_write_leaves_no_part_file(
     record = TrialRecord("robustness", "g10-s000", 10, "TO-11", "TC-6", "TC-6", {}, 0, "success")
     done: concurrent.futures.Future = concurrent.futures.Future()
     done.set_result((TrialOutcome(record, {}, None), b"\0" * 4096))  # what a worker returns
-    eng = ProcessEngine(_config(), trials, engine)  # not entered: no workers needed
+    eng = ProcessExecutor(_config(), trials, engine)  # not entered: no workers needed
     with pytest.raises(CampaignError, match=f"cannot write trial log {trials}/g10-s000.mcap: "
                                             "No space left on device"):
         eng.result(done)
@@ -376,19 +376,19 @@ def test_a_trial_that_diverges_once_is_run_again_and_counted(tmp_path, twin):
 def test_a_wide_sampling_whose_step_is_unstable_completes_with_its_diverged_trials_per_gait(
         tmp_path):
     """No planted fault: the attack's configuration (std_factor 10, per-actuator
-    actuation, uncertain stroke ends) on the local engine. The trials the pre-run check
+    actuation, uncertain stroke ends) on the local executor. The trials the pre-run check
     names put the payload box beyond the cables' stability limit; they blow up on the
     twin (Bullet's velocity clamp), again on the retry, and are recorded ``diverged``
     once: the campaign completes, says them per gait, and report.md lists them."""
     from tensegrity_eval.campaigns.campaign import unstable_trials
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
 
     config = load_config("robustness", overrides={
         "std_factor": 10, "actuation": "per_actuator", "stroke_end": "uncertain",
         "samples": 4, "gaits": [1], "workers": 1, "physics": "pybullet"})
     flagged = {tid for tid, _ in unstable_trials(config)}
     summary: list = []
-    outcomes, _ = run_engine(config, tmp_path, "local", progress=False, summary=summary)
+    outcomes, _ = run_executor(config, tmp_path, "local", progress=False, summary=summary)
     s = summary[0]
     diverged = {o.record.trial_id for o in outcomes if o.record.outcome == "diverged"}
     assert diverged and diverged <= flagged, (diverged, flagged)

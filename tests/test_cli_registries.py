@@ -1,6 +1,6 @@
 """One place for each kind of thing the commands choose between: a campaign kind
 (``analyses.ANALYSES``), a planner objective (``planner.OBJECTIVES``) or a campaign
-engine (``engines.ENGINES``) registered there is offered by the CLI, the nodes'
+executor (``executors.EXECUTORS``) registered there is offered by the CLI, the nodes'
 parameters, the campaign launch file and the docs tables, none of them edited; and the
 CLI is one module per command (``cli.COMMANDS``)."""
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.campaigns import analyses, config as campaign_config, loading, plans
-from tensegrity_eval.runtime import engines
+from tensegrity_eval.runtime import executors
 from tensegrity_eval.planning import planner
 from tensegrity_eval.cli import COMMANDS, build_parser, main
 
@@ -152,18 +152,26 @@ def test_the_plan_command_prints_a_plan_for_every_registered_objective(dummy_obj
     assert heads == ["robust", "fewest", "recovery", "dummy"]
 
 
-def test_a_registered_engine_is_a_campaign_engine_of_the_cli(monkeypatch):
-    monkeypatch.setitem(engines.ENGINES, "dummy", engines.Engine("dummy", "a test engine",
-                                                                 in_process=True))
+def test_a_registered_executor_is_a_campaign_executor_of_the_cli(monkeypatch):
+    monkeypatch.setitem(executors.EXECUTORS, "dummy",
+                        executors.ExecutorSpec("dummy", "a test executor", in_process=True))
     ap = build_parser()
-    assert ap.parse_args(["campaign", "robustness", "--engine", "dummy"]).engine == "dummy"
-    assert ap.parse_args(["gaits", "search", "--engine", "dummy"]).engine == "dummy"
-    assert "| `dummy` | a test engine | no |" in engines.engines_markdown()
+    assert ap.parse_args(["campaign", "robustness", "--executor", "dummy"]).executor == "dummy"
+    assert ap.parse_args(["gaits", "search", "--executor", "dummy"]).executor == "dummy"
+    assert "| `dummy` | a test executor | no |" in executors.executors_markdown()
 
 
-def test_the_graph_engine_is_no_engine_of_the_in_process_gait_search():
+def test_the_graph_executor_is_no_executor_of_the_in_process_gait_search():
     with pytest.raises(SystemExit):
-        build_parser().parse_args(["gaits", "search", "--engine", "graph"])
+        build_parser().parse_args(["gaits", "search", "--executor", "graph"])
+
+
+def test_the_old_engine_flag_is_taken_as_the_executor_and_says_so(capsys):
+    for words in (["campaign", "robustness"], ["gaits", "search"], ["study"]):
+        args = build_parser().parse_args([*words, "--engine", "local"])
+        assert args.executor == "local"
+        err = capsys.readouterr().err
+        assert "--engine is the old name of --executor" in err and "--physics" in err
 
 
 def _leaves(parser, path=()):
@@ -189,10 +197,10 @@ def test_every_command_runs_a_function_of_its_own_module_in_commands():
 
 @pytest.mark.slow
 def test_a_registered_analysis_runs_as_a_campaign_end_to_end(dummy_analysis, tmp_path, capsys):
-    """The campaign command, the local engine and the report take the dummy kind as it
+    """The campaign command, the local executor and the report take the dummy kind as it
     is registered: its plan (one design run), its table, its part of report.md."""
     out = tmp_path / "dummy"
-    assert main(["campaign", "dummy", "--engine", "local", "--gaits", "10", "--workers", "1",
+    assert main(["campaign", "dummy", "--executor", "local", "--gaits", "10", "--workers", "1",
                  "--out", str(out), "--no-progress"]) == 0
     assert sorted(p.name for p in (out / "trials").glob("*.mcap")) == ["g10-design.mcap"]
     assert "\n## Dummy\n1 trials\n" in (out / "report.md").read_text()

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
                                         ("docs/campaign.md", {"analyses",
                                                               "campaign_settings",
                                                               "eval_parameters",
-                                                              "campaign_engines"}),
+                                                              "campaign_executors"}),
                                         ("docs/navigation.md", {"navigator_parameters",
                                                                 "objectives"})])
 def test_generated_tables_match_the_code(path, names):

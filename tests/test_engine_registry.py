@@ -151,7 +151,7 @@ def test_a_third_engine_installed_as_an_entry_point_runs_a_campaign(tmp_path):
                                                          load_outcomes)
         from tensegrity_eval.cli import build_parser
         from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
-        from tensegrity_eval.runtime.engines import run_engine
+        from tensegrity_eval.runtime.executors import run_executor
 
         assert tuple(ENGINE_NAMES) == ("pybullet", "mujoco", "fake"), tuple(ENGINE_NAMES)
         assert build_parser().parse_args(["campaign", "robustness", "--physics", "fake"]).physics == "fake"
@@ -168,7 +168,7 @@ def test_a_third_engine_installed_as_an_entry_point_runs_a_campaign(tmp_path):
         config = load_config("robustness", overrides={{"physics": "fake", "samples": 3,
                                                        "gaits": [1, 10], "workers": 2}})
         out = {str(tmp_path / "campaign")!r}
-        run_engine(config, out, "local", progress=False)
+        run_executor(config, out, "local", progress=False)
         outs = load_outcomes(os.path.join(out, "trials"))
         assert len(outs) == 6 and {{o.extra["physics"] for o in outs}} == {{"fake"}}
         assert {{read_trial_metadata(p)[1]["physics"] for p in trial_files(os.path.join(out, "trials"))}} == {{"fake"}}

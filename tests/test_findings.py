@@ -146,18 +146,18 @@ def test_the_packaged_study_yaml_is_the_default():
     assert len(a.sobol_gaits) == 2
 
 
-@pytest.mark.parametrize("engine,says,never,run", [
-    ("graph", "end the same way through the ROS graph", "local engine", "graph"),
-    ("local", "end the same way in the campaign's run on the local engine", "ROS graph against",
+@pytest.mark.parametrize("executor,says,never,run", [
+    ("graph", "end the same way through the ROS graph", "local executor", "graph"),
+    ("local", "end the same way in the campaign's run on the local executor", "ROS graph against",
      "campaign"),
 ])
-def test_the_cross_check_names_where_the_campaign_ran(engine, says, never, run):
+def test_the_cross_check_names_where_the_campaign_ran(executor, says, never, run):
     from types import SimpleNamespace
 
     from tensegrity_eval.analysis.study import graph_vs_inprocess
     from tensegrity_eval.campaigns.loading import load_config
 
-    cfg = load_study_config(None, {"engine": engine})
+    cfg = load_study_config(None, {"executor": executor})
     trials = [SimpleNamespace(gait_id=1, sample=j, outcome=o)
               for j, o in enumerate(("success", "failure"))]
     per_sample = {(0.4, 1): ["success", "success"]}

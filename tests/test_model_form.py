@@ -146,9 +146,9 @@ FORMS = {"friction": "default", "rolling_friction": "default", "mass_model": "de
 
 
 def _run(out: Path, **overrides) -> Path:
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
 
-    run_engine(load_config("robustness", overrides={**OVERRIDES, **overrides}), out, "local",
+    run_executor(load_config("robustness", overrides={**OVERRIDES, **overrides}), out, "local",
                progress=False)
     return out
 
@@ -212,14 +212,14 @@ def test_a_resume_with_another_model_form_design_is_refused(runs, tmp_path):
 @pytest.fixture(scope="module")
 def tiny_tornado():
     from tensegrity_eval.analysis.study import model_form_tornado
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
     samples = uncertainty_samples(20221, 2)
-    with Pool(1, executor=campaign_executor()) as pool:
+    with Pool(1, executor=gait_executor_settings()) as pool:
         return samples, model_form_tornado(pool, gait, samples, ["friction", "mass_model"],
                                            ["slope"])
 
@@ -316,16 +316,16 @@ def test_an_engine_drawn_by_the_sobol_design_takes_the_contact_stiffness_on_pybu
 @pytest.mark.slow
 def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
     from tensegrity_eval.analysis.study import model_form_tornado
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
     samples = uncertainty_samples(20221, 2)
-    with Pool(1, executor=campaign_executor()) as pool:  # the pool's engine: pybullet
+    with Pool(1, executor=gait_executor_settings()) as pool:  # the pool's engine: pybullet
         t = model_form_tornado(pool, gait, samples, ["engine"], [])
-    with Pool(1, physics="mujoco", executor=campaign_executor()) as pool:
+    with Pool(1, physics="mujoco", executor=gait_executor_settings()) as pool:
         on_mujoco = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face,
                                             dict(s)) for s in samples])
     (row,) = t["rows"]
@@ -442,7 +442,7 @@ def test_a_marginal_for_a_factor_the_analysis_does_not_sample_is_refused():
 @pytest.mark.slow
 def test_the_tornado_runs_a_configured_factor_at_its_configured_ends_on_the_twin():
     from tensegrity_eval.analysis.study import model_form_tornado
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
@@ -451,7 +451,7 @@ def test_the_tornado_runs_a_configured_factor_at_its_configured_ends_on_the_twin
     (sample,) = uncertainty_samples(20221, 1)
     forms = load_config("robustness", overrides={"model_form": NARROW}).model_form
     task = (gait.delta, gait.start_face, gait.expected_face)
-    with Pool(1, executor=campaign_executor()) as pool:
+    with Pool(1, executor=gait_executor_settings()) as pool:
         t = model_form_tornado(pool, gait, [sample], ["rolling_friction"], [], forms)
         at = {v: pool.map(probe_trial, [(*task, {**sample, "rolling_friction": v,
                                                   "spinning_friction": v})])[0]

@@ -130,7 +130,7 @@ def test_a_campaign_on_both_engines_says_per_gait_where_its_robustness_holds(tmp
 
     out = tmp_path / "both"
     cmd = [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--physics",
-           "both", "--engine", "local", "--workers", "1", "--samples", "3", "--gaits", "1,10",
+           "both", "--executor", "local", "--workers", "1", "--samples", "3", "--gaits", "1,10",
            "--out", str(out), "--no-progress"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]

@@ -87,7 +87,7 @@ def test_report_on_a_read_only_trials_folder_reports_the_good_trials_and_names_t
 def test_a_campaign_resumed_into_a_read_only_trials_folder_is_one_line_naming_the_bad_log(
         read_only_trials):
     out, trials, run = read_only_trials
-    p = run("campaign", "robustness", "--engine", "local", "--samples", "2", "--gaits", "10",
+    p = run("campaign", "robustness", "--executor", "local", "--samples", "2", "--gaits", "10",
             "--workers", "1", "--no-progress", "--out", str(out))
     assert "Traceback" not in p.stderr, p.stderr
     assert p.returncode == 1

@@ -87,7 +87,7 @@ def closed_port():
 
 def _campaign(scheduler: str, out: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--engine",
+        [sys.executable, "-m", "tensegrity_eval.cli", "campaign", "robustness", "--executor",
          "dask", "--scheduler", scheduler, "--samples", "1", "--gaits", "1", "--workers", "1",
          "--no-progress", "--out", str(out)],
         capture_output=True, text=True, timeout=HANG, cwd=ROOT, env=dict(os.environ))

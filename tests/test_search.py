@@ -204,14 +204,14 @@ def test_shipped_libraries_were_searched_for_robustness_with_an_independent_chec
 @pytest.mark.slow
 def test_an_actuator_that_changes_nothing_is_refused_and_one_that_matters_is_kept():
     """The previous library's gait 7 (gait 4 plus A2) and gait 1, at the design point."""
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
 
     old = GaitLibrary.load("v1-nested")
     g1, g7 = old.get(1), old.get(7)
     c1 = S.Candidate("g1", g1.delta, g1.expected_face, "v1-nested")
     c7 = S.Candidate("g7", g7.delta, g7.expected_face, "v1-nested")
-    with Pool(1, executor=campaign_executor()) as pool:
+    with Pool(1, executor=gait_executor_settings()) as pool:
         S.necessity(pool, [c1, c7], "TC-6")
     assert c1.necessary is True
     assert "A6: needed" in c1.why  # without A6 gait 1 does not roll at all

@@ -100,7 +100,7 @@ def test_sigterm_stops_a_graph_campaign_with_143_the_resume_hint_and_no_worker_l
 
 
 def test_ctrl_c_twice_stops_a_local_campaign_with_130_and_kills_its_workers(tmp_path):
-    proc = _campaign(tmp_path, "--samples", "6", "--workers", "2", "--engine", "local")
+    proc = _campaign(tmp_path, "--samples", "6", "--workers", "2", "--executor", "local")
     _wait_for_trials(tmp_path, 1, proc)
     workers = _pool_workers(proc.pid)
     assert len(workers) == 2
@@ -116,7 +116,7 @@ def test_ctrl_c_twice_stops_a_local_campaign_with_130_and_kills_its_workers(tmp_
 
 
 def test_sigterm_stops_a_local_campaign_with_143(tmp_path):
-    proc = _campaign(tmp_path, "--samples", "6", "--workers", "2", "--engine", "local")
+    proc = _campaign(tmp_path, "--samples", "6", "--workers", "2", "--executor", "local")
     _wait_for_trials(tmp_path, 1, proc)
     workers = _pool_workers(proc.pid)
     proc.send_signal(signal.SIGTERM)
@@ -126,7 +126,7 @@ def test_sigterm_stops_a_local_campaign_with_143(tmp_path):
 
 
 def test_the_local_engines_workers_die_with_a_driver_killed_with_9(tmp_path):
-    proc = _campaign(tmp_path, "--samples", "6", "--workers", "2", "--engine", "local")
+    proc = _campaign(tmp_path, "--samples", "6", "--workers", "2", "--executor", "local")
     _wait_for_trials(tmp_path, 1, proc)
     workers = _pool_workers(proc.pid)
     assert len(workers) == 2
@@ -136,7 +136,7 @@ def test_the_local_engines_workers_die_with_a_driver_killed_with_9(tmp_path):
 
 
 def test_a_killed_local_worker_is_one_loss_and_charges_no_trial_an_attempt(tmp_path):
-    proc = _campaign(tmp_path, "--samples", "4", "--workers", "2", "--engine", "local")
+    proc = _campaign(tmp_path, "--samples", "4", "--workers", "2", "--executor", "local")
     _wait_for_trials(tmp_path, 1, proc)
     os.kill(_pool_workers(proc.pid)[0], signal.SIGKILL)
     out, err = proc.communicate(timeout=600)
@@ -151,7 +151,7 @@ def test_a_killed_local_worker_is_one_loss_and_charges_no_trial_an_attempt(tmp_p
 def test_a_dask_driver_killed_with_9_leaves_no_worker_and_its_scratch_is_swept(tmp_path):
     from tensegrity_eval.runtime.pool import DASK_SCRATCH_PREFIX, sweep_dask_scratch
 
-    proc = _campaign(tmp_path, "--samples", "3", "--workers", "2", "--engine", "dask")
+    proc = _campaign(tmp_path, "--samples", "3", "--workers", "2", "--executor", "dask")
     _wait_for_trials(tmp_path, 1, proc)
     import tempfile
 
@@ -169,7 +169,7 @@ def test_a_dask_driver_killed_with_9_leaves_no_worker_and_its_scratch_is_swept(t
 
 def test_a_full_disk_on_the_local_engine_is_one_line_naming_the_log(small_tmpfs):
     mnt = small_tmpfs
-    proc = _campaign(mnt, "--samples", "50", "--workers", "1", "--engine", "local")
+    proc = _campaign(mnt, "--samples", "50", "--workers", "1", "--executor", "local")
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 1, err
     assert "Traceback" not in err
@@ -188,7 +188,7 @@ def test_the_stop_handlers_of_an_in_process_command_are_put_back():
 
 
 def test_a_lost_dask_worker_leaves_a_trace_in_the_summary(tmp_path):
-    proc = _campaign(tmp_path, "--samples", "4", "--workers", "2", "--engine", "dask")
+    proc = _campaign(tmp_path, "--samples", "4", "--workers", "2", "--executor", "dask")
     _wait_for_trials(tmp_path, 1, proc)
     workers = [c for c in _children(proc.pid) if "resource_tracker" not in _cmdline(c)]
     os.kill(workers[0], signal.SIGKILL)

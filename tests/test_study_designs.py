@@ -83,7 +83,14 @@ def test_a_study_under_two_designs_gives_each_designs_verdicts(tmp_path):
 
 
 def test_a_study_runs_its_campaigns_where_its_config_says():
-    assert load_study_config(None, {}).engine == "graph"
-    assert load_study_config(None, {"engine": "local"}).engine == "local"
-    with pytest.raises(StudyConfigError, match="study config field 'engine'"):
-        load_study_config(None, {"engine": "cluster"})
+    assert load_study_config(None, {}).executor == "graph"
+    assert load_study_config(None, {"executor": "local"}).executor == "local"
+    with pytest.raises(StudyConfigError, match="study config field 'executor'"):
+        load_study_config(None, {"executor": "cluster"})
+
+
+def test_the_old_engine_field_of_a_study_config_is_read_as_its_executor_and_says_so():
+    with pytest.warns(UserWarning, match="'engine' is the old name of 'executor'"):
+        assert load_study_config(None, {"engine": "local"}).executor == "local"
+    with pytest.raises(StudyConfigError, match="the old name of executor: give one of them"):
+        load_study_config(None, {"engine": "local", "executor": "dask"})

@@ -8,7 +8,7 @@ from tests.trial_profile import part_of, read_speedscope
 
 EXECUTOR = ("_wait_stopped_and_settled", "tensegrity_eval/trial/executor.py")
 WAIT = ("wait", "tensegrity_eval/trial/backend.py")
-TRIAL = [("trial_task", "tensegrity_eval/runtime/engines.py"),
+TRIAL = [("trial_task", "tensegrity_eval/runtime/executors.py"),
          ("run_campaign_trial", "tensegrity_eval/campaigns/campaign.py"),
          ("run", "tensegrity_eval/trial/executor.py"), EXECUTOR]
 
@@ -61,7 +61,7 @@ def test_imports_before_any_trial_are_start_up():
 
 
 def test_a_speedscope_file_is_read_per_thread_with_its_idle_samples(tmp_path):
-    frames = [{"name": "trial_task", "file": "x/tensegrity_eval/runtime/engines.py", "line": 1},
+    frames = [{"name": "trial_task", "file": "x/tensegrity_eval/runtime/executors.py", "line": 1},
               {"name": "step", "file": "x/tensegrity_sim/physics.py", "line": 2},
               {"name": "wait", "file": "/usr/lib/python3.11/threading.py", "line": 3}]
     doc = {"shared": {"frames": frames}, "profiles": [
@@ -78,7 +78,7 @@ def test_a_speedscope_file_is_read_per_thread_with_its_idle_samples(tmp_path):
 
 
 def test_qualified_method_names_of_newer_py_spy_match_the_rules(tmp_path):
-    frames = [{"name": "trial_task", "file": "x/tensegrity_eval/runtime/engines.py", "line": 1},
+    frames = [{"name": "trial_task", "file": "x/tensegrity_eval/runtime/executors.py", "line": 1},
               {"name": "MujocoTwin.step", "file": "x/tensegrity_sim/mujoco_physics.py",
                "line": 2},
               {"name": "Condition.wait", "file": "/usr/lib/python3.11/threading.py", "line": 3}]
@@ -98,7 +98,7 @@ def test_a_node_spinning_from_its_script_is_not_start_up():
 
 
 def test_a_module_imported_from_a_function_is_start_up():
-    stack = [("<module>", "cli/__main__.py"), ("trial_task", "runtime/engines.py"),
+    stack = [("<module>", "cli/__main__.py"), ("trial_task", "runtime/executors.py"),
              ("_find_and_load", "<frozen importlib._bootstrap>"), ("<module>", "scipy/stats.py")]
     assert part_of(stack) == "start-up (imports)"
 

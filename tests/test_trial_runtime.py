@@ -21,7 +21,7 @@ from tensegrity_eval.analysis import convergence as C
 from tensegrity_eval.runtime import pool as runtime
 from tensegrity_eval.search import racing as S
 from tensegrity_eval.trial.backend import TwinBackend
-from tensegrity_eval.campaigns.loading import campaign_executor, load_config
+from tensegrity_eval.campaigns.loading import gait_executor_settings, load_config
 from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.campaign import run_campaign_trial
 from tensegrity_eval.trial.executor import ExecutorSettings
@@ -43,7 +43,7 @@ def campaign_trial():
 
     # a twin of its own: the process's twin may carry fields other tests configured
     with make_twin(SimConfig()) as ph, tempfile.TemporaryDirectory() as d:
-        o = run_campaign_trial(spec, TwinBackend(ph), cfg, Path(d), engine="local")
+        o = run_campaign_trial(spec, TwinBackend(ph), cfg, Path(d), executor="local")
     return spec, o.record
 
 
@@ -62,7 +62,7 @@ def _travels(spec, executor: ExecutorSettings) -> dict[str, float]:
 def test_search_model_and_convergence_trials_at_the_campaigns_settings_end_where_its_own_does(
         campaign_trial):
     spec, record = campaign_trial
-    travels = _travels(spec, campaign_executor())
+    travels = _travels(spec, gait_executor_settings())
     # the probe looks at its margin every MARGIN_LOOK s and still takes the same steps
     assert travels["probe"] == travels["convergence"] == record.travel
     assert travels["response"] == pytest.approx(record.travel, abs=1e-12)  # rotated frame
@@ -76,7 +76,7 @@ def test_at_another_poll_the_same_trials_end_elsewhere(campaign_trial):
 
 def test_the_search_and_the_studies_take_their_settings_from_the_campaign_config():
     shipped = load_config("robustness").executor
-    assert campaign_executor() == shipped == ExecutorSettings(poll=0.2, settle_timeout=15.0)
+    assert gait_executor_settings() == shipped == ExecutorSettings(poll=0.2, settle_timeout=15.0)
     assert S.SearchSettings().executor == shipped
     custom = load_config("robustness", overrides={"poll": 0.05, "settle_timeout": 9.0})
     assert custom.executor == ExecutorSettings(poll=0.05, settle_timeout=9.0)
@@ -130,10 +130,10 @@ def test_a_local_campaign_runs_without_importing_rclpy(tmp_path):
     script = (
         "import sys\n"
         "from tensegrity_eval.campaigns.campaign import load_config\n"
-        "from tensegrity_eval.runtime.engines import run_engine\n"
+        "from tensegrity_eval.runtime.executors import run_executor\n"
         "if __name__ == '__main__':\n"
         "    cfg = load_config('robustness', overrides={'samples': 1, 'gaits': [1], 'workers': 1})\n"
-        f"    outs, _ = run_engine(cfg, {str(tmp_path / 'out')!r}, 'local', progress=False)\n"
+        f"    outs, _ = run_executor(cfg, {str(tmp_path / 'out')!r}, 'local', progress=False)\n"
         "    print(len(outs), 'rclpy' in sys.modules)\n")
     (tmp_path / "run.py").write_text(script)
     r = subprocess.run([sys.executable, str(tmp_path / "run.py")], capture_output=True,

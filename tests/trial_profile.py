@@ -191,7 +191,7 @@ def profile_campaign(executor: str, physics: str, samples: int, out: Path,
     cmd = [_pyspy(), "record", "-s", "--idle", "-r", str(rate), "-f", "speedscope",
            "-o", str(flame), "--", sys.executable, "-m", "tensegrity_eval.cli", "campaign",
            "robustness", "--samples", str(samples), "--workers", "1", "--physics", physics,
-           "--engine", executor, "--no-progress", "--out", str(out / label)]
+           "--executor", executor, "--no-progress", "--out", str(out / label)]
     t0 = time.perf_counter()
     run = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=checkout)
     wall = time.perf_counter() - t0

@@ -7,7 +7,7 @@ workers: 2
 physics: pybullet     # the campaign's engine(s): pybullet, mujoco, both (the first runs the in-process parts)
 actuation: shared     # the actuation design(s) the campaign runs under (a list: each; the first is the primary), docs/parameters.md
 actuation_correlation: 0.0  # per_actuator: correlation of the six actuators' errors
-engine: graph         # where the campaigns run: graph (the ROS graph), local or dask (in-process: the same trials)
+executor: graph       # where the campaigns run: graph (the ROS graph), local or dask (in-process: the same trials)
 magnitude:            # robustness vs uncertainty magnitude: base gaits, std = f x design
   std_factors: [0.1, 0.2, 0.3, 0.4, 0.5]
   samples: 50          # = the campaign's: at 0.4 the sweep repeats it in-process (a cross-check)

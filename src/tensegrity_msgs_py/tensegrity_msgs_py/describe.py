@@ -93,7 +93,7 @@ TABLES: dict[str, Callable[[], str]] = {
     "campaign_settings": _lazy("tensegrity_eval.campaigns.config:settings_markdown"),
     "eval_parameters": _lazy("tensegrity_eval.nodes.eval_node:settings_markdown"),
     "analyses": _lazy("tensegrity_eval.campaigns.analyses:analyses_markdown"),
-    "campaign_engines": _lazy("tensegrity_eval.runtime.engines:engines_markdown"),
+    "campaign_executors": _lazy("tensegrity_eval.runtime.executors:executors_markdown"),
     "objectives": _lazy("tensegrity_eval.planning.planner:objectives_markdown"),
     "navigator_parameters": _lazy("tensegrity_eval.nodes.navigator_node:settings_markdown"),
 }

@@ -24,6 +24,7 @@ Everything is written to ``--out``; the summary files (not the trial logs) are c
 from __future__ import annotations
 
 import math
+import warnings
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -73,8 +74,8 @@ class StudyConfig:
     actuation_correlation: float = 0.0
     #: where the campaigns run: through the ROS graph (the default: the sim nodes and
     #: their logs, as ``tensegrity-eval campaign``) or in-process (``local``/``dask``:
-    #: the same trials bit for bit, tests/test_engines.py, at a fraction of the wall)
-    engine: str = "graph"
+    #: the same trials bit for bit, tests/test_executors.py, at a fraction of the wall)
+    executor: str = "graph"
     #: the YAML the config was read from (None: the packaged defaults), for provenance
     source: str | None = None
 
@@ -104,7 +105,7 @@ _DEFAULTS: dict[str, Any] = {
     "physics": DEFAULT_ENGINE,
     "actuation": "shared",
     "actuation_correlation": 0.0,
-    "engine": "graph",
+    "executor": "graph",
 }
 #: ``physics: both``: the two compared engines, the design's first (the in-process parts
 #: run on it).
@@ -204,6 +205,12 @@ def load_study_config(path: str | Path | None = None,
     for k, v in (overrides or {}).items():
         if v is not None:
             data[k] = v
+    if "engine" in data:  # the old name of executor
+        _need("executor" not in data, "engine", "the old name of executor: give one of them")
+        warnings.warn("study config: 'engine' is the old name of 'executor' (where the "
+                      "campaigns run; the physics engine is 'physics'): read as executor",
+                      UserWarning, stacklevel=2)
+        data["executor"] = data.pop("engine")
     unknown = set(data) - set(_DEFAULTS)
     _need(not unknown, ", ".join(sorted(unknown)) or "?", "unknown field (known: "
           + ", ".join(_DEFAULTS) + ")")
@@ -230,13 +237,13 @@ def load_study_config(path: str | Path | None = None,
                        s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
                        float(d["ci_halfwidth"]), d, _physics(d["physics"]),
                        *_designs(d["actuation"], d["actuation_correlation"]),
-                       _campaign_engine(d["engine"]), None if path is None else str(path))
+                       _campaign_executor(d["executor"]), None if path is None else str(path))
 
 
-def _campaign_engine(v: Any) -> str:
-    from tensegrity_eval.runtime.engines import ENGINES
+def _campaign_executor(v: Any) -> str:
+    from tensegrity_eval.runtime.executors import EXECUTORS
 
-    _need(v in ENGINES, "engine", f"one of {', '.join(ENGINES)}, got {v!r}")
+    _need(v in EXECUTORS, "executor", f"one of {', '.join(EXECUTORS)}, got {v!r}")
     return str(v)
 
 
@@ -736,7 +743,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     from tensegrity_eval import code_version
     from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.campaigns.campaign import warn_unstable
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
     from tensegrity_eval.analysis.findings import (failure_modes, findings, findings_csv, plot_findings,
                            trials_from_outcomes)
     from tensegrity_eval.analysis.report import robustness_rows
@@ -759,12 +766,12 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
             camp = load_config("robustness", None, over)
             warn_unstable(camp, say)
             summary: list = []
-            outs, _files = run_engine(camp, out / campaign_dir(cfg, physics, design),
-                                      cfg.engine, progress=progress, summary=summary)
+            outs, _files = run_executor(camp, out / campaign_dir(cfg, physics, design),
+                                      cfg.executor, progress=progress, summary=summary)
             runs[(design, physics)] = (outs, summary[0] if summary else None)
             what = ", ".join(([physics] if len(cfg.physics) > 1 else [])
                              + ([cfg.design_label(design)] if len(cfg.designs) > 1 else []))
-            where = "ROS graph" if cfg.engine == "graph" else f"{cfg.engine} engine"
+            where = "ROS graph" if cfg.executor == "graph" else f"{cfg.executor} executor"
             wall[f"campaign ({where}{', ' + what if what else ''})"] = \
                 time.perf_counter() - t1
     primary = cfg.physics[0]
@@ -785,12 +792,12 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
         f" --actuation-correlation {cfg.actuation_correlation:g}"
         if cfg.actuation_correlation else "",
         f" --library {cfg.library_name}" if cfg.library_name != "current" else "",
-        f" --engine {cfg.engine}" if cfg.engine != "graph" else "",
+        f" --executor {cfg.executor}" if cfg.executor != "graph" else "",
         " --campaign-only" if campaign_only else ""])
     header = (f"Produced by `tensegrity-eval study{args}` at commit {code_version()}: "
               f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) "
-              + ("through the ROS graph on " if cfg.engine == "graph" else
-                 f"in-process ({cfg.engine} engine) on ")
+              + ("through the ROS graph on " if cfg.executor == "graph" else
+                 f"in-process ({cfg.executor} executor) on ")
               + f"{cfg.workers} sim workers{engines}{designs}; library "
               f"{cfg.library_name}.")
     engines_header = header
@@ -928,12 +935,12 @@ def in_process_parts(cfg: StudyConfig, trials, marginals, out: Path, wall: dict[
     tornados)."""
     from tqdm import tqdm
 
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
 
     with tqdm(desc="study (in-process)", unit="trial", dynamic_ncols=True, mininterval=1.0,
               disable=not progress) as bar, \
-            Pool(cfg.workers, physics=cfg.physics[0], executor=campaign_executor(),
+            Pool(cfg.workers, physics=cfg.physics[0], executor=gait_executor_settings(),
                  progress=bar.update) as pool:
         t1 = time.perf_counter()
         per_sample: dict = {}
@@ -995,7 +1002,7 @@ def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig)
         return ""
     if any(abs(m.std - 0.4 * abs(m.mean)) > 1e-12 for m in marginals.values()):
         return ""
-    via_graph = cfg.engine == "graph"
+    via_graph = cfg.executor == "graph"
     graph = {(t.gait_id, t.sample): t.outcome for t in trials}
     same = total = 0
     differ = []
@@ -1017,10 +1024,10 @@ def graph_vs_inprocess(trials, per_sample: Mapping, marginals, cfg: StudyConfig)
         why, caveat = "; through the graph a command's timing depends on DDS delivery", ""
     else:
         title = "the campaign against the in-process sweep"
-        where = f"in the campaign's run on the {cfg.engine} engine"
+        where = f"in the campaign's run on the {cfg.executor} executor"
         why = ""
         caveat = (" (both in-process: a check of determinism, not of the graph; "
-                  "`--engine graph` runs the campaign through the ROS graph)")
+                  "`--executor graph` runs the campaign through the ROS graph)")
     shown = "; ".join(differ[:10]) + (" ..." if len(differ) > 10 else "")
     return (f"\n## Cross-check: {title}\n\n"
             f"At std factor 0.4 the sweep runs the campaign's own samples in-process: {same} of "

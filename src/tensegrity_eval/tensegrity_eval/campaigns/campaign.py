@@ -82,16 +82,17 @@ def warn_unstable(config: CampaignConfig, say: Callable[[str], None]) -> None:
 
 
 def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
-                       log_messages: bool = True, engine: str = "graph") -> TrialOutcome:
+                       log_messages: bool = True, executor: str = "graph") -> TrialOutcome:
     """Run one trial of the campaign on ``backend`` (:func:`~tensegrity_eval.trial.run.run_trial` with the
     config's executor settings), log every message of it and commit its record
-    (``engine``: where it runs, recorded in the log's metadata). An aborted trial's log
+    (``executor``: where it runs, recorded in the log's metadata under the key ``engine``,
+    as every earlier log has it). An aborted trial's log
     is dropped (it runs again), a tainted one -- another node's commands reached the
     robot, or the robot was interrupted (a firmware watchdog stop, a link drop and
     reconnect, a firmware restart, a lifecycle deactivation, another robot on its port)
     -- kept in ``trials/tainted/`` with the reason."""
     extra = trial_extra(spec, config.analysis)
-    extra["engine"] = engine
+    extra["engine"] = executor
     if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
         extra["physics"] = config.physics
         extra.update(config.actuation_design())
@@ -219,7 +220,7 @@ class CampaignSummary:
     aborted: list[tuple[str, str]]  # aborted attempts: (trial id, reason); ids may repeat
     restarts: int
     corrupt: list[tuple[Path, str]]
-    #: worker processes lost (local and Dask engines), one entry per loss: its cause and
+    #: worker processes lost (local and Dask executors), one entry per loss: its cause and
     #: how many unfinished trials went round again (not charged an attempt each)
     lost_workers: list[str] = field(default_factory=list)
     #: robots the campaign stopped running trials on, and why (another robot answered on

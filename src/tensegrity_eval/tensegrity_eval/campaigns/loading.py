@@ -308,7 +308,7 @@ def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str
     return actuation, stroke_end, float(corr)
 
 
-def campaign_executor(name: str = "robustness") -> ExecutorSettings:
+def gait_executor_settings(name: str = "robustness") -> ExecutorSettings:
     """The executor settings of the shipped ``name`` campaign config: what the gait
     search, the transition model and the studies that serve it run gaits with."""
     return load_config(name).executor

@@ -3,7 +3,7 @@
 Sub-commands:
 
 * ``campaign {sensitivity,robustness}`` -- run a campaign through the ROS graph (or, with
-  ``--engine local|dask``, on in-process twins: the same trials), log every trial to
+  ``--executor local|dask``, on in-process twins: the same trials), log every trial to
   MCAP, write the report (docs/campaign.md);
 * ``report DIR`` -- rebuild every table and figure from a campaign's MCAP logs (each log
   validated; bad ones are moved to trials/corrupt/);

@@ -1,5 +1,5 @@
 """``tensegrity-eval campaign ANALYSIS``: a campaign (a kind of :data:`..campaign.
-ANALYSES`) on an engine of :data:`..engines.ENGINES`, its table and report; with
+ANALYSES`) on an executor of :data:`..runtime.executors.EXECUTORS`, its table and report; with
 ``--physics both``, on each twin engine and compared trial by trial (:mod:`..crossengine`)."""
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE
 
-from tensegrity_eval.cli.common import CliError, gait_list, physics_flag
+from tensegrity_eval.cli.common import CliError, executor_flag, gait_list, physics_flag
 
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
@@ -20,7 +20,6 @@ CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backen
 def add_parser(sub) -> None:
     from tensegrity_eval.campaigns.analyses import ANALYSES
     from tensegrity_eval.campaigns.config import CAMPAIGN_SETTINGS
-    from tensegrity_eval.runtime.engines import ENGINES
 
     cp = sub.add_parser("campaign", help="run a sensitivity or robustness campaign")
     cp.add_argument("analysis", choices=tuple(ANALYSES))
@@ -37,13 +36,7 @@ def add_parser(sub) -> None:
     cp.add_argument("--namespace", action="append",
                     help="use the running robot node in this namespace (repeatable) "
                          "instead of starting sim nodes")
-    default = next(iter(ENGINES))
-    cp.add_argument("--engine", choices=tuple(ENGINES), default=default,
-                    help="where the trials run: " + "; ".join(
-                        f"{e.name} = {e.description}" + (" (default)" if e.name == default
-                                                         else "")
-                        for e in ENGINES.values())
-                    + ". All give the same trials for the same config and seed")
+    executor_flag(cp)
     cp.add_argument("--scheduler", help="dask: address of a running scheduler, e.g. "
                     "tcp://10.0.0.5:8786 (dask-jobqueue, Kubernetes, dask-scheduler)")
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -54,7 +47,7 @@ def run(args) -> int:
     from tensegrity_eval.campaigns.analyses import ANALYSES
     from tensegrity_eval.campaigns.config import CampaignConfigError
     from tensegrity_eval.campaigns.loading import load_config
-    from tensegrity_eval.runtime.engines import ENGINES
+    from tensegrity_eval.runtime.executors import EXECUTORS
     from tensegrity_eval.analysis.study import BOTH
 
     engines = BOTH if args.physics == "both" else (args.physics,)
@@ -66,11 +59,11 @@ def run(args) -> int:
     except (CampaignConfigError, CliError) as e:
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)
         return 2
-    if args.scheduler and args.engine != "dask":
-        print("tensegrity-eval campaign: --scheduler needs --engine dask", file=sys.stderr)
+    if args.scheduler and args.executor != "dask":
+        print("tensegrity-eval campaign: --scheduler needs --executor dask", file=sys.stderr)
         return 2
-    if args.namespace and ENGINES[args.engine].in_process:
-        print("tensegrity-eval campaign: --namespace needs --engine graph", file=sys.stderr)
+    if args.namespace and EXECUTORS[args.executor].in_process:
+        print("tensegrity-eval campaign: --namespace needs --executor graph", file=sys.stderr)
         return 2
     if len(engines) > 1 and (args.namespace or configs[0].backend != "sim"):
         print("tensegrity-eval campaign: --physics both runs the twin on each engine: not "
@@ -107,7 +100,7 @@ def _campaign(args, config, out: str) -> int:
     """Run one campaign of ``config`` into ``out`` and print its table (exit status)."""
     from tensegrity_eval.campaigns.analyses import ANALYSES
     from tensegrity_eval.campaigns.config import CampaignError
-    from tensegrity_eval.runtime.engines import ENGINES, EngineError, run_engine
+    from tensegrity_eval.runtime.executors import EXECUTORS, ExecutorError, run_executor
     from tensegrity_eval.logs.mcaplog import LogError
     from tensegrity_eval.runtime.runner import EvalError
 
@@ -118,12 +111,12 @@ def _campaign(args, config, out: str) -> int:
     t0 = time.perf_counter()
     summary: list = []
     try:
-        outcomes, files = run_engine(config, out, args.engine, args.scheduler,
+        outcomes, files = run_executor(config, out, args.executor, args.scheduler,
                                      progress=not args.no_progress, summary=summary,
                                      namespaces=args.namespace or None,
                                      **({"operator_console": config.backend == "hw"}
-                                        if not ENGINES[args.engine].in_process else {}))
-    except (EvalError, EngineError, CampaignError, LogError) as e:
+                                        if not EXECUTORS[args.executor].in_process else {}))
+    except (EvalError, ExecutorError, CampaignError, LogError) as e:
         if summary:
             print(summary[0].text(), file=sys.stderr)
         print(f"tensegrity-eval campaign: {e}", file=sys.stderr)

@@ -2,6 +2,7 @@
 the values several commands take (gait lists, goals, budgets, transition models)."""
 from __future__ import annotations
 
+import argparse
 import sys
 
 
@@ -28,6 +29,34 @@ def physics_flag(parser, both: bool = False, help: str | None = None,
                        "trial by trial" if both else ""))
     parser.add_argument("--physics", choices=choices, default=default,
                         help=f"the twin's physics engine ({text})")
+
+
+class OldExecutorFlag(argparse.Action):
+    """``--engine``: the old name of ``--executor``, taken and said to be old (on stderr,
+    once): the physics engine is ``--physics``."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: --engine is the old name of --executor (where the trials run; "
+              "the physics engine is --physics): taken as --executor " + str(values),
+              file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def executor_flag(parser, in_process_only: bool = False, what: str = "the trials") -> None:
+    """``--executor``: where ``what`` run (tensegrity_eval.runtime.executors.EXECUTORS;
+    ``in_process_only``: the in-process ones), the first the default; ``--engine`` is kept
+    as its alias and says so."""
+    from tensegrity_eval.runtime.executors import EXECUTORS
+
+    choices = tuple(e for e in EXECUTORS if EXECUTORS[e].in_process or not in_process_only)
+    default = choices[0]
+    parser.add_argument("--executor", choices=choices, default=default,
+                        help=f"where {what} run: " + "; ".join(
+                            f"{EXECUTORS[e].name} = {EXECUTORS[e].description}"
+                            + (" (default)" if e == default else "") for e in choices)
+                        + ". All give the same trials for the same config and seed")
+    parser.add_argument("--engine", dest="executor", choices=choices, action=OldExecutorFlag,
+                        help="the old name of --executor")
 
 
 def physics_suffix(physics: str) -> str:

@@ -8,11 +8,10 @@ import time
 from pathlib import Path
 
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.cli.common import physics_flag
+from tensegrity_eval.cli.common import executor_flag, physics_flag
 
 
 def add_parser(sub) -> None:
-    from tensegrity_eval.runtime.engines import ENGINES
 
     gaits = sub.add_parser("gaits", help="the gait library").add_subparsers(dest="gaits_cmd",
                                                                             required=True)
@@ -52,11 +51,7 @@ def add_parser(sub) -> None:
                          "cell is left short of its finalists (default 16)")
     gs.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="processes (default: the number of cores)")
-    gs.add_argument("--engine", choices=tuple(e for e in ENGINES if ENGINES[e].in_process),
-                    default="local",
-                    help="where the probe trials run: local processes (default) or a Dask "
-                         "cluster (a 127.0.0.1 LocalCluster of --workers, or --scheduler); "
-                         "the search is the same either way")
+    executor_flag(gs, in_process_only=True, what="the probe trials")
     gs.add_argument("--scheduler", help="dask: address of a running scheduler")
     physics_flag(gs)
     gs.add_argument("--out-dir", default="out/search",
@@ -92,7 +87,7 @@ def run_search(args) -> int:
 
     from tqdm import tqdm
 
-    from tensegrity_eval.runtime.engines import EngineError
+    from tensegrity_eval.runtime.executors import ExecutorError
     from tensegrity_eval.trial.gait import default_library_path
     from tensegrity_eval.search.racing import (SearchError, SearchSettings, budget_summary,
                                                necessity_summary, nesting_markdown,
@@ -101,7 +96,7 @@ def run_search(args) -> int:
     s = SearchSettings()
     try:
         s = replace(s, seed=args.seed, eval_seed=args.seed + 1, workers=args.workers,
-                    engine=args.engine, scheduler=args.scheduler, screen=args.screen,
+                    pool_mode=args.executor, scheduler=args.scheduler, screen=args.screen,
                     physics=args.physics, rule=args.rule, outcome_k=args.outcome_k,
                     finalists=args.finalists, rule_checks=args.rule_checks,
                     samples=args.samples, eval_samples=args.eval_samples,
@@ -121,7 +116,7 @@ def run_search(args) -> int:
             bar.write(msg)
         try:
             res = run_search(s, progress=say, bar=bar)
-        except (SearchError, EngineError) as e:
+        except (SearchError, ExecutorError) as e:
             print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
             return 1
     if res.study is None:

@@ -56,7 +56,7 @@ def run(args) -> int:
                                                 model_form_markdown, model_form_sobol,
                                                 model_form_tornado, model_form_trials)
     from tensegrity_eval.campaigns.config import CampaignConfigError
-    from tensegrity_eval.campaigns.loading import campaign_executor, load_config
+    from tensegrity_eval.campaigns.loading import gait_executor_settings, load_config
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
@@ -96,7 +96,7 @@ def run(args) -> int:
         total = model_form_trials(args.samples, factors, sobol=args.sobol, groups=args.groups)
         with tqdm(total=total, desc=f"model-form gait {gait.gait_id}", unit="trial",
                   dynamic_ncols=True, disable=args.no_progress) as bar, \
-                Pool(args.workers, executor=campaign_executor(), progress=bar.update) as pool:
+                Pool(args.workers, executor=gait_executor_settings(), progress=bar.update) as pool:
             say = bar.write
             tor = model_form_tornado(pool, gait, samples, factors, marginals=marginals)
             if args.sobol:

@@ -43,7 +43,7 @@ def run(args) -> int:
                               write_study)
     from tensegrity_eval.nodes.navigator_node import default_model_path
     from tensegrity_eval.planning.planner import PlannerError
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
 
@@ -64,7 +64,7 @@ def run(args) -> int:
     n = len(samples) * len(STUDY_GOALS) * sum(o in planners for o, _ in STUDY_VARIANTS)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="navigations", unit="run") as bar, \
-            Pool(args.workers, physics=args.physics, executor=campaign_executor(),
+            Pool(args.workers, physics=args.physics, executor=gait_executor_settings(),
                  progress=bar.update) as pool:
         rows = navigation_study(path, samples, pool, args.step_limit, planners=planners)
     wall = time.perf_counter() - t0

@@ -38,7 +38,7 @@ def run(args) -> int:
     from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path,
                                             library_path)
     from tensegrity_eval.planning.planner import measure_model, model_samples
-    from tensegrity_eval.campaigns.loading import campaign_executor
+    from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
 
     try:
@@ -57,7 +57,7 @@ def run(args) -> int:
     n = len(lib.gaits) * len(dirs) * len(samples)
     t0 = time.perf_counter()
     with tqdm(total=n, desc="transition model", unit="trial") as bar, \
-            Pool(args.workers, physics=args.physics, executor=campaign_executor(),
+            Pool(args.workers, physics=args.physics, executor=gait_executor_settings(),
                  progress=bar.update) as pool:
         model = measure_model(lib, dirs, samples, pool, slope, {
             "command": "tensegrity-eval plan-model", "code_version": code_version(),

@@ -5,7 +5,7 @@ import sys
 
 from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE
 
-from tensegrity_eval.cli.common import CliError, gait_list, physics_flag
+from tensegrity_eval.cli.common import CliError, OldExecutorFlag, gait_list, physics_flag
 
 
 def add_parser(sub) -> None:
@@ -30,8 +30,10 @@ def add_parser(sub) -> None:
                     help="per_actuator: correlation of the actuators' errors (default 0)")
     st.add_argument("--library", help="gait library JSON, or a named one shipped with the "
                                       "package: current (default), v1-nested")
-    st.add_argument("--engine", help="where the campaigns run: graph (default: through the "
-                                     "ROS graph), local or dask (in-process, the same trials)")
+    st.add_argument("--executor", help="where the campaigns run: graph (default: through the "
+                                       "ROS graph), local or dask (in-process, the same trials)")
+    st.add_argument("--engine", dest="executor", action=OldExecutorFlag,
+                    help="the old name of --executor")
     st.add_argument("--campaign-only", action="store_true",
                     help="the campaign(s) and what is computed from their trials (findings, "
                          "engines, samples needed, examples), not the in-process magnitude "
@@ -55,7 +57,7 @@ def run(args) -> int:
                                               "actuation_correlation":
                                                   args.actuation_correlation,
                                               "library": args.library,
-                                              "engine": args.engine})
+                                              "executor": args.executor})
     except (StudyConfigError, CliError) as e:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 2

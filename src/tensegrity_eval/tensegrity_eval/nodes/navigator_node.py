@@ -25,7 +25,7 @@ from tensegrity_msgs_py.stop import Interrupted
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from tensegrity_eval import code_version
-from tensegrity_eval.campaigns.loading import campaign_executor
+from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.planning.navigation import NavigationResult, navigate
 from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings, TransitionModel
 from tensegrity_sim.registry import DEFAULT_ENGINE
@@ -194,7 +194,7 @@ def _watch(node, backend, workers, target: str) -> None:
 
 #: How the executor runs each gait through the ROS graph: the robustness campaign's
 #: settings (each look is a round trip to a lock-stepped node).
-GRAPH_EXECUTOR = campaign_executor()
+GRAPH_EXECUTOR = gait_executor_settings()
 
 def _either(items: Sequence[str]) -> str:
     """``a, b, or c`` (``a or b``; ``a``)."""

@@ -34,7 +34,7 @@ from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from tensegrity_eval.trial.backend import BackendError, LinkLost
-from tensegrity_eval.campaigns.loading import campaign_executor
+from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.trial.run import Trial, run_trial
 from tensegrity_eval.planning.planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,
@@ -136,11 +136,11 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
              on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
     """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m], each
     gait a :func:`~tensegrity_eval.trial.run.run_trial` from where the robot stands with ``executor`` (default:
-    the robustness campaign's settings, :func:`.campaign.campaign_executor`)."""
+    the robustness campaign's settings, :func:`.campaign.gait_executor_settings`)."""
     nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
                            start=nav.state)
-    settings_ = executor or campaign_executor()
+    settings_ = executor or gait_executor_settings()
     t0 = backend.now()
     try:
         for k in range(step_limit):

@@ -1,8 +1,8 @@
 """Worker processes that die with their driver, and a pool that stops at once.
 
 One lifetime policy for every process pool of the project (:class:`.pool.Pool`, which
-the local campaign engine, the gait search, the transition model and the studies run
-on; the graph engine's sim workers have their own in :mod:`.graph`, the Dask cluster is
+the local campaign executor, the gait search, the transition model and the studies run
+on; the graph executor's sim workers have their own in :mod:`.graph`, the Dask cluster is
 closed by the pool):
 
 * a worker ignores SIGINT: a Ctrl-C at the terminal reaches the whole foreground
@@ -16,7 +16,7 @@ closed by the pool):
   instead of ``shutdown(wait=True)``, which waits for the running trials and, when a
   second Ctrl-C lands inside it, hangs in ``do_wait`` for ever.
 
-No ROS here: the local and Dask engines import no rclpy.
+No ROS here: the local and Dask executors import no rclpy.
 """
 from __future__ import annotations
 

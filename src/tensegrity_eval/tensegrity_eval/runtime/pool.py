@@ -11,7 +11,7 @@
 * :func:`twin` -- this process's twin per engine (and time step), reused: every trial
   starts from a rebuilt world, bit-identical to a fresh twin (tested).
 
-No ROS here, and none imported: the local and Dask engines run without a ROS graph
+No ROS here, and none imported: the local and Dask executors run without a ROS graph
 (tested in a subprocess).
 """
 from __future__ import annotations
@@ -26,9 +26,9 @@ from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
 from tensegrity_sim.engine import Physics
 
-#: Where a pool's tasks may run (the campaign engines add ``graph``, :mod:`.engines`).
-POOL_ENGINES = ("local", "dask")
-#: Pinned in requirements (the ``dask`` extra): what the Dask engine was built and tested on.
+#: Where a pool's tasks may run (the campaign executors add ``graph``, :mod:`.executors`).
+POOL_MODES = ("local", "dask")
+#: Pinned in requirements (the ``dask`` extra): what the Dask executor was built and tested on.
 DASK_HINT = "pip install 'distributed==2026.11.0' (tensegrity_eval's dask extra)"
 #: Prefix of the scratch directory of a local Dask cluster (``<tmp>/<prefix><pid>-*``).
 DASK_SCRATCH_PREFIX = "tensegrity-dask-"
@@ -36,7 +36,7 @@ DASK_SCRATCH_PREFIX = "tensegrity-dask-"
 
 class RuntimeSetupError(RuntimeError):
     """A pool cannot run: no cluster at the address, a version mismatch, no Dask, an
-    unknown engine."""
+    unknown pool mode."""
 
 
 class WorkerLost(RuntimeError):
@@ -90,7 +90,7 @@ def dask_client(workers: int, scheduler: str | None = None,
     try:
         import distributed
     except ImportError:
-        raise RuntimeSetupError(f"the dask engine needs Dask distributed: {DASK_HINT}") from None
+        raise RuntimeSetupError(f"the dask executor needs Dask distributed: {DASK_HINT}") from None
     cluster = None
     try:
         if scheduler:  # refused within seconds, one line, unless a Dask scheduler answers
@@ -179,19 +179,19 @@ class Pool:
     kills the local workers at once; a Dask cluster this pool started is closed and its
     scratch directory removed. ``progress(k)``: called as ``map`` tasks finish."""
 
-    def __init__(self, workers: int, engine: str = "local", scheduler: str | None = None,
+    def __init__(self, workers: int, mode: str = "local", scheduler: str | None = None,
                  physics: str = DEFAULT_ENGINE, executor: ExecutorSettings | None = None,
                  progress: Callable[[int], None] | None = None, inline: bool = True):
-        if engine not in POOL_ENGINES:
-            raise RuntimeSetupError(f"a pool runs on {' or '.join(POOL_ENGINES)}, got {engine!r}")
+        if mode not in POOL_MODES:
+            raise RuntimeSetupError(f"a pool runs on {' or '.join(POOL_MODES)}, got {mode!r}")
         if physics not in ENGINE_NAMES:
             raise RuntimeSetupError(f"physics must be one of {', '.join(ENGINE_NAMES)}, "
                                     f"got {physics!r}")
-        self.workers, self.engine, self.scheduler = max(1, workers), engine, scheduler
+        self.workers, self.mode, self.scheduler = max(1, workers), mode, scheduler
         self.physics = physics  #: the physics engine every task runs on
         self.executor = executor or ExecutorSettings()  #: the executor settings of every task
         self.progress = progress or (lambda k: None)
-        self.inline = inline and engine == "local" and self.workers == 1
+        self.inline = inline and mode == "local" and self.workers == 1
         self.trials = 0  #: tasks ``map`` ran
         self._ex: Any = None
         self._cluster: Any = None
@@ -202,7 +202,7 @@ class Pool:
     def __enter__(self) -> "Pool":
         if self.inline:
             self.address = "this process"
-        elif self.engine == "local":
+        elif self.mode == "local":
             from tensegrity_eval.runtime.lifetime import process_pool
 
             self._ex = process_pool(self.workers)  # its workers die with this process
@@ -227,7 +227,7 @@ class Pool:
         task = partial(in_context, self.physics, self.executor, fn)
         if self.inline:
             return _Done(task, args)
-        if self.engine == "local":
+        if self.mode == "local":
             return self._ex.submit(task, *args)
         return self._ex.submit(task, *args, pure=False)
 
@@ -235,7 +235,7 @@ class Pool:
         """``futures`` as they finish."""
         if self.inline:
             return iter(futures)
-        if self.engine == "local":
+        if self.mode == "local":
             from concurrent.futures import as_completed
 
             return as_completed(futures)
@@ -268,10 +268,10 @@ class Pool:
             f = self.submit(fn, t)
             if self.inline:
                 self.progress(1)
-            elif self.engine == "local":
+            elif self.mode == "local":
                 f.add_done_callback(lambda _f: self.progress(1))
             futs.append(f)
-        if self.engine == "dask" and not self.inline:
+        if self.mode == "dask" and not self.inline:
             for f in futs:
                 f.add_done_callback(lambda _f: self.progress(1))
             out = self._ex.gather(futs)  # in submission order
@@ -283,7 +283,7 @@ class Pool:
     def restart(self) -> None:
         """After a worker process died (the local pool is broken): a fresh pool. Dask
         replaces a lost worker by itself (its nanny) and reschedules the task."""
-        if self.engine == "local" and not self.inline:
+        if self.mode == "local" and not self.inline:
             from tensegrity_eval.runtime.lifetime import kill_pool, process_pool
 
             kill_pool(self._ex)
@@ -291,7 +291,7 @@ class Pool:
 
     def lost_workers(self) -> list[str]:
         """Dask: the workers that left the cluster since the last call (each once)."""
-        if self.engine != "dask" or self._ex is None:
+        if self.mode != "dask" or self._ex is None:
             return []
         try:
             now = set(self._ex.scheduler_info().get("workers", {}))
@@ -303,7 +303,7 @@ class Pool:
 
     def close(self, kill: bool = False) -> None:
         if self._ex is not None:
-            if self.engine == "local":
+            if self.mode == "local":
                 if kill:
                     from tensegrity_eval.runtime.lifetime import kill_pool
 

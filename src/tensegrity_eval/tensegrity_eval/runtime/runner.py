@@ -1,17 +1,17 @@
-"""The campaign runtime: one driver for every engine.
+"""The campaign runtime: one driver for every executor.
 
-:class:`CampaignRunner` runs a campaign's planned trials on an *engine* -- something
+:class:`CampaignRunner` runs a campaign's planned trials on an *executor* -- something
 that runs a trial spec and hands back its outcome with the log written:
 
-* :class:`BackendEngine` -- one thread per robot backend (the ``graph`` engine's sim
+* :class:`BackendExecutor` -- one thread per robot backend (the ``graph`` executor's sim
   or hardware nodes; an in-process twin in tests); an aborted trial's worker is
   restarted where the campaign started it (``recover``) and the trial runs again;
-* :class:`~tensegrity_eval.runtime.engines.ProcessEngine` -- the in-process twin on the
+* :class:`~tensegrity_eval.runtime.executors.ProcessExecutor` -- the in-process twin on the
   :class:`~tensegrity_eval.runtime.pool.Pool`
   (``local`` processes or a ``dask`` cluster); a lost worker process is replaced and the
   unfinished trials run again.
 
-The driver is the one home of what every engine does alike: resuming (the trials on
+The driver is the one home of what every executor does alike: resuming (the trials on
 disk validated against the plan), the dispatch order, retries (an aborted trial at most
 :data:`MAX_ATTEMPTS` times), lost workers, the progress bar and the end-of-run
 :class:`~.campaign.CampaignSummary`. No ROS here.
@@ -86,14 +86,14 @@ def out_dir_lock(out: str | Path) -> Iterator[Path]:
         fh.close()
 
 
-class Engine(Protocol):
+class Executor(Protocol):
     """What :class:`CampaignRunner` runs trials on (a context manager: entered for the
     run, left by an exception -- a stop signal included -- it stops at once)."""
 
     name: str  #: recorded with every trial log (``graph``, ``local``, ``dask``)
     restarts: int  #: workers restarted so far
 
-    def __enter__(self) -> "Engine": ...
+    def __enter__(self) -> "Executor": ...
 
     def __exit__(self, exc_type, *exc) -> None: ...
 
@@ -116,24 +116,24 @@ class Engine(Protocol):
         """Workers that left since the last call (said once each)."""
 
     def total_loss(self, why: str) -> Exception | None:
-        """The error to raise when no trial came back at all and that is the engine's
+        """The error to raise when no trial came back at all and that is the executor's
         fault (None: it is not)."""
 
 
 class CampaignRunner:
-    """Runs the planned trials of ``config`` into ``out_dir`` on ``engine`` (an
-    :class:`Engine`, or a list of backends: a :class:`BackendEngine` over them)."""
+    """Runs the planned trials of ``config`` into ``out_dir`` on ``executor`` (an
+    :class:`Executor`, or a list of backends: a :class:`BackendExecutor` over them)."""
 
-    def __init__(self, config: CampaignConfig, out_dir: str | Path, engine: Engine | Sequence,
+    def __init__(self, config: CampaignConfig, out_dir: str | Path, executor: Executor | Sequence,
                  progress: bool = True, on_trial: Callable[[TrialOutcome], None] | None = None):
         self.config = config
         self.out = Path(out_dir)
         self.trials_dir = self.out / "trials"
-        self.engine: Engine
-        if isinstance(engine, (list, tuple)):  # robot backends: one thread each
-            self.engine = BackendEngine(list(engine), config, self.trials_dir)
+        self.executor: Executor
+        if isinstance(executor, (list, tuple)):  # robot backends: one thread each
+            self.executor = BackendExecutor(list(executor), config, self.trials_dir)
         else:
-            self.engine = engine  # type: ignore[assignment]
+            self.executor = executor  # type: ignore[assignment]
         self.progress = progress
         self.on_trial = on_trial
         self.corrupt: list[tuple[Path, str]] = []
@@ -214,14 +214,14 @@ class CampaignRunner:
         todo, done = self.pending(specs)
         robots = frozenset(o.extra[ROBOT_FIRMWARE_KEY] for o in done
                            if o.extra.get(ROBOT_FIRMWARE_KEY))
-        for backend in getattr(self.engine, "backends", ()):  # a resume: the same robot
+        for backend in getattr(self.executor, "backends", ()):  # a resume: the same robot
             if getattr(backend, "kind", "") == "hw":
                 backend.robots_logged = robots
         results: list[TrialOutcome] = list(done)
         aborted: list[tuple[str, str]] = []
         lost: list[str] = []
         bar = _bar(self.progress, len(todo), self.config.campaign)
-        engine = self.engine
+        executor = self.executor
         pending: list[TrialSpec] = []
 
         def summarise() -> CampaignSummary:
@@ -235,29 +235,29 @@ class CampaignRunner:
                                             if o.record.outcome == "diverged")),
                 rejected=[(o.record.trial_id, o.record.reason) for o in results
                           if o.record.outcome == "rejected"],
-                aborted=aborted, restarts=engine.restarts, corrupt=list(self.corrupt),
-                lost_workers=lost, stopped=list(getattr(engine, "stopped", ())))
+                aborted=aborted, restarts=executor.restarts, corrupt=list(self.corrupt),
+                lost_workers=lost, stopped=list(getattr(executor, "stopped", ())))
             return self.summary
 
         try:
-            with engine:
+            with executor:
                 pending = dispatch_order(todo)
                 for _round in range(MAX_ATTEMPTS):  # aborted trials go round again
                     if not pending:
                         break
-                    futures = {engine.submit(s): s for s in pending}
+                    futures = {executor.submit(s): s for s in pending}
                     pending, broken = [], ""
-                    for fut in engine.as_completed(list(futures)):
+                    for fut in executor.as_completed(list(futures)):
                         spec = futures[fut]
                         try:
-                            o, retry = engine.result(fut)
+                            o, retry = executor.result(fut)
                         except WorkerLost as e:
                             # a dead local worker breaks the whole pool: every unfinished
                             # trial fails with it, but the loss is one, not one per trial
                             broken = broken or str(e)
                             pending.append(spec)
                             continue
-                        for addr in engine.lost_workers():  # Dask reschedules by itself
+                        for addr in executor.lost_workers():  # Dask reschedules by itself
                             lost.append(f"Dask worker {addr} left the cluster (its tasks "
                                         "were rescheduled)")
                         if o is None:  # no robot left to run it: missing, resumable
@@ -282,16 +282,16 @@ class CampaignRunner:
                     if broken:
                         lost.append(f"{broken} ({len(pending)} unfinished trial(s) went "
                                     "round again)")
-                        engine.restart()
+                        executor.restart()
         except CampaignError:  # a log that cannot be written: what ran is summarised
             summarise()
             raise
-        finally:  # an engine that did not start, or a stop signal: no summary
+        finally:  # an executor that did not start, or a stop signal: no summary
             if bar is not None:
                 bar.close()
         summarise()
         if pending and len(results) == len(done) and lost:  # not one trial came back
-            error = engine.total_loss(lost[-1])
+            error = executor.total_loss(lost[-1])
             if error is not None:
                 raise error
         return results
@@ -301,8 +301,8 @@ class _NotRun:
     """A submitted trial no backend is left to run (its future's value)."""
 
 
-class BackendEngine:
-    """The campaign engine over robot backends (the graph engine's sim and hardware
+class BackendExecutor:
+    """The campaign executor over robot backends (the graph executor's sim and hardware
     nodes, or in-process twins): one thread per backend takes the next trial; after an
     aborted trial a backend the campaign started (``worker``) is restarted
     (``recover()``) and the trial may run again -- on a robot it cannot restart it stays
@@ -324,7 +324,7 @@ class BackendEngine:
         self._alive = 0
         self._ended: list[threading.Event] = []
 
-    def __enter__(self) -> "BackendEngine":
+    def __enter__(self) -> "BackendExecutor":
         # each thread says when it has ended: a Thread.join interrupted by a signal marks
         # a thread that still runs as stopped (CPython's bpo-45274 handling)
         self._alive = len(self.backends)
@@ -403,7 +403,7 @@ class BackendEngine:
                 spec, fut = item
                 try:
                     o = run_campaign_trial(spec, backend, self.config, self.trials_dir,
-                                           engine=self.name)
+                                           executor=self.name)
                 except OSError as e:  # the log cannot be written: nothing else can go on
                     fut.set_exception(CampaignError(
                         f"cannot write trial log {self.trials_dir / (spec.trial_id + '.mcap')}"

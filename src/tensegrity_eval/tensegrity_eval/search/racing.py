@@ -90,7 +90,7 @@ from tensegrity_msgs_py.symmetry import CANONICAL_FACES
 from tensegrity_msgs_py.robot import robot_description
 
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.campaigns.loading import campaign_executor
+from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
 from tensegrity_eval.runtime.pool import Pool
@@ -152,13 +152,15 @@ class SearchSettings:
     seed_fractions: tuple[float, ...] = (1.0, 0.75, 0.5)
     sigma: float = 0.006  #: [m]
     workers: int = 2
-    engine: str = "local"  #: local processes, or "dask" (a Dask cluster: see engines.py)
+    #: where the probe trials run, an in-process executor (runtime/executors.py) and so the
+    #: pool's mode: local processes, or "dask" (a Dask cluster)
+    pool_mode: str = "local"
     scheduler: str | None = None  #: dask: a running scheduler's address (else a LocalCluster)
     physics: str = DEFAULT_ENGINE  #: the twin's physics engine (tensegrity_sim.registry)
     start_faces: tuple[str, ...] = tuple(CANONICAL_FACES.values())  #: TC-6, TO-5
     counts: tuple[int, ...] = ACTUATOR_COUNTS
     #: how the executor runs every probe: the robustness campaign's (the study it serves)
-    executor: ExecutorSettings = field(default_factory=campaign_executor)
+    executor: ExecutorSettings = field(default_factory=gait_executor_settings)
     #: what every used actuator of a finalist must satisfy (:data:`RULES`): an arm of the
     #: experiment, each searched into its own library
     rule: str = "design"
@@ -922,7 +924,7 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     #: per start face and target: each actuator's quasi-static push across the edge
     push: dict[str, dict[str, list[float]]] = {}
     tick = (lambda k: bar.update(k)) if bar is not None else None
-    with Pool(settings.workers, settings.engine, settings.scheduler, settings.physics,
+    with Pool(settings.workers, settings.pool_mode, settings.scheduler, settings.physics,
               settings.executor, tick) as pool:
         for start in settings.start_faces:
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)

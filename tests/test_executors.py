@@ -1,4 +1,4 @@
-"""The local and Dask engines: the in-process twin off the ROS graph, with the same logs."""
+"""The local and Dask executors: the in-process twin off the ROS graph, with the same logs."""
 from __future__ import annotations
 
 import pytest
@@ -7,15 +7,15 @@ from tensegrity_eval.campaigns.loading import load_config
 
 
 @pytest.mark.slow
-def test_a_local_engine_trial_is_logged_in_strict_cdr_an_independent_reader_accepts(tmp_path):
+def test_a_local_executor_trial_is_logged_in_strict_cdr_an_independent_reader_accepts(tmp_path):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
-    from tensegrity_eval.runtime.engines import run_engine
+    from tensegrity_eval.runtime.executors import run_executor
     from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
 
     config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
-    outcomes, files = run_engine(config, tmp_path, "local", progress=False)
+    outcomes, files = run_executor(config, tmp_path, "local", progress=False)
     assert [o.record.trial_id for o in outcomes] == ["g01-s000"]
     (path,) = trial_files(tmp_path / "trials")
     record, extra = read_trial_metadata(path)
@@ -31,23 +31,23 @@ def test_a_local_engine_trial_is_logged_in_strict_cdr_an_independent_reader_acce
 
 
 def test_a_dask_scheduler_that_is_not_there_is_refused_with_the_address(tmp_path):
-    from tensegrity_eval.runtime.engines import EngineError, run_engine
+    from tensegrity_eval.runtime.executors import ExecutorError, run_executor
 
     config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "workers": 1})
-    with pytest.raises(EngineError, match="no Dask scheduler answered at tcp://127.0.0.1:9"):
-        run_engine(config, tmp_path, "dask", scheduler="tcp://127.0.0.1:9", progress=False)
+    with pytest.raises(ExecutorError, match="no Dask scheduler answered at tcp://127.0.0.1:9"):
+        run_executor(config, tmp_path, "dask", scheduler="tcp://127.0.0.1:9", progress=False)
     assert not list((tmp_path / "trials").glob("*.mcap"))
 
 
-def test_the_robot_cannot_run_on_an_in_process_engine(tmp_path):
-    from tensegrity_eval.runtime.engines import EngineError, run_engine
+def test_the_robot_cannot_run_on_an_in_process_executor(tmp_path):
+    from tensegrity_eval.runtime.executors import ExecutorError, run_executor
 
     config = load_config("robustness", overrides={"samples": 1, "gaits": [1], "backend": "hw"})
-    with pytest.raises(EngineError, match="--engine graph --backend hw"):
-        run_engine(config, tmp_path, "local", progress=False)
+    with pytest.raises(ExecutorError, match="--executor graph --backend hw"):
+        run_executor(config, tmp_path, "local", progress=False)
 
 
-def test_a_scheduler_without_the_dask_engine_is_a_usage_error():
+def test_a_scheduler_without_the_dask_executor_is_a_usage_error():
     from tensegrity_eval.cli import main
 
     assert main(["campaign", "robustness", "--scheduler", "tcp://127.0.0.1:8786"]) == 2
@@ -64,7 +64,7 @@ def test_search_trials_on_a_dask_cluster_equal_the_local_ones():
     tasks = [(g, 0.0, P.design_values()), (g, 1.5, {**P.design_values(), "actuation_factor": 0.8})]
     with Pool(1) as local:
         here = local.map(response_trial, tasks)
-    with Pool(2, engine="dask") as dask:
+    with Pool(2, mode="dask") as dask:
         there = dask.map(response_trial, tasks)
     assert here == there and here[0][0] == "success"
 
@@ -165,14 +165,14 @@ def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_
     script = tmp_path / "campaign_script.py"
     script.write_text(
         "from tensegrity_eval.campaigns.campaign import load_config\n"
-        "from tensegrity_eval.runtime.engines import run_engine\n"
+        "from tensegrity_eval.runtime.executors import run_executor\n"
         "config = load_config('robustness', overrides={'samples': 1, 'gaits': [1], "
         "'workers': 1})\n"
-        f"run_engine(config, {str(tmp_path / 'out')!r}, 'local', progress=False)\n")
+        f"run_executor(config, {str(tmp_path / 'out')!r}, 'local', progress=False)\n")
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                        timeout=300, cwd=tmp_path)
     assert r.returncode != 0
-    assert "EngineError" in r.stderr and "__main__" in r.stderr
+    assert "ExecutorError" in r.stderr and "__main__" in r.stderr
 
 
 def test_a_broadcast_builds_only_the_wanted_topics_with_the_same_messages_and_marker_times():
