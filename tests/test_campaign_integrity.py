@@ -225,7 +225,7 @@ def test_a_trial_log_the_local_or_dask_engine_cannot_write_leaves_no_part_file(
     import errno
     import os
 
-    from tensegrity_eval.campaigns.plans import TrialOutcome
+    from tensegrity_eval.campaigns.plans import LoggedTrial
     from tensegrity_eval.runtime.executors import ProcessExecutor
     from tensegrity_msgs_py.interfaces import TrialRecord
 
@@ -244,7 +244,7 @@ def test_a_trial_log_the_local_or_dask_engine_cannot_write_leaves_no_part_file(
     trials.mkdir()
     record = TrialRecord("robustness", "g10-s000", 10, "TO-11", "TC-6", "TC-6", {}, 0, "success")
     done: concurrent.futures.Future = concurrent.futures.Future()
-    done.set_result((TrialOutcome(record, {}, None), b"\0" * 4096))  # what a worker returns
+    done.set_result((LoggedTrial(record, {}, None), b"\0" * 4096))  # what a worker returns
     eng = ProcessExecutor(_config(), trials, engine)  # not entered: no workers needed
     with pytest.raises(CampaignError, match=f"cannot write trial log {trials}/g10-s000.mcap: "
                                             "No space left on device"):

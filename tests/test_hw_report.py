@@ -18,10 +18,10 @@ from tensegrity_eval.analysis.report import sampling_section
 from tensegrity_eval.campaigns.analyses import write_report
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import TrialRecord
-from tensegrity_eval.campaigns.plans import TrialOutcome
+from tensegrity_eval.campaigns.plans import LoggedTrial
 
 
-def _hardware_trials(trials: Path, repeats: int) -> list[TrialOutcome]:
+def _hardware_trials(trials: Path, repeats: int) -> list[LoggedTrial]:
     """Logs of a hardware campaign as run_trial writes them (records of the plan's
     repeats, a state message each), without a robot."""
     from rclpy.serialization import serialize_message
@@ -44,7 +44,7 @@ def _hardware_trials(trials: Path, repeats: int) -> list[TrialOutcome]:
             log.write("/robot/" + I.ACTUATOR_STATE_TOPIC, "sensor_msgs/msg/JointState",
                       I.STATE_QOS, serialize_message(JointState()), k + 1)
             path = log.commit(record, extra)
-        out.append(TrialOutcome(record, extra, path))
+        out.append(LoggedTrial(record, extra, path))
     return out
 
 

@@ -202,3 +202,43 @@ def test_every_interface_is_a_real_ros_type_with_a_direction_its_kind_allows():
             assert (s.kind, kind, s.direction, s.qos) == ("service", "srv", "server", None), s
             assert hasattr(cls, "Request") and hasattr(cls, "Response"), s
         assert s.sim or s.hw, s
+
+
+def test_a_trial_outcome_and_a_robot_kind_are_str_valued_enums_read_as_their_text():
+    import json
+
+    from tensegrity_msgs_py.interfaces import TRIAL_OUTCOMES, RobotKind, TrialOutcome, TrialRecord
+
+    assert TRIAL_OUTCOMES == ("success", "failure", "timeout", "rejected", "aborted",
+                              "infeasible", "diverged")
+    assert TrialOutcome.SUCCESS == "success" and f"{TrialOutcome.DIVERGED}" == "diverged"
+    assert json.dumps([TrialOutcome.ABORTED, RobotKind.HW]) == '["aborted", "hw"]'
+    r = TrialRecord("c", "t", 1, "TC-6", "TO-11", "TO-11", {}, 0, TrialOutcome.SUCCESS)
+    assert type(r.outcome) is str and r.outcome == "success" and r.success and r.counted
+    with pytest.raises(InterfaceError, match="unknown trial outcome 'tipped'"):
+        TrialRecord("c", "t", 1, "TC-6", "TO-11", "TO-11", {}, 0, "tipped")
+
+
+def _literal_comparisons(values: set[str]):
+    """(file:line, text) of every comparison in src/ with one of ``values`` as a literal."""
+    import ast
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "src"
+    for f in sorted(src.glob("*/*/**/*.py")):
+        if "build" in f.parts:
+            continue
+        for n in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(n, ast.Compare):
+                for c in (n.left, *n.comparators):
+                    elts = c.elts if isinstance(c, (ast.Tuple, ast.List, ast.Set)) else [c]
+                    if any(isinstance(e, ast.Constant) and e.value in values for e in elts):
+                        yield f"{f.relative_to(src)}:{n.lineno}", ast.unparse(n)
+
+
+def test_every_comparison_of_an_outcome_or_a_robot_kind_uses_the_enum():
+    from tensegrity_msgs_py.interfaces import TRIAL_OUTCOMES, RobotKind
+
+    found = list(_literal_comparisons(set(TRIAL_OUTCOMES) | {k.value for k in RobotKind}))
+    assert not found, "compare with TrialOutcome / RobotKind members:\n" + "\n".join(
+        f"{where}: {text}" for where, text in found)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Mapping, Sequence
 
 from .frames import FIXED_FRAME
@@ -416,10 +417,32 @@ def interruptions(base: RobotState, now: RobotState) -> dict[str, int]:
 #: sample, not of the gait: reported, never counted as a failure of the gait).
 #: ``diverged``: the twin blew up numerically on this trial, again on a fresh retry (a
 #: deterministic twin diverges again: recorded once, reported per gait, never counted).
-TRIAL_OUTCOMES = ("success", "failure", "timeout", "rejected", "aborted", "infeasible",
-                  "diverged")
+class TrialOutcome(StrEnum):
+    """How a trial ended (str-valued: a record, a log and a CSV hold the plain text, and
+    a member equals its text)."""
+
+    SUCCESS = "success"
+    FAILURE = "failure"
+    TIMEOUT = "timeout"
+    REJECTED = "rejected"
+    ABORTED = "aborted"
+    INFEASIBLE = "infeasible"
+    DIVERGED = "diverged"
+
+
+#: The outcomes' texts, in :class:`TrialOutcome` order.
+TRIAL_OUTCOMES = tuple(o.value for o in TrialOutcome)
 #: Outcomes that are recorded but say nothing about the gait: never counted.
-NOT_COUNTED = ("aborted", "rejected", "infeasible", "diverged")
+NOT_COUNTED = (TrialOutcome.ABORTED, TrialOutcome.REJECTED, TrialOutcome.INFEASIBLE,
+               TrialOutcome.DIVERGED)
+
+
+class RobotKind(StrEnum):
+    """Which robot a backend drives (str-valued, as records and node parameters hold it):
+    the digital twin or the hardware."""
+
+    SIM = "sim"
+    HW = "hw"
 
 
 @dataclass(frozen=True)
@@ -454,12 +477,14 @@ class TrialRecord:
 
     def __post_init__(self):
         if self.outcome not in TRIAL_OUTCOMES:
-            raise InterfaceError(f"unknown trial outcome {self.outcome!r}; "
+            raise InterfaceError(f"unknown trial outcome {str(self.outcome)!r}; "
                                  f"one of {', '.join(TRIAL_OUTCOMES)}")
+        # the plain text, whether given a member or its text (records serialise alike)
+        object.__setattr__(self, "outcome", str(TrialOutcome(self.outcome)))
 
     @property
     def success(self) -> bool:
-        return self.outcome == "success"
+        return self.outcome == TrialOutcome.SUCCESS
 
     @property
     def counted(self) -> bool:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
+from tensegrity_msgs_py.interfaces import NOT_COUNTED, TrialOutcome
 from tensegrity_sim.registry import time_step_overrides
 
 from tensegrity_eval.campaigns.config import CampaignConfig
@@ -55,7 +56,7 @@ class TrialPoint:
     @property
     def counted(self) -> bool:
         """In the success rates: as a campaign counts (a diverged trial is not)."""
-        return self.outcome not in ("infeasible", "rejected", "aborted", "diverged")
+        return self.outcome not in NOT_COUNTED
 
 
 def _run_one(task) -> TrialPoint:
@@ -70,10 +71,10 @@ def _run_one(task) -> TrialPoint:
     ph = twin(physics, **time_step_overrides(physics, dt))
     r = run_trial(Trial(gait, {**parameters, "start_face": gait.start_face}), TwinBackend(ph),
                   executor_settings())
-    if r.outcome == "aborted":  # on the twin only a divergence aborts (Diverged)
+    if r.outcome == TrialOutcome.ABORTED:  # on the twin only a divergence aborts (Diverged)
         return TrialPoint(dt, gait.gait_id, sample, "diverged", "none", 0, math.nan)
     obs = ph.observe()
-    if r.outcome in ("infeasible", "rejected"):
+    if r.outcome in (TrialOutcome.INFEASIBLE, TrialOutcome.REJECTED):
         return TrialPoint(dt, gait.gait_id, sample, "infeasible", obs.face, len(obs.touching),
                           math.nan)
     return TrialPoint(dt, gait.gait_id, sample, r.outcome, r.final_face, len(obs.touching),
@@ -129,7 +130,7 @@ def _same(a: TrialPoint, b: TrialPoint) -> bool:
     counted for the same reason (a sample feasible at one step only is a disagreement)."""
     if not (a.counted and b.counted):
         return a.outcome == b.outcome
-    return (a.outcome == "success") == (b.outcome == "success") and a.final_face == b.final_face
+    return (a.outcome == TrialOutcome.SUCCESS) == (b.outcome == TrialOutcome.SUCCESS) and a.final_face == b.final_face
 
 
 def summarise(points: Sequence[TrialPoint]) -> list[StepSummary]:
@@ -147,15 +148,15 @@ def summarise(points: Sequence[TrialPoint]) -> list[StepSummary]:
             keys = [k for k in counted if k[0] == gid]
             if not keys:
                 continue
-            r = sum(mine[k].outcome == "success" for k in keys) / len(keys)
-            rf = sum(finest[k].outcome == "success" for k in keys) / len(keys)
+            r = sum(mine[k].outcome == TrialOutcome.SUCCESS for k in keys) / len(keys)
+            rf = sum(finest[k].outcome == TrialOutcome.SUCCESS for k in keys) / len(keys)
             rates[gid] = r
             diffs.append(abs(r - rf))
         short = sum(1 for p in mine.values() if p.counted and p.touching < 3)
         out.append(StepSummary(dt, agree / len(both) if both else math.nan, len(both),
                                max(diffs, default=math.nan), rates, short,
-                               sum(p.outcome == "infeasible" for p in mine.values()),
-                               sum(p.outcome == "diverged" for p in mine.values())))
+                               sum(p.outcome == TrialOutcome.INFEASIBLE for p in mine.values()),
+                               sum(p.outcome == TrialOutcome.DIVERGED for p in mine.values())))
     return out
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_sim.registry import UNRECORDED_ENGINE
 
 from tensegrity_eval.campaigns import seeds
@@ -111,8 +112,8 @@ def compare(a_outcomes, b_outcomes) -> tuple[str, str, list[GaitComparison]]:
                     and A[t].record.final_face == B[t].record.final_face for t in both)
         only_a = sum(A[t].record.success and not B[t].record.success for t in both)
         only_b = sum(B[t].record.success and not A[t].record.success for t in both)
-        fa = sum(A[t].record.counted and B[t].record.outcome == "infeasible" for t in ids)
-        fb = sum(B[t].record.counted and A[t].record.outcome == "infeasible" for t in ids)
+        fa = sum(A[t].record.counted and B[t].record.outcome == TrialOutcome.INFEASIBLE for t in ids)
+        fb = sum(B[t].record.counted and A[t].record.outcome == TrialOutcome.INFEASIBLE for t in ids)
         out.append(GaitComparison(g, ex["gait_type"], int(ex["n_actuators"]),
                                   float(ex["scale"]), (rate[0], rate[1]), len(both), agree,
                                   only_a, only_b, (fa, fb), mcnemar_exact(only_a, only_b)))

@@ -49,6 +49,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_sim.registry import DEFAULT_ENGINE
 
 from tensegrity_eval.analysis.stats import mcnemar_exact
@@ -90,15 +91,15 @@ class Trial:
 
     @property
     def counted(self) -> bool:
-        return self.outcome in ("success", "failure", "timeout")
+        return self.outcome in (TrialOutcome.SUCCESS, TrialOutcome.FAILURE, TrialOutcome.TIMEOUT)
 
     @property
     def success(self) -> bool:
-        return self.outcome == "success"
+        return self.outcome == TrialOutcome.SUCCESS
 
 
 def trials_from_outcomes(outcomes) -> list[Trial]:
-    """Campaign outcomes (:class:`tensegrity_eval.campaigns.campaign.TrialOutcome`) -> trials."""
+    """Campaign outcomes (:class:`tensegrity_eval.campaigns.plans.LoggedTrial`) -> trials."""
     out = []
     for o in outcomes:
         e, r = o.extra, o.record
@@ -119,7 +120,7 @@ def _table(trials: Iterable[Trial], only: Iterable[int] | None = None,
     for x in trials:
         if keep is not None and x.sample not in keep:
             continue
-        if x.counted or (infeasible_fails and x.outcome == "infeasible"):
+        if x.counted or (infeasible_fails and x.outcome == TrialOutcome.INFEASIBLE):
             t[(x.gait_type, x.n, x.scale)][x.sample] = int(x.success)
     return t
 
@@ -288,9 +289,9 @@ def failure_modes(trials: Sequence[Trial]) -> list[dict]:
         info.setdefault(t.gait_id, t)
         if t.success:
             by[t.gait_id]["success"] += 1
-        elif t.outcome == "infeasible":
+        elif t.outcome == TrialOutcome.INFEASIBLE:
             by[t.gait_id]["infeasible"] += 1
-        elif t.outcome == "timeout":
+        elif t.outcome == TrialOutcome.TIMEOUT:
             by[t.gait_id]["timeout"] += 1
         elif t.final_face == t.start_face:
             by[t.gait_id]["stayed"] += 1

@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
+from tensegrity_msgs_py.interfaces import RobotKind, TrialOutcome
 from tensegrity_msgs_py.parameters import UNCERTAIN
 
 from tensegrity_eval.trial.gait import GAIT_TYPES
@@ -230,11 +231,11 @@ def outcome_table(outcomes) -> str:
     counts: dict[tuple[str, str], int] = defaultdict(int)
     for o in outcomes:
         r = o.record
-        if r.outcome == "infeasible":
+        if r.outcome == TrialOutcome.INFEASIBLE:
             how = "robot could not hold the start face"
-        elif r.outcome == "diverged":
+        elif r.outcome == TrialOutcome.DIVERGED:
             how = "the twin diverged (twice)"
-        elif r.outcome == "success":
+        elif r.outcome == TrialOutcome.SUCCESS:
             how = "rolled onto the expected face"
         else:
             how = f"ended on {r.final_face}"
@@ -290,7 +291,7 @@ def sampling_section(outcomes) -> str:
     whether anything was limited."""
     rob = [o for o in outcomes if o.extra.get("analysis") == "robustness"]
     lines = ["### Sampling"]
-    hw = [o for o in rob if o.record.backend == "hw"]
+    hw = [o for o in rob if o.record.backend == RobotKind.HW]
     if hw:  # the robot has its own parameters: nothing was sampled, each trial a repeat
         per_gait: dict[int, int] = {}
         for o in hw:
@@ -300,7 +301,7 @@ def sampling_section(outcomes) -> str:
                   "actuation and ground, so each trial of a gait is a repeat of it. Repeats "
                   "per gait: " + ", ".join(f"gait {g}: {n}" for g, n in sorted(per_gait.items()))
                   + "."]
-        rob = [o for o in rob if o.record.backend != "hw"]
+        rob = [o for o in rob if o.record.backend != RobotKind.HW]
     targets = sorted({o.extra.get("correlation", "") for o in rob} - {""})
     if targets:
         lines += ["", "Target rank-correlation matrix (stiffness, prestress, node mass, "

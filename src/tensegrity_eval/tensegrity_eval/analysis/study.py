@@ -34,6 +34,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_msgs_py import parameters as P
 from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE, ENGINE_NAMES
 
@@ -345,7 +346,7 @@ def twin_outputs(pool, gait: Gait):
     def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
         probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
                                         for p in params])
-        return [(float(p.outcome == "success"),
+        return [(float(p.outcome == TrialOutcome.SUCCESS),
                  math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0, p.outcome)
                 for p in probes]
     return run
@@ -426,7 +427,7 @@ def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {name: {} for name in PARAMETERS}
     for (name, pct), p in zip(keys, probes, strict=True):
         out[name][f"travel_p{pct}"] = math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0
-        out[name][f"success_p{pct}"] = float(p.outcome == "success")
+        out[name][f"success_p{pct}"] = float(p.outcome == TrialOutcome.SUCCESS)
     for name in PARAMETERS:
         o = out[name]
         o["swing"] = abs(o["travel_p90"] - o["travel_p10"])
@@ -483,7 +484,7 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
         got.setdefault((name, end), []).append(p)
 
     def rate(ps) -> float:
-        return sum(p.outcome == "success" for p in ps) / len(ps)
+        return sum(p.outcome == TrialOutcome.SUCCESS for p in ps) / len(ps)
 
     def travels(ps) -> list[float]:
         return [math.hypot(p.dx, p.dy) if math.isfinite(p.dx) else 0.0 for p in ps]
@@ -910,9 +911,9 @@ def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping
         trials = trials_from_outcomes(outs)
         md += ["", f"### F1's discordant samples: {cfg.design_label(design)}, {physics}", "",
                discordance_markdown(f1_discordance(trials))]
-        cannot = sorted({t.sample for t in trials if t.outcome == "infeasible"
+        cannot = sorted({t.sample for t in trials if t.outcome == TrialOutcome.INFEASIBLE
                          and t.start_face.startswith("TO")})
-        closed = {t.sample for t in trials if t.outcome == "infeasible"
+        closed = {t.sample for t in trials if t.outcome == TrialOutcome.INFEASIBLE
                   and t.start_face.startswith("TC")}
         fails = sorted({t.sample for t in trials if t.gait_type == "TC-TO" and t.counted
                         and not t.success and t.sample in set(cannot)})

@@ -10,17 +10,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
+from tensegrity_msgs_py.interfaces import RobotKind, TrialOutcome
 from tensegrity_eval.analysis.report import (diverged_section, infeasible_section, outcome_table,
                                              robustness_section, robustness_summary, sensitivity_section,
                                              sensitivity_summary)
 from tensegrity_eval.campaigns.config import CampaignConfig
-from tensegrity_eval.campaigns.plans import TrialOutcome, TrialSpec, plan_robustness, plan_sensitivity
+from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, plan_robustness, plan_sensitivity
 
 
 def plan(config: CampaignConfig) -> list[TrialSpec]:
     """Every trial of the campaign, in a deterministic order (its analysis's plan)."""
     out: list[TrialSpec] = []
-    if config.backend == "hw":
+    if config.backend == RobotKind.HW:
         # the physical robot has its own parameters: "samples" are repeated trials
         for g in config.gaits:
             for k in range(config.samples):
@@ -39,10 +40,10 @@ class Analysis:
     name: str
     description: str  #: one line for the docs table and the launch argument
     plan: Callable[[CampaignConfig], list[TrialSpec]]  #: its trials on the twin, in order
-    summary: Callable[[Sequence["TrialOutcome"]], str]  #: the table a finished run prints
+    summary: Callable[[Sequence["LoggedTrial"]], str]  #: the table a finished run prints
     #: its part of report.md: (outcomes, report dir, files) -> Markdown lines (writing its
     #: CSV and figures into the dir and naming them in files); [] when it has no trials
-    report: Callable[[Sequence["TrialOutcome"], Path, dict[str, Path]], list[str]]
+    report: Callable[[Sequence["LoggedTrial"], Path, dict[str, Path]], list[str]]
     on_robot: bool = False  #: runs on the hardware backend (samples = repeats per gait)
     per_actuator: bool = False  #: takes ``actuation: per_actuator``
     model_form: bool = False  #: draws the config's ``model_form`` factors
@@ -76,8 +77,8 @@ def write_report(outcomes, out_dir: str | Path, title: str = "") -> dict[str, Pa
     files: dict[str, Path] = {}
     md = [f"# Campaign report{': ' + title if title else ''}", ""]
     counted = [o for o in outcomes if o.record.counted]
-    infeasible = [o for o in outcomes if o.record.outcome == "infeasible"]
-    diverged = [o for o in outcomes if o.record.outcome == "diverged"]
+    infeasible = [o for o in outcomes if o.record.outcome == TrialOutcome.INFEASIBLE]
+    diverged = [o for o in outcomes if o.record.outcome == TrialOutcome.DIVERGED]
     md.append(f"{len(outcomes)} trials logged, {len(counted)} counted "
               f"({len(infeasible)} infeasible, "
               + (f"{len(diverged)} diverged, " if diverged else "")

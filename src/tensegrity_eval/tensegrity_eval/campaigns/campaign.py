@@ -17,12 +17,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-from tensegrity_msgs_py.interfaces import TrialRecord
+from tensegrity_msgs_py.interfaces import RobotKind, TrialOutcome, TrialRecord
 
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.config import CampaignConfig
-from tensegrity_eval.campaigns.plans import TrialOutcome, TrialSpec, trial_extra, trial_values
+from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, trial_extra, trial_values
 from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, trial_files,
                                           validate_trial_file)
 from tensegrity_eval.trial.backend import (FAULT_CLASSES, Diverged, ForeignTraffic, RobotChanged,
@@ -39,7 +39,7 @@ def unstable_trials(config: CampaignConfig, specs: Sequence[TrialSpec] | None = 
     no twin is built): (trial id, why), for a campaign to say before it runs that these
     parameters make the step unstable (such a trial diverges, and is recorded
     ``diverged``). Empty on hardware."""
-    if config.backend != "sim":
+    if config.backend != RobotKind.SIM:
         return []
     from tensegrity_sim.config import SimConfig, SimConfigError
     from tensegrity_sim.divergence import step_stability
@@ -82,7 +82,7 @@ def warn_unstable(config: CampaignConfig, say: Callable[[str], None]) -> None:
 
 
 def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_dir: Path,
-                       log_messages: bool = True, executor: str = "graph") -> TrialOutcome:
+                       log_messages: bool = True, executor: str = "graph") -> LoggedTrial:
     """Run one trial of the campaign on ``backend`` (:func:`~tensegrity_eval.trial.run.run_trial` with the
     config's executor settings), log every message of it and commit its record
     (``executor``: where it runs, recorded in the log's metadata under the key ``engine``,
@@ -93,7 +93,7 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
     -- kept in ``trials/tainted/`` with the reason."""
     extra = trial_extra(spec, config.analysis)
     extra["engine"] = executor
-    if config.backend == "sim":  # which physics engine the twin ran on, which actuation design
+    if config.backend == RobotKind.SIM:  # which physics engine the twin ran on, which actuation design
         extra["physics"] = config.physics
         extra.update(config.actuation_design())
         if config.model_form:
@@ -125,7 +125,7 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
         # reconnect, a firmware restart, a lifecycle deactivation
         take_fault = getattr(backend, "take_robot_fault", None)
         interrupted = take_fault() if take_fault is not None else None
-        if config.backend == "hw":  # which robot ran it (its firmware's identity)
+        if config.backend == RobotKind.HW:  # which robot ran it (its firmware's identity)
             try:
                 rs = backend.robot_state()
             except Exception:  # noqa: BLE001 - a malformed state names no robot
@@ -134,8 +134,8 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
                 extra[ROBOT_FIRMWARE_KEY] = rs.firmware
         if interrupted and not result.reason.startswith(RobotFault.fault):
             result = TrialResult("aborted", fault_reason(RobotFault(interrupted)), "unknown")
-        if (result.outcome == "aborted" and result.reason.startswith(Diverged.fault)
-                and spec.diverged_before and config.backend == "sim"):
+        if (result.outcome == TrialOutcome.ABORTED and result.reason.startswith(Diverged.fault)
+                and spec.diverged_before and config.backend == RobotKind.SIM):
             result = TrialResult("diverged", f"{result.reason} (again on a fresh retry: "
                                  "these parameters make the twin diverge; not counted)",
                                  "unknown", result.travel, result.duration, result.phases)
@@ -147,7 +147,7 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
             duration=time.perf_counter() - wall0,
             sim_duration=(round(backend.now() * 1e9) - round(t0 * 1e9)) / 1e9,  # exact on ns
             code_version=code_version(), backend=config.backend)
-        if record.outcome == "aborted":
+        if record.outcome == TrialOutcome.ABORTED:
             if foreign or interrupted or result.reason.startswith((RobotFault.fault,
                                                                     RobotChanged.fault)):
                 # kept for inspection (with the commands that arrived, or the states of
@@ -155,8 +155,8 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
                 log.commit(record, extra, dest=tainted_path(trials_dir, spec.trial_id))
             else:
                 log.abandon()  # an unfinished trial is never counted; it runs again on resume
-            return TrialOutcome(record, extra, None)
-        return TrialOutcome(record, extra, log.commit(record, extra))
+            return LoggedTrial(record, extra, None)
+        return LoggedTrial(record, extra, log.commit(record, extra))
 
 
 #: A hardware trial's log metadata key for the robot that ran it (RobotState.firmware:
@@ -180,7 +180,7 @@ def tainted_path(trials_dir: Path, trial_id: str) -> Path:
 
 
 def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
-                  unmovable: list[tuple[Path, str]] | None = None) -> list[TrialOutcome]:
+                  unmovable: list[tuple[Path, str]] | None = None) -> list[LoggedTrial]:
     """Every valid trial log in ``trials_dir`` (see :func:`validate_trial_file`). A bad
     file is moved to ``trials/corrupt/`` and appended to ``bad`` as (new path, reason);
     when ``bad`` is None a bad file raises LogError instead. A bad file that cannot be
@@ -205,7 +205,7 @@ def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
                                    "away, and run again)") from None
                 unmovable.append((p, why))
             continue
-        out.append(TrialOutcome(record, extra, p))
+        out.append(LoggedTrial(record, extra, p))
     return out
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_sim.config import ACTUATION_MODES, SIM_SETTINGS, STROKE_ENDS
 from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
@@ -61,7 +62,8 @@ CAMPAIGN_SETTINGS = Settings([
             value_type=dict),
     Setting("percentiles", [10, 50, 90], "sensitivity: percentiles of each parameter "
             "(must include 50)", value_type=list),
-    Setting("backend", "sim", "the twin (sim nodes) or the robot (hw node)", choices=("sim", "hw")),
+    Setting("backend", RobotKind.SIM.value, "the twin (sim nodes) or the robot (hw node)",
+            choices=tuple(RobotKind)),
     Setting("workers", 0, "parallel sim nodes or worker processes (0 = one per core of this "
             "machine; the trials are the same for any number)", "", 0, 64),
     Setting("settle_timeout", SETTLE_TIMEOUT, "per executor phase, after the slew time (the "

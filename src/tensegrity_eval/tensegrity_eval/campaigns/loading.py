@@ -16,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.settings import SettingError
 from tensegrity_sim.config import MIN_CONTACT_STIFFNESS, SIM_SETTINGS
@@ -186,7 +187,7 @@ def load_config(analysis: str, path: str | Path | None = None,
         raise CampaignConfigError(f"unknown config field(s) {', '.join(map(repr, unknown))}; "
                                   f"known: {', '.join(sorted(CAMPAIGN_SETTINGS))}")
     d = {**CAMPAIGN_SETTINGS.defaults(), **data}
-    if d["backend"] == "hw" and "workers" not in data:
+    if d["backend"] == RobotKind.HW and "workers" not in data:
         d["workers"] = 1  # the hardware backend drives one robot unless told otherwise
     name = d["campaign"] if d["campaign"] is not None else analysis
     _need(isinstance(name, str) and name.replace("-", "").replace("_", "").isalnum(), "campaign",
@@ -204,10 +205,10 @@ def load_config(analysis: str, path: str | Path | None = None,
         and 50 in pct, "percentiles", f"must list percentiles in (0, 100) including 50, got {pct!r}")
     _need(len(set(pct)) == len(pct), "percentiles", f"lists a percentile twice: {pct!r}")
     _field(d, "backend")
-    _need(d["backend"] == "sim" or kind.on_robot, "backend",
+    _need(d["backend"] == RobotKind.SIM or kind.on_robot, "backend",
           f"the {analysis} analysis needs the twin (parameters cannot be set on the robot)")
     workers = _field(d, "workers") or default_workers()
-    _need(d["backend"] == "sim" or workers == 1, "workers", "the hardware backend has one robot")
+    _need(d["backend"] == RobotKind.SIM or workers == 1, "workers", "the hardware backend has one robot")
     actuation, stroke_end, act_corr = _actuation(d, data, analysis)
     model_form = _model_form(d, analysis)
     return CampaignConfig(analysis=analysis, campaign=name, library=library, library_path=lib_path,
@@ -227,7 +228,7 @@ def _model_form(d: Mapping[str, Any], analysis: str) -> dict[str, ModelForm]:
     spec = _field(d, "model_form")
     if not spec:
         return {}
-    _need(d["backend"] == "sim", "model_form", "the hardware backend is the robot: its "
+    _need(d["backend"] == RobotKind.SIM, "model_form", "the hardware backend is the robot: its "
           "friction, contact and masses are what they are (model-form factors are the twin's)")
     _need(ANALYSES[analysis].model_form, "model_form", f"the {analysis} analysis does not "
           "draw model-form factors (the robustness analysis does; for one-at-a-time runs see "
@@ -302,7 +303,7 @@ def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str
         _need(ANALYSES[analysis].per_actuator, "actuation", "per_actuator applies to the "
               "robustness analysis (the sensitivity analysis varies one shared parameter at a "
               "time)")
-    _need(d["backend"] == "sim" or (actuation == "shared" and stroke_end == "clipped"),
+    _need(d["backend"] == RobotKind.SIM or (actuation == "shared" and stroke_end == "clipped"),
           "actuation" if actuation != "shared" else "stroke_end",
           "the hardware backend has its own actuators: the actuation design is the twin's")
     return actuation, stroke_end, float(corr)

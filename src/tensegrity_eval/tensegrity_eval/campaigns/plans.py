@@ -1,4 +1,4 @@
-"""A campaign's trials: what one is (:class:`TrialSpec` planned, :class:`TrialOutcome`
+"""A campaign's trials: what one is (:class:`TrialSpec` planned, :class:`LoggedTrial`
 logged), the robustness and sensitivity plans, the order trials go to workers, and what
 a backend is configured with and a log records for one.
 """
@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from tensegrity_msgs_py import parameters as P
-from tensegrity_msgs_py.interfaces import TrialRecord
+from tensegrity_msgs_py.interfaces import RobotKind, TrialRecord
 
 from tensegrity_eval.campaigns.config import (MODEL_FORM_DEFAULTS, CampaignConfig, correlation_text,
                                               marginals_text)
@@ -128,7 +128,11 @@ def trial_extra(spec: TrialSpec, analysis: str) -> dict[str, str]:
 
 
 @dataclass
-class TrialOutcome:
+class LoggedTrial:
+    """A trial as its log holds it: the record, the metadata beyond it (:func:`trial_extra`,
+    the engine, the design, ...) and the log's path (None: not written, an aborted trial
+    whose log was dropped)."""
+
     record: TrialRecord
     extra: dict[str, str]
     path: Path | None
@@ -141,7 +145,7 @@ def trial_values(spec: TrialSpec, config: CampaignConfig) -> dict[str, Any]:
     default where the campaign draws none (a twin that ran a model-form campaign before
     does not keep its last draw)."""
     values: dict[str, Any] = {**spec.parameters, "start_face": spec.gait.start_face}
-    if config.backend == "sim":  # the campaign's actuation design, on every engine
+    if config.backend == RobotKind.SIM:  # the campaign's actuation design, on every engine
         values.update(actuation=config.actuation, stroke_end=config.stroke_end)
         values.update({**MODEL_FORM_DEFAULTS, **spec.model_form})
     return values

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE
 
 from tensegrity_eval.cli.common import CliError, executor_flag, gait_list, physics_flag
@@ -65,7 +66,7 @@ def run(args) -> int:
     if args.namespace and EXECUTORS[args.executor].in_process:
         print("tensegrity-eval campaign: --namespace needs --executor graph", file=sys.stderr)
         return 2
-    if len(engines) > 1 and (args.namespace or configs[0].backend != "sim"):
+    if len(engines) > 1 and (args.namespace or configs[0].backend != RobotKind.SIM):
         print("tensegrity-eval campaign: --physics both runs the twin on each engine: not "
               "with --namespace or the hw backend", file=sys.stderr)
         return 2
@@ -114,7 +115,7 @@ def _campaign(args, config, out: str) -> int:
         outcomes, files = run_executor(config, out, args.executor, args.scheduler,
                                      progress=not args.no_progress, summary=summary,
                                      namespaces=args.namespace or None,
-                                     **({"operator_console": config.backend == "hw"}
+                                     **({"operator_console": config.backend == RobotKind.HW}
                                         if not EXECUTORS[args.executor].in_process else {}))
     except (EvalError, ExecutorError, CampaignError, LogError) as e:
         if summary:
@@ -123,7 +124,7 @@ def _campaign(args, config, out: str) -> int:
         return 1
     wall = time.perf_counter() - t0
     print(f"\n{len(outcomes)} trials in {out} ({wall:.0f} s wall, {config.workers} worker(s)"
-          f"{', ' + config.physics if config.backend == 'sim' else ''})")
+          f"{', ' + config.physics if config.backend == RobotKind.SIM else ''})")
     print(ANALYSES[config.analysis].summary(outcomes))
     print(f"\n{summary[0].text()}")
     print(f"report: {files['report']}")

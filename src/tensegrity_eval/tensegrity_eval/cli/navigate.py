@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 from tensegrity_sim.registry import DEFAULT_ENGINE
 
@@ -16,7 +17,7 @@ def add_parser(sub) -> None:
 
     nv = sub.add_parser("navigate", help="execute a plan closed-loop on the twin or the robot")
     nv.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
-    nv.add_argument("--backend", default="sim", choices=("sim", "hw"))
+    nv.add_argument("--backend", default=RobotKind.SIM.value, choices=tuple(RobotKind))
     nv.add_argument("--namespace", help="namespace of a running sim_node / hw_node "
                                         "(default: start a sim node)")
     nv.add_argument("--objective", default="robust", choices=tuple(OBJECTIVES),
@@ -65,7 +66,7 @@ def _navigate(args) -> int:
         xy = goal(args.goal)
         check_goal(State(DEFAULT_START_FACE, 0.0, (0.0, 0.0)), xy, PlannerSettings())
         st = PlannerSettings(time_budget=budget(args.budget), progress=planning_progress)
-        if args.physics != DEFAULT_ENGINE and (args.namespace or args.backend != "sim"):
+        if args.physics != DEFAULT_ENGINE and (args.namespace or args.backend != RobotKind.SIM):
             raise CliError(f"--physics {args.physics} chooses the engine of the sim node this "
                            "command starts: a running node (--namespace) or the robot keeps "
                            "its own")

@@ -56,7 +56,7 @@ def _read(directory: Path, findings: bool) -> _Logs:
     the design checked, before anything is moved or written: a refused run (ReportError)
     leaves the folder as it was."""
     from tensegrity_eval.analysis import findings as F
-    from tensegrity_eval.campaigns.plans import TrialOutcome
+    from tensegrity_eval.campaigns.plans import LoggedTrial
     from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
 
     trials = directory / "trials"
@@ -70,7 +70,7 @@ def _read(directory: Path, findings: bool) -> _Logs:
             except LogError as e:
                 logs.damaged.append((p, str(e)))
                 continue
-            logs.outcomes.append(TrialOutcome(record, extra, p))
+            logs.outcomes.append(LoggedTrial(record, extra, p))
     except OSError as e:
         raise ReportError(f"cannot read {trials}: {e.strerror or e}") from None
     if findings:

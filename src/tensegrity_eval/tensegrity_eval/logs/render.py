@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tensegrity_msgs_py.interfaces import ACTUATOR_STATE_TOPIC, NOT_COUNTED, ROBOT_STATE_TOPIC
+from tensegrity_msgs_py.interfaces import ACTUATOR_STATE_TOPIC, NOT_COUNTED, ROBOT_STATE_TOPIC, TrialOutcome
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
 
@@ -155,7 +155,7 @@ def render(frames: TrialFrames, out: str | Path, fps: int = 10, speed: float = 2
 
 def outcome_kind(outcome: str, start: str, final: str) -> str:
     """success | stayed (back on the start face) | other face | timeout | ..."""
-    if outcome == "failure":
+    if outcome == TrialOutcome.FAILURE:
         return "stayed" if final == start else "other face"
     return outcome
 

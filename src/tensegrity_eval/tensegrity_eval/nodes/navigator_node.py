@@ -19,6 +19,7 @@ import threading
 from pathlib import Path
 from typing import Any, Sequence
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.stop import Interrupted
@@ -83,7 +84,7 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float,
              "first_plan": json.dumps([{"gait_id": s.transition.source_id, "face": s.after.face,
                                         "p": s.transition.p, "xy": list(s.after.xy)}
                                        for s in (res.plans[0].steps if res.plans else ())])}
-    if kind == "sim" and physics:  # the engine of a sim node this run started
+    if kind == RobotKind.SIM and physics:  # the engine of a sim node this run started
         extra["physics"] = physics
     return log.commit(record, extra)
 
@@ -124,16 +125,16 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
     workers = []
     try:
         if not namespace:
-            if kind != "sim":
+            if kind != RobotKind.SIM:
                 raise EvalError("the hardware backend needs the namespace of a running hw_node")
             workers = start_sim_nodes(1, params=CAMPAIGN_SIM_PARAMS + (f"physics:={physics}",))
             namespace = workers[0].namespace
         node = rclpy.create_node("navigate")
         try:
-            target = "sim_node" if kind == "sim" else "hw_node"
+            target = "sim_node" if kind == RobotKind.SIM else "hw_node"
             with robot_backends(node, [namespace], kind, target) as (backend,):
                 _watch(node, backend, workers, target)  # a killed node is seen at once
-                backend.configure({**(P.design_values() if kind == "sim" else {}),
+                backend.configure({**(P.design_values() if kind == RobotKind.SIM else {}),
                                    "start_face": DEFAULT_START_FACE})
                 backend.reset()
                 t0 = time.perf_counter()
@@ -209,7 +210,7 @@ def navigator_parameters() -> Settings:
     return Settings([
         Setting("robot_namespace", "", "namespace of the robot node to drive (e.g. /w0; "
                 "required)", read_only=True),
-        Setting("kind", "sim", "the robot node: sim_node or hw_node", choices=("sim", "hw"),
+        Setting("kind", RobotKind.SIM.value, "the robot node: sim_node or hw_node", choices=tuple(RobotKind),
                 read_only=True),
         Setting("objective", "robust", "planner: " + _either(
                     [o.description for o in OBJECTIVES.values()]), choices=tuple(OBJECTIVES)),
@@ -321,8 +322,8 @@ def main(argv: list[str] | None = None) -> int:
         except (SettingError, PlannerError) as e:
             print(f"navigator: {e}", file=sys.stderr)
             return 2
-        with robot_backends(node, [ns], kind, "sim_node" if kind == "sim" else "hw_node") as (b,):
-            _watch(node, b, [], "sim_node" if kind == "sim" else "hw_node")
+        with robot_backends(node, [ns], kind, "sim_node" if kind == RobotKind.SIM else "hw_node") as (b,):
+            _watch(node, b, [], "sim_node" if kind == RobotKind.SIM else "hw_node")
             Navigator(node, b, model)
             print(f"navigator ready: goals on {node.resolve_topic_name('goal_pose')}", flush=True)
             while not stop.requested:

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
+
 PROGRESS_TOPIC = "~/progress"
 RESULT_TOPIC = "~/result"
 CANCEL_SERVICE = "~/cancel"
@@ -66,7 +68,7 @@ class Progress:
         eta = self.eta_s(now)
         return {"state": self.state, "done": self.done, "total": self.total,
                 "successes": self.successes_before + self.outcomes.get("success", 0),
-                **{k: v for k, v in sorted(self.outcomes.items()) if k != "success"},
+                **{k: v for k, v in sorted(self.outcomes.items()) if k != TrialOutcome.SUCCESS},
                 "eta_s": None if eta is None else round(eta, 1)}
 
 

@@ -28,7 +28,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
+from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError, TrialOutcome
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
@@ -149,7 +149,7 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
                 break
             step = nav.next_step(res)
             r = run_trial(Trial(step.transition.gait, None), backend, settings_)
-            if r.outcome == "aborted":
+            if r.outcome == TrialOutcome.ABORTED:
                 raise LinkLost(r.reason.removeprefix("link lost: "))
             rec = nav.landed(k, step, r.outcome, r.duration)
             res.records.append(rec)
@@ -310,7 +310,7 @@ def study_table(rows: Sequence[dict]) -> list[dict]:
 
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        if r["outcome"] == "infeasible":
+        if r["outcome"] == TrialOutcome.INFEASIBLE:
             continue
         groups.setdefault((r["goal"], r["objective"], r["replan"]), []).append(r)
     table = []
@@ -382,7 +382,7 @@ def _reached(rows: Sequence[dict]) -> dict[tuple, dict[int, bool]]:
     """(goal, planner, re-planning) -> sample -> reached, the infeasible samples left out."""
     got: dict[tuple, dict[int, bool]] = {}
     for r in rows:
-        if r["outcome"] != "infeasible":
+        if r["outcome"] != TrialOutcome.INFEASIBLE:
             got.setdefault((r["goal"], r["objective"], r["replan"]), {})[r["sample"]] = \
                 bool(r["reached"])
     return got
@@ -414,7 +414,7 @@ def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]
     variant's sample indices."""
 
     def infeasible(rows):
-        return {r["sample"] for r in rows if r["outcome"] == "infeasible"}
+        return {r["sample"] for r in rows if r["outcome"] == TrialOutcome.INFEASIBLE}
 
     def samples(rows):
         out: dict[tuple, set[int]] = {}

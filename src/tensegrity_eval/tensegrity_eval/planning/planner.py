@@ -40,6 +40,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
 
@@ -658,7 +659,7 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     values = {**params, "slope_direction": _wrap(theta_c), "start_face": gait.start_face}
     r = run_trial(Trial(gait, values), TwinBackend(ph, fresh=True), executor_settings(), ready)
     if not start:  # not placed: diverged (aborted), or the sample cannot stand there
-        outcome, face = ("aborted", "unknown") if r.outcome == "aborted" else ("infeasible", "none")
+        outcome, face = ("aborted", "unknown") if r.outcome == TrialOutcome.ABORTED else ("infeasible", "none")
         return (outcome, face, math.nan, math.nan, math.nan)
     c0, psi0 = start[0]
     c1 = ph.centroid()
@@ -694,8 +695,8 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
         for _th in directions:
             rows = out[k:k + len(samples)]
             k += len(samples)
-            counted = [r for r in rows if r[0] in ("success", "failure", "timeout")]
-            wins = [r for r in counted if r[0] == "success"]
+            counted = [r for r in rows if r[0] in (TrialOutcome.SUCCESS, TrialOutcome.FAILURE, TrialOutcome.TIMEOUT)]
+            wins = [r for r in counted if r[0] == TrialOutcome.SUCCESS]
             n = len(counted)
             p.append(len(wins) / n if n else 0.0)
             ci.append(wilson_interval(len(wins), n) if n else (0.0, 1.0))
@@ -705,7 +706,7 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
             yaw.append(math.atan2(np.mean(np.sin(ys)), np.mean(np.cos(ys))) if ys else 0.0)
             f: dict[str, int] = {}
             fm: dict[str, tuple[float, float, float]] = {}
-            lost = [r for r in counted if r[0] != "success"]
+            lost = [r for r in counted if r[0] != TrialOutcome.SUCCESS]
             for face in sorted({r[1] for r in lost}):
                 ends = [r for r in lost if r[1] == face]
                 f[face] = len(ends)

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_eval.campaigns.config import CampaignConfig
-from tensegrity_eval.campaigns.plans import TrialOutcome, TrialSpec
+from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec
 from tensegrity_eval.campaigns.campaign import run_campaign_trial
 from tensegrity_eval.logs.mcaplog import publish_log_bytes
 from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
@@ -68,7 +69,7 @@ class ExecutorError(RuntimeError):
 
 
 def trial_task(spec: TrialSpec, config: CampaignConfig, executor: str = "local"
-               ) -> tuple[TrialOutcome, bytes | None]:
+               ) -> tuple[LoggedTrial, bytes | None]:
     """Run one trial on this process's twin (:func:`~tensegrity_eval.runtime.pool.twin`):
     (outcome without a path, its log's bytes; None for an aborted trial)."""
     from tensegrity_eval.trial.backend import TwinBackend
@@ -77,7 +78,7 @@ def trial_task(spec: TrialSpec, config: CampaignConfig, executor: str = "local"
     with tempfile.TemporaryDirectory(prefix="tensegrity-trial-") as d:
         o = run_campaign_trial(spec, b, config, Path(d), executor=executor)
         data = o.path.read_bytes() if o.path is not None else None
-    return TrialOutcome(o.record, o.extra, None), data
+    return LoggedTrial(o.record, o.extra, None), data
 
 
 class ProcessExecutor:
@@ -110,7 +111,7 @@ class ProcessExecutor:
     def as_completed(self, futures):
         return self.pool.as_completed(futures)
 
-    def result(self, future) -> tuple[TrialOutcome, bool]:
+    def result(self, future) -> tuple[LoggedTrial, bool]:
         from tensegrity_eval.campaigns.config import CampaignError
 
         try:
@@ -126,7 +127,7 @@ class ProcessExecutor:
             publish_log_bytes(path, data)
         except OSError as e:  # the log cannot be written: nothing can go on
             raise CampaignError(f"cannot write trial log {path}: {e.strerror}") from None
-        return TrialOutcome(outcome.record, outcome.extra, path), False
+        return LoggedTrial(outcome.record, outcome.extra, path), False
 
     def restart(self) -> None:
         self.pool.restart()
@@ -144,7 +145,7 @@ class ProcessExecutor:
 def run_executor(config: CampaignConfig, out: str | Path, executor: str = "local",
                scheduler: str | None = None, progress: bool = True,
                summary: list | None = None, namespaces: Sequence[str] | None = None,
-               **graph_options) -> tuple[list[TrialOutcome], dict]:
+               **graph_options) -> tuple[list[LoggedTrial], dict]:
     """Run ``config`` on ``executor`` (one of :data:`EXECUTORS`) into ``out``, resumable;
     returns (outcomes in plan order, report files). ``summary`` (a list), if given,
     receives the run's :class:`~.campaign.CampaignSummary`: the caller must check
@@ -160,7 +161,7 @@ def run_executor(config: CampaignConfig, out: str | Path, executor: str = "local
 
         return run_campaign(config, out, namespaces=namespaces, progress=progress,
                             summary=summary, **graph_options)
-    if config.backend != "sim":
+    if config.backend != RobotKind.SIM:
         raise ExecutorError("the local and dask executors run the twin; the robot runs on the "
                             "graph executor (--executor graph --backend hw)")
     with out_dir_lock(out):

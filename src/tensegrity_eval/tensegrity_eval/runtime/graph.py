@@ -21,6 +21,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py.stop import ensure_rclpy
 
 from tensegrity_eval.trial.backend import BackendError
@@ -163,7 +164,7 @@ class OperatorConsole:
 def robot_backends(node: Node, namespaces: Sequence[str], kind: str = "sim",
                    node_name: str = "sim_node", timeout: float = 60.0) -> Iterator[list[RosBackend]]:
     """Backends for the robots in ``namespaces``, with the node spun on a background thread."""
-    stale, reset_timeout = (10.0, 120.0) if kind == "sim" else (3.0, 900.0)
+    stale, reset_timeout = (10.0, 120.0) if kind == RobotKind.SIM else (3.0, 900.0)
     backends = [RosBackend(node, ns, node_name=node_name, kind=kind, stale_after=stale,
                            reset_timeout=reset_timeout) for ns in namespaces]
     # one executor thread: the trial threads only block on conditions and futures that
@@ -221,7 +222,7 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
         own_context = ensure_rclpy()
         try:
             if not namespaces:
-                if config.backend != "sim":
+                if config.backend != RobotKind.SIM:
                     raise EvalError("the hardware backend needs the namespace of a running hw_node")
                 workers = start_sim_nodes(config.workers, params=CAMPAIGN_SIM_PARAMS
                                           + (f"physics:={config.physics}",))
@@ -235,13 +236,13 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                 for ns in namespaces:
                     OperatorConsole(ros_node, ns)
             try:
-                target = "sim_node" if config.backend == "sim" else "hw_node"
+                target = "sim_node" if config.backend == RobotKind.SIM else "hw_node"
                 with robot_backends(ros_node, namespaces, config.backend, target) as backends:
                     # no workers when the robots are the user's nodes (namespaces given)
                     for b, w in zip(backends, workers, strict=False):
                         b.worker = w
                     users = [b for b in backends if b.worker is None]
-                    if config.backend == "sim":  # a user's sim node runs its own engine
+                    if config.backend == RobotKind.SIM:  # a user's sim node runs its own engine
                         for b in users:
                             ran = b.parameter("physics")
                             if ran is not None and ran != config.physics:
@@ -249,7 +250,7 @@ def run_campaign(config: CampaignConfig, out: str | Path, namespaces: Sequence[s
                                                 f"campaign asks for {config.physics!r} (start "
                                                 f"it with -p physics:={config.physics})")
                     try:
-                        if config.backend == "sim":  # every sim node in the campaign's mode
+                        if config.backend == RobotKind.SIM:  # every sim node in the campaign's mode
                             for b in backends:
                                 b.configure(CAMPAIGN_SIM_SETTINGS)
                         runner = CampaignRunner(config, out, backends, progress=progress,

@@ -30,12 +30,12 @@ from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 from tensegrity_eval.campaigns.campaign import (ROBOT_FIRMWARE_KEY, TAINTED_DIR, CampaignSummary,
                                                 load_outcomes, run_campaign_trial, tainted_path)
 from tensegrity_eval.campaigns.config import CampaignConfig, CampaignError
-from tensegrity_eval.campaigns.plans import TrialOutcome, TrialSpec, dispatch_order
+from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, dispatch_order
 from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.logs.mcaplog import remove_partials
 from tensegrity_eval.runtime.pool import WorkerLost
 from tensegrity_eval.trial.backend import Diverged, RobotChanged
-from tensegrity_msgs_py.interfaces import EPOCH_COUNTS, NOT_ACTIVE
+from tensegrity_msgs_py.interfaces import EPOCH_COUNTS, NOT_ACTIVE, RobotKind, TrialOutcome
 from tensegrity_sim.registry import UNRECORDED_ENGINE
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
@@ -103,7 +103,7 @@ class Executor(Protocol):
     def as_completed(self, futures: Sequence) -> Iterator:
         """``futures`` as they finish."""
 
-    def result(self, future) -> tuple[TrialOutcome | None, bool]:
+    def result(self, future) -> tuple[LoggedTrial | None, bool]:
         """(the outcome, its log written -- ``path`` None: aborted; whether an aborted
         trial may run again in this run). Outcome None: not run (no robot left).
         Raises WorkerLost when the worker died first, CampaignError when nothing can go
@@ -125,7 +125,7 @@ class CampaignRunner:
     :class:`Executor`, or a list of backends: a :class:`BackendExecutor` over them)."""
 
     def __init__(self, config: CampaignConfig, out_dir: str | Path, executor: Executor | Sequence,
-                 progress: bool = True, on_trial: Callable[[TrialOutcome], None] | None = None):
+                 progress: bool = True, on_trial: Callable[[LoggedTrial], None] | None = None):
         self.config = config
         self.out = Path(out_dir)
         self.trials_dir = self.out / "trials"
@@ -139,7 +139,7 @@ class CampaignRunner:
         self.corrupt: list[tuple[Path, str]] = []
         self.summary: CampaignSummary | None = None
 
-    def pending(self, specs: Sequence[TrialSpec]) -> tuple[list[TrialSpec], list[TrialOutcome]]:
+    def pending(self, specs: Sequence[TrialSpec]) -> tuple[list[TrialSpec], list[LoggedTrial]]:
         """The planned trials still to run, and the completed ones found on disk (each
         validated; a bad one is moved to trials/corrupt/ and its trial runs again)."""
         try:
@@ -155,7 +155,7 @@ class CampaignRunner:
                 raise CampaignError(f"{o.path} belongs to campaign {r.campaign!r}, not "
                                     f"{self.config.campaign!r}: use another --out")
             # before the plan: another design draws other parameters
-            if r.backend == "sim":
+            if r.backend == RobotKind.SIM:
                 mine = self.config.actuation_design()
                 # a log written before the option existed ran today's design
                 theirs = {k: o.extra.get(k, v) for k, v in (("actuation", "shared"),
@@ -179,11 +179,11 @@ class CampaignRunner:
                     f"from this config's); resuming would mix two sample sets: use another "
                     f"--out, or remove {self.trials_dir}")
             ran_on = o.extra.get("physics", UNRECORDED_ENGINE)
-            if r.backend == "sim" and ran_on != self.config.physics:
+            if r.backend == RobotKind.SIM and ran_on != self.config.physics:
                 raise CampaignError(f"{o.path} was run on physics {ran_on!r}, not "
                                     f"{self.config.physics!r}: use another --out (one folder "
                                     "per engine)")
-            if r.outcome == "rejected" and o.path is not None:
+            if r.outcome == TrialOutcome.REJECTED and o.path is not None:
                 # refused last time (not counted): kept in trials/tainted/, run again
                 try:
                     dest = tainted_path(self.trials_dir, r.trial_id)
@@ -198,7 +198,7 @@ class CampaignRunner:
         return ([s for s in specs if s.trial_id not in done],
                 [o for tid, o in done.items() if tid in planned])
 
-    def run_into(self, summary: list | None) -> list[TrialOutcome]:
+    def run_into(self, summary: list | None) -> list[LoggedTrial]:
         """:meth:`run`, and its summary appended to ``summary`` (a list, when given) also
         when the run fails (the caller must check ``complete``)."""
         try:
@@ -207,7 +207,7 @@ class CampaignRunner:
             if summary is not None and self.summary is not None:
                 summary.append(self.summary)
 
-    def run(self) -> list[TrialOutcome]:
+    def run(self) -> list[LoggedTrial]:
         """Run every planned trial not on disk yet; the outcomes in plan order (the
         summary in :attr:`summary`, also when a log could not be written)."""
         specs = plan(self.config)
@@ -215,9 +215,9 @@ class CampaignRunner:
         robots = frozenset(o.extra[ROBOT_FIRMWARE_KEY] for o in done
                            if o.extra.get(ROBOT_FIRMWARE_KEY))
         for backend in getattr(self.executor, "backends", ()):  # a resume: the same robot
-            if getattr(backend, "kind", "") == "hw":
+            if getattr(backend, "kind", "") == RobotKind.HW:
                 backend.robots_logged = robots
-        results: list[TrialOutcome] = list(done)
+        results: list[LoggedTrial] = list(done)
         aborted: list[tuple[str, str]] = []
         lost: list[str] = []
         bar = _bar(self.progress, len(todo), self.config.campaign)
@@ -230,11 +230,11 @@ class CampaignRunner:
             self.summary = CampaignSummary(
                 planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
                 counted=sum(o.record.counted for o in results),
-                infeasible=sum(o.record.outcome == "infeasible" for o in results),
+                infeasible=sum(o.record.outcome == TrialOutcome.INFEASIBLE for o in results),
                 diverged_gaits=dict(Counter(o.record.gait_id for o in results
-                                            if o.record.outcome == "diverged")),
+                                            if o.record.outcome == TrialOutcome.DIVERGED)),
                 rejected=[(o.record.trial_id, o.record.reason) for o in results
-                          if o.record.outcome == "rejected"],
+                          if o.record.outcome == TrialOutcome.REJECTED],
                 aborted=aborted, restarts=executor.restarts, corrupt=list(self.corrupt),
                 lost_workers=lost, stopped=list(getattr(executor, "stopped", ())))
             return self.summary
@@ -373,7 +373,7 @@ class BackendExecutor:
 
         return as_completed(futures)
 
-    def result(self, future) -> tuple[TrialOutcome | None, bool]:
+    def result(self, future) -> tuple[LoggedTrial | None, bool]:
         value = future.result()
         if isinstance(value, _NotRun):
             return None, False

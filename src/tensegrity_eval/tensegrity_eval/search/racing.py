@@ -83,6 +83,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 from scipy.stats import qmc
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
@@ -259,7 +260,7 @@ class Probe:
 
     @property
     def success(self) -> bool:
-        return self.outcome == "success"
+        return self.outcome == TrialOutcome.SUCCESS
 
 
 #: The search looks at the centre of mass every MARGIN_LOOK s of sim time (its margin's
@@ -348,12 +349,12 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     c0: list = []
     r = run_trial(Trial(Gait(0, start, target, tuple(delta)), {**params, "start_face": start}),
                   backend, executor_settings(), ready=lambda: c0.append(ph.centroid()))
-    if r.outcome == "aborted" and not c0:  # diverged while placing
+    if r.outcome == TrialOutcome.ABORTED and not c0:  # diverged while placing
         return Probe("unknown", "aborted", math.nan, math.nan, math.nan)
     if not c0:  # the sample cannot stand on the start face (or it was refused)
         return Probe("none", "infeasible", math.nan, math.nan, math.nan)
     c1 = ph.centroid()
-    if r.outcome == "success":
+    if r.outcome == TrialOutcome.SUCCESS:
         tip = backend.tip_fraction if backend.tip_fraction is not None else 1.0
         margin = 1.0 - max(0.0, tip)
     else:
@@ -731,7 +732,7 @@ def search_direction_set(pool: Pool, start: str, n: int, samples: list[dict],
                     "target_face": p.face, "n_actuators": n, "candidate": f"s{i:03d}",
                     "origin": origins[i], "samples": 0, "successes": 0, "rate": "",
                     "margin": "", "delta_mm": " ".join(f"{x * 1e3:.3f}" for x in d)})
-        if p.face in by_face and p.outcome in ("success", "failure"):
+        if p.face in by_face and p.outcome in (TrialOutcome.SUCCESS, TrialOutcome.FAILURE):
             by_face[p.face].append(Candidate(f"s{i:03d}", d, p.face, origins[i]))
     pools = {f: sorted(c, key=lambda x: ORIGIN_ORDER[x.origin])[:settings.race_cap]
              for f, c in by_face.items() if c}
@@ -849,14 +850,14 @@ def evaluate(pool: Pool, gait: Gait, samples: list[dict],
                                     for s in samples])
     if probes_out is not None:
         probes_out.extend(probes)
-    counted = [p for p in probes if p.outcome in ("success", "failure", "timeout")]
+    counted = [p for p in probes if p.outcome in (TrialOutcome.SUCCESS, TrialOutcome.FAILURE, TrialOutcome.TIMEOUT)]
     wins = [p for p in counted if p.success]
     lo, hi = wilson_interval(len(wins), len(counted)) if counted else (0.0, 1.0)
     dx = float(np.mean([p.dx for p in wins])) if wins else math.nan
     dy = float(np.mean([p.dy for p in wins])) if wins else math.nan
     label, ang = direction_label(dx, dy) if wins else ("none", math.nan)
     return {"successes": len(wins), "trials": len(counted),
-            "infeasible": sum(p.outcome == "infeasible" for p in probes),
+            "infeasible": sum(p.outcome == TrialOutcome.INFEASIBLE for p in probes),
             "rate": len(wins) / len(counted) if counted else 0.0,
             "ci_low": round(lo, 4), "ci_high": round(hi, 4),
             "direction": label, "angle_deg": round(ang, 1),

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError
+from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError, TrialOutcome
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_SPEED, ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
@@ -84,7 +84,7 @@ class TrialResult:
 
     @property
     def success(self) -> bool:
-        return self.outcome == "success"
+        return self.outcome == TrialOutcome.SUCCESS
 
 
 class _Timeout(Exception):

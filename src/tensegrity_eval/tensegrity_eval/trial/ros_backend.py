@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_events, topic_qos
@@ -411,7 +412,7 @@ class RosBackend:
             self._watching, self._own, self._foreign = True, {}, []
             self._epochs_at_begin = None
             self._not_active = None
-            if self.kind == "hw":  # only a robot has the counts
+            if self.kind == RobotKind.HW:  # only a robot has the counts
                 self._epochs_in_trial()  # its counts now are the trial's base
 
     def end_log(self, timeout: float = 5.0) -> None:
@@ -463,7 +464,7 @@ class RosBackend:
     def _check_robot_logged(self) -> None:
         """A resumed campaign's trials are all one robot's: before a reset, the robot
         here must be the one the logged trials name (RobotChanged: the campaign stops)."""
-        if self.kind != "hw" or not self.robots_logged:
+        if self.kind != RobotKind.HW or not self.robots_logged:
             return
         try:
             rs = self.robot_state()
@@ -518,7 +519,7 @@ class RosBackend:
                 self._learn_stepping(max(1.0, deadline - time.monotonic()))
                 # a robot still activating (hw_node's autostart) is not ready: its first
                 # activation would fall inside the first trial
-                return self.kind != "hw" or self.wait_active(max(1.0, deadline - time.monotonic()))
+                return self.kind != RobotKind.HW or self.wait_active(max(1.0, deadline - time.monotonic()))
             with self._cv:
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -589,7 +590,7 @@ class RosBackend:
             while not done():
                 self._check_alive()
                 self._check_foreign()
-                if self._watching and self.kind == "hw":  # only a robot has the counts
+                if self._watching and self.kind == RobotKind.HW:  # only a robot has the counts
                     self._check_epochs()
                 if self._not_active is not None:
                     why, self._not_active = self._not_active, None
@@ -645,13 +646,13 @@ class RosBackend:
         if self.worker is not None and not self.worker.alive():
             return (f"no hold commanded: {self.worker.exit_text()}"
                     + ("; the firmware watchdog stops the actuators 500 ms after the last "
-                       "heartbeat" if self.kind == "hw" else ""))
+                       "heartbeat" if self.kind == RobotKind.HW else ""))
         silent = time.monotonic() - self._last_rx
-        if self.kind != "hw" and silent > self.stale_after:
+        if self.kind != RobotKind.HW and silent > self.stale_after:
             return (f"no hold commanded: no state from {self.ns or '/'} for {silent:.0f} s "
                     "(the node is gone or hung)")
         try:
-            if self.kind == "hw":
+            if self.kind == RobotKind.HW:
                 if self._stop is None:
                     self._stop = self.node.create_client(
                         Trigger, I.service_of(self.target, I.STOP_SERVICE))
