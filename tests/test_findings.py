@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from tensegrity_eval.analysis import findings as F
-from tensegrity_eval.analysis.study import StudyConfigError, load_study_config, samples_needed
+from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
+from tensegrity_eval.analysis.sensitivity import samples_needed
 
 TYPES = ("TC-TO", "TO-TC")
 
@@ -154,7 +155,7 @@ def test_the_packaged_study_yaml_is_the_default():
 def test_the_cross_check_names_where_the_campaign_ran(executor, says, never, run):
     from types import SimpleNamespace
 
-    from tensegrity_eval.analysis.study import graph_vs_inprocess
+    from tensegrity_eval.analysis.study_report import graph_vs_inprocess
     from tensegrity_eval.campaigns.loading import load_config
 
     cfg = load_study_config(None, {"executor": executor})
@@ -205,7 +206,7 @@ def test_sobol_indices_find_the_parameter_that_decides_success():
     """SALib plumbing on a model whose answer is known: success iff the actuation factor
     exceeds 0.8 and travel grows with the slope -- the factor carries the success
     variance, the slope the travel variance."""
-    from tensegrity_eval.analysis.study import sobol_indices
+    from tensegrity_eval.analysis.sensitivity import sobol_indices
 
     cfg = load_study_config(None)
     cfg = type(cfg)(**{**cfg.__dict__, "sobol_n": 256, "sobol_n_start": 128})

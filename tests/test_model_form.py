@@ -211,7 +211,7 @@ def test_a_resume_with_another_model_form_design_is_refused(runs, tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_tornado():
-    from tensegrity_eval.analysis.study import model_form_tornado
+    from tensegrity_eval.analysis.sensitivity import model_form_tornado
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import uncertainty_samples
@@ -228,7 +228,7 @@ def tiny_tornado():
 def test_the_model_form_tornado_runs_each_input_at_both_ends_on_every_sample(tiny_tornado):
     from tensegrity_eval.campaigns.sampling import default_marginals, percentile_values
 
-    from tensegrity_eval.analysis.study import model_form_trials
+    from tensegrity_eval.analysis.sensitivity import model_form_trials
 
     samples, t = tiny_tornado
     assert t["samples"] == 2 and t["trials"] == 2 * (1 + 3 * 2)
@@ -262,8 +262,9 @@ def test_the_model_form_tornados_levels_reach_the_twin(tiny_tornado):
 def test_the_model_form_sobol_indices_find_the_inputs_a_known_model_depends_on():
     from dataclasses import replace
 
-    from tensegrity_eval.analysis.study import (load_study_config, model_form_markdown,
-                                                model_form_sobol)
+    from tensegrity_eval.analysis.study_config import load_study_config
+    from tensegrity_eval.analysis.study_report import model_form_markdown
+    from tensegrity_eval.analysis.sensitivity import model_form_sobol
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
@@ -297,7 +298,7 @@ def test_the_model_form_sobol_indices_find_the_inputs_a_known_model_depends_on()
 
 
 def test_an_engine_drawn_by_the_sobol_design_takes_the_contact_stiffness_on_pybullet_only():
-    from tensegrity_eval.analysis.study import model_form_inputs
+    from tensegrity_eval.analysis.sensitivity import model_form_inputs
 
     names, to_params = model_form_inputs(["contact_stiffness", "engine"])
     assert names == [*PARAMETER_NAMES, "contact_stiffness", "engine"]
@@ -315,7 +316,7 @@ def test_an_engine_drawn_by_the_sobol_design_takes_the_contact_stiffness_on_pybu
 
 @pytest.mark.slow
 def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
-    from tensegrity_eval.analysis.study import model_form_tornado
+    from tensegrity_eval.analysis.sensitivity import model_form_tornado
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
@@ -341,9 +342,10 @@ def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
 def test_the_group_indices_say_whether_the_robot_the_model_or_the_engine_decides():
     from dataclasses import replace
 
-    from tensegrity_eval.analysis.study import (GROUP_ENGINE, GROUP_MODEL, GROUP_ROBOT,
-                                                group_markdown, load_study_config,
-                                                model_form_group_sobol)
+    from tensegrity_eval.analysis.sensitivity import (GROUP_ENGINE, GROUP_MODEL, GROUP_ROBOT,
+                                                      model_form_group_sobol)
+    from tensegrity_eval.analysis.study_report import group_markdown
+    from tensegrity_eval.analysis.study_config import load_study_config
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
@@ -367,8 +369,9 @@ def test_the_group_indices_say_whether_the_robot_the_model_or_the_engine_decides
 def test_the_model_form_command_counts_the_trials_its_sobol_designs_run():
     from dataclasses import replace
 
-    from tensegrity_eval.analysis.study import (load_study_config, model_form_group_sobol,
-                                                model_form_sobol, model_form_trials)
+    from tensegrity_eval.analysis.study_config import load_study_config
+    from tensegrity_eval.analysis.sensitivity import (model_form_group_sobol, model_form_sobol,
+                                                      model_form_trials)
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
@@ -417,7 +420,7 @@ NARROW = {"rolling_friction": {"distribution": "loguniform", "low": 0.0005, "hig
 
 
 def test_a_configured_marginal_is_the_one_the_sobol_design_draws():
-    from tensegrity_eval.analysis.study import model_form_inputs
+    from tensegrity_eval.analysis.sensitivity import model_form_inputs
 
     forms = load_config("robustness", overrides={"model_form": NARROW}).model_form
     names, to_params = model_form_inputs(["friction", "rolling_friction"], forms)
@@ -431,7 +434,8 @@ def test_a_configured_marginal_is_the_one_the_sobol_design_draws():
 
 
 def test_a_marginal_for_a_factor_the_analysis_does_not_sample_is_refused():
-    from tensegrity_eval.analysis.study import StudyConfigError, model_form_inputs
+    from tensegrity_eval.analysis.study_config import StudyConfigError
+    from tensegrity_eval.analysis.sensitivity import model_form_inputs
 
     forms = load_config("robustness", overrides={"model_form": NARROW}).model_form
     with pytest.raises(StudyConfigError, match="rolling_friction, which the analysis does "
@@ -441,7 +445,7 @@ def test_a_marginal_for_a_factor_the_analysis_does_not_sample_is_refused():
 
 @pytest.mark.slow
 def test_the_tornado_runs_a_configured_factor_at_its_configured_ends_on_the_twin():
-    from tensegrity_eval.analysis.study import model_form_tornado
+    from tensegrity_eval.analysis.sensitivity import model_form_tornado
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.search.racing import probe_trial, uncertainty_samples

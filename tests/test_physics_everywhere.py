@@ -14,7 +14,8 @@ import pytest
 
 from tensegrity_eval.runtime import pool as runtime
 from tensegrity_eval.search import racing as S
-from tensegrity_eval.analysis.study import BOTH, StudyConfigError, campaign_dir, load_study_config
+from tensegrity_eval.analysis.study_config import (BOTH, StudyConfigError, campaign_dir,
+                                                   load_study_config)
 
 def _probe(physics: str) -> S.Probe:
     """Gait 1's first actuator alone, probed at the design point from TC-6."""

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from tensegrity_eval.analysis.study import StudyConfigError, campaign_dir, load_study_config
+from tensegrity_eval.analysis.study_config import StudyConfigError, campaign_dir, load_study_config
 from tensegrity_eval.trial.gait import LIBRARIES, GaitError, GaitLibrary, library_path
 
 

@@ -49,7 +49,7 @@ def run(args) -> int:
     from tensegrity_eval.campaigns.config import CampaignConfigError
     from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.runtime.executors import EXECUTORS
-    from tensegrity_eval.analysis.study import BOTH
+    from tensegrity_eval.analysis.study_config import BOTH
 
     engines = BOTH if args.physics == "both" else (args.physics,)
     try:

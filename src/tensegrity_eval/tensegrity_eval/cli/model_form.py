@@ -51,10 +51,11 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from tensegrity_eval import code_version
-    from tensegrity_eval.analysis.study import (StudyConfigError, factor_marginals, group_markdown,
-                                                load_study_config, model_form_group_sobol,
-                                                model_form_markdown, model_form_sobol,
-                                                model_form_tornado, model_form_trials)
+    from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
+    from tensegrity_eval.analysis.sensitivity import (factor_marginals, model_form_group_sobol,
+                                                      model_form_sobol, model_form_tornado,
+                                                      model_form_trials)
+    from tensegrity_eval.analysis.study_report import group_markdown, model_form_markdown
     from tensegrity_eval.campaigns.config import CampaignConfigError
     from tensegrity_eval.campaigns.loading import gait_executor_settings, load_config
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS

@@ -37,7 +37,7 @@ class _Logs:
 
 
 def run(args) -> int:
-    from tensegrity_eval.analysis.study import BOTH
+    from tensegrity_eval.analysis.study_config import BOTH
 
     trials = Path(args.dir) / "trials"
     if not trials.is_dir() and all((Path(args.dir) / e / "trials").is_dir() for e in BOTH):
@@ -163,7 +163,7 @@ def _report_both(args) -> int:
     """``report DIR`` of ``campaign --physics both``: each engine's report, then engines.md."""
     from tensegrity_eval import code_version
     from tensegrity_eval.analysis.crossengine import CrossEngineError, holds_table, write
-    from tensegrity_eval.analysis.study import BOTH
+    from tensegrity_eval.analysis.study_config import BOTH
 
     try:  # both engines' logs checked before either's report is written
         logs = [_read(Path(args.dir) / e, args.findings) for e in BOTH]

@@ -46,7 +46,8 @@ def run(args) -> int:
     from tensegrity_eval.campaigns.config import CampaignConfigError, CampaignError
     from tensegrity_eval.runtime.runner import EvalError
     from tensegrity_eval.logs.mcaplog import LogError
-    from tensegrity_eval.analysis.study import StudyConfigError, load_study_config, run_study
+    from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
+    from tensegrity_eval.analysis.study import run_study
 
     try:
         cfg = load_study_config(args.config, {"samples": args.samples, "workers": args.workers,
