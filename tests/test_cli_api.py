@@ -44,7 +44,7 @@ def test_summarising_again_without_an_earlier_report_says_an_earlier_run(tmp_pat
 @pytest.mark.parametrize("with_study", [True, False])
 def test_a_search_result_saves_its_libraries_and_log(tmp_path, with_study):
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
-    from tensegrity_eval.search.racing import SearchResult, log_csv
+    from tensegrity_eval.search.library import SearchResult, log_csv
 
     study = GaitLibrary.load(default_library_path("gaits.json"))
     directional = GaitLibrary.load(default_library_path("directional_gaits.json"))
@@ -63,7 +63,7 @@ def test_a_search_result_saves_its_libraries_and_log(tmp_path, with_study):
 def test_the_transition_models_samples_are_the_campaigns_on_the_models_slope():
     from tensegrity_msgs_py import parameters as P
     from tensegrity_eval.planning.planner import model_samples
-    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.probe import uncertainty_samples
 
     slope = math.radians(8.0)
     shift = slope - P.design_values()["slope"]

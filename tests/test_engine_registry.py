@@ -147,8 +147,9 @@ def test_a_third_engine_installed_as_an_entry_point_runs_a_campaign(tmp_path):
         import os, sys
         from tensegrity_sim.config import SimConfig, SimConfigError
         from tensegrity_sim.registry import ENGINE_NAMES
-        from tensegrity_eval.campaigns.campaign import (CampaignConfigError, load_config,
-                                                         load_outcomes)
+        from tensegrity_eval.campaigns.campaign import load_outcomes
+        from tensegrity_eval.campaigns.config import CampaignConfigError
+        from tensegrity_eval.campaigns.loading import load_config
         from tensegrity_eval.cli import build_parser
         from tensegrity_eval.logs.mcaplog import read_trial_metadata, trial_files
         from tensegrity_eval.runtime.executors import run_executor

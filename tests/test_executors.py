@@ -164,7 +164,7 @@ def test_a_script_without_a_main_guard_gets_told_why_its_local_workers_died(tmp_
 
     script = tmp_path / "campaign_script.py"
     script.write_text(
-        "from tensegrity_eval.campaigns.campaign import load_config\n"
+        "from tensegrity_eval.campaigns.loading import load_config\n"
         "from tensegrity_eval.runtime.executors import run_executor\n"
         "config = load_config('robustness', overrides={'samples': 1, 'gaits': [1], "
         "'workers': 1})\n"

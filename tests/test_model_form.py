@@ -214,7 +214,7 @@ def tiny_tornado():
     from tensegrity_eval.analysis.sensitivity import model_form_tornado
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
-    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.probe import uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
@@ -319,7 +319,7 @@ def test_the_engine_factor_runs_each_trial_on_the_engine_it_names():
     from tensegrity_eval.analysis.sensitivity import model_form_tornado
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
-    from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
+    from tensegrity_eval.trial.probe import probe_trial, uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)
@@ -448,7 +448,7 @@ def test_the_tornado_runs_a_configured_factor_at_its_configured_ends_on_the_twin
     from tensegrity_eval.analysis.sensitivity import model_form_tornado
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
-    from tensegrity_eval.search.racing import probe_trial, uncertainty_samples
+    from tensegrity_eval.trial.probe import probe_trial, uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     gait = next(g for g in GaitLibrary.load(default_library_path()).gaits if g.gait_id == 4)

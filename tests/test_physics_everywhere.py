@@ -13,17 +13,18 @@ from pathlib import Path
 import pytest
 
 from tensegrity_eval.runtime import pool as runtime
-from tensegrity_eval.search import racing as S
+from tensegrity_eval.search import settings as search_settings
+from tensegrity_eval.trial import probe
 from tensegrity_eval.analysis.study_config import (BOTH, StudyConfigError, campaign_dir,
                                                    load_study_config)
 
-def _probe(physics: str) -> S.Probe:
+def _probe(physics: str) -> probe.Probe:
     """Gait 1's first actuator alone, probed at the design point from TC-6."""
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     g = GaitLibrary.load(default_library_path()).get(1)
     with runtime.Pool(1, physics=physics) as pool:
-        return pool.map(S.probe_trial, [(g.delta, g.start_face, g.expected_face, {})])[0]
+        return pool.map(probe.probe_trial, [(g.delta, g.start_face, g.expected_face, {})])[0]
 
 
 def test_the_trial_pool_runs_its_tasks_on_the_engine_it_names():
@@ -35,7 +36,7 @@ def test_the_trial_pool_runs_its_tasks_on_the_engine_it_names():
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     g = GaitLibrary.load(default_library_path()).get(1)
-    direct = runtime.in_context("mujoco", runtime.executor_settings(), S.probe_trial,
+    direct = runtime.in_context("mujoco", runtime.executor_settings(), probe.probe_trial,
                                 (g.delta, g.start_face, g.expected_face, {}))
     assert direct == on_mujoco
     assert runtime._CONTEXT["physics"] == "pybullet"  # the process's default is restored
@@ -47,8 +48,8 @@ def test_a_trial_pool_on_an_unknown_engine_is_refused():
 
 
 def test_a_search_on_an_unknown_engine_fails_naming_the_setting():
-    with pytest.raises(S.SearchError, match="search setting 'physics'"):
-        S.SearchSettings(physics="ode").validated()
+    with pytest.raises(search_settings.SearchError, match="search setting 'physics'"):
+        search_settings.SearchSettings(physics="ode").validated()
 
 
 @pytest.mark.parametrize("value, engines", [("both", BOTH), ("mujoco", ("mujoco",)),

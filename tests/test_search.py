@@ -8,10 +8,16 @@ import numpy as np
 import pytest
 from scipy.stats import qmc
 
-from tensegrity_eval.search import racing as S
+from tensegrity_eval.search import encoding
+from tensegrity_eval.search import library
+from tensegrity_eval.search import racing
+from tensegrity_eval.search import seeding
+from tensegrity_eval.search import settings as search_settings
+from tensegrity_eval.trial import probe
 from tensegrity_eval.trial.gait import SCALES, Gait, GaitLibrary, default_library_path
 from tensegrity_msgs_py import parameters as P
-from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH
+from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
+                                           ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import robot_description
 
 LIB = GaitLibrary.load(default_library_path())
@@ -22,7 +28,7 @@ def test_every_decoded_actuator_moves_at_least_10_mm_even_at_the_smallest_scale(
     u = qmc.Sobol(d=7, scramble=True, seed=3).random(256)
     subsets = set()
     for row in u:
-        d = S.decode(row, n)
+        d = encoding.decode(row, n)
         used = [x for x in d if x != 0.0]
         assert len(used) == n
         for x in used:
@@ -33,10 +39,11 @@ def test_every_decoded_actuator_moves_at_least_10_mm_even_at_the_smallest_scale(
 
 
 def test_project_keeps_the_used_set_and_pushes_small_actuations_out_to_the_minimum():
-    d = S.project([0.001, 0.0, -0.002, 0.09, -0.09, 0.03])
-    assert d == pytest.approx((S.MIN_ACTUATION, 0.0, -S.MIN_ACTUATION, S.DL_MAX, S.DL_MIN, 0.03),
+    d = encoding.project([0.001, 0.0, -0.002, 0.09, -0.09, 0.03])
+    s = search_settings
+    assert d == pytest.approx((s.MIN_ACTUATION, 0.0, -s.MIN_ACTUATION, s.DL_MAX, s.DL_MIN, 0.03),
                               abs=1e-6)
-    assert abs(d[0]) >= S.MIN_ACTUATION and abs(d[2]) >= S.MIN_ACTUATION
+    assert abs(d[0]) >= search_settings.MIN_ACTUATION and abs(d[2]) >= search_settings.MIN_ACTUATION
 
 
 def test_seeded_candidates_push_the_com_across_the_chosen_edge():
@@ -44,31 +51,31 @@ def test_seeded_candidates_push_the_com_across_the_chosen_edge():
     J[0, 2] = 0.5   # A3 moves the COM +x
     J[1, 4] = -0.4  # A5 moves it -y
     J[0, 0] = 0.1
-    cands = S.seeded_candidates(J, np.array([1.0, 0.0]), 1, 2, (1.0, 0.5))
+    cands = seeding.seeded_candidates(J, np.array([1.0, 0.0]), 1, 2, (1.0, 0.5))
     ap = lambda *v: pytest.approx(v, abs=1e-6)  # noqa: E731
-    assert cands[0] == ap(0.0, 0.0, S.DL_MAX, 0.0, 0.0, 0.0)
-    assert cands[1] == ap(0.0, 0.0, S.DL_MAX * 0.5, 0.0, 0.0, 0.0)
-    assert cands[2] == ap(S.DL_MAX, 0.0, 0.0, 0.0, 0.0, 0.0)  # second-best set: A1
-    down = S.seeded_candidates(J, np.array([0.0, 1.0]), 1, 1, (1.0,))
-    assert down == [ap(0.0, 0.0, 0.0, 0.0, S.DL_MIN, 0.0)]  # shortening A5 moves it +y
+    assert cands[0] == ap(0.0, 0.0, search_settings.DL_MAX, 0.0, 0.0, 0.0)
+    assert cands[1] == ap(0.0, 0.0, search_settings.DL_MAX * 0.5, 0.0, 0.0, 0.0)
+    assert cands[2] == ap(search_settings.DL_MAX, 0.0, 0.0, 0.0, 0.0, 0.0)  # second-best set: A1
+    down = seeding.seeded_candidates(J, np.array([0.0, 1.0]), 1, 1, (1.0,))
+    assert down == [ap(0.0, 0.0, 0.0, 0.0, search_settings.DL_MIN, 0.0)]  # shortening A5 moves it +y
 
 
 @pytest.mark.parametrize("dx,dy,label", [(1, 0, "downhill"), (1, 0.9, "downhill"),
                                          (-1, 0.2, "uphill"), (0.1, 1, "across"),
                                          (0.1, -1, "across")])
 def test_direction_is_labelled_relative_to_downhill(dx, dy, label):
-    got, ang = S.direction_label(dx, dy)
+    got, ang = probe.direction_label(dx, dy)
     assert got == label
     assert ang == pytest.approx(math.degrees(math.atan2(dy, dx)))
 
 
 def test_tipping_edge_is_the_shared_edge():
-    edge, third = S.tipping_edge("TC-6", "TO-11")
+    edge, third = probe.tipping_edge("TC-6", "TO-11")
     d = robot_description()
     assert set(edge) == set(d.face("TC-6").nodes) & set(d.face("TO-11").nodes)
     assert third in d.face("TC-6").nodes and third not in edge
-    with pytest.raises(S.SearchError, match="share no edge"):
-        S.tipping_edge("TC-6", "TO-5")
+    with pytest.raises(probe.ProbeError, match="share no edge"):
+        probe.tipping_edge("TC-6", "TO-5")
 
 
 def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margin():
@@ -81,10 +88,10 @@ def test_a_robot_at_rest_has_its_com_inside_every_edge_and_a_roll_caps_the_margi
     b.configure({**P.design_values(), "start_face": "TC-6"})
     b.reset()
     for f in robot_description().neighbours("TC-6"):
-        edge, third = S.tipping_edge("TC-6", f)
-        assert S.edge_margin(ph, edge, third) < -0.01  # > 1 cm inside the support
+        edge, third = probe.tipping_edge("TC-6", f)
+        assert probe.edge_margin(ph, edge, third) < -0.01  # > 1 cm inside the support
     g = LIB.get(1)
-    p = S.probe_trial((g.delta, g.start_face, g.expected_face, P.design_values()))
+    p = probe.probe_trial((g.delta, g.start_face, g.expected_face, P.design_values()))
     assert p.outcome == "success" and p.face == g.expected_face
     assert 0.0 < p.margin < 1.0  # it tipped part-way through its stroke
 
@@ -96,16 +103,16 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
 
     g = LIB.get(10)
     sample = {"tendon_stiffness": 90.0, "equivalent_node_mass": 0.03, "slope": 0.1}
-    S.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
-    S.feasible_on(("TO-5", {"slope_direction": 1.5}))  # a field the design point leaves out
-    reused = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
+    probe.probe_trial((LIB.get(1).delta, "TC-6", LIB.get(1).expected_face, {"slope": 0.02}))
+    probe.feasible_on(("TO-5", {"slope_direction": 1.5}))  # a field the design point leaves out
+    reused = probe.probe_trial((g.delta, g.start_face, g.expected_face, sample))
     from tensegrity_eval.runtime import pool as runtime
 
     key = ("pybullet", ())
     old = runtime._TWINS.pop(key)
     try:
         runtime._TWINS[key] = TensegrityPhysics(SimConfig())
-        fresh = S.probe_trial((g.delta, g.start_face, g.expected_face, sample))
+        fresh = probe.probe_trial((g.delta, g.start_face, g.expected_face, sample))
     finally:
         runtime._TWINS[key].close()
         runtime._TWINS[key] = old
@@ -117,21 +124,21 @@ def test_search_samples_come_from_the_campaign_distribution_with_their_own_seed(
     from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.campaigns.analyses import plan
 
-    a = S.uncertainty_samples(20261212, 5)
+    a = probe.uncertainty_samples(20261212, 5)
     cfg = load_config("robustness", None, {"samples": 5, "gaits": [1]})
     assert a == [s.parameters for s in plan(cfg)]  # same sampler and marginals
-    assert S.uncertainty_samples(S.SearchSettings().seed, 5) != a
-    wide = S.uncertainty_samples(20261212, 200, std_factor=0.5)
-    narrow = S.uncertainty_samples(20261212, 200, std_factor=0.1)
+    assert probe.uncertainty_samples(search_settings.SearchSettings().seed, 5) != a
+    wide = probe.uncertainty_samples(20261212, 200, std_factor=0.5)
+    narrow = probe.uncertainty_samples(20261212, 200, std_factor=0.1)
     k = [s["tendon_stiffness"] for s in wide], [s["tendon_stiffness"] for s in narrow]
     assert np.std(k[0]) > 3 * np.std(k[1])
 
 
 def test_settings_refuse_an_evaluation_on_the_search_samples():
-    with pytest.raises(S.SearchError, match="eval_seed"):
-        S.SearchSettings(seed=5, eval_seed=5).validated()
-    with pytest.raises(S.SearchError, match="rungs"):
-        S.SearchSettings(samples=24, rungs=(3, 8, 12)).validated()
+    with pytest.raises(search_settings.SearchError, match="eval_seed"):
+        search_settings.SearchSettings(seed=5, eval_seed=5).validated()
+    with pytest.raises(search_settings.SearchError, match="rungs"):
+        search_settings.SearchSettings(samples=24, rungs=(3, 8, 12)).validated()
 
 
 def _meta(start, target, n, succ, gid):
@@ -154,7 +161,7 @@ def test_study_set_rolls_each_type_one_way_and_keeps_the_papers_ids():
                 if not (t == "TO-4" and n == 5):
                     meta.append(_meta(start, t, n, 20 if good else 10, gid))
                 gid += 1
-    lib = S.study_set(GaitLibrary(gaits), meta, {})
+    lib = library.study_set(GaitLibrary(gaits), meta, {})
     assert [g.gait_id for g in lib.gaits] == list(range(1, 19))
     assert {g.expected_face for g in lib.gaits[:9]} == {"TO-11"}  # TO-4 incomplete
     assert {g.expected_face for g in lib.gaits[9:]} == {"TC-2"}
@@ -164,11 +171,11 @@ def test_study_set_rolls_each_type_one_way_and_keeps_the_papers_ids():
 
 @pytest.mark.slow
 def test_search_is_reproducible_from_its_seed_on_any_number_of_workers():
-    tiny = S.SearchSettings(start_faces=("TC-6",), counts=(3,), screen=4, samples=2,
+    tiny = search_settings.SearchSettings(start_faces=("TC-6",), counts=(3,), screen=4, samples=2,
                             rungs=(1, 2), eval_samples=2, seed_sets=1, seed_fractions=(1.0,),
                             parents=1, children=1, race_cap=3)
-    a = S.run_search(tiny, progress=lambda m: None)
-    b = S.run_search(replace(tiny, workers=2), progress=lambda m: None)
+    a = racing.run_search(tiny, progress=lambda m: None)
+    b = racing.run_search(replace(tiny, workers=2), progress=lambda m: None)
     assert a.log == b.log
     assert [g.delta for g in a.directional.gaits] == [g.delta for g in b.directional.gaits]
     assert a.directional.gaits  # it found at least one direction from TC-6
@@ -176,7 +183,7 @@ def test_search_is_reproducible_from_its_seed_on_any_number_of_workers():
     for m in a.directional.provenance["gaits"]:
         assert m["necessity"] and "inert" not in m["necessity"]
     assert any(r["rung"] == "necessity" for r in a.log)
-    c = S.run_search(replace(tiny, seed=7, eval_seed=8), progress=lambda m: None)
+    c = racing.run_search(replace(tiny, seed=7, eval_seed=8), progress=lambda m: None)
     assert c.log != a.log
 
 
@@ -189,7 +196,7 @@ def test_shipped_libraries_were_searched_for_robustness_with_an_independent_chec
         m = meta[g.gait_id]
         assert m["search_samples"] >= 24
         assert m["evaluation"]["trials"] >= 40
-        assert all(abs(d) >= S.MIN_ACTUATION - 1e-9 for d in g.delta if d != 0.0)
+        assert all(abs(d) >= search_settings.MIN_ACTUATION - 1e-9 for d in g.delta if d != 0.0)
         assert m["evaluation"]["direction"] in ("downhill", "uphill", "across")
     study = {m["gait_id"]: m for m in LIB.provenance["base_gaits"]}
     for g in LIB.gaits:
@@ -209,10 +216,10 @@ def test_an_actuator_that_changes_nothing_is_refused_and_one_that_matters_is_kep
 
     old = GaitLibrary.load("v1-nested")
     g1, g7 = old.get(1), old.get(7)
-    c1 = S.Candidate("g1", g1.delta, g1.expected_face, "v1-nested")
-    c7 = S.Candidate("g7", g7.delta, g7.expected_face, "v1-nested")
+    c1 = racing.Candidate("g1", g1.delta, g1.expected_face, "v1-nested")
+    c7 = racing.Candidate("g7", g7.delta, g7.expected_face, "v1-nested")
     with Pool(1, executor=gait_executor_settings()) as pool:
-        S.necessity(pool, [c1, c7], "TC-6")
+        racing.necessity(pool, [c1, c7], "TC-6")
     assert c1.necessary is True
     assert "A6: needed" in c1.why  # without A6 gait 1 does not roll at all
     assert c7.necessary is False
@@ -232,13 +239,13 @@ class Judge:
         for delta, _start, target, params in tasks:
             self.tasks.append((delta, params))
             ok = delta[0] != 0.0 and (params.get("tilt", 0.0) <= 0.5 or delta[1] != 0.0)
-            out.append(S.Probe(target if ok else "TC-6", "success" if ok else "failure",
+            out.append(probe.Probe(target if ok else "TC-6", "success" if ok else "failure",
                                0.5 if ok else -0.5, 0.0, 0.0))
         return out
 
 
 def _cand(key, *used):
-    return S.Candidate(key, tuple(0.02 if i in used else 0.0 for i in range(6)), "TO-11", "x")
+    return racing.Candidate(key, tuple(0.02 if i in used else 0.0 for i in range(6)), "TO-11", "x")
 
 
 #: 8 planted samples; A2 matters on the 3 with tilt > 0.5
@@ -251,9 +258,9 @@ def test_the_design_rule_fills_the_budget_in_order_from_candidates_that_pass_it(
     sample; the one after them is never checked."""
     a, b, c, d, e = (_cand("a", 0), _cand("b", 0, 1), _cand("c", 0, 2), _cand("d", 0),
                      _cand("e", 0))
-    settings = replace(S.SearchSettings(), samples=8, rungs=(8,), rule="design", finalists=2)
+    settings = replace(search_settings.SearchSettings(), samples=8, rungs=(8,), rule="design", finalists=2)
     log: list[dict] = []
-    kept = S.select_finalists(Judge(), {"TO-11": [b, a, c, d, e]}, "TC-6", TILTS, settings,
+    kept = racing.select_finalists(Judge(), {"TO-11": [b, a, c, d, e]}, "TC-6", TILTS, settings,
                               log, "TC-6 n=1", 1)
     assert kept["TO-11"] == [a, d]  # tied on rate and margin: by key
     assert {len(x.probes) for x in kept["TO-11"]} == {8}
@@ -270,8 +277,8 @@ def test_the_outcome_rule_keeps_an_actuator_that_changes_k_outcomes_and_refuses_
     for k, kept_it in ((3, True), (4, False)):
         b = _cand("b", 0, 1)
         pool = Judge()
-        b.probes = pool.map(S.probe_trial, [(b.delta, "TC-6", "TO-11", s) for s in TILTS])
-        S.outcome_necessity(pool, [b], "TC-6", TILTS, k)
+        b.probes = pool.map(probe.probe_trial, [(b.delta, "TC-6", "TO-11", s) for s in TILTS])
+        racing.outcome_necessity(pool, [b], "TC-6", TILTS, k)
         assert b.necessary is kept_it, b.why
         assert "A2: " + ("changes 3 (3 lost, 0 gained" if kept_it
                          else "inert under uncertainty (3 lost, 0 gained") in b.why
@@ -282,21 +289,21 @@ def test_the_outcome_rule_checks_the_weakest_push_first_and_stops_at_an_inert_ac
     would change every outcome) is never left out -- the check stops there."""
     c = _cand("c", 0, 2)
     pool = Judge()
-    c.probes = pool.map(S.probe_trial, [(c.delta, "TC-6", "TO-11", s) for s in TILTS])
+    c.probes = pool.map(probe.probe_trial, [(c.delta, "TC-6", "TO-11", s) for s in TILTS])
     pool.tasks.clear()
-    S.outcome_necessity(pool, [c], "TC-6", TILTS, 1,
+    racing.outcome_necessity(pool, [c], "TC-6", TILTS, 1,
                         push={"TO-11": [0.5, 0.1, 0.01, 0.1, 0.1, 0.4]})
     assert c.necessary is False
     assert c.why == "A3: inert under uncertainty (0 lost, 0 gained of 8 without it); " \
                     "not checked: A1"
-    assert {delta for delta, _ in pool.tasks} == {S._without(c.delta, 2)}
+    assert {delta for delta, _ in pool.tasks} == {racing._without(c.delta, 2)}
 
 
 def test_without_a_rule_every_candidate_competes_on_the_full_set():
     a, b = _cand("a", 0, 1), _cand("b", 2)
-    settings = replace(S.SearchSettings(), samples=8, rungs=(8,), rule="none", finalists=3)
+    settings = replace(search_settings.SearchSettings(), samples=8, rungs=(8,), rule="none", finalists=3)
     log: list[dict] = []
-    kept = S.select_finalists(Judge(), {"TO-11": [b, a]}, "TC-6", TILTS, settings, log,
+    kept = racing.select_finalists(Judge(), {"TO-11": [b, a]}, "TC-6", TILTS, settings, log,
                               "TC-6 n=2", 2)
     # a rolls on all 8, b (no A1) on none: ranked by the full-set rate
     assert kept["TO-11"] == [a, b] and a.why == b.why == "no rule"
@@ -307,7 +314,7 @@ def test_without_a_rule_every_candidate_competes_on_the_full_set():
 def test_the_n_cell_is_seeded_with_the_n_minus_1_winner_plus_each_unused_actuator():
     prev = (0.056, 0.0, 0.0, -0.044, 0.0, -0.044)
     gain = np.array([0.565, -0.011, 0.014, -0.111, 0.003, -0.423])
-    seeds = S.nested_candidates(prev, gain, (1.0, 0.5))
+    seeds = seeding.nested_candidates(prev, gain, (1.0, 0.5))
     assert len(seeds) == 3 * 2
     for d in seeds:
         assert all(d[i] == prev[i] for i in (0, 3, 5))  # the winner, unchanged
@@ -328,7 +335,7 @@ def test_a_study_set_per_direction_is_written_for_every_direction_with_every_cou
             gaits.append(Gait(gid, start, target, tuple(d)))
             meta.append(_meta(start, target, n, 10, gid))
             gid += 1
-    sets = S.direction_sets(GaitLibrary(gaits), meta, {})
+    sets = library.direction_sets(GaitLibrary(gaits), meta, {})
     assert sorted(sets) == ["TC-6_TO-11", "TC-6_TO-6", "TO-5_TC-2"]
     assert [g.gait_id for g in sets["TC-6_TO-6"].gaits] == list(range(1, 10))
     assert {g.expected_face for g in sets["TC-6_TO-6"].gaits} == {"TO-6"}
@@ -337,28 +344,28 @@ def test_a_study_set_per_direction_is_written_for_every_direction_with_every_cou
 
 
 def test_settings_refuse_an_unknown_rule_and_a_k_beyond_the_samples():
-    with pytest.raises(S.SearchError, match="rule"):
-        S.SearchSettings(rule="strict").validated()
-    with pytest.raises(S.SearchError, match="outcome_k"):
-        S.SearchSettings(rule="outcome", outcome_k=25).validated()
+    with pytest.raises(search_settings.SearchError, match="rule"):
+        search_settings.SearchSettings(rule="strict").validated()
+    with pytest.raises(search_settings.SearchError, match="outcome_k"):
+        search_settings.SearchSettings(rule="outcome", outcome_k=25).validated()
     # k means nothing to the other rules: a one-sample search is fine there
-    S.SearchSettings(rule="design", samples=1, rungs=(1,)).validated()
+    search_settings.SearchSettings(rule="design", samples=1, rungs=(1,)).validated()
 
 
 def test_a_child_clipped_back_onto_its_parent_is_not_a_second_candidate():
     """At the stroke ends most of a child's noise is clipped away: a child equal to its
     parent (or to an earlier child) would take a second finalist's place."""
-    par = S.Candidate("p", S.project((S.DL_MAX, 0.0, 0.0, S.DL_MIN, 0.0, S.DL_MIN)),
-                      "TO-11", "x")
-    settings = replace(S.SearchSettings(), children=8, sigma=0.006)
-    a = S.children([par], settings, np.random.default_rng(2), {par.delta})
+    lo, hi = search_settings.DL_MIN, search_settings.DL_MAX
+    par = racing.Candidate("p", encoding.project((hi, 0.0, 0.0, lo, 0.0, lo)), "TO-11", "x")
+    settings = replace(search_settings.SearchSettings(), children=8, sigma=0.006)
+    a = racing.children([par], settings, np.random.default_rng(2), {par.delta})
     deltas = [c.delta for c in a]
     assert par.delta not in deltas and len(set(deltas)) == len(deltas)
     assert len(a) == 7  # one clipped back onto the parent (seed 2; each child: 1 in 8)
     # the noise is drawn for every child: the stream after it is the same either way
     r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
-    S.children([par], settings, r1, {par.delta})
-    S.children([par], settings, r2, set())
+    racing.children([par], settings, r1, {par.delta})
+    racing.children([par], settings, r2, set())
     assert r1.normal() == r2.normal()
 
 
@@ -374,7 +381,7 @@ def test_a_study_set_without_a_gait_for_some_n_keeps_the_ids_and_says_which_are_
             gaits.append(Gait(gid, start, target, tuple(d)))
             meta.append(_meta(start, target, n, 20 if target == "TC-1" else 10, gid))
             gid += 1
-    lib = S.study_set(GaitLibrary(gaits), meta, {})
+    lib = library.study_set(GaitLibrary(gaits), meta, {})
     # TC-1 scores best but has one n; TC-2 has the most counts, so it is the TO->TC direction
     assert [g.gait_id for g in lib.gaits] == list(range(1, 16))
     assert {g.expected_face for g in lib.gaits[9:]} == {"TC-2"}
@@ -384,11 +391,11 @@ def test_a_study_set_without_a_gait_for_some_n_keeps_the_ids_and_says_which_are_
 
 def test_nesting_finds_the_added_actuator_of_the_old_library_and_none_in_the_current_base_set():
     old = {(r["gait"], r["gait_plus_one"]): r
-           for r in S.nesting(GaitLibrary.load("v1-nested"))}
+           for r in library.nesting(GaitLibrary.load("v1-nested"))}
     # v1-nested's study gaits: gait 4 = gait 1 + A3 (lengths unchanged), 13 = 10 + A6
     assert old[(1, 4)]["extends"] and old[(1, 4)]["added"] == "A3"
     assert old[(10, 13)]["extends"] and old[(10, 13)]["added"] == "A6"
     current = {(r["gait"], r["gait_plus_one"]): r
-               for r in S.nesting(GaitLibrary.load("current"))}
+               for r in library.nesting(GaitLibrary.load("current"))}
     assert not current[(1, 4)]["extends"]
     assert not current[(10, 13)]["extends"]

@@ -19,7 +19,8 @@ import pytest
 
 from tensegrity_eval.analysis import convergence as C
 from tensegrity_eval.runtime import pool as runtime
-from tensegrity_eval.search import racing as S
+from tensegrity_eval.search import settings as search_settings
+from tensegrity_eval.trial import probe
 from tensegrity_eval.trial.backend import TwinBackend
 from tensegrity_eval.campaigns.loading import gait_executor_settings, load_config
 from tensegrity_eval.campaigns.analyses import plan
@@ -51,7 +52,7 @@ def _travels(spec, executor: ExecutorSettings) -> dict[str, float]:
     """The ground travel [m] of the same trial run as a search probe, a transition-model
     response and a convergence trial, each with ``executor`` in its trial context."""
     task = (spec.gait.delta, spec.gait.start_face, spec.gait.expected_face, spec.parameters)
-    p = runtime.in_context("pybullet", executor, S.probe_trial, task)
+    p = runtime.in_context("pybullet", executor, probe.probe_trial, task)
     r = runtime.in_context("pybullet", executor, response_trial, (spec.gait, 0.0, spec.parameters))
     c = runtime.in_context("pybullet", executor, C._run_one,
                            (0.004, spec.gait, 0, spec.parameters, "pybullet"))
@@ -77,7 +78,7 @@ def test_at_another_poll_the_same_trials_end_elsewhere(campaign_trial):
 def test_the_search_and_the_studies_take_their_settings_from_the_campaign_config():
     shipped = load_config("robustness").executor
     assert gait_executor_settings() == shipped == ExecutorSettings(poll=0.2, settle_timeout=15.0)
-    assert S.SearchSettings().executor == shipped
+    assert search_settings.SearchSettings().executor == shipped
     custom = load_config("robustness", overrides={"poll": 0.05, "settle_timeout": 9.0})
     assert custom.executor == ExecutorSettings(poll=0.05, settle_timeout=9.0)
 
@@ -129,7 +130,7 @@ def test_the_evaluation_package_has_no_import_circle_at_module_level():
 def test_a_local_campaign_runs_without_importing_rclpy(tmp_path):
     script = (
         "import sys\n"
-        "from tensegrity_eval.campaigns.campaign import load_config\n"
+        "from tensegrity_eval.campaigns.loading import load_config\n"
         "from tensegrity_eval.runtime.executors import run_executor\n"
         "if __name__ == '__main__':\n"
         "    cfg = load_config('robustness', overrides={'samples': 1, 'gaits': [1], 'workers': 1})\n"

@@ -22,7 +22,7 @@ from tensegrity_eval.trial.gait import Gait
 def magnitude_sweep(cfg: StudyConfig, pool, per_sample: dict | None = None) -> list[dict]:
     """Success rate of every base gait for each std factor (in-process twin). The
     per-sample outcomes go to ``per_sample[(std_factor, gait_id)]`` when given."""
-    from tensegrity_eval.search.racing import evaluate, uncertainty_samples
+    from tensegrity_eval.trial.probe import evaluate, uncertainty_samples
 
     rows = []
     for f in cfg.std_factors:
@@ -56,7 +56,7 @@ def sobol_problem(names: Sequence[str] = PARAMETERS,
 def twin_outputs(pool, gait: Gait):
     """The study's model for Sobol' indices: run ``gait`` on each parameter set in the
     in-process twin; returns (success 0/1, travel [m], outcome) per set."""
-    from tensegrity_eval.search.racing import probe_trial
+    from tensegrity_eval.trial.probe import probe_trial
 
     def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
         probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
@@ -129,7 +129,7 @@ def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
     """One-at-a-time p10/p90 runs of ``gait`` (the campaign's sensitivity design):
     per parameter the travel swing |travel(p90) - travel(p10)| [m] and the successes."""
     from tensegrity_eval.campaigns.sampling import buildable, default_marginals, percentile_values
-    from tensegrity_eval.search.racing import probe_trial
+    from tensegrity_eval.trial.probe import probe_trial
 
     pv = percentile_values(default_marginals(), [10, 90])
     tasks, keys = [], []
@@ -170,7 +170,7 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
     rows in decreasing swing. A sample that cannot stand counts as a failure."""
     from tensegrity_eval.campaigns.sampling import (buildable, default_marginals,
                                                     percentile_values)
-    from tensegrity_eval.search.racing import probe_trial
+    from tensegrity_eval.trial.probe import probe_trial
 
     factors = _analysis_factors(factors)
     marg = factor_marginals(factors, marginals)

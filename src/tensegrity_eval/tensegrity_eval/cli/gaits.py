@@ -89,9 +89,10 @@ def run_search(args) -> int:
 
     from tensegrity_eval.runtime.executors import ExecutorError
     from tensegrity_eval.trial.gait import default_library_path
-    from tensegrity_eval.search.racing import (SearchError, SearchSettings, budget_summary,
-                                               necessity_summary, nesting_markdown,
-                                               rung_summary, run_search)
+    from tensegrity_eval.search.settings import SearchError, SearchSettings
+    from tensegrity_eval.search.library import (budget_summary, necessity_summary,
+                                                nesting_markdown, rung_summary)
+    from tensegrity_eval.search.racing import run_search
 
     s = SearchSettings()
     try:

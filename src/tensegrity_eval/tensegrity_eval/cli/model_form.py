@@ -60,7 +60,7 @@ def run(args) -> int:
     from tensegrity_eval.campaigns.loading import gait_executor_settings, load_config
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
     from tensegrity_eval.runtime.pool import Pool
-    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.probe import uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
 
     def bad(msg: str) -> int:

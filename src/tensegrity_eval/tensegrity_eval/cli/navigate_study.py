@@ -45,7 +45,7 @@ def run(args) -> int:
     from tensegrity_eval.planning.planner import PlannerError
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
-    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.probe import uncertainty_samples
 
     path = args.model or str(default_model_path())
     try:

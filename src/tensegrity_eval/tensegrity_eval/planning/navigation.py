@@ -248,7 +248,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
     from tensegrity_eval.trial.backend import BackendError, TwinBackend
     from tensegrity_eval.runtime.pool import executor_settings, twin
-    from tensegrity_eval.search.racing import place
+    from tensegrity_eval.trial.probe import place
 
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:

@@ -447,7 +447,7 @@ def model_samples(seed: int, n: int, slope: float) -> list[dict[str, float]]:
     slope shifted by ``slope`` - the design slope (the transition model's samples)."""
     from tensegrity_msgs_py import parameters as P
 
-    from tensegrity_eval.search.racing import uncertainty_samples
+    from tensegrity_eval.trial.probe import uncertainty_samples
 
     shift = slope - P.design_values()["slope"]
     return [{**s, "slope": s["slope"] + shift} for s in uncertainty_samples(seed, n)]
