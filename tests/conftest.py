@@ -140,7 +140,8 @@ def model():
     import math
 
     from tensegrity_eval.trial.gait import Gait
-    from tensegrity_eval.planning.planner import GaitResponse, TransitionModel, response_trial
+    from tensegrity_eval.planning.model import GaitResponse, TransitionModel
+    from tensegrity_eval.planning.measure import response_trial
     from tensegrity_msgs_py import parameters as P
 
     dirs = (0.0, math.pi / 2, math.pi, -math.pi / 2)

@@ -14,7 +14,8 @@ from tensegrity_eval.campaigns.campaign import TAINTED_DIR, load_outcomes
 from tensegrity_eval.campaigns.config import CampaignError
 from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
-from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
+from tensegrity_eval.logs.errors import LogError
+from tensegrity_eval.logs.mcaplog import trial_files, validate_trial_file
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.physics import TensegrityPhysics
 

@@ -62,7 +62,7 @@ def test_a_search_result_saves_its_libraries_and_log(tmp_path, with_study):
 
 def test_the_transition_models_samples_are_the_campaigns_on_the_models_slope():
     from tensegrity_msgs_py import parameters as P
-    from tensegrity_eval.planning.planner import model_samples
+    from tensegrity_eval.planning.measure import model_samples
     from tensegrity_eval.trial.probe import uncertainty_samples
 
     slope = math.radians(8.0)

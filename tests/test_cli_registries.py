@@ -13,7 +13,7 @@ import pytest
 
 from tensegrity_eval.campaigns import analyses, config as campaign_config, loading, plans
 from tensegrity_eval.runtime import executors
-from tensegrity_eval.planning import planner
+from tensegrity_eval.planning import model as transition_model, planner
 from tensegrity_eval.cli import COMMANDS, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,7 +126,7 @@ def test_a_registered_objective_is_a_choice_of_the_navigator_nodes_objective(dum
 def _model_and_start():
     from tensegrity_eval.nodes.navigator_node import default_model_path
 
-    return (planner.TransitionModel.load(default_model_path()),
+    return (transition_model.TransitionModel.load(default_model_path()),
             planner.State("TC-6", 0.0, (0.0, 0.0)))
 
 

@@ -56,7 +56,7 @@ def test_a_scheduler_without_the_dask_executor_is_a_usage_error():
 @pytest.mark.slow
 def test_search_trials_on_a_dask_cluster_equal_the_local_ones():
     from tensegrity_eval.trial.gait import Gait
-    from tensegrity_eval.planning.planner import response_trial
+    from tensegrity_eval.planning.measure import response_trial
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_msgs_py import parameters as P
 
@@ -89,7 +89,7 @@ def _plain(msg):
 
 
 def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
-    """Every message an in-process trial logs, encoded by mcaplog.cdr_bytes, is byte for
+    """Every message an in-process trial logs, encoded by ros2msg.cdr_bytes, is byte for
     byte what mcap-ros2-support's encoder makes of it (zero padding, payload padded to
     4 bytes), for the markers of a face and of no face too; and what rclpy's serialiser
     makes of it once its padding is zeroed."""
@@ -101,7 +101,7 @@ def test_in_process_log_bytes_equal_an_independent_cdr_encoder():
     from tensegrity_sim.broadcast import Broadcast
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
-    from tensegrity_eval.logs.mcaplog import cdr_bytes, rclpy_cdr_bytes, ros2msg_schema
+    from tensegrity_eval.logs.ros2msg import cdr_bytes, rclpy_cdr_bytes, ros2msg_schema
 
     with TensegrityPhysics(SimConfig()) as ph:
         ph.run(0.1)
@@ -152,7 +152,7 @@ def _edge_messages():
 
 @pytest.mark.parametrize("kind, msg", _edge_messages(), ids=lambda v: str(v)[:40])
 def test_the_direct_encoder_writes_rclpys_bytes_for_every_kind_of_field(kind, msg):
-    from tensegrity_eval.logs.mcaplog import cdr_bytes, rclpy_cdr_bytes
+    from tensegrity_eval.logs.ros2msg import cdr_bytes, rclpy_cdr_bytes
 
     assert cdr_bytes(msg, kind) == rclpy_cdr_bytes(msg, kind)
 
@@ -184,7 +184,7 @@ def test_a_broadcast_builds_only_the_wanted_topics_with_the_same_messages_and_ma
     from tensegrity_sim.broadcast import Broadcast
     from tensegrity_sim.config import SimConfig
     from tensegrity_sim.physics import TensegrityPhysics
-    from tensegrity_eval.logs.mcaplog import cdr_bytes
+    from tensegrity_eval.logs.ros2msg import cdr_bytes
 
     logged = {I.ACTUATOR_STATE_TOPIC, I.ROBOT_STATE_TOPIC}
     full, part = Broadcast(), Broadcast()

@@ -173,7 +173,7 @@ def test_a_log_in_the_earlier_layout_still_reads_and_replays_in_its_namespace(tm
     from mcap.writer import CompressionType, Writer
     from rclpy.serialization import serialize_message
 
-    from tensegrity_eval.logs.mcaplog import ros2msg_schema
+    from tensegrity_eval.logs.ros2msg import ros2msg_schema
     from tensegrity_eval.logs.replay import replay_topics
     from tensegrity_msgs_py.conversions import actuator_state_to_msg, trial_to_metadata
 

@@ -30,7 +30,7 @@ def _write_earlier_layout(path, messages, record, extra):
     (topic, type, cdr, stamp ns)."""
     from mcap.writer import CompressionType, Writer
 
-    from tensegrity_eval.logs.mcaplog import ros2msg_schema
+    from tensegrity_eval.logs.ros2msg import ros2msg_schema
     from tensegrity_msgs_py.conversions import trial_to_metadata
 
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from tensegrity_eval.trial.gait import Gait
-from tensegrity_eval.planning.planner import (GaitResponse, PlannerError, PlannerSettings, State,
-                                     TransitionModel, heading, plan)
+from tensegrity_eval.planning.model import GaitResponse, PlannerError, TransitionModel, heading
+from tensegrity_eval.planning.planner import PlannerSettings, State, plan
 from tensegrity_msgs_py.symmetry import element_mapping
 
 DIRS = (0.0, math.pi / 2, math.pi, -math.pi / 2)

@@ -11,8 +11,8 @@ import pytest
 
 from tensegrity_eval.planning.navigation import STUDY_PLANNER
 from tensegrity_eval.nodes.navigator_node import default_model_path
-from tensegrity_eval.planning.planner import (PlannerError, PlannerSettings, SearchProgress, State,
-                                     TransitionModel, plan)
+from tensegrity_eval.planning.model import PlannerError, TransitionModel
+from tensegrity_eval.planning.planner import PlannerSettings, SearchProgress, State, plan
 
 FAR = (-6.0, 3.0)  # 6.7 m uphill and across: far beyond what the search reaches
 START = State("TC-6", 0.0, (0.0, 0.0))

@@ -26,7 +26,7 @@ from tensegrity_eval.campaigns.loading import gait_executor_settings, load_confi
 from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.campaign import run_campaign_trial
 from tensegrity_eval.trial.executor import ExecutorSettings
-from tensegrity_eval.planning.planner import response_trial
+from tensegrity_eval.planning.measure import response_trial
 
 PKG = Path(__file__).resolve().parents[1] / "src" / "tensegrity_eval" / "tensegrity_eval"
 #: Not the campaign's poll (0.2 s): the search's and the model's before issue 22.

@@ -6,15 +6,20 @@ how many samples a rate's interval needs. Numbers only: :mod:`.study_report` wri
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialOutcome
 
 from tensegrity_eval.analysis.stats import wilson_interval
-from tensegrity_eval.analysis.study_config import PARAMETERS, StudyConfig, StudyConfigError
+from tensegrity_eval.analysis.study_config import (PARAMETERS, StudyConfig, StudyConfigError,
+                                                   load_study_config)
+from tensegrity_eval.campaigns.loading import gait_executor_settings
+from tensegrity_eval.runtime.pool import Pool
 from tensegrity_eval.trial.gait import Gait
 
 
@@ -339,3 +344,26 @@ def samples_needed(rate: float, halfwidth: float, limit: int = 10000) -> int:
         if (hi - lo) / 2 <= halfwidth:
             return n
     return limit
+
+
+def run_model_form(gait: Gait, samples: Sequence[Mapping[str, float]], factors: Sequence[str],
+                   marginals: Mapping[str, Any], workers: int, sobol: int = 0, groups: int = 0,
+                   progress: bool = True) -> tuple[dict, dict | None, dict | None]:
+    """``tensegrity-eval model-form``'s analyses of ``gait`` on a pool of ``workers``:
+    (the model-form tornado on ``samples``, its Sobol' indices with a design of
+    ``sobol`` base samples or None, the grouped indices with ``groups`` or None), each
+    factor drawn from ``marginals`` where given (the factors' defaults else)."""
+    sob = grp = None
+    total = model_form_trials(len(samples), factors, sobol=sobol, groups=groups)
+    with tqdm(total=total, desc=f"model-form gait {gait.gait_id}", unit="trial",
+              dynamic_ncols=True, disable=not progress) as bar, \
+            Pool(workers, executor=gait_executor_settings(), progress=bar.update) as pool:
+        tor = model_form_tornado(pool, gait, samples, factors, marginals=marginals)
+        if sobol:
+            cfg = replace(load_study_config(), sobol_n=sobol, sobol_n_start=sobol)
+            sob = model_form_sobol(cfg, pool, gait, factors, say=bar.write, marginals=marginals)
+        if groups:
+            cfg = replace(load_study_config(), sobol_n=groups, sobol_n_start=groups)
+            grp = model_form_group_sobol(cfg, pool, gait, factors, say=bar.write,
+                                         marginals=marginals)
+    return tor, sob, grp

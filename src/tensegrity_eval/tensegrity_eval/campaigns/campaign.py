@@ -23,8 +23,9 @@ from tensegrity_eval import code_version
 from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.config import CampaignConfig
 from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, trial_extra, trial_values
-from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, TrialLog, quarantine, trial_files,
+from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, TrialLog, quarantine, trial_files,
                                           validate_trial_file)
+from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.trial.backend import (FAULT_CLASSES, Diverged, ForeignTraffic, RobotChanged,
                                            RobotFault, fault_reason)
 from tensegrity_eval.trial.executor import TrialResult

@@ -102,7 +102,7 @@ def _campaign(args, config, out: str) -> int:
     from tensegrity_eval.campaigns.analyses import ANALYSES
     from tensegrity_eval.campaigns.config import CampaignError
     from tensegrity_eval.runtime.executors import EXECUTORS, ExecutorError, run_executor
-    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.logs.errors import LogError
     from tensegrity_eval.runtime.runner import EvalError
 
     from tensegrity_eval.campaigns.campaign import warn_unstable

@@ -91,7 +91,7 @@ def goal(text: str) -> tuple[float, float]:
 def model(path: str | None):
     """The transition model at ``path`` (None: the packaged one)."""
     from tensegrity_eval.nodes.navigator_node import default_model_path
-    from tensegrity_eval.planning.planner import TransitionModel
+    from tensegrity_eval.planning.model import TransitionModel
 
     return TransitionModel.load(path or default_model_path())
 

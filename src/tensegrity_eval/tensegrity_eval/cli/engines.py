@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from tensegrity_eval import code_version
     from tensegrity_eval.analysis.crossengine import CrossEngineError, write
-    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.logs.errors import LogError
 
     header = (args.header or f"Produced by `tensegrity-eval engines {args.a} {args.b} --out "
               f"{args.out}` at commit {code_version()}.")

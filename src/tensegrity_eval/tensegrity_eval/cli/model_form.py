@@ -45,23 +45,17 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from dataclasses import replace
     from pathlib import Path
 
-    from tqdm import tqdm
-
     from tensegrity_eval import code_version
-    from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
-    from tensegrity_eval.analysis.sensitivity import (factor_marginals, model_form_group_sobol,
-                                                      model_form_sobol, model_form_tornado,
-                                                      model_form_trials)
+    from tensegrity_eval.analysis.sensitivity import factor_marginals, run_model_form
+    from tensegrity_eval.analysis.study_config import StudyConfigError
     from tensegrity_eval.analysis.study_report import group_markdown, model_form_markdown
     from tensegrity_eval.campaigns.config import CampaignConfigError
-    from tensegrity_eval.campaigns.loading import gait_executor_settings, load_config
+    from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
-    from tensegrity_eval.runtime.pool import Pool
-    from tensegrity_eval.trial.probe import uncertainty_samples
     from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+    from tensegrity_eval.trial.probe import uncertainty_samples
 
     def bad(msg: str) -> int:
         print(f"tensegrity-eval model-form: {msg}", file=sys.stderr)
@@ -92,23 +86,10 @@ def run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     samples = uncertainty_samples(args.seed, args.samples)
     t0 = time.perf_counter()
-    sob = grp = None
     try:
-        total = model_form_trials(args.samples, factors, sobol=args.sobol, groups=args.groups)
-        with tqdm(total=total, desc=f"model-form gait {gait.gait_id}", unit="trial",
-                  dynamic_ncols=True, disable=args.no_progress) as bar, \
-                Pool(args.workers, executor=gait_executor_settings(), progress=bar.update) as pool:
-            say = bar.write
-            tor = model_form_tornado(pool, gait, samples, factors, marginals=marginals)
-            if args.sobol:
-                cfg = replace(load_study_config(), sobol_n=args.sobol, sobol_n_start=args.sobol)
-                sob = model_form_sobol(cfg, pool, gait, factors, say=say,
-                                       marginals=marginals)
-            if args.groups:
-                cfg = replace(load_study_config(), sobol_n=args.groups,
-                              sobol_n_start=args.groups)
-                grp = model_form_group_sobol(cfg, pool, gait, factors, say=say,
-                                             marginals=marginals)
+        tor, sob, grp = run_model_form(gait, samples, factors, marginals, args.workers,
+                                       sobol=args.sobol, groups=args.groups,
+                                       progress=not args.no_progress)
     except StudyConfigError as e:
         return bad(str(e))
     wall = time.perf_counter() - t0

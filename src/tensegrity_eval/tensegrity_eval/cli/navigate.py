@@ -59,7 +59,8 @@ def run(args) -> int:
 def _navigate(args) -> int:
     from tensegrity_eval.runtime.runner import EvalError
     from tensegrity_eval.nodes.navigator_node import run_navigation
-    from tensegrity_eval.planning.planner import PlannerError, PlannerSettings, State, check_goal
+    from tensegrity_eval.planning.model import PlannerError
+    from tensegrity_eval.planning.planner import PlannerSettings, State, check_goal
 
     try:
         tm = model(args.model)

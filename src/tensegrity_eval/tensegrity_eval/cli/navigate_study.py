@@ -42,7 +42,7 @@ def run(args) -> int:
     from tensegrity_eval.planning.navigation import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
                               write_study)
     from tensegrity_eval.nodes.navigator_node import default_model_path
-    from tensegrity_eval.planning.planner import PlannerError
+    from tensegrity_eval.planning.model import PlannerError
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
     from tensegrity_eval.trial.probe import uncertainty_samples

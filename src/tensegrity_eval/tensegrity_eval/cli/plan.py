@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import math
 
-    from tensegrity_eval.planning.planner import OBJECTIVES, PlannerError, PlannerSettings, State, placement, plan
+    from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings, State, plan
+    from tensegrity_eval.planning.model import PlannerError, placement
 
     try:
         tm = model(args.model)

@@ -1,5 +1,5 @@
 """``tensegrity-eval plan-model``: the transition model of the directional gaits,
-measured on the twin (:func:`..planner.measure_model`, docs/navigation.md)."""
+measured on the twin (:func:`..planning.measure.measure_model`, docs/navigation.md)."""
 from __future__ import annotations
 
 import os
@@ -37,7 +37,7 @@ def run(args) -> int:
     from tensegrity_eval import code_version
     from tensegrity_eval.trial.gait import (GaitError, GaitLibrary, default_library_path,
                                             library_path)
-    from tensegrity_eval.planning.planner import measure_model, model_samples
+    from tensegrity_eval.planning.measure import measure_model, model_samples
     from tensegrity_eval.campaigns.loading import gait_executor_settings
     from tensegrity_eval.runtime.pool import Pool
 

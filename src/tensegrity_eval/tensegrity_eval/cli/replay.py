@@ -20,7 +20,7 @@ def run(args) -> int:
 
     from tensegrity_msgs_py.stop import ensure_rclpy
 
-    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.logs.errors import LogError
     from tensegrity_eval.logs.replay import replay
 
     own = ensure_rclpy()

@@ -57,7 +57,8 @@ def _read(directory: Path, findings: bool) -> _Logs:
     leaves the folder as it was."""
     from tensegrity_eval.analysis import findings as F
     from tensegrity_eval.campaigns.plans import LoggedTrial
-    from tensegrity_eval.logs.mcaplog import LogError, trial_files, validate_trial_file
+    from tensegrity_eval.logs.errors import LogError
+    from tensegrity_eval.logs.mcaplog import trial_files, validate_trial_file
 
     trials = directory / "trials"
     if not trials.is_dir():

@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from tensegrity_eval.campaigns.config import CampaignConfigError, CampaignError
     from tensegrity_eval.runtime.runner import EvalError
-    from tensegrity_eval.logs.mcaplog import LogError
+    from tensegrity_eval.logs.errors import LogError
     from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
     from tensegrity_eval.analysis.study import run_study
 

@@ -40,7 +40,8 @@ def _topic_is(topic: str, name: str) -> bool:
 
 
 def load_frames(path: str | Path) -> TrialFrames:
-    from tensegrity_eval.logs.mcaplog import LogError, iter_messages, read_trial_metadata
+    from tensegrity_eval.logs.errors import LogError
+    from tensegrity_eval.logs.mcaplog import iter_messages, read_trial_metadata
 
     try:
         record, _extra = read_trial_metadata(path)

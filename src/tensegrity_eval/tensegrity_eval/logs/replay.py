@@ -6,8 +6,9 @@ from pathlib import Path
 
 from tensegrity_msgs_py.ros import message_class
 
-from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, LogError, channel_types, iter_messages,
-                      read_trial_metadata, relative_topic)
+from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, channel_types, iter_messages,
+                                          read_trial_metadata, relative_topic)
+from tensegrity_eval.logs.errors import LogError
 
 
 def _qos(topic: str):

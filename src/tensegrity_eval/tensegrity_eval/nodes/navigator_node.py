@@ -28,7 +28,8 @@ from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.planning.navigation import NavigationResult, navigate
-from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings, TransitionModel
+from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings
+from tensegrity_eval.planning.model import TransitionModel
 from tensegrity_sim.registry import DEFAULT_ENGINE
 
 
@@ -305,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
     from tensegrity_eval.runtime.graph import robot_backends
-    from tensegrity_eval.planning.planner import PlannerError
+    from tensegrity_eval.planning.model import PlannerError
 
     stop = init_rclpy(args)
     node = rclpy.create_node("navigator")

@@ -16,7 +16,7 @@ centroid are measured. The physical robot has no position sensor (its IMU gives 
 face, not where it is): without node positions the state is *dead-reckoned* -- the face
 is observed, heading and position are the model's prediction for the gait that ran and
 the face it landed on (the expected face, or one of the ends its failures were measured
-to reach, :class:`~tensegrity_eval.planning.planner.Landing`). A face the model has no prediction
+to reach, :class:`~tensegrity_eval.planning.model.Landing`). A face the model has no prediction
 for ends the run with that reason: where the robot is is then unknown.
 """
 from __future__ import annotations
@@ -37,8 +37,8 @@ from tensegrity_eval.trial.backend import BackendError, LinkLost
 from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.trial.run import Trial, run_trial
-from tensegrity_eval.planning.planner import (OBJECTIVES, Plan, PlannerError, PlannerSettings, State, Step,
-                      Transition, TransitionModel, heading, plan)
+from tensegrity_eval.planning.planner import OBJECTIVES, Plan, PlannerSettings, State, Step, plan
+from tensegrity_eval.planning.model import PlannerError, Transition, TransitionModel, heading
 
 
 @dataclass

@@ -196,7 +196,7 @@ class TwinBackend:
     def _write(self, topic: str, msg, ns: int) -> None:
         from tensegrity_msgs_py.ros import interface, topic_qos
 
-        from tensegrity_eval.logs.mcaplog import cdr_bytes
+        from tensegrity_eval.logs.ros2msg import cdr_bytes
 
         kind = interface(topic).type
         self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns)

@@ -12,7 +12,6 @@ they need has arrived.
 """
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from typing import Any, Callable, Mapping
@@ -30,69 +29,17 @@ from std_srvs.srv import Trigger
 from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
-from tensegrity_msgs_py.ros import interface, message_class, quiet_publisher_events, topic_qos
+from tensegrity_msgs_py.ros import quiet_publisher_events
 # a campaign interrupted while this backend waited: the trial is cut short, never logged
 from tensegrity_msgs_py.stop import Interrupted
 
+from tensegrity_eval.trial.ros_watch import RobotWatch
+from tensegrity_eval.trial.ros_wire import (STATE_STREAMS, LogFn, header_stamp_ns, markers_stamp_ns,
+                                            param_value, recorder_qos)
 from tensegrity_eval.trial.backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
                       RobotChanged, RobotFault)
 
-#: Topics a trial log records from the robot's namespace (logged under their fully
-#: qualified names, ``/<namespace>/actuator_state``). Our own commands are recorded
-#: as they come back over DDS, as `ros2 bag record` would (rclpy's serialize_message
-#: leaves uninitialised trailing bytes; DDS samples do not).
-LOGGED_TOPICS = I.LOGGED_TOPICS
-#: (topic as logged, ROS type name, message class, QoS), from the interface table.
-STATE_STREAMS = tuple((t, interface(t).type, message_class(interface(t).type), topic_qos(t))
-                      for t in LOGGED_TOPICS)
-DIAGNOSTICS_TYPE = interface(I.DIAGNOSTICS_TOPIC).type
-
-LogFn = Callable[[str, str, I.QosSpec, bytes, int], None]
-#: Subscriber history of the logger: deep, like rosbag2's recorder, so a slow Python
-#: callback thread never makes DDS drop a sample (the writer's QoS is what is logged).
-RECORDER_DEPTH = 1000
-
-
-def _recorder_qos(qos: I.QosSpec):
-    return I.QosSpec(qos.reliability, qos.durability, RECORDER_DEPTH).to_rclpy()
-
-
-def header_stamp_ns(data: bytes) -> int:
-    """The std_msgs/Header stamp that opens JointState and DiagnosticArray, read from the
-    CDR bytes (4-byte encapsulation header, then int32 sec and uint32 nanosec)."""
-    fmt = "<iI" if data[1] & 1 else ">iI"
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nsec
-
-
-def markers_stamp_ns(data: bytes) -> int | None:
-    """The header stamp of the first marker of a MarkerArray (after the 4-byte sequence
-    length), None for an empty array (the sim node stamps every marker with its state's
-    time)."""
-    little = data[1] & 1
-    if len(data) < 16 or struct.unpack_from("<I" if little else ">I", data, 4)[0] == 0:
-        return None
-    sec, nsec = struct.unpack_from("<iI" if little else ">iI", data, 8)
-    return sec * 1_000_000_000 + nsec
-
-
-def _param_value(v: Any) -> ParameterValue:
-    if isinstance(v, bool):
-        return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
-    if isinstance(v, int):
-        return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
-    if isinstance(v, float):
-        return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
-    if isinstance(v, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
-    raise BackendError(f"unsupported parameter value {v!r}")
-
-
-#: The node name the graph reports for an endpoint whose node is not discovered yet.
-_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
-
-
-class RosBackend:
+class RosBackend(RobotWatch):
     """Drives one robot node (``<namespace>/<node_name>``) through its interfaces."""
 
     def __init__(self, node: Node, namespace: str, node_name: str = "sim_node", kind: str = "sim",
@@ -117,10 +64,10 @@ class RosBackend:
         self._diag_prefix = self.target
         for topic, tname, cls, qos in STATE_STREAMS:
             node.create_subscription(cls, f"{self.ns}/{topic}",
-                                     self._make_cb(topic, tname, cls, qos), _recorder_qos(qos),
+                                     self._make_cb(topic, tname, cls, qos), recorder_qos(qos),
                                      raw=True)
         node.create_subscription(DiagnosticArray, I.DIAGNOSTICS_TOPIC, self._on_diagnostics,
-                                 _recorder_qos(I.DIAGNOSTICS_QOS), raw=True)
+                                 recorder_qos(I.DIAGNOSTICS_QOS), raw=True)
         self._pub = node.create_publisher(JointState, f"{self.ns}/{I.ACTUATOR_COMMAND_TOPIC}",
                                           I.COMMAND_QOS.to_rclpy(),
                                           event_callbacks=quiet_publisher_events())
@@ -232,172 +179,17 @@ class RosBackend:
             self._cache[topic] = (stamp, value)
         return value
 
-    def _on_diagnostics(self, data: bytes) -> None:
-        log = self.log
-        msg = deserialize_message(data, DiagnosticArray)
-        mine = [s for s in msg.status if s.name.startswith(self._diag_prefix)]
-        for s in mine:
-            if s.name == f"{self.target}: link":  # another robot on its port, or not (now)
-                with self._cv:
-                    self._other_robot = s.message if I.OTHER_ROBOT in s.message else None
-                    self._cv.notify_all()
-            if I.is_rejection(s.message) and I.NOT_ACTIVE in s.message:
-                with self._cv:
-                    self._not_active = s.message
-                    self._cv.notify_all()
-            elif I.is_rejection(s.message):
-                with self._cv:
-                    self._rejection = s.message
-                    self._cv.notify_all()
-            elif s.message.startswith(I.DIVERGED):
-                with self._cv:
-                    self._diverged = s.message
-                    self._cv.notify_all()
-        stamp = C.ns_from_time(msg.header.stamp)
-        if mine and log is not None and self._window[0] <= stamp <= self._window[1]:
-            log(I.DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE, I.DIAGNOSTICS_QOS, data, stamp)
 
-    # ---- whose commands reach the robot ------------------------------------------------
-    @staticmethod
-    def _command_key(msg: JointState) -> tuple:
-        """What identifies a command on the wire: stamp, names, targets and speeds (rclpy's
-        serialize_message may leave trailing bytes that the DDS sample has not)."""
-        return (msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.name),
-                tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
 
-    def _take_own(self, data: bytes) -> bool:
-        """Whether ``data`` (a command seen on the robot's command topic) is one this
-        backend published during the trial (each of ours is matched once). Call with
-        the condition held."""
-        try:
-            key = self._command_key(deserialize_message(data, JointState))
-        except Exception:  # noqa: BLE001 - undecodable: certainly not ours
-            return False
-        n = self._own.get(key, 0)
-        if n <= 0:
-            return False
-        self._own[key] = n - 1
-        return True
 
-    def take_foreign(self) -> list[tuple[int, bytes]]:
-        """The commands not published by this backend that reached the robot's command
-        topic during the last trial, as (robot time ns, CDR bytes); cleared."""
-        with self._cv:
-            out, self._foreign = self._foreign, []
-        return out
 
-    def foreign_text(self, commands: list[tuple[int, bytes]]) -> str:
-        """Why a trial with ``commands`` from others is tainted, naming who publishes."""
-        who = self.foreign_publishers(topics=(I.ACTUATOR_COMMAND_TOPIC,), settle=0.5)
-        return (f"{len(commands)} actuator command(s) not sent by this campaign reached "
-                f"{self.ns or '/'} during the trial (publishers on its command topic: "
-                f"{', '.join(who) if who else 'gone by the end of the trial'}); the trial "
-                "is tainted and runs again")
 
-    def _check_foreign(self) -> None:
-        """During a trial: a command of another publisher ends the trial at once."""
-        if self._foreign:
-            raise ForeignTraffic(self.foreign_text(list(self._foreign)))
 
-    # ---- events of the robot that interrupt a trial ----------------------------------------
-    def _epochs_in_trial(self) -> dict[str, int]:
-        """What interrupted the robot since the trial began (a watchdog stop, a link drop
-        and reconnect, a firmware restart, a lifecycle change, a restart of the robot
-        node: :func:`~tensegrity_msgs_py.interfaces.interruptions`), by how often; the
-        first state with counts is the trial's base. Call with the condition held."""
-        try:
-            rs = self.robot_state()
-        except Exception:  # noqa: BLE001 - a malformed state is not ours to judge here
-            return {}
-        if rs is None or not rs.epochs():
-            return {}
-        if self._epochs_at_begin is None:
-            self._epochs_at_begin = rs
-            return {}
-        return I.interruptions(self._epochs_at_begin, rs)
 
-    def _check_epochs(self) -> None:
-        """During a trial: an event that interrupted the robot ends the trial at once."""
-        events = self._epochs_in_trial()
-        if events:
-            raise RobotFault(self.epochs_text(events))
 
-    def epochs_text(self, events: Mapping[str, int]) -> str:
-        """Why a trial during which ``events`` (count by EPOCH_COUNTS key) happened is
-        tainted."""
-        what = ", ".join(f"{n} {I.INTERRUPTIONS[k][0]}" for k, n in events.items())
-        how = "; ".join(I.INTERRUPTIONS[k][1] for k in events)
-        return (f"{what} of {self.ns or '/'} during the trial ({how}); the trial is tainted "
-                "and runs again")
 
-    def take_robot_fault(self) -> str | None:
-        """Why the last trial was interrupted by the robot, whatever its outcome looked
-        like (None: it was not): an event of EPOCH_COUNTS during it (the robot's state up
-        to the end of the trial, which :meth:`end_log` waits for), or a command refused
-        because the robot's actuators were not enabled; cleared."""
-        with self._cv:
-            events = self._epochs_in_trial() if self._epochs_at_begin is not None else {}
-            self._epochs_at_begin = None
-            refused, self._not_active = self._not_active, None
-        if events:
-            return self.epochs_text(events)
-        if refused is not None:
-            return f"{self.target} refused a command: {refused}"
-        return None
 
-    def wait_active(self, timeout: float) -> bool:
-        """Wait (up to ``timeout`` s) until the robot node is in its active lifecycle
-        state -- a deactivated hardware node is paused by its operator -- asking its
-        ``get_state`` service, and until a robot state it published since says so too
-        (:attr:`~tensegrity_msgs_py.interfaces.RobotState.node_active`: the next trial's
-        base must count the activation, or the activation is taken for one during the
-        trial); True once both are (a node without lifecycle services: at once). A stop
-        signal ends the wait (Interrupted)."""
-        if self._lifecycle is None:
-            from lifecycle_msgs.srv import GetState
 
-            self._lifecycle = (self.node.create_client(GetState, f"{self.target}/get_state"),
-                               GetState.Request)
-        client, request = self._lifecycle
-        if not client.wait_for_service(timeout_sec=min(timeout, 5.0)):
-            return True  # not a managed node: nothing to wait for
-        deadline = time.monotonic() + timeout
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return False
-            with self._cv:
-                asked = self._raw[I.ROBOT_STATE_TOPIC][0]
-            try:
-                active = self._call(client, request(), min(5.0, left)).current_state.label \
-                    == "active"
-            except LinkLost:
-                active = False  # no answer in time: ask again
-            if active and self._state_says_active(asked, deadline):
-                return True
-            with self._cv:
-                self._cv.wait(0.5)
-
-    def _state_says_active(self, after_ns: int, deadline: float) -> bool:
-        """Wait (until ``deadline``, monotonic) for a robot state stamped after
-        ``after_ns`` that was published by an active robot node (or carries no lifecycle
-        counts); False: none came, or the node is no longer active."""
-        with self._cv:
-            while True:
-                self._check_alive()
-                stamp = self._raw[I.ROBOT_STATE_TOPIC][0]
-                if stamp > after_ns:
-                    try:
-                        rs = self.robot_state()
-                    except Exception:  # noqa: BLE001 - a malformed state says nothing
-                        rs = None
-                    if rs is not None and rs.node_active is not False:
-                        return True
-                    after_ns = stamp  # an inactive node's (or a bad) state: the next one
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cv.wait(min(left, 0.1))
 
     # ---- trial logs ------------------------------------------------------------------------
     def begin_log(self, log: LogFn) -> None:
@@ -434,47 +226,7 @@ class RosBackend:
             self._window = (0, 1 << 63)
             self._watching = False
 
-    # ---- whose traffic this is ---------------------------------------------------------
-    def foreign_publishers(self, topics: tuple[str, ...] | None = None,
-                           settle: float = 2.0) -> list[str]:
-        """Nodes other than ``<namespace>/<node_name>`` publishing on this robot's state
-        and command topics (another campaign, a stray robot node): their messages would
-        land in this robot's trial logs, so a trial does not run while there are any."""
-        mine = (self.ns or "/", self.node_name)
-        me = (self.node.get_namespace(), self.node.get_name())
-        deadline = time.monotonic() + settle
-        names = topics if topics is not None else tuple(t for t, _, _, _ in STATE_STREAMS)
-        while True:
-            out, unknown = set(), False
-            for topic in names:
-                for info in self.node.get_publishers_info_by_topic(f"{self.ns}/{topic}"):
-                    if info.node_name == _UNKNOWN_NODE:
-                        unknown = True  # its participant is still being discovered
-                        continue
-                    who = (info.node_namespace.rstrip("/") or "/", info.node_name)
-                    if who != mine and (topic != I.ACTUATOR_COMMAND_TOPIC or
-                                        (info.node_namespace, info.node_name) != me):
-                        out.add(f"{who[0].rstrip('/')}/{who[1]}")
-            if out or not unknown or time.monotonic() > deadline:
-                # an endpoint whose node stays unknown for 2 s (a restarted worker's old
-                # participant until its lease ends) cannot be attributed: not refused
-                return sorted(out)
-            time.sleep(0.1)
 
-    def _check_robot_logged(self) -> None:
-        """A resumed campaign's trials are all one robot's: before a reset, the robot
-        here must be the one the logged trials name (RobotChanged: the campaign stops)."""
-        if self.kind != RobotKind.HW or not self.robots_logged:
-            return
-        try:
-            rs = self.robot_state()
-        except Exception:  # noqa: BLE001 - a malformed state names no robot
-            rs = None
-        if rs is not None and rs.firmware and rs.firmware not in self.robots_logged:
-            raise RobotChanged(
-                f"resume refused: the campaign's logged trials ran on "
-                f"{' / '.join(sorted(self.robots_logged))}; {self.ns or '/'} is {rs.firmware}"
-                " -- resume with that robot, or give this one its own --out")
 
     def _check_alive(self) -> None:
         if self._interrupted:
@@ -551,7 +303,7 @@ class RosBackend:
                              and v.bool_value)
         if self.lockstep:  # set it again: the node counts our commands from 0 from here
             try:
-                self._set([ParameterMsg(name="lockstep", value=_param_value(True))], timeout)
+                self._set([ParameterMsg(name="lockstep", value=param_value(True))], timeout)
             except BackendError:
                 return
             self._sent = 0
@@ -677,7 +429,7 @@ class RosBackend:
             got = self._call(self._get_params, req, timeout).values
             self._saved.update({k: v for k, v in zip(new, got, strict=True)
                                 if v.type != ParameterType.PARAMETER_NOT_SET})
-        self._set([ParameterMsg(name=k, value=_param_value(v)) for k, v in values.items()],
+        self._set([ParameterMsg(name=k, value=param_value(v)) for k, v in values.items()],
                   timeout)
         if "lockstep" in values:
             self.lockstep, self._sent = bool(values["lockstep"]), 0
