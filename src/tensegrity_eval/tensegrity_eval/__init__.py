@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import functools
+import subprocess
+from pathlib import Path
+
 
 __version__ = "0.1.0"
 
@@ -10,8 +13,6 @@ __version__ = "0.1.0"
 def code_version() -> str:
     """Version string recorded with every trial: package version plus git commit if known
     (``-dirty`` when the result-producing packages differ from it). Computed once."""
-    import subprocess
-    from pathlib import Path
 
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,

@@ -32,6 +32,8 @@ from collections import deque
 
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
+from tensegrity_sim.twin import make_twin
 
 from . import protocol as P
 from .firmware import MAX_SPEED, Firmware, TwinPlant
@@ -149,8 +151,6 @@ def _build(args):
     plant = None
     physics = None
     if args.twin:
-        from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
-        from tensegrity_sim.twin import make_twin
 
         physics = make_twin(SimConfig(start_face=args.start_face))
         physics.settle(RESET_SETTLE_TIMEOUT)
@@ -180,7 +180,6 @@ def _restart(args, plant, fw: Firmware) -> Firmware:
 
 def _place(args, physics, plant, fw) -> None:
     """The operator puts the robot back on its start face (SIGUSR2)."""
-    from tensegrity_sim.config import RESET_SETTLE_TIMEOUT
 
     physics.reset(args.start_face)
     physics.settle(RESET_SETTLE_TIMEOUT)

@@ -25,8 +25,10 @@ import numpy as np
 
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
 from . import protocol as P
+
 
 #: The prototype's mechanical limits (the firmware enforces them; one home: parameters).
 MIN_LEN, MAX_LEN, MAX_SPEED = ACTUATOR_MIN_LENGTH, ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED
@@ -179,7 +181,6 @@ class TwinPlant:
 
     def __init__(self, physics):
         self.physics = physics
-        from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
         self._names = ACTUATOR_NAMES
         self._ref = robot_description().nodes

@@ -18,10 +18,13 @@ deg) where it differs.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import re
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+
+import yaml
 
 
 class SettingError(ValueError):
@@ -231,7 +234,6 @@ class Setting:
         (parse errors name the flag) and it stays None when not given, so a config
         file's value is kept."""
         def parse(text: str) -> Any:
-            import argparse
 
             try:
                 v: Any = text
@@ -252,7 +254,6 @@ class Setting:
 
     # ---- files -----------------------------------------------------------------------------
     def yaml_value(self, value: Any = None) -> str:
-        import yaml
 
         v = self.default if value is None else value
         return yaml.safe_dump(v, default_flow_style=True, width=1000).strip().removesuffix("...").strip()

@@ -6,6 +6,7 @@ worker). Import it here, with file descriptor 2 sent to /dev/null for the import
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 from contextlib import contextmanager
@@ -15,7 +16,6 @@ from contextlib import contextmanager
 def quiet_c_stderr():
     """Send file descriptor 2 to /dev/null for the duration; Python's own buffered stderr
     is flushed first and kept, what C buffered meanwhile is flushed into /dev/null."""
-    import ctypes
 
     try:
         libc = ctypes.CDLL(None)

@@ -42,23 +42,23 @@ how MuJoCo is asked to solve, not what the robot is).
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
 
-import numpy as np
-
 import mujoco
+import numpy as np
 
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
                                            ACTUATOR_REST_LENGTH)
-
-from tensegrity_msgs_py.robot import N_NODES, N_TENDONS
+from tensegrity_msgs_py.robot import N_NODES, N_TENDONS, robot_description
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from .config import SimConfig
 from .engine import (ACTUATOR_KP, BOX_SIZE, CONTACT_TOLERANCE, SERVO_PERIOD,
                      PhysicsError, Physics, quat_from_matrix, rotation_between)
+
 
 #: Stiffness of the servo: each actuator is a joint-equality constraint holding the slide
 #: on the servo's reference, with MuJoCo's solref time constant SERVO_TIMECONST_STEPS x
@@ -131,7 +131,6 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
          corners: np.ndarray, ground: bool = True) -> str:
     """The MJCF model of ``config`` (every value SI). The bodies are created at the
     origin; :meth:`MuJoCoPhysics._build` poses them."""
-    from tensegrity_msgs_py.robot import robot_description
 
     desc = robot_description()
     c = config
@@ -224,7 +223,6 @@ def _on_mujoco_warning(text: str) -> None:
     """MuJoCo's warnings go to Python's logging: its default handler writes
     MUJOCO_LOG.TXT into the working directory. A diverged step is detected from the
     warning counters and raised as PhysicsError (:meth:`MuJoCoPhysics.step`)."""
-    import logging
 
     logging.getLogger("tensegrity_sim.mujoco").warning("MuJoCo: %s", text.strip())
 

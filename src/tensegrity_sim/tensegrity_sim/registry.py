@@ -19,9 +19,11 @@ This module has no ROS and no simulator imports.
 from __future__ import annotations
 
 import importlib
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 from types import MappingProxyType
 from typing import Any, Union
 
@@ -112,8 +114,6 @@ ENTRY_POINT_GROUP = "tensegrity_sim.engines"
 def _load_entry_points() -> None:
     """Register the engines of :data:`ENTRY_POINT_GROUP`; a broken one is a warning that
     names it (the built-in engines stay usable), never a crash of every command."""
-    import warnings
-    from importlib.metadata import entry_points
 
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         try:

@@ -26,9 +26,13 @@ from typing import Callable, Sequence
 from tensegrity_msgs_py.interfaces import NOT_COUNTED, TrialOutcome
 from tensegrity_sim.registry import time_step_overrides
 
+from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.config import CampaignConfig
 from tensegrity_eval.campaigns.plans import TrialSpec
-from tensegrity_eval.campaigns.analyses import plan
+from tensegrity_eval.runtime.pool import Pool, executor_settings, twin
+from tensegrity_eval.trial.backend import TwinBackend
+from tensegrity_eval.trial.run import Trial, run_trial
+
 
 MIN_AGREEMENT = 0.95
 MAX_RATE_DIFF = 0.04
@@ -62,9 +66,6 @@ class TrialPoint:
 def _run_one(task) -> TrialPoint:
     """One trial (:func:`~tensegrity_eval.trial.run.run_trial`, the campaign's executor settings) on this
     worker process's twin for time step ``dt`` (:func:`~tensegrity_eval.runtime.pool.twin`, reused)."""
-    from tensegrity_eval.trial.backend import TwinBackend
-    from tensegrity_eval.runtime.pool import executor_settings, twin
-    from tensegrity_eval.trial.run import Trial, run_trial
 
     dt, gait, sample, parameters, physics = task
     # the engine's own largest step is the one studied
@@ -94,7 +95,6 @@ def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
         raise ConvergenceError("no base gaits (scale 1.0) among the selected gaits")
     tasks = [(dt, s.gait, s.sample, s.parameters, config.physics) for dt in dts for s in specs]
     out: list[TrialPoint] = []
-    from tensegrity_eval.runtime.pool import Pool
 
     # workers die with this process; killed on leaving by an exception
     with Pool(workers, physics=config.physics, executor=config.executor) as pool:

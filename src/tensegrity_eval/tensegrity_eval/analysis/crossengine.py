@@ -20,10 +20,11 @@ from typing import Mapping, Sequence
 from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_sim.registry import UNRECORDED_ENGINE
 
-from tensegrity_eval.campaigns import seeds
 from tensegrity_eval.analysis.findings import (counted_samples, f3_on_samples, findings,
                                                trials_from_outcomes)
 from tensegrity_eval.analysis.stats import mcnemar_exact, wilson_interval
+from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.campaigns.campaign import load_outcomes
 
 
 class CrossEngineError(ValueError):
@@ -256,7 +257,6 @@ def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "
           ) -> tuple[Path, Path, list[GaitComparison]]:
     """Compare the campaigns in ``a_dir`` and ``b_dir``; engines.md and engines.csv go in
     ``out``."""
-    from tensegrity_eval.campaigns.campaign import load_outcomes
 
     a = load_outcomes(Path(a_dir) / "trials")
     b = load_outcomes(Path(b_dir) / "trials")

@@ -52,8 +52,10 @@ from scipy import stats
 from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_sim.registry import DEFAULT_ENGINE
 
-from tensegrity_eval.analysis.stats import mcnemar_exact
+from tensegrity_eval.analysis.stats import mcnemar_exact, wilson_interval
 from tensegrity_eval.campaigns import seeds
+from tensegrity_eval.trial.gait import LIBRARIES, GaitLibrary, library_path
+
 
 ALPHA = 0.05
 #: The verdict of a finding the campaign's gaits cannot test (no sample has the contrast:
@@ -345,7 +347,6 @@ def plot_findings(trials: Sequence[Trial], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tensegrity_eval.analysis.stats import wilson_interval
 
     table = _table(trials)
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
@@ -437,7 +438,6 @@ def _design_fields(extra: Mapping[str, str]) -> tuple[str, str, str]:
 
 def _library_of(ran: Iterable[tuple[int, tuple[float, ...]]]) -> str:
     """The named library whose study set has every (gait id, actuation [mm]) that ran."""
-    from tensegrity_eval.trial.gait import LIBRARIES, GaitLibrary, library_path
 
     for name in LIBRARIES:
         known = {g.gait_id: tuple(d * 1e3 for d in g.delta)

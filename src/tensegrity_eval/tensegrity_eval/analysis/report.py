@@ -21,14 +21,15 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from scipy import stats
 
 from tensegrity_msgs_py.interfaces import RobotKind, TrialOutcome
 from tensegrity_msgs_py.parameters import UNCERTAIN
 
+from tensegrity_eval.analysis.stats import fisher_exact, wilson_interval
+from tensegrity_eval.campaigns.sampling import (MIN_TENDON_REST_LENGTH, PARAMETER_NAMES, Sample,
+                                                rank_correlation)
 from tensegrity_eval.trial.gait import GAIT_TYPES
-from tensegrity_eval.campaigns.sampling import MIN_TENDON_REST_LENGTH, PARAMETER_NAMES, Sample, rank_correlation
-from tensegrity_eval.analysis.stats import wilson_interval
-
 
 
 def _fmt(x: float, nd: int = 4) -> str:
@@ -358,7 +359,6 @@ def actuation_lines(rob, samples) -> list[str]:
     names = [f"actuation_factor_a{i}" for i in range(1, 7)]
     rows = [samples[k] for k in sorted(samples) if all(n in samples[k] for n in names)]
     if len(rows) >= 3:
-        from scipy import stats
 
         f = np.array([[r[n] for n in names] for r in rows])
         rank = np.atleast_2d(stats.spearmanr(f).statistic)
@@ -419,7 +419,6 @@ def sensitivity_section(outcomes, out: Path, files: dict[str, Path]) -> list[str
 
 def compare_rows(experiment, simulation) -> list[dict]:
     """Table-7 rows: per gait, experimental vs simulated success with Fisher's exact test."""
-    from tensegrity_eval.analysis.stats import fisher_exact
 
     exp = {r["gait_id"]: r for r in robustness_rows(experiment)}
     sim = {r["gait_id"]: r for r in robustness_rows(simulation)}

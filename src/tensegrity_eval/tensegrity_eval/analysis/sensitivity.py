@@ -19,15 +19,18 @@ from tensegrity_eval.analysis.stats import wilson_interval
 from tensegrity_eval.analysis.study_config import (PARAMETERS, StudyConfig, StudyConfigError,
                                                    load_study_config)
 from tensegrity_eval.campaigns.loading import gait_executor_settings
+from tensegrity_eval.campaigns.sampling import (ANALYSIS_FACTORS, MODEL_FORM_FACTORS, buildable,
+                                                default_marginals, for_engine, percentile_values,
+                                                samples_from_unit)
 from tensegrity_eval.runtime.pool import Pool
 from tensegrity_eval.trial.gait import Gait
+from tensegrity_eval.trial.probe import evaluate, probe_trial, uncertainty_samples
 
 
 # ---- 3. uncertainty magnitude -------------------------------------------------------------
 def magnitude_sweep(cfg: StudyConfig, pool, per_sample: dict | None = None) -> list[dict]:
     """Success rate of every base gait for each std factor (in-process twin). The
     per-sample outcomes go to ``per_sample[(std_factor, gait_id)]`` when given."""
-    from tensegrity_eval.trial.probe import evaluate, uncertainty_samples
 
     rows = []
     for f in cfg.std_factors:
@@ -61,7 +64,6 @@ def sobol_problem(names: Sequence[str] = PARAMETERS,
 def twin_outputs(pool, gait: Gait):
     """The study's model for Sobol' indices: run ``gait`` on each parameter set in the
     in-process twin; returns (success 0/1, travel [m], outcome) per set."""
-    from tensegrity_eval.trial.probe import probe_trial
 
     def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
         probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
@@ -88,7 +90,6 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
     from SALib.analyze import sobol as sobol_analyze
     from SALib.sample import sobol as sobol_sample
 
-    from tensegrity_eval.campaigns.sampling import default_marginals, samples_from_unit
 
     model = model or twin_outputs(pool, gait)
     problem = sobol_problem(names, groups)
@@ -133,8 +134,6 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
 def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
     """One-at-a-time p10/p90 runs of ``gait`` (the campaign's sensitivity design):
     per parameter the travel swing |travel(p90) - travel(p10)| [m] and the successes."""
-    from tensegrity_eval.campaigns.sampling import buildable, default_marginals, percentile_values
-    from tensegrity_eval.trial.probe import probe_trial
 
     pv = percentile_values(default_marginals(), [10, 90])
     tasks, keys = [], []
@@ -173,9 +172,6 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
     ``model_form`` gives it). Returns the baseline and, per input, its two values, the success rate at each
     end over the samples, the swing |rate(high) - rate(low)| and the travels [m]; the
     rows in decreasing swing. A sample that cannot stand counts as a failure."""
-    from tensegrity_eval.campaigns.sampling import (buildable, default_marginals,
-                                                    percentile_values)
-    from tensegrity_eval.trial.probe import probe_trial
 
     factors = _analysis_factors(factors)
     marg = factor_marginals(factors, marginals)
@@ -226,7 +222,6 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
 
 def _analysis_factors(factors: Sequence[str] | None) -> list[str]:
     """The model-form factors of an analysis, checked (default: the campaign's four)."""
-    from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS, MODEL_FORM_FACTORS
 
     factors = list(MODEL_FORM_FACTORS) if factors is None else list(factors)
     unknown = sorted(set(factors) - set(ANALYSIS_FACTORS))
@@ -240,7 +235,6 @@ def factor_marginals(factors: Sequence[str], given: Mapping[str, Any] | None
                       ) -> dict[str, Any]:
     """Each factor's marginal: the one ``given`` for it, else its default; a given
     factor that is not among ``factors`` is refused (it would be silently unused)."""
-    from tensegrity_eval.campaigns.sampling import ANALYSIS_FACTORS
 
     given = dict(given or {})
     unused = sorted(set(given) - set(factors))
@@ -260,8 +254,6 @@ def model_form_inputs(factors: Sequence[str] | None = None,
     PyBullet-only field (the contact stiffness) applies on PyBullet's points only
     (:func:`~tensegrity_eval.campaigns.sampling.for_engine`): its index is then that of
     a choice that exists on one engine."""
-    from tensegrity_eval.campaigns.sampling import (default_marginals, for_engine,
-                                                    samples_from_unit)
 
     factors = _analysis_factors(factors)
     forms = factor_marginals(factors, marginals)

@@ -13,10 +13,13 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from tensegrity_msgs_py import parameters as P
+from tensegrity_sim.config import ACTUATION_MODES
 from tensegrity_sim.registry import COMPARED_ENGINES, DEFAULT_ENGINE, ENGINE_NAMES
 
 from tensegrity_eval.campaigns import seeds
-from tensegrity_eval.trial.gait import Gait, GaitError, GaitLibrary, default_library_path
+from tensegrity_eval.runtime.executors import EXECUTORS
+from tensegrity_eval.trial.gait import (Gait, GaitError, GaitLibrary, LIBRARIES,
+                                        default_library_path, library_path)
 
 
 PARAMETERS = tuple(P.UNCERTAIN)
@@ -60,7 +63,6 @@ class StudyConfig:
     @property
     def library_name(self) -> str:
         """The library as findings.csv names it: its shipped name, else its file name."""
-        from tensegrity_eval.trial.gait import LIBRARIES, library_path
 
         for name in LIBRARIES:
             if Path(library_path(name)).resolve() == Path(self.library_path).resolve():
@@ -118,7 +120,6 @@ def _read_study_yaml(path: str | Path | None) -> dict[str, Any]:
 
 def _study_gaits(d: Mapping[str, Any]) -> tuple[GaitLibrary, str, list[int]]:
     """The library and the gait ids the study runs."""
-    from tensegrity_eval.trial.gait import library_path
 
     lib_path = str(library_path(d["library"])) if d["library"] else str(default_library_path())
     try:
@@ -221,7 +222,6 @@ def load_study_config(path: str | Path | None = None,
 
 
 def _campaign_executor(v: Any) -> str:
-    from tensegrity_eval.runtime.executors import EXECUTORS
 
     _need(v in EXECUTORS, "executor", f"one of {', '.join(EXECUTORS)}, got {v!r}")
     return str(v)
@@ -229,7 +229,6 @@ def _campaign_executor(v: Any) -> str:
 
 def _designs(v: Any, corr: Any) -> tuple[tuple[str, ...], float]:
     """The ``actuation`` field (a design or a list of them) and its correlation."""
-    from tensegrity_sim.config import ACTUATION_MODES
 
     designs = (v,) if isinstance(v, str) else v
     _need(isinstance(designs, (list, tuple)) and bool(designs)

@@ -9,6 +9,8 @@ from typing import Any, Mapping, Sequence
 
 from tensegrity_msgs_py.interfaces import TrialOutcome
 
+from tensegrity_eval.analysis.findings import (discordance_markdown, f1_discordance,
+                                               findings_markdown, trials_from_outcomes)
 from tensegrity_eval.analysis.sensitivity import needed_n, samples_needed
 from tensegrity_eval.analysis.study_config import PARAMETERS, StudyConfig
 
@@ -151,8 +153,6 @@ def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping
     (F3 also with feasibility as an outcome and on the samples every engine can start),
     F1's discordant samples between adjacent actuator counts, and which samples cannot
     stand on an open start face."""
-    from tensegrity_eval.analysis.findings import (discordance_markdown, f1_discordance,
-                                                   trials_from_outcomes)
 
     cols = [(cfg.design_label(d), e) for d in cfg.designs for e in cfg.physics]
     if len(cfg.physics) > 1:
@@ -205,7 +205,6 @@ def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, s
                    incomplete=None, both: str = "") -> str:
     """findings.md: the findings, failure modes, examples, magnitude, cross-check, sample
     counts, Sobol' indices and wall times."""
-    from tensegrity_eval.analysis.findings import findings_markdown
 
     md = findings_markdown(rows, modes, header)
     md += both

@@ -18,14 +18,17 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from tensegrity_msgs_py.interfaces import RobotKind, TrialOutcome, TrialRecord
+from tensegrity_sim.config import SimConfig, SimConfigError
+from tensegrity_sim.divergence import step_stability
 
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.config import CampaignConfig
 from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, trial_extra, trial_values
+from tensegrity_eval.campaigns.sampling import for_engine
+from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, TrialLog, quarantine, trial_files,
                                           validate_trial_file)
-from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.trial.backend import (FAULT_CLASSES, Diverged, ForeignTraffic, RobotChanged,
                                            RobotFault, fault_reason)
 from tensegrity_eval.trial.executor import TrialResult
@@ -42,10 +45,7 @@ def unstable_trials(config: CampaignConfig, specs: Sequence[TrialSpec] | None = 
     ``diverged``). Empty on hardware."""
     if config.backend != RobotKind.SIM:
         return []
-    from tensegrity_sim.config import SimConfig, SimConfigError
-    from tensegrity_sim.divergence import step_stability
 
-    from tensegrity_eval.campaigns.sampling import for_engine
 
     out = []
     verdicts: dict[tuple, str | None] = {}

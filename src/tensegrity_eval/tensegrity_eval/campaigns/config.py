@@ -6,6 +6,7 @@ a YAML file is :mod:`.loading`.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -95,7 +96,6 @@ WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
 
 def default_workers() -> int:
     """One worker per core this process may use."""
-    import os
 
     return max(1, len(os.sched_getaffinity(0)))
 

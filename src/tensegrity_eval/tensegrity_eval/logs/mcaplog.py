@@ -30,6 +30,8 @@ which are never read as results and are removed when the campaign resumes.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import struct
 import time
@@ -38,14 +40,19 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Iterator, Mapping
 
+import yaml
 from mcap import stream_reader as _mcap_stream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import CRCValidationError
 from mcap.writer import CompressionType, Writer
 
-from tensegrity_msgs_py.interfaces import QosSpec, TrialRecord
+from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.frames import FrameError, robot_transforms
+from tensegrity_msgs_py.interfaces import (CLOCK_TOPIC, INTERFACES, LEGACY_GLOBAL_TOPICS, QosSpec,
+                                           TrialRecord)
 from tensegrity_msgs_py.records import trial_from_metadata, trial_to_metadata
+from tensegrity_msgs_py.ros import interface, topic_qos
 
 from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.logs.ros2msg import (cdr_bytes, qos_metadata, qos_profiles, typestore,
@@ -121,7 +128,6 @@ def damaged(path: str | Path, e: BaseException) -> str:
 def _robot_names() -> frozenset[str]:
     """The robot's own topic names (relative interface names; not the sim's clock, which
     a log never gives a canonical /clock: a bag player publishes its own)."""
-    from tensegrity_msgs_py.interfaces import CLOCK_TOPIC, INTERFACES
 
     return frozenset(s.name for s in INTERFACES if s.kind == "topic"
                      and not s.name.startswith(("/", "~")) and s.name != CLOCK_TOPIC)
@@ -136,7 +142,6 @@ def canonical_topic(topic: str) -> str:
 
 def _tf_bytes(state, stamp_ns: int) -> bytes | None:
     """``/tf`` of a robot state (None without node positions), CDR as on the wire."""
-    from tensegrity_msgs_py.frames import FrameError, robot_transforms
 
     if state.nodes is None:
         return None
@@ -231,9 +236,7 @@ class TrialLog:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.serialization import deserialize_message
 
-        from tensegrity_msgs_py import interfaces as I
         from tensegrity_msgs_py.conversions import robot_state_from_msg, robot_state_typed
-        from tensegrity_msgs_py.ros import interface, topic_qos
 
         for data, stamp in self._states:
             try:
@@ -251,7 +254,6 @@ class TrialLog:
     def _rosbag2_metadata(self, extra: Mapping[str, str]) -> dict[str, str]:
         """The ``rosbag2`` metadata record of Jazzy's MCAP storage: ``serialized_metadata``
         (the bag metadata, version 9)."""
-        import yaml
 
         start, end = self._span if self._span is not None else (self.wall_start_ns,) * 2
         topics = [{"topic_metadata": {
@@ -352,8 +354,6 @@ def publish_log_bytes(path: str | Path, data: bytes) -> Path:
 
 def _digest(meta: Mapping[str, str]) -> str:
     """SHA-256 over the sorted key/value pairs of a trial record (without the digest)."""
-    import hashlib
-    import json
 
     items = sorted((k, v) for k, v in meta.items() if k != DIGEST_KEY)
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()
@@ -445,7 +445,6 @@ def relative_topic(topic: str, namespace: str | None) -> str | None:
     namespace), or None for a topic outside it. A relative name (a log written
     before names were fully qualified) is already relative. Global interface topics
     (``/diagnostics``, ``/clock``) are never the robot's, even in the root namespace."""
-    from tensegrity_msgs_py.interfaces import INTERFACES, LEGACY_GLOBAL_TOPICS
 
     if not topic.startswith("/"):
         return topic

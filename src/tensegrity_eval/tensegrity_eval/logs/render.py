@@ -14,9 +14,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from tensegrity_msgs_py.interfaces import ACTUATOR_STATE_TOPIC, NOT_COUNTED, ROBOT_STATE_TOPIC, TrialOutcome
+from tensegrity_msgs_py.interfaces import (ACTUATOR_STATE_TOPIC, NOT_COUNTED, ROBOT_STATE_TOPIC,
+                                           TrialOutcome)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+
+from tensegrity_eval.logs.errors import LogError
+from tensegrity_eval.logs.mcaplog import iter_messages, read_trial_metadata
 
 
 class RenderError(RuntimeError):
@@ -40,8 +45,6 @@ def _topic_is(topic: str, name: str) -> bool:
 
 
 def load_frames(path: str | Path) -> TrialFrames:
-    from tensegrity_eval.logs.errors import LogError
-    from tensegrity_eval.logs.mcaplog import iter_messages, read_trial_metadata
 
     try:
         record, _extra = read_trial_metadata(path)
@@ -89,7 +92,6 @@ def render(frames: TrialFrames, out: str | Path, fps: int = 10, speed: float = 2
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     out = Path(out)
     if out.suffix not in (".gif", ".mp4"):

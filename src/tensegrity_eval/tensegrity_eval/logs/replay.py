@@ -4,17 +4,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from tensegrity_msgs_py.ros import message_class
+from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.ros import message_class, topic_qos
 
+from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, channel_types, iter_messages,
                                           read_trial_metadata, relative_topic)
-from tensegrity_eval.logs.errors import LogError
 
 
 def _qos(topic: str):
     """The interface's QoS (a logged topic that is not one of ours: the state QoS)."""
-    from tensegrity_msgs_py import interfaces as I
-    from tensegrity_msgs_py.ros import topic_qos
 
     try:
         return topic_qos(topic).to_rclpy()

@@ -5,11 +5,15 @@ same bytes as rclpy's serializer), and rosbag2's QoS metadata of a channel.
 """
 from __future__ import annotations
 
+import copy
 import os
 import re
 import sys
 from functools import lru_cache
 from pathlib import Path
+
+import numpy as np
+import yaml
 
 from tensegrity_msgs_py.interfaces import QosSpec
 
@@ -157,7 +161,6 @@ _EMPTY_MEMBER = "structure_needs_at_least_one_member"
 def _numeric(v, dtype):
     """An rclpy numeric array (numpy, array.array, a list; bytes or a list of bytes of
     one for byte[]) as a numpy array of ``dtype``."""
-    import numpy as np
 
     if isinstance(v, (bytes, bytearray)):
         return np.frombuffer(bytes(v), dtype=np.uint8).astype(dtype)
@@ -171,7 +174,6 @@ def _to_rosbags(msg_type: str):
     """A function from an rclpy message of ``msg_type`` to rosbags' message of the same
     values (its generated class): nested messages in turn, numeric arrays as numpy
     arrays of the field's type, strings and scalars as they are."""
-    import numpy as np
     from rosbags.interfaces import Nodetype
 
     store = typestore()
@@ -222,7 +224,6 @@ def qos_metadata(qos: QosSpec) -> str:
 
 @lru_cache(maxsize=None)
 def _parsed_qos(qos: QosSpec) -> list:
-    import yaml
 
     return yaml.safe_load(qos_metadata(qos))
 
@@ -230,7 +231,6 @@ def _parsed_qos(qos: QosSpec) -> list:
 def qos_profiles(qos: QosSpec) -> list:
     """:func:`qos_metadata` parsed (once per QoS), as a fresh object each time: YAML
     writes an alias, not the profile, where one object appears twice in a document."""
-    import copy
 
     return copy.deepcopy(_parsed_qos(qos))
 

@@ -17,21 +17,29 @@ the graph orchestration (sim workers, backends, the campaign run) is :mod:`.grap
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
+import os
 import signal
 import sys
+import typing
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
+import yaml
 from rclpy.node import Node
 
+from tensegrity_msgs_py.interfaces import OPERATOR_QOS
+from tensegrity_msgs_py.node_params import usage, wants_help
 from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
-from tensegrity_eval.campaigns.analyses import ANALYSES
+from tensegrity_eval.campaigns.analyses import ANALYSES, plan
+from tensegrity_eval.campaigns.campaign import warn_unstable
 from tensegrity_eval.campaigns.config import CAMPAIGN_SETTINGS
 from tensegrity_eval.campaigns.loading import load_config
-from tensegrity_eval.campaigns.campaign import warn_unstable
+from tensegrity_eval.logs.mcaplog import read_trial_record
+from tensegrity_eval.nodes.progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
+                                            progress_at_start, stopped_text, to_json)
 from tensegrity_eval.runtime.graph import run_campaign
 
 
@@ -71,9 +79,7 @@ def parse_launch_argument(name: str, text: str, kind: Any) -> Any:
     (``str``, ``int``, ``List[int]``, ``List[str]``). A list is written as a YAML list
     (``'[1, 10]'``) or comma-separated (``1,10``, ``/w0,/w1``); an empty text is the
     empty list. Raises :class:`LaunchArgumentError` naming the argument and the forms."""
-    import typing
 
-    import yaml
 
     text = str(text).strip()
     if typing.get_origin(kind) is list:
@@ -145,17 +151,10 @@ class ProgressInterface:
     (:mod:`tensegrity_eval.nodes.progress`: why not an action)."""
 
     def __init__(self, node: Node, config, out: str):
-        from pathlib import Path
 
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
 
-        from tensegrity_msgs_py.interfaces import OPERATOR_QOS
-
-        from tensegrity_eval.campaigns.analyses import plan
-        from tensegrity_eval.logs.mcaplog import read_trial_record
-        from tensegrity_eval.nodes.progress import (CANCEL_SERVICE, PROGRESS_TOPIC, RESULT_TOPIC,
-                               progress_at_start)
 
         self._String = String
         self.cancelled = False  #: a ``~/cancel`` request stopped the campaign
@@ -168,7 +167,6 @@ class ProgressInterface:
         self._publish()
 
     def _publish(self) -> None:
-        from tensegrity_eval.nodes.progress import to_json
 
         self._pub.publish(self._String(data=to_json(self.progress)))
 
@@ -185,7 +183,6 @@ class ProgressInterface:
     def stopped(self, signal_name: str) -> None:
         """The campaign was cancelled (``~/cancel``) or stopped by ``signal_name``:
         ``~/result`` says so and what was done, as :meth:`finish` does for a finished one."""
-        from tensegrity_eval.nodes.progress import stopped_text
 
         self.progress.state = "stopped"
         self._publish()
@@ -201,7 +198,6 @@ class ProgressInterface:
         self._result.wait_for_all_acked(Duration(seconds=2.0))
 
     def _on_cancel(self, request, response):
-        import os
 
         self.cancelled = True
         self.progress.state = "stopped"
@@ -222,7 +218,6 @@ def main(argv: list[str] | None = None) -> int:
     sim workers it started are stopped), the others are ignored until the clean-up is done.
     ``--help``/``-h`` (before ``--ros-args``) prints the parameters and exits 0 before
     rclpy is initialised: no node, no campaign, nothing written."""
-    from tensegrity_msgs_py.node_params import usage, wants_help
 
     args = argv if argv is not None else sys.argv
     if wants_help(args):

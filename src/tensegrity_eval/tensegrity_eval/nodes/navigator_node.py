@@ -16,21 +16,27 @@ import math
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py import parameters as P
+from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py.interfaces import RobotKind, TrialRecord
+from tensegrity_msgs_py.node_params import declare_parameters, usage, wants_help
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
-from tensegrity_msgs_py.stop import Interrupted
+from tensegrity_msgs_py.stop import Interrupted, ensure_rclpy, init_rclpy, shutdown_rclpy
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
+from tensegrity_sim.registry import DEFAULT_ENGINE
 
 from tensegrity_eval import code_version
 from tensegrity_eval.campaigns.loading import gait_executor_settings
+from tensegrity_eval.logs.mcaplog import TrialLog
+from tensegrity_eval.planning.model import PlannerError, TransitionModel
 from tensegrity_eval.planning.navigation import NavigationResult, navigate
 from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings
-from tensegrity_eval.planning.model import TransitionModel
-from tensegrity_sim.registry import DEFAULT_ENGINE
+from tensegrity_eval.runtime.liveness import watch_robot_process
+from tensegrity_eval.trial.gait import model_path
 
 
 def plot_track(res: NavigationResult, path: Path) -> None:
@@ -66,7 +72,6 @@ def plot_track(res: NavigationResult, path: Path) -> None:
 
 def log_navigation(log, res: NavigationResult, kind: str, wall: float,
                    physics: str | None = None) -> Path:
-    from tensegrity_msgs_py.interfaces import TrialRecord
 
     last = res.records[-1] if res.records else None
     start = res.start.face if res.start else "unknown"
@@ -110,17 +115,14 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
     with each :class:`GaitRecord` as it happens. A stop signal during the gaits raises
     :class:`NavigationStopped` once the log of the gaits done is committed (before
     them: the KeyboardInterrupt as it came, no log)."""
-    import time
 
     import rclpy
 
     from tensegrity_eval.runtime.graph import (CAMPAIGN_SIM_PARAMS, EvalError, robot_backends, start_sim_nodes,
                         stop_processes)
-    from tensegrity_eval.logs.mcaplog import TrialLog
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    from tensegrity_msgs_py.stop import ensure_rclpy
 
     own = ensure_rclpy()
     workers = []
@@ -182,9 +184,7 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
 def _watch(node, backend, workers, target: str) -> None:
     """Let ``backend`` see its robot's process die (not only, 10 s later, its silence):
     the sim worker started here, else the local process behind the user's node."""
-    from tensegrity_msgs_py import interfaces as I
 
-    from tensegrity_eval.runtime.liveness import watch_robot_process
 
     if workers:
         backend.worker = workers[0]
@@ -292,7 +292,6 @@ def _check_change(params):
 
 def main(argv: list[str] | None = None) -> int:
     """The ``navigator`` node: goals on goal_pose, progress on navigator/status."""
-    from tensegrity_msgs_py.node_params import declare_parameters, usage, wants_help
 
     args = sys.argv if argv is None else argv
     if wants_help(args):
@@ -303,10 +302,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import rclpy
 
-    from tensegrity_msgs_py.stop import init_rclpy, shutdown_rclpy
 
     from tensegrity_eval.runtime.graph import robot_backends
-    from tensegrity_eval.planning.model import PlannerError
 
     stop = init_rclpy(args)
     node = rclpy.create_node("navigator")
@@ -336,7 +333,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def default_model_path() -> Path:
-    from tensegrity_eval.trial.gait import model_path
 
     return model_path("current")
 

@@ -9,19 +9,23 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialOutcome
 
+from tensegrity_eval.analysis.stats import wilson_interval
 from tensegrity_eval.planning.model import GaitResponse, TransitionModel, rot_z, wrap_angle, heading
+from tensegrity_eval.runtime.pool import executor_settings, twin
+from tensegrity_eval.trial.backend import TwinBackend
 from tensegrity_eval.trial.gait import Gait, GaitLibrary
+from tensegrity_eval.trial.probe import uncertainty_samples
+from tensegrity_eval.trial.run import Trial, run_trial
 
 
 def model_samples(seed: int, n: int, slope: float) -> list[dict[str, float]]:
     """``n`` samples of the campaign's uncertainty (SI dicts, :func:`.search.
     uncertainty_samples` of ``seed``) on a ground of ``slope`` [rad]: each sample's
     slope shifted by ``slope`` - the design slope (the transition model's samples)."""
-    from tensegrity_msgs_py import parameters as P
 
-    from tensegrity_eval.trial.probe import uncertainty_samples
 
     shift = slope - P.design_values()["slope"]
     return [{**s, "slope": s["slope"] + shift} for s in uncertainty_samples(seed, n)]
@@ -33,9 +37,6 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     (:func:`~tensegrity_eval.trial.run.run_trial` on a fresh twin, the executor settings of the pool's
     campaign): (outcome, final face, displacement dx, dy and end heading, both relative
     to the heading the robot settled at on its start face [m, rad])."""
-    from tensegrity_eval.trial.backend import TwinBackend
-    from tensegrity_eval.runtime.pool import executor_settings, twin
-    from tensegrity_eval.trial.run import Trial, run_trial
 
     gait, theta_c, params = task
     ph = twin()
@@ -72,7 +73,6 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
                   provenance: Mapping[str, Any] | None = None) -> TransitionModel:
     """Run every directional gait on ``samples`` at every slope direction (in-process
     twin) and fit the transition model."""
-    from tensegrity_eval.analysis.stats import wilson_interval
 
     tasks = [(g, th, s) for g in directional.gaits for th in directions for s in samples]
     out = pool.map(response_trial, tasks)

@@ -17,6 +17,7 @@ import numpy as np
 
 from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
+from tensegrity_sim.engine import placement_rotation
 
 from tensegrity_eval.trial.gait import LIBRARIES, Gait, model_path
 
@@ -34,7 +35,6 @@ class PlannerError(ValueError):
 @lru_cache(maxsize=None)
 def placement(face: str) -> np.ndarray:
     """The twin's placement rotation of ``face`` (read-only; raises for an unknown face)."""
-    from tensegrity_sim.engine import placement_rotation
 
     r = placement_rotation(face)
     r.setflags(write=False)

@@ -21,9 +21,12 @@ for ends the run with that reason: where the robot is is then unknown.
 """
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass, field
 from collections import Counter
+from dataclasses import dataclass, field
+from itertools import combinations
+from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -33,12 +36,15 @@ from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENG
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from tensegrity_eval.trial.backend import BackendError, LinkLost
+from tensegrity_eval.analysis.stats import mcnemar_exact, wilson_interval
 from tensegrity_eval.campaigns.loading import gait_executor_settings
-from tensegrity_eval.trial.executor import ExecutorSettings
-from tensegrity_eval.trial.run import Trial, run_trial
-from tensegrity_eval.planning.planner import OBJECTIVES, Plan, PlannerSettings, State, Step, plan
 from tensegrity_eval.planning.model import PlannerError, Transition, TransitionModel, heading
+from tensegrity_eval.planning.planner import OBJECTIVES, Plan, PlannerSettings, State, Step, plan
+from tensegrity_eval.runtime.pool import executor_settings, twin
+from tensegrity_eval.trial.backend import BackendError, LinkLost, TwinBackend
+from tensegrity_eval.trial.executor import ExecutorSettings
+from tensegrity_eval.trial.probe import place
+from tensegrity_eval.trial.run import Trial, run_trial
 
 
 @dataclass
@@ -246,9 +252,6 @@ _MODELS: dict[str, TransitionModel] = {}
 def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) -> dict[str, Any]:
     """One navigation on the in-process twin: (model path, goal, objective, replan,
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
-    from tensegrity_eval.trial.backend import BackendError, TwinBackend
-    from tensegrity_eval.runtime.pool import executor_settings, twin
-    from tensegrity_eval.trial.probe import place
 
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:
@@ -306,7 +309,6 @@ def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit:
 def study_table(rows: Sequence[dict]) -> list[dict]:
     """Per (goal, planner, re-planning): success rate with its Wilson CI, gaits and sim
     time of the successful runs, the predicted success probability of the first plan."""
-    from tensegrity_eval.analysis.stats import wilson_interval
 
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -360,7 +362,6 @@ def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
     against open loop for each planner run both ways, then each two planners with
     re-planning. Per comparison: the samples both runs counted (neither infeasible), how
     many only the first / only the second reached, and the exact McNemar p."""
-    from itertools import combinations
 
     got = _reached(rows)
     goals = list(dict.fromkeys(r["goal"] for r in rows))
@@ -391,7 +392,6 @@ def _reached(rows: Sequence[dict]) -> dict[tuple, dict[int, bool]]:
 def _discordant(a: Mapping[int, bool], b: Mapping[int, bool]) -> dict[str, Any]:
     """Two runs' arrivals (sample -> reached) paired on the samples both counted: how many,
     how many only ``a`` / only ``b`` reached, and the exact McNemar p."""
-    from tensegrity_eval.analysis.stats import mcnemar_exact
 
     common = set(a) & set(b)
     only_a = sum(a[j] and not b[j] for j in common)
@@ -524,8 +524,6 @@ def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]
     """The navigation study's files in directory ``out``: the runs
     (navigation_runs.json), the figure (navigation.png) and navigation.md (``header``:
     its first paragraph, how it was produced). Returns (navigation.md's path, the table)."""
-    import json
-    from pathlib import Path
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

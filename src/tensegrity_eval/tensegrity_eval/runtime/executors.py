@@ -29,12 +29,15 @@ from pathlib import Path
 from typing import Sequence
 
 from tensegrity_msgs_py.interfaces import RobotKind
-from tensegrity_eval.campaigns.config import CampaignConfig
-from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec
+
+from tensegrity_eval.campaigns.analyses import write_report
 from tensegrity_eval.campaigns.campaign import run_campaign_trial
+from tensegrity_eval.campaigns.config import CampaignConfig, CampaignError
+from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec
 from tensegrity_eval.logs.mcaplog import publish_log_bytes
-from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
 from tensegrity_eval.runtime.pool import Pool, RuntimeSetupError, WorkerLost, twin
+from tensegrity_eval.runtime.runner import CampaignRunner, out_dir_lock
+from tensegrity_eval.trial.backend import TwinBackend
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,6 @@ def trial_task(spec: TrialSpec, config: CampaignConfig, executor: str = "local"
                ) -> tuple[LoggedTrial, bytes | None]:
     """Run one trial on this process's twin (:func:`~tensegrity_eval.runtime.pool.twin`):
     (outcome without a path, its log's bytes; None for an aborted trial)."""
-    from tensegrity_eval.trial.backend import TwinBackend
 
     b = TwinBackend(twin(config.physics))  # a backend holds no state between trials
     with tempfile.TemporaryDirectory(prefix="tensegrity-trial-") as d:
@@ -112,7 +114,6 @@ class ProcessExecutor:
         return self.pool.as_completed(futures)
 
     def result(self, future) -> tuple[LoggedTrial, bool]:
-        from tensegrity_eval.campaigns.config import CampaignError
 
         try:
             outcome, data = self.pool.result(future)
@@ -152,7 +153,6 @@ def run_executor(config: CampaignConfig, out: str | Path, executor: str = "local
     ``complete``. ``namespaces`` and ``graph_options`` (the graph executor's: the robots
     to run on, the node, ``operator_console``, ``on_trial``) go to
     :func:`.graph.run_campaign`; the ROS graph is imported only for it."""
-    from tensegrity_eval.campaigns.analyses import write_report
 
     if executor not in EXECUTORS:
         raise ExecutorError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")

@@ -21,14 +21,16 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py.stop import ensure_rclpy
 
-from tensegrity_eval.trial.backend import BackendError
+from tensegrity_eval.campaigns.analyses import write_report
 from tensegrity_eval.campaigns.config import CAMPAIGN_SIM_SETTINGS, CampaignConfig
 from tensegrity_eval.runtime.runner import CampaignRunner, EvalError, out_dir_lock
-from tensegrity_eval.campaigns.analyses import write_report
+from tensegrity_eval.trial.backend import BackendError
 from tensegrity_eval.trial.ros_backend import RosBackend
+
 
 CAMPAIGN_SIM_PARAMS = tuple(f"{k}:={v!r}" for k, v in CAMPAIGN_SIM_SETTINGS.items())
 
@@ -132,14 +134,12 @@ def stop_processes(procs: Sequence[tuple[str, subprocess.Popen]], timeout: float
             p.wait()
 
 
-
 class OperatorConsole:
     """Shows the robot's operator prompts on this terminal and sends the answers back."""
 
     def __init__(self, node: Node, namespace: str, ask=input, show=print):
         from std_msgs.msg import String
 
-        from tensegrity_msgs_py import interfaces as I
 
         self._String = String
         self._ask, self._show = ask, show

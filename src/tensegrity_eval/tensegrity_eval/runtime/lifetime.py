@@ -23,9 +23,11 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any
+
 
 #: How often a worker's watchdog checks that its driver is alive [s].
 WATCHDOG_PERIOD = 0.5
@@ -46,7 +48,6 @@ def _prctl_pdeathsig(sig: int) -> bool:
 
 
 def _watch_parent(parent: int) -> None:
-    import time
 
     while os.getppid() == parent:
         time.sleep(WATCHDOG_PERIOD)

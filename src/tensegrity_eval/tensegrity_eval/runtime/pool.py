@@ -17,14 +17,23 @@ No ROS here, and none imported: the local and Dask executors run without a ROS g
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
+from concurrent.futures import as_completed
+from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from tensegrity_eval.trial.executor import ExecutorSettings
-from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
+from tensegrity_sim.config import SimConfig
 from tensegrity_sim.engine import Physics
+from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
+from tensegrity_sim.twin import make_twin
+
+from tensegrity_eval.runtime.lifetime import kill_pool, process_pool
+from tensegrity_eval.runtime.scheduler_probe import SchedulerProbeError, probe_scheduler
+from tensegrity_eval.trial.executor import ExecutorSettings
+
 
 #: Where a pool's tasks may run (the campaign executors add ``graph``, :mod:`.executors`).
 POOL_MODES = ("local", "dask")
@@ -54,8 +63,6 @@ def twin(physics: str | None = None, **overrides: Any) -> Physics:
     """This process's twin on ``physics`` (default: the trial context's engine) with the
     SimConfig ``overrides`` it is built with (a time step), one per combination, reused:
     every trial starts from a rebuilt world, bit-identical to a fresh twin."""
-    from tensegrity_sim.config import SimConfig
-    from tensegrity_sim.twin import make_twin
 
     physics = physics or _CONTEXT["physics"]
     key = (physics, tuple(sorted(overrides.items())))
@@ -127,7 +134,6 @@ def _pid_alive(pid: int) -> bool:
 def sweep_dask_scratch(tmp: str | Path | None = None) -> list[Path]:
     """Remove the scratch directories of local Dask clusters whose driver is dead (a
     driver killed with -9 cannot remove its own); returns what was removed."""
-    import shutil
 
     root = Path(tmp or tempfile.gettempdir())
     gone = []
@@ -145,7 +151,6 @@ def sweep_dask_scratch(tmp: str | Path | None = None) -> list[Path]:
 def _checked_scheduler(address: str) -> str:
     """``address`` normalised, once :func:`scheduler_probe.probe_scheduler` found a Dask
     scheduler there; RuntimeSetupError (one line) otherwise."""
-    from tensegrity_eval.runtime.scheduler_probe import SchedulerProbeError, probe_scheduler
 
     try:
         return probe_scheduler(address)
@@ -203,7 +208,6 @@ class Pool:
         if self.inline:
             self.address = "this process"
         elif self.mode == "local":
-            from tensegrity_eval.runtime.lifetime import process_pool
 
             self._ex = process_pool(self.workers)  # its workers die with this process
             self.address = f"{self.workers} local processes"
@@ -236,7 +240,6 @@ class Pool:
         if self.inline:
             return iter(futures)
         if self.mode == "local":
-            from concurrent.futures import as_completed
 
             return as_completed(futures)
         import distributed
@@ -247,7 +250,6 @@ class Pool:
     def result(future):
         """The future's value; WorkerLost when its worker died (a broken local pool, a
         Dask worker that left), the task's own exception otherwise."""
-        from concurrent.futures.process import BrokenProcessPool
 
         try:
             return future.result()
@@ -284,7 +286,6 @@ class Pool:
         """After a worker process died (the local pool is broken): a fresh pool. Dask
         replaces a lost worker by itself (its nanny) and reschedules the task."""
         if self.mode == "local" and not self.inline:
-            from tensegrity_eval.runtime.lifetime import kill_pool, process_pool
 
             kill_pool(self._ex)
             self._ex = process_pool(self.workers)
@@ -305,7 +306,6 @@ class Pool:
         if self._ex is not None:
             if self.mode == "local":
                 if kill:
-                    from tensegrity_eval.runtime.lifetime import kill_pool
 
                     kill_pool(self._ex)
                 else:
@@ -317,7 +317,6 @@ class Pool:
             self._cluster.close()
             self._cluster = None
         if self._scratch is not None:
-            import shutil
 
             shutil.rmtree(self._scratch, ignore_errors=True)
             self._scratch = None

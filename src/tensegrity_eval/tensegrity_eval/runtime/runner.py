@@ -18,25 +18,30 @@ disk validated against the plan), the dispatch order, retries (an aborted trial 
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import threading
 from collections import Counter
-from concurrent.futures import Future
-from dataclasses import replace
+from concurrent.futures import Future, as_completed
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Protocol, Sequence
 
+from tqdm import tqdm
+
+from tensegrity_msgs_py.interfaces import EPOCH_COUNTS, NOT_ACTIVE, RobotKind, TrialOutcome
+from tensegrity_sim.registry import UNRECORDED_ENGINE
+
+from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.campaigns.campaign import (ROBOT_FIRMWARE_KEY, TAINTED_DIR, CampaignSummary,
                                                 load_outcomes, run_campaign_trial, tainted_path)
 from tensegrity_eval.campaigns.config import CampaignConfig, CampaignError
 from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, dispatch_order
-from tensegrity_eval.campaigns.analyses import plan
 from tensegrity_eval.logs.mcaplog import remove_partials
 from tensegrity_eval.runtime.pool import WorkerLost
 from tensegrity_eval.trial.backend import Diverged, RobotChanged
-from tensegrity_msgs_py.interfaces import EPOCH_COUNTS, NOT_ACTIVE, RobotKind, TrialOutcome
-from tensegrity_sim.registry import UNRECORDED_ENGINE
+
 
 #: How often a trial that was aborted (its worker died, the link dropped) is tried.
 MAX_ATTEMPTS = 3
@@ -61,7 +66,6 @@ def out_dir_lock(out: str | Path) -> Iterator[Path]:
     """Hold ``out/.campaign.lock`` for the run: a second campaign on the same directory
     fails at once (it would interleave trials and reports). Also proves the directory
     can be written, with a one-line error naming it when it cannot."""
-    import fcntl
 
     out = Path(out)
     try:
@@ -207,6 +211,24 @@ class CampaignRunner:
             if summary is not None and self.summary is not None:
                 summary.append(self.summary)
 
+    def _summarise(self, specs: Sequence[TrialSpec], results: list[LoggedTrial],
+                   aborted: list[tuple[str, str]], lost: list[str]) -> CampaignSummary:
+        """The run's :class:`CampaignSummary` (into :attr:`summary`), ``results`` sorted
+        into plan order."""
+        order = {s.trial_id: i for i, s in enumerate(specs)}
+        results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
+        self.summary = CampaignSummary(
+            planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
+            counted=sum(o.record.counted for o in results),
+            infeasible=sum(o.record.outcome == TrialOutcome.INFEASIBLE for o in results),
+            diverged_gaits=dict(Counter(o.record.gait_id for o in results
+                                        if o.record.outcome == TrialOutcome.DIVERGED)),
+            rejected=[(o.record.trial_id, o.record.reason) for o in results
+                      if o.record.outcome == TrialOutcome.REJECTED],
+            aborted=aborted, restarts=self.executor.restarts, corrupt=list(self.corrupt),
+            lost_workers=lost, stopped=list(getattr(self.executor, "stopped", ())))
+        return self.summary
+
     def run(self) -> list[LoggedTrial]:
         """Run every planned trial not on disk yet; the outcomes in plan order (the
         summary in :attr:`summary`, also when a log could not be written)."""
@@ -223,22 +245,6 @@ class CampaignRunner:
         bar = _bar(self.progress, len(todo), self.config.campaign)
         executor = self.executor
         pending: list[TrialSpec] = []
-
-        def summarise() -> CampaignSummary:
-            order = {s.trial_id: i for i, s in enumerate(specs)}
-            results.sort(key=lambda o: order.get(o.record.trial_id, 1 << 30))
-            self.summary = CampaignSummary(
-                planned=[s.trial_id for s in specs], logged=[o.record.trial_id for o in results],
-                counted=sum(o.record.counted for o in results),
-                infeasible=sum(o.record.outcome == TrialOutcome.INFEASIBLE for o in results),
-                diverged_gaits=dict(Counter(o.record.gait_id for o in results
-                                            if o.record.outcome == TrialOutcome.DIVERGED)),
-                rejected=[(o.record.trial_id, o.record.reason) for o in results
-                          if o.record.outcome == TrialOutcome.REJECTED],
-                aborted=aborted, restarts=executor.restarts, corrupt=list(self.corrupt),
-                lost_workers=lost, stopped=list(getattr(executor, "stopped", ())))
-            return self.summary
-
         try:
             with executor:
                 pending = dispatch_order(todo)
@@ -284,12 +290,12 @@ class CampaignRunner:
                                     "round again)")
                         executor.restart()
         except CampaignError:  # a log that cannot be written: what ran is summarised
-            summarise()
+            self._summarise(specs, results, aborted, lost)
             raise
         finally:  # an executor that did not start, or a stop signal: no summary
             if bar is not None:
                 bar.close()
-        summarise()
+        self._summarise(specs, results, aborted, lost)
         if pending and len(results) == len(done) and lost:  # not one trial came back
             error = executor.total_loss(lost[-1])
             if error is not None:
@@ -369,7 +375,6 @@ class BackendExecutor:
         return fut
 
     def as_completed(self, futures):
-        from concurrent.futures import as_completed
 
         return as_completed(futures)
 
@@ -473,6 +478,5 @@ class BackendExecutor:
 def _bar(progress: bool, total: int, name: str):
     if not progress or not total:
         return None
-    from tqdm import tqdm
 
     return tqdm(total=total, unit="trial", desc=name, dynamic_ncols=True)

@@ -4,10 +4,15 @@ search log with its per-rung, necessity and budget summaries.
 """
 from __future__ import annotations
 
+import csv
+import io
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
+
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
 from tensegrity_eval.search.settings import CANONICAL, SearchError
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
@@ -28,7 +33,6 @@ class SearchResult:
         """Write the libraries (gaits.json: the study set, when there is one;
         directional_gaits.json) and search_log.csv into directory ``out_dir``; returns
         their paths."""
-        from pathlib import Path
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -120,7 +124,6 @@ def nesting(lib: GaitLibrary) -> list[dict]:
     """Per direction and adjacent actuator counts n, n+1 of a library: whether the n+1
     gait's actuator set contains the n gait's (``nested``) and whether it is that gait
     plus one actuator, lengths unchanged (``extends``)."""
-    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
     index = {name: i for i, name in enumerate(ACTUATOR_NAMES)}
     by: dict[tuple[str, str], dict[int, Gait]] = {}
@@ -161,8 +164,6 @@ LOG_COLUMNS = ("stage", "rung", "start_face", "target_face", "n_actuators", "can
 
 def log_csv(rows: Iterable[Mapping]) -> str:
     """search_log.csv (csv-quoted: a necessity note holds commas and semicolons)."""
-    import csv
-    import io
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore", restval="",

@@ -84,8 +84,10 @@ from scipy.stats import qmc
 
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.interfaces import TrialOutcome
-from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_sim.config import SimConfig
 
+from tensegrity_eval import code_version
 from tensegrity_eval.runtime.pool import Pool
 from tensegrity_eval.search.encoding import decode, project
 from tensegrity_eval.search.library import SearchResult, direction_sets, study_set
@@ -139,7 +141,6 @@ def necessity(pool: Pool, cands: Sequence[Candidate], start: str) -> None:
     """Set ``necessary`` and ``why`` of each candidate (one batch): at the design point,
     the candidate must roll onto its target, and leaving out any one used actuator must
     either not roll onto it or lose at least :data:`NECESSITY_MARGIN` of margin."""
-    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
     design = P.design_values()
     todo = [c for c in cands if c.necessary is None]
@@ -186,7 +187,6 @@ def outcome_necessity(pool: Pool, cands: Sequence[Candidate], start: str,
     out one per round over all candidates at once (one batch), the weakest push across
     the candidate's edge first (``push``: per target, A1..A6); the first inert one ends
     that candidate's check (the rest are not needed to refuse it)."""
-    from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
     todo = [c for c in cands if c.necessary is None]
     queue: dict[int, list[int]] = {}
@@ -473,8 +473,6 @@ def _feasible_samples(pool: Pool, start: str, seed: int, n: int) -> list[dict]:
 def run_search(settings: SearchSettings, progress: Callable[[str], None] = print,
                bar=None) -> SearchResult:
     """Search the directional library and pick the study set from it."""
-    from tensegrity_eval import code_version
-    from tensegrity_sim.config import SimConfig
 
     settings = settings.validated()
     t0 = time.perf_counter()

@@ -13,7 +13,11 @@ import numpy as np
 
 from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py.interfaces import ActuatorCommand, ActuatorState, RobotState
-from tensegrity_sim.engine import Physics
+from tensegrity_msgs_py.ros import interface, topic_qos
+from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig, SimConfigError
+from tensegrity_sim.engine import Physics, PhysicsError
+
+from tensegrity_eval.logs.ros2msg import cdr_bytes
 
 
 class BackendError(RuntimeError):
@@ -158,7 +162,6 @@ class TwinBackend:
                         command_to_msg(ActuatorCommand(cmd.targets, cmd.speeds, ns)), ns)
 
     def wait(self, dt: float) -> None:
-        from tensegrity_sim.engine import PhysicsError
 
         self._logged_obs = None
         try:
@@ -194,9 +197,7 @@ class TwinBackend:
         self._logged_obs = (self.physics.P, self._broadcast.observation)
 
     def _write(self, topic: str, msg, ns: int) -> None:
-        from tensegrity_msgs_py.ros import interface, topic_qos
 
-        from tensegrity_eval.logs.ros2msg import cdr_bytes
 
         kind = interface(topic).type
         self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns)
@@ -222,7 +223,6 @@ class TwinBackend:
         return ph.observe()
 
     def configure(self, values: Mapping[str, Any]) -> None:
-        from tensegrity_sim.config import SimConfig, SimConfigError
 
         self._logged_obs = None
         if self.fresh:  # every field set: a slope direction an earlier task set does not stay
@@ -237,8 +237,6 @@ class TwinBackend:
             self.physics.time = 0.0
 
     def reset(self) -> str:
-        from tensegrity_sim.config import RESET_SETTLE_TIMEOUT
-        from tensegrity_sim.engine import PhysicsError
 
         face = self.physics.config.start_face
         self._logged_obs = None

@@ -21,6 +21,9 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LEN
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 from tensegrity_msgs_py.symmetry import element_mapping
 
+import tensegrity_eval
+
+
 GAIT_TYPES = ("TC-TO", "TO-TC")
 #: Scale factors of the library: base gait, then 0.8 and 0.6 of its actuation.
 SCALES = (1.0, 0.8, 0.6)
@@ -193,7 +196,6 @@ def model_path(spec: str | Path = "current") -> Path:
 def default_library_path(name: str = "gaits.json") -> Path:
     """A library shipped with the package (config/gaits.json: the study set;
     config/directional_gaits.json: the directional library), source or installed."""
-    import tensegrity_eval
 
     source = Path(tensegrity_eval.__file__).resolve().parent.parent  # src/tensegrity_eval
     candidates = [source / "config" / name]

@@ -18,12 +18,16 @@ import numpy as np
 from tensegrity_msgs_py.interfaces import TrialOutcome
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_REST_LENGTH)
-from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 from tensegrity_sim.engine import Physics
 
 from tensegrity_eval.analysis.stats import wilson_interval
-from tensegrity_eval.runtime.pool import Pool
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.sampling import correlated_samples, default_marginals, random_samples
+from tensegrity_eval.runtime.pool import Pool, executor_settings, twin
+from tensegrity_eval.trial.backend import BackendError, LinkLost, TwinBackend
 from tensegrity_eval.trial.gait import Gait
+from tensegrity_eval.trial.run import Trial, run_trial
 
 
 class ProbeError(ValueError):
@@ -46,9 +50,6 @@ DOWNHILL_CONE_DEG = 45.0
 def uncertainty_samples(seed: int, n: int, std_factor: float | None = None):
     """``n`` samples of the robustness campaign's own uncertainty model (SI dicts): the
     marginals, sampler and correlation of the default robustness config, a given seed."""
-    from tensegrity_eval.campaigns.loading import load_config
-    from tensegrity_eval.campaigns.sampling import (correlated_samples, default_marginals,
-                                                    random_samples)
 
     cfg = load_config("robustness")
     marg = cfg.marginals if std_factor is None else default_marginals(std_factor)
@@ -119,9 +120,6 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     time 0 (:func:`~tensegrity_eval.trial.run.run_trial`, the executor settings of the pool's campaign) and
     report its face, outcome, edge margin and displacement. A ``physics`` entry of the
     parameters runs it on that engine's twin (default: the pool's)."""
-    from tensegrity_eval.trial.backend import TwinBackend
-    from tensegrity_eval.runtime.pool import executor_settings, twin
-    from tensegrity_eval.trial.run import Trial, run_trial
 
     delta, start, target, params = task
     params = dict(params)
@@ -176,8 +174,6 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
 
 def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
     """Whether the sampled robot stands on the start face (the campaign's feasibility)."""
-    from tensegrity_eval.trial.backend import BackendError, LinkLost, TwinBackend
-    from tensegrity_eval.runtime.pool import twin
 
     start, params = task
     try:
@@ -191,14 +187,11 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
     """Actuate actuator ``i`` (-1: none) by ``d`` [m] from ``start`` at the design point
     and settle; returns the COM projected along gravity onto the ground (x, y) and the
     12 node positions, flattened [m]."""
-    from tensegrity_eval.trial.backend import TwinBackend
-    from tensegrity_eval.runtime.pool import twin
 
     start, i, d = task
     ph = twin()
     place(TwinBackend(ph, fresh=True), start)
     if i >= 0:
-        from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
         ph.set_targets({ACTUATOR_NAMES[i]: ACTUATOR_REST_LENGTH + d})
         ph.run(abs(d) / ACTUATOR_MAX_SPEED + 0.5)

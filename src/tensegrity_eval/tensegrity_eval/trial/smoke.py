@@ -9,6 +9,7 @@ from typing import Any, Mapping
 
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+from tensegrity_sim.twin import make_twin
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,6 @@ def smoke_run(config, targets: Mapping[str, float], hold: float,
     settle at design parameters, slew to ``targets`` (actuator -> length [m]) for
     ``hold`` s of sim time and settle, slew all actuators back to the rest length and
     settle (each settle at most ``settle_timeout`` s of sim time)."""
-    from tensegrity_sim.twin import make_twin
 
     rows = []
     wall0 = time.perf_counter()
