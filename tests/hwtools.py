@@ -10,7 +10,7 @@ import threading
 import time
 from pathlib import Path
 
-from tensegrity_hw import protocol as P
+from tensegrity_hw import protocol
 
 PROTOCOL_DOC = Path(__file__).resolve().parents[1] / "docs" / "stm32_protocol.md"
 
@@ -36,7 +36,7 @@ def start_hw_node(namespace: str, port: str, *params: str) -> subprocess.Popen:
 
 def frames(data: bytes):
     """The messages in ``data`` (bytes a firmware sent), decoded."""
-    return [f.message for f in P.Decoder().feed(data)]
+    return [f.message for f in protocol.Decoder().feed(data)]
 
 
 class Output:

@@ -133,3 +133,19 @@ def test_the_lazy_package_finder_sees_a_heavy_package_through_a_module():
     assert heavy["tensegrity_eval.runtime.graph"] == "rclpy"
     assert heavy.get("tensegrity_eval.runtime.pool") is None  # no ROS in the pool
     assert heavy.get("tensegrity_sim.registry") is None
+
+
+def test_a_one_letter_module_alias_means_one_module_everywhere():
+    meanings: dict[str, set[str]] = {}
+    for f in sorted([*SRC.glob("*/*/**/*.py"), *SRC.parent.joinpath("tests").glob("*.py")]):
+        if "build" in f.parts:
+            continue
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, (ast.Import, ast.ImportFrom)):
+                for a in n.names:
+                    if a.asname and len(a.asname) == 1:
+                        where = (f"{n.module}.{a.name}" if isinstance(n, ast.ImportFrom)
+                                 and n.module else a.name)
+                        meanings.setdefault(a.asname, set()).add(where.split(".")[-1])
+    assert {k: v for k, v in meanings.items() if len(v) > 1} == {}
+    assert meanings.get("P", {"parameters"}) == {"parameters"}

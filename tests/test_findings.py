@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from tensegrity_eval.analysis import findings as F
+from tensegrity_eval.analysis import findings as finding_tests
 from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
 from tensegrity_eval.analysis.sensitivity import samples_needed
 
@@ -30,7 +30,7 @@ def synthetic(rate, samples=40, seed=0, infeasible=()):
                     else:
                         outcome = "success" if u[j] < rate(t, n, s) else "failure"
                     final = "X" if outcome == "success" else start
-                    out.append(F.Trial(gid, t, n, s, j, outcome, start, "X", final))
+                    out.append(finding_tests.Trial(gid, t, n, s, j, outcome, start, "X", final))
                 gid += 1
     return out
 
@@ -41,7 +41,7 @@ def pooled(rows, finding):
 
 def test_a_twin_that_shows_all_three_findings_reproduces_them():
     rate = lambda t, n, s: 0.1 * n * s + (0.2 if t == "TO-TC" else 0.0)  # noqa: E731
-    rows = F.findings(synthetic(rate))
+    rows = finding_tests.findings(synthetic(rate))
     for f in ("F1", "F2", "F3"):
         r = pooled(rows, f)
         assert r["verdict"] == "reproduced", r
@@ -52,12 +52,12 @@ def test_a_twin_that_shows_all_three_findings_reproduces_them():
 
 def test_a_trend_against_the_paper_is_called_opposite():
     rate = lambda t, n, s: 0.9 - 0.15 * n + 0.5  # noqa: E731  (falls with n)
-    r = pooled(F.findings(synthetic(rate)), "F1")
+    r = pooled(finding_tests.findings(synthetic(rate)), "F1")
     assert r["verdict"] == "opposite" and r["effect"] < 0
 
 
 def test_no_difference_is_not_reproduced():
-    rows = F.findings(synthetic(lambda t, n, s: 0.5))
+    rows = finding_tests.findings(synthetic(lambda t, n, s: 0.5))
     for f in ("F1", "F2", "F3"):
         r = pooled(rows, f)
         assert r["verdict"] == "not reproduced"
@@ -67,21 +67,21 @@ def test_no_difference_is_not_reproduced():
 def test_infeasible_samples_leave_every_contrast_they_touch():
     trials = synthetic(lambda t, n, s: 0.5, samples=30,
                        infeasible={("TO-TC", j) for j in range(10)})
-    rows = F.findings(trials)
+    rows = finding_tests.findings(trials)
     assert pooled(rows, "F3")["samples"] == 20
     f1 = {r["stratum"]: r["samples"] for r in rows if r["finding"] == "F1"}
     assert f1["TC-TO scale 1"] == 30 and f1["TO-TC scale 1"] == 20
 
 
 def test_findings_csv_has_the_columns_the_issue_names():
-    text = F.findings_csv(F.findings(synthetic(lambda t, n, s: 0.1 * n)))
+    text = finding_tests.findings_csv(finding_tests.findings(synthetic(lambda t, n, s: 0.1 * n)))
     head = text.splitlines()[0].split(",")
     for col in ("finding", "statement", "verdict", "effect", "ci_low", "ci_high", "p_value", "test",
                 "engine", "library", "actuation"):
         assert col in head
     # pooled + strata of each finding, and F3 with feasibility as an outcome
     assert len(text.splitlines()) == 1 + 3 + 6 + 6 + 9 + 1
-    design = F.findings_csv(F.findings(synthetic(lambda t, n, s: 0.1 * n)), library="v1-nested",
+    design = finding_tests.findings_csv(finding_tests.findings(synthetic(lambda t, n, s: 0.1 * n)), library="v1-nested",
                             actuation="per_actuator rho 0").splitlines()[1].split(",")
     assert design[:3] == ["pybullet", "v1-nested", "per_actuator rho 0"]
 
@@ -90,7 +90,7 @@ def test_f3_with_feasibility_as_outcome_counts_a_robot_that_cannot_start_as_a_fa
     # TO->TC succeeds wherever it can start; it cannot start on 10 of 30 samples
     rate = lambda t, n, s: 1.0 if t == "TO-TC" else 0.5  # noqa: E731
     trials = synthetic(rate, samples=30, infeasible={("TO-TC", j) for j in range(10)})
-    rows = {r["stratum"]: r for r in F.findings(trials) if r["finding"] == "F3"}
+    rows = {r["stratum"]: r for r in finding_tests.findings(trials) if r["finding"] == "F3"}
     counted, as_outcome = rows["pooled"], rows["pooled, feasibility as outcome"]
     assert counted["samples"] == 20 and as_outcome["samples"] == 30
     tc_to = {j: t.success for t in trials if t.gait_id == 1 for j in [t.sample]}
@@ -102,29 +102,29 @@ def test_f3_with_feasibility_as_outcome_counts_a_robot_that_cannot_start_as_a_fa
 def test_f3_on_given_samples_uses_only_those():
     rate = lambda t, n, s: 0.2 + 0.2 * (t == "TO-TC")  # noqa: E731
     trials = synthetic(rate, samples=30)
-    r = F.f3_on_samples(trials, range(5, 17), "a subset")
+    r = finding_tests.f3_on_samples(trials, range(5, 17), "a subset")
     assert r["stratum"] == "pooled, a subset" and r["samples"] == 12
-    assert F.counted_samples(synthetic(rate, 30, infeasible={("TO-TC", 3)})) == set(range(30)) - {3}
+    assert finding_tests.counted_samples(synthetic(rate, 30, infeasible={("TO-TC", 3)})) == set(range(30)) - {3}
 
 
 def test_an_inert_added_actuator_has_no_discordant_sample():
     rate = lambda t, n, s: 0.3 if n < 5 else 0.6  # noqa: E731  (n = 4 is n = 3 plus nothing)
-    rows = F.f1_discordance(synthetic(rate, samples=40))
+    rows = finding_tests.f1_discordance(synthetic(rate, samples=40))
     same = [r for r in rows if r["n"] == 3]
     assert all(r["only_more"] == r["only_fewer"] == 0 and r["p_mcnemar"] == 1.0 for r in same)
     more = [r for r in rows if r["n"] == 4]
     # common uniforms: every sample 4 rolls, 5 rolls too; 5 adds those with u in [0.3, 0.6)
     assert all(r["only_fewer"] == 0 and r["only_more"] > 0 for r in more)
     assert all(r["successes_n_plus"] - r["successes_n"] == r["only_more"] for r in more)
-    assert "| all | | | | | " in F.discordance_markdown(rows)
+    assert "| all | | | | | " in finding_tests.discordance_markdown(rows)
 
 
 def test_failure_modes_separate_staying_from_rolling_elsewhere():
-    ts = [F.Trial(1, "TC-TO", 3, 1.0, 0, "success", "TC-6", "TO-11", "TO-11"),
-          F.Trial(1, "TC-TO", 3, 1.0, 1, "failure", "TC-6", "TO-11", "TC-6"),
-          F.Trial(1, "TC-TO", 3, 1.0, 2, "failure", "TC-6", "TO-11", "TO-4"),
-          F.Trial(1, "TC-TO", 3, 1.0, 3, "infeasible", "TC-6", "TO-11", "none")]
-    m = F.failure_modes(ts)[0]
+    ts = [finding_tests.Trial(1, "TC-TO", 3, 1.0, 0, "success", "TC-6", "TO-11", "TO-11"),
+          finding_tests.Trial(1, "TC-TO", 3, 1.0, 1, "failure", "TC-6", "TO-11", "TC-6"),
+          finding_tests.Trial(1, "TC-TO", 3, 1.0, 2, "failure", "TC-6", "TO-11", "TO-4"),
+          finding_tests.Trial(1, "TC-TO", 3, 1.0, 3, "infeasible", "TC-6", "TO-11", "none")]
+    m = finding_tests.failure_modes(ts)[0]
     assert (m["success"], m["stayed"], m["other face"], m["infeasible"]) == (1, 1, 1, 1)
 
 
@@ -230,11 +230,11 @@ def test_a_study_set_without_an_actuator_count_tests_what_it_has():
     the 3-vs-4 trend, F2 and F3 skip the missing cells."""
     rate = lambda t, n, s: 0.1 * n * s  # noqa: E731
     trials = [t for t in synthetic(rate) if not (t.gait_type == "TO-TC" and t.n == 5)]
-    rows = F.findings(trials)
+    rows = finding_tests.findings(trials)
     strata = {(r["finding"], r["stratum"]) for r in rows}
     assert ("F1", "TO-TC scale 1") in strata and ("F2", "TO-TC n=5") not in strata
     assert ("F3", "n=5 scale 1") not in strata and ("F3", "n=4 scale 1") in strata
-    full = {r["stratum"]: r for r in F.findings(synthetic(rate)) if r["finding"] == "F1"}
+    full = {r["stratum"]: r for r in finding_tests.findings(synthetic(rate)) if r["finding"] == "F1"}
     part = {r["stratum"]: r for r in rows if r["finding"] == "F1"}
     assert part["TC-TO scale 1"]["effect"] == full["TC-TO scale 1"]["effect"]
     assert all(math.isfinite(r["p_value"]) for r in rows)

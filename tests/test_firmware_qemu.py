@@ -33,7 +33,7 @@ import serial
 import fwcore
 from hwtools import doc_block, start_hw_node
 from simclient import SimClient, stop_process
-from tensegrity_hw import protocol as P
+from tensegrity_hw import protocol
 
 pytestmark = [pytest.mark.slow]
 
@@ -72,9 +72,9 @@ class Wire:
 
     def __init__(self, path: str):
         self.port = serial.serial_for_url(path, timeout=0.01)
-        self.decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
+        self.decoder = protocol.Decoder(accept=protocol.FIRMWARE_TYPES)
         self.seq = 0
-        self.got: list[tuple[float, P.Frame]] = []
+        self.got: list[tuple[float, protocol.Frame]] = []
         self.heartbeats: list[float] = []  #: when each heartbeat went out (host time)
 
     def send(self, msg_or_frame) -> int:
@@ -83,11 +83,11 @@ class Wire:
             self.port.write(msg_or_frame)
             return -1
         seq = self.seq
-        self.port.write(P.encode(msg_or_frame, seq))
+        self.port.write(protocol.encode(msg_or_frame, seq))
         self.seq = (self.seq + 1) & 0xFFFF
         return seq
 
-    def poll(self) -> list[tuple[float, P.Frame]]:
+    def poll(self) -> list[tuple[float, protocol.Frame]]:
         data = self.port.read(max(1, self.port.in_waiting))  # returns at the first byte
         now = time.monotonic()
         new = [(now, f) for f in self.decoder.feed(data)]
@@ -98,14 +98,14 @@ class Wire:
         """SET_TARGETS / STOP resent (same seq) every ``try_s`` until its ACK/NACK; (answer,
         time of the first write, time of the answer, tries)."""
         seq = self.seq
-        frame = P.encode(msg, seq)
+        frame = protocol.encode(msg, seq)
         self.seq = (self.seq + 1) & 0xFFFF
         mine = (seq, int(msg.TYPE))
         t0 = time.monotonic()
         for k in range(1, tries + 1):
             self.port.write(frame)
             try:
-                t, f = self.until(lambda f: isinstance(f.message, (P.Ack, P.Nack)) and
+                t, f = self.until(lambda f: isinstance(f.message, (protocol.Ack, protocol.Nack)) and
                                   (f.message.seq, f.message.msg_type) == mine, try_s, None)
                 return f.message, t0, t, k
             except AssertionError:
@@ -121,12 +121,12 @@ class Wire:
                 if predicate(f):
                     return t, f
             if heartbeat is not None and time.monotonic() >= next_hb:
-                self.send(P.Heartbeat())
+                self.send(protocol.Heartbeat())
                 self.heartbeats.append(time.monotonic())
                 next_hb += heartbeat
         raise AssertionError(f"nothing matched in {timeout} s")
 
-    def run(self, seconds: float, heartbeat: float | None = 0.1) -> list[P.Message]:
+    def run(self, seconds: float, heartbeat: float | None = 0.1) -> list[protocol.Message]:
         """Polls for ``seconds`` (with heartbeats); the messages received meanwhile."""
         k = len(self.got)
         try:
@@ -136,11 +136,11 @@ class Wire:
         return [f.message for _, f in self.got[k:]]
 
     def run_until_ms(self, time_ms: int, heartbeat: float | None = 0.1,
-                     timeout: float = 20.0) -> list[P.Message]:
+                     timeout: float = 20.0) -> list[protocol.Message]:
         """Polls until a STATE of firmware time >= ``time_ms`` (the emulated clock need not
         keep pace with this machine's); the messages received meanwhile."""
         k = len(self.got)
-        self.until(lambda f: isinstance(f.message, P.State) and f.message.time_ms >= time_ms,
+        self.until(lambda f: isinstance(f.message, protocol.State) and f.message.time_ms >= time_ms,
                    timeout, heartbeat)
         return [f.message for _, f in self.got[k:]]
 
@@ -151,24 +151,24 @@ class Wire:
         heartbeats): (the STATEs of the last try, the watchdog stops seen)."""
         stops = 0
         for _ in range(tries):
-            assert isinstance(self.command(P.SetTargets({i: (length, speed)}))[0], P.Ack)
+            assert isinstance(self.command(protocol.SetTargets({i: (length, speed)}))[0], protocol.Ack)
             t0 = self.fw_ms()
             s = states(self.run_until_ms(t0 + within_ms))
-            if not s[-1].faults & P.Fault.WATCHDOG:
+            if not s[-1].faults & protocol.Fault.WATCHDOG:
                 return s, stops
             stops += 1
         raise AssertionError(f"a watchdog stop after each of {tries} commands")
 
     def fw_ms(self) -> int:
         """The firmware time of the next STATE [ms]."""
-        return self.until(lambda f: isinstance(f.message, P.State), 10.0, None)[1].message.time_ms
+        return self.until(lambda f: isinstance(f.message, protocol.State), 10.0, None)[1].message.time_ms
 
-    def hello(self, timeout: float = 10.0) -> P.Hello:
+    def hello(self, timeout: float = 10.0) -> protocol.Hello:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:  # the host's rule: HELLO_REQUEST every 0.5 s
-            self.send(P.HelloRequest())
+            self.send(protocol.HelloRequest())
             try:
-                return self.until(lambda f: isinstance(f.message, P.Hello), 0.5, None)[1].message
+                return self.until(lambda f: isinstance(f.message, protocol.Hello), 0.5, None)[1].message
             except AssertionError:
                 continue
         raise AssertionError("no HELLO")
@@ -184,21 +184,21 @@ def wire(mcu):
     w.close()
 
 
-def states(messages) -> list[P.State]:
-    return [m for m in messages if isinstance(m, P.State)]
+def states(messages) -> list[protocol.State]:
+    return [m for m in messages if isinstance(m, protocol.State)]
 
 
 # ---- the emulated MCU over its pty ------------------------------------------------------------
 def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire, mcu):
-    assert wire.hello() == P.Hello((1, 1, 0), int(P.Capability.BATTERY), 6, 50)
+    assert wire.hello() == protocol.Hello((1, 1, 0), int(protocol.Capability.BATTERY), 6, 50)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1500))
     dt = [b.time_ms - a.time_ms for a, b in zip(s, s[1:], strict=False)]
     rate = (len(s) - 1) / ((s[-1].time_ms - s[0].time_ms) / 1000)
     assert rate == pytest.approx(50, rel=0.03) and max(dt) <= 50  # the HELLO's rate; >= 20 Hz
     assert all(x.lengths == (0.2,) * 6 and x.moving == 0 and x.battery == 7.4 for x in s)
-    assert s[-1].faults & ~P.Fault.WATCHDOG == 0
-    if s[-1].faults & P.Fault.WATCHDOG:
+    assert s[-1].faults & ~protocol.Fault.WATCHDOG == 0
+    if s[-1].faults & protocol.Fault.WATCHDOG:
         # the heartbeats keep the watchdog quiet where the emulated clock keeps pace with
         # this machine's (tests/test_hw_link_protocol.py shows it in firmware time). A
         # watchdog stop here needs one of: a gap over 0.2 s between the heartbeats sent
@@ -210,7 +210,7 @@ def test_the_emulated_mcu_says_hello_and_streams_state_at_50_hz(wire, mcu):
         sent = wire.heartbeats
         gap = max(b - a for a, b in zip(sent, sent[1:], strict=False))
         lost = status.get("timeouts", 0) + status.get("crc_errors", 0)
-        ahead = [x.time_ms / 1000 - t for t, f in wire.got if isinstance(x := f.message, P.State)]
+        ahead = [x.time_ms / 1000 - t for t, f in wire.got if isinstance(x := f.message, protocol.State)]
         lead = max(b - min(ahead[:k + 1]) for k, b in enumerate(ahead))
         assert gap > 0.2 or lost > 0 or lead >= 0.3, (
             f"a watchdog stop with heartbeats at most {gap:.3f} s apart, none lost, and the "
@@ -229,13 +229,13 @@ def test_every_documented_firmware_reply_comes_back_from_the_emulated_mcu(wire):
     for line in lines:
         meaning, frame, reply = (x.strip() for x in line.rsplit("|", 2))
         # the MCU has sent frames since boot: its seq is not 0, the message is the same
-        want = [f.message for f in P.Decoder().feed(bytes.fromhex(reply))] if reply != "-" else []
+        want = [f.message for f in protocol.Decoder().feed(bytes.fromhex(reply))] if reply != "-" else []
         k = len(wire.got)
         for _ in range(10):  # resent until answered (a frame QEMU split is abandoned)
             t0 = wire.fw_ms()
             wire.send(bytes.fromhex(frame))
             wire.run_until_ms(t0 + 200, heartbeat=None)  # a reply comes before that STATE
-            got = [f.message for _, f in wire.got[k:] if not isinstance(f.message, P.State)]
+            got = [f.message for _, f in wire.got[k:] if not isinstance(f.message, protocol.State)]
             if got or not want:
                 break
         assert got[:1] == want, meaning
@@ -245,12 +245,12 @@ def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, m
     wire.hello()
     rtt, tries = [], []
     for k in range(20):  # the serial round trip of a command: first write -> its ACK
-        answer, t0, t1, n = wire.command(P.SetTargets({5: (0.2 + 0.0001 * (k % 2), 0.014)}))
-        assert isinstance(answer, P.Ack)
+        answer, t0, t1, n = wire.command(protocol.SetTargets({5: (0.2 + 0.0001 * (k % 2), 0.014)}))
+        assert isinstance(answer, protocol.Ack)
         rtt.append(t1 - t0)
         tries.append(n)
     wire.run(0.3)
-    assert isinstance(wire.command(P.SetTargets({2: (0.25, 0.010)}))[0], P.Ack)
+    assert isinstance(wire.command(protocol.SetTargets({2: (0.25, 0.010)}))[0], protocol.Ack)
     t0 = wire.fw_ms()
     s = states(wire.run_until_ms(t0 + 1000))
     moving = [x for x in s if x.moving & 0x04]
@@ -260,7 +260,7 @@ def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, m
     silent_since = s[-1].time_ms  # the host goes silent: no heartbeat from here on
     quiet = states(wire.run_until_ms(silent_since + 1000, heartbeat=None))
     (t_wd, stop_at) = next((x.time_ms, x.lengths[2]) for x in quiet
-                           if x.faults & P.Fault.WATCHDOG)
+                           if x.faults & protocol.Fault.WATCHDOG)
     # at most 500 ms after the last heartbeat (sent before that STATE; a few ms in flight)
     assert t_wd <= silent_since + 500 + 40
     # it moved on at 10 mm/s until then, and from then on it holds
@@ -269,11 +269,11 @@ def test_a_command_slews_the_emulated_actuator_and_the_watchdog_stops_it(wire, m
     assert all(x.lengths[2] == stop_at and x.moving == 0 for x in quiet if x.time_ms >= t_wd)
     # heartbeats again: the actuators still hold, and every STATE says why ...
     back = states(wire.run_until_ms(quiet[-1].time_ms + 600))
-    assert back and all(x.faults & P.Fault.WATCHDOG and x.lengths[2] == stop_at for x in back)
+    assert back and all(x.faults & protocol.Fault.WATCHDOG and x.lengths[2] == stop_at for x in back)
     # ... until a new command ends the hold
-    assert isinstance(wire.command(P.SetTargets({2: (stop_at, 0.010)}))[0], P.Ack)
-    _, f = wire.until(lambda f: isinstance(f.message, P.State)
-                      and not f.message.faults & P.Fault.WATCHDOG, 10.0)
+    assert isinstance(wire.command(protocol.SetTargets({2: (stop_at, 0.010)}))[0], protocol.Ack)
+    _, f = wire.until(lambda f: isinstance(f.message, protocol.State)
+                      and not f.message.faults & protocol.Fault.WATCHDOG, 10.0)
     assert f.message.lengths[2] == stop_at and f.message.moving == 0
     print(f"\nserial round trip SET_TARGETS -> ACK over the pty: median "
           f"{statistics.median(rtt) * 1e3:.2f} ms, max {max(rtt) * 1e3:.2f} ms (20 commands, "
@@ -286,10 +286,10 @@ def test_garbage_and_damaged_frames_cost_the_emulated_mcu_nothing(wire, mcu):
     rng = random.Random(26)
     for _ in range(40):
         wire.send(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 64))))
-        bad = bytearray(P.encode(P.SetTargets({0: (0.21, 0.014)}), 999))
+        bad = bytearray(protocol.encode(protocol.SetTargets({0: (0.21, 0.014)}), 999))
         bad[rng.randrange(2, len(bad))] ^= 1 << rng.randrange(8)
         wire.send(bytes(bad))
-    wire.send(P.SYNC + b"\x01\x12\x00\x00\xff\x00")  # a header announcing 255 bytes, then quiet
+    wire.send(protocol.SYNC + b"\x01\x12\x00\x00\xff\x00")  # a header announcing 255 bytes, then quiet
     wire.run_until_ms(wire.fw_ms() + 100)  # 50 ms of silence abandon it
     s, stops = wire.move(0, 0.21, 0.014, 1000)
     assert s[-1].lengths[0] == pytest.approx(0.21, abs=1e-4)
@@ -317,9 +317,9 @@ def test_the_command_to_pwm_time_in_instructions(image, tmp_path):
         rng = random.Random(26)
         for k in range(100):  # one to six actuators, at random phases of the 1 ms loop
             mask = (1 << (k % 6 + 1)) - 1
-            answer = w.command(P.SetTargets({i: (0.2 + 0.001 * (k % 5), 0.014)
+            answer = w.command(protocol.SetTargets({i: (0.2 + 0.001 * (k % 5), 0.014)
                                              for i in range(6) if mask >> i & 1}))[0]
-            assert isinstance(answer, P.Ack)
+            assert isinstance(answer, protocol.Ack)
             w.run(rng.uniform(0.005, 0.03))
             n += 1
         w.run_until_ms(w.fw_ms() + 1100)  # the next status line

@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 
 from hwtools import frames, start_emulator, start_hw_node
 from simclient import SimClient, stop_process
-from tensegrity_hw import protocol as P
+from tensegrity_hw import protocol
 from tensegrity_hw.firmware import Firmware
 from tensegrity_hw.imu import face_from_accel
 from tensegrity_msgs_py.robot import robot_description
@@ -23,38 +23,38 @@ pytestmark = pytest.mark.ros
 # ---- firmware model (no I/O) ------------------------------------------------------------------
 def test_firmware_slews_at_the_commanded_speed_and_acks():
     fw = Firmware()
-    out = fw.receive(P.encode(P.SetTargets({0: (0.256, 0.014)}), 1))
-    assert frames(out) == [P.Ack(1, P.MsgType.SET_TARGETS)]
+    out = fw.receive(protocol.encode(protocol.SetTargets({0: (0.256, 0.014)}), 1))
+    assert frames(out) == [protocol.Ack(1, protocol.MsgType.SET_TARGETS)]
     for _ in range(100):
-        fw.receive(P.encode(P.Heartbeat(), 2))
+        fw.receive(protocol.encode(protocol.Heartbeat(), 2))
         fw.tick(0.01)
     assert fw.lengths[0] == pytest.approx(0.2 + 0.014 * 1.0, abs=1e-9)
 
 
 def test_firmware_nacks_out_of_range_targets_and_moves_nothing():
     fw = Firmware()
-    body = P.HEADER.pack(P.VERSION, P.MsgType.SET_TARGETS, 5, 5) + bytes([1]) + \
+    body = protocol.HEADER.pack(protocol.VERSION, protocol.MsgType.SET_TARGETS, 5, 5) + bytes([1]) + \
         (3000).to_bytes(2, "little") + (140).to_bytes(2, "little")  # 300 mm
-    frame = P.SYNC + body + P.crc16_ccitt_false(body).to_bytes(2, "little")
-    assert frames(fw.receive(frame)) == [P.Nack(5, P.MsgType.SET_TARGETS, P.NackCode.OUT_OF_RANGE)]
+    frame = protocol.SYNC + body + protocol.crc16_ccitt_false(body).to_bytes(2, "little")
+    assert frames(fw.receive(frame)) == [protocol.Nack(5, protocol.MsgType.SET_TARGETS, protocol.NackCode.OUT_OF_RANGE)]
     fw.tick(1.0)
     assert fw.lengths == [0.2] * 6
 
 
 def test_firmware_applies_a_retried_command_once():
     fw = Firmware()
-    f = P.encode(P.SetTargets({1: (0.21, 0.014)}), 7)
-    assert frames(fw.receive(f)) == frames(fw.receive(f)) == [P.Ack(7, P.MsgType.SET_TARGETS)]
+    f = protocol.encode(protocol.SetTargets({1: (0.21, 0.014)}), 7)
+    assert frames(fw.receive(f)) == frames(fw.receive(f)) == [protocol.Ack(7, protocol.MsgType.SET_TARGETS)]
     assert fw.commands == 1
 
 
 def test_firmware_watchdog_stops_the_actuators_after_500_ms_of_silence():
     fw = Firmware()
-    fw.receive(P.encode(P.SetTargets({0: (0.256, 0.014)}), 1))
+    fw.receive(protocol.encode(protocol.SetTargets({0: (0.256, 0.014)}), 1))
     for _ in range(60):
         fw.tick(0.01)  # the host says nothing
     stopped_at = fw.lengths[0]
-    assert fw.faults & P.Fault.WATCHDOG
+    assert fw.faults & protocol.Fault.WATCHDOG
     assert stopped_at == pytest.approx(0.2 + 0.014 * 0.5, abs=2e-4)
     fw.tick(1.0)
     assert fw.lengths[0] == stopped_at
@@ -73,20 +73,20 @@ def test_emulator_watchdog_over_a_pty_when_the_host_goes_silent():
     proc, path = start_emulator()
     try:
         port = serial.serial_for_url(path, timeout=0.05)
-        port.write(P.encode(P.SetTargets({2: (0.250, 0.014)}), 1))
-        d = P.Decoder()
+        port.write(protocol.encode(protocol.SetTargets({2: (0.250, 0.014)}), 1))
+        d = protocol.Decoder()
         t_end = time.monotonic() + 0.3
         while time.monotonic() < t_end:  # heartbeats for 0.3 s
-            port.write(P.encode(P.Heartbeat(), 2))
+            port.write(protocol.encode(protocol.Heartbeat(), 2))
             list(d.feed(port.read(4096)))
             time.sleep(0.05)
         time.sleep(1.2)  # silence: the watchdog fires after 0.5 s
         port.reset_input_buffer()
         time.sleep(0.1)
-        states = [f.message for f in d.feed(port.read(4096)) if isinstance(f.message, P.State)]
+        states = [f.message for f in d.feed(port.read(4096)) if isinstance(f.message, protocol.State)]
         assert states, "no STATE from the emulator"
         s = states[-1]
-        assert s.faults & P.Fault.WATCHDOG and s.moving == 0
+        assert s.faults & protocol.Fault.WATCHDOG and s.moving == 0
         # it moved for about the 0.3 s of heartbeats plus the 0.5 s watchdog, then stopped
         assert 0.2 + 0.014 * 0.5 < s.lengths[2] < 0.2 + 0.014 * 1.0
         port.close()

@@ -16,7 +16,7 @@ from hwtools import Output, latest, start_emulator, start_hw_node, values
 from simclient import SimClient, start_sim, stop_process
 from tensegrity_hw import hw_node
 from tensegrity_hw.commands import CommandSlot, Reconciler
-from tensegrity_hw import protocol as P
+from tensegrity_hw import protocol
 
 pytestmark = pytest.mark.ros
 
@@ -197,15 +197,15 @@ def test_a_state_with_a_failed_length_sensor_is_refused_and_reported(ros):
 # ---- 11: unconfirmed commands are reconciled from STATE ---------------------------------------
 def test_a_reconciler_calls_a_command_applied_when_the_actuators_reach_their_targets():
     r = Reconciler({0: (0.21, 0.014)})
-    assert r.observe(P.State(1000, (0.2,) * 6, 0b1, 0, 7.4)) is None  # moving towards it
-    assert r.observe(P.State(1500, (0.207,) + (0.2,) * 5, 0b1, 0, 7.4)) is None
-    assert r.observe(P.State(2000, (0.2099,) + (0.2,) * 5, 0, 0, 7.4)) == "applied"
+    assert r.observe(protocol.State(1000, (0.2,) * 6, 0b1, 0, 7.4)) is None  # moving towards it
+    assert r.observe(protocol.State(1500, (0.207,) + (0.2,) * 5, 0b1, 0, 7.4)) is None
+    assert r.observe(protocol.State(2000, (0.2099,) + (0.2,) * 5, 0, 0, 7.4)) == "applied"
 
 
 def test_a_reconciler_calls_a_command_not_applied_when_nothing_moves():
     r = Reconciler({0: (0.21, 0.014)})
-    assert r.observe(P.State(1000, (0.2,) * 6, 0, 0, 7.4)) is None
-    assert r.observe(P.State(1100, (0.2,) * 6, 0, 0, 7.4)) == "not applied"
+    assert r.observe(protocol.State(1000, (0.2,) * 6, 0, 0, 7.4)) is None
+    assert r.observe(protocol.State(1100, (0.2,) * 6, 0, 0, 7.4)) == "not applied"
     assert "A1 at 200.0 mm (target 210.0 mm)" in r.detail
 
 

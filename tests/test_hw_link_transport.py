@@ -20,13 +20,13 @@ from typing import Callable
 import pytest
 
 from hwtools import start_emulator
-from tensegrity_hw import protocol as P
+from tensegrity_hw import protocol
 from tensegrity_hw.transport import (CommandRejected, CommandUnconfirmed, LinkError,
                                      SerialLink)
 
-GOOD_HELLO = P.Hello((1, 0, 0), P.Capability.BATTERY, 6, 50)
-_BODY = P.HEADER.pack(1, P.MsgType.HELLO, 0, 6) + bytes([1, 0, 0, 0, 0, 6])
-SIX_BYTE_HELLO = P.SYNC + _BODY + P.crc16_ccitt_false(_BODY).to_bytes(2, "little")
+GOOD_HELLO = protocol.Hello((1, 0, 0), protocol.Capability.BATTERY, 6, 50)
+_BODY = protocol.HEADER.pack(1, protocol.MsgType.HELLO, 0, 6) + bytes([1, 0, 0, 0, 0, 6])
+SIX_BYTE_HELLO = protocol.SYNC + _BODY + protocol.crc16_ccitt_false(_BODY).to_bytes(2, "little")
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float = 20.0) -> bool:
@@ -42,8 +42,8 @@ class PtyPeer:
     """The firmware end of a real pty pair, played by the test: ``hello`` answers every
     HELLO_REQUEST (None: stay silent), ``respond(seq, msg)`` every other host frame."""
 
-    def __init__(self, respond: Callable[[int, P.Message], bytes] = lambda seq, m: b"",
-                 hello: bytes | P.Hello | None = GOOD_HELLO):
+    def __init__(self, respond: Callable[[int, protocol.Message], bytes] = lambda seq, m: b"",
+                 hello: bytes | protocol.Hello | None = GOOD_HELLO):
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)
         attrs = termios.tcgetattr(self._slave)
@@ -51,21 +51,21 @@ class PtyPeer:
         termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
         self.path = os.ttyname(self._slave)
         self.respond, self.hello = respond, hello
-        self.received: list[tuple[int, P.Message]] = []
+        self.received: list[tuple[int, protocol.Message]] = []
         self._seq = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
-    def send(self, msg: P.Message) -> None:
-        os.write(self.master, P.encode(msg, self._seq))
+    def send(self, msg: protocol.Message) -> None:
+        os.write(self.master, protocol.encode(msg, self._seq))
         self._seq += 1
 
-    def of_type(self, cls) -> list[tuple[int, P.Message]]:
+    def of_type(self, cls) -> list[tuple[int, protocol.Message]]:
         return [(s, m) for s, m in self.received if isinstance(m, cls)]
 
     def _run(self) -> None:
-        d = P.Decoder(accept=P.HOST_TYPES)
+        d = protocol.Decoder(accept=protocol.HOST_TYPES)
         while not self._stop.is_set():
             r, _, _ = select.select([self.master], [], [], 0.05)
             if not r:
@@ -76,8 +76,8 @@ class PtyPeer:
                 return
             for f in d.feed(data):
                 self.received.append((f.seq, f.message))
-                if isinstance(f.message, P.HelloRequest):
-                    if isinstance(self.hello, P.Hello):
+                if isinstance(f.message, protocol.HelloRequest):
+                    if isinstance(self.hello, protocol.Hello):
                         self.send(self.hello)
                     elif isinstance(self.hello, bytes):
                         os.write(self.master, self.hello)
@@ -114,34 +114,34 @@ def peer_link(request):
         peer.close()
 
 
-def ack_as(msg_type: int) -> Callable[[int, P.Message], bytes]:
-    return lambda seq, m: P.encode(P.Ack(seq, msg_type), 100)
+def ack_as(msg_type: int) -> Callable[[int, protocol.Message], bytes]:
+    return lambda seq, m: protocol.encode(protocol.Ack(seq, msg_type), 100)
 
 
 # ---- 9: an ACK confirms only the command it answers -------------------------------------------
-@pytest.mark.parametrize("peer_link", [ack_as(P.MsgType.SET_TARGETS)], indirect=True)
+@pytest.mark.parametrize("peer_link", [ack_as(protocol.MsgType.SET_TARGETS)], indirect=True)
 def test_an_ack_with_the_commands_seq_and_type_confirms_it(peer_link):
     peer, link = peer_link
-    seq = link.command(P.SetTargets({0: (0.21, 0.014)}))
-    assert peer.of_type(P.SetTargets)[0][0] == seq
+    seq = link.command(protocol.SetTargets({0: (0.21, 0.014)}))
+    assert peer.of_type(protocol.SetTargets)[0][0] == seq
 
 
-@pytest.mark.parametrize("peer_link", [ack_as(P.MsgType.STOP)], indirect=True)
+@pytest.mark.parametrize("peer_link", [ack_as(protocol.MsgType.STOP)], indirect=True)
 def test_an_ack_of_another_type_with_the_same_seq_does_not_confirm(peer_link):
     peer, link = peer_link
     with pytest.raises(CommandUnconfirmed):
-        link.command(P.SetTargets({0: (0.21, 0.014)}))
+        link.command(protocol.SetTargets({0: (0.21, 0.014)}))
     assert wait_for(lambda: link.stats.unmatched_acks == 1)
     assert link.stats.acks == 0  # what hw_node reads as "a command was applied"
 
 
-@pytest.mark.parametrize("peer_link", [ack_as(P.MsgType.SET_TARGETS)], indirect=True)
+@pytest.mark.parametrize("peer_link", [ack_as(protocol.MsgType.SET_TARGETS)], indirect=True)
 def test_only_an_ack_that_confirms_a_command_is_counted_as_one(peer_link):
     peer, link = peer_link
-    link.command(P.SetTargets({0: (0.21, 0.014)}))
-    link.command(P.SetTargets({0: (0.22, 0.014)}))
+    link.command(protocol.SetTargets({0: (0.21, 0.014)}))
+    link.command(protocol.SetTargets({0: (0.22, 0.014)}))
     assert link.stats.acks == 2  # counted before command() returns: in the wire's order
-    peer.send(P.Ack(peer.of_type(P.SetTargets)[0][0], P.MsgType.SET_TARGETS))
+    peer.send(protocol.Ack(peer.of_type(protocol.SetTargets)[0][0], protocol.MsgType.SET_TARGETS))
     assert wait_for(lambda: link.stats.unmatched_acks == 1)  # a repeat confirms nothing
     assert link.stats.acks == 2
 
@@ -150,29 +150,29 @@ def test_only_an_ack_that_confirms_a_command_is_counted_as_one(peer_link):
 def test_a_late_ack_is_dropped_and_cannot_confirm_a_stop_after_the_seq_wraps(peer_link):
     peer, link = peer_link  # the peer never answers a command
     with pytest.raises(CommandUnconfirmed):
-        link.command(P.SetTargets({0: (0.21, 0.014)}))
-    (s, _), = peer.of_type(P.SetTargets)
-    peer.send(P.Ack(s, P.MsgType.SET_TARGETS))  # the ACK arrives after the host gave up
+        link.command(protocol.SetTargets({0: (0.21, 0.014)}))
+    (s, _), = peer.of_type(protocol.SetTargets)
+    peer.send(protocol.Ack(s, protocol.MsgType.SET_TARGETS))  # the ACK arrives after the host gave up
     assert wait_for(lambda: link.stats.unmatched_acks == 1)
     for _ in range(65535):  # the host's seq goes once round, back to s
-        link.send(P.Heartbeat())
+        link.send(protocol.Heartbeat())
     with pytest.raises(CommandUnconfirmed):  # the peer sent no ACK for this STOP
-        link.command(P.Stop())
-    assert wait_for(lambda: peer.of_type(P.Stop))
-    assert peer.of_type(P.Stop)[0][0] == s  # the STOP really reused the stale ACK's seq
+        link.command(protocol.Stop())
+    assert wait_for(lambda: peer.of_type(protocol.Stop))
+    assert peer.of_type(protocol.Stop)[0][0] == s  # the STOP really reused the stale ACK's seq
 
 
 @pytest.mark.slow
 def test_a_new_command_never_gets_the_seq_of_the_last_command_of_its_type(peer_link):
     peer, link = peer_link
     with pytest.raises(CommandUnconfirmed):
-        link.command(P.Stop())
+        link.command(protocol.Stop())
     for _ in range(65535):
-        link.send(P.Heartbeat())
+        link.send(protocol.Heartbeat())
     with pytest.raises(CommandUnconfirmed):
-        link.command(P.Stop())
-    assert wait_for(lambda: len(peer.of_type(P.Stop)) == 2)
-    (a, _), (b, _) = peer.of_type(P.Stop)
+        link.command(protocol.Stop())
+    assert wait_for(lambda: len(peer.of_type(protocol.Stop)) == 2)
+    (a, _), (b, _) = peer.of_type(protocol.Stop)
     assert b == (a + 1) & 0xFFFF  # it skipped the number that would look like a retry
 
 
@@ -181,42 +181,42 @@ def test_retries_resend_the_same_seq():
     with SerialLink(peer.path, lambda f: None, ack_timeout=0.05, retries=2) as link:
         assert wait_for(lambda: link.up)
         with pytest.raises(CommandUnconfirmed) as e:
-            link.command(P.SetTargets({2: (0.2, 0.01)}))
+            link.command(protocol.SetTargets({2: (0.2, 0.01)}))
         assert e.value.tries == 3
-        assert wait_for(lambda: len(peer.of_type(P.SetTargets)) == 3)
-        assert len({s for s, _ in peer.of_type(P.SetTargets)}) == 1
+        assert wait_for(lambda: len(peer.of_type(protocol.SetTargets)) == 3)
+        assert len({s for s, _ in peer.of_type(protocol.SetTargets)}) == 1
     peer.close()
 
 
 @pytest.mark.parametrize("peer_link", [
-    lambda seq, m: P.encode(P.Nack(seq, int(m.TYPE), P.NackCode.FAULT_ACTIVE), 7)],
+    lambda seq, m: protocol.encode(protocol.Nack(seq, int(m.TYPE), protocol.NackCode.FAULT_ACTIVE), 7)],
     indirect=True)
 def test_a_nack_is_a_rejection_with_its_code(peer_link):
     _, link = peer_link
     with pytest.raises(CommandRejected, match="FAULT_ACTIVE"):
-        link.command(P.SetTargets({0: (0.21, 0.014)}))
+        link.command(protocol.SetTargets({0: (0.21, 0.014)}))
 
 
 # ---- 15: HELLO before anything else -----------------------------------------------------------
 @pytest.mark.parametrize("hello, why", [
-    (P.Hello((2, 0, 0), 0), "major version 2"),
-    (P.Hello((1, 0, 0), 0, n_actuators=5), "5 actuators"),
+    (protocol.Hello((2, 0, 0), 0), "major version 2"),
+    (protocol.Hello((1, 0, 0), 0, n_actuators=5), "5 actuators"),
     (SIX_BYTE_HELLO, "bad HELLO"),
     (None, "waiting for HELLO"),
 ], ids=["major-2", "five-actuators", "six-byte-payload", "no-hello"])
 def test_the_link_is_not_up_and_sends_no_command_without_a_compatible_hello(hello, why):
     peer = PtyPeer(hello=hello)
-    frames: list[P.Frame] = []
+    frames: list[protocol.Frame] = []
     link = SerialLink(peer.path, frames.append).start()
     try:
         assert wait_for(lambda: why in link.status), link.status
         assert not link.up
         with pytest.raises(LinkError, match="not up"):
-            link.command(P.SetTargets({0: (0.21, 0.014)}))
-        assert not peer.of_type(P.SetTargets) and not peer.of_type(P.Heartbeat)
-        peer.send(P.State(1000, (0.2,) * 6, 0, 0, 7.4))  # its STATE is not used either
+            link.command(protocol.SetTargets({0: (0.21, 0.014)}))
+        assert not peer.of_type(protocol.SetTargets) and not peer.of_type(protocol.Heartbeat)
+        peer.send(protocol.State(1000, (0.2,) * 6, 0, 0, 7.4))  # its STATE is not used either
         assert wait_for(lambda: link.stats.before_hello >= 1)
-        assert not [f for f in frames if isinstance(f.message, P.State)]
+        assert not [f for f in frames if isinstance(f.message, protocol.State)]
     finally:
         link.close()
         peer.close()
@@ -226,7 +226,7 @@ def test_hello_request_is_repeated_until_a_hello_comes():
     peer = PtyPeer(hello=None)
     link = SerialLink(peer.path, lambda f: None).start()
     try:
-        assert wait_for(lambda: len(peer.of_type(P.HelloRequest)) >= 3)
+        assert wait_for(lambda: len(peer.of_type(protocol.HelloRequest)) >= 3)
         peer.send(GOOD_HELLO)
         assert wait_for(lambda: link.up), link.status
     finally:
@@ -269,7 +269,7 @@ def test_the_link_survives_a_peer_that_resets_the_connection_right_after_accept(
                                     stderr=subprocess.PIPE, text=True)
         assert emulator.stdout.readline().strip().endswith(f":{port}")
         assert wait_for(lambda: link.up, 60), events[-5:]
-        link.command(P.SetTargets({0: (0.21, 0.014)}))  # and it works
+        link.command(protocol.SetTargets({0: (0.21, 0.014)}))  # and it works
         assert link.alive
         # each reset cost a connection (in the open or in the first write), not the thread
         assert link.stats.reconnects >= 3, events
@@ -291,7 +291,7 @@ def test_heartbeats_racing_a_hang_up_raise_only_link_errors():
     def heartbeats():
         while not stop.is_set():
             try:
-                link.send(P.Heartbeat())
+                link.send(protocol.Heartbeat())
             except LinkError:
                 pass
             except BaseException as e:  # noqa: BLE001 - what must never happen
@@ -319,7 +319,7 @@ def test_a_command_while_the_link_is_down_is_not_delivered():
     try:
         assert wait_for(lambda: "cannot open /dev/does-not-exist" in link.status)
         with pytest.raises(LinkError, match="not up") as e:
-            link.command(P.Stop())
+            link.command(protocol.Stop())
         assert not isinstance(e.value, CommandUnconfirmed)
         assert wait_for(lambda: "retry 2" in link.status)  # it keeps trying, with back-off
         assert link.alive
@@ -338,7 +338,7 @@ def test_a_bad_frame_callback_does_not_kill_the_link():
         assert wait_for(lambda: link.up)
         n = link.stats.frames
         assert wait_for(lambda: link.stats.frames > n + 10)  # STATE keeps flowing
-        link.command(P.Stop())
+        link.command(protocol.Stop())
     finally:
         link.close()
         proc.terminate()

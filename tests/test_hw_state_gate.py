@@ -17,7 +17,7 @@ import pytest
 
 from hwtools import Output, latest, start_hw_node, values
 from simclient import SimClient, stop_process
-from tensegrity_hw import protocol as P
+from tensegrity_hw import protocol
 from tensegrity_hw.firmware import Firmware
 from tensegrity_hw.state_gate import StateGate
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
@@ -77,13 +77,13 @@ def test_the_time_spent_handling_a_large_read_is_not_a_pause_inside_a_frame():
     frames takes the reader longer than the 50 ms inter-byte timeout. The rest of the frame
     was waiting all along: it must complete the frame, not be taken as the end of a
     silence (before, one frame per such read was abandoned: 20048 of 20050 decoded)."""
-    state = P.encode(P.State(7, (ACTUATOR_REST_LENGTH,) * 6, 0, 0, 7.4), 3)
-    d = P.Decoder()
+    state = protocol.encode(protocol.State(7, (ACTUATOR_REST_LENGTH,) * 6, 0, 0, 7.4), 3)
+    d = protocol.Decoder()
     assert list(d.feed(state[:9], now=0.0)) == []  # the chunk ended 9 bytes into a frame
     d.ready(0.3)  # the reader handled the chunk's other frames until t = 0.3 s
     got = list(d.feed(state[9:], now=0.31))  # the waiting bytes, read at once
     assert [f.message.time_ms for f in got] == [7] and d.timeouts == 0
-    silent = P.Decoder()  # a real pause after the reader was ready still abandons it
+    silent = protocol.Decoder()  # a real pause after the reader was ready still abandons it
     list(silent.feed(state[:9], now=0.0))
     silent.ready(0.3)
     assert list(silent.feed(state[9:], now=0.4)) == [] and silent.timeouts == 1
@@ -109,7 +109,7 @@ class ScriptedFirmware:
         threading.Thread(target=self._serve, daemon=True).start()
 
     def state(self, time_ms: int) -> bytes:
-        return P.encode(P.State(time_ms, (ACTUATOR_REST_LENGTH,) * 6, 0, 0, 7.4), 1)
+        return protocol.encode(protocol.State(time_ms, (ACTUATOR_REST_LENGTH,) * 6, 0, 0, 7.4), 1)
 
     def _serve(self) -> None:
         conn, _ = self.lsock.accept()

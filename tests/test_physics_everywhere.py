@@ -39,7 +39,7 @@ def test_the_trial_pool_runs_its_tasks_on_the_engine_it_names():
     direct = runtime.in_context("mujoco", runtime.executor_settings(), probe.probe_trial,
                                 (g.delta, g.start_face, g.expected_face, {}))
     assert direct == on_mujoco
-    assert runtime._CONTEXT["physics"] == "pybullet"  # the process's default is restored
+    assert runtime.trial_context().physics == "pybullet"  # the process's default is restored
 
 
 def test_a_trial_pool_on_an_unknown_engine_is_refused():

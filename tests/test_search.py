@@ -108,14 +108,8 @@ def test_a_probe_on_a_reused_worker_twin_equals_one_on_a_fresh_twin():
     reused = probe.probe_trial((g.delta, g.start_face, g.expected_face, sample))
     from tensegrity_eval.runtime import pool as runtime
 
-    key = ("pybullet", ())
-    old = runtime._TWINS.pop(key)
-    try:
-        runtime._TWINS[key] = TensegrityPhysics(SimConfig())
+    with runtime.TWINS.replaced("pybullet", TensegrityPhysics(SimConfig())):
         fresh = probe.probe_trial((g.delta, g.start_face, g.expected_face, sample))
-    finally:
-        runtime._TWINS[key].close()
-        runtime._TWINS[key] = old
     assert reused == fresh  # bit-identical: face, outcome, margin, displacement
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from tensegrity_eval.analysis import convergence as C
+from tensegrity_eval.analysis import convergence
 from tensegrity_eval.runtime import pool as runtime
 from tensegrity_eval.search import settings as search_settings
 from tensegrity_eval.trial import probe
@@ -54,7 +54,7 @@ def _travels(spec, executor: ExecutorSettings) -> dict[str, float]:
     task = (spec.gait.delta, spec.gait.start_face, spec.gait.expected_face, spec.parameters)
     p = runtime.in_context("pybullet", executor, probe.probe_trial, task)
     r = runtime.in_context("pybullet", executor, response_trial, (spec.gait, 0.0, spec.parameters))
-    c = runtime.in_context("pybullet", executor, C._run_one,
+    c = runtime.in_context("pybullet", executor, convergence.convergence_trial,
                            (0.004, spec.gait, 0, spec.parameters, "pybullet"))
     return {"probe": math.hypot(p.dx, p.dy), "response": math.hypot(r[2], r[3]),
             "convergence": c.travel}
@@ -86,7 +86,7 @@ def test_the_search_and_the_studies_take_their_settings_from_the_campaign_config
 def test_the_convergence_study_runs_with_its_campaign_configs_executor(campaign_trial):
     spec, record = campaign_trial
     cfg = load_config("robustness", overrides={"samples": 1, "gaits": [1], "poll": OTHER.poll})
-    (point,) = C.run(cfg, [0.004], workers=1)
+    (point,) = convergence.run(cfg, [0.004], workers=1)
     assert point.travel == _travels(spec, OTHER)["convergence"] != record.travel
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass, field
 
-from . import protocol as P
+from . import protocol
 
 #: An actuator within this of its target is there [m] (5 wire units).
 ARRIVAL_TOLERANCE = 5e-4
@@ -75,7 +75,7 @@ class Reconciler:
     deadline_ms: int | None = None
     detail: str = field(default="", init=False)
 
-    def observe(self, s: P.State) -> str | None:
+    def observe(self, s: protocol.State) -> str | None:
         off = [i for i, (L, _) in self.targets.items()
                if abs(s.lengths[i] - L) > ARRIVAL_TOLERANCE]
         where = ", ".join(f"A{i + 1} at {s.lengths[i] * 1e3:.1f} mm (target "
@@ -85,7 +85,7 @@ class Reconciler:
             return "applied"
         if self.first_ms is None:
             self.first_ms = s.time_ms
-            travel = max(abs(s.lengths[i] - L) / max(v, P.SPEED_UNIT)
+            travel = max(abs(s.lengths[i] - L) / max(v, protocol.SPEED_UNIT)
                          for i, (L, v) in self.targets.items())
             self.deadline_ms = s.time_ms + int(travel * 1e3) + TRAVEL_MARGIN_MS
         assert self.first_ms is not None and self.deadline_ms is not None  # set above

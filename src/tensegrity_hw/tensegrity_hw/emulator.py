@@ -35,7 +35,7 @@ from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
 from tensegrity_sim.twin import make_twin
 
-from . import protocol as P
+from . import protocol
 from .firmware import MAX_SPEED, Firmware, TwinPlant
 
 
@@ -127,14 +127,14 @@ class LinkFaults:
     def __init__(self, args):
         self.args = args
         self.rng = random.Random(args.seed)
-        self.drop_types = {int(P.MsgType[t]) for t in args.drop_type}
+        self.drop_types = {int(protocol.MsgType[t]) for t in args.drop_type}
 
     def frames(self, out: bytes, now: float) -> list[tuple[float, bytes]]:
         """(send time, frame) of what reaches the wire of the firmware's output ``out``."""
         a, rng = self.args, self.rng
         sent = []
-        for f in P.split_frames(out):
-            if P.frame_type(f) in self.drop_types or rng.random() < a.drop:
+        for f in protocol.split_frames(out):
+            if protocol.frame_type(f) in self.drop_types or rng.random() < a.drop:
                 continue
             if a.corrupt and rng.random() < a.corrupt:
                 b = bytearray(f)
@@ -160,8 +160,8 @@ def _build(args):
 
 def _firmware(args, plant) -> Firmware:
     return Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
-                    deaf_to=frozenset(int(P.MsgType[t]) for t in args.deaf_to),
-                    lose_first=frozenset(int(P.MsgType[t]) for t in args.lose_first),
+                    deaf_to=frozenset(int(protocol.MsgType[t]) for t in args.deaf_to),
+                    lose_first=frozenset(int(protocol.MsgType[t]) for t in args.lose_first),
                     broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
 
 
@@ -256,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reconnectable", action="store_true",
                     help="TCP: after hanging up, accept the next connection (reconnect tests)")
     ap.add_argument("--seed", type=int, default=0)
-    types = [t.name for t in P.MsgType]
+    types = [t.name for t in protocol.MsgType]
     ap.add_argument("--drop-type", action="append", default=[], choices=types,
                     help="drop every outgoing frame of this type (repeatable)")
     ap.add_argument("--deaf-to", action="append", default=[], choices=types,

@@ -27,7 +27,7 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPE
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 
-from . import protocol as P
+from . import protocol
 
 
 #: The prototype's mechanical limits (the firmware enforces them; one home: parameters).
@@ -61,7 +61,7 @@ class Firmware:
     now: float = 0.0
     last_host: float = float("inf")  #: last accepted host frame [s]; none yet: unarmed
     seq: int = 0
-    decoder: P.Decoder = field(default_factory=lambda: P.Decoder(accept=P.HOST_TYPES))
+    decoder: protocol.Decoder = field(default_factory=lambda: protocol.Decoder(accept=protocol.HOST_TYPES))
     deaf_to: frozenset = frozenset()  #: host frame types lost before the firmware sees them
     #: host frame types whose first frame is lost on the line (its retries get through)
     lose_first: frozenset = frozenset()
@@ -71,21 +71,21 @@ class Firmware:
     commands: int = 0  # SET_TARGETS applied (repeats not counted)
     broken_sensor: int | None = None  #: fault injection: this actuator's length reads 0
 
-    def _send(self, msg: P.Message) -> bytes:
-        out = P.encode(msg, self.seq)
+    def _send(self, msg: protocol.Message) -> bytes:
+        out = protocol.encode(msg, self.seq)
         self.seq = (self.seq + 1) & 0xFFFF
         return out
 
     @property
     def capabilities(self) -> int:
-        return (P.Capability.IMU if self.imu else 0) | P.Capability.BATTERY
+        return (protocol.Capability.IMU if self.imu else 0) | protocol.Capability.BATTERY
 
     def receive(self, data: bytes) -> bytes:
         """Process bytes from the host; returns the reply bytes."""
         out = b""
         for frame in self.decoder.feed(data, self.now):
             m = frame.message
-            t = m.msg_type if isinstance(m, P.Invalid) else int(m.TYPE)
+            t = m.msg_type if isinstance(m, protocol.Invalid) else int(m.TYPE)
             if t in self.deaf_to:
                 continue
             if t in self.lose_first and t not in self._lost:
@@ -97,16 +97,16 @@ class Firmware:
             out += reply
         return out
 
-    def _handle(self, frame: P.Frame) -> tuple[bytes, bool]:
+    def _handle(self, frame: protocol.Frame) -> tuple[bytes, bool]:
         """The reply to one frame, and whether it was accepted (not NACKed)."""
         m = frame.message
-        if isinstance(m, P.Invalid):  # incl. HELLO/STATE/ACK/NACK sent to the firmware
-            return self._send(P.Nack(frame.seq, m.msg_type, m.code)), False
-        if isinstance(m, P.HelloRequest):
+        if isinstance(m, protocol.Invalid):  # incl. HELLO/STATE/ACK/NACK sent to the firmware
+            return self._send(protocol.Nack(frame.seq, m.msg_type, m.code)), False
+        if isinstance(m, protocol.HelloRequest):
             self._acked.clear()  # a new host session: no seq is a retry of an old one
-            return self._send(P.Hello(self.firmware, self.capabilities, 6,
+            return self._send(protocol.Hello(self.firmware, self.capabilities, 6,
                                       int(self.state_rate))), True
-        if isinstance(m, P.Heartbeat):
+        if isinstance(m, protocol.Heartbeat):
             return b"", True
         prev = self._acked.get(int(m.TYPE))
         if prev is not None and prev[0] == frame.seq:  # a retry: answer again, apply once
@@ -114,14 +114,14 @@ class Firmware:
         else:
             code = self._apply(m)
             if not code:  # a new command: the watchdog's hold is over (a retry is not)
-                self.faults &= ~P.Fault.WATCHDOG
+                self.faults &= ~protocol.Fault.WATCHDOG
             self._acked[int(m.TYPE)] = (frame.seq, code)
         if code:
-            return self._send(P.Nack(frame.seq, int(m.TYPE), code)), False
-        return self._send(P.Ack(frame.seq, int(m.TYPE))), True
+            return self._send(protocol.Nack(frame.seq, int(m.TYPE), code)), False
+        return self._send(protocol.Ack(frame.seq, int(m.TYPE))), True
 
     def _apply(self, m) -> int:
-        if isinstance(m, P.Stop):
+        if isinstance(m, protocol.Stop):
             self.faults &= ~0x3F  # STOP acknowledges stall/over-current faults
             self.targets = list(self.lengths)
             if self.plant is not None:
@@ -129,10 +129,10 @@ class Firmware:
             return 0
         for L, v in m.targets.values():
             if not (MIN_LEN - 1e-9 <= L <= MAX_LEN + 1e-9 and 0 < v <= MAX_SPEED + 1e-9):
-                return int(P.NackCode.OUT_OF_RANGE)
+                return int(protocol.NackCode.OUT_OF_RANGE)
         mask = sum(1 << i for i in m.targets)
-        if self.faults & P.Fault.ESTOP or self.faults & mask:
-            return int(P.NackCode.FAULT_ACTIVE)
+        if self.faults & protocol.Fault.ESTOP or self.faults & mask:
+            return int(protocol.NackCode.FAULT_ACTIVE)
         for i, (L, v) in m.targets.items():
             self.targets[i] = L
             self.speeds[i] = v
@@ -147,8 +147,8 @@ class Firmware:
     def tick(self, dt: float) -> bytes:
         """Advance ``dt`` seconds; returns the STATE frames due."""
         self.now += dt
-        if self.now - self.last_host > WATCHDOG_S and not self.faults & P.Fault.WATCHDOG:
-            self.faults |= P.Fault.WATCHDOG
+        if self.now - self.last_host > WATCHDOG_S and not self.faults & protocol.Fault.WATCHDOG:
+            self.faults |= protocol.Fault.WATCHDOG
             self.targets = list(self.lengths)
             if self.plant is not None:
                 self.plant.set_targets({i: (L, MAX_SPEED) for i, L in enumerate(self.lengths)})
@@ -169,9 +169,9 @@ class Firmware:
                 self._next_state = self.now + 1.0 / self.state_rate
             accel = None
             if self.imu:
-                accel = self.plant.accel() if self.plant is not None else (0.0, 0.0, P.G)
+                accel = self.plant.accel() if self.plant is not None else (0.0, 0.0, protocol.G)
             reported = [0.0 if i == self.broken_sensor else L for i, L in enumerate(self.lengths)]
-            out += self._send(P.State(int(self.now * 1000), tuple(reported), self.moving_mask(),
+            out += self._send(protocol.State(int(self.now * 1000), tuple(reported), self.moving_mask(),
                                       self.faults, self.battery, accel))
         return out
 

@@ -74,7 +74,7 @@ from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPE
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
-from . import protocol as P
+from . import protocol
 from .commands import CommandSlot, Reconciler
 from .imu import Stillness, face_from_accel
 from .state_gate import StateGate
@@ -127,7 +127,7 @@ def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
     for name, L in cmd.targets.items():
         out[ACTUATOR_NAMES.index(name)] = (
             min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, float(L))),
-            min(ACTUATOR_MAX_SPEED, max(P.SPEED_UNIT, float(cmd.speed(name)))))
+            min(ACTUATOR_MAX_SPEED, max(protocol.SPEED_UNIT, float(cmd.speed(name)))))
     return out
 
 
@@ -185,7 +185,7 @@ class HwNode(ParameterGate, LifecycleNode):
         try:
             if self.link is None:
                 raise LinkError("no port is open")
-            self.link.command(P.Stop())
+            self.link.command(protocol.Stop())
             self.get_logger().info("inactive: actuators stopped and holding")
         except LinkError as e:
             self.get_logger().warning(f"deactivate: STOP not acknowledged: {e}")
@@ -269,8 +269,8 @@ class HwNode(ParameterGate, LifecycleNode):
     def _init_state(self) -> None:
         """What the node knows of the robot, the link and the commands."""
         self._lock = threading.Lock()
-        self._hello: P.Hello | None = None
-        self._state: P.State | None = None
+        self._hello: protocol.Hello | None = None
+        self._state: protocol.State | None = None
         self._state_wall = 0.0
         self._still = Stillness()
         self._quiet_since: float | None = None
@@ -346,12 +346,12 @@ class HwNode(ParameterGate, LifecycleNode):
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     # ---- link -------------------------------------------------------------------------------
-    def _vet_hello(self, hello: P.Hello) -> str | None:
+    def _vet_hello(self, hello: protocol.Hello) -> str | None:
         """Why to refuse the robot behind a compatible ``hello`` (None: accept it): after a
         reconnect, a firmware announcing another identity than the first one this node
         connected to is another robot (a recycled /dev/pts/N, another board paired under
         the same Bluetooth port), and trials on it would be counted as this robot's."""
-        ident = P.hello_identity(hello)
+        ident = protocol.hello_identity(hello)
         with self._lock:
             first = self._identity
             if first is None:
@@ -384,7 +384,7 @@ class HwNode(ParameterGate, LifecycleNode):
         try:
             if self.link is None:
                 return
-            self.link.command(P.Stop())
+            self.link.command(protocol.Stop())
         except LinkError as e:
             self.get_logger().warning(f"STOP after reconnect failed: {e}")
         except Exception as e:  # noqa: BLE001 - never kill the node from a helper thread
@@ -392,7 +392,7 @@ class HwNode(ParameterGate, LifecycleNode):
         finally:
             self._stopped_after_link_up.set()
 
-    def _command(self, msg: P.Message) -> None:
+    def _command(self, msg: protocol.Message) -> None:
         """``link.command(msg)`` once the link-up STOP is done (it is answered, or given
         up on, within (1 + retries) x ack_timeout)."""
         while not self._stopped_after_link_up.wait(0.1):
@@ -407,11 +407,11 @@ class HwNode(ParameterGate, LifecycleNode):
         link = self.link
         if link is not None and link.up:
             try:
-                link.send(P.Heartbeat())
+                link.send(protocol.Heartbeat())
             except LinkError:
                 pass
 
-    def _on_frame(self, frame: P.Frame) -> None:
+    def _on_frame(self, frame: protocol.Frame) -> None:
         if not self.context.ok():
             return
         try:
@@ -420,29 +420,29 @@ class HwNode(ParameterGate, LifecycleNode):
             if self.context.ok():
                 raise
 
-    def _handle_frame(self, frame: P.Frame) -> None:
+    def _handle_frame(self, frame: protocol.Frame) -> None:
         m = frame.message
-        if isinstance(m, P.Invalid) and m.msg_type == P.MsgType.STATE:
+        if isinstance(m, protocol.Invalid) and m.msg_type == protocol.MsgType.STATE:
             self.counts["bad_states"] += 1
             if m.reason != self._last_bad_state:
                 self._last_bad_state = m.reason
                 self.get_logger().warning(f"STATE refused: {m.reason}")
                 self._publish_diagnostics(level_override=DiagnosticStatus.WARN,
                                           message=f"STATE refused: {m.reason}")
-        elif isinstance(m, P.Hello):
+        elif isinstance(m, protocol.Hello):
             self._hello = m
             self.get_logger().info(f"firmware {'.'.join(map(str, m.firmware))}, "
                                    f"capabilities 0x{m.capabilities:04x}")
-            for caveat in P.hello_caveats(m):
+            for caveat in protocol.hello_caveats(m):
                 self.get_logger().warning(caveat)
             if m.state_rate_hz > self._gate.max_rate:
                 self.get_logger().warning(
                     f"the firmware announces STATE at {m.state_rate_hz} Hz, above "
                     f"max_state_rate = {self._gate.max_rate:g} Hz: frames beyond it are dropped")
-        elif isinstance(m, P.State):
+        elif isinstance(m, protocol.State):
             self._on_state(m)
 
-    def _on_state(self, s: P.State) -> None:
+    def _on_state(self, s: protocol.State) -> None:
         now = time.monotonic()
         ns = self.get_clock().now().nanoseconds
         gate = self._gate.admit(s.time_ms, now)  # rate cap, firmware restarts
@@ -462,8 +462,8 @@ class HwNode(ParameterGate, LifecycleNode):
             acks = link.stats.acks if link is not None else -1
             cleared = acks != self._acks_seen  # a command was applied since ``prev``
             self._acks_seen = acks
-            stopped = bool(prev is not None and s.faults & P.Fault.WATCHDOG
-                           and (cleared or not prev.faults & P.Fault.WATCHDOG))
+            stopped = bool(prev is not None and s.faults & protocol.Fault.WATCHDOG
+                           and (cleared or not prev.faults & protocol.Fault.WATCHDOG))
             if stopped:
                 self.watchdog_stops += 1
             stops = self.watchdog_stops
@@ -580,7 +580,7 @@ class HwNode(ParameterGate, LifecycleNode):
         try:
             if self.link is None or not self._active:
                 raise LinkError(self._refusal() or "not configured: no port is open")
-            self._command(P.SetTargets(targets))
+            self._command(protocol.SetTargets(targets))
             self.counts["sent"] += 1
             self._last_command = "acknowledged"
         except CommandRejected as e:
@@ -612,7 +612,7 @@ class HwNode(ParameterGate, LifecycleNode):
             response.success, response.message = False, "not configured: no port is open"
             return response
         try:
-            self.link.command(P.Stop())
+            self.link.command(protocol.Stop())
             response.success, response.message = True, "actuators stopped"
         except CommandUnconfirmed as e:
             response.success, response.message = False, f"STOP unconfirmed: {e}"
@@ -628,7 +628,7 @@ class HwNode(ParameterGate, LifecycleNode):
             response.success, response.message = False, why
             return response
         try:
-            self._command(P.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
+            self._command(protocol.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
                                         for i in range(6)}))
         except (CommandRejected, CommandUnconfirmed) as e:
             response.success, response.message = False, f"cannot home the actuators: {e}"
@@ -703,9 +703,9 @@ class HwNode(ParameterGate, LifecycleNode):
             level = DiagnosticStatus.OK
             notes = []
             if s.faults:
-                level = DiagnosticStatus.ERROR if s.faults & ~P.Fault.WATCHDOG else DiagnosticStatus.WARN
+                level = DiagnosticStatus.ERROR if s.faults & ~protocol.Fault.WATCHDOG else DiagnosticStatus.WARN
                 notes.append(f"faults 0x{s.faults:04x}")
-            if s.faults & P.Fault.WATCHDOG:
+            if s.faults & protocol.Fault.WATCHDOG:
                 notes.append("held by the firmware watchdog (no host frame for 500 ms) "
                              "until the next command")
             if s.battery < LOW_BATTERY_V:

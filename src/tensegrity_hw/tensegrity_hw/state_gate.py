@@ -1,5 +1,5 @@
-"""Which firmware STATE frames hw_node republishes, and what their clock says (issue 21,
-item 11). No ROS, no I/O: :class:`StateGate` is fed each decoded STATE's ``time_ms`` and
+"""Which firmware STATE frames hw_node republishes, and what their clock says. No ROS,
+no I/O: :class:`StateGate` is fed each decoded STATE's ``time_ms`` and
 the host's monotonic time.
 
 **Rate cap.** The protocol documents STATE at >= 20 Hz (the emulator and the reference

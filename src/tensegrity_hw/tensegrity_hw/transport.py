@@ -22,7 +22,7 @@ from typing import Callable
 
 import serial
 
-from . import protocol as P
+from . import protocol
 
 HELLO_RETRY_S = 0.5  #: HELLO_REQUEST repeat period while no HELLO came [s]
 REFUSED_RETRY_S = 5.0  #: ... and after an incompatible HELLO [s]
@@ -42,10 +42,10 @@ class CommandRejected(LinkError):
     def __init__(self, code: int, msg_type: int):
         self.code = code
         try:
-            name = P.NackCode(code).name
+            name = protocol.NackCode(code).name
         except ValueError:
             name = f"code {code}"
-        super().__init__(f"firmware rejected {P.MsgType(msg_type).name}: {name}")
+        super().__init__(f"firmware rejected {protocol.MsgType(msg_type).name}: {name}")
 
 
 class CommandUnconfirmed(LinkError):
@@ -54,7 +54,7 @@ class CommandUnconfirmed(LinkError):
 
     def __init__(self, msg_type: int, seq: int, tries: int):
         self.msg_type, self.seq, self.tries = msg_type, seq, tries
-        super().__init__(f"{P.MsgType(msg_type).name} seq {seq} unconfirmed: no ACK after "
+        super().__init__(f"{protocol.MsgType(msg_type).name} seq {seq} unconfirmed: no ACK after "
                          f"{tries} tries; it may have been applied")
 
 
@@ -78,10 +78,10 @@ class LinkStats:
 
 
 class SerialLink:
-    def __init__(self, url: str, on_frame: Callable[[P.Frame], None], baudrate: int = 115200,
+    def __init__(self, url: str, on_frame: Callable[[protocol.Frame], None], baudrate: int = 115200,
                  ack_timeout: float = 0.1, retries: int = 3, on_state_change=None,
                  hello_retry: float = HELLO_RETRY_S, write_timeout: float = WRITE_TIMEOUT_S,
-                 vet_hello: Callable[[P.Hello], str | None] | None = None):
+                 vet_hello: Callable[[protocol.Hello], str | None] | None = None):
         self.url = url
         self.baudrate = baudrate
         self.on_frame = on_frame
@@ -95,22 +95,22 @@ class SerialLink:
         #: connected to first
         self.vet_hello = vet_hello or (lambda hello: None)
         self.stats = LinkStats()
-        self.hello: P.Hello | None = None  #: the accepted HELLO of this connection
+        self.hello: protocol.Hello | None = None  #: the accepted HELLO of this connection
         self.status = "starting"
         self._port: serial.SerialBase | None = None  #: open between _open() and _close_port()
         self._seq = 0
         self._lock = threading.Lock()  # seq counter and writes
-        self._cmd_locks = {int(t): threading.Lock() for t in (P.MsgType.SET_TARGETS,
-                                                              P.MsgType.STOP)}
+        self._cmd_locks = {int(t): threading.Lock() for t in (protocol.MsgType.SET_TARGETS,
+                                                              protocol.MsgType.STOP)}
         self._last_cmd_seq: dict[int, int] = {}
-        self._pending: dict[tuple[int, int], P.Message | None] = {}
+        self._pending: dict[tuple[int, int], protocol.Message | None] = {}
         self._ack_cv = threading.Condition()
         self._stop = threading.Event()
         self._up = False
         self._reported: tuple[bool, str] | None = None
         self._broken = ""
         self._next_hello = 0.0
-        self._decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
+        self._decoder = protocol.Decoder(accept=protocol.FIRMWARE_TYPES)
         self._thread = threading.Thread(target=self._run, daemon=True, name="serial-link")
 
     # ---- lifecycle ----------------------------------------------------------------------
@@ -195,7 +195,7 @@ class SerialLink:
     def _open(self) -> None:
         self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05,
                                            write_timeout=self.write_timeout)
-        self._decoder = P.Decoder(accept=P.FIRMWARE_TYPES)
+        self._decoder = protocol.Decoder(accept=protocol.FIRMWARE_TYPES)
         self._broken = ""
         self.hello = None
         self._next_hello = 0.0
@@ -207,7 +207,7 @@ class SerialLink:
         now = time.monotonic()
         if self.hello is None and now >= self._next_hello:
             self.stats.hello_requests += 1
-            self._send_now(P.HelloRequest())
+            self._send_now(protocol.HelloRequest())
             self._next_hello = now + self.hello_retry
         port = self._port
         assert port is not None  # _run() opens the port before it polls
@@ -238,21 +238,21 @@ class SerialLink:
         finally:
             port.timeout = old
 
-    def _dispatch(self, frame: P.Frame) -> None:
+    def _dispatch(self, frame: protocol.Frame) -> None:
         m = frame.message
-        if isinstance(m, (P.Ack, P.Nack)):
+        if isinstance(m, (protocol.Ack, protocol.Nack)):
             key = (m.seq, int(m.msg_type))
             with self._ack_cv:
                 if key in self._pending and self._pending[key] is None:
                     self._pending[key] = m
-                    if isinstance(m, P.Ack):
+                    if isinstance(m, protocol.Ack):
                         self.stats.acks += 1
                     self._ack_cv.notify_all()
                 else:
                     self.stats.unmatched_acks += 1
             return
-        if isinstance(m, P.Hello):
-            problem = P.check_hello(m) or self.vet_hello(m)
+        if isinstance(m, protocol.Hello):
+            problem = protocol.check_hello(m) or self.vet_hello(m)
             if problem is None:
                 self.hello = m
                 self._report(True, f"connected to {self.url}: firmware "
@@ -262,7 +262,7 @@ class SerialLink:
                 self.hello = None
                 self._next_hello = time.monotonic() + REFUSED_RETRY_S
                 self._report(False, f"firmware refused: {problem}")
-        elif isinstance(m, P.Invalid) and m.msg_type == P.MsgType.HELLO:
+        elif isinstance(m, protocol.Invalid) and m.msg_type == protocol.MsgType.HELLO:
             self.hello = None
             self._report(False, f"firmware refused: bad HELLO: {m.reason}")
         elif self.hello is None:  # STATE of a firmware not (yet) known to speak this protocol
@@ -276,13 +276,13 @@ class SerialLink:
         self._seq = (self._seq + 1) & 0xFFFF
         return seq
 
-    def _send_now(self, msg: P.Message) -> int:
+    def _send_now(self, msg: protocol.Message) -> int:
         with self._lock:
             seq = self._next_seq()
-            self._write(P.encode(msg, seq))
+            self._write(protocol.encode(msg, seq))
         return seq
 
-    def send(self, msg: P.Message) -> int:
+    def send(self, msg: protocol.Message) -> int:
         """Send without waiting for an answer (HEARTBEAT); returns the seq used."""
         if not self._up:
             raise LinkError(f"link to {self.url} is not up: {self.status}")
@@ -298,7 +298,7 @@ class SerialLink:
             self._broken = f"write to {self.url} failed: {type(e).__name__}: {e}"
             raise LinkError(self._broken) from None
 
-    def command(self, msg: P.Message) -> int:
+    def command(self, msg: protocol.Message) -> int:
         """Send a command and wait for its ACK, resending the same frame on silence;
         returns the seq used. One command of each type is in flight at a time.
 
@@ -314,7 +314,7 @@ class SerialLink:
                 if self._last_cmd_seq.get(t) == seq:  # never the seq of the last of its type
                     seq = self._next_seq()
                 self._last_cmd_seq[t] = seq
-            frame = P.encode(msg, seq)
+            frame = protocol.encode(msg, seq)
             key = (seq, t)
             with self._ack_cv:
                 self._pending[key] = None
@@ -339,9 +339,9 @@ class SerialLink:
                                 break
                             self._ack_cv.wait(left)
                         answer = self._pending.get(key)
-                    if isinstance(answer, P.Ack):
+                    if isinstance(answer, protocol.Ack):
                         return seq
-                    if isinstance(answer, P.Nack):
+                    if isinstance(answer, protocol.Nack):
                         raise CommandRejected(answer.code, answer.msg_type)
             finally:
                 with self._ack_cv:

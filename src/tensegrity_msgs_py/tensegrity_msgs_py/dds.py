@@ -1,4 +1,4 @@
-"""DDS confined to loopback where the project's settings say so (issue 21, item 9).
+"""DDS confined to loopback where the project's settings say so.
 
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` limits whom Fast DDS *discovers*; it does not
 limit where it *listens*: measured on Jazzy (Fast DDS 2.14), a node's UDP sockets are

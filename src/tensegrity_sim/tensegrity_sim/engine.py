@@ -326,9 +326,9 @@ class Physics(ABC):
         """Rebuild the world with the robot at the reference shape resting on ``face``
         (default: ``config.start_face``) and set it down gently: gravity ramps from 0 to
         its full value over ``config.placement_time`` (smoothstep), as an operator lowers
-        the robot onto the ground, instead of dropping the weightless reference shape
-        into full gravity (whose dynamic sag overshoots: 10 of 15 samples that "could not
-        stand" on TO-5 after a drop stand after a 2 s ramp). Time keeps running forward."""
+        the robot onto the ground: a weightless reference shape dropped into full gravity
+        sags dynamically and overshoots, and a robot that can stand may fall off its face
+        (docs/simulation.md). Time keeps running forward."""
         face = face or self.config.start_face
         self.config = self.config.with_values({"start_face": face})
         self._build_on_start_face()

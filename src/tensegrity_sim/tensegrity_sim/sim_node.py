@@ -1,6 +1,7 @@
 """ROS 2 sim node: the digital twin behind the robot's command and state interfaces.
 
-Thin shell over :class:`tensegrity_sim.physics.TensegrityPhysics`: it declares every
+Thin shell over the twin (:func:`tensegrity_sim.twin.make_twin`: the engine its
+``physics`` parameter names, :class:`tensegrity_sim.engine.Physics`): it declares every
 :class:`~tensegrity_sim.config.SimConfig` field as a ROS parameter with a descriptor
 (unit, range from the config's own definitions, ``gui`` read-only; validated on set, an
 integer taken for a float; physical parameters take effect at the next ``~/reset``),

@@ -63,7 +63,7 @@ class TrialPoint:
         return self.outcome not in NOT_COUNTED
 
 
-def _run_one(task) -> TrialPoint:
+def convergence_trial(task) -> TrialPoint:
     """One trial (:func:`~tensegrity_eval.trial.run.run_trial`, the campaign's executor settings) on this
     worker process's twin for time step ``dt`` (:func:`~tensegrity_eval.runtime.pool.twin`, reused)."""
 
@@ -98,7 +98,7 @@ def run(config: CampaignConfig, dts: Sequence[float], workers: int = 2,
 
     # workers die with this process; killed on leaving by an exception
     with Pool(workers, physics=config.physics, executor=config.executor) as pool:
-        for f in pool.as_completed([pool.submit(_run_one, t) for t in tasks]):
+        for f in pool.as_completed([pool.submit(convergence_trial, t) for t in tasks]):
             p = pool.result(f)
             out.append(p)
             if on_result is not None:

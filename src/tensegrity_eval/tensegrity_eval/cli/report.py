@@ -55,7 +55,7 @@ def _read(directory: Path, findings: bool) -> _Logs:
     (:func:`~tensegrity_eval.logs.mcaplog.validate_trial_file`), and with ``findings``
     the design checked, before anything is moved or written: a refused run (ReportError)
     leaves the folder as it was."""
-    from tensegrity_eval.analysis import findings as F
+    from tensegrity_eval.analysis import findings as finding_tests
     from tensegrity_eval.campaigns.plans import LoggedTrial
     from tensegrity_eval.logs.errors import LogError
     from tensegrity_eval.logs.mcaplog import trial_files, validate_trial_file
@@ -76,8 +76,8 @@ def _read(directory: Path, findings: bool) -> _Logs:
         raise ReportError(f"cannot read {trials}: {e.strerror or e}") from None
     if findings:
         try:
-            logs.design = F.campaign_design(logs.outcomes)
-        except F.FindingsError as e:
+            logs.design = finding_tests.campaign_design(logs.outcomes)
+        except finding_tests.FindingsError as e:
             raise ReportError(str(e), "report --findings") from None
     return logs
 
@@ -133,19 +133,19 @@ def _findings(outcomes, design, out: Path) -> int:
     """F1-F3 of the campaign's trials (of ``design``, checked before the report was
     written) -> findings.csv, findings.md; the pooled rows printed."""
     from tensegrity_eval import code_version
-    from tensegrity_eval.analysis import findings as F
+    from tensegrity_eval.analysis import findings as finding_tests
 
-    trials = F.trials_from_outcomes(outcomes)
-    rows = F.findings(trials)
+    trials = finding_tests.trials_from_outcomes(outcomes)
+    rows = finding_tests.findings(trials)
     header = (f"Tested by `tensegrity-eval report {out} --findings` at commit {code_version()} "
               f"on {len(trials)} robustness trials ({len({t.sample for t in trials})} "
               f"samples) of the campaign(s) {', '.join(sorted({o.record.campaign for o in outcomes}))}"
               f"; design: {design.text()}.")
     try:
-        (out / "findings.csv").write_text(F.findings_csv(rows, design.engine, design.library,
+        (out / "findings.csv").write_text(finding_tests.findings_csv(rows, design.engine, design.library,
                                                          design.actuation))
-        (out / "findings.md").write_text(F.campaign_findings_markdown(
-            rows, F.failure_modes(trials), F.f1_discordance(trials), header))
+        (out / "findings.md").write_text(finding_tests.campaign_findings_markdown(
+            rows, finding_tests.failure_modes(trials), finding_tests.f1_discordance(trials), header))
     except OSError as e:
         print(f"tensegrity-eval report --findings: cannot write to {out}: {e.strerror}",
               file=sys.stderr)

@@ -1,4 +1,4 @@
-"""Is the process behind a robot node still alive? (issue 21, item 11)
+"""Is the process behind a robot node still alive?
 
 A robot node that this process started is watched through its ``Popen``
 (:class:`tensegrity_eval.runtime.graph.SimWorker`). One a user started (``--namespace``) is not

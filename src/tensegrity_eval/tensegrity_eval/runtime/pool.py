@@ -21,9 +21,12 @@ import shutil
 import tempfile
 from concurrent.futures import as_completed
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from tensegrity_sim.config import SimConfig
 from tensegrity_sim.engine import Physics
@@ -53,38 +56,84 @@ class WorkerLost(RuntimeError):
 
 
 # ---- the trial context and the twin of this process -----------------------------------------
-#: The physics engine and executor settings this process's trials run with (a pool sets
-#: them around each task: :func:`in_context`).
-_CONTEXT: dict[str, Any] = {"physics": DEFAULT_ENGINE, "executor": ExecutorSettings()}
-_TWINS: dict[tuple, Physics] = {}
+@dataclass(frozen=True)
+class TrialContext:
+    """What a task's trials run with: the physics engine of the twin and the gait
+    executor's settings (the campaign's: a pool sets them around each task,
+    :func:`in_context`)."""
+
+    physics: str = DEFAULT_ENGINE
+    executor: ExecutorSettings = field(default_factory=ExecutorSettings)
+
+
+#: The trial context outside any task (frozen: nothing can change it).
+DEFAULT_CONTEXT = TrialContext()
+#: The trial context of the running task (a context variable, set and reset around each
+#: task by :func:`in_context`; :data:`DEFAULT_CONTEXT` outside any task).
+_TRIAL_CONTEXT: ContextVar[TrialContext] = ContextVar("trial_context",
+                                                      default=DEFAULT_CONTEXT)
+
+
+class Twins:
+    """This process's twins, one per (engine, SimConfig overrides), built on first use and
+    reused: every trial starts from a rebuilt world, bit-identical to a fresh twin."""
+
+    def __init__(self) -> None:
+        self._twins: dict[tuple, Physics] = {}
+
+    def get(self, physics: str, **overrides: Any) -> Physics:
+        key = (physics, tuple(sorted(overrides.items())))
+        if key not in self._twins:
+            self._twins[key] = make_twin(SimConfig(physics=physics, **overrides))
+        return self._twins[key]
+
+    @contextmanager
+    def replaced(self, physics: str, twin: Physics, **overrides: Any) -> Iterator[Physics]:
+        """``twin`` serves (``physics``, ``overrides``) for the ``with`` block (then is
+        closed); the twin it replaced serves again after it."""
+        key = (physics, tuple(sorted(overrides.items())))
+        old = self._twins.get(key)
+        self._twins[key] = twin
+        try:
+            yield twin
+        finally:
+            twin.close()
+            if old is None:
+                del self._twins[key]
+            else:
+                self._twins[key] = old
+
+
+#: The twins of this process (its workers each have their own).
+TWINS = Twins()
 
 
 def twin(physics: str | None = None, **overrides: Any) -> Physics:
     """This process's twin on ``physics`` (default: the trial context's engine) with the
     SimConfig ``overrides`` it is built with (a time step), one per combination, reused:
     every trial starts from a rebuilt world, bit-identical to a fresh twin."""
+    return TWINS.get(physics or _TRIAL_CONTEXT.get().physics, **overrides)
 
-    physics = physics or _CONTEXT["physics"]
-    key = (physics, tuple(sorted(overrides.items())))
-    if key not in _TWINS:
-        _TWINS[key] = make_twin(SimConfig(physics=physics, **overrides))
-    return _TWINS[key]
+
+def trial_context() -> TrialContext:
+    """The trial context of the running task (outside a task: the defaults)."""
+    return _TRIAL_CONTEXT.get()
 
 
 def executor_settings() -> ExecutorSettings:
     """The executor settings of this process's trials (the pool's: the campaign's)."""
-    return _CONTEXT["executor"]
+    return _TRIAL_CONTEXT.get().executor
 
 
 def in_context(physics: str, executor: ExecutorSettings, fn: Callable, *args: Any):
     """Run ``fn(*args)`` with this process's trials on ``physics`` with ``executor``
-    (picklable: the pool's workers, local or Dask, run it)."""
-    before = dict(_CONTEXT)
-    _CONTEXT.update(physics=physics, executor=executor)
+    (picklable: the pool's workers, local or Dask, run it); the context before is
+    restored after it."""
+    token = _TRIAL_CONTEXT.set(TrialContext(physics, executor))
     try:
         return fn(*args)
     finally:
-        _CONTEXT.update(before)
+        _TRIAL_CONTEXT.reset(token)
 
 
 # ---- Dask ------------------------------------------------------------------------------------

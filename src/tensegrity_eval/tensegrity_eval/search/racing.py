@@ -28,10 +28,10 @@ ended on the edge of tipping. This search:
      [-1, 0]; for a trial that did, 1 - (the largest actuator excursion from 200 mm
      when the centre of mass crossed the edge) / :data:`STROKE_REF` (56 mm), in [0, 1]:
      a gait that tips early in absolute stroke needs little actuation, whatever it
-     commands (a tip during the return phase counts 0). Unlike the fraction of the
-     *commanded* stroke used before (sessions 1-9), it does not reward commanding the
-     stroke ends, and it does not depend on which actuators are used, so a gait and the
-     gait with one actuator left out are measured on one scale (the necessity rule).
+     commands (a tip during the return phase counts 0). Unlike a fraction of the
+     *commanded* stroke, it does not reward commanding the stroke ends, and it does not
+     depend on which actuators are used, so a gait and the gait with one actuator left
+     out are measured on one scale (the necessity rule).
 
 * **Every used actuator matters, by a rule** (:data:`RULES`, ``SearchSettings.rule``;
   an arm of the F1 experiment, each rule searched into its own library): ``design``

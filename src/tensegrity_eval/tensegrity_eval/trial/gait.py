@@ -168,7 +168,7 @@ class GaitLibrary:
 #: Named libraries shipped with the package: name -> (study set, directional library,
 #: the navigator's transition model measured on that directional library) files in
 #: config/. ``current`` is the one every command uses by default; ``v1-nested`` is the
-#: library of sessions 1-9 (searched at a1fa2a8 without the necessity rule: its
+#: first library (searched at a1fa2a8 without the necessity rule: its
 #: 4-actuator gaits are its 3-actuator ones plus an inert actuator), kept so that the
 #: verdicts it gave can be reproduced (docs/gaits.md "Library variants").
 LIBRARIES: dict[str, tuple[str, str, str]] = {
