@@ -13,7 +13,6 @@ __version__ = "0.1.0"
 def code_version() -> str:
     """Version string recorded with every trial: package version plus git commit if known
     (``-dirty`` when the result-producing packages differ from it). Computed once."""
-
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True, timeout=5, cwd=Path(__file__).resolve().parent)

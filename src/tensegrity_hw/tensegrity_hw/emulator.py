@@ -180,7 +180,6 @@ def _restart(args, plant, fw: Firmware) -> Firmware:
 
 def _place(args, physics, plant, fw) -> None:
     """The operator puts the robot back on its start face (SIGUSR2)."""
-
     physics.reset(args.start_face)
     physics.settle(RESET_SETTLE_TIMEOUT)
     fw.lengths = list(plant.lengths())

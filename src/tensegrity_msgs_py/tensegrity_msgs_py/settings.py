@@ -234,7 +234,6 @@ class Setting:
         (parse errors name the flag) and it stays None when not given, so a config
         file's value is kept."""
         def parse(text: str) -> Any:
-
             try:
                 v: Any = text
                 if self.kind in (int, float):
@@ -254,7 +253,6 @@ class Setting:
 
     # ---- files -----------------------------------------------------------------------------
     def yaml_value(self, value: Any = None) -> str:
-
         v = self.default if value is None else value
         return yaml.safe_dump(v, default_flow_style=True, width=1000).strip().removesuffix("...").strip()
 

@@ -16,7 +16,6 @@ from contextlib import contextmanager
 def quiet_c_stderr():
     """Send file descriptor 2 to /dev/null for the duration; Python's own buffered stderr
     is flushed first and kept, what C buffered meanwhile is flushed into /dev/null."""
-
     try:
         libc = ctypes.CDLL(None)
         sys.stderr.flush()

@@ -131,7 +131,6 @@ def mjcf(config: SimConfig, rope_nodes: np.ndarray, rope_corners: np.ndarray,
          corners: np.ndarray, ground: bool = True) -> str:
     """The MJCF model of ``config`` (every value SI). The bodies are created at the
     origin; :meth:`MuJoCoPhysics._build` poses them."""
-
     desc = robot_description()
     c = config
     m, r = c.node_body_mass, c.node_radius
@@ -223,7 +222,6 @@ def _on_mujoco_warning(text: str) -> None:
     """MuJoCo's warnings go to Python's logging: its default handler writes
     MUJOCO_LOG.TXT into the working directory. A diverged step is detected from the
     warning counters and raised as PhysicsError (:meth:`MuJoCoPhysics.step`)."""
-
     logging.getLogger("tensegrity_sim.mujoco").warning("MuJoCo: %s", text.strip())
 
 

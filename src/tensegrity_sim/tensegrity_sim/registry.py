@@ -114,7 +114,6 @@ ENTRY_POINT_GROUP = "tensegrity_sim.engines"
 def _load_entry_points() -> None:
     """Register the engines of :data:`ENTRY_POINT_GROUP`; a broken one is a warning that
     names it (the built-in engines stay usable), never a crash of every command."""
-
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         try:
             spec = ep.load()

@@ -66,7 +66,6 @@ class TrialPoint:
 def convergence_trial(task) -> TrialPoint:
     """One trial (:func:`~tensegrity_eval.trial.run.run_trial`, the campaign's executor settings) on this
     worker process's twin for time step ``dt`` (:func:`~tensegrity_eval.runtime.pool.twin`, reused)."""
-
     dt, gait, sample, parameters, physics = task
     # the engine's own largest step is the one studied
     ph = twin(physics, **time_step_overrides(physics, dt))

@@ -257,7 +257,6 @@ def write(a_dir: str | Path, b_dir: str | Path, out: str | Path, header: str = "
           ) -> tuple[Path, Path, list[GaitComparison]]:
     """Compare the campaigns in ``a_dir`` and ``b_dir``; engines.md and engines.csv go in
     ``out``."""
-
     a = load_outcomes(Path(a_dir) / "trials")
     b = load_outcomes(Path(b_dir) / "trials")
     if not a or not b:

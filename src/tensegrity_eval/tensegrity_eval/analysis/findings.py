@@ -438,7 +438,6 @@ def _design_fields(extra: Mapping[str, str]) -> tuple[str, str, str]:
 
 def _library_of(ran: Iterable[tuple[int, tuple[float, ...]]]) -> str:
     """The named library whose study set has every (gait id, actuation [mm]) that ran."""
-
     for name in LIBRARIES:
         known = {g.gait_id: tuple(d * 1e3 for d in g.delta)
                  for g in GaitLibrary.load(library_path(name)).gaits}

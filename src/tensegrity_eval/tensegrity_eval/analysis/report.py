@@ -419,7 +419,6 @@ def sensitivity_section(outcomes, out: Path, files: dict[str, Path]) -> list[str
 
 def compare_rows(experiment, simulation) -> list[dict]:
     """Table-7 rows: per gait, experimental vs simulated success with Fisher's exact test."""
-
     exp = {r["gait_id"]: r for r in robustness_rows(experiment)}
     sim = {r["gait_id"]: r for r in robustness_rows(simulation)}
     rows = []

@@ -31,7 +31,6 @@ from tensegrity_eval.trial.probe import evaluate, probe_trial, uncertainty_sampl
 def magnitude_sweep(cfg: StudyConfig, pool, per_sample: dict | None = None) -> list[dict]:
     """Success rate of every base gait for each std factor (in-process twin). The
     per-sample outcomes go to ``per_sample[(std_factor, gait_id)]`` when given."""
-
     rows = []
     for f in cfg.std_factors:
         samples = uncertainty_samples(cfg.seed, cfg.magnitude_samples, f)
@@ -64,7 +63,6 @@ def sobol_problem(names: Sequence[str] = PARAMETERS,
 def twin_outputs(pool, gait: Gait):
     """The study's model for Sobol' indices: run ``gait`` on each parameter set in the
     in-process twin; returns (success 0/1, travel [m], outcome) per set."""
-
     def run(params: Sequence[Mapping[str, float]]) -> list[tuple[float, float, str]]:
         probes = pool.map(probe_trial, [(gait.delta, gait.start_face, gait.expected_face, p)
                                         for p in params])
@@ -134,7 +132,6 @@ def sobol_indices(cfg: StudyConfig, pool, gait: Gait, say=print, model=None,
 def tornado(pool, gait: Gait) -> dict[str, dict[str, float]]:
     """One-at-a-time p10/p90 runs of ``gait`` (the campaign's sensitivity design):
     per parameter the travel swing |travel(p90) - travel(p10)| [m] and the successes."""
-
     pv = percentile_values(default_marginals(), [10, 90])
     tasks, keys = [], []
     for name in PARAMETERS:
@@ -172,7 +169,6 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
     ``model_form`` gives it). Returns the baseline and, per input, its two values, the success rate at each
     end over the samples, the swing |rate(high) - rate(low)| and the travels [m]; the
     rows in decreasing swing. A sample that cannot stand counts as a failure."""
-
     factors = _analysis_factors(factors)
     marg = factor_marginals(factors, marginals)
     unknown = sorted(set(parameters) - set(PARAMETERS))
@@ -222,7 +218,6 @@ def model_form_tornado(pool, gait: Gait, samples: Sequence[Mapping[str, float]],
 
 def _analysis_factors(factors: Sequence[str] | None) -> list[str]:
     """The model-form factors of an analysis, checked (default: the campaign's four)."""
-
     factors = list(MODEL_FORM_FACTORS) if factors is None else list(factors)
     unknown = sorted(set(factors) - set(ANALYSIS_FACTORS))
     if unknown or len(set(factors)) != len(factors):
@@ -235,7 +230,6 @@ def factor_marginals(factors: Sequence[str], given: Mapping[str, Any] | None
                       ) -> dict[str, Any]:
     """Each factor's marginal: the one ``given`` for it, else its default; a given
     factor that is not among ``factors`` is refused (it would be silently unused)."""
-
     given = dict(given or {})
     unused = sorted(set(given) - set(factors))
     if unused:
@@ -254,7 +248,6 @@ def model_form_inputs(factors: Sequence[str] | None = None,
     PyBullet-only field (the contact stiffness) applies on PyBullet's points only
     (:func:`~tensegrity_eval.campaigns.sampling.for_engine`): its index is then that of
     a choice that exists on one engine."""
-
     factors = _analysis_factors(factors)
     forms = factor_marginals(factors, marginals)
     marg = default_marginals()

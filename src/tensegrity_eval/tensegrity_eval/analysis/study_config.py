@@ -63,7 +63,6 @@ class StudyConfig:
     @property
     def library_name(self) -> str:
         """The library as findings.csv names it: its shipped name, else its file name."""
-
         for name in LIBRARIES:
             if Path(library_path(name)).resolve() == Path(self.library_path).resolve():
                 return name
@@ -120,7 +119,6 @@ def _read_study_yaml(path: str | Path | None) -> dict[str, Any]:
 
 def _study_gaits(d: Mapping[str, Any]) -> tuple[GaitLibrary, str, list[int]]:
     """The library and the gait ids the study runs."""
-
     lib_path = str(library_path(d["library"])) if d["library"] else str(default_library_path())
     try:
         lib = GaitLibrary.load(lib_path)
@@ -222,14 +220,12 @@ def load_study_config(path: str | Path | None = None,
 
 
 def _campaign_executor(v: Any) -> str:
-
     _need(v in EXECUTORS, "executor", f"one of {', '.join(EXECUTORS)}, got {v!r}")
     return str(v)
 
 
 def _designs(v: Any, corr: Any) -> tuple[tuple[str, ...], float]:
     """The ``actuation`` field (a design or a list of them) and its correlation."""
-
     designs = (v,) if isinstance(v, str) else v
     _need(isinstance(designs, (list, tuple)) and bool(designs)
           and len(set(designs)) == len(designs) and all(x in ACTUATION_MODES for x in designs),

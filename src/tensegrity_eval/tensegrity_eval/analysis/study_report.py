@@ -153,7 +153,6 @@ def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping
     (F3 also with feasibility as an outcome and on the samples every engine can start),
     F1's discordant samples between adjacent actuator counts, and which samples cannot
     stand on an open start face."""
-
     cols = [(cfg.design_label(d), e) for d in cfg.designs for e in cfg.physics]
     if len(cfg.physics) > 1:
         cols = [c for d in cfg.designs for c in
@@ -205,7 +204,6 @@ def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, s
                    incomplete=None, both: str = "") -> str:
     """findings.md: the findings, failure modes, examples, magnitude, cross-check, sample
     counts, Sobol' indices and wall times."""
-
     md = findings_markdown(rows, modes, header)
     md += both
     if examples:

@@ -96,7 +96,6 @@ WORKERS_RANGE = tuple(int(b) for b in CAMPAIGN_SETTINGS["workers"].bounds)
 
 def default_workers() -> int:
     """One worker per core this process may use."""
-
     return max(1, len(os.sched_getaffinity(0)))
 
 

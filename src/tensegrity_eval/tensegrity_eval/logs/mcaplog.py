@@ -128,7 +128,6 @@ def damaged(path: str | Path, e: BaseException) -> str:
 def _robot_names() -> frozenset[str]:
     """The robot's own topic names (relative interface names; not the sim's clock, which
     a log never gives a canonical /clock: a bag player publishes its own)."""
-
     return frozenset(s.name for s in INTERFACES if s.kind == "topic"
                      and not s.name.startswith(("/", "~")) and s.name != CLOCK_TOPIC)
 
@@ -142,7 +141,6 @@ def canonical_topic(topic: str) -> str:
 
 def _tf_bytes(state, stamp_ns: int) -> bytes | None:
     """``/tf`` of a robot state (None without node positions), CDR as on the wire."""
-
     if state.nodes is None:
         return None
     try:
@@ -254,7 +252,6 @@ class TrialLog:
     def _rosbag2_metadata(self, extra: Mapping[str, str]) -> dict[str, str]:
         """The ``rosbag2`` metadata record of Jazzy's MCAP storage: ``serialized_metadata``
         (the bag metadata, version 9)."""
-
         start, end = self._span if self._span is not None else (self.wall_start_ns,) * 2
         topics = [{"topic_metadata": {
             "name": name, "type": kind, "serialization_format": "cdr",
@@ -354,7 +351,6 @@ def publish_log_bytes(path: str | Path, data: bytes) -> Path:
 
 def _digest(meta: Mapping[str, str]) -> str:
     """SHA-256 over the sorted key/value pairs of a trial record (without the digest)."""
-
     items = sorted((k, v) for k, v in meta.items() if k != DIGEST_KEY)
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()
 
@@ -445,7 +441,6 @@ def relative_topic(topic: str, namespace: str | None) -> str | None:
     namespace), or None for a topic outside it. A relative name (a log written
     before names were fully qualified) is already relative. Global interface topics
     (``/diagnostics``, ``/clock``) are never the robot's, even in the root namespace."""
-
     if not topic.startswith("/"):
         return topic
     if topic.count("/") == 1 and topic[1:] in _robot_names():

@@ -45,7 +45,6 @@ def _topic_is(topic: str, name: str) -> bool:
 
 
 def load_frames(path: str | Path) -> TrialFrames:
-
     try:
         record, _extra = read_trial_metadata(path)
         title = f"{record.trial_id}: gait {record.gait_id} {record.start_face} -> " \

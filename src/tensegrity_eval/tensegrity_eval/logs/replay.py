@@ -14,7 +14,6 @@ from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, channel_types, iter_mes
 
 def _qos(topic: str):
     """The interface's QoS (a logged topic that is not one of ours: the state QoS)."""
-
     try:
         return topic_qos(topic).to_rclpy()
     except I.InterfaceError:

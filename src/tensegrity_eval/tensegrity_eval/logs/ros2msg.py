@@ -161,7 +161,6 @@ _EMPTY_MEMBER = "structure_needs_at_least_one_member"
 def _numeric(v, dtype):
     """An rclpy numeric array (numpy, array.array, a list; bytes or a list of bytes of
     one for byte[]) as a numpy array of ``dtype``."""
-
     if isinstance(v, (bytes, bytearray)):
         return np.frombuffer(bytes(v), dtype=np.uint8).astype(dtype)
     if isinstance(v, list) and v and not isinstance(v[0], (int, float, bool)):
@@ -224,14 +223,12 @@ def qos_metadata(qos: QosSpec) -> str:
 
 @lru_cache(maxsize=None)
 def _parsed_qos(qos: QosSpec) -> list:
-
     return yaml.safe_load(qos_metadata(qos))
 
 
 def qos_profiles(qos: QosSpec) -> list:
     """:func:`qos_metadata` parsed (once per QoS), as a fresh object each time: YAML
     writes an alias, not the profile, where one object appears twice in a document."""
-
     return copy.deepcopy(_parsed_qos(qos))
 
 

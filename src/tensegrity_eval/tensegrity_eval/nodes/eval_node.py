@@ -79,8 +79,6 @@ def parse_launch_argument(name: str, text: str, kind: Any) -> Any:
     (``str``, ``int``, ``List[int]``, ``List[str]``). A list is written as a YAML list
     (``'[1, 10]'``) or comma-separated (``1,10``, ``/w0,/w1``); an empty text is the
     empty list. Raises :class:`LaunchArgumentError` naming the argument and the forms."""
-
-
     text = str(text).strip()
     if typing.get_origin(kind) is list:
         (item,) = typing.get_args(kind)
@@ -151,7 +149,6 @@ class ProgressInterface:
     (:mod:`tensegrity_eval.nodes.progress`: why not an action)."""
 
     def __init__(self, node: Node, config, out: str):
-
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
 
@@ -167,7 +164,6 @@ class ProgressInterface:
         self._publish()
 
     def _publish(self) -> None:
-
         self._pub.publish(self._String(data=to_json(self.progress)))
 
     def trial(self, outcome) -> None:
@@ -183,7 +179,6 @@ class ProgressInterface:
     def stopped(self, signal_name: str) -> None:
         """The campaign was cancelled (``~/cancel``) or stopped by ``signal_name``:
         ``~/result`` says so and what was done, as :meth:`finish` does for a finished one."""
-
         self.progress.state = "stopped"
         self._publish()
         why = "cancelled through ~/cancel" if self.cancelled else f"stopped by {signal_name}"
@@ -198,7 +193,6 @@ class ProgressInterface:
         self._result.wait_for_all_acked(Duration(seconds=2.0))
 
     def _on_cancel(self, request, response):
-
         self.cancelled = True
         self.progress.state = "stopped"
         self._publish()
@@ -218,7 +212,6 @@ def main(argv: list[str] | None = None) -> int:
     sim workers it started are stopped), the others are ignored until the clean-up is done.
     ``--help``/``-h`` (before ``--ros-args``) prints the parameters and exits 0 before
     rclpy is initialised: no node, no campaign, nothing written."""
-
     args = argv if argv is not None else sys.argv
     if wants_help(args):
         print(usage("eval_node", __doc__.split("\n\n", 1)[0], eval_parameters()))

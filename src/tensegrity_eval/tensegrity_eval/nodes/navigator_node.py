@@ -72,7 +72,6 @@ def plot_track(res: NavigationResult, path: Path) -> None:
 
 def log_navigation(log, res: NavigationResult, kind: str, wall: float,
                    physics: str | None = None) -> Path:
-
     last = res.records[-1] if res.records else None
     start = res.start.face if res.start else "unknown"
     record = TrialRecord(
@@ -115,7 +114,6 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
     with each :class:`GaitRecord` as it happens. A stop signal during the gaits raises
     :class:`NavigationStopped` once the log of the gaits done is committed (before
     them: the KeyboardInterrupt as it came, no log)."""
-
     import rclpy
 
     from tensegrity_eval.runtime.graph import (CAMPAIGN_SIM_PARAMS, EvalError, robot_backends, start_sim_nodes,
@@ -184,8 +182,6 @@ def run_navigation(model: TransitionModel, goal: Sequence[float], out: str | Pat
 def _watch(node, backend, workers, target: str) -> None:
     """Let ``backend`` see its robot's process die (not only, 10 s later, its silence):
     the sim worker started here, else the local process behind the user's node."""
-
-
     if workers:
         backend.worker = workers[0]
     elif backend.worker is None:
@@ -292,7 +288,6 @@ def _check_change(params):
 
 def main(argv: list[str] | None = None) -> int:
     """The ``navigator`` node: goals on goal_pose, progress on navigator/status."""
-
     args = sys.argv if argv is None else argv
     if wants_help(args):
         print(usage("navigator", "Takes goals on goal_pose (geometry_msgs/PoseStamped, x/y "
@@ -333,7 +328,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def default_model_path() -> Path:
-
     return model_path("current")
 
 

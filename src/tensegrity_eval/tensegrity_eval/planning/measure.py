@@ -25,8 +25,6 @@ def model_samples(seed: int, n: int, slope: float) -> list[dict[str, float]]:
     """``n`` samples of the campaign's uncertainty (SI dicts, :func:`.search.
     uncertainty_samples` of ``seed``) on a ground of ``slope`` [rad]: each sample's
     slope shifted by ``slope`` - the design slope (the transition model's samples)."""
-
-
     shift = slope - P.design_values()["slope"]
     return [{**s, "slope": s["slope"] + shift} for s in uncertainty_samples(seed, n)]
 
@@ -37,7 +35,6 @@ def response_trial(task: tuple[Gait, float, Mapping[str, float]]) -> tuple[str, 
     (:func:`~tensegrity_eval.trial.run.run_trial` on a fresh twin, the executor settings of the pool's
     campaign): (outcome, final face, displacement dx, dy and end heading, both relative
     to the heading the robot settled at on its start face [m, rad])."""
-
     gait, theta_c, params = task
     ph = twin()
     start: list = []  # (centroid, heading) once the robot stands on its start face
@@ -73,7 +70,6 @@ def measure_model(directional: GaitLibrary, directions: Sequence[float],
                   provenance: Mapping[str, Any] | None = None) -> TransitionModel:
     """Run every directional gait on ``samples`` at every slope direction (in-process
     twin) and fit the transition model."""
-
     tasks = [(g, th, s) for g in directional.gaits for th in directions for s in samples]
     out = pool.map(response_trial, tasks)
     responses = []

@@ -35,7 +35,6 @@ class PlannerError(ValueError):
 @lru_cache(maxsize=None)
 def placement(face: str) -> np.ndarray:
     """The twin's placement rotation of ``face`` (read-only; raises for an unknown face)."""
-
     r = placement_rotation(face)
     r.setflags(write=False)
     return r

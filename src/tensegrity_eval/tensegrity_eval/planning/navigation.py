@@ -252,7 +252,6 @@ _MODELS: dict[str, TransitionModel] = {}
 def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) -> dict[str, Any]:
     """One navigation on the in-process twin: (model path, goal, objective, replan,
     sample parameters, step limit) -> summary (reached, gaits, sim time, distance)."""
-
     path, goal, objective, replan, params, limit = task
     if path not in _MODELS:
         _MODELS[path] = TransitionModel.load(path)
@@ -309,7 +308,6 @@ def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit:
 def study_table(rows: Sequence[dict]) -> list[dict]:
     """Per (goal, planner, re-planning): success rate with its Wilson CI, gaits and sim
     time of the successful runs, the predicted success probability of the first plan."""
-
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         if r["outcome"] == TrialOutcome.INFEASIBLE:
@@ -362,7 +360,6 @@ def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
     against open loop for each planner run both ways, then each two planners with
     re-planning. Per comparison: the samples both runs counted (neither infeasible), how
     many only the first / only the second reached, and the exact McNemar p."""
-
     got = _reached(rows)
     goals = list(dict.fromkeys(r["goal"] for r in rows))
     planners = list(dict.fromkeys(r["objective"] for r in rows))
@@ -392,7 +389,6 @@ def _reached(rows: Sequence[dict]) -> dict[tuple, dict[int, bool]]:
 def _discordant(a: Mapping[int, bool], b: Mapping[int, bool]) -> dict[str, Any]:
     """Two runs' arrivals (sample -> reached) paired on the samples both counted: how many,
     how many only ``a`` / only ``b`` reached, and the exact McNemar p."""
-
     common = set(a) & set(b)
     only_a = sum(a[j] and not b[j] for j in common)
     only_b = sum(b[j] and not a[j] for j in common)
@@ -412,7 +408,6 @@ def between_studies(first: Sequence[dict], second: Sequence[dict]) -> list[dict]
     they cannot be of the same robots: standing on TC-6 is the robot's, decided before
     any model is read, so the infeasible samples must be the same, and so must each
     variant's sample indices."""
-
     def infeasible(rows):
         return {r["sample"] for r in rows if r["outcome"] == TrialOutcome.INFEASIBLE}
 
@@ -524,7 +519,6 @@ def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]
     """The navigation study's files in directory ``out``: the runs
     (navigation_runs.json), the figure (navigation.png) and navigation.md (``header``:
     its first paragraph, how it was produced). Returns (navigation.md's path, the table)."""
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     table = study_table(rows)

@@ -75,7 +75,6 @@ def trial_task(spec: TrialSpec, config: CampaignConfig, executor: str = "local"
                ) -> tuple[LoggedTrial, bytes | None]:
     """Run one trial on this process's twin (:func:`~tensegrity_eval.runtime.pool.twin`):
     (outcome without a path, its log's bytes; None for an aborted trial)."""
-
     b = TwinBackend(twin(config.physics))  # a backend holds no state between trials
     with tempfile.TemporaryDirectory(prefix="tensegrity-trial-") as d:
         o = run_campaign_trial(spec, b, config, Path(d), executor=executor)
@@ -114,7 +113,6 @@ class ProcessExecutor:
         return self.pool.as_completed(futures)
 
     def result(self, future) -> tuple[LoggedTrial, bool]:
-
         try:
             outcome, data = self.pool.result(future)
         except WorkerLost:
@@ -153,7 +151,6 @@ def run_executor(config: CampaignConfig, out: str | Path, executor: str = "local
     ``complete``. ``namespaces`` and ``graph_options`` (the graph executor's: the robots
     to run on, the node, ``operator_console``, ``on_trial``) go to
     :func:`.graph.run_campaign`; the ROS graph is imported only for it."""
-
     if executor not in EXECUTORS:
         raise ExecutorError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     if not EXECUTORS[executor].in_process:  # the ROS graph

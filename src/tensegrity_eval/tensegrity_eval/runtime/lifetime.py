@@ -48,7 +48,6 @@ def _prctl_pdeathsig(sig: int) -> bool:
 
 
 def _watch_parent(parent: int) -> None:
-
     while os.getppid() == parent:
         time.sleep(WATCHDOG_PERIOD)
     os._exit(1)  # the driver is gone: nobody will read what this worker makes

@@ -183,7 +183,6 @@ def _pid_alive(pid: int) -> bool:
 def sweep_dask_scratch(tmp: str | Path | None = None) -> list[Path]:
     """Remove the scratch directories of local Dask clusters whose driver is dead (a
     driver killed with -9 cannot remove its own); returns what was removed."""
-
     root = Path(tmp or tempfile.gettempdir())
     gone = []
     for d in root.glob(DASK_SCRATCH_PREFIX + "*"):
@@ -200,7 +199,6 @@ def sweep_dask_scratch(tmp: str | Path | None = None) -> list[Path]:
 def _checked_scheduler(address: str) -> str:
     """``address`` normalised, once :func:`scheduler_probe.probe_scheduler` found a Dask
     scheduler there; RuntimeSetupError (one line) otherwise."""
-
     try:
         return probe_scheduler(address)
     except SchedulerProbeError as e:
@@ -299,7 +297,6 @@ class Pool:
     def result(future):
         """The future's value; WorkerLost when its worker died (a broken local pool, a
         Dask worker that left), the task's own exception otherwise."""
-
         try:
             return future.result()
         except BrokenProcessPool as e:

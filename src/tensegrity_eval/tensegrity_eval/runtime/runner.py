@@ -66,7 +66,6 @@ def out_dir_lock(out: str | Path) -> Iterator[Path]:
     """Hold ``out/.campaign.lock`` for the run: a second campaign on the same directory
     fails at once (it would interleave trials and reports). Also proves the directory
     can be written, with a one-line error naming it when it cannot."""
-
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -375,7 +374,6 @@ class BackendExecutor:
         return fut
 
     def as_completed(self, futures):
-
         return as_completed(futures)
 
     def result(self, future) -> tuple[LoggedTrial | None, bool]:

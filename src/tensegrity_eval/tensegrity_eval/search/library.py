@@ -33,7 +33,6 @@ class SearchResult:
         """Write the libraries (gaits.json: the study set, when there is one;
         directional_gaits.json) and search_log.csv into directory ``out_dir``; returns
         their paths."""
-
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         files = []
@@ -124,7 +123,6 @@ def nesting(lib: GaitLibrary) -> list[dict]:
     """Per direction and adjacent actuator counts n, n+1 of a library: whether the n+1
     gait's actuator set contains the n gait's (``nested``) and whether it is that gait
     plus one actuator, lengths unchanged (``extends``)."""
-
     index = {name: i for i, name in enumerate(ACTUATOR_NAMES)}
     by: dict[tuple[str, str], dict[int, Gait]] = {}
     for g in lib.gaits:
@@ -164,7 +162,6 @@ LOG_COLUMNS = ("stage", "rung", "start_face", "target_face", "n_actuators", "can
 
 def log_csv(rows: Iterable[Mapping]) -> str:
     """search_log.csv (csv-quoted: a necessity note holds commas and semicolons)."""
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore", restval="",
                        lineterminator="\n")

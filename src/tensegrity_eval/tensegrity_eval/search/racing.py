@@ -141,7 +141,6 @@ def necessity(pool: Pool, cands: Sequence[Candidate], start: str) -> None:
     """Set ``necessary`` and ``why`` of each candidate (one batch): at the design point,
     the candidate must roll onto its target, and leaving out any one used actuator must
     either not roll onto it or lose at least :data:`NECESSITY_MARGIN` of margin."""
-
     design = P.design_values()
     todo = [c for c in cands if c.necessary is None]
     tasks, owners = [], []
@@ -187,7 +186,6 @@ def outcome_necessity(pool: Pool, cands: Sequence[Candidate], start: str,
     out one per round over all candidates at once (one batch), the weakest push across
     the candidate's edge first (``push``: per target, A1..A6); the first inert one ends
     that candidate's check (the rest are not needed to refuse it)."""
-
     todo = [c for c in cands if c.necessary is None]
     queue: dict[int, list[int]] = {}
     for c in todo:
@@ -473,7 +471,6 @@ def _feasible_samples(pool: Pool, start: str, seed: int, n: int) -> list[dict]:
 def run_search(settings: SearchSettings, progress: Callable[[str], None] = print,
                bar=None) -> SearchResult:
     """Search the directional library and pick the study set from it."""
-
     settings = settings.validated()
     t0 = time.perf_counter()
     rng = np.random.default_rng(settings.seed)

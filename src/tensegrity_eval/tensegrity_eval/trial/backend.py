@@ -162,7 +162,6 @@ class TwinBackend:
                         command_to_msg(ActuatorCommand(cmd.targets, cmd.speeds, ns)), ns)
 
     def wait(self, dt: float) -> None:
-
         self._logged_obs = None
         try:
             self.physics.run(max(dt, self.physics.dt))
@@ -197,8 +196,6 @@ class TwinBackend:
         self._logged_obs = (self.physics.P, self._broadcast.observation)
 
     def _write(self, topic: str, msg, ns: int) -> None:
-
-
         kind = interface(topic).type
         self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns)
 
@@ -223,7 +220,6 @@ class TwinBackend:
         return ph.observe()
 
     def configure(self, values: Mapping[str, Any]) -> None:
-
         self._logged_obs = None
         if self.fresh:  # every field set: a slope direction an earlier task set does not stay
             design = SimConfig().as_dict()
@@ -237,7 +233,6 @@ class TwinBackend:
             self.physics.time = 0.0
 
     def reset(self) -> str:
-
         face = self.physics.config.start_face
         self._logged_obs = None
         try:

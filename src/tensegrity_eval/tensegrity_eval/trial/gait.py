@@ -196,7 +196,6 @@ def model_path(spec: str | Path = "current") -> Path:
 def default_library_path(name: str = "gaits.json") -> Path:
     """A library shipped with the package (config/gaits.json: the study set;
     config/directional_gaits.json: the directional library), source or installed."""
-
     source = Path(tensegrity_eval.__file__).resolve().parent.parent  # src/tensegrity_eval
     candidates = [source / "config" / name]
     try:

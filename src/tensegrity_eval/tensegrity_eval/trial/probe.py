@@ -50,7 +50,6 @@ DOWNHILL_CONE_DEG = 45.0
 def uncertainty_samples(seed: int, n: int, std_factor: float | None = None):
     """``n`` samples of the robustness campaign's own uncertainty model (SI dicts): the
     marginals, sampler and correlation of the default robustness config, a given seed."""
-
     cfg = load_config("robustness")
     marg = cfg.marginals if std_factor is None else default_marginals(std_factor)
     if cfg.sampler == "random":
@@ -120,7 +119,6 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
     time 0 (:func:`~tensegrity_eval.trial.run.run_trial`, the executor settings of the pool's campaign) and
     report its face, outcome, edge margin and displacement. A ``physics`` entry of the
     parameters runs it on that engine's twin (default: the pool's)."""
-
     delta, start, target, params = task
     params = dict(params)
     engine = params.pop("physics", None)  # a model-form design may pick the engine
@@ -174,7 +172,6 @@ def probe_trial(task: tuple[tuple[float, ...], str, str, Mapping[str, float]]) -
 
 def feasible_on(task: tuple[str, Mapping[str, float]]) -> bool:
     """Whether the sampled robot stands on the start face (the campaign's feasibility)."""
-
     start, params = task
     try:
         place(TwinBackend(twin(), fresh=True), start, params)
@@ -187,7 +184,6 @@ def com_response(task: tuple[str, int, float]) -> np.ndarray:
     """Actuate actuator ``i`` (-1: none) by ``d`` [m] from ``start`` at the design point
     and settle; returns the COM projected along gravity onto the ground (x, y) and the
     12 node positions, flattened [m]."""
-
     start, i, d = task
     ph = twin()
     place(TwinBackend(ph, fresh=True), start)

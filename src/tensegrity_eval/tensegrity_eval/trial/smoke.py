@@ -28,7 +28,6 @@ def smoke_run(config, targets: Mapping[str, float], hold: float,
     settle at design parameters, slew to ``targets`` (actuator -> length [m]) for
     ``hold`` s of sim time and settle, slew all actuators back to the rest length and
     settle (each settle at most ``settle_timeout`` s of sim time)."""
-
     rows = []
     wall0 = time.perf_counter()
     with make_twin(config) as sim:
