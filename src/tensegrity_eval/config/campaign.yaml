@@ -1,5 +1,5 @@
 # The paper's robustness campaign (the defaults; every field is optional).
-# Units are SI. Generated from tensegrity_eval.campaigns.campaign.CAMPAIGN_SETTINGS; see
+# Units are SI. Generated from tensegrity_eval.campaigns.config.CAMPAIGN_SETTINGS; see
 # docs/campaign.md.
 campaign: robustness        # name, recorded with every trial (default: the analysis)
 library: null               # gait library JSON, or a named one shipped with the package (current: the default

@@ -107,7 +107,7 @@ def campaign_yaml() -> str:
     """The shipped campaign.yaml: every field at its default (the name 'robustness')."""
     return CAMPAIGN_SETTINGS.yaml(
         "# The paper's robustness campaign (the defaults; every field is optional).\n"
-        "# Units are SI. Generated from tensegrity_eval.campaigns.campaign.CAMPAIGN_SETTINGS; see\n"
+        "# Units are SI. Generated from tensegrity_eval.campaigns.config.CAMPAIGN_SETTINGS; see\n"
         "# docs/campaign.md.", values={"campaign": "robustness"})
 
 

@@ -1,0 +1,241 @@
+"""The posterior of a robot's hyperparameters from its trials (docs/calibration.md).
+
+Each gait's bank trials are summarised by a :class:`~.surrogate.Surrogate`, P(class | x).
+For a theta, P(class | gait, theta) is that surrogate averaged over the trial-level
+values the robot draws -- ``samples`` common random draws of (actuation factor, slope),
+each through theta's truncated normals, the same draws for every theta -- with half a
+pseudo-count per class at the gait's bank size (a class the bank never saw keeps a
+probability). An experiment's log-likelihood sums its trials' log class probabilities.
+theta is drawn from the prior and weighted by that likelihood (importance sampling from
+the prior); the calibrated robustness of a gait is its surrogate success probability
+averaged the same way over the posterior's robots.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy import stats
+from scipy.stats import qmc
+
+from tensegrity_eval.calibration.bank import Bank
+from tensegrity_eval.calibration.model import HYPERPARAMETERS, TRIAL_LEVEL, CalibrationError, Prior
+from tensegrity_eval.calibration.surrogate import Surrogate
+from tensegrity_eval.campaigns.sampling import Marginal
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """How the posterior is computed.
+
+    Attributes:
+        draws: prior draws of theta (importance sampling).
+        samples: common draws of the trial-level values per theta (scrambled Sobol'
+            points; a power of 2).
+        pseudo: pseudo-count per outcome class, at the gait's bank size (0.5: the
+            add-one-half rule).
+        interval: the credible interval's probability.
+        chunk: thetas per block.
+        seed: of the prior draws and the common random draws.
+    """
+
+    draws: int = 20000
+    samples: int = 256
+    pseudo: float = 0.5
+    interval: float = 0.90
+    chunk: int = 2000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A robot's observed trials: the gait of each and its outcome class."""
+
+    gait_ids: np.ndarray
+    classes: np.ndarray
+
+    def __post_init__(self) -> None:
+        if len(self.gait_ids) != len(self.classes) or len(self.gait_ids) == 0:
+            raise CalibrationError("an experiment needs at least one trial, each with a gait "
+                                   "and an outcome class")
+
+    def counts(self) -> dict[int, dict[str, int]]:
+        out: dict[int, dict[str, int]] = {}
+        for g, c in zip(self.gait_ids, self.classes, strict=True):
+            row = out.setdefault(int(g), {})
+            row[str(c)] = row.get(str(c), 0) + 1
+        return out
+
+
+def trial_draws(theta: np.ndarray, u: np.ndarray, marginals: Mapping[str, Marginal]) -> np.ndarray:
+    """The parameters (M, S, 5) of S trials of each robot ``theta`` (M, 7): its fixed
+    values, and the trial-level values at the uniforms ``u`` (S, 2) through each theta's
+    N(mean, sd) truncated to the marginal's interval."""
+    m, s = len(theta), len(u)
+    out = np.empty((m, s, 5))
+    out[:, :, :3] = theta[:, None, :3]
+    for col, (p, (mu_name, sd_name)) in enumerate(TRIAL_LEVEL.items()):
+        mu = theta[:, HYPERPARAMETERS.index(mu_name)][:, None]
+        sd = np.maximum(theta[:, HYPERPARAMETERS.index(sd_name)], 1e-9)[:, None]
+        lo, hi = marginals[p].low, marginals[p].high
+        out[:, :, 3 + col] = stats.truncnorm.ppf(u[None, :, col], (lo - mu) / sd, (hi - mu) / sd,
+                                                 loc=mu, scale=sd)
+    return out
+
+
+@dataclass
+class Model:
+    """The surrogates of a bank's gaits (fitted on first use) and the common random
+    draws of the trial-level values."""
+
+    bank: Bank
+    prior: Prior
+    settings: CalibrationSettings = field(default_factory=CalibrationSettings)
+    surrogates: dict[int, Surrogate] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # scrambled Sobol' points: the expectation over the trial-level values with a
+        # small error at a few hundred points, the same points for every theta
+        self.u = qmc.Sobol(2, seed=self.settings.seed + 1).random(self.settings.samples)
+
+    def surrogate(self, gait_id: int) -> Surrogate:
+        if gait_id not in self.surrogates:
+            x, classes = self.bank.of_gait(gait_id)[:2]
+            self.surrogates[gait_id] = Surrogate.fit(x, classes, seed=self.settings.seed)
+        return self.surrogates[gait_id]
+
+    def class_probabilities(self, theta: np.ndarray, gait_id: int, labels: Sequence[str]) -> np.ndarray:
+        """P(class | gait, theta) (M, len(labels))."""
+        sur = self.surrogate(gait_id)
+        n = int(np.sum(self.bank.gait_ids == gait_id))
+        out = []
+        for lo in range(0, len(theta), self.settings.chunk):
+            x = trial_draws(theta[lo:lo + self.settings.chunk], self.u, self.prior.marginals)
+            p = sur.probabilities(x).mean(axis=1)  # (m, n_sur_labels)
+            full = np.column_stack([p[:, sur.labels.index(label)] if label in sur.labels
+                                    else np.zeros(len(p)) for label in labels])
+            out.append((full * n + self.settings.pseudo) / (n + self.settings.pseudo * len(labels)))
+        return np.vstack(out)
+
+    def log_likelihood(self, theta: np.ndarray, experiment: Experiment) -> np.ndarray:
+        """log P(experiment | theta) (M,)."""
+        total = np.zeros(len(theta))
+        for g, counts in experiment.counts().items():
+            labels = sorted(set(counts) | set(self.surrogate(g).labels))
+            n = np.array([counts.get(label, 0) for label in labels], dtype=float)
+            total += np.log(self.class_probabilities(theta, g, labels)) @ n
+        return total
+
+    def robustness(self, theta: np.ndarray, gait_id: int) -> np.ndarray:
+        """The success rate (M,) of ``gait_id`` on each robot ``theta`` (no simulation)."""
+        sur = self.surrogate(gait_id)
+        if "success" not in sur.labels:
+            return np.zeros(len(theta))
+        k = sur.labels.index("success")
+        return np.concatenate([
+            sur.probabilities(trial_draws(theta[lo:lo + self.settings.chunk], self.u,
+                                          self.prior.marginals))[..., k].mean(axis=1)
+            for lo in range(0, len(theta), self.settings.chunk)])
+
+
+def weighted_quantiles(values: np.ndarray, weights: np.ndarray, qs: Sequence[float]) -> np.ndarray:
+    """Quantiles ``qs`` of ``values`` under ``weights`` (interpolated, midpoint rule)."""
+    order = np.argsort(values)
+    v, w = values[order], weights[order]
+    cum = (np.cumsum(w) - 0.5 * w) / w.sum()
+    return np.interp(qs, cum, v)
+
+
+@dataclass(frozen=True)
+class Posterior:
+    """An importance sample of the posterior: theta's draws (M, 7) and their weights
+    (M,), with its effective size, and the draws from the prior (the prior's summary)."""
+
+    thetas: np.ndarray
+    weights: np.ndarray
+    ess: float
+    settings: CalibrationSettings
+    prior_thetas: np.ndarray
+
+    def summary(self) -> list[dict]:
+        """Per hyperparameter: the posterior median and credible interval, the prior's,
+        and the contraction 1 - posterior variance / prior variance."""
+        a = (1.0 - self.settings.interval) / 2
+        rows = []
+        for j, name in enumerate(HYPERPARAMETERS):
+            v, v0 = self.thetas[:, j], self.prior_thetas[:, j]
+            post = weighted_quantiles(v, self.weights, (a, 0.5, 1 - a))
+            prior = np.quantile(v0, (a, 0.5, 1 - a))
+            mean = float(self.weights @ v)
+            rows.append({"name": name, "median": float(post[1]), "low": float(post[0]),
+                         "high": float(post[2]), "prior_median": float(prior[1]),
+                         "prior_low": float(prior[0]), "prior_high": float(prior[2]),
+                         "contraction": 1.0 - float(self.weights @ (v - mean) ** 2)
+                         / float(np.var(v0))})
+        return rows
+
+    def resample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` thetas (n, 7) resampled by their weights (systematic resampling)."""
+        cum = np.cumsum(self.weights)
+        cum[-1] = 1.0
+        return self.thetas[np.searchsorted(cum, (rng.random() + np.arange(n)) / n)]
+
+
+def calibrate(model: Model, experiment: Experiment) -> Posterior:
+    """The posterior of theta given ``experiment``, by importance sampling in two stages:
+    half the draws from the prior, weighted by their likelihood; then half from a
+    defensive mixture -- 90 % a normal at the first stage's weighted mean with twice its
+    weighted spread, 10 % the prior -- weighted by likelihood x prior / mixture, so a
+    posterior much narrower than the prior (many trials) still gets draws. The sample
+    holds both stages, each draw weighted as its stage's estimate of the posterior
+    (pooled by their effective sizes). A gait of the experiment the bank does not have
+    is a CalibrationError."""
+    missing = sorted(set(experiment.counts()) - set(model.bank.gaits()))
+    if missing:
+        raise CalibrationError(f"the bank has no trial of gait(s) {missing}: run it on them")
+    rng = np.random.default_rng(model.settings.seed)
+    half = max(1, model.settings.draws // 2)
+    first = model.prior.sample(half, rng)
+    w1 = _normalise(model.log_likelihood(first, experiment))
+    mean = w1 @ first
+    cov = np.cov(first.T, aweights=w1 + 1e-300) * 4.0 + np.diag((1e-6 * np.abs(mean) + 1e-12) ** 2)
+    pick = rng.random(half) < 0.9
+    second = np.where(pick[:, None], rng.multivariate_normal(mean, cov, size=half),
+                      model.prior.sample(half, rng))
+    log_prior = model.prior.log_density(second)
+    inside = np.isfinite(log_prior)
+    log_mix = np.logaddexp(np.log(0.9) + stats.multivariate_normal(mean, cov, allow_singular=True)
+                           .logpdf(second), np.log(0.1) + log_prior)
+    ll2 = np.full(half, -np.inf)
+    if inside.any():
+        ll2[inside] = model.log_likelihood(second[inside], experiment) + log_prior[inside] \
+            - log_mix[inside]
+    w2 = _normalise(ll2)
+    e1, e2 = 1.0 / (w1 @ w1), 1.0 / (w2 @ w2)
+    w = np.concatenate([w1 * e1, w2 * e2]) / (e1 + e2)
+    return Posterior(np.vstack([first, second]), w, float(1.0 / (w @ w)), model.settings, first)
+
+
+def _normalise(log_w: np.ndarray) -> np.ndarray:
+    w = np.exp(log_w - np.max(log_w))
+    return w / w.sum()
+
+
+def calibrated_robustness(model: Model, posterior: Posterior, gaits: Sequence[int] | None = None,
+                          n: int = 1000, seed: int = 1) -> list[dict]:
+    """Per gait: its robustness on the posterior's robots (median, credible interval and
+    mean over ``n`` resampled robots) beside the prior's (the same over ``n`` prior draws)."""
+    rng = np.random.default_rng(seed)
+    post = posterior.resample(n, rng)
+    prior = posterior.prior_thetas[:n]
+    a = (1.0 - posterior.settings.interval) / 2
+    rows = []
+    for g in (gaits or model.bank.gaits()):
+        rp, r0 = model.robustness(post, g), model.robustness(prior, g)
+        qp, q0 = np.quantile(rp, (a, 0.5, 1 - a)), np.quantile(r0, (a, 0.5, 1 - a))
+        rows.append({"gait_id": int(g), "median": float(qp[1]), "low": float(qp[0]),
+                     "high": float(qp[2]), "mean": float(rp.mean()),
+                     "prior_median": float(q0[1]), "prior_low": float(q0[0]),
+                     "prior_high": float(q0[2]), "prior_mean": float(r0.mean())})
+    return rows

@@ -1,0 +1,102 @@
+"""The bank's outcome classes as a smooth function of the five parameters, per gait: a
+multinomial logistic regression on quadratic features of the standardised parameters,
+fitted by L2-penalised maximum likelihood (scipy's L-BFGS), with its held-out log loss.
+
+Why a surrogate and not the bank reweighted (docs/calibration.md, "Why a surrogate"):
+one robot's three fixed values are a point, and weighting bank trials by a kernel around
+a point in three dimensions leaves an effective sample of 3-4 of 2000 trials per gait at
+a kernel of 0.15 prior std (measured on a planted bank): no bank a lab can afford
+estimates class probabilities that way. A classifier shares what nearby trials say.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.optimize import minimize
+
+from tensegrity_eval.calibration.model import CalibrationError
+
+#: L2 penalty on the weights (not the intercepts), per training trial.
+PENALTY = 1e-5
+
+
+def features(z: np.ndarray) -> np.ndarray:
+    """Quadratic features of standardised parameters z (..., d): 1, z, and z_i z_j (i <= j)."""
+    d = z.shape[-1]
+    iu = np.triu_indices(d)
+    quad = (z[..., :, None] * z[..., None, :])[..., iu[0], iu[1]]
+    return np.concatenate([np.ones(z.shape[:-1] + (1,)), z, quad], axis=-1)
+
+
+@dataclass(frozen=True)
+class Surrogate:
+    """P(class | x) of one gait: ``labels``, the standardisation (``center``, ``scale``)
+    and the weights (n_features, n_labels); ``held_out_log_loss`` on a quarter of the
+    bank kept out of the fit, beside ``base_log_loss`` (the class frequencies')."""
+
+    labels: tuple[str, ...]
+    center: np.ndarray
+    scale: np.ndarray
+    weights: np.ndarray
+    held_out_log_loss: float
+    base_log_loss: float
+
+    def probabilities(self, x: np.ndarray) -> np.ndarray:
+        """P(class | x) (..., n_labels) for parameters x (..., 5) [SI]."""
+        logits = features((x - self.center) / self.scale) @ self.weights
+        logits -= logits.max(axis=-1, keepdims=True)
+        p = np.exp(logits)
+        return p / p.sum(axis=-1, keepdims=True)
+
+    @classmethod
+    def fit(cls, x: np.ndarray, classes: Sequence[str] | np.ndarray, seed: int = 0,
+            penalty: float = PENALTY) -> "Surrogate":
+        """Fit on a gait's bank trials ``x`` (n, 5) and ``classes`` (n,); a quarter (at
+        random, ``seed``) is held out to measure the fit, then the fit is redone on all."""
+        names = np.asarray(classes, dtype=object)
+        labels = tuple(sorted({str(c) for c in names}))
+        if len(names) < 20:
+            raise CalibrationError(f"a surrogate needs at least 20 bank trials, got {len(names)}")
+        center, scale = x.mean(axis=0), x.std(axis=0) + 1e-12
+        y = np.array([labels.index(str(c)) for c in names])
+        held = np.random.default_rng(seed).random(len(y)) < 0.25
+        w_train = _fit(features((x[~held] - center) / scale), y[~held], len(labels), penalty)
+        phi_held = features((x[held] - center) / scale)
+        loss = _log_loss(phi_held @ w_train, y[held]) if held.any() else float("nan")
+        freq = (np.bincount(y[~held], minlength=len(labels)) + 0.5) / ((~held).sum() + 0.5 * len(labels))
+        base = float(-np.mean(np.log(freq[y[held]]))) if held.any() else float("nan")
+        w = _fit(features((x - center) / scale), y, len(labels), penalty)
+        return cls(labels, center, scale, w, loss, base)
+
+
+def _log_loss(logits: np.ndarray, y: np.ndarray) -> float:
+    logits = logits - logits.max(axis=1, keepdims=True)
+    logp = logits - np.log(np.exp(logits).sum(axis=1, keepdims=True))
+    return float(-np.mean(logp[np.arange(len(y)), y]))
+
+
+def _fit(phi: np.ndarray, y: np.ndarray, k: int, penalty: float) -> np.ndarray:
+    """Weights (n_features, k) of a multinomial logistic regression (the first class's
+    column fixed at 0: identifiable) by L-BFGS."""
+    n, f = phi.shape
+    if k == 1:
+        return np.zeros((f, 1))
+    onehot = np.eye(k)[y]
+
+    def loss(flat: np.ndarray) -> tuple[float, np.ndarray]:
+        w = np.concatenate([np.zeros((f, 1)), flat.reshape(f, k - 1)], axis=1)
+        logits = phi @ w
+        logits -= logits.max(axis=1, keepdims=True)
+        p = np.exp(logits)
+        p /= p.sum(axis=1, keepdims=True)
+        nll = -np.sum(np.log(p[np.arange(n), y] + 1e-300)) / n
+        reg = 0.5 * penalty * np.sum(w[1:] ** 2)
+        grad = phi.T @ (p - onehot) / n
+        grad[1:] += penalty * w[1:]
+        return nll + reg, grad[:, 1:].ravel()
+
+    res = minimize(loss, np.zeros(f * (k - 1)), jac=True, method="L-BFGS-B",
+                   options={"maxiter": 2000})
+    return np.concatenate([np.zeros((f, 1)), res.x.reshape(f, k - 1)], axis=1)

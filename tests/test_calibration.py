@@ -1,0 +1,132 @@
+"""Calibration on planted truths (issue 35; docs/calibration.md).
+
+A known outcome function of the five parameters stands in for the twin (each gait rolls
+when a linear score of the standardised parameters is positive, stays below a second
+threshold, else ends on another face). Robots are drawn from the prior, each
+experiment is drawn from its hidden robot, and the inference must recover what it was
+not shown: the hidden hyperparameters inside their intervals as often as the intervals
+say, and the robustness of gaits the experiment never ran.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tensegrity_msgs_py.interfaces import TrialRecord
+
+from tensegrity_eval.calibration.bank import Bank, Proposal
+from tensegrity_eval.calibration.inference import (CalibrationSettings, Experiment, Model,
+                                                   calibrate, calibrated_robustness)
+from tensegrity_eval.calibration.model import (HYPERPARAMETERS, CalibrationError, Prior,
+                                               outcome_class, trial_values)
+from tensegrity_eval.calibration.surrogate import Surrogate
+from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES, default_marginals, max_prestress
+
+MARGINALS = default_marginals(0.4)
+DESIGN = np.array([MARGINALS[p].mean for p in PARAMETER_NAMES])
+STD = np.array([MARGINALS[p].std for p in PARAMETER_NAMES])
+#: gait -> (weights of the standardised k, F0, m, a, s; offset): the planted "physics"
+GAITS = {1: ([0.3, 0.0, 0.0, 2.0, 1.0], 0.3), 2: ([1.5, -1.0, 0.0, 0.8, 0.0], 0.2),
+         3: ([0.0, 0.5, -1.5, 1.2, 0.5], -0.2), 4: ([0.8, 0.0, -0.8, 1.5, -0.5], 0.4),
+         5: ([0.0, 1.0, 0.0, 1.0, 1.5], -0.5), 6: ([1.0, 1.0, 1.0, 1.0, 0.0], 0.0)}
+RUN, UNSEEN = (1, 2, 3), (4, 5, 6)
+
+
+def planted(gait: int, x: np.ndarray) -> np.ndarray:
+    """The planted outcome classes of ``gait`` on parameters ``x`` (n, 5)."""
+    beta, offset = GAITS[gait]
+    score = ((x - DESIGN) / STD) @ np.array(beta) + offset
+    return np.where(score > 0, "success",
+                    np.where(score > -1.2, "stayed", "other:TC-2")).astype(object)
+
+
+def experiment(truth: np.ndarray, repeats: int, rng) -> Experiment:
+    ids, classes = [], []
+    for g in RUN:
+        ids += [g] * repeats
+        classes += list(planted(g, trial_values(truth, repeats, MARGINALS, rng)))
+    return Experiment(np.array(ids), np.array(classes, dtype=object))
+
+
+@pytest.fixture(scope="module")
+def model():
+    rng = np.random.default_rng(20261224)
+    bank = Bank.synthetic(Proposal.covering(MARGINALS), list(GAITS), 1500, planted, rng)
+    return Model(bank, Prior(MARGINALS), CalibrationSettings(draws=3000, samples=256))
+
+
+def test_a_trial_is_observed_as_its_outcome_class():
+    def record(outcome, final):
+        return TrialRecord("c", "t", 1, "TC-6", "TO-11", final, {}, 0, outcome)
+
+    assert outcome_class(record("success", "TO-11")) == "success"
+    assert outcome_class(record("failure", "TC-6")) == "stayed"
+    assert outcome_class(record("failure", "TC-2")) == "other:TC-2"
+    assert outcome_class(record("timeout", "none")) == "timeout"
+    assert outcome_class(record("infeasible", "none")) is None  # says nothing about the gait
+
+
+def test_the_prior_draws_robots_of_the_configs_marginals():
+    thetas = Prior(MARGINALS).sample(20000, np.random.default_rng(1))
+    k, a_sd = thetas[:, 0], thetas[:, HYPERPARAMETERS.index("actuation_sd")]
+    assert k.mean() == pytest.approx(104.0, rel=0.02) and k.std() == pytest.approx(41.6, rel=0.05)
+    # the spread of a robot's actuation error: half-normal, at most the config's spread
+    assert np.all(a_sd >= 0) and np.median(a_sd) == pytest.approx(0.674 * 0.4, rel=0.05)
+    assert np.all(thetas[:, 1] <= np.vectorize(max_prestress)(k) + 1e-9)  # buildable ropes only
+
+
+def test_the_surrogate_learns_the_planted_classes_far_better_than_their_frequencies(model):
+    for g in GAITS:
+        s = model.surrogate(g)
+        assert s.labels == ("other:TC-2", "stayed", "success")
+        assert s.held_out_log_loss < 0.3 * s.base_log_loss, (g, s)
+
+
+def test_a_gait_the_bank_never_ran_is_refused(model):
+    with pytest.raises(CalibrationError, match=r"no trial of gait\(s\) \[9\]"):
+        calibrate(model, Experiment(np.array([9]), np.array(["success"], dtype=object)))
+
+
+def test_many_repeats_of_a_planted_robot_recover_its_actuation_inside_a_narrow_interval(model):
+    truth = np.array([104.0, 6.497, 0.0345, 0.85, 0.05, np.radians(5.0), np.radians(1.0)])
+    post = calibrate(model, experiment(truth, 60, np.random.default_rng(7)))
+    rows = {r["name"]: r for r in post.summary()}
+    a = rows["actuation_mean"]
+    assert a["low"] <= 0.85 <= a["high"]
+    assert a["contraction"] > 0.8  # 180 trials pin the actuation down
+    assert a["high"] - a["low"] < 0.5 * (a["prior_high"] - a["prior_low"])
+
+
+@pytest.mark.slow
+def test_on_robots_drawn_from_the_prior_the_intervals_cover_the_hidden_truth_and_predict_unseen_gaits(model):
+    """30 hidden robots, each calibrated from 3 gaits x 10 repeats (a lab's afternoon).
+    A 90 % interval should hold the truth 90 % of the time: 30 robots give each rate a
+    binomial sd of 0.055, so >= 0.70 (3.6 sd below) fails an inference that is wrong,
+    not one that is unlucky. The calibrated robustness of the 3 gaits it did not run must be
+    closer to their true rates (20000 planted trials each) than the prior's."""
+    rng = np.random.default_rng(35)
+    hits = np.zeros(len(HYPERPARAMETERS))
+    err_post, err_prior, covered = [], [], []
+    robots = Prior(MARGINALS).sample(30, rng)
+    for truth in robots:
+        post = calibrate(model, experiment(truth, 10, rng))
+        rows = post.summary()
+        hits += [r["low"] <= truth[j] <= r["high"] for j, r in enumerate(rows)]
+        trials = trial_values(truth, 20000, MARGINALS, rng)
+        for r in calibrated_robustness(model, post, UNSEEN, n=300):
+            true = float(np.mean(planted(r["gait_id"], trials) == "success"))
+            err_post.append(abs(r["mean"] - true))
+            err_prior.append(abs(r["prior_mean"] - true))
+            covered.append(r["low"] <= true <= r["high"])
+    coverage = hits / len(robots)
+    print("coverage", dict(zip(HYPERPARAMETERS, coverage.round(2), strict=True)), "robustness coverage",
+          round(float(np.mean(covered)), 2), "error", round(float(np.mean(err_post)), 3),
+          "prior's", round(float(np.mean(err_prior)), 3))
+    assert np.all(coverage >= 0.70), dict(zip(HYPERPARAMETERS, coverage, strict=True))
+    assert np.mean(err_post) < 0.85 * np.mean(err_prior), (np.mean(err_post), np.mean(err_prior))
+    assert np.mean(covered) >= 0.65, np.mean(covered)
+
+
+def test_a_surrogate_needs_enough_bank_trials():
+    with pytest.raises(CalibrationError, match="at least 20 bank trials"):
+        Surrogate.fit(np.zeros((5, 5)), ["success"] * 5)
