@@ -130,3 +130,58 @@ def test_on_robots_drawn_from_the_prior_the_intervals_cover_the_hidden_truth_and
 def test_a_surrogate_needs_enough_bank_trials():
     with pytest.raises(CalibrationError, match="at least 20 bank trials"):
         Surrogate.fit(np.zeros((5, 5)), ["success"] * 5)
+
+
+# ---- reading trials: an experiment never reads the sampled parameters -------------------------
+def _logged(gait, outcome, final, parameters, trial_id="g01-s000", start=None):
+    from tensegrity_eval.campaigns.plans import LoggedTrial
+
+    record = TrialRecord("c", trial_id, gait.gait_id, start or gait.start_face,
+                         gait.expected_face, final, parameters, 0, outcome)
+    return LoggedTrial(record, {"delta_mm": " ".join(repr(d * 1e3) for d in gait.delta)}, None)
+
+
+@pytest.fixture(scope="module")
+def library():
+    from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+
+    return GaitLibrary.load(default_library_path())
+
+
+def test_an_experiment_reads_the_same_with_the_sampled_parameters_removed(library):
+    from tensegrity_eval.calibration.observations import experiment_from_trials
+
+    g = library.get(1)
+    sampled = {"tendon_stiffness": 90.0, "initial_prestress": 5.0, "equivalent_node_mass": 0.03,
+               "actuation_factor": 1.1, "slope": 0.08}
+    trials = [_logged(g, "success", g.expected_face, sampled),
+              _logged(g, "failure", g.start_face, sampled, "g01-s001"),
+              _logged(g, "infeasible", "none", sampled, "g01-s002")]
+    with_p, left = experiment_from_trials(trials, library)
+    without, _ = experiment_from_trials([_logged(g, t.record.outcome, t.record.final_face, {},
+                                                 t.record.trial_id) for t in trials], library)
+    assert list(with_p.classes) == list(without.classes) == ["success", "stayed"]
+    assert left == {"infeasible": 1}
+
+
+def test_a_trial_of_a_gait_the_library_does_not_have_or_from_another_face_is_refused(library):
+    from tensegrity_eval.calibration.observations import experiment_from_trials
+    from tensegrity_eval.trial.gait import Gait
+
+    g = library.get(1)
+    stranger = Gait(999, g.start_face, g.expected_face, g.delta)
+    with pytest.raises(CalibrationError, match="gait 999 is not in the library"):
+        experiment_from_trials([_logged(stranger, "success", g.expected_face, {})], library)
+    other = Gait(1, g.start_face, g.expected_face, tuple(0.5 * d for d in g.delta))
+    with pytest.raises(CalibrationError, match="ran another actuation"):
+        experiment_from_trials([_logged(other, "success", g.expected_face, {})], library)
+    with pytest.raises(CalibrationError, match="another start-face convention"):
+        experiment_from_trials([_logged(g, "success", "TO-3", {}, start="TC-1")], library)
+
+
+def test_a_bank_needs_the_sampled_parameters_of_a_twin_campaign(library):
+    from tensegrity_eval.calibration.observations import bank_from_trials
+
+    g = library.get(1)
+    with pytest.raises(CalibrationError, match="records no tendon_stiffness"):
+        bank_from_trials([_logged(g, "success", g.expected_face, {})], library)

@@ -57,7 +57,9 @@ class Proposal:
 @dataclass(frozen=True)
 class Bank:
     """Twin trials: ``gait_ids`` (n,), ``x`` (n, 5) [SI], ``classes`` (n,) outcome
-    classes, ``log_q`` (n,) the proposal's log density at ``x``."""
+    classes, ``log_q`` (n,) the proposal's log density at ``x`` (a record: the surrogates
+    do not weigh by it, so any campaign that covers the prior serves as a bank; 0 when
+    the bank was read from logs)."""
 
     gait_ids: np.ndarray
     x: np.ndarray
