@@ -185,3 +185,52 @@ def test_a_bank_needs_the_sampled_parameters_of_a_twin_campaign(library):
     g = library.get(1)
     with pytest.raises(CalibrationError, match="records no tendon_stiffness"):
         bank_from_trials([_logged(g, "success", g.expected_face, {})], library)
+
+
+# ---- the command: logs in, the robot and every gait's calibrated robustness out --------------
+def _write_trials(directory, library, planted_ids, xs_by_gait, campaign):
+    from tensegrity_eval.campaigns.plans import TrialSpec, trial_extra
+    from tensegrity_eval.logs.mcaplog import TrialLog
+
+    for gid, xs in xs_by_gait.items():
+        g = library.get(gid)
+        for j, (x, c) in enumerate(zip(xs, planted(planted_ids[gid], xs), strict=True)):
+            final = (g.expected_face if c == "success" else g.start_face if c == "stayed"
+                     else "TC-2")
+            params = dict(zip(PARAMETER_NAMES, map(float, x), strict=True))
+            spec = TrialSpec(f"g{gid:02d}-s{j:03d}", g, params, sample=j)
+            rec = TrialRecord(campaign, spec.trial_id, gid, g.start_face, g.expected_face, final,
+                              params, 0, "success" if c == "success" else "failure")
+            with TrialLog(directory / "trials" / f"{spec.trial_id}.mcap") as log:
+                log.commit(rec, {**trial_extra(spec, "robustness"), "engine": "local"})
+
+
+@pytest.mark.slow
+def test_the_calibrate_command_writes_the_robot_and_a_config_that_runs(library, tmp_path, capsys):
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.cli import main
+
+    planted_ids = {1: 1, 4: 2, 10: 3, 13: 4}  # library gait -> planted gait
+    rng = np.random.default_rng(3)
+    proposal = Proposal.covering(MARGINALS)
+    _write_trials(tmp_path / "bank", library, planted_ids,
+                  {g: proposal.sample(250, rng) for g in planted_ids}, "bank")
+    truth = np.array([110.0, 6.0, 0.036, 0.9, 0.08, np.radians(4.0), np.radians(1.0)])
+    _write_trials(tmp_path / "robot", library, planted_ids,
+                  {g: trial_values(truth, 10, MARGINALS, rng) for g in (1, 4, 10)}, "robot")
+    out = tmp_path / "out"
+    assert main(["calibrate", str(tmp_path / "robot"), "--bank", str(tmp_path / "bank"),
+                 "--out", str(out), "--draws", "2000"]) == 0
+    text = capsys.readouterr().out
+    assert "30 trials of 3 gait(s)" in text and "| 13 |" in text  # gait 13 predicted, not run
+    for name in ("summary.md", "hyperparameters.csv", "robustness.csv", "calibrated.yaml",
+                 "corner.png"):
+        assert (out / name).stat().st_size > 0
+    cfg = load_config("robustness", out / "calibrated.yaml")
+    a = cfg.marginals["actuation_factor"]
+    assert 0.5 < a.mean < 1.3 and a.std < MARGINALS["actuation_factor"].std  # it learnt
+    # a gait the bank never ran is refused, the robot's trials named
+    assert main(["calibrate", str(tmp_path / "robot"), "--bank", str(tmp_path / "bank"),
+                 "--out", str(out), "--draws", "2000", "--library", "v1-nested"]) == 2
+    assert main(["calibrate", str(tmp_path / "nowhere"), "--bank", str(tmp_path / "bank")]) == 2
+    assert "no trials folder" in capsys.readouterr().err

@@ -1,0 +1,197 @@
+"""``tensegrity-eval calibrate``'s work: read the experiment's and the bank's trials, fit
+the bank's surrogates, compute the posterior and write what a lab reads
+(docs/calibration.md): ``summary.md`` (the hyperparameters, the calibrated robustness of
+every gait beside the prior's, the fit of each gait's surrogate, the sample sizes),
+``hyperparameters.csv``, ``robustness.csv``, ``corner.png`` and ``calibrated.yaml`` (a
+campaign config of the posterior's robots).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import yaml
+
+from tensegrity_eval import code_version
+from tensegrity_eval.calibration.inference import (CalibrationSettings, Experiment, Model, Posterior,
+                                                   calibrate, calibrated_robustness)
+from tensegrity_eval.calibration.model import HYPERPARAMETERS, TRIAL_LEVEL, UNITS, CalibrationError, Prior
+from tensegrity_eval.calibration.observations import bank_from_trials, experiment_from_trials
+from tensegrity_eval.campaigns.campaign import load_outcomes
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES
+from tensegrity_eval.logs.errors import LogError
+from tensegrity_eval.trial.gait import GaitLibrary
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """What a calibration found and where it wrote it."""
+
+    posterior: Posterior
+    hyperparameters: list[dict]
+    robustness: list[dict]
+    files: dict[str, Path]
+    trials: int
+    wall_s: float
+
+
+def read_trials(folders: Sequence[str | Path]):
+    """Every valid trial of ``folders`` (each a campaign folder or its ``trials/``); a
+    damaged log is a CalibrationError naming it."""
+    out = []
+    for f in folders:
+        d = Path(f)
+        d = d / "trials" if (d / "trials").is_dir() else d
+        if not d.is_dir():
+            raise CalibrationError(f"{f}: no trials folder")
+        try:
+            out += load_outcomes(d, bad=None)
+        except LogError as e:
+            raise CalibrationError(f"{f}: {e}") from None
+    return out
+
+
+def posterior_config(posterior: Posterior, library: str, prior_config: str | None) -> dict:
+    """A campaign config whose samples are the posterior's robots: each fixed value at its
+    posterior mean and std; each trial-level value at the posterior mean of its mean and
+    the predictive spread sqrt(E[sd^2] + Var(mean))."""
+    w, t = posterior.weights, posterior.thetas
+
+    def mean_std(col: int) -> tuple[float, float]:
+        m = float(w @ t[:, col])
+        return m, math.sqrt(max(float(w @ (t[:, col] - m) ** 2), 1e-18))
+
+    params = {}
+    for j, name in enumerate(PARAMETER_NAMES[:3]):
+        m, s = mean_std(j)
+        params[name] = {"mean": m, "std": s}
+    for name, (mu, sd) in TRIAL_LEVEL.items():
+        m, s = mean_std(HYPERPARAMETERS.index(mu))
+        spread = float(w @ t[:, HYPERPARAMETERS.index(sd)] ** 2)
+        params[name] = {"mean": m, "std": math.sqrt(spread + s * s)}
+    cfg = {"campaign": "calibrated", "library": library, "sampler": "lhs-iman-conover",
+           "parameters": params}
+    if prior_config:
+        cfg["# prior"] = prior_config
+    return cfg
+
+
+def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Path], out: str | Path,
+                    library: GaitLibrary, library_name: str, prior_config: str | None = None,
+                    settings: CalibrationSettings | None = None) -> CalibrationResult:
+    """Calibrate on the trials of ``experiments`` with the bank of ``banks``; write the
+    files into ``out``."""
+    t0 = time.perf_counter()
+    settings = settings or CalibrationSettings()
+    prior = Prior(load_config("robustness", prior_config).marginals)
+    experiment, left_out = experiment_from_trials(read_trials(experiments), library)
+    bank = bank_from_trials(read_trials(banks), library)
+    model = Model(bank, prior, settings)
+    posterior = calibrate(model, experiment)
+    rows = posterior.summary()
+    rob = calibrated_robustness(model, posterior, [g.gait_id for g in library.gaits
+                                                   if g.gait_id in bank.gaits()])
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"summary": out / "summary.md", "hyperparameters": out / "hyperparameters.csv",
+             "robustness": out / "robustness.csv", "calibrated": out / "calibrated.yaml",
+             "corner": out / "corner.png"}
+    files["hyperparameters"].write_text(_csv(rows))
+    files["robustness"].write_text(_csv(rob))
+    cfg = posterior_config(posterior, library_name, prior_config)
+    prior_line = cfg.pop("# prior", None)
+    files["calibrated"].write_text(
+        "# A campaign config of the calibrated robot (tensegrity-eval calibrate"
+        + (f", prior {prior_line}" if prior_line else "") + "): run it with\n"
+        "#   tensegrity-eval campaign robustness --config calibrated.yaml\n"
+        + yaml.safe_dump(cfg, sort_keys=False))
+    corner_plot(posterior, files["corner"])
+    wall = time.perf_counter() - t0
+    files["summary"].write_text(summary_markdown(rows, rob, model, experiment, posterior,
+                                                 left_out, wall))
+    return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall)
+
+
+def _csv(rows: Sequence[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows)
+    return buf.getvalue()
+
+
+def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior: Posterior,
+                     left_out: dict[str, int], wall: float) -> str:
+    counts = experiment.counts()
+    md = ["# Calibration", "",
+          f"At commit {code_version()}: {len(experiment.gait_ids)} trials of "
+          f"{len(counts)} gait(s) ({', '.join(f'gait {g}: {sum(c.values())}' for g, c in sorted(counts.items()))})"
+          + (f"; left out: {', '.join(f'{n} {k}' for k, n in sorted(left_out.items()))}" if left_out else "")
+          + f"; bank {len(model.bank.gait_ids)} twin trials of {len(model.bank.gaits())} gaits; "
+          f"{len(posterior.thetas)} draws of theta (effective {posterior.ess:.0f}); {wall:.1f} s.",
+          *(["", f"**The posterior sample is thin** (effective {posterior.ess:.0f} of "
+               f"{len(posterior.thetas)} draws): its intervals are rough; run again with more "
+               "`--draws`."] if posterior.ess < 200 else []),
+          "", "## The robot (90 % credible intervals, SI)", "",
+          "| hyperparameter | unit | median | 90 % interval | prior median | prior 90 % | contraction |",
+          "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['name']} | {UNITS[r['name']]} | {r['median']:.4g} | [{r['low']:.4g}, "
+                  f"{r['high']:.4g}] | {r['prior_median']:.4g} | [{r['prior_low']:.4g}, "
+                  f"{r['prior_high']:.4g}] | {r['contraction']:.2f} |")
+    md += ["", "## Calibrated robustness of every gait (posterior predictive, from the bank)", "",
+           "| gait | calibrated | 90 % interval | prior | prior 90 % | trials run |", "|---|---|---|---|---|---|"]
+    for r in rob:
+        n = sum(counts.get(r["gait_id"], {}).values())
+        md.append(f"| {r['gait_id']} | {r['mean']:.2f} | [{r['low']:.2f}, {r['high']:.2f}] | "
+                  f"{r['prior_mean']:.2f} | [{r['prior_low']:.2f}, {r['prior_high']:.2f}] | {n} |")
+    md += ["", "The interval is the robot's uncertainty, not the bank surrogate's error "
+           "(docs/calibration.md: on planted truths it held the true rate 77 % of the time).",
+           "", "## The bank's surrogates (held-out log loss; the class frequencies' beside it)", "",
+           "| gait | bank trials | classes | log loss | frequencies' |", "|---|---|---|---|---|"]
+    for g in sorted(model.surrogates):
+        s = model.surrogates[g]
+        md.append(f"| {g} | {int(np.sum(model.bank.gait_ids == g))} | {', '.join(s.labels)} | "
+                  f"{s.held_out_log_loss:.3f} | {s.base_log_loss:.3f} |")
+    md += ["", "![corner](corner.png)", ""]
+    return "\n".join(md)
+
+
+def corner_plot(posterior: Posterior, path: Path, n: int = 2000) -> None:
+    """The posterior's pairwise scatter and marginal histograms, prior draws in grey."""
+    import matplotlib  # matplotlib: only where a figure is drawn
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(0)
+    post, prior = posterior.resample(n, rng), posterior.prior_thetas[:n]
+    k = len(HYPERPARAMETERS)
+    fig, axes = plt.subplots(k, k, figsize=(2 * k, 2 * k))
+    for i in range(k):
+        for j in range(k):
+            ax = axes[i, j]
+            if j > i:
+                ax.axis("off")
+                continue
+            if i == j:
+                ax.hist(prior[:, i], bins=30, color="0.8", density=True)
+                ax.hist(post[:, i], bins=30, color="C0", alpha=0.8, density=True)
+            else:
+                ax.scatter(prior[:, j], prior[:, i], s=1, color="0.85")
+                ax.scatter(post[:, j], post[:, i], s=1, color="C0")
+            if i == k - 1:
+                ax.set_xlabel(HYPERPARAMETERS[j], fontsize=7)
+            if j == 0 and i > 0:
+                ax.set_ylabel(HYPERPARAMETERS[i], fontsize=7)
+            ax.tick_params(labelsize=5)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
