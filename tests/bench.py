@@ -231,12 +231,43 @@ def campaign_benchmark(samples: int, baseline: str | None = None,
     return out
 
 
+def calibrate_benchmark() -> str:
+    """The time of one calibration once the bank exists (issue 35's goal: <= 60 s on one
+    core for 30 trials): a planted bank of 6 gaits x 1500 trials (tests/planted.py), 3 gaits
+    x 10 repeats of a hidden robot, the default settings (20000 draws of theta, 256 points)."""
+    import numpy as np
+
+    from tensegrity_eval.calibration.bank import Bank, Proposal
+    from tensegrity_eval.calibration.inference import Model, calibrate, calibrated_robustness
+    from tensegrity_eval.calibration.model import Prior
+
+    from tests.planted import GAITS, MARGINALS, experiment, planted
+
+    rng = np.random.default_rng(35)
+    bank = Bank.synthetic(Proposal.covering(MARGINALS), list(GAITS), 1500, planted, rng)
+    model = Model(bank, Prior(MARGINALS))
+    t0 = time.perf_counter()
+    for g in GAITS:
+        model.surrogate(g)
+    t_fit = time.perf_counter() - t0
+    truth = Prior(MARGINALS).sample(1, rng)[0]
+    t1 = time.perf_counter()
+    post = calibrate(model, experiment(truth, 10, rng))
+    t_post = time.perf_counter() - t1
+    calibrated_robustness(model, post)
+    t_all = time.perf_counter() - t0
+    return (f"calibrate_s: {t_all:.1f}  (one core; 30 trials of 3 gaits, a planted bank of 6 "
+            f"gaits x 1500 trials: surrogates {t_fit:.1f} s, posterior {t_post:.1f} s "
+            f"(20000 draws, effective {post.ess:.0f}), every gait's robustness the rest; "
+            "goal <= 60 s, issue 35)")
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(prog="make bench")
     ap.add_argument("which", nargs="?", default="all",
-                    choices=("sim", "campaign", "profile", "all"))
+                    choices=("sim", "campaign", "profile", "calibrate", "all"))
     ap.add_argument("--samples", type=int, default=50, help="campaign samples (default 50)")
     ap.add_argument("--keep", help="campaign: keep the runs' outputs in this directory")
     ap.add_argument("--baseline", help="another checkout (e.g. a git worktree of an older "
@@ -324,6 +355,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"make_run_wall_s: {r['campaign_wall_s']:.0f} vs {r['baseline_wall_s']:.0f} for "
                   f"{args.baseline} ({r['campaign_wall_s'] / r['baseline_wall_s']:.2f} x; goal "
                   f"<= 0.33)")
+    if args.which in ("calibrate", "all"):
+        pid = os.fork()
+        if pid == 0:  # one calibration on one core
+            try:
+                os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+            except (AttributeError, OSError):
+                pass
+            print(calibrate_benchmark(), flush=True)
+            os._exit(0)
+        os.waitpid(pid, 0)
     if args.which in ("profile", "all"):  # where a trial's time goes, per engine and executor
         from tests.trial_profile import main as profile_main
 

@@ -20,33 +20,9 @@ from tensegrity_eval.calibration.inference import (CalibrationSettings, Experime
 from tensegrity_eval.calibration.model import (HYPERPARAMETERS, CalibrationError, Prior,
                                                outcome_class, trial_values)
 from tensegrity_eval.calibration.surrogate import Surrogate
-from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES, default_marginals, max_prestress
+from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES, max_prestress
 
-MARGINALS = default_marginals(0.4)
-DESIGN = np.array([MARGINALS[p].mean for p in PARAMETER_NAMES])
-STD = np.array([MARGINALS[p].std for p in PARAMETER_NAMES])
-#: gait -> (weights of the standardised k, F0, m, a, s; offset): the planted "physics"
-GAITS = {1: ([0.3, 0.0, 0.0, 2.0, 1.0], 0.3), 2: ([1.5, -1.0, 0.0, 0.8, 0.0], 0.2),
-         3: ([0.0, 0.5, -1.5, 1.2, 0.5], -0.2), 4: ([0.8, 0.0, -0.8, 1.5, -0.5], 0.4),
-         5: ([0.0, 1.0, 0.0, 1.0, 1.5], -0.5), 6: ([1.0, 1.0, 1.0, 1.0, 0.0], 0.0)}
-RUN, UNSEEN = (1, 2, 3), (4, 5, 6)
-
-
-def planted(gait: int, x: np.ndarray) -> np.ndarray:
-    """The planted outcome classes of ``gait`` on parameters ``x`` (n, 5)."""
-    beta, offset = GAITS[gait]
-    score = ((x - DESIGN) / STD) @ np.array(beta) + offset
-    return np.where(score > 0, "success",
-                    np.where(score > -1.2, "stayed", "other:TC-2")).astype(object)
-
-
-def experiment(truth: np.ndarray, repeats: int, rng) -> Experiment:
-    ids, classes = [], []
-    for g in RUN:
-        ids += [g] * repeats
-        classes += list(planted(g, trial_values(truth, repeats, MARGINALS, rng)))
-    return Experiment(np.array(ids), np.array(classes, dtype=object))
-
+from planted import GAITS, MARGINALS, UNSEEN, experiment, planted
 
 @pytest.fixture(scope="module")
 def model():
