@@ -77,7 +77,7 @@ lint: $(STAMP)
 
 ## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
 ## ros_overhead, and where a trial's time goes. `make bench BENCH=sim` for the twin alone,
-## `BENCH=profile` for the shares of a trial's wall (py-spy).
+## `BENCH=profile` for the shares of a trial's wall (py-spy), `BENCH=calibrate` for one calibration.
 BENCH ?= all
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench $(BENCH)
