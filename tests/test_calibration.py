@@ -196,11 +196,12 @@ def test_the_calibrate_command_writes_the_robot_and_a_config_that_runs(library, 
                   {g: trial_values(truth, 10, MARGINALS, rng) for g in (1, 4, 10)}, "robot")
     out = tmp_path / "out"
     assert main(["calibrate", str(tmp_path / "robot"), "--bank", str(tmp_path / "bank"),
-                 "--out", str(out), "--draws", "2000"]) == 0
+                 "--out", str(out), "--draws", "2000", "--suggest", "10"]) == 0
     text = capsys.readouterr().out
+    assert "## What to run next (10 more repeats of one gait)" in text
     assert "30 trials of 3 gait(s)" in text and "| 13 |" in text  # gait 13 predicted, not run
     for name in ("summary.md", "hyperparameters.csv", "robustness.csv", "calibrated.yaml",
-                 "corner.png"):
+                 "corner.png", "suggest.csv"):
         assert (out / name).stat().st_size > 0
     cfg = load_config("robustness", out / "calibrated.yaml")
     a = cfg.marginals["actuation_factor"]
@@ -210,3 +211,23 @@ def test_the_calibrate_command_writes_the_robot_and_a_config_that_runs(library, 
                  "--out", str(out), "--draws", "2000", "--library", "v1-nested"]) == 2
     assert main(["calibrate", str(tmp_path / "nowhere"), "--bank", str(tmp_path / "bank")]) == 2
     assert "no trials folder" in capsys.readouterr().err
+
+
+def test_the_suggested_gait_is_an_informative_one_and_an_inert_gait_comes_last():
+    """A gait that rolls whatever the robot is (planted score +5) tells nothing about the
+    robot: running it cannot shrink the uncertainty of any gait's robustness."""
+    from tensegrity_eval.calibration.inference import suggest
+
+    def with_inert(g, x):
+        return planted(g, x) if g != 7 else np.array(["success"] * len(x), dtype=object)
+
+    rng = np.random.default_rng(11)
+    bank = Bank.synthetic(Proposal.covering(MARGINALS), [1, 2, 3, 7], 800, with_inert, rng)
+    m = Model(bank, Prior(MARGINALS), CalibrationSettings(draws=2000, samples=128))
+    truth = np.array([104.0, 6.497, 0.0345, 1.0, 0.1, np.radians(5.0), np.radians(2.0)])
+    post = calibrate(m, Experiment(np.array([1] * 5),
+                                   planted(1, trial_values(truth, 5, MARGINALS, rng))))
+    rows = suggest(m, post, repeats=10, simulations=30, robots=500)
+    assert rows[-1]["gait_id"] == 7
+    assert rows[-1]["expected_variance_after"] == pytest.approx(rows[-1]["variance_now"], rel=0.05)
+    assert rows[0]["expected_variance_after"] < 0.8 * rows[0]["variance_now"]

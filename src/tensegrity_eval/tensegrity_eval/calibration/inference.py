@@ -239,3 +239,35 @@ def calibrated_robustness(model: Model, posterior: Posterior, gaits: Sequence[in
                      "prior_median": float(q0[1]), "prior_low": float(q0[0]),
                      "prior_high": float(q0[2]), "prior_mean": float(r0.mean())})
     return rows
+
+
+def suggest(model: Model, posterior: Posterior, repeats: int = 10, simulations: int = 40,
+            candidates: Sequence[int] | None = None, robots: int = 1000,
+            seed: int = 2) -> list[dict]:
+    """Which gait to run ``repeats`` more times to shrink the uncertainty of the calibrated
+    robustness most (an expected-variance criterion): for each candidate gait, outcomes
+    of ``repeats`` trials are simulated from the posterior predictive ``simulations``
+    times, the posterior is updated with each (its ``robots`` resampled draws
+    reweighted), and the variances of every gait's robustness are summed and averaged.
+    Rows sorted best first: gait, the expected summed variance after, and now."""
+    rng = np.random.default_rng(seed)
+    thetas = posterior.resample(robots, rng)
+    gaits = model.bank.gaits()
+    rob = np.column_stack([model.robustness(thetas, g) for g in gaits])  # (R, G)
+    now = float(np.var(rob, axis=0).sum())
+    rows = []
+    for g in (candidates or gaits):
+        labels = list(model.surrogate(g).labels)
+        p = model.class_probabilities(thetas, g, labels)  # (R, L)
+        after = []
+        for _ in range(simulations):
+            truth = rng.integers(len(thetas))  # a robot the posterior believes in
+            counts = rng.multinomial(repeats, p[truth] / p[truth].sum())
+            lw = np.log(p) @ counts
+            w = np.exp(lw - lw.max())
+            w /= w.sum()
+            mean = w @ rob
+            after.append(float((w @ (rob - mean) ** 2).sum()))
+        rows.append({"gait_id": int(g), "repeats": repeats,
+                     "expected_variance_after": float(np.mean(after)), "variance_now": now})
+    return sorted(rows, key=lambda r: r["expected_variance_after"])

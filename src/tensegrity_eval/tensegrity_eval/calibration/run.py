@@ -20,7 +20,7 @@ import yaml
 
 from tensegrity_eval import code_version
 from tensegrity_eval.calibration.inference import (CalibrationSettings, Experiment, Model, Posterior,
-                                                   calibrate, calibrated_robustness)
+                                                   calibrate, calibrated_robustness, suggest)
 from tensegrity_eval.calibration.model import HYPERPARAMETERS, TRIAL_LEVEL, UNITS, CalibrationError, Prior
 from tensegrity_eval.calibration.observations import bank_from_trials, experiment_from_trials
 from tensegrity_eval.campaigns.campaign import load_outcomes
@@ -85,7 +85,8 @@ def posterior_config(posterior: Posterior, library: str, prior_config: str | Non
 
 def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Path], out: str | Path,
                     library: GaitLibrary, library_name: str, prior_config: str | None = None,
-                    settings: CalibrationSettings | None = None) -> CalibrationResult:
+                    settings: CalibrationSettings | None = None,
+                    suggest_repeats: int = 0) -> CalibrationResult:
     """Calibrate on the trials of ``experiments`` with the bank of ``banks``; write the
     files into ``out``."""
     t0 = time.perf_counter()
@@ -103,6 +104,10 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     files = {"summary": out / "summary.md", "hyperparameters": out / "hyperparameters.csv",
              "robustness": out / "robustness.csv", "calibrated": out / "calibrated.yaml",
              "corner": out / "corner.png"}
+    advice = suggest(model, posterior, suggest_repeats) if suggest_repeats else []
+    if advice:
+        files["suggest"] = out / "suggest.csv"
+        files["suggest"].write_text(_csv(advice))
     files["hyperparameters"].write_text(_csv(rows))
     files["robustness"].write_text(_csv(rob))
     cfg = posterior_config(posterior, library_name, prior_config)
@@ -115,7 +120,7 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     corner_plot(posterior, files["corner"])
     wall = time.perf_counter() - t0
     files["summary"].write_text(summary_markdown(rows, rob, model, experiment, posterior,
-                                                 left_out, wall))
+                                                 left_out, wall, advice))
     return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall)
 
 
@@ -128,7 +133,7 @@ def _csv(rows: Sequence[dict]) -> str:
 
 
 def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior: Posterior,
-                     left_out: dict[str, int], wall: float) -> str:
+                     left_out: dict[str, int], wall: float, advice: Sequence[dict] = ()) -> str:
     counts = experiment.counts()
     md = ["# Calibration", "",
           f"At commit {code_version()}: {len(experiment.gait_ids)} trials of "
@@ -160,6 +165,12 @@ def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior:
         s = model.surrogates[g]
         md.append(f"| {g} | {int(np.sum(model.bank.gait_ids == g))} | {', '.join(s.labels)} | "
                   f"{s.held_out_log_loss:.3f} | {s.base_log_loss:.3f} |")
+    if advice:
+        md += ["", f"## What to run next ({advice[0]['repeats']} more repeats of one gait)", "",
+               "The summed variance of every gait's calibrated robustness expected after those "
+               f"trials (now {advice[0]['variance_now']:.4f}), from the posterior predictive:", "",
+               "| gait | expected summed variance after |", "|---|---|"]
+        md += [f"| {a['gait_id']} | {a['expected_variance_after']:.4f} |" for a in advice[:5]]
     md += ["", "![corner](corner.png)", ""]
     return "\n".join(md)
 

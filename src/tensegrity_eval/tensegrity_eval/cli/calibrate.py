@@ -21,6 +21,9 @@ def add_parser(sub) -> None:
     cb.add_argument("--library", default="current",
                     help="gait library JSON or a named one (default current)")
     cb.add_argument("--draws", type=int, default=20000, help="draws of theta (default 20000)")
+    cb.add_argument("--suggest", type=int, default=0, metavar="N",
+                    help="also say which gait to run N more times to shrink the uncertainty "
+                         "of every gait's calibrated robustness most (suggest.csv)")
     cb.add_argument("--out", default="out/calibration", help="output directory")
     cb.set_defaults(func=run)
 
@@ -32,13 +35,15 @@ def run(args) -> int:
     from tensegrity_eval.campaigns.config import CampaignConfigError
     from tensegrity_eval.trial.gait import GaitError, GaitLibrary, library_path
 
-    if args.draws < 100:
-        print("tensegrity-eval calibrate: --draws must be >= 100", file=sys.stderr)
+    if args.draws < 100 or args.suggest < 0:
+        print("tensegrity-eval calibrate: --draws must be >= 100 and --suggest >= 0",
+              file=sys.stderr)
         return 2
     try:
         library = GaitLibrary.load(library_path(args.library))
         result = run_calibration(args.experiments, args.bank, args.out, library, args.library,
-                                 args.prior, CalibrationSettings(draws=args.draws))
+                                 args.prior, CalibrationSettings(draws=args.draws),
+                                 suggest_repeats=args.suggest)
     except (CalibrationError, CampaignConfigError, GaitError) as e:
         print(f"tensegrity-eval calibrate: {e}", file=sys.stderr)
         return 2
