@@ -14,7 +14,10 @@ powered: the clock from 0, every actuator held where it is, as board/main.c boot
 keeps listening after a hang-up. ``--twin`` backs the actuators and the IMU
 with the PyBullet twin, so the whole campaign runs through the serial link; SIGUSR2 then
 stands for the operator putting the robot back on ``--start-face`` (the twin is reset
-and settled, the actuators homed to 200 mm).
+and settled, the actuators homed to 200 mm). ``--physics`` picks the twin's engine;
+``--hidden-robot FILE`` makes the twin a robot whose truth only this process knows
+(:mod:`.hidden_robot`): each placement -- the first and every SIGUSR2 -- draws that trial's
+actuation factor and slope from it.
 """
 from __future__ import annotations
 
@@ -33,10 +36,12 @@ from collections import deque
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
+from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
 from tensegrity_sim.twin import make_twin
 
 from . import protocol
 from .firmware import MAX_SPEED, Firmware, TwinPlant
+from .hidden_robot import HiddenRobot, HiddenRobotError
 
 
 class Link:
@@ -148,11 +153,13 @@ class LinkFaults:
 
 def _build(args):
     """(physics or None, plant or None, firmware) as the arguments ask."""
+    args.trials = iter(HiddenRobot.load(args.hidden_robot).trials()) if args.hidden_robot else None
     plant = None
     physics = None
     if args.twin:
 
-        physics = make_twin(SimConfig(start_face=args.start_face))
+        values = next(args.trials) if args.trials is not None else {}
+        physics = make_twin(SimConfig(start_face=args.start_face, physics=args.physics, **values))
         physics.settle(RESET_SETTLE_TIMEOUT)
         plant = TwinPlant(physics)
     return physics, plant, _firmware(args, plant)
@@ -179,7 +186,10 @@ def _restart(args, plant, fw: Firmware) -> Firmware:
 
 
 def _place(args, physics, plant, fw) -> None:
-    """The operator puts the robot back on its start face (SIGUSR2)."""
+    """The operator puts the robot back on its start face (SIGUSR2): the hidden robot's
+    next trial, if there is one."""
+    if args.trials is not None:
+        physics.reconfigure(next(args.trials))
     physics.reset(args.start_face)
     physics.settle(RESET_SETTLE_TIMEOUT)
     fw.lengths = list(plant.lengths())
@@ -243,6 +253,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tcp", type=int, help="listen on 127.0.0.1:PORT instead of a pty (0 = any)")
     ap.add_argument("--imu", action="store_true", help="report a (level) IMU")
     ap.add_argument("--twin", action="store_true", help="back actuators and IMU by the twin")
+    ap.add_argument("--physics", choices=tuple(ENGINE_NAMES), default=DEFAULT_ENGINE,
+                    help=f"the twin's physics engine (default {DEFAULT_ENGINE})")
+    ap.add_argument("--hidden-robot", metavar="FILE",
+                    help="the twin is this robot (YAML: its fixed values and trial-level "
+                         "spreads, docs/calibration.md); each placement draws a trial")
     ap.add_argument("--start-face", default=DEFAULT_START_FACE,
                     help=f"twin start face (default {DEFAULT_START_FACE})")
     ap.add_argument("--state-rate", type=float, default=50.0, help="STATE rate [Hz] (>= 20)")
@@ -269,6 +284,13 @@ def main(argv: list[str] | None = None) -> int:
                           if a != "--ros-args"])
     if args.state_rate < 20:
         ap.error("--state-rate must be >= 20 Hz (protocol)")
+    if args.hidden_robot and not args.twin:
+        ap.error("--hidden-robot needs --twin (the twin is the hidden robot)")
+    if args.hidden_robot:
+        try:
+            HiddenRobot.load(args.hidden_robot)
+        except HiddenRobotError as e:
+            ap.error(str(e))
     return run(args)
 
 
