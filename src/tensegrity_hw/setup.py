@@ -15,7 +15,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*")),
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
-    install_requires=["setuptools", "numpy", "pyserial"],
+    install_requires=["setuptools", "numpy", "pyserial", "scipy", "PyYAML"],
     zip_safe=True,
     # colcon test runs pytest on packages that declare it (setup.cfg [tool:pytest])
     tests_require=["pytest"],
