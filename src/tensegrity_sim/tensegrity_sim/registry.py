@@ -5,7 +5,8 @@ Config validation (:meth:`tensegrity_sim.config.SimConfig.validated`), the campa
 sampling and config checks, the convergence study, every ``--physics`` flag, the sim
 node's parameter descriptor and the docs tables read this registry; none of them names
 an engine. A third engine is its own module (a subclass of
-:class:`tensegrity_sim.engine.Physics`) and one entry in :data:`REGISTRY`.
+:class:`tensegrity_sim.engine.Physics`) and one entry in :data:`REGISTRY` -- or, from
+another package, an entry point of :data:`ENTRY_POINT_GROUP` naming its spec.
 
 An engine's class is named by a ``"module:Class"`` path and imported only when a twin is
 built (:func:`tensegrity_sim.twin.make_twin`), the way an entry point is: an engine's
