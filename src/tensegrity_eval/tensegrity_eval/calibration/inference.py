@@ -19,6 +19,8 @@ import numpy as np
 from scipy import stats
 from scipy.stats import qmc
 
+from tensegrity_msgs_py.interfaces import TrialOutcome
+
 from tensegrity_eval.calibration.bank import Bank
 from tensegrity_eval.calibration.model import HYPERPARAMETERS, TRIAL_LEVEL, CalibrationError, Prior
 from tensegrity_eval.calibration.surrogate import Surrogate
@@ -130,9 +132,9 @@ class Model:
     def robustness(self, theta: np.ndarray, gait_id: int) -> np.ndarray:
         """The success rate (M,) of ``gait_id`` on each robot ``theta`` (no simulation)."""
         sur = self.surrogate(gait_id)
-        if "success" not in sur.labels:
+        if TrialOutcome.SUCCESS not in sur.labels:
             return np.zeros(len(theta))
-        k = sur.labels.index("success")
+        k = sur.labels.index(TrialOutcome.SUCCESS)
         return np.concatenate([
             sur.probabilities(trial_draws(theta[lo:lo + self.settings.chunk], self.u,
                                           self.prior.marginals))[..., k].mean(axis=1)

@@ -40,11 +40,11 @@ def outcome_class(record: TrialRecord) -> str | None:
     on its start face), ``other:<face>`` (a failure elsewhere) or ``timeout``; None for a
     trial that says nothing about the gait (infeasible, aborted, rejected, diverged)."""
     if record.outcome == TrialOutcome.SUCCESS:
-        return "success"
+        return str(TrialOutcome.SUCCESS)
     if record.outcome == TrialOutcome.FAILURE:
         return "stayed" if record.final_face == record.start_face else f"other:{record.final_face}"
     if record.outcome == TrialOutcome.TIMEOUT:
-        return "timeout"
+        return str(TrialOutcome.TIMEOUT)
     return None
 
 
