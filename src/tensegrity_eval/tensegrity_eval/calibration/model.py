@@ -116,9 +116,6 @@ class Prior:
                                          -np.inf)
         return total
 
-    def scales(self) -> np.ndarray:
-        """The prior's std of each fixed parameter [SI] (the kernel widths' unit)."""
-        return np.array([self.marginals[p].std for p in FIXED])
 
 
 def trial_values(theta: np.ndarray, n: int, marginals: Mapping[str, Marginal],
