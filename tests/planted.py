@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from tensegrity_msgs_py.interfaces import TrialRecord
+
 from tensegrity_eval.calibration.inference import Experiment
 from tensegrity_eval.calibration.model import trial_values
+from tensegrity_eval.campaigns.plans import TrialSpec, trial_extra
 from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES, default_marginals
+from tensegrity_eval.logs.mcaplog import TrialLog
 
 MARGINALS = default_marginals(0.4)
 DESIGN = np.array([MARGINALS[p].mean for p in PARAMETER_NAMES])
@@ -34,3 +38,19 @@ def experiment(truth: np.ndarray, repeats: int, rng) -> Experiment:
         ids += [g] * repeats
         classes += list(planted(g, trial_values(truth, repeats, MARGINALS, rng)))
     return Experiment(np.array(ids), np.array(classes, dtype=object))
+
+
+def write_trials(directory, library, planted_ids, xs_by_gait, campaign):
+    """Campaign logs in ``directory``/trials: for each library gait, a trial per row of its
+    ``xs_by_gait`` parameters, classed by the planted gait ``planted_ids[gait]``."""
+    for gid, xs in xs_by_gait.items():
+        g = library.get(gid)
+        for j, (x, c) in enumerate(zip(xs, planted(planted_ids[gid], xs), strict=True)):
+            final = (g.expected_face if c == "success" else g.start_face if c == "stayed"
+                     else "TC-2")
+            params = dict(zip(PARAMETER_NAMES, map(float, x), strict=True))
+            spec = TrialSpec(f"g{gid:02d}-s{j:03d}", g, params, sample=j)
+            rec = TrialRecord(campaign, spec.trial_id, gid, g.start_face, g.expected_face, final,
+                              params, 0, "success" if c == "success" else "failure")
+            with TrialLog(directory / "trials" / f"{spec.trial_id}.mcap") as log:
+                log.commit(rec, {**trial_extra(spec, "robustness"), "engine": "local"})

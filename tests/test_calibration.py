@@ -20,9 +20,9 @@ from tensegrity_eval.calibration.inference import (CalibrationSettings, Experime
 from tensegrity_eval.calibration.model import (HYPERPARAMETERS, CalibrationError, Prior,
                                                outcome_class, trial_values)
 from tensegrity_eval.calibration.surrogate import Surrogate
-from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES, max_prestress
+from tensegrity_eval.campaigns.sampling import max_prestress
 
-from planted import GAITS, MARGINALS, UNSEEN, experiment, planted
+from planted import GAITS, MARGINALS, UNSEEN, experiment, planted, write_trials
 
 @pytest.fixture(scope="module")
 def model():
@@ -164,23 +164,6 @@ def test_a_bank_needs_the_sampled_parameters_of_a_twin_campaign(library):
 
 
 # ---- the command: logs in, the robot and every gait's calibrated robustness out --------------
-def _write_trials(directory, library, planted_ids, xs_by_gait, campaign):
-    from tensegrity_eval.campaigns.plans import TrialSpec, trial_extra
-    from tensegrity_eval.logs.mcaplog import TrialLog
-
-    for gid, xs in xs_by_gait.items():
-        g = library.get(gid)
-        for j, (x, c) in enumerate(zip(xs, planted(planted_ids[gid], xs), strict=True)):
-            final = (g.expected_face if c == "success" else g.start_face if c == "stayed"
-                     else "TC-2")
-            params = dict(zip(PARAMETER_NAMES, map(float, x), strict=True))
-            spec = TrialSpec(f"g{gid:02d}-s{j:03d}", g, params, sample=j)
-            rec = TrialRecord(campaign, spec.trial_id, gid, g.start_face, g.expected_face, final,
-                              params, 0, "success" if c == "success" else "failure")
-            with TrialLog(directory / "trials" / f"{spec.trial_id}.mcap") as log:
-                log.commit(rec, {**trial_extra(spec, "robustness"), "engine": "local"})
-
-
 @pytest.mark.slow
 def test_the_calibrate_command_writes_the_robot_and_a_config_that_runs(library, tmp_path, capsys):
     from tensegrity_eval.campaigns.loading import load_config
@@ -189,10 +172,10 @@ def test_the_calibrate_command_writes_the_robot_and_a_config_that_runs(library, 
     planted_ids = {1: 1, 4: 2, 10: 3, 13: 4}  # library gait -> planted gait
     rng = np.random.default_rng(3)
     proposal = Proposal.covering(MARGINALS)
-    _write_trials(tmp_path / "bank", library, planted_ids,
+    write_trials(tmp_path / "bank", library, planted_ids,
                   {g: proposal.sample(250, rng) for g in planted_ids}, "bank")
     truth = np.array([110.0, 6.0, 0.036, 0.9, 0.08, np.radians(4.0), np.radians(1.0)])
-    _write_trials(tmp_path / "robot", library, planted_ids,
+    write_trials(tmp_path / "robot", library, planted_ids,
                   {g: trial_values(truth, 10, MARGINALS, rng) for g in (1, 4, 10)}, "robot")
     out = tmp_path / "out"
     assert main(["calibrate", str(tmp_path / "robot"), "--bank", str(tmp_path / "bank"),

@@ -188,7 +188,7 @@ def _leaves(parser, path=()):
 
 def test_every_command_runs_a_function_of_its_own_module_in_commands():
     leaves = dict(_leaves(build_parser()))
-    assert len(leaves) == 18  # model-form: issue 24; navigate-compare; calibrate
+    assert len(leaves) == 19  # model-form: issue 24; navigate-compare; calibrate; calibrate-check
     modules = {m.__name__ for m in COMMANDS}
     for words, func in leaves.items():
         assert func.__module__ in modules, words

@@ -16,13 +16,13 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy import stats
+from scipy import special, stats
 from scipy.stats import qmc
 
 from tensegrity_msgs_py.interfaces import TrialOutcome
 
 from tensegrity_eval.calibration.bank import Bank
-from tensegrity_eval.calibration.model import HYPERPARAMETERS, TRIAL_LEVEL, CalibrationError, Prior
+from tensegrity_eval.calibration.model import FIXED, HYPERPARAMETERS, TRIAL_LEVEL, CalibrationError, Prior
 from tensegrity_eval.calibration.surrogate import Surrogate
 from tensegrity_eval.campaigns.sampling import Marginal
 
@@ -70,19 +70,29 @@ class Experiment:
         return out
 
 
-def trial_draws(theta: np.ndarray, u: np.ndarray, marginals: Mapping[str, Marginal]) -> np.ndarray:
-    """The parameters (M, S, 5) of S trials of each robot ``theta`` (M, 7): its fixed
-    values, and the trial-level values at the uniforms ``u`` (S, 2) through each theta's
-    N(mean, sd) truncated to the marginal's interval."""
-    m, s = len(theta), len(u)
-    out = np.empty((m, s, 5))
-    out[:, :, :3] = theta[:, None, :3]
+def truncnorm_ppf(u: np.ndarray, mu: np.ndarray, sd: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The inverse CDF at ``u`` of N(mu, sd) truncated to [lo, hi], for mu inside
+    [lo, hi] (broadcast). scipy's ``truncnorm.ppf`` to ~1e-12, ten times faster: each
+    half of the interval is inverted from its own tail, so neither loses precision."""
+    a, b = (lo - mu) / sd, (hi - mu) / sd
+    pa, pb = special.ndtr(a), special.ndtr(b)
+    q = pa + u * (pb - pa)
+    upper = q > 0.5
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(upper, -special.ndtri(special.ndtr(-b) + (1.0 - u) * (pb - pa)),
+                     special.ndtri(q))
+    return np.clip(mu + sd * z, lo, hi)
+
+
+def trial_level_draws(theta: np.ndarray, u: np.ndarray, marginals: Mapping[str, Marginal]) -> np.ndarray:
+    """The actuation factor and slope (M, S, 2) of S trials of each robot ``theta``
+    (M, 7): the uniforms ``u`` (S, 2) through each theta's N(mean, sd) truncated to the
+    marginal's interval."""
+    out = np.empty((len(theta), len(u), len(TRIAL_LEVEL)))
     for col, (p, (mu_name, sd_name)) in enumerate(TRIAL_LEVEL.items()):
         mu = theta[:, HYPERPARAMETERS.index(mu_name)][:, None]
         sd = np.maximum(theta[:, HYPERPARAMETERS.index(sd_name)], 1e-9)[:, None]
-        lo, hi = marginals[p].low, marginals[p].high
-        out[:, :, 3 + col] = stats.truncnorm.ppf(u[None, :, col], (lo - mu) / sd, (hi - mu) / sd,
-                                                 loc=mu, scale=sd)
+        out[:, :, col] = truncnorm_ppf(u[None, :, col], mu, sd, marginals[p].low, marginals[p].high)
     return out
 
 
@@ -107,38 +117,64 @@ class Model:
             self.surrogates[gait_id] = Surrogate.fit(x, classes, seed=self.settings.seed)
         return self.surrogates[gait_id]
 
-    def class_probabilities(self, theta: np.ndarray, gait_id: int, labels: Sequence[str]) -> np.ndarray:
-        """P(class | gait, theta) (M, len(labels))."""
+    def mean_probabilities(self, theta: np.ndarray, gait_ids: Sequence[int]) -> dict[int, np.ndarray]:
+        """Each gait's surrogate class probabilities (M, its surrogate's labels) averaged
+        over the trial draws of each robot ``theta`` (M, 7); the draws are made once per
+        block for all the gaits."""
+        surs = {int(g): self.surrogate(int(g)) for g in gait_ids}
+        parts: dict[int, list[np.ndarray]] = {g: [] for g in surs}
+        for lo in range(0, len(theta), self.settings.chunk):
+            block = theta[lo:lo + self.settings.chunk]
+            inner = trial_level_draws(block, self.u, self.prior.marginals)
+            for g, sur in surs.items():
+                parts[g].append(sur.probabilities_split(block[:, :len(FIXED)], inner).mean(axis=1))
+        return {g: np.vstack(p) if p else np.zeros((0, len(surs[g].labels)))
+                for g, p in parts.items()}
+
+    def _smoothed(self, gait_id: int, p: np.ndarray, labels: Sequence[str]) -> np.ndarray:
+        """``p`` (M, the surrogate's labels) on ``labels``, with the pseudo-counts."""
         sur = self.surrogate(gait_id)
         n = int(np.sum(self.bank.gait_ids == gait_id))
-        out = []
-        for lo in range(0, len(theta), self.settings.chunk):
-            x = trial_draws(theta[lo:lo + self.settings.chunk], self.u, self.prior.marginals)
-            p = sur.probabilities(x).mean(axis=1)  # (m, n_sur_labels)
-            full = np.column_stack([p[:, sur.labels.index(label)] if label in sur.labels
-                                    else np.zeros(len(p)) for label in labels])
-            out.append((full * n + self.settings.pseudo) / (n + self.settings.pseudo * len(labels)))
-        return np.vstack(out)
+        full = np.column_stack([p[:, sur.labels.index(label)] if label in sur.labels
+                                else np.zeros(len(p)) for label in labels])
+        return (full * n + self.settings.pseudo) / (n + self.settings.pseudo * len(labels))
+
+    def class_probabilities(self, theta: np.ndarray, gait_id: int, labels: Sequence[str]) -> np.ndarray:
+        """P(class | gait, theta) (M, len(labels))."""
+        return self._smoothed(gait_id, self.mean_probabilities(theta, [gait_id])[gait_id], labels)
 
     def log_likelihood(self, theta: np.ndarray, experiment: Experiment) -> np.ndarray:
         """log P(experiment | theta) (M,)."""
         total = np.zeros(len(theta))
-        for g, counts in experiment.counts().items():
+        counts_of = experiment.counts()
+        mean = self.mean_probabilities(theta, list(counts_of))
+        for g, counts in counts_of.items():
             labels = sorted(set(counts) | set(self.surrogate(g).labels))
             n = np.array([counts.get(label, 0) for label in labels], dtype=float)
-            total += np.log(self.class_probabilities(theta, g, labels)) @ n
+            total += np.log(self._smoothed(g, mean[g], labels)) @ n
         return total
 
     def robustness(self, theta: np.ndarray, gait_id: int) -> np.ndarray:
         """The success rate (M,) of ``gait_id`` on each robot ``theta`` (no simulation)."""
-        sur = self.surrogate(gait_id)
-        if TrialOutcome.SUCCESS not in sur.labels:
-            return np.zeros(len(theta))
-        k = sur.labels.index(TrialOutcome.SUCCESS)
-        return np.concatenate([
-            sur.probabilities(trial_draws(theta[lo:lo + self.settings.chunk], self.u,
-                                          self.prior.marginals))[..., k].mean(axis=1)
-            for lo in range(0, len(theta), self.settings.chunk)])
+        return self.robustness_of(theta, [gait_id])[:, 0]
+
+    def robustness_of(self, theta: np.ndarray, gait_ids: Sequence[int]) -> np.ndarray:
+        """The success rates (M, len(gait_ids)) of each robot ``theta`` (no simulation)."""
+        success = {}
+        for g in gait_ids:
+            labels = self.surrogate(int(g)).labels
+            if TrialOutcome.SUCCESS in labels:
+                success[int(g)] = labels.index(TrialOutcome.SUCCESS)
+        parts: dict[int, list[np.ndarray]] = {g: [] for g in success}
+        for lo in range(0, len(theta), self.settings.chunk) if success else ():
+            block = theta[lo:lo + self.settings.chunk]
+            inner = trial_level_draws(block, self.u, self.prior.marginals)
+            for g, k in success.items():
+                parts[g].append(self.surrogate(g).probabilities_split(block[:, :len(FIXED)], inner)
+                                [..., k].mean(axis=1))
+        cols = [np.concatenate(parts[int(g)]) if int(g) in success and parts[int(g)]
+                else np.zeros(len(theta)) for g in gait_ids]
+        return np.column_stack(cols) if cols else np.zeros((len(theta), 0))
 
 
 def weighted_quantiles(values: np.ndarray, weights: np.ndarray, qs: Sequence[float]) -> np.ndarray:
@@ -233,8 +269,10 @@ def calibrated_robustness(model: Model, posterior: Posterior, gaits: Sequence[in
     prior = posterior.prior_thetas[:n]
     a = (1.0 - posterior.settings.interval) / 2
     rows = []
-    for g in (gaits or model.bank.gaits()):
-        rp, r0 = model.robustness(post, g), model.robustness(prior, g)
+    gaits = list(gaits or model.bank.gaits())
+    rob_post, rob_prior = model.robustness_of(post, gaits), model.robustness_of(prior, gaits)
+    for i, g in enumerate(gaits):
+        rp, r0 = rob_post[:, i], rob_prior[:, i]
         qp, q0 = np.quantile(rp, (a, 0.5, 1 - a)), np.quantile(r0, (a, 0.5, 1 - a))
         rows.append({"gait_id": int(g), "median": float(qp[1]), "low": float(qp[0]),
                      "high": float(qp[2]), "mean": float(rp.mean()),
@@ -255,7 +293,7 @@ def suggest(model: Model, posterior: Posterior, repeats: int = 10, simulations: 
     rng = np.random.default_rng(seed)
     thetas = posterior.resample(robots, rng)
     gaits = model.bank.gaits()
-    rob = np.column_stack([model.robustness(thetas, g) for g in gaits])  # (R, G)
+    rob = model.robustness_of(thetas, gaits)  # (R, G)
     now = float(np.var(rob, axis=0).sum())
     rows = []
     for g in (candidates or gaits):

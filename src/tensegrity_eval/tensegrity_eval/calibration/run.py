@@ -107,9 +107,9 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     advice = suggest(model, posterior, suggest_repeats) if suggest_repeats else []
     if advice:
         files["suggest"] = out / "suggest.csv"
-        files["suggest"].write_text(_csv(advice))
-    files["hyperparameters"].write_text(_csv(rows))
-    files["robustness"].write_text(_csv(rob))
+        files["suggest"].write_text(write_csv(advice))
+    files["hyperparameters"].write_text(write_csv(rows))
+    files["robustness"].write_text(write_csv(rob))
     cfg = posterior_config(posterior, library_name, prior_config)
     prior_line = cfg.pop("# prior", None)
     files["calibrated"].write_text(
@@ -124,7 +124,7 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall)
 
 
-def _csv(rows: Sequence[dict]) -> str:
+def write_csv(rows: Sequence[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     w.writeheader()

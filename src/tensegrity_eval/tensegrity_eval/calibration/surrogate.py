@@ -26,8 +26,11 @@ def features(z: np.ndarray) -> np.ndarray:
     """Quadratic features of standardised parameters z (..., d): 1, z, and z_i z_j (i <= j)."""
     d = z.shape[-1]
     iu = np.triu_indices(d)
-    quad = (z[..., :, None] * z[..., None, :])[..., iu[0], iu[1]]
-    return np.concatenate([np.ones(z.shape[:-1] + (1,)), z, quad], axis=-1)
+    out = np.empty(z.shape[:-1] + (1 + d + len(iu[0]),))
+    out[..., 0] = 1.0
+    out[..., 1:1 + d] = z
+    np.multiply(z[..., iu[0]], z[..., iu[1]], out=out[..., 1 + d:])
+    return out
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,27 @@ class Surrogate:
     def probabilities(self, x: np.ndarray) -> np.ndarray:
         """P(class | x) (..., n_labels) for parameters x (..., 5) [SI]."""
         logits = features((x - self.center) / self.scale) @ self.weights
+        logits -= logits.max(axis=-1, keepdims=True)
+        p = np.exp(logits)
+        return p / p.sum(axis=-1, keepdims=True)
+
+    def probabilities_split(self, outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
+        """P(class | x) (M, S, n_labels) where x[m, s] is ``outer[m]`` (M, d1) followed by
+        ``inner[m, s]`` (M, S, d - d1) [SI]: :meth:`probabilities` of those x (equal to
+        rounding), with the features of the outer part summed once per m instead of once
+        per (m, s) -- a robot's fixed values and its trials' actuation and slope."""
+        d1, d = outer.shape[-1], len(self.center)
+        zo = (outer - self.center[:d1]) / self.scale[:d1]
+        zi = (inner - self.center[d1:]) / self.scale[d1:]
+        w = self.weights
+        iu = np.triu_indices(d)
+        q = np.zeros((d, d, w.shape[1]))
+        q[iu[0], iu[1]] = w[1 + d:]  # q[i, j] the weight of z_i z_j (i <= j), else 0
+        const = w[0] + zo @ w[1:1 + d1] + np.einsum("mi,mj,ijl->ml", zo, zo, q[:d1, :d1])
+        lin = w[1 + d1:1 + d][None] + np.einsum("mi,itl->mtl", zo, q[:d1, d1:])  # (M, d2, L)
+        ii = np.triu_indices(d - d1)
+        logits = const[:, None, :] + zi @ lin \
+            + (zi[..., ii[0]] * zi[..., ii[1]]) @ q[d1:, d1:][ii[0], ii[1]]
         logits -= logits.max(axis=-1, keepdims=True)
         p = np.exp(logits)
         return p / p.sum(axis=-1, keepdims=True)

@@ -10,6 +10,8 @@ Sub-commands:
 * ``compare EXPERIMENT SIMULATION`` -- hardware vs twin success rates (Fisher test);
 * ``calibrate EXPERIMENT... --bank BANK...`` -- the robot's own uncertainty from its
   repeated trials and the calibrated robustness of every gait (docs/calibration.md);
+* ``calibrate-check --bank BANK...`` -- simulation-based calibration of that inference:
+  rank histograms and interval coverage on robots drawn from the prior;
 * ``replay FILE`` -- republish a trial's messages with their timing;
 * ``render FILE --out trial.gif`` -- draw a trial from its log alone (robot in 3-D,
   touching face, actuator lengths over time);
@@ -33,8 +35,8 @@ import argparse
 import signal
 import sys
 
-from tensegrity_eval.cli import (calibrate, campaign, compare, convergence, engines, gaits, model_form,
-                                navigate, navigate_compare, navigate_study, plan, plan_model, render,
+from tensegrity_eval.cli import (calibrate, calibrate_check, campaign, compare, convergence, engines,
+                                gaits, model_form, navigate, navigate_compare, navigate_study, plan, plan_model, render,
                                 replay, report, smoke, study)
 from tensegrity_eval.cli.campaign import CAMPAIGN_FLAGS
 from tensegrity_eval.cli.common import CliError
@@ -45,7 +47,8 @@ __all__ = ["CAMPAIGN_FLAGS", "COMMANDS", "CliError", "build_parser", "main"]
 #: (its arguments; ``set_defaults(func=run)``) and ``run(args) -> exit status``. A new
 #: command is a module here and one entry below.
 COMMANDS = (smoke, gaits, campaign, convergence, study, model_form, report, compare, calibrate,
-            engines, replay, render, plan_model, plan, navigate, navigate_study, navigate_compare)
+            calibrate_check, engines, replay, render, plan_model, plan, navigate, navigate_study,
+            navigate_compare)
 
 
 def build_parser() -> argparse.ArgumentParser:
