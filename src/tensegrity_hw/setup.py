@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             "hw_node = tensegrity_hw.hw_node:main",
             "stm32_emulator = tensegrity_hw.emulator:main",
+            "sim_operator = tensegrity_hw.sim_operator:main",
         ],
     },
 )

@@ -17,7 +17,9 @@ stands for the operator putting the robot back on ``--start-face`` (the twin is 
 and settled, the actuators homed to 200 mm). ``--physics`` picks the twin's engine;
 ``--hidden-robot FILE`` makes the twin a robot whose truth only this process knows
 (:mod:`.hidden_robot`): each placement -- the first and every SIGUSR2 -- draws that trial's
-actuation factor and slope from it.
+actuation factor and slope from it. ``--operator-socket PATH`` opens the placement
+channel (:mod:`.placement`) through which a program playing the operator (``sim_operator``)
+puts the twin on the face hw_node's prompt asks for.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ import tty
 from collections import deque
 
 from tensegrity_msgs_py.parameters import ACTUATOR_REST_LENGTH
+from tensegrity_msgs_py.robot import robot_description
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
 from tensegrity_sim.registry import DEFAULT_ENGINE, ENGINE_NAMES
@@ -42,6 +45,7 @@ from tensegrity_sim.twin import make_twin
 from . import protocol
 from .firmware import MAX_SPEED, Firmware, TwinPlant
 from .hidden_robot import HiddenRobot, HiddenRobotError
+from .placement import PlacementServer, handle_request
 
 
 class Link:
@@ -185,21 +189,40 @@ def _restart(args, plant, fw: Firmware) -> Firmware:
     return new
 
 
-def _place(args, physics, plant, fw) -> None:
-    """The operator puts the robot back on its start face (SIGUSR2): the hidden robot's
-    next trial, if there is one."""
+def _place(args, physics, plant, fw, face: str | None = None) -> None:
+    """The operator puts the robot on ``face`` (default: back on its start face, SIGUSR2):
+    the hidden robot's next trial, if there is one."""
+    face = face or args.start_face
     if args.trials is not None:
         physics.reconfigure(next(args.trials))
-    physics.reset(args.start_face)
+    physics.reset(face)
     physics.settle(RESET_SETTLE_TIMEOUT)
     fw.lengths = list(plant.lengths())
     fw.targets = [ACTUATOR_REST_LENGTH] * len(fw.targets)
-    print(f"operator placed the robot on {args.start_face}", flush=True)
+    print(f"operator placed the robot on {face}", flush=True)
+
+
+def _operator_channel(args, physics, plant, state: dict) -> PlacementServer | None:
+    """The placement channel of ``--operator-socket`` (placement.py), and its handler in
+    ``state['handle']``: a placement resets the firmware tick's clock (``state['placed']``)."""
+    if not args.operator_socket:
+        return None
+    server = PlacementServer(args.operator_socket)
+    faces = frozenset(robot_description().face_names())
+
+    def place(face: str) -> None:
+        _place(args, physics, plant, state["fw"], face)
+        state["placed"] = True
+
+    state["handle"] = lambda line: handle_request(line, place, lambda: physics.observe().face, faces)
+    return server
 
 
 def run(args) -> int:
     physics, plant, fw = _build(args)
     faults = LinkFaults(args)
+    channel_state: dict = {"fw": fw, "placed": False}
+    channel = _operator_channel(args, physics, plant, channel_state)  # open when the path is out
     link = Link(args.tcp)
     print(link.path, flush=True)
     hang = {"now": False, "place": False, "restart": False}
@@ -224,15 +247,21 @@ def run(args) -> int:
                 args.disconnect_after = 0.0
             if hang["restart"]:
                 hang["restart"] = False
-                fw = _restart(args, plant, fw)
+                fw = channel_state["fw"] = _restart(args, plant, fw)
             if hang["place"] and physics is not None:
                 hang["place"] = False
                 _place(args, physics, plant, fw)
                 last = time.monotonic()
+            if channel is not None:
+                channel.poll(channel_state["handle"])
+                if channel_state["placed"]:
+                    channel_state["placed"] = False
+                    last = time.monotonic()
             link.accept()
             fd = link.fileno()
-            r, _, _ = select.select([fd], [], [], period) if fd is not None else ([], [], [])
-            out = fw.receive(link.read()) if r else b""
+            watched = ([fd] if fd is not None else []) + (channel.filenos() if channel else [])
+            r, _, _ = select.select(watched, [], [], period) if watched else ([], [], [])
+            out = fw.receive(link.read()) if fd is not None and fd in r else b""
             now = time.monotonic()
             out += fw.tick(now - last)
             last = now
@@ -243,6 +272,8 @@ def run(args) -> int:
     except KeyboardInterrupt:
         return 0
     finally:
+        if channel is not None:
+            channel.close()
         if physics is not None:
             physics.close()
 
@@ -258,6 +289,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hidden-robot", metavar="FILE",
                     help="the twin is this robot (YAML: its fixed values and trial-level "
                          "spreads, docs/calibration.md); each placement draws a trial")
+    ap.add_argument("--operator-socket", metavar="PATH",
+                    help="twin: listen on this Unix socket for a program playing the operator "
+                         "(place FACE, face: tensegrity_hw.placement; ros2 run tensegrity_hw "
+                         "sim_operator)")
     ap.add_argument("--start-face", default=DEFAULT_START_FACE,
                     help=f"twin start face (default {DEFAULT_START_FACE})")
     ap.add_argument("--state-rate", type=float, default=50.0, help="STATE rate [Hz] (>= 20)")
@@ -284,6 +319,8 @@ def main(argv: list[str] | None = None) -> int:
                           if a != "--ros-args"])
     if args.state_rate < 20:
         ap.error("--state-rate must be >= 20 Hz (protocol)")
+    if args.operator_socket and not args.twin:
+        ap.error("--operator-socket needs --twin (it places the twin)")
     if args.hidden_robot and not args.twin:
         ap.error("--hidden-robot needs --twin (the twin is the hidden robot)")
     if args.hidden_robot:

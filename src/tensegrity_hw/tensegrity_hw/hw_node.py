@@ -530,7 +530,7 @@ class HwNode(ParameterGate, LifecycleNode):
     def _ask_face(self) -> None:
         names = robot_description().face_names()
         while True:
-            ans = self._ask("Which face is on the ground? (TC-1..TC-8, TO-1..TO-12, or none)")
+            ans = self._ask(I.FACE_PROMPT)
             if ans is None:
                 return
             if ans in names or ans == I.FACE_NONE:
@@ -636,7 +636,7 @@ class HwNode(ParameterGate, LifecycleNode):
         except LinkError as e:
             response.success, response.message = False, f"{I.LINK_DOWN}: {e}"
             return response
-        ans = self._ask(f"Place the robot on {face} and answer 'ok' (or 'cancel').")
+        ans = self._ask(I.PLACE_PROMPT.format(face=face))
         if ans != "ok":
             response.success = False
             response.message = "operator did not answer" if ans is None else f"operator: {ans}"

@@ -39,6 +39,11 @@ DIAGNOSTICS_TOPIC = "/diagnostics"  #: diagnostic_msgs/DiagnosticArray
 CLOCK_TOPIC = "clock"  #: rosgraph_msgs/Clock (sim only): /clock in the root namespace
 OPERATOR_PROMPT_TOPIC = "operator_prompt"  #: std_msgs/String, hw -> operator GUI
 OPERATOR_RESPONSE_TOPIC = "operator_response"  #: std_msgs/String, operator -> hw
+#: The hardware node's prompts on operator_prompt (a program playing the operator parses
+#: them: :func:`placement_prompt_face`): put the robot down on a face ...
+PLACE_PROMPT = "Place the robot on {face} and answer 'ok' (or 'cancel')."
+#: ... and, without an IMU, say which face it rests on.
+FACE_PROMPT = "Which face is on the ground? (TC-1..TC-8, TO-1..TO-12, or none)"
 RESET_SERVICE = "~/reset"  #: std_srvs/Trigger: place on start face and settle
 STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
 #: std_msgs/Float64MultiArray, client -> sim node in lock-step: data = [duration s,
@@ -51,6 +56,15 @@ STEP_TOPIC = "~/step"
 LOGGED_TOPICS = (ACTUATOR_STATE_TOPIC, ROBOT_STATE_TOPIC, MARKERS_TOPIC, ACTUATOR_COMMAND_TOPIC)
 #: How a robot node's diagnostics begins the message of a refused actuator command.
 REJECTED_COMMAND = "rejected actuator command"
+
+
+def placement_prompt_face(prompt: str) -> str | None:
+    """The face a :data:`PLACE_PROMPT` asks for; None for another prompt."""
+    head, _, tail = PLACE_PROMPT.partition("{face}")
+    if not (prompt.startswith(head) and prompt.endswith(tail)):
+        return None
+    face = prompt[len(head):len(prompt) - len(tail)]
+    return face if face in robot_description().face_names() else None
 
 
 def service_of(node: str, service: str) -> str:

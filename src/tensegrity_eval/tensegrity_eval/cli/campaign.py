@@ -40,6 +40,10 @@ def add_parser(sub) -> None:
     executor_flag(cp)
     cp.add_argument("--scheduler", help="dask: address of a running scheduler, e.g. "
                     "tcp://10.0.0.5:8786 (dask-jobqueue, Kubernetes, dask-scheduler)")
+    cp.add_argument("--operator", choices=("console", "topic"), default="console",
+                    help="hw backend: who answers the robot's operator prompts -- this terminal "
+                         "(console, default), or a program on the operator topics (topic: "
+                         "`ros2 run tensegrity_hw sim_operator` for an emulated robot, a GUI)")
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cp.set_defaults(func=run)
 
@@ -115,7 +119,8 @@ def _campaign(args, config, out: str) -> int:
         outcomes, files = run_executor(config, out, args.executor, args.scheduler,
                                      progress=not args.no_progress, summary=summary,
                                      namespaces=args.namespace or None,
-                                     **({"operator_console": config.backend == RobotKind.HW}
+                                     **({"operator_console": config.backend == RobotKind.HW
+                                         and args.operator == "console"}
                                         if not EXECUTORS[args.executor].in_process else {}))
     except (EvalError, ExecutorError, CampaignError, LogError) as e:
         if summary:
