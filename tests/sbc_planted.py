@@ -8,19 +8,15 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from planted import GAITS, MARGINALS, RUN, planted  # noqa: E402
-
-from tensegrity_eval import code_version  # noqa: E402
-from tensegrity_eval.calibration.bank import Bank, Proposal  # noqa: E402
-from tensegrity_eval.calibration.inference import CalibrationSettings, Model  # noqa: E402
-from tensegrity_eval.calibration.model import HYPERPARAMETERS, Prior  # noqa: E402
-from tensegrity_eval.calibration.validation import SbcSettings, run_sbc  # noqa: E402
+from tensegrity_eval import code_version
+from tensegrity_eval.calibration.bank import Bank, Proposal
+from tensegrity_eval.calibration.inference import CalibrationSettings, Model
+from tensegrity_eval.calibration.model import HYPERPARAMETERS, Prior
+from tensegrity_eval.calibration.validation import SbcSettings, run_sbc
+from tests.planted import GAITS, MARGINALS, RUN, planted
 
 
 def main(argv: list[str] | None = None) -> int:
