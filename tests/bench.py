@@ -362,7 +362,10 @@ def main(argv: list[str] | None = None) -> int:
                 os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
             except (AttributeError, OSError):
                 pass
-            print(calibrate_benchmark(), flush=True)
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(1):  # one core: OpenBLAS's second thread would only contend
+                print(calibrate_benchmark(), flush=True)
             os._exit(0)
         os.waitpid(pid, 0)
     if args.which in ("profile", "all"):  # where a trial's time goes, per engine and executor
