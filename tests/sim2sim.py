@@ -1,0 +1,217 @@
+"""Sim-to-sim validation of the calibration (issue 35, item 4; docs/study/calibration.md).
+Not a test: a measurement, run by hand.
+
+``python -m tests.sim2sim --bank out/bank --robots 20 --out out/sim2sim [--gaits 1 4 10]
+[--repeats 10] [--truth 200] [--physics mujoco]``: for each of ``--robots`` hidden robots
+drawn from the prior (the shipped robustness config; robot i has seed ``--seed`` + i):
+
+1. the experiment, as a lab runs it: the emulator's twin on ``--physics`` is the hidden
+   robot (``stm32_emulator --twin --hidden-robot --operator-socket``), behind hw_node and
+   the serial protocol, placed by ``sim_operator``; ``tensegrity-eval campaign robustness
+   --backend hw --operator topic`` runs ``--gaits`` x ``--repeats``;
+2. the truth: the robot's true robustness of every other library gait, a campaign on the
+   same engine in-process with the robot's fixed values pinned and its trial-level values
+   drawn from its own spreads (``--truth`` samples per gait);
+3. ``tensegrity-eval calibrate`` of the experiment on ``--bank`` (a twin bank, of any
+   engine: PyBullet for the cross-engine check, the robot's engine for the same-engine one).
+
+Each robot's folder keeps all three (``experiment/``, ``truth/``, ``calibration/``), and a
+finished robot (its ``robot.json``) is not run again. ``--table OUT`` prints the summary:
+per hyperparameter the coverage of the hidden truth by the 90 % interval, and the mean
+absolute error of the calibrated robustness of the gaits the experiments did not run
+against their true rates, beside the prior's.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from tensegrity_eval.calibration.inference import CalibrationSettings
+from tensegrity_eval.calibration.model import HYPERPARAMETERS, CalibrationError, Prior
+from tensegrity_eval.calibration.run import read_trials, run_calibration
+from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES
+from tensegrity_eval.trial.gait import GaitLibrary, default_library_path
+from tensegrity_msgs_py.interfaces import TrialOutcome
+
+
+def robots(n: int, seed: int) -> np.ndarray:
+    """The hidden robots (n, 7), drawn from the shipped prior."""
+    return Prior(load_config("robustness").marginals).sample(n, np.random.default_rng(seed))
+
+
+def truth_config(theta: np.ndarray, samples: int, seed: int, physics: str, gaits: list[int]) -> dict:
+    """A campaign config of the robot ``theta``'s own trials: its fixed values pinned (a
+    spread of 1e-9 of the value), its actuation factor and slope from its own normals."""
+    params = {p: {"mean": float(theta[j]), "std": 1e-9 * abs(float(theta[j]))}
+              for j, p in enumerate(PARAMETER_NAMES[:3])}
+    for p, (mu, sd) in (("actuation_factor", (3, 4)), ("slope", (5, 6))):
+        params[p] = {"mean": float(theta[mu]), "std": max(float(theta[sd]), 1e-9)}
+    return {"campaign": "truth", "samples": samples, "seed": seed, "physics": physics,
+            "sampler": "random", "gaits": gaits, "parameters": params}
+
+
+def _hidden(theta: np.ndarray, seed: int) -> dict:
+    return {**{h: float(v) for h, v in zip(HYPERPARAMETERS, theta, strict=True)}, "seed": seed}
+
+
+def _start(cmd: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, text=True)
+
+
+def _stop(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def experiment(d: Path, i: int, theta: np.ndarray, args) -> int:
+    """Step 1 (see the module): the campaign's exit status."""
+    robot = d / "robot.yaml"
+    robot.write_text(yaml.safe_dump(_hidden(theta, args.seed + i)))
+    sock, ns = str(d / "operator.sock"), f"/sim2sim{i}"
+    em = subprocess.Popen([sys.executable, "-m", "tensegrity_hw.emulator", "--twin", "--physics",
+                           args.physics, "--start-face", "TO-5", "--hidden-robot", str(robot),
+                           "--operator-socket", sock], stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True)
+    port = em.stdout.readline().strip() if em.stdout else ""
+    procs = [em]
+    try:
+        procs.append(_start([sys.executable, "-m", "tensegrity_hw.hw_node", "--ros-args", "-r",
+                             f"__ns:={ns}", "-p", f"port:={port}", "-p", "start_face:=TO-5"],
+                            d / "hw_node.log"))
+        procs.append(_start([sys.executable, "-m", "tensegrity_hw.sim_operator", "--ros-args",
+                             "-r", f"__ns:={ns}", "-p", f"emulator_socket:={sock}"],
+                            d / "sim_operator.log"))
+        return subprocess.call([sys.executable, "-m", "tensegrity_eval.cli", "campaign",
+                                "robustness", "--backend", "hw", "--namespace", ns,
+                                "--operator", "topic", "--gaits", ",".join(map(str, args.gaits)),
+                                "--samples", str(args.repeats), "--workers", "1",
+                                "--no-progress", "--out", str(d / "experiment")])
+    finally:
+        for p in reversed(procs):
+            _stop(p)
+
+
+def true_rates(folder: Path) -> dict[int, tuple[int, int]]:
+    """Per gait (successes, counted trials) of a truth campaign."""
+    out: dict[int, list[int]] = {}
+    for t in read_trials([folder]):
+        if t.record.outcome in (TrialOutcome.SUCCESS, TrialOutcome.FAILURE, TrialOutcome.TIMEOUT):
+            row = out.setdefault(t.record.gait_id, [0, 0])
+            row[0] += t.record.outcome == TrialOutcome.SUCCESS
+            row[1] += 1
+    return {g: (s, n) for g, (s, n) in out.items()}
+
+
+def run(args) -> int:
+    out = Path(args.out)
+    library = GaitLibrary.load(default_library_path())
+    others = [g.gait_id for g in library.gaits if g.gait_id not in set(args.gaits)]
+    failed = 0
+    for i, theta in enumerate(robots(args.robots, args.seed)):
+        d = out / f"robot{i:02d}"
+        if (d / "robot.json").exists():
+            print(f"robot {i}: done before, not run again", flush=True)
+            continue
+        d.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        rc = experiment(d, i, theta, args)
+        t_exp = time.perf_counter() - t0
+        cfg = d / "truth.yaml"
+        cfg.write_text(yaml.safe_dump(truth_config(theta, args.truth, args.seed + i,
+                                                   args.physics, others)))
+        rc_truth = subprocess.call([sys.executable, "-m", "tensegrity_eval.cli", "campaign",
+                                    "robustness", "--config", str(cfg), "--executor", "local",
+                                    "--workers", str(args.workers), "--no-progress",
+                                    "--out", str(d / "truth")], stdout=subprocess.DEVNULL)
+        t_truth = time.perf_counter() - t0 - t_exp
+        result: dict = {"robot": i, "theta": theta.tolist(), "experiment_rc": rc,
+                        "truth_rc": rc_truth, "experiment_s": t_exp, "truth_s": t_truth,
+                        "truth": {str(g): v for g, v in true_rates(d / "truth").items()}}
+        try:
+            cal = run_calibration([d / "experiment"], args.bank, d / "calibration", library,
+                                  "current", settings=CalibrationSettings(draws=args.draws))
+            result["hyperparameters"] = cal.hyperparameters
+            result["robustness"] = cal.robustness
+            result["trials"] = cal.trials
+        except CalibrationError as e:  # e.g. a robot that stands on no start face
+            result["refused"] = str(e)
+        if rc or rc_truth:
+            failed += 1
+            print(f"robot {i}: experiment rc {rc}, truth rc {rc_truth}: not finished, run the "
+                  "same command again", flush=True)
+            continue
+        (d / "robot.json").write_text(json.dumps(result, indent=1))
+        print(f"robot {i}: {t_exp:.0f} s experiment, {t_truth:.0f} s truth"
+              + (f"; refused: {result['refused']}" if "refused" in result else ""), flush=True)
+    return 1 if failed else 0
+
+
+def table(out: Path) -> str:
+    """The summary of every finished robot under ``out`` (see the module)."""
+    done = [json.loads(p.read_text()) for p in sorted(out.glob("robot*/robot.json"))]
+    used = [r for r in done if "hyperparameters" in r]
+    lines = [f"{len(done)} robots finished, {len(used)} calibrated "
+             f"({len(done) - len(used)} refused: no trial the calibration reads)", "",
+             "| hyperparameter | 90 % coverage of the hidden truth |", "|---|---|"]
+    for j, name in enumerate(HYPERPARAMETERS):
+        hits = [r["hyperparameters"][j]["low"] <= r["theta"][j] <= r["hyperparameters"][j]["high"]
+                for r in used]
+        lines.append(f"| {name} | {np.mean(hits):.2f} ({sum(hits)} of {len(hits)}) |")
+    err, err0, cov = [], [], []
+    for r in used:
+        for row in r["robustness"]:
+            t = r["truth"].get(str(row["gait_id"]))
+            if not t or not t[1]:
+                continue
+            true = t[0] / t[1]
+            err.append(abs(row["mean"] - true))
+            err0.append(abs(row["prior_mean"] - true))
+            cov.append(row["low"] <= true <= row["high"])
+    if err:
+        lines += ["", f"gaits not run ({len(err)} robot-gait pairs): calibrated robustness "
+                  f"mean absolute error {100 * np.mean(err):.1f} pp, the prior's "
+                  f"{100 * np.mean(err0):.1f} pp ({np.mean(err) / np.mean(err0):.2f} x); its "
+                  f"90 % interval holds the true rate {np.mean(cov):.2f} of the time"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.sim2sim", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--bank", nargs="+", help="twin bank campaign folder(s)")
+    ap.add_argument("--robots", type=int, default=20)
+    ap.add_argument("--gaits", type=int, nargs="+", default=[1, 4, 10])
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--truth", type=int, default=200, help="truth samples per gait not run")
+    ap.add_argument("--physics", default="mujoco", help="the hidden robot's engine")
+    ap.add_argument("--draws", type=int, default=20000)
+    ap.add_argument("--seed", type=int, default=3500)
+    ap.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
+    ap.add_argument("--out", default="out/sim2sim")
+    ap.add_argument("--table", metavar="OUT", help="print the summary of OUT and exit")
+    args = ap.parse_args(argv)
+    if args.table:
+        print(table(Path(args.table)))
+        return 0
+    if not args.bank:
+        ap.error("--bank is required (a twin campaign covering the prior)")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
