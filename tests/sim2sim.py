@@ -13,7 +13,9 @@ drawn from the prior (the shipped robustness config; robot i has seed ``--seed``
    same engine in-process with the robot's fixed values pinned and its trial-level values
    drawn from its own spreads (``--truth`` samples per gait);
 3. ``tensegrity-eval calibrate`` of the experiment on ``--bank`` (a twin bank, of any
-   engine: PyBullet for the cross-engine check, the robot's engine for the same-engine one).
+   engine: PyBullet for the cross-engine check, the robot's engine for the same-engine one);
+   ``--no-calibration`` leaves it for later, ``--recalibrate`` redoes it for every finished
+   robot on another bank.
 
 Each robot's folder keeps all three (``experiment/``, ``truth/``, ``calibration/``), and a
 finished robot (its ``robot.json``) is not run again. ``--table OUT`` prints the summary:
@@ -117,6 +119,32 @@ def true_rates(folder: Path) -> dict[int, tuple[int, int]]:
     return {g: (s, n) for g, (s, n) in out.items()}
 
 
+def calibrate(d: Path, result: dict, args, library: GaitLibrary) -> dict:
+    """Step 3 (see the module) into ``result``."""
+    for k in ("hyperparameters", "robustness", "trials", "refused"):
+        result.pop(k, None)
+    try:
+        cal = run_calibration([d / "experiment"], args.bank, d / "calibration", library,
+                              "current", settings=CalibrationSettings(draws=args.draws))
+        result.update(hyperparameters=cal.hyperparameters, robustness=cal.robustness,
+                      trials=cal.trials, bank=[str(b) for b in args.bank])
+    except CalibrationError as e:  # e.g. a robot that stands on no start face
+        result["refused"] = str(e)
+    return result
+
+
+def recalibrate(args) -> int:
+    """Step 3 again, on ``--bank``, for every finished robot (the experiments and truths
+    kept)."""
+    library = GaitLibrary.load(default_library_path())
+    for p in sorted(Path(args.out).glob("robot*/robot.json")):
+        result = calibrate(p.parent, json.loads(p.read_text()), args, library)
+        p.write_text(json.dumps(result, indent=1))
+        print(f"{p.parent.name}: recalibrated" + (f"; refused: {result['refused']}"
+                                                  if "refused" in result else ""), flush=True)
+    return 0
+
+
 def run(args) -> int:
     out = Path(args.out)
     library = GaitLibrary.load(default_library_path())
@@ -142,14 +170,8 @@ def run(args) -> int:
         result: dict = {"robot": i, "theta": theta.tolist(), "experiment_rc": rc,
                         "truth_rc": rc_truth, "experiment_s": t_exp, "truth_s": t_truth,
                         "truth": {str(g): v for g, v in true_rates(d / "truth").items()}}
-        try:
-            cal = run_calibration([d / "experiment"], args.bank, d / "calibration", library,
-                                  "current", settings=CalibrationSettings(draws=args.draws))
-            result["hyperparameters"] = cal.hyperparameters
-            result["robustness"] = cal.robustness
-            result["trials"] = cal.trials
-        except CalibrationError as e:  # e.g. a robot that stands on no start face
-            result["refused"] = str(e)
+        if not args.no_calibration:
+            calibrate(d, result, args, library)
         if rc or rc_truth:
             failed += 1
             print(f"robot {i}: experiment rc {rc}, truth rc {rc_truth}: not finished, run the "
@@ -204,13 +226,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--out", default="out/sim2sim")
     ap.add_argument("--table", metavar="OUT", help="print the summary of OUT and exit")
+    ap.add_argument("--no-calibration", action="store_true",
+                    help="run the experiments and truths only (calibrate later: --recalibrate)")
+    ap.add_argument("--recalibrate", action="store_true",
+                    help="calibrate every finished robot of --out again on --bank")
     args = ap.parse_args(argv)
     if args.table:
         print(table(Path(args.table)))
         return 0
-    if not args.bank:
+    if not args.bank and not args.no_calibration:
         ap.error("--bank is required (a twin campaign covering the prior)")
-    return run(args)
+    return recalibrate(args) if args.recalibrate else run(args)
 
 
 if __name__ == "__main__":
