@@ -82,7 +82,7 @@ def test_on_robots_drawn_from_the_prior_the_intervals_cover_the_hidden_truth_and
     closer to their true rates (20000 planted trials each) than the prior's."""
     rng = np.random.default_rng(35)
     hits = np.zeros(len(HYPERPARAMETERS))
-    err_post, err_prior, covered = [], [], []
+    err_post, err_prior, covered, near = [], [], [], []
     robots = Prior(MARGINALS).sample(30, rng)
     for truth in robots:
         post = calibrate(model, experiment(truth, 10, rng))
@@ -94,13 +94,17 @@ def test_on_robots_drawn_from_the_prior_the_intervals_cover_the_hidden_truth_and
             err_post.append(abs(r["mean"] - true))
             err_prior.append(abs(r["prior_mean"] - true))
             covered.append(r["low"] <= true <= r["high"])
+            # a smooth surrogate never predicts exactly 0 or 1: a true rate of 0 against an
+            # interval from 1e-5 is a miss above, and not one within a 1 pp tolerance
+            near.append(r["low"] - 0.01 <= true <= r["high"] + 0.01)
     coverage = hits / len(robots)
     print("coverage", dict(zip(HYPERPARAMETERS, coverage.round(2), strict=True)), "robustness coverage",
-          round(float(np.mean(covered)), 2), "error", round(float(np.mean(err_post)), 3),
+          round(float(np.mean(covered)), 2), "within 1 pp", round(float(np.mean(near)), 2), "error", round(float(np.mean(err_post)), 3),
           "prior's", round(float(np.mean(err_prior)), 3))
     assert np.all(coverage >= 0.70), dict(zip(HYPERPARAMETERS, coverage, strict=True))
     assert np.mean(err_post) < 0.85 * np.mean(err_prior), (np.mean(err_post), np.mean(err_prior))
     assert np.mean(covered) >= 0.65, np.mean(covered)
+    assert np.mean(near) >= 0.80, np.mean(near)
 
 
 def test_a_surrogate_needs_enough_bank_trials():

@@ -158,7 +158,8 @@ def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior:
         md.append(f"| {r['gait_id']} | {r['mean']:.2f} | [{r['low']:.2f}, {r['high']:.2f}] | "
                   f"{r['prior_mean']:.2f} | [{r['prior_low']:.2f}, {r['prior_high']:.2f}] | {n} |")
     md += ["", "The interval is the robot's uncertainty, not the bank surrogate's error "
-           "(docs/calibration.md: on planted truths it held the true rate 77 % of the time).",
+           "(docs/calibration.md: on planted truths it held the true rate 90 % of the time "
+           "within 1 pp).",
            "", "## The bank's surrogates (held-out log loss; the class frequencies' beside it)", "",
            "| gait | bank trials | classes | log loss | frequencies' |", "|---|---|---|---|---|"]
     for g in sorted(model.surrogates):
