@@ -12,20 +12,25 @@ def add_parser(sub) -> None:
     cb.add_argument("experiments", nargs="+", metavar="EXPERIMENT",
                     help="campaign folders of the robot's trials (hardware, or a sim "
                          "campaign standing in for a robot: its sampled parameters are not read)")
-    cb.add_argument("--bank", nargs="+", required=True, metavar="BANK",
-                    help="twin campaign folders whose trials cover the prior (every gait "
-                         "to calibrate on and to predict)")
-    cb.add_argument("--prior", metavar="CONFIG",
-                    help="campaign config whose uncertainty is the prior (default: the "
-                         "shipped robustness config, 0.4 x design)")
-    cb.add_argument("--library", default="current",
-                    help="gait library JSON or a named one (default current)")
+    bank_arguments(cb)
     cb.add_argument("--draws", type=int, default=20000, help="draws of theta (default 20000)")
     cb.add_argument("--suggest", type=int, default=0, metavar="N",
                     help="also say which gait to run N more times to shrink the uncertainty "
                          "of every gait's calibrated robustness most (suggest.csv)")
     cb.add_argument("--out", default="out/calibration", help="output directory")
     cb.set_defaults(func=run)
+
+
+def bank_arguments(parser) -> None:
+    """--bank, --prior and --library: what a calibration and its check share."""
+    parser.add_argument("--bank", nargs="+", required=True, metavar="BANK",
+                        help="twin campaign folders whose trials cover the prior (every gait "
+                             "to calibrate on and to predict)")
+    parser.add_argument("--prior", metavar="CONFIG",
+                        help="campaign config whose uncertainty is the prior (default: the "
+                             "shipped robustness config, 0.4 x design)")
+    parser.add_argument("--library", default="current",
+                        help="gait library JSON or a named one (default current)")
 
 
 def run(args) -> int:

@@ -7,17 +7,13 @@ from __future__ import annotations
 import os
 import sys
 
+from tensegrity_eval.cli.calibrate import bank_arguments
+
 
 def add_parser(sub) -> None:
     cc = sub.add_parser("calibrate-check", help="does the calibration recover robots drawn from "
                         "its prior? rank histograms and coverage (docs/calibration.md)")
-    cc.add_argument("--bank", nargs="+", required=True, metavar="BANK",
-                    help="twin campaign folders whose trials cover the prior")
-    cc.add_argument("--prior", metavar="CONFIG",
-                    help="campaign config whose uncertainty is the prior (default: the "
-                         "shipped robustness config, 0.4 x design)")
-    cc.add_argument("--library", default="current",
-                    help="gait library JSON or a named one (default current)")
+    bank_arguments(cc)
     cc.add_argument("--robots", type=int, default=200, help="synthetic robots (default 200)")
     cc.add_argument("--repeats", type=int, default=10,
                     help="trials of each experiment gait per robot (default 10)")
