@@ -99,8 +99,8 @@ def test_on_robots_drawn_from_the_prior_the_intervals_cover_the_hidden_truth_and
             near.append(r["low"] - 0.01 <= true <= r["high"] + 0.01)
     coverage = hits / len(robots)
     print("coverage", dict(zip(HYPERPARAMETERS, coverage.round(2), strict=True)), "robustness coverage",
-          round(float(np.mean(covered)), 2), "within 1 pp", round(float(np.mean(near)), 2), "error", round(float(np.mean(err_post)), 3),
-          "prior's", round(float(np.mean(err_prior)), 3))
+          round(float(np.mean(covered)), 2), "within 1 pp", round(float(np.mean(near)), 2),
+          "error", round(float(np.mean(err_post)), 3), "prior's", round(float(np.mean(err_prior)), 3))
     assert np.all(coverage >= 0.70), dict(zip(HYPERPARAMETERS, coverage, strict=True))
     assert np.mean(err_post) < 0.85 * np.mean(err_prior), (np.mean(err_post), np.mean(err_prior))
     assert np.mean(covered) >= 0.65, np.mean(covered)
@@ -218,3 +218,35 @@ def test_the_suggested_gait_is_an_informative_one_and_an_inert_gait_comes_last()
     assert rows[-1]["gait_id"] == 7
     assert rows[-1]["expected_variance_after"] == pytest.approx(rows[-1]["variance_now"], rel=0.05)
     assert rows[0]["expected_variance_after"] < 0.8 * rows[0]["variance_now"]
+
+
+def test_a_posterior_outside_its_bank_is_flagged_with_a_config_that_extends_it(tmp_path):
+    """A bank over a quarter of the prior's spread, and a robot whose actuation falls
+    short by 45 %: 60 repeats put its posterior where the bank has no trials, so the
+    calibration says which gaits it extrapolates on, and the config it writes for their
+    extension is a campaign config whose trials reach the robot."""
+    import yaml
+
+    from tensegrity_eval.calibration.support import OUTSIDE_LIMIT, extension_config, outside
+    from tensegrity_eval.campaigns.loading import load_config
+
+    rng = np.random.default_rng(8)
+    narrow = Bank.synthetic(Proposal.covering(MARGINALS, widen=0.25), [1, 2, 3], 600, planted, rng)
+    m = Model(narrow, Prior(MARGINALS), CalibrationSettings(draws=3000, samples=128))
+    truth = np.array([104.0, 6.497, 0.0345, 0.55, 0.03, np.radians(5.0), np.radians(1.0)])
+    post = calibrate(m, experiment(truth, 60, rng))
+    rows = outside(m, post, [1, 2, 3])
+    assert all(r.share > OUTSIDE_LIMIT for r in rows), rows
+    assert all(max(r.by_parameter, key=r.by_parameter.get) == "actuation_factor" for r in rows)
+    path = tmp_path / "extend.yaml"
+    path.write_text(yaml.safe_dump(extension_config(post, [1, 2], "current")))
+    cfg = load_config("robustness", path)
+    a = cfg.marginals["actuation_factor"]
+    assert [g.gait_id for g in cfg.gaits] == [1, 2]
+    assert a.mean - 2 * a.std < 0.55 < a.mean + 2 * a.std  # its trials reach the robot
+    # the same robot on a bank that covers the prior: nothing to extend
+    wide = Model(Bank.synthetic(Proposal.covering(MARGINALS), [1, 2, 3], 600, planted, rng),
+                 Prior(MARGINALS), CalibrationSettings(draws=3000, samples=128))
+    near = Prior(MARGINALS).sample(1, np.random.default_rng(2))[0]
+    assert all(r.share <= OUTSIDE_LIMIT
+               for r in outside(wide, calibrate(wide, experiment(near, 10, rng)), [1, 2, 3]))

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -21,11 +20,12 @@ import yaml
 from tensegrity_eval import code_version
 from tensegrity_eval.calibration.inference import (CalibrationSettings, Experiment, Model, Posterior,
                                                    calibrate, calibrated_robustness, suggest)
-from tensegrity_eval.calibration.model import HYPERPARAMETERS, TRIAL_LEVEL, UNITS, CalibrationError, Prior
+from tensegrity_eval.calibration.model import HYPERPARAMETERS, UNITS, CalibrationError, Prior
 from tensegrity_eval.calibration.observations import bank_from_trials, experiment_from_trials
+from tensegrity_eval.calibration.support import (OUTSIDE_LIMIT, Outside, extension_config, outside,
+                                                 predictive_parameters)
 from tensegrity_eval.campaigns.campaign import load_outcomes
 from tensegrity_eval.campaigns.loading import load_config
-from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES
 from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.trial.gait import GaitLibrary
 
@@ -40,6 +40,8 @@ class CalibrationResult:
     files: dict[str, Path]
     trials: int
     wall_s: float
+    #: the gaits whose bank the calibrated robot's trials leave (extend.yaml extends it)
+    outside: list[Outside] = field(default_factory=list)
 
 
 def read_trials(folders: Sequence[str | Path]):
@@ -59,25 +61,10 @@ def read_trials(folders: Sequence[str | Path]):
 
 
 def posterior_config(posterior: Posterior, library: str, prior_config: str | None) -> dict:
-    """A campaign config whose samples are the posterior's robots: each fixed value at its
-    posterior mean and std; each trial-level value at the posterior mean of its mean and
-    the predictive spread sqrt(E[sd^2] + Var(mean))."""
-    w, t = posterior.weights, posterior.thetas
-
-    def mean_std(col: int) -> tuple[float, float]:
-        m = float(w @ t[:, col])
-        return m, math.sqrt(max(float(w @ (t[:, col] - m) ** 2), 1e-18))
-
-    params = {}
-    for j, name in enumerate(PARAMETER_NAMES[:3]):
-        m, s = mean_std(j)
-        params[name] = {"mean": m, "std": s}
-    for name, (mu, sd) in TRIAL_LEVEL.items():
-        m, s = mean_std(HYPERPARAMETERS.index(mu))
-        spread = float(w @ t[:, HYPERPARAMETERS.index(sd)] ** 2)
-        params[name] = {"mean": m, "std": math.sqrt(spread + s * s)}
+    """A campaign config whose samples are the posterior's robots
+    (:func:`~.support.predictive_parameters`)."""
     cfg = {"campaign": "calibrated", "library": library, "sampler": "lhs-iman-conover",
-           "parameters": params}
+           "parameters": predictive_parameters(posterior)}
     if prior_config:
         cfg["# prior"] = prior_config
     return cfg
@@ -118,10 +105,20 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
         "#   tensegrity-eval campaign robustness --config calibrated.yaml\n"
         + yaml.safe_dump(cfg, sort_keys=False))
     corner_plot(posterior, files["corner"])
+    leaving = [o for o in outside(model, posterior, [r["gait_id"] for r in rob])
+               if o.share > OUTSIDE_LIMIT]
+    if leaving:
+        files["extend"] = out / "extend.yaml"
+        files["extend"].write_text(
+            "# The bank does not cover the calibrated robot on these gaits (tensegrity-eval "
+            "calibrate,\n# summary.md): run\n#   tensegrity-eval campaign robustness --config "
+            "extend.yaml --out BANK2\n# and calibrate again with --bank BANK... BANK2\n"
+            + yaml.safe_dump(extension_config(posterior, [o.gait_id for o in leaving],
+                                              library_name), sort_keys=False))
     wall = time.perf_counter() - t0
     files["summary"].write_text(summary_markdown(rows, rob, model, experiment, posterior,
-                                                 left_out, wall, advice))
-    return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall)
+                                                 left_out, wall, advice, leaving))
+    return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall, leaving)
 
 
 def write_csv(rows: Sequence[dict]) -> str:
@@ -133,7 +130,8 @@ def write_csv(rows: Sequence[dict]) -> str:
 
 
 def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior: Posterior,
-                     left_out: dict[str, int], wall: float, advice: Sequence[dict] = ()) -> str:
+                     left_out: dict[str, int], wall: float, advice: Sequence[dict] = (),
+                     leaving: Sequence[Outside] = ()) -> str:
     counts = experiment.counts()
     md = ["# Calibration", "",
           f"At commit {code_version()}: {len(experiment.gait_ids)} trials of "
@@ -144,6 +142,15 @@ def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior:
           *(["", f"**The posterior sample is thin** (effective {posterior.ess:.0f} of "
                f"{len(posterior.thetas)} draws): its intervals are rough; run again with more "
                "`--draws`."] if posterior.ess < 200 else []),
+          *(["", f"**The bank does not cover the calibrated robot** on gait(s) "
+               f"{', '.join(str(o.gait_id) for o in leaving)}: "
+               + "; ".join(f"gait {o.gait_id}: {100 * o.share:.0f} % of its trials outside the "
+                           f"bank, most in {max(o.by_parameter, key=o.by_parameter.__getitem__)}"
+                           for o in leaving)
+               + f" (limit {100 * OUTSIDE_LIMIT:.0f} %). Their figures are extrapolated, "
+               "not trusted: extend the bank with `tensegrity-eval campaign robustness "
+               "--config extend.yaml --out BANK2` and calibrate again with both banks."]
+             if leaving else []),
           "", "## The robot (90 % credible intervals, SI)", "",
           "| hyperparameter | unit | median | 90 % interval | prior median | prior 90 % | contraction |",
           "|---|---|---|---|---|---|---|"]

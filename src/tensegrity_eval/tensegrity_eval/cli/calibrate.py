@@ -54,4 +54,9 @@ def run(args) -> int:
         return 2
     print(result.files["summary"].read_text(), end="")
     print(f"written: {', '.join(str(p) for p in result.files.values())}")
+    if result.outside:
+        print("tensegrity-eval calibrate: the bank does not cover the calibrated robot on gait(s) "
+              f"{', '.join(str(o.gait_id) for o in result.outside)}: extend it "
+              f"({result.files['extend']}) and calibrate again", file=sys.stderr)
+        return 3
     return 0
