@@ -11,7 +11,9 @@ the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
 * ``actuator_state`` from every STATE frame (stamped with this node's clock);
   ``robot_state``: the ground face from the IMU when the board has one, else ``unknown``
   (or the face the operator entered); settled = no actuator moving for 0.5 s and, with an
-  IMU, a still 1 g reading.
+  IMU, a still 1 g reading. An actuator moves while the firmware says so *and* its length
+  still changes: one that stopped short of its target (a position-feedback error, a load,
+  an end stop) is quiet after 0.5 s, as it is to an operator's eye.
 * ``/diagnostics``: link up/down (up = a compatible HELLO came), stale state, firmware
   faults, battery, link and command counters, STATE frames refused (bad values). A
   firmware watchdog stop (the link went quiet for 500 ms: the actuators hold until the
@@ -46,6 +48,7 @@ import os
 import sys
 import threading
 import time
+from collections import deque
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -110,6 +113,14 @@ _BY_NAME = {p.name: p for p in PARAMETERS}
 #: shows where the robot now is [s] (the link's STATE comes at 50 Hz; a firmware or a
 #: Bluetooth link busy at that moment may pause it for a few seconds).
 PLACEMENT_STATE_TIMEOUT = 10.0
+#: Settled needs every actuator quiet for this long [s] ...
+QUIET_HOLD = 0.5
+#: ... where an actuator the firmware still calls moving is quiet once its reported length
+#: has spread by at most this over the last QUIET_HOLD [m]: it has stopped short of its
+#: target (a position-feedback error, a load it cannot push, an end stop) and will not get
+#: there. 2.5 wire units: a reading's one-unit flicker is not motion; a slewing actuator
+#: (14 mm/s) crosses it in one STATE period.
+MOTION_TOL = 2.5e-4
 
 
 def settings_markdown() -> str:
@@ -274,6 +285,8 @@ class HwNode(ParameterGate, LifecycleNode):
         self._state_wall = 0.0
         self._still = Stillness()
         self._quiet_since: float | None = None
+        #: (wall time, lengths) of the STATE frames of the last QUIET_HOLD s
+        self._recent: deque[tuple[float, tuple[float, ...]]] = deque()
         self._operator_face: str | None = None
         self._asked_face = False
         self._response = threading.Event()
@@ -486,7 +499,7 @@ class HwNode(ParameterGate, LifecycleNode):
         if gate.publish:
             self._pub_state.publish(actuator_state_to_msg(I.ActuatorState(
                 lengths=s.lengths, rates=rates, forces=(float("nan"),) * 6, stamp_ns=ns)))
-        moving = s.moving != 0
+        moving = self._moving(s, now, cleared)
         if moving:
             self._quiet_since = None
             self._asked_face = False
@@ -494,7 +507,7 @@ class HwNode(ParameterGate, LifecycleNode):
         elif self._quiet_since is None:
             self._quiet_since = now
         still = self._still.update(s.accel) if s.accel is not None else True
-        quiet = self._quiet_since is not None and now - self._quiet_since >= 0.5
+        quiet = self._quiet_since is not None and now - self._quiet_since >= QUIET_HOLD
         if s.accel is not None:
             face = face_from_accel(s.accel)
         else:
@@ -517,6 +530,25 @@ class HwNode(ParameterGate, LifecycleNode):
     def _on_response(self, msg: String) -> None:
         self._answer = msg.data.strip()
         self._response.set()
+
+    def _moving(self, s: protocol.State, now: float, commanded: bool) -> bool:
+        """Whether an actuator moves: the firmware's moving bit, while the actuator's length
+        is still changing (more than MOTION_TOL over QUIET_HOLD). A command applied since
+        the last frame (``commanded``) restarts the quiet time, so an actuator that has not
+        started yet is not taken for one that has stopped."""
+        recent = self._recent
+        recent.append((now, tuple(s.lengths)))
+        while now - recent[0][0] > QUIET_HOLD:
+            recent.popleft()
+        if commanded:
+            self._quiet_since = None
+            recent.clear()
+            recent.append((now, tuple(s.lengths)))
+        if len(recent) < 2 or now - recent[0][0] < QUIET_HOLD - 0.05:
+            return s.moving != 0  # too short a history to tell a stop from a start
+        spans = [max(L[i] for _, L in recent) - min(L[i] for _, L in recent)
+                 for i in range(len(s.lengths))]
+        return any(s.moving >> i & 1 and spans[i] > MOTION_TOL for i in range(len(spans)))
 
     def _ask(self, prompt: str) -> str | None:
         self._response.clear()
