@@ -194,7 +194,7 @@ def table(out: Path) -> str:
         hits = [r["hyperparameters"][j]["low"] <= r["theta"][j] <= r["hyperparameters"][j]["high"]
                 for r in used]
         lines.append(f"| {name} | {np.mean(hits):.2f} ({sum(hits)} of {len(hits)}) |")
-    err, err0, cov = [], [], []
+    err, err0, cov, near = [], [], [], []
     for r in used:
         for row in r["robustness"]:
             t = r["truth"].get(str(row["gait_id"]))
@@ -204,11 +204,13 @@ def table(out: Path) -> str:
             err.append(abs(row["mean"] - true))
             err0.append(abs(row["prior_mean"] - true))
             cov.append(row["low"] <= true <= row["high"])
+            near.append(row["low"] - 0.01 <= true <= row["high"] + 0.01)  # a true 0 or 1
     if err:
         lines += ["", f"gaits not run ({len(err)} robot-gait pairs): calibrated robustness "
                   f"mean absolute error {100 * np.mean(err):.1f} pp, the prior's "
                   f"{100 * np.mean(err0):.1f} pp ({np.mean(err) / np.mean(err0):.2f} x); its "
-                  f"90 % interval holds the true rate {np.mean(cov):.2f} of the time"]
+                  f"90 % interval holds the true rate {np.mean(cov):.2f} of the time, "
+                  f"{np.mean(near):.2f} within 1 pp"]
     return "\n".join(lines)
 
 
