@@ -131,7 +131,7 @@ class Model:
         return {g: np.vstack(p) if p else np.zeros((0, len(surs[g].labels)))
                 for g, p in parts.items()}
 
-    def _smoothed(self, gait_id: int, p: np.ndarray, labels: Sequence[str]) -> np.ndarray:
+    def smoothed(self, gait_id: int, p: np.ndarray, labels: Sequence[str]) -> np.ndarray:
         """``p`` (M, the surrogate's labels) on ``labels``, with the pseudo-counts."""
         sur = self.surrogate(gait_id)
         n = int(np.sum(self.bank.gait_ids == gait_id))
@@ -141,7 +141,7 @@ class Model:
 
     def class_probabilities(self, theta: np.ndarray, gait_id: int, labels: Sequence[str]) -> np.ndarray:
         """P(class | gait, theta) (M, len(labels))."""
-        return self._smoothed(gait_id, self.mean_probabilities(theta, [gait_id])[gait_id], labels)
+        return self.smoothed(gait_id, self.mean_probabilities(theta, [gait_id])[gait_id], labels)
 
     def log_likelihood(self, theta: np.ndarray, experiment: Experiment) -> np.ndarray:
         """log P(experiment | theta) (M,)."""
@@ -151,12 +151,8 @@ class Model:
         for g, counts in counts_of.items():
             labels = sorted(set(counts) | set(self.surrogate(g).labels))
             n = np.array([counts.get(label, 0) for label in labels], dtype=float)
-            total += np.log(self._smoothed(g, mean[g], labels)) @ n
+            total += np.log(self.smoothed(g, mean[g], labels)) @ n
         return total
-
-    def robustness(self, theta: np.ndarray, gait_id: int) -> np.ndarray:
-        """The success rate (M,) of ``gait_id`` on each robot ``theta`` (no simulation)."""
-        return self.robustness_of(theta, [gait_id])[:, 0]
 
     def robustness_of(self, theta: np.ndarray, gait_ids: Sequence[int]) -> np.ndarray:
         """The success rates (M, len(gait_ids)) of each robot ``theta`` (no simulation)."""

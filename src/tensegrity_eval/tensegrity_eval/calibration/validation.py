@@ -83,10 +83,9 @@ def simulate_experiment(model: Model, theta: np.ndarray, gaits: Sequence[int], r
     classes: list[str] = []
     for g in gaits:
         sur = model.surrogate(g)
-        n = int(np.sum(model.bank.gait_ids == g))
         labels = list(sur.labels)
-        p = sur.probabilities(trial_values(theta, repeats, model.prior.marginals, rng))
-        p = (p * n + model.settings.pseudo) / (n + model.settings.pseudo * len(labels))
+        p = model.smoothed(g, sur.probabilities(trial_values(theta, repeats, model.prior.marginals,
+                                                             rng)), labels)
         for row in p:
             classes.append(labels[int(rng.choice(len(labels), p=row / row.sum()))])
             ids.append(int(g))
