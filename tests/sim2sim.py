@@ -108,21 +108,27 @@ def experiment(d: Path, i: int, theta: np.ndarray, args) -> int:
             _stop(p)
 
 
-def true_rates(folder: Path) -> dict[int, tuple[int, int]]:
-    """Per gait (successes, counted trials) of a truth campaign."""
+def true_rates(folder: Path) -> tuple[dict[int, tuple[int, int]], dict[int, tuple[int, int]]]:
+    """Per gait of a truth campaign: (successes, counted trials), and (trials that stood
+    on the start face, trials that stood or were infeasible)."""
     out: dict[int, list[int]] = {}
     for t in read_trials([folder]):
+        row = out.setdefault(t.record.gait_id, [0, 0, 0])
         if t.record.outcome in (TrialOutcome.SUCCESS, TrialOutcome.FAILURE, TrialOutcome.TIMEOUT):
-            row = out.setdefault(t.record.gait_id, [0, 0])
             row[0] += t.record.outcome == TrialOutcome.SUCCESS
             row[1] += 1
-    return {g: (s, n) for g, (s, n) in out.items()}
+        elif t.record.outcome == TrialOutcome.INFEASIBLE:
+            row[2] += 1
+    return ({g: (s, n) for g, (s, n, _) in out.items()},
+            {g: (n, n + i) for g, (_, n, i) in out.items()})
 
 
 def calibrate(d: Path, result: dict, args, library: GaitLibrary) -> dict:
     """Step 3 (see the module) into ``result``."""
     for k in ("hyperparameters", "robustness", "trials", "refused"):
         result.pop(k, None)
+    if "stands" not in result:  # a robot finished before the truth's stands were kept
+        result["stands"] = {str(g): v for g, v in true_rates(d / "truth")[1].items()}
     try:
         cal = run_calibration([d / "experiment"], args.bank, d / "calibration", library,
                               "current", settings=CalibrationSettings(draws=args.draws))
@@ -167,9 +173,11 @@ def run(args) -> int:
                                     "--workers", str(args.workers), "--no-progress",
                                     "--out", str(d / "truth")], stdout=subprocess.DEVNULL)
         t_truth = time.perf_counter() - t0 - t_exp
+        rates, stands = true_rates(d / "truth")
         result: dict = {"robot": i, "theta": theta.tolist(), "experiment_rc": rc,
                         "truth_rc": rc_truth, "experiment_s": t_exp, "truth_s": t_truth,
-                        "truth": {str(g): v for g, v in true_rates(d / "truth").items()}}
+                        "truth": {str(g): v for g, v in rates.items()},
+                        "stands": {str(g): v for g, v in stands.items()}}
         if not args.no_calibration:
             calibrate(d, result, args, library)
         if rc or rc_truth:
@@ -206,11 +214,23 @@ def table(out: Path) -> str:
             cov.append(row["low"] <= true <= row["high"])
             near.append(row["low"] - 0.01 <= true <= row["high"] + 0.01)  # a true 0 or 1
     if err:
-        lines += ["", f"gaits not run ({len(err)} robot-gait pairs): calibrated robustness "
+        lines += ["", f"gaits not run ({len(err)} robot-gait pairs with a counted truth "
+                  "trial): calibrated robustness "
                   f"mean absolute error {100 * np.mean(err):.1f} pp, the prior's "
                   f"{100 * np.mean(err0):.1f} pp ({np.mean(err) / np.mean(err0):.2f} x); its "
                   f"90 % interval holds the true rate {np.mean(cov):.2f} of the time, "
                   f"{np.mean(near):.2f} within 1 pp"]
+    st, st0 = [], []
+    for r in used:
+        for row in r["robustness"]:
+            t = r.get("stands", {}).get(str(row["gait_id"]))
+            if t and t[1] and "stands" in row:
+                st.append(abs(row["stands"] - t[0] / t[1]))
+                st0.append(abs(row["prior_stands"] - t[0] / t[1]))
+    if st:
+        lines += ["", f"standing on the start face, gaits not run ({len(st)} pairs): calibrated "
+                  f"share mean absolute error {100 * np.mean(st):.1f} pp, the prior's "
+                  f"{100 * np.mean(st0):.1f} pp"]
     return "\n".join(lines)
 
 

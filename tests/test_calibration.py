@@ -22,7 +22,7 @@ from tensegrity_eval.calibration.model import (HYPERPARAMETERS, CalibrationError
 from tensegrity_eval.calibration.surrogate import Surrogate
 from tensegrity_eval.campaigns.sampling import max_prestress
 
-from planted import GAITS, MARGINALS, UNSEEN, experiment, planted, write_trials
+from planted import DESIGN, GAITS, MARGINALS, STD, UNSEEN, experiment, planted, write_trials
 
 @pytest.fixture(scope="module")
 def model():
@@ -39,7 +39,9 @@ def test_a_trial_is_observed_as_its_outcome_class():
     assert outcome_class(record("failure", "TC-6")) == "stayed"
     assert outcome_class(record("failure", "TC-2")) == "other:TC-2"
     assert outcome_class(record("timeout", "none")) == "timeout"
-    assert outcome_class(record("infeasible", "none")) is None  # says nothing about the gait
+    # the robot did not stand on the start face: nothing about the gait, but about the robot
+    assert outcome_class(record("infeasible", "none")) == "infeasible"
+    assert outcome_class(record("aborted", "none")) is None  # nothing about either
 
 
 def test_the_prior_draws_robots_of_the_configs_marginals():
@@ -107,6 +109,63 @@ def test_on_robots_drawn_from_the_prior_the_intervals_cover_the_hidden_truth_and
     assert np.mean(near) >= 0.80, np.mean(near)
 
 
+# ---- standing on the start face: an infeasible trial is an observation of the robot --------
+def _soft_robots_roll_off(gait: int, x: np.ndarray) -> np.ndarray:
+    """:func:`planted` where the robot stands, ``infeasible`` where it does not: a soft
+    robot (low k) on a steep slope rolls off the start face."""
+    z = (x - DESIGN) / STD
+    return np.where(z[:, 0] - z[:, 4] < -1.0, "infeasible", planted(gait, x)).astype(object)
+
+
+@pytest.fixture(scope="module")
+def standing_model():
+    rng = np.random.default_rng(20261225)
+    bank = Bank.synthetic(Proposal.covering(MARGINALS), [1, 2], 1500, _soft_robots_roll_off, rng,
+                          start_faces={1: "TC-6", 2: "TC-6"})
+    return Model(bank, Prior(MARGINALS), CalibrationSettings(draws=3000, samples=256))
+
+
+def _robot(k_z: float) -> np.ndarray:
+    return np.array([DESIGN[0] + k_z * STD[0], 6.0, 0.0345, 1.0, 0.1, DESIGN[4], 0.3 * STD[4]])
+
+
+def test_the_robustness_is_that_of_the_trials_that_stand_and_the_share_that_stands_is_reported(
+        standing_model):
+    """A campaign counts the trials that stand on the start face: a robot's calibrated
+    robustness is its success rate among those (not its share of successes in all
+    placements), with the share that stands beside it -- both against 20000 planted trials."""
+    truth = _robot(-0.9)
+    x = trial_values(truth, 20000, MARGINALS, np.random.default_rng(3))
+    for g in (1, 2):
+        c = _soft_robots_roll_off(g, x)
+        stood = c != "infeasible"
+        rate, stands = standing_model.rates_of(truth[None, :], [g])
+        assert 0.2 < stood.mean() < 0.8  # the planted robot stands in some placements only
+        # within 5 pp: a smooth surrogate of a sharp planted boundary (~2-4 pp measured)
+        assert stands[0, 0] == pytest.approx(stood.mean(), abs=0.05), g
+        assert rate[0, 0] == pytest.approx(np.mean(c[stood] == "success"), abs=0.05), g
+
+
+def test_trials_that_did_not_stand_tell_how_soft_the_robot_is_for_its_slope(standing_model):
+    """Ten placements on gait 1's face that all roll off, beside ten trials of gait 2: the
+    posterior puts the robot where the planted robot falls off (a low stiffness for the
+    slope it is placed on, z_k - z_slope < -1), which gait 2's trials alone do not."""
+    rng = np.random.default_rng(11)
+    truth = _robot(-2.0)
+    c2 = _soft_robots_roll_off(2, trial_values(truth, 10, MARGINALS, rng))
+    both = Experiment(np.array([1] * 10 + [2] * 10),
+                      np.array(["infeasible"] * 10 + list(c2), dtype=object))
+    alone = Experiment(np.array([2] * 10), np.array(list(c2), dtype=object))
+
+    def falls_off(post) -> float:  # posterior probability of a robot that (mostly) falls off
+        z_k = (post.thetas[:, 0] - DESIGN[0]) / STD[0]
+        z_s = (post.thetas[:, HYPERPARAMETERS.index("slope_mean")] - DESIGN[4]) / STD[4]
+        return float(post.weights @ (z_k - z_s < -1.0))
+
+    p_both, p_alone = falls_off(calibrate(standing_model, both)), falls_off(calibrate(standing_model, alone))
+    assert p_both > 0.9 and p_alone < 0.6, (p_both, p_alone)
+
+
 def test_a_surrogate_needs_enough_bank_trials():
     with pytest.raises(CalibrationError, match="at least 20 bank trials"):
         Surrogate.fit(np.zeros((5, 5)), ["success"] * 5)
@@ -136,12 +195,13 @@ def test_an_experiment_reads_the_same_with_the_sampled_parameters_removed(librar
                "actuation_factor": 1.1, "slope": 0.08}
     trials = [_logged(g, "success", g.expected_face, sampled),
               _logged(g, "failure", g.start_face, sampled, "g01-s001"),
-              _logged(g, "infeasible", "none", sampled, "g01-s002")]
+              _logged(g, "infeasible", "none", sampled, "g01-s002"),
+              _logged(g, "aborted", "none", sampled, "g01-s003")]
     with_p, left = experiment_from_trials(trials, library)
     without, _ = experiment_from_trials([_logged(g, t.record.outcome, t.record.final_face, {},
                                                  t.record.trial_id) for t in trials], library)
-    assert list(with_p.classes) == list(without.classes) == ["success", "stayed"]
-    assert left == {"infeasible": 1}
+    assert list(with_p.classes) == list(without.classes) == ["success", "stayed", "infeasible"]
+    assert left == {"aborted": 1}
 
 
 def test_a_trial_of_a_gait_the_library_does_not_have_or_from_another_face_is_refused(library):

@@ -249,3 +249,63 @@ def test_the_firmware_watchdog_stops_the_robot_when_the_hw_node_freezes(ros):
         stop_process(node)
         proc.terminate()
         proc.wait(5)
+
+
+def _reset_while_the_robot_is_off(ros, ns: str, off_for: float, *params: str):
+    """hw_node's ~/reset called while its robot is switched off (the emulator killed),
+    the robot switched on again ``off_for`` s later on the same port (never, if None),
+    the operator answering: (the reset's answer, the placement prompts)."""
+    import threading
+
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from tensegrity_msgs_py import interfaces as I
+
+    proc, path = start_emulator("--tcp", "0", "--reconnectable")
+    node = start_hw_node(ns, path, *params)
+    client = SimClient(ros, ns, name="reboot_client", node_name="hw_node")
+    prompts: list[str] = []
+    pub = client.node.create_publisher(String, I.OPERATOR_RESPONSE_TOPIC, I.OPERATOR_QOS.to_rclpy())
+
+    def answer(m: String) -> None:  # "ok" to a placement, the face it stands on to a question
+        placement = m.data.startswith(I.PLACE_PROMPT.split("{", 1)[0])
+        prompts.extend([m.data] if placement else [])
+        pub.publish(String(data="ok" if placement else "TC-6"))
+
+    client.node.create_subscription(String, I.OPERATOR_PROMPT_TOPIC, answer,
+                                    I.OPERATOR_QOS.to_rclpy())
+    again: list = []
+    try:
+        assert client.wait_ready(30), stop_process(node)
+        proc.kill()
+        proc.wait(5)
+        if off_for is not None:
+            tcp = path.rsplit(":", 1)[1]
+            threading.Timer(off_for, lambda: again.append(
+                start_emulator("--tcp", tcp, "--reconnectable")[0])).start()
+        fut = client.reset_client.call_async(Trigger.Request())
+        assert client.spin(fut.done, 60), f"reset did not answer: {stop_process(node)}"
+        return fut.result(), prompts
+    finally:
+        client.close()
+        stop_process(node)
+        for p in [proc, *again]:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(5)
+
+
+def test_a_reset_while_the_robot_reboots_waits_for_its_link_and_places_it(ros):
+    """A robot power-cycled between trials is back within seconds: the next trial's reset
+    waits for its link (link_wait) rather than aborting that trial too (a CI run's power
+    cycle whose emulator took longer than one trial's abort to come back aborted both)."""
+    res, prompts = _reset_while_the_robot_is_off(ros, "/hwreboot", 3.0)
+    assert res.success and res.message.startswith("placed on TC-6"), res.message
+    assert len(prompts) == 1
+
+
+def test_a_link_down_longer_than_link_wait_answers_link_down_without_a_prompt(ros):
+    res, prompts = _reset_while_the_robot_is_off(ros, "/hwnoreboot", None, "link_wait:=1.0")
+    assert not res.success and res.message.startswith("link down: "), res.message
+    assert prompts == []

@@ -7,7 +7,7 @@ import signal
 import subprocess
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
 from std_msgs.msg import String
@@ -41,14 +41,17 @@ class Rig:
     port: str
     namespace: str = "/robot"
     hw: subprocess.Popen | None = None
+    #: held while the robot is off (an emulator restart): the operator places it after
+    restarting: threading.Lock = field(default_factory=threading.Lock)
 
     def restart_emulator(self, *args: str) -> None:
         """Kill the emulator and start another on the same TCP port with ``args``."""
-        self.emulator.kill()
-        self.emulator.wait(10)
-        tcp = self.port.rsplit(":", 1)[1]
-        self.emulator, path = start_emulator(*args, "--tcp", tcp, "--reconnectable")
-        assert path == self.port
+        with self.restarting:
+            self.emulator.kill()
+            self.emulator.wait(10)
+            tcp = self.port.rsplit(":", 1)[1]
+            self.emulator, path = start_emulator(*args, "--tcp", tcp, "--reconnectable")
+            assert path == self.port
 
 
 class ScriptedOperator:
@@ -85,7 +88,8 @@ class ScriptedOperator:
     def _on_prompt(self, msg: String):
         self.prompts.append(msg.data)
         if msg.data.startswith("Place the robot"):
-            emulator = self.rig.emulator
+            with self.rig.restarting:  # a robot being switched on is placed once it is on
+                emulator = self.rig.emulator
             if emulator.poll() is None:
                 os.kill(emulator.pid, signal.SIGUSR2)
             time.sleep(1.0)

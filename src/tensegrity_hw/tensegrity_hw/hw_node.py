@@ -81,7 +81,7 @@ from . import protocol
 from .commands import CommandSlot, Reconciler
 from .imu import Stillness, face_from_accel
 from .state_gate import StateGate
-from .transport import CommandRejected, CommandUnconfirmed, LinkError, SerialLink
+from .transport import REFUSED, CommandRejected, CommandUnconfirmed, LinkError, SerialLink
 
 LOW_BATTERY_V = 6.6  #: 2S LiPo under load
 
@@ -94,6 +94,9 @@ PARAMETERS = (
     Setting("heartbeat_rate", 10.0, "HEARTBEAT rate (the firmware watchdog fires after "
             "500 ms of silence)", "Hz", 5.0, 100.0, read_only=True),
     Setting("stale_timeout", 0.3, "firmware state older than this is STALE", "s", 0.05, 10.0),
+    Setting("link_wait", 20.0, "~/reset: how long a link that is down (a robot rebooting, a "
+            "Bluetooth reconnect) is waited for before the reset answers link down", "s", 0.0,
+            600.0),
     Setting("operator_timeout", 600.0, "how long to wait for the operator's answer", "s",
               1.0, 86400.0),
     Setting("ack_timeout", 0.1, "wait for the ACK of SET_TARGETS / STOP before resending",
@@ -405,6 +408,28 @@ class HwNode(ParameterGate, LifecycleNode):
         finally:
             self._stopped_after_link_up.set()
 
+    def _home(self, deadline: float) -> str | None:
+        """Every actuator home (~/reset), waiting until ``deadline`` (monotonic) for a link
+        that is down or drops meanwhile: a robot power-cycled between trials is back within
+        seconds, and its next trial need not be aborted too. Not for a link that refused
+        the firmware (another robot: it stays down). Why it failed (None: homed)."""
+        home = protocol.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
+                                    for i in range(6)})
+        while True:
+            while (self.link is not None and not self.link.up and time.monotonic() < deadline
+                   and not self._closing.is_set() and not self._link_msg.startswith(REFUSED)):
+                time.sleep(0.05)
+            try:
+                self._command(home)
+                return None
+            except (CommandRejected, CommandUnconfirmed) as e:
+                return f"cannot home the actuators: {e}"
+            except LinkError as e:
+                if (time.monotonic() >= deadline or self._closing.is_set()
+                        or self._link_msg.startswith(REFUSED)):
+                    return f"{I.LINK_DOWN}: {e}"
+                time.sleep(0.05)  # the link dropped under the command: wait for it again
+
     def _command(self, msg: protocol.Message) -> None:
         """``link.command(msg)`` once the link-up STOP is done (it is answered, or given
         up on, within (1 + retries) x ack_timeout)."""
@@ -659,14 +684,9 @@ class HwNode(ParameterGate, LifecycleNode):
         if why is not None:
             response.success, response.message = False, why
             return response
-        try:
-            self._command(protocol.SetTargets({i: (ACTUATOR_REST_LENGTH, ACTUATOR_MAX_SPEED)
-                                        for i in range(6)}))
-        except (CommandRejected, CommandUnconfirmed) as e:
-            response.success, response.message = False, f"cannot home the actuators: {e}"
-            return response
-        except LinkError as e:
-            response.success, response.message = False, f"{I.LINK_DOWN}: {e}"
+        why = self._home(time.monotonic() + float(self.get_parameter("link_wait").value))
+        if why is not None:
+            response.success, response.message = False, why
             return response
         ans = self._ask(I.PLACE_PROMPT.format(face=face))
         if ans != "ok":

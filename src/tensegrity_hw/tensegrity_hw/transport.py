@@ -27,6 +27,9 @@ from . import protocol
 HELLO_RETRY_S = 0.5  #: HELLO_REQUEST repeat period while no HELLO came [s]
 REFUSED_RETRY_S = 5.0  #: ... and after an incompatible HELLO [s]
 BACKOFF_S = (0.2, 5.0)  #: first and longest reconnect delay [s]
+#: A link status starting with this: a firmware answered and was refused (incompatible,
+#: another robot); the link stays down until that changes.
+REFUSED = "firmware refused"
 #: A write the device has not taken after this long breaks the link [s] (a Bluetooth
 #: serial port whose peer is gone blocks writes instead of failing them).
 WRITE_TIMEOUT_S = 0.5
@@ -261,10 +264,10 @@ class SerialLink:
             else:
                 self.hello = None
                 self._next_hello = time.monotonic() + REFUSED_RETRY_S
-                self._report(False, f"firmware refused: {problem}")
+                self._report(False, f"{REFUSED}: {problem}")
         elif isinstance(m, protocol.Invalid) and m.msg_type == protocol.MsgType.HELLO:
             self.hello = None
-            self._report(False, f"firmware refused: bad HELLO: {m.reason}")
+            self._report(False, f"{REFUSED}: bad HELLO: {m.reason}")
         elif self.hello is None:  # STATE of a firmware not (yet) known to speak this protocol
             self.stats.before_hello += 1
             return

@@ -59,12 +59,15 @@ class Bank:
     """Twin trials: ``gait_ids`` (n,), ``x`` (n, 5) [SI], ``classes`` (n,) outcome
     classes, ``log_q`` (n,) the proposal's log density at ``x`` (a record: the surrogates
     do not weigh by it, so any campaign that covers the prior serves as a bank; 0 when
-    the bank was read from logs)."""
+    the bank was read from logs), and ``start_faces`` gait -> its start face (the
+    trials whose robot stands on a face or falls off it are pooled over its gaits; None:
+    each gait a face of its own)."""
 
     gait_ids: np.ndarray
     x: np.ndarray
     classes: np.ndarray
     log_q: np.ndarray
+    start_faces: Mapping[int, str] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.gait_ids)
@@ -85,10 +88,23 @@ class Bank:
             raise CalibrationError(f"the bank has no trial of gait {gait_id}")
         return self.x[sel], self.classes[sel], self.log_q[sel]
 
+    def start_face(self, gait_id: int) -> str:
+        """The start face of ``gait_id`` (``gait N`` where the bank names none)."""
+        faces = self.start_faces or {}
+        return faces.get(int(gait_id), f"gait {int(gait_id)}")
+
+    def from_face(self, face: str) -> tuple[np.ndarray, np.ndarray]:
+        """(x, classes) of the bank's trials of every gait that starts on ``face``."""
+        gaits = [g for g in self.gaits() if self.start_face(g) == face]
+        sel = np.isin(self.gait_ids, gaits)
+        if not sel.any():
+            raise CalibrationError(f"the bank has no trial from {face}")
+        return self.x[sel], self.classes[sel]
+
     @classmethod
     def synthetic(cls, proposal: Proposal, gaits: Sequence[int], per_gait: int,
                   outcome: Callable[[int, np.ndarray], np.ndarray],
-                  rng: np.random.Generator) -> "Bank":
+                  rng: np.random.Generator, start_faces: Mapping[int, str] | None = None) -> "Bank":
         """A bank of ``per_gait`` proposal samples per gait whose classes come from
         ``outcome(gait, x) -> classes`` (a planted model standing in for the twin)."""
         ids, xs, cs = [], [], []
@@ -98,4 +114,5 @@ class Bank:
             xs.append(x)
             cs.append(np.asarray(outcome(g, x), dtype=object))
         x = np.vstack(xs)
-        return cls(np.concatenate(ids), x, np.concatenate(cs), proposal.log_density(x))
+        return cls(np.concatenate(ids), x, np.concatenate(cs), proposal.log_density(x),
+                   start_faces)

@@ -8,7 +8,8 @@ pseudo-count per class at the gait's bank size (a class the bank never saw keeps
 probability). An experiment's log-likelihood sums its trials' log class probabilities.
 theta is drawn from the prior and weighted by that likelihood (importance sampling from
 the prior); the calibrated robustness of a gait is its surrogate success probability
-averaged the same way over the posterior's robots.
+averaged the same way, over the trials that stand on the start face (a campaign's
+counted ones), on the posterior's robots.
 """
 from __future__ import annotations
 
@@ -22,8 +23,9 @@ from scipy.stats import qmc
 from tensegrity_msgs_py.interfaces import TrialOutcome
 
 from tensegrity_eval.calibration.bank import Bank
-from tensegrity_eval.calibration.model import FIXED, HYPERPARAMETERS, TRIAL_LEVEL, CalibrationError, Prior
-from tensegrity_eval.calibration.surrogate import Surrogate
+from tensegrity_eval.calibration.model import (FIXED, HYPERPARAMETERS, INFEASIBLE, TRIAL_LEVEL,
+                                              CalibrationError, Prior)
+from tensegrity_eval.calibration.surrogate import STOOD, GaitSurrogate, Surrogate
 from tensegrity_eval.campaigns.sampling import Marginal
 
 
@@ -104,17 +106,35 @@ class Model:
     bank: Bank
     prior: Prior
     settings: CalibrationSettings = field(default_factory=CalibrationSettings)
-    surrogates: dict[int, Surrogate] = field(default_factory=dict)
+    surrogates: dict[int, GaitSurrogate] = field(default_factory=dict)
+    #: start face -> P(stands | x) (None: the bank never saw a robot fall off it)
+    standing: dict[str, Surrogate | None] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         # scrambled Sobol' points: the expectation over the trial-level values with a
         # small error at a few hundred points, the same points for every theta
         self.u = qmc.Sobol(2, seed=self.settings.seed + 1).random(self.settings.samples)
 
-    def surrogate(self, gait_id: int) -> Surrogate:
+    def standing_surrogate(self, face: str) -> Surrogate | None:
+        """P(the robot stands on ``face`` | x), from every bank trial that starts there."""
+        if face not in self.standing:
+            x, classes = self.bank.from_face(face)
+            fell = classes == INFEASIBLE
+            self.standing[face] = None if not fell.any() else Surrogate.fit(
+                x, np.where(fell, INFEASIBLE, STOOD).astype(object), seed=self.settings.seed)
+        return self.standing[face]
+
+    def surrogate(self, gait_id: int) -> GaitSurrogate:
         if gait_id not in self.surrogates:
             x, classes = self.bank.of_gait(gait_id)[:2]
-            self.surrogates[gait_id] = Surrogate.fit(x, classes, seed=self.settings.seed)
+            stood = classes != INFEASIBLE
+            if stood.sum() < 20:
+                raise CalibrationError(f"gait {gait_id}: {int(stood.sum())} of its "
+                                       f"{len(classes)} bank trials stood on its start face; "
+                                       "its classes need at least 20")
+            self.surrogates[gait_id] = GaitSurrogate(
+                self.standing_surrogate(self.bank.start_face(gait_id)),
+                Surrogate.fit(x[stood], classes[stood], seed=self.settings.seed))
         return self.surrogates[gait_id]
 
     def mean_probabilities(self, theta: np.ndarray, gait_ids: Sequence[int]) -> dict[int, np.ndarray]:
@@ -155,22 +175,36 @@ class Model:
         return total
 
     def robustness_of(self, theta: np.ndarray, gait_ids: Sequence[int]) -> np.ndarray:
-        """The success rates (M, len(gait_ids)) of each robot ``theta`` (no simulation)."""
-        success = {}
-        for g in gait_ids:
-            labels = self.surrogate(int(g)).labels
-            if TrialOutcome.SUCCESS in labels:
-                success[int(g)] = labels.index(TrialOutcome.SUCCESS)
-        parts: dict[int, list[np.ndarray]] = {g: [] for g in success}
-        for lo in range(0, len(theta), self.settings.chunk) if success else ():
+        """The success rates (M, len(gait_ids)) of each robot ``theta`` (no simulation),
+        among its trials that stand on the gait's start face (:meth:`rates_of`)."""
+        return self.rates_of(theta, gait_ids)[0]
+
+    def rates_of(self, theta: np.ndarray, gait_ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(success rate, share of trials that stand on the start face), each
+        (M, len(gait_ids)), of each robot ``theta`` (M, 7). The success rate is that of a
+        campaign -- among the counted trials, those that stood: E[P(success | x)] /
+        E[1 - P(infeasible | x)] over the robot's trial draws (a gait whose bank never
+        saw a class has it at 0)."""
+        n, cols = len(theta), [int(g) for g in gait_ids]
+        success, stands = np.zeros((n, len(cols))), np.ones((n, len(cols)))
+        index = {}
+        for i, g in enumerate(cols):
+            labels = self.surrogate(g).labels
+            k_s = labels.index(TrialOutcome.SUCCESS) if TrialOutcome.SUCCESS in labels else None
+            k_i = labels.index(INFEASIBLE) if INFEASIBLE in labels else None
+            if k_s is not None or k_i is not None:
+                index[i] = (g, k_s, k_i)
+        for lo in range(0, n, self.settings.chunk) if index else ():
             block = theta[lo:lo + self.settings.chunk]
             inner = trial_level_draws(block, self.u, self.prior.marginals)
-            for g, k in success.items():
-                parts[g].append(self.surrogate(g).probabilities_split(block[:, :len(FIXED)], inner)
-                                [..., k].mean(axis=1))
-        cols = [np.concatenate(parts[int(g)]) if int(g) in success and parts[int(g)]
-                else np.zeros(len(theta)) for g in gait_ids]
-        return np.column_stack(cols) if cols else np.zeros((len(theta), 0))
+            for i, (g, k_s, k_i) in index.items():
+                p = self.surrogate(g).probabilities_split(block[:, :len(FIXED)], inner)
+                if k_s is not None:
+                    success[lo:lo + len(block), i] = p[..., k_s].mean(axis=1)
+                if k_i is not None:
+                    stands[lo:lo + len(block), i] = 1.0 - p[..., k_i].mean(axis=1)
+        # P(success | x) <= 1 - P(infeasible | x) for every x: the ratio is a rate
+        return success / np.maximum(stands, 1e-300), stands
 
 
 def weighted_quantiles(values: np.ndarray, weights: np.ndarray, qs: Sequence[float]) -> np.ndarray:
@@ -259,21 +293,26 @@ def _normalise(log_w: np.ndarray) -> np.ndarray:
 def calibrated_robustness(model: Model, posterior: Posterior, gaits: Sequence[int] | None = None,
                           n: int = 1000, seed: int = 1) -> list[dict]:
     """Per gait: its robustness on the posterior's robots (median, credible interval and
-    mean over ``n`` resampled robots) beside the prior's (the same over ``n`` prior draws)."""
+    mean over ``n`` resampled robots) beside the prior's (the same over ``n`` prior draws),
+    and the share of trials that stand on its start face (``stands``: mean and interval;
+    ``prior_stands``)."""
     rng = np.random.default_rng(seed)
     post = posterior.resample(n, rng)
     prior = posterior.prior_thetas[:n]
     a = (1.0 - posterior.settings.interval) / 2
     rows = []
     gaits = list(gaits or model.bank.gaits())
-    rob_post, rob_prior = model.robustness_of(post, gaits), model.robustness_of(prior, gaits)
+    (rob_post, st_post), (rob_prior, st_prior) = model.rates_of(post, gaits), model.rates_of(prior, gaits)
     for i, g in enumerate(gaits):
         rp, r0 = rob_post[:, i], rob_prior[:, i]
         qp, q0 = np.quantile(rp, (a, 0.5, 1 - a)), np.quantile(r0, (a, 0.5, 1 - a))
+        qs = np.quantile(st_post[:, i], (a, 1 - a))
         rows.append({"gait_id": int(g), "median": float(qp[1]), "low": float(qp[0]),
                      "high": float(qp[2]), "mean": float(rp.mean()),
                      "prior_median": float(q0[1]), "prior_low": float(q0[0]),
-                     "prior_high": float(q0[2]), "prior_mean": float(r0.mean())})
+                     "prior_high": float(q0[2]), "prior_mean": float(r0.mean()),
+                     "stands": float(st_post[:, i].mean()), "stands_low": float(qs[0]),
+                     "stands_high": float(qs[1]), "prior_stands": float(st_prior[:, i].mean())})
     return rows
 
 

@@ -35,10 +35,19 @@ class CalibrationError(ValueError):
     """Observations, a bank or a prior the calibration cannot use."""
 
 
+#: The class of a trial whose robot could not stand on the gait's start face (the
+#: outcome ``infeasible``): it says nothing about the gait but something about the robot
+#: (a soft or weakly prestressed robot rolls off a face), so it is observed.
+INFEASIBLE = str(TrialOutcome.INFEASIBLE)
+
+
 def outcome_class(record: TrialRecord) -> str | None:
     """A trial's observation (docs/calibration.md): ``success``, ``stayed`` (a failure back
-    on its start face), ``other:<face>`` (a failure elsewhere) or ``timeout``; None for a
-    trial that says nothing about the gait (infeasible, aborted, rejected, diverged)."""
+    on its start face), ``other:<face>`` (a failure elsewhere), ``timeout`` or
+    ``infeasible`` (the robot did not stand on the start face); None for a trial that says
+    nothing about the robot (aborted, rejected, diverged)."""
+    if record.outcome == TrialOutcome.INFEASIBLE:
+        return INFEASIBLE
     if record.outcome == TrialOutcome.SUCCESS:
         return str(TrialOutcome.SUCCESS)
     if record.outcome == TrialOutcome.FAILURE:

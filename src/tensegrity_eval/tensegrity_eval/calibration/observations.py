@@ -55,8 +55,8 @@ def experiment_from_trials(trials: Sequence[LoggedTrial], library: GaitLibrary
         ids.append(t.record.gait_id)
         classes.append(c)
     if not ids:
-        raise CalibrationError("no trial says anything about its gait (every one infeasible, "
-                               "aborted, rejected or diverged)")
+        raise CalibrationError("no trial says anything about the robot (every one aborted, "
+                               "rejected or diverged)")
     return Experiment(np.array(ids), np.array(classes, dtype=object)), left_out
 
 
@@ -64,8 +64,9 @@ def bank_from_trials(trials: Sequence[LoggedTrial], library: GaitLibrary) -> Ban
     """The bank of a twin campaign's ``trials``: gait, the five sampled parameters [SI]
     and outcome class of every trial that has one."""
     ids, xs, classes = [], [], []
+    faces: dict[int, str] = {}
     for t in trials:
-        _checked_gait(t, library)
+        faces[t.record.gait_id] = _checked_gait(t, library).start_face
         c = outcome_class(t.record)
         if c is None:
             continue
@@ -79,4 +80,5 @@ def bank_from_trials(trials: Sequence[LoggedTrial], library: GaitLibrary) -> Ban
         classes.append(c)
     if not ids:
         raise CalibrationError("the bank has no trial with an outcome class")
-    return Bank(np.array(ids), np.array(xs), np.array(classes, dtype=object), np.zeros(len(ids)))
+    return Bank(np.array(ids), np.array(xs), np.array(classes, dtype=object), np.zeros(len(ids)),
+                faces)

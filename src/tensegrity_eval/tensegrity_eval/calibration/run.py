@@ -121,6 +121,11 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall, leaving)
 
 
+#: A gait's calibrated robot standing on its start face in fewer placements than this
+#: (mean share): its robustness is flagged as extrapolated in summary.md.
+RARELY_STANDS = 0.05
+
+
 def write_csv(rows: Sequence[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
@@ -159,14 +164,22 @@ def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior:
                   f"{r['high']:.4g}] | {r['prior_median']:.4g} | [{r['prior_low']:.4g}, "
                   f"{r['prior_high']:.4g}] | {r['contraction']:.2f} |")
     md += ["", "## Calibrated robustness of every gait (posterior predictive, from the bank)", "",
-           "| gait | calibrated | 90 % interval | prior | prior 90 % | trials run |", "|---|---|---|---|---|---|"]
+           "| gait | calibrated | 90 % interval | prior | prior 90 % | stands on start face "
+           "(90 %) | prior | trials run |", "|---|---|---|---|---|---|---|---|"]
     for r in rob:
         n = sum(counts.get(r["gait_id"], {}).values())
-        md.append(f"| {r['gait_id']} | {r['mean']:.2f} | [{r['low']:.2f}, {r['high']:.2f}] | "
-                  f"{r['prior_mean']:.2f} | [{r['prior_low']:.2f}, {r['prior_high']:.2f}] | {n} |")
-    md += ["", "The interval is the robot's uncertainty, not the bank surrogate's error "
-           "(docs/calibration.md: on planted truths it held the true rate 90 % of the time "
-           "within 1 pp).",
+        rare = " (rarely stands: extrapolated)" if r["stands"] < RARELY_STANDS else ""
+        md.append(f"| {r['gait_id']} | {r['mean']:.2f}{rare} | [{r['low']:.2f}, {r['high']:.2f}] | "
+                  f"{r['prior_mean']:.2f} | [{r['prior_low']:.2f}, {r['prior_high']:.2f}] | "
+                  f"{r['stands']:.2f} [{r['stands_low']:.2f}, {r['stands_high']:.2f}] | "
+                  f"{r['prior_stands']:.2f} | {n} |")
+    md += ["", "The robustness is a campaign's: the success rate of the trials that stand on "
+           "the gait's start face (its counted trials); the share that stands beside it "
+           "(an infeasible trial is an observation of the robot too). Where the robot "
+           f"stands in under {100 * RARELY_STANDS:.0f} % of its placements the rate rests on "
+           "the surrogate's extrapolation. The interval is the robot's uncertainty, not the "
+           "bank surrogate's error (docs/calibration.md: on planted truths it held the true "
+           "rate 90 % of the time within 1 pp).",
            "", "## The bank's surrogates (held-out log loss; the class frequencies' beside it)", "",
            "| gait | bank trials | classes | log loss | frequencies' |", "|---|---|---|---|---|"]
     for g in sorted(model.surrogates):

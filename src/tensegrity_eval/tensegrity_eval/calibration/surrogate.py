@@ -16,7 +16,10 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import minimize
 
-from tensegrity_eval.calibration.model import CalibrationError
+from tensegrity_eval.calibration.model import INFEASIBLE, CalibrationError
+
+#: The standing surrogate's class of a trial that stood on its start face.
+STOOD = "stood"
 
 #: L2 penalty on the weights (not the intercepts), per training trial.
 PENALTY = 1e-5
@@ -93,6 +96,53 @@ class Surrogate:
         base = float(-np.mean(np.log(freq[y[held]]))) if held.any() else float("nan")
         w = _fit(features((x - center) / scale), y, len(labels), penalty)
         return cls(labels, center, scale, w, loss, base)
+
+
+@dataclass(frozen=True)
+class GaitSurrogate:
+    """P(class | x) of one gait, ``infeasible`` among its classes: P(the robot stands on
+    the gait's start face | x) -- ``standing``, fitted on every bank trial from that
+    face, whatever its gait (standing is settled before the gait moves), None where the
+    bank never saw the robot fall off that face -- times P(class | x, it stood) --
+    ``classes``, fitted on the gait's trials that stood."""
+
+    standing: Surrogate | None
+    classes: Surrogate
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        own = self.classes.labels
+        return own if self.standing is None else tuple(sorted((*own, INFEASIBLE)))
+
+    @property
+    def held_out_log_loss(self) -> float:
+        """The class surrogate's, on held-out trials that stood."""
+        return self.classes.held_out_log_loss
+
+    @property
+    def base_log_loss(self) -> float:
+        return self.classes.base_log_loss
+
+    def _combine(self, classes: np.ndarray, standing: np.ndarray | None) -> np.ndarray:
+        if standing is None or self.standing is None:
+            return classes
+        stood = standing[..., self.standing.labels.index(STOOD)]
+        out = np.empty(classes.shape[:-1] + (len(self.labels),))
+        for j, label in enumerate(self.classes.labels):
+            out[..., self.labels.index(label)] = classes[..., j] * stood
+        out[..., self.labels.index(INFEASIBLE)] = 1.0 - stood
+        return out
+
+    def probabilities(self, x: np.ndarray) -> np.ndarray:
+        """P(class | x) (..., len(labels)) for parameters x (..., 5) [SI]."""
+        return self._combine(self.classes.probabilities(x),
+                             None if self.standing is None else self.standing.probabilities(x))
+
+    def probabilities_split(self, outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
+        """:meth:`probabilities` of x = (``outer``, ``inner``) (Surrogate.probabilities_split)."""
+        return self._combine(self.classes.probabilities_split(outer, inner),
+                             None if self.standing is None
+                             else self.standing.probabilities_split(outer, inner))
 
 
 def _log_loss(logits: np.ndarray, y: np.ndarray) -> float:
