@@ -146,24 +146,28 @@ def test_the_robustness_is_that_of_the_trials_that_stand_and_the_share_that_stan
         assert rate[0, 0] == pytest.approx(np.mean(c[stood] == "success"), abs=0.05), g
 
 
-def test_trials_that_did_not_stand_tell_how_soft_the_robot_is_for_its_slope(standing_model):
-    """Ten placements on gait 1's face that all roll off, beside ten trials of gait 2: the
-    posterior puts the robot where the planted robot falls off (a low stiffness for the
-    slope it is placed on, z_k - z_slope < -1), which gait 2's trials alone do not."""
-    rng = np.random.default_rng(11)
-    truth = _robot(-2.0)
-    c2 = _soft_robots_roll_off(2, trial_values(truth, 10, MARGINALS, rng))
-    both = Experiment(np.array([1] * 10 + [2] * 10),
-                      np.array(["infeasible"] * 10 + list(c2), dtype=object))
-    alone = Experiment(np.array([2] * 10), np.array(list(c2), dtype=object))
+def test_trials_that_did_not_stand_are_observed_and_dropping_them_biases_the_robot(standing_model):
+    """A planted robot that falls off its start face in about two thirds of its placements
+    (z_k - z_slope = -1.2; it falls off below -1). Calibrated from 10 trials of each gait
+    with its infeasible ones observed, the posterior of z_k - z_slope holds the truth
+    inside its central 90 %; with them dropped (as before) only the placements that stood
+    are seen -- a stiffer robot, the truth in the posterior's far tail."""
+    rng = np.random.default_rng(12)
+    truth = _robot(-1.2)
+    ids = np.array([1] * 10 + [2] * 10)
+    c = np.concatenate([_soft_robots_roll_off(g, trial_values(truth, 10, MARGINALS, rng))
+                        for g in (1, 2)]).astype(object)
+    stood = c != "infeasible"
+    assert 10 <= (~stood).sum() <= 16
 
-    def falls_off(post) -> float:  # posterior probability of a robot that (mostly) falls off
-        z_k = (post.thetas[:, 0] - DESIGN[0]) / STD[0]
-        z_s = (post.thetas[:, HYPERPARAMETERS.index("slope_mean")] - DESIGN[4]) / STD[4]
-        return float(post.weights @ (z_k - z_s < -1.0))
+    def cdf_at_truth(experiment: Experiment) -> float:
+        post = calibrate(standing_model, experiment)
+        d = (post.thetas[:, 0] - DESIGN[0]) / STD[0] \
+            - (post.thetas[:, HYPERPARAMETERS.index("slope_mean")] - DESIGN[4]) / STD[4]
+        return float(post.weights @ (d < -1.2))
 
-    p_both, p_alone = falls_off(calibrate(standing_model, both)), falls_off(calibrate(standing_model, alone))
-    assert p_both > 0.9 and p_alone < 0.6, (p_both, p_alone)
+    observed, dropped = cdf_at_truth(Experiment(ids, c)), cdf_at_truth(Experiment(ids[stood], c[stood]))
+    assert 0.05 < observed < 0.95 and dropped < 0.05, (observed, dropped)
 
 
 def test_a_surrogate_needs_enough_bank_trials():
@@ -297,7 +301,9 @@ def test_a_posterior_outside_its_bank_is_flagged_with_a_config_that_extends_it(t
     post = calibrate(m, experiment(truth, 60, rng))
     rows = outside(m, post, [1, 2, 3])
     assert all(r.share > OUTSIDE_LIMIT for r in rows), rows
-    assert all(max(r.by_parameter, key=r.by_parameter.get) == "actuation_factor" for r in rows)
+    # the short actuation is outside for most of them (as is the slope the narrow bank
+    # cannot place: extrapolated, the posterior's slope wanders too)
+    assert all(r.by_parameter["actuation_factor"] > 0.5 for r in rows), rows
     path = tmp_path / "extend.yaml"
     path.write_text(yaml.safe_dump(extension_config(post, [1, 2], "current")))
     cfg = load_config("robustness", path)

@@ -201,8 +201,10 @@ class Model:
                 p = self.surrogate(g).probabilities_split(block[:, :len(FIXED)], inner)
                 if k_s is not None:
                     success[lo:lo + len(block), i] = p[..., k_s].mean(axis=1)
-                if k_i is not None:
-                    stands[lo:lo + len(block), i] = 1.0 - p[..., k_i].mean(axis=1)
+                if k_i is not None:  # the classes that stood, summed (not 1 - P(infeasible):
+                    # a robot that almost never stands would lose its share to rounding)
+                    stood = np.delete(p, k_i, axis=-1).sum(axis=-1)
+                    stands[lo:lo + len(block), i] = stood.mean(axis=1)
         # P(success | x) <= 1 - P(infeasible | x) for every x: the ratio is a rate
         return success / np.maximum(stands, 1e-300), stands
 

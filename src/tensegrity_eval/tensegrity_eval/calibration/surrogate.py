@@ -21,8 +21,12 @@ from tensegrity_eval.calibration.model import INFEASIBLE, CalibrationError
 #: The standing surrogate's class of a trial that stood on its start face.
 STOOD = "stood"
 
-#: L2 penalty on the weights (not the intercepts), per training trial.
-PENALTY = 1e-5
+#: L2 penalties on the weights (not the intercepts), per training trial, tried per
+#: surrogate: the one with the least held-out log loss is used. 1e-5 fits the planted
+#: banks best (sharp linear boundaries, 1500 trials); a twin bank's gait has ~300 trials
+#: and up to 8 classes, where 1e-5 fitted the held-out quarter worse than the class
+#: frequencies (gait 1: 1.48 against 1.07).
+PENALTIES = (1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1)
 
 
 def features(z: np.ndarray) -> np.ndarray:
@@ -48,6 +52,8 @@ class Surrogate:
     weights: np.ndarray
     held_out_log_loss: float
     base_log_loss: float
+    #: the penalty chosen (the least held-out log loss of PENALTIES)
+    penalty: float = PENALTIES[0]
 
     def probabilities(self, x: np.ndarray) -> np.ndarray:
         """P(class | x) (..., n_labels) for parameters x (..., 5) [SI]."""
@@ -79,9 +85,11 @@ class Surrogate:
 
     @classmethod
     def fit(cls, x: np.ndarray, classes: Sequence[str] | np.ndarray, seed: int = 0,
-            penalty: float = PENALTY) -> "Surrogate":
+            penalties: Sequence[float] = PENALTIES) -> "Surrogate":
         """Fit on a gait's bank trials ``x`` (n, 5) and ``classes`` (n,); a quarter (at
-        random, ``seed``) is held out to measure the fit, then the fit is redone on all."""
+        random, ``seed``) is held out to choose the penalty of ``penalties`` and measure
+        the fit (so the reported loss is the chosen one's: slightly optimistic), then the
+        fit is redone on all."""
         names = np.asarray(classes, dtype=object)
         labels = tuple(sorted({str(c) for c in names}))
         if len(names) < 20:
@@ -89,13 +97,15 @@ class Surrogate:
         center, scale = x.mean(axis=0), x.std(axis=0) + 1e-12
         y = np.array([labels.index(str(c)) for c in names])
         held = np.random.default_rng(seed).random(len(y)) < 0.25
-        w_train = _fit(features((x[~held] - center) / scale), y[~held], len(labels), penalty)
+        phi_train = features((x[~held] - center) / scale)
         phi_held = features((x[held] - center) / scale)
-        loss = _log_loss(phi_held @ w_train, y[held]) if held.any() else float("nan")
+        losses = [_log_loss(phi_held @ _fit(phi_train, y[~held], len(labels), pen), y[held])
+                  if held.any() else float("nan") for pen in penalties]
+        best = int(np.nanargmin(losses)) if held.any() and len(labels) > 1 else 0
         freq = (np.bincount(y[~held], minlength=len(labels)) + 0.5) / ((~held).sum() + 0.5 * len(labels))
         base = float(-np.mean(np.log(freq[y[held]]))) if held.any() else float("nan")
-        w = _fit(features((x - center) / scale), y, len(labels), penalty)
-        return cls(labels, center, scale, w, loss, base)
+        w = _fit(features((x - center) / scale), y, len(labels), penalties[best])
+        return cls(labels, center, scale, w, float(losses[best]), base, float(penalties[best]))
 
 
 @dataclass(frozen=True)
@@ -130,7 +140,7 @@ class GaitSurrogate:
         out = np.empty(classes.shape[:-1] + (len(self.labels),))
         for j, label in enumerate(self.classes.labels):
             out[..., self.labels.index(label)] = classes[..., j] * stood
-        out[..., self.labels.index(INFEASIBLE)] = 1.0 - stood
+        out[..., self.labels.index(INFEASIBLE)] = standing[..., self.standing.labels.index(INFEASIBLE)]
         return out
 
     def probabilities(self, x: np.ndarray) -> np.ndarray:
