@@ -276,18 +276,23 @@ def _reset_while_the_robot_is_off(ros, ns: str, off_for: float, *params: str):
     client.node.create_subscription(String, I.OPERATOR_PROMPT_TOPIC, answer,
                                     I.OPERATOR_QOS.to_rclpy())
     again: list = []
+    switch_on = None
     try:
         assert client.wait_ready(30), stop_process(node)
         proc.kill()
         proc.wait(5)
         if off_for is not None:
             tcp = path.rsplit(":", 1)[1]
-            threading.Timer(off_for, lambda: again.append(
-                start_emulator("--tcp", tcp, "--reconnectable")[0])).start()
+            switch_on = threading.Timer(off_for, lambda: again.append(
+                start_emulator("--tcp", tcp, "--reconnectable")[0]))
+            switch_on.start()
         fut = client.reset_client.call_async(Trigger.Request())
         assert client.spin(fut.done, 60), f"reset did not answer: {stop_process(node)}"
         return fut.result(), prompts
     finally:
+        if switch_on is not None:  # not left to switch a robot on after the test
+            switch_on.cancel()
+            switch_on.join(30)
         client.close()
         stop_process(node)
         for p in [proc, *again]:
