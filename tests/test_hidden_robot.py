@@ -76,3 +76,38 @@ def test_the_twin_is_the_hidden_robot_and_each_placement_its_next_trial(tmp_path
         assert not np.allclose(poses[0], poses[1], atol=1e-6)
     finally:
         physics.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("factor", [0.85, 1.15])
+def test_the_twins_actuators_report_what_their_position_feedback_reads(factor):
+    """docs/parameters.md: an actuation factor is an error of the actuator's position
+    feedback. Gait 1's command (A1 to its 256 mm stroke end, A4 and A6 to 156 mm): an
+    under-delivering robot's actuators stop short and read as arrived; an over-delivering
+    one's hit their end stops early and read short of the command (200 mm + 56 / 1.15
+    for A1), so the firmware sees them stalled, as a real servo at its stop. A STOP then
+    holds every actuator where it is (the reading is the firmware's command space)."""
+    from tensegrity_hw.firmware import TwinPlant
+    from tensegrity_sim.config import SimConfig
+    from tensegrity_sim.twin import make_twin
+
+    physics = make_twin(SimConfig(start_face="TC-6", actuation_factor=factor))
+    try:
+        plant = TwinPlant(physics)
+        plant.set_targets({0: (0.256, 0.014), 3: (0.156, 0.014), 5: (0.156, 0.014)})
+        plant.advance(7.0)
+        read, true = np.array(plant.lengths()), np.array(physics.actuator_lengths())
+        commanded = np.array([56.0, 0.0, 0.0, -44.0, 0.0, -44.0]) * 1e-3
+        reached = np.clip(factor * commanded, -0.044, 0.056)  # the end stops: 156-256 mm
+        assert true - 0.2 == pytest.approx(reached, abs=5e-4)
+        assert read - 0.2 == pytest.approx(reached / factor, abs=6e-4)
+        if factor < 1:
+            assert read - 0.2 == pytest.approx(commanded, abs=6e-4)  # reads as arrived
+        else:
+            assert read[0] - 0.2 == pytest.approx(0.056 / factor, abs=6e-4)  # short: stalled
+        held = plant.lengths()
+        plant.set_targets({i: (L, 0.014) for i, L in enumerate(held)})  # STOP: hold here
+        plant.advance(2.0)
+        assert np.array(physics.actuator_lengths()) == pytest.approx(true, abs=5e-4)
+    finally:
+        physics.close()

@@ -106,8 +106,8 @@ def test_the_emulator_puts_its_twin_on_the_face_asked(tmp_path):
 def test_a_hardware_campaign_of_a_hidden_robot_runs_with_no_person(ros, tmp_path):
     """Two gaits from two start faces (TC-6 and TO-5), two repeats each, through hw_node
     and the serial link: every placement is asked on the gait's own face and answered by
-    sim_operator, every trial settles though the robot's actuators fall short of their
-    commands, and the hidden robot's fixed values never reach a log."""
+    sim_operator, every trial settles though the robot's actuators stall at their end
+    stops short of their commands, and the hidden robot's fixed values never reach a log."""
     from tensegrity_eval.calibration.model import outcome_class
     from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.logs.mcaplog import trial_files
@@ -116,7 +116,7 @@ def test_a_hardware_campaign_of_a_hidden_robot_runs_with_no_person(ros, tmp_path
     robot = tmp_path / "robot.yaml"
     robot.write_text(yaml.safe_dump({
         "tendon_stiffness": 97.531, "initial_prestress": 6.2468, "equivalent_node_mass": 0.0351,
-        "actuation_mean": 0.85, "actuation_sd": 0.05, "slope_mean": 0.05, "slope_sd": 0.01,
+        "actuation_mean": 1.15, "actuation_sd": 0.05, "slope_mean": 0.05, "slope_sd": 0.01,
         "seed": 3}))
     sock = str(tmp_path / "op.sock")
     emulator, port = start_emulator("--twin", "--physics", "mujoco", "--start-face", "TO-5",
@@ -134,9 +134,10 @@ def test_a_hardware_campaign_of_a_hidden_robot_runs_with_no_person(ros, tmp_path
         for o in outcomes:
             assert o.record.backend == "hw" and o.record.parameters == {}
             # each a trial the calibration reads (not an aborted or infeasible one, which a
-            # missed placement would make), and settled: the robot under-delivers (x 0.85),
-            # so its actuators stop short of the commanded lengths, and the firmware calls
-            # them moving for ever -- a stop short of the target is still a stop (hw_node)
+            # missed placement would make), and settled: the robot over-delivers (x 1.15),
+            # so gait 1's actuators hit their end stops before their feedback reads the
+            # command, and the firmware calls them moving for ever -- a stop short of the
+            # target is still a stop (hw_node)
             assert outcome_class(o.record) is not None, o.record.reason
             assert o.record.outcome in ("success", "failure"), o.record.reason
     finally:

@@ -12,8 +12,9 @@ ESTOP or a stall bit of an addressed actuator is set (STOP clears stall bits); N
 UNKNOWN_TYPE for frames of firmware-only types; watchdog stop 500 ms after the last host
 frame that was not NACKed, armed by the first one (WATCHDOG stays set while the actuators
 hold, until the next applied SET_TARGETS or STOP); partial frames abandoned after 50 ms of
-silence. With a ``plant`` (the PyBullet twin) the actuator lengths and the IMU come from
-physics instead of the kinematic model. ``deaf_to`` (message types) injects loss on the
+silence. With a ``plant`` (the twin) the actuator lengths and the IMU come from physics
+instead of the kinematic model: the lengths as the actuators' position feedback reads them
+(:meth:`TwinPlant.lengths`). ``deaf_to`` (message types) injects loss on the
 way in, and ``lose_first`` the loss of the first frame of a type.
 """
 from __future__ import annotations
@@ -176,6 +177,11 @@ class Firmware:
         return out
 
 
+#: Below this actuation factor the feedback model degenerates (a reading that reaches its
+#: command while the actuator does not move); the true length is reported instead.
+MIN_FACTOR = 1e-3
+
+
 class TwinPlant:
     """The PyBullet twin as the firmware's plant: real actuator dynamics and an IMU."""
 
@@ -199,7 +205,18 @@ class TwinPlant:
             self._acc -= n * step
 
     def lengths(self):
-        return tuple(float(x) for x in self.physics.actuator_lengths())
+        """What each actuator's position feedback reads [m]. The twin's actuation factor f
+        is an error of that feedback (docs/parameters.md): the servo drives its reading to
+        the command, the actuator's true deviation from 200 mm is f x the reading's. So the
+        reading is 200 mm + true deviation / f: the command once it is reached (an
+        under-delivering actuator reads as arrived), short of it at an end stop an
+        over-delivering one hit early. Commands, STOP and the watchdog's hold are in this
+        same (the firmware's) space. Before, the true lengths were reported: a robot whose
+        sensors reveal its error, and a STOP that moved an actuator with f != 1 on by f."""
+        true = np.asarray(self.physics.actuator_lengths(), dtype=float)
+        f = np.asarray(self.physics.config.actuation_factors, dtype=float)
+        safe = np.where(f > MIN_FACTOR, f, 1.0)  # f ~ 0: an actuator that never moves
+        return tuple(float(x) for x in ACTUATOR_REST_LENGTH + (true - ACTUATOR_REST_LENGTH) / safe)
 
     def accel(self):
         """Specific force in the robot frame: the body rotation from a Kabsch fit of the
