@@ -17,11 +17,12 @@ drawn from the prior (the shipped robustness config; robot i has seed ``--seed``
    ``--no-calibration`` leaves it for later, ``--recalibrate`` redoes it for every finished
    robot on another bank.
 
-Each robot's folder keeps all three (``experiment/``, ``truth/``, ``calibration/``), and a
-finished robot (its ``robot.json``) is not run again. ``--table OUT`` prints the summary:
-per hyperparameter the coverage of the hidden truth by the 90 % interval, and the mean
-absolute error of the calibrated robustness of the gaits the experiments did not run
-against their true rates, beside the prior's.
+Each robot's folder keeps all three (``experiment/``, ``truth/``, ``calibration-BANK/``
+per bank it was calibrated on), and a finished robot (its ``robot.json``) is not run
+again. ``--table OUT`` prints the summary per bank: per hyperparameter the coverage of
+the hidden truth by the 90 % interval, and the mean absolute error of the calibrated
+robustness (and of the share that stands on the start face) of the gaits the
+experiments did not run against their true rates, beside the prior's.
 """
 from __future__ import annotations
 
@@ -123,19 +124,30 @@ def true_rates(folder: Path) -> tuple[dict[int, tuple[int, int]], dict[int, tupl
             {g: (n, n + i) for g, (_, n, i) in out.items()})
 
 
+def bank_label(banks) -> str:
+    """The name a calibration is kept under: its banks' folder names."""
+    return "+".join(Path(b).name for b in banks)
+
+
 def calibrate(d: Path, result: dict, args, library: GaitLibrary) -> dict:
-    """Step 3 (see the module) into ``result``."""
-    for k in ("hyperparameters", "robustness", "trials", "refused"):
-        result.pop(k, None)
+    """Step 3 (see the module) into ``result["calibrations"][bank_label(args.bank)]``,
+    its files in ``d/calibration-LABEL``."""
+    label = bank_label(args.bank)
+    old = {k: result.pop(k) for k in ("hyperparameters", "robustness", "trials", "refused", "bank")
+           if k in result}  # a robot calibrated before calibrations were kept per bank
+    cals = result.setdefault("calibrations", {})
+    if old.get("bank"):
+        cals.setdefault(bank_label(old["bank"]) + " (before e3819ea)", old)
     if "stands" not in result:  # a robot finished before the truth's stands were kept
         result["stands"] = {str(g): v for g, v in true_rates(d / "truth")[1].items()}
     try:
-        cal = run_calibration([d / "experiment"], args.bank, d / "calibration", library,
+        cal = run_calibration([d / "experiment"], args.bank, d / f"calibration-{label}", library,
                               "current", settings=CalibrationSettings(draws=args.draws))
-        result.update(hyperparameters=cal.hyperparameters, robustness=cal.robustness,
-                      trials=cal.trials, bank=[str(b) for b in args.bank])
-    except CalibrationError as e:  # e.g. a robot that stands on no start face
-        result["refused"] = str(e)
+        cals[label] = {"hyperparameters": cal.hyperparameters, "robustness": cal.robustness,
+                       "trials": cal.trials, "bank": [str(b) for b in args.bank],
+                       "wall_s": cal.wall_s}
+    except CalibrationError as e:  # e.g. a robot whose every trial was aborted
+        cals[label] = {"refused": str(e), "bank": [str(b) for b in args.bank]}
     return result
 
 
@@ -146,8 +158,9 @@ def recalibrate(args) -> int:
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
         result = calibrate(p.parent, json.loads(p.read_text()), args, library)
         p.write_text(json.dumps(result, indent=1))
-        print(f"{p.parent.name}: recalibrated" + (f"; refused: {result['refused']}"
-                                                  if "refused" in result else ""), flush=True)
+        cal = result["calibrations"][bank_label(args.bank)]
+        print(f"{p.parent.name}: recalibrated" + (f"; refused: {cal['refused']}"
+                                                  if "refused" in cal else ""), flush=True)
     return 0
 
 
@@ -186,52 +199,57 @@ def run(args) -> int:
                   "same command again", flush=True)
             continue
         (d / "robot.json").write_text(json.dumps(result, indent=1))
-        print(f"robot {i}: {t_exp:.0f} s experiment, {t_truth:.0f} s truth"
-              + (f"; refused: {result['refused']}" if "refused" in result else ""), flush=True)
+        print(f"robot {i}: {t_exp:.0f} s experiment, {t_truth:.0f} s truth", flush=True)
     return 1 if failed else 0
 
 
 def table(out: Path) -> str:
-    """The summary of every finished robot under ``out`` (see the module)."""
+    """The summary of every finished robot under ``out``, per bank it was calibrated on
+    (see the module)."""
     done = [json.loads(p.read_text()) for p in sorted(out.glob("robot*/robot.json"))]
-    used = [r for r in done if "hyperparameters" in r]
-    lines = [f"{len(done)} robots finished, {len(used)} calibrated "
-             f"({len(done) - len(used)} refused: no trial the calibration reads)", "",
-             "| hyperparameter | 90 % coverage of the hidden truth |", "|---|---|"]
+    labels = sorted({k for r in done for k in r.get("calibrations", {})})
+    lines = [f"{len(done)} robots finished"]
+    for label in labels:
+        lines += ["", f"### Calibrated on {label}", ""] + _bank_table(done, label)
+    return "\n".join(lines)
+
+
+def _bank_table(done: list[dict], label: str) -> list[str]:
+    cals = [(r, r["calibrations"][label]) for r in done if label in r.get("calibrations", {})]
+    used = [(r, c) for r, c in cals if "hyperparameters" in c]
+    lines = [f"{len(used)} of {len(done)} robots calibrated ({len(cals) - len(used)} refused)", "",
+             "| hyperparameter | 90 % coverage of the hidden truth | mean contraction |",
+             "|---|---|---|"]
     for j, name in enumerate(HYPERPARAMETERS):
-        hits = [r["hyperparameters"][j]["low"] <= r["theta"][j] <= r["hyperparameters"][j]["high"]
-                for r in used]
-        lines.append(f"| {name} | {np.mean(hits):.2f} ({sum(hits)} of {len(hits)}) |")
-    err, err0, cov, near = [], [], [], []
-    for r in used:
-        for row in r["robustness"]:
+        hits = [c["hyperparameters"][j]["low"] <= r["theta"][j] <= c["hyperparameters"][j]["high"]
+                for r, c in used]
+        contraction = np.mean([c["hyperparameters"][j]["contraction"] for _, c in used])
+        lines.append(f"| {name} | {np.mean(hits):.2f} ({sum(hits)} of {len(hits)}) | {contraction:.2f} |")
+    err, err0, cov, near, st, st0 = [], [], [], [], [], []
+    for r, c in used:
+        for row in c["robustness"]:
             t = r["truth"].get(str(row["gait_id"]))
-            if not t or not t[1]:
-                continue
-            true = t[0] / t[1]
-            err.append(abs(row["mean"] - true))
-            err0.append(abs(row["prior_mean"] - true))
-            cov.append(row["low"] <= true <= row["high"])
-            near.append(row["low"] - 0.01 <= true <= row["high"] + 0.01)  # a true 0 or 1
-    if err:
-        lines += ["", f"gaits not run ({len(err)} robot-gait pairs with a counted truth "
-                  "trial): calibrated robustness "
-                  f"mean absolute error {100 * np.mean(err):.1f} pp, the prior's "
-                  f"{100 * np.mean(err0):.1f} pp ({np.mean(err) / np.mean(err0):.2f} x); its "
-                  f"90 % interval holds the true rate {np.mean(cov):.2f} of the time, "
-                  f"{np.mean(near):.2f} within 1 pp"]
-    st, st0 = [], []
-    for r in used:
-        for row in r["robustness"]:
+            if t and t[1]:
+                true = t[0] / t[1]
+                err.append(abs(row["mean"] - true))
+                err0.append(abs(row["prior_mean"] - true))
+                cov.append(row["low"] <= true <= row["high"])
+                near.append(row["low"] - 0.01 <= true <= row["high"] + 0.01)  # a true 0 or 1
             t = r.get("stands", {}).get(str(row["gait_id"]))
             if t and t[1] and "stands" in row:
                 st.append(abs(row["stands"] - t[0] / t[1]))
                 st0.append(abs(row["prior_stands"] - t[0] / t[1]))
+    if err:
+        lines += ["", f"gaits not run ({len(err)} robot-gait pairs with a counted truth trial): "
+                  f"calibrated robustness mean absolute error {100 * np.mean(err):.1f} pp, the "
+                  f"prior's {100 * np.mean(err0):.1f} pp ({np.mean(err) / np.mean(err0):.2f} x); "
+                  f"its 90 % interval holds the true rate {np.mean(cov):.2f} of the time, "
+                  f"{np.mean(near):.2f} within 1 pp"]
     if st:
         lines += ["", f"standing on the start face, gaits not run ({len(st)} pairs): calibrated "
                   f"share mean absolute error {100 * np.mean(st):.1f} pp, the prior's "
                   f"{100 * np.mean(st0):.1f} pp"]
-    return "\n".join(lines)
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
