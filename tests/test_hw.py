@@ -68,6 +68,45 @@ def test_imu_face_is_the_face_whose_normal_points_down():
     assert face_from_accel((0.0, 0.0, 0.0)) == "none"
 
 
+def _tilted(normal, degrees: float) -> np.ndarray:
+    """A resting reading whose gravity is ``degrees`` off the outward ``normal``."""
+    n = np.asarray(normal, dtype=float)
+    side = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    t = np.radians(degrees)
+    return -9.80665 * (np.cos(t) * n + np.sin(t) * side)
+
+
+def test_imu_face_is_named_up_to_half_the_angle_between_two_faces_normals():
+    """Adjacent faces' normals are 39.2 deg apart at the least: a reading up to 19.6 deg off
+    a face's normal is that face (a robot on an open face at a slope reads ~17 deg off),
+    beyond it none."""
+    to5 = next(f for f in robot_description().faces if f.name == "TO-5")
+    assert face_from_accel(_tilted(to5.normal, 16.6)) == "TO-5"
+    assert face_from_accel(_tilted(to5.normal, 19.0)) == "TO-5"
+    assert face_from_accel(_tilted(to5.normal, 20.5)) == "none"
+
+
+@pytest.mark.slow
+def test_the_imu_names_the_open_face_a_deformed_robot_stands_on_at_a_slope():
+    """The sim-to-sim robot 2 (MuJoCo twin, k 124 N/m, F0 7.46 N, m 56 g) stands on TO-5 at a
+    6.4 deg slope; its accelerometer reads 16.6 deg off TO-5's reference normal. The 15 deg
+    bound called that no face, and hw_node every such placement infeasible."""
+    from tensegrity_hw.firmware import TwinPlant
+    from tensegrity_sim.config import RESET_SETTLE_TIMEOUT, SimConfig
+    from tensegrity_sim.twin import make_twin
+
+    physics = make_twin(SimConfig(start_face="TO-5", slope=0.111, tendon_stiffness=124.225,
+                                  initial_prestress=7.458, equivalent_node_mass=0.056,
+                                  physics="mujoco"))
+    try:
+        physics.settle(RESET_SETTLE_TIMEOUT)
+        assert physics.observe().face == "TO-5"
+        assert face_from_accel(TwinPlant(physics).accel()) == "TO-5"
+    finally:
+        physics.close()
+
+
 # ---- over a real pty ------------------------------------------------------------------------
 def test_emulator_watchdog_over_a_pty_when_the_host_goes_silent():
     proc, path = start_emulator()

@@ -10,10 +10,26 @@ from tensegrity_msgs_py.interfaces import FACE_NONE
 from tensegrity_msgs_py.parameters import STANDARD_GRAVITY
 from tensegrity_msgs_py.robot import robot_description
 
-#: The face is reported only if gravity is within this angle of its outward normal [rad]
-#: (adjacent faces' normals are >= 37 deg apart, so 15 deg leaves no ambiguity).
-MAX_FACE_ANGLE = math.radians(15.0)
 G = STANDARD_GRAVITY
+
+
+def _max_face_angle() -> float:
+    """Half the smallest angle between two faces' outward normals [rad] (19.6 deg): a
+    reading within it of a face's normal is nearer that face than any other's."""
+    normals = np.array([f.normal for f in robot_description().faces])
+    cos = np.clip(normals @ normals.T, -1.0, 1.0)
+    np.fill_diagonal(cos, -1.0)
+    return 0.5 * math.acos(float(cos.max()))
+
+
+#: The face is reported only if gravity is within this angle of its outward normal in
+#: the reference shape [rad]. It was 15 deg. A robot resting on an open face is tilted
+#: from that normal by its own deformation plus the slope: the MuJoCo twin of the
+#: sim-to-sim robot 2 (k 124 N/m, m 56 g) stood on TO-5 at 6.4 deg with the reading 16.6
+#: deg off, so hw_node called every one of its TO-5 placements infeasible while the twin
+#: stood (tests/imu_tilt.py, docs/hardware.md). The bound is now the widest that is
+#: never ambiguous.
+MAX_FACE_ANGLE = _max_face_angle()
 
 
 def face_from_accel(accel) -> str:
