@@ -157,6 +157,12 @@ def recalibrate(args) -> int:
     library = GaitLibrary.load(default_library_path())
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
         result = calibrate(p.parent, json.loads(p.read_text()), args, library)
+        # another --recalibrate (another bank) may have written the file meanwhile: keep
+        # its calibrations, replace this bank's only
+        latest = json.loads(p.read_text())
+        kept = latest.get("calibrations", {})
+        result["calibrations"] = {**kept, **{k: v for k, v in result["calibrations"].items()
+                                             if k == bank_label(args.bank) or k not in kept}}
         p.write_text(json.dumps(result, indent=1))
         cal = result["calibrations"][bank_label(args.bank)]
         print(f"{p.parent.name}: recalibrated" + (f"; refused: {cal['refused']}"
@@ -252,6 +258,41 @@ def _bank_table(done: list[dict], label: str) -> list[str]:
     return lines
 
 
+def at_truth(args) -> str:
+    """The surrogates' robustness at each finished robot's true theta, per bank of
+    ``--bank``, beside its true rates (the truth campaign's, or the experiment's own for
+    the gaits it ran): how far the bank's surrogates are from the robot where it is,
+    whatever the inference does."""
+    from tensegrity_eval.calibration.inference import Model
+    from tensegrity_eval.calibration.observations import bank_from_trials, experiment_from_trials
+
+    library = GaitLibrary.load(default_library_path())
+    prior = Prior(load_config("robustness").marginals)
+    models = {bank_label([b]): Model(bank_from_trials(read_trials([b]), library), prior)
+              for b in args.bank}
+    gaits = [g.gait_id for g in library.gaits]
+    lines = ["| robot | gait | true rate (trials) | " + " | ".join(f"{k} surrogate" for k in models)
+             + " |", "|---|---|---|" + "---|" * len(models)]
+    for p in sorted(Path(args.out).glob("robot*/robot.json")):
+        r = json.loads(p.read_text())
+        theta = np.array(r["theta"])[None, :]
+        rates = {k: dict(zip(gaits, m.rates_of(theta, gaits)[0][0], strict=True))
+                 for k, m in models.items()}
+        own = experiment_from_trials(read_trials([p.parent / "experiment"]), library)[0].counts()
+        for g in gaits:
+            t = r["truth"].get(str(g))
+            if t and t[1]:
+                true, n = t[0] / t[1], t[1]
+            elif g in own and sum(v for c, v in own[g].items() if c != "infeasible"):
+                n = sum(v for c, v in own[g].items() if c != "infeasible")
+                true = own[g].get("success", 0) / n
+            else:
+                continue
+            lines.append(f"| {r['robot']} | {g} | {true:.2f} ({n}) | "
+                         + " | ".join(f"{rates[k][g]:.2f}" for k in models) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.sim2sim", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -270,12 +311,18 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the experiments and truths only (calibrate later: --recalibrate)")
     ap.add_argument("--recalibrate", action="store_true",
                     help="calibrate every finished robot of --out again on --bank")
+    ap.add_argument("--at-truth", action="store_true",
+                    help="print each --bank's surrogate robustness at every finished robot's "
+                         "true theta beside its true rates, and exit")
     args = ap.parse_args(argv)
     if args.table:
         print(table(Path(args.table)))
         return 0
     if not args.bank and not args.no_calibration:
         ap.error("--bank is required (a twin campaign covering the prior)")
+    if args.at_truth:
+        print(at_truth(args))
+        return 0
     return recalibrate(args) if args.recalibrate else run(args)
 
 
