@@ -175,6 +175,36 @@ def test_a_surrogate_needs_enough_bank_trials():
         Surrogate.fit(np.zeros((5, 5)), ["success"] * 5)
 
 
+def _power_law_outcome(x: np.ndarray) -> np.ndarray:
+    """Rolls when the prestress exceeds c sqrt(k m), else ends on TC-2: a power law of k,
+    F0 and m -- a plane in their logs, which a quadratic in the raw values bends around."""
+    return np.where(x[:, 1] > 0.45 * np.sqrt(x[:, 0] * x[:, 2]), "success", "other:TC-2")
+
+
+def test_a_surrogate_sees_stiffness_prestress_and_mass_by_their_log_where_a_power_law_decides():
+    rng = np.random.default_rng(7)
+    x = Proposal.covering(MARGINALS).sample(1200, rng)
+    chosen = Surrogate.fit(x, _power_law_outcome(x))
+    raw = Surrogate.fit(x, _power_law_outcome(x), coordinate_sets=((),))
+    assert chosen.log_columns == (0, 1, 2)
+    assert chosen.held_out_log_loss < 0.7 * raw.held_out_log_loss, (
+        chosen.held_out_log_loss, raw.held_out_log_loss)
+    fresh = Proposal.covering(MARGINALS).sample(2000, rng)
+    truth = _power_law_outcome(fresh) == "success"
+    k = chosen.labels.index("success")
+    assert np.mean((chosen.probabilities(fresh)[:, k] > 0.5) == truth) > 0.97
+
+
+def test_a_surrogate_gives_a_robot_and_its_trials_the_probabilities_of_their_parameters():
+    rng = np.random.default_rng(8)
+    x = Proposal.covering(MARGINALS).sample(600, rng)
+    sur = Surrogate.fit(x, _power_law_outcome(x))
+    outer, inner = x[:4, :3], x[4:16, 3:].reshape(4, 3, 2)
+    whole = np.concatenate([np.repeat(outer[:, None], 3, axis=1), inner], axis=-1)
+    np.testing.assert_allclose(sur.probabilities_split(outer, inner), sur.probabilities(whole),
+                               atol=1e-12)
+
+
 # ---- reading trials: an experiment never reads the sampled parameters -------------------------
 def _logged(gait, outcome, final, parameters, trial_id="g01-s000", start=None):
     from tensegrity_eval.campaigns.plans import LoggedTrial

@@ -28,6 +28,29 @@ STOOD = "stood"
 #: frequencies (gait 1: 1.48 against 1.07).
 PENALTIES = (1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1)
 
+#: The parameters (columns of x, PARAMETER_NAMES order) a surrogate may see by their log:
+#: k, F0 and m. A power law of them (sqrt(k / m), F0 / sqrt(k m), ...) is a plane in the
+#: logs that a quadratic in the raw values only bends around (a ratio or a product it
+#: fits either way), and the logs spread out the small values where slack tendons and
+#: light nodes change the outcome fast. Actuation and slope stay raw. Which coordinates
+#: a surrogate uses is chosen by held-out loss (COORDINATE_SETS; docs/calibration.md).
+LOG_COLUMNS = (0, 1, 2)
+
+#: The coordinates a surrogate's fit chooses from by held-out log loss, with the penalty:
+#: the raw parameters, or k, F0 and m by their log.
+COORDINATE_SETS: tuple[tuple[int, ...], ...] = ((), LOG_COLUMNS)
+
+
+def coordinates(x: np.ndarray, log_columns: Sequence[int] = LOG_COLUMNS, start: int = 0) -> np.ndarray:
+    """The surrogate's coordinates of parameters ``x`` (..., d) [SI] whose first column is
+    parameter ``start``: the log of ``log_columns``, the rest as they are."""
+    cols = [c - start for c in log_columns if 0 <= c - start < x.shape[-1]]
+    if not cols:
+        return x
+    out = np.array(x, dtype=float, copy=True)
+    out[..., cols] = np.log(np.maximum(out[..., cols], 1e-12))
+    return out
+
 
 def features(z: np.ndarray) -> np.ndarray:
     """Quadratic features of standardised parameters z (..., d): 1, z, and z_i z_j (i <= j)."""
@@ -54,10 +77,13 @@ class Surrogate:
     base_log_loss: float
     #: the penalty chosen (the least held-out log loss of PENALTIES)
     penalty: float = PENALTIES[0]
+    #: the columns of x seen by their log (:func:`coordinates`); center and scale are
+    #: those of the coordinates
+    log_columns: tuple[int, ...] = LOG_COLUMNS
 
     def probabilities(self, x: np.ndarray) -> np.ndarray:
         """P(class | x) (..., n_labels) for parameters x (..., 5) [SI]."""
-        logits = features((x - self.center) / self.scale) @ self.weights
+        logits = features((coordinates(x, self.log_columns) - self.center) / self.scale) @ self.weights
         logits -= logits.max(axis=-1, keepdims=True)
         p = np.exp(logits)
         return p / p.sum(axis=-1, keepdims=True)
@@ -68,8 +94,8 @@ class Surrogate:
         rounding), with the features of the outer part summed once per m instead of once
         per (m, s) -- a robot's fixed values and its trials' actuation and slope."""
         d1, d = outer.shape[-1], len(self.center)
-        zo = (outer - self.center[:d1]) / self.scale[:d1]
-        zi = (inner - self.center[d1:]) / self.scale[d1:]
+        zo = (coordinates(outer, self.log_columns) - self.center[:d1]) / self.scale[:d1]
+        zi = (coordinates(inner, self.log_columns, start=d1) - self.center[d1:]) / self.scale[d1:]
         w = self.weights
         iu = np.triu_indices(d)
         q = np.zeros((d, d, w.shape[1]))
@@ -85,27 +111,43 @@ class Surrogate:
 
     @classmethod
     def fit(cls, x: np.ndarray, classes: Sequence[str] | np.ndarray, seed: int = 0,
-            penalties: Sequence[float] = PENALTIES) -> "Surrogate":
+            penalties: Sequence[float] = PENALTIES,
+            coordinate_sets: Sequence[Sequence[int]] = COORDINATE_SETS) -> "Surrogate":
         """Fit on a gait's bank trials ``x`` (n, 5) and ``classes`` (n,); a quarter (at
-        random, ``seed``) is held out to choose the penalty of ``penalties`` and measure
-        the fit (so the reported loss is the chosen one's: slightly optimistic), then the
-        fit is redone on all."""
+        random, ``seed``) is held out to choose the coordinates (the log columns of
+        ``coordinate_sets``) and the penalty of ``penalties`` and measure the fit (so the
+        reported loss is the chosen one's: slightly optimistic), then the fit is redone on
+        all."""
         names = np.asarray(classes, dtype=object)
         labels = tuple(sorted({str(c) for c in names}))
         if len(names) < 20:
             raise CalibrationError(f"a surrogate needs at least 20 bank trials, got {len(names)}")
-        center, scale = x.mean(axis=0), x.std(axis=0) + 1e-12
         y = np.array([labels.index(str(c)) for c in names])
         held = np.random.default_rng(seed).random(len(y)) < 0.25
-        phi_train = features((x[~held] - center) / scale)
-        phi_held = features((x[held] - center) / scale)
-        losses = [_log_loss(phi_held @ _fit(phi_train, y[~held], len(labels), pen), y[held])
-                  if held.any() else float("nan") for pen in penalties]
-        best = int(np.nanargmin(losses)) if held.any() and len(labels) > 1 else 0
         freq = (np.bincount(y[~held], minlength=len(labels)) + 0.5) / ((~held).sum() + 0.5 * len(labels))
         base = float(-np.mean(np.log(freq[y[held]]))) if held.any() else float("nan")
-        w = _fit(features((x - center) / scale), y, len(labels), penalties[best])
-        return cls(labels, center, scale, w, float(losses[best]), base, float(penalties[best]))
+        candidates = [(tuple(int(c) for c in cols), pen) for cols in coordinate_sets for pen in penalties]
+        if not held.any() or len(labels) == 1:
+            candidates, losses = candidates[:1], [float("nan")]
+        else:
+            losses = []
+            for cols, pen in candidates:
+                z, center, scale = _standardised(x, cols)
+                losses.append(_log_loss(features(z[held]) @ _fit(features(z[~held]), y[~held],
+                                                                len(labels), pen), y[held]))
+        best = int(np.nanargmin(losses)) if np.isfinite(losses).any() else 0
+        cols, pen = candidates[best]
+        z, center, scale = _standardised(x, cols)
+        w = _fit(features(z), y, len(labels), pen)
+        return cls(labels, center, scale, w, float(losses[best]), base, float(pen), cols)
+
+
+def _standardised(x: np.ndarray, log_columns: tuple[int, ...]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The coordinates of ``x`` standardised, with their center and scale."""
+    c = coordinates(x, log_columns)
+    center, scale = c.mean(axis=0), c.std(axis=0) + 1e-12
+    return (c - center) / scale, center, scale
 
 
 @dataclass(frozen=True)
