@@ -15,7 +15,11 @@ drawn from the prior (the shipped robustness config; robot i has seed ``--seed``
 3. ``tensegrity-eval calibrate`` of the experiment on ``--bank`` (a twin bank, of any
    engine: PyBullet for the cross-engine check, the robot's engine for the same-engine one);
    ``--no-calibration`` leaves it for later, ``--recalibrate`` redoes it for every finished
-   robot on another bank.
+   robot on another bank;
+4. with ``--recalibrate --local N``, the second round a lab can run with no robot time:
+   ``calibrated.yaml`` of step 3 run as a campaign, N samples of every gait on
+   ``--local-physics`` (a local bank over the posterior, ``local-BANK/``), and the
+   calibration on ``--bank`` plus that local bank (``calibration-BANK+local-BANK/``).
 
 Each robot's folder keeps all three (``experiment/``, ``truth/``, ``calibration-BANK/``
 per bank it was calibrated on), and a finished robot (its ``robot.json``) is not run
@@ -129,10 +133,11 @@ def bank_label(banks) -> str:
     return "+".join(Path(b).name for b in banks)
 
 
-def calibrate(d: Path, result: dict, args, library: GaitLibrary) -> dict:
-    """Step 3 (see the module) into ``result["calibrations"][bank_label(args.bank)]``,
-    its files in ``d/calibration-LABEL``."""
-    label = bank_label(args.bank)
+def calibrate(d: Path, result: dict, args, library: GaitLibrary, banks=None) -> dict:
+    """Step 3 (see the module) on ``banks`` (default ``--bank``) into
+    ``result["calibrations"][bank_label(banks)]``, its files in ``d/calibration-LABEL``."""
+    banks = list(banks or args.bank)
+    label = bank_label(banks)
     old = {k: result.pop(k) for k in ("hyperparameters", "robustness", "trials", "refused", "bank")
            if k in result}  # a robot calibrated before calibrations were kept per bank
     cals = result.setdefault("calibrations", {})
@@ -141,33 +146,68 @@ def calibrate(d: Path, result: dict, args, library: GaitLibrary) -> dict:
     if "stands" not in result:  # a robot finished before the truth's stands were kept
         result["stands"] = {str(g): v for g, v in true_rates(d / "truth")[1].items()}
     try:
-        cal = run_calibration([d / "experiment"], args.bank, d / f"calibration-{label}", library,
+        cal = run_calibration([d / "experiment"], banks, d / f"calibration-{label}", library,
                               "current", settings=CalibrationSettings(draws=args.draws))
         cals[label] = {"hyperparameters": cal.hyperparameters, "robustness": cal.robustness,
-                       "trials": cal.trials, "bank": [str(b) for b in args.bank],
+                       "trials": cal.trials, "bank": [str(b) for b in banks],
                        "wall_s": cal.wall_s}
     except CalibrationError as e:  # e.g. a robot whose every trial was aborted
-        cals[label] = {"refused": str(e), "bank": [str(b) for b in args.bank]}
+        cals[label] = {"refused": str(e), "bank": [str(b) for b in banks]}
     return result
+
+
+def local_round(d: Path, i: int, result: dict, args, library: GaitLibrary) -> dict:
+    """Step 4, the second round (see the module): a local bank over the posterior of the
+    calibration on ``--bank`` -- its ``calibrated.yaml`` run as a campaign, ``--local``
+    samples of every gait on ``--local-physics`` into ``d/local-LABEL`` (resumed if cut
+    off) -- then the calibration on ``--bank`` and that bank together."""
+    first = bank_label(args.bank)
+    config = d / f"calibration-{first}" / "calibrated.yaml"
+    if not config.exists():
+        raise CalibrationError(f"{d.name}: no calibration on {first} to go local from")
+    local = d / f"local-{first}"
+    if not (local / "results.csv").exists():
+        t0 = time.perf_counter()
+        rc = subprocess.call([sys.executable, "-m", "tensegrity_eval.cli", "campaign",
+                              "robustness", "--config", str(config), "--samples", str(args.local),
+                              "--seed", str(args.seed + 1000 + i), "--physics", args.local_physics,
+                              "--executor", "local", "--workers", str(args.workers),
+                              "--no-progress", "--out", str(local)], stdout=subprocess.DEVNULL)
+        if rc:
+            raise CalibrationError(f"{d.name}: the local bank's campaign exited {rc}")
+        result.setdefault("local_s", {})[first] = time.perf_counter() - t0
+    return calibrate(d, result, args, library, [*args.bank, local])
 
 
 def recalibrate(args) -> int:
     """Step 3 again, on ``--bank``, for every finished robot (the experiments and truths
     kept)."""
     library = GaitLibrary.load(default_library_path())
+    failed = 0
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
-        result = calibrate(p.parent, json.loads(p.read_text()), args, library)
+        result = json.loads(p.read_text())
+        if args.local:
+            try:
+                result = local_round(p.parent, int(result["robot"]), result, args, library)
+            except CalibrationError as e:
+                print(f"{p.parent.name}: {e}", flush=True)
+                failed += 1
+                continue
+            label = bank_label([*args.bank, p.parent / f"local-{bank_label(args.bank)}"])
+        else:
+            result = calibrate(p.parent, result, args, library)
+            label = bank_label(args.bank)
         # another --recalibrate (another bank) may have written the file meanwhile: keep
         # its calibrations, replace this bank's only
         latest = json.loads(p.read_text())
         kept = latest.get("calibrations", {})
         result["calibrations"] = {**kept, **{k: v for k, v in result["calibrations"].items()
-                                             if k == bank_label(args.bank) or k not in kept}}
+                                             if k == label or k not in kept}}
         p.write_text(json.dumps(result, indent=1))
-        cal = result["calibrations"][bank_label(args.bank)]
-        print(f"{p.parent.name}: recalibrated" + (f"; refused: {cal['refused']}"
-                                                  if "refused" in cal else ""), flush=True)
-    return 0
+        cal = result["calibrations"][label]
+        print(f"{p.parent.name}: recalibrated on {label}"
+              + (f"; refused: {cal['refused']}" if "refused" in cal else ""), flush=True)
+    return 1 if failed else 0
 
 
 def run(args) -> int:
@@ -271,6 +311,7 @@ def at_truth(args) -> str:
     models = {bank_label([b]): Model(bank_from_trials(read_trials([b]), library), prior)
               for b in args.bank}
     gaits = [g.gait_id for g in library.gaits]
+    errors: dict[str, list[float]] = {}
     lines = ["| robot | gait | true rate (trials) | " + " | ".join(f"{k} surrogate" for k in models)
              + " |", "|---|---|---|" + "---|" * len(models)]
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
@@ -290,6 +331,10 @@ def at_truth(args) -> str:
                 continue
             lines.append(f"| {r['robot']} | {g} | {true:.2f} ({n}) | "
                          + " | ".join(f"{rates[k][g]:.2f}" for k in models) + " |")
+            for k in models:
+                errors.setdefault(k, []).append(abs(rates[k][g] - true))
+    lines += [""] + [f"{k}: mean absolute error at the true theta {np.mean(e):.3f} over "
+                     f"{len(e)} (robot, gait) cells" for k, e in errors.items()]
     return "\n".join(lines)
 
 
@@ -311,6 +356,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the experiments and truths only (calibrate later: --recalibrate)")
     ap.add_argument("--recalibrate", action="store_true",
                     help="calibrate every finished robot of --out again on --bank")
+    ap.add_argument("--local", type=int, default=0, metavar="N",
+                    help="with --recalibrate: the second round -- a local bank of N samples "
+                         "per gait over each robot's posterior on --bank, then the "
+                         "calibration on both")
+    ap.add_argument("--local-physics", default="pybullet",
+                    help="the local bank's engine (that of --bank)")
     ap.add_argument("--at-truth", action="store_true",
                     help="print each --bank's surrogate robustness at every finished robot's "
                          "true theta beside its true rates, and exit")
