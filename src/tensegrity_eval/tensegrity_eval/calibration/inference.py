@@ -42,6 +42,8 @@ class CalibrationSettings:
         interval: the credible interval's probability.
         chunk: thetas per block.
         seed: of the prior draws and the common random draws.
+        replicates: bootstrap replicates of the surrogates the calibrated robustness
+            is averaged over (the surrogates' own error in its interval; 0: none).
     """
 
     draws: int = 20000
@@ -50,6 +52,7 @@ class CalibrationSettings:
     interval: float = 0.90
     chunk: int = 2000
     seed: int = 0
+    replicates: int = 8
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,10 @@ class Model:
     surrogates: dict[int, GaitSurrogate] = field(default_factory=dict)
     #: start face -> P(stands | x) (None: the bank never saw a robot fall off it)
     standing: dict[str, Surrogate | None] = field(default_factory=dict)
+    #: the model whose surrogates' coordinates and penalties this one's reuse (a
+    #: bootstrap replicate's; None: each surrogate chooses its own)
+    template: "Model | None" = None
+    _replicates: list["Model"] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         # scrambled Sobol' points: the expectation over the trial-level values with a
@@ -120,8 +127,10 @@ class Model:
         if face not in self.standing:
             x, classes = self.bank.from_face(face)
             fell = classes == INFEASIBLE
+            like = self.template.standing_surrogate(face) if self.template else None
             self.standing[face] = None if not fell.any() else Surrogate.fit(
-                x, np.where(fell, INFEASIBLE, STOOD).astype(object), seed=self.settings.seed)
+                x, np.where(fell, INFEASIBLE, STOOD).astype(object), seed=self.settings.seed,
+                **_choices_of(like))
         return self.standing[face]
 
     def surrogate(self, gait_id: int) -> GaitSurrogate:
@@ -132,10 +141,44 @@ class Model:
                 raise CalibrationError(f"gait {gait_id}: {int(stood.sum())} of its "
                                        f"{len(classes)} bank trials stood on its start face; "
                                        "its classes need at least 20")
+            like = self.template.surrogate(gait_id).classes if self.template else None
             self.surrogates[gait_id] = GaitSurrogate(
                 self.standing_surrogate(self.bank.start_face(gait_id)),
-                Surrogate.fit(x[stood], classes[stood], seed=self.settings.seed))
+                Surrogate.fit(x[stood], classes[stood], seed=self.settings.seed,
+                              **_choices_of(like)))
         return self.surrogates[gait_id]
+
+    def replicates(self) -> list["Model"]:
+        """``settings.replicates`` bootstrap replicates (made once): each a model on a
+        resample of the bank -- every gait's trials drawn with replacement, as many as it
+        has -- whose surrogates keep this model's coordinates and penalties. Their spread
+        at a theta is the surrogates' own error there: wide where few bank trials lie
+        near it (docs/calibration.md, "The surrogates' error")."""
+        if self.template is not None:
+            raise CalibrationError("a bootstrap replicate has no replicates of its own")
+        while len(self._replicates) < self.settings.replicates:
+            rng = np.random.default_rng([self.settings.seed, 7, len(self._replicates)])
+            rows = np.concatenate([rng.choice(np.flatnonzero(self.bank.gait_ids == g),
+                                              size=int(np.sum(self.bank.gait_ids == g)))
+                                   for g in self.bank.gaits()])
+            b = self.bank
+            self._replicates.append(Model(
+                Bank(b.gait_ids[rows], b.x[rows], b.classes[rows], b.log_q[rows], b.start_faces),
+                self.prior, self.settings, template=self))
+        return self._replicates[:self.settings.replicates]
+
+    def replicated_rates(self, theta: np.ndarray, gait_ids: Sequence[int]
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`rates_of` with the surrogates' error: robot i by replicate i mod R (its
+        draws dealt out among the replicates), or by this model where there are none."""
+        reps = self.replicates() if self.settings.replicates else [self]
+        success = np.empty((len(theta), len(gait_ids)))
+        stands = np.empty_like(success)
+        for r, m in enumerate(reps):
+            rows = np.arange(r, len(theta), len(reps))
+            if len(rows):
+                success[rows], stands[rows] = m.rates_of(theta[rows], gait_ids)
+        return success, stands
 
     def mean_probabilities(self, theta: np.ndarray, gait_ids: Sequence[int]) -> dict[int, np.ndarray]:
         """Each gait's surrogate class probabilities (M, its surrogate's labels) averaged
@@ -207,6 +250,12 @@ class Model:
                     stands[lo:lo + len(block), i] = stood.mean(axis=1)
         # P(success | x) <= 1 - P(infeasible | x) for every x: the ratio is a rate
         return success / np.maximum(stands, 1e-300), stands
+
+
+def _choices_of(like: Surrogate | None) -> dict:
+    """Surrogate.fit's keywords that fix its coordinates and penalty to ``like``'s."""
+    return {} if like is None else {"coordinate_sets": (like.log_columns,),
+                                    "penalties": (like.penalty,)}
 
 
 def weighted_quantiles(values: np.ndarray, weights: np.ndarray, qs: Sequence[float]) -> np.ndarray:
@@ -293,18 +342,22 @@ def _normalise(log_w: np.ndarray) -> np.ndarray:
 
 
 def calibrated_robustness(model: Model, posterior: Posterior, gaits: Sequence[int] | None = None,
-                          n: int = 1000, seed: int = 1) -> list[dict]:
+                          n: int = 1000, seed: int = 1, replicated: bool = True) -> list[dict]:
     """Per gait: its robustness on the posterior's robots (median, credible interval and
     mean over ``n`` resampled robots) beside the prior's (the same over ``n`` prior draws),
     and the share of trials that stand on its start face (``stands``: mean and interval;
-    ``prior_stands``)."""
+    ``prior_stands``). Each robot's rates come from one of the model's bootstrap
+    replicates in turn (:meth:`Model.replicated_rates`), so the intervals carry the
+    surrogates' error beside the robot's uncertainty; ``replicated=False``: the model's
+    own surrogates only (a world whose truth is those surrogates, as the SBC's)."""
     rng = np.random.default_rng(seed)
     post = posterior.resample(n, rng)
     prior = posterior.prior_thetas[:n]
     a = (1.0 - posterior.settings.interval) / 2
     rows = []
     gaits = list(gaits or model.bank.gaits())
-    (rob_post, st_post), (rob_prior, st_prior) = model.rates_of(post, gaits), model.rates_of(prior, gaits)
+    rates = model.replicated_rates if replicated else model.rates_of
+    (rob_post, st_post), (rob_prior, st_prior) = rates(post, gaits), rates(prior, gaits)
     for i, g in enumerate(gaits):
         rp, r0 = rob_post[:, i], rob_prior[:, i]
         qp, q0 = np.quantile(rp, (a, 0.5, 1 - a)), np.quantile(r0, (a, 0.5, 1 - a))

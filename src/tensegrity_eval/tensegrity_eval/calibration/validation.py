@@ -122,7 +122,7 @@ def check_robot(model: Model, truth: np.ndarray, gaits: Sequence[int], repeats: 
     true = dict(zip(unseen, model.robustness_of(truth[None, :], unseen)[0], strict=True))
     preds = {r["gait_id"]: (float(true[r["gait_id"]]), r["mean"], r["low"], r["high"], r["prior_mean"])
              for r in calibrated_robustness(model, post, unseen, n=predictive,
-                                            seed=int(rng.integers(2**31)))}
+                                            seed=int(rng.integers(2**31)), replicated=False)}
     return RobotCheck(truth, posterior_cdf(post, truth), covered, contraction, post.ess, preds)
 
 
