@@ -254,12 +254,16 @@ def calibrate_benchmark() -> str:
     t1 = time.perf_counter()
     post = calibrate(model, experiment(truth, 10, rng))
     t_post = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    model.replicates()
+    t_rep = time.perf_counter() - t2
     calibrated_robustness(model, post)
     t_all = time.perf_counter() - t0
     return (f"calibrate_s: {t_all:.1f}  (one core; 30 trials of 3 gaits, a planted bank of 6 "
             f"gaits x 1500 trials: surrogates {t_fit:.1f} s, posterior {t_post:.1f} s "
-            f"(20000 draws, effective {post.ess:.0f}), every gait's robustness the rest; "
-            "goal <= 60 s, issue 35)")
+            f"(20000 draws, effective {post.ess:.0f}), {model.settings.replicates} bootstrap "
+            f"replicates {t_rep:.1f} s, every gait's robustness the rest; goal <= 60 s, "
+            "issue 35)")
 
 
 def main(argv: list[str] | None = None) -> int:

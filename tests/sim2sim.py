@@ -302,7 +302,8 @@ def at_truth(args) -> str:
     """The surrogates' robustness at each finished robot's true theta, per bank of
     ``--bank``, beside its true rates (the truth campaign's, or the experiment's own for
     the gaits it ran): how far the bank's surrogates are from the robot where it is,
-    whatever the inference does."""
+    whatever the inference does; and the range of the surrogates' bootstrap replicates
+    there (their error term, docs/calibration.md)."""
     from tensegrity_eval.calibration.inference import Model
     from tensegrity_eval.calibration.observations import bank_from_trials, experiment_from_trials
 
@@ -312,15 +313,19 @@ def at_truth(args) -> str:
               for b in args.bank}
     gaits = [g.gait_id for g in library.gaits]
     errors: dict[str, list[float]] = {}
-    lines = ["| robot | gait | true rate (trials) | " + " | ".join(f"{k} surrogate" for k in models)
-             + " |", "|---|---|---|" + "---|" * len(models)]
+    spans: dict[str, list[bool]] = {}
+    lines = ["| robot | gait | true rate (trials) | "
+             + " | ".join(f"{k} surrogate (its replicates' range)" for k in models) + " |",
+             "|---|---|---|" + "---|" * len(models)]
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
         r = json.loads(p.read_text())
         theta = np.array(r["theta"])[None, :]
         rates = {k: dict(zip(gaits, m.rates_of(theta, gaits)[0][0], strict=True))
                  for k, m in models.items()}
+        reps = {k: np.array([rep.rates_of(theta, gaits)[0][0] for rep in m.replicates()])
+                for k, m in models.items()}
         own = experiment_from_trials(read_trials([p.parent / "experiment"]), library)[0].counts()
-        for g in gaits:
+        for j, g in enumerate(gaits):
             t = r["truth"].get(str(g))
             if t and t[1]:
                 true, n = t[0] / t[1], t[1]
@@ -329,12 +334,16 @@ def at_truth(args) -> str:
                 true = own[g].get("success", 0) / n
             else:
                 continue
-            lines.append(f"| {r['robot']} | {g} | {true:.2f} ({n}) | "
-                         + " | ".join(f"{rates[k][g]:.2f}" for k in models) + " |")
+            lines.append(f"| {r['robot']} | {g} | {true:.2f} ({n}) | " + " | ".join(
+                f"{rates[k][g]:.2f} ({reps[k][:, j].min():.2f}-{reps[k][:, j].max():.2f})"
+                for k in models) + " |")
             for k in models:
                 errors.setdefault(k, []).append(abs(rates[k][g] - true))
+                spans.setdefault(k, []).append(
+                    reps[k][:, j].min() - 0.01 <= true <= reps[k][:, j].max() + 0.01)
     lines += [""] + [f"{k}: mean absolute error at the true theta {np.mean(e):.3f} over "
-                     f"{len(e)} (robot, gait) cells" for k, e in errors.items()]
+                     f"{len(e)} (robot, gait) cells; the replicates' range holds the true rate "
+                     f"(within 1 pp) in {np.mean(spans[k]):.2f} of them" for k, e in errors.items()]
     return "\n".join(lines)
 
 
