@@ -119,6 +119,8 @@ def check_robot(model: Model, truth: np.ndarray, gaits: Sequence[int], repeats: 
     covered = np.array([r["low"] <= truth[j] <= r["high"] for j, r in enumerate(rows)])
     contraction = np.array([r["contraction"] for r in rows])
     unseen = [g for g in model.bank.gaits() if g not in set(gaits)]
+    # the check's world: the model's own surrogates are the truth, so its predictions
+    # carry no surrogate error (no bootstrap replicates)
     true = dict(zip(unseen, model.robustness_of(truth[None, :], unseen)[0], strict=True))
     preds = {r["gait_id"]: (float(true[r["gait_id"]]), r["mean"], r["low"], r["high"], r["prior_mean"])
              for r in calibrated_robustness(model, post, unseen, n=predictive,
