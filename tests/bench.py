@@ -255,7 +255,9 @@ def calibrate_benchmark() -> str:
     post = calibrate(model, experiment(truth, 10, rng))
     t_post = time.perf_counter() - t1
     t2 = time.perf_counter()
-    model.replicates()
+    for rep in model.replicates():
+        for g in GAITS:
+            rep.surrogate(g)
     t_rep = time.perf_counter() - t2
     calibrated_robustness(model, post)
     t_all = time.perf_counter() - t0

@@ -195,6 +195,23 @@ def test_a_surrogate_sees_stiffness_prestress_and_mass_by_their_log_where_a_powe
     assert np.mean((chosen.probabilities(fresh)[:, k] > 0.5) == truth) > 0.97
 
 
+def test_the_surrogates_replicates_spread_where_the_bank_is_thin_and_keep_the_fits_choices():
+    rng = np.random.default_rng(9)
+    thetas = Prior(MARGINALS).sample(200, rng)
+    spread = {}
+    for per_gait in (100, 1500):
+        bank = Bank.synthetic(Proposal.covering(MARGINALS), [1], per_gait, planted, rng)
+        model = Model(bank, Prior(MARGINALS), CalibrationSettings(samples=64, replicates=6))
+        reps = model.replicates()
+        assert len(reps) == 6
+        full = model.surrogate(1).classes
+        assert all(r.surrogate(1).classes.log_columns == full.log_columns
+                   and r.surrogate(1).classes.penalty == full.penalty for r in reps)
+        rates = np.array([r.rates_of(thetas, [1])[0][:, 0] for r in reps])
+        spread[per_gait] = float(rates.std(axis=0).mean())
+    assert spread[100] > 2 * spread[1500], spread
+
+
 def test_a_surrogate_gives_a_robot_and_its_trials_the_probabilities_of_their_parameters():
     rng = np.random.default_rng(8)
     x = Proposal.covering(MARGINALS).sample(600, rng)

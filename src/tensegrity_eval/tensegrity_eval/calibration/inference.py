@@ -137,6 +137,10 @@ class Model:
         if gait_id not in self.surrogates:
             x, classes = self.bank.of_gait(gait_id)[:2]
             stood = classes != INFEASIBLE
+            if stood.sum() < 20 and self.template is not None:
+                # a resample that drew too few of the trials that stood: the full fit's
+                self.surrogates[gait_id] = self.template.surrogate(gait_id)
+                return self.surrogates[gait_id]
             if stood.sum() < 20:
                 raise CalibrationError(f"gait {gait_id}: {int(stood.sum())} of its "
                                        f"{len(classes)} bank trials stood on its start face; "
@@ -255,7 +259,7 @@ class Model:
 def _choices_of(like: Surrogate | None) -> dict:
     """Surrogate.fit's keywords that fix its coordinates and penalty to ``like``'s."""
     return {} if like is None else {"coordinate_sets": (like.log_columns,),
-                                    "penalties": (like.penalty,)}
+                                    "penalties": (like.penalty,), "score": False}
 
 
 def weighted_quantiles(values: np.ndarray, weights: np.ndarray, qs: Sequence[float]) -> np.ndarray:

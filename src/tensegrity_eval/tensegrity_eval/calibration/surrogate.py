@@ -112,12 +112,14 @@ class Surrogate:
     @classmethod
     def fit(cls, x: np.ndarray, classes: Sequence[str] | np.ndarray, seed: int = 0,
             penalties: Sequence[float] = PENALTIES,
-            coordinate_sets: Sequence[Sequence[int]] = COORDINATE_SETS) -> "Surrogate":
+            coordinate_sets: Sequence[Sequence[int]] = COORDINATE_SETS,
+            score: bool = True) -> "Surrogate":
         """Fit on a gait's bank trials ``x`` (n, 5) and ``classes`` (n,); a quarter (at
         random, ``seed``) is held out to choose the coordinates (the log columns of
         ``coordinate_sets``) and the penalty of ``penalties`` and measure the fit (so the
         reported loss is the chosen one's: slightly optimistic), then the fit is redone on
-        all."""
+        all. ``score=False`` with a single candidate skips the held-out fit (its loss is
+        then NaN): a bootstrap replicate's, whose choice is made."""
         names = np.asarray(classes, dtype=object)
         labels = tuple(sorted({str(c) for c in names}))
         if len(names) < 20:
@@ -127,7 +129,7 @@ class Surrogate:
         freq = (np.bincount(y[~held], minlength=len(labels)) + 0.5) / ((~held).sum() + 0.5 * len(labels))
         base = float(-np.mean(np.log(freq[y[held]]))) if held.any() else float("nan")
         candidates = [(tuple(int(c) for c in cols), pen) for cols in coordinate_sets for pen in penalties]
-        if not held.any() or len(labels) == 1:
+        if not held.any() or len(labels) == 1 or (len(candidates) == 1 and not score):
             candidates, losses = candidates[:1], [float("nan")]
         else:
             losses = []
