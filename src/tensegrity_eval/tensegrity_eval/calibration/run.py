@@ -26,6 +26,7 @@ from tensegrity_eval.calibration.support import (OUTSIDE_LIMIT, Outside, extensi
                                                  predictive_parameters)
 from tensegrity_eval.campaigns.campaign import load_outcomes
 from tensegrity_eval.campaigns.loading import load_config
+from tensegrity_eval.campaigns.sampling import PARAMETER_NAMES
 from tensegrity_eval.logs.errors import LogError
 from tensegrity_eval.trial.gait import GaitLibrary
 
@@ -177,15 +178,22 @@ def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior:
            "the gait's start face (its counted trials); the share that stands beside it "
            "(an infeasible trial is an observation of the robot too). Where the robot "
            f"stands in under {100 * RARELY_STANDS:.0f} % of its placements the rate rests on "
-           "the surrogate's extrapolation. The interval is the robot's uncertainty, not the "
-           "bank surrogate's error (docs/calibration.md: on planted truths it held the true "
-           "rate 90 % of the time within 1 pp).",
+           "the surrogate's extrapolation. The interval carries the robot's uncertainty and "
+           f"the surrogates' own error ({model.settings.replicates} bootstrap replicates of "
+           "them: wide where the bank is thin), not a bias every replicate shares: where the "
+           "bank is thin near this robot, a second round narrows it -- run `calibrated.yaml` "
+           "as a campaign (a local bank) and calibrate again with both banks "
+           "(docs/calibration.md, \"The second round\").",
            "", "## The bank's surrogates (held-out log loss; the class frequencies' beside it)", "",
-           "| gait | bank trials | classes | log loss | frequencies' |", "|---|---|---|---|---|"]
+           "| gait | bank trials | classes | log loss | frequencies' | coordinates | penalty |",
+           "|---|---|---|---|---|---|---|"]
     for g in sorted(model.surrogates):
         s = model.surrogates[g]
+        coords = ("log of " + ", ".join(PARAMETER_NAMES[c] for c in s.classes.log_columns)
+                  if s.classes.log_columns else "raw")
         md.append(f"| {g} | {int(np.sum(model.bank.gait_ids == g))} | {', '.join(s.labels)} | "
-                  f"{s.held_out_log_loss:.3f} | {s.base_log_loss:.3f} |")
+                  f"{s.held_out_log_loss:.3f} | {s.base_log_loss:.3f} | {coords} | "
+                  f"{s.classes.penalty:g} |")
     if advice:
         md += ["", f"## What to run next ({advice[0]['repeats']} more repeats of one gait)", "",
                "The summed variance of every gait's calibrated robustness expected after those "
