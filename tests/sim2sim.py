@@ -186,6 +186,10 @@ def recalibrate(args) -> int:
     failed = 0
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
         result = json.loads(p.read_text())
+        wanted = bank_label([*args.bank, p.parent / f"local-{bank_label(args.bank)}"]
+                            if args.local else args.bank)
+        if args.missing and wanted in result.get("calibrations", {}):
+            continue
         if args.local:
             try:
                 result = local_round(p.parent, int(result["robot"]), result, args, library)
@@ -365,6 +369,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the experiments and truths only (calibrate later: --recalibrate)")
     ap.add_argument("--recalibrate", action="store_true",
                     help="calibrate every finished robot of --out again on --bank")
+    ap.add_argument("--missing", action="store_true",
+                    help="with --recalibrate: only the robots not yet calibrated on --bank "
+                         "(or its second round)")
     ap.add_argument("--local", type=int, default=0, metavar="N",
                     help="with --recalibrate: the second round -- a local bank of N samples "
                          "per gait over each robot's posterior on --bank, then the "
