@@ -276,12 +276,14 @@ def _bank_table(done: list[dict], label: str) -> list[str]:
         contraction = np.mean([c["hyperparameters"][j]["contraction"] for _, c in used])
         lines.append(f"| {name} | {np.mean(hits):.2f} ({sum(hits)} of {len(hits)}) | {contraction:.2f} |")
     err, err0, cov, near, st, st0 = [], [], [], [], [], []
+    per_robot: dict[int, list[float]] = {}
     for r, c in used:
         for row in c["robustness"]:
             t = r["truth"].get(str(row["gait_id"]))
             if t and t[1]:
                 true = t[0] / t[1]
                 err.append(abs(row["mean"] - true))
+                per_robot.setdefault(r["robot"], []).append(err[-1])
                 err0.append(abs(row["prior_mean"] - true))
                 cov.append(row["low"] <= true <= row["high"])
                 near.append(row["low"] - 0.01 <= true <= row["high"] + 0.01)  # a true 0 or 1
@@ -294,7 +296,9 @@ def _bank_table(done: list[dict], label: str) -> list[str]:
                   f"calibrated robustness mean absolute error {100 * np.mean(err):.1f} pp, the "
                   f"prior's {100 * np.mean(err0):.1f} pp ({np.mean(err) / np.mean(err0):.2f} x); "
                   f"its 90 % interval holds the true rate {np.mean(cov):.2f} of the time, "
-                  f"{np.mean(near):.2f} within 1 pp"]
+                  f"{np.mean(near):.2f} within 1 pp",
+                  "", "per robot (its gaits not run): " + ", ".join(
+                      f"robot {i} {100 * np.mean(e):.1f} pp" for i, e in sorted(per_robot.items()))]
     if st:
         lines += ["", f"standing on the start face, gaits not run ({len(st)} pairs): calibrated "
                   f"share mean absolute error {100 * np.mean(st):.1f} pp, the prior's "
