@@ -114,8 +114,8 @@ class Model:
     standing: dict[str, Surrogate | None] = field(default_factory=dict)
     #: the model whose surrogates' coordinates and penalties this one's reuse (a
     #: bootstrap replicate's; None: each surrogate chooses its own)
-    template: "Model | None" = None
-    _replicates: list["Model"] = field(default_factory=list, repr=False)
+    template: Model | None = None
+    _replicates: list[Model] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         # scrambled Sobol' points: the expectation over the trial-level values with a
