@@ -156,6 +156,11 @@ def calibrate(d: Path, result: dict, args, library: GaitLibrary, banks=None) -> 
     return result
 
 
+def local_bank(d: Path, args) -> Path:
+    """Where robot folder ``d`` keeps its local bank over its posterior on ``--bank``."""
+    return d / f"local-{bank_label(args.bank)}"
+
+
 def local_round(d: Path, i: int, result: dict, args, library: GaitLibrary) -> dict:
     """Step 4, the second round (see the module): a local bank over the posterior of the
     calibration on ``--bank`` -- its ``calibrated.yaml`` run as a campaign, ``--local``
@@ -165,7 +170,7 @@ def local_round(d: Path, i: int, result: dict, args, library: GaitLibrary) -> di
     config = d / f"calibration-{first}" / "calibrated.yaml"
     if not config.exists():
         raise CalibrationError(f"{d.name}: no calibration on {first} to go local from")
-    local = d / f"local-{first}"
+    local = local_bank(d, args)
     if not (local / "results.csv").exists():
         t0 = time.perf_counter()
         rc = subprocess.call([sys.executable, "-m", "tensegrity_eval.cli", "campaign",
@@ -186,9 +191,8 @@ def recalibrate(args) -> int:
     failed = 0
     for p in sorted(Path(args.out).glob("robot*/robot.json")):
         result = json.loads(p.read_text())
-        wanted = bank_label([*args.bank, p.parent / f"local-{bank_label(args.bank)}"]
-                            if args.local else args.bank)
-        if args.missing and wanted in result.get("calibrations", {}):
+        label = bank_label([*args.bank, local_bank(p.parent, args)] if args.local else args.bank)
+        if args.missing and label in result.get("calibrations", {}):
             continue
         if args.local:
             try:
@@ -197,10 +201,8 @@ def recalibrate(args) -> int:
                 print(f"{p.parent.name}: {e}", flush=True)
                 failed += 1
                 continue
-            label = bank_label([*args.bank, p.parent / f"local-{bank_label(args.bank)}"])
         else:
             result = calibrate(p.parent, result, args, library)
-            label = bank_label(args.bank)
         # another --recalibrate (another bank) may have written the file meanwhile: keep
         # its calibrations, replace this bank's only
         latest = json.loads(p.read_text())

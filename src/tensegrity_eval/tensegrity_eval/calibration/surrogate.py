@@ -133,10 +133,12 @@ class Surrogate:
             candidates, losses = candidates[:1], [float("nan")]
         else:
             losses = []
+            phi = {}  # the features of each coordinate set, made once for its penalties
             for cols, pen in candidates:
-                z, center, scale = _standardised(x, cols)
-                losses.append(_log_loss(features(z[held]) @ _fit(features(z[~held]), y[~held],
-                                                                len(labels), pen), y[held]))
+                if cols not in phi:
+                    phi[cols] = features(_standardised(x, cols)[0])
+                losses.append(_log_loss(phi[cols][held] @ _fit(phi[cols][~held], y[~held],
+                                                               len(labels), pen), y[held]))
         best = int(np.nanargmin(losses)) if np.isfinite(losses).any() else 0
         cols, pen = candidates[best]
         z, center, scale = _standardised(x, cols)
