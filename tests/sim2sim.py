@@ -13,7 +13,9 @@ drawn from the prior (the shipped robustness config; robot i has seed ``--seed``
    same engine in-process with the robot's fixed values pinned and its trial-level values
    drawn from its own spreads (``--truth`` samples per gait);
 3. ``tensegrity-eval calibrate`` of the experiment on ``--bank`` (a twin bank, of any
-   engine: PyBullet for the cross-engine check, the robot's engine for the same-engine one);
+   engine: PyBullet for the cross-engine check, the robot's engine for the same-engine one;
+   run with ``face_sensor: imu``, as the truth is, since the rig's hw_node names faces
+   from the board's IMU);
    ``--no-calibration`` leaves it for later, ``--recalibrate`` redoes it for every finished
    robot on another bank;
 4. with ``--recalibrate --local N``, the second round a lab can run with no robot time:
@@ -56,15 +58,18 @@ def robots(n: int, seed: int) -> np.ndarray:
     return Prior(load_config("robustness").marginals).sample(n, np.random.default_rng(seed))
 
 
-def truth_config(theta: np.ndarray, samples: int, seed: int, physics: str, gaits: list[int]) -> dict:
+def truth_config(theta: np.ndarray, samples: int, seed: int, physics: str, gaits: list[int],
+                 face_sensor: str = "imu") -> dict:
     """A campaign config of the robot ``theta``'s own trials: its fixed values pinned (a
-    spread of 1e-9 of the value), its actuation factor and slope from its own normals."""
+    spread of 1e-9 of the value), its actuation factor and slope from its own normals, its
+    faces named as the rig's robot names them (``face_sensor`` imu: hw_node reads them
+    from the emulated board's IMU; docs/calibration.md, "Which face the robot senses")."""
     params = {p: {"mean": float(theta[j]), "std": 1e-9 * abs(float(theta[j]))}
               for j, p in enumerate(PARAMETER_NAMES[:3])}
     for p, (mu, sd) in (("actuation_factor", (3, 4)), ("slope", (5, 6))):
         params[p] = {"mean": float(theta[mu]), "std": max(float(theta[sd]), 1e-9)}
     return {"campaign": "truth", "samples": samples, "seed": seed, "physics": physics,
-            "sampler": "random", "gaits": gaits, "parameters": params}
+            "sampler": "random", "gaits": gaits, "parameters": params, "face_sensor": face_sensor}
 
 
 def _hidden(theta: np.ndarray, seed: int) -> dict:
@@ -232,7 +237,7 @@ def run(args) -> int:
         t_exp = time.perf_counter() - t0
         cfg = d / "truth.yaml"
         cfg.write_text(yaml.safe_dump(truth_config(theta, args.truth, args.seed + i,
-                                                   args.physics, others)))
+                                                   args.physics, others, args.face_sensor)))
         rc_truth = subprocess.call([sys.executable, "-m", "tensegrity_eval.cli", "campaign",
                                     "robustness", "--config", str(cfg), "--executor", "local",
                                     "--workers", str(args.workers), "--no-progress",
@@ -365,6 +370,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gaits", type=int, nargs="+", default=[1, 4, 10])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--truth", type=int, default=200, help="truth samples per gait not run")
+    ap.add_argument("--face-sensor", choices=("imu", "contact"), default="imu",
+                    help="how the truth names faces: imu, as the rig's robot (hw_node) does; "
+                         "the bank must name them the same way (its campaign's face_sensor). "
+                         "Robots run before the option had contact")
     ap.add_argument("--physics", default="mujoco", help="the hidden robot's engine")
     ap.add_argument("--draws", type=int, default=20000)
     ap.add_argument("--seed", type=int, default=3500)

@@ -19,4 +19,5 @@ poll: 0.2                   # the executor looks at the robot every poll s of si
 actuation: shared           # the actuation-length error: one factor shared by all actuators (the paper's), or each actuator's own, drawn with the same marginal (docs/parameters.md); one of shared, per_actuator
 actuation_correlation: 0.0  # actuation per_actuator: correlation of the six actuators' errors (of their normal scores; [0, 1]
 stroke_end: clipped         # clipped: an actuation is limited to the exact 156-256 mm end stops; one of clipped, uncertain
+face_sensor: contact        # how the twin names the face it rests on, at the start and the end of a trial: contact (which nodes touch the ground) or imu (as a robot with an IMU does; one of contact, imu
 model_form: {}              # robustness on the twin: model-form factors drawn per sample like a parameter, {factor: default | {distribution: uniform|loguniform, low, high} | {levels: [...]}} (SI

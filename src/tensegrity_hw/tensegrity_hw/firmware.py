@@ -26,7 +26,8 @@ import numpy as np
 
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
-from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
+from tensegrity_msgs_py.robot import ACTUATOR_NAMES
+from tensegrity_msgs_py.imu import specific_force
 
 from . import protocol
 
@@ -189,7 +190,6 @@ class TwinPlant:
         self.physics = physics
 
         self._names = ACTUATOR_NAMES
-        self._ref = robot_description().nodes
         self._acc = 0.0
 
     def set_targets(self, targets):
@@ -219,12 +219,8 @@ class TwinPlant:
         return tuple(float(x) for x in ACTUATOR_REST_LENGTH + (true - ACTUATOR_REST_LENGTH) / safe)
 
     def accel(self):
-        """Specific force in the robot frame: the body rotation from a Kabsch fit of the
-        nodes to the reference shape, applied to -gravity (a resting IMU reads +1 g up)."""
-        p = self.physics.P - self.physics.P.mean(axis=0)
-        q = self._ref - self._ref.mean(axis=0)
-        u, _, vt = np.linalg.svd(q.T @ p)
-        d = np.sign(np.linalg.det(u @ vt))
-        r = (u @ np.diag([1.0, 1.0, d]) @ vt).T  # world = r @ body
-        g = np.array(self.physics.config.gravity_vector)
-        return tuple(float(x) for x in r.T @ (-g))
+        """Specific force in the robot frame [m/s^2]: the body rotation from a Kabsch fit
+        of the nodes to the reference shape, applied to -gravity (a resting IMU reads +1 g
+        up; tensegrity_msgs_py.imu, the twin's ``face_sensor: imu`` reads the same)."""
+        g = self.physics.config.gravity_vector
+        return tuple(float(x) for x in specific_force(self.physics.P, g))

@@ -45,6 +45,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Mapping
 
 from tensegrity_msgs_py import parameters as P
+from tensegrity_msgs_py.imu import FACE_SENSORS
 from tensegrity_msgs_py.robot import N_NODES, robot_description
 from tensegrity_msgs_py.settings import Setting, SettingError, Settings
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
@@ -122,6 +123,10 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
        choices=MASS_MODELS, source="docs/simulation.md"),
     _s("start_face", DEFAULT_START_FACE, "face ~/reset places the robot on",
        choices=tuple(robot_description().face_names())),
+    _s("face_sensor", "contact", "how the twin names the face it rests on: contact (the "
+       "triangle whose three nodes alone touch the ground) or imu (as the robot does: the "
+       "face closest to gravity read by an accelerometer fixed to the body)",
+       choices=FACE_SENSORS, source="docs/calibration.md"),
     _s("cable_damping_ratio", 0.1, "damping ratio zeta of every cable, c = 2 zeta sqrt(k m_ref)",
        "1", 0.0, 2.0, source="rubber loss factor ~0.2 (docs/simulation.md)"),
     _s("friction", 0.8, "node-ground Coulomb friction coefficient", "1", 0.0, 5.0,
@@ -236,6 +241,7 @@ class SimConfig:
     payload_mode: str = _default("payload_mode")
     mass_model: str = _default("mass_model")
     start_face: str = _default("start_face")
+    face_sensor: str = _default("face_sensor")
     cable_damping_ratio: float = _default("cable_damping_ratio")
     friction: float = _default("friction")
     rolling_friction: float = _default("rolling_friction")

@@ -24,6 +24,7 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
+from tensegrity_msgs_py.imu import sensed_face
 from tensegrity_msgs_py.interfaces import FACE_NONE, RobotState
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MAX_SPEED,
                                            ACTUATOR_MIN_LENGTH, ACTUATOR_REST_LENGTH)
@@ -121,8 +122,10 @@ class Observation:
 
     Attributes:
         time: simulated time since the world was built [s].
-        face: touching-ground face, or ``"none"`` when the contact estimate and the
-            normal estimate disagree or fewer than three nodes touch.
+        face: the face the robot rests on as ``face_sensor`` names it: ``contact`` the
+            touching-ground face, or ``"none"`` when the contact estimate and the normal
+            estimate disagree or other than three nodes touch; ``imu`` the face the
+            robot's accelerometer reads (:meth:`Physics.observe`).
         contact_face: the face whose nodes are exactly the touching nodes, or None.
         normal_face: face whose outward normal is closest to the gravity direction.
         touching: indices of nodes within CONTACT_TOLERANCE of the ground.
@@ -632,13 +635,18 @@ class Physics(ABC):
         The contact face is the triangle whose three nodes are exactly the nodes that
         touch the ground; with four or more touching nodes no single triangle rests on
         the ground and the face is ``"none"``, as it is when the contact face and the
-        normal face disagree.
+        normal face disagree. With ``face_sensor`` ``imu`` the face is instead the one the
+        robot's accelerometer would name (tensegrity_msgs_py.imu: the body's orientation
+        fitted to the nodes, gravity read in it), as the hardware node names it.
         """
         touching = self.touching_nodes()
         tset = set(touching)
         contact = next((f.name for f in self._desc.faces if set(f.nodes) == tset), None)
         normal = self.normal_face()
-        face = contact if contact is not None and contact == normal else FACE_NONE
+        if self.config.face_sensor == "imu":
+            face = sensed_face(self.P, self.config.gravity_vector)
+        else:
+            face = contact if contact is not None and contact == normal else FACE_NONE
         return Observation(time=self.time, face=face, contact_face=contact, normal_face=normal,
                            touching=touching, settled=self.is_settled(),
                            kinetic_energy=self.kinetic_energy(), centroid=self.centroid(),

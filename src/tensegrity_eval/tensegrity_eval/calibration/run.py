@@ -17,6 +17,8 @@ from typing import Sequence
 import numpy as np
 import yaml
 
+from tensegrity_msgs_py.interfaces import RobotKind
+
 from tensegrity_eval import code_version
 from tensegrity_eval.calibration.inference import (CalibrationSettings, Experiment, Model, Posterior,
                                                    calibrate, calibrated_robustness, suggest)
@@ -61,6 +63,39 @@ def read_trials(folders: Sequence[str | Path]):
     return out
 
 
+def face_sensing(experiment: Sequence, bank: Sequence) -> tuple[str, str | None]:
+    """(the bank's face sensor, a warning for the summary or None). The bank's trials
+    must name their faces one way (a mixed bank is a CalibrationError); an experiment on
+    the twin must name them as the bank does; a robot's trials name them by the robot's
+    own sensing (its IMU, or its operator), so a bank by contact is flagged: it calls a
+    sagging soft robot infeasible where an IMU names its start face (docs/calibration.md,
+    "Which face the robot senses")."""
+    def sensors(trials) -> set[str]:
+        return {t.extra.get("face_sensor", "contact") for t in trials
+                if t.record.backend == RobotKind.SIM}
+
+    in_bank = sensors(bank)
+    if len(in_bank) > 1:
+        raise CalibrationError(f"the bank's trials name their faces by {' and '.join(sorted(in_bank))}: "
+                               "one bank, one face sensor (run them as separate banks' campaigns "
+                               "with the same face_sensor)")
+    sensor = next(iter(in_bank), "contact")
+    on_twin = sensors(experiment) - {sensor}
+    if on_twin:
+        raise CalibrationError(f"the experiment's twin trials name their faces by "
+                               f"{', '.join(sorted(on_twin))}, the bank's by {sensor}: the "
+                               "likelihood would compare two sensors (run the bank with the "
+                               "experiment's face_sensor)")
+    robot = [t for t in experiment if t.record.backend != RobotKind.SIM]
+    if robot and sensor == "contact":
+        return sensor, (f"**The bank names faces by contact, the robot's {len(robot)} trials by "
+                        "its own sensing.** A robot with an IMU names a sagging soft robot's "
+                        "start face where contact names none (and calls it infeasible): on "
+                        "such a robot run the bank with `face_sensor: imu` "
+                        "(docs/calibration.md, \"Which face the robot senses\").")
+    return sensor, None
+
+
 def posterior_config(posterior: Posterior, library: str, prior_config: str | None) -> dict:
     """A campaign config whose samples are the posterior's robots
     (:func:`~.support.predictive_parameters`)."""
@@ -80,8 +115,10 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     t0 = time.perf_counter()
     settings = settings or CalibrationSettings()
     prior = Prior(load_config("robustness", prior_config).marginals)
-    experiment, left_out = experiment_from_trials(read_trials(experiments), library)
-    bank = bank_from_trials(read_trials(banks), library)
+    exp_trials, bank_trials = read_trials(experiments), read_trials(banks)
+    sensor, sensing = face_sensing(exp_trials, bank_trials)
+    experiment, left_out = experiment_from_trials(exp_trials, library)
+    bank = bank_from_trials(bank_trials, library)
     model = Model(bank, prior, settings)
     posterior = calibrate(model, experiment)
     rows = posterior.summary()
@@ -99,6 +136,8 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
     files["hyperparameters"].write_text(write_csv(rows))
     files["robustness"].write_text(write_csv(rob))
     cfg = posterior_config(posterior, library_name, prior_config)
+    if sensor != "contact":  # a local bank names its faces as the first one did
+        cfg["face_sensor"] = sensor
     prior_line = cfg.pop("# prior", None)
     files["calibrated"].write_text(
         "# A campaign config of the calibrated robot (tensegrity-eval calibrate"
@@ -118,7 +157,7 @@ def run_calibration(experiments: Sequence[str | Path], banks: Sequence[str | Pat
                                               library_name), sort_keys=False))
     wall = time.perf_counter() - t0
     files["summary"].write_text(summary_markdown(rows, rob, model, experiment, posterior,
-                                                 left_out, wall, advice, leaving))
+                                                 left_out, wall, advice, leaving, sensing))
     return CalibrationResult(posterior, rows, rob, files, len(experiment.gait_ids), wall, leaving)
 
 
@@ -137,7 +176,7 @@ def write_csv(rows: Sequence[dict]) -> str:
 
 def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior: Posterior,
                      left_out: dict[str, int], wall: float, advice: Sequence[dict] = (),
-                     leaving: Sequence[Outside] = ()) -> str:
+                     leaving: Sequence[Outside] = (), sensing: str | None = None) -> str:
     counts = experiment.counts()
     md = ["# Calibration", "",
           f"At commit {code_version()}: {len(experiment.gait_ids)} trials of "
@@ -157,6 +196,7 @@ def summary_markdown(rows, rob, model: Model, experiment: Experiment, posterior:
                "not trusted: extend the bank with `tensegrity-eval campaign robustness "
                "--config extend.yaml --out BANK2` and calibrate again with both banks."]
              if leaving else []),
+          *(["", sensing] if sensing else []),
           "", "## The robot (90 % credible intervals, SI)", "",
           "| hyperparameter | unit | median | 90 % interval | prior median | prior 90 % | contraction |",
           "|---|---|---|---|---|---|---|"]

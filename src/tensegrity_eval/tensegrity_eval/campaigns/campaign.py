@@ -97,6 +97,7 @@ def run_campaign_trial(spec: TrialSpec, backend, config: CampaignConfig, trials_
     if config.backend == RobotKind.SIM:  # which physics engine the twin ran on, which actuation design
         extra["physics"] = config.physics
         extra.update(config.actuation_design())
+        extra["face_sensor"] = config.face_sensor
         if config.model_form:
             extra["model_form"] = config.model_form_design()
     namespace = getattr(backend, "namespace", None)

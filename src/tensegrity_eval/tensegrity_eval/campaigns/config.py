@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from tensegrity_msgs_py.imu import FACE_SENSORS
 from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py.settings import Setting, Settings
 from tensegrity_sim.config import ACTUATION_MODES, SIM_SETTINGS, STROKE_ENDS
@@ -83,6 +84,10 @@ CAMPAIGN_SETTINGS = Settings([
     Setting("stroke_end", "clipped", "clipped: an actuation is limited to the exact "
             "156-256 mm end stops; uncertain: the factor scales the stroke ends too "
             "(docs/parameters.md)", choices=STROKE_ENDS),
+    Setting("face_sensor", "contact", "how the twin names the face it rests on, at the "
+            "start and the end of a trial: contact (which nodes touch the ground) or imu (as "
+            "a robot with an IMU does; a calibration bank for such a robot: "
+            "docs/calibration.md)", choices=FACE_SENSORS),
     Setting("model_form", {}, "robustness on the twin: model-form factors drawn per sample "
             "like a parameter, {factor: default | {distribution: uniform|loguniform, low, "
             "high} | {levels: [...]}} (SI; factors: friction, rolling_friction, "
@@ -133,6 +138,8 @@ class CampaignConfig:
     actuation: str = "shared"
     actuation_correlation: float = 1.0  # shared: every actuator the same factor
     stroke_end: str = "clipped"
+    #: how the twin names its face (contact or imu: tensegrity_msgs_py.imu)
+    face_sensor: str = "contact"
     #: the model-form factors drawn per sample (none: the twin's own settings)
     model_form: dict[str, ModelForm] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict)

@@ -219,7 +219,8 @@ def load_config(analysis: str, path: str | Path | None = None,
                               poll=_field(d, "poll"), settle_timeout=_field(d, "settle_timeout")),
                           physics=_field(d, "physics"),
                           actuation=actuation, actuation_correlation=act_corr,
-                          stroke_end=stroke_end, model_form=model_form, raw=d)
+                          stroke_end=stroke_end, face_sensor=_face_sensor(d), model_form=model_form,
+                          raw=d)
 
 
 def _model_form(d: Mapping[str, Any], analysis: str) -> dict[str, ModelForm]:
@@ -287,6 +288,15 @@ def _model_form(d: Mapping[str, Any], analysis: str) -> dict[str, ModelForm]:
               f"({engine_spec(d['physics']).unsupported_settings.get(name, 'not in its model')}): "
               "draw it only on an engine that has it")
     return {k: out[k] for k in MODEL_FORM_FACTORS if k in out}
+
+
+def _face_sensor(d: Mapping[str, Any]) -> str:
+    """The config's face sensor: the twin's choice; the robot senses its face its own way."""
+    sensor = _field(d, "face_sensor")
+    _need(d["backend"] == RobotKind.SIM or sensor == "contact", "face_sensor",
+          "the hardware backend senses its face itself (its IMU, or the operator): the face "
+          "sensor is the twin's")
+    return sensor
 
 
 def _actuation(d: Mapping[str, Any], given: Mapping[str, Any], analysis: str

@@ -146,6 +146,7 @@ def trial_values(spec: TrialSpec, config: CampaignConfig) -> dict[str, Any]:
     does not keep its last draw)."""
     values: dict[str, Any] = {**spec.parameters, "start_face": spec.gait.start_face}
     if config.backend == RobotKind.SIM:  # the campaign's actuation design, on every engine
-        values.update(actuation=config.actuation, stroke_end=config.stroke_end)
+        values.update(actuation=config.actuation, stroke_end=config.stroke_end,
+                      face_sensor=config.face_sensor)
         values.update({**MODEL_FORM_DEFAULTS, **spec.model_form})
     return values

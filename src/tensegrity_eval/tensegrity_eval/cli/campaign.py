@@ -15,7 +15,7 @@ from tensegrity_eval.cli.common import CliError, executor_flag, gait_list, physi
 #: The campaign config fields offered as ``tensegrity-eval campaign`` flags.
 CAMPAIGN_FLAGS = ("samples", "seed", "std_factor", "sampler", "workers", "backend",
                   "settle_timeout", "poll", "physics", "actuation", "actuation_correlation",
-                  "stroke_end")
+                  "stroke_end", "face_sensor")
 
 
 def add_parser(sub) -> None:

@@ -168,6 +168,11 @@ class CampaignRunner:
                         f"{o.path} was run with actuation {design_text(theirs)}, not "
                         f"{design_text(mine)}: use another --out (one folder per actuation "
                         "design)")
+                theirs_fs = o.extra.get("face_sensor", "contact")  # before: contact
+                if theirs_fs != self.config.face_sensor:
+                    raise CampaignError(
+                        f"{o.path} named its faces by {theirs_fs}, not {self.config.face_sensor}: "
+                        "use another --out (one folder per face sensor)")
                 theirs_mf = o.extra.get("model_form", "")  # before: none drawn
                 if theirs_mf != self.config.model_form_design():
                     raise CampaignError(
