@@ -113,23 +113,29 @@ def hw(ros, request):
 SMALL_CAMPAIGN = {"samples": 3, "gaits": [1, 10]}
 
 
-def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None = None) -> Path:
-    """Run :data:`SMALL_CAMPAIGN` into ``out`` on ``engine`` ("graph": sim nodes through
-    the ROS graph; "local", "dask": in-process) with ``workers`` and ``physics`` (None:
-    the config's default); returns ``out``."""
+def run_robustness(out: Path, engine: str, overrides: dict) -> Path:
+    """Run the robustness campaign with config ``overrides`` into ``out`` on ``engine``
+    ("graph": sim nodes through the ROS graph; "local", "dask": in-process); returns
+    ``out``."""
     from tensegrity_eval.campaigns.loading import load_config
     from tensegrity_eval.runtime.executors import run_executor
     from tensegrity_eval.runtime.graph import run_campaign
 
-    overrides = {**SMALL_CAMPAIGN, "workers": workers}
-    if physics is not None:
-        overrides["physics"] = physics
     config = load_config("robustness", overrides=overrides)
     if engine == "graph":
         run_campaign(config, out, progress=False)
     else:
         run_executor(config, out, engine, progress=False)
     return out
+
+
+def run_small_campaign(out: Path, engine: str, workers: int, physics: str | None = None) -> Path:
+    """Run :data:`SMALL_CAMPAIGN` into ``out`` on ``engine`` (:func:`run_robustness`) with
+    ``workers`` and ``physics`` (None: the config's default); returns ``out``."""
+    overrides = {**SMALL_CAMPAIGN, "workers": workers}
+    if physics is not None:
+        overrides["physics"] = physics
+    return run_robustness(out, engine, overrides)
 
 
 @pytest.fixture(scope="module")

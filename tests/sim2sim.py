@@ -227,6 +227,8 @@ def run(args) -> int:
     others = [g.gait_id for g in library.gaits if g.gait_id not in set(args.gaits)]
     failed = 0
     for i, theta in enumerate(robots(args.robots, args.seed)):
+        if args.only and i not in args.only:
+            continue
         d = out / f"robot{i:02d}"
         if (d / "robot.json").exists():
             print(f"robot {i}: done before, not run again", flush=True)
@@ -367,6 +369,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bank", nargs="+", help="twin bank campaign folder(s)")
     ap.add_argument("--robots", type=int, default=20)
+    ap.add_argument("--only", type=int, nargs="+", metavar="I",
+                    help="run only these of the --robots robots (the others keep their draws)")
     ap.add_argument("--gaits", type=int, nargs="+", default=[1, 4, 10])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--truth", type=int, default=200, help="truth samples per gait not run")

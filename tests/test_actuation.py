@@ -18,6 +18,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from conftest import run_robustness
+
 from tensegrity_eval.campaigns.config import CampaignConfigError, CampaignError
 from tensegrity_eval.campaigns.loading import load_config
 from tensegrity_eval.campaigns.campaign import load_outcomes
@@ -218,15 +220,7 @@ PER_ACTUATOR = {"actuation": "per_actuator", "actuation_correlation": 0.3}
 
 
 def _run(out: Path, engine: str = "local", **overrides) -> Path:
-    from tensegrity_eval.runtime.executors import run_executor
-    from tensegrity_eval.runtime.graph import run_campaign
-
-    config = load_config("robustness", overrides={**OVERRIDES, **overrides})
-    if engine == "graph":
-        run_campaign(config, out, progress=False)
-    else:
-        run_executor(config, out, engine, progress=False)
-    return out
+    return run_robustness(out, engine, {**OVERRIDES, **overrides})
 
 
 def _travels(out: Path) -> dict[str, float]:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import run_robustness
+
 from tensegrity_eval.campaigns.campaign import load_outcomes
 from tensegrity_eval.campaigns.config import CampaignConfigError, CampaignError
 from tensegrity_eval.campaigns.loading import load_config
@@ -90,15 +92,7 @@ SOFT_CAMPAIGN = {"samples": 3, "gaits": [1], "workers": 1, "parameters": {
 
 
 def _run(out: Path, engine: str = "local", **overrides) -> Path:
-    from tensegrity_eval.runtime.executors import run_executor
-    from tensegrity_eval.runtime.graph import run_campaign
-
-    config = load_config("robustness", overrides={**SOFT_CAMPAIGN, **overrides})
-    if engine == "graph":
-        run_campaign(config, out, progress=False)
-    else:
-        run_executor(config, out, engine, progress=False)
-    return out
+    return run_robustness(out, engine, {**SOFT_CAMPAIGN, **overrides})
 
 
 @pytest.fixture(scope="module")

@@ -59,7 +59,7 @@ def test_the_hidden_robot_needs_the_twin(tmp_path, capsys):
 def test_the_twin_is_the_hidden_robot_and_each_placement_its_next_trial(tmp_path):
     args = argparse.Namespace(twin=True, imu=True, hidden_robot=str(_file(tmp_path)),
                               physics="pybullet", start_face="TC-6", state_rate=50.0,
-                              broken_sensor=0, seed=0, deaf_to=[], lose_first=[])
+                              broken_sensor=0, seed=0, deaf_to=[], lose_first=[], wobble=False)
     physics, plant, fw = emulator._build(args)
     try:
         draws = HiddenRobot.load(args.hidden_robot).trials()

@@ -353,3 +353,46 @@ def test_a_link_down_longer_than_link_wait_answers_link_down_without_a_prompt(ro
     res, prompts = _reset_while_the_robot_is_off(ros, "/hwnoreboot", None, "link_wait:=1.0")
     assert not res.success and res.message.startswith("link down: "), res.message
     assert prompts == []
+
+
+def _reset_answered(ros, ns: str, emulator_args: tuple[str, ...], *params: str):
+    """hw_node's ~/reset on the emulator started with ``emulator_args``, the operator
+    answering ``ok``: the reset's answer."""
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from tensegrity_msgs_py import interfaces as I
+
+    proc, path = start_emulator(*emulator_args)
+    node = start_hw_node(ns, path, *params)
+    client = SimClient(ros, ns, name="settle_client", node_name="hw_node")
+    pub = client.node.create_publisher(String, I.OPERATOR_RESPONSE_TOPIC, I.OPERATOR_QOS.to_rclpy())
+    client.node.create_subscription(String, I.OPERATOR_PROMPT_TOPIC,
+                                    lambda m: pub.publish(String(data="ok")),
+                                    I.OPERATOR_QOS.to_rclpy())
+    try:
+        assert client.wait_ready(30), stop_process(node)
+        fut = client.reset_client.call_async(Trigger.Request())
+        assert client.spin(fut.done, 120), f"reset did not answer: {stop_process(node)}"
+        return fut.result()
+    finally:
+        client.close()
+        stop_process(node)
+        proc.terminate()
+        proc.wait(5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("wobble, answer", [
+    (False, "placed on TC-6; settled=True; face=TC-6"),
+    (True, "placed on TC-6; settled=False; face=TC-6"),
+])
+def test_a_reset_reads_the_face_once_the_robot_rests_and_says_when_it_does_not(ros, wobble,
+                                                                                 answer):
+    """The twin's reset names the face after the robot settles; hw_node's waits for its
+    rule of settled (no actuator moving, a still 1 g reading) as long, ``settle_timeout``
+    (1 s here): a robot that keeps rocking on its start face is not called standing there."""
+    args = ("--twin", "--start-face", "TC-6", *(("--wobble",) if wobble else ()))
+    res = _reset_answered(ros, f"/hwsettle{int(wobble)}", args, "start_face:=TC-6",
+                          "settle_timeout:=1.0")
+    assert (res.success, res.message) == (not wobble, answer)

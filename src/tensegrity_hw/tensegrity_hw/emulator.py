@@ -171,6 +171,7 @@ def _build(args):
 
 def _firmware(args, plant) -> Firmware:
     return Firmware(imu=args.imu or args.twin, state_rate=args.state_rate, plant=plant,
+                    wobble=args.wobble,
                     deaf_to=frozenset(int(protocol.MsgType[t]) for t in args.deaf_to),
                     lose_first=frozenset(int(protocol.MsgType[t]) for t in args.lose_first),
                     broken_sensor=args.broken_sensor - 1 if args.broken_sensor else None)
@@ -283,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tcp", type=int, help="listen on 127.0.0.1:PORT instead of a pty (0 = any)")
     ap.add_argument("--imu", action="store_true", help="report a (level) IMU")
+    ap.add_argument("--wobble", action="store_true",
+                    help="the IMU never reads still (a robot that keeps rocking on its face)")
     ap.add_argument("--twin", action="store_true", help="back actuators and IMU by the twin")
     ap.add_argument("--physics", choices=tuple(ENGINE_NAMES), default=DEFAULT_ENGINE,
                     help=f"the twin's physics engine (default {DEFAULT_ENGINE})")

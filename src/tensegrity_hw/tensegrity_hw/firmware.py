@@ -19,6 +19,7 @@ way in, and ``lose_first`` the loss of the first frame of a type.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -72,6 +73,8 @@ class Firmware:
     _acked: dict[int, tuple[int, int]] = field(default_factory=dict)  # type -> (seq, reply)
     commands: int = 0  # SET_TARGETS applied (repeats not counted)
     broken_sensor: int | None = None  #: fault injection: this actuator's length reads 0
+    #: fault injection: the IMU reads a rocking robot (+-2 m/s^2 at 3 Hz along x), never still
+    wobble: bool = False
 
     def _send(self, msg: protocol.Message) -> bytes:
         out = protocol.encode(msg, self.seq)
@@ -172,6 +175,9 @@ class Firmware:
             accel = None
             if self.imu:
                 accel = self.plant.accel() if self.plant is not None else (0.0, 0.0, protocol.G)
+                if self.wobble and accel is not None:
+                    ax, ay, az = accel
+                    accel = (ax + 2.0 * math.sin(2.0 * math.pi * 3.0 * self.now), ay, az)
             reported = [0.0 if i == self.broken_sensor else L for i, L in enumerate(self.lengths)]
             out += self._send(protocol.State(int(self.now * 1000), tuple(reported), self.moving_mask(),
                                       self.faults, self.battery, accel))

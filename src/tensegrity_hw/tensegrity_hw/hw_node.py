@@ -23,7 +23,9 @@ the twin (tensegrity_msgs_py.interfaces), over the STM32 serial protocol.
   back (it reconnects with back-off by itself); a command waits for that STOP.
 * ``~/reset``: homes the actuators to 200 mm and asks the operator (``operator_prompt``,
   answered on ``operator_response`` -- the CLI does both) to place the robot on
-  ``start_face``; with an IMU the face is then checked. Without an IMU the operator is also
+  ``start_face``; it then waits for the robot to settle (at most ``settle_timeout``: past
+  it the answer is ``settled=False``, an infeasible trial) and, with an IMU, checks the
+  face it rests on. Without an IMU the operator is also
   asked for the observed face when the actuators are back at 200 mm after a move.
 
 A managed (lifecycle) node, as ROS drivers are (``ros2 lifecycle get|set /hw_node ...``):
@@ -97,6 +99,11 @@ PARAMETERS = (
     Setting("link_wait", 20.0, "~/reset: how long a link that is down (a robot rebooting, a "
             "Bluetooth reconnect) is waited for before the reset answers link down", "s", 0.0,
             600.0),
+    Setting("settle_timeout", I.RESET_SETTLE_TIMEOUT, "~/reset: how long the robot may take "
+            "to settle after the operator's answer (no actuator moving and, with an IMU, a "
+            "still 1 g reading) before its face is read; past it the reset answers "
+            "settled=False and the trial is infeasible, as the twin's reset does after as "
+            "long in sim time", "s", 0.1, 120.0),
     Setting("operator_timeout", 600.0, "how long to wait for the operator's answer", "s",
               1.0, 86400.0),
     Setting("ack_timeout", 0.1, "wait for the ACK of SET_TARGETS / STOP before resending",
@@ -288,6 +295,8 @@ class HwNode(ParameterGate, LifecycleNode):
         self._state_wall = 0.0
         self._still = Stillness()
         self._quiet_since: float | None = None
+        #: (wall time, settled) of the last STATE frame: what ~/reset waits on
+        self._settled: tuple[float, bool] = (0.0, False)
         #: (wall time, lengths) of the STATE frames of the last QUIET_HOLD s
         self._recent: deque[tuple[float, tuple[float, ...]]] = deque()
         self._operator_face: str | None = None
@@ -543,6 +552,7 @@ class HwNode(ParameterGate, LifecycleNode):
                 threading.Thread(target=self._ask_face, daemon=True).start()
             if home and self._asked_face and self._operator_face is None:
                 quiet = False  # not settled until the operator said where it is
+        self._settled = (now, bool(quiet and still))
         if gate.publish:
             self._pub_robot.publish(I.RobotState(
                 face=face, settled=bool(quiet and still), source="hw", stamp_ns=ns,
@@ -712,11 +722,31 @@ class HwNode(ParameterGate, LifecycleNode):
             return response
         self._operator_face = face if (self._state is None or self._state.accel is None) else None
         self._asked_face = True  # the operator just told us
+        settled = self._wait_settled(answered)
+        if settled is None:  # the run's fault, not the sample's: the trial runs again
+            response.success = False
+            response.message = f"{I.LINK_DOWN}: the link dropped while the robot settled"
+            return response
         s = self._state
         observed = face_from_accel(s.accel) if s is not None and s.accel is not None else face
-        response.success = observed == face
-        response.message = f"{I.PLACED_ON} {face}; settled=True; face={observed}"
+        response.success = settled and observed == face
+        response.message = f"{I.PLACED_ON} {face}; settled={settled}; face={observed}"
         return response
+
+    def _wait_settled(self, answered: float) -> bool | None:
+        """Whether the robot settles (a STATE after ``answered`` says so) within
+        ``settle_timeout`` of now: its face is read once it rests, as the twin's reset
+        reads it after settling, never from a robot still rocking on a face it leaves.
+        None: the link dropped (or the node is closing) meanwhile."""
+        deadline = time.monotonic() + float(self.get_parameter("settle_timeout").value)
+        while not self._closing.is_set() and self.link is not None and self.link.up:
+            wall, settled = self._settled
+            if wall >= answered and settled:
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
+        return None
 
     # ---- diagnostics ------------------------------------------------------------------------
     def _publish_diagnostics(self, level_override=None, message: str = "") -> None:

@@ -106,6 +106,11 @@ DIVERGED = "physics diverged"
 #: with any other answer is a fault of the run (homing, an unconfirmed command, the
 #: operator), never a property of the sample.
 PLACED_ON = "placed on"
+#: Longest settling after a reset places the robot on its face [s]: of sim time for the
+#: twin (the sim node's ``settle_timeout`` default and every in-process reset), of wall
+#: time for the robot (hw_node's ``settle_timeout``): a robot still moving after it did
+#: not settle there, and the reset says so (``settled=False``).
+RESET_SETTLE_TIMEOUT = 10.0
 
 FACE_NONE = "none"  #: the contact and normal estimates of the ground face disagree
 FACE_UNKNOWN = "unknown"  #: the backend cannot observe the ground face

@@ -44,6 +44,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Mapping
 
+from tensegrity_msgs_py import interfaces as I
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.imu import FACE_SENSORS
 from tensegrity_msgs_py.robot import N_NODES, robot_description
@@ -164,9 +165,9 @@ SIM_SETTINGS: Settings = P.UNCERTAIN + [
 ]
 
 
-#: Longest settling after a reset places the robot on its face [s of sim time]: the sim
-#: node's ``settle_timeout`` default and every in-process reset (twin backend, emulator).
-RESET_SETTLE_TIMEOUT = 10.0
+#: Longest settling after a reset places the robot on its face (tensegrity_msgs_py's
+#: interfaces: the robot's reset waits as long).
+RESET_SETTLE_TIMEOUT = I.RESET_SETTLE_TIMEOUT
 
 #: The sim node's own parameters (not physics: SimConfig does not hold them).
 NODE_PARAMETERS = Settings([
