@@ -118,8 +118,8 @@ def test_a_registered_objective_is_a_choice_of_the_navigator_nodes_objective(dum
     from tensegrity_eval.nodes.navigator_node import navigator_parameters
 
     assert navigator_parameters()["objective"].choices == ("robust", "fewest", "recovery",
-                                                           "dummy")
-    assert navigator_parameters()["objective"].doc.endswith(", or a test objective")
+                                                           "dummy", "policy")
+    assert ", a test objective, or fewest expected gaits" in navigator_parameters()["objective"].doc
     assert "| `dummy` | a test objective |" in planner.objectives_markdown()
 
 

@@ -67,3 +67,9 @@ def test_the_issue_34_section_covers_items_1_to_15():
     (rows,) = [rs for title, rs in sections().items() if title.startswith("Every counted")]
     items = {int(r.split("|")[1]) for r in rows}
     assert items == set(range(1, 16))
+
+
+def test_the_issue_35_rig_section_covers_items_1_and_2():
+    (rows,) = [rs for title, rs in sections().items() if title.startswith("The rig and the bank")]
+    items = {int(r.split("|")[1]) for r in rows}
+    assert items == {1, 2}

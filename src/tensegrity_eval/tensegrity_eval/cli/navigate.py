@@ -13,17 +13,17 @@ from tensegrity_eval.cli.common import (CliError, budget, goal, model, physics_f
 
 
 def add_parser(sub) -> None:
-    from tensegrity_eval.planning.planner import OBJECTIVES
+    from tensegrity_eval.planning.policy import navigation_objectives
 
+    objectives = navigation_objectives()
     nv = sub.add_parser("navigate", help="execute a plan closed-loop on the twin or the robot")
     nv.add_argument("--goal", required=True, help="X,Y [m] from the start (x downhill)")
     nv.add_argument("--backend", default=RobotKind.SIM.value, choices=tuple(RobotKind))
     nv.add_argument("--namespace", help="namespace of a running sim_node / hw_node "
                                         "(default: start a sim node)")
-    nv.add_argument("--objective", default="robust", choices=tuple(OBJECTIVES),
-                    help="; ".join(f"{o.name}: {o.description}"
-                                   + (" (default)" if o.name == "robust" else "")
-                                   for o in OBJECTIVES.values()))
+    nv.add_argument("--objective", default="robust", choices=tuple(objectives),
+                    help="; ".join(f"{name}: {what}" + (" (default)" if name == "robust" else "")
+                                   for name, what in objectives.items()))
     nv.add_argument("--no-replan", action="store_true", help="follow the first plan open loop")
     nv.add_argument("--step-limit", type=int, default=40)
     nv.add_argument("--model", help="transition model JSON, or the one of a named library: "

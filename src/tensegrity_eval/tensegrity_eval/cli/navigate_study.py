@@ -12,6 +12,7 @@ from tensegrity_eval.cli.common import model, physics_flag, physics_suffix
 
 def add_parser(sub) -> None:
     from tensegrity_eval.planning.planner import OBJECTIVES
+    from tensegrity_eval.planning.policy import navigation_objectives
 
     ns = sub.add_parser("navigate-study", help="goals 1 m downhill, uphill and across under "
                         "sampled parameters: robust vs fewest gaits, with/without re-planning")
@@ -19,8 +20,8 @@ def add_parser(sub) -> None:
     ns.add_argument("--seed", type=int, default=seeds.NAVIGATION,
                     help=f"sample seed (default {seeds.NAVIGATION})")
     ns.add_argument("--step-limit", type=int, default=40)
-    every = ",".join(OBJECTIVES)
-    replanning = [o.name for o in OBJECTIVES.values() if o.needs_failures]
+    every = ",".join(navigation_objectives())
+    replanning = [o.name for o in OBJECTIVES.values() if o.needs_failures] + ["policy"]
     ns.add_argument("--planners", default=every,
                     help=f"objectives to compare (default {every}"
                          + (f"; {', '.join(replanning)} runs with re-planning only"

@@ -1,5 +1,6 @@
 """``tensegrity-eval plan``: a plan to a goal for every objective of
-:data:`..planner.OBJECTIVES` (docs/navigation.md)."""
+:data:`..planner.OBJECTIVES`, and with ``--objective policy`` the policy's expected gaits
+and probability of arriving within the step limit beside them (docs/navigation.md)."""
 from __future__ import annotations
 
 import sys
@@ -19,6 +20,13 @@ def add_parser(sub) -> None:
     pl.add_argument("--tolerance", type=float, default=0.10, help="[m] (default 0.1)")
     pl.add_argument("--model", help="transition model JSON, or the one of a named library: "
                     "current (default), v1-nested")
+    pl.add_argument("--objective", choices=("plans", "policy"), default="plans",
+                    help="plans: the plan of every A* objective (default); policy: also the "
+                    "stochastic-shortest-path policy's expected gaits and its probability of "
+                    "arriving within --step-limit gaits")
+    pl.add_argument("--step-limit", type=int, default=40,
+                    help="gaits a navigation may take (default 40): the policy's arrival "
+                    "probability is within it")
     pl.add_argument("--budget", type=float, default=60.0,
                     help="[s] wall-clock budget of each search (default 60; inf: none): a "
                     "search that takes longer than 2 s prints its progress and when it will "
@@ -30,6 +38,7 @@ def run(args) -> int:
     import math
 
     from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings, State, plan
+    from tensegrity_eval.planning.policy import POLICY, solve_policy
     from tensegrity_eval.planning.model import PlannerError, placement
 
     try:
@@ -45,11 +54,19 @@ def run(args) -> int:
         st = PlannerSettings(tolerance=args.tolerance, time_budget=budget(args.budget),
                              progress=planning_progress)
         start = State(args.start_face, 0.0, (0.0, 0.0))
+        if args.step_limit < 1:
+            raise PlannerError(f"--step-limit must be at least 1 gait, got {args.step_limit}")
         plans = [plan(tm, start, xy, o, st) for o in OBJECTIVES]
+        pol = solve_policy(tm, start, xy, st) if args.objective == POLICY else None
     except (PlannerError, ValueError) as e:
         print(f"tensegrity-eval plan: {e}", file=sys.stderr)
         return 2
     for p in plans:
         print(p.table())
         print()
+    if pol is not None:
+        print(pol.table(start, args.step_limit))
+        for p in plans:  # the plans' figures beside the policy's
+            print(f"  {p.objective} plan: {len(p.steps)} gaits, all as planned with p "
+                  f"{p.probability:.3f}")
     return 0

@@ -34,7 +34,8 @@ from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.logs.mcaplog import TrialLog
 from tensegrity_eval.planning.model import PlannerError, TransitionModel
 from tensegrity_eval.planning.navigation import NavigationResult, navigate
-from tensegrity_eval.planning.planner import OBJECTIVES, PlannerSettings
+from tensegrity_eval.planning.planner import PlannerSettings
+from tensegrity_eval.planning.policy import navigation_objectives
 from tensegrity_eval.runtime.liveness import watch_robot_process
 from tensegrity_eval.trial.gait import model_path
 
@@ -89,6 +90,9 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float,
              "first_plan": json.dumps([{"gait_id": s.transition.source_id, "face": s.after.face,
                                         "p": s.transition.p, "xy": list(s.after.xy)}
                                        for s in (res.plans[0].steps if res.plans else ())])}
+    if res.predicted_reach is not None:  # the policy's prediction from the start
+        extra["policy"] = json.dumps({"predicted_reach": res.predicted_reach,
+                                      "expected_gaits": res.expected_gaits})
     if kind == RobotKind.SIM and physics:  # the engine of a sim node this run started
         extra["physics"] = physics
     return log.commit(record, extra)
@@ -203,14 +207,16 @@ def _either(items: Sequence[str]) -> str:
 
 def navigator_parameters() -> Settings:
     """The navigator node's parameters (read when it starts); ``objective`` offers the
-    objectives registered in :data:`.planner.OBJECTIVES`."""
+    objectives registered in :data:`.planner.OBJECTIVES` and the policy
+    (:func:`.policy.navigation_objectives`)."""
+    objectives = navigation_objectives()
     return Settings([
         Setting("robot_namespace", "", "namespace of the robot node to drive (e.g. /w0; "
                 "required)", read_only=True),
         Setting("kind", RobotKind.SIM.value, "the robot node: sim_node or hw_node", choices=tuple(RobotKind),
                 read_only=True),
         Setting("objective", "robust", "planner: " + _either(
-                    [o.description for o in OBJECTIVES.values()]), choices=tuple(OBJECTIVES)),
+                    list(objectives.values())), choices=tuple(objectives)),
         Setting("replan", True, "plan again from what was observed after a gait lands "
                 "elsewhere"),
         Setting("model", "", "transition model JSON, or a named library's: current, v1-nested "

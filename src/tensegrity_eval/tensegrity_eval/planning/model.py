@@ -15,7 +15,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from tensegrity_msgs_py.robot import robot_description
+from tensegrity_msgs_py.imu import body_rotation
 from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
 from tensegrity_sim.engine import placement_rotation
 
@@ -55,13 +55,9 @@ def wrap_angle(a: float) -> float:
 
 
 def attitude(nodes: np.ndarray) -> np.ndarray:
-    """Rotation taking the reference shape onto ``nodes`` (12 x 3), least squares."""
-    ref = robot_description().nodes
-    a = ref - ref.mean(axis=0)
-    b = np.asarray(nodes, dtype=float) - np.mean(nodes, axis=0)
-    u, _s, vt = np.linalg.svd(a.T @ b)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    """Rotation taking the reference shape onto ``nodes`` (12 x 3), least squares (the
+    Kabsch fit the IMU model uses too: tensegrity_msgs_py.imu.body_rotation)."""
+    return body_rotation(nodes)
 
 
 def yaw_of(rel: np.ndarray) -> float:

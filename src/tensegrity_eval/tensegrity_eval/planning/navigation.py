@@ -40,6 +40,7 @@ from tensegrity_eval.analysis.stats import mcnemar_exact, wilson_interval
 from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.planning.model import PlannerError, Transition, TransitionModel, heading
 from tensegrity_eval.planning.planner import OBJECTIVES, Plan, PlannerSettings, State, Step, plan
+from tensegrity_eval.planning.policy import POLICY, Policy, policy_for
 from tensegrity_eval.runtime.pool import executor_settings, twin
 from tensegrity_eval.trial.backend import BackendError, LinkLost, TwinBackend
 from tensegrity_eval.trial.executor import ExecutorSettings
@@ -79,6 +80,10 @@ class NavigationResult:
     plans: list[Plan] = field(default_factory=list)
     duration: float = 0.0  # backend seconds
     start: State | None = None
+    #: objective ``policy``: what the policy predicted from the start, the probability of
+    #: arriving within the step limit and the expected gaits (None for a planner)
+    predicted_reach: float | None = None
+    expected_gaits: float | None = None
 
     @property
     def gaits(self) -> int:
@@ -146,6 +151,10 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
     nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
                            start=nav.state)
+    if objective == POLICY:
+        nav.policy = policy_for(model, nav.state, res.goal, nav.settings)
+        res.predicted_reach = nav.policy.reach_probability(nav.state, step_limit)
+        res.expected_gaits = nav.policy.expected_gaits(nav.state)
     settings_ = executor or gait_executor_settings()
     t0 = backend.now()
     try:
@@ -191,6 +200,7 @@ class _Navigation:
         self.failed: set[tuple[str, int]] = set()
         self.current: Plan | None = None
         self.index = 0
+        self.policy: Policy | None = None  #: objective policy: looked up, never re-searched
 
     def distance(self, goal: tuple[float, float]) -> float:
         return math.hypot(goal[0] - self.state.xy[0], goal[1] - self.state.xy[1])
@@ -205,8 +215,11 @@ class _Navigation:
                 or math.dist(self.state.xy, last.xy) > 2 * self.settings.cell)
 
     def next_step(self, res: NavigationResult) -> Step:
-        """The gait to run now: the current plan's next, after re-planning if needed."""
+        """The gait to run now: the policy's for the state observed, or the current
+        plan's next, after re-planning if needed."""
         s = self.state
+        if self.policy is not None:
+            return self._policy_step(s)
         if self.current is None or (self.replan and self._off_plan()):
             try:
                 self.current = plan(self.model, s, res.goal, self.objective, self.settings,
@@ -222,6 +235,22 @@ class _Navigation:
         if step.before.face != s.face:
             raise _Stop(f"off plan: on {s.face}, the plan expected {step.before.face}")
         return step
+
+    def _policy_step(self, s: State) -> Step:
+        """The policy's gait at ``s`` (the next best where one is known to fail for this
+        robot), priced at the heading observed."""
+        pol = self.policy
+        assert pol is not None
+        gid = pol.action(s, frozenset(self.failed))
+        where = f"{s.face} at ({s.xy[0]:.2f}, {s.xy[1]:.2f}) m"
+        if gid is None:
+            if pol.index(s) is None:
+                raise _Stop(f"{where} is outside the policy's window")
+            raise _Stop(f"the policy gives up on {where}: no gait left whose expected cost "
+                        f"is below the dead end ({pol.settings.dead_end:g} gaits)")
+        t = next(o for o in self.model.options(s.face, s.heading) if o.source_id == gid)
+        return Step(t, s, State(t.next_face, t.next_heading,
+                                (s.xy[0] + float(t.displacement[0]), s.xy[1] + float(t.displacement[1]))))
 
     def landed(self, k: int, step: Step, outcome: str, duration: float) -> GaitRecord:
         """Observe (or dead-reckon) where the gait left the robot; update the belief."""
@@ -271,7 +300,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
     return {"outcome": "reached" if r.reached else "failed", "reached": r.reached,
             "gaits": r.gaits, "sim_s": round(r.duration, 2),
             "distance_m": round(r.final_distance(), 4), "reason": r.reason,
-            "predicted_p": round(r.plans[0].probability, 4) if r.plans else 0.0,
+            "predicted_p": round(r.plans[0].probability if r.plans else r.predicted_reach or 0.0, 4),
             "track": [list(x.xy) for x in r.records]}
 
 
@@ -282,9 +311,11 @@ STUDY_PLANNER = PlannerSettings(weight=3.0, max_expansions=20000,
 #: The study's goals: 1 m downhill, uphill and across the design slope (x falls downhill).
 STUDY_GOALS = {"downhill": (1.0, 0.0), "uphill": (-1.0, 0.0), "across": (0.0, 1.0)}
 #: (planner, re-planning): every objective of OBJECTIVES with re-planning, then those
-#: that do not price failures without (recovery pricing only matters with re-planning)
+#: that do not price failures without (recovery pricing only matters with re-planning),
+#: then the policy (closed loop by construction: a lookup after every gait)
 STUDY_VARIANTS = (tuple((o, True) for o in OBJECTIVES)
-                  + tuple((o, False) for o, obj in OBJECTIVES.items() if not obj.needs_failures))
+                  + tuple((o, False) for o, obj in OBJECTIVES.items() if not obj.needs_failures)
+                  + ((POLICY, True),))
 
 
 def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit: int = 40,
@@ -331,7 +362,9 @@ def _why(row: Mapping[str, Any]) -> str:
     reason = row.get("reason", "")
     for key, short in (("no plan", "no plan"), ("step limit", "step limit"),
                        ("finished short", "plan finished short"), ("off plan", "off plan"),
-                       ("link lost", "link lost"), ("no prediction", "unknown face")):
+                       ("link lost", "link lost"), ("no prediction", "unknown face"),
+                       ("policy gives up", "policy gives up"),
+                       ("outside the policy's window", "left the window")):
         if key in reason:
             return short
     return "other"
@@ -340,7 +373,8 @@ def _why(row: Mapping[str, Any]) -> str:
 def study_markdown(table: Sequence[dict]) -> str:
     """The study table, and what ended the runs that did not arrive."""
     md = ["| goal (1 m) | planner | re-planning | reached | rate [95 % CI] | gaits (reached) | "
-          "sim time [s] | first plan's predicted p |", "|---|---|---|---|---|---|---|---|"]
+          "sim time [s] | predicted p (first plan as planned; policy: arrival within the "
+          "step limit) |", "|---|---|---|---|---|---|---|---|"]
     for t in table:
         md.append(f"| {t['goal']} | {t['planner']} | {'yes' if t['replan'] else 'no'} | "
                   f"{t['reached']}/{t['runs']} | {t['rate']:.2f} [{t['ci_low']:.2f}, "
