@@ -194,3 +194,18 @@ def test_the_navigation_objectives_are_the_planners_and_the_policy():
 
     assert tuple(navigation_objectives()) == (*OBJECTIVES, "policy")
     assert navigator_parameters()["objective"].choices == tuple(navigation_objectives())
+
+
+def test_a_state_outside_the_last_policys_window_gets_a_policy_whose_window_holds_it():
+    """What a navigation does when its robot rolls out of the window: the policy of a
+    window around where it is (a policy solved before for the same model, goal and
+    settings is reused while its window holds the state)."""
+    from tensegrity_eval.planning.policy import policy_for
+
+    m = model(roll(101, 0.9))
+    first = policy_for(m, START, ROLL, FINE, SMALL)
+    assert policy_for(m, State("TC-6", 0.0, (0.05, 0.0)), ROLL, FINE, SMALL) is first
+    away = State("TC-6", 0.0, (-0.5, 0.3))
+    assert first.index(away) is None
+    again = policy_for(m, away, ROLL, FINE, SMALL)
+    assert again is not first and again.index(away) is not None

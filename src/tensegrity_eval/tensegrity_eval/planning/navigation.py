@@ -40,7 +40,7 @@ from tensegrity_eval.analysis.stats import mcnemar_exact, wilson_interval
 from tensegrity_eval.campaigns.loading import gait_executor_settings
 from tensegrity_eval.planning.model import PlannerError, Transition, TransitionModel, heading
 from tensegrity_eval.planning.planner import OBJECTIVES, Plan, PlannerSettings, State, Step, plan
-from tensegrity_eval.planning.policy import POLICY, Policy, policy_for
+from tensegrity_eval.planning.policy import POLICY, Policy, PolicySettings, policy_for
 from tensegrity_eval.runtime.pool import executor_settings, twin
 from tensegrity_eval.trial.backend import BackendError, LinkLost, TwinBackend
 from tensegrity_eval.trial.executor import ExecutorSettings
@@ -84,6 +84,9 @@ class NavigationResult:
     #: arriving within the step limit and the expected gaits (None for a planner)
     predicted_reach: float | None = None
     expected_gaits: float | None = None
+    #: policy: how often the robot left the window of the policy it followed (each time a
+    #: policy of a window around it was solved)
+    windows_left: int = 0
 
     @property
     def gaits(self) -> int:
@@ -144,7 +147,8 @@ class _Stop(Exception):
 def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: str = "robust",
              replan: bool = True, settings: PlannerSettings | None = None,
              step_limit: int = 40, executor: ExecutorSettings | None = None,
-             on_gait: Callable[[GaitRecord], None] | None = None) -> NavigationResult:
+             on_gait: Callable[[GaitRecord], None] | None = None,
+             policy: PolicySettings | None = None) -> NavigationResult:
     """Drive the robot on ``backend`` to ``goal`` (x, y relative to its start) [m], each
     gait a :func:`~tensegrity_eval.trial.run.run_trial` from where the robot stands with ``executor`` (default:
     the robustness campaign's settings, :func:`.campaign.gait_executor_settings`)."""
@@ -152,7 +156,8 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
                            start=nav.state)
     if objective == POLICY:
-        nav.policy = policy_for(model, nav.state, res.goal, nav.settings)
+        nav.goal, nav.policy_settings = res.goal, policy
+        nav.policy = policy_for(model, nav.state, res.goal, nav.settings, policy)
         res.predicted_reach = nav.policy.reach_probability(nav.state, step_limit)
         res.expected_gaits = nav.policy.expected_gaits(nav.state)
     settings_ = executor or gait_executor_settings()
@@ -177,6 +182,7 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
     except LinkLost as e:
         res.reason = f"link lost: {e}; {halt(backend)}"
     res.duration = backend.now() - t0
+    res.windows_left = nav.windows
     if not res.reached and res.records and res.final_distance() <= nav.settings.tolerance:
         res.reached = True
     return res
@@ -201,6 +207,9 @@ class _Navigation:
         self.current: Plan | None = None
         self.index = 0
         self.policy: Policy | None = None  #: objective policy: looked up, never re-searched
+        self.goal: tuple[float, float] = (0.0, 0.0)
+        self.policy_settings: PolicySettings | None = None
+        self.windows = 0  #: policy: how often the robot left the window (solved around it again)
 
     def distance(self, goal: tuple[float, float]) -> float:
         return math.hypot(goal[0] - self.state.xy[0], goal[1] - self.state.xy[1])
@@ -241,11 +250,16 @@ class _Navigation:
         robot), priced at the heading observed."""
         pol = self.policy
         assert pol is not None
-        gid = pol.action(s, frozenset(self.failed))
         where = f"{s.face} at ({s.xy[0]:.2f}, {s.xy[1]:.2f}) m"
+        if pol.index(s) is None:  # the robot went where the model did not expect: the
+            self.windows += 1     # policy of a window around it and the goal
+            try:
+                pol = self.policy = policy_for(self.model, s, self.goal, self.settings,
+                                               self.policy_settings)
+            except PlannerError as e:
+                raise _Stop(f"no policy from {where}: {e}") from None
+        gid = pol.action(s, frozenset(self.failed))
         if gid is None:
-            if pol.index(s) is None:
-                raise _Stop(f"{where} is outside the policy's window")
             raise _Stop(f"the policy gives up on {where}: no gait left whose expected cost "
                         f"is below the dead end ({pol.settings.dead_end:g} gaits)")
         t = next(o for o in self.model.options(s.face, s.heading) if o.source_id == gid)
@@ -301,6 +315,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
             "gaits": r.gaits, "sim_s": round(r.duration, 2),
             "distance_m": round(r.final_distance(), 4), "reason": r.reason,
             "predicted_p": round(r.plans[0].probability if r.plans else r.predicted_reach or 0.0, 4),
+            **({"windows_left": r.windows_left} if objective == POLICY else {}),
             "track": [list(x.xy) for x in r.records]}
 
 
@@ -363,8 +378,7 @@ def _why(row: Mapping[str, Any]) -> str:
     for key, short in (("no plan", "no plan"), ("step limit", "step limit"),
                        ("finished short", "plan finished short"), ("off plan", "off plan"),
                        ("link lost", "link lost"), ("no prediction", "unknown face"),
-                       ("policy gives up", "policy gives up"),
-                       ("outside the policy's window", "left the window")):
+                       ("policy gives up", "policy gives up"), ("no policy", "no policy")):
         if key in reason:
             return short
     return "other"
