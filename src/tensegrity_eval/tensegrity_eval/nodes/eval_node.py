@@ -159,8 +159,13 @@ class ProgressInterface:
         self._pub = node.create_publisher(String, PROGRESS_TOPIC, latched)
         self._result = node.create_publisher(String, RESULT_TOPIC, latched)
         node.create_service(Trigger, CANCEL_SERVICE, self._on_cancel)
-        self.progress = progress_at_start((s.trial_id for s in plan(config)),
-                                          Path(out) / "trials", read_trial_record)
+        ids = {s.trial_id for s in plan(config)}
+        self._trials = Path(out) / "trials"
+        self.progress = progress_at_start(ids, self._trials, read_trial_record)
+        #: the planned trials counted so far: on disk at the start, reported since
+        self._ids = ids
+        self._counted = {p.stem for p in self._trials.glob("*.mcap") if p.stem in ids} \
+            if self._trials.is_dir() else set()
         self._publish()
 
     def _publish(self) -> None:
@@ -168,6 +173,7 @@ class ProgressInterface:
 
     def trial(self, outcome) -> None:
         if outcome.path is not None:  # an aborted trial runs again: not done
+            self._counted.add(outcome.record.trial_id)
             self.progress.add(outcome.record.outcome)
             self._publish()
 
@@ -180,10 +186,24 @@ class ProgressInterface:
         """The campaign was cancelled (``~/cancel``) or stopped by ``signal_name``:
         ``~/result`` says so and what was done, as :meth:`finish` does for a finished one."""
         self.progress.state = "stopped"
+        self._count_unreported()
         self._publish()
         why = "cancelled through ~/cancel" if self.cancelled else f"stopped by {signal_name}"
         self._publish_result(stopped_text(self.progress, why,
                                           "start eval_node again with the same parameters"))
+
+    def _count_unreported(self) -> None:
+        """Count the trials whose logs were committed as the campaign stopped, before
+        their outcome reached :meth:`trial` (a trial in flight when ~/cancel came): the
+        result says what is on disk, not only what was reported."""
+        for p in sorted(self._trials.glob("*.mcap")) if self._trials.is_dir() else ():
+            if p.stem in self._ids and p.stem not in self._counted:
+                try:
+                    record = read_trial_record(p)
+                except Exception:  # noqa: BLE001 - a bad file runs again on resume
+                    continue
+                self._counted.add(p.stem)
+                self.progress.add(record.outcome)
 
     def _publish_result(self, text: str) -> None:
         from rclpy.duration import Duration
