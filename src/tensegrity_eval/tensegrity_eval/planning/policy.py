@@ -111,6 +111,8 @@ class Policy:
     #: per face, its outcomes as index arrays into the padded windows (:func:`_gather`)
     _gather: list = field(default_factory=list, repr=False)
     _margin: int = 0  #: the padding [cells]: the longest step
+    #: step limit -> every state's arrival probability (:meth:`reach_probability`)
+    _reach: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
     def states(self) -> int:
@@ -158,6 +160,12 @@ class Policy:
         i = self.index(s)
         if i is None:
             return 0.0
+        if step_limit not in self._reach:  # every state's at once, kept: a study's
+            self._reach[step_limit] = self._arrivals(step_limit)  # navigations share it
+        return float(self._reach[step_limit][i])
+
+    def _arrivals(self, step_limit: int) -> np.ndarray:
+        """(faces, headings, nx, ny) the probability of arriving within ``step_limit``."""
         m, (nx, ny) = self._margin, self.shape
         choice = self._greedy()
         reach = np.zeros_like(self.value)
@@ -177,7 +185,7 @@ class Policy:
                                   np.take_along_axis(by_action, a[None], axis=0)[0], 0.0)
             new[:, :, self.goal_mask] = 1.0
             reach = new
-        return float(reach[i])
+        return reach
 
     def _greedy(self) -> np.ndarray:
         """(faces, headings, nx, ny) the action index of each state (-1: give up)."""
