@@ -74,6 +74,15 @@ class SimClient:
                 and spin_until(self.node, lambda: self.pub.get_subscription_count() > 0
                                and bool(self.states), timeout))
 
+    def wait_active(self, timeout: float = 30.0) -> bool:
+        """Ready (:meth:`wait_ready`) and, for a managed node (hw_node), its diagnostics
+        say it is in the active lifecycle state: it publishes states while configuring, and
+        a reset then is refused (a CI run under load called one there)."""
+        def active() -> bool:
+            return any({kv.key: kv.value for kv in d.values}.get("lifecycle_state") == "active"
+                       for d in self.diagnostics if d.name.endswith(": link"))
+        return self.wait_ready(timeout) and spin_until(self.node, active, timeout)
+
     def spin(self, predicate, timeout: float = 20.0) -> bool:
         return spin_until(self.node, predicate, timeout)
 

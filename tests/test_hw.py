@@ -317,7 +317,7 @@ def _reset_while_the_robot_is_off(ros, ns: str, off_for: float, *params: str):
     again: list = []
     switch_on = None
     try:
-        assert client.wait_ready(30), stop_process(node)
+        assert client.wait_active(30), stop_process(node)
         proc.kill()
         proc.wait(5)
         if off_for is not None:
@@ -371,7 +371,7 @@ def _reset_answered(ros, ns: str, emulator_args: tuple[str, ...], *params: str):
                                     lambda m: pub.publish(String(data="ok")),
                                     I.OPERATOR_QOS.to_rclpy())
     try:
-        assert client.wait_ready(30), stop_process(node)
+        assert client.wait_active(30), stop_process(node)
         fut = client.reset_client.call_async(Trigger.Request())
         assert client.spin(fut.done, 120), f"reset did not answer: {stop_process(node)}"
         return fut.result()
