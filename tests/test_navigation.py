@@ -153,6 +153,8 @@ def test_navigate_through_the_ros_graph_logs_one_mcap_with_per_gait_records(mode
     assert record.campaign == "navigation" and record.outcome == "success"
     gaits = json.loads(extra["gait_records"])
     assert len(gaits) == res.gaits >= 1 and gaits[0]["final_face"] == "TO-11"
+    assert float(extra["planning_cpu_s"]) == pytest.approx(res.planning_cpu_s, abs=1e-4)
+    assert res.planning_cpu_s > 0
     with Reader(mcap) as r:  # an independent reader sees the robot's messages
         assert sum(1 for _ in r.messages()) > 10
     assert png.stat().st_size > 1000
@@ -212,7 +214,7 @@ def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
 
     rows = [{"goal": "downhill", "objective": "recovery", "replan": True, "sample": j,
              "outcome": o, "reached": o == "reached", "gaits": 5, "sim_s": 50.0,
-             "predicted_p": 0.1, "reason": why}
+             "predicted_p": 0.1, "reason": why, "plan_cpu_s": 0.1 * (j + 1)}
             for j, (o, why) in enumerate([("reached", "within 0.1 m of the goal")] * 3
                                          + [("failed", "step limit (40 gaits) reached"),
                                             ("no plan", "no plan from TC-2 at (0.1, 0) m: x"),
@@ -222,6 +224,19 @@ def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
     assert 0.2 < t["ci_low"] < 0.6 < t["ci_high"] < 1.0
     assert t["ended"] == {"step limit": 1, "no plan": 1}
     assert "| downhill | recovery | yes | no plan 1, step limit 1 |" in study_markdown([t])
+    # planning CPU over the 5 runs, the infeasible one left out: 0.1 ... 0.5 s
+    assert (t["plan_cpu_mean"], t["plan_cpu_max"]) == pytest.approx((0.3, 0.5))
+    assert "| 0.100 | 0.30 / 0.50 |" in study_markdown([t])
+
+
+def test_a_study_that_did_not_record_planning_cpu_says_so_rather_than_zero():
+    from tensegrity_eval.planning.navigation import study_markdown, study_table
+
+    rows = [{"goal": "uphill", "objective": "fewest", "replan": True, "sample": 0,
+             "outcome": "failed", "reached": False, "gaits": 40, "sim_s": 400.0,
+             "predicted_p": 0.0, "reason": "step limit (40 gaits) reached"}]
+    (t,) = study_table(rows)
+    assert "| 0.000 | - / - |" in study_markdown([t])
 
 
 def test_the_navigator_help_lists_its_parameters_and_starts_nothing(capsys, monkeypatch):

@@ -173,6 +173,7 @@ def test_a_policy_navigation_on_the_twin_reaches_a_goal_a_few_rolls_downhill(mod
     assert res.plans == []  # looked up, never searched
     assert res.records[0].final_face == "TO-11"
     assert 0.0 < res.predicted_reach <= 1.0 and res.expected_gaits >= len(res.records) / 2
+    assert res.planning_cpu_s > 0.0  # the solve and the look-ups, counted
 
 
 @pytest.mark.slow

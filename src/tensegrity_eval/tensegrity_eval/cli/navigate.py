@@ -85,7 +85,8 @@ def _navigate(args) -> int:
         print(f"{r.k + 1:>3} {r.start_face:<6} -> {r.final_face:<6} (planned {r.planned_face}, "
               f"p {r.p:.2f}) {r.outcome:<8} at ({r.xy[0]:.3f}, {r.xy[1]:.3f}) m")
     print(f"{'reached' if res.reached else 'NOT reached'}: {res.reason}; {res.gaits} gaits, "
-          f"{res.duration:.0f} s robot time; log {mcap}, plot {png}")
+          f"{res.duration:.0f} s robot time, {res.planning_cpu_s:.2f} s planning CPU; "
+          f"log {mcap}, plot {png}")
     return 0 if res.reached else 3
 
 

@@ -86,6 +86,7 @@ def log_navigation(log, res: NavigationResult, kind: str, wall: float,
         code_version=code_version(), backend=kind)
     extra = {"analysis": "navigation", "goal_m": json.dumps(list(res.goal)),
              "objective": res.objective, "replan": "true" if res.replan else "false",
+             "planning_cpu_s": f"{res.planning_cpu_s:.4f}",
              "gait_records": json.dumps([r.as_dict() for r in res.records]),
              "first_plan": json.dumps([{"gait_id": s.transition.source_id, "face": s.after.face,
                                         "p": s.transition.p, "xy": list(s.after.xy)}

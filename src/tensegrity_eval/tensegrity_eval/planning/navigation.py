@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 from itertools import combinations
@@ -87,6 +88,9 @@ class NavigationResult:
     #: policy: how often the robot left the window of the policy it followed (each time a
     #: policy of a window around it was solved)
     windows_left: int = 0
+    #: CPU seconds this process spent choosing gaits (planning and re-planning, or solving
+    #: the policy and looking its actions up), the robot's motion not included
+    planning_cpu_s: float = 0.0
 
     @property
     def gaits(self) -> int:
@@ -155,11 +159,13 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
     nav = _Navigation(backend, model, settings or PlannerSettings(), objective, replan)
     res = NavigationResult((float(goal[0]), float(goal[1])), objective, replan, False, "",
                            start=nav.state)
+    cpu0 = time.process_time()
     if objective == POLICY:
         nav.goal, nav.policy_settings = res.goal, policy
         nav.policy = policy_for(model, nav.state, res.goal, nav.settings, policy)
         res.predicted_reach = nav.policy.reach_probability(nav.state, step_limit)
         res.expected_gaits = nav.policy.expected_gaits(nav.state)
+    res.planning_cpu_s = time.process_time() - cpu0
     settings_ = executor or gait_executor_settings()
     t0 = backend.now()
     try:
@@ -167,7 +173,11 @@ def navigate(backend, model: TransitionModel, goal: Sequence[float], objective: 
             if nav.distance(res.goal) <= nav.settings.tolerance:
                 res.reached, res.reason = True, f"within {nav.settings.tolerance:g} m of the goal"
                 break
-            step = nav.next_step(res)
+            cpu0 = time.process_time()
+            try:
+                step = nav.next_step(res)
+            finally:
+                res.planning_cpu_s += time.process_time() - cpu0
             r = run_trial(Trial(step.transition.gait, None), backend, settings_)
             if r.outcome == TrialOutcome.ABORTED:
                 raise LinkLost(r.reason.removeprefix("link lost: "))
@@ -315,6 +325,7 @@ def navigation_trial(task: tuple[str, Sequence[float], str, bool, dict, int]) ->
             "gaits": r.gaits, "sim_s": round(r.duration, 2),
             "distance_m": round(r.final_distance(), 4), "reason": r.reason,
             "predicted_p": round(r.plans[0].probability if r.plans else r.predicted_reach or 0.0, 4),
+            "plan_cpu_s": round(r.planning_cpu_s, 4),
             **({"windows_left": r.windows_left} if objective == POLICY else {}),
             "track": [list(x.xy) for x in r.records]}
 
@@ -353,7 +364,9 @@ def navigation_study(model_path: str, samples: Sequence[dict], pool, step_limit:
 
 def study_table(rows: Sequence[dict]) -> list[dict]:
     """Per (goal, planner, re-planning): success rate with its Wilson CI, gaits and sim
-    time of the successful runs, the predicted success probability of the first plan."""
+    time of the successful runs, the predicted success probability of the first plan, the
+    planning CPU per navigation (mean and most; NaN for runs of a study that did not
+    record it)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         if r["outcome"] == TrialOutcome.INFEASIBLE:
@@ -368,8 +381,17 @@ def study_table(rows: Sequence[dict]) -> list[dict]:
                       "gaits_mean": float(np.mean([r["gaits"] for r in ok])) if ok else math.nan,
                       "sim_s_mean": float(np.mean([r["sim_s"] for r in ok])) if ok else math.nan,
                       "predicted_p": float(np.mean([r.get("predicted_p", 0.0) for r in rs])),
+                      **_cpu(rs),
                       "ended": dict(Counter(_why(r) for r in rs if not r["reached"]))})
     return table
+
+
+def _cpu(rs: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """Planning CPU seconds per navigation of ``rs``: mean and most."""
+    cpu = [r["plan_cpu_s"] for r in rs if "plan_cpu_s" in r]
+    if len(cpu) < len(rs):
+        return {"plan_cpu_mean": math.nan, "plan_cpu_max": math.nan}
+    return {"plan_cpu_mean": float(np.mean(cpu)), "plan_cpu_max": float(np.max(cpu))}
 
 
 def _why(row: Mapping[str, Any]) -> str:
@@ -388,12 +410,14 @@ def study_markdown(table: Sequence[dict]) -> str:
     """The study table, and what ended the runs that did not arrive."""
     md = ["| goal (1 m) | planner | re-planning | reached | rate [95 % CI] | gaits (reached) | "
           "sim time [s] | predicted p (first plan as planned; policy: arrival within the "
-          "step limit) |", "|---|---|---|---|---|---|---|---|"]
+          "step limit) | planning CPU per navigation [s] mean / most |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         md.append(f"| {t['goal']} | {t['planner']} | {'yes' if t['replan'] else 'no'} | "
                   f"{t['reached']}/{t['runs']} | {t['rate']:.2f} [{t['ci_low']:.2f}, "
                   f"{t['ci_high']:.2f}] | {t['gaits_mean']:.1f} | {t['sim_s_mean']:.0f} | "
-                  f"{t['predicted_p']:.3f} |")
+                  f"{t['predicted_p']:.3f} | {_seconds(t.get('plan_cpu_mean'))} / "
+                  f"{_seconds(t.get('plan_cpu_max'))} |")
     md += ["", "What ended the runs that did not reach the goal:", "",
            "| goal (1 m) | planner | re-planning | ended by |", "|---|---|---|---|"]
     for t in table:
@@ -401,6 +425,10 @@ def study_markdown(table: Sequence[dict]) -> str:
         md.append(f"| {t['goal']} | {t['planner']} | {'yes' if t['replan'] else 'no'} | "
                   f"{ended} |")
     return "\n".join(md) + "\n"
+
+
+def _seconds(v: float | None) -> str:
+    return "-" if v is None or math.isnan(v) else f"{v:.2f}"
 
 
 def paired_comparisons(rows: Sequence[dict]) -> list[dict]:
@@ -521,8 +549,8 @@ def paired_markdown(pairs: Sequence[Mapping[str, Any]]) -> str:
 
 
 def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
-    """Success rates per goal and planner (bars with CIs) and the re-planning robust
-    planner's ground tracks."""
+    """Success rates per goal and planner (bars with CIs) and the ground tracks of the
+    re-planning variant that reached the goals most often (the first of a tie)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -545,8 +573,11 @@ def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
     ax[0].set_ylabel("goal reached (95 % Wilson CI)")
     ax[0].set_ylim(0, 1.05)
     ax[0].legend(fontsize=7)
+    closed = [t for t in table if t["replan"]] or list(table)
+    best = max(dict.fromkeys(t["planner"] for t in closed),
+               key=lambda o: sum(t["reached"] for t in closed if t["planner"] == o), default="")
     for r in rows:
-        if r["objective"] == "robust" and r["replan"] and r.get("track"):
+        if r["objective"] == best and r["replan"] and r.get("track"):
             xy = np.array([[0.0, 0.0]] + r["track"])
             ax[1].plot(xy[:, 0], xy[:, 1], "-", lw=0.7, alpha=0.5,
                        color="g" if r["reached"] else "r")
@@ -556,7 +587,7 @@ def plot_study(rows: Sequence[dict], table: Sequence[dict], path) -> None:
     ax[1].set_aspect("equal")
     ax[1].set_xlabel("x [m] (downhill)")
     ax[1].set_ylabel("y [m]")
-    ax[1].set_title("robust planner with re-planning (green: reached)")
+    ax[1].set_title(f"{best} with re-planning: most arrivals (green: reached)", fontsize=9)
     ax[1].grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -572,7 +603,8 @@ def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]
     table = study_table(rows)
     (out / "navigation_runs.json").write_text(json.dumps(list(rows), indent=0) + "\n")
     plot_study(rows, table, out / "navigation.png")
-    md = ("# Long-distance rolling: robust, recovery-priced and fewest-gaits planners\n\n"
+    planners = list(dict.fromkeys(r["objective"] for r in rows))
+    md = (f"# Long-distance rolling: {', '.join(planners)}\n\n"
           + header + "\n\n" + study_markdown(table)
           + "\nPaired on the same sampled robots:\n\n" + paired_markdown(paired_comparisons(rows))
           + "\n![navigation](navigation.png)\n")
