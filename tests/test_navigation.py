@@ -210,7 +210,7 @@ def test_the_navigator_node_takes_a_goal_pose_and_reports_reaching_it(model, tmp
 
 
 def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
-    from tensegrity_eval.planning.navigation import study_markdown, study_table
+    from tensegrity_eval.planning.study import study_markdown, study_table
 
     rows = [{"goal": "downhill", "objective": "recovery", "replan": True, "sample": j,
              "outcome": o, "reached": o == "reached", "gaits": 5, "sim_s": 50.0,
@@ -230,7 +230,7 @@ def test_the_study_table_counts_arrivals_with_a_ci_and_what_ended_the_others():
 
 
 def test_a_study_that_did_not_record_planning_cpu_says_so_rather_than_zero():
-    from tensegrity_eval.planning.navigation import study_markdown, study_table
+    from tensegrity_eval.planning.study import study_markdown, study_table
 
     rows = [{"goal": "uphill", "objective": "fewest", "replan": True, "sample": 0,
              "outcome": "failed", "reached": False, "gaits": 40, "sim_s": 400.0,

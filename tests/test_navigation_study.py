@@ -7,9 +7,10 @@ import json
 
 import pytest
 
-from tensegrity_eval.planning.navigation import (StudyMismatchError, between_markdown,
-                                                 between_studies, paired_comparisons,
-                                                 paired_markdown, write_study)
+from tensegrity_eval.planning.study import (StudyMismatchError, between_markdown,
+                                                 between_studies, join_studies,
+                                                 paired_comparisons, paired_markdown,
+                                                 write_study)
 
 
 def runs(reached: dict[tuple[str, bool], list[bool]], infeasible=(), goal="downhill"):
@@ -112,3 +113,55 @@ def test_the_study_page_names_the_command_that_reruns_the_same_navigations(argv)
     again = build_parser().parse_args(words[1:])
     for what in ("samples", "seed", "step_limit", "planners", "physics", "model"):
         assert getattr(again, what) == getattr(ran, what), what
+
+
+def test_studies_of_other_planners_on_the_same_robots_join_into_one_paired_study():
+    first = runs({("fewest", True): [True, False, True, False]}, infeasible={3})
+    second = runs({("policy", True): [True, True, True, False]}, infeasible={3})
+    rows = join_studies([first, second])
+    assert len(rows) == 8
+    (c,) = paired_comparisons(rows)  # paired across the parts, the infeasible sample left out
+    assert c["comparison"] == "re-planning: fewest vs policy"
+    assert (c["samples"], c["only_first"], c["only_second"]) == (3, 0, 1)
+
+
+def test_a_planner_two_parts_ran_is_kept_once_when_it_navigated_the_same():
+    first = runs({("fewest", True): [True, False]})
+    again = [{**r, "plan_cpu_s": 9.0} for r in first]  # another machine's CPU: not an outcome
+    rows = join_studies([first, again + runs({("policy", True): [True, True]})])
+    assert [(r["objective"], r["sample"]) for r in rows] == \
+        [("fewest", 0), ("fewest", 1), ("policy", 0), ("policy", 1)]
+    assert "plan_cpu_s" not in rows[0]  # the first part's row
+
+
+def test_a_planner_that_navigated_otherwise_in_another_part_is_refused_with_the_sample():
+    first = runs({("fewest", True): [True, False]})
+    other = runs({("fewest", True): [True, True]})
+    with pytest.raises(StudyMismatchError, match="fewest, re-planning, sample 1 navigated "
+                                                 "otherwise than in an earlier part"):
+        join_studies([first, other])
+    with pytest.raises(StudyMismatchError, match=r"first only \[\], in the second only \[0\]"):
+        join_studies([first, runs({("policy", True): [True, True]}, infeasible={0})])
+
+
+def test_navigate_study_join_writes_one_page_naming_each_part_and_refuses_other_step_limits(
+        tmp_path, capsys):
+    from tensegrity_eval.cli import main
+
+    for name, planner, limit in (("a", "fewest", 30), ("b", "policy", 30), ("c", "robust", 40)):
+        write_study(runs({(planner, True): [True, False]}), tmp_path / name,
+                    f"Produced by `tensegrity-eval navigate-study --planners {planner}` at "
+                    f"commit 0.1.0+{name * 7} (2 navigations). At most {limit} gaits: "
+                    f"at most {limit} gaits.")
+    out = tmp_path / "joined"
+    assert main(["navigate-study", "--join", str(tmp_path / "a"), str(tmp_path / "b"),
+                 "--out", str(out)]) == 0
+    page = (out / "navigation.md").read_text()
+    assert page.startswith("# Long-distance rolling: fewest, policy\n")
+    assert "1. Produced by `tensegrity-eval navigate-study --planners fewest` at commit " \
+           "0.1.0+aaaaaaa" in page and "2. Produced by" in page and "0.1.0+bbbbbbb" in page
+    assert "| downhill | re-planning: fewest vs policy | 2 | 0 / 0 | 1 |" in page
+    assert main(["navigate-study", "--join", str(tmp_path / "a"), str(tmp_path / "c"),
+                 "--out", str(tmp_path / "bad")]) == 2
+    assert "step limits [30, 40]" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()

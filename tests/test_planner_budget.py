@@ -9,7 +9,7 @@ import math
 
 import pytest
 
-from tensegrity_eval.planning.navigation import STUDY_PLANNER
+from tensegrity_eval.planning.study import STUDY_PLANNER
 from tensegrity_eval.nodes.navigator_node import default_model_path
 from tensegrity_eval.planning.model import PlannerError, TransitionModel
 from tensegrity_eval.planning.planner import PlannerSettings, SearchProgress, State, plan

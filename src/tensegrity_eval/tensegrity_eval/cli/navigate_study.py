@@ -1,5 +1,5 @@
 """``tensegrity-eval navigate-study``: the planners compared over sampled robots
-(:func:`..navigation.navigation_study`, docs/navigation.md)."""
+(:func:`..planning.study.navigation_study`, docs/navigation.md)."""
 from __future__ import annotations
 
 import os
@@ -31,16 +31,48 @@ def add_parser(sub) -> None:
     ns.add_argument("--model", help="transition model JSON, or the one of a named library: "
                     "current (default), v1-nested")
     ns.add_argument("--out", default="out/navigation")
+    ns.add_argument("--join", nargs="+", metavar="STUDY",
+                    help="run nothing: join these navigate-study folders (the same sampled "
+                         "robots and step limit, other planners; a planner two of them ran "
+                         "must have navigated the same) into one study page in --out")
     ns.set_defaults(func=run)
+
+
+def join(args) -> int:
+    """``--join``: the parts' runs as one study page, each part's provenance in its header."""
+    from tensegrity_eval.planning.study import (StudyMismatchError, join_studies, study_markdown,
+                                                     study_provenance, study_runs, write_study)
+
+    try:
+        parts = [(study_runs(d), *study_provenance(d)) for d in args.join]
+        limits = {limit for _, _, limit in parts}
+        if len(limits) > 1:
+            raise StudyMismatchError(f"the studies ran step limits {sorted(limits)}: a join "
+                                     "compares planners under one limit")
+        rows = join_studies([runs for runs, _, _ in parts])
+    except ValueError as e:  # StudyMismatchError is one
+        print(f"tensegrity-eval navigate-study: --join: {e}", file=sys.stderr)
+        return 2
+    header = (f"Joined by `tensegrity-eval navigate-study --join {' '.join(args.join)}` from "
+              f"{len(parts)} studies of the same sampled robots (a planner two of them ran "
+              "navigated the same in both):\n\n"
+              + "\n\n".join(f"{k}. {para}" for k, (_, para, _) in enumerate(parts, 1)))
+    md, table = write_study(rows, args.out, header)
+    print(study_markdown(table))
+    print(f"wrote {md}")
+    return 0
 
 
 def run(args) -> int:
     from pathlib import Path
 
+    if args.join:
+        return join(args)
+
     from tqdm import tqdm
 
     from tensegrity_eval import code_version
-    from tensegrity_eval.planning.navigation import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
+    from tensegrity_eval.planning.study import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
                               write_study)
     from tensegrity_eval.nodes.navigator_node import default_model_path
     from tensegrity_eval.planning.model import PlannerError
