@@ -127,7 +127,9 @@ def test_studies_of_other_planners_on_the_same_robots_join_into_one_paired_study
 
 def test_a_planner_two_parts_ran_is_kept_once_when_it_navigated_the_same():
     first = runs({("fewest", True): [True, False]})
-    again = [{**r, "plan_cpu_s": 9.0} for r in first]  # another machine's CPU: not an outcome
+    first[1]["reason"] = "no plan from TC-1: (20001 states searched in 8 s, the closest 0.2 m)"
+    again = [{**r, "plan_cpu_s": 9.0,  # another machine's CPU and search time: not outcomes
+              "reason": r["reason"].replace("in 8 s", "in 10.5 s")} for r in first]
     rows = join_studies([first, again + runs({("policy", True): [True, True]})])
     assert [(r["objective"], r["sample"]) for r in rows] == \
         [("fewest", 0), ("fewest", 1), ("policy", 0), ("policy", 1)]

@@ -251,17 +251,22 @@ def _same_robots(first: Sequence[dict], second: Sequence[dict]
     return _variant_samples(first), _variant_samples(second)
 
 
-#: what a navigation's row holds that is not its outcome: its planning CPU differs from
-#: run to run (the machine, its load, a policy solved before in the same process)
-_NOT_OUTCOME = frozenset({"plan_cpu_s"})
+def _outcome(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A navigation's row without what differs from run to run of the same navigation:
+    its planning CPU and the search time a "no plan" reason quotes (the machine, its load,
+    a policy solved before in the same process)."""
+    out = {k: v for k, v in row.items() if k != "plan_cpu_s"}
+    if isinstance(out.get("reason"), str):
+        out["reason"] = re.sub(r"searched in [0-9.]+ s", "searched in _ s", out["reason"])
+    return out
 
 
 def join_studies(parts: Sequence[Sequence[dict]]) -> list[dict]:
     """The runs of studies of the same sampled robots (the same ``--seed``, ``--samples``
     and ``--step-limit``) that ran other planners, as one study: every (goal, planner,
     re-planning) once, in the order the parts give them. A variant two parts both ran must
-    have navigated the same: every run's outcome, gaits and track equal (planning CPU
-    aside; the first part's row kept) -- the check that the code between the parts did
+    have navigated the same: every run's outcome, gaits and track equal (:func:`_outcome`:
+    planning CPU and search times aside; the first part's row kept) -- the check that the code between the parts did
     not change what a navigation does. Raises :class:`StudyMismatchError` otherwise, or
     when the parts' robots or samples differ."""
     if not parts:
@@ -281,8 +286,7 @@ def join_studies(parts: Sequence[Sequence[dict]]) -> list[dict]:
             if key[:3] not in have:
                 joined.append(r)
                 continue
-            a = {x: v for x, v in mine.get(key, {}).items() if x not in _NOT_OUTCOME}
-            b = {x: v for x, v in r.items() if x not in _NOT_OUTCOME}
+            a, b = _outcome(mine.get(key, {})), _outcome(r)
             if a != b:
                 raise StudyMismatchError(
                     f"part {k}: {key[0]}, {key[1]}, "
