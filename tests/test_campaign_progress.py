@@ -143,3 +143,34 @@ def test_a_cancelled_campaign_publishes_its_result_saying_so_and_what_was_done(r
                             f"logged (0 found on disk when it started, {kept} run now: "), result
     assert second == (f"INCOMPLETE: {8 - kept} planned trial(s) did not run; every finished "
                       "trial is kept: start eval_node again with the same parameters to resume")
+
+
+@pytest.mark.ros
+def test_a_stopped_campaigns_result_counts_a_trial_logged_before_its_outcome_was_reported(
+        ros, tmp_path):
+    """A trial in flight when ~/cancel came commits its log as the campaign stops, before
+    its outcome reaches the node (CI under load: 2 logged, the result said 1). The result
+    counts what is on disk."""
+    import shutil
+
+    from conftest import run_robustness
+    from tensegrity_eval.campaigns.loading import load_config
+    from tensegrity_eval.logs.mcaplog import read_trial_record
+    from tensegrity_eval.nodes.eval_node import ProgressInterface
+
+    overrides = {"samples": 2, "gaits": [1], "workers": 1}
+    logs = trial_files(run_robustness(tmp_path / "ran", "local", overrides) / "trials")
+    out = tmp_path / "out"
+    (out / "trials").mkdir(parents=True)
+    shutil.copy(logs[0], out / "trials")  # on disk when the campaign started
+    node = ros.create_node(f"stopped_count_{os.getpid()}")
+    try:
+        iface = ProgressInterface(node, load_config("robustness", overrides=overrides), str(out))
+        assert iface.progress.as_dict()["done"] == 1
+        shutil.copy(logs[1], out / "trials")  # committed as it stopped, never reported
+        iface.stopped("SIGTERM")
+    finally:
+        node.destroy_node()
+    d = iface.progress.as_dict()
+    assert (d["state"], d["done"], d["total"]) == ("stopped", 2, 2)
+    assert d["successes"] == sum(read_trial_record(p).success for p in logs)
