@@ -11,6 +11,7 @@ import pytest
 from tensegrity_eval.planning.model import GaitResponse, PlannerError, TransitionModel
 from tensegrity_eval.planning.planner import PlannerSettings, State, plan
 from tensegrity_eval.planning.policy import PolicySettings, solve_policy
+from tensegrity_eval.planning.rollout import rollouts
 from tensegrity_eval.trial.gait import Gait
 
 DIRS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
@@ -91,46 +92,62 @@ def test_a_goal_beyond_the_workspace_is_refused_as_the_planners_refuse_it():
         solve_policy(model(roll(101, 0.9)), START, (50.0, 0.0))
 
 
-def _execute(pol, tm: TransitionModel, goal, runs: int, limit: int, seed: int):
-    """The policy run on the model itself, positions and headings exact (no grid): the
-    gaits of the runs that arrive, and how many arrived."""
-    rng = np.random.default_rng(seed)
-    gaits = []
-    for _ in range(runs):
-        s = START
-        for k in range(limit + 1):
-            if math.hypot(s.xy[0] - goal[0], s.xy[1] - goal[1]) <= pol.planner.tolerance:
-                gaits.append(k)
-                break
-            gid = pol.action(s)
-            if gid is None or k == limit:
-                break
-            t = next(o for o in tm.options(s.face, s.heading) if o.source_id == gid)
-            ends = [(t.p, t.next_face, t.next_heading, t.displacement)]
-            ends += [((1 - t.p) * f.share, f.face, f.heading, f.displacement) for f in t.failures]
-            if not t.failures:
-                ends.append((1 - t.p, s.face, s.heading, np.zeros(2)))
-            p = np.array([e[0] for e in ends])
-            _, face, head, d = ends[rng.choice(len(ends), p=p / p.sum())]
-            if face not in pol.faces:
-                break
-            s = State(face, head, (s.xy[0] + float(d[0]), s.xy[1] + float(d[1])))
-    return gaits
-
-
 @pytest.mark.slow
 def test_the_shipped_models_policy_predicts_what_its_execution_on_the_model_gives():
     """The grid rounds every displacement to 4 cm and every heading to 15 deg; run on the
-    model without rounding (300 runs, 1 m downhill), the policy arrives in 13.22 +- 0.19
-    gaits against the 13.02 it predicts, 299 of 300 runs within 40 gaits against 1.000."""
+    model without rounding (300 runs, 1 m downhill, every try a fresh draw as the policy
+    assumes), the policy arrives in as many gaits as it predicts (13.02), within 3
+    standard errors, and as often within 40 gaits (1.000)."""
     tm = TransitionModel.load("current")
     goal = (1.0, 0.0)
     pol = solve_policy(tm, START, goal)
     assert pol.converged
-    gaits = _execute(pol, tm, goal, 300, 40, seed=0)
+    gaits = rollouts(pol, tm, START, goal, 300, 40, "try", seed=0).arrived
     mean, se = float(np.mean(gaits)), float(np.std(gaits) / math.sqrt(len(gaits)))
     assert abs(mean - pol.expected_gaits(START)) < 3 * se, (mean, se, pol.expected_gaits(START))
     assert abs(len(gaits) / 300 - pol.reach_probability(START, 40)) < 0.02
+
+
+# ---- model robots whose outcomes persist (planning.rollout) -------------------------------
+
+def _rate_near(r, truth: float) -> None:
+    """The arrival rate within 4 binomial standard errors of ``truth``."""
+    assert abs(r.rate - truth) < 4 * math.sqrt(truth * (1 - truth) / r.runs) + 1e-9, \
+        (r.rate, truth, r.ended)
+
+
+def test_a_gait_that_fails_for_a_robot_fails_again_and_half_the_robots_arrive():
+    """One gait, p 0.5, its failures stay put. Drawn afresh each try the robot arrives
+    within 10 gaits 1 - 0.5^10 of the time; when the outcome is the robot's, the half whose
+    gait works arrive at once and the rest drop the gait and give up (or, not dropping
+    it, fail until the step limit)."""
+    tm = model(roll(101, 0.5))
+    pol = solve_policy(tm, START, ROLL, FINE, SMALL)
+    fresh = rollouts(pol, tm, START, ROLL, 2000, 10, "try")
+    _rate_near(fresh, 1 - 0.5 ** 10)
+    kept = rollouts(pol, tm, START, ROLL, 2000, 10, "gait", drop_failed=True)
+    _rate_near(kept, 0.5)
+    assert set(kept.arrived) == {1} and set(kept.ended) == {"policy gives up"}
+    stubborn = rollouts(pol, tm, START, ROLL, 2000, 10, "gait")
+    assert set(stubborn.ended) == {"step limit"}
+
+
+def test_a_robot_whose_outcome_is_shared_by_its_gaits_has_no_second_chance():
+    """Two gaits to the goal, p 0.6 and 0.4, failures staying put, the failed one
+    dropped: with an outcome per robot and gait, a robot arrives unless both fail (1 -
+    0.4 x 0.6 = 0.76); with one per robot for every gait, only where the likelier works
+    (0.6)."""
+    tm = model(roll(101, 0.6, {"TC-6": (1, (0.0, 0.0))}), roll(103, 0.4, {"TC-6": (1, (0.0, 0.0))}))
+    pol = solve_policy(tm, START, ROLL, FINE, SMALL)
+    _rate_near(rollouts(pol, tm, START, ROLL, 2000, 10, "gait", drop_failed=True), 0.76)
+    _rate_near(rollouts(pol, tm, START, ROLL, 2000, 10, "robot", drop_failed=True), 0.6)
+
+
+def test_an_unknown_persistence_is_refused_with_the_choices():
+    tm = model(roll(101, 0.5))
+    pol = solve_policy(tm, START, ROLL, FINE, SMALL)
+    with pytest.raises(PlannerError, match="use one of try, gait, robot"):
+        rollouts(pol, tm, START, ROLL, 1, 1, "sometimes")
 
 
 # ---- execution: the navigation looks the gait up after every one ------------------------------
