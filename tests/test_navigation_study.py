@@ -150,11 +150,15 @@ def test_navigate_study_join_writes_one_page_naming_each_part_and_refuses_other_
         tmp_path, capsys):
     from tensegrity_eval.cli import main
 
-    for name, planner, limit in (("a", "fewest", 30), ("b", "policy", 30), ("c", "robust", 40)):
+    for name, planner, limit, engine in (("a", "fewest", 30, "pybullet"),
+                                         ("b", "policy", 30, "pybullet"),
+                                         ("c", "robust", 40, "pybullet"),
+                                         ("d", "robust", 30, "mujoco")):
         write_study(runs({(planner, True): [True, False]}), tmp_path / name,
                     f"Produced by `tensegrity-eval navigate-study --planners {planner}` at "
-                    f"commit 0.1.0+{name * 7} (2 navigations). At most {limit} gaits: "
-                    f"at most {limit} gaits.")
+                    f"commit 0.1.0+{name * 7} (2 navigations on the in-process {engine} "
+                    f"twin, 9 s on 2 processes; model transition_model.json). Goals 1 m from "
+                    f"the start; at most {limit} gaits.")
     out = tmp_path / "joined"
     assert main(["navigate-study", "--join", str(tmp_path / "a"), str(tmp_path / "b"),
                  "--out", str(out)]) == 0
@@ -165,5 +169,9 @@ def test_navigate_study_join_writes_one_page_naming_each_part_and_refuses_other_
     assert "| downhill | re-planning: fewest vs policy | 2 | 0 / 0 | 1 |" in page
     assert main(["navigate-study", "--join", str(tmp_path / "a"), str(tmp_path / "c"),
                  "--out", str(tmp_path / "bad")]) == 2
-    assert "step limits [30, 40]" in capsys.readouterr().err
+    assert ("(30, pybullet, transition_model.json), (40, pybullet, transition_model.json)"
+            in capsys.readouterr().err)
+    assert main(["navigate-study", "--join", str(tmp_path / "a"), str(tmp_path / "d"),
+                 "--out", str(tmp_path / "bad")]) == 2
+    assert "(30, mujoco, transition_model.json)" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()

@@ -44,19 +44,21 @@ def join(args) -> int:
                                                      study_provenance, study_runs, write_study)
 
     try:
-        parts = [(study_runs(d), *study_provenance(d)) for d in args.join]
-        limits = {limit for _, _, limit in parts}
-        if len(limits) > 1:
-            raise StudyMismatchError(f"the studies ran step limits {sorted(limits)}: a join "
-                                     "compares planners under one limit")
-        rows = join_studies([runs for runs, _, _ in parts])
+        parts = [(study_runs(d), study_provenance(d)) for d in args.join]
+        settings = sorted({how.setting() for _, how in parts})
+        if len(settings) > 1:
+            raise StudyMismatchError(
+                "the studies ran (step limit, engine, model) "
+                + ", ".join(f"({k}, {e}, {m})" for k, e, m in settings)
+                + ": a join compares planners under one step limit, engine and model")
+        rows = join_studies([runs for runs, _ in parts])
     except ValueError as e:  # StudyMismatchError is one
         print(f"tensegrity-eval navigate-study: --join: {e}", file=sys.stderr)
         return 2
     header = (f"Joined by `tensegrity-eval navigate-study --join {' '.join(args.join)}` from "
               f"{len(parts)} studies of the same sampled robots (a planner two of them ran "
               "navigated the same in both):\n\n"
-              + "\n\n".join(f"{k}. {para}" for k, (_, para, _) in enumerate(parts, 1)))
+              + "\n\n".join(f"{k}. {how.paragraph}" for k, (_, how) in enumerate(parts, 1)))
     md, table = write_study(rows, args.out, header)
     print(study_markdown(table))
     print(f"wrote {md}")

@@ -8,6 +8,7 @@ import json
 import math
 import re
 from collections import Counter
+from dataclasses import dataclass
 from itertools import combinations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -395,10 +396,23 @@ def study_runs(where: str | Path) -> list[dict]:
     return rows
 
 
-def study_provenance(where: str | Path) -> tuple[str, int]:
-    """How a study folder was produced: its navigation.md's "Produced by" paragraph (the
-    command and commit) and the step limit it states. Raises ValueError when the folder
-    has no such page (a bare navigation_runs.json says neither)."""
+@dataclass(frozen=True)
+class Provenance:
+    """How a study's runs were produced, from its page: the "Produced by" paragraph (the
+    command and commit) and what in it must match for two studies to be compared."""
+
+    paragraph: str
+    step_limit: int
+    physics: str
+    model: str
+
+    def setting(self) -> tuple[int, str, str]:
+        return self.step_limit, self.physics, self.model
+
+
+def study_provenance(where: str | Path) -> Provenance:
+    """A study folder's :class:`Provenance`, from its navigation.md. Raises ValueError when
+    the folder has no such page (a bare navigation_runs.json says none of it)."""
     path = Path(where)
     page = (path if path.is_dir() else path.parent) / "navigation.md"
     try:
@@ -406,12 +420,14 @@ def study_provenance(where: str | Path) -> tuple[str, int]:
     except OSError as e:
         raise ValueError(f"{page}: cannot read the study page that says how its runs were "
                          f"produced ({e.strerror or e})") from None
-    para = next((p.strip() for p in text.split("\n\n") if p.startswith("Produced by")), None)
-    limit = re.search(r"at most (\d+) gaits", para or "")
-    if para is None or limit is None:
-        raise ValueError(f"{page}: no \"Produced by ... at most N gaits\" paragraph: not a "
-                         "navigate-study page")
-    return para, int(limit.group(1))
+    para = next((p.strip() for p in text.split("\n\n") if p.startswith("Produced by")), "")
+    limit = re.search(r"at most (\d+) gaits", para)
+    physics = re.search(r"on the in-process (\S+) twin", para)
+    model = re.search(r"; model (\S+?)\)", para)
+    if not (limit and physics and model):
+        raise ValueError(f"{page}: no \"Produced by ... on the in-process ENGINE twin ...; model "
+                         "M) ... at most N gaits\" paragraph: not a navigate-study page")
+    return Provenance(para, int(limit.group(1)), physics.group(1), model.group(1))
 
 
 def write_study(rows: Sequence[dict], out, header: str) -> tuple[Any, list[dict]]:
