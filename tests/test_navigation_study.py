@@ -133,7 +133,8 @@ def test_a_planner_two_parts_ran_is_kept_once_when_it_navigated_the_same():
     rows = join_studies([first, again + runs({("policy", True): [True, True]})])
     assert [(r["objective"], r["sample"]) for r in rows] == \
         [("fewest", 0), ("fewest", 1), ("policy", 0), ("policy", 1)]
-    assert "plan_cpu_s" not in rows[0]  # the first part's row
+    assert rows[0]["plan_cpu_s"] == 9.0  # the first part's row, the CPU of the one that measured it
+    assert "plan_cpu_s" not in first[0]  # the parts are not changed
 
 
 def test_a_planner_that_navigated_otherwise_in_another_part_is_refused_with_the_sample():

@@ -267,12 +267,13 @@ def join_studies(parts: Sequence[Sequence[dict]]) -> list[dict]:
     and ``--step-limit``) that ran other planners, as one study: every (goal, planner,
     re-planning) once, in the order the parts give them. A variant two parts both ran must
     have navigated the same: every run's outcome, gaits and track equal (:func:`_outcome`:
-    planning CPU and search times aside; the first part's row kept) -- the check that the code between the parts did
+    planning CPU and search times aside; the first part's row kept, with the planning CPU
+    of a later part where the first did not record it) -- the check that the code between the parts did
     not change what a navigation does. Raises :class:`StudyMismatchError` otherwise, or
     when the parts' robots or samples differ."""
     if not parts:
         raise StudyMismatchError("no study to join")
-    joined = list(parts[0])
+    joined = [dict(r) for r in parts[0]]
     for k, part in enumerate(parts[1:], 2):
         have, new = _same_robots(joined, part)
         for key, got in new.items():
@@ -285,9 +286,11 @@ def join_studies(parts: Sequence[Sequence[dict]]) -> list[dict]:
         for r in part:
             key = (r["goal"], r["objective"], r["replan"], r["sample"])
             if key[:3] not in have:
-                joined.append(r)
+                joined.append(dict(r))
                 continue
             a, b = _outcome(mine.get(key, {})), _outcome(r)
+            if a == b and "plan_cpu_s" in r and "plan_cpu_s" not in mine[key]:
+                mine[key].update(plan_cpu_s=r["plan_cpu_s"])  # the part that measured it
             if a != b:
                 raise StudyMismatchError(
                     f"part {k}: {key[0]}, {key[1]}, "
