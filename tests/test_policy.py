@@ -94,17 +94,18 @@ def test_a_goal_beyond_the_workspace_is_refused_as_the_planners_refuse_it():
 
 @pytest.mark.slow
 def test_the_shipped_models_policy_predicts_what_its_execution_on_the_model_gives():
-    """The grid rounds every displacement to 4 cm and every heading to 15 deg; run on the
-    model without rounding (300 runs, 1 m downhill, every try a fresh draw as the policy
-    assumes), the policy arrives in as many gaits as it predicts (13.02), within 3
-    standard errors, and as often within 40 gaits (1.000)."""
+    """The grid rounds every displacement to 4 cm and every heading to 15 deg, once per
+    gait. Run on the model without rounding (1 m downhill, every try a fresh draw as the
+    policy assumes), the policy arrives as often within 40 gaits as it predicts (1.000)
+    and in 4 % more gaits than the 13.02 it predicts (2299 runs, 3 seeds: 13.56 +- 0.07):
+    the grid's own error, bounded here at 6 % on 300 runs (13.46 +- 0.19)."""
     tm = TransitionModel.load("current")
     goal = (1.0, 0.0)
     pol = solve_policy(tm, START, goal)
     assert pol.converged
     gaits = rollouts(pol, tm, START, goal, 300, 40, "try", seed=0).arrived
-    mean, se = float(np.mean(gaits)), float(np.std(gaits) / math.sqrt(len(gaits)))
-    assert abs(mean - pol.expected_gaits(START)) < 3 * se, (mean, se, pol.expected_gaits(START))
+    mean, predicted = float(np.mean(gaits)), pol.expected_gaits(START)
+    assert abs(mean - predicted) < 0.06 * predicted, (mean, predicted)
     assert abs(len(gaits) / 300 - pol.reach_probability(START, 40)) < 0.02
 
 
