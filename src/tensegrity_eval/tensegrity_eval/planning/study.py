@@ -268,9 +268,9 @@ def join_studies(parts: Sequence[Sequence[dict]]) -> list[dict]:
     re-planning) once, in the order the parts give them. A variant two parts both ran must
     have navigated the same: every run's outcome, gaits and track equal (:func:`_outcome`:
     planning CPU and search times aside; the first part's row kept, with the planning CPU
-    of a later part where the first did not record it) -- the check that the code between the parts did
-    not change what a navigation does. Raises :class:`StudyMismatchError` otherwise, or
-    when the parts' robots or samples differ."""
+    of a later part where the first did not record it) -- the check that the code between
+    the parts did not change what a navigation does. Raises :class:`StudyMismatchError`
+    otherwise, or when the parts' robots or samples differ."""
     if not parts:
         raise StudyMismatchError("no study to join")
     joined = [dict(r) for r in parts[0]]
