@@ -128,6 +128,8 @@ def test_a_gait_that_fails_for_a_robot_fails_again_and_half_the_robots_arrive():
     _rate_near(fresh, 1 - 0.5 ** 10)
     kept = rollouts(pol, tm, START, ROLL, 2000, 10, "gait", drop_failed=True)
     _rate_near(kept, 0.5)
+    lo, hi = kept.interval()  # 95 % Wilson
+    assert lo < kept.rate < hi and hi - lo < 0.05
     assert set(kept.arrived) == {1} and set(kept.ended) == {"policy gives up"}
     stubborn = rollouts(pol, tm, START, ROLL, 2000, 10, "gait")
     assert set(stubborn.ended) == {"step limit"}

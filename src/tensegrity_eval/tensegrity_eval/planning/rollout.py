@@ -27,6 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
+from tensegrity_eval.analysis.stats import wilson_interval
 from tensegrity_eval.planning.model import PlannerError, TransitionModel
 from tensegrity_eval.planning.planner import State
 from tensegrity_eval.planning.policy import Policy
@@ -50,8 +51,6 @@ class Rollouts:
 
     def interval(self) -> tuple[float, float]:
         """95 % Wilson interval of the arrival rate."""
-        from tensegrity_eval.analysis.stats import wilson_interval
-
         return wilson_interval(len(self.arrived), self.runs)
 
 
