@@ -84,7 +84,8 @@ def rollouts(pol: Policy, model: TransitionModel, start: State, goal: Sequence[f
     out = Rollouts(runs)
     tol = pol.planner.tolerance
     for _ in range(runs):
-        robot, s, failed = _Robot(persistence, rng), start, set()
+        robot, s = _Robot(persistence, rng), start
+        failed: set[tuple[str, int]] = set()
         why = "step limit"
         for k in range(step_limit + 1):
             if math.hypot(s.xy[0] - goal[0], s.xy[1] - goal[1]) <= tol:
