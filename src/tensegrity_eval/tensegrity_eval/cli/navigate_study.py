@@ -40,8 +40,9 @@ def add_parser(sub) -> None:
 
 def join(args) -> int:
     """``--join``: the parts' runs as one study page, each part's provenance in its header."""
-    from tensegrity_eval.planning.study import (StudyMismatchError, join_studies, study_markdown,
-                                                     study_provenance, study_runs, write_study)
+    from tensegrity_eval.planning.study import (StudyMismatchError, join_studies,
+                                                study_markdown, study_provenance, study_runs,
+                                                write_study)
 
     try:
         parts = [(study_runs(d), study_provenance(d)) for d in args.join]
@@ -74,8 +75,8 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from tensegrity_eval import code_version
-    from tensegrity_eval.planning.study import (STUDY_GOALS, STUDY_VARIANTS, navigation_study, study_markdown,
-                              write_study)
+    from tensegrity_eval.planning.study import (STUDY_GOALS, STUDY_VARIANTS, navigation_study,
+                                                study_markdown, write_study)
     from tensegrity_eval.nodes.navigator_node import default_model_path
     from tensegrity_eval.planning.model import PlannerError
     from tensegrity_eval.campaigns.loading import gait_executor_settings
