@@ -507,10 +507,12 @@ def _run_gait_12(ns, client, mcu, tmp_path):
     out = tmp_path / "campaign"
     # a trial that a watchdog stop interrupted (QEMU's clock jumping past the firmware's
     # 500 ms on a loaded machine) is tainted and the run exits non-zero: run again, as
-    # its message says, and the trial runs again (docs/reliability.md, watchdog stops)
+    # its message says, and the trial runs again (docs/reliability.md, watchdog stops);
+    # a stop during the reset's homing leaves an actuator short of home, which the
+    # reset names (``actuators not home``): the same jump, the same rerun
     for attempt in range(3):
         returncode, text = _campaign_cli(ns, client, out)
-        if returncode == 0 or "watchdog stop" not in text:
+        if returncode == 0 or ("watchdog stop" not in text and "not home" not in text):
             break
         assert len(list((out / "trials" / "tainted").glob("*.mcap"))) == attempt + 1
         print(f"\ncampaign attempt {attempt + 1}: trial tainted by a watchdog stop; resumed")

@@ -355,9 +355,10 @@ def test_a_link_down_longer_than_link_wait_answers_link_down_without_a_prompt(ro
     assert prompts == []
 
 
-def _reset_answered(ros, ns: str, emulator_args: tuple[str, ...], *params: str):
+def _reset_answered(ros, ns: str, emulator_args: tuple[str, ...], *params: str, before=None):
     """hw_node's ~/reset on the emulator started with ``emulator_args``, the operator
-    answering ``ok``: the reset's answer."""
+    answering ``ok`` (``before(client)`` called first, once the node is active): the
+    reset's answer."""
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
@@ -372,6 +373,8 @@ def _reset_answered(ros, ns: str, emulator_args: tuple[str, ...], *params: str):
                                     I.OPERATOR_QOS.to_rclpy())
     try:
         assert client.wait_active(30), stop_process(node)
+        if before is not None:
+            before(client)
         fut = client.reset_client.call_async(Trigger.Request())
         assert client.spin(fut.done, 120), f"reset did not answer: {stop_process(node)}"
         return fut.result()
@@ -396,3 +399,24 @@ def test_a_reset_reads_the_face_once_the_robot_rests_and_says_when_it_does_not(r
     res = _reset_answered(ros, f"/hwsettle{int(wobble)}", args, "start_face:=TC-6",
                           "settle_timeout:=1.0")
     assert (res.success, res.message) == (not wobble, answer)
+
+
+def test_a_reset_whose_homing_stalls_fails_as_the_runs_fault_not_a_placement(ros):
+    """A firmware deaf to heartbeats stops its actuators 500 ms after each command (its
+    watchdog): A1 driven out ~18 mm (three commands 0.4 s apart), the reset's homing
+    command brings it back only ~7 mm before the stop. The robot is quiet and placed, but
+    a trial from there would not start from home: the reset fails, naming the actuator,
+    and not as a placement (``placed on``: a sample that cannot stand)."""
+    from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH
+
+    def drive_out(client) -> None:
+        for _ in range(3):
+            client.command({"A1": ACTUATOR_MAX_LENGTH})
+            client.spin_for(0.4)
+        client.spin_for(1.0)  # the watchdog stop
+
+    res = _reset_answered(ros, "/hwstall", ("--deaf-to", "HEARTBEAT"), "start_face:=TC-6",
+                          "settle_timeout:=2.0", before=drive_out)
+    assert not res.success
+    assert res.message.startswith("actuators not home after the placement: A1 at 2"), res.message
+    assert res.message.endswith("mm (rest 200.0 mm)") and "A2" not in res.message, res.message

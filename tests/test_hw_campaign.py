@@ -197,11 +197,19 @@ def test_a_watchdog_stop_mid_gait_taints_the_trial_and_it_is_not_counted(ros, tm
     assert [p.name for p in tainted] == ["g10-r000.mcap"]
     record, _ = read_trial_metadata(tainted[0])
     assert record.outcome == "aborted" and record.reason == why
-    # the log holds the evidence: the robot's count rose by one during the trial
+    # the log holds the evidence: the robot's count rose by one once the gait began (the
+    # log starts before the reset, whose placement the deaf firmware also stopped in:
+    # that stop is before the robot was placed, not the trial's)
+    messages = list(iter_messages(tainted[0]))
+    gait_from = min(t for topic, _, _, t, _ in messages
+                    if topic.endswith(I.ACTUATOR_COMMAND_TOPIC))
     counts = [C.robot_state_from_msg(deserialize_message(d, DiagnosticArray)).watchdog_stops
-              for topic, _, d, *_ in iter_messages(tainted[0])
-              if topic.endswith(I.ROBOT_STATE_TOPIC)]
-    assert counts and counts[-1] == counts[0] + 1
+              for topic, _, d, t, _ in messages
+              if topic.endswith(I.ROBOT_STATE_TOPIC) and t < gait_from]
+    after = [C.robot_state_from_msg(deserialize_message(d, DiagnosticArray)).watchdog_stops
+             for topic, _, d, t, _ in messages
+             if topic.endswith(I.ROBOT_STATE_TOPIC) and t >= gait_from]
+    assert counts and after and after[-1] == counts[-1] + 1, (counts, after)
 
 
 # ---- issue 34: every counted hardware trial ran as planned ------------------------------
@@ -212,9 +220,31 @@ def drop_link(rig: Rig) -> None:
 
 
 def power_cycle(rig: Rig) -> None:
-    """The robot is switched off and on again: a new firmware on the same port, its
-    clock from 0, the twin behind it placed anew."""
-    rig.restart_emulator(*TWIN_ARGS)
+    """The robot is switched off and on again within the campaign's stale limit (3 s):
+    its firmware restarts (the clock from 0) and the link drops for a moment (hw_node is
+    back within ~0.2 s). Signals to the running emulator, not a new process: a new one
+    builds its twin for seconds, longer than the limit on a loaded machine (that reboot is
+    :func:`long_power_cycle`'s)."""
+    os.kill(rig.emulator.pid, signal.SIGUSR1)  # hang up, and take the next connection
+    os.kill(rig.emulator.pid, signal.SIGHUP)  # the firmware from 0 before it: one event each
+
+
+#: How long :func:`long_power_cycle` keeps the robot off [s]: beyond the 3 s a hardware
+#: backend waits for a state before the link counts as lost, and the 5 s the end of the
+#: trial then waits for the robot's last states (``RosBackend.end_log``).
+OFF_FOR = 10.0
+
+
+def long_power_cycle(rig: Rig) -> None:
+    """The robot is switched off for OFF_FOR s and on again: a new firmware on the same
+    port, its clock from 0, the twin behind it placed anew."""
+    with rig.restarting:
+        rig.emulator.kill()
+        rig.emulator.wait(10)
+        time.sleep(OFF_FOR)
+        tcp = rig.port.rsplit(":", 1)[1]
+        rig.emulator, path = start_emulator(*TWIN_ARGS, "--tcp", tcp, "--reconnectable")
+        assert path == rig.port
 
 
 def restart_firmware(rig: Rig) -> None:
@@ -342,6 +372,28 @@ def test_a_power_cycle_of_the_robot_mid_trial_aborts_it_and_the_resume_counts_it
     assert events.pop(I.INTERRUPTIONS["link_sessions"][0]) == 1, why
     assert events.pop(I.INTERRUPTIONS["firmware_restarts"][0]) == 1, why
     assert set(events) <= {WATCHDOG}, why
+
+
+def test_a_reboot_that_outlasts_the_stale_limit_loses_that_trial_only(ros, tmp_path):
+    """Off for 10 s mid-gait: the trial is aborted as a lost link (its log dropped, as
+    every unfinished trial's) and the next one, whose reset waited for the robot to come
+    back and placed it, is counted -- the reboot (a link session, a firmware restart)
+    happened before its placement, not during it. (It tainted the next trial too while
+    a trial's interruption base was taken before its reset.)"""
+    summary: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, "--tcp", "0", "--reconnectable",
+                                  summary=summary, faults={1: long_power_cycle})
+    s = summary[0]
+    assert [o.record.trial_id for o in outcomes] == ["g10-r001"], s.text()
+    assert s.missing == ["g10-r000"] and not s.complete, s.text()
+    assert [tid for tid, _ in s.aborted] == ["g10-r000"], s.text()
+    assert s.aborted[0][1].startswith("link lost: no state from /robot for 3 s"), s.text()
+    assert not list((tmp_path / "trials" / TAINTED_DIR).glob("*.mcap"))
+    again: list = []
+    outcomes, _ = run_hw_campaign(ros, tmp_path, 2, summary=again)
+    assert again[0].complete, again[0].text()
+    assert [(o.record.trial_id, o.record.outcome) for o in outcomes] == \
+        [("g10-r000", "success"), ("g10-r001", "success")]
 
 
 def test_a_firmware_restart_with_the_link_up_aborts_the_trial_and_the_resume_counts_it(

@@ -80,7 +80,7 @@ from tensegrity_msgs_py.robot import ACTUATOR_NAMES, robot_description
 from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import protocol
-from .commands import CommandSlot, Reconciler
+from .commands import ARRIVAL_TOLERANCE, CommandSlot, Reconciler
 from .imu import Stillness, face_from_accel
 from .state_gate import StateGate
 from .transport import REFUSED, CommandRejected, CommandUnconfirmed, LinkError, SerialLink
@@ -150,6 +150,17 @@ def clamp_targets(cmd: I.ActuatorCommand) -> dict[int, tuple[float, float]]:
             min(ACTUATOR_MAX_LENGTH, max(ACTUATOR_MIN_LENGTH, float(L))),
             min(ACTUATOR_MAX_SPEED, max(protocol.SPEED_UNIT, float(cmd.speed(name)))))
     return out
+
+
+def not_home(s: protocol.State) -> str | None:
+    """Which actuators of ``s`` are not at their rest length (within the arrival
+    tolerance), named with their readings [mm]; None: every one is home. A trial starts
+    from home: the reset's homing must have completed, whatever interrupted the robot
+    before its placement (a watchdog stop, a firmware restart or a reconnect's STOP
+    freezes the actuators where they are)."""
+    off = [f"A{i + 1} at {L * 1e3:.1f} mm" for i, L in enumerate(s.lengths)
+           if abs(L - ACTUATOR_REST_LENGTH) > ARRIVAL_TOLERANCE]
+    return (", ".join(off) + f" (rest {ACTUATOR_REST_LENGTH * 1e3:.1f} mm)") if off else None
 
 
 class HwNode(ParameterGate, LifecycleNode):
@@ -546,7 +557,7 @@ class HwNode(ParameterGate, LifecycleNode):
             face = face_from_accel(s.accel)
         else:
             face = self._operator_face or I.FACE_UNKNOWN
-            home = all(abs(L - ACTUATOR_REST_LENGTH) < 5e-4 for L in s.lengths)
+            home = not_home(s) is None
             if quiet and home and self._operator_face is None and not self._asked_face:
                 self._asked_face = True
                 threading.Thread(target=self._ask_face, daemon=True).start()
@@ -728,7 +739,12 @@ class HwNode(ParameterGate, LifecycleNode):
             response.message = f"{I.LINK_DOWN}: the link dropped while the robot settled"
             return response
         s = self._state
-        observed = face_from_accel(s.accel) if s is not None and s.accel is not None else face
+        away = not_home(s) if s is not None else "no firmware state"
+        if away is not None:  # homing stalled (a watchdog stop, a restart): the run's fault
+            response.success = False
+            response.message = f"actuators not home after the placement: {away}"
+            return response
+        observed = face_from_accel(s.accel) if s.accel is not None else face
         response.success = settled and observed == face
         response.message = f"{I.PLACED_ON} {face}; settled={settled}; face={observed}"
         return response

@@ -205,7 +205,9 @@ class RosBackend(RobotWatch):
             self._epochs_at_begin = None
             self._not_active = None
             if self.kind == RobotKind.HW:  # only a robot has the counts
-                self._epochs_in_trial()  # its counts now are the trial's base
+                # its counts now are the trial's base, taken again once a reset has
+                # placed the robot (:meth:`reset`)
+                self._epochs_in_trial()
 
     def end_log(self, timeout: float = 5.0) -> None:
         """Close the window at the current time, once the state streams have caught up
@@ -483,6 +485,12 @@ class RosBackend(RobotWatch):
                     raise LinkLost(f"no message from {self.ns or '/'} for "
                                    f"{self.stale_after:g} s after reset")
                 self._cv.wait(0.1)
+            if self._watching and self.kind == RobotKind.HW:
+                # the trial starts on the robot the reset placed: what interrupted it
+                # before (a reboot that outlasted the last trial, whose homing and
+                # placement the reset waited out and confirmed) is not this trial's
+                self._epochs_at_begin = None
+                self._epochs_in_trial()
         if not res.success:
             if res.message.startswith(I.PLACED_ON):  # placed, and did not hold the face
                 raise NotStanding(f"reset failed: {res.message}")
