@@ -27,8 +27,8 @@ from tensegrity_eval.campaigns.config import CampaignConfig
 from tensegrity_eval.campaigns.plans import LoggedTrial, TrialSpec, trial_extra, trial_values
 from tensegrity_eval.campaigns.sampling import for_engine
 from tensegrity_eval.logs.errors import LogError
-from tensegrity_eval.logs.mcaplog import (NAMESPACE_KEY, TrialLog, quarantine, trial_files,
-                                          validate_trial_file)
+from tensegrity_eval.logs.index import ValidatedLogs
+from tensegrity_eval.logs.mcaplog import NAMESPACE_KEY, TrialLog, quarantine, trial_files
 from tensegrity_eval.trial.backend import (FAULT_CLASSES, Diverged, ForeignTraffic, RobotChanged,
                                            RobotFault, fault_reason)
 from tensegrity_eval.trial.executor import TrialResult
@@ -183,7 +183,9 @@ def tainted_path(trials_dir: Path, trial_id: str) -> Path:
 
 def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
                   unmovable: list[tuple[Path, str]] | None = None) -> list[LoggedTrial]:
-    """Every valid trial log in ``trials_dir`` (see :func:`validate_trial_file`). A bad
+    """Every valid trial log in ``trials_dir`` (see
+    :func:`~tensegrity_eval.logs.mcaplog.validate_trial_file`; a log validated before and
+    unchanged since is answered from the folder's index, :mod:`~tensegrity_eval.logs.index`). A bad
     file is moved to ``trials/corrupt/`` and appended to ``bad`` as (new path, reason);
     when ``bad`` is None a bad file raises LogError instead. A bad file that cannot be
     moved (a read-only ``trials/``) raises LogError naming it, the reason it is bad and
@@ -191,23 +193,24 @@ def load_outcomes(trials_dir: Path, bad: list[tuple[Path, str]] | None = None,
     (``report``, which only reads): then it is left in place and appended there as
     (path, reason)."""
     out = []
-    for p in trial_files(trials_dir):
-        try:
-            record, extra = validate_trial_file(p)
-        except LogError as e:
-            if bad is None:
-                raise
+    with ValidatedLogs(trials_dir) as index:  # a log validated before is not read again
+        for p in trial_files(trials_dir):
             try:
-                bad.append((quarantine(p), str(e)))
-            except OSError as q:
-                why = (f"{e}; it cannot be moved to {p.parent / 'corrupt'}: "
-                       f"{q.strerror or q}")
-                if unmovable is None:
-                    raise LogError(f"{why} (make {p.parent} writable, or move the file "
-                                   "away, and run again)") from None
-                unmovable.append((p, why))
-            continue
-        out.append(LoggedTrial(record, extra, p))
+                record, extra = index.validate(p)
+            except LogError as e:
+                if bad is None:
+                    raise
+                try:
+                    bad.append((quarantine(p), str(e)))
+                except OSError as q:
+                    why = (f"{e}; it cannot be moved to {p.parent / 'corrupt'}: "
+                           f"{q.strerror or q}")
+                    if unmovable is None:
+                        raise LogError(f"{why} (make {p.parent} writable, or move the file "
+                                       "away, and run again)") from None
+                    unmovable.append((p, why))
+                continue
+            out.append(LoggedTrial(record, extra, p))
     return out
 
 

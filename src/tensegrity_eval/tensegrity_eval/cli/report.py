@@ -34,6 +34,9 @@ class _Logs:
     outcomes: list  #: of the valid logs
     damaged: list[tuple[Path, str]]  #: (bad log, why), still in place
     design: Any = None  #: the findings' :class:`~.findings.CampaignDesign` (``--findings``)
+    #: the folder's validation index (:class:`~tensegrity_eval.logs.index.ValidatedLogs`),
+    #: written once the report is
+    index: Any = None
 
 
 def run(args) -> int:
@@ -58,20 +61,23 @@ def _read(directory: Path, findings: bool) -> _Logs:
     from tensegrity_eval.analysis import findings as finding_tests
     from tensegrity_eval.campaigns.plans import LoggedTrial
     from tensegrity_eval.logs.errors import LogError
-    from tensegrity_eval.logs.mcaplog import trial_files, validate_trial_file
+    from tensegrity_eval.logs.index import ValidatedLogs
+    from tensegrity_eval.logs.mcaplog import trial_files
 
     trials = directory / "trials"
     if not trials.is_dir():
         raise ReportError(f"{trials} does not exist")
-    logs = _Logs(directory, [], [])
+    # the index is read, not written: a refused run leaves the folder as it was
+    logs = _Logs(directory, [], [], index=ValidatedLogs(trials, save=False))
     try:
-        for p in trial_files(trials):
-            try:
-                record, extra = validate_trial_file(p)
-            except LogError as e:
-                logs.damaged.append((p, str(e)))
-                continue
-            logs.outcomes.append(LoggedTrial(record, extra, p))
+        with logs.index:
+            for p in trial_files(trials):
+                try:
+                    record, extra = logs.index.validate(p)
+                except LogError as e:
+                    logs.damaged.append((p, str(e)))
+                    continue
+                logs.outcomes.append(LoggedTrial(record, extra, p))
     except OSError as e:
         raise ReportError(f"cannot read {trials}: {e.strerror or e}") from None
     if findings:
@@ -101,6 +107,8 @@ def _write(logs: _Logs) -> int:
               file=sys.stderr)
     for _path, why in stuck:
         print(f"tensegrity-eval report: left out a bad trial log: {why}", file=sys.stderr)
+    if logs.index is not None:  # the logs the report read: not validated again next time
+        logs.index.write()
     print(f"{len(outcomes)} trials; report: {files['report']}")
     tested = _findings(outcomes, logs.design, directory) if logs.design is not None else 0
     if bad or stuck:

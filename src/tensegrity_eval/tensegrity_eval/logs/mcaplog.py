@@ -359,11 +359,25 @@ def read_trial_metadata(path: str | Path) -> tuple[TrialRecord, dict[str, str]]:
     """The trial record stored in a trial MCAP file and the rest of its metadata. A record
     whose digest does not match (an edited or damaged record) raises LogError; logs
     written before the digest existed are read as they are."""
+    return trial_of_metadata(path, raw_trial_metadata(path))
+
+
+def raw_trial_metadata(path: str | Path) -> dict[str, str]:
+    """The trial metadata record of a trial MCAP file as stored (its digest included,
+    unchecked)."""
     with open(path, "rb") as fh, reading(path):
         meta = next((dict(m.metadata) for m in make_reader(fh, validate_crcs=True)
                      .iter_metadata() if m.name == TRIAL_METADATA), None)
     if meta is None:
         raise LogError(f"{path}: no '{TRIAL_METADATA}' metadata record")
+    return meta
+
+
+def trial_of_metadata(path: str | Path, meta: Mapping[str, str]
+                      ) -> tuple[TrialRecord, dict[str, str]]:
+    """The record and the rest of a trial metadata record ``meta`` (as stored, see
+    :func:`raw_trial_metadata`) of the log at ``path``; its digest checked."""
+    meta = dict(meta)
     digest = meta.pop(DIGEST_KEY, None)
     if digest is not None and digest != _digest(meta):
         raise LogError(f"{path}: the trial record does not match its digest "
@@ -390,8 +404,14 @@ def validate_trial_file(path: str | Path) -> tuple[TrialRecord, dict[str, str]]:
     count must match the messages read) and the trial record, whose id must be the
     file's name. Returns the record and the extra metadata; raises LogError naming the
     file and what is wrong."""
+    return validated_trial(path, validated_metadata(path))
+
+
+def validated_metadata(path: str | Path) -> dict[str, str]:
+    """:func:`validate_trial_file`'s check of the whole file; its trial metadata record
+    as stored (:func:`raw_trial_metadata`), for :func:`validated_trial`."""
     path = Path(path)
-    try:
+    with _named(path):
         with open(path, "rb") as fh:
             reader = make_reader(fh, validate_crcs=True)
             summary = reader.get_summary()
@@ -400,17 +420,34 @@ def validate_trial_file(path: str | Path) -> tuple[TrialRecord, dict[str, str]]:
             n = sum(1 for _ in reader.iter_messages())
             if n != summary.statistics.message_count:
                 raise LogError(f"{n} messages, but the summary says {summary.statistics.message_count}")
-        record, extra = read_trial_metadata(path)
+        return raw_trial_metadata(path)
+
+
+def validated_trial(path: str | Path, meta: Mapping[str, str]
+                    ) -> tuple[TrialRecord, dict[str, str]]:
+    """The record and extra metadata of the log at ``path`` from its validated metadata
+    record ``meta`` (:func:`validated_metadata`): the digest checked, the record's id
+    the file's name. Raises LogError naming the file."""
+    path = Path(path)
+    with _named(path):
+        record, extra = trial_of_metadata(path, meta)
+    if record.trial_id != path.stem:
+        raise LogError(f"{path}: holds trial {record.trial_id!r}, not {path.stem!r} (a renamed "
+                       "copy?)")
+    return record, extra
+
+
+@contextmanager
+def _named(path: Path) -> Iterator[None]:
+    """Any error reading the trial log at ``path`` as one LogError naming it."""
+    try:
+        yield
     except LogError as e:
         raise LogError(f"{path}: {str(e).replace(f'{path}: ', '')}") from None
     except OSError as e:
         raise LogError(f"{path}: cannot read: {e.strerror}") from None
     except Exception as e:  # noqa: BLE001 - the mcap reader raises many kinds on junk
         raise LogError(f"{path}: not a valid trial log ({type(e).__name__}: {e})") from None
-    if record.trial_id != path.stem:
-        raise LogError(f"{path}: holds trial {record.trial_id!r}, not {path.stem!r} (a renamed "
-                       "copy?)")
-    return record, extra
 
 
 def quarantine(path: str | Path) -> Path:
