@@ -268,6 +268,37 @@ def calibrate_benchmark() -> str:
             "issue 35)")
 
 
+def log_read_benchmark(samples: int = 10, directory: str | None = None,
+                       repeats: int = 3) -> str:
+    """A campaign's trial logs read cold (every log validated) and warm (unchanged logs
+    answered from the folder's index, tensegrity_eval.logs.index), interleaved
+    ``repeats`` times, in CPU seconds: what a resume, a report or a calibration's bank read
+    costs. ``directory``: a campaign folder to read (default: a MuJoCo campaign of
+    ``samples`` samples run here first)."""
+    import tempfile
+    from pathlib import Path
+
+    from tensegrity_eval.campaigns.campaign import load_outcomes
+    from tensegrity_eval.logs.index import INDEX_NAME
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if directory is None:
+            directory = os.path.join(tmp, "campaign")
+            _engine_run("local", samples, 2, directory, "mujoco")
+        trials = Path(directory) / "trials"
+        cold, warm, n = [], [], 0
+        for _ in range(repeats):
+            (trials / INDEX_NAME).unlink(missing_ok=True)
+            for into in (cold, warm):
+                t0 = time.process_time()
+                n = len(load_outcomes(trials))
+                into.append(time.process_time() - t0)
+    c, w = statistics.median(cold), statistics.median(warm)
+    return (f"log_read_ms_per_log: cold {1e3 * c / n:.2f}, warm {1e3 * w / n:.3f}  ({n} logs, "
+            f"CPU, median of {repeats} interleaved; {c / w:.0f} x: a resume, report or "
+            "calibration reads again only the logs changed since the folder's index)")
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
@@ -374,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(calibrate_benchmark(), flush=True)
             os._exit(0)
         os.waitpid(pid, 0)
+        print(log_read_benchmark(), flush=True)  # reading the bank, the rest of a calibration
     if args.which in ("profile", "all"):  # where a trial's time goes, per engine and executor
         from tests.trial_profile import main as profile_main
 

@@ -25,7 +25,8 @@ def _write_trials(trials: Path, n: int = 3) -> list[str]:
     ids = []
     for k in range(n):
         tid = f"g10-s{k:03d}"
-        rec = TrialRecord("robustness", tid, 10, "TO-11", "TC-6", "TC-6", {"slope": 0.01 * k},
+        rec = TrialRecord("robustness", tid, 10, "TO-11", "TC-6", "TC-6",
+                          {"tendon_stiffness": 30.0 + k, "slope": 0.01 * k, "actuation_factor": 1.0},
                           7, "success" if k % 2 else "failure", travel=0.1 * k, duration=2.0,
                           sim_duration=10.0)
         with TrialLog(trials / f"{tid}.mcap") as log:
@@ -64,6 +65,10 @@ def test_a_second_read_of_an_unchanged_folder_validates_no_log_and_gives_the_sam
     assert counter.n == 3  # nothing read again
     assert [(o.record, o.extra, o.path) for o in again] == \
         [(o.record, o.extra, o.path) for o in first]
+    # in the files' order too (a record's parameters, its extra metadata)
+    assert [(list(o.record.parameters), list(o.extra)) for o in again] == \
+        [(list(o.record.parameters), list(o.extra)) for o in first]
+    assert list(again[0].record.parameters) == ["tendon_stiffness", "slope", "actuation_factor"]
     # and what it gives is what the files give, read without the index
     assert [o.record for o in again] == \
         [mcaplog.validate_trial_file(o.path)[0] for o in first]

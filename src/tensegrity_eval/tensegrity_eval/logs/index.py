@@ -125,7 +125,7 @@ class ValidatedLogs:
         tmp = self.directory / f"{INDEX_NAME}.{os.getpid()}.tmp"
         try:
             tmp.write_text(json.dumps({"version": INDEX_VERSION, "logs": self._entries},
-                                      sort_keys=True, separators=(",", ":")))
+                                      separators=(",", ":")))  # key order kept: the file's
             os.replace(tmp, self.path)
         except OSError as e:
             self.unwritable = f"{self.path}: {e.strerror or e}"
