@@ -63,10 +63,10 @@ def test_the_watchdog_section_covers_items_1_to_7():
     assert items == set(range(1, 8))
 
 
-def test_the_issue_34_section_covers_items_1_to_15():
+def test_the_issue_34_section_covers_items_1_to_16():
     (rows,) = [rs for title, rs in sections().items() if title.startswith("Every counted")]
     items = {int(r.split("|")[1]) for r in rows}
-    assert items == set(range(1, 16))
+    assert items == set(range(1, 17))
 
 
 def test_the_issue_35_rig_section_covers_items_1_and_2():
