@@ -62,7 +62,8 @@ def run(args) -> int:
                 dest.mkdir(parents=True, exist_ok=True)
                 (dest / "f1_run.json").write_text(json.dumps(
                     {"command": cmd, "wall_s": round(wall, 1), "library": str(lib),
-                     "physics": args.physics, "actuation": args.actuation}))
+                     "physics": args.physics, "actuation": args.actuation,
+                     "scales": scales}))
             failed += rc != 0
     return 1 if failed else 0
 
@@ -97,12 +98,18 @@ def table(args) -> int:
         start, target = lib["provenance"]["direction"]
         push = lib["provenance"].get("push_per_actuator", {}).get(start, {}).get(target)
         push_txt = " ".join(f"{x:+.2f}" for x in push) if push else "-"
-        base = {g["gait_id"]: g for g in lib["gaits"] if g.get("scale", 1.0) == 1.0}
-        by_n = {sum(d != 0 for d in g["delta_m"]): gid for gid, g in base.items()}
+        scales = [float(x) for x in run_info.get("scales", [1.0])]
+        # a run of several scales: F1 pooled over them, then per scale (its stratum)
+        strata = {"pooled": (1.0, ", scales pooled" if len(scales) > 1 else "")}
+        if len(scales) > 1:
+            strata.update({f"TC-TO scale {x:g}": (x, f", scale {x:g}") for x in scales})
         with (study / "findings.csv").open() as fh:
             rows = [r for r in csv.DictReader(fh)
-                    if r["finding"] == "F1" and r["stratum"] == "pooled"]
+                    if r["finding"] == "F1" and r["stratum"] in strata]
         for r in rows:
+            scale, label = strata[r["stratum"]]
+            by_n = {sum(d != 0 for d in g["delta_m"]): g["gait_id"] for g in lib["gaits"]
+                    if round(g.get("scale", 1.0), 6) == scale}
             camp = _results(study, r["engine"], r["actuation"], run_info)
             cells = []
             for n in ACTUATOR_COUNTS:
@@ -112,7 +119,7 @@ def table(args) -> int:
             eff = (f"{float(r['effect']):+.3f} [{float(r['ci_low']):+.3f}, "
                    f"{float(r['ci_high']):+.3f}]" if r["effect"] != "nan" else "-")
             lines.append(f"| {rule} | {start} -> {target} | {push_txt} | {r['engine']}, "
-                         f"{r['actuation']} | " + " | ".join(cells)
+                         f"{r['actuation']}{label} | " + " | ".join(cells)
                          + f" | {eff} | {r['p_value']} | {r['verdict']} |")
     print("\n".join(lines))
     return 0
