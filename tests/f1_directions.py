@@ -100,7 +100,9 @@ def table(args) -> int:
         push_txt = " ".join(f"{x:+.2f}" for x in push) if push else "-"
         scales = [float(x) for x in run_info.get("scales", [1.0])]
         # a run of several scales: F1 pooled over them, then per scale (its stratum)
-        strata = {"pooled": (1.0, ", scales pooled" if len(scales) > 1 else "")}
+        # (the pooled row of several scales has no one gait per n: its cells are "-")
+        strata = {"pooled": (1.0 if len(scales) == 1 else None,
+                             ", scales pooled" if len(scales) > 1 else "")}
         if len(scales) > 1:
             strata.update({f"TC-TO scale {x:g}": (x, f", scale {x:g}") for x in scales})
         with (study / "findings.csv").open() as fh:

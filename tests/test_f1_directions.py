@@ -73,6 +73,6 @@ def test_a_run_of_several_scales_has_f1_pooled_and_per_scale_with_that_scales_ga
     assert main(["--table", str(tmp_path / "f1")]) == 0
     rows = [r.split(" | ")[3:7] for r in capsys.readouterr().out.splitlines()
             if r.startswith("| design")]
-    assert rows == [["pybullet, shared, scales pooled", "20/50", "25/50", "30/50"],
+    assert rows == [["pybullet, shared, scales pooled", "-", "-", "-"],
                     ["pybullet, shared, scale 1", "20/50", "25/50", "30/50"],
                     ["pybullet, shared, scale 0.8", "18/50", "19/50", "24/50"]]
