@@ -44,11 +44,13 @@ class Rig:
     #: held while the robot is off (an emulator restart): the operator places it after
     restarting: threading.Lock = field(default_factory=threading.Lock)
 
-    def restart_emulator(self, *args: str) -> None:
-        """Kill the emulator and start another on the same TCP port with ``args``."""
+    def restart_emulator(self, *args: str, off_for: float = 0.0) -> None:
+        """Kill the emulator and start another on the same TCP port with ``args``,
+        ``off_for`` s later."""
         with self.restarting:
             self.emulator.kill()
             self.emulator.wait(10)
+            time.sleep(off_for)
             tcp = self.port.rsplit(":", 1)[1]
             self.emulator, path = start_emulator(*args, "--tcp", tcp, "--reconnectable")
             assert path == self.port
@@ -238,13 +240,7 @@ OFF_FOR = 10.0
 def long_power_cycle(rig: Rig) -> None:
     """The robot is switched off for OFF_FOR s and on again: a new firmware on the same
     port, its clock from 0, the twin behind it placed anew."""
-    with rig.restarting:
-        rig.emulator.kill()
-        rig.emulator.wait(10)
-        time.sleep(OFF_FOR)
-        tcp = rig.port.rsplit(":", 1)[1]
-        rig.emulator, path = start_emulator(*TWIN_ARGS, "--tcp", tcp, "--reconnectable")
-        assert path == rig.port
+    rig.restart_emulator(*TWIN_ARGS, off_for=OFF_FOR)
 
 
 def restart_firmware(rig: Rig) -> None:
