@@ -51,7 +51,8 @@ run: $(STAMP)
 ## PHYSICS=pybullet), compared trial by trial. Trials in out/study, summary in docs/study.
 PHYSICS ?= both
 study: $(STAMP)
-	$(BIN)/tensegrity-eval study --out out/study --docs docs/study --physics $(PHYSICS)
+	$(BIN)/tensegrity-eval study --out out/study --docs docs/study --physics $(PHYSICS) \
+	  --f1-directions docs/study/f1_directions,docs/study/f1_scales
 
 ## The gait search (directional library + study set) into out/search; see docs/gaits.md.
 search: $(STAMP)

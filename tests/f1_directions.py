@@ -20,14 +20,13 @@ across the direction's edge, the gaits, their successes per engine and F1's verd
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES
+from tensegrity_eval.trial.gait import SCALES
 
 
 def _ids(lib: Path, scales: list[float]) -> list[int]:
@@ -68,62 +67,15 @@ def run(args) -> int:
     return 1 if failed else 0
 
 
-def _results(study: Path, engine: str, actuation: str, run_info: dict
-             ) -> dict[int, tuple[int, int]] | None:
-    """The campaign of ``engine`` and ``actuation`` (a findings label such as
-    ``per_actuator rho 0``) in a study folder (analysis.study.campaign_dir's names):
-    gait id -> (successes, trials); None for the joint rows."""
-    engines = ("pybullet", "mujoco") if run_info["physics"] == "both" else (run_info["physics"],)
-    designs = run_info["actuation"].split(",")
-    if engine not in engines:
-        return None
-    name = "robustness" if engine == engines[0] else f"robustness-{engine}"
-    design = next((d for d in designs if actuation.startswith(d)), designs[0])
-    if design != designs[0]:
-        name += f"-{design}"
-    with (study / name / "results.csv").open() as fh:
-        return {int(r["gait_id"]): (int(r["successes"]), int(r["trials"]))
-                for r in csv.DictReader(fh)}
-
-
 def table(args) -> int:
-    root = Path(args.table)
-    lines = ["| rule | direction | push A1..A6 (mm/mm) | campaign | n=3 | n=4 | n=5 | "
-             "F1 effect per actuator [95 % CI] | p | verdict |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for study in sorted(p.parent for p in root.glob("*/*/f1_run.json")):
-        run_info = json.loads((study / "f1_run.json").read_text())
-        lib = json.loads(Path(run_info["library"]).read_text())
-        rule = lib["provenance"].get("rule", {}).get("name", "design")
-        start, target = lib["provenance"]["direction"]
-        push = lib["provenance"].get("push_per_actuator", {}).get(start, {}).get(target)
-        push_txt = " ".join(f"{x:+.2f}" for x in push) if push else "-"
-        scales = [float(x) for x in run_info.get("scales", [1.0])]
-        # a run of several scales: F1 pooled over them, then per scale (its stratum)
-        # (the pooled row of several scales has no one gait per n: its cells are "-")
-        strata = {"pooled": (1.0 if len(scales) == 1 else None,
-                             ", scales pooled" if len(scales) > 1 else "")}
-        if len(scales) > 1:
-            strata.update({f"TC-TO scale {x:g}": (x, f", scale {x:g}") for x in scales})
-        with (study / "findings.csv").open() as fh:
-            rows = [r for r in csv.DictReader(fh)
-                    if r["finding"] == "F1" and r["stratum"] in strata]
-        for r in rows:
-            scale, label = strata[r["stratum"]]
-            by_n = {sum(d != 0 for d in g["delta_m"]): g["gait_id"] for g in lib["gaits"]
-                    if round(g.get("scale", 1.0), 6) == scale}
-            camp = _results(study, r["engine"], r["actuation"], run_info)
-            cells = []
-            for n in ACTUATOR_COUNTS:
-                gid = by_n.get(n)
-                s = camp.get(gid) if camp and gid is not None else None
-                cells.append(f"{s[0]}/{s[1]}" if s else "-")
-            eff = (f"{float(r['effect']):+.3f} [{float(r['ci_low']):+.3f}, "
-                   f"{float(r['ci_high']):+.3f}]" if r["effect"] != "nan" else "-")
-            lines.append(f"| {rule} | {start} -> {target} | {push_txt} | {r['engine']}, "
-                         f"{r['actuation']}{label} | " + " | ".join(cells)
-                         + f" | {eff} | {r['p_value']} | {r['verdict']} |")
-    print("\n".join(lines))
+    from tensegrity_eval.analysis.f1_directions import (F1DirectionsError, read_runs,
+                                                        table_markdown)
+    try:
+        rows = read_runs([args.table])
+    except F1DirectionsError as e:
+        print(f"f1_directions: {e}", file=sys.stderr)
+        return 1
+    print(table_markdown(rows), end="")
     return 0
 
 

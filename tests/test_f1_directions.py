@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tests.f1_directions import main
 
 FINDINGS = ("engine,library,actuation,finding,stratum,statement,verdict,effect,ci_low,"
@@ -76,3 +78,125 @@ def test_a_run_of_several_scales_has_f1_pooled_and_per_scale_with_that_scales_ga
     assert rows == [["pybullet, shared, scales pooled", "-", "-", "-"],
                     ["pybullet, shared, scale 1", "20/50", "25/50", "30/50"],
                     ["pybullet, shared, scale 0.8", "18/50", "19/50", "24/50"]]
+
+
+# ---- the verdict per direction (analysis.f1_directions) -----------------------------------
+HEAD = FINDINGS.splitlines(keepends=True)[0]
+MODES = ("## How the trials ended (failure modes)\n\n"
+         "| gait | type | n | scale | success | stayed on start | other face | timeout | "
+         "infeasible |\n|---|---|---|---|---|---|---|---|---|\n"
+         "| 1 | TC-TO | 3 | 1 | 20 | 25 | 3 | 0 | 2 |\n"
+         "| 4 | TC-TO | 4 | 1 | 30 | 18 | 0 | 0 | 2 |\n\n### On both engines\n")
+
+
+def _planted(root, search, target, rule, verdicts, actuation="shared"):
+    """A direction study of TC-6 -> ``target`` under ``rule`` whose joint F1 verdict at
+    scale 1 is ``verdicts[0]`` and per engine ``verdicts[1:]``."""
+    lib = root / f"{search}-{target}.json"
+    gaits = [{"gait_id": g, "start_face": "TC-6", "expected_face": target, "scale": 1.0,
+              "base_id": g, "delta_m": [0.05] * n + [0.0] * (6 - n)}
+             for g, n in ((1, 3), (4, 4), (7, 5))]
+    lib.write_text(json.dumps({"gaits": gaits, "provenance": {
+        "direction": ["TC-6", target], "rule": {"name": rule}}}))
+    study = root / "f1" / search / f"TC-6_{target}"
+    (study / "robustness").mkdir(parents=True)
+    (study / "robustness-mujoco").mkdir()
+    joint, pb, mj = verdicts
+    (study / "findings.csv").write_text(
+        HEAD + f"pybullet,x,{actuation},F1,pooled,s,{pb},0.1,0.0,0.2,0.01,50,t\n"
+        f"mujoco,x,{actuation},F1,pooled,s,{mj},0.2,0.1,0.3,0.002,50,t\n"
+        f"both,x,{actuation},F1,pooled,s,\"{joint}\",nan,nan,nan,nan,50,t\n")
+    (study / "findings.md").write_text(MODES)
+    for d in ("robustness", "robustness-mujoco"):
+        (study / d / "results.csv").write_text(_results([(1, 3, 20), (4, 4, 30), (7, 5, 35)]))
+    (study / "f1_run.json").write_text(json.dumps({"library": str(lib), "physics": "both",
+                                                   "actuation": actuation.split(" ")[0]}))
+    return study
+
+
+def test_a_direction_is_reproduced_only_where_every_arm_measured_reproduces_it(tmp_path):
+    from tensegrity_eval.analysis.f1_directions import direction_verdicts, read_runs
+
+    r = ("reproduced",) * 3
+    _planted(tmp_path, "search-none", "TO-6", "none", r)
+    _planted(tmp_path, "none-per_actuator", "TO-6", "none", r, "per_actuator rho 0")
+    _planted(tmp_path, "search-none", "TO-4", "none", r)
+    _planted(tmp_path, "search-design", "TO-4", "design", ("opposite",) * 3)
+    _planted(tmp_path, "search-design", "TO-11", "design",
+             ("engine-dependent (pybullet: reproduced, mujoco: not reproduced)",
+              "reproduced", "not reproduced"))
+    got = {v.direction: v for v in direction_verdicts(read_runs([tmp_path / "f1"]))}
+    assert list(got) == ["TC-6 -> TO-4", "TC-6 -> TO-6", "TC-6 -> TO-11"]
+    assert got["TC-6 -> TO-6"].verdict == "reproduced"
+    assert got["TC-6 -> TO-6"].counts == {"reproduced": 2}
+    assert got["TC-6 -> TO-4"].verdict == "depends on the arm"
+    assert got["TC-6 -> TO-4"].counts == {"opposite": 1, "reproduced": 1}
+    assert got["TC-6 -> TO-11"].verdict == "engine-dependent"
+    # the rule that has no study of a direction is named, not read as agreement
+    assert got["TC-6 -> TO-6"].rules_missing == ("design",)
+    assert got["TC-6 -> TO-11"].rules_missing == ("none",)
+    # the mechanism beside it: how the primary campaign's 3-actuator gait failed
+    assert got["TC-6 -> TO-6"].arms[0].fails_n3 == (25, 3, 48)
+
+
+def test_one_arm_measured_twice_with_two_verdicts_is_named_a_conflict(tmp_path):
+    from tensegrity_eval.analysis.f1_directions import (direction_verdicts, read_runs,
+                                                        verdict_markdown)
+
+    _planted(tmp_path, "search-none", "TO-6", "none", ("reproduced",) * 3)
+    _planted(tmp_path, "rerun-none", "TO-6", "none", ("not reproduced",) * 3)
+    (v,) = direction_verdicts(read_runs([tmp_path / "f1"]))
+    assert len(v.arms) == 1  # one arm, counted once
+    assert v.conflicts == ("none, shared, scale 1: not reproduced vs reproduced",)
+    assert "two runs of one arm disagree -- none, shared, scale 1" in verdict_markdown([v], ["x"])
+
+
+def test_a_folder_without_direction_studies_fails_naming_it(tmp_path):
+    from tensegrity_eval.analysis.f1_directions import F1DirectionsError, read_runs
+
+    with pytest.raises(F1DirectionsError, match=f"{tmp_path}: no F1 direction study"):
+        read_runs([tmp_path])
+
+
+def test_a_study_config_naming_an_empty_f1_folder_fails_before_any_trial(tmp_path):
+    from tensegrity_eval.analysis.study_config import StudyConfigError, load_study_config
+
+    with pytest.raises(StudyConfigError, match="'f1_directions': .* holds no F1 direction"):
+        load_study_config(None, {"f1_directions": str(tmp_path)})
+
+
+def test_the_study_sets_its_f1_beside_f1_per_direction_naming_its_own_rolls(tmp_path):
+    from tensegrity_eval.analysis.study import f1_section
+    from tensegrity_eval.analysis.study_config import load_study_config
+
+    _planted(tmp_path, "search-none", "TO-6", "none", ("reproduced",) * 3)
+    cfg = load_study_config(None, {"f1_directions": str(tmp_path / "f1")})
+    md = f1_section(cfg)
+    assert md.startswith("## F1 per rolling direction\n")
+    # the shipped library's TC->TO gaits all roll TC-6 -> TO-11
+    assert "library `current`, whose TC->TO gaits roll TC-6 -> TO-11," in md
+    assert "| TC-6 -> TO-6 | - | 1 | 1 | 0 | 0 | 0 | **reproduced** |" in md
+
+
+def test_findings_md_states_f1_per_direction_right_after_the_pooled_verdicts():
+    from tensegrity_eval.analysis.findings import findings_markdown
+
+    row = {"finding": "F1", "statement": "s", "verdict": "opposite", "effect": -0.1,
+           "ci_low": -0.2, "ci_high": -0.05, "p_value": 0.0002, "samples": 45}
+    md = findings_markdown([{**row, "stratum": "pooled"}, {**row, "stratum": "TC-TO scale 1"}],
+                           [], after_table="## F1 per rolling direction\n\nx\n")
+    top, rest = md.split("## F1 per rolling direction\n\nx\n")
+    assert "| F1 | s | **opposite** |" in top and "## Per stratum" not in top
+    assert rest.lstrip().startswith("## Per stratum")
+
+
+def test_the_study_command_refuses_an_f1_folder_it_cannot_read_before_any_trial(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "study", "--out",
+                        str(tmp_path / "out"), "--f1-directions", str(tmp_path / "nowhere")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "'f1_directions'" in r.stderr and "nowhere holds no F1 direction study" in r.stderr
+    assert not (tmp_path / "out").exists()

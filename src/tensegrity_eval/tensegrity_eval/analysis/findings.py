@@ -310,7 +310,10 @@ def failure_modes(trials: Sequence[Trial]) -> list[dict]:
     return rows
 
 
-def findings_markdown(rows: Sequence[Mapping], modes: Sequence[Mapping], header: str = "") -> str:
+def findings_markdown(rows: Sequence[Mapping], modes: Sequence[Mapping], header: str = "",
+                      after_table: str = "") -> str:
+    """The findings, per stratum, and the failure modes; ``after_table`` (Markdown) goes
+    right after the pooled verdicts and their test."""
     md = ["# The paper's findings in the twin", ""]
     if header:
         md += [header, ""]
@@ -322,8 +325,10 @@ def findings_markdown(rows: Sequence[Mapping], modes: Sequence[Mapping], header:
                       f"{r['effect']:+.3f} | [{r['ci_low']:+.3f}, {r['ci_high']:+.3f}] | "
                       f"{r['p_value']:.3g} | {r['samples']} |")
     md += ["", "Effects: " + "; ".join(f"{k}: {v}" for k, v in UNITS.items()) + ".",
-           f"Test: {TEST}. Verdict at alpha = {ALPHA}.", "",
-           "## Per stratum", "",
+           f"Test: {TEST}. Verdict at alpha = {ALPHA}.", ""]
+    if after_table:
+        md += [after_table.rstrip("\n"), ""]
+    md += ["## Per stratum", "",
            "| finding | stratum | verdict | effect | 95 % CI | p | samples |",
            "|---|---|---|---|---|---|---|"]
     for r in rows:

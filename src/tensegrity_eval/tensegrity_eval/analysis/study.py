@@ -33,11 +33,13 @@ from tensegrity_sim.registry import DEFAULT_ENGINE
 
 from tensegrity_eval import code_version
 from tensegrity_eval.analysis import crossengine
+from tensegrity_eval.analysis.f1_directions import F1DirectionsError, study_section
 from tensegrity_eval.analysis.findings import (failure_modes, findings, findings_csv, plot_findings,
                                                trials_from_outcomes)
 from tensegrity_eval.analysis.report import robustness_rows
 from tensegrity_eval.analysis.sensitivity import magnitude_sweep, samples_needed, sobol_indices, tornado
-from tensegrity_eval.analysis.study_config import StudyConfig, campaign_dir, physics_arg
+from tensegrity_eval.analysis.study_config import (StudyConfig, StudyConfigError, campaign_dir,
+                                                   physics_arg)
 from tensegrity_eval.analysis.study_report import (csv_text, designs_markdown, graph_vs_inprocess,
                                                    plot_magnitude, publish, sobol_csv, sobol_markdown,
                                                    study_markdown)
@@ -58,6 +60,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     out.mkdir(parents=True, exist_ok=True)
     wall: dict[str, float] = {}
     t0 = time.perf_counter()
+    f1 = f1_section(cfg)  # before any trial: a folder that cannot be read fails here
     runs, marginals = run_campaigns(cfg, out, wall, say, progress)
     primary, first = cfg.physics[0], cfg.designs[0]
     outcomes = runs[(first, primary)][0]
@@ -83,7 +86,7 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     wall["total"] = time.perf_counter() - t0
     md = study_markdown(rows, failure_modes(trials), header, examples, mag, cross, need,
                         cfg.ci_halfwidth, sob, tor, wall, None if complete else summaries,
-                        both_text)
+                        both_text, f1)
     (out / "findings.md").write_text(md)
     names = ["findings.md", "findings.csv", "findings.png", "magnitude.csv", "magnitude.png",
              "samples_needed.csv", "sobol.csv", "sobol.md"]
@@ -97,6 +100,18 @@ def run_study(cfg: StudyConfig, out: str | Path, docs: str | Path | None = None,
     incomplete = next((sm for sm in summaries if sm is None or not sm.complete), None)
     return {"complete": complete, "files": files, "wall_s": wall, "rows": csv_rows,
             "summary": incomplete if not complete else summaries[0]}
+
+
+def f1_section(cfg: StudyConfig) -> str:
+    """findings.md's "F1 per rolling direction" from ``cfg.f1_directions`` ("" if none)."""
+    if not cfg.f1_directions:
+        return ""
+    rolls = [(g.start_face, g.expected_face) for g in cfg.library.select(cfg.gait_ids)
+             if g.gait_type == "TC-TO"]
+    try:
+        return study_section(cfg.library_name, rolls, cfg.f1_directions)
+    except F1DirectionsError as e:
+        raise StudyConfigError(f"study config field 'f1_directions': {e}") from None
 
 
 def run_campaigns(cfg: StudyConfig, out: Path, wall: dict[str, float], say=print,
@@ -148,6 +163,7 @@ def study_header(cfg: StudyConfig, campaigns: int, campaign_only: bool) -> tuple
         if cfg.actuation_correlation else "",
         f" --library {cfg.library_name}" if cfg.library_name != "current" else "",
         f" --executor {cfg.executor}" if cfg.executor != "graph" else "",
+        f" --f1-directions {','.join(cfg.f1_directions)}" if cfg.f1_directions else "",
         " --campaign-only" if campaign_only else ""])
     header = (f"Produced by `tensegrity-eval study{args}` at commit {code_version()}: "
               f"{len(cfg.gait_ids)} gaits x {cfg.samples} samples (seed {cfg.seed}) "

@@ -59,6 +59,10 @@ class StudyConfig:
     executor: str = "graph"
     #: the YAML the config was read from (None: the packaged defaults), for provenance
     source: str | None = None
+    #: folders of F1-per-direction studies (``python -m tests.f1_directions``) whose
+    #: verdict per direction findings.md sets beside the study set's F1 (make study:
+    #: docs/study/f1_directions and docs/study/f1_scales); none: no such section
+    f1_directions: tuple[str, ...] = ()
 
     @property
     def library_name(self) -> str:
@@ -85,6 +89,7 @@ _DEFAULTS: dict[str, Any] = {
     "actuation": "shared",
     "actuation_correlation": 0.0,
     "executor": "graph",
+    "f1_directions": [],
 }
 
 
@@ -216,7 +221,21 @@ def load_study_config(path: str | Path | None = None,
                        s["n"], s["n_start"], float(s["max_ci_width"]), int(s["seed"]),
                        float(d["ci_halfwidth"]), d, _physics(d["physics"]),
                        *_designs(d["actuation"], d["actuation_correlation"]),
-                       _campaign_executor(d["executor"]), None if path is None else str(path))
+                       _campaign_executor(d["executor"]), None if path is None else str(path),
+                       _f1_directions(d["f1_directions"]))
+
+
+def _f1_directions(v: Any) -> tuple[str, ...]:
+    """The ``f1_directions`` field: folders (a list, or one comma-separated string), each
+    holding at least one F1 direction study, checked here, before any trial."""
+    dirs = [x for x in v.split(",") if x] if isinstance(v, str) else v
+    _need(isinstance(dirs, (list, tuple)) and all(isinstance(x, str) for x in dirs),
+          "f1_directions", f"a list of folders, got {v!r}")
+    for x in dirs:
+        _need(any(Path(x).glob("*/*/f1_run.json")), "f1_directions",
+              f"{x} holds no F1 direction study (<search>/<direction>/f1_run.json; "
+              "python -m tests.f1_directions writes them)")
+    return tuple(dirs)
 
 
 def _campaign_executor(v: Any) -> str:

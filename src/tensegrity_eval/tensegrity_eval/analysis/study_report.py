@@ -201,10 +201,11 @@ def designs_markdown(cfg: StudyConfig, runs: Mapping, csv_rows: Sequence[Mapping
 
 
 def study_markdown(rows, modes, header, examples, mag, cross, need, halfwidth, sob, tor, wall,
-                   incomplete=None, both: str = "") -> str:
-    """findings.md: the findings, failure modes, examples, magnitude, cross-check, sample
-    counts, Sobol' indices and wall times."""
-    md = findings_markdown(rows, modes, header)
+                   incomplete=None, both: str = "", f1: str = "") -> str:
+    """findings.md: the findings (``f1``: F1 per rolling direction, right after them),
+    failure modes, examples, magnitude, cross-check, sample counts, Sobol' indices and
+    wall times."""
+    md = findings_markdown(rows, modes, header, after_table=f1)
     md += both
     if examples:
         md += ("\n### One trial of each outcome, drawn from its log (`tensegrity-eval render`)\n\n"

@@ -38,6 +38,11 @@ def add_parser(sub) -> None:
                     help="the campaign(s) and what is computed from their trials (findings, "
                          "engines, samples needed, examples), not the in-process magnitude "
                          "sweep and Sobol' indices (their files in --docs are left as they are)")
+    st.add_argument("--f1-directions",
+                    help="comma-separated folders of F1-per-direction studies (python -m "
+                         "tests.f1_directions): findings.md states F1 per rolling direction "
+                         "beside the study set's (make study: docs/study/f1_directions,"
+                         "docs/study/f1_scales)")
     st.add_argument("--no-progress", action="store_true", help="no progress bars")
     st.set_defaults(func=run)
 
@@ -58,7 +63,8 @@ def run(args) -> int:
                                               "actuation_correlation":
                                                   args.actuation_correlation,
                                               "library": args.library,
-                                              "executor": args.executor})
+                                              "executor": args.executor,
+                                              "f1_directions": args.f1_directions})
     except (StudyConfigError, CliError) as e:
         print(f"tensegrity-eval study: {e}", file=sys.stderr)
         return 2
