@@ -168,9 +168,15 @@ def test_search_is_reproducible_from_its_seed_on_any_number_of_workers():
     tiny = search_settings.SearchSettings(start_faces=("TC-6",), counts=(3,), screen=4, samples=2,
                             rungs=(1, 2), eval_samples=2, seed_sets=1, seed_fractions=(1.0,),
                             parents=1, children=1, race_cap=3)
-    a = racing.run_search(tiny, progress=lambda m: None)
+    log: list[dict] = []
+    seen: list[list[dict]] = []
+    a = racing.run_search(tiny, progress=lambda m: None, log=log,
+                          on_cell=lambda rows: seen.append(list(rows)))
     b = racing.run_search(replace(tiny, workers=2), progress=lambda m: None)
     assert a.log == b.log
+    # the log is the caller's list (a stopped search's rows survive), handed to on_cell
+    # after the one set of cells (start face, n) and its winners' evaluation
+    assert a.log is log and seen == [log]
     assert [g.delta for g in a.directional.gaits] == [g.delta for g in b.directional.gaits]
     assert a.directional.gaits  # it found at least one direction from TC-6
     # every winner passed the necessity rule, and the log says what each actuator did
@@ -393,3 +399,37 @@ def test_nesting_finds_the_added_actuator_of_the_old_library_and_none_in_the_cur
                for r in library.nesting(GaitLibrary.load("current"))}
     assert not current[(1, 4)]["extends"]
     assert not current[(10, 13)]["extends"]
+
+
+@pytest.mark.slow
+def test_a_stopped_search_keeps_its_log_and_says_it_does_not_resume(tmp_path):
+    import csv
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "s"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tensegrity_eval.cli", "gaits", "search", "--start", "TC-6",
+         "--counts", "3,4,5", "--screen", "4", "--samples", "2", "--rungs", "1,2",
+         "--eval-samples", "2", "--rule", "none", "--finalists", "1", "--workers", "1",
+         "--out-dir", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        env=env)
+    partial = out / library.PARTIAL_LOG
+    try:
+        while not partial.exists() and proc.poll() is None:  # the n = 3 cells are done
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert "a search does not resume" in err and "it does not resume" in err
+    assert "run the same command again to resume" not in err
+    with partial.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["n_actuators"] for r in rows if r["rung"] == "budget"} >= {"3"}
+    assert not (out / "search_log.csv").exists()  # nothing claims to be the whole log

@@ -58,7 +58,7 @@ def add_parser(sub) -> None:
                     help="writes gaits.json, directional_gaits.json, search_log.csv and "
                          "directions/<start>_<target>.json (a study set per direction "
                          "whose every actuator count has a gait; default out/search)")
-    gs.set_defaults(func=run_search)
+    gs.set_defaults(func=run_search, resumes=False)  # a search starts again (its log kept)
 
 
 def run_list(args) -> int:
@@ -90,8 +90,9 @@ def run_search(args) -> int:
     from tensegrity_eval.runtime.executors import ExecutorError
     from tensegrity_eval.trial.gait import default_library_path
     from tensegrity_eval.search.settings import SearchError, SearchSettings
-    from tensegrity_eval.search.library import (budget_summary, necessity_summary,
-                                                nesting_markdown, rung_summary)
+    from tensegrity_eval.search.library import (PARTIAL_LOG, budget_summary, keep_partial_log,
+                                                necessity_summary, nesting_markdown,
+                                                rung_summary)
     from tensegrity_eval.search.racing import run_search
 
     s = SearchSettings()
@@ -115,11 +116,22 @@ def run_search(args) -> int:
     with tqdm(desc="gait search", unit="trial", dynamic_ncols=True, mininterval=1.0) as bar:
         def say(msg):
             bar.write(msg)
+        log: list[dict] = []
+        partial = out / PARTIAL_LOG
         try:
-            res = run_search(s, progress=say, bar=bar)
+            res = run_search(s, progress=say, bar=bar, log=log,
+                             on_cell=lambda rows: keep_partial_log(rows, partial))
         except (SearchError, ExecutorError) as e:
-            print(f"tensegrity-eval gaits search: {e}", file=sys.stderr)
+            keep_partial_log(log, partial)
+            print(f"tensegrity-eval gaits search: {e}; the log of what it measured: "
+                  f"{partial} ({len(log)} rows)", file=sys.stderr)
             return 1
+        except KeyboardInterrupt:
+            keep_partial_log(log, partial)
+            print(f"tensegrity-eval gaits search: stopped; the log of what it measured: "
+                  f"{partial} ({len(log)} rows, the cell in progress included); a search "
+                  "does not resume: the same command starts it again", file=sys.stderr)
+            raise
     if res.study is None:
         print("no study set: the search did not cover TC-6 and TO-5 with 3, 4 and 5 actuators",
               file=sys.stderr)
@@ -129,6 +141,7 @@ def run_search(args) -> int:
                   f"{m['n_actuators']} actuators (ids {m['gait_ids']} left out): no "
                   f"candidate that passes the rule '{s.rule}'", file=sys.stderr)
     res.save(out)
+    partial.unlink(missing_ok=True)  # search_log.csv has every row now
     print(rung_summary(res.log))
     print(necessity_summary(res.log))
     print(budget_summary(res.log))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -168,6 +169,20 @@ def log_csv(rows: Iterable[Mapping]) -> str:
     w.writeheader()
     w.writerows(rows)
     return buf.getvalue()
+
+
+#: the log of a search that has not finished (``gaits search`` rewrites it after each set
+#: of cells and on a stop or an error; removed once search_log.csv is written)
+PARTIAL_LOG = "search_log.partial.csv"
+
+
+def keep_partial_log(rows: Iterable[Mapping], path: str | Path) -> None:
+    """Write ``rows`` as search_log.csv is written, to ``path``, whole or not at all (a
+    temporary file renamed over it: a kill mid-write leaves the previous version)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(log_csv(rows))
+    os.replace(tmp, path)
 
 
 def rung_summary(rows: Iterable[Mapping]) -> str:

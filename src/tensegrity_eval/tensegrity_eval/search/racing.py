@@ -469,12 +469,17 @@ def _feasible_samples(pool: Pool, start: str, seed: int, n: int) -> list[dict]:
 
 
 def run_search(settings: SearchSettings, progress: Callable[[str], None] = print,
-               bar=None) -> SearchResult:
-    """Search the directional library and pick the study set from it."""
+               bar=None, log: list[dict] | None = None,
+               on_cell: Callable[[Sequence[dict]], None] | None = None) -> SearchResult:
+    """Search the directional library and pick the study set from it. ``log``: the list
+    the search log goes into (the caller's, so that a stopped search's rows survive);
+    ``on_cell``: called with the log so far after each (start face, n) set of cells and
+    its winners' evaluation (``gaits search`` keeps it on disk: a search does not resume,
+    but what it measured is not lost)."""
     settings = settings.validated()
     t0 = time.perf_counter()
     rng = np.random.default_rng(settings.seed)
-    log: list[dict] = []
+    log = [] if log is None else log
     dirs: list[Gait] = []
     meta: list[dict] = []
     #: per start face and target: each actuator's quasi-static push across the edge
@@ -517,6 +522,8 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
                              f"({ev['angle_deg']} deg), dL {[round(d * 1e3, 1) for d in c.delta]} mm")
                 progress(f"{start} n={n}: {len(best)} direction(s) in "
                          f"{time.perf_counter() - ts:.0f} s")
+                if on_cell is not None:
+                    on_cell(log)
         trials = pool.trials
     prov = {
         "method": "racing (successive halving) over the campaign's uncertainty; see "
