@@ -200,3 +200,28 @@ def test_the_study_command_refuses_an_f1_folder_it_cannot_read_before_any_trial(
     assert r.returncode == 2
     assert "'f1_directions'" in r.stderr and "nowhere holds no F1 direction study" in r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_a_to_tc_direction_of_several_scales_is_read_per_scale(tmp_path):
+    from tensegrity_eval.analysis.f1_directions import read_runs
+
+    lib = tmp_path / "TO-5_TC-2.json"
+    gaits = [{"gait_id": g, "start_face": "TO-5", "expected_face": "TC-2", "scale": sc,
+              "base_id": g, "delta_m": [0.05] * n + [0.0] * (6 - n)}
+             for g, n, sc in ((1, 3, 1.0), (2, 3, 0.8), (4, 4, 1.0), (5, 4, 0.8),
+                              (7, 5, 1.0), (8, 5, 0.8))]
+    lib.write_text(json.dumps({"gaits": gaits, "provenance": {"direction": ["TO-5", "TC-2"]}}))
+    study = tmp_path / "f1" / "none" / "TO-5_TC-2"
+    (study / "robustness").mkdir(parents=True)
+    (study / "findings.csv").write_text(
+        HEAD + "pybullet,x,shared,F1,pooled,s,not reproduced,0.0,-0.1,0.1,1,50,t\n"
+        "pybullet,x,shared,F1,TO-TC scale 1,s,not reproduced,0.0,-0.1,0.1,1,50,t\n"
+        "pybullet,x,shared,F1,TO-TC scale 0.8,s,reproduced,0.1,0.0,0.2,0.01,50,t\n")
+    (study / "robustness" / "results.csv").write_text(_results(
+        [(1, 3, 40), (2, 3, 38), (4, 4, 40), (5, 4, 39), (7, 5, 40), (8, 5, 45)]))
+    (study / "f1_run.json").write_text(json.dumps({"library": str(lib), "physics": "pybullet",
+                                                   "actuation": "shared", "scales": [1, 0.8]}))
+    rows = read_runs([tmp_path / "f1"])
+    assert [(r.scale, r.verdict, r.successes[2]) for r in rows] == [
+        (None, "not reproduced", None), (1.0, "not reproduced", (40, 50)),
+        (0.8, "reproduced", (45, 50))]

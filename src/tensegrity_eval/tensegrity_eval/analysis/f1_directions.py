@@ -142,7 +142,8 @@ def read_study(study: Path) -> list[F1Row]:
     strata: dict[str, tuple[float | None, bool]] = {
         "pooled": (scales[0] if len(scales) == 1 else None, len(scales) > 1)}
     if len(scales) > 1:
-        strata.update({f"TC-TO scale {x:g}": (x, False) for x in scales})
+        kind = f"{start[:2]}-{target[:2]}"  # the gait type: findings.csv's strata
+        strata.update({f"{kind} scale {x:g}": (x, False) for x in scales})
     modes = failure_modes(study / "findings.md")
     primary = ("pybullet" if run_info["physics"] == "both" else run_info["physics"],
                run_info["actuation"].split(",")[0])
