@@ -12,6 +12,10 @@ for, F1 tested as the study tests it (``findings.csv``), into ``<out>/<search fo
 name>/<direction>``. A direction whose study finished (its ``f1_run.json``) is not run
 again; an unfinished one resumes its campaigns.
 
+``python -m tests.f1_directions --verdict out/f1,out/f1-scales``: one verdict per direction
+over every arm (rule, actuation design, scale) of those folders, as findings.md states it
+(:mod:`tensegrity_eval.analysis.f1_directions`).
+
 ``python -m tests.f1_directions --table out/f1``: the Markdown table of
 docs/study/f1_directions.md -- per rule and direction, the actuators' quasi-static push
 across the direction's edge, the gaits, their successes per engine and F1's verdict
@@ -79,6 +83,19 @@ def table(args) -> int:
     return 0
 
 
+def verdict(args) -> int:
+    from tensegrity_eval.analysis.f1_directions import (F1DirectionsError, direction_verdicts,
+                                                        read_runs, verdict_markdown)
+    roots = args.verdict.split(",")
+    try:
+        rows = read_runs(roots)
+    except F1DirectionsError as e:
+        print(f"f1_directions: {e}", file=sys.stderr)
+        return 1
+    print(verdict_markdown(direction_verdicts(rows), roots), end="")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.f1_directions", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -92,9 +109,13 @@ def main(argv=None) -> int:
     ap.add_argument("--scales", default="1", help="comma-separated scales (default 1)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--table", help="print the Markdown table of a --out folder")
+    ap.add_argument("--verdict", help="print the verdict per direction over every arm of "
+                                      "comma-separated --out folders (findings.md's section)")
     args = ap.parse_args(argv)
     if args.table:
         return table(args)
+    if args.verdict:
+        return verdict(args)
     if not (args.search and args.out):
         ap.error("--search and --out (or --table)")
     return run(args)
