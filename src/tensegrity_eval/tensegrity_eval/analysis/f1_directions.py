@@ -286,7 +286,8 @@ def direction_verdicts(rows: Sequence[F1Row]) -> list[DirectionVerdict]:
             arms[key] = ArmVerdict(key[0], key[1], key[2], first, engines, fails)
         first_row = mine[0] if mine else next(r for r in rows if r.direction == d)
         have = {r.rule for r in mine}
-        ordered = sorted(arms.values(), key=lambda a: (a.rule, a.actuation, -a.scale))
+        ordered = sorted(arms.values(), key=lambda a: (a.rule, a.actuation != "shared",
+                                                       a.actuation, -a.scale))
         out.append(DirectionVerdict(first_row.start, first_row.target, first_row.push,
                                     tuple(ordered),
                                     tuple(x for x in rules if x not in have),
@@ -325,9 +326,9 @@ def verdict_markdown(verdicts: Sequence[DirectionVerdict], sources: Sequence[str
     notes = []
     for v in verdicts:
         if v.rules_missing:
-            notes.append(f"{v.direction}: no study under rule(s) "
-                         f"{', '.join(v.rules_missing)} (no 3-, 4- and 5-actuator gait set "
-                         "of that rule for this direction was run)")
+            notes.append(f"{v.direction}: no F1 study under rule(s) "
+                         f"{', '.join(v.rules_missing)} (that search filled no 3-, 4- and "
+                         "5-actuator gait set for this direction, or none was run)")
         notes += [f"{v.direction}: two runs of one arm disagree -- {c}" for c in v.conflicts]
     md += [""] + [f"- {n}" for n in notes] + ([""] if notes else [])
     md.append("A direction's verdict is the one all its arms agree on; \"opposite\" or "
