@@ -175,7 +175,7 @@ def test_the_study_sets_its_f1_beside_f1_per_direction_naming_its_own_rolls(tmp_
     assert md.startswith("## F1 per rolling direction\n")
     # the shipped library's TC->TO gaits all roll TC-6 -> TO-11
     assert "library `current`, whose TC->TO gaits roll TC-6 -> TO-11," in md
-    assert "| TC-6 -> TO-6 | - | 1 | 1 | 0 | 0 | 0 | **reproduced** |" in md
+    assert "| TC-6 -> TO-6 | - | 1 | 1 | 0 | 0 | 0 | **reproduced** | - |" in md
 
 
 def test_findings_md_states_f1_per_direction_right_after_the_pooled_verdicts():
@@ -203,7 +203,7 @@ def test_the_study_command_refuses_an_f1_folder_it_cannot_read_before_any_trial(
 
 
 def test_a_to_tc_direction_of_several_scales_is_read_per_scale(tmp_path):
-    from tensegrity_eval.analysis.f1_directions import read_runs
+    from tensegrity_eval.analysis.f1_directions import direction_verdicts, read_runs
 
     lib = tmp_path / "TO-5_TC-2.json"
     gaits = [{"gait_id": g, "start_face": "TO-5", "expected_face": "TC-2", "scale": sc,
@@ -216,12 +216,16 @@ def test_a_to_tc_direction_of_several_scales_is_read_per_scale(tmp_path):
     (study / "findings.csv").write_text(
         HEAD + "pybullet,x,shared,F1,pooled,s,not reproduced,0.0,-0.1,0.1,1,50,t\n"
         "pybullet,x,shared,F1,TO-TC scale 1,s,not reproduced,0.0,-0.1,0.1,1,50,t\n"
-        "pybullet,x,shared,F1,TO-TC scale 0.8,s,reproduced,0.1,0.0,0.2,0.01,50,t\n")
+        "pybullet,x,shared,F1,TO-TC scale 0.8,s,reproduced,0.1,0.0,0.2,0.01,50,t\n"
+        "both,x,shared,F1,pooled,s,opposite,nan,nan,nan,0.01,50,t\n")
     (study / "robustness" / "results.csv").write_text(_results(
         [(1, 3, 40), (2, 3, 38), (4, 4, 40), (5, 4, 39), (7, 5, 40), (8, 5, 45)]))
     (study / "f1_run.json").write_text(json.dumps({"library": str(lib), "physics": "pybullet",
                                                    "actuation": "shared", "scales": [1, 0.8]}))
     rows = read_runs([tmp_path / "f1"])
-    assert [(r.scale, r.verdict, r.successes[2]) for r in rows] == [
+    assert [(r.scale, r.verdict, r.successes[2]) for r in rows if r.engine != "both"] == [
         (None, "not reproduced", None), (1.0, "not reproduced", (40, 50)),
         (0.8, "reproduced", (45, 50))]
+    # F1 pooled over the scales is stated beside the per-scale arms, not counted as one
+    (v,) = direction_verdicts(rows)
+    assert len(v.arms) == 2 and v.pooled == (("design", "shared", "opposite"),)

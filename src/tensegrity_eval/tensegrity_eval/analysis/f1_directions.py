@@ -235,6 +235,9 @@ class DirectionVerdict:
     rules_missing: tuple[str, ...]
     #: arms measured twice whose verdicts differ (named, not hidden)
     conflicts: tuple[str, ...]
+    #: F1 pooled over several scales (the study's own pooling), per (rule, actuation):
+    #: (rule, actuation, joint verdict) -- beside the arms, not counted among them
+    pooled: tuple[tuple[str, str, str], ...] = ()
 
     @property
     def direction(self) -> str:
@@ -288,10 +291,13 @@ def direction_verdicts(rows: Sequence[F1Row]) -> list[DirectionVerdict]:
         have = {r.rule for r in mine}
         ordered = sorted(arms.values(), key=lambda a: (a.rule, a.actuation != "shared",
                                                        a.actuation, -a.scale))
+        pooled = tuple(dict.fromkeys((r.rule, r.actuation, r.verdict) for r in rows
+                                     if r.direction == d and r.pooled_scales
+                                     and r.engine == "both"))
         out.append(DirectionVerdict(first_row.start, first_row.target, first_row.push,
                                     tuple(ordered),
                                     tuple(x for x in rules if x not in have),
-                                    tuple(conflicts)))
+                                    tuple(conflicts), pooled))
     return out
 
 
@@ -304,13 +310,15 @@ def verdict_markdown(verdicts: Sequence[DirectionVerdict], sources: Sequence[str
     """findings.md's "F1 per rolling direction": a verdict per direction, then every arm
     with each engine's verdict and the 3-actuator gait's failure modes."""
     md = ["| direction | push A1..A6 (mm/mm) | arms | reproduced | not reproduced | "
-          "engine-dependent | opposite | verdict |", "|---|---|---|---|---|---|---|---|"]
+          "engine-dependent | opposite | verdict | pooled over the scales (joint) |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for v in verdicts:
         c = v.counts
+        pooled = "; ".join(f"{rule}, {act}: {vd}" for rule, act, vd in v.pooled) or "-"
         md.append(f"| {v.direction} | {_push_text(v.push)} | {len(v.arms)} | "
                   f"{c.get('reproduced', 0)} | {c.get('not reproduced', 0)} | "
                   f"{c.get('engine-dependent', 0)} | {c.get('opposite', 0)} | "
-                  f"**{v.verdict}** |")
+                  f"**{v.verdict}** | {pooled} |")
     md += ["", "Per arm (rule, actuation design, scale): the joint verdict, each engine's "
            "(effect per added actuator, p), and how the 3-actuator gait failed on the "
            "primary campaign (stayed on the start face: too little push; another face: "
@@ -332,7 +340,9 @@ def verdict_markdown(verdicts: Sequence[DirectionVerdict], sources: Sequence[str
         notes += [f"{v.direction}: two runs of one arm disagree -- {c}" for c in v.conflicts]
     md += [""] + [f"- {n}" for n in notes] + ([""] if notes else [])
     md.append("A direction's verdict is the one all its arms agree on; \"opposite\" or "
-              "\"reproduced\" only then. Read from: " + ", ".join(sources) + ".")
+              "\"reproduced\" only then. The last column pools each sample's contrasts over "
+              "the scales, as the study's pooled F1 does (not an arm: the same samples "
+              "again). Read from: " + ", ".join(sources) + ".")
     return "\n".join(md) + "\n"
 
 
