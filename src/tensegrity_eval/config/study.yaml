@@ -8,6 +8,7 @@ physics: pybullet     # the campaign's engine(s): pybullet, mujoco, both (the fi
 actuation: shared     # the actuation design(s) the campaign runs under (a list: each; the first is the primary), docs/parameters.md
 actuation_correlation: 0.0  # per_actuator: correlation of the six actuators' errors
 executor: graph       # where the campaigns run: graph (the ROS graph), local or dask (in-process: the same trials)
+f1_directions: []     # folders of F1-per-direction studies (python -m tests.f1_directions; paths from the working directory): findings.md states F1 per rolling direction beside the study set's (make study: docs/study/f1_directions, docs/study/f1_scales)
 magnitude:            # robustness vs uncertainty magnitude: base gaits, std = f x design
   std_factors: [0.1, 0.2, 0.3, 0.4, 0.5]
   samples: 50          # = the campaign's: at 0.4 the sweep repeats it in-process (a cross-check)
