@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from tensegrity_sim.registry import COMPARED_ENGINES
+
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS
 
 
@@ -85,12 +87,19 @@ def _library(study: Path, run_info: dict) -> dict:
     raise F1DirectionsError(f"{study / 'f1_run.json'}: its library {named} is not there")
 
 
+def _engines(run_info: dict) -> tuple[str, ...]:
+    """The engines a study ran on, the first its primary (``both``: the compared pair,
+    as ``study --physics both`` runs them)."""
+    physics = run_info["physics"]
+    return tuple(COMPARED_ENGINES) if physics == "both" else (physics,)
+
+
 def _campaign(study: Path, engine: str, actuation: str, run_info: dict
               ) -> dict[int, tuple[int, int]] | None:
     """The campaign of ``engine`` and ``actuation`` (a findings label such as
     ``per_actuator rho 0``) in a study folder (analysis.study_config.campaign_dir's
     names): gait id -> (successes, trials); None for the joint rows."""
-    engines = ("pybullet", "mujoco") if run_info["physics"] == "both" else (run_info["physics"],)
+    engines = _engines(run_info)
     designs = run_info["actuation"].split(",")
     if engine not in engines:
         return None
@@ -145,8 +154,7 @@ def read_study(study: Path) -> list[F1Row]:
         kind = f"{start[:2]}-{target[:2]}"  # the gait type: findings.csv's strata
         strata.update({f"{kind} scale {x:g}": (x, False) for x in scales})
     modes = failure_modes(study / "findings.md")
-    primary = ("pybullet" if run_info["physics"] == "both" else run_info["physics"],
-               run_info["actuation"].split(",")[0])
+    primary = (_engines(run_info)[0], run_info["actuation"].split(",")[0])
     path = study / "findings.csv"
     try:
         with path.open() as fh:
