@@ -18,6 +18,18 @@ FINDINGS = ("engine,library,actuation,finding,stratum,statement,verdict,effect,c
             "0.0002,50,t\n")
 
 
+def _two_scale_library(root, start, target):
+    """A direction set of ``start`` -> ``target``: 3, 4 and 5 actuators at scales 1 and 0.8
+    (gait ids 1, 2; 4, 5; 7, 8)."""
+    lib = root / f"{start}_{target}.json"
+    gaits = [{"gait_id": g, "start_face": start, "expected_face": target, "scale": sc,
+              "base_id": g, "delta_m": [0.05] * n + [0.0] * (6 - n)}
+             for g, n, sc in ((1, 3, 1.0), (2, 3, 0.8), (4, 4, 1.0), (5, 4, 0.8),
+                              (7, 5, 1.0), (8, 5, 0.8))]
+    lib.write_text(json.dumps({"gaits": gaits, "provenance": {"direction": [start, target]}}))
+    return lib
+
+
 def _results(rows):
     return "gait_id,type,n_actuators,scale,successes,trials,success_rate,ci_low,ci_high\n" + \
         "".join(f"{g},TC-TO,{n},1.00,{s},50,0,0,0\n" for g, n, s in rows)
@@ -55,12 +67,7 @@ def test_the_table_has_one_row_per_engine_with_the_campaigns_successes_per_n(tmp
 
 def test_a_run_of_several_scales_has_f1_pooled_and_per_scale_with_that_scales_gaits(
         tmp_path, capsys):
-    lib = tmp_path / "TC-6_TO-4.json"
-    gaits = [{"gait_id": g, "start_face": "TC-6", "expected_face": "TO-4", "scale": sc,
-              "base_id": g, "delta_m": [0.05] * n + [0.0] * (6 - n)}
-             for g, n, sc in ((1, 3, 1.0), (2, 3, 0.8), (4, 4, 1.0), (5, 4, 0.8),
-                              (7, 5, 1.0), (8, 5, 0.8))]
-    lib.write_text(json.dumps({"gaits": gaits, "provenance": {"direction": ["TC-6", "TO-4"]}}))
+    lib = _two_scale_library(tmp_path, "TC-6", "TO-4")
     study = tmp_path / "f1" / "design-scales" / "TC-6_TO-4"
     (study / "robustness").mkdir(parents=True)
     (study / "findings.csv").write_text(
@@ -205,12 +212,7 @@ def test_the_study_command_refuses_an_f1_folder_it_cannot_read_before_any_trial(
 def test_a_to_tc_direction_of_several_scales_is_read_per_scale(tmp_path):
     from tensegrity_eval.analysis.f1_directions import direction_verdicts, read_runs
 
-    lib = tmp_path / "TO-5_TC-2.json"
-    gaits = [{"gait_id": g, "start_face": "TO-5", "expected_face": "TC-2", "scale": sc,
-              "base_id": g, "delta_m": [0.05] * n + [0.0] * (6 - n)}
-             for g, n, sc in ((1, 3, 1.0), (2, 3, 0.8), (4, 4, 1.0), (5, 4, 0.8),
-                              (7, 5, 1.0), (8, 5, 0.8))]
-    lib.write_text(json.dumps({"gaits": gaits, "provenance": {"direction": ["TO-5", "TC-2"]}}))
+    lib = _two_scale_library(tmp_path, "TO-5", "TC-2")
     study = tmp_path / "f1" / "none" / "TO-5_TC-2"
     (study / "robustness").mkdir(parents=True)
     (study / "findings.csv").write_text(

@@ -27,6 +27,7 @@ from typing import Iterable, Sequence
 
 from tensegrity_sim.registry import COMPARED_ENGINES
 
+from tensegrity_eval.analysis.study_config import campaign_folder
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS
 
 
@@ -97,17 +98,14 @@ def _engines(run_info: dict) -> tuple[str, ...]:
 def _campaign(study: Path, engine: str, actuation: str, run_info: dict
               ) -> dict[int, tuple[int, int]] | None:
     """The campaign of ``engine`` and ``actuation`` (a findings label such as
-    ``per_actuator rho 0``) in a study folder (analysis.study_config.campaign_dir's
-    names): gait id -> (successes, trials); None for the joint rows."""
+    ``per_actuator rho 0``) in a study folder: gait id -> (successes, trials); None for
+    the joint rows."""
     engines = _engines(run_info)
     designs = run_info["actuation"].split(",")
     if engine not in engines:
         return None
-    name = "robustness" if engine == engines[0] else f"robustness-{engine}"
     design = next((d for d in designs if actuation.startswith(d)), designs[0])
-    if design != designs[0]:
-        name += f"-{design}"
-    path = study / name / "results.csv"
+    path = study / campaign_folder(engines, designs, engine, design) / "results.csv"
     try:
         with path.open() as fh:
             return {int(r["gait_id"]): (int(r["successes"]), int(r["trials"]))

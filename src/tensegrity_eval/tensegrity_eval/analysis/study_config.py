@@ -268,8 +268,15 @@ def campaign_dir(cfg: StudyConfig, physics: str, design: str | None = None) -> s
     """The campaign's folder under the study's ``--out``: ``robustness`` for the first
     engine (as a one-engine study has it), ``robustness-<engine>`` for the second; a
     design after the first adds ``-<design>``."""
-    name = "robustness" if physics == cfg.physics[0] else f"robustness-{physics}"
-    return name if design in (None, cfg.designs[0]) else f"{name}-{design}"
+    return campaign_folder(cfg.physics, cfg.designs, physics, design)
+
+
+def campaign_folder(engines: Sequence[str], designs: Sequence[str], physics: str,
+                    design: str | None = None) -> str:
+    """:func:`campaign_dir` of a study that ran on ``engines`` under ``designs`` (each
+    list's first the primary), for a reader that has those lists but no StudyConfig."""
+    name = "robustness" if physics == engines[0] else f"robustness-{physics}"
+    return name if design in (None, designs[0]) else f"{name}-{design}"
 
 
 def physics_arg(engines: Sequence[str]) -> str:
