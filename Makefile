@@ -24,7 +24,7 @@ export FASTRTPS_DEFAULT_PROFILES_FILE := $(abspath src/tensegrity_msgs_py/config
 endif
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run study search test test-fast typecheck lint bench colcon clean docs shell \
+.PHONY: venv run study search search-arms test test-fast typecheck lint bench colcon clean docs shell \
 	firmware firmware-tools
 
 venv: $(STAMP)
@@ -57,6 +57,16 @@ study: $(STAMP)
 ## The gait search (directional library + study set) into out/search; see docs/gaits.md.
 search: $(STAMP)
 	$(BIN)/tensegrity-eval gaits search --out-dir out/search
+
+## The necessity rule's arms (issue 39; docs/gaits.md): each rule of RULES searched from
+## each start face on its own (out/search-<rule>-<face>), merged into out/search-<rule>
+## (the shipped rule-<rule> libraries). About 3.5 h on 2 cores for all three rules.
+RULES ?= none outcome design
+search-arms: $(STAMP)
+	set -e; for r in $(RULES); do for f in TC-6 TO-5; do \
+	  $(BIN)/tensegrity-eval gaits search --rule $$r --start $$f --out-dir out/search-$$r-$$f; \
+	done; $(BIN)/tensegrity-eval gaits merge out/search-$$r-TC-6 out/search-$$r-TO-5 \
+	  --out-dir out/search-$$r; done
 
 ## The whole suite (the firmware-in-QEMU test included: firmware-tools installs the ARM
 ## toolchain and QEMU first when this runs as root and they are missing).

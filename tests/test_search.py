@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from dataclasses import replace
 
 import numpy as np
@@ -14,13 +15,15 @@ from tensegrity_eval.search import racing
 from tensegrity_eval.search import seeding
 from tensegrity_eval.search import settings as search_settings
 from tensegrity_eval.trial import probe
-from tensegrity_eval.trial.gait import SCALES, Gait, GaitLibrary, default_library_path
+from tensegrity_eval.trial.gait import (LIBRARIES, SCALES, Gait, GaitLibrary, default_library_path,
+                                        library_path)
 from tensegrity_msgs_py import parameters as P
 from tensegrity_msgs_py.parameters import (ACTUATOR_MAX_LENGTH, ACTUATOR_MIN_LENGTH,
                                            ACTUATOR_REST_LENGTH)
 from tensegrity_msgs_py.robot import robot_description
 
 LIB = GaitLibrary.load(default_library_path())
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("n", [3, 4, 5])
@@ -206,6 +209,38 @@ def test_shipped_libraries_were_searched_for_robustness_with_an_independent_chec
     # the study set is drawn from the directional library, one direction per type
     assert len({g.expected_face for g in LIB.gaits[:9]}) == 1
     assert len({g.expected_face for g in LIB.gaits[9:]}) == 1
+
+
+RULE_LIBRARIES = sorted(n for n in LIBRARIES if n.startswith("rule-"))
+
+
+@pytest.mark.parametrize("name", RULE_LIBRARIES)
+def test_each_rule_library_is_its_rules_search_of_both_start_faces(name):
+    rule = name.removeprefix("rule-")
+    dirs = GaitLibrary.load(library_path(name, directional=True))
+    study = GaitLibrary.load(library_path(name))
+    prov = dirs.provenance
+    assert prov["rule"]["name"] == rule and prov["settings"]["rule"] == rule
+    assert [p["start_faces"] for p in prov["parts"]] == [["TC-6"], ["TO-5"]]
+    assert prov["trials"] == sum(p["trials"] for p in prov["parts"])
+    # the study set's base gaits are the directional gaits it names
+    base = {m["gait_id"]: m["directional_id"] for m in study.provenance["base_gaits"]}
+    for g in study.gaits:
+        assert dirs.get(base[g.base_id]).delta == study.get(g.base_id).delta
+    # and every direction the F1 study measured from those searches is in the library
+    for part in prov["parts"]:
+        for path in sorted((ROOT / part["search"] / "directions").glob("*.json")):
+            measured = GaitLibrary.load(path)
+            start, target = measured.provenance["direction"]
+            mine = {g.n_actuators: g.delta for g in dirs.gaits
+                    if (g.start_face, g.expected_face) == (start, target)}
+            assert {g.n_actuators: g.delta for g in measured.gaits if g.scale == 1.0} == mine
+
+
+def test_the_design_rule_library_has_no_gait_from_to5_and_says_so():
+    study = GaitLibrary.load(library_path("rule-design"))
+    assert {m["start_face"] for m in study.provenance["missing"]} == {"TO-5"}
+    assert [g.gait_id for g in study.gaits] == list(range(1, 10))
 
 
 @pytest.mark.slow
@@ -433,3 +468,65 @@ def test_a_stopped_search_keeps_its_log_and_says_it_does_not_resume(tmp_path):
         rows = list(csv.DictReader(fh))
     assert {r["n_actuators"] for r in rows if r["rung"] == "budget"} >= {"3"}
     assert not (out / "search_log.csv").exists()  # nothing claims to be the whole log
+
+
+def test_a_study_set_of_a_face_the_rule_left_without_gaits_leaves_out_its_nine_ids():
+    gaits, meta = [], []
+    for k, n in enumerate((3, 4, 5)):
+        d = [0.0] * 6
+        for i in range(n):
+            d[i] = 0.02
+        gaits.append(Gait(101 + k, "TC-6", "TO-4", tuple(d)))
+        meta.append(_meta("TC-6", "TO-4", n, 10, 101 + k))
+    lib = library.study_set(GaitLibrary(gaits), meta, {})  # no TO-5 gait at all
+    assert [g.gait_id for g in lib.gaits] == list(range(1, 10))
+    assert lib.provenance["missing"] == [
+        {"start_face": "TO-5", "target_face": None, "n_actuators": n, "gait_ids": ids}
+        for n, ids in ((3, [10, 11, 12]), (4, [13, 14, 15]), (5, [16, 17, 18]))]
+
+
+def _fake_search(out, start, target, rule="none", seed=1):
+    """A finished search's files (no physics): one 3-actuator gait from ``start``."""
+    s = search_settings.SearchSettings(start_faces=(start,), counts=(3,), rule=rule, seed=seed)
+    prov = {"settings": {k: list(v) if isinstance(v, tuple) else v
+                         for k, v in s.__dict__.items() if k != "executor"},
+            "rule": {"name": rule}, "code_version": "abc", "trials": 7, "total_wall_s": 1.5}
+    g = Gait(101, start, target, (0.02, 0.02, 0.02, 0.0, 0.0, 0.0))
+    res = library.SearchResult(None, GaitLibrary([g], {**prov, "gaits": [
+        _meta(start, target, 3, 10, 101)]}), [{"stage": start, "rung": "budget"}])
+    res.save(out)
+    return out
+
+
+def test_a_merge_refuses_searches_under_different_rules_or_of_the_same_face(tmp_path):
+    tc = _fake_search(tmp_path / "tc", "TC-6", "TO-11")
+    with pytest.raises(search_settings.SearchError, match="rule: 'outcome' vs 'none'"):
+        library.merge_searches([tc, _fake_search(tmp_path / "to", "TO-5", "TC-2", "outcome")])
+    with pytest.raises(search_settings.SearchError, match="TC-6 again"):
+        library.merge_searches([tc, _fake_search(tmp_path / "tc2", "TC-6", "TO-4")])
+    with pytest.raises(search_settings.SearchError, match="not a finished search"):
+        library.merge_searches([tc, tmp_path / "nothing"])
+    m = library.merge_searches([_fake_search(tmp_path / "to", "TO-5", "TC-2"), tc])
+    # canonical face order whatever the order given; ids renumbered; parts kept
+    assert [(g.gait_id, g.start_face) for g in m.directional.gaits] == [(101, "TC-6"),
+                                                                        (102, "TO-5")]
+    assert [p["start_faces"] for p in m.directional.provenance["parts"]] == [["TC-6"],
+                                                                             ["TO-5"]]
+    assert m.directional.provenance["trials"] == 14
+
+
+@pytest.mark.slow
+def test_per_face_searches_merge_into_what_one_search_of_both_faces_finds(tmp_path):
+    tiny = search_settings.SearchSettings(counts=(3,), screen=4, samples=2, rungs=(1, 2),
+                                          eval_samples=2, seed_sets=1, seed_fractions=(1.0,),
+                                          parents=1, children=1, race_cap=3, rule="none",
+                                          finalists=1)
+    both = racing.run_search(tiny, progress=lambda m: None)
+    for f in ("TC-6", "TO-5"):
+        racing.run_search(replace(tiny, start_faces=(f,)),
+                          progress=lambda m: None).save(tmp_path / f)
+    merged = library.merge_searches([tmp_path / "TO-5", tmp_path / "TC-6"])
+    assert {g.start_face for g in both.directional.gaits} == {"TC-6", "TO-5"}
+    assert merged.directional.gaits == both.directional.gaits
+    assert library.log_csv(merged.log) == library.log_csv(both.log)
+    assert sorted(merged.directions) == sorted(both.directions)

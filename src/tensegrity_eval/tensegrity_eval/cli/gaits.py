@@ -59,6 +59,17 @@ def add_parser(sub) -> None:
                          "directions/<start>_<target>.json (a study set per direction "
                          "whose every actuator count has a gait; default out/search)")
     gs.set_defaults(func=run_search, resumes=False)  # a search starts again (its log kept)
+    gm = gaits.add_parser("merge", help="one library from searches of different start faces "
+                          "under the same rule, seeds and budget (what one search of all "
+                          "their faces gives: each face draws its own stream)")
+    gm.add_argument("searches", nargs="+", metavar="DIR",
+                    help="--out-dir folders of finished `gaits search` runs, one per start "
+                         "face (e.g. --start TC-6 and --start TO-5)")
+    gm.add_argument("--out-dir", required=True,
+                    help="writes what `gaits search` writes: gaits.json (when the faces "
+                         "cover TC-6 and TO-5), directional_gaits.json, search_log.csv, "
+                         "directions/")
+    gm.set_defaults(func=run_merge)
 
 
 def run_list(args) -> int:
@@ -88,11 +99,8 @@ def run_search(args) -> int:
     from tqdm import tqdm
 
     from tensegrity_eval.runtime.executors import ExecutorError
-    from tensegrity_eval.trial.gait import default_library_path
     from tensegrity_eval.search.settings import SearchError, SearchSettings
-    from tensegrity_eval.search.library import (PARTIAL_LOG, budget_summary, keep_partial_log,
-                                                necessity_summary, nesting_markdown,
-                                                rung_summary)
+    from tensegrity_eval.search.library import PARTIAL_LOG, keep_partial_log
     from tensegrity_eval.search.racing import run_search
 
     s = SearchSettings()
@@ -132,24 +140,53 @@ def run_search(args) -> int:
                   f"{partial} ({len(log)} rows, the cell in progress included); a search "
                   "does not resume: the same command starts it again", file=sys.stderr)
             raise
+    _write(res, out, s.rule)
+    partial.unlink(missing_ok=True)  # search_log.csv has every row now
+    print(f"({res.directional.provenance['trials']} trials on {s.workers} workers, "
+          f"{time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+def _write(res, out: Path, rule: str) -> None:
+    """Save a search's (or a merge's) libraries and log into ``out`` and print what they
+    hold: the study set's gaps, the rung, necessity and budget summaries, the nesting."""
+    from tensegrity_eval.search.library import (budget_summary, necessity_summary,
+                                                nesting_markdown, rung_summary)
+    from tensegrity_eval.trial.gait import default_library_path
+
     if res.study is None:
         print("no study set: the search did not cover TC-6 and TO-5 with 3, 4 and 5 actuators",
               file=sys.stderr)
     else:
         for m in res.study.provenance.get("missing", []):
-            print(f"the study set has no {m['start_face']} -> {m['target_face']} gait with "
+            towards = ("in any direction" if m["target_face"] is None
+                       else f"-> {m['target_face']}")
+            print(f"the study set has no {m['start_face']} gait {towards} with "
                   f"{m['n_actuators']} actuators (ids {m['gait_ids']} left out): no "
-                  f"candidate that passes the rule '{s.rule}'", file=sys.stderr)
+                  f"candidate that passes the rule '{rule}'", file=sys.stderr)
     res.save(out)
-    partial.unlink(missing_ok=True)  # search_log.csv has every row now
     print(rung_summary(res.log))
     print(necessity_summary(res.log))
     print(budget_summary(res.log))
     print(nesting_markdown(res.directional))
     print(f"wrote {len(res.directional.gaits)} directional gaits"
           f"{'' if res.study is None else f' and the {len(res.study.gaits)}-gait study set'} "
-          f"and the search log to "
-          f"{out} in {time.perf_counter() - t0:.0f} s "
-          f"({res.directional.provenance['trials']} trials on {s.workers} workers); install "
-          f"with: cp {out}/*gaits.json {default_library_path().parent}/")
+          f"and the search log to {out}; install with: cp {out}/*gaits.json "
+          f"{default_library_path().parent}/")
+
+
+def run_merge(args) -> int:
+    from tensegrity_eval.search.library import merge_searches
+    from tensegrity_eval.search.settings import SearchError
+
+    try:
+        res = merge_searches(args.searches)
+    except SearchError as e:
+        print(f"tensegrity-eval gaits merge: {e}", file=sys.stderr)
+        return 2
+    prov = res.directional.provenance
+    for part in prov["parts"]:
+        print(f"{part['search']}: {', '.join(part['start_faces'])}, code "
+              f"{part['code_version']}, {part['trials']} trials in {part['total_wall_s']} s")
+    _write(res, Path(args.out_dir), prov["rule"]["name"])
     return 0

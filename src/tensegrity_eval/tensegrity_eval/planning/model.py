@@ -19,7 +19,7 @@ from tensegrity_msgs_py.imu import body_rotation
 from tensegrity_msgs_py.symmetry import canonical_face, element_mapping
 from tensegrity_sim.engine import placement_rotation
 
-from tensegrity_eval.trial.gait import LIBRARIES, Gait, model_path
+from tensegrity_eval.trial.gait import LIBRARIES, Gait, GaitError, model_path
 
 
 MIRROR = np.diag([1.0, -1.0, 1.0])
@@ -237,7 +237,10 @@ class TransitionModel:
     def load(cls, path: str | Path) -> "TransitionModel":
         """A model from a file, or the one shipped with a named library
         (:data:`tensegrity_eval.trial.gait.LIBRARIES`: ``current``, ``v1-nested``)."""
-        path = model_path(path)
+        try:
+            path = model_path(path)
+        except GaitError as e:
+            raise PlannerError(str(e)) from None
         try:
             d = json.loads(Path(path).read_text())
         except OSError as e:

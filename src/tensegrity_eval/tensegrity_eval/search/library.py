@@ -16,7 +16,7 @@ import numpy as np
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
 from tensegrity_eval.search.settings import CANONICAL, SearchError
-from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitLibrary
+from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, SCALES, Gait, GaitError, GaitLibrary
 
 
 @dataclass
@@ -57,8 +57,9 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
     picking, so it stays unbiased) among those with a gait for the most actuator counts
     (every n = 3, 4, 5 where one has), then scales 1.0, 0.8, 0.6. The ids keep their
     meaning -- type, n and scale -- so an n no direction of a type has leaves its three
-    ids out (the necessity rule can leave an n without a gait) and the provenance says
-    so (``missing``)."""
+    ids out (the necessity rule can leave an n, or a whole start face, without a gait)
+    and the provenance says so (``missing``, with ``target_face`` None for a face
+    without any)."""
     gaits: list[Gait] = []
     base: list[dict] = []
     missing: list[dict] = []
@@ -68,8 +69,9 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
         for m in rows:
             scores.setdefault(m["target_face"], []).append(
                 m["search_successes"] / m["search_samples"] + 1e-3 * m["search_margin"])
-        if not scores:
-            raise SearchError(f"no direction from {start} has a gait; enlarge the screen")
+        if not scores:  # the rule left this face without any gait: its ids are missing
+            _type_gaits(directional, rows, k, start, None, gaits, base, missing)
+            continue
         covered = {f: {m["n_actuators"] for m in rows if m["target_face"] == f} for f in scores}
         most = max(len(c & set(ACTUATOR_COUNTS)) for c in covered.values())
         full = {f: s for f, s in scores.items()
@@ -80,10 +82,11 @@ def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) 
 
 
 def _type_gaits(directional: GaitLibrary, rows: Sequence[Mapping], k: int, start: str,
-                target: str, gaits: list[Gait], base: list[dict], missing: list[dict]) -> None:
+                target: str | None, gaits: list[Gait], base: list[dict], missing: list[dict]) -> None:
     """Append the study-set gaits of type ``k`` (its ids) rolling ``start`` -> ``target``
     (each n's directional gait of ``rows`` at every scale) to ``gaits``, their
-    provenance to ``base``, and each n without a gait to ``missing``."""
+    provenance to ``base``, and each n without a gait to ``missing`` (every n when
+    ``target`` is None: no direction from ``start`` has a gait)."""
     for j, n in enumerate(ACTUATOR_COUNTS):
         gid = 1 + len(SCALES) * (len(ACTUATOR_COUNTS) * k + j)
         found = next((x for x in rows if x["start_face"] == start
@@ -93,7 +96,7 @@ def _type_gaits(directional: GaitLibrary, rows: Sequence[Mapping], k: int, start
                             "gait_ids": list(range(gid, gid + len(SCALES)))})
             continue
         src = directional.get(found["gait_id"])
-        b = Gait(gid, start, target, src.delta, 1.0, gid)
+        b = Gait(gid, start, src.expected_face, src.delta, 1.0, gid)
         base.append({**found, "gait_id": gid, "directional_id": found["gait_id"]})
         gaits.append(b)
         for i, sc in enumerate(SCALES[1:], start=1):
@@ -225,3 +228,92 @@ def budget_summary(rows: Iterable[Mapping]) -> str:
             lines.append(f"| {r['start_face']} | {r['target_face']} | {r['n_actuators']} | "
                          f"{r['note']} |")
     return "\n".join(lines)
+
+
+#: settings that may differ between per-face searches that merge into one library: where
+#: and how fast the trials ran, and which faces (they must not overlap)
+MERGE_FREE = frozenset({"start_faces", "workers", "pool_mode", "scheduler", "executor",
+                        "engine"})
+
+
+def read_search(out_dir: str | Path) -> tuple[GaitLibrary, list[dict]]:
+    """A search's directional library and its log (rows of strings) from ``out_dir``."""
+    out = Path(out_dir)
+    try:
+        lib = GaitLibrary.load(out / "directional_gaits.json")
+        with (out / "search_log.csv").open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, GaitError) as e:
+        raise SearchError(f"{out} is not a finished search (directional_gaits.json and "
+                          f"search_log.csv): {e}") from None
+    if "settings" not in lib.provenance or "gaits" not in lib.provenance:
+        raise SearchError(f"{out}/directional_gaits.json has no search provenance "
+                          "(settings, gaits): not written by `gaits search`")
+    return lib, rows
+
+
+def merge_searches(out_dirs: Sequence[str | Path]) -> SearchResult:
+    """One library from searches of different start faces under the same settings (rule,
+    seeds, screen, budget, physics...): what one search of all their faces gives, since
+    each start face draws its own stream from the seed (:func:`..racing.run_search`) --
+    the gaits renumbered 101.. in canonical face order, the logs concatenated, the study
+    set and the per-direction sets picked again; the provenance keeps each part's
+    folder, code version, trials and wall time (``parts``)."""
+    order = list(CANONICAL.values())
+    parts = []
+    for d in out_dirs:
+        lib, rows = read_search(d)
+        faces = tuple(lib.provenance["settings"]["start_faces"])
+        parts.append((min(order.index(f) if f in order else len(order) for f in faces),
+                      str(d), faces, lib, rows))
+    if len(parts) < 2:
+        raise SearchError("merge needs at least two searches (one per start face)")
+    parts.sort(key=lambda p: p[0])
+    first = parts[0][3].provenance["settings"]
+    seen: set[str] = set()
+    for _, d, faces, lib, _ in parts:
+        st = lib.provenance["settings"]
+        differ = sorted(k for k in set(st) | set(first) if k not in MERGE_FREE
+                        and st.get(k) != first.get(k))
+        if differ:
+            raise SearchError(f"{d} was searched with other settings than {parts[0][1]} "
+                              f"({', '.join(f'{k}: {st.get(k)!r} vs {first.get(k)!r}' for k in differ)}); "
+                              "only searches under one rule, seed and budget merge")
+        if seen & set(faces):
+            raise SearchError(f"{d} searched {', '.join(sorted(seen & set(faces)))} again: "
+                              "each start face comes from one search")
+        seen |= set(faces)
+    dirs: list[Gait] = []
+    meta: list[dict] = []
+    log: list[dict] = []
+    push: dict = {}
+    for *_, lib, rows in parts:
+        for m in lib.provenance["gaits"]:
+            g = lib.get(m["gait_id"])
+            gid = 101 + len(dirs)
+            dirs.append(Gait(gid, g.start_face, g.expected_face, g.delta))
+            meta.append({**m, "gait_id": gid})
+        push.update(lib.provenance.get("push_per_actuator", {}))
+        log.extend(rows)
+    faces_all = [f for p in parts for f in p[2]]
+    base = parts[0][3].provenance
+    versions = {str(p[3].provenance.get("code_version")) for p in parts}
+    prov = {k: v for k, v in base.items() if k != "gaits"}
+    prov.update({
+        "settings": {**first, "start_faces": faces_all},
+        "push_per_actuator": push,
+        "code_version": versions.pop() if len(versions) == 1 else "mixed (see parts)",
+        "trials": sum(int(p[3].provenance.get("trials", 0)) for p in parts),
+        "total_wall_s": round(sum(float(p[3].provenance.get("total_wall_s", 0.0))
+                                  for p in parts), 1),
+        "parts": [{"search": d, "start_faces": list(faces),
+                   "code_version": lib.provenance.get("code_version"),
+                   "trials": lib.provenance.get("trials"),
+                   "total_wall_s": lib.provenance.get("total_wall_s")}
+                  for _, d, faces, lib, _ in parts],
+    })
+    directional = GaitLibrary(dirs, {**prov, "gaits": meta})
+    full = (set(CANONICAL.values()) <= set(faces_all)
+            and set(ACTUATOR_COUNTS) <= set(first["counts"]))
+    study = study_set(directional, meta, prov) if full else None
+    return SearchResult(study, directional, log, direction_sets(directional, meta, prov))

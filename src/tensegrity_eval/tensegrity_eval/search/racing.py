@@ -478,7 +478,6 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     but what it measured is not lost)."""
     settings = settings.validated()
     t0 = time.perf_counter()
-    rng = np.random.default_rng(settings.seed)
     log = [] if log is None else log
     dirs: list[Gait] = []
     meta: list[dict] = []
@@ -488,6 +487,10 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
     with Pool(settings.workers, settings.pool_mode, settings.scheduler, settings.physics,
               settings.executor, tick) as pool:
         for start in settings.start_faces:
+            # each start face its own stream from the seed: a face searched alone finds
+            # what it finds in a search of both faces, so per-face searches compose
+            # (``gaits merge``); no statistic compares candidates across faces
+            rng = np.random.default_rng(settings.seed)
             samples = _feasible_samples(pool, start, settings.seed, settings.samples)
             evals = uncertainty_samples(settings.eval_seed, settings.eval_samples)
             response = quasi_static_response(pool, start)

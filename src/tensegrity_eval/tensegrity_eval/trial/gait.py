@@ -170,18 +170,24 @@ class GaitLibrary:
 #: config/. ``current`` is the one every command uses by default; ``v1-nested`` is the
 #: first library (searched at a1fa2a8 without the necessity rule: its
 #: 4-actuator gaits are its 3-actuator ones plus an inert actuator), kept so that the
-#: verdicts it gave can be reproduced (docs/gaits.md "Library variants").
-LIBRARIES: dict[str, tuple[str, str, str]] = {
+#: verdicts it gave can be reproduced (docs/gaits.md "Library variants"). The
+#: ``rule-*`` libraries are issue 39's arms: one search per necessity rule (none,
+#: outcome, design) at an equal budget per cell, each start face searched on its own and
+#: merged (``gaits merge``); no transition model was measured on them (None).
+LIBRARIES: dict[str, tuple[str, str, str | None]] = {
     "current": ("gaits.json", "directional_gaits.json", "transition_model.json"),
     "v1-nested": ("gaits-v1-nested.json", "directional_gaits-v1-nested.json",
                   "transition_model-v1-nested.json"),
+    "rule-none": ("gaits-rule-none.json", "directional_gaits-rule-none.json", None),
+    "rule-design": ("gaits-rule-design.json", "directional_gaits-rule-design.json", None),
 }
 
 
 def library_path(spec: str | Path, directional: bool = False) -> Path:
     """The file of a library given by path or by name (:data:`LIBRARIES`)."""
     if isinstance(spec, str) and spec in LIBRARIES:
-        return default_library_path(LIBRARIES[spec][1 if directional else 0])
+        study, directional_file, _ = LIBRARIES[spec]
+        return default_library_path(directional_file if directional else study)
     return Path(spec)
 
 
@@ -189,7 +195,11 @@ def model_path(spec: str | Path = "current") -> Path:
     """The transition model given by path or by the name of the library it was measured
     on (:data:`LIBRARIES`; ``current`` = the packaged one)."""
     if isinstance(spec, str) and spec in LIBRARIES:
-        return default_library_path(LIBRARIES[spec][2])
+        name = LIBRARIES[spec][2]
+        if name is None:
+            raise GaitError(f"no transition model was measured on the library {spec}; "
+                            f"measure one with `tensegrity-eval plan-model --library {spec}`")
+        return default_library_path(name)
     return Path(spec)
 
 
