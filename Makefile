@@ -24,7 +24,7 @@ export FASTRTPS_DEFAULT_PROFILES_FILE := $(abspath src/tensegrity_msgs_py/config
 endif
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv run study search search-arms test test-fast typecheck lint bench colcon clean docs shell \
+.PHONY: venv run study search search-arms f1-directions test test-fast typecheck lint bench colcon clean docs shell \
 	firmware firmware-tools
 
 venv: $(STAMP)
@@ -49,10 +49,13 @@ run: $(STAMP)
 ## paper's findings F1-F3 tested with statistics, robustness vs uncertainty magnitude and
 ## Sobol' indices; the campaign on pybullet and mujoco (PHYSICS=both, the default; or
 ## PHYSICS=pybullet), compared trial by trial. Trials in out/study, summary in docs/study.
+## F1_DIRECTIONS: the F1-per-direction studies findings.md reads (make f1-directions
+## writes them anew into out/f1/{shared,per_actuator,scales}).
 PHYSICS ?= both
+F1_DIRECTIONS ?= docs/study/f1_directions,docs/study/f1_scales
 study: $(STAMP)
 	$(BIN)/tensegrity-eval study --out out/study --docs docs/study --physics $(PHYSICS) \
-	  --f1-directions docs/study/f1_directions,docs/study/f1_scales
+	  --f1-directions $(F1_DIRECTIONS)
 
 ## The gait search (directional library + study set) into out/search; see docs/gaits.md.
 search: $(STAMP)
@@ -66,7 +69,22 @@ search-arms: $(STAMP)
 	set -e; for r in $(RULES); do for f in TC-6 TO-5; do \
 	  $(BIN)/tensegrity-eval gaits search --rule $$r --start $$f --out-dir out/search-$$r-$$f; \
 	done; $(BIN)/tensegrity-eval gaits merge out/search-$$r-TC-6 out/search-$$r-TO-5 \
-	  --out-dir out/search-$$r; done
+	  --out-dir out/search-arms/$$r; done
+
+## F1 per rolling direction on those searches (docs/study/f1_directions.md): each
+## direction set of out/search-arms/<rule> on 72 campaign samples, both engines, shared
+## and per-actuator errors at scale 1 and shared at scales 1, 0.8, 0.6, into
+## out/f1/{shared,per_actuator,scales}; then `make study F1_DIRECTIONS=out/f1/shared,
+## out/f1/per_actuator,out/f1/scales` (no spaces). About 2 h on 2 cores.
+comma := ,
+empty :=
+space := $(empty) $(empty)
+ARMS := $(subst $(space),$(comma),$(foreach r,$(RULES),out/search-arms/$(r)))
+f1-directions: $(STAMP)
+	set -e; for a in shared per_actuator; do $(BIN)/python -m tests.f1_directions \
+	  --search $(ARMS) --out out/f1/$$a --samples 72 --actuation $$a; done; \
+	$(BIN)/python -m tests.f1_directions --search $(ARMS) --out out/f1/scales --samples 72 \
+	  --scales 1,0.8,0.6
 
 ## The whole suite (the firmware-in-QEMU test included: firmware-tools installs the ARM
 ## toolchain and QEMU first when this runs as root and they are missing).

@@ -17,7 +17,8 @@ def add_parser(sub) -> None:
                                                                             required=True)
     gl = gaits.add_parser("list", help="print the gait library as a table")
     gl.add_argument("--library", help="library JSON, or a named library shipped with the "
-                                      "package: current (default), v1-nested")
+                                      "package: current (default), v1-nested, rule-none, "
+                                      "rule-outcome, rule-design (docs/gaits.md)")
     gl.add_argument("--directional", action="store_true",
                     help="the directional library (config/directional_gaits.json): the most "
                          "robust gait to each adjacent face, with its direction on the slope")

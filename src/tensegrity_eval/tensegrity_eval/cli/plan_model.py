@@ -16,7 +16,8 @@ def add_parser(sub) -> None:
     pm = sub.add_parser("plan-model", help="measure the transition model of the directional "
                         "gaits (success, displacement, heading) at several slope directions")
     pm.add_argument("--library", help="directional library JSON, or a named library shipped "
-                                      "with the package: current (default), v1-nested")
+                                      "with the package: current (default), v1-nested, "
+                                      "rule-none, rule-outcome, rule-design")
     pm.add_argument("--directions", default="0,90,180,270",
                     help="slope directions in the robot's frame [deg] (default 0,90,180,270)")
     pm.add_argument("--samples", type=int, default=24, help="samples per direction (default 24)")

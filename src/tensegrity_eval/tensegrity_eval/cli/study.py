@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
     st.add_argument("--actuation-correlation", type=float,
                     help="per_actuator: correlation of the actuators' errors (default 0)")
     st.add_argument("--library", help="gait library JSON, or a named one shipped with the "
-                                      "package: current (default), v1-nested")
+                                      "package: current (default), v1-nested, rule-none, "
+                                      "rule-outcome, rule-design (docs/gaits.md)")
     st.add_argument("--executor", help="where the campaigns run: graph (default: through the "
                                        "ROS graph), local or dask (in-process, the same trials)")
     st.add_argument("--engine", dest="executor", action=OldExecutorFlag,
