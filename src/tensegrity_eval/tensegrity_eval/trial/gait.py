@@ -179,6 +179,7 @@ LIBRARIES: dict[str, tuple[str, str, str | None]] = {
     "v1-nested": ("gaits-v1-nested.json", "directional_gaits-v1-nested.json",
                   "transition_model-v1-nested.json"),
     "rule-none": ("gaits-rule-none.json", "directional_gaits-rule-none.json", None),
+    "rule-outcome": ("gaits-rule-outcome.json", "directional_gaits-rule-outcome.json", None),
     "rule-design": ("gaits-rule-design.json", "directional_gaits-rule-design.json", None),
 }
 
