@@ -334,6 +334,34 @@ def test_the_outcome_rule_checks_the_weakest_push_first_and_stops_at_an_inert_ac
     assert {delta for delta, _ in pool.tasks} == {racing._without(c.delta, 2)}
 
 
+class OverPush(Judge):
+    """Judge's planted truths, and A6 over-pushes: a gait with it does not roll onto its
+    target on the samples whose tilt is below 0.25 (3 of TILTS)."""
+
+    def map(self, fn, tasks):
+        out = super().map(fn, tasks)
+        for i, (delta, _start, _target, params) in enumerate(tasks):
+            if delta[5] != 0.0 and params.get("tilt", 0.0) < 0.25:
+                out[i] = probe.Probe("TC-6", "failure", -0.5, 0.0, 0.0)
+        return out
+
+
+@pytest.mark.parametrize("rule, kept_it", [("outcome", True), ("loss", False)])
+def test_an_actuator_whose_removal_gains_samples_passes_the_outcome_rule_not_the_loss_rule(
+        rule, kept_it):
+    """A1 + A6: leaving A6 out gains 3 of the 8 planted samples and loses none. The
+    outcome rule counts that change (3 >= k = 2) and keeps A6; the loss rule counts the
+    net cost (-3) and refuses it."""
+    c = _cand("c", 0, 5)
+    pool = OverPush()
+    c.probes = pool.map(probe.probe_trial, [(c.delta, "TC-6", "TO-11", s) for s in TILTS])
+    racing.outcome_necessity(pool, [c], "TC-6", TILTS, 2, net=rule == "loss",
+                             push={"TO-11": [0.5, 0.1, 0.1, 0.1, 0.1, 0.01]})
+    assert c.necessary is kept_it, c.why
+    assert c.why.startswith("A6: " + ("changes 3" if kept_it else "not needed under "
+                                      "uncertainty") + " (0 lost, 3 gained of 8 without it)")
+
+
 def test_without_a_rule_every_candidate_competes_on_the_full_set():
     a, b = _cand("a", 0, 1), _cand("b", 2)
     settings = replace(search_settings.SearchSettings(), samples=8, rungs=(8,), rule="none", finalists=3)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from tensegrity_eval.campaigns import seeds
 from tensegrity_eval.cli.common import executor_flag, physics_flag
+from tensegrity_eval.search.settings import RULES
 
 
 def add_parser(sub) -> None:
@@ -37,13 +38,14 @@ def add_parser(sub) -> None:
                                     "(default samples/8, samples/3, samples)")
     gs.add_argument("--start", default="TC-6,TO-5", help="start faces (default TC-6,TO-5)")
     gs.add_argument("--counts", default="3,4,5", help="actuator counts (default 3,4,5)")
-    gs.add_argument("--rule", choices=("none", "outcome", "design"), default="design",
+    gs.add_argument("--rule", choices=tuple(RULES), default="design",
                     help="what every used actuator of a finalist must satisfy (docs/gaits.md): "
                          "none; outcome (leaving it out changes >= --outcome-k of the search "
-                         "samples' outcomes); design (at the design point, leaving it out "
-                         "stops the roll or costs margin; default)")
+                         "samples' outcomes, either way); loss (leaving it out costs >= "
+                         "--outcome-k of their successes, net); design (at the design point, "
+                         "leaving it out stops the roll or costs margin; default)")
     gs.add_argument("--outcome-k", type=int, default=2,
-                    help="the outcome rule's k, in search samples (default 2)")
+                    help="the outcome and loss rules' k, in search samples (default 2)")
     gs.add_argument("--finalists", type=int, default=4,
                     help="each cell's budget: candidates passing the rule evaluated on "
                          "every search sample (default 4)")

@@ -42,7 +42,9 @@ ended on the edge of tipping. This search:
   +56 mm: leaving A3 out costs 0.025, 0.539 vs 0.514, and changes no outcome on any of
   the study's 45 samples on either engine); ``outcome`` (:func:`outcome_necessity`) --
   leaving it out changes whether the gait rolls onto its target on at least
-  ``outcome_k`` of the search samples; ``none``. Each actuator count is searched on its
+  ``outcome_k`` of the search samples, either way; ``loss`` (the same function, net) --
+  leaving it out costs at least ``outcome_k`` of those rolls, lost minus gained;
+  ``none``. Each actuator count is searched on its
   own (its set and lengths jointly), so nesting is a result, not a construction
   (reported per direction) -- except that from n = 4 on a cell is also seeded with the
   (n-1)-actuator winner plus each unused actuator, so a nested winner may be that seed.
@@ -93,7 +95,8 @@ from tensegrity_eval.search.encoding import decode, project
 from tensegrity_eval.search.library import SearchResult, direction_sets, study_set
 from tensegrity_eval.search.seeding import (nested_candidates, quasi_static_response,
                                             seeded_candidates)
-from tensegrity_eval.search.settings import (CANONICAL, MIN_ACTUATION, NECESSITY_MARGIN, RULES,
+from tensegrity_eval.search.settings import (CANONICAL, MIN_ACTUATION, NECESSITY_MARGIN,
+                                             OUTCOME_RULES, RULES,
                                              STRESS_SCALE, STRESS_TOP, SearchError, SearchSettings)
 from tensegrity_eval.trial.executor import ExecutorSettings
 from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, Gait, GaitLibrary
@@ -178,14 +181,17 @@ def necessity(pool: Pool, cands: Sequence[Candidate], start: str) -> None:
 
 def outcome_necessity(pool: Pool, cands: Sequence[Candidate], start: str,
                       samples: Sequence[Mapping[str, float]], k: int,
-                      push: Mapping[str, Sequence[float] | np.ndarray] | None = None) -> None:
+                      push: Mapping[str, Sequence[float] | np.ndarray] | None = None,
+                      net: bool = False) -> None:
     """Set ``necessary`` and ``why`` of each candidate by the outcome rule: leaving out
     any one used actuator must change whether the gait rolls onto its target on at least
     ``k`` of the search ``samples`` (either way: an actuator whose removal helps matters
-    too). Each candidate must have its probes on every sample. The actuators are left
-    out one per round over all candidates at once (one batch), the weakest push across
-    the candidate's edge first (``push``: per target, A1..A6); the first inert one ends
-    that candidate's check (the rest are not needed to refuse it)."""
+    too) -- or, ``net`` (the ``loss`` rule), must cost at least ``k`` of those rolls,
+    lost minus gained (an actuator whose removal helps is refused). Each candidate must
+    have its probes on every sample. The actuators are left out one per round over all
+    candidates at once (one batch), the weakest push across the candidate's edge first
+    (``push``: per target, A1..A6); the first one that fails the rule ends that
+    candidate's check (the rest are not needed to refuse it)."""
     todo = [c for c in cands if c.necessary is None]
     queue: dict[int, list[int]] = {}
     for c in todo:
@@ -214,15 +220,19 @@ def outcome_necessity(pool: Pool, cands: Sequence[Candidate], start: str,
         for c in alive:
             i, lost, gained = flips[id(c)]
             what = f"{lost} lost, {gained} gained of {len(samples)} without it"
-            if lost + gained >= k:
-                notes[id(c)].append(f"{ACTUATOR_NAMES[i]}: changes {lost + gained} ({what})")
+            if (lost - gained if net else lost + gained) >= k:
+                notes[id(c)].append(f"{ACTUATOR_NAMES[i]}: "
+                                    + (f"costs {lost - gained} net" if net
+                                       else f"changes {lost + gained}") + f" ({what})")
                 if queue[id(c)]:
                     going.append(c)
                 else:
                     c.necessary, c.why = True, "; ".join(notes[id(c)])
             else:
                 rest = " ".join(ACTUATOR_NAMES[x] for x in queue[id(c)])
-                notes[id(c)].append(f"{ACTUATOR_NAMES[i]}: inert under uncertainty ({what})"
+                notes[id(c)].append(f"{ACTUATOR_NAMES[i]}: "
+                                    + ("not needed" if net else "inert")
+                                    + f" under uncertainty ({what})"
                                     + (f"; not checked: {rest}" if rest else ""))
                 c.necessary, c.why = False, "; ".join(notes[id(c)])
         alive = going
@@ -273,8 +283,9 @@ def select_finalists(pool: Pool, order: Mapping[str, Sequence[Candidate]], start
             _run_to(pool, [c for c in batch if c.necessary], full, start, samples)
         else:
             _run_to(pool, batch, full, start, samples)
-            if settings.rule == "outcome":
-                outcome_necessity(pool, batch, start, samples, settings.outcome_k, push)
+            if settings.rule in OUTCOME_RULES:
+                outcome_necessity(pool, batch, start, samples, settings.outcome_k, push,
+                                  net=settings.rule == "loss")
             else:
                 for c in batch:
                     c.necessary, c.why = True, "no rule"

@@ -25,9 +25,16 @@ RULES = {
             "that changes nothing)",
     "outcome": "leaving any one used actuator out changes the outcome (onto the target or "
                "not) of at least outcome_k of the search samples, either way",
+    "loss": "leaving any one used actuator out costs at least outcome_k of the search "
+            "samples' rolls onto the target, net (lost minus gained): every actuator earns "
+            "its place under the uncertainty (an actuator whose removal helps does not)",
     "design": "at the design point, leaving any one used actuator out stops the roll onto "
               "the target or costs >= NECESSITY_MARGIN of margin",
 }
+
+#: The rules judged on the search samples' outcomes with the full set's probes (their k:
+#: SearchSettings.outcome_k): ``outcome`` counts a change either way, ``loss`` the net loss.
+OUTCOME_RULES = ("outcome", "loss")
 
 
 #: Gait type -> the canonical face its gaits start from (symmetry.CANONICAL_FACES).
@@ -89,7 +96,8 @@ class SearchSettings:
     #: what every used actuator of a finalist must satisfy (:data:`RULES`): an arm of the
     #: experiment, each searched into its own library
     rule: str = "design"
-    #: the outcome rule's k: leaving an actuator out changes >= k search samples' outcomes
+    #: the outcome rules' k: leaving an actuator out changes >= k search samples' outcomes
+    #: (``outcome``), or costs >= k of their successes net (``loss``)
     outcome_k: int = 2
     #: the cell's budget: candidates per (start face, target, n) evaluated on every
     #: search sample, each passing the rule (fewer only where fewer exist; logged)
@@ -113,7 +121,8 @@ class SearchSettings:
         need(self.workers >= 1, "workers", "must be >= 1")
         need(self.sigma > 0, "sigma", "must be > 0")
         need(self.rule in RULES, "rule", f"one of {', '.join(RULES)}")
-        need(self.rule != "outcome" or 1 <= self.outcome_k <= self.samples, "outcome_k",
+        need(self.rule not in OUTCOME_RULES or 1 <= self.outcome_k <= self.samples,
+             "outcome_k",
              f"a count of search samples, 1..{self.samples}")
         need(self.finalists >= 1, "finalists", "must be >= 1")
         need(self.rule_checks >= self.finalists, "rule_checks", "must be >= finalists")
