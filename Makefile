@@ -63,8 +63,9 @@ search: $(STAMP)
 
 ## The necessity rule's arms (issue 39; docs/gaits.md): each rule of RULES searched from
 ## each start face on its own (out/search-<rule>-<face>), merged into out/search-<rule>
-## (the shipped rule-<rule> libraries). About 3.5 h on 2 cores for all three rules.
-RULES ?= none outcome design
+## (the shipped rule-<rule> libraries; loss: searched from TO-5 only so far). About 3.7 h
+## on 2 cores for the four rules (docs/gaits.md).
+RULES ?= none outcome loss design
 search-arms: $(STAMP)
 	set -e; for r in $(RULES); do for f in TC-6 TO-5; do \
 	  $(BIN)/tensegrity-eval gaits search --rule $$r --start $$f --out-dir out/search-$$r-$$f; \
