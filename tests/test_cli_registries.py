@@ -188,7 +188,8 @@ def _leaves(parser, path=()):
 
 def test_every_command_runs_a_function_of_its_own_module_in_commands():
     leaves = dict(_leaves(build_parser()))
-    assert len(leaves) == 19  # model-form: issue 24; navigate-compare; calibrate; calibrate-check
+    assert len(leaves) == 20  # model-form: issue 24; navigate-compare; calibrate; calibrate-check;
+    # gaits merge: issue 39
     modules = {m.__name__ for m in COMMANDS}
     for words, func in leaves.items():
         assert func.__module__ in modules, words
