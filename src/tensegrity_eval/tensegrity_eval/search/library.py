@@ -51,6 +51,18 @@ class SearchResult:
         return files + [out / "directional_gaits.json", out / "search_log.csv"]
 
 
+def assemble(dirs: Sequence[Gait], meta: Sequence[Mapping], prov: Mapping,
+             start_faces: Sequence[str], counts: Sequence[int], log: list[dict]) -> SearchResult:
+    """A search's result from its winners (``dirs``, their ``meta``) and provenance: the
+    directional library, the study set when ``start_faces`` and ``counts`` cover both
+    canonical faces and every actuator count, and the per-direction sets."""
+    directional = GaitLibrary(list(dirs), {**prov, "gaits": list(meta)})
+    full = (set(CANONICAL.values()) <= set(start_faces)
+            and set(ACTUATOR_COUNTS) <= set(counts))
+    study = study_set(directional, meta, prov) if full else None
+    return SearchResult(study, directional, log, direction_sets(directional, meta, prov))
+
+
 def study_set(directional: GaitLibrary, meta: Sequence[Mapping], prov: Mapping) -> GaitLibrary:
     """The paper's 18 gaits (ids 1..18): per type, the direction whose base gaits score
     best on average *in the search* (the independent evaluation is not used for
@@ -252,6 +264,19 @@ def read_search(out_dir: str | Path) -> tuple[GaitLibrary, list[dict]]:
     return lib, rows
 
 
+@dataclass
+class _Part:
+    """One per-face search of a merge: its folder, directional library and log rows."""
+
+    folder: str
+    lib: GaitLibrary
+    rows: list[dict]
+
+    @property
+    def faces(self) -> tuple[str, ...]:
+        return tuple(self.lib.provenance["settings"]["start_faces"])
+
+
 def merge_searches(out_dirs: Sequence[str | Path]) -> SearchResult:
     """One library from searches of different start faces under the same settings (rule,
     seeds, screen, budget, physics...): what one search of all their faces gives, since
@@ -260,23 +285,19 @@ def merge_searches(out_dirs: Sequence[str | Path]) -> SearchResult:
     set and the per-direction sets picked again; the provenance keeps each part's
     folder, code version, trials and wall time (``parts``)."""
     order = list(CANONICAL.values())
-    parts = []
-    for d in out_dirs:
-        lib, rows = read_search(d)
-        faces = tuple(lib.provenance["settings"]["start_faces"])
-        parts.append((min(order.index(f) if f in order else len(order) for f in faces),
-                      str(d), faces, lib, rows))
+    parts = [_Part(str(d), *read_search(d)) for d in out_dirs]
     if len(parts) < 2:
         raise SearchError("merge needs at least two searches (one per start face)")
-    parts.sort(key=lambda p: p[0])
-    first = parts[0][3].provenance["settings"]
+    parts.sort(key=lambda p: min(order.index(f) if f in order else len(order)
+                                 for f in p.faces))
+    first = parts[0].lib.provenance["settings"]
     seen: set[str] = set()
-    for _, d, faces, lib, _ in parts:
-        st = lib.provenance["settings"]
+    for p in parts:
+        d, faces, st = p.folder, p.faces, p.lib.provenance["settings"]
         differ = sorted(k for k in set(st) | set(first) if k not in MERGE_FREE
                         and st.get(k) != first.get(k))
         if differ:
-            raise SearchError(f"{d} was searched with other settings than {parts[0][1]} "
+            raise SearchError(f"{d} was searched with other settings than {parts[0].folder} "
                               f"({', '.join(f'{k}: {st.get(k)!r} vs {first.get(k)!r}' for k in differ)}); "
                               "only searches under one rule, seed and budget merge")
         if seen & set(faces):
@@ -287,33 +308,27 @@ def merge_searches(out_dirs: Sequence[str | Path]) -> SearchResult:
     meta: list[dict] = []
     log: list[dict] = []
     push: dict = {}
-    for *_, lib, rows in parts:
-        for m in lib.provenance["gaits"]:
-            g = lib.get(m["gait_id"])
+    for p in parts:
+        for m in p.lib.provenance["gaits"]:
+            g = p.lib.get(m["gait_id"])
             gid = 101 + len(dirs)
             dirs.append(Gait(gid, g.start_face, g.expected_face, g.delta))
             meta.append({**m, "gait_id": gid})
-        push.update(lib.provenance.get("push_per_actuator", {}))
-        log.extend(rows)
-    faces_all = [f for p in parts for f in p[2]]
-    base = parts[0][3].provenance
-    versions = {str(p[3].provenance.get("code_version")) for p in parts}
-    prov = {k: v for k, v in base.items() if k != "gaits"}
+        push.update(p.lib.provenance.get("push_per_actuator", {}))
+        log.extend(p.rows)
+    faces_all = [f for p in parts for f in p.faces]
+    versions = {str(p.lib.provenance.get("code_version")) for p in parts}
+    prov = {k: v for k, v in parts[0].lib.provenance.items() if k != "gaits"}
     prov.update({
         "settings": {**first, "start_faces": faces_all},
         "push_per_actuator": push,
         "code_version": versions.pop() if len(versions) == 1 else "mixed (see parts)",
-        "trials": sum(int(p[3].provenance.get("trials", 0)) for p in parts),
-        "total_wall_s": round(sum(float(p[3].provenance.get("total_wall_s", 0.0))
+        "trials": sum(int(p.lib.provenance.get("trials", 0)) for p in parts),
+        "total_wall_s": round(sum(float(p.lib.provenance.get("total_wall_s", 0.0))
                                   for p in parts), 1),
-        "parts": [{"search": d, "start_faces": list(faces),
-                   "code_version": lib.provenance.get("code_version"),
-                   "trials": lib.provenance.get("trials"),
-                   "total_wall_s": lib.provenance.get("total_wall_s")}
-                  for _, d, faces, lib, _ in parts],
+        "parts": [{"search": p.folder, "start_faces": list(p.faces),
+                   **{k: p.lib.provenance.get(k)
+                      for k in ("code_version", "trials", "total_wall_s")}}
+                  for p in parts],
     })
-    directional = GaitLibrary(dirs, {**prov, "gaits": meta})
-    full = (set(CANONICAL.values()) <= set(faces_all)
-            and set(ACTUATOR_COUNTS) <= set(first["counts"]))
-    study = study_set(directional, meta, prov) if full else None
-    return SearchResult(study, directional, log, direction_sets(directional, meta, prov))
+    return assemble(dirs, meta, prov, faces_all, first["counts"], log)

@@ -92,14 +92,14 @@ from tensegrity_sim.config import SimConfig
 from tensegrity_eval import code_version
 from tensegrity_eval.runtime.pool import Pool
 from tensegrity_eval.search.encoding import decode, project
-from tensegrity_eval.search.library import SearchResult, direction_sets, study_set
+from tensegrity_eval.search.library import SearchResult, assemble
 from tensegrity_eval.search.seeding import (nested_candidates, quasi_static_response,
                                             seeded_candidates)
-from tensegrity_eval.search.settings import (CANONICAL, MIN_ACTUATION, NECESSITY_MARGIN,
+from tensegrity_eval.search.settings import (MIN_ACTUATION, NECESSITY_MARGIN,
                                              OUTCOME_RULES, RULES,
                                              STRESS_SCALE, STRESS_TOP, SearchError, SearchSettings)
 from tensegrity_eval.trial.executor import ExecutorSettings
-from tensegrity_eval.trial.gait import ACTUATOR_COUNTS, Gait, GaitLibrary
+from tensegrity_eval.trial.gait import Gait
 from tensegrity_eval.trial.probe import (MARGIN_CAP, Probe, edge_push, evaluate, feasible_on,
                                          probe_trial, uncertainty_samples)
 
@@ -553,8 +553,4 @@ def run_search(settings: SearchSettings, progress: Callable[[str], None] = print
         "code_version": code_version(), "trials": trials,
         "total_wall_s": round(time.perf_counter() - t0, 1),
     }
-    directional = GaitLibrary(dirs, {**prov, "gaits": meta})
-    full = (set(CANONICAL.values()) <= set(settings.start_faces)
-            and set(ACTUATOR_COUNTS) <= set(settings.counts))
-    study = study_set(directional, meta, prov) if full else None
-    return SearchResult(study, directional, log, direction_sets(directional, meta, prov))
+    return assemble(dirs, meta, prov, settings.start_faces, settings.counts, log)
