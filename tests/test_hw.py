@@ -403,16 +403,21 @@ def test_a_reset_reads_the_face_once_the_robot_rests_and_says_when_it_does_not(r
 
 def test_a_reset_whose_homing_stalls_fails_as_the_runs_fault_not_a_placement(ros):
     """A firmware deaf to heartbeats stops its actuators 500 ms after each command (its
-    watchdog): A1 driven out ~18 mm (three commands 0.4 s apart), the reset's homing
+    watchdog): A1 driven out >= 15 mm (commands 0.4 s apart), the reset's homing
     command brings it back only ~7 mm before the stop. The robot is quiet and placed, but
     a trial from there would not start from home: the reset fails, naming the actuator,
     and not as a placement (``placed on``: a sample that cannot stand)."""
     from tensegrity_msgs_py.parameters import ACTUATOR_MAX_LENGTH
 
     def drive_out(client) -> None:
-        for _ in range(3):
+        # commands until A1 is measured 15 mm out, not a count of them: under load a
+        # command may come after the previous one's watchdog stop, and three commands
+        # then drive A1 out less than the homing command brings back
+        for _ in range(20):
             client.command({"A1": ACTUATOR_MAX_LENGTH})
-            client.spin_for(0.4)
+            if client.spin(lambda: client.states[-1].lengths[0] > 0.215, 0.4):
+                break
+        assert client.states[-1].lengths[0] > 0.215, client.states[-1].lengths[0]
         client.spin_for(1.0)  # the watchdog stop
 
     res = _reset_answered(ros, "/hwstall", ("--deaf-to", "HEARTBEAT"), "start_face:=TC-6",

@@ -41,9 +41,10 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     rate = 20.0
     proc = subprocess.Popen([sys.executable, "-m", "tensegrity_eval.cli", "replay", str(trial_log),
                              "--rate", str(rate), "--namespace", "/replayed",
-                             # time for DDS discovery on a loaded machine: messages before
-                             # the subscription matches are lost (volatile QoS)
-                             "--delay", "5"],
+                             # messages before the subscription matches are lost (volatile
+                             # QoS), and discovery takes as long as the machine's load makes
+                             # it: wait for the match, then a second for its other side
+                             "--wait-for", state, "--wait-timeout", "50", "--delay", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert spin_until(node, lambda: len(got) >= len(logged), timeout=60)
@@ -64,6 +65,25 @@ def test_replay_republishes_state_on_the_original_topic_with_original_spacing(ro
     # the span), so the bound leaves a fifth: unpaced, the messages would come in a burst
     # of a few milliseconds.
     assert wall_span >= 0.8 * sim_span / rate
+
+
+def test_replay_waiting_for_a_subscriber_that_never_comes_publishes_nothing_and_exits_3(
+        trial_log):
+    proc = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "replay", str(trial_log),
+                           "--namespace", "/nobody_listens", "--wait-for", "/actuator_state",
+                           "--wait-timeout", "1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 3
+    assert "no subscriber matched /actuator_state within 1 s; nothing was published" in proc.stderr
+    assert "published" not in proc.stdout
+
+
+def test_replay_refuses_to_wait_for_a_topic_the_log_does_not_have(trial_log):
+    proc = subprocess.run([sys.executable, "-m", "tensegrity_eval.cli", "replay", str(trial_log),
+                           "--wait-for", "/cmd_vel", "--wait-timeout", "1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "cannot wait for /cmd_vel: not a replayed topic of this log" in proc.stderr
 
 
 def test_a_trial_log_names_its_topics_canonically_and_records_the_namespace(trial_log):

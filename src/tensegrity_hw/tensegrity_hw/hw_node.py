@@ -174,7 +174,8 @@ class HwNode(ParameterGate, LifecycleNode):
         self._declare()
         self._group = ReentrantCallbackGroup()
         self.link: SerialLink | None = None
-        self._heartbeat_timer = None
+        self._heartbeat_thread: threading.Thread | None = None
+        self._heartbeat_stop = threading.Event()
         self._active = False
         self._wire(self._group)
         self._init_state()
@@ -186,7 +187,7 @@ class HwNode(ParameterGate, LifecycleNode):
     # ---- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Open the port; succeed once a compatible HELLO came (within hello_timeout)."""
-        link = self._start_link(self._group)
+        link = self._start_link()
         deadline = time.monotonic() + float(self.get_parameter("hello_timeout").value)
         while not link.up and time.monotonic() < deadline and not self._closing.is_set():
             time.sleep(0.02)
@@ -233,9 +234,10 @@ class HwNode(ParameterGate, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _close_link(self) -> None:
-        if self._heartbeat_timer is not None:
-            self.destroy_timer(self._heartbeat_timer)
-            self._heartbeat_timer = None
+        if self._heartbeat_thread is not None:
+            self._heartbeat_stop.set()
+            self._heartbeat_thread.join(timeout=2.0)
+            self._heartbeat_thread = None
         link, self.link = self.link, None
         if link is not None:
             link.close()
@@ -350,7 +352,7 @@ class HwNode(ParameterGate, LifecycleNode):
         self._closing = threading.Event()
         self._gate = StateGate(float(self.get_parameter("max_state_rate").value))
 
-    def _start_link(self, group) -> SerialLink:
+    def _start_link(self) -> SerialLink:
         """Open the serial link and start the heartbeat (configure)."""
         param = lambda name: self.get_parameter(name).value  # noqa: E731
         self._link_msg = "connecting"
@@ -358,8 +360,15 @@ class HwNode(ParameterGate, LifecycleNode):
                                ack_timeout=param("ack_timeout"), retries=param("retries"),
                                on_state_change=self._on_link,
                                vet_hello=self._vet_hello).start()
-        self._heartbeat_timer = self.create_timer(1.0 / float(param("heartbeat_rate")),
-                                                  self._heartbeat, callback_group=group)
+        # a thread of its own, not an executor timer: a timer waits behind the callbacks
+        # the executor's threads are busy with (a service, a burst of frames), and a 500 ms
+        # wait is a watchdog stop mid-gait -- the robot's fault counted against a trial
+        self._heartbeat_stop = threading.Event()
+        self._heartbeat_thread = threading.Thread(
+            target=self._heartbeat, args=(1.0 / float(param("heartbeat_rate")),
+                                          self._heartbeat_stop),
+            daemon=True, name="heartbeat")
+        self._heartbeat_thread.start()
         return self.link
 
     # ---- parameters ------------------------------------------------------------------------
@@ -461,13 +470,17 @@ class HwNode(ParameterGate, LifecycleNode):
             raise LinkError("not configured: no port is open")
         link.command(msg)
 
-    def _heartbeat(self) -> None:
-        link = self.link
-        if link is not None and link.up:
-            try:
-                link.send(protocol.Heartbeat())
-            except LinkError:
-                pass
+    def _heartbeat(self, period: float, stop: threading.Event) -> None:
+        """A HEARTBEAT every ``period`` seconds [s] while the link is up, until ``stop``."""
+        while not stop.wait(period):
+            link = self.link
+            if link is not None and link.up:
+                try:
+                    link.send(protocol.Heartbeat())
+                except LinkError:
+                    pass
+                except Exception as e:  # noqa: BLE001 - never end the heartbeat silently
+                    self.get_logger().error(f"heartbeat not sent: {e!r}")
 
     def _on_frame(self, frame: protocol.Frame) -> None:
         if not self.context.ok():

@@ -44,14 +44,41 @@ def replay_topics(path: str | Path, namespace: str = "") -> dict[str, tuple[str,
     return out
 
 
+class NoSubscriberError(LogError):
+    """A topic the replay was told to wait for got no subscriber in time."""
+
+
+def _wait_for_subscribers(pubs: dict, topics: tuple[str, ...], timeout: float) -> None:
+    """Block until each of ``topics`` (logged names) has a matched subscription, as
+    ``ros2 topic pub --wait-matching-subscriptions``: with volatile QoS a message sent
+    before the match is lost, and discovery time depends on the machine's load."""
+    unknown = [t for t in topics if t not in pubs]
+    if unknown:
+        raise LogError(f"cannot wait for {', '.join(unknown)}: not a replayed topic of this "
+                       f"log (replayed: {', '.join(sorted(pubs))})")
+    deadline = time.monotonic() + timeout
+    while True:
+        waiting = [t for t in topics if pubs[t].get_subscription_count() < 1]
+        if not waiting:
+            return
+        if time.monotonic() >= deadline:
+            raise NoSubscriberError(f"no subscriber matched {', '.join(waiting)} within "
+                                    f"{timeout:g} s; nothing was published")
+        time.sleep(0.05)
+
+
 def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
-           delay: float = 1.0) -> int:
+           delay: float = 1.0, wait_for: tuple[str, ...] = (),
+           wait_timeout: float = 30.0) -> int:
     """Publish every message of ``path`` with its original spacing divided by ``rate``
     (``rate`` <= 0: as fast as possible), after ``delay`` seconds that let subscribers
-    discover the publishers (as ``ros2 bag play --delay``). ``namespace`` replaces the
-    recorded robot namespace (see :func:`replay_topics`). Returns the count published.
-    A damaged (truncated, corrupt) file raises LogError naming it: before the first
-    message, or, for damage further on, saying how many messages were published."""
+    discover the publishers (as ``ros2 bag play --delay``). ``wait_for`` names logged
+    topics (``/actuator_state``) that must each have a matched subscriber first, for up
+    to ``wait_timeout`` seconds (else NoSubscriberError, nothing published); ``delay``
+    then runs after the match. ``namespace`` replaces the recorded robot namespace (see
+    :func:`replay_topics`). Returns the count published. A damaged (truncated, corrupt)
+    file raises LogError naming it: before the first message, or, for damage further on,
+    saying how many messages were published."""
     if not Path(path).exists():
         raise LogError(f"no such trial log: {path}")
     types = channel_types(path)
@@ -66,6 +93,7 @@ def replay(node, path: str | Path, rate: float = 1.0, namespace: str = "",
                                       "installed)")
             continue
         pubs[topic] = node.create_publisher(cls, name, _qos(spec_name))
+    _wait_for_subscribers(pubs, tuple(wait_for), wait_timeout)
     time.sleep(max(0.0, delay))
     t_log0: int | None = None
     wall0 = 0.0
