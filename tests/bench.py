@@ -15,6 +15,7 @@ local and graph executors, from py-spy (:mod:`tests.trial_profile`).
 """
 from __future__ import annotations
 
+import math
 import os
 import statistics
 import sys
@@ -268,6 +269,43 @@ def calibrate_benchmark() -> str:
             "issue 35)")
 
 
+def log_write_cost(physics: str, looks: int = 200, repeats: int = 7) -> dict[str, float]:
+    """What one look of an in-process trial costs its log [ms]: the emit (the look's
+    messages built, encoded and written) and its share of the commit (the typed forms
+    and /tf derived from each robot state), on a placed twin of ``physics``; the least of
+    ``repeats`` runs of ``looks`` looks (the least is the one the machine's other load
+    disturbed least)."""
+    import tempfile
+
+    from tensegrity_eval.logs.mcaplog import TrialLog
+    from tensegrity_eval.logs.ros2msg import typestore
+    from tensegrity_eval.runtime.pool import twin
+    from tensegrity_eval.trial.backend import TwinBackend
+    from tensegrity_msgs_py import interfaces as I
+
+    typestore()  # loaded once per process: not a look's cost
+    ph = twin(physics)
+    ph.place(ph.config.start_face, 10.0)
+    backend = TwinBackend(ph)
+    best = {"emit": math.inf, "commit": math.inf}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(repeats):
+            with TrialLog(os.path.join(tmp, f"g01-s{k:03d}.mcap")) as log:
+                backend.begin_log(log.write)
+                t0 = time.perf_counter()
+                for _ in range(looks):
+                    ph.time += ph.dt  # a new stamp per look, the state as it is
+                    backend._emit()
+                t1 = time.perf_counter()
+                log.commit(I.TrialRecord("bench", f"g01-s{k:03d}", 1, "TC-6", "TO-11", "TC-6",
+                                         {}, 0, "failure"))
+                t2 = time.perf_counter()
+                backend.end_log()
+            best["emit"] = min(best["emit"], (t1 - t0) / looks * 1e3)
+            best["commit"] = min(best["commit"], (t2 - t1) / looks * 1e3)
+    return best
+
+
 def log_read_benchmark(samples: int = 10, directory: str | None = None,
                        repeats: int = 3) -> str:
     """A campaign's trial logs read cold (every log validated) and warm (unchanged logs
@@ -388,6 +426,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['campaign_wall_mujoco'] / r['campaign_wall_pybullet']:.2f}, goal <= 0.40, issue 37)")
         print("determinism: results.csv identical on the graph (2 workers) and in-process "
               "(1 and 2 workers)")
+        for physics in ("pybullet", "mujoco"):
+            c = log_write_cost(physics)
+            print(f"log_write_ms_per_look {physics}: {c['emit'] + c['commit']:.3f}  (emit "
+                  f"{c['emit']:.3f}, its share of the commit {c['commit']:.3f}; in-process, "
+                  "least of 7 x 200 looks)", flush=True)
         if "baseline_wall_s" in r:
             print(f"make_run_wall_s: {r['campaign_wall_s']:.0f} vs {r['baseline_wall_s']:.0f} for "
                   f"{args.baseline} ({r['campaign_wall_s'] / r['baseline_wall_s']:.2f} x; goal "

@@ -124,6 +124,45 @@ def test_every_robot_state_comes_with_its_typed_topics_and_tf_at_its_stamp(log):
             assert m[:3, :3] @ [-half, 0, 0] + m[:3, 3] == pytest.approx(nodes[neg], abs=1e-9)
 
 
+def test_the_typed_topics_and_tf_are_the_same_bytes_from_the_state_as_from_its_message(
+        tmp_path, monkeypatch):
+    """An in-process trial hands the log each robot state beside its bytes, and the log
+    derives the typed forms and /tf from the state without decoding the bytes: the same
+    messages as a graph trial's log, which has only the bytes."""
+    from tensegrity_eval.logs.ros2msg import cdr_bytes
+    from tensegrity_msgs_py.conversions import robot_state_to_msg
+
+    rng = np.random.default_rng(7)
+    shapes = [_nodes(k) + rng.normal(0, 1e-3, (12, 3)) for k in range(STEPS)]
+    written = {}
+    for given in (False, True):
+        path = tmp_path / f"given-{given}.mcap"
+        if given:  # the bytes are not decoded at all
+            import rclpy.serialization
+
+            def no_decode(*_):
+                raise AssertionError("decoded a robot state the log was given")
+
+            monkeypatch.setattr(rclpy.serialization, "deserialize_message", no_decode)
+        with TrialLog(path) as lg:
+            for k, nodes in enumerate(shapes):
+                ns = SIM0 + k * 100_000_000
+                # numpy floats, as an observation gives them
+                rs = I.RobotState(face="TO-11" if k % 2 else "TC-6", settled=k > 10,
+                                  centroid=tuple(nodes.mean(0)), travel=0.01 * k,
+                                  nodes=tuple(map(tuple, nodes)), source="sim", stamp_ns=ns)
+                kind = "diagnostic_msgs/msg/DiagnosticArray"
+                data = cdr_bytes(robot_state_to_msg(rs), kind)  # zero padding: comparable
+                lg.write(f"{NS}/robot_state", kind,
+                         I.ROBOT_STATE_QOS, data, ns, state=rs if given else None)
+            lg.commit(I.TrialRecord("layout", "g01-s000", 1, "TC-6", "TC-6", "TC-6", {}, 0,
+                                    "success"), {"namespace": NS})
+        written[given] = [(t, d, n) for t, _, d, n, _ in iter_messages(path)]
+    assert {t for t, _, _ in written[True]} == {"/robot_state", "/robot_nodes",
+                                                 "/robot_centroid", "/robot_face", "/tf"}
+    assert [(t, d) for t, d, _ in written[True]] == [(t, d) for t, d, _ in written[False]]
+
+
 def test_log_times_are_the_wall_clock_start_plus_the_sim_offset(log):
     path, before, after = log
     meta = _rosbag2_meta(path)["custom_data"]

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.parametrize("physics", ["pybullet", "mujoco"])
 
 def _logging_backend(ph) -> TwinBackend:
     backend = TwinBackend(ph)
-    backend.begin_log(lambda *message: None)
+    backend.begin_log(lambda *message, **state: None)
     backend.reset()
     backend.wait(0.2)
     return backend

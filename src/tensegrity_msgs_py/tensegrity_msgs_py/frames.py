@@ -18,7 +18,9 @@ The ROS shells turn them into ``geometry_msgs/TransformStamped`` (:mod:`.convers
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence, Union
 
 import numpy as np
@@ -100,12 +102,20 @@ def body_rotation(nodes: Nodes) -> np.ndarray:
     """The rotation (3 x 3) that best maps the centred reference nodes onto the centred
     ``nodes`` [m] (Kabsch; a proper rotation, det = +1)."""
     p = _nodes(nodes)
-    ref = robot_description().nodes
-    a = ref - ref.mean(axis=0)
     b = p - p.mean(axis=0)
-    u, _, vt = np.linalg.svd(b.T @ a)
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return u @ np.diag([1.0, 1.0, d]) @ vt
+    u, _, vt = np.linalg.svd(b.T @ _centred_reference())
+    if np.linalg.det(u @ vt) < 0:  # a reflection: turn the least certain axis round
+        u = u @ np.diag([1.0, 1.0, -1.0])
+    return u @ vt
+
+
+@lru_cache(maxsize=1)
+def _centred_reference() -> np.ndarray:
+    """The reference nodes about their centroid [m] (docs/robot.md)."""
+    ref = robot_description().nodes
+    out = ref - ref.mean(axis=0)
+    out.flags.writeable = False
+    return out
 
 
 def _cross(a, b) -> np.ndarray:
@@ -156,20 +166,76 @@ def _strut_frame(p: np.ndarray, i: int, r_body: np.ndarray) -> tuple[np.ndarray,
     return (p[pos] + p[neg]) / 2.0, rot
 
 
+def _quaternion(r: list[list[float]]) -> tuple[float, float, float, float]:
+    """:func:`matrix_quaternion` of a rotation given as nested lists, in Python floats
+    (a 3 x 3 is too small for numpy's per-call cost: the same branches, 20x faster)."""
+    t = r[0][0] + r[1][1] + r[2][2]
+    if t > 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [(r[2][1] - r[1][2]) / s, (r[0][2] - r[2][0]) / s, (r[1][0] - r[0][1]) / s, s / 4]
+    else:
+        d = (r[0][0], r[1][1], r[2][2])
+        i = d.index(max(d))  # the first largest, as argmax
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + r[i][i] - r[j][j] - r[k][k])
+        q = [0.0, 0.0, 0.0, (r[k][j] - r[j][k]) / s]
+        q[i] = s / 4
+        q[j] = (r[j][i] + r[i][j]) / s
+        q[k] = (r[k][i] + r[i][k]) / s
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[3] < 0 else 1.0
+    return (sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n)
+
+
+def _mul(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
+    """The 3 x 3 product a b of nested lists."""
+    return [[a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j] for j in range(3)]
+            for i in range(3)]
+
+
+def _strut_rotation(turned: list[list[float]], u: tuple[float, float, float]
+                    ) -> list[list[float]]:
+    """:func:`_align` (the turned x axis onto the strut's unit axis ``u``) times
+    ``turned``, in Python floats; an opposite pair (rare) by :func:`_align` itself."""
+    a = (turned[0][0], turned[1][0], turned[2][0])
+    c = a[0] * u[0] + a[1] * u[1] + a[2] * u[2]
+    if c < -1.0 + 1e-12:
+        return (_align(np.array(a), np.array(u)) @ np.array(turned)).tolist()
+    v0, v1, v2 = a[1] * u[2] - a[2] * u[1], a[2] * u[0] - a[0] * u[2], a[0] * u[1] - a[1] * u[0]
+    vx = [[0.0, -v2, v1], [v2, 0.0, -v0], [-v1, v0, 0.0]]
+    vv = _mul(vx, vx)
+    f = 1.0 / (1.0 + c)
+    align = [[(1.0 if i == j else 0.0) + vx[i][j] + vv[i][j] * f for j in range(3)]
+             for i in range(3)]
+    return _mul(align, turned)
+
+
 def robot_transforms(nodes: Nodes) -> list[Transform]:
     """``odom -> base_link`` and ``base_link -> strut_Ai`` (i = 1..6) for ``nodes``
-    (the 12 node positions in the fixed frame [m])."""
+    (the 12 node positions in the fixed frame [m]): :func:`strut_frame` of every strut,
+    its 3 x 3 algebra in Python floats."""
     p = _nodes(nodes)
-    r_body = body_rotation(p)
+    rb = body_rotation(p)
     c = p.mean(axis=0)
-    out = [Transform(FIXED_FRAME, BODY_FRAME, (float(c[0]), float(c[1]), float(c[2])),
-                     matrix_quaternion(r_body))]
+    r_body = rb.tolist()
+    r_t = rb.T.tolist()
+    cx, cy, cz = (float(x) for x in c)
+    out = [Transform(FIXED_FRAME, BODY_FRAME, (cx, cy, cz), _quaternion(r_body))]
+    pts = p.tolist()
     for i, name in enumerate(STRUT_FRAMES):
-        origin, rot = _strut_frame(p, i, r_body)
-        local_t = r_body.T @ (origin - c)
-        out.append(Transform(BODY_FRAME, name, (float(local_t[0]), float(local_t[1]),
-                                                float(local_t[2])),
-                             matrix_quaternion(r_body.T @ rot)))
+        pos, neg = robot_description().struts[i]
+        a, b = pts[pos], pts[neg]
+        axis = (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+        length = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
+        if length <= 0:
+            raise FrameError(f"strut {ACTUATOR_NAMES[i]} has zero length")
+        s = i // 2  # the reference axes: columns s, s+1, s+2 of the identity, turned
+        cols = (s, (s + 1) % 3, (s + 2) % 3)
+        turned = [[r_body[row][col] for col in cols] for row in range(3)]
+        rot = _strut_rotation(turned, (axis[0] / length, axis[1] / length, axis[2] / length))
+        o = ((a[0] + b[0]) / 2.0 - cx, (a[1] + b[1]) / 2.0 - cy, (a[2] + b[2]) / 2.0 - cz)
+        local_t = tuple(r_t[k][0] * o[0] + r_t[k][1] * o[1] + r_t[k][2] * o[2] for k in range(3))
+        out.append(Transform(BODY_FRAME, name, local_t, _quaternion(_mul(r_t, rot))))
     return out
 
 

@@ -27,8 +27,10 @@ class Broadcast:
 
     def __init__(self) -> None:
         self._next_marker_ns = 0
-        #: the observation the last :meth:`messages` built its robot state from
+        #: the observation the last :meth:`messages` built its robot state from, and
+        #: that robot state (the domain value its robot_state message encodes)
         self.observation: object | None = None
+        self.state: I.RobotState | None = None
 
     def messages(self, physics, marker_rate: float, force_markers: bool = False,
                  wanted: Callable[[str], bool] | None = None
@@ -49,7 +51,7 @@ class Broadcast:
                                  forces=tuple(physics.actuator_forces()), stamp_ns=ns)
                  if want(I.ACTUATOR_STATE_TOPIC) else None)
         obs = self.observation = physics.observe()
-        rs = obs.robot_state()
+        rs = self.state = obs.robot_state()
         if want(I.CLOCK_TOPIC):
             yield I.CLOCK_TOPIC, clock_msg(ns)
         if state is not None:

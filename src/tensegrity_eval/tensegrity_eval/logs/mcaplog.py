@@ -172,7 +172,8 @@ class TrialLog:
         self.path = Path(path)
         self.wall_start_ns = time.time_ns()
         self.sim_start_ns: int | None = None  # the first message's stamp
-        self._states: list[tuple[bytes, int]] = []  # robot_state CDR, stamp
+        #: robot_state CDR, stamp, and the state it encodes where the writer was given it
+        self._states: list[tuple[bytes, int, I.RobotState | None]] = []
         self._span: tuple[int, int] | None = None  # first and last log time [ns]
         self.part = part_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -202,16 +203,21 @@ class TrialLog:
         return cid
 
     def write(self, topic: str, msg_type: str, qos: QosSpec, data: bytes, log_time_ns: int,
-              publish_time_ns: int | None = None) -> None:
+              publish_time_ns: int | None = None, state: I.RobotState | None = None) -> None:
         """Log one message of ``topic`` (a robot topic goes under its canonical name),
         stamped ``log_time_ns`` in sim time; the file's log time is the wall-clock
-        start plus the offset from the first message's stamp (:data:`TIME_BASE`)."""
+        start plus the offset from the first message's stamp (:data:`TIME_BASE`).
+
+        ``state``: for a robot_state, the state ``data`` encodes, where the writer has it
+        (an in-process trial): its typed forms and /tf are derived from it rather than
+        from ``data`` decoded -- the same values (the message writes floats with
+        ``repr``), without the decode."""
         topic = canonical_topic(topic)
         stamp = int(log_time_ns)
         if self.sim_start_ns is None:
             self.sim_start_ns = stamp
         if topic == "/robot_state":
-            self._states.append((bytes(data), stamp))
+            self._states.append((bytes(data), stamp, state))
         self._add(topic, msg_type, qos, data, stamp)
 
     def _wall(self, stamp_ns: int) -> int:
@@ -236,9 +242,10 @@ class TrialLog:
 
         from tensegrity_msgs_py.conversions import robot_state_from_msg, robot_state_typed
 
-        for data, stamp in self._states:
+        for data, stamp, given in self._states:
             try:
-                state = robot_state_from_msg(deserialize_message(data, DiagnosticArray))
+                state = (given if given is not None
+                         else robot_state_from_msg(deserialize_message(data, DiagnosticArray)))
             except I.InterfaceError:
                 continue  # not a robot state this code reads: nothing to derive
             for t, msg in robot_state_typed(state).items():

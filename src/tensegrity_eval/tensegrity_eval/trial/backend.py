@@ -174,7 +174,8 @@ class TwinBackend:
 
     def begin_log(self, log) -> None:
         """Hand what a lock-stepped sim node would publish to ``log(topic, type, qos,
-        cdr, stamp_ns)`` from now on."""
+        cdr, stamp_ns)`` from now on (a robot state with ``state=`` its domain value, as
+        :meth:`~tensegrity_eval.logs.mcaplog.TrialLog.write` takes it)."""
         from tensegrity_sim.broadcast import Broadcast
 
         self._log, self._broadcast = log, Broadcast()
@@ -192,12 +193,17 @@ class TwinBackend:
         ns = stamp_ns(self.physics)
         for topic, msg in self._broadcast.messages(self.physics, 0.0, force_markers=True,
                                                    wanted=_logged):
-            self._write(topic, msg, ns)
+            if topic == I.ROBOT_STATE_TOPIC:
+                # the log derives the typed forms and /tf from the state, not its decode
+                self._write(topic, msg, ns, state=self._broadcast.state)
+            else:
+                self._write(topic, msg, ns)
         self._logged_obs = (self.physics.P, self._broadcast.observation)
 
-    def _write(self, topic: str, msg, ns: int) -> None:
+    def _write(self, topic: str, msg, ns: int, **extra) -> None:
         kind = interface(topic).type
-        self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns)
+        self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns,
+                  **extra)
 
     def actuator_state(self) -> ActuatorState:
         ph = self.physics
