@@ -206,3 +206,32 @@ def test_a_registered_analysis_runs_as_a_campaign_end_to_end(dummy_analysis, tmp
     assert sorted(p.name for p in (out / "trials").glob("*.mcap")) == ["g10-design.mcap"]
     assert "\n## Dummy\n1 trials\n" in (out / "report.md").read_text()
     assert "1 trials in" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("module, argv, resumes", [
+    ("campaign", ["campaign", "robustness"], True),
+    ("study", ["study"], True),
+    ("replay", ["replay", "g01-s000.mcap"], False),
+    ("report", ["report", "out"], False),
+])
+def test_a_stopped_command_promises_a_resume_only_where_one_resumes(monkeypatch, capsys, module,
+                                                                    argv, resumes):
+    """A command stopped by a signal said "run the same command again to resume" whatever it
+    was (a replay, a report): only a campaign and a study keep finished trials to resume."""
+    import importlib
+    import signal
+
+    def stopped(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(importlib.import_module(f"tensegrity_eval.cli.{module}"), "run", stopped)
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        code = main(argv)
+    finally:
+        signal.signal(signal.SIGINT, handlers[0])
+        signal.signal(signal.SIGTERM, handlers[1])
+    err = capsys.readouterr().err
+    assert code == 130, err
+    assert ("run the same command again to resume" in err) == resumes, err
+    assert ("it does not resume: the same command starts it again" in err) == (not resumes), err

@@ -34,7 +34,8 @@ A managed (lifecycle) node, as ROS drivers are (``ros2 lifecycle get|set /hw_nod
 * ``configure``: opens the port and waits up to ``hello_timeout`` for a compatible HELLO
   (the firmware's version and actuator count checked); without one the transition fails
   and the port is closed again. Inactive: state, robot state and diagnostics are
-  published, the heartbeat runs; ``~/stop`` works;
+  published, the heartbeat runs (a thread, sending while the executor is alive:
+  :mod:`.heartbeat`); ``~/stop`` works;
 * ``activate``: the actuators are enabled: ``actuator_command`` and ``~/reset`` are served.
   Outside the active state a command is refused (reported on /diagnostics, never sent);
 * ``deactivate``: STOP (the actuators stop and hold where they are), commands refused;
@@ -81,6 +82,7 @@ from tensegrity_msgs_py.symmetry import DEFAULT_START_FACE
 
 from . import protocol
 from .commands import ARRIVAL_TOLERANCE, CommandSlot, Reconciler
+from .heartbeat import LivenessGate
 from .imu import Stillness, face_from_accel
 from .state_gate import StateGate
 from .transport import REFUSED, CommandRejected, CommandUnconfirmed, LinkError, SerialLink
@@ -176,6 +178,8 @@ class HwNode(ParameterGate, LifecycleNode):
         self.link: SerialLink | None = None
         self._heartbeat_thread: threading.Thread | None = None
         self._heartbeat_stop = threading.Event()
+        #: ticked by an executor timer; the heartbeat thread sends while it is recent
+        self._liveness = LivenessGate()
         self._active = False
         self._wire(self._group)
         self._init_state()
@@ -183,6 +187,8 @@ class HwNode(ParameterGate, LifecycleNode):
                                         name="command-sender")
         self._sender.start()
         self.create_timer(1.0, self._publish_diagnostics, callback_group=self._group)
+        self.create_timer(0.1, lambda: self._liveness.tick(time.monotonic()),
+                          callback_group=self._group)
 
     # ---- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -360,14 +366,15 @@ class HwNode(ParameterGate, LifecycleNode):
                                ack_timeout=param("ack_timeout"), retries=param("retries"),
                                on_state_change=self._on_link,
                                vet_hello=self._vet_hello).start()
-        # a thread of its own, not an executor timer: a timer waits behind the callbacks
-        # the executor's threads are busy with (a service, a burst of frames), and a 500 ms
-        # wait is a watchdog stop mid-gait -- the robot's fault counted against a trial
+        # a thread of its own, gated by the executor's liveness (tensegrity_hw.heartbeat):
+        # a stall of the executor under load does not trip the firmware's watchdog
+        # mid-gait, a hung executor still does
+        period = 1.0 / float(param("heartbeat_rate"))
+        self._liveness.tick(time.monotonic())
         self._heartbeat_stop = threading.Event()
         self._heartbeat_thread = threading.Thread(
-            target=self._heartbeat, args=(1.0 / float(param("heartbeat_rate")),
-                                          self._heartbeat_stop),
-            daemon=True, name="heartbeat")
+            target=self._heartbeat, args=(period, self._heartbeat_stop), daemon=True,
+            name="heartbeat")
         self._heartbeat_thread.start()
         return self.link
 
@@ -471,8 +478,20 @@ class HwNode(ParameterGate, LifecycleNode):
         link.command(msg)
 
     def _heartbeat(self, period: float, stop: threading.Event) -> None:
-        """A HEARTBEAT every ``period`` seconds [s] while the link is up, until ``stop``."""
+        """A HEARTBEAT every ``period`` seconds [s] while the link is up and the executor
+        alive (:class:`~.heartbeat.LivenessGate`), until ``stop``."""
+        withheld = False
         while not stop.wait(period):
+            if not self._liveness.alive(time.monotonic()):
+                if not withheld:  # once per stall: the watchdog stop that follows is why
+                    self.get_logger().error(
+                        f"executor stalled for {self._liveness.stalled_for(time.monotonic()):.1f}"
+                        " s: heartbeats withheld, the firmware's watchdog will stop the robot")
+                withheld = True
+                continue
+            if withheld:
+                self.get_logger().warning("executor running again: heartbeats resumed")
+                withheld = False
             link = self.link
             if link is not None and link.up:
                 try:

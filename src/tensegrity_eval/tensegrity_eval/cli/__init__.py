@@ -44,9 +44,9 @@ from tensegrity_eval.cli.common import CliError
 __all__ = ["CAMPAIGN_FLAGS", "COMMANDS", "CliError", "build_parser", "main"]
 
 #: The command modules, in the order ``--help`` lists them: each has ``add_parser(sub)``
-#: (its arguments; ``set_defaults(func=run)``, ``resumes=False`` for one that a stop
-#: signal does not leave resumable) and ``run(args) -> exit status``. A new command is a
-#: module here and one entry below.
+#: (its arguments; ``set_defaults(func=run)``, ``resumes=True`` for one whose finished
+#: trials a stop signal leaves for the same command to resume -- a campaign, a study) and
+#: ``run(args) -> exit status``. A new command is a module here and one entry below.
 COMMANDS = (smoke, gaits, campaign, convergence, study, model_form, report, compare, calibrate,
             calibrate_check, engines, replay, render, plan_model, plan, navigate, navigate_study,
             navigate_compare)
@@ -83,8 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"tensegrity-eval {args.command}: stopped by {stop.name}; "
               + ("finished trials are kept: run the same command again to resume"
-                 if getattr(args, "resumes", True) else
-                 "it does not resume (what it kept is named above)"), file=sys.stderr)
+                 if getattr(args, "resumes", False) else
+                 "it does not resume: the same command starts it again"), file=sys.stderr)
         return stop.exit_code(130)
     finally:
         if stop.signum is not None:  # on the way out: a late signal must not kill it

@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
                          "(console, default), or a program on the operator topics (topic: "
                          "`ros2 run tensegrity_hw sim_operator` for an emulated robot, a GUI)")
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
-    cp.set_defaults(func=run)
+    cp.set_defaults(func=run, resumes=True)  # its finished trials are kept
 
 
 def run(args) -> int:

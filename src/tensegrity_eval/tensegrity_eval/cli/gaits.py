@@ -61,7 +61,7 @@ def add_parser(sub) -> None:
                     help="writes gaits.json, directional_gaits.json, search_log.csv and "
                          "directions/<start>_<target>.json (a study set per direction "
                          "whose every actuator count has a gait; default out/search)")
-    gs.set_defaults(func=run_search, resumes=False)  # a search starts again (its log kept)
+    gs.set_defaults(func=run_search)  # a search starts again (its log kept)
     gm = gaits.add_parser("merge", help="one library from searches of different start faces "
                           "under the same rule, seeds and budget (what one search of all "
                           "their faces gives: each face draws its own stream)")

@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
                          "beside the study set's (make study: docs/study/f1_directions,"
                          "docs/study/f1_scales)")
     st.add_argument("--no-progress", action="store_true", help="no progress bars")
-    st.set_defaults(func=run)
+    st.set_defaults(func=run, resumes=True)  # its finished trials are kept
 
 
 def run(args) -> int:
