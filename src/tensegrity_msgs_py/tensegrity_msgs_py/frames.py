@@ -71,24 +71,7 @@ def quaternion_matrix(q: Sequence[float]) -> np.ndarray:
 
 def matrix_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
-    t = np.trace(r)
-    if t > 0:
-        s = 2.0 * np.sqrt(1.0 + t)
-        q = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4)
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
-        v = [0.0, 0.0, 0.0]
-        v[i] = s / 4
-        v[j] = (r[j, i] + r[i, j]) / s
-        v[k] = (r[k, i] + r[i, k]) / s
-        q = (v[0], v[1], v[2], (r[k, j] - r[j, k]) / s)
-    qa = np.array(q, dtype=float)
-    qa /= np.linalg.norm(qa)
-    if qa[3] < 0:
-        qa = -qa
-    return (float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3]))
+    return _quaternion(np.asarray(r, dtype=float).tolist())
 
 
 def _nodes(nodes: Nodes) -> np.ndarray:
@@ -137,38 +120,41 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return _E + vx + vx @ vx / (1.0 + c)
 
 
-def _reference_strut_axes(i: int) -> np.ndarray:
-    """Columns x, y, z of strut ``i``'s reference frame (x along the strut: the strut
-    axis of A1/A2 is x, A3/A4 y, A5/A6 z; y, z follow cyclically)."""
-    return _REF_AXES[i // 2]
-
-
 _E = np.eye(3)
-_REF_AXES = tuple(np.column_stack([_E[s], _E[(s + 1) % 3], _E[(s + 2) % 3]]) for s in range(3))
 
 
 def strut_frame(nodes: Nodes, i: int,
                 body: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(origin [m], rotation 3 x 3) of strut ``i`` (0 = A1) in the fixed frame."""
     p = _nodes(nodes)
-    return _strut_frame(p, i, body_rotation(p) if body is None else body)
+    r_body = body_rotation(p) if body is None else np.asarray(body, dtype=float)
+    origin, rot = _strut_frame(p.tolist(), i, r_body.tolist())
+    return np.array(origin), np.array(rot)
 
 
-def _strut_frame(p: np.ndarray, i: int, r_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`strut_frame` of validated nodes ``p`` and the body's rotation."""
+def _strut_frame(pts: list[list[float]], i: int, r_body: list[list[float]]
+                 ) -> tuple[tuple[float, float, float], list[list[float]]]:
+    """:func:`strut_frame` of validated nodes and the body's rotation, as nested lists
+    of Python floats (a 3 x 3 is too small for numpy's per-call cost). The strut's
+    reference axes are columns s, s+1, s+2 (cyclic) of the identity, s = i // 2 (x along
+    the strut: A1/A2 along x, A3/A4 y, A5/A6 z), turned with the body; then tilted
+    (:func:`_align`) so that x lies along the strut."""
     pos, neg = robot_description().struts[i]
-    axis = p[pos] - p[neg]
-    length = float(np.linalg.norm(axis))
+    a, b = pts[pos], pts[neg]
+    axis = (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+    length = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
     if length <= 0:
         raise FrameError(f"strut {ACTUATOR_NAMES[i]} has zero length")
-    turned = r_body @ _reference_strut_axes(i)
-    rot = _align(turned[:, 0], axis / length) @ turned
-    return (p[pos] + p[neg]) / 2.0, rot
+    s = i // 2
+    cols = (s, (s + 1) % 3, (s + 2) % 3)
+    turned = [[r_body[row][col] for col in cols] for row in range(3)]
+    rot = _strut_rotation(turned, (axis[0] / length, axis[1] / length, axis[2] / length))
+    return ((a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0, (a[2] + b[2]) / 2.0), rot
 
 
 def _quaternion(r: list[list[float]]) -> tuple[float, float, float, float]:
     """:func:`matrix_quaternion` of a rotation given as nested lists, in Python floats
-    (a 3 x 3 is too small for numpy's per-call cost: the same branches, 20x faster)."""
+    (a 3 x 3 is too small for numpy's per-call cost)."""
     t = r[0][0] + r[1][1] + r[2][2]
     if t > 0:
         s = 2.0 * math.sqrt(1.0 + t)
@@ -212,8 +198,7 @@ def _strut_rotation(turned: list[list[float]], u: tuple[float, float, float]
 
 def robot_transforms(nodes: Nodes) -> list[Transform]:
     """``odom -> base_link`` and ``base_link -> strut_Ai`` (i = 1..6) for ``nodes``
-    (the 12 node positions in the fixed frame [m]): :func:`strut_frame` of every strut,
-    its 3 x 3 algebra in Python floats."""
+    (the 12 node positions in the fixed frame [m]): :func:`strut_frame` of every strut."""
     p = _nodes(nodes)
     rb = body_rotation(p)
     c = p.mean(axis=0)
@@ -223,17 +208,8 @@ def robot_transforms(nodes: Nodes) -> list[Transform]:
     out = [Transform(FIXED_FRAME, BODY_FRAME, (cx, cy, cz), _quaternion(r_body))]
     pts = p.tolist()
     for i, name in enumerate(STRUT_FRAMES):
-        pos, neg = robot_description().struts[i]
-        a, b = pts[pos], pts[neg]
-        axis = (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-        length = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
-        if length <= 0:
-            raise FrameError(f"strut {ACTUATOR_NAMES[i]} has zero length")
-        s = i // 2  # the reference axes: columns s, s+1, s+2 of the identity, turned
-        cols = (s, (s + 1) % 3, (s + 2) % 3)
-        turned = [[r_body[row][col] for col in cols] for row in range(3)]
-        rot = _strut_rotation(turned, (axis[0] / length, axis[1] / length, axis[2] / length))
-        o = ((a[0] + b[0]) / 2.0 - cx, (a[1] + b[1]) / 2.0 - cy, (a[2] + b[2]) / 2.0 - cz)
+        origin, rot = _strut_frame(pts, i, r_body)
+        o = (origin[0] - cx, origin[1] - cy, origin[2] - cz)
         local_t = tuple(r_t[k][0] * o[0] + r_t[k][1] * o[1] + r_t[k][2] * o[2] for k in range(3))
         out.append(Transform(BODY_FRAME, name, local_t, _quaternion(_mul(r_t, rot))))
     return out
