@@ -482,11 +482,12 @@ class HwNode(ParameterGate, LifecycleNode):
         alive (:class:`~.heartbeat.LivenessGate`), until ``stop``."""
         withheld = False
         while not stop.wait(period):
-            if not self._liveness.alive(time.monotonic()):
+            now = time.monotonic()
+            if not self._liveness.alive(now):
                 if not withheld:  # once per stall: the watchdog stop that follows is why
                     self.get_logger().error(
-                        f"executor stalled for {self._liveness.stalled_for(time.monotonic()):.1f}"
-                        " s: heartbeats withheld, the firmware's watchdog will stop the robot")
+                        f"executor stalled for {self._liveness.stalled_for(now):.1f} s: "
+                        "heartbeats withheld, the firmware's watchdog will stop the robot")
                 withheld = True
                 continue
             if withheld:

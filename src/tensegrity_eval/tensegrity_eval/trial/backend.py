@@ -193,17 +193,16 @@ class TwinBackend:
         ns = stamp_ns(self.physics)
         for topic, msg in self._broadcast.messages(self.physics, 0.0, force_markers=True,
                                                    wanted=_logged):
-            if topic == I.ROBOT_STATE_TOPIC:
-                # the log derives the typed forms and /tf from the state, not its decode
-                self._write(topic, msg, ns, state=self._broadcast.state)
-            else:
-                self._write(topic, msg, ns)
+            # a robot state goes with its domain value: the log derives the typed forms
+            # and /tf from it, not from its decode
+            self._write(topic, msg, ns, self._broadcast.state
+                        if topic == I.ROBOT_STATE_TOPIC else None)
         self._logged_obs = (self.physics.P, self._broadcast.observation)
 
-    def _write(self, topic: str, msg, ns: int, **extra) -> None:
+    def _write(self, topic: str, msg, ns: int, state: RobotState | None = None) -> None:
         kind = interface(topic).type
         self._log(f"{self.namespace}/{topic}", kind, topic_qos(topic), cdr_bytes(msg, kind), ns,
-                  **extra)
+                  state=state)
 
     def actuator_state(self) -> ActuatorState:
         ph = self.physics
