@@ -6,7 +6,7 @@ import json
 
 from tests.trial_profile import part_of, read_speedscope
 
-EXECUTOR = ("_wait_stopped_and_settled", "tensegrity_eval/trial/executor.py")
+EXECUTOR = ("look_until", "tensegrity_eval/trial/executor.py")
 WAIT = ("wait", "tensegrity_eval/trial/backend.py")
 TRIAL = [("trial_task", "tensegrity_eval/runtime/executors.py"),
          ("run_campaign_trial", "tensegrity_eval/campaigns/campaign.py"),

@@ -157,7 +157,8 @@ def test_settled_waits_for_a_slow_tip_of_gait_1():
     and the robot tips over a second later, at 3.84 s (a scan of 0.865-0.95: 0.865 does
     not tip, 0.95 tips while still actuating). The return phase must not start before."""
     from tensegrity_eval.trial.backend import TwinBackend
-    from tensegrity_eval.trial.executor import STOPPED_RATE, ExecutorSettings, GaitExecutor
+    from tensegrity_eval.trial.executor import ExecutorSettings, GaitExecutor
+    from tensegrity_msgs_py.phase import STOPPED_RATE
     from tensegrity_eval.trial.gait import Gait
 
     # the audit-era library's gait 1 (the robustness search replaced it): the case is

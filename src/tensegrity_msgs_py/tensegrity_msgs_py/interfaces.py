@@ -51,6 +51,10 @@ STOP_SERVICE = "~/stop"  #: std_srvs/Trigger: stop all actuators where they are
 #: as the in-process twin's ``run``) once it has received that many actuator commands,
 #: then publishes the state for the new time; nothing else advances its time.
 STEP_TOPIC = "~/step"
+#: std_msgs/String (JSON), sim node -> client in lock-step: the answer to a phase request
+#: on ``~/step`` (``tensegrity_msgs_py.phase``: the node runs looks until the executor's
+#: settle rule ends the phase, or a window of looks runs out).
+PHASE_TOPIC = "~/phase"
 #: What a trial log records of a robot (with the robot node's own /diagnostics): its
 #: state streams, its markers and the commands it was sent.
 LOGGED_TOPICS = (ACTUATOR_STATE_TOPIC, ROBOT_STATE_TOPIC, MARKERS_TOPIC, ACTUATOR_COMMAND_TOPIC)
@@ -146,6 +150,8 @@ class QosSpec:
 COMMAND_QOS = QosSpec("reliable", "volatile", 10)
 #: Step requests: reliable, in order; one is outstanding at a time.
 STEP_QOS = QosSpec("reliable", "volatile", 10)
+#: Phase replies: reliable, in order; one is outstanding at a time.
+PHASE_QOS = QosSpec("reliable", "volatile", 10)
 #: State streams: reliable (they are logged), keep last 100: the writer keeps 10 s of sim
 #: time at 10 Hz for retransmission -- 0.4 s of wall time of a 25x twin -- so a logger
 #: starved of CPU for a moment loses no sample.
@@ -215,7 +221,10 @@ INTERFACES: tuple[InterfaceSpec, ...] = (
     InterfaceSpec(OPERATOR_RESPONSE_TOPIC, "topic", "std_msgs/msg/String", "subscribed",
                   OPERATOR_RESPONSE_QOS, "'ok', 'cancel' or a face name", False, True),
     InterfaceSpec(STEP_TOPIC, "topic", "std_msgs/msg/Float64MultiArray", "subscribed",
-                  STEP_QOS, "[duration s, commands sent] (lock-step only)", True, False),
+                  STEP_QOS, "[duration s, commands sent] or a phase request (lock-step only)",
+                  True, False),
+    InterfaceSpec(PHASE_TOPIC, "topic", "std_msgs/msg/String", "published", PHASE_QOS,
+                  "JSON: id, verdict, end_ns ns, looks (lock-step only)", True, False),
     InterfaceSpec(RESET_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",
                   True, True),
     InterfaceSpec(STOP_SERVICE, "service", "std_srvs/srv/Trigger", "server", None, "-",

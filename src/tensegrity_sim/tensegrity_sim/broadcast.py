@@ -31,6 +31,8 @@ class Broadcast:
         #: that robot state (the domain value its robot_state message encodes)
         self.observation: object | None = None
         self.state: I.RobotState | None = None
+        #: the actuator state the last :meth:`messages` built (None: not wanted)
+        self.actuators: I.ActuatorState | None = None
 
     def messages(self, physics, marker_rate: float, force_markers: bool = False,
                  wanted: Callable[[str], bool] | None = None
@@ -50,6 +52,7 @@ class Broadcast:
                                  rates=tuple(physics.actuator_rates()),
                                  forces=tuple(physics.actuator_forces()), stamp_ns=ns)
                  if want(I.ACTUATOR_STATE_TOPIC) else None)
+        self.actuators = state
         obs = self.observation = physics.observe()
         rs = self.state = obs.robot_state()
         if want(I.CLOCK_TOPIC):

@@ -30,7 +30,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from std_msgs.msg import String
+
 from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py import phase as PH
 from tensegrity_msgs_py.settings import Setting, SettingError
 from tensegrity_msgs_py.node_params import (ParameterGate,
                                             accept_integers_for_floats, declare_parameters,
@@ -86,8 +89,15 @@ class SimNode(ParameterGate, Node):
         self._pub_diag = create_publisher(self, I.DIAGNOSTICS_TOPIC)
         create_subscription(self, I.ACTUATOR_COMMAND_TOPIC, self._on_command)
         create_subscription(self, I.STEP_TOPIC, self._on_step)
-        self._steps: deque[tuple[float, int]] = deque()  # lock-step requests not yet served
+        self._pub_phase = create_publisher(self, I.PHASE_TOPIC,
+                                           event_callbacks=quiet_publisher_events())
+        # lock-step requests not yet served: (duration s, commands) steps and phases
+        self._steps: deque[tuple[float, int] | PH.PhaseRequest] = deque()
         self._step_commands = 0  # commands received since lock-step was switched on
+        #: the phase a client asked this node to run (its settle rule, state kept between
+        #: the windows of one phase), and a command rejected since the last request served
+        self._phase: PH.PhaseRule | None = None
+        self._rejected_since_served: str | None = None
         self.create_service(Trigger, I.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, I.STOP_SERVICE, self._on_stop)
         self.rejected_commands = 0
@@ -136,6 +146,7 @@ class SimNode(ParameterGate, Node):
         if any(p.name == "lockstep" and p.value for p in params):
             self._step_commands = 0  # a lock-step client counts its commands from here
             self._steps.clear()
+            self._phase = None
         return SetParametersResult(successful=True)
 
     # ---- interfaces --------------------------------------------------------------------
@@ -149,6 +160,7 @@ class SimNode(ParameterGate, Node):
             self.get_logger().warning(I.rejection_text(str(e)))
             self._publish_diagnostics(force_level=DiagnosticStatus.WARN,
                                       message=I.rejection_text(str(e)))
+            self._rejected_since_served = I.rejection_text(str(e))
             return
         self.accepted_commands += 1
         self.physics.set_targets(cmd.targets, cmd.speeds)
@@ -156,25 +168,40 @@ class SimNode(ParameterGate, Node):
 
     def _on_step(self, msg) -> None:
         data = list(msg.data)
-        if len(data) != 2 or not all(math.isfinite(x) for x in data) or data[0] < 0 \
+        request: tuple[float, int] | PH.PhaseRequest
+        if len(data) == len(PH.PHASE_REQUEST_FIELDS):
+            try:
+                request = PH.PhaseRequest.parse(data)
+            except PH.PhaseError as e:
+                self.get_logger().warning(f"phase request refused: {e}")
+                return
+        elif len(data) != 2 or not all(math.isfinite(x) for x in data) or data[0] < 0 \
                 or data[1] < 0 or data[1] != int(data[1]):
             self.get_logger().warning(f"step request {data!r} refused: send [duration s >= 0, "
-                                      "commands sent >= 0 (whole)]")
+                                      "commands sent >= 0 (whole)], or a phase request "
+                                      f"[{', '.join(PH.PHASE_REQUEST_FIELDS)}]")
             return
+        else:
+            request = (float(data[0]), int(data[1]))
         if not self.get_parameter("lockstep").value:
-            if data[0] > 0:
+            if isinstance(request, PH.PhaseRequest) or request[0] > 0:
                 self.get_logger().warning("step request ignored: lockstep is false "
                                           "(free-running)", throttle_duration_sec=5.0)
             return
-        self._steps.append((float(data[0]), int(data[1])))
+        self._steps.append(request)
 
     def serve_steps(self) -> bool:
-        """Lock-step: serve the step requests whose commands have all arrived, in order;
-        returns whether one was served."""
+        """Lock-step: serve the step and phase requests whose commands have all arrived,
+        in order; returns whether one was served."""
         served = False
-        while self._steps and self._step_commands >= self._steps[0][1]:
-            duration, _n = self._steps.popleft()
+        while self._steps and self._step_commands >= _commands(self._steps[0]):
+            request = self._steps.popleft()
             served = True
+            if isinstance(request, PH.PhaseRequest):
+                self._serve_phase(request)
+                continue
+            duration, _n = request
+            self._rejected_since_served = None
             if duration <= 0:  # a zero step asks for the current state
                 self._publish_all(force_markers=True)
                 continue
@@ -187,6 +214,50 @@ class SimNode(ParameterGate, Node):
             self._publish_all(force_markers=True)  # lock-step: markers with every state
         return served
 
+    def _serve_phase(self, req: PH.PhaseRequest) -> None:
+        """Look every ``req.poll`` s (a step of that duration, its state published with
+        its markers, as for a step request) until the executor's settle rule ends the
+        phase or ``req.looks`` looks have run, then reply on ``~/phase``. A command of
+        this phase that was refused ends it at its first look (as the executor's
+        ``take_rejection`` after its first wait)."""
+        ph = self.physics
+        if req.resume and not (self._phase is not None
+                               and self._phase.same_phase(req.t_cmd, req.limit)):
+            self._reply(PH.PhaseReply(req.id, PH.REFUSED, self._stamp(), 0,
+                                     "no phase in progress with that command time and limit"))
+            return
+        rule = self._phase if req.resume and self._phase is not None else \
+            PH.PhaseRule(req.t_cmd, req.limit)
+        self._phase = rule
+        verdict, reason, looks = PH.CONTINUE, "", 0
+        while looks < req.looks:
+            try:
+                ph.run(max(req.poll, ph.dt))
+            except PhysicsError as e:  # as for a step: the client hears why, no reply
+                self._phase = None
+                self._publish_diagnostics(force_level=DiagnosticStatus.ERROR,
+                                          message=f"{I.DIVERGED}: {e}")
+                return
+            looks += 1
+            self._publish_all(force_markers=True)
+            rejection, self._rejected_since_served = self._rejected_since_served, None
+            if rejection:
+                verdict, reason = PH.REJECTED, rejection
+                break
+            ns = self._stamp()
+            st, rs = self._broadcast.actuators, self._broadcast.state
+            rates = st.rates if st is not None else tuple(ph.actuator_rates())
+            ended = rule.look(ns * 1e-9, ns, rates, rs.settled, rs.stamp_ns)
+            if ended is not None:
+                verdict = ended
+                break
+        if verdict != PH.CONTINUE:
+            self._phase = None
+        self._reply(PH.PhaseReply(req.id, verdict, self._stamp(), looks, reason))
+
+    def _reply(self, reply: PH.PhaseReply) -> None:
+        self._pub_phase.publish(String(data=reply.text()))
+
     def _on_reset(self, request, response):
         face = self.physics.config.start_face
         try:
@@ -195,6 +266,7 @@ class SimNode(ParameterGate, Node):
             response.success, response.message = False, f"{I.DIVERGED}: {e}"
             return response
         self._publish_all(force_markers=True)
+        self._phase, self._rejected_since_served = None, None
         response.success = bool(settled and on == face)
         response.message = (f"{I.PLACED_ON} {face}; settled={settled}; face={on}; "
                             f"sim_time={self.physics.time:.3f}s")
@@ -248,6 +320,11 @@ class SimNode(ParameterGate, Node):
     def destroy_node(self):
         self.physics.close()
         return super().destroy_node()
+
+
+def _commands(request: tuple[float, int] | PH.PhaseRequest) -> int:
+    """The commands a lock-step request waits for."""
+    return request.commands if isinstance(request, PH.PhaseRequest) else request[1]
 
 
 #: Environment variable a parent process sets to its pid so that the sim node dies with

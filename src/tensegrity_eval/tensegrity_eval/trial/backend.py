@@ -101,6 +101,13 @@ class Backend(Protocol):
     def take_rejection(self) -> str | None:
         """A command rejection the robot reported since the last call, if any."""
 
+    def run_phase(self, rule, poll: float) -> tuple[str, str] | None:
+        """Run a gait phase where the physics is: look every ``poll`` s of backend time
+        until ``rule`` (:class:`tensegrity_msgs_py.phase.PhaseRule`) ends it, as the
+        executor's own looks would (the same instants, the same states, every state
+        handed to the log); (verdict, a rejection's reason or ""). None: this backend
+        does not, and the executor looks itself (``executor.look_until``)."""
+
     def begin_log(self, log) -> None:
         """Start handing every message of the robot to ``log(topic, type, qos, cdr, ns)``."""
 
@@ -171,6 +178,9 @@ class TwinBackend:
 
     def take_rejection(self) -> str | None:
         return None  # commands are validated before they reach the twin
+
+    def run_phase(self, rule, poll: float) -> None:
+        return None  # in this process the executor's looks cost no round trip
 
     def begin_log(self, log) -> None:
         """Hand what a lock-stepped sim node would publish to ``log(topic, type, qos,

@@ -11,33 +11,23 @@ on the twin (in-process or as a ROS node) and on the hardware node. Phases:
 
 Waiting for "stopped" rather than "reached the commanded length" keeps the executor
 ignorant of the actuation-length error the backend may model. Every phase has a timeout
-(its slew time plus ``settle_timeout``); a timeout is a failure with its reason.
+(its slew time plus ``settle_timeout``); a timeout is a failure with its reason. The rule
+is :class:`tensegrity_msgs_py.phase.PhaseRule`: the executor looks at the robot itself
+(every ``poll`` s) unless its backend runs the phase where the physics is (a lock-stepped
+sim node: :meth:`~.backend.Backend.run_phase`), with the same looks and decisions.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
-
+from tensegrity_msgs_py import phase as PH
 from tensegrity_msgs_py.interfaces import ActuatorCommand, InterfaceError, TrialOutcome
 from tensegrity_msgs_py.parameters import ACTUATOR_MAX_SPEED, ACTUATOR_REST_LENGTH
 from tensegrity_msgs_py.robot import ACTUATOR_NAMES
 
 from tensegrity_eval.trial.backend import Backend, LinkLost, fault_reason
 from tensegrity_eval.trial.gait import Gait
-
-#: An actuator with |rate| below this has stopped [m/s].
-STOPPED_RATE = 1e-4
-#: An actuator faster than this is moving [m/s].
-MOVING_RATE = 1e-3
-#: If no actuator moves within this time after a command, the phase does not wait for
-#: motion any longer (actuation factor ~0, or a robot that ignored the command) [s].
-NO_MOTION_GRACE = 1.0
-#: Times are compared as integer nanoseconds, equal within this [ns]: a decision must not
-#: depend on where the trial sits on the backend's clock (1 us, far below a physics step).
-_TIME_EPS_NS = 1000
-
 
 #: The executor's defaults: it looks at the robot every POLL s of backend time (a
 #: campaign's state rate) and waits at most SETTLE_TIMEOUT s after a slew.
@@ -65,10 +55,6 @@ class ExecutorSettings:
         if not (math.isfinite(self.settle_timeout) and self.settle_timeout > 0.0):
             raise ValueError(f"settle_timeout must be a positive time [s], got "
                              f"{self.settle_timeout!r}")
-
-
-def _ns(t: float) -> int:
-    return int(round(t * 1e9))
 
 
 @dataclass
@@ -107,36 +93,19 @@ class GaitExecutor:
 
     def _wait_stopped_and_settled(self, phase: str, limit: float, t_cmd: float) -> None:
         b = self.backend
-        eps = _TIME_EPS_NS
-        cmd_ns = _ns(t_cmd)
-        deadline_ns = cmd_ns + _ns(limit)
-        grace_ns = cmd_ns + _ns(NO_MOTION_GRACE)
-        t_stop: int | None = None  # [ns]
-        moved = False
-        while True:
-            b.wait(self.poll)
-            rejection = b.take_rejection()
-            if rejection:
-                raise _Rejected(f"phase {phase}: {rejection}")
-            now_ns = _ns(b.now())
-            st, rs = b.actuator_state(), b.robot_state()
-            if st is not None and st.stamp_ns >= cmd_ns - eps:
-                rates = np.abs(st.rates)
-                moved = moved or bool(np.any(rates > MOVING_RATE))
-                # a command takes a moment to reach the robot: "stopped" only counts after
-                # motion was seen, or once the grace period passed without any
-                if np.all(rates < STOPPED_RATE) and (moved or now_ns >= grace_ns - eps):
-                    t_stop = t_stop if t_stop is not None else st.stamp_ns
-                else:
-                    t_stop = None
-            if (t_stop is not None and rs is not None and rs.settled
-                    and rs.stamp_ns >= t_stop - eps):
-                return
-            if now_ns > deadline_ns + eps:
-                face = rs.face if rs is not None else "unknown"
-                what = "actuators still moving" if t_stop is None else "robot not settled"
-                raise _Timeout(f"phase {phase} timed out after {limit:.1f} s ({what}; "
-                               f"face {face})")
+        rule = PH.PhaseRule(t_cmd, limit)
+        ended = b.run_phase(rule, self.poll)
+        if ended is None:  # the backend does not run phases: look here
+            ended = look_until(b, rule, self.poll)
+        verdict, reason = ended
+        if verdict == PH.REJECTED:
+            raise _Rejected(f"phase {phase}: {reason}")
+        if verdict in (PH.MOVING, PH.UNSETTLED):
+            rs = b.robot_state()
+            face = rs.face if rs is not None else "unknown"
+            what = "actuators still moving" if verdict == PH.MOVING else "robot not settled"
+            raise _Timeout(f"phase {phase} timed out after {limit:.1f} s ({what}; "
+                           f"face {face})")
 
     def run(self, gait: Gait) -> TrialResult:
         b = self.backend
@@ -176,6 +145,24 @@ class GaitExecutor:
             return TrialResult("success", "", face, travel, b.now() - t0, phases)
         return TrialResult("failure", f"final face {face}, expected {gait.expected_face}",
                            face, travel, b.now() - t0, phases)
+
+
+def look_until(b: Backend, rule: PH.PhaseRule, poll: float) -> tuple[str, str]:
+    """Look at the robot behind ``b`` every ``poll`` s of backend time until ``rule``
+    ends the phase: (verdict, the rejection's reason or "")."""
+    while True:
+        b.wait(poll)
+        rejection = b.take_rejection()
+        if rejection:
+            return PH.REJECTED, rejection
+        now = b.now()
+        st, rs = b.actuator_state(), b.robot_state()
+        verdict = rule.look(now, st.stamp_ns if st is not None else None,
+                            st.rates if st is not None else (),
+                            rs.settled if rs is not None else None,
+                            rs.stamp_ns if rs is not None else None)
+        if verdict is not None:
+            return verdict, ""
 
 
 def _travel(c0, rs) -> float:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from typing import Any, Callable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -23,12 +24,13 @@ from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from tensegrity_msgs_py.interfaces import RobotKind
 from tensegrity_msgs_py import conversions as C
 from tensegrity_msgs_py import interfaces as I
+from tensegrity_msgs_py import phase as PH
 from tensegrity_msgs_py.ros import quiet_publisher_events
 # a campaign interrupted while this backend waited: the trial is cut short, never logged
 from tensegrity_msgs_py.stop import Interrupted
@@ -38,6 +40,14 @@ from tensegrity_eval.trial.ros_wire import (STATE_STREAMS, LogFn, header_stamp_n
                                             param_value, recorder_qos)
 from tensegrity_eval.trial.backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
                       RobotChanged, RobotFault)
+
+#: Looks a lock-stepped sim node runs per phase request (:meth:`RosBackend.run_phase`):
+#: fewer than the markers' writer history (MARKERS_QOS depth 10), so a window's messages
+#: are all still there to resend while the client has not received them.
+PHASE_WINDOW = 5
+#: Windows on the way at once: at most 2 x 5 looks' messages unreceived.
+PHASE_AHEAD = 2
+
 
 class RosBackend(RobotWatch):
     """Drives one robot node (``<namespace>/<node_name>``) through its interfaces."""
@@ -78,6 +88,12 @@ class RosBackend(RobotWatch):
         self._step_pub = node.create_publisher(
             Float64MultiArray, I.service_of(f"{self.ns}/{node_name}", I.STEP_TOPIC),
             I.STEP_QOS.to_rclpy(), event_callbacks=quiet_publisher_events())
+        #: lock-step phases (:meth:`run_phase`): the sim node's replies not yet taken, by
+        #: request id, and the id of the last request
+        self._phase_replies: dict[int, PH.PhaseReply] = {}
+        self._phase_id = 0
+        node.create_subscription(String, I.service_of(f"{self.ns}/{node_name}", I.PHASE_TOPIC),
+                                 self._on_phase, I.PHASE_QOS.to_rclpy())
         self._diverged: str | None = None
         self.node_name = node_name
         #: the sim worker process behind this namespace, if this campaign started it
@@ -161,6 +177,16 @@ class RosBackend(RobotWatch):
                         self._rx_robot_ns = stamp
                 self._cv.notify_all()
         return cb
+
+    def _on_phase(self, msg) -> None:
+        try:
+            reply = PH.PhaseReply.parse(msg.data)
+        except PH.PhaseError as e:
+            self.node.get_logger().warning(f"{self.target}: {e}")
+            return
+        with self._cv:
+            self._phase_replies[reply.id] = reply  # (cleared as each phase begins)
+            self._cv.notify_all()
 
     def _parsed(self, topic: str):
         with self._cv:
@@ -336,6 +362,57 @@ class RosBackend(RobotWatch):
         self._step_pub.publish(Float64MultiArray(data=[float(dt), float(self._sent)]))
         self._wait_for(lambda: raw[I.ACTUATOR_STATE_TOPIC][0] > before
                        and raw[I.ROBOT_STATE_TOPIC][0] == raw[I.ACTUATOR_STATE_TOPIC][0])
+
+    def run_phase(self, rule: PH.PhaseRule, poll: float) -> tuple[str, str] | None:
+        """Lock-step: the sim node runs the phase itself -- a look every ``poll`` s, the
+        executor's rule on each look's state -- in windows of :data:`PHASE_WINDOW` looks,
+        one request and one reply each, :data:`PHASE_AHEAD` windows asked for at once so
+        that the node steps while this side logs. The looks' messages are logged as they arrive; a
+        window counts as done once its reply, its last state and its markers are here (so
+        at most PHASE_AHEAD windows of messages are on the way: within every writer's
+        history).
+        A request asked for ahead of a phase that ended is refused by the node and its
+        reply ignored. Not lock-stepped (hardware, a free-running sim): None, the
+        executor looks itself."""
+        if not self.lockstep:
+            return None
+        raw = self._raw
+        pending: deque[int] = deque()
+
+        def ask(resume: bool) -> None:
+            with self._cv:
+                self._phase_id += 1
+                rid = self._phase_id
+                self._last_rx = time.monotonic()
+            pending.append(rid)
+            self._step_pub.publish(Float64MultiArray(data=PH.PhaseRequest(
+                poll, self._sent, rule.t_cmd, rule.limit, PHASE_WINDOW, rid, resume).data()))
+
+        with self._cv:
+            self._phase_replies.clear()
+        for k in range(PHASE_AHEAD):
+            ask(k > 0)
+        while True:
+            rid = pending.popleft()
+
+            def answered(rid: int = rid) -> bool:
+                r = self._phase_replies.get(rid)
+                return (r is not None
+                        and (r.verdict == PH.REFUSED or r.looks == 0
+                             or (raw[I.ACTUATOR_STATE_TOPIC][0] >= r.end_ns
+                                 and raw[I.ROBOT_STATE_TOPIC][0] >= r.end_ns
+                                 and self._rx_markers_ns >= r.end_ns)))
+            self._wait_for(answered)
+            with self._cv:
+                reply = self._phase_replies.pop(rid)
+            if reply.verdict == PH.REFUSED:
+                raise BackendError(f"{self.target} refused the phase: {reply.reason}")
+            if reply.verdict == PH.CONTINUE:
+                ask(True)
+                continue
+            if reply.verdict == PH.REJECTED:
+                self.take_rejection()  # the same rejection, heard on its diagnostics
+            return reply.verdict, reply.reason
 
     def _wait_for(self, done: Callable[[], bool]) -> None:
         """Wait (on incoming state) until ``done()``; a dead worker, a diverged twin or
