@@ -286,11 +286,14 @@ class RosBackend(RobotWatch):
         return stamp * 1e-9 if stamp >= 0 else 0.0
 
     def wait_ready(self, timeout: float = 60.0) -> bool:
-        if not (self._reset.wait_for_service(timeout_sec=timeout)
-                and self._params.wait_for_service(timeout_sec=timeout)
-                and self._get_params.wait_for_service(timeout_sec=timeout)):
-            return False
         deadline = time.monotonic() + timeout
+        # the node's services, polled at 20 Hz (rclpy's wait_for_service sleeps 0.25 s
+        # between looks, one service after the other)
+        services = (self._reset, self._params, self._get_params)
+        while not all(c.service_is_ready() for c in services):
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
         while True:
             with self._cv:
                 ready = (self._raw[I.ACTUATOR_STATE_TOPIC][1] is not None
@@ -304,10 +307,11 @@ class RosBackend(RobotWatch):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
-                self._cv.wait(min(left, 0.5))
             # a sim node in lock-step publishes only when asked: a zero step asks for
             # the current state (a free-running one ignores it)
             self._step_pub.publish(Float64MultiArray(data=[0.0, 0.0]))
+            with self._cv:
+                self._cv.wait(min(left, 0.1))
 
     def parameter(self, name: str, timeout: float = 10.0) -> Any:
         """The value of the robot node's parameter ``name`` (None if it has none)."""
