@@ -107,7 +107,8 @@ lint: $(STAMP)
 
 ## Benchmarks (speed targets live here, never in tests): sim_rtf, campaign_wall_s,
 ## ros_overhead, and where a trial's time goes. `make bench BENCH=sim` for the twin alone,
-## `BENCH=profile` for the shares of a trial's wall (py-spy), `BENCH=calibrate` for one calibration
+## `BENCH=profile` for the shares of a trial's wall (py-spy), `BENCH=cpu` for the CPU a campaign
+## spends per executor and engine against its wall, `BENCH=calibrate` for one calibration
 ## and a campaign's logs read cold and from their validation index.
 BENCH ?= all
 bench: $(STAMP)

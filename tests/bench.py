@@ -232,6 +232,36 @@ def campaign_benchmark(samples: int, baseline: str | None = None,
     return out
 
 
+def cpu_counts(samples: int) -> list[str]:
+    """Wall and CPU (user + system) of the robustness campaign through the graph (2
+    lock-stepped sim workers) and in process (2 workers), per engine: the eval process's
+    own CPU and its children's (the sim nodes or the worker processes), so a graph that
+    is CPU-bound shows as one whose CPU fills its cores (a baseline: the same command with
+    the other checkout's packages on PYTHONPATH)."""
+    import resource
+    import tempfile
+
+    def cpu(r) -> float:
+        return r.ru_utime + r.ru_stime
+
+    lines = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for physics in ("pybullet", "mujoco"):
+            for engine in ("graph", "local"):
+                s0 = resource.getrusage(resource.RUSAGE_SELF)
+                c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                wall, _, _ = _engine_run(engine, samples, 2, os.path.join(tmp, f"{engine}-{physics}"),
+                                         physics=physics)
+                s1 = resource.getrusage(resource.RUSAGE_SELF)
+                c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                own, children = cpu(s1) - cpu(s0), cpu(c1) - cpu(c0)
+                lines.append(f"cpu {engine} {physics}: wall {wall:.1f} s, cpu {own:.1f} s here + "
+                             f"{children:.1f} s in its processes = "
+                             f"{(own + children) / (2 * wall):.0%} of 2 cores")
+                print(lines[-1], flush=True)
+    return lines
+
+
 def calibrate_benchmark() -> str:
     """The time of one calibration once the bank exists (issue 35's goal: <= 60 s on one
     core for 30 trials): a planted bank of 6 gaits x 1500 trials (tests/planted.py), 3 gaits
@@ -342,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="make bench")
     ap.add_argument("which", nargs="?", default="all",
-                    choices=("sim", "campaign", "profile", "calibrate", "all"))
+                    choices=("sim", "campaign", "cpu", "profile", "calibrate", "all"))
     ap.add_argument("--samples", type=int, default=50, help="campaign samples (default 50)")
     ap.add_argument("--keep", help="campaign: keep the runs' outputs in this directory")
     ap.add_argument("--baseline", help="another checkout (e.g. a git worktree of an older "
@@ -356,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sim_rtf {label}: {rtf:.1f} ({rtf / ref:.2f} x the baseline)")
         return 0
     cores = len(os.sched_getaffinity(0))
+    if args.which == "cpu":
+        cpu_counts(args.samples)
+        return 0
     if args.which in ("sim", "all"):
         pid = os.fork()
         if pid == 0:  # the twin alone on one core, in a child so the parent keeps both
