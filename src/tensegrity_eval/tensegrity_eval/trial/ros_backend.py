@@ -41,11 +41,11 @@ from tensegrity_eval.trial.ros_wire import (STATE_STREAMS, LogFn, header_stamp_n
 from tensegrity_eval.trial.backend import (BackendError, Diverged, ForeignTraffic, LinkLost, NotStanding,
                       RobotChanged, RobotFault)
 
-#: Looks a lock-stepped sim node runs per phase request (:meth:`RosBackend.run_phase`):
-#: fewer than the markers' writer history (MARKERS_QOS depth 10), so a window's messages
-#: are all still there to resend while the client has not received them.
+#: Looks a lock-stepped sim node runs per phase request (:meth:`RosBackend.run_phase`),
+#: and windows on the way at once: PHASE_AHEAD x PHASE_WINDOW looks' messages at most are
+#: unreceived, no more than the markers' writer history holds (MARKERS_QOS depth 10), so
+#: every one of them is still there to resend.
 PHASE_WINDOW = 5
-#: Windows on the way at once: at most 2 x 5 looks' messages unreceived.
 PHASE_AHEAD = 2
 
 
