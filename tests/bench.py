@@ -115,50 +115,6 @@ def step_profile(seconds: float = 4.0) -> dict[str, float]:
     return {k: v / n * 1e6 for k, v in parts.items()}
 
 
-def mujoco_step_bound(steps: int = 500, repeats: int = 5) -> dict[str, float]:
-    """What the MuJoCo twin's step costs against MuJoCo's own [us per step], least of
-    ``repeats`` runs of ``steps`` steps from one state of the standard gait: the twin's
-    ``step`` (the servo's period check and reference ramp in Python before each
-    ``mj_step``, the state read once), ``mj_step`` called once a step from Python, and
-    ``mj_step(nstep=steps)`` in one call (the reference held: the bound of stepping
-    between looks in one call into the engine)."""
-    import mujoco
-    import numpy as np
-
-    from tensegrity_sim.twin import make_twin
-
-    ph = make_twin(SimConfig(physics="mujoco"))
-    ph.place("TC-6", 10.0)
-    ph.set_targets(GAIT)
-    m, d = ph.model, ph.data
-    kind = mujoco.mjtState.mjSTATE_INTEGRATION
-    state = np.empty(mujoco.mj_stateSize(m, kind))
-    mujoco.mj_getState(m, d, state, kind)
-
-    def twin() -> None:
-        ph.step(steps)
-
-    def python_loop() -> None:
-        for _ in range(steps):
-            mujoco.mj_step(m, d)
-
-    def one_call() -> None:
-        mujoco.mj_step(m, d, nstep=steps)
-
-    out = {}
-    for label, f in (("twin step", twin), ("mj_step from Python", python_loop),
-                     ("mj_step nstep", one_call)):
-        best = math.inf
-        for _ in range(repeats):
-            mujoco.mj_setState(m, d, state, kind)
-            t0 = time.perf_counter()
-            f()
-            best = min(best, time.perf_counter() - t0)
-        out[label] = best / steps * 1e6
-    ph.close()
-    return out
-
-
 def _engine_run(engine: str, samples: int, workers: int, out: str,
                 physics: str = "pybullet") -> tuple[float, float, bytes]:
     """(wall s, total sim s of the trials, results.csv bytes) of one robustness campaign."""
@@ -471,10 +427,6 @@ def main(argv: list[str] | None = None) -> int:
             total = sum(prof.values())
             print("step_profile_us: " + ", ".join(f"{k} {v:.1f}" for k, v in prof.items())
                   + f"; total {total:.1f} us per step at {chosen * 1e3:g} ms", flush=True)
-            bound = mujoco_step_bound()
-            print("mujoco_step_us: " + ", ".join(f"{k} {v:.1f}" for k, v in bound.items())
-                  + "  (one core, least of 5 x 500 steps; issue 37's one-call lever is the "
-                  "last against the first)", flush=True)
             os._exit(0)
         os.waitpid(pid, 0)
     if args.which in ("campaign", "all"):
