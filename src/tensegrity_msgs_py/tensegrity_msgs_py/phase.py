@@ -20,6 +20,8 @@ import json
 import math
 from dataclasses import dataclass
 
+from .interfaces import ActuatorState, RobotState
+
 #: An actuator with |rate| below this has stopped [m/s].
 STOPPED_RATE = 1e-4
 #: An actuator faster than this is moving [m/s].
@@ -94,6 +96,15 @@ class PhaseRule:
         if now_ns > self._deadline_ns + eps:
             return MOVING if self.t_stop is None else UNSETTLED
         return None
+
+    def look_at(self, now: float, actuators: ActuatorState | None,
+                robot: RobotState | None) -> str | None:
+        """:meth:`look` at the robot's actuator and robot state (None: none yet), as a
+        backend reports them and a sim node publishes them."""
+        return self.look(now, actuators.stamp_ns if actuators is not None else None,
+                         actuators.rates if actuators is not None else (),
+                         robot.settled if robot is not None else None,
+                         robot.stamp_ns if robot is not None else None)
 
     def same_phase(self, t_cmd: float, limit: float) -> bool:
         return t_cmd == self.t_cmd and limit == self.limit

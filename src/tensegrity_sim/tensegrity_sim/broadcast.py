@@ -31,7 +31,8 @@ class Broadcast:
         #: that robot state (the domain value its robot_state message encodes)
         self.observation: object | None = None
         self.state: I.RobotState | None = None
-        #: the actuator state the last :meth:`messages` built (None: not wanted)
+        #: the actuator state the last :meth:`messages` read (wanted on the wire or not:
+        #: a lock-stepped node's phase rule looks at it)
         self.actuators: I.ActuatorState | None = None
 
     def messages(self, physics, marker_rate: float, force_markers: bool = False,
@@ -48,16 +49,15 @@ class Broadcast:
         any ``wanted``, and every message built is the same."""
         want = wanted if wanted is not None else _every
         ns = stamp_ns(physics)
-        state = (I.ActuatorState(lengths=tuple(physics.actuator_lengths()),
-                                 rates=tuple(physics.actuator_rates()),
-                                 forces=tuple(physics.actuator_forces()), stamp_ns=ns)
-                 if want(I.ACTUATOR_STATE_TOPIC) else None)
-        self.actuators = state
+        state = self.actuators = I.ActuatorState(lengths=tuple(physics.actuator_lengths()),
+                                                 rates=tuple(physics.actuator_rates()),
+                                                 forces=tuple(physics.actuator_forces()),
+                                                 stamp_ns=ns)
         obs = self.observation = physics.observe()
         rs = self.state = obs.robot_state()
         if want(I.CLOCK_TOPIC):
             yield I.CLOCK_TOPIC, clock_msg(ns)
-        if state is not None:
+        if want(I.ACTUATOR_STATE_TOPIC):
             yield I.ACTUATOR_STATE_TOPIC, actuator_state_to_msg(state)
         if want(I.ROBOT_STATE_TOPIC):
             yield I.ROBOT_STATE_TOPIC, robot_state_to_msg(rs)

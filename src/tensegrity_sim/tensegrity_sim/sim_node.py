@@ -227,7 +227,7 @@ class SimNode(ParameterGate, Node):
                                      "no phase in progress with that command time and limit"))
             return
         rule = self._phase if req.resume and self._phase is not None else \
-            PH.PhaseRule(req.t_cmd, req.limit)
+            PH.PhaseRule(req.t_cmd, req.limit)  # (a resume has its rule: checked above)
         self._phase = rule
         verdict, reason, looks = PH.CONTINUE, "", 0
         while looks < req.looks:
@@ -244,10 +244,8 @@ class SimNode(ParameterGate, Node):
             if rejection:
                 verdict, reason = PH.REJECTED, rejection
                 break
-            ns = self._stamp()
-            st, rs = self._broadcast.actuators, self._broadcast.state
-            rates = st.rates if st is not None else tuple(ph.actuator_rates())
-            ended = rule.look(ns * 1e-9, ns, rates, rs.settled, rs.stamp_ns)
+            ended = rule.look_at(self._stamp() * 1e-9, self._broadcast.actuators,
+                                 self._broadcast.state)
             if ended is not None:
                 verdict = ended
                 break

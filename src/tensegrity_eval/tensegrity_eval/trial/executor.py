@@ -156,11 +156,7 @@ def look_until(b: Backend, rule: PH.PhaseRule, poll: float) -> tuple[str, str]:
         if rejection:
             return PH.REJECTED, rejection
         now = b.now()
-        st, rs = b.actuator_state(), b.robot_state()
-        verdict = rule.look(now, st.stamp_ns if st is not None else None,
-                            st.rates if st is not None else (),
-                            rs.settled if rs is not None else None,
-                            rs.stamp_ns if rs is not None else None)
+        verdict = rule.look_at(now, b.actuator_state(), b.robot_state())
         if verdict is not None:
             return verdict, ""
 

@@ -402,7 +402,7 @@ class RosBackend(RobotWatch):
             def answered(rid: int = rid) -> bool:
                 r = self._phase_replies.get(rid)
                 return (r is not None
-                        and (r.verdict == PH.REFUSED or r.looks == 0
+                        and (r.verdict == PH.REFUSED  # (no look was run)
                              or (raw[I.ACTUATOR_STATE_TOPIC][0] >= r.end_ns
                                  and raw[I.ROBOT_STATE_TOPIC][0] >= r.end_ns
                                  and self._rx_markers_ns >= r.end_ns)))
